@@ -1,0 +1,1 @@
+"""The simulated robot world: scene, renderer, person, base and SLAM."""

@@ -1,0 +1,1 @@
+"""labelbot service: geometry, dataset, composition of drivers and dialog over zenoh."""

@@ -1,0 +1,1 @@
+"""Dataset exporters: YOLO, COCO, KITTI, Objectron."""
