@@ -1,0 +1,116 @@
+"""`labelbot fit POINTS.json`: fit the 3D box to six feature points and run the orientation check.
+
+POINTS.json maps each of P0, P1, P2, P3, Aux1, Aux2 to one point [x, y, z] or a list of samples
+[[x, y, z], ...] (camera optical frame, metres); samples are combined with ``robust_point``.
+Exit code: 0 accepted, 1 rejected by the orientation check, 2 bad input.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("points", metavar="POINTS.json", help="feature points (camera frame, metres)")
+    parser.add_argument("--method", choices=("default", "paper"), default="default",
+                        help="box fit: 'default' (upright, orthonormal) or 'paper' (eq. 1-7); default: default")
+    up = parser.add_mutually_exclusive_group()
+    up.add_argument("--up", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                    help="world up direction in the camera frame (default: 0 -1 0)")
+    up.add_argument("--tilt-deg", type=float, help="camera pitched down by this many degrees")
+    parser.add_argument("--tolerance-deg", type=float, default=3.0,
+                        help="orientation check tolerance in degrees (default: 3)")
+    parser.add_argument("--min-inliers", type=int, default=10,
+                        help="inliers needed when a point is given as samples (default: 10)")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+class _BadInput(Exception):
+    pass
+
+
+def _read_points(path: str, min_inliers: int):
+    import numpy as np
+
+    from labelbot.service.cuboid import POINT_NAMES
+    from labelbot.service.sampler import robust_point
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            raw = json.load(f)
+    except OSError as e:
+        raise _BadInput(f"cannot read {path}: {e.strerror or e}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise _BadInput(f"{path} is not valid JSON: {e}") from None
+    if not isinstance(raw, dict):
+        raise _BadInput(f"{path} must hold a JSON object mapping point names to coordinates")
+    missing = [n for n in POINT_NAMES if n not in raw]
+    if missing:
+        raise _BadInput(f"missing feature point(s): {', '.join(missing)}")
+    points, info = {}, {}
+    for name in POINT_NAMES:
+        try:
+            arr = np.asarray(raw[name], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise _BadInput(f"{name} must be [x, y, z] or a list of [x, y, z] samples of numbers") from None
+        if arr.shape == (3,):
+            if not np.all(np.isfinite(arr)):
+                raise _BadInput(f"{name} has NaN or infinite coordinates")
+            points[name] = arr
+            info[name] = {"point_m": arr.tolist(), "n_samples": 1, "n_inliers": 1, "spread_m": 0.0}
+        elif arr.ndim == 2 and arr.shape[1] == 3 and arr.shape[0] > 0:
+            s = robust_point(arr, min_inliers=min(min_inliers, arr.shape[0]))
+            if not s.accepted:
+                raise _BadInput(f"{name}: samples rejected: {s.reason}")
+            points[name] = s.point_m
+            info[name] = {"point_m": s.point_m.tolist(), "n_samples": s.n_samples,
+                          "n_inliers": s.n_inliers, "spread_m": s.spread_m}
+        else:
+            raise _BadInput(f"{name} must be [x, y, z] or a list of [x, y, z] samples, got shape {arr.shape}")
+    return points, info
+
+
+def _num(x: float):
+    return x if math.isfinite(x) else None
+
+
+def run(args: argparse.Namespace) -> int:
+    from labelbot.service.cuboid import GeometryError, fit, orientation_check, up_from_tilt
+
+    try:
+        points, info = _read_points(args.points, args.min_inliers)
+        up = args.up if args.up is not None else (
+            up_from_tilt(args.tilt_deg) if args.tilt_deg is not None else None)
+        check = orientation_check(points, tolerance_deg=args.tolerance_deg)
+        box = fit(points, method=args.method, up_camera=up)
+    except (_BadInput, GeometryError) as e:
+        print(f"labelbot fit: {e}", file=sys.stderr)
+        return 2
+    result = {
+        "check": {"accepted": check.accepted, "angle_p1p2_deg": check.angle_p1p2_deg,
+                  "angle_aux_deg": check.angle_aux_deg, "difference_deg": check.difference_deg,
+                  "tolerance_deg": check.tolerance_deg},
+        "box": {"method": box.method, "dimensions_m": box.dimensions_m.tolist(),
+                "center_m": box.center_m.tolist(), "rotation": box.rotation.tolist(),
+                "corners_m": box.corners().tolist()},
+        "points": {n: {k: (_num(v) if isinstance(v, float) else v) for k, v in d.items()}
+                   for n, d in info.items()},
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        verdict = "ACCEPTED" if check.accepted else "REJECTED"
+        L, W, H = box.dimensions_m
+        cx, cy, cz = box.center_m
+        print(f"orientation check: {verdict}  P1->P2 {check.angle_p1p2_deg:.2f} deg, "
+              f"Aux1->Aux2 {check.angle_aux_deg:.2f} deg, difference {check.difference_deg:.2f} deg "
+              f"(tolerance {check.tolerance_deg:g} deg)")
+        print(f"box ({box.method}): length {L:.3f} m, width {W:.3f} m, height {H:.3f} m")
+        print(f"centre (camera frame): x {cx:.3f} m, y {cy:.3f} m, z {cz:.3f} m")
+        for n, d in info.items():
+            if d["n_samples"] > 1:
+                print(f"  {n}: {d['n_inliers']}/{d['n_samples']} samples kept, "
+                      f"spread {d['spread_m'] * 1000:.1f} mm")
+    return 0 if check.accepted else 1
