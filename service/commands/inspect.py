@@ -32,7 +32,6 @@ def run(args: argparse.Namespace) -> int:
     if bool(args.depth) != bool(args.intrinsics):
         print("labelbot inspect: --depth and --intrinsics go together (give both or neither)", file=sys.stderr)
         return 2
-    os.environ.setdefault("GLOG_minloglevel", "2")  # MediaPipe's start-up chatter
 
     import cv2
 
