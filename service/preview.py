@@ -1,0 +1,69 @@
+"""A preview picture of one view: 2D boxes (green), projected 3D box edges (blue) and label text.
+
+Works on RGB images (docs/conventions.md); the colours below are RGB. cv2 drawing only.
+"""
+from __future__ import annotations
+
+import unicodedata
+
+import numpy as np
+
+GREEN_RGB = (0, 220, 0)
+BLUE_RGB = (30, 90, 255)
+TEXT_RGB = (255, 255, 255)
+TEXT_BG_RGB = (20, 20, 20)
+_COORD_LIMIT_PX = 100_000.0  # clamp far-off points so integer pixel maths cannot overflow
+
+
+def label_text(name: str, owner: str, place: str) -> str:
+    """``name / owner / place`` with empty parts left out, reduced to printable ASCII for cv2's fonts."""
+    parts = [p.strip() for p in (name, owner, place) if p and p.strip()]
+    text = " / ".join(parts) or "object"
+    text = "".join(c for c in unicodedata.normalize("NFKD", text) if not unicodedata.combining(c))
+    return "".join(c if 32 <= ord(c) < 127 else "?" for c in text)
+
+
+def _pt(p) -> tuple[int, int]:
+    u, v = np.clip(np.asarray(p, dtype=np.float64), -_COORD_LIMIT_PX, _COORD_LIMIT_PX)
+    return int(round(u)), int(round(v))
+
+
+def _draw_label(img: np.ndarray, text: str, x0: float, y0: float, y1: float, scale: float) -> None:
+    """Text on a filled box above the 2D box, or inside its top when there is no room above."""
+    import cv2
+
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    thickness = max(1, int(round(scale * 2)))
+    (tw, th), base = cv2.getTextSize(text, font, scale, thickness)
+    pad = max(2, int(round(4 * scale)))
+    h, w = img.shape[:2]
+    bx = int(np.clip(round(x0), 0, max(0, w - tw - 2 * pad)))
+    box_h = th + base + 2 * pad
+    by = int(round(y0)) - box_h
+    if by < 0:
+        by = int(np.clip(round(y0), 0, max(0, h - box_h)))
+    cv2.rectangle(img, (bx, by), (bx + tw + 2 * pad, by + box_h), TEXT_BG_RGB, thickness=-1)
+    cv2.putText(img, text, (bx + pad, by + pad + th), font, scale, TEXT_RGB, thickness, cv2.LINE_AA)
+
+
+def draw_preview(color_rgb: np.ndarray, view_labels) -> np.ndarray:
+    """A copy of ``color_rgb`` (H, W, 3 uint8 RGB) with every object's boxes and label drawn."""
+    import cv2
+
+    img = np.array(color_rgb, dtype=np.uint8, copy=True)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"color image must be (H, W, 3) RGB, got {img.shape}")
+    h, w = img.shape[:2]
+    scale = max(0.4, min(w, h) / 900.0)
+    line = max(1, int(round(min(w, h) / 360.0)))
+    for label in view_labels.objects:
+        for a, b in label.edges_px:
+            cv2.line(img, _pt(a), _pt(b), BLUE_RGB, line, cv2.LINE_AA)
+    for label in view_labels.objects:
+        if label.box_2d_px is None:
+            continue
+        x0, y0, x1, y1 = label.box_2d_px
+        cv2.rectangle(img, _pt((x0, y0)), _pt((x1, y1)), GREEN_RGB, line + 1)
+        obj = label.object
+        _draw_label(img, label_text(obj.name, obj.owner, obj.place), x0, y0, y1, scale)
+    return img

@@ -1,0 +1,86 @@
+"""label_view on ray-cast RGB-D frames: corners, 2D box, truncation, visibility and the cloud crop."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+import scene_util as su
+from labelbot.service.labeling import label_view
+from labelbot.service.transforms import apply_T, invert_T
+
+INTR = su.intrinsics()
+
+
+def _object_pixels(objects, target, T_world_camera):
+    """Pixels where ``target`` is the nearest surface: depth with and without it differ."""
+    with_it = su.render(objects, T_world_camera, INTR).depth_mm
+    without = su.render([o for o in objects if o is not target], T_world_camera, INTR).depth_mm
+    return with_it != without
+
+
+def test_corners_and_box_match_an_independent_projection_and_the_rendered_pixels():
+    cup = su.box_on_floor("cup", [0.4, 0.3, 0.25], 2.0, 0.1, 0.3, owner="Ann", place="kitchen")
+    T_wc = su.camera_pose(0.5, 0.0, 1.0, 0.05, 0.4)
+    frame = su.render([cup], T_wc, INTR, stamp_ns=42)
+    labels = label_view([cup], frame, T_wc)
+    assert labels.stamp_ns == 42 and len(labels.objects) == 1
+    lab = labels.objects[0]
+
+    np.testing.assert_allclose(lab.T_camera_object, invert_T(T_wc) @ cup.T_world_object, atol=1e-12)
+    np.testing.assert_allclose(lab.corners_world_m, cup.cuboid_world.corners(), atol=1e-12)
+    np.testing.assert_allclose(lab.corners_camera_m, apply_T(invert_T(T_wc), lab.corners_world_m), atol=1e-12)
+    ref_px, _ = cv2.projectPoints(lab.corners_camera_m, np.zeros(3), np.zeros(3), INTR.K, np.zeros(5))
+    np.testing.assert_allclose(lab.corners_px, ref_px.reshape(8, 2), atol=1e-6)
+    assert lab.in_front.all()
+
+    mask = _object_pixels([cup], cup, T_wc)
+    rows, cols = np.nonzero(mask)
+    rendered = [cols.min(), rows.min(), cols.max(), rows.max()]
+    np.testing.assert_allclose(lab.box_2d_px, rendered, atol=1.5)
+    assert lab.truncation == 0.0
+    assert lab.visibility > 0.95
+
+    # The crop holds every point of the box surface and nothing outside box + margin.
+    assert lab.points_in_box >= int(mask.sum())
+    local = apply_T(invert_T(lab.T_camera_object), lab.crop_points_m.astype(np.float64))
+    assert np.all(np.abs(local) <= cup.dimensions_m / 2 + np.array([0.03, 0.03, 0.02]) + 1e-5)
+    assert lab.crop_colors.shape == lab.crop_points_m.shape and lab.crop_colors.dtype == np.uint8
+    assert labels.scene_points_m.shape[0] == int((frame.depth_mm > 0).sum())
+
+
+def test_occluded_object_has_low_visibility():
+    back = su.box_on_floor("shelf", [0.3, 0.3, 0.3], 3.0, 0.0, 0.0)
+    front = su.box_on_floor("crate", [0.6, 0.6, 0.8], 2.0, 0.0, 0.0)
+    T_wc = su.camera_pose(0.0, 0.0, 0.6, 0.0, 0.0)
+    frame = su.render([back, front], T_wc, INTR)
+    labels = label_view([back, front], frame, T_wc)
+    by_name = {lab.object.name: lab for lab in labels.objects}
+    assert by_name["crate"].visibility > 0.9
+    assert by_name["shelf"].visibility < 0.2
+    assert by_name["shelf"].box_2d_px is not None  # occluded, but still inside the image
+
+
+def test_object_behind_the_camera_and_at_the_image_edge():
+    behind = su.box_on_floor("bin", [0.4, 0.4, 0.4], -1.0, 0.0, 0.0)
+    edge = su.box_on_floor("chair", [0.5, 0.5, 0.5], 2.0, 1.0, 0.0)
+    T_wc = su.camera_pose(0.0, 0.0, 0.8, 0.0, 0.2)
+    frame = su.render([behind, edge], T_wc, INTR)
+    labels = label_view([behind, edge], frame, T_wc)
+    lab_behind, lab_edge = labels.objects
+    assert np.isnan(lab_behind.corners_px).all() and not lab_behind.in_front.any()
+    assert lab_behind.box_2d_px is None and lab_behind.truncation == 1.0 and lab_behind.points_in_box == 0
+    assert 0.05 < lab_edge.truncation < 0.95
+    x0, y0, x1, y1 = lab_edge.box_2d_px
+    assert x0 == -0.5 and x1 <= INTR.width - 0.5  # clipped at the left image border
+
+
+def test_bad_frames_are_named():
+    cup = su.box_on_floor("cup", [0.2, 0.2, 0.2], 2.0, 0.0, 0.0)
+    T_wc = su.camera_pose(0.0, 0.0, 1.0, 0.0, 0.3)
+    frame = su.render([cup], T_wc, INTR)
+    bad = type(frame)(0, frame.color_rgb, frame.depth_mm.astype(np.float32), INTR)
+    with pytest.raises(ValueError, match="depth must be uint16"):
+        label_view([cup], bad, T_wc)
+    with pytest.raises(ValueError, match="T_world_camera"):
+        label_view([cup], frame, np.eye(3))
