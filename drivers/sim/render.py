@@ -1,0 +1,266 @@
+"""RGB-D rendering of the simulated world for the robot's color camera (Open3D ray casting).
+
+One ray per color pixel, built from the *undistorted* coordinate of the pixel centre, so the image
+carries the lens distortion of the scene's intrinsics. Depth is registered to color: the optical z
+of the first hit, in millimetres. The static room and objects live in one ``RaycastingScene`` built
+once; the person (body, arms, hands) is a second small scene built per frame and cast only inside
+its image bounding box, merged by nearest hit.
+
+Azure Kinect depth error model (noise on): the hardware spec bounds the systematic error by
+11 mm + 0.1 % of distance and the random error by σ ≤ 17 mm; we use
+``bias = bias_mm + bias_mm_per_m · z`` and ``σ = sigma_mm + sigma_mm_per_m2 · z²`` (defaults
+1 mm + 1.5 mm/m and 1.5 mm + 1.5 mm/m², i.e. σ ≈ 7.5 mm at 2 m). No reading (0) outside
+``depth_min_m..depth_max_m``, outside the NFOV depth field of view, at grazing angles, and for
+part of the pixels at depth discontinuities; another part become flying pixels (a mix of the two
+depths). With ``noise = false`` there is no bias, noise, dropout or flying pixel (range, FOV and
+grazing limits stay).
+
+Truth ids: index of the object in the scene (0..N-1), :data:`ID_ROOM` for floor and walls,
+:data:`ID_PERSON` for the simulated person, :data:`ID_NONE` where a ray hits nothing.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+
+from ..types import RGBDFrame
+from .geometry import pixel_ray_directions, project_points, transform_points, inv_T
+from .scene import ObjectTruth, Scene
+
+ID_NONE = -1
+ID_ROOM = -2
+ID_PERSON = -3
+_LIGHT_DIR = np.array([0.35, 0.25, 1.0]) / np.linalg.norm([0.35, 0.25, 1.0])  # towards the light, world
+_BACKGROUND_RGB = np.array([0.15, 0.15, 0.17], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class PersonMesh:
+    """Triangles of the person in world coordinates with one color per triangle."""
+
+    vertices_m: np.ndarray     # (V, 3) float32, world
+    triangles: np.ndarray      # (F, 3) uint32
+    colors_rgb: np.ndarray     # (F, 3) float32 0..1
+
+
+@dataclass
+class _Hits:
+    t: np.ndarray        # (N,) float32 ray parameter = optical z (m), inf on miss
+    ids: np.ndarray      # (N,) int32 truth ids
+    normals: np.ndarray  # (N, 3) float32 world normals
+    colors: np.ndarray   # (N, 3) float32 base colors
+
+
+def _box_mesh(size, T_world_local) -> tuple[np.ndarray, np.ndarray]:
+    """A box of ``size`` centred at the local origin, transformed to world."""
+    m = o3d.geometry.TriangleMesh.create_box(*size)
+    v = np.asarray(m.vertices) - np.asarray(size) / 2.0
+    return transform_points(T_world_local, v), np.asarray(m.triangles)
+
+
+def _object_meshes(obj: ObjectTruth) -> list[tuple[np.ndarray, np.ndarray]]:
+    L, W, H = obj.dimensions_m
+    T = obj.T_world_object
+    if obj.shape == "box":
+        return [_box_mesh((L, W, H), T)]
+    if obj.shape == "cylinder":
+        m = o3d.geometry.TriangleMesh.create_cylinder(radius=L / 2.0, height=H, resolution=48, split=1)
+        return [(transform_points(T, np.asarray(m.vertices)), np.asarray(m.triangles))]
+    # box_with_handle: a body box and an arch handle (two posts and a grip bar) along the length
+    hh = obj.handle_height_m
+    body_h = H - hh
+    t = max(0.012, min(0.03, 0.08 * L))
+    shift = lambda x, y, z: T @ np.array([[1, 0, 0, x], [0, 1, 0, y], [0, 0, 1, z], [0, 0, 0, 1.0]])  # noqa: E731
+    parts = [_box_mesh((L, W, body_h), shift(0, 0, -H / 2 + body_h / 2))]
+    post_x = 0.3 * L
+    for sx in (-1, 1):
+        parts.append(_box_mesh((t, t, hh), shift(sx * post_x, 0, H / 2 - hh / 2)))
+    parts.append(_box_mesh((2 * post_x + t, t, t), shift(0, 0, H / 2 - t / 2)))
+    return parts
+
+
+class Renderer:
+    """Renders color + depth + truth ids of one scene. Build once; render many poses."""
+
+    def __init__(self, scene: Scene, seed: int = 0):
+        self.scene = scene
+        self.intrinsics = scene.camera.intrinsics
+        self.noise = scene.noise
+        self.seed = seed
+        self._dirs_cam = pixel_ray_directions(self.intrinsics).astype(np.float32)
+        self._static = o3d.t.geometry.RaycastingScene()
+        self._geom_id: list[int] = []
+        self._geom_color: list[np.ndarray] = []
+        self._add_room()
+        for obj in scene.object_truths():
+            for v, f in _object_meshes(obj):
+                self._add(v, f, obj.index, obj.color_rgb)
+        self._geom_id_arr = np.array(self._geom_id + [ID_NONE], dtype=np.int32)
+        self._geom_color_arr = np.array(self._geom_color + [_BACKGROUND_RGB], dtype=np.float32)
+
+    # --- scene ------------------------------------------------------------------
+    def _add(self, vertices, triangles, truth_id: int, color) -> None:
+        gid = self._static.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
+                                         o3d.core.Tensor(np.asarray(triangles, np.uint32)))
+        assert gid == len(self._geom_id)
+        self._geom_id.append(truth_id)
+        self._geom_color.append(np.asarray(color, np.float32))
+
+    def _add_room(self) -> None:
+        X, Y = self.scene.room_size_m
+        Z = self.scene.room_height_m
+        wall = 0.05
+        T = lambda x, y, z: np.array([[1, 0, 0, x], [0, 1, 0, y], [0, 0, 1, z], [0, 0, 0, 1.0]])  # noqa: E731
+        self._add(*_box_mesh((X + 2 * wall, Y + 2 * wall, wall), T(X / 2, Y / 2, -wall / 2)), ID_ROOM,
+                  (0.55, 0.50, 0.45))
+        wall_rgb = (0.82, 0.82, 0.78)
+        for size, centre in [((wall, Y, Z), (-wall / 2, Y / 2, Z / 2)), ((wall, Y, Z), (X + wall / 2, Y / 2, Z / 2)),
+                             ((X, wall, Z), (X / 2, -wall / 2, Z / 2)), ((X, wall, Z), (X / 2, Y + wall / 2, Z / 2))]:
+            self._add(*_box_mesh(size, T(*centre)), ID_ROOM, wall_rgb)
+
+    # --- ray casting ------------------------------------------------------------
+    def _rays(self, T_world_camera: np.ndarray, index: np.ndarray | None = None) -> np.ndarray:
+        d_cam = self._dirs_cam if index is None else self._dirs_cam[index]
+        R = T_world_camera[:3, :3].astype(np.float32)
+        rays = np.empty((len(d_cam), 6), dtype=np.float32)
+        rays[:, :3] = T_world_camera[:3, 3].astype(np.float32)
+        x, y = d_cam[:, 0], d_cam[:, 1]        # z is 1; column arithmetic beats a (N,3)@(3,3) matmul
+        for k in range(3):
+            rays[:, 3 + k] = x * R[k, 0] + y * R[k, 1] + R[k, 2]
+        return rays
+
+    def _cast(self, T_world_camera: np.ndarray, person: PersonMesh | None) -> tuple[_Hits, np.ndarray]:
+        rays = self._rays(T_world_camera)
+        r = self._static.cast_rays(o3d.core.Tensor(rays))
+        t = r["t_hit"].numpy()
+        gid = r["geometry_ids"].numpy().astype(np.int64)
+        gid[gid == o3d.t.geometry.RaycastingScene.INVALID_ID] = len(self._geom_id)
+        hits = _Hits(t=t, ids=self._geom_id_arr[gid], normals=r["primitive_normals"].numpy(),
+                     colors=self._geom_color_arr[gid])
+        if person is not None and len(person.triangles):
+            self._merge_person(hits, rays, T_world_camera, person)
+        return hits, rays
+
+    def _merge_person(self, hits: _Hits, rays: np.ndarray, T_world_camera: np.ndarray, person: PersonMesh) -> None:
+        intr = self.intrinsics
+        p_cam = transform_points(inv_T(T_world_camera), person.vertices_m)
+        in_front = p_cam[:, 2] > 0.05
+        if not in_front.any():
+            return
+        if in_front.all():
+            uv, _ = project_points(p_cam, intr)
+            u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 2
+            u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 2
+            u0, v0 = max(u0, 0), max(v0, 0)
+            u1, v1 = min(u1, intr.width - 1), min(v1, intr.height - 1)
+            if u1 < u0 or v1 < v0:
+                return
+            vv, uu = np.mgrid[v0:v1 + 1, u0:u1 + 1]
+            index = (vv * intr.width + uu).ravel()
+        else:
+            index = np.arange(intr.width * intr.height)
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(person.vertices_m.astype(np.float32)),
+                            o3d.core.Tensor(person.triangles.astype(np.uint32)))
+        r = scene.cast_rays(o3d.core.Tensor(rays[index]))
+        t = r["t_hit"].numpy()
+        nearer = t < hits.t[index]
+        sel = index[nearer]
+        prim = r["primitive_ids"].numpy()[nearer]
+        hits.t[sel] = t[nearer]
+        hits.ids[sel] = ID_PERSON
+        hits.normals[sel] = r["primitive_normals"].numpy()[nearer]
+        hits.colors[sel] = person.colors_rgb[prim]
+
+    # --- public -----------------------------------------------------------------
+    def render_truth_ids(self, T_world_camera: np.ndarray, person: PersonMesh | None = None) -> np.ndarray:
+        """Per-pixel truth id ``(H, W)`` int32 (object index, ID_ROOM, ID_PERSON or ID_NONE)."""
+        hits, _ = self._cast(T_world_camera, person)
+        return hits.ids.reshape(self.intrinsics.height, self.intrinsics.width)
+
+    def render(self, T_world_camera: np.ndarray, stamp_ns: int = 0, seq: int = 0,
+               person: PersonMesh | None = None) -> RGBDFrame:
+        """Color (RGB uint8) and registered depth (uint16 mm) at camera pose ``T_world_camera``."""
+        intr = self.intrinsics
+        H, W = intr.height, intr.width
+        hits, rays = self._cast(T_world_camera, person)
+        rng = np.random.default_rng([self.seed, seq, 7]) if self.noise else None
+        color = self._shade(hits, rays, rng)
+        depth = self._depth(hits, rays, rng)
+        return RGBDFrame(stamp_ns=int(stamp_ns), color_rgb=color.reshape(H, W, 3), depth_mm=depth.reshape(H, W),
+                         intrinsics=intr, seq=int(seq))
+
+    def _shade(self, hits: _Hits, rays: np.ndarray, rng) -> np.ndarray:
+        """Lambert shading (light from above-front + ambient) with a faint procedural texture."""
+        hit = np.isfinite(hits.t)
+        n = hits.normals
+        d = rays[:, 3:]
+        l = _LIGHT_DIR.astype(np.float32)
+        n_dot_d = n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2]
+        n_dot_l = n[:, 0] * l[0] + n[:, 1] * l[1] + n[:, 2] * l[2]
+        lambert = np.clip(np.where(n_dot_d > 0, -n_dot_l, n_dot_l), 0.0, 1.0)  # normal towards the camera
+        t = np.where(hit, hits.t, np.float32(0.0))
+        px = rays[:, 0] + d[:, 0] * t
+        py = rays[:, 1] + d[:, 1] * t
+        pz = rays[:, 2] + d[:, 2] * t
+        texture = np.sin(np.float32(53.0) * px + np.float32(41.0) * py + np.float32(47.0) * pz)
+        shade = np.float32(0.38) + np.float32(0.62) * lambert + np.float32(0.04) * texture
+        level = np.where(hit, shade, np.float32(1.0)) * np.float32(255.0)
+        if rng is not None and self.scene.camera.color_noise > 0:   # luminance noise, one draw per pixel
+            level += rng.standard_normal(level.shape, dtype=np.float32) * np.float32(self.scene.camera.color_noise)
+        rgb = hits.colors * level[:, None]
+        return np.clip(rgb + np.float32(0.5), 0, 255).astype(np.uint8)
+
+    def _depth(self, hits: _Hits, rays: np.ndarray, rng) -> np.ndarray:
+        cam = self.scene.camera
+        dn = cam.depth_noise
+        intr = self.intrinsics
+        z = hits.t.astype(np.float32).copy()
+        d_cam = self._dirs_cam
+        valid = np.isfinite(z) & (z >= cam.depth_min_m) & (z <= cam.depth_max_m)
+        tan_h, tan_v = np.tan(np.radians(np.asarray(cam.depth_fov_deg) / 2.0))
+        valid &= (np.abs(d_cam[:, 0]) <= tan_h) & (np.abs(d_cam[:, 1]) <= tan_v)
+        d = rays[:, 3:]
+        n = hits.normals
+        d_norm = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+        cos_inc = np.abs(n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2]) / d_norm
+        valid &= cos_inc >= np.cos(np.radians(dn.grazing_deg))
+        z_mm = np.where(np.isfinite(z), z, 0.0) * 1000.0
+        if rng is not None:
+            z_mm = self._edge_artifacts(z_mm, np.isfinite(z), rng, valid)
+            z_m = z_mm / 1000.0
+            z_mm = z_mm + dn.bias_mm + dn.bias_mm_per_m * z_m
+            z_mm = z_mm + rng.standard_normal(z_mm.shape, dtype=np.float32) * (dn.sigma_mm + dn.sigma_mm_per_m2 * z_m * z_m)
+        out = np.where(valid & (z_mm > 0), np.clip(np.rint(z_mm), 0, 65535), 0)
+        return out.astype(np.uint16)
+
+    def _edge_artifacts(self, z_mm: np.ndarray, hit: np.ndarray, rng, valid: np.ndarray) -> np.ndarray:
+        """Dropout and flying pixels where a 4-neighbour differs by more than the edge threshold."""
+        H, W = self.intrinsics.height, self.intrinsics.width
+        dn = self.scene.camera.depth_noise
+        img = np.where(hit, z_mm, 0.0).reshape(H, W)
+        best_diff = np.zeros_like(img)
+        best_other = img.copy()
+        for axis, shift in ((0, 1), (0, -1), (1, 1), (1, -1)):
+            other = np.roll(img, shift, axis=axis)
+            diff = np.abs(other - img)
+            take = diff > best_diff
+            best_diff = np.where(take, diff, best_diff)
+            best_other = np.where(take, other, best_other)
+        edge = (best_diff > dn.edge_threshold_mm).ravel()
+        if not edge.any():
+            return z_mm
+        idx = np.flatnonzero(edge)
+        u = rng.random(len(idx), dtype=np.float32)
+        drop = idx[u < dn.edge_invalid_probability]
+        fly_mask = (u >= dn.edge_invalid_probability) & (u < dn.edge_invalid_probability + dn.flying_probability)
+        fly = idx[fly_mask]
+        out = z_mm.copy()
+        valid[drop] = False
+        other = best_other.ravel()[fly]
+        w = rng.uniform(0.2, 0.8, len(fly)).astype(np.float32)
+        has_other = other > 0
+        out[fly] = np.where(has_other, w * out[fly] + (1 - w) * other, out[fly])
+        return out
