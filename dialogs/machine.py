@@ -1,0 +1,517 @@
+"""The labeling dialog as an explicit state machine (``transitions``).
+
+States and transitions are declared as data (``STATES``, ``TRANSITIONS``); ``diagram.py``
+draws them. Threading: ``Dialog.post`` may be called from any thread (it only enqueues);
+``Dialog.process`` drains the queue and is the ONLY place that fires triggers, so it must
+be called from one worker thread. Timers do not exist: time comes from event stamps and
+``Tick`` events, so the machine never runs callbacks from a timer thread.
+
+Timeout policy (every waiting state): when its timeout passes without activity the state
+re-prompts (re-sending its request to the service in ``validate`` and ``save``); after
+``max_reprompts`` re-prompts the next timeout aborts to ``idle``. ``rejected`` and ``done``
+are timed displays that move on by themselves (to ``P0`` and ``idle``).
+"""
+from __future__ import annotations
+
+import queue
+from dataclasses import dataclass
+
+import numpy as np
+from transitions import Machine
+
+from . import events as ev
+from .config import DialogConfig
+from .confirm import ConfirmGate
+from .events import POINT_NAMES
+from .gestures import GestureResult, classify
+from .grammar import END, START, LabelListener, LabelParse, parse_label, tokenize
+
+
+@dataclass(frozen=True)
+class StateSpec:
+    name: str
+    prompt: str
+    timeout_key: str | None     # DialogConfig field with this state's timeout (None = none)
+
+
+STATES: list[StateSpec] = [
+    StateSpec("idle", "Say 'start', the object's name and 'end' to teach me an object.", None),
+    StateSpec("name", "I'm listening: say the name, then 'space' and the owner, 'space' and the "
+                      "place, and 'end'.", "name_timeout_s"),
+    StateSpec("P0", "Point at P0, the bottom corner below P1, and close your left hand.",
+              "point_timeout_s"),
+    StateSpec("P1", "Point at P1, the top corner where the front edge starts, and close your "
+                    "left hand.", "point_timeout_s"),
+    StateSpec("P2", "Point at P2, the top corner at the other end of the front edge, and close "
+                    "your left hand.", "point_timeout_s"),
+    StateSpec("P3", "Point at P3, the top corner behind P2, and close your left hand.",
+              "point_timeout_s"),
+    StateSpec("Aux1", "Point at Aux1, a point on the front edge between P1 and P2, and close "
+                      "your left hand.", "point_timeout_s"),
+    StateSpec("Aux2", "Point at Aux2, another point on the front edge between P1 and P2, and "
+                      "close your left hand.", "point_timeout_s"),
+    StateSpec("validate", "Checking the box.", "validate_timeout_s"),
+    StateSpec("rejected", "The points disagree, please point again.", "rejected_s"),
+    StateSpec("ready", "The box is ready. Thumb up with your right hand and close your left "
+                       "hand to start scanning.", "ready_timeout_s"),
+    StateSpec("scan", "Scanning: the robot moves around the object.", "scan_timeout_s"),
+    StateSpec("save", "Saving a view.", "save_timeout_s"),
+    StateSpec("paused", "Paused: an input stopped. Waiting for it to come back.",
+              "paused_timeout_s"),
+    StateSpec("done", "Done: the object is labeled.", "done_s"),
+]
+STATE_NAMES = [s.name for s in STATES]
+SPECS = {s.name: s for s in STATES}
+PAUSABLE = ("name",) + POINT_NAMES + ("validate", "ready", "scan", "save")
+TIMED_DISPLAYS = {"rejected": "retry", "done": "reset"}   # state -> trigger when its time is up
+
+
+@dataclass(frozen=True)
+class TransitionSpec:
+    trigger: str
+    source: str | tuple[str, ...]    # "*" = any state
+    dest: str | None                 # None = internal (stays, re-prompts)
+    why: str                         # what causes it (for the diagram and docs)
+    conditions: tuple[str, ...] = ()
+
+
+def _point_chain() -> list[TransitionSpec]:
+    out = []
+    chain = list(POINT_NAMES) + ["validate"]
+    for here, nxt in zip(chain, chain[1:]):
+        out.append(TransitionSpec("point_ok", here, nxt, "point measured"))
+    back = {"P0": "name", **{p: q for q, p in zip(POINT_NAMES, POINT_NAMES[1:])}}
+    for here, prev in back.items():
+        out.append(TransitionSpec("cancel", here, prev, "cancel: forget the last point"))
+    return out
+
+
+TRANSITIONS: list[TransitionSpec] = [
+    TransitionSpec("hear_start", "idle", "name", "'start' heard"),
+    TransitionSpec("label_ok", ("idle", "name"), "P0", "label complete"),
+    TransitionSpec("cancel", "name", "idle", "cancel"),
+    *_point_chain(),
+    TransitionSpec("cancel", ("validate", "ready"), "Aux2", "cancel: forget Aux2"),
+    TransitionSpec("box_ok", "validate", "ready", "3 deg check passed"),
+    TransitionSpec("box_bad", "validate", "rejected", "3 deg check failed"),
+    TransitionSpec("retry", "rejected", "P0", "points cleared"),
+    TransitionSpec("scan", "ready", "scan", "start scanning"),
+    TransitionSpec("halt", "scan", "save", "base halted"),
+    TransitionSpec("saved", "save", "done", "last stop saved", ("all_stops_saved",)),
+    TransitionSpec("saved", "save", "scan", "view saved or failed"),
+    TransitionSpec("finish", ("scan", "save"), "done", "scan finished"),
+    TransitionSpec("reset", "done", "idle", "shown"),
+    TransitionSpec("pause", PAUSABLE, "paused", "input stale"),
+    *[TransitionSpec("resume", "paused", s, "inputs fresh", ("is_target",)) for s in PAUSABLE],
+    TransitionSpec("abort", "*", "idle", "abort or timeout"),
+    TransitionSpec("reprompt", "*", None, "timeout, bad label or bad point"),
+]
+
+
+class _Flow:
+    """The transitions model: holds the state and the condition callbacks."""
+
+    def __init__(self, dialog: "Dialog") -> None:
+        self._dialog = dialog
+
+    def is_target(self, event) -> bool:
+        return event.transition.dest == event.kwargs.get("target")
+
+    def all_stops_saved(self, event) -> bool:
+        return len(self._dialog.views) >= self._dialog.config.stops
+
+    def entered(self, event) -> None:
+        self._dialog._entered(event.transition.source, event.transition.dest,
+                              event.kwargs.get("why"))
+
+
+class Dialog:
+    """The labeling dialog. Feed events with ``post``; run ``process`` in one worker."""
+
+    def __init__(self, config: DialogConfig | None = None) -> None:
+        self.config = (config or DialogConfig()).validate()
+        self._queue: queue.Queue = queue.Queue()
+        self._flow = _Flow(self)
+        self._machine = Machine(
+            model=self._flow, states=STATE_NAMES, initial="idle", queued=True,
+            auto_transitions=False, send_event=True, after_state_change="entered",
+            transitions=[{"trigger": t.trigger, "source": list(t.source) if isinstance(
+                t.source, tuple) else t.source, "dest": t.dest,
+                          "conditions": list(t.conditions)} for t in TRANSITIONS])
+        self._gate = ConfirmGate(self.config.hold_s, self.config.min_score)
+        self._listener = LabelListener(self.config.label_timeout_s)
+        self.points: dict[str, np.ndarray] = {}
+        self.label: LabelParse | None = None
+        self.views: list[str] = []
+        self.last_error: str | None = None
+        self._actions: list = []
+        self._now_s = 0.0
+        self._since_s = 0.0            # start of the current wait (entry, re-prompt, activity)
+        self._reprompts = 0
+        self._countdown: ev.Countdown | None = None
+        self._samples: list[np.ndarray] = []
+        self._samples_since_s: float | None = None
+        self._measuring: str | None = None     # point name asked of the service
+        self._checking = False
+        self._stale: set[str] = set()
+        self._resume_to: str | None = None
+        self._deferred: list = []              # service answers that arrived while paused
+        self._finish_after_save = False
+        self._save_index = 0
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def state(self) -> str:
+        return self._flow.state
+
+    def post(self, event) -> None:
+        """Enqueue one input event (thread-safe)."""
+        if not isinstance(event, ev.EVENT_TYPES):
+            raise TypeError(f"not a dialog event: {type(event).__name__}")
+        self._queue.put(event)
+
+    def process(self) -> list:
+        """Handle every queued event in this thread; returns the actions, in order."""
+        while True:
+            try:
+                event = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            self._handle(event)
+        out, self._actions = self._actions, []
+        return out
+
+    def snapshot(self) -> dict:
+        """A plain-data view for status displays."""
+        label = None
+        if self.label is not None:
+            label = {"name": self.label.name, "owner": self.label.owner, "place": self.label.place}
+        cd = self._countdown
+        return {
+            "state": self.state,
+            "label": label,
+            "points": {k: v.tolist() for k, v in self.points.items()},
+            "countdown": None if cd is None else {"command": cd.command,
+                                                  "remaining_s": cd.remaining_s,
+                                                  "progress": cd.progress},
+            "last_error": self.last_error,
+            "views": list(self.views),
+            "stale": sorted(self._stale),
+            "paused_from": self._resume_to if self.state == "paused" else None,
+        }
+
+    # ------------------------------------------------------------ machine plumbing
+    def _fire(self, trigger: str, why: str | None = None, **kwargs) -> bool:
+        if trigger not in self._machine.get_triggers(self.state):
+            return False
+        return bool(self._flow.trigger(trigger, why=why, **kwargs))
+
+    def _emit(self, action) -> None:
+        self._actions.append(action)
+
+    def _prompt(self, extra: str | None = None) -> None:
+        text = SPECS[self.state].prompt
+        self._emit(ev.Prompt(self.state, f"{extra} {text}" if extra else text))
+
+    def _reprompt(self, reason: str | None) -> None:
+        if reason:
+            self.last_error = reason
+        self._fire("reprompt", why=reason)
+
+    def _entered(self, source: str, dest: str | None, why: str | None) -> None:
+        """After every transition: reset the wait and show the prompt."""
+        self._since_s = self._now_s
+        self._countdown = None                  # the gate keeps its latch: release to re-arm
+        self._samples, self._samples_since_s = [], None
+        if dest is None:                        # internal: a re-prompt
+            self._measuring = None
+            self._prompt(why)
+            return
+        self._reprompts = 0
+        hook = getattr(self, f"_enter_{dest}", None)
+        if hook is not None:
+            hook(source, why)
+        if self.state == dest:                  # a hook did not move on
+            extra = {"idle": f"Stopped: {why}.", "paused": f"({why})"}.get(dest) if why else None
+            self._prompt(extra)
+
+    # ----------------------------------------------------------------- entry hooks
+    def _enter_idle(self, source: str, why: str | None) -> None:
+        if source in ("scan", "save") or (source == "paused" and self._resume_to in ("scan", "save")):
+            self._emit(ev.StopBase())
+        if why and source != "done":
+            self._emit(ev.Aborted(why))
+        self._clear_session()
+
+    def _enter_name(self, source: str, why: str | None) -> None:
+        if source == "P0":
+            self.label = None
+
+    def _enter_validate(self, source: str, why: str | None) -> None:
+        if source != "paused":
+            self._send_check()
+
+    def _enter_rejected(self, source: str, why: str | None) -> None:
+        for name in list(self.points):
+            self._emit(ev.ForgetPoint(name))
+        self.points.clear()
+
+    def _enter_scan(self, source: str, why: str | None) -> None:
+        if source in ("ready", "paused"):
+            self._emit(ev.BeginScan())
+
+    def _enter_paused(self, source: str, why: str | None) -> None:
+        self._resume_to = source
+        if source in ("scan", "save"):
+            self._emit(ev.StopBase())
+
+    def _enter_done(self, source: str, why: str | None) -> None:
+        self._emit(ev.StopBase())
+        self._emit(ev.SessionFinished(tuple(self.views)))
+
+    def _send_check(self) -> None:
+        self._checking = True
+        self._emit(ev.CheckBox({k: v.copy() for k, v in self.points.items()}))
+
+    def _clear_session(self) -> None:
+        self.points.clear()
+        self.label = None
+        self.views.clear()
+        self._listener.reset()
+        self._measuring, self._checking = None, False
+        self._finish_after_save = False
+        self._deferred.clear()
+
+    # -------------------------------------------------------------- event handling
+    def _handle(self, event) -> None:
+        self._now_s = max(self._now_s, float(event.stamp_s))
+        handler = getattr(self, f"_on_{type(event).__name__}")
+        handler(event)
+        self._after_event()
+
+    def _after_event(self) -> None:
+        if self._stale and self.state in PAUSABLE:
+            self._fire("pause", why=f"{', '.join(sorted(self._stale))} stale")
+        self._check_timeout()
+
+    def _check_timeout(self) -> None:
+        key = SPECS[self.state].timeout_key
+        if key is None or self._now_s - self._since_s < getattr(self.config, key):
+            return
+        if self.state in TIMED_DISPLAYS:
+            self._fire(TIMED_DISPLAYS[self.state])
+        elif self._reprompts < self.config.max_reprompts:
+            self._reprompts += 1                # only real transitions reset the count
+            self._reprompt("Still waiting.")
+            if self.state == "validate":
+                self._send_check()
+            elif self.state == "save":
+                self._emit(ev.SaveView(self._save_index))
+        else:
+            self._fire("abort", why=f"timeout in {self.state}")
+
+    # Inputs ----------------------------------------------------------------------
+    def _on_Tick(self, event: ev.Tick) -> None:
+        result = self._listener.tick(event.stamp_s)
+        if result is not None:
+            self._label_result(result)
+
+    def _on_HandsSeen(self, event: ev.HandsSeen) -> None:
+        # The gate sees every frame, so a hold that fired must be released in any state.
+        right = self._classify(event.right)
+        left = self._classify(event.left)
+        out = self._gate.update(event.stamp_s, right, left)
+        allowed = self._commands_allowed(self.state)
+        if out.pending is None or out.pending not in allowed:
+            self._countdown = None
+            return
+        self._since_s = self._now_s           # someone is doing something: no timeout
+        if out.pending == "point":
+            self._collect(out.since_s, event.right)
+        self._countdown = ev.Countdown(out.pending, out.remaining_s, out.progress)
+        self._emit(self._countdown)
+        if out.fired:
+            self._countdown = None
+            self._command(out.fired)
+
+    def _commands_allowed(self, state: str) -> tuple[str, ...]:
+        if state in POINT_NAMES:
+            return () if self._measuring else ("point", "cancel")
+        return {"name": ("cancel",), "validate": ("cancel",),
+                "ready": ("cancel", "scan")}.get(state, ())
+
+    @staticmethod
+    def _classify(hand: ev.HandInput | None) -> GestureResult | None:
+        return None if hand is None else classify(hand.landmarks)
+
+    def _collect(self, since_s: float | None, right: ev.HandInput | None) -> None:
+        if since_s != self._samples_since_s:
+            self._samples, self._samples_since_s = [], since_s
+        if right is not None and right.fingertip_m is not None:
+            self._samples.append(np.asarray(right.fingertip_m))
+            del self._samples[: -self.config.sample_count]
+
+    def _command(self, command: str) -> None:
+        if command == "cancel":
+            self._cancel()
+        elif command == "scan":
+            self._fire("scan")
+        elif command == "point":
+            name = self.state
+            if len(self._samples) < self.config.min_samples:
+                self._reprompt(f"I saw your fingertip in depth only {len(self._samples)} times.")
+                return
+            self._measuring = name
+            self._emit(ev.MeasurePoint(name, np.array(self._samples)))
+            self._samples = []
+
+    def _cancel(self) -> None:
+        state = self.state
+        chain = list(POINT_NAMES)
+        if state in POINT_NAMES and chain.index(state) > 0:
+            forget = chain[chain.index(state) - 1]
+        elif state in ("validate", "ready"):
+            forget = "Aux2"
+        else:
+            forget = None
+        if forget is not None and forget in self.points:
+            del self.points[forget]
+            self._emit(ev.ForgetPoint(forget))
+        self._measuring, self._checking = None, False
+        self._fire("cancel")
+
+    def _on_Heard(self, event: ev.Heard) -> None:
+        if self.state not in ("idle", "name"):
+            return
+        result = self._listener.feed(event.stamp_s, event.text, event.is_final)
+        if self.state == "idle" and (self._listener.active or (result and result.status == "label")):
+            self._fire("hear_start")
+        if self.state == "name" and self._listener.active:
+            self._since_s = self._now_s
+        if result is not None and self.state == "name":
+            self._label_result(result)
+
+    def _label_result(self, result: LabelParse) -> None:
+        if self.state != "name":
+            return
+        if result.status == "label":
+            self._set_label(result)
+        elif result.status == "rejected":
+            self._reprompt(f"I could not use that label: {result.reason}.")
+        else:
+            self._reprompt(f"I did not hear 'end' ({result.reason}).")
+
+    def _set_label(self, result: LabelParse) -> None:
+        self.label = result
+        self._emit(ev.LabelSet(result.name, result.owner, result.place))
+        self._fire("label_ok")
+
+    def _on_RemoteLabel(self, event: ev.RemoteLabel) -> None:
+        words = tokenize(event.text)
+        if START in words or END in words:
+            result = parse_label(event.text)
+        else:
+            result = LabelParse("label" if words else "rejected", " ".join(words) or None,
+                                reason=None if words else "the name is empty")
+        if result.status != "label":
+            self.last_error = f"remote label not used: {result.reason}"
+            if self.state == "name":
+                self._reprompt(self.last_error)
+            return
+        self._listener.reset()
+        if self.state in ("idle", "name"):
+            self._set_label(result)
+        elif self.state not in ("scan", "save", "done"):
+            self.label = result                 # a correction while pointing
+            self._emit(ev.LabelSet(result.name, result.owner, result.place))
+
+    # Service answers ---------------------------------------------------------------
+    def _defer_if_paused(self, event) -> bool:
+        if self.state == "paused":
+            self._deferred.append(event)
+            return True
+        return False
+
+    def _on_PointMeasured(self, event: ev.PointMeasured) -> None:
+        if self._defer_if_paused(event):
+            return
+        if event.name != self._measuring or self.state != event.name:
+            return                              # an answer to a cancelled request
+        self._measuring = None
+        if event.point_m is None:
+            self._reprompt(f"{event.name} was not measured: {event.reason or 'no reason given'}.")
+            return
+        self.points[event.name] = np.array(event.point_m)
+        self._fire("point_ok")
+
+    def _on_BoxChecked(self, event: ev.BoxChecked) -> None:
+        if self._defer_if_paused(event):
+            return
+        if self.state != "validate" or not self._checking:
+            return
+        self._checking = False
+        if event.accepted:
+            self._fire("box_ok")
+        else:
+            self.last_error = event.reason or (
+                f"P1-P2 at {event.angle_p1p2_deg:.1f} deg, Aux1-Aux2 at {event.angle_aux_deg:.1f} deg")
+            self._fire("box_bad")
+
+    def _on_Halted(self, event: ev.Halted) -> None:
+        if self._defer_if_paused(event):
+            return
+        if self.state == "scan":
+            self._save_index = int(event.stop_index)
+            self._fire("halt")
+            self._emit(ev.SaveView(self._save_index))
+
+    def _on_ViewSaved(self, event: ev.ViewSaved) -> None:
+        if self._defer_if_paused(event):
+            return
+        if self.state == "save":
+            self.views.append(event.view_id)
+            self._after_save()
+
+    def _on_SaveFailed(self, event: ev.SaveFailed) -> None:
+        if self._defer_if_paused(event):
+            return
+        if self.state == "save":
+            self.last_error = f"view not saved: {event.reason}"
+            self._after_save()
+
+    def _after_save(self) -> None:
+        if self._finish_after_save:
+            self._fire("finish")
+        else:
+            self._fire("saved")
+
+    def _on_ScanFinished(self, event: ev.ScanFinished) -> None:
+        if self._defer_if_paused(event):
+            return
+        if self.state == "scan":
+            self._fire("finish")
+        elif self.state == "save":
+            self._finish_after_save = True
+
+    # Health and remote ---------------------------------------------------------------
+    def _on_InputStale(self, event: ev.InputStale) -> None:
+        self._stale.add(event.source)
+
+    def _on_InputFresh(self, event: ev.InputFresh) -> None:
+        self._stale.discard(event.source)
+        if not self._stale and self.state == "paused":
+            target = self._resume_to
+            self._fire("resume", target=target)
+            deferred, self._deferred = self._deferred, []
+            for answer in deferred:
+                self._handle(answer)
+
+    def _on_RemoteAbort(self, event: ev.RemoteAbort) -> None:
+        self._fire("abort", why=event.reason or "remote abort")
+
+    def _on_RemoteCancel(self, event: ev.RemoteCancel) -> None:
+        if "cancel" in self._machine.get_triggers(self.state):
+            self._cancel()
+
+    def _on_RemoteScan(self, event: ev.RemoteScan) -> None:
+        self._fire("scan")
