@@ -57,8 +57,14 @@ def _check_box(T_frame_object, dimensions_m, margin_m):
 def _crop_numpy(points: np.ndarray, T: np.ndarray, half: np.ndarray) -> np.ndarray:
     T_obj = invert_T(T)
     p = np.asarray(points)
-    local = p @ T_obj[:3, :3].T.astype(p.dtype) + T_obj[:3, 3].astype(p.dtype)
-    return np.all(np.abs(local) <= half.astype(p.dtype), axis=1)
+    mask = np.ones(p.shape[0], dtype=bool)
+    # One axis at a time: a (N,3)·(3,) product per axis is much faster than a (N,3)@(3,3) product.
+    for i in range(3):
+        coord = p @ T_obj[i, :3].astype(p.dtype)
+        coord += p.dtype.type(T_obj[i, 3])
+        np.abs(coord, out=coord)
+        mask &= coord <= p.dtype.type(half[i])
+    return mask
 
 
 def _crop_open3d(points: np.ndarray, T: np.ndarray, half: np.ndarray) -> np.ndarray:
