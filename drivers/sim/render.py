@@ -45,6 +45,17 @@ class PersonMesh:
     colors_rgb: np.ndarray     # (F, 3) float32 0..1
 
 
+@dataclass(frozen=True)
+class PersonBody:
+    """The person's body parts that stay put while they stand: ``(vertices, triangles, rgb)`` each.
+
+    ``key`` identifies the posture; the renderer caches one static scene per key.
+    """
+
+    key: tuple
+    parts: tuple
+
+
 @dataclass
 class _Hits:
     t: np.ndarray        # (N,) float32 ray parameter = optical z (m), inf on miss
@@ -90,23 +101,34 @@ class Renderer:
         self.noise = scene.noise
         self.seed = seed
         self._dirs_cam = pixel_ray_directions(self.intrinsics).astype(np.float32)
-        self._static = o3d.t.geometry.RaycastingScene()
-        self._geom_id: list[int] = []
-        self._geom_color: list[np.ndarray] = []
+        self._parts: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []   # vertices, triangles, id, color
         self._add_room()
         for obj in scene.object_truths():
             for v, f in _object_meshes(obj):
                 self._add(v, f, obj.index, obj.color_rgb)
-        self._geom_id_arr = np.array(self._geom_id + [ID_NONE], dtype=np.int32)
-        self._geom_color_arr = np.array(self._geom_color + [_BACKGROUND_RGB], dtype=np.float32)
+        self._scenes: dict = {}
+        self._static_for(None)
+
+    def _static_for(self, body: "PersonBody | None"):
+        """The static ray-casting scene (room + objects + the standing person's body), cached per body."""
+        key = None if body is None else body.key
+        if key not in self._scenes:
+            if len(self._scenes) > 4:
+                self._scenes.pop(next(k for k in self._scenes if k is not None))
+            parts = self._parts + ([] if body is None else [(v, f, ID_PERSON, np.asarray(c, np.float32))
+                                                            for v, f, c in body.parts])
+            rc = o3d.t.geometry.RaycastingScene()
+            for v, f, _, _ in parts:
+                rc.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)), o3d.core.Tensor(np.asarray(f, np.uint32)))
+            ids = np.array([p[2] for p in parts] + [ID_NONE], dtype=np.int32)
+            colors = np.array([p[3] for p in parts] + [_BACKGROUND_RGB], dtype=np.float32)
+            self._scenes[key] = (rc, ids, colors)
+        return self._scenes[key]
 
     # --- scene ------------------------------------------------------------------
     def _add(self, vertices, triangles, truth_id: int, color) -> None:
-        gid = self._static.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
-                                         o3d.core.Tensor(np.asarray(triangles, np.uint32)))
-        assert gid == len(self._geom_id)
-        self._geom_id.append(truth_id)
-        self._geom_color.append(np.asarray(color, np.float32))
+        self._parts.append((np.asarray(vertices, np.float32), np.asarray(triangles, np.uint32), truth_id,
+                            np.asarray(color, np.float32)))
 
     def _add_room(self) -> None:
         X, Y = self.scene.room_size_m
@@ -131,14 +153,15 @@ class Renderer:
             rays[:, 3 + k] = x * R[k, 0] + y * R[k, 1] + R[k, 2]
         return rays
 
-    def _cast(self, T_world_camera: np.ndarray, person: PersonMesh | None) -> tuple[_Hits, np.ndarray]:
+    def _cast(self, T_world_camera: np.ndarray, person: "PersonMesh | None",
+              body: "PersonBody | None") -> tuple[_Hits, np.ndarray]:
         rays = self._rays(T_world_camera)
-        r = self._static.cast_rays(o3d.core.Tensor(rays))
+        scene, ids, colors = self._static_for(body)
+        r = scene.cast_rays(o3d.core.Tensor(rays))
         t = r["t_hit"].numpy()
         gid = r["geometry_ids"].numpy().astype(np.int64)
-        gid[gid == o3d.t.geometry.RaycastingScene.INVALID_ID] = len(self._geom_id)
-        hits = _Hits(t=t, ids=self._geom_id_arr[gid], normals=r["primitive_normals"].numpy(),
-                     colors=self._geom_color_arr[gid])
+        gid[gid == o3d.t.geometry.RaycastingScene.INVALID_ID] = len(ids) - 1
+        hits = _Hits(t=t, ids=ids[gid], normals=r["primitive_normals"].numpy(), colors=colors[gid])
         if person is not None and len(person.triangles):
             self._merge_person(hits, rays, T_world_camera, person)
         return hits, rays
@@ -175,17 +198,21 @@ class Renderer:
         hits.colors[sel] = person.colors_rgb[prim]
 
     # --- public -----------------------------------------------------------------
-    def render_truth_ids(self, T_world_camera: np.ndarray, person: PersonMesh | None = None) -> np.ndarray:
+    def render_truth_ids(self, T_world_camera: np.ndarray, person: PersonMesh | None = None,
+                         body: PersonBody | None = None) -> np.ndarray:
         """Per-pixel truth id ``(H, W)`` int32 (object index, ID_ROOM, ID_PERSON or ID_NONE)."""
-        hits, _ = self._cast(T_world_camera, person)
+        hits, _ = self._cast(T_world_camera, person, body)
         return hits.ids.reshape(self.intrinsics.height, self.intrinsics.width)
 
     def render(self, T_world_camera: np.ndarray, stamp_ns: int = 0, seq: int = 0,
-               person: PersonMesh | None = None) -> RGBDFrame:
-        """Color (RGB uint8) and registered depth (uint16 mm) at camera pose ``T_world_camera``."""
+               person: PersonMesh | None = None, body: PersonBody | None = None) -> RGBDFrame:
+        """Color (RGB uint8) and registered depth (uint16 mm) at camera pose ``T_world_camera``.
+
+        ``person``: moving triangles (arms, hands) cast per frame; ``body``: the standing body, cached.
+        """
         intr = self.intrinsics
         H, W = intr.height, intr.width
-        hits, rays = self._cast(T_world_camera, person)
+        hits, rays = self._cast(T_world_camera, person, body)
         rng = np.random.default_rng([self.seed, seq, 7]) if self.noise else None
         color = self._shade(hits, rays, rng)
         depth = self._depth(hits, rays, rng)

@@ -1,0 +1,135 @@
+"""The simulated robot world: scene + renderer + person + base + SLAM, all on explicit sim time.
+
+Time ``t`` is sim seconds (stamps are ``round(t · 1e9)`` ns). Nothing here reads the wall clock
+or starts threads; the same scene, seed and call sequence give identical outputs.
+
+Camera mounting: the base frame sits on the floor (x forward, y left, z up); the camerabase frame
+``{CB}`` is ``camera_height_m`` above it, pitched down by ``camera_tilt_deg``
+(``T_base_camerabase``); the optical color frame follows from ``T_camerabase_camera``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+from .base import SimBaseModel
+from .geometry import R_CAMERABASE_OPTICAL, make_T, rot_y, rot_z
+from .person import SimPerson
+from .scene import Scene
+from .slam import SimSlamModel
+
+
+def camera_mount(camera_height_m: float, camera_tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(T_base_camerabase, T_camerabase_camera)`` for a camera at that height, pitched down."""
+    T_base_camerabase = make_T(rot_y(np.radians(camera_tilt_deg)), [0.0, 0.0, camera_height_m])
+    return T_base_camerabase, make_T(R_CAMERABASE_OPTICAL, [0.0, 0.0, 0.0])
+
+
+class SimWorld:
+    def __init__(self, scene: Scene, seed: int = 0):
+        self.scene = scene
+        self.seed = int(seed)
+        self.t_s = 0.0
+        self.T_base_camerabase, self.T_camerabase_camera = camera_mount(scene.robot.camera_height_m,
+                                                                        scene.robot.camera_tilt_deg)
+        self.base = SimBaseModel(scene.robot)
+        self.slam = SimSlamModel(scene.slam, self.base, self.T_base_camerabase, self.seed, scene.noise)
+        self.objects = scene.object_truths()
+        self.target = self.objects[scene.object_index(scene.person.target)]
+        cam0 = self.T_world_camera_true(0.0)[:3, 3]
+        self.person = SimPerson(scene.person, self.target, cam0, self.seed, scene.noise)
+        self._renderer = None    # built on first render (Open3D scene building costs ~0.1 s)
+
+    @property
+    def intrinsics(self):
+        return self.scene.camera.intrinsics
+
+    @property
+    def renderer(self):
+        if self._renderer is None:
+            from .render import Renderer
+            self._renderer = Renderer(self.scene, self.seed)
+        return self._renderer
+
+    # --- time -----------------------------------------------------------------------
+    def step(self, t_s: float) -> None:
+        """Advance to sim time ``t_s`` (never backwards)."""
+        if t_s < self.t_s - 1e-12:
+            raise ValueError(f"sim time cannot go backwards: {t_s} < {self.t_s}")
+        self.t_s = float(t_s)
+
+    def _t(self, t_s: float | None) -> float:
+        return self.t_s if t_s is None else float(t_s)
+
+    # --- poses ----------------------------------------------------------------------
+    def T_world_base_true(self, t_s: float | None = None) -> np.ndarray:
+        x, y, yaw = self.base.pose(self._t(t_s))
+        return make_T(rot_z(yaw), [x, y, 0.0])
+
+    def T_world_camera_true(self, t_s: float | None = None) -> np.ndarray:
+        return self.T_world_base_true(t_s) @ self.T_base_camerabase @ self.T_camerabase_camera
+
+    def T_world_camera_slam(self, t_s: float | None = None) -> np.ndarray:
+        """Color-camera pose from the newest SLAM report available at ``t_s``."""
+        return self.slam_pose(t_s).T_world_camerabase @ self.T_camerabase_camera
+
+    # --- sensors ------------------------------------------------------------------
+    def frame_seq(self, t_s: float | None = None) -> int:
+        return int(round(self._t(t_s) * self.scene.camera.fps))
+
+    def render(self, t_s: float | None = None) -> RGBDFrame:
+        t = self._t(t_s)
+        return self.renderer.render(self.T_world_camera_true(t), stamp_ns=int(round(t * 1e9)),
+                                    seq=self.frame_seq(t), person=self.person.mesh(t),
+                                    body=self.person.body())
+
+    def render_truth_ids(self, t_s: float | None = None, with_person: bool = True) -> np.ndarray:
+        t = self._t(t_s)
+        if not with_person:
+            return self.renderer.render_truth_ids(self.T_world_camera_true(t))
+        return self.renderer.render_truth_ids(self.T_world_camera_true(t), self.person.mesh(t), self.person.body())
+
+    def hands(self, t_s: float | None = None) -> HandsObservation:
+        t = self._t(t_s)
+        return self.person.hands(t, self.T_world_camera_true(t), self.intrinsics, int(round(t * 1e9)),
+                                 self.frame_seq(t))
+
+    def utterances(self, t_s: float | None = None) -> list[Utterance]:
+        return self.person.utterances(self._t(t_s))
+
+    def slam_pose(self, t_s: float | None = None) -> SlamPose:
+        return self.slam.latest(self._t(t_s))
+
+    def base_state(self, t_s: float | None = None) -> BaseState:
+        return self.base.state(self._t(t_s))
+
+    # --- commands -------------------------------------------------------------------
+    def send_goal(self, goal: BaseGoal, t_s: float | None = None) -> None:
+        self.base.send_goal(goal, self._t(t_s))
+
+    def cancel_goal(self, t_s: float | None = None) -> None:
+        self.base.cancel(self._t(t_s))
+
+    def set_dialog_state(self, state_name: str, t_s: float | None = None) -> None:
+        self.person.set_dialog_state(state_name, self._t(t_s))
+
+    def stop_goals(self) -> list[BaseGoal]:
+        """The scene's planned stops as base goals (ids 1..n)."""
+        return [BaseGoal(i + 1, float(x), float(y), float(np.radians(yaw))) for i, (x, y, yaw)
+                in enumerate(self.scene.robot.stops)]
+
+    # --- ground truth -------------------------------------------------------------
+    def truth(self, t_s: float | None = None) -> dict:
+        """Objects (name, shape, T_world_object, dimensions_m), the target, its feature points, camera poses."""
+        t = self._t(t_s)
+        return {
+            "t_s": t,
+            "objects": [{"name": o.name, "shape": o.shape, "T_world_object": o.T_world_object.copy(),
+                         "dimensions_m": o.dimensions_m.copy()} for o in self.objects],
+            "target": self.target.name,
+            "feature_points_world": {k: v.copy() for k, v in self.person.features.items()},
+            "fingertip_contact_world": None if self.person.contact_world is None else self.person.contact_world.copy(),
+            "T_world_camera": self.T_world_camera_true(t),
+            "T_world_camerabase": self.T_world_base_true(t) @ self.T_base_camerabase,
+            "T_camerabase_camera": self.T_camerabase_camera.copy(),
+        }
