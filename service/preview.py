@@ -18,7 +18,7 @@ _COORD_LIMIT_PX = 100_000.0  # clamp far-off points so integer pixel maths canno
 def label_text(name: str, owner: str, place: str) -> str:
     """``name / owner / place`` with empty parts left out, reduced to printable ASCII for cv2's fonts."""
     parts = [p.strip() for p in (name, owner, place) if p and p.strip()]
-    text = " / ".join(parts) or "object"
+    text = " / ".join(" ".join(p.split()) for p in parts) or "object"
     text = "".join(c for c in unicodedata.normalize("NFKD", text) if not unicodedata.combining(c))
     return "".join(c if 32 <= ord(c) < 127 else "?" for c in text)
 
@@ -28,8 +28,13 @@ def _pt(p) -> tuple[int, int]:
     return int(round(u)), int(round(v))
 
 
-def _draw_label(img: np.ndarray, text: str, x0: float, y0: float, y1: float, scale: float) -> None:
-    """Text on a filled box above the 2D box, or inside its top when there is no room above."""
+def _overlaps(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def _draw_label(img: np.ndarray, text: str, x0: float, y0: float, scale: float, placed: list) -> None:
+    """Text on a filled box above the 2D box (inside its top when there is no room above),
+    moved up or down until it does not cover a label drawn before."""
     import cv2
 
     font = cv2.FONT_HERSHEY_SIMPLEX
@@ -37,12 +42,19 @@ def _draw_label(img: np.ndarray, text: str, x0: float, y0: float, y1: float, sca
     (tw, th), base = cv2.getTextSize(text, font, scale, thickness)
     pad = max(2, int(round(4 * scale)))
     h, w = img.shape[:2]
-    bx = int(np.clip(round(x0), 0, max(0, w - tw - 2 * pad)))
-    box_h = th + base + 2 * pad
-    by = int(round(y0)) - box_h
-    if by < 0:
-        by = int(np.clip(round(y0), 0, max(0, h - box_h)))
-    cv2.rectangle(img, (bx, by), (bx + tw + 2 * pad, by + box_h), TEXT_BG_RGB, thickness=-1)
+    box_w, box_h = tw + 2 * pad, th + base + 2 * pad
+    bx = int(np.clip(round(x0), 0, max(0, w - box_w)))
+    first = int(round(y0)) - box_h
+    candidates = [first - k * box_h for k in range(0, 8)] + [int(round(y0)) + k * box_h for k in range(0, 8)]
+    by = None
+    for y in candidates:
+        if 0 <= y <= h - box_h and not any(_overlaps((bx, y, bx + box_w, y + box_h), r) for r in placed):
+            by = y
+            break
+    if by is None:
+        by = int(np.clip(first, 0, max(0, h - box_h)))
+    placed.append((bx, by, bx + box_w, by + box_h))
+    cv2.rectangle(img, (bx, by), (bx + box_w, by + box_h), TEXT_BG_RGB, thickness=-1)
     cv2.putText(img, text, (bx + pad, by + pad + th), font, scale, TEXT_RGB, thickness, cv2.LINE_AA)
 
 
@@ -59,11 +71,13 @@ def draw_preview(color_rgb: np.ndarray, view_labels) -> np.ndarray:
     for label in view_labels.objects:
         for a, b in label.edges_px:
             cv2.line(img, _pt(a), _pt(b), BLUE_RGB, line, cv2.LINE_AA)
-    for label in view_labels.objects:
-        if label.box_2d_px is None:
-            continue
+    shown = [lb for lb in view_labels.objects if lb.box_2d_px is not None]
+    for label in shown:
         x0, y0, x1, y1 = label.box_2d_px
         cv2.rectangle(img, _pt((x0, y0)), _pt((x1, y1)), GREEN_RGB, line + 1)
+    placed: list = []
+    for label in shown:
         obj = label.object
-        _draw_label(img, label_text(obj.name, obj.owner, obj.place), x0, y0, y1, scale)
+        _draw_label(img, label_text(obj.name, obj.owner, obj.place), label.box_2d_px[0], label.box_2d_px[1],
+                    scale, placed)
     return img

@@ -84,3 +84,26 @@ def test_bad_frames_are_named():
         label_view([cup], bad, T_wc)
     with pytest.raises(ValueError, match="T_world_camera"):
         label_view([cup], frame, np.eye(3))
+
+
+def test_preview_draws_boxes_edges_and_label_text():
+    from labelbot.service.preview import BLUE_RGB, GREEN_RGB, TEXT_BG_RGB, draw_preview
+
+    cup = su.box_on_floor("Tür", [0.4, 0.3, 0.25], 2.0, 0.1, 0.3, owner="Ann", place="kitchen")
+    T_wc = su.camera_pose(0.5, 0.0, 1.0, 0.05, 0.4)
+    frame = su.render([cup], T_wc, INTR)
+    labels = label_view([cup], frame, T_wc)
+    out = draw_preview(frame.color_rgb, labels)
+    assert out.shape == frame.color_rgb.shape and out is not frame.color_rgb
+    assert not np.array_equal(out, frame.color_rgb) and frame.color_rgb.max() > 0
+    x0, y0, x1, y1 = (int(round(v)) for v in labels.objects[0].box_2d_px)
+    assert np.all(out[(y0 + y1) // 2, x0] == GREEN_RGB) and np.all(out[(y0 + y1) // 2, x1] == GREEN_RGB)
+    # Blue 3D edges: the midpoints of edge pieces well inside the green box are blue.
+    mids = [np.round((np.array(a) + np.array(b)) / 2).astype(int) for a, b in labels.objects[0].edges_px]
+    inner = [(u, v) for u, v in mids if x0 + 4 <= u <= x1 - 4 and y0 + 4 <= v <= y1 - 4]
+    near_blue = [(np.abs(out[v - 1:v + 2, u - 1:u + 2].astype(int) - BLUE_RGB).max(axis=2) <= 40).any()
+                 for u, v in inner]
+    assert len(inner) >= 5 and np.mean(near_blue) > 0.9
+    # The label background sits just above the box.
+    band = out[max(0, y0 - 12):y0 - 2, x0 + 2:x0 + 20].reshape(-1, 3)
+    assert np.mean(np.all(band == TEXT_BG_RGB, axis=1)) > 0.3
