@@ -3,7 +3,7 @@
 The person's RIGHT hand shows the primary gesture, the LEFT hand confirms with a closed palm
 (``fist``). A command fires once both have been held continuously for ``hold_s`` seconds.
 Any frame that breaks the pattern (flicker, a lost hand, a changed primary gesture, a score
-under ``min_score``) resets the count; after firing the gate re-arms only once the pattern
+under ``min_score``, no frame for more than ``max_gap_s``) resets the count; after firing the gate re-arms only once the pattern
 has been released. Time is the caller's stamp in seconds (data time, not the wall clock).
 """
 from __future__ import annotations
@@ -34,9 +34,12 @@ class GateOutput:
 class ConfirmGate:
     """Fires a right-hand command confirmed by a left fist held for ``hold_s`` seconds."""
 
-    def __init__(self, hold_s: float = 1.0, min_score: float = 0.5) -> None:
+    def __init__(self, hold_s: float = 1.0, min_score: float = 0.5, max_gap_s: float = 0.5) -> None:
         if not hold_s > 0:
             raise ValueError(f"hold_s must be > 0 seconds, got {hold_s}")
+        if not max_gap_s > 0:
+            raise ValueError(f"max_gap_s must be > 0 seconds, got {max_gap_s}")
+        self.max_gap_s = float(max_gap_s)
         if not 0.0 <= min_score <= 1.0:
             raise ValueError(f"min_score must be within 0..1, got {min_score}")
         self.hold_s = float(hold_s)
@@ -63,8 +66,8 @@ class ConfirmGate:
     def update(self, now_s: float, right: GestureResult | None,
                left: GestureResult | None) -> GateOutput:
         """Feed one frame's classified hands (None = hand not seen) at stamp ``now_s``."""
-        if self._last_s is not None and now_s < self._last_s:
-            self.reset()  # time went backwards (a replay restarted): start over
+        if self._last_s is not None and not 0.0 <= now_s - self._last_s <= self.max_gap_s:
+            self.reset()  # no frames for a while (= hands lost) or time went backwards
         self._last_s = now_s
         command = self._command(right, left)
         if command is None:

@@ -8,10 +8,11 @@ Every feature is a ratio of distances or an unsigned joint angle, so the result 
 change with rotation in the image plane, scale, translation, or a left/right mirror.
 Each finger gets an *extension* in 0..1 (0.5 = undecided):
 
-- index..little: the mean of a *reach* cue (wrist→tip distance over wrist→PIP distance; a
+- index..little: the smaller of a *reach* cue (wrist→tip distance over wrist→PIP distance; a
   curled finger folds its tip back inside its PIP joint) and a *straightness* cue (the sum
   of the bend angles along wrist→MCP→PIP→DIP→tip; a straight finger projects to a straight
-  line from any view).
+  line from any view). Extended needs both; either one alone shows a curl (short, noisy
+  segments of a curled finger can make its angles look straighter than they are).
 - thumb: the mean of two distances in palm sizes: tip to the nearest PIP/DIP joint of the
   index and middle fingers, and tip to the middle-finger MCP. A folded thumb lies on the
   curled fingers or across the palm; an extended one sticks out.
@@ -39,8 +40,8 @@ PATTERNS: dict[str, dict[str, bool | None]] = {
 
 # Cue ranges mapped linearly to extension 0..1 (0.5 in the middle). Chosen from real MediaPipe
 # output: extended fingers reach ~1.3 with < 45 deg of bend, curled ones < 1.0 with > 150 deg.
-_REACH_CURLED, _REACH_EXTENDED = 0.85, 1.35
-_BEND_EXTENDED_DEG, _BEND_CURLED_DEG = 30.0, 150.0
+_REACH_CURLED, _REACH_EXTENDED = 0.90, 1.30
+_BEND_EXTENDED_DEG, _BEND_CURLED_DEG = 40.0, 130.0
 # Thumb: folded tips lie within ~0.3 palm of those joints, extended ones > 0.7 away.
 _THUMB_TO_FINGERS_FOLDED, _THUMB_TO_FINGERS_EXTENDED = 0.25, 0.65   # palm sizes
 _THUMB_TO_MCP_FOLDED, _THUMB_TO_MCP_EXTENDED = 0.30, 0.80         # palm sizes
@@ -108,7 +109,7 @@ def finger_extension(landmarks) -> dict[str, float]:
         reach_cue = _ramp(reach, _REACH_CURLED, _REACH_EXTENDED)
         bend = _bend_deg(pts[[0, mcp, pip, dip, ftip]])
         bend_cue = _ramp(bend, _BEND_CURLED_DEG, _BEND_EXTENDED_DEG)
-        out[name] = 0.5 * (reach_cue + bend_cue)
+        out[name] = min(reach_cue, bend_cue)
     return out
 
 

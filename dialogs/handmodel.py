@@ -56,9 +56,9 @@ def hand_pose_3d(extended: dict[str, bool], spread_deg: float = 8.0) -> np.ndarr
     for k, (name, ((x, y), lengths)) in enumerate(_FINGERS.items()):
         base = 5 + 4 * k
         pts[base] = (x, y, 0.0)
-        # Fingers fan out from the middle finger by spread_deg per finger.
+        # Extended fingers fan out (index towards the thumb side) by spread_deg per finger.
         fan = np.radians(spread_deg * (1.5 - k) if extended[name] else 0.0)
-        direction = np.array([-np.sin(fan), np.cos(fan), 0.0])
+        direction = np.array([np.sin(fan), np.cos(fan), 0.0])
         flex = _EXTENDED_DEG if extended[name] else _CURLED_DEG
         angle = 0.0
         pos = pts[base].copy()

@@ -138,7 +138,8 @@ class Dialog:
             transitions=[{"trigger": t.trigger, "source": list(t.source) if isinstance(
                 t.source, tuple) else t.source, "dest": t.dest,
                           "conditions": list(t.conditions)} for t in TRANSITIONS])
-        self._gate = ConfirmGate(self.config.hold_s, self.config.min_score)
+        self._gate = ConfirmGate(self.config.hold_s, self.config.min_score,
+                                 self.config.gate_max_gap_s)
         self._listener = LabelListener(self.config.label_timeout_s)
         self.points: dict[str, np.ndarray] = {}
         self.label: LabelParse | None = None

@@ -60,12 +60,14 @@ def test_3d_landmarks_are_accepted():
     assert classify(xyz).name == "open_palm"
 
 
-def test_halfway_finger_lowers_the_score():
-    # Blend a pointing hand towards a victory sign: the middle finger rises, the margin drops.
+def test_score_is_the_margin_from_the_fence():
+    # Blend a pointing hand into a victory sign: the middle finger rises through "undecided";
+    # the "other" margin grows as the blend moves away from the fence.
     point, victory = synthetic_hand("pointing"), synthetic_hand("victory")
-    blends = [classify(point + t * (victory - point)) for t in (0.0, 0.4, 0.5, 1.0)]
-    assert [r.name for r in blends] == ["pointing", "pointing", "pointing", "other"]
-    assert blends[0].score > blends[1].score > blends[2].score
+    blends = {t: classify(point + t * (victory - point)) for t in (0.0, 0.5, 0.6, 0.8, 1.0)}
+    assert [blends[t].name for t in (0.0, 0.5)] == ["pointing", "pointing"]
+    assert [blends[t].name for t in (0.6, 0.8, 1.0)] == ["other"] * 3
+    assert blends[0.6].score < 0.2 < blends[0.8].score < blends[1.0].score
 
 
 @pytest.mark.parametrize("bad, words", [
