@@ -5,6 +5,7 @@ import errno
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -14,9 +15,10 @@ import time
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 import scene_util as su
-from labelbot.service.dataset import DatasetError, SessionWriter, load_session, sanitize_name
+from labelbot.service.dataset import RESERVED_NAMES, DatasetError, SessionWriter, load_session, sanitize_name
 from labelbot.service.labeling import label_view
 from labelbot.service.ply import read_ply
 
@@ -34,6 +36,15 @@ def test_sanitize_hostile_names(text):
     assert all(c in "abcdefghijklmnopqrstuvwxyz0123456789_-" for c in s)
     assert ".." not in s and not s.startswith(("-", "."))
     assert s not in {"con", "nul", "lpt1", "scene"}
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(max_size=200), st.sets(st.text(alphabet="abc-2", max_size=4), max_size=5))
+def test_sanitize_any_text_is_a_safe_unique_name(text, taken):
+    s = sanitize_name(text, taken=taken)
+    assert re.fullmatch(r"[a-z0-9_][a-z0-9_-]{0,47}", s)
+    assert s not in taken and s not in RESERVED_NAMES
+    assert sanitize_name(text, taken=taken) == s  # deterministic
 
 
 def test_sanitize_examples_and_uniqueness():
