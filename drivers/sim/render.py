@@ -61,7 +61,15 @@ class _Hits:
     t: np.ndarray        # (N,) float32 ray parameter = optical z (m), inf on miss
     ids: np.ndarray      # (N,) int32 truth ids
     normals: np.ndarray  # (N, 3) float32 world normals
-    colors: np.ndarray   # (N, 3) float32 base colors
+    colors: np.ndarray   # (N, 3) float32 shaded colors, 0..255
+
+
+def _face_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unit normals of triangles (counter-clockwise winding = outward)."""
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(triangles)
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
 def _box_mesh(size, T_world_local) -> tuple[np.ndarray, np.ndarray]:
@@ -107,6 +115,7 @@ class Renderer:
             for v, f in _object_meshes(obj):
                 self._add(v, f, obj.index, obj.color_rgb)
         self._scenes: dict = {}
+        self._ray_cache: tuple[bytes, np.ndarray] | None = None
         self._static_for(None)
 
     def _static_for(self, body: "PersonBody | None"):
@@ -120,9 +129,16 @@ class Renderer:
             rc = o3d.t.geometry.RaycastingScene()
             for v, f, _, _ in parts:
                 rc.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)), o3d.core.Tensor(np.asarray(f, np.uint32)))
-            ids = np.array([p[2] for p in parts] + [ID_NONE], dtype=np.int32)
-            colors = np.array([p[3] for p in parts] + [_BACKGROUND_RGB], dtype=np.float32)
-            self._scenes[key] = (rc, ids, colors)
+            # per-triangle tables: truth id and Lambert-shaded color (flat faces, closed meshes seen from outside)
+            counts = np.array([len(f) for _, f, _, _ in parts])
+            offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+            normals = np.concatenate([_face_normals(v, f) for v, f, _, _ in parts])
+            lambert = np.clip(normals @ _LIGHT_DIR, 0.0, 1.0)
+            colors = np.concatenate([np.tile(c, (n, 1)) for (_, _, _, c), n in zip(parts, counts)])
+            shaded = np.vstack([colors * (0.38 + 0.62 * lambert)[:, None], _BACKGROUND_RGB]) * 255.0
+            tri_ids = np.concatenate([np.full(n, i, np.int32) for (_, _, i, _), n in zip(parts, counts)] +
+                                     [np.array([ID_NONE], np.int32)])
+            self._scenes[key] = (rc, offsets, tri_ids, shaded.astype(np.float32))
         return self._scenes[key]
 
     # --- scene ------------------------------------------------------------------
@@ -143,25 +159,33 @@ class Renderer:
             self._add(*_box_mesh(size, T(*centre)), ID_ROOM, wall_rgb)
 
     # --- ray casting ------------------------------------------------------------
-    def _rays(self, T_world_camera: np.ndarray, index: np.ndarray | None = None) -> np.ndarray:
-        d_cam = self._dirs_cam if index is None else self._dirs_cam[index]
+    def _rays(self, T_world_camera: np.ndarray) -> np.ndarray:
+        """World rays ``(H*W, 6)`` (origin, direction with optical z = 1) for all pixels; cached per pose."""
+        key = np.asarray(T_world_camera, np.float64).tobytes()
+        if self._ray_cache is not None and self._ray_cache[0] == key:
+            return self._ray_cache[1]
+        d_cam = self._dirs_cam
         R = T_world_camera[:3, :3].astype(np.float32)
         rays = np.empty((len(d_cam), 6), dtype=np.float32)
         rays[:, :3] = T_world_camera[:3, 3].astype(np.float32)
         x, y = d_cam[:, 0], d_cam[:, 1]        # z is 1; column arithmetic beats a (N,3)@(3,3) matmul
         for k in range(3):
             rays[:, 3 + k] = x * R[k, 0] + y * R[k, 1] + R[k, 2]
+        rays.flags.writeable = False
+        self._ray_cache = (key, rays)
         return rays
 
     def _cast(self, T_world_camera: np.ndarray, person: "PersonMesh | None",
               body: "PersonBody | None") -> tuple[_Hits, np.ndarray]:
         rays = self._rays(T_world_camera)
-        scene, ids, colors = self._static_for(body)
+        scene, offsets, tri_ids, shaded = self._static_for(body)
         r = scene.cast_rays(o3d.core.Tensor(rays))
         t = r["t_hit"].numpy()
-        gid = r["geometry_ids"].numpy().astype(np.int64)
-        gid[gid == o3d.t.geometry.RaycastingScene.INVALID_ID] = len(ids) - 1
-        hits = _Hits(t=t, ids=ids[gid], normals=r["primitive_normals"].numpy(), colors=colors[gid])
+        gid = r["geometry_ids"].numpy()
+        miss = gid == o3d.t.geometry.RaycastingScene.INVALID_ID
+        tri = offsets[np.where(miss, 0, gid)] + r["primitive_ids"].numpy()
+        tri[miss] = len(tri_ids) - 1
+        hits = _Hits(t=t, ids=tri_ids[tri], normals=r["primitive_normals"].numpy(), colors=shaded[tri])
         if person is not None and len(person.triangles):
             self._merge_person(hits, rays, T_world_camera, person)
         return hits, rays
@@ -187,15 +211,17 @@ class Renderer:
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(o3d.core.Tensor(person.vertices_m.astype(np.float32)),
                             o3d.core.Tensor(person.triangles.astype(np.uint32)))
-        r = scene.cast_rays(o3d.core.Tensor(rays[index]))
+        r = scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays[index])))
         t = r["t_hit"].numpy()
         nearer = t < hits.t[index]
         sel = index[nearer]
         prim = r["primitive_ids"].numpy()[nearer]
         hits.t[sel] = t[nearer]
         hits.ids[sel] = ID_PERSON
-        hits.normals[sel] = r["primitive_normals"].numpy()[nearer]
-        hits.colors[sel] = person.colors_rgb[prim]
+        n = r["primitive_normals"].numpy()[nearer]
+        hits.normals[sel] = n
+        lambert = np.clip(np.abs(n @ _LIGHT_DIR.astype(np.float32)), 0.0, 1.0)
+        hits.colors[sel] = person.colors_rgb[prim] * ((0.38 + 0.62 * lambert) * 255.0)[:, None]
 
     # --- public -----------------------------------------------------------------
     def render_truth_ids(self, T_world_camera: np.ndarray, person: PersonMesh | None = None,
@@ -220,25 +246,21 @@ class Renderer:
                          intrinsics=intr, seq=int(seq))
 
     def _shade(self, hits: _Hits, rays: np.ndarray, rng) -> np.ndarray:
-        """Lambert shading (light from above-front + ambient) with a faint procedural texture."""
+        """Shaded colors (per-triangle Lambert + ambient, see ``_static_for``) with a faint texture."""
         hit = np.isfinite(hits.t)
-        n = hits.normals
         d = rays[:, 3:]
-        l = _LIGHT_DIR.astype(np.float32)
-        n_dot_d = n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2]
-        n_dot_l = n[:, 0] * l[0] + n[:, 1] * l[1] + n[:, 2] * l[2]
-        lambert = np.clip(np.where(n_dot_d > 0, -n_dot_l, n_dot_l), 0.0, 1.0)  # normal towards the camera
         t = np.where(hit, hits.t, np.float32(0.0))
-        px = rays[:, 0] + d[:, 0] * t
-        py = rays[:, 1] + d[:, 1] * t
-        pz = rays[:, 2] + d[:, 2] * t
-        texture = np.sin(np.float32(53.0) * px + np.float32(41.0) * py + np.float32(47.0) * pz)
-        shade = np.float32(0.38) + np.float32(0.62) * lambert + np.float32(0.04) * texture
-        level = np.where(hit, shade, np.float32(1.0)) * np.float32(255.0)
+        arg = (rays[:, 0] + d[:, 0] * t) * np.float32(53.0)
+        arg += (rays[:, 1] + d[:, 1] * t) * np.float32(41.0)
+        arg += (rays[:, 2] + d[:, 2] * t) * np.float32(47.0)
+        gain = np.sin(arg, out=arg)
+        gain *= np.float32(0.05)
+        gain += np.float32(1.0)
+        rgb = hits.colors * gain[:, None]
         if rng is not None and self.scene.camera.color_noise > 0:   # luminance noise, one draw per pixel
-            level += rng.standard_normal(level.shape, dtype=np.float32) * np.float32(self.scene.camera.color_noise)
-        rgb = hits.colors * level[:, None]
-        return np.clip(rgb + np.float32(0.5), 0, 255).astype(np.uint8)
+            rgb += (rng.standard_normal(len(rgb), dtype=np.float32) * np.float32(self.scene.camera.color_noise))[:, None]
+        rgb += np.float32(0.5)
+        return np.clip(rgb, 0, 255, out=rgb).astype(np.uint8)
 
     def _depth(self, hits: _Hits, rays: np.ndarray, rng) -> np.ndarray:
         cam = self.scene.camera
