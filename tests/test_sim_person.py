@@ -134,7 +134,10 @@ def test_pointing_noise_matches_the_configured_std():
         errs.append(w.person.contact_world - w.person.features[name])
     errs = np.array(errs)
     assert np.all(np.abs(errs[:, 2]) < 1e-12)         # stays on the top face
-    assert errs[:, :2].std() == pytest.approx(w.scene.person.pointing_noise_m, rel=0.15)
+    sigma, ratio = w.scene.person.pointing_noise_m, w.scene.person.across_edge_noise_ratio
+    # tiny: the P1→P2 edge runs along world y, across it is world x
+    assert errs[:, 1].std() == pytest.approx(sigma, rel=0.15)
+    assert errs[:, 0].std() == pytest.approx(sigma * ratio, rel=0.15)
 
 
 def test_name_state_speaks_partials_then_the_final():

@@ -8,7 +8,8 @@ mirrors x). Landmark order is MediaPipe's: 0 wrist, 1-4 thumb, 5-8 index, 9-12 m
 Behaviour per dialog state (``set_dialog_state``):
 
 * ``P0..P3, Aux1, Aux2``: the right index fingertip moves (``move_s``, minimum-jerk) onto the
-  feature point plus Gaussian ``pointing_noise_m`` (in the touched face's plane) and a slight
+  feature point plus Gaussian ``pointing_noise_m`` (in the touched face's plane; across the P1→P2
+  edge only ``across_edge_noise_ratio`` of it, as a finger finds a physical edge) and a slight
   tremor, approaching from above/outside; after ``settle_s`` the left hand closes to a fist for
   ``hold_s + confirm_margin_s`` and opens again; the confirmation repeats every ``retry_s``
   while the state lasts. ``mistake`` displaces that point once by ``mistake_offset_m``.
@@ -295,7 +296,11 @@ class SimPerson:
             rng = np.random.default_rng([self.seed, 17, self._attempts])
             e = rng.normal(0.0, self.spec.pointing_noise_m, 3)
             normal = UP if name != "P0" else self._facing_normal()
-            p += e - normal * (e @ normal)      # stay on the touched face
+            e -= normal * (e @ normal)          # stay on the touched face
+            if name in ("P1", "P2", "Aux1", "Aux2"):   # a finger on a physical edge strays little across it
+                across = self._facing_normal()
+                e -= across * (e @ across) * (1.0 - self.spec.across_edge_noise_ratio)
+            p += e
         if self.spec.mistake == name and not self.mistake_made:
             self.mistake_made = True
             p += self._mistake_direction(name) * self.spec.mistake_offset_m

@@ -64,6 +64,7 @@ class PersonSpec:
     target: str
     utterance: str = "start box end"
     pointing_noise_m: float = 0.008
+    across_edge_noise_ratio: float = 0.35   # noise across the P1→P2 edge, relative to pointing_noise_m
     hand_size_m: float = 0.18
     move_s: float = 1.5
     hold_s: float = 1.0
@@ -398,6 +399,7 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
     num = lambda k, **kw: r.number(p, f"person.{k}", getattr(d, k), **kw)  # noqa: E731
     return PersonSpec(target=target, utterance=r.string(p, "person.utterance", d.utterance),
                       pointing_noise_m=num("pointing_noise_m", nonneg=True, maximum=0.2),
+                      across_edge_noise_ratio=num("across_edge_noise_ratio", nonneg=True, maximum=1.0),
                       hand_size_m=num("hand_size_m", positive=True, maximum=0.4),
                       move_s=num("move_s", positive=True), hold_s=num("hold_s", positive=True),
                       settle_s=num("settle_s", nonneg=True), confirm_margin_s=num("confirm_margin_s", nonneg=True),
