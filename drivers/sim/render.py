@@ -109,6 +109,10 @@ class Renderer:
         self.noise = scene.noise
         self.seed = seed
         self._dirs_cam = pixel_ray_directions(self.intrinsics).astype(np.float32)
+        d = self._dirs_cam
+        self._inv_ray_norm = (1.0 / np.linalg.norm(d, axis=1)).astype(np.float32)  # rotation-invariant
+        tan_h, tan_v = np.tan(np.radians(np.asarray(scene.camera.depth_fov_deg) / 2.0))
+        self._in_depth_fov = (np.abs(d[:, 0]) <= tan_h) & (np.abs(d[:, 1]) <= tan_v)   # NFOV depth cone
         self._parts: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []   # vertices, triangles, id, color
         self._add_room()
         for obj in scene.object_truths():
@@ -265,24 +269,22 @@ class Renderer:
     def _depth(self, hits: _Hits, rays: np.ndarray, rng) -> np.ndarray:
         cam = self.scene.camera
         dn = cam.depth_noise
-        intr = self.intrinsics
-        z = hits.t.astype(np.float32).copy()
-        d_cam = self._dirs_cam
-        valid = np.isfinite(z) & (z >= cam.depth_min_m) & (z <= cam.depth_max_m)
-        tan_h, tan_v = np.tan(np.radians(np.asarray(cam.depth_fov_deg) / 2.0))
-        valid &= (np.abs(d_cam[:, 0]) <= tan_h) & (np.abs(d_cam[:, 1]) <= tan_v)
-        d = rays[:, 3:]
-        n = hits.normals
-        d_norm = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
-        cos_inc = np.abs(n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2]) / d_norm
-        valid &= cos_inc >= np.cos(np.radians(dn.grazing_deg))
-        z_mm = np.where(np.isfinite(z), z, 0.0) * 1000.0
+        z = hits.t
+        hit = np.isfinite(z)
+        valid = hit & (z >= cam.depth_min_m) & (z <= cam.depth_max_m) & self._in_depth_fov
+        d, n = rays[:, 3:], hits.normals
+        cos_inc = np.abs(n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2]) * self._inv_ray_norm
+        valid &= cos_inc >= np.float32(np.cos(np.radians(dn.grazing_deg)))
+        z_mm = np.where(hit, z, np.float32(0.0)) * np.float32(1000.0)
         if rng is not None:
-            z_mm = self._edge_artifacts(z_mm, np.isfinite(z), rng, valid)
-            z_m = z_mm / 1000.0
-            z_mm = z_mm + dn.bias_mm + dn.bias_mm_per_m * z_m
-            z_mm = z_mm + rng.standard_normal(z_mm.shape, dtype=np.float32) * (dn.sigma_mm + dn.sigma_mm_per_m2 * z_m * z_m)
-        out = np.where(valid & (z_mm > 0), np.clip(np.rint(z_mm), 0, 65535), 0)
+            z_mm = self._edge_artifacts(z_mm, hit, rng, valid)
+            z_m = z_mm * np.float32(0.001)
+            sigma = np.float32(dn.sigma_mm) + np.float32(dn.sigma_mm_per_m2) * z_m * z_m
+            z_mm += np.float32(dn.bias_mm) + np.float32(dn.bias_mm_per_m) * z_m
+            z_mm += rng.standard_normal(len(z_mm), dtype=np.float32) * sigma
+        valid &= z_mm > 0
+        out = np.rint(np.clip(z_mm, 0, 65535, out=z_mm), out=z_mm)
+        out[~valid] = 0
         return out.astype(np.uint16)
 
     def _edge_artifacts(self, z_mm: np.ndarray, hit: np.ndarray, rng, valid: np.ndarray) -> np.ndarray:
