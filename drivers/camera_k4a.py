@@ -1,0 +1,183 @@
+"""Azure Kinect camera through ``pyk4a`` (optional extra ``labelbot[kinect]``).
+
+Streams 1280×720 color (BGRA32 from the device → RGB) with NFOV-unbinned depth transformed into the
+color camera (``capture.transformed_depth``, uint16 mm), 30 fps, synchronized captures only.
+Intrinsics come from the device calibration: ``get_camera_matrix(COLOR)`` and
+``get_distortion_coefficients(COLOR)``, which pyk4a already returns in OpenCV order
+``k1 k2 p1 p2 k3 k4 k5 k6`` (it reorders the SDK's ``… p2 p1`` parameters), so they pass through unchanged.
+
+Stamps: the device clock (``color_timestamp_usec``, µs since the camera started) is mapped to host time
+with one offset taken at the first capture: ``stamp_ns = host_ns_at_first + (usec − usec_at_first)·1000``.
+Stamps are thus monotonic and spaced by the device's frame clock; their absolute value carries the
+USB/driver latency of the first frame (a few tens of ms).
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from .interfaces import Camera, DriverError, Sink
+from .types import CameraIntrinsics, RGBDFrame
+
+log = logging.getLogger(__name__)
+
+COLOR_WIDTH_PX, COLOR_HEIGHT_PX = 1280, 720
+
+
+def load_pyk4a() -> Any:
+    """Imports pyk4a or raises a DriverError saying how to install it."""
+    try:
+        import pyk4a
+    except ImportError as e:
+        raise DriverError("the Azure Kinect needs the optional extra: pip install 'labelbot[kinect]' (pyk4a) and "
+                          f"the Azure Kinect Sensor SDK (libk4a): {e}") from None
+    return pyk4a
+
+
+def bgra_to_rgb(color_bgra: np.ndarray) -> np.ndarray:
+    """(H, W, 4) uint8 BGRA → contiguous (H, W, 3) uint8 RGB."""
+    if color_bgra.ndim != 3 or color_bgra.shape[2] != 4 or color_bgra.dtype != np.uint8:
+        raise ValueError(f"expected (H, W, 4) uint8 BGRA, got {color_bgra.shape} {color_bgra.dtype}")
+    return np.ascontiguousarray(color_bgra[:, :, 2::-1])
+
+
+class DeviceClock:
+    """Maps device microseconds to host nanoseconds with the offset seen at the first sample."""
+
+    def __init__(self, host_ns: Callable[[], int] = time.time_ns) -> None:
+        self._host_ns = host_ns
+        self._offset_ns: int | None = None
+
+    def to_host_ns(self, device_usec: int) -> int:
+        device_ns = int(device_usec) * 1000
+        if self._offset_ns is None:
+            self._offset_ns = self._host_ns() - device_ns
+        return device_ns + self._offset_ns
+
+
+class AzureKinectCamera(Camera):
+    """``device_id`` picks the Kinect; ``get_timeout_ms`` bounds one capture wait (so ``stop`` is quick)."""
+
+    def __init__(self, device_id: int = 0, get_timeout_ms: int = 500, loader: Callable[[], Any] = load_pyk4a,
+                 host_ns: Callable[[], int] = time.time_ns) -> None:
+        self.device_id = device_id
+        self.get_timeout_ms = get_timeout_ms
+        self._loader = loader
+        self._host_ns = host_ns
+        self._device: Any = None
+        self._k4a: Any = None
+        self._intrinsics: CameraIntrinsics | None = None
+        self._thread: threading.Thread | None = None
+        self._stopping = threading.Event()
+        self.error: BaseException | None = None
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        if self._intrinsics is None:
+            raise DriverError("AzureKinectCamera.intrinsics is valid only after start()")
+        return self._intrinsics
+
+    def start(self, sink: Sink[RGBDFrame]) -> None:
+        if self._thread is not None:
+            raise DriverError("AzureKinectCamera already started")
+        k4a = self._loader()
+        self._k4a = k4a
+        config = k4a.Config(color_resolution=k4a.ColorResolution.RES_720P, color_format=k4a.ImageFormat.COLOR_BGRA32,
+                            depth_mode=k4a.DepthMode.NFOV_UNBINNED, camera_fps=k4a.FPS.FPS_30,
+                            synchronized_images_only=True)
+        device = k4a.PyK4A(config=config, device_id=self.device_id)
+        try:
+            device.start()
+        except Exception as e:  # K4AException: no device, busy, or USB trouble
+            raise DriverError(f"cannot open Azure Kinect #{self.device_id} (connected? used by another program? "
+                              f"USB 3?): {e}") from None
+        try:
+            self._intrinsics = self._read_intrinsics(device)
+        except Exception:
+            device.stop()
+            raise
+        self._device = device
+        self._stopping.clear()
+        self.error = None
+        self._thread = threading.Thread(target=self._run, args=(sink,), name="camera-k4a", daemon=True)
+        self._thread.start()
+
+    def _read_intrinsics(self, device: Any) -> CameraIntrinsics:
+        color = self._k4a.CalibrationType.COLOR
+        K = np.asarray(device.calibration.get_camera_matrix(color), dtype=np.float64)
+        distortion = np.asarray(device.calibration.get_distortion_coefficients(color), dtype=np.float64).ravel()
+        if K.shape != (3, 3) or distortion.size != 8:
+            raise DriverError(f"unexpected Kinect calibration: K {K.shape}, {distortion.size} distortion "
+                              "coefficients (need 3x3 and k1 k2 p1 p2 k3 k4 k5 k6)")
+        return CameraIntrinsics(COLOR_WIDTH_PX, COLOR_HEIGHT_PX, K, distortion)
+
+    def _run(self, sink: Sink[RGBDFrame]) -> None:
+        clock = DeviceClock(self._host_ns)
+        timeout_error = getattr(self._k4a, "K4ATimeoutException", ())
+        seq = 0
+        while not self._stopping.is_set():
+            try:
+                capture = self._device.get_capture(timeout=self.get_timeout_ms)
+            except timeout_error:
+                continue
+            except Exception as e:
+                if not self._stopping.is_set():
+                    self.error = e
+                    log.error("Azure Kinect capture failed: %s", e)
+                return
+            frame = self._to_frame(capture, clock, seq)
+            if frame is None:
+                continue
+            sink(frame)
+            seq += 1
+
+    def _to_frame(self, capture: Any, clock: DeviceClock, seq: int) -> RGBDFrame | None:
+        color, depth = capture.color, capture.transformed_depth
+        if color is None or depth is None:
+            log.debug("capture without color or depth skipped")
+            return None
+        depth_mm = np.ascontiguousarray(depth, dtype=np.uint16)
+        if depth_mm.shape != color.shape[:2]:
+            log.warning("depth %s not registered to color %s; capture skipped", depth_mm.shape, color.shape)
+            return None
+        return RGBDFrame(stamp_ns=clock.to_host_ns(capture.color_timestamp_usec), color_rgb=bgra_to_rgb(color),
+                         depth_mm=depth_mm, intrinsics=self.intrinsics, seq=seq)
+
+    def up_camera(self, timeout_ms: int = 100) -> np.ndarray | None:
+        """Unit vector pointing up (against gravity) in the color camera frame, from one IMU sample.
+
+        The accelerometer of a resting camera measures +g upwards; it is rotated from the accelerometer
+        frame to the color frame with the device calibration. None if no sample arrives in time."""
+        if self._device is None:
+            raise DriverError("up_camera() needs a started camera")
+        try:
+            sample = self._device.get_imu_sample(timeout=timeout_ms)
+        except Exception as e:
+            log.warning("no IMU sample: %s", e)
+            return None
+        if not sample:
+            return None
+        acc = np.asarray(sample["acc_sample"], dtype=np.float64)
+        cal, types = self._device.calibration, self._k4a.CalibrationType
+        convert = getattr(cal, "convert_3d_to_3d", None) or cal._convert_3d_to_3d
+        # a direction: transform a point at 1000 mm along it and the origin, take the difference
+        tip = np.asarray(convert(tuple(acc / np.linalg.norm(acc) * 1000.0), types.ACCEL, types.COLOR), float)
+        origin = np.asarray(convert((0.0, 0.0, 0.0), types.ACCEL, types.COLOR), float)
+        up = tip - origin
+        return up / np.linalg.norm(up)
+
+    def stop(self) -> None:
+        self._stopping.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._device is not None:
+            try:
+                self._device.stop()
+            except Exception as e:
+                log.warning("Azure Kinect stop: %s", e)
+            self._device = None
