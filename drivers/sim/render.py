@@ -120,6 +120,7 @@ class Renderer:
                 self._add(v, f, obj.index, obj.color_rgb)
         self._scenes: dict = {}
         self._ray_cache: tuple[bytes, np.ndarray] | None = None
+        self._hits_cache: tuple[tuple, _Hits] | None = None
         self._static_for(None)
 
     def _static_for(self, body: "PersonBody | None"):
@@ -182,6 +183,19 @@ class Renderer:
     def _cast(self, T_world_camera: np.ndarray, person: "PersonMesh | None",
               body: "PersonBody | None") -> tuple[_Hits, np.ndarray]:
         rays = self._rays(T_world_camera)
+        static = self._static_hits(T_world_camera, body, rays)
+        # the static hits are cached per pose: the person is merged into a copy
+        hits = _Hits(t=static.t.copy(), ids=static.ids.copy(), normals=static.normals.copy(),
+                     colors=static.colors.copy())
+        if person is not None and len(person.triangles):
+            self._merge_person(hits, rays, T_world_camera, person)
+        return hits, rays
+
+    def _static_hits(self, T_world_camera: np.ndarray, body: "PersonBody | None", rays: np.ndarray) -> _Hits:
+        """Hits of the static scene for one pose, cached: a halted robot sees the same static scene."""
+        key = (np.asarray(T_world_camera, np.float64).tobytes(), None if body is None else body.key)
+        if self._hits_cache is not None and self._hits_cache[0] == key:
+            return self._hits_cache[1]
         scene, offsets, tri_ids, shaded = self._static_for(body)
         r = scene.cast_rays(o3d.core.Tensor(rays))
         t = r["t_hit"].numpy()
@@ -190,9 +204,8 @@ class Renderer:
         tri = offsets[np.where(miss, 0, gid)] + r["primitive_ids"].numpy()
         tri[miss] = len(tri_ids) - 1
         hits = _Hits(t=t, ids=tri_ids[tri], normals=r["primitive_normals"].numpy(), colors=shaded[tri])
-        if person is not None and len(person.triangles):
-            self._merge_person(hits, rays, T_world_camera, person)
-        return hits, rays
+        self._hits_cache = (key, hits)
+        return hits
 
     def _merge_person(self, hits: _Hits, rays: np.ndarray, T_world_camera: np.ndarray, person: PersonMesh) -> None:
         intr = self.intrinsics
