@@ -1,0 +1,357 @@
+"""Drivers <-> zenoh, both ways, so the service only ever talks to the interfaces of interfaces.py.
+
+* ``publish_driver(bus, driver)`` runs any source driver and publishes what it delivers on its role's
+  key (camera -> color, depth, camera_info; hands -> hands JSON; speech -> utterance JSON;
+  slam -> PoseStamped; base -> Odometry, and it executes goals / cancels received on base_goal).
+  ``publish_hands(bus, tracker)`` runs a hand tracker over the camera's color key.
+  Each publishing node declares the liveliness token ``alive/<kind>``.
+* ``ZenohCamera``, ``ZenohHands``, ``ZenohSpeech``, ``ZenohSlam``, ``ZenohBase``: the same interfaces
+  backed by subscribers. The camera reassembles color + depth + camera_info with equal stamps and
+  delivers the latest complete frame only (a slow sink skips frames instead of queueing them).
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import OrderedDict
+from typing import Any, Callable
+
+import numpy as np
+
+from labelbot.service import messages as msg
+from labelbot.service.bus import Bus, Received
+
+from .base import HaltDetector, OdometrySample
+from .interfaces import Base, Camera, Driver, DriverError, HandTracker, Sink, Slam, Speech
+from .types import (BaseGoal, BaseState, CameraIntrinsics, HandsObservation, RGBDFrame, SlamPose,
+                    Utterance)
+
+log = logging.getLogger(__name__)
+
+
+def driver_kind(driver: Any) -> str:
+    """camera | hands | speech | slam | base for a driver instance."""
+    for cls, kind in ((Camera, "camera"), (Speech, "speech"), (Slam, "slam"), (Base, "base")):
+        if isinstance(driver, cls):
+            return kind
+    kind = getattr(driver, "kind", None)
+    if kind == "hands" and isinstance(driver, Driver):
+        return "hands"
+    raise TypeError(f"{type(driver).__name__} is not a camera, hands, speech, slam or base driver")
+
+
+class Publication:
+    """A running driver whose messages go to the bus; ``stop()`` stops the driver and the token."""
+
+    def __init__(self, kind: str, stop_fn: Callable[[], None], handles: list[Any]) -> None:
+        self.kind = kind
+        self.published = 0
+        self.errors = 0
+        self._stop_fn = stop_fn
+        self._handles = handles
+        self._stopped = False
+
+    def stop(self) -> None:
+        if self._stopped:
+            return
+        self._stopped = True
+        try:
+            self._stop_fn()
+        finally:
+            for h in self._handles:
+                try:
+                    h.undeclare()
+                except Exception:
+                    pass
+
+    def __enter__(self) -> "Publication":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> Publication:
+    """Starts ``driver`` with a sink that publishes each message; returns the running publication."""
+    kind = driver_kind(driver)
+    handles: list[Any] = [bus.declare_alive(alive_kind or kind)]
+    pub = Publication(kind, driver.stop, handles)
+
+    def guarded(send: Callable[[Any], None]) -> Callable[[Any], None]:
+        def sink(message: Any) -> None:
+            try:
+                send(message)
+                pub.published += 1
+            except msg.MessageError as exc:
+                pub.errors += 1
+                log.warning("%s message not published: %s", kind, exc)
+        return sink
+
+    if kind == "camera":
+        def send(frame: RGBDFrame) -> None:
+            color, depth, info = msg.rgbd_to_cdr(frame)
+            bus.publish("camera_info", info)
+            bus.publish("camera_depth", depth)
+            bus.publish("camera_color", color)
+    elif kind == "hands":
+        def send(obs: HandsObservation) -> None:
+            bus.publish("hands", msg.hands_to_json(obs), msg.JSON)
+    elif kind == "speech":
+        def send(u: Utterance) -> None:
+            bus.publish("speech", msg.utterance_to_json(u), msg.JSON)
+    elif kind == "slam":
+        def send(pose: SlamPose) -> None:
+            bus.publish("slam_pose", msg.slam_pose_to_cdr(pose))
+    else:
+        def send(state: BaseState) -> None:
+            payload, att = msg.odometry_to_cdr(OdometrySample(state.stamp_ns, state.linear_mps,
+                                                              state.angular_radps, goal_id=state.goal_id))
+            bus.publish("base_odom", payload, attachment=att)
+
+        def on_goal(rec: Received) -> None:
+            if rec.deleted:
+                driver.cancel()
+            else:
+                driver.send_goal(msg.base_goal_from_cdr(rec.payload, rec.attachment))
+        handles.append(bus.subscribe("base_goal", on_goal))
+    try:
+        driver.start(guarded(send))
+    except BaseException:
+        pub.stop()
+        raise
+    return pub
+
+
+def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray, seq: int) -> RGBDFrame:
+    """An RGBDFrame carrying only color (empty depth, nominal intrinsics) for the hand tracker."""
+    h, w = color_rgb.shape[:2]
+    intr = CameraIntrinsics.from_pinhole(w, h, float(w), float(w), (w - 1) / 2, (h - 1) / 2)
+    return RGBDFrame(stamp_ns=stamp_ns, color_rgb=color_rgb, depth_mm=np.zeros((0, 0), np.uint16),
+                     intrinsics=intr, frame_id=frame_id, seq=seq)
+
+
+def publish_hands(bus: Bus, tracker: HandTracker) -> Publication:
+    """Runs ``tracker`` on the color images of the camera_color key (latest frame wins) and publishes hands."""
+    from .hands import HandsWorker
+
+    drops = [0]
+    seq = [0]
+
+    def drop() -> None:
+        drops[0] += 1
+
+    pub: Publication
+
+    def sink(obs: HandsObservation) -> None:
+        bus.publish("hands", msg.hands_to_json(obs), msg.JSON)
+        pub.published += 1
+
+    worker = HandsWorker(tracker, sink, drop)
+
+    def on_color(decoded: tuple[int, str, np.ndarray]) -> None:
+        seq[0] += 1
+        worker.submit(color_only_frame(decoded[0], decoded[1], decoded[2], seq[0]))
+
+    def stop() -> None:
+        worker.stop()
+        tracker.close()
+
+    handles: list[Any] = [bus.declare_alive("hands")]
+    pub = Publication("hands", stop, handles)
+    worker.start()
+    handles.append(bus.subscribe("camera_color", on_color, lambda r: msg.color_from_cdr(r.payload)))
+    pub.drops = drops  # type: ignore[attr-defined]
+    return pub
+
+
+class _Subscribed:
+    """Shared start/stop of the subscriber-backed drivers."""
+
+    role = ""
+
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self._subs: list[Any] = []
+        self._sink: Sink | None = None
+        self.received = 0
+
+    def _decode(self, rec: Received) -> Any:
+        raise NotImplementedError
+
+    def _deliver(self, value: Any) -> None:
+        sink = self._sink
+        if sink is not None:
+            self.received += 1
+            sink(value)
+
+    def start(self, sink: Sink) -> None:
+        if self._sink is not None:
+            raise DriverError(f"{type(self).__name__} already started")
+        self._sink = sink
+        self._subs.append(self.bus.subscribe(self.role, self._deliver, self._decode))
+
+    def stop(self) -> None:
+        self._sink = None
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        self._subs.clear()
+
+
+class ZenohSpeech(_Subscribed, Speech):
+    """Utterances from the speech key (utterance JSON or plain UTF-8 text)."""
+
+    role = "speech"
+
+    def _decode(self, rec: Received) -> Utterance:
+        return msg.utterance_from_json(rec.payload)
+
+
+class ZenohHands(_Subscribed, Driver[HandsObservation]):
+    """Hands observations from the hands key."""
+
+    kind = "hands"
+    role = "hands"
+
+    def _decode(self, rec: Received) -> HandsObservation:
+        return msg.hands_from_json(rec.payload)
+
+
+class ZenohSlam(_Subscribed, Slam):
+    """SLAM poses from the slam_pose key (PoseStamped, or PoseWithCovarianceStamped via ``msgtype``)."""
+
+    role = "slam_pose"
+
+    def __init__(self, bus: Bus, msgtype: str = msg.POSE_STAMPED) -> None:
+        super().__init__(bus)
+        self.msgtype = msgtype
+
+    def _decode(self, rec: Received) -> SlamPose:
+        return msg.slam_pose_from_cdr(rec.payload, self.msgtype)
+
+
+class ZenohBase(_Subscribed, Base):
+    """Base states from the base_odom key (halt rule applied here); goals go out on base_goal."""
+
+    role = "base_odom"
+
+    def __init__(self, bus: Bus, halt: HaltDetector | None = None) -> None:
+        super().__init__(bus)
+        self.halt = halt or HaltDetector()
+
+    def _decode(self, rec: Received) -> BaseState:
+        return self.halt.update(msg.odometry_from_cdr(rec.payload, rec.attachment))
+
+    def send_goal(self, goal: BaseGoal) -> None:
+        payload, att = msg.base_goal_to_cdr(goal, time.time_ns())
+        self.bus.publish("base_goal", payload, attachment=att)
+
+    def cancel(self) -> None:
+        self.bus.delete("base_goal")
+
+
+class ZenohCamera(Camera):
+    """RGB-D frames reassembled from color, depth and camera_info with equal stamps; latest only.
+
+    ``start`` waits up to ``start_timeout_s`` for the first camera_info (so ``intrinsics`` is valid
+    after it) and raises DriverError if none comes.
+    """
+
+    KEEP = 8  # stamps kept while waiting for the other parts
+
+    def __init__(self, bus: Bus, start_timeout_s: float = 5.0) -> None:
+        self.bus = bus
+        self.start_timeout_s = start_timeout_s
+        self._parts: OrderedDict[int, dict[str, Any]] = OrderedDict()
+        self._intrinsics: CameraIntrinsics | None = None
+        self._cond = threading.Condition()
+        self._pending: RGBDFrame | None = None
+        self._subs: list[Any] = []
+        self._thread: threading.Thread | None = None
+        self._running = False
+        self._seq = 0
+        self.delivered = 0
+        self.skipped = 0
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        with self._cond:
+            if self._intrinsics is None:
+                raise DriverError(f"no camera_info received yet on {self.bus.keys.key('camera_info')}")
+            return self._intrinsics
+
+    def _on_part(self, part: str, decoded: tuple[int, str, Any]) -> None:
+        stamp = decoded[0]
+        with self._cond:
+            if part == "info":
+                self._intrinsics = decoded[2]
+                self._cond.notify_all()
+            slot = self._parts.setdefault(stamp, {})
+            slot[part] = decoded
+            while len(self._parts) > self.KEEP:
+                self._parts.popitem(last=False)
+            if len(slot) < 3:
+                return
+            del self._parts[stamp]
+            for old in [s for s in self._parts if s < stamp]:
+                del self._parts[old]  # older incomplete frames will never be newest again
+        try:
+            self._seq += 1
+            frame = msg.rgbd_from_parts(slot["color"], slot["depth"], slot["info"][2], self._seq)
+        except msg.MessageError as exc:
+            log.warning("dropped camera frame %d: %s", stamp, exc)
+            return
+        with self._cond:
+            if self._pending is not None:
+                self.skipped += 1
+            self._pending = frame
+            self._cond.notify_all()
+
+    def start(self, sink: Sink[RGBDFrame]) -> None:
+        if self._running:
+            raise DriverError("ZenohCamera already started")
+        self._running = True
+        b = self.bus
+        self._subs = [
+            b.subscribe("camera_info", lambda d: self._on_part("info", d), lambda r: msg.camera_info_from_cdr(r.payload)),
+            b.subscribe("camera_depth", lambda d: self._on_part("depth", d), lambda r: msg.depth_from_cdr(r.payload)),
+            b.subscribe("camera_color", lambda d: self._on_part("color", d), lambda r: msg.color_from_cdr(r.payload)),
+        ]
+        with self._cond:
+            got = self._cond.wait_for(lambda: self._intrinsics is not None, timeout=self.start_timeout_s)
+        if not got:
+            self.stop()
+            raise DriverError(f"no camera_info on {b.keys.key('camera_info')} within {self.start_timeout_s:g} s "
+                              "(is a camera driver publishing? `labelbot driver camera`)")
+        self._thread = threading.Thread(target=self._run, args=(sink,), name="zenoh-camera", daemon=True)
+        self._thread.start()
+
+    def _run(self, sink: Sink[RGBDFrame]) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._pending is not None or not self._running)
+                if not self._running:
+                    return
+                frame, self._pending = self._pending, None
+            try:
+                sink(frame)
+                self.delivered += 1
+            except Exception:
+                log.exception("camera sink failed on frame %d", frame.stamp_ns)
+
+    def stop(self) -> None:
+        with self._cond:
+            self._running = False
+            self._cond.notify_all()
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        self._subs.clear()
+        t, self._thread = self._thread, None
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout=5.0)
