@@ -141,3 +141,24 @@ def test_stop_is_idempotent_and_ends_realtime_source(session_wavs):
     speech.stop()
     speech.stop()
     assert speech.wait(0.0)
+
+
+def test_vocabulary_file_and_errors(tmp_path):
+    from labelbot.drivers.vocabulary import VocabularyError
+
+    default = Vocabulary.default()
+    assert "multimeter" in default.names and "helium gas container" in default.names
+    assert "yaseen" in default.owners and "room" in default.places
+    assert default.phrase_hints()[:3] == ["start", "space", "end"]
+    path = tmp_path / "v.toml"
+    path.write_text('names = ["Red Mug", "red mug"]\nplaces = ["lab"]\n[pronunciations]\nmug = "M AH G"\n')
+    vocab = Vocabulary.load(path)
+    assert vocab.names == ("red mug",) and vocab.pronunciations == {"mug": "M AH G"}
+    for text, message in [('names = ["box 4"]', "spell numbers"), ('names = ["start box"]', "reserved"),
+                          ("owners = []", "needs a 'names'"), ('names = ["a"]\ncolour = 1', "unknown"),
+                          ('names = ["a"]\n[pronunciations]\na = "m ah"', "invalid phones"), ("names = [", "TOML")]:
+        path.write_text(text)
+        with pytest.raises(VocabularyError, match=message):
+            Vocabulary.load(path)
+    with pytest.raises(VocabularyError, match="not found"):
+        Vocabulary.load(tmp_path / "missing.toml")
