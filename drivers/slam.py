@@ -56,7 +56,7 @@ def slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
     dot = float(np.dot(q0, q1))
     if dot < 0:
         q1, dot = -q1, -dot
-    if dot > 0.9995:  # nearly equal: linear is exact enough and avoids 0/0
+    if dot > 1.0 - 1e-12:  # (nearly) equal: avoid 0/0
         q = q0 + t * (q1 - q0)
         return q / np.linalg.norm(q)
     theta = math.acos(min(1.0, dot))

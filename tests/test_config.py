@@ -1,0 +1,96 @@
+"""Config loading: defaults, the packaged file, and errors that name the bad key."""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from labelbot.service.config import DEFAULT_CONFIG_FILE, Config, ConfigError, load_config, parse_config
+
+
+def write(tmp_path, text: str):
+    p = tmp_path / "labelbot.toml"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def test_packaged_default_file_equals_built_in_defaults():
+    from_file = load_config(DEFAULT_CONFIG_FILE)
+    assert dataclasses.replace(from_file, source=None) == load_config(None)
+    assert from_file.zenoh.listen_endpoints == ("tcp/127.0.0.1:7447",)
+    assert str(from_file.dataset.root_path).endswith("labelbot-data") and "~" not in str(from_file.dataset.root_path)
+
+
+def test_values_and_overrides(tmp_path):
+    cfg = load_config(write(tmp_path, """
+[robot]
+name = "turtle"
+[zenoh]
+port = 7500
+connect = ["tcp/127.0.0.1:7600"]
+[keys]
+slam_pose = "rtabmap/localization_pose"
+[camera]
+driver = "replay"
+[camera.options]
+path = "rec"
+loop = true
+[speech]
+driver = "typed"
+[slam]
+msgtype = "geometry_msgs/msg/PoseWithCovarianceStamped"
+[base]
+settle_s = 1
+[dialog]
+hold_s = 0.8
+[geometry]
+method = "paper"
+"""))
+    assert isinstance(cfg, Config) and cfg.robot.name == "turtle"
+    assert cfg.zenoh.listen_endpoints == ("tcp/127.0.0.1:7500",) and cfg.zenoh.connect == ("tcp/127.0.0.1:7600",)
+    assert cfg.camera.options == {"path": "rec", "loop": True}
+    assert cfg.base.settle_s == 1.0 and isinstance(cfg.base.settle_s, float)
+    assert cfg.dialog == {"hold_s": 0.8}
+    keys = cfg.key_map()
+    assert keys.key("slam_pose") == "rtabmap/localization_pose"
+    assert keys.key("camera_color") == "labelbot/turtle/camera/color/image_raw"
+    assert keys.alive("camera") == "labelbot/turtle/alive/camera"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.robot.name = "x"
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[camera]\ndriver = "kinnect"', "[camera] driver: 'kinnect' is not one of k4a, replay, zenoh, sim"),
+    ('[camera]\ndrivr = "k4a"', "[camera] drivr: unknown key"),
+    ('[cameras]\ndriver = "k4a"', "[cameras]: unknown section"),
+    ('[base]\nsettle_s = -0.5', "[base] settle_s: must be >= 0"),
+    ('[base]\nsettle_s = "long"', "[base] settle_s: must be a number"),
+    ('[sync]\nmax_skew_s = 0', "[sync] max_skew_s: must be > 0"),
+    ('[geometry]\nsamples = 2.5', "[geometry] samples: must be an integer"),
+    ('[hands]\nmirrored = "yes"', "[hands] mirrored: must be true or false"),
+    ('[zenoh]\nlisten = "tcp/127.0.0.1:1"', "[zenoh] listen: must be a list of strings"),
+    ('[zenoh]\nport = 70000', "[zenoh] port: 70000 is not a TCP port"),
+    ('[zenoh]\nlisten = ["tcp/0.0.0.0:7447"]', "needs remote_access = true"),
+    ('[keys]\nslam = "x"', "[keys] slam: unknown role"),
+    ('[keys]\nslam_pose = "a/*/b"', "[keys] slam_pose:"),
+    ('[robot]\nname = "a/b"', "[robot] name:"),
+    ('[speech]\ndriver = "whisper"', "[speech] driver: 'whisper' is not one of pocketsphinx, azure, typed, zenoh"),
+    ("[robot\nname=1", "is not valid TOML"),
+])
+def test_errors_name_the_key(tmp_path, text, message):
+    with pytest.raises(ConfigError) as err:
+        load_config(write(tmp_path, text))
+    assert message in str(err.value)
+    assert str(tmp_path) in str(err.value)  # the file is named too
+
+
+def test_remote_access_is_an_explicit_choice(tmp_path):
+    cfg = parse_config({"zenoh": {"listen": ["tls/0.0.0.0:7447"], "remote_access": True}})
+    assert cfg.zenoh.listen_endpoints == ("tls/0.0.0.0:7447",)
+    with pytest.raises(ConfigError, match="config_file"):
+        parse_config({"zenoh": {"config_file": str(tmp_path / "missing.json5")}})
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read config file"):
+        load_config(tmp_path / "nope.toml")
