@@ -75,7 +75,7 @@ class Publication:
 def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> Publication:
     """Starts ``driver`` with a sink that publishes each message; returns the running publication."""
     kind = driver_kind(driver)
-    handles: list[Any] = [bus.declare_alive(alive_kind or kind)]
+    handles: list[Any] = []
     pub = Publication(kind, driver.stop, handles)
 
     def guarded(send: Callable[[Any], None]) -> Callable[[Any], None]:
@@ -120,6 +120,8 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
     except BaseException:
         pub.stop()
         raise
+    # declared last: a peer that sees the token also knows the goal subscription declared before it
+    handles.append(bus.declare_alive(alive_kind or kind))
     return pub
 
 
@@ -157,10 +159,11 @@ def publish_hands(bus: Bus, tracker: HandTracker) -> Publication:
         worker.stop()
         tracker.close()
 
-    handles: list[Any] = [bus.declare_alive("hands")]
+    handles: list[Any] = []
     pub = Publication("hands", stop, handles)
     worker.start()
     handles.append(bus.subscribe("camera_color", on_color, lambda r: msg.color_from_cdr(r.payload)))
+    handles.append(bus.declare_alive("hands"))
     pub.drops = drops  # type: ignore[attr-defined]
     return pub
 

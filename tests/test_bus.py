@@ -40,6 +40,14 @@ class Collector:
             return list(self.items)
 
 
+def settle(subscriber: Bus, publisher: Bus) -> None:
+    """Declarations travel in order: once a token declared after the subscriptions is seen on the
+    publisher side, the subscriptions are known there too."""
+    name = f"sync{uuid.uuid4().hex[:6]}"
+    subscriber.declare_alive(name)
+    assert publisher.wait_alive(name, WAIT_S)
+
+
 def make_cfg():
     return parse_config({"robot": {"name": f"t{uuid.uuid4().hex[:8]}"}, "zenoh": {"port": free_port()}})
 
@@ -140,9 +148,10 @@ def test_camera_frames_reassembled(pair):
     t = threading.Thread(target=start_camera)
     t.start()
     ready.wait()
-    # first an info alone (so start() returns), then the frames
-    server.publish("camera_info", m.camera_info_to_cdr(1, sent[0].intrinsics))
-    t.join(WAIT_S)
+    # first infos alone until start() returns, then the frames
+    while t.is_alive():
+        server.publish("camera_info", m.camera_info_to_cdr(1, sent[0].intrinsics))
+        t.join(0.05)
     with publish_driver(server, FakeCamera(sent)) as pub:
         assert client.wait_alive("camera", WAIT_S)
         items = got.wait(1)
@@ -164,6 +173,7 @@ def test_speech_hands_slam_round_trip_and_garbage_dropped(pair):
     zs.start(speech)
     zh.start(hands)
     zl.start(slam)
+    settle(client, server)
     # garbage first: logged and dropped, the subscriber keeps working
     server.publish("slam_pose", b"\x00\x01\x00\x00junk")
     server.publish("hands", b"{not json", m.JSON)
@@ -194,6 +204,7 @@ def test_base_odometry_halt_and_goals(pair):
     zb = ZenohBase(client, HaltDetector(settle_s=0.3))
     got = Collector()
     zb.start(got)
+    settle(client, server)
     assert client.wait_alive("base", WAIT_S)
     fake_states = FakeBase(states)
     pub2 = publish_driver(server, fake_states, alive_kind="base2")
@@ -215,6 +226,7 @@ def test_every_json_role_and_preview(pair):
     got = {role: Collector() for role in ("dialog_state", "prompt", "countdown", "status", "preview")}
     for role, c in got.items():
         client.subscribe(role, c)
+    settle(client, server)
     server.publish("dialog_state", m.encode_json("dialog_state", {"stamp_ns": 1, "state": "idle", "object": None,
                                                                    "points": 0}), m.JSON)
     server.publish("prompt", m.encode_json("prompt", {"stamp_ns": 1, "text": "Point at P0"}), m.JSON)
