@@ -188,6 +188,7 @@ def test_speech_hands_slam_round_trip_and_garbage_dropped(pair):
     assert np.allclose(slam.wait(1)[0].T_world_camerabase, T)
     h = hands.wait(1)[0]
     assert h.frame_seq == 4 and h.hands[0].handedness == "right"
+    assert all(client.wait_alive(kind, WAIT_S) for kind in ("speech", "slam", "hands"))
     assert {"speech", "slam", "hands"} <= client.alive()
     for p in pubs:
         p.stop()
