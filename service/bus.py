@@ -304,7 +304,9 @@ class Bus:
     def queryable(self, role: str, handler: Callable[[bytes], bytes], encoding: str = "application/json"):
         """Answers queries on the role's key with ``handler(request_payload) -> reply payload``.
 
-        An exception in the handler becomes an error reply carrying its message.
+        An exception in the handler becomes an error reply carrying its message. The query is
+        finalised (dropped) right after the reply, so a reference kept elsewhere (e.g. a logged
+        traceback) cannot hold the client until its timeout.
         """
         import zenoh
         key = self.keys.key(role)
@@ -316,8 +318,10 @@ class Bus:
             except Exception as exc:
                 log.exception("query handler of %s failed", key)
                 query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+                query.drop()
                 return
             query.reply(key, reply, encoding=zenoh.Encoding(encoding))
+            query.drop()
 
         q = self.session.declare_queryable(key, on_query)
         self._declared.append(q)

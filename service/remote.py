@@ -74,8 +74,9 @@ class RemoteControl:
         except MessageError as exc:
             return _reply(op, False, {}, f"bad request: {exc}")
         except Exception as exc:  # the handler failed: tell the client, keep serving
-            log.exception("control op %s failed", op)
-            return _reply(op, False, {}, f"{type(exc).__name__}: {exc}")
+            reply = _reply(op, False, {}, f"{type(exc).__name__}: {exc}")
+            log.error("control op %s failed: %s: %s", op, type(exc).__name__, exc, exc_info=exc)
+            return reply
 
     def close(self) -> None:
         for obj in (self._queryable, self._token):

@@ -1,0 +1,121 @@
+"""`labelbot ctl` as a real subprocess against a real zenoh session serving fake service handlers."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import uuid
+
+import pytest
+
+from labelbot.service.bus import Bus, free_port, read_runtime_file, runtime_file
+from labelbot.service.config import parse_config
+from labelbot.service.remote import ControlClient, ControlError, NoServiceError, RemoteControl, format_status
+
+STATUS = {"state": "collecting", "object": "toolbox", "points": 4, "views_saved": 2,
+          "drivers": {"camera": "ok", "slam": "stale"}, "last_error": None, "session": "s1"}
+
+
+class FakeService:
+    """What the lead wires to the real service; here it records what it was asked."""
+
+    def __init__(self):
+        self.calls = []
+        self.lock = threading.Lock()
+
+    def handlers(self):
+        def rec(op):
+            def h(*args):
+                with self.lock:
+                    self.calls.append((op, *args))
+                if op == "abort":
+                    raise RuntimeError("nothing to abort")
+                return {"message": f"{op} done"}
+            return h
+        return {"status": lambda: dict(STATUS), "cancel": rec("cancel"), "abort": rec("abort"),
+                "label": rec("label"), "shutdown": rec("shutdown")}
+
+
+@pytest.fixture
+def service(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    robot = f"r{uuid.uuid4().hex[:8]}"
+    cfg = parse_config({"robot": {"name": robot}, "zenoh": {"port": free_port()}})
+    fake = FakeService()
+    with Bus(cfg) as bus:
+        RemoteControl(bus, fake.handlers())
+        path = bus.advertise()
+        yield cfg, fake, path
+    assert not path.exists()  # removed on close
+
+
+def ctl(*args, tmp_path):
+    env = {**os.environ, "XDG_RUNTIME_DIR": str(tmp_path)}
+    return subprocess.run([sys.executable, "-m", "labelbot.service.cli", "ctl", *args], capture_output=True,
+                          text=True, env=env, timeout=60)
+
+
+def test_runtime_file_points_at_the_service(service, tmp_path):
+    cfg, _, path = service
+    assert path == runtime_file(cfg.robot.name) and path.parent == tmp_path / "labelbot"
+    body = read_runtime_file(cfg.robot.name)
+    assert body["endpoints"] == [f"tcp/127.0.0.1:{cfg.zenoh.port}"] and body["pid"] == os.getpid()
+
+
+def test_ctl_status_json_finds_the_service_without_flags(service, tmp_path):
+    cfg, _, _ = service
+    r = ctl("status", "--json", "--robot", cfg.robot.name, tmp_path=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == STATUS
+    r = ctl("status", "--robot", cfg.robot.name, tmp_path=tmp_path)
+    assert r.returncode == 0 and "state:       collecting" in r.stdout and "points:      4/6" in r.stdout
+    assert r.stdout.strip() == format_status(STATUS)
+
+
+def test_ctl_label_cancel_and_failures(service, tmp_path):
+    cfg, fake, _ = service
+    r = ctl("label", "start storage box space lee end", "--robot", cfg.robot.name, tmp_path=tmp_path)
+    assert r.returncode == 0 and r.stdout.strip() == "label: label done"
+    r = ctl("cancel", "--robot", cfg.robot.name, "--json", tmp_path=tmp_path)
+    assert r.returncode == 0 and json.loads(r.stdout) == {"message": "cancel done"}
+    assert fake.calls == [("label", "start storage box space lee end"), ("cancel",)]
+    r = ctl("abort", "--robot", cfg.robot.name, tmp_path=tmp_path)
+    assert r.returncode == 1 and "RuntimeError: nothing to abort" in r.stderr
+    r = ctl("scan", "--robot", cfg.robot.name, tmp_path=tmp_path)
+    assert r.returncode == 1 and "scan is not supported" in r.stderr
+    r = ctl("label", "--robot", cfg.robot.name, tmp_path=tmp_path)
+    assert r.returncode == 2 and "label needs the label text" in r.stderr
+
+
+def test_ctl_explicit_connect(service, tmp_path):
+    cfg, _, _ = service
+    r = ctl("status", "--json", "--robot", cfg.robot.name, "--connect", f"tcp/127.0.0.1:{cfg.zenoh.port}",
+            tmp_path=tmp_path / "elsewhere")
+    assert r.returncode == 0 and json.loads(r.stdout)["object"] == "toolbox"
+
+
+def test_no_service_exit_3_says_where_it_looked(tmp_path):
+    port = free_port()
+    r = ctl("status", "--robot", "nobody", "--timeout", "1", "--connect", f"tcp/127.0.0.1:{port}",
+            tmp_path=tmp_path)
+    assert r.returncode == 3
+    assert "no labelbot service for robot 'nobody'" in r.stderr and f"127.0.0.1:{port}" in r.stderr
+    r = ctl("status", "--robot", "nobody", "--timeout", "1", tmp_path=tmp_path)
+    assert r.returncode == 3 and "no runtime file at" in r.stderr and str(tmp_path) in r.stderr
+
+
+def test_client_in_process_and_bad_requests(service):
+    cfg, _, _ = service
+    with Bus(cfg, listen=[], connect=cfg.zenoh.listen_endpoints) as bus:
+        client = ControlClient(bus, "test")
+        assert client.request("status")["views_saved"] == 2
+        with pytest.raises(ControlError, match="needs a non-empty 'text'"):
+            client.request("label", "  ")
+        raw = bus.query("control", b"garbage", 5.0)
+        assert json.loads(raw)["ok"] is False and "bad request" in json.loads(raw)["error"]
+    other = parse_config({"robot": {"name": "ghost"}, "zenoh": {"port": cfg.zenoh.port}})
+    with Bus(other, listen=[], connect=cfg.zenoh.listen_endpoints) as bus:
+        with pytest.raises(NoServiceError, match="robot 'ghost'"):
+            ControlClient(bus).request("status", timeout_s=0.5)
