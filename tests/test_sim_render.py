@@ -99,3 +99,56 @@ def test_nothing_hit_above_the_walls_is_none():
     w = _world(noise=False, **over)
     ids = w.render_truth_ids(0.0, with_person=False)
     assert (ids == ID_NONE).any()
+
+
+def _pointing_world(noise: bool, scale: float) -> tuple[SimWorld, float]:
+    w = SimWorld(Scene.load("tiny", overrides={"camera": {"resolution_scale": scale}, "noise": noise}), 2)
+    w.set_dialog_state("P1", 0.0)
+    t = w.scene.person.move_s + 0.3
+    w.step(t)
+    return w, t
+
+
+@pytest.mark.parametrize("noise", [True, False])
+def test_cached_fast_path_equals_a_from_scratch_render(noise):
+    """Frames at a held pose (static scene cached, unmoved person parts reused, person cast only
+    where it projects) equal bit for bit a full-frame render by a fresh uncached Renderer."""
+    from labelbot.drivers.sim.render import Renderer
+    w, t = _pointing_world(noise, 0.5)
+    T, body = w.T_world_camera_true(t), w.person.body()
+    fast = Renderer(w.scene, seed=2)
+    for k in range(4):           # the right hand trembles, the left one rests: later frames reuse it
+        seq = 100 + k
+        mesh = w.person.mesh(t + k / 15)
+        got = fast.render(T, seq=seq, person=mesh, body=body)
+        ref = Renderer(w.scene, seed=2, cache=False).render(T, seq=seq, person=mesh, body=body)
+        assert np.array_equal(got.color_rgb, ref.color_rgb), k
+        assert np.array_equal(got.depth_mm, ref.depth_mm), k
+        ids = fast.render_truth_ids(T, mesh, body)
+        assert np.array_equal(ids, Renderer(w.scene, seed=2, cache=False).render_truth_ids(T, mesh, body))
+        assert (ids == ID_PERSON).sum() > 500
+    assert fast._person_prev is not None and fast._person_prev["stable"] is not None
+    # the person leaves the view: the static frame, still identical
+    got = fast.render(T, seq=200)
+    ref = Renderer(w.scene, seed=2, cache=False).render(T, seq=200)
+    assert np.array_equal(got.depth_mm, ref.depth_mm) and np.array_equal(got.color_rgb, ref.color_rgb)
+
+
+def test_noise_is_fresh_per_frame_and_set_by_seed_and_seq():
+    w, t = _pointing_world(True, 0.25)
+    T = w.T_world_camera_true(t)
+    r = w.renderer
+    a, b, a2 = r.render(T, seq=1), r.render(T, seq=2), r.render(T, seq=1)
+    assert np.array_equal(a.depth_mm, a2.depth_mm) and np.array_equal(a.color_rgb, a2.color_rgb)
+    both = (a.depth_mm > 0) & (b.depth_mm > 0)
+    diff = a.depth_mm[both].astype(float) - b.depth_mm[both]
+    assert np.mean(diff != 0) > 0.5
+    # two frames' random errors (minus the systematic bias) are uncorrelated pixel by pixel
+    clean, _ = _pointing_world(False, 0.25)
+    z0 = clean.renderer.render(T).depth_mm.astype(float)
+    inner = both & (z0 > 0)     # away from depth edges (flying pixels err the same way every frame)
+    inner &= np.roll(inner, 1, 0) & np.roll(inner, -1, 0) & np.roll(inner, 1, 1) & np.roll(inner, -1, 1)
+    dn = w.scene.camera.depth_noise
+    bias = dn.bias_mm + dn.bias_mm_per_m * z0[inner] / 1000.0
+    ea, eb = a.depth_mm[inner] - z0[inner] - bias, b.depth_mm[inner] - z0[inner] - bias
+    assert abs(np.corrcoef(ea, eb)[0, 1]) < 0.1

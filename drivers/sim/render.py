@@ -100,27 +100,138 @@ def _object_meshes(obj: ObjectTruth) -> list[tuple[np.ndarray, np.ndarray]]:
     return parts
 
 
-class Renderer:
-    """Renders color + depth + truth ids of one scene. Build once; render many poses."""
+_CELL_PX = 6           # person rays: only pixels in cells (about this size) its triangles may touch
+_CELL_EPS = 1e-5       # slack of the cell test in the normalized plane (~0.006 px)
+_NEAR_M = 0.05         # person vertices nearer than this: cast the whole frame
 
-    def __init__(self, scene: Scene, seed: int = 0):
+
+class _CellGrid:
+    """A regular grid over the undistorted normalized plane (x/z, y/z) and the pixels in each cell.
+
+    A camera ray through a pixel has direction ``(x, y, 1)``; a triangle in front of the camera is
+    hit by it only if ``(x, y)`` lies in the triangle projected onto the plane z = 1 (straight
+    edges), so the pixels of the cells no projected triangle touches cannot see the person.
+    """
+
+    def __init__(self, dirs_cam: np.ndarray, fx_px: float, cell_px: float):
+        x, y = dirs_cam[:, 0].astype(np.float64), dirs_cam[:, 1].astype(np.float64)
+        self.size = cell_px / fx_px
+        self.x0, self.y0 = x.min() - self.size / 2, y.min() - self.size / 2
+        self.nx = int((x.max() - self.x0) / self.size) + 2
+        self.ny = int((y.max() - self.y0) / self.size) + 2
+        cell = ((y - self.y0) // self.size).astype(np.int64) * self.nx + ((x - self.x0) // self.size).astype(np.int64)
+        self.order = np.argsort(cell, kind="stable")     # pixel indices grouped by cell
+        self.count = np.bincount(cell, minlength=self.nx * self.ny)
+        self.start = np.cumsum(self.count) - self.count
+
+    def pixels(self, xy: np.ndarray) -> np.ndarray:
+        """Flat pixel indices in cells touched by the triangles ``xy`` (F, 3, 2), normalized plane."""
+        s, eps = self.size, _CELL_EPS
+        ylo, yhi = xy[:, :, 1].min(axis=1), xy[:, :, 1].max(axis=1)
+        r0 = np.clip(np.floor((ylo - eps - self.y0) / s), 0, self.ny - 1).astype(np.int64)
+        r1 = np.clip(np.floor((yhi + eps - self.y0) / s), -1, self.ny - 1).astype(np.int64)
+        n_rows = np.maximum(r1 - r0 + 1, 0)
+        tri = np.repeat(np.arange(len(xy)), n_rows)
+        row = r0[tri] + np.arange(len(tri)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows)
+        band0 = np.maximum(self.y0 + row * s, ylo[tri]) - eps     # the strip of the row, within the triangle's y
+        band1 = np.minimum(self.y0 + (row + 1) * s, yhi[tri]) + eps
+        xlo = np.full(len(tri), np.inf)
+        xhi = np.full(len(tri), -np.inf)
+        # x-range of each edge clipped to the strip; their union is the triangle's. A horizontal edge
+        # adds nothing: its end points are on the other edges (an all-horizontal triangle is never hit).
+        a, b = xy, np.roll(xy, -1, axis=1)
+        dy = b[:, :, 1] - a[:, :, 1]
+        sloped = np.abs(dy) > 1e-15
+        slope = np.divide(b[:, :, 0] - a[:, :, 0], dy, out=np.zeros_like(dy), where=sloped)
+        e0 = np.where(sloped, np.minimum(a[:, :, 1], b[:, :, 1]), 1e30)   # never inside a strip
+        e1 = np.where(sloped, np.maximum(a[:, :, 1], b[:, :, 1]), -1e30)
+        for i in range(3):
+            c0 = np.maximum(e0[tri, i], band0)
+            c1 = np.minimum(e1[tri, i], band1)
+            inside = c0 <= c1
+            ax, ay, k = a[tri, i, 0], a[tri, i, 1], slope[tri, i]
+            xa = ax + (c0 - ay) * k
+            xb = ax + (c1 - ay) * k
+            lo_i, hi_i = np.minimum(xa, xb), np.maximum(xa, xb)
+            np.minimum(xlo, np.where(inside, lo_i, np.inf), out=xlo)
+            np.maximum(xhi, np.where(inside, hi_i, -np.inf), out=xhi)
+        ok = xlo <= xhi
+        c0 = np.clip(np.floor((xlo[ok] - eps - self.x0) / s), 0, self.nx).astype(np.int64)
+        c1 = np.clip(np.floor((xhi[ok] + eps - self.x0) / s) + 1, 0, self.nx).astype(np.int64)
+        row = row[ok]
+        span = np.bincount(row * (self.nx + 1) + c0, minlength=self.ny * (self.nx + 1))
+        span -= np.bincount(row * (self.nx + 1) + c1, minlength=self.ny * (self.nx + 1))
+        touched = np.cumsum(span.reshape(self.ny, self.nx + 1), axis=1)[:, :-1].ravel() > 0
+        cells = np.flatnonzero(touched & (self.count > 0))
+        n = self.count[cells]
+        k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + np.repeat(self.start[cells], n)
+        return self.order[k]
+
+
+@dataclass
+class _PoseCache:
+    """Everything deterministic about the static scene at one camera pose (flat pixel arrays)."""
+
+    key: tuple
+    rays: np.ndarray       # (N, 6) float32 world rays
+    hits: _Hits
+    base_rgb: np.ndarray   # (N, 3) float32 shaded color + texture + 0.5 (before noise)
+    z_mm: np.ndarray       # (N,) float32 optical z, 0 on miss
+    valid: np.ndarray      # (N,) bool range, depth FOV and grazing limits
+    zb_mm: np.ndarray      # (N,) float32 z + bias
+    sigma_mm: np.ndarray   # (N,) float32 noise σ
+    edge: np.ndarray       # (N,) bool depth discontinuity
+    color_u8: np.ndarray   # (N, 3) noise-free color
+    depth_u16: np.ndarray  # (N,) noise-free depth
+
+
+@dataclass
+class _PersonHits:
+    """Pixels where the moving person is nearer than the static scene, with its hits there."""
+
+    sel: np.ndarray        # (K,) int64 flat pixel indices
+    t: np.ndarray          # (K,) float32
+    normals: np.ndarray    # (K, 3) float32
+    colors: np.ndarray     # (K, 3) float32 shaded, 0..255
+
+
+class Renderer:
+    """Renders color + depth + truth ids of one scene. Build once; render many poses.
+
+    Fast path (``cache=True``): the static scene at the last camera pose is kept fully shaded
+    (:class:`_PoseCache`); a frame casts the moving person only in the pixel tiles its triangles
+    can touch and recomputes shading, depth and the edge map only where it covers (plus one pixel
+    around it for the edges). ``cache=False`` renders every frame from scratch, full frame; both give
+    identical frames.
+
+    Per-frame noise: the Gaussian pixel noise of color and depth are windows of one cached block of
+    ``2·H·W`` standard normals (drawn once from the seed) at per-frame random offsets; the edge
+    dropouts / flying pixels and the offsets are drawn fresh from ``(seed, seq)``. Same seed and seq
+    give the same frame; within a frame the noise is white, the same pixel gets an independent
+    draw in another frame unless the offsets coincide.
+    """
+
+    def __init__(self, scene: Scene, seed: int = 0, cache: bool = True):
         self.scene = scene
         self.intrinsics = scene.camera.intrinsics
         self.noise = scene.noise
         self.seed = seed
+        self.cache = cache
         self._dirs_cam = pixel_ray_directions(self.intrinsics).astype(np.float32)
         d = self._dirs_cam
         self._inv_ray_norm = (1.0 / np.linalg.norm(d, axis=1)).astype(np.float32)  # rotation-invariant
         tan_h, tan_v = np.tan(np.radians(np.asarray(scene.camera.depth_fov_deg) / 2.0))
         self._in_depth_fov = (np.abs(d[:, 0]) <= tan_h) & (np.abs(d[:, 1]) <= tan_v)   # NFOV depth cone
+        self._cells = _CellGrid(d, self.intrinsics.fx, _CELL_PX)
         self._parts: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []   # vertices, triangles, id, color
         self._add_room()
         for obj in scene.object_truths():
             for v, f in _object_meshes(obj):
                 self._add(v, f, obj.index, obj.color_rgb)
         self._scenes: dict = {}
-        self._ray_cache: tuple[bytes, np.ndarray] | None = None
-        self._hits_cache: tuple[tuple, _Hits] | None = None
+        self._pose: _PoseCache | None = None
+        self._noise_block: np.ndarray | None = None
+        self._person_prev: dict | None = None   # the previous frame's person mesh and its unmoved part
         self._static_for(None)
 
     def _static_for(self, body: "PersonBody | None"):
@@ -165,10 +276,7 @@ class Renderer:
 
     # --- ray casting ------------------------------------------------------------
     def _rays(self, T_world_camera: np.ndarray) -> np.ndarray:
-        """World rays ``(H*W, 6)`` (origin, direction with optical z = 1) for all pixels; cached per pose."""
-        key = np.asarray(T_world_camera, np.float64).tobytes()
-        if self._ray_cache is not None and self._ray_cache[0] == key:
-            return self._ray_cache[1]
+        """World rays ``(H*W, 6)`` (origin, direction with optical z = 1) for all pixels."""
         d_cam = self._dirs_cam
         R = T_world_camera[:3, :3].astype(np.float32)
         rays = np.empty((len(d_cam), 6), dtype=np.float32)
@@ -177,25 +285,9 @@ class Renderer:
         for k in range(3):
             rays[:, 3 + k] = x * R[k, 0] + y * R[k, 1] + R[k, 2]
         rays.flags.writeable = False
-        self._ray_cache = (key, rays)
         return rays
 
-    def _cast(self, T_world_camera: np.ndarray, person: "PersonMesh | None",
-              body: "PersonBody | None") -> tuple[_Hits, np.ndarray]:
-        rays = self._rays(T_world_camera)
-        static = self._static_hits(T_world_camera, body, rays)
-        # the static hits are cached per pose: the person is merged into a copy
-        hits = _Hits(t=static.t.copy(), ids=static.ids.copy(), normals=static.normals.copy(),
-                     colors=static.colors.copy())
-        if person is not None and len(person.triangles):
-            self._merge_person(hits, rays, T_world_camera, person)
-        return hits, rays
-
-    def _static_hits(self, T_world_camera: np.ndarray, body: "PersonBody | None", rays: np.ndarray) -> _Hits:
-        """Hits of the static scene for one pose, cached: a halted robot sees the same static scene."""
-        key = (np.asarray(T_world_camera, np.float64).tobytes(), None if body is None else body.key)
-        if self._hits_cache is not None and self._hits_cache[0] == key:
-            return self._hits_cache[1]
+    def _static_hits(self, rays: np.ndarray, body: "PersonBody | None") -> _Hits:
         scene, offsets, tri_ids, shaded = self._static_for(body)
         r = scene.cast_rays(o3d.core.Tensor(rays))
         t = r["t_hit"].numpy()
@@ -203,49 +295,218 @@ class Renderer:
         miss = gid == o3d.t.geometry.RaycastingScene.INVALID_ID
         tri = offsets[np.where(miss, 0, gid)] + r["primitive_ids"].numpy()
         tri[miss] = len(tri_ids) - 1
-        hits = _Hits(t=t, ids=tri_ids[tri], normals=r["primitive_normals"].numpy(), colors=shaded[tri])
-        self._hits_cache = (key, hits)
-        return hits
+        return _Hits(t=t, ids=tri_ids[tri], normals=r["primitive_normals"].numpy(), colors=shaded[tri])
 
-    def _merge_person(self, hits: _Hits, rays: np.ndarray, T_world_camera: np.ndarray, person: PersonMesh) -> None:
-        intr = self.intrinsics
-        p_cam = transform_points(inv_T(T_world_camera), person.vertices_m)
-        in_front = p_cam[:, 2] > 0.05
-        if not in_front.any():
-            return
-        if in_front.all():
-            uv, _ = project_points(p_cam, intr)
-            u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 2
-            u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 2
-            u0, v0 = max(u0, 0), max(v0, 0)
-            u1, v1 = min(u1, intr.width - 1), min(v1, intr.height - 1)
-            if u1 < u0 or v1 < v0:
-                return
-            vv, uu = np.mgrid[v0:v1 + 1, u0:u1 + 1]
-            index = (vv * intr.width + uu).ravel()
+    def _pose_cache(self, T_world_camera: np.ndarray, body: "PersonBody | None") -> _PoseCache:
+        """The static scene at this pose, shaded; kept for the next frame (a halted robot sees the same)."""
+        key = (np.asarray(T_world_camera, np.float64).tobytes(), None if body is None else body.key)
+        if self.cache and self._pose is not None and self._pose.key == key:
+            return self._pose
+        rays = self._rays(T_world_camera)
+        hits = self._static_hits(rays, body)
+        base_rgb = self._base_rgb(rays, hits.t, hits.colors)
+        z_mm = self._z_mm(hits.t)
+        valid = self._valid(rays, hits.t, hits.normals, self._in_depth_fov, self._inv_ray_norm)
+        zb_mm, sigma_mm = self._bias_sigma(z_mm)
+        diff, _ = self._edges_full(z_mm)
+        pc = _PoseCache(key=key, rays=rays, hits=hits, base_rgb=base_rgb, z_mm=z_mm, valid=valid, zb_mm=zb_mm,
+                        sigma_mm=sigma_mm, edge=diff > self.scene.camera.depth_noise.edge_threshold_mm,
+                        color_u8=self._to_u8(base_rgb.copy()), depth_u16=self._to_u16(z_mm.copy(), valid.copy()))
+        if self.cache:
+            self._pose = pc
+        return pc
+
+    def _person_hits(self, pc: _PoseCache, T_world_camera: np.ndarray,
+                     person: "PersonMesh | None") -> _PersonHits | None:
+        """The moving person merged over the static scene: its pixels, hits and shaded colors.
+
+        Cached path: the triangles whose vertices did not move since the previous frame (the
+        resting hand while the other points) are cast once and their hits kept while they stay
+        put; the moving triangles are cast only in the cells they can touch.
+        """
+        if person is None or not len(person.triangles):
+            return None
+        V = np.asarray(person.vertices_m, np.float32)
+        F = np.asarray(person.triangles, np.uint32)
+        p_cam = transform_points(inv_T(T_world_camera), V)
+        if not (p_cam[:, 2] > 0.0).any():
+            return None
+        everything = np.ones(len(F), bool)
+        if not self.cache or (p_cam[:, 2] <= _NEAR_M).any():
+            self._person_prev = None
+            layers = [self._cast_part(pc, V, F, everything, None)]
         else:
-            index = np.arange(intr.width * intr.height)
+            stable, moving = self._stable_part(pc, V, F, p_cam)
+            layers = [stable, self._cast_part(pc, V, F, moving, p_cam) if moving.any() else None]
+        return self._merge_layers(pc, [lay for lay in layers if lay is not None and len(lay[0])], person)
+
+    def _stable_part(self, pc: _PoseCache, V: np.ndarray, F: np.ndarray, p_cam: np.ndarray):
+        """``(hits of the unmoved triangles or None, mask of the triangles to cast now)``; updates the cache."""
+        prev = self._person_prev
+        moving = np.ones(len(F), bool)
+        stable = None
+        if prev is not None and prev["pose"] == pc.key and np.array_equal(prev["F"], F):
+            if prev["stable"] is not None and np.array_equal(V[prev["stable_vids"]], prev["stable_V"]):
+                stable, moving = prev["stable"], ~prev["stable_tri"]
+                prev["V"] = V.copy()
+                return stable, moving
+            still = (V == prev["V"]).all(axis=1)[F].all(axis=1)
+            if still.any():
+                stable = self._cast_part(pc, V, F, still, p_cam)
+                vids = np.unique(F[still])
+                self._person_prev = {"pose": pc.key, "F": F.copy(), "V": V.copy(), "stable": stable,
+                                     "stable_tri": still, "stable_vids": vids, "stable_V": V[vids]}
+                return stable, ~still
+        self._person_prev = {"pose": pc.key, "F": F.copy(), "V": V.copy(), "stable": None}
+        return stable, moving
+
+    def _cast_part(self, pc: _PoseCache, V: np.ndarray, F: np.ndarray, part: np.ndarray, p_cam):
+        """Hits ``(pixels, t, normals, triangle ids)`` of triangles ``F[part]`` nearer than the static scene.
+
+        ``p_cam`` None: cast every pixel, else only those in cells the projected triangles touch.
+        """
+        sub = F[part]
+        if p_cam is None:
+            index = np.arange(len(pc.z_mm))
+        else:
+            index = self._cells.pixels((p_cam[:, :2] / p_cam[:, 2:3])[sub])
+            if not len(index):
+                return None
         scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3d.core.Tensor(person.vertices_m.astype(np.float32)),
-                            o3d.core.Tensor(person.triangles.astype(np.uint32)))
-        r = scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays[index])))
+        scene.add_triangles(o3d.core.Tensor(V), o3d.core.Tensor(np.ascontiguousarray(sub)))
+        r = scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(pc.rays[index])))
         t = r["t_hit"].numpy()
-        nearer = t < hits.t[index]
-        sel = index[nearer]
-        prim = r["primitive_ids"].numpy()[nearer]
-        hits.t[sel] = t[nearer]
-        hits.ids[sel] = ID_PERSON
-        n = r["primitive_normals"].numpy()[nearer]
-        hits.normals[sel] = n
-        lambert = np.clip(np.abs(n @ _LIGHT_DIR.astype(np.float32)), 0.0, 1.0)
-        hits.colors[sel] = person.colors_rgb[prim] * ((0.38 + 0.62 * lambert) * 255.0)[:, None]
+        nearer = t < pc.hits.t[index]
+        tri = np.flatnonzero(part)[r["primitive_ids"].numpy()[nearer]]
+        return index[nearer], t[nearer], r["primitive_normals"].numpy()[nearer], tri
+
+    def _merge_layers(self, pc: _PoseCache, layers: list, person: PersonMesh) -> _PersonHits | None:
+        """The nearest of the person's hit layers per pixel, shaded (two-sided Lambert + ambient)."""
+        if not layers:
+            return None
+        if len(layers) == 1:
+            sel, t, n, tri = layers[0]
+        else:
+            t_best = pc.hits.t.copy()
+            owner = np.full(len(t_best), -1, np.int64)
+            offset = 0
+            for idx, t, _, _ in layers:      # on a tie the earlier (stable) layer wins
+                m = np.flatnonzero(t < t_best[idx])
+                t_best[idx[m]] = t[m]
+                owner[idx[m]] = offset + m
+                offset += len(idx)
+            sel = np.flatnonzero(owner >= 0)
+            rows = owner[sel]
+            t = np.concatenate([lay[1] for lay in layers])[rows]
+            n = np.concatenate([lay[2] for lay in layers])[rows]
+            tri = np.concatenate([lay[3] for lay in layers])[rows]
+        L = _LIGHT_DIR.astype(np.float32)
+        lambert = np.clip(np.abs(n[:, 0] * L[0] + n[:, 1] * L[1] + n[:, 2] * L[2]), 0.0, 1.0)
+        colors = np.asarray(person.colors_rgb, np.float32)[tri]
+        colors *= ((0.38 + 0.62 * lambert) * 255.0)[:, None]
+        return _PersonHits(sel=sel, t=t, normals=n, colors=colors)
+
+    # --- per-pixel model (same code for the cached static scene and the person's pixels) ----------
+    @staticmethod
+    def _base_rgb(rays: np.ndarray, t: np.ndarray, colors: np.ndarray) -> np.ndarray:
+        """Shaded colors (per-triangle Lambert + ambient, see ``_static_for``) with a faint texture, + 0.5."""
+        t = np.where(np.isfinite(t), t, np.float32(0.0))
+        arg = (rays[:, 0] + rays[:, 3] * t) * np.float32(53.0)
+        arg += (rays[:, 1] + rays[:, 4] * t) * np.float32(41.0)
+        arg += (rays[:, 2] + rays[:, 5] * t) * np.float32(47.0)
+        gain = np.sin(arg, out=arg)
+        gain *= np.float32(0.05)
+        gain += np.float32(1.0)
+        rgb = colors * gain[:, None]
+        rgb += np.float32(0.5)
+        return rgb
+
+    @staticmethod
+    def _z_mm(t: np.ndarray) -> np.ndarray:
+        return np.where(np.isfinite(t), t, np.float32(0.0)) * np.float32(1000.0)
+
+    def _valid(self, rays, t, normals, in_fov, inv_ray_norm) -> np.ndarray:
+        """Depth readable: hit, in range, inside the depth FOV and not grazing."""
+        cam = self.scene.camera
+        valid = np.isfinite(t) & (t >= cam.depth_min_m) & (t <= cam.depth_max_m) & in_fov
+        d, n = rays[:, 3:], normals
+        cos_inc = np.abs(n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2]) * inv_ray_norm
+        valid &= cos_inc >= np.float32(np.cos(np.radians(cam.depth_noise.grazing_deg)))
+        return valid
+
+    def _bias_sigma(self, z_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(z + bias, σ)`` in mm of the Kinect error model at depth ``z_mm``."""
+        dn = self.scene.camera.depth_noise
+        z_m = z_mm * np.float32(0.001)
+        sigma = np.float32(dn.sigma_mm) + np.float32(dn.sigma_mm_per_m2) * z_m * z_m
+        return z_mm + (np.float32(dn.bias_mm) + np.float32(dn.bias_mm_per_m) * z_m), sigma
+
+    def _noisy_mm(self, z_mm: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        zb, sigma = self._bias_sigma(z_mm)
+        return zb + noise * sigma
+
+    def _edges_full(self, z_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Largest 4-neighbour depth difference and that neighbour's depth, every pixel (flat)."""
+        H, W = self.intrinsics.height, self.intrinsics.width
+        img = z_mm.reshape(H, W)
+        best_diff = np.zeros_like(img)
+        best_other = img.copy()
+        full = slice(None)
+        # neighbour above, below, left, right; none across the image border
+        for dst, src in (((slice(1, None), full), (slice(None, -1), full)),
+                         ((slice(None, -1), full), (slice(1, None), full)),
+                         ((full, slice(1, None)), (full, slice(None, -1))),
+                         ((full, slice(None, -1)), (full, slice(1, None)))):
+            other = img[src]
+            diff = np.abs(other - img[dst])
+            take = diff > best_diff[dst]
+            best_diff[dst] = np.where(take, diff, best_diff[dst])
+            best_other[dst] = np.where(take, other, best_other[dst])
+        return best_diff.ravel(), best_other.ravel()
+
+    def _edges_at(self, z_mm: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_edges_full` at the flat pixel indices ``idx`` only."""
+        H, W = self.intrinsics.height, self.intrinsics.width
+        row, col = np.divmod(idx, W)
+        own = z_mm[idx]
+        best_diff = np.zeros_like(own)
+        best_other = own.copy()
+        for step, inside in ((-W, row > 0), (W, row < H - 1), (-1, col > 0), (1, col < W - 1)):
+            other = z_mm[np.where(inside, idx + step, idx)]
+            diff = np.abs(other - own)
+            take = diff > best_diff
+            best_diff = np.where(take, diff, best_diff)
+            best_other = np.where(take, other, best_other)
+        return best_diff, best_other
+
+    @staticmethod
+    def _to_u8(rgb: np.ndarray) -> np.ndarray:
+        return np.clip(rgb, 0, 255, out=rgb).astype(np.uint8)
+
+    @staticmethod
+    def _to_u16(z_mm: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        valid &= z_mm > 0
+        out = np.rint(np.clip(z_mm, 0, 65535, out=z_mm), out=z_mm)
+        out *= valid
+        return out.astype(np.uint16)
+
+    def _noise(self) -> np.ndarray:
+        """The cached block of ``2·H·W`` float32 standard normals of this seed."""
+        if self._noise_block is None:
+            n = 2 * len(self._dirs_cam)
+            self._noise_block = np.random.default_rng([self.seed, 7, 1]).standard_normal(n, dtype=np.float32)
+        return self._noise_block
 
     # --- public -----------------------------------------------------------------
     def render_truth_ids(self, T_world_camera: np.ndarray, person: PersonMesh | None = None,
                          body: PersonBody | None = None) -> np.ndarray:
         """Per-pixel truth id ``(H, W)`` int32 (object index, ID_ROOM, ID_PERSON or ID_NONE)."""
-        hits, _ = self._cast(T_world_camera, person, body)
-        return hits.ids.reshape(self.intrinsics.height, self.intrinsics.width)
+        pc = self._pose_cache(T_world_camera, body)
+        ph = self._person_hits(pc, T_world_camera, person)
+        ids = pc.hits.ids.copy()
+        if ph is not None:
+            ids[ph.sel] = ID_PERSON
+        return ids.reshape(self.intrinsics.height, self.intrinsics.width)
 
     def render(self, T_world_camera: np.ndarray, stamp_ns: int = 0, seq: int = 0,
                person: PersonMesh | None = None, body: PersonBody | None = None) -> RGBDFrame:
@@ -255,76 +516,88 @@ class Renderer:
         """
         intr = self.intrinsics
         H, W = intr.height, intr.width
-        hits, rays = self._cast(T_world_camera, person, body)
-        rng = np.random.default_rng([self.seed, seq, 7]) if self.noise else None
-        color = self._shade(hits, rays, rng)
-        depth = self._depth(hits, rays, rng)
+        pc = self._pose_cache(T_world_camera, body)
+        ph = self._person_hits(pc, T_world_camera, person)
+        if not self.cache and ph is not None:   # from scratch: merge into full-frame arrays, shade all
+            pc = self._merged(pc, ph)
+            ph = None
+        if self.noise:
+            color, depth = self._noisy_frame(pc, ph, np.random.default_rng([self.seed, seq, 7]))
+        else:
+            color, depth = pc.color_u8.copy(), pc.depth_u16.copy()
+            if ph is not None:
+                p = self._person_pixels(pc, ph)
+                color[ph.sel] = self._to_u8(p["base_rgb"])
+                depth[ph.sel] = self._to_u16(p["z_mm"], p["valid"])
         return RGBDFrame(stamp_ns=int(stamp_ns), color_rgb=color.reshape(H, W, 3), depth_mm=depth.reshape(H, W),
                          intrinsics=intr, seq=int(seq))
 
-    def _shade(self, hits: _Hits, rays: np.ndarray, rng) -> np.ndarray:
-        """Shaded colors (per-triangle Lambert + ambient, see ``_static_for``) with a faint texture."""
-        hit = np.isfinite(hits.t)
-        d = rays[:, 3:]
-        t = np.where(hit, hits.t, np.float32(0.0))
-        arg = (rays[:, 0] + d[:, 0] * t) * np.float32(53.0)
-        arg += (rays[:, 1] + d[:, 1] * t) * np.float32(41.0)
-        arg += (rays[:, 2] + d[:, 2] * t) * np.float32(47.0)
-        gain = np.sin(arg, out=arg)
-        gain *= np.float32(0.05)
-        gain += np.float32(1.0)
-        rgb = hits.colors * gain[:, None]
-        if rng is not None and self.scene.camera.color_noise > 0:   # luminance noise, one draw per pixel
-            rgb += (rng.standard_normal(len(rgb), dtype=np.float32) * np.float32(self.scene.camera.color_noise))[:, None]
-        rgb += np.float32(0.5)
-        return np.clip(rgb, 0, 255, out=rgb).astype(np.uint8)
+    def _person_pixels(self, pc: _PoseCache, ph: _PersonHits) -> dict:
+        rays = pc.rays[ph.sel]
+        z_mm = self._z_mm(ph.t)
+        return {"base_rgb": self._base_rgb(rays, ph.t, ph.colors), "z_mm": z_mm,
+                "valid": self._valid(rays, ph.t, ph.normals, self._in_depth_fov[ph.sel], self._inv_ray_norm[ph.sel])}
 
-    def _depth(self, hits: _Hits, rays: np.ndarray, rng) -> np.ndarray:
+    def _merged(self, pc: _PoseCache, ph: _PersonHits) -> _PoseCache:
+        """A full-frame pose cache with the person's hits merged in (the uncached reference path)."""
+        t, normals, colors, ids = pc.hits.t.copy(), pc.hits.normals.copy(), pc.hits.colors.copy(), pc.hits.ids.copy()
+        t[ph.sel], normals[ph.sel], colors[ph.sel], ids[ph.sel] = ph.t, ph.normals, ph.colors, ID_PERSON
+        hits = _Hits(t=t, ids=ids, normals=normals, colors=colors)
+        base_rgb = self._base_rgb(pc.rays, t, colors)
+        z_mm = self._z_mm(t)
+        valid = self._valid(pc.rays, t, normals, self._in_depth_fov, self._inv_ray_norm)
+        zb_mm, sigma_mm = self._bias_sigma(z_mm)
+        diff, _ = self._edges_full(z_mm)
+        return _PoseCache(key=pc.key, rays=pc.rays, hits=hits, base_rgb=base_rgb, z_mm=z_mm, valid=valid,
+                          zb_mm=zb_mm, sigma_mm=sigma_mm, edge=diff > self.scene.camera.depth_noise.edge_threshold_mm,
+                          color_u8=self._to_u8(base_rgb.copy()), depth_u16=self._to_u16(z_mm.copy(), valid.copy()))
+
+    def _noisy_frame(self, pc: _PoseCache, ph: _PersonHits | None, rng) -> tuple[np.ndarray, np.ndarray]:
+        """Color with luminance noise and depth with the Kinect error model, edge dropouts and flying pixels."""
         cam = self.scene.camera
         dn = cam.depth_noise
-        z = hits.t
-        hit = np.isfinite(z)
-        valid = hit & (z >= cam.depth_min_m) & (z <= cam.depth_max_m) & self._in_depth_fov
-        d, n = rays[:, 3:], hits.normals
-        cos_inc = np.abs(n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2]) * self._inv_ray_norm
-        valid &= cos_inc >= np.float32(np.cos(np.radians(dn.grazing_deg)))
-        z_mm = np.where(hit, z, np.float32(0.0)) * np.float32(1000.0)
-        if rng is not None:
-            z_mm = self._edge_artifacts(z_mm, hit, rng, valid)
-            z_m = z_mm * np.float32(0.001)
-            sigma = np.float32(dn.sigma_mm) + np.float32(dn.sigma_mm_per_m2) * z_m * z_m
-            z_mm += np.float32(dn.bias_mm) + np.float32(dn.bias_mm_per_m) * z_m
-            z_mm += rng.standard_normal(len(z_mm), dtype=np.float32) * sigma
-        valid &= z_mm > 0
-        out = np.rint(np.clip(z_mm, 0, 65535, out=z_mm), out=z_mm)
-        out[~valid] = 0
-        return out.astype(np.uint16)
-
-    def _edge_artifacts(self, z_mm: np.ndarray, hit: np.ndarray, rng, valid: np.ndarray) -> np.ndarray:
-        """Dropout and flying pixels where a 4-neighbour differs by more than the edge threshold."""
-        H, W = self.intrinsics.height, self.intrinsics.width
-        dn = self.scene.camera.depth_noise
-        img = np.where(hit, z_mm, 0.0).reshape(H, W)
-        best_diff = np.zeros_like(img)
-        best_other = img.copy()
-        for axis, shift in ((0, 1), (0, -1), (1, 1), (1, -1)):
-            other = np.roll(img, shift, axis=axis)
-            diff = np.abs(other - img)
-            take = diff > best_diff
-            best_diff = np.where(take, diff, best_diff)
-            best_other = np.where(take, other, best_other)
-        edge = (best_diff > dn.edge_threshold_mm).ravel()
-        if not edge.any():
-            return z_mm
+        N = len(pc.z_mm)
+        o_color, o_depth = rng.integers(0, N + 1, size=2)
+        block = self._noise()
+        n_color, n_depth = block[o_color:o_color + N], block[o_depth:o_depth + N]
+        cn = np.float32(cam.color_noise)
+        # color: cached static base + noise, the person's pixels replaced
+        rgb = pc.base_rgb + (n_color * cn)[:, None]
+        z_mm, valid, edge = pc.z_mm, pc.valid.copy(), pc.edge
+        if ph is not None:
+            p = self._person_pixels(pc, ph)
+            rgb[ph.sel] = p["base_rgb"] + (n_color[ph.sel] * cn)[:, None]
+            z_mm = z_mm.copy()
+            z_mm[ph.sel] = p["z_mm"]
+            valid[ph.sel] = p["valid"]
+            near = self._dilated(ph.sel)    # the edge state can change there
+            edge = edge.copy()
+            edge[near] = self._edges_at(z_mm, near)[0] > dn.edge_threshold_mm
+        color = self._to_u8(rgb)
+        # depth: noisy static, the person's pixels and flying pixels replaced
+        depth = n_depth * pc.sigma_mm
+        depth += pc.zb_mm
+        if ph is not None:
+            depth[ph.sel] = self._noisy_mm(z_mm[ph.sel], n_depth[ph.sel])
         idx = np.flatnonzero(edge)
         u = rng.random(len(idx), dtype=np.float32)
-        drop = idx[u < dn.edge_invalid_probability]
-        fly_mask = (u >= dn.edge_invalid_probability) & (u < dn.edge_invalid_probability + dn.flying_probability)
-        fly = idx[fly_mask]
-        out = z_mm.copy()
-        valid[drop] = False
-        other = best_other.ravel()[fly]
+        valid[idx[u < dn.edge_invalid_probability]] = False
+        fly = idx[(u >= dn.edge_invalid_probability) & (u < dn.edge_invalid_probability + dn.flying_probability)]
         w = rng.uniform(0.2, 0.8, len(fly)).astype(np.float32)
-        has_other = other > 0
-        out[fly] = np.where(has_other, w * out[fly] + (1 - w) * other, out[fly])
-        return out
+        other = self._edges_at(z_mm, fly)[1]
+        z_fly = np.where(other > 0, w * z_mm[fly] + (1 - w) * other, z_mm[fly])
+        depth[fly] = self._noisy_mm(z_fly, n_depth[fly])
+        return color, self._to_u16(depth, valid)
+
+    def _dilated(self, sel: np.ndarray) -> np.ndarray:
+        """Flat indices of ``sel`` and its 4-neighbours."""
+        H, W = self.intrinsics.height, self.intrinsics.width
+        m = np.zeros(H * W, bool)
+        m[sel] = True
+        m = m.reshape(H, W)
+        d = m.copy()
+        d[1:] |= m[:-1]
+        d[:-1] |= m[1:]
+        d[:, 1:] |= m[:, :-1]
+        d[:, :-1] |= m[:, 1:]
+        return np.flatnonzero(d)
