@@ -2,9 +2,13 @@
 
 One ray per color pixel, built from the *undistorted* coordinate of the pixel centre, so the image
 carries the lens distortion of the scene's intrinsics. Depth is registered to color: the optical z
-of the first hit, in millimetres. The static room and objects live in one ``RaycastingScene`` built
-once; the person (body, arms, hands) is a second small scene built per frame and cast only inside
-its image bounding box, merged by nearest hit.
+of the first hit, in millimetres. The static room and objects (and the standing person's body) live
+in one ``RaycastingScene`` built once per body; their hits, shading, validity and edge map are kept
+for the last camera pose. The moving person (arms, hands) is a second small scene built per frame,
+cast only at pixels whose rays can reach its triangles (a cell grid in the undistorted normalized
+plane), its unmoved triangles reused from the previous frame, and merged by nearest hit; only the
+pixels it covers (plus their neighbours for the edge map) are shaded anew. ``Renderer(cache=False)``
+renders every frame from scratch and gives the same frames (tests check bit equality).
 
 Azure Kinect depth error model (noise on): the hardware spec bounds the systematic error by
 11 mm + 0.1 % of distance and the random error by σ ≤ 17 mm; we use
@@ -13,7 +17,8 @@ Azure Kinect depth error model (noise on): the hardware spec bounds the systemat
 ``depth_min_m..depth_max_m``, outside the NFOV depth field of view, at grazing angles, and for
 part of the pixels at depth discontinuities; another part become flying pixels (a mix of the two
 depths). With ``noise = false`` there is no bias, noise, dropout or flying pixel (range, FOV and
-grazing limits stay).
+grazing limits stay). Depth neighbours across the image border do not count for edges. The Gaussian
+pixel noise is taken from a cached block of normals at random per-frame offsets (see :class:`Renderer`).
 
 Truth ids: index of the object in the scene (0..N-1), :data:`ID_ROOM` for floor and walls,
 :data:`ID_PERSON` for the simulated person, :data:`ID_NONE` where a ray hits nothing.
@@ -26,7 +31,7 @@ import numpy as np
 import open3d as o3d
 
 from ..types import RGBDFrame
-from .geometry import pixel_ray_directions, project_points, transform_points, inv_T
+from .geometry import inv_T, pixel_ray_directions, transform_points
 from .scene import ObjectTruth, Scene
 
 ID_NONE = -1
@@ -178,11 +183,11 @@ class _PoseCache:
     base_rgb: np.ndarray   # (N, 3) float32 shaded color + texture + 0.5 (before noise)
     z_mm: np.ndarray       # (N,) float32 optical z, 0 on miss
     valid: np.ndarray      # (N,) bool range, depth FOV and grazing limits
-    zb_mm: np.ndarray      # (N,) float32 z + bias
-    sigma_mm: np.ndarray   # (N,) float32 noise σ
-    edge: np.ndarray       # (N,) bool depth discontinuity
-    color_u8: np.ndarray   # (N, 3) noise-free color
-    depth_u16: np.ndarray  # (N,) noise-free depth
+    zb_mm: np.ndarray | None       # (N,) float32 z + bias (noise on)
+    sigma_mm: np.ndarray | None    # (N,) float32 noise σ (noise on)
+    edge: np.ndarray | None        # (N,) bool depth discontinuity (noise on)
+    color_u8: np.ndarray | None    # (N, 3) final color (noise off)
+    depth_u16: np.ndarray | None   # (N,) final depth (noise off)
 
 
 @dataclass
@@ -230,7 +235,7 @@ class Renderer:
                 self._add(v, f, obj.index, obj.color_rgb)
         self._scenes: dict = {}
         self._pose: _PoseCache | None = None
-        self._noise_block: np.ndarray | None = None
+        self._noise_block: tuple[np.ndarray, np.ndarray] | None = None
         self._person_prev: dict | None = None   # the previous frame's person mesh and its unmoved part
         self._static_for(None)
 
@@ -307,11 +312,7 @@ class Renderer:
         base_rgb = self._base_rgb(rays, hits.t, hits.colors)
         z_mm = self._z_mm(hits.t)
         valid = self._valid(rays, hits.t, hits.normals, self._in_depth_fov, self._inv_ray_norm)
-        zb_mm, sigma_mm = self._bias_sigma(z_mm)
-        diff, _ = self._edges_full(z_mm)
-        pc = _PoseCache(key=key, rays=rays, hits=hits, base_rgb=base_rgb, z_mm=z_mm, valid=valid, zb_mm=zb_mm,
-                        sigma_mm=sigma_mm, edge=diff > self.scene.camera.depth_noise.edge_threshold_mm,
-                        color_u8=self._to_u8(base_rgb.copy()), depth_u16=self._to_u16(z_mm.copy(), valid.copy()))
+        pc = self._shaded(key, rays, hits, base_rgb, z_mm, valid)
         if self.cache:
             self._pose = pc
         return pc
@@ -388,7 +389,7 @@ class Renderer:
             sel, t, n, tri = layers[0]
         else:
             t_best = pc.hits.t.copy()
-            owner = np.full(len(t_best), -1, np.int64)
+            owner = np.full(len(t_best), -1, np.int32)
             offset = 0
             for idx, t, _, _ in layers:      # on a tie the earlier (stable) layer wins
                 m = np.flatnonzero(t < t_best[idx])
@@ -490,11 +491,12 @@ class Renderer:
         out *= valid
         return out.astype(np.uint16)
 
-    def _noise(self) -> np.ndarray:
-        """The cached block of ``2·H·W`` float32 standard normals of this seed."""
+    def _noise(self) -> tuple[np.ndarray, np.ndarray]:
+        """The cached block of ``2·H·W`` float32 standard normals of this seed, and it × color noise."""
         if self._noise_block is None:
             n = 2 * len(self._dirs_cam)
-            self._noise_block = np.random.default_rng([self.seed, 7, 1]).standard_normal(n, dtype=np.float32)
+            unit = np.random.default_rng([self.seed, 7, 1]).standard_normal(n, dtype=np.float32)
+            self._noise_block = (unit, unit * np.float32(self.scene.camera.color_noise))
         return self._noise_block
 
     # --- public -----------------------------------------------------------------
@@ -546,11 +548,19 @@ class Renderer:
         base_rgb = self._base_rgb(pc.rays, t, colors)
         z_mm = self._z_mm(t)
         valid = self._valid(pc.rays, t, normals, self._in_depth_fov, self._inv_ray_norm)
-        zb_mm, sigma_mm = self._bias_sigma(z_mm)
-        diff, _ = self._edges_full(z_mm)
-        return _PoseCache(key=pc.key, rays=pc.rays, hits=hits, base_rgb=base_rgb, z_mm=z_mm, valid=valid,
-                          zb_mm=zb_mm, sigma_mm=sigma_mm, edge=diff > self.scene.camera.depth_noise.edge_threshold_mm,
-                          color_u8=self._to_u8(base_rgb.copy()), depth_u16=self._to_u16(z_mm.copy(), valid.copy()))
+        return self._shaded(pc.key, pc.rays, hits, base_rgb, z_mm, valid)
+
+    def _shaded(self, key, rays, hits, base_rgb, z_mm, valid) -> _PoseCache:
+        """The pose cache: with noise the error-model terms and edge map, without the final images."""
+        if self.noise:
+            zb_mm, sigma_mm = self._bias_sigma(z_mm)
+            edge = self._edges_full(z_mm)[0] > self.scene.camera.depth_noise.edge_threshold_mm
+            color_u8 = depth_u16 = None
+        else:
+            zb_mm = sigma_mm = edge = None
+            color_u8, depth_u16 = self._to_u8(base_rgb.copy()), self._to_u16(z_mm.copy(), valid.copy())
+        return _PoseCache(key=key, rays=rays, hits=hits, base_rgb=base_rgb, z_mm=z_mm, valid=valid, zb_mm=zb_mm,
+                          sigma_mm=sigma_mm, edge=edge, color_u8=color_u8, depth_u16=depth_u16)
 
     def _noisy_frame(self, pc: _PoseCache, ph: _PersonHits | None, rng) -> tuple[np.ndarray, np.ndarray]:
         """Color with luminance noise and depth with the Kinect error model, edge dropouts and flying pixels."""
@@ -558,15 +568,14 @@ class Renderer:
         dn = cam.depth_noise
         N = len(pc.z_mm)
         o_color, o_depth = rng.integers(0, N + 1, size=2)
-        block = self._noise()
-        n_color, n_depth = block[o_color:o_color + N], block[o_depth:o_depth + N]
-        cn = np.float32(cam.color_noise)
+        unit, scaled = self._noise()
+        n_color, n_depth = scaled[o_color:o_color + N], unit[o_depth:o_depth + N]
         # color: cached static base + noise, the person's pixels replaced
-        rgb = pc.base_rgb + (n_color * cn)[:, None]
+        rgb = pc.base_rgb + n_color[:, None]
         z_mm, valid, edge = pc.z_mm, pc.valid.copy(), pc.edge
         if ph is not None:
             p = self._person_pixels(pc, ph)
-            rgb[ph.sel] = p["base_rgb"] + (n_color[ph.sel] * cn)[:, None]
+            rgb[ph.sel] = p["base_rgb"] + n_color[ph.sel][:, None]
             z_mm = z_mm.copy()
             z_mm[ph.sel] = p["z_mm"]
             valid[ph.sel] = p["valid"]
