@@ -47,6 +47,11 @@ class ZenohConfig:
 class CameraConfig:
     driver: str = "k4a"
     options: Mapping[str, Any] = field(default_factory=dict)
+    # pose of the color optical frame in the frame SLAM reports (4x4 rows); empty = the ROS
+    # camera_link -> optical rotation (x forward, y left, z up -> x right, y down, z forward)
+    T_camerabase_camera: list = field(default_factory=list)
+    up_from: str = "slam"             # gravity for upright boxes: slam | tilt | camera_y
+    tilt_deg: float = 0.0             # with up_from = "tilt": camera pitched down by this much
 
 
 @dataclass(frozen=True)
@@ -86,8 +91,18 @@ class BaseConfig:
 class GeometryConfig:
     method: str = "default"
     tolerance_deg: float = 3.0
-    margins_m: float = 0.0
-    samples: int = 2000
+    margin_m: list = field(default_factory=lambda: [0.03, 0.03, 0.02])  # crop margins per object axis
+    min_inliers: int = 10             # fingertip samples that must agree for a feature point
+    max_spread_m: float = 0.015       # ... within this RMS spread
+
+
+@dataclass(frozen=True)
+class ScanConfig:
+    plan: str = "around"              # around: stops on a circle around the object; stops: the list below
+    count: int = 7                    # around: stops after the labeling spot
+    radius_m: float = 1.2             # around: distance of the camera from the object centre
+    stops: list = field(default_factory=list)   # stops: [[x_m, y_m, yaw_deg], ...] in the map frame
+    save_timeout_s: float = 5.0       # wait this long at a halt for consistent color, depth and pose
 
 
 @dataclass(frozen=True)
@@ -116,6 +131,7 @@ class Config:
     base: BaseConfig = BaseConfig()
     dialog: Mapping[str, Any] = field(default_factory=dict)  # passed to the dialog's DialogConfig.from_dict
     geometry: GeometryConfig = GeometryConfig()
+    scan: ScanConfig = ScanConfig()
     dataset: DatasetConfig = DatasetConfig()
     sync: SyncConfig = SyncConfig()
     source: str | None = None           # the file it was read from
@@ -134,13 +150,47 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("slam", "msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
     ("base", "driver"): ("zenoh", "sim", "none"),
     ("geometry", "method"): ("default", "paper"),
+    ("camera", "up_from"): ("slam", "tilt", "camera_y"),
+    ("scan", "plan"): ("around", "stops"),
 }
 # values that must be > 0 (the rest of the numbers must be >= 0)
-POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"), ("geometry", "samples"),
-            ("sync", "max_skew_s")}
+POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
+            ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
+            ("scan", "save_timeout_s"), ("sync", "max_skew_s")}
+# list-valued keys: (shape description, checker)
+LISTS = {
+    ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",
+    ("geometry", "margin_m"): "3 numbers >= 0 (length, width, height margins)",
+    ("scan", "stops"): "a list of [x_m, y_m, yaw_deg]",
+}
 SECTIONS = {"robot": RobotConfig, "zenoh": ZenohConfig, "camera": CameraConfig, "hands": HandsConfig,
             "speech": SpeechConfig, "slam": SlamConfig, "base": BaseConfig, "geometry": GeometryConfig,
-            "dataset": DatasetConfig, "sync": SyncConfig}
+            "scan": ScanConfig, "dataset": DatasetConfig, "sync": SyncConfig}
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_list(section: str, key: str, value: Any) -> list:
+    where = f"[{section}] {key}"
+    what = LISTS[(section, key)]
+    bad = ConfigError(f"{where}: must be {what}, got {value!r}")
+    if not isinstance(value, list):
+        raise bad
+    if key == "T_camerabase_camera":
+        if value and (len(value) != 4 or not all(isinstance(r, list) and len(r) == 4 and all(map(_is_number, r))
+                                                 for r in value)):
+            raise bad
+        if value and [float(x) for x in value[3]] != [0.0, 0.0, 0.0, 1.0]:
+            raise ConfigError(f"{where}: the last row must be [0, 0, 0, 1]")
+    elif key == "margin_m":
+        if len(value) != 3 or not all(_is_number(v) and v >= 0 for v in value):
+            raise bad
+    elif key == "stops":
+        if not all(isinstance(s, list) and len(s) == 3 and all(map(_is_number, s)) for s in value):
+            raise bad
+    return [list(map(float, v)) if isinstance(v, list) else float(v) for v in value]
 
 
 def _type_name(t) -> str:
@@ -154,6 +204,8 @@ def _check_value(section: str, key: str, value: Any, default: Any, annotation: s
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise ConfigError(f"{where}: must be a list of strings, got {value!r}")
         return tuple(value)
+    if annotation == "list":
+        return _check_list(section, key, value)
     if annotation.startswith("Mapping"):
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: must be a table, got {value!r}")

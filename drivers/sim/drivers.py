@@ -130,17 +130,27 @@ class _SimDriver:
 
 
 class SimCamera(_SimDriver, Camera):
-    """RGB-D frames rendered at the scene's ``fps``."""
+    """RGB-D frames rendered at the scene's ``fps``.
 
-    def __init__(self, world: SimWorld, clock: SimClock):
+    ``moving_fps``: while the base drives, render only this many frames a second (rendering is
+    the simulation's cost, and the service uses no frames while the robot moves). None = always ``fps``.
+    """
+
+    def __init__(self, world: SimWorld, clock: SimClock, moving_fps: float | None = None):
         super().__init__(world, clock)
         self.rate_hz = world.scene.camera.fps
+        self.moving_fps = moving_fps
+        self.last_emit_s = -np.inf
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
         return self.world.intrinsics
 
     def _emit(self, t_s: float) -> None:
+        if (self.moving_fps and self.world.base.moving(t_s)
+                and t_s - self.last_emit_s < 1.0 / self.moving_fps - 1e-9):
+            return
+        self.last_emit_s = t_s
         self._sink(self.world.render(t_s))
 
 
@@ -212,8 +222,8 @@ class SimBase(_SimDriver, Base):
             self.world.cancel_goal(self.clock.now_s)
 
 
-def make_sim_drivers(world: SimWorld, clock: SimClock | None = None) -> dict:
+def make_sim_drivers(world: SimWorld, clock: SimClock | None = None, moving_fps: float | None = None) -> dict:
     """One of each sim driver on a shared clock: keys clock, camera, hands, speech, slam, base."""
     clock = clock or SimClock(world)
-    return {"clock": clock, "camera": SimCamera(world, clock), "hands": SimHands(world, clock),
+    return {"clock": clock, "camera": SimCamera(world, clock, moving_fps), "hands": SimHands(world, clock),
             "speech": SimSpeech(world, clock), "slam": SimSlam(world, clock), "base": SimBase(world, clock)}

@@ -178,7 +178,8 @@ class SimPerson:
         self._right = _Motion(0.0, 0.0, self._rest_pose("right"), self._rest_pose("right"))
         self._left_pose_world = {p: self._left_hand(p) for p in ("open_palm", "fist", "relaxed")}
         self._confirm_from_s: float | None = None
-        self._speech: list[tuple[float, float]] = []     # "name" episodes (start_s, end_s or inf)
+        # speaking episodes (start_s, end_s or inf): the person starts in idle by saying the label
+        self._speech: list[tuple[float, float]] = [(0.0, np.inf)]
         self._utter_cursor_s = -np.inf
         rng = np.random.default_rng([seed, 31])
         self._tremor_freq = rng.uniform(3.0, 9.0, size=(3, 3))
@@ -226,13 +227,41 @@ class SimPerson:
         wrist = self.shoulder[side] + lateral * 0.06 - UP * 0.60 + self.forward * 0.05
         return self._place("relaxed", side, self._frame(-UP, -lateral), wrist)
 
-    def _left_hand(self, pose: str) -> np.ndarray:
+    def _left_hand(self, pose: str, shift_m: np.ndarray | None = None) -> np.ndarray:
         if pose == "relaxed":
             return self._rest_pose("left")
         top = float(self.target.corners_world()[:, 2].max())
         wrist = self.position_world + self.left * 0.30 + self.forward * 0.30
         wrist[2] = min(max(top + 0.05, 0.30), self.shoulder_height_m - 0.25)
+        if shift_m is not None:
+            wrist = wrist + shift_m
         return self._place(pose, "left", self._frame(UP, self.forward), wrist)
+
+    def keep_left_hand_in_view(self, T_world_camera: np.ndarray, intr: CameraIntrinsics,
+                               margin_px: float = 40.0) -> None:
+        """Moves the raised left hand towards the object until the camera sees all of it.
+
+        A person standing beside a near object would otherwise hold the confirming hand outside
+        the picture; a real person, watching the robot's display, brings it into view.
+        """
+        T_camera_world = inv_T(T_world_camera)
+        toward = self.target.T_world_object[:3, 3] - self.position_world
+        toward[2] = 0.0
+        toward /= max(np.linalg.norm(toward), 1e-9)
+
+        def inside(pts: np.ndarray) -> bool:
+            p_cam = transform_points(T_camera_world, pts)
+            if np.any(p_cam[:, 2] < 0.1):
+                return False
+            uv, _ = project_points(p_cam, intr)
+            return bool(np.all((uv >= margin_px) & (uv <= [intr.width - margin_px, intr.height - margin_px])))
+
+        for step in range(16):  # up to 0.8 m
+            shift = toward * 0.05 * step
+            poses = {p: self._left_hand(p, shift) for p in ("open_palm", "fist")}
+            if all(inside(v) for v in poses.values()):
+                self._left_pose_world.update(poses)
+                return
 
     def _pointing_pose(self, name: str, contact: np.ndarray) -> np.ndarray:
         centre = self.target.T_world_object[:3, 3]
@@ -285,7 +314,7 @@ class SimPerson:
             rest = self._rest_pose("right")
             start = now_right if self.present else rest
             self._right = _Motion(t_s, t_s + (move if self.present else 0.0), start, rest)
-            if state_name == "name":
+            if state_name in ("idle", "name"):  # the person starts by saying the label
                 self._speech.append((t_s, np.inf))
 
     def _contact(self, name: str) -> np.ndarray:

@@ -38,6 +38,7 @@ class SimWorld:
         self.target = self.objects[scene.object_index(scene.person.target)]
         cam0 = self.T_world_camera_true(0.0)[:3, 3]
         self.person = SimPerson(scene.person, self.target, cam0, self.seed, scene.noise)
+        self.person.keep_left_hand_in_view(self.T_world_camera_true(0.0), self.intrinsics)
         self._renderer = None    # built on first render (Open3D scene building costs ~0.1 s)
 
     @property

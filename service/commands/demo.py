@@ -1,0 +1,52 @@
+"""`labelbot demo [--scene NAME|FILE] [--seed N] [--out DIR]` — the whole product in a simulated world.
+
+Runs the real service, dialog, zenoh sessions and dataset writer against a simulated robot (RGB-D
+rendering, a person who speaks and points, a base and a SLAM with the paper's error), then
+compares the labels with the simulation's ground truth and writes a report and a contact sheet.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scene", default="paper_workspace",
+                        help="a built-in scene name (see --list-scenes) or a scene TOML file")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (a run is deterministic for a seed)")
+    parser.add_argument("--out", default="demo-out", help="output folder (dataset, sim_truth.json, report)")
+    parser.add_argument("--method", default="default", choices=["default", "paper"], help="box fitting method")
+    parser.add_argument("--target", help="the object to label (overrides the scene's [person] target)")
+    parser.add_argument("--list-scenes", action="store_true", help="print the built-in scenes and exit")
+    parser.add_argument("--robot", default="robot", help="robot name on the bus (ctl finds `robot` by default)")
+    parser.add_argument("--quiet", action="store_true", help="print only the report")
+
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.list_scenes:
+        from labelbot.drivers.sim.scene import Scene, list_scenes
+        for name in list_scenes():
+            sc = Scene.load(name)
+            objs = ", ".join(o.name for o in sc.object_truths())
+            print(f"{name:<16} {len(sc.robot.stops)} stops; objects: {objs}")
+        return 0
+    from labelbot.drivers.sim.scene import SceneError
+    from labelbot.service.demo import DemoError, run_demo
+
+    overrides = {"person": {"target": args.target}} if args.target else None
+    say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
+    try:
+        result = run_demo(args.scene, seed=args.seed, out_dir=args.out, method=args.method,
+                          overrides=overrides, robot=args.robot, progress=say)
+    except (SceneError, DemoError, OSError, ValueError) as exc:
+        print(f"labelbot demo: {exc}", file=sys.stderr)
+        return 1
+    print()
+    print(result.text, end="")
+    print(f"\n{result.views} views in {result.session_dir}")
+    print(f"report: {result.out_dir / 'report.txt'}, contact sheet: {result.out_dir / 'contact_sheet.jpg'}")
+    print(f"done in {result.wall_s:.1f} s wall clock for {result.sim_s:.1f} s of simulated time")
+    return 0
