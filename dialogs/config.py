@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, fields
 @dataclass
 class DialogConfig:
     hold_s: float = 1.0              # confirmation hold before a command fires
-    min_score: float = 0.5           # gesture margin needed on both hands
+    min_score: float = 0.3           # gesture margin needed on both hands (real photos: 0.23-0.55 under noise)
     gate_max_gap_s: float = 0.5      # no hand frame for this long = hands lost (hold resets)
     label_timeout_s: float = 8.0     # no speech for this long after 'start' -> incomplete
     name_timeout_s: float = 60.0     # waiting for the spoken label

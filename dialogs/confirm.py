@@ -34,7 +34,7 @@ class GateOutput:
 class ConfirmGate:
     """Fires a right-hand command confirmed by a left fist held for ``hold_s`` seconds."""
 
-    def __init__(self, hold_s: float = 1.0, min_score: float = 0.5, max_gap_s: float = 0.5) -> None:
+    def __init__(self, hold_s: float = 1.0, min_score: float = 0.3, max_gap_s: float = 0.5) -> None:
         if not hold_s > 0:
             raise ValueError(f"hold_s must be > 0 seconds, got {hold_s}")
         if not max_gap_s > 0:

@@ -198,6 +198,7 @@ class SimPerson:
             half = np.abs(self.target.corners_world()[:, :2] - centre[:2]) @ np.abs(right[:2])
             pos = np.array([centre[0], centre[1], 0.0]) + right * (half.max() + 0.38) + f * 0.12
         self.position_world = pos
+        self.camera_world = np.asarray(cam, float).copy()
         fwd = cam - pos
         fwd[2] = 0.0
         self.forward = fwd / np.linalg.norm(fwd)
@@ -268,10 +269,14 @@ class SimPerson:
         outward = contact - centre
         outward[2] = 0.0
         outward /= max(np.linalg.norm(outward), 1e-9)
+        to_cam = self.camera_world - contact
+        to_cam[2] = 0.0
+        to_cam /= max(np.linalg.norm(to_cam), 1e-9)
+        side = outward - to_cam * (outward @ to_cam)   # the part of "outward" across the view
         if name == "P0":   # bottom corner: come from the side, mostly horizontal
             back = 0.35 * UP + 1.0 * outward + 0.3 * self.forward
-        else:              # top face: from above, slightly outside and from the person's side
-            back = 1.0 * UP + 0.35 * outward + 0.25 * self.forward
+        else:              # top face: from above and from beyond the point, so the camera sees the tip
+            back = 1.0 * UP + 0.35 * side - 0.35 * to_cam
         back /= np.linalg.norm(back)
         point_dir = -back                        # knuckle → tip
         R = self._frame(point_dir, self.forward)  # palm towards the camera side
