@@ -1,0 +1,219 @@
+"""Per-view refinement of a taught box against the object's own points.
+
+SLAM is a few centimetres off at every stop, so the box re-placed from the SLAM pose drifts off
+the object. At the labeling spot (stop 0) :class:`ObjectRefiner` keeps the object's own points:
+the scene cloud inside the box (plus a margin), in the object frame, without the support plane
+(points near the box bottom) and outliers. At every later stop those points, placed with the
+SLAM-predicted pose, are aligned to the new view's cloud near the box with point-to-plane ICP
+(open3d). The robot drives on a floor, so the correction is kept planar: a yaw about world z
+and a horizontal translation. It is used only when the fit is good and the correction plausible;
+otherwise the SLAM pose stays and the record says why. Accepted views grow the model, so stops
+that see other faces of the object still find overlap.
+
+Frames: world = the SLAM map (REP-103, z up), camera optical, object (origin at the box centre,
+z up); ``T_a_b`` maps points of b into a (docs/conventions.md). Units: metres, degrees.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .transforms import apply_T, invert_T, rot_z
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    neighbourhood_m: float = 0.12      # the view's points within this of the predicted box are searched
+    support_cut_m: float = 0.015       # points this close above the box bottom are the floor/support
+    margin_m: float = 0.03             # reference crop: box grown by this on each side
+    voxel_m: float = 0.005             # model and target resolution
+    max_correspondence_m: tuple[float, ...] = (0.06, 0.03, 0.015)
+    min_fitness: float = 0.4           # share of visible model points matched at the finest distance
+    max_rmse_m: float = 0.008
+    min_points: int = 60               # model points visible and target points needed
+    max_correction_m: float = 0.2
+    max_correction_deg: float = 10.0
+    max_tilt_deg: float = 3.0          # the 6-DoF ICP result must stay upright
+    max_model_points: int = 20000
+
+
+@dataclass
+class ViewRefinement:
+    """What was used in one view. ``used`` is "reference", "refined" or "slam" (with ``reason``)."""
+
+    used: str
+    reason: str
+    T_world_object: np.ndarray                     # the pose the view is labeled with
+    T_world_object_slam: np.ndarray                # the SLAM-predicted pose
+    correction_m: float = 0.0
+    correction_deg: float = 0.0
+    fitness: float | None = None
+    rmse_m: float | None = None
+    model_points: int = 0
+    target_points: int = 0
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["T_world_object"] = np.round(self.T_world_object, 6).tolist()
+        d["T_world_object_slam"] = np.round(self.T_world_object_slam, 6).tolist()
+        for k in ("correction_m", "correction_deg", "fitness", "rmse_m"):
+            if d[k] is not None:
+                d[k] = round(float(d[k]), 5)
+        return d
+
+
+def _o3d():
+    import open3d as o3d
+    return o3d
+
+
+def _cloud(points: np.ndarray):
+    o3d = _o3d()
+    pc = o3d.geometry.PointCloud()
+    pc.points = o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    return pc
+
+
+def _inside(points_object: np.ndarray, half_m: np.ndarray, grow_m: float, bottom_cut_m: float) -> np.ndarray:
+    """Mask of object-frame points in the box grown by ``grow_m`` (sides, top), minus the support slab."""
+    p = points_object
+    return ((np.abs(p[:, 0]) <= half_m[0] + grow_m) & (np.abs(p[:, 1]) <= half_m[1] + grow_m)
+            & (p[:, 2] >= -half_m[2] + bottom_cut_m) & (p[:, 2] <= half_m[2] + grow_m))
+
+
+def planar_part(T_delta_world: np.ndarray, pivot_world: np.ndarray) -> tuple[np.ndarray, float]:
+    """The yaw + horizontal-translation part of a world correction, and its tilt (degrees).
+
+    The yaw is taken about world z through ``pivot_world`` and the pivot moves as under
+    ``T_delta_world`` horizontally; the height correction is dropped (the base drives on a floor).
+    """
+    R = T_delta_world[:3, :3]
+    tilt_deg = math.degrees(math.acos(float(np.clip(R[2, 2], -1.0, 1.0))))
+    yaw = math.atan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])
+    Rz = rot_z(yaw)
+    moved = R @ pivot_world + T_delta_world[:3, 3]
+    T = np.eye(4)
+    T[:3, :3] = Rz
+    t = moved - Rz @ pivot_world
+    t[2] = 0.0
+    T[:3, 3] = t
+    return T, tilt_deg
+
+
+class ObjectRefiner:
+    """Keeps one object's points from the first view and aligns them in later views."""
+
+    def __init__(self, dimensions_m, T_world_object: np.ndarray, settings: RefineSettings | None = None):
+        self.settings = settings or RefineSettings()
+        self.dimensions_m = np.asarray(dimensions_m, dtype=np.float64)
+        self.T_world_object = np.asarray(T_world_object, dtype=np.float64)
+        self.model_object_m: np.ndarray | None = None      # (N,3) object frame
+        self.normals_object: np.ndarray | None = None      # (N,3) unit, pointing out of the object
+
+    @property
+    def half_m(self) -> np.ndarray:
+        return self.dimensions_m / 2.0
+
+    # --- the model -------------------------------------------------------------------------------
+    def _add_to_model(self, points_object: np.ndarray, camera_object: np.ndarray) -> None:
+        s = self.settings
+        pts = points_object if self.model_object_m is None else np.vstack([self.model_object_m, points_object])
+        pc = _cloud(pts).voxel_down_sample(s.voxel_m)
+        if len(pc.points) >= 20:
+            pc, _ = pc.remove_statistical_outlier(nb_neighbors=16, std_ratio=2.5)
+        o3d = _o3d()
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * s.voxel_m + 0.01, max_nn=30))
+        normals = np.asarray(pc.normals)
+        pts = np.asarray(pc.points)
+        # orient away from the object centre (outward), so visibility can be judged from a camera
+        flip = np.einsum("ij,ij->i", normals, pts) < 0
+        normals[flip] *= -1
+        if len(pts) > s.max_model_points:
+            keep = np.linspace(0, len(pts) - 1, s.max_model_points).astype(int)
+            pts, normals = pts[keep], normals[keep]
+        self.model_object_m, self.normals_object = pts, normals
+
+    def set_reference(self, points_camera_m: np.ndarray, T_world_camera: np.ndarray) -> ViewRefinement:
+        """Stop 0: keep the points inside the box (object frame), without support plane and outliers."""
+        s = self.settings
+        T_object_camera = invert_T(self.T_world_object) @ np.asarray(T_world_camera, float)
+        p = apply_T(T_object_camera, np.asarray(points_camera_m, float).reshape(-1, 3))
+        own = p[_inside(p, self.half_m, s.margin_m, s.support_cut_m)]
+        rec = ViewRefinement("reference", "", self.T_world_object.copy(), self.T_world_object.copy())
+        if len(own) < s.min_points:
+            rec.reason = f"only {len(own)} points inside the box at the first view: no reference"
+            return rec
+        self._add_to_model(own, T_object_camera[:3, 3])
+        rec.model_points = int(len(self.model_object_m))
+        return rec
+
+    # --- a later view ----------------------------------------------------------------------------
+    def refine(self, points_camera_m: np.ndarray, T_world_camera: np.ndarray,
+               T_world_object_pred: np.ndarray | None = None) -> ViewRefinement:
+        """The box pose for a view whose camera SLAM puts at ``T_world_camera``.
+
+        Returns the refined ``T_world_object`` when accepted, else the SLAM-predicted one.
+        """
+        o3d = _o3d()
+        s = self.settings
+        T_wc = np.asarray(T_world_camera, float)
+        T_wo = self.T_world_object if T_world_object_pred is None else np.asarray(T_world_object_pred, float)
+        rec = ViewRefinement("slam", "", T_wo.copy(), T_wo.copy())
+        if self.model_object_m is None:
+            rec.reason = "no reference points from the first view"
+            return rec
+        # the model's points facing the predicted camera
+        cam_object = (invert_T(T_wo) @ T_wc)[:3, 3]
+        facing = np.einsum("ij,ij->i", self.normals_object, cam_object - self.model_object_m) > 0
+        model = self.model_object_m[facing]
+        rec.model_points = int(len(model))
+        # the view's points near the predicted box, in the object frame of the prediction
+        T_object_camera = invert_T(T_wo) @ T_wc
+        p = apply_T(T_object_camera, np.asarray(points_camera_m, float).reshape(-1, 3))
+        near = p[_inside(p, self.half_m, s.neighbourhood_m, s.support_cut_m)]
+        target = _cloud(near).voxel_down_sample(s.voxel_m)
+        rec.target_points = int(len(target.points))
+        if len(model) < s.min_points or rec.target_points < s.min_points:
+            rec.reason = (f"too few points to align (model {len(model)} facing the camera, "
+                          f"view {rec.target_points} near the box; need {s.min_points})")
+            return rec
+        target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * s.voxel_m + 0.01, max_nn=30))
+        source = _cloud(model)
+        reg = o3d.pipelines.registration
+        T = np.eye(4)
+        for dist in s.max_correspondence_m:
+            res = reg.registration_icp(source, target, dist, T, reg.TransformationEstimationPointToPlane(),
+                                       reg.ICPConvergenceCriteria(max_iteration=30))
+            T_full = res.transformation
+            # keep it planar in the world: express the correction there, take yaw + horizontal shift
+            T_delta_world = T_wo @ T_full @ invert_T(T_wo)
+            T_planar_world, tilt_deg = planar_part(T_delta_world, T_wo[:3, 3])
+            T = invert_T(T_wo) @ T_planar_world @ T_wo
+        final = reg.evaluate_registration(source, target, s.max_correspondence_m[-1], T)
+        rec.fitness, rec.rmse_m = float(final.fitness), float(final.inlier_rmse)
+        T_new = T_wo @ T
+        rec.correction_m = float(np.linalg.norm(T_new[:3, 3] - T_wo[:3, 3]))
+        rec.correction_deg = math.degrees(abs(math.atan2(T[1, 0], T[0, 0])))
+        why = []
+        if tilt_deg > s.max_tilt_deg:
+            why.append(f"ICP tilted the box by {tilt_deg:.1f} deg (> {s.max_tilt_deg:g})")
+        if rec.fitness < s.min_fitness:
+            why.append(f"fitness {rec.fitness:.2f} < {s.min_fitness:g}")
+        if rec.fitness > 0 and rec.rmse_m > s.max_rmse_m:
+            why.append(f"rmse {rec.rmse_m * 1000:.1f} mm > {s.max_rmse_m * 1000:g} mm")
+        if rec.correction_m > s.max_correction_m:
+            why.append(f"correction {rec.correction_m:.3f} m > {s.max_correction_m:g} m")
+        if rec.correction_deg > s.max_correction_deg:
+            why.append(f"correction {rec.correction_deg:.1f} deg > {s.max_correction_deg:g} deg")
+        if why:
+            rec.reason = "; ".join(why)
+            return rec
+        rec.used, rec.T_world_object = "refined", T_new
+        # grow the model with what this view sees of the object (its own frame)
+        own = apply_T(invert_T(T_new) @ T_wc, np.asarray(points_camera_m, float).reshape(-1, 3))
+        own = own[_inside(own, self.half_m, s.margin_m, s.support_cut_m)]
+        if len(own) >= s.min_points:
+            self._add_to_model(own, (invert_T(T_new) @ T_wc)[:3, 3])
+        return rec

@@ -1,0 +1,82 @@
+"""Refinement of the box against the object's own points, on ray-cast RGB-D views (tests/scene_util)."""
+from __future__ import annotations
+
+import numpy as np
+
+from labelbot.service.cloud import rgbd_to_cloud
+from labelbot.service.refine import ObjectRefiner
+from labelbot.service.report import box_corners
+from labelbot.service.transforms import apply_T, invert_T, make_T, rot_z
+
+from scene_util import box_on_floor, camera_pose, intrinsics, render
+
+INTR = intrinsics(320, 240, 260.0)
+
+
+def _cloud(objects, T_world_camera):
+    frame = render(objects, T_world_camera, INTR)
+    points, _ = rgbd_to_cloud(frame.color_rgb, frame.depth_mm, INTR)
+    return points
+
+
+def _view_from(angle_rad: float, dist_m: float = 1.4) -> np.ndarray:
+    x, y = 1.0 - dist_m * np.cos(angle_rad), 0.5 - dist_m * np.sin(angle_rad)
+    return camera_pose(x, y, 1.0, angle_rad, 0.5)
+
+
+def _slam_error(T_world_camera: np.ndarray, dx_m: float, dy_m: float, dyaw_deg: float) -> np.ndarray:
+    """The pose SLAM reports: the true one with a planar error (yaw about the camera, shift)."""
+    c = T_world_camera[:3, 3]
+    R = rot_z(np.radians(dyaw_deg))
+    delta = make_T(R, c - R @ c + np.array([dx_m, dy_m, 0.0]))
+    return delta @ T_world_camera
+
+
+def test_recovers_a_planar_pose_error_to_under_a_centimetre():
+    box = box_on_floor("crate", [0.40, 0.30, 0.28], 1.0, 0.5, np.radians(20.0))
+    T_wc0 = _view_from(0.0)
+    refiner = ObjectRefiner(box.dimensions_m, box.T_world_object)
+    ref = refiner.set_reference(_cloud([box], T_wc0), T_wc0)
+    assert ref.used == "reference" and ref.model_points > 200
+    # the model holds the object's faces, not the floor
+    assert refiner.model_object_m[:, 2].min() > -box.dimensions_m[2] / 2 + 0.01
+
+    T_wc1_true = _view_from(np.radians(35.0))
+    T_wc1_slam = _slam_error(T_wc1_true, 0.04, 0.03, 2.0)   # 5 cm, 2 deg
+    rec = refiner.refine(_cloud([box], T_wc1_true), T_wc1_slam)
+    corners_true_cam = apply_T(invert_T(T_wc1_true) @ box.T_world_object, box_corners(np.eye(4), box.dimensions_m))
+    corners_slam_cam = apply_T(invert_T(T_wc1_slam) @ rec.T_world_object_slam, box_corners(np.eye(4), box.dimensions_m))
+    corners_ref_cam = apply_T(invert_T(T_wc1_slam) @ rec.T_world_object, box_corners(np.eye(4), box.dimensions_m))
+    err_slam = np.linalg.norm(corners_slam_cam - corners_true_cam, axis=1).mean()
+    err_ref = np.linalg.norm(corners_ref_cam - corners_true_cam, axis=1).mean()
+    assert rec.used == "refined", rec.reason
+    assert err_slam > 0.04, err_slam
+    assert err_ref < 0.01, (err_ref, rec)
+    assert 0.03 < rec.correction_m < 0.2 and 1.0 < rec.correction_deg < 3.0
+
+
+def test_empty_neighbourhood_is_refused_and_keeps_the_slam_pose():
+    box = box_on_floor("crate", [0.40, 0.30, 0.28], 1.0, 0.5, 0.0)
+    T_wc0 = _view_from(0.0)
+    refiner = ObjectRefiner(box.dimensions_m, box.T_world_object)
+    refiner.set_reference(_cloud([box], T_wc0), T_wc0)
+    # the object is gone: only the floor around the predicted box (and the floor is cut away)
+    T_wc1 = _slam_error(_view_from(np.radians(30.0)), 0.03, 0.03, 1.0)
+    rec = refiner.refine(_cloud([], T_wc1), T_wc1)
+    assert rec.used == "slam"
+    assert "too few points" in rec.reason
+    np.testing.assert_array_equal(rec.T_world_object, box.T_world_object)
+
+
+def test_an_object_elsewhere_is_not_a_plausible_correction():
+    box = box_on_floor("crate", [0.40, 0.30, 0.28], 1.0, 0.5, 0.0)
+    T_wc0 = _view_from(0.0)
+    refiner = ObjectRefiner(box.dimensions_m, box.T_world_object)
+    refiner.set_reference(_cloud([box], T_wc0), T_wc0)
+    # a flat featureless slab where the box was predicted: nothing to lock onto but a plane
+    slab = box_on_floor("slab", [1.2, 1.2, 0.05], 1.0, 0.5, 0.0)
+    T_wc1 = _view_from(np.radians(30.0))
+    rec = refiner.refine(_cloud([slab], T_wc1), T_wc1)
+    assert rec.used == "slam", rec
+    assert rec.reason
+    np.testing.assert_array_equal(rec.T_world_object, box.T_world_object)
