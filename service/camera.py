@@ -154,8 +154,11 @@ class DepthPoint:
 
 def fingertip_point(depth_mm: np.ndarray, px_uv, intr: CameraIntrinsics, radius_px: int = 3,
                     min_depth_m: float = 0.25, max_depth_m: float = 5.0,
-                    min_valid: int = 3) -> DepthPoint:
-    """3D point of pixel ``px_uv`` from the median depth of its disc of ``radius_px``.
+                    min_valid: int = 3, foreground_m: float = 0.03) -> DepthPoint:
+    """3D point of pixel ``px_uv`` from the median depth of the nearest layer of its disc.
+
+    The nearest layer: the valid pixels no more than ``foreground_m`` behind the disc's 20th
+    percentile depth (so a background seen past the finger's edge is left out).
 
     Pixels with 0, NaN or out-of-[min_depth_m, max_depth_m] depth are left out (never averaged in).
     Rejected (``point_m=None``) when the pixel is outside the image or fewer than ``min_valid``
@@ -187,6 +190,10 @@ def fingertip_point(depth_mm: np.ndarray, px_uv, intr: CameraIntrinsics, radius_
         return DepthPoint(None, float("nan"), n_valid, n_total,
                           f"only {n_valid} of {n_total} pixels around ({u:.1f}, {v:.1f}) have a depth in "
                           f"[{min_depth_m}, {max_depth_m}] m (need {min_valid})")
-    z = float(np.median(z_m[ok]))
+    # The fingertip is in front of whatever it touches: where the disc reaches past the finger's
+    # silhouette it catches the background, so only the nearest depth layer is used.
+    valid = z_m[ok]
+    near = valid[valid <= np.percentile(valid, 20) + foreground_m]
+    z = float(np.median(near))
     point = backproject(np.array([[u, v]]), np.array([z]), intr)[0]
     return DepthPoint(point, z, n_valid, n_total, None)

@@ -75,15 +75,23 @@ def depth_image(value_mm: int = 1000) -> np.ndarray:
 def test_fingertip_point_median_ignores_holes_and_out_of_range():
     d = depth_image(1000)
     d[100:107, 197:204] = 0          # holes around the fingertip
-    d[100, 200] = 1200
+    d[100, 200] = 1020
     d[101, 200] = 60000              # beyond max_depth_m: must not be averaged in
     d[102, 199] = 900
     d[102, 200] = 1000
     d[102, 201] = 1100
     r = fingertip_point(d, (200.0, 101.0), PINHOLE, radius_px=1, min_valid=2)
     assert r.reason is None and r.n_total == 5 and r.n_valid == 2
-    assert r.depth_m == pytest.approx(1.1)            # median of 1.2 and 1.0
-    np.testing.assert_allclose(r.point_m, [(200 - 320) / 525 * 1.1, (101 - 240) / 525 * 1.1, 1.1])
+    assert r.depth_m == pytest.approx(1.01)           # median of 1.02 and 1.0
+    np.testing.assert_allclose(r.point_m, [(200 - 320) / 525 * 1.01, (101 - 240) / 525 * 1.01, 1.01])
+
+
+def test_fingertip_point_takes_the_finger_not_the_background_past_its_edge():
+    d = depth_image(2400)                  # a wall far behind
+    d[:, :201] = 1000                      # the finger ends at column 200
+    r = fingertip_point(d, (200.0, 101.0), PINHOLE, radius_px=3)
+    assert r.reason is None and r.n_valid == r.n_total
+    assert r.depth_m == pytest.approx(1.0)  # a plain median would mix in the wall
 
 
 def test_fingertip_point_rejections():
