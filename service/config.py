@@ -94,6 +94,7 @@ class GeometryConfig:
     margin_m: list = field(default_factory=lambda: [0.03, 0.03, 0.02])  # crop margins per object axis
     min_inliers: int = 10             # fingertip samples that must agree for a feature point
     max_spread_m: float = 0.015       # ... within this RMS spread
+    refine: bool = True               # refine the box in each view against the object's own points
 
 
 @dataclass(frozen=True)

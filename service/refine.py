@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .transforms import apply_T, invert_T, rot_z
+from .transforms import apply_T, invert_T, make_T, nearest_rotation, rot_z
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,10 @@ def _inside(points_object: np.ndarray, half_m: np.ndarray, grow_m: float, bottom
             & (p[:, 2] >= -half_m[2] + bottom_cut_m) & (p[:, 2] <= half_m[2] + grow_m))
 
 
+def _rigid(T: np.ndarray) -> np.ndarray:
+    return make_T(nearest_rotation(T[:3, :3]), T[:3, 3])
+
+
 def planar_part(T_delta_world: np.ndarray, pivot_world: np.ndarray) -> tuple[np.ndarray, float]:
     """The yaw + horizontal-translation part of a world correction, and its tilt (degrees).
 
@@ -109,6 +113,8 @@ class ObjectRefiner:
         self.settings = settings or RefineSettings()
         self.dimensions_m = np.asarray(dimensions_m, dtype=np.float64)
         self.T_world_object = np.asarray(T_world_object, dtype=np.float64)
+        # the paper's box pose may be non-orthonormal: the model lives in the nearest rigid frame
+        self.T_world_model = _rigid(self.T_world_object)
         self.model_object_m: np.ndarray | None = None      # (N,3) object frame
         self.normals_object: np.ndarray | None = None      # (N,3) unit, pointing out of the object
 
@@ -138,7 +144,7 @@ class ObjectRefiner:
     def set_reference(self, points_camera_m: np.ndarray, T_world_camera: np.ndarray) -> ViewRefinement:
         """Stop 0: keep the points inside the box (object frame), without support plane and outliers."""
         s = self.settings
-        T_object_camera = invert_T(self.T_world_object) @ np.asarray(T_world_camera, float)
+        T_object_camera = invert_T(self.T_world_model) @ np.asarray(T_world_camera, float)
         p = apply_T(T_object_camera, np.asarray(points_camera_m, float).reshape(-1, 3))
         own = p[_inside(p, self.half_m, s.margin_m, s.support_cut_m)]
         rec = ViewRefinement("reference", "", self.T_world_object.copy(), self.T_world_object.copy())
@@ -161,6 +167,8 @@ class ObjectRefiner:
         T_wc = np.asarray(T_world_camera, float)
         T_wo = self.T_world_object if T_world_object_pred is None else np.asarray(T_world_object_pred, float)
         rec = ViewRefinement("slam", "", T_wo.copy(), T_wo.copy())
+        T_wo_box = T_wo
+        T_wo = _rigid(T_wo)
         if self.model_object_m is None:
             rec.reason = "no reference points from the first view"
             return rec
@@ -194,6 +202,7 @@ class ObjectRefiner:
         final = reg.evaluate_registration(source, target, s.max_correspondence_m[-1], T)
         rec.fitness, rec.rmse_m = float(final.fitness), float(final.inlier_rmse)
         T_new = T_wo @ T
+        T_new_box = T_planar_world @ T_wo_box
         rec.correction_m = float(np.linalg.norm(T_new[:3, 3] - T_wo[:3, 3]))
         rec.correction_deg = math.degrees(abs(math.atan2(T[1, 0], T[0, 0])))
         why = []
@@ -210,10 +219,51 @@ class ObjectRefiner:
         if why:
             rec.reason = "; ".join(why)
             return rec
-        rec.used, rec.T_world_object = "refined", T_new
+        rec.used, rec.T_world_object = "refined", T_new_box
         # grow the model with what this view sees of the object (its own frame)
         own = apply_T(invert_T(T_new) @ T_wc, np.asarray(points_camera_m, float).reshape(-1, 3))
         own = own[_inside(own, self.half_m, s.margin_m, s.support_cut_m)]
         if len(own) >= s.min_points:
             self._add_to_model(own, (invert_T(T_new) @ T_wc)[:3, 3])
         return rec
+
+
+def refine_for_view(refiner: ObjectRefiner | None, obj, frame, T_world_camera: np.ndarray,
+                    settings: RefineSettings | None = None, cloud_stride: int = 2):
+    """One saved view of the scan: returns ``(refiner, obj_for_this_view, record)``.
+
+    The first call (``refiner`` None, the labeling spot) keeps the reference points and labels
+    with ``obj`` unchanged; later calls return a copy of ``obj`` (a ``LabeledObject``) whose
+    ``cuboid_world`` holds the pose used in this view.
+    """
+    import dataclasses
+
+    from .cloud import rgbd_to_cloud
+    from .cuboid import Cuboid
+
+    points, _ = rgbd_to_cloud(np.asarray(frame.color_rgb), np.asarray(frame.depth_mm), frame.intrinsics,
+                              stride=cloud_stride)
+    if refiner is None:
+        refiner = ObjectRefiner(obj.dimensions_m, obj.T_world_object, settings)
+        return refiner, obj, refiner.set_reference(points, T_world_camera)
+    rec = refiner.refine(points, T_world_camera)
+    if rec.used != "refined":
+        return refiner, obj, rec
+    cub = Cuboid(obj.dimensions_m, rec.T_world_object, obj.method)
+    return refiner, dataclasses.replace(obj, cuboid_world=cub), rec
+
+
+def record_refinement(session_dir, object_id: str, view_id: str, rec: ViewRefinement,
+                      T_world_camera: np.ndarray) -> None:
+    """Adds this view's record under ``refinement`` to the dataset's ``objects/<id>.json`` (atomic)."""
+    import json
+    import pathlib
+
+    from .atomic import atomic_write_json
+
+    path = pathlib.Path(session_dir) / "objects" / f"{object_id}.json"
+    details = json.loads(path.read_text()) if path.exists() else {"id": object_id}
+    entry = rec.to_json()
+    entry["T_world_camera"] = np.round(np.asarray(T_world_camera, float), 6).tolist()
+    details.setdefault("refinement", {})[view_id] = entry
+    atomic_write_json(path, details)

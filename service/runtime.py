@@ -45,6 +45,7 @@ class ServiceSettings:
     margin_m: tuple[float, float, float] = (0.03, 0.03, 0.02)
     min_inliers: int = 10
     max_spread_m: float = 0.015
+    refine: bool = True                       # align the box to the object's own points per view
     max_skew_s: float = 0.05
     stale_after_s: float = 1.0
     save_timeout_s: float = 5.0
@@ -443,6 +444,7 @@ class LabelingService:
         self.session_dir = str(self._writer.path)
         self.views_saved = []
         self._next_stop = 0
+        self._refiner = None              # the object's own points, kept at the first saved view
         if self.settings.plan == "around":
             from .scan_plan import plan_around
             self._stops = plan_around(self._object.T_world_object[:3, 3],
@@ -484,11 +486,31 @@ class LabelingService:
     def _save(self, stop_index: int, frame: RGBDFrame, pose: SlamPose) -> None:
         from .labeling import label_view
         T_world_camera = pose.T_world_camerabase @ self.settings.T_camerabase_camera
-        labels = label_view([self._object], frame, T_world_camera, margin_m=self.settings.margin_m)
+        obj, refinement = self._object, None
+        if self.settings.refine:
+            from .refine import refine_for_view
+            try:
+                self._refiner, obj, refinement = refine_for_view(getattr(self, "_refiner", None), obj, frame,
+                                                                 T_world_camera)
+            except Exception:  # noqa: BLE001 - a failed refinement falls back to the SLAM pose
+                log.exception("refinement failed at stop %d; using the SLAM pose", stop_index)
+                obj = self._object
+        labels = label_view([obj], frame, T_world_camera, margin_m=self.settings.margin_m)
         view_id = self._writer.write_view(frame, T_world_camera, labels)
         self.views_saved.append(view_id)
         log.info("saved view %s at stop %d (%s)", view_id, stop_index,
                  ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in self._writer.last_timings.items()))
+        if refinement is not None:
+            from .refine import record_refinement
+            log.info("view %s box pose: %s%s (correction %.1f cm %.2f deg, fitness %s, rmse %s)", view_id,
+                     refinement.used, f" ({refinement.reason})" if refinement.reason else "",
+                     refinement.correction_m * 100, refinement.correction_deg, refinement.fitness,
+                     refinement.rmse_m)
+            try:
+                oid = self._writer.objects[0].id if getattr(self._writer, "objects", None) else obj.id
+                record_refinement(self._writer.path, oid, view_id, refinement, T_world_camera)
+            except Exception:  # noqa: BLE001 - the record is extra; the view is saved
+                log.exception("could not record the refinement of view %s", view_id)
         self._publish_preview(frame, labels)
         if self._on_view_saved is not None:
             self._on_view_saved(view_id, {"stop_index": stop_index, "stamp_ns": frame.stamp_ns})

@@ -1,0 +1,245 @@
+"""Accuracy against the paper: `labelbot demo` sessions in simulation, measured against the truth.
+
+    python benchmarks/accuracy.py            # full set (about 30 min on 2 cores)
+    python benchmarks/accuracy.py --quick    # workspace, one seed, both refine settings (~3 min)
+    python benchmarks/accuracy.py --report runs.jsonl --doc docs/accuracy.md   # tables from saved runs
+
+Each run is one full session (name, six points, check, scan, save) of the real service over zenoh.
+Per run it records: pointing error (registered feature points vs truth, true labeling camera frame),
+dimension error of the box fitted with the run's method AND with the other method from the same
+confirmed points, and per view the corner error, 3D IoU and 2D IoU with refinement (the saved
+labels) and without it (the SLAM-predicted pose that the refinement record keeps for each view;
+the simulation is lockstep and deterministic, so this equals a run with `refine = false`, which
+`--check-off` verifies on one seed).
+Paper figures: Table 3 pointing error < 1.5 cm; Fig. 8 dimension error < 2 cm; Fig. 10 SLAM
+mean error 3.36 cm (x), 3.93 cm (z), 0.68 deg.
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import datetime
+import json
+import os
+import pathlib
+import platform
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+PAPER = {"pointing_m": 0.015, "dimension_m": 0.02, "slam_x_m": 0.0336, "slam_z_m": 0.0393, "slam_yaw_deg": 0.68}
+PAPER_OBJECTS = ["study_table", "humidifier", "battery_charger", "sensors_set", "storage_box",
+                 "helium_container", "toolbox", "tea_pack"]
+SLAM_DEFAULT = {"sigma_xy_m": (0.040, 0.047), "sigma_yaw_deg": 0.80, "jump_m": 0.05,
+                "drift_m_per_sqrt_m": 0.006, "drift_yaw_deg_per_sqrt_m": 0.08}
+DEPTH_DEFAULT = {"sigma_mm": 1.5, "sigma_mm_per_m2": 1.5, "bias_mm": 1.0, "bias_mm_per_m": 1.5}
+
+
+def slam_scaled(k: float) -> dict:
+    d = SLAM_DEFAULT
+    return {"sigma_xy_m": [d["sigma_xy_m"][0] * k, d["sigma_xy_m"][1] * k], "sigma_yaw_deg": d["sigma_yaw_deg"] * k,
+            "jump_m": d["jump_m"] * k, "drift_m_per_sqrt_m": d["drift_m_per_sqrt_m"] * k,
+            "drift_yaw_deg_per_sqrt_m": d["drift_yaw_deg_per_sqrt_m"] * k}
+
+
+def depth_scaled(k: float) -> dict:
+    return {key: v * k for key, v in DEPTH_DEFAULT.items()}
+
+
+def plan(quick: bool, scale: float) -> list[dict]:
+    cam = {"resolution_scale": scale}
+    runs = []
+    seeds = [0] if quick else [0, 1, 2]
+    for s in seeds:
+        runs.append(dict(group="workspace", scene="paper_workspace", seed=s, method="default",
+                         overrides={"camera": cam}, sweep="slam 1x"))
+    if quick:
+        return runs
+    runs.append(dict(group="workspace", scene="paper_workspace", seed=0, method="paper",
+                     overrides={"camera": cam}, sweep="slam 1x"))
+    for k in (0.0, 0.5, 2.0):
+        runs.append(dict(group="sweep", scene="paper_workspace", seed=0, method="default",
+                         overrides={"camera": cam, "slam": slam_scaled(k)}, sweep=f"slam {k:g}x"))
+    runs.append(dict(group="sweep", scene="paper_workspace", seed=0, method="default",
+                     overrides={"camera": {**cam, "depth_noise": depth_scaled(3.0)}}, sweep="depth 3x"))
+    for i, name in enumerate(PAPER_OBJECTS):
+        runs.append(dict(group="objects", scene="paper_objects", seed=i, method="default",
+                         overrides={"camera": cam, "person": {"target": name}}, sweep="slam 1x"))
+    return runs
+
+
+def _view_metrics(T_wc_est, T_wo_est, dims_est, T_wc_true, T_wo_true, dims_true, camera) -> dict:
+    from labelbot.service.evaluation import corner_errors, iou_2d, iou_3d
+    from labelbot.service.projection import project_box
+    from labelbot.service.report import box_corners
+    from labelbot.service.transforms import apply_T, invert_T
+    unit = box_corners(np.eye(4), [1.0, 1.0, 1.0])
+    est = apply_T(invert_T(T_wc_est) @ T_wo_est, unit * np.asarray(dims_est))
+    true = apply_T(invert_T(T_wc_true) @ T_wo_true, unit * np.asarray(dims_true))
+    pe, pt = project_box(est, camera), project_box(true, camera)
+    return {"corner_error_m": float(np.mean(corner_errors(est, true))), "iou_3d": float(iou_3d(est, true)),
+            "iou_2d": float(iou_2d(pe.box_2d_px, pt.box_2d_px))}
+
+
+def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
+    """Runs one demo session and measures it (in its own process)."""
+    import logging
+    logging.disable(logging.WARNING)
+    from labelbot.service import app
+    from labelbot.service.cuboid import fit
+    from labelbot.service.dataset import load_session
+    from labelbot.service.demo import run_demo
+    original = app.settings_from_config
+
+    def with_refine(cfg, stops=None):
+        import dataclasses
+        return dataclasses.replace(original(cfg, stops=stops), refine=refine)
+    app.settings_from_config = with_refine
+    tag = f"{spec['scene']}-{spec['overrides'].get('person', {}).get('target', 'main')}-{spec['method']}-s{spec['seed']}" \
+          f"-{spec['sweep'].replace(' ', '')}-{'on' if refine else 'off'}"
+    out = pathlib.Path(out_root) / tag
+    t0 = time.monotonic()
+    res = run_demo(spec["scene"], spec["seed"], out, spec["method"], spec["overrides"], progress=None)
+    wall = time.monotonic() - t0
+    truth = json.loads((out / "sim_truth.json").read_text())
+    session = load_session(res.session_dir)
+    rep = res.report["objects"][0]
+    obj = session.objects[0]
+    t_obj = next(o for o in truth["objects"] if o["name"] == truth["target"])
+    T_wo_true, dims_true = np.asarray(t_obj["T_world_object"]), np.asarray(t_obj["dimensions_m"])
+    details = json.loads((pathlib.Path(res.session_dir) / "objects" / f"{obj.id}.json").read_text())
+    # the other method's box from the same confirmed points
+    pts = {k: np.asarray(v, float) for k, v in details["feature_points"].items()}
+    T_wc_label = np.asarray(details["T_world_camera_at_label"], float)
+    dims = {}
+    for m in ("default", "paper"):
+        cub = fit(pts, method=m, up_camera=T_wc_label[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
+        dims[m] = np.abs(np.sort(np.asarray(cub.dimensions_m, float)) - np.sort(dims_true)).tolist()
+    views_true = {v["id"]: v for v in truth["views"]}
+    rec = details.get("refinement", {})
+    views = []
+    for v, rv in zip(session.views, rep["views"]):
+        T_wc_true = np.asarray(views_true[v.id]["T_world_camera"])
+        entry = {"id": v.id, "on": {k: rv[k] for k in ("corner_error_m", "iou_3d", "iou_2d")},
+                 "slam_error_m": rv["slam_error_m"]}
+        r = rec.get(v.id)
+        if r is not None:
+            entry["used"], entry["reason"] = r["used"], r["reason"]
+            entry["correction_m"] = r["correction_m"]
+            entry["off"] = _view_metrics(np.asarray(r["T_world_camera"]), np.asarray(r["T_world_object_slam"]),
+                                         obj.dimensions_m, T_wc_true, T_wo_true, dims_true, session.camera)
+        views.append(entry)
+    return {"spec": spec, "refine": refine, "wall_s": wall, "views": views,
+            "pointing_m": (rep.get("pointing_error_m") or {}).get("mean_norm_m"),
+            "dimension_error_m": np.abs(rep["dimension_error_m"]).tolist(),
+            "dimension_error_by_method_m": dims}
+
+
+def _mean(xs):
+    xs = [x for x in xs if x is not None and np.isfinite(x)]
+    return float(np.mean(xs)) if xs else float("nan")
+
+
+def tables(results: list[dict]) -> str:
+    L = []
+    ws = [r for r in results if r["spec"]["group"] == "workspace" and r["refine"]]
+    if ws:
+        L += ["## Workspace (paper_workspace, 9 views per run), paper's SLAM/depth noise", "",
+              "| method | seed | pointing cm | dim err cm (mean) | corner cm off / on | 3D IoU off / on | "
+              "2D IoU off / on | refined views |", "|---|---|---|---|---|---|---|---|"]
+        for r in ws:
+            v = r["views"][1:]  # the later views (view 1 is the labeling spot)
+            off = lambda k: _mean([x["off"][k] for x in v if "off" in x])  # noqa: E731
+            on = lambda k: _mean([x["on"][k] for x in v])  # noqa: E731
+            L.append(f"| {r['spec']['method']} | {r['spec']['seed']} | {100 * (r['pointing_m'] or np.nan):.2f} | "
+                     f"{100 * np.mean(r['dimension_error_m']):.2f} | {100 * off('corner_error_m'):.1f} / "
+                     f"{100 * on('corner_error_m'):.1f} | {off('iou_3d'):.3f} / {on('iou_3d'):.3f} | "
+                     f"{off('iou_2d'):.3f} / {on('iou_2d'):.3f} | "
+                     f"{sum(x.get('used') == 'refined' for x in v)}/{len(v)} |")
+        L.append("")
+    sw = [r for r in results if r["spec"]["scene"] == "paper_workspace" and r["spec"]["seed"] == 0
+          and r["spec"]["method"] == "default" and r["refine"]]
+    if sw:
+        L += ["## Sweep (paper_workspace, seed 0, method default; later views)", "",
+              "| noise | mean SLAM err cm | corner cm off / on | 3D IoU off / on | 2D IoU off / on | refined |",
+              "|---|---|---|---|---|---|"]
+        for r in sorted(sw, key=lambda r: r["spec"]["sweep"]):
+            v = r["views"][1:]
+            off = lambda k: _mean([x["off"][k] for x in v if "off" in x])  # noqa: E731
+            on = lambda k: _mean([x["on"][k] for x in v])  # noqa: E731
+            L.append(f"| {r['spec']['sweep']} | {100 * _mean([x['slam_error_m'] for x in v]):.1f} | "
+                     f"{100 * off('corner_error_m'):.1f} / {100 * on('corner_error_m'):.1f} | "
+                     f"{off('iou_3d'):.3f} / {on('iou_3d'):.3f} | {off('iou_2d'):.3f} / {on('iou_2d'):.3f} | "
+                     f"{sum(x.get('used') == 'refined' for x in v)}/{len(v)} |")
+        L.append("")
+    ob = [r for r in results if r["spec"]["group"] == "objects"]
+    if ob:
+        L += ["## The paper's eight objects (paper_objects, 3 views per run)", "",
+              "| object | pointing cm | dim err cm default | dim err cm paper | 2D IoU off / on (later views) |",
+              "|---|---|---|---|---|"]
+        for r in ob:
+            v = r["views"][1:]
+            d = r["dimension_error_by_method_m"]
+            L.append(f"| {r['spec']['overrides']['person']['target']} | {100 * (r['pointing_m'] or np.nan):.2f} | "
+                     f"{100 * np.mean(d['default']):.2f} (max {100 * np.max(d['default']):.1f}) | "
+                     f"{100 * np.mean(d['paper']):.2f} (max {100 * np.max(d['paper']):.1f}) | "
+                     f"{_mean([x['off']['iou_2d'] for x in v if 'off' in x]):.3f} / "
+                     f"{_mean([x['on']['iou_2d'] for x in v]):.3f} |")
+        L.append(f"| **mean** | {100 * _mean([r['pointing_m'] for r in ob]):.2f} | "
+                 f"{100 * _mean([np.mean(r['dimension_error_by_method_m']['default']) for r in ob]):.2f} | "
+                 f"{100 * _mean([np.mean(r['dimension_error_by_method_m']['paper']) for r in ob]):.2f} | |")
+        L.append("")
+    L.append(f"Paper: pointing < {PAPER['pointing_m'] * 100:g} cm (Table 3), dimension error < "
+             f"{PAPER['dimension_m'] * 100:g} cm (Fig. 8), SLAM {PAPER['slam_x_m'] * 100:g} / "
+             f"{PAPER['slam_z_m'] * 100:g} cm, {PAPER['slam_yaw_deg']:g} deg (Fig. 10).")
+    return "\n".join(L)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="one workspace seed only")
+    ap.add_argument("--scale", type=float, default=0.5, help="camera.resolution_scale of every run")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default="accuracy-out", help="folder for the sessions and runs.jsonl")
+    ap.add_argument("--report", help="only print tables from this runs.jsonl")
+    ap.add_argument("--doc", help="also write the tables as markdown to this file")
+    ap.add_argument("--check-off", action="store_true", help="also run seed 0 with refine = false")
+    args = ap.parse_args(argv)
+    if args.report:
+        results = [json.loads(line) for line in pathlib.Path(args.report).read_text().splitlines() if line]
+    else:
+        out = pathlib.Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        jobs = [(s, True) for s in plan(args.quick, args.scale)]
+        if args.check_off:
+            jobs.append((jobs[0][0], False))
+        results = []
+        with cf.ProcessPoolExecutor(args.workers) as pool, open(out / "runs.jsonl", "a") as log:
+            futs = {pool.submit(one_run, s, str(out), r): (s, r) for s, r in jobs}
+            for f in cf.as_completed(futs):
+                s, r = futs[f]
+                try:
+                    res = f.result()
+                except Exception as e:  # noqa: BLE001 - report and go on
+                    print(f"run failed: {s['scene']} {s['sweep']} seed {s['seed']}: {e}", flush=True)
+                    continue
+                results.append(res)
+                log.write(json.dumps(res) + "\n")
+                log.flush()
+                print(f"done {s['scene']} {s.get('overrides', {}).get('person', {}).get('target', '')} "
+                      f"{s['method']} {s['sweep']} seed {s['seed']} refine={r} in {res['wall_s']:.0f} s", flush=True)
+    text = tables(results)
+    print(text)
+    if args.doc:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+        head = (f"Measured {datetime.date.today()} on {platform.node() or 'host'} ({os.cpu_count()} cores, "
+                f"{platform.processor() or platform.machine()}), commit {commit}; camera.resolution_scale "
+                f"{results[0]['spec']['overrides']['camera'].get('resolution_scale', 1) if results else '?'}.\n\n")
+        pathlib.Path(args.doc).write_text(head + text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
