@@ -1,7 +1,10 @@
-"""Time one saved view at Azure Kinect 720p: labeling, each file, and our PLY writer vs open3d's.
+"""Save at a halt: the full view set (raw PNG, preview JPEG, depth PNG, ~1M-point scene PLY, one PLY per
+object, labels) for one and for five objects, each stage next to its obvious alternative, same run.
 
-Run: python benchmarks/save_view.py [--width 1280 --height 720 --repeat 3]
-Prints seconds per stage (median of the repeats). Not part of the tests.
+Run: python benchmarks/save_view.py [--repeat 5]
+Pinned input: a synthetic 1280x720 frame (a wall 2.5 m away, seeded colour noise on a smooth gradient,
+a 0.6 m box in front), 921,600 scene points. Prints ms per stage (median of the repeats), before
+(serial PNG writes) and after (PNGs encoded on two threads while the PLYs are written).
 """
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ import time
 import numpy as np
 
 from labelbot.drivers.types import CameraIntrinsics, RGBDFrame
+from labelbot.service.cloud import crop_mask
 from labelbot.service.cuboid import Cuboid
 from labelbot.service.dataset import SessionWriter
 from labelbot.service.labeling import LabeledObject, label_view
@@ -21,18 +25,27 @@ from labelbot.service.ply import write_ply
 from labelbot.service.transforms import make_T
 
 
-def synthetic_frame(width: int, height: int) -> tuple[RGBDFrame, list[LabeledObject]]:
-    """A wall 2.5 m away with a 0.6 m box 1.7 m in front of the camera (camera = world here)."""
+def synthetic_frame(width: int, height: int, n_objects: int) -> tuple[RGBDFrame, list[LabeledObject]]:
+    """A wall 2.5 m away with ``n_objects`` boxes 1.7 m in front of the camera (camera = world here).
+
+    Colour is a smooth gradient plus a little seeded noise (compresses like a camera image,
+    unlike pure noise); depth has +-4 mm of noise.
+    """
     f = 0.9 * width
     intr = CameraIntrinsics.from_pinhole(width, height, f, f, (width - 1) / 2, (height - 1) / 2)
     rng = np.random.default_rng(0)
     depth = np.full((height, width), 2500, dtype=np.uint16) + rng.integers(0, 8, (height, width), dtype=np.uint16)
     box_px = (slice(height // 3, 2 * height // 3), slice(width // 3, 2 * width // 3))
     depth[box_px] = 1700
-    color = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
-    cub = Cuboid(np.array([0.6, 0.6, 0.5]), make_T(np.eye(3), [0.0, 0.0, 1.9]), "default")
-    obj = LabeledObject("box", "box", "me", "lab", cub, "default", {}, np.eye(4))
-    return RGBDFrame(0, color, depth, intr), [obj]
+    v, u = np.mgrid[0:height, 0:width]
+    base = np.stack([u * 200 // width, v * 200 // height, (u + v) * 100 // (width + height)], axis=2)
+    color = (base + rng.integers(0, 24, (height, width, 3))).astype(np.uint8)
+    objects = []
+    for i in range(n_objects):
+        x = -0.8 + 0.4 * i if n_objects > 1 else 0.0
+        cub = Cuboid(np.array([0.35, 0.35, 0.5]), make_T(np.eye(3), [x, 0.0, 1.9]), "default")
+        objects.append(LabeledObject(f"box{i}", f"box {i}", "me", "lab", cub, "default", {}, np.eye(4)))
+    return RGBDFrame(0, color, depth, intr), objects
 
 
 def median_time(fn, repeat: int) -> float:
@@ -44,40 +57,69 @@ def median_time(fn, repeat: int) -> float:
     return statistics.median(times)
 
 
+def bench(n_objects: int, width: int, height: int, repeat: int, tmp: pathlib.Path) -> None:
+    import cv2
+    import open3d as o3d
+
+    frame, objects = synthetic_frame(width, height, n_objects)
+    T = np.eye(4)
+    labels = label_view(objects, frame, T)
+    pts, cols = labels.scene_points_m, labels.scene_colors
+    ms = lambda fn: 1e3 * median_time(fn, repeat)   # noqa: E731
+    print(f"\n{n_objects} object(s): {pts.shape[0]} scene points, "
+          f"{sum(o.points_in_box for o in labels.objects)} in the boxes")
+    print(f"  label_view (cloud + crops + visibility)   {ms(lambda: label_view(objects, frame, T)):7.1f} ms")
+
+    print("  PNG encode+write, ms (MB) by zlib level:   " + "".join(f"{f'level {k}':>16s}" for k in (0, 1, 3, 6)))
+    bgr = cv2.cvtColor(frame.color_rgb, cv2.COLOR_RGB2BGR)
+    for name, img in (("color", bgr), ("depth", frame.depth_mm)):
+        cells = []
+        for level in (0, 1, 3, 6):
+            path = tmp / f"{name}{level}.png"
+            t = ms(lambda: cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, level]))
+            cells.append(f"{t:7.1f} ({path.stat().st_size / 1e6:4.2f})")
+        print(f"    {name:38s} " + "".join(f"{c:>16s}" for c in cells))
+
+    ours = ms(lambda: write_ply(tmp / "ours.ply", pts, cols))
+
+    def o3d_write() -> None:   # what the call costs from our arrays: conversion + write
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts.astype(np.float64)))
+        cloud.colors = o3d.utility.Vector3dVector(cols.astype(np.float64) / 255.0)
+        o3d.io.write_point_cloud(str(tmp / "o3d.ply"), cloud, write_ascii=False)
+    theirs = ms(o3d_write)
+    print(f"  scene PLY: ours {ours:.1f} ms ({(tmp / 'ours.ply').stat().st_size / 1e6:.1f} MB, fsync) vs "
+          f"open3d {theirs:.1f} ms ({(tmp / 'o3d.ply').stat().st_size / 1e6:.1f} MB, no fsync)")
+
+    def crops(backend: str) -> None:
+        for o in objects:
+            crop_mask(pts, o.T_world_object, o.dimensions_m, (0.03, 0.03, 0.02), backend=backend)
+    print(f"  crop {n_objects} box(es): numpy {ms(lambda: crops('numpy')):.1f} ms vs open3d "
+          f"{ms(lambda: crops('open3d')):.1f} ms")
+
+    for label, level, parallel in (("before: serial PNGs, level 1", 1, False),
+                                   ("PNGs on 2 threads, level 1", 1, True),
+                                   ("serial, level 0 (raw) PNGs", 0, False),
+                                   ("2 threads, level 0 (raw) PNGs", 0, True)):
+        stages: dict[str, list[float]] = {}
+        with SessionWriter(tmp / "data", frame.intrinsics, objects, session_id=f"b{n_objects}{level}{parallel:d}") as w:
+            w.png_compression, w.parallel = level, parallel
+            for _ in range(repeat):
+                w.write_view(frame, T, labels)   # labels precomputed, as the runtime does
+                for k, v in w.last_timings.items():
+                    stages.setdefault(k, []).append(1e3 * v)
+        row = ", ".join(f"{k} {statistics.median(v):.0f}" for k, v in stages.items() if k != "labels")
+        print(f"  write_view {label:34s} ms: {row}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=720)
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
-    import open3d as o3d
-
-    frame, objects = synthetic_frame(args.width, args.height)
-    T = np.eye(4)
     with tempfile.TemporaryDirectory() as tmp:
-        tmp = pathlib.Path(tmp)
-        labels = label_view(objects, frame, T)
-        n = labels.scene_points_m.shape[0]
-        print(f"{args.width}x{args.height}: {n} scene points, {labels.objects[0].points_in_box} in the box")
-        print(f"label_view            {median_time(lambda: label_view(objects, frame, T), args.repeat):.3f} s")
-
-        pts, cols = labels.scene_points_m, labels.scene_colors
-        ours = median_time(lambda: write_ply(tmp / "ours.ply", pts, cols), args.repeat)
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts.astype(np.float64)))
-        cloud.colors = o3d.utility.Vector3dVector(cols.astype(np.float64) / 255.0)
-        theirs = median_time(lambda: o3d.io.write_point_cloud(str(tmp / "o3d.ply"), cloud), args.repeat)
-        print(f"write_ply (ours)      {ours:.3f} s  ({(tmp / 'ours.ply').stat().st_size / 1e6:.1f} MB, with fsync)")
-        print(f"open3d write (binary) {theirs:.3f} s  ({(tmp / 'o3d.ply').stat().st_size / 1e6:.1f} MB, no fsync,"
-              f" points already converted)")
-
-        stages: dict[str, list[float]] = {}
-        with SessionWriter(tmp / "data", frame.intrinsics, objects, session_id="bench") as writer:
-            for _ in range(args.repeat):
-                writer.write_view(frame, T)
-                for k, v in writer.last_timings.items():
-                    stages.setdefault(k, []).append(v)
-        for k, v in stages.items():
-            print(f"write_view {k:<12} {statistics.median(v):.3f} s")
+        for n in (1, 5):
+            bench(n, args.width, args.height, args.repeat, pathlib.Path(tmp))
 
 
 if __name__ == "__main__":

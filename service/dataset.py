@@ -8,6 +8,7 @@ any path in the index that would lead outside the session folder.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import dataclasses
 import datetime as _dt
@@ -279,6 +280,26 @@ def load_session(path: str | os.PathLike) -> Session:
 
 # ---------------------------------------------------------------- writing
 
+# PNG zlib level of color.png / depth.png: level 0 (stored, no deflate) is 2-3x faster than level 1
+# and costs ~2.5 MB more per view, little next to the 13.8 MB scene PLY (docs/benchmarks.md).
+PNG_COMPRESSION = 0
+_ENCODER: concurrent.futures.ThreadPoolExecutor | None = None
+
+
+def _encoder() -> concurrent.futures.ThreadPoolExecutor:
+    """Two threads that encode and write the PNGs while the caller writes the PLYs (cv2 releases the GIL)."""
+    global _ENCODER
+    if _ENCODER is None:
+        _ENCODER = concurrent.futures.ThreadPoolExecutor(max_workers=2, thread_name_prefix="view-png")
+    return _ENCODER
+
+
+def _timed(fn, *args) -> float:
+    t0 = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t0
+
+
 def _encode(ext: str, image: np.ndarray, params: list[int] | None = None) -> bytes:
     import cv2
 
@@ -295,7 +316,13 @@ class SessionWriter:
     folder exists it is resumed: leftover temp folders are removed, complete but unlisted
     views are listed, numbering continues and ``objects`` with the same id are updated.
     One writer per session at a time (a lock file enforces that).
+
+    ``png_compression`` is the zlib level of color.png/depth.png; ``parallel`` encodes the two
+    PNGs on worker threads while the PLYs are written (same files, shorter wait).
     """
+
+    png_compression: int = PNG_COMPRESSION
+    parallel: bool = True
 
     def __init__(self, root: str | os.PathLike, camera: CameraIntrinsics, objects: list,
                  session_id: str | None = None) -> None:
@@ -454,6 +481,7 @@ class SessionWriter:
         t = lap("labels", t)
 
         view_id = f"{self._next_number:06d}"
+        pending: list = []
         views_dir = self.path / "views"
         final_dir = views_dir / view_id
         tmp_dir = views_dir / f"{TEMP_PREFIX}{view_id}.{os.getpid()}.{secrets.token_hex(4)}"
@@ -462,14 +490,24 @@ class SessionWriter:
             import cv2
 
             color = np.ascontiguousarray(frame.color_rgb)
-            atomic_write_bytes(tmp_dir / "color.png", _encode(".png", cv2.cvtColor(color, cv2.COLOR_RGB2BGR),
-                                                               [cv2.IMWRITE_PNG_COMPRESSION, 1]))
-            t = lap("color_png", t)
             depth = np.asarray(frame.depth_mm)
             if depth.dtype != np.uint16:
                 raise DatasetError(f"depth must be uint16 millimetres, got {depth.dtype}")
-            atomic_write_bytes(tmp_dir / "depth.png", _encode(".png", depth, [cv2.IMWRITE_PNG_COMPRESSION, 1]))
-            t = lap("depth_png", t)
+            png = [cv2.IMWRITE_PNG_COMPRESSION, int(self.png_compression)]
+
+            def color_png() -> None:
+                atomic_write_bytes(tmp_dir / "color.png", _encode(".png", cv2.cvtColor(color, cv2.COLOR_RGB2BGR), png))
+
+            def depth_png() -> None:
+                atomic_write_bytes(tmp_dir / "depth.png", _encode(".png", depth, png))
+
+            if self.parallel:
+                pending = [(stage, _encoder().submit(_timed, job)) for stage, job in
+                           (("color_png", color_png), ("depth_png", depth_png))]
+            else:
+                timings["color_png"] = _timed(color_png)
+                timings["depth_png"] = _timed(depth_png)
+                t = time.perf_counter()
             preview = draw_preview(color, view_labels)
             atomic_write_bytes(tmp_dir / "preview.jpg", _encode(".jpg", cv2.cvtColor(preview, cv2.COLOR_RGB2BGR),
                                                                  [cv2.IMWRITE_JPEG_QUALITY, 90]))
@@ -481,6 +519,12 @@ class SessionWriter:
                 write_ply(tmp_dir / f"{label.object.id}.ply", label.crop_points_m, label.crop_colors,
                           comment=f"labelbot object {label.object.id}, camera optical frame, metres")
             t = lap("object_ply", t)
+            if pending:
+                concurrent.futures.wait([f for _, f in pending])
+                for stage, future in pending:
+                    timings[stage] = future.result()   # re-raises a failed encode or write
+                pending = []
+                t = lap("png_wait", t)
             labels = {
                 "view_id": view_id, "stamp_ns": int(frame.stamp_ns), "T_world_camera": _jsonable(T_world_camera),
                 "image": "color.png", "depth": "depth.png", "depth_unit": "mm", "preview": "preview.jpg",
@@ -494,6 +538,8 @@ class SessionWriter:
             os.rename(tmp_dir, final_dir)
             fsync_dir(views_dir)
         except BaseException as exc:
+            if pending:   # let the PNG writers finish before their folder goes
+                concurrent.futures.wait([f for _, f in pending])
             shutil.rmtree(tmp_dir, ignore_errors=True)
             if isinstance(exc, OSError):
                 raise DatasetError(f"could not save view {view_id} in {views_dir}: {exc.strerror or exc}") from exc
