@@ -48,10 +48,13 @@ def depth_scaled(k: float) -> dict:
     return {key: v * k for key, v in DEPTH_DEFAULT.items()}
 
 
-def plan(quick: bool, scale: float) -> list[dict]:
+SHORT_OBJECTS = ["humidifier", "battery_charger", "tea_pack"]
+
+
+def plan(quick: bool, scale: float, short: bool = False) -> list[dict]:
     cam = {"resolution_scale": scale}
     runs = []
-    seeds = [0] if quick else [0, 1, 2]
+    seeds = [0] if quick else [0, 1] if short else [0, 1, 2]
     for s in seeds:
         runs.append(dict(group="workspace", scene="paper_workspace", seed=s, method="default",
                          overrides={"camera": cam}, sweep="slam 1x"))
@@ -59,12 +62,13 @@ def plan(quick: bool, scale: float) -> list[dict]:
         return runs
     runs.append(dict(group="workspace", scene="paper_workspace", seed=0, method="paper",
                      overrides={"camera": cam}, sweep="slam 1x"))
-    for k in (0.0, 0.5, 2.0):
+    for k in (2.0,) if short else (0.0, 0.5, 2.0):
         runs.append(dict(group="sweep", scene="paper_workspace", seed=0, method="default",
                          overrides={"camera": cam, "slam": slam_scaled(k)}, sweep=f"slam {k:g}x"))
-    runs.append(dict(group="sweep", scene="paper_workspace", seed=0, method="default",
-                     overrides={"camera": {**cam, "depth_noise": depth_scaled(3.0)}}, sweep="depth 3x"))
-    for i, name in enumerate(PAPER_OBJECTS):
+    if not short:
+        runs.append(dict(group="sweep", scene="paper_workspace", seed=0, method="default",
+                         overrides={"camera": {**cam, "depth_noise": depth_scaled(3.0)}}, sweep="depth 3x"))
+    for i, name in enumerate(SHORT_OBJECTS if short else PAPER_OBJECTS):
         runs.append(dict(group="objects", scene="paper_objects", seed=i, method="default",
                          overrides={"camera": cam, "person": {"target": name}}, sweep="slam 1x"))
     return runs
@@ -200,6 +204,8 @@ def tables(results: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one workspace seed only")
+    ap.add_argument("--short", action="store_true", help="a 10-minute subset: 2 seeds, SLAM 2x, 3 objects")
+    ap.add_argument("--skip-done", action="store_true", help="skip runs already in OUT/runs.jsonl")
     ap.add_argument("--scale", type=float, default=0.5, help="camera.resolution_scale of every run")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="accuracy-out", help="folder for the sessions and runs.jsonl")
@@ -212,7 +218,11 @@ def main(argv=None) -> int:
     else:
         out = pathlib.Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        jobs = [(s, True) for s in plan(args.quick, args.scale)]
+        jobs = [(s, True) for s in plan(args.quick, args.scale, args.short)]
+        done = []
+        if args.skip_done and (out / "runs.jsonl").exists():
+            done = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines() if line]
+            jobs = [(s, r) for s, r in jobs if not any(d["spec"] == s and d["refine"] == r for d in done)]
         if args.check_off:
             jobs.append((jobs[0][0], False))
         results = []
@@ -226,10 +236,11 @@ def main(argv=None) -> int:
                     print(f"run failed: {s['scene']} {s['sweep']} seed {s['seed']}: {e}", flush=True)
                     continue
                 results.append(res)
-                log.write(json.dumps(res) + "\n")
+                log.write(json.dumps(res) + "\n")  # noqa
                 log.flush()
                 print(f"done {s['scene']} {s.get('overrides', {}).get('person', {}).get('target', '')} "
                       f"{s['method']} {s['sweep']} seed {s['seed']} refine={r} in {res['wall_s']:.0f} s", flush=True)
+        results = done + results
     text = tables(results)
     print(text)
     if args.doc:
