@@ -16,6 +16,7 @@ When looping, each pass is shifted by the recording's span plus one period so st
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import pathlib
@@ -132,7 +133,9 @@ class ReplayCamera(Camera):
     """``rate_hz=None`` delivers as fast as the sink takes frames; ``depth_scale`` overrides the file's."""
 
     def __init__(self, folder: str | pathlib.Path, rate_hz: float | None = None, loop: bool = False,
-                 depth_scale: float | None = None) -> None:
+                 depth_scale: float | None = None, restamp: bool = False) -> None:
+        """``restamp``: stamp each frame with the host clock when it is sent (to feed a live service)
+        instead of the recording's stamps."""
         if rate_hz is not None and rate_hz <= 0:
             raise ValueError(f"rate_hz must be positive or None, got {rate_hz}")
         if depth_scale is not None and depth_scale <= 0:
@@ -141,6 +144,7 @@ class ReplayCamera(Camera):
         self.rate_hz = rate_hz
         self.loop = loop
         self.depth_scale = depth_scale
+        self.restamp = restamp
         self._intrinsics: CameraIntrinsics | None = None
         self._items: list[ReplayItem] = []
         self._scale = 1000.0
@@ -212,6 +216,8 @@ class ReplayCamera(Camera):
                     t_next += 1.0 / self.rate_hz
                     if self._stopping.wait(max(0.0, t_next - time.monotonic())):
                         return
+                if self.restamp:
+                    frame = dataclasses.replace(frame, stamp_ns=time.time_ns())
                 sink(frame)
                 seq += 1
                 self.frames_sent += 1

@@ -400,7 +400,8 @@ class SimPerson:
                 continue
             if self.noise:
                 rng = np.random.default_rng([self.seed, 23, frame_seq, 0 if side == "right" else 1])
-                uv = uv + rng.normal(0.0, 0.7, uv.shape)
+                # tracker jitter ~0.7 px at 1280x720, in proportion to the image size
+                uv = uv + rng.normal(0.0, 0.7 * intr.width / 1280.0, uv.shape)
             rel_z = (z - z[0]) * intr.fx / (z[0] * intr.width)
             world_m = p_cam - p_cam.mean(axis=0)
             found.append(Hand(handedness=side, score=0.97, landmarks_px=uv, landmarks_z=rel_z, world_m=world_m))

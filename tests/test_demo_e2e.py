@@ -1,0 +1,95 @@
+"""The whole product in the simulated world: `labelbot demo` on the small scene, checked against
+sim_truth.json. Noise off must give near-exact labels; with the paper's noise the thresholds are
+what that noise honestly allows. Half resolution keeps the suite fast (the geometry is the same)."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+import pathlib
+
+import numpy as np
+import pytest
+
+from labelbot.service.dataset import load_session
+from labelbot.service.demo import run_demo
+
+HALF = {"camera": {"resolution_scale": 0.5}}
+
+
+def _check_layout(result):
+    out = result.out_dir
+    truth = json.loads((out / "sim_truth.json").read_text())
+    session = load_session(result.session_dir)
+    assert [v.id for v in session.views] == [v["id"] for v in truth["views"]]
+    for view in session.views:
+        for name in ("color.png", "preview.jpg", "depth.png", "scene.ply", "labels.json"):
+            assert view.file(name).is_file(), name
+    assert (out / "report.json").is_file() and (out / "report.txt").is_file()
+    assert (out / "contact_sheet.jpg").stat().st_size > 10_000
+    return truth, session
+
+
+def test_noise_free_scene_gives_near_exact_labels(tmp_path):
+    result = run_demo("tiny", seed=1, out_dir=tmp_path, overrides={**HALF, "noise": False}, progress=None, max_sim_s=150)
+    assert result.views == 3                                   # the labeling spot + 2 stops
+    truth, session = _check_layout(result)
+    obj = result.report["objects"][0]
+    assert (obj["name"], session.objects[0].owner) == ("box", "lab")  # "start box space lab end"
+    # the remaining bias is the finger's thickness: the fingertip landmark sits ~1 cm off the contact
+    assert np.abs(obj["dimension_error_m"]).max() < 0.012
+    assert obj["pointing_error_m"]["mean_norm_m"] < 0.015
+    for v in obj["views"]:
+        assert v["corner_error_m"] < 0.015
+        assert v["iou_3d"] > 0.85
+        assert v["iou_2d"] > 0.92
+        assert v["slam_error_m"] < 1e-6
+
+
+def test_paper_noise_scene_gives_labels_within_the_noise(tmp_path):
+    result = run_demo("tiny", seed=0, out_dir=tmp_path, overrides=HALF, progress=None, max_sim_s=150)
+    _check_layout(result)
+    obj = result.report["objects"][0]
+    # pointing noise 8 mm and Kinect depth noise: the paper reports < 1.5 cm pointing, < 2 cm dimensions
+    assert obj["pointing_error_m"]["mean_norm_m"] < 0.03
+    assert np.abs(obj["dimension_error_m"]).max() < 0.03
+    # SLAM error of the paper's size moves the boxes by a few cm per view; the per-view refinement
+    # against the object's own points takes most of that out
+    assert obj["iou_2d"]["mean"] > 0.75
+    assert obj["iou_3d"]["mean"] > 0.55
+    assert obj["corner_error_m"]["mean"] < 0.06
+
+
+def test_demo_is_deterministic_for_a_seed(tmp_path):
+    a = run_demo("tiny", seed=3, out_dir=tmp_path / "a", overrides={**HALF, "noise": False}, progress=None, max_sim_s=150)
+    b = run_demo("tiny", seed=3, out_dir=tmp_path / "b", overrides={**HALF, "noise": False}, progress=None, max_sim_s=150)
+    la = [v["corner_error_m"] for v in a.report["objects"][0]["views"]]
+    lb = [v["corner_error_m"] for v in b.report["objects"][0]["views"]]
+    assert la == lb
+    assert a.report["objects"][0]["dimensions_m"] == b.report["objects"][0]["dimensions_m"]
+
+
+def test_ctl_finds_the_demo_service_without_flags(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "run"))
+    states = []
+    thread = threading.Thread(target=lambda: states.append(
+        run_demo("tiny", seed=1, out_dir=tmp_path / "out", overrides={**HALF, "noise": False}, progress=None, max_sim_s=150)))
+    thread.start()
+    labelbot = pathlib.Path(sys.executable).with_name("labelbot")
+    seen = None
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and thread.is_alive():
+        out = subprocess.run([str(labelbot), "ctl", "status", "--json"], capture_output=True, text=True,
+                             env=dict(os.environ), timeout=30)
+        if out.returncode == 0:
+            seen = json.loads(out.stdout)
+            if seen["state"] not in ("idle",):
+                break
+        time.sleep(0.5)
+    thread.join(timeout=120)
+    assert seen is not None, "labelbot ctl never reached the demo's service"
+    assert seen["drivers"] == {k: "alive" for k in ("camera", "hands", "speech", "slam", "base")}
+    assert states and states[0].views == 3

@@ -1,0 +1,112 @@
+"""`labelbot run` as a real process (replayed real RGB-D frames, the real MediaPipe model, typed
+speech, SLAM over zenoh) controlled by `labelbot ctl` as another real process."""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from labelbot.service.bus import free_port
+
+BIN = pathlib.Path(sys.executable).with_name("labelbot")
+
+
+@pytest.fixture()
+def service(tmp_path, data_dir):
+    port = free_port()
+    robot = f"t{os.getpid()}"
+    cfg = tmp_path / "labelbot.toml"
+    cfg.write_text(f"""
+[robot]
+name = "{robot}"
+[zenoh]
+listen = ["tcp/127.0.0.1:{port}"]
+[camera]
+driver = "replay"
+[camera.options]
+folder = "{(data_dir / 'rgbd_slambook2').as_posix()}"
+rate_hz = 10.0
+loop = true
+restamp = true
+[hands]
+driver = "mediapipe"
+[speech]
+driver = "typed"
+[slam]
+driver = "zenoh"
+[base]
+driver = "none"
+[dataset]
+root = "{(tmp_path / 'data').as_posix()}"
+""")
+    env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
+    proc = subprocess.Popen([str(BIN), "run", "--config", str(cfg)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
+    yield proc, robot, env
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait(timeout=10)
+
+
+def ctl(env, robot, *args, timeout=60):
+    out = subprocess.run([str(BIN), "ctl", *args, "--robot", robot, "--timeout", "5"], env=env,
+                         capture_output=True, text=True, timeout=timeout)
+    return out.returncode, out.stdout, out.stderr
+
+
+def wait_status(env, robot, pred, timeout_s=60.0):
+    deadline = time.monotonic() + timeout_s
+    last = None
+    while time.monotonic() < deadline:
+        rc, out, err = ctl(env, robot, "status", "--json")
+        if rc == 0:
+            last = json.loads(out)
+            if pred(last):
+                return last
+        time.sleep(0.5)
+    raise AssertionError(f"status never matched; last: {last}")
+
+
+def test_run_serves_ctl_and_follows_remote_commands(service):
+    proc, robot, env = service
+    # ctl finds the service without endpoint flags (runtime file), and sees the inputs
+    st = wait_status(env, robot, lambda s: s["drivers"].get("camera") == "in-process"
+                     and s["drivers"].get("hands") == "in-process")
+    assert st["state"] == "idle" and st["points"] == 0 and st["views_saved"] == 0
+    assert set(st["drivers"]) == {"camera", "hands", "speech", "slam"}
+    assert st["drivers"]["slam"] == "missing"  # nobody publishes SLAM poses in this test
+    # a typed label over the control channel goes through the real grammar
+    rc, out, err = ctl(env, robot, "label", "start multimeter space park space room one zero four end")
+    assert rc == 0, err
+    st = wait_status(env, robot, lambda s: s["state"] == "P0")
+    assert (st["object"], st["owner"], st["place"]) == ("multimeter", "park", "room 104")
+    assert "P0" in st["prompt"]
+    rc, out, err = ctl(env, robot, "abort")
+    assert rc == 0, err
+    wait_status(env, robot, lambda s: s["state"] == "idle")
+    rc, out, err = ctl(env, robot, "shutdown")
+    assert rc == 0, err
+    assert proc.wait(timeout=30) == 0
+
+
+def test_run_stops_cleanly_on_sigterm(service):
+    proc, robot, env = service
+    wait_status(env, robot, lambda s: s["state"] == "idle")
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 0
+    rc, out, err = ctl(env, robot, "status")
+    assert rc == 3 and "no labelbot service" in err
+
+
+def test_run_rejects_a_bad_config_naming_the_key(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text('[camera]\ndriver = "kinnect"\n')
+    out = subprocess.run([str(BIN), "run", "--config", str(cfg)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "[camera] driver: 'kinnect' is not one of" in out.stderr
