@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import pathlib
 import shutil
 import threading
@@ -286,7 +285,3 @@ def _truth(world, session_dir: pathlib.Path, result: dict) -> dict:
         "label": {"t_s": t_label, "T_world_camera": np.asarray(truth["T_world_camera"]).tolist(),
                   "feature_points_world": {k: np.asarray(v).tolist() for k, v in truth["feature_points_world"].items()}},
     }
-
-
-def finite(x) -> bool:
-    return x is not None and math.isfinite(x)

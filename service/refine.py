@@ -16,7 +16,7 @@ z up); ``T_a_b`` maps points of b into a (docs/conventions.md). Units: metres, d
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 

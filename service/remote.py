@@ -12,7 +12,7 @@ import logging
 from typing import Any, Callable, Mapping
 
 from .bus import Bus, BusError, QueryTimeout
-from .messages import JSON, MessageError, decode_json, encode_json
+from .messages import MessageError, decode_json, encode_json
 
 log = logging.getLogger(__name__)
 

@@ -10,6 +10,7 @@ in ``labelbot demo``), and dialog events carry the stamps of the data they come 
 """
 from __future__ import annotations
 
+import concurrent.futures
 import logging
 import queue
 import threading
@@ -24,7 +25,7 @@ from labelbot.dialogs import events as ev
 from labelbot.dialogs.machine import Dialog, DialogConfig
 from labelbot.drivers.interfaces import Base, Camera, Driver, HandTracker, Slam, Speech
 from labelbot.drivers.slam import SlamTracker
-from labelbot.drivers.types import (BaseGoal, BaseState, CameraIntrinsics, HandsObservation, RGBDFrame,
+from labelbot.drivers.types import (BaseGoal, BaseState, HandsObservation, RGBDFrame,
                                     SlamPose, Utterance)
 
 from . import camera as cam
@@ -149,6 +150,12 @@ class LabelingService:
         self._goal_sent: int | None = None
         self._stops: tuple[BaseGoal, ...] = ()
         self.views_saved: list[str] = []
+        # views are written on their own thread while the robot drives on; events that must not
+        # overtake a write (the next halt, the end of the scan) wait in _held until it is done
+        self._write_pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="labelbot-writer")
+        self._writes_pending = 0
+        self._held: list = []
+        self._refiner = None
         self.last_error: str | None = None
         self.processed_stamp_ns = 0
         self.done_ns: dict[str, int] = {}     # inbox kind -> stamp of the newest fully handled message
@@ -188,6 +195,7 @@ class LabelingService:
         self._stopping.set()
         if self._worker is not None:
             self._worker.join(timeout=30)
+        self._write_pool.shutdown(wait=True)  # the view being written completes
         if self._writer is not None:
             self._writer.close()
         self._shutdown.set()
@@ -247,6 +255,8 @@ class LabelingService:
             self._on_base(msg)
         elif kind == "remote":
             self.dialog.post(msg)
+        elif kind == "written":
+            self._on_written(*msg)
         self.processed_stamp_ns = max(self.processed_stamp_ns, getattr(msg, "stamp_ns", 0) or 0)
 
     def _seen(self, source: str, stamp_ns: int) -> None:
@@ -288,7 +298,7 @@ class LabelingService:
         if state.goal_id is not None and state.goal_id != goal:
             return
         self._goal_sent = None
-        self.dialog.post(ev.Halted(stamp_s=state.stamp_ns / NS, stop_index=goal))
+        self._post_after_writes(ev.Halted(stamp_s=state.stamp_ns / NS, stop_index=goal))
 
     def _housekeeping(self) -> None:
         now_ns = self._clock()
@@ -484,22 +494,58 @@ class LabelingService:
             self._advance_scan()
 
     def _save(self, stop_index: int, frame: RGBDFrame, pose: SlamPose) -> None:
+        """Color, depth and pose are captured: the view is written on the writer thread while the
+        robot drives on to the next stop (the view enters the index only once complete)."""
+        self._writes_pending += 1
+        self._write_pool.submit(self._write_view, stop_index, frame, pose, self._object, self._writer)
+        self._advance_scan()
+
+    def _write_view(self, stop_index: int, frame: RGBDFrame, pose: SlamPose, obj, writer) -> None:
+        """On the writer thread: refine the box, label and write the view, then report to the worker."""
+        try:
+            view_id = self._label_and_write(stop_index, frame, pose, obj, writer)
+        except Exception as exc:  # noqa: BLE001 - a failed save is reported, the scan goes on
+            log.exception("saving the view at stop %d failed", stop_index)
+            self._put("written", (stop_index, None, frame.stamp_ns, f"stop {stop_index}: {exc}"))
+            return
+        self._put("written", (stop_index, view_id, frame.stamp_ns, None))
+
+    def _on_written(self, stop_index: int, view_id: str | None, stamp_ns: int, reason: str | None) -> None:
+        self._writes_pending -= 1
+        if view_id is None:
+            self.last_error = reason
+            self.dialog.post(ev.SaveFailed(stamp_s=self._now_s(), reason=reason))
+        else:
+            self.views_saved.append(view_id)
+            if self._on_view_saved is not None:
+                self._on_view_saved(view_id, {"stop_index": stop_index, "stamp_ns": stamp_ns})
+            self.dialog.post(ev.ViewSaved(stamp_s=stamp_ns / NS, view_id=view_id))
+        if self._writes_pending == 0:
+            held, self._held = self._held, []
+            for event in held:
+                self.dialog.post(event)
+
+    def _post_after_writes(self, event) -> None:
+        if self._writes_pending:
+            self._held.append(event)
+        else:
+            self.dialog.post(event)
+
+    def _label_and_write(self, stop_index: int, frame: RGBDFrame, pose: SlamPose, obj, writer) -> str:
         from .labeling import label_view
         T_world_camera = pose.T_world_camerabase @ self.settings.T_camerabase_camera
-        obj, refinement = self._object, None
+        refinement = None
         if self.settings.refine:
             from .refine import refine_for_view
             try:
-                self._refiner, obj, refinement = refine_for_view(getattr(self, "_refiner", None), obj, frame,
-                                                                 T_world_camera)
+                self._refiner, refined, refinement = refine_for_view(self._refiner, obj, frame, T_world_camera)
+                obj = refined
             except Exception:  # noqa: BLE001 - a failed refinement falls back to the SLAM pose
                 log.exception("refinement failed at stop %d; using the SLAM pose", stop_index)
-                obj = self._object
         labels = label_view([obj], frame, T_world_camera, margin_m=self.settings.margin_m)
-        view_id = self._writer.write_view(frame, T_world_camera, labels)
-        self.views_saved.append(view_id)
+        view_id = writer.write_view(frame, T_world_camera, labels)
         log.info("saved view %s at stop %d (%s)", view_id, stop_index,
-                 ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in self._writer.last_timings.items()))
+                 ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in writer.last_timings.items()))
         if refinement is not None:
             from .refine import record_refinement
             log.info("view %s box pose: %s%s (correction %.1f cm %.2f deg, fitness %s, rmse %s)", view_id,
@@ -507,22 +553,19 @@ class LabelingService:
                      refinement.correction_m * 100, refinement.correction_deg, refinement.fitness,
                      refinement.rmse_m)
             try:
-                oid = self._writer.objects[0].id if getattr(self._writer, "objects", None) else obj.id
-                record_refinement(self._writer.path, oid, view_id, refinement, T_world_camera)
+                oid = writer.objects[0].id if getattr(writer, "objects", None) else obj.id
+                record_refinement(writer.path, oid, view_id, refinement, T_world_camera)
             except Exception:  # noqa: BLE001 - the record is extra; the view is saved
                 log.exception("could not record the refinement of view %s", view_id)
         self._publish_preview(frame, labels)
-        if self._on_view_saved is not None:
-            self._on_view_saved(view_id, {"stop_index": stop_index, "stamp_ns": frame.stamp_ns})
-        self.dialog.post(ev.ViewSaved(stamp_s=frame.stamp_ns / NS, view_id=view_id))
-        self._advance_scan()
+        return view_id
 
     def _advance_scan(self) -> None:
         """After a stop: drive to the next one, or tell the dialog the scan is over."""
         self._next_stop += 1
         stops = self._stops
         if self._next_stop > len(stops) or self.base is None:
-            self.dialog.post(ev.ScanFinished(stamp_s=self._now_s()))
+            self._post_after_writes(ev.ScanFinished(stamp_s=self._now_s()))
             return
         goal = stops[self._next_stop - 1]
         goal = BaseGoal(goal_id=self._next_stop, x_m=goal.x_m, y_m=goal.y_m, yaw_rad=goal.yaw_rad)
@@ -545,8 +588,9 @@ class LabelingService:
 
     def _finish_session(self) -> None:
         if self._writer is not None:
-            self._writer.close()
+            self._write_pool.submit(self._writer.close)  # after the views still being written
             self._writer = None
+        self._held.clear()
         self._object = None
         self._samples.clear()
         self._publish_state()

@@ -12,7 +12,6 @@ import time
 import pathlib
 
 import numpy as np
-import pytest
 
 from labelbot.service.dataset import load_session
 from labelbot.service.demo import run_demo
@@ -68,8 +67,10 @@ def test_demo_is_deterministic_for_a_seed(tmp_path):
     b = run_demo("tiny", seed=3, out_dir=tmp_path / "b", overrides={**HALF, "noise": False}, progress=None, max_sim_s=150)
     la = [v["corner_error_m"] for v in a.report["objects"][0]["views"]]
     lb = [v["corner_error_m"] for v in b.report["objects"][0]["views"]]
-    assert la == lb
-    assert a.report["objects"][0]["dimensions_m"] == b.report["objects"][0]["dimensions_m"]
+    # identical up to floating-point summation order (multi-threaded ICP / BLAS)
+    np.testing.assert_allclose(la, lb, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.report["objects"][0]["dimensions_m"], b.report["objects"][0]["dimensions_m"],
+                               rtol=0, atol=1e-12)
 
 
 def test_ctl_finds_the_demo_service_without_flags(tmp_path, monkeypatch):
