@@ -236,7 +236,10 @@ class SimPerson:
         wrist[2] = min(max(top + 0.05, 0.30), self.shoulder_height_m - 0.25)
         if shift_m is not None:
             wrist = wrist + shift_m
-        return self._place(pose, "left", self._frame(UP, self.forward), wrist)
+        facing = self.camera_world - wrist          # the palm turned towards the camera, as people do
+        facing[2] = 0.0
+        facing /= max(np.linalg.norm(facing), 1e-9)
+        return self._place(pose, "left", self._frame(UP, facing), wrist)
 
     def keep_left_hand_in_view(self, T_world_camera: np.ndarray, intr: CameraIntrinsics,
                                margin_px: float = 40.0) -> None:
@@ -400,8 +403,10 @@ class SimPerson:
                 continue
             if self.noise:
                 rng = np.random.default_rng([self.seed, 23, frame_seq, 0 if side == "right" else 1])
-                # tracker jitter ~0.7 px at 1280x720, in proportion to the image size
-                uv = uv + rng.normal(0.0, 0.7 * intr.width / 1280.0, uv.shape)
+                # tracker jitter: MediaPipe works on a crop scaled to the hand, so its landmark noise is
+                # a fraction of the hand's size in the image (~0.7 px for an 80 px hand)
+                extent_px = float(np.ptp(uv, axis=0).max())
+                uv = uv + rng.normal(0.0, 0.7 * extent_px / 80.0, uv.shape)
             rel_z = (z - z[0]) * intr.fx / (z[0] * intr.width)
             world_m = p_cam - p_cam.mean(axis=0)
             found.append(Hand(handedness=side, score=0.97, landmarks_px=uv, landmarks_z=rel_z, world_m=world_m))
