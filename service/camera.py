@@ -157,8 +157,9 @@ def fingertip_point(depth_mm: np.ndarray, px_uv, intr: CameraIntrinsics, radius_
                     min_valid: int = 3, foreground_m: float = 0.03) -> DepthPoint:
     """3D point of pixel ``px_uv`` from the median depth of the nearest layer of its disc.
 
-    The nearest layer: the valid pixels no more than ``foreground_m`` behind the disc's 20th
-    percentile depth (so a background seen past the finger's edge is left out).
+    The nearest layer: starting at the nearest depth that has another one within ``foreground_m``,
+    the valid pixels no more than ``foreground_m`` behind it (so a background seen past the
+    finger's edge, and mixed pixels between the two, are left out).
 
     Pixels with 0, NaN or out-of-[min_depth_m, max_depth_m] depth are left out (never averaged in).
     Rejected (``point_m=None``) when the pixel is outside the image or fewer than ``min_valid``
@@ -192,8 +193,11 @@ def fingertip_point(depth_mm: np.ndarray, px_uv, intr: CameraIntrinsics, radius_
                           f"[{min_depth_m}, {max_depth_m}] m (need {min_valid})")
     # The fingertip is in front of whatever it touches: where the disc reaches past the finger's
     # silhouette it catches the background, so only the nearest depth layer is used.
-    valid = z_m[ok]
-    near = valid[valid <= np.percentile(valid, 20) + foreground_m]
-    z = float(np.median(near))
+    # Mixed ("flying") pixels at the silhouette lie between finger and background, so the layer is
+    # the nearest group of >= 2 depths within foreground_m, not a percentile (a far finger is 2-3 px).
+    valid = np.sort(z_m[ok])
+    ends = np.searchsorted(valid, valid + foreground_m, side="right")
+    first = int(np.argmax(ends - np.arange(valid.size) >= 2)) if valid.size >= 2 else 0
+    z = float(np.median(valid[first:ends[first]]))
     point = backproject(np.array([[u, v]]), np.array([z]), intr)[0]
     return DepthPoint(point, z, n_valid, n_total, None)

@@ -94,6 +94,21 @@ def test_fingertip_point_takes_the_finger_not_the_background_past_its_edge():
     assert r.depth_m == pytest.approx(1.0)  # a plain median would mix in the wall
 
 
+def test_fingertip_point_takes_a_thin_far_finger_not_its_mixed_pixels():
+    # A finger 2 m away is 2 px wide at 640x360; a time-of-flight camera puts mixed depths between
+    # finger and wall at its silhouette (seen in the simulated toolbox's P3: a 20th percentile gave +26 cm).
+    d = depth_image(2900)
+    d[98:105, 199] = [0, 2485, 2596, 0, 2630, 2703, 0]
+    d[98:105, 200] = [2208, 2403, 1985, 1988, 2649, 0, 2510]   # two finger pixels at the tip
+    d[98:105, 201] = [2510, 0, 2597, 2466, 0, 2313, 2403]
+    r = fingertip_point(d, (200.0, 101.0), PINHOLE, radius_px=3)
+    assert r.reason is None
+    assert r.depth_m == pytest.approx(1.9865)
+    lone = depth_image(2900)
+    lone[101, 200] = 1200                  # one stray pixel nearer than everything is not a layer
+    assert fingertip_point(lone, (200.0, 101.0), PINHOLE, radius_px=3).depth_m == pytest.approx(2.9)
+
+
 def test_fingertip_point_rejections():
     d = depth_image(1000)
     r = fingertip_point(d, (700.0, 10.0), PINHOLE)
