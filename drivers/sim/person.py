@@ -233,7 +233,8 @@ class SimPerson:
             return self._rest_pose("left")
         top = float(self.target.corners_world()[:, 2].max())
         wrist = self.position_world + self.left * 0.30 + self.forward * 0.30
-        wrist[2] = min(max(top + 0.05, 0.30), self.shoulder_height_m - 0.25)
+        # raised to about the chest, so the camera sees the fist from the front, not from above
+        wrist[2] = min(max(top + 0.15, 0.55), self.shoulder_height_m - 0.20)
         if shift_m is not None:
             wrist = wrist + shift_m
         facing = self.camera_world - wrist          # the palm turned towards the camera, as people do
@@ -276,8 +277,13 @@ class SimPerson:
         to_cam[2] = 0.0
         to_cam /= max(np.linalg.norm(to_cam), 1e-9)
         side = outward - to_cam * (outward @ to_cam)   # the part of "outward" across the view
-        if name == "P0":   # bottom corner: come from the side, mostly horizontal
-            back = 0.35 * UP + 1.0 * outward + 0.3 * self.forward
+        if name == "P0":   # bottom corner: from the person's side along the front face, the arm clear of it
+            edge = self.features["P2"] - self.features["P1"]
+            edge[2] = 0.0
+            edge /= max(np.linalg.norm(edge), 1e-9)
+            if (self.position_world - contact) @ edge < 0:
+                edge = -edge
+            back = 0.5 * UP + 0.8 * edge + 0.45 * to_cam
         else:              # top face: from above and from beyond the point, so the camera sees the tip
             back = 1.0 * UP + 0.35 * side - 0.35 * to_cam
         back /= np.linalg.norm(back)
