@@ -9,11 +9,14 @@ scene (seed 0, person pointing at P1, both hands in view). Prints:
 1. per-stage time, frames back to back in one process (video mode): the model (MediaPipe's
    ``detect_for_video``), our code around it (image check, result conversion, gesture
    classification, fingertip 3D, building the HandsSeen event) and its share of the 33.3 ms budget;
+   then the same frames through ``SplitHandTracker`` (one one-hand tracker per image part, on two
+   threads; the service's default, ``[hands] split``) next to MediaPipe's own two-hand tracker;
 2. a 30 fps camera thread feeding the tracker in process, latest-frame-wins (``HandsWorker``) vs a
-   naive unbounded FIFO, same run: fps, drops, p50/p99 latency capture stamp -> dialog event;
+   naive unbounded FIFO, same run, for both trackers: fps, drops, p50/p99 latency capture stamp ->
+   dialog event;
 3. the same over zenoh between processes: a camera publisher process (``publish_driver``), the
-   hands driver process (``labelbot driver hands``) and this process receiving hands and building
-   the event; CPU (all processes) and memory (RSS) per process.
+   hands driver process (``labelbot driver hands``, split off and on) and this process receiving
+   hands and building the event; CPU (all processes) and memory (RSS) per process.
 """
 from __future__ import annotations
 
@@ -34,6 +37,7 @@ import numpy as np
 from labelbot.dialogs import events as ev
 from labelbot.dialogs.gestures import classify
 from labelbot.drivers.hands import INDEX_FINGERTIP, HandsWorker, MediaPipeHandTracker
+from labelbot.drivers.hands_split import SplitHandTracker
 from labelbot.drivers.interfaces import Camera
 from labelbot.drivers.types import CameraIntrinsics, HandsObservation, RGBDFrame
 from labelbot.service.camera import fingertip_point
@@ -112,6 +116,33 @@ def timed_tracker() -> tuple[MediaPipeHandTracker, TimedLandmarker]:
     timed = TimedLandmarker(tracker._landmarker)
     tracker._landmarker = timed
     return tracker, timed
+
+
+def make_tracker(kind: str):
+    """``two-hand``: MediaPipe's own tracker with num_hands=2; ``split``: SplitHandTracker."""
+    return SplitHandTracker() if kind == "split" else MediaPipeHandTracker(mode="video")
+
+
+def bench_tracker(name: str, frames: list[RGBDFrame], n: int, kind: str) -> dict:
+    """Whole tracker call (model + wrapper) per frame, back to back, plus the post-model stages."""
+    tracker = make_tracker(kind)
+    detect, post, hands_seen = [], [], []
+    stamp = time.time_ns()
+    for k in range(n + 5):
+        frame = frames[k % len(frames)]
+        stamp += int(1e9 / CAMERA_FPS)
+        t0 = time.perf_counter()
+        obs = tracker.detect(frame.color_rgb, stamp, k)
+        t1 = time.perf_counter()
+        dialog_event(obs, frame.depth_mm, frame.intrinsics, k % len(frames) if name == "sim" else None)
+        t2 = time.perf_counter()
+        if k >= 5:
+            detect.append((t1 - t0) * 1e3)
+            post.append((t2 - t1) * 1e3)
+            hands_seen.append(len(obs.hands))
+    tracker.close()
+    return {"detect_ms": statistics.median(detect), "p90_ms": pct(detect, 90), "post_ms": statistics.median(post),
+            "fps": 1000.0 / (statistics.mean(detect) + statistics.mean(post)), "hands": statistics.mean(hands_seen)}
 
 
 def dialog_event(obs: HandsObservation, depth_mm: np.ndarray, intr: CameraIntrinsics,
@@ -230,10 +261,10 @@ def camera_feed(frames: list[RGBDFrame], seconds: float, submit) -> int:
     return n
 
 
-def bench_feed(kind: str, frames: list[RGBDFrame], seconds: float, sim: bool) -> dict:
+def bench_feed(kind: str, frames: list[RGBDFrame], seconds: float, sim: bool, tracker_kind: str = "two-hand") -> dict:
     import psutil
 
-    tracker = MediaPipeHandTracker(mode="video")
+    tracker = make_tracker(tracker_kind)
     tracker.open()
     tracker.detect(frames[0].color_rgb, time.time_ns(), 0)   # warm-up
     latencies: list[float] = []
@@ -327,7 +358,7 @@ def camera_process(cfg_path: str, seconds: float, source: str) -> int:
     return 0
 
 
-def bench_zenoh(source: str, seconds: float) -> dict:
+def bench_zenoh(source: str, seconds: float, split: bool = False) -> dict:
     import psutil
 
     from labelbot.drivers.zenoh_io import ZenohHands
@@ -337,11 +368,13 @@ def bench_zenoh(source: str, seconds: float) -> dict:
     frames = photo_frames() if source == "photo" else sim_frames()
     depth_by_shape = frames[0]   # every pinned frame of a source shares the depth layout; photo depth is flat
     latencies: list[float] = []
+    stamps: list[int] = []
     lock = threading.Lock()
     measure_from_ns = [2**62]
     with tempfile.TemporaryDirectory() as tmp:
         cfg_path = pathlib.Path(tmp) / "bench.toml"
-        cfg_path.write_text(f'[robot]\nname = "b{uuid.uuid4().hex[:8]}"\n[zenoh]\nport = {free_port()}\n')
+        cfg_path.write_text(f'[robot]\nname = "b{uuid.uuid4().hex[:8]}"\n[zenoh]\nport = {free_port()}\n'
+                            f'[hands]\nsplit = {str(split).lower()}\n')
         cfg = load_config(cfg_path)
         env = {**os.environ, "XDG_RUNTIME_DIR": tmp}
         with Bus(cfg) as bus:
@@ -354,6 +387,7 @@ def bench_zenoh(source: str, seconds: float) -> dict:
                 dialog_event(obs, frame.depth_mm, frame.intrinsics, obs.frame_seq if source == "sim" else None)
                 with lock:
                     latencies.append((time.time_ns() - obs.stamp_ns) / 1e6)
+                    stamps.append(obs.stamp_ns)
 
             hands = ZenohHands(bus)
             hands.start(on_hands)
@@ -401,9 +435,14 @@ def bench_zenoh(source: str, seconds: float) -> dict:
     sent = int(out.split()[-1]) if out.startswith("sent") else 0
     if not sent:
         raise SystemExit(f"camera process failed: {out} {err}")
-    sent = round(elapsed * CAMERA_FPS)   # frames captured in the measured window
-    return {"source": source, "sent": sent, "processed": len(latencies), "dropped": sent - len(latencies),
-            "fps": len(latencies) / elapsed, "p50": pct(latencies, 50), "p99": pct(latencies, 99),
+    # the window: frames captured in the first `seconds - 0.5` s after warm-up (the camera runs longer,
+    # so every frame of it was offered; elapsed wall time would also count the processes' shutdown)
+    window_s = min(seconds - 0.5, elapsed)
+    end_ns = measure_from_ns[0] + int(window_s * 1e9)
+    done = sum(1 for st in stamps if st < end_ns)
+    sent = round(window_s * CAMERA_FPS)
+    return {"source": source, "sent": sent, "processed": done, "dropped": sent - done,
+            "fps": done / window_s, "p50": pct(latencies, 50), "p99": pct(latencies, 99),
             "max": max(latencies, default=float("nan")), "cpu": cpu_last or {}, "rss_mb": rss}
 
 
@@ -436,18 +475,26 @@ def main() -> int:
               f"  {r['gestures']}")
         print("         our post-model stages, ms/frame: "
               + ", ".join(f"{k} {v:.2f}" for k, v in r["laps_ms"].items()))
+    print(f"\n  tracker call (model + wrapper), same frames, median ms (p90) -> fps with post")
+    for name, frames in sources.items():
+        rows = {kind: bench_tracker(name, frames, args.frames, kind) for kind in ("two-hand", "split")}
+        a, b = rows["two-hand"], rows["split"]
+        print(f"  {name:6s} two-hand {a['detect_ms']:5.1f} ({a['p90_ms']:.1f}) -> {a['fps']:5.1f} fps | split "
+              f"{b['detect_ms']:5.1f} ({b['p90_ms']:.1f}) -> {b['fps']:5.1f} fps | hands {a['hands']:.1f} / "
+              f"{b['hands']:.1f} | split / two-hand time {b['detect_ms'] / a['detect_ms']:.2f}")
     print("  model = MediaPipe detect_for_video; wrapper = our image check + result conversion;"
           " post = fingertip 3D + classify + event;\n  sim frames: MediaPipe finds no hands in the sim's"
           " hand meshes, so post runs on the simulator's own hand observations")
 
     print(f"\n2. camera at {CAMERA_FPS:.0f} fps for {args.seconds:g} s, in process (latency = capture stamp -> "
           "dialog event, ms)")
-    print(f"  {'source':6s} {'queue':18s} {'sent':>5s} {'done':>5s} {'dropped':>8s} {'fps':>5s} {'p50':>7s} "
+    print(f"  {'source':6s} {'tracker':8s} {'queue':18s} {'sent':>5s} {'done':>5s} {'dropped':>8s} {'fps':>5s} {'p50':>7s} "
           f"{'p99':>7s} {'max':>7s} {'p50 1st/2nd half':>17s} {'cpu%':>5s} {'rss MB':>7s}")
     for name, frames in sources.items():
-        for kind in ("latest-frame-wins", "naive FIFO"):
-            r = bench_feed(kind, frames, args.seconds, name == "sim")
-            print(f"  {name:6s} {kind:18s} {r['sent']:5d} {r['processed']:5d} {r['dropped']:8d} {r['fps']:5.1f} "
+        for tracker_kind, kind in (("two-hand", "latest-frame-wins"), ("two-hand", "naive FIFO"),
+                                   ("split", "latest-frame-wins")):
+            r = bench_feed(kind, frames, args.seconds, name == "sim", tracker_kind)
+            print(f"  {name:6s} {tracker_kind:8s} {kind:18s} {r['sent']:5d} {r['processed']:5d} {r['dropped']:8d} {r['fps']:5.1f} "
                   f"{r['p50']:7.0f} {r['p99']:7.0f} {r['max']:7.0f} {r['p50_first']:8.0f}/{r['p50_last']:<8.0f} "
                   f"{r['cpu']:5.0f} {r['rss_mb']:7.0f}")
     print("  (naive FIFO 'dropped' = frames still queued when the camera stopped: its backlog)")
@@ -456,12 +503,14 @@ def main() -> int:
         print(f"\n3. over zenoh, 3 processes (camera publisher -> `labelbot driver hands` -> receiver), "
               f"{args.seconds:g} s at {CAMERA_FPS:.0f} fps")
         for name in sources:
-            r = bench_zenoh(name, args.seconds)
-            cpu = ", ".join(f"{k} {v:.0f}%" for k, v in r["cpu"].items())
-            rss = ", ".join(f"{k} {v:.0f}" for k, v in r["rss_mb"].items())
-            print(f"  {name:6s} sent {r['sent']} received {r['processed']} dropped {r['dropped']} "
-                  f"fps {r['fps']:.1f} latency p50 {r['p50']:.0f} p99 {r['p99']:.0f} max {r['max']:.0f} ms")
-            print(f"         cpu: {cpu}; peak rss MB: {rss}")
+            for split in (False, True):
+                r = bench_zenoh(name, args.seconds, split)
+                cpu = ", ".join(f"{k} {v:.0f}%" for k, v in r["cpu"].items())
+                rss = ", ".join(f"{k} {v:.0f}" for k, v in r["rss_mb"].items())
+                print(f"  {name:6s} {'split' if split else 'two-hand':8s} sent {r['sent']} received "
+                      f"{r['processed']} dropped {r['dropped']} fps {r['fps']:.1f} latency p50 {r['p50']:.0f} "
+                      f"p99 {r['p99']:.0f} max {r['max']:.0f} ms")
+                print(f"         cpu: {cpu}; peak rss MB: {rss}")
     return 0
 
 

@@ -64,9 +64,9 @@ def build_drivers(cfg: Config, bus: Bus) -> dict[str, Any]:
     if h == "zenoh":
         out["hands"] = zenoh_io.ZenohHands(bus)
     elif h == "mediapipe":
-        from labelbot.drivers.hands import MediaPipeHandTracker
-        out["tracker"] = MediaPipeHandTracker(cfg.hands.model_path, mirrored_input=cfg.hands.mirrored,
-                                              **cfg.hands.options)
+        from labelbot.drivers.hands_split import hand_tracker
+        out["tracker"] = hand_tracker(cfg.hands.model_path, split=cfg.hands.split,
+                                      mirrored_input=cfg.hands.mirrored, **cfg.hands.options)
     else:
         raise ValueError(f"[hands] driver {h!r} runs only inside `labelbot demo`")
     s = cfg.speech.driver

@@ -59,6 +59,7 @@ class HandsConfig:
     driver: str = "mediapipe"
     model_path: str | None = None       # None = the model installed with labelbot
     mirrored: bool = False
+    split: bool = True                  # one one-hand tracker per image half, in parallel (2+ cores)
     options: Mapping[str, Any] = field(default_factory=dict)
 
 

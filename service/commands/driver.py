@@ -49,8 +49,8 @@ def build_driver(kind: str, cfg, input_path: str | None = None):
         h = cfg.hands
         if h.driver != "mediapipe":
             raise ValueError(_unsupported(kind, h.driver))
-        from labelbot.drivers.hands import MediaPipeHandTracker
-        return MediaPipeHandTracker(h.model_path, mirrored_input=h.mirrored, **h.options)
+        from labelbot.drivers.hands_split import hand_tracker
+        return hand_tracker(h.model_path, split=h.split, mirrored_input=h.mirrored, **h.options)
     if kind == "speech":
         s = cfg.speech
         if s.driver == "typed":
