@@ -123,10 +123,12 @@ def make_tracker(kind: str):
     return SplitHandTracker() if kind == "split" else MediaPipeHandTracker(mode="video")
 
 
-def bench_tracker(name: str, frames: list[RGBDFrame], n: int, kind: str) -> dict:
-    """Whole tracker call (model + wrapper) per frame, back to back, plus the post-model stages."""
-    tracker = make_tracker(kind)
-    detect, post, hands_seen = [], [], []
+def run_frames(tracker, name: str, frames: list[RGBDFrame], n: int, on_frame=None) -> dict[str, list]:
+    """``n`` frames (after 5 warm-up ones) back to back: tracker call and post-model ms per frame.
+
+    ``on_frame(laps)`` is called after each timed frame with the post-model stage seconds.
+    """
+    out: dict[str, list] = {"detect": [], "post": [], "hands": [], "gestures": []}
     stamp = time.time_ns()
     for k in range(n + 5):
         frame = frames[k % len(frames)]
@@ -134,15 +136,28 @@ def bench_tracker(name: str, frames: list[RGBDFrame], n: int, kind: str) -> dict
         t0 = time.perf_counter()
         obs = tracker.detect(frame.color_rgb, stamp, k)
         t1 = time.perf_counter()
-        dialog_event(obs, frame.depth_mm, frame.intrinsics, k % len(frames) if name == "sim" else None)
+        laps: dict[str, float] = {}
+        _, gestures = dialog_event(obs, frame.depth_mm, frame.intrinsics,
+                                   k % len(frames) if name == "sim" else None, laps)
         t2 = time.perf_counter()
-        if k >= 5:
-            detect.append((t1 - t0) * 1e3)
-            post.append((t2 - t1) * 1e3)
-            hands_seen.append(len(obs.hands))
+        if k < 5:  # warm-up
+            continue
+        out["detect"].append((t1 - t0) * 1e3)
+        out["post"].append((t2 - t1) * 1e3)
+        out["hands"].append(len(obs.hands))
+        out["gestures"].append(gestures)
+        if on_frame is not None:
+            on_frame(laps)
     tracker.close()
-    return {"detect_ms": statistics.median(detect), "p90_ms": pct(detect, 90), "post_ms": statistics.median(post),
-            "fps": 1000.0 / (statistics.mean(detect) + statistics.mean(post)), "hands": statistics.mean(hands_seen)}
+    return out
+
+
+def bench_tracker(name: str, frames: list[RGBDFrame], n: int, kind: str) -> dict:
+    """Whole tracker call (model + wrapper) per frame, back to back, plus the post-model stages."""
+    r = run_frames(make_tracker(kind), name, frames, n)
+    return {"detect_ms": statistics.median(r["detect"]), "p90_ms": pct(r["detect"], 90),
+            "post_ms": statistics.median(r["post"]), "hands": statistics.mean(r["hands"]),
+            "fps": 1000.0 / (statistics.mean(r["detect"]) + statistics.mean(r["post"]))}
 
 
 def dialog_event(obs: HandsObservation, depth_mm: np.ndarray, intr: CameraIntrinsics,
@@ -184,35 +199,20 @@ def pct(values: list[float], q: float) -> float:
 
 def bench_stages(name: str, frames: list[RGBDFrame], n: int) -> dict:
     tracker, timed = timed_tracker()
-    model, detect, post, hands_seen = [], [], [], []
+    model: list[float] = []
     laps_sum: dict[str, float] = {}
-    stamp = time.time_ns()
-    gestures = {}
-    for k in range(n + 5):
-        frame = frames[k % len(frames)]
-        stamp += int(1e9 / CAMERA_FPS)
-        t0 = time.perf_counter()
-        obs = tracker.detect(frame.color_rgb, stamp, k)
-        t1 = time.perf_counter()
-        laps: dict[str, float] = {}
-        _, gestures = dialog_event(obs, frame.depth_mm, frame.intrinsics,
-                                   k % len(frames) if name == "sim" else None, laps)
-        t2 = time.perf_counter()
-        if k < 5:  # warm-up
-            continue
+
+    def on_frame(laps: dict[str, float]) -> None:
+        model.append(timed.last_s * 1e3)
         for key, v in laps.items():
             laps_sum[key] = laps_sum.get(key, 0.0) + v
-        model.append(timed.last_s * 1e3)
-        detect.append((t1 - t0) * 1e3)
-        post.append((t2 - t1) * 1e3)
-        hands_seen.append(len(obs.hands))
-    tracker.close()
-    m = statistics.median(model)
-    ours = statistics.median(detect) - m + statistics.median(post)
-    return {"name": name, "model_ms": m, "wrap_ms": statistics.median(detect) - m,
-            "post_ms": statistics.median(post), "ours_ms": ours, "total_ms": m + ours,
-            "fps": 1000.0 / (statistics.mean(detect) + statistics.mean(post)),
-            "hands": statistics.mean(hands_seen), "gestures": gestures,
+
+    r = run_frames(tracker, name, frames, n, on_frame)
+    m, detect, post = statistics.median(model), statistics.median(r["detect"]), statistics.median(r["post"])
+    ours = detect - m + post
+    return {"name": name, "model_ms": m, "wrap_ms": detect - m, "post_ms": post, "ours_ms": ours,
+            "total_ms": m + ours, "fps": 1000.0 / (statistics.mean(r["detect"]) + statistics.mean(r["post"])),
+            "hands": statistics.mean(r["hands"]), "gestures": r["gestures"][-1],
             "laps_ms": {key: 1e3 * v / n for key, v in laps_sum.items()}}
 
 

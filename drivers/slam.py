@@ -38,7 +38,10 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
 
 def matrix_from_quat(q) -> np.ndarray:
     """Quaternion (x, y, z, w), normalised here, -> rotation matrix 3×3. Raises ValueError on a zero quaternion."""
-    x, y, z, w = np.asarray(q, dtype=np.float64)
+    q = np.asarray(q, dtype=np.float64).reshape(-1)
+    if q.shape != (4,):
+        raise ValueError(f"quaternion must be 4 numbers (x, y, z, w), got {q}")
+    x, y, z, w = q
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not math.isfinite(n) or n < 1e-9:
         raise ValueError(f"quaternion ({x}, {y}, {z}, {w}) has no rotation (zero or non-finite norm)")

@@ -220,9 +220,9 @@ def _loop(node, world, clock, dt, seen_state, events, say, max_sim_s, stall_s) -
         clock.advance(dt)
         # goals the service sent while the clock was locked reach the base now
         deadline = time.monotonic() + stall_s
-        while service._goal_sent is not None and _world_goal(world) != service._goal_sent:
+        while service.goal_in_flight is not None and _world_goal(world) != service.goal_in_flight:
             if time.monotonic() > deadline:
-                raise DemoError(f"goal {service._goal_sent} did not reach the simulated base")
+                raise DemoError(f"goal {service.goal_in_flight} did not reach the simulated base")
             time.sleep(0.0005)
         state = str(service.dialog.state)
         deadline = time.monotonic() + stall_s

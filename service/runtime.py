@@ -192,6 +192,10 @@ class LabelingService:
                     log.exception("stopping %s failed", getattr(d, "kind", d))
         if self._hands_worker is not None:
             self._hands_worker.stop()
+            try:
+                self.tracker.close()      # the model (and a split tracker's threads)
+            except Exception:  # noqa: BLE001 - stopping must go on
+                log.exception("closing the hand tracker failed")
         self._stopping.set()
         if self._worker is not None:
             self._worker.join(timeout=30)
@@ -605,6 +609,11 @@ class LabelingService:
 
     def _publish_state(self) -> None:
         self._publish("dialog_state", self.status())
+
+    @property
+    def goal_in_flight(self) -> int | None:
+        """The id of the stop the base was last sent to and has not reached yet (None: no goal)."""
+        return self._goal_sent
 
     def status(self) -> dict:
         """The service status (schema labelbot/status/v1 plus extra keys)."""

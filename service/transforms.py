@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from labelbot.drivers.slam import matrix_from_quat, quat_from_matrix
+
 
 def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """4×4 transform from a 3×3 matrix ``R`` and a translation ``t`` (3,) in metres."""
@@ -86,45 +88,9 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
     return U @ D @ Vt
 
 
-def _quat_to_R(q_xyzw: np.ndarray) -> np.ndarray:
-    q = np.asarray(q_xyzw, dtype=np.float64).reshape(-1)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
-        raise ValueError(f"quaternion must be 4 finite numbers (x, y, z, w), got {q}")
-    n = np.linalg.norm(q)
-    if n < 1e-12:
-        raise ValueError("quaternion has zero length")
-    x, y, z, w = q / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def _R_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) with w ≥ 0 (Shepperd's method, numerically stable)."""
-    R = np.asarray(R, dtype=np.float64)
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
 def T_from_xyz_quat(xyz: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
     """Transform from a translation (metres) and a quaternion (x, y, z, w); the quaternion is normalised."""
-    return make_T(_quat_to_R(quat_xyzw), xyz)
+    return make_T(matrix_from_quat(quat_xyzw), xyz)
 
 
 def xyz_quat_from_T(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -132,7 +98,7 @@ def xyz_quat_from_T(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     T = _check_T(T)
     if not is_rotation(T[:3, :3], tol=1e-5):
         raise ValueError("xyz_quat_from_T needs a proper rotation in T[:3,:3]")
-    return T[:3, 3].copy(), _R_to_quat(T[:3, :3])
+    return T[:3, 3].copy(), quat_from_matrix(T[:3, :3])
 
 
 def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
