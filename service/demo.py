@@ -200,8 +200,12 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     atomic_write_json(out / "sim_truth.json", truth)
     shutil.copyfile(out / "sim_truth.json", session_dir / "sim_truth.json")
     report = evaluate_session(session_dir, truth)
+    timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method,
-                   "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2)})
+                   "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
+                   "halt_wait_s": {k: {"mean": float(np.mean([t[k] for t in timings])) if timings else None,
+                                       "max": max((t[k] for t in timings), default=None)}
+                                   for k in ("settle_s", "capture_s")} | {"n": len(timings)}})
     wall = time.monotonic() - wall0
     phases["total"] = {"sim_s": round(clock.now_s, 2), "wall_s": round(wall, 2)}
     text = write_report(report, out, phases)

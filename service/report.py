@@ -135,6 +135,12 @@ def format_report(report: dict, phases: dict | None = None) -> str:
         ce, i3, i2 = o["corner_error_m"], o["iou_3d"], o["iou_2d"]
         if ce["n"]:
             lines.append(f"  mean      {ce['mean'] * 100:7.1f} cm  {i3['mean']:7.3f}  {i2['mean']:7.3f}")
+    w = report.get("halt_wait_s") or {}
+    if w.get("n"):
+        st, cap = w["settle_s"], w["capture_s"]
+        lines.append(f"\nrobot at a halt, {w['n']} stops: settle (still -> halted) {st['mean'] * 1000:.0f} ms, then "
+                     f"capture -> next goal mean {cap['mean'] * 1000:.0f} ms, max {cap['max'] * 1000:.0f} ms "
+                     f"(the view is written while it drives on)")
     if phases:
         lines.append("\nphases (simulated s / wall s)")
         for name, p in phases.items():

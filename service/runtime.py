@@ -67,6 +67,7 @@ class _PendingSave:
     stop_index: int
     after_ns: int
     deadline_ns: int
+    requested_ns: int = 0
     last_reason: str = "waiting for a frame after the halt"
 
 
@@ -150,6 +151,9 @@ class LabelingService:
         self._goal_sent: int | None = None
         self._stops: tuple[BaseGoal, ...] = ()
         self.views_saved: list[str] = []
+        # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
+        # goal goes out at the capture
+        self.halt_timings: list[dict[str, float]] = []
         # views are written on their own thread while the robot drives on; events that must not
         # overtake a write (the next halt, the end of the scan) wait in _held until it is done
         self._write_pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="labelbot-writer")
@@ -475,7 +479,7 @@ class LabelingService:
         if self._base_state is not None and self._base_state.halted and self._base_state.halted_since_ns:
             since = max(self._base_state.halted_since_ns, 0)
         self._pending_save = _PendingSave(stop_index=a.stop_index, after_ns=since,
-                                          deadline_ns=now + int(self.settings.save_timeout_s * NS))
+                                          deadline_ns=now + int(self.settings.save_timeout_s * NS), requested_ns=now)
         self._try_save()
 
     def _try_save(self) -> None:
@@ -487,6 +491,9 @@ class LabelingService:
                 p.last_reason = why
                 continue
             self._pending_save = None
+            if p.stop_index > 0:       # stop 0 is the labeling spot: the robot was standing anyway
+                self.halt_timings.append({"settle_s": (p.requested_ns - p.after_ns) / NS,
+                                          "capture_s": (self._clock() - p.requested_ns) / NS})
             self._save(p.stop_index, frame, pose)
             return
         if self._clock() > p.deadline_ns:

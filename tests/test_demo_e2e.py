@@ -12,6 +12,7 @@ import time
 import pathlib
 
 import numpy as np
+import pytest
 
 from labelbot.service.dataset import load_session
 from labelbot.service.demo import run_demo
@@ -46,6 +47,13 @@ def test_noise_free_scene_gives_near_exact_labels(tmp_path):
         assert v["iou_3d"] > 0.85
         assert v["iou_2d"] > 0.92
         assert v["slam_error_m"] < 1e-6
+    # at each scan stop the robot waits for the base's settle window only: the capture is a frame
+    # from that window and the next goal goes out at once (the view is written while it drives)
+    wait = result.report["halt_wait_s"]
+    assert wait["n"] == 2
+    assert wait["settle_s"]["mean"] == pytest.approx(0.5, abs=0.1)
+    assert wait["capture_s"]["max"] < 0.1
+    assert "robot at a halt, 2 stops" in result.text
 
 
 def test_paper_noise_scene_gives_labels_within_the_noise(tmp_path):
