@@ -150,6 +150,7 @@ class DepthPoint:
     n_valid: int
     n_total: int
     reason: str | None = None
+    landmark: int = 8               # the hand landmark whose depth was read (8 = the index tip)
 
 
 def fingertip_point(depth_mm: np.ndarray, px_uv, intr: CameraIntrinsics, radius_px: int = 3,
@@ -201,3 +202,27 @@ def fingertip_point(depth_mm: np.ndarray, px_uv, intr: CameraIntrinsics, radius_
     z = float(np.median(valid[first:ends[first]]))
     point = backproject(np.array([[u, v]]), np.array([z]), intr)[0]
     return DepthPoint(point, z, n_valid, n_total, None)
+
+
+def finger_point(depth_mm: np.ndarray, landmarks_px, world_m, intr: CameraIntrinsics, **options) -> DepthPoint:
+    """The index fingertip's 3D point; when the tip itself has no depth, read further up the finger.
+
+    A finger 2 m away is 2-3 px wide, and a time-of-flight camera drops or mixes most pixels at its
+    silhouette (and on a table seen at a grazing angle), so the tip's disc can be empty. Then the
+    depth at the DIP joint (landmark 7), else the PIP joint (6), is used and carried to the tip by
+    the hand's own metric shape (MediaPipe's ``world_m``, camera-aligned axes): ``p_7 + (w_8 - w_7)``.
+    ``options`` go to :func:`fingertip_point`. Without ``world_m`` only the tip is tried.
+    """
+    lm = np.asarray(landmarks_px, dtype=np.float64)
+    tip = fingertip_point(depth_mm, lm[8], intr, **options)
+    if tip.point_m is not None or world_m is None:
+        return tip
+    w = np.asarray(world_m, dtype=np.float64)
+    if w.shape != (21, 3) or not np.all(np.isfinite(w)):
+        return tip
+    for k in (7, 6):
+        joint = fingertip_point(depth_mm, lm[k], intr, **options)
+        if joint.point_m is not None:
+            point = joint.point_m + (w[8] - w[k])
+            return DepthPoint(point, float(point[2]), joint.n_valid, joint.n_total, None, landmark=k)
+    return tip

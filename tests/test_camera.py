@@ -7,7 +7,7 @@ import pytest
 
 from labelbot.drivers.types import CameraIntrinsics
 from labelbot.service.camera import (
-    backproject, fingertip_point, pixel_rays, project_points, undistort_pixels,
+    backproject, finger_point, fingertip_point, pixel_rays, project_points, undistort_pixels,
 )
 
 # Azure Kinect-like 1280x720 color calibration (rational model, values of the order the device reports).
@@ -129,3 +129,33 @@ def test_fingertip_point_rejections():
 def test_fingertip_point_at_image_border_counts_only_inside_pixels():
     r = fingertip_point(depth_image(800), (0.0, 0.0), PINHOLE, radius_px=3)
     assert r.point_m is not None and r.n_valid < r.n_total
+
+
+def _finger(tip_uv=(200.0, 101.0), dip_uv=(200.0, 91.0)):
+    lm = np.zeros((21, 2))
+    lm[8], lm[7], lm[6] = tip_uv, dip_uv, (200.0, 81.0)
+    world = np.zeros((21, 3))
+    world[7], world[8] = [0.0, -0.01, -0.005], [0.0, 0.012, 0.004]   # tip 2.2 cm below, 9 mm further
+    return lm, world
+
+
+def test_finger_point_reads_the_tip_when_it_has_depth():
+    lm, world = _finger()
+    r = finger_point(depth_image(1000), lm, world, PINHOLE)
+    assert r.landmark == 8 and r.depth_m == pytest.approx(1.0)
+
+
+def test_finger_point_carries_the_dip_joint_to_the_tip_when_the_tip_has_no_depth():
+    lm, world = _finger()
+    d = depth_image(1000)
+    d[96:107, 195:206] = 0                  # the tip's disc: no depth at all (thin far finger, grazing table)
+    r = finger_point(d, lm, world, PINHOLE)
+    assert r.reason is None and r.landmark == 7
+    p7 = backproject(np.array([[200.0, 91.0]]), np.array([1.0]), PINHOLE)[0]
+    np.testing.assert_allclose(r.point_m, p7 + (world[8] - world[7]), atol=1e-12)
+    # without the hand's metric shape only the tip is tried: the rejection says why
+    alone = finger_point(d, lm, None, PINHOLE)
+    assert alone.point_m is None and "have a depth" in alone.reason
+    d[76:96, 190:210] = 0                   # and no depth up the finger either
+    none = finger_point(d, lm, world, PINHOLE)
+    assert none.point_m is None and none.landmark == 8 and "have a depth" in none.reason
