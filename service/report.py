@@ -48,7 +48,8 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
     truth_views = {v["id"]: v for v in truth["views"]}
     objects_report = []
     for obj in session.objects:
-        t = truth_objects.get(obj.name) or truth_objects.get(truth.get("target", ""))
+        # the object the person pointed at, whatever it was called (the spoken name is a fallback)
+        t = truth_objects.get(truth.get("target", "")) or truth_objects.get(obj.name)
         if t is None:
             continue
         T_wo_true = np.asarray(t["T_world_object"], float)

@@ -91,3 +91,12 @@ def test_feature_points_follow_the_conventions():
     # seen from the other side the roles swap to the other length edge
     g = feature_points_world(box, [4.0, 1.5, 0.9])
     np.testing.assert_allclose(g["P1"], [2.65, 1.3, 0.25])
+
+
+def test_a_new_target_is_also_the_name_the_person_says():
+    # the scene says "start humidifier space park ..."; pointing at the tea pack, the person names it
+    assert Scene.load("paper_objects", {"person": {"target": "tea_pack"}}).person.utterance == \
+        "start tea pack space park space room one zero four end"
+    # an explicit utterance wins (a person may call it anything)
+    assert Scene.load("paper_objects", {"person": {"target": "tea_pack", "utterance": "start tea end"}}
+                      ).person.utterance == "start tea end"

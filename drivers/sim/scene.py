@@ -153,7 +153,7 @@ class Scene:
         except tomllib.TOMLDecodeError as exc:
             raise SceneError(f"{path}: not valid TOML: {exc}") from exc
         if overrides:
-            data = _merge(data, overrides)
+            data = _merge(data, _renamed_utterance(data, overrides))
         return cls.from_dict(data, source=str(path), default_name=path.stem)
 
     @classmethod
@@ -259,6 +259,24 @@ def _resolve(path_or_name) -> pathlib.Path:
     if not builtin.is_file():
         raise SceneError(f"no scene file or built-in scene named {str(path_or_name)!r}; built-ins: {list_scenes()}")
     return builtin
+
+
+def _renamed_utterance(data: dict, overrides: dict) -> dict:
+    """A new ``person.target`` without a new utterance: the person says the new object's name.
+
+    "start humidifier space park ..." with target ``tea_pack`` becomes "start tea pack space park ...".
+    """
+    person_over = overrides.get("person") or {}
+    person = data.get("person") or {}
+    old, new = person.get("target"), person_over.get("target")
+    said = person.get("utterance")
+    if not (isinstance(old, str) and isinstance(new, str) and isinstance(said, str)) or "utterance" in person_over:
+        return overrides
+    head = f"start {old.replace('_', ' ')} "
+    if not said.startswith(head):
+        return overrides
+    renamed = f"start {new.replace('_', ' ')} " + said[len(head):]
+    return {**overrides, "person": {**person_over, "utterance": renamed}}
 
 
 def _merge(base: dict, over: dict) -> dict:
