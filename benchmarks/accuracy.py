@@ -49,6 +49,68 @@ def depth_scaled(k: float) -> dict:
 
 
 SHORT_OBJECTS = ["humidifier", "battery_charger", "tea_pack"]
+N_STOPS = 8
+CLEARANCE_M = 0.3
+
+
+def _inside_box(p, corners_xy: np.ndarray, margin: float) -> bool:
+    """Is the 2D point within ``margin`` of a box footprint (4 corners in order)?"""
+    c = corners_xy.mean(axis=0)
+    for ax in (corners_xy[1] - corners_xy[0], corners_xy[3] - corners_xy[0]):
+        if abs((p - c) @ (ax / np.linalg.norm(ax))) > np.linalg.norm(ax) / 2 + margin:
+            return False
+    return True
+
+
+def _blocks_view(o, cam_xy, cam_z: float, target_xy, target_z: float) -> bool:
+    """Does object ``o`` stand in the sight line camera -> target (heights taken into account)?"""
+    top = float(o.corners_world()[:, 2].max())
+    for t in np.linspace(0.0, 1.0, 41):
+        if top > cam_z + (target_z - cam_z) * t and _inside_box(cam_xy + (target_xy - cam_xy) * t,
+                                                               o.corners_world()[:4, :2], 0.0):
+            return True
+    return False
+
+
+def object_stops(scene_name: str, target: str, count: int = N_STOPS) -> list[list[float]]:
+    """``count`` stops facing ``target`` in a cluttered room: inside the walls and clear of every
+    object by ``CLEARANCE_M`` (a base's radius), with a line of sight over the objects in between,
+    spread over an arc on the robot's side (a robot cannot drive behind an object at a wall)."""
+    from labelbot.drivers.sim.scene import Scene
+    sc = Scene.load(scene_name, {"person": {"target": target}})
+    objs = sc.object_truths()
+    tgt = objs[sc.object_index(target)]
+    support = next((o.on for o in sc.objects if o.name == target), None)
+    on_target = {o.name for o in sc.objects if o.on == target}
+    others = [o for o in objs if o.name not in (target, support, *on_target)]
+    c = tgt.T_world_object[:2, 3]
+    start = np.asarray(sc.robot.start[:2], float)
+    a0 = np.arctan2(*(start - c)[::-1])
+    X, Y = sc.room_size_m
+
+    cam_z = sc.robot.camera_height_m
+    target_z = float(tgt.corners_world()[:, 2].max())
+
+    def free(p) -> bool:
+        if not (CLEARANCE_M <= p[0] <= X - CLEARANCE_M and CLEARANCE_M <= p[1] <= Y - CLEARANCE_M):
+            return False
+        if any(_inside_box(p, o.corners_world()[:4, :2], CLEARANCE_M) for o in [tgt, *others]):
+            return False
+        return not any(_blocks_view(o, p, cam_z, c, target_z) for o in others)
+
+    radii = (1.0, 1.1, 1.2, 0.9, 1.3, 1.4, 0.8, 1.5, 1.6, 1.7)
+    for spread in (70.0, 85.0, 100.0, 120.0):
+        found = []
+        for off in np.linspace(-spread, spread, 4 * count + 1):
+            direction = np.array([np.cos(a0 + np.radians(off)), np.sin(a0 + np.radians(off))])
+            p = next((c + r * direction for r in radii if free(c + r * direction)), None)
+            if p is not None and np.linalg.norm(p - start) > 0.15:
+                yaw = np.degrees(np.arctan2(*(c - p)[::-1]))
+                found.append([round(float(p[0]), 3), round(float(p[1]), 3), round(float(yaw), 1)])
+        if len(found) >= count:
+            pick = np.round(np.linspace(0, len(found) - 1, count)).astype(int)
+            return [found[i] for i in pick]
+    raise SystemExit(f"no {count} free stops around {target} in {scene_name}")
 
 
 def plan(quick: bool, scale: float, short: bool = False) -> list[dict]:
@@ -60,17 +122,21 @@ def plan(quick: bool, scale: float, short: bool = False) -> list[dict]:
                          overrides={"camera": cam}, sweep="slam 1x"))
     if quick:
         return runs
+    # a real `paper` session: checks that the paper boxes evaluated from a default run's points are exact
     runs.append(dict(group="workspace", scene="paper_workspace", seed=0, method="paper",
                      overrides={"camera": cam}, sweep="slam 1x"))
     for k in (2.0,) if short else (0.0, 0.5, 2.0):
         runs.append(dict(group="sweep", scene="paper_workspace", seed=0, method="default",
                          overrides={"camera": cam, "slam": slam_scaled(k)}, sweep=f"slam {k:g}x"))
-    if not short:
+    for k in () if short else (0.0, 3.0):
         runs.append(dict(group="sweep", scene="paper_workspace", seed=0, method="default",
-                         overrides={"camera": {**cam, "depth_noise": depth_scaled(3.0)}}, sweep="depth 3x"))
-    for i, name in enumerate(SHORT_OBJECTS if short else PAPER_OBJECTS):
-        runs.append(dict(group="objects", scene="paper_objects", seed=i, method="default",
-                         overrides={"camera": cam, "person": {"target": name}}, sweep="slam 1x"))
+                         overrides={"camera": {**cam, "depth_noise": depth_scaled(k)}}, sweep=f"depth {k:g}x"))
+    for name in SHORT_OBJECTS if short else PAPER_OBJECTS:
+        stops = object_stops("paper_objects", name)
+        for s in seeds[:2]:
+            runs.append(dict(group="objects", scene="paper_objects", seed=s, method="default",
+                             overrides={"camera": cam, "person": {"target": name}, "robot": {"stops": stops}},
+                             sweep="slam 1x"))
     return runs
 
 
@@ -117,10 +183,11 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
     # the other method's box from the same confirmed points
     pts = {k: np.asarray(v, float) for k, v in details["feature_points"].items()}
     T_wc_label = np.asarray(details["T_world_camera_at_label"], float)
-    dims = {}
+    dims, boxes = {}, {}
     for m in ("default", "paper"):
         cub = fit(pts, method=m, up_camera=T_wc_label[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
         dims[m] = np.abs(np.sort(np.asarray(cub.dimensions_m, float)) - np.sort(dims_true)).tolist()
+        boxes[m] = (T_wc_label @ np.asarray(cub.T_frame_object, float), np.asarray(cub.dimensions_m, float))
     views_true = {v["id"]: v for v in truth["views"]}
     rec = details.get("refinement", {})
     views = []
@@ -132,8 +199,13 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
         if r is not None:
             entry["used"], entry["reason"] = r["used"], r["reason"]
             entry["correction_m"] = r["correction_m"]
-            entry["off"] = _view_metrics(np.asarray(r["T_world_camera"]), np.asarray(r["T_world_object_slam"]),
+            T_wc_est = np.asarray(r["T_world_camera"])
+            entry["off"] = _view_metrics(T_wc_est, np.asarray(r["T_world_object_slam"]),
                                          obj.dimensions_m, T_wc_true, T_wo_true, dims_true, session.camera)
+            # the other method's box from the same points, carried by the same SLAM poses (the paper
+            # has no refinement): exactly what a session with that method would label
+            other = "paper" if spec["method"] == "default" else "default"
+            entry[other] = _view_metrics(T_wc_est, *boxes[other], T_wc_true, T_wo_true, dims_true, session.camera)
         views.append(entry)
     return {"spec": spec, "refine": refine, "wall_s": wall, "views": views,
             "pointing_m": (rep.get("pointing_error_m") or {}).get("mean_norm_m"),
@@ -146,54 +218,95 @@ def _mean(xs):
     return float(np.mean(xs)) if xs else float("nan")
 
 
+def _later(r: dict) -> list[dict]:
+    return r["views"][1:]   # the views after the labeling spot (the ones SLAM carries the box to)
+
+
+def _m(views: list[dict], which: str, key: str) -> float:
+    return _mean([v[which][key] for v in views if which in v])
+
+
+def _triple(views: list[dict], key: str, scale: float = 1.0, fmt: str = ".3f") -> str:
+    """paper / default without refinement / default with it (the saved labels)."""
+    return " / ".join(format(scale * _m(views, w, key), fmt) for w in ("paper", "off", "on"))
+
+
 def tables(results: list[dict]) -> str:
     L = []
-    ws = [r for r in results if r["spec"]["group"] == "workspace" and r["refine"]]
+    runs = [r for r in results if r["refine"]]
+    ws = [r for r in runs if r["spec"]["group"] == "workspace" and r["spec"]["method"] == "default"]
     if ws:
-        L += ["## Workspace (paper_workspace, 9 views per run), paper's SLAM/depth noise", "",
-              "| method | seed | pointing cm | dim err cm (mean) | corner cm off / on | 3D IoU off / on | "
-              "2D IoU off / on | refined views |", "|---|---|---|---|---|---|---|---|"]
-        for r in ws:
-            v = r["views"][1:]  # the later views (view 1 is the labeling spot)
-            off = lambda k: _mean([x["off"][k] for x in v if "off" in x])  # noqa: E731
-            on = lambda k: _mean([x["on"][k] for x in v])  # noqa: E731
-            L.append(f"| {r['spec']['method']} | {r['spec']['seed']} | {100 * (r['pointing_m'] or np.nan):.2f} | "
-                     f"{100 * np.mean(r['dimension_error_m']):.2f} | {100 * off('corner_error_m'):.1f} / "
-                     f"{100 * on('corner_error_m'):.1f} | {off('iou_3d'):.3f} / {on('iou_3d'):.3f} | "
-                     f"{off('iou_2d'):.3f} / {on('iou_2d'):.3f} | "
+        L += ["## Workspace (paper_workspace, 8 stops after the labeling spot), the paper's SLAM and depth noise", "",
+              "Per-view figures are means over the 8 later views; each cell is **paper / default without "
+              "refinement / default (the saved labels)**.", "",
+              "| seed | pointing cm | dim err cm default / paper | corner cm | 3D IoU | 2D IoU | refined views |",
+              "|---|---|---|---|---|---|---|"]
+        for r in sorted(ws, key=lambda r: r["spec"]["seed"]):
+            v, d = _later(r), r["dimension_error_by_method_m"]
+            L.append(f"| {r['spec']['seed']} | {100 * (r['pointing_m'] or np.nan):.2f} | "
+                     f"{100 * np.mean(d['default']):.2f} / {100 * np.mean(d['paper']):.2f} | "
+                     f"{_triple(v, 'corner_error_m', 100, '.1f')} | {_triple(v, 'iou_3d')} | {_triple(v, 'iou_2d')} | "
                      f"{sum(x.get('used') == 'refined' for x in v)}/{len(v)} |")
+        allv = [x for r in ws for x in _later(r)]
+        L.append(f"| **mean** | {100 * _mean([r['pointing_m'] for r in ws]):.2f} | "
+                 f"{100 * _mean([np.mean(r['dimension_error_by_method_m']['default']) for r in ws]):.2f} / "
+                 f"{100 * _mean([np.mean(r['dimension_error_by_method_m']['paper']) for r in ws]):.2f} | "
+                 f"{_triple(allv, 'corner_error_m', 100, '.1f')} | {_triple(allv, 'iou_3d')} | "
+                 f"{_triple(allv, 'iou_2d')} | |")
         L.append("")
-    sw = [r for r in results if r["spec"]["scene"] == "paper_workspace" and r["spec"]["seed"] == 0
-          and r["spec"]["method"] == "default" and r["refine"]]
-    if sw:
-        L += ["## Sweep (paper_workspace, seed 0, method default; later views)", "",
-              "| noise | mean SLAM err cm | corner cm off / on | 3D IoU off / on | 2D IoU off / on | refined |",
-              "|---|---|---|---|---|---|"]
-        for r in sorted(sw, key=lambda r: r["spec"]["sweep"]):
-            v = r["views"][1:]
-            off = lambda k: _mean([x["off"][k] for x in v if "off" in x])  # noqa: E731
-            on = lambda k: _mean([x["on"][k] for x in v])  # noqa: E731
+        real = next((r for r in runs if r["spec"]["group"] == "workspace" and r["spec"]["method"] == "paper"), None)
+        same = next((r for r in ws if r["spec"]["seed"] == (real or {}).get("spec", {}).get("seed")), None)
+        if real and same:
+            diff = max((abs(a["off"]["iou_2d"] - b["paper"]["iou_2d"]) for a, b in zip(real["views"], same["views"])
+                        if "off" in a and "paper" in b), default=float("nan"))
+            L += [f"Check: a real `method = paper` session (seed {real['spec']['seed']}) labels its views with "
+                  f"2D IoU equal to the paper boxes evaluated from the default session's points to {diff:.1e} "
+                  f"(max over views).", ""]
+    for off_run in (r for r in results if not r["refine"]):
+        twin = next((r for r in runs if r["spec"] == off_run["spec"]), None)
+        if twin:
+            diff = max((abs(a["on"]["iou_2d"] - b["off"]["iou_2d"]) for a, b in zip(off_run["views"], twin["views"])
+                        if "off" in b), default=float("nan"))
+            L += [f"Check: a session with `refine = false` ({off_run['spec']['scene']}, seed {off_run['spec']['seed']}) "
+                  f"labels its views with 2D IoU equal to the 'off' figures recomputed from the refined session "
+                  f"to {diff:.1e} (max over views).", ""]
+    sw = [r for r in runs if r["spec"]["scene"] == "paper_workspace" and r["spec"]["seed"] == 0
+          and r["spec"]["method"] == "default"]
+    if len(sw) > 1:
+        L += ["## Sweep (paper_workspace, seed 0; later views; paper / default off / default on)", "",
+              "| noise | mean SLAM err cm | corner cm | 3D IoU | 2D IoU | pointing cm | refined |",
+              "|---|---|---|---|---|---|---|"]
+        for r in sorted(sw, key=lambda r: (r["spec"]["sweep"].split()[0], float(r["spec"]["sweep"].split()[1][:-1]))):
+            v = _later(r)
             L.append(f"| {r['spec']['sweep']} | {100 * _mean([x['slam_error_m'] for x in v]):.1f} | "
-                     f"{100 * off('corner_error_m'):.1f} / {100 * on('corner_error_m'):.1f} | "
-                     f"{off('iou_3d'):.3f} / {on('iou_3d'):.3f} | {off('iou_2d'):.3f} / {on('iou_2d'):.3f} | "
-                     f"{sum(x.get('used') == 'refined' for x in v)}/{len(v)} |")
+                     f"{_triple(v, 'corner_error_m', 100, '.1f')} | {_triple(v, 'iou_3d')} | {_triple(v, 'iou_2d')} | "
+                     f"{100 * (r['pointing_m'] or np.nan):.2f} | {sum(x.get('used') == 'refined' for x in v)}/{len(v)} |")
         L.append("")
-    ob = [r for r in results if r["spec"]["group"] == "objects"]
+    ob = [r for r in runs if r["spec"]["group"] == "objects"]
     if ob:
-        L += ["## The paper's eight objects (paper_objects, 3 views per run)", "",
-              "| object | pointing cm | dim err cm default | dim err cm paper | 2D IoU off / on (later views) |",
-              "|---|---|---|---|---|"]
-        for r in ob:
-            v = r["views"][1:]
-            d = r["dimension_error_by_method_m"]
-            L.append(f"| {r['spec']['overrides']['person']['target']} | {100 * (r['pointing_m'] or np.nan):.2f} | "
-                     f"{100 * np.mean(d['default']):.2f} (max {100 * np.max(d['default']):.1f}) | "
-                     f"{100 * np.mean(d['paper']):.2f} (max {100 * np.max(d['paper']):.1f}) | "
-                     f"{_mean([x['off']['iou_2d'] for x in v if 'off' in x]):.3f} / "
-                     f"{_mean([x['on']['iou_2d'] for x in v]):.3f} |")
+        names = list(dict.fromkeys(r["spec"]["overrides"]["person"]["target"] for r in ob))
+        n_seeds = max(sum(r["spec"]["overrides"]["person"]["target"] == n for r in ob) for n in names)
+        L += [f"## The paper's eight objects (paper_objects, 8 stops each, {n_seeds} seed(s) per object)", "",
+              "Means over seeds; per-view figures over the 8 later views, **paper / default off / default on**; "
+              "view 1 = the labeling view.", "",
+              "| object | pointing cm | dim err cm default / paper (max) | corner cm | 3D IoU | 2D IoU | "
+              "2D IoU view 1 default |", "|---|---|---|---|---|---|---|"]
+        for n in names:
+            rs = [r for r in ob if r["spec"]["overrides"]["person"]["target"] == n]
+            v = [x for r in rs for x in _later(r)]
+            dd = [np.mean(r["dimension_error_by_method_m"]["default"]) for r in rs]
+            dp = [np.mean(r["dimension_error_by_method_m"]["paper"]) for r in rs]
+            mx = lambda m: 100 * max(max(r["dimension_error_by_method_m"][m]) for r in rs)  # noqa: E731
+            L.append(f"| {n} | {100 * _mean([r['pointing_m'] for r in rs]):.2f} | {100 * _mean(dd):.2f} / "
+                     f"{100 * _mean(dp):.2f} ({mx('default'):.1f} / {mx('paper'):.1f}) | "
+                     f"{_triple(v, 'corner_error_m', 100, '.1f')} | {_triple(v, 'iou_3d')} | {_triple(v, 'iou_2d')} | "
+                     f"{_mean([r['views'][0]['on']['iou_2d'] for r in rs]):.3f} |")
+        allv = [x for r in ob for x in _later(r)]
         L.append(f"| **mean** | {100 * _mean([r['pointing_m'] for r in ob]):.2f} | "
-                 f"{100 * _mean([np.mean(r['dimension_error_by_method_m']['default']) for r in ob]):.2f} | "
-                 f"{100 * _mean([np.mean(r['dimension_error_by_method_m']['paper']) for r in ob]):.2f} | |")
+                 f"{100 * _mean([np.mean(r['dimension_error_by_method_m']['default']) for r in ob]):.2f} / "
+                 f"{100 * _mean([np.mean(r['dimension_error_by_method_m']['paper']) for r in ob]):.2f} | "
+                 f"{_triple(allv, 'corner_error_m', 100, '.1f')} | {_triple(allv, 'iou_3d')} | {_triple(allv, 'iou_2d')} | "
+                 f"{_mean([r['views'][0]['on']['iou_2d'] for r in ob]):.3f} |")
         L.append("")
     L.append(f"Paper: pointing < {PAPER['pointing_m'] * 100:g} cm (Table 3), dimension error < "
              f"{PAPER['dimension_m'] * 100:g} cm (Fig. 8), SLAM {PAPER['slam_x_m'] * 100:g} / "
@@ -233,7 +346,8 @@ def main(argv=None) -> int:
                 try:
                     res = f.result()
                 except Exception as e:  # noqa: BLE001 - report and go on
-                    print(f"run failed: {s['scene']} {s['sweep']} seed {s['seed']}: {e}", flush=True)
+                    print(f"run failed: {s['scene']} {s['overrides'].get('person', {}).get('target', '')} "
+                          f"{s['method']} {s['sweep']} seed {s['seed']}: {e}", flush=True)
                     continue
                 results.append(res)
                 log.write(json.dumps(res) + "\n")  # noqa
