@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 
+BEGIN, END = "<!-- tables: benchmarks/accuracy.py --doc -->", "<!-- end of tables -->"
 PAPER = {"pointing_m": 0.015, "dimension_m": 0.02, "slam_x_m": 0.0336, "slam_z_m": 0.0393, "slam_yaw_deg": 0.68}
 PAPER_OBJECTS = ["study_table", "humidifier", "battery_charger", "sensors_set", "storage_box",
                  "helium_container", "toolbox", "tea_pack"]
@@ -362,7 +363,12 @@ def main(argv=None) -> int:
         head = (f"Measured {datetime.date.today()} on {platform.node() or 'host'} ({os.cpu_count()} cores, "
                 f"{platform.processor() or platform.machine()}), commit {commit}; camera.resolution_scale "
                 f"{results[0]['spec']['overrides']['camera'].get('resolution_scale', 1) if results else '?'}.\n\n")
-        pathlib.Path(args.doc).write_text(head + text + "\n")
+        doc = pathlib.Path(args.doc)
+        body = head + text + "\n"
+        old = doc.read_text() if doc.exists() else ""
+        if BEGIN in old and END in old:   # keep the prose around the generated tables
+            body = old[:old.index(BEGIN) + len(BEGIN)] + "\n" + body + old[old.index(END):]
+        doc.write_text(body)
     return 0
 
 

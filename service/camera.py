@@ -198,8 +198,12 @@ def fingertip_point(depth_mm: np.ndarray, px_uv, intr: CameraIntrinsics, radius_
     # the nearest group of >= 2 depths within foreground_m, not a percentile (a far finger is 2-3 px).
     valid = np.sort(z_m[ok])
     ends = np.searchsorted(valid, valid + foreground_m, side="right")
-    first = int(np.argmax(ends - np.arange(valid.size) >= 2)) if valid.size >= 2 else 0
-    z = float(np.median(valid[first:ends[first]]))
+    grouped = ends - np.arange(valid.size) >= 2
+    if grouped.any():
+        first = int(np.argmax(grouped))
+        z = float(np.median(valid[first:ends[first]]))
+    else:                       # no two depths agree: no layer to prefer
+        z = float(np.median(valid))
     point = backproject(np.array([[u, v]]), np.array([z]), intr)[0]
     return DepthPoint(point, z, n_valid, n_total, None)
 
