@@ -4,9 +4,10 @@ SLAM is a few centimetres off at every stop, so the box re-placed from the SLAM 
 the object. At the labeling spot (stop 0) :class:`ObjectRefiner` keeps the object's own points:
 the scene cloud inside the box (plus a margin), in the object frame, without the support plane
 (points near the box bottom) and outliers. At every later stop those points, placed with the
-SLAM-predicted pose, are aligned to the new view's cloud near the box with point-to-plane ICP
-(open3d). The robot drives on a floor, so the correction is kept planar: a yaw about world z
-and a horizontal translation. It is used only when the fit is good and the correction plausible;
+SLAM-predicted pose, are aligned to the new view's cloud near the box with a point-to-plane ICP
+that solves for the only motion a floor robot's pose error has: a yaw about world z and a
+horizontal shift (:func:`planar_icp`, 3 unknowns, with a prior at the SLAM pose so directions the
+points cannot fix stay put). It is used only when the fit is good and the correction plausible;
 otherwise the SLAM pose stays and the record says why. Accepted views grow the model, so stops
 that see other faces of the object still find overlap.
 
@@ -35,8 +36,13 @@ class RefineSettings:
     min_points: int = 60               # model points visible and target points needed
     max_correction_m: float = 0.2
     max_correction_deg: float = 10.0
-    max_tilt_deg: float = 3.0          # the 6-DoF ICP result must stay upright
     max_model_points: int = 20000
+    # the solver's prior on the correction (a MAP estimate): directions the points do not pin down
+    # (a cylinder's yaw, a wall-like face's slide) stay at the SLAM pose instead of drifting
+    prior_yaw_deg: float = 3.0
+    prior_shift_m: float = 0.10
+    point_noise_m: float = 0.005
+    iterations: int = 25
 
 
 @dataclass
@@ -87,23 +93,48 @@ def _rigid(T: np.ndarray) -> np.ndarray:
     return make_T(nearest_rotation(T[:3, :3]), T[:3, 3])
 
 
-def planar_part(T_delta_world: np.ndarray, pivot_world: np.ndarray) -> tuple[np.ndarray, float]:
-    """The yaw + horizontal-translation part of a world correction, and its tilt (degrees).
+def _planar_T(x: np.ndarray, pivot: np.ndarray) -> np.ndarray:
+    """World correction for ``x = (yaw_rad, dx_m, dy_m)``: yaw about world z through ``pivot``, then a shift."""
+    R = rot_z(float(x[0]))
+    t = pivot - R @ pivot + np.array([x[1], x[2], 0.0])
+    return make_T(R, t)
 
-    The yaw is taken about world z through ``pivot_world`` and the pivot moves as under
-    ``T_delta_world`` horizontally; the height correction is dropped (the base drives on a floor).
+
+def planar_icp(model_m: np.ndarray, target_m: np.ndarray, target_normals: np.ndarray, pivot_m: np.ndarray,
+               distances_m, settings: RefineSettings, lock_yaw: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Point-to-plane ICP restricted to a yaw about z through ``pivot_m`` and an x/y shift.
+
+    Points are in one frame whose z is world up. Each step solves the linearised least squares
+    ``(JᵀJ + W) δ = -(Jᵀr + W x)`` where ``W`` is a Gaussian prior at zero correction
+    (``prior_yaw_deg``, ``prior_shift_m``, relative to ``point_noise_m`` per point). Correspondences:
+    the nearest target point within each distance of ``distances_m`` in turn. Returns
+    ``(x = [yaw_rad, dx_m, dy_m], T_correction)``. ``lock_yaw``: solve for the shift only.
     """
-    R = T_delta_world[:3, :3]
-    tilt_deg = math.degrees(math.acos(float(np.clip(R[2, 2], -1.0, 1.0))))
-    yaw = math.atan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])
-    Rz = rot_z(yaw)
-    moved = R @ pivot_world + T_delta_world[:3, 3]
-    T = np.eye(4)
-    T[:3, :3] = Rz
-    t = moved - Rz @ pivot_world
-    t[2] = 0.0
-    T[:3, 3] = t
-    return T, tilt_deg
+    from scipy.spatial import cKDTree
+
+    s = settings
+    tree = cKDTree(target_m)
+    W = np.diag([(s.point_noise_m / math.radians(s.prior_yaw_deg)) ** 2,
+                 (s.point_noise_m / s.prior_shift_m) ** 2, (s.point_noise_m / s.prior_shift_m) ** 2])
+    if lock_yaw:
+        W[0, 0] = 1e12
+    x = np.zeros(3)
+    for dist in distances_m:
+        for _ in range(s.iterations):
+            p = apply_T(_planar_T(x, pivot_m), model_m)
+            d, j = tree.query(p, distance_upper_bound=dist)
+            ok = np.isfinite(d)
+            if ok.sum() < 6:
+                break
+            p, q, n = p[ok], target_m[j[ok]], target_normals[j[ok]]
+            a = p - pivot_m
+            r = np.einsum("ij,ij->i", n, p - q)
+            J = np.column_stack([n[:, 1] * a[:, 0] - n[:, 0] * a[:, 1], n[:, 0], n[:, 1]])
+            step = -np.linalg.solve(J.T @ J + W, J.T @ r + W @ x)
+            x = x + step
+            if abs(step[0]) < 1e-6 and np.hypot(step[1], step[2]) < 1e-6:
+                break
+    return x, _planar_T(x, pivot_m)
 
 
 class ObjectRefiner:
@@ -188,26 +219,28 @@ class ObjectRefiner:
                           f"view {rec.target_points} near the box; need {s.min_points})")
             return rec
         target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * s.voxel_m + 0.01, max_nn=30))
-        source = _cloud(model)
-        reg = o3d.pipelines.registration
-        T = np.eye(4)
-        for dist in s.max_correspondence_m:
-            res = reg.registration_icp(source, target, dist, T, reg.TransformationEstimationPointToPlane(),
-                                       reg.ICPConvergenceCriteria(max_iteration=30))
-            T_full = res.transformation
-            # keep it planar in the world: express the correction there, take yaw + horizontal shift
-            T_delta_world = T_wo @ T_full @ invert_T(T_wo)
-            T_planar_world, tilt_deg = planar_part(T_delta_world, T_wo[:3, 3])
-            T = invert_T(T_wo) @ T_planar_world @ T_wo
-        final = reg.evaluate_registration(source, target, s.max_correspondence_m[-1], T)
-        rec.fitness, rec.rmse_m = float(final.fitness), float(final.inlier_rmse)
-        T_new = T_wo @ T
+        # solve in a frame at the box centre with world axes, so the yaw is about world z
+        R_wo = T_wo[:3, :3]
+        model_c = model @ R_wo.T
+        target_c = np.asarray(target.points) @ R_wo.T
+        normals_c = np.asarray(target.normals) @ R_wo.T
+        x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s)
+        if abs(math.degrees(float(x[0]))) > s.max_correction_deg:
+            # a symmetric shape (a cylinder, a square box turned by 90 deg) fools the yaw: keep the
+            # SLAM yaw, which is good to ~1 deg, and correct the shift alone
+            x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s, lock_yaw=True)
+            rec.reason = "yaw kept: the points do not fix it"
+        T_planar_world = make_T(np.eye(3), T_wo[:3, 3]) @ T_c @ make_T(np.eye(3), -T_wo[:3, 3])
+        from scipy.spatial import cKDTree
+        d, _ = cKDTree(target_c).query(apply_T(T_c, model_c), distance_upper_bound=s.max_correspondence_m[-1])
+        inl = np.isfinite(d)
+        rec.fitness = float(inl.mean())
+        rec.rmse_m = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else 0.0
+        T_new = T_planar_world @ T_wo
         T_new_box = T_planar_world @ T_wo_box
         rec.correction_m = float(np.linalg.norm(T_new[:3, 3] - T_wo[:3, 3]))
-        rec.correction_deg = math.degrees(abs(math.atan2(T[1, 0], T[0, 0])))
+        rec.correction_deg = abs(math.degrees(float(x[0])))
         why = []
-        if tilt_deg > s.max_tilt_deg:
-            why.append(f"ICP tilted the box by {tilt_deg:.1f} deg (> {s.max_tilt_deg:g})")
         if rec.fitness < s.min_fitness:
             why.append(f"fitness {rec.fitness:.2f} < {s.min_fitness:g}")
         if rec.fitness > 0 and rec.rmse_m > s.max_rmse_m:
@@ -217,7 +250,7 @@ class ObjectRefiner:
         if rec.correction_deg > s.max_correction_deg:
             why.append(f"correction {rec.correction_deg:.1f} deg > {s.max_correction_deg:g} deg")
         if why:
-            rec.reason = "; ".join(why)
+            rec.reason = "; ".join(([rec.reason] if rec.reason else []) + why)
             return rec
         rec.used, rec.T_world_object = "refined", T_new_box
         # grow the model with what this view sees of the object (its own frame)
@@ -226,6 +259,33 @@ class ObjectRefiner:
         if len(own) >= s.min_points:
             self._add_to_model(own, (invert_T(T_new) @ T_wc)[:3, 3])
         return rec
+
+
+def box_cloud(depth_mm: np.ndarray, intr, T_world_camera: np.ndarray, T_world_object: np.ndarray,
+              dimensions_m, grow_m: float) -> np.ndarray | None:
+    """Every pixel's point (camera frame, m) inside the image rectangle of the box grown by ``grow_m``.
+
+    Full resolution where the object is (a 6 cm box 2 m away is only ~100 pixels), nothing
+    elsewhere. None when the box is not in front of the camera.
+    """
+    from .camera import pixel_rays, project_points
+    from .report import box_corners
+
+    corners = box_corners(invert_T(np.asarray(T_world_camera, float)) @ np.asarray(T_world_object, float),
+                          np.asarray(dimensions_m, float) + 2.0 * grow_m)
+    front = corners[corners[:, 2] > 0.1]
+    if len(front) < len(corners):
+        return None
+    uv = project_points(front, intr)
+    h, w = intr.height, intr.width
+    u0, v0 = np.clip(np.floor(uv.min(axis=0)).astype(int), 0, [w, h])
+    u1, v1 = np.clip(np.ceil(uv.max(axis=0)).astype(int) + 1, 0, [w, h])
+    if u1 <= u0 or v1 <= v0:
+        return np.zeros((0, 3))
+    z = np.asarray(depth_mm)[v0:v1, u0:u1].astype(np.float64) * 0.001
+    ok = np.isfinite(z) & (z > 0.1) & (z < 10.0)
+    rays = pixel_rays(intr)[v0:v1, u0:u1][ok]
+    return np.column_stack([rays * z[ok, None], z[ok]])
 
 
 def refine_for_view(refiner: ObjectRefiner | None, obj, frame, T_world_camera: np.ndarray,
@@ -241,8 +301,13 @@ def refine_for_view(refiner: ObjectRefiner | None, obj, frame, T_world_camera: n
     from .cloud import rgbd_to_cloud
     from .cuboid import Cuboid
 
-    points, _ = rgbd_to_cloud(np.asarray(frame.color_rgb), np.asarray(frame.depth_mm), frame.intrinsics,
-                              stride=cloud_stride)
+    T_wo = obj.T_world_object if refiner is None else refiner.T_world_object
+    s = settings or (refiner.settings if refiner is not None else RefineSettings())
+    points = box_cloud(np.asarray(frame.depth_mm), frame.intrinsics, T_world_camera, T_wo, obj.dimensions_m,
+                       s.neighbourhood_m)
+    if points is None:   # the box is not in front of the camera: the whole view, thinned
+        points, _ = rgbd_to_cloud(np.asarray(frame.color_rgb), np.asarray(frame.depth_mm), frame.intrinsics,
+                                  stride=cloud_stride)
     if refiner is None:
         refiner = ObjectRefiner(obj.dimensions_m, obj.T_world_object, settings)
         return refiner, obj, refiner.set_reference(points, T_world_camera)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from labelbot.service.cloud import rgbd_to_cloud
 from labelbot.service.refine import ObjectRefiner
@@ -80,3 +81,43 @@ def test_an_object_elsewhere_is_not_a_plausible_correction():
     assert rec.used == "slam", rec
     assert rec.reason
     np.testing.assert_array_equal(rec.T_world_object, box.T_world_object)
+
+
+def _surface(kind: str, n: int = 3000, seed: int = 0):
+    """Points and outward normals on a box (0.4 x 0.3 x 0.28 m) or a cylinder (r 0.13 m) side, centred at 0."""
+    rng = np.random.default_rng(seed)
+    if kind == "cylinder":
+        a, z = rng.uniform(0, 2 * np.pi, n), rng.uniform(-0.3, 0.3, n)
+        n_ = np.column_stack([np.cos(a), np.sin(a), np.zeros(n)])
+        return n_ * 0.13 + np.column_stack([np.zeros(n), np.zeros(n), z]), n_
+    half = np.array([0.2, 0.15, 0.14])
+    pts, nor = [], []
+    for axis in (0, 1):
+        for sign in (-1.0, 1.0):
+            p = rng.uniform(-1, 1, (n // 4, 3)) * half
+            p[:, axis] = sign * half[axis]
+            nn = np.zeros((n // 4, 3))
+            nn[:, axis] = sign
+            pts.append(p)
+            nor.append(nn)
+    return np.vstack(pts), np.vstack(nor)
+
+
+def test_planar_icp_recovers_a_yaw_and_shift_of_a_box():
+    from labelbot.service.refine import RefineSettings, planar_icp
+    target, normals = _surface("box")
+    truth = make_T(rot_z(np.radians(2.5)), [0.03, -0.02, 0.0])
+    model = apply_T(invert_T(truth), _surface("box", seed=1)[0])   # the model where SLAM puts it
+    x, T = planar_icp(model, target, normals, np.zeros(3), (0.06, 0.03, 0.015), RefineSettings())
+    assert np.degrees(x[0]) == pytest.approx(2.5, abs=0.2)
+    np.testing.assert_allclose(T[:3, 3], truth[:3, 3], atol=0.003)
+
+
+def test_planar_icp_leaves_what_the_points_cannot_fix_at_the_slam_pose():
+    # a cylinder turned about its axis looks the same: the prior keeps the yaw, the shift is found
+    from labelbot.service.refine import RefineSettings, planar_icp
+    target, normals = _surface("cylinder")
+    model = _surface("cylinder", seed=1)[0] - [0.04, 0.0, 0.0]
+    x, T = planar_icp(model, target, normals, np.zeros(3), (0.06, 0.03, 0.015), RefineSettings())
+    assert abs(np.degrees(x[0])) < 1.0   # spurious torque of sampled points only (SLAM yaw: ~1 deg)
+    np.testing.assert_allclose(x[1:], [0.04, 0.0], atol=0.003)
