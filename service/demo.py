@@ -221,6 +221,13 @@ def _loop(node, world, clock, dt, seen_state, events, say, max_sim_s, stall_s) -
     rejections = 0
     label_t = None
     while clock.now_s < max_sim_s:
+        # a halt that waits for the previous view's write: the robot stands, and so does the
+        # simulated clock (else wall-clock speed would decide when it drives on)
+        deadline = time.monotonic() + stall_s
+        while service.holding_for_write:
+            if time.monotonic() > deadline:
+                raise DemoError("a view's write did not finish")
+            time.sleep(0.0005)
         clock.advance(dt)
         # goals the service sent while the clock was locked reach the base now
         deadline = time.monotonic() + stall_s

@@ -159,6 +159,7 @@ class LabelingService:
         self._write_pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="labelbot-writer")
         self._writes_pending = 0
         self._held: list = []
+        self._holding = False               # an event waits for a write (cleared once it is handled)
         self._refiner = None
         self.last_error: str | None = None
         self.processed_stamp_ns = 0
@@ -242,6 +243,8 @@ class LabelingService:
             if kind is not None:
                 # fully handled (dialog run, actions done): a lockstep simulation may go on
                 self.done_ns[kind] = max(self.done_ns.get(kind, 0), getattr(msg, "stamp_ns", 0) or 0)
+                if kind == "written" and not self._held:
+                    self._holding = False
 
     def _now_s(self) -> float:
         return self._clock() / NS
@@ -538,6 +541,7 @@ class LabelingService:
 
     def _post_after_writes(self, event) -> None:
         if self._writes_pending:
+            self._holding = True
             self._held.append(event)
         else:
             self.dialog.post(event)
@@ -616,6 +620,12 @@ class LabelingService:
 
     def _publish_state(self) -> None:
         self._publish("dialog_state", self.status())
+
+    @property
+    def holding_for_write(self) -> bool:
+        """True while the next halt or the end of the scan waits for a view still being written
+        (until the released event is fully handled); a lockstep simulation holds its clock then."""
+        return self._holding
 
     @property
     def goal_in_flight(self) -> int | None:
