@@ -20,6 +20,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .transforms import apply_T, invert_T, make_T, nearest_rotation, rot_z
 
@@ -110,8 +111,6 @@ def planar_icp(model_m: np.ndarray, target_m: np.ndarray, target_normals: np.nda
     the nearest target point within each distance of ``distances_m`` in turn. Returns
     ``(x = [yaw_rad, dx_m, dy_m], T_correction)``. ``lock_yaw``: solve for the shift only.
     """
-    from scipy.spatial import cKDTree
-
     s = settings
     tree = cKDTree(target_m)
     W = np.diag([(s.point_noise_m / math.radians(s.prior_yaw_deg)) ** 2,
@@ -231,7 +230,6 @@ class ObjectRefiner:
             x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s, lock_yaw=True)
             rec.reason = "yaw kept: the points do not fix it"
         T_planar_world = make_T(np.eye(3), T_wo[:3, 3]) @ T_c @ make_T(np.eye(3), -T_wo[:3, 3])
-        from scipy.spatial import cKDTree
         d, _ = cKDTree(target_c).query(apply_T(T_c, model_c), distance_upper_bound=s.max_correspondence_m[-1])
         inl = np.isfinite(d)
         rec.fitness = float(inl.mean())
