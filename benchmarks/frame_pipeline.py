@@ -369,6 +369,7 @@ def bench_zenoh(source: str, seconds: float, split: bool = False) -> dict:
     depth_by_shape = frames[0]   # every pinned frame of a source shares the depth layout; photo depth is flat
     latencies: list[float] = []
     stamps: list[int] = []
+    seqs: list[int] = []
     lock = threading.Lock()
     measure_from_ns = [2**62]
     with tempfile.TemporaryDirectory() as tmp:
@@ -388,6 +389,7 @@ def bench_zenoh(source: str, seconds: float, split: bool = False) -> dict:
                 with lock:
                     latencies.append((time.time_ns() - obs.stamp_ns) / 1e6)
                     stamps.append(obs.stamp_ns)
+                    seqs.append(obs.frame_seq)
 
             hands = ZenohHands(bus)
             hands.start(on_hands)
@@ -435,12 +437,13 @@ def bench_zenoh(source: str, seconds: float, split: bool = False) -> dict:
     sent = int(out.split()[-1]) if out.startswith("sent") else 0
     if not sent:
         raise SystemExit(f"camera process failed: {out} {err}")
-    # the window: frames captured in the first `seconds - 0.5` s after warm-up (the camera runs longer,
-    # so every frame of it was offered; elapsed wall time would also count the processes' shutdown)
-    window_s = min(seconds - 0.5, elapsed)
-    end_ns = measure_from_ns[0] + int(window_s * 1e9)
-    done = sum(1 for st in stamps if st < end_ns)
-    sent = round(window_s * CAMERA_FPS)
+    # the camera numbers its frames: every number between the first and the last one received was
+    # sent, so the ones missing were dropped (by latest-frame-wins or on the way)
+    if not seqs:
+        raise SystemExit("no hands observations were received over zenoh")
+    sent = max(seqs) - min(seqs) + 1
+    done = len(set(seqs))
+    window_s = (max(stamps) - min(stamps)) / 1e9 + 1.0 / CAMERA_FPS
     return {"source": source, "sent": sent, "processed": done, "dropped": sent - done,
             "fps": done / window_s, "p50": pct(latencies, 50), "p99": pct(latencies, 99),
             "max": max(latencies, default=float("nan")), "cpu": cpu_last or {}, "rss_mb": rss}

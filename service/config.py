@@ -119,6 +119,7 @@ class DatasetConfig:
 @dataclass(frozen=True)
 class SyncConfig:
     max_skew_s: float = 0.05
+    pose_wait_s: float = 0.3
 
 
 @dataclass(frozen=True)

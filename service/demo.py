@@ -220,21 +220,25 @@ def _loop(node, world, clock, dt, seen_state, events, say, max_sim_s, stall_s) -
     last_state = None
     rejections = 0
     label_t = None
-    while clock.now_s < max_sim_s:
-        # a halt that waits for the previous view's write: the robot stands, and so does the
-        # simulated clock (else wall-clock speed would decide when it drives on)
-        deadline = time.monotonic() + stall_s
-        while service.holding_for_write:
-            if time.monotonic() > deadline:
-                raise DemoError("a view's write did not finish")
-            time.sleep(0.0005)
-        clock.advance(dt)
-        # goals the service sent while the clock was locked reach the base now
+    def goal_delivered() -> None:
         deadline = time.monotonic() + stall_s
         while service.goal_in_flight is not None and _world_goal(world) != service.goal_in_flight:
             if time.monotonic() > deadline:
                 raise DemoError(f"goal {service.goal_in_flight} did not reach the simulated base")
             time.sleep(0.0005)
+
+    while clock.now_s < max_sim_s:
+        # a halt that waits for the previous view's write: the robot stands, and so does the
+        # simulated clock (else wall-clock speed would decide when it drives on); the goal sent
+        # once the write is done reaches the base at the same simulated time
+        deadline = time.monotonic() + stall_s
+        while service.holding_for_write:
+            if time.monotonic() > deadline:
+                raise DemoError("a view's write did not finish")
+            time.sleep(0.0005)
+        goal_delivered()
+        clock.advance(dt)
+        goal_delivered()   # goals the service sent while the clock was locked reach the base now
         state = str(service.dialog.state)
         deadline = time.monotonic() + stall_s
         while seen_state["state"] != state:

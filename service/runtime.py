@@ -48,6 +48,7 @@ class ServiceSettings:
     max_spread_m: float = 0.015
     refine: bool = True                       # align the box to the object's own points per view
     max_skew_s: float = 0.05
+    pose_wait_s: float = 0.3            # at a halt: wait this long for a SLAM pose after the frame
     stale_after_s: float = 1.0
     save_timeout_s: float = 5.0
     tick_s: float = 0.1
@@ -69,6 +70,12 @@ class _PendingSave:
     deadline_ns: int
     requested_ns: int = 0
     last_reason: str = "waiting for a frame after the halt"
+
+
+def pose_after_is_due(newest_pose_ns: int, frame_ns: int, now_ns: int, wait_ns: int) -> bool:
+    """May a halt's frame be posed now? Yes once SLAM has a pose at or after the frame (so the pose
+    is interpolated), or when ``wait_ns`` has passed since the frame (then the nearest pose is used)."""
+    return newest_pose_ns >= frame_ns or now_ns - frame_ns >= wait_ns
 
 
 class FrameBuffer:
@@ -488,7 +495,14 @@ class LabelingService:
     def _try_save(self) -> None:
         p = self._pending_save
         assert p is not None
+        wait_ns = int(self.settings.pose_wait_s * NS)
         for frame in self.frames.first_after(p.after_ns):
+            latest = self.slam.latest
+            if latest is not None and not pose_after_is_due(latest.stamp_ns, frame.stamp_ns, self._clock(), wait_ns):
+                # a pose after the frame is on its way (SLAM latency): interpolate rather than take
+                # the nearest one; this also makes the capture independent of when it is asked for
+                p.last_reason = "waiting for a SLAM pose after the frame"
+                return
             pose, why = self.slam.pose_at(frame.stamp_ns, self.settings.max_skew_s)
             if pose is None:
                 p.last_reason = why
