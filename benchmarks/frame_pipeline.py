@@ -1,6 +1,6 @@
 """Frame pipeline: 1280x720 frames with two hands -> MediaPipe -> gestures + fingertip 3D -> dialog event.
 
-Run: python benchmarks/frame_pipeline.py [--seconds 8] [--skip-zenoh]
+Run: python benchmarks/frame_pipeline.py [--seconds 8] [--parts stages,feed,zenoh]
 
 Pinned inputs: the photo tests/data/hand_gestures/two_hands_palm_and_fist.jpg (800x600, scaled to
 960x720 and padded to 1280x720, flat depth 0.9 m) and 12 frames of the simulated ``paper_workspace``
@@ -455,7 +455,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=8.0, help="length of each 30 fps run")
     ap.add_argument("--frames", type=int, default=40, help="timed frames per source in the per-stage run")
-    ap.add_argument("--skip-zenoh", action="store_true")
+    ap.add_argument("--parts", default="stages,feed,zenoh", help="which of stages,feed,zenoh to run")
     ap.add_argument("--role", default="main", choices=("main", "camera"), help=argparse.SUPPRESS)
     ap.add_argument("--config", help=argparse.SUPPRESS)
     ap.add_argument("--source", default="photo", help=argparse.SUPPRESS)
@@ -468,11 +468,22 @@ def main() -> int:
           f"frames {WIDTH}x{HEIGHT}; camera {CAMERA_FPS:.0f} fps = {BUDGET_MS:.1f} ms budget")
     sources = {"photo": photo_frames(), "sim": sim_frames()}
 
+    parts = set(args.parts.split(","))
+    if "stages" in parts:
+        bench_stage_tables(sources, args.frames)
+    if "feed" in parts:
+        bench_feed_table(sources, args.seconds)
+    if "zenoh" in parts:
+        bench_zenoh_table(sources, args.seconds)
+    return 0
+
+
+def bench_stage_tables(sources: dict, n_frames: int) -> None:
     print("\n1. per stage, back to back, in process (median ms per frame)")
     print(f"  {'source':6s} {'hands':>5s} {'model':>7s} {'wrapper':>8s} {'post':>6s} {'ours':>6s} "
           f"{'ours/budget':>11s} {'total':>7s} {'fps':>6s}  gestures")
     for name, frames in sources.items():
-        r = bench_stages(name, frames, args.frames)
+        r = bench_stages(name, frames, n_frames)
         print(f"  {name:6s} {r['hands']:5.1f} {r['model_ms']:7.1f} {r['wrap_ms']:8.2f} {r['post_ms']:6.2f} "
               f"{r['ours_ms']:6.2f} {100 * r['ours_ms'] / BUDGET_MS:10.1f}% {r['total_ms']:7.1f} {r['fps']:6.1f}"
               f"  {r['gestures']}")
@@ -480,7 +491,7 @@ def main() -> int:
               + ", ".join(f"{k} {v:.2f}" for k, v in r["laps_ms"].items()))
     print(f"\n  tracker call (model + wrapper), same frames, median ms (p90) -> fps with post")
     for name, frames in sources.items():
-        rows = {kind: bench_tracker(name, frames, args.frames, kind) for kind in ("two-hand", "split")}
+        rows = {kind: bench_tracker(name, frames, n_frames, kind) for kind in ("two-hand", "split")}
         a, b = rows["two-hand"], rows["split"]
         print(f"  {name:6s} two-hand {a['detect_ms']:5.1f} ({a['p90_ms']:.1f}) -> {a['fps']:5.1f} fps | split "
               f"{b['detect_ms']:5.1f} ({b['p90_ms']:.1f}) -> {b['fps']:5.1f} fps | hands {a['hands']:.1f} / "
@@ -489,32 +500,36 @@ def main() -> int:
           " post = fingertip 3D + classify + event;\n  sim frames: MediaPipe finds no hands in the sim's"
           " hand meshes, so post runs on the simulator's own hand observations")
 
-    print(f"\n2. camera at {CAMERA_FPS:.0f} fps for {args.seconds:g} s, in process (latency = capture stamp -> "
+
+
+def bench_feed_table(sources: dict, seconds: float) -> None:
+    print(f"\n2. camera at {CAMERA_FPS:.0f} fps for {seconds:g} s, in process (latency = capture stamp -> "
           "dialog event, ms)")
     print(f"  {'source':6s} {'tracker':8s} {'queue':18s} {'sent':>5s} {'done':>5s} {'dropped':>8s} {'fps':>5s} {'p50':>7s} "
           f"{'p99':>7s} {'max':>7s} {'p50 1st/2nd half':>17s} {'cpu%':>5s} {'rss MB':>7s}")
     for name, frames in sources.items():
         for tracker_kind, kind in (("two-hand", "latest-frame-wins"), ("two-hand", "naive FIFO"),
                                    ("split", "latest-frame-wins")):
-            r = bench_feed(kind, frames, args.seconds, name == "sim", tracker_kind)
+            r = bench_feed(kind, frames, seconds, name == "sim", tracker_kind)
             print(f"  {name:6s} {tracker_kind:8s} {kind:18s} {r['sent']:5d} {r['processed']:5d} {r['dropped']:8d} {r['fps']:5.1f} "
                   f"{r['p50']:7.0f} {r['p99']:7.0f} {r['max']:7.0f} {r['p50_first']:8.0f}/{r['p50_last']:<8.0f} "
                   f"{r['cpu']:5.0f} {r['rss_mb']:7.0f}")
     print("  (naive FIFO 'dropped' = frames still queued when the camera stopped: its backlog)")
 
-    if not args.skip_zenoh:
-        print(f"\n3. over zenoh, 3 processes (camera publisher -> `labelbot driver hands` -> receiver), "
-              f"{args.seconds:g} s at {CAMERA_FPS:.0f} fps")
-        for name in sources:
-            for split in (False, True):
-                r = bench_zenoh(name, args.seconds, split)
-                cpu = ", ".join(f"{k} {v:.0f}%" for k, v in r["cpu"].items())
-                rss = ", ".join(f"{k} {v:.0f}" for k, v in r["rss_mb"].items())
-                print(f"  {name:6s} {'split' if split else 'two-hand':8s} sent {r['sent']} received "
-                      f"{r['processed']} dropped {r['dropped']} fps {r['fps']:.1f} latency p50 {r['p50']:.0f} "
-                      f"p99 {r['p99']:.0f} max {r['max']:.0f} ms")
-                print(f"         cpu: {cpu}; peak rss MB: {rss}")
-    return 0
+
+
+def bench_zenoh_table(sources: dict, seconds: float) -> None:
+    print(f"\n3. over zenoh, 3 processes (camera publisher -> `labelbot driver hands` -> receiver), "
+          f"{seconds:g} s at {CAMERA_FPS:.0f} fps")
+    for name in sources:
+        for split in (False, True):
+            r = bench_zenoh(name, seconds, split)
+            cpu = ", ".join(f"{k} {v:.0f}%" for k, v in r["cpu"].items())
+            rss = ", ".join(f"{k} {v:.0f}" for k, v in r["rss_mb"].items())
+            print(f"  {name:6s} {'split' if split else 'two-hand':8s} sent {r['sent']} received "
+                  f"{r['processed']} dropped {r['dropped']} fps {r['fps']:.1f} latency p50 {r['p50']:.0f} "
+                  f"p99 {r['p99']:.0f} max {r['max']:.0f} ms")
+            print(f"         cpu: {cpu}; peak rss MB: {rss}")
 
 
 if __name__ == "__main__":
