@@ -502,7 +502,7 @@ class LabelingService:
                 # a pose after the frame is on its way (SLAM latency): interpolate rather than take
                 # the nearest one; this also makes the capture independent of when it is asked for
                 p.last_reason = "waiting for a SLAM pose after the frame"
-                return
+                break               # (the deadline below still applies: SLAM may be lost)
             pose, why = self.slam.pose_at(frame.stamp_ns, self.settings.max_skew_s)
             if pose is None:
                 p.last_reason = why
