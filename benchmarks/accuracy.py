@@ -142,10 +142,10 @@ def plan(quick: bool, scale: float, short: bool = False) -> list[dict]:
 
 
 def _view_metrics(T_wc_est, T_wo_est, dims_est, T_wc_true, T_wo_true, dims_true, camera) -> dict:
-    from labelbot.service.evaluation import corner_errors, iou_2d, iou_3d
-    from labelbot.service.projection import project_box
-    from labelbot.service.report import box_corners
-    from labelbot.service.transforms import apply_T, invert_T
+    from labelbot.service.demo.report import box_corners
+    from labelbot.service.geometry.evaluation import corner_errors, iou_2d, iou_3d
+    from labelbot.service.geometry.projection import project_box
+    from labelbot.wire.spatial import apply_T, invert_T
     unit = box_corners(np.eye(4), [1.0, 1.0, 1.0])
     est = apply_T(invert_T(T_wc_est) @ T_wo_est, unit * np.asarray(dims_est))
     true = apply_T(invert_T(T_wc_true) @ T_wo_true, unit * np.asarray(dims_true))
@@ -158,10 +158,10 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
     """Runs one demo session and measures it (in its own process)."""
     import logging
     logging.disable(logging.WARNING)
-    from labelbot.service import app
-    from labelbot.service.cuboid import fit
-    from labelbot.service.dataset import load_session
-    from labelbot.service.demo import run_demo
+    from labelbot.service.dataset.session import load_session
+    from labelbot.service.demo.run import run_demo
+    from labelbot.service.geometry.cuboid import fit
+    from labelbot.service.runtime import node as app
     original = app.settings_from_config
 
     def with_refine(cfg, stops=None):

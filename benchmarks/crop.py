@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from labelbot.service.cloud import CROP_BACKENDS, crop_mask
-from labelbot.service.transforms import make_T, rot_x, rot_z
+from labelbot.service.geometry.cloud import CROP_BACKENDS, crop_mask
+from labelbot.wire.spatial import make_T, rot_x, rot_z
 
 
 def main() -> None:

@@ -12,8 +12,8 @@ import argparse
 
 import numpy as np
 
-from labelbot.service.cuboid import METHODS, Cuboid, fit, up_from_tilt
-from labelbot.service.transforms import make_T, rot_x, rot_z
+from labelbot.service.geometry.cuboid import METHODS, Cuboid, fit, up_from_tilt
+from labelbot.wire.spatial import make_T, rot_x, rot_z
 
 NOISE_LEVELS_M = (0.0025, 0.005, 0.01, 0.02)
 TILTS_DEG = (0.0, 15.0, 30.0)

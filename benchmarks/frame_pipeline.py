@@ -39,8 +39,8 @@ from labelbot.dialogs.gestures import classify
 from labelbot.drivers.hands import INDEX_FINGERTIP, HandsWorker, MediaPipeHandTracker
 from labelbot.drivers.hands_split import SplitHandTracker
 from labelbot.drivers.interfaces import Camera
-from labelbot.drivers.types import CameraIntrinsics, HandsObservation, RGBDFrame
-from labelbot.service.camera import fingertip_point
+from labelbot.service.geometry.fingertip import fingertip_point
+from labelbot.wire.types import CameraIntrinsics, HandsObservation, RGBDFrame
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PHOTO = ROOT / "tests" / "data" / "hand_gestures" / "two_hands_palm_and_fist.jpg"
@@ -341,8 +341,8 @@ class LoopCamera(Camera):
 def camera_process(cfg_path: str, seconds: float, source: str) -> int:
     """Role of the camera publisher child process: publish ``seconds`` of 30 fps frames, print the count."""
     from labelbot.drivers.zenoh_io import publish_driver
-    from labelbot.service.bus import Bus, service_endpoints
-    from labelbot.service.config import load_config
+    from labelbot.service.runtime.config import load_config
+    from labelbot.wire.bus import Bus, service_endpoints
 
     cfg = load_config(cfg_path)
     frames = photo_frames() if source == "photo" else sim_frames()
@@ -362,8 +362,8 @@ def bench_zenoh(source: str, seconds: float, split: bool = False) -> dict:
     import psutil
 
     from labelbot.drivers.zenoh_io import ZenohHands
-    from labelbot.service.bus import Bus, free_port
-    from labelbot.service.config import load_config
+    from labelbot.service.runtime.config import load_config
+    from labelbot.wire.bus import Bus, free_port
 
     frames = photo_frames() if source == "photo" else sim_frames()
     depth_by_shape = frames[0]   # every pinned frame of a source shares the depth layout; photo depth is flat
@@ -425,7 +425,6 @@ def bench_zenoh(source: str, seconds: float, split: bool = False) -> dict:
                                 cpu_last[k] = p.cpu_percent(None)
                             except psutil.NoSuchProcess:
                                 pass
-                elapsed = time.perf_counter() - t0
                 out, err = cam_proc.communicate(timeout=30)
                 time.sleep(0.5)   # the last observation in flight
             finally:
@@ -489,7 +488,7 @@ def bench_stage_tables(sources: dict, n_frames: int) -> None:
               f"  {r['gestures']}")
         print("         our post-model stages, ms/frame: "
               + ", ".join(f"{k} {v:.2f}" for k, v in r["laps_ms"].items()))
-    print(f"\n  tracker call (model + wrapper), same frames, median ms (p90) -> fps with post")
+    print("\n  tracker call (model + wrapper), same frames, median ms (p90) -> fps with post")
     for name, frames in sources.items():
         rows = {kind: bench_tracker(name, frames, n_frames, kind) for kind in ("two-hand", "split")}
         a, b = rows["two-hand"], rows["split"]

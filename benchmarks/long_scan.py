@@ -19,7 +19,7 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from save_view import synthetic_frame  # noqa: E402
 
-from labelbot.service.dataset import SessionWriter, load_session  # noqa: E402
+from labelbot.service.dataset.session import SessionWriter, load_session  # noqa: E402
 
 
 def main() -> int:

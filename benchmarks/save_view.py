@@ -16,13 +16,13 @@ import time
 
 import numpy as np
 
-from labelbot.drivers.types import CameraIntrinsics, RGBDFrame
-from labelbot.service.cloud import crop_mask
-from labelbot.service.cuboid import Cuboid
-from labelbot.service.dataset import SessionWriter
-from labelbot.service.labeling import LabeledObject, label_view
-from labelbot.service.ply import write_ply
-from labelbot.service.transforms import make_T
+from labelbot.service.dataset.labeling import LabeledObject, label_view
+from labelbot.service.dataset.ply import write_ply
+from labelbot.service.dataset.session import SessionWriter
+from labelbot.service.geometry.cloud import crop_mask
+from labelbot.service.geometry.cuboid import Cuboid
+from labelbot.wire.spatial import make_T
+from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
 
 def synthetic_frame(width: int, height: int, n_objects: int) -> tuple[RGBDFrame, list[LabeledObject]]:

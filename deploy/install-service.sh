@@ -13,7 +13,7 @@ fi
 bash "$prefix/deploy/setup.sh"
 mkdir -p /etc/labelbot /var/lib/labelbot
 [ -f /etc/labelbot/labelbot.toml ] || {
-  cp "$prefix/service/default_config.toml" /etc/labelbot/labelbot.toml
+  cp "$prefix/service/runtime/default_config.toml" /etc/labelbot/labelbot.toml
   sed -i 's|^root = .*|root = "/var/lib/labelbot/datasets"|' /etc/labelbot/labelbot.toml
 }
 [ -f /etc/labelbot/environment ] || install -m 600 /dev/null /etc/labelbot/environment  # AZURE_SPEECH_KEY=...

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .gestures import GestureResult
+from labelbot.dialogs.gestures import GestureResult
 
 # Primary right-hand gesture -> command.
 COMMAND_OF_GESTURE = {"pointing": "point", "open_palm": "cancel", "thumb_up": "scan"}

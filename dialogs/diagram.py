@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import sys
 
-from .machine import PAUSABLE, STATE_NAMES, STATES, TRANSITIONS
+from labelbot.dialogs.machine import PAUSABLE, STATE_NAMES, STATES, TRANSITIONS
 
 
 def _sources(source) -> list[str]:

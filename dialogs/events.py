@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 SOURCES = ("camera", "hands", "slam")
-POINT_NAMES = ("P0", "P1", "P2", "P3", "Aux1", "Aux2")
+from labelbot.wire.types import POINT_NAMES  # noqa: E402,F401 (the one home of the names)
 
 
 def _array(obj, name: str, shape: tuple, allow_none: bool = False):

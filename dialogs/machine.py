@@ -19,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 from transitions import Machine
 
-from . import events as ev
-from .config import DialogConfig
-from .confirm import ConfirmGate
-from .events import POINT_NAMES
-from .gestures import GestureResult, classify
-from .grammar import END, START, LabelListener, LabelParse, parse_label, tokenize
+from labelbot.dialogs import events as ev
+from labelbot.dialogs.config import DialogConfig
+from labelbot.dialogs.confirm import ConfirmGate
+from labelbot.dialogs.events import POINT_NAMES
+from labelbot.dialogs.gestures import GestureResult, classify
+from labelbot.dialogs.grammar import END, START, LabelListener, LabelParse, parse_label, tokenize
 
 
 @dataclass(frozen=True)

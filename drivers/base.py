@@ -8,26 +8,8 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
 
-from .types import BaseState
-
-
-@dataclass(frozen=True)
-class OdometrySample:
-    """One odometry reading (nav_msgs/Odometry): planar pose in the odom frame and body velocities.
-
-    ``linear_mps`` is the signed body speed (forward positive), ``angular_radps`` the yaw rate
-    (counter-clockwise positive, REP-103).
-    """
-
-    stamp_ns: int
-    linear_mps: float
-    angular_radps: float
-    x_m: float = 0.0
-    y_m: float = 0.0
-    yaw_rad: float = 0.0
-    goal_id: int | None = None
+from labelbot.wire.types import BaseState, OdometrySample
 
 
 class HaltDetector:

@@ -16,12 +16,13 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from .interfaces import Camera, DriverError, Sink
-from .types import CameraIntrinsics, RGBDFrame
+from labelbot.drivers.interfaces import Camera, DriverError, Sink
+from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +93,7 @@ class AzureKinectCamera(Camera):
         device = k4a.PyK4A(config=config, device_id=self.device_id)
         try:
             device.start()
-        except Exception as e:  # K4AException: no device, busy, or USB trouble
+        except Exception as e:  # K4AException: no device, busy, or USB trouble  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
             raise DriverError(f"cannot open Azure Kinect #{self.device_id} (connected? used by another program? "
                               f"USB 3?): {e}") from None
         try:
@@ -124,7 +125,7 @@ class AzureKinectCamera(Camera):
                 capture = self._device.get_capture(timeout=self.get_timeout_ms)
             except timeout_error:
                 continue
-            except Exception as e:
+            except Exception as e:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
                 if not self._stopping.is_set():
                     self.error = e
                     log.error("Azure Kinect capture failed: %s", e)
@@ -156,7 +157,7 @@ class AzureKinectCamera(Camera):
             raise DriverError("up_camera() needs a started camera")
         try:
             sample = self._device.get_imu_sample(timeout=timeout_ms)
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
             log.warning("no IMU sample: %s", e)
             return None
         if not sample:
@@ -178,6 +179,6 @@ class AzureKinectCamera(Camera):
         if self._device is not None:
             try:
                 self._device.stop()
-            except Exception as e:
+            except Exception as e:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
                 log.warning("Azure Kinect stop: %s", e)
             self._device = None

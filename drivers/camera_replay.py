@@ -28,8 +28,8 @@ from decimal import Decimal, InvalidOperation
 
 import numpy as np
 
-from .interfaces import Camera, DriverError, Sink
-from .types import CameraIntrinsics, RGBDFrame
+from labelbot.drivers.interfaces import Camera, DriverError, Sink
+from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
 log = logging.getLogger(__name__)
 

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import Callable, Literal
+from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 
-from .interfaces import DriverError, HandTracker, Sink
-from .models import hand_model_path
-from .types import Hand, HandsObservation, RGBDFrame
+from labelbot.drivers.interfaces import DriverError, HandTracker, Sink
+from labelbot.drivers.models import hand_model_path
+from labelbot.wire.types import Hand, HandsObservation, RGBDFrame
 
 log = logging.getLogger(__name__)
 

@@ -17,9 +17,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .hands import WRIST, MediaPipeHandTracker, RunningMode, check_color_image
-from .interfaces import HandTracker
-from .types import Hand, HandsObservation
+from labelbot.drivers.hands import WRIST, MediaPipeHandTracker, RunningMode, check_color_image
+from labelbot.drivers.interfaces import HandTracker
+from labelbot.wire.types import Hand, HandsObservation
 
 
 def hand_span_px(hand: Hand) -> tuple[float, float]:

@@ -13,10 +13,10 @@ Sinks must be quick (they usually post to a queue); a slow sink delays the drive
 from __future__ import annotations
 
 import abc
-from typing import Callable, Generic, TypeVar
+from collections.abc import Callable
+from typing import Generic, TypeVar
 
-from .types import (BaseGoal, BaseState, CameraIntrinsics, HandsObservation, RGBDFrame,
-                    SlamPose, Utterance)
+from labelbot.wire.types import BaseGoal, BaseState, CameraIntrinsics, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 M = TypeVar("M")
 Sink = Callable[[M], None]
@@ -61,7 +61,7 @@ class HandTracker(abc.ABC):
     @abc.abstractmethod
     def detect(self, color_rgb, stamp_ns: int, frame_seq: int = 0) -> HandsObservation: ...
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional: trackers without resources need not close
         pass
 
     def __enter__(self):

@@ -6,7 +6,7 @@ import os
 import pathlib
 import sys
 
-from .interfaces import DriverError
+from labelbot.drivers.interfaces import DriverError
 
 HAND_MODEL_ENV = "LABELBOT_HAND_MODEL"
 HAND_MODEL_NAME = "hand_landmarker.task"

@@ -6,73 +6,13 @@ Poses are ``T_world_camerabase`` (4×4, metres) as in docs/conventions.md. Quate
 from __future__ import annotations
 
 import bisect
-import math
 import threading
 from collections import deque
 
 import numpy as np
 
-from .types import SlamPose
-
-
-def quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3×3) -> unit quaternion (x, y, z, w) with w >= 0."""
-    R = np.asarray(R, dtype=np.float64)[:3, :3]
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
-def matrix_from_quat(q) -> np.ndarray:
-    """Quaternion (x, y, z, w), normalised here, -> rotation matrix 3×3. Raises ValueError on a zero quaternion."""
-    q = np.asarray(q, dtype=np.float64).reshape(-1)
-    if q.shape != (4,):
-        raise ValueError(f"quaternion must be 4 numbers (x, y, z, w), got {q}")
-    x, y, z, w = q
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    if not math.isfinite(n) or n < 1e-9:
-        raise ValueError(f"quaternion ({x}, {y}, {z}, {w}) has no rotation (zero or non-finite norm)")
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions (x, y, z, w), shortest arc, t in [0, 1]."""
-    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
-    dot = float(np.dot(q0, q1))
-    if dot < 0:
-        q1, dot = -q1, -dot
-    if dot > 1.0 - 1e-12:  # (nearly) equal: avoid 0/0
-        q = q0 + t * (q1 - q0)
-        return q / np.linalg.norm(q)
-    theta = math.acos(min(1.0, dot))
-    s = math.sin(theta)
-    return (math.sin((1 - t) * theta) * q0 + math.sin(t * theta) * q1) / s
-
-
-def interpolate_pose(T0: np.ndarray, T1: np.ndarray, t: float) -> np.ndarray:
-    """Pose between T0 (t=0) and T1 (t=1): linear in translation, SLERP in rotation."""
-    T = np.eye(4)
-    T[:3, :3] = matrix_from_quat(slerp(quat_from_matrix(T0), quat_from_matrix(T1), t))
-    T[:3, 3] = (1 - t) * np.asarray(T0)[:3, 3] + t * np.asarray(T1)[:3, 3]
-    return T
+from labelbot.wire.spatial import interpolate_pose
+from labelbot.wire.types import SlamPose
 
 
 class SlamTracker:

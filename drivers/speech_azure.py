@@ -15,11 +15,12 @@ import logging
 import os
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
-from .interfaces import DriverError, Sink, Speech
-from .types import Utterance
-from .vocabulary import Vocabulary
+from labelbot.drivers.interfaces import DriverError, Sink, Speech
+from labelbot.drivers.vocabulary import Vocabulary
+from labelbot.wire.types import Utterance
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +77,7 @@ class AzureSpeech(Speech):
             phrases = sdk.PhraseListGrammar.from_recognizer(recognizer)
             for phrase in self.vocabulary.phrase_hints():
                 phrases.addPhrase(phrase)
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
             raise DriverError(f"Azure speech setup failed (region {self.region!r}, language "
                               f"{self.language!r}): {e}") from None
         self._sdk = sdk
@@ -92,7 +93,7 @@ class AzureSpeech(Speech):
             self.error = None
         try:
             recognizer.start_continuous_recognition_async().get()
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
             with self._lock:
                 self._sink = None
                 self._recognizer = None
@@ -105,7 +106,7 @@ class AzureSpeech(Speech):
         if recognizer is not None:
             try:
                 recognizer.stop_continuous_recognition_async().get()
-            except Exception as e:
+            except Exception as e:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
                 log.warning("Azure speech stop failed: %s", e)
 
     # -- SDK callbacks (called on the SDK's threads) -------------------------------------------------

@@ -18,11 +18,11 @@ import pathlib
 import threading
 import time
 import wave
-from typing import Iterator
+from collections.abc import Iterator
 
-from .interfaces import DriverError, Sink, Speech
-from .types import Utterance
-from .vocabulary import KEYWORDS, Vocabulary
+from labelbot.drivers.interfaces import DriverError, Sink, Speech
+from labelbot.drivers.vocabulary import KEYWORDS, Vocabulary
+from labelbot.wire.types import Utterance
 
 log = logging.getLogger(__name__)
 
@@ -120,7 +120,7 @@ class MicrophoneSource(AudioSource):
             self._stream = sounddevice.RawInputStream(samplerate=SAMPLE_RATE_HZ, channels=1, dtype="int16",
                                                       device=self.device)
             self._stream.start()
-        except Exception as e:  # PortAudioError and ValueError for a bad device
+        except Exception as e:  # PortAudioError and ValueError for a bad device  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
             raise DriverError(f"cannot open microphone {self.device!r} at {SAMPLE_RATE_HZ} Hz mono: {e}") from None
         self._closed.clear()
 
@@ -205,7 +205,7 @@ class PocketSphinxSpeech(Speech):
         dic = self.dict_path or pocketsphinx.get_model_path("en-us/cmudict-en-us.dict")
         try:
             decoder = pocketsphinx.Decoder(hmm=hmm, dict=dic, lm=None, loglevel="FATAL", **self.decoder_options)
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
             raise DriverError(f"pocketsphinx could not load the acoustic model {hmm} / dictionary {dic}: {e}") from None
         missing = []
         for word in self.vocabulary.words():
@@ -349,7 +349,7 @@ def _posterior(decoder, hyp) -> float | None:
     """Hypothesis posterior in 0..1 when pocketsphinx computed one, else None."""
     try:
         p = float(decoder.logmath.exp(hyp.prob))
-    except Exception:
+    except Exception:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
         return None
     return p if math.isfinite(p) and 0.0 <= p <= 1.0 else None
 

@@ -9,10 +9,10 @@ import logging
 import sys
 import threading
 import time
-from typing import Iterable
+from collections.abc import Iterable
 
-from .interfaces import DriverError, Sink, Speech
-from .types import Utterance
+from labelbot.drivers.interfaces import DriverError, Sink, Speech
+from labelbot.wire.types import Utterance
 
 log = logging.getLogger(__name__)
 

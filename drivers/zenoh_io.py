@@ -15,17 +15,25 @@ import logging
 import threading
 import time
 from collections import OrderedDict
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from labelbot.service import messages as msg
-from labelbot.service.bus import Bus, Received
-
-from .base import HaltDetector, OdometrySample
-from .interfaces import Base, Camera, Driver, DriverError, HandTracker, Sink, Slam, Speech
-from .types import (BaseGoal, BaseState, CameraIntrinsics, HandsObservation, RGBDFrame, SlamPose,
-                    Utterance)
+from labelbot.drivers.base import HaltDetector
+from labelbot.drivers.interfaces import Base, Camera, Driver, DriverError, HandTracker, Sink, Slam, Speech
+from labelbot.wire import messages as msg
+from labelbot.wire.bus import Bus, Received
+from labelbot.wire.types import (
+    BaseGoal,
+    BaseState,
+    CameraIntrinsics,
+    HandsObservation,
+    OdometrySample,
+    RGBDFrame,
+    SlamPose,
+    Utterance,
+)
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +70,7 @@ class Publication:
             for h in self._handles:
                 try:
                     h.undeclare()
-                except Exception:
+                except Exception:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
                     pass
 
     def __enter__(self) -> "Publication":
@@ -135,7 +143,7 @@ def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray, seq: i
 
 def publish_hands(bus: Bus, tracker: HandTracker) -> Publication:
     """Runs ``tracker`` on the color images of the camera_color key (latest frame wins) and publishes hands."""
-    from .hands import HandsWorker
+    from labelbot.drivers.hands import HandsWorker
 
     drops = [0]
     seq = [0]
@@ -199,7 +207,7 @@ class _Subscribed:
         for s in self._subs:
             try:
                 s.undeclare()
-            except Exception:
+            except Exception:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
                 pass
         self._subs.clear()
 
@@ -352,7 +360,7 @@ class ZenohCamera(Camera):
         for s in self._subs:
             try:
                 s.undeclare()
-            except Exception:
+            except Exception:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
                 pass
         self._subs.clear()
         t, self._thread = self._thread, None

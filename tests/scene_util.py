@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from labelbot.drivers.types import CameraIntrinsics, RGBDFrame
-from labelbot.service.cuboid import Cuboid
-from labelbot.service.labeling import LabeledObject
-from labelbot.service.transforms import apply_T, invert_T, make_T, rot_x, rot_z
+from labelbot.service.dataset.labeling import LabeledObject
+from labelbot.service.geometry.cuboid import Cuboid
+from labelbot.wire.spatial import apply_T, invert_T, make_T, rot_x, rot_z
+from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
 # Optical axes of a level camera looking along world +x: x_c = -y_w, y_c = -z_w, z_c = +x_w.
 R_WORLD_LEVEL_CAMERA = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])

@@ -7,8 +7,8 @@ import os
 
 import pytest
 
-from labelbot.service import atomic
-from labelbot.service.atomic import DatasetError, atomic_write_bytes, atomic_write_json, atomic_writer
+from labelbot.service.dataset import atomic
+from labelbot.service.dataset.atomic import DatasetError, atomic_write_bytes, atomic_write_json, atomic_writer
 
 
 def _files(folder):

@@ -13,13 +13,20 @@ import pytest
 
 from labelbot.drivers.base import HaltDetector
 from labelbot.drivers.interfaces import Base, Camera, Driver, Slam, Speech
-from labelbot.drivers.types import (BaseGoal, BaseState, CameraIntrinsics, Hand, HandsObservation, RGBDFrame,
-                                    SlamPose, Utterance)
-from labelbot.drivers.zenoh_io import (ZenohBase, ZenohCamera, ZenohHands, ZenohSlam, ZenohSpeech,
-                                       publish_driver)
-from labelbot.service import messages as m
-from labelbot.service.bus import Bus, QueryTimeout, free_port, zenoh_config
-from labelbot.service.config import parse_config
+from labelbot.drivers.zenoh_io import ZenohBase, ZenohCamera, ZenohHands, ZenohSlam, ZenohSpeech, publish_driver
+from labelbot.service.runtime.config import parse_config
+from labelbot.wire import messages as m
+from labelbot.wire.bus import Bus, QueryTimeout, free_port, zenoh_config
+from labelbot.wire.types import (
+    BaseGoal,
+    BaseState,
+    CameraIntrinsics,
+    Hand,
+    HandsObservation,
+    RGBDFrame,
+    SlamPose,
+    Utterance,
+)
 
 WAIT_S = 10.0
 

@@ -5,10 +5,9 @@ import cv2
 import numpy as np
 import pytest
 
-from labelbot.drivers.types import CameraIntrinsics
-from labelbot.service.camera import (
-    backproject, finger_point, fingertip_point, pixel_rays, project_points, undistort_pixels,
-)
+from labelbot.service.geometry.fingertip import finger_point, fingertip_point
+from labelbot.service.geometry.lens import backproject, pixel_rays, project_points, undistort_pixels
+from labelbot.wire.types import CameraIntrinsics
 
 # Azure Kinect-like 1280x720 color calibration (rational model, values of the order the device reports).
 KINECT = CameraIntrinsics.from_pinhole(

@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from labelbot.drivers.types import CameraIntrinsics
-from labelbot.service.cloud import crop_mask, rgbd_to_cloud
-from labelbot.service.transforms import apply_T, invert_T, make_T, rot_x, rot_z
+from labelbot.service.geometry.cloud import crop_mask, rgbd_to_cloud
+from labelbot.wire.spatial import apply_T, invert_T, make_T, rot_x, rot_z
+from labelbot.wire.types import CameraIntrinsics
 
 FRAME = "frame_20121214T142255.814212"
 
@@ -57,7 +57,7 @@ def test_distortion_is_applied():
     intr = CameraIntrinsics.from_pinhole(64, 48, 50.0, 50.0, 31.5, 23.5, [-0.3, 0.1])
     depth = np.full((48, 64), 1500, np.uint16)
     pts, _ = rgbd_to_cloud(np.zeros((48, 64, 3), np.uint8), depth, intr)
-    from labelbot.service.camera import project_points
+    from labelbot.service.geometry.lens import project_points
     v, u = np.mgrid[0:48, 0:64]
     np.testing.assert_allclose(project_points(pts.astype(np.float64), intr),
                                np.stack([u.ravel(), v.ravel()], 1), atol=1e-3)

@@ -5,7 +5,7 @@ import dataclasses
 
 import pytest
 
-from labelbot.service.config import DEFAULT_CONFIG_FILE, Config, ConfigError, load_config, parse_config
+from labelbot.service.runtime.config import DEFAULT_CONFIG_FILE, Config, ConfigError, load_config, parse_config
 
 
 def write(tmp_path, text: str):

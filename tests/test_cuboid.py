@@ -4,11 +4,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labelbot.service.cuboid import (
-    METHODS, PAPER_BBO_ROW_OF_CORNER, Cuboid, GeometryError, fit, fit_default, fit_paper,
-    orientation_check, paper_bba, up_from_tilt, validate_points,
+from labelbot.service.geometry.cuboid import (
+    METHODS,
+    PAPER_BBO_ROW_OF_CORNER,
+    Cuboid,
+    GeometryError,
+    fit,
+    fit_default,
+    fit_paper,
+    orientation_check,
+    paper_bba,
+    up_from_tilt,
+    validate_points,
 )
-from labelbot.service.transforms import is_rotation, make_T, rot_x, rot_z
+from labelbot.wire.spatial import is_rotation, make_T, rot_x, rot_z
 
 # A camera-frame case worked out by hand (y down): P1→P2 = (0.3, 0, 0.4), |.| = 0.5;
 # P2→P3 = (-0.2, 0, 0.15), |.| = 0.25; P0 0.2 m below P1; Aux heights +0.01 / -0.02.

@@ -15,12 +15,13 @@ import time
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-
 import scene_util as su
-from labelbot.service.dataset import RESERVED_NAMES, DatasetError, SessionWriter, load_session, sanitize_name
-from labelbot.service.labeling import label_view
-from labelbot.service.ply import read_ply
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from labelbot.service.dataset.labeling import label_view
+from labelbot.service.dataset.ply import read_ply
+from labelbot.service.dataset.session import RESERVED_NAMES, DatasetError, SessionWriter, load_session, sanitize_name
 
 INTR = su.intrinsics()
 VIEW_FILES = ("color.png", "depth.png", "preview.jpg", "scene.ply", "labels.json")
@@ -220,7 +221,7 @@ CHILD = textwrap.dedent("""
     import sys
     sys.path.insert(0, sys.argv[2])
     import scene_util as su
-    from labelbot.service.dataset import SessionWriter
+    from labelbot.service.dataset.session import SessionWriter
     intr = su.intrinsics(160, 120, 130.0)
     objects = [su.box_on_floor("Cup", [0.3, 0.2, 0.25], 2.0, 0.1, 0.3),
                su.box_on_floor("Box", [0.4, 0.4, 0.3], 2.2, -0.4, -0.2)]

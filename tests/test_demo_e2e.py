@@ -5,17 +5,17 @@ from __future__ import annotations
 
 import json
 import os
+import pathlib
 import subprocess
 import sys
 import threading
 import time
-import pathlib
 
 import numpy as np
 import pytest
 
-from labelbot.service.dataset import load_session
-from labelbot.service.demo import run_demo
+from labelbot.service.dataset.session import load_session
+from labelbot.service.demo.run import run_demo
 
 HALF = {"camera": {"resolution_scale": 0.5}}
 

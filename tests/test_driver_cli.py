@@ -9,8 +9,8 @@ import threading
 import uuid
 
 from labelbot.drivers.zenoh_io import ZenohSpeech
-from labelbot.service.bus import Bus, free_port
-from labelbot.service.config import load_config
+from labelbot.service.runtime.config import load_config
+from labelbot.wire.bus import Bus, free_port
 
 WAIT_S = 20.0
 

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from labelbot.service.evaluation import corner_errors, dimension_errors, iou_2d, iou_3d
-from labelbot.service.report import box_corners
-from labelbot.service.transforms import make_T, rot_z, rot_x
+from labelbot.service.geometry.cuboid import box_corners
+from labelbot.service.geometry.evaluation import corner_errors, dimension_errors, iou_2d, iou_3d
+from labelbot.wire.spatial import make_T, rot_x, rot_z
 
 
 def _box(center, dims, yaw=0.0, roll=0.0):

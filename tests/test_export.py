@@ -7,12 +7,12 @@ import math
 import cv2
 import numpy as np
 import pytest
-
 import scene_util as su
-from labelbot.drivers.types import CameraIntrinsics
+
 from labelbot.service.cli import main as cli_main
-from labelbot.service.dataset import SessionWriter, load_session
-from labelbot.service.export import ExportOptions, export_session
+from labelbot.service.dataset.export import ExportOptions, export_session
+from labelbot.service.dataset.session import SessionWriter, load_session
+from labelbot.wire.types import CameraIntrinsics
 
 INTR = su.intrinsics(320, 240, 260.0)
 QUIET = ExportOptions(progress=False)
@@ -59,8 +59,8 @@ def _expected(session_path, min_visibility=0.1):
 
 
 def test_coco_loads_in_pycocotools_and_supervision(session_path, tmp_path):
-    from pycocotools.coco import COCO
     import supervision as sv
+    from pycocotools.coco import COCO
 
     summary = export_session(session_path, "coco", tmp_path / "coco", QUIET)
     session, expected = _expected(session_path)
@@ -129,7 +129,7 @@ def _check_kitti(out, session_path, intr):
     frames = dict(line.split() for line in (out / "frames.txt").read_text().splitlines())
     assert len(frames) == len(session.views)
     checked = 0
-    for frame, view_id in frames.items():
+    for frame in frames:
         P2, R0 = _read_kitti_calib(out / "calib" / f"{frame}.txt")
         np.testing.assert_allclose(R0, np.eye(3))
         np.testing.assert_allclose(P2[:, :3], intr.K)
@@ -186,7 +186,7 @@ def test_kitti_with_lens_distortion_undistorts_images(tmp_path):
 
 
 def test_objectron_keypoints_follow_objectron_vertex_order(session_path, tmp_path):
-    from labelbot.service.camera import project_points
+    from labelbot.service.geometry.lens import project_points
 
     export_session(session_path, "objectron", tmp_path / "o", QUIET)
     doc = json.loads((tmp_path / "o" / "objectron.json").read_text())

@@ -5,8 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labelbot.dialogs.grammar import (FILLERS, LabelListener, LabelParse, normalize_numbers,
-                                      parse_label, tokenize)
+from labelbot.dialogs.grammar import FILLERS, LabelListener, LabelParse, normalize_numbers, parse_label, tokenize
 
 
 @pytest.mark.parametrize("text, name, owner, place", [

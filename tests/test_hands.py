@@ -12,7 +12,7 @@ import pytest
 from labelbot.drivers.hands import HandsWorker, MediaPipeHandTracker, check_color_image
 from labelbot.drivers.interfaces import DriverError
 from labelbot.drivers.models import HAND_MODEL_ENV, hand_model_path
-from labelbot.drivers.types import CameraIntrinsics, RGBDFrame
+from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
 PHOTOS = pathlib.Path(__file__).parent / "data" / "hand_gestures"
 ROWS = {row["file"]: row for row in csv.DictReader((PHOTOS / "labels.csv").open(newline=""))}

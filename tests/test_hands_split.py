@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_hands import load_rgb, real_hands
 
 from labelbot.drivers.hands import INDEX_FINGERTIP, MediaPipeHandTracker
 from labelbot.drivers.hands_split import SplitHandTracker
-
-from test_hands import load_rgb, real_hands
 
 TWO_HANDS = ["two_hands_open_palms.jpg", "two_hands_fists.jpg", "two_hands_palm_and_fist.jpg"]
 MS = 1_000_000

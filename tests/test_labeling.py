@@ -4,10 +4,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-
 import scene_util as su
-from labelbot.service.labeling import label_view
-from labelbot.service.transforms import apply_T, invert_T
+
+from labelbot.service.dataset.labeling import label_view
+from labelbot.wire.spatial import apply_T, invert_T
 
 INTR = su.intrinsics()
 
@@ -87,7 +87,7 @@ def test_bad_frames_are_named():
 
 
 def test_preview_draws_boxes_edges_and_label_text():
-    from labelbot.service.preview import BLUE_RGB, GREEN_RGB, TEXT_BG_RGB, draw_preview
+    from labelbot.service.dataset.preview import BLUE_RGB, GREEN_RGB, TEXT_BG_RGB, draw_preview
 
     cup = su.box_on_floor("Tür", [0.4, 0.3, 0.25], 2.0, 0.1, 0.3, owner="Ann", place="kitchen")
     T_wc = su.camera_pose(0.5, 0.0, 1.0, 0.05, 0.4)

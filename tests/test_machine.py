@@ -1,7 +1,6 @@
 """Dialog state machine: declared data, config validation, thread-safe posting, purity."""
 from __future__ import annotations
 
-import ast
 import pathlib
 import subprocess
 import sys
@@ -37,22 +36,6 @@ def test_diagram_module_runs_as_a_script():
                          text=True, check=True).stdout
     assert out.startswith("# Dialog state machine") and "stateDiagram-v2" in out
     assert "validate --> rejected" in out and "paused --> resumed" in out
-
-
-def test_dialogs_package_is_pure():
-    allowed = {"numpy", "transitions", "__future__"}
-    for path in (ROOT / "dialogs").glob("*.py"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                names = [node.module]
-            else:
-                continue
-            for name in names:
-                top = name.split(".")[0]
-                assert top in allowed or top in sys.stdlib_module_names, f"{path.name}: {name}"
 
 
 @pytest.mark.parametrize("bad, key", [

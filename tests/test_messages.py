@@ -8,11 +8,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labelbot.drivers.base import OdometrySample
-from labelbot.drivers.slam import matrix_from_quat, quat_from_matrix
-from labelbot.drivers.types import (BaseGoal, CameraIntrinsics, Hand, HandsObservation, RGBDFrame, SlamPose,
-                                    Utterance)
-from labelbot.service import messages as m
+from labelbot.wire import messages as m
+from labelbot.wire.spatial import matrix_from_quat, quat_from_matrix
+from labelbot.wire.types import (
+    BaseGoal,
+    CameraIntrinsics,
+    Hand,
+    HandsObservation,
+    OdometrySample,
+    RGBDFrame,
+    SlamPose,
+    Utterance,
+)
 
 RNG = np.random.default_rng(7)
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labelbot.service.atomic import DatasetError
-from labelbot.service.ply import read_ply, write_ply
+from labelbot.service.dataset.atomic import DatasetError
+from labelbot.service.dataset.ply import read_ply, write_ply
 
 
 def _cloud(n, seed=0):

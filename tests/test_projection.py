@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labelbot.drivers.types import CameraIntrinsics
-from labelbot.service.camera import project_points
-from labelbot.service.cuboid import Cuboid
-from labelbot.service.projection import EDGES, project_box, visibility
-from labelbot.service.transforms import make_T, rot_y
+from labelbot.service.geometry.cuboid import Cuboid
+from labelbot.service.geometry.lens import project_points
+from labelbot.service.geometry.projection import EDGES, project_box, visibility
+from labelbot.wire.spatial import make_T, rot_y
+from labelbot.wire.types import CameraIntrinsics
 
 PINHOLE = CameraIntrinsics.from_pinhole(640, 480, 525.0, 525.0, 319.5, 239.5)
 KINECT = CameraIntrinsics.from_pinhole(1280, 720, 605.3, 605.1, 639.2, 366.8,

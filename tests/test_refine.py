@@ -3,13 +3,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from labelbot.service.cloud import rgbd_to_cloud
-from labelbot.service.refine import ObjectRefiner
-from labelbot.service.report import box_corners
-from labelbot.service.transforms import apply_T, invert_T, make_T, rot_z
-
 from scene_util import box_on_floor, camera_pose, intrinsics, render
+
+from labelbot.service.geometry.cloud import rgbd_to_cloud
+from labelbot.service.geometry.cuboid import box_corners
+from labelbot.service.geometry.refine import ObjectRefiner
+from labelbot.wire.spatial import apply_T, invert_T, make_T, rot_z
 
 INTR = intrinsics(320, 240, 260.0)
 
@@ -104,7 +103,7 @@ def _surface(kind: str, n: int = 3000, seed: int = 0):
 
 
 def test_planar_icp_recovers_a_yaw_and_shift_of_a_box():
-    from labelbot.service.refine import RefineSettings, planar_icp
+    from labelbot.service.geometry.refine import RefineSettings, planar_icp
     target, normals = _surface("box")
     truth = make_T(rot_z(np.radians(2.5)), [0.03, -0.02, 0.0])
     model = apply_T(invert_T(truth), _surface("box", seed=1)[0])   # the model where SLAM puts it
@@ -115,7 +114,7 @@ def test_planar_icp_recovers_a_yaw_and_shift_of_a_box():
 
 def test_planar_icp_leaves_what_the_points_cannot_fix_at_the_slam_pose():
     # a cylinder turned about its axis looks the same: the prior keeps the yaw, the shift is found
-    from labelbot.service.refine import RefineSettings, planar_icp
+    from labelbot.service.geometry.refine import RefineSettings, planar_icp
     target, normals = _surface("cylinder")
     model = _surface("cylinder", seed=1)[0] - [0.04, 0.0, 0.0]
     x, T = planar_icp(model, target, normals, np.zeros(3), (0.06, 0.03, 0.015), RefineSettings())

@@ -10,9 +10,9 @@ import uuid
 
 import pytest
 
-from labelbot.service.bus import Bus, free_port, read_runtime_file, runtime_file
-from labelbot.service.config import parse_config
-from labelbot.service.remote import ControlClient, ControlError, NoServiceError, RemoteControl, format_status
+from labelbot.service.runtime.config import parse_config
+from labelbot.service.runtime.remote import ControlClient, ControlError, NoServiceError, RemoteControl, format_status
+from labelbot.wire.bus import Bus, free_port, read_runtime_file, runtime_file
 
 STATUS = {"state": "collecting", "object": "toolbox", "points": 4, "views_saved": 2,
           "drivers": {"camera": "ok", "slam": "stale"}, "last_error": None, "session": "s1"}

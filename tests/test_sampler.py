@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labelbot.service.sampler import DEFAULT_SAMPLES, robust_point
+from labelbot.service.geometry.sampler import DEFAULT_SAMPLES, robust_point
 
 TRUE_M = np.array([0.12, -0.05, 1.30])
 

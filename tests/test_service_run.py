@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from labelbot.service.bus import free_port
+from labelbot.wire.bus import free_port
 
 BIN = pathlib.Path(sys.executable).with_name("labelbot")
 

@@ -7,7 +7,7 @@ import pytest
 from labelbot.drivers.sim.base import SimBaseModel
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.world import SimWorld
-from labelbot.drivers.types import BaseGoal
+from labelbot.wire.types import BaseGoal
 
 
 def _drive_all_stops(w: SimWorld) -> list[float]:

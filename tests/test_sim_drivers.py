@@ -7,7 +7,7 @@ from labelbot.drivers.interfaces import Base, Camera, Slam, Speech
 from labelbot.drivers.sim.drivers import SimHandTracker, make_sim_drivers
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.world import SimWorld
-from labelbot.drivers.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 
 def _setup(seed=0):

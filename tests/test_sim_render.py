@@ -4,8 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labelbot.drivers.sim.geometry import (distort_normalized, inv_T, project_points, transform_points,
-                                           undistort_normalized)
+from labelbot.drivers.sim.geometry import (
+    distort_normalized,
+    inv_T,
+    project_points,
+    transform_points,
+    undistort_normalized,
+)
 from labelbot.drivers.sim.render import ID_NONE, ID_PERSON, ID_ROOM
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.world import SimWorld

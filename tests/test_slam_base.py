@@ -6,9 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from labelbot.drivers.base import HaltDetector, OdometrySample
-from labelbot.drivers.slam import SlamTracker, matrix_from_quat
-from labelbot.drivers.types import SlamPose
+from labelbot.drivers.base import HaltDetector
+from labelbot.drivers.slam import SlamTracker
+from labelbot.wire.spatial import matrix_from_quat
+from labelbot.wire.types import OdometrySample, SlamPose
 
 MS = 1_000_000
 

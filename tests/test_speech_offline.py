@@ -5,14 +5,13 @@ import subprocess
 import threading
 
 import pytest
+from speech_util import concatenate, require_espeak, synthesize, word_accuracy
 
 from labelbot.dialogs.grammar import parse_label
 from labelbot.drivers.interfaces import DriverError
 from labelbot.drivers.speech_offline import PocketSphinxSpeech, WavFileSource, build_jsgf
-from labelbot.drivers.types import Utterance
 from labelbot.drivers.vocabulary import Vocabulary
-
-from speech_util import concatenate, require_espeak, synthesize, word_accuracy
+from labelbot.wire.types import Utterance
 
 LABELS = [
     "start multimeter space park space room one zero four end",

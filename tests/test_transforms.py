@@ -4,9 +4,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labelbot.service.transforms import (
-    apply_T, invert_T, is_rotation, make_T, nearest_rotation, paper_planar_delta, paper_pose_difference,
-    replace_box, rot_x, rot_y, rot_z, rotation_angle_deg, T_from_xyz_quat, xyz_quat_from_T,
+from labelbot.service.geometry.transforms import paper_planar_delta, paper_pose_difference, replace_box
+from labelbot.wire.spatial import (
+    T_from_xyz_quat,
+    apply_T,
+    invert_T,
+    is_rotation,
+    make_T,
+    nearest_rotation,
+    rot_x,
+    rot_y,
+    rot_z,
+    rotation_angle_deg,
+    xyz_quat_from_T,
 )
 
 RNG = np.random.default_rng(7)

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..types import BaseGoal, BaseState
-from .scene import RobotSpec
+from labelbot.drivers.sim.scene import RobotSpec
+from labelbot.wire.types import BaseGoal, BaseState
 
 TURN_EQUIVALENT_M_PER_RAD = 0.25   # how much a turn counts as travelled distance (for SLAM drift)
 

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
-from ..interfaces import Base, Camera, DriverError, HandTracker, Sink, Slam, Speech
-from ..types import BaseGoal, CameraIntrinsics, HandsObservation
-from .world import SimWorld
+from labelbot.drivers.interfaces import Base, Camera, DriverError, HandTracker, Sink, Slam, Speech
+from labelbot.drivers.sim.world import SimWorld
+from labelbot.wire.types import BaseGoal, CameraIntrinsics, HandsObservation
 
 
 class SimClock:

@@ -1,53 +1,24 @@
-"""Small geometry helpers for the simulator: 4×4 transforms and the camera lens model.
+"""The simulator's camera: its ground-truth projection and pixel rays.
 
-Frames and naming follow docs/conventions.md (``p_a = T_a_b @ p_b``, points as ``(N, 3)`` rows).
-The lens model is OpenCV's rational model ``k1 k2 p1 p2 k3 k4 k5 k6`` (what the Azure Kinect reports).
+Transforms come from :mod:`labelbot.wire.spatial` and the distortion's definition from
+:func:`labelbot.wire.types.distort_normalized` (one home each). The *inverse* lens model here
+(undistortion by fixed-point iteration, as OpenCV does it) is deliberately independent of the
+service's Newton solver in ``labelbot.service.geometry.lens``: the simulator renders the truth the
+service is measured against, so an error in the service's undistortion shows up as a measured error
+instead of cancelling out.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..types import CameraIntrinsics
-
-# camerabase (x forward, y left, z up) -> optical (x right, y down, z forward); columns are optical axes.
-R_CAMERABASE_OPTICAL = np.array([[0.0, 0.0, 1.0],
-                                 [-1.0, 0.0, 0.0],
-                                 [0.0, -1.0, 0.0]])
-
-
-def make_T(R: np.ndarray, t) -> np.ndarray:
-    """4×4 transform from a 3×3 rotation and a translation (metres)."""
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.asarray(t, dtype=np.float64).ravel()[:3]
-    return T
-
-
-def inv_T(T: np.ndarray) -> np.ndarray:
-    """Inverse of a rigid 4×4 transform."""
-    R = T[:3, :3]
-    return make_T(R.T, -R.T @ T[:3, 3])
-
-
-def rot_x(angle_rad: float) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(angle_rad: float) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(angle_rad: float) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+from labelbot.wire.spatial import R_CAMERABASE_OPTICAL, apply_T, make_T, rot_x, rot_y, rot_z  # noqa: F401 (the sim's helpers)
+from labelbot.wire.spatial import invert_T as inv_T  # noqa: F401
+from labelbot.wire.types import CameraIntrinsics, distort_normalized
 
 
 def transform_points(T_a_b: np.ndarray, p_b: np.ndarray) -> np.ndarray:
-    """Points ``(N, 3)`` in frame b -> frame a."""
-    p_b = np.asarray(p_b, dtype=np.float64).reshape(-1, 3)
-    return p_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
+    """Points ``(N, 3)`` in frame b -> frame a (always 2-D, also for one point)."""
+    return apply_T(T_a_b, np.asarray(p_b, dtype=np.float64).reshape(-1, 3))
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -64,17 +35,6 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return 2.0 * np.outer(axis, axis) - np.eye(3)
     vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
     return np.eye(3) + vx + vx @ vx / (1.0 + c)
-
-
-def distort_normalized(xy: np.ndarray, distortion: np.ndarray) -> np.ndarray:
-    """Ideal normalized coordinates ``(N, 2)`` (x/z, y/z) -> distorted normalized coordinates."""
-    k1, k2, p1, p2, k3, k4, k5, k6 = np.asarray(distortion, dtype=np.float64)
-    x, y = xy[:, 0], xy[:, 1]
-    r2 = x * x + y * y
-    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return np.stack([xd, yd], axis=1)
 
 
 def undistort_normalized(xy_d: np.ndarray, distortion: np.ndarray, iterations: int = 20) -> np.ndarray:

@@ -30,10 +30,10 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-from ..types import CameraIntrinsics, Hand, HandsObservation, Utterance
-from .geometry import inv_T, project_points, rotation_between, transform_points
-from .render import PersonBody, PersonMesh
-from .scene import FEATURE_NAMES, ObjectTruth, PersonSpec, feature_points_world
+from labelbot.drivers.sim.geometry import inv_T, project_points, rotation_between, transform_points
+from labelbot.drivers.sim.render import PersonBody, PersonMesh
+from labelbot.drivers.sim.scene import FEATURE_NAMES, ObjectTruth, PersonSpec, feature_points_world
+from labelbot.wire.types import CameraIntrinsics, Hand, HandsObservation, Utterance
 
 UP = np.array([0.0, 0.0, 1.0])
 SKIN = (0.86, 0.67, 0.55)

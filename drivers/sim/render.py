@@ -30,9 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-from ..types import RGBDFrame
-from .geometry import inv_T, pixel_ray_directions, transform_points
-from .scene import ObjectTruth, Scene
+from labelbot.drivers.sim.geometry import inv_T, pixel_ray_directions, transform_points
+from labelbot.drivers.sim.scene import ObjectTruth, Scene
+from labelbot.wire.types import RGBDFrame
 
 ID_NONE = -1
 ID_ROOM = -2

@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..types import CameraIntrinsics
-from .geometry import make_T, rot_z
+from labelbot.drivers.sim.geometry import make_T, rot_z
+from labelbot.wire.types import POINT_NAMES, CameraIntrinsics
 
 SCENES_DIR = pathlib.Path(__file__).parent / "scenes"
 SHAPES = ("box", "cylinder", "box_with_handle")
-FEATURE_NAMES = ("P0", "P1", "P2", "P3", "Aux1", "Aux2")
+FEATURE_NAMES = POINT_NAMES  # the names of docs/dialog.md, from their one home
 # A representative Azure Kinect color calibration at 1280×720 (rational model, OpenCV order).
 KINECT_720P = {"width": 1280, "height": 720, "fx": 605.9, "fy": 605.6, "cx": 638.4, "cy": 364.2,
                "distortion": [0.45, -2.55, 0.0006, -0.0003, 1.45, 0.33, -2.38, 1.37]}

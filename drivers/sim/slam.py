@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..types import SlamPose
-from .base import SimBaseModel
-from .geometry import make_T, rot_z
-from .scene import SlamSpec
+from labelbot.drivers.sim.base import SimBaseModel
+from labelbot.drivers.sim.geometry import make_T, rot_z
+from labelbot.drivers.sim.scene import SlamSpec
+from labelbot.wire.types import SlamPose
 
 _GRID_M = 0.05      # random-walk grid spacing in travelled distance
 _CHUNK = 256        # grid steps generated per seeded chunk

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
-from .base import SimBaseModel
-from .geometry import R_CAMERABASE_OPTICAL, make_T, rot_y, rot_z
-from .person import SimPerson
-from .scene import Scene
-from .slam import SimSlamModel
+from labelbot.drivers.sim.base import SimBaseModel
+from labelbot.drivers.sim.geometry import R_CAMERABASE_OPTICAL, make_T, rot_y, rot_z
+from labelbot.drivers.sim.person import SimPerson
+from labelbot.drivers.sim.scene import Scene
+from labelbot.drivers.sim.slam import SimSlamModel
+from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 
 def camera_mount(camera_height_m: float, camera_tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -48,7 +48,7 @@ class SimWorld:
     @property
     def renderer(self):
         if self._renderer is None:
-            from .render import Renderer
+            from labelbot.drivers.sim.render import Renderer
             self._renderer = Renderer(self.scene, self.seed)
         return self._renderer
 

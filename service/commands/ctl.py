@@ -27,10 +27,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from labelbot.service.bus import Bus, BusError, service_endpoints
-    from labelbot.service.config import ConfigError, load_config
-    from labelbot.service.remote import (ControlClient, ControlError, ControlTimeout, NoServiceError,
-                                         format_status)
+    from labelbot.service.runtime.config import ConfigError, load_config
+    from labelbot.service.runtime.remote import (
+        ControlClient,
+        ControlError,
+        ControlTimeout,
+        NoServiceError,
+        format_status,
+    )
+    from labelbot.wire.bus import Bus, BusError, service_endpoints
 
     if args.op == "label" and not (args.text and args.text.strip()):
         print("labelbot ctl: label needs the label text, e.g. labelbot ctl label \"start toolbox end\"",

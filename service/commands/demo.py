@@ -27,14 +27,11 @@ def run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if args.list_scenes:
-        from labelbot.drivers.sim.scene import Scene, list_scenes
-        for name in list_scenes():
-            sc = Scene.load(name)
-            objs = ", ".join(o.name for o in sc.object_truths())
-            print(f"{name:<16} {len(sc.robot.stops)} stops; objects: {objs}")
+        from labelbot.service.demo.run import describe_scenes
+        for line in describe_scenes():
+            print(line)
         return 0
-    from labelbot.drivers.sim.scene import SceneError
-    from labelbot.service.demo import DemoError, run_demo
+    from labelbot.service.demo.run import DemoError, SceneError, run_demo
 
     overrides = {"person": {"target": args.target}} if args.target else None
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))

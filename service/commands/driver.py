@@ -25,59 +25,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "microphone; typed: a text file instead of stdin")
 
 
-def _unsupported(kind: str, driver: str) -> str:
-    if driver == "sim":
-        return f"[{kind}] driver 'sim' runs inside `labelbot demo` (one simulated world), not as its own process"
-    if driver == "zenoh":
-        return (f"[{kind}] driver 'zenoh' means the service subscribes to another publisher; "
-                "there is nothing to run here")
-    return f"[{kind}] driver {driver!r} cannot run as a process"
-
-
-def build_driver(kind: str, cfg, input_path: str | None = None):
-    """The driver object for ``kind`` from the config (imports its module only now)."""
-    if kind == "camera":
-        c = cfg.camera
-        if c.driver == "k4a":
-            from labelbot.drivers.camera_k4a import AzureKinectCamera
-            return AzureKinectCamera(**c.options)
-        if c.driver == "replay":
-            from labelbot.drivers.camera_replay import ReplayCamera
-            return ReplayCamera(**c.options)
-        raise ValueError(_unsupported(kind, c.driver))
-    if kind == "hands":
-        h = cfg.hands
-        if h.driver != "mediapipe":
-            raise ValueError(_unsupported(kind, h.driver))
-        from labelbot.drivers.hands_split import hand_tracker
-        return hand_tracker(h.model_path, split=h.split, mirrored_input=h.mirrored, **h.options)
-    if kind == "speech":
-        s = cfg.speech
-        if s.driver == "typed":
-            from labelbot.drivers.speech_typed import TypedSpeech
-            if input_path:
-                return TypedSpeech(open(input_path, encoding="utf-8"))
-            return TypedSpeech.from_stdin()
-        from labelbot.drivers.vocabulary import Vocabulary
-        vocab = Vocabulary.load(s.vocabulary) if s.vocabulary else Vocabulary.default()
-        if s.driver == "pocketsphinx":
-            from labelbot.drivers.speech_offline import MicrophoneSource, PocketSphinxSpeech, WavFileSource
-            source = WavFileSource(input_path, realtime=True) if input_path else MicrophoneSource()
-            return PocketSphinxSpeech(source, vocab, **s.options)
-        if s.driver == "azure":
-            import os
-
-            from labelbot.drivers.speech_azure import AzureSpeech
-            return AzureSpeech(os.environ.get(s.azure_key_env), os.environ.get(s.azure_region_env), s.language,
-                               vocab, wav_path=input_path, **s.options)
-        raise ValueError(_unsupported(kind, s.driver))
-    if kind == "slam":
-        raise ValueError(_unsupported(kind, cfg.slam.driver) + "; SLAM poses come from RTAB-Map through "
-                         "zenoh-bridge-ros2dds (map [keys] slam_pose to its topic)")
-    raise ValueError(_unsupported(kind, cfg.base.driver) + "; odometry and goals come from the robot "
-                     "through zenoh-bridge-ros2dds (map [keys] base_odom / base_goal)")
-
-
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import logging
@@ -86,8 +33,9 @@ def run(args: argparse.Namespace) -> int:
 
     from labelbot.drivers.interfaces import DriverError
     from labelbot.drivers.zenoh_io import publish_driver, publish_hands
-    from labelbot.service.bus import Bus, BusError, service_endpoints
-    from labelbot.service.config import ConfigError, load_config
+    from labelbot.service.runtime.config import ConfigError, load_config
+    from labelbot.service.runtime.drivers import build_driver
+    from labelbot.wire.bus import Bus, BusError, service_endpoints
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     log = logging.getLogger(f"labelbot.driver.{args.kind}")

@@ -19,8 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.atomic import DatasetError
-    from labelbot.service.export import ExportOptions, export_session
+    from labelbot.service.dataset.atomic import DatasetError
+    from labelbot.service.dataset.export import ExportOptions, export_session
 
     if not 0.0 <= args.min_visibility <= 1.0:
         print(f"labelbot export: --min-visibility must be within 0..1, got {args.min_visibility}", file=sys.stderr)

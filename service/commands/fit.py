@@ -34,8 +34,8 @@ class _BadInput(Exception):
 def _read_points(path: str, min_inliers: int):
     import numpy as np
 
-    from labelbot.service.cuboid import POINT_NAMES
-    from labelbot.service.sampler import robust_point
+    from labelbot.service.geometry.cuboid import POINT_NAMES
+    from labelbot.service.geometry.sampler import robust_point
 
     try:
         with open(path, encoding="utf-8") as f:
@@ -77,7 +77,7 @@ def _num(x: float):
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.cuboid import GeometryError, fit, orientation_check, up_from_tilt
+    from labelbot.service.geometry.cuboid import GeometryError, fit, orientation_check, up_from_tilt
 
     try:
         points, info = _read_points(args.points, args.min_inliers)

@@ -97,7 +97,7 @@ def _inspect_one(cv2, tracker, classify, image_path: str, depth):
         entry["landmarks_px"] = [[round(float(u), 2), round(float(v), 2)] for u, v in hand.landmarks_px]
         entry["fingertip_px"] = [round(float(fingertip_px[0]), 2), round(float(fingertip_px[1]), 2)]
         if depth is not None:
-            from labelbot.service.camera import fingertip_point
+            from labelbot.service.geometry.fingertip import fingertip_point
 
             point = fingertip_point(depth[0], np.asarray(fingertip_px, dtype=np.float64), depth[1])
             entry["fingertip_m"] = (None if point.point_m is None
@@ -121,7 +121,7 @@ def _load_depth(cv2, depth_path: str, intrinsics_path: str):
     """(depth_mm uint16 (H, W), CameraIntrinsics); depth converted to mm by the JSON's depth_scale."""
     import numpy as np
 
-    from labelbot.drivers.types import CameraIntrinsics
+    from labelbot.wire.types import CameraIntrinsics
 
     try:
         spec = json.loads(pathlib.Path(intrinsics_path).read_text())

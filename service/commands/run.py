@@ -24,10 +24,11 @@ def run(args: argparse.Namespace) -> int:
     import threading
 
     from labelbot.drivers.interfaces import DriverError
-    from labelbot.service import systemd
-    from labelbot.service.app import ServiceNode, build_drivers
-    from labelbot.service.bus import Bus, BusError
-    from labelbot.service.config import ConfigError, load_config
+    from labelbot.service.runtime import systemd
+    from labelbot.service.runtime.config import ConfigError, load_config
+    from labelbot.service.runtime.drivers import build_drivers
+    from labelbot.service.runtime.node import ServiceNode
+    from labelbot.wire.bus import Bus, BusError
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     log = logging.getLogger("labelbot.run")

@@ -1,0 +1,56 @@
+"""COCO instances JSON (detection): ``annotations.json`` and the images in ``images/``.
+
+``bbox`` is ``[x, y, w, h]`` from the image's top-left edge (ours + 0.5 px), ``area = w·h``,
+``iscrowd = 0``; one category per distinct object name (ids from 1). Each annotation also
+carries our extras under ``labelbot`` (object id, owner, place, truncation, visibility).
+"""
+from __future__ import annotations
+
+import pathlib
+
+from labelbot.service.dataset.atomic import atomic_write_json
+from labelbot.service.dataset.export.common import (
+    ExportOptions,
+    ExportSummary,
+    class_index,
+    class_names,
+    edge_box,
+    iter_views,
+    kept_objects,
+    place_image,
+)
+from labelbot.service.dataset.session import Session
+
+
+def export_coco(session: Session, out_dir: pathlib.Path, options: ExportOptions) -> ExportSummary:
+    names = class_names(session)
+    images_dir = out_dir / "images"
+    images_dir.mkdir(parents=True, exist_ok=True)
+    w, h = session.camera.width, session.camera.height
+    images, annotations = [], []
+    for image_id, (view, data) in enumerate(iter_views(session, options, "coco"), start=1):
+        file_name = f"{view.id}.png"
+        place_image(view.color_path, images_dir / file_name, options.link)
+        images.append({"id": image_id, "file_name": file_name, "width": w, "height": h,
+                       "labelbot_view_id": view.id, "stamp_ns": data.get("stamp_ns", view.stamp_ns)})
+        for entry in kept_objects(data, options):
+            x0, y0, x1, y1 = edge_box(entry["box_2d_px"], w, h)
+            bw, bh = x1 - x0, y1 - y0
+            annotations.append({
+                "id": len(annotations) + 1, "image_id": image_id,
+                "category_id": class_index(names, entry["name"]) + 1,
+                "bbox": [x0, y0, bw, bh], "area": bw * bh, "iscrowd": 0, "segmentation": [],
+                "labelbot": {"object_id": entry["id"], "name": entry["name"], "owner": entry.get("owner", ""),
+                             "place": entry.get("place", ""), "truncation": entry.get("truncation"),
+                             "visibility": entry.get("visibility")},
+            })
+    doc = {
+        "info": {"description": f"labelbot session {session.session_id}", "version": "1.0",
+                 "date_created": session.created},
+        "licenses": [],
+        "images": images,
+        "annotations": annotations,
+        "categories": [{"id": i + 1, "name": n, "supercategory": "object"} for i, n in enumerate(names)],
+    }
+    atomic_write_json(out_dir / "annotations.json", doc, indent=None)
+    return ExportSummary("coco", out_dir, len(images), len(annotations))

@@ -1,0 +1,111 @@
+"""What every exporter shares: the views to export, image copies, class names, box conventions.
+
+Our pixel convention puts the centre of the top-left pixel at (0, 0), so the image spans
+[-0.5, W-0.5]. COCO, YOLO and Objectron's normalised points measure from the image's top-left
+*edge*, so they get ``+0.5``; KITTI's boxes and P2 use pixel centres like ours.
+"""
+from __future__ import annotations
+
+import os
+import pathlib
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from labelbot.service.dataset.atomic import DatasetError, atomic_write_bytes
+from labelbot.service.dataset.session import Session, SessionView
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """``min_visibility``: objects less visible than this (0..1, depth test) are left out.
+    ``link``: hard-link images instead of copying them (falls back to a copy across devices).
+    ``progress``: show a tqdm bar on stderr (only when stderr is a terminal)."""
+
+    min_visibility: float = 0.1
+    link: bool = False
+    progress: bool = True
+
+
+@dataclass
+class ExportSummary:
+    format: str
+    out_dir: pathlib.Path
+    images: int = 0
+    annotations: int = 0
+
+
+def iter_views(session: Session, options: ExportOptions, desc: str) -> Iterator[tuple[SessionView, dict]]:
+    """Each listed view with its parsed labels.json, behind a progress bar on stderr."""
+    from tqdm import tqdm
+
+    show = options.progress and sys.stderr.isatty()
+    for view in tqdm(session.views, desc=desc, unit="view", file=sys.stderr, disable=not show):
+        yield view, view.labels()
+
+
+def kept_objects(labels: dict, options: ExportOptions) -> list[dict]:
+    """Objects of a view that are in the image and visible enough to be annotated."""
+    kept = []
+    for entry in labels.get("objects", []):
+        box = entry.get("box_2d_px")
+        if box is None or len(box) != 4 or box[2] <= box[0] or box[3] <= box[1]:
+            continue
+        if float(entry.get("visibility", 0.0)) < options.min_visibility:
+            continue
+        kept.append(entry)
+    return kept
+
+
+def class_key(name: str) -> str:
+    """Names that differ only in case or spacing are one class."""
+    return " ".join(str(name).split()).lower()
+
+
+def class_names(session: Session) -> list[str]:
+    """One class per distinct object name, in the order the objects were taught."""
+    names: dict[str, str] = {}
+    for obj in session.objects:
+        key = class_key(obj.name) or "object"
+        names.setdefault(key, " ".join(obj.name.split()) or "object")
+    return list(names.values())
+
+
+def class_index(names: list[str], name: str) -> int:
+    keys = [class_key(n) for n in names]
+    key = class_key(name) or "object"
+    if key not in keys:
+        raise DatasetError(f"object name {name!r} is not among the session's objects")
+    return keys.index(key)
+
+
+def edge_box(box_2d_px, width: int, height: int) -> tuple[float, float, float, float]:
+    """Our [x0, y0, x1, y1] (pixel centres) as pixel-edge coordinates clipped to [0, W] × [0, H]."""
+    x0, y0, x1, y1 = (float(v) + 0.5 for v in box_2d_px)
+    return max(0.0, x0), max(0.0, y0), min(float(width), x1), min(float(height), y1)
+
+
+def place_image(src: pathlib.Path, dst: pathlib.Path, link: bool) -> None:
+    """Copy (atomically) or hard-link ``src`` to ``dst``."""
+    if link:
+        try:
+            tmp = dst.with_name(f".tmp-{dst.name}.{os.getpid()}")
+            if tmp.exists():
+                tmp.unlink()
+            os.link(src, tmp)
+            os.replace(tmp, dst)
+            return
+        except OSError:
+            pass  # other device or no hard links: copy instead
+    atomic_write_bytes(dst, src.read_bytes())
+
+
+def prepare_out_dir(out_dir: pathlib.Path, force: bool) -> pathlib.Path:
+    """Create ``out_dir``; an existing non-empty folder needs ``force`` (no stale files mixed in)."""
+    out_dir = pathlib.Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise DatasetError(f"output {out_dir} exists and is not a folder")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
+        raise DatasetError(f"output folder {out_dir} is not empty (use --force to write into it)")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return out_dir

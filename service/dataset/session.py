@@ -1,0 +1,587 @@
+"""The dataset on disk: one folder per labeling session (layout in docs/dataset.md).
+
+``SessionWriter`` saves views crash-safely: each view is written into a hidden temp folder,
+renamed into place when complete, and only then listed in ``dataset.json`` (itself replaced
+atomically). A killed writer therefore leaves a loadable session; the next writer removes
+leftovers and continues the view numbering. ``load_session`` reads a session and refuses
+any path in the index that would lead outside the session folder.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import contextlib
+import dataclasses
+import datetime as _dt
+import fcntl
+import json
+import os
+import pathlib
+import re
+import secrets
+import shutil
+import time
+import unicodedata
+from dataclasses import dataclass
+
+import numpy as np
+
+from labelbot.service.dataset.atomic import TEMP_PREFIX, DatasetError, atomic_write_bytes, atomic_write_json, fsync_dir
+from labelbot.service.dataset.ply import write_ply
+from labelbot.wire.types import CameraIntrinsics, RGBDFrame
+
+__all__ = ["DatasetError", "Session", "SessionView", "SessionWriter", "load_session", "sanitize_name",
+           "FORMAT", "VERSION"]
+
+FORMAT = "labelbot-dataset"
+VERSION = 1
+INDEX = "dataset.json"
+VIEW_FILES = ("color.png", "depth.png", "preview.jpg", "scene.ply", "labels.json")
+# Names that must not become object ids: Windows device names, and files of a view folder.
+RESERVED_NAMES = frozenset(
+    {"con", "prn", "aux", "nul", "clock"} | {f"com{i}" for i in range(10)} | {f"lpt{i}" for i in range(10)}
+    | {"scene", "labels", "color", "depth", "preview", "dataset"})
+_SAFE_ID = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_-]{0,127}$")
+
+
+# ---------------------------------------------------------------- names
+
+def sanitize_name(text: str, max_len: int = 48, taken: set[str] | frozenset[str] = frozenset()) -> str:
+    """A file-name-safe id made from spoken/typed label text.
+
+    NFKC-normalised, accents dropped, lower-cased and reduced to ``[a-z0-9_-]`` (other runs
+    become ``_``); no leading dots/dashes/underscores, at most ``max_len`` characters, never
+    empty (fallback ``object``), never a reserved name (``con``, ``nul``, ``scene``, ...), and
+    not in ``taken`` (then ``-2``, ``-3``, ... is appended). The original text is kept elsewhere.
+    """
+    if max_len < 8:
+        raise ValueError(f"max_len must be at least 8, got {max_len}")
+    s = unicodedata.normalize("NFKC", str(text))
+    s = "".join(c for c in unicodedata.normalize("NFKD", s) if not unicodedata.combining(c))
+    s = s.lower()
+    s = re.sub(r"[^a-z0-9_-]+", "_", s)
+    s = re.sub(r"_{2,}", "_", s)
+    s = re.sub(r"-{2,}", "-", s)
+    s = s.lstrip("_-")[:max_len].rstrip("_-")
+    if not s:
+        s = "object"
+    if s in RESERVED_NAMES:
+        s = (s + "_obj")[:max_len]
+    base, n = s, 1
+    while s in taken:
+        n += 1
+        suffix = f"-{n}"
+        s = base[: max_len - len(suffix)].rstrip("_-") + suffix
+    return s
+
+
+def _check_id(kind: str, value: str) -> str:
+    if not isinstance(value, str) or not _SAFE_ID.match(value):
+        raise DatasetError(f"{kind} {value!r} is not a safe name ([A-Za-z0-9_-], no leading dash)")
+    return value
+
+
+def new_session_id(first_object_name: str, now: _dt.datetime | None = None) -> str:
+    """``20261214T031500Z-<sanitised name>`` in UTC."""
+    now = now or _dt.datetime.now(_dt.UTC)
+    return now.astimezone(_dt.UTC).strftime("%Y%m%dT%H%M%SZ") + "-" + sanitize_name(first_object_name, 32)
+
+
+# ---------------------------------------------------------------- JSON helpers
+
+def _jsonable(value):
+    """numpy → plain lists/floats; NaN/inf → None (JSON has no such numbers)."""
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (np.floating, float)):
+        f = float(value)
+        return f if np.isfinite(f) else None
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def _matrix(value, shape: tuple[int, ...], what: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"{what} is not numeric") from exc
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise DatasetError(f"{what} must be finite with shape {shape}, got {arr.shape}")
+    return arr
+
+
+def _object_entry(obj) -> dict:
+    return {
+        "id": obj.id, "name": obj.name, "owner": obj.owner, "place": obj.place,
+        "dimensions_m": _jsonable(obj.dimensions_m),
+        "T_world_object": _jsonable(obj.T_world_object),
+        "feature_points": {k: _jsonable(np.asarray(v, float).reshape(3)) for k, v in obj.feature_points_camera.items()},
+        "T_world_camera_at_label": _jsonable(np.asarray(obj.T_world_camera_at_label, float)),
+        "method": obj.method,
+        "details": f"objects/{obj.id}.json",
+    }
+
+
+def _object_label_entry(label, T_world_camera: np.ndarray) -> dict:
+    obj = label.object
+    return {
+        "id": obj.id, "name": obj.name, "owner": obj.owner, "place": obj.place, "method": obj.method,
+        "dimensions_m": _jsonable(obj.dimensions_m),
+        "T_world_object": _jsonable(obj.T_world_object),
+        "T_camera_object": _jsonable(label.T_camera_object),
+        "T_world_camera": _jsonable(T_world_camera),
+        "corners_world_m": _jsonable(label.corners_world_m),
+        "corners_camera_m": _jsonable(label.corners_camera_m),
+        "corners_px": [None if not np.all(np.isfinite(c)) else _jsonable(c) for c in label.corners_px],
+        "in_front": _jsonable(np.asarray(label.in_front, bool)),
+        "box_2d_px": _jsonable(label.box_2d_px),
+        "truncation": float(label.truncation),
+        "visibility": float(label.visibility),
+        "points_in_box": int(label.points_in_box),
+        "cloud": f"{obj.id}.ply",
+    }
+
+
+# ---------------------------------------------------------------- reading
+
+@dataclass
+class SessionView:
+    """One saved view; every path is checked to lie inside the session folder."""
+
+    id: str
+    T_world_camera: np.ndarray
+    stamp_ns: int
+    folder: pathlib.Path
+    labels_path: pathlib.Path
+    session_path: pathlib.Path
+
+    def file(self, name: str) -> pathlib.Path:
+        """A file of this view by its name in labels.json (``color.png``, ``<object_id>.ply``)."""
+        return _inside(self.session_path, self.folder / name, f"view {self.id} file {name!r}")
+
+    @property
+    def color_path(self) -> pathlib.Path:
+        return self.file("color.png")
+
+    @property
+    def depth_path(self) -> pathlib.Path:
+        return self.file("depth.png")
+
+    @property
+    def preview_path(self) -> pathlib.Path:
+        return self.file("preview.jpg")
+
+    @property
+    def scene_path(self) -> pathlib.Path:
+        return self.file("scene.ply")
+
+    def labels(self) -> dict:
+        """The parsed labels.json of this view."""
+        return _read_json(self.labels_path)
+
+
+@dataclass
+class Session:
+    """A loaded session: ``objects`` are LabeledObjects with ``T_world_object`` boxes."""
+
+    path: pathlib.Path
+    session_id: str
+    created: str
+    camera: CameraIntrinsics
+    objects: list
+    views: list[SessionView]
+    index: dict
+
+
+def _read_json(path: pathlib.Path) -> dict:
+    try:
+        with open(path, encoding="utf-8") as f:
+            value = json.load(f)
+    except FileNotFoundError as exc:
+        raise DatasetError(f"{path} is missing") from exc
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{path} is not valid JSON: {exc}") from exc
+    if not isinstance(value, dict):
+        raise DatasetError(f"{path} must hold a JSON object")
+    return value
+
+
+def _inside(root: pathlib.Path, candidate: pathlib.Path, what: str) -> pathlib.Path:
+    """``candidate`` resolved (symlinks too); a DatasetError if it is outside ``root``."""
+    root_r = root.resolve()
+    resolved = candidate.resolve()
+    if not resolved.is_relative_to(root_r):
+        raise DatasetError(f"{what} points outside the session folder: {candidate}")
+    return resolved
+
+
+def _parse_objects(index: dict, path: pathlib.Path) -> list:
+    from labelbot.service.dataset.labeling import LabeledObject
+    from labelbot.service.geometry.cuboid import Cuboid
+
+    objects = []
+    for i, o in enumerate(index.get("objects", [])):
+        where = f"{path / INDEX} objects[{i}]"
+        if not isinstance(o, dict):
+            raise DatasetError(f"{where} must be an object")
+        try:
+            oid = _check_id(f"{where} id", o["id"])
+            dims = _matrix(o["dimensions_m"], (3,), f"{where} dimensions_m")
+            T_wo = _matrix(o["T_world_object"], (4, 4), f"{where} T_world_object")
+            T_wc = _matrix(o["T_world_camera_at_label"], (4, 4), f"{where} T_world_camera_at_label")
+            fps = {str(k): _matrix(v, (3,), f"{where} feature_points[{k}]")
+                   for k, v in (o.get("feature_points") or {}).items()}
+            objects.append(LabeledObject(
+                id=oid, name=str(o.get("name", "")), owner=str(o.get("owner", "")), place=str(o.get("place", "")),
+                cuboid_world=Cuboid(dims, T_wo, str(o.get("method", ""))), method=str(o.get("method", "")),
+                feature_points_camera=fps, T_world_camera_at_label=T_wc))
+        except KeyError as exc:
+            raise DatasetError(f"{where} lacks {exc}") from exc
+    return objects
+
+
+def load_session(path: str | os.PathLike) -> Session:
+    """Read a session folder. Only views listed in dataset.json are returned, each checked."""
+    path = pathlib.Path(path)
+    index = _read_json(path / INDEX)
+    if index.get("format") != FORMAT:
+        raise DatasetError(f"{path / INDEX}: format is {index.get('format')!r}, expected {FORMAT!r}")
+    if index.get("version") != VERSION:
+        raise DatasetError(f"{path / INDEX}: version {index.get('version')!r} is not supported (expected {VERSION})")
+    try:
+        camera = CameraIntrinsics.from_dict(index["camera"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DatasetError(f"{path / INDEX}: bad camera entry ({exc})") from exc
+    views = []
+    for i, v in enumerate(index.get("views", [])):
+        where = f"{path / INDEX} views[{i}]"
+        if not isinstance(v, dict) or "id" not in v:
+            raise DatasetError(f"{where} must be an object with an id")
+        vid = _check_id(f"{where} id", v["id"])
+        labels_rel = v.get("labels", f"views/{vid}/labels.json")
+        if not isinstance(labels_rel, str) or os.path.isabs(labels_rel):
+            raise DatasetError(f"{where} labels must be a relative path, got {labels_rel!r}")
+        labels_path = _inside(path, path / labels_rel, f"{where} labels")
+        folder = _inside(path, path / "views" / vid, f"{where} folder")
+        if not labels_path.is_file():
+            raise DatasetError(f"{where}: {labels_path} is missing")
+        views.append(SessionView(vid, _matrix(v["T_world_camera"], (4, 4), f"{where} T_world_camera"),
+                                 int(v.get("stamp_ns", 0)), folder, labels_path, path))
+    return Session(path, str(index.get("session_id", path.name)), str(index.get("created", "")), camera,
+                   _parse_objects(index, path), views, index)
+
+
+# ---------------------------------------------------------------- writing
+
+# PNG zlib level of color.png / depth.png: level 0 (stored, no deflate) is 2-3x faster than level 1
+# and costs ~2.5 MB more per view, little next to the 13.8 MB scene PLY (docs/benchmarks.md).
+PNG_COMPRESSION = 0
+_ENCODER: concurrent.futures.ThreadPoolExecutor | None = None
+
+
+def _encoder() -> concurrent.futures.ThreadPoolExecutor:
+    """Two threads that encode and write the PNGs while the caller writes the PLYs (cv2 releases the GIL)."""
+    global _ENCODER
+    if _ENCODER is None:
+        _ENCODER = concurrent.futures.ThreadPoolExecutor(max_workers=2, thread_name_prefix="view-png")
+    return _ENCODER
+
+
+def _timed(fn, *args) -> float:
+    t0 = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t0
+
+
+def _encode(ext: str, image: np.ndarray, params: list[int] | None = None) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(ext, image, params or [])
+    if not ok:
+        raise DatasetError(f"could not encode the image as {ext}")
+    return buf.tobytes()
+
+
+class SessionWriter:
+    """Writes one labeling session; see docs/dataset.md for the layout.
+
+    ``objects`` get file-safe unique ids (their text stays in the JSON). If the session
+    folder exists it is resumed: leftover temp folders are removed, complete but unlisted
+    views are listed, numbering continues and ``objects`` with the same id are updated.
+    One writer per session at a time (a lock file enforces that).
+
+    ``png_compression`` is the zlib level of color.png/depth.png; ``parallel`` encodes the two
+    PNGs on worker threads while the PLYs are written (same files, shorter wait).
+    """
+
+    png_compression: int = PNG_COMPRESSION
+    parallel: bool = True
+
+    def __init__(self, root: str | os.PathLike, camera: CameraIntrinsics, objects: list,
+                 session_id: str | None = None) -> None:
+        self.root = pathlib.Path(root)
+        self.camera = camera
+        if session_id is None:
+            session_id = new_session_id(objects[0].name if objects else "session")
+            while (self.root / session_id).exists():
+                session_id = sanitize_name(session_id, 80, taken={session_id})
+        self.session_id = _check_id("session id", session_id)
+        self.path = self.root / self.session_id
+        self.last_timings: dict[str, float] = {}
+        try:
+            (self.path / "views").mkdir(parents=True, exist_ok=True)
+            (self.path / "objects").mkdir(exist_ok=True)
+        except OSError as exc:
+            raise DatasetError(f"cannot create the session folder {self.path}: {exc.strerror or exc}") from exc
+        self._lock_fd = self._lock()
+        try:
+            self._open_index(objects)
+        except BaseException:
+            self.close()
+            raise
+
+    # -- opening
+
+    def _lock(self) -> int:
+        fd = os.open(self.path / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as exc:
+            os.close(fd)
+            raise DatasetError(f"session {self.path} is open in another writer") from exc
+        return fd
+
+    def _open_index(self, objects: list) -> None:
+        index_path = self.path / INDEX
+        if index_path.exists():
+            self._index = _read_json(index_path)
+            if self._index.get("format") != FORMAT or self._index.get("version") != VERSION:
+                raise DatasetError(f"{index_path} is not a {FORMAT} v{VERSION} index")
+            old = self._index.get("camera", {})
+            if (old.get("width"), old.get("height")) != (self.camera.width, self.camera.height):
+                raise DatasetError(f"{index_path}: camera {old.get('width')}x{old.get('height')} differs from "
+                                   f"{self.camera.width}x{self.camera.height}; start a new session")
+        else:
+            self._index = {"format": FORMAT, "version": VERSION, "session_id": self.session_id,
+                           "created": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+                           "objects": [], "camera": _jsonable(self.camera.to_dict()), "views": []}
+        self._remove_leftovers()
+        self._adopt_complete_views()
+        self.objects: list = []
+        claimed: set[str] = set()
+        for obj in objects:
+            self._add(obj, claimed)
+        self._write_index()
+
+    def _remove_leftovers(self) -> None:
+        for folder in (self.path, self.path / "views", self.path / "objects"):
+            for entry in folder.iterdir():
+                if entry.name.startswith(TEMP_PREFIX):
+                    if entry.is_dir() and not entry.is_symlink():
+                        shutil.rmtree(entry, ignore_errors=True)
+                    else:
+                        entry.unlink(missing_ok=True)
+
+    def _adopt_complete_views(self) -> None:
+        """List view folders that were renamed into place but not yet indexed (killed in between)."""
+        listed = {v["id"] for v in self._index["views"]}
+        numbers = [int(v["id"]) for v in self._index["views"] if str(v["id"]).isdigit()]
+        for entry in sorted((self.path / "views").iterdir()):
+            if not entry.is_dir() or not entry.name.isdigit():
+                continue
+            numbers.append(int(entry.name))
+            if entry.name in listed:
+                continue
+            try:
+                labels = _read_json(entry / "labels.json")
+                complete = all((entry / f).is_file() for f in VIEW_FILES) and all(
+                    (entry / o["cloud"]).is_file() for o in labels.get("objects", []))
+                T = _matrix(labels["T_world_camera"], (4, 4), "T_world_camera")
+            except (DatasetError, KeyError, TypeError):
+                continue
+            if complete:
+                self._index["views"].append({"id": entry.name, "T_world_camera": _jsonable(T),
+                                             "stamp_ns": int(labels.get("stamp_ns", 0)),
+                                             "labels": f"views/{entry.name}/labels.json"})
+        self._index["views"].sort(key=lambda v: v["id"])
+        self._next_number = max(numbers, default=0) + 1
+
+    def _add(self, obj, claimed: set[str]):
+        oid = sanitize_name(obj.id or obj.name, taken=claimed)
+        claimed.add(oid)
+        obj = dataclasses.replace(obj, id=oid)
+        entry = _object_entry(obj)
+        details = {"id": oid, "name": obj.name, "method": obj.method, "feature_points": entry["feature_points"],
+                   "T_world_camera_at_label": entry["T_world_camera_at_label"], **_jsonable(obj.details)}
+        atomic_write_json(self.path / "objects" / f"{oid}.json", details)
+        self._index["objects"] = [o for o in self._index["objects"] if o["id"] != oid] + [entry]
+        self.objects = [o for o in self.objects if o.id != oid] + [obj]
+        return obj
+
+    def add_object(self, obj):
+        """Add a new object during the session; returns it with its final (unique) id."""
+        claimed = {o["id"] for o in self._index["objects"]}
+        obj = self._add(obj, claimed)
+        self._write_index()
+        return obj
+
+    def _write_index(self) -> None:
+        atomic_write_json(self.path / INDEX, self._index)
+
+    # -- views
+
+    def _own_labels(self, view_labels):
+        """Point every per-object label at our (id-sanitised) object."""
+        mine = {id(o): o for o in self.objects}
+        by_name = {}
+        for o in self.objects:
+            by_name.setdefault(o.name, []).append(o)
+        for label in view_labels.objects:
+            if id(label.object) in mine:
+                continue
+            match = [o for o in self.objects if o.id == label.object.id] or by_name.get(label.object.name, [])
+            if len(match) != 1:
+                raise DatasetError(f"view labels name object {label.object.id!r} that is not in this session")
+            label.object = match[0]
+        return view_labels
+
+    def write_view(self, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels=None) -> str:
+        """Save one view; returns its id. ``last_timings`` gets the seconds per stage.
+
+        The view is listed in dataset.json only after all its files are on disk.
+        """
+        from labelbot.service.dataset.preview import draw_preview
+
+        t_start = time.perf_counter()
+        timings: dict[str, float] = {}
+
+        def lap(stage: str, t0: float) -> float:
+            now = time.perf_counter()
+            timings[stage] = now - t0
+            return now
+
+        intr = frame.intrinsics
+        if (intr.width, intr.height) != (self.camera.width, self.camera.height):
+            raise DatasetError(f"frame is {intr.width}x{intr.height}, session camera is "
+                               f"{self.camera.width}x{self.camera.height}")
+        T_world_camera = _matrix(T_world_camera, (4, 4), "T_world_camera")
+        t = time.perf_counter()
+        if view_labels is None:
+            from labelbot.service.dataset.labeling import label_view
+            view_labels = label_view(self.objects, frame, T_world_camera)
+        else:
+            view_labels = self._own_labels(view_labels)
+        t = lap("labels", t)
+
+        view_id = f"{self._next_number:06d}"
+        pending: list = []
+        views_dir = self.path / "views"
+        final_dir = views_dir / view_id
+        tmp_dir = views_dir / f"{TEMP_PREFIX}{view_id}.{os.getpid()}.{secrets.token_hex(4)}"
+        try:
+            tmp_dir.mkdir()
+            import cv2
+
+            color = np.ascontiguousarray(frame.color_rgb)
+            depth = np.asarray(frame.depth_mm)
+            if depth.dtype != np.uint16:
+                raise DatasetError(f"depth must be uint16 millimetres, got {depth.dtype}")
+            png = [cv2.IMWRITE_PNG_COMPRESSION, int(self.png_compression)]
+
+            def color_png() -> None:
+                atomic_write_bytes(tmp_dir / "color.png", _encode(".png", cv2.cvtColor(color, cv2.COLOR_RGB2BGR), png))
+
+            def depth_png() -> None:
+                atomic_write_bytes(tmp_dir / "depth.png", _encode(".png", depth, png))
+
+            if self.parallel:
+                pending = [(stage, _encoder().submit(_timed, job)) for stage, job in
+                           (("color_png", color_png), ("depth_png", depth_png))]
+            else:
+                timings["color_png"] = _timed(color_png)
+                timings["depth_png"] = _timed(depth_png)
+                t = time.perf_counter()
+            preview = draw_preview(color, view_labels)
+            atomic_write_bytes(tmp_dir / "preview.jpg", _encode(".jpg", cv2.cvtColor(preview, cv2.COLOR_RGB2BGR),
+                                                                 [cv2.IMWRITE_JPEG_QUALITY, 90]))
+            t = lap("preview_jpg", t)
+            write_ply(tmp_dir / "scene.ply", view_labels.scene_points_m, view_labels.scene_colors,
+                      comment="labelbot scene, camera optical frame, metres")
+            t = lap("scene_ply", t)
+            for label in view_labels.objects:
+                write_ply(tmp_dir / f"{label.object.id}.ply", label.crop_points_m, label.crop_colors,
+                          comment=f"labelbot object {label.object.id}, camera optical frame, metres")
+            t = lap("object_ply", t)
+            if pending:
+                concurrent.futures.wait([f for _, f in pending])
+                for stage, future in pending:
+                    timings[stage] = future.result()   # re-raises a failed encode or write
+                pending = []
+                t = lap("png_wait", t)
+            labels = {
+                "view_id": view_id, "stamp_ns": int(frame.stamp_ns), "T_world_camera": _jsonable(T_world_camera),
+                "image": "color.png", "depth": "depth.png", "depth_unit": "mm", "preview": "preview.jpg",
+                "cloud": "scene.ply", "cloud_frame": "camera",
+                "width": self.camera.width, "height": self.camera.height,
+                "objects": [_object_label_entry(lb, T_world_camera) for lb in view_labels.objects],
+            }
+            atomic_write_json(tmp_dir / "labels.json", labels)
+            t = lap("labels_json", t)
+            fsync_dir(tmp_dir)
+            os.rename(tmp_dir, final_dir)
+            fsync_dir(views_dir)
+        except BaseException as exc:
+            if pending:   # let the PNG writers finish before their folder goes
+                concurrent.futures.wait([f for _, f in pending])
+            shutil.rmtree(tmp_dir, ignore_errors=True)
+            if isinstance(exc, OSError):
+                raise DatasetError(f"could not save view {view_id} in {views_dir}: {exc.strerror or exc}") from exc
+            raise
+        entry = {"id": view_id, "T_world_camera": _jsonable(T_world_camera), "stamp_ns": int(frame.stamp_ns),
+                 "labels": f"views/{view_id}/labels.json"}
+        self._index["views"].append(entry)
+        try:
+            self._write_index()
+        except BaseException:
+            # Keep disk and memory in agreement: the view is not part of the session.
+            self._index["views"].pop()
+            with contextlib.suppress(OSError):
+                doomed = views_dir / f"{TEMP_PREFIX}{view_id}.undo.{secrets.token_hex(4)}"
+                os.rename(final_dir, doomed)
+                shutil.rmtree(doomed, ignore_errors=True)
+            raise
+        self._next_number += 1
+        lap("commit", t)
+        timings["total"] = time.perf_counter() - t_start
+        self.last_timings = timings
+        return view_id
+
+    def record_refinement(self, object_id: str, view_id: str, record: dict,
+                          T_world_camera: np.ndarray) -> None:
+        """Adds one view's box refinement (``ViewRefinement.to_json()``) under ``refinement`` in
+        ``objects/<id>.json`` (atomic), with the camera pose it was made at."""
+        path = self.path / "objects" / f"{object_id}.json"
+        details = json.loads(path.read_text()) if path.exists() else {"id": object_id}
+        entry = dict(record)
+        entry["T_world_camera"] = np.round(np.asarray(T_world_camera, float), 6).tolist()
+        details.setdefault("refinement", {})[view_id] = entry
+        atomic_write_json(path, details)
+
+    def close(self) -> None:
+        """Release the session lock (the index is always up to date on disk)."""
+        if getattr(self, "_lock_fd", None) is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def __enter__(self) -> "SessionWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

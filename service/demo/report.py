@@ -1,0 +1,184 @@
+"""The accuracy report of a labeled session against ground truth (``sim_truth.json``).
+
+Per object: the dimension error and the pointing error of the feature points. Per view: the
+corner error, the 3D IoU and the 2D IoU of the saved label against the truth *in that view's
+true camera frame*, so SLAM error at labeling time and at the view both count, as they do in the
+saved image. Pure computation plus two writers (JSON/text report and a contact sheet).
+"""
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+from typing import Any
+
+import cv2
+import numpy as np
+
+from labelbot.service.dataset.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from labelbot.service.dataset.session import load_session
+from labelbot.service.geometry.cuboid import box_corners
+from labelbot.service.geometry.evaluation import corner_errors, dimension_errors, iou_2d, iou_3d
+from labelbot.service.geometry.projection import project_box
+from labelbot.wire.spatial import apply_T, invert_T
+from labelbot.wire.types import CameraIntrinsics
+
+
+def _stats(values) -> dict:
+    a = np.asarray([v for v in values if v is not None and math.isfinite(v)], float)
+    if a.size == 0:
+        return {"mean": None, "max": None, "min": None, "n": 0}
+    return {"mean": float(a.mean()), "max": float(a.max()), "min": float(a.min()), "n": int(a.size)}
+
+
+def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
+    """Compares every object of every view of a session with the truth; returns the report dict."""
+    session = load_session(session_dir)
+    camera: CameraIntrinsics = session.camera
+    truth_objects = {o["name"]: o for o in truth["objects"]}
+    truth_views = {v["id"]: v for v in truth["views"]}
+    objects_report = []
+    for obj in session.objects:
+        # the object the person pointed at, whatever it was called (the spoken name is a fallback)
+        t = truth_objects.get(truth.get("target", "")) or truth_objects.get(obj.name)
+        if t is None:
+            continue
+        T_wo_true = np.asarray(t["T_world_object"], float)
+        dims_true = np.asarray(t["dimensions_m"], float)
+        dim_err = dimension_errors(obj.dimensions_m, dims_true)
+        entry: dict[str, Any] = {
+            "name": obj.name, "true_name": t["name"], "method": obj.method,
+            "dimensions_m": np.round(obj.dimensions_m, 4).tolist(), "true_dimensions_m": dims_true.tolist(),
+            "dimension_error_m": np.round(dim_err, 4).tolist(),
+            "pointing_error_m": _pointing_errors(obj, truth),
+            "views": [],
+        }
+        for view in session.views:
+            tv = truth_views.get(view.id)
+            if tv is None:
+                continue
+            labels = view.labels()
+            lab = next((o for o in labels["objects"] if o["name"] == obj.name), None)
+            if lab is None:
+                continue
+            T_cw_true = invert_T(np.asarray(tv["T_world_camera"], float))
+            true_cam = apply_T(T_cw_true @ T_wo_true, box_corners(np.eye(4), dims_true))
+            est_cam = np.asarray(lab["corners_camera_m"], float)
+            proj = project_box(true_cam, camera)
+            entry["views"].append({
+                "id": view.id,
+                "corner_error_m": float(np.mean(corner_errors(est_cam, true_cam))),
+                "iou_3d": iou_3d(est_cam, true_cam),
+                "iou_2d": iou_2d(lab.get("box_2d_px"), proj.box_2d_px),
+                "box_2d_px": lab.get("box_2d_px"),
+                "true_box_2d_px": None if proj.box_2d_px is None else [float(v) for v in proj.box_2d_px],
+                "truncation": lab.get("truncation"), "visibility": lab.get("visibility"),
+                "points_in_box": lab.get("points_in_box"),
+                "slam_error_m": float(np.linalg.norm(
+                    np.asarray(view.T_world_camera)[:3, 3] - np.asarray(tv["T_world_camera"])[:3, 3])),
+            })
+        for key in ("corner_error_m", "iou_3d", "iou_2d"):
+            entry[key] = _stats(v[key] for v in entry["views"])
+        objects_report.append(entry)
+    return {"session": str(session.path), "objects": objects_report, "n_views": len(session.views)}
+
+
+def _pointing_errors(obj, truth: dict) -> dict | None:
+    """Registered feature points vs the true ones, in the true camera frame at labeling."""
+    label = truth.get("label")
+    if not label or not obj.feature_points_camera:
+        return None
+    T_cw = invert_T(np.asarray(label["T_world_camera"], float))
+    out = {}
+    for name, p_world in label.get("feature_points_world", {}).items():
+        p = obj.feature_points_camera.get(name)
+        if p is None:
+            continue
+        true_cam = apply_T(T_cw, np.asarray(p_world, float)[None])[0]
+        out[name] = np.round(np.asarray(p, float) - true_cam, 4).tolist()
+    if not out:
+        return None
+    errs = np.asarray(list(out.values()))
+    out["mean_abs_xyz_m"] = np.round(np.abs(errs).mean(axis=0), 4).tolist()
+    out["mean_norm_m"] = float(np.round(np.linalg.norm(errs, axis=1).mean(), 4))
+    return out
+
+
+def format_report(report: dict, phases: dict | None = None) -> str:
+    """A plain-text table of the report for the terminal and report.txt."""
+    lines = [f"session: {report['session']}  ({report['n_views']} views)"]
+    for o in report["objects"]:
+        d = o["dimensions_m"]
+        t = o["true_dimensions_m"]
+        e = o["dimension_error_m"]
+        lines.append(f"\nobject '{o['name']}' (method {o['method']})")
+        lines.append(f"  dimensions  L W H  {d[0]:.3f} {d[1]:.3f} {d[2]:.3f} m   true {t[0]:.3f} {t[1]:.3f} {t[2]:.3f}"
+                     f"   error {e[0] * 100:+.1f} {e[1] * 100:+.1f} {e[2] * 100:+.1f} cm")
+        pe = o.get("pointing_error_m")
+        if pe:
+            m = pe["mean_abs_xyz_m"]
+            lines.append(f"  pointing error (mean |x| |y| |z|)  {m[0] * 100:.1f} {m[1] * 100:.1f} {m[2] * 100:.1f} cm,"
+                         f"  mean distance {pe['mean_norm_m'] * 100:.1f} cm")
+        lines.append("  view      corner err   3D IoU   2D IoU   visib.  trunc.  points  SLAM err")
+        for v in o["views"]:
+            lines.append(f"  {v['id']:<9} {v['corner_error_m'] * 100:7.1f} cm  {v['iou_3d']:7.3f}  {v['iou_2d']:7.3f}"
+                         f"  {_f(v['visibility'])}  {_f(v['truncation'])}  {v['points_in_box'] or 0:6d}"
+                         f"  {v['slam_error_m'] * 100:5.1f} cm")
+        ce, i3, i2 = o["corner_error_m"], o["iou_3d"], o["iou_2d"]
+        if ce["n"]:
+            lines.append(f"  mean      {ce['mean'] * 100:7.1f} cm  {i3['mean']:7.3f}  {i2['mean']:7.3f}")
+    w = report.get("halt_wait_s") or {}
+    if w.get("n"):
+        st, cap = w["settle_s"], w["capture_s"]
+        lines.append(f"\nrobot at a halt, {w['n']} stops: settle (still -> halted) {st['mean'] * 1000:.0f} ms, then "
+                     f"capture -> next goal mean {cap['mean'] * 1000:.0f} ms, max {cap['max'] * 1000:.0f} ms "
+                     f"(the view is written while it drives on)")
+    if phases:
+        lines.append("\nphases (simulated s / wall s)")
+        for name, p in phases.items():
+            lines.append(f"  {name:<10} {p['sim_s']:7.1f} {p['wall_s']:7.1f}")
+    return "\n".join(lines) + "\n"
+
+
+def _f(v) -> str:
+    return "  n/a " if v is None else f"{float(v):6.2f}"
+
+
+def contact_sheet(session_dir: str | pathlib.Path, out_path: str | pathlib.Path, columns: int = 4,
+                  tile_width: int = 480) -> pathlib.Path | None:
+    """Tiles the previews of all views into one JPEG; returns its path (None without views)."""
+    session = load_session(session_dir)
+    tiles = []
+    for view in session.views:
+        img = cv2.imread(str(view.preview_path), cv2.IMREAD_COLOR)
+        if img is None:
+            continue
+        h = int(round(img.shape[0] * tile_width / img.shape[1]))
+        tile = cv2.resize(img, (tile_width, h), interpolation=cv2.INTER_AREA)
+        cv2.putText(tile, view.id, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2, cv2.LINE_AA)
+        tiles.append(tile)
+    if not tiles:
+        return None
+    h = max(t.shape[0] for t in tiles)
+    tiles = [cv2.copyMakeBorder(t, 0, h - t.shape[0], 0, 0, cv2.BORDER_CONSTANT) for t in tiles]
+    while len(tiles) % columns:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)]
+    ok, buf = cv2.imencode(".jpg", np.vstack(rows), [cv2.IMWRITE_JPEG_QUALITY, 85])
+    if not ok:
+        raise RuntimeError("could not encode the contact sheet")
+    out = pathlib.Path(out_path)
+    atomic_write_bytes(out, buf.tobytes())
+    return out
+
+
+def write_report(report: dict, out_dir: str | pathlib.Path, phases: dict | None = None) -> str:
+    out = pathlib.Path(out_dir)
+    text = format_report(report, phases)
+    atomic_write_json(out / "report.json", dict(report, phases=phases or {}))
+    atomic_write_text(out / "report.txt", text)
+    return text
+
+
+def load_truth(path: str | pathlib.Path) -> dict:
+    return json.loads(pathlib.Path(path).read_text())

@@ -1,0 +1,316 @@
+"""Per-view refinement of a taught box against the object's own points.
+
+SLAM is a few centimetres off at every stop, so the box re-placed from the SLAM pose drifts off
+the object. At the labeling spot (stop 0) :class:`ObjectRefiner` keeps the object's own points:
+the scene cloud inside the box (plus a margin), in the object frame, without the support plane
+(points near the box bottom) and outliers. At every later stop those points, placed with the
+SLAM-predicted pose, are aligned to the new view's cloud near the box with a point-to-plane ICP
+that solves for the only motion a floor robot's pose error has: a yaw about world z and a
+horizontal shift (:func:`planar_icp`, 3 unknowns, with a prior at the SLAM pose so directions the
+points cannot fix stay put). It is used only when the fit is good and the correction plausible;
+otherwise the SLAM pose stays and the record says why. Accepted views grow the model, so stops
+that see other faces of the object still find overlap.
+
+Frames: world = the SLAM map (REP-103, z up), camera optical, object (origin at the box centre,
+z up); ``T_a_b`` maps points of b into a (docs/conventions.md). Units: metres, degrees.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from labelbot.wire.spatial import apply_T, invert_T, make_T, nearest_rotation, rot_z
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    neighbourhood_m: float = 0.12      # the view's points within this of the predicted box are searched
+    support_cut_m: float = 0.015       # points this close above the box bottom are the floor/support
+    margin_m: float = 0.03             # reference crop: box grown by this on each side
+    voxel_m: float = 0.005             # model and target resolution
+    max_correspondence_m: tuple[float, ...] = (0.06, 0.03, 0.015)
+    min_fitness: float = 0.4           # share of visible model points matched at the finest distance
+    max_rmse_m: float = 0.008
+    min_points: int = 60               # model points visible and target points needed
+    max_correction_m: float = 0.2
+    max_correction_deg: float = 10.0
+    max_model_points: int = 20000
+    # the solver's prior on the correction (a MAP estimate): directions the points do not pin down
+    # (a cylinder's yaw, a wall-like face's slide) stay at the SLAM pose instead of drifting
+    prior_yaw_deg: float = 3.0
+    prior_shift_m: float = 0.10
+    point_noise_m: float = 0.005
+    iterations: int = 25
+
+
+@dataclass
+class ViewRefinement:
+    """What was used in one view. ``used`` is "reference", "refined" or "slam" (with ``reason``)."""
+
+    used: str
+    reason: str
+    T_world_object: np.ndarray                     # the pose the view is labeled with
+    T_world_object_slam: np.ndarray                # the SLAM-predicted pose
+    correction_m: float = 0.0
+    correction_deg: float = 0.0
+    fitness: float | None = None
+    rmse_m: float | None = None
+    model_points: int = 0
+    target_points: int = 0
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["T_world_object"] = np.round(self.T_world_object, 6).tolist()
+        d["T_world_object_slam"] = np.round(self.T_world_object_slam, 6).tolist()
+        for k in ("correction_m", "correction_deg", "fitness", "rmse_m"):
+            if d[k] is not None:
+                d[k] = round(float(d[k]), 5)
+        return d
+
+
+def _o3d():
+    import open3d as o3d
+    return o3d
+
+
+def _cloud(points: np.ndarray):
+    o3d = _o3d()
+    pc = o3d.geometry.PointCloud()
+    pc.points = o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    return pc
+
+
+def _inside(points_object: np.ndarray, half_m: np.ndarray, grow_m: float, bottom_cut_m: float) -> np.ndarray:
+    """Mask of object-frame points in the box grown by ``grow_m`` (sides, top), minus the support slab."""
+    p = points_object
+    return ((np.abs(p[:, 0]) <= half_m[0] + grow_m) & (np.abs(p[:, 1]) <= half_m[1] + grow_m)
+            & (p[:, 2] >= -half_m[2] + bottom_cut_m) & (p[:, 2] <= half_m[2] + grow_m))
+
+
+def _rigid(T: np.ndarray) -> np.ndarray:
+    return make_T(nearest_rotation(T[:3, :3]), T[:3, 3])
+
+
+def _planar_T(x: np.ndarray, pivot: np.ndarray) -> np.ndarray:
+    """World correction for ``x = (yaw_rad, dx_m, dy_m)``: yaw about world z through ``pivot``, then a shift."""
+    R = rot_z(float(x[0]))
+    t = pivot - R @ pivot + np.array([x[1], x[2], 0.0])
+    return make_T(R, t)
+
+
+def planar_icp(model_m: np.ndarray, target_m: np.ndarray, target_normals: np.ndarray, pivot_m: np.ndarray,
+               distances_m, settings: RefineSettings, lock_yaw: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Point-to-plane ICP restricted to a yaw about z through ``pivot_m`` and an x/y shift.
+
+    Points are in one frame whose z is world up. Each step solves the linearised least squares
+    ``(JᵀJ + W) δ = -(Jᵀr + W x)`` where ``W`` is a Gaussian prior at zero correction
+    (``prior_yaw_deg``, ``prior_shift_m``, relative to ``point_noise_m`` per point). Correspondences:
+    the nearest target point within each distance of ``distances_m`` in turn. Returns
+    ``(x = [yaw_rad, dx_m, dy_m], T_correction)``. ``lock_yaw``: solve for the shift only.
+    """
+    s = settings
+    tree = cKDTree(target_m)
+    W = np.diag([(s.point_noise_m / math.radians(s.prior_yaw_deg)) ** 2,
+                 (s.point_noise_m / s.prior_shift_m) ** 2, (s.point_noise_m / s.prior_shift_m) ** 2])
+    if lock_yaw:
+        W[0, 0] = 1e12
+    x = np.zeros(3)
+    for dist in distances_m:
+        for _ in range(s.iterations):
+            p = apply_T(_planar_T(x, pivot_m), model_m)
+            d, j = tree.query(p, distance_upper_bound=dist)
+            ok = np.isfinite(d)
+            if ok.sum() < 6:
+                break
+            p, q, n = p[ok], target_m[j[ok]], target_normals[j[ok]]
+            a = p - pivot_m
+            r = np.einsum("ij,ij->i", n, p - q)
+            J = np.column_stack([n[:, 1] * a[:, 0] - n[:, 0] * a[:, 1], n[:, 0], n[:, 1]])
+            step = -np.linalg.solve(J.T @ J + W, J.T @ r + W @ x)
+            x = x + step
+            if abs(step[0]) < 1e-6 and np.hypot(step[1], step[2]) < 1e-6:
+                break
+    return x, _planar_T(x, pivot_m)
+
+
+class ObjectRefiner:
+    """Keeps one object's points from the first view and aligns them in later views."""
+
+    def __init__(self, dimensions_m, T_world_object: np.ndarray, settings: RefineSettings | None = None):
+        self.settings = settings or RefineSettings()
+        self.dimensions_m = np.asarray(dimensions_m, dtype=np.float64)
+        self.T_world_object = np.asarray(T_world_object, dtype=np.float64)
+        # the paper's box pose may be non-orthonormal: the model lives in the nearest rigid frame
+        self.T_world_model = _rigid(self.T_world_object)
+        self.model_object_m: np.ndarray | None = None      # (N,3) object frame
+        self.normals_object: np.ndarray | None = None      # (N,3) unit, pointing out of the object
+
+    @property
+    def half_m(self) -> np.ndarray:
+        return self.dimensions_m / 2.0
+
+    # --- the model -------------------------------------------------------------------------------
+    def _add_to_model(self, points_object: np.ndarray, camera_object: np.ndarray) -> None:
+        s = self.settings
+        pts = points_object if self.model_object_m is None else np.vstack([self.model_object_m, points_object])
+        pc = _cloud(pts).voxel_down_sample(s.voxel_m)
+        if len(pc.points) >= 20:
+            pc, _ = pc.remove_statistical_outlier(nb_neighbors=16, std_ratio=2.5)
+        o3d = _o3d()
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * s.voxel_m + 0.01, max_nn=30))
+        normals = np.asarray(pc.normals)
+        pts = np.asarray(pc.points)
+        # orient away from the object centre (outward), so visibility can be judged from a camera
+        flip = np.einsum("ij,ij->i", normals, pts) < 0
+        normals[flip] *= -1
+        if len(pts) > s.max_model_points:
+            keep = np.linspace(0, len(pts) - 1, s.max_model_points).astype(int)
+            pts, normals = pts[keep], normals[keep]
+        self.model_object_m, self.normals_object = pts, normals
+
+    def set_reference(self, points_camera_m: np.ndarray, T_world_camera: np.ndarray) -> ViewRefinement:
+        """Stop 0: keep the points inside the box (object frame), without support plane and outliers."""
+        s = self.settings
+        T_object_camera = invert_T(self.T_world_model) @ np.asarray(T_world_camera, float)
+        p = apply_T(T_object_camera, np.asarray(points_camera_m, float).reshape(-1, 3))
+        own = p[_inside(p, self.half_m, s.margin_m, s.support_cut_m)]
+        rec = ViewRefinement("reference", "", self.T_world_object.copy(), self.T_world_object.copy())
+        if len(own) < s.min_points:
+            rec.reason = f"only {len(own)} points inside the box at the first view: no reference"
+            return rec
+        self._add_to_model(own, T_object_camera[:3, 3])
+        rec.model_points = int(len(self.model_object_m))
+        return rec
+
+    # --- a later view ----------------------------------------------------------------------------
+    def refine(self, points_camera_m: np.ndarray, T_world_camera: np.ndarray,
+               T_world_object_pred: np.ndarray | None = None) -> ViewRefinement:
+        """The box pose for a view whose camera SLAM puts at ``T_world_camera``.
+
+        Returns the refined ``T_world_object`` when accepted, else the SLAM-predicted one.
+        """
+        o3d = _o3d()
+        s = self.settings
+        T_wc = np.asarray(T_world_camera, float)
+        T_wo = self.T_world_object if T_world_object_pred is None else np.asarray(T_world_object_pred, float)
+        rec = ViewRefinement("slam", "", T_wo.copy(), T_wo.copy())
+        T_wo_box = T_wo
+        T_wo = _rigid(T_wo)
+        if self.model_object_m is None:
+            rec.reason = "no reference points from the first view"
+            return rec
+        # the model's points facing the predicted camera
+        cam_object = (invert_T(T_wo) @ T_wc)[:3, 3]
+        facing = np.einsum("ij,ij->i", self.normals_object, cam_object - self.model_object_m) > 0
+        model = self.model_object_m[facing]
+        rec.model_points = int(len(model))
+        # the view's points near the predicted box, in the object frame of the prediction
+        T_object_camera = invert_T(T_wo) @ T_wc
+        p = apply_T(T_object_camera, np.asarray(points_camera_m, float).reshape(-1, 3))
+        near = p[_inside(p, self.half_m, s.neighbourhood_m, s.support_cut_m)]
+        target = _cloud(near).voxel_down_sample(s.voxel_m)
+        rec.target_points = int(len(target.points))
+        if len(model) < s.min_points or rec.target_points < s.min_points:
+            rec.reason = (f"too few points to align (model {len(model)} facing the camera, "
+                          f"view {rec.target_points} near the box; need {s.min_points})")
+            return rec
+        target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * s.voxel_m + 0.01, max_nn=30))
+        # solve in a frame at the box centre with world axes, so the yaw is about world z
+        R_wo = T_wo[:3, :3]
+        model_c = model @ R_wo.T
+        target_c = np.asarray(target.points) @ R_wo.T
+        normals_c = np.asarray(target.normals) @ R_wo.T
+        x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s)
+        if abs(math.degrees(float(x[0]))) > s.max_correction_deg:
+            # a symmetric shape (a cylinder, a square box turned by 90 deg) fools the yaw: keep the
+            # SLAM yaw, which is good to ~1 deg, and correct the shift alone
+            x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s, lock_yaw=True)
+            rec.reason = "yaw kept: the points do not fix it"
+        T_planar_world = make_T(np.eye(3), T_wo[:3, 3]) @ T_c @ make_T(np.eye(3), -T_wo[:3, 3])
+        d, _ = cKDTree(target_c).query(apply_T(T_c, model_c), distance_upper_bound=s.max_correspondence_m[-1])
+        inl = np.isfinite(d)
+        rec.fitness = float(inl.mean())
+        rec.rmse_m = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else 0.0
+        T_new = T_planar_world @ T_wo
+        T_new_box = T_planar_world @ T_wo_box
+        rec.correction_m = float(np.linalg.norm(T_new[:3, 3] - T_wo[:3, 3]))
+        rec.correction_deg = abs(math.degrees(float(x[0])))
+        why = []
+        if rec.fitness < s.min_fitness:
+            why.append(f"fitness {rec.fitness:.2f} < {s.min_fitness:g}")
+        if rec.fitness > 0 and rec.rmse_m > s.max_rmse_m:
+            why.append(f"rmse {rec.rmse_m * 1000:.1f} mm > {s.max_rmse_m * 1000:g} mm")
+        if rec.correction_m > s.max_correction_m:
+            why.append(f"correction {rec.correction_m:.3f} m > {s.max_correction_m:g} m")
+        if rec.correction_deg > s.max_correction_deg:
+            why.append(f"correction {rec.correction_deg:.1f} deg > {s.max_correction_deg:g} deg")
+        if why:
+            rec.reason = "; ".join(([rec.reason] if rec.reason else []) + why)
+            return rec
+        rec.used, rec.T_world_object = "refined", T_new_box
+        # grow the model with what this view sees of the object (its own frame)
+        own = apply_T(invert_T(T_new) @ T_wc, np.asarray(points_camera_m, float).reshape(-1, 3))
+        own = own[_inside(own, self.half_m, s.margin_m, s.support_cut_m)]
+        if len(own) >= s.min_points:
+            self._add_to_model(own, (invert_T(T_new) @ T_wc)[:3, 3])
+        return rec
+
+
+def box_cloud(depth_mm: np.ndarray, intr, T_world_camera: np.ndarray, T_world_object: np.ndarray,
+              dimensions_m, grow_m: float) -> np.ndarray | None:
+    """Every pixel's point (camera frame, m) inside the image rectangle of the box grown by ``grow_m``.
+
+    Full resolution where the object is (a 6 cm box 2 m away is only ~100 pixels), nothing
+    elsewhere. None when the box is not in front of the camera.
+    """
+    from labelbot.service.geometry.cuboid import box_corners
+    from labelbot.service.geometry.lens import pixel_rays, project_points
+
+    corners = box_corners(invert_T(np.asarray(T_world_camera, float)) @ np.asarray(T_world_object, float),
+                          np.asarray(dimensions_m, float) + 2.0 * grow_m)
+    front = corners[corners[:, 2] > 0.1]
+    if len(front) < len(corners):
+        return None
+    uv = project_points(front, intr)
+    h, w = intr.height, intr.width
+    u0, v0 = np.clip(np.floor(uv.min(axis=0)).astype(int), 0, [w, h])
+    u1, v1 = np.clip(np.ceil(uv.max(axis=0)).astype(int) + 1, 0, [w, h])
+    if u1 <= u0 or v1 <= v0:
+        return np.zeros((0, 3))
+    z = np.asarray(depth_mm)[v0:v1, u0:u1].astype(np.float64) * 0.001
+    ok = np.isfinite(z) & (z > 0.1) & (z < 10.0)
+    rays = pixel_rays(intr)[v0:v1, u0:u1][ok]
+    return np.column_stack([rays * z[ok, None], z[ok]])
+
+
+def refine_for_view(refiner: ObjectRefiner | None, obj, frame, T_world_camera: np.ndarray,
+                    settings: RefineSettings | None = None, cloud_stride: int = 2):
+    """One saved view of the scan: returns ``(refiner, obj_for_this_view, record)``.
+
+    The first call (``refiner`` None, the labeling spot) keeps the reference points and labels
+    with ``obj`` unchanged; later calls return a copy of ``obj`` (a ``LabeledObject``) whose
+    ``cuboid_world`` holds the pose used in this view.
+    """
+    import dataclasses
+
+    from labelbot.service.geometry.cloud import rgbd_to_cloud
+    from labelbot.service.geometry.cuboid import Cuboid
+
+    T_wo = obj.T_world_object if refiner is None else refiner.T_world_object
+    s = settings or (refiner.settings if refiner is not None else RefineSettings())
+    points = box_cloud(np.asarray(frame.depth_mm), frame.intrinsics, T_world_camera, T_wo, obj.dimensions_m,
+                       s.neighbourhood_m)
+    if points is None:   # the box is not in front of the camera: the whole view, thinned
+        points, _ = rgbd_to_cloud(np.asarray(frame.color_rgb), np.asarray(frame.depth_mm), frame.intrinsics,
+                                  stride=cloud_stride)
+    if refiner is None:
+        refiner = ObjectRefiner(obj.dimensions_m, obj.T_world_object, settings)
+        return refiner, obj, refiner.set_reference(points, T_world_camera)
+    rec = refiner.refine(points, T_world_camera)
+    if rec.used != "refined":
+        return refiner, obj, rec
+    cub = Cuboid(obj.dimensions_m, rec.T_world_object, obj.method)
+    return refiner, dataclasses.replace(obj, cuboid_world=cub), rec

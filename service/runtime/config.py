@@ -1,0 +1,303 @@
+"""The TOML configuration of ``labelbot run --config FILE`` / ``labelbot driver KIND --config FILE``.
+
+``load_config(path)`` (or ``parse_config(dict)``) validates every key before anything is built and
+returns frozen dataclasses with the defaults filled in. A bad value raises :class:`ConfigError`
+naming the section and key, e.g. ``[camera] driver: 'kinnect' is not one of k4a, replay, zenoh, sim``.
+Unknown sections and keys are rejected. The packaged ``default_config.toml`` lists every key.
+"""
+from __future__ import annotations
+
+import math
+import pathlib
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from labelbot.wire.bus import DEFAULT_PORT, ZenohConfig  # noqa: F401 (DEFAULT_PORT is part of the config's API)
+from labelbot.wire.keys import DEFAULT_ROBOT, ROLES, KeyExprError, Keys, check_key
+
+DEFAULT_CONFIG_FILE = pathlib.Path(__file__).with_name("default_config.toml")
+
+
+class ConfigError(ValueError):
+    """A configuration value is wrong; the message names ``[section] key`` and what is allowed."""
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    name: str = DEFAULT_ROBOT
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    driver: str = "k4a"
+    options: Mapping[str, Any] = field(default_factory=dict)
+    # pose of the color optical frame in the frame SLAM reports (4x4 rows); empty = the ROS
+    # camera_link -> optical rotation (x forward, y left, z up -> x right, y down, z forward)
+    T_camerabase_camera: list = field(default_factory=list)
+    up_from: str = "slam"             # gravity for upright boxes: slam | tilt | camera_y
+    tilt_deg: float = 0.0             # with up_from = "tilt": camera pitched down by this much
+
+
+@dataclass(frozen=True)
+class HandsConfig:
+    driver: str = "mediapipe"
+    model_path: str | None = None       # None = the model installed with labelbot
+    mirrored: bool = False
+    split: bool = True                  # one one-hand tracker per image half, in parallel (2+ cores)
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SpeechConfig:
+    driver: str = "pocketsphinx"
+    vocabulary: str | None = None       # a vocabulary TOML; None = the packaged default
+    language: str = "en-US"
+    azure_key_env: str = "AZURE_SPEECH_KEY"
+    azure_region_env: str = "AZURE_SPEECH_REGION"
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    driver: str = "zenoh"
+    stale_after_s: float = 1.0
+    msgtype: str = "geometry_msgs/msg/PoseStamped"
+
+
+@dataclass(frozen=True)
+class BaseConfig:
+    driver: str = "zenoh"
+    halt_speed_mps: float = 0.01
+    halt_angular_radps: float = 0.02
+    settle_s: float = 0.5
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    method: str = "default"
+    tolerance_deg: float = 3.0
+    margin_m: list = field(default_factory=lambda: [0.03, 0.03, 0.02])  # crop margins per object axis
+    min_inliers: int = 10             # fingertip samples that must agree for a feature point
+    max_spread_m: float = 0.015       # ... within this RMS spread
+    refine: bool = True               # refine the box in each view against the object's own points
+
+
+@dataclass(frozen=True)
+class ScanConfig:
+    plan: str = "around"              # around: stops on a circle around the object; stops: the list below
+    count: int = 7                    # around: stops after the labeling spot
+    radius_m: float = 1.2             # around: distance of the camera from the object centre
+    stops: list = field(default_factory=list)   # stops: [[x_m, y_m, yaw_deg], ...] in the map frame
+    save_timeout_s: float = 5.0       # wait this long at a halt for consistent color, depth and pose
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    root: str = "~/labelbot-data"
+
+    @property
+    def root_path(self) -> pathlib.Path:
+        return pathlib.Path(self.root).expanduser()
+
+
+@dataclass(frozen=True)
+class SyncConfig:
+    max_skew_s: float = 0.05
+    pose_wait_s: float = 0.3
+
+
+@dataclass(frozen=True)
+class Config:
+    robot: RobotConfig = RobotConfig()
+    zenoh: ZenohConfig = ZenohConfig()
+    keys: Mapping[str, str] = field(default_factory=dict)
+    camera: CameraConfig = CameraConfig()
+    hands: HandsConfig = HandsConfig()
+    speech: SpeechConfig = SpeechConfig()
+    slam: SlamConfig = SlamConfig()
+    base: BaseConfig = BaseConfig()
+    dialog: Mapping[str, Any] = field(default_factory=dict)  # passed to the dialog's DialogConfig.from_dict
+    geometry: GeometryConfig = GeometryConfig()
+    scan: ScanConfig = ScanConfig()
+    dataset: DatasetConfig = DatasetConfig()
+    sync: SyncConfig = SyncConfig()
+    source: str | None = None           # the file it was read from
+
+    def key_map(self) -> Keys:
+        return Keys(self.robot.name, self.keys)
+
+
+# --- validation ----------------------------------------------------------------------------------
+
+CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
+    ("camera", "driver"): ("k4a", "replay", "zenoh", "sim"),
+    ("hands", "driver"): ("mediapipe", "zenoh", "sim"),
+    ("speech", "driver"): ("pocketsphinx", "azure", "typed", "zenoh", "sim"),
+    ("slam", "driver"): ("zenoh", "sim"),
+    ("slam", "msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
+    ("base", "driver"): ("zenoh", "sim", "none"),
+    ("geometry", "method"): ("default", "paper"),
+    ("camera", "up_from"): ("slam", "tilt", "camera_y"),
+    ("scan", "plan"): ("around", "stops"),
+}
+# values that must be > 0 (the rest of the numbers must be >= 0)
+POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
+            ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
+            ("scan", "save_timeout_s"), ("sync", "max_skew_s")}
+# list-valued keys: (shape description, checker)
+LISTS = {
+    ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",
+    ("geometry", "margin_m"): "3 numbers >= 0 (length, width, height margins)",
+    ("scan", "stops"): "a list of [x_m, y_m, yaw_deg]",
+}
+SECTIONS = {"robot": RobotConfig, "zenoh": ZenohConfig, "camera": CameraConfig, "hands": HandsConfig,
+            "speech": SpeechConfig, "slam": SlamConfig, "base": BaseConfig, "geometry": GeometryConfig,
+            "scan": ScanConfig, "dataset": DatasetConfig, "sync": SyncConfig}
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_list(section: str, key: str, value: Any) -> list:
+    where = f"[{section}] {key}"
+    what = LISTS[(section, key)]
+    bad = ConfigError(f"{where}: must be {what}, got {value!r}")
+    if not isinstance(value, list):
+        raise bad
+    if key == "T_camerabase_camera":
+        if value and (len(value) != 4 or not all(isinstance(r, list) and len(r) == 4 and all(map(_is_number, r))
+                                                 for r in value)):
+            raise bad
+        if value and [float(x) for x in value[3]] != [0.0, 0.0, 0.0, 1.0]:
+            raise ConfigError(f"{where}: the last row must be [0, 0, 0, 1]")
+    elif key == "margin_m":
+        if len(value) != 3 or not all(_is_number(v) and v >= 0 for v in value):
+            raise bad
+    elif key == "stops":
+        if not all(isinstance(s, list) and len(s) == 3 and all(map(_is_number, s)) for s in value):
+            raise bad
+    return [list(map(float, v)) if isinstance(v, list) else float(v) for v in value]
+
+
+def _type_name(t) -> str:
+    return {str: "a string", int: "an integer", float: "a number", bool: "true or false",
+            tuple: "a list of strings", dict: "a table"}.get(t, str(t))
+
+
+def _check_value(section: str, key: str, value: Any, default: Any, annotation: str) -> Any:
+    where = f"[{section}] {key}"
+    if annotation.startswith("tuple"):
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{where}: must be a list of strings, got {value!r}")
+        return tuple(value)
+    if annotation == "list":
+        return _check_list(section, key, value)
+    if annotation.startswith("Mapping"):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: must be a table, got {value!r}")
+        return dict(value)
+    if annotation.startswith("str"):
+        if not isinstance(value, str) or (value == "" and "None" not in annotation):
+            raise ConfigError(f"{where}: must be a non-empty string, got {value!r}")
+        choices = CHOICES.get((section, key))
+        if choices and value not in choices:
+            raise ConfigError(f"{where}: {value!r} is not one of {', '.join(choices)}")
+        return value
+    if annotation == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: must be true or false, got {value!r}")
+        return value
+    if annotation in ("int", "float"):
+        ok_types = (int,) if annotation == "int" else (int, float)
+        if isinstance(value, bool) or not isinstance(value, ok_types) or not math.isfinite(value):
+            raise ConfigError(f"{where}: must be {_type_name(int if annotation == 'int' else float)}, got {value!r}")
+        if (section, key) in POSITIVE and value <= 0:
+            raise ConfigError(f"{where}: must be > 0, got {value!r}")
+        if value < 0:
+            raise ConfigError(f"{where}: must be >= 0, got {value!r}")
+        return float(value) if annotation == "float" else int(value)
+    raise AssertionError(f"no rule for {where} ({annotation})")
+
+
+def _section(name: str, raw: Any):
+    cls = SECTIONS[name]
+    if not isinstance(raw, dict):
+        raise ConfigError(f"[{name}]: must be a table, got {raw!r}")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(raw) - set(known))
+    if unknown:
+        raise ConfigError(f"[{name}] {unknown[0]}: unknown key; known keys are {', '.join(known)}")
+    values = {k: _check_value(name, k, v, None, str(known[k].type)) for k, v in raw.items()}
+    return cls(**values)
+
+
+def _is_loopback(endpoint: str) -> bool:
+    # <proto>/<host>:<port>[#...] ; loopback hosts only
+    host = endpoint.split("/", 1)[-1].split("#", 1)[0].rsplit(":", 1)[0].strip("[]")
+    return host in ("127.0.0.1", "localhost", "::1") or host.startswith("127.")
+
+
+def parse_config(raw: Mapping[str, Any], source: str | None = None) -> Config:
+    """Validates a parsed TOML document (a dict) and builds the Config."""
+    if not isinstance(raw, Mapping):
+        raise ConfigError("the configuration must be a TOML table")
+    allowed = set(SECTIONS) | {"keys", "dialog"}
+    unknown = sorted(set(raw) - allowed)
+    if unknown:
+        raise ConfigError(f"[{unknown[0]}]: unknown section; sections are {', '.join(sorted(allowed))}")
+    built: dict[str, Any] = {name: _section(name, raw[name]) for name in SECTIONS if name in raw}
+
+    keys = raw.get("keys", {})
+    if not isinstance(keys, dict):
+        raise ConfigError(f"[keys]: must be a table of role = \"key\", got {keys!r}")
+    for role, key in keys.items():
+        if role not in ROLES:
+            raise ConfigError(f"[keys] {role}: unknown role; roles are {', '.join(ROLES)}")
+        try:
+            check_key(key, "key")
+        except KeyExprError as exc:
+            raise ConfigError(f"[keys] {role}: {exc}") from None
+    dialog = raw.get("dialog", {})
+    if not isinstance(dialog, dict):
+        raise ConfigError(f"[dialog]: must be a table, got {dialog!r}")
+
+    cfg = Config(**built, keys=dict(keys), dialog=dict(dialog), source=source)
+    try:
+        Keys(cfg.robot.name, cfg.keys)
+    except KeyExprError as exc:
+        raise ConfigError(f"[robot] name: {exc}") from None
+    z = cfg.zenoh
+    if z.port > 65535:
+        raise ConfigError(f"[zenoh] port: {z.port} is not a TCP port (1..65535)")
+    for ep in z.listen + z.connect:
+        if "/" not in ep:
+            raise ConfigError(f"[zenoh] endpoint {ep!r}: must look like tcp/127.0.0.1:7447 or tls/host:7447")
+    public = [ep for ep in z.listen if not _is_loopback(ep)]
+    if public and not z.remote_access:
+        raise ConfigError(f"[zenoh] listen: {public[0]!r} is not a loopback address; listening beyond this "
+                          "machine needs remote_access = true (see docs/remote-access.md)")
+    if z.config_file is not None and not pathlib.Path(z.config_file).expanduser().is_file():
+        raise ConfigError(f"[zenoh] config_file: {z.config_file!r} does not exist")
+    return cfg
+
+
+def load_config(path: str | pathlib.Path | None = None) -> Config:
+    """Reads and validates a TOML config file; ``None`` gives all defaults."""
+    if path is None:
+        return parse_config({}, None)
+    p = pathlib.Path(path).expanduser()
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {p}: {exc.strerror or exc}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p} is not valid TOML: {exc}") from None
+    try:
+        return parse_config(raw, str(p))
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None

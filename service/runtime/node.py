@@ -1,0 +1,118 @@
+"""Composition: a validated Config + an open Bus -> drivers, the LabelingService, remote control.
+
+``labelbot run`` and ``labelbot demo`` both go through :class:`ServiceNode`, so the demo runs the
+very service the robot runs; only the drivers behind the interfaces differ.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from labelbot.dialogs import events as ev
+from labelbot.service.runtime.config import Config
+from labelbot.service.runtime.remote import RemoteControl
+from labelbot.service.runtime.scan_plan import stops_from_list
+from labelbot.service.runtime.service import LabelingService, ServiceSettings
+from labelbot.wire import messages as msg
+from labelbot.wire.bus import Bus
+from labelbot.wire.spatial import R_CAMERABASE_OPTICAL
+
+log = logging.getLogger("labelbot.service")
+
+# camera_link (x forward, y left, z up) -> color optical frame (x right, y down, z forward)
+
+
+def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
+    """The service's settings from the config; ``stops`` ([[x, y, yaw_deg]]) overrides ``[scan]``."""
+    T_cb_c = np.eye(4)
+    if cfg.camera.T_camerabase_camera:
+        T_cb_c = np.asarray(cfg.camera.T_camerabase_camera, float)
+    else:
+        T_cb_c[:3, :3] = R_CAMERABASE_OPTICAL
+    plan = "stops" if stops is not None else cfg.scan.plan
+    stop_list = stops if stops is not None else cfg.scan.stops
+    return ServiceSettings(
+        method=cfg.geometry.method, tolerance_deg=cfg.geometry.tolerance_deg,
+        margin_m=tuple(cfg.geometry.margin_m), min_inliers=cfg.geometry.min_inliers,
+        max_spread_m=cfg.geometry.max_spread_m, refine=cfg.geometry.refine, max_skew_s=cfg.sync.max_skew_s,
+        pose_wait_s=cfg.sync.pose_wait_s,
+        stale_after_s=cfg.slam.stale_after_s, save_timeout_s=cfg.scan.save_timeout_s,
+        dataset_root=str(cfg.dataset.root_path), T_camerabase_camera=T_cb_c,
+        up_from=cfg.camera.up_from, tilt_deg=cfg.camera.tilt_deg,
+        stops=stops_from_list(stop_list), plan=plan, plan_count=cfg.scan.count,
+        plan_radius_m=cfg.scan.radius_m, dialog=dict(cfg.dialog))
+
+
+class ServiceNode:
+    """The service on a bus: publishes state, prompt, countdown and previews; serves remote control.
+
+    Lifecycle: ``start()`` starts the service and declares the ``service`` token; ``stop()`` ends it
+    (a view being written completes first); ``wait()`` returns when shutdown was requested.
+    """
+
+    def __init__(self, cfg: Config, bus: Bus, drivers: dict[str, Any], settings: ServiceSettings | None = None,
+                 clock: Callable[[], int] = time.time_ns):
+        self.cfg = cfg
+        self.bus = bus
+        self.hold_s = float(cfg.dialog.get("hold_s", 1.0))
+        self.service = LabelingService(settings or settings_from_config(cfg), camera=drivers["camera"],
+                                       speech=drivers["speech"], slam=drivers["slam"], base=drivers.get("base"),
+                                       hands=drivers.get("hands"), tracker=drivers.get("tracker"),
+                                       publish=self._publish, clock=clock)
+        self.service.alive_drivers = bus.alive
+        self._remote: RemoteControl | None = None
+        self._publish_lock = threading.Lock()
+
+    def start(self) -> None:
+        self.service.start()
+        s = self.service
+        self._remote = RemoteControl(self.bus, {
+            "status": s.status,
+            "cancel": lambda: self._post(ev.RemoteCancel(stamp_s=s._now_s())),
+            "abort": lambda: self._post(ev.RemoteAbort(stamp_s=s._now_s())),
+            "scan": lambda: self._post(ev.RemoteScan(stamp_s=s._now_s())),
+            "label": lambda text: self._post(ev.RemoteLabel(stamp_s=s._now_s(), text=text)),
+            "shutdown": self._shutdown,
+        })
+
+    def _post(self, event) -> dict:
+        self.service.post_remote(event)
+        return {"accepted": type(event).__name__, "state": str(self.service.dialog.state)}
+
+    def _shutdown(self) -> dict:
+        self.service.request_shutdown()
+        return {"shutting_down": True}
+
+    def stop(self) -> None:
+        if self._remote is not None:
+            self._remote.close()
+            self._remote = None
+        self.service.stop()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        return self.service.wait(timeout_s)
+
+    # --- outputs ------------------------------------------------------------------------------
+    def _publish(self, role: str, body: Any) -> None:
+        try:
+            with self._publish_lock:
+                if role == "preview":
+                    stamp_ns, rgb = body
+                    self.bus.publish("preview", msg.preview_to_cdr(stamp_ns, rgb))
+                elif role == "prompt":
+                    self.bus.publish("prompt", msg.encode_json("prompt", body), msg.JSON)
+                elif role == "countdown":
+                    self.bus.publish("countdown", msg.encode_json("countdown", {
+                        "stamp_ns": body["stamp_ns"], "what": body["command"],
+                        "remaining_s": float(body["remaining_s"]), "total_s": self.hold_s,
+                        "progress": float(body["progress"])}), msg.JSON)
+                elif role == "dialog_state":
+                    self.bus.publish("dialog_state", msg.encode_json("dialog_state", dict(
+                        body, stamp_ns=int(self.service._clock()))), msg.JSON)
+        except Exception:  # noqa: BLE001 - publishing must never stop the dialog
+            log.exception("could not publish %s", role)

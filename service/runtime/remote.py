@@ -1,0 +1,144 @@
+"""Remote control of a running service over the ``control`` queryable (JSON request / reply).
+
+Request ``labelbot/control_request/v1``: ``{"op": "status"|"cancel"|"abort"|"scan"|"label"|"shutdown",
+"text": "<label text, for op=label>"}``.
+Reply ``labelbot/control_reply/v1``: ``{"op", "ok": bool, "result": {...}, "error": str|null}``.
+The service declares the liveliness token ``alive/service``; a client first checks it so "no service"
+and "service does not answer" are told apart.
+"""
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from labelbot.wire.bus import Bus, BusError, QueryTimeout
+from labelbot.wire.messages import MessageError, decode_json, encode_json
+
+log = logging.getLogger(__name__)
+
+OPS = ("status", "cancel", "abort", "scan", "label", "shutdown")
+
+
+class ControlError(RuntimeError):
+    """The service answered with an error (or an unreadable reply)."""
+
+
+class NoServiceError(ControlError):
+    """No running service was found; the message says where we looked."""
+
+
+class ControlTimeout(ControlError):
+    """The service is alive but did not answer in time."""
+
+
+class RemoteControl:
+    """Serves control requests on ``bus`` with ``handlers``: op -> callable returning a dict.
+
+    ``label`` is called with the text, the others without arguments. Ops without a handler reply
+    ``ok: false`` with "not supported". Declares the ``service`` liveliness token.
+    """
+
+    def __init__(self, bus: Bus, handlers: Mapping[str, Callable[..., dict]]) -> None:
+        unknown = sorted(set(handlers) - set(OPS))
+        if unknown:
+            raise ValueError(f"unknown control op {unknown[0]!r}; ops are {', '.join(OPS)}")
+        if "status" not in handlers:
+            raise ValueError("RemoteControl needs a status handler")
+        self.bus = bus
+        self.handlers = dict(handlers)
+        self._queryable = bus.queryable("control", self._answer)
+        self._token = bus.declare_alive("service")
+
+    def _answer(self, request: bytes) -> bytes:
+        op = "?"
+        try:
+            body = decode_json(request, "control_request")
+            op = body["op"]
+            if op not in OPS:
+                raise MessageError(f"unknown op {op!r}; ops are {', '.join(OPS)}")
+            handler = self.handlers.get(op)
+            if handler is None:
+                return _reply(op, False, {}, f"{op} is not supported by this service")
+            if op == "label":
+                text = body.get("text")
+                if not isinstance(text, str) or not text.strip():
+                    raise MessageError("op label needs a non-empty 'text'")
+                result = handler(text)
+            else:
+                result = handler()
+            if result is None:
+                result = {}
+            if not isinstance(result, dict):
+                raise TypeError(f"handler of {op} returned {type(result).__name__}, not a dict")
+            return _reply(op, True, result, None)
+        except MessageError as exc:
+            return _reply(op, False, {}, f"bad request: {exc}")
+        except Exception as exc:  # the handler failed: tell the client, keep serving
+            reply = _reply(op, False, {}, f"{type(exc).__name__}: {exc}")
+            log.error("control op %s failed: %s: %s", op, type(exc).__name__, exc, exc_info=exc)
+            return reply
+
+    def close(self) -> None:
+        for obj in (self._queryable, self._token):
+            try:
+                obj.undeclare()
+            except Exception:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
+                pass
+
+
+def _reply(op: str, ok: bool, result: dict, error: str | None) -> bytes:
+    try:
+        return encode_json("control_reply", {"op": op, "ok": ok, "result": result, "error": error})
+    except MessageError as exc:
+        return encode_json("control_reply", {"op": op, "ok": False, "result": {}, "error": str(exc)})
+
+
+class ControlClient:
+    """The client side used by ``labelbot ctl``. ``where`` describes where the service was looked for."""
+
+    def __init__(self, bus: Bus, where: str = "") -> None:
+        self.bus = bus
+        self.where = where
+
+    def request(self, op: str, text: str | None = None, timeout_s: float = 3.0) -> dict[str, Any]:
+        """Sends one op and returns the reply's ``result``; raises ControlError / NoServiceError / ControlTimeout."""
+        if op not in OPS:
+            raise ValueError(f"unknown op {op!r}; ops are {', '.join(OPS)}")
+        if not self.bus.wait_alive("service", timeout_s):
+            raise NoServiceError(f"no labelbot service for robot {self.bus.keys.robot!r} found "
+                                 f"(looked at {self.where or 'the configured endpoints'}; no "
+                                 f"{self.bus.keys.alive('service')} token within {timeout_s:g} s)")
+        body: dict[str, Any] = {"op": op}
+        if text is not None:
+            body["text"] = text
+        try:
+            raw = self.bus.query("control", encode_json("control_request", body), timeout_s)
+        except QueryTimeout:
+            raise ControlTimeout(f"the service is alive but did not answer {op!r} within {timeout_s:g} s") from None
+        except BusError as exc:
+            raise ControlError(str(exc)) from None
+        try:
+            reply = decode_json(raw, "control_reply")
+        except MessageError as exc:
+            raise ControlError(f"unreadable reply: {exc}") from None
+        if not reply["ok"]:
+            raise ControlError(reply["error"] or f"{op} failed")
+        return reply["result"]
+
+
+def format_status(status: Mapping[str, Any]) -> str:
+    """A readable multi-line summary of a status dict."""
+    lines = [f"state:       {status.get('state', '?')}",
+             f"object:      {status.get('object') or '-'}",
+             f"points:      {status.get('points', 0)}/6",
+             f"views saved: {status.get('views_saved', 0)}"]
+    drivers = status.get("drivers") or {}
+    if drivers:
+        lines.append("drivers:     " + ", ".join(f"{k} {v}" for k, v in sorted(drivers.items())))
+    extra = {k: v for k, v in status.items()
+             if k not in ("schema", "state", "object", "points", "views_saved", "drivers", "last_error")}
+    for k, v in sorted(extra.items()):
+        lines.append(f"{k + ':':<13}{v}")
+    lines.append(f"last error:  {status.get('last_error') or '-'}")
+    return "\n".join(lines)

@@ -1,0 +1,382 @@
+"""One zenoh session per labelbot process, addressed by *role* (see keys.py) instead of raw keys.
+
+Topology (docs/remote-access.md): the service listens on ``tcp/127.0.0.1:7447`` (loopback only unless
+``[zenoh] remote_access`` is set); driver processes and ``labelbot ctl`` connect to it. Multicast
+scouting is off; gossip lets connected peers find each other. A running service writes its endpoints
+to a per-user runtime file (``runtime_file(robot)``) so ``ctl`` finds it without flags.
+
+Callbacks run on zenoh's threads: they only decode and hand over; exceptions are logged, never raised.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import pathlib
+import socket
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from labelbot.wire.keys import DEFAULT_ROBOT, Keys
+from labelbot.wire.messages import CDR, MessageError
+
+log = logging.getLogger(__name__)
+
+
+DEFAULT_PORT = 7447
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """Session settings. ``listen`` empty = ``tcp/127.0.0.1:<port>``; non-loopback needs ``remote_access``."""
+
+    port: int = DEFAULT_PORT
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    remote_access: bool = False
+    config_file: str | None = None      # a zenoh JSON5 file (TLS, access control) loaded first
+
+    @property
+    def listen_endpoints(self) -> tuple[str, ...]:
+        return self.listen or (f"tcp/127.0.0.1:{self.port}",)
+
+
+class BusSettings(Protocol):
+    """What a :class:`Bus` needs of a configuration (the service's ``Config`` has it)."""
+
+    @property
+    def zenoh(self) -> ZenohConfig: ...
+
+    def key_map(self) -> Keys: ...
+
+
+@dataclass(frozen=True)
+class DefaultBusSettings:
+    """The default session (loopback, port 7447) and keys of ``robot``."""
+
+    zenoh: ZenohConfig = ZenohConfig()
+    robot: str = DEFAULT_ROBOT
+
+    def key_map(self) -> Keys:
+        return Keys(self.robot, {})
+
+
+class BusError(RuntimeError):
+    """The zenoh session could not be opened or used; the message says why."""
+
+
+class QueryTimeout(BusError):
+    """A query got no reply in time."""
+
+
+@dataclass(frozen=True)
+class Received:
+    """One sample as a subscriber sees it. ``deleted`` is a zenoh DELETE (no payload)."""
+
+    key: str
+    payload: bytes
+    encoding: str
+    attachment: bytes | None
+    deleted: bool = False
+
+
+# --- endpoints -------------------------------------------------------------------------------------
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free right now on ``host`` (for tests and ``:0`` endpoints)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def resolve_endpoints(endpoints: Sequence[str]) -> tuple[str, ...]:
+    """Replaces port 0 of ``tcp/<ipv4>:0`` with a concrete free port, so the endpoint can be advertised."""
+    out = []
+    for ep in endpoints:
+        proto, _, rest = ep.partition("/")
+        addr, hash_, extra = rest.partition("#")
+        host, _, port = addr.rpartition(":")
+        if proto == "tcp" and port == "0" and host and ":" not in host:
+            ep = f"tcp/{host}:{free_port(host)}{hash_}{extra}"
+        out.append(ep)
+    return tuple(out)
+
+
+def runtime_file(robot: str) -> pathlib.Path:
+    """Where a running service advertises its endpoints: ``$XDG_RUNTIME_DIR/labelbot/<robot>.json``,
+    else ``~/.cache/labelbot/run/<robot>.json``."""
+    base = os.environ.get("XDG_RUNTIME_DIR")
+    if base and os.path.isdir(base):
+        return pathlib.Path(base) / "labelbot" / f"{robot}.json"
+    return pathlib.Path.home() / ".cache" / "labelbot" / "run" / f"{robot}.json"
+
+
+def write_runtime_file(robot: str, endpoints: Sequence[str]) -> pathlib.Path:
+    """Atomically writes ``{"robot", "endpoints", "pid", "started_ns"}`` for this process."""
+    path = runtime_file(robot)
+    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    body = {"robot": robot, "endpoints": list(endpoints), "pid": os.getpid(), "started_ns": time.time_ns()}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{robot}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(body, f)
+        os.replace(tmp, path)
+    except BaseException:
+        pathlib.Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_runtime_file(robot: str) -> dict | None:
+    """The advertised endpoints of a running service, or None (absent, unreadable, or its process is gone)."""
+    path = runtime_file(robot)
+    try:
+        body = json.loads(path.read_text(encoding="utf-8"))
+        pid = int(body["pid"])
+        endpoints = [str(e) for e in body["endpoints"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return None
+    except PermissionError:
+        pass
+    return {**body, "endpoints": endpoints, "path": str(path)}
+
+
+def remove_runtime_file(robot: str) -> None:
+    """Removes the runtime file if this process wrote it."""
+    body = read_runtime_file(robot)
+    if body is not None and body.get("pid") == os.getpid():
+        runtime_file(robot).unlink(missing_ok=True)
+
+
+def service_endpoints(cfg: BusSettings) -> tuple[tuple[str, ...], str]:
+    """Endpoints to reach the service of ``cfg``'s robot and a note of where they came from."""
+    robot = cfg.key_map().robot
+    found = read_runtime_file(robot)
+    if found is not None:
+        return tuple(found["endpoints"]), f"runtime file {found['path']}"
+    return cfg.zenoh.listen_endpoints, (f"default endpoint {', '.join(cfg.zenoh.listen_endpoints)} "
+                                        f"(no runtime file at {runtime_file(robot)})")
+
+
+# --- zenoh config ----------------------------------------------------------------------------------
+
+def zenoh_config(cfg: BusSettings | ZenohConfig, listen: Sequence[str] | None = None,
+                 connect: Sequence[str] | None = None, connect_timeout_s: float = 1.0):
+    """A peer-mode ``zenoh.Config``: multicast scouting off, listen/connect from ``cfg`` unless given.
+
+    ``listen=None`` uses the configured listen endpoints (default ``tcp/127.0.0.1:<port>``).
+    """
+    import zenoh
+
+    z = cfg if isinstance(cfg, ZenohConfig) else cfg.zenoh
+    conf = zenoh.Config.from_file(os.path.expanduser(z.config_file)) if z.config_file else zenoh.Config()
+    listen_eps = list(z.listen_endpoints if listen is None else listen)
+    connect_eps = list(z.connect if connect is None else connect)
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("listen/endpoints", json.dumps(listen_eps))
+    conf.insert_json5("connect/endpoints", json.dumps(connect_eps))
+    conf.insert_json5("connect/timeout_ms", str(int(connect_timeout_s * 1000)))
+    conf.insert_json5("connect/retry", '{"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2}')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+class Bus:
+    """A zenoh session with labelbot's roles. Use as a context manager; ``open`` starts it explicitly.
+
+    ``listen`` / ``connect`` override the config's endpoints (driver nodes listen on
+    ``tcp/127.0.0.1:0`` and connect to the service; ``ctl`` listens nowhere).
+    """
+
+    def __init__(self, cfg: BusSettings | None = None, listen: Sequence[str] | None = None,
+                 connect: Sequence[str] | None = None, connect_timeout_s: float = 1.0) -> None:
+        self.cfg: BusSettings = cfg or DefaultBusSettings()
+        self.keys: Keys = self.cfg.key_map()
+        self.endpoints: tuple[str, ...] = resolve_endpoints(
+            self.cfg.zenoh.listen_endpoints if listen is None else listen)
+        self._connect = tuple(self.cfg.zenoh.connect if connect is None else connect)
+        self._connect_timeout_s = connect_timeout_s
+        self._session = None
+        self._publishers: dict[str, Any] = {}
+        self._declared: list[Any] = []
+        self._alive: set[str] = set()
+        self._alive_changed = threading.Condition()
+        self._lock = threading.Lock()
+        self._advertised = False
+
+    # lifecycle
+    def open(self) -> "Bus":
+        import zenoh
+        if self._session is not None:
+            return self
+        conf = zenoh_config(self.cfg, self.endpoints, self._connect, self._connect_timeout_s)
+        try:
+            self._session = zenoh.open(conf)
+        except zenoh.ZError as exc:
+            raise BusError(f"cannot open the zenoh session (listen {list(self.endpoints)}, connect "
+                           f"{list(self._connect)}): {exc}") from None
+        sub = self._session.liveliness().declare_subscriber(self.keys.alive_pattern(), self._on_alive, history=True)
+        self._declared.append(sub)
+        return self
+
+    def close(self) -> None:
+        session, self._session = self._session, None
+        if session is None:
+            return
+        if self._advertised:
+            remove_runtime_file(self.keys.robot)
+        for obj in reversed(self._declared):
+            try:
+                obj.undeclare()
+            except Exception:  # already gone with the session  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
+                pass
+        self._declared.clear()
+        self._publishers.clear()
+        session.close()
+
+    def __enter__(self) -> "Bus":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def session(self):
+        if self._session is None:
+            raise BusError("the bus is not open (use `with Bus(cfg) as bus:`)")
+        return self._session
+
+    def advertise(self) -> pathlib.Path:
+        """Writes the runtime file with this session's listen endpoints (removed on close)."""
+        path = write_runtime_file(self.keys.robot, self.endpoints)
+        self._advertised = True
+        return path
+
+    # publish / subscribe
+    def publish(self, role: str, payload: bytes, encoding: str = CDR, attachment: bytes | None = None) -> None:
+        import zenoh
+        with self._lock:
+            pub = self._publishers.get(role)
+            if pub is None:
+                pub = self.session.declare_publisher(self.keys.key(role))
+                self._publishers[role] = pub
+                self._declared.append(pub)
+        if attachment is None:
+            pub.put(payload, encoding=zenoh.Encoding(encoding))
+        else:
+            pub.put(payload, encoding=zenoh.Encoding(encoding), attachment=attachment)
+
+    def delete(self, role: str) -> None:
+        """A zenoh DELETE on the role's key (used as 'cancel' on base_goal)."""
+        self.session.delete(self.keys.key(role))
+
+    def subscribe(self, role: str, callback: Callable[[Any], None],
+                  decode: Callable[[Received], Any] | None = None):
+        """Calls ``callback(decode(received))`` (or ``callback(received)``) for each sample on the role's key.
+
+        :class:`MessageError` from ``decode`` and any exception from ``callback`` are logged and the
+        sample dropped. Returns the zenoh subscriber (``undeclare()`` to stop).
+        """
+        import zenoh
+        key = self.keys.key(role)
+
+        def on_sample(sample) -> None:
+            try:
+                att = sample.attachment
+                rec = Received(key=str(sample.key_expr), payload=sample.payload.to_bytes(),
+                               encoding=str(sample.encoding), attachment=None if att is None else att.to_bytes(),
+                               deleted=sample.kind == zenoh.SampleKind.DELETE)
+                value = rec if decode is None else decode(rec)
+            except MessageError as exc:
+                log.warning("dropped a message on %s: %s", key, exc)
+                return
+            except Exception:
+                log.exception("dropped a message on %s: decoding failed", key)
+                return
+            try:
+                callback(value)
+            except Exception:
+                log.exception("subscriber callback of %s failed", key)
+
+        sub = self.session.declare_subscriber(key, on_sample)
+        self._declared.append(sub)
+        return sub
+
+    # liveliness
+    def declare_alive(self, kind: str):
+        """Declares ``labelbot/<robot>/alive/<kind>`` for as long as this session (or the token) lives."""
+        token = self.session.liveliness().declare_token(self.keys.alive(kind))
+        self._declared.append(token)
+        return token
+
+    def _on_alive(self, sample) -> None:
+        import zenoh
+        kind = self.keys.kind_of_alive(str(sample.key_expr))
+        if kind is None:
+            return
+        with self._alive_changed:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self._alive.discard(kind)
+            else:
+                self._alive.add(kind)
+            self._alive_changed.notify_all()
+
+    def alive(self) -> set[str]:
+        """Kinds whose liveliness token is currently seen (kept current by a liveliness subscriber)."""
+        with self._alive_changed:
+            return set(self._alive)
+
+    def wait_alive(self, kind: str, timeout_s: float, present: bool = True) -> bool:
+        """Waits until ``kind`` is (or, with ``present=False``, is no longer) alive; False on timeout."""
+        with self._alive_changed:
+            return self._alive_changed.wait_for(lambda: (kind in self._alive) == present, timeout=timeout_s)
+
+    # queries
+    def queryable(self, role: str, handler: Callable[[bytes], bytes], encoding: str = "application/json"):
+        """Answers queries on the role's key with ``handler(request_payload) -> reply payload``.
+
+        An exception in the handler becomes an error reply carrying its message. The query is
+        finalised (dropped) right after the reply, so a reference kept elsewhere (e.g. a logged
+        traceback) cannot hold the client until its timeout.
+        """
+        import zenoh
+        key = self.keys.key(role)
+
+        def on_query(query) -> None:
+            request = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                reply = handler(request)
+            except Exception as exc:
+                log.exception("query handler of %s failed", key)
+                query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+                query.drop()
+                return
+            query.reply(key, reply, encoding=zenoh.Encoding(encoding))
+            query.drop()
+
+        q = self.session.declare_queryable(key, on_query)
+        self._declared.append(q)
+        return q
+
+    def query(self, role: str, payload: bytes = b"", timeout_s: float = 3.0) -> bytes:
+        """Sends one query and returns the first reply's payload.
+
+        Raises :class:`QueryTimeout` when nothing answers within ``timeout_s`` and :class:`BusError`
+        for an error reply.
+        """
+        key = self.keys.key(role)
+        replies = self.session.get(key, payload=payload, timeout=timeout_s)
+        for reply in replies:
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+            err = reply.err
+            raise BusError(f"query {key} failed: {err.payload.to_bytes().decode('utf-8', 'replace')}")
+        raise QueryTimeout(f"no reply on {key} within {timeout_s:g} s")

@@ -1,0 +1,196 @@
+"""Value types that cross driver boundaries. Units are in the names; frames follow docs/conventions.md.
+
+All stamps are integer nanoseconds on the producer's clock (``time.time_ns()`` for
+live sources, the recording's clock for replay, the simulation clock in the simulator).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+Handedness = Literal["left", "right"]
+
+# The six feature points the person shows, in the order they are asked for (docs/dialog.md):
+# corners P0-P3, then Aux1 and Aux2 on the P1-P2 edge. The one home of these names.
+POINT_NAMES: tuple[str, ...] = ("P0", "P1", "P2", "P3", "Aux1", "Aux2")
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole + Brown–Conrady distortion of the color camera.
+
+    ``K`` is 3×3. ``distortion`` has OpenCV's rational-model order
+    ``k1 k2 p1 p2 k3 k4 k5 k6`` (what the Azure Kinect reports); zeros mean none.
+    """
+
+    width: int
+    height: int
+    K: np.ndarray
+    distortion: np.ndarray = field(default_factory=lambda: np.zeros(8))
+
+    def __post_init__(self) -> None:
+        K = np.asarray(self.K, dtype=np.float64).reshape(3, 3)
+        d = np.zeros(8)
+        given = np.asarray(self.distortion, dtype=np.float64).ravel()
+        if given.size > 8:
+            raise ValueError(f"distortion has {given.size} coefficients, at most 8 (k1 k2 p1 p2 k3 k4 k5 k6)")
+        d[: given.size] = given
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
+        if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise ValueError("K must be finite with positive focal lengths")
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "distortion", d)
+
+    @property
+    def fx(self) -> float:
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self) -> float:
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self) -> float:
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self) -> float:
+        return float(self.K[1, 2])
+
+    @classmethod
+    def from_pinhole(cls, width: int, height: int, fx: float, fy: float, cx: float, cy: float,
+                     distortion=None) -> "CameraIntrinsics":
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        return cls(width, height, K, np.zeros(8) if distortion is None else np.asarray(distortion))
+
+    def to_dict(self) -> dict:
+        return {"width": self.width, "height": self.height, "K": self.K.tolist(),
+                "distortion": self.distortion.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CameraIntrinsics":
+        """Reads our own form (``K``, ``distortion``) or the plain ``fx fy cx cy`` form."""
+        if "K" in d:
+            return cls(int(d["width"]), int(d["height"]), np.asarray(d["K"], float),
+                       np.asarray(d.get("distortion") or np.zeros(8), float))
+        return cls.from_pinhole(int(d["width"]), int(d["height"]), float(d["fx"]), float(d["fy"]),
+                                float(d["cx"]), float(d["cy"]), d.get("distortion"))
+
+
+def distort_normalized(xy: np.ndarray, distortion: np.ndarray) -> np.ndarray:
+    """The meaning of :attr:`CameraIntrinsics.distortion`: ideal normalised coordinates ``(N, 2)``
+    (x/z, y/z) -> distorted ones, OpenCV's rational model ``k1 k2 p1 p2 k3 k4 k5 k6``."""
+    k1, k2, p1, p2, k3, k4, k5, k6 = np.asarray(distortion, dtype=np.float64)
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.stack([xd, yd], axis=1)
+
+
+@dataclass(frozen=True)
+class RGBDFrame:
+    """One color image with depth registered to it (same size, same intrinsics)."""
+
+    stamp_ns: int
+    color_rgb: np.ndarray          # (H, W, 3) uint8, RGB order
+    depth_mm: np.ndarray           # (H, W) uint16 millimetres, 0 = no reading
+    intrinsics: CameraIntrinsics
+    frame_id: str = "camera_color_optical"
+    seq: int = 0
+
+
+@dataclass(frozen=True)
+class Hand:
+    """One detected hand. ``handedness`` is the person's real hand, not the mirrored label."""
+
+    handedness: Handedness
+    score: float                   # handedness confidence, 0..1
+    landmarks_px: np.ndarray       # (21, 2) float pixels (u right, v down), MediaPipe order
+    landmarks_z: np.ndarray        # (21,) relative depth MediaPipe reports (wrist = 0, scale ~ x)
+    world_m: np.ndarray | None = None  # (21, 3) metric hand-centred landmarks when available
+
+
+@dataclass(frozen=True)
+class HandsObservation:
+    """All hands seen in one color frame; ``stamp_ns`` is that frame's capture stamp."""
+
+    stamp_ns: int
+    hands: tuple[Hand, ...]
+    image_width: int
+    image_height: int
+    frame_seq: int = 0
+
+    def hand(self, side: Handedness) -> Hand | None:
+        """The most confident hand of that side, if any."""
+        found = [h for h in self.hands if h.handedness == side]
+        return max(found, key=lambda h: h.score) if found else None
+
+
+@dataclass(frozen=True)
+class Utterance:
+    """Recognised speech. Partial results have ``is_final=False``."""
+
+    stamp_ns: int
+    text: str
+    is_final: bool = True
+    source: str = "typed"          # "azure", "pocketsphinx", "typed", "sim"
+    confidence: float | None = None
+
+
+@dataclass(frozen=True)
+class SlamPose:
+    """The SLAM camera-base pose in the map (world) frame.
+
+    ``T_world_camerabase`` is 4×4. ``tracking`` is False while SLAM is lost;
+    ``quality`` is 0..1 where the SLAM system reports one (1 when unknown but tracking).
+    """
+
+    stamp_ns: int
+    T_world_camerabase: np.ndarray
+    tracking: bool = True
+    quality: float = 1.0
+    frame_id: str = "map"
+
+
+@dataclass(frozen=True)
+class BaseState:
+    """Mobile base motion from odometry; ``halted`` follows the settle rule of the base driver."""
+
+    stamp_ns: int
+    linear_mps: float
+    angular_radps: float
+    halted: bool
+    halted_since_ns: int | None = None
+    goal_id: int | None = None
+
+
+@dataclass(frozen=True)
+class BaseGoal:
+    """A planar goal for the base in the world frame."""
+
+    goal_id: int
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class OdometrySample:
+    """One odometry reading (nav_msgs/Odometry): planar pose in the odom frame and body velocities.
+
+    ``linear_mps`` is the signed body speed (forward positive), ``angular_radps`` the yaw rate
+    (counter-clockwise positive, REP-103).
+    """
+
+    stamp_ns: int
+    linear_mps: float
+    angular_radps: float
+    x_m: float = 0.0
+    y_m: float = 0.0
+    yaw_rad: float = 0.0
+    goal_id: int | None = None
