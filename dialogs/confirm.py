@@ -77,7 +77,7 @@ class ConfirmGate:
             self._pending, self._since_s, self._latched = command, now_s, False
         if self._latched:
             return GateOutput()  # already fired: wait for the release
-        elapsed_s = now_s - self._since_s
+        elapsed_s = now_s - (now_s if self._since_s is None else self._since_s)
         if elapsed_s >= self.hold_s:
             self._latched = True
             return GateOutput(fired=command, pending=command, remaining_s=0.0, progress=1.0,

@@ -99,13 +99,13 @@ def finger_extension(landmarks) -> dict[str, float]:
     out: dict[str, float] = {}
 
     tip = pts[4]
-    to_fingers = min(np.linalg.norm(tip - pts[j]) for j in (6, 7, 10, 11)) / palm
-    to_mcp = np.linalg.norm(tip - pts[9]) / palm
+    to_fingers = min(float(np.linalg.norm(tip - pts[j])) for j in (6, 7, 10, 11)) / palm
+    to_mcp = float(np.linalg.norm(tip - pts[9])) / palm
     out["thumb"] = 0.5 * (_ramp(to_fingers, _THUMB_TO_FINGERS_FOLDED, _THUMB_TO_FINGERS_EXTENDED)
                           + _ramp(to_mcp, _THUMB_TO_MCP_FOLDED, _THUMB_TO_MCP_EXTENDED))
 
     for name, (mcp, pip, dip, ftip) in _CHAINS.items():
-        reach = np.linalg.norm(pts[ftip] - wrist) / max(np.linalg.norm(pts[pip] - wrist), 1e-9)
+        reach = float(np.linalg.norm(pts[ftip] - wrist)) / max(float(np.linalg.norm(pts[pip] - wrist)), 1e-9)
         reach_cue = _ramp(reach, _REACH_CURLED, _REACH_EXTENDED)
         bend = _bend_deg(pts[[0, mcp, pip, dip, ftip]])
         bend_cue = _ramp(bend, _BEND_CURLED_DEG, _BEND_EXTENDED_DEG)

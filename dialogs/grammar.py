@@ -222,7 +222,7 @@ class LabelListener:
         return result
 
     def tick(self, now_s: float) -> LabelParse | None:
-        if self.active and now_s - self._last_s >= self.timeout_s:
+        if self._last_s is not None and now_s - self._last_s >= self.timeout_s:
             result = parse_tokens(self._words)
             self.reset()
             return LabelParse("incomplete", result.name, result.owner, result.place,

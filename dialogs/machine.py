@@ -14,6 +14,7 @@ are timed displays that move on by themselves (to ``P0`` and ``idle``).
 from __future__ import annotations
 
 import queue
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,7 +110,14 @@ TRANSITIONS: list[TransitionSpec] = [
 
 
 class _Flow:
-    """The transitions model: holds the state and the condition callbacks."""
+    """The transitions model: holds the state and the condition callbacks.
+
+    ``transitions`` adds ``state`` and ``trigger`` to the model when the Machine is built; they are
+    declared here so that the type checker knows them.
+    """
+
+    state: str
+    trigger: Callable[..., bool]
 
     def __init__(self, dialog: "Dialog") -> None:
         self._dialog = dialog
@@ -404,6 +412,7 @@ class Dialog:
 
     def _set_label(self, result: LabelParse) -> None:
         self.label = result
+        assert result.name is not None, "a complete label has a name"
         self._emit(ev.LabelSet(result.name, result.owner, result.place))
         self._fire("label_ok")
 
@@ -424,6 +433,7 @@ class Dialog:
             self._set_label(result)
         elif self.state not in ("scan", "save", "done"):
             self.label = result                 # a correction while pointing
+            assert result.name is not None, "a complete label has a name"
             self._emit(ev.LabelSet(result.name, result.owner, result.place))
 
     # Service answers ---------------------------------------------------------------

@@ -140,7 +140,28 @@ def _events_of(step: dict, points: dict, rng: np.random.Generator) -> list:
     return out
 
 
+STEP_KEYS = {"at", "say", "partial", "right", "left", "for", "fps", "fingertip_m", "measure_fail", "halt",
+             "finish", "save_fail", "stale", "fresh", "remote", "remote_label", "wait", "register",
+             "expect_state", "expect_prompt_contains", "expect_action", "expect_no_action", "expect_points",
+             "expect_label", "expect_error_contains", "expect_views"}
+SCRIPT_KEYS = {"title", "config", "points", "step"}
+
+
+def check_keys(script: dict) -> None:
+    """A misspelt key would be ignored silently and the step would test nothing: refuse it."""
+    unknown = sorted(set(script) - SCRIPT_KEYS)
+    if unknown:
+        raise ValueError(f"unknown script key(s) {unknown}; known: {sorted(SCRIPT_KEYS)}")
+    for n, step in enumerate(script.get("step", [])):
+        bad = sorted(set(step) - STEP_KEYS)
+        if bad:
+            raise ValueError(f"step {n} (at {step.get('at')}): unknown key(s) {bad}")
+        if "at" not in step:
+            raise ValueError(f"step {n}: no 'at'")
+
+
 def run_script(script: dict) -> tuple[Dialog, FakeService, list[str]]:
+    check_keys(script)
     dialog = Dialog(DialogConfig.from_dict(script.get("config", {})))
     fake = FakeService(dialog)
     rng = np.random.default_rng(11)
@@ -192,6 +213,13 @@ def run_script(script: dict) -> tuple[Dialog, FakeService, list[str]]:
         if "expect_views" in step and len(dialog.views) != step["expect_views"]:
             failures.append(f"{where}: {len(dialog.views)} views, expected {step['expect_views']}")
     return dialog, fake, failures
+
+
+def test_a_misspelt_key_is_refused():
+    with pytest.raises(ValueError, match="expect_stat"):
+        run_script({"step": [{"at": 0.0, "expect_stat": "idle"}]})
+    with pytest.raises(ValueError, match="stepz"):
+        run_script({"stepz": [], "step": [{"at": 0.0}]})
 
 
 def test_there_are_scripts():

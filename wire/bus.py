@@ -204,7 +204,7 @@ class Bus:
             self.cfg.zenoh.listen_endpoints if listen is None else listen)
         self._connect = tuple(self.cfg.zenoh.connect if connect is None else connect)
         self._connect_timeout_s = connect_timeout_s
-        self._session = None
+        self._session: Any = None        # a zenoh.Session once open
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
         self._alive: set[str] = set()

@@ -346,7 +346,7 @@ def goal_attachment(goal_id: int | None) -> bytes | None:
     return None if goal_id is None else json.dumps({"goal_id": int(goal_id)}).encode()
 
 
-def base_goal_to_cdr(goal: BaseGoal, stamp_ns: int, frame_id: str = "map") -> tuple[bytes, bytes]:
+def base_goal_to_cdr(goal: BaseGoal, stamp_ns: int, frame_id: str = "map") -> tuple[bytes, bytes | None]:
     """BaseGoal -> (geometry_msgs/PoseStamped in the world frame, attachment JSON {"goal_id"})."""
     vals = (goal.x_m, goal.y_m, goal.yaw_rad)
     if not all(math.isfinite(v) for v in vals):

@@ -339,7 +339,7 @@ class SessionWriter:
             (self.path / "objects").mkdir(exist_ok=True)
         except OSError as exc:
             raise DatasetError(f"cannot create the session folder {self.path}: {exc.strerror or exc}") from exc
-        self._lock_fd = self._lock()
+        self._lock_fd: int | None = self._lock()
         try:
             self._open_index(objects)
         except BaseException:
@@ -439,7 +439,7 @@ class SessionWriter:
     def _own_labels(self, view_labels):
         """Point every per-object label at our (id-sanitised) object."""
         mine = {id(o): o for o in self.objects}
-        by_name = {}
+        by_name: dict[str, list] = {}
         for o in self.objects:
             by_name.setdefault(o.name, []).append(o)
         for label in view_labels.objects:
@@ -567,7 +567,7 @@ class SessionWriter:
         """Adds one view's box refinement (``ViewRefinement.to_json()``) under ``refinement`` in
         ``objects/<id>.json`` (atomic), with the camera pose it was made at."""
         path = self.path / "objects" / f"{object_id}.json"
-        details = json.loads(path.read_text()) if path.exists() else {"id": object_id}
+        details: dict = json.loads(path.read_text()) if path.exists() else {"id": object_id}
         entry = dict(record)
         entry["T_world_camera"] = np.round(np.asarray(T_world_camera, float), 6).tolist()
         details.setdefault("refinement", {})[view_id] = entry
@@ -575,9 +575,10 @@ class SessionWriter:
 
     def close(self) -> None:
         """Release the session lock (the index is always up to date on disk)."""
-        if getattr(self, "_lock_fd", None) is not None:
+        fd = getattr(self, "_lock_fd", None)
+        if fd is not None:
             with contextlib.suppress(OSError):
-                os.close(self._lock_fd)
+                os.close(fd)
             self._lock_fd = None
 
     def __enter__(self) -> "SessionWriter":

@@ -182,7 +182,7 @@ class ObjectRefiner:
             rec.reason = f"only {len(own)} points inside the box at the first view: no reference"
             return rec
         self._add_to_model(own, T_object_camera[:3, 3])
-        rec.model_points = int(len(self.model_object_m))
+        rec.model_points = 0 if self.model_object_m is None else int(len(self.model_object_m))
         return rec
 
     # --- a later view ----------------------------------------------------------------------------
@@ -199,7 +199,7 @@ class ObjectRefiner:
         rec = ViewRefinement("slam", "", T_wo.copy(), T_wo.copy())
         T_wo_box = T_wo
         T_wo = _rigid(T_wo)
-        if self.model_object_m is None:
+        if self.model_object_m is None or self.normals_object is None:
             rec.reason = "no reference points from the first view"
             return rec
         # the model's points facing the predicted camera

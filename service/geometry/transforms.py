@@ -29,7 +29,7 @@ def paper_pose_difference(dx_m: float, dz_m: float, dangle_rad: float) -> np.nda
     (``dx_m``, 0, ``dz_m``). Applied to the labeled box corners (eq. 9, ``BBU = Pose_difference · BBA``)
     it gives them in the current camera frame, i.e. it plays the role of ``T_cameranow_cameralabel``.
     """
-    D = make_T(np.eye(3), [dx_m, 0.0, dz_m])
+    D = make_T(np.eye(3), np.array([dx_m, 0.0, dz_m]))
     R = make_T(rot_y(dangle_rad), np.zeros(3))
     return R @ D
 

@@ -27,7 +27,8 @@ def export_coco(session: Session, out_dir: pathlib.Path, options: ExportOptions)
     images_dir = out_dir / "images"
     images_dir.mkdir(parents=True, exist_ok=True)
     w, h = session.camera.width, session.camera.height
-    images, annotations = [], []
+    images: list[dict] = []
+    annotations: list[dict] = []
     for image_id, (view, data) in enumerate(iter_views(session, options, "coco"), start=1):
         file_name = f"{view.id}.png"
         place_image(view.color_path, images_dir / file_name, options.link)

@@ -21,7 +21,7 @@ import pathlib
 
 import numpy as np
 
-from labelbot.service.dataset.atomic import atomic_write_bytes, atomic_write_text
+from labelbot.service.dataset.atomic import DatasetError, atomic_write_bytes, atomic_write_text
 from labelbot.service.dataset.export.common import (
     ExportOptions,
     ExportSummary,
@@ -99,6 +99,8 @@ def export_kitti(session: Session, out_dir: pathlib.Path, options: ExportOptions
         frames.append(f"{frame} {view.id}")
         if distorted:
             bgr = cv2.imread(str(view.color_path), cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise DatasetError(f"view {view.id}: cannot read {view.color_path}")
             ok, buf = cv2.imencode(".png", cv2.undistort(bgr, cam.K, cam.distortion))
             atomic_write_bytes(out_dir / "image_2" / f"{frame}.png", buf.tobytes())
         else:
