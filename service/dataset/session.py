@@ -334,6 +334,8 @@ class SessionWriter:
         self.session_id = _check_id("session id", session_id)
         self.path = self.root / self.session_id
         self.last_timings: dict[str, float] = {}
+        # the labeled preview of the last view written (RGB), for the robot's screen: drawn once
+        self.last_preview: np.ndarray | None = None
         try:
             (self.path / "views").mkdir(parents=True, exist_ok=True)
             (self.path / "objects").mkdir(exist_ok=True)
@@ -508,6 +510,7 @@ class SessionWriter:
                 timings["depth_png"] = _timed(depth_png)
                 t = time.perf_counter()
             preview = draw_preview(color, view_labels)
+            self.last_preview = preview
             atomic_write_bytes(tmp_dir / "preview.jpg", _encode(".jpg", cv2.cvtColor(preview, cv2.COLOR_RGB2BGR),
                                                                  [cv2.IMWRITE_JPEG_QUALITY, 90]))
             t = lap("preview_jpg", t)
