@@ -9,6 +9,12 @@ field that is only "a" stays "a", and "a hundred" stays); spoken numbers become 
 "one hundred four" -> "104", "nineteen eighty four" -> "1984"; "oh" is a zero only after
 another number word). Words stay lowercase; title case is the display's business.
 
+Any script's letters are words ("müller’s kaffeebecher", "кружка"): text is NFC-normalised,
+lower-cased, and typographic apostrophes become ``'``; the original letters are kept (file names
+are made safe later, by the dataset). Limits, each a rejection with a reason: a field of more than
+``MAX_FIELD_CHARS`` characters, a label of more than ``MAX_LABEL_WORDS`` words, an utterance of more
+than ``MAX_TEXT_CHARS`` characters.
+
 Decisions: words before ``start`` are ignored; a second ``start`` before ``end`` restarts
 the label; words after ``end`` are ignored; ``end`` before any ``start``, an empty field or
 more than two ``space`` keywords reject the label with a reason.
@@ -16,6 +22,7 @@ more than two ``space`` keywords reject the label with a reason.
 from __future__ import annotations
 
 import re
+import unicodedata
 from dataclasses import dataclass
 
 START, SPACE, END = "start", "space", "end"
@@ -23,6 +30,13 @@ FILLERS = frozenset({"um", "umm", "uh", "uhh", "uhm", "er", "erm", "ah", "hmm", 
 ARTICLES = frozenset({"the", "a", "an"})
 MAX_SPACES = 2
 FIELDS = ("name", "owner", "place")
+MAX_FIELD_CHARS = 64        # a name, owner or place
+MAX_LABEL_WORDS = 40        # words collected between start and end
+MAX_TEXT_CHARS = 2000       # one utterance or typed label
+
+_APOSTROPHES = str.maketrans({"\u2019": "'", "\u2018": "'", "\u02bc": "'", "\u00b4": "'", "`": "'"})
+# a word: letters and digits of any script, with inner apostrophes ("o'brien"); the rest separates
+_NOT_WORD = re.compile(r"[^\w']+|_")
 
 _UNITS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7,
           "eight": 8, "nine": 9}
@@ -50,7 +64,10 @@ def tokenize(text: str) -> list[str]:
     """Lowercase words without punctuation and fillers."""
     if not isinstance(text, str):
         raise TypeError(f"text must be a str, got {type(text).__name__}")
-    words = re.sub(r"[^0-9a-z']+", " ", text.lower()).split()
+    if len(text) > MAX_TEXT_CHARS:
+        raise ValueError(f"the text is {len(text)} characters long; at most {MAX_TEXT_CHARS} are read")
+    text = unicodedata.normalize("NFC", text).translate(_APOSTROPHES).lower()
+    words = _NOT_WORD.sub(" ", text).split()
     words = [w.strip("'") for w in words]
     return [w for w in words if w and w not in FILLERS]
 
@@ -155,6 +172,8 @@ def parse_tokens(words: list[str]) -> LabelParse:
             fields.append([])
         else:
             fields[-1].append(word)
+    if len(body) > MAX_LABEL_WORDS:
+        return LabelParse("rejected", reason=f"the label has {len(body)} words; at most {MAX_LABEL_WORDS}")
     if len(fields) > MAX_SPACES + 1:
         return LabelParse("rejected", reason=f"more than {MAX_SPACES} 'space' keywords "
                                              f"(only name, owner and place exist)")
@@ -165,12 +184,26 @@ def parse_tokens(words: list[str]) -> LabelParse:
     for field, text in zip(FIELDS, texts):
         if not text:
             return LabelParse("rejected", reason=f"the {field} is empty", **values)
-    return LabelParse("label", **values)
+    return check_fields(LabelParse("label", **values))
+
+
+def check_fields(result: LabelParse) -> LabelParse:
+    """``result`` unless a field is longer than ``MAX_FIELD_CHARS`` (then rejected, saying which)."""
+    for field in FIELDS:
+        value = getattr(result, field)
+        if value is not None and len(value) > MAX_FIELD_CHARS:
+            return LabelParse("rejected", reason=f"the {field} is {len(value)} characters long; "
+                                                 f"at most {MAX_FIELD_CHARS}")
+    return result
 
 
 def parse_label(text: str) -> LabelParse:
     """Parse one whole utterance, e.g. "start multimeter space park space room 104 end"."""
-    return parse_tokens(tokenize(text))
+    try:
+        words = tokenize(text)
+    except ValueError as exc:
+        return LabelParse("rejected", reason=str(exc))
+    return parse_tokens(words)
 
 
 class LabelListener:
@@ -202,7 +235,11 @@ class LabelListener:
         return parse_tokens(self._words) if self.active else LabelParse("incomplete")
 
     def feed(self, now_s: float, text: str, is_final: bool = True) -> LabelParse | None:
-        words = tokenize(text)
+        try:
+            words = tokenize(text)
+        except ValueError as exc:
+            self.reset()
+            return LabelParse("rejected", reason=str(exc))
         if not is_final:
             if self.active and words:
                 self._last_s = now_s
@@ -215,6 +252,9 @@ class LabelListener:
             words = words[words.index(START):]
         self._words.extend(words)
         self._last_s = now_s
+        if len(self._words) > MAX_LABEL_WORDS + 4:      # start, 2 x space, end
+            self.reset()
+            return LabelParse("rejected", reason=f"the label is longer than {MAX_LABEL_WORDS} words")
         result = parse_tokens(self._words)
         if result.status == "incomplete":
             return None

@@ -25,7 +25,7 @@ from labelbot.dialogs.config import DialogConfig
 from labelbot.dialogs.confirm import ConfirmGate
 from labelbot.dialogs.events import POINT_NAMES
 from labelbot.dialogs.gestures import GestureResult, classify
-from labelbot.dialogs.grammar import END, START, LabelListener, LabelParse, parse_label, tokenize
+from labelbot.dialogs.grammar import END, START, LabelListener, LabelParse, check_fields, parse_label, tokenize
 
 
 @dataclass(frozen=True)
@@ -417,12 +417,16 @@ class Dialog:
         self._fire("label_ok")
 
     def _on_RemoteLabel(self, event: ev.RemoteLabel) -> None:
-        words = tokenize(event.text)
-        if START in words or END in words:
-            result = parse_label(event.text)
+        try:
+            words = tokenize(event.text)
+        except ValueError as exc:
+            words, result = [], LabelParse("rejected", reason=str(exc))
         else:
-            result = LabelParse("label" if words else "rejected", " ".join(words) or None,
-                                reason=None if words else "the name is empty")
+            if START in words or END in words:
+                result = parse_label(event.text)
+            else:
+                result = check_fields(LabelParse("label" if words else "rejected", " ".join(words) or None,
+                                                 reason=None if words else "the name is empty"))
         if result.status != "label":
             self.last_error = f"remote label not used: {result.reason}"
             if self.state == "name":
