@@ -43,6 +43,56 @@ RESERVED_NAMES = frozenset(
 _SAFE_ID = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_-]{0,127}$")
 
 
+# ---------------------------------------------------------------- repair
+
+@dataclass(frozen=True)
+class Repair:
+    """What opening a session fixed: temp files/folders removed (relative path, bytes) and
+    complete view folders adopted into the index (ids)."""
+
+    removed: tuple[tuple[str, int], ...] = ()
+    adopted: tuple[str, ...] = ()
+
+    @property
+    def changed(self) -> bool:
+        return bool(self.removed or self.adopted)
+
+    def to_json(self) -> dict:
+        return {"removed": [{"path": p, "bytes": b} for p, b in self.removed], "adopted": list(self.adopted)}
+
+
+def _size_of(path: pathlib.Path) -> int:
+    if path.is_symlink() or not path.is_dir():
+        try:
+            return path.lstat().st_size
+        except OSError:
+            return 0
+    total = 0
+    for p in path.rglob("*"):
+        try:
+            total += p.lstat().st_size
+        except OSError:
+            pass
+    return total
+
+
+def repair_session(session_dir: str | os.PathLike) -> Repair:
+    """Repairs a session a crash left behind, as opening it for writing would: removes temp
+    leftovers and adopts complete views that are not indexed yet. Raises DatasetError when the
+    folder is no session or another writer (a running service) has it open."""
+    path = pathlib.Path(session_dir)
+    index_path = path / INDEX
+    if not index_path.is_file():
+        raise DatasetError(f"{path} is not a labelbot session (no {INDEX})")
+    index = _read_json(index_path)
+    try:
+        camera = CameraIntrinsics.from_dict(index["camera"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DatasetError(f"{index_path}: unreadable camera ({exc})") from None
+    with SessionWriter(path.parent, camera, [], session_id=path.name) as writer:
+        return writer.repaired
+
+
 # ---------------------------------------------------------------- names
 
 def sanitize_name(text: str, max_len: int = 48, taken: set[str] | frozenset[str] = frozenset()) -> str:
@@ -373,25 +423,33 @@ class SessionWriter:
             self._index = {"format": FORMAT, "version": VERSION, "session_id": self.session_id,
                            "created": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
                            "objects": [], "camera": _jsonable(self.camera.to_dict()), "views": []}
-        self._remove_leftovers()
-        self._adopt_complete_views()
+        removed = self._remove_leftovers()
+        adopted = self._adopt_complete_views()
+        self.repaired = Repair(removed=tuple(removed), adopted=tuple(adopted))
         self.objects: list = []
         claimed: set[str] = set()
         for obj in objects:
             self._add(obj, claimed)
         self._write_index()
 
-    def _remove_leftovers(self) -> None:
+    def _remove_leftovers(self) -> list[tuple[str, int]]:
+        """Removes what a killed writer left half-written; returns (relative path, bytes) of each."""
+        removed = []
         for folder in (self.path, self.path / "views", self.path / "objects"):
             for entry in folder.iterdir():
                 if entry.name.startswith(TEMP_PREFIX):
+                    size = _size_of(entry)
                     if entry.is_dir() and not entry.is_symlink():
                         shutil.rmtree(entry, ignore_errors=True)
                     else:
                         entry.unlink(missing_ok=True)
+                    removed.append((str(entry.relative_to(self.path)), size))
+        return removed
 
-    def _adopt_complete_views(self) -> None:
-        """List view folders that were renamed into place but not yet indexed (killed in between)."""
+    def _adopt_complete_views(self) -> list[str]:
+        """List view folders that were renamed into place but not yet indexed (killed in between);
+        returns their ids."""
+        adopted = []
         listed = {v["id"] for v in self._index["views"]}
         numbers = [int(v["id"]) for v in self._index["views"] if str(v["id"]).isdigit()]
         for entry in sorted((self.path / "views").iterdir()):
@@ -411,8 +469,10 @@ class SessionWriter:
                 self._index["views"].append({"id": entry.name, "T_world_camera": _jsonable(T),
                                              "stamp_ns": int(labels.get("stamp_ns", 0)),
                                              "labels": f"views/{entry.name}/labels.json"})
+                adopted.append(entry.name)
         self._index["views"].sort(key=lambda v: v["id"])
         self._next_number = max(numbers, default=0) + 1
+        return adopted
 
     def _add(self, obj, claimed: set[str]):
         oid = sanitize_name(obj.id or obj.name, taken=claimed)
