@@ -40,6 +40,11 @@ HAND_CONNECTIONS: tuple[tuple[int, int], ...] = (
 _SWAP = {"left": "right", "right": "left"}
 
 
+# the largest image handed to the model (the Azure Kinect's largest color mode is 12.6 MP);
+# beyond it MediaPipe needs gigabytes and can crash the process
+MAX_IMAGE_PIXELS = 50_000_000
+
+
 def check_color_image(color_rgb: np.ndarray) -> np.ndarray:
     """A C-contiguous ``(H, W, 3) uint8`` RGB image, or ValueError naming what is wrong."""
     if not isinstance(color_rgb, np.ndarray):
@@ -50,6 +55,9 @@ def check_color_image(color_rgb: np.ndarray) -> np.ndarray:
         raise ValueError(f"color image must be uint8, got {color_rgb.dtype}")
     if color_rgb.shape[0] == 0 or color_rgb.shape[1] == 0:
         raise ValueError(f"color image is empty: {color_rgb.shape}")
+    if color_rgb.shape[0] * color_rgb.shape[1] > MAX_IMAGE_PIXELS:
+        raise ValueError(f"color image is {color_rgb.shape[1]}x{color_rgb.shape[0]} pixels; at most "
+                         f"{MAX_IMAGE_PIXELS / 1e6:g} MP are tracked")
     return np.ascontiguousarray(color_rgb)
 
 

@@ -27,6 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
+# six points of three numbers, or a few hundred samples each: a few hundred kB at most
+MAX_POINTS_BYTES = 10_000_000
+
+
 class _BadInput(Exception):
     pass
 
@@ -38,12 +42,20 @@ def _read_points(path: str, min_inliers: int):
     from labelbot.service.geometry.sampler import robust_point
 
     try:
-        with open(path, encoding="utf-8") as f:
-            raw = json.load(f)
+        with open(path, "rb") as f:
+            data = f.read(MAX_POINTS_BYTES + 1)
     except OSError as e:
         raise _BadInput(f"cannot read {path}: {e.strerror or e}") from None
+    if len(data) > MAX_POINTS_BYTES:
+        raise _BadInput(f"{path} is larger than {MAX_POINTS_BYTES // 1_000_000} MB; six points need far less")
+    try:
+        raw = json.loads(data.decode("utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise _BadInput(f"{path} is not valid JSON: {e}") from None
+    except RecursionError:
+        raise _BadInput(f"{path} nests too deeply to be feature points") from None
+    except ValueError as e:        # e.g. an integer of more digits than Python converts
+        raise _BadInput(f"{path} holds a value that is not a usable number: {e}") from None
     if not isinstance(raw, dict):
         raise _BadInput(f"{path} must hold a JSON object mapping point names to coordinates")
     missing = [n for n in POINT_NAMES if n not in raw]

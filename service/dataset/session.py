@@ -14,6 +14,7 @@ import dataclasses
 import datetime as _dt
 import fcntl
 import json
+import math
 import os
 import pathlib
 import re
@@ -232,8 +233,48 @@ class SessionView:
         return self.file("scene.ply")
 
     def labels(self) -> dict:
-        """The parsed labels.json of this view."""
-        return _read_json(self.labels_path)
+        """The parsed labels.json of this view, its objects checked (DatasetError names the field)."""
+        data = _read_json(self.labels_path)
+        check_view_labels(data, str(self.labels_path))
+        return data
+
+
+def _numbers(value: object, shape: tuple[int, ...], what: str) -> None:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise DatasetError(f"{what} must be numbers of shape {shape}, got {str(value)[:60]!r}") from None
+    if arr.shape != shape:
+        raise DatasetError(f"{what} must have shape {shape}, got {arr.shape}")
+
+
+def check_view_labels(data: object, where: str = "labels.json") -> None:
+    """The fields the readers and exporters rely on have the right types (a hand-edited or damaged
+    labels.json gives one DatasetError naming the field, not a traceback in an exporter)."""
+    if not isinstance(data, dict):
+        raise DatasetError(f"{where}: must be a JSON object")
+    objects = data.get("objects", [])
+    if not isinstance(objects, list):
+        raise DatasetError(f"{where}: 'objects' must be a list")
+    for k, entry in enumerate(objects):
+        what = f"{where}: objects[{k}]"
+        if not isinstance(entry, dict):
+            raise DatasetError(f"{what} must be an object")
+        for key in ("id", "name"):
+            if not isinstance(entry.get(key), str):
+                raise DatasetError(f"{what}.{key} must be a string, got {entry.get(key)!r}")
+        for key in ("owner", "place"):
+            if key in entry and not isinstance(entry[key], str):
+                raise DatasetError(f"{what}.{key} must be a string, got {entry[key]!r}")
+        for key in ("visibility", "truncation"):
+            value = entry.get(key, 0.0)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise DatasetError(f"{what}.{key} must be a finite number, got {value!r}")
+        if entry.get("box_2d_px") is not None:
+            _numbers(entry["box_2d_px"], (4,), f"{what}.box_2d_px")
+        for key, shape in (("T_camera_object", (4, 4)), ("dimensions_m", (3,)), ("corners_camera_m", (8, 3))):
+            if key in entry:
+                _numbers(entry[key], shape, f"{what}.{key}")
 
 
 @dataclass

@@ -3,8 +3,11 @@ from __future__ import annotations
 
 import os
 import pathlib
+import shutil
 
+from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.dataset.export.common import ExportOptions, ExportSummary
+from labelbot.service.dataset.session import Session
 
 FORMATS = ("yolo", "coco", "kitti", "objectron")
 
@@ -19,7 +22,10 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
         raise ValueError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
     options = options or ExportOptions()
     session = load_session(session_path)
-    out = prepare_out_dir(pathlib.Path(out_dir), force)
+    preflight(session)
+    target = pathlib.Path(out_dir)
+    created = not target.exists() or (target.is_dir() and not any(target.iterdir()))
+    out = prepare_out_dir(target, force)
     if fmt == "yolo":
         from labelbot.service.dataset.export.yolo import export_yolo as run
     elif fmt == "coco":
@@ -28,7 +34,29 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
         from labelbot.service.dataset.export.kitti import export_kitti as run
     else:
         from labelbot.service.dataset.export.objectron import export_objectron as run
-    return run(session, out, options)
+    try:
+        return run(session, out, options)
+    except BaseException as exc:
+        # no partial output: a folder this export created (or found empty) is emptied again
+        if created:
+            for entry in out.iterdir():
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.rmtree(entry, ignore_errors=True)
+                else:
+                    entry.unlink(missing_ok=True)
+        if isinstance(exc, (OSError, ValueError, TypeError, KeyError)) and not isinstance(exc, DatasetError):
+            raise DatasetError(f"export stopped ({type(exc).__name__}: {exc}); "
+                               f"{'nothing was written' if created else 'the output folder may be incomplete'}") from None
+        raise
+
+
+def preflight(session: Session) -> None:
+    """Every listed view has its color image and readable labels before anything is written."""
+    for view in session.views:
+        if not view.color_path.is_file():
+            raise DatasetError(f"view {view.id}: {view.color_path} is missing (the session is damaged); "
+                               "nothing was exported")
+        view.labels()
 
 
 __all__ = ["FORMATS", "ExportOptions", "ExportSummary", "export_session"]
