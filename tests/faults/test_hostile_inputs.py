@@ -106,8 +106,7 @@ def test_export_with_wrong_types_in_labels_is_one_line(session, tmp_path, field,
 
 def test_export_failing_midway_removes_what_it_wrote(session, tmp_path, monkeypatch):
     from labelbot.service.dataset.atomic import DatasetError
-    from labelbot.service.dataset.export import ExportOptions, export_session
-    from labelbot.service.dataset.export import common
+    from labelbot.service.dataset.export import ExportOptions, common, export_session
 
     calls = {"n": 0}
     real = common.place_image
