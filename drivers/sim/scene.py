@@ -183,8 +183,28 @@ class Scene:
             camera=_read_camera(r, r.table(data, "camera")),
             noise=r.boolean(data, "noise", True),
         )
-        scene.object_truths()  # resolves `on` chains, fails on cycles
+        scene._check_inside_room()  # also resolves `on` chains, fails on cycles
         return scene
+
+    def _check_inside_room(self) -> None:
+        """Every object stands inside the room, under its ceiling; every stop is inside the room."""
+        lx, ly = self.room_size_m
+        for truth in self.object_truths():
+            half = truth.dimensions_m / 2.0
+            corners = np.array([[sx * half[0], sy * half[1], sz * half[2]]
+                                for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            world = corners @ truth.T_world_object[:3, :3].T + truth.T_world_object[:3, 3]
+            lo, hi = world.min(axis=0), world.max(axis=0)
+            if lo[0] < -1e-6 or lo[1] < -1e-6 or hi[0] > lx + 1e-6 or hi[1] > ly + 1e-6:
+                raise SceneError(f"scene {self.name}: objects[{truth.name}] reaches outside the "
+                                 f"{lx:g} x {ly:g} m room (x {lo[0]:.2f}..{hi[0]:.2f}, y {lo[1]:.2f}..{hi[1]:.2f} m)")
+            if lo[2] < -1e-6 or hi[2] > self.room_height_m + 1e-6:
+                raise SceneError(f"scene {self.name}: objects[{truth.name}] is not between the floor and the "
+                                 f"{self.room_height_m:g} m ceiling (z {lo[2]:.2f}..{hi[2]:.2f} m)")
+        for k, (x, y, _) in enumerate((self.robot.start, *self.robot.stops)):
+            if not (0.0 <= x <= lx and 0.0 <= y <= ly):
+                where = "robot.start" if k == 0 else f"robot.stops[{k - 1}]"
+                raise SceneError(f"scene {self.name}: {where} ({x:g}, {y:g}) is outside the {lx:g} x {ly:g} m room")
 
     # --- ground truth ----------------------------------------------------------
     def object_truths(self) -> list[ObjectTruth]:
@@ -467,6 +487,13 @@ def _read_slam(r: _Reader, t: dict) -> SlamSpec:
                     latency_s=num("latency_s", nonneg=True), lost_between=lost)
 
 
+def _fps(r: _Reader, t: dict) -> float:
+    fps = r.number(t, "camera.fps", 15.0, positive=True, maximum=120.0)
+    if fps < 1.0:     # the simulated clock steps 1/fps: 1e-9 fps would be one frame per 30 years
+        r.fail("camera.fps", f"must be from 1 to 120 frames per second, got {fps}")
+    return fps
+
+
 def _read_camera(r: _Reader, t: dict) -> CameraSpec:
     d = DepthNoiseSpec()
     r.only(t, "camera", {"width", "height", "fx", "fy", "cx", "cy", "distortion", "resolution_scale",
@@ -474,7 +501,10 @@ def _read_camera(r: _Reader, t: dict) -> CameraSpec:
     k = dict(KINECT_720P)
     for key in ("width", "height"):
         if key in t:
-            k[key] = int(r.number(t, f"camera.{key}", positive=True))
+            v = r.number(t, f"camera.{key}", positive=True, maximum=4096)
+            if v != int(v) or v < 64:
+                r.fail(f"camera.{key}", f"must be a whole number of pixels from 64 to 4096, got {t[key]!r}")
+            k[key] = int(v)
     for key in ("fx", "fy", "cx", "cy"):
         k[key] = r.number(t, f"camera.{key}", k[key], positive=True)
     dist = t.get("distortion", k["distortion"])
@@ -498,5 +528,5 @@ def _read_camera(r: _Reader, t: dict) -> CameraSpec:
         r.fail("camera.depth_max_m", f"must be above depth_min_m ({dmin}), got {dmax}")
     fov = r.floats(t, "camera.depth_fov_deg", 2, (75.0, 65.0), positive=True)
     return CameraSpec(intrinsics=intr, depth_min_m=dmin, depth_max_m=dmax, depth_fov_deg=fov,
-                      fps=r.number(t, "camera.fps", 15.0, positive=True), depth_noise=noise,
+                      fps=_fps(r, t), depth_noise=noise,
                       color_noise=r.number(t, "camera.color_noise", 2.0, nonneg=True))

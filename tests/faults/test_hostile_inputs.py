@@ -125,3 +125,26 @@ def test_export_failing_midway_removes_what_it_wrote(session, tmp_path, monkeypa
         export_session(session, "yolo", out, ExportOptions(progress=False))
     assert not any(out.iterdir())
     shutil.rmtree(out)
+
+
+# --- scenes (labelbot demo --scene FILE) ------------------------------------------------------------
+
+def _scene_file(tmp_path, old: str, new: str) -> pathlib.Path:
+    from labelbot.drivers.sim.scene import SCENES_DIR
+    text = (SCENES_DIR / "tiny.toml").read_text()
+    assert old in text
+    path = tmp_path / "scene.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ("fps = 15.0", "fps = 1e-9", "camera.fps"),                                        # was: hangs
+    ("fps = 15.0", "fps = 15.0\nwidth = 0.5", "camera.width"),                        # was: hangs in P0
+    ("position_m = [2.5, 1.5, 0.0]", "position_m = [50.0, 1.5, 0.0]", "outside"),      # was: GeometryError
+    ("stops = [[1.4, 0.6, 35.0]", "stops = [[-9.0, 0.6, 35.0]", "robot.stops[0]"),
+])
+def test_demo_refuses_a_hostile_scene_in_one_line(tmp_path, old, new, words):
+    path = _scene_file(tmp_path, old, new)
+    r = labelbot("demo", "--scene", path, "--out", tmp_path / "out", timeout=120)
+    assert r.returncode == 1 and words in r.stderr and "Traceback" not in r.stderr, r.stderr[-2000:]
