@@ -19,10 +19,13 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from labelbot.wire.keys import DEFAULT_ROBOT, Keys
 from labelbot.wire.messages import CDR, MessageError
+
+if TYPE_CHECKING:
+    import zenoh
 
 log = logging.getLogger(__name__)
 
@@ -131,7 +134,7 @@ def write_runtime_file(robot: str, endpoints: Sequence[str]) -> pathlib.Path:
     return path
 
 
-def read_runtime_file(robot: str) -> dict | None:
+def read_runtime_file(robot: str) -> dict[str, Any] | None:
     """The advertised endpoints of a running service, or None (absent, unreadable, or its process is gone)."""
     path = runtime_file(robot)
     try:
@@ -169,7 +172,7 @@ def service_endpoints(cfg: BusSettings) -> tuple[tuple[str, ...], str]:
 # --- zenoh config ----------------------------------------------------------------------------------
 
 def zenoh_config(cfg: BusSettings | ZenohConfig, listen: Sequence[str] | None = None,
-                 connect: Sequence[str] | None = None, connect_timeout_s: float = 1.0):
+                 connect: Sequence[str] | None = None, connect_timeout_s: float = 1.0) -> zenoh.Config:
     """A peer-mode ``zenoh.Config``: multicast scouting off, listen/connect from ``cfg`` unless given.
 
     ``listen=None`` uses the configured listen endpoints (default ``tcp/127.0.0.1:<port>``).
@@ -189,6 +192,12 @@ def zenoh_config(cfg: BusSettings | ZenohConfig, listen: Sequence[str] | None = 
     return conf
 
 
+class _Declared(Protocol):
+    """A zenoh entity the bus declared (publisher, subscriber, queryable, liveliness token)."""
+
+    def undeclare(self) -> None: ...
+
+
 class Bus:
     """A zenoh session with labelbot's roles. Use as a context manager; ``open`` starts it explicitly.
 
@@ -204,9 +213,9 @@ class Bus:
             self.cfg.zenoh.listen_endpoints if listen is None else listen)
         self._connect = tuple(self.cfg.zenoh.connect if connect is None else connect)
         self._connect_timeout_s = connect_timeout_s
-        self._session: Any = None        # a zenoh.Session once open
-        self._publishers: dict[str, Any] = {}
-        self._declared: list[Any] = []
+        self._session: zenoh.Session | None = None
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._declared: list[_Declared] = []
         self._alive: set[str] = set()
         self._alive_changed = threading.Condition()
         self._lock = threading.Lock()
@@ -245,11 +254,11 @@ class Bus:
     def __enter__(self) -> "Bus":
         return self.open()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     @property
-    def session(self):
+    def session(self) -> zenoh.Session:
         if self._session is None:
             raise BusError("the bus is not open (use `with Bus(cfg) as bus:`)")
         return self._session
@@ -279,7 +288,7 @@ class Bus:
         self.session.delete(self.keys.key(role))
 
     def subscribe(self, role: str, callback: Callable[[Any], None],
-                  decode: Callable[[Received], Any] | None = None):
+                  decode: Callable[[Received], Any] | None = None) -> zenoh.Subscriber[None]:
         """Calls ``callback(decode(received))`` (or ``callback(received)``) for each sample on the role's key.
 
         :class:`MessageError` from ``decode`` and any exception from ``callback`` are logged and the
@@ -288,7 +297,7 @@ class Bus:
         import zenoh
         key = self.keys.key(role)
 
-        def on_sample(sample) -> None:
+        def on_sample(sample: zenoh.Sample) -> None:
             try:
                 att = sample.attachment
                 rec = Received(key=str(sample.key_expr), payload=sample.payload.to_bytes(),
@@ -311,13 +320,13 @@ class Bus:
         return sub
 
     # liveliness
-    def declare_alive(self, kind: str):
+    def declare_alive(self, kind: str) -> zenoh.LivelinessToken:
         """Declares ``labelbot/<robot>/alive/<kind>`` for as long as this session (or the token) lives."""
         token = self.session.liveliness().declare_token(self.keys.alive(kind))
         self._declared.append(token)
         return token
 
-    def _on_alive(self, sample) -> None:
+    def _on_alive(self, sample: zenoh.Sample) -> None:
         import zenoh
         kind = self.keys.kind_of_alive(str(sample.key_expr))
         if kind is None:
@@ -340,7 +349,7 @@ class Bus:
             return self._alive_changed.wait_for(lambda: (kind in self._alive) == present, timeout=timeout_s)
 
     # queries
-    def queryable(self, role: str, handler: Callable[[bytes], bytes], encoding: str = "application/json"):
+    def queryable(self, role: str, handler: Callable[[bytes], bytes], encoding: str = "application/json") -> zenoh.Queryable[None]:
         """Answers queries on the role's key with ``handler(request_payload) -> reply payload``.
 
         An exception in the handler becomes an error reply carrying its message. The query is
@@ -350,7 +359,7 @@ class Bus:
         import zenoh
         key = self.keys.key(role)
 
-        def on_query(query) -> None:
+        def on_query(query: zenoh.Query) -> None:
             request = query.payload.to_bytes() if query.payload is not None else b""
             try:
                 reply = handler(request)
@@ -378,5 +387,6 @@ class Bus:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
             err = reply.err
+            assert err is not None  # a zenoh reply without ``ok`` carries ``err``
             raise BusError(f"query {key} failed: {err.payload.to_bytes().decode('utf-8', 'replace')}")
         raise QueryTimeout(f"no reply on {key} within {timeout_s:g} s")

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -43,14 +43,21 @@ POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
 
 
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+# A rosbags message object (or message class): generated per ROS type, so its fields are not typed here.
+RosMsg = Any
+
+
 class MessageError(ValueError):
     """A payload could not be decoded or encoded; the message says what is wrong."""
 
 
-_typestore = None
+_typestore: Typestore | None = None
 
 
-def typestore():
+def typestore() -> Typestore:
     """The rosbags ROS 2 Humble type store (built once)."""
     global _typestore
     if _typestore is None:
@@ -59,15 +66,15 @@ def typestore():
     return _typestore
 
 
-def _t(name: str):
+def _t(name: str) -> RosMsg:
     return typestore().types[name]
 
 
-def _serialize(msg, msgtype: str) -> bytes:
+def _serialize(msg: RosMsg, msgtype: str) -> bytes:
     return bytes(typestore().serialize_cdr(msg, msgtype))
 
 
-def _deserialize(payload: bytes, msgtype: str):
+def _deserialize(payload: bytes, msgtype: str) -> RosMsg:
     if not isinstance(payload, (bytes, bytearray, memoryview)):
         raise MessageError(f"{msgtype}: payload must be bytes, got {type(payload).__name__}")
     try:
@@ -78,7 +85,7 @@ def _deserialize(payload: bytes, msgtype: str):
 
 # --- header / time -----------------------------------------------------------------------------
 
-def _header(stamp_ns: int, frame_id: str):
+def _header(stamp_ns: int, frame_id: str) -> RosMsg:
     if not isinstance(stamp_ns, (int, np.integer)) or stamp_ns < 0:
         raise MessageError(f"stamp_ns must be a non-negative integer, got {stamp_ns!r}")
     Time, Header = _t("builtin_interfaces/msg/Time"), _t("std_msgs/msg/Header")
@@ -88,7 +95,7 @@ def _header(stamp_ns: int, frame_id: str):
     return Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=str(frame_id))
 
 
-def stamp_ns_of(header) -> int:
+def stamp_ns_of(header: RosMsg) -> int:
     """ROS header stamp -> integer nanoseconds."""
     if header.stamp.sec < 0 or not 0 <= header.stamp.nanosec < 1_000_000_000:
         raise MessageError(f"header stamp {header.stamp.sec}.{header.stamp.nanosec} is not a valid time")
@@ -124,7 +131,7 @@ def depth_to_cdr(stamp_ns: int, depth_mm: np.ndarray, frame_id: str = "camera_co
     return _serialize(msg, IMAGE)
 
 
-def _image_rows(msg, bytes_per_px: int) -> np.ndarray:
+def _image_rows(msg: RosMsg, bytes_per_px: int) -> np.ndarray:
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     if h <= 0 or w <= 0:
         raise MessageError(f"Image has no pixels ({w}x{h})")
@@ -260,7 +267,7 @@ def preview_from_cdr(payload: bytes) -> tuple[int, np.ndarray]:
 
 # --- poses -------------------------------------------------------------------------------------
 
-def _pose_msg(T: np.ndarray):
+def _pose_msg(T: np.ndarray) -> RosMsg:
     T = np.asarray(T, np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise MessageError("pose must be a finite 4x4 matrix")
@@ -269,7 +276,7 @@ def _pose_msg(T: np.ndarray):
     return Pose(position=Point(x=T[0, 3], y=T[1, 3], z=T[2, 3]), orientation=Quat(x=x, y=y, z=z, w=w))
 
 
-def _matrix_of(pose) -> np.ndarray:
+def _matrix_of(pose: RosMsg) -> np.ndarray:
     p, o = pose.position, pose.orientation
     vals = [p.x, p.y, p.z]
     if not all(math.isfinite(v) for v in vals):
@@ -461,7 +468,7 @@ def decode_json(payload: bytes, name: str) -> dict[str, Any]:
     return body
 
 
-def _array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
+def _array(value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 # The color camera's optical frame (x right, y down, z forward) in the ROS camera_link frame
 # "camerabase" (x forward, y left, z up); columns are the optical axes (docs/conventions.md).
@@ -138,7 +139,7 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     return -qa if qa[3] < 0 else qa
 
 
-def matrix_from_quat(q) -> np.ndarray:
+def matrix_from_quat(q: npt.ArrayLike) -> np.ndarray:
     """Quaternion (x, y, z, w), normalised here, -> rotation matrix 3×3. Raises ValueError on a zero quaternion."""
     q = np.asarray(q, dtype=np.float64).reshape(-1)
     if q.shape != (4,):

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 
 Handedness = Literal["left", "right"]
 
@@ -62,7 +63,7 @@ class CameraIntrinsics:
 
     @classmethod
     def from_pinhole(cls, width: int, height: int, fx: float, fy: float, cx: float, cy: float,
-                     distortion=None) -> "CameraIntrinsics":
+                     distortion: npt.ArrayLike | None = None) -> "CameraIntrinsics":
         K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
         return cls(width, height, K, np.zeros(8) if distortion is None else np.asarray(distortion))
 
