@@ -9,7 +9,7 @@ import sys
 from labelbot.dialogs.machine import PAUSABLE, STATE_NAMES, STATES, TRANSITIONS
 
 
-def _sources(source) -> list[str]:
+def _sources(source: str | tuple[str, ...]) -> list[str]:
     if source == "*":
         return ["*"]
     return list(source) if isinstance(source, tuple) else [source]

@@ -15,7 +15,7 @@ SOURCES = ("camera", "hands", "slam")
 from labelbot.wire.types import POINT_NAMES  # noqa: E402,F401 (the one home of the names)
 
 
-def _array(obj, name: str, shape: tuple, allow_none: bool = False):
+def _array(obj: object, name: str, shape: tuple[int | None, ...], allow_none: bool = False) -> None:
     """Validate and freeze an array field of a frozen dataclass."""
     value = getattr(obj, name)
     if value is None:

@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 GESTURES = ("pointing", "fist", "open_palm", "thumb_up", "other")
 FINGERS = ("thumb", "index", "middle", "ring", "little")
@@ -74,7 +75,7 @@ def _bend_deg(points: np.ndarray) -> float:
     return total
 
 
-def _as_landmarks(landmarks) -> np.ndarray:
+def _as_landmarks(landmarks: npt.ArrayLike) -> np.ndarray:
     pts = np.asarray(landmarks, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[0] != 21 or pts.shape[1] not in (2, 3):
         raise ValueError(f"landmarks must have shape (21, 2) or (21, 3), got {pts.shape}")
@@ -83,13 +84,13 @@ def _as_landmarks(landmarks) -> np.ndarray:
     return pts
 
 
-def palm_size(landmarks) -> float:
+def palm_size(landmarks: npt.ArrayLike) -> float:
     """Mean wrist→MCP distance of the four long fingers, in the landmarks' unit."""
     pts = _as_landmarks(landmarks)
     return float(np.mean([np.linalg.norm(pts[i] - pts[0]) for i in (5, 9, 13, 17)]))
 
 
-def finger_extension(landmarks) -> dict[str, float]:
+def finger_extension(landmarks: npt.ArrayLike) -> dict[str, float]:
     """Extension 0 (curled) .. 1 (extended) of each finger, keys in ``FINGERS`` order."""
     pts = _as_landmarks(landmarks)
     palm = palm_size(pts)
@@ -120,7 +121,7 @@ def _agreement(fingers: dict[str, float], pattern: dict[str, bool | None]) -> fl
     return float(min(margins))
 
 
-def classify(landmarks) -> GestureResult:
+def classify(landmarks: npt.ArrayLike) -> GestureResult:
     """Classify one hand into one of ``GESTURES``.
 
     The gesture whose finger pattern holds with the largest margin wins; its score is that

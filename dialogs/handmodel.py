@@ -10,6 +10,7 @@ image plane, optionally mirrored, scaled to pixels and moved; output is ``(21, 2
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 # MCP position (x, y) and phalanx lengths (proximal, middle, distal) of the long fingers.
 _FINGERS = {
@@ -72,7 +73,7 @@ def hand_pose_3d(extended: dict[str, bool], spread_deg: float = 8.0) -> np.ndarr
 
 
 def synthetic_hand(gesture: str, *, roll_deg: float = 0.0, scale_px: float = 100.0,
-                   center_px=(320.0, 240.0), mirror: bool = False, tilt_x_deg: float = 0.0,
+                   center_px: npt.ArrayLike = (320.0, 240.0), mirror: bool = False, tilt_x_deg: float = 0.0,
                    tilt_y_deg: float = 0.0, noise_px: float = 0.0,
                    rng: np.random.Generator | None = None) -> np.ndarray:
     """``(21, 2)`` pixel landmarks of a template hand making ``gesture``.

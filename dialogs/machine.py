@@ -16,9 +16,10 @@ from __future__ import annotations
 import queue
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from transitions import Machine
+from transitions import EventData, Machine
 
 from labelbot.dialogs import events as ev
 from labelbot.dialogs.config import DialogConfig
@@ -122,13 +123,15 @@ class _Flow:
     def __init__(self, dialog: "Dialog") -> None:
         self._dialog = dialog
 
-    def is_target(self, event) -> bool:
+    def is_target(self, event: EventData) -> bool:
+        assert event.transition is not None  # transitions sets it before conditions and callbacks run
         return event.transition.dest == event.kwargs.get("target")
 
-    def all_stops_saved(self, event) -> bool:
+    def all_stops_saved(self, event: EventData) -> bool:
         return len(self._dialog.views) >= self._dialog.config.stops
 
-    def entered(self, event) -> None:
+    def entered(self, event: EventData) -> None:
+        assert event.transition is not None  # transitions sets it before conditions and callbacks run
         self._dialog._entered(event.transition.source, event.transition.dest,
                               event.kwargs.get("why"))
 
@@ -138,7 +141,7 @@ class Dialog:
 
     def __init__(self, config: DialogConfig | None = None) -> None:
         self.config = (config or DialogConfig()).validate()
-        self._queue: queue.Queue = queue.Queue()
+        self._queue: queue.Queue[ev.Event] = queue.Queue()
         self._flow = _Flow(self)
         self._machine = Machine(
             model=self._flow, states=STATE_NAMES, initial="idle", queued=True,
@@ -153,7 +156,7 @@ class Dialog:
         self.label: LabelParse | None = None
         self.views: list[str] = []
         self.last_error: str | None = None
-        self._actions: list = []
+        self._actions: list[ev.Action] = []
         self._now_s = 0.0
         self._since_s = 0.0            # start of the current wait (entry, re-prompt, activity)
         self._reprompts = 0
@@ -164,7 +167,7 @@ class Dialog:
         self._checking = False
         self._stale: set[str] = set()
         self._resume_to: str | None = None
-        self._deferred: list = []              # service answers that arrived while paused
+        self._deferred: list[ev.Event] = []              # service answers that arrived while paused
         self._finish_after_save = False
         self._save_index = 0
 
@@ -173,13 +176,13 @@ class Dialog:
     def state(self) -> str:
         return self._flow.state
 
-    def post(self, event) -> None:
+    def post(self, event: ev.Event) -> None:
         """Enqueue one input event (thread-safe)."""
         if not isinstance(event, ev.EVENT_TYPES):
             raise TypeError(f"not a dialog event: {type(event).__name__}")
         self._queue.put(event)
 
-    def process(self) -> list:
+    def process(self) -> list[ev.Action]:
         """Handle every queued event in this thread; returns the actions, in order."""
         while True:
             try:
@@ -190,7 +193,7 @@ class Dialog:
         out, self._actions = self._actions, []
         return out
 
-    def snapshot(self) -> dict:
+    def snapshot(self) -> dict[str, Any]:
         """A plain-data view for status displays."""
         label = None
         if self.label is not None:
@@ -210,12 +213,12 @@ class Dialog:
         }
 
     # ------------------------------------------------------------ machine plumbing
-    def _fire(self, trigger: str, why: str | None = None, **kwargs) -> bool:
+    def _fire(self, trigger: str, why: str | None = None, **kwargs: str | None) -> bool:
         if trigger not in self._machine.get_triggers(self.state):
             return False
         return bool(self._flow.trigger(trigger, why=why, **kwargs))
 
-    def _emit(self, action) -> None:
+    def _emit(self, action: ev.Action) -> None:
         self._actions.append(action)
 
     def _prompt(self, extra: str | None = None) -> None:
@@ -292,7 +295,7 @@ class Dialog:
         self._deferred.clear()
 
     # -------------------------------------------------------------- event handling
-    def _handle(self, event) -> None:
+    def _handle(self, event: ev.Event) -> None:
         self._now_s = max(self._now_s, float(event.stamp_s))
         handler = getattr(self, f"_on_{type(event).__name__}")
         handler(event)
@@ -437,7 +440,7 @@ class Dialog:
             self._emit(ev.LabelSet(result.name, result.owner, result.place))
 
     # Service answers ---------------------------------------------------------------
-    def _defer_if_paused(self, event) -> bool:
+    def _defer_if_paused(self, event: ev.Event) -> bool:
         if self.state == "paused":
             self._deferred.append(event)
             return True
