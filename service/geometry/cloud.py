@@ -5,13 +5,17 @@ Clouds are in the color camera optical frame (x right, y down, z forward), metre
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
+import numpy.typing as npt
 
 from labelbot.service.geometry.lens import pixel_rays
 from labelbot.wire.spatial import invert_T
 from labelbot.wire.types import CameraIntrinsics
 
-CROP_BACKENDS = ("numpy", "open3d")
+CropBackend = Literal["numpy", "open3d"]
+CROP_BACKENDS: tuple[CropBackend, ...] = ("numpy", "open3d")
 
 
 def rgbd_to_cloud(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraIntrinsics, stride: int = 1,
@@ -42,7 +46,8 @@ def rgbd_to_cloud(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraIntri
     return points, colors
 
 
-def _check_box(T_frame_object, dimensions_m, margin_m):
+def _check_box(T_frame_object: npt.ArrayLike, dimensions_m: npt.ArrayLike,
+               margin_m: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     T = np.asarray(T_frame_object, dtype=np.float64)
     dims = np.asarray(dimensions_m, dtype=np.float64).reshape(-1)
     margin = np.broadcast_to(np.asarray(margin_m, dtype=np.float64), (3,))
@@ -80,8 +85,8 @@ def _crop_open3d(points: np.ndarray, T: np.ndarray, half: np.ndarray) -> np.ndar
     return mask
 
 
-def crop_mask(points: np.ndarray, T_frame_object: np.ndarray, dimensions_m, margin_m=(0.0, 0.0, 0.0),
-              backend: str = "numpy") -> np.ndarray:
+def crop_mask(points: np.ndarray, T_frame_object: np.ndarray, dimensions_m: npt.ArrayLike,
+              margin_m: npt.ArrayLike = (0.0, 0.0, 0.0), backend: CropBackend = "numpy") -> np.ndarray:
     """Boolean ``(N,)``: points (frame coordinates, metres) inside the box enlarged by ``margin_m`` per side.
 
     The box is ``dimensions_m`` = [L, W, H] centred at the object origin, axes of ``T_frame_object``.

@@ -6,14 +6,18 @@ facing the camera, P2→P3 the width edge, Aux1/Aux2 on P1→P2 (docs/convention
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
+import numpy.typing as npt
 
 from labelbot.wire.types import POINT_NAMES  # noqa: E402,F401 (the one home of the names)
 
 METHODS = ("default", "paper")
+# The six feature points by name (POINT_NAMES) -> [x, y, z] metres; validate_points checks them.
+FeaturePoints = Mapping[str, npt.ArrayLike]
 TOP_NAMES = ("P1", "Aux1", "Aux2", "P2", "P3")
 
 # Two feature points closer than this are "coincident".
@@ -39,7 +43,7 @@ PAPER_BBO_ROW_OF_CORNER = (0, 5, 6, 7, 1, 2, 3, 4)
 R_PAPER_OURS = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
-def box_corners(T_frame_object: np.ndarray, dimensions_m) -> np.ndarray:
+def box_corners(T_frame_object: np.ndarray, dimensions_m: npt.ArrayLike) -> np.ndarray:
     """The 8 corners ``(8, 3)`` of a box (``dimensions_m`` = length, width, height) in the frame of
     ``T_frame_object``, in the order of docs/conventions.md (the one home of that order)."""
     local = CORNER_SIGNS * (np.asarray(dimensions_m, dtype=np.float64) / 2.0)
@@ -92,7 +96,7 @@ class CheckResult:
     tolerance_deg: float
 
 
-def validate_points(points: dict) -> dict[str, np.ndarray]:
+def validate_points(points: FeaturePoints) -> dict[str, np.ndarray]:
     """Checked copy of the six feature points as float64 ``(3,)`` arrays; raises ``GeometryError``."""
     if not isinstance(points, dict):
         raise GeometryError(f"feature points must be a dict of name -> [x, y, z], got {type(points).__name__}")
@@ -118,7 +122,7 @@ def validate_points(points: dict) -> dict[str, np.ndarray]:
     return out
 
 
-def _require_not_collinear(p: dict, a: str, b: str, c: str, what: str) -> None:
+def _require_not_collinear(p: dict[str, np.ndarray], a: str, b: str, c: str, what: str) -> None:
     u, v = p[b] - p[a], p[c] - p[a]
     sin_angle = np.linalg.norm(np.cross(u, v)) / (np.linalg.norm(u) * np.linalg.norm(v))
     if sin_angle < _MIN_SIN_ANGLE:
@@ -129,7 +133,7 @@ def _angle_to_x_deg(v: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(v[0] / np.linalg.norm(v), -1.0, 1.0))))
 
 
-def orientation_check(points: dict, tolerance_deg: float = 3.0) -> CheckResult:
+def orientation_check(points: FeaturePoints, tolerance_deg: float = 3.0) -> CheckResult:
     """Paper check step 2: accepted when angle(P1→P2, x_C) and angle(Aux1→Aux2, x_C) differ by < tolerance."""
     p = validate_points(points)
     a12 = _angle_to_x_deg(p["P2"] - p["P1"])
@@ -138,7 +142,7 @@ def orientation_check(points: dict, tolerance_deg: float = 3.0) -> CheckResult:
     return CheckResult(bool(diff < tolerance_deg), a12, aux, diff, float(tolerance_deg))
 
 
-def paper_transform(points: dict) -> tuple[np.ndarray, np.ndarray]:
+def paper_transform(points: FeaturePoints) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 1–5: (dimensions [L, W, H], the paper's 4×4 ``T^{C}_{B}`` in its own box frame)."""
     p = validate_points(points)
     P0, P1, P2, P3 = p["P0"], p["P1"], p["P2"], p["P3"]
@@ -155,7 +159,7 @@ def paper_transform(points: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.array([L, W, H]), T
 
 
-def paper_bba(points: dict) -> np.ndarray:
+def paper_bba(points: FeaturePoints) -> np.ndarray:
     """Eq. 6–7: the 8 BBA corner rows ``(8, 3)`` in the paper's BBO row order (camera frame)."""
     dims, T = paper_transform(points)
     L, W, H = dims
@@ -163,7 +167,7 @@ def paper_bba(points: dict) -> np.ndarray:
     return (T @ bbo.T).T[:, :3]
 
 
-def fit_paper(points: dict) -> Cuboid:
+def fit_paper(points: FeaturePoints) -> Cuboid:
     """The paper's box, exactly eq. 1–7 (its rotation may be non-orthonormal)."""
     dims, T_paper = paper_transform(points)
     T = T_paper.copy()
@@ -177,7 +181,7 @@ def up_from_tilt(tilt_deg: float) -> np.ndarray:
     return np.array([0.0, -np.cos(t), -np.sin(t)])
 
 
-def _unit_up(up_camera) -> np.ndarray:
+def _unit_up(up_camera: npt.ArrayLike | None) -> np.ndarray:
     if up_camera is None:
         return np.array([0.0, -1.0, 0.0])
     up = np.asarray(up_camera, dtype=np.float64).reshape(-1)
@@ -192,7 +196,7 @@ def _scatter_2d(pts: np.ndarray) -> np.ndarray:
     return c.T @ c
 
 
-def fit_default(points: dict, up_camera=None) -> Cuboid:
+def fit_default(points: FeaturePoints, up_camera: npt.ArrayLike | None = None) -> Cuboid:
     """An upright box (object z along ``up_camera``), proper rotation, all six points used.
 
     In the horizontal plane (perpendicular to up) the footprint is a rectangle fitted by least
@@ -251,7 +255,7 @@ def fit_default(points: dict, up_camera=None) -> Cuboid:
     return Cuboid(np.array([length, width, height]), T, "default")
 
 
-def fit(points: dict, method: str = "default", up_camera=None) -> Cuboid:
+def fit(points: FeaturePoints, method: str = "default", up_camera: npt.ArrayLike | None = None) -> Cuboid:
     """Fit with ``method`` in ``METHODS``; ``up_camera`` is used by ``default`` only."""
     if method == "default":
         return fit_default(points, up_camera)

@@ -7,7 +7,10 @@ boxes are parallelepipeds, which are).
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+import numpy.typing as npt
 from scipy.optimize import linear_sum_assignment, linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
@@ -51,7 +54,7 @@ def iou_3d(corners_a: np.ndarray, corners_b: np.ndarray) -> float:
     return 0.0 if union <= 0 else inter / union
 
 
-def iou_2d(box_a, box_b) -> float:
+def iou_2d(box_a: Sequence[float] | np.ndarray | None, box_b: Sequence[float] | np.ndarray | None) -> float:
     """IoU of two ``[x_min, y_min, x_max, y_max]`` boxes; 0 when either is missing."""
     if box_a is None or box_b is None:
         return 0.0
@@ -73,7 +76,7 @@ def corner_errors(corners_est: np.ndarray, corners_true: np.ndarray) -> np.ndarr
     return cost[rows, cols]
 
 
-def dimension_errors(dims_est, dims_true) -> np.ndarray:
+def dimension_errors(dims_est: npt.ArrayLike, dims_true: npt.ArrayLike) -> np.ndarray:
     """Signed errors (estimated − true) of length, width, height, pairing length/width either way.
 
     A box may be found with length and width swapped (which edge faced the camera is a choice of

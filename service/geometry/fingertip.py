@@ -7,8 +7,10 @@ falls back to the DIP/PIP joint carried to the tip by MediaPipe's metric hand sh
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypedDict, Unpack
 
 import numpy as np
+import numpy.typing as npt
 
 from labelbot.service.geometry.lens import backproject
 from labelbot.wire.types import CameraIntrinsics
@@ -30,7 +32,17 @@ class DepthPoint:
     landmark: int = 8               # the hand landmark whose depth was read (8 = the index tip)
 
 
-def fingertip_point(depth_mm: np.ndarray, px_uv, intr: CameraIntrinsics, radius_px: int = 3,
+class DepthOptions(TypedDict, total=False):
+    """The tuning of :func:`fingertip_point` that :func:`finger_point` passes on."""
+
+    radius_px: int
+    min_depth_m: float
+    max_depth_m: float
+    min_valid: int
+    foreground_m: float
+
+
+def fingertip_point(depth_mm: np.ndarray, px_uv: npt.ArrayLike, intr: CameraIntrinsics, radius_px: int = 3,
                     min_depth_m: float = 0.25, max_depth_m: float = 5.0,
                     min_valid: int = 3, foreground_m: float = 0.03) -> DepthPoint:
     """3D point of pixel ``px_uv`` from the median depth of the nearest layer of its disc.
@@ -85,7 +97,8 @@ def fingertip_point(depth_mm: np.ndarray, px_uv, intr: CameraIntrinsics, radius_
     return DepthPoint(point, z, n_valid, n_total, None)
 
 
-def finger_point(depth_mm: np.ndarray, landmarks_px, world_m, intr: CameraIntrinsics, **options) -> DepthPoint:
+def finger_point(depth_mm: np.ndarray, landmarks_px: npt.ArrayLike, world_m: npt.ArrayLike | None, intr: CameraIntrinsics,
+                 **options: Unpack[DepthOptions]) -> DepthPoint:
     """The index fingertip's 3D point; when the tip itself has no depth, read further up the finger.
 
     A finger 2 m away is 2-3 px wide, and a time-of-flight camera drops or mixes most pixels at its

@@ -25,7 +25,8 @@ def _as_points(points: np.ndarray, n_cols: int, name: str) -> np.ndarray:
     return p
 
 
-def _distort_with_jacobian(x: np.ndarray, y: np.ndarray, d: np.ndarray):
+def _distort_with_jacobian(x: np.ndarray, y: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Distorted ``(xd, yd)`` and the Jacobian ``j11, j12, j21, j22`` of the map, elementwise."""
     k1, k2, p1, p2, k3, k4, k5, k6 = d
     r2 = x * x + y * y
     num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))

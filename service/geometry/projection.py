@@ -69,7 +69,7 @@ def _project_clamped(points_cam: np.ndarray, intr: CameraIntrinsics) -> np.ndarr
     return np.stack([u, v], axis=1)
 
 
-def _clip_segment(a: np.ndarray, b: np.ndarray, near_m: float):
+def _clip_segment(a: np.ndarray, b: np.ndarray, near_m: float) -> tuple[np.ndarray, np.ndarray] | None:
     """The part of segment a→b with z ≥ near_m, or None."""
     za, zb = a[2], b[2]
     if za < near_m and zb < near_m:

@@ -17,12 +17,20 @@ z up); ``T_a_b`` maps points of b into a (docs/conventions.md). Units: metres, d
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import Field, asdict, dataclass
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, TypeVar
 
 import numpy as np
+import numpy.typing as npt
 from scipy.spatial import cKDTree
 
 from labelbot.wire.spatial import apply_T, invert_T, make_T, nearest_rotation, rot_z
+from labelbot.wire.types import CameraIntrinsics, RGBDFrame
+
+if TYPE_CHECKING:
+    import open3d as o3d
 
 
 @dataclass(frozen=True)
@@ -50,7 +58,7 @@ class RefineSettings:
 class ViewRefinement:
     """What was used in one view. ``used`` is "reference", "refined" or "slam" (with ``reason``)."""
 
-    used: str
+    used: Literal["reference", "refined", "slam"]
     reason: str
     T_world_object: np.ndarray                     # the pose the view is labeled with
     T_world_object_slam: np.ndarray                # the SLAM-predicted pose
@@ -61,7 +69,7 @@ class ViewRefinement:
     model_points: int = 0
     target_points: int = 0
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["T_world_object"] = np.round(self.T_world_object, 6).tolist()
         d["T_world_object_slam"] = np.round(self.T_world_object_slam, 6).tolist()
@@ -71,12 +79,12 @@ class ViewRefinement:
         return d
 
 
-def _o3d():
+def _o3d() -> ModuleType:
     import open3d as o3d
     return o3d
 
 
-def _cloud(points: np.ndarray):
+def _cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
     o3d = _o3d()
     pc = o3d.geometry.PointCloud()
     pc.points = o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64).reshape(-1, 3))
@@ -102,7 +110,7 @@ def _planar_T(x: np.ndarray, pivot: np.ndarray) -> np.ndarray:
 
 
 def planar_icp(model_m: np.ndarray, target_m: np.ndarray, target_normals: np.ndarray, pivot_m: np.ndarray,
-               distances_m, settings: RefineSettings, lock_yaw: bool = False) -> tuple[np.ndarray, np.ndarray]:
+               distances_m: Sequence[float], settings: RefineSettings, lock_yaw: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Point-to-plane ICP restricted to a yaw about z through ``pivot_m`` and an x/y shift.
 
     Points are in one frame whose z is world up. Each step solves the linearised least squares
@@ -139,7 +147,8 @@ def planar_icp(model_m: np.ndarray, target_m: np.ndarray, target_normals: np.nda
 class ObjectRefiner:
     """Keeps one object's points from the first view and aligns them in later views."""
 
-    def __init__(self, dimensions_m, T_world_object: np.ndarray, settings: RefineSettings | None = None):
+    def __init__(self, dimensions_m: npt.ArrayLike, T_world_object: np.ndarray,
+                 settings: RefineSettings | None = None) -> None:
         self.settings = settings or RefineSettings()
         self.dimensions_m = np.asarray(dimensions_m, dtype=np.float64)
         self.T_world_object = np.asarray(T_world_object, dtype=np.float64)
@@ -259,8 +268,8 @@ class ObjectRefiner:
         return rec
 
 
-def box_cloud(depth_mm: np.ndarray, intr, T_world_camera: np.ndarray, T_world_object: np.ndarray,
-              dimensions_m, grow_m: float) -> np.ndarray | None:
+def box_cloud(depth_mm: np.ndarray, intr: CameraIntrinsics, T_world_camera: np.ndarray, T_world_object: np.ndarray,
+              dimensions_m: npt.ArrayLike, grow_m: float) -> np.ndarray | None:
     """Every pixel's point (camera frame, m) inside the image rectangle of the box grown by ``grow_m``.
 
     Full resolution where the object is (a 6 cm box 2 m away is only ~100 pixels), nothing
@@ -286,8 +295,28 @@ def box_cloud(depth_mm: np.ndarray, intr, T_world_camera: np.ndarray, T_world_ob
     return np.column_stack([rays * z[ok, None], z[ok]])
 
 
-def refine_for_view(refiner: ObjectRefiner | None, obj, frame, T_world_camera: np.ndarray,
-                    settings: RefineSettings | None = None, cloud_stride: int = 2):
+class RefinedObject(Protocol):
+    """What :func:`refine_for_view` needs of a labeled object: a dataclass with a ``cuboid_world``
+    field and these (service.dataset's ``LabeledObject``; the geometry does not import the dataset)."""
+
+    __dataclass_fields__: ClassVar[dict[str, Field[Any]]]
+
+    @property
+    def T_world_object(self) -> np.ndarray: ...
+
+    @property
+    def dimensions_m(self) -> np.ndarray: ...
+
+    @property
+    def method(self) -> str: ...
+
+
+_Obj = TypeVar("_Obj", bound=RefinedObject)
+
+
+def refine_for_view(refiner: ObjectRefiner | None, obj: _Obj, frame: RGBDFrame, T_world_camera: np.ndarray,
+                    settings: RefineSettings | None = None,
+                    cloud_stride: int = 2) -> tuple[ObjectRefiner, _Obj, ViewRefinement]:
     """One saved view of the scan: returns ``(refiner, obj_for_this_view, record)``.
 
     The first call (``refiner`` None, the labeling spot) keeps the reference points and labels
