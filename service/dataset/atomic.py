@@ -15,7 +15,17 @@ import os
 import pathlib
 import secrets
 from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from typing import TypeAlias
+
+    import numpy as np
+    from typing_extensions import Buffer
+
+    # bytes, bytearray, memoryview or a contiguous numpy array (numpy's stubs give arrays the
+    # buffer protocol only from Python 3.12 on)
+    BytesLike: TypeAlias = Buffer | np.ndarray
 
 TEMP_PREFIX = ".tmp-"  # temp files and folders start with this; loaders ignore them
 
@@ -46,9 +56,9 @@ def fsync_dir(folder: str | os.PathLike) -> None:
         os.close(fd)
 
 
-def _write_all(fd: int, data) -> None:
+def _write_all(fd: int, data: BytesLike) -> None:
     """Write every byte of ``data`` to ``fd`` with the low-level ``os.write`` (loops on short writes)."""
-    view = memoryview(data).cast("B")
+    view = memoryview(data).cast("B")  # type: ignore[arg-type]  # numpy's stubs give ndarray __buffer__ only from Python 3.12; arrays are buffers on 3.11 too
     while view.nbytes:
         n = os.write(fd, view)
         view = view[n:]
@@ -61,9 +71,9 @@ class _RawWriter:
         self._fd = fd
         self._pos = 0
 
-    def write(self, data) -> int:
+    def write(self, data: BytesLike) -> int:
         """Write bytes-like ``data`` (bytes, bytearray, memoryview, contiguous numpy array)."""
-        n = memoryview(data).nbytes
+        n = memoryview(data).nbytes  # type: ignore[arg-type]  # numpy's stubs give ndarray __buffer__ only from Python 3.12; arrays are buffers on 3.11 too
         _write_all(self._fd, data)
         self._pos += n
         return n
@@ -107,7 +117,7 @@ def atomic_writer(path: str | os.PathLike) -> Iterator[_RawWriter]:
     fsync_dir(target.parent)
 
 
-def atomic_write_bytes(path: str | os.PathLike, data) -> None:
+def atomic_write_bytes(path: str | os.PathLike, data: BytesLike) -> None:
     """Write bytes-like ``data`` to ``path`` atomically."""
     with atomic_writer(path) as f:
         f.write(data)

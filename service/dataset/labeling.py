@@ -9,12 +9,14 @@ follow docs/conventions.md.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from labelbot.service.geometry.cloud import crop_mask, rgbd_to_cloud
 from labelbot.service.geometry.cuboid import Cuboid
-from labelbot.service.geometry.projection import project_box, visibility
+from labelbot.service.geometry.projection import Segment2D, project_box, visibility
 from labelbot.wire.spatial import apply_T, invert_T
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
@@ -39,7 +41,7 @@ class LabeledObject:
     method: str
     feature_points_camera: dict[str, np.ndarray]
     T_world_camera_at_label: np.ndarray
-    details: dict = field(default_factory=dict)
+    details: dict[str, Any] = field(default_factory=dict)
 
     @property
     def T_world_object(self) -> np.ndarray:
@@ -63,7 +65,7 @@ class ObjectViewLabel:
     box_2d_px: list[float] | None        # [x0, y0, x1, y1] clipped to the image, None if not seen
     truncation: float                    # 0 = fully inside the image, 1 = fully outside
     visibility: float                    # share of the box surface not hidden (depth test), 0..1
-    edges_px: list                       # near-plane-clipped 2D edge segments for drawing
+    edges_px: list[Segment2D]            # near-plane-clipped 2D edge segments for drawing
     crop_points_m: np.ndarray            # (M,3) float32 scene points inside the box, camera frame
     crop_colors: np.ndarray              # (M,3) uint8
 
@@ -93,7 +95,7 @@ def _check_pose(name: str, T: np.ndarray) -> np.ndarray:
 
 def label_object(obj: LabeledObject, T_world_camera: np.ndarray, depth_mm: np.ndarray,
                  intr: CameraIntrinsics, scene_points_m: np.ndarray, scene_colors: np.ndarray,
-                 margin_m=(0.03, 0.03, 0.02)) -> ObjectViewLabel:
+                 margin_m: npt.ArrayLike = (0.03, 0.03, 0.02)) -> ObjectViewLabel:
     """Labels of one object for a camera at ``T_world_camera`` (see :func:`label_view`)."""
     T_world_camera = _check_pose("T_world_camera", T_world_camera)
     T_world_object = _check_pose(f"T_world_object of '{obj.name}'", obj.T_world_object)
@@ -120,7 +122,7 @@ def label_object(obj: LabeledObject, T_world_camera: np.ndarray, depth_mm: np.nd
 
 
 def label_view(objects: list[LabeledObject], frame: RGBDFrame, T_world_camera: np.ndarray,
-               margin_m=(0.03, 0.03, 0.02), cloud_stride: int = 1) -> ViewLabels:
+               margin_m: npt.ArrayLike = (0.03, 0.03, 0.02), cloud_stride: int = 1) -> ViewLabels:
     """Label every object in one RGB-D frame taken with the camera at ``T_world_camera``.
 
     The scene cloud is built once (camera frame, metres) and each object's crop is the

@@ -5,8 +5,14 @@ Works on RGB images (docs/conventions.md); the colours below are RGB. cv2 drawin
 from __future__ import annotations
 
 import unicodedata
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from labelbot.service.dataset.labeling import ViewLabels
 
 GREEN_RGB = (0, 220, 0)
 BLUE_RGB = (30, 90, 255)
@@ -23,16 +29,17 @@ def label_text(name: str, owner: str, place: str) -> str:
     return "".join(c if 32 <= ord(c) < 127 else "?" for c in text)
 
 
-def _pt(p) -> tuple[int, int]:
+def _pt(p: npt.ArrayLike) -> tuple[int, int]:
     u, v = np.clip(np.asarray(p, dtype=np.float64), -_COORD_LIMIT_PX, _COORD_LIMIT_PX)
     return int(round(u)), int(round(v))
 
 
-def _overlaps(a, b) -> bool:
+def _overlaps(a: Sequence[float], b: Sequence[float]) -> bool:
     return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
-def _draw_label(img: np.ndarray, text: str, x0: float, y0: float, scale: float, placed: list) -> None:
+def _draw_label(img: np.ndarray, text: str, x0: float, y0: float, scale: float,
+                placed: list[tuple[int, int, int, int]]) -> None:
     """Text on a filled box above the 2D box (inside its top when there is no room above),
     moved up or down until it does not cover a label drawn before."""
     import cv2
@@ -58,7 +65,7 @@ def _draw_label(img: np.ndarray, text: str, x0: float, y0: float, scale: float, 
     cv2.putText(img, text, (bx + pad, by + pad + th), font, scale, TEXT_RGB, thickness, cv2.LINE_AA)
 
 
-def draw_preview(color_rgb: np.ndarray, view_labels) -> np.ndarray:
+def draw_preview(color_rgb: np.ndarray, view_labels: ViewLabels) -> np.ndarray:
     """A copy of ``color_rgb`` (H, W, 3 uint8 RGB) with every object's boxes and label drawn."""
     import cv2
 
@@ -71,13 +78,11 @@ def draw_preview(color_rgb: np.ndarray, view_labels) -> np.ndarray:
     for label in view_labels.objects:
         for a, b in label.edges_px:
             cv2.line(img, _pt(a), _pt(b), BLUE_RGB, line, cv2.LINE_AA)
-    shown = [lb for lb in view_labels.objects if lb.box_2d_px is not None]
-    for label in shown:
-        x0, y0, x1, y1 = label.box_2d_px
+    shown = [(lb, lb.box_2d_px) for lb in view_labels.objects if lb.box_2d_px is not None]
+    for _, (x0, y0, x1, y1) in shown:
         cv2.rectangle(img, _pt((x0, y0)), _pt((x1, y1)), GREEN_RGB, line + 1)
-    placed: list = []
-    for label in shown:
+    placed: list[tuple[int, int, int, int]] = []
+    for label, box in shown:
         obj = label.object
-        _draw_label(img, label_text(obj.name, obj.owner, obj.place), label.box_2d_px[0], label.box_2d_px[1],
-                    scale, placed)
+        _draw_label(img, label_text(obj.name, obj.owner, obj.place), box[0], box[1], scale, placed)
     return img

@@ -21,13 +21,18 @@ import secrets
 import shutil
 import time
 import unicodedata
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from labelbot.service.dataset.atomic import TEMP_PREFIX, DatasetError, atomic_write_bytes, atomic_write_json, fsync_dir
 from labelbot.service.dataset.ply import write_ply
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame
+
+if TYPE_CHECKING:
+    from labelbot.service.dataset.labeling import LabeledObject, ObjectViewLabel, ViewLabels
 
 __all__ = ["DatasetError", "Session", "SessionView", "SessionWriter", "load_session", "sanitize_name",
            "FORMAT", "VERSION"]
@@ -88,8 +93,8 @@ def new_session_id(first_object_name: str, now: _dt.datetime | None = None) -> s
 
 # ---------------------------------------------------------------- JSON helpers
 
-def _jsonable(value):
-    """numpy → plain lists/floats; NaN/inf → None (JSON has no such numbers)."""
+def _jsonable(value: Any) -> Any:
+    """numpy → plain lists/floats; NaN/inf → None (JSON has no such numbers). Anything else is returned as is."""
     if isinstance(value, np.ndarray):
         return _jsonable(value.tolist())
     if isinstance(value, (list, tuple)):
@@ -106,7 +111,7 @@ def _jsonable(value):
     return value
 
 
-def _matrix(value, shape: tuple[int, ...], what: str) -> np.ndarray:
+def _matrix(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -116,7 +121,7 @@ def _matrix(value, shape: tuple[int, ...], what: str) -> np.ndarray:
     return arr
 
 
-def _object_entry(obj) -> dict:
+def _object_entry(obj: LabeledObject) -> dict[str, Any]:
     return {
         "id": obj.id, "name": obj.name, "owner": obj.owner, "place": obj.place,
         "dimensions_m": _jsonable(obj.dimensions_m),
@@ -128,7 +133,7 @@ def _object_entry(obj) -> dict:
     }
 
 
-def _object_label_entry(label, T_world_camera: np.ndarray) -> dict:
+def _object_label_entry(label: ObjectViewLabel, T_world_camera: np.ndarray) -> dict[str, Any]:
     obj = label.object
     return {
         "id": obj.id, "name": obj.name, "owner": obj.owner, "place": obj.place, "method": obj.method,
@@ -194,7 +199,7 @@ class Session:
     session_id: str
     created: str
     camera: CameraIntrinsics
-    objects: list
+    objects: list[LabeledObject]
     views: list[SessionView]
     index: dict
 
@@ -221,7 +226,7 @@ def _inside(root: pathlib.Path, candidate: pathlib.Path, what: str) -> pathlib.P
     return resolved
 
 
-def _parse_objects(index: dict, path: pathlib.Path) -> list:
+def _parse_objects(index: dict, path: pathlib.Path) -> list[LabeledObject]:
     from labelbot.service.dataset.labeling import LabeledObject
     from labelbot.service.geometry.cuboid import Cuboid
 
@@ -293,7 +298,7 @@ def _encoder() -> concurrent.futures.ThreadPoolExecutor:
     return _ENCODER
 
 
-def _timed(fn, *args) -> float:
+def _timed(fn: Callable[..., object], *args: object) -> float:
     t0 = time.perf_counter()
     fn(*args)
     return time.perf_counter() - t0
@@ -323,7 +328,7 @@ class SessionWriter:
     png_compression: int = PNG_COMPRESSION
     parallel: bool = True
 
-    def __init__(self, root: str | os.PathLike, camera: CameraIntrinsics, objects: list,
+    def __init__(self, root: str | os.PathLike, camera: CameraIntrinsics, objects: list[LabeledObject],
                  session_id: str | None = None) -> None:
         self.root = pathlib.Path(root)
         self.camera = camera
@@ -357,7 +362,7 @@ class SessionWriter:
             raise DatasetError(f"session {self.path} is open in another writer") from exc
         return fd
 
-    def _open_index(self, objects: list) -> None:
+    def _open_index(self, objects: list[LabeledObject]) -> None:
         index_path = self.path / INDEX
         if index_path.exists():
             self._index = _read_json(index_path)
@@ -373,7 +378,7 @@ class SessionWriter:
                            "objects": [], "camera": _jsonable(self.camera.to_dict()), "views": []}
         self._remove_leftovers()
         self._adopt_complete_views()
-        self.objects: list = []
+        self.objects: list[LabeledObject] = []
         claimed: set[str] = set()
         for obj in objects:
             self._add(obj, claimed)
@@ -412,7 +417,7 @@ class SessionWriter:
         self._index["views"].sort(key=lambda v: v["id"])
         self._next_number = max(numbers, default=0) + 1
 
-    def _add(self, obj, claimed: set[str]):
+    def _add(self, obj: LabeledObject, claimed: set[str]) -> LabeledObject:
         oid = sanitize_name(obj.id or obj.name, taken=claimed)
         claimed.add(oid)
         obj = dataclasses.replace(obj, id=oid)
@@ -424,7 +429,7 @@ class SessionWriter:
         self.objects = [o for o in self.objects if o.id != oid] + [obj]
         return obj
 
-    def add_object(self, obj):
+    def add_object(self, obj: LabeledObject) -> LabeledObject:
         """Add a new object during the session; returns it with its final (unique) id."""
         claimed = {o["id"] for o in self._index["objects"]}
         obj = self._add(obj, claimed)
@@ -436,10 +441,10 @@ class SessionWriter:
 
     # -- views
 
-    def _own_labels(self, view_labels):
+    def _own_labels(self, view_labels: ViewLabels) -> ViewLabels:
         """Point every per-object label at our (id-sanitised) object."""
         mine = {id(o): o for o in self.objects}
-        by_name: dict[str, list] = {}
+        by_name: dict[str, list[LabeledObject]] = {}
         for o in self.objects:
             by_name.setdefault(o.name, []).append(o)
         for label in view_labels.objects:
@@ -451,7 +456,7 @@ class SessionWriter:
             label.object = match[0]
         return view_labels
 
-    def write_view(self, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels=None) -> str:
+    def write_view(self, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels: ViewLabels | None = None) -> str:
         """Save one view; returns its id. ``last_timings`` gets the seconds per stage.
 
         The view is listed in dataset.json only after all its files are on disk.
@@ -584,5 +589,5 @@ class SessionWriter:
     def __enter__(self) -> "SessionWriter":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

@@ -20,6 +20,10 @@ EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4),
 FACES = ((0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7))
 
 
+# A straight piece of a drawn edge: ((u0, v0), (u1, v1)) pixels.
+Segment2D = tuple[tuple[float, float], tuple[float, float]]
+
+
 @dataclass(frozen=True)
 class BoxProjection:
     """The box in the image. ``box_2d_px`` is [x_min, y_min, x_max, y_max] clipped to the image, or None.
@@ -32,7 +36,7 @@ class BoxProjection:
     box_2d_px: list[float] | None
     truncation: float
     in_front: np.ndarray
-    edges_px: list = field(default_factory=list)
+    edges_px: list[Segment2D] = field(default_factory=list)
 
 
 _RADIUS_CACHE: dict[tuple, float] = {}
@@ -106,7 +110,7 @@ def project_box(corners_cam: np.ndarray, intr: CameraIntrinsics, near_m: float =
         corners_px[in_front] = _project_clamped(c[in_front], intr)
 
     t = np.linspace(0.0, 1.0, n_s)[:, None]
-    edges_px: list = []
+    edges_px: list[Segment2D] = []
     all_px = []
     for i, j in EDGES:
         seg = _clip_segment(c[i], c[j], near_m)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import pathlib
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 from labelbot.service.dataset.atomic import DatasetError, atomic_write_bytes
@@ -79,7 +79,7 @@ def class_index(names: list[str], name: str) -> int:
     return keys.index(key)
 
 
-def edge_box(box_2d_px, width: int, height: int) -> tuple[float, float, float, float]:
+def edge_box(box_2d_px: Sequence[float], width: int, height: int) -> tuple[float, float, float, float]:
     """Our [x0, y0, x1, y1] (pixel centres) as pixel-edge coordinates clipped to [0, W] × [0, H]."""
     x0, y0, x1, y1 = (float(v) + 0.5 for v in box_2d_px)
     return max(0.0, x0), max(0.0, y0), min(float(width), x1), min(float(height), y1)

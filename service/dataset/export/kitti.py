@@ -18,8 +18,10 @@ from __future__ import annotations
 
 import math
 import pathlib
+from collections.abc import Iterable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from labelbot.service.dataset.atomic import DatasetError, atomic_write_bytes, atomic_write_text
 from labelbot.service.dataset.export.common import (
@@ -50,7 +52,7 @@ def occlusion_level(visibility: float) -> int:
     return 0 if visibility >= 0.75 else 1 if visibility >= 0.35 else 2
 
 
-def kitti_box_3d(T_camera_object: np.ndarray, dimensions_m) -> tuple[list[float], list[float], float]:
+def kitti_box_3d(T_camera_object: np.ndarray, dimensions_m: Iterable[float]) -> tuple[list[float], list[float], float]:
     """(h w l, bottom-centre location (camera frame, m), rotation_y) of one box."""
     T = np.asarray(T_camera_object, dtype=np.float64)
     length, width, height = (float(v) for v in dimensions_m)
@@ -59,7 +61,7 @@ def kitti_box_3d(T_camera_object: np.ndarray, dimensions_m) -> tuple[list[float]
     return [height, width, length], location.tolist(), _wrap(math.atan2(-a[2], a[0]))
 
 
-def devkit_corners(hwl, location, rotation_y: float) -> np.ndarray:
+def devkit_corners(hwl: Sequence[float], location: npt.ArrayLike, rotation_y: float) -> np.ndarray:
     """The 8 corners ``(8, 3)`` of a KITTI box in the camera frame, as the object devkit builds them."""
     h, w, l = hwl  # noqa: E741 - KITTI's own name for the length
     x = np.array([l, l, -l, -l, l, l, -l, -l]) / 2.0
@@ -74,7 +76,7 @@ def calib_text(K: np.ndarray) -> str:
     P = np.hstack([np.asarray(K, dtype=np.float64), np.zeros((3, 1))])
     I34 = np.hstack([np.eye(3), np.zeros((3, 1))])
 
-    def row(name, M):
+    def row(name: str, M: npt.ArrayLike) -> str:
         return name + ": " + " ".join(f"{v:.12e}" for v in np.asarray(M).ravel())
 
     lines = [row(f"P{i}", P) for i in range(4)] + [row("R0_rect", np.eye(3)), row("Tr_velo_to_cam", I34),

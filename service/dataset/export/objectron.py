@@ -16,6 +16,7 @@ from __future__ import annotations
 import pathlib
 
 import numpy as np
+import numpy.typing as npt
 
 from labelbot.service.dataset.atomic import atomic_write_json
 from labelbot.service.dataset.export.common import ExportOptions, ExportSummary, iter_views, kept_objects, place_image
@@ -41,7 +42,7 @@ OBJECTRON_TO_OURS_KEYPOINT = _objectron_to_ours()
 OBJECTRON_TO_OURS = tuple(-1 if i == 0 else i - 1 for i in OBJECTRON_TO_OURS_KEYPOINT)  # -1 = centre
 
 
-def objectron_keypoints_3d(T_camera_object: np.ndarray, dimensions_m) -> np.ndarray:
+def objectron_keypoints_3d(T_camera_object: np.ndarray, dimensions_m: npt.ArrayLike) -> np.ndarray:
     """The 9 keypoints ``(9, 3)`` in the camera frame, Objectron order."""
     T = np.asarray(T_camera_object, dtype=np.float64)
     local = np.vstack([np.zeros(3), CORNER_SIGNS * (np.asarray(dimensions_m, float) / 2.0)])
