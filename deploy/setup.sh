@@ -3,6 +3,7 @@
 #   deploy/setup.sh           runtime: Debian packages, .venv, labelbot, hand model
 #   deploy/setup.sh --test    the same plus what the tests need (espeak-ng, sox, test extras)
 #   deploy/setup.sh --fresh   recreate .venv from scratch (CI does this)
+#   deploy/setup.sh --kinect  also the Azure Kinect driver (pyk4a; needs the Azure Kinect SDK, see below)
 # Idempotent: a second run installs nothing new.
 set -euo pipefail
 
@@ -11,10 +12,12 @@ cd "$here"
 
 with_tests=0
 fresh=0
+kinect=0
 for arg in "$@"; do
   case "$arg" in
     --test) with_tests=1 ;;
     --fresh) fresh=1 ;;
+    --kinect) kinect=1 ;;
     *) echo "setup.sh: unknown option $arg" >&2; exit 2 ;;
   esac
 done
@@ -27,6 +30,7 @@ quiet() {  # run a pip command, hide the registry's noise, keep its exit code
 
 # --- Debian packages -------------------------------------------------------
 debs=(libusb-1.0-0 libgl1 libgomp1)          # open3d and mediapipe need these at import
+debs+=(libportaudio2)                        # the default speech driver (pocketsphinx) reads the microphone
 [ "$with_tests" = 1 ] && debs+=(espeak-ng sox)  # test speech is synthesised and resampled
 missing=()
 for d in "${debs[@]}"; do
@@ -61,10 +65,29 @@ if [ ! -x .venv/bin/python ]; then
   quiet .venv/bin/python -m pip install -q --upgrade pip
 fi
 pip=(.venv/bin/python -m pip install -q --disable-pip-version-check)
-extras=""
-[ "$with_tests" = 1 ] && extras="[test]"
-say "installing labelbot$extras (editable)"
-quiet "${pip[@]}" -e ".$extras"
+extras=()
+[ "$with_tests" = 1 ] && extras+=(test)
+if [ "$kinect" = 1 ]; then
+  # pyk4a builds against the Azure Kinect SDK (k4a headers and libk4a1.4), which Microsoft ships as
+  # Debian packages (libk4a1.4, libk4a1.4-dev) from packages.microsoft.com; it is not in Debian/Ubuntu.
+  if ! ldconfig -p 2>/dev/null | grep -q 'libk4a\.so' && [ ! -f /usr/include/k4a/k4a.h ]; then
+    cat >&2 <<'MSG'
+setup.sh --kinect: the Azure Kinect SDK is not installed. pyk4a needs it to build and run:
+  1. add Microsoft's package repository (https://packages.microsoft.com/ubuntu/18.04/prod) and
+     apt-get install libk4a1.4 libk4a1.4-dev   (accept the EULA; the depth engine comes with libk4a1.4)
+  2. udev rules so the user can open the device without root:
+     sudo cp 99-k4a.rules /etc/udev/rules.d/   (from the Azure-Kinect-Sensor-SDK repository, scripts/)
+     sudo udevadm control --reload && sudo udevadm trigger, then replug the Kinect
+  3. run deploy/setup.sh --kinect again
+MSG
+    exit 1
+  fi
+  extras+=(kinect)
+fi
+spec="."
+[ ${#extras[@]} -gt 0 ] && spec=".[$(IFS=,; echo "${extras[*]}")]"
+say "installing labelbot ${spec#.} (editable)"
+quiet "${pip[@]}" -e "$spec"
 
 # --- the MediaPipe hand model ----------------------------------------------
 # mediapipe ships no model. The official hand_landmarker.task (Apache-2.0) is

@@ -98,3 +98,51 @@ def test_remote_access_is_an_explicit_choice(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="cannot read config file"):
         load_config(tmp_path / "nope.toml")
+
+
+# --- driver options and what a driver needs (labelbot.service.runtime.drivers) ------------------
+
+@pytest.mark.parametrize("options, message", [
+    ({"path": "rec"}, "[camera.options] path: unknown option of driver 'replay'; its options are folder, rate_hz"),
+    ({"rate_hz": 10.0}, "[camera.options] folder: driver 'replay' needs this option"),
+    ({"folder": "rec", "rate_hz": "fast"}, "[camera.options] rate_hz: must be a number, got 'fast'"),
+    ({"folder": "rec", "loop": 1}, "[camera.options] loop: must be true or false, got 1"),
+    ({"folder": "rec", "rate_hz": -1.0}, "[camera.options] of driver 'replay': rate_hz must be positive"),
+])
+def test_camera_options_are_checked_naming_the_key(options, message):
+    from labelbot.service.runtime.drivers import build_driver
+    cfg = parse_config({"camera": {"driver": "replay", "options": options}})
+    with pytest.raises(ConfigError) as err:
+        build_driver("camera", cfg)
+    assert message in str(err.value)
+
+
+def test_replay_options_from_the_documented_keys(data_dir):
+    from labelbot.service.runtime.drivers import build_driver, check_config
+    cfg = parse_config({"camera": {"driver": "replay", "options": {
+        "folder": str(data_dir / "rgbd_slambook2"), "rate_hz": 10.0, "loop": True, "restamp": True}},
+        "speech": {"driver": "typed"}})
+    check_config(cfg)
+    cam = build_driver("camera", cfg)
+    assert cam.restamp and cam.loop and cam.rate_hz == 10.0
+
+
+def test_default_camera_needs_no_extra_and_k4a_says_what_it_needs():
+    import importlib.util
+
+    from labelbot.service.runtime.drivers import check_config
+    assert load_config(None).camera.driver == "zenoh"
+    check_config(parse_config({"speech": {"driver": "typed"}}))
+    if importlib.util.find_spec("pyk4a") is None:
+        with pytest.raises(ConfigError, match=r"\[camera\] driver: the Azure Kinect driver needs the kinect extra"):
+            check_config(parse_config({"camera": {"driver": "k4a"}, "speech": {"driver": "typed"}}))
+
+
+def test_shipped_example_configs_are_valid():
+    root = DEFAULT_CONFIG_FILE.parents[2]
+    examples = sorted((root / "deploy" / "examples").glob("*.toml"))
+    assert {p.name for p in examples} >= {"replay.toml", "kinect-rtabmap.toml"}
+    for p in examples:
+        load_config(p)
+    kinect = load_config(root / "deploy" / "examples" / "kinect-rtabmap.toml")
+    assert kinect.camera.driver == "k4a" and kinect.key_map().key("slam_pose") == "rtabmap/localization_pose"

@@ -31,7 +31,7 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class CameraConfig:
-    driver: str = "k4a"
+    driver: str = "zenoh"             # the default needs no extra: k4a needs the kinect extra and the SDK
     options: Mapping[str, Any] = field(default_factory=dict)
     # pose of the color optical frame in the frame SLAM reports (4x4 rows); empty = the ROS
     # camera_link -> optical rotation (x forward, y left, z up -> x right, y down, z forward)

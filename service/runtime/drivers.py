@@ -7,10 +7,128 @@ PortAudio are optional).
 """
 from __future__ import annotations
 
+import importlib
+import importlib.util
+import inspect
 from typing import Any
 
-from labelbot.service.runtime.config import Config
+from labelbot.service.runtime.config import Config, ConfigError
 from labelbot.wire.bus import Bus
+
+# [section.options] of an in-process driver: (module, constructor) whose keyword parameters are the
+# options, minus those the factory fills in itself
+_OPTION_TARGETS: dict[tuple[str, str], list[tuple[str, str]]] = {
+    ("camera", "k4a"): [("labelbot.drivers.camera_k4a", "AzureKinectCamera")],
+    ("camera", "replay"): [("labelbot.drivers.camera_replay", "ReplayCamera")],
+    ("hands", "mediapipe"): [("labelbot.drivers.hands_split", "SplitHandTracker"),
+                             ("labelbot.drivers.hands", "MediaPipeHandTracker")],
+    ("speech", "pocketsphinx"): [("labelbot.drivers.speech_offline", "PocketSphinxSpeech")],
+    ("speech", "azure"): [("labelbot.drivers.speech_azure", "AzureSpeech")],
+    ("speech", "typed"): [],
+}
+_FILLED_IN = {"self", "loader", "host_ns", "source", "vocabulary", "wav_path", "on_error", "sdk_loader", "key",
+              "region", "language", "model_path", "mirrored_input", "lines"}
+
+
+def driver_options(kind: str, driver: str) -> tuple[dict[str, inspect.Parameter], set[str]]:
+    """The options ``[kind.options]`` may hold for ``driver`` (name -> parameter) and the required ones."""
+    known: dict[str, inspect.Parameter] = {}
+    required: set[str] = set()
+    for i, (module, name) in enumerate(_OPTION_TARGETS.get((kind, driver), [])):
+        params = inspect.signature(getattr(importlib.import_module(module), name)).parameters
+        for p in params.values():
+            if p.name in _FILLED_IN or p.kind in (p.VAR_KEYWORD, p.VAR_POSITIONAL):
+                continue
+            known.setdefault(p.name, p)
+            if i == 0 and p.default is p.empty:
+                required.add(p.name)
+    return known, required
+
+
+def check_options(kind: str, driver: str, options) -> None:
+    """Raises ConfigError naming ``[kind.options] key`` for an unknown or missing option."""
+    if (kind, driver) not in _OPTION_TARGETS:
+        if options:
+            raise ConfigError(f"[{kind}.options] {sorted(options)[0]}: driver {driver!r} takes no options here")
+        return
+    known, required = driver_options(kind, driver)
+    for key in sorted(options):
+        if key not in known:
+            raise ConfigError(f"[{kind}.options] {key}: unknown option of driver {driver!r}; its options are "
+                              f"{', '.join(known) or 'none'}")
+    for key in sorted(required - set(options)):
+        raise ConfigError(f"[{kind}.options] {key}: driver {driver!r} needs this option")
+    for key, value in sorted(options.items()):
+        wanted = _option_type(known[key])
+        if wanted is not None and not _matches(value, wanted):
+            raise ConfigError(f"[{kind}.options] {key}: must be {wanted}, got {value!r}")
+
+
+def _option_type(p: inspect.Parameter) -> str | None:
+    ann = str(p.annotation) if p.annotation is not p.empty else type(p.default).__name__
+    if "bool" in ann:
+        return "true or false"
+    if "float" in ann:
+        return "a number"
+    if "int" in ann and "str" not in ann:
+        return "an integer"
+    if ann in ("str", "str | pathlib.Path", "str | os.PathLike", "pathlib.Path"):
+        return "a string"
+    return None
+
+
+def _matches(value: Any, wanted: str) -> bool:
+    if value is None or (wanted != "true or false" and isinstance(value, bool)):
+        return False
+    return {"true or false": isinstance(value, bool), "a number": isinstance(value, (int, float)),
+            "an integer": isinstance(value, int), "a string": isinstance(value, str)}[wanted]
+
+
+def _build(kind: str, driver: str, factory, *args, **options):
+    """Calls a driver constructor; a bad option value becomes one ConfigError line."""
+    check_options(kind, driver, options)
+    try:
+        return factory(*args, **options)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"[{kind}.options] of driver {driver!r}: {exc}") from None
+
+
+# what an in-process driver needs beyond labelbot's own dependencies: module -> how to get it
+_PREREQUISITES: dict[tuple[str, str], tuple[str, str]] = {
+    ("camera", "k4a"): ("pyk4a", "the Azure Kinect driver needs the kinect extra and the Azure Kinect SDK "
+                                 "(libk4a1.4): run `deploy/setup.sh --kinect`"),
+    ("speech", "azure"): ("azure.cognitiveservices.speech", "Azure speech needs the azure extra: "
+                                                            "pip install 'labelbot[azure]'"),
+}
+
+
+def check_config(cfg: Config, kinds=("camera", "hands", "speech")) -> None:
+    """Everything that can be checked without opening a device: the options of each in-process driver
+    and whether what it needs beyond labelbot is installed. Raises ConfigError on the first problem."""
+    for kind in kinds:
+        section = getattr(cfg, kind)
+        check_options(kind, section.driver, section.options)
+        need = _PREREQUISITES.get((kind, section.driver))
+        if need is not None:
+            try:
+                found = importlib.util.find_spec(need[0]) is not None
+            except ModuleNotFoundError:
+                found = False
+            if not found:
+                raise ConfigError(f"[{kind}] driver: {need[1]}")
+    if cfg.hands.driver == "mediapipe" and "hands" in kinds:
+        from labelbot.drivers.interfaces import DriverError
+        from labelbot.drivers.models import hand_model_path
+        try:
+            hand_model_path(cfg.hands.model_path)
+        except DriverError as exc:
+            raise ConfigError(f"[hands] model_path: {exc}") from None
+    if cfg.speech.driver == "pocketsphinx" and "speech" in kinds:
+        try:
+            import sounddevice  # noqa: F401 - needs the PortAudio shared library
+        except (ImportError, OSError) as exc:
+            raise ConfigError(f"[speech] driver: 'pocketsphinx' listens to the microphone, which needs PortAudio "
+                              f"(apt install libportaudio2): {exc}") from None
 
 
 def _unsupported(kind: str, driver: str) -> str:
@@ -28,20 +146,25 @@ def build_driver(kind: str, cfg, input_path: str | None = None):
         c = cfg.camera
         if c.driver == "k4a":
             from labelbot.drivers.camera_k4a import AzureKinectCamera
-            return AzureKinectCamera(**c.options)
+            return _build(kind, c.driver, AzureKinectCamera, **c.options)
         if c.driver == "replay":
             from labelbot.drivers.camera_replay import ReplayCamera
-            return ReplayCamera(**c.options)
+            return _build(kind, c.driver, ReplayCamera, **c.options)
         raise ValueError(_unsupported(kind, c.driver))
     if kind == "hands":
         h = cfg.hands
         if h.driver != "mediapipe":
             raise ValueError(_unsupported(kind, h.driver))
         from labelbot.drivers.hands_split import hand_tracker
-        return hand_tracker(h.model_path, split=h.split, mirrored_input=h.mirrored, **h.options)
+        check_options(kind, h.driver, h.options)
+        try:
+            return hand_tracker(h.model_path, split=h.split, mirrored_input=h.mirrored, **h.options)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"[hands.options] of driver 'mediapipe': {exc}") from None
     if kind == "speech":
         s = cfg.speech
         if s.driver == "typed":
+            check_options(kind, s.driver, s.options)
             from labelbot.drivers.speech_typed import TypedSpeech
             if input_path:
                 return TypedSpeech(open(input_path, encoding="utf-8"))
@@ -51,13 +174,13 @@ def build_driver(kind: str, cfg, input_path: str | None = None):
         if s.driver == "pocketsphinx":
             from labelbot.drivers.speech_offline import MicrophoneSource, PocketSphinxSpeech, WavFileSource
             source = WavFileSource(input_path, realtime=True) if input_path else MicrophoneSource()
-            return PocketSphinxSpeech(source, vocab, **s.options)
+            return _build(kind, s.driver, PocketSphinxSpeech, source, vocab, **s.options)
         if s.driver == "azure":
             import os
 
             from labelbot.drivers.speech_azure import AzureSpeech
-            return AzureSpeech(os.environ.get(s.azure_key_env), os.environ.get(s.azure_region_env), s.language,
-                               vocab, wav_path=input_path, **s.options)
+            return _build(kind, s.driver, AzureSpeech, os.environ.get(s.azure_key_env),
+                          os.environ.get(s.azure_region_env), s.language, vocab, wav_path=input_path, **s.options)
         raise ValueError(_unsupported(kind, s.driver))
     if kind == "slam":
         raise ValueError(_unsupported(kind, cfg.slam.driver) + "; SLAM poses come from RTAB-Map through "
