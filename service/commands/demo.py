@@ -23,9 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import logging
+    from labelbot.service.runtime.logs import setup_logging
 
-    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging("warning")
     if args.list_scenes:
         from labelbot.service.demo.run import describe_scenes
         for line in describe_scenes():

@@ -21,6 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="zenoh endpoint to connect to (repeatable; default: the service's)")
     parser.add_argument("--listen", action="append", metavar="ENDPOINT",
                         help="zenoh endpoint to listen on (default tcp/127.0.0.1:0, a free loopback port)")
+    parser.add_argument("--log-level", default="info", type=str.lower, choices=["debug", "info", "warning", "error"],
+                        help="log level (default: info; debug adds third-party INFO)")
     parser.add_argument("--input", metavar="FILE", help="speech: WAV file (pocketsphinx/azure) instead of the "
                         "microphone; typed: a text file instead of stdin")
 
@@ -35,9 +37,10 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.drivers.zenoh_io import publish_driver, publish_hands
     from labelbot.service.runtime.config import ConfigError, load_config
     from labelbot.service.runtime.drivers import build_driver
+    from labelbot.service.runtime.logs import setup_logging
     from labelbot.wire.bus import Bus, BusError, service_endpoints
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging(args.log_level)
     log = logging.getLogger(f"labelbot.driver.{args.kind}")
     try:
         cfg = load_config(args.config)

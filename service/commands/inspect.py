@@ -26,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "optional depth_scale (depth units per metre, default 1000 = mm)")
     parser.add_argument("--mirrored", action="store_true", help="the images are mirrored (selfie view)")
     parser.add_argument("--model", metavar="PATH", help="MediaPipe hand_landmarker.task (default: installed one)")
+    parser.add_argument("--debug", action="store_true", help="also show MediaPipe's and LiteRT's native INFO lines")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,6 +36,10 @@ def run(args: argparse.Namespace) -> int:
 
     import cv2
 
+    from labelbot.service.runtime.logs import quiet_native_logs
+
+    if not args.debug:
+        quiet_native_logs()  # MediaPipe/LiteRT print ~12 INFO lines per call otherwise
     from labelbot.drivers.hands import MediaPipeHandTracker
     from labelbot.drivers.interfaces import DriverError
 

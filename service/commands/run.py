@@ -3,18 +3,37 @@
 Loads and validates the config, opens the zenoh session (loopback only unless the config opts in to
 remote access), starts the configured drivers and the dialog, serves `labelbot ctl`, and runs until
 SIGTERM/SIGINT or a remote `shutdown`. On SIGTERM the view being written completes first.
+
+Exit codes: 0 stopped cleanly (or ``--check-config`` passed), 1 a driver or the bus failed at run time,
+2 a configuration error (one line naming the key).
 """
 from __future__ import annotations
 
 import argparse
 import sys
 
+EXAMPLE = """example:
+  labelbot run --config deploy/examples/replay.toml     # no hardware: replayed frames, typed speech
+  labelbot run --config /etc/labelbot/labelbot.toml --check-config
+
+exit codes: 0 stopped cleanly / config valid, 1 a driver or zenoh failed, 2 configuration error"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", help="labelbot TOML config (default: built-in defaults; "
-                        "see service/default_config.toml)")
-    parser.add_argument("--robot", help="robot name (overrides [robot] name)")
-    parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    parser.epilog = EXAMPLE
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.add_argument("--config", metavar="FILE", help="labelbot TOML config (default: the built-in defaults, "
+                        "every key listed in service/runtime/default_config.toml)")
+    parser.add_argument("--robot", help="robot name (overrides [robot] name; default 'robot')")
+    parser.add_argument("--check-config", action="store_true",
+                        help="validate the config and what its drivers need (options, extras, hand model, "
+                        "PortAudio) without opening a device, then exit 0, or 2 with the problem")
+    parser.add_argument("--waiting-every", type=float, default=10.0, metavar="S",
+                        help="repeat the 'waiting for ...' line every S seconds while nothing changes (default: 10)")
+    parser.add_argument("--log-level", default="info", type=str.lower,
+                        choices=["debug", "info", "warning", "error"],
+                        help="log level (default: info; debug also shows the INFO of MediaPipe, "
+                        "LiteRT and the state machine library)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -26,19 +45,27 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.drivers.interfaces import DriverError
     from labelbot.service.runtime import systemd
     from labelbot.service.runtime.config import ConfigError, load_config
-    from labelbot.service.runtime.drivers import build_drivers
-    from labelbot.service.runtime.node import ServiceNode
+    from labelbot.service.runtime.drivers import build_drivers, check_config
+    from labelbot.service.runtime.logs import setup_logging
     from labelbot.wire.bus import Bus, BusError
 
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging(args.log_level)
     log = logging.getLogger("labelbot.run")
     try:
         cfg = load_config(args.config)
         if args.robot:
             cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
+        check_config(cfg)
     except ConfigError as exc:
         print(f"labelbot run: {exc}", file=sys.stderr)
         return 2
+    if args.check_config:
+        print(f"labelbot run: config OK ({cfg.source or 'built-in defaults'}): camera {cfg.camera.driver}, "
+              f"hands {cfg.hands.driver}, speech {cfg.speech.driver}, slam {cfg.slam.driver}, base {cfg.base.driver}; "
+              f"datasets in {cfg.dataset.root_path}")
+        return 0
+    from labelbot.service.runtime.node import ServiceNode
+    from labelbot.service.runtime.waiting import WaitingReporter
 
     stop = threading.Event()
 
@@ -51,7 +78,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         with Bus(cfg) as bus:
             bus.advertise()
-            drivers = build_drivers(cfg, bus)
+            try:
+                drivers = build_drivers(cfg, bus)
+            except ConfigError as exc:
+                print(f"labelbot run: {exc}", file=sys.stderr)
+                return 2
             node = ServiceNode(cfg, bus, drivers)
             try:
                 node.start()
@@ -62,10 +93,13 @@ def run(args: argparse.Namespace) -> int:
             log.info("labelbot service for robot %r listening on %s; datasets in %s", cfg.robot.name,
                      ", ".join(bus.endpoints), cfg.dataset.root_path)
             systemd.notify("READY=1", f"STATUS=listening on {', '.join(bus.endpoints)}")
+            reporter = WaitingReporter(node.service.status, cfg.key_map(), repeat_s=args.waiting_every,
+                                       on_change=lambda text: systemd.notify(f"STATUS={text}")).start()
             beat = systemd.watchdog_interval_s()
             while not stop.is_set() and not node.wait(beat or 1.0):
                 if beat:
-                    systemd.notify("WATCHDOG=1", f"STATUS={node.service.status()['state']}")
+                    systemd.notify("WATCHDOG=1")
+            reporter.stop()
             systemd.notify("STOPPING=1")
             node.stop()
     except (BusError, ValueError, DriverError) as exc:
