@@ -70,8 +70,28 @@ def test_ctl_status_json_finds_the_service_without_flags(service, tmp_path):
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout) == STATUS
     r = ctl("status", "--robot", cfg.robot.name, tmp_path=tmp_path)
-    assert r.returncode == 0 and "state:       collecting" in r.stdout and "points:      4/6" in r.stdout
-    assert r.stdout.strip() == format_status(STATUS)
+    assert r.returncode == 0 and r.stdout.strip() == format_status(STATUS)
+    lines = r.stdout.splitlines()
+    assert lines[0].split() == ["state:", "collecting"] and ["points:", "4/6"] in [ln.split() for ln in lines]
+    assert "None" not in r.stdout and "last error:" in r.stdout
+
+
+def test_status_text_is_tidy():
+    text = format_status({"state": "idle", "object": None, "owner": None, "place": None, "points": 2,
+                          "point_names": ["P0", "P1"], "views_saved": 0, "view_ids": [], "session": None,
+                          "drivers": {"camera": "in-process"}, "stale_inputs": [], "prompt": "", "countdown": None,
+                          "last_error": None, "processed_stamp_ns": 1797293312219783642, "extra_key": 5})
+    lines = text.splitlines()
+    assert "None" not in text and "[]" not in text
+    assert "owner:" in text and any(ln.split() == ["owner:", "-"] for ln in lines)
+    assert any(ln.split() == ["last", "frame:", "1797293312219783642", "ns"] for ln in lines)
+    assert any(ln.split() == ["points:", "2/6", "(P0,", "P1)"] for ln in lines)
+    assert any(ln.split() == ["extra", "key:", "5"] for ln in lines)
+    # every value starts in one column, after a space
+    cols = {ln.index(":") for ln in lines}
+    assert all(ln[ln.index(":") + 1] == " " for ln in lines)
+    starts = {len(ln) - len(ln[ln.index(":") + 1:].lstrip()) for ln in lines}
+    assert len(starts) == 1 and cols
 
 
 def test_ctl_label_cancel_and_failures(service, tmp_path):
@@ -83,8 +103,12 @@ def test_ctl_label_cancel_and_failures(service, tmp_path):
     assert fake.calls == [("label", "start storage box space lee end"), ("cancel",)]
     r = ctl("abort", "--robot", cfg.robot.name, tmp_path=tmp_path)
     assert r.returncode == 1 and "RuntimeError: nothing to abort" in r.stderr
-    r = ctl("scan", "--robot", cfg.robot.name, tmp_path=tmp_path)
-    assert r.returncode == 1 and "scan is not supported" in r.stderr
+    r = ctl("scan", "--robot", cfg.robot.name, tmp_path=tmp_path)  # state collecting: nothing fitted
+    assert r.returncode == 1 and "scan refused: no box is fitted yet (state collecting, 4/6 points of toolbox)" in r.stderr
+    r = ctl("scan", "--robot", cfg.robot.name, "--json", tmp_path=tmp_path)
+    body = json.loads(r.stdout)
+    assert r.returncode == 1 and body["ok"] is False and body["exit_code"] == 1 and "no box is fitted" in body["error"]
+    assert ("scan",) not in fake.calls
     r = ctl("label", "--robot", cfg.robot.name, tmp_path=tmp_path)
     assert r.returncode == 2 and "label needs the label text" in r.stderr
 
@@ -104,6 +128,9 @@ def test_no_service_exit_3_says_where_it_looked(tmp_path):
     assert "no labelbot service for robot 'nobody'" in r.stderr and f"127.0.0.1:{port}" in r.stderr
     r = ctl("status", "--robot", "nobody", "--timeout", "1", tmp_path=tmp_path)
     assert r.returncode == 3 and "no runtime file at" in r.stderr and str(tmp_path) in r.stderr
+    r = ctl("status", "--json", "--robot", "nobody", "--timeout", "1", tmp_path=tmp_path)
+    body = json.loads(r.stdout)
+    assert r.returncode == 3 and body["ok"] is False and body["exit_code"] == 3 and "no labelbot service" in body["error"]
 
 
 def test_client_in_process_and_bad_requests(service):

@@ -1,8 +1,9 @@
 """`labelbot ctl status|cancel|abort|scan|label "…"|shutdown` — control a running service over zenoh.
 
-Finds the service without flags: the runtime file the service writes (see labelbot.service.bus), else
+Finds the service without flags: the runtime file the service writes (see labelbot.wire.bus), else
 the default endpoint of the config. Exit codes: 0 ok, 1 the service refused/failed, 2 usage or
-config error, 3 no service found, 4 timeout.
+config error, 3 no service found, 4 timeout. With ``--json`` an error is printed as
+``{"ok": false, "op", "error", "exit_code"}`` on stdout too (the message also goes to stderr).
 """
 from __future__ import annotations
 
@@ -11,9 +12,21 @@ import json
 import sys
 
 OPS = ("status", "cancel", "abort", "scan", "label", "shutdown")
+EXAMPLE = """examples:
+  labelbot ctl status
+  labelbot ctl label "start multimeter space park space room one zero four end" --robot turtle
+  labelbot ctl scan --json
+
+exit codes: 0 ok, 1 refused or failed, 2 usage or config error, 3 no service found, 4 timeout"""
+
+
+class Refused(Exception):
+    """The op makes no sense in the service's state; the message says why."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = EXAMPLE
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("op", choices=OPS, help="what to ask the service")
     parser.add_argument("text", nargs="?", help='label text for `label`, e.g. "start toolbox space park end"')
     parser.add_argument("--json", action="store_true", help="print the reply as JSON")
@@ -21,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
                         help="zenoh endpoint of the service, e.g. tcp/127.0.0.1:7447 (repeatable)")
     parser.add_argument("--config", help="a labelbot TOML config (robot name, keys, zenoh settings)")
-    parser.add_argument("--timeout", type=float, default=3.0, metavar="S", help="seconds to wait (default 3)")
+    parser.add_argument("--timeout", type=float, default=3.0, metavar="S", help="seconds to wait (default: 3)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,21 +50,22 @@ def run(args: argparse.Namespace) -> int:
     )
     from labelbot.wire.bus import Bus, BusError, service_endpoints
 
+    def fail(code: int, message: str) -> int:
+        print(f"labelbot ctl: {message}", file=sys.stderr)
+        if args.json:
+            print(json.dumps({"ok": False, "op": args.op, "error": message, "exit_code": code}, sort_keys=True))
+        return code
+
     if args.op == "label" and not (args.text and args.text.strip()):
-        print("labelbot ctl: label needs the label text, e.g. labelbot ctl label \"start toolbox end\"",
-              file=sys.stderr)
-        return 2
+        return fail(2, "label needs the label text, e.g. labelbot ctl label \"start toolbox end\"")
     if args.op != "label" and args.text:
-        print(f"labelbot ctl: {args.op} takes no text", file=sys.stderr)
-        return 2
+        return fail(2, f"{args.op} takes no text")
     if not args.timeout > 0:
-        print("labelbot ctl: --timeout must be > 0", file=sys.stderr)
-        return 2
+        return fail(2, "--timeout must be > 0")
     try:
         cfg = load_config(args.config)
     except ConfigError as exc:
-        print(f"labelbot ctl: {exc}", file=sys.stderr)
-        return 2
+        return fail(2, str(exc))
     if args.robot:
         cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
     if args.connect:
@@ -60,19 +74,20 @@ def run(args: argparse.Namespace) -> int:
         endpoints, where = service_endpoints(cfg)
     try:
         with Bus(cfg, listen=[], connect=endpoints, connect_timeout_s=min(args.timeout, 2.0)) as bus:
-            result = ControlClient(bus, where).request(args.op, args.text, args.timeout)
+            client = ControlClient(bus, where)
+            if args.op == "scan":
+                _check_scan(client.request("status", None, args.timeout))
+            result = client.request(args.op, args.text, args.timeout)
     except NoServiceError as exc:
-        print(f"labelbot ctl: {exc}", file=sys.stderr)
-        return 3
+        return fail(3, str(exc))
     except ControlTimeout as exc:
-        print(f"labelbot ctl: {exc}", file=sys.stderr)
-        return 4
+        return fail(4, str(exc))
+    except Refused as exc:
+        return fail(1, f"{args.op} refused: {exc}")
     except (ControlError, BusError) as exc:
-        print(f"labelbot ctl: {args.op} failed: {exc}", file=sys.stderr)
-        return 1
+        return fail(1, f"{args.op} failed: {exc}")
     except ValueError as exc:  # a bad robot name / key
-        print(f"labelbot ctl: {exc}", file=sys.stderr)
-        return 2
+        return fail(2, str(exc))
     if args.json:
         print(json.dumps(result, sort_keys=True))
     elif args.op == "status":
@@ -80,3 +95,16 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"{args.op}: " + (result.get("message") or "ok"))
     return 0
+
+
+def _check_scan(status: dict) -> None:
+    """A scan starts only from a fitted, checked box (dialog state ``ready``); anything else is refused."""
+    state = status.get("state")
+    if state == "ready":
+        return
+    if state in ("scan", "save"):
+        raise Refused(f"a scan is already running (state {state})")
+    points = status.get("points", 0)
+    what = f"{points}/6 points" + (f" of {status['object']}" if status.get("object") else "")
+    raise Refused(f"no box is fitted yet (state {state}, {what}); a scan starts once all six points "
+                  "are taken and the box is checked (state ready)")

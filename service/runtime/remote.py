@@ -127,18 +127,37 @@ class ControlClient:
         return reply["result"]
 
 
+# the order and labels of the status text; keys not listed here follow, sorted
+_STATUS_LINES = (("state", "state"), ("object", "object"), ("owner", "owner"), ("place", "place"),
+                 ("points", "points"), ("views_saved", "views saved"), ("session", "session"),
+                 ("drivers", "drivers"), ("stale_inputs", "stale inputs"), ("prompt", "prompt"),
+                 ("countdown", "countdown"), ("processed_stamp_ns", "last frame"), ("last_error", "last error"))
+_HIDDEN = {"schema", "point_names", "view_ids"}
+
+
+def _value(key: str, value: Any, status: Mapping[str, Any]) -> str:
+    if key == "points":
+        names = status.get("point_names") or []
+        return f"{value or 0}/6" + (f" ({', '.join(names)})" if names else "")
+    if key == "drivers":
+        return ", ".join(f"{k} {v}" for k, v in sorted((value or {}).items())) or "-"
+    if key == "processed_stamp_ns":
+        return f"{int(value)} ns" if value else "-"
+    if key == "countdown" and isinstance(value, Mapping):
+        return f"{value.get('command', '?')} {float(value.get('remaining_s', 0)):.1f} s"
+    if value is None or value == "" or value == [] or value == {}:
+        return "-"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(map(str, value))
+    return str(value)
+
+
 def format_status(status: Mapping[str, Any]) -> str:
-    """A readable multi-line summary of a status dict."""
-    lines = [f"state:       {status.get('state', '?')}",
-             f"object:      {status.get('object') or '-'}",
-             f"points:      {status.get('points', 0)}/6",
-             f"views saved: {status.get('views_saved', 0)}"]
-    drivers = status.get("drivers") or {}
-    if drivers:
-        lines.append("drivers:     " + ", ".join(f"{k} {v}" for k, v in sorted(drivers.items())))
-    extra = {k: v for k, v in status.items()
-             if k not in ("schema", "state", "object", "points", "views_saved", "drivers", "last_error")}
-    for k, v in sorted(extra.items()):
-        lines.append(f"{k + ':':<13}{v}")
-    lines.append(f"last error:  {status.get('last_error') or '-'}")
-    return "\n".join(lines)
+    """A readable multi-line summary of a status dict: one ``label: value`` per line, ``-`` for none."""
+    keys = [k for k, _ in _STATUS_LINES]
+    rows = [(label, _value(key, status.get(key), status)) for key, label in _STATUS_LINES
+            if key in status or key in ("state", "object", "points", "views_saved", "last_error")]
+    rows += [(k.replace("_", " "), _value(k, v, status)) for k, v in sorted(status.items())
+             if k not in keys and k not in _HIDDEN]
+    width = max(len(label) for label, _ in rows) + 2
+    return "\n".join(f"{label + ':':<{width}}{value}" for label, value in rows)
