@@ -193,7 +193,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
             service_box["node"] = node
             pacing.set()
             say(f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}; "
-                f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status`)")
+                f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status --robot {robot}`)")
             result = _loop(node, world, clock, dt, seen_state, events, say, max_sim_s, stall_s)
         finally:
             pacing.clear()
