@@ -106,9 +106,16 @@ def resolve_endpoints(endpoints: Sequence[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
+SYSTEM_RUNTIME_DIR = pathlib.Path("/run/labelbot")  # RuntimeDirectory=labelbot of deploy/labelbot.service
+
+
 def runtime_file(robot: str) -> pathlib.Path:
-    """Where a running service advertises its endpoints: ``$XDG_RUNTIME_DIR/labelbot/<robot>.json``,
+    """Where a running service advertises its endpoints: ``$RUNTIME_DIRECTORY/<robot>.json`` under systemd
+    (the unit's ``RuntimeDirectory=``, i.e. /run/labelbot), else ``$XDG_RUNTIME_DIR/labelbot/<robot>.json``,
     else ``~/.cache/labelbot/run/<robot>.json``."""
+    systemd_dir = os.environ.get("RUNTIME_DIRECTORY", "").split(":")[0]
+    if systemd_dir and os.path.isdir(systemd_dir):
+        return pathlib.Path(systemd_dir) / f"{robot}.json"
     base = os.environ.get("XDG_RUNTIME_DIR")
     if base and os.path.isdir(base):
         return pathlib.Path(base) / "labelbot" / f"{robot}.json"
@@ -122,6 +129,7 @@ def write_runtime_file(robot: str, endpoints: Sequence[str]) -> pathlib.Path:
     body = {"robot": robot, "endpoints": list(endpoints), "pid": os.getpid(), "started_ns": time.time_ns()}
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{robot}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o644)  # endpoints are no secret: `labelbot ctl` of another user reads the system one
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             json.dump(body, f)
         os.replace(tmp, path)
@@ -132,8 +140,17 @@ def write_runtime_file(robot: str, endpoints: Sequence[str]) -> pathlib.Path:
 
 
 def read_runtime_file(robot: str) -> dict | None:
-    """The advertised endpoints of a running service, or None (absent, unreadable, or its process is gone)."""
-    path = runtime_file(robot)
+    """The advertised endpoints of a running service, or None (absent, unreadable, or its process is gone).
+
+    Looks at this user's runtime file, then at the system service's (``/run/labelbot/<robot>.json``)."""
+    for path in dict.fromkeys([runtime_file(robot), SYSTEM_RUNTIME_DIR / f"{robot}.json"]):
+        found = _read_runtime(path)
+        if found is not None:
+            return found
+    return None
+
+
+def _read_runtime(path: pathlib.Path) -> dict | None:
     try:
         body = json.loads(path.read_text(encoding="utf-8"))
         pid = int(body["pid"])
@@ -153,7 +170,7 @@ def remove_runtime_file(robot: str) -> None:
     """Removes the runtime file if this process wrote it."""
     body = read_runtime_file(robot)
     if body is not None and body.get("pid") == os.getpid():
-        runtime_file(robot).unlink(missing_ok=True)
+        pathlib.Path(body["path"]).unlink(missing_ok=True)
 
 
 def service_endpoints(cfg: BusSettings) -> tuple[tuple[str, ...], str]:
