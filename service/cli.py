@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # name -> (module under labelbot.service.commands, one-line help)
@@ -21,16 +22,70 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+# one example per command (a command module may give its own EXAMPLE)
+EXAMPLES: dict[str, str] = {
+    "demo": "example:\n  labelbot demo --scene tiny --out demo-out/run1 --robot sim1",
+    "driver": "example:\n  labelbot driver camera --config deploy/examples/replay.toml\n\n"
+              "SLAM poses and the base come from the robot through zenoh-bridge-ros2dds, not from a labelbot "
+              "driver:\nmap their topics in the config's [keys] (slam_pose, base_odom, base_goal).",
+    "fit": "POINTS.json maps each of P0, P1, P2, P3, Aux1, Aux2 to one point [x, y, z] or to a list of\n"
+           "samples [[x, y, z], ...] (camera optical frame: x right, y down, z forward; metres), e.g.\n"
+           '  {"P0": [0.1, 0.2, 1.0], "P1": [0.1, 0.0, 1.0], "P2": [0.4, 0.0, 1.0], "P3": [0.4, 0.0, 1.2],\n'
+           '   "Aux1": [0.2, 0.0, 1.0], "Aux2": [0.3, 0.0, 1.0]}\n\n'
+           "example:\n  labelbot fit points.json --json\n\n"
+           "exit codes: 0 accepted, 1 rejected by the orientation check, 2 bad input",
+    "inspect": "example:\n  labelbot inspect photo.jpg --draw annotated/",
+    "export": "example:\n  labelbot export ~/labelbot-data/sessions/<session> --format coco --out coco/",
+}
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the examples' line breaks and shows every default that the help text does not already."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or default in (None, False, argparse.SUPPRESS) or not action.option_strings
+                or isinstance(action, argparse._HelpAction)):
+            return text
+        shown = " ".join(map(str, default)) if isinstance(default, (list, tuple)) else default
+        return f"{text} (default: {shown})"
+
+
+def version() -> str:
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+    try:
+        return dist_version("labelbot")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _top_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="labelbot",
+        prog="labelbot", formatter_class=HelpFormatter,
         description="Teach a mobile robot the objects of its world by pointing and speaking.",
-    )
+        epilog="example:\n  labelbot run --config deploy/examples/replay.toml\n\n"
+               "`labelbot COMMAND --help` shows each command's options, defaults and an example.")
+    parser.add_argument("--version", action="version", version=f"labelbot {version()}")
+    return parser
+
+
+def _add_command(sub, name: str) -> argparse.ArgumentParser:
+    module, help_text = COMMANDS[name]
+    mod = _load(module)
+    p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpFormatter,
+                       epilog=getattr(mod, "EXAMPLE", None) or EXAMPLES.get(name))
+    p.set_defaults(_module=module)
+    mod.add_arguments(p)
+    return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _top_parser()
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (module, help_text) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        p.set_defaults(_module=module)
-        _load(module).add_arguments(p)
+    for name in COMMANDS:
+        _add_command(sub, name)
     return parser
 
 
@@ -49,15 +104,20 @@ def main(argv: list[str] | None = None) -> int:
         build_parser().print_help()
         return 2
     module = COMMANDS[known.command][0]
-    full = argparse.ArgumentParser(prog="labelbot")
+    full = _top_parser()
     sub = full.add_subparsers(dest="command")
-    p = sub.add_parser(known.command, description=COMMANDS[known.command][1])
-    _load(module).add_arguments(p)
+    _add_command(sub, known.command)
     args = full.parse_args(argv)
     try:
-        return int(_load(module).run(args) or 0)
+        code = int(_load(module).run(args) or 0)
+        sys.stdout.flush()
+        return code
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `labelbot fit --json | head`: the reader left; no traceback
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

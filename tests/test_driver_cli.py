@@ -62,4 +62,7 @@ def test_driver_errors_are_clear(tmp_path):
     assert r.returncode == 2 and "[speech] driver: 'whisper' is not one of" in r.stderr
     r = subprocess.run([sys.executable, "-m", "labelbot.service.cli", "driver", "slam"],
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "[slam] driver 'zenoh'" in r.stderr
+    assert r.returncode == 2 and "invalid choice: 'slam'" in r.stderr  # not offered: it comes through the bridge
+    r = subprocess.run([sys.executable, "-m", "labelbot.service.cli", "driver", "--help"],
+                       capture_output=True, text=True, timeout=60)
+    assert "{camera,hands,speech}" in r.stdout and "zenoh-bridge-ros2dds" in r.stdout

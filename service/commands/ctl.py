@@ -25,8 +25,6 @@ class Refused(Exception):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.epilog = EXAMPLE
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("op", choices=OPS, help="what to ask the service")
     parser.add_argument("text", nargs="?", help='label text for `label`, e.g. "start toolbox space park end"')
     parser.add_argument("--json", action="store_true", help="print the reply as JSON")

@@ -1,16 +1,17 @@
 """`labelbot driver KIND [--config FILE]` — run one driver as its own process, publishing over zenoh.
 
-KIND is camera, hands, speech, slam or base; which implementation comes from the config section of
-that kind. The process listens on a free loopback port (so peers can reach it directly) and connects
-to the service (runtime file, else the config's endpoint, or ``--connect``). ``hands`` subscribes to
-the camera's color key. SIGTERM / SIGINT end it cleanly (exit 0).
+KIND is camera, hands or speech (SLAM poses and the base come through zenoh-bridge-ros2dds); which
+implementation comes from the config section of that kind. The process listens on a free loopback port
+(so peers can reach it directly) and connects to the service (runtime file, else the config's endpoint,
+or ``--connect``). ``hands`` subscribes to the camera's color key. SIGTERM / SIGINT end it cleanly (exit 0).
 """
 from __future__ import annotations
 
 import argparse
 import sys
 
-KINDS = ("camera", "hands", "speech", "slam", "base")
+# SLAM and the base come from the robot (RTAB-Map, its odometry) through zenoh-bridge-ros2dds
+KINDS = ("camera", "hands", "speech")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -20,8 +20,6 @@ exit codes: 0 stopped cleanly / config valid, 1 a driver or zenoh failed, 2 conf
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.epilog = EXAMPLE
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("--config", metavar="FILE", help="labelbot TOML config (default: the built-in defaults, "
                         "every key listed in service/runtime/default_config.toml)")
     parser.add_argument("--robot", help="robot name (overrides [robot] name; default 'robot')")
