@@ -271,3 +271,15 @@ def test_killed_writer_leaves_a_loadable_session(tmp_path):
             _check_view_complete(view)
     ids = [int(v.id) for v in session.views]
     assert ids == sorted(set(ids))
+
+
+def test_a_finished_session_leaves_no_lock_file(tmp_path):
+    objects = _scene()[:1]
+    T = _poses()[0]
+    with SessionWriter(tmp_path, INTR, objects, session_id="s") as w:
+        w.write_view(su.render(objects, T, INTR), T)
+        assert (tmp_path / "s" / ".lock").exists()
+    assert not (tmp_path / "s" / ".lock").exists()
+    with SessionWriter(tmp_path, INTR, objects, session_id="s"):  # a resumed session locks again
+        pass
+    assert not (tmp_path / "s" / ".lock").exists()

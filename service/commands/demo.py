@@ -9,12 +9,21 @@ from __future__ import annotations
 import argparse
 import sys
 
+# what a demo run writes into --out (a folder holding any of these is a previous run)
+PREVIOUS_RUN = ("report.txt", "report.json", "contact_sheet.jpg", "sim_truth.json")
+EXAMPLE = """example:
+  labelbot demo --scene tiny --out demo-out/run1 --robot sim1
+
+exit codes: 0 done, 1 the demo failed, 2 usage (e.g. --out holds a previous run)"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", default="paper_workspace",
                         help="a built-in scene name (see --list-scenes) or a scene TOML file")
     parser.add_argument("--seed", type=int, default=0, help="random seed (a run is deterministic for a seed)")
-    parser.add_argument("--out", default="demo-out", help="output folder (dataset, sim_truth.json, report)")
+    parser.add_argument("--out", default="demo-out", help="output folder (dataset, sim_truth.json, report); "
+                        "one that holds a previous run is refused unless --force (default: demo-out)")
+    parser.add_argument("--force", action="store_true", help="write into an --out folder that holds a previous run")
     parser.add_argument("--method", default="default", choices=["default", "paper"], help="box fitting method")
     parser.add_argument("--target", help="the object to label (overrides the scene's [person] target)")
     parser.add_argument("--list-scenes", action="store_true", help="print the built-in scenes and exit")
@@ -31,7 +40,16 @@ def run(args: argparse.Namespace) -> int:
         for line in describe_scenes():
             print(line)
         return 0
+    import pathlib
+
     from labelbot.service.demo.run import DemoError, SceneError, run_demo
+
+    out = pathlib.Path(args.out).expanduser()
+    previous = [name for name in PREVIOUS_RUN if (out / name).exists()]
+    if previous and not args.force:
+        print(f"labelbot demo: {out} already holds a demo run ({', '.join(previous)}); "
+              "choose another --out or add --force to overwrite it", file=sys.stderr)
+        return 2
 
     overrides = {"person": {"target": args.target}} if args.target else None
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))

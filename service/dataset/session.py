@@ -577,6 +577,8 @@ class SessionWriter:
         """Release the session lock (the index is always up to date on disk)."""
         if getattr(self, "_lock_fd", None) is not None:
             with contextlib.suppress(OSError):
+                (self.path / ".lock").unlink()  # while still holding it: a finished session has no lock file
+            with contextlib.suppress(OSError):
                 os.close(self._lock_fd)
             self._lock_fd = None
 

@@ -144,9 +144,10 @@ def _f(v) -> str:
     return "  n/a " if v is None else f"{float(v):6.2f}"
 
 
-def contact_sheet(session_dir: str | pathlib.Path, out_path: str | pathlib.Path, columns: int = 4,
-                  tile_width: int = 480) -> pathlib.Path | None:
-    """Tiles the previews of all views into one JPEG; returns its path (None without views)."""
+def contact_sheet(session_dir: str | pathlib.Path, out_path: str | pathlib.Path, columns: int | None = None,
+                  tile_width: int = 640) -> pathlib.Path | None:
+    """Tiles the previews of all views into a near-square grid JPEG with a large label over each tile
+    (view id, stop); returns its path (None without views). ``columns`` defaults to ceil(sqrt(views))."""
     session = load_session(session_dir)
     tiles = []
     for view in session.views:
@@ -155,14 +156,17 @@ def contact_sheet(session_dir: str | pathlib.Path, out_path: str | pathlib.Path,
             continue
         h = int(round(img.shape[0] * tile_width / img.shape[1]))
         tile = cv2.resize(img, (tile_width, h), interpolation=cv2.INTER_AREA)
-        cv2.putText(tile, view.id, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2, cv2.LINE_AA)
+        _label(tile, view.id)
         tiles.append(tile)
     if not tiles:
         return None
+    columns = columns or max(1, math.ceil(math.sqrt(len(tiles))))
     h = max(t.shape[0] for t in tiles)
-    tiles = [cv2.copyMakeBorder(t, 0, h - t.shape[0], 0, 0, cv2.BORDER_CONSTANT) for t in tiles]
+    gap = 6
+    tiles = [cv2.copyMakeBorder(t, 0, h - t.shape[0] + gap, 0, gap, cv2.BORDER_CONSTANT, value=(40, 40, 40))
+             for t in tiles]
     while len(tiles) % columns:
-        tiles.append(np.zeros_like(tiles[0]))
+        tiles.append(np.full_like(tiles[0], 40))
     rows = [np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)]
     ok, buf = cv2.imencode(".jpg", np.vstack(rows), [cv2.IMWRITE_JPEG_QUALITY, 85])
     if not ok:
@@ -170,6 +174,16 @@ def contact_sheet(session_dir: str | pathlib.Path, out_path: str | pathlib.Path,
     out = pathlib.Path(out_path)
     atomic_write_bytes(out, buf.tobytes())
     return out
+
+
+def _label(tile: np.ndarray, text: str) -> None:
+    """A large white label on a dark band across the top of the tile (readable at a glance)."""
+    scale = tile.shape[1] / 400.0          # ~1.6 at 640 px: letters ~35 px high
+    thickness = max(2, int(round(scale * 2)))
+    (w, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)
+    band = h + base + 16
+    tile[:band] = (tile[:band] * 0.35).astype(tile.dtype)
+    cv2.putText(tile, text, (12, 8 + h), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thickness, cv2.LINE_AA)
 
 
 def write_report(report: dict, out_dir: str | pathlib.Path, phases: dict | None = None) -> str:
