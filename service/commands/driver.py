@@ -1,16 +1,17 @@
 """`labelbot driver KIND [--config FILE]` — run one driver as its own process, publishing over zenoh.
 
-KIND is camera, hands, speech, slam or base; which implementation comes from the config section of
-that kind. The process listens on a free loopback port (so peers can reach it directly) and connects
-to the service (runtime file, else the config's endpoint, or ``--connect``). ``hands`` subscribes to
-the camera's color key. SIGTERM / SIGINT end it cleanly (exit 0).
+KIND is camera, hands or speech (SLAM poses and the base come through zenoh-bridge-ros2dds); which
+implementation comes from the config section of that kind. The process listens on a free loopback port
+(so peers can reach it directly) and connects to the service (runtime file, else the config's endpoint,
+or ``--connect``). ``hands`` subscribes to the camera's color key. SIGTERM / SIGINT end it cleanly (exit 0).
 """
 from __future__ import annotations
 
 import argparse
 import sys
 
-KINDS = ("camera", "hands", "speech", "slam", "base")
+# SLAM and the base come from the robot (RTAB-Map, its odometry) through zenoh-bridge-ros2dds
+KINDS = ("camera", "hands", "speech")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,6 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="zenoh endpoint to connect to (repeatable; default: the service's)")
     parser.add_argument("--listen", action="append", metavar="ENDPOINT",
                         help="zenoh endpoint to listen on (default tcp/127.0.0.1:0, a free loopback port)")
+    parser.add_argument("--log-level", default="info", type=str.lower, choices=["debug", "info", "warning", "error"],
+                        help="log level (default: info; debug adds third-party INFO)")
     parser.add_argument("--input", metavar="FILE", help="speech: WAV file (pocketsphinx/azure) instead of the "
                         "microphone; typed: a text file instead of stdin")
 
@@ -35,9 +38,10 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.drivers.zenoh_io import publish_driver, publish_hands
     from labelbot.service.runtime.config import ConfigError, load_config
     from labelbot.service.runtime.drivers import build_driver
+    from labelbot.service.runtime.logs import setup_logging
     from labelbot.wire.bus import Bus, BusError, service_endpoints
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging(args.log_level)
     log = logging.getLogger(f"labelbot.driver.{args.kind}")
     try:
         cfg = load_config(args.config)

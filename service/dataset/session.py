@@ -687,6 +687,8 @@ class SessionWriter:
         fd = getattr(self, "_lock_fd", None)
         if fd is not None:
             with contextlib.suppress(OSError):
+                (self.path / ".lock").unlink()  # while still holding it: a finished session has no lock file
+            with contextlib.suppress(OSError):
                 os.close(fd)
             self._lock_fd = None
 
