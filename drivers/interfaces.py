@@ -28,6 +28,9 @@ class DriverError(RuntimeError):
 
 class Driver(abc.ABC, Generic[M]):
     kind: str = "driver"
+    # True: the data comes from another process over the bus (then the bus's liveliness token says
+    # whether the driver is alive); False: the driver runs in this process
+    remote: bool = False
 
     @abc.abstractmethod
     def start(self, sink: Sink[M]) -> None: ...
@@ -57,6 +60,7 @@ class HandTracker(abc.ABC):
     """Turns a color image into hands. Not a source: the hands driver feeds it frames."""
 
     kind = "hands"
+    remote: bool = False           # a tracker always runs in this process
 
     @abc.abstractmethod
     def detect(self, color_rgb, stamp_ns: int, frame_seq: int = 0) -> HandsObservation: ...

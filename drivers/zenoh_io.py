@@ -180,6 +180,7 @@ class _Subscribed:
     """Shared start/stop of the subscriber-backed drivers."""
 
     role = ""
+    remote = True       # fed by another process over the bus
 
     def __init__(self, bus: Bus) -> None:
         self.bus = bus
@@ -272,6 +273,7 @@ class ZenohCamera(Camera):
     """
 
     KEEP = 8  # stamps kept while waiting for the other parts
+    remote = True       # fed by another process over the bus
 
     def __init__(self, bus: Bus, start_timeout_s: float = 5.0) -> None:
         self.bus = bus
