@@ -19,7 +19,6 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -63,14 +62,103 @@ class DemoResult:
     events: list = field(default_factory=list)
 
 
+class Lockstep:
+    """The demo's :class:`~labelbot.service.runtime.pacer.Pacer`: what the service reports, and waits on it.
+
+    The service's worker calls ``handled``, ``hold`` and the ``goal_*`` methods; the simulated base
+    (through :class:`_Paced`) reports delivered goals and the robot's bus the published dialog
+    state. The demo's loop waits on one condition for any of them, at most ``stall_s`` each time.
+    """
+
+    def __init__(self, stall_s: float) -> None:
+        self.stall_s = stall_s
+        self._cond = threading.Condition()
+        self._done: dict[str, int] = {}       # inbox kind -> stamp of the newest fully handled message
+        self._holding = False                 # a halt or the end of the scan waits for a write
+        self._goal: int | None = None         # the stop the base was sent to and has not reached
+        self._seen_state: str | None = None   # the dialog state the robot's bus saw last
+        self.last_error: Callable[[], str | None] = lambda: None
+
+    # --- the Pacer (the service's worker thread) --------------------------------------------------
+    def handled(self, kind: str, stamp_ns: int) -> None:
+        with self._cond:
+            self._done[kind] = max(self._done.get(kind, 0), stamp_ns)
+            self._cond.notify_all()
+
+    def hold(self, holding: bool) -> None:
+        with self._cond:
+            self._holding = holding
+            self._cond.notify_all()
+
+    def goal_sent(self, goal_id: int) -> None:
+        with self._cond:
+            self._goal = goal_id
+            self._cond.notify_all()
+
+    def goal_reached(self, goal_id: int) -> None:
+        self.goal_cancelled()
+
+    def goal_cancelled(self) -> None:
+        with self._cond:
+            self._goal = None
+            self._cond.notify_all()
+
+    # --- the simulated robot's side ------------------------------------------------------------
+    def base_commanded(self) -> None:
+        """The simulated base took a goal or a cancel."""
+        with self._cond:
+            self._cond.notify_all()
+
+    def state_published(self, state: str | None) -> None:
+        with self._cond:
+            self._seen_state = state
+            self._cond.notify_all()
+
+    # --- the demo's waits ---------------------------------------------------------------------
+    def _wait(self, done: Callable[[], bool], failure: Callable[[], str]) -> None:
+        deadline = time.monotonic() + self.stall_s
+        with self._cond:
+            while not done():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise DemoError(failure())
+                self._cond.wait(min(left, 0.05))
+
+    def wait_handled(self, kind: str, stamp_ns: int) -> None:
+        key = KIND_OF[kind]
+        self._wait(lambda: self._done.get(key, -1) >= stamp_ns,
+                   lambda: f"the service did not handle the {kind} message of t={stamp_ns / 1e9:.3f} s "
+                           f"within {self.stall_s:g} s (last error: {self.last_error()})")
+
+    def wait_released(self) -> None:
+        self._wait(lambda: not self._holding, lambda: "a view's write did not finish")
+
+    def wait_goal_delivered(self, world) -> None:
+        self._wait(lambda: self._goal is None or _world_goal(world) == self._goal,
+                   lambda: f"goal {self._goal} did not reach the simulated base")
+
+    def wait_state_published(self, current: Callable[[], str]) -> str:
+        """Waits until the robot's bus has seen the dialog's current state; returns it."""
+        state = current()
+
+        def seen() -> bool:
+            nonlocal state
+            state = current()
+            return self._seen_state == state
+        self._wait(seen, lambda: f"the dialog state {state!r} was not published")
+        return state
+
+
 class _Paced:
     """Wraps a sim driver so that, after each message is published, the demo waits for the service.
 
     It keeps the wrapped driver's interface (the zenoh publisher picks roles by interface).
     """
 
-    def __init__(self, driver: Driver, kind: str, wait: Callable[[str, int], None], throttle=None):
+    def __init__(self, driver: Driver, kind: str, wait: Callable[[str, int], None], throttle=None,
+                 commanded: Callable[[], None] | None = None):
         self._driver, self._kind, self._wait, self._throttle = driver, kind, wait, throttle
+        self._commanded = commanded or (lambda: None)
 
     def start(self, sink) -> None:
         def paced(message) -> None:
@@ -90,9 +178,11 @@ class _Paced:
 
     def send_goal(self, goal) -> None:
         self._driver.send_goal(goal)
+        self._commanded()
 
     def cancel(self) -> None:
         self._driver.cancel()
+        self._commanded()
 
 
 def _paced_class(kind: str):
@@ -102,8 +192,8 @@ def _paced_class(kind: str):
     return type(f"Paced{kind.title()}", (_Paced, base), {})
 
 
-def _make_paced(driver, kind: str, wait, throttle=None):
-    return _paced_class(kind)(driver, kind, wait, throttle)
+def _make_paced(driver, kind: str, wait, throttle=None, commanded=None):
+    return _paced_class(kind)(driver, kind, wait, throttle, commanded)
 
 
 def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_dir: str | pathlib.Path = "demo-out",
@@ -143,33 +233,25 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     settings = settings_from_config(cfg, stops=stops_deg)
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731
 
-    service_box: dict[str, Any] = {}
+    lockstep = Lockstep(stall_s)
     pacing = threading.Event()
 
     def wait_for(kind: str, stamp_ns: int) -> None:
-        node = service_box.get("node")
-        if node is None or not pacing.is_set():
-            return
-        done = node.service.done_ns
-        key = KIND_OF[kind]
-        deadline = time.monotonic() + stall_s
-        while done.get(key, -1) < stamp_ns:
-            if time.monotonic() > deadline:
-                raise DemoError(f"the service did not handle the {kind} message of t={stamp_ns / 1e9:.3f} s "
-                                f"within {stall_s:g} s (last error: {node.service.last_error})")
-            time.sleep(0.0002)
+        if pacing.is_set():
+            lockstep.wait_handled(kind, stamp_ns)
 
-    seen_state = {"state": None}
     events: list[dict] = []
     with Bus(cfg) as service_bus, Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_bus.endpoints,
                                       connect_timeout_s=2.0) as robot_bus:
         service_bus.advertise()
 
         def on_state(body) -> None:
-            seen_state["state"] = body.get("state")
+            lockstep.state_published(body.get("state"))
 
         robot_bus.subscribe("dialog_state", on_state, lambda r: msg.decode_json(r.payload, "dialog_state"))
-        node = ServiceNode(cfg, service_bus, build_drivers(cfg, service_bus), settings, clock=sim_ns)
+        node = ServiceNode(cfg, service_bus, build_drivers(cfg, service_bus), settings, clock=sim_ns,
+                           pacer=lockstep)
+        lockstep.last_error = lambda: node.service.last_error
         pubs = []
         try:
             camera = sim["camera"]
@@ -177,7 +259,8 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                 # hands come with the frames' stamps: while a frame is skipped, so are its hands
                 throttle = None if kind != "hands" else (
                     lambda o: abs(o.stamp_ns / 1e9 - camera.last_emit_s) < 1e-9)
-                pubs.append(publish_driver(robot_bus, _make_paced(sim[kind], kind, wait_for, throttle)))
+                pubs.append(publish_driver(robot_bus, _make_paced(sim[kind], kind, wait_for, throttle,
+                                                                  lockstep.base_commanded)))
             starter = threading.Thread(target=node.start, name="service-start", daemon=True)
             starter.start()
             dt = 1.0 / sc.camera.fps
@@ -190,11 +273,10 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
             for kind in ("camera", "hands", "speech", "slam", "base"):
                 if not service_bus.wait_alive(kind, 5.0):
                     raise DemoError(f"the simulated {kind} driver is not alive on the bus")
-            service_box["node"] = node
             pacing.set()
             say(f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}; "
                 f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status`)")
-            result = _loop(node, world, clock, dt, seen_state, events, say, max_sim_s, stall_s)
+            result = _loop(node, lockstep, world, clock, dt, events, say, max_sim_s)
         finally:
             pacing.clear()
             for p in pubs:
@@ -226,38 +308,21 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                       clock.now_s, events)
 
 
-def _loop(node, world, clock, dt, seen_state, events, say, max_sim_s, stall_s) -> dict:
+def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) -> dict:
     """Advances the world until the session is done; returns what happened."""
     service = node.service
     last_state = None
     rejections = 0
     label_t = None
-    def goal_delivered() -> None:
-        deadline = time.monotonic() + stall_s
-        while service.goal_in_flight is not None and _world_goal(world) != service.goal_in_flight:
-            if time.monotonic() > deadline:
-                raise DemoError(f"goal {service.goal_in_flight} did not reach the simulated base")
-            time.sleep(0.0005)
-
     while clock.now_s < max_sim_s:
         # a halt that waits for the previous view's write: the robot stands, and so does the
         # simulated clock (else wall-clock speed would decide when it drives on); the goal sent
         # once the write is done reaches the base at the same simulated time
-        deadline = time.monotonic() + stall_s
-        while service.holding_for_write:
-            if time.monotonic() > deadline:
-                raise DemoError("a view's write did not finish")
-            time.sleep(0.0005)
-        goal_delivered()
+        lockstep.wait_released()
+        lockstep.wait_goal_delivered(world)
         clock.advance(dt)
-        goal_delivered()   # goals the service sent while the clock was locked reach the base now
-        state = str(service.dialog.state)
-        deadline = time.monotonic() + stall_s
-        while seen_state["state"] != state:
-            if time.monotonic() > deadline:
-                raise DemoError(f"the dialog state {state!r} was not published")
-            time.sleep(0.0005)
-            state = str(service.dialog.state)
+        lockstep.wait_goal_delivered(world)   # goals the service sent while the clock was locked reach the base now
+        state = lockstep.wait_state_published(lambda: str(service.dialog.state))
         if state == last_state:
             continue
         world.set_dialog_state(state, clock.now_s)

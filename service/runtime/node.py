@@ -15,6 +15,7 @@ import numpy as np
 
 from labelbot.dialogs import events as ev
 from labelbot.service.runtime.config import Config
+from labelbot.service.runtime.pacer import Pacer
 from labelbot.service.runtime.remote import RemoteControl
 from labelbot.service.runtime.scan_plan import stops_from_list
 from labelbot.service.runtime.service import LabelingService, ServiceSettings
@@ -56,15 +57,15 @@ class ServiceNode:
     """
 
     def __init__(self, cfg: Config, bus: Bus, drivers: dict[str, Any], settings: ServiceSettings | None = None,
-                 clock: Callable[[], int] = time.time_ns):
+                 clock: Callable[[], int] = time.time_ns, pacer: Pacer | None = None):
         self.cfg = cfg
         self.bus = bus
         self.hold_s = float(cfg.dialog.get("hold_s", 1.0))
+        self._clock = clock
         self.service = LabelingService(settings or settings_from_config(cfg), camera=drivers["camera"],
                                        speech=drivers["speech"], slam=drivers["slam"], base=drivers.get("base"),
                                        hands=drivers.get("hands"), tracker=drivers.get("tracker"),
-                                       publish=self._publish, clock=clock)
-        self.service.alive_drivers = bus.alive
+                                       publish=self._publish, clock=clock, pacer=pacer, alive_drivers=bus.alive)
         self._remote: RemoteControl | None = None
         self._publish_lock = threading.Lock()
 
@@ -73,10 +74,10 @@ class ServiceNode:
         s = self.service
         self._remote = RemoteControl(self.bus, {
             "status": s.status,
-            "cancel": lambda: self._post(ev.RemoteCancel(stamp_s=s._now_s())),
-            "abort": lambda: self._post(ev.RemoteAbort(stamp_s=s._now_s())),
-            "scan": lambda: self._post(ev.RemoteScan(stamp_s=s._now_s())),
-            "label": lambda text: self._post(ev.RemoteLabel(stamp_s=s._now_s(), text=text)),
+            "cancel": lambda: self._post(ev.RemoteCancel(stamp_s=s.now_s())),
+            "abort": lambda: self._post(ev.RemoteAbort(stamp_s=s.now_s())),
+            "scan": lambda: self._post(ev.RemoteScan(stamp_s=s.now_s())),
+            "label": lambda text: self._post(ev.RemoteLabel(stamp_s=s.now_s(), text=text)),
             "shutdown": self._shutdown,
         })
 
@@ -113,6 +114,6 @@ class ServiceNode:
                         "progress": float(body["progress"])}), msg.JSON)
                 elif role == "dialog_state":
                     self.bus.publish("dialog_state", msg.encode_json("dialog_state", dict(
-                        body, stamp_ns=int(self.service._clock()))), msg.JSON)
+                        body, stamp_ns=int(self._clock()))), msg.JSON)
         except Exception:  # noqa: BLE001 - publishing must never stop the dialog
             log.exception("could not publish %s", role)

@@ -1,0 +1,103 @@
+"""What reaches the service's worker: typed inbox items, the inbox itself, and the frame buffer.
+
+Threads: drivers (each on its own thread), remote control and the writer thread call
+:meth:`Inbox.put`; only the worker thread calls :meth:`Inbox.get`. :class:`FrameBuffer` is filled
+by the worker and read by the worker (it is locked, so other readers are safe too).
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Literal, TypeAlias
+
+from labelbot.dialogs import events as ev
+from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+
+log = logging.getLogger("labelbot.service")
+
+InboxKind: TypeAlias = Literal["frame", "hands", "speech", "slam", "base", "remote", "written"]
+
+
+@dataclass(frozen=True)
+class WriteResult:
+    """The writer thread's report on one view: ``view_id`` once written, else None and ``reason``."""
+
+    stop_index: int
+    view_id: str | None
+    frame_stamp_ns: int
+    reason: str | None = None
+
+
+InboxMessage: TypeAlias = RGBDFrame | HandsObservation | Utterance | SlamPose | BaseState | ev.Event | WriteResult
+
+
+@dataclass(frozen=True)
+class InboxItem:
+    """One message for the worker: its ``kind`` says what ``message`` is."""
+
+    kind: InboxKind
+    message: InboxMessage
+
+    @property
+    def stamp_ns(self) -> int:
+        """The data stamp of a driver message; 0 for remote events and write results."""
+        if self.kind in ("remote", "written"):
+            return 0
+        return int(getattr(self.message, "stamp_ns", 0) or 0)
+
+
+class Inbox:
+    """A bounded queue of :class:`InboxItem`; a full inbox drops (and logs) the message."""
+
+    def __init__(self, maxsize: int = 2000) -> None:
+        self._queue: queue.Queue[InboxItem] = queue.Queue(maxsize=maxsize)
+
+    def put(self, kind: InboxKind, message: InboxMessage) -> None:
+        try:
+            self._queue.put_nowait(InboxItem(kind, message))
+        except queue.Full:
+            log.warning("inbox full; dropping a %s message", kind)
+
+    def get(self, timeout_s: float) -> InboxItem | None:
+        """The next item, or None after ``timeout_s`` without one."""
+        try:
+            return self._queue.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+
+class FrameBuffer:
+    """The most recent RGB-D frames by stamp (thread-safe), to pair hands and poses with depth."""
+
+    def __init__(self, size: int = 90) -> None:
+        self._frames: OrderedDict[int, RGBDFrame] = OrderedDict()
+        self._size = size
+        self._lock = threading.Lock()
+
+    def push(self, frame: RGBDFrame) -> None:
+        with self._lock:
+            self._frames[frame.stamp_ns] = frame
+            while len(self._frames) > self._size:
+                self._frames.popitem(last=False)
+
+    def latest(self) -> RGBDFrame | None:
+        with self._lock:
+            return next(reversed(self._frames.values()), None)
+
+    def nearest(self, stamp_ns: int, max_skew_ns: int) -> RGBDFrame | None:
+        with self._lock:
+            best = min(self._frames.values(), key=lambda f: abs(f.stamp_ns - stamp_ns), default=None)
+        if best is None or abs(best.stamp_ns - stamp_ns) > max_skew_ns:
+            return None
+        return best
+
+    def newest_first(self) -> list[RGBDFrame]:
+        with self._lock:
+            return list(reversed(self._frames.values()))
+
+    def first_after(self, stamp_ns: int) -> list[RGBDFrame]:
+        with self._lock:
+            return [f for s, f in self._frames.items() if s >= stamp_ns]

@@ -1,0 +1,232 @@
+"""The scan: the stops, the goal in flight, the capture at each halt, and what waits for a write.
+
+:class:`ScanSchedule` carries out the dialog's ``BeginScan``, ``SaveView`` and ``StopBase``. At a
+halt it waits for a frame after the halt and a SLAM pose for it (a pending save, retried on every
+frame and every loop until its deadline), hands the view to the writer and sends the base on to
+the next stop. Events that must not overtake a write still running (the next halt, the end of the
+scan) are held until the writer reports.
+
+Threads: only the service's worker thread calls it; the writer's reports reach it through the
+inbox (``on_written``).
+"""
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from labelbot.dialogs import events as ev
+from labelbot.drivers.interfaces import Base, Camera
+from labelbot.drivers.slam import SlamTracker
+from labelbot.service.runtime.inbox import FrameBuffer, WriteResult
+from labelbot.service.runtime.pacer import Pacer
+from labelbot.service.runtime.settings import NS, ServiceSettings
+from labelbot.service.runtime.status import StatusBoard
+from labelbot.service.runtime.writer import ViewWriter, WriteJob
+from labelbot.wire.types import BaseGoal, BaseState, RGBDFrame, SlamPose
+
+if TYPE_CHECKING:
+    from labelbot.service.dataset.labeling import LabeledObject
+
+log = logging.getLogger("labelbot.service")
+
+ViewSavedFn = Callable[[str, dict], None]
+
+
+@dataclass
+class _PendingSave:
+    stop_index: int
+    after_ns: int
+    deadline_ns: int
+    requested_ns: int = 0
+    last_reason: str = "waiting for a frame after the halt"
+
+
+def pose_after_is_due(newest_pose_ns: int, frame_ns: int, now_ns: int, wait_ns: int) -> bool:
+    """May a halt's frame be posed now? Yes once SLAM has a pose at or after the frame (so the pose
+    is interpolated), or when ``wait_ns`` has passed since the frame (then the nearest pose is used)."""
+    return newest_pose_ns >= frame_ns or now_ns - frame_ns >= wait_ns
+
+
+class ScanSchedule:
+    """One scan after another: where the base goes next and when a view is captured."""
+
+    def __init__(self, settings: ServiceSettings, *, base: Base | None, camera: Camera, frames: FrameBuffer,
+                 slam: SlamTracker, writer: ViewWriter, board: StatusBoard, post: Callable[[ev.Event], None],
+                 clock: Callable[[], int], pacer: Pacer, on_view_saved: ViewSavedFn | None = None) -> None:
+        self.settings = settings
+        self._base, self._camera, self._frames, self._slam = base, camera, frames, slam
+        self._writer, self._board, self._post, self._clock = writer, board, post, clock
+        self._pacer = pacer
+        self._on_view_saved = on_view_saved
+        self._session_id: int | None = None      # the open session (None: no scan)
+        self._object: LabeledObject | None = None
+        self._stops: tuple[BaseGoal, ...] = ()
+        self._next_stop = 0
+        self._goal_sent: int | None = None
+        self._pending_save: _PendingSave | None = None
+        self._base_state: BaseState | None = None
+        self._writes_pending = 0
+        self._held: list[ev.Event] = []
+        self._holding = False               # an event waits for a write (cleared once it is handled)
+        # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
+        # goal goes out at the capture
+        self.halt_timings: list[dict[str, float]] = []
+
+    def _now_s(self) -> float:
+        return self._clock() / NS
+
+    # --- inputs --------------------------------------------------------------------------------
+    def on_base(self, state: BaseState) -> None:
+        was_halted = self._base_state is not None and self._base_state.halted
+        self._base_state = state
+        goal = self._goal_sent
+        if goal is None or not state.halted or was_halted:
+            return
+        if state.goal_id is not None and state.goal_id != goal:
+            return
+        self._goal_sent = None
+        self._pacer.goal_reached(goal)
+        self._post_after_writes(ev.Halted(stamp_s=state.stamp_ns / NS, stop_index=goal))
+
+    def poll(self) -> None:
+        """A new frame or a loop of the worker: try the pending save, if any."""
+        if self._pending_save is not None:
+            self._try_save()
+
+    def on_written(self, result: WriteResult) -> None:
+        self._writes_pending -= 1
+        if result.view_id is None:
+            self._board.last_error = result.reason
+            self._post(ev.SaveFailed(stamp_s=self._now_s(), reason=result.reason or "the view was not saved"))
+        else:
+            self._board.views_saved.append(result.view_id)
+            if self._on_view_saved is not None:
+                self._on_view_saved(result.view_id, {"stop_index": result.stop_index,
+                                                     "stamp_ns": result.frame_stamp_ns})
+            self._post(ev.ViewSaved(stamp_s=result.frame_stamp_ns / NS, view_id=result.view_id))
+        if self._writes_pending == 0:
+            held, self._held = self._held, []
+            for event in held:
+                self._post(event)
+
+    def written_handled(self) -> None:
+        """A writer's report is fully handled: if nothing is held any more, the hold ends."""
+        if not self._held and self._holding:
+            self._holding = False
+            self._pacer.hold(False)
+
+    # --- actions -------------------------------------------------------------------------------
+    def begin(self, a: ev.BeginScan, obj: LabeledObject | None) -> None:
+        if self._session_id is not None:  # resuming after a pause: drive on where we were
+            if self._goal_sent is not None and self._base is not None:
+                stop = self._stops[self._goal_sent - 1]
+                self._pacer.goal_sent(self._goal_sent)
+                self._base.send_goal(BaseGoal(self._goal_sent, stop.x_m, stop.y_m, stop.yaw_rad))
+            else:
+                self._post(ev.Halted(stamp_s=self._now_s(), stop_index=self._next_stop))
+            return
+        if obj is None:
+            self._post(ev.SaveFailed(stamp_s=self._now_s(), reason="no accepted box to scan"))
+            return
+        frame = self._frames.latest()
+        intr = frame.intrinsics if frame is not None else self._camera.intrinsics
+        self._session_id, self._board.session_dir = self._writer.open_session(intr, obj)
+        self._object = obj
+        self._board.views_saved = []
+        self._next_stop = 0
+        if self.settings.plan == "around":
+            from labelbot.service.runtime.scan_plan import plan_around
+            self._stops = plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3],
+                                      self.settings.plan_count, self.settings.plan_radius_m)
+        else:
+            self._stops = tuple(self.settings.stops)
+        # The labeling location is the first stop (as in the paper); the base is already halted there.
+        self._post(ev.Halted(stamp_s=self._now_s(), stop_index=0))
+
+    def save_view(self, a: ev.SaveView) -> None:
+        now = self._clock()
+        since = now
+        if self._base_state is not None and self._base_state.halted and self._base_state.halted_since_ns:
+            since = max(self._base_state.halted_since_ns, 0)
+        self._pending_save = _PendingSave(stop_index=a.stop_index, after_ns=since,
+                                          deadline_ns=now + int(self.settings.save_timeout_s * NS), requested_ns=now)
+        self._try_save()
+
+    def stop_base(self) -> None:
+        """Cancels the goal in flight and any pending save."""
+        if self._goal_sent is not None:
+            self._pacer.goal_cancelled()
+        self._goal_sent = None
+        self._pending_save = None
+        if self._base is not None:
+            self._base.cancel()
+
+    def finish(self) -> None:
+        """The session is over: its writer closes after the views still being written."""
+        if self._session_id is not None:
+            self._writer.close_session()
+            self._session_id = None
+            self._object = None
+        self._held.clear()
+
+    # --- the capture -----------------------------------------------------------------------------
+    def _try_save(self) -> None:
+        p = self._pending_save
+        assert p is not None
+        wait_ns = int(self.settings.pose_wait_s * NS)
+        for frame in self._frames.first_after(p.after_ns):
+            latest = self._slam.latest
+            if latest is not None and not pose_after_is_due(latest.stamp_ns, frame.stamp_ns, self._clock(), wait_ns):
+                # a pose after the frame is on its way (SLAM latency): interpolate rather than take
+                # the nearest one; this also makes the capture independent of when it is asked for
+                p.last_reason = "waiting for a SLAM pose after the frame"
+                break               # (the deadline below still applies: SLAM may be lost)
+            pose, why = self._slam.pose_at(frame.stamp_ns, self.settings.max_skew_s)
+            if pose is None:
+                p.last_reason = why
+                continue
+            self._pending_save = None
+            if p.stop_index > 0:       # stop 0 is the labeling spot: the robot was standing anyway
+                self.halt_timings.append({"settle_s": (p.requested_ns - p.after_ns) / NS,
+                                          "capture_s": (self._clock() - p.requested_ns) / NS})
+            self._save(p.stop_index, frame, pose)
+            return
+        if self._clock() > p.deadline_ns:
+            self._pending_save = None
+            reason = f"stop {p.stop_index}: no time-consistent color, depth and pose ({p.last_reason})"
+            self._board.last_error = reason
+            log.warning(reason)
+            self._post(ev.SaveFailed(stamp_s=self._now_s(), reason=reason))
+            self._advance()
+
+    def _save(self, stop_index: int, frame: RGBDFrame, pose: SlamPose) -> None:
+        """Color, depth and pose are captured: the view is written on the writer thread while the
+        robot drives on to the next stop (the view enters the index only once complete)."""
+        assert self._session_id is not None and self._object is not None, "a save outside a scan"
+        self._writes_pending += 1
+        self._writer.write(WriteJob(self._session_id, stop_index, frame, pose, self._object))
+        self._advance()
+
+    def _advance(self) -> None:
+        """After a stop: drive to the next one, or tell the dialog the scan is over."""
+        self._next_stop += 1
+        stops = self._stops
+        if self._next_stop > len(stops) or self._base is None:
+            self._post_after_writes(ev.ScanFinished(stamp_s=self._now_s()))
+            return
+        goal = stops[self._next_stop - 1]
+        goal = BaseGoal(goal_id=self._next_stop, x_m=goal.x_m, y_m=goal.y_m, yaw_rad=goal.yaw_rad)
+        self._goal_sent = goal.goal_id
+        self._pacer.goal_sent(goal.goal_id)
+        self._base.send_goal(goal)
+
+    def _post_after_writes(self, event: ev.Event) -> None:
+        if self._writes_pending:
+            if not self._holding:
+                self._holding = True
+                self._pacer.hold(True)
+            self._held.append(event)
+        else:
+            self._post(event)

@@ -1,0 +1,163 @@
+"""The writer thread: refines the box per view, labels and writes each view, publishes its preview.
+
+Views are written on their own thread while the robot drives on to the next stop. The worker
+hands over work as typed, frozen jobs (:class:`OpenSession`, :class:`WriteJob`,
+:class:`CloseSession`), executed one after another in the order given; the writer reports each
+view back through the inbox as a :class:`~labelbot.service.runtime.inbox.WriteResult`.
+
+Threads: the public methods are called by the worker thread (``close`` by the thread that stops
+the service, after the worker has ended); everything they hand over runs on the writer thread.
+The open :class:`~labelbot.service.dataset.session.SessionWriter` and the refiner (the object's
+own points, kept at the first view of a session) live only on the writer thread; the refiner
+starts afresh when a job names a new session.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from labelbot.service.runtime.inbox import Inbox, WriteResult
+from labelbot.service.runtime.settings import ServiceSettings
+from labelbot.wire.types import CameraIntrinsics, RGBDFrame, SlamPose
+
+if TYPE_CHECKING:
+    from labelbot.service.dataset.labeling import LabeledObject, ViewLabels
+    from labelbot.service.dataset.session import SessionWriter
+    from labelbot.service.geometry.refine import ObjectRefiner
+
+log = logging.getLogger("labelbot.service")
+
+
+@dataclass(frozen=True)
+class OpenSession:
+    """From now on views go to ``writer`` (a session numbered ``session_id``)."""
+
+    session_id: int
+    writer: SessionWriter
+
+
+@dataclass(frozen=True)
+class WriteJob:
+    """One view to write: color, depth and pose captured at scan stop ``stop_index``."""
+
+    session_id: int
+    stop_index: int
+    frame: RGBDFrame
+    pose: SlamPose
+    obj: LabeledObject
+
+
+@dataclass(frozen=True)
+class CloseSession:
+    """The session is over: close its writer once the views before this job are written."""
+
+
+Job = OpenSession | WriteJob | CloseSession
+
+
+class ViewWriter:
+    """The writer thread and what only it touches (the open session, the refiner)."""
+
+    def __init__(self, settings: ServiceSettings, inbox: Inbox, publish: Callable[[str, Any], None]) -> None:
+        self.settings = settings
+        self._inbox = inbox
+        self._publish = publish
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="labelbot-writer")
+        self._next_session_id = 0           # worker thread
+        # writer thread only
+        self._session: SessionWriter | None = None
+        self._session_id: int | None = None
+        self._refiner: ObjectRefiner | None = None
+        self._refined_session: int | None = None
+
+    # --- worker thread ---------------------------------------------------------------------
+    def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject) -> tuple[int, str]:
+        """A new session for ``obj``: returns its id and folder. The SessionWriter is made here, on
+        the calling thread (so the folder exists and is known at once), and then handed over."""
+        from labelbot.service.dataset.session import SessionWriter
+        session = SessionWriter(self.settings.dataset_root, intrinsics, [obj])
+        self._next_session_id += 1
+        self._hand_over(OpenSession(self._next_session_id, session))
+        return self._next_session_id, str(session.path)
+
+    def write(self, job: WriteJob) -> None:
+        self._hand_over(job)
+
+    def close_session(self) -> None:
+        self._hand_over(CloseSession())
+
+    def close(self) -> None:
+        """Writes what was handed over, closes the open session and ends the writer thread."""
+        self._hand_over(CloseSession())
+        self._pool.shutdown(wait=True)
+
+    def _hand_over(self, job: Job) -> None:
+        self._pool.submit(self._run, job)
+
+    # --- writer thread ---------------------------------------------------------------------
+    def _run(self, job: Job) -> None:
+        if isinstance(job, WriteJob):
+            self._write_view(job)
+        elif isinstance(job, OpenSession):
+            self._session, self._session_id = job.writer, job.session_id
+        else:
+            session, self._session, self._session_id = self._session, None, None
+            if session is not None:
+                try:
+                    session.close()
+                except Exception:  # noqa: BLE001 - reported; the service goes on
+                    log.exception("closing the session failed")
+
+    def _write_view(self, job: WriteJob) -> None:
+        """Refine the box, label and write the view, then report to the worker."""
+        try:
+            if self._session is None or job.session_id != self._session_id:
+                raise RuntimeError(f"session {job.session_id} is not open")
+            view_id = self._label_and_write(job, self._session)
+        except Exception as exc:  # noqa: BLE001 - a failed save is reported, the scan goes on
+            log.exception("saving the view at stop %d failed", job.stop_index)
+            self._inbox.put("written", WriteResult(job.stop_index, None, job.frame.stamp_ns,
+                                                   f"stop {job.stop_index}: {exc}"))
+            return
+        self._inbox.put("written", WriteResult(job.stop_index, view_id, job.frame.stamp_ns))
+
+    def _label_and_write(self, job: WriteJob, writer: SessionWriter) -> str:
+        from labelbot.service.dataset.labeling import label_view
+        frame, obj, stop_index = job.frame, job.obj, job.stop_index
+        T_world_camera = job.pose.T_world_camerabase @ self.settings.T_camerabase_camera
+        refinement = None
+        if self.settings.refine:
+            from labelbot.service.geometry.refine import refine_for_view
+            if job.session_id != self._refined_session:
+                self._refiner, self._refined_session = None, job.session_id   # a new object
+            try:
+                self._refiner, refined, refinement = refine_for_view(self._refiner, obj, frame, T_world_camera)
+                obj = refined
+            except Exception:  # noqa: BLE001 - a failed refinement falls back to the SLAM pose
+                log.exception("refinement failed at stop %d; using the SLAM pose", stop_index)
+        labels = label_view([obj], frame, T_world_camera, margin_m=self.settings.margin_m)
+        view_id = writer.write_view(frame, T_world_camera, labels)
+        log.info("saved view %s at stop %d (%s)", view_id, stop_index,
+                 ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in writer.last_timings.items()))
+        if refinement is not None:
+            log.info("view %s box pose: %s%s (correction %.1f cm %.2f deg, fitness %s, rmse %s)", view_id,
+                     refinement.used, f" ({refinement.reason})" if refinement.reason else "",
+                     refinement.correction_m * 100, refinement.correction_deg, refinement.fitness,
+                     refinement.rmse_m)
+            try:
+                oid = writer.objects[0].id if getattr(writer, "objects", None) else obj.id
+                writer.record_refinement(oid, view_id, refinement.to_json(), T_world_camera)
+            except Exception:  # noqa: BLE001 - the record is extra; the view is saved
+                log.exception("could not record the refinement of view %s", view_id)
+        self._publish_preview(frame, labels)
+        return view_id
+
+    def _publish_preview(self, frame: RGBDFrame, labels: ViewLabels) -> None:
+        try:
+            from labelbot.service.dataset.preview import draw_preview
+            self._publish("preview", (frame.stamp_ns, draw_preview(frame.color_rgb, labels)))
+        except Exception:  # noqa: BLE001 - a preview must never stop a scan
+            log.exception("preview failed")
