@@ -1,0 +1,46 @@
+"""The service's settings: what the labeling service needs beyond its drivers.
+
+Built once from the validated config (``node.settings_from_config``) and never changed, so every
+thread of the service may read it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from labelbot.service.runtime.config import CameraConfig, GeometryConfig, ScanConfig, SlamConfig, SyncConfig
+from labelbot.wire.types import BaseGoal
+
+NS = 1_000_000_000
+
+
+_GEOMETRY, _SCAN, _SLAM, _SYNC, _CAMERA = GeometryConfig(), ScanConfig(), SlamConfig(), SyncConfig(), CameraConfig()
+
+
+@dataclass(frozen=True)
+class ServiceSettings:
+    """What the service needs beyond its drivers (built from the validated config by
+    ``node.settings_from_config``). The defaults are the config's own (one source: the dataclasses
+    of :mod:`labelbot.service.runtime.config`; tests/test_config_defaults.py checks it)."""
+
+    method: str = _GEOMETRY.method
+    tolerance_deg: float = _GEOMETRY.tolerance_deg
+    margin_m: tuple[float, ...] = tuple(_GEOMETRY.margin_m)
+    min_inliers: int = _GEOMETRY.min_inliers
+    max_spread_m: float = _GEOMETRY.max_spread_m
+    refine: bool = _GEOMETRY.refine           # align the box to the object's own points per view
+    max_skew_s: float = _SYNC.max_skew_s
+    pose_wait_s: float = _SYNC.pose_wait_s    # at a halt: wait this long for a SLAM pose after the frame
+    stale_after_s: float = _SLAM.stale_after_s
+    save_timeout_s: float = _SCAN.save_timeout_s
+    tick_s: float = 0.1                       # the dialog's clock tick (not configurable)
+    dataset_root: str = "labelbot-data"       # the config's root, resolved (~ expanded) by the node
+    T_camerabase_camera: np.ndarray = field(default_factory=lambda: np.eye(4))   # the node sets the mount
+    up_from: str = _CAMERA.up_from            # gravity: "slam" (map z), "tilt" (tilt_deg), "camera_y"
+    tilt_deg: float = _CAMERA.tilt_deg
+    stops: tuple[BaseGoal, ...] = ()          # scan stops after the labeling location (world frame)
+    plan: str = _SCAN.plan                    # "stops": the list above; "around": a circle (count, radius)
+    plan_count: int = _SCAN.count
+    plan_radius_m: float = _SCAN.radius_m
+    dialog: dict = field(default_factory=dict)
