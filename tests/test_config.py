@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pytest
 
@@ -88,11 +89,91 @@ def test_errors_name_the_key(tmp_path, text, message):
     assert str(tmp_path) in str(err.value)  # the file is named too
 
 
+def secure_file(tmp_path, *, mtls=True, listen=True, connect=True, acl=True, default="deny"):
+    """A zenoh JSON5 file for remote access; the keyword arguments leave parts out."""
+    for name in ("ca.pem", "robot-cert.pem", "robot-key.pem", "laptop-cert.pem", "laptop-key.pem"):
+        (tmp_path / name).write_text("not read by the config check\n")
+    tls = {"root_ca_certificate": str(tmp_path / "ca.pem"), "enable_mtls": mtls}
+    if listen:
+        tls.update(listen_certificate=str(tmp_path / "robot-cert.pem"), listen_private_key=str(tmp_path / "robot-key.pem"))
+    if connect:
+        tls.update(connect_certificate=str(tmp_path / "laptop-cert.pem"),
+                   connect_private_key=str(tmp_path / "laptop-key.pem"))
+    body = {"transport": {"link": {"tls": tls}}}
+    if acl:
+        body["access_control"] = {"enabled": True, "default_permission": default, "rules": [], "subjects": [],
+                                  "policies": []}
+    path = tmp_path / "zenoh-tls.json5"
+    path.write_text(json.dumps(body))
+    return str(path)
+
+
 def test_remote_access_is_an_explicit_choice(tmp_path):
-    cfg = parse_config({"zenoh": {"listen": ["tls/0.0.0.0:7447"], "remote_access": True}})
+    z = {"listen": ["tls/0.0.0.0:7447"], "remote_access": True, "config_file": secure_file(tmp_path)}
+    cfg = parse_config({"zenoh": z})
     assert cfg.zenoh.listen_endpoints == ("tls/0.0.0.0:7447",)
+    cfg = parse_config({"zenoh": {**z, "listen": [], "connect": ["quic/[2001:db8::1]:7447"]}})
+    assert cfg.zenoh.connect == ("quic/[2001:db8::1]:7447",)
     with pytest.raises(ConfigError, match="config_file"):
         parse_config({"zenoh": {"config_file": str(tmp_path / "missing.json5")}})
+
+
+def test_the_default_stays_loopback_tcp_without_a_file():
+    cfg = parse_config({})
+    assert cfg.zenoh.listen_endpoints == ("tcp/127.0.0.1:7447",) and cfg.zenoh.config_file is None
+    parse_config({"zenoh": {"listen": ["tcp/[::1]:7447", "tcp/localhost:0"], "connect": ["tcp/127.0.0.1:7448"]}})
+
+
+@pytest.mark.parametrize("zenoh, message", [
+    # the old prefix test let these through
+    ({"listen": ["tcp/127.attacker.example:7462"]}, "[zenoh] listen: 'tcp/127.attacker.example:7462' is not a loopback"),
+    ({"listen": ["tcp/127.0.0.1:7447#iface=eth0"]}, "[zenoh] listen: 'tcp/127.0.0.1:7447#iface=eth0' is not a loopback"),
+    # connect endpoints were never checked
+    ({"connect": ["tcp/192.168.1.20:7447"]}, "[zenoh] connect: 'tcp/192.168.1.20:7447' is not a loopback"),
+    ({"connect": ["tcp/127.attacker.example:7462"]}, "[zenoh] connect: 'tcp/127.attacker.example:7462' is not"),
+    # malformed endpoints name the key and the value
+    ({"listen": ["127.0.0.1:7447"]}, "[zenoh] listen: '127.0.0.1:7447': must start with <protocol>/"),
+    ({"connect": ["tcp/127.0.0.1"]}, "[zenoh] connect: 'tcp/127.0.0.1'"),
+    ({"connect": ["tcp/127.0.0.1:99999"]}, "[zenoh] connect: 'tcp/127.0.0.1:99999'"),
+    ({"connect": ["tcp/127.0.0.1:0"]}, "[zenoh] connect: 'tcp/127.0.0.1:0': port 0 cannot be connected to"),
+    # remote_access alone is not enough
+    ({"listen": ["tcp/0.0.0.0:7447"], "remote_access": True}, "[zenoh] listen: 'tcp/0.0.0.0:7447' is not loopback and not TLS"),
+    ({"connect": ["tcp/robot.local:7447"], "remote_access": True},
+     "[zenoh] connect: 'tcp/robot.local:7447' is not loopback and not TLS"),
+    ({"listen": ["tls/0.0.0.0:7447"], "remote_access": True}, "[zenoh] config_file: missing; listen 'tls/0.0.0.0:7447'"),
+    ({"connect": ["tls/robot.local:7447"], "remote_access": True}, "[zenoh] config_file: missing; connect"),
+])
+def test_remote_access_holes_are_closed(zenoh, message):
+    with pytest.raises(ConfigError) as err:
+        parse_config({"zenoh": zenoh})
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("key, endpoint, parts, message", [
+    ("listen", "tls/0.0.0.0:7447", {"mtls": False}, "does not enable mutual TLS"),
+    ("listen", "tls/0.0.0.0:7447", {"listen": False}, "has no transport/link/tls/listen_certificate"),
+    ("connect", "tls/robot.local:7447", {"connect": False}, "has no transport/link/tls/connect_certificate"),
+    ("listen", "quic/0.0.0.0:7447", {"acl": False}, "does not enable access control"),
+    ("connect", "tls/robot.local:7447", {"acl": False}, "does not enable access control"),
+    ("listen", "tls/0.0.0.0:7447", {"default": "allow"}, 'default_permission must be "deny"'),
+])
+def test_remote_access_needs_mutual_tls_and_access_control(tmp_path, key, endpoint, parts, message):
+    z = {key: [endpoint], "remote_access": True, "config_file": secure_file(tmp_path, **parts)}
+    with pytest.raises(ConfigError) as err:
+        parse_config({"zenoh": z})
+    text = str(err.value)
+    assert text.startswith("[zenoh] config_file:") and message in text and f"[zenoh] {key} has {endpoint!r}" in text
+
+
+def test_the_zenoh_file_is_read_by_zenoh(tmp_path):
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ transport: { linkk: {} } }")
+    with pytest.raises(ConfigError, match=r"\[zenoh\] config_file: .* is not a usable zenoh configuration: .*linkk"):
+        parse_config({"zenoh": {"config_file": str(bad)}})
+    path = secure_file(tmp_path)
+    (tmp_path / "ca.pem").unlink()
+    with pytest.raises(ConfigError, match="root_ca_certificate .*ca.pem' does not exist"):
+        parse_config({"zenoh": {"listen": ["tls/0.0.0.0:7447"], "remote_access": True, "config_file": path}})
 
 
 def test_missing_file(tmp_path):

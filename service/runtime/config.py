@@ -7,6 +7,7 @@ Unknown sections and keys are rejected. The packaged ``default_config.toml`` lis
 """
 from __future__ import annotations
 
+import json
 import math
 import pathlib
 import tomllib
@@ -15,6 +16,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from labelbot.wire.bus import DEFAULT_PORT, ZenohConfig  # noqa: F401 (DEFAULT_PORT is part of the config's API)
+from labelbot.wire.endpoints import Endpoint, EndpointError, parse_endpoint
 from labelbot.wire.keys import DEFAULT_ROBOT, ROLES, KeyExprError, Keys, check_key
 
 DEFAULT_CONFIG_FILE = pathlib.Path(__file__).with_name("default_config.toml")
@@ -234,10 +236,87 @@ def _section(name: str, raw: Any):
     return cls(**values)
 
 
-def _is_loopback(endpoint: str) -> bool:
-    # <proto>/<host>:<port>[#...] ; loopback hosts only
-    host = endpoint.split("/", 1)[-1].split("#", 1)[0].rsplit(":", 1)[0].strip("[]")
-    return host in ("127.0.0.1", "localhost", "::1") or host.startswith("127.")
+# --- zenoh endpoints and remote access (docs/remote-access.md) ----------------------------------
+
+# what a zenoh JSON5 file must set before labelbot listens or connects beyond loopback
+_TLS = "transport/link/tls"
+_TLS_FILES = {"root CA": ("root_ca_certificate",),
+              "listen": ("listen_certificate", "listen_private_key"),
+              "connect": ("connect_certificate", "connect_private_key")}
+
+
+def _endpoints(key: str, endpoints: tuple[str, ...]) -> list[Endpoint]:
+    out = []
+    for text in endpoints:
+        try:
+            out.append(parse_endpoint(text))
+        except EndpointError as exc:
+            raise ConfigError(f"[zenoh] {key}: {exc}") from None
+    return out
+
+
+def _zenoh_json(conf: Any, path: str) -> Any:
+    return json.loads(conf.get_json(path))
+
+
+def _load_zenoh_file(config_file: str) -> Any:
+    import zenoh
+    path = pathlib.Path(config_file).expanduser()
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        why = str(exc).split(" at /", 1)[0].strip()     # zenoh appends its source location
+        raise ConfigError(f"[zenoh] config_file: {config_file!r} is not a usable zenoh configuration: {why}") from None
+
+
+def _check_secure_file(z: ZenohConfig, conf: Any, need: tuple[str, ...], why: str) -> None:
+    """Raises ConfigError unless ``conf`` has mutual TLS (CA and the certificate+key of ``need``) and a
+    deny-by-default access control."""
+    where = f"[zenoh] config_file: {z.config_file!r} (needed because {why})"
+    if _zenoh_json(conf, f"{_TLS}/enable_mtls") is not True:
+        raise ConfigError(f"{where} does not enable mutual TLS: set {_TLS}/enable_mtls = true")
+    for part in ("root CA", *need):
+        for name in _TLS_FILES[part]:
+            value = _zenoh_json(conf, f"{_TLS}/{name}")
+            if value is None and _zenoh_json(conf, f"{_TLS}/{name}_base64") is None:
+                raise ConfigError(f"{where} has no {_TLS}/{name} (the {part} certificate/key of mutual TLS)")
+            if value is not None and not pathlib.Path(str(value)).expanduser().is_file():
+                raise ConfigError(f"{where}: {_TLS}/{name} {value!r} does not exist")
+    if _zenoh_json(conf, "access_control/enabled") is not True:
+        raise ConfigError(f"{where} does not enable access control: set access_control/enabled = true "
+                          "with rules for operators and viewers")
+    if _zenoh_json(conf, "access_control/default_permission") != "deny":
+        raise ConfigError(f"{where}: access_control/default_permission must be \"deny\" (allow what each "
+                          "subject may do, nothing else)")
+
+
+def check_zenoh(z: ZenohConfig, listen: tuple[str, ...] | None = None,
+                connect: tuple[str, ...] | None = None) -> None:
+    """The remote-access rule for every listen and connect endpoint (``None`` = the configured ones).
+
+    Loopback endpoints are always allowed. Anything else needs ``remote_access = true``, a TLS
+    protocol (tls, quic) and ``config_file`` with mutual TLS and deny-by-default access control.
+    Raises :class:`ConfigError` naming the key and what is missing.
+    """
+    listen_eps = _endpoints("listen", z.listen_endpoints if listen is None else listen)
+    connect_eps = _endpoints("connect", z.connect if connect is None else connect)
+    for ep in connect_eps:
+        if ep.port == 0:
+            raise ConfigError(f"[zenoh] connect: {ep.text!r}: port 0 cannot be connected to")
+    conf = _load_zenoh_file(z.config_file) if z.config_file is not None else None
+    beyond = [("listen", ep) for ep in listen_eps if not ep.is_loopback]
+    beyond += [("connect", ep) for ep in connect_eps if not ep.is_loopback]
+    for key, ep in beyond:
+        if not z.remote_access:
+            raise ConfigError(f"[zenoh] {key}: {ep.text!r} is not a loopback address; reaching beyond this "
+                              "machine needs remote_access = true (see docs/remote-access.md)")
+        if not ep.is_tls:
+            raise ConfigError(f"[zenoh] {key}: {ep.text!r} is not loopback and not TLS; beyond this machine "
+                              "use tls/ or quic/ with mutual TLS (see docs/remote-access.md)")
+        if conf is None:
+            raise ConfigError(f"[zenoh] config_file: missing; {key} {ep.text!r} goes beyond this machine and "
+                              "needs a zenoh JSON5 file with mutual TLS and access control")
+        _check_secure_file(z, conf, (key,), f"[zenoh] {key} has {ep.text!r}")
 
 
 def parse_config(raw: Mapping[str, Any], source: str | None = None) -> Config:
@@ -272,15 +351,9 @@ def parse_config(raw: Mapping[str, Any], source: str | None = None) -> Config:
     z = cfg.zenoh
     if z.port > 65535:
         raise ConfigError(f"[zenoh] port: {z.port} is not a TCP port (1..65535)")
-    for ep in z.listen + z.connect:
-        if "/" not in ep:
-            raise ConfigError(f"[zenoh] endpoint {ep!r}: must look like tcp/127.0.0.1:7447 or tls/host:7447")
-    public = [ep for ep in z.listen if not _is_loopback(ep)]
-    if public and not z.remote_access:
-        raise ConfigError(f"[zenoh] listen: {public[0]!r} is not a loopback address; listening beyond this "
-                          "machine needs remote_access = true (see docs/remote-access.md)")
     if z.config_file is not None and not pathlib.Path(z.config_file).expanduser().is_file():
         raise ConfigError(f"[zenoh] config_file: {z.config_file!r} does not exist")
+    check_zenoh(z)
     return cfg
 
 
