@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import threading
+import time
 import uuid
 
 import pytest
@@ -119,3 +120,18 @@ def test_client_in_process_and_bad_requests(service):
     with Bus(other, listen=[], connect=cfg.zenoh.listen_endpoints) as bus:
         with pytest.raises(NoServiceError, match="robot 'ghost'"):
             ControlClient(bus).request("status", timeout_s=0.5)
+
+
+def test_status_is_served_apart_from_control(service):
+    """The status queryable and heartbeat on the status key: what a read-only client may be allowed."""
+    cfg, _, _ = service
+    beats = []
+    with Bus(cfg, listen=[], connect=cfg.zenoh.listen_endpoints) as bus:
+        bus.subscribe("status", beats.append)
+        assert bus.wait_alive("service", 5.0)
+        assert json.loads(bus.query("status", b"", 5.0))["object"] == "toolbox"
+        deadline = time.monotonic() + 5.0
+        while not beats and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert beats and json.loads(beats[0].payload)["schema"] == "labelbot/status/v1"
+        assert ControlClient(bus, "test").request("status") == STATUS

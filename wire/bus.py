@@ -73,6 +73,10 @@ class QueryTimeout(BusError):
     """A query got no reply in time."""
 
 
+class QueryUnanswered(QueryTimeout):
+    """A query ended early without any reply: nothing answers the key, or access control dropped it."""
+
+
 @dataclass(frozen=True)
 class Received:
     """One sample as a subscriber sees it. ``deleted`` is a zenoh DELETE (no payload)."""
@@ -249,6 +253,10 @@ class Bus:
         self.close()
 
     @property
+    def is_open(self) -> bool:
+        return self._session is not None
+
+    @property
     def session(self):
         if self._session is None:
             raise BusError("the bus is not open (use `with Bus(cfg) as bus:`)")
@@ -369,14 +377,19 @@ class Bus:
     def query(self, role: str, payload: bytes = b"", timeout_s: float = 3.0) -> bytes:
         """Sends one query and returns the first reply's payload.
 
-        Raises :class:`QueryTimeout` when nothing answers within ``timeout_s`` and :class:`BusError`
-        for an error reply.
+        Raises :class:`QueryTimeout` when nothing answers within ``timeout_s``,
+        :class:`QueryUnanswered` (a QueryTimeout) when zenoh ends the query early without a reply
+        (no queryable on the key, or access control dropped it), and :class:`BusError` for an error reply.
         """
         key = self.keys.key(role)
+        started = time.monotonic()
         replies = self.session.get(key, payload=payload, timeout=timeout_s)
         for reply in replies:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
             err = reply.err
             raise BusError(f"query {key} failed: {err.payload.to_bytes().decode('utf-8', 'replace')}")
+        if time.monotonic() - started < 0.8 * timeout_s:
+            raise QueryUnanswered(f"no reply on {key}: the query ended without an answer (nothing answers "
+                                  "that key, or access control denied it)")
         raise QueryTimeout(f"no reply on {key} within {timeout_s:g} s")

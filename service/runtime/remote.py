@@ -5,15 +5,22 @@ Request ``labelbot/control_request/v1``: ``{"op": "status"|"cancel"|"abort"|"sca
 Reply ``labelbot/control_reply/v1``: ``{"op", "ok": bool, "result": {...}, "error": str|null}``.
 The service declares the liveliness token ``alive/service``; a client first checks it so "no service"
 and "service does not answer" are told apart.
+
+Status is also served apart from the commands, on the ``status`` key: a queryable answering the
+``labelbot/status/v1`` JSON and a heartbeat publication of it (every ``status_period_s``). Zenoh's
+access control can then let read-only clients (viewers) query and subscribe ``status`` while only
+operators may query ``control`` (docs/remote-access.md). ``ControlClient.request("status")`` asks
+the ``status`` queryable first and falls back to ``control`` for a service without one.
 """
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from labelbot.wire.bus import Bus, BusError, QueryTimeout
-from labelbot.wire.messages import MessageError, decode_json, encode_json
+from labelbot.wire.bus import Bus, BusError, QueryTimeout, QueryUnanswered
+from labelbot.wire.messages import JSON, MessageError, decode_json, encode_json
 
 log = logging.getLogger(__name__)
 
@@ -36,10 +43,12 @@ class RemoteControl:
     """Serves control requests on ``bus`` with ``handlers``: op -> callable returning a dict.
 
     ``label`` is called with the text, the others without arguments. Ops without a handler reply
-    ``ok: false`` with "not supported". Declares the ``service`` liveliness token.
+    ``ok: false`` with "not supported". Declares the ``status`` queryable, publishes the status every
+    ``status_period_s`` (None: never) and declares the ``service`` liveliness token.
     """
 
-    def __init__(self, bus: Bus, handlers: Mapping[str, Callable[..., dict]]) -> None:
+    def __init__(self, bus: Bus, handlers: Mapping[str, Callable[..., dict]],
+                 status_period_s: float | None = 1.0) -> None:
         unknown = sorted(set(handlers) - set(OPS))
         if unknown:
             raise ValueError(f"unknown control op {unknown[0]!r}; ops are {', '.join(OPS)}")
@@ -47,8 +56,30 @@ class RemoteControl:
             raise ValueError("RemoteControl needs a status handler")
         self.bus = bus
         self.handlers = dict(handlers)
+        self._stop = threading.Event()
         self._queryable = bus.queryable("control", self._answer)
+        self._status_queryable = bus.queryable("status", lambda _request: self._status_json())
+        self._heartbeat: threading.Thread | None = None
+        if status_period_s is not None:
+            if not status_period_s > 0:
+                raise ValueError(f"status_period_s must be > 0, got {status_period_s!r}")
+            self._heartbeat = threading.Thread(target=self._beat, args=(float(status_period_s),),
+                                               name="labelbot-status", daemon=True)
+            self._heartbeat.start()
         self._token = bus.declare_alive("service")
+
+    def _status_json(self) -> bytes:
+        return encode_json("status", self.handlers["status"]())
+
+    def _beat(self, period_s: float) -> None:
+        while not self._stop.is_set():
+            try:
+                self.bus.publish("status", self._status_json(), JSON)
+            except Exception as exc:  # noqa: BLE001 - a failed heartbeat must not end the service
+                if self._stop.is_set() or not self.bus.is_open:
+                    return                  # closed (the bus may close before this object)
+                log.warning("could not publish the status: %s: %s", type(exc).__name__, exc)
+            self._stop.wait(period_s)
 
     def _answer(self, request: bytes) -> bytes:
         op = "?"
@@ -80,7 +111,10 @@ class RemoteControl:
             return reply
 
     def close(self) -> None:
-        for obj in (self._queryable, self._token):
+        self._stop.set()
+        if self._heartbeat is not None:
+            self._heartbeat.join(timeout=5.0)
+        for obj in (self._queryable, self._status_queryable, self._token):
             try:
                 obj.undeclare()
             except Exception:  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
@@ -109,11 +143,18 @@ class ControlClient:
             raise NoServiceError(f"no labelbot service for robot {self.bus.keys.robot!r} found "
                                  f"(looked at {self.where or 'the configured endpoints'}; no "
                                  f"{self.bus.keys.alive('service')} token within {timeout_s:g} s)")
+        if op == "status":
+            status = self._status(timeout_s)
+            if status is not None:
+                return status
         body: dict[str, Any] = {"op": op}
         if text is not None:
             body["text"] = text
         try:
             raw = self.bus.query("control", encode_json("control_request", body), timeout_s)
+        except QueryUnanswered:
+            raise ControlError(f"the service took no {op!r} request from this client: the query ended "
+                               "without a reply (access control may not allow it from this client)") from None
         except QueryTimeout:
             raise ControlTimeout(f"the service is alive but did not answer {op!r} within {timeout_s:g} s") from None
         except BusError as exc:
@@ -125,6 +166,23 @@ class ControlClient:
         if not reply["ok"]:
             raise ControlError(reply["error"] or f"{op} failed")
         return reply["result"]
+
+    def _status(self, timeout_s: float) -> dict[str, Any] | None:
+        """The status from the ``status`` queryable; None when the service has none (ask ``control``)."""
+        try:
+            raw = self.bus.query("status", b"", timeout_s)
+        except QueryUnanswered:
+            return None
+        except QueryTimeout:
+            raise ControlTimeout(f"the service is alive but did not answer 'status' within {timeout_s:g} s") from None
+        except BusError as exc:
+            raise ControlError(str(exc)) from None
+        try:
+            status = decode_json(raw, "status")
+        except MessageError as exc:
+            raise ControlError(f"unreadable status: {exc}") from None
+        status.pop("schema", None)
+        return status
 
 
 def format_status(status: Mapping[str, Any]) -> str:
