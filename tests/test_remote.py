@@ -135,3 +135,9 @@ def test_status_is_served_apart_from_control(service):
             time.sleep(0.05)
         assert beats and json.loads(beats[0].payload)["schema"] == "labelbot/status/v1"
         assert ControlClient(bus, "test").request("status") == STATUS
+
+
+def test_ctl_connect_obeys_the_remote_access_rule(tmp_path):
+    for ep in ("tcp/192.168.1.20:7447", "tcp/127.attacker.example:7462"):
+        r = ctl("status", "--connect", ep, "--timeout", "1", tmp_path=tmp_path)
+        assert r.returncode == 2 and f"[zenoh] connect: {ep!r} is not a loopback address" in r.stderr

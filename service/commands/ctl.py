@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from labelbot.service.runtime.config import ConfigError, load_config
+    from labelbot.service.runtime.config import ConfigError, check_zenoh, load_config
     from labelbot.service.runtime.remote import (
         ControlClient,
         ControlError,
@@ -56,6 +56,11 @@ def run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
     if args.connect:
         endpoints, where = tuple(args.connect), f"--connect {', '.join(args.connect)}"
+        try:
+            check_zenoh(cfg.zenoh, listen=(), connect=endpoints)   # --connect obeys the remote-access rule
+        except ConfigError as exc:
+            print(f"labelbot ctl: --connect: {exc}", file=sys.stderr)
+            return 2
     else:
         endpoints, where = service_endpoints(cfg)
     try:
