@@ -19,6 +19,8 @@ mkdir -p /etc/labelbot /var/lib/labelbot
 [ -f /etc/labelbot/environment ] || install -m 600 /dev/null /etc/labelbot/environment  # AZURE_SPEECH_KEY=...
 chown -R labelbot:labelbot /var/lib/labelbot
 sed "s|/opt/labelbot|$prefix|g" "$prefix/deploy/labelbot.service" > /etc/systemd/system/labelbot.service
+sed "s|/opt/labelbot|$prefix|g" "$prefix/deploy/labelbot-screen.service" > /etc/systemd/system/labelbot-screen.service
 systemctl daemon-reload
 systemctl enable --now labelbot
+systemctl enable --now labelbot-screen   # the robot's screen, http://127.0.0.1:8470/ (docs/screen.md)
 echo "labelbot installed; edit /etc/labelbot/labelbot.toml, then: systemctl restart labelbot"

@@ -26,8 +26,8 @@ quiet() {  # run a pip command, hide the registry's noise, keep its exit code
 }
 
 # --- Debian packages -------------------------------------------------------
-debs=(libusb-1.0-0 libgl1 libgomp1)          # open3d and mediapipe need these at import
-[ "$with_tests" = 1 ] && debs+=(espeak-ng sox)  # test speech is synthesised and resampled
+debs=(libusb-1.0-0 libgl1 libgomp1 espeak-ng)  # open3d and mediapipe need these at import; the screen speaks with espeak-ng
+[ "$with_tests" = 1 ] && debs+=(sox chromium)  # test speech is synthesised and resampled; the screen tests drive chromium
 missing=()
 for d in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$d" 2>/dev/null | grep -q "install ok installed" || missing+=("$d")

@@ -190,6 +190,11 @@ class Dialog:
         out, self._actions = self._actions, []
         return out
 
+    @property
+    def samples_collected(self) -> int:
+        """Fingertip 3D samples gathered for the point being confirmed (0 when not pointing)."""
+        return len(self._samples)
+
     def snapshot(self) -> dict:
         """A plain-data view for status displays."""
         label = None

@@ -14,6 +14,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "run the whole product in a simulated robot world and report label accuracy"),
     "run": ("run", "run the labeling service on the robot (drivers, dialog, dataset) over zenoh"),
     "ctl": ("ctl", "control a running service: status, cancel, abort, scan, label, shutdown"),
+    "screen": ("screen", "serve the robot's screen (a web page: camera, prompt, progress, buttons)"),
     "driver": ("driver", "run one driver (camera, hands, speech, slam, base) as its own process"),
     "fit": ("fit", "fit the 3D box to six feature points and run the orientation check"),
     "inspect": ("inspect", "detect hands and gestures in images (check a camera set-up)"),

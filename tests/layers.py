@@ -26,6 +26,7 @@ PARTS = (
     "labelbot.service.dataset",
     "labelbot.service.runtime",
     "labelbot.service.demo",
+    "labelbot.service.screen",
     "labelbot.service.commands",
     "labelbot.service",
 )
@@ -43,9 +44,14 @@ ALLOWED = {
     "labelbot.service.demo": {"labelbot.wire", "labelbot.dialogs", "labelbot.drivers", "labelbot.drivers.sim",
                               "labelbot.service.geometry", "labelbot.service.dataset",
                               "labelbot.service.runtime"},
+    # the robot's screen: a process of its own beside the service, on the bus like the drivers
+    "labelbot.service.screen": {"labelbot.wire", "labelbot.dialogs", "labelbot.drivers",
+                                "labelbot.service.geometry", "labelbot.service.dataset",
+                                "labelbot.service.runtime"},
     "labelbot.service.commands": {"labelbot.wire", "labelbot.dialogs", "labelbot.drivers",
                                   "labelbot.service.geometry", "labelbot.service.dataset",
-                                  "labelbot.service.runtime", "labelbot.service.demo", "labelbot.service"},
+                                  "labelbot.service.runtime", "labelbot.service.demo", "labelbot.service.screen",
+                                  "labelbot.service"},
     "labelbot.service": {"labelbot.service.commands"},   # cli.py: the entry point
 }
 # dialogs/ is pure: no I/O, so no third-party package but these

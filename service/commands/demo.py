@@ -20,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--list-scenes", action="store_true", help="print the built-in scenes and exit")
     parser.add_argument("--robot", default="robot", help="robot name on the bus (ctl finds `robot` by default)")
     parser.add_argument("--quiet", action="store_true", help="print only the report")
+    parser.add_argument("--screen", nargs="?", type=int, const=8470, metavar="PORT",
+                        help="also start the robot's screen (`labelbot screen`) and print its address "
+                             "(default port 8470)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,12 +38,23 @@ def run(args: argparse.Namespace) -> int:
 
     overrides = {"person": {"target": args.target}} if args.target else None
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
+    screens: list = []
+
+    def start_screen(endpoints: tuple[str, ...]) -> None:
+        from labelbot.service.screen.launch import ScreenProcess
+        screens.append(ScreenProcess(args.robot, endpoints, args.screen, mute=False).start())
+        print(f"labelbot demo: the robot's screen is at {screens[0].url}", flush=True)
+
     try:
         result = run_demo(args.scene, seed=args.seed, out_dir=args.out, method=args.method,
-                          overrides=overrides, robot=args.robot, progress=say)
-    except (SceneError, DemoError, OSError, ValueError) as exc:
+                          overrides=overrides, robot=args.robot, progress=say,
+                          on_ready=start_screen if args.screen is not None else None)
+    except (SceneError, DemoError, OSError, ValueError, RuntimeError) as exc:
         print(f"labelbot demo: {exc}", file=sys.stderr)
         return 1
+    finally:
+        for s in screens:
+            s.stop()
     print()
     print(result.text, end="")
     print(f"\n{result.views} views in {result.session_dir}")

@@ -109,8 +109,12 @@ def _make_paced(driver, kind: str, wait, throttle=None):
 def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_dir: str | pathlib.Path = "demo-out",
              method: str = "default", overrides: dict | None = None, robot: str = "robot",
              progress: Callable[[str], None] | None = print, moving_fps: float = 2.0,
-             max_sim_s: float = 600.0, stall_s: float = 30.0) -> DemoResult:
-    """Runs one labeling session in simulation and writes dataset, truth, report and contact sheet."""
+             max_sim_s: float = 600.0, stall_s: float = 30.0,
+             on_ready: Callable[[tuple[str, ...]], None] | None = None) -> DemoResult:
+    """Runs one labeling session in simulation and writes dataset, truth, report and contact sheet.
+
+    ``on_ready(endpoints)`` is called once the service is up, before the simulated person starts
+    (``labelbot demo --screen`` starts the screen there)."""
     from labelbot.drivers.sim.drivers import make_sim_drivers
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
@@ -190,6 +194,8 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
             for kind in ("camera", "hands", "speech", "slam", "base"):
                 if not service_bus.wait_alive(kind, 5.0):
                     raise DemoError(f"the simulated {kind} driver is not alive on the bus")
+            if on_ready is not None:
+                on_ready(tuple(service_bus.endpoints))
             service_box["node"] = node
             pacing.set()
             say(f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}; "

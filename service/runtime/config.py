@@ -109,6 +109,23 @@ class SyncConfig:
 
 
 @dataclass(frozen=True)
+class ScreenConfig:
+    """The robot's screen (``labelbot screen``, docs/screen.md)."""
+
+    host: str = "127.0.0.1"           # loopback = the robot's own kiosk browser only
+    port: int = 8470
+    remote_access: bool = False       # opt-in: serve beyond this machine (needs tls_cert, tls_key and token)
+    token: str | None = None          # shared secret (password) the browser must present; required off loopback
+    tls_cert: str | None = None       # PEM certificate chain for HTTPS
+    tls_key: str | None = None        # PEM private key for HTTPS
+    tts: tuple[str, ...] = ("espeak-ng", "-s", "150")   # speaks each prompt: this command + the text
+    mute: bool = False                # true: never speak
+    view_width: int = 960             # the camera view is sent at this width (JPEG), pixels
+    jpeg_quality: int = 75            # 1..100
+    max_fps: float = 30.0             # the camera view is sent at most this often
+
+
+@dataclass(frozen=True)
 class Config:
     robot: RobotConfig = RobotConfig()
     zenoh: ZenohConfig = ZenohConfig()
@@ -123,6 +140,7 @@ class Config:
     scan: ScanConfig = ScanConfig()
     dataset: DatasetConfig = DatasetConfig()
     sync: SyncConfig = SyncConfig()
+    screen: ScreenConfig = ScreenConfig()
     source: str | None = None           # the file it was read from
 
     def key_map(self) -> Keys:
@@ -145,7 +163,8 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
 # values that must be > 0 (the rest of the numbers must be >= 0)
 POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
-            ("scan", "save_timeout_s"), ("sync", "max_skew_s")}
+            ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
+            ("screen", "jpeg_quality"), ("screen", "max_fps")}
 # list-valued keys: (shape description, checker)
 LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",
@@ -154,7 +173,7 @@ LISTS = {
 }
 SECTIONS = {"robot": RobotConfig, "zenoh": ZenohConfig, "camera": CameraConfig, "hands": HandsConfig,
             "speech": SpeechConfig, "slam": SlamConfig, "base": BaseConfig, "geometry": GeometryConfig,
-            "scan": ScanConfig, "dataset": DatasetConfig, "sync": SyncConfig}
+            "scan": ScanConfig, "dataset": DatasetConfig, "sync": SyncConfig, "screen": ScreenConfig}
 
 
 def _is_number(v: Any) -> bool:
@@ -281,7 +300,34 @@ def parse_config(raw: Mapping[str, Any], source: str | None = None) -> Config:
                           "machine needs remote_access = true (see docs/remote-access.md)")
     if z.config_file is not None and not pathlib.Path(z.config_file).expanduser().is_file():
         raise ConfigError(f"[zenoh] config_file: {z.config_file!r} does not exist")
+    _check_screen(cfg.screen)
     return cfg
+
+
+def _check_screen(s: ScreenConfig) -> None:
+    """The screen's access rules (docs/screen.md): loopback unless opted in, and then HTTPS + a token."""
+    if s.port > 65535:
+        raise ConfigError(f"[screen] port: {s.port} is not a TCP port (1..65535)")
+    if s.jpeg_quality > 100:
+        raise ConfigError(f"[screen] jpeg_quality: must be 1..100, got {s.jpeg_quality}")
+    if (s.tls_cert is None) != (s.tls_key is None):
+        missing = "tls_key" if s.tls_key is None else "tls_cert"
+        raise ConfigError(f"[screen] {missing}: HTTPS needs both tls_cert and tls_key")
+    for key in ("tls_cert", "tls_key"):
+        value = getattr(s, key)
+        if value is not None and not pathlib.Path(value).expanduser().is_file():
+            raise ConfigError(f"[screen] {key}: {value!r} does not exist")
+    if s.token is not None and len(s.token) < 12:
+        raise ConfigError("[screen] token: must be at least 12 characters")
+    if not _is_loopback(f"tcp/{s.host}:0"):
+        if not s.remote_access:
+            raise ConfigError(f"[screen] host: {s.host!r} is not a loopback address; serving the screen beyond "
+                              "this machine needs remote_access = true (see docs/screen.md)")
+        if s.tls_cert is None:
+            raise ConfigError("[screen] tls_cert: serving the screen beyond this machine needs HTTPS "
+                              "(tls_cert and tls_key)")
+        if s.token is None:
+            raise ConfigError("[screen] token: serving the screen beyond this machine needs a token")
 
 
 def load_config(path: str | pathlib.Path | None = None) -> Config:

@@ -110,7 +110,7 @@ class ServiceNode:
                     self.bus.publish("countdown", msg.encode_json("countdown", {
                         "stamp_ns": body["stamp_ns"], "what": body["command"],
                         "remaining_s": float(body["remaining_s"]), "total_s": self.hold_s,
-                        "progress": float(body["progress"])}), msg.JSON)
+                        "progress": float(body["progress"]), "samples": int(body.get("samples", 0))}), msg.JSON)
                 elif role == "dialog_state":
                     self.bus.publish("dialog_state", msg.encode_json("dialog_state", dict(
                         body, stamp_ns=int(self.service._clock()))), msg.JSON)

@@ -172,6 +172,7 @@ class LabelingService:
         self.done_ns: dict[str, int] = {}     # inbox kind -> stamp of the newest fully handled message
         self.prompt = ""
         self.countdown: dict | None = None
+        self.last_check: dict | None = None   # the newest orientation check (for displays)
         self.session_dir: str | None = None
         self.alive_drivers: Callable[[], set[str]] | None = None
 
@@ -366,7 +367,8 @@ class LabelingService:
         self._publish_state()
 
     def _do_Countdown(self, a) -> None:
-        self.countdown = {"command": a.command, "remaining_s": a.remaining_s, "progress": a.progress}
+        self.countdown = {"command": a.command, "remaining_s": a.remaining_s, "progress": a.progress,
+                          "samples": self.dialog.samples_collected}
         self._publish("countdown", dict(self.countdown, stamp_ns=self._clock()))
 
     def _do_LabelSet(self, a) -> None:
@@ -409,6 +411,9 @@ class LabelingService:
         if accepted:
             reason = self._place_object(points)
             accepted = reason is None
+        self.last_check = {"accepted": bool(accepted), "angle_p1p2_deg": float(check.angle_p1p2_deg),
+                           "angle_aux_deg": float(check.angle_aux_deg), "tolerance_deg": float(check.tolerance_deg),
+                           "reason": reason}
         self.dialog.post(ev.BoxChecked(stamp_s=now, accepted=accepted, angle_p1p2_deg=check.angle_p1p2_deg,
                                        angle_aux_deg=check.angle_aux_deg, reason=reason))
 
@@ -620,6 +625,7 @@ class LabelingService:
         self._held.clear()
         self._object = None
         self._samples.clear()
+        self.last_check = None
         self._publish_state()
 
     # --- outputs ---------------------------------------------------------------------------------
@@ -666,6 +672,10 @@ class LabelingService:
             "countdown": self.countdown,
             "last_error": self.last_error or snap.get("last_error"),
             "processed_stamp_ns": int(self.processed_stamp_ns),
+            # for the robot's screen: the points (camera frame at labeling), the check, the fitted box
+            "points_m": {k: [float(x) for x in v] for k, v in points.items()} if isinstance(points, dict) else {},
+            "check": self.last_check,
+            "box_camera": (self._object.details.get("cuboid_camera_at_label") if self._object is not None else None),
         }
 
     def driver_status(self) -> dict:

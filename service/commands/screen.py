@@ -1,0 +1,107 @@
+"""`labelbot screen [--config FILE]` — the robot's screen: a web page for the person in front of the robot.
+
+Shows the live camera with the hands, the fingertip, the registered points and the fitted box, the
+prompt, the progress, the countdown of a held gesture, what was heard, the drivers' health and the
+last error, and offers cancel / abort / start scan / type a label (the operations of `labelbot ctl`).
+Says each prompt aloud (`[screen] tts`, unless `mute`). Serves loopback only unless the config opts
+in (then HTTPS and a token): see docs/screen.md. Exit codes: 0 stopped, 1 runtime error, 2 config error.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", help="a labelbot TOML config ([screen], robot name, zenoh settings)")
+    parser.add_argument("--robot", help="robot name (default: from the config, else 'robot')")
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
+                        help="zenoh endpoint of the service (default: its runtime file, else the config)")
+    parser.add_argument("--port", type=int, help="HTTP(S) port (overrides [screen] port)")
+    parser.add_argument("--mute", action="store_true", help="do not speak the prompts")
+    parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+
+
+def run(args: argparse.Namespace) -> int:
+    import asyncio
+    import dataclasses
+    import logging
+    import signal
+    import threading
+
+    from labelbot.service.runtime import systemd
+    from labelbot.service.runtime.config import ConfigError, load_config, parse_config
+    from labelbot.service.runtime.remote import ControlClient
+    from labelbot.service.screen.bridge import FrameEncoder, ScreenBridge
+    from labelbot.service.screen.server import ScreenApp, serve
+    from labelbot.service.screen.tts import Speaker
+    from labelbot.wire.bus import Bus, BusError, service_endpoints
+
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    log = logging.getLogger("labelbot.screen")
+    try:
+        cfg = load_config(args.config)
+        if args.robot:
+            cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
+        if args.port is not None or args.mute:
+            screen = dataclasses.replace(cfg.screen, port=cfg.screen.port if args.port is None else args.port,
+                                         mute=cfg.screen.mute or args.mute)
+            raw = {"screen": {f.name: (list(v) if isinstance(v := getattr(screen, f.name), tuple) else v)
+                              for f in dataclasses.fields(screen) if getattr(screen, f.name) is not None}}
+            parse_config(raw)                       # the same rules for the overridden values
+            cfg = dataclasses.replace(cfg, screen=screen)
+    except ConfigError as exc:
+        print(f"labelbot screen: {exc}", file=sys.stderr)
+        return 2
+    sc = cfg.screen
+    if args.connect:
+        endpoints, where = tuple(args.connect), f"--connect {', '.join(args.connect)}"
+    else:
+        endpoints, where = service_endpoints(cfg)
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        stop = asyncio.Event()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, stop.set)
+        holder: dict = {}
+        encoder = FrameEncoder(sc.view_width, sc.jpeg_quality, sc.max_fps,
+                               wanted=lambda: "app" in holder and holder["app"].watching(),
+                               deliver=lambda f: holder["app"].deliver(f) if "app" in holder else None)
+        bridge = ScreenBridge(bus, lambda kind: holder["app"].changed(kind) if "app" in holder else None, encoder)
+        bridge.on_prompt = speaker.say
+        client = ControlClient(bus, where)
+
+        def control(op: str, text: str | None) -> dict:
+            return client.request(op, text, 3.0)
+
+        polling = threading.Event()
+        threading.Thread(target=bridge.poll_status, args=(lambda: client.request("status", None, 2.0), polling),
+                         name="labelbot-screen-status", daemon=True).start()
+
+        def make_app(loop):
+            holder["app"] = ScreenApp(sc, bridge, control, loop)
+            return holder["app"]
+
+        def ready(url: str, _app) -> None:
+            print(f"labelbot screen: serving {url} for robot {cfg.robot.name!r} (service at {where})", flush=True)
+            systemd.notify("READY=1", f"STATUS=serving {url}")
+
+        try:
+            await serve(sc, make_app, ready, stop)
+        finally:
+            polling.set()
+            encoder.close()
+
+    try:
+        with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=endpoints, connect_timeout_s=2.0) as bus:
+            speaker = Speaker(sc.tts, sc.mute)
+            try:
+                asyncio.run(main())
+            finally:
+                speaker.close()
+    except (BusError, OSError, ValueError) as exc:
+        log.debug("screen failed", exc_info=exc)
+        print(f"labelbot screen: {exc}", file=sys.stderr)
+        return 1
+    return 0

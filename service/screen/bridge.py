@@ -1,0 +1,323 @@
+"""The screen's side of the bus: what the service and the drivers publish, turned into what the page draws.
+
+Zenoh callbacks only store the newest sample and wake the consumers; the camera view is decoded,
+scaled and JPEG-encoded on one thread of its own, and only while a page is watching (a frame that
+arrives while one is being encoded replaces the one waiting). Overlays travel as data (image
+coordinates normalised to 0..1) and are drawn by the page, so the screen process never draws.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from labelbot.wire import messages as msg
+from labelbot.wire.bus import Bus, Received
+from labelbot.wire.types import CameraIntrinsics
+
+log = logging.getLogger("labelbot.screen")
+
+# states in which the page shows the last saved view (the service's preview) instead of the live camera
+SCAN_STATES = ("scan", "save", "done")
+DRIVER_KINDS = ("camera", "hands", "speech", "slam", "base")
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One JPEG for the page: ``kind`` camera (live) or preview (the last saved view with its labels)."""
+
+    kind: str
+    seq: int
+    stamp_ns: int
+    width: int
+    height: int
+    jpeg: bytes
+
+    def packet(self) -> bytes:
+        """``[4-byte big-endian header length][JSON header][JPEG]``, one WebSocket message."""
+        head = json.dumps({"kind": self.kind, "seq": self.seq, "stamp_ns": self.stamp_ns, "width": self.width,
+                           "height": self.height}).encode()
+        return len(head).to_bytes(4, "big") + head + self.jpeg
+
+
+class FrameEncoder:
+    """The newest camera image -> a JPEG of ``width`` pixels, at most ``max_fps``, while ``wanted()``."""
+
+    def __init__(self, width: int, quality: int, max_fps: float, wanted: Callable[[], bool],
+                 deliver: Callable[[Frame], None]) -> None:
+        self.width, self.quality, self.min_dt = int(width), int(quality), 1.0 / float(max_fps)
+        self.wanted, self.deliver = wanted, deliver
+        self._latest: bytes | None = None
+        self._cond = threading.Condition()
+        self._stopping = False
+        self.seq = 0
+        self.encoded = 0
+        self.dropped = 0
+        self.encode_s = 0.0
+        self._thread = threading.Thread(target=self._run, name="labelbot-screen-encoder", daemon=True)
+        self._thread.start()
+
+    def push(self, payload: bytes) -> None:
+        with self._cond:
+            if self._latest is not None:
+                self.dropped += 1
+            self._latest = payload
+            self._cond.notify()
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify()
+
+    def _run(self) -> None:
+        last = 0.0
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._stopping or (self._latest is not None and self.wanted()))
+                if self._stopping:
+                    return
+                payload, self._latest = self._latest, None
+            wait = last + self.min_dt - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+                with self._cond:     # a newer frame came while we waited: take that one
+                    if self._latest is not None:
+                        payload, self._latest = self._latest, None
+            last = time.monotonic()
+            try:
+                frame = self._encode(payload)
+            except msg.MessageError as exc:
+                log.warning("dropped a camera image: %s", exc)
+                continue
+            except Exception:  # noqa: BLE001 - one bad image must not end the view
+                log.exception("encoding a camera image failed")
+                continue
+            self.encode_s += time.monotonic() - last
+            self.encoded += 1
+            self.deliver(frame)
+
+    def _encode(self, payload: bytes) -> Frame:
+        import cv2
+        stamp_ns, _frame_id, rgb = msg.color_from_cdr(payload)
+        h, w = rgb.shape[:2]
+        if w > self.width:
+            h2 = max(1, round(h * self.width / w))
+            rgb = cv2.resize(rgb, (self.width, h2), interpolation=cv2.INTER_LINEAR)
+        ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+        if not ok:
+            raise msg.MessageError("JPEG encoding failed")
+        self.seq += 1
+        return Frame("camera", self.seq, int(stamp_ns), w, h, jpg.tobytes())
+
+    def close(self) -> None:
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        self._thread.join(timeout=5)
+
+
+def _norm(px: np.ndarray, intr: CameraIntrinsics) -> list:
+    return [[round(float(u) / intr.width, 5), round(float(v) / intr.height, 5)] for u, v in px]
+
+
+def overlay_of(status: dict, intr: CameraIntrinsics | None) -> dict:
+    """The feature points and the fitted box of ``status`` in the labeling camera's image (0..1)."""
+    out: dict[str, Any] = {"points": [], "box_edges": [], "box_2d": None}
+    if intr is None:
+        return out
+    from labelbot.service.geometry.lens import project_points
+    points = status.get("points_m") or {}
+    if points:
+        names = list(points)
+        px = project_points(np.asarray([points[n] for n in names], float).reshape(-1, 3), intr)
+        for name, (u, v) in zip(names, px):
+            if np.isfinite(u) and np.isfinite(v):
+                out["points"].append({"name": name, "uv": [round(float(u) / intr.width, 5),
+                                                           round(float(v) / intr.height, 5)]})
+    box = status.get("box_camera")
+    if box:
+        from labelbot.service.geometry.cuboid import box_corners
+        from labelbot.service.geometry.projection import project_box
+        try:
+            proj = project_box(box_corners(np.asarray(box["T_camera_object"], float), box["dimensions_m"]), intr)
+        except (ValueError, KeyError, TypeError) as exc:
+            log.warning("cannot draw the box: %s", exc)
+            return out
+        out["box_edges"] = [_norm(np.asarray(e, float).reshape(-1, 2), intr) for e in proj.edges_px]
+        if proj.box_2d_px is not None:
+            x0, y0, x1, y1 = proj.box_2d_px
+            out["box_2d"] = [x0 / intr.width, y0 / intr.height, x1 / intr.width, y1 / intr.height]
+    return out
+
+
+class ScreenBridge:
+    """Subscribes on ``bus`` and keeps the page's model; ``changed(kind)`` is called on a zenoh thread."""
+
+    def __init__(self, bus: Bus, changed: Callable[[str], None], encoder: FrameEncoder | None = None) -> None:
+        self.bus = bus
+        self.changed = changed
+        self.encoder = encoder
+        self._lock = threading.Lock()
+        self.status: dict = {}
+        self.status_at = 0.0
+        self.prompt = ""
+        self.countdown: dict | None = None
+        self.countdown_at = 0.0
+        self.heard: dict | None = None
+        self.hands: dict | None = None
+        self.intrinsics: CameraIntrinsics | None = None
+        self.overlay: dict = overlay_of({}, None)
+        self.preview: Frame | None = None
+        self.preview_seq = 0
+        self.seen_at: dict[str, float] = {}
+        self.on_prompt: Callable[[str], None] | None = None
+        subs = {
+            "dialog_state": self._on_status, "prompt": self._on_prompt, "countdown": self._on_countdown,
+            "preview": self._on_preview, "camera_color": self._on_color, "camera_info": self._on_info,
+            "hands": self._on_hands, "speech": self._on_speech,
+        }
+        for role, cb in subs.items():
+            bus.subscribe(role, cb)
+
+    # --- callbacks (zenoh threads) ---------------------------------------------------------------
+    def _seen(self, what: str) -> None:
+        self.seen_at[what] = time.monotonic()
+
+    def _on_status(self, r: Received) -> None:
+        self.set_status(msg.decode_json(r.payload, "dialog_state"))
+
+    def poll_status(self, ask: Callable[[], dict], stop: threading.Event, every_s: float = 1.0) -> None:
+        """Asks the service (control op ``status``) when it published nothing for a while: a screen
+        started after the service, or a service whose clock stands (the demo before it starts)."""
+        while not stop.wait(every_s):
+            if time.monotonic() - self.status_at < 1.5 or "service" not in self.bus.alive():
+                continue
+            try:
+                self.set_status(ask())
+            except Exception as exc:  # noqa: BLE001 - the next round asks again
+                log.debug("status query failed: %s", exc)
+
+    def set_status(self, body: dict) -> None:
+        with self._lock:
+            old = self.status
+            self.status, self.status_at = body, time.monotonic()
+            if (old.get("points_m"), old.get("box_camera")) != (body.get("points_m"), body.get("box_camera")):
+                self.overlay = overlay_of(body, self.intrinsics)
+            if body.get("state") in ("idle",) and self.preview is not None and not body.get("views_saved"):
+                self.preview = None
+        if self.encoder is not None:
+            self.encoder.wake()
+        self.changed("state")
+
+    def _on_prompt(self, r: Received) -> None:
+        body = msg.decode_json(r.payload, "prompt")
+        self.prompt = body["text"]
+        if self.on_prompt is not None:
+            self.on_prompt(body["text"])
+        self.changed("state")
+
+    def _on_countdown(self, r: Received) -> None:
+        body = msg.decode_json(r.payload, "countdown")
+        self.countdown, self.countdown_at = body, time.monotonic()
+        self.changed("state")
+
+    def _on_speech(self, r: Received) -> None:
+        u = msg.utterance_from_json(r.payload)
+        self._seen("speech")
+        self.heard = {"text": u.text, "is_final": bool(u.is_final), "at": time.time()}
+        self.changed("state")
+
+    def _on_hands(self, r: Received) -> None:
+        obs = msg.hands_from_json(r.payload)
+        self._seen("hands")
+        w, h = max(obs.image_width, 1), max(obs.image_height, 1)
+        self.hands = {"stamp_ns": obs.stamp_ns, "hands": [
+            {"side": hand.handedness, "pts": [[round(float(u) / w, 4), round(float(v) / h, 4)]
+                                              for u, v in np.asarray(hand.landmarks_px, float)]}
+            for hand in obs.hands]}
+        self.changed("hands")
+
+    def _on_info(self, r: Received) -> None:
+        _stamp, _frame, intr = msg.camera_info_from_cdr(r.payload)
+        old = self.intrinsics
+        if old is not None and old.width == intr.width and old.height == intr.height \
+                and np.array_equal(old.K, intr.K) and np.array_equal(old.distortion, intr.distortion):
+            return
+        with self._lock:
+            self.intrinsics = intr
+            self.overlay = overlay_of(self.status, intr)
+        self.changed("state")
+
+    def _on_color(self, r: Received) -> None:
+        self._seen("camera")
+        if self.encoder is not None:
+            self.encoder.push(r.payload)
+
+    def _on_preview(self, r: Received) -> None:
+        m = msg._deserialize(r.payload, msg.COMPRESSED_IMAGE)
+        if "jpeg" not in m.format:
+            raise msg.MessageError(f"preview format {m.format!r} is not jpeg")
+        jpeg = bytes(np.asarray(m.data, np.uint8))
+        w, h = _jpeg_size(jpeg)
+        self.preview_seq += 1
+        self.preview = Frame("preview", self.preview_seq, msg.stamp_ns_of(m.header), w, h, jpeg)
+        self.changed("preview")
+
+    # --- the page's model ------------------------------------------------------------------------
+    def view(self) -> str:
+        """``camera`` (live) or ``preview`` (the last saved view, during and after the scan)."""
+        if self.preview is not None and self.status.get("state") in SCAN_STATES:
+            return "preview"
+        return "camera"
+
+    def health(self) -> dict:
+        """kind -> alive | stale | missing, as the service reports it; the service itself by its token."""
+        now = time.monotonic()
+        alive = self.bus.alive()
+        drivers = dict(self.status.get("drivers") or {})
+        out = {}
+        for kind in DRIVER_KINDS:
+            if kind not in drivers:
+                continue
+            state = drivers[kind]
+            out[kind] = "alive" if state in ("alive", "in-process") else state
+        if "service" not in alive:
+            out["service"] = "missing"
+        elif now - self.status_at > 3.0:
+            out["service"] = "stale"
+        else:
+            out["service"] = "alive"
+        return out
+
+    def model(self) -> dict:
+        now = time.monotonic()
+        with self._lock:
+            status = dict(self.status)
+            overlay = self.overlay
+        countdown = self.countdown if self.countdown is not None and now - self.countdown_at < 0.5 else None
+        st = {k: v for k, v in status.items() if k not in ("points_m", "box_camera", "view_ids", "drivers")}
+        return {"type": "state", "status": st, "prompt": self.prompt or status.get("prompt") or "",
+                "countdown": countdown, "heard": self.heard, "health": self.health(), "overlay": overlay,
+                "view": self.view(), "robot": self.bus.keys.robot,
+                "intrinsics": None if self.intrinsics is None else [self.intrinsics.width, self.intrinsics.height]}
+
+
+def _jpeg_size(jpeg: bytes) -> tuple[int, int]:
+    """(width, height) from a JPEG's SOF marker, without decoding it."""
+    i = 2
+    while i + 9 < len(jpeg):
+        if jpeg[i] != 0xFF:
+            i += 1
+            continue
+        marker = jpeg[i + 1]
+        if marker in (0xC0, 0xC1, 0xC2):
+            h = int.from_bytes(jpeg[i + 5:i + 7], "big")
+            w = int.from_bytes(jpeg[i + 7:i + 9], "big")
+            return w, h
+        i += 2 + int.from_bytes(jpeg[i + 2:i + 4], "big")
+    return 0, 0

@@ -1,0 +1,23 @@
+"""Headless Debian Chromium for the screen tests (Playwright drives the system browser; nothing is downloaded)."""
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+
+CHROMIUM = pathlib.Path("/usr/bin/chromium")
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run"]
+FIGURES = pathlib.Path(__file__).resolve().parents[1] / "docs" / "figures" / "screen"
+
+
+def launch(pw):
+    if not CHROMIUM.is_file():
+        pytest.skip("Debian's chromium is not installed (deploy/setup.sh --test)")
+    return pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
+
+
+def shot(page, name: str) -> None:
+    """A screenshot of the page for docs/screen.md (docs/figures/screen/<name>.png)."""
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(FIGURES / f"{name}.png"))
