@@ -1,0 +1,128 @@
+"""The screen without a browser: its config rules, its access rules (a real `labelbot screen`
+process over HTTP) and spoken prompts that never talk over each other."""
+from __future__ import annotations
+
+import json
+import os
+import stat
+import sys
+import time
+import urllib.error
+import urllib.request
+
+import pytest
+
+from labelbot.service.runtime.config import ConfigError, parse_config
+from labelbot.service.screen.launch import ScreenProcess
+from labelbot.service.screen.tts import Speaker
+from labelbot.wire.bus import free_port
+
+
+def test_the_screen_defaults_to_loopback_without_a_token():
+    sc = parse_config({}).screen
+    assert (sc.host, sc.port, sc.remote_access, sc.token, sc.mute) == ("127.0.0.1", 8470, False, None, False)
+
+
+@pytest.mark.parametrize("screen, message", [
+    ({"host": "0.0.0.0"}, "[screen] host: '0.0.0.0' is not a loopback address"),
+    ({"host": "0.0.0.0", "remote_access": True, "token": "x" * 16}, "[screen] tls_cert: serving the screen beyond"),
+    ({"port": 70000}, "[screen] port: 70000 is not a TCP port"),
+    ({"token": "short"}, "[screen] token: must be at least 12 characters"),
+    ({"tls_cert": "/nonexistent.pem", "tls_key": "/nonexistent.key"}, "[screen] tls_cert: '/nonexistent.pem' does not exist"),
+    ({"tls_cert": "/nonexistent.pem"}, "[screen] tls_key: HTTPS needs both"),
+    ({"mute": "yes"}, "[screen] mute: must be true or false"),
+    ({"jpeg_quality": 101}, "[screen] jpeg_quality: must be 1..100"),
+    ({"colour": 1}, "[screen] colour: unknown key"),
+])
+def test_bad_screen_settings_name_the_key(screen, message):
+    with pytest.raises(ConfigError) as err:
+        parse_config({"screen": screen})
+    assert message in str(err.value)
+
+
+def test_serving_the_network_needs_https_and_a_token(tmp_path):
+    cert, key = tmp_path / "c.pem", tmp_path / "k.pem"
+    cert.write_text("x")
+    key.write_text("x")
+    with pytest.raises(ConfigError, match=r"\[screen\] token: serving the screen beyond this machine needs a token"):
+        parse_config({"screen": {"host": "0.0.0.0", "remote_access": True, "tls_cert": str(cert), "tls_key": str(key)}})
+    ok = parse_config({"screen": {"host": "0.0.0.0", "remote_access": True, "tls_cert": str(cert), "tls_key": str(key),
+                                  "token": "a-long-shared-secret"}})
+    assert ok.screen.remote_access
+
+
+def _req(url, method="GET", body=None, headers=None):
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(url, data=data, method=method, headers={"Content-Type": "application/json",
+                                                                         **(headers or {})})
+
+    class NoRedirect(urllib.request.HTTPRedirectHandler):
+        def redirect_request(self, *a, **k):
+            return None
+    try:
+        with urllib.request.build_opener(NoRedirect).open(req, timeout=10) as r:
+            return r.status, r.read().decode(), dict(r.headers)
+    except urllib.error.HTTPError as e:
+        return e.code, e.read().decode(), dict(e.headers)
+
+
+@pytest.fixture()
+def screen_with_token(tmp_path):
+    cfg = tmp_path / "screen.toml"
+    cfg.write_text('[screen]\ntoken = "correct-horse-battery"\n')
+    env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
+    with ScreenProcess(f"acc{os.getpid()}", ("tcp/127.0.0.1:1",), free_port(), config=str(cfg), env=env) as s:
+        yield s.url.rstrip("/")
+
+
+def test_access_rules_of_the_page(screen_with_token):
+    base = screen_with_token
+    assert _req(base + "/healthz")[0] == 200
+    status, _, headers = _req(base + "/")
+    assert status == 302 and headers["Location"] == "/login"          # no token: the login form
+    assert _req(base + "/api/state")[0] == 401
+    assert _req(base + "/api/control", "POST", {"op": "abort"})[0] == 401  # no control operation without it
+    bearer = {"Authorization": "Bearer correct-horse-battery"}
+    status, body, headers = _req(base + "/", headers=bearer)
+    assert status == 200 and "<canvas id=\"view\"" in body and "default-src 'self'" in headers["Content-Security-Policy"]
+    status, _, headers = _req(base + "/?token=correct-horse-battery")
+    assert status == 302 and "HttpOnly" in headers["Set-Cookie"] and "SameSite=Strict" in headers["Set-Cookie"]
+    assert _req(base + "/?token=wrong")[0] == 401
+    # a page of another origin cannot press the buttons, even with the browser's cookie
+    cookie = {"Cookie": headers["Set-Cookie"].split(";")[0]}
+    assert _req(base + "/api/control", "POST", {"op": "abort"}, {**cookie, "Origin": "http://evil.example"})[0] == 403
+    # a name that is not loopback (DNS rebinding) is refused
+    assert _req(base + "/", headers={**bearer, "Host": "evil.example"})[0] == 403
+    # with the token, a control request reaches the control client (no service runs here: an error in words)
+    status, body, _ = _req(base + "/api/control", "POST", {"op": "abort"}, bearer)
+    assert status == 502 and "no labelbot service" in json.loads(body)["error"]
+    assert _req(base + "/api/control", "POST", {"op": "shutdown"}, bearer)[0] == 400   # not a screen operation
+
+
+def test_prompts_are_spoken_one_at_a_time_newest_first(tmp_path):
+    log = tmp_path / "spoken.txt"
+    fake = tmp_path / "say"
+    fake.write_text(f"#!{sys.executable}\nimport sys, time\nt0 = time.monotonic()\ntime.sleep(0.3)\n"
+                    f"open({str(log)!r}, 'a').write(f'{{t0}} {{time.monotonic()}} {{sys.argv[-1]}}\\n')\n")
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    speaker = Speaker([str(fake)])
+    try:
+        speaker.say("Point at P0")
+        time.sleep(0.1)
+        for text in ("Point at P1", "Point at P2", "Point at P3"):   # while P0 is being spoken
+            speaker.say(text)
+        deadline = time.monotonic() + 10
+        while len(speaker.spoken) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        speaker.close()
+    rows = [line.split(" ", 2) for line in log.read_text().splitlines()]
+    assert [r[2] for r in rows] == ["Point at P0", "Point at P3"]     # the stale P1, P2 are skipped
+    assert float(rows[1][0]) >= float(rows[0][1])                     # never over itself
+
+
+def test_muted_speaks_nothing(tmp_path):
+    speaker = Speaker([sys.executable, "-c", "raise SystemExit(1)"], mute=True)
+    speaker.say("Point at P0")
+    assert not speaker.enabled and speaker.spoken == []
+    speaker.close()
