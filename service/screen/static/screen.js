@@ -105,7 +105,7 @@
     }
     $("error").textContent = st.last_error ? `Last error: ${st.last_error}` : "";
     const cd = m.countdown, ring = $("ring");
-    if (cd && cd.total_s > 0) {
+    if (cd && cd.total_s > 0 && cd.remaining_s > 0) {
       const p = typeof cd.progress === "number" ? cd.progress : 1 - cd.remaining_s / cd.total_s;
       $("ringarc").style.strokeDashoffset = String(314.16 * (1 - Math.max(0, Math.min(1, p))));
       $("ringsec").textContent = Math.max(0, cd.remaining_s).toFixed(1);
