@@ -76,7 +76,9 @@ fi
 # --- the unit, pointing at this prefix --------------------------------------------------------------
 mkdir -p "$(dirname "$unit")"
 sed "s|/opt/labelbot|$prefix|g" "$src/deploy/labelbot.service" > "$unit"
-chmod 644 "$unit"
+screen_unit="$(dirname "$unit")/labelbot-screen.service"     # the robot's screen (docs/screen.md)
+sed "s|/opt/labelbot|$prefix|g" "$src/deploy/labelbot-screen.service" > "$screen_unit"
+chmod 644 "$unit" "$screen_unit"
 say "installed $unit (labelbot in $dest/venv, config $etc/labelbot.toml)"
 
 # --- start only a config that validates ------------------------------------------------------------
@@ -97,6 +99,7 @@ if [ -n "$root" ]; then
 elif [ -d /run/systemd/system ]; then
   systemctl daemon-reload
   systemctl enable --now labelbot
+  systemctl enable --now labelbot-screen   # http://127.0.0.1:8470/ on the robot's kiosk browser
   say "labelbot is running: journalctl -u labelbot -f, labelbot ctl status"
 else
   say "systemd is not running here; start it later with: systemctl enable --now labelbot"

@@ -39,7 +39,8 @@ quiet() {  # run a pip command, hide the registry's noise, keep its exit code
 # --- Debian packages -------------------------------------------------------
 debs=(libusb-1.0-0 libgl1 libgomp1)          # open3d and mediapipe need these at import
 debs+=(libportaudio2)                        # the default speech driver (pocketsphinx) reads the microphone
-[ "$with_tests" = 1 ] && debs+=(espeak-ng sox)  # test speech is synthesised and resampled
+debs+=(espeak-ng)                            # the robot's screen says its prompts aloud
+[ "$with_tests" = 1 ] && debs+=(sox chromium)  # test speech is resampled; the screen tests drive chromium
 missing=()
 for d in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$d" 2>/dev/null | grep -q "install ok installed" || missing+=("$d")

@@ -40,6 +40,7 @@ class Placement:
         self.label: tuple[str, str, str] | None = None
         self._samples: dict[str, np.ndarray] = {}
         self.object: LabeledObject | None = None        # once the box is accepted
+        self.last_check: dict | None = None             # the newest orientation check (for displays)
 
     def set_label(self, a: ev.LabelSet) -> None:
         self.label = (a.name, a.owner or "", a.place or "")
@@ -82,13 +83,21 @@ class Placement:
         if accepted:
             reason = self._place_object(points)
             accepted = reason is None
+        self.last_check = {"accepted": bool(accepted), "angle_p1p2_deg": float(check.angle_p1p2_deg),
+                           "angle_aux_deg": float(check.angle_aux_deg), "tolerance_deg": float(check.tolerance_deg),
+                           "reason": reason}
         return ev.BoxChecked(stamp_s=now_s, accepted=accepted, angle_p1p2_deg=check.angle_p1p2_deg,
                              angle_aux_deg=check.angle_aux_deg, reason=reason)
+
+    def box_camera(self) -> dict | None:
+        """The fitted box in the camera frame at the labeling spot (for the robot's screen), or None."""
+        return None if self.object is None else self.object.details.get("cuboid_camera_at_label")
 
     def clear(self) -> None:
         """The session is over: forget the object and the samples (the label stays for the status)."""
         self.object = None
         self._samples.clear()
+        self.last_check = None
 
     def _place_object(self, points: dict[str, np.ndarray]) -> str | None:
         """Fits the box in the camera frame and anchors it in the world with the SLAM pose."""

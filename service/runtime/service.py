@@ -298,7 +298,8 @@ class LabelingService:
         self._publish_state()
 
     def _do_countdown(self, a: ev.Countdown) -> None:
-        self._board.countdown = {"command": a.command, "remaining_s": a.remaining_s, "progress": a.progress}
+        self._board.countdown = {"command": a.command, "remaining_s": a.remaining_s, "progress": a.progress,
+                                 "samples": self.dialog.samples_collected}
         self._publish("countdown", dict(self._board.countdown, stamp_ns=self._clock()))
 
     def _do_label_set(self, a: ev.LabelSet) -> None:
@@ -340,7 +341,7 @@ class LabelingService:
     def status(self) -> dict:
         """The service status (schema labelbot/status/v1 plus extra keys)."""
         return status_dict(self._board, self._placement.label, self.dialog, self.driver_status(),
-                           self._freshness)
+                           self._freshness, self._placement.last_check, self._placement.box_camera())
 
     def driver_status(self) -> dict[str, str]:
         """kind -> "alive" | "missing" | "in-process" | "stale" for every input the service needs."""

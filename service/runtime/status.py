@@ -53,7 +53,8 @@ def driver_status(drivers: dict[str, Driver | HandTracker | None], alive: set[st
 
 
 def status_dict(board: StatusBoard, label: tuple[str, str, str] | None, dialog: Dialog,
-                drivers: dict[str, str], freshness: FreshnessWatch) -> dict:
+                drivers: dict[str, str], freshness: FreshnessWatch, check: dict | None = None,
+                box_camera: dict | None = None) -> dict:
     """The service status (schema labelbot/status/v1 plus extra keys); ``label`` is (name, owner,
     place) once said."""
     snap = dialog.snapshot()
@@ -76,4 +77,8 @@ def status_dict(board: StatusBoard, label: tuple[str, str, str] | None, dialog: 
         "countdown": board.countdown,
         "last_error": board.last_error or snap.get("last_error"),
         "processed_stamp_ns": int(board.processed_stamp_ns),
+        # for the robot's screen: the points (camera frame at labeling), the check, the fitted box
+        "points_m": {k: [float(x) for x in v] for k, v in points.items()} if isinstance(points, dict) else {},
+        "check": check,
+        "box_camera": box_camera,
     }
