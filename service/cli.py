@@ -38,6 +38,9 @@ EXAMPLES: dict[str, str] = {
            "exit codes: 0 accepted, 1 rejected by the orientation check, 2 bad input",
     "inspect": "example:\n  labelbot inspect photo.jpg --draw annotated/",
     "export": "example:\n  labelbot export ~/labelbot-data/sessions/<session> --format coco --out coco/",
+    "screen": "example:\n  labelbot screen --robot robot   # then open http://127.0.0.1:8470/ on the robot's screen\n\n"
+              "It listens on loopback only unless [screen] remote_access, tls_cert/tls_key and a token are set "
+              "(docs/screen.md).",
 }
 
 

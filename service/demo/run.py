@@ -253,8 +253,11 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
             lockstep.state_published(body.get("state"))
 
         robot_bus.subscribe("dialog_state", on_state, lambda r: msg.decode_json(r.payload, "dialog_state"))
-        node = ServiceNode(cfg, service_bus, build_drivers(cfg, service_bus), settings, clock=sim_ns,
-                           pacer=lockstep)
+        drivers = build_drivers(cfg, service_bus)
+        # the simulated camera's first frame builds the renderer's scene: on a loaded 2-core machine
+        # that can take longer than a real camera's start-up allowance
+        drivers["camera"].start_timeout_s = 60.0
+        node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep)
         lockstep.last_error = lambda: node.service.last_error
         pubs = []
         try:
@@ -265,15 +268,25 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                     lambda o: abs(o.stamp_ns / 1e9 - camera.last_emit_s) < 1e-9)
                 pubs.append(publish_driver(robot_bus, _make_paced(sim[kind], kind, wait_for, throttle,
                                                                   lockstep.base_commanded)))
-            starter = threading.Thread(target=node.start, name="service-start", daemon=True)
+            start_error: list[BaseException] = []
+
+            def start_node() -> None:
+                try:
+                    node.start()
+                except BaseException as exc:  # noqa: BLE001 - reported by the demo below
+                    start_error.append(exc)
+
+            starter = threading.Thread(target=start_node, name="service-start", daemon=True)
             starter.start()
             dt = 1.0 / sc.camera.fps
-            t_wait = time.monotonic() + 20.0
+            t_wait = time.monotonic() + 90.0
             while starter.is_alive():  # the camera subscriber waits for the first camera_info
                 clock.advance(dt)
                 time.sleep(0.05)
                 if time.monotonic() > t_wait:
-                    raise DemoError("the service did not start within 20 s")
+                    raise DemoError("the service did not start within 90 s")
+            if start_error:
+                raise DemoError(f"the service did not start: {start_error[0]}")
             for kind in ("camera", "hands", "speech", "slam", "base"):
                 if not service_bus.wait_alive(kind, 5.0):
                     raise DemoError(f"the simulated {kind} driver is not alive on the bus")
