@@ -30,17 +30,31 @@ def _poses():
             su.camera_pose(0.2, -0.4, 0.7, 0.2)]
 
 
-def _make_session(root, intr):
+TILT_RAD = math.radians(20.0)
+
+
+def _tilted_poses():
+    # A robot's camera looks down at the floor: pitched 20° (camera y no longer along gravity).
+    return [su.camera_pose(0.0, 0.0, 1.2, 0.0, TILT_RAD), su.camera_pose(0.4, 0.3, 1.2, -0.15, TILT_RAD),
+            su.camera_pose(0.2, -0.4, 1.2, 0.2, TILT_RAD), su.camera_pose(0.6, 0.0, 1.1, 0.05, TILT_RAD)]
+
+
+def _make_session(root, intr, poses=None, session_id="export-test"):
     objects = _objects()
-    with SessionWriter(root, intr, objects, session_id="export-test") as w:
-        for k, T in enumerate(_poses()):
+    with SessionWriter(root, intr, objects, session_id=session_id) as w:
+        for k, T in enumerate(_poses() if poses is None else poses):
             w.write_view(su.render(objects, T, intr, stamp_ns=k), T)
-    return root / "export-test"
+    return root / session_id
 
 
 @pytest.fixture(scope="module")
 def session_path(tmp_path_factory):
     return _make_session(tmp_path_factory.mktemp("sessions"), INTR)
+
+
+@pytest.fixture(scope="module")
+def tilted_session_path(tmp_path_factory):
+    return _make_session(tmp_path_factory.mktemp("tilted"), INTR, _tilted_poses(), "tilted")
 
 
 def _expected(session_path, min_visibility=0.1):
@@ -124,18 +138,31 @@ def _kitti_corners(h, w, l, x, y, z, ry):
     return (R @ np.array([xc, yc, zc])).T + np.array([x, y, z])
 
 
-def _check_kitti(out, session_path, intr):
+def _box_iou(a, b):
+    iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - iw * ih
+    return iw * ih / union
+
+
+def _check_kitti(out, session_path, intr, ious=None):
     session = load_session(session_path)
     frames = dict(line.split() for line in (out / "frames.txt").read_text().splitlines())
     assert len(frames) == len(session.views)
     checked = 0
     for frame in frames:
+        view = session.views[int(frame)]
         P2, R0 = _read_kitti_calib(out / "calib" / f"{frame}.txt")
         np.testing.assert_allclose(R0, np.eye(3))
-        np.testing.assert_allclose(P2[:, :3], intr.K)
+        # P2 = K · [R | 0]: R is the levelled frame, its y axis (down) along gravity
+        R = np.linalg.inv(intr.K) @ P2[:, :3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        np.testing.assert_allclose(P2[:, 3], 0.0)
+        np.testing.assert_allclose(R[:, 1], view.T_world_camera[:3, :3].T @ [0, 0, -1], atol=1e-9)
+        assert abs(R[0, 1]) < 1e-9  # no roll: the image's x axis stays horizontal for these poses
         assert cv2.imread(str(out / "image_2" / f"{frame}.png")).shape == (intr.height, intr.width, 3)
-        ours = [e for e in session.views[int(frame)].labels()["objects"]
-                if e["box_2d_px"] is not None and e["visibility"] >= 0.1]
+        ours = [e for e in view.labels()["objects"] if e["box_2d_px"] is not None and e["visibility"] >= 0.1]
         lines = (out / "label_2" / f"{frame}.txt").read_text().splitlines()
         assert len(lines) == len(ours)
         for line, entry in zip(lines, ours):
@@ -149,9 +176,9 @@ def _check_kitti(out, session_path, intr):
             assert occ in (0, 1, 2) and trunc == pytest.approx(entry["truncation"], abs=1e-4)
             assert alpha == pytest.approx(math.remainder(ry - math.atan2(x, z), 2 * math.pi), abs=2e-4)
             corners = _kitti_corners(h, w, l, x, y, z, ry)
-            # Same solid as our box (corner order differs): compare as sets.
+            # Same solid as our box (corner order differs): compare as sets, in the camera frame.
             ours_c = np.asarray(entry["corners_camera_m"])
-            d = np.linalg.norm(corners[:, None, :] - ours_c[None, :, :], axis=2)
+            d = np.linalg.norm((corners @ R.T)[:, None, :] - ours_c[None, :, :], axis=2)
             assert d.min(axis=1).max() < 1e-3
             px = (P2 @ np.hstack([corners, np.ones((8, 1))]).T).T
             px = px[:, :2] / px[:, 2:3]
@@ -159,6 +186,10 @@ def _check_kitti(out, session_path, intr):
             clipped = [max(0, proj_box[0]), max(0, proj_box[1]), min(intr.width - 1, proj_box[2]),
                        min(intr.height - 1, proj_box[3])]
             np.testing.assert_allclose(bbox, clipped, atol=0.02)
+            iou = _box_iou(clipped, bbox)
+            assert iou >= 0.95, (frame, entry["id"], iou)
+            if ious is not None:
+                ious.append(iou)
             checked += 1
     return checked
 
@@ -166,6 +197,16 @@ def _check_kitti(out, session_path, intr):
 def test_kitti_box_projects_onto_its_2d_box(session_path, tmp_path):
     summary = export_session(session_path, "kitti", tmp_path / "kitti", QUIET)
     assert _check_kitti(tmp_path / "kitti", session_path, INTR) == summary.annotations >= 6
+
+
+def test_kitti_exact_under_a_tilted_camera(tilted_session_path, tmp_path):
+    """The devkit's own geometry (corners from h w l x y z ry, projected with P2) covers the 2D box."""
+    summary = export_session(tilted_session_path, "kitti", tmp_path / "kitti", QUIET)
+    ious = []
+    assert _check_kitti(tmp_path / "kitti", tilted_session_path, INTR, ious) == summary.annotations >= 8
+    assert min(ious) > 0.999
+    P2, _ = _read_kitti_calib(tmp_path / "kitti" / "calib" / "000000.txt")
+    assert not np.allclose(P2[:, :3], INTR.K)  # the tilt is in P2
 
 
 def test_kitti_with_lens_distortion_undistorts_images(tmp_path):

@@ -2,17 +2,26 @@
 
 ``type`` is the object's class name (one per distinct name, as in YOLO/COCO) with spaces as ``_``.
 Label line (object devkit): ``type truncated occluded alpha x1 y1 x2 y2 h w l x y z rotation_y``.
-KITTI's box frame has x = length, y = down (height, the origin at the *bottom* face centre),
-z = width, and is turned about the camera y axis only. From our object frame (x length, y width,
-z up, origin at the centre): ``location = T_camera_object · (0, 0, −h/2)``,
-``rotation_y = atan2(−a_z, a_x)`` with ``a`` the object's x axis in the camera frame, and
-``alpha = rotation_y − atan2(x, z)`` (both wrapped to [−π, π]). This is exact when the object's up
-axis is the camera's −y (camera level); with a tilted camera the KITTI box is the yaw-only
-approximation. ``occluded`` comes from our visibility: ≥ 0.75 → 0, ≥ 0.35 → 1, else 2.
-``truncated`` is our truncation (0..1). Boxes use pixel centres (like P2) and are clipped to the
-image. Calib: P0..P3 = [K | 0], R0_rect = I, Tr_velo_to_cam = Tr_imu_to_velo = [I | 0]. If the
-camera has lens distortion the images are undistorted (same K) and the 2D boxes re-projected.
-``frames.txt`` maps each KITTI frame to our view id.
+
+KITTI's 3D boxes live in the *rectified* camera frame, whose y axis points along gravity: the
+devkit builds the corners from (h, w, l, x, y, z, rotation_y) with a yaw about y only, and
+projects them with P2 alone (R0_rect applies to velodyne points, not to labels). Our camera is
+usually tilted, so each frame gets its own gravity-levelled frame L (x right, y down along
+gravity, z the camera's forward axis made horizontal; origin at the camera), taken from the
+view's ``T_world_camera`` (world z up), and the tilt goes into the projection:
+``P2 = K · [R_camera_L | 0]`` (P0, P1, P3 the same). The boxes are expressed in L: KITTI's box
+frame has x = length, y = down (height, origin at the *bottom* face centre), z = width, so with
+``T_L_object = [R_camera_Lᵀ | 0] · T_camera_object``: ``location = T_L_object · (0, 0, −h/2)``,
+``rotation_y = atan2(−a_z, a_x)`` with ``a`` the object's x axis in L, and
+``alpha = rotation_y − atan2(x, z)`` (both wrapped to [−π, π]). This is exact for every box whose
+up axis is the world's (the boxes we fit); a box tilted against gravity keeps only its yaw.
+A level camera gets R_camera_L = I and P2 = [K | 0], the classic calibration.
+
+``occluded`` comes from our visibility: ≥ 0.75 → 0, ≥ 0.35 → 1, else 2. ``truncated`` is our
+truncation (0..1). Boxes use pixel centres (like P2) and are clipped to the image. Calib:
+R0_rect = I, Tr_velo_to_cam = Tr_imu_to_velo = [I | 0] (so "velodyne" = the levelled frame L).
+If the camera has lens distortion the images are undistorted (same K) and the 2D boxes
+re-projected. ``frames.txt`` maps each KITTI frame to our view id.
 """
 from __future__ import annotations
 
@@ -52,9 +61,30 @@ def occlusion_level(visibility: float) -> int:
     return 0 if visibility >= 0.75 else 1 if visibility >= 0.35 else 2
 
 
-def kitti_box_3d(T_camera_object: np.ndarray, dimensions_m: Iterable[float]) -> tuple[list[float], list[float], float]:
-    """(h w l, bottom-centre location (camera frame, m), rotation_y) of one box."""
+def levelled_rotation(T_world_camera: np.ndarray) -> np.ndarray:
+    """``R_camera_L``: the gravity-levelled frame L of a camera (x right, y down along gravity,
+    z = the camera's forward axis made horizontal) as columns in the camera frame."""
+    R_wc = np.asarray(T_world_camera, dtype=np.float64)[:3, :3]
+    down = R_wc.T @ np.array([0.0, 0.0, -1.0])          # gravity in the camera frame
+    down /= np.linalg.norm(down)
+    forward = np.array([0.0, 0.0, 1.0])
+    if abs(float(forward @ down)) > 0.999:               # looking straight up or down: use image up
+        forward = np.array([0.0, -1.0, 0.0]) * np.sign(float(down[2]))
+    forward = forward - (forward @ down) * down
+    forward /= np.linalg.norm(forward)
+    right = np.cross(down, forward)
+    return np.column_stack([right, down, forward])
+
+
+def kitti_box_3d(T_camera_object: np.ndarray, dimensions_m: Iterable[float],
+                 R_camera_L: np.ndarray | None = None) -> tuple[list[float], list[float], float]:
+    """(h w l, bottom-centre location (levelled frame L, m), rotation_y) of one box; without
+    ``R_camera_L`` the camera frame itself is taken as L."""
     T = np.asarray(T_camera_object, dtype=np.float64)
+    if R_camera_L is not None:
+        T_L = np.eye(4)
+        T_L[:3, :3] = np.asarray(R_camera_L, dtype=np.float64).T
+        T = T_L @ T
     length, width, height = (float(v) for v in dimensions_m)
     location = T[:3, :3] @ np.array([0.0, 0.0, -height / 2.0]) + T[:3, 3]
     a = T[:3, 0] / np.linalg.norm(T[:3, 0])
@@ -72,8 +102,10 @@ def devkit_corners(hwl: Sequence[float], location: npt.ArrayLike, rotation_y: fl
     return (R @ np.vstack([x, y, z])).T + np.asarray(location, dtype=np.float64)
 
 
-def calib_text(K: np.ndarray) -> str:
-    P = np.hstack([np.asarray(K, dtype=np.float64), np.zeros((3, 1))])
+def calib_text(K: np.ndarray, R_camera_L: np.ndarray | None = None) -> str:
+    """A KITTI calib file: ``P0..P3 = K · [R_camera_L | 0]``, R0_rect = I, the rest [I | 0]."""
+    R = np.eye(3) if R_camera_L is None else np.asarray(R_camera_L, dtype=np.float64)
+    P = np.asarray(K, dtype=np.float64) @ np.hstack([R, np.zeros((3, 1))])
     I34 = np.hstack([np.eye(3), np.zeros((3, 1))])
 
     def row(name: str, M: npt.ArrayLike) -> str:
@@ -92,7 +124,6 @@ def export_kitti(session: Session, out_dir: pathlib.Path, options: ExportOptions
     cam = session.camera
     distorted = bool(np.any(cam.distortion))
     pinhole = CameraIntrinsics(cam.width, cam.height, cam.K)
-    calib = calib_text(cam.K)
     names = class_names(session)
     summary = ExportSummary("kitti", out_dir)
     frames = []
@@ -107,6 +138,7 @@ def export_kitti(session: Session, out_dir: pathlib.Path, options: ExportOptions
             atomic_write_bytes(out_dir / "image_2" / f"{frame}.png", buf.tobytes())
         else:
             place_image(view.color_path, out_dir / "image_2" / f"{frame}.png", options.link)
+        R_camera_L = levelled_rotation(np.asarray(data.get("T_world_camera", view.T_world_camera), float))
         lines = []
         for entry in kept_objects(data, options):
             T_co = np.asarray(entry["T_camera_object"], dtype=np.float64)
@@ -119,7 +151,7 @@ def export_kitti(session: Session, out_dir: pathlib.Path, options: ExportOptions
                     continue
             x1, y1 = max(0.0, box[0]), max(0.0, box[1])
             x2, y2 = min(cam.width - 1.0, box[2]), min(cam.height - 1.0, box[3])
-            hwl, loc, ry = kitti_box_3d(T_co, entry["dimensions_m"])
+            hwl, loc, ry = kitti_box_3d(T_co, entry["dimensions_m"], R_camera_L)
             alpha = _wrap(ry - math.atan2(loc[0], loc[2]))
             values = [float(entry.get("truncation", 0.0)), occlusion_level(float(entry.get("visibility", 0.0))),
                       alpha, x1, y1, x2, y2, *hwl, *loc, ry]
@@ -127,7 +159,7 @@ def export_kitti(session: Session, out_dir: pathlib.Path, options: ExportOptions
             lines.append(typ + " " + f"{values[0]:.4f} {values[1]:d} " +
                          " ".join(f"{v:.4f}" for v in values[2:]))
         atomic_write_text(out_dir / "label_2" / f"{frame}.txt", "".join(line + "\n" for line in lines))
-        atomic_write_text(out_dir / "calib" / f"{frame}.txt", calib)
+        atomic_write_text(out_dir / "calib" / f"{frame}.txt", calib_text(cam.K, R_camera_L))
         summary.images += 1
         summary.annotations += len(lines)
     atomic_write_text(out_dir / "frames.txt", "".join(f + "\n" for f in frames))
