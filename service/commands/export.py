@@ -1,10 +1,10 @@
-"""`labelbot export SESSION --format yolo|coco|kitti|objectron --out DIR`."""
+"""`labelbot export SESSION --format yolo|coco|kitti|objectron|mcap --out DIR`."""
 from __future__ import annotations
 
 import argparse
 import sys
 
-FORMATS = ("yolo", "coco", "kitti", "objectron")
+FORMATS = ("yolo", "coco", "kitti", "objectron", "mcap")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
