@@ -53,7 +53,9 @@ def foxglove_layout() -> dict[str, Any]:
                 image_topic=TOPICS["image"], calibration_topic=TOPICS["calibration"],
                 annotations={TOPICS["annotations"]: fl.ImageAnnotationSettings(visible=True)})))),
         fl.SplitItem(proportion=1, content=fl.ThreeDeePanel(title="boxes in the map", config=fl.ThreeDeeConfig(
-            follow_tf=WORLD_FRAME, fixed_frame=WORLD_FRAME))),
+            follow_tf=WORLD_FRAME, fixed_frame=WORLD_FRAME,
+            topics={TOPICS["boxes"]: fl.BaseRendererSceneUpdateTopicSettings(visible=True),
+                    TOPICS["image"]: fl.BaseRendererCameraTopicSettings(visible=True)}))),
     ]))
     doc: dict[str, Any] = json.loads(layout.to_json())
     return doc
