@@ -15,6 +15,7 @@ class DialogConfig:
     point_timeout_s: float = 90.0    # waiting in each point state P0..Aux2
     validate_timeout_s: float = 10.0  # waiting for BoxChecked
     ready_timeout_s: float = 120.0   # waiting for the start-scanning command
+    clash_timeout_s: float = 60.0    # waiting for keep-both / replace when the spoken name is known
     scan_timeout_s: float = 120.0    # waiting for the next halt while the base moves
     save_timeout_s: float = 15.0     # waiting for ViewSaved / SaveFailed
     paused_timeout_s: float = 60.0   # waiting for stale inputs to come back

@@ -34,7 +34,9 @@ class GateOutput:
 class ConfirmGate:
     """Fires a right-hand command confirmed by a left fist held for ``hold_s`` seconds."""
 
-    def __init__(self, hold_s: float = 1.0, min_score: float = 0.3, max_gap_s: float = 0.5) -> None:
+    def __init__(self, hold_s: float = 1.0, min_score: float = 0.3, max_gap_s: float = 0.5,
+                 commands: dict[str, str] | None = None) -> None:
+        self.commands = dict(COMMAND_OF_GESTURE if commands is None else commands)   # right gesture -> command
         if not hold_s > 0:
             raise ValueError(f"hold_s must be > 0 seconds, got {hold_s}")
         if not max_gap_s > 0:
@@ -61,7 +63,7 @@ class ConfirmGate:
             return None
         if right.score < self.min_score:
             return None
-        return COMMAND_OF_GESTURE.get(right.name)
+        return self.commands.get(right.name)
 
     def update(self, now_s: float, right: GestureResult | None,
                left: GestureResult | None) -> GateOutput:

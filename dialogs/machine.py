@@ -40,6 +40,8 @@ STATES: list[StateSpec] = [
     StateSpec("idle", "Say 'start', the object's name and 'end' to teach me an object.", None),
     StateSpec("name", "I'm listening: say the name, then 'space' and the owner, 'space' and the "
                       "place, and 'end'.", "name_timeout_s"),
+    StateSpec("clash", "I already know an object with that name. Open your right hand to keep both, or make "
+                       "a fist with it to replace the old one, and close your left hand.", "clash_timeout_s"),
     StateSpec("P0", "Point at P0, the bottom corner below P1, and close your left hand.",
               "point_timeout_s"),
     StateSpec("P1", "Point at P1, the top corner where the front edge starts, and close your "
@@ -64,7 +66,9 @@ STATES: list[StateSpec] = [
 ]
 STATE_NAMES = [s.name for s in STATES]
 SPECS = {s.name: s for s in STATES}
-PAUSABLE = ("name",) + POINT_NAMES + ("validate", "ready", "scan", "save")
+PAUSABLE = ("name", "clash") + POINT_NAMES + ("validate", "ready", "scan", "save")
+# in "clash": the right hand's answer, confirmed by the left fist as every command
+CLASH_COMMANDS = {"open_palm": "keep", "fist": "replace"}
 TIMED_DISPLAYS = {"rejected": "retry", "done": "reset"}   # state -> trigger when its time is up
 
 
@@ -92,6 +96,10 @@ TRANSITIONS: list[TransitionSpec] = [
     TransitionSpec("hear_start", "idle", "name", "'start' heard"),
     TransitionSpec("label_ok", ("idle", "name"), "P0", "label complete"),
     TransitionSpec("cancel", "name", "idle", "cancel"),
+    TransitionSpec("label_clash", ("idle", "name"), "clash", "label names a known object"),
+    TransitionSpec("keep", "clash", "P0", "open right hand: keep both"),
+    TransitionSpec("replace", "clash", "P0", "right fist: replace the known one"),
+    TransitionSpec("cancel", "clash", "idle", "cancel"),
     *_point_chain(),
     TransitionSpec("cancel", ("validate", "ready"), "Aux2", "cancel: forget Aux2"),
     TransitionSpec("box_ok", "validate", "ready", "3 deg check passed"),
@@ -108,6 +116,13 @@ TRANSITIONS: list[TransitionSpec] = [
     TransitionSpec("abort", "*", "idle", "abort or timeout"),
     TransitionSpec("reprompt", "*", None, "timeout, bad label or bad point"),
 ]
+
+
+def _same_name(a: str, b: str) -> bool:
+    """Names are the same when equal ignoring case, spacing and underscores."""
+    def norm(s: str) -> str:
+        return " ".join(s.replace("_", " ").lower().split())
+    return norm(a) == norm(b)
 
 
 class _Flow:
@@ -151,7 +166,13 @@ class Dialog:
                           "conditions": list(t.conditions)} for t in TRANSITIONS])
         self._gate = ConfirmGate(self.config.hold_s, self.config.min_score,
                                  self.config.gate_max_gap_s)
+        self._clash_gate = ConfirmGate(self.config.hold_s, self.config.min_score, self.config.gate_max_gap_s,
+                                       commands=CLASH_COMMANDS)
         self._listener = LabelListener(self.config.label_timeout_s)
+        # the names of the objects the robot knows (the service keeps it current): a label naming one
+        # asks whether to keep both or replace; ``replace_known`` is the answer for the current label
+        self.known_names: list[str] = []
+        self.replace_known = False
         self.points: dict[str, np.ndarray] = {}
         self.label: LabelParse | None = None
         self.views: list[str] = []
@@ -258,6 +279,7 @@ class Dialog:
     def _enter_name(self, source: str, why: str | None) -> None:
         if source == "P0":
             self.label = None
+            self.replace_known = False
 
     def _enter_validate(self, source: str, why: str | None) -> None:
         if source != "paused":
@@ -293,6 +315,7 @@ class Dialog:
         self._measuring, self._checking = None, False
         self._finish_after_save = False
         self._deferred.clear()
+        self.replace_known = False
 
     # -------------------------------------------------------------- event handling
     def _handle(self, event: ev.Event) -> None:
@@ -333,6 +356,9 @@ class Dialog:
         right = self._classify(event.right)
         left = self._classify(event.left)
         out = self._gate.update(event.stamp_s, right, left)
+        clash_out = self._clash_gate.update(event.stamp_s, right, left)
+        if self.state == "clash":
+            out = clash_out
         allowed = self._commands_allowed(self.state)
         if out.pending is None or out.pending not in allowed:
             self._countdown = None
@@ -349,7 +375,7 @@ class Dialog:
     def _commands_allowed(self, state: str) -> tuple[str, ...]:
         if state in POINT_NAMES:
             return () if self._measuring else ("point", "cancel")
-        return {"name": ("cancel",), "validate": ("cancel",),
+        return {"name": ("cancel",), "validate": ("cancel",), "clash": ("keep", "replace"),
                 "ready": ("cancel", "scan")}.get(state, ())
 
     @staticmethod
@@ -368,6 +394,9 @@ class Dialog:
             self._cancel()
         elif command == "scan":
             self._fire("scan")
+        elif command in ("keep", "replace"):
+            self.replace_known = command == "replace"
+            self._fire(command)
         elif command == "point":
             name = self.state
             if len(self._samples) < self.config.min_samples:
@@ -417,7 +446,11 @@ class Dialog:
         self.label = result
         assert result.name is not None, "a complete label has a name"
         self._emit(ev.LabelSet(result.name, result.owner, result.place))
-        self._fire("label_ok")
+        self.replace_known = False
+        if any(_same_name(result.name, known) for known in self.known_names):
+            self._fire("label_clash")
+        else:
+            self._fire("label_ok")
 
     def _on_RemoteLabel(self, event: ev.RemoteLabel) -> None:
         try:

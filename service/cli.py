@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fit": ("fit", "fit the 3D box to six feature points and run the orientation check"),
     "inspect": ("inspect", "detect hands and gestures in images (check a camera set-up)"),
     "export": ("export", "export a labeling session to YOLO, COCO, KITTI or Objectron"),
+    "objects": ("objects", "list the objects the robot knows in its map; remove or rename one"),
     "repair": ("repair", "tidy a session a crash left behind: remove temp leftovers, adopt complete views"),
 }
 

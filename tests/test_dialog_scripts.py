@@ -19,7 +19,10 @@ Script format (all times in seconds of data time):
                                 the script's [points] position, one every 2 s
   expectations, checked after the step: expect_state, expect_prompt_contains, expect_action
   (name or list, each emitted during the step), expect_no_action, expect_points (count),
-  expect_label = {name, owner, place}, expect_error_contains, expect_views (count).
+  expect_label = {name, owner, place}, expect_error_contains, expect_views (count),
+  expect_replace (the clash answer: true = replace the known object).
+  known = ["<name>", ...]         names the robot knows before the script (its object map); as the
+                                service does, the fake service adds each taught name at BeginScan
 """
 from __future__ import annotations
 
@@ -86,6 +89,10 @@ class FakeService:
                 ok = abs(a12 - aux) < 3.0
                 self.dialog.post(ev.BoxChecked(stamp_s, ok, a12, aux,
                                                None if ok else "P1-P2 and Aux1-Aux2 differ"))
+            elif isinstance(action, ev.BeginScan) and self.dialog.label is not None:
+                name = self.dialog.label.name
+                if not self.dialog.replace_known:
+                    self.dialog.known_names = [*self.dialog.known_names, name]
             elif isinstance(action, ev.SaveView):
                 if self.save_fail:
                     self.dialog.post(ev.SaveFailed(stamp_s, self.save_fail))
@@ -143,8 +150,8 @@ def _events_of(step: dict, points: dict, rng: np.random.Generator) -> list:
 STEP_KEYS = {"at", "say", "partial", "right", "left", "for", "fps", "fingertip_m", "measure_fail", "halt",
              "finish", "save_fail", "stale", "fresh", "remote", "remote_label", "wait", "register",
              "expect_state", "expect_prompt_contains", "expect_action", "expect_no_action", "expect_points",
-             "expect_label", "expect_error_contains", "expect_views"}
-SCRIPT_KEYS = {"title", "config", "points", "step"}
+             "expect_label", "expect_error_contains", "expect_views", "expect_replace"}
+SCRIPT_KEYS = {"title", "config", "points", "step", "known"}
 
 
 def check_keys(script: dict) -> None:
@@ -163,6 +170,7 @@ def check_keys(script: dict) -> None:
 def run_script(script: dict) -> tuple[Dialog, FakeService, list[str]]:
     check_keys(script)
     dialog = Dialog(DialogConfig.from_dict(script.get("config", {})))
+    dialog.known_names = list(script.get("known", []))
     fake = FakeService(dialog)
     rng = np.random.default_rng(11)
     failures: list[str] = []
@@ -197,6 +205,8 @@ def run_script(script: dict) -> tuple[Dialog, FakeService, list[str]]:
         for unwanted in np.atleast_1d(step.get("expect_no_action", [])):
             if unwanted in names:
                 failures.append(f"{where}: unexpected {unwanted} action")
+        if "expect_replace" in step and dialog.replace_known != step["expect_replace"]:
+            failures.append(f"{where}: replace_known {dialog.replace_known}, expected {step['expect_replace']}")
         if "expect_points" in step and len(dialog.points) != step["expect_points"]:
             failures.append(f"{where}: {len(dialog.points)} points {sorted(dialog.points)}, "
                             f"expected {step['expect_points']}")

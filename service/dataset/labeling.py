@@ -68,6 +68,9 @@ class ObjectViewLabel:
     edges_px: list[Segment2D]            # near-plane-clipped 2D edge segments for drawing
     crop_points_m: np.ndarray            # (M,3) float32 scene points inside the box, camera frame
     crop_colors: np.ndarray              # (M,3) uint8
+    # share of the box's camera-facing surface *inside the image* that the depth image does not
+    # hide (occlusion apart from truncation; 0 when the box is not in the image)
+    visible_fraction: float = float("nan")
 
     @property
     def points_in_box(self) -> int:
@@ -118,6 +121,7 @@ def label_object(obj: LabeledObject, T_world_camera: np.ndarray, depth_mm: np.nd
         edges_px=list(proj.edges_px),
         crop_points_m=scene_points_m[in_box],
         crop_colors=scene_colors[in_box],
+        visible_fraction=float(visibility(cuboid_camera, depth_mm, intr, in_image_only=True)),
     )
 
 
@@ -139,3 +143,21 @@ def label_view(objects: list[LabeledObject], frame: RGBDFrame, T_world_camera: n
     points, colors = rgbd_to_cloud(color, depth, intr, stride=cloud_stride)
     labels = [label_object(o, T_world_camera, depth, intr, points, colors, margin_m) for o in objects]
     return ViewLabels(int(frame.stamp_ns), T_world_camera, intr, points, colors, labels)
+
+
+HIDDEN_BELOW = 0.05   # a known object less visible than this (in the image) is not labeled in a view
+
+
+def label_known(taught: list[LabeledObject], known: list[LabeledObject], frame: RGBDFrame,
+                T_world_camera: np.ndarray, margin_m: npt.ArrayLike = (0.03, 0.03, 0.02),
+                hidden_below: float = HIDDEN_BELOW) -> ViewLabels:
+    """Labels of a view for the objects being taught (always labeled, as before) and every other
+    known object that is in the image and not hidden: a known object whose box is out of the image,
+    or whose in-image surface the depth image hides (``visible_fraction`` below ``hidden_below``:
+    behind a wall or another object), is left out of the view."""
+    labels = label_view([*taught, *known], frame, T_world_camera, margin_m=margin_m)
+    n = len(taught)
+    keep = labels.objects[:n] + [lb for lb in labels.objects[n:]
+                                 if lb.box_2d_px is not None and lb.visible_fraction >= hidden_below]
+    labels.objects = keep
+    return labels

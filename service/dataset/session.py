@@ -199,6 +199,7 @@ def _object_label_entry(label: ObjectViewLabel, T_world_camera: np.ndarray) -> d
         "box_2d_px": _jsonable(label.box_2d_px),
         "truncation": float(label.truncation),
         "visibility": float(label.visibility),
+        "visible_fraction": None if not math.isfinite(label.visible_fraction) else float(label.visible_fraction),
         "points_in_box": int(label.points_in_box),
         "cloud": f"{obj.id}.ply",
     }

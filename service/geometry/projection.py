@@ -167,12 +167,15 @@ def _face_samples(corners: np.ndarray, samples: int) -> np.ndarray:
 
 
 def visibility(cuboid_in_camera: Cuboid, depth_mm: np.ndarray, intr: CameraIntrinsics,
-               tolerance_m: float = 0.03, samples: int = 400, near_m: float = 0.1) -> float:
+               tolerance_m: float = 0.03, samples: int = 400, near_m: float = 0.1,
+               in_image_only: bool = False) -> float:
     """Fraction (0..1) of the camera-facing surface samples that are in the image and not occluded.
 
     A sample is occluded when the depth reading at its pixel is nearer than its own depth minus
-    ``tolerance_m``. Samples whose pixel has no depth reading (0) are unknown and left out of the
-    fraction; samples outside the image or behind the near plane count as not visible.
+    ``tolerance_m`` (another object, a wall or a person is in front of it). Samples whose pixel has
+    no depth reading (0) are unknown and left out of the fraction; samples outside the image or
+    behind the near plane count as not visible, or, with ``in_image_only``, are left out too (then
+    the fraction is the occlusion alone, truncation apart; 0 when no sample is in the image).
     """
     depth = np.asarray(depth_mm)
     if depth.shape != (intr.height, intr.width):
@@ -195,5 +198,9 @@ def visibility(cuboid_in_camera: Cuboid, depth_mm: np.ndarray, intr: CameraIntri
         idx = np.flatnonzero(front)
         known[idx[missing]] = False
         visible[idx[ok]] = True
+        if in_image_only:
+            known[idx[~inside]] = False
+    if in_image_only:
+        known[~front] = False
     n_known = int(known.sum())
     return float(visible.sum() / n_known) if n_known else 0.0

@@ -98,6 +98,7 @@ class ScanConfig:
 @dataclass(frozen=True)
 class DatasetConfig:
     root: str = "~/labelbot-data"
+    map: str = "default"              # the SLAM map's id: the object map is per robot and map
 
     @property
     def root_path(self) -> pathlib.Path:

@@ -46,7 +46,7 @@ def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
         dataset_root=str(cfg.dataset.root_path), T_camerabase_camera=T_cb_c,
         up_from=cfg.camera.up_from, tilt_deg=cfg.camera.tilt_deg,
         stops=stops_from_list(stop_list), plan=plan, plan_count=cfg.scan.count,
-        plan_radius_m=cfg.scan.radius_m, dialog=dict(cfg.dialog))
+        plan_radius_m=cfg.scan.radius_m, dialog=dict(cfg.dialog), robot=cfg.robot.name, map_id=cfg.dataset.map)
 
 
 class ServiceNode:

@@ -62,6 +62,7 @@ class ScanSchedule:
         self._on_view_saved = on_view_saved
         self._session_id: int | None = None      # the open session (None: no scan)
         self._object: LabeledObject | None = None
+        self.known: tuple[LabeledObject, ...] = ()   # other known objects, labeled in every view (set by the service)
         self._stops: tuple[BaseGoal, ...] = ()
         self._next_stop = 0
         self._goal_sent: int | None = None
@@ -132,7 +133,7 @@ class ScanSchedule:
             return
         frame = self._frames.latest()
         intr = frame.intrinsics if frame is not None else self._camera.intrinsics
-        self._session_id, self._board.session_dir = self._writer.open_session(intr, obj)
+        self._session_id, self._board.session_dir = self._writer.open_session(intr, obj, self.known)
         self._object = obj
         self._board.views_saved = []
         self._next_stop = 0
@@ -206,7 +207,7 @@ class ScanSchedule:
         robot drives on to the next stop (the view enters the index only once complete)."""
         assert self._session_id is not None and self._object is not None, "a save outside a scan"
         self._writes_pending += 1
-        self._writer.write(WriteJob(self._session_id, stop_index, frame, pose, self._object))
+        self._writer.write(WriteJob(self._session_id, stop_index, frame, pose, self._object, self.known))
         self._advance()
 
     def _advance(self) -> None:

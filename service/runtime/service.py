@@ -37,6 +37,7 @@ from labelbot.drivers.slam import SlamTracker
 from labelbot.service.geometry import fingertip as cam
 from labelbot.service.runtime.freshness import FreshnessWatch
 from labelbot.service.runtime.inbox import FrameBuffer, Inbox, InboxItem, InboxKind
+from labelbot.service.runtime.known_objects import KnownObjects
 from labelbot.service.runtime.pacer import NoPacer, Pacer
 from labelbot.service.runtime.placement import Placement
 from labelbot.service.runtime.scan import ScanSchedule
@@ -98,6 +99,8 @@ class LabelingService:
         self._scan = ScanSchedule(settings, base=base, camera=camera, frames=self.frames, slam=self.slam,
                                   writer=self._writer, board=self._board, post=self.dialog.post, clock=clock,
                                   pacer=self._pacer, on_view_saved=on_view_saved)
+        self.known = KnownObjects(settings.dataset_root, settings.robot, settings.map_id)
+        self.dialog.known_names = self.known.names()
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
         # the dispatch tables: each handler takes the message or action of its key's type (a dict
@@ -315,7 +318,21 @@ class LabelingService:
         self.dialog.post(self._placement.check_box(a))
 
     def _do_begin_scan(self, a: ev.BeginScan) -> None:
-        self._scan.begin(a, self._placement.object)
+        obj = self._placement.object
+        if obj is not None:   # the accepted box joins the object map; the other known objects are labeled too
+            obj = self._placement.object = self.known.teach(obj, replace=self._replace_id())
+            self._scan.known = self.known.others(obj.id)
+        self._scan.begin(a, obj)
+        if obj is not None:
+            self.known.session_opened(obj.id, self._board.session_dir)
+            self.dialog.known_names = self.known.names()
+
+    def _replace_id(self) -> str | None:
+        """The known object the person chose to replace (same name, fist at the clash prompt), if any."""
+        if not self.dialog.replace_known:
+            return None
+        same = self.known.map.named(self._placement.object.name) if self._placement.object else []
+        return same[0].id if same else None
 
     def _do_stop_base(self, a: ev.StopBase) -> None:
         self._scan.stop_base()
@@ -339,8 +356,10 @@ class LabelingService:
 
     def status(self) -> dict:
         """The service status (schema labelbot/status/v1 plus extra keys)."""
-        return status_dict(self._board, self._placement.label, self.dialog, self.driver_status(),
-                           self._freshness)
+        status = status_dict(self._board, self._placement.label, self.dialog, self.driver_status(),
+                             self._freshness)
+        status["known_objects"] = [{"id": o.id, "name": o.name} for o in self.known.map]
+        return status
 
     def driver_status(self) -> dict[str, str]:
         """kind -> "alive" | "missing" | "in-process" | "stale" for every input the service needs."""

@@ -9,7 +9,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from labelbot.service.runtime.config import CameraConfig, GeometryConfig, ScanConfig, SlamConfig, SyncConfig
+from labelbot.service.runtime.config import (
+    CameraConfig,
+    DatasetConfig,
+    GeometryConfig,
+    RobotConfig,
+    ScanConfig,
+    SlamConfig,
+    SyncConfig,
+)
 from labelbot.wire.types import BaseGoal
 
 NS = 1_000_000_000
@@ -44,3 +52,5 @@ class ServiceSettings:
     plan_count: int = _SCAN.count
     plan_radius_m: float = _SCAN.radius_m
     dialog: dict = field(default_factory=dict)
+    robot: str = RobotConfig().name          # with map_id: whose object map (dataset root/objects-<robot>-<map>.json)
+    map_id: str = DatasetConfig().map

@@ -50,6 +50,7 @@ class WriteJob:
     frame: RGBDFrame
     pose: SlamPose
     obj: LabeledObject
+    others: tuple[LabeledObject, ...] = ()    # the other known objects, labeled where seen
 
 
 @dataclass(frozen=True)
@@ -74,13 +75,15 @@ class ViewWriter:
         self._session_id: int | None = None
         self._refiner: ObjectRefiner | None = None
         self._refined_session: int | None = None
+        self._known_refiners: dict = {}     # (session id, object id) -> refiner of a known object
 
     # --- worker thread ---------------------------------------------------------------------
-    def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject) -> tuple[int, str]:
+    def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject,
+                     others: tuple[LabeledObject, ...] = ()) -> tuple[int, str]:
         """A new session for ``obj``: returns its id and folder. The SessionWriter is made here, on
         the calling thread (so the folder exists and is known at once), and then handed over."""
         from labelbot.service.dataset.session import SessionWriter
-        session = SessionWriter(self.settings.dataset_root, intrinsics, [obj])
+        session = SessionWriter(self.settings.dataset_root, intrinsics, [obj, *others])
         self._next_session_id += 1
         self._hand_over(OpenSession(self._next_session_id, session))
         return self._next_session_id, str(session.path)
@@ -140,7 +143,11 @@ class ViewWriter:
                 obj = refined
             except Exception:  # noqa: BLE001 - a failed refinement falls back to the SLAM pose
                 log.exception("refinement failed at stop %d; using the SLAM pose", stop_index)
-        labels = label_view([obj], frame, T_world_camera, margin_m=self.settings.margin_m)
+        if job.others:
+            from labelbot.service.runtime.known_objects import label_with_known
+            labels = label_with_known(self._known_refiners, job, obj, T_world_camera, self.settings)
+        else:
+            labels = label_view([obj], frame, T_world_camera, margin_m=self.settings.margin_m)
         view_id = writer.write_view(frame, T_world_camera, labels)
         log.info("saved view %s at stop %d (%s)", view_id, stop_index,
                  ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in writer.last_timings.items()))

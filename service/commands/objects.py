@@ -1,0 +1,81 @@
+"""`labelbot objects [--json]`, `labelbot objects remove ID`, `labelbot objects rename ID NAME`.
+
+The object map of one robot in one SLAM map (``objects-<robot>-<map>.json`` under the dataset
+root). Exit codes: 0 done, 1 no object with that id, 2 bad input (config, unreadable map).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+EXAMPLE = """example:
+  labelbot objects --config /etc/labelbot/labelbot.toml
+  labelbot objects rename storage_box "blue storage box" --owner park
+  labelbot objects remove storage_box
+
+exit codes: 0 done, 1 no object with that id, 2 bad input (config or an unreadable map file)"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="labelbot TOML config ([robot] name, [dataset] root and map)")
+    parser.add_argument("--robot", help="robot name (overrides [robot] name)")
+    parser.add_argument("--root", help="dataset root (overrides [dataset] root)")
+    parser.add_argument("--map", dest="map_id", help="SLAM map id (overrides [dataset] map)")
+    parser.add_argument("--json", action="store_true", help="print the map as JSON")
+    parser.add_argument("action", nargs="?", choices=("list", "remove", "rename"), default="list",
+                        help="list (default), remove ID, or rename ID NAME")
+    parser.add_argument("object_id", nargs="?", metavar="ID", help="the object's id (remove, rename)")
+    parser.add_argument("name", nargs="?", metavar="NAME", help="the new name (rename)")
+    parser.add_argument("--owner", help="rename: the new owner")
+    parser.add_argument("--place", help="rename: the new place")
+
+
+def _fail(text: str, code: int = 2) -> int:
+    print(f"labelbot objects: {text}", file=sys.stderr)
+    return code
+
+
+def run(args: argparse.Namespace) -> int:
+    from labelbot.service.dataset.atomic import DatasetError
+    from labelbot.service.dataset.objects_map import ObjectMap
+    from labelbot.service.runtime.config import ConfigError, load_config
+
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as exc:
+        return _fail(str(exc))
+    robot = args.robot or cfg.robot.name
+    root = args.root or str(cfg.dataset.root_path)
+    map_id = args.map_id or cfg.dataset.map
+    try:
+        objects = ObjectMap.open(root, robot, map_id)
+    except DatasetError as exc:
+        return _fail(str(exc))
+    if args.action in ("remove", "rename") and not args.object_id:
+        return _fail(f"{args.action} needs an object ID")
+    if args.action == "rename" and args.name is None and args.owner is None and args.place is None:
+        return _fail("rename needs a NAME, --owner or --place")
+    try:
+        if args.action == "remove":
+            gone = objects.remove(args.object_id)
+            print(f"removed {gone.id} ({gone.name})", file=sys.stderr)
+        elif args.action == "rename":
+            obj = objects.rename(args.object_id, args.name, args.owner, args.place)
+            print(f"{obj.id} is now '{obj.name}' / {obj.owner or '-'} / {obj.place or '-'}", file=sys.stderr)
+    except KeyError as exc:
+        return _fail(str(exc.args[0]), 1)
+    except (ValueError, DatasetError) as exc:
+        return _fail(str(exc))
+    if args.action != "list":
+        return 0
+    if args.json:
+        print(json.dumps(objects.to_json(), indent=1))
+        return 0
+    print(f"{objects.path} ({len(objects)} objects, robot {objects.robot}, map {objects.map_id})")
+    for o in objects:
+        d = o.dimensions_m
+        x, y, z = o.T_world_object[:3, 3]
+        print(f"  {o.id:<24} {o.name!r:<26} {o.owner or '-':<10} {o.place or '-':<14} "
+              f"{d[0]:.2f} x {d[1]:.2f} x {d[2]:.2f} m at ({x:.2f}, {y:.2f}, {z:.2f})  {o.taught_at} {o.session}")
+    return 0

@@ -1,0 +1,122 @@
+"""The objects the robot knows in its SLAM map, as the service uses them.
+
+:class:`KnownObjects` wraps the object map file (``labelbot.service.dataset.objects_map``): it is
+read when the service starts (so the map survives a restart), an object whose box was accepted is
+added (or replaces the one the person chose to replace) when its scan begins, and every scan labels
+the other known objects too. Threads: only the service's worker thread calls it.
+"""
+from __future__ import annotations
+
+import logging
+import pathlib
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from labelbot.service.dataset.atomic import DatasetError
+from labelbot.service.dataset.objects_map import MapObject, ObjectMap
+
+if TYPE_CHECKING:
+    from labelbot.service.dataset.labeling import LabeledObject, ViewLabels
+    from labelbot.service.runtime.settings import ServiceSettings
+    from labelbot.service.runtime.writer import WriteJob
+
+log = logging.getLogger("labelbot.service")
+
+
+def as_labeled(entry: MapObject) -> LabeledObject:
+    """A known object as the labeler takes it (no feature points: it was taught in another scan)."""
+    from labelbot.service.dataset.labeling import LabeledObject
+    from labelbot.service.geometry.cuboid import Cuboid
+    return LabeledObject(id=entry.id, name=entry.name, owner=entry.owner, place=entry.place,
+                         cuboid_world=Cuboid(entry.dimensions_m, entry.T_world_object, entry.method),
+                         method=entry.method, feature_points_camera={}, T_world_camera_at_label=np.eye(4),
+                         details={"from_object_map": True, "taught_at": entry.taught_at,
+                                  "taught_in_session": entry.session})
+
+
+class KnownObjects:
+    """The object map of this robot and map, kept on disk after every change."""
+
+    def __init__(self, root: str, robot: str, map_id: str) -> None:
+        self.root, self.robot, self.map_id = root, robot, map_id
+        try:
+            self.map = ObjectMap.open(root, robot, map_id)
+        except DatasetError as exc:      # a damaged map must not stop the robot: start afresh, keep the file
+            log.error("the object map cannot be read (%s); starting with no known objects", exc)
+            self.map = ObjectMap(pathlib.Path(root) / "unreadable-object-map.json", robot, map_id)
+            from labelbot.service.dataset.objects_map import map_path
+            self.map.path = map_path(root, robot, map_id).with_suffix(".new.json")
+        self._taught: dict[int, str] = {}   # id(LabeledObject) -> its map id (a resumed scan adds nothing)
+        if len(self.map):
+            log.info("%d known objects in %s: %s", len(self.map), self.map.path.name,
+                     ", ".join(o.id for o in self.map))
+
+    def names(self) -> list[str]:
+        return [o.name for o in self.map]
+
+    def teach(self, obj: LabeledObject, replace: str | None = None) -> LabeledObject:
+        """Adds ``obj`` to the map (or puts it in place of ``replace``); returns it with its map id."""
+        import dataclasses
+        key = id(obj)
+        if key in self._taught:
+            return dataclasses.replace(obj, id=self._taught[key])
+        try:
+            entry = self.map.add(obj.name, obj.owner, obj.place, obj.dimensions_m, obj.T_world_object,
+                                 obj.method, replace=replace)
+        except (DatasetError, KeyError) as exc:
+            log.error("could not add %r to the object map: %s", obj.name, exc)
+            return obj
+        self._taught[key] = entry.id
+        log.info("object map: %s %s (%s)", "replaced" if replace else "added", entry.id, entry.name)
+        taught = dataclasses.replace(obj, id=entry.id)
+        self._taught[id(taught)] = entry.id
+        return taught
+
+    def session_opened(self, object_id: str, session_dir: str | None) -> None:
+        if not session_dir:
+            return
+        try:
+            entry = self.map.get(object_id)
+        except KeyError:
+            return
+        entry.session = pathlib.Path(session_dir).name
+        if entry.history and not entry.history[-1].get("session"):
+            entry.history[-1]["session"] = entry.session
+        try:
+            self.map.save()
+        except DatasetError as exc:
+            log.error("could not save the object map: %s", exc)
+
+    def others(self, except_id: str | None) -> tuple[LabeledObject, ...]:
+        """Every known object but ``except_id``, for labeling."""
+        return tuple(as_labeled(o) for o in self.map if o.id != except_id)
+
+    def chosen(self, ids: tuple[str, ...] = ()) -> tuple[LabeledObject, ...]:
+        """The known objects with these ids (all of them for none); KeyError names a missing one."""
+        if not ids:
+            return tuple(as_labeled(o) for o in self.map)
+        return tuple(as_labeled(self.map.get(i)) for i in ids)
+
+
+def label_with_known(refiners: dict, job: WriteJob, obj: LabeledObject, T_world_camera: np.ndarray,
+                     settings: ServiceSettings) -> ViewLabels:
+    """The writer's labels of a view with other known objects: each known object refined on its own
+    points (when the view has enough of them; else its map pose), then all labeled (hidden ones left
+    out). ``refiners`` is the writer's (writer thread only)."""
+    from labelbot.service.dataset.labeling import label_known
+    others = []
+    for other in job.others:
+        if settings.refine:
+            from labelbot.service.geometry.refine import refine_for_view
+            key = (job.session_id, other.id)
+            try:
+                refiner, refined, _ = refine_for_view(refiners.get(key), other, job.frame, T_world_camera)
+                refiners[key] = refiner
+                other = refined
+            except Exception:  # noqa: BLE001 - its map pose will do
+                log.debug("refinement of known object %s failed", other.id, exc_info=True)
+        others.append(other)
+    for key in [k for k in refiners if k[0] != job.session_id]:
+        del refiners[key]
+    return label_known([obj], others, job.frame, T_world_camera, margin_m=settings.margin_m)
