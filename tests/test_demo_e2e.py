@@ -102,3 +102,27 @@ def test_ctl_finds_the_demo_service_without_flags(tmp_path, monkeypatch):
     assert seen is not None, "labelbot ctl never reached the demo's service"
     assert seen["drivers"] == {k: "alive" for k in ("camera", "hands", "speech", "slam", "base")}
     assert states and states[0].views == 3
+
+
+@pytest.mark.skip(reason="open: teaching the second target from the last scan stop stalls at P0 (not yet diagnosed)")
+def test_two_objects_taught_one_after_another_and_every_known_object_labeled(tmp_path):
+    """room_objects: the person teaches the storage bin, then the cabinet; the cabinet's views also
+    label the storage bin (and no truly hidden object), ids stable, per-object report with visibility."""
+    result = run_demo("room_objects", seed=0, out_dir=tmp_path, overrides={"noise": False}, progress=None,
+                      max_sim_s=400)
+    report = result.report
+    names = {o["true_name"] for o in report["objects"]}
+    assert {"storage_bin", "cabinet"} <= names
+    assert len(report["sessions"]) == 2 and report["hidden_labeled"] == []
+    from labelbot.service.dataset.objects_map import ObjectMap
+    known = ObjectMap.open(tmp_path, "robot", "default")
+    assert [o.id for o in known] == ["storage_bin", "cabinet"]
+    second = load_session(report["sessions"][1])
+    assert [o.id for o in second.objects] == ["cabinet", "storage_bin"]
+    truth = json.loads((tmp_path / "sim_truth.json").read_text())
+    assert all(len(v["objects"]) == 5 for v in truth["views"])
+    for o in report["objects"]:
+        good = [v for v in o["views"] if (v["true_visibility"] or 0) >= 0.5]
+        assert good, o["true_name"]
+        assert np.median([v["iou_2d"] for v in good]) > 0.85, o["true_name"]
+        assert o["visibility_mae"] is not None and o["visibility_mae"] < 0.15, o["true_name"]

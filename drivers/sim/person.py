@@ -162,7 +162,7 @@ class SimPerson:
     """The person who teaches the robot; all behaviour is a function of sim time (seconds)."""
 
     def __init__(self, spec: PersonSpec, target: ObjectTruth, camera_position_world, seed: int = 0,
-                 noise: bool = True):
+                 noise: bool = True, start_s: float = 0.0):
         self.spec = spec
         self.target = target
         self.noise = noise
@@ -179,8 +179,9 @@ class SimPerson:
         self._left_pose_world = {p: self._left_hand(p) for p in ("open_palm", "fist", "relaxed")}
         self._confirm_from_s: float | None = None
         # speaking episodes (start_s, end_s or inf): the person starts in idle by saying the label
-        self._speech: list[tuple[float, float]] = [(0.0, np.inf)]
-        self._utter_cursor_s = -np.inf
+        self._speech: list[tuple[float, float]] = [(float(start_s), np.inf)]
+        self.state_since_s = float(start_s)
+        self._utter_cursor_s = -np.inf if start_s == 0.0 else float(start_s)
         rng = np.random.default_rng([seed, 31])
         self._tremor_freq = rng.uniform(3.0, 9.0, size=(3, 3))
         self._tremor_phase = rng.uniform(0, 2 * np.pi, size=(3, 3))

@@ -500,6 +500,18 @@ class Renderer:
         return self._noise_block
 
     # --- public -----------------------------------------------------------------
+    def unoccluded_pixel_counts(self, T_world_camera: np.ndarray) -> np.ndarray:
+        """Per object (scene order): how many pixels it would cover with nothing else in the room."""
+        if not hasattr(self, "_alone"):
+            self._alone = []
+            for obj in self.scene.object_truths():
+                rc = o3d.t.geometry.RaycastingScene()
+                for v, f in _object_meshes(obj):
+                    rc.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)), o3d.core.Tensor(np.asarray(f, np.uint32)))
+                self._alone.append(rc)
+        rays = o3d.core.Tensor(np.ascontiguousarray(self._rays(T_world_camera)))
+        return np.array([int(np.isfinite(rc.cast_rays(rays)["t_hit"].numpy()).sum()) for rc in self._alone])
+
     def render_truth_ids(self, T_world_camera: np.ndarray, person: PersonMesh | None = None,
                          body: PersonBody | None = None) -> np.ndarray:
         """Per-pixel truth id ``(H, W)`` int32 (object index, ID_ROOM, ID_PERSON or ID_NONE)."""

@@ -75,6 +75,8 @@ class PersonSpec:
     mistake: str | None = None
     mistake_offset_m: float = 0.04
     position_m: tuple[float, float] | None = None   # None: beside the target, facing the robot
+    targets: tuple[str, ...] = ()         # several objects taught one after another (target = targets[0])
+    utterances: tuple[str, ...] = ()      # what is said for each of them, in the same order
 
 
 @dataclass(frozen=True)
@@ -429,6 +431,23 @@ def _read_object(r: _Reader, o, i: int) -> ObjectSpec:
 def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
     d = PersonSpec(target="")
     r.only(p, "person", set(PersonSpec.__dataclass_fields__))
+    if "targets" in p:
+        targets = p["targets"]
+        if not isinstance(targets, list) or not targets or not all(isinstance(t, str) for t in targets):
+            r.fail("person.targets", f"must be a non-empty array of object names, got {targets!r}")
+        said = p.get("utterances", [])
+        if not isinstance(said, list) or len(said) != len(targets) or not all(isinstance(u, str) for u in said):
+            r.fail("person.utterances", f"must be one utterance per target ({len(targets)}), got {said!r}")
+        if "target" in p or "utterance" in p:
+            r.fail("person.targets", "give either target/utterance or targets/utterances, not both")
+        for t in targets:
+            if t not in names:
+                r.fail("person.targets", f"no object named {t!r} (objects: {', '.join(names)})")
+        p = {k: v for k, v in p.items() if k not in ("targets", "utterances")}
+        p["target"], p["utterance"] = targets[0], said[0]
+        many: tuple[tuple[str, ...], tuple[str, ...]] = (tuple(targets), tuple(said))
+    else:
+        many = ((), ())
     target = r.string(p, "person.target", required=True)
     if target not in names:
         r.fail("person.target", f"no object named {target!r} (objects: {', '.join(names)})")
@@ -443,7 +462,8 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
                       settle_s=num("settle_s", nonneg=True), confirm_margin_s=num("confirm_margin_s", nonneg=True),
                       retry_s=num("retry_s", positive=True), tremor_m=num("tremor_m", nonneg=True, maximum=0.05),
                       mistake=mistake, mistake_offset_m=num("mistake_offset_m", positive=True, maximum=1.0),
-                      position_m=pos)
+                      position_m=pos, targets=many[0] or (target,),
+                      utterances=many[1] or (r.string(p, "person.utterance", d.utterance),))
 
 
 def _read_robot(r: _Reader, t: dict) -> RobotSpec:

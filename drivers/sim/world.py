@@ -39,6 +39,7 @@ class SimWorld:
         cam0 = self.T_world_camera_true(0.0)[:3, 3]
         self.person = SimPerson(scene.person, self.target, cam0, self.seed, scene.noise)
         self.person.keep_left_hand_in_view(self.T_world_camera_true(0.0), self.intrinsics)
+        self.taught = 0          # how many of the person's targets have been taught (scanned to "done")
         self._renderer = None    # built on first render (Open3D scene building costs ~0.1 s)
 
     @property
@@ -111,8 +112,36 @@ class SimWorld:
     def cancel_goal(self, t_s: float | None = None) -> None:
         self.base.cancel(self._t(t_s))
 
+    @property
+    def targets_left(self) -> int:
+        return len(self.scene.person.targets) - self.taught
+
     def set_dialog_state(self, state_name: str, t_s: float | None = None) -> None:
-        self.person.set_dialog_state(state_name, self._t(t_s))
+        """The person reacts; after one target's scan (``done``) the next target is taught from where
+        the robot stands (the person walks to it and starts by saying its label)."""
+        t = self._t(t_s)
+        if state_name == "done" and self.person.state != "done":
+            self.taught += 1
+        if state_name == "idle" and self.person.state == "done" and 0 < self.targets_left:
+            import dataclasses
+            spec = self.scene.person
+            name, said = spec.targets[self.taught], spec.utterances[self.taught]
+            self.target = self.objects[self.scene.object_index(name)]
+            cam = self.T_world_camera_true(t)
+            self.person = SimPerson(dataclasses.replace(spec, target=name, utterance=said), self.target,
+                                    cam[:3, 3], self.seed + 1000 * self.taught, self.scene.noise, start_s=t)
+            self.person.keep_left_hand_in_view(cam, self.intrinsics)
+            return
+        self.person.set_dialog_state(state_name, t)
+
+    def object_visibility(self, t_s: float | None = None) -> list[float]:
+        """Per object (scene order): visible pixels / pixels it would cover unoccluded, at the true
+        camera of ``t_s`` (0 when it is out of view), from the renderer's object ids."""
+        t = self._t(t_s)
+        ids = self.render_truth_ids(t).ravel()
+        alone = self.renderer.unoccluded_pixel_counts(self.T_world_camera_true(t))
+        visible = np.bincount(ids[ids >= 0], minlength=len(self.objects))
+        return [float(visible[i] / alone[i]) if alone[i] else 0.0 for i in range(len(self.objects))]
 
     def stop_goals(self) -> list[BaseGoal]:
         """The scene's planned stops as base goals (ids 1..n)."""

@@ -36,11 +36,13 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
     session = load_session(session_dir)
     camera: CameraIntrinsics = session.camera
     truth_objects = {o["name"]: o for o in truth["objects"]}
-    truth_views = {v["id"]: v for v in truth["views"]}
+    truth_views = {v["id"]: v for v in truth["views"] if v.get("session", session.path.name) == session.path.name}
     objects_report = []
-    for obj in session.objects:
-        # the object the person pointed at, whatever it was called (the spoken name is a fallback)
-        t = truth_objects.get(truth.get("target", "")) or truth_objects.get(obj.name)
+    for k, obj in enumerate(session.objects):
+        # the object the person pointed at, whatever it was called (the spoken name is a fallback);
+        # the other known objects of the view by their names
+        t = (truth_objects.get(truth.get("target", "")) if k == 0 else None) or truth_objects.get(obj.name) \
+            or truth_objects.get(obj.name.replace(" ", "_"))
         if t is None:
             continue
         T_wo_true = np.asarray(t["T_world_object"], float)
@@ -66,7 +68,7 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
             est_cam = np.asarray(lab["corners_camera_m"], float)
             proj = project_box(true_cam, camera)
             entry["views"].append({
-                "id": view.id,
+                "id": view.id, "session": session.path.name,
                 "corner_error_m": float(np.mean(corner_errors(est_cam, true_cam))),
                 "iou_3d": iou_3d(est_cam, true_cam),
                 "iou_2d": iou_2d(lab.get("box_2d_px"), proj.box_2d_px),
@@ -74,6 +76,9 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
                 "true_box_2d_px": None if proj.box_2d_px is None else [float(v) for v in proj.box_2d_px],
                 "truncation": lab.get("truncation"), "visibility": lab.get("visibility"),
                 "points_in_box": lab.get("points_in_box"),
+                "visible_fraction": lab.get("visible_fraction"),
+                "true_visibility": next((o["visibility"] for o in tv.get("objects", []) if o["name"] == t["name"]),
+                                        None),
                 "slam_error_m": float(np.linalg.norm(
                     np.asarray(view.T_world_camera)[:3, 3] - np.asarray(tv["T_world_camera"])[:3, 3])),
             })
@@ -81,6 +86,32 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
             entry[key] = _stats(v[key] for v in entry["views"])
         objects_report.append(entry)
     return {"session": str(session.path), "objects": objects_report, "n_views": len(session.views)}
+
+
+def evaluate_sessions(sessions: list[pathlib.Path], truth: dict, targets: list[str]) -> dict:
+    """Several sessions of one room (one taught object each, the other known objects labeled too):
+    per object and per view, and per view whether a truly hidden object was labeled."""
+    reports = []
+    for folder, target in zip(sessions, targets):
+        reports.append(evaluate_session(folder, dict(truth, target=target)))
+    objects: dict[str, dict] = {}
+    for rep in reports:
+        for o in rep["objects"]:
+            entry = objects.setdefault(o["true_name"], {**o, "views": []})
+            entry["views"] += o["views"]
+    labeled = {(v["session"], v["id"], name) for name, o in objects.items() for v in o["views"]}
+    hidden_labeled = [{"view": v["id"], "session": v.get("session"), "name": o["name"]}
+                      for v in truth["views"] for o in v.get("objects", [])
+                      if o["visibility"] == 0.0 and (v.get("session"), v["id"], o["name"]) in labeled]
+    for o in objects.values():
+        for key in ("corner_error_m", "iou_3d", "iou_2d"):
+            o[key] = _stats(v[key] for v in o["views"])
+        pairs = [(v["visible_fraction"], v["true_visibility"]) for v in o["views"]
+                 if v.get("visible_fraction") is not None and v.get("true_visibility") is not None]
+        o["visibility_mae"] = float(np.mean([abs(a - b) for a, b in pairs])) if pairs else None
+    return {"session": ", ".join(str(p) for p in sessions), "sessions": [str(p) for p in sessions],
+            "objects": list(objects.values()), "n_views": sum(r["n_views"] for r in reports),
+            "hidden_labeled": hidden_labeled}
 
 
 def _pointing_errors(obj, truth: dict) -> dict | None:
@@ -119,6 +150,8 @@ def format_report(report: dict, phases: dict | None = None) -> str:
             m = pe["mean_abs_xyz_m"]
             lines.append(f"  pointing error (mean |x| |y| |z|)  {m[0] * 100:.1f} {m[1] * 100:.1f} {m[2] * 100:.1f} cm,"
                          f"  mean distance {pe['mean_norm_m'] * 100:.1f} cm")
+        if o.get("visibility_mae") is not None:
+            lines.append(f"  visibility estimate vs truth: mean |error| {o['visibility_mae']:.3f}")
         lines.append("  view      corner err   3D IoU   2D IoU   visib.  trunc.  points  SLAM err")
         for v in o["views"]:
             lines.append(f"  {v['id']:<9} {v['corner_error_m'] * 100:7.1f} cm  {v['iou_3d']:7.3f}  {v['iou_2d']:7.3f}"

@@ -290,10 +290,16 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     if session_dir is None:
         raise DemoError(f"no dataset was written (dialog ended in {result['state']}; "
                         f"last error: {node.service.last_error})")
-    truth = _truth(world, session_dir, result)
+    sessions = [pathlib.Path(p) for p in result.get("sessions") or []] or [session_dir]
+    truth = _truth(world, sessions, result)
     atomic_write_json(out / "sim_truth.json", truth)
-    shutil.copyfile(out / "sim_truth.json", session_dir / "sim_truth.json")
-    report = evaluate_session(session_dir, truth)
+    for folder in sessions:
+        shutil.copyfile(out / "sim_truth.json", folder / "sim_truth.json")
+    if len(sessions) == 1:
+        report = evaluate_session(session_dir, truth)
+    else:
+        from labelbot.service.demo.report import evaluate_sessions
+        report = evaluate_sessions(sessions, truth, list(sc.person.targets))
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method,
                    "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
@@ -314,6 +320,7 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) ->
     last_state = None
     rejections = 0
     label_t = None
+    sessions: list[str] = []
     while clock.now_s < max_sim_s:
         # a halt that waits for the previous view's write: the robot stands, and so does the
         # simulated clock (else wall-clock speed would decide when it drives on); the goal sent
@@ -325,19 +332,26 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) ->
         state = lockstep.wait_state_published(lambda: str(service.dialog.state))
         if state == last_state:
             continue
+        next_target = state == "idle" and world.person.state == "done" and world.targets_left > 0
         world.set_dialog_state(state, clock.now_s)
         events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
         rejections += state == "rejected"
         if state == "ready" and label_t is None:
             label_t = clock.now_s
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.prompt}")
-        if state == "done" or (state == "idle" and service.views_saved):
+        if state == "done" and service.session_dir:
+            sessions.append(service.session_dir)
+            if world.targets_left > 0:      # the person goes on with the next object
+                last_state = state
+                continue
+        if state == "done" or (state == "idle" and service.views_saved and not next_target):
             break  # the session is finished (done) or was aborted after some views
         last_state = state
     else:
         raise DemoError(f"the session did not finish within {max_sim_s:g} s of simulated time "
                         f"(state {service.dialog.state}, last error {service.last_error})")
-    return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t}
+    return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t,
+            "sessions": sessions}
 
 
 def _world_goal(world) -> int | None:
@@ -360,14 +374,21 @@ def _phases(events: list[dict], end_sim_s: float, wall_total_s: float) -> dict:
     return out
 
 
-def _truth(world, session_dir: pathlib.Path, result: dict) -> dict:
-    """sim_truth.json: the true objects, the true camera of every saved view, and of the labeling."""
-    index = json.loads((session_dir / "dataset.json").read_text())
+def _truth(world, sessions: list[pathlib.Path], result: dict) -> dict:
+    """sim_truth.json: the true objects, the true camera of every saved view (with each object's true
+    visibility from the renderer's object ids), and of the labeling."""
     t_label = result.get("label_t") or 0.0
     truth = world.truth(t_label)
-    views = [{"id": v["id"], "stamp_ns": int(v["stamp_ns"]),
-              "T_world_camera": world.T_world_camera_true(int(v["stamp_ns"]) / 1e9).tolist()}
-             for v in index["views"]]
+    views = []
+    for folder in sessions:
+        index = json.loads((folder / "dataset.json").read_text())
+        for v in index["views"]:
+            t = int(v["stamp_ns"]) / 1e9
+            seen = world.object_visibility(t)
+            views.append({"id": v["id"], "session": folder.name, "stamp_ns": int(v["stamp_ns"]),
+                          "T_world_camera": world.T_world_camera_true(t).tolist(),
+                          "objects": [{"name": o.name, "visibility": round(f, 4)}
+                                      for o, f in zip(world.objects, seen)]})
     return {
         "format": "labelbot-sim-truth", "version": 1,
         "scene": world.scene.name, "seed": world.seed, "target": truth["target"],
