@@ -295,7 +295,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     atomic_write_json(out / "sim_truth.json", truth)
     for folder in sessions:
         shutil.copyfile(out / "sim_truth.json", folder / "sim_truth.json")
-    if len(sessions) == 1:
+    if len(sc.person.targets) == 1:
         report = evaluate_session(session_dir, truth)
     else:
         from labelbot.service.demo.report import evaluate_sessions
