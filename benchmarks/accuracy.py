@@ -142,7 +142,7 @@ def plan(quick: bool, scale: float, short: bool = False) -> list[dict]:
 
 
 def _view_metrics(T_wc_est, T_wo_est, dims_est, T_wc_true, T_wo_true, dims_true, camera) -> dict:
-    from labelbot.service.demo.report import box_corners
+    from labelbot.service.geometry.cuboid import box_corners
     from labelbot.service.geometry.evaluation import corner_errors, iou_2d, iou_3d
     from labelbot.service.geometry.projection import project_box
     from labelbot.wire.spatial import apply_T, invert_T

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import sys
 
 import numpy as np
@@ -25,10 +26,13 @@ from labelbot.wire.types import POINT_NAMES
 
 
 def targets(scene_name: str) -> list[str]:
-    sc = Scene.load(scene_name)
+    """The objects a person teaches in the scene: the paper's eight in paper_objects (the table
+    and cart are furniture), else the scene's target."""
     if scene_name == "paper_objects":
-        return [o.name for o in sc.objects if o.name != sc.person.target][:8] + [sc.person.target]
-    return [sc.person.target]
+        sys.path.insert(0, str(pathlib.Path(__file__).parent))
+        from accuracy import PAPER_OBJECTS  # the list the accuracy benchmark uses
+        return list(PAPER_OBJECTS)
+    return [Scene.load(scene_name).person.target]
 
 
 def measure(scene_name: str, target: str, seed: int, frames: int, half: bool) -> dict[str, list[np.ndarray]]:
