@@ -97,22 +97,49 @@ def fingertip_point(depth_mm: np.ndarray, px_uv: npt.ArrayLike, intr: CameraIntr
     return DepthPoint(point, z, n_valid, n_total, None)
 
 
+# How the point the finger touches is found from the tip's 3D point (docs/hands.md):
+#   "centre"  the depth read at the tip pixel as it is: the finger's own front surface, about one
+#             finger radius nearer than the contact (the paper's way);
+#   "finger"  the finger as a capsule of FINGER_RADIUS_M: from the front surface one radius along
+#             the viewing ray to the tip sphere's centre, then one radius along the finger
+#             (MediaPipe's metric landmarks 7 -> 8) to where it touches;
+#   "beyond"  the surface just past the tip in the image (along the finger's 2D direction), read
+#             from the depth image, at the pixel one radius beyond the tip.
+CONTACT_METHODS = ("centre", "finger", "beyond")
+FINGER_RADIUS_M = 0.008      # an adult index fingertip (7-9 mm)
+
+
 def finger_point(depth_mm: np.ndarray, landmarks_px: npt.ArrayLike, world_m: npt.ArrayLike | None, intr: CameraIntrinsics,
-                 **options: Unpack[DepthOptions]) -> DepthPoint:
+                 contact: str = "centre", **options: Unpack[DepthOptions]) -> DepthPoint:
     """The index fingertip's 3D point; when the tip itself has no depth, read further up the finger.
 
     A finger 2 m away is 2-3 px wide, and a time-of-flight camera drops or mixes most pixels at its
     silhouette (and on a table seen at a grazing angle), so the tip's disc can be empty. Then the
     depth at the DIP joint (landmark 7), else the PIP joint (6), is used and carried to the tip by
     the hand's own metric shape (MediaPipe's ``world_m``, camera-aligned axes): ``p_7 + (w_8 - w_7)``.
+    ``contact`` (one of CONTACT_METHODS) says how the touched point is found from there.
     ``options`` go to :func:`fingertip_point`. Without ``world_m`` only the tip is tried.
     """
+    if contact not in CONTACT_METHODS:
+        raise ValueError(f"contact must be one of {', '.join(CONTACT_METHODS)}, got {contact!r}")
     lm = np.asarray(landmarks_px, dtype=np.float64)
+    w = None if world_m is None else np.asarray(world_m, dtype=np.float64)
+    if w is not None and (w.shape != (21, 3) or not np.all(np.isfinite(w))):
+        w = None
+    point = _finger_surface_point(depth_mm, lm, w, intr, options)
+    if contact == "centre" or point.point_m is None:
+        return point
+    if contact == "beyond":
+        beyond = _surface_beyond(depth_mm, lm, intr, point, options)
+        if beyond is not None:
+            return beyond
+    return _capsule_contact(point, w)
+
+
+def _finger_surface_point(depth_mm: np.ndarray, lm: np.ndarray, w: np.ndarray | None, intr: CameraIntrinsics,
+                          options: DepthOptions) -> DepthPoint:
     tip = fingertip_point(depth_mm, lm[8], intr, **options)
-    if tip.point_m is not None or world_m is None:
-        return tip
-    w = np.asarray(world_m, dtype=np.float64)
-    if w.shape != (21, 3) or not np.all(np.isfinite(w)):
+    if tip.point_m is not None or w is None:
         return tip
     for k in (7, 6):
         joint = fingertip_point(depth_mm, lm[k], intr, **options)
@@ -120,3 +147,46 @@ def finger_point(depth_mm: np.ndarray, landmarks_px: npt.ArrayLike, world_m: npt
             point = joint.point_m + (w[8] - w[k])
             return DepthPoint(point, float(point[2]), joint.n_valid, joint.n_total, None, landmark=k)
     return tip
+
+
+def _capsule_contact(point: DepthPoint, w: np.ndarray | None) -> DepthPoint:
+    """From the finger's front surface to the point its tip touches (a capsule of FINGER_RADIUS_M)."""
+    assert point.point_m is not None
+    p = np.asarray(point.point_m, dtype=np.float64)
+    ray = p / max(float(np.linalg.norm(p)), 1e-9)
+    centre = p + FINGER_RADIUS_M * ray
+    if w is not None:
+        d = w[8] - w[7]
+        n = float(np.linalg.norm(d))
+        if n > 1e-6:
+            centre = centre + FINGER_RADIUS_M * d / n
+    return DepthPoint(centre, float(centre[2]), point.n_valid, point.n_total, None, landmark=point.landmark)
+
+
+def _surface_beyond(depth_mm: np.ndarray, lm: np.ndarray, intr: CameraIntrinsics, point: DepthPoint,
+                    options: DepthOptions) -> DepthPoint | None:
+    """The surface the finger touches, read just past its tip in the image; None when there is none
+    near the finger (nothing within 5 cm behind it)."""
+    assert point.point_m is not None
+    d2 = lm[8] - lm[7]
+    n = float(np.linalg.norm(d2))
+    if n < 1e-6:
+        return None
+    u = d2 / n
+    z_tip = float(point.point_m[2])
+    r_px = FINGER_RADIUS_M * intr.fx / max(z_tip, 1e-3)
+    h, wid = np.asarray(depth_mm).shape
+    zs = []
+    for k in np.arange(r_px + 1.5, r_px + 5.5, 1.0):
+        uu, vv = lm[8] + k * u
+        ui, vi = int(round(uu)), int(round(vv))
+        if 0 <= ui < wid and 0 <= vi < h:
+            z = float(np.asarray(depth_mm)[vi, ui]) * 0.001
+            if z_tip - 0.01 <= z <= z_tip + 0.05:
+                zs.append(z)
+    if len(zs) < 2:
+        return None
+    z = float(np.median(zs))
+    px = lm[8] + r_px * u
+    p = backproject(px[None], np.array([z]), intr)[0]
+    return DepthPoint(p, z, len(zs), point.n_total, None, landmark=point.landmark)
