@@ -84,6 +84,7 @@ class GeometryConfig:
     min_inliers: int = 10             # fingertip samples that must agree for a feature point
     max_spread_m: float = 0.015       # ... within this RMS spread
     refine: bool = True               # refine the box in each view against the object's own points
+    contact: str = "finger"           # the touched point: finger (the finger's radius) | centre | beyond
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("slam", "msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
     ("base", "driver"): ("zenoh", "sim", "none"),
     ("geometry", "method"): ("default", "paper"),
+    ("geometry", "contact"): ("finger", "centre", "beyond"),
     ("camera", "up_from"): ("slam", "tilt", "camera_y"),
     ("scan", "plan"): ("around", "stops"),
 }

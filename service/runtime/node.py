@@ -40,7 +40,8 @@ def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
     return ServiceSettings(
         method=cfg.geometry.method, tolerance_deg=cfg.geometry.tolerance_deg,
         margin_m=tuple(cfg.geometry.margin_m), min_inliers=cfg.geometry.min_inliers,
-        max_spread_m=cfg.geometry.max_spread_m, refine=cfg.geometry.refine, max_skew_s=cfg.sync.max_skew_s,
+        max_spread_m=cfg.geometry.max_spread_m, refine=cfg.geometry.refine, contact=cfg.geometry.contact,
+        max_skew_s=cfg.sync.max_skew_s,
         pose_wait_s=cfg.sync.pose_wait_s,
         stale_after_s=cfg.slam.stale_after_s, save_timeout_s=cfg.scan.save_timeout_s,
         dataset_root=str(cfg.dataset.root_path), T_camerabase_camera=T_cb_c,

@@ -250,7 +250,8 @@ class LabelingService:
         tip_px = np.asarray(hand.landmarks_px[8], dtype=float)
         tip_m = None
         if frame is not None:
-            depth_point = cam.finger_point(frame.depth_mm, hand.landmarks_px, hand.world_m, frame.intrinsics)
+            depth_point = cam.finger_point(frame.depth_mm, hand.landmarks_px, hand.world_m, frame.intrinsics,
+                                           contact=self.settings.contact)
             tip_m = depth_point.point_m
         return ev.HandInput(landmarks=np.asarray(hand.landmarks_px, float), score=float(hand.score),
                             fingertip_px=tip_px, fingertip_m=tip_m)

@@ -38,6 +38,7 @@ class ServiceSettings:
     min_inliers: int = _GEOMETRY.min_inliers
     max_spread_m: float = _GEOMETRY.max_spread_m
     refine: bool = _GEOMETRY.refine           # align the box to the object's own points per view
+    contact: str = _GEOMETRY.contact          # how the touched point is found (geometry.fingertip)
     max_skew_s: float = _SYNC.max_skew_s
     pose_wait_s: float = _SYNC.pose_wait_s    # at a halt: wait this long for a SLAM pose after the frame
     stale_after_s: float = _SLAM.stale_after_s
