@@ -124,9 +124,9 @@ class ScreenConfig:
     tls_key: str | None = None        # PEM private key for HTTPS
     tts: tuple[str, ...] = ("espeak-ng", "-s", "150")   # speaks each prompt: this command + the text
     mute: bool = False                # true: never speak
-    view_width: int = 960             # the camera view is sent at this width (JPEG), pixels
+    view_width: int = 640             # the camera view is sent at this width (JPEG), pixels
     jpeg_quality: int = 75            # 1..100
-    max_fps: float = 30.0             # the camera view is sent at most this often
+    max_fps: float = 15.0             # the camera view is sent at most this often
 
 
 @dataclass(frozen=True)
