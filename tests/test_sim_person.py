@@ -161,3 +161,33 @@ def test_landmarks_are_deterministic_per_seed():
         return np.concatenate([h.landmarks_px for t in (0.4, 1.3, 2.2) for h in w.hands(t).hands])
     assert np.array_equal(run(4), run(4))
     assert not np.array_equal(run(4), run(5))
+
+
+@pytest.mark.parametrize("answer, gesture", [("keep", "open_palm"), ("replace", "fist")])
+def test_clash_is_answered_with_the_right_hand_and_confirmed_by_the_left_fist(answer, gesture):
+    from labelbot.dialogs.gestures import classify
+    w = _world(person={"on_clash": answer})
+    t = _settled(w, "clash") + w.scene.person.settle_s
+    seen = w.hands(t)
+    assert classify(seen.hand("right").landmarks_px).name == gesture
+    assert classify(seen.hand("left").landmarks_px).name == "fist"
+
+
+def test_a_tall_target_from_a_low_close_camera_keeps_both_hands_in_view():
+    """room_objects' cabinet taught from the last scan stop: the raised hands are lowered into the picture."""
+    import dataclasses
+
+    from labelbot.drivers.sim.geometry import make_T, rot_z
+    from labelbot.drivers.sim.person import SimPerson
+    sc = Scene.load("room_objects", {"noise": False})
+    w = SimWorld(sc, 0)
+    x, y, yaw = sc.robot.stops[-1]
+    cam = make_T(rot_z(np.radians(yaw)), [x, y, 0.0]) @ w.T_base_camerabase @ w.T_camerabase_camera
+    cabinet = w.objects[sc.object_index("cabinet")]
+    p = SimPerson(dataclasses.replace(sc.person, target="cabinet"), cabinet, cam[:3, 3], 0, False)
+    p.keep_left_hand_in_view(cam, sc.camera.intrinsics)
+    for state in ("P0", "ready"):
+        p.set_dialog_state(state, 10.0)
+        t = 10.0 + sc.person.move_s + sc.person.settle_s + 0.1
+        seen = p.hands(t, cam, sc.camera.intrinsics, 0)
+        assert {h.handedness for h in seen.hands} == {"left", "right"}, state

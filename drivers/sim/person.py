@@ -14,6 +14,9 @@ Behaviour per dialog state (``set_dialog_state``):
   ``hold_s + confirm_margin_s`` and opens again; the confirmation repeats every ``retry_s``
   while the state lasts. ``mistake`` displaces that point once by ``mistake_offset_m``.
 * ``ready``: right thumb up + the same left-fist confirmation (the start-scan command).
+* ``clash`` (the label names a known object): the scene's ``on_clash`` answer with the right
+  hand raised towards the camera, an open hand (``keep`` both) or a fist (``replace``), and the
+  same left-fist confirmation.
 * ``name``: speaks the utterance (word-by-word partials, then one final), repeated after
   ``retry_s`` while the state lasts.
 * ``scan``, ``save``, ``done``: the person has stepped out of view (no hands, no body).
@@ -178,6 +181,7 @@ class SimPerson:
         self._right = _Motion(0.0, 0.0, self._rest_pose("right"), self._rest_pose("right"))
         self._left_pose_world = {p: self._left_hand(p) for p in ("open_palm", "fist", "relaxed")}
         self._confirm_from_s: float | None = None
+        self._view: tuple[np.ndarray, CameraIntrinsics, float] | None = None   # see keep_left_hand_in_view
         # speaking episodes (start_s, end_s or inf): the person starts in idle by saying the label
         self._speech: list[tuple[float, float]] = [(float(start_s), np.inf)]
         self.state_since_s = float(start_s)
@@ -232,10 +236,9 @@ class SimPerson:
     def _left_hand(self, pose: str, shift_m: np.ndarray | None = None) -> np.ndarray:
         if pose == "relaxed":
             return self._rest_pose("left")
-        top = float(self.target.corners_world()[:, 2].max())
         wrist = self.position_world + self.left * 0.30 + self.forward * 0.30
         # raised to about the chest, so the camera sees the fist from the front, not from above
-        wrist[2] = min(max(top + 0.15, 0.55), self.shoulder_height_m - 0.20)
+        wrist[2] = self._left_wrist_height()
         if shift_m is not None:
             wrist = wrist + shift_m
         facing = self.camera_world - wrist          # the palm turned towards the camera, as people do
@@ -245,29 +248,44 @@ class SimPerson:
 
     def keep_left_hand_in_view(self, T_world_camera: np.ndarray, intr: CameraIntrinsics,
                                margin_px: float = 40.0) -> None:
-        """Moves the raised left hand towards the object until the camera sees all of it.
+        """Moves the raised left hand towards the object, and lower, until the camera sees all of it.
 
         A person standing beside a near object would otherwise hold the confirming hand outside
-        the picture; a real person, watching the robot's display, brings it into view.
+        the picture, and one beside a tall object (from a low camera close by) above it; a real
+        person, watching the robot's display, brings it into view. The right thumb-up of the
+        start-scan command is kept in the same view (:meth:`_thumb_up_pose`).
         """
-        T_camera_world = inv_T(T_world_camera)
+        self._view = (np.asarray(T_world_camera, float).copy(), intr, margin_px)
         toward = self.target.T_world_object[:3, 3] - self.position_world
         toward[2] = 0.0
         toward /= max(np.linalg.norm(toward), 1e-9)
-
-        def inside(pts: np.ndarray) -> bool:
-            p_cam = transform_points(T_camera_world, pts)
-            if np.any(p_cam[:, 2] < 0.1):
-                return False
-            uv, _ = project_points(p_cam, intr)
-            return bool(np.all((uv >= margin_px) & (uv <= [intr.width - margin_px, intr.height - margin_px])))
-
-        for step in range(16):  # up to 0.8 m
-            shift = toward * 0.05 * step
+        for shift in self._view_shifts(toward, self._left_wrist_height()):
             poses = {p: self._left_hand(p, shift) for p in ("open_palm", "fist")}
-            if all(inside(v) for v in poses.values()):
+            if all(self._in_view(v) for v in poses.values()):
                 self._left_pose_world.update(poses)
                 return
+
+    def _in_view(self, pts: np.ndarray) -> bool:
+        """True when the camera of :meth:`keep_left_hand_in_view` sees all of ``pts`` (inside its margin)."""
+        T_world_camera, intr, margin_px = self._view
+        p_cam = transform_points(inv_T(T_world_camera), pts)
+        if np.any(p_cam[:, 2] < 0.1):
+            return False
+        uv, _ = project_points(p_cam, intr)
+        return bool(np.all((uv >= margin_px) & (uv <= [intr.width - margin_px, intr.height - margin_px])))
+
+    @staticmethod
+    def _view_shifts(toward: np.ndarray, wrist_height_m: float):
+        """Hand shifts to try, in order: towards the object (up to 0.8 m), then also lowered in 5 cm
+        steps (not below 0.45 m above the floor)."""
+        drops = int(max(0.0, wrist_height_m - 0.45) / 0.05)
+        for drop in range(drops + 1):
+            for step in range(16):
+                yield toward * 0.05 * step - UP * 0.05 * drop
+
+    def _left_wrist_height(self) -> float:
+        top = float(self.target.corners_world()[:, 2].max())
+        return min(max(top + 0.15, 0.55), self.shoulder_height_m - 0.20)
 
     def _pointing_pose(self, name: str, contact: np.ndarray) -> np.ndarray:
         centre = self.target.T_world_object[:3, 3]
@@ -301,7 +319,25 @@ class SimPerson:
         z = np.array([0.0, 0.0, 1.0])
         local = np.column_stack([t, z, np.cross(t, z)])
         world = np.column_stack([UP, self.left, np.cross(UP, self.left)])  # thumb up, palm to the body centre
-        return self._place("thumb_up", "right", world @ local.T, wrist)
+        pose = self._place("thumb_up", "right", world @ local.T, wrist)
+        if self._view is None or self._in_view(pose):
+            return pose
+        toward = self.target.T_world_object[:3, 3] - self.position_world   # brought into view, as the left hand
+        toward[2] = 0.0
+        toward /= max(np.linalg.norm(toward), 1e-9)
+        for shift in self._view_shifts(toward, float(wrist[2])):
+            if self._in_view(pose + shift):
+                return pose + shift
+        return pose
+
+    def _clash_answer_pose(self) -> np.ndarray:
+        """The right hand raised beside the thumb-up place, palm to the camera: open (keep) or a fist (replace)."""
+        wrist = self._thumb_up_pose()[0]
+        facing = self.camera_world - wrist
+        facing[2] = 0.0
+        facing /= max(np.linalg.norm(facing), 1e-9)
+        pose = "open_palm" if self.spec.on_clash == "keep" else "fist"
+        return self._place(pose, "right", self._frame(UP, facing), wrist)
 
     # --- dialog ---------------------------------------------------------------------
     def set_dialog_state(self, state_name: str, t_s: float) -> None:
@@ -320,9 +356,10 @@ class SimPerson:
             self.contact_world = contact
             self._right = _Motion(t_s, t_s + move, now_right, self._pointing_pose(state_name, contact))
             self._confirm_from_s = t_s + move + self.spec.settle_s
-        elif state_name == "ready":
+        elif state_name in ("ready", "clash"):
             self.contact_world = None
-            self._right = _Motion(t_s, t_s + move, now_right, self._thumb_up_pose())
+            answer = self._thumb_up_pose() if state_name == "ready" else self._clash_answer_pose()
+            self._right = _Motion(t_s, t_s + move, now_right, answer)
             self._confirm_from_s = t_s + move + self.spec.settle_s
         else:
             self.contact_world = None
@@ -385,7 +422,7 @@ class SimPerson:
         right = self._right.at(t_s)
         if self.state in FEATURE_NAMES:
             right = right + self._tremor(t_s)
-        if self.state in FEATURE_NAMES or self.state == "ready":
+        if self.state in FEATURE_NAMES or self.state in ("ready", "clash"):
             left = self._left_pose_world["fist" if self.left_fist(t_s) else "open_palm"]
         else:
             left = self._left_pose_world["relaxed"]

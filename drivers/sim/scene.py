@@ -59,6 +59,9 @@ class ObjectTruth:
         return p_obj @ self.T_world_object[:3, :3].T + self.T_world_object[:3, 3]
 
 
+CLASH_ANSWERS = ("keep", "replace")   # [person] on_clash: the right hand open (keep both) or a fist (replace)
+
+
 @dataclass(frozen=True)
 class PersonSpec:
     target: str
@@ -77,6 +80,7 @@ class PersonSpec:
     position_m: tuple[float, float] | None = None   # None: beside the target, facing the robot
     targets: tuple[str, ...] = ()         # several objects taught one after another (target = targets[0])
     utterances: tuple[str, ...] = ()      # what is said for each of them, in the same order
+    on_clash: str = "keep"                # the answer to "I already know that name": keep both | replace
 
 
 @dataclass(frozen=True)
@@ -453,6 +457,7 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
         r.fail("person.target", f"no object named {target!r} (objects: {', '.join(names)})")
     mistake = r.string(p, "person.mistake", None, choices=FEATURE_NAMES)
     pos = r.floats(p, "person.position_m", 2, None)
+    on_clash = r.string(p, "person.on_clash", d.on_clash, choices=CLASH_ANSWERS) or d.on_clash
     num = lambda k, **kw: r.number(p, f"person.{k}", getattr(d, k), **kw)  # noqa: E731
     return PersonSpec(target=target, utterance=r.string(p, "person.utterance", d.utterance),
                       pointing_noise_m=num("pointing_noise_m", nonneg=True, maximum=0.2),
@@ -463,7 +468,8 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
                       retry_s=num("retry_s", positive=True), tremor_m=num("tremor_m", nonneg=True, maximum=0.05),
                       mistake=mistake, mistake_offset_m=num("mistake_offset_m", positive=True, maximum=1.0),
                       position_m=pos, targets=many[0] or (target,),
-                      utterances=many[1] or (r.string(p, "person.utterance", d.utterance),))
+                      utterances=many[1] or (r.string(p, "person.utterance", d.utterance),),
+                      on_clash=on_clash)
 
 
 def _read_robot(r: _Reader, t: dict) -> RobotSpec:
