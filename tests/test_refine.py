@@ -120,3 +120,18 @@ def test_planar_icp_leaves_what_the_points_cannot_fix_at_the_slam_pose():
     x, T = planar_icp(model, target, normals, np.zeros(3), (0.06, 0.03, 0.015), RefineSettings())
     assert abs(np.degrees(x[0])) < 1.0   # spurious torque of sampled points only (SLAM yaw: ~1 deg)
     np.testing.assert_allclose(x[1:], [0.04, 0.0], atol=0.003)
+
+
+def test_a_known_object_is_refined_against_its_box_in_the_first_view_of_a_session():
+    """An object from the object map: no reference view in this session, its box is the model."""
+    box = box_on_floor("crate", [0.40, 0.30, 0.28], 1.0, 0.5, np.radians(20.0))
+    refiner = ObjectRefiner(box.dimensions_m, box.T_world_object)
+    refiner.set_box_model()
+    assert refiner.model_object_m[:, 2].min() > -box.dimensions_m[2] / 2 + 0.01   # no bottom
+    T_wc_true = _view_from(np.radians(35.0))
+    T_wc_slam = _slam_error(T_wc_true, 0.04, 0.03, 2.0)
+    rec = refiner.refine(_cloud([box], T_wc_true), T_wc_slam)
+    corners = lambda T_wc, T_wo: apply_T(invert_T(T_wc) @ T_wo, box_corners(np.eye(4), box.dimensions_m))  # noqa: E731
+    err = np.linalg.norm(corners(T_wc_slam, rec.T_world_object) - corners(T_wc_true, box.T_world_object), axis=1)
+    assert rec.used == "refined", rec.reason
+    assert err.mean() < 0.01, (err.mean(), rec)

@@ -151,13 +151,13 @@ HIDDEN_BELOW = 0.05   # a known object less visible than this (in the image) is 
 def label_known(taught: list[LabeledObject], known: list[LabeledObject], frame: RGBDFrame,
                 T_world_camera: np.ndarray, margin_m: npt.ArrayLike = (0.03, 0.03, 0.02),
                 hidden_below: float = HIDDEN_BELOW) -> ViewLabels:
-    """Labels of a view for the objects being taught (always labeled, as before) and every other
-    known object that is in the image and not hidden: a known object whose box is out of the image,
-    or whose in-image surface the depth image hides (``visible_fraction`` below ``hidden_below``:
-    behind a wall or another object), is left out of the view."""
+    """Labels of a view for the objects being taught (labeled unless their box is wholly out of the
+    image) and every other known object that is in the image and not hidden: a known object whose box
+    is out of the image, or whose in-image surface the depth image hides (``visible_fraction`` below
+    ``hidden_below``: behind a wall or another object), is left out of the view."""
     labels = label_view([*taught, *known], frame, T_world_camera, margin_m=margin_m)
     n = len(taught)
-    keep = labels.objects[:n] + [lb for lb in labels.objects[n:]
-                                 if lb.box_2d_px is not None and lb.visible_fraction >= hidden_below]
+    keep = [lb for lb in labels.objects[:n] if lb.box_2d_px is not None] + [
+        lb for lb in labels.objects[n:] if lb.box_2d_px is not None and lb.visible_fraction >= hidden_below]
     labels.objects = keep
     return labels

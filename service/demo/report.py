@@ -79,6 +79,7 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
                 "visible_fraction": lab.get("visible_fraction"),
                 "true_visibility": next((o["visibility"] for o in tv.get("objects", []) if o["name"] == t["name"]),
                                         None),
+                "true_truncation": float(proj.truncation),
                 "slam_error_m": float(np.linalg.norm(
                     np.asarray(view.T_world_camera)[:3, 3] - np.asarray(tv["T_world_camera"])[:3, 3])),
             })

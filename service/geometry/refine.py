@@ -194,6 +194,32 @@ class ObjectRefiner:
         rec.model_points = 0 if self.model_object_m is None else int(len(self.model_object_m))
         return rec
 
+    def set_box_model(self) -> None:
+        """A model from the box itself (its top and its four sides, with their outward normals), for
+        an object taught in an earlier session: no view of this session has its points at a known
+        pose, so every view is aligned to the box's own surface (grown by what the views see)."""
+        s = self.settings
+        h = self.half_m
+        faces = [(2, 1.0)] + [(axis, sign) for axis in (0, 1) for sign in (1.0, -1.0)]
+        area = 4 * h[0] * h[1] + 8 * h[2] * (h[0] + h[1])
+        step = max(2 * s.voxel_m, float(np.sqrt(area / s.max_model_points)))
+        pts, normals = [], []
+        for axis, sign in faces:
+            u, v = [a for a in range(3) if a != axis]
+            lo = {u: -h[u], v: -h[v]}
+            if v == 2:
+                lo[v] = -h[2] + s.support_cut_m            # not the strip a support hides
+            gu = np.arange(lo[u], h[u] + 1e-9, step)
+            gv = np.arange(lo[v], h[v] + 1e-9, step)
+            uu, vv = np.meshgrid(gu, gv, indexing="ij")
+            face = np.zeros((uu.size, 3))
+            face[:, u], face[:, v], face[:, axis] = uu.ravel(), vv.ravel(), sign * h[axis]
+            n = np.zeros(3)
+            n[axis] = sign
+            pts.append(face)
+            normals.append(np.tile(n, (len(face), 1)))
+        self.model_object_m, self.normals_object = np.vstack(pts), np.vstack(normals)
+
     # --- a later view ----------------------------------------------------------------------------
     def refine(self, points_camera_m: np.ndarray, T_world_camera: np.ndarray,
                T_world_object_pred: np.ndarray | None = None) -> ViewRefinement:
@@ -293,6 +319,30 @@ def box_cloud(depth_mm: np.ndarray, intr: CameraIntrinsics, T_world_camera: np.n
     ok = np.isfinite(z) & (z > 0.1) & (z < 10.0)
     rays = pixel_rays(intr)[v0:v1, u0:u1][ok]
     return np.column_stack([rays * z[ok, None], z[ok]])
+
+
+def refine_known_for_view(refiner: ObjectRefiner | None, obj: _Obj, frame: RGBDFrame, T_world_camera: np.ndarray,
+                          settings: RefineSettings | None = None) -> tuple[ObjectRefiner, _Obj, ViewRefinement]:
+    """As :func:`refine_for_view` for an object known from an earlier session (the object map): its
+    model is its box (:meth:`ObjectRefiner.set_box_model`), so every view is refined, the first too."""
+    import dataclasses
+
+    from labelbot.service.geometry.cuboid import Cuboid
+
+    if refiner is None:
+        refiner = ObjectRefiner(obj.dimensions_m, obj.T_world_object, settings)
+        refiner.set_box_model()
+    s = refiner.settings
+    points = box_cloud(np.asarray(frame.depth_mm), frame.intrinsics, T_world_camera, refiner.T_world_object,
+                       obj.dimensions_m, s.neighbourhood_m)
+    if points is None:
+        rec = ViewRefinement("slam", "the box is not in front of the camera", refiner.T_world_object.copy(),
+                             refiner.T_world_object.copy())
+        return refiner, obj, rec
+    rec = refiner.refine(points, T_world_camera)
+    if rec.used != "refined":
+        return refiner, obj, rec
+    return refiner, dataclasses.replace(obj, cuboid_world=Cuboid(obj.dimensions_m, rec.T_world_object, obj.method)), rec
 
 
 class RefinedObject(Protocol):

@@ -101,17 +101,17 @@ class KnownObjects:
 
 def label_with_known(refiners: dict, job: WriteJob, obj: LabeledObject, T_world_camera: np.ndarray,
                      settings: ServiceSettings) -> ViewLabels:
-    """The writer's labels of a view with other known objects: each known object refined on its own
-    points (when the view has enough of them; else its map pose), then all labeled (hidden ones left
-    out). ``refiners`` is the writer's (writer thread only)."""
+    """The writer's labels of a view with other known objects: each known object refined against its
+    box and the points the session's views have of it (when the view has enough of them; else its map
+    pose), then all labeled (hidden ones left out). ``refiners`` is the writer's (writer thread only)."""
     from labelbot.service.dataset.labeling import label_known
     others = []
     for other in job.others:
         if settings.refine:
-            from labelbot.service.geometry.refine import refine_for_view
+            from labelbot.service.geometry.refine import refine_known_for_view
             key = (job.session_id, other.id)
             try:
-                refiner, refined, _ = refine_for_view(refiners.get(key), other, job.frame, T_world_camera)
+                refiner, refined, _ = refine_known_for_view(refiners.get(key), other, job.frame, T_world_camera)
                 refiners[key] = refiner
                 other = refined
             except Exception:  # noqa: BLE001 - its map pose will do
