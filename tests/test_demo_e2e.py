@@ -104,10 +104,16 @@ def test_ctl_finds_the_demo_service_without_flags(tmp_path, monkeypatch):
     assert states and states[0].views == 3
 
 
-@pytest.mark.skip(reason="open: teaching the second target from the last scan stop stalls at P0 (not yet diagnosed)")
+def _shown(view: dict) -> float:
+    """How much of the object the view shows: the renderer's unoccluded share of its in-image pixels
+    times the share of its true 2D box inside the image."""
+    return (view["true_visibility"] or 0.0) * (1.0 - view["true_truncation"])
+
+
 def test_two_objects_taught_one_after_another_and_every_known_object_labeled(tmp_path):
-    """room_objects: the person teaches the storage bin, then the cabinet; the cabinet's views also
-    label the storage bin (and no truly hidden object), ids stable, per-object report with visibility."""
+    """room_objects: the person teaches the storage bin, then the cabinet from the last scan stop;
+    the cabinet's views also label the storage bin (and no truly hidden object), ids stable,
+    per-object report with visibility. The scene is at half resolution with four stops (~2 min)."""
     result = run_demo("room_objects", seed=0, out_dir=tmp_path, overrides={"noise": False}, progress=None,
                       max_sim_s=400)
     report = result.report
@@ -122,7 +128,25 @@ def test_two_objects_taught_one_after_another_and_every_known_object_labeled(tmp
     truth = json.loads((tmp_path / "sim_truth.json").read_text())
     assert all(len(v["objects"]) == 5 for v in truth["views"])
     for o in report["objects"]:
-        good = [v for v in o["views"] if (v["true_visibility"] or 0) >= 0.5]
+        good = [v for v in o["views"] if _shown(v) >= 0.5]
         assert good, o["true_name"]
         assert np.median([v["iou_2d"] for v in good]) > 0.85, o["true_name"]
         assert o["visibility_mae"] is not None and o["visibility_mae"] < 0.15, o["true_name"]
+
+
+def test_the_simulated_person_answers_a_name_clash_with_replace(tmp_path):
+    """tiny, with a 'box' already in the object map (far out of view): the person's right fist,
+    confirmed by the left fist, replaces it; the map keeps one box (its id) with the new pose."""
+    from labelbot.service.dataset.objects_map import ObjectMap
+    known = ObjectMap.open(tmp_path, "robot", "default")
+    far = np.eye(4)
+    far[:3, 3] = [30.0, 30.0, 0.1]
+    known.add("box", "lab", "", np.array([0.2, 0.2, 0.2]), far)
+    result = run_demo("tiny", seed=1, out_dir=tmp_path, overrides={**HALF, "noise": False,
+                                                                   "person": {"on_clash": "replace"}},
+                      progress=None, max_sim_s=200)
+    assert "clash" in [e["state"] for e in result.events]
+    after = ObjectMap.open(tmp_path, "robot", "default")
+    assert [o.id for o in after] == ["box"]
+    assert np.linalg.norm(after.get("box").T_world_object[:3, 3] - far[:3, 3]) > 10.0
+    assert [h["what"] for h in after.get("box").history][:2] == ["taught", "replaced"]

@@ -1,0 +1,122 @@
+"""A room of objects: `labelbot demo` on room_objects over several seeds, measured per object.
+
+    python benchmarks/room.py --out room-runs                  # seeds 0 1 2, in sequence (~2 min each)
+    python benchmarks/room.py --out room-runs --seeds 0 1 2 3 --noise-free
+    python benchmarks/room.py --report room-runs --doc docs/accuracy.md   # the table from saved runs
+
+Each run teaches the scene's targets one after another (the storage bin, then the cabinet from the
+last scan stop) with the paper's noise (pointing, depth, SLAM) unless --noise-free; every known
+object is labeled in every view it is seen in. Per object, over the views that show at least 30 %
+of it (the renderer's unoccluded share of its in-image pixels times the share of its true 2D box
+inside the image): dimension error, camera-frame corner error and 2D IoU; the 2D IoU median of the
+views that show at least half of it is held against the target 0.9. Occlusion: the labels'
+depth-based visible_fraction against the renderer's truth (mean absolute error, target <= 0.1), and
+the objects labeled in a view where the renderer sees none of them (target: none).
+
+Exit codes: 0 measured (targets met or not: the table says), 1 a run failed, 2 bad arguments.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import numpy as np
+
+BEGIN, END = "<!-- tables: benchmarks/room.py --doc -->", "<!-- end of room tables -->"
+SHOWN_MIN, HALF, IOU_TARGET, VIS_MAE_TARGET = 0.3, 0.5, 0.9, 0.1
+
+
+def shown(view: dict) -> float:
+    return (view.get("true_visibility") or 0.0) * (1.0 - (view.get("true_truncation") or 0.0))
+
+
+def run_seeds(out: pathlib.Path, seeds: list[int], noise: bool) -> None:
+    from labelbot.service.demo.run import run_demo
+    for seed in seeds:
+        folder = out / f"seed{seed}"
+        if (folder / "report.json").is_file():
+            print(f"seed {seed}: already measured in {folder}", flush=True)
+            continue
+        overrides = None if noise else {"noise": False}
+        result = run_demo("room_objects", seed=seed, out_dir=folder, overrides=overrides, progress=None,
+                          max_sim_s=600)
+        print(f"seed {seed}: {result.views} views, {result.wall_s:.0f} s wall", flush=True)
+
+
+def table(out: pathlib.Path) -> str:
+    runs = sorted(out.glob("seed*/report.json"))
+    if not runs:
+        raise FileNotFoundError(f"no seed*/report.json under {out}")
+    per: dict[str, dict[str, list]] = {}
+    hidden = 0
+    for path in runs:
+        rep = json.loads(path.read_text())
+        hidden += len(rep.get("hidden_labeled") or [])
+        for o in rep["objects"]:
+            d = per.setdefault(o["true_name"], {"dim": [], "corner": [], "iou": [], "iou_half": [], "vis": [],
+                                                "views": 0, "views_all": 0})
+            d["dim"].append(float(np.abs(o["dimension_error_m"]).max()))
+            for v in o["views"]:
+                d["views_all"] += 1
+                if v.get("visible_fraction") is not None and v.get("true_visibility") is not None:
+                    d["vis"].append(abs(v["visible_fraction"] - v["true_visibility"]))
+                if shown(v) >= SHOWN_MIN:
+                    d["views"] += 1
+                    d["corner"].append(v["corner_error_m"])
+                    d["iou"].append(v["iou_2d"])
+                if shown(v) >= HALF:
+                    d["iou_half"].append(v["iou_2d"])
+    lines = [f"{len(runs)} runs ({', '.join(p.parent.name for p in runs)}), room_objects at half resolution; "
+             f"objects labeled where the renderer sees none of them: {hidden}", "",
+             "| object | views ≥ 30 % shown (all labeled) | max dimension error, mean over runs | corner error mean / median | "
+             "2D IoU median (≥ 30 %) | 2D IoU median (≥ 50 %) | visibility MAE | meets IoU ≥ 0.9 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, d in per.items():
+        med_half = float(np.median(d["iou_half"])) if d["iou_half"] else float("nan")
+        lines.append(
+            f"| {name} | {d['views']} ({d['views_all']}) | {np.mean(d['dim']) * 100:.1f} cm | "
+            f"{np.mean(d['corner']) * 100:.1f} / {np.median(d['corner']) * 100:.1f} cm | "
+            f"{np.median(d['iou']):.3f} | {med_half:.3f} | {np.mean(d['vis']):.3f} | "
+            f"{'yes' if med_half >= IOU_TARGET else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_doc(doc: pathlib.Path, text: str) -> None:
+    body = doc.read_text()
+    block = f"{BEGIN}\n{text}{END}"
+    if BEGIN in body and END in body:
+        body = body[:body.index(BEGIN)] + block + body[body.index(END) + len(END):]
+    else:
+        body = body.rstrip("\n") + "\n\n" + block + "\n"
+    doc.write_text(body)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=pathlib.Path, help="folder for the runs (one seedN/ each)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--noise-free", action="store_true", help="no pointing, depth or SLAM noise")
+    ap.add_argument("--report", type=pathlib.Path, help="only print the table of the runs in this folder")
+    ap.add_argument("--doc", type=pathlib.Path, help="also write the table into this markdown file")
+    args = ap.parse_args(argv)
+    if (args.out is None) == (args.report is None):
+        print("room.py: give --out FOLDER (run and measure) or --report FOLDER (measure saved runs)", file=sys.stderr)
+        return 2
+    folder = args.out or args.report
+    try:
+        if args.out is not None:
+            run_seeds(folder, args.seeds, not args.noise_free)
+        text = table(folder)
+    except Exception as exc:  # noqa: BLE001 - one line for the user, the exit code says which
+        print(f"room.py: {exc}", file=sys.stderr)
+        return 1
+    print(text, end="")
+    if args.doc is not None:
+        write_doc(args.doc, text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
