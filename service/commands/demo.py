@@ -32,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--screen", nargs="?", type=int, const=8470, metavar="PORT",
                         help="also start the robot's screen (`labelbot screen`) and print its address "
                              "(default port 8470)")
+    parser.add_argument("--ros2", action="store_true",
+                        help="the service also joins the ROS 2 graph as rmw_zenoh does (docs/ros2.md)")
+    parser.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
+                        help="also serve a live Foxglove WebSocket on 127.0.0.1 (default port 8765; docs/foxglove.md)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,10 +67,16 @@ def run(args: argparse.Namespace) -> int:
         screens.append(ScreenProcess(args.robot, endpoints, args.screen, mute=False).start())
         print(f"labelbot demo: the robot's screen is at {screens[0].url}", flush=True)
 
+    extra: dict = {}
+    if args.ros2:
+        extra["ros2"] = {"enabled": True}
+    if args.foxglove is not None:
+        extra["foxglove"] = {"enabled": True, "port": args.foxglove}
+        print(f"labelbot demo: Foxglove at ws://127.0.0.1:{args.foxglove}", flush=True)
     try:
         result = run_demo(args.scene, seed=args.seed, out_dir=args.out, method=args.method,
                           overrides=overrides, robot=args.robot, progress=say,
-                          on_ready=start_screen if args.screen is not None else None)
+                          on_ready=start_screen if args.screen is not None else None, config=extra or None)
     except (SceneError, DemoError, OSError, ValueError, RuntimeError) as exc:
         print(f"labelbot demo: {exc}", file=sys.stderr)
         return 1

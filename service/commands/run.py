@@ -26,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--check-config", action="store_true",
                         help="validate the config and what its drivers need (options, extras, hand model, "
                         "PortAudio) without opening a device, then exit 0, or 2 with the problem")
+    parser.add_argument("--ros2", action="store_true",
+                        help="also join the ROS 2 graph as rmw_zenoh does (as [ros2] enabled = true; docs/ros2.md)")
+    parser.add_argument("--foxglove", action="store_true",
+                        help="also serve a live Foxglove WebSocket (as [foxglove] enabled = true; docs/foxglove.md)")
     parser.add_argument("--waiting-every", type=float, default=10.0, metavar="S",
                         help="repeat the 'waiting for ...' line every S seconds while nothing changes (default: 10)")
     parser.add_argument("--log-level", default="info", type=str.lower,
@@ -53,6 +57,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = load_config(args.config)
         if args.robot:
             cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
+        if args.ros2:
+            cfg = dataclasses.replace(cfg, ros2=dataclasses.replace(cfg.ros2, enabled=True))
+        if args.foxglove:
+            cfg = dataclasses.replace(cfg, foxglove=dataclasses.replace(cfg.foxglove, enabled=True))
         check_config(cfg)
     except ConfigError as exc:
         print(f"labelbot run: {exc}", file=sys.stderr)

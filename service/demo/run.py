@@ -200,11 +200,13 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
              method: str = "default", overrides: dict | None = None, robot: str = "robot",
              progress: Callable[[str], None] | None = print, moving_fps: float = 2.0,
              max_sim_s: float = 600.0, stall_s: float = 30.0,
-             on_ready: Callable[[tuple[str, ...]], None] | None = None) -> DemoResult:
+             on_ready: Callable[[tuple[str, ...]], None] | None = None,
+             config: dict | None = None) -> DemoResult:
     """Runs one labeling session in simulation and writes dataset, truth, report and contact sheet.
 
     ``on_ready(endpoints)`` is called once the service is up, before the simulated person starts
-    (``labelbot demo --screen`` starts the screen there)."""
+    (``labelbot demo --screen`` starts the screen there). ``config`` adds sections to the service's
+    config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``)."""
     from labelbot.drivers.sim.drivers import make_sim_drivers
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
@@ -232,7 +234,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         "camera": {"driver": "zenoh"}, "hands": {"driver": "zenoh"}, "speech": {"driver": "zenoh"},
         "slam": {"driver": "zenoh", "stale_after_s": 1.0}, "base": {"driver": "zenoh"},
         "geometry": {"method": method}, "dataset": {"root": str(out)},
-        "dialog": {"hold_s": hold_s},
+        "dialog": {"hold_s": hold_s}, **(config or {}),
     }, "labelbot demo")
     settings = settings_from_config(cfg, stops=stops_deg)
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731

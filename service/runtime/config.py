@@ -129,6 +129,39 @@ class ScreenConfig:
 
 
 @dataclass(frozen=True)
+class Ros2Config:
+    """Native ROS 2 over zenoh, laid out as rmw_zenoh does (docs/ros2.md)."""
+
+    enabled: bool = False
+    domain_id: int = 0
+    node_name: str = "labelbot"
+    namespace: str = "/"
+    # inputs, relayed to the roles of the drivers set to "zenoh" ("" = not subscribed)
+    color_topic: str = "/camera/color/image_raw"
+    depth_topic: str = "/camera/aligned_depth_to_color/image_raw"
+    camera_info_topic: str = "/camera/color/camera_info"
+    pose_topic: str = "/rtabmap/localization_pose"
+    pose_msgtype: str = "geometry_msgs/msg/PoseWithCovarianceStamped"
+    odom_topic: str = "/odom"
+    # outputs ("" = not published)
+    state_topic: str = "/labelbot/state"
+    preview_topic: str = "/labelbot/preview/compressed"
+    boxes_topic: str = "/labelbot/boxes"
+    boxes_msgtype: str = "visualization_msgs/msg/MarkerArray"
+    goal_topic: str = "/goal_pose"
+
+
+@dataclass(frozen=True)
+class FoxgloveConfig:
+    """A live Foxglove WebSocket server (docs/foxglove.md)."""
+
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    port: int = 8765
+    max_fps: float = 10.0
+
+
+@dataclass(frozen=True)
 class Config:
     robot: RobotConfig = RobotConfig()
     zenoh: ZenohConfig = ZenohConfig()
@@ -144,6 +177,8 @@ class Config:
     dataset: DatasetConfig = DatasetConfig()
     sync: SyncConfig = SyncConfig()
     screen: ScreenConfig = ScreenConfig()
+    ros2: Ros2Config = Ros2Config()
+    foxglove: FoxgloveConfig = FoxgloveConfig()
     source: str | None = None           # the file it was read from
 
     def key_map(self) -> Keys:
@@ -162,12 +197,14 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("geometry", "method"): ("default", "paper"),
     ("camera", "up_from"): ("slam", "tilt", "camera_y"),
     ("scan", "plan"): ("around", "stops"),
+    ("ros2", "pose_msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
+    ("ros2", "boxes_msgtype"): ("visualization_msgs/msg/MarkerArray", "vision_msgs/msg/Detection3DArray"),
 }
 # values that must be > 0 (the rest of the numbers must be >= 0)
 POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
             ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
-            ("screen", "jpeg_quality"), ("screen", "max_fps")}
+            ("screen", "jpeg_quality"), ("screen", "max_fps"), ("foxglove", "port"), ("foxglove", "max_fps")}
 # list-valued keys: (shape description, checker)
 LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",
@@ -176,7 +213,8 @@ LISTS = {
 }
 SECTIONS = {"robot": RobotConfig, "zenoh": ZenohConfig, "camera": CameraConfig, "hands": HandsConfig,
             "speech": SpeechConfig, "slam": SlamConfig, "base": BaseConfig, "geometry": GeometryConfig,
-            "scan": ScanConfig, "dataset": DatasetConfig, "sync": SyncConfig, "screen": ScreenConfig}
+            "scan": ScanConfig, "dataset": DatasetConfig, "sync": SyncConfig, "screen": ScreenConfig,
+            "ros2": Ros2Config, "foxglove": FoxgloveConfig}
 
 
 def _is_number(v: Any) -> bool:
@@ -375,7 +413,32 @@ def parse_config(raw: Mapping[str, Any], source: str | None = None) -> Config:
         raise ConfigError(f"[zenoh] config_file: {z.config_file!r} does not exist")
     check_zenoh(z)
     _check_screen(cfg.screen)
+    _check_ros2(cfg.ros2)
+    f = cfg.foxglove
+    if f.port > 65535:
+        raise ConfigError(f"[foxglove] port: {f.port} is not a TCP port (1..65535)")
+    if f.enabled and not _loopback_host(f.host):
+        raise ConfigError(f"[foxglove] host: {f.host!r} is not a loopback address; the Foxglove server has no "
+                          "authentication, reach it through an SSH tunnel (docs/foxglove.md)")
     return cfg
+
+
+def _check_ros2(r: Ros2Config) -> None:
+    from labelbot.wire.rmw_zenoh import Ros2Error, check_topic
+    if not 0 <= r.domain_id <= 232:
+        raise ConfigError(f"[ros2] domain_id: must be 0..232, got {r.domain_id}")
+    if not r.node_name or set(r.node_name) & set("/*$#?%, "):
+        raise ConfigError(f"[ros2] node_name: one plain word, got {r.node_name!r}")
+    if not r.namespace.startswith("/") or (r.namespace != "/" and (r.namespace.endswith("/") or "//" in r.namespace)):
+        raise ConfigError(f"[ros2] namespace: / or /a/b, got {r.namespace!r}")
+    for key in ("color_topic", "depth_topic", "camera_info_topic", "pose_topic", "odom_topic", "state_topic",
+                "preview_topic", "boxes_topic", "goal_topic"):
+        value = getattr(r, key)
+        if value:
+            try:
+                check_topic(value)
+            except Ros2Error as exc:
+                raise ConfigError(f"[ros2] {key}: {exc}") from None
 
 
 def _check_screen(s: ScreenConfig) -> None:
@@ -422,3 +485,13 @@ def load_config(path: str | pathlib.Path | None = None) -> Config:
         return parse_config(raw, str(p))
     except ConfigError as exc:
         raise ConfigError(f"{p}: {exc}") from None
+
+
+def _loopback_host(host: str) -> bool:
+    import ipaddress
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False

@@ -68,6 +68,7 @@ class ServiceNode:
                                        publish=self._publish, clock=clock, pacer=pacer, alive_drivers=bus.alive)
         self._remote: RemoteControl | None = None
         self._publish_lock = threading.Lock()
+        self.ros2: Any = None        # the ROS 2 bridge ([ros2] enabled)
 
     def start(self) -> None:
         self.service.start()
@@ -80,6 +81,14 @@ class ServiceNode:
             "label": lambda text: self._post(ev.RemoteLabel(stamp_s=s.now_s(), text=text)),
             "shutdown": self._shutdown,
         })
+        if self.cfg.ros2.enabled:
+            from labelbot.service.runtime.ros2 import Ros2Bridge
+            self.ros2 = Ros2Bridge(self.cfg, self.bus, boxes=self._boxes, clock=self._clock).start()
+
+    def _boxes(self) -> list:
+        from labelbot.wire.ros_msgs import Box
+        return [Box(o.id, o.name, tuple(float(v) for v in o.dimensions_m), o.T_world_object)
+                for o in self.service.known.map]
 
     def _post(self, event) -> dict:
         self.service.post_remote(event)
@@ -90,6 +99,9 @@ class ServiceNode:
         return {"shutting_down": True}
 
     def stop(self) -> None:
+        if self.ros2 is not None:
+            self.ros2.stop()
+            self.ros2 = None
         if self._remote is not None:
             self._remote.close()
             self._remote = None

@@ -1,0 +1,239 @@
+"""labelbot as a native ROS 2 node (rmw_zenoh's layout), checked against an independent implementation of
+that protocol (the zenoh-ros2-sdk package) on loopback: the graph shows labelbot, and messages flow both ways."""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from labelbot.wire import messages as msg
+from labelbot.wire import rmw_zenoh as rz
+from labelbot.wire import ros_msgs
+from labelbot.wire.bus import free_port
+
+BIN = pathlib.Path(sys.executable).with_name("labelbot")
+
+# published RIHS01 hashes (type_description_hash of ROS 2 Jazzy, as rosbag2 metadata files record them)
+KNOWN_HASHES = {
+    "std_msgs/msg/String": "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18",
+    "std_msgs/msg/Header": "RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01",
+    "geometry_msgs/msg/PoseStamped": "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+}
+SPOKEN = ("std_msgs/msg/String", "geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/CompressedImage",
+          "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "nav_msgs/msg/Odometry",
+          "geometry_msgs/msg/PoseWithCovarianceStamped", ros_msgs.MARKER_ARRAY, ros_msgs.DETECTION3D_ARRAY)
+
+
+@pytest.mark.parametrize("msgtype", sorted(KNOWN_HASHES))
+def test_type_hash_is_the_published_one(msgtype):
+    assert rz.type_hash(msgtype) == KNOWN_HASHES[msgtype]
+
+
+def test_tokens_keys_qos_and_attachment():
+    h = rz.type_hash("std_msgs/msg/String")
+    ent = rz.Entity(0, "e4a06dccf5e5168f8118040eb3a690d7", 0, 3, rz.PUBLISHER, "/", "/", "labelbot",
+                    "/labelbot/state", "std_msgs/msg/String", h, rz.Qos())
+    assert ent.token() == ("@ros2_lv/0/e4a06dccf5e5168f8118040eb3a690d7/0/3/MP/%/%/labelbot/%labelbot%state/"
+                           f"std_msgs::msg::dds_::String_/{h}/1:2:1,10:,:,:,,")
+    assert rz.Entity.parse(ent.token()) == ent
+    assert rz.topic_key(7, "/labelbot/state", "std_msgs/msg/String") == f"7/labelbot/state/std_msgs::msg::dds_::String_/{h}"
+    assert rz.Qos.decode("::,7:,:,:,,") == rz.Qos(depth=7)
+    att = rz.Attachment(5, 1_700_000_000_000_000_000, bytes(range(16)))
+    data = att.encode()
+    assert len(data) == 33 and data[16] == 16 and rz.Attachment.decode(data) == att
+    with pytest.raises(rz.Ros2Error):
+        rz.check_topic("relative/name")
+
+
+def test_box_messages_decode():
+    boxes = [ros_msgs.Box("o1", "mug", (0.1, 0.2, 0.3), np.eye(4))]
+    store = rz.typestore()
+    ma = store.deserialize_cdr(ros_msgs.boxes_to_cdr(boxes, 5, ros_msgs.MARKER_ARRAY), ros_msgs.MARKER_ARRAY)
+    assert [m.type for m in ma.markers] == [1, 9] and ma.markers[1].text == "mug"
+    d = store.deserialize_cdr(ros_msgs.boxes_to_cdr(boxes, 5, ros_msgs.DETECTION3D_ARRAY), ros_msgs.DETECTION3D_ARRAY)
+    assert d.detections[0].results[0].hypothesis.class_id == "mug" and d.detections[0].bbox.size.z == pytest.approx(0.3)
+
+
+# --- against the independent implementation ------------------------------------------------------
+
+sdk = pytest.importorskip("zenoh_ros2_sdk")
+
+
+def write_msg_dir(root: pathlib.Path, types) -> None:
+    """The .msg files the peer needs, written from the definitions rosbags ships (no download)."""
+    store = rz.typestore()
+    sep = "=" * 80 + "\nMSG: "
+    for t in types:
+        text, _ = store.generate_msgdef(t, ros_version=2)
+        first, *rest = text.split(sep)
+        for name, body in [(t, first)] + [tuple(p.split("\n", 1)) for p in rest]:
+            pkg, base = name.split("/")[0], name.split("/")[-1]
+            path = root / pkg / "msg" / f"{base}.msg"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(body)
+
+
+def test_the_independent_peer_computes_the_same_hashes(tmp_path):
+    from zenoh_ros2_sdk.message_registry import MessageRegistry
+    from zenoh_ros2_sdk.utils import get_type_hash, load_dependencies_recursive
+    write_msg_dir(tmp_path, SPOKEN)
+    reg = MessageRegistry(str(tmp_path))
+    for t in SPOKEN:
+        text = reg.get_msg_file_path(t).read_text()
+        assert get_type_hash(t, text, load_dependencies_recursive(t, text, reg)) == rz.type_hash(t), t
+
+
+@pytest.fixture()
+def ros_service(tmp_path, data_dir):
+    port = free_port()
+    robot = f"r{os.getpid()}"
+    cfg = tmp_path / "labelbot.toml"
+    cfg.write_text(f"""
+[robot]
+name = "{robot}"
+[zenoh]
+listen = ["tcp/127.0.0.1:{port}"]
+[camera]
+driver = "replay"
+[camera.options]
+folder = "{(data_dir / 'rgbd_slambook2').as_posix()}"
+rate_hz = 5.0
+loop = true
+restamp = true
+[hands]
+driver = "mediapipe"
+[speech]
+driver = "typed"
+[slam]
+driver = "zenoh"
+[base]
+driver = "none"
+[dataset]
+root = "{(tmp_path / 'data').as_posix()}"
+[ros2]
+enabled = true
+domain_id = 42
+pose_topic = "/slam/pose"
+pose_msgtype = "geometry_msgs/msg/PoseStamped"
+""")
+    env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
+    proc = subprocess.Popen([str(BIN), "run", "--config", str(cfg)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
+    yield proc, robot, env, port
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    proc.wait(timeout=10)
+
+
+def _status(env, robot):
+    out = subprocess.run([str(BIN), "ctl", "status", "--json", "--robot", robot, "--timeout", "5"], env=env,
+                         capture_output=True, text=True, timeout=60)
+    return json.loads(out.stdout) if out.returncode == 0 else None
+
+
+def _wait(pred, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.3)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.mark.slow
+def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
+    from zenoh_ros2_sdk import ROS2Publisher, ROS2Subscriber, ZenohSession
+    from zenoh_ros2_sdk.discovery import _parse_liveliness_keyexpr, get_topic_info, get_topic_names_and_types
+    from zenoh_ros2_sdk.message_registry import get_registry
+
+    proc, robot, env, port = ros_service
+    msgs = tmp_path / "msgs"
+    write_msg_dir(msgs, SPOKEN)
+    get_registry(str(msgs))      # the peer reads .msg files from here, never from the network
+    status = _wait(lambda: _status(env, robot), 90, "the service to answer ctl")
+    assert status["drivers"]["slam"] == "missing"
+
+    peer = ZenohSession.get_instance("127.0.0.1", port)
+    try:
+        # the graph: labelbot's node token (the peer's parser reads endpoint tokens only, so the node token is
+        # read here by rmw_zenoh's layout) and its topics, through the peer's own liveliness parsing
+        def tokens():
+            replies = peer.session.liveliness().get("@ros2_lv/42/**", timeout=1.0)
+            return [str(r.ok.key_expr).split("/") for r in replies if r.ok is not None]
+        # every entity of labelbot is in the graph (the boxes publisher is declared last)
+        _wait(lambda: any(len(t) == 13 and t[9] == "%labelbot%boxes" for t in tokens()), 30, "labelbot's topics")
+        nodes = [t for t in tokens() if t[5] == "NN" and t[8] == "labelbot"]
+        assert len(nodes) == 1
+        assert nodes[0][6:8] == ["%", "%"]               # enclave and namespace "/" mangled
+        endpoints = [_parse_liveliness_keyexpr("/".join(t)) for t in tokens() if t[5] in ("MP", "MS")]
+        assert {e["node_name"] for e in endpoints if e and e["session_id"] == nodes[0][2]} == {"labelbot"}
+        topics = dict(get_topic_names_and_types(domain_id=42, router_port=port, timeout=1.0))
+        assert topics["/labelbot/state"] == ["std_msgs/msg/String"]
+        assert topics["/labelbot/preview/compressed"] == ["sensor_msgs/msg/CompressedImage"]
+        assert topics["/labelbot/boxes"] == [ros_msgs.MARKER_ARRAY]
+        assert topics["/slam/pose"] == ["geometry_msgs/msg/PoseStamped"]
+        info = get_topic_info("/labelbot/state", domain_id=42, router_port=port, timeout=1.0, verbose=True)
+        assert info.publisher_count == 1 and info.publishers[0].node_name == "labelbot"
+        assert info.publishers[0].type_hash == KNOWN_HASHES["std_msgs/msg/String"]
+
+        # labelbot -> ROS: the dialog state
+        states: list[dict] = []
+        got = threading.Event()
+
+        def on_state(m):
+            states.append(json.loads(m.data))
+            got.set()
+        ROS2Subscriber("/labelbot/state", "std_msgs/msg/String", on_state, node_name="listener", domain_id=42,
+                       router_port=port)
+        assert got.wait(30), "no /labelbot/state received"
+        assert states[-1]["schema"] == "labelbot/dialog_state/v1"
+
+        # ROS -> labelbot: a PoseStamped on the configured pose topic
+        pub = ROS2Publisher("/slam/pose", "geometry_msgs/msg/PoseStamped", node_name="fake_slam", domain_id=42,
+                            router_port=port)
+        stop = threading.Event()
+
+        T = peer.store.types
+
+        def send():
+            while not stop.wait(0.1):
+                t = time.time_ns()
+                header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9),
+                                                  frame_id="map")
+                pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=1.0, y=2.0, z=0.0),
+                                                   orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
+                pub.publish(header=header, pose=pose)
+        relayed: list = []
+        arrived = threading.Event()
+
+        def on_labelbot_pose(sample):
+            relayed.append(msg.slam_pose_from_cdr(sample.payload.to_bytes()))
+            arrived.set()
+        peer.session.declare_subscriber(f"labelbot/{robot}/slam/pose", on_labelbot_pose)
+        thread = threading.Thread(target=send, daemon=True)
+        thread.start()
+        try:
+            st = _wait(lambda: (s := _status(env, robot)) and s["drivers"]["slam"] == "alive" and s, 60,
+                       "slam alive in the status")
+            print("status with a ROS pose:", json.dumps(st)[:600])
+            assert arrived.wait(20), "the ROS pose never reached labelbot's slam_pose key"
+            assert relayed[-1].T_world_camerabase[:3, 3].tolist() == [1.0, 2.0, 0.0] and "slam" not in st["stale_inputs"]
+        finally:
+            stop.set()
+            thread.join(timeout=5)
+        assert proc.poll() is None
+    finally:
+        peer.close()
+        ZenohSession._instance = None
