@@ -69,6 +69,7 @@ class ServiceNode:
         self._remote: RemoteControl | None = None
         self._publish_lock = threading.Lock()
         self.ros2: Any = None        # the ROS 2 bridge ([ros2] enabled)
+        self.foxglove: Any = None    # the live Foxglove server ([foxglove] enabled)
 
     def start(self) -> None:
         self.service.start()
@@ -84,6 +85,9 @@ class ServiceNode:
         if self.cfg.ros2.enabled:
             from labelbot.service.runtime.ros2 import Ros2Bridge
             self.ros2 = Ros2Bridge(self.cfg, self.bus, boxes=self._boxes, clock=self._clock).start()
+        if self.cfg.foxglove.enabled:
+            from labelbot.service.runtime.foxglove_live import FoxgloveLive
+            self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes).start()
 
     def _boxes(self) -> list:
         from labelbot.wire.ros_msgs import Box
@@ -102,6 +106,9 @@ class ServiceNode:
         if self.ros2 is not None:
             self.ros2.stop()
             self.ros2 = None
+        if self.foxglove is not None:
+            self.foxglove.stop()
+            self.foxglove = None
         if self._remote is not None:
             self._remote.close()
             self._remote = None
