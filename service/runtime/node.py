@@ -69,6 +69,8 @@ class ServiceNode:
                                        publish=self._publish, clock=clock, pacer=pacer, alive_drivers=bus.alive)
         self._remote: RemoteControl | None = None
         self._publish_lock = threading.Lock()
+        self.ros2: Any = None        # the ROS 2 bridge ([ros2] enabled)
+        self.foxglove: Any = None    # the live Foxglove server ([foxglove] enabled)
 
     def start(self) -> None:
         self.service.start()
@@ -81,6 +83,17 @@ class ServiceNode:
             "label": lambda text: self._post(ev.RemoteLabel(stamp_s=s.now_s(), text=text)),
             "shutdown": self._shutdown,
         })
+        if self.cfg.ros2.enabled:
+            from labelbot.service.runtime.ros2 import Ros2Bridge
+            self.ros2 = Ros2Bridge(self.cfg, self.bus, boxes=self._boxes, clock=self._clock).start()
+        if self.cfg.foxglove.enabled:
+            from labelbot.service.runtime.foxglove_live import FoxgloveLive
+            self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes).start()
+
+    def _boxes(self) -> list:
+        from labelbot.wire.ros_msgs import Box
+        return [Box(o.id, o.name, tuple(float(v) for v in o.dimensions_m), o.T_world_object)
+                for o in self.service.known.map]
 
     def _post(self, event) -> dict:
         self.service.post_remote(event)
@@ -91,6 +104,12 @@ class ServiceNode:
         return {"shutting_down": True}
 
     def stop(self) -> None:
+        if self.ros2 is not None:
+            self.ros2.stop()
+            self.ros2 = None
+        if self.foxglove is not None:
+            self.foxglove.stop()
+            self.foxglove = None
         if self._remote is not None:
             self._remote.close()
             self._remote = None
