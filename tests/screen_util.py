@@ -1,7 +1,9 @@
 """Headless Debian Chromium for the screen tests (Playwright drives the system browser; nothing is downloaded)."""
 from __future__ import annotations
 
+import os
 import pathlib
+import tempfile
 
 import pytest
 
@@ -18,6 +20,9 @@ def launch(pw):
 
 
 def shot(page, name: str) -> None:
-    """A screenshot of the page for docs/screen.md (docs/figures/screen/<name>.png)."""
-    FIGURES.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(FIGURES / f"{name}.png"))
+    """A screenshot of the page: into docs/figures/screen/<name>.png (for docs/screen.md) when
+    LABELBOT_SCREENSHOTS=1, else into a temporary folder (a test run leaves the checkout as it was)."""
+    folder = FIGURES if os.environ.get("LABELBOT_SCREENSHOTS") == "1" else \
+        pathlib.Path(tempfile.gettempdir()) / "labelbot-screen-shots"
+    folder.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(folder / f"{name}.png"))

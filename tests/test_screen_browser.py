@@ -1,6 +1,6 @@
 """The robot's screen in a real browser: `labelbot screen` as its own process beside a running
 demo (the real service against the simulated world, over zenoh) or `labelbot run`, shown by
-Debian's headless Chromium. Screenshots of each phase go to docs/figures/screen/."""
+Debian's headless Chromium. Screenshots of each phase go to docs/figures/screen/ with LABELBOT_SCREENSHOTS=1."""
 from __future__ import annotations
 
 import json
