@@ -96,19 +96,24 @@ def bench(n_objects: int, width: int, height: int, repeat: int, tmp: pathlib.Pat
     print(f"  crop {n_objects} box(es): numpy {ms(lambda: crops('numpy')):.1f} ms vs open3d "
           f"{ms(lambda: crops('open3d')):.1f} ms")
 
-    for label, level, parallel in (("before: serial PNGs, level 1", 1, False),
-                                   ("PNGs on 2 threads, level 1", 1, True),
-                                   ("serial, level 0 (raw) PNGs", 0, False),
-                                   ("2 threads, level 0 (raw) PNGs", 0, True)):
+    for label, level, parallel, cloud in (("before: serial PNGs, level 1", 1, False, "ply"),
+                                          ("PNGs on 2 threads, level 1", 1, True, "ply"),
+                                          ("serial, level 0 (raw) PNGs", 0, False, "ply"),
+                                          ("2 threads, level 0, scene.ply (12-14)", 0, True, "ply"),
+                                          ("2 threads, level 0, cloud on demand", 0, True, "on_demand"),
+                                          ("2 threads, level 1, cloud on demand", 1, True, "on_demand")):
         stages: dict[str, list[float]] = {}
-        with SessionWriter(tmp / "data", frame.intrinsics, objects, session_id=f"b{n_objects}{level}{parallel:d}") as w:
-            w.png_compression, w.parallel = level, parallel
+        sid = f"b{n_objects}{level}{parallel:d}{cloud}"
+        with SessionWriter(tmp / "data", frame.intrinsics, objects, session_id=sid) as w:
+            w.png_compression, w.parallel, w.scene_cloud = level, parallel, cloud
             for _ in range(repeat):
                 w.write_view(frame, T, labels)   # labels precomputed, as the runtime does
                 for k, v in w.last_timings.items():
                     stages.setdefault(k, []).append(1e3 * v)
+        views = [d for d in (tmp / "data" / sid / "views").iterdir() if d.is_dir()]
+        mb = sum(f.stat().st_size for d in views for f in d.iterdir()) / len(views) / 1e6
         row = ", ".join(f"{k} {statistics.median(v):.0f}" for k, v in stages.items() if k != "labels")
-        print(f"  write_view {label:34s} ms: {row}")
+        print(f"  write_view {label:38s} {mb:5.1f} MB/view  ms: {row}")
 
 
 def main() -> None:

@@ -75,6 +75,7 @@ def test_round_trip_of_files_and_json(tmp_path):
     objects = _scene()
     root = tmp_path / "data"
     with SessionWriter(root, INTR, objects, session_id="s1") as writer:
+        writer.scene_cloud = "ply"          # the whole scene's cloud in every view, as before 2026-12-15
         ids = [o.id for o in writer.objects]
         assert ids == ["red_cup", "etc_passwd"]
         saved = []
@@ -241,7 +242,8 @@ def _check_view_complete(view):
     assert color is not None and color.shape == (120, 160, 3)
     assert depth is not None and depth.dtype == np.uint16 and depth.shape == (120, 160)
     assert cv2.imread(str(view.preview_path)) is not None
-    points, _ = read_ply(view.scene_path)
+    points, _ = view.scene_cloud(su.intrinsics(160, 120, 130.0)) if not view.scene_path.is_file() \
+        else read_ply(view.scene_path)
     assert points.shape[0] == int((depth > 0).sum())
     for entry in data["objects"]:
         crop, _ = read_ply(view.file(entry["cloud"]))

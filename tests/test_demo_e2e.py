@@ -26,7 +26,7 @@ def _check_layout(result):
     session = load_session(result.session_dir)
     assert [v.id for v in session.views] == [v["id"] for v in truth["views"]]
     for view in session.views:
-        for name in ("color.png", "preview.jpg", "depth.png", "scene.ply", "labels.json"):
+        for name in ("color.png", "preview.jpg", "depth.png", "labels.json"):   # the scene cloud: on demand
             assert view.file(name).is_file(), name
     assert (out / "report.json").is_file() and (out / "report.txt").is_file()
     assert (out / "contact_sheet.jpg").stat().st_size > 10_000

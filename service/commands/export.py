@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-FORMATS = ("yolo", "coco", "kitti", "objectron", "mcap")
+FORMATS = ("yolo", "coco", "kitti", "objectron", "mcap", "ply")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -87,6 +87,7 @@ class ViewLabels:
     scene_points_m: np.ndarray           # (N,3) float32, camera frame
     scene_colors: np.ndarray             # (N,3) uint8
     objects: list[ObjectViewLabel]
+    cloud_stride: int = 1                # the scene cloud took every cloud_stride-th pixel
 
 
 def _check_pose(name: str, T: np.ndarray) -> np.ndarray:
@@ -142,7 +143,7 @@ def label_view(objects: list[LabeledObject], frame: RGBDFrame, T_world_camera: n
         raise ValueError(f"color must be uint8 ({intr.height}, {intr.width}, 3), got {color.dtype} {color.shape}")
     points, colors = rgbd_to_cloud(color, depth, intr, stride=cloud_stride)
     labels = [label_object(o, T_world_camera, depth, intr, points, colors, margin_m) for o in objects]
-    return ViewLabels(int(frame.stamp_ns), T_world_camera, intr, points, colors, labels)
+    return ViewLabels(int(frame.stamp_ns), T_world_camera, intr, points, colors, labels, cloud_stride)
 
 
 HIDDEN_BELOW = 0.05   # a known object less visible than this (in the image) is not labeled in a view

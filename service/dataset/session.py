@@ -41,7 +41,11 @@ __all__ = ["DatasetError", "Session", "SessionView", "SessionWriter", "load_sess
 FORMAT = "labelbot-dataset"
 VERSION = 1
 INDEX = "dataset.json"
-VIEW_FILES = ("color.png", "depth.png", "preview.jpg", "scene.ply", "labels.json")
+VIEW_FILES = ("color.png", "depth.png", "preview.jpg", "labels.json")
+# the whole scene's cloud is depth + color + intrinsics: written per view only with scene_cloud = "ply"
+# (as sessions before 2026-12-15 always did); otherwise rebuilt on demand (SessionView.scene_cloud,
+# `labelbot export --format ply`), point for point the same
+SCENE_CLOUD_MODES = ("on_demand", "ply")
 # Names that must not become object ids: Windows device names, and files of a view folder.
 RESERVED_NAMES = frozenset(
     {"con", "prn", "aux", "nul", "clock"} | {f"com{i}" for i in range(10)} | {f"lpt{i}" for i in range(10)}
@@ -236,7 +240,29 @@ class SessionView:
 
     @property
     def scene_path(self) -> pathlib.Path:
+        """The scene cloud's file (present only in views written with scene_cloud = "ply")."""
         return self.file("scene.ply")
+
+    def scene_cloud(self, intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
+        """The whole scene's points (N, 3) float32, camera frame, metres, and colors (N, 3) uint8:
+        read from scene.ply when the view has one, else rebuilt from depth.png + color.png exactly as
+        the labeling built it (``cloud_stride`` of labels.json)."""
+        from labelbot.service.dataset.ply import read_ply
+        if self.scene_path.is_file():
+            points, colors = read_ply(self.scene_path)
+            if colors is None:
+                colors = np.zeros(points.shape, np.uint8)
+            return points, colors
+        import cv2
+
+        from labelbot.service.geometry.cloud import rgbd_to_cloud
+        bgr = cv2.imread(str(self.color_path), cv2.IMREAD_COLOR)
+        depth = cv2.imread(str(self.depth_path), cv2.IMREAD_UNCHANGED)
+        if bgr is None or depth is None:
+            raise DatasetError(f"view {self.id}: cannot read its color or depth image")
+        stride = int(self.labels().get("cloud_stride", 1))
+        points, colors = rgbd_to_cloud(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth, intrinsics, stride=stride)
+        return points, colors
 
     def labels(self) -> dict:
         """The parsed labels.json of this view, its objects checked (DatasetError names the field)."""
@@ -419,6 +445,7 @@ class SessionWriter:
 
     png_compression: int = PNG_COMPRESSION
     parallel: bool = True
+    scene_cloud: str = "on_demand"       # one of SCENE_CLOUD_MODES
 
     def __init__(self, root: str | os.PathLike, camera: CameraIntrinsics, objects: list[LabeledObject],
                  session_id: str | None = None) -> None:
@@ -621,9 +648,10 @@ class SessionWriter:
             atomic_write_bytes(tmp_dir / "preview.jpg", _encode(".jpg", cv2.cvtColor(preview, cv2.COLOR_RGB2BGR),
                                                                  [cv2.IMWRITE_JPEG_QUALITY, 90]))
             t = lap("preview_jpg", t)
-            write_ply(tmp_dir / "scene.ply", view_labels.scene_points_m, view_labels.scene_colors,
-                      comment="labelbot scene, camera optical frame, metres")
-            t = lap("scene_ply", t)
+            if self.scene_cloud == "ply":
+                write_ply(tmp_dir / "scene.ply", view_labels.scene_points_m, view_labels.scene_colors,
+                          comment="labelbot scene, camera optical frame, metres")
+                t = lap("scene_ply", t)
             for label in view_labels.objects:
                 write_ply(tmp_dir / f"{label.object.id}.ply", label.crop_points_m, label.crop_colors,
                           comment=f"labelbot object {label.object.id}, camera optical frame, metres")
@@ -637,7 +665,8 @@ class SessionWriter:
             labels = {
                 "view_id": view_id, "stamp_ns": int(frame.stamp_ns), "T_world_camera": _jsonable(T_world_camera),
                 "image": "color.png", "depth": "depth.png", "depth_unit": "mm", "preview": "preview.jpg",
-                "cloud": "scene.ply", "cloud_frame": "camera",
+                "cloud": "scene.ply" if self.scene_cloud == "ply" else None, "cloud_frame": "camera",
+                "cloud_stride": int(view_labels.cloud_stride),
                 "width": self.camera.width, "height": self.camera.height,
                 "objects": [_object_label_entry(lb, T_world_camera) for lb in view_labels.objects],
             }

@@ -100,6 +100,7 @@ class ScanConfig:
 class DatasetConfig:
     root: str = "~/labelbot-data"
     map: str = "default"              # the SLAM map's id: the object map is per robot and map
+    scene_cloud: str = "on_demand"    # the whole scene's cloud per view: on_demand (rebuilt from depth) | ply
 
     @property
     def root_path(self) -> pathlib.Path:
@@ -197,6 +198,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("base", "driver"): ("zenoh", "sim", "none"),
     ("geometry", "method"): ("default", "paper"),
     ("geometry", "contact"): ("finger", "centre", "beyond"),
+    ("dataset", "scene_cloud"): ("on_demand", "ply"),
     ("camera", "up_from"): ("slam", "tilt", "camera_y"),
     ("scan", "plan"): ("around", "stops"),
     ("ros2", "pose_msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),

@@ -84,6 +84,7 @@ class ViewWriter:
         the calling thread (so the folder exists and is known at once), and then handed over."""
         from labelbot.service.dataset.session import SessionWriter
         session = SessionWriter(self.settings.dataset_root, intrinsics, [obj, *others])
+        session.scene_cloud = self.settings.scene_cloud
         self._next_session_id += 1
         self._hand_over(OpenSession(self._next_session_id, session))
         return self._next_session_id, str(session.path)

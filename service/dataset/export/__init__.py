@@ -1,4 +1,4 @@
-"""Dataset exporters: YOLO, COCO, KITTI, Objectron, MCAP. ``export_session`` is the one entry point."""
+"""Dataset exporters: YOLO, COCO, KITTI, Objectron, MCAP, the scene clouds (PLY). ``export_session`` is the one entry point."""
 from __future__ import annotations
 
 import os
@@ -9,7 +9,7 @@ from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.dataset.export.common import ExportOptions, ExportSummary
 from labelbot.service.dataset.session import Session
 
-FORMATS = ("yolo", "coco", "kitti", "objectron", "mcap")
+FORMATS = ("yolo", "coco", "kitti", "objectron", "mcap", "ply")
 
 
 def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.PathLike,
@@ -34,8 +34,10 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
         from labelbot.service.dataset.export.kitti import export_kitti as run
     elif fmt == "objectron":
         from labelbot.service.dataset.export.objectron import export_objectron as run
-    else:
+    elif fmt == "mcap":
         from labelbot.service.dataset.export.mcap import export_mcap as run
+    else:
+        from labelbot.service.dataset.export.ply import export_ply as run
     try:
         return run(session, out, options)
     except BaseException as exc:
