@@ -170,6 +170,7 @@ class Dialog:
         self._deferred: list[ev.Event] = []              # service answers that arrived while paused
         self._finish_after_save = False
         self._save_index = 0
+        self._views_lost = 0                             # failed saves of this session
 
     # ------------------------------------------------------------------ public API
     @property
@@ -245,6 +246,11 @@ class Dialog:
             hook(source, why)
         if self.state == dest:                  # a hook did not move on
             extra = {"idle": f"Stopped: {why}.", "paused": f"({why})"}.get(dest) if why else None
+            lost = self._views_lost
+            if dest == "done" and lost > 0:   # a session that lost views says so
+                self._emit(ev.Prompt(dest, f"Done, but {lost} of {lost + len(self.views)} views were lost "
+                                           f"({self.last_error or 'not saved'})."))
+                return
             self._prompt(extra)
 
     # ----------------------------------------------------------------- entry hooks
@@ -272,6 +278,10 @@ class Dialog:
         if source in ("ready", "paused"):
             self._emit(ev.BeginScan())
 
+    def _enter_save(self, source: str, why: str | None) -> None:
+        if source == "paused":
+            self._emit(ev.BeginScan())   # carry on: the service re-sends the goal or capture it stopped
+
     def _enter_paused(self, source: str, why: str | None) -> None:
         self._resume_to = source
         if source in ("scan", "save"):
@@ -292,6 +302,7 @@ class Dialog:
         self._listener.reset()
         self._measuring, self._checking = None, False
         self._finish_after_save = False
+        self._views_lost = 0
         self._deferred.clear()
 
     # -------------------------------------------------------------- event handling
@@ -495,6 +506,7 @@ class Dialog:
             return
         if self.state == "save":
             self.last_error = f"view not saved: {event.reason}"
+            self._views_lost += 1
             self._after_save()
 
     def _after_save(self) -> None:

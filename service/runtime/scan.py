@@ -70,6 +70,11 @@ class ScanSchedule:
         self._writes_pending = 0
         self._held: list[ev.Event] = []
         self._holding = False               # an event waits for a write (cleared once it is handled)
+        # what a pause (StopBase while the scan goes on) interrupted: re-done on resume
+        self._interrupted_goal: int | None = None
+        self._interrupted_save: int | None = None
+        self.views_failed: list[str] = []   # this session's failed saves (reasons)
+        self.last_session: dict | None = None   # the summary of the last finished session
         # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
         # goal goes out at the capture
         self.halt_timings: list[dict[str, float]] = []
@@ -99,6 +104,7 @@ class ScanSchedule:
         self._writes_pending -= 1
         if result.view_id is None:
             self._board.last_error = result.reason
+            self.views_failed.append(result.reason or f"stop {result.stop_index}: the view was not saved")
             self._post(ev.SaveFailed(stamp_s=self._now_s(), reason=result.reason or "the view was not saved"))
         else:
             self._board.views_saved.append(result.view_id)
@@ -119,13 +125,8 @@ class ScanSchedule:
 
     # --- actions -------------------------------------------------------------------------------
     def begin(self, a: ev.BeginScan, obj: LabeledObject | None) -> None:
-        if self._session_id is not None:  # resuming after a pause: drive on where we were
-            if self._goal_sent is not None and self._base is not None:
-                stop = self._stops[self._goal_sent - 1]
-                self._pacer.goal_sent(self._goal_sent)
-                self._base.send_goal(BaseGoal(self._goal_sent, stop.x_m, stop.y_m, stop.yaw_rad))
-            else:
-                self._post(ev.Halted(stamp_s=self._now_s(), stop_index=self._next_stop))
+        if self._session_id is not None:  # resuming after a pause: carry on where the scan was
+            self._resume()
             return
         if obj is None:
             self._post(ev.SaveFailed(stamp_s=self._now_s(), reason="no accepted box to scan"))
@@ -135,6 +136,8 @@ class ScanSchedule:
         self._session_id, self._board.session_dir = self._writer.open_session(intr, obj)
         self._object = obj
         self._board.views_saved = []
+        self.views_failed = []
+        self._interrupted_goal = self._interrupted_save = None
         self._next_stop = 0
         if self.settings.plan == "around":
             from labelbot.service.runtime.scan_plan import plan_around
@@ -155,7 +158,12 @@ class ScanSchedule:
         self._try_save()
 
     def stop_base(self) -> None:
-        """Cancels the goal in flight and any pending save."""
+        """Cancels the goal in flight and any pending save (a pause: both are re-done on resume)."""
+        if self._session_id is not None:
+            if self._goal_sent is not None:
+                self._interrupted_goal = self._goal_sent
+            if self._pending_save is not None:
+                self._interrupted_save = self._pending_save.stop_index
         if self._goal_sent is not None:
             self._pacer.goal_cancelled()
         self._goal_sent = None
@@ -166,10 +174,39 @@ class ScanSchedule:
     def finish(self) -> None:
         """The session is over: its writer closes after the views still being written."""
         if self._session_id is not None:
-            self._writer.close_session()
+            self.last_session = self.summary()
+            self._writer.close_session(self.last_session)
             self._session_id = None
             self._object = None
+        self._interrupted_goal = self._interrupted_save = None
         self._held.clear()
+
+    def summary(self) -> dict:
+        """The open (or last) session's scan: views planned, saved and lost, and why."""
+        planned = len(self._stops) + 1
+        saved = len(self._board.views_saved)
+        return {"session": self._board.session_dir, "views_planned": planned, "views_saved": saved,
+                "views_lost": planned - saved, "reached_end": self._next_stop > len(self._stops),
+                "failures": list(self.views_failed)}
+
+    # --- a pause and the resume ------------------------------------------------------------------
+    def _resume(self) -> None:
+        """After a pause: re-send the goal that was in flight, or take again the capture that was
+        pending at the halt. Nothing else: a view is only ever taken at a planned halt."""
+        goal, self._interrupted_goal = self._interrupted_goal, None
+        save, self._interrupted_save = self._interrupted_save, None
+        if goal is not None and self._base is not None:
+            stop = self._stops[goal - 1]
+            log.info("resuming the scan: driving to stop %d again", goal)
+            self._goal_sent = goal
+            self._pacer.goal_sent(goal)
+            self._base.send_goal(BaseGoal(goal, stop.x_m, stop.y_m, stop.yaw_rad))
+        elif save is not None:
+            log.info("resuming the scan: capturing stop %d again", save)
+            now = self._clock()      # the base still stands at the stop: a frame taken after the resume
+            self._pending_save = _PendingSave(stop_index=save, after_ns=now, requested_ns=now,
+                                              deadline_ns=now + int(self.settings.save_timeout_s * NS))
+            self._try_save()
 
     # --- the capture -----------------------------------------------------------------------------
     def _try_save(self) -> None:
@@ -197,6 +234,7 @@ class ScanSchedule:
             self._pending_save = None
             reason = f"stop {p.stop_index}: no time-consistent color, depth and pose ({p.last_reason})"
             self._board.last_error = reason
+            self.views_failed.append(reason)
             log.warning(reason)
             self._post(ev.SaveFailed(stamp_s=self._now_s(), reason=reason))
             self._advance()

@@ -54,7 +54,10 @@ class WriteJob:
 
 @dataclass(frozen=True)
 class CloseSession:
-    """The session is over: close its writer once the views before this job are written."""
+    """The session is over: close its writer once the views before this job are written; a
+    ``summary`` of the scan (views planned, saved, lost) goes to the session's ``scan.json``."""
+
+    summary: dict | None = None
 
 
 Job = OpenSession | WriteJob | CloseSession
@@ -88,8 +91,8 @@ class ViewWriter:
     def write(self, job: WriteJob) -> None:
         self._hand_over(job)
 
-    def close_session(self) -> None:
-        self._hand_over(CloseSession())
+    def close_session(self, summary: dict | None = None) -> None:
+        self._hand_over(CloseSession(summary))
 
     def close(self) -> None:
         """Writes what was handed over, closes the open session and ends the writer thread."""
@@ -108,6 +111,12 @@ class ViewWriter:
         else:
             session, self._session, self._session_id = self._session, None, None
             if session is not None:
+                try:
+                    if job.summary is not None:
+                        from labelbot.service.dataset.atomic import atomic_write_json
+                        atomic_write_json(session.path / "scan.json", job.summary)
+                except Exception:  # noqa: BLE001 - reported; the views are what counts
+                    log.exception("could not write the scan summary of %s", session.path)
                 try:
                     session.close()
                 except Exception:  # noqa: BLE001 - reported; the service goes on
