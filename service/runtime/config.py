@@ -108,6 +108,8 @@ class DatasetConfig:
 class SyncConfig:
     max_skew_s: float = 0.05
     pose_wait_s: float = 0.3
+    max_ahead_s: float = 2.0       # a message stamped further ahead of the service's clock is dropped
+    max_behind_s: float = 30.0     # ... and one stamped further behind it
 
 
 @dataclass(frozen=True)
@@ -147,7 +149,8 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
 # values that must be > 0 (the rest of the numbers must be >= 0)
 POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
-            ("scan", "save_timeout_s"), ("sync", "max_skew_s")}
+            ("scan", "save_timeout_s"), ("sync", "max_skew_s"),
+            ("sync", "max_ahead_s"), ("sync", "max_behind_s")}
 # list-valued keys: (shape description, checker)
 LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",

@@ -1,11 +1,17 @@
-"""Input staleness: when did camera, hands and SLAM last deliver, and which have stopped.
+"""Input staleness: when did camera, hands and SLAM last arrive, and which have stopped.
 
-:class:`FreshnessWatch` turns "no camera frame for ``stale_after_s``" (SLAM: no pose, or SLAM lost)
-into one :class:`~labelbot.dialogs.events.InputStale` event, and the first message after it into
-:class:`~labelbot.dialogs.events.InputFresh`.
+Freshness is judged on the service's own clock: a message counts at its *arrival* time (the
+service clock when it reached the inbox), never at the stamp it carries, so a forged or broken
+stamp cannot keep a dead input looking alive. Stamps are still sanity-checked against the arrival
+time: a message stamped more than ``max_ahead_s`` ahead of it or ``max_behind_s`` behind it is
+dropped before anything uses it, and counted per input (``dropped`` in the status).
 
-Threads: only the service's worker thread calls it (``seen`` per message, ``check`` per loop);
-``stale_inputs`` may be read from any thread for the status.
+:class:`FreshnessWatch` turns "nothing arrived from the camera for ``stale_after_s``" (SLAM: no
+pose, or SLAM lost) into one :class:`~labelbot.dialogs.events.InputStale` event, and the first
+message after it into :class:`~labelbot.dialogs.events.InputFresh`.
+
+Threads: only the service's worker thread calls ``accept``, ``seen`` and ``check``;
+``stale_inputs`` and ``dropped`` may be read from any thread for the status.
 """
 from __future__ import annotations
 
@@ -21,17 +27,39 @@ WATCHED = ("camera", "hands", "slam")
 
 
 class FreshnessWatch:
-    """The newest stamp seen per input and the stale flags of the watched ones."""
+    """The newest arrival time per input, the stale flags of the watched ones, and the messages
+    dropped for a stamp far from the service's clock."""
 
-    def __init__(self, stale_after_s: float, slam: SlamTracker) -> None:
+    def __init__(self, stale_after_s: float, slam: SlamTracker, max_ahead_s: float = 2.0,
+                 max_behind_s: float = 30.0) -> None:
         self._stale_ns = int(stale_after_s * NS)
+        self._ahead_ns = int(max_ahead_s * NS)
+        self._behind_ns = int(max_behind_s * NS)
         self._slam = slam
         self._stale: dict[str, bool] = {source: False for source in WATCHED}
         self._last_seen_ns: dict[str, int] = {}
+        self._dropped: dict[str, int] = {}
+        self._logged: set[tuple[str, str]] = set()
 
-    def seen(self, source: str, stamp_ns: int) -> None:
-        """A message of ``source`` stamped ``stamp_ns`` arrived."""
-        self._last_seen_ns[source] = max(stamp_ns, self._last_seen_ns.get(source, 0))
+    def accept(self, source: str, stamp_ns: int, arrived_ns: int) -> bool:
+        """Is a message of ``source`` stamped ``stamp_ns`` that arrived at ``arrived_ns`` usable?
+        A stamp too far ahead or behind is counted and the message must be dropped."""
+        if stamp_ns - arrived_ns > self._ahead_ns:
+            why = "ahead of"
+        elif arrived_ns - stamp_ns > self._behind_ns:
+            why = "behind"
+        else:
+            return True
+        self._dropped[source] = self._dropped.get(source, 0) + 1
+        if (source, why) not in self._logged:    # once per input and kind: a flood must not flood the log
+            self._logged.add((source, why))
+            log.warning("dropping %s messages stamped %.1f s %s the service clock (and counting them)",
+                        source, abs(stamp_ns - arrived_ns) / NS, why)
+        return False
+
+    def seen(self, source: str, arrived_ns: int) -> None:
+        """A usable message of ``source`` arrived at ``arrived_ns`` (the service clock)."""
+        self._last_seen_ns[source] = max(arrived_ns, self._last_seen_ns.get(source, 0))
 
     def check(self, now_ns: int) -> list[ev.InputStale | ev.InputFresh]:
         """The events for every watched input whose state changed by ``now_ns``."""
@@ -40,10 +68,9 @@ class FreshnessWatch:
             seen = self._last_seen_ns.get(source)
             if seen is None:
                 continue  # not started yet: the dialog's own timeouts cover it
+            stale = now_ns - seen > self._stale_ns
             if source == "slam":
-                stale = self._slam.is_stale(now_ns) or not self._slam.tracking
-            else:
-                stale = now_ns - seen > self._stale_ns
+                stale = stale or not self._slam.tracking
             if stale != self._stale[source]:
                 self._stale[source] = stale
                 event = ev.InputStale if stale else ev.InputFresh
@@ -56,3 +83,7 @@ class FreshnessWatch:
 
     def stale_inputs(self) -> list[str]:
         return sorted(k for k, v in self._stale.items() if v)
+
+    def dropped(self) -> dict[str, int]:
+        """input -> messages dropped for a stamp far from the service's clock."""
+        return dict(self._dropped)

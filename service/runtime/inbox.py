@@ -10,6 +10,7 @@ import logging
 import queue
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, TypeAlias
 
@@ -40,6 +41,7 @@ class InboxItem:
 
     kind: InboxKind
     message: InboxMessage
+    arrived_ns: int = 0       # the service's clock when it reached the inbox (freshness uses it)
 
     @property
     def stamp_ns(self) -> int:
@@ -50,16 +52,21 @@ class InboxItem:
 
 
 class Inbox:
-    """A bounded queue of :class:`InboxItem`; a full inbox drops (and logs) the message."""
+    """A bounded queue of :class:`InboxItem`; a full inbox drops (and counts) the message. Each
+    item is stamped with ``clock()`` (the service's clock) when it arrives."""
 
-    def __init__(self, maxsize: int = 2000) -> None:
+    def __init__(self, maxsize: int = 2000, clock: Callable[[], int] = lambda: 0) -> None:
         self._queue: queue.Queue[InboxItem] = queue.Queue(maxsize=maxsize)
+        self._clock = clock
+        self.overflowed = 0
 
     def put(self, kind: InboxKind, message: InboxMessage) -> None:
         try:
-            self._queue.put_nowait(InboxItem(kind, message))
+            self._queue.put_nowait(InboxItem(kind, message, self._clock()))
         except queue.Full:
-            log.warning("inbox full; dropping a %s message", kind)
+            self.overflowed += 1
+            if self.overflowed == 1 or self.overflowed % 1000 == 0:
+                log.warning("inbox full; dropping a %s message (%d dropped so far)", kind, self.overflowed)
 
     def get(self, timeout_s: float) -> InboxItem | None:
         """The next item, or None after ``timeout_s`` without one."""

@@ -41,7 +41,7 @@ def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
         method=cfg.geometry.method, tolerance_deg=cfg.geometry.tolerance_deg,
         margin_m=tuple(cfg.geometry.margin_m), min_inliers=cfg.geometry.min_inliers,
         max_spread_m=cfg.geometry.max_spread_m, refine=cfg.geometry.refine, max_skew_s=cfg.sync.max_skew_s,
-        pose_wait_s=cfg.sync.pose_wait_s,
+        pose_wait_s=cfg.sync.pose_wait_s, max_ahead_s=cfg.sync.max_ahead_s, max_behind_s=cfg.sync.max_behind_s,
         stale_after_s=cfg.slam.stale_after_s, save_timeout_s=cfg.scan.save_timeout_s,
         dataset_root=str(cfg.dataset.root_path), T_camerabase_camera=T_cb_c,
         up_from=cfg.camera.up_from, tilt_deg=cfg.camera.tilt_deg,

@@ -207,6 +207,8 @@ def _value(key: str, value: Any, status: Mapping[str, Any]) -> str:
         return "-"
     if isinstance(value, (list, tuple)):
         return ", ".join(map(str, value))
+    if isinstance(value, Mapping):
+        return ", ".join(f"{k} {v}" for k, v in sorted(value.items()))
     return str(value)
 
 

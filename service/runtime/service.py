@@ -53,6 +53,8 @@ __all__ = ["ACTION_TYPES", "LabelingService", "ServiceSettings", "UnhandledActio
 log = logging.getLogger("labelbot.service")
 
 ACTION_TYPES: tuple[type[ev.Action], ...] = ev.Action.__args__  # every action the dialog can ask for
+_SOURCE_OF: dict[InboxKind, str] = {"frame": "camera", "hands": "hands", "speech": "speech", "slam": "slam",
+                                    "base": "base"}   # inbox kinds that come from a driver
 
 
 class UnhandledAction(TypeError):
@@ -86,13 +88,14 @@ class LabelingService:
         self.dialog = Dialog(DialogConfig.from_dict(dialog_cfg))
         self.frames = FrameBuffer()
         self.slam = SlamTracker(stale_after_s=settings.stale_after_s)
-        self._inbox = Inbox(maxsize=2000)
+        self._inbox = Inbox(maxsize=2000, clock=clock)
         self._stopping = threading.Event()
         self._shutdown = threading.Event()
         self._worker: threading.Thread | None = None
         self._hands_worker: HandsWorker | None = None
         self._board = StatusBoard()
-        self._freshness = FreshnessWatch(settings.stale_after_s, self.slam)
+        self._freshness = FreshnessWatch(settings.stale_after_s, self.slam, settings.max_ahead_s,
+                                         settings.max_behind_s)
         self._placement = Placement(settings, self.frames, self.slam, self.now_s)
         self._writer = ViewWriter(settings, self._inbox, self._publish)
         self._scan = ScanSchedule(settings, base=base, camera=camera, frames=self.frames, slam=self.slam,
@@ -224,18 +227,21 @@ class LabelingService:
                     self._scan.written_handled()
 
     def _handle(self, item: InboxItem) -> None:
+        source = _SOURCE_OF.get(item.kind)
+        if source is not None:     # a driver message: its stamp must be near the service's clock
+            if not self._freshness.accept(source, item.stamp_ns, item.arrived_ns):
+                return
+            self._freshness.seen(source, item.arrived_ns)
         self._inputs[item.kind](item.message)
         self._board.processed_stamp_ns = max(self._board.processed_stamp_ns, item.stamp_ns)
 
     def _on_frame(self, frame: RGBDFrame) -> None:
         self.frames.push(frame)
-        self._freshness.seen("camera", frame.stamp_ns)
         if self._hands_worker is not None:
             self._hands_worker.submit(frame)
         self._scan.poll()
 
     def _on_hands(self, obs: HandsObservation) -> None:
-        self._freshness.seen("hands", obs.stamp_ns)
         frame = self.frames.nearest(obs.stamp_ns, int(self.settings.max_skew_s * NS))
         self.dialog.post(ev.HandsSeen(stamp_s=obs.stamp_ns / NS, right=self._hand_input(obs, "right", frame),
                                       left=self._hand_input(obs, "left", frame)))
@@ -253,15 +259,12 @@ class LabelingService:
                             fingertip_px=tip_px, fingertip_m=tip_m)
 
     def _on_speech(self, u: Utterance) -> None:
-        self._freshness.seen("speech", u.stamp_ns)
         self.dialog.post(ev.Heard(stamp_s=u.stamp_ns / NS, text=u.text, is_final=u.is_final))
 
     def _on_slam(self, pose: SlamPose) -> None:
         self.slam.push(pose)
-        self._freshness.seen("slam", pose.stamp_ns)
 
     def _on_base(self, state: BaseState) -> None:
-        self._freshness.seen("base", state.stamp_ns)
         self._scan.on_base(state)
 
     def _housekeeping(self) -> None:

@@ -32,6 +32,8 @@ class ServiceSettings:
     refine: bool = _GEOMETRY.refine           # align the box to the object's own points per view
     max_skew_s: float = _SYNC.max_skew_s
     pose_wait_s: float = _SYNC.pose_wait_s    # at a halt: wait this long for a SLAM pose after the frame
+    max_ahead_s: float = _SYNC.max_ahead_s    # driver stamps further ahead of / behind the clock are dropped
+    max_behind_s: float = _SYNC.max_behind_s
     stale_after_s: float = _SLAM.stale_after_s
     save_timeout_s: float = _SCAN.save_timeout_s
     tick_s: float = 0.1                       # the dialog's clock tick (not configurable)

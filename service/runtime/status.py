@@ -72,6 +72,7 @@ def status_dict(board: StatusBoard, label: tuple[str, str, str] | None, dialog: 
         "session": board.session_dir,
         "drivers": drivers,
         "stale_inputs": freshness.stale_inputs(),
+        "dropped_stamps": freshness.dropped(),
         "prompt": board.prompt,
         "countdown": board.countdown,
         "last_error": board.last_error or snap.get("last_error"),
