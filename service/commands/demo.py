@@ -14,7 +14,9 @@ PREVIOUS_RUN = ("report.txt", "report.json", "contact_sheet.jpg", "sim_truth.jso
 EXAMPLE = """example:
   labelbot demo --scene tiny --out demo-out/run1 --robot sim1
 
-exit codes: 0 done, 1 the demo failed, 2 usage (e.g. --out holds a previous run)"""
+exit codes: 0 done, every view saved; 1 the demo failed (e.g. the disk is full at the start: no dataset);
+  2 usage (e.g. --out holds a previous run); 3 the session lost views (a save failed, e.g. the disk
+  filled up): the report covers the views saved and the last line says 'lost N of M views'"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,6 +59,9 @@ def run(args: argparse.Namespace) -> int:
         result = run_demo(args.scene, seed=args.seed, out_dir=args.out, method=args.method,
                           overrides=overrides, robot=args.robot, progress=say)
     except (SceneError, DemoError, OSError, ValueError) as exc:
+        for name in PREVIOUS_RUN:   # no partial output: the report files this run began go again
+            if name not in previous:
+                (out / name).unlink(missing_ok=True)
         print(f"labelbot demo: {exc}", file=sys.stderr)
         return 1
     print()
@@ -64,4 +69,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"\n{result.views} views in {result.session_dir}")
     print(f"report: {result.out_dir / 'report.txt'}, contact sheet: {result.out_dir / 'contact_sheet.jpg'}")
     print(f"done in {result.wall_s:.1f} s wall clock for {result.sim_s:.1f} s of simulated time")
+    if result.views_lost:
+        total = result.views + result.views_lost
+        print(f"labelbot demo: the session lost {result.views_lost} of {total} views ({result.lost_reason})",
+              file=sys.stderr)
+        return 3
     return 0

@@ -60,6 +60,8 @@ class DemoResult:
     views: int
     sim_s: float
     events: list = field(default_factory=list)
+    views_lost: int = 0                 # views of the scan that were not saved (failed saves)
+    lost_reason: str | None = None      # the first failure
 
 
 class Lockstep:
@@ -304,8 +306,10 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     phases["total"] = {"sim_s": round(clock.now_s, 2), "wall_s": round(wall, 2)}
     text = write_report(report, out, phases)
     contact_sheet(session_dir, out / "contact_sheet.jpg")
+    scan = node.service.scan_summary or {}
+    failures = list(scan.get("failures") or [])
     return DemoResult(out, session_dir, report, text, phases, wall, len(node.service.views_saved),
-                      clock.now_s, events)
+                      clock.now_s, events, len(failures), failures[0] if failures else None)
 
 
 def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) -> dict:
@@ -331,8 +335,8 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) ->
         if state == "ready" and label_t is None:
             label_t = clock.now_s
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.prompt}")
-        if state == "done" or (state == "idle" and service.views_saved):
-            break  # the session is finished (done) or was aborted after some views
+        if state == "done" or (state == "idle" and (service.views_saved or last_state in ("ready", "scan", "save"))):
+            break  # the session is finished (done) or was aborted in its scan
         last_state = state
     else:
         raise DemoError(f"the session did not finish within {max_sim_s:g} s of simulated time "

@@ -133,7 +133,14 @@ class ScanSchedule:
             return
         frame = self._frames.latest()
         intr = frame.intrinsics if frame is not None else self._camera.intrinsics
-        self._session_id, self._board.session_dir = self._writer.open_session(intr, obj)
+        try:
+            self._session_id, self._board.session_dir = self._writer.open_session(intr, obj)
+        except Exception as exc:  # noqa: BLE001 - e.g. a full disk: the dialog stops with the reason
+            reason = f"cannot start the session: {exc}"
+            log.info(reason)      # the dialog says it (one line), the status keeps it
+            self._board.last_error = reason
+            self._post(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
+            return
         self._object = obj
         self._board.views_saved = []
         self.views_failed = []
@@ -180,6 +187,10 @@ class ScanSchedule:
             self._object = None
         self._interrupted_goal = self._interrupted_save = None
         self._held.clear()
+
+    @property
+    def in_session(self) -> bool:
+        return self._session_id is not None
 
     def summary(self) -> dict:
         """The open (or last) session's scan: views planned, saved and lost, and why."""

@@ -156,6 +156,11 @@ class LabelingService:
         """Per scan stop: the base's settle (still -> halted) and halted -> capture, seconds."""
         return self._scan.halt_timings
 
+    @property
+    def scan_summary(self) -> dict | None:
+        """The scan of the open session, else of the last one: views planned, saved, lost and why."""
+        return self._scan.summary() if self.session_dir and self._scan.in_session else self._scan.last_session
+
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
         self._worker = threading.Thread(target=self._work, name="labelbot-worker", daemon=True)
@@ -342,8 +347,11 @@ class LabelingService:
 
     def status(self) -> dict:
         """The service status (schema labelbot/status/v1 plus extra keys)."""
-        return status_dict(self._board, self._placement.label, self.dialog, self.driver_status(),
-                           self._freshness)
+        out = status_dict(self._board, self._placement.label, self.dialog, self.driver_status(),
+                          self._freshness)
+        scan = self.scan_summary
+        out["views_lost"] = len(scan["failures"]) if scan else 0   # failed saves of this (or the last) session
+        return out
 
     def driver_status(self) -> dict[str, str]:
         """kind -> "alive" | "missing" | "in-process" | "stale" for every input the service needs."""

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.runtime.inbox import Inbox, WriteResult
 from labelbot.service.runtime.settings import ServiceSettings
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame, SlamPose
@@ -82,8 +83,21 @@ class ViewWriter:
     def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject) -> tuple[int, str]:
         """A new session for ``obj``: returns its id and folder. The SessionWriter is made here, on
         the calling thread (so the folder exists and is known at once), and then handed over."""
+        import pathlib
+        import shutil
+
         from labelbot.service.dataset.session import SessionWriter
-        session = SessionWriter(self.settings.dataset_root, intrinsics, [obj])
+        root = pathlib.Path(self.settings.dataset_root)
+        before = set(root.iterdir()) if root.is_dir() else set()
+        try:
+            session = SessionWriter(root, intrinsics, [obj])
+        except Exception:
+            # no partial output: a session folder this call made (e.g. before the disk was full) goes
+            for made in (set(root.iterdir()) if root.is_dir() else set()) - before:
+                views = made / "views"
+                if made.is_dir() and not (views.is_dir() and any(views.iterdir())):
+                    shutil.rmtree(made, ignore_errors=True)
+            raise
         self._next_session_id += 1
         self._hand_over(OpenSession(self._next_session_id, session))
         return self._next_session_id, str(session.path)
@@ -115,8 +129,8 @@ class ViewWriter:
                     if job.summary is not None:
                         from labelbot.service.dataset.atomic import atomic_write_json
                         atomic_write_json(session.path / "scan.json", job.summary)
-                except Exception:  # noqa: BLE001 - reported; the views are what counts
-                    log.exception("could not write the scan summary of %s", session.path)
+                except Exception as exc:  # noqa: BLE001 - reported; the views are what counts
+                    log.warning("could not write the scan summary of %s: %s", session.path, exc)
                 try:
                     session.close()
                 except Exception:  # noqa: BLE001 - reported; the service goes on
@@ -129,7 +143,10 @@ class ViewWriter:
                 raise RuntimeError(f"session {job.session_id} is not open")
             view_id = self._label_and_write(job, self._session)
         except Exception as exc:  # noqa: BLE001 - a failed save is reported, the scan goes on
-            log.exception("saving the view at stop %d failed", job.stop_index)
+            if isinstance(exc, (OSError, DatasetError)):   # e.g. a full disk: the dialog and status say it
+                log.info("saving the view at stop %d failed: %s", job.stop_index, exc)
+            else:
+                log.exception("saving the view at stop %d failed", job.stop_index)
             self._inbox.put("written", WriteResult(job.stop_index, None, job.frame.stamp_ns,
                                                    f"stop {job.stop_index}: {exc}"))
             return
