@@ -17,6 +17,9 @@ EXAMPLE = """examples:
   labelbot ctl label "start multimeter space park space room one zero four end" --robot turtle
   labelbot ctl scan --json
 
+`label` waits for the dialog's verdict: exit 0 "label set: NAME; OWNER; PLACE", or exit 1
+"label refused: <the dialog's reason>" (e.g. no 'end', a field too long, a scan running).
+
 exit codes: 0 ok, 1 refused or failed, 2 usage or config error, 3 no service found, 4 timeout"""
 
 
@@ -42,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.service.runtime.remote import (
         ControlClient,
         ControlError,
+        ControlRefused,
         ControlTimeout,
         NoServiceError,
         format_status,
@@ -85,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         return fail(3, str(exc))
     except ControlTimeout as exc:
         return fail(4, str(exc))
-    except Refused as exc:
+    except (Refused, ControlRefused) as exc:
         return fail(1, f"{args.op} refused: {exc}")
     except (ControlError, BusError) as exc:
         return fail(1, f"{args.op} failed: {exc}")

@@ -16,7 +16,7 @@ import numpy as np
 from labelbot.dialogs import events as ev
 from labelbot.service.runtime.config import Config
 from labelbot.service.runtime.pacer import Pacer
-from labelbot.service.runtime.remote import RemoteControl
+from labelbot.service.runtime.remote import Refused, RemoteControl
 from labelbot.service.runtime.scan_plan import stops_from_list
 from labelbot.service.runtime.service import LabelingService, ServiceSettings
 from labelbot.wire import messages as msg
@@ -77,13 +77,23 @@ class ServiceNode:
             "cancel": lambda: self._post(ev.RemoteCancel(stamp_s=s.now_s())),
             "abort": lambda: self._post(ev.RemoteAbort(stamp_s=s.now_s())),
             "scan": lambda: self._post(ev.RemoteScan(stamp_s=s.now_s())),
-            "label": lambda text: self._post(ev.RemoteLabel(stamp_s=s.now_s(), text=text)),
+            "label": self._label,
             "shutdown": self._shutdown,
         })
 
     def _post(self, event) -> dict:
         self.service.post_remote(event)
         return {"accepted": type(event).__name__, "state": str(self.service.dialog.state)}
+
+    def _label(self, text: str) -> dict:
+        """The dialog's verdict on a typed label (bounded wait): set, or refused with the reason."""
+        ok, why = self.service.remote_label(text)
+        if ok is None:
+            raise TimeoutError(why)
+        if not ok:
+            raise Refused(why)
+        return {"accepted": "RemoteLabel", "label": why, "state": str(self.service.dialog.state),
+                "message": f"label set: {why}"}
 
     def _shutdown(self) -> dict:
         self.service.request_shutdown()

@@ -39,6 +39,15 @@ class ControlTimeout(ControlError):
     """The service is alive but did not answer in time."""
 
 
+class ControlRefused(ControlError):
+    """The service answered and said no (e.g. the dialog rejected the label); the message says why."""
+
+
+class Refused(Exception):
+    """Raised by a handler: the op was understood and refused; replied ``ok: false`` with
+    ``result.refused`` and the message (no traceback in the log)."""
+
+
 class RemoteControl:
     """Serves control requests on ``bus`` with ``handlers``: op -> callable returning a dict.
 
@@ -105,6 +114,8 @@ class RemoteControl:
             return _reply(op, True, result, None)
         except MessageError as exc:
             return _reply(op, False, {}, f"bad request: {exc}")
+        except Refused as exc:
+            return _reply(op, False, {"refused": True}, str(exc))
         except Exception as exc:  # the handler failed: tell the client, keep serving
             reply = _reply(op, False, {}, f"{type(exc).__name__}: {exc}")
             log.error("control op %s failed: %s: %s", op, type(exc).__name__, exc, exc_info=exc)
@@ -164,6 +175,8 @@ class ControlClient:
         except MessageError as exc:
             raise ControlError(f"unreadable reply: {exc}") from None
         if not reply["ok"]:
+            if isinstance(reply.get("result"), dict) and reply["result"].get("refused"):
+                raise ControlRefused(reply["error"] or f"{op} refused")
             raise ControlError(reply["error"] or f"{op} failed")
         return reply["result"]
 

@@ -61,6 +61,15 @@ class UnhandledAction(TypeError):
     """The dialog asked for something the service has no handler for."""
 
 
+class _Verdict:
+    """The dialog's answer to one remote label (set by the worker, read by remote control)."""
+
+    def __init__(self) -> None:
+        self.done = threading.Event()
+        self.ok = False
+        self.text = ""
+
+
 class LabelingService:
     """Runs one labeling dialog after another until stopped.
 
@@ -103,6 +112,9 @@ class LabelingService:
                                   pacer=self._pacer, on_view_saved=on_view_saved)
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
+        self._verdicts: dict[int, _Verdict] = {}      # remote label requests waiting for the dialog
+        self._verdicts_lock = threading.Lock()
+        self._label_set: tuple[str, str, str] | None = None
         # the dispatch tables: each handler takes the message or action of its key's type (a dict
         # cannot say that per key, hence the erased argument type)
         self._inputs: dict[InboxKind, Callable[[Any], None]] = {
@@ -214,6 +226,23 @@ class LabelingService:
         """Remote control (zenoh queryables) posts dialog events through the same inbox."""
         self._inbox.put("remote", event)
 
+    def remote_label(self, text: str, timeout_s: float = 2.0) -> tuple[bool | None, str]:
+        """Posts a typed label and waits (at most ``timeout_s``) for the dialog's verdict on it:
+        (True, "name; owner; place") when it set the label, (False, why) when it did not, (None,
+        why) without a verdict in time. Called from remote control's thread."""
+        event = ev.RemoteLabel(stamp_s=self.now_s(), text=text)
+        verdict = _Verdict()
+        with self._verdicts_lock:
+            self._verdicts[id(event)] = verdict
+        try:
+            self.post_remote(event)
+            if not verdict.done.wait(timeout_s):
+                return None, f"the dialog gave no verdict on the label within {timeout_s:g} s"
+            return verdict.ok, verdict.text
+        finally:
+            with self._verdicts_lock:
+                self._verdicts.pop(id(event), None)
+
     def _work(self) -> None:
         while not self._stopping.is_set():
             item = self._inbox.get(timeout_s=0.02)
@@ -232,6 +261,9 @@ class LabelingService:
                     self._scan.written_handled()
 
     def _handle(self, item: InboxItem) -> None:
+        if item.kind == "remote" and isinstance(item.message, ev.RemoteLabel):
+            self._label_request(item.message)
+            return
         source = _SOURCE_OF.get(item.kind)
         if source is not None:     # a driver message: its stamp must be near the service's clock
             if not self._freshness.accept(source, item.stamp_ns, item.arrived_ns):
@@ -239,6 +271,25 @@ class LabelingService:
             self._freshness.seen(source, item.arrived_ns)
         self._inputs[item.kind](item.message)
         self._board.processed_stamp_ns = max(self._board.processed_stamp_ns, item.stamp_ns)
+
+    def _label_request(self, event: ev.RemoteLabel) -> None:
+        """A typed label: the dialog runs on it at once, so its verdict is known here."""
+        with self._verdicts_lock:
+            verdict = self._verdicts.get(id(event))
+        error_before = self.dialog.last_error
+        self._label_set = None
+        self.dialog.post(event)
+        self._run_dialog()
+        if verdict is None:
+            return
+        if self._label_set is not None:
+            verdict.ok, verdict.text = True, "; ".join(x for x in self._label_set if x)
+        else:
+            error = self.dialog.last_error
+            verdict.ok = False
+            verdict.text = (error if error and error != error_before
+                            else f"the dialog takes no label in state {self.dialog.state}")
+        verdict.done.set()
 
     def _on_frame(self, frame: RGBDFrame) -> None:
         self.frames.push(frame)
@@ -310,6 +361,7 @@ class LabelingService:
         self._publish("countdown", dict(self._board.countdown, stamp_ns=self._clock()))
 
     def _do_label_set(self, a: ev.LabelSet) -> None:
+        self._label_set = (a.name, a.owner or "", a.place or "")
         self._placement.set_label(a)
         self._publish_state()
 

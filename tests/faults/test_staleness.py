@@ -7,49 +7,13 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import scene_util as su
+from fault_fakes import INTR, SinkBase, SinkCamera, SinkHands, SinkSlam, SinkSpeech
 
-from labelbot.drivers.interfaces import Base, Camera, Driver, Slam, Speech
 from labelbot.service.runtime.service import LabelingService, ServiceSettings
 from labelbot.wire.types import RGBDFrame, Utterance
 
 NS = 1_000_000_000
 YEAR_NS = 365 * 24 * 3600 * NS
-INTR = su.intrinsics(64, 48, 60.0)
-
-
-class _Sink:
-    def start(self, sink) -> None:
-        self.sink = sink
-
-    def stop(self) -> None:
-        pass
-
-
-class SinkCamera(_Sink, Camera):
-    @property
-    def intrinsics(self):
-        return INTR
-
-
-class SinkSpeech(_Sink, Speech):
-    pass
-
-
-class SinkSlam(_Sink, Slam):
-    pass
-
-
-class SinkBase(_Sink, Base):
-    def send_goal(self, goal) -> None:
-        pass
-
-    def cancel(self) -> None:
-        pass
-
-
-class SinkHands(_Sink, Driver):
-    kind = "hands"
 
 
 def _frame(stamp_ns: int) -> RGBDFrame:
