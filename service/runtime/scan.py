@@ -74,6 +74,7 @@ class ScanSchedule:
         self._interrupted_goal: int | None = None
         self._interrupted_save: int | None = None
         self.views_failed: list[str] = []   # this session's failed saves (reasons)
+        self._saved_stops: list[int] = []    # the stops whose view is saved
         self.last_session: dict | None = None   # the summary of the last finished session
         # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
         # goal goes out at the capture
@@ -108,6 +109,9 @@ class ScanSchedule:
             self._post(ev.SaveFailed(stamp_s=self._now_s(), reason=result.reason or "the view was not saved"))
         else:
             self._board.views_saved.append(result.view_id)
+            self._saved_stops.append(result.stop_index)
+            if self._session_id is not None:
+                self._writer.progress(self.summary())
             if self._on_view_saved is not None:
                 self._on_view_saved(result.view_id, {"stop_index": result.stop_index,
                                                      "stamp_ns": result.frame_stamp_ns})
@@ -144,6 +148,7 @@ class ScanSchedule:
         self._object = obj
         self._board.views_saved = []
         self.views_failed = []
+        self._saved_stops = []
         self._interrupted_goal = self._interrupted_save = None
         self._next_stop = 0
         if self.settings.plan == "around":
@@ -152,6 +157,7 @@ class ScanSchedule:
                                       self.settings.plan_count, self.settings.plan_radius_m)
         else:
             self._stops = tuple(self.settings.stops)
+        self._writer.progress(self.summary())
         # The labeling location is the first stop (as in the paper); the base is already halted there.
         self._post(ev.Halted(stamp_s=self._now_s(), stop_index=0))
 
@@ -198,7 +204,8 @@ class ScanSchedule:
         saved = len(self._board.views_saved)
         return {"session": self._board.session_dir, "views_planned": planned, "views_saved": saved,
                 "views_lost": planned - saved, "reached_end": self._next_stop > len(self._stops),
-                "failures": list(self.views_failed)}
+                "failures": list(self.views_failed), "saved_stops": list(self._saved_stops),
+                "stops": [[g.x_m, g.y_m, g.yaw_rad] for g in self._stops], "finished": False}
 
     # --- a pause and the resume ------------------------------------------------------------------
     def _resume(self) -> None:

@@ -112,6 +112,7 @@ class LabelingService:
                                   pacer=self._pacer, on_view_saved=on_view_saved)
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
+        self.interrupted_sessions: list[dict] = []     # repaired at start-up (recovery.py)
         self._verdicts: dict[int, _Verdict] = {}      # remote label requests waiting for the dialog
         self._verdicts_lock = threading.Lock()
         self._label_set: tuple[str, str, str] | None = None
@@ -175,6 +176,8 @@ class LabelingService:
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
+        from labelbot.service.runtime.recovery import repair_interrupted
+        self.interrupted_sessions = repair_interrupted(self.settings.dataset_root)   # what a crash left
         self._worker = threading.Thread(target=self._work, name="labelbot-worker", daemon=True)
         self._worker.start()
         self.camera.start(lambda f: self._inbox.put("frame", f))
@@ -403,6 +406,7 @@ class LabelingService:
                           self._freshness)
         scan = self.scan_summary
         out["views_lost"] = len(scan["failures"]) if scan else 0   # failed saves of this (or the last) session
+        out["interrupted_sessions"] = [s["session"] for s in self.interrupted_sessions]
         return out
 
     def driver_status(self) -> dict[str, str]:

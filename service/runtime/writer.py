@@ -33,6 +33,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("labelbot.service")
 
+SCAN_FILE = "scan.json"   # in a session folder: the scan's stops, the stops saved, finished or not
+
 
 @dataclass(frozen=True)
 class OpenSession:
@@ -61,7 +63,15 @@ class CloseSession:
     summary: dict | None = None
 
 
-Job = OpenSession | WriteJob | CloseSession
+@dataclass(frozen=True)
+class Progress:
+    """The scan so far (``summary``): written to the session's ``scan.json`` in order with the
+    views, so a session a crash interrupted says which stops it still lacks."""
+
+    summary: dict
+
+
+Job = OpenSession | WriteJob | CloseSession | Progress
 
 
 class ViewWriter:
@@ -105,6 +115,9 @@ class ViewWriter:
     def write(self, job: WriteJob) -> None:
         self._hand_over(job)
 
+    def progress(self, summary: dict) -> None:
+        self._hand_over(Progress(summary))
+
     def close_session(self, summary: dict | None = None) -> None:
         self._hand_over(CloseSession(summary))
 
@@ -122,19 +135,26 @@ class ViewWriter:
             self._write_view(job)
         elif isinstance(job, OpenSession):
             self._session, self._session_id = job.writer, job.session_id
+        elif isinstance(job, Progress):
+            if self._session is not None:
+                self._write_summary(self._session, job.summary)
         else:
             session, self._session, self._session_id = self._session, None, None
             if session is not None:
-                try:
-                    if job.summary is not None:
-                        from labelbot.service.dataset.atomic import atomic_write_json
-                        atomic_write_json(session.path / "scan.json", job.summary)
-                except Exception as exc:  # noqa: BLE001 - reported; the views are what counts
-                    log.warning("could not write the scan summary of %s: %s", session.path, exc)
+                if job.summary is not None:
+                    self._write_summary(session, dict(job.summary, finished=True))
                 try:
                     session.close()
                 except Exception:  # noqa: BLE001 - reported; the service goes on
                     log.exception("closing the session failed")
+
+    @staticmethod
+    def _write_summary(session: SessionWriter, summary: dict) -> None:
+        from labelbot.service.dataset.atomic import atomic_write_json
+        try:
+            atomic_write_json(session.path / SCAN_FILE, summary)
+        except Exception as exc:  # noqa: BLE001 - reported; the views are what counts
+            log.warning("could not write the scan summary of %s: %s", session.path, exc)
 
     def _write_view(self, job: WriteJob) -> None:
         """Refine the box, label and write the view, then report to the worker."""
