@@ -171,6 +171,13 @@ class RemoteScan:
 
 
 @dataclass(frozen=True)
+class RemoteResume:
+    """Scan the stops an interrupted session still lacks (the service knows its object)."""
+
+    stamp_s: float
+
+
+@dataclass(frozen=True)
 class RemoteLabel:
     """A typed label in the spoken grammar ("start mug space kim end") or just the name."""
 
@@ -180,7 +187,7 @@ class RemoteLabel:
 
 Event = (HandsSeen | Heard | PointMeasured | BoxChecked | Halted | ViewSaved | SaveFailed
          | ScanFinished | InputStale | InputFresh | Tick | RemoteAbort | RemoteCancel | RemoteScan
-         | RemoteLabel)
+         | RemoteLabel | RemoteResume)
 EVENT_TYPES = Event.__args__
 
 

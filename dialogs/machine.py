@@ -98,6 +98,7 @@ TRANSITIONS: list[TransitionSpec] = [
     TransitionSpec("box_bad", "validate", "rejected", "3 deg check failed"),
     TransitionSpec("retry", "rejected", "P0", "points cleared"),
     TransitionSpec("scan", "ready", "scan", "start scanning"),
+    TransitionSpec("resume_scan", "idle", "scan", "resume an interrupted session's scan"),
     TransitionSpec("halt", "scan", "save", "base halted"),
     TransitionSpec("saved", "save", "done", "last stop saved", ("all_stops_saved",)),
     TransitionSpec("saved", "save", "scan", "view saved or failed"),
@@ -275,7 +276,7 @@ class Dialog:
         self.points.clear()
 
     def _enter_scan(self, source: str, why: str | None) -> None:
-        if source in ("ready", "paused"):
+        if source in ("ready", "paused", "idle"):
             self._emit(ev.BeginScan())
 
     def _enter_save(self, source: str, why: str | None) -> None:
@@ -545,3 +546,6 @@ class Dialog:
 
     def _on_RemoteScan(self, event: ev.RemoteScan) -> None:
         self._fire("scan")
+
+    def _on_RemoteResume(self, event: ev.RemoteResume) -> None:
+        self._fire("resume_scan")

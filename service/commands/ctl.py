@@ -1,4 +1,4 @@
-"""`labelbot ctl status|cancel|abort|scan|label "…"|shutdown` — control a running service over zenoh.
+"""`labelbot ctl status|cancel|abort|scan|label "…"|resume|shutdown` — control a running service over zenoh.
 
 Finds the service without flags: the runtime file the service writes (see labelbot.wire.bus), else
 the default endpoint of the config. Exit codes: 0 ok, 1 the service refused/failed, 2 usage or
@@ -11,12 +11,14 @@ import argparse
 import json
 import sys
 
-OPS = ("status", "cancel", "abort", "scan", "label", "shutdown")
+OPS = ("status", "cancel", "abort", "scan", "label", "resume", "shutdown")
 EXAMPLE = """examples:
   labelbot ctl status
   labelbot ctl label "start multimeter space park space room one zero four end" --robot turtle
   labelbot ctl scan --json
 
+`resume` scans the stops the most recent interrupted session (repaired at start-up, see `status`)
+still lacks, with its saved box: only right while the SLAM map is the one it was labeled in.
 `label` waits for the dialog's verdict: exit 0 "label set: NAME; OWNER; PLACE", or exit 1
 "label refused: <the dialog's reason>" (e.g. no 'end', a field too long, a scan running).
 

@@ -78,6 +78,7 @@ class ServiceNode:
             "abort": lambda: self._post(ev.RemoteAbort(stamp_s=s.now_s())),
             "scan": lambda: self._post(ev.RemoteScan(stamp_s=s.now_s())),
             "label": self._label,
+            "resume": self._resume,
             "shutdown": self._shutdown,
         })
 
@@ -94,6 +95,12 @@ class ServiceNode:
             raise Refused(why)
         return {"accepted": "RemoteLabel", "label": why, "state": str(self.service.dialog.state),
                 "message": f"label set: {why}"}
+
+    def _resume(self) -> dict:
+        try:
+            return self.service.resume_interrupted()
+        except ValueError as exc:
+            raise Refused(str(exc)) from None
 
     def _shutdown(self) -> dict:
         self.service.request_shutdown()

@@ -61,7 +61,13 @@ def repair_interrupted(root: str | pathlib.Path) -> list[dict]:
             saved = set(summary.get("saved_stops") or [])
             planned = len(summary.get("stops") or []) + 1
             entry["missing_stops"] = [k for k in range(planned) if k not in saved]
+            entry["stops"] = [list(map(float, g)) for g in summary.get("stops") or []]
         log.info("interrupted session %s repaired at start-up: %d views, %d leftovers removed, %d views adopted",
                  folder, entry["views"], entry["removed"], len(entry["adopted"]))
         out.append(entry)
     return out
+
+
+def resumable(entry: dict) -> bool:
+    """Has this interrupted session planned stops (beyond the labeling spot) without a view?"""
+    return bool(entry.get("stops")) and any(k > 0 for k in entry.get("missing_stops", []))

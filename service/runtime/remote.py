@@ -1,6 +1,6 @@
 """Remote control of a running service over the ``control`` queryable (JSON request / reply).
 
-Request ``labelbot/control_request/v1``: ``{"op": "status"|"cancel"|"abort"|"scan"|"label"|"shutdown",
+Request ``labelbot/control_request/v1``: ``{"op": "status"|"cancel"|"abort"|"scan"|"label"|"resume"|"shutdown",
 "text": "<label text, for op=label>"}``.
 Reply ``labelbot/control_reply/v1``: ``{"op", "ok": bool, "result": {...}, "error": str|null}``.
 The service declares the liveliness token ``alive/service``; a client first checks it so "no service"
@@ -24,7 +24,7 @@ from labelbot.wire.messages import JSON, MessageError, decode_json, encode_json
 
 log = logging.getLogger(__name__)
 
-OPS = ("status", "cancel", "abort", "scan", "label", "shutdown")
+OPS = ("status", "cancel", "abort", "scan", "label", "resume", "shutdown")
 
 
 class ControlError(RuntimeError):

@@ -75,6 +75,7 @@ class ScanSchedule:
         self._interrupted_save: int | None = None
         self.views_failed: list[str] = []   # this session's failed saves (reasons)
         self._saved_stops: list[int] = []    # the stops whose view is saved
+        self._skip: set[int] = set()         # stops not to visit (a resumed session has them)
         self.last_session: dict | None = None   # the summary of the last finished session
         # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
         # goal goes out at the capture
@@ -149,6 +150,7 @@ class ScanSchedule:
         self._board.views_saved = []
         self.views_failed = []
         self._saved_stops = []
+        self._skip = set()
         self._interrupted_goal = self._interrupted_save = None
         self._next_stop = 0
         if self.settings.plan == "around":
@@ -160,6 +162,27 @@ class ScanSchedule:
         self._writer.progress(self.summary())
         # The labeling location is the first stop (as in the paper); the base is already halted there.
         self._post(ev.Halted(stamp_s=self._now_s(), stop_index=0))
+
+    def begin_resumed(self, folder: str, obj: LabeledObject, stops: tuple[BaseGoal, ...], saved: list[int]) -> None:
+        """Scans the stops an interrupted session still lacks (``stops`` is its whole plan, ``saved``
+        the stops it has); its views go into the same session folder, numbering on."""
+        frame = self._frames.latest()
+        intr = frame.intrinsics if frame is not None else self._camera.intrinsics
+        try:
+            self._session_id, self._board.session_dir = self._writer.open_session(intr, obj, session_id=folder)
+        except Exception as exc:  # noqa: BLE001 - e.g. another camera resolution: the dialog stops with the reason
+            reason = f"cannot resume the session: {exc}"
+            self._board.last_error = reason
+            self._post(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
+            return
+        self._object, self._stops = obj, stops
+        self._board.views_saved, self.views_failed = [], []
+        self._saved_stops = list(saved)
+        self._skip = set(saved) | {0}      # the labeling spot is where the person stood, not a stop to drive to
+        self._interrupted_goal = self._interrupted_save = None
+        self._next_stop = 0
+        self._writer.progress(self.summary())
+        self._advance()
 
     def save_view(self, a: ev.SaveView) -> None:
         now = self._clock()
@@ -268,6 +291,8 @@ class ScanSchedule:
     def _advance(self) -> None:
         """After a stop: drive to the next one, or tell the dialog the scan is over."""
         self._next_stop += 1
+        while self._next_stop in self._skip:     # a resumed session: stops it has already
+            self._next_stop += 1
         stops = self._stops
         if self._next_stop > len(stops) or self._base is None:
             self._post_after_writes(ev.ScanFinished(stamp_s=self._now_s()))

@@ -43,7 +43,7 @@ from labelbot.service.runtime.scan import ScanSchedule
 from labelbot.service.runtime.settings import NS, ServiceSettings
 from labelbot.service.runtime.status import AliveFn, StatusBoard, driver_status, status_dict
 from labelbot.service.runtime.writer import ViewWriter
-from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 if TYPE_CHECKING:
     from labelbot.drivers.hands import HandsWorker
@@ -113,6 +113,7 @@ class LabelingService:
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
         self.interrupted_sessions: list[dict] = []     # repaired at start-up (recovery.py)
+        self._resume_plan: tuple | None = None          # ctl resume: (session id, object, stops, saved)
         self._verdicts: dict[int, _Verdict] = {}      # remote label requests waiting for the dialog
         self._verdicts_lock = threading.Lock()
         self._label_set: tuple[str, str, str] | None = None
@@ -378,7 +379,38 @@ class LabelingService:
         self.dialog.post(self._placement.check_box(a))
 
     def _do_begin_scan(self, a: ev.BeginScan) -> None:
+        plan, self._resume_plan = self._resume_plan, None
+        if plan is not None and self.dialog.state == "scan" and not self._scan.in_session:
+            self._scan.begin_resumed(*plan)
+            return
         self._scan.begin(a, self._placement.object)
+
+    def resume_interrupted(self) -> dict:
+        """``ctl resume``: scan the stops the most recent interrupted session lacks, with its saved
+        object (its box in the world: valid only while the SLAM map is the one it was labeled in).
+        Raises ValueError with the reason when there is nothing to resume. Remote control's thread."""
+        import pathlib
+
+        from labelbot.service.dataset.session import load_session
+        from labelbot.service.runtime.recovery import resumable
+        if self.dialog.state != "idle":
+            raise ValueError(f"the dialog is busy (state {self.dialog.state}); resume starts from idle")
+        candidates = [e for e in self.interrupted_sessions if resumable(e)]
+        if not candidates:
+            raise ValueError("no interrupted session with stops left to scan")
+        entry = candidates[-1]                       # the most recent (session ids start with the time)
+        folder = pathlib.Path(entry["session"])
+        session = load_session(folder)
+        if not session.objects:
+            raise ValueError(f"{folder} holds no object to scan")
+        stops = tuple(BaseGoal(k + 1, float(x), float(y), float(yaw)) for k, (x, y, yaw) in enumerate(entry["stops"]))
+        saved = [k for k in range(len(stops) + 1) if k not in entry["missing_stops"]]
+        self._resume_plan = (folder.name, session.objects[0], stops, saved)
+        self.post_remote(ev.RemoteResume(stamp_s=self.now_s()))
+        self.interrupted_sessions = [e for e in self.interrupted_sessions if e is not entry]
+        return {"session": str(folder), "object": session.objects[0].name,
+                "stops": [k for k in entry["missing_stops"] if k > 0],
+                "message": f"resuming {folder.name}: stops {', '.join(str(k) for k in entry['missing_stops'] if k > 0)}"}
 
     def _do_stop_base(self, a: ev.StopBase) -> None:
         self._scan.stop_base()

@@ -90,7 +90,8 @@ class ViewWriter:
         self._refined_session: int | None = None
 
     # --- worker thread ---------------------------------------------------------------------
-    def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject) -> tuple[int, str]:
+    def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject,
+                     session_id: str | None = None) -> tuple[int, str]:
         """A new session for ``obj``: returns its id and folder. The SessionWriter is made here, on
         the calling thread (so the folder exists and is known at once), and then handed over."""
         import pathlib
@@ -100,7 +101,7 @@ class ViewWriter:
         root = pathlib.Path(self.settings.dataset_root)
         before = set(root.iterdir()) if root.is_dir() else set()
         try:
-            session = SessionWriter(root, intrinsics, [obj])
+            session = SessionWriter(root, intrinsics, [obj], session_id=session_id)
         except Exception:
             # no partial output: a session folder this call made (e.g. before the disk was full) goes
             for made in (set(root.iterdir()) if root.is_dir() else set()) - before:
