@@ -7,7 +7,10 @@ view is saved (simulated 21.0-22.5 s); SLAM lost while the base drives (25.0-26.
 second save of the session fails (the writer raises, as on a full disk). Reported per session and
 at the end: sessions completed, views saved, failed saves (injected, must all be reported), views
 lost (a view reported saved that is not complete on disk, or a planned stop without a view that
-no reported failure explains: must be 0), RSS and open files of the process.
+no reported failure explains: must be 0), RSS and open files of the process. ``--gc`` (the
+default) runs a full garbage collection after each session and reports RSS before and after it:
+a finished demo's service, world and zenoh sessions sit in reference cycles, freed only by a full
+collection, which allocation counts alone (big numpy buffers count little) trigger rarely.
 """
 from __future__ import annotations
 
@@ -40,6 +43,7 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=3.0, help="stop starting sessions after this long (default 3)")
     ap.add_argument("--out", help="keep the sessions here (default: a temporary folder)")
     ap.add_argument("--json", help="write the figures to this file")
+    ap.add_argument("--no-gc", dest="gc", action="store_false", help="no full collection between sessions")
     args = ap.parse_args()
     if not 0 < args.minutes <= 120:
         print("soak: --minutes must be in (0, 120]", file=sys.stderr)
@@ -75,7 +79,7 @@ def main() -> int:
     rows, totals = [], {"sessions": 0, "completed": 0, "views_saved": 0, "failed_saves": 0, "views_lost": 0}
     print(f"soak: {args.minutes:g} min; faults cycle: {'; '.join(FAULTS)}", flush=True)
     print(f"{'#':>3} {'fault':<38} {'state':<6} {'saved':>5} {'failed':>6} {'lost':>4} {'wall s':>7} "
-          f"{'RSS MB':>7} {'fds':>4}", flush=True)
+          f"{'RSS MB':>7} {'after gc':>8} {'fds':>4}", flush=True)
     rows.append({"session": 0, "rss_mb": round(rss_mb(), 1), "open_files": open_files()})
     k = 0
     while time.monotonic() - t0 < args.minutes * 60:
@@ -101,23 +105,29 @@ def main() -> int:
         except DemoError as exc:
             print(f"    session {k} failed: {exc}", flush=True)
             lost = 3
+        rss_live = rss_mb()
+        if args.gc:
+            import gc
+            gc.collect()
         totals["sessions"] += 1
         totals["views_saved"] += saved
         totals["failed_saves"] += failed
         totals["views_lost"] += lost
         row = {"session": k, "fault": FAULTS[fault], "state": state, "saved": saved, "failed": failed, "lost": lost,
-               "wall_s": round(time.monotonic() - w0, 1), "rss_mb": round(rss_mb(), 1), "open_files": open_files()}
+               "wall_s": round(time.monotonic() - w0, 1), "rss_live_mb": round(rss_live, 1),
+               "rss_mb": round(rss_mb(), 1), "open_files": open_files()}
         rows.append(row)
         print(f"{k:>3} {FAULTS[fault]:<38} {state:<6} {saved:>5} {failed:>6} {lost:>4} {row['wall_s']:>7.1f} "
-              f"{row['rss_mb']:>7.1f} {row['open_files']:>4}", flush=True)
+              f"{row['rss_live_mb']:>7.1f} {row['rss_mb']:>8.1f} {row['open_files']:>4}", flush=True)
     minutes = (time.monotonic() - t0) / 60
     injected = sum(1 for r in rows[1:] if r.get("fault") == FAULTS[2])
     print(f"\n{totals['sessions']} sessions in {minutes:.1f} min, {totals['completed']} completed (done); "
           f"{totals['views_saved']} views saved, {totals['failed_saves']} failed saves reported "
           f"({injected} injected), {totals['views_lost']} views lost")
-    print(f"RSS {rows[0]['rss_mb']:.0f} MB before, {rows[1]['rss_mb'] if len(rows) > 1 else float('nan'):.0f} MB "
-          f"after the first session, {rows[-1]['rss_mb']:.0f} MB at the end; open files {rows[0]['open_files']} "
-          f"before, {rows[-1]['open_files']} at the end")
+    first = rows[1]["rss_mb"] if len(rows) > 1 else float("nan")
+    print(f"RSS{' (after gc)' if args.gc else ''} {rows[0]['rss_mb']:.0f} MB before, {first:.0f} MB after the "
+          f"first session, {rows[-1]['rss_mb']:.0f} MB at the end; open files {rows[0]['open_files']} before, "
+          f"{rows[-1]['open_files']} at the end")
     if args.json:
         pathlib.Path(args.json).write_text(json.dumps({"totals": totals, "minutes": round(minutes, 2),
                                                        "rows": rows}, indent=1))
