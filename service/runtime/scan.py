@@ -224,7 +224,7 @@ class ScanSchedule:
     def summary(self) -> dict:
         """The open (or last) session's scan: views planned, saved and lost, and why."""
         planned = len(self._stops) + 1
-        saved = len(self._board.views_saved)
+        saved = len(self._saved_stops)      # a resumed session counts the views it had
         return {"session": self._board.session_dir, "views_planned": planned, "views_saved": saved,
                 "views_lost": planned - saved, "reached_end": self._next_stop > len(self._stops),
                 "failures": list(self.views_failed), "saved_stops": list(self._saved_stops),

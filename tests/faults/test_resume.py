@@ -96,12 +96,12 @@ def test_ctl_resume_scans_the_stops_an_interrupted_session_lacks(tmp_path, monke
                                 cfg.robot.name], capture_output=True, text=True, env=env, timeout=60)
             assert r.returncode == 0, r.stderr
             assert "resuming 20260101T000000Z-cup: stops 2, 3" in r.stdout
+            scan_json = root / "20260101T000000Z-cup" / "scan.json"
             deadline = time.monotonic() + 30
-            while time.monotonic() < deadline and not (svc.dialog.state in ("done", "idle") and len(base.goals) >= 2
-                                                        and not svc._scan.in_session):
-                time.sleep(0.05)
+            while time.monotonic() < deadline and not json.loads(scan_json.read_text()).get("finished"):
+                time.sleep(0.05)          # the writer thread writes it when the session closes
             assert [g.goal_id for g in base.goals] == [2, 3], base.goals
-            summary = json.loads((root / "20260101T000000Z-cup" / "scan.json").read_text())
+            summary = json.loads(scan_json.read_text())
             assert summary["finished"] and summary["saved_stops"] == [0, 1, 2, 3], summary
             assert len(load_session(folder).views) == 4
             r = subprocess.run([sys.executable, "-m", "labelbot.service.cli", "ctl", "resume", "--robot",
