@@ -106,6 +106,7 @@ TRANSITIONS: list[TransitionSpec] = [
     TransitionSpec("box_bad", "validate", "rejected", "3 deg check failed"),
     TransitionSpec("retry", "rejected", "P0", "points cleared"),
     TransitionSpec("scan", "ready", "scan", "start scanning"),
+    TransitionSpec("resume_scan", "idle", "scan", "resume an interrupted session's scan"),
     TransitionSpec("halt", "scan", "save", "base halted"),
     TransitionSpec("saved", "save", "done", "last stop saved", ("all_stops_saved",)),
     TransitionSpec("saved", "save", "scan", "view saved or failed"),
@@ -191,6 +192,7 @@ class Dialog:
         self._deferred: list[ev.Event] = []              # service answers that arrived while paused
         self._finish_after_save = False
         self._save_index = 0
+        self._views_lost = 0                             # failed saves of this session
 
     # ------------------------------------------------------------------ public API
     @property
@@ -271,6 +273,11 @@ class Dialog:
             hook(source, why)
         if self.state == dest:                  # a hook did not move on
             extra = {"idle": f"Stopped: {why}.", "paused": f"({why})"}.get(dest) if why else None
+            lost = self._views_lost
+            if dest == "done" and lost > 0:   # a session that lost views says so
+                self._emit(ev.Prompt(dest, f"Done, but {lost} of {lost + len(self.views)} views were lost "
+                                           f"({self.last_error or 'not saved'})."))
+                return
             self._prompt(extra)
 
     # ----------------------------------------------------------------- entry hooks
@@ -296,8 +303,12 @@ class Dialog:
         self.points.clear()
 
     def _enter_scan(self, source: str, why: str | None) -> None:
-        if source in ("ready", "paused"):
+        if source in ("ready", "paused", "idle"):
             self._emit(ev.BeginScan())
+
+    def _enter_save(self, source: str, why: str | None) -> None:
+        if source == "paused":
+            self._emit(ev.BeginScan())   # carry on: the service re-sends the goal or capture it stopped
 
     def _enter_paused(self, source: str, why: str | None) -> None:
         self._resume_to = source
@@ -319,6 +330,7 @@ class Dialog:
         self._listener.reset()
         self._measuring, self._checking = None, False
         self._finish_after_save = False
+        self._views_lost = 0
         self._deferred.clear()
         self.replace_known = False
 
@@ -533,6 +545,7 @@ class Dialog:
             return
         if self.state == "save":
             self.last_error = f"view not saved: {event.reason}"
+            self._views_lost += 1
             self._after_save()
 
     def _after_save(self) -> None:
@@ -571,3 +584,6 @@ class Dialog:
 
     def _on_RemoteScan(self, event: ev.RemoteScan) -> None:
         self._fire("scan")
+
+    def _on_RemoteResume(self, event: ev.RemoteResume) -> None:
+        self._fire("resume_scan")

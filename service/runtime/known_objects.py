@@ -40,6 +40,7 @@ class KnownObjects:
 
     def __init__(self, root: str, robot: str, map_id: str) -> None:
         self.root, self.robot, self.map_id = root, robot, map_id
+        self.failed: str | None = None     # why the last teach could not be written, if it could not
         try:
             self.map = ObjectMap.open(root, robot, map_id)
         except DatasetError as exc:      # a damaged map must not stop the robot: start afresh, keep the file
@@ -65,7 +66,10 @@ class KnownObjects:
             entry = self.map.add(obj.name, obj.owner, obj.place, obj.dimensions_m, obj.T_world_object,
                                  obj.method, replace=replace)
         except (DatasetError, KeyError) as exc:
-            log.error("could not add %r to the object map: %s", obj.name, exc)
+            # said once by the service: as a warning if the session goes on, or not at all when the
+            # session cannot start either (a full disk: its one line says why)
+            self.failed = f"could not add {obj.name!r} to the object map: {exc}"
+            log.info(self.failed)
             return obj
         self._taught[key] = entry.id
         log.info("object map: %s %s (%s)", "replaced" if replace else "added", entry.id, entry.name)

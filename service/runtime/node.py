@@ -16,7 +16,7 @@ import numpy as np
 from labelbot.dialogs import events as ev
 from labelbot.service.runtime.config import Config
 from labelbot.service.runtime.pacer import Pacer
-from labelbot.service.runtime.remote import RemoteControl
+from labelbot.service.runtime.remote import Refused, RemoteControl
 from labelbot.service.runtime.scan_plan import stops_from_list
 from labelbot.service.runtime.service import LabelingService, ServiceSettings
 from labelbot.wire import messages as msg
@@ -42,7 +42,7 @@ def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
         margin_m=tuple(cfg.geometry.margin_m), min_inliers=cfg.geometry.min_inliers,
         max_spread_m=cfg.geometry.max_spread_m, refine=cfg.geometry.refine, contact=cfg.geometry.contact,
         max_skew_s=cfg.sync.max_skew_s,
-        pose_wait_s=cfg.sync.pose_wait_s,
+        pose_wait_s=cfg.sync.pose_wait_s, max_ahead_s=cfg.sync.max_ahead_s, max_behind_s=cfg.sync.max_behind_s,
         stale_after_s=cfg.slam.stale_after_s, save_timeout_s=cfg.scan.save_timeout_s,
         dataset_root=str(cfg.dataset.root_path), scene_cloud=cfg.dataset.scene_cloud, T_camerabase_camera=T_cb_c,
         up_from=cfg.camera.up_from, tilt_deg=cfg.camera.tilt_deg,
@@ -80,7 +80,8 @@ class ServiceNode:
             "cancel": lambda: self._post(ev.RemoteCancel(stamp_s=s.now_s())),
             "abort": lambda: self._post(ev.RemoteAbort(stamp_s=s.now_s())),
             "scan": lambda: self._post(ev.RemoteScan(stamp_s=s.now_s())),
-            "label": lambda text: self._post(ev.RemoteLabel(stamp_s=s.now_s(), text=text)),
+            "label": self._label,
+            "resume": self._resume,
             "shutdown": self._shutdown,
         })
         if self.cfg.ros2.enabled:
@@ -98,6 +99,22 @@ class ServiceNode:
     def _post(self, event) -> dict:
         self.service.post_remote(event)
         return {"accepted": type(event).__name__, "state": str(self.service.dialog.state)}
+
+    def _label(self, text: str) -> dict:
+        """The dialog's verdict on a typed label (bounded wait): set, or refused with the reason."""
+        ok, why = self.service.remote_label(text)
+        if ok is None:
+            raise TimeoutError(why)
+        if not ok:
+            raise Refused(why)
+        return {"accepted": "RemoteLabel", "label": why, "state": str(self.service.dialog.state),
+                "message": f"label set: {why}"}
+
+    def _resume(self) -> dict:
+        try:
+            return self.service.resume_interrupted()
+        except ValueError as exc:
+            raise Refused(str(exc)) from None
 
     def _shutdown(self) -> dict:
         self.service.request_shutdown()

@@ -1,6 +1,6 @@
 """Remote control of a running service over the ``control`` queryable (JSON request / reply).
 
-Request ``labelbot/control_request/v1``: ``{"op": "status"|"cancel"|"abort"|"scan"|"label"|"shutdown",
+Request ``labelbot/control_request/v1``: ``{"op": "status"|"cancel"|"abort"|"scan"|"label"|"resume"|"shutdown",
 "text": "<label text, for op=label>"}``.
 Reply ``labelbot/control_reply/v1``: ``{"op", "ok": bool, "result": {...}, "error": str|null}``.
 The service declares the liveliness token ``alive/service``; a client first checks it so "no service"
@@ -24,7 +24,7 @@ from labelbot.wire.messages import JSON, MessageError, decode_json, encode_json
 
 log = logging.getLogger(__name__)
 
-OPS = ("status", "cancel", "abort", "scan", "label", "shutdown")
+OPS = ("status", "cancel", "abort", "scan", "label", "resume", "shutdown")
 
 
 class ControlError(RuntimeError):
@@ -37,6 +37,15 @@ class NoServiceError(ControlError):
 
 class ControlTimeout(ControlError):
     """The service is alive but did not answer in time."""
+
+
+class ControlRefused(ControlError):
+    """The service answered and said no (e.g. the dialog rejected the label); the message says why."""
+
+
+class Refused(Exception):
+    """Raised by a handler: the op was understood and refused; replied ``ok: false`` with
+    ``result.refused`` and the message (no traceback in the log)."""
 
 
 class RemoteControl:
@@ -105,6 +114,8 @@ class RemoteControl:
             return _reply(op, True, result, None)
         except MessageError as exc:
             return _reply(op, False, {}, f"bad request: {exc}")
+        except Refused as exc:
+            return _reply(op, False, {"refused": True}, str(exc))
         except Exception as exc:  # the handler failed: tell the client, keep serving
             reply = _reply(op, False, {}, f"{type(exc).__name__}: {exc}")
             log.error("control op %s failed: %s: %s", op, type(exc).__name__, exc, exc_info=exc)
@@ -164,6 +175,8 @@ class ControlClient:
         except MessageError as exc:
             raise ControlError(f"unreadable reply: {exc}") from None
         if not reply["ok"]:
+            if isinstance(reply.get("result"), dict) and reply["result"].get("refused"):
+                raise ControlRefused(reply["error"] or f"{op} refused")
             raise ControlError(reply["error"] or f"{op} failed")
         return reply["result"]
 
@@ -207,6 +220,8 @@ def _value(key: str, value: Any, status: Mapping[str, Any]) -> str:
         return "-"
     if isinstance(value, (list, tuple)):
         return ", ".join(map(str, value))
+    if isinstance(value, Mapping):
+        return ", ".join(f"{k} {v}" for k, v in sorted(value.items()))
     return str(value)
 
 

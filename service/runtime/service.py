@@ -44,7 +44,7 @@ from labelbot.service.runtime.scan import ScanSchedule
 from labelbot.service.runtime.settings import NS, ServiceSettings
 from labelbot.service.runtime.status import AliveFn, StatusBoard, driver_status, status_dict
 from labelbot.service.runtime.writer import ViewWriter
-from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 if TYPE_CHECKING:
     from labelbot.drivers.hands import HandsWorker
@@ -54,10 +54,21 @@ __all__ = ["ACTION_TYPES", "LabelingService", "ServiceSettings", "UnhandledActio
 log = logging.getLogger("labelbot.service")
 
 ACTION_TYPES: tuple[type[ev.Action], ...] = ev.Action.__args__  # every action the dialog can ask for
+_SOURCE_OF: dict[InboxKind, str] = {"frame": "camera", "hands": "hands", "speech": "speech", "slam": "slam",
+                                    "base": "base"}   # inbox kinds that come from a driver
 
 
 class UnhandledAction(TypeError):
     """The dialog asked for something the service has no handler for."""
+
+
+class _Verdict:
+    """The dialog's answer to one remote label (set by the worker, read by remote control)."""
+
+    def __init__(self) -> None:
+        self.done = threading.Event()
+        self.ok = False
+        self.text = ""
 
 
 class LabelingService:
@@ -87,13 +98,14 @@ class LabelingService:
         self.dialog = Dialog(DialogConfig.from_dict(dialog_cfg))
         self.frames = FrameBuffer()
         self.slam = SlamTracker(stale_after_s=settings.stale_after_s)
-        self._inbox = Inbox(maxsize=2000)
+        self._inbox = Inbox(maxsize=2000, clock=clock)
         self._stopping = threading.Event()
         self._shutdown = threading.Event()
         self._worker: threading.Thread | None = None
         self._hands_worker: HandsWorker | None = None
         self._board = StatusBoard()
-        self._freshness = FreshnessWatch(settings.stale_after_s, self.slam)
+        self._freshness = FreshnessWatch(settings.stale_after_s, self.slam, settings.max_ahead_s,
+                                         settings.max_behind_s)
         self._placement = Placement(settings, self.frames, self.slam, self.now_s)
         self._writer = ViewWriter(settings, self._inbox, self._publish)
         self._scan = ScanSchedule(settings, base=base, camera=camera, frames=self.frames, slam=self.slam,
@@ -103,6 +115,11 @@ class LabelingService:
         self.dialog.known_names = self.known.names()
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
+        self.interrupted_sessions: list[dict] = []     # repaired at start-up (recovery.py)
+        self._resume_plan: tuple | None = None          # ctl resume: (session id, object, stops, saved)
+        self._verdicts: dict[int, _Verdict] = {}      # remote label requests waiting for the dialog
+        self._verdicts_lock = threading.Lock()
+        self._label_set: tuple[str, str, str] | None = None
         # the dispatch tables: each handler takes the message or action of its key's type (a dict
         # cannot say that per key, hence the erased argument type)
         self._inputs: dict[InboxKind, Callable[[Any], None]] = {
@@ -156,8 +173,15 @@ class LabelingService:
         """Per scan stop: the base's settle (still -> halted) and halted -> capture, seconds."""
         return self._scan.halt_timings
 
+    @property
+    def scan_summary(self) -> dict | None:
+        """The scan of the open session, else of the last one: views planned, saved, lost and why."""
+        return self._scan.summary() if self.session_dir and self._scan.in_session else self._scan.last_session
+
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
+        from labelbot.service.runtime.recovery import repair_interrupted
+        self.interrupted_sessions = repair_interrupted(self.settings.dataset_root)   # what a crash left
         self._worker = threading.Thread(target=self._work, name="labelbot-worker", daemon=True)
         self._worker.start()
         self.camera.start(lambda f: self._inbox.put("frame", f))
@@ -209,6 +233,23 @@ class LabelingService:
         """Remote control (zenoh queryables) posts dialog events through the same inbox."""
         self._inbox.put("remote", event)
 
+    def remote_label(self, text: str, timeout_s: float = 2.0) -> tuple[bool | None, str]:
+        """Posts a typed label and waits (at most ``timeout_s``) for the dialog's verdict on it:
+        (True, "name; owner; place") when it set the label, (False, why) when it did not, (None,
+        why) without a verdict in time. Called from remote control's thread."""
+        event = ev.RemoteLabel(stamp_s=self.now_s(), text=text)
+        verdict = _Verdict()
+        with self._verdicts_lock:
+            self._verdicts[id(event)] = verdict
+        try:
+            self.post_remote(event)
+            if not verdict.done.wait(timeout_s):
+                return None, f"the dialog gave no verdict on the label within {timeout_s:g} s"
+            return verdict.ok, verdict.text
+        finally:
+            with self._verdicts_lock:
+                self._verdicts.pop(id(event), None)
+
     def _work(self) -> None:
         while not self._stopping.is_set():
             item = self._inbox.get(timeout_s=0.02)
@@ -227,18 +268,43 @@ class LabelingService:
                     self._scan.written_handled()
 
     def _handle(self, item: InboxItem) -> None:
+        if item.kind == "remote" and isinstance(item.message, ev.RemoteLabel):
+            self._label_request(item.message)
+            return
+        source = _SOURCE_OF.get(item.kind)
+        if source is not None:     # a driver message: its stamp must be near the service's clock
+            if not self._freshness.accept(source, item.stamp_ns, item.arrived_ns):
+                return
+            self._freshness.seen(source, item.arrived_ns)
         self._inputs[item.kind](item.message)
         self._board.processed_stamp_ns = max(self._board.processed_stamp_ns, item.stamp_ns)
 
+    def _label_request(self, event: ev.RemoteLabel) -> None:
+        """A typed label: the dialog runs on it at once, so its verdict is known here."""
+        with self._verdicts_lock:
+            verdict = self._verdicts.get(id(event))
+        error_before = self.dialog.last_error
+        self._label_set = None
+        self.dialog.post(event)
+        self._run_dialog()
+        if verdict is None:
+            return
+        if self._label_set is not None:
+            verdict.ok, verdict.text = True, "; ".join(x for x in self._label_set if x)
+        else:
+            error = self.dialog.last_error
+            verdict.ok = False
+            verdict.text = (error if error and error != error_before
+                            else f"the dialog takes no label in state {self.dialog.state}")
+        verdict.done.set()
+
     def _on_frame(self, frame: RGBDFrame) -> None:
         self.frames.push(frame)
-        self._freshness.seen("camera", frame.stamp_ns)
         if self._hands_worker is not None:
             self._hands_worker.submit(frame)
         self._scan.poll()
 
     def _on_hands(self, obs: HandsObservation) -> None:
-        self._freshness.seen("hands", obs.stamp_ns)
         frame = self.frames.nearest(obs.stamp_ns, int(self.settings.max_skew_s * NS))
         self.dialog.post(ev.HandsSeen(stamp_s=obs.stamp_ns / NS, right=self._hand_input(obs, "right", frame),
                                       left=self._hand_input(obs, "left", frame)))
@@ -257,15 +323,12 @@ class LabelingService:
                             fingertip_px=tip_px, fingertip_m=tip_m)
 
     def _on_speech(self, u: Utterance) -> None:
-        self._freshness.seen("speech", u.stamp_ns)
         self.dialog.post(ev.Heard(stamp_s=u.stamp_ns / NS, text=u.text, is_final=u.is_final))
 
     def _on_slam(self, pose: SlamPose) -> None:
         self.slam.push(pose)
-        self._freshness.seen("slam", pose.stamp_ns)
 
     def _on_base(self, state: BaseState) -> None:
-        self._freshness.seen("base", state.stamp_ns)
         self._scan.on_base(state)
 
     def _housekeeping(self) -> None:
@@ -307,6 +370,7 @@ class LabelingService:
         self._publish("countdown", dict(self._board.countdown, stamp_ns=self._clock()))
 
     def _do_label_set(self, a: ev.LabelSet) -> None:
+        self._label_set = (a.name, a.owner or "", a.place or "")
         self._placement.set_label(a)
         self._publish_state()
 
@@ -320,11 +384,19 @@ class LabelingService:
         self.dialog.post(self._placement.check_box(a))
 
     def _do_begin_scan(self, a: ev.BeginScan) -> None:
+        plan, self._resume_plan = self._resume_plan, None
+        if plan is not None and self.dialog.state == "scan" and not self._scan.in_session:
+            self._scan.begin_resumed(*plan)
+            return
         obj = self._placement.object
+        self.known.failed = None
         if obj is not None:   # the accepted box joins the object map; the other known objects are labeled too
             obj = self._placement.object = self.known.teach(obj, replace=self._replace_id())
             self._scan.known = self.known.others(obj.id)
         self._scan.begin(a, obj)
+        if obj is not None and self._scan.in_session and self.known.failed:
+            log.warning(self.known.failed)
+            self.known.failed = None
         if obj is not None:
             self.known.session_opened(obj.id, self._board.session_dir)
             self.dialog.known_names = self.known.names()
@@ -335,6 +407,33 @@ class LabelingService:
             return None
         same = self.known.map.named(self._placement.object.name) if self._placement.object else []
         return same[0].id if same else None
+
+    def resume_interrupted(self) -> dict:
+        """``ctl resume``: scan the stops the most recent interrupted session lacks, with its saved
+        object (its box in the world: valid only while the SLAM map is the one it was labeled in).
+        Raises ValueError with the reason when there is nothing to resume. Remote control's thread."""
+        import pathlib
+
+        from labelbot.service.dataset.session import load_session
+        from labelbot.service.runtime.recovery import resumable
+        if self.dialog.state != "idle":
+            raise ValueError(f"the dialog is busy (state {self.dialog.state}); resume starts from idle")
+        candidates = [e for e in self.interrupted_sessions if resumable(e)]
+        if not candidates:
+            raise ValueError("no interrupted session with stops left to scan")
+        entry = candidates[-1]                       # the most recent (session ids start with the time)
+        folder = pathlib.Path(entry["session"])
+        session = load_session(folder)
+        if not session.objects:
+            raise ValueError(f"{folder} holds no object to scan")
+        stops = tuple(BaseGoal(k + 1, float(x), float(y), float(yaw)) for k, (x, y, yaw) in enumerate(entry["stops"]))
+        saved = [k for k in range(len(stops) + 1) if k not in entry["missing_stops"]]
+        self._resume_plan = (folder.name, session.objects[0], stops, saved)
+        self.post_remote(ev.RemoteResume(stamp_s=self.now_s()))
+        self.interrupted_sessions = [e for e in self.interrupted_sessions if e is not entry]
+        return {"session": str(folder), "object": session.objects[0].name,
+                "stops": [k for k in entry["missing_stops"] if k > 0],
+                "message": f"resuming {folder.name}: stops {', '.join(str(k) for k in entry['missing_stops'] if k > 0)}"}
 
     def _do_stop_base(self, a: ev.StopBase) -> None:
         self._scan.stop_base()
@@ -361,6 +460,9 @@ class LabelingService:
         status = status_dict(self._board, self._placement.label, self.dialog, self.driver_status(),
                              self._freshness, self._placement.last_check, self._placement.box_camera())
         status["known_objects"] = [{"id": o.id, "name": o.name} for o in self.known.map]
+        scan = self.scan_summary
+        status["views_lost"] = len(scan["failures"]) if scan else 0   # failed saves of this (or the last) session
+        status["interrupted_sessions"] = [s["session"] for s in self.interrupted_sessions]
         return status
 
     def driver_status(self) -> dict[str, str]:

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.runtime.inbox import Inbox, WriteResult
 from labelbot.service.runtime.settings import ServiceSettings
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame, SlamPose
@@ -31,6 +32,8 @@ if TYPE_CHECKING:
     from labelbot.service.geometry.refine import ObjectRefiner
 
 log = logging.getLogger("labelbot.service")
+
+SCAN_FILE = "scan.json"   # in a session folder: the scan's stops, the stops saved, finished or not
 
 
 @dataclass(frozen=True)
@@ -55,10 +58,21 @@ class WriteJob:
 
 @dataclass(frozen=True)
 class CloseSession:
-    """The session is over: close its writer once the views before this job are written."""
+    """The session is over: close its writer once the views before this job are written; a
+    ``summary`` of the scan (views planned, saved, lost) goes to the session's ``scan.json``."""
+
+    summary: dict | None = None
 
 
-Job = OpenSession | WriteJob | CloseSession
+@dataclass(frozen=True)
+class Progress:
+    """The scan so far (``summary``): written to the session's ``scan.json`` in order with the
+    views, so a session a crash interrupted says which stops it still lacks."""
+
+    summary: dict
+
+
+Job = OpenSession | WriteJob | CloseSession | Progress
 
 
 class ViewWriter:
@@ -79,11 +93,24 @@ class ViewWriter:
 
     # --- worker thread ---------------------------------------------------------------------
     def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject,
-                     others: tuple[LabeledObject, ...] = ()) -> tuple[int, str]:
+                     others: tuple[LabeledObject, ...] = (), session_id: str | None = None) -> tuple[int, str]:
         """A new session for ``obj``: returns its id and folder. The SessionWriter is made here, on
         the calling thread (so the folder exists and is known at once), and then handed over."""
+        import pathlib
+        import shutil
+
         from labelbot.service.dataset.session import SessionWriter
-        session = SessionWriter(self.settings.dataset_root, intrinsics, [obj, *others])
+        root = pathlib.Path(self.settings.dataset_root)
+        before = set(root.iterdir()) if root.is_dir() else set()
+        try:
+            session = SessionWriter(root, intrinsics, [obj, *others], session_id=session_id)
+        except Exception:
+            # no partial output: a session folder this call made (e.g. before the disk was full) goes
+            for made in (set(root.iterdir()) if root.is_dir() else set()) - before:
+                views = made / "views"
+                if made.is_dir() and not (views.is_dir() and any(views.iterdir())):
+                    shutil.rmtree(made, ignore_errors=True)
+            raise
         session.scene_cloud = self.settings.scene_cloud
         self._next_session_id += 1
         self._hand_over(OpenSession(self._next_session_id, session))
@@ -92,8 +119,11 @@ class ViewWriter:
     def write(self, job: WriteJob) -> None:
         self._hand_over(job)
 
-    def close_session(self) -> None:
-        self._hand_over(CloseSession())
+    def progress(self, summary: dict) -> None:
+        self._hand_over(Progress(summary))
+
+    def close_session(self, summary: dict | None = None) -> None:
+        self._hand_over(CloseSession(summary))
 
     def close(self) -> None:
         """Writes what was handed over, closes the open session and ends the writer thread."""
@@ -109,13 +139,26 @@ class ViewWriter:
             self._write_view(job)
         elif isinstance(job, OpenSession):
             self._session, self._session_id = job.writer, job.session_id
+        elif isinstance(job, Progress):
+            if self._session is not None:
+                self._write_summary(self._session, job.summary)
         else:
             session, self._session, self._session_id = self._session, None, None
             if session is not None:
+                if job.summary is not None:
+                    self._write_summary(session, dict(job.summary, finished=True))
                 try:
                     session.close()
                 except Exception:  # noqa: BLE001 - reported; the service goes on
                     log.exception("closing the session failed")
+
+    @staticmethod
+    def _write_summary(session: SessionWriter, summary: dict) -> None:
+        from labelbot.service.dataset.atomic import atomic_write_json
+        try:
+            atomic_write_json(session.path / SCAN_FILE, summary)
+        except Exception as exc:  # noqa: BLE001 - reported; the views are what counts
+            log.warning("could not write the scan summary of %s: %s", session.path, exc)
 
     def _write_view(self, job: WriteJob) -> None:
         """Refine the box, label and write the view, then report to the worker."""
@@ -124,7 +167,10 @@ class ViewWriter:
                 raise RuntimeError(f"session {job.session_id} is not open")
             view_id = self._label_and_write(job, self._session)
         except Exception as exc:  # noqa: BLE001 - a failed save is reported, the scan goes on
-            log.exception("saving the view at stop %d failed", job.stop_index)
+            if isinstance(exc, (OSError, DatasetError)):   # e.g. a full disk: the dialog and status say it
+                log.info("saving the view at stop %d failed: %s", job.stop_index, exc)
+            else:
+                log.exception("saving the view at stop %d failed", job.stop_index)
             self._inbox.put("written", WriteResult(job.stop_index, None, job.frame.stamp_ns,
                                                    f"stop {job.stop_index}: {exc}"))
             return
