@@ -79,7 +79,9 @@ def test_the_page_follows_a_demo_session(tmp_path):
             shot(page, "3-box")
             # during the scan: the last saved view with its labels
             page.wait_for_function("screenStats.kind === 'preview'", timeout=120000)
-            assert "last saved view" in page.inner_text("#viewlabel")
+            # the label follows with the next state message (the frame and the state travel apart)
+            page.wait_for_function("document.getElementById('viewlabel').textContent.includes('last saved view')",
+                                   timeout=10000)
             shot(page, "4-scan")
             runner.join(timeout=240)
             assert "error" not in box, box.get("error")
