@@ -13,6 +13,7 @@ import sys
 import time
 
 import pytest
+import service_util as su_run
 
 from labelbot.wire.bus import free_port
 
@@ -23,35 +24,9 @@ BIN = pathlib.Path(sys.executable).with_name("labelbot")
 def test_run_serves_foxglove_live(tmp_path, data_dir):
     import aiohttp
     port, ws_port = free_port(), free_port()
-    cfg = tmp_path / "labelbot.toml"
-    cfg.write_text(f"""
-[robot]
-name = "f{os.getpid()}"
-[zenoh]
-listen = ["tcp/127.0.0.1:{port}"]
-[camera]
-driver = "replay"
-[camera.options]
-folder = "{(data_dir / 'rgbd_slambook2').as_posix()}"
-rate_hz = 5.0
-loop = true
-restamp = true
-[hands]
-driver = "mediapipe"
-[speech]
-driver = "typed"
-[slam]
-driver = "zenoh"
-[base]
-driver = "none"
-[dataset]
-root = "{(tmp_path / 'data').as_posix()}"
-[foxglove]
-port = {ws_port}
-""")
-    env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
-    proc = subprocess.Popen([str(BIN), "run", "--config", str(cfg), "--foxglove"], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
+    cfg = su_run.replay_config(tmp_path, data_dir, f"f{os.getpid()}", port, rate_hz=5.0,
+                               extra=f"[foxglove]\nport = {ws_port}\n")
+    proc, env = su_run.start(cfg, tmp_path, "--foxglove")
 
     async def client():
         deadline = time.monotonic() + 90

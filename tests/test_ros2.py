@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 import pytest
+import service_util as su_run
 
 from labelbot.wire import messages as msg
 from labelbot.wire import rmw_zenoh as rz
@@ -94,38 +95,13 @@ def test_the_independent_peer_computes_the_same_hashes(tmp_path):
 def ros_service(tmp_path, data_dir):
     port = free_port()
     robot = f"r{os.getpid()}"
-    cfg = tmp_path / "labelbot.toml"
-    cfg.write_text(f"""
-[robot]
-name = "{robot}"
-[zenoh]
-listen = ["tcp/127.0.0.1:{port}"]
-[camera]
-driver = "replay"
-[camera.options]
-folder = "{(data_dir / 'rgbd_slambook2').as_posix()}"
-rate_hz = 5.0
-loop = true
-restamp = true
-[hands]
-driver = "mediapipe"
-[speech]
-driver = "typed"
-[slam]
-driver = "zenoh"
-[base]
-driver = "none"
-[dataset]
-root = "{(tmp_path / 'data').as_posix()}"
-[ros2]
+    cfg = su_run.replay_config(tmp_path, data_dir, robot, port, rate_hz=5.0, extra="""[ros2]
 enabled = true
 domain_id = 42
 pose_topic = "/slam/pose"
 pose_msgtype = "geometry_msgs/msg/PoseStamped"
 """)
-    env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
-    proc = subprocess.Popen([str(BIN), "run", "--config", str(cfg)], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
+    proc, env = su_run.start(cfg, tmp_path)
     yield proc, robot, env, port
     if proc.poll() is None:
         proc.terminate()

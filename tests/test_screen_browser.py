@@ -12,6 +12,7 @@ import threading
 import time
 
 import pytest
+import service_util as su_run
 from screen_util import launch, shot
 
 from labelbot.service.screen.launch import ScreenProcess
@@ -98,34 +99,8 @@ def test_the_page_follows_a_demo_session(tmp_path):
 def service(tmp_path, data_dir):
     port = free_port()
     robot = f"scr{os.getpid()}r"
-    cfg = tmp_path / "labelbot.toml"
-    cfg.write_text(f"""
-[robot]
-name = "{robot}"
-[zenoh]
-listen = ["tcp/127.0.0.1:{port}"]
-[camera]
-driver = "replay"
-[camera.options]
-folder = "{(data_dir / 'rgbd_slambook2').as_posix()}"
-rate_hz = 5.0
-loop = true
-restamp = true
-[hands]
-driver = "mediapipe"
-split = false
-[speech]
-driver = "typed"
-[slam]
-driver = "zenoh"
-[base]
-driver = "none"
-[dataset]
-root = "{(tmp_path / 'data').as_posix()}"
-""")
-    env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
-    proc = subprocess.Popen([str(BIN), "run", "--config", str(cfg)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, env=env)
+    cfg = su_run.replay_config(tmp_path, data_dir, robot, port, rate_hz=5.0, hands_extra="split = false")
+    proc, env = su_run.start(cfg, tmp_path, output=False)
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline:
         out = subprocess.run([str(BIN), "ctl", "status", "--robot", robot, "--timeout", "3"], env=env,

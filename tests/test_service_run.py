@@ -11,6 +11,7 @@ import sys
 import time
 
 import pytest
+import service_util as su_run
 
 from labelbot.wire.bus import free_port
 
@@ -21,33 +22,8 @@ BIN = pathlib.Path(sys.executable).with_name("labelbot")
 def service(tmp_path, data_dir):
     port = free_port()
     robot = f"t{os.getpid()}"
-    cfg = tmp_path / "labelbot.toml"
-    cfg.write_text(f"""
-[robot]
-name = "{robot}"
-[zenoh]
-listen = ["tcp/127.0.0.1:{port}"]
-[camera]
-driver = "replay"
-[camera.options]
-folder = "{(data_dir / 'rgbd_slambook2').as_posix()}"
-rate_hz = 10.0
-loop = true
-restamp = true
-[hands]
-driver = "mediapipe"
-[speech]
-driver = "typed"
-[slam]
-driver = "zenoh"
-[base]
-driver = "none"
-[dataset]
-root = "{(tmp_path / 'data').as_posix()}"
-""")
-    env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
-    proc = subprocess.Popen([str(BIN), "run", "--config", str(cfg)], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
+    cfg = su_run.replay_config(tmp_path, data_dir, robot, port)
+    proc, env = su_run.start(cfg, tmp_path)
     yield proc, robot, env
     if proc.poll() is None:
         proc.kill()
