@@ -126,3 +126,77 @@ def test_muted_speaks_nothing(tmp_path):
     speaker.say("Point at P0")
     assert not speaker.enabled and speaker.spoken == []
     speaker.close()
+
+
+class _FakeAzureSDK:
+    """azure.cognitiveservices.speech at its interface (no key, no network here): records what it
+    is asked to say; each prompt takes a moment, so overlapping would show."""
+
+    class ResultReason:
+        SynthesizingAudioCompleted = "done"
+
+    def __init__(self) -> None:
+        import threading
+        self.said: list[tuple[float, float, str]] = []
+        self.configs: list[dict] = []
+        self.lock = threading.Lock()
+        sdk = self
+
+        class SpeechConfig:
+            def __init__(self, subscription: str, region: str) -> None:
+                self.subscription, self.region, self.speech_synthesis_language = subscription, region, None
+                sdk.configs.append(self.__dict__)
+
+        class _Future:
+            def __init__(self, text: str) -> None:
+                self.text = text
+
+            def get(self):
+                import time
+                t0 = time.monotonic()
+                time.sleep(0.2)
+                with sdk.lock:
+                    sdk.said.append((t0, time.monotonic(), self.text))
+                return type("Result", (), {"reason": "done"})()
+
+        class SpeechSynthesizer:
+            def __init__(self, speech_config) -> None:
+                self.speech_config = speech_config
+
+            def speak_text_async(self, text: str):
+                return _Future(text)
+
+            def stop_speaking_async(self) -> None:
+                pass
+
+        self.SpeechConfig, self.SpeechSynthesizer = SpeechConfig, SpeechSynthesizer
+
+
+def test_azure_voice_speaks_prompts_one_at_a_time(monkeypatch):
+    import time
+
+    from labelbot.service.screen.tts import azure_voice
+    monkeypatch.setenv("LB_TEST_KEY", "k" * 32)
+    monkeypatch.setenv("LB_TEST_REGION", "westeurope")
+    sdk = _FakeAzureSDK()
+    speaker = Speaker((), voice=azure_voice("LB_TEST_KEY", "LB_TEST_REGION", "de-DE", sdk=sdk))
+    try:
+        for text in ("Point at P0", "Point at P1", "Point at P2"):
+            speaker.say(text)
+            time.sleep(0.05)
+        deadline = time.monotonic() + 5
+        while len(sdk.said) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        speaker.close()
+    assert sdk.configs == [{"subscription": "k" * 32, "region": "westeurope", "speech_synthesis_language": "de-DE"}]
+    texts = [t for _, _, t in sdk.said]
+    assert texts[0] == "Point at P0" and texts[-1] == "Point at P2" and "Point at P1" not in texts
+    assert all(a[1] <= b[0] for a, b in zip(sdk.said, sdk.said[1:]))     # never over itself
+
+
+def test_azure_voice_without_its_key_is_one_clear_error(monkeypatch):
+    from labelbot.service.screen.tts import azure_voice
+    monkeypatch.delenv("LB_TEST_KEY", raising=False)
+    with pytest.raises(ValueError, match="LB_TEST_KEY"):
+        azure_voice("LB_TEST_KEY", "LB_TEST_REGION", "en-US", sdk=_FakeAzureSDK())

@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.service.runtime.remote import ControlClient
     from labelbot.service.screen.bridge import FrameEncoder, ScreenBridge
     from labelbot.service.screen.server import ScreenApp, serve
-    from labelbot.service.screen.tts import Speaker
+    from labelbot.service.screen.tts import Speaker, azure_voice
     from labelbot.wire.bus import Bus, BusError, service_endpoints
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -95,7 +95,10 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=endpoints, connect_timeout_s=2.0) as bus:
-            speaker = Speaker(sc.tts, sc.mute)
+            voice = None
+            if tuple(sc.tts) == ("azure",) and not sc.mute:
+                voice = azure_voice(cfg.speech.azure_key_env, cfg.speech.azure_region_env, cfg.speech.language)
+            speaker = Speaker(() if voice else sc.tts, sc.mute, voice)
             try:
                 asyncio.run(main())
             finally:
