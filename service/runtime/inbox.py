@@ -77,17 +77,25 @@ class Inbox:
 
 
 class FrameBuffer:
-    """The most recent RGB-D frames by stamp (thread-safe), to pair hands and poses with depth."""
+    """The most recent RGB-D frames by stamp (thread-safe), to pair hands and poses with depth.
 
-    def __init__(self, size: int = 90) -> None:
+    At most ``size`` frames and none more than ``max_age_s`` older than the newest: a 1280x720 frame
+    is 4.6 MB, and nothing asks for one older than SLAM's latency plus a halt's settle window
+    (hands pair within ``[sync] max_skew_s``, a halt's capture takes frames after the halt began).
+    """
+
+    def __init__(self, size: int = 90, max_age_s: float = 2.0) -> None:
         self._frames: OrderedDict[int, RGBDFrame] = OrderedDict()
         self._size = size
+        self._max_age_ns = int(max_age_s * 1e9)
         self._lock = threading.Lock()
 
     def push(self, frame: RGBDFrame) -> None:
         with self._lock:
             self._frames[frame.stamp_ns] = frame
-            while len(self._frames) > self._size:
+            newest = max(frame.stamp_ns, next(reversed(self._frames)))
+            while len(self._frames) > self._size or (
+                    len(self._frames) > 1 and next(iter(self._frames)) < newest - self._max_age_ns):
                 self._frames.popitem(last=False)
 
     def latest(self) -> RGBDFrame | None:
