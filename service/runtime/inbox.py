@@ -88,14 +88,15 @@ class FrameBuffer:
         self._frames: OrderedDict[int, RGBDFrame] = OrderedDict()
         self._size = size
         self._max_age_ns = int(max_age_s * 1e9)
+        self._newest_ns: int | None = None
         self._lock = threading.Lock()
 
     def push(self, frame: RGBDFrame) -> None:
         with self._lock:
             self._frames[frame.stamp_ns] = frame
-            newest = max(frame.stamp_ns, next(reversed(self._frames)))
+            self._newest_ns = frame.stamp_ns if self._newest_ns is None else max(self._newest_ns, frame.stamp_ns)
             while len(self._frames) > self._size or (
-                    len(self._frames) > 1 and next(iter(self._frames)) < newest - self._max_age_ns):
+                    len(self._frames) > 1 and next(iter(self._frames)) < self._newest_ns - self._max_age_ns):
                 self._frames.popitem(last=False)
 
     def latest(self) -> RGBDFrame | None:

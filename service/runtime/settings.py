@@ -24,6 +24,7 @@ NS = 1_000_000_000
 
 
 _GEOMETRY, _SCAN, _SLAM, _SYNC, _CAMERA = GeometryConfig(), ScanConfig(), SlamConfig(), SyncConfig(), CameraConfig()
+_DATASET = DatasetConfig()
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,7 @@ class ServiceSettings:
     save_timeout_s: float = _SCAN.save_timeout_s
     tick_s: float = 0.1                       # the dialog's clock tick (not configurable)
     dataset_root: str = "labelbot-data"       # the config's root, resolved (~ expanded) by the node
-    scene_cloud: str = DatasetConfig.scene_cloud   # scene.ply per view, or rebuilt on demand
+    scene_cloud: str = _DATASET.scene_cloud   # scene.ply per view, or rebuilt on demand
     T_camerabase_camera: np.ndarray = field(default_factory=lambda: np.eye(4))   # the node sets the mount
     up_from: str = _CAMERA.up_from            # gravity: "slam" (map z), "tilt" (tilt_deg), "camera_y"
     tilt_deg: float = _CAMERA.tilt_deg
