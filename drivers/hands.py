@@ -17,6 +17,7 @@ from typing import Literal
 
 import numpy as np
 
+from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.interfaces import DriverError, HandTracker, Sink
 from labelbot.drivers.models import hand_model_path
 from labelbot.wire.types import Hand, HandsObservation, RGBDFrame
@@ -169,12 +170,15 @@ class HandsWorker:
     and counted as dropped (``drop_counter()`` is called once per drop), so latency stays bounded
     when the model is slower than the camera. Each processed frame's :class:`HandsObservation`
     (stamped with the SOURCE frame's ``stamp_ns`` and ``seq``) goes to ``sink``.
-    ``processed + dropped == submitted`` once :meth:`stop` has returned.
+    With a ``rate`` (:class:`~labelbot.drivers.hands_rate.HandsRate`) the frames it does not want
+    are not queued and count as ``skipped``: ``processed + dropped + skipped == submitted``.
     """
 
     def __init__(self, tracker: HandTracker, sink: Sink[HandsObservation],
-                 drop_counter: Callable[[], None] | None = None, name: str = "hands-worker") -> None:
+                 drop_counter: Callable[[], None] | None = None, name: str = "hands-worker",
+                 rate: HandsRate | None = None) -> None:
         self._tracker = tracker
+        self.rate = rate
         self._sink = sink
         self._drop_counter = drop_counter
         self._cond = threading.Condition()
@@ -184,6 +188,7 @@ class HandsWorker:
         self.submitted = 0
         self.processed = 0
         self.dropped = 0
+        self.skipped = 0
         self.errors = 0
 
     def start(self) -> None:
@@ -203,6 +208,9 @@ class HandsWorker:
                 return
             if not self._thread.is_alive():
                 self._thread.start()
+            if self.rate is not None and not self.rate.take(frame.stamp_ns):
+                self.skipped += 1
+                return
             if self._pending is not None:
                 self._count_drop()
             self._pending = frame
@@ -247,6 +255,8 @@ class HandsWorker:
                 log.exception("hand tracking failed on frame seq=%s stamp_ns=%s", frame.seq, frame.stamp_ns)
                 continue
             self.processed += 1
+            if self.rate is not None:
+                self.rate.observed(observation)
             try:
                 self._sink(observation)
             except Exception:

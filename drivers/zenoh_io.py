@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from labelbot.drivers.base import HaltDetector
+from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.interfaces import Base, Camera, Driver, DriverError, HandTracker, Sink, Slam, Speech
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
@@ -141,8 +142,12 @@ def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray, seq: i
                      intrinsics=intr, frame_id=frame_id, seq=seq)
 
 
-def publish_hands(bus: Bus, tracker: HandTracker) -> Publication:
-    """Runs ``tracker`` on the color images of the camera_color key (latest frame wins) and publishes hands."""
+def publish_hands(bus: Bus, tracker: HandTracker, rate: HandsRate | None = None) -> Publication:
+    """Runs ``tracker`` on the color images of the camera_color key (latest frame wins) and publishes hands.
+
+    With a ``rate``, the service's dialog state (the dialog_state key) sets its phase: the model runs
+    on every frame only where the dialog takes hand commands (drivers/hands_rate.py).
+    """
     from labelbot.drivers.hands import HandsWorker
 
     drops = [0]
@@ -157,7 +162,7 @@ def publish_hands(bus: Bus, tracker: HandTracker) -> Publication:
         bus.publish("hands", msg.hands_to_json(obs), msg.JSON)
         pub.published += 1
 
-    worker = HandsWorker(tracker, sink, drop)
+    worker = HandsWorker(tracker, sink, drop, rate=rate)
 
     def on_color(decoded: tuple[int, str, np.ndarray]) -> None:
         seq[0] += 1
@@ -170,6 +175,10 @@ def publish_hands(bus: Bus, tracker: HandTracker) -> Publication:
     handles: list[Any] = []
     pub = Publication("hands", stop, handles)
     worker.start()
+    if rate is not None:
+        def on_state(state: dict) -> None:
+            rate.set_phase(state["state"])
+        handles.append(bus.subscribe("dialog_state", on_state, lambda r: msg.decode_json(r.payload, "dialog_state")))
     handles.append(bus.subscribe("camera_color", on_color, lambda r: msg.color_from_cdr(r.payload)))
     handles.append(bus.declare_alive("hands"))
     pub.drops = drops  # type: ignore[attr-defined]

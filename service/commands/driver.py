@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.drivers.interfaces import DriverError
     from labelbot.drivers.zenoh_io import publish_driver, publish_hands
     from labelbot.service.runtime.config import ConfigError, load_config
-    from labelbot.service.runtime.drivers import build_driver
+    from labelbot.service.runtime.drivers import build_driver, hands_rate
     from labelbot.service.runtime.logs import setup_logging
     from labelbot.wire.bus import Bus, BusError, service_endpoints
 
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         with Bus(cfg, listen=listen, connect=connect, connect_timeout_s=0.5) as bus:
             if args.kind == "hands":
-                pub = publish_hands(bus, driver)
+                pub = publish_hands(bus, driver, hands_rate(cfg))
             else:
                 pub = publish_driver(bus, driver)
             log.info("publishing %s under %s (listen %s, connect %s)", args.kind, bus.keys.prefix,

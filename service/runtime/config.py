@@ -48,6 +48,12 @@ class HandsConfig:
     model_path: str | None = None       # None = the model installed with labelbot
     mirrored: bool = False
     split: bool = True                  # one one-hand tracker per image half, in parallel (2+ cores)
+    gate: bool = True                   # the model on every frame only in full_rate_states (drivers/hands_rate.py)
+    full_rate_states: tuple[str, ...] = ("name", "clash", "P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate",
+                                         "ready")   # the dialog states that take hand commands
+    low_rate_hz: float = 3.0            # the other states (idle, scan, save, ...): keeps hands fresh
+    wake_states: tuple[str, ...] = ()   # states where a hand seen at the low rate gives every frame ...
+    wake_s: float = 2.0                 # ... for this long
     options: Mapping[str, Any] = field(default_factory=dict)
 
 
@@ -207,7 +213,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("ros2", "boxes_msgtype"): ("visualization_msgs/msg/MarkerArray", "vision_msgs/msg/Detection3DArray"),
 }
 # values that must be > 0 (the rest of the numbers must be >= 0)
-POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
+POSITIVE = {("zenoh", "port"), ("hands", "low_rate_hz"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
             ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
             ("screen", "jpeg_quality"), ("screen", "max_fps"), ("foxglove", "port"), ("foxglove", "max_fps"),
@@ -419,6 +425,7 @@ def parse_config(raw: Mapping[str, Any], source: str | None = None) -> Config:
     if z.config_file is not None and not pathlib.Path(z.config_file).expanduser().is_file():
         raise ConfigError(f"[zenoh] config_file: {z.config_file!r} does not exist")
     check_zenoh(z)
+    _check_hands(cfg)
     _check_screen(cfg.screen)
     _check_ros2(cfg.ros2)
     f = cfg.foxglove
@@ -446,6 +453,21 @@ def _check_ros2(r: Ros2Config) -> None:
                 check_topic(value)
             except Ros2Error as exc:
                 raise ConfigError(f"[ros2] {key}: {exc}") from None
+
+
+def _check_hands(cfg: Config) -> None:
+    from labelbot.dialogs.machine import STATE_NAMES
+    h = cfg.hands
+    for key in ("full_rate_states", "wake_states"):
+        bad = [state for state in getattr(h, key) if state not in STATE_NAMES]
+        if bad:
+            raise ConfigError(f"[hands] {key}: {bad[0]!r} is not a dialog state; states are {', '.join(STATE_NAMES)}")
+    # hands go stale (and the dialog pauses) after [slam] stale_after_s without one: two low-rate
+    # frames must fit in it
+    if h.gate and 2.0 / h.low_rate_hz > cfg.slam.stale_after_s:
+        raise ConfigError(f"[hands] low_rate_hz: {h.low_rate_hz:g} Hz is too low; inputs go stale after "
+                          f"[slam] stale_after_s = {cfg.slam.stale_after_s:g} s, so at least "
+                          f"{2.0 / cfg.slam.stale_after_s:g} Hz is needed")
 
 
 def _check_screen(s: ScreenConfig) -> None:

@@ -189,6 +189,15 @@ def build_driver(kind: str, cfg, input_path: str | None = None):
                      "through zenoh-bridge-ros2dds (map [keys] base_odom / base_goal)")
 
 
+def hands_rate(cfg: Config):
+    """The hand model's rate per dialog state from ``[hands]`` (None with ``gate = false``)."""
+    h = cfg.hands
+    if not h.gate:
+        return None
+    from labelbot.drivers.hands_rate import HandsRate
+    return HandsRate(h.full_rate_states, h.low_rate_hz, h.wake_states, h.wake_s)
+
+
 def build_drivers(cfg: Config, bus: Bus) -> dict[str, Any]:
     """Driver objects for every input the config names (their modules are imported only now)."""
     from labelbot.drivers import zenoh_io
@@ -206,6 +215,7 @@ def build_drivers(cfg: Config, bus: Bus) -> dict[str, Any]:
         out["hands"] = zenoh_io.ZenohHands(bus)
     elif h == "mediapipe":
         out["tracker"] = build_driver("hands", cfg)
+        out["hands_rate"] = hands_rate(cfg)
     else:
         raise ValueError(f"[hands] driver {h!r} runs only inside `labelbot demo`")
     s = cfg.speech.driver

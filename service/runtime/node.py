@@ -66,7 +66,8 @@ class ServiceNode:
         self.service = LabelingService(settings or settings_from_config(cfg), camera=drivers["camera"],
                                        speech=drivers["speech"], slam=drivers["slam"], base=drivers.get("base"),
                                        hands=drivers.get("hands"), tracker=drivers.get("tracker"),
-                                       publish=self._publish, clock=clock, pacer=pacer, alive_drivers=bus.alive)
+                                       publish=self._publish, clock=clock, pacer=pacer, alive_drivers=bus.alive,
+                                       hands_rate=drivers.get("hands_rate"))
         self._remote: RemoteControl | None = None
         self._publish_lock = threading.Lock()
         self.ros2: Any = None        # the ROS 2 bridge ([ros2] enabled)

@@ -48,6 +48,7 @@ from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame
 
 if TYPE_CHECKING:
     from labelbot.drivers.hands import HandsWorker
+    from labelbot.drivers.hands_rate import HandsRate
 
 __all__ = ["ACTION_TYPES", "LabelingService", "ServiceSettings", "UnhandledAction"]
 
@@ -82,12 +83,14 @@ class LabelingService:
                  base: Base | None = None, hands: Driver[HandsObservation] | None = None,
                  tracker: HandTracker | None = None, publish: Callable[[str, Any], None] | None = None,
                  clock: Callable[[], int] = time.time_ns, on_view_saved: Callable[[str, dict], None] | None = None,
-                 pacer: Pacer | None = None, alive_drivers: AliveFn | None = None) -> None:
+                 pacer: Pacer | None = None, alive_drivers: AliveFn | None = None,
+                 hands_rate: HandsRate | None = None) -> None:
         if hands is None and tracker is None:
             raise ValueError("the service needs a hands source or a hand tracker")
         self.settings = settings
         self.camera, self.speech, self.slam_driver, self.base = camera, speech, slam, base
         self.hands_driver, self.tracker = hands, tracker
+        self._hands_rate = hands_rate       # the in-process tracker's rate per dialog state
         self._publish = publish or (lambda role, body: None)
         self._clock = clock
         self._pacer: Pacer = pacer or NoPacer()
@@ -189,7 +192,8 @@ class LabelingService:
             self.hands_driver.start(lambda o: self._inbox.put("hands", o))
         else:
             from labelbot.drivers.hands import HandsWorker
-            self._hands_worker = HandsWorker(self.tracker, lambda o: self._inbox.put("hands", o))
+            self._hands_worker = HandsWorker(self.tracker, lambda o: self._inbox.put("hands", o),
+                                             rate=self._hands_rate)
             self._hands_worker.start()
         self.speech.start(lambda u: self._inbox.put("speech", u))
         self.slam_driver.start(lambda p: self._inbox.put("slam", p))
@@ -453,6 +457,8 @@ class LabelingService:
 
     # --- outputs ---------------------------------------------------------------------------------
     def _publish_state(self) -> None:
+        if self._hands_rate is not None:
+            self._hands_rate.set_phase(str(self.dialog.state))
         self._publish("dialog_state", self.status())
 
     def status(self) -> dict:
