@@ -1,0 +1,499 @@
+"""CPU budget of the labeling stack per dialog phase, real processes over zenoh on loopback.
+
+Run: python benchmarks/cpu_budget.py [--gate on,off] [--idle-s 20] [--stops 3] [--json FILE]
+
+Processes (each measured: user + system CPU seconds from /proc per second of phase):
+
+* ``service``: ``labelbot run`` with every input over zenoh (the robot's service, unchanged);
+* ``hands``: ``labelbot driver hands``: the real MediaPipe model (split tracker, the default), with
+  ``[hands] gate`` on or off;
+* ``speech``: ``labelbot driver speech`` with pocketsphinx listening to a pinned 16 kHz noise WAV
+  paced like a microphone (the person's words are put on the speech key by this script: there is
+  no recorded voice here);
+* ``camera``: a camera process of this script: pinned 1280x720 RGB-D frames from memory at 30 fps,
+  published as the camera driver does (``publish_driver``: CDR encoding and zenoh). It shows the
+  frame the person would give for the dialog state it reads on the bus: the right index fingertip
+  (photo tests/data/hand_gestures/point_index_03.jpg) on the point asked for and the left fist
+  (fist_01.jpg) held, depth a plane at the point's depth; in the other states the hands stay up
+  in view (the worst case for the model) in front of a box scene.
+
+This script itself is the rest of the world and is not counted: it publishes SLAM poses (30 Hz)
+and odometry (30 Hz; a base that drives 3 s to each goal, then stands), says "start" and "mug end",
+sends ``scan`` by remote control in ``ready``, and samples the processes' CPU every 0.25 s with
+the dialog state the service last published. Latency while pointing: capture stamp -> the hands
+message here, and capture -> the service's countdown (the dialog event of that frame), p50 / p99.
+
+One session per ``--gate`` value, same run, same inputs: idle, name, the six points, validate,
+ready, the scan with ``--stops`` stops (a save at each halt), done, idle again.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import pathlib
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+import wave
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DATA = ROOT / "tests" / "data" / "hand_gestures"
+WIDTH, HEIGHT, FPS = 1280, 720, 30.0
+FX = FY = 610.0
+CX, CY = (WIDTH - 1) / 2, (HEIGHT - 1) / 2
+# the box the person teaches, in the camera's optical frame (x right, y down, z forward), metres
+POINTS_M = {"P0": (-0.3, 0.0, 1.0), "P1": (-0.3, -0.2, 1.0), "P2": (0.0, -0.2, 1.0),
+            "P3": (0.0, -0.2, 1.25), "Aux1": (-0.2, -0.2, 1.0), "Aux2": (-0.1, -0.2, 1.0)}
+PHASE_OF = {"idle": "idle", "name": "name", "clash": "name", "validate": "validate", "rejected": "validate",
+            "ready": "ready", "scan": "scan", "save": "save", "done": "done", "paused": "paused",
+            **{p: "pointing" for p in POINTS_M}}
+PHASES = ("idle", "name", "pointing", "validate", "ready", "scan", "save", "done")
+PROCS = ("camera", "hands", "speech", "service")
+SAMPLE_S = 0.25
+RELEASE_S = 0.5                 # after each state change the left hand is open this long
+TICK_S = os.sysconf("SC_CLK_TCK")
+
+
+# ------------------------------------------------------------------ pinned inputs
+
+def _rgb(name: str) -> np.ndarray:
+    import cv2
+    return cv2.cvtColor(cv2.imread(str(DATA / name)), cv2.COLOR_BGR2RGB)
+
+
+def make_frames(out: pathlib.Path) -> None:
+    """The camera's frames per dialog state, into ``out`` (an .npz): found by running the real model."""
+    import cv2
+
+    from labelbot.drivers.hands_split import hand_tracker
+    pointing = cv2.resize(_rgb("point_index_03.jpg")[100:600, 20:300], None, fx=0.8, fy=0.8,
+                          interpolation=cv2.INTER_AREA)
+    fist = _rgb("fist_01.jpg")[207:521, 490:765]
+    palm = _rgb("open_palm_02.jpg")[219:600, 470:760]
+    rng = np.random.default_rng(17)
+    background = rng.normal(120, 12, (HEIGHT, WIDTH, 3)).clip(0, 255).astype(np.uint8)
+
+    def compose(tip_uv: np.ndarray, tip_offset: np.ndarray, with_fist: bool = True) -> np.ndarray:
+        """The right index tip at ``tip_uv``; the left hand a fist, or open."""
+        im = background.copy()
+        u0, v0 = (np.round(tip_uv - tip_offset)).astype(int)
+        h, w = pointing.shape[:2]
+        a0, b0, a1, b1 = max(u0, 0), max(v0, 0), min(u0 + w, WIDTH), min(v0 + h, HEIGHT)
+        im[b0:b1, a0:a1] = pointing[b0 - v0:b1 - v0, a0 - u0:a1 - u0]
+        left = fist if with_fist else palm
+        im[300:300 + left.shape[0], 950:950 + left.shape[1]] = left
+        return im
+
+    tracker = hand_tracker(None, split=True)
+    probe = np.array([300.0, 200.0])
+    obs = None
+    for k in range(3):
+        obs = tracker.detect(compose(probe, np.zeros(2)), 1_000_000_000 + k * 33_333_333, k)
+    right = obs.hand("right") if obs else None
+    tracker.close()
+    if right is None:
+        raise SystemExit("the hand model found no right hand in the pinned pointing photo")
+    offset = right.landmarks_px[8] - probe                     # the fingertip inside the pasted photo
+    frames: dict[str, np.ndarray] = {}
+    for name, (x, y, z) in POINTS_M.items():
+        tip = np.array([CX + FX * x / z, CY + FY * y / z])
+        frames[f"{name}_color"] = compose(tip, offset)
+        frames[f"{name}_depth"] = np.full((HEIGHT, WIDTH), int(round(z * 1000)), np.uint16)
+        # before each point's hold the person still has the left hand open (a command fires once per hold)
+        frames[f"{name}_open_color"] = compose(tip, offset, with_fist=False)
+        frames[f"{name}_open_depth"] = frames[f"{name}_depth"]
+    # the other states: hands up at P1's place, a box (front face at 1.0 m) before a wall at 1.6 m
+    scene = np.full((HEIGHT, WIDTH), 1600, np.uint16)
+    u = [CX + FX * x / 1.0 for x in (-0.3, 0.0)]
+    v = [CY + FY * y / 1.0 for y in (-0.2, 0.0)]
+    scene[int(v[0]):int(v[1]), int(u[0]):int(u[1])] = 1000
+    frames["other_color"] = frames["P1_color"]
+    frames["other_depth"] = scene
+    frames["other_open_color"] = frames["P1_open_color"]
+    frames["other_open_depth"] = scene
+    np.savez(out, **frames)
+
+
+def make_noise_wav(path: pathlib.Path, seconds: float) -> None:
+    """Pinned low room noise (about -50 dBFS), 16 kHz mono 16-bit, what an idle microphone hears."""
+    rng = np.random.default_rng(5)
+    samples = (rng.normal(0.0, 100.0, int(seconds * 16000))).clip(-32768, 32767).astype("<i2")
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(16000)
+        w.writeframes(samples.tobytes())
+
+
+def write_configs(tmp: pathlib.Path, gate: bool, stops: int) -> tuple[pathlib.Path, pathlib.Path]:
+    from labelbot.wire.bus import free_port
+    robot = f"cpu{uuid.uuid4().hex[:6]}"
+    port = free_port()
+    common = (f'[robot]\nname = "{robot}"\n[zenoh]\nport = {port}\n'
+              f'[dataset]\nroot = "{tmp / "data"}"\n'
+              f'[geometry]\ncontact = "centre"\n'          # the frames' depth is a plane at the fingertip
+              f'[scan]\nplan = "around"\ncount = {stops}\n')
+    hands = f'gate = {"true" if gate else "false"}\n'
+    service = tmp / "service.toml"
+    service.write_text(common + '[camera]\ndriver = "zenoh"\n[hands]\ndriver = "zenoh"\n' + hands
+                       + '[speech]\ndriver = "zenoh"\n[slam]\ndriver = "zenoh"\n[base]\ndriver = "zenoh"\n')
+    drivers = tmp / "drivers.toml"
+    drivers.write_text(common + '[hands]\ndriver = "mediapipe"\n' + hands + '[speech]\ndriver = "pocketsphinx"\n')
+    return service, drivers
+
+
+# ------------------------------------------------------------------ the camera process
+
+def camera_process(config: str, frames_path: str) -> int:
+    """Publishes the frame of the dialog state it last heard, 30 fps, stamped when sent."""
+    from labelbot.drivers.interfaces import Camera
+    from labelbot.drivers.zenoh_io import publish_driver
+    from labelbot.service.runtime.config import load_config
+    from labelbot.wire import messages as msg
+    from labelbot.wire.bus import Bus, service_endpoints
+    from labelbot.wire.types import CameraIntrinsics, RGBDFrame
+
+    cfg = load_config(config)
+    data = np.load(frames_path)
+    intr = CameraIntrinsics.from_pinhole(WIDTH, HEIGHT, FX, FY, CX, CY)
+    frames = {key: (data[f"{key}_color"], data[f"{key}_depth"])
+              for name in (*POINTS_M, "other") for key in (name, f"{name}_open")}
+    state = ["idle"]
+    changed = [0.0]                 # when the state last changed (monotonic)
+
+    def on_state(s: dict) -> None:
+        if s["state"] != state[0]:
+            state[0], changed[0] = s["state"], time.monotonic()
+    stop = threading.Event()
+
+    class StateCamera(Camera):
+        @property
+        def intrinsics(self) -> CameraIntrinsics:
+            return intr
+
+        def start(self, sink) -> None:
+            def run() -> None:
+                seq, t_next = 0, time.monotonic()
+                while not stop.is_set():
+                    name = state[0] if state[0] in POINTS_M else "other"
+                    if time.monotonic() - changed[0] < RELEASE_S:
+                        name += "_open"
+                    color, depth = frames[name]
+                    sink(RGBDFrame(stamp_ns=time.time_ns(), color_rgb=color, depth_mm=depth, intrinsics=intr,
+                                   frame_id="camera_color_optical_frame", seq=seq))
+                    seq += 1
+                    t_next += 1.0 / FPS
+                    stop.wait(max(0.0, t_next - time.monotonic()))
+            self._thread = threading.Thread(target=run, daemon=True)
+            self._thread.start()
+
+        def stop(self) -> None:
+            stop.set()
+            self._thread.join(5.0)
+
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_endpoints(cfg)[0], connect_timeout_s=0.5) as bus:
+        bus.subscribe("dialog_state", on_state, lambda r: msg.decode_json(r.payload, "dialog_state"))
+        with publish_driver(bus, StateCamera()):
+            stop.wait()
+    return 0
+
+
+# ------------------------------------------------------------------ measuring
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc/<pid>/stat)."""
+    try:
+        fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / TICK_S
+
+
+def pct(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+class World:
+    """SLAM, the base and the person, as this script plays them; records state, CPU and latency."""
+
+    def __init__(self, bus) -> None:
+        from labelbot.wire import messages as msg
+        self.bus, self.msg = bus, msg
+        self.lock = threading.Condition()
+        self.state: str | None = None
+        self.states: list[tuple[float, str]] = []
+        self.goal: tuple[int, float] | None = None       # goal id, time it was received
+        self.stop = threading.Event()
+        self.hands_latency_ms: list[tuple[str, float]] = []
+        self.countdown_latency_ms: list[float] = []
+        self.last_hands_stamp: int | None = None
+        self.heard: list[str] = []
+        self.seen: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
+        bus.subscribe("dialog_state", self._on_state, lambda r: msg.decode_json(r.payload, "dialog_state"))
+        bus.subscribe("hands", self._on_hands, lambda r: msg.hands_from_json(r.payload))
+        bus.subscribe("countdown", self._on_countdown, lambda r: msg.decode_json(r.payload, "countdown"))
+        bus.subscribe("base_goal", self._on_goal)
+        bus.subscribe("speech", self._on_speech, lambda r: msg.utterance_from_json(r.payload))
+        self.tokens = [bus.declare_alive("slam"), bus.declare_alive("base")]
+        self.threads = [threading.Thread(target=self._publish_loop, daemon=True)]
+        for t in self.threads:
+            t.start()
+
+    def _on_state(self, s: dict) -> None:
+        with self.lock:
+            if s["state"] != self.state:
+                self.states.append((time.monotonic(), s["state"]))
+            self.state = s["state"]
+            self.lock.notify_all()
+
+    def _on_hands(self, obs) -> None:
+        now = time.time_ns()
+        with self.lock:
+            self.last_hands_stamp = obs.stamp_ns
+            self.hands_latency_ms.append((self.state or "", (now - obs.stamp_ns) / 1e6))
+            self.seen[self.state or ""][tuple(sorted(h.handedness for h in obs.hands))] += 1
+
+    def _on_countdown(self, c: dict) -> None:
+        with self.lock:
+            if self.last_hands_stamp is not None and PHASE_OF.get(self.state or "") == "pointing":
+                self.countdown_latency_ms.append((c["stamp_ns"] - self.last_hands_stamp) / 1e6)
+
+    def _on_goal(self, rec) -> None:
+        with self.lock:
+            if rec.deleted:
+                self.goal = None
+            else:
+                self.goal = (self.msg.base_goal_from_cdr(rec.payload, rec.attachment).goal_id, time.monotonic())
+
+    def _on_speech(self, u) -> None:
+        if u.source != "cpu_budget":
+            self.heard.append(u.text)
+
+    def _publish_loop(self) -> None:
+        from labelbot.wire.types import OdometrySample, SlamPose
+        msg = self.msg
+        pose = np.eye(4)
+        t_next = time.monotonic()
+        while not self.stop.is_set():
+            now_ns = time.time_ns()
+            self.bus.publish("slam_pose", msg.slam_pose_to_cdr(SlamPose(stamp_ns=now_ns, T_world_camerabase=pose)))
+            with self.lock:
+                goal = self.goal
+            moving = goal is not None and time.monotonic() - goal[1] < 3.0
+            payload, att = msg.odometry_to_cdr(OdometrySample(now_ns, 0.3 if moving else 0.0, 0.0,
+                                                              goal_id=goal[0] if goal else None))
+            self.bus.publish("base_odom", payload, attachment=att)
+            t_next += 1.0 / FPS
+            self.stop.wait(max(0.0, t_next - time.monotonic()))
+
+    def close(self) -> None:
+        self.stop.set()
+        for t in self.threads:
+            t.join(5.0)
+
+    def say(self, text: str) -> None:
+        from labelbot.wire.types import Utterance
+        self.bus.publish("speech", self.msg.utterance_to_json(Utterance(time.time_ns(), text, True, "cpu_budget")),
+                         self.msg.JSON)
+
+    def wait_state(self, states: tuple[str, ...], timeout_s: float) -> str:
+        with self.lock:
+            if not self.lock.wait_for(lambda: self.state in states, timeout=timeout_s):
+                print({k: dict(v) for k, v in self.seen.items()}, file=sys.stderr)
+                raise SystemExit(f"the dialog did not reach {' / '.join(states)} within {timeout_s:g} s "
+                                 f"(it is in {self.state}; states so far: {[s for _, s in self.states]})")
+            return self.state or ""
+
+
+def run_session(gate: bool, idle_s: float, stops: int, frames_path: pathlib.Path, wav: pathlib.Path,
+                tmp: pathlib.Path) -> dict:
+    from labelbot.service.runtime.config import load_config
+    from labelbot.service.runtime.remote import ControlClient
+    from labelbot.wire.bus import Bus
+
+    run_dir = tmp / ("gate_on" if gate else "gate_off")
+    run_dir.mkdir()
+    service_cfg, drivers_cfg = write_configs(run_dir, gate, stops)
+    env = {**os.environ, "XDG_RUNTIME_DIR": str(run_dir)}
+    cli = [sys.executable, "-m", "labelbot.service.cli"]
+    logs = {k: open(run_dir / f"{k}.log", "w") for k in PROCS}
+    procs: dict[str, subprocess.Popen] = {}
+    samples: list[tuple[float, str | None, dict[str, float]]] = []
+    cfg = load_config(service_cfg)
+    try:
+        # the drivers first (zenoh retries their connection), so the service finds the camera at start
+        procs["camera"] = subprocess.Popen([sys.executable, __file__, "--role", "camera", "--config",
+                                            str(drivers_cfg), "--frames", str(frames_path)], env=env,
+                                           stdout=logs["camera"], stderr=subprocess.STDOUT)
+        procs["hands"] = subprocess.Popen([*cli, "driver", "hands", "--config", str(drivers_cfg)], env=env,
+                                          stdout=logs["hands"], stderr=subprocess.STDOUT)
+        procs["speech"] = subprocess.Popen([*cli, "driver", "speech", "--config", str(drivers_cfg),
+                                            "--input", str(wav)], env=env,
+                                           stdout=logs["speech"], stderr=subprocess.STDOUT)
+        time.sleep(2.0)
+        procs["service"] = subprocess.Popen([*cli, "run", "--config", str(service_cfg)], env=env,
+                                            stdout=logs["service"], stderr=subprocess.STDOUT)
+        with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=(f"tcp/127.0.0.1:{cfg.zenoh.port}",)) as bus:
+            world = World(bus)
+            try:
+                for kind in PROCS:
+                    if not bus.wait_alive(kind, 90.0):
+                        raise SystemExit(f"the {kind} process did not start: "
+                                         f"{(run_dir / f'{kind}.log').read_text()[-2000:]}")
+                world.wait_state(("idle",), 30.0)
+                time.sleep(3.0)            # the model loads on the first frames: not part of any phase
+
+                sampling = threading.Event()
+
+                def sample_loop() -> None:
+                    while not sampling.is_set():
+                        with world.lock:
+                            state = world.state
+                        samples.append((time.monotonic(), state, {k: cpu_seconds(p.pid) for k, p in procs.items()}))
+                        sampling.wait(SAMPLE_S)
+                sampler = threading.Thread(target=sample_loop, daemon=True)
+                sampler.start()
+                t_start = time.monotonic()
+                time.sleep(idle_s)
+                world.say("start")
+                world.wait_state(("name",), 10.0)
+                time.sleep(5.0)
+                world.say("mug end")
+                world.wait_state(("P0",), 10.0)
+                if world.wait_state(("ready", "rejected"), 90.0) == "rejected":
+                    raise SystemExit("the box was rejected: the pinned points do not make a box")
+                time.sleep(2.0)
+                ControlClient(bus).request("scan", None, 10.0)
+                world.wait_state(("done",), 60.0 + 10.0 * stops)
+                world.wait_state(("idle",), 30.0)
+                time.sleep(5.0)
+                sampling.set()
+                sampler.join()
+                session_s = time.monotonic() - t_start
+            finally:
+                world.close()
+            stamps_views = len(list((run_dir / "data").rglob("color.png")))
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in procs.values():
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        for f in logs.values():
+            f.close()
+    return summarize(gate, samples, world, session_s, stamps_views)
+
+
+def summarize(gate: bool, samples, world: World, session_s: float, views: int) -> dict:
+    per_phase: dict[str, dict[str, float]] = {p: {k: 0.0 for k in PROCS} for p in PHASES}
+    time_in: dict[str, float] = {p: 0.0 for p in PHASES}
+    windows: list[tuple[str, float]] = []            # (phase, total cores over one sample interval)
+    for (t0, state, c0), (t1, _, c1) in zip(samples, samples[1:]):
+        phase = PHASE_OF.get(state or "", "idle")
+        if phase not in per_phase:
+            continue
+        dt = t1 - t0
+        time_in[phase] += dt
+        total = 0.0
+        for k in PROCS:
+            d = c1[k] - c0[k]
+            per_phase[phase][k] += d
+            total += d
+        windows.append((phase, total / dt))
+    cores = {p: {k: (per_phase[p][k] / time_in[p] if time_in[p] else float("nan")) for k in PROCS}
+             for p in PHASES}
+    all_time = sum(time_in.values())
+    session = {k: sum(per_phase[p][k] for p in PHASES) / all_time for k in PROCS}
+    # peak while pointing: the highest 1 s mean (4 consecutive samples) of all processes together
+    point = [c for p, c in windows if p == "pointing"]
+    per_s = int(round(1.0 / SAMPLE_S))
+    peak = max((statistics.fmean(point[i:i + per_s]) for i in range(max(1, len(point) - per_s + 1))),
+               default=float("nan"))
+    pointing_lat = [ms for s, ms in world.hands_latency_ms if PHASE_OF.get(s) == "pointing"]
+    return {"gate": gate, "seconds": time_in, "cores": cores, "session": session,
+            "session_total": sum(session.values()), "pointing_peak_1s": peak, "session_s": session_s,
+            "views": views, "states": [s for _, s in world.states],
+            "hands_latency_pointing_ms": {"n": len(pointing_lat), "p50": pct(pointing_lat, 50),
+                                          "p99": pct(pointing_lat, 99)},
+            "countdown_latency_ms": {"n": len(world.countdown_latency_ms),
+                                     "p50": pct(world.countdown_latency_ms, 50),
+                                     "p99": pct(world.countdown_latency_ms, 99)},
+            "hands_messages": {p: sum(1 for s, _ in world.hands_latency_ms if PHASE_OF.get(s) == p) for p in PHASES},
+            "speech_heard_from_noise": list(world.heard)}
+
+
+def print_result(r: dict) -> None:
+    print(f"\n[hands] gate = {'true' if r['gate'] else 'false'}: session {r['session_s']:.0f} s, "
+          f"{r['views']} views saved; states: {' '.join(r['states'])}")
+    print("| phase | seconds | camera | hands | speech | service | total | hands msgs / s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for p in PHASES:
+        secs = r["seconds"][p]
+        if not secs:
+            continue
+        c = r["cores"][p]
+        print(f"| {p} | {secs:.1f} | " + " | ".join(f"{c[k]:.2f}" for k in PROCS)
+              + f" | **{sum(c.values()):.2f}** | {r['hands_messages'][p] / secs:.1f} |")
+    s = r["session"]
+    print(f"| session | {sum(r['seconds'].values()):.1f} | " + " | ".join(f"{s[k]:.2f}" for k in PROCS)
+          + f" | **{r['session_total']:.2f}** | |")
+    h, c = r["hands_latency_pointing_ms"], r["countdown_latency_ms"]
+    print(f"pointing: peak 1 s {r['pointing_peak_1s']:.2f} cores; capture -> hands message p50 {h['p50']:.0f} / "
+          f"p99 {h['p99']:.0f} ms (n={h['n']}); hands -> countdown p50 {c['p50']:.1f} / p99 {c['p99']:.1f} ms "
+          f"(n={c['n']}); pocketsphinx heard in the noise: {r['speech_heard_from_noise'] or 'nothing'}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--gate", default="on,off", help="sessions to run: on, off or both (on,off)")
+    ap.add_argument("--idle-s", type=float, default=20.0, help="idle time before 'start'")
+    ap.add_argument("--stops", type=int, default=3, help="scan stops after the labeling spot")
+    ap.add_argument("--json", help="write the results here too")
+    ap.add_argument("--workdir", help="keep the sessions, configs and process logs here (default: a temporary folder)")
+    ap.add_argument("--role", default="main", choices=("main", "camera"), help=argparse.SUPPRESS)
+    ap.add_argument("--config", help=argparse.SUPPRESS)
+    ap.add_argument("--frames", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.role == "camera":
+        return camera_process(args.config, args.frames)
+    gates = [g.strip() for g in args.gate.split(",")]
+    if not gates or any(g not in ("on", "off") for g in gates):
+        print("cpu_budget: --gate takes on, off or on,off", file=sys.stderr)
+        return 2
+    load0 = os.getloadavg()
+    print(f"machine: {os.cpu_count()} cores; load average {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f}; "
+          f"camera {WIDTH}x{HEIGHT} at {FPS:.0f} fps")
+    results = []
+    with tempfile.TemporaryDirectory(prefix="cpu_budget_") as tmp_name:
+        tmp = pathlib.Path(args.workdir or tmp_name)
+        tmp.mkdir(parents=True, exist_ok=True)
+        frames_path = tmp / "frames.npz"
+        make_frames(frames_path)
+        wav = tmp / "noise.wav"
+        make_noise_wav(wav, 600.0)
+        for g in gates:
+            r = run_session(g == "on", args.idle_s, args.stops, frames_path, wav, tmp)
+            print_result(r)
+            results.append(r)
+    load1 = os.getloadavg()
+    print(f"\nload average at the end {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f}")
+    if args.json:
+        pathlib.Path(args.json).write_text(json.dumps({"load": [load0, load1], "runs": results}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
