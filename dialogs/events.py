@@ -36,7 +36,8 @@ def _array(obj: object, name: str, shape: tuple[int | None, ...], allow_none: bo
 class HandInput:
     """One hand of the person: ``landmarks`` (21, 2) px, MediaPipe order; ``score`` the
     tracker's confidence; ``fingertip_px`` (2,) the index tip; ``fingertip_m`` (3,) the
-    service's 3D index tip in the camera frame, or None when depth had no reading."""
+    service's 3D index tip in the camera frame, or None when depth had no reading (the service
+    reads it for the right hand only: the left hand confirms, it never points)."""
 
     landmarks: np.ndarray
     score: float = 1.0

@@ -60,19 +60,23 @@ class GestureResult:
 
 def _ramp(x: float, lo: float, hi: float) -> float:
     """0 at ``lo``, 1 at ``hi``, clipped (works for lo > hi too)."""
-    return float(np.clip((x - lo) / (hi - lo), 0.0, 1.0))
+    return min(max((x - lo) / (hi - lo), 0.0), 1.0)
 
 
 def _bend_deg(points: np.ndarray) -> float:
     """Sum of the unsigned turning angles along a polyline, degrees."""
-    seg = np.diff(points, axis=0)
-    norms = np.linalg.norm(seg, axis=1)
-    total = 0.0
-    for a, b, na, nb in zip(seg[:-1], seg[1:], norms[:-1], norms[1:]):
-        if na < 1e-9 or nb < 1e-9:
-            continue  # a degenerate segment carries no direction
-        total += float(np.degrees(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0))))
-    return total
+    return float(_bends_deg(points[None])[0])
+
+
+def _bends_deg(chains: np.ndarray) -> np.ndarray:
+    """:func:`_bend_deg` of each polyline of ``chains`` ``(K, N, D)`` at once, ``(K,)`` degrees."""
+    seg = np.diff(chains, axis=1)
+    norms = np.sqrt(np.einsum("kij,kij->ki", seg, seg))
+    na, nb = norms[:, :-1], norms[:, 1:]
+    ok = (na >= 1e-9) & (nb >= 1e-9)          # a degenerate segment carries no direction
+    dots = np.einsum("kij,kij->ki", seg[:, :-1], seg[:, 1:])
+    cos = np.clip(dots / np.where(ok, na * nb, 1.0), -1.0, 1.0)
+    return np.where(ok, np.degrees(np.arccos(cos)), 0.0).sum(axis=1)
 
 
 def _as_landmarks(landmarks: npt.ArrayLike) -> np.ndarray:
@@ -90,26 +94,29 @@ def palm_size(landmarks: npt.ArrayLike) -> float:
     return float(np.mean([np.linalg.norm(pts[i] - pts[0]) for i in (5, 9, 13, 17)]))
 
 
+_LONG_CHAINS = np.array([(0, *chain) for chain in _CHAINS.values()])   # wrist, MCP, PIP, DIP, tip
+
+
 def finger_extension(landmarks: npt.ArrayLike) -> dict[str, float]:
     """Extension 0 (curled) .. 1 (extended) of each finger, keys in ``FINGERS`` order."""
     pts = _as_landmarks(landmarks)
-    palm = palm_size(pts)
+    rel = pts - pts[0]                                   # from the wrist
+    dist = np.sqrt(np.einsum("ij,ij->i", rel, rel))      # wrist -> each landmark
+    palm = float(np.mean(dist[[5, 9, 13, 17]]))
     if palm < 1e-6:
         raise ValueError("landmarks are degenerate: the palm has zero size")
-    wrist = pts[0]
     out: dict[str, float] = {}
 
-    tip = pts[4]
-    to_fingers = min(float(np.linalg.norm(tip - pts[j])) for j in (6, 7, 10, 11)) / palm
-    to_mcp = float(np.linalg.norm(tip - pts[9])) / palm
-    out["thumb"] = 0.5 * (_ramp(to_fingers, _THUMB_TO_FINGERS_FOLDED, _THUMB_TO_FINGERS_EXTENDED)
-                          + _ramp(to_mcp, _THUMB_TO_MCP_FOLDED, _THUMB_TO_MCP_EXTENDED))
+    to_joints = pts[[6, 7, 10, 11, 9]] - pts[4]
+    thumb = np.sqrt(np.einsum("ij,ij->i", to_joints, to_joints)) / palm
+    out["thumb"] = 0.5 * (_ramp(float(thumb[:4].min()), _THUMB_TO_FINGERS_FOLDED, _THUMB_TO_FINGERS_EXTENDED)
+                          + _ramp(float(thumb[4]), _THUMB_TO_MCP_FOLDED, _THUMB_TO_MCP_EXTENDED))
 
-    for name, (mcp, pip, dip, ftip) in _CHAINS.items():
-        reach = float(np.linalg.norm(pts[ftip] - wrist)) / max(float(np.linalg.norm(pts[pip] - wrist)), 1e-9)
+    bends = _bends_deg(pts[_LONG_CHAINS])
+    for k, (name, (_mcp, pip, _dip, ftip)) in enumerate(_CHAINS.items()):
+        reach = float(dist[ftip]) / max(float(dist[pip]), 1e-9)
         reach_cue = _ramp(reach, _REACH_CURLED, _REACH_EXTENDED)
-        bend = _bend_deg(pts[[0, mcp, pip, dip, ftip]])
-        bend_cue = _ramp(bend, _BEND_CURLED_DEG, _BEND_EXTENDED_DEG)
+        bend_cue = _ramp(float(bends[k]), _BEND_CURLED_DEG, _BEND_EXTENDED_DEG)
         out[name] = min(reach_cue, bend_cue)
     return out
 

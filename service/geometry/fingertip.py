@@ -6,6 +6,7 @@ falls back to the DIP/PIP joint carried to the tip by MediaPipe's metric hand sh
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TypedDict, Unpack
 
@@ -42,6 +43,14 @@ class DepthOptions(TypedDict, total=False):
     foreground_m: float
 
 
+@functools.cache
+def _disc(r: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel offsets (du, dv) of the disc of radius ``r``, row by row."""
+    dv, du = np.mgrid[-r:r + 1, -r:r + 1]
+    disc = du * du + dv * dv <= r * r
+    return du[disc], dv[disc]
+
+
 def fingertip_point(depth_mm: np.ndarray, px_uv: npt.ArrayLike, intr: CameraIntrinsics, radius_px: int = 3,
                     min_depth_m: float = 0.25, max_depth_m: float = 5.0,
                     min_valid: int = 3, foreground_m: float = 0.03) -> DepthPoint:
@@ -68,13 +77,14 @@ def fingertip_point(depth_mm: np.ndarray, px_uv: npt.ArrayLike, intr: CameraIntr
     h, w = depth.shape
     if not (0 <= ui < w and 0 <= vi < h):
         return DepthPoint(None, float("nan"), 0, 0, f"pixel ({u:.1f}, {v:.1f}) is outside the {w}x{h} image")
-    r = int(radius_px)
-    dv, du = np.mgrid[-r:r + 1, -r:r + 1]
-    disc = du * du + dv * dv <= r * r
-    uu, vv = ui + du[disc], vi + dv[disc]
-    inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
-    n_total = int(disc.sum())
-    z_m = depth[vv[inside], uu[inside]].astype(np.float64) * 0.001
+    du, dv = _disc(int(radius_px))
+    n_total = du.size
+    if radius_px <= ui < w - radius_px and radius_px <= vi < h - radius_px:
+        z_m = depth[vi + dv, ui + du] * 0.001            # the whole disc is inside (the usual case)
+    else:
+        uu, vv = ui + du, vi + dv
+        inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+        z_m = depth[vv[inside], uu[inside]] * 0.001
     ok = np.isfinite(z_m) & (z_m > 0) & (z_m >= min_depth_m) & (z_m <= max_depth_m)
     n_valid = int(ok.sum())
     if n_valid < min_valid:

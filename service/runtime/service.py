@@ -319,7 +319,7 @@ class LabelingService:
             return None
         tip_px = np.asarray(hand.landmarks_px[8], dtype=float)
         tip_m = None
-        if frame is not None:
+        if frame is not None and side == "right":        # only the right index points (docs/dialog.md)
             depth_point = cam.finger_point(frame.depth_mm, hand.landmarks_px, hand.world_m, frame.intrinsics,
                                            contact=self.settings.contact)
             tip_m = depth_point.point_m
