@@ -79,6 +79,18 @@ def bench(n_objects: int, width: int, height: int, repeat: int, tmp: pathlib.Pat
             t = ms(lambda: cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, level]))
             cells.append(f"{t:7.1f} ({path.stat().st_size / 1e6:4.2f})")
         print(f"    {name:38s} " + "".join(f"{c:>16s}" for c in cells))
+    # CPU time of the encoding thread alone: what a save costs the robot, whatever else runs
+    print("  PNG encode, CPU ms of the thread (median):  " + "".join(f"{f'level {k}':>16s}" for k in (0, 1, 3, 6)))
+    for name, img in (("color", bgr), ("depth", frame.depth_mm)):
+        cells = []
+        for level in (0, 1, 3, 6):
+            cpu = []
+            for _ in range(repeat):
+                t0 = time.thread_time()
+                cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, level])
+                cpu.append(time.thread_time() - t0)
+            cells.append(f"{1e3 * statistics.median(cpu):7.1f}")
+        print(f"    {name:38s} " + "".join(f"{c:>16s}" for c in cells))
 
     ours = ms(lambda: write_ply(tmp / "ours.ply", pts, cols))
 
@@ -96,16 +108,20 @@ def bench(n_objects: int, width: int, height: int, repeat: int, tmp: pathlib.Pat
     print(f"  crop {n_objects} box(es): numpy {ms(lambda: crops('numpy')):.1f} ms vs open3d "
           f"{ms(lambda: crops('open3d')):.1f} ms")
 
-    for label, level, parallel, cloud in (("before: serial PNGs, level 1", 1, False, "ply"),
-                                          ("PNGs on 2 threads, level 1", 1, True, "ply"),
-                                          ("serial, level 0 (raw) PNGs", 0, False, "ply"),
-                                          ("2 threads, level 0, scene.ply (12-14)", 0, True, "ply"),
-                                          ("2 threads, level 0, cloud on demand", 0, True, "on_demand"),
-                                          ("2 threads, level 1, cloud on demand", 1, True, "on_demand")):
+    # (label, color level, depth level, 2 threads, scene cloud)
+    for label, level, dlevel, parallel, cloud in (
+            ("before: serial PNGs, level 1", 1, 1, False, "ply"),
+            ("PNGs on 2 threads, level 1", 1, 1, True, "ply"),
+            ("serial, level 0 (raw) PNGs", 0, 0, False, "ply"),
+            ("2 threads, level 0, scene.ply (12-14)", 0, 0, True, "ply"),
+            ("2 threads, level 0, cloud on demand", 0, 0, True, "on_demand"),
+            ("2 threads, level 1, cloud on demand", 1, 1, True, "on_demand"),
+            ("2 threads, color 0 depth 1, on demand", 0, 1, True, "on_demand")):
         stages: dict[str, list[float]] = {}
-        sid = f"b{n_objects}{level}{parallel:d}{cloud}"
+        sid = f"b{n_objects}{level}{dlevel}{parallel:d}{cloud}"
         with SessionWriter(tmp / "data", frame.intrinsics, objects, session_id=sid) as w:
-            w.png_compression, w.parallel, w.scene_cloud = level, parallel, cloud
+            w.png_compression, w.depth_png_compression = level, dlevel
+            w.parallel, w.scene_cloud = parallel, cloud
             for _ in range(repeat):
                 w.write_view(frame, T, labels)   # labels precomputed, as the runtime does
                 for k, v in w.last_timings.items():

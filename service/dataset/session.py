@@ -405,6 +405,9 @@ def load_session(path: str | os.PathLike) -> Session:
 # PNG zlib level of color.png / depth.png: level 0 (stored, no deflate) is 2-3x faster than level 1
 # and costs ~2.5 MB more per view, little next to the 13.8 MB scene PLY (docs/benchmarks.md).
 PNG_COMPRESSION = 0
+# depth.png at level 1: 1.85 -> 0.53 MB per 1280x720 view for ~15 ms more CPU of its encoding thread,
+# while level 1 on color.png saves 0.83 MB for ~55 ms (benchmarks/save_view.py, docs/benchmarks.md)
+DEPTH_PNG_COMPRESSION = 1
 _ENCODER: concurrent.futures.ThreadPoolExecutor | None = None
 
 
@@ -439,11 +442,12 @@ class SessionWriter:
     views are listed, numbering continues and ``objects`` with the same id are updated.
     One writer per session at a time (a lock file enforces that).
 
-    ``png_compression`` is the zlib level of color.png/depth.png; ``parallel`` encodes the two
+    ``png_compression`` / ``depth_png_compression`` are the zlib levels of color.png / depth.png; ``parallel`` encodes the two
     PNGs on worker threads while the PLYs are written (same files, shorter wait).
     """
 
     png_compression: int = PNG_COMPRESSION
+    depth_png_compression: int = DEPTH_PNG_COMPRESSION
     parallel: bool = True
     scene_cloud: str = "on_demand"       # one of SCENE_CLOUD_MODES
 
@@ -634,7 +638,8 @@ class SessionWriter:
                 atomic_write_bytes(tmp_dir / "color.png", _encode(".png", cv2.cvtColor(color, cv2.COLOR_RGB2BGR), png))
 
             def depth_png() -> None:
-                atomic_write_bytes(tmp_dir / "depth.png", _encode(".png", depth, png))
+                atomic_write_bytes(tmp_dir / "depth.png", _encode(".png", depth, [cv2.IMWRITE_PNG_COMPRESSION,
+                                                                                   int(self.depth_png_compression)]))
 
             if self.parallel:
                 pending = [(stage, _encoder().submit(_timed, job)) for stage, job in
