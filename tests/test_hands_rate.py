@@ -171,3 +171,48 @@ def test_the_hands_driver_follows_the_dialog_state_on_the_bus():
             send(photo_frames(15, 20_000_000_000))
             time.sleep(0.5)
             assert rate.skipped == skipped                   # pointing: every frame goes to the model
+
+
+class _Quiet:
+    """Speech, SLAM and base that say nothing (none is needed to sit in idle)."""
+
+    def start(self, sink) -> None:
+        pass
+
+    def stop(self) -> None:
+        pass
+
+
+def test_the_service_gates_its_own_tracker_by_its_dialog_state(tmp_path):
+    from labelbot.drivers.camera_replay import ReplayCamera
+    from labelbot.drivers.interfaces import Base, Slam, Speech
+    from labelbot.service.runtime.service import LabelingService, ServiceSettings
+
+    class Quiet(_Quiet, Speech, Slam):
+        pass
+
+    class NoBase(_Quiet, Base):
+        def send_goal(self, goal) -> None:
+            pass
+
+        def cancel(self) -> None:
+            pass
+
+    camera = ReplayCamera(DATA.parent / "rgbd_slambook2", rate_hz=30.0, loop=True, restamp=True)
+    rate = HandsRate(FULL, low_rate_hz=3.0)
+    tracker = MediaPipeHandTracker(mode="video")
+    service = LabelingService(ServiceSettings(dataset_root=str(tmp_path / "data")), camera=camera, speech=Quiet(),
+                              slam=Quiet(), base=NoBase(), tracker=tracker, hands_rate=rate)
+    service.start()
+    try:
+        deadline = time.monotonic() + 60.0
+        while rate.taken + rate.skipped < 30 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert rate.phase == "idle"                      # set by the service when it published idle
+    finally:
+        service.stop()
+    worker = service._hands_worker
+    assert worker is not None and worker.submitted >= 30
+    # frames 33 ms apart, the model on one per 333 ms in idle: most were never queued
+    assert worker.skipped == rate.skipped >= worker.submitted // 2
+    assert worker.processed + worker.dropped == rate.taken
