@@ -134,11 +134,20 @@ class SimWorld:
             return
         self.person.set_dialog_state(state_name, t)
 
-    def object_visibility(self, t_s: float | None = None) -> list[float]:
+    def instance_image(self, t_s: float | None = None) -> np.ndarray:
+        """The true instance image ``(H, W)`` uint8 at the true camera of ``t_s``: ``i + 1`` where
+        scene object ``i`` is seen, 0 elsewhere (room, person, nothing), from the renderer's object ids."""
+        ids = self.render_truth_ids(self._t(t_s))
+        if len(self.objects) > 254:
+            raise ValueError("an instance image of uint8 holds at most 254 objects")
+        return np.where(ids >= 0, ids + 1, 0).astype(np.uint8)
+
+    def object_visibility(self, t_s: float | None = None, instances: np.ndarray | None = None) -> list[float]:
         """Per object (scene order): visible pixels / pixels it would cover unoccluded, at the true
-        camera of ``t_s`` (0 when it is out of view), from the renderer's object ids."""
+        camera of ``t_s`` (0 when it is out of view), from the renderer's object ids (``instances``:
+        :meth:`instance_image` of ``t_s`` when the caller has it already)."""
         t = self._t(t_s)
-        ids = self.render_truth_ids(t).ravel()
+        ids = (self.render_truth_ids(t) if instances is None else instances.astype(np.int32) - 1).ravel()
         alone = self.renderer.unoccluded_pixel_counts(self.T_world_camera_true(t))
         visible = np.bincount(ids[ids >= 0], minlength=len(self.objects))
         return [float(visible[i] / alone[i]) if alone[i] else 0.0 for i in range(len(self.objects))]

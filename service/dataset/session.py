@@ -264,6 +264,18 @@ class SessionView:
         points, colors = rgbd_to_cloud(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth, intrinsics, stride=stride)
         return points, colors
 
+    def instances(self) -> np.ndarray | None:
+        """The view's instance image (0 background, k + 1 the k-th object of labels.json), None for a
+        view written without masks."""
+        name = self.labels().get("instances")
+        if not name:
+            return None
+        import cv2
+        ids = cv2.imread(str(self.file(str(name))), cv2.IMREAD_UNCHANGED)
+        if ids is None or ids.ndim != 2:
+            raise DatasetError(f"view {self.id}: cannot read its instance image {name!r}")
+        return ids
+
     def labels(self) -> dict:
         """The parsed labels.json of this view, its objects checked (DatasetError names the field)."""
         data = _read_json(self.labels_path)
@@ -307,6 +319,10 @@ def check_view_labels(data: object, where: str = "labels.json") -> None:
         for key, shape in (("T_camera_object", (4, 4)), ("dimensions_m", (3,)), ("corners_camera_m", (8, 3))):
             if key in entry:
                 _numbers(entry[key], shape, f"{what}.{key}")
+        mask = entry.get("mask")
+        if mask is not None and not (isinstance(mask, dict) and isinstance(mask.get("counts"), list)
+                                     and isinstance(mask.get("size"), list) and len(mask["size"]) == 2):
+            raise DatasetError(f"{what}.mask must be an uncompressed RLE {{size: [H, W], counts: [...]}}")
 
 
 @dataclass
@@ -446,6 +462,7 @@ class SessionWriter:
     png_compression: int = PNG_COMPRESSION
     parallel: bool = True
     scene_cloud: str = "on_demand"       # one of SCENE_CLOUD_MODES
+    masks: str = "grabcut"               # instance masks: one of geometry.masks.MASK_METHODS
 
     def __init__(self, root: str | os.PathLike, camera: CameraIntrinsics, objects: list[LabeledObject],
                  session_id: str | None = None) -> None:
@@ -535,7 +552,8 @@ class SessionWriter:
             try:
                 labels = _read_json(entry / "labels.json")
                 complete = all((entry / f).is_file() for f in VIEW_FILES) and all(
-                    (entry / o["cloud"]).is_file() for o in labels.get("objects", []))
+                    (entry / o["cloud"]).is_file() for o in labels.get("objects", [])) and (
+                    not labels.get("instances") or (entry / str(labels["instances"])).is_file())
                 T = _matrix(labels["T_world_camera"], (4, 4), "T_world_camera")
             except (DatasetError, KeyError, TypeError):
                 continue
@@ -643,6 +661,14 @@ class SessionWriter:
                 timings["color_png"] = _timed(color_png)
                 timings["depth_png"] = _timed(depth_png)
                 t = time.perf_counter()
+            instances = None
+            if self.masks != "off" and view_labels.objects:
+                from labelbot.service.dataset.instances import INSTANCES_FILE, view_instances
+                instances = view_instances(depth, color, view_labels, self.masks)
+                # ids compress to almost nothing: deflate level 1 costs a few ms and saves ~0.9 MB
+                atomic_write_bytes(tmp_dir / INSTANCES_FILE,
+                                   _encode(".png", instances, [cv2.IMWRITE_PNG_COMPRESSION, 1]))
+                t = lap("masks", t)
             preview = draw_preview(color, view_labels)
             self.last_preview = preview
             atomic_write_bytes(tmp_dir / "preview.jpg", _encode(".jpg", cv2.cvtColor(preview, cv2.COLOR_RGB2BGR),
@@ -670,6 +696,12 @@ class SessionWriter:
                 "width": self.camera.width, "height": self.camera.height,
                 "objects": [_object_label_entry(lb, T_world_camera) for lb in view_labels.objects],
             }
+            if instances is not None:
+                from labelbot.service.dataset.instances import INSTANCES_FILE, mask_entry
+                labels["instances"] = INSTANCES_FILE
+                labels["mask_method"] = self.masks
+                for k, entry in enumerate(labels["objects"]):
+                    entry.update(mask_entry(instances, k))
             atomic_write_json(tmp_dir / "labels.json", labels)
             t = lap("labels_json", t)
             fsync_dir(tmp_dir)

@@ -47,6 +47,7 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
             continue
         T_wo_true = np.asarray(t["T_world_object"], float)
         dims_true = np.asarray(t["dimensions_m"], float)
+        true_id = next(i for i, o in enumerate(truth["objects"]) if o["name"] == t["name"]) + 1
         dim_err = dimension_errors(obj.dimensions_m, dims_true)
         entry: dict[str, Any] = {
             "name": obj.name, "true_name": t["name"], "method": obj.method,
@@ -82,9 +83,11 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
                 "true_truncation": float(proj.truncation),
                 "slam_error_m": float(np.linalg.norm(
                     np.asarray(view.T_world_camera)[:3, 3] - np.asarray(tv["T_world_camera"])[:3, 3])),
+                "mask_iou": _mask_iou(session.path, lab, tv, true_id, camera),
             })
-        for key in ("corner_error_m", "iou_3d", "iou_2d"):
+        for key in ("corner_error_m", "iou_3d", "iou_2d", "mask_iou"):
             entry[key] = _stats(v[key] for v in entry["views"])
+        entry["mask_iou_half_shown"] = _median_half_shown(entry["views"])
         objects_report.append(entry)
     return {"session": str(session.path), "objects": objects_report, "n_views": len(session.views)}
 
@@ -105,14 +108,48 @@ def evaluate_sessions(sessions: list[pathlib.Path], truth: dict, targets: list[s
                       for v in truth["views"] for o in v.get("objects", [])
                       if o["visibility"] == 0.0 and (v.get("session"), v["id"], o["name"]) in labeled]
     for o in objects.values():
-        for key in ("corner_error_m", "iou_3d", "iou_2d"):
+        for key in ("corner_error_m", "iou_3d", "iou_2d", "mask_iou"):
             o[key] = _stats(v[key] for v in o["views"])
+        o["mask_iou_half_shown"] = _median_half_shown(o["views"])
         pairs = [(v["visible_fraction"], v["true_visibility"]) for v in o["views"]
                  if v.get("visible_fraction") is not None and v.get("true_visibility") is not None]
         o["visibility_mae"] = float(np.mean([abs(a - b) for a, b in pairs])) if pairs else None
     return {"session": ", ".join(str(p) for p in sessions), "sessions": [str(p) for p in sessions],
             "objects": list(objects.values()), "n_views": sum(r["n_views"] for r in reports),
             "hidden_labeled": hidden_labeled}
+
+
+HALF_SHOWN = 0.5   # mask IoU target: median >= MASK_IOU_TARGET over the views that show half of the object
+MASK_IOU_TARGET = 0.85
+
+
+def shown(view: dict) -> float:
+    """The share of an object a view shows: its true unoccluded share times the share of its true 2D
+    box inside the image."""
+    return (view.get("true_visibility") or 0.0) * (1.0 - (view.get("true_truncation") or 0.0))
+
+
+def _median_half_shown(views: list[dict]) -> dict:
+    """Median mask IoU over the views that show at least half of the object."""
+    ious = [v["mask_iou"] for v in views if v.get("mask_iou") is not None and shown(v) >= HALF_SHOWN]
+    return {"median": float(np.median(ious)) if ious else None, "n": len(ious)}
+
+
+def _mask_iou(session_path: pathlib.Path, lab: dict, truth_view: dict, true_id: int,
+              camera: CameraIntrinsics) -> float | None:
+    """IoU of the object's saved mask with the renderer's true pixels of it (None when the view has
+    no mask or the truth no instance image; 0 when one is empty and the other not)."""
+    from labelbot.service.dataset.instances import object_mask
+    from labelbot.service.geometry.masks import mask_iou
+    rel = truth_view.get("instances")
+    mask = object_mask(lab, camera.width, camera.height)
+    if mask is None or not rel:
+        return None
+    truth = cv2.imread(str(session_path / rel), cv2.IMREAD_UNCHANGED)
+    if truth is None or truth.shape != mask.shape:
+        return None
+    iou = mask_iou(mask, truth == true_id)
+    return None if not math.isfinite(iou) else iou
 
 
 def _pointing_errors(obj, truth: dict) -> dict | None:
@@ -153,14 +190,21 @@ def format_report(report: dict, phases: dict | None = None) -> str:
                          f"  mean distance {pe['mean_norm_m'] * 100:.1f} cm")
         if o.get("visibility_mae") is not None:
             lines.append(f"  visibility estimate vs truth: mean |error| {o['visibility_mae']:.3f}")
-        lines.append("  view      corner err   3D IoU   2D IoU   visib.  trunc.  points  SLAM err")
+        lines.append("  view      corner err   3D IoU   2D IoU   visib.  trunc.  points  SLAM err  mask IoU")
         for v in o["views"]:
             lines.append(f"  {v['id']:<9} {v['corner_error_m'] * 100:7.1f} cm  {v['iou_3d']:7.3f}  {v['iou_2d']:7.3f}"
                          f"  {_f(v['visibility'])}  {_f(v['truncation'])}  {v['points_in_box'] or 0:6d}"
-                         f"  {v['slam_error_m'] * 100:5.1f} cm")
+                         f"  {v['slam_error_m'] * 100:5.1f} cm  {_f(v.get('mask_iou'))}")
         ce, i3, i2 = o["corner_error_m"], o["iou_3d"], o["iou_2d"]
         if ce["n"]:
             lines.append(f"  mean      {ce['mean'] * 100:7.1f} cm  {i3['mean']:7.3f}  {i2['mean']:7.3f}")
+        half = o.get("mask_iou_half_shown") or {}
+        if (o.get("mask_iou") or {}).get("n"):
+            mi = o["mask_iou"]
+            med = "n/a" if half.get("median") is None else f"{half['median']:.3f}"
+            lines.append(f"  mask IoU vs truth: mean {mi['mean']:.3f}, min {mi['min']:.3f} over {mi['n']} views; "
+                         f"median {med} over the {half.get('n', 0)} views showing at least half of it "
+                         f"(target >= {MASK_IOU_TARGET})")
     w = report.get("halt_wait_s") or {}
     if w.get("n"):
         st, cap = w["settle_s"], w["capture_s"]

@@ -410,17 +410,38 @@ def _truth(world, sessions: list[pathlib.Path], result: dict) -> dict:
         index = json.loads((folder / "dataset.json").read_text())
         for v in index["views"]:
             t = int(v["stamp_ns"]) / 1e9
-            seen = world.object_visibility(t)
+            instances = world.instance_image(t)
+            seen = world.object_visibility(t, instances)
             views.append({"id": v["id"], "session": folder.name, "stamp_ns": int(v["stamp_ns"]),
                           "T_world_camera": world.T_world_camera_true(t).tolist(),
                           "objects": [{"name": o.name, "visibility": round(f, 4)}
-                                      for o, f in zip(world.objects, seen)]})
+                                      for o, f in zip(world.objects, seen)],
+                          "instances": _write_truth_instances(folder, v["id"], instances)})
     return {
         "format": "labelbot-sim-truth", "version": 1,
         "scene": world.scene.name, "seed": world.seed, "target": truth["target"],
+        "instance_ids": "views[].instances: a PNG per view, relative to the view's session folder; "
+                        "0 = no object (room, person, nothing), i + 1 = objects[i]",
         "objects": [{"name": o["name"], "shape": o["shape"], "T_world_object": np.asarray(o["T_world_object"]).tolist(),
                      "dimensions_m": np.asarray(o["dimensions_m"]).tolist()} for o in truth["objects"]],
         "views": views,
         "label": {"t_s": t_label, "T_world_camera": np.asarray(truth["T_world_camera"]).tolist(),
                   "feature_points_world": {k: np.asarray(v).tolist() for k, v in truth["feature_points_world"].items()}},
     }
+
+
+TRUTH_INSTANCES = "sim_truth_instances"   # in a session folder: the renderer's instance PNG per view
+
+
+def _write_truth_instances(session: pathlib.Path, view_id: str, instances: np.ndarray) -> str:
+    """Writes the true instance image of a view into its session folder; returns its relative path."""
+    import cv2
+
+    from labelbot.service.dataset.atomic import atomic_write_bytes
+    rel = f"{TRUTH_INSTANCES}/{view_id}.png"
+    ok, buf = cv2.imencode(".png", instances, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise DemoError(f"could not encode the true instance image of view {view_id}")
+    (session / TRUTH_INSTANCES).mkdir(exist_ok=True)
+    atomic_write_bytes(session / rel, buf.tobytes())
+    return rel

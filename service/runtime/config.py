@@ -101,6 +101,7 @@ class DatasetConfig:
     root: str = "~/labelbot-data"
     map: str = "default"              # the SLAM map's id: the object map is per robot and map
     scene_cloud: str = "on_demand"    # the whole scene's cloud per view: on_demand (rebuilt from depth) | ply
+    masks: str = "grabcut"            # instance masks per view: grabcut (depth seeds + colour) | depth | off
 
     @property
     def root_path(self) -> pathlib.Path:
@@ -201,6 +202,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("geometry", "method"): ("default", "paper"),
     ("geometry", "contact"): ("finger", "centre", "beyond"),
     ("dataset", "scene_cloud"): ("on_demand", "ply"),
+    ("dataset", "masks"): ("grabcut", "depth", "off"),
     ("camera", "up_from"): ("slam", "tilt", "camera_y"),
     ("scan", "plan"): ("around", "stops"),
     ("ros2", "pose_msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),

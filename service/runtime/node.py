@@ -44,7 +44,8 @@ def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
         max_skew_s=cfg.sync.max_skew_s,
         pose_wait_s=cfg.sync.pose_wait_s, max_ahead_s=cfg.sync.max_ahead_s, max_behind_s=cfg.sync.max_behind_s,
         stale_after_s=cfg.slam.stale_after_s, save_timeout_s=cfg.scan.save_timeout_s,
-        dataset_root=str(cfg.dataset.root_path), scene_cloud=cfg.dataset.scene_cloud, T_camerabase_camera=T_cb_c,
+        dataset_root=str(cfg.dataset.root_path), scene_cloud=cfg.dataset.scene_cloud, masks=cfg.dataset.masks,
+        T_camerabase_camera=T_cb_c,
         up_from=cfg.camera.up_from, tilt_deg=cfg.camera.tilt_deg,
         stops=stops_from_list(stop_list), plan=plan, plan_count=cfg.scan.count,
         plan_radius_m=cfg.scan.radius_m, dialog=dict(cfg.dialog), robot=cfg.robot.name, map_id=cfg.dataset.map)

@@ -49,6 +49,7 @@ class ServiceSettings:
     tick_s: float = 0.1                       # the dialog's clock tick (not configurable)
     dataset_root: str = "labelbot-data"       # the config's root, resolved (~ expanded) by the node
     scene_cloud: str = _DATASET.scene_cloud   # scene.ply per view, or rebuilt on demand
+    masks: str = _DATASET.masks               # instance masks per view: grabcut | depth | off
     T_camerabase_camera: np.ndarray = field(default_factory=lambda: np.eye(4))   # the node sets the mount
     up_from: str = _CAMERA.up_from            # gravity: "slam" (map z), "tilt" (tilt_deg), "camera_y"
     tilt_deg: float = _CAMERA.tilt_deg

@@ -112,6 +112,7 @@ class ViewWriter:
                     shutil.rmtree(made, ignore_errors=True)
             raise
         session.scene_cloud = self.settings.scene_cloud
+        session.masks = self.settings.masks
         self._next_session_id += 1
         self._hand_over(OpenSession(self._next_session_id, session))
         return self._next_session_id, str(session.path)
