@@ -11,7 +11,9 @@ of it (the renderer's unoccluded share of its in-image pixels times the share of
 inside the image): dimension error, camera-frame corner error and 2D IoU; the 2D IoU median of the
 views that show at least half of it is held against the target 0.9. Occlusion: the labels'
 depth-based visible_fraction against the renderer's truth (mean absolute error, target <= 0.1), and
-the objects labeled in a view where the renderer sees none of them (target: none).
+the objects labeled in a view where the renderer sees none of them (target: none). Instance masks:
+each saved mask against the renderer's true pixels of the object, the IoU median over the views that
+show at least half of it held against 0.85.
 
 Exit codes: 0 measured (targets met or not: the table says), 1 a run failed, 2 bad arguments.
 """
@@ -25,7 +27,7 @@ import sys
 import numpy as np
 
 BEGIN, END = "<!-- tables: benchmarks/room.py --doc -->", "<!-- end of room tables -->"
-SHOWN_MIN, HALF, IOU_TARGET, VIS_MAE_TARGET = 0.3, 0.5, 0.9, 0.1
+SHOWN_MIN, HALF, IOU_TARGET, VIS_MAE_TARGET, MASK_IOU_TARGET = 0.3, 0.5, 0.9, 0.1, 0.85
 
 
 def shown(view: dict) -> float:
@@ -56,7 +58,7 @@ def table(out: pathlib.Path) -> str:
         hidden += len(rep.get("hidden_labeled") or [])
         for o in rep["objects"]:
             d = per.setdefault(o["true_name"], {"dim": [], "corner": [], "iou": [], "iou_half": [], "vis": [],
-                                                "views": 0, "views_all": 0})
+                                                "mask_half": [], "views": 0, "views_all": 0})
             d["dim"].append(float(np.abs(o["dimension_error_m"]).max()))
             for v in o["views"]:
                 d["views_all"] += 1
@@ -68,18 +70,24 @@ def table(out: pathlib.Path) -> str:
                     d["iou"].append(v["iou_2d"])
                 if shown(v) >= HALF:
                     d["iou_half"].append(v["iou_2d"])
+                    if v.get("mask_iou") is not None:
+                        d["mask_half"].append(v["mask_iou"])
     lines = [f"{len(runs)} runs ({', '.join(p.parent.name for p in runs)}), room_objects at half resolution; "
              f"objects labeled where the renderer sees none of them: {hidden}", "",
              "| object | views ≥ 30 % shown (all labeled) | max dimension error, mean over runs | corner error mean / median | "
-             "2D IoU median (≥ 30 %) | 2D IoU median (≥ 50 %) | visibility MAE | meets IoU ≥ 0.9 |",
-             "|---|---|---|---|---|---|---|---|"]
+             "2D IoU median (≥ 30 %) | 2D IoU median (≥ 50 %) | visibility MAE | meets IoU ≥ 0.9 | "
+             "mask IoU median / min (≥ 50 %) | meets mask IoU ≥ 0.85 |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, d in per.items():
         med_half = float(np.median(d["iou_half"])) if d["iou_half"] else float("nan")
+        mask = (f"{np.median(d['mask_half']):.3f} / {np.min(d['mask_half']):.3f} ({len(d['mask_half'])} views)"
+                if d["mask_half"] else "n/a")
+        mask_ok = "yes" if d["mask_half"] and np.median(d["mask_half"]) >= MASK_IOU_TARGET else "no"
         lines.append(
             f"| {name} | {d['views']} ({d['views_all']}) | {np.mean(d['dim']) * 100:.1f} cm | "
             f"{np.mean(d['corner']) * 100:.1f} / {np.median(d['corner']) * 100:.1f} cm | "
             f"{np.median(d['iou']):.3f} | {med_half:.3f} | {np.mean(d['vis']):.3f} | "
-            f"{'yes' if med_half >= IOU_TARGET else 'no'} |")
+            f"{'yes' if med_half >= IOU_TARGET else 'no'} | {mask} | {mask_ok} |")
     return "\n".join(lines) + "\n"
 
 

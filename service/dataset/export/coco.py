@@ -1,8 +1,11 @@
 """COCO instances JSON (detection): ``annotations.json`` and the images in ``images/``.
 
-``bbox`` is ``[x, y, w, h]`` from the image's top-left edge (ours + 0.5 px), ``area = w·h``,
-``iscrowd = 0``; one category per distinct object name (ids from 1). Each annotation also
-carries our extras under ``labelbot`` (object id, owner, place, truncation, visibility).
+``bbox`` is ``[x, y, w, h]`` from the image's top-left edge (ours + 0.5 px), ``iscrowd = 0``; one
+category per distinct object name (ids from 1). ``segmentation`` is the object's instance mask as
+COCO's uncompressed RLE (column-major, as labels.json keeps it) and ``area`` its pixel count; an
+object without a mask (sessions written before masks or with ``[dataset] masks = "off"``, or a mask
+with no pixel) gets ``segmentation = []`` and ``area = w·h`` as before. Each annotation also carries
+our extras under ``labelbot`` (object id, owner, place, truncation, visibility).
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ from labelbot.service.dataset.export.common import (
     kept_objects,
     place_image,
 )
+from labelbot.service.dataset.instances import object_mask
 from labelbot.service.dataset.session import Session
 
 
@@ -37,10 +41,15 @@ def export_coco(session: Session, out_dir: pathlib.Path, options: ExportOptions)
         for entry in kept_objects(data, options):
             x0, y0, x1, y1 = edge_box(entry["box_2d_px"], w, h)
             bw, bh = x1 - x0, y1 - y0
+            mask = object_mask(entry, w, h, str(view.labels_path))
+            segmentation: dict | list = []
+            area: float = bw * bh
+            if mask is not None and mask.any():
+                segmentation, area = entry["mask"], int(mask.sum())
             annotations.append({
                 "id": len(annotations) + 1, "image_id": image_id,
                 "category_id": class_index(names, entry["name"]) + 1,
-                "bbox": [x0, y0, bw, bh], "area": bw * bh, "iscrowd": 0, "segmentation": [],
+                "bbox": [x0, y0, bw, bh], "area": area, "iscrowd": 0, "segmentation": segmentation,
                 "labelbot": {"object_id": entry["id"], "name": entry["name"], "owner": entry.get("owner", ""),
                              "place": entry.get("place", ""), "truncation": entry.get("truncation"),
                              "visibility": entry.get("visibility")},

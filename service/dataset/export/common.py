@@ -20,11 +20,16 @@ from labelbot.service.dataset.session import Session, SessionView
 class ExportOptions:
     """``min_visibility``: objects less visible than this (0..1, depth test) are left out.
     ``link``: hard-link images instead of copying them (falls back to a copy across devices).
-    ``progress``: show a tqdm bar on stderr (only when stderr is a terminal)."""
+    ``progress``: show a tqdm bar on stderr (only when stderr is a terminal).
+    ``task``: YOLO's label kind, ``detect`` or ``segment`` (one of YOLO_TASKS)."""
 
     min_visibility: float = 0.1
     link: bool = False
     progress: bool = True
+    task: str = "detect"      # YOLO only: "detect" (boxes) or "segment" (mask polygons)
+
+
+YOLO_TASKS = ("detect", "segment")
 
 
 @dataclass
