@@ -4,7 +4,8 @@ object, labels) for one and for five objects, each stage next to its obvious alt
 Run: python benchmarks/save_view.py [--repeat 5]
 Pinned input: a synthetic 1280x720 frame (a wall 2.5 m away, seeded colour noise on a smooth gradient,
 a 0.6 m box in front), 921,600 scene points. Prints ms per stage (median of the repeats), before
-(serial PNG writes) and after (PNGs encoded on two threads while the PLYs are written).
+(serial PNG writes) and after (PNGs encoded on two threads while the PLYs are written), and the
+instance masks (`[dataset] masks`: off, depth, grabcut; the `masks` stage, while the PNGs encode).
 """
 from __future__ import annotations
 
@@ -48,6 +49,32 @@ def synthetic_frame(width: int, height: int, n_objects: int) -> tuple[RGBDFrame,
     return RGBDFrame(0, color, depth, intr), objects
 
 
+def upright_scene(frame: RGBDFrame, n_objects: int) -> tuple[RGBDFrame, list[LabeledObject]]:
+    """The frame with ``n_objects`` upright boxes (height along the image's up) 1.9 m in front of the
+    camera: each box's camera-facing side in the depth image and painted a flat colour with seeded
+    noise, what the instance masks segment (the boxes of :func:`synthetic_frame` face the camera
+    with their bottom, which the masks leave out as the floor)."""
+    intr = frame.intrinsics
+    depth, color = frame.depth_mm.copy(), frame.color_rgb.copy()
+    rng = np.random.default_rng(1)
+    R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])   # object z (up) = camera -y
+    dims = np.array([0.35, 0.35, 0.5])
+    objects = []
+    for k in range(n_objects):
+        x = -0.8 + 0.4 * k if n_objects > 1 else 0.0
+        cub = Cuboid(dims, make_T(R, [x, 0.0, 1.9]), "default")
+        objects.append(LabeledObject(f"box{k}", f"box {k}", "me", "lab", cub, "default", {}, np.eye(4)))
+        z = 1.9 - dims[1] / 2
+        u0, u1 = (intr.fx * (x + s * dims[0] / 2) / z + intr.cx for s in (-1, 1))
+        v0, v1 = (intr.fy * (s * dims[2] / 2) / z + intr.cy for s in (-1, 1))
+        region = (slice(max(0, int(np.ceil(v0))), int(np.floor(v1)) + 1),
+                  slice(max(0, int(np.ceil(u0))), int(np.floor(u1)) + 1))
+        depth[region] = int(round(z * 1000))
+        tint = np.array([200, 60 + 30 * k, 40], np.int32)
+        color[region] = np.clip(tint + rng.integers(0, 24, color[region].shape), 0, 255).astype(np.uint8)
+    return RGBDFrame(frame.stamp_ns, color, depth, intr), objects
+
+
 def median_time(fn, repeat: int) -> float:
     times = []
     for _ in range(repeat):
@@ -64,6 +91,8 @@ def bench(n_objects: int, width: int, height: int, repeat: int, tmp: pathlib.Pat
     frame, objects = synthetic_frame(width, height, n_objects)
     T = np.eye(4)
     labels = label_view(objects, frame, T)
+    boxed, upright = upright_scene(frame, n_objects)
+    boxed_labels = label_view(upright, boxed, T)
     pts, cols = labels.scene_points_m, labels.scene_colors
     ms = lambda fn: 1e3 * median_time(fn, repeat)   # noqa: E731
     print(f"\n{n_objects} object(s): {pts.shape[0]} scene points, "
@@ -96,16 +125,22 @@ def bench(n_objects: int, width: int, height: int, repeat: int, tmp: pathlib.Pat
     print(f"  crop {n_objects} box(es): numpy {ms(lambda: crops('numpy')):.1f} ms vs open3d "
           f"{ms(lambda: crops('open3d')):.1f} ms")
 
-    for label, level, parallel, cloud in (("before: serial PNGs, level 1", 1, False, "ply"),
-                                          ("PNGs on 2 threads, level 1", 1, True, "ply"),
-                                          ("serial, level 0 (raw) PNGs", 0, False, "ply"),
-                                          ("2 threads, level 0, scene.ply (12-14)", 0, True, "ply"),
-                                          ("2 threads, level 0, cloud on demand", 0, True, "on_demand"),
-                                          ("2 threads, level 1, cloud on demand", 1, True, "on_demand")):
+    for label, level, parallel, cloud, masks in (("before: serial PNGs, level 1", 1, False, "ply", "off"),
+                                                 ("PNGs on 2 threads, level 1", 1, True, "ply", "off"),
+                                                 ("serial, level 0 (raw) PNGs", 0, False, "ply", "off"),
+                                                 ("2 threads, level 0, scene.ply (12-14)", 0, True, "ply", "off"),
+                                                 ("2 threads, level 0, cloud on demand", 0, True, "on_demand", "off"),
+                                                 ("2 threads, level 1, cloud on demand", 1, True, "on_demand", "off"),
+                                                 ("upright boxes in depth: masks off", 0, True, "on_demand", "off"),
+                                                 ("upright boxes in depth: masks depth", 0, True, "on_demand", "depth"),
+                                                 ("upright boxes in depth: masks grabcut", 0, True, "on_demand",
+                                                  "grabcut")):
+        if label.startswith("upright boxes in depth"):   # masks need the boxes' own depth points
+            frame, labels, objects = boxed, boxed_labels, upright
         stages: dict[str, list[float]] = {}
-        sid = f"b{n_objects}{level}{parallel:d}{cloud}"
+        sid = f"b{n_objects}{level}{parallel:d}{cloud}{masks}"
         with SessionWriter(tmp / "data", frame.intrinsics, objects, session_id=sid) as w:
-            w.png_compression, w.parallel, w.scene_cloud = level, parallel, cloud
+            w.png_compression, w.parallel, w.scene_cloud, w.masks = level, parallel, cloud, masks
             for _ in range(repeat):
                 w.write_view(frame, T, labels)   # labels precomputed, as the runtime does
                 for k, v in w.last_timings.items():

@@ -25,9 +25,11 @@ def _check_layout(result):
     truth = json.loads((out / "sim_truth.json").read_text())
     session = load_session(result.session_dir)
     assert [v.id for v in session.views] == [v["id"] for v in truth["views"]]
+    truth_views = {v["id"]: v for v in truth["views"]}
     for view in session.views:
-        for name in ("color.png", "preview.jpg", "depth.png", "labels.json"):   # the scene cloud: on demand
+        for name in ("color.png", "preview.jpg", "depth.png", "labels.json", "instances.png"):  # cloud: on demand
             assert view.file(name).is_file(), name
+        assert (result.session_dir / truth_views[view.id]["instances"]).is_file()
     assert (out / "report.json").is_file() and (out / "report.txt").is_file()
     assert (out / "contact_sheet.jpg").stat().st_size > 10_000
     return truth, session
@@ -68,6 +70,8 @@ def test_paper_noise_scene_gives_labels_within_the_noise(tmp_path):
     assert obj["iou_2d"]["mean"] > 0.75
     assert obj["iou_3d"]["mean"] > 0.55
     assert obj["corner_error_m"]["mean"] < 0.06
+    # the instance masks against the renderer's true pixels of the object (sim_truth.json names them)
+    assert obj["mask_iou"]["n"] == len(obj["views"]) and obj["mask_iou_half_shown"]["median"] >= 0.85
 
 
 def test_demo_is_deterministic_for_a_seed(tmp_path):
@@ -131,6 +135,7 @@ def test_two_objects_taught_one_after_another_and_every_known_object_labeled(tmp
         good = [v for v in o["views"] if _shown(v) >= 0.5]
         assert good, o["true_name"]
         assert np.median([v["iou_2d"] for v in good]) > 0.85, o["true_name"]
+        assert np.median([v["mask_iou"] for v in good]) >= 0.85, o["true_name"]
         assert o["visibility_mae"] is not None and o["visibility_mae"] < 0.15, o["true_name"]
 
 

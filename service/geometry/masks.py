@@ -49,8 +49,8 @@ FLOOR_CUT_M = 0.015         # seeds: not within this height above the box's bott
 FAR_MARGIN_M = 0.04         # depth points further than this outside the box are sure background
 SILHOUETTE_PAD_PX = 3       # the projected silhouette grown by this (distortion, rounding)
 CROP_PAD_PX = 12            # GrabCut's crop around the silhouette
-GRABCUT_ITERATIONS = 3
-GRABCUT_MAX_PX = 90_000     # a larger crop is run at a reduced scale
+GRABCUT_ITERATIONS = 2
+GRABCUT_MAX_PX = 40_000     # a larger crop is run at a reduced scale
 MIN_SEEDS = 12              # fewer depth seeds than this: no mask for the box
 
 
@@ -62,10 +62,15 @@ class MaskBox:
     dimensions_m: np.ndarray         # (3,) length, width, height
 
 
-def _object_coords(rays: np.ndarray, z_m: np.ndarray, T_object_camera: np.ndarray) -> np.ndarray:
-    """Points (..., 3) of the given rays at depth z, in the object frame."""
-    p = np.stack([rays[..., 0] * z_m, rays[..., 1] * z_m, z_m], axis=-1)
-    return p @ T_object_camera[:3, :3].T + T_object_camera[:3, 3]
+def _object_coords(points: np.ndarray, T_object_camera: np.ndarray) -> np.ndarray:
+    """Camera-frame points (N, 3) in the object frame (float32). One (N, 3)·(3,) product per axis:
+    much faster than an (N, 3) @ (3, 3) product (as in geometry.cloud's crop)."""
+    T = T_object_camera.astype(np.float32)
+    return np.stack([points @ T[i, :3] + T[i, 3] for i in range(3)], axis=1)
+
+
+def _overlaps(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
 def _inside(p: np.ndarray, half: np.ndarray, grow: npt.ArrayLike, low_z: float | None = None) -> np.ndarray:
@@ -92,13 +97,12 @@ def _silhouette(box: MaskBox, intr: CameraIntrinsics) -> tuple[np.ndarray, tuple
         cv2.fillConvexPoly(sil, hull, 1)
     else:   # the camera is inside the box or behind its corners: the 2D box is the silhouette
         sil[max(0, int(np.floor(by0))):int(np.ceil(by1)) + 1, max(0, int(np.floor(bx0))):int(np.ceil(bx1)) + 1] = 1
-    if SILHOUETTE_PAD_PX:
-        k = 2 * SILHOUETTE_PAD_PX + 1
-        sil = cv2.dilate(sil, np.ones((k, k), np.uint8))
-    ys, xs = np.nonzero(sil)
+    k = 2 * SILHOUETTE_PAD_PX + 1
+    grown = np.asarray(cv2.dilate(sil, np.ones((k, k), np.uint8))) > 0
+    ys, xs = np.nonzero(grown)
     if ys.size == 0:
         return None
-    return sil.astype(bool), (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
+    return grown, (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
 
 
 def _keep_seeded(mask: np.ndarray, sure: np.ndarray) -> np.ndarray:
@@ -144,7 +148,7 @@ def _grabcut(color: np.ndarray, init: np.ndarray) -> np.ndarray | None:
         labels = cv2.resize(labels, size, interpolation=cv2.INTER_NEAREST)
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     try:
-        cv2.grabCut(img, labels, None, bgd, fgd, GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
+        cv2.grabCut(img, labels, (0, 0, 0, 0), bgd, fgd, GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
     except cv2.error:
         return None
     fg = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
@@ -159,32 +163,39 @@ class _BoxMask:
     seeds: np.ndarray         # (H, W) bool, depth pixels inside the box
 
 
-def _box_mask(k: int, boxes: Sequence[MaskBox], rays: np.ndarray, depth_m: np.ndarray, color: np.ndarray,
-              intr: CameraIntrinsics, method: str) -> _BoxMask | None:
-    sil = _silhouette(boxes[k], intr)
+def _box_mask(k: int, boxes: Sequence[MaskBox], silhouettes: Sequence[tuple | None], rays: np.ndarray,
+              depth_m: np.ndarray, color: np.ndarray, method: str) -> _BoxMask | None:
+    sil = silhouettes[k]
     if sil is None:
         return None
     silhouette, (x0, y0, x1, y1) = sil
+    bounds = [None if s is None else s[1] for s in silhouettes]
     H, W = depth_m.shape
     cx0, cy0 = max(0, x0 - CROP_PAD_PX), max(0, y0 - CROP_PAD_PX)
     cx1, cy1 = min(W, x1 + CROP_PAD_PX), min(H, y1 + CROP_PAD_PX)
     crop = (slice(cy0, cy1), slice(cx0, cx1))
     z = depth_m[crop]
+    sil_c = silhouette[crop]
     valid = z > 0
-    r = rays[crop]
+    # the 3D points of the depth pixels inside the silhouette (outside it nothing is the object)
+    at = np.nonzero(valid & sil_c)
+    zs = z[at]
+    r = rays[crop][at].astype(np.float32)
+    pts = np.stack([r[:, 0] * zs, r[:, 1] * zs, zs], axis=1)
     box = boxes[k]
     half = np.asarray(box.dimensions_m, float) / 2.0
-    p = _object_coords(r, z, invert_T(np.asarray(box.T_camera_object, float)))
-    seeds = valid & _inside(p, half, SIDE_MARGIN_M, low_z=-half[2] + FLOOR_CUT_M)
-    near = valid & _inside(p, half, FAR_MARGIN_M)
-    other = np.zeros_like(valid)
+    p = _object_coords(pts, invert_T(np.asarray(box.T_camera_object, float)))
+    in_seed = _inside(p, half, SIDE_MARGIN_M, low_z=-half[2] + FLOOR_CUT_M)
+    in_near = _inside(p, half, FAR_MARGIN_M)
+    in_other = np.zeros(len(zs), bool)
     for j, b in enumerate(boxes):
-        if j != k:
-            q = _object_coords(r, z, invert_T(np.asarray(b.T_camera_object, float)))
-            other |= valid & _inside(q, np.asarray(b.dimensions_m, float) / 2.0, 0.0)
-    seeds &= ~other
-    sil_c = silhouette[crop]
-    seeds &= sil_c
+        if j != k and bounds[j] is not None and _overlaps(bounds[j], (cx0, cy0, cx1, cy1)):
+            q = _object_coords(pts, invert_T(np.asarray(b.T_camera_object, float)))
+            in_other |= _inside(q, np.asarray(b.dimensions_m, float) / 2.0, 0.0)
+    seeds, near, other = (np.zeros(z.shape, bool) for _ in range(3))
+    seeds[at] = in_seed & ~in_other
+    near[at] = in_near
+    other[at] = in_other
     if int(seeds.sum()) < MIN_SEEDS:
         return None
     sure_bg = ~sil_c | other | (valid & ~near)
@@ -232,12 +243,14 @@ def instance_masks(depth_mm: np.ndarray, color_rgb: np.ndarray, intr: CameraIntr
         return ids
     rays = pixel_rays(intr)
     depth_m = depth.astype(np.float32) * np.float32(0.001)
-    results = [_box_mask(k, boxes, rays, depth_m, color, intr, method) for k in range(len(boxes))]
+    silhouettes = [_silhouette(b, intr) for b in boxes]
+    results = [_box_mask(k, boxes, silhouettes, rays, depth_m, color, method) for k in range(len(boxes))]
     # far boxes first, so that a nearer box wins the pixels both claim; then every box's own seeds
     order = sorted(range(len(boxes)), key=lambda k: -float(np.asarray(boxes[k].T_camera_object)[2, 3]))
     for k in order:
-        if results[k] is not None:
-            ids[results[k].mask] = k + 1
+        res = results[k]
+        if res is not None:
+            ids[res.mask] = k + 1
     for k in order:
         res = results[k]
         if res is not None:
