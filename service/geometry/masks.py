@@ -69,7 +69,7 @@ def _object_coords(points: np.ndarray, T_object_camera: np.ndarray) -> np.ndarra
     return np.stack([points @ T[i, :3] + T[i, 3] for i in range(3)], axis=1)
 
 
-def _overlaps(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+def _overlaps(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
     return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
@@ -80,7 +80,11 @@ def _inside(p: np.ndarray, half: np.ndarray, grow: npt.ArrayLike, low_z: float |
     return ok & (p[..., 2] >= (-half[2] - g[2] if low_z is None else low_z))
 
 
-def _silhouette(box: MaskBox, intr: CameraIntrinsics) -> tuple[np.ndarray, tuple[int, int, int, int]] | None:
+Bounds = tuple[int, int, int, int]
+Silhouette = tuple[np.ndarray, Bounds]
+
+
+def _silhouette(box: MaskBox, intr: CameraIntrinsics) -> Silhouette | None:
     """The box's projected silhouette (bool, full image) grown by SILHOUETTE_PAD_PX and its pixel
     bounds ``(x0, y0, x1, y1)`` (exclusive ends), or None when it is not in the image."""
     corners = box_corners(box.T_camera_object, box.dimensions_m)
@@ -163,7 +167,7 @@ class _BoxMask:
     seeds: np.ndarray         # (H, W) bool, depth pixels inside the box
 
 
-def _box_mask(k: int, boxes: Sequence[MaskBox], silhouettes: Sequence[tuple | None], rays: np.ndarray,
+def _box_mask(k: int, boxes: Sequence[MaskBox], silhouettes: Sequence[Silhouette | None], rays: np.ndarray,
               depth_m: np.ndarray, color: np.ndarray, method: str) -> _BoxMask | None:
     sil = silhouettes[k]
     if sil is None:
@@ -189,7 +193,8 @@ def _box_mask(k: int, boxes: Sequence[MaskBox], silhouettes: Sequence[tuple | No
     in_near = _inside(p, half, FAR_MARGIN_M)
     in_other = np.zeros(len(zs), bool)
     for j, b in enumerate(boxes):
-        if j != k and bounds[j] is not None and _overlaps(bounds[j], (cx0, cy0, cx1, cy1)):
+        bj = bounds[j]
+        if j != k and bj is not None and _overlaps(bj, (cx0, cy0, cx1, cy1)):
             q = _object_coords(pts, invert_T(np.asarray(b.T_camera_object, float)))
             in_other |= _inside(q, np.asarray(b.dimensions_m, float) / 2.0, 0.0)
     seeds, near, other = (np.zeros(z.shape, bool) for _ in range(3))
