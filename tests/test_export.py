@@ -86,10 +86,11 @@ def test_coco_loads_in_pycocotools_and_supervision(session_path, tmp_path):
         anns = coco.loadAnns(coco.getAnnIds(imgIds=img["id"]))
         want = expected[img["labelbot_view_id"]]
         assert len(anns) == len(want)
-        for ann, (name, (x0, y0, x1, y1), _) in zip(anns, want):
+        for ann, (name, (x0, y0, x1, y1), entry) in zip(anns, want):
             assert cats[ann["category_id"]].lower() == " ".join(name.split()).lower()
             np.testing.assert_allclose(ann["bbox"], [x0, y0, x1 - x0, y1 - y0], atol=1e-9)
-            assert ann["area"] == pytest.approx((x1 - x0) * (y1 - y0)) and ann["iscrowd"] == 0
+            # the area of the instance mask (tests/test_masks.py checks the segmentation itself)
+            assert ann["area"] == entry["mask_area_px"] > 0 and ann["iscrowd"] == 0
         image = cv2.imread(str(tmp_path / "coco" / "images" / img["file_name"]))
         assert image.shape == (img["height"], img["width"], 3)
 
