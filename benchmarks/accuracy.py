@@ -159,6 +159,7 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
     import logging
     logging.disable(logging.WARNING)
     from labelbot.service.dataset.session import load_session
+    from labelbot.service.demo.report import shown
     from labelbot.service.demo.run import run_demo
     from labelbot.service.geometry.cuboid import fit
     from labelbot.service.runtime import node as app
@@ -196,6 +197,7 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
         T_wc_true = np.asarray(views_true[v.id]["T_world_camera"])
         entry = {"id": v.id, "on": {k: rv[k] for k in ("corner_error_m", "iou_3d", "iou_2d")},
                  "slam_error_m": rv["slam_error_m"]}
+        entry["on"]["mask_iou"], entry["on"]["shown"] = rv.get("mask_iou"), shown(rv)
         r = rec.get(v.id)
         if r is not None:
             entry["used"], entry["reason"] = r["used"], r["reason"]
@@ -309,6 +311,12 @@ def tables(results: list[dict]) -> str:
                  f"{_triple(allv, 'corner_error_m', 100, '.1f')} | {_triple(allv, 'iou_3d')} | {_triple(allv, 'iou_2d')} | "
                  f"{_mean([r['views'][0]['on']['iou_2d'] for r in ob]):.3f} |")
         L.append("")
+    masks = [x["on"]["mask_iou"] for r in runs for x in r["views"]
+             if x["on"].get("mask_iou") is not None and x["on"].get("shown", 0.0) >= 0.5]
+    if masks:
+        L += [f"Instance masks against the renderer's true pixels, every saved view that shows at least half of "
+              f"its object ({len(masks)} views): mask IoU median {np.median(masks):.3f}, min {np.min(masks):.3f} "
+              f"(target: median ≥ 0.85).", ""]
     L.append(f"Paper: pointing < {PAPER['pointing_m'] * 100:g} cm (Table 3), dimension error < "
              f"{PAPER['dimension_m'] * 100:g} cm (Fig. 8), SLAM {PAPER['slam_x_m'] * 100:g} / "
              f"{PAPER['slam_z_m'] * 100:g} cm, {PAPER['slam_yaw_deg']:g} deg (Fig. 10).")
