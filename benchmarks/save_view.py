@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from labelbot.service.dataset.instances import view_instances
 from labelbot.service.dataset.labeling import LabeledObject, label_view
 from labelbot.service.dataset.ply import write_ply
 from labelbot.service.dataset.session import SessionWriter
@@ -99,6 +100,16 @@ def bench(n_objects: int, width: int, height: int, repeat: int, tmp: pathlib.Pat
           f"{sum(o.points_in_box for o in labels.objects)} in the boxes")
     print(f"  label_view (cloud + crops + visibility)   {ms(lambda: label_view(objects, frame, T)):7.1f} ms")
 
+    cpu = {}
+    for method in ("depth", "grabcut"):    # the writer thread's own CPU time: robust on a loaded machine
+        times = []
+        for _ in range(repeat):
+            t0 = time.thread_time()
+            view_instances(boxed.depth_mm, boxed.color_rgb, boxed_labels, method)
+            times.append(time.thread_time() - t0)
+        cpu[method] = 1e3 * statistics.median(times)
+    print(f"  instance masks of the upright boxes, CPU of the calling thread: depth {cpu['depth']:.0f} ms, "
+          f"grabcut {cpu['grabcut']:.0f} ms")
     print("  PNG encode+write, ms (MB) by zlib level:   " + "".join(f"{f'level {k}':>16s}" for k in (0, 1, 3, 6)))
     bgr = cv2.cvtColor(frame.color_rgb, cv2.COLOR_RGB2BGR)
     for name, img in (("color", bgr), ("depth", frame.depth_mm)):
@@ -138,7 +149,7 @@ def bench(n_objects: int, width: int, height: int, repeat: int, tmp: pathlib.Pat
         if label.startswith("upright boxes in depth"):   # masks need the boxes' own depth points
             frame, labels, objects = boxed, boxed_labels, upright
         stages: dict[str, list[float]] = {}
-        sid = f"b{n_objects}{level}{parallel:d}{cloud}{masks}"
+        sid = f"b{n_objects}{level}{parallel:d}{cloud}{masks}{'u' if objects is upright else ''}"
         with SessionWriter(tmp / "data", frame.intrinsics, objects, session_id=sid) as w:
             w.png_compression, w.parallel, w.scene_cloud, w.masks = level, parallel, cloud, masks
             for _ in range(repeat):
