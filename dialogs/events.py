@@ -167,7 +167,11 @@ class RemoteCancel:
 
 @dataclass(frozen=True)
 class RemoteScan:
+    """Start the scan: of the checked box in ``ready``; in ``idle`` of the known objects ``objects``
+    (their ids; all of them for none), with no object taught."""
+
     stamp_s: float
+    objects: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -239,6 +243,14 @@ class BeginScan:
 
 
 @dataclass(frozen=True)
+class BeginKnownScan:
+    """Scan the known objects ``objects`` (ids; all for none): the service plans stops around them,
+    drives them and labels every known object it sees, in a new session that teaches no object."""
+
+    objects: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class StopBase:
     pass
 
@@ -267,5 +279,5 @@ class Aborted:
     reason: str
 
 
-Action = (Prompt | Countdown | MeasurePoint | ForgetPoint | CheckBox | BeginScan | StopBase
+Action = (Prompt | Countdown | MeasurePoint | ForgetPoint | CheckBox | BeginScan | BeginKnownScan | StopBase
           | SaveView | LabelSet | SessionFinished | Aborted)

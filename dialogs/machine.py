@@ -37,7 +37,8 @@ class StateSpec:
 
 
 STATES: list[StateSpec] = [
-    StateSpec("idle", "Say 'start', the object's name and 'end' to teach me an object.", None),
+    StateSpec("idle", "Say 'start', the object's name and 'end' to teach me an object, or thumb up with your "
+                      "right hand and close your left hand to scan the objects I know.", None),
     StateSpec("name", "I'm listening: say the name, then 'space' and the owner, 'space' and the "
                       "place, and 'end'.", "name_timeout_s"),
     StateSpec("clash", "I already know an object with that name. Open your right hand to keep both, or make "
@@ -107,6 +108,8 @@ TRANSITIONS: list[TransitionSpec] = [
     TransitionSpec("retry", "rejected", "P0", "points cleared"),
     TransitionSpec("scan", "ready", "scan", "start scanning"),
     TransitionSpec("resume_scan", "idle", "scan", "resume an interrupted session's scan"),
+    TransitionSpec("scan_known", "idle", "scan", "thumb up + left fist, or ctl scan: scan the known objects",
+                   ("knows_objects",)),
     TransitionSpec("halt", "scan", "save", "base halted"),
     TransitionSpec("saved", "save", "done", "last stop saved", ("all_stops_saved",)),
     TransitionSpec("saved", "save", "scan", "view saved or failed"),
@@ -144,7 +147,11 @@ class _Flow:
         return event.transition.dest == event.kwargs.get("target")
 
     def all_stops_saved(self, event: EventData) -> bool:
-        return len(self._dialog.views) >= self._dialog.config.stops
+        # a scan of known objects has the service's plan: only its ScanFinished ends it
+        return self._dialog.known_scan is None and len(self._dialog.views) >= self._dialog.config.stops
+
+    def knows_objects(self, event: EventData) -> bool:
+        return bool(self._dialog.known_ids)
 
     def entered(self, event: EventData) -> None:
         assert event.transition is not None  # transitions sets it before conditions and callbacks run
@@ -173,6 +180,9 @@ class Dialog:
         # the names of the objects the robot knows (the service keeps it current): a label naming one
         # asks whether to keep both or replace; ``replace_known`` is the answer for the current label
         self.known_names: list[str] = []
+        self.known_ids: list[str] = []           # their ids (a scan of known objects names them)
+        # the scan of known objects under way (the ids chosen, () = all), None in a teaching session
+        self.known_scan: tuple[str, ...] | None = None
         self.replace_known = False
         self.points: dict[str, np.ndarray] = {}
         self.label: LabelParse | None = None
@@ -274,6 +284,9 @@ class Dialog:
         if self.state == dest:                  # a hook did not move on
             extra = {"idle": f"Stopped: {why}.", "paused": f"({why})"}.get(dest) if why else None
             lost = self._views_lost
+            if dest == "done" and self.known_scan is not None and lost == 0:
+                self._emit(ev.Prompt(dest, "Done: the known objects are labeled."))
+                return
             if dest == "done" and lost > 0:   # a session that lost views says so
                 self._emit(ev.Prompt(dest, f"Done, but {lost} of {lost + len(self.views)} views were lost "
                                            f"({self.last_error or 'not saved'})."))
@@ -303,7 +316,9 @@ class Dialog:
         self.points.clear()
 
     def _enter_scan(self, source: str, why: str | None) -> None:
-        if source in ("ready", "paused", "idle"):
+        if source == "idle" and self.known_scan is not None:
+            self._emit(ev.BeginKnownScan(self.known_scan))
+        elif source in ("ready", "paused", "idle"):
             self._emit(ev.BeginScan())
 
     def _enter_save(self, source: str, why: str | None) -> None:
@@ -333,6 +348,7 @@ class Dialog:
         self._views_lost = 0
         self._deferred.clear()
         self.replace_known = False
+        self.known_scan = None
 
     # -------------------------------------------------------------- event handling
     def _handle(self, event: ev.Event) -> None:
@@ -393,7 +409,7 @@ class Dialog:
         if state in POINT_NAMES:
             return () if self._measuring else ("point", "cancel")
         return {"name": ("cancel",), "validate": ("cancel",), "clash": ("keep", "replace"),
-                "ready": ("cancel", "scan")}.get(state, ())
+                "ready": ("cancel", "scan"), "idle": ("scan",)}.get(state, ())
 
     @staticmethod
     def _classify(hand: ev.HandInput | None) -> GestureResult | None:
@@ -409,6 +425,8 @@ class Dialog:
     def _command(self, command: str) -> None:
         if command == "cancel":
             self._cancel()
+        elif command == "scan" and self.state == "idle":
+            self._start_known_scan(())
         elif command == "scan":
             self._fire("scan")
         elif command in ("keep", "replace"):
@@ -583,7 +601,27 @@ class Dialog:
             self._cancel()
 
     def _on_RemoteScan(self, event: ev.RemoteScan) -> None:
-        self._fire("scan")
+        if self.state == "idle":
+            self._start_known_scan(tuple(event.objects))
+        elif event.objects:
+            self.last_error = (f"a scan of known objects ({', '.join(event.objects)}) starts from idle, "
+                               f"not in state {self.state}")
+        else:
+            self._fire("scan")
+
+    def _start_known_scan(self, ids: tuple[str, ...]) -> None:
+        """Idle: scan the known objects ``ids`` (all for none) with no object taught; an empty object
+        map or an unknown id is said (a re-prompt), not scanned."""
+        if not self.known_ids:
+            self._reprompt("I know no objects yet: teach me one first.")
+            return
+        unknown = [i for i in ids if i not in self.known_ids]
+        if unknown:
+            self._reprompt(f"I know no object {', '.join(unknown)} (I know {', '.join(self.known_ids)}).")
+            return
+        self.known_scan = tuple(dict.fromkeys(ids))
+        if not self._fire("scan_known"):
+            self.known_scan = None
 
     def _on_RemoteResume(self, event: ev.RemoteResume) -> None:
         self._fire("resume_scan")

@@ -23,6 +23,9 @@ Script format (all times in seconds of data time):
   expect_replace (the clash answer: true = replace the known object).
   known = ["<name>", ...]         names the robot knows before the script (its object map); as the
                                 service does, the fake service adds each taught name at BeginScan
+  known_ids = ["<id>", ...]       the ids of those objects (a scan of known objects names them);
+  objects = ["<id>", ...]         with remote = "scan": the known objects to scan (ctl scan --objects);
+  expect_known_scan = [...]       the ids of the scan of known objects under way ([] = all), or false
 """
 from __future__ import annotations
 
@@ -126,7 +129,10 @@ def _events_of(step: dict, points: dict, rng: np.random.Generator) -> list:
         out.append(ev.RemoteLabel(t0, step["remote_label"]))
     remote = {"abort": ev.RemoteAbort, "cancel": ev.RemoteCancel, "scan": ev.RemoteScan}
     if "remote" in step:
-        out.append(remote[step["remote"]](t0))
+        if step["remote"] == "scan":
+            out.append(ev.RemoteScan(t0, tuple(step.get("objects", ()))))
+        else:
+            out.append(remote[step["remote"]](t0))
     if "stale" in step:
         out.append(ev.InputStale(t0, step["stale"]))
     if "fresh" in step:
@@ -150,8 +156,9 @@ def _events_of(step: dict, points: dict, rng: np.random.Generator) -> list:
 STEP_KEYS = {"at", "say", "partial", "right", "left", "for", "fps", "fingertip_m", "measure_fail", "halt",
              "finish", "save_fail", "stale", "fresh", "remote", "remote_label", "wait", "register",
              "expect_state", "expect_prompt_contains", "expect_action", "expect_no_action", "expect_points",
-             "expect_label", "expect_error_contains", "expect_views", "expect_replace"}
-SCRIPT_KEYS = {"title", "config", "points", "step", "known"}
+             "expect_label", "expect_error_contains", "expect_views", "expect_replace", "objects",
+             "expect_known_scan"}
+SCRIPT_KEYS = {"title", "config", "points", "step", "known", "known_ids"}
 
 
 def check_keys(script: dict) -> None:
@@ -171,6 +178,7 @@ def run_script(script: dict) -> tuple[Dialog, FakeService, list[str]]:
     check_keys(script)
     dialog = Dialog(DialogConfig.from_dict(script.get("config", {})))
     dialog.known_names = list(script.get("known", []))
+    dialog.known_ids = list(script.get("known_ids", []))
     fake = FakeService(dialog)
     rng = np.random.default_rng(11)
     failures: list[str] = []
@@ -207,6 +215,11 @@ def run_script(script: dict) -> tuple[Dialog, FakeService, list[str]]:
                 failures.append(f"{where}: unexpected {unwanted} action")
         if "expect_replace" in step and dialog.replace_known != step["expect_replace"]:
             failures.append(f"{where}: replace_known {dialog.replace_known}, expected {step['expect_replace']}")
+        if "expect_known_scan" in step:
+            want = step["expect_known_scan"]
+            got = None if dialog.known_scan is None else list(dialog.known_scan)
+            if got != (None if want is False else want):
+                failures.append(f"{where}: known_scan {got}, expected {want}")
         if "expect_points" in step and len(dialog.points) != step["expect_points"]:
             failures.append(f"{where}: {len(dialog.points)} points {sorted(dialog.points)}, "
                             f"expected {step['expect_points']}")

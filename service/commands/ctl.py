@@ -1,4 +1,5 @@
-"""`labelbot ctl status|cancel|abort|scan|label "…"|resume|shutdown` — control a running service over zenoh.
+"""`labelbot ctl status|cancel|abort|scan [--objects ID ...]|label "…"|resume|shutdown` — control a running
+service over zenoh.
 
 Finds the service without flags: the runtime file the service writes (see labelbot.wire.bus), else
 the default endpoint of the config. Exit codes: 0 ok, 1 the service refused/failed, 2 usage or
@@ -16,6 +17,11 @@ EXAMPLE = """examples:
   labelbot ctl status
   labelbot ctl label "start multimeter space park space room one zero four end" --robot turtle
   labelbot ctl scan --json
+  labelbot ctl scan --objects storage_bin cabinet
+
+`scan` in state ready scans the checked box; in idle it scans the known objects (all, or those
+--objects names by id, see `labelbot objects`) with no new object taught, into a new session.
+An unknown id, an empty object map or a busy dialog: exit 1 with one line saying why.
 
 `resume` scans the stops the most recent interrupted session (repaired at start-up, see `status`)
 still lacks, with its saved box: only right while the SLAM map is the one it was labeled in.
@@ -32,6 +38,8 @@ class Refused(Exception):
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("op", choices=OPS, help="what to ask the service")
     parser.add_argument("text", nargs="?", help='label text for `label`, e.g. "start toolbox space park end"')
+    parser.add_argument("--objects", nargs="+", metavar="ID",
+                        help="scan: the known objects to scan, by id (from idle; default: all of them)")
     parser.add_argument("--json", action="store_true", help="print the reply as JSON")
     parser.add_argument("--robot", help="robot name (default: from the config, else 'robot')")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
@@ -64,6 +72,9 @@ def run(args: argparse.Namespace) -> int:
         return fail(2, "label needs the label text, e.g. labelbot ctl label \"start toolbox end\"")
     if args.op != "label" and args.text:
         return fail(2, f"{args.op} takes no text")
+    objects = tuple(args.objects or ())
+    if objects and args.op != "scan":
+        return fail(2, f"--objects is for scan, not {args.op}")
     if not args.timeout > 0:
         return fail(2, "--timeout must be > 0")
     try:
@@ -85,8 +96,8 @@ def run(args: argparse.Namespace) -> int:
         with Bus(cfg, listen=[], connect=endpoints, connect_timeout_s=min(args.timeout, 2.0)) as bus:
             client = ControlClient(bus, where)
             if args.op == "scan":
-                _check_scan(client.request("status", None, args.timeout))
-            result = client.request(args.op, args.text, args.timeout)
+                _check_scan(client.request("status", None, args.timeout), objects)
+            result = client.request(args.op, args.text, args.timeout, objects=objects or None)
     except NoServiceError as exc:
         return fail(3, str(exc))
     except ControlTimeout as exc:
@@ -106,9 +117,20 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_scan(status: dict) -> None:
-    """A scan starts only from a fitted, checked box (dialog state ``ready``); anything else is refused."""
+def _check_scan(status: dict, objects: tuple[str, ...] = ()) -> None:
+    """A scan starts from a fitted, checked box (dialog state ``ready``) or, of known objects, from
+    ``idle`` (the ids of ``objects`` must be known); anything else is refused."""
     state = status.get("state")
+    if state == "idle" and "known_objects" in status:
+        known = [str(o.get("id")) for o in status.get("known_objects") or []]
+        if not known:
+            raise Refused("the robot knows no objects yet: teach one first (state idle)")
+        unknown = [o for o in objects if o not in known]
+        if unknown:
+            raise Refused(f"no known object {', '.join(unknown)} (known: {', '.join(known)})")
+        return
+    if objects:
+        raise Refused(f"--objects scans known objects and starts from idle, not in state {state}")
     if state == "ready":
         return
     if state in ("scan", "save"):

@@ -321,6 +321,15 @@ class Session:
     views: list[SessionView]
     index: dict
 
+    @property
+    def taught(self) -> LabeledObject | None:
+        """The object this session teaches: the one ``taught`` names in dataset.json, None for a scan of
+        known objects (``"taught": null``); sessions written before the field teach ``objects[0]``."""
+        if "taught" not in self.index:
+            return self.objects[0] if self.objects else None
+        tid = self.index["taught"]
+        return next((o for o in self.objects if o.id == tid), None) if tid else None
+
 
 def _read_json(path: pathlib.Path) -> dict:
     try:
@@ -448,11 +457,13 @@ class SessionWriter:
     scene_cloud: str = "on_demand"       # one of SCENE_CLOUD_MODES
 
     def __init__(self, root: str | os.PathLike, camera: CameraIntrinsics, objects: list[LabeledObject],
-                 session_id: str | None = None) -> None:
+                 session_id: str | None = None, teaches: bool = True) -> None:
         self.root = pathlib.Path(root)
         self.camera = camera
+        self._teaches = teaches        # False: a scan of known objects (dataset.json "taught": null)
         if session_id is None:
-            session_id = new_session_id(objects[0].name if objects else "session")
+            session_id = new_session_id(objects[0].name if objects and teaches else
+                                        "known objects" if not teaches else "session")
             while (self.root / session_id).exists():
                 session_id = sanitize_name(session_id, 80, taken={session_id})
         self.session_id = _check_id("session id", session_id)
@@ -485,6 +496,7 @@ class SessionWriter:
 
     def _open_index(self, objects: list[LabeledObject]) -> None:
         index_path = self.path / INDEX
+        created = not index_path.exists()
         if index_path.exists():
             self._index = _read_json(index_path)
             if self._index.get("format") != FORMAT or self._index.get("version") != VERSION:
@@ -504,6 +516,8 @@ class SessionWriter:
         claimed: set[str] = set()
         for obj in objects:
             self._add(obj, claimed)
+        if created:   # a new session says what it teaches (older ones: objects[0], see Session.taught)
+            self._index["taught"] = self.objects[0].id if self._teaches and self.objects else None
         self._write_index()
 
     def _remove_leftovers(self) -> list[tuple[str, int]]:

@@ -94,6 +94,8 @@ class ScanConfig:
     radius_m: float = 1.2             # around: distance of the camera from the object centre
     stops: list = field(default_factory=list)   # stops: [[x_m, y_m, yaw_deg], ...] in the map frame
     save_timeout_s: float = 5.0       # wait this long at a halt for consistent color, depth and pose
+    known_count: int = 3              # a scan of known objects: stops around each chosen object (radius_m away)
+    clearance_m: float = 0.35         # ... never nearer than this to any known object's footprint
 
 
 @dataclass(frozen=True)
@@ -211,7 +213,7 @@ POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "toleranc
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
             ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
             ("screen", "jpeg_quality"), ("screen", "max_fps"), ("foxglove", "port"), ("foxglove", "max_fps"),
-            ("sync", "max_ahead_s"), ("sync", "max_behind_s")}
+            ("sync", "max_ahead_s"), ("sync", "max_behind_s"), ("scan", "known_count")}
 # list-valued keys: (shape description, checker)
 LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",

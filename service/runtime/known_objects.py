@@ -103,11 +103,12 @@ class KnownObjects:
         return tuple(as_labeled(self.map.get(i)) for i in ids)
 
 
-def label_with_known(refiners: dict, job: WriteJob, obj: LabeledObject, T_world_camera: np.ndarray,
+def label_with_known(refiners: dict, job: WriteJob, obj: LabeledObject | None, T_world_camera: np.ndarray,
                      settings: ServiceSettings) -> ViewLabels:
     """The writer's labels of a view with other known objects: each known object refined against its
     box and the points the session's views have of it (when the view has enough of them; else its map
-    pose), then all labeled (hidden ones left out). ``refiners`` is the writer's (writer thread only)."""
+    pose), then all labeled (hidden ones left out). ``obj`` is the taught object (None in a scan of
+    known objects). ``refiners`` is the writer's (writer thread only)."""
     from labelbot.service.dataset.labeling import label_known
     others = []
     for other in job.others:
@@ -123,4 +124,5 @@ def label_with_known(refiners: dict, job: WriteJob, obj: LabeledObject, T_world_
         others.append(other)
     for key in [k for k in refiners if k[0] != job.session_id]:
         del refiners[key]
-    return label_known([obj], others, job.frame, T_world_camera, margin_m=settings.margin_m)
+    return label_known([obj] if obj is not None else [], others, job.frame, T_world_camera,
+                       margin_m=settings.margin_m)

@@ -47,7 +47,8 @@ def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
         dataset_root=str(cfg.dataset.root_path), scene_cloud=cfg.dataset.scene_cloud, T_camerabase_camera=T_cb_c,
         up_from=cfg.camera.up_from, tilt_deg=cfg.camera.tilt_deg,
         stops=stops_from_list(stop_list), plan=plan, plan_count=cfg.scan.count,
-        plan_radius_m=cfg.scan.radius_m, dialog=dict(cfg.dialog), robot=cfg.robot.name, map_id=cfg.dataset.map)
+        plan_radius_m=cfg.scan.radius_m, known_count=cfg.scan.known_count, clearance_m=cfg.scan.clearance_m,
+        dialog=dict(cfg.dialog), robot=cfg.robot.name, map_id=cfg.dataset.map)
 
 
 class ServiceNode:
@@ -79,7 +80,7 @@ class ServiceNode:
             "status": s.status,
             "cancel": lambda: self._post(ev.RemoteCancel(stamp_s=s.now_s())),
             "abort": lambda: self._post(ev.RemoteAbort(stamp_s=s.now_s())),
-            "scan": lambda: self._post(ev.RemoteScan(stamp_s=s.now_s())),
+            "scan": self._scan,
             "label": self._label,
             "resume": self._resume,
             "shutdown": self._shutdown,
@@ -109,6 +110,22 @@ class ServiceNode:
             raise Refused(why)
         return {"accepted": "RemoteLabel", "label": why, "state": str(self.service.dialog.state),
                 "message": f"label set: {why}"}
+
+    def _scan(self, objects: tuple[str, ...] = ()) -> dict:
+        """``ctl scan``: in ``ready`` the checked box; in ``idle`` the known objects ``objects`` (all for
+        none). Refused with one line for an unknown id, an empty object map or a busy dialog."""
+        s = self.service
+        state = str(s.dialog.state)
+        if state == "idle":
+            known = [o.id for o in s.known.map]
+            if not known:
+                raise Refused("the robot knows no objects yet: teach one first")
+            unknown = [o for o in objects if o not in known]
+            if unknown:
+                raise Refused(f"no known object {', '.join(unknown)} (known: {', '.join(known)})")
+        elif objects:
+            raise Refused(f"--objects scans known objects and starts from idle, not in state {state}")
+        return self._post(ev.RemoteScan(stamp_s=s.now_s(), objects=tuple(objects)))
 
     def _resume(self) -> dict:
         try:

@@ -1,7 +1,8 @@
 """Remote control of a running service over the ``control`` queryable (JSON request / reply).
 
 Request ``labelbot/control_request/v1``: ``{"op": "status"|"cancel"|"abort"|"scan"|"label"|"resume"|"shutdown",
-"text": "<label text, for op=label>"}``.
+"text": "<label text, for op=label>", "objects": ["<known object id>", ...] (op=scan from idle: scan these
+known objects; absent = all)}``.
 Reply ``labelbot/control_reply/v1``: ``{"op", "ok": bool, "result": {...}, "error": str|null}``.
 The service declares the liveliness token ``alive/service``; a client first checks it so "no service"
 and "service does not answer" are told apart.
@@ -105,6 +106,11 @@ class RemoteControl:
                 if not isinstance(text, str) or not text.strip():
                     raise MessageError("op label needs a non-empty 'text'")
                 result = handler(text)
+            elif op == "scan" and "objects" in body:
+                objects = body["objects"]
+                if not isinstance(objects, list) or not all(isinstance(o, str) and o for o in objects):
+                    raise MessageError("op scan: 'objects' must be a list of object ids")
+                result = handler(tuple(objects))
             else:
                 result = handler()
             if result is None:
@@ -146,8 +152,10 @@ class ControlClient:
         self.bus = bus
         self.where = where
 
-    def request(self, op: str, text: str | None = None, timeout_s: float = 3.0) -> dict[str, Any]:
-        """Sends one op and returns the reply's ``result``; raises ControlError / NoServiceError / ControlTimeout."""
+    def request(self, op: str, text: str | None = None, timeout_s: float = 3.0,
+                objects: tuple[str, ...] | None = None) -> dict[str, Any]:
+        """Sends one op and returns the reply's ``result``; raises ControlError / NoServiceError / ControlTimeout.
+        ``objects``: for ``scan``, the known objects to scan (ids)."""
         if op not in OPS:
             raise ValueError(f"unknown op {op!r}; ops are {', '.join(OPS)}")
         if not self.bus.wait_alive("service", timeout_s):
@@ -161,6 +169,8 @@ class ControlClient:
         body: dict[str, Any] = {"op": op}
         if text is not None:
             body["text"] = text
+        if objects:
+            body["objects"] = list(objects)
         try:
             raw = self.bus.query("control", encode_json("control_request", body), timeout_s)
         except QueryUnanswered:

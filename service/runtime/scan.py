@@ -77,6 +77,7 @@ class ScanSchedule:
         self.views_failed: list[str] = []   # this session's failed saves (reasons)
         self._saved_stops: list[int] = []    # the stops whose view is saved
         self._skip: set[int] = set()         # stops not to visit (a resumed session has them)
+        self._known_scan = False             # the open session scans known objects (no stop 0, no object taught)
         self.last_session: dict | None = None   # the summary of the last finished session
         # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
         # goal goes out at the capture
@@ -148,6 +149,7 @@ class ScanSchedule:
             self._post(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
             return
         self._object = obj
+        self._known_scan = False
         self._board.views_saved = []
         self.views_failed = []
         self._saved_stops = []
@@ -164,6 +166,31 @@ class ScanSchedule:
         # The labeling location is the first stop (as in the paper); the base is already halted there.
         self._post(ev.Halted(stamp_s=self._now_s(), stop_index=0))
 
+    def begin_known(self, known: tuple[LabeledObject, ...], stops: tuple[BaseGoal, ...]) -> None:
+        """A scan of known objects: a new session holding every ``known`` object and teaching none; the
+        base drives ``stops`` (planned around the chosen ones) and every known object seen is labeled."""
+        if self._session_id is not None:   # resuming after a pause
+            self._resume()
+            return
+        frame = self._frames.latest()
+        intr = frame.intrinsics if frame is not None else self._camera.intrinsics
+        try:
+            self._session_id, self._board.session_dir = self._writer.open_session(intr, None, known)
+        except Exception as exc:  # noqa: BLE001 - e.g. a full disk: the dialog stops with the reason
+            reason = f"cannot start the session: {exc}"
+            log.info(reason)
+            self._board.last_error = reason
+            self._post(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
+            return
+        self._object, self.known, self._stops = None, known, stops
+        self._known_scan = True
+        self._board.views_saved, self.views_failed, self._saved_stops = [], [], []
+        self._skip = {0}                   # no labeling spot: the robot stands wherever it was
+        self._interrupted_goal = self._interrupted_save = None
+        self._next_stop = 0
+        self._writer.progress(self.summary())
+        self._advance()
+
     def begin_resumed(self, folder: str, obj: LabeledObject, stops: tuple[BaseGoal, ...], saved: list[int]) -> None:
         """Scans the stops an interrupted session still lacks (``stops`` is its whole plan, ``saved``
         the stops it has); its views go into the same session folder, numbering on."""
@@ -177,6 +204,7 @@ class ScanSchedule:
             self._post(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
             return
         self._object, self._stops = obj, stops
+        self._known_scan = False
         self._board.views_saved, self.views_failed = [], []
         self._saved_stops = list(saved)
         self._skip = set(saved) | {0}      # the labeling spot is where the person stood, not a stop to drive to
@@ -224,9 +252,10 @@ class ScanSchedule:
 
     def summary(self) -> dict:
         """The open (or last) session's scan: views planned, saved and lost, and why."""
-        planned = len(self._stops) + 1
+        planned = len(self._stops) + (0 if self._known_scan else 1)   # + the labeling spot
         saved = len(self._saved_stops)      # a resumed session counts the views it had
-        return {"session": self._board.session_dir, "views_planned": planned, "views_saved": saved,
+        return {"session": self._board.session_dir, "known_objects_scan": self._known_scan,
+                "views_planned": planned, "views_saved": saved,
                 "views_lost": planned - saved, "reached_end": self._next_stop > len(self._stops),
                 "failures": list(self.views_failed), "saved_stops": list(self._saved_stops),
                 "stops": [[g.x_m, g.y_m, g.yaw_rad] for g in self._stops], "finished": False}
@@ -284,7 +313,8 @@ class ScanSchedule:
     def _save(self, stop_index: int, frame: RGBDFrame, pose: SlamPose) -> None:
         """Color, depth and pose are captured: the view is written on the writer thread while the
         robot drives on to the next stop (the view enters the index only once complete)."""
-        assert self._session_id is not None and self._object is not None, "a save outside a scan"
+        assert self._session_id is not None and (self._object is not None or self._known_scan), \
+            "a save outside a scan"
         self._writes_pending += 1
         self._writer.write(WriteJob(self._session_id, stop_index, frame, pose, self._object, self.known))
         self._advance()

@@ -1,7 +1,11 @@
-"""Where the robot stops during a scan: explicit map-frame stops, or a circle around the object."""
+"""Where the robot stops during a scan: explicit map-frame stops, a circle around the object, or
+stops around known objects that keep clear of every known footprint (pure, no I/O)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -30,3 +34,106 @@ def plan_around(center_world_m, camera_world_m, count: int, radius_m: float) -> 
         x, y = c[0] + radius_m * math.cos(a), c[1] + radius_m * math.sin(a)
         goals.append(BaseGoal(k, x, y, math.atan2(c[1] - y, c[0] - x)))
     return tuple(goals)
+
+
+class Boxed(Protocol):
+    """What the planner needs of an object: its id, its box size and its pose in the map."""
+
+    @property
+    def id(self) -> str: ...
+
+    @property
+    def dimensions_m(self) -> np.ndarray: ...
+
+    @property
+    def T_world_object(self) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class KnownScanSettings:
+    """How a scan of known objects is planned (``[scan] known_count``, ``radius_m``, ``clearance_m``)."""
+
+    count: int          # stops per chosen object
+    radius_m: float     # wanted distance of a stop from the object's centre
+    clearance_m: float  # no stop nearer than this to any known object's footprint
+
+
+@dataclass(frozen=True)
+class PlannedStop:
+    """A stop of a scan of known objects: the base goal and the object it faces."""
+
+    goal: BaseGoal
+    object_id: str
+
+
+def footprint_distance_m(point_xy, box: Boxed) -> float:
+    """Distance on the floor from ``point_xy`` to the box's footprint (its rectangle seen from above,
+    about the box's own z axis; 0 inside it)."""
+    T = np.asarray(box.T_world_object, float)
+    half = np.asarray(box.dimensions_m, float)[:2] / 2.0
+    x_axis = T[:2, 0] / max(float(np.linalg.norm(T[:2, 0])), 1e-9)
+    y_axis = np.array([-x_axis[1], x_axis[0]])
+    d = np.asarray(point_xy, float)[:2] - T[:2, 3]
+    local = np.array([d @ x_axis, d @ y_axis])
+    return float(np.linalg.norm(np.maximum(np.abs(local) - half, 0.0)))
+
+
+def stop_is_clear(point_xy, boxes: Sequence[Boxed], clearance_m: float) -> bool:
+    """True when ``point_xy`` lies outside every box's footprint grown by ``clearance_m``."""
+    return all(footprint_distance_m(point_xy, b) > clearance_m for b in boxes)
+
+
+def plan_known(chosen: Sequence[Boxed], known: Sequence[Boxed], robot_xy_yaw: tuple[float, float, float],
+               settings: KnownScanSettings) -> tuple[PlannedStop, ...]:
+    """Stops around each chosen object, facing its centre, none inside any known object's footprint
+    grown by the clearance; in the order the robot drives them (from the robot's pose, always the
+    nearest stop left next).
+
+    Per object the stops sit on a circle around its centre, ``settings.count`` of them evenly over
+    the full turn, starting at the robot's bearing from it; the circle is at least ``radius_m`` and
+    at least the clearance beyond the object's own footprint. A stop that falls inside a footprint
+    (another object stands there) is moved along its circle, by up to half the spacing either way,
+    then outwards by up to ``radius_m``; where no place is clear it is left out.
+    """
+    if settings.count < 1 or settings.radius_m <= 0 or settings.clearance_m < 0:
+        raise ValueError(f"a scan of known objects needs count >= 1, radius_m > 0 and clearance_m >= 0, "
+                         f"got {settings.count}, {settings.radius_m} and {settings.clearance_m}")
+    robot = np.asarray(robot_xy_yaw[:2], float)
+    obstacles = list(known) + [c for c in chosen if all(c.id != k.id for k in known)]
+    candidates: list[tuple[np.ndarray, str, np.ndarray]] = []     # (stop xy, object id, object centre xy)
+    for obj in chosen:
+        c = np.asarray(obj.T_world_object, float)[:2, 3]
+        half_diag = float(np.linalg.norm(np.asarray(obj.dimensions_m, float)[:2])) / 2.0
+        radius = max(settings.radius_m, half_diag + settings.clearance_m + 0.05)
+        start = math.atan2(robot[1] - c[1], robot[0] - c[0])
+        step = 2.0 * math.pi / settings.count
+        for k in range(settings.count):
+            a0 = start + step * k
+            spot = _clear_spot(c, a0, radius, step, obstacles, settings)
+            if spot is not None:
+                candidates.append((spot, obj.id, c))
+    stops: list[PlannedStop] = []
+    here = robot
+    while candidates:
+        i = min(range(len(candidates)), key=lambda j: float(np.linalg.norm(candidates[j][0] - here)))
+        xy, oid, c = candidates.pop(i)
+        yaw = math.atan2(c[1] - xy[1], c[0] - xy[0])
+        stops.append(PlannedStop(BaseGoal(len(stops) + 1, float(xy[0]), float(xy[1]), yaw), oid))
+        here = xy
+    return tuple(stops)
+
+
+def _clear_spot(centre: np.ndarray, angle: float, radius: float, spacing: float, obstacles: Sequence[Boxed],
+                settings: KnownScanSettings) -> np.ndarray | None:
+    """The first clear place near the circle point at ``angle``: along the circle (nearest first), then
+    on wider circles."""
+    shifts = [0.0]
+    for n in range(1, 5):
+        shifts += [spacing / 2.0 * n / 4.0, -spacing / 2.0 * n / 4.0]
+    for extra in np.linspace(0.0, settings.radius_m, 5):
+        for shift in shifts:
+            a = angle + shift
+            xy = centre + (radius + extra) * np.array([math.cos(a), math.sin(a)])
+            if stop_is_clear(xy, obstacles, settings.clearance_m):
+                return xy
+    return None

@@ -112,7 +112,7 @@ class LabelingService:
                                   writer=self._writer, board=self._board, post=self.dialog.post, clock=clock,
                                   pacer=self._pacer, on_view_saved=on_view_saved)
         self.known = KnownObjects(settings.dataset_root, settings.robot, settings.map_id)
-        self.dialog.known_names = self.known.names()
+        self._tell_dialog_known()
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
         self.interrupted_sessions: list[dict] = []     # repaired at start-up (recovery.py)
@@ -134,6 +134,7 @@ class LabelingService:
             ev.ForgetPoint: self._placement.forget,
             ev.CheckBox: self._do_check_box,
             ev.BeginScan: self._do_begin_scan,
+            ev.BeginKnownScan: self._do_begin_known_scan,
             ev.SaveView: self._scan.save_view,
             ev.StopBase: self._do_stop_base,
             ev.SessionFinished: self._do_session_finished,
@@ -399,7 +400,41 @@ class LabelingService:
             self.known.failed = None
         if obj is not None:
             self.known.session_opened(obj.id, self._board.session_dir)
-            self.dialog.known_names = self.known.names()
+            self._tell_dialog_known()
+
+    def _tell_dialog_known(self) -> None:
+        self.dialog.known_names = self.known.names()
+        self.dialog.known_ids = [o.id for o in self.known.map]
+
+    def _do_begin_known_scan(self, a: ev.BeginKnownScan) -> None:
+        """A scan of known objects (``a.objects``, all for none): stops planned around them from the
+        robot's SLAM pose, clear of every known footprint; a new session teaching no object."""
+        from labelbot.service.runtime.scan_plan import KnownScanSettings, plan_known
+        if self._scan.in_session:      # after a pause: carry on
+            self._scan.begin_known((), ())
+            return
+        try:
+            chosen = self.known.chosen(tuple(a.objects))
+        except KeyError as exc:
+            self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(), reason=f"no known object {exc}"))
+            return
+        pose = self.slam.latest
+        if pose is None:
+            self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(), reason="no SLAM pose to plan the scan from"))
+            return
+        T_wc = pose.T_world_camerabase @ self.settings.T_camerabase_camera
+        forward = T_wc[:3, 2]            # the optical axis, on the floor
+        robot = (float(T_wc[0, 3]), float(T_wc[1, 3]), float(np.arctan2(forward[1], forward[0])))
+        known = self.known.others(None)
+        plan = plan_known(chosen, known, robot, KnownScanSettings(
+            self.settings.known_count, self.settings.plan_radius_m, self.settings.clearance_m))
+        if not plan:
+            self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(),
+                                            reason="no stop around the chosen objects is clear of the known ones"))
+            return
+        log.info("scan of known objects %s: %d stops", ", ".join(o.id for o in chosen), len(plan))
+        self.known.failed = None
+        self._scan.begin_known(known, tuple(s.goal for s in plan))
 
     def _replace_id(self) -> str | None:
         """The known object the person chose to replace (same name, fist at the clash prompt), if any."""
@@ -426,12 +461,15 @@ class LabelingService:
         session = load_session(folder)
         if not session.objects:
             raise ValueError(f"{folder} holds no object to scan")
+        taught = session.taught
+        if taught is None:
+            raise ValueError(f"{folder.name} was a scan of known objects: start a new one with `labelbot ctl scan`")
         stops = tuple(BaseGoal(k + 1, float(x), float(y), float(yaw)) for k, (x, y, yaw) in enumerate(entry["stops"]))
         saved = [k for k in range(len(stops) + 1) if k not in entry["missing_stops"]]
-        self._resume_plan = (folder.name, session.objects[0], stops, saved)
+        self._resume_plan = (folder.name, taught, stops, saved)
         self.post_remote(ev.RemoteResume(stamp_s=self.now_s()))
         self.interrupted_sessions = [e for e in self.interrupted_sessions if e is not entry]
-        return {"session": str(folder), "object": session.objects[0].name,
+        return {"session": str(folder), "object": taught.name,
                 "stops": [k for k in entry["missing_stops"] if k > 0],
                 "message": f"resuming {folder.name}: stops {', '.join(str(k) for k in entry['missing_stops'] if k > 0)}"}
 

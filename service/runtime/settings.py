@@ -56,6 +56,8 @@ class ServiceSettings:
     plan: str = _SCAN.plan                    # "stops": the list above; "around": a circle (count, radius)
     plan_count: int = _SCAN.count
     plan_radius_m: float = _SCAN.radius_m
+    known_count: int = _SCAN.known_count      # a scan of known objects: stops per object (plan_radius_m away)
+    clearance_m: float = _SCAN.clearance_m    # ... none nearer than this to a known footprint
     dialog: dict = field(default_factory=dict)
     robot: str = RobotConfig().name          # with map_id: whose object map (dataset root/objects-<robot>-<map>.json)
     map_id: str = DatasetConfig().map

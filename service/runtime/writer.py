@@ -52,7 +52,7 @@ class WriteJob:
     stop_index: int
     frame: RGBDFrame
     pose: SlamPose
-    obj: LabeledObject
+    obj: LabeledObject | None                 # the object taught (None: a scan of known objects)
     others: tuple[LabeledObject, ...] = ()    # the other known objects, labeled where seen
 
 
@@ -92,10 +92,11 @@ class ViewWriter:
         self._known_refiners: dict = {}     # (session id, object id) -> refiner of a known object
 
     # --- worker thread ---------------------------------------------------------------------
-    def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject,
+    def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject | None,
                      others: tuple[LabeledObject, ...] = (), session_id: str | None = None) -> tuple[int, str]:
-        """A new session for ``obj``: returns its id and folder. The SessionWriter is made here, on
-        the calling thread (so the folder exists and is known at once), and then handed over."""
+        """A new session for ``obj`` (None: a scan of the known ``others``, teaching none): returns its
+        id and folder. The SessionWriter is made here, on the calling thread (so the folder exists and
+        is known at once), and then handed over."""
         import pathlib
         import shutil
 
@@ -103,7 +104,8 @@ class ViewWriter:
         root = pathlib.Path(self.settings.dataset_root)
         before = set(root.iterdir()) if root.is_dir() else set()
         try:
-            session = SessionWriter(root, intrinsics, [obj, *others], session_id=session_id)
+            objects = [obj, *others] if obj is not None else list(others)
+            session = SessionWriter(root, intrinsics, objects, session_id=session_id, teaches=obj is not None)
         except Exception:
             # no partial output: a session folder this call made (e.g. before the disk was full) goes
             for made in (set(root.iterdir()) if root.is_dir() else set()) - before:
@@ -181,7 +183,7 @@ class ViewWriter:
         frame, obj, stop_index = job.frame, job.obj, job.stop_index
         T_world_camera = job.pose.T_world_camerabase @ self.settings.T_camerabase_camera
         refinement = None
-        if self.settings.refine:
+        if obj is not None and self.settings.refine:
             from labelbot.service.geometry.refine import refine_for_view
             if job.session_id != self._refined_session:
                 self._refiner, self._refined_session = None, job.session_id   # a new object
@@ -190,7 +192,7 @@ class ViewWriter:
                 obj = refined
             except Exception:  # noqa: BLE001 - a failed refinement falls back to the SLAM pose
                 log.exception("refinement failed at stop %d; using the SLAM pose", stop_index)
-        if job.others:
+        if job.others or obj is None:   # known objects (a scan of known objects has only those)
             from labelbot.service.runtime.known_objects import label_with_known
             labels = label_with_known(self._known_refiners, job, obj, T_world_camera, self.settings)
         else:
@@ -204,6 +206,7 @@ class ViewWriter:
                      refinement.correction_m * 100, refinement.correction_deg, refinement.fitness,
                      refinement.rmse_m)
             try:
+                assert obj is not None, "only the taught object has a refinement record"
                 oid = writer.objects[0].id if getattr(writer, "objects", None) else obj.id
                 writer.record_refinement(oid, view_id, refinement.to_json(), T_world_camera)
             except Exception:  # noqa: BLE001 - the record is extra; the view is saved
