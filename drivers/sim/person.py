@@ -19,6 +19,8 @@ Behaviour per dialog state (``set_dialog_state``):
   same left-fist confirmation.
 * ``name``: speaks the utterance (word-by-word partials, then one final), repeated after
   ``retry_s`` while the state lasts.
+* ``idle`` after :meth:`SimPerson.ask_for_known_scan`: right thumb up + the same left-fist
+  confirmation (scan the known objects), no speech.
 * ``scan``, ``save``, ``done``: the person has stepped out of view (no hands, no body).
 * anything else (``idle``, ``validate``, ``rejected``, ``paused``, unknown names): hands hang relaxed.
 
@@ -181,6 +183,7 @@ class SimPerson:
         self._right = _Motion(0.0, 0.0, self._rest_pose("right"), self._rest_pose("right"))
         self._left_pose_world = {p: self._left_hand(p) for p in ("open_palm", "fist", "relaxed")}
         self._confirm_from_s: float | None = None
+        self._asking = False       # idle: asking for a scan of the known objects (ask_for_known_scan)
         self._view: tuple[np.ndarray, CameraIntrinsics, float] | None = None   # see keep_left_hand_in_view
         # speaking episodes (start_s, end_s or inf): the person starts in idle by saying the label
         self._speech: list[tuple[float, float]] = [(float(start_s), np.inf)]
@@ -340,10 +343,19 @@ class SimPerson:
         return self._place(pose, "right", self._frame(UP, facing), wrist)
 
     # --- dialog ---------------------------------------------------------------------
+    def ask_for_known_scan(self, t_s: float) -> None:
+        """In idle, from ``t_s``: the right thumb up and the left fist held, repeated (the command that
+        scans the known objects); the person says nothing."""
+        self._speech = []
+        self._asking = True
+        self._right = _Motion(t_s, t_s + self.spec.move_s, self._right.at(t_s), self._thumb_up_pose())
+        self._confirm_from_s = t_s + self.spec.move_s + self.spec.settle_s
+
     def set_dialog_state(self, state_name: str, t_s: float) -> None:
         """React to the service's dialog state entered at sim time ``t_s``."""
         if state_name == self.state:
             return
+        self._asking = False
         if self._speech and np.isinf(self._speech[-1][1]):
             self._speech[-1] = (self._speech[-1][0], t_s)
         now_right = self._right.at(t_s)
@@ -422,7 +434,7 @@ class SimPerson:
         right = self._right.at(t_s)
         if self.state in FEATURE_NAMES:
             right = right + self._tremor(t_s)
-        if self.state in FEATURE_NAMES or self.state in ("ready", "clash"):
+        if self.state in FEATURE_NAMES or self.state in ("ready", "clash") or self._asking:
             left = self._left_pose_world["fist" if self.left_fist(t_s) else "open_palm"]
         else:
             left = self._left_pose_world["relaxed"]

@@ -81,6 +81,9 @@ class PersonSpec:
     targets: tuple[str, ...] = ()         # several objects taught one after another (target = targets[0])
     utterances: tuple[str, ...] = ()      # what is said for each of them, in the same order
     on_clash: str = "keep"                # the answer to "I already know that name": keep both | replace
+    then_scan_known: bool = False         # after its targets: thumb up + left fist in idle (scan the known objects)
+    teach: bool = True                    # false: teach nothing (the robot is given its objects); with
+                                          # then_scan_known the person asks for the scan of them at once
 
 
 @dataclass(frozen=True)
@@ -458,6 +461,8 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
     mistake = r.string(p, "person.mistake", None, choices=FEATURE_NAMES)
     pos = r.floats(p, "person.position_m", 2, None)
     on_clash = r.string(p, "person.on_clash", d.on_clash, choices=CLASH_ANSWERS) or d.on_clash
+    if p.get("teach") is False and p.get("then_scan_known") is not True:
+        r.fail("person.teach", "a person who teaches nothing needs then_scan_known = true (else nothing happens)")
     num = lambda k, **kw: r.number(p, f"person.{k}", getattr(d, k), **kw)  # noqa: E731
     return PersonSpec(target=target, utterance=r.string(p, "person.utterance", d.utterance),
                       pointing_noise_m=num("pointing_noise_m", nonneg=True, maximum=0.2),
@@ -469,7 +474,15 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
                       mistake=mistake, mistake_offset_m=num("mistake_offset_m", positive=True, maximum=1.0),
                       position_m=pos, targets=many[0] or (target,),
                       utterances=many[1] or (r.string(p, "person.utterance", d.utterance),),
-                      on_clash=on_clash)
+                      on_clash=on_clash, then_scan_known=_flag(r, p, "then_scan_known", d.then_scan_known),
+                      teach=_flag(r, p, "teach", d.teach))
+
+
+def _flag(r: _Reader, p: dict, key: str, default: bool) -> bool:
+    value = p.get(key, default)
+    if not isinstance(value, bool):
+        r.fail(f"person.{key}", f"must be true or false, got {value!r}")
+    return value
 
 
 def _read_robot(r: _Reader, t: dict) -> RobotSpec:

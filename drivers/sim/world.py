@@ -40,6 +40,11 @@ class SimWorld:
         self.person = SimPerson(scene.person, self.target, cam0, self.seed, scene.noise)
         self.person.keep_left_hand_in_view(self.T_world_camera_true(0.0), self.intrinsics)
         self.taught = 0          # how many of the person's targets have been taught (scanned to "done")
+        self.scanned_known = False   # the person asked for the scan of the known objects ([person] then_scan_known)
+        if not scene.person.teach:   # the robot is given its objects: the person asks for their scan at once
+            self.taught = len(scene.person.targets)
+            self.person.ask_for_known_scan(0.0)
+            self.scanned_known = True
         self._renderer = None    # built on first render (Open3D scene building costs ~0.1 s)
 
     @property
@@ -116,11 +121,16 @@ class SimWorld:
     def targets_left(self) -> int:
         return len(self.scene.person.targets) - self.taught
 
+    @property
+    def scan_known_next(self) -> bool:
+        """Every target is taught and the person will still ask for a scan of the known objects."""
+        return self.scene.person.then_scan_known and not self.scanned_known and self.targets_left <= 0
+
     def set_dialog_state(self, state_name: str, t_s: float | None = None) -> None:
         """The person reacts; after one target's scan (``done``) the next target is taught from where
         the robot stands (the person walks to it and starts by saying its label)."""
         t = self._t(t_s)
-        if state_name == "done" and self.person.state != "done":
+        if state_name == "done" and self.person.state != "done" and self.targets_left > 0:
             self.taught += 1
         if state_name == "idle" and self.person.state == "done" and 0 < self.targets_left:
             import dataclasses
@@ -131,6 +141,15 @@ class SimWorld:
             self.person = SimPerson(dataclasses.replace(spec, target=name, utterance=said), self.target,
                                     cam[:3, 3], self.seed + 1000 * self.taught, self.scene.noise, start_s=t)
             self.person.keep_left_hand_in_view(cam, self.intrinsics)
+            return
+        if state_name == "idle" and self.person.state == "done" and self.scan_known_next:
+            import dataclasses
+            cam = self.T_world_camera_true(t)      # the person comes back to the robot and asks for the scan
+            self.person = SimPerson(dataclasses.replace(self.scene.person, utterance=""), self.target, cam[:3, 3],
+                                    self.seed + 1000 * (self.taught + 1), self.scene.noise, start_s=t)
+            self.person.keep_left_hand_in_view(cam, self.intrinsics)
+            self.person.ask_for_known_scan(t)
+            self.scanned_known = True
             return
         self.person.set_dialog_state(state_name, t)
 

@@ -35,13 +35,14 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
     """Compares every object of every view of a session with the truth; returns the report dict."""
     session = load_session(session_dir)
     camera: CameraIntrinsics = session.camera
+    taught = session.taught
     truth_objects = {o["name"]: o for o in truth["objects"]}
     truth_views = {v["id"]: v for v in truth["views"] if v.get("session", session.path.name) == session.path.name}
     objects_report = []
-    for k, obj in enumerate(session.objects):
+    for obj in session.objects:
         # the object the person pointed at, whatever it was called (the spoken name is a fallback);
         # the other known objects of the view by their names
-        t = (truth_objects.get(truth.get("target", "")) if k == 0 else None) or truth_objects.get(obj.name) \
+        t = (truth_objects.get(truth.get("target", "")) if obj is taught else None) or truth_objects.get(obj.name) \
             or truth_objects.get(obj.name.replace(" ", "_"))
         if t is None:
             continue
@@ -52,7 +53,7 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
             "name": obj.name, "true_name": t["name"], "method": obj.method,
             "dimensions_m": np.round(obj.dimensions_m, 4).tolist(), "true_dimensions_m": dims_true.tolist(),
             "dimension_error_m": np.round(dim_err, 4).tolist(),
-            "pointing_error_m": _pointing_errors(obj, truth),
+            "pointing_error_m": _pointing_errors(obj, truth) if obj is taught else None,
             "views": [],
         }
         for view in session.views:
@@ -89,17 +90,29 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
     return {"session": str(session.path), "objects": objects_report, "n_views": len(session.views)}
 
 
-def evaluate_sessions(sessions: list[pathlib.Path], truth: dict, targets: list[str]) -> dict:
-    """Several sessions of one room (one taught object each, the other known objects labeled too):
-    per object and per view, and per view whether a truly hidden object was labeled."""
+def session_targets(sessions: list[pathlib.Path], targets: list[str]) -> list[str | None]:
+    """The true target of each session, in order: the person's targets for the sessions that teach,
+    None for a scan of known objects (dataset.json ``"taught": null``)."""
+    left = iter(targets)
+    return [None if load_session(folder).taught is None else next(left, None) for folder in sessions]
+
+
+def evaluate_sessions(sessions: list[pathlib.Path], truth: dict, targets: list[str | None]) -> dict:
+    """Several sessions of one room (one taught object each, or none in a scan of known objects; the
+    other known objects labeled too): per object and per view, and per view whether a truly hidden
+    object was labeled. Each taught object's pointing is compared with its own target's truth."""
     reports = []
     for folder, target in zip(sessions, targets):
-        reports.append(evaluate_session(folder, dict(truth, target=target)))
+        label = (truth.get("labels") or {}).get(target or "") or (truth.get("label") if target == truth.get("target")
+                                                                   else None)
+        reports.append(evaluate_session(folder, dict(truth, target=target or "", label=label)))
     objects: dict[str, dict] = {}
     for rep in reports:
         for o in rep["objects"]:
             entry = objects.setdefault(o["true_name"], {**o, "views": []})
             entry["views"] += o["views"]
+            if entry.get("pointing_error_m") is None and o.get("pointing_error_m") is not None:
+                entry["pointing_error_m"] = o["pointing_error_m"]    # the session that taught it
     labeled = {(v["session"], v["id"], name) for name, o in objects.items() for v in o["views"]}
     hidden_labeled = [{"view": v["id"], "session": v.get("session"), "name": o["name"]}
                       for v in truth["views"] for o in v.get("objects", [])

@@ -230,13 +230,16 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     clock = sim["clock"]
     stops_deg = [[float(x), float(y), float(yaw)] for x, y, yaw in sc.robot.stops]
     hold_s = float(sc.person.hold_s)
+    extra = dict(config or {})
+    # a scan of known objects keeps its stops in the room (the robot's map of free space)
+    extra["scan"] = {"area_m": [0.0, 0.0, float(sc.room_size_m[0]), float(sc.room_size_m[1])], **extra.get("scan", {})}
     cfg = parse_config({
         "robot": {"name": robot},
         "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]},
         "camera": {"driver": "zenoh"}, "hands": {"driver": "zenoh"}, "speech": {"driver": "zenoh"},
         "slam": {"driver": "zenoh", "stale_after_s": 1.0}, "base": {"driver": "zenoh"},
         "geometry": {"method": method}, "dataset": {"root": str(out)},
-        "dialog": {"hold_s": hold_s}, **(config or {}),
+        "dialog": {"hold_s": hold_s}, **extra,
     }, "labelbot demo")
     settings = settings_from_config(cfg, stops=stops_deg)
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731
@@ -318,11 +321,11 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     atomic_write_json(out / "sim_truth.json", truth)
     for folder in sessions:
         shutil.copyfile(out / "sim_truth.json", folder / "sim_truth.json")
-    if len(sc.person.targets) == 1:
+    if len(sessions) == 1 and sc.person.teach:
         report = evaluate_session(session_dir, truth)
     else:
-        from labelbot.service.demo.report import evaluate_sessions
-        report = evaluate_sessions(sessions, truth, list(sc.person.targets))
+        from labelbot.service.demo.report import evaluate_sessions, session_targets
+        report = evaluate_sessions(sessions, truth, session_targets(sessions, list(sc.person.targets)))
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method,
                    "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
@@ -345,6 +348,7 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) ->
     last_state = None
     rejections = 0
     label_t = None
+    labels: dict[str, dict] = {}
     sessions: list[str] = []
     while clock.now_s < max_sim_s:
         # a halt that waits for the previous view's write: the robot stands, and so does the
@@ -357,16 +361,19 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) ->
         state = lockstep.wait_state_published(lambda: str(service.dialog.state))
         if state == last_state:
             continue
-        next_target = state == "idle" and world.person.state == "done" and world.targets_left > 0
+        next_target = state == "idle" and world.person.state == "done" and (world.targets_left > 0
+                                                                             or world.scan_known_next)
         world.set_dialog_state(state, clock.now_s)
         events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
         rejections += state == "rejected"
         if state == "ready" and label_t is None:
             label_t = clock.now_s
+        if state == "ready" and world.target.name not in labels:   # the truth of each target's pointing
+            labels[world.target.name] = _label_truth(world, clock.now_s)
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.prompt}")
         if state == "done" and service.session_dir:
             sessions.append(service.session_dir)
-            if world.targets_left > 0:      # the person goes on with the next object
+            if world.targets_left > 0 or world.scan_known_next:   # the person goes on (next object, known scan)
                 last_state = state
                 continue
         if state == "done" or (state == "idle" and not next_target
@@ -377,7 +384,14 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) ->
         raise DemoError(f"the session did not finish within {max_sim_s:g} s of simulated time "
                         f"(state {service.dialog.state}, last error {service.last_error})")
     return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t,
-            "sessions": sessions}
+            "sessions": sessions, "labels": labels}
+
+
+def _label_truth(world, t_s: float) -> dict:
+    """The true camera and feature points of the target being labeled at ``t_s``."""
+    truth = world.truth(t_s)
+    return {"t_s": t_s, "T_world_camera": np.asarray(truth["T_world_camera"]).tolist(),
+            "feature_points_world": {k: np.asarray(v).tolist() for k, v in truth["feature_points_world"].items()}}
 
 
 def _world_goal(world) -> int | None:
@@ -423,4 +437,6 @@ def _truth(world, sessions: list[pathlib.Path], result: dict) -> dict:
         "views": views,
         "label": {"t_s": t_label, "T_world_camera": np.asarray(truth["T_world_camera"]).tolist(),
                   "feature_points_world": {k: np.asarray(v).tolist() for k, v in truth["feature_points_world"].items()}},
+        # per taught target (several in a room): its own labeling camera and feature points
+        "labels": result.get("labels") or {},
     }

@@ -96,6 +96,7 @@ class ScanConfig:
     save_timeout_s: float = 5.0       # wait this long at a halt for consistent color, depth and pose
     known_count: int = 3              # a scan of known objects: stops around each chosen object (radius_m away)
     clearance_m: float = 0.35         # ... never nearer than this to any known object's footprint
+    area_m: list = field(default_factory=list)   # ... and inside [x_min, y_min, x_max, y_max] (map frame; [] = anywhere)
 
 
 @dataclass(frozen=True)
@@ -219,6 +220,7 @@ LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",
     ("geometry", "margin_m"): "3 numbers >= 0 (length, width, height margins)",
     ("scan", "stops"): "a list of [x_m, y_m, yaw_deg]",
+    ("scan", "area_m"): "empty, or [x_min, y_min, x_max, y_max] in the map frame (min < max)",
 }
 SECTIONS = {"robot": RobotConfig, "zenoh": ZenohConfig, "camera": CameraConfig, "hands": HandsConfig,
             "speech": SpeechConfig, "slam": SlamConfig, "base": BaseConfig, "geometry": GeometryConfig,
@@ -247,6 +249,10 @@ def _check_list(section: str, key: str, value: Any) -> list:
             raise bad
     elif key == "stops":
         if not all(isinstance(s, list) and len(s) == 3 and all(map(_is_number, s)) for s in value):
+            raise bad
+    elif key == "area_m":
+        if value and (len(value) != 4 or not all(map(_is_number, value)) or not (
+                value[0] < value[2] and value[1] < value[3])):
             raise bad
     return [list(map(float, v)) if isinstance(v, list) else float(v) for v in value]
 

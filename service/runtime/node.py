@@ -48,6 +48,7 @@ def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
         up_from=cfg.camera.up_from, tilt_deg=cfg.camera.tilt_deg,
         stops=stops_from_list(stop_list), plan=plan, plan_count=cfg.scan.count,
         plan_radius_m=cfg.scan.radius_m, known_count=cfg.scan.known_count, clearance_m=cfg.scan.clearance_m,
+        scan_area_m=tuple(cfg.scan.area_m),
         dialog=dict(cfg.dialog), robot=cfg.robot.name, map_id=cfg.dataset.map)
 
 

@@ -56,6 +56,8 @@ class KnownScanSettings:
     count: int          # stops per chosen object
     radius_m: float     # wanted distance of a stop from the object's centre
     clearance_m: float  # no stop nearer than this to any known object's footprint
+    area_m: tuple[float, float, float, float] | None = None   # stops within x_min, y_min, x_max, y_max
+                                                              # (less the clearance); None = anywhere
 
 
 @dataclass(frozen=True)
@@ -92,8 +94,9 @@ def plan_known(chosen: Sequence[Boxed], known: Sequence[Boxed], robot_xy_yaw: tu
     Per object the stops sit on a circle around its centre, ``settings.count`` of them evenly over
     the full turn, starting at the robot's bearing from it; the circle is at least ``radius_m`` and
     at least the clearance beyond the object's own footprint. A stop that falls inside a footprint
-    (another object stands there) is moved along its circle, by up to half the spacing either way,
-    then outwards by up to ``radius_m``; where no place is clear it is left out.
+    (another object stands there) or outside the area is moved along its circle, by up to half the
+    spacing either way, then onto wider or narrower circles (by up to ``radius_m`` out and down to the
+    object's footprint plus the clearance); where no place is clear it is left out.
     """
     if settings.count < 1 or settings.radius_m <= 0 or settings.clearance_m < 0:
         raise ValueError(f"a scan of known objects needs count >= 1, radius_m > 0 and clearance_m >= 0, "
@@ -104,12 +107,13 @@ def plan_known(chosen: Sequence[Boxed], known: Sequence[Boxed], robot_xy_yaw: tu
     for obj in chosen:
         c = np.asarray(obj.T_world_object, float)[:2, 3]
         half_diag = float(np.linalg.norm(np.asarray(obj.dimensions_m, float)[:2])) / 2.0
-        radius = max(settings.radius_m, half_diag + settings.clearance_m + 0.05)
+        nearest = half_diag + settings.clearance_m + 0.05
+        radius = max(settings.radius_m, nearest)
         start = math.atan2(robot[1] - c[1], robot[0] - c[0])
         step = 2.0 * math.pi / settings.count
         for k in range(settings.count):
             a0 = start + step * k
-            spot = _clear_spot(c, a0, radius, step, obstacles, settings)
+            spot = _clear_spot(c, a0, radius, nearest, step, obstacles, settings)
             if spot is not None:
                 candidates.append((spot, obj.id, c))
     stops: list[PlannedStop] = []
@@ -123,17 +127,30 @@ def plan_known(chosen: Sequence[Boxed], known: Sequence[Boxed], robot_xy_yaw: tu
     return tuple(stops)
 
 
-def _clear_spot(centre: np.ndarray, angle: float, radius: float, spacing: float, obstacles: Sequence[Boxed],
-                settings: KnownScanSettings) -> np.ndarray | None:
+def _clear_spot(centre: np.ndarray, angle: float, radius: float, nearest: float, spacing: float,
+                obstacles: Sequence[Boxed], settings: KnownScanSettings) -> np.ndarray | None:
     """The first clear place near the circle point at ``angle``: along the circle (nearest first), then
-    on wider circles."""
+    on other circles (wider and narrower in turn, never nearer than ``nearest``)."""
     shifts = [0.0]
     for n in range(1, 5):
         shifts += [spacing / 2.0 * n / 4.0, -spacing / 2.0 * n / 4.0]
-    for extra in np.linspace(0.0, settings.radius_m, 5):
+    radii = [radius]
+    for n in range(1, 5):
+        radii.append(radius + settings.radius_m * n / 4.0)
+        if radius - settings.radius_m * n / 8.0 >= nearest:
+            radii.append(radius - settings.radius_m * n / 8.0)
+    for r in radii:
         for shift in shifts:
             a = angle + shift
-            xy = centre + (radius + extra) * np.array([math.cos(a), math.sin(a)])
-            if stop_is_clear(xy, obstacles, settings.clearance_m):
+            xy = centre + r * np.array([math.cos(a), math.sin(a)])
+            if _in_area(xy, settings) and stop_is_clear(xy, obstacles, settings.clearance_m):
                 return xy
     return None
+
+
+def _in_area(xy: np.ndarray, settings: KnownScanSettings) -> bool:
+    if settings.area_m is None:
+        return True
+    x0, y0, x1, y1 = settings.area_m
+    m = settings.clearance_m
+    return bool(x0 + m <= xy[0] <= x1 - m and y0 + m <= xy[1] <= y1 - m)

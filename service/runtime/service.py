@@ -426,8 +426,11 @@ class LabelingService:
         forward = T_wc[:3, 2]            # the optical axis, on the floor
         robot = (float(T_wc[0, 3]), float(T_wc[1, 3]), float(np.arctan2(forward[1], forward[0])))
         known = self.known.others(None)
+        s = self.settings
+        area = s.scan_area_m
         plan = plan_known(chosen, known, robot, KnownScanSettings(
-            self.settings.known_count, self.settings.plan_radius_m, self.settings.clearance_m))
+            s.known_count, s.plan_radius_m, s.clearance_m,
+            (area[0], area[1], area[2], area[3]) if len(area) == 4 else None))
         if not plan:
             self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(),
                                             reason="no stop around the chosen objects is clear of the known ones"))

@@ -58,6 +58,7 @@ class ServiceSettings:
     plan_radius_m: float = _SCAN.radius_m
     known_count: int = _SCAN.known_count      # a scan of known objects: stops per object (plan_radius_m away)
     clearance_m: float = _SCAN.clearance_m    # ... none nearer than this to a known footprint
+    scan_area_m: tuple[float, ...] = tuple(_SCAN.area_m)   # ... and inside x_min, y_min, x_max, y_max (() = anywhere)
     dialog: dict = field(default_factory=dict)
     robot: str = RobotConfig().name          # with map_id: whose object map (dataset root/objects-<robot>-<map>.json)
     map_id: str = DatasetConfig().map
