@@ -1,0 +1,145 @@
+"""A scan of known objects with no object taught: `labelbot ctl scan [--objects ID ...]` against a real
+`labelbot run` process, and the simulated room end to end (the person's idle gesture, real zenoh),
+its views checked against the simulator's truth."""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import service_util as su
+
+from labelbot.service.dataset.objects_map import ObjectMap
+from labelbot.service.dataset.session import load_session
+from labelbot.wire.bus import free_port
+
+BIN = pathlib.Path(sys.executable).with_name("labelbot")
+
+
+def _ctl(env, robot, *args):
+    out = subprocess.run([str(BIN), "ctl", *args, "--robot", robot, "--timeout", "5"], env=env,
+                         capture_output=True, text=True, timeout=60)
+    return out.returncode, out.stdout, out.stderr
+
+
+def _status(env, robot, pred, timeout_s=60.0) -> dict:
+    deadline, last = time.monotonic() + timeout_s, None
+    while time.monotonic() < deadline:
+        rc, out, _ = _ctl(env, robot, "status", "--json")
+        if rc == 0:
+            last = json.loads(out)
+            if pred(last):
+                return last
+        time.sleep(0.5)
+    raise AssertionError(f"status never matched; last: {last}")
+
+
+@pytest.fixture()
+def running(tmp_path, data_dir):
+    """`labelbot run` (replayed frames, no base, nobody publishing SLAM) that knows two objects."""
+    robot = f"k{os.getpid()}"
+    known = ObjectMap.open(tmp_path / "data", robot, "default")
+    for name, x in (("storage bin", 1.0), ("cabinet", 3.0)):
+        T = np.eye(4)
+        T[:3, 3] = [x, 0.0, 0.2]
+        known.add(name, "park", "", np.array([0.4, 0.3, 0.4]), T)
+    cfg = su.replay_config(tmp_path, data_dir, robot, free_port())
+    proc, env = su.start(cfg, tmp_path, output=False)
+    yield proc, robot, env, tmp_path / "data"
+    if proc.poll() is None:
+        _ctl(env, robot, "shutdown")
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
+def test_ctl_scan_of_known_objects_refuses_unknown_ids_in_one_line(running):
+    proc, robot, env, root = running
+    st = _status(env, robot, lambda s: s["state"] == "idle" and s.get("known_objects"))
+    assert [o["id"] for o in st["known_objects"]] == ["storage_bin", "cabinet"]
+    rc, out, err = _ctl(env, robot, "scan", "--objects", "cabinet", "sofa")
+    assert (rc, out) == (1, "")
+    assert err.strip().splitlines() == ["labelbot ctl: scan refused: no known object sofa (known: storage_bin, cabinet)"]
+    rc, out, err = _ctl(env, robot, "scan", "--objects", "sofa", "--json")
+    assert rc == 1 and json.loads(out)["exit_code"] == 1
+    rc, _, err = _ctl(env, robot, "abort", "--objects", "cabinet")
+    assert rc == 2 and "--objects is for scan" in err
+    # known ids: the scan starts; without a SLAM pose (nobody publishes one here) it stops with the
+    # reason, nothing scanned
+    rc, out, err = _ctl(env, robot, "scan", "--objects", "cabinet")
+    assert rc == 0, err
+    st = _status(env, robot, lambda s: "SLAM pose" in (s.get("last_error") or ""))
+    assert st["state"] == "idle" and "no SLAM pose to plan the scan from" in st["last_error"]
+    assert not [p for p in root.iterdir() if p.name.endswith("known_objects")]
+
+
+def test_ctl_scan_with_an_empty_object_map_is_refused_before_it_asks():
+    from labelbot.service.commands.ctl import Refused, _check_scan
+    with pytest.raises(Refused, match=r"^the robot knows no objects yet: teach one first \(state idle\)$"):
+        _check_scan({"state": "idle", "known_objects": []})
+    with pytest.raises(Refused, match="starts from idle, not in state ready"):
+        _check_scan({"state": "ready", "known_objects": [{"id": "a"}]}, ("a",))
+    _check_scan({"state": "ready", "known_objects": []})          # the taught box: as before
+    _check_scan({"state": "idle", "known_objects": [{"id": "a", "name": "A"}]}, ("a",))
+
+
+def _shown(view: dict) -> float:
+    return (view["true_visibility"] or 0.0) * (1.0 - view["true_truncation"])
+
+
+def _footprint_distance(xy, truth_object) -> float:
+    """Distance on the floor from xy to the true box's footprint, by dense sampling of its outline."""
+    T = np.asarray(truth_object["T_world_object"], float)
+    half = np.asarray(truth_object["dimensions_m"], float)[:2] / 2
+    s = np.linspace(-1.0, 1.0, 401)
+    outline = np.concatenate([np.column_stack([s * half[0], np.full_like(s, sign * half[1])]) for sign in (-1, 1)]
+                             + [np.column_stack([np.full_like(s, sign * half[0]), s * half[1]]) for sign in (-1, 1)])
+    world = outline @ T[:2, :2].T + T[:2, 3]
+    local = np.linalg.solve(T[:2, :2], np.asarray(xy, float) - T[:2, 3])
+    if np.all(np.abs(local) <= half):
+        return 0.0
+    return float(np.min(np.linalg.norm(world - np.asarray(xy, float), axis=1)))
+
+
+def test_the_person_asks_for_a_scan_of_the_known_room_and_its_views_match_the_truth(tmp_path):
+    """room_objects, the robot given the five objects (their true boxes in the object map): the person's
+    right thumb up with the held left fist in idle scans them all, one stop each, no object taught."""
+    from labelbot.drivers.sim.scene import Scene
+    from labelbot.service.demo.run import run_demo
+    known = ObjectMap.open(tmp_path, "robot", "default")
+    for o in Scene.load("room_objects").object_truths():
+        known.add(o.name, "park", "room 104", o.dimensions_m, o.T_world_object)
+    result = run_demo("room_objects", seed=0, out_dir=tmp_path, progress=None, max_sim_s=200,
+                      overrides={"noise": False, "person": {"teach": False, "then_scan_known": True}},
+                      config={"scan": {"known_count": 1, "clearance_m": 0.35}})
+    states = [e["state"] for e in result.events]
+    assert states[:2] == ["idle", "scan"] and "name" not in states and states[-1] == "done"
+    session = load_session(result.session_dir)
+    assert session.index["taught"] is None and session.taught is None
+    assert [o.id for o in session.objects] == [o.id for o in known]
+    assert all(not o.feature_points_camera for o in session.objects)
+    scan = json.loads((result.session_dir / "scan.json").read_text())
+    assert scan["known_objects_scan"] and scan["finished"] and scan["views_planned"] == 5
+    assert len(session.views) == 5 == result.views
+    truth = json.loads((tmp_path / "sim_truth.json").read_text())
+    for x, y, _ in scan["stops"]:
+        assert 0.35 <= x <= 4.0 - 0.35 and 0.35 <= y <= 3.6 - 0.35
+        for o in truth["objects"]:
+            assert _footprint_distance((x, y), o) > 0.35, (x, y, o["name"])
+    report = result.report
+    assert report["hidden_labeled"] == []
+    seen = {o["true_name"] for o in report["objects"]}
+    assert seen == {"storage_bin", "cabinet", "table", "tea_box", "crate"}
+    for o in report["objects"]:
+        assert o["pointing_error_m"] is None            # nobody pointed
+        good = [v for v in o["views"] if _shown(v) >= 0.5]
+        assert good, o["true_name"]
+        assert min(v["iou_2d"] for v in good) > 0.9, o["true_name"]
+    assert "pointing error" not in result.text
