@@ -1,4 +1,4 @@
-"""`labelbot export SESSION --format yolo|coco|kitti|objectron|mcap --out DIR`."""
+"""`labelbot export SESSION|DATASET_ROOT --format yolo|coco|kitti|objectron|mcap|ply --out DIR [--session ID ...]`."""
 from __future__ import annotations
 
 import argparse
@@ -8,7 +8,13 @@ FORMATS = ("yolo", "coco", "kitti", "objectron", "mcap", "ply")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("session", help="session folder (the one holding dataset.json)")
+    parser.add_argument("session", metavar="SESSION|DATASET_ROOT",
+                        help="a session folder (the one holding dataset.json), or a dataset root: every session "
+                             "of its robot and map as one dataset (with sessions.json saying which view is whose)")
+    parser.add_argument("--session", dest="sessions", action="append", default=[], metavar="ID",
+                        help="with a dataset root: take only this session (its folder name; repeatable)")
+    parser.add_argument("--map", dest="robot_map", metavar="ROBOT/MAP",
+                        help="with a dataset root holding several robots or maps: the one to export")
     parser.add_argument("--format", required=True, choices=FORMATS, help="export format")
     parser.add_argument("--out", required=True, help="output folder (created; must be empty unless --force)")
     parser.add_argument("--min-visibility", type=float, default=0.1,
@@ -26,8 +32,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"labelbot export: --min-visibility must be within 0..1, got {args.min_visibility}", file=sys.stderr)
         return 2
     options = ExportOptions(min_visibility=args.min_visibility, link=args.link, progress=not args.quiet)
+    robot_map = None
+    if args.robot_map is not None:
+        robot, _, map_id = args.robot_map.partition("/")
+        if not robot or not map_id or "/" in map_id:
+            print(f"labelbot export: --map must be ROBOT/MAP, got {args.robot_map!r}", file=sys.stderr)
+            return 2
+        robot_map = (robot, map_id)
     try:
-        summary = export_session(args.session, args.format, args.out, options, force=args.force)
+        summary = export_session(args.session, args.format, args.out, options, force=args.force,
+                                 sessions=tuple(args.sessions), robot_map=robot_map)
     except DatasetError as exc:
         print(f"labelbot export: {exc}", file=sys.stderr)
         return 2

@@ -457,10 +457,12 @@ class SessionWriter:
     scene_cloud: str = "on_demand"       # one of SCENE_CLOUD_MODES
 
     def __init__(self, root: str | os.PathLike, camera: CameraIntrinsics, objects: list[LabeledObject],
-                 session_id: str | None = None, teaches: bool = True) -> None:
+                 session_id: str | None = None, teaches: bool = True, robot: str | None = None,
+                 map_id: str | None = None) -> None:
         self.root = pathlib.Path(root)
         self.camera = camera
         self._teaches = teaches        # False: a scan of known objects (dataset.json "taught": null)
+        self._robot_map = (robot, map_id)   # whose SLAM map the boxes are in (dataset.json robot, map)
         if session_id is None:
             session_id = new_session_id(objects[0].name if objects and teaches else
                                         "known objects" if not teaches else "session")
@@ -518,6 +520,9 @@ class SessionWriter:
             self._add(obj, claimed)
         if created:   # a new session says what it teaches (older ones: objects[0], see Session.taught)
             self._index["taught"] = self.objects[0].id if self._teaches and self.objects else None
+            robot, map_id = self._robot_map
+            if robot is not None and map_id is not None:
+                self._index["robot"], self._index["map"] = robot, map_id
         self._write_index()
 
     def _remove_leftovers(self) -> list[tuple[str, int]]:

@@ -105,7 +105,8 @@ class ViewWriter:
         before = set(root.iterdir()) if root.is_dir() else set()
         try:
             objects = [obj, *others] if obj is not None else list(others)
-            session = SessionWriter(root, intrinsics, objects, session_id=session_id, teaches=obj is not None)
+            session = SessionWriter(root, intrinsics, objects, session_id=session_id, teaches=obj is not None,
+                                    robot=self.settings.robot, map_id=self.settings.map_id)
         except Exception:
             # no partial output: a session folder this call made (e.g. before the disk was full) goes
             for made in (set(root.iterdir()) if root.is_dir() else set()) - before:

@@ -1,4 +1,5 @@
-"""Dataset exporters: YOLO, COCO, KITTI, Objectron, MCAP, the scene clouds (PLY). ``export_session`` is the one entry point."""
+"""Dataset exporters: YOLO, COCO, KITTI, Objectron, MCAP, the scene clouds (PLY). ``export_session`` is the one
+entry point: a session folder, or a dataset root (every session of one robot and map, ``export.root``)."""
 from __future__ import annotations
 
 import os
@@ -13,15 +14,24 @@ FORMATS = ("yolo", "coco", "kitti", "objectron", "mcap", "ply")
 
 
 def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.PathLike,
-                   options: ExportOptions | None = None, force: bool = False) -> ExportSummary:
-    """Export the session folder ``session_path`` to ``out_dir`` in format ``fmt`` (one of FORMATS)."""
+                   options: ExportOptions | None = None, force: bool = False, sessions: tuple[str, ...] = (),
+                   robot_map: tuple[str, str] | None = None) -> ExportSummary:
+    """Export the session folder ``session_path`` to ``out_dir`` in format ``fmt`` (one of FORMATS).
+
+    ``session_path`` may also be a dataset root: then every session of its robot and map (or of
+    ``robot_map``, or the ``sessions`` named) is one dataset, and ``sessions.json`` in ``out_dir``
+    says which exported view came from which session."""
     from labelbot.service.dataset.export.common import prepare_out_dir
+    from labelbot.service.dataset.export.root import is_session, merge_root, session_index
     from labelbot.service.dataset.session import load_session
 
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
     options = options or ExportOptions()
-    session = load_session(session_path)
+    merged = not is_session(session_path)
+    if not merged and (sessions or robot_map):
+        raise DatasetError(f"{session_path} is one session: --session and --map choose sessions of a dataset root")
+    session = merge_root(session_path, sessions, robot_map) if merged else load_session(session_path)
     preflight(session)
     target = pathlib.Path(out_dir)
     created = not target.exists() or (target.is_dir() and not any(target.iterdir()))
@@ -39,7 +49,11 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
     else:
         from labelbot.service.dataset.export.ply import export_ply as run
     try:
-        return run(session, out, options)
+        summary = run(session, out, options)
+        if merged:
+            from labelbot.service.dataset.atomic import atomic_write_json
+            atomic_write_json(out / "sessions.json", session_index(session))
+        return summary
     except BaseException as exc:
         # no partial output: a folder this export created (or found empty) is emptied again
         if created:
