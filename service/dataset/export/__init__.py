@@ -28,7 +28,7 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
     options = options or ExportOptions()
-    merged = not is_session(session_path)
+    merged = pathlib.Path(session_path).is_dir() and not is_session(session_path)
     if not merged and (sessions or robot_map):
         raise DatasetError(f"{session_path} is one session: --session and --map choose sessions of a dataset root")
     session = merge_root(session_path, sessions, robot_map) if merged else load_session(session_path)
