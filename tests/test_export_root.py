@@ -183,3 +183,12 @@ def test_cli_export_of_a_root(root, tmp_path, capsys):
     assert "is one session" in capsys.readouterr().err
     assert cli_main(["export", str(root), "--format", "coco", "--out", str(tmp_path / "d"), "--map", "robot"]) == 2
     assert "--map must be ROBOT/MAP" in capsys.readouterr().err
+
+
+def test_a_scan_of_known_objects_exports_alone_like_any_session(root, tmp_path):
+    from pycocotools.coco import COCO
+    summary = export_session(root / SECOND, "coco", tmp_path / "k", QUIET)
+    coco = COCO(str(tmp_path / "k" / "annotations.json"))
+    assert summary.images == 3 and not (tmp_path / "k" / "sessions.json").exists()
+    assert sorted(c["name"] for c in coco.loadCats(coco.getCatIds())) == ["Chair", "Red Mug"]
+    assert sorted(i["labelbot_view_id"] for i in coco.loadImgs(coco.getImgIds())) == ["000001", "000002", "000003"]
