@@ -3,6 +3,7 @@ objects, facing them, never inside any known footprint grown by the clearance.""
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,3 +93,23 @@ def test_several_objects_are_visited_nearest_first():
 def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="count >= 1"):
         plan_known([box("a", 1, 0)], [], (0, 0, 0), KnownScanSettings(0, 1.0, 0.3))
+
+
+def test_the_known_scan_keys_are_checked_naming_the_key():
+    from labelbot.service.runtime.config import ConfigError, parse_config
+    from labelbot.service.runtime.node import settings_from_config
+    s = settings_from_config(parse_config({"scan": {"known_count": 2, "clearance_m": 0.5, "area_m": [0, 0, 4, 3.5]}}))
+    assert (s.known_count, s.clearance_m, s.scan_area_m) == (2, 0.5, (0.0, 0.0, 4.0, 3.5))
+    for bad, key in (({"area_m": [1, 2, 0, 3]}, "[scan] area_m"), ({"area_m": [0, 0, 1]}, "[scan] area_m"),
+                     ({"known_count": 0}, "[scan] known_count"), ({"clearance_m": -0.1}, "[scan] clearance_m")):
+        with pytest.raises(ConfigError, match=re.escape(key)):
+            parse_config({"scan": bad})
+
+
+def test_stops_stay_inside_the_area_less_the_clearance():
+    target = box("bin", 0.8, 0.8)
+    area = (0.0, 0.0, 4.0, 3.0)
+    plan = plan_known([target], [target], (2.0, 1.5, 0.0), KnownScanSettings(4, 1.0, 0.3, area))
+    assert plan
+    for s in plan:
+        assert 0.3 <= s.goal.x_m <= 3.7 and 0.3 <= s.goal.y_m <= 2.7
