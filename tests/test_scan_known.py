@@ -41,7 +41,7 @@ def _status(env, robot, pred, timeout_s=60.0) -> dict:
 
 @pytest.fixture()
 def running(tmp_path, data_dir):
-    """`labelbot run` (replayed frames, no base, nobody publishing SLAM) that knows two objects."""
+    """`labelbot run` (replayed frames, no base) that knows two objects."""
     robot = f"k{os.getpid()}"
     known = ObjectMap.open(tmp_path / "data", robot, "default")
     for name, x in (("storage bin", 1.0), ("cabinet", 3.0)):
@@ -71,12 +71,12 @@ def test_ctl_scan_of_known_objects_refuses_unknown_ids_in_one_line(running):
     assert rc == 1 and json.loads(out)["exit_code"] == 1
     rc, _, err = _ctl(env, robot, "abort", "--objects", "cabinet")
     assert rc == 2 and "--objects is for scan" in err
-    # known ids: the scan starts; without a SLAM pose (nobody publishes one here) it stops with the
+    # known ids: the scan starts; this robot has no base ([base] driver = "none"), so it stops with the
     # reason, nothing scanned
     rc, out, err = _ctl(env, robot, "scan", "--objects", "cabinet")
     assert rc == 0, err
-    st = _status(env, robot, lambda s: "SLAM pose" in (s.get("last_error") or ""))
-    assert st["state"] == "idle" and "no SLAM pose to plan the scan from" in st["last_error"]
+    st = _status(env, robot, lambda s: "drives the base" in (s.get("last_error") or ""))
+    assert st["state"] == "idle" and "this robot has none ([base] driver)" in st["last_error"]
     assert not [p for p in root.iterdir() if p.name.endswith("known_objects")]
 
 

@@ -418,6 +418,10 @@ class LabelingService:
         except KeyError as exc:
             self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(), reason=f"no known object {exc}"))
             return
+        if self.base is None:
+            self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(), reason="a scan of known objects drives the base, "
+                                                                         "and this robot has none ([base] driver)"))
+            return
         pose = self.slam.latest
         if pose is None:
             self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(), reason="no SLAM pose to plan the scan from"))
