@@ -100,6 +100,9 @@ class ScanConfig:
     radius_m: float = 1.2             # around: distance of the camera from the object centre
     stops: list = field(default_factory=list)   # stops: [[x_m, y_m, yaw_deg], ...] in the map frame
     save_timeout_s: float = 5.0       # wait this long at a halt for consistent color, depth and pose
+    known_count: int = 3              # a scan of known objects: stops around each chosen object (radius_m away)
+    clearance_m: float = 0.35         # ... never nearer than this to any known object's footprint
+    area_m: list = field(default_factory=list)   # ... and inside [x_min, y_min, x_max, y_max] (map frame; [] = anywhere)
 
 
 @dataclass(frozen=True)
@@ -219,12 +222,13 @@ POSITIVE = {("zenoh", "port"), ("hands", "low_rate_hz"), ("slam", "stale_after_s
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
             ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
             ("screen", "jpeg_quality"), ("screen", "max_fps"), ("foxglove", "port"), ("foxglove", "max_fps"),
-            ("sync", "max_ahead_s"), ("sync", "max_behind_s")}
+            ("sync", "max_ahead_s"), ("sync", "max_behind_s"), ("scan", "known_count")}
 # list-valued keys: (shape description, checker)
 LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",
     ("geometry", "margin_m"): "3 numbers >= 0 (length, width, height margins)",
     ("scan", "stops"): "a list of [x_m, y_m, yaw_deg]",
+    ("scan", "area_m"): "empty, or [x_min, y_min, x_max, y_max] in the map frame (min < max)",
 }
 SECTIONS = {"robot": RobotConfig, "zenoh": ZenohConfig, "camera": CameraConfig, "hands": HandsConfig,
             "speech": SpeechConfig, "slam": SlamConfig, "base": BaseConfig, "geometry": GeometryConfig,
@@ -253,6 +257,10 @@ def _check_list(section: str, key: str, value: Any) -> list:
             raise bad
     elif key == "stops":
         if not all(isinstance(s, list) and len(s) == 3 and all(map(_is_number, s)) for s in value):
+            raise bad
+    elif key == "area_m":
+        if value and (len(value) != 4 or not all(map(_is_number, value)) or not (
+                value[0] < value[2] and value[1] < value[3])):
             raise bad
     return [list(map(float, v)) if isinstance(v, list) else float(v) for v in value]
 
