@@ -82,10 +82,12 @@ def test_bad_rates_are_refused():
 def test_the_default_full_rate_states_are_the_states_that_take_hand_commands():
     dialog = Dialog(DialogConfig.from_dict({}))
     commanding = {s for s in STATE_NAMES if dialog._commands_allowed(s)}
-    assert set(FULL) == commanding
+    wake = set(HandsConfig().wake_states)
+    assert set(FULL) | wake == commanding       # idle's gesture: a hand seen at the low rate wakes it
+    assert not set(FULL) & wake
     cfg = parse_config({})
     rate = hands_rate(cfg)
-    assert rate is not None and rate.full_states == commanding
+    assert rate is not None and rate.full_states | set(rate.wake_states) == commanding
     assert hands_rate(parse_config({"hands": {"gate": False}})) is None
 
 

@@ -52,7 +52,7 @@ class HandsConfig:
     full_rate_states: tuple[str, ...] = ("name", "clash", "P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate",
                                          "ready")   # the dialog states that take hand commands
     low_rate_hz: float = 3.0            # the other states (idle, scan, save, ...): keeps hands fresh
-    wake_states: tuple[str, ...] = ()   # states where a hand seen at the low rate gives every frame ...
+    wake_states: tuple[str, ...] = ("idle",)   # states where a hand seen at the low rate gives every frame ...
     wake_s: float = 2.0                 # ... for this long
     options: Mapping[str, Any] = field(default_factory=dict)
 
