@@ -19,6 +19,7 @@ DEFAULT_KEYS: dict[str, str] = {
     "hands": "hands",
     "speech": "speech/text",
     "slam_pose": "slam/pose",
+    "slam_trajectory": "slam/trajectory",   # the corrected (optimized) trajectory, nav_msgs/Path
     "base_odom": "base/odom",
     "base_goal": "base/goal",
     "dialog_state": "dialog/state",

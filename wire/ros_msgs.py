@@ -1,6 +1,8 @@
 """labelbot's own ROS 2 topics as CDR (docs/ros2.md): the dialog state, the 3D boxes.
 
 * state: ``std_msgs/msg/String`` whose ``data`` is the JSON of ``labelbot/dialog_state/v1``;
+* the corrected trajectory: ``nav_msgs/msg/Path`` of ``PoseStamped`` (RTAB-Map's optimized path, as a
+  bridge delivers it), each pose stamped with its own time;
 * boxes: ``visualization_msgs/msg/MarkerArray`` (one CUBE and one TEXT marker per object, ids 2k and
   2k+1, namespace ``labelbot``) or ``vision_msgs/msg/Detection3DArray`` (class_id = the spoken name,
   id = the object id), both in the map frame.
@@ -20,6 +22,7 @@ STRING = "std_msgs/msg/String"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 DETECTION3D_ARRAY = "vision_msgs/msg/Detection3DArray"
 BOX_TYPES = (MARKER_ARRAY, DETECTION3D_ARRAY)
+PATH = "nav_msgs/msg/Path"
 
 
 @dataclass(frozen=True)
@@ -95,3 +98,36 @@ def boxes_to_cdr(boxes: Sequence[Box], stamp_ns: int, msgtype: str = MARKER_ARRA
             dets.append(t["vision_msgs/msg/Detection3D"](header=header, results=[hyp], bbox=bbox, id=b.id))
         return bytes(store.serialize_cdr(t[DETECTION3D_ARRAY](header=header, detections=dets), DETECTION3D_ARRAY))
     raise ValueError(f"boxes are one of {', '.join(BOX_TYPES)}, not {msgtype!r}")
+
+
+def path_to_cdr(stamps_ns: Sequence[int], poses: Sequence[np.ndarray], stamp_ns: int, frame_id: str = "map") -> bytes:
+    """A trajectory (one 4x4 pose per stamp) as a ``nav_msgs/msg/Path`` of ``PoseStamped``."""
+    store = typestore()
+    t = store.types
+    if len(stamps_ns) != len(poses):
+        raise ValueError(f"{len(stamps_ns)} stamps for {len(poses)} poses")
+    stamped = [t["geometry_msgs/msg/PoseStamped"](header=_header(int(s), frame_id), pose=_pose(T))
+               for s, T in zip(stamps_ns, poses)]
+    return bytes(store.serialize_cdr(t[PATH](header=_header(stamp_ns, frame_id), poses=stamped), PATH))
+
+
+def path_from_cdr(payload: bytes) -> tuple[int, str, list[int], list[np.ndarray]]:
+    """``(stamp_ns, frame_id, stamps_ns, poses)`` of a ``nav_msgs/msg/Path``; ValueError when a pose
+    has no rotation (a zero quaternion) or is not finite."""
+    from labelbot.wire.spatial import matrix_from_quat
+    m: Any = typestore().deserialize_cdr(bytes(payload), PATH)
+    stamps, poses = [], []
+    for k, ps in enumerate(m.poses):
+        p, o = ps.pose.position, ps.pose.orientation
+        T = np.eye(4)
+        try:
+            T[:3, :3] = matrix_from_quat([o.x, o.y, o.z, o.w])
+        except ValueError as exc:
+            raise ValueError(f"path pose {k}: {exc}") from None
+        T[:3, 3] = [p.x, p.y, p.z]
+        if not np.all(np.isfinite(T)):
+            raise ValueError(f"path pose {k} is not finite")
+        stamps.append(int(ps.header.stamp.sec) * 1_000_000_000 + int(ps.header.stamp.nanosec))
+        poses.append(T)
+    return (int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec), str(m.header.frame_id),
+            stamps, poses)

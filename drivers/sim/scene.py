@@ -109,6 +109,11 @@ class SlamSpec:
     rate_hz: float = 10.0
     latency_s: float = 0.1
     lost_between: tuple[float, float] | None = None
+    # the corrected (optimized) trajectory the simulated SLAM publishes after each scan: the true
+    # trajectory with this residual error (one draw per goal, blended while driving, like sigma_xy_m)
+    corrected: bool = True
+    corrected_sigma_m: float = 0.005
+    corrected_sigma_yaw_deg: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -510,7 +515,10 @@ def _read_slam(r: _Reader, t: dict) -> SlamSpec:
                     jump_probability=num("jump_probability", nonneg=True, maximum=1.0),
                     jump_m=num("jump_m", nonneg=True), jitter_m=num("jitter_m", nonneg=True),
                     jitter_deg=num("jitter_deg", nonneg=True), rate_hz=num("rate_hz", positive=True),
-                    latency_s=num("latency_s", nonneg=True), lost_between=lost)
+                    latency_s=num("latency_s", nonneg=True), lost_between=lost,
+                    corrected=r.boolean(t, "slam.corrected", d.corrected),
+                    corrected_sigma_m=num("corrected_sigma_m", nonneg=True),
+                    corrected_sigma_yaw_deg=num("corrected_sigma_yaw_deg", nonneg=True))
 
 
 def _fps(r: _Reader, t: dict) -> float:

@@ -11,6 +11,11 @@ as the paper's Fig. 10 reports; plus yaw about the vertical):
   at a random point of the drive (like a loop closure), kept until the next goal;
 * jitter: small independent noise on every report.
 
+The corrected trajectory (what a pose-graph optimisation such as RTAB-Map's publishes after a loop
+closure) is the true camera-base trajectory with a small residual error, drawn per goal from
+``corrected_sigma_m`` / ``corrected_sigma_yaw_deg`` and blended while driving like the per-stop error
+(:meth:`SimSlamModel.corrected_trajectory`; none with noise off).
+
 Reports come at ``rate_hz``; the report of sample time ``ts`` is available at ``ts + latency_s``.
 Inside ``lost_between`` the pose freezes and ``tracking`` is False. Everything is a pure function
 of (seed, sample time, base motion), so queries in any order give the same answers.
@@ -111,3 +116,31 @@ class SimSlamModel:
     def latest(self, t_s: float) -> SlamPose:
         """The newest report available at ``t_s``."""
         return self.report(max(self.sample_index(t_s), 0))
+
+    # --- the corrected (optimized) trajectory ---------------------------------------------------
+    def _residual(self, k: int) -> np.ndarray:
+        if k < 0:
+            return np.zeros(3)
+        s = self.spec
+        rng = np.random.default_rng([self.seed, 51, k])
+        return rng.normal(0.0, 1.0, 3) * [s.corrected_sigma_m, s.corrected_sigma_m, np.radians(s.corrected_sigma_yaw_deg)]
+
+    def T_world_camerabase_corrected(self, t_s: float) -> np.ndarray:
+        """The corrected trajectory's camera-base pose at ``t_s``: the true one with the residual error."""
+        x, y, yaw = self.base.pose(t_s)
+        e = np.zeros(3)
+        if self.noise:
+            k, frac = self.base.goal_progress(t_s)
+            blend = frac * frac * (3 - 2 * frac)
+            e = self._residual(k - 1) + (self._residual(k) - self._residual(k - 1)) * blend
+        right = np.array([np.sin(yaw), -np.cos(yaw)])
+        forward = np.array([np.cos(yaw), np.sin(yaw)])
+        xy = np.array([x, y]) + e[0] * right + e[1] * forward
+        return make_T(rot_z(yaw + e[2]), [xy[0], xy[1], 0.0]) @ self.T_base_camerabase
+
+    def corrected_trajectory(self, t_end_s: float) -> tuple[list[int], list[np.ndarray]]:
+        """``(stamps_ns, T_world_camerabase)`` of the corrected trajectory from 0 to ``t_end_s`` at
+        ``rate_hz`` (the stamps of the SLAM reports)."""
+        n = int(np.floor(t_end_s * self.spec.rate_hz + 1e-9))
+        stamps = [int(round(i / self.spec.rate_hz * 1e9)) for i in range(n + 1)]
+        return stamps, [self.T_world_camerabase_corrected(i / self.spec.rate_hz) for i in range(n + 1)]

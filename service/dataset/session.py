@@ -166,6 +166,9 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+jsonable = _jsonable   # for the other writers of session files (relabel)
+
+
 def _matrix(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
@@ -207,6 +210,44 @@ def _object_label_entry(label: ObjectViewLabel, T_world_camera: np.ndarray) -> d
         "points_in_box": int(label.points_in_box),
         "cloud": f"{obj.id}.ply",
     }
+
+
+def view_labels_json(view_id: str, stamp_ns: int, T_world_camera: np.ndarray, view_labels: ViewLabels,
+                     camera: CameraIntrinsics, scene_ply: bool) -> dict:
+    """The ``labels.json`` of one view (docs/dataset.md); ``scene_ply``: the view has a scene.ply."""
+    return {
+        "view_id": view_id, "stamp_ns": int(stamp_ns), "T_world_camera": _jsonable(T_world_camera),
+        "image": "color.png", "depth": "depth.png", "depth_unit": "mm", "preview": "preview.jpg",
+        "cloud": "scene.ply" if scene_ply else None, "cloud_frame": "camera",
+        "cloud_stride": int(view_labels.cloud_stride),
+        "width": camera.width, "height": camera.height,
+        "objects": [_object_label_entry(lb, T_world_camera) for lb in view_labels.objects],
+    }
+
+
+def object_index_entry(obj: LabeledObject) -> dict[str, Any]:
+    """The entry of one object in ``dataset.json``'s ``objects``."""
+    return _object_entry(obj)
+
+
+def lock_session(path: pathlib.Path) -> int:
+    """Takes the session's ``.lock`` (flock, not blocking) and returns its descriptor; a
+    DatasetError when another writer holds it. :func:`unlock_session` releases it."""
+    fd = os.open(path / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError as exc:
+        os.close(fd)
+        raise DatasetError(f"session {path} is open in another writer") from exc
+    return fd
+
+
+def unlock_session(path: pathlib.Path, fd: int) -> None:
+    """Releases a lock of :func:`lock_session` (a closed session has no lock file)."""
+    with contextlib.suppress(OSError):
+        (path / ".lock").unlink()  # while still holding it
+    with contextlib.suppress(OSError):
+        os.close(fd)
 
 
 # ---------------------------------------------------------------- reading
@@ -422,6 +463,23 @@ def _timed(fn: Callable[..., object], *args: object) -> float:
     return time.perf_counter() - t0
 
 
+OBJECT_PLY_COMMENT = "labelbot object {id}, camera optical frame, metres"   # in views/<id>/<object_id>.ply
+
+
+def encode_preview(preview_rgb: np.ndarray) -> bytes:
+    """``preview.jpg``'s bytes of a drawn preview (RGB)."""
+    import cv2
+    return _encode(".jpg", cv2.cvtColor(preview_rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+
+
+def object_ply_bytes(label: ObjectViewLabel) -> bytes:
+    """``<object_id>.ply``'s bytes: the scene points inside the object's box (camera frame)."""
+    from labelbot.service.dataset.ply import pack_vertices, ply_header
+    vertices = pack_vertices(label.crop_points_m, label.crop_colors)
+    return ply_header(vertices.shape[0], True, OBJECT_PLY_COMMENT.format(id=label.object.id)) + \
+        vertices.view(np.uint8).tobytes()
+
+
 def _encode(ext: str, image: np.ndarray, params: list[int] | None = None) -> bytes:
     import cv2
 
@@ -475,13 +533,7 @@ class SessionWriter:
     # -- opening
 
     def _lock(self) -> int:
-        fd = os.open(self.path / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError as exc:
-            os.close(fd)
-            raise DatasetError(f"session {self.path} is open in another writer") from exc
-        return fd
+        return lock_session(self.path)
 
     def _open_index(self, objects: list[LabeledObject]) -> None:
         index_path = self.path / INDEX
@@ -645,8 +697,7 @@ class SessionWriter:
                 t = time.perf_counter()
             preview = draw_preview(color, view_labels)
             self.last_preview = preview
-            atomic_write_bytes(tmp_dir / "preview.jpg", _encode(".jpg", cv2.cvtColor(preview, cv2.COLOR_RGB2BGR),
-                                                                 [cv2.IMWRITE_JPEG_QUALITY, 90]))
+            atomic_write_bytes(tmp_dir / "preview.jpg", encode_preview(preview))
             t = lap("preview_jpg", t)
             if self.scene_cloud == "ply":
                 write_ply(tmp_dir / "scene.ply", view_labels.scene_points_m, view_labels.scene_colors,
@@ -654,7 +705,7 @@ class SessionWriter:
                 t = lap("scene_ply", t)
             for label in view_labels.objects:
                 write_ply(tmp_dir / f"{label.object.id}.ply", label.crop_points_m, label.crop_colors,
-                          comment=f"labelbot object {label.object.id}, camera optical frame, metres")
+                          comment=OBJECT_PLY_COMMENT.format(id=label.object.id))
             t = lap("object_ply", t)
             if pending:
                 concurrent.futures.wait([f for _, f in pending])
@@ -662,14 +713,8 @@ class SessionWriter:
                     timings[stage] = future.result()   # re-raises a failed encode or write
                 pending = []
                 t = lap("png_wait", t)
-            labels = {
-                "view_id": view_id, "stamp_ns": int(frame.stamp_ns), "T_world_camera": _jsonable(T_world_camera),
-                "image": "color.png", "depth": "depth.png", "depth_unit": "mm", "preview": "preview.jpg",
-                "cloud": "scene.ply" if self.scene_cloud == "ply" else None, "cloud_frame": "camera",
-                "cloud_stride": int(view_labels.cloud_stride),
-                "width": self.camera.width, "height": self.camera.height,
-                "objects": [_object_label_entry(lb, T_world_camera) for lb in view_labels.objects],
-            }
+            labels = view_labels_json(view_id, frame.stamp_ns, T_world_camera, view_labels, self.camera,
+                                      self.scene_cloud == "ply")
             atomic_write_json(tmp_dir / "labels.json", labels)
             t = lap("labels_json", t)
             fsync_dir(tmp_dir)
@@ -716,10 +761,7 @@ class SessionWriter:
         """Release the session lock (the index is always up to date on disk)."""
         fd = getattr(self, "_lock_fd", None)
         if fd is not None:
-            with contextlib.suppress(OSError):
-                (self.path / ".lock").unlink()  # while still holding it: a finished session has no lock file
-            with contextlib.suppress(OSError):
-                os.close(fd)
+            unlock_session(self.path, fd)   # a finished session has no lock file
             self._lock_fd = None
 
     def __enter__(self) -> "SessionWriter":

@@ -31,9 +31,13 @@ def _stats(values) -> dict:
     return {"mean": float(a.mean()), "max": float(a.max()), "min": float(a.min()), "n": int(a.size)}
 
 
-def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
-    """Compares every object of every view of a session with the truth; returns the report dict."""
+def evaluate_session(session_dir: str | pathlib.Path, truth: dict, original: bool = False) -> dict:
+    """Compares every object of every view of a session with the truth; returns the report dict.
+    ``original``: the labels as the service saved them, before any relabel (its first revision)."""
     session = load_session(session_dir)
+    if original:
+        from labelbot.service.dataset.revisions import original_session
+        session = original_session(session)
     camera: CameraIntrinsics = session.camera
     truth_objects = {o["name"]: o for o in truth["objects"]}
     truth_views = {v["id"]: v for v in truth["views"] if v.get("session", session.path.name) == session.path.name}
@@ -89,12 +93,12 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
     return {"session": str(session.path), "objects": objects_report, "n_views": len(session.views)}
 
 
-def evaluate_sessions(sessions: list[pathlib.Path], truth: dict, targets: list[str]) -> dict:
+def evaluate_sessions(sessions: list[pathlib.Path], truth: dict, targets: list[str], original: bool = False) -> dict:
     """Several sessions of one room (one taught object each, the other known objects labeled too):
     per object and per view, and per view whether a truly hidden object was labeled."""
     reports = []
     for folder, target in zip(sessions, targets):
-        reports.append(evaluate_session(folder, dict(truth, target=target)))
+        reports.append(evaluate_session(folder, dict(truth, target=target), original))
     objects: dict[str, dict] = {}
     for rep in reports:
         for o in rep["objects"]:
@@ -161,6 +165,9 @@ def format_report(report: dict, phases: dict | None = None) -> str:
         ce, i3, i2 = o["corner_error_m"], o["iou_3d"], o["iou_2d"]
         if ce["n"]:
             lines.append(f"  mean      {ce['mean'] * 100:7.1f} cm  {i3['mean']:7.3f}  {i2['mean']:7.3f}")
+    if report.get("relabel"):
+        from labelbot.service.demo.corrections import format_relabel
+        lines += format_relabel(report["relabel"])
     w = report.get("halt_wait_s") or {}
     if w.get("n"):
         st, cap = w["settle_s"], w["capture_s"]

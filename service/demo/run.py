@@ -299,7 +299,17 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
             pacing.set()
             say(f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}; "
                 f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status --robot {robot}`)")
-            result = _loop(node, lockstep, world, clock, dt, events, say, max_sim_s)
+            published = 0
+
+            def on_done(session_dir: str) -> None:   # the simulated SLAM's corrected trajectory
+                nonlocal published
+                from labelbot.service.demo.corrections import publish_corrected
+                if node.relabel is not None and publish_corrected(robot_bus, world, clock.now_s, session_dir,
+                                                                  out, stall_s):
+                    published += 1
+            result = _loop(node, lockstep, world, clock, dt, events, say, max_sim_s, on_done)
+            if published and not node.relabel.wait_idle(published, max(120.0, 4 * stall_s)):
+                raise DemoError("the relabel from the corrected trajectory did not finish")
         finally:
             pacing.clear()
             for p in pubs:
@@ -318,11 +328,15 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     atomic_write_json(out / "sim_truth.json", truth)
     for folder in sessions:
         shutil.copyfile(out / "sim_truth.json", folder / "sim_truth.json")
-    if len(sc.person.targets) == 1:
-        report = evaluate_session(session_dir, truth)
-    else:
+    def evaluate(original: bool) -> dict:
+        if len(sc.person.targets) == 1:
+            return evaluate_session(session_dir, truth, original)
         from labelbot.service.demo.report import evaluate_sessions
-        report = evaluate_sessions(sessions, truth, list(sc.person.targets))
+        return evaluate_sessions(sessions, truth, list(sc.person.targets), original)
+    report = evaluate(original=True)     # the labels as saved during the scan
+    if published:
+        from labelbot.service.demo.corrections import compare
+        report["relabel"] = compare(report, evaluate(original=False), published)
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method,
                    "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
@@ -339,7 +353,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                       clock.now_s, events, len(failures), failures[0] if failures else None)
 
 
-def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) -> dict:
+def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on_done=None) -> dict:
     """Advances the world until the session is done; returns what happened."""
     service = node.service
     last_state = None
@@ -366,6 +380,8 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) ->
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.prompt}")
         if state == "done" and service.session_dir:
             sessions.append(service.session_dir)
+            if on_done is not None:
+                on_done(service.session_dir)
             if world.targets_left > 0:      # the person goes on with the next object
                 last_state = state
                 continue

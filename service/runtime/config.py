@@ -166,6 +166,16 @@ class FoxgloveConfig:
 
 
 @dataclass(frozen=True)
+class RelabelConfig:
+    """Relabel finished sessions from a corrected SLAM trajectory (docs/dataset.md, Relabel)."""
+
+    live: bool = True                 # subscribe to the slam_trajectory key and relabel in the background
+    frame: str = "camerabase"         # the trajectory's poses: camerabase (T_world_camerabase) | camera (optical)
+    min_move_m: float = 0.01          # relabel a session when a view's pose moves more than this ...
+    min_turn_deg: float = 0.5         # ... or turns more than this
+
+
+@dataclass(frozen=True)
 class Config:
     robot: RobotConfig = RobotConfig()
     zenoh: ZenohConfig = ZenohConfig()
@@ -183,6 +193,7 @@ class Config:
     screen: ScreenConfig = ScreenConfig()
     ros2: Ros2Config = Ros2Config()
     foxglove: FoxgloveConfig = FoxgloveConfig()
+    relabel: RelabelConfig = RelabelConfig()
     source: str | None = None           # the file it was read from
 
     def key_map(self) -> Keys:
@@ -205,6 +216,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("scan", "plan"): ("around", "stops"),
     ("ros2", "pose_msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
     ("ros2", "boxes_msgtype"): ("visualization_msgs/msg/MarkerArray", "vision_msgs/msg/Detection3DArray"),
+    ("relabel", "frame"): ("camerabase", "camera"),
 }
 # values that must be > 0 (the rest of the numbers must be >= 0)
 POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
@@ -221,7 +233,7 @@ LISTS = {
 SECTIONS = {"robot": RobotConfig, "zenoh": ZenohConfig, "camera": CameraConfig, "hands": HandsConfig,
             "speech": SpeechConfig, "slam": SlamConfig, "base": BaseConfig, "geometry": GeometryConfig,
             "scan": ScanConfig, "dataset": DatasetConfig, "sync": SyncConfig, "screen": ScreenConfig,
-            "ros2": Ros2Config, "foxglove": FoxgloveConfig}
+            "ros2": Ros2Config, "foxglove": FoxgloveConfig, "relabel": RelabelConfig}
 
 
 def _is_number(v: Any) -> bool:

@@ -17,9 +17,7 @@ from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.dataset.objects_map import MapObject, ObjectMap
 
 if TYPE_CHECKING:
-    from labelbot.service.dataset.labeling import LabeledObject, ViewLabels
-    from labelbot.service.runtime.settings import ServiceSettings
-    from labelbot.service.runtime.writer import WriteJob
+    from labelbot.service.dataset.labeling import LabeledObject
 
 log = logging.getLogger("labelbot.service")
 
@@ -102,25 +100,3 @@ class KnownObjects:
             return tuple(as_labeled(o) for o in self.map)
         return tuple(as_labeled(self.map.get(i)) for i in ids)
 
-
-def label_with_known(refiners: dict, job: WriteJob, obj: LabeledObject, T_world_camera: np.ndarray,
-                     settings: ServiceSettings) -> ViewLabels:
-    """The writer's labels of a view with other known objects: each known object refined against its
-    box and the points the session's views have of it (when the view has enough of them; else its map
-    pose), then all labeled (hidden ones left out). ``refiners`` is the writer's (writer thread only)."""
-    from labelbot.service.dataset.labeling import label_known
-    others = []
-    for other in job.others:
-        if settings.refine:
-            from labelbot.service.geometry.refine import refine_known_for_view
-            key = (job.session_id, other.id)
-            try:
-                refiner, refined, _ = refine_known_for_view(refiners.get(key), other, job.frame, T_world_camera)
-                refiners[key] = refiner
-                other = refined
-            except Exception:  # noqa: BLE001 - its map pose will do
-                log.debug("refinement of known object %s failed", other.id, exc_info=True)
-        others.append(other)
-    for key in [k for k in refiners if k[0] != job.session_id]:
-        del refiners[key]
-    return label_known([obj], others, job.frame, T_world_camera, margin_m=settings.margin_m)

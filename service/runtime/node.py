@@ -71,6 +71,7 @@ class ServiceNode:
         self._publish_lock = threading.Lock()
         self.ros2: Any = None        # the ROS 2 bridge ([ros2] enabled)
         self.foxglove: Any = None    # the live Foxglove server ([foxglove] enabled)
+        self.relabel: Any = None     # relabels finished sessions from corrected trajectories ([relabel] live)
 
     def start(self) -> None:
         self.service.start()
@@ -90,6 +91,9 @@ class ServiceNode:
         if self.cfg.foxglove.enabled:
             from labelbot.service.runtime.foxglove_live import FoxgloveLive
             self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes).start()
+        if self.cfg.relabel.live:
+            from labelbot.service.runtime.live_relabel import LiveRelabel, settings_for
+            self.relabel = LiveRelabel(self.bus, settings_for(self.cfg, self.service.settings)).start()
 
     def _boxes(self) -> list:
         from labelbot.wire.ros_msgs import Box
@@ -131,6 +135,9 @@ class ServiceNode:
             self._remote.close()
             self._remote = None
         self.service.stop()
+        if self.relabel is not None:
+            self.relabel.stop()
+            self.relabel = None
 
     def wait(self, timeout_s: float | None = None) -> bool:
         return self.service.wait(timeout_s)

@@ -126,6 +126,8 @@ class Placement:
                                     feature_points_camera={k: v.tolist() for k, v in points.items()},
                                     T_world_camera_at_label=T_world_camera,
                                     details={"fingertip_samples_m": samples,
+                                             # when T_world_camera_at_label held (relabel re-derives the box)
+                                             "stamp_ns_at_label": int(frame.stamp_ns),
                                              "cuboid_camera_at_label": {
                                                  "dimensions_m": cuboid_cam.dimensions_m.tolist(),
                                                  "T_camera_object": cuboid_cam.T_frame_object.tolist()}})

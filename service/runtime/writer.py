@@ -7,9 +7,10 @@ view back through the inbox as a :class:`~labelbot.service.runtime.inbox.WriteRe
 
 Threads: the public methods are called by the worker thread (``close`` by the thread that stops
 the service, after the worker has ended); everything they hand over runs on the writer thread.
-The open :class:`~labelbot.service.dataset.session.SessionWriter` and the refiner (the object's
-own points, kept at the first view of a session) live only on the writer thread; the refiner
-starts afresh when a job names a new session.
+The open :class:`~labelbot.service.dataset.session.SessionWriter` and the session's
+:class:`~labelbot.service.dataset.view_labeler.ViewLabeler` (refinement state: the object's own
+points, kept at the first view of a session) live only on the writer thread; the labeler starts
+afresh when a job names a new session.
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ if TYPE_CHECKING:
 
     from labelbot.service.dataset.labeling import LabeledObject, ViewLabels
     from labelbot.service.dataset.session import SessionWriter
-    from labelbot.service.geometry.refine import ObjectRefiner
+    from labelbot.service.dataset.view_labeler import ViewLabeler
 
 log = logging.getLogger("labelbot.service")
 
@@ -87,9 +88,8 @@ class ViewWriter:
         # writer thread only
         self._session: SessionWriter | None = None
         self._session_id: int | None = None
-        self._refiner: ObjectRefiner | None = None
+        self._labeler: ViewLabeler | None = None   # refines and labels the open session's views
         self._refined_session: int | None = None
-        self._known_refiners: dict = {}     # (session id, object id) -> refiner of a known object
 
     # --- worker thread ---------------------------------------------------------------------
     def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject,
@@ -177,24 +177,13 @@ class ViewWriter:
         self._inbox.put("written", WriteResult(job.stop_index, view_id, job.frame.stamp_ns))
 
     def _label_and_write(self, job: WriteJob, writer: SessionWriter) -> str:
-        from labelbot.service.dataset.labeling import label_view
+        from labelbot.service.dataset.view_labeler import ViewLabeler
         frame, obj, stop_index = job.frame, job.obj, job.stop_index
         T_world_camera = job.pose.T_world_camerabase @ self.settings.T_camerabase_camera
-        refinement = None
-        if self.settings.refine:
-            from labelbot.service.geometry.refine import refine_for_view
-            if job.session_id != self._refined_session:
-                self._refiner, self._refined_session = None, job.session_id   # a new object
-            try:
-                self._refiner, refined, refinement = refine_for_view(self._refiner, obj, frame, T_world_camera)
-                obj = refined
-            except Exception:  # noqa: BLE001 - a failed refinement falls back to the SLAM pose
-                log.exception("refinement failed at stop %d; using the SLAM pose", stop_index)
-        if job.others:
-            from labelbot.service.runtime.known_objects import label_with_known
-            labels = label_with_known(self._known_refiners, job, obj, T_world_camera, self.settings)
-        else:
-            labels = label_view([obj], frame, T_world_camera, margin_m=self.settings.margin_m)
+        if self._labeler is None or job.session_id != self._refined_session:   # a new object
+            self._labeler = ViewLabeler(self.settings.refine, self.settings.margin_m)
+            self._refined_session = job.session_id
+        labels, refinement = self._labeler.label(frame, T_world_camera, obj, job.others)
         view_id = writer.write_view(frame, T_world_camera, labels)
         log.info("saved view %s at stop %d (%s)", view_id, stop_index,
                  ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in writer.last_timings.items()))

@@ -1,0 +1,141 @@
+"""`labelbot relabel SESSION --trajectory FILE [--format tum] [--frame camerabase|camera]` and `--undo`.
+
+Relabels a saved session from a corrected SLAM trajectory (docs/dataset.md, Relabel): each view's
+pose at its stamp, each object's box from its corrected teaching pose, per-view refinement again,
+every label rewritten as a new revision (the previous labels kept); prints per view how far each
+label moved. ``--undo`` restores the labels before the last revision.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+EXAMPLE = """examples:
+  labelbot relabel ~/labelbot-data/20261214T101500Z-mug --trajectory rtabmap_poses.txt
+  labelbot relabel ~/labelbot-data/20261214T101500Z-mug --undo
+
+The trajectory: TUM lines 't x y z qx qy qz qw' (seconds, metres, quaternion x y z w), e.g. RTAB-Map's
+File > Export poses (TUM). Poses of T_world_camerabase (the frame SLAM reports) unless --frame camera (the
+color camera's optical frame); the camera-base to camera mount comes from [camera] T_camerabase_camera
+of --config (default: the ROS camera_link convention).
+
+exit codes: 0 relabeled (or undone); 1 nothing done now (the session is open in a running service, no
+view inside the trajectory's time span, no revision to undo); 2 bad input (not a session, a malformed
+trajectory: the line is named, a bad --config)"""
+
+NAME = "labelbot relabel"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("session", help="session folder (the one holding dataset.json)")
+    parser.add_argument("--trajectory", metavar="FILE", help="the corrected trajectory")
+    parser.add_argument("--format", choices=("tum",), default="tum", help="trajectory format (default: tum)")
+    parser.add_argument("--frame", choices=("camerabase", "camera"), default="camerabase",
+                        help="what the trajectory's poses are: T_world_camerabase (default) or T_world_camera")
+    parser.add_argument("--config", metavar="FILE", help="the robot's config ([camera] T_camerabase_camera)")
+    refine = parser.add_mutually_exclusive_group()
+    refine.add_argument("--refine", dest="refine", action="store_true", default=None,
+                        help="refine the box in each view (default: as the session was written)")
+    refine.add_argument("--no-refine", dest="refine", action="store_false",
+                        help="label with the corrected poses only")
+    parser.add_argument("--dry-run", action="store_true", help="print how far the labels would move; write nothing")
+    parser.add_argument("--undo", action="store_true", help="restore the labels before the last revision")
+
+
+def _fail(code: int, text: str) -> int:
+    print(f"{NAME}: {text}", file=sys.stderr)
+    return code
+
+
+def _undo(session_dir: str) -> int:
+    import pathlib
+
+    from labelbot.service.dataset.atomic import DatasetError
+    from labelbot.service.dataset.revisions import list_revisions, undo_last
+    from labelbot.service.dataset.session import INDEX
+    if not (pathlib.Path(session_dir) / INDEX).is_file():
+        return _fail(2, f"{session_dir} is not a labelbot session (no {INDEX})")
+    try:
+        if not list_revisions(session_dir):
+            return _fail(1, f"{session_dir} has no label revision to undo")
+        rev = undo_last(session_dir)
+    except DatasetError as exc:
+        return _fail(1, str(exc))
+    print(f"{session_dir}: restored the labels before revision {rev.number} ({rev.reason}, {rev.at}); "
+          f"{len(rev.files)} files")
+    return 0
+
+
+def _session_refined(session) -> bool:
+    from labelbot.service.dataset.relabel import read_details
+    return bool(session.objects) and bool(read_details(session, session.objects[0].id).get("refinement"))
+
+
+def run(args: argparse.Namespace) -> int:
+    import pathlib
+
+    import numpy as np
+
+    from labelbot.service.dataset.atomic import DatasetError
+    from labelbot.service.dataset.relabel import corrections_from_trajectory, relabel_session, write_relabeled
+    from labelbot.service.dataset.session import INDEX, load_session
+    from labelbot.service.dataset.trajectory import TrajectoryError, read_tum
+
+    if args.undo:
+        if args.trajectory:
+            return _fail(2, "--undo takes no --trajectory")
+        return _undo(args.session)
+    if not args.trajectory:
+        return _fail(2, "--trajectory FILE is required (or --undo)")
+    if not (pathlib.Path(args.session) / INDEX).is_file():
+        return _fail(2, f"{args.session} is not a labelbot session (no {INDEX})")
+    try:
+        from labelbot.service.runtime.config import ConfigError, load_config
+        from labelbot.service.runtime.node import settings_from_config
+        cfg = load_config(args.config)
+        settings = settings_from_config(cfg)
+    except ConfigError as exc:
+        return _fail(2, str(exc))
+    try:
+        traj = read_tum(args.trajectory)
+        session = load_session(args.session)
+    except (TrajectoryError, DatasetError) as exc:
+        return _fail(2, str(exc))
+    fix = corrections_from_trajectory(session, traj, np.asarray(settings.T_camerabase_camera, float), args.frame)
+    for view_id in fix.outside:
+        print(f"view {view_id}: outside the trajectory's time span, left as it is")
+    if not fix.poses:
+        span = traj.span_ns or (0, 0)
+        return _fail(1, f"no view of {args.session} is inside the trajectory's time span "
+                        f"({span[0] / 1e9:.3f}..{span[1] / 1e9:.3f} s)")
+    for note in fix.notes:
+        print(f"box of {note}")
+    refine = _session_refined(session) if args.refine is None else args.refine
+    try:
+        relabeled = relabel_session(session, fix.poses, fix.boxes, views=set(fix.poses), refine=refine,
+                                    margin_m=settings.margin_m)
+    except DatasetError as exc:
+        return _fail(2, str(exc))
+    for v in relabeled.views:
+        for m in v.moves:
+            if m.change != "moved":
+                print(f"view {v.view.id}  {m.object_id}: {'now labeled' if m.change == 'new' else 'no longer labeled'}")
+            else:
+                px = "n/a (behind the camera)" if m.px is None else f"{m.px:.1f} px"
+                print(f"view {v.view.id}  {m.object_id}: moved {px}, {m.m * 100:.1f} cm")
+    moved, turned = fix.largest_move(session)
+    summary = (f"{len(relabeled.views)} views relabeled (refinement {'on' if refine else 'off'}), "
+               f"{len(fix.outside)} outside the trajectory; camera poses moved up to {moved * 100:.1f} cm, "
+               f"{turned:.2f} deg")
+    if args.dry_run:
+        print(f"{args.session}: dry run, nothing written: {summary}")
+        return 0
+    span = traj.span_ns or (0, 0)
+    try:
+        rev = write_relabeled(relabeled, f"relabel --trajectory {pathlib.Path(args.trajectory).name} "
+                                         f"({len(traj)} poses, {span[0] / 1e9:.3f}..{span[1] / 1e9:.3f} s, "
+                                         f"frame {args.frame})")
+    except DatasetError as exc:
+        return _fail(1, str(exc))
+    print(f"{args.session}: {summary}; revision {rev.number} keeps the previous labels (undo: --undo)")
+    return 0
