@@ -14,8 +14,8 @@ EXAMPLE = """examples:
   labelbot relabel ~/labelbot-data/20261214T101500Z-mug --trajectory rtabmap_poses.txt
   labelbot relabel ~/labelbot-data/20261214T101500Z-mug --undo
 
-The trajectory: TUM lines 't x y z qx qy qz qw' (seconds, metres, quaternion x y z w), e.g. RTAB-Map's
-File > Export poses (TUM). Poses of T_world_camerabase (the frame SLAM reports) unless --frame camera (the
+The trajectory: TUM lines 't x y z qx qy qz qw' (seconds, metres, quaternion x y z w), the format
+RTAB-Map and most SLAM tools export. Poses of T_world_camerabase (the frame SLAM reports) unless --frame camera (the
 color camera's optical frame); the camera-base to camera mount comes from [camera] T_camerabase_camera
 of --config (default: the ROS camera_link convention).
 
@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     refine.add_argument("--refine", dest="refine", action="store_true", default=None,
                         help="refine the box in each view (default: as the session was written)")
     refine.add_argument("--no-refine", dest="refine", action="store_false",
-                        help="label with the corrected poses only")
+                        help="label with the corrected poses only (the default for a session written without "
+                             "refinement)")
     parser.add_argument("--dry-run", action="store_true", help="print how far the labels would move; write nothing")
     parser.add_argument("--undo", action="store_true", help="restore the labels before the last revision")
 
