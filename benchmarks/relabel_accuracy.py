@@ -2,6 +2,7 @@
 
     python benchmarks/relabel_accuracy.py                      # paper_workspace, seeds 0 1 2 (~10 min)
     python benchmarks/relabel_accuracy.py --seeds 0 --scene tiny
+    python benchmarks/relabel_accuracy.py --refine           # refinement on, in the scan and the relabel
 
 Each run is one full session of the real service over zenoh with the paper's SLAM error and
 refinement off (`[geometry] refine = false`): the labels then carry the SLAM error of the view and
@@ -23,11 +24,11 @@ import time
 import numpy as np
 
 
-def run(scene: str, seed: int, out: pathlib.Path, scale: float) -> dict:
+def run(scene: str, seed: int, out: pathlib.Path, scale: float, refine: bool = False) -> dict:
     from labelbot.service.demo.run import run_demo
     t0 = time.monotonic()
     result = run_demo(scene, seed=seed, out_dir=out, progress=None, max_sim_s=600,
-                      overrides={"camera": {"resolution_scale": scale}}, config={"geometry": {"refine": False}})
+                      overrides={"camera": {"resolution_scale": scale}}, config={"geometry": {"refine": refine}})
     section = result.report["relabel"]
     views = [v for o in section["objects"][:1] for v in o["views"] if v["id"] != "000001"]
     return {"scene": scene, "seed": seed, "views": len(views), "wall_s": round(time.monotonic() - t0, 1),
@@ -63,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scene", default="paper_workspace")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--scale", type=float, default=0.5, help="camera.resolution_scale (default 0.5)")
+    ap.add_argument("--refine", action="store_true", help="with per-view refinement (scan and relabel)")
     ap.add_argument("--out", help="keep the runs here (default: a temp folder)")
     ap.add_argument("--jsonl", help="append each run's figures to this file")
     args = ap.parse_args(argv)
@@ -70,13 +72,14 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         root = pathlib.Path(args.out or tmp)
         for seed in args.seeds:
-            r = run(args.scene, seed, root / f"{args.scene}-{seed}", args.scale)
+            r = run(args.scene, seed, root / f"{args.scene}-{seed}", args.scale, args.refine)
             runs.append(r)
             print(f"seed {seed}: {r['views']} views, {r['wall_s']} s", file=sys.stderr)
             if args.jsonl:
                 with open(args.jsonl, "a", encoding="utf-8") as f:
                     f.write(json.dumps(r) + "\n")
-    print(f"{args.scene}, camera.resolution_scale {args.scale}, refine off, seeds {' '.join(map(str, args.seeds))}; "
+    print(f"{args.scene}, camera.resolution_scale {args.scale}, refine {'on' if args.refine else 'off'}, "
+          f"seeds {' '.join(map(str, args.seeds))}; "
           "before → after the relabel")
     print(table(runs))
     return 0
