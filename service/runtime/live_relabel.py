@@ -81,11 +81,10 @@ class LiveRelabel:
         self._sub = None
 
     def start(self) -> LiveRelabel:
-        from labelbot.service.dataset.trajectory import Trajectory, TrajectoryError
-        from labelbot.wire.ros_msgs import path_from_cdr
-
-        def decode(received) -> Trajectory:
+        def decode(received) -> Trajectory:     # imports on the first message: the start costs nothing
+            from labelbot.service.dataset.trajectory import Trajectory, TrajectoryError
             from labelbot.wire.messages import MessageError
+            from labelbot.wire.ros_msgs import path_from_cdr
             try:
                 _, _, stamps, poses = path_from_cdr(bytes(received.payload))
                 return Trajectory.from_poses(stamps, poses, "the corrected trajectory")

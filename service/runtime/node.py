@@ -74,6 +74,9 @@ class ServiceNode:
         self.relabel: Any = None     # relabels finished sessions from corrected trajectories ([relabel] live)
 
     def start(self) -> None:
+        if self.cfg.relabel.live:     # subscribed before the service's drivers start
+            from labelbot.service.runtime.live_relabel import LiveRelabel, settings_for
+            self.relabel = LiveRelabel(self.bus, settings_for(self.cfg, self.service.settings)).start()
         self.service.start()
         s = self.service
         self._remote = RemoteControl(self.bus, {
@@ -91,9 +94,6 @@ class ServiceNode:
         if self.cfg.foxglove.enabled:
             from labelbot.service.runtime.foxglove_live import FoxgloveLive
             self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes).start()
-        if self.cfg.relabel.live:
-            from labelbot.service.runtime.live_relabel import LiveRelabel, settings_for
-            self.relabel = LiveRelabel(self.bus, settings_for(self.cfg, self.service.settings)).start()
 
     def _boxes(self) -> list:
         from labelbot.wire.ros_msgs import Box
