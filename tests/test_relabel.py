@@ -281,3 +281,38 @@ def test_demo_relabels_with_the_sims_true_trajectory(tmp_path):
                                    atol=1e-6)
     after = evaluate_session(session, load_truth(tmp_path / "sim_truth.json"))
     assert all(v["corner_error_m"] < 0.02 for v in after["objects"][0]["views"])
+
+
+def test_a_known_object_moves_with_its_own_teaching_session(session, tmp_path):
+    """Session t2 teaches a second box and also labels the cup, known from session s: the cup's box
+    comes from s's corrected teaching pose; with s gone (or its stamp outside) it is kept and said so."""
+    import dataclasses
+    import shutil
+
+    from labelbot.service.geometry.cuboid import Cuboid
+    folder, cup_truth = session
+    true_poses = _true_poses()
+    saved_cup = load_session(folder).objects[0]
+    known = dataclasses.replace(saved_cup, feature_points_camera={}, T_world_camera_at_label=np.eye(4),
+                                details={"from_object_map": True, "taught_in_session": "s"})
+    crate = su.box_on_floor("Crate", [0.4, 0.3, 0.3], 2.2, -0.5, 0.0, T_world_camera_at_label=true_poses[3])
+    T_label_slam = ERRORS[3] @ true_poses[3]
+    taught = dataclasses.replace(crate, T_world_camera_at_label=T_label_slam, details={"stamp_ns_at_label": STAMPS[3]},
+                                 cuboid_world=Cuboid(crate.dimensions_m, T_label_slam @ invert_T(true_poses[3])
+                                                     @ crate.T_world_object, "default"))
+    with SessionWriter(folder.parent, INTR, [taught, known], session_id="t2") as w:
+        frame = su.render([crate, cup_truth], true_poses[3], INTR, stamp_ns=STAMPS[3] + 1)
+        w.write_view(frame, ERRORS[3] @ true_poses[3])
+    second = load_session(folder.parent / "t2")
+    traj = Trajectory.from_poses([*STAMPS, STAMPS[3] + 2], [T @ invert_T(T_CB_C) for T in [*true_poses, true_poses[3]]])
+    fix = corrections_from_trajectory(second, traj, T_CB_C)
+    np.testing.assert_allclose(fix.boxes["crate"].T_world_object, crate.T_world_object, atol=1e-9)
+    np.testing.assert_allclose(fix.boxes["red_cup"].T_world_object, cup_truth.T_world_object, atol=1e-9)
+    assert "red_cup: from its teaching session s: from its corrected teaching pose" in fix.notes[1]
+    relabeled = relabel_session(second, fix.poses, fix.boxes, refine=False)
+    labels = {o["id"]: o for o in relabeled.views[0].labels["objects"]}
+    for oid, truth in (("crate", crate), ("red_cup", cup_truth)):
+        np.testing.assert_allclose(labels[oid]["corners_camera_m"], _true_corners(truth, true_poses[3]), atol=1e-6)
+    shutil.rmtree(folder)
+    fix = corrections_from_trajectory(load_session(folder.parent / "t2"), traj, T_CB_C)
+    assert "red_cup" not in fix.boxes and "red_cup: kept: its teaching session s is not next to this one" in fix.notes
