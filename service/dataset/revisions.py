@@ -86,8 +86,10 @@ def _ordered(files: Mapping[str, object]) -> list[str]:
 def rewrite_labels(session_dir: str | os.PathLike, files: Mapping[str, bytes | None], reason: str,
                    now: _dt.datetime | None = None) -> Revision:
     """Replaces ``files`` (path relative to the session -> new content, None = remove) as one new
-    revision that keeps every previous file; returns it. Raises DatasetError (a running writer holds
-    the session, a path is not the session's, the disk is full: then no label file has changed)."""
+    revision that keeps every previous file; returns it. Raises DatasetError: a running writer holds
+    the session or a path is not the session's (nothing changed); the disk filled up while the
+    previous files were kept (nothing changed, no revision) or while the new ones were written (the
+    revision is there: :func:`undo_last` restores every file)."""
     session = pathlib.Path(session_dir)
     if not (session / INDEX).is_file():
         raise DatasetError(f"{session} is not a labelbot session (no {INDEX})")
