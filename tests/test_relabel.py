@@ -316,3 +316,39 @@ def test_a_known_object_moves_with_its_own_teaching_session(session, tmp_path):
     shutil.rmtree(folder)
     fix = corrections_from_trajectory(load_session(folder.parent / "t2"), traj, T_CB_C)
     assert "red_cup" not in fix.boxes and "red_cup: kept: its teaching session s is not next to this one" in fix.notes
+
+
+@pytest.mark.parametrize("phase", ["keeping", "writing"])
+def test_a_full_disk_during_a_relabel_leaves_the_labels_restorable(session, tmp_path, monkeypatch, phase):
+    """The disk fills up while the previous labels are kept (nothing changes, no revision) or while the
+    new ones are written (the revision is complete: undo restores every file)."""
+    from labelbot.service.dataset import revisions
+    from labelbot.service.dataset.atomic import DatasetError
+    from labelbot.service.dataset.relabel import write_relabeled
+    from labelbot.service.dataset.trajectory import read_tum
+    folder, _ = session
+    first = _hashes(folder)
+    s = load_session(folder)
+    fix = corrections_from_trajectory(s, read_tum(_tum(tmp_path / "t.tum", STAMPS, _true_poses())), T_CB_C)
+    relabeled = relabel_session(s, fix.poses, fix.boxes, refine=False)
+    n_kept = sum((folder / rel).is_file() for rel in relabeled.files())
+    fail_at = 3 if phase == "keeping" else n_kept + 3
+    calls = {"n": 0}
+    real = revisions.atomic_write_bytes
+
+    def full_disk(path, data):
+        calls["n"] += 1
+        if calls["n"] == fail_at:
+            raise DatasetError(f"no space left on the disk writing {path}")
+        real(path, data)
+    monkeypatch.setattr(revisions, "atomic_write_bytes", full_disk)
+    with pytest.raises(DatasetError, match="no space left"):
+        write_relabeled(relabeled, "test")
+    monkeypatch.setattr(revisions, "atomic_write_bytes", real)
+    if phase == "keeping":
+        assert _hashes(folder) == first and not list_revisions(folder)
+    else:
+        assert _hashes(folder) != first and len(list_revisions(folder)) == 1
+        undo_last(folder)
+        assert _hashes(folder) == first
+    assert not list(folder.rglob(".tmp-*")) and not (folder / ".lock").exists()
