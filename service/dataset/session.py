@@ -225,11 +225,6 @@ def view_labels_json(view_id: str, stamp_ns: int, T_world_camera: np.ndarray, vi
     }
 
 
-def object_index_entry(obj: LabeledObject) -> dict[str, Any]:
-    """The entry of one object in ``dataset.json``'s ``objects``."""
-    return _object_entry(obj)
-
-
 def lock_session(path: pathlib.Path) -> int:
     """Takes the session's ``.lock`` (flock, not blocking) and returns its descriptor; a
     DatasetError when another writer holds it. :func:`unlock_session` releases it."""
