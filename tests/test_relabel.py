@@ -352,3 +352,34 @@ def test_a_full_disk_during_a_relabel_leaves_the_labels_restorable(session, tmp_
         undo_last(folder)
         assert _hashes(folder) == first
     assert not list(folder.rglob(".tmp-*")) and not (folder / ".lock").exists()
+
+
+def test_the_sims_corrected_trajectory_is_the_truth_with_a_small_residual():
+    """paper_workspace driven through its stops over 10 seeds: the corrected trajectory's error at
+    each halt has about the configured residual (0.5 cm, 0.1 deg), far below the SLAM reports'."""
+    from labelbot.drivers.sim.scene import Scene
+    from labelbot.drivers.sim.world import SimWorld
+    from labelbot.wire.spatial import rotation_angle_deg
+    pos, yaw, slam = [], [], []
+    for seed in range(10):
+        w = SimWorld(Scene.load("paper_workspace"), seed)
+        t = 0.0
+        for goal in w.stop_goals():
+            w.send_goal(goal, t)
+            t += 0.2
+            while not w.base_state(t).halted:
+                t += 0.05
+            true = w.T_world_base_true(t) @ w.T_base_camerabase
+            stamps, poses = w.slam.corrected_trajectory(t)
+            assert stamps[0] == 0 and len(stamps) == len(poses) == int(np.floor(t * 10 + 1e-9)) + 1
+            T = poses[-1]
+            truth_at = w.T_world_base_true(stamps[-1] / 1e9) @ w.T_base_camerabase
+            pos.append(np.linalg.norm(T[:3, 3] - truth_at[:3, 3]))
+            yaw.append(rotation_angle_deg(T[:3, :3], truth_at[:3, :3]))
+            slam.append(np.linalg.norm(w.slam_pose(t).T_world_camerabase[:3, 3] - true[:3, 3]))
+    # two horizontal components of std 5 mm: mean distance about 5 mm * sqrt(pi / 2) = 6.3 mm
+    assert 0.003 < np.mean(pos) < 0.010 and 0.03 < np.mean(yaw) < 0.2
+    assert np.mean(slam) > 5 * np.mean(pos)
+    quiet = SimWorld(Scene.load("tiny", {"noise": False}), 0)
+    _, poses = quiet.slam.corrected_trajectory(1.0)
+    np.testing.assert_allclose(poses[-1], quiet.T_world_base_true(1.0) @ quiet.T_base_camerabase, atol=1e-12)
