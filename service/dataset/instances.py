@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from labelbot.service.dataset.labeling import ViewLabels
 
 INSTANCES_FILE = "instances.png"
-__all__ = ["INSTANCES_FILE", "MASK_METHODS", "mask_entry", "object_mask", "view_instances"]
+__all__ = ["INSTANCES_FILE", "MASK_METHODS", "encode_instances", "mask_entry", "object_mask", "view_instances"]
 
 
 def view_instances(depth_mm: np.ndarray, color_rgb: np.ndarray, view_labels: ViewLabels,
@@ -31,6 +31,16 @@ def view_instances(depth_mm: np.ndarray, color_rgb: np.ndarray, view_labels: Vie
     boxes = [MaskBox(np.asarray(lb.T_camera_object, float), np.asarray(lb.object.dimensions_m, float))
              for lb in view_labels.objects]
     return instance_masks(depth_mm, color_rgb, view_labels.intrinsics, boxes, method)
+
+
+def encode_instances(instances: np.ndarray) -> bytes:
+    """``instances.png``: lossless; ids compress to almost nothing, so deflate level 1 costs a few ms
+    and saves ~0.9 MB at 1280x720."""
+    import cv2
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(instances), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise ValueError("the instance image could not be encoded as PNG")
+    return buf.tobytes()
 
 
 def mask_entry(instances: np.ndarray, k: int) -> dict:

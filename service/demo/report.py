@@ -31,9 +31,13 @@ def _stats(values) -> dict:
     return {"mean": float(a.mean()), "max": float(a.max()), "min": float(a.min()), "n": int(a.size)}
 
 
-def evaluate_session(session_dir: str | pathlib.Path, truth: dict) -> dict:
-    """Compares every object of every view of a session with the truth; returns the report dict."""
+def evaluate_session(session_dir: str | pathlib.Path, truth: dict, original: bool = False) -> dict:
+    """Compares every object of every view of a session with the truth; returns the report dict.
+    ``original``: the labels as the service saved them, before any relabel (its first revision)."""
     session = load_session(session_dir)
+    if original:
+        from labelbot.service.dataset.revisions import original_session
+        session = original_session(session)
     camera: CameraIntrinsics = session.camera
     taught = session.taught
     truth_objects = {o["name"]: o for o in truth["objects"]}
@@ -100,7 +104,8 @@ def session_targets(sessions: list[pathlib.Path], targets: list[str]) -> list[st
     return [None if load_session(folder).taught is None else next(left, None) for folder in sessions]
 
 
-def evaluate_sessions(sessions: list[pathlib.Path], truth: dict, targets: list[str | None]) -> dict:
+def evaluate_sessions(sessions: list[pathlib.Path], truth: dict, targets: list[str | None],
+                      original: bool = False) -> dict:
     """Several sessions of one room (one taught object each, or none in a scan of known objects; the
     other known objects labeled too): per object and per view, and per view whether a truly hidden
     object was labeled. Each taught object's pointing is compared with its own target's truth."""
@@ -108,7 +113,7 @@ def evaluate_sessions(sessions: list[pathlib.Path], truth: dict, targets: list[s
     for folder, target in zip(sessions, targets):
         label = (truth.get("labels") or {}).get(target or "") or (truth.get("label") if target == truth.get("target")
                                                                    else None)
-        reports.append(evaluate_session(folder, dict(truth, target=target or "", label=label)))
+        reports.append(evaluate_session(folder, dict(truth, target=target or "", label=label), original))
     objects: dict[str, dict] = {}
     for rep in reports:
         for o in rep["objects"]:
@@ -218,6 +223,9 @@ def format_report(report: dict, phases: dict | None = None) -> str:
             lines.append(f"  mask IoU vs truth: mean {mi['mean']:.3f}, min {mi['min']:.3f} over {mi['n']} views; "
                          f"median {med} over the {half.get('n', 0)} views showing at least half of it "
                          f"(target >= {MASK_IOU_TARGET})")
+    if report.get("relabel"):
+        from labelbot.service.demo.corrections import format_relabel
+        lines += format_relabel(report["relabel"])
     w = report.get("halt_wait_s") or {}
     if w.get("n"):
         st, cap = w["settle_s"], w["capture_s"]

@@ -75,8 +75,12 @@ class ServiceNode:
         self._publish_lock = threading.Lock()
         self.ros2: Any = None        # the ROS 2 bridge ([ros2] enabled)
         self.foxglove: Any = None    # the live Foxglove server ([foxglove] enabled)
+        self.relabel: Any = None     # relabels finished sessions from corrected trajectories ([relabel] live)
 
     def start(self) -> None:
+        if self.cfg.relabel.live:     # subscribed before the service's drivers start
+            from labelbot.service.runtime.live_relabel import LiveRelabel, settings_for
+            self.relabel = LiveRelabel(self.bus, settings_for(self.cfg, self.service.settings)).start()
         self.service.start()
         s = self.service
         self._remote = RemoteControl(self.bus, {
@@ -151,6 +155,9 @@ class ServiceNode:
             self._remote.close()
             self._remote = None
         self.service.stop()
+        if self.relabel is not None:
+            self.relabel.stop()
+            self.relabel = None
 
     def wait(self, timeout_s: float | None = None) -> bool:
         return self.service.wait(timeout_s)
