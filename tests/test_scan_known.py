@@ -143,3 +143,25 @@ def test_the_person_asks_for_a_scan_of_the_known_room_and_its_views_match_the_tr
         assert good, o["true_name"]
         assert min(v["iou_2d"] for v in good) > 0.9, o["true_name"]
     assert "pointing error" not in result.text
+
+
+def test_after_teaching_the_person_asks_for_a_scan_of_what_the_robot_now_knows(tmp_path):
+    """tiny: the box is taught (3 views), then the person comes back and asks with the idle gesture;
+    the robot plans two stops around the box from its last stop and labels it there."""
+    from labelbot.service.demo.run import run_demo
+    result = run_demo("tiny", seed=1, out_dir=tmp_path, progress=None, max_sim_s=300,
+                      overrides={"camera": {"resolution_scale": 0.5}, "noise": False,
+                                 "person": {"then_scan_known": True}},
+                      config={"scan": {"known_count": 2}})
+    report = result.report
+    first, second = (load_session(p) for p in report["sessions"])
+    assert first.taught is not None and first.taught.id == "box" and len(first.views) == 3
+    assert second.taught is None and [o.id for o in second.objects] == ["box"] and len(second.views) == 2
+    assert result.session_dir == second.path
+    (box,) = report["objects"]
+    assert box["pointing_error_m"]["mean_norm_m"] < 0.015         # from the session that taught it
+    known_views = [v for v in box["views"] if v["session"] == second.path.name]
+    assert len(known_views) == 2 and min(v["iou_2d"] for v in known_views) > 0.9
+    truth = json.loads((tmp_path / "sim_truth.json").read_text())
+    for x, y, _ in json.loads((second.path / "scan.json").read_text())["stops"]:
+        assert _footprint_distance((x, y), truth["objects"][0]) > 0.35
