@@ -46,6 +46,8 @@ def test_tokens_keys_qos_and_attachment():
     assert rz.Entity.parse(ent.token()) == ent
     assert rz.topic_key(7, "/labelbot/state", "std_msgs/msg/String") == f"7/labelbot/state/std_msgs::msg::dds_::String_/{h}"
     assert rz.Qos.decode("::,7:,:,:,,") == rz.Qos(depth=7)
+    latched = rz.Qos(durability=rz.TRANSIENT_LOCAL, depth=1)
+    assert latched.encode() == "1:1:1,1:,:,:,," and rz.Qos.decode(latched.encode()) == latched and latched.transient_local
     att = rz.Attachment(5, 1_700_000_000_000_000_000, bytes(range(16)))
     data = att.encode()
     assert len(data) == 33 and data[16] == 16 and rz.Attachment.decode(data) == att
@@ -128,6 +130,34 @@ def _wait(pred, timeout_s, what):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+def _late_joiner_gets_the_cached_state(peer) -> None:
+    """A transient-local subscription declared as rmw_zenoh declares one (an advanced subscriber that
+    detects late publishers and asks for ``depth`` samples of history) gets the state at once from the
+    publisher's cache: a sample stamped before the subscription existed."""
+    import zenoh.ext as zext
+    got: list[tuple[float, rz.Attachment, str]] = []
+    arrived = threading.Event()
+
+    def on_sample(sample) -> None:
+        att = rz.Attachment.decode(sample.attachment.to_bytes())
+        got.append((time.monotonic(), att, ros_msgs.string_from_cdr(sample.payload.to_bytes())))
+        arrived.set()
+    key = f"42/labelbot/state/{rz.dds_type_name('std_msgs/msg/String')}/*"
+    joined_ns, joined = time.time_ns(), time.monotonic()
+    sub = zext.declare_advanced_subscriber(peer.session, key, on_sample, subscriber_detection=True,
+                                           history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+                                           recovery=zext.RecoveryConfig(heartbeat=True))
+    try:
+        assert arrived.wait(10), "the late joiner got no state"
+        at, att, text = got[0]
+        print(f"late joiner: the cached state after {1000 * (at - joined):.1f} ms, "
+              f"published {(joined_ns - att.source_timestamp_ns) / 1e6:.1f} ms before it joined")
+        assert att.source_timestamp_ns < joined_ns      # from the cache: published before the subscription
+        assert json.loads(text)["schema"] == "labelbot/dialog_state/v1"
+    finally:
+        sub.undeclare()
+
+
 @pytest.mark.slow
 def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
     from zenoh_ros2_sdk import ROS2Publisher, ROS2Subscriber, ZenohSession
@@ -163,6 +193,13 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
         info = get_topic_info("/labelbot/state", domain_id=42, router_port=port, timeout=1.0, verbose=True)
         assert info.publisher_count == 1 and info.publishers[0].node_name == "labelbot"
         assert info.publishers[0].type_hash == KNOWN_HASHES["std_msgs/msg/String"]
+        # the state and the boxes are latched (transient-local, depth 1), as the peer reads their tokens' QoS
+        from zenoh_ros2_sdk.qos import QosDurability, QosProfile
+        for topic in ("/labelbot/state", "/labelbot/boxes"):
+            pub_info = get_topic_info(topic, domain_id=42, router_port=port, timeout=1.0, verbose=True).publishers[0]
+            q = QosProfile.decode(pub_info.qos)
+            assert (q.durability, q.history_depth) == (QosDurability.TRANSIENT_LOCAL, 1), (topic, pub_info.qos)
+        _late_joiner_gets_the_cached_state(peer)
 
         # labelbot -> ROS: the dialog state
         states: list[dict] = []

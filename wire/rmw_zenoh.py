@@ -9,7 +9,11 @@ What a ROS 2 node running ``rmw_zenoh_cpp`` puts on zenoh (docs/ros2.md has the 
   <enclave>/<namespace>/<node name>[/<topic>/<DDS type name>/<type hash>/<qos>]`` with every ``/`` of a
   name replaced by ``%`` (an empty namespace is ``%``);
 * QoS in the token: ``reliability:durability:history,depth:deadline_s,ns:lifespan_s,ns:liveliness,s,ns``,
-  an empty field meaning rmw_zenoh's default.
+  an empty field meaning rmw_zenoh's default;
+* durability TRANSIENT_LOCAL as rmw_zenoh (≥ 0.2.2, zenoh 1.x) does it: the publisher is a zenoh-ext
+  *advanced publisher* with a cache of ``depth`` samples, publisher detection and (reliable) sporadic
+  heartbeats every 500 ms; a transient-local subscription is an *advanced subscriber* that detects late
+  publishers, asks for ``depth`` samples of history and (reliable) recovers missed samples by heartbeat.
 
 The type hash is REP-2011's RIHS01 (SHA-256 of the type description), computed by rosbags from the
 message definitions it ships; types rosbags lacks (vision_msgs) are registered here from their
@@ -36,6 +40,8 @@ ADMIN_SPACE = "@ros2_lv"
 NODE, PUBLISHER, SUBSCRIPTION, SERVICE, CLIENT = "NN", "MP", "MS", "SS", "SC"
 ENTITY_KINDS = (NODE, PUBLISHER, SUBSCRIPTION, SERVICE, CLIENT)
 GID_SIZE = 16
+# rmw_zenoh's SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD (ms) of a reliable transient-local publisher
+HEARTBEAT_PERIOD_S = 0.5
 
 # vision_msgs 4.x (the Humble/Jazzy release); rosbags does not ship it
 VISION_MSGS: dict[str, str] = {
@@ -135,6 +141,15 @@ class Qos:
     durability: int = VOLATILE
     history: int = KEEP_LAST
     depth: int = 10
+
+    @property
+    def transient_local(self) -> bool:
+        return self.durability == TRANSIENT_LOCAL
+
+    @property
+    def cache_depth(self) -> int:
+        """How many samples a transient-local publisher keeps for late joiners (rmw_zenoh: depth; 0 -> 42)."""
+        return self.depth if self.depth > 0 else 42
 
     def encode(self) -> str:
         depth = str(self.depth) if self.history == KEEP_LAST else ""
@@ -316,9 +331,18 @@ class Node:
                       topic, msgtype, type_hash(msgtype), qos or Qos())
 
     def publisher(self, topic: str, msgtype: str, qos: Qos | None = None) -> Publisher:
+        """A publisher; with a transient-local ``qos`` it keeps its last ``depth`` samples for late joiners."""
         ent = self._endpoint(PUBLISHER, topic, msgtype, qos)
         key = topic_key(self.domain_id, topic, msgtype, ent.type_hash)
-        pub = self.session.declare_publisher(key)
+        q = ent.qos or Qos()
+        pub: Any
+        if q.transient_local:
+            import zenoh.ext as zext
+            miss = zext.MissDetectionConfig(sporadic_heartbeat=HEARTBEAT_PERIOD_S) if q.reliability == RELIABLE else None
+            pub = zext.declare_advanced_publisher(self.session, key, cache=zext.CacheConfig(q.cache_depth),
+                                                  publisher_detection=True, sample_miss_detection=miss)
+        else:
+            pub = self.session.declare_publisher(key)
         self._declared.append(pub)
         self._declared.append(self.session.liveliness().declare_token(ent.token()))
         return Publisher(ent, key, pub, ent.gid())
@@ -327,7 +351,9 @@ class Node:
                   qos: Qos | None = None) -> Entity:
         """Calls ``callback(cdr_payload, attachment)`` per sample (any type hash: a Humble peer sends none).
 
-        Exceptions in the callback are logged, never raised into zenoh's thread."""
+        With a transient-local ``qos`` the subscription also receives what transient-local publishers
+        (already there or joining later) kept: up to ``depth`` samples each. Exceptions in the callback
+        are logged, never raised into zenoh's thread."""
         import zenoh
         ent = self._endpoint(SUBSCRIPTION, topic, msgtype, qos)
         key = f"{self.domain_id}/{topic.strip('/')}/{dds_type_name(msgtype)}/*"
@@ -346,7 +372,15 @@ class Node:
             except Exception:  # noqa: BLE001 - a bad sample must not stop zenoh's thread
                 log.exception("ROS 2 subscription %s: the callback failed", topic)
 
-        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        q = ent.qos or Qos()
+        if q.transient_local:
+            import zenoh.ext as zext
+            recovery = zext.RecoveryConfig(heartbeat=True) if q.reliability == RELIABLE else None
+            self._declared.append(zext.declare_advanced_subscriber(
+                self.session, key, on_sample, subscriber_detection=True, recovery=recovery,
+                history=zext.HistoryConfig(detect_late_publishers=True, max_samples=q.cache_depth)))
+        else:
+            self._declared.append(self.session.declare_subscriber(key, on_sample))
         self._declared.append(self.session.liveliness().declare_token(ent.token()))
         return ent
 

@@ -4,7 +4,9 @@ Inputs: each ROS topic of ``[ros2]`` whose driver is ``zenoh`` is relayed onto t
 key (the CDR is the same), and the driver counts as alive while the ROS graph shows a publisher on the
 topic. Outputs: the dialog state (repeated every second, so a late subscriber has it at once), the
 preview, the base goal (taken from their labelbot keys) and the known objects' boxes (on change and
-every 2 s) go out as ROS topics. labelbot's own key layout is untouched.
+every 2 s) go out as ROS topics. The state and the boxes are latched the ROS way: transient-local, depth
+1, so a transient-local subscriber that joins late gets the last one from the publisher's cache at once
+(``LATCHED``); the repeats serve volatile subscribers. labelbot's own key layout is untouched.
 """
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ from labelbot.wire.bus import Bus
 log = logging.getLogger("labelbot.ros2")
 
 BoxSource = Callable[[], Sequence[ros_msgs.Box]]
+# the QoS of the state and the boxes (what a ROS user expects of a state topic, like /tf_static or a map)
+LATCHED = rz.Qos(reliability=rz.RELIABLE, durability=rz.TRANSIENT_LOCAL, history=rz.KEEP_LAST, depth=1)
 
 
 class Ros2Bridge:
@@ -46,14 +50,14 @@ class Ros2Bridge:
         r = self.r
         node = self._node = rz.Node(self.bus.session, r.node_name, r.namespace, r.domain_id)
         self._inputs(node)
-        for role, topic, msgtype in (("dialog_state", r.state_topic, ros_msgs.STRING),
-                                     ("preview", r.preview_topic, msg.COMPRESSED_IMAGE),
-                                     ("base_goal", r.goal_topic, msg.POSE_STAMPED)):
+        for role, topic, msgtype, qos in (("dialog_state", r.state_topic, ros_msgs.STRING, LATCHED),
+                                          ("preview", r.preview_topic, msg.COMPRESSED_IMAGE, None),
+                                          ("base_goal", r.goal_topic, msg.POSE_STAMPED, None)):
             if topic:
-                self._pubs[role] = node.publisher(topic, msgtype)
+                self._pubs[role] = node.publisher(topic, msgtype, qos)
                 self._subs.append(self.bus.subscribe(role, self._make_output(role)))
         if r.boxes_topic:
-            self._pubs["boxes"] = node.publisher(r.boxes_topic, r.boxes_msgtype)
+            self._pubs["boxes"] = node.publisher(r.boxes_topic, r.boxes_msgtype, LATCHED)
         self._thread = threading.Thread(target=self._loop, name="labelbot-ros2", daemon=True)
         self._thread.start()
         log.info("ROS 2 node %s joined domain %d (zenoh session %s)", node.entity.fqn, r.domain_id, node.zid)
