@@ -250,3 +250,65 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
     finally:
         peer.close()
         ZenohSession._instance = None
+
+
+def start_demo(tmp_path: pathlib.Path, robot: str, *flags: str) -> tuple[subprocess.Popen, int]:
+    """`labelbot demo --scene tiny` with its own runtime folder; returns the process and the port its
+    service session listens on (from the runtime file the demo advertises)."""
+    from labelbot.wire.bus import read_runtime_file
+    env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
+    (tmp_path / "run").mkdir(exist_ok=True)
+    proc = subprocess.Popen([str(BIN), "demo", "--scene", "tiny", "--robot", robot, "--out", str(tmp_path / "out"),
+                             "--quiet", *flags], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    old = os.environ.get("XDG_RUNTIME_DIR")
+    os.environ["XDG_RUNTIME_DIR"] = env["XDG_RUNTIME_DIR"]
+    try:
+        found = _wait(lambda: read_runtime_file(robot) or proc.poll() is not None, 120, "the demo's runtime file")
+    finally:
+        if old is None:
+            os.environ.pop("XDG_RUNTIME_DIR", None)
+        else:
+            os.environ["XDG_RUNTIME_DIR"] = old
+    assert isinstance(found, dict), f"the demo ended early: {proc.communicate()[0][-2000:]}"
+    return proc, int(found["endpoints"][0].rsplit(":", 1)[1])
+
+
+def finish_demo(proc: subprocess.Popen) -> str:
+    try:
+        out, _ = proc.communicate(timeout=300)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate(timeout=10)
+    assert proc.returncode == 0, out[-3000:]
+    return out
+
+
+@pytest.mark.slow
+def test_demo_ros2_is_a_node_the_independent_peer_sees(tmp_path):
+    """`labelbot demo --ros2`: while the simulated session runs, zenoh-ros2-sdk lists labelbot's node and
+    topics and receives /labelbot/state through the whole dialog."""
+    from zenoh_ros2_sdk import ROS2Subscriber, ZenohSession
+    from zenoh_ros2_sdk.discovery import get_topic_names_and_types
+    from zenoh_ros2_sdk.message_registry import get_registry
+
+    msgs = tmp_path / "msgs"
+    write_msg_dir(msgs, SPOKEN)
+    get_registry(str(msgs))
+    proc, port = start_demo(tmp_path, f"d{os.getpid()}", "--ros2")
+    states: list[str] = []
+    try:
+        topics = _wait(lambda: (t := dict(get_topic_names_and_types(domain_id=0, router_port=port, timeout=1.0)))
+                       and "/labelbot/boxes" in t and t, 60, "labelbot's topics in the graph")
+        assert topics["/labelbot/state"] == ["std_msgs/msg/String"]
+        assert topics["/goal_pose"] == ["geometry_msgs/msg/PoseStamped"]
+        ROS2Subscriber("/labelbot/state", "std_msgs/msg/String", lambda m: states.append(json.loads(m.data)["state"]),
+                       node_name="listener", domain_id=0, router_port=port)
+        out = finish_demo(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        ZenohSession.get_instance().close()
+        ZenohSession._instance = None
+    print("states seen over ROS 2:", list(dict.fromkeys(states)))
+    assert "views in" in out and {"P1", "scan", "done"} <= set(states), states
