@@ -74,3 +74,159 @@ def test_run_serves_foxglove_live(tmp_path, data_dir):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=10)
+
+
+LIVE = ("/camera/image", "/camera/annotations", "/camera/calibration", "/camera/points", "/labelbot/state",
+        "/labelbot/pose", "/tf", "/labelbot/boxes")
+
+
+def _meta(annotation) -> dict:
+    return {kv.key: kv.value for kv in annotation.metadata}
+
+
+@pytest.mark.slow
+def test_demo_foxglove_serves_image_annotations_and_cloud(tmp_path):
+    """`labelbot demo --foxglove PORT`: a WebSocket client subscribes to every channel while the simulated
+    session runs and decodes each kind of message; a zenoh peer on the demo's session keeps what the service
+    saw (hands, depth, camera info, status) to check the image annotations and the cloud against."""
+    import cv2
+    import demo_util
+    import foxglove_client as fc
+    import numpy as np
+    import zenoh
+
+    from labelbot.service.geometry.lens import project_points
+    from labelbot.wire import messages as msg
+    from labelbot.wire.types import POINT_NAMES
+
+    robot, ws_port = f"fx{os.getpid()}", free_port()
+    proc, port = demo_util.start_demo(tmp_path, robot, "--foxglove", str(ws_port))
+    seen: dict[str, dict] = {"hands": {}, "depth": {}, "info": {}, "status": {}}
+
+    def keep(kind, decode, key_of):
+        def on_sample(sample):
+            try:
+                value = decode(sample.payload.to_bytes())
+            except Exception:  # noqa: BLE001 - not this test's business
+                return
+            store = seen[kind]
+            store[key_of(value)] = value
+            while len(store) > 400:
+                store.pop(next(iter(store)))
+        return on_sample
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    peer = zenoh.open(conf)
+    prefix = f"labelbot/{robot}"
+    subs = [peer.declare_subscriber(f"{prefix}/hands", keep("hands", msg.hands_from_json, lambda o: o.stamp_ns)),
+            peer.declare_subscriber(f"{prefix}/camera/depth/image_raw",
+                                    keep("depth", msg.depth_from_cdr, lambda d: d[0])),
+            peer.declare_subscriber(f"{prefix}/camera/color/camera_info",
+                                    keep("info", msg.camera_info_from_cdr, lambda i: 0)),
+            peer.declare_subscriber(f"{prefix}/status", keep("status", lambda p: msg.decode_json(p, "status"),
+                                                              lambda s: json.dumps(s.get("points_m"), sort_keys=True)))]
+    got: dict[str, list] = {t: [] for t in LIVE}
+
+    async def client():
+        http, ws = await fc.connect(ws_port, 120, alive=lambda: proc.poll() is None)
+        try:
+            channels = await fc.channels_of(ws, set(LIVE))
+            decode = {t: fc.decoder(channels[t]) for t in LIVE}
+            subs_by_id = await fc.subscribe(ws, channels, LIVE)
+            while proc.poll() is None:
+                try:
+                    m = await asyncio.wait_for(ws.receive(), 2)
+                except TimeoutError:
+                    continue
+                if m.type != aiohttp.WSMsgType.BINARY:
+                    if m.type in (aiohttp.WSMsgType.CLOSE, aiohttp.WSMsgType.CLOSED, aiohttp.WSMsgType.ERROR):
+                        break
+                    continue
+                parsed = fc.parse_message(m.data)
+                if parsed:
+                    topic = subs_by_id[parsed[0]]
+                    if len(got[topic]) < 400 or topic == "/camera/annotations":
+                        got[topic].append((parsed[1], decode[topic](parsed[2])))
+        finally:
+            await ws.close()
+            await http.close()
+
+    import aiohttp
+    try:
+        asyncio.run(asyncio.wait_for(client(), 400))
+        demo_util.finish_demo(proc)
+    finally:
+        demo_util.kill(proc)
+        for s in subs:
+            s.undeclare()
+        peer.close()
+    counts = {t: len(v) for t, v in got.items()}
+    print("messages per channel:", counts)
+    assert all(counts.values()), counts
+
+    intr = seen["info"][0][2]
+    # the image: a JPEG of the camera's size
+    _t, image = got["/camera/image"][-1]
+    rgb = cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_COLOR)
+    assert image.format == "jpeg" and image.frame_id == "camera" and rgb.shape == (intr.height, intr.width, 3)
+    assert got["/camera/calibration"][-1][1].width == intr.width
+
+    kinds: dict[str, list] = {}
+    for _t, ann in got["/camera/annotations"]:
+        for p in ann.points:
+            kinds.setdefault(_meta(p).get("kind", ""), []).append((ann, p))
+    print("annotation kinds:", {k: len(v) for k, v in kinds.items()})
+    # hand skeletons: the 21 landmarks are the hands message of the image's stamp (+0.5: Foxglove's pixel edge)
+    assert kinds.get("hand"), "no hand skeleton on any image"
+    matched = 0
+    for ann, p in kinds["hand"]:
+        stamp = int(_meta(ann)["stamp_ns"])
+        assert ann.timestamp.seconds * 10**9 + ann.timestamp.nanos == stamp
+        obs = seen["hands"].get(stamp)
+        if obs is None:
+            continue          # that hands message was evicted from the test's ring
+        hand = next(h for h in obs.hands if h.handedness == _meta(p)["handedness"])
+        xy = np.array([[q.x, q.y] for q in p.points])
+        np.testing.assert_allclose(xy, np.asarray(hand.landmarks_px) + 0.5, atol=1e-3)
+        matched += 1
+    assert matched, "no skeleton's hands message was kept by the peer"
+    # the feature points: the status' points (camera frame) projected with the camera's intrinsics
+    assert kinds.get("feature_points"), "no feature points on any image"
+    statuses = [s for s in seen["status"].values() if s.get("points_m")]
+    checked = 0
+    for _ann, p in kinds["feature_points"]:
+        names = _meta(p)["names"].split(",")
+        assert set(names) <= set(POINT_NAMES)
+        xy = np.array([[q.x, q.y] for q in p.points])
+        for s in statuses:
+            if list(s["points_m"]) == names:
+                want = project_points(np.array([s["points_m"][n] for n in names]), intr) + 0.5
+                np.testing.assert_allclose(xy, want, atol=1e-3)
+                checked += 1
+                break
+    assert checked, "no feature point annotation matched a status"
+    # the 2D box of the object being labeled, inside the image
+    boxes = [(ann, p) for ann, p in kinds.get("box_2d", []) if _meta(p)["name"] == "box"]
+    assert boxes, f"no 2D box: {sorted(kinds)}"
+    xy = np.array([[q.x, q.y] for q in boxes[-1][1].points])
+    assert xy.shape == (4, 2) and (xy >= 0).all() and (xy[:, 0] <= intr.width).all() and (xy[:, 1] <= intr.height).all()
+    # the cloud: every 8th pixel with a depth, z = that depth
+    checked = 0
+    for _t, cloud in got["/camera/points"]:
+        stamp = cloud.timestamp.seconds * 10**9 + cloud.timestamp.nanos
+        if stamp not in seen["depth"]:
+            continue
+        assert cloud.point_stride == 16 and [f.name for f in cloud.fields][:3] == ["x", "y", "z"]
+        pts = np.frombuffer(cloud.data, dtype=[("xyz", "<f4", 3), ("rgba", "u1", 4)])
+        depth_m = seen["depth"][stamp][2][::8, ::8].astype(float) / 1000.0
+        valid = depth_m[(depth_m >= 0.1) & (depth_m <= 10.0)]
+        assert len(pts) == valid.size > 100
+        np.testing.assert_allclose(pts["xyz"][:, 2], valid, rtol=1e-5)
+        checked += 1
+    assert checked, "no cloud matched a depth image the peer saw"
+    assert "scan" in {s["state"] for _t, s in got["/labelbot/state"]}
+    tf = {(m.parent_frame_id, m.child_frame_id) for _t, m in got["/tf"]}
+    assert tf == {("world", "camera_base"), ("camera_base", "camera")}

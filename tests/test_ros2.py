@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 
+import demo_util
 import numpy as np
 import pytest
 import service_util as su_run
@@ -146,7 +147,7 @@ def _late_joiner_gets_the_cached_state(peer) -> None:
     joined_ns, joined = time.time_ns(), time.monotonic()
     sub = zext.declare_advanced_subscriber(peer.session, key, on_sample, subscriber_detection=True,
                                            history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
-                                           recovery=zext.RecoveryConfig(heartbeat=True))
+                                           recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True))
     try:
         assert arrived.wait(10), "the late joiner got no state"
         at, att, text = got[0]
@@ -252,37 +253,6 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
         ZenohSession._instance = None
 
 
-def start_demo(tmp_path: pathlib.Path, robot: str, *flags: str) -> tuple[subprocess.Popen, int]:
-    """`labelbot demo --scene tiny` with its own runtime folder; returns the process and the port its
-    service session listens on (from the runtime file the demo advertises)."""
-    from labelbot.wire.bus import read_runtime_file
-    env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
-    (tmp_path / "run").mkdir(exist_ok=True)
-    proc = subprocess.Popen([str(BIN), "demo", "--scene", "tiny", "--robot", robot, "--out", str(tmp_path / "out"),
-                             "--quiet", *flags], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    old = os.environ.get("XDG_RUNTIME_DIR")
-    os.environ["XDG_RUNTIME_DIR"] = env["XDG_RUNTIME_DIR"]
-    try:
-        found = _wait(lambda: read_runtime_file(robot) or proc.poll() is not None, 120, "the demo's runtime file")
-    finally:
-        if old is None:
-            os.environ.pop("XDG_RUNTIME_DIR", None)
-        else:
-            os.environ["XDG_RUNTIME_DIR"] = old
-    assert isinstance(found, dict), f"the demo ended early: {proc.communicate()[0][-2000:]}"
-    return proc, int(found["endpoints"][0].rsplit(":", 1)[1])
-
-
-def finish_demo(proc: subprocess.Popen) -> str:
-    try:
-        out, _ = proc.communicate(timeout=300)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate(timeout=10)
-    assert proc.returncode == 0, out[-3000:]
-    return out
-
-
 @pytest.mark.slow
 def test_demo_ros2_is_a_node_the_independent_peer_sees(tmp_path):
     """`labelbot demo --ros2`: while the simulated session runs, zenoh-ros2-sdk lists labelbot's node and
@@ -294,7 +264,7 @@ def test_demo_ros2_is_a_node_the_independent_peer_sees(tmp_path):
     msgs = tmp_path / "msgs"
     write_msg_dir(msgs, SPOKEN)
     get_registry(str(msgs))
-    proc, port = start_demo(tmp_path, f"d{os.getpid()}", "--ros2")
+    proc, port = demo_util.start_demo(tmp_path, f"d{os.getpid()}", "--ros2")
     states: list[str] = []
     try:
         topics = _wait(lambda: (t := dict(get_topic_names_and_types(domain_id=0, router_port=port, timeout=1.0)))
@@ -303,11 +273,9 @@ def test_demo_ros2_is_a_node_the_independent_peer_sees(tmp_path):
         assert topics["/goal_pose"] == ["geometry_msgs/msg/PoseStamped"]
         ROS2Subscriber("/labelbot/state", "std_msgs/msg/String", lambda m: states.append(json.loads(m.data)["state"]),
                        node_name="listener", domain_id=0, router_port=port)
-        out = finish_demo(proc)
+        out = demo_util.finish_demo(proc)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
+        demo_util.kill(proc)
         ZenohSession.get_instance().close()
         ZenohSession._instance = None
     print("states seen over ROS 2:", list(dict.fromkeys(states)))

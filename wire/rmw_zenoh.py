@@ -338,7 +338,8 @@ class Node:
         pub: Any
         if q.transient_local:
             import zenoh.ext as zext
-            miss = zext.MissDetectionConfig(sporadic_heartbeat=HEARTBEAT_PERIOD_S) if q.reliability == RELIABLE else None
+            miss = (zext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=HEARTBEAT_PERIOD_S)
+                    if q.reliability == RELIABLE else None)
             pub = zext.declare_advanced_publisher(self.session, key, cache=zext.CacheConfig(q.cache_depth),
                                                   publisher_detection=True, sample_miss_detection=miss)
         else:
@@ -375,7 +376,7 @@ class Node:
         q = ent.qos or Qos()
         if q.transient_local:
             import zenoh.ext as zext
-            recovery = zext.RecoveryConfig(heartbeat=True) if q.reliability == RELIABLE else None
+            recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if q.reliability == RELIABLE else None
             self._declared.append(zext.declare_advanced_subscriber(
                 self.session, key, on_sample, subscriber_detection=True, recovery=recovery,
                 history=zext.HistoryConfig(detect_late_publishers=True, max_samples=q.cache_depth)))

@@ -162,7 +162,10 @@ class FoxgloveConfig:
     enabled: bool = False
     host: str = "127.0.0.1"
     port: int = 8765
-    max_fps: float = 10.0
+    max_fps: float = 10.0             # the color image (with its annotations) at most this often
+    jpeg_quality: int = 80            # 1..100, of the color image
+    cloud_max_fps: float = 2.0        # the scene point cloud at most this often
+    cloud_stride: int = 8             # the cloud takes every cloud_stride-th pixel of each row and column
 
 
 @dataclass(frozen=True)
@@ -211,7 +214,8 @@ POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "toleranc
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
             ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
             ("screen", "jpeg_quality"), ("screen", "max_fps"), ("foxglove", "port"), ("foxglove", "max_fps"),
-            ("sync", "max_ahead_s"), ("sync", "max_behind_s")}
+            ("sync", "max_ahead_s"), ("sync", "max_behind_s"), ("foxglove", "jpeg_quality"),
+            ("foxglove", "cloud_max_fps"), ("foxglove", "cloud_stride")}
 # list-valued keys: (shape description, checker)
 LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",
@@ -424,6 +428,8 @@ def parse_config(raw: Mapping[str, Any], source: str | None = None) -> Config:
     f = cfg.foxglove
     if f.port > 65535:
         raise ConfigError(f"[foxglove] port: {f.port} is not a TCP port (1..65535)")
+    if f.jpeg_quality > 100:
+        raise ConfigError(f"[foxglove] jpeg_quality: must be 1..100, got {f.jpeg_quality}")
     if f.enabled and not _loopback_host(f.host):
         raise ConfigError(f"[foxglove] host: {f.host!r} is not a loopback address; the Foxglove server has no "
                           "authentication, reach it through an SSH tunnel (docs/foxglove.md)")

@@ -89,7 +89,8 @@ class ServiceNode:
             self.ros2 = Ros2Bridge(self.cfg, self.bus, boxes=self._boxes, clock=self._clock).start()
         if self.cfg.foxglove.enabled:
             from labelbot.service.runtime.foxglove_live import FoxgloveLive
-            self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes).start()
+            self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes,
+                                         T_camerabase_camera=self.service.settings.T_camerabase_camera).start()
 
     def _boxes(self) -> list:
         from labelbot.wire.ros_msgs import Box
