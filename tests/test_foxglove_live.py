@@ -18,6 +18,12 @@ import service_util as su_run
 from labelbot.wire.bus import free_port
 
 BIN = pathlib.Path(sys.executable).with_name("labelbot")
+LIVE = ("/camera/image", "/camera/annotations", "/camera/calibration", "/camera/points", "/labelbot/state",
+        "/labelbot/pose", "/tf", "/labelbot/boxes")
+SCHEMAS = {"/camera/image": "foxglove.CompressedImage", "/camera/annotations": "foxglove.ImageAnnotations",
+           "/camera/calibration": "foxglove.CameraCalibration", "/camera/points": "foxglove.PointCloud",
+           "/labelbot/pose": "foxglove.PoseInFrame", "/tf": "foxglove.FrameTransform",
+           "/labelbot/boxes": "foxglove.SceneUpdate", "/labelbot/preview": "foxglove.CompressedImage"}
 
 
 @pytest.mark.slow
@@ -42,7 +48,7 @@ def test_run_serves_foxglove_live(tmp_path, data_dir):
             assert ws.protocol == "foxglove.sdk.v1"     # this server version names foxglove.websocket.v1 so
             channels: dict[str, dict] = {}
             info = None
-            while "/labelbot/state" not in channels or "/labelbot/boxes" not in channels:
+            while not set(SCHEMAS) | {"/labelbot/state"} <= set(channels):
                 m = await asyncio.wait_for(ws.receive(), 20)
                 body = json.loads(m.data)
                 if body["op"] == "serverInfo":
@@ -50,8 +56,8 @@ def test_run_serves_foxglove_live(tmp_path, data_dir):
                 elif body["op"] == "advertise":
                     channels.update({c["topic"]: c for c in body["channels"]})
             assert info is not None
-            assert {"/labelbot/preview", "/labelbot/pose", "/tf"} <= set(channels)
-            assert channels["/labelbot/boxes"]["schemaName"] == "foxglove.SceneUpdate"
+            assert {t: channels[t]["schemaName"] for t in SCHEMAS} == SCHEMAS
+            assert channels["/labelbot/state"]["encoding"] == "json"
             await ws.send_str(json.dumps({"op": "subscribe", "subscriptions": [
                 {"id": 7, "channelId": channels["/labelbot/state"]["id"]}]}))
             while True:
@@ -75,9 +81,6 @@ def test_run_serves_foxglove_live(tmp_path, data_dir):
             proc.kill()
             proc.wait(timeout=10)
 
-
-LIVE = ("/camera/image", "/camera/annotations", "/camera/calibration", "/camera/points", "/labelbot/state",
-        "/labelbot/pose", "/tf", "/labelbot/boxes")
 
 
 def _meta(annotation) -> dict:
