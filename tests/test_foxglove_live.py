@@ -58,21 +58,33 @@ def test_run_serves_foxglove_live(tmp_path, data_dir):
             assert info is not None
             assert {t: channels[t]["schemaName"] for t in SCHEMAS} == SCHEMAS
             assert channels["/labelbot/state"]["encoding"] == "json"
+            # the replay camera runs inside the service: its frames reach the server through the tap
+            import foxglove_client as fc
+            wanted = {7: "/labelbot/state", 8: "/camera/image", 9: "/camera/points"}
             await ws.send_str(json.dumps({"op": "subscribe", "subscriptions": [
-                {"id": 7, "channelId": channels["/labelbot/state"]["id"]}]}))
-            while True:
-                m = await asyncio.wait_for(ws.receive(), 20)
+                {"id": i, "channelId": channels[t]["id"]} for i, t in wanted.items()]}))
+            got: dict[str, object] = {}
+            while len(got) < len(wanted):
+                m = await asyncio.wait_for(ws.receive(), 30)
                 if m.type == aiohttp.WSMsgType.BINARY and m.data[0] == 1:
                     sub_id, _log_time = struct.unpack_from("<IQ", m.data, 1)
-                    assert sub_id == 7
-                    state = json.loads(m.data[13:])
-                    break
+                    topic = wanted[sub_id]
+                    got.setdefault(topic, fc.decoder(channels[topic])(m.data[13:]))
             await ws.close()
-            return state
+            return got
 
     try:
-        state = asyncio.run(asyncio.wait_for(client(), 150))
+        got = asyncio.run(asyncio.wait_for(client(), 150))
+        state, image, cloud = got["/labelbot/state"], got["/camera/image"], got["/camera/points"]
         assert state["schema"] == "labelbot/dialog_state/v1" and state["state"] == "idle"
+        import cv2
+        import numpy as np
+        cam = json.loads((data_dir / "rgbd_slambook2" / "camera.json").read_text())
+        bgr = cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_COLOR)
+        pts = np.frombuffer(cloud.data, dtype=[("xyz", "<f4", 3), ("rgba", "u1", 4)])
+        print("image", bgr.shape, "cloud", len(pts), "points")
+        assert bgr.shape == (cam["height"], cam["width"], 3)
+        assert cloud.frame_id == "camera" and len(pts) > 100 and (pts["xyz"][:, 2] >= 0.1).all()
     finally:
         proc.terminate()
         try:
@@ -233,3 +245,46 @@ def test_demo_foxglove_serves_image_annotations_and_cloud(tmp_path):
     assert "scan" in {s["state"] for _t, s in got["/labelbot/state"]}
     tf = {(m.parent_frame_id, m.child_frame_id) for _t, m in got["/tf"]}
     assert tf == {("world", "camera_base"), ("camera_base", "camera")}
+
+
+def test_an_in_process_tracker_shows_its_hands_on_the_image(data_dir):
+    """The tap around the service's own hand tracker (real MediaPipe on a photo of two hands): the live
+    inputs get the very observation the service gets, and the annotations carry its landmarks."""
+    import cv2
+    import numpy as np
+
+    from labelbot.drivers.hands import MediaPipeHandTracker
+    from labelbot.service.runtime.foxglove_live import LiveInputs, TappedTracker, image_annotations, tap_in_process
+    from labelbot.wire.types import CameraIntrinsics, RGBDFrame
+
+    rgb = cv2.imread(str(data_dir / "hand_gestures" / "two_hands_palm_and_fist.jpg"))[:, :, ::-1].copy()
+    h, w = rgb.shape[:2]
+    intr = CameraIntrinsics.from_pinhole(w, h, 0.9 * w, 0.9 * w, (w - 1) / 2, (h - 1) / 2)
+    inputs = LiveInputs()
+    tracker = MediaPipeHandTracker(mode="image")
+    drivers = tap_in_process({"tracker": tracker, "camera": None}, inputs)
+    assert isinstance(drivers["tracker"], TappedTracker)
+    try:
+        inputs.add_frame(RGBDFrame(1000, rgb, np.full((h, w), 900, np.uint16), intr))
+        obs = drivers["tracker"].detect(rgb, 1000, 0)
+    finally:
+        drivers["tracker"].close()
+    assert len(obs.hands) == 2
+    color, hands = inputs.pick_color()
+    assert color.stamp_ns == 1000 and hands is obs
+    import base64
+
+    import foxglove_client as fc
+    from foxglove.messages import ImageAnnotations, Timestamp
+    schema = ImageAnnotations.get_schema()
+    decode = fc.decoder({"encoding": "protobuf", "schemaName": schema.name,
+                         "schema": base64.b64encode(schema.data).decode()})
+    ann = decode(image_annotations(1000, hands, intr, {}, [], Timestamp(0, 1000)).encode())
+    drawn = {}
+    for p in ann.points:
+        meta = {kv.key: kv.value for kv in p.metadata}
+        if meta["kind"] == "hand":
+            drawn[meta["handedness"]] = np.array([[q.x, q.y] for q in p.points])
+    assert set(drawn) == {x.handedness for x in obs.hands}
+    for hand in obs.hands:
+        np.testing.assert_allclose(drawn[hand.handedness], np.asarray(hand.landmarks_px) + 0.5, atol=1e-4)

@@ -23,13 +23,14 @@ from typing import Any
 
 import numpy as np
 
+from labelbot.drivers.interfaces import Camera, HandTracker, Sink
 from labelbot.service.dataset.export.mcap import TOPICS as MCAP_TOPICS
 from labelbot.service.runtime.config import Config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus
 from labelbot.wire.ros_msgs import Box
 from labelbot.wire.spatial import R_CAMERABASE_OPTICAL, invert_T
-from labelbot.wire.types import CameraIntrinsics, HandsObservation
+from labelbot.wire.types import CameraIntrinsics, HandsObservation, RGBDFrame
 
 log = logging.getLogger("labelbot.foxglove")
 
@@ -49,8 +50,18 @@ _POINT_RGB = (1.0, 0.2, 0.8)
 
 @dataclass(frozen=True)
 class ColorSample:
+    """One color image: the sensor_msgs/Image CDR from the bus (decoded only when sent) or an in-process
+    camera's array."""
+
     stamp_ns: int
-    payload: bytes       # the sensor_msgs/Image CDR, decoded only when sent
+    payload: bytes | None = None
+    rgb: np.ndarray | None = None
+
+    def image(self) -> np.ndarray:
+        if self.rgb is not None:
+            return self.rgb
+        assert self.payload is not None
+        return msg.color_from_cdr(self.payload)[2]
 
 
 class LiveInputs:
@@ -62,7 +73,7 @@ class LiveInputs:
         self._hands: OrderedDict[int, HandsObservation] = OrderedDict()
         self._hands_max = hands
         self._poses: deque[tuple[int, np.ndarray]] = deque(maxlen=poses)
-        self.depth: bytes | None = None
+        self.depth: bytes | tuple[int, np.ndarray] | None = None     # CDR from the bus, or (stamp, mm)
         self.intrinsics: CameraIntrinsics | None = None
         self.status: dict | None = None
         self.sent_color_stamp = -1
@@ -71,6 +82,20 @@ class LiveInputs:
         stamp_ns = msg.image_header(payload)[0]
         with self._lock:
             self._colors.append(ColorSample(stamp_ns, payload))
+
+    def add_frame(self, frame: RGBDFrame) -> None:
+        """A frame of an in-process camera (no copy: the service holds the same arrays, read-only)."""
+        with self._lock:
+            self._colors.append(ColorSample(frame.stamp_ns, rgb=frame.color_rgb))
+            self.depth = (frame.stamp_ns, frame.depth_mm)
+            self.intrinsics = frame.intrinsics
+
+    def depth_image(self) -> tuple[int, np.ndarray] | None:
+        depth = self.depth
+        if depth is None or isinstance(depth, tuple):
+            return depth
+        stamp_ns, _frame, mm = msg.depth_from_cdr(depth)
+        return stamp_ns, mm
 
     def add_hands(self, obs: HandsObservation) -> None:
         with self._lock:
@@ -196,15 +221,80 @@ def cloud_bytes(color_rgb: np.ndarray | None, depth_mm: np.ndarray, intr: Camera
     return packed.tobytes(), len(pts)
 
 
+class TappedCamera(Camera):
+    """An in-process camera whose frames the live server sees too (its frames never cross the bus)."""
+
+    def __init__(self, inner: Camera, tap: Callable[[RGBDFrame], None]) -> None:
+        self.inner, self._tap = inner, tap
+        self.kind, self.remote = inner.kind, inner.remote
+
+    def start(self, sink: Sink[RGBDFrame]) -> None:
+        def both(frame: RGBDFrame) -> None:
+            try:
+                self._tap(frame)
+            except Exception:  # noqa: BLE001 - the viewer must never stop the camera
+                log.exception("Foxglove live: the camera tap failed")
+            sink(frame)
+        self.inner.start(both)
+
+    def stop(self) -> None:
+        self.inner.stop()
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return self.inner.intrinsics
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+
+class TappedTracker(HandTracker):
+    """An in-process hand tracker whose hands the live server sees too."""
+
+    def __init__(self, inner: HandTracker, tap: Callable[[HandsObservation], None]) -> None:
+        self.inner, self._tap = inner, tap
+
+    def detect(self, color_rgb, stamp_ns: int, frame_seq: int = 0) -> HandsObservation:
+        obs = self.inner.detect(color_rgb, stamp_ns, frame_seq)
+        try:
+            self._tap(obs)
+        except Exception:  # noqa: BLE001 - the viewer must never stop the hands
+            log.exception("Foxglove live: the hands tap failed")
+        return obs
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+
+def tap_in_process(drivers: dict[str, Any], inputs: LiveInputs) -> dict[str, Any]:
+    """The drivers with an in-process camera and hand tracker tapped into ``inputs`` (remote ones come
+    over the bus, where the live server listens anyway)."""
+    out = dict(drivers)
+    camera = drivers.get("camera")
+    if isinstance(camera, Camera) and not camera.remote:
+        out["camera"] = TappedCamera(camera, inputs.add_frame)
+    tracker = drivers.get("tracker")
+    if isinstance(tracker, HandTracker):
+        out["tracker"] = TappedTracker(tracker, inputs.add_hands)
+    return out
+
+
 class FoxgloveLive:
     def __init__(self, cfg: Config, bus: Bus, boxes: Callable[[], Sequence[Box]] | None = None,
-                 T_camerabase_camera: np.ndarray | None = None) -> None:
+                 T_camerabase_camera: np.ndarray | None = None, inputs: LiveInputs | None = None) -> None:
         self.cfg, self.bus, self._boxes = cfg, bus, boxes
         if T_camerabase_camera is None:
             T_camerabase_camera = np.eye(4)
             T_camerabase_camera[:3, :3] = R_CAMERABASE_OPTICAL
         self.T_cb_c = np.asarray(T_camerabase_camera, float)
-        self.inputs = LiveInputs()
+        self.inputs = inputs or LiveInputs()
         self._server: Any = None
         self._subs: list[Any] = []
         self._stop = threading.Event()
@@ -346,7 +436,7 @@ class FoxgloveLive:
         if picked is None:
             return False
         color, hands = picked
-        stamp_ns, _frame, rgb = msg.color_from_cdr(color.payload)
+        stamp_ns, rgb = color.stamp_ns, color.image()
         ts = self._ts(stamp_ns)
         if self._image.has_sinks():
             ok, jpg = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, self.cfg.foxglove.jpeg_quality])
@@ -369,14 +459,14 @@ class FoxgloveLive:
 
     def _send_cloud(self) -> bool:
         from foxglove.messages import PackedElementField, PackedElementFieldNumericType, PointCloud
-        intr, depth_payload = self.inputs.intrinsics, self.inputs.depth
-        if intr is None or depth_payload is None or not self._cloud.has_sinks():
+        intr = self.inputs.intrinsics
+        if intr is None or self.inputs.depth is None or not self._cloud.has_sinks():
             return False
-        stamp_ns, _frame, depth = msg.depth_from_cdr(depth_payload)
+        stamp_ns, depth = self.inputs.depth_image() or (0, np.zeros((0, 0), np.uint16))
         if depth.shape != (intr.height, intr.width):
             return False
         same = self.inputs.color_at(stamp_ns)
-        rgb = None if same is None else msg.color_from_cdr(same.payload)[2]
+        rgb = None if same is None else same.image()
         data, _n = cloud_bytes(rgb, depth, intr, self.cfg.foxglove.cloud_stride)
         fields = [PackedElementField(name=n, offset=o, type=getattr(PackedElementFieldNumericType, t))
                   for n, o, t in CLOUD_FIELDS]

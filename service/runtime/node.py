@@ -63,6 +63,11 @@ class ServiceNode:
         self.bus = bus
         self.hold_s = float(cfg.dialog.get("hold_s", 1.0))
         self._clock = clock
+        self._live_inputs: Any = None       # what an in-process camera / hand tracker shows the Foxglove server
+        if cfg.foxglove.enabled:
+            from labelbot.service.runtime.foxglove_live import LiveInputs, tap_in_process
+            self._live_inputs = LiveInputs()
+            drivers = tap_in_process(drivers, self._live_inputs)
         self.service = LabelingService(settings or settings_from_config(cfg), camera=drivers["camera"],
                                        speech=drivers["speech"], slam=drivers["slam"], base=drivers.get("base"),
                                        hands=drivers.get("hands"), tracker=drivers.get("tracker"),
@@ -90,7 +95,8 @@ class ServiceNode:
         if self.cfg.foxglove.enabled:
             from labelbot.service.runtime.foxglove_live import FoxgloveLive
             self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes,
-                                         T_camerabase_camera=self.service.settings.T_camerabase_camera).start()
+                                         T_camerabase_camera=self.service.settings.T_camerabase_camera,
+                                         inputs=self._live_inputs).start()
 
     def _boxes(self) -> list:
         from labelbot.wire.ros_msgs import Box
