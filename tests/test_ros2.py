@@ -43,12 +43,14 @@ def test_tokens_keys_qos_and_attachment():
     ent = rz.Entity(0, "e4a06dccf5e5168f8118040eb3a690d7", 0, 3, rz.PUBLISHER, "/", "/", "labelbot",
                     "/labelbot/state", "std_msgs/msg/String", h, rz.Qos())
     assert ent.token() == ("@ros2_lv/0/e4a06dccf5e5168f8118040eb3a690d7/0/3/MP/%/%/labelbot/%labelbot%state/"
-                           f"std_msgs::msg::dds_::String_/{h}/1:2:1,10:,:,:,,")
+                           f"std_msgs::msg::dds_::String_/{h}/::,10:,:,:,,")
     assert rz.Entity.parse(ent.token()) == ent
     assert rz.topic_key(7, "/labelbot/state", "std_msgs/msg/String") == f"7/labelbot/state/std_msgs::msg::dds_::String_/{h}"
     assert rz.Qos.decode("::,7:,:,:,,") == rz.Qos(depth=7)
+    assert rz.Qos.decode("::,:,:,:,,") == rz.Qos(depth=42)           # an empty field is rmw_zenoh's default
+    assert rz.Qos.decode("2:1:2,5:,:,:,,") == rz.Qos(rz.BEST_EFFORT, rz.TRANSIENT_LOCAL, rz.KEEP_ALL, 5)
     latched = rz.Qos(durability=rz.TRANSIENT_LOCAL, depth=1)
-    assert latched.encode() == "1:1:1,1:,:,:,," and rz.Qos.decode(latched.encode()) == latched and latched.transient_local
+    assert latched.encode() == ":1:,1:,:,:,," and rz.Qos.decode(latched.encode()) == latched and latched.transient_local
     att = rz.Attachment(5, 1_700_000_000_000_000_000, bytes(range(16)))
     data = att.encode()
     assert len(data) == 33 and data[16] == 16 and rz.Attachment.decode(data) == att

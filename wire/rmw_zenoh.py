@@ -9,7 +9,8 @@ What a ROS 2 node running ``rmw_zenoh_cpp`` puts on zenoh (docs/ros2.md has the 
   <enclave>/<namespace>/<node name>[/<topic>/<DDS type name>/<type hash>/<qos>]`` with every ``/`` of a
   name replaced by ``%`` (an empty namespace is ``%``);
 * QoS in the token: ``reliability:durability:history,depth:deadline_s,ns:lifespan_s,ns:liveliness,s,ns``,
-  an empty field meaning rmw_zenoh's default;
+  a field equal to rmw_zenoh's default (reliable, volatile, keep last, depth 42, infinite, automatic)
+  left empty;
 * durability TRANSIENT_LOCAL as rmw_zenoh (≥ 0.2.2, zenoh 1.x) does it: the publisher is a zenoh-ext
   *advanced publisher* with a cache of ``depth`` samples, publisher detection and (reliable) sporadic
   heartbeats every 500 ms; a transient-local subscription is an *advanced subscriber* that detects late
@@ -132,10 +133,16 @@ TRANSIENT_LOCAL, VOLATILE = 1, 2
 KEEP_LAST, KEEP_ALL = 1, 2
 
 
+# rmw_zenoh's defaults (qos.cpp, since rmw_zenoh PR #521 of March 2025, also in Jazzy and Humble): a
+# field equal to its default is left empty in a token, and an empty field reads as the default
+DEFAULT_RELIABILITY, DEFAULT_DURABILITY, DEFAULT_HISTORY, DEFAULT_DEPTH = RELIABLE, VOLATILE, KEEP_LAST, 42
+
+
 @dataclass(frozen=True)
 class Qos:
-    """The QoS an entity declares. Deadline, lifespan and liveliness are rmw_zenoh's defaults (infinite,
-    automatic) and stay empty in the token; reliability, durability and history are always written."""
+    """The QoS an entity declares, written in its token as rmw_zenoh writes it: only the fields that
+    differ from rmw_zenoh's defaults (reliable, volatile, keep last, depth 42); deadline, lifespan and
+    liveliness are the defaults (infinite, automatic), so always empty."""
 
     reliability: int = RELIABLE
     durability: int = VOLATILE
@@ -149,23 +156,25 @@ class Qos:
     @property
     def cache_depth(self) -> int:
         """How many samples a transient-local publisher keeps for late joiners (rmw_zenoh: depth; 0 -> 42)."""
-        return self.depth if self.depth > 0 else 42
+        return self.depth if self.depth > 0 else DEFAULT_DEPTH
 
     def encode(self) -> str:
-        depth = str(self.depth) if self.history == KEEP_LAST else ""
-        return f"{self.reliability}:{self.durability}:{self.history},{depth}:,:,:,,"
+        def field(value: int, default: int) -> str:
+            return "" if value == default else str(value)
+        return (f"{field(self.reliability, DEFAULT_RELIABILITY)}:{field(self.durability, DEFAULT_DURABILITY)}:"
+                f"{field(self.history, DEFAULT_HISTORY)},{field(self.depth, DEFAULT_DEPTH)}:,:,:,,")
 
     @staticmethod
     def decode(text: str) -> "Qos":
-        """Reads any rmw_zenoh QoS chunk; empty fields become this class's defaults."""
+        """Reads any rmw_zenoh QoS chunk; empty fields are rmw_zenoh's defaults."""
         parts = text.split(":")
         if len(parts) != 6 or len(parts[2].split(",")) != 2:
             raise Ros2Error(f"not an rmw_zenoh QoS string: {text!r}")
         hist, depth = parts[2].split(",")
-        d = Qos()
         try:
-            return Qos(int(parts[0]) if parts[0] else d.reliability, int(parts[1]) if parts[1] else d.durability,
-                       int(hist) if hist else d.history, int(depth) if depth else d.depth)
+            return Qos(int(parts[0]) if parts[0] else DEFAULT_RELIABILITY,
+                       int(parts[1]) if parts[1] else DEFAULT_DURABILITY,
+                       int(hist) if hist else DEFAULT_HISTORY, int(depth) if depth else DEFAULT_DEPTH)
         except ValueError:
             raise Ros2Error(f"not an rmw_zenoh QoS string: {text!r}") from None
 
