@@ -58,6 +58,31 @@ def test_tokens_keys_qos_and_attachment():
         rz.check_topic("relative/name")
 
 
+def test_a_transient_local_publisher_serves_a_late_subscriber_of_the_same_node():
+    """Both sides in labelbot's Node on two sessions: a reliable transient-local publisher (sequence numbers,
+    no timestamping needed) and a transient-local subscription declared after the put get the sample;
+    a best-effort transient-local publisher needs timestamping and says so."""
+    from labelbot.wire.bus import Bus
+    with Bus(listen=(f"tcp/127.0.0.1:{free_port()}",)) as a:
+        with Bus(listen=(), connect=a.endpoints, connect_timeout_s=2.0) as b:
+            pub_node, sub_node = rz.Node(a.session, "talker", domain_id=9), rz.Node(b.session, "late", domain_id=9)
+            pub = pub_node.publisher("/latched", ros_msgs.STRING, rz.Qos(durability=rz.TRANSIENT_LOCAL, depth=1))
+            pub.put(ros_msgs.string_to_cdr("first"))
+            pub.put(ros_msgs.string_to_cdr("second"))
+            time.sleep(0.3)
+            got: list[str] = []
+            arrived = threading.Event()
+            sub_node.subscribe("/latched", ros_msgs.STRING,
+                               lambda payload, _att: (got.append(ros_msgs.string_from_cdr(payload)), arrived.set()),
+                               rz.Qos(durability=rz.TRANSIENT_LOCAL, depth=1))
+            assert arrived.wait(10) and got == ["second"]
+            with pytest.raises(rz.Ros2Error, match="timestamping"):
+                pub_node.publisher("/best_effort", ros_msgs.STRING,
+                                   rz.Qos(reliability=rz.BEST_EFFORT, durability=rz.TRANSIENT_LOCAL, depth=1))
+            sub_node.close()
+            pub_node.close()
+
+
 def test_box_messages_decode():
     boxes = [ros_msgs.Box("o1", "mug", (0.1, 0.2, 0.3), np.eye(4))]
     store = rz.typestore()

@@ -346,11 +346,17 @@ class Node:
         q = ent.qos or Qos()
         pub: Any
         if q.transient_local:
+            import zenoh
             import zenoh.ext as zext
             miss = (zext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=HEARTBEAT_PERIOD_S)
                     if q.reliability == RELIABLE else None)
-            pub = zext.declare_advanced_publisher(self.session, key, cache=zext.CacheConfig(q.cache_depth),
-                                                  publisher_detection=True, sample_miss_detection=miss)
+            try:
+                pub = zext.declare_advanced_publisher(self.session, key, cache=zext.CacheConfig(q.cache_depth),
+                                                      publisher_detection=True, sample_miss_detection=miss)
+            except zenoh.ZError as exc:
+                # reliable: sequence numbers (the heartbeat's); best effort: zenoh orders the cache by
+                # timestamps, which needs `timestamping` on in the session's config (rmw_zenoh's has it)
+                raise Ros2Error(f"cannot declare the transient-local publisher of {topic}: {exc}") from None
         else:
             pub = self.session.declare_publisher(key)
         self._declared.append(pub)
