@@ -442,18 +442,18 @@ class FoxgloveLive:
             ok, jpg = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, self.cfg.foxglove.jpeg_quality])
             if ok:
                 self._image.log(CompressedImage(timestamp=ts, frame_id=CAMERA_FRAME, data=jpg.tobytes(),
-                                                format="jpeg"), log_time=stamp_ns)
+                                                format="jpeg"))
                 self._count(TOPICS["image"])
         K = np.asarray(intr.K, float)
         self._calibration.log(CameraCalibration(
             timestamp=ts, frame_id=CAMERA_FRAME, width=intr.width, height=intr.height,
             distortion_model="rational_polynomial", D=[float(v) for v in intr.distortion], K=K.ravel().tolist(),
-            R=np.eye(3).ravel().tolist(), P=np.hstack([K, np.zeros((3, 1))]).ravel().tolist()), log_time=stamp_ns)
+            R=np.eye(3).ravel().tolist(), P=np.hstack([K, np.zeros((3, 1))]).ravel().tolist()))
         if self._annotations.has_sinks():
             status = self.inputs.status or {}
             points_m = status.get("points_m") or {}
             self._annotations.log(image_annotations(stamp_ns, hands, intr, points_m, self.boxes_in_camera(stamp_ns),
-                                                    ts), log_time=stamp_ns)
+                                                    ts))
             self._count(TOPICS["annotations"])
         return True
 
@@ -471,7 +471,7 @@ class FoxgloveLive:
         fields = [PackedElementField(name=n, offset=o, type=getattr(PackedElementFieldNumericType, t))
                   for n, o, t in CLOUD_FIELDS]
         self._cloud.log(PointCloud(timestamp=self._ts(stamp_ns), frame_id=CAMERA_FRAME, point_stride=CLOUD_STRIDE_BYTES,
-                                   fields=fields, data=data), log_time=stamp_ns)
+                                   fields=fields, data=data))
         self._count(TOPICS["cloud"])
         return True
 
