@@ -288,3 +288,37 @@ def test_an_in_process_tracker_shows_its_hands_on_the_image(data_dir):
     assert set(drawn) == {x.handedness for x in obs.hands}
     for hand in obs.hands:
         np.testing.assert_allclose(drawn[hand.handedness], np.asarray(hand.landmarks_px) + 0.5, atol=1e-4)
+
+
+def test_live_inputs_pair_an_image_with_its_hands_and_never_stall():
+    import numpy as np
+
+    from labelbot.service.runtime.foxglove_live import HAND_WAIT_S, LiveInputs
+    from labelbot.wire.types import CameraIntrinsics, HandsObservation, RGBDFrame
+
+    intr = CameraIntrinsics.from_pinhole(4, 4, 3.0, 3.0, 1.5, 1.5)
+
+    def frame(stamp):
+        return RGBDFrame(stamp, np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.uint16), intr)
+
+    def hands(stamp):
+        return HandsObservation(stamp, (), 4, 4)
+
+    live = LiveInputs()
+    assert live.pick_color(0.0) is None                       # nothing yet
+    live.add_frame(frame(100))
+    color, obs = live.pick_color(0.0)                          # no hands stream at all: the image alone
+    assert color.stamp_ns == 100 and obs is None
+    live.add_hands(hands(100))
+    live.add_frame(frame(200))
+    live.add_frame(frame(300))
+    assert live.pick_color(1.0) is None                        # the hands of 200, 300 may still come
+    live.add_hands(hands(200))
+    color, obs = live.pick_color(1.1)
+    assert color.stamp_ns == 200 and obs.stamp_ns == 200        # paired with its own hands
+    assert live.pick_color(1.2) is None                        # 300 waits for its hands ...
+    color, obs = live.pick_color(1.2 + HAND_WAIT_S)            # ... at most HAND_WAIT_S
+    assert color.stamp_ns == 300 and obs is None
+    live.add_frame(frame(50))                                  # a replay looped: stamps went back
+    color, obs = live.pick_color(5.0)                          # older than the newest hands: at once
+    assert color.stamp_ns == 50 and obs is None

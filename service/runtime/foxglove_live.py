@@ -39,7 +39,7 @@ TOPICS = {"preview": "/labelbot/preview", "state": "/labelbot/state", "pose": "/
           "tf": "/tf", "boxes": "/labelbot/boxes", "image": MCAP_TOPICS["image"],
           "calibration": MCAP_TOPICS["calibration"], "annotations": MCAP_TOPICS["annotations"],
           "cloud": "/camera/points"}
-HAND_WAIT_NS = 500_000_000      # an image waits at most this long behind the newest for its hands
+HAND_WAIT_S = 0.5               # the newest images wait at most this long (wall clock) for their hands
 POSE_SKEW_NS = 200_000_000      # the 2D boxes need a SLAM pose this close to the image
 CLOUD_FIELDS = (("x", 0, "Float32"), ("y", 4, "Float32"), ("z", 8, "Float32"),
                 ("red", 12, "Uint8"), ("green", 13, "Uint8"), ("blue", 14, "Uint8"), ("alpha", 15, "Uint8"))
@@ -56,6 +56,7 @@ class ColorSample:
     stamp_ns: int
     payload: bytes | None = None
     rgb: np.ndarray | None = None
+    seq: int = 0                        # arrival order (stamps may jump back: a replay loops)
 
     def image(self) -> np.ndarray:
         if self.rgb is not None:
@@ -76,17 +77,21 @@ class LiveInputs:
         self.depth: bytes | tuple[int, np.ndarray] | None = None     # CDR from the bus, or (stamp, mm)
         self.intrinsics: CameraIntrinsics | None = None
         self.status: dict | None = None
-        self.sent_color_stamp = -1
+        self._seq = 0
+        self._sent_seq = 0
+        self._waiting_since: float | None = None
 
     def add_color(self, payload: bytes) -> None:
         stamp_ns = msg.image_header(payload)[0]
         with self._lock:
-            self._colors.append(ColorSample(stamp_ns, payload))
+            self._seq += 1
+            self._colors.append(ColorSample(stamp_ns, payload, seq=self._seq))
 
     def add_frame(self, frame: RGBDFrame) -> None:
         """A frame of an in-process camera (no copy: the service holds the same arrays, read-only)."""
         with self._lock:
-            self._colors.append(ColorSample(frame.stamp_ns, rgb=frame.color_rgb))
+            self._seq += 1
+            self._colors.append(ColorSample(frame.stamp_ns, rgb=frame.color_rgb, seq=self._seq))
             self.depth = (frame.stamp_ns, frame.depth_mm)
             self.intrinsics = frame.intrinsics
 
@@ -107,22 +112,28 @@ class LiveInputs:
         with self._lock:
             self._poses.append((stamp_ns, T_world_camerabase))
 
-    def pick_color(self) -> tuple[ColorSample, HandsObservation | None] | None:
-        """The newest image not sent yet whose hands came, with them; while the hands of the newest images
-        are still on their way (at most ``HAND_WAIT_NS``), None; once they are late, the newest image alone."""
+    def pick_color(self, now_s: float | None = None) -> tuple[ColorSample, HandsObservation | None] | None:
+        """The newest image not sent yet whose hands came, with them. While the hands of the newest images
+        may still come (hands arrive in stamp order: not for an image older than the newest hands), None,
+        for at most ``HAND_WAIT_S``; then the newest image alone."""
+        now_s = time.monotonic() if now_s is None else now_s
         with self._lock:
-            fresh = [c for c in self._colors if c.stamp_ns > self.sent_color_stamp]
+            fresh = [c for c in self._colors if c.seq > self._sent_seq]
             if not fresh:
                 return None
             newest = fresh[-1]
             with_hands = [c for c in fresh if c.stamp_ns in self._hands]
-            if with_hands and newest.stamp_ns - with_hands[-1].stamp_ns <= HAND_WAIT_NS:
+            if with_hands:
                 pick = with_hands[-1]
-            elif not with_hands and self._hands and 0 <= newest.stamp_ns - max(self._hands) <= HAND_WAIT_NS:
-                return None
             else:
+                may_come = bool(self._hands) and newest.stamp_ns > max(self._hands)
+                if may_come and (self._waiting_since is None or now_s - self._waiting_since < HAND_WAIT_S):
+                    if self._waiting_since is None:
+                        self._waiting_since = now_s
+                    return None
                 pick = newest
-            self.sent_color_stamp = pick.stamp_ns
+            self._waiting_since = None
+            self._sent_seq = pick.seq
             return pick, self._hands.get(pick.stamp_ns)
 
     def color_at(self, stamp_ns: int) -> ColorSample | None:
