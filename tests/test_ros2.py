@@ -284,12 +284,13 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
 def test_demo_ros2_is_a_node_the_independent_peer_sees(tmp_path):
     """`labelbot demo --ros2`: while the simulated session runs, zenoh-ros2-sdk lists labelbot's node and
     topics and receives /labelbot/state through the whole dialog."""
+    import zenoh_ros2_sdk.message_registry as registry
     from zenoh_ros2_sdk import ROS2Subscriber, ZenohSession
     from zenoh_ros2_sdk.discovery import get_topic_names_and_types
     from zenoh_ros2_sdk.message_registry import get_registry
-
     msgs = tmp_path / "msgs"
     write_msg_dir(msgs, SPOKEN)
+    registry._registry = None   # the peer's registry is a global that keeps types loaded by an earlier session
     get_registry(str(msgs))
     proc, port = demo_util.start_demo(tmp_path, f"d{os.getpid()}", "--ros2")
     states: list[str] = []
