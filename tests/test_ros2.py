@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 
+import demo_util
 import numpy as np
 import pytest
 import service_util as su_run
@@ -42,15 +43,44 @@ def test_tokens_keys_qos_and_attachment():
     ent = rz.Entity(0, "e4a06dccf5e5168f8118040eb3a690d7", 0, 3, rz.PUBLISHER, "/", "/", "labelbot",
                     "/labelbot/state", "std_msgs/msg/String", h, rz.Qos())
     assert ent.token() == ("@ros2_lv/0/e4a06dccf5e5168f8118040eb3a690d7/0/3/MP/%/%/labelbot/%labelbot%state/"
-                           f"std_msgs::msg::dds_::String_/{h}/1:2:1,10:,:,:,,")
+                           f"std_msgs::msg::dds_::String_/{h}/::,10:,:,:,,")
     assert rz.Entity.parse(ent.token()) == ent
     assert rz.topic_key(7, "/labelbot/state", "std_msgs/msg/String") == f"7/labelbot/state/std_msgs::msg::dds_::String_/{h}"
     assert rz.Qos.decode("::,7:,:,:,,") == rz.Qos(depth=7)
+    assert rz.Qos.decode("::,:,:,:,,") == rz.Qos(depth=42)           # an empty field is rmw_zenoh's default
+    assert rz.Qos.decode("2:1:2,5:,:,:,,") == rz.Qos(rz.BEST_EFFORT, rz.TRANSIENT_LOCAL, rz.KEEP_ALL, 5)
+    latched = rz.Qos(durability=rz.TRANSIENT_LOCAL, depth=1)
+    assert latched.encode() == ":1:,1:,:,:,," and rz.Qos.decode(latched.encode()) == latched and latched.transient_local
     att = rz.Attachment(5, 1_700_000_000_000_000_000, bytes(range(16)))
     data = att.encode()
     assert len(data) == 33 and data[16] == 16 and rz.Attachment.decode(data) == att
     with pytest.raises(rz.Ros2Error):
         rz.check_topic("relative/name")
+
+
+def test_a_transient_local_publisher_serves_a_late_subscriber_of_the_same_node():
+    """Both sides in labelbot's Node on two sessions: a reliable transient-local publisher (sequence numbers,
+    no timestamping needed) and a transient-local subscription declared after the put get the sample;
+    a best-effort transient-local publisher needs timestamping and says so."""
+    from labelbot.wire.bus import Bus
+    with Bus(listen=(f"tcp/127.0.0.1:{free_port()}",)) as a:
+        with Bus(listen=(), connect=a.endpoints, connect_timeout_s=2.0) as b:
+            pub_node, sub_node = rz.Node(a.session, "talker", domain_id=9), rz.Node(b.session, "late", domain_id=9)
+            pub = pub_node.publisher("/latched", ros_msgs.STRING, rz.Qos(durability=rz.TRANSIENT_LOCAL, depth=1))
+            pub.put(ros_msgs.string_to_cdr("first"))
+            pub.put(ros_msgs.string_to_cdr("second"))
+            time.sleep(0.3)
+            got: list[str] = []
+            arrived = threading.Event()
+            sub_node.subscribe("/latched", ros_msgs.STRING,
+                               lambda payload, _att: (got.append(ros_msgs.string_from_cdr(payload)), arrived.set()),
+                               rz.Qos(durability=rz.TRANSIENT_LOCAL, depth=1))
+            assert arrived.wait(10) and got == ["second"]
+            with pytest.raises(rz.Ros2Error, match="timestamping"):
+                pub_node.publisher("/best_effort", ros_msgs.STRING,
+                                   rz.Qos(reliability=rz.BEST_EFFORT, durability=rz.TRANSIENT_LOCAL, depth=1))
+            sub_node.close()
+            pub_node.close()
 
 
 def test_box_messages_decode():
@@ -128,6 +158,34 @@ def _wait(pred, timeout_s, what):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+def _late_joiner_gets_the_cached_state(peer) -> None:
+    """A transient-local subscription declared as rmw_zenoh declares one (an advanced subscriber that
+    detects late publishers and asks for ``depth`` samples of history) gets the state at once from the
+    publisher's cache: a sample stamped before the subscription existed."""
+    import zenoh.ext as zext
+    got: list[tuple[float, rz.Attachment, str]] = []
+    arrived = threading.Event()
+
+    def on_sample(sample) -> None:
+        att = rz.Attachment.decode(sample.attachment.to_bytes())
+        got.append((time.monotonic(), att, ros_msgs.string_from_cdr(sample.payload.to_bytes())))
+        arrived.set()
+    key = f"42/labelbot/state/{rz.dds_type_name('std_msgs/msg/String')}/*"
+    joined_ns, joined = time.time_ns(), time.monotonic()
+    sub = zext.declare_advanced_subscriber(peer.session, key, on_sample, subscriber_detection=True,
+                                           history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+                                           recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True))
+    try:
+        assert arrived.wait(10), "the late joiner got no state"
+        at, att, text = got[0]
+        print(f"late joiner: the cached state after {1000 * (at - joined):.1f} ms, "
+              f"published {(joined_ns - att.source_timestamp_ns) / 1e6:.1f} ms before it joined")
+        assert att.source_timestamp_ns < joined_ns      # from the cache: published before the subscription
+        assert json.loads(text)["schema"] == "labelbot/dialog_state/v1"
+    finally:
+        sub.undeclare()
+
+
 @pytest.mark.slow
 def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
     from zenoh_ros2_sdk import ROS2Publisher, ROS2Subscriber, ZenohSession
@@ -163,6 +221,13 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
         info = get_topic_info("/labelbot/state", domain_id=42, router_port=port, timeout=1.0, verbose=True)
         assert info.publisher_count == 1 and info.publishers[0].node_name == "labelbot"
         assert info.publishers[0].type_hash == KNOWN_HASHES["std_msgs/msg/String"]
+        # the state and the boxes are latched (transient-local, depth 1), as the peer reads their tokens' QoS
+        from zenoh_ros2_sdk.qos import QosDurability, QosProfile
+        for topic in ("/labelbot/state", "/labelbot/boxes"):
+            pub_info = get_topic_info(topic, domain_id=42, router_port=port, timeout=1.0, verbose=True).publishers[0]
+            q = QosProfile.decode(pub_info.qos)
+            assert (q.durability, q.history_depth) == (QosDurability.TRANSIENT_LOCAL, 1), (topic, pub_info.qos)
+        _late_joiner_gets_the_cached_state(peer)
 
         # labelbot -> ROS: the dialog state
         states: list[dict] = []
@@ -213,3 +278,33 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
     finally:
         peer.close()
         ZenohSession._instance = None
+
+
+@pytest.mark.slow
+def test_demo_ros2_is_a_node_the_independent_peer_sees(tmp_path):
+    """`labelbot demo --ros2`: while the simulated session runs, zenoh-ros2-sdk lists labelbot's node and
+    topics and receives /labelbot/state through the whole dialog."""
+    import zenoh_ros2_sdk.message_registry as registry
+    from zenoh_ros2_sdk import ROS2Subscriber, ZenohSession
+    from zenoh_ros2_sdk.discovery import get_topic_names_and_types
+    from zenoh_ros2_sdk.message_registry import get_registry
+    msgs = tmp_path / "msgs"
+    write_msg_dir(msgs, SPOKEN)
+    registry._registry = None   # the peer's registry is a global that keeps types loaded by an earlier session
+    get_registry(str(msgs))
+    proc, port = demo_util.start_demo(tmp_path, f"d{os.getpid()}", "--ros2")
+    states: list[str] = []
+    try:
+        topics = _wait(lambda: (t := dict(get_topic_names_and_types(domain_id=0, router_port=port, timeout=1.0)))
+                       and "/labelbot/boxes" in t and t, 60, "labelbot's topics in the graph")
+        assert topics["/labelbot/state"] == ["std_msgs/msg/String"]
+        assert topics["/goal_pose"] == ["geometry_msgs/msg/PoseStamped"]
+        ROS2Subscriber("/labelbot/state", "std_msgs/msg/String", lambda m: states.append(json.loads(m.data)["state"]),
+                       node_name="listener", domain_id=0, router_port=port)
+        out = demo_util.finish_demo(proc)
+    finally:
+        demo_util.kill(proc)
+        ZenohSession.get_instance().close()
+        ZenohSession._instance = None
+    print("states seen over ROS 2:", list(dict.fromkeys(states)))
+    assert "views in" in out and {"P1", "scan", "done"} <= set(states), states

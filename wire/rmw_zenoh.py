@@ -9,7 +9,12 @@ What a ROS 2 node running ``rmw_zenoh_cpp`` puts on zenoh (docs/ros2.md has the 
   <enclave>/<namespace>/<node name>[/<topic>/<DDS type name>/<type hash>/<qos>]`` with every ``/`` of a
   name replaced by ``%`` (an empty namespace is ``%``);
 * QoS in the token: ``reliability:durability:history,depth:deadline_s,ns:lifespan_s,ns:liveliness,s,ns``,
-  an empty field meaning rmw_zenoh's default.
+  a field equal to rmw_zenoh's default (reliable, volatile, keep last, depth 42, infinite, automatic)
+  left empty;
+* durability TRANSIENT_LOCAL as rmw_zenoh (≥ 0.2.2, zenoh 1.x) does it: the publisher is a zenoh-ext
+  *advanced publisher* with a cache of ``depth`` samples, publisher detection and (reliable) sporadic
+  heartbeats every 500 ms; a transient-local subscription is an *advanced subscriber* that detects late
+  publishers, asks for ``depth`` samples of history and (reliable) recovers missed samples by heartbeat.
 
 The type hash is REP-2011's RIHS01 (SHA-256 of the type description), computed by rosbags from the
 message definitions it ships; types rosbags lacks (vision_msgs) are registered here from their
@@ -36,6 +41,8 @@ ADMIN_SPACE = "@ros2_lv"
 NODE, PUBLISHER, SUBSCRIPTION, SERVICE, CLIENT = "NN", "MP", "MS", "SS", "SC"
 ENTITY_KINDS = (NODE, PUBLISHER, SUBSCRIPTION, SERVICE, CLIENT)
 GID_SIZE = 16
+# rmw_zenoh's SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD (ms) of a reliable transient-local publisher
+HEARTBEAT_PERIOD_S = 0.5
 
 # vision_msgs 4.x (the Humble/Jazzy release); rosbags does not ship it
 VISION_MSGS: dict[str, str] = {
@@ -126,31 +133,48 @@ TRANSIENT_LOCAL, VOLATILE = 1, 2
 KEEP_LAST, KEEP_ALL = 1, 2
 
 
+# rmw_zenoh's defaults (qos.cpp, since rmw_zenoh PR #521 of March 2025, also in Jazzy and Humble): a
+# field equal to its default is left empty in a token, and an empty field reads as the default
+DEFAULT_RELIABILITY, DEFAULT_DURABILITY, DEFAULT_HISTORY, DEFAULT_DEPTH = RELIABLE, VOLATILE, KEEP_LAST, 42
+
+
 @dataclass(frozen=True)
 class Qos:
-    """The QoS an entity declares. Deadline, lifespan and liveliness are rmw_zenoh's defaults (infinite,
-    automatic) and stay empty in the token; reliability, durability and history are always written."""
+    """The QoS an entity declares, written in its token as rmw_zenoh writes it: only the fields that
+    differ from rmw_zenoh's defaults (reliable, volatile, keep last, depth 42); deadline, lifespan and
+    liveliness are the defaults (infinite, automatic), so always empty."""
 
     reliability: int = RELIABLE
     durability: int = VOLATILE
     history: int = KEEP_LAST
     depth: int = 10
 
+    @property
+    def transient_local(self) -> bool:
+        return self.durability == TRANSIENT_LOCAL
+
+    @property
+    def cache_depth(self) -> int:
+        """How many samples a transient-local publisher keeps for late joiners (rmw_zenoh: depth; 0 -> 42)."""
+        return self.depth if self.depth > 0 else DEFAULT_DEPTH
+
     def encode(self) -> str:
-        depth = str(self.depth) if self.history == KEEP_LAST else ""
-        return f"{self.reliability}:{self.durability}:{self.history},{depth}:,:,:,,"
+        def field(value: int, default: int) -> str:
+            return "" if value == default else str(value)
+        return (f"{field(self.reliability, DEFAULT_RELIABILITY)}:{field(self.durability, DEFAULT_DURABILITY)}:"
+                f"{field(self.history, DEFAULT_HISTORY)},{field(self.depth, DEFAULT_DEPTH)}:,:,:,,")
 
     @staticmethod
     def decode(text: str) -> "Qos":
-        """Reads any rmw_zenoh QoS chunk; empty fields become this class's defaults."""
+        """Reads any rmw_zenoh QoS chunk; empty fields are rmw_zenoh's defaults."""
         parts = text.split(":")
         if len(parts) != 6 or len(parts[2].split(",")) != 2:
             raise Ros2Error(f"not an rmw_zenoh QoS string: {text!r}")
         hist, depth = parts[2].split(",")
-        d = Qos()
         try:
-            return Qos(int(parts[0]) if parts[0] else d.reliability, int(parts[1]) if parts[1] else d.durability,
-                       int(hist) if hist else d.history, int(depth) if depth else d.depth)
+            return Qos(int(parts[0]) if parts[0] else DEFAULT_RELIABILITY,
+                       int(parts[1]) if parts[1] else DEFAULT_DURABILITY,
+                       int(hist) if hist else DEFAULT_HISTORY, int(depth) if depth else DEFAULT_DEPTH)
         except ValueError:
             raise Ros2Error(f"not an rmw_zenoh QoS string: {text!r}") from None
 
@@ -316,9 +340,25 @@ class Node:
                       topic, msgtype, type_hash(msgtype), qos or Qos())
 
     def publisher(self, topic: str, msgtype: str, qos: Qos | None = None) -> Publisher:
+        """A publisher; with a transient-local ``qos`` it keeps its last ``depth`` samples for late joiners."""
         ent = self._endpoint(PUBLISHER, topic, msgtype, qos)
         key = topic_key(self.domain_id, topic, msgtype, ent.type_hash)
-        pub = self.session.declare_publisher(key)
+        q = ent.qos or Qos()
+        pub: Any
+        if q.transient_local:
+            import zenoh
+            import zenoh.ext as zext
+            miss = (zext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=HEARTBEAT_PERIOD_S)
+                    if q.reliability == RELIABLE else None)
+            try:
+                pub = zext.declare_advanced_publisher(self.session, key, cache=zext.CacheConfig(q.cache_depth),
+                                                      publisher_detection=True, sample_miss_detection=miss)
+            except zenoh.ZError as exc:
+                # reliable: sequence numbers (the heartbeat's); best effort: zenoh orders the cache by
+                # timestamps, which needs `timestamping` on in the session's config (rmw_zenoh's has it)
+                raise Ros2Error(f"cannot declare the transient-local publisher of {topic}: {exc}") from None
+        else:
+            pub = self.session.declare_publisher(key)
         self._declared.append(pub)
         self._declared.append(self.session.liveliness().declare_token(ent.token()))
         return Publisher(ent, key, pub, ent.gid())
@@ -327,7 +367,9 @@ class Node:
                   qos: Qos | None = None) -> Entity:
         """Calls ``callback(cdr_payload, attachment)`` per sample (any type hash: a Humble peer sends none).
 
-        Exceptions in the callback are logged, never raised into zenoh's thread."""
+        With a transient-local ``qos`` the subscription also receives what transient-local publishers
+        (already there or joining later) kept: up to ``depth`` samples each. Exceptions in the callback
+        are logged, never raised into zenoh's thread."""
         import zenoh
         ent = self._endpoint(SUBSCRIPTION, topic, msgtype, qos)
         key = f"{self.domain_id}/{topic.strip('/')}/{dds_type_name(msgtype)}/*"
@@ -346,7 +388,15 @@ class Node:
             except Exception:  # noqa: BLE001 - a bad sample must not stop zenoh's thread
                 log.exception("ROS 2 subscription %s: the callback failed", topic)
 
-        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        q = ent.qos or Qos()
+        if q.transient_local:
+            import zenoh.ext as zext
+            recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if q.reliability == RELIABLE else None
+            self._declared.append(zext.declare_advanced_subscriber(
+                self.session, key, on_sample, subscriber_detection=True, recovery=recovery,
+                history=zext.HistoryConfig(detect_late_publishers=True, max_samples=q.cache_depth)))
+        else:
+            self._declared.append(self.session.declare_subscriber(key, on_sample))
         self._declared.append(self.session.liveliness().declare_token(ent.token()))
         return ent
 
