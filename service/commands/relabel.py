@@ -67,9 +67,12 @@ def _undo(session_dir: str) -> int:
     return 0
 
 
-def _session_refined(session) -> bool:
+def _session_refined(session, configured: bool) -> bool:
+    """Whether the session was refined: its taught object has refinement records (a scan of known
+    objects keeps none: ``configured``, the config's ``[geometry] refine``)."""
     from labelbot.service.dataset.relabel import read_details
-    return bool(session.objects) and bool(read_details(session, session.objects[0].id).get("refinement"))
+    taught = session.taught
+    return bool(read_details(session, taught.id).get("refinement")) if taught is not None else configured
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
                         f"({span[0] / 1e9:.3f}..{span[1] / 1e9:.3f} s)")
     for note in fix.notes:
         print(f"box of {note}")
-    refine = _session_refined(session) if args.refine is None else args.refine
+    refine = _session_refined(session, settings.refine) if args.refine is None else args.refine
     try:
         relabeled = relabel_session(session, fix.poses, fix.boxes, views=set(fix.poses), refine=refine,
                                     margin_m=settings.margin_m)

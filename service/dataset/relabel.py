@@ -171,8 +171,8 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
     """The session's labels from new view poses (``poses``: view id -> ``T_world_camera``) and new
     boxes (``boxes``: object id -> :class:`ObjectBox`); a view or object not named keeps its own.
     Only the ``views`` given (default: all) are labeled again, in the session's order, with the
-    session's first object as the taught one (refined as at the labeling spot on the first of
-    them) and the others as known objects. Nothing is written (:func:`write_relabeled` does that)."""
+    session's taught object (``Session.taught``; refined as at the labeling spot on the first of
+    them; none in a scan of known objects) and the others as known objects. Nothing is written (:func:`write_relabeled` does that)."""
     from labelbot.service.dataset.preview import draw_preview
     from labelbot.service.dataset.view_labeler import ViewLabeler
 
@@ -184,7 +184,9 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
     if not session.objects:
         raise DatasetError(f"{session.path}: the session has no object")
     objects = [_with_box(o, boxes.get(o.id)) for o in session.objects]
-    taught, others = objects[0], objects[1:]
+    taught_id = session.taught.id if session.taught is not None else None   # None: a scan of known objects
+    taught = next((o for o in objects if o.id == taught_id), None)
+    others = [o for o in objects if o.id != taught_id]
     chosen = [v for v in session.views if views is None or v.id in views]
     labeler = ViewLabeler(refine, margin_m)
     out: list[RelabeledView] = []
@@ -233,7 +235,7 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
                 entry["T_world_camera_at_label"] = _jsonable(np.asarray(box.T_world_camera_at_label, float))
     details: dict[str, dict] = {}
     records = {v.view.id: v.refinement for v in out if v.refinement is not None}
-    if records or taught.id in boxes:
+    if taught is not None and (records or taught.id in boxes):
         d = read_details(session, taught.id) or {"id": taught.id}
         if records:
             d.setdefault("refinement", {}).update(records)
