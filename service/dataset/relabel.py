@@ -172,7 +172,8 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
     boxes (``boxes``: object id -> :class:`ObjectBox`); a view or object not named keeps its own.
     Only the ``views`` given (default: all) are labeled again, in the session's order, with the
     session's taught object (``Session.taught``; refined as at the labeling spot on the first of
-    them; none in a scan of known objects) and the others as known objects. Nothing is written (:func:`write_relabeled` does that)."""
+    them; none in a scan of known objects) and the others as known objects. Nothing is written
+    (:func:`write_relabeled` does that)."""
     from labelbot.service.dataset.preview import draw_preview
     from labelbot.service.dataset.view_labeler import ViewLabeler
 
