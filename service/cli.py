@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export": ("export", "export a labeling session to YOLO, COCO, KITTI or Objectron"),
     "objects": ("objects", "list the objects the robot knows in its map; remove or rename one"),
     "repair": ("repair", "tidy a session a crash left behind: remove temp leftovers, adopt complete views"),
+    "replay": ("replay", "run the service offline on a recorded session (rosbag2, MCAP) and write a new dataset"),
 }
 
 

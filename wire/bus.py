@@ -295,14 +295,29 @@ class Bus:
         return path
 
     # publish / subscribe
-    def publish(self, role: str, payload: bytes, encoding: str = CDR, attachment: bytes | None = None) -> None:
-        import zenoh
+    def _publisher(self, role: str) -> zenoh.Publisher:
         with self._lock:
             pub = self._publishers.get(role)
             if pub is None:
                 pub = self.session.declare_publisher(self.keys.key(role))
                 self._publishers[role] = pub
                 self._declared.append(pub)
+        return pub
+
+    def wait_matched(self, role: str, timeout_s: float) -> bool:
+        """Declares the role's publisher and waits until it knows a subscriber (a fresh publisher's
+        first messages can go nowhere before that); False after ``timeout_s`` without one."""
+        pub = self._publisher(role)
+        deadline = time.monotonic() + timeout_s
+        while not pub.matching_status.matching:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    def publish(self, role: str, payload: bytes, encoding: str = CDR, attachment: bytes | None = None) -> None:
+        import zenoh
+        pub = self._publisher(role)
         if attachment is None:
             pub.put(payload, encoding=zenoh.Encoding(encoding))
         else:

@@ -241,20 +241,32 @@ def rgbd_from_parts(color: tuple[int, str, np.ndarray], depth: tuple[int, str, n
 def preview_to_cdr(stamp_ns: int, color_rgb: np.ndarray, quality: int = 80,
                    frame_id: str = "camera_color_optical") -> bytes:
     """RGB uint8 image -> sensor_msgs/CompressedImage, JPEG."""
+    return compressed_to_cdr(stamp_ns, color_rgb, "jpeg", quality, frame_id)
+
+
+def compressed_to_cdr(stamp_ns: int, color_rgb: np.ndarray, fmt: str = "jpeg", quality: int = 80,
+                      frame_id: str = "camera_color_optical") -> bytes:
+    """RGB uint8 image -> sensor_msgs/CompressedImage, ``fmt`` jpeg (``quality`` 1..100) or png (lossless),
+    with the ``format`` strings of ROS image_transport's compressed plugin."""
     import cv2
     img = np.asarray(color_rgb)
     if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
-        raise MessageError(f"preview image must be uint8 (H, W, 3), got {img.dtype} {img.shape}")
-    ok, jpg = cv2.imencode(".jpg", img[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+        raise MessageError(f"compressed image must be uint8 (H, W, 3), got {img.dtype} {img.shape}")
+    if fmt == "jpeg":
+        ok, data = cv2.imencode(".jpg", img[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    elif fmt == "png":
+        ok, data = cv2.imencode(".png", img[:, :, ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    else:
+        raise MessageError(f"compressed image format {fmt!r} is not jpeg or png")
     if not ok:
-        raise MessageError("JPEG encoding of the preview failed")
-    msg = _t(COMPRESSED_IMAGE)(header=_header(stamp_ns, frame_id), format="rgb8; jpeg compressed bgr8",
-                               data=np.asarray(jpg, np.uint8).reshape(-1))
+        raise MessageError(f"{fmt} encoding of the image failed")
+    msg = _t(COMPRESSED_IMAGE)(header=_header(stamp_ns, frame_id), format=f"rgb8; {fmt} compressed bgr8",
+                               data=np.asarray(data, np.uint8).reshape(-1))
     return _serialize(msg, COMPRESSED_IMAGE)
 
 
-def preview_from_cdr(payload: bytes) -> tuple[int, np.ndarray]:
-    """sensor_msgs/CompressedImage (jpeg or png) -> (stamp_ns, RGB uint8)."""
+def compressed_from_cdr(payload: bytes) -> tuple[int, str, np.ndarray]:
+    """sensor_msgs/CompressedImage (jpeg or png) -> (stamp_ns, frame_id, RGB uint8)."""
     import cv2
     msg = _deserialize(payload, COMPRESSED_IMAGE)
     if "jpeg" not in msg.format and "png" not in msg.format:
@@ -262,7 +274,13 @@ def preview_from_cdr(payload: bytes) -> tuple[int, np.ndarray]:
     bgr = cv2.imdecode(np.asarray(msg.data, np.uint8), cv2.IMREAD_COLOR)
     if bgr is None:
         raise MessageError(f"CompressedImage data ({len(msg.data)} bytes) is not a decodable image")
-    return stamp_ns_of(msg.header), np.ascontiguousarray(bgr[:, :, ::-1])
+    return stamp_ns_of(msg.header), msg.header.frame_id, np.ascontiguousarray(bgr[:, :, ::-1])
+
+
+def preview_from_cdr(payload: bytes) -> tuple[int, np.ndarray]:
+    """sensor_msgs/CompressedImage (jpeg or png) -> (stamp_ns, RGB uint8)."""
+    stamp_ns, _frame_id, rgb = compressed_from_cdr(payload)
+    return stamp_ns, rgb
 
 
 # --- poses -------------------------------------------------------------------------------------

@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the service also joins the ROS 2 graph as rmw_zenoh does (docs/ros2.md)")
     parser.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
                         help="also serve a live Foxglove WebSocket on 127.0.0.1 (default port 8765; docs/foxglove.md)")
+    parser.add_argument("--record", action="store_true",
+                        help="also record the session as a rosbag2 (MCAP) in OUT/recording, for `labelbot replay` "
+                             "(docs/record.md)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -72,6 +75,12 @@ def run(args: argparse.Namespace) -> int:
     extra: dict = {}
     if args.ros2:
         extra["ros2"] = {"enabled": True}
+    if args.record:
+        bag = out / "recording"
+        if bag.exists() and previous and args.force:
+            import shutil
+            shutil.rmtree(bag)      # part of the previous run --force overwrites
+        extra["record"] = {"enabled": True, "path": str(bag)}
     if args.foxglove is not None:
         extra["foxglove"] = {"enabled": True, "port": args.foxglove}
         print(f"labelbot demo: Foxglove at ws://127.0.0.1:{args.foxglove}", flush=True)
@@ -93,6 +102,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"\n{result.views} views in {result.session_dir}")
     print(f"report: {result.out_dir / 'report.txt'}, contact sheet: {result.out_dir / 'contact_sheet.jpg'}")
     print(f"done in {result.wall_s:.1f} s wall clock for {result.sim_s:.1f} s of simulated time")
+    if result.recording is not None:
+        r = result.recording
+        print(f"recorded {r['written']} messages, {r['bytes'] / 1e6:.1f} MB "
+              f"({r['bytes'] / 1e6 / max(result.sim_s / 60, 1e-9):.1f} MB per simulated minute; {r['thinned']} frames "
+              f"thinned, {r['dropped']} dropped) in {r['path']}")
     if result.views_lost:
         total = result.views + result.views_lost
         print(f"labelbot demo: the session lost {result.views_lost} of {total} views ({result.lost_reason})",

@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also join the ROS 2 graph as rmw_zenoh does (as [ros2] enabled = true; docs/ros2.md)")
     parser.add_argument("--foxglove", action="store_true",
                         help="also serve a live Foxglove WebSocket (as [foxglove] enabled = true; docs/foxglove.md)")
+    parser.add_argument("--record", action="store_true",
+                        help="also record the session as a rosbag2 (MCAP) for `labelbot replay` (as [record] "
+                        "enabled = true; docs/record.md)")
     parser.add_argument("--waiting-every", type=float, default=10.0, metavar="S",
                         help="repeat the 'waiting for ...' line every S seconds while nothing changes (default: 10)")
     parser.add_argument("--log-level", default="info", type=str.lower,
@@ -61,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
             cfg = dataclasses.replace(cfg, ros2=dataclasses.replace(cfg.ros2, enabled=True))
         if args.foxglove:
             cfg = dataclasses.replace(cfg, foxglove=dataclasses.replace(cfg.foxglove, enabled=True))
+        if args.record:
+            cfg = dataclasses.replace(cfg, record=dataclasses.replace(cfg.record, enabled=True))
         check_config(cfg)
     except ConfigError as exc:
         print(f"labelbot run: {exc}", file=sys.stderr)
@@ -71,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
               f"datasets in {cfg.dataset.root_path}")
         return 0
     from labelbot.service.runtime.node import ServiceNode
+    from labelbot.service.runtime.recorder import RecordError
     from labelbot.service.runtime.waiting import WaitingReporter
 
     stop = threading.Event()
@@ -96,6 +102,10 @@ def run(args: argparse.Namespace) -> int:
                 print(f"labelbot run: a driver could not start: {exc}", file=sys.stderr)
                 node.stop()
                 return 1
+            except RecordError as exc:
+                print(f"labelbot run: {exc}", file=sys.stderr)
+                node.stop()
+                return 2
             log.info("labelbot service for robot %r listening on %s; datasets in %s", cfg.robot.name,
                      ", ".join(bus.endpoints), cfg.dataset.root_path)
             systemd.notify("READY=1", f"STATUS=listening on {', '.join(bus.endpoints)}")

@@ -62,6 +62,7 @@ class DemoResult:
     events: list = field(default_factory=list)
     views_lost: int = 0                 # views of the scan that were not saved (failed saves)
     lost_reason: str | None = None      # the first failure
+    recording: dict | None = None       # the bag's path, size and counts ([record] enabled)
 
 
 class Lockstep:
@@ -261,7 +262,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         # the simulated camera's first frame builds the renderer's scene: on a loaded 2-core machine
         # that can take longer than a real camera's start-up allowance
         drivers["camera"].start_timeout_s = 60.0
-        node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep)
+        node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep, record_stops=stops_deg)
         lockstep.last_error = lambda: node.service.last_error
         pubs = []
         try:
@@ -335,8 +336,9 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     contact_sheet(session_dir, out / "contact_sheet.jpg")
     scan = node.service.scan_summary or {}
     failures = list(scan.get("failures") or [])
+    recording = node.recorder.stats() if node.recorder is not None else None
     return DemoResult(out, session_dir, report, text, phases, wall, len(node.service.views_saved),
-                      clock.now_s, events, len(failures), failures[0] if failures else None)
+                      clock.now_s, events, len(failures), failures[0] if failures else None, recording)
 
 
 def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s) -> dict:

@@ -166,6 +166,22 @@ class FoxgloveConfig:
 
 
 @dataclass(frozen=True)
+class RecordConfig:
+    """Recording a session as a rosbag2 in MCAP (docs/record.md)."""
+
+    enabled: bool = False             # true: record (`labelbot run --record` too)
+    path: str | None = None           # the bag's folder (must not exist); None = <dataset root>/recordings/<UTC time>
+    low_rate_hz: float = 2.0          # color + depth outside the full-rate states (and while the base moves)
+    # dialog states in which every frame is recorded (in scan also while the base stands still)
+    full_rate_states: tuple[str, ...] = ("name", "clash", "P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate",
+                                         "ready", "save")
+    color_format: str = "jpeg"        # color as sensor_msgs/CompressedImage: jpeg | png (lossless)
+    jpeg_quality: int = 90            # 1..100
+    compression: str = "zstd"         # MCAP chunk compression: zstd | none
+    queue_mb: int = 512               # the recorder's queue; a message that does not fit is dropped and counted
+
+
+@dataclass(frozen=True)
 class Config:
     robot: RobotConfig = RobotConfig()
     zenoh: ZenohConfig = ZenohConfig()
@@ -183,6 +199,7 @@ class Config:
     screen: ScreenConfig = ScreenConfig()
     ros2: Ros2Config = Ros2Config()
     foxglove: FoxgloveConfig = FoxgloveConfig()
+    record: RecordConfig = RecordConfig()
     source: str | None = None           # the file it was read from
 
     def key_map(self) -> Keys:
@@ -205,13 +222,16 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("scan", "plan"): ("around", "stops"),
     ("ros2", "pose_msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
     ("ros2", "boxes_msgtype"): ("visualization_msgs/msg/MarkerArray", "vision_msgs/msg/Detection3DArray"),
+    ("record", "color_format"): ("jpeg", "png"),
+    ("record", "compression"): ("zstd", "none"),
 }
 # values that must be > 0 (the rest of the numbers must be >= 0)
 POSITIVE = {("zenoh", "port"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
             ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
             ("screen", "jpeg_quality"), ("screen", "max_fps"), ("foxglove", "port"), ("foxglove", "max_fps"),
-            ("sync", "max_ahead_s"), ("sync", "max_behind_s")}
+            ("sync", "max_ahead_s"), ("sync", "max_behind_s"), ("record", "low_rate_hz"), ("record", "jpeg_quality"),
+            ("record", "queue_mb")}
 # list-valued keys: (shape description, checker)
 LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",
@@ -221,7 +241,7 @@ LISTS = {
 SECTIONS = {"robot": RobotConfig, "zenoh": ZenohConfig, "camera": CameraConfig, "hands": HandsConfig,
             "speech": SpeechConfig, "slam": SlamConfig, "base": BaseConfig, "geometry": GeometryConfig,
             "scan": ScanConfig, "dataset": DatasetConfig, "sync": SyncConfig, "screen": ScreenConfig,
-            "ros2": Ros2Config, "foxglove": FoxgloveConfig}
+            "ros2": Ros2Config, "foxglove": FoxgloveConfig, "record": RecordConfig}
 
 
 def _is_number(v: Any) -> bool:
@@ -421,6 +441,7 @@ def parse_config(raw: Mapping[str, Any], source: str | None = None) -> Config:
     check_zenoh(z)
     _check_screen(cfg.screen)
     _check_ros2(cfg.ros2)
+    _check_record(cfg)
     f = cfg.foxglove
     if f.port > 65535:
         raise ConfigError(f"[foxglove] port: {f.port} is not a TCP port (1..65535)")
@@ -446,6 +467,22 @@ def _check_ros2(r: Ros2Config) -> None:
                 check_topic(value)
             except Ros2Error as exc:
                 raise ConfigError(f"[ros2] {key}: {exc}") from None
+
+
+def _check_record(cfg: Config) -> None:
+    r = cfg.record
+    if r.jpeg_quality > 100:
+        raise ConfigError(f"[record] jpeg_quality: must be 1..100, got {r.jpeg_quality}")
+    from labelbot.dialogs.machine import STATES
+    names = [s.name for s in STATES]
+    for state in r.full_rate_states:
+        if state not in names:
+            raise ConfigError(f"[record] full_rate_states: {state!r} is not a dialog state ({', '.join(names)})")
+    gap_s = 1.0 / r.low_rate_hz
+    if gap_s > cfg.slam.stale_after_s / 2:
+        raise ConfigError(f"[record] low_rate_hz: {r.low_rate_hz:g} Hz leaves {gap_s:g} s between recorded frames, "
+                          f"more than half of [slam] stale_after_s ({cfg.slam.stale_after_s:g} s): the replayed "
+                          f"camera would go stale; use at least {2.0 / cfg.slam.stale_after_s:g}")
 
 
 def _check_screen(s: ScreenConfig) -> None:

@@ -58,7 +58,8 @@ class ServiceNode:
     """
 
     def __init__(self, cfg: Config, bus: Bus, drivers: dict[str, Any], settings: ServiceSettings | None = None,
-                 clock: Callable[[], int] = time.time_ns, pacer: Pacer | None = None):
+                 clock: Callable[[], int] = time.time_ns, pacer: Pacer | None = None,
+                 record_stops: list | None = None):
         self.cfg = cfg
         self.bus = bus
         self.hold_s = float(cfg.dialog.get("hold_s", 1.0))
@@ -71,8 +72,13 @@ class ServiceNode:
         self._publish_lock = threading.Lock()
         self.ros2: Any = None        # the ROS 2 bridge ([ros2] enabled)
         self.foxglove: Any = None    # the live Foxglove server ([foxglove] enabled)
+        self.recorder: Any = None    # the session's bag ([record] enabled)
+        self._record_stops = record_stops   # the stops that override [scan] in the recorded config
 
     def start(self) -> None:
+        if self.cfg.record.enabled:   # first: the bag holds every message the service sees
+            from labelbot.service.runtime.recorder import Recorder
+            self.recorder = Recorder(self.cfg, self.bus, clock=self._clock, stops=self._record_stops).start()
         self.service.start()
         s = self.service
         self._remote = RemoteControl(self.bus, {
@@ -131,6 +137,8 @@ class ServiceNode:
             self._remote.close()
             self._remote = None
         self.service.stop()
+        if self.recorder is not None:
+            self.recorder.stop()
 
     def wait(self, timeout_s: float | None = None) -> bool:
         return self.service.wait(timeout_s)

@@ -188,7 +188,7 @@ class ScanSchedule:
     def save_view(self, a: ev.SaveView) -> None:
         now = self._clock()
         since = now
-        if self._base_state is not None and self._base_state.halted and self._base_state.halted_since_ns:
+        if self._base_state is not None and self._base_state.halted and self._base_state.halted_since_ns is not None:
             since = max(self._base_state.halted_since_ns, 0)
         self._pending_save = _PendingSave(stop_index=a.stop_index, after_ns=since,
                                           deadline_ns=now + int(self.settings.save_timeout_s * NS), requested_ns=now)

@@ -1,0 +1,317 @@
+"""Recording a session as a rosbag2 in MCAP (``[record]``, ``labelbot run --record``; docs/record.md).
+
+The :class:`Recorder` is one more subscriber on the bus, beside the service and never in its frame
+path: zenoh callbacks only take the payload (bounded: color and depth at full rate only in the
+dialog states that need them and while the base stands still in the scan, ``low_rate_hz``
+otherwise) and put it in a bounded queue; the recorder's own thread compresses color and writes the
+bag with rosbags. A message that does not fit the queue is dropped and counted (one log line, then
+every 100th). Every message's bag time is the recorder's clock when it arrived (the service's clock:
+the simulation's in ``labelbot demo``), made strictly increasing so that the bag's order is the
+arrival order; ``labelbot replay`` runs the service on that clock.
+
+Topics (ROS 2 Humble types, CDR; the names are the roles' default keys of ``labelbot.wire.keys``):
+
+* ``/camera/color/image_raw/compressed`` sensor_msgs/CompressedImage (jpeg or png),
+  ``/camera/depth/image_raw`` sensor_msgs/Image 16UC1 mm, ``/camera/color/camera_info`` CameraInfo;
+* ``/hands`` and ``/speech/text``: std_msgs/String whose ``data`` is the labelbot/hands/v1 or
+  labelbot/utterance/v1 JSON (no standard ROS type carries them);
+* ``/slam/pose`` the SLAM pose type of ``[slam] msgtype``, ``/base/odom`` nav_msgs/Odometry, and
+  ``/base/odom/attachment`` std_msgs/String: the odometry's zenoh attachment (``{"goal_id"}``) with
+  the odometry's header stamp, which no Odometry field holds;
+* ``/dialog/state`` std_msgs/String (labelbot/dialog_state/v1 JSON: what the service said; not replayed);
+* ``/labelbot/record/config`` std_msgs/String, once at the start: the service's config as JSON, so a
+  replay runs with the recorded settings.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import logging
+import pathlib
+import struct
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from labelbot.service.runtime.config import SECTIONS, Config
+from labelbot.wire import messages as msg
+from labelbot.wire.bus import Bus, Received
+from labelbot.wire.keys import DEFAULT_KEYS
+from labelbot.wire.ros_msgs import STRING, string_to_cdr
+
+log = logging.getLogger("labelbot.record")
+
+CAMERA_ROLES = ("camera_info", "camera_depth", "camera_color")
+# the inputs of the service, in the order a replay needs them, and the service's own state
+RECORDED_ROLES = (*CAMERA_ROLES, "hands", "speech", "slam_pose", "base_odom", "dialog_state")
+REPLAYED_ROLES = RECORDED_ROLES[:-1]
+CONFIG_TOPIC = "/labelbot/record/config"
+ODOM_ATTACHMENT_TOPIC = "/base/odom/attachment"
+
+
+class RecordError(RuntimeError):
+    """The bag cannot be written (e.g. its folder exists); the message says which and why."""
+
+
+def topic_of(role: str) -> str:
+    """The bag topic of a role: its default key (``/camera/color/image_raw/compressed`` for color)."""
+    topic = "/" + DEFAULT_KEYS[role]
+    return topic + "/compressed" if role == "camera_color" else topic
+
+
+def topics(slam_msgtype: str = msg.POSE_STAMPED) -> dict[str, tuple[str, str]]:
+    """role -> (bag topic, ROS 2 type) of every recorded role."""
+    types = {"camera_color": msg.COMPRESSED_IMAGE, "camera_depth": msg.IMAGE, "camera_info": msg.CAMERA_INFO,
+             "hands": STRING, "speech": STRING, "slam_pose": slam_msgtype, "base_odom": msg.ODOMETRY,
+             "dialog_state": STRING}
+    return {role: (topic_of(role), types[role]) for role in RECORDED_ROLES}
+
+
+def default_path(cfg: Config) -> pathlib.Path:
+    """``<dataset root>/recordings/<UTC time>`` (the bag's folder)."""
+    return cfg.dataset.root_path / "recordings" / time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+
+
+def _plain(value: Any) -> Any:
+    """A config value as TOML/JSON has it: tuples as lists, tables as dicts, None left out."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def recorded_config(cfg: Config, stops: list | None = None) -> dict:
+    """The config as a dict ``parse_config`` takes back; ``stops`` ([[x, y, yaw_deg]], what the demo's
+    scene gives the service) become ``[scan] plan = "stops"``."""
+    raw: dict[str, Any] = {name: _plain(dataclasses.asdict(getattr(cfg, name))) for name in SECTIONS}
+    raw["keys"] = dict(cfg.keys)
+    raw["dialog"] = _plain(dict(cfg.dialog))
+    if stops is not None:
+        raw["scan"]["plan"] = "stops"
+        raw["scan"]["stops"] = [[float(v) for v in s] for s in stops]
+    return raw
+
+
+def cdr_stamp_ns(payload: bytes) -> int | None:
+    """The header stamp of a CDR message that starts with a std_msgs/Header (Image, CameraInfo,
+    CompressedImage, Odometry, PoseStamped), read from its first 12 bytes; None if it has none."""
+    if len(payload) < 12 or payload[0] != 0 or payload[1] not in (0, 1):
+        return None
+    sec, nsec = struct.unpack("<iI" if payload[1] == 1 else ">iI", payload[4:12])
+    if sec < 0 or nsec >= 1_000_000_000:
+        return None
+    return sec * 1_000_000_000 + nsec
+
+
+@dataclasses.dataclass
+class _Item:
+    role: str
+    log_ns: int
+    payload: bytes
+    attachment: bytes | None
+
+
+class _Gate:
+    """Which camera stamps are recorded: all in the full-rate states and while the base stands still
+    in the scan, else one every ``1 / low_rate_hz``. The first part of a stamp decides for all three."""
+
+    def __init__(self, cfg: Config) -> None:
+        self.full_states = set(cfg.record.full_rate_states)
+        self.gap_ns = int(round(1e9 / cfg.record.low_rate_hz))
+        self.halt_speed, self.halt_angular = cfg.base.halt_speed_mps, cfg.base.halt_angular_radps
+        self.state: str | None = None
+        self.still = True
+        self._last_kept: int | None = None
+        self._decided: collections.OrderedDict[int, bool] = collections.OrderedDict()
+        self.thinned = 0
+
+    def odometry(self, payload: bytes) -> None:
+        try:
+            o = msg.odometry_from_cdr(payload)
+        except msg.MessageError:
+            return
+        self.still = abs(o.linear_mps) <= self.halt_speed and abs(o.angular_radps) <= self.halt_angular
+
+    def keep(self, stamp_ns: int) -> bool:
+        decided = self._decided.get(stamp_ns)
+        if decided is not None:
+            return decided
+        full = self.state in self.full_states or (self.state == "scan" and self.still)
+        keep = full or self._last_kept is None or stamp_ns - self._last_kept >= self.gap_ns
+        if keep:
+            self._last_kept = stamp_ns if self._last_kept is None else max(self._last_kept, stamp_ns)
+        else:
+            self.thinned += 1
+        self._decided[stamp_ns] = keep
+        while len(self._decided) > 32:
+            self._decided.popitem(last=False)
+        return keep
+
+
+class Recorder:
+    """Records the bus of one robot into a rosbag2 (MCAP) folder until ``stop()``.
+
+    Threads: zenoh's callback threads call ``_on_sample`` (quick: gate, stamp, enqueue); the
+    recorder's thread converts and writes. ``stats`` may be read from any thread.
+    """
+
+    def __init__(self, cfg: Config, bus: Bus, *, clock: Callable[[], int] = time.time_ns,
+                 stops: list | None = None, path: str | pathlib.Path | None = None) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.path = pathlib.Path(path or cfg.record.path or default_path(cfg)).expanduser()
+        self._clock = clock
+        self._config_json = json.dumps(recorded_config(cfg, stops), separators=(",", ":"))
+        self._topics = topics(cfg.slam.msgtype)
+        self._gate = _Gate(cfg)
+        self._lock = threading.Lock()                 # the gate, the bag clock, the queue
+        self._cond = threading.Condition(self._lock)
+        self._queue: collections.deque[_Item] = collections.deque()
+        self._queued_bytes = 0
+        self._max_bytes = cfg.record.queue_mb * 1024 * 1024
+        self._last_ns = -1
+        self._stopping = False
+        self._subs: list[Any] = []
+        self._thread: threading.Thread | None = None
+        self._writer: Any = None
+        self._conns: dict[str, Any] = {}
+        self.written = 0
+        self.dropped = 0          # did not fit the queue
+        self.bad = 0              # could not be converted (logged)
+        self.failed: str | None = None   # the bag could not be written any more (e.g. the disk is full)
+
+    # --- lifecycle ---------------------------------------------------------------------------
+    def start(self) -> "Recorder":
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
+
+        writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if self.cfg.record.compression == "zstd":
+            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        try:
+            writer.open()
+        except (WriterError, OSError) as exc:
+            raise RecordError(f"[record] path: cannot write a bag in {self.path}: {exc}") from None
+        store = msg.typestore()
+        self._conns = {role: writer.add_connection(topic, msgtype, typestore=store)
+                       for role, (topic, msgtype) in self._topics.items()}
+        self._conns["attachment"] = writer.add_connection(ODOM_ATTACHMENT_TOPIC, STRING, typestore=store)
+        self._conns["config"] = writer.add_connection(CONFIG_TOPIC, STRING, typestore=store)
+        self._writer = writer
+        with self._lock:
+            self._enqueue(_Item("config", self._next_ns(), self._config_json.encode(), None))
+        self._thread = threading.Thread(target=self._run, name="labelbot-recorder", daemon=True)
+        self._thread.start()
+        for role in RECORDED_ROLES:
+            self._subs.append(self.bus.subscribe(role, lambda rec, role=role: self._on_sample(role, rec)))
+        log.info("recording to %s", self.path)
+        return self
+
+    def stop(self) -> dict:
+        """Stops subscribing, writes what is queued, closes the bag; returns :meth:`stats`."""
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:  # noqa: BLE001 - stopping must go on
+                pass
+        self._subs.clear()
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._writer is not None:
+            try:
+                self._writer.close()
+            except OSError as exc:
+                self.failed = self.failed or f"closing the bag failed: {exc}"
+            self._writer = None
+            stats = self.stats()
+            log.info("recorded %d messages (%.1f MB) to %s; %d frames thinned, %d messages dropped", stats["written"],
+                     stats["bytes"] / 1e6, self.path, stats["thinned"], stats["dropped"])
+        return self.stats()
+
+    def stats(self) -> dict:
+        size = sum(p.stat().st_size for p in self.path.glob("*.mcap")) if self.path.is_dir() else 0
+        return {"path": str(self.path), "written": self.written, "thinned": self._gate.thinned,
+                "dropped": self.dropped, "bad": self.bad, "failed": self.failed, "bytes": size}
+
+    # --- zenoh callbacks -----------------------------------------------------------------------
+    def _next_ns(self) -> int:
+        self._last_ns = max(int(self._clock()), self._last_ns + 1)
+        return self._last_ns
+
+    def _on_sample(self, role: str, rec: Received) -> None:
+        if rec.deleted:
+            return
+        with self._lock:
+            if self._stopping:
+                return
+            if role == "dialog_state":
+                try:
+                    self._gate.state = str(json.loads(rec.payload).get("state"))
+                except (ValueError, AttributeError):
+                    pass
+            elif role == "base_odom":
+                self._gate.odometry(rec.payload)
+            elif role in CAMERA_ROLES:
+                stamp = cdr_stamp_ns(rec.payload)
+                if stamp is not None and not self._gate.keep(stamp):
+                    return
+            self._enqueue(_Item(role, self._next_ns(), rec.payload, rec.attachment))
+
+    def _enqueue(self, item: _Item) -> None:
+        size = len(item.payload)
+        if self._queued_bytes + size > self._max_bytes:
+            self.dropped += 1
+            if self.dropped == 1 or self.dropped % 100 == 0:
+                log.warning("recorder queue full ([record] queue_mb = %d): dropping a %s message (%d dropped so far)",
+                            self.cfg.record.queue_mb, item.role, self.dropped)
+            return
+        self._queue.append(item)
+        self._queued_bytes += size
+        self._cond.notify_all()
+
+    # --- the recorder's thread -------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._queue or self._stopping)
+                if not self._queue:
+                    return
+                item = self._queue.popleft()
+                self._queued_bytes -= len(item.payload)
+            if self.failed is not None:
+                continue
+            try:
+                self._write(item)
+            except msg.MessageError as exc:
+                self.bad += 1
+                log.warning("not recorded: a %s message: %s", item.role, exc)
+            except OSError as exc:
+                self.failed = f"writing {self.path} failed: {exc}"
+                log.error("recording stopped: %s", self.failed)
+
+    def _write(self, item: _Item) -> None:
+        role, payload = item.role, item.payload
+        if role == "camera_color":
+            stamp, frame_id, rgb = msg.color_from_cdr(payload)
+            r = self.cfg.record
+            payload = msg.compressed_to_cdr(stamp, rgb, r.color_format, r.jpeg_quality, frame_id)
+        elif role == "speech":     # plain typed text gets its stamp here, as the service gives it one
+            u = msg.utterance_from_json(payload, now_ns=item.log_ns)
+            payload = string_to_cdr(msg.utterance_to_json(u).decode())
+        elif role in ("hands", "dialog_state", "config"):
+            try:
+                payload = string_to_cdr(bytes(payload).decode("utf-8"))
+            except UnicodeDecodeError:
+                raise msg.MessageError("payload is not UTF-8 text") from None
+        elif role == "base_odom" and item.attachment:
+            stamp = cdr_stamp_ns(payload)
+            body = {"stamp_ns": stamp, "attachment": bytes(item.attachment).decode("utf-8", "replace")}
+            self._writer.write(self._conns["attachment"], item.log_ns, string_to_cdr(json.dumps(body)))
+        self._writer.write(self._conns[role], item.log_ns, payload)
+        self.written += 1
