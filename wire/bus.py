@@ -309,7 +309,8 @@ class Bus:
         first messages can go nowhere before that); False after ``timeout_s`` without one."""
         pub = self._publisher(role)
         deadline = time.monotonic() + timeout_s
-        while not pub.matching_status.matching:
+        # zenoh returns a MatchingStatus (its stubs say bool): both are read here
+        while not bool(getattr(pub.matching_status, "matching", pub.matching_status)):
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.01)

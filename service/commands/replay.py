@@ -67,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"labelbot replay: {exc}", file=sys.stderr)
         return 1
     print(f"replayed {result.messages} messages ({result.bag_s:.1f} s recorded) in {result.wall_s:.1f} s: "
-          f"{result.views} views in {', '.join(map(str, result.sessions)) or 'no session'}")
+          f"{result.views} views in {', '.join(map(str, result.sessions)) or 'no session'}; "
+          f"the dialog ended in state {result.state}")
     if args.compare:
         if len(result.sessions) != 1:
             print(f"labelbot replay: --compare needs one replayed session, got {len(result.sessions)}",

@@ -173,7 +173,7 @@ class RecordConfig:
     path: str | None = None           # the bag's folder (must not exist); None = <dataset root>/recordings/<UTC time>
     low_rate_hz: float = 2.0          # color + depth outside the full-rate states (and while the base moves)
     # dialog states in which every frame is recorded (in scan also while the base stands still)
-    full_rate_states: tuple[str, ...] = ("name", "clash", "P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate",
+    full_rate_states: tuple[str, ...] = ("P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate", "rejected",
                                          "ready", "save")
     color_format: str = "jpeg"        # color as sensor_msgs/CompressedImage: jpeg | png (lossless)
     jpeg_quality: int = 90            # 1..100

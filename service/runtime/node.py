@@ -64,6 +64,11 @@ class ServiceNode:
         self.bus = bus
         self.hold_s = float(cfg.dialog.get("hold_s", 1.0))
         self._clock = clock
+        self.recorder: Any = None    # the session's bag ([record] enabled)
+        if cfg.record.enabled:       # it records the bus and what the in-process drivers deliver
+            from labelbot.service.runtime.recorder import Recorder, tap_drivers
+            self.recorder = Recorder(cfg, bus, clock=clock, stops=record_stops)
+            drivers = tap_drivers(drivers, self.recorder)
         self.service = LabelingService(settings or settings_from_config(cfg), camera=drivers["camera"],
                                        speech=drivers["speech"], slam=drivers["slam"], base=drivers.get("base"),
                                        hands=drivers.get("hands"), tracker=drivers.get("tracker"),
@@ -72,13 +77,10 @@ class ServiceNode:
         self._publish_lock = threading.Lock()
         self.ros2: Any = None        # the ROS 2 bridge ([ros2] enabled)
         self.foxglove: Any = None    # the live Foxglove server ([foxglove] enabled)
-        self.recorder: Any = None    # the session's bag ([record] enabled)
-        self._record_stops = record_stops   # the stops that override [scan] in the recorded config
 
     def start(self) -> None:
-        if self.cfg.record.enabled:   # first: the bag holds every message the service sees
-            from labelbot.service.runtime.recorder import Recorder
-            self.recorder = Recorder(self.cfg, self.bus, clock=self._clock, stops=self._record_stops).start()
+        if self.recorder is not None:   # first: the bag holds every message the service sees
+            self.recorder.start()
         self.service.start()
         s = self.service
         self._remote = RemoteControl(self.bus, {

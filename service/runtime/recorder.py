@@ -35,11 +35,13 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from labelbot.drivers.interfaces import Camera, HandTracker, Speech
 from labelbot.service.runtime.config import SECTIONS, Config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.keys import DEFAULT_KEYS
 from labelbot.wire.ros_msgs import STRING, string_to_cdr
+from labelbot.wire.types import CameraIntrinsics, HandsObservation
 
 log = logging.getLogger("labelbot.record")
 
@@ -112,6 +114,11 @@ class _Item:
     log_ns: int
     payload: bytes
     attachment: bytes | None
+    message: Any = None       # a typed message of an in-process driver (encoded on the recorder's thread)
+    size: int = 0
+
+    def __post_init__(self) -> None:
+        self.size = self.size or len(self.payload)
 
 
 class _Gate:
@@ -263,8 +270,25 @@ class Recorder:
                     return
             self._enqueue(_Item(role, self._next_ns(), rec.payload, rec.attachment))
 
+    def offer(self, role: str, message: Any) -> None:
+        """A message of an in-process driver (``camera`` RGBDFrame, ``hands`` HandsObservation,
+        ``speech`` Utterance), which never crosses the bus: queued as it is, encoded on the
+        recorder's thread. Called from the driver's thread; never blocks."""
+        with self._lock:
+            if self._stopping:
+                return
+            size = 1024
+            if role == "camera":
+                if not self._gate.keep(int(message.stamp_ns)):
+                    return
+                size = int(message.color_rgb.nbytes + message.depth_mm.nbytes)
+            log_ns = self._next_ns()
+            if role == "camera":
+                self._last_ns += 2          # its three parts get three bag times, in the bus's order
+            self._enqueue(_Item(role, log_ns, b"", None, message, size))
+
     def _enqueue(self, item: _Item) -> None:
-        size = len(item.payload)
+        size = item.size
         if self._queued_bytes + size > self._max_bytes:
             self.dropped += 1
             if self.dropped == 1 or self.dropped % 100 == 0:
@@ -283,7 +307,7 @@ class Recorder:
                 if not self._queue:
                     return
                 item = self._queue.popleft()
-                self._queued_bytes -= len(item.payload)
+                self._queued_bytes -= item.size
             if self.failed is not None:
                 continue
             try:
@@ -296,6 +320,10 @@ class Recorder:
                 log.error("recording stopped: %s", self.failed)
 
     def _write(self, item: _Item) -> None:
+        if item.message is not None:
+            for k, (role, payload) in enumerate(self._encode(item.role, item.message)):
+                self._write(_Item(role, item.log_ns + k, payload, None))
+            return
         role, payload = item.role, item.payload
         if role == "camera_color":
             stamp, frame_id, rgb = msg.color_from_cdr(payload)
@@ -315,3 +343,75 @@ class Recorder:
             self._writer.write(self._conns["attachment"], item.log_ns, string_to_cdr(json.dumps(body)))
         self._writer.write(self._conns[role], item.log_ns, payload)
         self.written += 1
+
+    @staticmethod
+    def _encode(kind: str, message: Any) -> list[tuple[str, bytes]]:
+        """An in-process driver's message as the bus would carry it: (role, payload) in bus order."""
+        if kind == "camera":
+            color, depth, info = msg.rgbd_to_cdr(message)
+            return [("camera_info", info), ("camera_depth", depth), ("camera_color", color)]
+        if kind == "hands":
+            return [("hands", msg.hands_to_json(message))]
+        if kind == "speech":
+            return [("speech", msg.utterance_to_json(message))]
+        raise msg.MessageError(f"no recording for in-process {kind} messages")
+
+
+class _Tapped:
+    """An in-process driver whose messages also go to the recorder (``Recorder.offer``, which
+    never blocks); everything else is the wrapped driver's."""
+
+    def __init__(self, driver: Any, kind: str, recorder: Recorder) -> None:
+        self._driver, self._kind, self._recorder = driver, kind, recorder
+
+    def start(self, sink: Callable[[Any], None]) -> None:
+        def tapped(message: Any) -> None:
+            self._recorder.offer(self._kind, message)
+            sink(message)
+        self._driver.start(tapped)
+
+    def stop(self) -> None:
+        self._driver.stop()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._driver, name)
+
+
+class _TappedCamera(_Tapped, Camera):
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return self._driver.intrinsics
+
+
+class _TappedSpeech(_Tapped, Speech):
+    pass
+
+
+class _TappedTracker(HandTracker):
+    def __init__(self, tracker: HandTracker, recorder: Recorder) -> None:
+        self._tracker, self._recorder = tracker, recorder
+
+    def detect(self, color_rgb: Any, stamp_ns: int, frame_seq: int = 0) -> HandsObservation:
+        obs = self._tracker.detect(color_rgb, stamp_ns, frame_seq)
+        self._recorder.offer("hands", obs)
+        return obs
+
+    def close(self) -> None:
+        self._tracker.close()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._tracker, name)
+
+
+def tap_drivers(drivers: dict[str, Any], recorder: Recorder) -> dict[str, Any]:
+    """The service's drivers with the in-process ones (camera, hand tracker, speech) also feeding
+    the recorder; drivers fed over the bus are recorded from the bus."""
+    out = dict(drivers)
+    camera, speech, tracker = drivers.get("camera"), drivers.get("speech"), drivers.get("tracker")
+    if camera is not None and not camera.remote:
+        out["camera"] = _TappedCamera(camera, "camera", recorder)
+    if speech is not None and not speech.remote:
+        out["speech"] = _TappedSpeech(speech, "speech", recorder)
+    if tracker is not None:
+        out["tracker"] = _TappedTracker(tracker, recorder)
+    return out

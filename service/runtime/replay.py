@@ -50,6 +50,7 @@ class ReplayResult:
     bag_s: float
     wall_s: float
     last_error: str | None
+    state: str                # the dialog's state at the end
 
 
 def bag_folder(path: str | pathlib.Path) -> pathlib.Path:
@@ -252,7 +253,7 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
     service = node.service
     sessions = sorted({pathlib.Path(p) for p in _sessions(cfg.dataset.root_path)})
     return ReplayResult(sessions, len(service.views_saved), count, (t1 - t0) / 1e9, time.monotonic() - wall0,
-                        service.last_error)
+                        service.last_error, str(service.dialog.state))
 
 
 def _sessions(root: pathlib.Path) -> list[pathlib.Path]:
