@@ -227,8 +227,11 @@ class Bus:
     """
 
     def __init__(self, cfg: BusSettings | None = None, listen: Sequence[str] | None = None,
-                 connect: Sequence[str] | None = None, connect_timeout_s: float = 1.0) -> None:
+                 connect: Sequence[str] | None = None, connect_timeout_s: float = 1.0, block: bool = False) -> None:
         self.cfg: BusSettings = cfg or DefaultBusSettings()
+        # block: a publication waits while the transmission queue is full (zenoh's BLOCK congestion
+        # control) instead of being dropped; for a publisher whose every message must arrive (a replay)
+        self._block = block
         self.keys: Keys = self.cfg.key_map()
         self.endpoints: tuple[str, ...] = resolve_endpoints(
             self.cfg.zenoh.listen_endpoints if listen is None else listen)
@@ -299,7 +302,12 @@ class Bus:
         with self._lock:
             pub = self._publishers.get(role)
             if pub is None:
-                pub = self.session.declare_publisher(self.keys.key(role))
+                if self._block:
+                    import zenoh
+                    pub = self.session.declare_publisher(self.keys.key(role),
+                                                         congestion_control=zenoh.CongestionControl.BLOCK)
+                else:
+                    pub = self.session.declare_publisher(self.keys.key(role))
                 self._publishers[role] = pub
                 self._declared.append(pub)
         return pub

@@ -123,7 +123,7 @@ class _Item:
 
 class _Gate:
     """Which camera stamps are recorded: all in the full-rate states and while the base stands still
-    in the scan, else one every ``1 / low_rate_hz``. The first part of a stamp decides for all three."""
+    in the scan, else at ``low_rate_hz`` (:meth:`keep`). The first part of a stamp decides for all three."""
 
     def __init__(self, cfg: Config) -> None:
         self.full_states = set(cfg.record.full_rate_states)
@@ -132,6 +132,7 @@ class _Gate:
         self.state: str | None = None
         self.still = True
         self._last_kept: int | None = None
+        self._last_seen: int | None = None
         self._decided: collections.OrderedDict[int, bool] = collections.OrderedDict()
         self.thinned = 0
 
@@ -143,11 +144,17 @@ class _Gate:
         self.still = abs(o.linear_mps) <= self.halt_speed and abs(o.angular_radps) <= self.halt_angular
 
     def keep(self, stamp_ns: int) -> bool:
+        """Record the frame stamped ``stamp_ns``? Outside the full rate, a frame is kept when the next
+        one (a camera period later, as the last two frames were apart) would be more than ``1 /
+        low_rate_hz`` after the last kept one: so no gap in the bag exceeds that unless the camera's
+        own does (a replayed camera goes stale only when the live one did)."""
         decided = self._decided.get(stamp_ns)
         if decided is not None:
             return decided
+        period = stamp_ns - self._last_seen if self._last_seen is not None and stamp_ns > self._last_seen else 0
+        self._last_seen = stamp_ns if self._last_seen is None else max(self._last_seen, stamp_ns)
         full = self.state in self.full_states or (self.state == "scan" and self.still)
-        keep = full or self._last_kept is None or stamp_ns - self._last_kept >= self.gap_ns
+        keep = full or self._last_kept is None or stamp_ns - self._last_kept + period > self.gap_ns
         if keep:
             self._last_kept = stamp_ns if self._last_kept is None else max(self._last_kept, stamp_ns)
         else:

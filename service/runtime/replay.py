@@ -10,6 +10,9 @@ Time: the service's clock is the bag's clock, :class:`BagClock`, set to each mes
 freshness check (``[sync]``, freshness.py) judges every message at its recorded arrival time, as it
 did live, and needs no change; a live service keeps its own clock.
 
+Between messages the clock crosses a gap one dialog tick (0.1 s) at a time, and at the end it goes
+on to the bag's last time, so timeouts and stale inputs fire when they fired live.
+
 Flow control: after each message the replay waits until the service has handled it (the
 :class:`~labelbot.service.runtime.pacer.Pacer` seam counts handled inbox items; a camera frame
 counts once its color, depth and camera_info are published), and before each message until a
@@ -235,16 +238,21 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
     cfg.dataset.root_path.mkdir(parents=True, exist_ok=True)
     count = 0
     try:
+        # the bag's publications block rather than drop when zenoh's queue is full (zenoh's default
+        # drops after a millisecond, which a loaded machine reaches): none may be lost
         with Bus(cfg) as service_bus, Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_bus.endpoints,
-                                          connect_timeout_s=2.0) as bag_bus:
+                                          connect_timeout_s=2.0, block=True) as bag_bus:
             drivers = build_drivers(cfg, service_bus)
             node = ServiceNode(cfg, service_bus, drivers, clock=clock, pacer=pacer)
-            pacer.last_error = lambda: node.service.last_error
+            camera = drivers["camera"]
+            pacer.last_error = lambda: (f"{node.service.last_error}; camera frames delivered "
+                                        f"{getattr(camera, 'delivered', '?')}, skipped {getattr(camera, 'skipped', '?')}")
             try:
                 _start(node, bag_bus, first_info)
                 say(f"labelbot replay: {folder} ({(t1 - t0) / 1e9:.1f} s recorded) into {cfg.dataset.root_path}")
                 count = _publish_all(stream, attachments, bag_bus, clock, pacer, realtime, t0, wall0)
                 pacer.wait_released()
+                advance(clock, t1)     # to the bag's end: what the service did after its last input
                 _settle(node, pacer)
             finally:
                 node.stop()
@@ -284,6 +292,19 @@ def _start(node: Any, bus: Any, first_info: bytes) -> None:
             raise ReplayError(f"the service does not subscribe to {bus.keys.key(role)}")
 
 
+STEP_NS = 100_000_000      # the dialog's tick: a gap in the bag is crossed in steps this long
+STEP_WAIT_S = 0.04         # ... each left to the worker's loop (it runs every 20 ms at least)
+
+
+def advance(clock: BagClock, to_ns: int) -> None:
+    """Moves the clock to ``to_ns`` through a gap in the bag one tick at a time, so the service's
+    timers (the dialog's timeouts, stale inputs) fire at the times they fired live."""
+    while to_ns - clock() > STEP_NS:
+        clock.set(clock() + STEP_NS)
+        time.sleep(STEP_WAIT_S)
+    clock.set(to_ns)
+
+
 def _publish_all(stream: Iterator[_Message], attachments: dict[int, bytes], bus: Any, clock: BagClock,
                  pacer: ReplayPacer, realtime: bool, t0: int, wall0: float) -> int:
     parts: dict[int, set[str]] = {}
@@ -296,7 +317,7 @@ def _publish_all(stream: Iterator[_Message], attachments: dict[int, bytes], bus:
             delay = wall0 + (m.bag_ns - t0) / 1e9 - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-        clock.set(m.bag_ns)
+        advance(clock, m.bag_ns)
         n += 1
         if m.role in ("camera_info", "camera_depth", "camera_color"):
             payload = m.payload
