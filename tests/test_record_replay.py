@@ -63,13 +63,14 @@ def test_a_recorded_demo_session_replays_to_the_same_labels(tmp_path):
     assert {p.name for p in bag.iterdir()} == {"metadata.yaml", "recording.mcap"}
     assert set(topics().values()) <= {(t, m) for t, m in _topics_of(bag)}
 
-    # full rate while pointing: no gap longer than a frame between the first P0 and validate
+    # full rate while pointing: no frame left out between the first P0 and validate
     depth, states = _frame_stamps(bag)
     t_p0 = next(t for t, s in states if s == "P0")
     t_valid = next(t for t, s in states if s == "validate")
     pointing = [s for s in depth if t_p0 + 100_000_000 <= s <= t_valid]
-    assert len(pointing) > 100 and np.diff(pointing).max() <= 34_000_000   # 30 fps
-    assert np.diff(depth).max() <= 1_000_000_000 // 2 + 34_000_000       # elsewhere low_rate_hz = 2
+    gaps = np.diff(pointing)
+    assert len(pointing) > 100 and gaps.max() <= 1.5 * np.median(gaps)   # not one frame left out
+    assert np.diff(depth).max() <= 1_000_000_000 // 2 + 1_000_000        # elsewhere low_rate_hz = 2
 
     out = tmp_path / "replay"
     run = subprocess.run([str(BIN), "replay", str(bag), "--out", str(out), "--compare", str(result.session_dir)],
@@ -230,3 +231,10 @@ def test_a_live_run_records_its_in_process_drivers_and_replays_to_the_same_state
     assert run.returncode == 0, run.stdout + run.stderr
     # where the live dialog ended (P0, or paused if this loaded machine starved an input for a second)
     assert f"the dialog ended in state {states[-1][1]}" in run.stdout, run.stdout + run.stderr
+    # --realtime: each message at its recorded time (never sooner)
+    run = subprocess.run([str(BIN), "replay", str(bag), "--out", str(tmp_path / "realtime"), "--realtime"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    import re
+    recorded_s, wall_s = map(float, re.search(r"\(([\d.]+) s recorded\) in ([\d.]+) s", run.stdout).groups())
+    assert wall_s >= recorded_s - 0.2

@@ -76,7 +76,7 @@ def _reader(folder: pathlib.Path) -> Any:
     return reader
 
 
-def recorded_config(bag: str | pathlib.Path) -> dict | None:
+def bag_config(bag: str | pathlib.Path) -> dict | None:
     """The config the recorder stored in the bag (``/labelbot/record/config``), or None."""
     reader = _reader(bag_folder(bag))
     try:
@@ -97,7 +97,7 @@ def replay_config(bag: str | pathlib.Path, config_file: str | None, out: str | p
     if config_file:
         raw: dict = _raw_of(load_config(config_file))
     else:
-        raw = recorded_config(bag) or {}
+        raw = bag_config(bag) or {}
     raw = {k: v for k, v in raw.items() if k not in ("zenoh", "record", "ros2", "foxglove", "screen")}
     for kind in ("camera", "hands", "speech", "slam", "base"):
         section = dict(raw.get(kind, {}))
@@ -252,6 +252,8 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
                 say(f"labelbot replay: {folder} ({(t1 - t0) / 1e9:.1f} s recorded) into {cfg.dataset.root_path}")
                 count = _publish_all(stream, attachments, bag_bus, clock, pacer, realtime, t0, wall0)
                 pacer.wait_released()
+                if realtime:
+                    time.sleep(max(0.0, wall0 + (t1 - t0) / 1e9 - time.monotonic()))
                 advance(clock, t1)     # to the bag's end: what the service did after its last input
                 _settle(node, pacer)
             finally:
