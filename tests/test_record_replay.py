@@ -126,7 +126,7 @@ def test_the_recorder_counts_what_does_not_fit_its_queue(tmp_path, caplog):
     cfg = parse_config({"zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]}, "record": {"queue_mb": 1}})
     depth = np.full((720, 1280), 1000, np.uint16)      # 1.8 MB: more than the whole queue
     with Bus(cfg) as service_bus, Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_bus.endpoints,
-                                      connect_timeout_s=2.0) as robot_bus:
+                                      connect_timeout_s=2.0, block=True) as robot_bus:   # zenoh must not drop them
         recorder = Recorder(cfg, service_bus, path=tmp_path / "bag").start()
         assert robot_bus.wait_matched("camera_depth", 5.0) and robot_bus.wait_matched("hands", 5.0)
         with caplog.at_level(logging.WARNING, logger="labelbot.record"):
