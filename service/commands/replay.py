@@ -29,8 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="publish each message at its recorded time (default: as fast as the service takes them)")
     parser.add_argument("--compare", metavar="SESSION", help="a session folder to compare the replayed labels with "
                         "(e.g. the recorded session)")
-    parser.add_argument("--tolerance-m", type=float, default=1e-6,
-                        help="with --compare: the largest corner difference that counts as equal, metres")
+    parser.add_argument("--tolerance-m", type=float, default=1e-3,
+                        help="with --compare: the largest corner difference that counts as equal, metres; 2D "
+                        "boxes get 1000 times that in pixels (docs/record.md: why it is not 0)")
     parser.add_argument("--stall-s", type=float, default=60.0,
                         help="fail when the service has not handled a message for this long (default: 60)")
     parser.add_argument("--quiet", action="store_true", help="print only the result")

@@ -369,7 +369,7 @@ def _settle(node: Any, pacer: ReplayPacer) -> None:
     pacer.wait_released()
 
 
-def compare_sessions(recorded: str | pathlib.Path, replayed: str | pathlib.Path, tol_m: float = 1e-6) -> list[str]:
+def compare_sessions(recorded: str | pathlib.Path, replayed: str | pathlib.Path, tol_m: float = 1e-3) -> list[str]:
     """The differences between two sessions' labels (empty: the same): the same views in the same
     order, the same objects in each, every corner (world and camera) within ``tol_m`` and every 2D
     box within ``tol_m * 1000`` px."""
