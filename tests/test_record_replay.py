@@ -239,3 +239,15 @@ def test_a_live_run_records_its_in_process_drivers_and_replays_to_the_same_state
     import re
     recorded_s, wall_s = map(float, re.search(r"\(([\d.]+) s recorded\) in ([\d.]+) s", run.stdout).groups())
     assert wall_s >= recorded_s - 0.2
+
+
+def test_run_refuses_a_bag_folder_that_exists_in_one_line(tmp_path, data_dir):
+    import service_util as su_run
+
+    (tmp_path / "bag").mkdir()
+    cfg = su_run.replay_config(tmp_path, data_dir, f"ex{free_port()}", free_port(),
+                               extra=f'[record]\npath = "{(tmp_path / "bag").as_posix()}"\n')
+    run = subprocess.run([str(BIN), "run", "--config", str(cfg), "--record", "--log-level", "warning"],
+                         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert run.returncode == 2, run.stderr
+    assert "[record] path: cannot write a bag in" in run.stderr and "Traceback" not in run.stderr

@@ -201,10 +201,10 @@ class Recorder:
     def start(self) -> "Recorder":
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 
-        writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        if self.cfg.record.compression == "zstd":
-            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         try:
+            writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+            if self.cfg.record.compression == "zstd":
+                writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
             writer.open()
         except (WriterError, OSError) as exc:
             raise RecordError(f"[record] path: cannot write a bag in {self.path}: {exc}") from None
