@@ -70,7 +70,9 @@ def test_a_recorded_demo_session_replays_to_the_same_labels(tmp_path):
     pointing = [s for s in depth if t_p0 + 100_000_000 <= s <= t_valid]
     gaps = np.diff(pointing)
     assert len(pointing) > 100 and gaps.max() <= 1.5 * np.median(gaps)   # not one frame left out
-    assert np.diff(depth).max() <= 1_000_000_000 // 2 + 1_000_000        # elsewhere low_rate_hz = 2
+    # elsewhere low_rate_hz = 2: no gap longer than 0.5 s, or the camera's own (2 fps while driving,
+    # which at the scene's 15 fps is every 8th frame: 0.533 s)
+    assert np.diff(depth).max() <= 1_000_000_000 // 2 + 1_000_000_000 // 15 + 1_000_000
 
     out = tmp_path / "replay"
     run = subprocess.run([str(BIN), "replay", str(bag), "--out", str(out), "--compare", str(result.session_dir)],
