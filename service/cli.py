@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "objects": ("objects", "list the objects the robot knows in its map; remove or rename one"),
     "repair": ("repair", "tidy a session a crash left behind: remove temp leftovers, adopt complete views"),
     "relabel": ("relabel", "relabel a session from a corrected SLAM trajectory (or undo the last relabel)"),
+    "replay": ("replay", "run the service offline on a recorded session (rosbag2, MCAP) and write a new dataset"),
 }
 
 

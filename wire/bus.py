@@ -227,8 +227,11 @@ class Bus:
     """
 
     def __init__(self, cfg: BusSettings | None = None, listen: Sequence[str] | None = None,
-                 connect: Sequence[str] | None = None, connect_timeout_s: float = 1.0) -> None:
+                 connect: Sequence[str] | None = None, connect_timeout_s: float = 1.0, block: bool = False) -> None:
         self.cfg: BusSettings = cfg or DefaultBusSettings()
+        # block: a publication waits while the transmission queue is full (zenoh's BLOCK congestion
+        # control) instead of being dropped; for a publisher whose every message must arrive (a replay)
+        self._block = block
         self.keys: Keys = self.cfg.key_map()
         self.endpoints: tuple[str, ...] = resolve_endpoints(
             self.cfg.zenoh.listen_endpoints if listen is None else listen)
@@ -295,14 +298,35 @@ class Bus:
         return path
 
     # publish / subscribe
-    def publish(self, role: str, payload: bytes, encoding: str = CDR, attachment: bytes | None = None) -> None:
-        import zenoh
+    def _publisher(self, role: str) -> zenoh.Publisher:
         with self._lock:
             pub = self._publishers.get(role)
             if pub is None:
-                pub = self.session.declare_publisher(self.keys.key(role))
+                if self._block:
+                    import zenoh
+                    pub = self.session.declare_publisher(self.keys.key(role),
+                                                         congestion_control=zenoh.CongestionControl.BLOCK)
+                else:
+                    pub = self.session.declare_publisher(self.keys.key(role))
                 self._publishers[role] = pub
                 self._declared.append(pub)
+        return pub
+
+    def wait_matched(self, role: str, timeout_s: float) -> bool:
+        """Declares the role's publisher and waits until it knows a subscriber (a fresh publisher's
+        first messages can go nowhere before that); False after ``timeout_s`` without one."""
+        pub = self._publisher(role)
+        deadline = time.monotonic() + timeout_s
+        # zenoh returns a MatchingStatus (its stubs say bool): both are read here
+        while not bool(getattr(pub.matching_status, "matching", pub.matching_status)):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    def publish(self, role: str, payload: bytes, encoding: str = CDR, attachment: bytes | None = None) -> None:
+        import zenoh
+        pub = self._publisher(role)
         if attachment is None:
             pub.put(payload, encoding=zenoh.Encoding(encoding))
         else:

@@ -61,7 +61,8 @@ class ServiceNode:
     """
 
     def __init__(self, cfg: Config, bus: Bus, drivers: dict[str, Any], settings: ServiceSettings | None = None,
-                 clock: Callable[[], int] = time.time_ns, pacer: Pacer | None = None):
+                 clock: Callable[[], int] = time.time_ns, pacer: Pacer | None = None,
+                 record_stops: list | None = None):
         self.cfg = cfg
         self.bus = bus
         self.hold_s = float(cfg.dialog.get("hold_s", 1.0))
@@ -71,6 +72,11 @@ class ServiceNode:
             from labelbot.service.runtime.foxglove_live import LiveInputs, tap_in_process
             self._live_inputs = LiveInputs()
             drivers = tap_in_process(drivers, self._live_inputs)
+        self.recorder: Any = None    # the session's bag ([record] enabled)
+        if cfg.record.enabled:       # it records the bus and what the in-process drivers deliver
+            from labelbot.service.runtime.recorder import Recorder, tap_drivers
+            self.recorder = Recorder(cfg, bus, clock=clock, stops=record_stops)
+            drivers = tap_drivers(drivers, self.recorder)
         self.service = LabelingService(settings or settings_from_config(cfg), camera=drivers["camera"],
                                        speech=drivers["speech"], slam=drivers["slam"], base=drivers.get("base"),
                                        hands=drivers.get("hands"), tracker=drivers.get("tracker"),
@@ -86,6 +92,8 @@ class ServiceNode:
         if self.cfg.relabel.live:     # subscribed before the service's drivers start
             from labelbot.service.runtime.live_relabel import LiveRelabel, settings_for
             self.relabel = LiveRelabel(self.bus, settings_for(self.cfg, self.service.settings)).start()
+        if self.recorder is not None:   # first: the bag holds every message the service sees
+            self.recorder.start()
         self.service.start()
         s = self.service
         self._remote = RemoteControl(self.bus, {
@@ -165,6 +173,8 @@ class ServiceNode:
         if self.relabel is not None:
             self.relabel.stop()
             self.relabel = None
+        if self.recorder is not None:
+            self.recorder.stop()
 
     def wait(self, timeout_s: float | None = None) -> bool:
         return self.service.wait(timeout_s)
