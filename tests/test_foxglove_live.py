@@ -254,7 +254,8 @@ def test_an_in_process_tracker_shows_its_hands_on_the_image(data_dir):
     import numpy as np
 
     from labelbot.drivers.hands import MediaPipeHandTracker
-    from labelbot.service.runtime.foxglove_live import LiveInputs, TappedTracker, image_annotations, tap_in_process
+    from labelbot.service.runtime.foxglove_live import LiveInputs, image_annotations, tap_in_process
+    from labelbot.service.runtime.taps import TappedTracker
     from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
     rgb = cv2.imread(str(data_dir / "hand_gestures" / "two_hands_palm_and_fist.jpg"))[:, :, ::-1].copy()

@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from labelbot.drivers.interfaces import Camera, HandTracker, Sink
 from labelbot.service.dataset.export.mcap import TOPICS as MCAP_TOPICS
 from labelbot.service.runtime.config import Config
 from labelbot.wire import messages as msg
@@ -232,69 +231,11 @@ def cloud_bytes(color_rgb: np.ndarray | None, depth_mm: np.ndarray, intr: Camera
     return packed.tobytes(), len(pts)
 
 
-class TappedCamera(Camera):
-    """An in-process camera whose frames the live server sees too (its frames never cross the bus)."""
-
-    def __init__(self, inner: Camera, tap: Callable[[RGBDFrame], None]) -> None:
-        self.inner, self._tap = inner, tap
-        self.kind, self.remote = inner.kind, inner.remote
-
-    def start(self, sink: Sink[RGBDFrame]) -> None:
-        def both(frame: RGBDFrame) -> None:
-            try:
-                self._tap(frame)
-            except Exception:  # noqa: BLE001 - the viewer must never stop the camera
-                log.exception("Foxglove live: the camera tap failed")
-            sink(frame)
-        self.inner.start(both)
-
-    def stop(self) -> None:
-        self.inner.stop()
-
-    @property
-    def intrinsics(self) -> CameraIntrinsics:
-        return self.inner.intrinsics
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "inner":
-            raise AttributeError(name)
-        return getattr(self.inner, name)
-
-
-class TappedTracker(HandTracker):
-    """An in-process hand tracker whose hands the live server sees too."""
-
-    def __init__(self, inner: HandTracker, tap: Callable[[HandsObservation], None]) -> None:
-        self.inner, self._tap = inner, tap
-
-    def detect(self, color_rgb, stamp_ns: int, frame_seq: int = 0) -> HandsObservation:
-        obs = self.inner.detect(color_rgb, stamp_ns, frame_seq)
-        try:
-            self._tap(obs)
-        except Exception:  # noqa: BLE001 - the viewer must never stop the hands
-            log.exception("Foxglove live: the hands tap failed")
-        return obs
-
-    def close(self) -> None:
-        self.inner.close()
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "inner":
-            raise AttributeError(name)
-        return getattr(self.inner, name)
-
-
 def tap_in_process(drivers: dict[str, Any], inputs: LiveInputs) -> dict[str, Any]:
     """The drivers with an in-process camera and hand tracker tapped into ``inputs`` (remote ones come
     over the bus, where the live server listens anyway)."""
-    out = dict(drivers)
-    camera = drivers.get("camera")
-    if isinstance(camera, Camera) and not camera.remote:
-        out["camera"] = TappedCamera(camera, inputs.add_frame)
-    tracker = drivers.get("tracker")
-    if isinstance(tracker, HandTracker):
-        out["tracker"] = TappedTracker(tracker, inputs.add_hands)
-    return out
+    from labelbot.service.runtime.taps import tap_drivers
+    return tap_drivers(drivers, camera=inputs.add_frame, hands=inputs.add_hands)
 
 
 class FoxgloveLive:

@@ -35,13 +35,11 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from labelbot.drivers.interfaces import Camera, HandTracker, Speech
 from labelbot.service.runtime.config import SECTIONS, Config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.keys import DEFAULT_KEYS
 from labelbot.wire.ros_msgs import STRING, string_to_cdr
-from labelbot.wire.types import CameraIntrinsics, HandsObservation
 
 log = logging.getLogger("labelbot.record")
 
@@ -364,61 +362,10 @@ class Recorder:
         raise msg.MessageError(f"no recording for in-process {kind} messages")
 
 
-class _Tapped:
-    """An in-process driver whose messages also go to the recorder (``Recorder.offer``, which
-    never blocks); everything else is the wrapped driver's."""
-
-    def __init__(self, driver: Any, kind: str, recorder: Recorder) -> None:
-        self._driver, self._kind, self._recorder = driver, kind, recorder
-
-    def start(self, sink: Callable[[Any], None]) -> None:
-        def tapped(message: Any) -> None:
-            self._recorder.offer(self._kind, message)
-            sink(message)
-        self._driver.start(tapped)
-
-    def stop(self) -> None:
-        self._driver.stop()
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._driver, name)
-
-
-class _TappedCamera(_Tapped, Camera):
-    @property
-    def intrinsics(self) -> CameraIntrinsics:
-        return self._driver.intrinsics
-
-
-class _TappedSpeech(_Tapped, Speech):
-    pass
-
-
-class _TappedTracker(HandTracker):
-    def __init__(self, tracker: HandTracker, recorder: Recorder) -> None:
-        self._tracker, self._recorder = tracker, recorder
-
-    def detect(self, color_rgb: Any, stamp_ns: int, frame_seq: int = 0) -> HandsObservation:
-        obs = self._tracker.detect(color_rgb, stamp_ns, frame_seq)
-        self._recorder.offer("hands", obs)
-        return obs
-
-    def close(self) -> None:
-        self._tracker.close()
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._tracker, name)
-
-
 def tap_drivers(drivers: dict[str, Any], recorder: Recorder) -> dict[str, Any]:
     """The service's drivers with the in-process ones (camera, hand tracker, speech) also feeding
-    the recorder; drivers fed over the bus are recorded from the bus."""
-    out = dict(drivers)
-    camera, speech, tracker = drivers.get("camera"), drivers.get("speech"), drivers.get("tracker")
-    if camera is not None and not camera.remote:
-        out["camera"] = _TappedCamera(camera, "camera", recorder)
-    if speech is not None and not speech.remote:
-        out["speech"] = _TappedSpeech(speech, "speech", recorder)
-    if tracker is not None:
-        out["tracker"] = _TappedTracker(tracker, recorder)
-    return out
+    the recorder (``Recorder.offer`` never blocks); drivers fed over the bus are recorded from the bus."""
+    from labelbot.service.runtime import taps
+    return taps.tap_drivers(drivers, camera=lambda frame: recorder.offer("camera", frame),
+                            speech=lambda utterance: recorder.offer("speech", utterance),
+                            hands=lambda obs: recorder.offer("hands", obs))
