@@ -372,11 +372,14 @@ def _settle(node: Any, pacer: ReplayPacer) -> None:
 def compare_sessions(recorded: str | pathlib.Path, replayed: str | pathlib.Path, tol_m: float = 1e-3) -> list[str]:
     """The differences between two sessions' labels (empty: the same): the same views in the same
     order, the same objects in each, every corner (world and camera) within ``tol_m`` and every 2D
-    box within ``tol_m * 1000`` px."""
+    box within ``tol_m * 1000`` px. Each side is taken as the service wrote it during its scan (before
+    any relabel revision: a relabel from a corrected trajectory is a later step, not the session)."""
     import numpy as np
 
+    from labelbot.service.dataset.revisions import original_session
     from labelbot.service.dataset.session import load_session
-    a, b = load_session(pathlib.Path(recorded)), load_session(pathlib.Path(replayed))
+    a = original_session(load_session(pathlib.Path(recorded)))
+    b = original_session(load_session(pathlib.Path(replayed)))
     out: list[str] = []
     if len(a.views) != len(b.views):
         out.append(f"{len(a.views)} views recorded, {len(b.views)} replayed")
