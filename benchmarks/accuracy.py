@@ -129,7 +129,7 @@ def plan(quick: bool, scale: float, short: bool = False) -> list[dict]:
     for k in (2.0,) if short else (0.0, 0.5, 2.0):
         runs.append(dict(group="sweep", scene="paper_workspace", seed=0, method="default",
                          overrides={"camera": cam, "slam": slam_scaled(k)}, sweep=f"slam {k:g}x"))
-    for k in () if short else (0.0, 3.0):
+    for k in () if short else (0.0, 2.0, 3.0):
         runs.append(dict(group="sweep", scene="paper_workspace", seed=0, method="default",
                          overrides={"camera": {**cam, "depth_noise": depth_scaled(k)}}, sweep=f"depth {k:g}x"))
     for name in SHORT_OBJECTS if short else PAPER_OBJECTS:
@@ -158,9 +158,7 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
     """Runs one demo session and measures it (in its own process)."""
     import logging
     logging.disable(logging.WARNING)
-    from labelbot.service.dataset.session import load_session
     from labelbot.service.demo.run import run_demo
-    from labelbot.service.geometry.cuboid import fit
     from labelbot.service.runtime import node as app
     original = app.settings_from_config
 
@@ -174,13 +172,20 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
     t0 = time.monotonic()
     res = run_demo(spec["scene"], spec["seed"], out, spec["method"], spec["overrides"], progress=None)
     wall = time.monotonic() - t0
+    return measure(spec, out, pathlib.Path(res.session_dir), refine, wall)
+
+
+def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bool, wall: float) -> dict:
+    """The figures of one finished run from its saved session, truth and report (no demo)."""
+    from labelbot.service.dataset.session import load_session
+    from labelbot.service.geometry.cuboid import fit
     truth = json.loads((out / "sim_truth.json").read_text())
-    session = load_session(res.session_dir)
-    rep = res.report["objects"][0]
+    session = load_session(session_dir)
+    rep = json.loads((out / "report.json").read_text())["objects"][0]
     obj = session.objects[0]
     t_obj = next(o for o in truth["objects"] if o["name"] == truth["target"])
     T_wo_true, dims_true = np.asarray(t_obj["T_world_object"]), np.asarray(t_obj["dimensions_m"])
-    details = json.loads((pathlib.Path(res.session_dir) / "objects" / f"{obj.id}.json").read_text())
+    details = json.loads((session_dir / "objects" / f"{obj.id}.json").read_text())
     # the other method's box from the same confirmed points
     pts = {k: np.asarray(v, float) for k, v in details["feature_points"].items()}
     T_wc_label = np.asarray(details["T_world_camera_at_label"], float)
@@ -190,6 +195,12 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
         dims[m] = np.abs(np.sort(np.asarray(cub.dimensions_m, float)) - np.sort(dims_true)).tolist()
         boxes[m] = (T_wc_label @ np.asarray(cub.T_frame_object, float), np.asarray(cub.dimensions_m, float))
     views_true = {v["id"]: v for v in truth["views"]}
+    fused, fused_s = None, None
+    if refine and spec["method"] == "default":
+        from labelbot.service.dataset.fused_box import fused_final_box
+        t1 = time.process_time()
+        fused = fused_final_box(session, obj.id)
+        fused_s = time.process_time() - t1
     rec = details.get("refinement", {})
     views = []
     for v, rv in zip(session.views, rep["views"]):
@@ -207,11 +218,27 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
             # has no refinement): exactly what a session with that method would label
             other = "paper" if spec["method"] == "default" else "default"
             entry[other] = _view_metrics(T_wc_est, *boxes[other], T_wc_true, T_wo_true, dims_true, session.camera)
+        if fused is not None:
+            # the view relabeled with the box refit from every view (in memory; a relabel would write it)
+            label = next(o for o in v.labels()["objects"] if o["id"] == obj.id)
+            T_wo_view = np.asarray(v.T_world_camera, float) @ np.asarray(label["T_camera_object"], float)
+            entry["fused"] = _view_metrics(v.T_world_camera, T_wo_view @ fused.box.snap.T_prior_snapped,
+                                           fused.box.dimensions_m, T_wc_true, T_wo_true, dims_true, session.camera)
         views.append(entry)
-    return {"spec": spec, "refine": refine, "wall_s": wall, "views": views,
-            "pointing_m": (rep.get("pointing_error_m") or {}).get("mean_norm_m"),
+    pe = rep.get("pointing_error_m") or {}
+    return {"spec": spec, "refine": refine, "wall_s": wall, "views": views, "out": str(out),
+            "session_dir": str(session_dir),
+            "pointing_m": pe.get("mean_norm_m"), "pointing_axes_m": pe.get("mean_abs_xyz_m"),
+            "fused_s": fused_s, "fused": None if fused is None else fused.box.snap.to_json(),
+            "fused_views": None if fused is None else len(fused.view_ids),
+            "dimension_error_fused_m": None if fused is None else
+            np.abs(np.sort(fused.box.dimensions_m) - np.sort(dims_true)).tolist(),
             "dimension_error_m": np.abs(rep["dimension_error_m"]).tolist(),
             "dimension_error_by_method_m": dims}
+
+
+def _remeasure(r: dict) -> dict:
+    return measure(r["spec"], pathlib.Path(r["out"]), pathlib.Path(r["session_dir"]), r["refine"], r["wall_s"])
 
 
 def _mean(xs):
@@ -228,8 +255,38 @@ def _m(views: list[dict], which: str, key: str) -> float:
 
 
 def _triple(views: list[dict], key: str, scale: float = 1.0, fmt: str = ".3f") -> str:
-    """paper / default without refinement / default with it (the saved labels)."""
-    return " / ".join(format(scale * _m(views, w, key), fmt) for w in ("paper", "off", "on"))
+    """paper / default without refinement / default with it (the saved labels) / relabeled with
+    the box refit from every view (when the run has it)."""
+    kinds = ("paper", "off", "on", "fused") if any("fused" in v for v in views) else ("paper", "off", "on")
+    return " / ".join(format(scale * _m(views, w, key), fmt) for w in kinds)
+
+
+def _med(views: list[dict], which: str, key: str, scale: float = 1.0) -> float:
+    xs = [scale * v[which][key] for v in views if which in v and v[which][key] is not None]
+    return float(np.median(xs)) if xs else float("nan")
+
+
+TARGETS = {"corner_m": 0.010, "dimension_m": 0.010, "iou_2d": 0.9, "pointing_axis_m": 0.0075}
+
+
+def target_rows(label: str, rs: list[dict]) -> str:
+    """One row of the issue-14 targets: medians over the later views of the runs ``rs``."""
+    v = [x for r in rs for x in _later(r)]
+    axes = [r["pointing_axes_m"] for r in rs if r.get("pointing_axes_m")]
+    ax = np.max(axes, axis=0) * 100 if axes else [np.nan] * 3
+    on_dim = max((max(r["dimension_error_by_method_m"]["default"]) for r in rs), default=np.nan)
+    fu = [max(r["dimension_error_fused_m"]) for r in rs if r.get("dimension_error_fused_m")]
+    fu_dim = max(fu) if fu else np.nan
+
+    def mark(x: float, limit: float, above: bool = False) -> str:
+        ok = x >= limit if above else x <= limit
+        return f"**{x:.2f}**" if ok else f"{x:.2f}"
+    return (f"| {label} | {ax[0]:.2f} / {ax[1]:.2f} / {ax[2]:.2f} | {100 * on_dim:.2f} / "
+            f"{mark(100 * fu_dim, 100 * TARGETS['dimension_m'])} | {_med(v, 'on', 'corner_error_m', 100):.2f} / "
+            f"{mark(_med(v, 'fused', 'corner_error_m', 100), 100 * TARGETS['corner_m'])} | "
+            f"{_med(v, 'on', 'iou_2d'):.3f} / {mark(_med(v, 'fused', 'iou_2d'), TARGETS['iou_2d'], True)} | "
+            f"{_med(v, 'on', 'iou_3d'):.3f} / {_med(v, 'fused', 'iou_3d'):.3f} | "
+            f"{sum(r.get('fused_views') or 0 for r in rs)}/{sum(len(r['views']) for r in rs)} |")
 
 
 def tables(results: list[dict]) -> str:
@@ -309,6 +366,31 @@ def tables(results: list[dict]) -> str:
                  f"{_triple(allv, 'corner_error_m', 100, '.1f')} | {_triple(allv, 'iou_3d')} | {_triple(allv, 'iou_2d')} | "
                  f"{_mean([r['views'][0]['on']['iou_2d'] for r in ob]):.3f} |")
         L.append("")
+    fused_runs = [r for r in runs if r.get("fused")]
+    if fused_runs:
+        L += ["## Issue 14 targets: the box refit from every view (relabeled in memory)", "",
+              "Medians over the later views; each pair is **saved labels / relabeled with the refit box**; "
+              "**bold** meets the target (corner and dimension error ≤ 1.0 cm, 2D IoU ≥ 0.9). Pointing: "
+              "mean |error| per camera axis x / y / z (worst run; target ≤ 0.75 cm). Dimension error: the "
+              "worst of |ΔL|, |ΔW|, |ΔH| over the runs. Views: used in the refit / saved.", "",
+              "| runs | pointing x / y / z cm | dim err cm | corner cm | 2D IoU | 3D IoU | views |",
+              "|---|---|---|---|---|---|---|"]
+        ws_f = [r for r in fused_runs if r["spec"]["group"] == "workspace"]
+        if ws_f:
+            L.append(target_rows(f"paper_workspace, {len(ws_f)} seed(s)", ws_f))
+        for r in sorted((r for r in fused_runs if r["spec"]["group"] == "sweep"), key=lambda r: r["spec"]["sweep"]):
+            L.append(target_rows(f"paper_workspace seed {r['spec']['seed']}, {r['spec']['sweep']}", [r]))
+        names = list(dict.fromkeys(r["spec"]["overrides"]["person"]["target"] for r in fused_runs
+                                   if r["spec"]["group"] == "objects"))
+        for n in names:
+            rs = [r for r in fused_runs if r["spec"]["group"] == "objects"
+                  and r["spec"]["overrides"]["person"]["target"] == n]
+            L.append(target_rows(f"{n}, {len(rs)} seed(s)", rs))
+        cpu = [r["fused_s"] for r in fused_runs if r.get("fused_s") is not None]
+        if cpu:
+            L += ["", f"The refit's CPU time per session (reading the views' depth included): median "
+                  f"{np.median(cpu):.2f} s, max {max(cpu):.2f} s over {len(cpu)} sessions."]
+        L.append("")
     L.append(f"Paper: pointing < {PAPER['pointing_m'] * 100:g} cm (Table 3), dimension error < "
              f"{PAPER['dimension_m'] * 100:g} cm (Fig. 8), SLAM {PAPER['slam_x_m'] * 100:g} / "
              f"{PAPER['slam_z_m'] * 100:g} cm, {PAPER['slam_yaw_deg']:g} deg (Fig. 10).")
@@ -326,9 +408,18 @@ def main(argv=None) -> int:
     ap.add_argument("--report", help="only print tables from this runs.jsonl")
     ap.add_argument("--doc", help="also write the tables as markdown to this file")
     ap.add_argument("--check-off", action="store_true", help="also run seed 0 with refine = false")
+    ap.add_argument("--remeasure", metavar="OUT_JSONL",
+                    help="with --report: measure the saved sessions again and write the runs here ('-': nowhere)")
     args = ap.parse_args(argv)
     if args.report:
         results = [json.loads(line) for line in pathlib.Path(args.report).read_text().splitlines() if line]
+        if args.remeasure:   # the same sessions measured again with the current code (no demo runs)
+            import logging
+            logging.disable(logging.WARNING)
+            with cf.ProcessPoolExecutor(args.workers) as pool:
+                results = list(pool.map(_remeasure, results))
+            if args.remeasure != "-":
+                pathlib.Path(args.remeasure).write_text("".join(json.dumps(r) + "\n" for r in results))
     else:
         out = pathlib.Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
