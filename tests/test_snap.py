@@ -76,12 +76,11 @@ def test_faces_not_seen_stay_where_the_points_put_them():
     pts = np.vstack([_face_points(TRUE_DIMS, T_box, faces=("top", "-y")), _floor(-0.15)])
     taught = np.array([0.40, 0.33, 0.30])
     res = snap_box(pts, taught)
-    # the front (-y) face and the top are measured; +y is not seen and the top's edge stops at the
-    # true face, inside the taught one: the taught +y face stays
-    assert res.faces["-y"] == "points" and res.faces["top"] == "points" and res.faces["+y"] == "prior"
+    # the front (-y) face and the top are measured; +y is not seen: it is where the top ends
+    assert res.faces["-y"] == "points" and res.faces["top"] == "points" and res.faces["+y"] == "edge"
     lo_y = res.T_prior_snapped[1, 3] - res.dimensions_m[1] / 2
     hi_y = res.T_prior_snapped[1, 3] + res.dimensions_m[1] / 2
-    assert abs(lo_y - (-0.15)) < 0.003 and abs(hi_y - taught[1] / 2) < 1e-9
+    assert abs(lo_y - (-0.15)) < 0.003 and abs(hi_y - 0.15) < 0.006
     top = res.T_prior_snapped[2, 3] + res.dimensions_m[2] / 2
     assert abs(top - 0.13) < 0.003 and abs(res.dimensions_m[2] - 0.28) < 0.004
 
@@ -102,6 +101,15 @@ def test_a_cylinder_keeps_its_bounding_cuboid():
     assert np.allclose(res.dimensions_m, [2 * r, 2 * r, hgt], atol=0.006), res.dimensions_m
     assert np.allclose(res.T_prior_snapped[:2, 3], [0.01, -0.01], atol=0.003)
     assert res.yaw_deg == 0.0
+
+
+def test_a_face_nothing_shows_keeps_the_taught_position():
+    # only the front face: no top, no sides across the back
+    pts = np.vstack([_face_points(TRUE_DIMS, np.eye(4), faces=("-y",)), _floor(-0.14)])
+    taught = np.array([0.40, 0.33, 0.28])
+    res = snap_box(pts, taught)
+    assert res.faces["-y"] == "points" and res.faces["+y"] == "prior" and res.faces["top"] == "prior"
+    assert abs(res.T_prior_snapped[1, 3] + res.dimensions_m[1] / 2 - taught[1] / 2) < 1e-3   # not the true 0.15
 
 
 def test_too_few_points_keep_the_taught_box():

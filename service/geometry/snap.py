@@ -34,7 +34,7 @@ import numpy.typing as npt
 
 from labelbot.wire.spatial import apply_T, invert_T, make_T, nearest_rotation, rot_z
 
-FaceSource = Literal["points", "top edge", "extent", "prior"]
+FaceSource = Literal["points", "edge", "extent", "prior"]
 # the faces by (axis, sign): x = length, y = width (object frame)
 SIDES: tuple[tuple[int, int], ...] = ((0, 1), (0, -1), (1, 1), (1, -1))
 
@@ -52,7 +52,7 @@ class SnapSettings:
     min_points: int = 60
     box_resultant: float = 0.6        # side normals at least this aligned (4θ resultant) make a box
     extent_quantile: float = 0.01     # the bounding cuboid's robust extent (cylinder)
-    edge_quantile: float = 0.02       # the top face's edge where a side is not seen
+    edge_quantile: float = 0.02       # the neighbouring faces' edge where a side is not seen
     voxel_m: float = 0.004
     normal_radius_m: float = 0.015
 
@@ -157,6 +157,9 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
     # 3. the sides
     lo_hi = np.array([[-half[0], half[0]], [-half[1], half[1]]])
     body = (q[:, 2] > bottom + s.support_cut_m) & (q[:, 2] <= top + s.max_shift_m)
+    # the top face out to the taught footprint grown by max_shift_m (at the top's height: not a neighbour's)
+    top_wide = (m[:, 2] > s.normal_cos) & (np.abs(q[:, 2] - top) <= s.support_cut_m) \
+        & (np.abs(q[:, 0]) <= half[0] + s.max_shift_m) & (np.abs(q[:, 1]) <= half[1] + s.max_shift_m)
     for axis, sign in SIDES:
         other = 1 - axis
         key = f"{'+' if sign > 0 else '-'}{'xy'[axis]}"
@@ -172,20 +175,20 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
             continue
         on_face = body & (sign * m[:, axis] > s.normal_cos) & (np.abs(q[:, other]) <= half[other]) \
             & (np.abs(q[:, axis] - taught) <= s.max_shift_m)
-        top_pts = up & (sign * q[:, axis] > 0)
         if on_face.sum() >= s.min_face_points:
             lo_hi[axis, (sign + 1) // 2], faces[key] = float(np.median(q[on_face, axis])), "points"
-        elif top_pts.sum() >= s.min_face_points:
-            # the top face reaches this side: its edge, unless it stops short of the taught face
-            # (then the side is hidden, not moved): only an edge beyond the taught face is taken
-            edge = float(sign * np.quantile(sign * q[top_pts, axis], 1 - s.edge_quantile))
-            if sign * (edge - taught) > 0:
-                lo_hi[axis, (sign + 1) // 2], faces[key] = min(edge, taught + s.max_shift_m) if sign > 0 \
-                    else max(edge, taught - s.max_shift_m), "top edge"
-            else:
-                faces[key] = "prior"
-        else:
-            faces[key] = "prior"
+            continue
+        # not seen itself: where the faces next to it end (the top, the two sides across it; a
+        # convex box's face is seen to its far edge), within max_shift_m of the taught face
+        across = body & (np.abs(m[:, other]) > s.normal_cos) & (np.abs(np.abs(q[:, other]) - half[other])
+                                                                 <= s.max_shift_m)
+        nxt = (top_wide | across) & (sign * q[:, axis] > 0) & (sign * (q[:, axis] - taught) <= s.max_shift_m)
+        if nxt.sum() >= s.min_face_points:
+            edge = float(sign * np.quantile(sign * q[nxt, axis], 1 - s.edge_quantile))
+            if abs(edge - taught) <= s.max_shift_m:
+                lo_hi[axis, (sign + 1) // 2], faces[key] = edge, "edge"
+                continue
+        faces[key] = "prior"
     dims = np.array([lo_hi[0, 1] - lo_hi[0, 0], lo_hi[1, 1] - lo_hi[1, 0], top - bottom])
     centre = np.array([lo_hi[0].mean(), lo_hi[1].mean(), (top + bottom) / 2.0])
     if np.any(dims <= 0.005):
