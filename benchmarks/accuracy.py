@@ -222,8 +222,8 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
             # the view relabeled with the box refit from every view (in memory; a relabel would write it)
             label = next(o for o in v.labels()["objects"] if o["id"] == obj.id)
             T_wo_view = np.asarray(v.T_world_camera, float) @ np.asarray(label["T_camera_object"], float)
-            entry["fused"] = _view_metrics(v.T_world_camera, T_wo_view @ fused.box.snap.T_prior_snapped,
-                                           fused.box.dimensions_m, T_wc_true, T_wo_true, dims_true, session.camera)
+            entry["fused"] = _view_metrics(v.T_world_camera, fused.T_world_object_for(T_wo_view),
+                                           fused.dimensions_m, T_wc_true, T_wo_true, dims_true, session.camera)
         views.append(entry)
     pe = rep.get("pointing_error_m") or {}
     return {"spec": spec, "refine": refine, "wall_s": wall, "views": views, "out": str(out),
@@ -231,7 +231,12 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
             "pointing_m": pe.get("mean_norm_m"), "pointing_axes_m": pe.get("mean_abs_xyz_m"),
             "fused_s": fused_s, "fused": None if fused is None else fused.box.snap.to_json(),
             "fused_views": None if fused is None else len(fused.view_ids),
+            "outline": None if fused is None or fused.outline is None else
+            {"views": len(fused.outline.outlines), "reason": fused.outline.reason,
+             "face_shifts_mm": np.round(1000 * fused.outline.face_shifts_m, 2).tolist()},
             "dimension_error_fused_m": None if fused is None else
+            np.abs(np.sort(fused.dimensions_m) - np.sort(dims_true)).tolist(),
+            "dimension_error_depth_fit_m": None if fused is None else
             np.abs(np.sort(fused.box.dimensions_m) - np.sort(dims_true)).tolist(),
             "dimension_error_m": np.abs(rep["dimension_error_m"]).tolist(),
             "dimension_error_by_method_m": dims}
@@ -280,7 +285,8 @@ def target_rows(label: str, rs: list[dict]) -> str:
 
     def mark(x: float, limit: float, above: bool = False) -> str:
         ok = x >= limit if above else x <= limit
-        return f"**{x:.2f}**" if ok else f"{x:.2f}"
+        text = f"{x:.3f}" if above else f"{x:.2f}"
+        return f"**{text}**" if ok else text
     return (f"| {label} | {ax[0]:.2f} / {ax[1]:.2f} / {ax[2]:.2f} | {100 * on_dim:.2f} / "
             f"{mark(100 * fu_dim, 100 * TARGETS['dimension_m'])} | {_med(v, 'on', 'corner_error_m', 100):.2f} / "
             f"{mark(_med(v, 'fused', 'corner_error_m', 100), 100 * TARGETS['corner_m'])} | "

@@ -4,8 +4,10 @@ After the scan, :func:`fused_final_box` reads each view's depth image and the bo
 labeled with (its ``labels.json``), keeps the views whose pose the refinement confirmed (the
 labeling view and the ``refined`` ones of ``objects/<id>.json`` → ``refinement``; every view when
 the session has no refinement records), carries the points near the box into the object frame and
-refits the box once (:func:`labelbot.service.geometry.snap.final_box`). It writes nothing: the
-result is the new box per view, for a relabel of the session.
+refits the box once (:func:`labelbot.service.geometry.snap.final_box`); where the object is small in
+the image its faces are then moved to its colour outlines
+(:func:`labelbot.service.geometry.silhouette.fit_to_outlines`). It writes nothing: the result is the
+new box of every view, for a relabel of the session.
 """
 from __future__ import annotations
 
@@ -16,7 +18,9 @@ import numpy as np
 
 from labelbot.service.dataset.session import DatasetError, Session
 from labelbot.service.geometry.refine import box_cloud
+from labelbot.service.geometry.silhouette import OutlineFit, OutlineSettings, OutlineView, fit_to_outlines
 from labelbot.service.geometry.snap import FinalBox, ObjectView, SnapSettings, final_box
+from labelbot.wire.spatial import invert_T
 
 # the depth points within this of the box (all sides) are read from each view
 READ_MARGIN_M = 0.12
@@ -25,20 +29,33 @@ TRUSTED = ("reference", "refined")
 
 @dataclass
 class SessionFinalBox:
-    """The refit (``box``) and the views it was made from, in the order of ``box.T_world_object_per_view``."""
+    """The refit of one object: ``dimensions_m`` and ``T_object_final`` (the final box frame in the
+    taught object frame); view ``v`` of the session is relabeled with ``T_world_object(v) ·
+    T_object_final`` where ``T_world_object(v)`` is the pose it was labeled with. ``view_ids``: the
+    views whose points made the refit; ``box``: the depth refit; ``outline``: the move to the colour
+    outlines (small objects; None when no view showed it small)."""
 
     object_id: str
     view_ids: list[str]
     box: FinalBox
+    outline: OutlineFit | None
     skipped: dict[str, str]           # view id -> why its points were not used
+    dimensions_m: np.ndarray
+    T_object_final: np.ndarray
+
+    def T_world_object_for(self, T_world_object_labeled: np.ndarray) -> np.ndarray:
+        """The final pose of a view labeled with ``T_world_object_labeled``."""
+        return np.asarray(T_world_object_labeled, float) @ self.T_object_final
 
 
 def _label_entry(labels: dict, object_id: str) -> dict | None:
     return next((o for o in labels.get("objects", []) if o.get("id") == object_id), None)
 
 
-def fused_final_box(session: Session, object_id: str, settings: SnapSettings | None = None) -> SessionFinalBox:
-    """The box of ``object_id`` refit from the views of ``session`` that show it at a trusted pose.
+def fused_final_box(session: Session, object_id: str, settings: SnapSettings | None = None,
+                    outline: OutlineSettings | None = None) -> SessionFinalBox:
+    """The box of ``object_id`` refit from the views of ``session`` that show it at a trusted pose,
+    then, where it is small in the image, moved to its colour outlines.
 
     Raises ``DatasetError`` when the object is not in the session. A view whose depth cannot be
     read or whose box is not in front of the camera is skipped (named in ``skipped``).
@@ -52,7 +69,7 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
     records: dict = {}
     if details_path.is_file():
         records = json.loads(details_path.read_text()).get("refinement", {}) or {}
-    views, ids, skipped = [], [], {}
+    views, ids, skipped, depths = [], [], {}, {}
     for v in session.views:
         rec = records.get(v.id)
         if records and (rec is None or rec.get("used") not in TRUSTED):
@@ -75,4 +92,20 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
             continue
         views.append(ObjectView(pts, np.asarray(v.T_world_camera, float), T_wo))
         ids.append(v.id)
-    return SessionFinalBox(object_id, ids, final_box(views, obj.dimensions_m, settings), skipped)
+        depths[v.id] = depth
+    box = final_box(views, obj.dimensions_m, settings)
+    dims, T_final = box.dimensions_m, box.snap.T_prior_snapped
+    fit: OutlineFit | None = None
+    by_id = {v.id: v for v in session.views}
+    outline_views = []
+    for vid, ov in zip(ids, views):
+        bgr = cv2.imread(str(by_id[vid].color_path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            continue
+        T_cb = invert_T(ov.T_world_camera) @ ov.T_world_object @ T_final
+        outline_views.append(OutlineView(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depths[vid], session.camera, T_cb))
+    if outline_views:
+        fit = fit_to_outlines(outline_views, dims, outline)
+        if not fit.reason:
+            dims, T_final = fit.dimensions_m, T_final @ fit.T_box_fitted
+    return SessionFinalBox(object_id, ids, box, fit, skipped, np.asarray(dims, float), T_final)
