@@ -146,7 +146,7 @@ def _moved(dims: np.ndarray, shifts: np.ndarray) -> tuple[np.ndarray, np.ndarray
     """The box with its −x, +x, −y, +y faces and its top moved outward by ``shifts``: (dims, T_box_new)."""
     mx, px, my, py, top = shifts
     new = dims + np.array([mx + px, my + py, top])
-    return new, make_T(np.eye(3), [(px - mx) / 2.0, (py - my) / 2.0, top / 2.0])
+    return new, make_T(np.eye(3), np.array([(px - mx) / 2.0, (py - my) / 2.0, top / 2.0]))
 
 
 def fit_to_outlines(views: Sequence[OutlineView], dimensions_m: npt.ArrayLike,
