@@ -114,7 +114,26 @@ def object_stops(scene_name: str, target: str, count: int = N_STOPS) -> list[lis
     raise SystemExit(f"no {count} free stops around {target} in {scene_name}")
 
 
-def plan(quick: bool, scale: float, short: bool = False) -> list[dict]:
+def plan(quick: bool, scale: float, short: bool = False, only: dict | None = None) -> list[dict]:
+    """The runs; ``only`` (from --sweeps / --objects / --object-seeds) keeps a subset of them."""
+    runs = _plan(quick, scale, short)
+    if not only:
+        return runs
+    keep = []
+    for r in runs:
+        if r["group"] == "sweep" and only.get("sweeps") is not None and r["sweep"] not in only["sweeps"]:
+            continue
+        if r["group"] == "objects":
+            target = r["overrides"]["person"]["target"]
+            if only.get("objects") is not None and target not in only["objects"]:
+                continue
+            if only.get("object_seeds") is not None and r["seed"] not in only["object_seeds"].get(target, []):
+                continue
+        keep.append(r)
+    return keep
+
+
+def _plan(quick: bool, scale: float, short: bool = False) -> list[dict]:
     cam = {"resolution_scale": scale}
     runs = []
     seeds = [0] if quick else [0, 1] if short else [0, 1, 2]
@@ -414,6 +433,8 @@ def main(argv=None) -> int:
     ap.add_argument("--report", help="only print tables from this runs.jsonl")
     ap.add_argument("--doc", help="also write the tables as markdown to this file")
     ap.add_argument("--check-off", action="store_true", help="also run seed 0 with refine = false")
+    ap.add_argument("--sweeps", help="only these sweep runs, e.g. 'slam 2x,depth 2x' ('' for none)")
+    ap.add_argument("--object-seeds", help="only these object runs: 'SEEDS' for all, or 'name:0,1;name:0'")
     ap.add_argument("--remeasure", metavar="OUT_JSONL",
                     help="with --report: measure the saved sessions again and write the runs here ('-': nowhere)")
     args = ap.parse_args(argv)
@@ -429,7 +450,17 @@ def main(argv=None) -> int:
     else:
         out = pathlib.Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        jobs = [(s, True) for s in plan(args.quick, args.scale, args.short)]
+        only: dict = {}
+        if args.sweeps is not None:
+            only["sweeps"] = [x.strip() for x in args.sweeps.split(",") if x.strip()]
+        if args.object_seeds is not None:   # e.g. "tea_pack:0,1;humidifier:0" or "0" for every object
+            spec_seeds: dict[str, list[int]] = {}
+            for part in args.object_seeds.split(";"):
+                name, _, seeds = part.rpartition(":")
+                for n in ([name] if name else PAPER_OBJECTS):
+                    spec_seeds[n] = [int(x) for x in seeds.split(",")]
+            only["object_seeds"] = spec_seeds
+        jobs = [(s, True) for s in plan(args.quick, args.scale, args.short, only)]
         done = []
         if args.skip_done and (out / "runs.jsonl").exists():
             done = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines() if line]
