@@ -321,7 +321,8 @@ def tables(results: list[dict]) -> str:
     if ws:
         L += ["## Workspace (paper_workspace, 8 stops after the labeling spot), the paper's SLAM and depth noise", "",
               "Per-view figures are means over the 8 later views; each cell is **paper / default without "
-              "refinement / default (the saved labels)**.", "",
+              "refinement / default (the saved labels) / the saved views relabeled with the box refit from every "
+              "view** (the last only where measured).", "",
               "| seed | pointing cm | dim err cm default / paper | corner cm | 3D IoU | 2D IoU | refined views |",
               "|---|---|---|---|---|---|---|"]
         for r in sorted(ws, key=lambda r: r["spec"]["seed"]):
@@ -356,7 +357,7 @@ def tables(results: list[dict]) -> str:
     sw = [r for r in runs if r["spec"]["scene"] == "paper_workspace" and r["spec"]["seed"] == 0
           and r["spec"]["method"] == "default"]
     if len(sw) > 1:
-        L += ["## Sweep (paper_workspace, seed 0; later views; paper / default off / default on)", "",
+        L += ["## Sweep (paper_workspace, seed 0; later views; paper / default off / default on / refit)", "",
               "| noise | mean SLAM err cm | corner cm | 3D IoU | 2D IoU | pointing cm | refined |",
               "|---|---|---|---|---|---|---|"]
         for r in sorted(sw, key=lambda r: (r["spec"]["sweep"].split()[0], float(r["spec"]["sweep"].split()[1][:-1]))):
@@ -370,7 +371,8 @@ def tables(results: list[dict]) -> str:
         names = list(dict.fromkeys(r["spec"]["overrides"]["person"]["target"] for r in ob))
         n_seeds = max(sum(r["spec"]["overrides"]["person"]["target"] == n for r in ob) for n in names)
         L += [f"## The paper's eight objects (paper_objects, 8 stops each, {n_seeds} seed(s) per object)", "",
-              "Means over seeds; per-view figures over the 8 later views, **paper / default off / default on**; "
+              "Means over seeds; per-view figures over the 8 later views, **paper / default off / default on / "
+              "refit**; "
               "view 1 = the labeling view.", "",
               "| object | pointing cm | dim err cm default / paper (max) | corner cm | 3D IoU | 2D IoU | "
               "2D IoU view 1 default |", "|---|---|---|---|---|---|---|"]
