@@ -1,0 +1,64 @@
+"""The final box of a saved session (service/dataset/fused_box.py): a real session written by
+SessionWriter from ray-cast views (tests/scene_util), labeled with a taught box 1-2 cm off."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scene_util as su
+
+from labelbot.service.dataset.fused_box import fused_final_box
+from labelbot.service.dataset.labeling import label_view
+from labelbot.service.dataset.session import DatasetError, SessionWriter, load_session
+from labelbot.service.geometry.cuboid import Cuboid, box_corners
+from labelbot.service.geometry.evaluation import corner_errors
+from labelbot.wire.spatial import apply_T, invert_T, make_T, rot_z
+
+INTR = su.intrinsics(320, 240, 260.0)
+
+
+def _session(tmp_path, records: dict[str, str] | None = None):
+    truth = su.box_on_floor("crate", [0.40, 0.30, 0.28], 1.0, 0.5, np.radians(20.0))
+    T_taught = truth.T_world_object @ make_T(rot_z(np.radians(2.0)), [0.012, -0.009, -0.005])
+    taught = dataclasses.replace(truth, cuboid_world=Cuboid(np.array([0.42, 0.30, 0.29]), T_taught, "default"))
+    poses = []
+    with SessionWriter(tmp_path, INTR, [taught], session_id="s") as w:
+        for k, ang in enumerate(np.radians([0.0, 90.0, 180.0, 270.0])):
+            T_wc = su.camera_pose(1.0 - 1.4 * np.cos(ang), 0.5 - 1.4 * np.sin(ang), 1.0, ang, 0.5)
+            frame = su.render([truth], T_wc, INTR, stamp_ns=k)
+            vid = w.write_view(frame, T_wc, label_view([taught], frame, T_wc))
+            if records:
+                w.record_refinement("crate", vid, {"used": records.get(vid, "refined"), "reason": ""}, T_wc)
+            poses.append(T_wc)
+    return load_session(tmp_path / "s"), truth, taught, poses
+
+
+def _err(T_wc, T_wo, dims, truth) -> float:
+    est = apply_T(invert_T(T_wc) @ T_wo, box_corners(np.eye(4), dims))
+    true = apply_T(invert_T(T_wc) @ truth.T_world_object, box_corners(np.eye(4), truth.dimensions_m))
+    return float(np.mean(corner_errors(est, true)))
+
+
+def test_the_saved_views_give_the_true_box(tmp_path):
+    session, truth, taught, poses = _session(tmp_path)
+    final = fused_final_box(session, "crate")
+    assert final.view_ids == ["000001", "000002", "000003", "000004"] and final.skipped == {}
+    assert np.allclose(final.dimensions_m, truth.dimensions_m, atol=0.004), final.dimensions_m
+    for T_wc in poses:
+        assert _err(T_wc, taught.T_world_object, taught.dimensions_m, truth) > 0.01
+        assert _err(T_wc, final.T_world_object_for(taught.T_world_object), final.dimensions_m, truth) < 0.004
+    assert final.outline is not None and final.outline.outlines == {}   # a large box: the depth decides
+
+
+def test_views_at_the_slam_pose_are_left_out(tmp_path):
+    session, truth, _, _ = _session(tmp_path, {"000001": "reference", "000003": "slam"})
+    final = fused_final_box(session, "crate")
+    assert final.view_ids == ["000001", "000002", "000004"] and set(final.skipped) == {"000003"}
+    assert np.allclose(final.dimensions_m, truth.dimensions_m, atol=0.005)
+
+
+def test_an_unknown_object_is_named(tmp_path):
+    session, *_ = _session(tmp_path)
+    with pytest.raises(DatasetError, match="no object 'mug'"):
+        fused_final_box(session, "mug")
