@@ -96,8 +96,12 @@ def test_a_cylinder_keeps_its_bounding_cuboid():
     pts = np.vstack([side, top]) + RNG.normal(0, 0.002, (len(side) + len(top), 3)) + [0.01, -0.01, 0.0]
     floor = _floor(-hgt / 2)
     floor = floor[np.hypot(floor[:, 0] - 0.01, floor[:, 1] + 0.01) > r]
-    res = snap_box(np.vstack([pts, floor]), [0.23, 0.26, 0.51])
+    # a cart's flat side 2 cm behind it (+x), within the taught box's reach
+    yy, zz = np.meshgrid(np.arange(-0.2, 0.2, 0.005), np.arange(-hgt / 2, hgt / 2, 0.005))
+    cart = np.column_stack([np.full(yy.size, 0.01 + r + 0.02), yy.ravel(), zz.ravel()])
+    res = snap_box(np.vstack([pts, floor, cart]), [0.26, 0.26, 0.51])
     assert res.shape == "bounding", res
+    assert all(res.faces[k] == "circle" for k in ("+x", "-x", "+y", "-y")), res.faces
     assert np.allclose(res.dimensions_m, [2 * r, 2 * r, hgt], atol=0.006), res.dimensions_m
     assert np.allclose(res.T_prior_snapped[:2, 3], [0.01, -0.01], atol=0.003)
     assert res.yaw_deg == 0.0

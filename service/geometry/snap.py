@@ -14,7 +14,8 @@ that box, in its object frame (origin at the box centre, z up), and fits an upri
    or the edge of the top face where the top reaches it.
 
 A shape whose side normals do not gather about four directions (a cylinder) keeps its taught yaw
-and gets its bounding cuboid: the robust extent of its points along the box axes.
+and gets its bounding cuboid: the square around the circle through its side points when they fit
+one (a neighbour's flat face against it does not), else the robust extent of its points.
 
 :func:`fuse_views` carries the object's points of several views into the object frame (each view
 with the box pose it was labeled with), so :func:`final_box` refits once from all sides.
@@ -34,7 +35,7 @@ import numpy.typing as npt
 
 from labelbot.wire.spatial import apply_T, invert_T, make_T, nearest_rotation, rot_z
 
-FaceSource = Literal["points", "edge", "extent", "prior"]
+FaceSource = Literal["points", "edge", "circle", "extent", "prior"]
 # the faces by (axis, sign): x = length, y = width (object frame)
 SIDES: tuple[tuple[int, int], ...] = ((0, 1), (0, -1), (1, 1), (1, -1))
 
@@ -51,7 +52,8 @@ class SnapSettings:
     min_face_points: int = 20
     min_points: int = 60
     box_resultant: float = 0.6        # side normals at least this aligned (4θ resultant) make a box
-    extent_quantile: float = 0.01     # the bounding cuboid's robust extent (cylinder)
+    extent_quantile: float = 0.01     # the bounding cuboid's robust extent (not round, not a box)
+    circle_tolerance_m: float = 0.008  # a round shape's side points within this of its circle
     edge_quantile: float = 0.02       # the neighbouring faces' edge where a side is not seen
     voxel_m: float = 0.004
     normal_radius_m: float = 0.015
@@ -101,6 +103,39 @@ def _support_height(points: np.ndarray, half: np.ndarray, s: SnapSettings) -> fl
     band = np.abs(points[:, 2] + half[2]) <= s.support_band_m
     z = points[outside & ring & band, 2]
     return float(np.median(z)) if len(z) >= s.min_face_points else None
+
+
+def _circle(points: np.ndarray, normals: np.ndarray, half: np.ndarray, s: SnapSettings) -> np.ndarray | None:
+    """``(cx, cy, r)`` of the vertical cylinder through the side points, or None when it does not
+    fit them or lies further than ``max_shift_m`` from the taught box."""
+    xy, n = points[:, :2], normals[:, :2]
+    keep = np.ones(len(xy), bool)
+    c = np.zeros(3)
+    tolerances = (0.03, 0.02, 0.015, s.circle_tolerance_m, s.circle_tolerance_m, s.circle_tolerance_m)
+    for tol in tolerances:
+        if keep.sum() < s.min_face_points:
+            return None
+        A = np.column_stack([xy[keep], np.ones(keep.sum())])
+        b = -(xy[keep] ** 2).sum(axis=1)
+        D, E, F = np.linalg.lstsq(A, b, rcond=None)[0]
+        cx, cy = -D / 2.0, -E / 2.0
+        r2 = cx * cx + cy * cy - F
+        if r2 <= 0:
+            return None
+        c = np.array([cx, cy, math.sqrt(r2)])
+        rel = xy - c[:2]
+        dist = np.linalg.norm(rel, axis=1)
+        radial = np.einsum("ij,ij->i", n, rel) / np.maximum(dist, 1e-9) / np.maximum(np.linalg.norm(n, axis=1), 1e-9)
+        keep = (np.abs(dist - c[2]) <= tol) & (radial > s.normal_cos)
+    if keep.sum() < s.min_face_points:
+        return None
+    # the circle must be seen over an arc (at least 4 bins of 15 deg), not fitted to a flat patch
+    ang = np.degrees(np.arctan2(xy[keep, 1] - c[1], xy[keep, 0] - c[0]))
+    if len(np.unique(np.floor(ang / 15.0))) < 4:
+        return None
+    if np.any(np.abs(c[:2]) + c[2] > half[:2] + s.max_shift_m) or np.any(c[2] < half[:2] - s.max_shift_m):
+        return None
+    return c
 
 
 def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
@@ -157,6 +192,9 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
     # 3. the sides
     lo_hi = np.array([[-half[0], half[0]], [-half[1], half[1]]])
     body = (q[:, 2] > bottom + s.support_cut_m) & (q[:, 2] <= top + s.max_shift_m)
+    # a round shape: the circle through its side points (their normals radial), whose bounding
+    # square is the box; points of a neighbour (a flat face against it) do not fit and are left out
+    circle = _circle(q[body & side], m[body & side], half, s) if shape == "bounding" else None
     # the top face out to the taught footprint grown by max_shift_m (at the top's height: not a neighbour's)
     top_wide = (m[:, 2] > s.normal_cos) & (np.abs(q[:, 2] - top) <= s.support_cut_m) \
         & (np.abs(q[:, 0]) <= half[0] + s.max_shift_m) & (np.abs(q[:, 1]) <= half[1] + s.max_shift_m)
@@ -164,6 +202,10 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
         other = 1 - axis
         key = f"{'+' if sign > 0 else '-'}{'xy'[axis]}"
         taught = sign * half[axis]
+        if shape == "bounding" and circle is not None:
+            lo_hi[axis, (sign + 1) // 2] = circle[axis] + sign * circle[2]
+            faces[key] = "circle"
+            continue
         if shape == "bounding":
             near = body & (np.abs(q[:, other]) <= half[other] + s.max_shift_m) \
                 & (sign * (q[:, axis] - taught) <= s.max_shift_m) & (sign * q[:, axis] > 0)
