@@ -49,7 +49,7 @@ class SnapSettings:
     support_band_m: float = 0.03      # ... within this of the taught bottom
     support_cut_m: float = 0.012      # points this close above the support belong to it
     normal_cos: float = 0.8           # a point belongs to a face when its normal is this close to it
-    min_face_points: int = 20
+    min_face_points: int = 50
     min_points: int = 60
     box_resultant: float = 0.6        # side normals at least this aligned (4θ resultant) make a box
     extent_quantile: float = 0.01     # the bounding cuboid's robust extent (not round, not a box)
