@@ -81,7 +81,9 @@ def test_a_recorded_demo_session_replays_to_the_same_labels(tmp_path):
     assert "labels match" in run.stdout
     replayed = [p for p in out.iterdir() if (p / "dataset.json").is_file()]
     assert len(replayed) == 1
-    a, b = load_session(result.session_dir), load_session(replayed[0])
+    # the labels of the scan (a relabel from the sim's corrected trajectory and the final refit come after it)
+    from labelbot.service.dataset.revisions import original_session
+    a, b = original_session(load_session(result.session_dir)), original_session(load_session(replayed[0]))
     assert [v.stamp_ns for v in a.views] == [v.stamp_ns for v in b.views] and len(a.views) == result.views
     for va, vb in zip(a.views, b.views):
         la, lb = va.labels(), vb.labels()

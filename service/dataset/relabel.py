@@ -343,7 +343,8 @@ def _known_box(session: Session, obj: LabeledObject, taught_in: str, traj: Traje
     return ObjectBox(box.T_world_object, obj.dimensions_m), f"from its teaching session {taught_in}: {why}"
 
 
-def write_relabeled(relabeled: Relabeled, reason: str) -> Revision:
-    """Writes the new labels as one revision of the session (the previous ones kept)."""
+def write_relabeled(relabeled: Relabeled, reason: str, lock_held: bool = False) -> Revision:
+    """Writes the new labels as one revision of the session (the previous ones kept); ``lock_held``:
+    the caller is the session's own open writer."""
     from labelbot.service.dataset.revisions import rewrite_labels
-    return rewrite_labels(relabeled.session.path, relabeled.files(), reason)
+    return rewrite_labels(relabeled.session.path, relabeled.files(), reason, lock_held=lock_held)

@@ -84,17 +84,18 @@ def _ordered(files: Mapping[str, object]) -> list[str]:
 
 
 def rewrite_labels(session_dir: str | os.PathLike, files: Mapping[str, bytes | None], reason: str,
-                   now: _dt.datetime | None = None) -> Revision:
+                   now: _dt.datetime | None = None, lock_held: bool = False) -> Revision:
     """Replaces ``files`` (path relative to the session -> new content, None = remove) as one new
     revision that keeps every previous file; returns it. Raises DatasetError: a running writer holds
     the session or a path is not the session's (nothing changed); the disk filled up while the
     previous files were kept (nothing changed, no revision) or while the new ones were written (the
-    revision is there: :func:`undo_last` restores every file)."""
+    revision is there: :func:`undo_last` restores every file). ``lock_held``: the caller is the
+    session's own open writer (it holds the ``.lock``), as the final refit at the scan's end is."""
     session = pathlib.Path(session_dir)
     if not (session / INDEX).is_file():
         raise DatasetError(f"{session} is not a labelbot session (no {INDEX})")
     targets = {rel: _checked(session, rel) for rel in files}
-    fd = lock_session(session)
+    fd = None if lock_held else lock_session(session)
     try:
         previous = list_revisions(session)
         number = (previous[-1].number if previous else 0) + 1
@@ -126,7 +127,8 @@ def rewrite_labels(session_dir: str | os.PathLike, files: Mapping[str, bytes | N
         _apply(targets, {rel: files[rel] for rel in files})
         return revision
     finally:
-        unlock_session(session, fd)
+        if fd is not None:
+            unlock_session(session, fd)
 
 
 def _apply(targets: Mapping[str, pathlib.Path], contents: Mapping[str, bytes | None]) -> None:

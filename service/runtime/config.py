@@ -90,6 +90,7 @@ class GeometryConfig:
     min_inliers: int = 10             # fingertip samples that must agree for a feature point
     max_spread_m: float = 0.015       # ... within this RMS spread
     refine: bool = True               # refine the box in each view against the object's own points
+    final_refit: bool = True          # at the scan's end: refit the box from every view, relabel (a revision)
     contact: str = "finger"           # the touched point: finger (the finger's radius) | centre | beyond
 
 

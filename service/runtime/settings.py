@@ -39,6 +39,7 @@ class ServiceSettings:
     min_inliers: int = _GEOMETRY.min_inliers
     max_spread_m: float = _GEOMETRY.max_spread_m
     refine: bool = _GEOMETRY.refine           # align the box to the object's own points per view
+    final_refit: bool = _GEOMETRY.final_refit  # with refine: the box refit from every view at the scan's end
     contact: str = _GEOMETRY.contact          # how the touched point is found (geometry.fingertip)
     max_skew_s: float = _SYNC.max_skew_s
     pose_wait_s: float = _SYNC.pose_wait_s    # at a halt: wait this long for a SLAM pose after the frame

@@ -151,10 +151,26 @@ class ViewWriter:
             if session is not None:
                 if job.summary is not None:
                     self._write_summary(session, dict(job.summary, finished=True))
+                if self.settings.refine and self.settings.final_refit:
+                    self._final_refit(session)
                 try:
                     session.close()
                 except Exception:  # noqa: BLE001 - reported; the service goes on
                     log.exception("closing the session failed")
+
+    def _final_refit(self, session: SessionWriter) -> None:
+        """The taught box refit from every saved view, the session relabeled with it (a revision);
+        a failure leaves the scan's labels as they are."""
+        from labelbot.service.dataset.final_refit import refit_session
+        try:
+            result = refit_session(session.path, self.settings.refine, self.settings.margin_m, lock_held=True)
+        except Exception:  # noqa: BLE001 - the scan's labels stand
+            log.exception("the final refit of %s failed; its labels are the scan's", session.path.name)
+            return
+        if result is not None:
+            log.info("final refit of %s from %d views: %s -> %s m (revision %d)", result.object_id,
+                     len(result.views_used), " x ".join(f"{v:.3f}" for v in result.dimensions_before_m),
+                     " x ".join(f"{v:.3f}" for v in result.dimensions_after_m), result.revision.number)
 
     @staticmethod
     def _write_summary(session: SessionWriter, summary: dict) -> None:
