@@ -349,8 +349,26 @@ def _goal_id_of(extra: dict) -> int | None:
     return gid
 
 
-def goal_attachment(goal_id: int | None) -> bytes | None:
-    return None if goal_id is None else json.dumps({"goal_id": int(goal_id)}).encode()
+def goal_attachment(goal_id: int | None, limits: dict[str, float] | None = None) -> bytes | None:
+    if goal_id is None and not limits:
+        return None
+    body: dict = {} if goal_id is None else {"goal_id": int(goal_id)}
+    return json.dumps({**body, **(limits or {})}).encode()
+
+
+GOAL_LIMITS = ("max_speed_mps", "max_yaw_rate_radps")   # optional BaseGoal speed limits, in the attachment
+
+
+def _goal_limits_of(extra: dict) -> dict[str, float]:
+    out = {}
+    for key in GOAL_LIMITS:
+        v = extra.get(key)
+        if v is None:
+            continue
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+            raise MessageError(f"attachment {key} must be a number > 0, got {v!r}")
+        out[key] = float(v)
+    return out
 
 
 def base_goal_to_cdr(goal: BaseGoal, stamp_ns: int, frame_id: str = "map") -> tuple[bytes, bytes | None]:
@@ -359,17 +377,19 @@ def base_goal_to_cdr(goal: BaseGoal, stamp_ns: int, frame_id: str = "map") -> tu
     if not all(math.isfinite(v) for v in vals):
         raise MessageError(f"base goal {vals} is not finite")
     msg = _t(POSE_STAMPED)(header=_header(stamp_ns, frame_id), pose=_pose_msg(_yaw_matrix(*vals)))
-    return _serialize(msg, POSE_STAMPED), goal_attachment(goal.goal_id)
+    limits = {k: float(getattr(goal, k)) for k in GOAL_LIMITS if getattr(goal, k) is not None}
+    return _serialize(msg, POSE_STAMPED), goal_attachment(goal.goal_id, limits)
 
 
 def base_goal_from_cdr(payload: bytes, attachment: bytes | None = None) -> BaseGoal:
     """PoseStamped (+ optional attachment {"goal_id"}) -> BaseGoal; without an id, the stamp in ms is the id."""
     msg = _deserialize(payload, POSE_STAMPED)
     T = _matrix_of(msg.pose)
-    gid = _goal_id_of(_attachment_json(attachment))
+    extra = _attachment_json(attachment)
+    gid = _goal_id_of(extra)
     if gid is None:
         gid = stamp_ns_of(msg.header) // 1_000_000
-    return BaseGoal(goal_id=gid, x_m=float(T[0, 3]), y_m=float(T[1, 3]), yaw_rad=_yaw_of(T))
+    return BaseGoal(goal_id=gid, x_m=float(T[0, 3]), y_m=float(T[1, 3]), yaw_rad=_yaw_of(T), **_goal_limits_of(extra))
 
 
 def odometry_to_cdr(sample: OdometrySample, frame_id: str = "odom",

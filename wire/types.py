@@ -172,12 +172,15 @@ class BaseState:
 
 @dataclass(frozen=True)
 class BaseGoal:
-    """A planar goal for the base in the world frame."""
+    """A planar goal for the base in the world frame, optionally with speed limits for the way there
+    (None: the base's own; continuous capture drives slowly, service/runtime/capture.py)."""
 
     goal_id: int
     x_m: float
     y_m: float
     yaw_rad: float
+    max_speed_mps: float | None = None
+    max_yaw_rate_radps: float | None = None
 
 
 @dataclass(frozen=True)

@@ -92,6 +92,10 @@ class SimBaseModel:
         k = len(self.goals)
         self.goals.append((t_s, goal))
         lin, ang = self.spec.linear_mps, np.radians(self.spec.angular_degps)
+        if goal.max_speed_mps is not None:      # the goal's own limits (continuous capture drives slowly)
+            lin = min(lin, float(goal.max_speed_mps))
+        if goal.max_yaw_rate_radps is not None:
+            ang = min(ang, float(goal.max_yaw_rate_radps))
         lin_a, ang_a = self.spec.linear_accel_mps2, np.radians(self.spec.angular_accel_degps2)
         t = t_s
         dx, dy = goal.x_m - x, goal.y_m - y

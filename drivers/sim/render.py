@@ -622,3 +622,48 @@ class Renderer:
         d[:, 1:] |= m[:, :-1]
         d[:, :-1] |= m[:, 1:]
         return np.flatnonzero(d)
+
+
+# --- motion blur ------------------------------------------------------------------------------------
+
+def exposure_flow_px(depth_mm: np.ndarray, K: np.ndarray, T_cam_start: np.ndarray, T_cam_end: np.ndarray,
+                     step: int = 16) -> tuple[float, float]:
+    """The image motion ``(du, dv)`` in pixels over an exposure: the median, over a grid of pixels with
+    a depth reading, of where each pixel's 3D point (in the frame's camera) projects at the start and
+    at the end of the exposure. ``T_cam_start`` / ``T_cam_end`` map the frame's camera to those cameras
+    (pinhole projection; the lens distortion changes the motion by a few per cent at most)."""
+    z = depth_mm[::step, ::step].astype(np.float64) / 1000.0
+    vs, us = np.nonzero(z > 0)
+    if len(us) == 0:
+        return 0.0, 0.0
+    u, v, zz = us * step, vs * step, z[vs, us]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    p = np.stack([(u - cx) / fx * zz, (v - cy) / fy * zz, zz], axis=1)
+    ends = []
+    for T in (T_cam_start, T_cam_end):
+        q = transform_points(T, p)
+        front = q[:, 2] > 1e-3
+        ends.append((np.where(front, fx * q[:, 0] / np.where(front, q[:, 2], 1) + cx, np.nan),
+                     np.where(front, fy * q[:, 1] / np.where(front, q[:, 2], 1) + cy, np.nan)))
+    du, dv = ends[1][0] - ends[0][0], ends[1][1] - ends[0][1]
+    ok = np.isfinite(du) & np.isfinite(dv)
+    if not ok.any():
+        return 0.0, 0.0
+    return float(np.median(du[ok])), float(np.median(dv[ok]))
+
+
+def motion_blur(color_rgb: np.ndarray, flow_px: tuple[float, float]) -> np.ndarray:
+    """The color image averaged along a straight image motion of ``flow_px`` (du, dv) over the
+    exposure: a line kernel of that length and direction (nothing below half a pixel). Deterministic."""
+    import cv2
+    du, dv = flow_px
+    length = float(np.hypot(du, dv))
+    if length < 0.5:
+        return color_rgb
+    n = int(np.ceil(length)) | 1                  # odd kernel size
+    kernel = np.zeros((n, n), np.float32)
+    c = n // 2
+    for s in np.linspace(-0.5, 0.5, 2 * n + 1):   # a line through the centre, sampled finely
+        kernel[int(round(c + s * dv)), int(round(c + s * du))] += 1.0
+    kernel /= kernel.sum()
+    return cv2.filter2D(color_rgb, -1, kernel, borderType=cv2.BORDER_REFLECT)

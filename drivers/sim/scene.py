@@ -135,6 +135,7 @@ class CameraSpec:
     fps: float = 15.0
     depth_noise: DepthNoiseSpec = field(default_factory=DepthNoiseSpec)
     color_noise: float = 2.0          # std of the sensor noise in 0..255 levels
+    exposure_s: float = 0.02          # color exposure: frames rendered while the base moves are blurred over it
 
 
 @dataclass(frozen=True)
@@ -536,7 +537,8 @@ def _fps(r: _Reader, t: dict) -> float:
 def _read_camera(r: _Reader, t: dict) -> CameraSpec:
     d = DepthNoiseSpec()
     r.only(t, "camera", {"width", "height", "fx", "fy", "cx", "cy", "distortion", "resolution_scale",
-                         "depth_min_m", "depth_max_m", "depth_fov_deg", "fps", "depth_noise", "color_noise"})
+                         "depth_min_m", "depth_max_m", "depth_fov_deg", "fps", "depth_noise", "color_noise",
+                         "exposure_s"})
     k = dict(KINECT_720P)
     for key in ("width", "height"):
         if key in t:
@@ -568,4 +570,5 @@ def _read_camera(r: _Reader, t: dict) -> CameraSpec:
     fov = r.floats(t, "camera.depth_fov_deg", 2, (75.0, 65.0), positive=True)
     return CameraSpec(intrinsics=intr, depth_min_m=dmin, depth_max_m=dmax, depth_fov_deg=fov,
                       fps=_fps(r, t), depth_noise=noise,
-                      color_noise=r.number(t, "camera.color_noise", 2.0, nonneg=True))
+                      color_noise=r.number(t, "camera.color_noise", 2.0, nonneg=True),
+                      exposure_s=r.number(t, "camera.exposure_s", 0.02, nonneg=True, maximum=0.2))

@@ -86,9 +86,24 @@ class SimWorld:
 
     def render(self, t_s: float | None = None) -> RGBDFrame:
         t = self._t(t_s)
-        return self.renderer.render(self.T_world_camera_true(t), stamp_ns=int(round(t * 1e9)),
-                                    seq=self.frame_seq(t), person=self.person.mesh(t),
-                                    body=self.person.body())
+        frame = self.renderer.render(self.T_world_camera_true(t), stamp_ns=int(round(t * 1e9)),
+                                     seq=self.frame_seq(t), person=self.person.mesh(t),
+                                     body=self.person.body())
+        return self._blurred(frame, t)
+
+    def _blurred(self, frame: RGBDFrame, t: float) -> RGBDFrame:
+        """A frame rendered while the base moves, blurred by the camera's motion over the exposure."""
+        exposure = self.scene.camera.exposure_s
+        if exposure <= 0 or self.base.velocity(t) == (0.0, 0.0):
+            return frame
+        from dataclasses import replace
+
+        from labelbot.drivers.sim.geometry import inv_T
+        from labelbot.drivers.sim.render import exposure_flow_px, motion_blur
+        T_w_c = self.T_world_camera_true(t)
+        ends = [inv_T(self.T_world_camera_true(max(t + d, 0.0))) @ T_w_c for d in (-exposure / 2, exposure / 2)]
+        flow = exposure_flow_px(frame.depth_mm, frame.intrinsics.K, *ends)
+        return replace(frame, color_rgb=motion_blur(frame.color_rgb, flow))
 
     def render_truth_ids(self, t_s: float | None = None, with_person: bool = True) -> np.ndarray:
         t = self._t(t_s)

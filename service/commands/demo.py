@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the service also joins the ROS 2 graph as rmw_zenoh does (docs/ros2.md)")
     parser.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
                         help="also serve a live Foxglove WebSocket on 127.0.0.1 (default port 8765; docs/foxglove.md)")
+    parser.add_argument("--capture", choices=("halts", "continuous"), default=None,
+                        help="views at the halts only (the default, as [scan] capture) or also while driving "
+                             "slowly between them (docs/benchmarks.md, continuous capture)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -72,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
     extra: dict = {}
     if args.ros2:
         extra["ros2"] = {"enabled": True}
+    if args.capture is not None:
+        extra["scan"] = {"capture": args.capture}
     if args.foxglove is not None:
         extra["foxglove"] = {"enabled": True, "port": args.foxglove}
         print(f"labelbot demo: Foxglove at ws://127.0.0.1:{args.foxglove}", flush=True)

@@ -628,8 +628,11 @@ class SessionWriter:
             label.object = match[0]
         return view_labels
 
-    def write_view(self, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels: ViewLabels | None = None) -> str:
-        """Save one view; returns its id. ``last_timings`` gets the seconds per stage.
+    def write_view(self, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels: ViewLabels | None = None,
+                   capture: dict | None = None) -> str:
+        """Save one view; returns its id. ``last_timings`` gets the seconds per stage. ``capture``: a
+        view taken while the base moved says how (``{"mode": "moving", ...}``, in labels.json and
+        dataset.json); None is a view taken at a halt (no key, as in sessions before continuous capture).
 
         The view is listed in dataset.json only after all its files are on disk.
         """
@@ -720,6 +723,8 @@ class SessionWriter:
                 "width": self.camera.width, "height": self.camera.height,
                 "objects": [_object_label_entry(lb, T_world_camera) for lb in view_labels.objects],
             }
+            if capture is not None:
+                labels["capture"] = dict(capture)
             if instances is not None:
                 from labelbot.service.dataset.instances import INSTANCES_FILE, mask_entry
                 labels["instances"] = INSTANCES_FILE
@@ -740,6 +745,8 @@ class SessionWriter:
             raise
         entry = {"id": view_id, "T_world_camera": _jsonable(T_world_camera), "stamp_ns": int(frame.stamp_ns),
                  "labels": f"views/{view_id}/labels.json"}
+        if capture is not None:
+            entry["capture"] = dict(capture)
         self._index["views"].append(entry)
         try:
             self._write_index()

@@ -103,6 +103,14 @@ class ScanConfig:
     known_count: int = 3              # a scan of known objects: stops around each chosen object (radius_m away)
     clearance_m: float = 0.35         # ... never nearer than this to any known object's footprint
     area_m: list = field(default_factory=list)   # ... and inside [x_min, y_min, x_max, y_max] (map frame; [] = anywhere)
+    capture: str = "halts"            # halts: a view per stop (the paper) | continuous: also views on the way
+    capture_every_m: float = 0.15     # continuous: a view every this much camera travel ...
+    capture_every_deg: float = 10.0   # ... or this much camera rotation since the last view
+    capture_speed_mps: float = 0.10   # continuous: the base's speed limit between stops
+    capture_yaw_rate_degps: float = 15.0   # ... and its turn rate limit
+    capture_min_sharpness: float = 0.6     # a moving frame's sharpness / the last halt frame's (blur rejection)
+    capture_min_quality: float = 0.5       # the SLAM quality (0..1) a moving frame's pose needs
+    capture_max_truncation: float = 0.5    # a moving view must show an object with at most this of its 2D box cut off
 
 
 @dataclass(frozen=True)
@@ -214,6 +222,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("dataset", "masks"): ("grabcut", "depth", "off"),
     ("camera", "up_from"): ("slam", "tilt", "camera_y"),
     ("scan", "plan"): ("around", "stops"),
+    ("scan", "capture"): ("halts", "continuous"),
     ("ros2", "pose_msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
     ("ros2", "boxes_msgtype"): ("visualization_msgs/msg/MarkerArray", "vision_msgs/msg/Detection3DArray"),
 }
@@ -222,7 +231,9 @@ POSITIVE = {("zenoh", "port"), ("hands", "low_rate_hz"), ("slam", "stale_after_s
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
             ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
             ("screen", "jpeg_quality"), ("screen", "max_fps"), ("foxglove", "port"), ("foxglove", "max_fps"),
-            ("sync", "max_ahead_s"), ("sync", "max_behind_s"), ("scan", "known_count")}
+            ("sync", "max_ahead_s"), ("sync", "max_behind_s"), ("scan", "known_count"),
+            ("scan", "capture_every_m"), ("scan", "capture_every_deg"), ("scan", "capture_speed_mps"),
+            ("scan", "capture_yaw_rate_degps")}
 # list-valued keys: (shape description, checker)
 LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",

@@ -19,6 +19,7 @@ from labelbot.service.runtime.pacer import Pacer
 from labelbot.service.runtime.remote import Refused, RemoteControl
 from labelbot.service.runtime.scan_plan import stops_from_list
 from labelbot.service.runtime.service import LabelingService, ServiceSettings
+from labelbot.service.runtime.settings import capture_settings
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus
 from labelbot.wire.spatial import R_CAMERABASE_OPTICAL
@@ -50,7 +51,8 @@ def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
         stops=stops_from_list(stop_list), plan=plan, plan_count=cfg.scan.count,
         plan_radius_m=cfg.scan.radius_m, known_count=cfg.scan.known_count, clearance_m=cfg.scan.clearance_m,
         scan_area_m=tuple(cfg.scan.area_m),
-        dialog=dict(cfg.dialog), robot=cfg.robot.name, map_id=cfg.dataset.map)
+        dialog=dict(cfg.dialog), robot=cfg.robot.name, map_id=cfg.dataset.map,
+        capture=capture_settings(cfg.scan))
 
 
 class ServiceNode:

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 from labelbot.dialogs import events as ev
 from labelbot.drivers.interfaces import Base, Camera
 from labelbot.drivers.slam import SlamTracker
+from labelbot.service.runtime.capture import ContinuousCapture, MovingCapture
 from labelbot.service.runtime.inbox import FrameBuffer, WriteResult
 from labelbot.service.runtime.pacer import Pacer
 from labelbot.service.runtime.settings import NS, ServiceSettings
@@ -82,6 +83,10 @@ class ScanSchedule:
         # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
         # goal goes out at the capture
         self.halt_timings: list[dict[str, float]] = []
+        # [scan] capture = "continuous": views on the way between stops (service/runtime/capture.py)
+        self._capture = ContinuousCapture(settings.capture, settings.T_camerabase_camera)
+        self._moving_writes: set[int] = set()    # frame stamps of moving views being written
+        self.views_moving = 0                    # this session's moving views saved
 
     def _now_s(self) -> float:
         return self._clock() / NS
@@ -90,6 +95,7 @@ class ScanSchedule:
     def on_base(self, state: BaseState) -> None:
         was_halted = self._base_state is not None and self._base_state.halted
         self._base_state = state
+        self._capture.on_base(state)
         goal = self._goal_sent
         if goal is None or not state.halted or was_halted:
             return
@@ -103,10 +109,14 @@ class ScanSchedule:
         """A new frame or a loop of the worker: try the pending save, if any."""
         if self._pending_save is not None:
             self._try_save()
+        elif self._goal_sent is not None and self._session_id is not None and self.settings.capture.continuous:
+            self._try_moving()
 
     def on_written(self, result: WriteResult) -> None:
         self._writes_pending -= 1
-        if result.view_id is None:
+        if result.frame_stamp_ns in self._moving_writes:
+            self._moving_written(result)
+        elif result.view_id is None:
             self._board.last_error = result.reason
             self.views_failed.append(result.reason or f"stop {result.stop_index}: the view was not saved")
             self._post(ev.SaveFailed(stamp_s=self._now_s(), reason=result.reason or "the view was not saved"))
@@ -156,6 +166,7 @@ class ScanSchedule:
         self._skip = set()
         self._interrupted_goal = self._interrupted_save = None
         self._next_stop = 0
+        self._reset_capture()
         if self.settings.plan == "around":
             from labelbot.service.runtime.scan_plan import plan_around
             self._stops = plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3],
@@ -188,6 +199,7 @@ class ScanSchedule:
         self._skip = {0}                   # no labeling spot: the robot stands wherever it was
         self._interrupted_goal = self._interrupted_save = None
         self._next_stop = 0
+        self._reset_capture()
         self._writer.progress(self.summary())
         self._advance()
 
@@ -210,6 +222,7 @@ class ScanSchedule:
         self._skip = set(saved) | {0}      # the labeling spot is where the person stood, not a stop to drive to
         self._interrupted_goal = self._interrupted_save = None
         self._next_stop = 0
+        self._reset_capture()
         self._writer.progress(self.summary())
         self._advance()
 
@@ -258,7 +271,8 @@ class ScanSchedule:
                 "views_planned": planned, "views_saved": saved,
                 "views_lost": planned - saved, "reached_end": self._next_stop > len(self._stops),
                 "failures": list(self.views_failed), "saved_stops": list(self._saved_stops),
-                "stops": [[g.x_m, g.y_m, g.yaw_rad] for g in self._stops], "finished": False}
+                "stops": [[g.x_m, g.y_m, g.yaw_rad] for g in self._stops], "finished": False,
+                **self._capture_summary()}
 
     # --- a pause and the resume ------------------------------------------------------------------
     def _resume(self) -> None:
@@ -271,7 +285,7 @@ class ScanSchedule:
             log.info("resuming the scan: driving to stop %d again", goal)
             self._goal_sent = goal
             self._pacer.goal_sent(goal)
-            self._base.send_goal(BaseGoal(goal, stop.x_m, stop.y_m, stop.yaw_rad))
+            self._base.send_goal(self._goal(goal, stop))
         elif save is not None:
             log.info("resuming the scan: capturing stop %d again", save)
             now = self._clock()      # the base still stands at the stop: a frame taken after the resume
@@ -299,6 +313,7 @@ class ScanSchedule:
             if p.stop_index > 0:       # stop 0 is the labeling spot: the robot was standing anyway
                 self.halt_timings.append({"settle_s": (p.requested_ns - p.after_ns) / NS,
                                           "capture_s": (self._clock() - p.requested_ns) / NS})
+            self._capture.on_halt_view(frame, pose)
             self._save(p.stop_index, frame, pose)
             return
         if self._clock() > p.deadline_ns:
@@ -329,7 +344,7 @@ class ScanSchedule:
             self._post_after_writes(ev.ScanFinished(stamp_s=self._now_s()))
             return
         goal = stops[self._next_stop - 1]
-        goal = BaseGoal(goal_id=self._next_stop, x_m=goal.x_m, y_m=goal.y_m, yaw_rad=goal.yaw_rad)
+        goal = self._goal(self._next_stop, goal)
         self._goal_sent = goal.goal_id
         self._pacer.goal_sent(goal.goal_id)
         self._base.send_goal(goal)
@@ -342,3 +357,60 @@ class ScanSchedule:
             self._held.append(event)
         else:
             self._post(event)
+
+
+    # --- continuous capture (service/runtime/capture.py) -----------------------------------------
+    def _goal(self, goal_id: int, stop: BaseGoal) -> BaseGoal:
+        """The goal for a stop; while capturing on the way, with the capture's speed limits."""
+        c = self.settings.capture
+        if not c.continuous:
+            return BaseGoal(goal_id, stop.x_m, stop.y_m, stop.yaw_rad)
+        return BaseGoal(goal_id, stop.x_m, stop.y_m, stop.yaw_rad, max_speed_mps=c.speed_mps,
+                        max_yaw_rate_radps=c.yaw_rate_radps)
+
+    def _reset_capture(self) -> None:
+        objects = ([self._object] if self._object is not None else []) + list(self.known)
+        self._capture.reset([(o.T_world_object, o.dimensions_m) for o in objects])
+        self._moving_writes.clear()
+        self.views_moving = 0
+
+    def _capture_summary(self) -> dict:
+        out: dict = {"capture": self.settings.capture.mode}
+        if self.settings.capture.continuous:
+            out["views_moving"] = self.views_moving
+            out["moving_frames"] = self._capture.counts.to_json()
+        return out
+
+    def _try_moving(self) -> None:
+        """While the base drives to the next stop: judge the frames not judged yet, oldest first;
+        a frame waits for a SLAM pose after it (so its pose is interpolated, not the nearest)."""
+        wait_ns = int(self.settings.pose_wait_s * NS)
+        for frame in self._capture.candidates(self._frames.first_after(0)):
+            latest = self._slam.latest
+            if latest is None or not pose_after_is_due(latest.stamp_ns, frame.stamp_ns, self._clock(), wait_ns):
+                return
+            pose, how = self._slam.pose_at(frame.stamp_ns, self.settings.max_skew_s)
+            taken = self._capture.judge(frame, pose, how)
+            if taken is not None:
+                self._save_moving(taken)
+
+    def _save_moving(self, c: MovingCapture) -> None:
+        assert self._session_id is not None and self._goal_sent is not None
+        self._writes_pending += 1
+        self._moving_writes.add(c.frame.stamp_ns)
+        self._writer.write(WriteJob(self._session_id, self._goal_sent, c.frame, c.pose, self._object, self.known,
+                                    capture=c.record()))
+
+    def _moving_written(self, result: WriteResult) -> None:
+        """A moving view's report: counted, never told to the dialog (it waits for its halts' views)."""
+        self._moving_writes.discard(result.frame_stamp_ns)
+        if result.view_id is None:
+            log.info("a moving view was not saved: %s", result.reason)
+            return
+        self.views_moving += 1
+        self._board.views_saved.append(result.view_id)
+        if self._session_id is not None:
+            self._writer.progress(self.summary())
+        if self._on_view_saved is not None:
+            self._on_view_saved(result.view_id, {"stop_index": result.stop_index, "stamp_ns": result.frame_stamp_ns,
+                                                 "capture": "moving"})

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from labelbot.service.runtime.capture import CaptureSettings
 from labelbot.service.runtime.config import (
     CameraConfig,
     DatasetConfig,
@@ -63,3 +64,12 @@ class ServiceSettings:
     dialog: dict = field(default_factory=dict)
     robot: str = RobotConfig().name          # with map_id: whose object map (dataset root/objects-<robot>-<map>.json)
     map_id: str = DatasetConfig().map
+    capture: CaptureSettings = field(default_factory=lambda: capture_settings(_SCAN))   # [scan] capture*
+
+
+def capture_settings(scan: ScanConfig) -> CaptureSettings:
+    """The continuous-capture policy's settings from the ``[scan] capture*`` keys."""
+    return CaptureSettings(mode=scan.capture, every_m=scan.capture_every_m, every_deg=scan.capture_every_deg,
+                           speed_mps=scan.capture_speed_mps, yaw_rate_degps=scan.capture_yaw_rate_degps,
+                           min_sharpness=scan.capture_min_sharpness, min_quality=scan.capture_min_quality,
+                           max_truncation=scan.capture_max_truncation)

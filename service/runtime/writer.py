@@ -54,6 +54,7 @@ class WriteJob:
     pose: SlamPose
     obj: LabeledObject | None                 # the object taught (None: a scan of known objects)
     others: tuple[LabeledObject, ...] = ()    # the other known objects, labeled where seen
+    capture: dict | None = None               # a view taken while moving: how (capture.MovingCapture.record)
 
 
 @dataclass(frozen=True)
@@ -199,7 +200,7 @@ class ViewWriter:
             labels = label_with_known(self._known_refiners, job, obj, T_world_camera, self.settings)
         else:
             labels = label_view([obj], frame, T_world_camera, margin_m=self.settings.margin_m)
-        view_id = writer.write_view(frame, T_world_camera, labels)
+        view_id = writer.write_view(frame, T_world_camera, labels, capture=job.capture)
         log.info("saved view %s at stop %d (%s)", view_id, stop_index,
                  ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in writer.last_timings.items()))
         if refinement is not None:
