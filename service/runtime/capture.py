@@ -12,8 +12,8 @@ and rejected when
   the image with at most ``capture_max_truncation`` of its projected box cut off (the base drives
   turn-drive-turn: on a drive the camera looks along the way, often past the object);
 * **pose uncertainty**: SLAM was not tracking, its quality is below ``capture_min_quality``, or
-  there is no pose on both sides of the stamp (the nearest pose of a moving camera is off by
-  speed × gap, so only an interpolated pose counts);
+  there is no pose on both sides of the stamp within ``[sync] pose_wait_s`` (the nearest pose of a
+  moving camera is off by speed × gap, so only an interpolated pose counts);
 * **motion**: the base moved faster than the capture limits (with a 25 % allowance) at the stamp;
 * **blur**: the frame's sharpness (variance of the Laplacian of its grey image, at a quarter of the
   resolution) is below ``capture_min_sharpness`` × the sharpness of the last frame captured at a

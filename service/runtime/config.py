@@ -104,10 +104,10 @@ class ScanConfig:
     clearance_m: float = 0.35         # ... never nearer than this to any known object's footprint
     area_m: list = field(default_factory=list)   # ... and inside [x_min, y_min, x_max, y_max] (map frame; [] = anywhere)
     capture: str = "halts"            # halts: a view per stop (the paper) | continuous: also views on the way
-    capture_every_m: float = 0.15     # continuous: a view every this much camera travel ...
-    capture_every_deg: float = 10.0   # ... or this much camera rotation since the last view
-    capture_speed_mps: float = 0.10   # continuous: the base's speed limit between stops
-    capture_yaw_rate_degps: float = 15.0   # ... and its turn rate limit
+    capture_every_m: float = 0.10     # continuous: a view every this much camera travel ...
+    capture_every_deg: float = 5.0    # ... or this much camera rotation since the last view
+    capture_speed_mps: float = 0.15   # continuous: the base's speed limit between stops
+    capture_yaw_rate_degps: float = 30.0   # ... and its turn rate limit
     capture_min_sharpness: float = 0.6     # a moving frame's sharpness / the last halt frame's (blur rejection)
     capture_min_quality: float = 0.5       # the SLAM quality (0..1) a moving frame's pose needs
     capture_max_truncation: float = 0.5    # a moving view must show an object with at most this of its 2D box cut off

@@ -389,7 +389,9 @@ class ScanSchedule:
             latest = self._slam.latest
             if latest is None or not pose_after_is_due(latest.stamp_ns, frame.stamp_ns, self._clock(), wait_ns):
                 return
-            pose, how = self._slam.pose_at(frame.stamp_ns, self.settings.max_skew_s)
+            # between the SLAM poses around the frame, up to pose_wait_s away (a 10 Hz SLAM brackets a
+            # frame with poses up to 0.1 s apart; the policy takes interpolated poses only)
+            pose, how = self._slam.pose_at(frame.stamp_ns, max(self.settings.max_skew_s, self.settings.pose_wait_s))
             taken = self._capture.judge(frame, pose, how)
             if taken is not None:
                 self._save_moving(taken)

@@ -1,0 +1,159 @@
+"""Continuous capture against halts-only: labeled views per minute of scan and their 2D IoU.
+
+    python benchmarks/capture.py                                  # paper_workspace, seeds 0 1, half resolution
+    python benchmarks/capture.py --scenes paper_workspace room_objects --seeds 0 1 2 --jobs 2
+    python benchmarks/capture.py --full-resolution
+    python benchmarks/capture.py --blur                          # the simulator's motion blur by speed
+
+Each run is one full `labelbot demo` session (the real service over zenoh, lockstep simulation) with
+``[scan] capture = "halts"`` or ``"continuous"``, on the same scene and seed. Per run:
+
+* scan time: simulated seconds in the dialog's scan and save states (from the scan's first halt,
+  the labeling spot, to done);
+* labeled views: views whose taught object has a 2D box; views per minute = labeled views / scan time;
+* 2D IoU of the taught object's box against the truth (median and mean over the labeled views);
+* moving frames: considered, taken, rejected for blur, motion, pose uncertainty or out of view
+  (the session's scan.json).
+
+The table compares the modes per scene (runs pooled over the seeds) and gives the ratio of
+views per minute and the difference of the median 2D IoU.
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import pathlib
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+
+def one_run(scene: str, seed: int, mode: str, out: pathlib.Path, half: bool) -> dict:
+    from labelbot.service.demo.run import run_demo
+    overrides = {"camera": {"resolution_scale": 0.5}} if half else None
+    r = run_demo(scene, seed=seed, out_dir=out, overrides=overrides, progress=None,
+                 config={"scan": {"capture": mode}}, max_sim_s=1800)
+    obj = r.report["objects"][0]
+    labeled = [v for v in obj["views"] if v["box_2d_px"] is not None]
+    scan = json.loads((r.session_dir / "scan.json").read_text())
+    return {"scene": scene, "seed": seed, "mode": mode, "views": r.views,
+            "labeled": len(labeled), "scan_s": r.phases.get("scan", {}).get("sim_s"),
+            "iou_2d": [v["iou_2d"] for v in labeled], "views_moving": scan.get("views_moving", 0),
+            "moving_frames": scan.get("moving_frames"), "wall_s": round(r.wall_s, 1)}
+
+
+def table(runs: list[dict]) -> str:
+    lines = ["| scene | capture | runs | labeled views | scan time (s) | views / min | 2D IoU median | 2D IoU mean "
+             "| moving frames: taken / blur / motion / pose / out of view |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    summary: dict[tuple[str, str], dict] = {}
+    for scene in dict.fromkeys(r["scene"] for r in runs):
+        for mode in ("halts", "continuous"):
+            rs = [r for r in runs if r["scene"] == scene and r["mode"] == mode]
+            if not rs:
+                continue
+            n = sum(r["labeled"] for r in rs)
+            t = sum(r["scan_s"] for r in rs)
+            iou = np.concatenate([r["iou_2d"] for r in rs]) if n else np.zeros(0)
+            vpm = n / (t / 60.0)
+            summary[(scene, mode)] = {"vpm": vpm, "median": float(np.median(iou)), "mean": float(np.mean(iou))}
+            mf = [r["moving_frames"] for r in rs if r["moving_frames"]]
+            moving = " / ".join(str(sum(m[k] for m in mf)) for k in
+                                ("taken", "rejected_blur", "rejected_motion", "rejected_pose",
+                                 "rejected_out_of_view")) if mf else "-"
+            lines.append(f"| {scene} | {mode} | {len(rs)} | {n} | {t:.1f} | {vpm:.2f} | {np.median(iou):.3f} "
+                         f"| {np.mean(iou):.3f} | {moving} |")
+    lines.append("")
+    for scene in dict.fromkeys(r["scene"] for r in runs):
+        h, c = summary.get((scene, "halts")), summary.get((scene, "continuous"))
+        if h and c:
+            lines.append(f"{scene}: continuous / halts views per minute {c['vpm'] / h['vpm']:.2f}x; "
+                         f"2D IoU median {c['median'] - h['median']:+.3f}, mean {c['mean'] - h['mean']:+.3f}")
+    return "\n".join(lines)
+
+
+def blur_table(scene: str, half: bool) -> str:
+    """The simulator's motion blur: image motion over the exposure and sharpness (capture.sharpness)
+    of a frame rendered while the base turns or drives at a set speed, over the same frame standing."""
+    from labelbot.drivers.sim.geometry import inv_T
+    from labelbot.drivers.sim.render import exposure_flow_px
+    from labelbot.drivers.sim.scene import Scene
+    from labelbot.drivers.sim.world import SimWorld
+    from labelbot.service.runtime.capture import sharpness
+    from labelbot.wire.types import BaseGoal
+    overrides = {"camera": {"resolution_scale": 0.5}} if half else {}
+    sc = Scene.load(scene, overrides)
+    lines = [f"{scene}, exposure {sc.camera.exposure_s * 1000:.0f} ms, {sc.camera.intrinsics.width}x"
+             f"{sc.camera.intrinsics.height}", "| motion | image motion over the exposure (px) | sharpness / standing |",
+             "|---|---|---|"]
+    x, y, yaw = SimWorld(sc, 0).base.pose(0.0)
+    for kind, speed in (("turn", 15.0), ("turn", 30.0), ("turn", 60.0), ("drive", 0.10), ("drive", 0.22)):
+        w = SimWorld(sc, 0)
+        lim = {"max_speed_mps": speed} if kind == "drive" else {"max_yaw_rate_radps": float(np.radians(speed))}
+        goal = (BaseGoal(1, x + 2 * np.cos(yaw), y + 2 * np.sin(yaw), yaw, **lim) if kind == "drive"
+                else BaseGoal(1, x, y, yaw + 1.5, **lim))
+        w.send_goal(goal, 0.0)
+        t = 1.5                                          # past the acceleration at these speeds
+        lin, ang = w.base.velocity(t)
+        frame = w.render(t)
+        T = w.T_world_camera_true(t)
+        e = sc.camera.exposure_s
+        ends = [inv_T(w.T_world_camera_true(t + d)) @ T for d in (-e / 2, e / 2)]
+        du, dv = exposure_flow_px(frame.depth_mm, frame.intrinsics.K, *ends)
+        sharp = w.renderer.render(T, stamp_ns=frame.stamp_ns, seq=frame.seq, person=w.person.mesh(t),
+                                  body=w.person.body())
+        unit = "m/s" if kind == "drive" else "deg/s"
+        lines.append(f"| {kind} {speed:g} {unit} (base at {abs(lin):.2f} m/s, {np.degrees(abs(ang)):.0f} deg/s) "
+                     f"| {np.hypot(du, dv):.1f} | {sharpness(frame.color_rgb) / sharpness(sharp.color_rgb):.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", nargs="+", default=["paper_workspace"])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    ap.add_argument("--jobs", type=int, default=1, help="runs at a time (each is a process)")
+    ap.add_argument("--full-resolution", action="store_true", help="1280x720 (default: half, 640x360)")
+    ap.add_argument("--runs", type=pathlib.Path, help="also write every run as a JSON line here")
+    ap.add_argument("--blur", action="store_true", help="only the simulator's motion blur table")
+    ap.add_argument("--one", nargs=4, metavar=("SCENE", "SEED", "MODE", "OUT"), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    half = not args.full_resolution
+    if args.one:
+        scene, seed, mode, out = args.one
+        print(json.dumps(one_run(scene, int(seed), mode, pathlib.Path(out), half)))
+        return 0
+    if args.blur:
+        for scene in args.scenes:
+            print(blur_table(scene, half))
+        return 0
+    work = pathlib.Path(tempfile.mkdtemp(prefix="capture-bench-"))
+    plan = [(s, seed, m) for s in args.scenes for seed in args.seeds for m in ("halts", "continuous")]
+
+    def run(item) -> dict:
+        scene, seed, mode = item
+        cmd = [sys.executable, __file__, "--one", scene, str(seed), mode, str(work / f"{scene}-{seed}-{mode}")]
+        if not half:
+            cmd.insert(2, "--full-resolution")
+        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            raise RuntimeError(f"{scene} seed {seed} {mode}: {done.stderr.strip().splitlines()[-1:]}")
+        r = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"  {scene} seed {seed} {mode}: {r['labeled']} labeled views in {r['scan_s']:.1f} s of scan "
+              f"({r['wall_s']:.0f} s wall)", flush=True)
+        return r
+
+    with cf.ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        runs = list(pool.map(run, plan))
+    if args.runs:
+        args.runs.write_text("".join(json.dumps(r) + "\n" for r in runs))
+    print(f"{'half' if half else 'full'} resolution, seeds {' '.join(map(str, args.seeds))}")
+    print(table(runs))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
