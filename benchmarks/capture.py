@@ -3,6 +3,7 @@
     python benchmarks/capture.py                                  # paper_workspace, seeds 0 1, half resolution
     python benchmarks/capture.py --scenes paper_workspace room_objects --seeds 0 1 2 --jobs 2
     python benchmarks/capture.py --full-resolution
+    python benchmarks/capture.py --seeds 2 --runs b.jsonl; python benchmarks/capture.py --report a.jsonl b.jsonl
     python benchmarks/capture.py --blur                          # the simulator's motion blur by speed
 
 Each run is one full `labelbot demo` session (the real service over zenoh, lockstep simulation) with
@@ -118,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="runs at a time (each is a process)")
     ap.add_argument("--full-resolution", action="store_true", help="1280x720 (default: half, 640x360)")
     ap.add_argument("--runs", type=pathlib.Path, help="also write every run as a JSON line here")
+    ap.add_argument("--report", nargs="+", type=pathlib.Path, metavar="RUNS",
+                    help="only the table, from runs saved with --runs (pooled)")
     ap.add_argument("--blur", action="store_true", help="only the simulator's motion blur table")
     ap.add_argument("--one", nargs=4, metavar=("SCENE", "SEED", "MODE", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -125,6 +128,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.one:
         scene, seed, mode, out = args.one
         print(json.dumps(one_run(scene, int(seed), mode, pathlib.Path(out), half)))
+        return 0
+    if args.report:
+        runs = [json.loads(line) for f in args.report for line in f.read_text().splitlines() if line.strip()]
+        print(table(runs))
         return 0
     if args.blur:
         for scene in args.scenes:
