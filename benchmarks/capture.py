@@ -36,7 +36,8 @@ def one_run(scene: str, seed: int, mode: str, out: pathlib.Path, half: bool) -> 
     from labelbot.service.demo.run import run_demo
     overrides = {"camera": {"resolution_scale": 0.5}} if half else None
     r = run_demo(scene, seed=seed, out_dir=out, overrides=overrides, progress=None,
-                 config={"scan": {"capture": mode}}, max_sim_s=1800)
+                 config={"scan": {"capture": mode}}, max_sim_s=1800,
+                 stall_s=600)   # a halt waits for the moving views still being written: on a loaded machine long
     obj = r.report["objects"][0]
     labeled = [v for v in obj["views"] if v["box_2d_px"] is not None]
     scan = json.loads((r.session_dir / "scan.json").read_text())
@@ -116,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="+", default=["paper_workspace"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    ap.add_argument("--modes", nargs="+", default=["halts", "continuous"], choices=["halts", "continuous"])
     ap.add_argument("--jobs", type=int, default=1, help="runs at a time (each is a process)")
     ap.add_argument("--full-resolution", action="store_true", help="1280x720 (default: half, 640x360)")
     ap.add_argument("--runs", type=pathlib.Path, help="also write every run as a JSON line here")
@@ -138,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             print(blur_table(scene, half))
         return 0
     work = pathlib.Path(tempfile.mkdtemp(prefix="capture-bench-"))
-    plan = [(s, seed, m) for s in args.scenes for seed in args.seeds for m in ("halts", "continuous")]
+    plan = [(s, seed, m) for s in args.scenes for seed in args.seeds for m in args.modes]
 
     def run(item) -> dict:
         scene, seed, mode = item
