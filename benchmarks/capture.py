@@ -32,19 +32,19 @@ import tempfile
 import numpy as np
 
 
-def one_run(scene: str, seed: int, mode: str, out: pathlib.Path, half: bool) -> dict:
+def one_run(scene: str, seed: int, mode: str, out: pathlib.Path, half: bool, scan: dict | None = None) -> dict:
     from labelbot.service.demo.run import run_demo
     overrides = {"camera": {"resolution_scale": 0.5}} if half else None
     r = run_demo(scene, seed=seed, out_dir=out, overrides=overrides, progress=None,
-                 config={"scan": {"capture": mode}}, max_sim_s=1800,
+                 config={"scan": {**(scan or {}), "capture": mode}}, max_sim_s=1800,
                  stall_s=600)   # a halt waits for the moving views still being written: on a loaded machine long
     obj = r.report["objects"][0]
     labeled = [v for v in obj["views"] if v["box_2d_px"] is not None]
-    scan = json.loads((r.session_dir / "scan.json").read_text())
-    return {"scene": scene, "seed": seed, "mode": mode, "views": r.views,
+    summary = json.loads((r.session_dir / "scan.json").read_text())
+    return {"scene": scene, "seed": seed, "mode": mode, "scan_config": scan or {}, "views": r.views,
             "labeled": len(labeled), "scan_s": r.phases.get("scan", {}).get("sim_s"),
-            "iou_2d": [v["iou_2d"] for v in labeled], "views_moving": scan.get("views_moving", 0),
-            "moving_frames": scan.get("moving_frames"), "wall_s": round(r.wall_s, 1)}
+            "iou_2d": [v["iou_2d"] for v in labeled], "views_moving": summary.get("views_moving", 0),
+            "moving_frames": summary.get("moving_frames"), "wall_s": round(r.wall_s, 1)}
 
 
 def table(runs: list[dict]) -> str:
@@ -124,12 +124,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", nargs="+", type=pathlib.Path, metavar="RUNS",
                     help="only the table, from runs saved with --runs (pooled)")
     ap.add_argument("--blur", action="store_true", help="only the simulator's motion blur table")
+    ap.add_argument("--scan", action="append", default=[], metavar="KEY=JSON",
+                    help="another [scan] key for the runs, e.g. capture_min_sharpness=0")
     ap.add_argument("--one", nargs=4, metavar=("SCENE", "SEED", "MODE", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     half = not args.full_resolution
+    scan_keys = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in args.scan)}
     if args.one:
         scene, seed, mode, out = args.one
-        print(json.dumps(one_run(scene, int(seed), mode, pathlib.Path(out), half)))
+        print(json.dumps(one_run(scene, int(seed), mode, pathlib.Path(out), half, scan_keys)))
         return 0
     if args.report:
         runs = [json.loads(line) for f in args.report for line in f.read_text().splitlines() if line.strip()]
@@ -147,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
         cmd = [sys.executable, __file__, "--one", scene, str(seed), mode, str(work / f"{scene}-{seed}-{mode}")]
         if not half:
             cmd.insert(2, "--full-resolution")
+        for kv in args.scan:
+            cmd[2:2] = ["--scan", kv]
         done = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if done.returncode != 0:
             raise RuntimeError(f"{scene} seed {seed} {mode}: {done.stderr.strip().splitlines()[-1:]}")
