@@ -39,6 +39,7 @@ def _policy(**scan) -> ContinuousCapture:
     # a 30 cm box 2 m in front of the camera-base origin (x forward): in view of every pose below
     c.reset([(make_T(np.eye(3), [2.0, 0.0, 0.9]), np.array([0.3, 0.3, 0.3]))])
     c.on_halt_view(_frame(0), _pose(0))
+    c.on_base(BaseState(0, linear_mps=0.05, angular_radps=0.0, halted=False))   # driving slowly
     return c
 
 
@@ -90,6 +91,15 @@ def test_a_frame_without_the_object_in_view_is_rejected():
     T_wc = _pose(0).T_world_camerabase @ T_CB_C
     assert in_view(T_wc, INTR, make_T(np.eye(3), [2.0, 0.0, 0.9]), np.array([0.3] * 3), 0.5)
     assert not in_view(T_wc, INTR, make_T(np.eye(3), [-2.0, 0.0, 0.9]), np.array([0.3] * 3), 0.5)
+
+
+def test_a_frame_while_the_base_stands_is_no_moving_view():
+    c = _policy()
+    c.on_base(BaseState(10, linear_mps=0.0, angular_radps=0.0, halted=False))    # stopped, settling
+    assert c.judge(_frame(11), _pose(11, x=0.3), "interpolated") is None
+    assert c.counts.considered == 0
+    c.on_base(BaseState(12, linear_mps=0.0, angular_radps=0.2, halted=False))    # turning again
+    assert c.judge(_frame(13), _pose(13, x=0.3), "interpolated") is not None
 
 
 def test_candidates_are_the_frames_not_judged_yet_oldest_first():

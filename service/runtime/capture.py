@@ -34,6 +34,7 @@ from labelbot.wire.spatial import invert_T, rotation_angle_deg
 from labelbot.wire.types import BaseState, CameraIntrinsics, RGBDFrame, SlamPose
 
 SPEED_ALLOWANCE = 1.25    # a moving frame is refused above this × the capture speed limits
+STILL_MPS, STILL_RADPS = 1e-3, 1e-3   # slower than both: the base stands and its frames are no moving views
 
 
 @dataclass(frozen=True)
@@ -167,6 +168,9 @@ class ContinuousCapture:
         """One candidate frame (posed by ``SlamTracker.pose_at``: ``pose_how`` is its reason).
         Returns the capture when it is taken; the counts say why not otherwise."""
         self._examined_ns = max(self._examined_ns, frame.stamp_ns)
+        motion = self.motion_at(frame.stamp_ns)
+        if motion is None or (abs(motion[0]) < STILL_MPS and abs(motion[1]) < STILL_RADPS):
+            return None              # the base stood (starting, settling at a stop): the halt's view is taken there
         if pose is not None and not self.due(pose):
             return None
         self.counts.considered += 1
@@ -179,8 +183,7 @@ class ContinuousCapture:
                                     for T, d in self.targets):
             self.counts.rejected_out_of_view += 1
             return None
-        motion = self.motion_at(frame.stamp_ns)
-        lin, ang = motion if motion is not None else (0.0, 0.0)
+        lin, ang = motion
         if (abs(lin) > self.settings.speed_mps * SPEED_ALLOWANCE
                 or abs(ang) > self.settings.yaw_rate_radps * SPEED_ALLOWANCE):
             self.counts.rejected_motion += 1

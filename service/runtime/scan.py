@@ -358,7 +358,6 @@ class ScanSchedule:
         else:
             self._post(event)
 
-
     # --- continuous capture (service/runtime/capture.py) -----------------------------------------
     def _goal(self, goal_id: int, stop: BaseGoal) -> BaseGoal:
         """The goal for a stop; while capturing on the way, with the capture's speed limits."""
