@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", action="store_true",
                         help="also record the session as a rosbag2 (MCAP) in OUT/recording, for `labelbot replay` "
                              "(docs/record.md)")
+    parser.add_argument("--capture", choices=("halts", "continuous"), default=None,
+                        help="views at the halts only (the default, as [scan] capture) or also while driving "
+                             "slowly between them (docs/benchmarks.md, continuous capture)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
             import shutil
             shutil.rmtree(bag)      # part of the previous run --force overwrites
         extra["record"] = {"enabled": True, "path": str(bag)}
+    if args.capture is not None:
+        extra["scan"] = {"capture": args.capture}
     if args.foxglove is not None:
         extra["foxglove"] = {"enabled": True, "port": args.foxglove}
         print(f"labelbot demo: Foxglove at ws://127.0.0.1:{args.foxglove}", flush=True)

@@ -202,7 +202,7 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
             from labelbot.service.dataset.instances import view_instances
             instances = view_instances(frame.depth_mm, frame.color_rgb, labels, method)
         new = view_labels_json(view.id, view.stamp_ns, T_wc, labels, session.camera, view.scene_path.is_file(),
-                               instances, method)
+                               instances, method, old.get("capture"))
         if "cloud_stride" not in old:     # sessions before cloud_stride was written keep their keys
             new.pop("cloud_stride", None)
         rel = f"views/{view.id}"

@@ -22,7 +22,7 @@ import secrets
 import shutil
 import time
 import unicodedata
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -214,10 +214,11 @@ def _object_label_entry(label: ObjectViewLabel, T_world_camera: np.ndarray) -> d
 
 def view_labels_json(view_id: str, stamp_ns: int, T_world_camera: np.ndarray, view_labels: ViewLabels,
                      camera: CameraIntrinsics, scene_ply: bool, instances: np.ndarray | None = None,
-                     mask_method: str | None = None) -> dict:
+                     mask_method: str | None = None, capture: Mapping[str, Any] | None = None) -> dict:
     """The ``labels.json`` of one view (docs/dataset.md); ``scene_ply``: the view has a scene.ply;
     ``instances``: its instance image (``instances.png``, made with ``mask_method``), whose masks go
-    into the objects' entries."""
+    into the objects' entries; ``capture``: how a view taken while the base moved was taken (None: at
+    a halt)."""
     labels = {
         "view_id": view_id, "stamp_ns": int(stamp_ns), "T_world_camera": _jsonable(T_world_camera),
         "image": "color.png", "depth": "depth.png", "depth_unit": "mm", "preview": "preview.jpg",
@@ -226,6 +227,8 @@ def view_labels_json(view_id: str, stamp_ns: int, T_world_camera: np.ndarray, vi
         "width": camera.width, "height": camera.height,
         "objects": [_object_label_entry(lb, T_world_camera) for lb in view_labels.objects],
     }
+    if capture is not None:
+        labels["capture"] = dict(capture)
     if instances is not None:
         from labelbot.service.dataset.instances import INSTANCES_FILE, mask_entry
         labels["instances"] = INSTANCES_FILE
@@ -685,8 +688,11 @@ class SessionWriter:
             label.object = match[0]
         return view_labels
 
-    def write_view(self, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels: ViewLabels | None = None) -> str:
-        """Save one view; returns its id. ``last_timings`` gets the seconds per stage.
+    def write_view(self, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels: ViewLabels | None = None,
+                   capture: dict | None = None) -> str:
+        """Save one view; returns its id. ``last_timings`` gets the seconds per stage. ``capture``: a
+        view taken while the base moved says how (``{"mode": "moving", ...}``, in labels.json and
+        dataset.json); None is a view taken at a halt (no key, as in sessions before continuous capture).
 
         The view is listed in dataset.json only after all its files are on disk.
         """
@@ -767,7 +773,7 @@ class SessionWriter:
                 pending = []
                 t = lap("png_wait", t)
             labels = view_labels_json(view_id, frame.stamp_ns, T_world_camera, view_labels, self.camera,
-                                      self.scene_cloud == "ply", instances, self.masks)
+                                      self.scene_cloud == "ply", instances, self.masks, capture)
             atomic_write_json(tmp_dir / "labels.json", labels)
             t = lap("labels_json", t)
             fsync_dir(tmp_dir)
@@ -782,6 +788,8 @@ class SessionWriter:
             raise
         entry = {"id": view_id, "T_world_camera": _jsonable(T_world_camera), "stamp_ns": int(frame.stamp_ns),
                  "labels": f"views/{view_id}/labels.json"}
+        if capture is not None:
+            entry["capture"] = dict(capture)
         self._index["views"].append(entry)
         try:
             self._write_index()

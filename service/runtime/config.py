@@ -104,6 +104,14 @@ class ScanConfig:
     known_count: int = 3              # a scan of known objects: stops around each chosen object (radius_m away)
     clearance_m: float = 0.35         # ... never nearer than this to any known object's footprint
     area_m: list = field(default_factory=list)   # ... and inside [x_min, y_min, x_max, y_max] (map frame; [] = anywhere)
+    capture: str = "halts"            # halts: a view per stop (the paper) | continuous: also views on the way
+    capture_every_m: float = 0.10     # continuous: a view every this much camera travel ...
+    capture_every_deg: float = 5.0    # ... or this much camera rotation since the last view
+    capture_speed_mps: float = 0.15   # continuous: the base's speed limit between stops
+    capture_yaw_rate_degps: float = 30.0   # ... and its turn rate limit
+    capture_min_sharpness: float = 0.6     # a moving frame's sharpness / the last halt frame's (blur rejection)
+    capture_min_quality: float = 0.5       # the SLAM quality (0..1) a moving frame's pose needs
+    capture_max_truncation: float = 0.5    # a moving view must show an object with at most this of its 2D box cut off
 
 
 @dataclass(frozen=True)
@@ -246,6 +254,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("dataset", "masks"): ("grabcut", "depth", "off"),
     ("camera", "up_from"): ("slam", "tilt", "camera_y"),
     ("scan", "plan"): ("around", "stops"),
+    ("scan", "capture"): ("halts", "continuous"),
     ("ros2", "pose_msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
     ("ros2", "boxes_msgtype"): ("visualization_msgs/msg/MarkerArray", "vision_msgs/msg/Detection3DArray"),
     ("relabel", "frame"): ("camerabase", "camera"),
@@ -259,7 +268,9 @@ POSITIVE = {("zenoh", "port"), ("hands", "low_rate_hz"), ("slam", "stale_after_s
             ("screen", "jpeg_quality"), ("screen", "max_fps"), ("foxglove", "port"), ("foxglove", "max_fps"),
             ("sync", "max_ahead_s"), ("sync", "max_behind_s"), ("scan", "known_count"), ("foxglove", "jpeg_quality"),
             ("foxglove", "cloud_max_fps"), ("foxglove", "cloud_stride"),
-            ("record", "low_rate_hz"), ("record", "jpeg_quality"), ("record", "queue_mb")}
+            ("record", "low_rate_hz"), ("record", "jpeg_quality"), ("record", "queue_mb"),
+            ("scan", "capture_every_m"), ("scan", "capture_every_deg"), ("scan", "capture_speed_mps"),
+            ("scan", "capture_yaw_rate_degps")}
 # list-valued keys: (shape description, checker)
 LISTS = {
     ("camera", "T_camerabase_camera"): "a 4x4 matrix as 4 rows of 4 numbers (or empty)",

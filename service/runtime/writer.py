@@ -55,6 +55,7 @@ class WriteJob:
     pose: SlamPose
     obj: LabeledObject | None                 # the object taught (None: a scan of known objects)
     others: tuple[LabeledObject, ...] = ()    # the other known objects, labeled where seen
+    capture: dict | None = None               # a view taken while moving: how (capture.MovingCapture.record)
 
 
 @dataclass(frozen=True)
@@ -204,7 +205,7 @@ class ViewWriter:
             self._labeler = ViewLabeler(self.settings.refine, self.settings.margin_m)
             self._refined_session = job.session_id
         labels, refinement = self._labeler.label(frame, T_world_camera, obj, job.others)
-        view_id = writer.write_view(frame, T_world_camera, labels)
+        view_id = writer.write_view(frame, T_world_camera, labels, capture=job.capture)
         log.info("saved view %s at stop %d (%s)", view_id, stop_index,
                  ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in writer.last_timings.items()))
         if refinement is not None:
