@@ -1,6 +1,6 @@
 """CPU budget of the labeling stack per dialog phase, real processes over zenoh on loopback.
 
-Run: python benchmarks/cpu_budget.py [--gate on,off] [--idle-s 20] [--stops 3] [--json FILE]
+Run: python benchmarks/cpu_budget.py [--gate on,off,nowake] [--idle-s 20] [--stops 3] [--json FILE]
 
 Processes (each measured: user + system CPU seconds from /proc per second of phase):
 
@@ -134,7 +134,7 @@ def make_noise_wav(path: pathlib.Path, seconds: float) -> None:
         w.writeframes(samples.tobytes())
 
 
-def write_configs(tmp: pathlib.Path, gate: bool, stops: int) -> tuple[pathlib.Path, pathlib.Path]:
+def write_configs(tmp: pathlib.Path, mode: str, stops: int) -> tuple[pathlib.Path, pathlib.Path]:
     from labelbot.wire.bus import free_port
     robot = f"cpu{uuid.uuid4().hex[:6]}"
     port = free_port()
@@ -142,7 +142,7 @@ def write_configs(tmp: pathlib.Path, gate: bool, stops: int) -> tuple[pathlib.Pa
               f'[dataset]\nroot = "{tmp / "data"}"\n'
               f'[geometry]\ncontact = "centre"\n'          # the frames' depth is a plane at the fingertip
               f'[scan]\nplan = "around"\ncount = {stops}\n')
-    hands = f'gate = {"true" if gate else "false"}\n'
+    hands = f'gate = {"false" if mode == "off" else "true"}\n' + ("wake_states = []\n" if mode == "nowake" else "")
     service = tmp / "service.toml"
     service.write_text(common + '[camera]\ndriver = "zenoh"\n[hands]\ndriver = "zenoh"\n' + hands
                        + '[speech]\ndriver = "zenoh"\n[slam]\ndriver = "zenoh"\n[base]\ndriver = "zenoh"\n')
@@ -315,15 +315,15 @@ class World:
             return self.state or ""
 
 
-def run_session(gate: bool, idle_s: float, stops: int, frames_path: pathlib.Path, wav: pathlib.Path,
+def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path, wav: pathlib.Path,
                 tmp: pathlib.Path) -> dict:
     from labelbot.service.runtime.config import load_config
     from labelbot.service.runtime.remote import ControlClient
     from labelbot.wire.bus import Bus
 
-    run_dir = tmp / ("gate_on" if gate else "gate_off")
+    run_dir = tmp / f"gate_{mode}"
     run_dir.mkdir()
-    service_cfg, drivers_cfg = write_configs(run_dir, gate, stops)
+    service_cfg, drivers_cfg = write_configs(run_dir, mode, stops)
     env = {**os.environ, "XDG_RUNTIME_DIR": str(run_dir)}
     cli = [sys.executable, "-m", "labelbot.service.cli"]
     logs = {k: open(run_dir / f"{k}.log", "w") for k in PROCS}
@@ -394,10 +394,10 @@ def run_session(gate: bool, idle_s: float, stops: int, frames_path: pathlib.Path
                 p.kill()
         for f in logs.values():
             f.close()
-    return summarize(gate, samples, world, session_s, stamps_views)
+    return summarize(mode, samples, world, session_s, stamps_views)
 
 
-def summarize(gate: bool, samples, world: World, session_s: float, views: int) -> dict:
+def summarize(mode: str, samples, world: World, session_s: float, views: int) -> dict:
     per_phase: dict[str, dict[str, float]] = {p: {k: 0.0 for k in PROCS} for p in PHASES}
     time_in: dict[str, float] = {p: 0.0 for p in PHASES}
     windows: list[tuple[str, float]] = []            # (phase, total cores over one sample interval)
@@ -423,7 +423,7 @@ def summarize(gate: bool, samples, world: World, session_s: float, views: int) -
     peak = max((statistics.fmean(point[i:i + per_s]) for i in range(max(1, len(point) - per_s + 1))),
                default=float("nan"))
     pointing_lat = [ms for s, ms in world.hands_latency_ms if PHASE_OF.get(s) == "pointing"]
-    return {"gate": gate, "seconds": time_in, "cores": cores, "session": session,
+    return {"gate": mode, "seconds": time_in, "cores": cores, "session": session,
             "session_total": sum(session.values()), "pointing_peak_1s": peak, "session_s": session_s,
             "views": views, "states": [s for _, s in world.states],
             "hands_latency_pointing_ms": {"n": len(pointing_lat), "p50": pct(pointing_lat, 50),
@@ -436,7 +436,8 @@ def summarize(gate: bool, samples, world: World, session_s: float, views: int) -
 
 
 def print_result(r: dict) -> None:
-    print(f"\n[hands] gate = {'true' if r['gate'] else 'false'}: session {r['session_s']:.0f} s, "
+    label = {"on": "gate = true", "off": "gate = false", "nowake": "gate = true, wake_states = []"}[r["gate"]]
+    print(f"\n[hands] {label}: session {r['session_s']:.0f} s, "
           f"{r['views']} views saved; states: {' '.join(r['states'])}")
     print("| phase | seconds | camera | hands | speech | service | total | hands msgs / s |")
     print("|---|---|---|---|---|---|---|---|")
@@ -458,7 +459,8 @@ def print_result(r: dict) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--gate", default="on,off", help="sessions to run: on, off or both (on,off)")
+    ap.add_argument("--gate", default="on,off", help="sessions to run, comma-separated: on (the default config), off "
+                                                     "(every frame), nowake (gated, idle not woken by a hand)")
     ap.add_argument("--idle-s", type=float, default=20.0, help="idle time before 'start'")
     ap.add_argument("--stops", type=int, default=3, help="scan stops after the labeling spot")
     ap.add_argument("--json", help="write the results here too")
@@ -470,8 +472,8 @@ def main() -> int:
     if args.role == "camera":
         return camera_process(args.config, args.frames)
     gates = [g.strip() for g in args.gate.split(",")]
-    if not gates or any(g not in ("on", "off") for g in gates):
-        print("cpu_budget: --gate takes on, off or on,off", file=sys.stderr)
+    if not gates or any(g not in ("on", "off", "nowake") for g in gates):
+        print("cpu_budget: --gate takes on, off and/or nowake, comma-separated", file=sys.stderr)
         return 2
     load0 = os.getloadavg()
     print(f"machine: {os.cpu_count()} cores; load average {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f}; "
@@ -485,7 +487,7 @@ def main() -> int:
         wav = tmp / "noise.wav"
         make_noise_wav(wav, 600.0)
         for g in gates:
-            r = run_session(g == "on", args.idle_s, args.stops, frames_path, wav, tmp)
+            r = run_session(g, args.idle_s, args.stops, frames_path, wav, tmp)
             print_result(r)
             results.append(r)
     load1 = os.getloadavg()
