@@ -269,7 +269,7 @@ def test_demo_relabels_with_the_sims_true_trajectory(tmp_path):
         assert v["slam_error_m"][1] < 1e-6                 # the views now have the true poses
         assert v["corner_error_m"][1] < 0.02 and v["iou_2d"][1] > 0.9
     assert max(v["slam_error_m"][0] for v in views) > 0.01   # the scan's SLAM error was there
-    assert "relabel from the corrected trajectory (1 published): before -> after" in result.text
+    assert "the relabel from the corrected trajectory, 1 published)" in result.text
     session = result.session_dir
     assert len(list_revisions(session)) == 1
     live = [v.labels() for v in load_session(session).views]

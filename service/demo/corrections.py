@@ -46,7 +46,8 @@ def compare(before: dict, after: dict, trajectories: int) -> dict:
 
 
 def format_relabel(section: dict) -> list[str]:
-    lines = [f"\nrelabel from the corrected trajectory ({section['trajectories']} published): before -> after"]
+    lines = [f"\nthe scan's labels -> the labels on disk (the final refit, then the relabel from the corrected "
+             f"trajectory, {section['trajectories']} published)"]
     for o in section["objects"]:
         lines.append(f"  object '{o['name']}'")
         lines.append("  view        2D IoU            corner err (camera frame)   camera pose err")
