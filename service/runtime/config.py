@@ -517,35 +517,37 @@ def _check_ros2(r: Ros2Config) -> None:
                 raise ConfigError(f"[ros2] {key}: {exc}") from None
 
 
-def _check_hands(cfg: Config) -> None:
+def _check_states(section: str, key: str, states: tuple[str, ...]) -> None:
+    """Every name in ``[section] key`` is a dialog state."""
     from labelbot.dialogs.machine import STATE_NAMES
-    h = cfg.hands
-    for key in ("full_rate_states", "wake_states"):
-        bad = [state for state in getattr(h, key) if state not in STATE_NAMES]
-        if bad:
-            raise ConfigError(f"[hands] {key}: {bad[0]!r} is not a dialog state; states are {', '.join(STATE_NAMES)}")
-    # hands go stale (and the dialog pauses) after [slam] stale_after_s without one: two low-rate
-    # frames must fit in it
-    if h.gate and 2.0 / h.low_rate_hz > cfg.slam.stale_after_s:
-        raise ConfigError(f"[hands] low_rate_hz: {h.low_rate_hz:g} Hz is too low; inputs go stale after "
+    bad = [state for state in states if state not in STATE_NAMES]
+    if bad:
+        raise ConfigError(f"[{section}] {key}: {bad[0]!r} is not a dialog state; states are {', '.join(STATE_NAMES)}")
+
+
+def _check_low_rate(section: str, rate_hz: float, cfg: Config, what: str) -> None:
+    """Inputs go stale (and the dialog pauses) after ``[slam] stale_after_s`` without one: two frames at
+    ``[section] low_rate_hz`` must fit in it."""
+    if 2.0 / rate_hz > cfg.slam.stale_after_s:
+        raise ConfigError(f"[{section}] low_rate_hz: {rate_hz:g} Hz is too low; {what} go stale after "
                           f"[slam] stale_after_s = {cfg.slam.stale_after_s:g} s, so at least "
                           f"{2.0 / cfg.slam.stale_after_s:g} Hz is needed")
+
+
+def _check_hands(cfg: Config) -> None:
+    h = cfg.hands
+    for key in ("full_rate_states", "wake_states"):
+        _check_states("hands", key, getattr(h, key))
+    if h.gate:
+        _check_low_rate("hands", h.low_rate_hz, cfg, "hands")
 
 
 def _check_record(cfg: Config) -> None:
     r = cfg.record
     if r.jpeg_quality > 100:
         raise ConfigError(f"[record] jpeg_quality: must be 1..100, got {r.jpeg_quality}")
-    from labelbot.dialogs.machine import STATES
-    names = [s.name for s in STATES]
-    for state in r.full_rate_states:
-        if state not in names:
-            raise ConfigError(f"[record] full_rate_states: {state!r} is not a dialog state ({', '.join(names)})")
-    gap_s = 1.0 / r.low_rate_hz
-    if gap_s > cfg.slam.stale_after_s / 2:
-        raise ConfigError(f"[record] low_rate_hz: {r.low_rate_hz:g} Hz leaves {gap_s:g} s between recorded frames, "
-                          f"more than half of [slam] stale_after_s ({cfg.slam.stale_after_s:g} s): the replayed "
-                          f"camera would go stale; use at least {2.0 / cfg.slam.stale_after_s:g}")
+    _check_states("record", "full_rate_states", r.full_rate_states)
+    _check_low_rate("record", r.low_rate_hz, cfg, "the replayed camera's frames would")
 
 
 def _check_screen(s: ScreenConfig) -> None:
