@@ -10,7 +10,8 @@ import time
 BIN = pathlib.Path(sys.executable).with_name("labelbot")
 
 
-def _wait(pred, timeout_s: float, what: str):
+def wait_for(pred, timeout_s: float, what: str):
+    """``pred()`` once it is truthy, polled every 0.3 s; AssertionError naming ``what`` after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = pred()
@@ -31,7 +32,7 @@ def start_demo(tmp_path: pathlib.Path, robot: str, *flags: str) -> tuple[subproc
     old = os.environ.get("XDG_RUNTIME_DIR")
     os.environ["XDG_RUNTIME_DIR"] = env["XDG_RUNTIME_DIR"]
     try:
-        found = _wait(lambda: read_runtime_file(robot) or proc.poll() is not None, 120, "the demo's runtime file")
+        found = wait_for(lambda: read_runtime_file(robot) or proc.poll() is not None, 120, "the demo's runtime file")
     finally:
         if old is None:
             os.environ.pop("XDG_RUNTIME_DIR", None)

@@ -2,10 +2,12 @@
 (tests/data/rgbd_slambook2), the real MediaPipe model, typed speech on stdin, SLAM over zenoh, no base."""
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import subprocess
 import sys
+import time
 
 BIN = pathlib.Path(sys.executable).with_name("labelbot")
 
@@ -51,3 +53,23 @@ def start(cfg: pathlib.Path, tmp_path: pathlib.Path, *args: str, output: bool = 
     proc = subprocess.Popen([str(BIN), "run", "--config", str(cfg), *args], stdin=pipe,
                             stdout=pipe, stderr=subprocess.STDOUT if output else subprocess.DEVNULL, env=env, text=True)
     return proc, env
+
+
+def ctl(env: dict, robot: str, *args: str, timeout: float = 60) -> tuple[int, str, str]:
+    """`labelbot ctl ARGS --robot ROBOT` as a process: (exit code, stdout, stderr)."""
+    out = subprocess.run([str(BIN), "ctl", *args, "--robot", robot, "--timeout", "5"], env=env,
+                         capture_output=True, text=True, timeout=timeout)
+    return out.returncode, out.stdout, out.stderr
+
+
+def wait_status(env: dict, robot: str, pred, timeout_s: float = 60.0) -> dict:
+    """The service's `ctl status --json` once ``pred`` holds for it; AssertionError with the last one."""
+    deadline, last = time.monotonic() + timeout_s, None
+    while time.monotonic() < deadline:
+        rc, out, _ = ctl(env, robot, "status", "--json")
+        if rc == 0:
+            last = json.loads(out)
+            if pred(last):
+                return last
+        time.sleep(0.5)
+    raise AssertionError(f"status never matched; last: {last}")

@@ -148,16 +148,6 @@ def _status(env, robot):
     return json.loads(out.stdout) if out.returncode == 0 else None
 
 
-def _wait(pred, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.3)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def _late_joiner_gets_the_cached_state(peer) -> None:
     """A transient-local subscription declared as rmw_zenoh declares one (an advanced subscriber that
     detects late publishers and asks for ``depth`` samples of history) gets the state at once from the
@@ -196,7 +186,7 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
     msgs = tmp_path / "msgs"
     write_msg_dir(msgs, SPOKEN)
     get_registry(str(msgs))      # the peer reads .msg files from here, never from the network
-    status = _wait(lambda: _status(env, robot), 90, "the service to answer ctl")
+    status = demo_util.wait_for(lambda: _status(env, robot), 90, "the service to answer ctl")
     assert status["drivers"]["slam"] == "missing"
 
     peer = ZenohSession.get_instance("127.0.0.1", port)
@@ -207,7 +197,7 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
             replies = peer.session.liveliness().get("@ros2_lv/42/**", timeout=1.0)
             return [str(r.ok.key_expr).split("/") for r in replies if r.ok is not None]
         # every entity of labelbot is in the graph (the boxes publisher is declared last)
-        _wait(lambda: any(len(t) == 13 and t[9] == "%labelbot%boxes" for t in tokens()), 30, "labelbot's topics")
+        demo_util.wait_for(lambda: any(len(t) == 13 and t[9] == "%labelbot%boxes" for t in tokens()), 30, "labelbot's topics")
         nodes = [t for t in tokens() if t[5] == "NN" and t[8] == "labelbot"]
         assert len(nodes) == 1
         assert nodes[0][6:8] == ["%", "%"]               # enclave and namespace "/" mangled
@@ -266,7 +256,7 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
         thread = threading.Thread(target=send, daemon=True)
         thread.start()
         try:
-            st = _wait(lambda: (s := _status(env, robot)) and s["drivers"]["slam"] == "alive" and s, 60,
+            st = demo_util.wait_for(lambda: (s := _status(env, robot)) and s["drivers"]["slam"] == "alive" and s, 60,
                        "slam alive in the status")
             print("status with a ROS pose:", json.dumps(st)[:600])
             assert arrived.wait(20), "the ROS pose never reached labelbot's slam_pose key"
@@ -295,7 +285,7 @@ def test_demo_ros2_is_a_node_the_independent_peer_sees(tmp_path):
     proc, port = demo_util.start_demo(tmp_path, f"d{os.getpid()}", "--ros2")
     states: list[str] = []
     try:
-        topics = _wait(lambda: (t := dict(get_topic_names_and_types(domain_id=0, router_port=port, timeout=1.0)))
+        topics = demo_util.wait_for(lambda: (t := dict(get_topic_names_and_types(domain_id=0, router_port=port, timeout=1.0)))
                        and "/labelbot/boxes" in t and t, 60, "labelbot's topics in the graph")
         assert topics["/labelbot/state"] == ["std_msgs/msg/String"]
         assert topics["/goal_pose"] == ["geometry_msgs/msg/PoseStamped"]

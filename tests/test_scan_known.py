@@ -8,7 +8,6 @@ import os
 import pathlib
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -19,24 +18,6 @@ from labelbot.service.dataset.session import load_session
 from labelbot.wire.bus import free_port
 
 BIN = pathlib.Path(sys.executable).with_name("labelbot")
-
-
-def _ctl(env, robot, *args):
-    out = subprocess.run([str(BIN), "ctl", *args, "--robot", robot, "--timeout", "5"], env=env,
-                         capture_output=True, text=True, timeout=60)
-    return out.returncode, out.stdout, out.stderr
-
-
-def _status(env, robot, pred, timeout_s=60.0) -> dict:
-    deadline, last = time.monotonic() + timeout_s, None
-    while time.monotonic() < deadline:
-        rc, out, _ = _ctl(env, robot, "status", "--json")
-        if rc == 0:
-            last = json.loads(out)
-            if pred(last):
-                return last
-        time.sleep(0.5)
-    raise AssertionError(f"status never matched; last: {last}")
 
 
 @pytest.fixture()
@@ -52,7 +33,7 @@ def running(tmp_path, data_dir):
     proc, env = su.start(cfg, tmp_path, output=False)
     yield proc, robot, env, tmp_path / "data"
     if proc.poll() is None:
-        _ctl(env, robot, "shutdown")
+        su.ctl(env, robot, "shutdown")
         try:
             proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
@@ -62,20 +43,20 @@ def running(tmp_path, data_dir):
 
 def test_ctl_scan_of_known_objects_refuses_unknown_ids_in_one_line(running):
     proc, robot, env, root = running
-    st = _status(env, robot, lambda s: s["state"] == "idle" and s.get("known_objects"))
+    st = su.wait_status(env, robot, lambda s: s["state"] == "idle" and s.get("known_objects"))
     assert [o["id"] for o in st["known_objects"]] == ["storage_bin", "cabinet"]
-    rc, out, err = _ctl(env, robot, "scan", "--objects", "cabinet", "sofa")
+    rc, out, err = su.ctl(env, robot, "scan", "--objects", "cabinet", "sofa")
     assert (rc, out) == (1, "")
     assert err.strip().splitlines() == ["labelbot ctl: scan refused: no known object sofa (known: storage_bin, cabinet)"]
-    rc, out, err = _ctl(env, robot, "scan", "--objects", "sofa", "--json")
+    rc, out, err = su.ctl(env, robot, "scan", "--objects", "sofa", "--json")
     assert rc == 1 and json.loads(out)["exit_code"] == 1
-    rc, _, err = _ctl(env, robot, "abort", "--objects", "cabinet")
+    rc, _, err = su.ctl(env, robot, "abort", "--objects", "cabinet")
     assert rc == 2 and "--objects is for scan" in err
     # known ids: the scan starts; this robot has no base ([base] driver = "none"), so it stops with the
     # reason, nothing scanned
-    rc, out, err = _ctl(env, robot, "scan", "--objects", "cabinet")
+    rc, out, err = su.ctl(env, robot, "scan", "--objects", "cabinet")
     assert rc == 0, err
-    st = _status(env, robot, lambda s: "drives the base" in (s.get("last_error") or ""))
+    st = su.wait_status(env, robot, lambda s: "drives the base" in (s.get("last_error") or ""))
     assert st["state"] == "idle" and "this robot has none ([base] driver)" in st["last_error"]
     assert not [p for p in root.iterdir() if p.name.endswith("known_objects")]
 

@@ -2,7 +2,6 @@
 speech, SLAM over zenoh) controlled by `labelbot ctl` as another real process."""
 from __future__ import annotations
 
-import json
 import os
 import pathlib
 import signal
@@ -30,53 +29,34 @@ def service(tmp_path, data_dir):
     proc.wait(timeout=10)
 
 
-def ctl(env, robot, *args, timeout=60):
-    out = subprocess.run([str(BIN), "ctl", *args, "--robot", robot, "--timeout", "5"], env=env,
-                         capture_output=True, text=True, timeout=timeout)
-    return out.returncode, out.stdout, out.stderr
-
-
-def wait_status(env, robot, pred, timeout_s=60.0):
-    deadline = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < deadline:
-        rc, out, err = ctl(env, robot, "status", "--json")
-        if rc == 0:
-            last = json.loads(out)
-            if pred(last):
-                return last
-        time.sleep(0.5)
-    raise AssertionError(f"status never matched; last: {last}")
-
-
 def test_run_serves_ctl_and_follows_remote_commands(service):
     proc, robot, env = service
     # ctl finds the service without endpoint flags (runtime file), and sees the inputs
-    st = wait_status(env, robot, lambda s: s["drivers"].get("camera") == "in-process"
+    st = su_run.wait_status(env, robot, lambda s: s["drivers"].get("camera") == "in-process"
                      and s["drivers"].get("hands") == "in-process")
     assert st["state"] == "idle" and st["points"] == 0 and st["views_saved"] == 0
     assert set(st["drivers"]) == {"camera", "hands", "speech", "slam"}
     assert st["drivers"]["slam"] == "missing"  # nobody publishes SLAM poses in this test
     # a typed label over the control channel goes through the real grammar
-    rc, out, err = ctl(env, robot, "label", "start multimeter space park space room one zero four end")
+    rc, out, err = su_run.ctl(env, robot, "label", "start multimeter space park space room one zero four end")
     assert rc == 0, err
-    st = wait_status(env, robot, lambda s: s["state"] == "P0")
+    st = su_run.wait_status(env, robot, lambda s: s["state"] == "P0")
     assert (st["object"], st["owner"], st["place"]) == ("multimeter", "park", "room 104")
     assert "P0" in st["prompt"]
-    rc, out, err = ctl(env, robot, "abort")
+    rc, out, err = su_run.ctl(env, robot, "abort")
     assert rc == 0, err
-    wait_status(env, robot, lambda s: s["state"] == "idle")
-    rc, out, err = ctl(env, robot, "shutdown")
+    su_run.wait_status(env, robot, lambda s: s["state"] == "idle")
+    rc, out, err = su_run.ctl(env, robot, "shutdown")
     assert rc == 0, err
     assert proc.wait(timeout=30) == 0
 
 
 def test_run_stops_cleanly_on_sigterm(service):
     proc, robot, env = service
-    wait_status(env, robot, lambda s: s["state"] == "idle")
+    su_run.wait_status(env, robot, lambda s: s["state"] == "idle")
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=30) == 0
-    rc, out, err = ctl(env, robot, "status")
+    rc, out, err = su_run.ctl(env, robot, "status")
     assert rc == 3 and "no labelbot service" in err
 
 
@@ -114,14 +94,14 @@ def test_shipped_replay_example_runs_without_hardware(tmp_path):
                             cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             env=env, text=True)
     try:
-        st = wait_status(env, robot, lambda s: s["drivers"].get("camera") == "in-process"
+        st = su_run.wait_status(env, robot, lambda s: s["drivers"].get("camera") == "in-process"
                          and "camera" not in s["stale_inputs"] and s["state"] == "idle")
         assert st["drivers"]["slam"] == "missing"
         proc.stdin.write("start multimeter space park end\n")  # typed speech on stdin
         proc.stdin.flush()
-        wait_status(env, robot, lambda s: s["state"] == "P0" and s["object"] == "multimeter")
+        su_run.wait_status(env, robot, lambda s: s["state"] == "P0" and s["object"] == "multimeter")
         time.sleep(2.5)
-        rc, out, err = ctl(env, robot, "shutdown")
+        rc, out, err = su_run.ctl(env, robot, "shutdown")
         assert rc == 0, err
         log, _ = proc.communicate(timeout=30)
     finally:
