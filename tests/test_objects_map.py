@@ -82,7 +82,7 @@ def test_objects_cli_lists_edits_and_refuses_bad_input(tmp_path):
 def test_the_object_map_survives_a_restart_of_labelbot_run(tmp_path, data_dir):
     """`labelbot run` reads the map when it starts: an object in it is known (status), an edit made
     with `labelbot objects` while it is stopped is what the next run knows."""
-    from tests.test_service_run import wait_status
+    from service_util import wait_status
     root = tmp_path / "data"
     ObjectMap.open(root, f"t{os.getpid()}", "lab").add("storage box", "park", "room 104", [0.4, 0.3, 0.28], _T(1, 1))
     robot = f"t{os.getpid()}"
