@@ -18,6 +18,17 @@ COMMANDS = tuple(COMMAND_OF_GESTURE.values())
 CONFIRM_GESTURE = "fist"
 
 
+def shown_command(right: GestureResult | None, left: GestureResult | None, commands: dict[str, str],
+                  min_score: float) -> str | None:
+    """The command one frame's two hands show (the right hand's gesture in ``commands``, the left a
+    fist, both at least ``min_score``), not yet held; None when they show none."""
+    if right is None or left is None:
+        return None
+    if left.name != CONFIRM_GESTURE or left.score < min_score or right.score < min_score:
+        return None
+    return commands.get(right.name)
+
+
 @dataclass(frozen=True)
 class GateOutput:
     """Result of one frame. ``fired`` is the command that fired on this frame (at most once
@@ -57,13 +68,7 @@ class ConfirmGate:
 
     def _command(self, right: GestureResult | None, left: GestureResult | None) -> str | None:
         """The held command of this frame, or None when the two-hand pattern is not shown."""
-        if right is None or left is None:
-            return None
-        if left.name != CONFIRM_GESTURE or left.score < self.min_score:
-            return None
-        if right.score < self.min_score:
-            return None
-        return self.commands.get(right.name)
+        return shown_command(right, left, self.commands, self.min_score)
 
     def update(self, now_s: float, right: GestureResult | None,
                left: GestureResult | None) -> GateOutput:

@@ -23,7 +23,7 @@ from transitions import EventData, Machine
 
 from labelbot.dialogs import events as ev
 from labelbot.dialogs.config import DialogConfig
-from labelbot.dialogs.confirm import ConfirmGate
+from labelbot.dialogs.confirm import COMMAND_OF_GESTURE, ConfirmGate, shown_command
 from labelbot.dialogs.events import POINT_NAMES
 from labelbot.dialogs.gestures import GestureResult, classify
 from labelbot.dialogs.grammar import END, START, LabelListener, LabelParse, check_fields, parse_label, tokenize
@@ -70,6 +70,10 @@ SPECS = {s.name: s for s in STATES}
 PAUSABLE = ("name", "clash") + POINT_NAMES + ("validate", "ready", "scan", "save")
 # in "clash": the right hand's answer, confirmed by the left fist as every command
 CLASH_COMMANDS = {"open_palm": "keep", "fist": "replace"}
+# the hand commands each state takes (one home: the dialog's gate, and the hand model's rate per state)
+HAND_COMMANDS: dict[str, tuple[str, ...]] = {
+    **{p: ("point", "cancel") for p in POINT_NAMES}, "name": ("cancel",), "validate": ("cancel",),
+    "clash": ("keep", "replace"), "ready": ("cancel", "scan"), "idle": ("scan",)}
 TIMED_DISPLAYS = {"rejected": "retry", "done": "reset"}   # state -> trigger when its time is up
 
 
@@ -406,10 +410,9 @@ class Dialog:
             self._command(out.fired)
 
     def _commands_allowed(self, state: str) -> tuple[str, ...]:
-        if state in POINT_NAMES:
-            return () if self._measuring else ("point", "cancel")
-        return {"name": ("cancel",), "validate": ("cancel",), "clash": ("keep", "replace"),
-                "ready": ("cancel", "scan"), "idle": ("scan",)}.get(state, ())
+        if state in POINT_NAMES and self._measuring:
+            return ()
+        return HAND_COMMANDS.get(state, ())
 
     @staticmethod
     def _classify(hand: ev.HandInput | None) -> GestureResult | None:
@@ -625,3 +628,18 @@ class Dialog:
 
     def _on_RemoteResume(self, event: ev.RemoteResume) -> None:
         self._fire("resume_scan")
+
+
+def shows_command(state: str | None, right: np.ndarray | None, left: np.ndarray | None,
+                  min_score: float = DialogConfig.min_score) -> bool:
+    """Do one frame's hands (the person's right and left, 21 landmarks each, None = not seen) show a
+    hand command that ``state`` takes: its right-hand gesture with the left fist, not yet held?
+
+    The hand model's rate uses it to wake to every frame when a command begins (drivers/hands_rate.py);
+    the dialog's gate then counts the hold.
+    """
+    commands = HAND_COMMANDS.get(state or "", ())
+    if not commands or right is None or left is None:
+        return False
+    gestures = CLASH_COMMANDS if state == "clash" else COMMAND_OF_GESTURE
+    return shown_command(classify(right), classify(left), gestures, min_score) in commands
