@@ -7,6 +7,7 @@ Unknown sections and keys are rejected. The packaged ``default_config.toml`` lis
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pathlib
@@ -48,12 +49,16 @@ class HandsConfig:
     model_path: str | None = None       # None = the model installed with labelbot
     mirrored: bool = False
     split: bool = True                  # one one-hand tracker per image half, in parallel (2+ cores)
-    gate: bool = True                   # the model on every frame only in full_rate_states (drivers/hands_rate.py)
-    full_rate_states: tuple[str, ...] = ("name", "clash", "P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate",
-                                         "ready")   # the dialog states that take hand commands
-    low_rate_hz: float = 3.0            # the other states (idle, scan, save, ...): keeps hands fresh
-    wake_states: tuple[str, ...] = ("idle",)   # states where a hand seen at the low rate gives every frame ...
-    wake_s: float = 2.0                 # ... for this long
+    gate: bool = True                   # the model's rate per dialog state (drivers/hands_rate.py)
+    full_rate_states: tuple[str, ...] = ()   # every frame, whatever the hands show
+    low_rate_hz: float = 3.0            # the states that take no hand command (scan, save, done, ...)
+    # the states that take hand commands: this rate until a frame shows a command's start ...
+    watch_rate_hz: Mapping[str, float] = field(default_factory=lambda: {
+        "idle": 3.0, "name": 3.0, "clash": 10.0, "P0": 10.0, "P1": 10.0, "P2": 10.0, "P3": 10.0,
+        "Aux1": 10.0, "Aux2": 10.0, "validate": 3.0, "ready": 3.0})
+    wake_on: str = "command"            # ... what starts it: command (the state's gesture with the left fist) | hand
+    awake_rate_hz: float = 0.0          # ... then this rate (0 = every frame) ...
+    wake_s: float = 0.5                 # ... until this long after the last frame that showed it
     options: Mapping[str, Any] = field(default_factory=dict)
 
 
@@ -244,6 +249,7 @@ class Config:
 CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("camera", "driver"): ("k4a", "replay", "zenoh", "sim"),
     ("hands", "driver"): ("mediapipe", "zenoh", "sim"),
+    ("hands", "wake_on"): ("command", "hand"),
     ("speech", "driver"): ("pocketsphinx", "azure", "typed", "zenoh", "sim"),
     ("slam", "driver"): ("zenoh", "sim"),
     ("slam", "msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
@@ -262,7 +268,8 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("record", "compression"): ("zstd", "none"),
 }
 # values that must be > 0 (the rest of the numbers must be >= 0)
-POSITIVE = {("zenoh", "port"), ("hands", "low_rate_hz"), ("slam", "stale_after_s"), ("geometry", "tolerance_deg"),
+POSITIVE = {("zenoh", "port"), ("zenoh", "shm_pool_mb"), ("hands", "low_rate_hz"), ("slam", "stale_after_s"),
+            ("geometry", "tolerance_deg"),
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
             ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
             ("screen", "jpeg_quality"), ("screen", "max_fps"), ("foxglove", "port"), ("foxglove", "max_fps"),
@@ -458,6 +465,9 @@ def parse_config(raw: Mapping[str, Any], source: str | None = None) -> Config:
     if unknown:
         raise ConfigError(f"[{unknown[0]}]: unknown section; sections are {', '.join(sorted(allowed))}")
     built: dict[str, Any] = {name: _section(name, raw[name]) for name in SECTIONS if name in raw}
+    if "hands" in built:    # a [hands.watch_rate_hz] given sets those states' rates; the others keep theirs
+        h = built["hands"]
+        built["hands"] = dataclasses.replace(h, watch_rate_hz={**HandsConfig().watch_rate_hz, **h.watch_rate_hz})
 
     keys = raw.get("keys", {})
     if not isinstance(keys, dict):
@@ -525,21 +535,26 @@ def _check_states(section: str, key: str, states: tuple[str, ...]) -> None:
         raise ConfigError(f"[{section}] {key}: {bad[0]!r} is not a dialog state; states are {', '.join(STATE_NAMES)}")
 
 
-def _check_low_rate(section: str, rate_hz: float, cfg: Config, what: str) -> None:
+def _check_low_rate(section: str, rate_hz: float, cfg: Config, what: str, key: str = "low_rate_hz") -> None:
     """Inputs go stale (and the dialog pauses) after ``[slam] stale_after_s`` without one: two frames at
-    ``[section] low_rate_hz`` must fit in it."""
+    ``[section] key`` must fit in it."""
     if 2.0 / rate_hz > cfg.slam.stale_after_s:
-        raise ConfigError(f"[{section}] low_rate_hz: {rate_hz:g} Hz is too low; {what} go stale after "
+        raise ConfigError(f"[{section}] {key}: {rate_hz:g} Hz is too low; {what} go stale after "
                           f"[slam] stale_after_s = {cfg.slam.stale_after_s:g} s, so at least "
                           f"{2.0 / cfg.slam.stale_after_s:g} Hz is needed")
 
 
 def _check_hands(cfg: Config) -> None:
     h = cfg.hands
-    for key in ("full_rate_states", "wake_states"):
-        _check_states("hands", key, getattr(h, key))
+    _check_states("hands", "full_rate_states", h.full_rate_states)
+    _check_states("hands", "watch_rate_hz", tuple(h.watch_rate_hz))
+    for state, rate in h.watch_rate_hz.items():
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
+            raise ConfigError(f"[hands] watch_rate_hz: {state} must be a rate > 0 Hz, got {rate!r}")
     if h.gate:
         _check_low_rate("hands", h.low_rate_hz, cfg, "hands")
+        for state, rate in h.watch_rate_hz.items():
+            _check_low_rate("hands", float(rate), cfg, "hands", f"watch_rate_hz.{state}")
 
 
 def _check_record(cfg: Config) -> None:

@@ -14,6 +14,7 @@ from typing import Any
 
 from labelbot.service.runtime.config import Config, ConfigError
 from labelbot.wire.bus import Bus
+from labelbot.wire.types import HandsObservation
 
 # [section.options] of an in-process driver: (module, constructor) whose keyword parameters are the
 # options, minus those the factory fills in itself
@@ -194,8 +195,23 @@ def hands_rate(cfg: Config):
     h = cfg.hands
     if not h.gate:
         return None
-    from labelbot.drivers.hands_rate import HandsRate
-    return HandsRate(h.full_rate_states, h.low_rate_hz, h.wake_states, h.wake_s)
+    from labelbot.drivers.hands_rate import HandsRate, any_hand
+    wakes = any_hand if h.wake_on == "hand" else command_shown(cfg)
+    return HandsRate(h.full_rate_states, h.low_rate_hz, h.watch_rate_hz, h.wake_s,
+                     awake_rate_hz=h.awake_rate_hz, wakes=wakes)
+
+
+def command_shown(cfg: Config):
+    """``[hands] wake_on = "command"``: does a frame show the start of a hand command of the state?"""
+    from labelbot.dialogs.config import DialogConfig
+    from labelbot.dialogs.machine import shows_command
+    min_score = DialogConfig.from_dict(dict(cfg.dialog)).min_score
+
+    def wakes(state: str | None, obs: HandsObservation) -> bool:
+        right, left = obs.hand("right"), obs.hand("left")
+        return shows_command(state, None if right is None else right.landmarks_px,
+                             None if left is None else left.landmarks_px, min_score)
+    return wakes
 
 
 def build_drivers(cfg: Config, bus: Bus) -> dict[str, Any]:
