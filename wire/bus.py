@@ -42,6 +42,10 @@ class ZenohConfig:
     connect: tuple[str, ...] = ()
     remote_access: bool = False
     config_file: str | None = None      # a zenoh JSON5 file (TLS, access control) loaded first
+    # large payloads (camera frames) go to processes on this machine through POSIX shared memory,
+    # not through the socket (Bus.publish); a peer elsewhere gets them as plain bytes
+    shared_memory: bool = True
+    shm_pool_mb: int = 32               # this process's pool for them; a frame that does not fit goes as bytes
 
     @property
     def listen_endpoints(self) -> tuple[str, ...]:
@@ -82,13 +86,15 @@ class QueryUnanswered(QueryTimeout):
 
 @dataclass(frozen=True)
 class Received:
-    """One sample as a subscriber sees it. ``deleted`` is a zenoh DELETE (no payload)."""
+    """One sample as a subscriber sees it. ``deleted`` is a zenoh DELETE (no payload); ``via_shm``: it
+    came through shared memory (copied out of it into ``payload``)."""
 
     key: str
     payload: bytes
     encoding: str
     attachment: bytes | None
     deleted: bool = False
+    via_shm: bool = False
 
 
 # --- endpoints -------------------------------------------------------------------------------------
@@ -210,7 +216,59 @@ def zenoh_config(cfg: BusSettings | ZenohConfig, listen: Sequence[str] | None = 
     conf.insert_json5("connect/timeout_ms", str(int(connect_timeout_s * 1000)))
     conf.insert_json5("connect/retry", '{"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2}')
     conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/shared_memory/enabled", "true" if z.shared_memory else "false")
     return conf
+
+
+SHM_MIN_BYTES = 64 * 1024      # smaller payloads are cheaper through the socket
+
+
+class _ShmPool:
+    """The process's shared-memory pool for large payloads, made on first use.
+
+    A payload is copied into a buffer of the pool and published as it (one copy; subscribers on this
+    machine map it instead of reading it from the socket). When the pool cannot be made (``/dev/shm``
+    too small, as in a container's default 64 MB) or is full, :meth:`copy` returns None and the payload
+    goes as bytes: nothing is lost, one warning is logged.
+    """
+
+    def __init__(self, z: ZenohConfig) -> None:
+        self.size = int(z.shm_pool_mb) * 1024 * 1024
+        self._provider: Any = None
+        self._failed = False
+        self._warned = False           # one warning per process, not one per frame
+        self._lock = threading.Lock()
+
+    def copy(self, payload: bytes) -> Any:
+        import zenoh
+        with self._lock:
+            if self._failed:
+                return None
+            if len(payload) > self.size:
+                self._warn(f"a {len(payload) / 2**20:.1f} MB message does not fit the {self.size >> 20} MB "
+                           "shared-memory pool; such messages go through the socket ([zenoh] shm_pool_mb)")
+                return None
+            if self._provider is None:
+                try:
+                    self._provider = zenoh.shm.ShmProvider.default_backend(self.size)
+                except Exception as exc:  # noqa: BLE001 - the OS refused the segment: bytes it is
+                    self._failed = True
+                    log.warning("shared memory off: cannot make a %d MB pool (%s); large messages go through "
+                                "the socket", self.size >> 20, exc)
+                    return None
+            try:
+                buf = self._provider.alloc(len(payload), policy=zenoh.shm.GarbageCollect())
+            except zenoh.ZError:
+                self._warn(f"the {self.size >> 20} MB shared-memory pool is full (subscribers slow to release "
+                           "messages); those go through the socket ([zenoh] shm_pool_mb)")
+                return None
+            buf[:] = payload if isinstance(payload, (bytes, bytearray)) else bytes(payload)
+            return buf
+
+    def _warn(self, text: str) -> None:
+        if not self._warned:
+            self._warned = True
+            log.warning("%s", text)
 
 
 class _Declared(Protocol):
@@ -244,6 +302,8 @@ class Bus:
         self._alive_changed = threading.Condition()
         self._lock = threading.Lock()
         self._advertised = False
+        self._shm = _ShmPool(self.cfg.zenoh) if self.cfg.zenoh.shared_memory else None
+        self.shm_published = 0          # payloads that went through shared memory (the rest as bytes)
 
     # lifecycle
     def open(self) -> "Bus":
@@ -327,10 +387,16 @@ class Bus:
     def publish(self, role: str, payload: bytes, encoding: str = CDR, attachment: bytes | None = None) -> None:
         import zenoh
         pub = self._publisher(role)
+        data: Any = payload
+        if self._shm is not None and len(payload) >= SHM_MIN_BYTES:
+            buf = self._shm.copy(payload)
+            if buf is not None:
+                data = buf
+                self.shm_published += 1
         if attachment is None:
-            pub.put(payload, encoding=zenoh.Encoding(encoding))
+            pub.put(data, encoding=zenoh.Encoding(encoding))
         else:
-            pub.put(payload, encoding=zenoh.Encoding(encoding), attachment=attachment)
+            pub.put(data, encoding=zenoh.Encoding(encoding), attachment=attachment)
 
     def delete(self, role: str) -> None:
         """A zenoh DELETE on the role's key (used as 'cancel' on base_goal)."""
@@ -349,9 +415,11 @@ class Bus:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
                 att = sample.attachment
-                rec = Received(key=str(sample.key_expr), payload=sample.payload.to_bytes(),
+                payload = sample.payload
+                rec = Received(key=str(sample.key_expr), payload=payload.to_bytes(),
                                encoding=str(sample.encoding), attachment=None if att is None else att.to_bytes(),
-                               deleted=sample.kind == zenoh.SampleKind.DELETE)
+                               deleted=sample.kind == zenoh.SampleKind.DELETE,
+                               via_shm=payload.as_shm() is not None)
                 value = rec if decode is None else decode(rec)
             except MessageError as exc:
                 log.warning("dropped a message on %s: %s", key, exc)
