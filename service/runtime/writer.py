@@ -77,6 +77,13 @@ class Progress:
 Job = OpenSession | WriteJob | CloseSession | Progress
 
 
+def _warm_up() -> None:
+    try:
+        import open3d  # noqa: F401 - imported for its side effect: loaded once, before the first view
+    except Exception:  # noqa: BLE001 - the first refinement reports it when it needs it
+        log.debug("open3d could not be imported in advance", exc_info=True)
+
+
 class ViewWriter:
     """The writer thread and what only it touches (the open session, the refiner)."""
 
@@ -91,6 +98,10 @@ class ViewWriter:
         self._session_id: int | None = None
         self._labeler: ViewLabeler | None = None   # refines and labels the open session's views
         self._refined_session: int | None = None
+        if settings.refine:
+            # open3d takes ~1 CPU-s to import: pay it when the service starts, on the writer thread
+            # before any job, not in the first session's first save
+            self._pool.submit(_warm_up)
 
     # --- worker thread ---------------------------------------------------------------------
     def open_session(self, intrinsics: CameraIntrinsics, obj: LabeledObject | None,
