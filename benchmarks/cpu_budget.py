@@ -1,12 +1,12 @@
 """CPU budget of the labeling stack per dialog phase, real processes over zenoh on loopback.
 
-Run: python benchmarks/cpu_budget.py [--gate on,off,nowake] [--idle-s 20] [--stops 3] [--json FILE]
+Run: python benchmarks/cpu_budget.py [--gate on,socket,previous,off,awake15] [--idle-s 20] [--stops 3] [--json FILE]
 
 Processes (each measured: user + system CPU seconds from /proc per second of phase):
 
 * ``service``: ``labelbot run`` with every input over zenoh (the robot's service, unchanged);
 * ``hands``: ``labelbot driver hands``: the real MediaPipe model (split tracker, the default), with
-  ``[hands] gate`` on or off;
+  the ``[hands]`` rate keys of each ``--gate`` mode (``GATE_MODES``);
 * ``speech``: ``labelbot driver speech`` with pocketsphinx listening to a pinned 16 kHz noise WAV
   paced like a microphone (the person's words are put on the speech key by this script: there is
   no recorded voice here);
@@ -15,7 +15,8 @@ Processes (each measured: user + system CPU seconds from /proc per second of pha
   frame the person would give for the dialog state it reads on the bus: the right index fingertip
   (photo tests/data/hand_gestures/point_index_03.jpg) on the point asked for and the left fist
   (fist_01.jpg) held, depth a plane at the point's depth; in the other states the hands stay up
-  in view (the worst case for the model) in front of a box scene.
+  in view (both tracked: the worst case for the model) in front of a box scene, the right pointing and
+  the left a fist, which is no command there (idle's is the right thumb up, the others' the open palm).
 
 This script itself is the rest of the world and is not counted: it publishes SLAM poses (30 Hz)
 and odometry (30 Hz; a base that drives 3 s to each goal, then stands), says "start" and "mug end",
@@ -61,6 +62,19 @@ PROCS = ("camera", "hands", "speech", "service")
 SAMPLE_S = 0.25
 RELEASE_S = 0.5                 # after each state change the left hand is open this long
 TICK_S = os.sysconf("SC_CLK_TCK")
+HOLD_S = 1.0                    # the dialog's default hold_s
+# --gate values: (what the table calls it, [hands] keys, [zenoh] keys)
+PREVIOUS_HANDS = ('full_rate_states = ["name", "clash", "P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate", "ready"]\n'
+                  'wake_on = "hand"\nwake_s = 2.0\n')
+GATE_MODES = {
+    "on": ("the default: watch rates, wake on a command, every frame awake; frames through shared memory", "", ""),
+    "socket": ("the default hands, frames through the socket ([zenoh] shared_memory = false)", "",
+               "shared_memory = false\n"),
+    "previous": ("the previous default: every frame in the commanding states, idle woken by any hand, frames "
+                 "through the socket", PREVIOUS_HANDS, "shared_memory = false\n"),
+    "off": ("gate = false (every frame), frames through the socket", "", "shared_memory = false\n"),
+    "awake15": ("the default with awake_rate_hz = 15", "awake_rate_hz = 15.0\n", ""),
+}
 
 
 # ------------------------------------------------------------------ pinned inputs
@@ -138,11 +152,11 @@ def write_configs(tmp: pathlib.Path, mode: str, stops: int) -> tuple[pathlib.Pat
     from labelbot.wire.bus import free_port
     robot = f"cpu{uuid.uuid4().hex[:6]}"
     port = free_port()
-    common = (f'[robot]\nname = "{robot}"\n[zenoh]\nport = {port}\n'
+    common = (f'[robot]\nname = "{robot}"\n[zenoh]\nport = {port}\n{GATE_MODES[mode][2]}'
               f'[dataset]\nroot = "{tmp / "data"}"\n'
               f'[geometry]\ncontact = "centre"\n'          # the frames' depth is a plane at the fingertip
               f'[scan]\nplan = "around"\ncount = {stops}\n')
-    hands = f'gate = {"false" if mode == "off" else "true"}\n' + ("wake_states = []\n" if mode == "nowake" else "")
+    hands = f'gate = {"false" if mode == "off" else "true"}\n' + GATE_MODES[mode][1]
     service = tmp / "service.toml"
     service.write_text(common + '[camera]\ndriver = "zenoh"\n[hands]\ndriver = "zenoh"\n' + hands
                        + '[speech]\ndriver = "zenoh"\n[slam]\ndriver = "zenoh"\n[base]\ndriver = "zenoh"\n')
@@ -423,6 +437,10 @@ def summarize(mode: str, samples, world: World, session_s: float, views: int) ->
     peak = max((statistics.fmean(point[i:i + per_s]) for i in range(max(1, len(point) - per_s + 1))),
                default=float("nan"))
     pointing_lat = [ms for s, ms in world.hands_latency_ms if PHASE_OF.get(s) == "pointing"]
+    # each point: the camera shows the left fist RELEASE_S after the state changed; the dialog holds
+    # HOLD_S; what is left until the next state is the time to see the fist and to fire
+    confirm_ms = [1000.0 * (t1 - t0 - RELEASE_S - HOLD_S) for (t0, s0), (t1, _) in zip(world.states, world.states[1:])
+                  if s0 in POINTS_M]
     return {"gate": mode, "seconds": time_in, "cores": cores, "session": session,
             "session_total": sum(session.values()), "pointing_peak_1s": peak, "session_s": session_s,
             "views": views, "states": [s for _, s in world.states],
@@ -431,12 +449,14 @@ def summarize(mode: str, samples, world: World, session_s: float, views: int) ->
             "countdown_latency_ms": {"n": len(world.countdown_latency_ms),
                                      "p50": pct(world.countdown_latency_ms, 50),
                                      "p99": pct(world.countdown_latency_ms, 99)},
+            "confirm_overhead_ms": {"n": len(confirm_ms), "p50": pct(confirm_ms, 50), "p99": pct(confirm_ms, 99),
+                                    "max": max(confirm_ms, default=float("nan"))},
             "hands_messages": {p: sum(1 for s, _ in world.hands_latency_ms if PHASE_OF.get(s) == p) for p in PHASES},
             "speech_heard_from_noise": list(world.heard)}
 
 
 def print_result(r: dict) -> None:
-    label = {"on": "gate = true", "off": "gate = false", "nowake": "gate = true, wake_states = []"}[r["gate"]]
+    label = GATE_MODES[r["gate"]][0]
     print(f"\n[hands] {label}: session {r['session_s']:.0f} s, "
           f"{r['views']} views saved; states: {' '.join(r['states'])}")
     print("| phase | seconds | camera | hands | speech | service | total | hands msgs / s |")
@@ -455,12 +475,15 @@ def print_result(r: dict) -> None:
     print(f"pointing: peak 1 s {r['pointing_peak_1s']:.2f} cores; capture -> hands message p50 {h['p50']:.0f} / "
           f"p99 {h['p99']:.0f} ms (n={h['n']}); hands -> countdown p50 {c['p50']:.1f} / p99 {c['p99']:.1f} ms "
           f"(n={c['n']}); pocketsphinx heard in the noise: {r['speech_heard_from_noise'] or 'nothing'}")
+    f = r["confirm_overhead_ms"]
+    print(f"confirming a point: left fist shown -> next point, minus the {HOLD_S:g} s hold: p50 {f['p50']:.0f} / "
+          f"max {f['max']:.0f} ms (n={f['n']})")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--gate", default="on,off", help="sessions to run, comma-separated: on (the default config), off "
-                                                     "(every frame), nowake (gated, idle not woken by a hand)")
+    ap.add_argument("--gate", default="on,socket,previous",
+                    help="sessions to run, comma-separated: " + "; ".join(f"{k}: {v[0]}" for k, v in GATE_MODES.items()))
     ap.add_argument("--idle-s", type=float, default=20.0, help="idle time before 'start'")
     ap.add_argument("--stops", type=int, default=3, help="scan stops after the labeling spot")
     ap.add_argument("--json", help="write the results here too")
@@ -472,8 +495,8 @@ def main() -> int:
     if args.role == "camera":
         return camera_process(args.config, args.frames)
     gates = [g.strip() for g in args.gate.split(",")]
-    if not gates or any(g not in ("on", "off", "nowake") for g in gates):
-        print("cpu_budget: --gate takes on, off and/or nowake, comma-separated", file=sys.stderr)
+    if not gates or any(g not in GATE_MODES for g in gates):
+        print(f"cpu_budget: --gate takes {', '.join(GATE_MODES)}, comma-separated", file=sys.stderr)
         return 2
     load0 = os.getloadavg()
     print(f"machine: {os.cpu_count()} cores; load average {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f}; "
