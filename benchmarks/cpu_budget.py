@@ -1,6 +1,6 @@
 """CPU budget of the labeling stack per dialog phase, real processes over zenoh on loopback.
 
-Run: python benchmarks/cpu_budget.py [--gate on,socket,previous,off,awake15] [--idle-s 20] [--stops 3] [--json FILE]
+Run: python benchmarks/cpu_budget.py [--gate on,previous,off,awake15,socket] [--idle-s 20] [--stops 3] [--json FILE]
 
 Processes (each measured: user + system CPU seconds from /proc per second of phase):
 
@@ -67,13 +67,13 @@ HOLD_S = 1.0                    # the dialog's default hold_s
 PREVIOUS_HANDS = ('full_rate_states = ["name", "clash", "P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate", "ready"]\n'
                   'wake_on = "hand"\nwake_s = 2.0\n')
 GATE_MODES = {
-    "on": ("the default: watch rates, wake on a command, every frame awake; frames through shared memory", "", ""),
-    "socket": ("the default hands, frames through the socket ([zenoh] shared_memory = false)", "",
-               "shared_memory = false\n"),
-    "previous": ("the previous default: every frame in the commanding states, idle woken by any hand, frames "
-                 "through the socket", PREVIOUS_HANDS, "shared_memory = false\n"),
-    "off": ("gate = false (every frame), frames through the socket", "", "shared_memory = false\n"),
+    "on": ("the default: watch rates, wake on a command, every frame awake", "", ""),
+    "previous": ("the previous default: every frame in the commanding states, idle woken by any hand",
+                 PREVIOUS_HANDS, ""),
+    "off": ("gate = false: every frame", "", ""),
     "awake15": ("the default with awake_rate_hz = 15", "awake_rate_hz = 15.0\n", ""),
+    "socket": ("the default, frames through the socket ([zenoh] shared_memory = \"off\")", "",
+               'shared_memory = "off"\n'),
 }
 
 
@@ -482,7 +482,7 @@ def print_result(r: dict) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--gate", default="on,socket,previous",
+    ap.add_argument("--gate", default="on,previous,off",
                     help="sessions to run, comma-separated: " + "; ".join(f"{k}: {v[0]}" for k, v in GATE_MODES.items()))
     ap.add_argument("--idle-s", type=float, default=20.0, help="idle time before 'start'")
     ap.add_argument("--stops", type=int, default=3, help="scan stops after the labeling spot")

@@ -42,10 +42,9 @@ class ZenohConfig:
     connect: tuple[str, ...] = ()
     remote_access: bool = False
     config_file: str | None = None      # a zenoh JSON5 file (TLS, access control) loaded first
-    # large payloads (camera frames) go to processes on this machine through POSIX shared memory,
-    # not through the socket (Bus.publish); a peer elsewhere gets them as plain bytes
-    shared_memory: bool = True
-    shm_pool_mb: int = 32               # this process's pool for them; a frame that does not fit goes as bytes
+    # zenoh's shared memory for large messages (camera frames) between processes on this machine:
+    # auto = on where this process may lock the memory it maps (shared_memory_usable), off elsewhere
+    shared_memory: str = "auto"         # auto | on | off
 
     @property
     def listen_endpoints(self) -> tuple[str, ...]:
@@ -216,59 +215,51 @@ def zenoh_config(cfg: BusSettings | ZenohConfig, listen: Sequence[str] | None = 
     conf.insert_json5("connect/timeout_ms", str(int(connect_timeout_s * 1000)))
     conf.insert_json5("connect/retry", '{"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2}')
     conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("transport/shared_memory/enabled", "true" if z.shared_memory else "false")
+    conf.insert_json5("transport/shared_memory/enabled", "true" if shared_memory_on(z.shared_memory) else "false")
     return conf
 
 
-SHM_MIN_BYTES = 64 * 1024      # smaller payloads are cheaper through the socket
+# CAP_IPC_LOCK (linux/capability.h): locking memory beyond RLIMIT_MEMLOCK
+CAP_IPC_LOCK = 14
+# what a process must be allowed to lock for zenoh's shared memory: it maps and locks the pool of
+# every process that sends it large messages (16 MiB each by default, plus 1.25 MiB of metadata)
+SHM_MIN_LOCKABLE = 256 * 1024 * 1024
+_shm_said: set[str] = set()
 
 
-class _ShmPool:
-    """The process's shared-memory pool for large payloads, made on first use.
+def shared_memory_usable(cap_eff: int | None = None, memlock_soft: int | None = None) -> tuple[bool, str]:
+    """Can this process receive through zenoh's shared memory? (``cap_eff`` / ``memlock_soft``: its
+    effective capabilities and RLIMIT_MEMLOCK soft limit in bytes, read from the process when None.)
 
-    A payload is copied into a buffer of the pool and published as it (one copy; subscribers on this
-    machine map it instead of reading it from the socket). When the pool cannot be made (``/dev/shm``
-    too small, as in a container's default 64 MB) or is full, :meth:`copy` returns None and the payload
-    goes as bytes: nothing is lost, one warning is logged.
+    A receiver maps and locks each sender's pool; where it may lock less (the usual 8 MiB limit of a
+    user's process or a systemd unit, without CAP_IPC_LOCK) zenoh loses large messages without a word
+    (measured: 30-145 of 300 frames of 4.6 MB arrived). Returns (usable, why not).
     """
+    import resource
+    if cap_eff is None:
+        try:
+            status = pathlib.Path("/proc/self/status").read_text()
+            cap_eff = int(next(line.split()[1] for line in status.splitlines() if line.startswith("CapEff:")), 16)
+        except (OSError, StopIteration, ValueError):
+            cap_eff = 0
+    if memlock_soft is None:
+        memlock_soft = resource.getrlimit(resource.RLIMIT_MEMLOCK)[0]
+    if cap_eff >> CAP_IPC_LOCK & 1 or memlock_soft == resource.RLIM_INFINITY or memlock_soft >= SHM_MIN_LOCKABLE:
+        return True, ""
+    return False, (f"this process may lock only {memlock_soft / 2**20:g} MiB of memory (RLIMIT_MEMLOCK) and lacks "
+                   f"CAP_IPC_LOCK; zenoh's shared memory needs {SHM_MIN_LOCKABLE >> 20} MiB")
 
-    def __init__(self, z: ZenohConfig) -> None:
-        self.size = int(z.shm_pool_mb) * 1024 * 1024
-        self._provider: Any = None
-        self._failed = False
-        self._warned = False           # one warning per process, not one per frame
-        self._lock = threading.Lock()
 
-    def copy(self, payload: bytes) -> Any:
-        import zenoh
-        with self._lock:
-            if self._failed:
-                return None
-            if len(payload) > self.size:
-                self._warn(f"a {len(payload) / 2**20:.1f} MB message does not fit the {self.size >> 20} MB "
-                           "shared-memory pool; such messages go through the socket ([zenoh] shm_pool_mb)")
-                return None
-            if self._provider is None:
-                try:
-                    self._provider = zenoh.shm.ShmProvider.default_backend(self.size)
-                except Exception as exc:  # noqa: BLE001 - the OS refused the segment: bytes it is
-                    self._failed = True
-                    log.warning("shared memory off: cannot make a %d MB pool (%s); large messages go through "
-                                "the socket", self.size >> 20, exc)
-                    return None
-            try:
-                buf = self._provider.alloc(len(payload), policy=zenoh.shm.GarbageCollect())
-            except zenoh.ZError:
-                self._warn(f"the {self.size >> 20} MB shared-memory pool is full (subscribers slow to release "
-                           "messages); those go through the socket ([zenoh] shm_pool_mb)")
-                return None
-            buf[:] = payload if isinstance(payload, (bytes, bytearray)) else bytes(payload)
-            return buf
-
-    def _warn(self, text: str) -> None:
-        if not self._warned:
-            self._warned = True
-            log.warning("%s", text)
+def shared_memory_on(setting: str) -> bool:
+    """``[zenoh] shared_memory`` resolved for this process (auto: :func:`shared_memory_usable`)."""
+    if setting in ("on", "off"):
+        return setting == "on"
+    usable, why = shared_memory_usable()
+    if not usable and why not in _shm_said:
+        _shm_said.add(why)
+        log.info("zenoh shared memory off: %s. Large messages go through the socket (raise the limit: "
+                 "ulimit -l, or LimitMEMLOCK= in the systemd unit; or set [zenoh] shared_memory)", why)
+    return usable
 
 
 class _Declared(Protocol):
@@ -302,8 +293,6 @@ class Bus:
         self._alive_changed = threading.Condition()
         self._lock = threading.Lock()
         self._advertised = False
-        self._shm = _ShmPool(self.cfg.zenoh) if self.cfg.zenoh.shared_memory else None
-        self.shm_published = 0          # payloads that went through shared memory (the rest as bytes)
 
     # lifecycle
     def open(self) -> "Bus":
@@ -387,16 +376,10 @@ class Bus:
     def publish(self, role: str, payload: bytes, encoding: str = CDR, attachment: bytes | None = None) -> None:
         import zenoh
         pub = self._publisher(role)
-        data: Any = payload
-        if self._shm is not None and len(payload) >= SHM_MIN_BYTES:
-            buf = self._shm.copy(payload)
-            if buf is not None:
-                data = buf
-                self.shm_published += 1
         if attachment is None:
-            pub.put(data, encoding=zenoh.Encoding(encoding))
+            pub.put(payload, encoding=zenoh.Encoding(encoding))
         else:
-            pub.put(data, encoding=zenoh.Encoding(encoding), attachment=attachment)
+            pub.put(payload, encoding=zenoh.Encoding(encoding), attachment=attachment)
 
     def delete(self, role: str) -> None:
         """A zenoh DELETE on the role's key (used as 'cancel' on base_goal)."""

@@ -250,6 +250,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("camera", "driver"): ("k4a", "replay", "zenoh", "sim"),
     ("hands", "driver"): ("mediapipe", "zenoh", "sim"),
     ("hands", "wake_on"): ("command", "hand"),
+    ("zenoh", "shared_memory"): ("auto", "on", "off"),
     ("speech", "driver"): ("pocketsphinx", "azure", "typed", "zenoh", "sim"),
     ("slam", "driver"): ("zenoh", "sim"),
     ("slam", "msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),
@@ -268,7 +269,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("record", "compression"): ("zstd", "none"),
 }
 # values that must be > 0 (the rest of the numbers must be >= 0)
-POSITIVE = {("zenoh", "port"), ("zenoh", "shm_pool_mb"), ("hands", "low_rate_hz"), ("slam", "stale_after_s"),
+POSITIVE = {("zenoh", "port"), ("hands", "low_rate_hz"), ("slam", "stale_after_s"),
             ("geometry", "tolerance_deg"),
             ("geometry", "min_inliers"), ("geometry", "max_spread_m"), ("scan", "radius_m"),
             ("scan", "save_timeout_s"), ("sync", "max_skew_s"), ("screen", "port"), ("screen", "view_width"),
