@@ -137,7 +137,7 @@ def test_views_from_all_sides_fuse_into_the_true_box():
         frame = render([box], T_wc, intr)
         pts, _ = rgbd_to_cloud(frame.color_rgb, frame.depth_mm, intr)
         views.append(ObjectView(pts, T_wc, T_wo_taught))
-    fused = fuse_views(views)
+    fused, _ = fuse_views(views)
     assert len(fused) == sum(len(v.points_camera_m) for v in views)
     fb = final_box(views, taught_dims)
     assert fb.snap.shape == "box" and all(v == "points" for v in fb.snap.faces.values()), fb.snap.faces

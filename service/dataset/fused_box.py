@@ -4,7 +4,8 @@ After the scan, :func:`fused_final_box` reads each view's depth image and the bo
 labeled with (its ``labels.json``), keeps the views whose pose the refinement confirmed (the
 labeling view and the ``refined`` ones of ``objects/<id>.json`` → ``refinement``; every view when
 the session has no refinement records), carries the points near the box into the object frame and
-refits the box once (:func:`labelbot.service.geometry.snap.final_box`); where the object is small in
+refits the box once (a side face takes no points from a view the refinement found loose along its
+normal: ``weak_xy`` of its record) (:func:`labelbot.service.geometry.snap.final_box`); where the object is small in
 the image its faces are then moved to its colour outlines
 (:func:`labelbot.service.geometry.silhouette.fit_to_outlines`). It writes nothing: the result is the
 new box of every view, for a relabel of the session.
@@ -90,7 +91,8 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
         if pts is None or len(pts) == 0:
             skipped[v.id] = "box not in front of the camera"
             continue
-        views.append(ObjectView(pts, np.asarray(v.T_world_camera, float), T_wo))
+        loose = tuple((float(u[0]), float(u[1])) for u in (rec or {}).get("weak_xy") or ())
+        views.append(ObjectView(pts, np.asarray(v.T_world_camera, float), T_wo, loose))
         ids.append(v.id)
         depths[v.id] = depth
     box = final_box(views, obj.dimensions_m, settings)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import Field, asdict, dataclass
+from dataclasses import Field, asdict, dataclass, field
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, TypeVar
 
@@ -43,8 +43,29 @@ class RefineSettings:
     min_fitness: float = 0.4           # share of visible model points matched at the finest distance
     max_rmse_m: float = 0.008
     min_points: int = 60               # model points visible and target points needed
-    max_correction_m: float = 0.2
     max_correction_deg: float = 10.0
+    # the correction's Mahalanobis distance under the prior below (yaw, x, y): a larger one is not
+    # a SLAM error but a wrong alignment (3.5 = a 0.35 m shift at no yaw, 0.29 m with a 6 deg yaw, 10.5 deg alone)
+    max_mahalanobis: float = 3.5
+    # the least information on the shift along any horizontal direction (the smallest eigenvalue of
+    # the point-to-plane normal matrix, yaw marginalised: about the number of matched points whose
+    # normals face that way); along a weaker direction the SLAM pose is kept. Off (0): measured on
+    # the saved benchmark sessions, 15 kept the storage box's length at SLAM in views the points
+    # did fix (seed 0: 1.1 / 1.8 / 1.4 -> 2.9 / 7.3 / 4.0 cm corner error), and 5 broke the 6 cm
+    # tea pack (a handful of points: its yaw then ran off)
+    min_information: float = 0.0
+    # ... and along its best direction, absolute and per matched point: below both, the SLAM pose
+    # is kept (the view shows a top or a floor-like patch, nothing that faces sideways)
+    min_information_total: float = 60.0
+    min_information_share: float = 0.03
+    # the fit (fitness) along the weakest direction at these offsets (and their negatives): a shift
+    # 3 cm or more away that fits better by more than max_rival_gain means the alignment stopped
+    # short of its optimum (refused); a profile that falls by less than min_slide_drop from the
+    # solution is a slide the points do not fix (kept as refined, but recorded as weak: the view
+    # does not grow the model and the final refit takes no face along it from this view)
+    slide_offsets_m: tuple[float, ...] = (0.01, 0.02, 0.03, 0.04, 0.06, 0.09, 0.12, 0.15)
+    max_rival_gain: float = 0.025
+    min_slide_drop: float = 0.01
     max_model_points: int = 20000
     # the solver's prior on the correction (a MAP estimate): directions the points do not pin down
     # (a cylinder's yaw, a wall-like face's slide) stay at the SLAM pose instead of drifting
@@ -68,15 +89,43 @@ class ViewRefinement:
     rmse_m: float | None = None
     model_points: int = 0
     target_points: int = 0
+    matched_points: int = 0                        # model points matched at the finest distance
+    mahalanobis: float | None = None               # of the correction under the solver's prior
+    # the shift's information (2x2, world x/y, yaw marginalised) at the solution: how well this
+    # view's points fix the box along any horizontal direction u (uᵀ I u, about matched points)
+    information_xy: list[list[float]] | None = None
+    # horizontal world directions the view's points do not fix the box along: kept at the SLAM
+    # pose (``weak_xy``; the final refit takes no face along them from this view), or refined but
+    # with a flat fit along them (``flat_xy``); either way the view does not grow the model
+    weak_xy: list[list[float]] = field(default_factory=list)
+    flat_xy: list[list[float]] = field(default_factory=list)
+
+    def constrained_along(self, direction_xy: npt.ArrayLike, min_information: float) -> bool:
+        """Did this view's points fix the box along the horizontal world ``direction_xy``?"""
+        return information_along(self.information_xy, direction_xy) >= min_information
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["T_world_object"] = np.round(self.T_world_object, 6).tolist()
         d["T_world_object_slam"] = np.round(self.T_world_object_slam, 6).tolist()
-        for k in ("correction_m", "correction_deg", "fitness", "rmse_m"):
+        for k in ("correction_m", "correction_deg", "fitness", "rmse_m", "mahalanobis"):
             if d[k] is not None:
                 d[k] = round(float(d[k]), 5)
+        if self.information_xy is not None:
+            d["information_xy"] = np.round(np.asarray(self.information_xy, float), 2).tolist()
+        for k in ("weak_xy", "flat_xy"):
+            d[k] = np.round(np.asarray(d[k], float).reshape(-1, 2), 4).tolist()
         return d
+
+
+def information_along(information_xy: Any, direction_xy: npt.ArrayLike) -> float:
+    """``uᵀ I u`` for the unit horizontal ``direction_xy``; inf when there is no information matrix
+    (a reference view, or a record written before it was kept: taken as constrained)."""
+    if information_xy is None:
+        return math.inf
+    u = np.asarray(direction_xy, float).reshape(-1)[:2]
+    u = u / max(float(np.linalg.norm(u)), 1e-12)
+    return float(u @ np.asarray(information_xy, float).reshape(2, 2) @ u)
 
 
 def _o3d() -> ModuleType:
@@ -109,23 +158,35 @@ def _planar_T(x: np.ndarray, pivot: np.ndarray) -> np.ndarray:
     return make_T(R, t)
 
 
+def _prior(settings: RefineSettings) -> np.ndarray:
+    """The solver's prior on ``(yaw_rad, dx_m, dy_m)`` as a weight relative to one point's noise."""
+    s = settings
+    return np.diag([(s.point_noise_m / math.radians(s.prior_yaw_deg)) ** 2,
+                    (s.point_noise_m / s.prior_shift_m) ** 2, (s.point_noise_m / s.prior_shift_m) ** 2])
+
+
 def planar_icp(model_m: np.ndarray, target_m: np.ndarray, target_normals: np.ndarray, pivot_m: np.ndarray,
-               distances_m: Sequence[float], settings: RefineSettings, lock_yaw: bool = False) -> tuple[np.ndarray, np.ndarray]:
+               distances_m: Sequence[float], settings: RefineSettings, lock_yaw: bool = False,
+               keep_xy: Sequence[npt.ArrayLike] = (), x0: npt.ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Point-to-plane ICP restricted to a yaw about z through ``pivot_m`` and an x/y shift.
 
     Points are in one frame whose z is world up. Each step solves the linearised least squares
     ``(JᵀJ + W) δ = -(Jᵀr + W x)`` where ``W`` is a Gaussian prior at zero correction
     (``prior_yaw_deg``, ``prior_shift_m``, relative to ``point_noise_m`` per point). Correspondences:
     the nearest target point within each distance of ``distances_m`` in turn. Returns
-    ``(x = [yaw_rad, dx_m, dy_m], T_correction)``. ``lock_yaw``: solve for the shift only.
+    ``(x = [yaw_rad, dx_m, dy_m], T_correction)``. ``lock_yaw``: solve for the shift only;
+    ``keep_xy``: horizontal unit directions along which the shift stays at zero (the SLAM pose);
+    ``x0``: where to start (default: no correction).
     """
     s = settings
     tree = cKDTree(target_m)
-    W = np.diag([(s.point_noise_m / math.radians(s.prior_yaw_deg)) ** 2,
-                 (s.point_noise_m / s.prior_shift_m) ** 2, (s.point_noise_m / s.prior_shift_m) ** 2])
+    W = _prior(s)
     if lock_yaw:
         W[0, 0] = 1e12
-    x = np.zeros(3)
+    for u in keep_xy:
+        uu = np.asarray(u, float).reshape(2)
+        W[1:, 1:] += 1e12 * np.outer(uu, uu)
+    x = np.zeros(3) if x0 is None else np.asarray(x0, float).copy()
     for dist in distances_m:
         for _ in range(s.iterations):
             p = apply_T(_planar_T(x, pivot_m), model_m)
@@ -142,6 +203,47 @@ def planar_icp(model_m: np.ndarray, target_m: np.ndarray, target_normals: np.nda
             if abs(step[0]) < 1e-6 and np.hypot(step[1], step[2]) < 1e-6:
                 break
     return x, _planar_T(x, pivot_m)
+
+
+def planar_information(model_m: np.ndarray, target_m: np.ndarray, target_normals: np.ndarray, pivot_m: np.ndarray,
+                       x: np.ndarray, distance_m: float, lock_yaw: bool = False) -> tuple[np.ndarray, int]:
+    """The shift's information at the solution ``x`` of :func:`planar_icp`: ``JᵀJ`` of the matches
+    within ``distance_m`` with the yaw marginalised (its Schur complement; the shift block alone
+    when the yaw is locked), 2x2 in the solving frame's x/y. Its eigenvalues count about how many
+    matched points face each horizontal direction: near zero along a face's slide. Also returns how
+    many model points were matched."""
+    tree = cKDTree(target_m)
+    p = apply_T(_planar_T(x, pivot_m), model_m)
+    d, j = tree.query(p, distance_upper_bound=distance_m)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return np.zeros((2, 2)), 0
+    n, a = target_normals[j[ok]], p[ok] - pivot_m
+    J = np.column_stack([n[:, 1] * a[:, 0] - n[:, 0] * a[:, 1], n[:, 0], n[:, 1]])
+    H = J.T @ J
+    S = H[1:, 1:]
+    if not lock_yaw and H[0, 0] > 1e-12:
+        S = S - np.outer(H[1:, 0], H[0, 1:]) / H[0, 0]
+    return 0.5 * (S + S.T), int(ok.sum())
+
+
+def slide_profile(model_m: np.ndarray, target_m: np.ndarray, x: np.ndarray, u: npt.ArrayLike, distance_m: float,
+                  offsets_m: Sequence[float], max_points: int = 4000) -> np.ndarray:
+    """The fitness (share of ``model_m`` points within ``distance_m`` of a target point) with the
+    solution ``x`` of :func:`planar_icp` shifted by each of ``offsets_m`` along the horizontal unit
+    ``u``: a well-fixed alignment peaks at 0 and falls off on both sides; a flat profile is a slide
+    the points do not fix, a higher value away from 0 an alignment that stopped short of its
+    optimum. Uses at most ``max_points`` evenly spaced model points."""
+    if len(model_m) > max_points:
+        model_m = model_m[np.linspace(0, len(model_m) - 1, max_points).astype(int)]
+    tree = cKDTree(target_m)
+    uu = np.asarray(u, float).reshape(2)
+    out = []
+    for o in offsets_m:
+        xo = np.asarray(x, float) + np.array([0.0, o * uu[0], o * uu[1]])
+        d, _ = tree.query(apply_T(_planar_T(xo, np.zeros(3)), model_m), distance_upper_bound=distance_m)
+        out.append(float(np.isfinite(d).mean()))
+    return np.asarray(out)
 
 
 class ObjectRefiner:
@@ -259,11 +361,62 @@ class ObjectRefiner:
         target_c = np.asarray(target.points) @ R_wo.T
         normals_c = np.asarray(target.normals) @ R_wo.T
         x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s)
+        lock = False
+        offs = np.asarray(s.slide_offsets_m, float)
+        offs = np.concatenate([-offs[::-1], [0.0], offs])
+        near, far = np.abs(offs) <= 0.0101, np.abs(offs) >= 0.0299
         if abs(math.degrees(float(x[0]))) > s.max_correction_deg:
             # a symmetric shape (a cylinder, a square box turned by 90 deg) fools the yaw: keep the
             # SLAM yaw, which is good to ~1 deg, and correct the shift alone
+            lock = True
             x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s, lock_yaw=True)
             rec.reason = "yaw kept: the points do not fix it"
+        notes = [rec.reason] if rec.reason else []
+        for attempt in range(2):
+            info, matched = planar_information(model_c, target_c, normals_c, np.zeros(3), x,
+                                               s.max_correspondence_m[-1], lock)
+            lam, vec = np.linalg.eigh(info)
+            rec.information_xy, rec.matched_points = info.tolist(), matched
+            if lam[1] < s.min_information_total and lam[1] < s.min_information_share * matched:
+                rec.reason = "; ".join(notes + [
+                    f"the points fix no horizontal direction (information {lam[0]:.0f} / {lam[1]:.0f} < "
+                    f"{s.min_information_total:g} and < {s.min_information_share:g} x {matched} matched points)"])
+                return rec
+            u = vec[:, 0]
+            if lam[0] < s.min_information:
+                # a direction the points do not fix: keep the SLAM pose along it, solve the rest again
+                x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s,
+                                    lock_yaw=lock, keep_xy=[u])
+                rec.weak_xy = [[float(u[0]), float(u[1])]]
+                notes.append(f"shift along ({u[0]:+.2f}, {u[1]:+.2f}) kept at SLAM: the points do not fix it "
+                             f"(information {lam[0]:.0f} < {s.min_information:g})")
+                break
+            # the fit along its weakest direction: peaked at the solution, flat, or better elsewhere
+            prof = slide_profile(model_c, target_c, x, u, s.max_correspondence_m[-1], offs)
+            f0 = float(prof[offs == 0.0][0])
+            peak, rival = float(prof[near].max()), float(prof[far].max())
+            k = int(np.argmax(np.where(far, prof, -1.0)))
+            if rival - f0 > s.max_rival_gain:
+                if attempt == 0:
+                    # the alignment stopped short of its optimum (a slide along a face): start again there
+                    notes.append(f"restarted {100 * offs[k]:+.0f} cm along ({u[0]:+.2f}, {u[1]:+.2f}) "
+                                 f"(fitness {rival:.2f} there > {f0:.2f})")
+                    x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s,
+                                        lock_yaw=lock, x0=x + np.array([0.0, offs[k] * u[0], offs[k] * u[1]]))
+                    continue
+                rec.reason = "; ".join(notes + [
+                    f"a shift of {100 * offs[k]:+.0f} cm along ({u[0]:+.2f}, {u[1]:+.2f}) fits better "
+                    f"(fitness {rival:.2f} > {f0:.2f}): not the alignment's optimum"])
+                rec.fitness = f0
+                return rec
+            if peak - rival < s.min_slide_drop:
+                rec.flat_xy = [[float(u[0]), float(u[1])]]
+                notes.append(f"the fit is flat along ({u[0]:+.2f}, {u[1]:+.2f}) (fitness {peak:.3f} within "
+                             f"{s.min_slide_drop:g} of {rival:.3f} 3 cm or more away): its points do not "
+                             f"fix the box along it")
+            break
+        rec.reason = "; ".join(notes)
+        rec.mahalanobis = float(math.sqrt(x @ _prior(s) @ x) / s.point_noise_m)
         T_planar_world = make_T(np.eye(3), T_wo[:3, 3]) @ T_c @ make_T(np.eye(3), -T_wo[:3, 3])
         d, _ = cKDTree(target_c).query(apply_T(T_c, model_c), distance_upper_bound=s.max_correspondence_m[-1])
         inl = np.isfinite(d)
@@ -278,14 +431,17 @@ class ObjectRefiner:
             why.append(f"fitness {rec.fitness:.2f} < {s.min_fitness:g}")
         if rec.fitness > 0 and rec.rmse_m > s.max_rmse_m:
             why.append(f"rmse {rec.rmse_m * 1000:.1f} mm > {s.max_rmse_m * 1000:g} mm")
-        if rec.correction_m > s.max_correction_m:
-            why.append(f"correction {rec.correction_m:.3f} m > {s.max_correction_m:g} m")
+        if rec.mahalanobis > s.max_mahalanobis:
+            why.append(f"correction {rec.correction_m:.3f} m, {rec.correction_deg:.1f} deg: "
+                       f"{rec.mahalanobis:.1f} sigma > {s.max_mahalanobis:g} under the SLAM prior")
         if rec.correction_deg > s.max_correction_deg:
             why.append(f"correction {rec.correction_deg:.1f} deg > {s.max_correction_deg:g} deg")
         if why:
             rec.reason = "; ".join(([rec.reason] if rec.reason else []) + why)
             return rec
         rec.used, rec.T_world_object = "refined", T_new_box
+        if rec.weak_xy or rec.flat_xy:   # not fixed in every direction: its points would carry a slide into the model
+            return rec
         # grow the model with what this view sees of the object (its own frame)
         own = apply_T(invert_T(T_new) @ T_wc, np.asarray(points_camera_m, float).reshape(-1, 3))
         own = own[_inside(own, self.half_m, s.margin_m, s.support_cut_m)]

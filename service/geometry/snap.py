@@ -55,6 +55,8 @@ class SnapSettings:
     extent_quantile: float = 0.01     # the bounding cuboid's robust extent (not round, not a box)
     circle_tolerance_m: float = 0.008  # a round shape's side points within this of its circle
     edge_quantile: float = 0.02       # the neighbouring faces' edge where a side is not seen
+    max_edge_grow_m: float = 0.02     # ... which lies at most this far outside the taught face
+    loose_cos: float = 0.7            # a view not fixed along u gives no face whose normal is this close to u
     voxel_m: float = 0.004
     normal_radius_m: float = 0.015
 
@@ -139,25 +141,30 @@ def _circle(points: np.ndarray, normals: np.ndarray, half: np.ndarray, s: SnapSe
 
 
 def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
-             settings: SnapSettings | None = None) -> SnapResult:
+             settings: SnapSettings | None = None, face_ok: npt.ArrayLike | None = None) -> SnapResult:
     """Fit the taught box (``dimensions_m``, centred at the origin, z up) to the points around it.
 
     ``points_object_m`` (N, 3) are in the taught object frame: the object, its support and whatever
-    else is near. Returns the taught box unchanged (``shape = "prior"``) when too few points are
-    the object's.
+    else is near. ``face_ok`` (N, 2) bool, optional: may point i place a side face on object axis x
+    (column 0) or y (column 1)? False for the points of a view whose pose is not fixed along that
+    axis (:func:`fuse_views`). Returns the taught box unchanged (``shape = "prior"``) when too few
+    points are the object's.
     """
     s = settings or SnapSettings()
     half = np.asarray(dimensions_m, np.float64) / 2.0
     p = np.asarray(points_object_m, np.float64).reshape(-1, 3)
-    p = p[np.all(np.isfinite(p), axis=1)]
+    ok_all = np.ones((len(p), 2), bool) if face_ok is None else np.asarray(face_ok, bool).reshape(-1, 2)
+    finite = np.all(np.isfinite(p), axis=1)
+    p, ok_all = p[finite], ok_all[finite]
     prior = SnapResult(2.0 * half, np.eye(4), "prior", {}, 0.0, 0, "")
     support = _support_height(p, half, s)
     bottom = -half[2] if support is None else support
     if support is not None and abs(support + half[2]) > s.support_band_m:
         bottom = -half[2]
     grow = s.margin_m
-    cand = p[(np.abs(p[:, 0]) <= half[0] + grow) & (np.abs(p[:, 1]) <= half[1] + grow)
-             & (p[:, 2] > bottom + s.support_cut_m) & (p[:, 2] <= half[2] + grow)]
+    in_cand = ((np.abs(p[:, 0]) <= half[0] + grow) & (np.abs(p[:, 1]) <= half[1] + grow)
+               & (p[:, 2] > bottom + s.support_cut_m) & (p[:, 2] <= half[2] + grow))
+    cand, cand_ok = p[in_cand], ok_all[in_cand]
     if len(cand) < s.min_points:
         prior.reason = f"only {len(cand)} points of the object near the taught box (need {s.min_points})"
         return prior
@@ -165,6 +172,10 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
     if len(pts) < s.min_points:
         prior.reason = f"only {len(pts)} points after thinning (need {s.min_points})"
         return prior
+    face_ok_pts = np.ones((len(pts), 2), bool)
+    if not cand_ok.all():   # the thinned points take the flags of their nearest input point
+        from scipy.spatial import cKDTree
+        face_ok_pts = cand_ok[cKDTree(cand).query(pts)[1]]
     side = np.abs(n[:, 2]) < 0.3
     # 1. the yaw: side normals modulo 90 deg
     shape: Literal["box", "bounding"] = "bounding"
@@ -216,7 +227,7 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
                 faces[key] = "prior"
             continue
         on_face = body & (sign * m[:, axis] > s.normal_cos) & (np.abs(q[:, other]) <= half[other]) \
-            & (np.abs(q[:, axis] - taught) <= s.max_shift_m)
+            & (np.abs(q[:, axis] - taught) <= s.max_shift_m) & face_ok_pts[:, axis]
         if on_face.sum() >= s.min_face_points:
             lo_hi[axis, (sign + 1) // 2], faces[key] = float(np.median(q[on_face, axis])), "points"
             continue
@@ -224,9 +235,13 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
         # convex box's face is seen to its far edge), within max_shift_m of the taught face
         across = body & (np.abs(m[:, other]) > s.normal_cos) & (np.abs(np.abs(q[:, other]) - half[other])
                                                                  <= s.max_shift_m)
-        nxt = (top_wide | across) & (sign * q[:, axis] > 0) & (sign * (q[:, axis] - taught) <= s.max_shift_m)
+        nxt = (top_wide | across) & (sign * q[:, axis] > 0) & (sign * (q[:, axis] - taught) <= s.max_shift_m) \
+            & face_ok_pts[:, axis]
         if nxt.sum() >= s.min_face_points:
             edge = float(sign * np.quantile(sign * q[nxt, axis], 1 - s.edge_quantile))
+            # an edge is where the points stop: on a dark or grazing face that can be well past
+            # the face, so it may not grow the box by more than max_edge_grow_m
+            edge = sign * min(sign * edge, sign * taught + s.max_edge_grow_m)
             if abs(edge - taught) <= s.max_shift_m:
                 lo_hi[axis, (sign + 1) // 2], faces[key] = edge, "edge"
                 continue
@@ -248,17 +263,30 @@ class ObjectView:
     points_camera_m: np.ndarray
     T_world_camera: np.ndarray
     T_world_object: np.ndarray
+    # horizontal world directions the view's pose is not fixed along (the refinement's ``weak_xy``):
+    # its points place no side face whose normal is close to one of them
+    loose_xy: tuple[tuple[float, float], ...] = ()
 
 
-def fuse_views(views: Sequence[ObjectView]) -> np.ndarray:
-    """Every view's points in the object frame of its own label (N, 3)."""
-    out = []
+def fuse_views(views: Sequence[ObjectView], loose_cos: float = SnapSettings.loose_cos) -> tuple[np.ndarray, np.ndarray]:
+    """Every view's points in the object frame of its own label (N, 3), and (N, 2) whether each
+    may place a side face on the object's x / y axis (not when its view is loose along that axis
+    by more than ``loose_cos``)."""
+    out, oks = [], []
     for v in views:
         T_wo = make_T(nearest_rotation(np.asarray(v.T_world_object, float)[:3, :3]),
                       np.asarray(v.T_world_object, float)[:3, 3])
         T_oc = invert_T(T_wo) @ np.asarray(v.T_world_camera, float)
-        out.append(apply_T(T_oc, np.asarray(v.points_camera_m, float).reshape(-1, 3)))
-    return np.vstack(out) if out else np.zeros((0, 3))
+        pts = apply_T(T_oc, np.asarray(v.points_camera_m, float).reshape(-1, 3))
+        ok = np.ones(2, bool)
+        for u in v.loose_xy:
+            u_obj = T_wo[:3, :3].T @ np.array([u[0], u[1], 0.0])
+            ok &= np.abs(u_obj[:2]) / max(float(np.linalg.norm(u_obj[:2])), 1e-12) < loose_cos
+        out.append(pts)
+        oks.append(np.tile(ok, (len(pts), 1)))
+    if not out:
+        return np.zeros((0, 3)), np.zeros((0, 2), bool)
+    return np.vstack(out), np.vstack(oks)
 
 
 @dataclass
@@ -277,6 +305,9 @@ class FinalBox:
 
 def final_box(views: Sequence[ObjectView], dimensions_m: npt.ArrayLike,
               settings: SnapSettings | None = None) -> FinalBox:
-    """Refit the taught box once from the points of every view (the far sides seen too)."""
-    snap = snap_box(fuse_views(views), dimensions_m, settings)
+    """Refit the taught box once from the points of every view (the far sides seen too); a side
+    face takes no points from a view whose pose is not fixed along its normal."""
+    s = settings or SnapSettings()
+    points, face_ok = fuse_views(views, s.loose_cos)
+    snap = snap_box(points, dimensions_m, s, face_ok)
     return FinalBox(snap, [np.asarray(v.T_world_object, float) @ snap.T_prior_snapped for v in views])
