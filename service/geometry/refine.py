@@ -228,7 +228,7 @@ def planar_information(model_m: np.ndarray, target_m: np.ndarray, target_normals
 
 
 def slide_profile(model_m: np.ndarray, target_m: np.ndarray, x: np.ndarray, u: npt.ArrayLike, distance_m: float,
-                  offsets_m: Sequence[float], max_points: int = 4000) -> np.ndarray:
+                  offsets_m: npt.ArrayLike, max_points: int = 4000) -> np.ndarray:
     """The fitness (share of ``model_m`` points within ``distance_m`` of a target point) with the
     solution ``x`` of :func:`planar_icp` shifted by each of ``offsets_m`` along the horizontal unit
     ``u``: a well-fixed alignment peaks at 0 and falls off on both sides; a flat profile is a slide
@@ -239,7 +239,7 @@ def slide_profile(model_m: np.ndarray, target_m: np.ndarray, x: np.ndarray, u: n
     tree = cKDTree(target_m)
     uu = np.asarray(u, float).reshape(2)
     out = []
-    for o in offsets_m:
+    for o in np.asarray(offsets_m, float).reshape(-1):
         xo = np.asarray(x, float) + np.array([0.0, o * uu[0], o * uu[1]])
         d, _ = tree.query(apply_T(_planar_T(xo, np.zeros(3)), model_m), distance_upper_bound=distance_m)
         out.append(float(np.isfinite(d).mean()))
