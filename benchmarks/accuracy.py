@@ -194,8 +194,11 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
     return measure(spec, out, pathlib.Path(res.session_dir), refine, wall)
 
 
-def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bool, wall: float) -> dict:
-    """The figures of one finished run from its saved session, truth and report (no demo)."""
+def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bool, wall: float,
+            rerefined: bool = False) -> dict:
+    """The figures of one finished run from its saved session, truth and report (no demo).
+    ``rerefined``: the session's latest labels are a re-refinement (:func:`rerefine_session`): the
+    saved labels ("on") are read from them, not from the demo's report, and the refit starts from them."""
     from labelbot.service.dataset.session import load_session
     from labelbot.service.demo.report import shown
     from labelbot.service.geometry.cuboid import fit
@@ -220,7 +223,8 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
         from labelbot.service.dataset.fused_box import fused_final_box
         t1 = time.process_time()
         from labelbot.service.dataset.revisions import original_session
-        fused = fused_final_box(original_session(session), obj.id)   # from the scan's labels, as the service does
+        # from the scan's labels, as the service does (a re-refined session: its re-refined labels)
+        fused = fused_final_box(session if rerefined else original_session(session), obj.id)
         fused_s = time.process_time() - t1
     rec = details.get("refinement", {})
     views = []
@@ -229,6 +233,11 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
         entry = {"id": v.id, "on": {k: rv[k] for k in ("corner_error_m", "iou_3d", "iou_2d")},
                  "slam_error_m": rv["slam_error_m"]}
         entry["on"]["mask_iou"], entry["on"]["shown"] = rv.get("mask_iou"), shown(rv)
+        if rerefined:     # the labels of the re-refinement, not the demo's (its masks are not scored)
+            label = next(o for o in v.labels()["objects"] if o["id"] == obj.id)
+            T_wo_on = np.asarray(v.T_world_camera, float) @ np.asarray(label["T_camera_object"], float)
+            entry["on"] = dict(_view_metrics(v.T_world_camera, T_wo_on, obj.dimensions_m, T_wc_true, T_wo_true,
+                                             dims_true, session.camera), mask_iou=None, shown=shown(rv))
         r = rec.get(v.id)
         if r is not None:
             entry["used"], entry["reason"] = r["used"], r["reason"]
@@ -266,6 +275,39 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
 
 def _remeasure(r: dict) -> dict:
     return measure(r["spec"], pathlib.Path(r["out"]), pathlib.Path(r["session_dir"]), r["refine"], r["wall_s"])
+
+
+def rerefine_session(session_dir: pathlib.Path, into: pathlib.Path) -> pathlib.Path:
+    """A copy of a saved session (in ``into``) whose views are refined again with the current code:
+    the scan's taught box, every view's saved depth and SLAM pose, through the relabel core (the
+    writer's own per-view refinement, :mod:`labelbot.service.dataset.view_labeler`), written as one
+    revision of the copy. The saved session is not touched."""
+    import shutil
+
+    from labelbot.service.dataset.relabel import ObjectBox, relabel_session, write_relabeled
+    from labelbot.service.dataset.revisions import original_session
+    from labelbot.service.dataset.session import load_session
+    dst = into / session_dir.parent.name / session_dir.name
+    if dst.exists():
+        shutil.rmtree(dst)
+    shutil.copytree(session_dir, dst)
+    scan = original_session(load_session(dst))
+    taught = scan.taught
+    if taught is None:
+        raise SystemExit(f"{session_dir}: no taught object to refine")
+    box = ObjectBox(np.asarray(taught.T_world_object, float), np.asarray(taught.dimensions_m, float))
+    write_relabeled(relabel_session(scan, boxes={taught.id: box}, refine=True), "benchmark: refined again")
+    return dst
+
+
+def _rerefine(job: tuple[dict, str]) -> dict:
+    r, into = job
+    if not r["refine"] or r["spec"]["method"] != "default":
+        return _remeasure(r)
+    dst = rerefine_session(pathlib.Path(r["session_dir"]), pathlib.Path(into))
+    res = measure(r["spec"], pathlib.Path(r["out"]), dst, r["refine"], r["wall_s"], rerefined=True)
+    res["rerefined_from"] = r["session_dir"]
+    return res
 
 
 def _mean(xs):
@@ -448,6 +490,9 @@ def main(argv=None) -> int:
     ap.add_argument("--object-seeds", help="only these object runs: 'SEEDS' for all, or 'name:0,1;name:0'")
     ap.add_argument("--remeasure", metavar="OUT_JSONL",
                     help="with --report: measure the saved sessions again and write the runs here ('-': nowhere)")
+    ap.add_argument("--rerefine", metavar="DIR",
+                    help="with --remeasure: first refine every default session's views again with the current "
+                         "code, in a copy under DIR (the saved sessions are not touched)")
     args = ap.parse_args(argv)
     if args.report:
         results = [json.loads(line) for line in pathlib.Path(args.report).read_text().splitlines() if line]
@@ -455,7 +500,10 @@ def main(argv=None) -> int:
             import logging
             logging.disable(logging.WARNING)
             with cf.ProcessPoolExecutor(args.workers) as pool:
-                results = list(pool.map(_remeasure, results))
+                if args.rerefine:
+                    results = list(pool.map(_rerefine, [(r, args.rerefine) for r in results]))
+                else:
+                    results = list(pool.map(_remeasure, results))
             if args.remeasure != "-":
                 pathlib.Path(args.remeasure).write_text("".join(json.dumps(r) + "\n" for r in results))
     else:
