@@ -18,7 +18,7 @@ from labelbot.wire.spatial import apply_T, invert_T, make_T, rot_z
 INTR = su.intrinsics(320, 240, 260.0)
 
 
-def _session(tmp_path, records: dict[str, str] | None = None):
+def _session(tmp_path, records: dict[str, str | dict] | None = None):
     truth = su.box_on_floor("crate", [0.40, 0.30, 0.28], 1.0, 0.5, np.radians(20.0))
     T_taught = truth.T_world_object @ make_T(rot_z(np.radians(2.0)), [0.012, -0.009, -0.005])
     taught = dataclasses.replace(truth, cuboid_world=Cuboid(np.array([0.42, 0.30, 0.29]), T_taught, "default"))
@@ -29,7 +29,8 @@ def _session(tmp_path, records: dict[str, str] | None = None):
             frame = su.render([truth], T_wc, INTR, stamp_ns=k)
             vid = w.write_view(frame, T_wc, label_view([taught], frame, T_wc))
             if records:
-                w.record_refinement("crate", vid, {"used": records.get(vid, "refined"), "reason": ""}, T_wc)
+                rec = records.get(vid, "refined")
+                w.record_refinement("crate", vid, rec if isinstance(rec, dict) else {"used": rec, "reason": ""}, T_wc)
             poses.append(T_wc)
     return load_session(tmp_path / "s"), truth, taught, poses
 
@@ -56,6 +57,22 @@ def test_views_at_the_slam_pose_are_left_out(tmp_path):
     final = fused_final_box(session, "crate")
     assert final.view_ids == ["000001", "000002", "000004"] and set(final.skipped) == {"000003"}
     assert np.allclose(final.dimensions_m, truth.dimensions_m, atol=0.005)
+
+
+def test_a_view_kept_at_slam_along_a_face_normal_gives_that_face_no_points(tmp_path):
+    # the records say views 2-4 were kept at the SLAM pose along the box's length (world direction
+    # of its x axis): the +x / -x faces then come from the labeling view alone, the y faces from all
+    yaw = np.radians(22.0)
+    weak = {"used": "refined", "reason": "", "weak_xy": [[float(np.cos(yaw)), float(np.sin(yaw))]]}
+    session, _, _, _ = _session(tmp_path / "a", {"000001": "reference", "000002": weak, "000003": weak,
+                                                 "000004": weak})
+    loose = fused_final_box(session, "crate")
+    plain, _, _, _ = _session(tmp_path / "b", {"000001": "reference"})
+    full = fused_final_box(plain, "crate")
+    assert loose.view_ids == full.view_ids == ["000001", "000002", "000003", "000004"]
+    assert full.box.snap.faces["+x"] == "points"           # view 3 (opposite the first) sees it
+    assert loose.box.snap.faces["+x"] != "points", loose.box.snap.faces
+    assert loose.box.snap.faces["+y"] == full.box.snap.faces["+y"] == "points"
 
 
 def test_an_unknown_object_is_named(tmp_path):
