@@ -199,16 +199,23 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
     """The figures of one finished run from its saved session, truth and report (no demo).
     ``rerefined``: the session's latest labels are a re-refinement (:func:`rerefine_session`): the
     saved labels ("on") are read from them, not from the demo's report, and the refit starts from them."""
+    from labelbot.service.dataset.revisions import original_file, original_session
     from labelbot.service.dataset.session import load_session
     from labelbot.service.demo.report import shown
     from labelbot.service.geometry.cuboid import fit
     truth = json.loads((out / "sim_truth.json").read_text())
+    # the session as the scan wrote it: the service's own revisions after the scan (the final refit,
+    # a relabel from the simulator's corrected trajectory) change labels, poses and the object's file
     session = load_session(session_dir)
+    if not rerefined:
+        session = original_session(session)
     rep = json.loads((out / "report.json").read_text())["objects"][0]
     obj = session.objects[0]
     t_obj = next(o for o in truth["objects"] if o["name"] == truth["target"])
     T_wo_true, dims_true = np.asarray(t_obj["T_world_object"]), np.asarray(t_obj["dimensions_m"])
-    details = json.loads((session_dir / "objects" / f"{obj.id}.json").read_text())
+    details_path = f"objects/{obj.id}.json"
+    details = json.loads((session_dir / details_path if rerefined else original_file(session_dir, details_path))
+                         .read_text())
     # the other method's box from the same confirmed points
     pts = {k: np.asarray(v, float) for k, v in details["feature_points"].items()}
     T_wc_label = np.asarray(details["T_world_camera_at_label"], float)
@@ -222,9 +229,8 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
     if refine and spec["method"] == "default":
         from labelbot.service.dataset.fused_box import fused_final_box
         t1 = time.process_time()
-        from labelbot.service.dataset.revisions import original_session
         # from the scan's labels, as the service does (a re-refined session: its re-refined labels)
-        fused = fused_final_box(session if rerefined else original_session(session), obj.id)
+        fused = fused_final_box(session, obj.id)
         fused_s = time.process_time() - t1
     rec = details.get("refinement", {})
     views = []

@@ -17,7 +17,7 @@ import pytest
 import scene_util as su
 
 from labelbot.service.dataset.relabel import corrections_from_trajectory, relabel_session
-from labelbot.service.dataset.revisions import list_revisions, original_session, undo_last
+from labelbot.service.dataset.revisions import list_revisions, original_file, original_session, undo_last
 from labelbot.service.dataset.session import SessionWriter, load_session
 from labelbot.service.dataset.trajectory import Trajectory, TrajectoryError, format_tum, parse_tum
 from labelbot.service.geometry.cuboid import box_corners
@@ -149,6 +149,10 @@ def test_undo_restores_every_file_and_a_second_undo_has_nothing(session, tmp_pat
     assert changed["views/000002/preview.jpg"] != first["views/000002/preview.jpg"]
     assert _relabel(folder, "--trajectory", tum, "--frame", "camera").returncode == 0   # revision 2
     assert [r.number for r in list_revisions(folder)] == [1, 2]
+    for rel in ("dataset.json", "views/000002/labels.json"):       # as the scan wrote them
+        assert hashlib.sha256(original_file(folder, rel).read_bytes()).hexdigest() == first[rel]
+    untouched = next(rel for rel in first if rel.endswith("color.png"))
+    assert original_file(folder, untouched) == folder / untouched
     out = _relabel(folder, "--undo")
     assert out.returncode == 0 and "before revision 2" in out.stdout
     assert _hashes(folder) == changed

@@ -189,6 +189,18 @@ def original_bytes(session_dir: str | os.PathLike, rel: str) -> bytes | None:
     return path.read_bytes() if path.is_file() else None
 
 
+def original_file(session_dir: str | pathlib.Path, rel: str) -> pathlib.Path:
+    """Where the session's file ``rel`` (e.g. ``objects/<id>.json``) is as the service wrote it, before
+    its first revision: the kept copy when a revision changed it, else the file itself."""
+    session_dir = pathlib.Path(session_dir)
+    for rev in list_revisions(session_dir):
+        if rel in rev.files:        # the first revision that touched it kept what was there
+            if not rev.files[rel]:
+                raise FileNotFoundError(f"{session_dir / rel}: the scan did not write it (revision {rev.path.name} did)")
+            return rev.path / "files" / rel
+    return session_dir / rel
+
+
 def original_session(session: Session) -> Session:
     """The session as the service wrote it, before its first revision (read-only: each view's
     ``labels()`` and pose, and the objects, from the kept files; unchanged parts as they are)."""
