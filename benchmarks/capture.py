@@ -9,12 +9,18 @@
 Each run is one full `labelbot demo` session (the real service over zenoh, lockstep simulation) with
 ``[scan] capture = "halts"`` or ``"continuous"``, on the same scene and seed. Per run:
 
-* scan time: simulated seconds in the dialog's scan and save states (from the scan's first halt,
-  the labeling spot, to done);
-* labeled views: views whose taught object has a 2D box; views per minute = labeled views / scan time;
-* 2D IoU of the taught object's box against the truth (median and mean over the labeled views);
+* per taught object (one per session; room_objects teaches two): its session's scan time, the
+  simulated seconds in the dialog's scan and save states (from the labeling spot's halt to done),
+  and its labeled views, the views *of that session* in which *that object* has a 2D box (a
+  known object labeled in the same views, or the object in a later session's views, is not
+  counted); views per minute = labeled views / scan time, summed over the taught objects;
+* 2D IoU of the taught object's box against the truth (median and mean over its labeled views);
 * moving frames: considered, taken, rejected for blur, motion, pose uncertainty or out of view
-  (the session's scan.json).
+  (summed over the sessions' scan.json).
+
+Before 2026-12-15 (later) the script counted the views of the first object over every session
+against the scan time of all sessions (``labeled_first``, ``scan_s`` in a run's JSON line); for a
+scene teaching one object the two measures are the same.
 
 The table compares the modes per scene (runs pooled over the seeds) and gives the ratio of
 views per minute and the difference of the median 2D IoU.
@@ -33,18 +39,49 @@ import numpy as np
 
 
 def one_run(scene: str, seed: int, mode: str, out: pathlib.Path, half: bool, scan: dict | None = None) -> dict:
-    from labelbot.service.demo.run import run_demo
+    from labelbot.service.demo.run import PHASES, run_demo
     overrides = {"camera": {"resolution_scale": 0.5}} if half else None
     r = run_demo(scene, seed=seed, out_dir=out, overrides=overrides, progress=None,
                  config={"scan": {**(scan or {}), "capture": mode}}, max_sim_s=1800,
                  stall_s=600)   # a halt waits for the moving views still being written: on a loaded machine long
-    obj = r.report["objects"][0]
-    labeled = [v for v in obj["views"] if v["box_2d_px"] is not None]
-    summary = json.loads((r.session_dir / "scan.json").read_text())
+    sessions = [pathlib.Path(s) for s in r.report.get("sessions", [r.report["session"]])]
+    scan_times = session_scan_s(r.events, r.sim_s, PHASES)
+    if len(scan_times) != len(sessions):
+        raise RuntimeError(f"{len(sessions)} sessions but {len(scan_times)} scans in the dialog's events")
+    taught = []
+    frames: dict[str, int] = {}
+    for folder, scan_s in zip(sessions, scan_times):
+        index = json.loads((folder / "dataset.json").read_text())
+        obj = next(o for o in r.report["objects"] if o["true_name"] == index["taught"])
+        views = [v for v in obj["views"] if v["session"] == folder.name and v["box_2d_px"] is not None]
+        moving = {v["id"] for v in index["views"] if "capture" in v}
+        taught.append({"object": index["taught"], "scan_s": scan_s, "labeled": len(views),
+                       "labeled_moving": sum(v["id"] in moving for v in views),
+                       "iou_2d": [v["iou_2d"] for v in views]})
+        for k, n in (json.loads((folder / "scan.json").read_text()).get("moving_frames") or {}).items():
+            frames[k] = frames.get(k, 0) + n
+    first = [v for v in r.report["objects"][0]["views"] if v["box_2d_px"] is not None]
     return {"scene": scene, "seed": seed, "mode": mode, "scan_config": scan or {}, "views": r.views,
-            "labeled": len(labeled), "scan_s": r.phases.get("scan", {}).get("sim_s"),
-            "iou_2d": [v["iou_2d"] for v in labeled], "views_moving": summary.get("views_moving", 0),
-            "moving_frames": summary.get("moving_frames"), "wall_s": round(r.wall_s, 1)}
+            "taught": taught, "labeled": sum(t["labeled"] for t in taught),
+            "scan_s_taught": round(sum(t["scan_s"] for t in taught), 2),
+            "iou_2d": [x for t in taught for x in t["iou_2d"]],
+            "labeled_first": len(first), "iou_2d_first": [v["iou_2d"] for v in first],
+            "scan_s": r.phases.get("scan", {}).get("sim_s"),
+            "moving_frames": frames or None, "wall_s": round(r.wall_s, 1)}
+
+
+def session_scan_s(events: list[dict], end_sim_s: float, phases: dict[str, str]) -> list[float]:
+    """Simulated seconds of each scan (a run of the dialog's scan-phase states), in order."""
+    out: list[float] = []
+    start = None
+    for e in events + [{"state": "done", "sim_s": end_sim_s}]:
+        scanning = phases.get(e["state"]) == "scan"
+        if scanning and start is None:
+            start = e["sim_s"]
+        elif not scanning and start is not None:
+            out.append(round(e["sim_s"] - start, 2))
+            start = None
+    return out
 
 
 def table(runs: list[dict]) -> str:
@@ -58,7 +95,7 @@ def table(runs: list[dict]) -> str:
             if not rs:
                 continue
             n = sum(r["labeled"] for r in rs)
-            t = sum(r["scan_s"] for r in rs)
+            t = sum(r.get("scan_s_taught", r["scan_s"]) for r in rs)
             iou = np.concatenate([r["iou_2d"] for r in rs]) if n else np.zeros(0)
             vpm = n / (t / 60.0)
             summary[(scene, mode)] = {"vpm": vpm, "median": float(np.median(iou)), "mean": float(np.mean(iou))}
@@ -156,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         if done.returncode != 0:
             raise RuntimeError(f"{scene} seed {seed} {mode}: {done.stderr.strip().splitlines()[-1:]}")
         r = json.loads(done.stdout.strip().splitlines()[-1])
-        print(f"  {scene} seed {seed} {mode}: {r['labeled']} labeled views in {r['scan_s']:.1f} s of scan "
+        print(f"  {scene} seed {seed} {mode}: {r['labeled']} labeled views in {r['scan_s_taught']:.1f} s of scan "
               f"({r['wall_s']:.0f} s wall)", flush=True)
         return r
 
