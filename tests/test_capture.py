@@ -8,7 +8,7 @@ import pytest
 from labelbot.drivers.sim.base import SimBaseModel
 from labelbot.drivers.sim.render import exposure_flow_px, motion_blur
 from labelbot.drivers.sim.scene import RobotSpec, Scene, SceneError
-from labelbot.service.runtime.capture import ContinuousCapture, in_view, sharpness
+from labelbot.service.runtime.capture import ContinuousCapture, in_view, sharpness, visible_fraction
 from labelbot.service.runtime.config import ConfigError, ScanConfig, parse_config
 from labelbot.service.runtime.settings import capture_settings
 from labelbot.wire import messages as msg
@@ -91,6 +91,25 @@ def test_a_frame_without_the_object_in_view_is_rejected():
     T_wc = _pose(0).T_world_camerabase @ T_CB_C
     assert in_view(T_wc, INTR, make_T(np.eye(3), [2.0, 0.0, 0.9]), np.array([0.3] * 3), 0.5)
     assert not in_view(T_wc, INTR, make_T(np.eye(3), [-2.0, 0.0, 0.9]), np.array([0.3] * 3), 0.5)
+
+
+def test_a_frame_where_the_object_is_hidden_behind_something_nearer_is_rejected():
+    # the box is in view (nothing cut off) but a nearer surface (another object, the person) covers the
+    # middle of the image, where the box is: its visible fraction from the depth is too small
+    c = _policy(capture_min_visible=0.8)
+    depth = np.full((240, 320), 2000, np.uint16)
+    depth[60:180, 80:240] = 1000                      # 1 m in front of the camera, the box at 1.85 m
+    hidden = RGBDFrame(1, _texture(), depth, INTR)
+    assert c.judge(hidden, _pose(1, x=0.3), "interpolated") is None
+    assert c.counts.rejected_hidden == 1 and c.counts.rejected_out_of_view == 0
+    T_wc = _pose(1, x=0.3).T_world_camerabase @ T_CB_C
+    box = (make_T(np.eye(3), [2.0, 0.0, 0.9]), np.array([0.3] * 3))
+    assert visible_fraction(T_wc, hidden, *box) < 0.1
+    assert visible_fraction(T_wc, _frame(2), *box) == pytest.approx(1.0)
+    assert c.judge(_frame(2), _pose(2, x=0.3), "interpolated") is not None      # the same view, unhidden
+    # the rule off: in view is enough
+    off = _policy(capture_min_visible=0.0)
+    assert off.judge(RGBDFrame(3, _texture(), depth, INTR), _pose(3, x=0.3), "interpolated") is not None
 
 
 def test_a_frame_while_the_base_stands_is_no_moving_view():

@@ -8,9 +8,15 @@ between the SLAM poses before and after it (translation linear, rotation SLERP:
 :func:`labelbot.wire.spatial.interpolate_pose`, used by :class:`~labelbot.drivers.slam.SlamTracker`),
 and rejected when
 
-* **out of view**: no object of the session (the taught one, or the known ones in their scan) is in
-  the image with at most ``capture_max_truncation`` of its projected box cut off (the base drives
-  turn-drive-turn: on a drive the camera looks along the way, often past the object);
+* **out of view**: no target is in the image with at most ``capture_max_truncation`` of its
+  projected box cut off (the base drives turn-drive-turn: on a drive the camera looks along the way,
+  often past the object). The targets are the taught object in a teaching scan (the known objects
+  are labeled in every view taken, but a view is not taken for them alone) and the known objects in
+  a scan of known objects;
+* **hidden**: a target is in view, but less than ``capture_min_visible`` of its camera-facing
+  surface is visible in the frame (in the image and not behind a nearer depth reading: another
+  object, the person; :func:`~labelbot.service.geometry.projection.visibility`, the label's own
+  ``visibility``), so the view would show a sliver or a corner of it;
 * **pose uncertainty**: SLAM was not tracking, its quality is below ``capture_min_quality``, or
   there is no pose on both sides of the stamp within ``[sync] pose_wait_s`` (the nearest pose of a
   moving camera is off by speed × gap, so only an interpolated pose counts);
@@ -49,6 +55,7 @@ class CaptureSettings:
     min_sharpness: float      # a moving frame's sharpness / the last halt frame's
     min_quality: float        # SLAM quality (0..1) a moving frame's pose needs
     max_truncation: float     # an object counts as in view with at most this fraction of its 2D box cut off
+    min_visible: float = 0.0  # ... and shown with at least this fraction of its camera-facing surface visible
 
     @property
     def continuous(self) -> bool:
@@ -95,11 +102,12 @@ class CaptureCounts:
     rejected_motion: int = 0
     rejected_pose: int = 0
     rejected_out_of_view: int = 0
+    rejected_hidden: int = 0
 
     def to_json(self) -> dict:
         return {"considered": self.considered, "taken": self.taken, "rejected_blur": self.rejected_blur,
                 "rejected_motion": self.rejected_motion, "rejected_pose": self.rejected_pose,
-                "rejected_out_of_view": self.rejected_out_of_view}
+                "rejected_out_of_view": self.rejected_out_of_view, "rejected_hidden": self.rejected_hidden}
 
 
 def in_view(T_world_camera: np.ndarray, intrinsics: CameraIntrinsics, T_world_object: np.ndarray,
@@ -111,6 +119,17 @@ def in_view(T_world_camera: np.ndarray, intrinsics: CameraIntrinsics, T_world_ob
                           dimensions_m)
     proj = project_box(corners, intrinsics)
     return proj.box_2d_px is not None and float(proj.truncation) <= max_truncation
+
+
+def visible_fraction(T_world_camera: np.ndarray, frame: RGBDFrame, T_world_object: np.ndarray,
+                     dimensions_m: np.ndarray) -> float:
+    """The fraction of the box's camera-facing surface that the frame shows (in the image, not behind
+    a nearer depth reading): the label's ``visibility`` for this camera pose."""
+    from labelbot.service.geometry.cuboid import Cuboid
+    from labelbot.service.geometry.projection import visibility
+    T_camera_object = invert_T(np.asarray(T_world_camera, float)) @ np.asarray(T_world_object, float)
+    return visibility(Cuboid(np.asarray(dimensions_m, float), T_camera_object, "default"), frame.depth_mm,
+                      frame.intrinsics)
 
 
 @dataclass
@@ -125,7 +144,7 @@ class ContinuousCapture:
     _examined_ns: int = -1                     # frames up to this stamp have been judged
     _states: deque = field(default_factory=lambda: deque(maxlen=64))
 
-    # the session's boxes (T_world_object, dimensions_m): a moving view must show one of them
+    # the scan's targets (T_world_object, dimensions_m): a moving view must show one of them
     targets: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
 
     def reset(self, targets: list[tuple[np.ndarray, np.ndarray]] | None = None) -> None:
@@ -179,9 +198,13 @@ class ContinuousCapture:
             self.counts.rejected_pose += 1
             return None
         T_wc = np.asarray(pose.T_world_camerabase, float) @ self.T_camerabase_camera
-        if self.targets and not any(in_view(T_wc, frame.intrinsics, T, d, self.settings.max_truncation)
-                                    for T, d in self.targets):
+        seen = [(T, d) for T, d in self.targets if in_view(T_wc, frame.intrinsics, T, d, self.settings.max_truncation)]
+        if self.targets and not seen:
             self.counts.rejected_out_of_view += 1
+            return None
+        if self.settings.min_visible > 0 and seen and not any(
+                visible_fraction(T_wc, frame, T, d) >= self.settings.min_visible for T, d in seen):
+            self.counts.rejected_hidden += 1
             return None
         lin, ang = motion
         if (abs(lin) > self.settings.speed_mps * SPEED_ALLOWANCE

@@ -368,7 +368,8 @@ class ScanSchedule:
                         max_yaw_rate_radps=c.yaw_rate_radps)
 
     def _reset_capture(self) -> None:
-        objects = ([self._object] if self._object is not None else []) + list(self.known)
+        # a teaching scan's moving views are for the taught object; a scan of known objects', for any of them
+        objects = [self._object] if self._object is not None else list(self.known)
         self._capture.reset([(o.T_world_object, o.dimensions_m) for o in objects])
         self._moving_writes.clear()
         self.views_moving = 0
