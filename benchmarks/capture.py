@@ -129,7 +129,8 @@ def blur_table(scene: str, half: bool) -> str:
              f"{sc.camera.intrinsics.height}", "| motion | image motion over the exposure (px) | sharpness / standing |",
              "|---|---|---|"]
     x, y, yaw = SimWorld(sc, 0).base.pose(0.0)
-    for kind, speed in (("turn", 15.0), ("turn", 30.0), ("turn", 60.0), ("drive", 0.10), ("drive", 0.22)):
+    for kind, speed in (("turn", 15.0), ("turn", 30.0), ("turn", 60.0), ("drive", 0.10), ("drive", 0.22),
+                        ("drive", 0.30)):
         w = SimWorld(sc, 0)
         lim = {"max_speed_mps": speed} if kind == "drive" else {"max_yaw_rate_radps": float(np.radians(speed))}
         goal = (BaseGoal(1, x + 2 * np.cos(yaw), y + 2 * np.sin(yaw), yaw, **lim) if kind == "drive"

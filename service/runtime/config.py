@@ -107,7 +107,7 @@ class ScanConfig:
     capture: str = "halts"            # halts: a view per stop (the paper) | continuous: also views on the way
     capture_every_m: float = 0.10     # continuous: a view every this much camera travel ...
     capture_every_deg: float = 5.0    # ... or this much camera rotation since the last view
-    capture_speed_mps: float = 0.15   # continuous: the base's speed limit between stops
+    capture_speed_mps: float = 0.30   # continuous: the base's speed limit between stops (a drive barely blurs)
     capture_yaw_rate_degps: float = 30.0   # ... and its turn rate limit
     capture_min_sharpness: float = 0.6     # a moving frame's sharpness / the last halt frame's (blur rejection)
     capture_min_quality: float = 0.5       # the SLAM quality (0..1) a moving frame's pose needs
