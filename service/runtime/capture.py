@@ -3,8 +3,9 @@
 ``[scan] capture = "continuous"`` keeps the halts (the paper's capture, one view per stop) and adds
 views on the way: the base turns slowly (``capture_yaw_rate_degps``; its drives, which hardly blur
 a frame, are limited by ``capture_speed_mps``; both sent with each goal) and a frame is taken once
-the camera has moved ``capture_every_m`` or turned ``capture_every_deg`` since the last view. A candidate is posed at its own stamp, interpolated
-between the SLAM poses before and after it (translation linear, rotation SLERP:
+the camera has moved ``capture_every_m`` or turned ``capture_every_deg`` since the last view. A
+candidate is posed at its own stamp, interpolated between the SLAM poses before and after it
+(translation linear, rotation SLERP:
 :func:`labelbot.wire.spatial.interpolate_pose`, used by :class:`~labelbot.drivers.slam.SlamTracker`),
 and rejected when
 
