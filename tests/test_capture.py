@@ -8,7 +8,7 @@ import pytest
 from labelbot.drivers.sim.base import SimBaseModel
 from labelbot.drivers.sim.render import exposure_flow_px, motion_blur
 from labelbot.drivers.sim.scene import RobotSpec, Scene, SceneError
-from labelbot.service.runtime.capture import ContinuousCapture, in_view, sharpness, visible_fraction
+from labelbot.service.runtime.capture import ContinuousCapture, capture_targets, in_view, sharpness, visible_fraction
 from labelbot.service.runtime.config import ConfigError, ScanConfig, parse_config
 from labelbot.service.runtime.settings import capture_settings
 from labelbot.wire import messages as msg
@@ -110,6 +110,25 @@ def test_a_frame_where_the_object_is_hidden_behind_something_nearer_is_rejected(
     # the rule off: in view is enough
     off = _policy(capture_min_visible=0.0)
     assert off.judge(RGBDFrame(3, _texture(), depth, INTR), _pose(3, x=0.3), "interpolated") is not None
+
+
+def test_a_teaching_scan_takes_moving_views_for_the_taught_object_a_known_scan_for_any_known():
+    from types import SimpleNamespace
+    taught = SimpleNamespace(T_world_object=make_T(np.eye(3), [2.0, 0.0, 0.9]), dimensions_m=[0.3, 0.3, 0.3])
+    known = [SimpleNamespace(T_world_object=make_T(np.eye(3), [0.3, 1.5, 0.9]), dimensions_m=[0.4, 0.4, 0.4]),
+             SimpleNamespace(T_world_object=make_T(np.eye(3), [0.3, -1.5, 0.9]), dimensions_m=[0.5, 0.5, 0.5])]
+    teaching = capture_targets(taught, known)
+    assert len(teaching) == 1 and np.allclose(teaching[0][0][:3, 3], [2.0, 0.0, 0.9])
+    assert [float(d[0]) for _, d in capture_targets(None, known)] == [0.4, 0.5]
+    # a known object alone in view is no reason for a moving view of a teaching scan
+    c = _policy()
+    c.reset(teaching)
+    c.on_base(BaseState(0, linear_mps=0.05, angular_radps=0.0, halted=False))
+    assert c.judge(_frame(1), _pose(1, x=0.3, yaw_deg=90.0), "interpolated") is None   # looks at known[0]
+    assert c.counts.rejected_out_of_view == 1
+    c.reset(capture_targets(None, known))
+    c.on_base(BaseState(0, linear_mps=0.05, angular_radps=0.0, halted=False))
+    assert c.judge(_frame(2), _pose(2, x=0.3, yaw_deg=90.0), "interpolated") is not None
 
 
 def test_a_frame_while_the_base_stands_is_no_moving_view():

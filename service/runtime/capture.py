@@ -133,6 +133,14 @@ def visible_fraction(T_world_camera: np.ndarray, frame: RGBDFrame, T_world_objec
                       frame.intrinsics)
 
 
+def capture_targets(taught, known) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The boxes ``(T_world_object, dimensions_m)`` a moving view must show one of: the taught object
+    in a teaching scan (the known ones are labeled in its views, but no view is taken for them alone),
+    every known object in a scan of known objects (``taught`` None)."""
+    objects = [taught] if taught is not None else list(known)
+    return [(np.asarray(o.T_world_object, float), np.asarray(o.dimensions_m, float)) for o in objects]
+
+
 @dataclass
 class ContinuousCapture:
     """The moving-capture policy of one scan (``reset`` at every session start)."""

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 from labelbot.dialogs import events as ev
 from labelbot.drivers.interfaces import Base, Camera
 from labelbot.drivers.slam import SlamTracker
-from labelbot.service.runtime.capture import ContinuousCapture, MovingCapture
+from labelbot.service.runtime.capture import ContinuousCapture, MovingCapture, capture_targets
 from labelbot.service.runtime.inbox import FrameBuffer, WriteResult
 from labelbot.service.runtime.pacer import Pacer
 from labelbot.service.runtime.settings import NS, ServiceSettings
@@ -368,9 +368,7 @@ class ScanSchedule:
                         max_yaw_rate_radps=c.yaw_rate_radps)
 
     def _reset_capture(self) -> None:
-        # a teaching scan's moving views are for the taught object; a scan of known objects', for any of them
-        objects = [self._object] if self._object is not None else list(self.known)
-        self._capture.reset([(o.T_world_object, o.dimensions_m) for o in objects])
+        self._capture.reset(capture_targets(self._object, self.known))
         self._moving_writes.clear()
         self.views_moving = 0
 
