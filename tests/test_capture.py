@@ -131,23 +131,6 @@ def test_a_teaching_scan_takes_moving_views_for_the_taught_object_a_known_scan_f
     assert c.judge(_frame(2), _pose(2, x=0.3, yaw_deg=90.0), "interpolated") is not None
 
 
-def test_with_a_border_the_object_must_be_whole_in_the_image_away_from_its_edges():
-    T_wc = _pose(0).T_world_camerabase @ T_CB_C
-    size = np.array([0.3] * 3)
-    centred = make_T(np.eye(3), [2.0, 0.0, 0.9])        # 2 m ahead: about 40 px wide, in the middle
-    near_edge = make_T(np.eye(3), [2.0, -1.0, 0.9])     # to the right, its box ends 5 px inside the image
-    assert in_view(T_wc, INTR, centred, size, 0.5, border=0.05)
-    assert in_view(T_wc, INTR, near_edge, size, 0.0)                    # whole in the image ...
-    assert not in_view(T_wc, INTR, near_edge, size, 0.0, border=0.05)   # ... but within 5 % of its edge
-    cut = make_T(np.eye(3), [2.0, -1.3, 0.9])           # 58 % outside: in view by the truncation rule only
-    assert in_view(T_wc, INTR, cut, size, 0.6) and not in_view(T_wc, INTR, cut, size, 0.6, border=0.01)
-    c = _policy(capture_border=0.05)
-    c.reset([(near_edge, size)])
-    c.on_base(BaseState(0, linear_mps=0.05, angular_radps=0.0, halted=False))
-    assert c.judge(_frame(1), _pose(1, x=0.3), "interpolated") is None
-    assert c.counts.rejected_out_of_view == 1
-
-
 def test_a_frame_while_the_base_stands_is_no_moving_view():
     c = _policy()
     c.on_base(BaseState(10, linear_mps=0.0, angular_radps=0.0, halted=False))    # stopped, settling

@@ -11,10 +11,7 @@ and rejected when
 
 * **out of view**: no target is in the image with at most ``capture_max_truncation`` of its
   projected box cut off (the base drives turn-drive-turn: on a drive the camera looks along the way,
-  often past the object); with ``capture_border`` > 0, the box must instead lie whole inside the
-  image less that fraction of its width and height at every edge (near the edge the label's box,
-  clipped by the image, is the least accurate: the pose error moves it against the clipping, and
-  the lens model is least certain there). The targets are the taught object in a teaching scan (the known objects
+  often past the object). The targets are the taught object in a teaching scan (the known objects
   are labeled in every view taken, but a view is not taken for them alone) and the known objects in
   a scan of known objects;
 * **hidden**: a target is in view, but less than ``capture_min_visible`` of its camera-facing
@@ -60,7 +57,6 @@ class CaptureSettings:
     min_quality: float        # SLAM quality (0..1) a moving frame's pose needs
     max_truncation: float     # an object counts as in view with at most this fraction of its 2D box cut off
     min_visible: float = 0.0  # ... and shown with at least this fraction of its camera-facing surface visible
-    border: float = 0.0       # > 0: ... and whole inside the image less this fraction of it at every edge
 
     @property
     def continuous(self) -> bool:
@@ -116,22 +112,14 @@ class CaptureCounts:
 
 
 def in_view(T_world_camera: np.ndarray, intrinsics: CameraIntrinsics, T_world_object: np.ndarray,
-            dimensions_m: np.ndarray, max_truncation: float, border: float = 0.0) -> bool:
-    """Is the box in the image, with at most ``max_truncation`` of its projected 2D box cut off?
-    With ``border`` > 0: is it whole inside the image less ``border`` × its width / height at each edge?"""
+            dimensions_m: np.ndarray, max_truncation: float) -> bool:
+    """Is the box in the image, with at most ``max_truncation`` of its projected 2D box cut off?"""
     from labelbot.service.geometry.cuboid import box_corners
     from labelbot.service.geometry.projection import project_box
     corners = box_corners(invert_T(np.asarray(T_world_camera, float)) @ np.asarray(T_world_object, float),
                           dimensions_m)
     proj = project_box(corners, intrinsics)
-    if proj.box_2d_px is None:
-        return False
-    if border <= 0:
-        return float(proj.truncation) <= max_truncation
-    mx, my = border * intrinsics.width, border * intrinsics.height
-    x0, y0, x1, y1 = proj.box_2d_px
-    return (float(proj.truncation) == 0.0 and x0 >= mx - 0.5 and y0 >= my - 0.5
-            and x1 <= intrinsics.width - 0.5 - mx and y1 <= intrinsics.height - 0.5 - my)
+    return proj.box_2d_px is not None and float(proj.truncation) <= max_truncation
 
 
 def visible_fraction(T_world_camera: np.ndarray, frame: RGBDFrame, T_world_object: np.ndarray,
@@ -219,8 +207,7 @@ class ContinuousCapture:
             self.counts.rejected_pose += 1
             return None
         T_wc = np.asarray(pose.T_world_camerabase, float) @ self.T_camerabase_camera
-        seen = [(T, d) for T, d in self.targets
-                if in_view(T_wc, frame.intrinsics, T, d, self.settings.max_truncation, self.settings.border)]
+        seen = [(T, d) for T, d in self.targets if in_view(T_wc, frame.intrinsics, T, d, self.settings.max_truncation)]
         if self.targets and not seen:
             self.counts.rejected_out_of_view += 1
             return None

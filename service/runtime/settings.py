@@ -73,5 +73,4 @@ def capture_settings(scan: ScanConfig) -> CaptureSettings:
     return CaptureSettings(mode=scan.capture, every_m=scan.capture_every_m, every_deg=scan.capture_every_deg,
                            speed_mps=scan.capture_speed_mps, yaw_rate_degps=scan.capture_yaw_rate_degps,
                            min_sharpness=scan.capture_min_sharpness, min_quality=scan.capture_min_quality,
-                           max_truncation=scan.capture_max_truncation, min_visible=scan.capture_min_visible,
-                           border=scan.capture_border)
+                           max_truncation=scan.capture_max_truncation, min_visible=scan.capture_min_visible)
