@@ -86,7 +86,7 @@ def session_scan_s(events: list[dict], end_sim_s: float, phases: dict[str, str])
 
 def table(runs: list[dict]) -> str:
     lines = ["| scene | capture | runs | labeled views | scan time (s) | views / min | 2D IoU median | 2D IoU mean "
-             "| moving frames: taken / blur / motion / pose / out of view |",
+             "| moving frames: taken / blur / motion / pose / out of view / hidden |",
              "|---|---|---|---|---|---|---|---|---|"]
     summary: dict[tuple[str, str], dict] = {}
     for scene in dict.fromkeys(r["scene"] for r in runs):
@@ -100,9 +100,9 @@ def table(runs: list[dict]) -> str:
             vpm = n / (t / 60.0)
             summary[(scene, mode)] = {"vpm": vpm, "median": float(np.median(iou)), "mean": float(np.mean(iou))}
             mf = [r["moving_frames"] for r in rs if r["moving_frames"]]
-            moving = " / ".join(str(sum(m[k] for m in mf)) for k in
+            moving = " / ".join(str(sum(m.get(k, 0) for m in mf)) for k in
                                 ("taken", "rejected_blur", "rejected_motion", "rejected_pose",
-                                 "rejected_out_of_view")) if mf else "-"
+                                 "rejected_out_of_view", "rejected_hidden")) if mf else "-"
             lines.append(f"| {scene} | {mode} | {len(rs)} | {n} | {t:.1f} | {vpm:.2f} | {np.median(iou):.3f} "
                          f"| {np.mean(iou):.3f} | {moving} |")
     lines.append("")
@@ -111,6 +111,86 @@ def table(runs: list[dict]) -> str:
         if h and c:
             lines.append(f"{scene}: continuous / halts views per minute {c['vpm'] / h['vpm']:.2f}x; "
                          f"2D IoU median {c['median'] - h['median']:+.3f}, mean {c['mean'] - h['mean']:+.3f}")
+    return "\n".join(lines)
+
+
+def view_rows(out: pathlib.Path) -> list[dict]:
+    """Every labeled view of each taught object in its own session, in one demo's output folder, with
+    what may explain its 2D IoU: moving or at a halt, the label's truncation and visibility, the
+    SLAM error of its pose, and whether the true box touches the image's edge."""
+    report = json.loads((out / "report.json").read_text())
+    rows = []
+    for folder in map(pathlib.Path, report.get("sessions", [report["session"]])):
+        index = json.loads((folder / "dataset.json").read_text())
+        width, height = index["camera"]["width"], index["camera"]["height"]
+        moving = {v["id"] for v in index["views"] if "capture" in v}
+        obj = next(o for o in report["objects"] if o["true_name"] == index["taught"])
+        for v in obj["views"]:
+            if v["session"] != folder.name or v["box_2d_px"] is None:
+                continue
+            b = v["true_box_2d_px"]
+            edge = (b is None or min(b[0], b[1], width - 1 - b[2], height - 1 - b[3]) <= 1.0)
+            rows.append({"object": index["taught"], "moving": v["id"] in moving, "iou_2d": v["iou_2d"],
+                         "truncation": v["truncation"], "visibility": v["visibility"],
+                         "slam_error_m": v["slam_error_m"], "at_edge": bool(edge)})
+    return rows
+
+
+def views_table(outs: list[pathlib.Path]) -> str:
+    """The labeled views of the taught objects of these demo folders, grouped by what may explain their IoU."""
+    rows = [r for out in outs for r in view_rows(out)]
+    groups = [("all", lambda r: True), ("visibility >= 0.8", lambda r: r["visibility"] >= 0.8),
+              ("visibility < 0.8", lambda r: r["visibility"] < 0.8),
+              ("truncation 0", lambda r: r["truncation"] == 0), ("truncation > 0", lambda r: r["truncation"] > 0),
+              ("true box touches the image edge", lambda r: r["at_edge"]),
+              ("true box clear of the edge", lambda r: not r["at_edge"]),
+              ("SLAM error < 5 cm", lambda r: r["slam_error_m"] < 0.05),
+              ("SLAM error >= 5 cm", lambda r: r["slam_error_m"] >= 0.05)]
+    lines = ["| views | group | n | 2D IoU median | mean | lowest |", "|---|---|---|---|---|---|"]
+    for kind, is_moving in (("halt", False), ("moving", True)):
+        for name, keep in groups:
+            iou = np.array([r["iou_2d"] for r in rows if r["moving"] == is_moving and keep(r)])
+            if iou.size:
+                lines.append(f"| {kind} | {name} | {iou.size} | {np.median(iou):.3f} | {iou.mean():.3f} "
+                             f"| {iou.min():.3f} |")
+    return "\n".join(lines)
+
+
+def in_view_table(scene: str, speeds: list[tuple[float, float]]) -> str:
+    """How much of the base's moving time each taught object is in view (true camera poses; the
+    capture policy's in-view rule), turning and driving, when the base drives the scene's stops one
+    session after another as the demo does (every 0.05 s of simulated time)."""
+    from labelbot.drivers.sim.scene import Scene
+    from labelbot.drivers.sim.world import SimWorld
+    from labelbot.service.runtime.capture import in_view
+    from labelbot.service.runtime.config import ScanConfig
+    from labelbot.wire.types import BaseGoal
+    sc = Scene.load(scene, {"camera": {"resolution_scale": 0.5}})
+    objects = {o.name: o for o in sc.object_truths()}
+    lines = [f"{scene}: | base limits | taught object | turning (s) | in view | driving (s) | in view |",
+             "|---|---|---|---|---|---|"]
+    for lin, ang in speeds:
+        w = SimWorld(sc, 0)
+        t = 0.0
+        for name in sc.person.targets:
+            o = objects[name]
+            T_wo, dims = np.asarray(o.T_world_object, float), np.asarray(o.dimensions_m, float)
+            count = {"turn": [0, 0], "drive": [0, 0]}
+            for i, (x, y, yaw) in enumerate(sc.robot.stops):
+                w.send_goal(BaseGoal(i + 1, x, y, float(np.radians(yaw)), max_speed_mps=lin,
+                                     max_yaw_rate_radps=float(np.radians(ang))), t)
+                end = w.base._motion_end_s
+                for ts in np.arange(t, end, 0.05):
+                    v, a = w.base.velocity(ts)
+                    kind = "drive" if abs(v) > 1e-3 else "turn" if abs(a) > 1e-3 else None
+                    if kind is not None:
+                        count[kind][0] += 1
+                        count[kind][1] += in_view(w.T_world_camera_true(ts), sc.camera.intrinsics, T_wo, dims,
+                                                  ScanConfig().capture_max_truncation)
+                t = end + 1.0
+            (tn, ti), (dn, di) = count["turn"], count["drive"]
+            lines.append(f"| {lin:g} m/s, {ang:g} deg/s | {name} | {tn * 0.05:.1f} | {ti / max(tn, 1):.0%} "
+                         f"| {dn * 0.05:.1f} | {di / max(dn, 1):.0%} |")
     return "\n".join(lines)
 
 
@@ -162,6 +242,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", nargs="+", type=pathlib.Path, metavar="RUNS",
                     help="only the table, from runs saved with --runs (pooled)")
     ap.add_argument("--blur", action="store_true", help="only the simulator's motion blur table")
+    ap.add_argument("--views", nargs="+", type=pathlib.Path, metavar="DEMO_OUT",
+                    help="only the taught objects' labeled views of these demo folders, grouped by cause")
+    ap.add_argument("--in-view", action="store_true",
+                    help="only the share of the moving time each taught object is in view (capture limits, "
+                         "then the base's own)")
     ap.add_argument("--scan", action="append", default=[], metavar="KEY=JSON",
                     help="another [scan] key for the runs, e.g. capture_min_sharpness=0")
     ap.add_argument("--one", nargs=4, metavar=("SCENE", "SEED", "MODE", "OUT"), help=argparse.SUPPRESS)
@@ -179,6 +264,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.blur:
         for scene in args.scenes:
             print(blur_table(scene, half))
+        return 0
+    if args.views:
+        print(views_table(args.views))
+        return 0
+    if args.in_view:
+        from labelbot.service.runtime.config import ScanConfig
+        scan = ScanConfig()
+        for scene in args.scenes:
+            print(in_view_table(scene, [(0.15, scan.capture_yaw_rate_degps),
+                                        (scan.capture_speed_mps, scan.capture_yaw_rate_degps)]))
         return 0
     work = pathlib.Path(tempfile.mkdtemp(prefix="capture-bench-"))
     plan = [(s, seed, m) for s in args.scenes for seed in args.seeds for m in args.modes]
