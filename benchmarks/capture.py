@@ -146,13 +146,16 @@ def views_table(outs: list[pathlib.Path]) -> str:
               ("true box clear of the edge", lambda r: not r["at_edge"]),
               ("SLAM error < 5 cm", lambda r: r["slam_error_m"] < 0.05),
               ("SLAM error >= 5 cm", lambda r: r["slam_error_m"] >= 0.05)]
-    lines = ["| views | group | n | 2D IoU median | mean | lowest |", "|---|---|---|---|---|---|"]
+    lines = ["| views | group | n | 2D IoU median | mean | lowest | SLAM error median (cm) |",
+             "|---|---|---|---|---|---|---|"]
     for kind, is_moving in (("halt", False), ("moving", True)):
         for name, keep in groups:
-            iou = np.array([r["iou_2d"] for r in rows if r["moving"] == is_moving and keep(r)])
-            if iou.size:
+            group = [r for r in rows if r["moving"] == is_moving and keep(r)]
+            if group:
+                iou = np.array([r["iou_2d"] for r in group])
+                slam = 100 * np.median([r["slam_error_m"] for r in group])
                 lines.append(f"| {kind} | {name} | {iou.size} | {np.median(iou):.3f} | {iou.mean():.3f} "
-                             f"| {iou.min():.3f} |")
+                             f"| {iou.min():.3f} | {slam:.1f} |")
     return "\n".join(lines)
 
 
