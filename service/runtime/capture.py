@@ -14,10 +14,13 @@ and rejected when
   often past the object). The targets are the taught object in a teaching scan (the known objects
   are labeled in every view taken, but a view is not taken for them alone) and the known objects in
   a scan of known objects;
-* **hidden**: a target is in view, but less than ``capture_min_visible`` of its camera-facing
-  surface is visible in the frame (in the image and not behind a nearer depth reading: another
-  object, the person; :func:`~labelbot.service.geometry.projection.visibility`, the label's own
-  ``visibility``), so the view would show a sliver or a corner of it;
+* **hidden** (``capture_min_visible`` > 0; off by default): a target is in view, but less than
+  that fraction of its camera-facing surface is visible in the frame (in the image and not behind a
+  nearer depth reading: another object, the person;
+  :func:`~labelbot.service.geometry.projection.visibility`, the label's own ``visibility``). It is
+  judged with the SLAM pose, before the writer's per-view refinement: a pose a few cm off puts the
+  box's samples on the floor in front of it, and at 0.8 the rule rejected most frames of a box that
+  nothing hid (docs/benchmarks.md, "Continuous capture");
 * **pose uncertainty**: SLAM was not tracking, its quality is below ``capture_min_quality``, or
   there is no pose on both sides of the stamp within ``[sync] pose_wait_s`` (the nearest pose of a
   moving camera is off by speed × gap, so only an interpolated pose counts);

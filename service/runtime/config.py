@@ -112,7 +112,7 @@ class ScanConfig:
     capture_min_sharpness: float = 0.6     # a moving frame's sharpness / the last halt frame's (blur rejection)
     capture_min_quality: float = 0.5       # the SLAM quality (0..1) a moving frame's pose needs
     capture_max_truncation: float = 0.5    # a moving view must show an object with at most this of its 2D box cut off
-    capture_min_visible: float = 0.8       # ... and at least this of its camera-facing surface visible (not cut off or hidden)
+    capture_min_visible: float = 0.0       # > 0: ... and at least this of its camera-facing surface visible (0: off)
 
 
 @dataclass(frozen=True)
