@@ -18,9 +18,9 @@ and rejected when
   that fraction of its camera-facing surface is visible in the frame (in the image and not behind a
   nearer depth reading: another object, the person;
   :func:`~labelbot.service.geometry.projection.visibility`, the label's own ``visibility``). It is
-  judged with the SLAM pose, before the writer's per-view refinement: a pose a few cm off puts the
-  box's samples on the floor in front of it, and at 0.8 the rule rejected most frames of a box that
-  nothing hid (docs/benchmarks.md, "Continuous capture");
+  judged with the SLAM pose, before the writer's per-view refinement (a pose a few cm off can put
+  the box's samples on the floor in front of it, likely why), and at 0.8 the rule rejected most of
+  the in-view frames of paper_workspace's one box (docs/benchmarks.md, "Continuous capture");
 * **pose uncertainty**: SLAM was not tracking, its quality is below ``capture_min_quality``, or
   there is no pose on both sides of the stamp within ``[sync] pose_wait_s`` (the nearest pose of a
   moving camera is off by speed × gap, so only an interpolated pose counts);
