@@ -280,6 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     work = pathlib.Path(tempfile.mkdtemp(prefix="capture-bench-"))
     plan = [(s, seed, m) for s in args.scenes for seed in args.seeds for m in args.modes]
+    print(f"demo folders under {work} (for --views)", flush=True)
 
     def run(item) -> dict:
         scene, seed, mode = item
