@@ -1,6 +1,6 @@
 """CPU budget of the labeling stack per dialog phase, real processes over zenoh on loopback.
 
-Run: python benchmarks/cpu_budget.py [--gate on,previous,off,awake15,socket] [--idle-s 20] [--stops 3] [--json FILE]
+Run: python benchmarks/cpu_budget.py [--gate on,previous,off,awake30,socket] [--idle-s 20] [--stops 3] [--json FILE]
 
 Processes (each measured: user + system CPU seconds from /proc per second of phase):
 
@@ -67,11 +67,11 @@ HOLD_S = 1.0                    # the dialog's default hold_s
 PREVIOUS_HANDS = ('full_rate_states = ["name", "clash", "P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate", "ready"]\n'
                   'wake_on = "hand"\nwake_s = 2.0\n')
 GATE_MODES = {
-    "on": ("the default: watch rates, wake on a command, every frame awake", "", ""),
+    "on": ("the default: watch rates, wake on a command, 15 Hz awake", "", ""),
     "previous": ("the previous default: every frame in the commanding states, idle woken by any hand",
-                 PREVIOUS_HANDS, ""),
+                 PREVIOUS_HANDS + "awake_rate_hz = 0.0\n", ""),
     "off": ("gate = false: every frame", "", ""),
-    "awake15": ("the default with awake_rate_hz = 15", "awake_rate_hz = 15.0\n", ""),
+    "awake30": ("the default with every frame awake (awake_rate_hz = 0)", "awake_rate_hz = 0.0\n", ""),
     "socket": ("the default, frames through the socket ([zenoh] shared_memory = \"off\")", "",
                'shared_memory = "off"\n'),
 }

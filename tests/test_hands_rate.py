@@ -302,14 +302,15 @@ def test_the_service_gates_its_own_tracker_by_its_dialog_state(tmp_path):
 
 def test_the_real_model_wakes_when_the_person_shows_a_command_and_not_before():
     """name takes one hand command (cancel: right open palm with the left fist): two open palms are
-    watched at 3 Hz; the moment the left hand closes, every frame goes to the model."""
+    watched at 3 Hz; the moment the left hand closes, the model wakes to the awake rate (here every
+    frame)."""
     def frames(photo: str, start_ns: int, n: int) -> list[RGBDFrame]:
         rgb = cv2.cvtColor(cv2.imread(str(DATA / photo)), cv2.COLOR_BGR2RGB)
         h, w = rgb.shape[:2]
         intr = CameraIntrinsics.from_pinhole(w, h, 600.0, 600.0, w / 2, h / 2)
         return [RGBDFrame(stamp_ns=s, color_rgb=rgb, depth_mm=np.zeros((h, w), np.uint16), intrinsics=intr, seq=i)
                 for i, s in enumerate(stamps(n, start_ns))]
-    rate = hands_rate(parse_config({}))
+    rate = hands_rate(parse_config({"hands": {"awake_rate_hz": 0.0}}))
     assert rate is not None
     rate.set_phase("name")
     taken: list[int] = []

@@ -57,7 +57,7 @@ class HandsConfig:
         "idle": 3.0, "name": 3.0, "clash": 10.0, "P0": 10.0, "P1": 10.0, "P2": 10.0, "P3": 10.0,
         "Aux1": 10.0, "Aux2": 10.0, "validate": 3.0, "ready": 3.0})
     wake_on: str = "command"            # ... what starts it: command (the state's gesture with the left fist) | hand
-    awake_rate_hz: float = 0.0          # ... then this rate (0 = every frame) ...
+    awake_rate_hz: float = 15.0         # ... then this rate (0 = every frame) ...
     wake_s: float = 0.5                 # ... until this long after the last frame that showed it
     options: Mapping[str, Any] = field(default_factory=dict)
 
