@@ -167,8 +167,8 @@ def write_configs(tmp: pathlib.Path, mode: str, stops: int) -> tuple[pathlib.Pat
 
 # ------------------------------------------------------------------ the camera process
 
-def camera_process(config: str, frames_path: str) -> int:
-    """Publishes the frame of the dialog state it last heard, 30 fps, stamped when sent."""
+def camera_process(config: str, frames_path: str, fps: float = FPS) -> int:
+    """Publishes the frame of the dialog state it last heard, ``fps`` a second, stamped when sent."""
     from labelbot.drivers.interfaces import Camera
     from labelbot.drivers.zenoh_io import publish_driver
     from labelbot.service.runtime.config import load_config
@@ -205,7 +205,7 @@ def camera_process(config: str, frames_path: str) -> int:
                     sink(RGBDFrame(stamp_ns=time.time_ns(), color_rgb=color, depth_mm=depth, intrinsics=intr,
                                    frame_id="camera_color_optical_frame", seq=seq))
                     seq += 1
-                    t_next += 1.0 / FPS
+                    t_next += 1.0 / fps
                     stop.wait(max(0.0, t_next - time.monotonic()))
             self._thread = threading.Thread(target=run, daemon=True)
             self._thread.start()
@@ -330,7 +330,7 @@ class World:
 
 
 def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path, wav: pathlib.Path,
-                tmp: pathlib.Path) -> dict:
+                tmp: pathlib.Path, fps: float = FPS) -> dict:
     from labelbot.service.runtime.config import load_config
     from labelbot.service.runtime.remote import ControlClient
     from labelbot.wire.bus import Bus
@@ -347,7 +347,8 @@ def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path,
     try:
         # the drivers first (zenoh retries their connection), so the service finds the camera at start
         procs["camera"] = subprocess.Popen([sys.executable, __file__, "--role", "camera", "--config",
-                                            str(drivers_cfg), "--frames", str(frames_path)], env=env,
+                                            str(drivers_cfg), "--frames", str(frames_path), "--fps", str(fps)],
+                                           env=env,
                                            stdout=logs["camera"], stderr=subprocess.STDOUT)
         procs["hands"] = subprocess.Popen([*cli, "driver", "hands", "--config", str(drivers_cfg)], env=env,
                                           stdout=logs["hands"], stderr=subprocess.STDOUT)
@@ -486,6 +487,7 @@ def main() -> int:
                     help="sessions to run, comma-separated: " + "; ".join(f"{k}: {v[0]}" for k, v in GATE_MODES.items()))
     ap.add_argument("--idle-s", type=float, default=20.0, help="idle time before 'start'")
     ap.add_argument("--stops", type=int, default=3, help="scan stops after the labeling spot")
+    ap.add_argument("--fps", type=float, default=FPS, help="the camera's frame rate (the issue's target is at 30)")
     ap.add_argument("--json", help="write the results here too")
     ap.add_argument("--workdir", help="keep the sessions, configs and process logs here (default: a temporary folder)")
     ap.add_argument("--role", default="main", choices=("main", "camera"), help=argparse.SUPPRESS)
@@ -493,14 +495,14 @@ def main() -> int:
     ap.add_argument("--frames", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role == "camera":
-        return camera_process(args.config, args.frames)
+        return camera_process(args.config, args.frames, args.fps)
     gates = [g.strip() for g in args.gate.split(",")]
     if not gates or any(g not in GATE_MODES for g in gates):
         print(f"cpu_budget: --gate takes {', '.join(GATE_MODES)}, comma-separated", file=sys.stderr)
         return 2
     load0 = os.getloadavg()
     print(f"machine: {os.cpu_count()} cores; load average {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f}; "
-          f"camera {WIDTH}x{HEIGHT} at {FPS:.0f} fps")
+          f"camera {WIDTH}x{HEIGHT} at {args.fps:g} fps")
     results = []
     with tempfile.TemporaryDirectory(prefix="cpu_budget_") as tmp_name:
         tmp = pathlib.Path(args.workdir or tmp_name)
@@ -510,7 +512,8 @@ def main() -> int:
         wav = tmp / "noise.wav"
         make_noise_wav(wav, 600.0)
         for g in gates:
-            r = run_session(g, args.idle_s, args.stops, frames_path, wav, tmp)
+            r = run_session(g, args.idle_s, args.stops, frames_path, wav, tmp, args.fps)
+            r["fps"] = args.fps
             print_result(r)
             results.append(r)
     load1 = os.getloadavg()

@@ -1,7 +1,8 @@
 """Azure Kinect camera through ``pyk4a`` (optional extra ``labelbot[kinect]``).
 
 Streams 1280×720 color (BGRA32 from the device → RGB) with NFOV-unbinned depth transformed into the
-color camera (``capture.transformed_depth``, uint16 mm), 30 fps, synchronized captures only.
+color camera (``capture.transformed_depth``, uint16 mm), at ``fps`` (30 by default; 15 or 5: the
+device's own rates, for a robot whose CPU cannot spare frame handling at 30), synchronized captures only.
 Intrinsics come from the device calibration: ``get_camera_matrix(COLOR)`` and
 ``get_distortion_coefficients(COLOR)``, which pyk4a already returns in OpenCV order
 ``k1 k2 p1 p2 k3 k4 k5 k6`` (it reorders the SDK's ``… p2 p1`` parameters), so they pass through unchanged.
@@ -61,10 +62,14 @@ class DeviceClock:
 
 
 class AzureKinectCamera(Camera):
-    """``device_id`` picks the Kinect; ``get_timeout_ms`` bounds one capture wait (so ``stop`` is quick)."""
+    """``device_id`` picks the Kinect; ``fps`` its frame rate (5, 15 or 30 frames per second);
+    ``get_timeout_ms`` bounds one capture wait (so ``stop`` is quick)."""
 
     def __init__(self, device_id: int = 0, get_timeout_ms: int = 500, loader: Callable[[], Any] = load_pyk4a,
-                 host_ns: Callable[[], int] = time.time_ns) -> None:
+                 host_ns: Callable[[], int] = time.time_ns, fps: int = 30) -> None:
+        if fps not in (5, 15, 30):
+            raise DriverError(f"the Azure Kinect runs at 5, 15 or 30 fps, not {fps!r} ([camera.options] fps)")
+        self.fps = int(fps)
         self.device_id = device_id
         self.get_timeout_ms = get_timeout_ms
         self._loader = loader
@@ -88,7 +93,7 @@ class AzureKinectCamera(Camera):
         k4a = self._loader()
         self._k4a = k4a
         config = k4a.Config(color_resolution=k4a.ColorResolution.RES_720P, color_format=k4a.ImageFormat.COLOR_BGRA32,
-                            depth_mode=k4a.DepthMode.NFOV_UNBINNED, camera_fps=k4a.FPS.FPS_30,
+                            depth_mode=k4a.DepthMode.NFOV_UNBINNED, camera_fps=getattr(k4a.FPS, f"FPS_{self.fps}"),
                             synchronized_images_only=True)
         device = k4a.PyK4A(config=config, device_id=self.device_id)
         try:

@@ -146,6 +146,16 @@ def test_frames_intrinsics_and_stamps():
     camera.stop()
 
 
+def test_the_frame_rate_is_the_devices_own_and_nothing_else():
+    module, made = make_fake_pyk4a([make_capture(0, 1_000_000)])
+    camera = AzureKinectCamera(loader=lambda: module, fps=15)
+    collect(camera, 1)
+    assert made.configs[0]["camera_fps"].name == "FPS_15"
+    camera.stop()
+    with pytest.raises(DriverError, match=r"5, 15 or 30 fps, not 20 \(\[camera.options\] fps\)"):
+        AzureKinectCamera(loader=lambda: module, fps=20)
+
+
 def test_no_device_and_missing_module_are_clear():
     module, _ = make_fake_pyk4a([], connected=False)
     camera = AzureKinectCamera(loader=lambda: module)
