@@ -233,7 +233,8 @@ def shared_memory_usable(cap_eff: int | None = None, memlock_soft: int | None = 
 
     A receiver maps and locks each sender's pool; where it may lock less (the usual 8 MiB limit of a
     user's process or a systemd unit, without CAP_IPC_LOCK) zenoh loses large messages without a word
-    (measured: 30-145 of 300 frames of 4.6 MB arrived). Returns (usable, why not).
+    (measured with zenoh 1.10.2: 1 of 20 frames of 2.8 MB arrived through the bus, 30-145 of 300 of
+    4.6 MB in a bare two-process probe). Returns (usable, why not).
     """
     import resource
     if cap_eff is None:
