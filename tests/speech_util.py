@@ -30,7 +30,8 @@ def synthesize(text: str, out_path: pathlib.Path, voice: str = "en-us", speed_wp
     subprocess.run(["espeak-ng", "-v", voice, "-s", str(speed_wpm), "-g", str(word_gap_10ms), "-w", str(raw), text],
                    check=True, capture_output=True)
     speech = out_path.with_suffix(".speech.wav")
-    subprocess.run(["sox", str(raw), "-r", "16000", "-c", "1", "-b", "16", "-e", "signed-integer", str(speech),
+    # -R: sox's dither is seeded the same every run (else the WAV, and what the recogniser hears, varies)
+    subprocess.run(["sox", "-R", str(raw), "-r", "16000", "-c", "1", "-b", "16", "-e", "signed-integer", str(speech),
                     "pad", str(pad_s), str(pad_s)], check=True, capture_output=True)
     raw.unlink()
     if noise_vol <= 0:
@@ -40,7 +41,8 @@ def synthesize(text: str, out_path: pathlib.Path, voice: str = "en-us", speed_wp
     noise = out_path.with_suffix(".noise.wav")
     subprocess.run(["sox", "-R", "-n", "-r", "16000", "-c", "1", "-b", "16", "-e", "signed-integer", str(noise),
                     "synth", duration_s.strip(), "whitenoise", "vol", str(noise_vol)], check=True, capture_output=True)
-    subprocess.run(["sox", "-m", str(speech), str(noise), "-b", "16", str(out_path)], check=True, capture_output=True)
+    subprocess.run(["sox", "-R", "-m", str(speech), str(noise), "-b", "16", str(out_path)], check=True,
+                   capture_output=True)
     speech.unlink()
     noise.unlink()
     return out_path
@@ -50,14 +52,14 @@ def concatenate(parts: list[pathlib.Path], out_path: pathlib.Path, gap_s: float 
     """Joins 16 kHz WAV files with ``gap_s`` of silence between them."""
     require_espeak()
     silence = out_path.with_suffix(".gap.wav")
-    subprocess.run(["sox", "-n", "-r", "16000", "-c", "1", "-b", "16", "-e", "signed-integer", str(silence),
+    subprocess.run(["sox", "-R", "-n", "-r", "16000", "-c", "1", "-b", "16", "-e", "signed-integer", str(silence),
                     "trim", "0", str(gap_s)], check=True, capture_output=True)
     args: list[str] = []
     for i, p in enumerate(parts):
         if i:
             args.append(str(silence))
         args.append(str(p))
-    subprocess.run(["sox", *args, str(out_path)], check=True, capture_output=True)
+    subprocess.run(["sox", "-R", *args, str(out_path)], check=True, capture_output=True)
     silence.unlink()
     return out_path
 
