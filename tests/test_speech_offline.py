@@ -129,7 +129,7 @@ def test_wav_format_is_checked(tmp_path):
 def test_silence_gives_no_utterance(tmp_path):
     require_espeak()
     quiet = tmp_path / "quiet.wav"
-    subprocess.run(["sox", "-n", "-r", "16000", "-c", "1", "-b", "16", str(quiet), "synth", "3", "whitenoise",
+    subprocess.run(["sox", "-R", "-n", "-r", "16000", "-c", "1", "-b", "16", str(quiet), "synth", "3", "whitenoise",
                     "vol", "0.003"], check=True)
     assert run_to_end(PocketSphinxSpeech(WavFileSource(quiet))) == []
 
