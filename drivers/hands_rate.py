@@ -108,10 +108,6 @@ class HandsRate:
             return self.awake_period_ns
         return self.watch_periods_ns.get(phase, self.low_period_ns)
 
-    def full_rate(self, stamp_ns: int) -> bool:
-        """Does every frame stamped ``stamp_ns`` go to the model now?"""
-        return self.period_ns(stamp_ns) == 0
-
     def take(self, stamp_ns: int) -> bool:
         """Should the model run on the frame stamped ``stamp_ns``? Counts the answer."""
         with self._lock:

@@ -34,6 +34,7 @@ base states and the halt's reference frame, and answers with :class:`MovingCaptu
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -109,9 +110,7 @@ class CaptureCounts:
     rejected_hidden: int = 0
 
     def to_json(self) -> dict:
-        return {"considered": self.considered, "taken": self.taken, "rejected_blur": self.rejected_blur,
-                "rejected_motion": self.rejected_motion, "rejected_pose": self.rejected_pose,
-                "rejected_out_of_view": self.rejected_out_of_view, "rejected_hidden": self.rejected_hidden}
+        return dataclasses.asdict(self)
 
 
 def in_view(T_world_camera: np.ndarray, intrinsics: CameraIntrinsics, T_world_object: np.ndarray,

@@ -32,6 +32,7 @@ from typing import Any
 
 from labelbot.service.runtime.config import Config, ConfigError, load_config, parse_config
 from labelbot.service.runtime.inbox import InboxKind
+from labelbot.service.runtime.pacer import NoPacer
 from labelbot.service.runtime.recorder import CONFIG_TOPIC, ODOM_ATTACHMENT_TOPIC, REPLAYED_ROLES, topic_of
 from labelbot.wire import messages as msg
 from labelbot.wire.ros_msgs import string_from_cdr
@@ -130,9 +131,10 @@ class BagClock:
         return self._ns
 
 
-class ReplayPacer:
+class ReplayPacer(NoPacer):
     """The replay's :class:`~labelbot.service.runtime.pacer.Pacer`: counts handled inbox items per
-    kind and whether a halt is held for a write, and lets the replay wait on them."""
+    kind and whether a halt is held for a write, and lets the replay wait on them (the base's goals
+    it ignores, as :class:`NoPacer` does: the bag has the base's own odometry)."""
 
     def __init__(self, stall_s: float) -> None:
         self.stall_s = stall_s
@@ -151,15 +153,6 @@ class ReplayPacer:
         with self._cond:
             self._holding = holding
             self._cond.notify_all()
-
-    def goal_sent(self, goal_id: int) -> None:
-        pass
-
-    def goal_reached(self, goal_id: int) -> None:
-        pass
-
-    def goal_cancelled(self) -> None:
-        pass
 
     # --- the replay's waits -----------------------------------------------------------------------
     def count(self, kind: str) -> int:
