@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -118,6 +119,8 @@ def test_with_shared_memory_off_on_either_side_the_same_frames_come_through_the_
         check(out, shm=False)
 
 
+@pytest.mark.skipif(os.geteuid() == 0 and shutil.which("setpriv") is None,
+                    reason="as root, dropping CAP_IPC_LOCK needs setpriv (util-linux)")
 def test_a_process_that_may_not_lock_the_memory_turns_shared_memory_off_and_loses_nothing():
     out, err = run({}, {}, lock_kib=8192)        # the usual limit of a user's process
     check(out, shm=False)
