@@ -60,7 +60,10 @@ PHASE_OF = {"idle": "idle", "name": "name", "clash": "name", "validate": "valida
 PHASES = ("idle", "name", "pointing", "validate", "ready", "scan", "save", "done")
 PROCS = ("camera", "hands", "speech", "service")
 SAMPLE_S = 0.25
-RELEASE_S = 0.5                 # after each state change the left hand is open this long
+RELEASE_S = 0.5                 # after each state change the left hand is open this long ...
+# ... and at each point 0-99 ms longer (pinned, spread evenly): a person's fist does not keep step with
+# the model's watch schedule, which starts at the state change
+RELEASE_AT = {name: RELEASE_S + 0.1 * ((0.618034 * i) % 1.0) for i, name in enumerate(POINTS_M, 1)}
 TICK_S = os.sysconf("SC_CLK_TCK")
 HOLD_S = 1.0                    # the dialog's default hold_s
 # --gate values: (what the table calls it, [hands] keys, [zenoh] keys)
@@ -74,7 +77,9 @@ GATE_MODES = {
     "awake30": ("the default with every frame awake (awake_rate_hz = 0)", "awake_rate_hz = 0.0\n", ""),
     "socket": ("the default, frames through the socket ([zenoh] shared_memory = \"off\")", "",
                'shared_memory = "off"\n'),
+    "inproc": ("the default, the drivers in the service's process (the shipped systemd unit's layout)", "", ""),
 }
+INPROC = "inproc"
 
 
 # ------------------------------------------------------------------ pinned inputs
@@ -158,38 +163,53 @@ def write_configs(tmp: pathlib.Path, mode: str, stops: int) -> tuple[pathlib.Pat
               f'[scan]\nplan = "around"\ncount = {stops}\n')
     hands = f'gate = {"false" if mode == "off" else "true"}\n' + GATE_MODES[mode][1]
     service = tmp / "service.toml"
-    service.write_text(common + '[camera]\ndriver = "zenoh"\n[hands]\ndriver = "zenoh"\n' + hands
-                       + '[speech]\ndriver = "zenoh"\n[slam]\ndriver = "zenoh"\n[base]\ndriver = "zenoh"\n')
+    inputs = ('[hands]\ndriver = "mediapipe"\n' + hands + '[speech]\ndriver = "pocketsphinx"\n' if mode == INPROC
+              else '[hands]\ndriver = "zenoh"\n' + hands + '[speech]\ndriver = "zenoh"\n')
+    service.write_text(common + '[camera]\ndriver = "zenoh"\n' + inputs    # in-process: the camera is replaced
+                       + '[slam]\ndriver = "zenoh"\n[base]\ndriver = "zenoh"\n')
     drivers = tmp / "drivers.toml"
     drivers.write_text(common + '[hands]\ndriver = "mediapipe"\n' + hands + '[speech]\ndriver = "pocketsphinx"\n')
     return service, drivers
 
 
-# ------------------------------------------------------------------ the camera process
+# ------------------------------------------------------------------ the camera, the camera process, the in-process service
 
-def camera_process(config: str, frames_path: str, fps: float = FPS) -> int:
-    """Publishes the frame of the dialog state it last heard, ``fps`` a second, stamped when sent."""
+def load_frames(frames_path: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    data = np.load(frames_path)
+    return {key: (data[f"{key}_color"], data[f"{key}_depth"])
+            for name in (*POINTS_M, "other") for key in (name, f"{name}_open")}
+
+
+class DialogFollower:
+    """The dialog state last heard on the bus, and when it changed (what the person reacts to)."""
+
+    def __init__(self, bus) -> None:
+        from labelbot.wire import messages as msg
+        self.state, self.changed = "idle", 0.0
+        bus.subscribe("dialog_state", self._on_state, lambda r: msg.decode_json(r.payload, "dialog_state"))
+
+    def _on_state(self, s: dict) -> None:
+        if s["state"] != self.state:
+            self.state, self.changed = s["state"], time.monotonic()
+
+    def frame_name(self) -> str:
+        name = self.state if self.state in POINTS_M else "other"
+        return name + "_open" if time.monotonic() - self.changed < RELEASE_AT.get(name, RELEASE_S) else name
+
+
+def state_camera(frames: dict, follower: DialogFollower, fps: float):
+    """A Camera (the driver interface) sending the frame the person shows for the dialog's state, ``fps``
+    a second, stamped when sent. The frames are in memory: no sensor decoding is in its cost."""
     from labelbot.drivers.interfaces import Camera
-    from labelbot.drivers.zenoh_io import publish_driver
-    from labelbot.service.runtime.config import load_config
-    from labelbot.wire import messages as msg
-    from labelbot.wire.bus import Bus, service_endpoints
     from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
-    cfg = load_config(config)
-    data = np.load(frames_path)
     intr = CameraIntrinsics.from_pinhole(WIDTH, HEIGHT, FX, FY, CX, CY)
-    frames = {key: (data[f"{key}_color"], data[f"{key}_depth"])
-              for name in (*POINTS_M, "other") for key in (name, f"{name}_open")}
-    state = ["idle"]
-    changed = [0.0]                 # when the state last changed (monotonic)
-
-    def on_state(s: dict) -> None:
-        if s["state"] != state[0]:
-            state[0], changed[0] = s["state"], time.monotonic()
-    stop = threading.Event()
 
     class StateCamera(Camera):
+        def __init__(self) -> None:
+            self._stop = threading.Event()
+            self._thread: threading.Thread | None = None
+
         @property
         def intrinsics(self) -> CameraIntrinsics:
             return intr
@@ -197,29 +217,124 @@ def camera_process(config: str, frames_path: str, fps: float = FPS) -> int:
         def start(self, sink) -> None:
             def run() -> None:
                 seq, t_next = 0, time.monotonic()
-                while not stop.is_set():
-                    name = state[0] if state[0] in POINTS_M else "other"
-                    if time.monotonic() - changed[0] < RELEASE_S:
-                        name += "_open"
-                    color, depth = frames[name]
+                while not self._stop.is_set():
+                    color, depth = frames[follower.frame_name()]
                     sink(RGBDFrame(stamp_ns=time.time_ns(), color_rgb=color, depth_mm=depth, intrinsics=intr,
                                    frame_id="camera_color_optical_frame", seq=seq))
                     seq += 1
                     t_next += 1.0 / fps
-                    stop.wait(max(0.0, t_next - time.monotonic()))
-            self._thread = threading.Thread(target=run, daemon=True)
+                    self._stop.wait(max(0.0, t_next - time.monotonic()))
+            self._thread = threading.Thread(target=run, name="state-camera", daemon=True)
             self._thread.start()
 
         def stop(self) -> None:
-            stop.set()
-            self._thread.join(5.0)
+            self._stop.set()
+            if self._thread is not None:
+                self._thread.join(5.0)
 
+    return StateCamera()
+
+
+def camera_process(config: str, frames_path: str, fps: float = FPS) -> int:
+    """The camera driver's process: publishes the state camera's frames as ``labelbot driver camera`` does."""
+    from labelbot.drivers.zenoh_io import publish_driver
+    from labelbot.service.runtime.config import load_config
+    from labelbot.wire.bus import Bus, service_endpoints
+
+    cfg = load_config(config)
+    frames = load_frames(frames_path)
+    stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_endpoints(cfg)[0], connect_timeout_s=0.5) as bus:
-        bus.subscribe("dialog_state", on_state, lambda r: msg.decode_json(r.payload, "dialog_state"))
-        with publish_driver(bus, StateCamera()):
+        with publish_driver(bus, state_camera(frames, DialogFollower(bus), fps)):
             stop.wait()
     return 0
+
+
+def inproc_service(config: str, frames_path: str, wav: str, fps: float, latency_out: str) -> int:
+    """The robot's layout: ``labelbot run`` with its drivers in its own process (the shipped systemd unit's).
+
+    The service is composed as ``labelbot run`` composes it (``build_drivers`` and ``ServiceNode``), with
+    the real MediaPipe model and pocketsphinx in this process; only the camera is this script's state
+    camera, in place of the Kinect. The tracker is wrapped to record capture -> hands latency, written
+    to ``latency_out`` (JSON) at the end.
+    """
+    from labelbot.drivers.interfaces import HandTracker, Speech
+    from labelbot.drivers.zenoh_io import ZenohSpeech
+    from labelbot.service.runtime.config import load_config
+    from labelbot.service.runtime.drivers import build_driver, build_drivers
+    from labelbot.service.runtime.logs import setup_logging
+    from labelbot.service.runtime.node import ServiceNode
+    from labelbot.wire.bus import Bus
+
+    setup_logging("info")
+    cfg = load_config(config)
+    frames = load_frames(frames_path)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    latency: list[tuple[str, float]] = []
+
+    class TimedTracker(HandTracker):
+        def __init__(self, inner: HandTracker, follower: DialogFollower) -> None:
+            self.inner, self.follower = inner, follower
+
+        def detect(self, color_rgb, stamp_ns: int, frame_seq: int = 0):
+            obs = self.inner.detect(color_rgb, stamp_ns, frame_seq)
+            latency.append((self.follower.state, (time.time_ns() - stamp_ns) / 1e6))
+            return obs
+
+        def close(self) -> None:
+            self.inner.close()
+
+    class BothSpeech(Speech):
+        """pocketsphinx on the microphone's noise (its CPU is the stack's), and the person's words, which
+        this script says on the bus (there is no recorded voice here)."""
+
+        def __init__(self, *parts: Speech) -> None:
+            self.parts = parts
+
+        def start(self, sink) -> None:
+            for part in self.parts:
+                part.start(sink)
+
+        def stop(self) -> None:
+            for part in self.parts:
+                part.stop()
+
+    with Bus(cfg) as bus:
+        bus.advertise()
+        follower = DialogFollower(bus)
+        drivers = build_drivers(cfg, bus)
+        drivers["camera"] = state_camera(frames, follower, fps)
+        drivers["speech"] = BothSpeech(build_driver("speech", cfg, wav), ZenohSpeech(bus))
+        drivers["tracker"] = TimedTracker(drivers["tracker"], follower)
+        node = ServiceNode(cfg, bus, drivers)
+        node.start()
+        stop.wait()
+        threads = thread_cpu()
+        node.stop()
+    pathlib.Path(latency_out).write_text(json.dumps({"latency": latency, "threads": threads}))
+    return 0
+
+
+def thread_cpu() -> dict[str, float]:
+    """CPU seconds of this process's threads so far, by name: the Python name where the thread is a
+    Python thread (numbered suffixes merged), else the kernel's (native threads: the model's, zenoh's)."""
+    import re
+    names = {t.native_id: t.name for t in threading.enumerate()}
+    out: dict[str, float] = collections.defaultdict(float)
+    for task in pathlib.Path("/proc/self/task").iterdir():
+        try:
+            stat = (task / "stat").read_text()
+            comm = (task / "comm").read_text().strip()
+        except OSError:
+            continue
+        fields = stat.rsplit(")", 1)[1].split()
+        name = names.get(int(task.name), comm)
+        name = re.sub(r"^Thread-\d+ \((.*)\)$", r"\1", name)       # threading's default names
+        name = re.sub(r"[-_ ]?\d+$", "", name) or comm
+        out[name] += (int(fields[11]) + int(fields[12])) / TICK_S
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
 # ------------------------------------------------------------------ measuring
@@ -340,28 +455,35 @@ def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path,
     service_cfg, drivers_cfg = write_configs(run_dir, mode, stops)
     env = {**os.environ, "XDG_RUNTIME_DIR": str(run_dir)}
     cli = [sys.executable, "-m", "labelbot.service.cli"]
-    logs = {k: open(run_dir / f"{k}.log", "w") for k in PROCS}
+    logs = {k: open(run_dir / f"{k}.log", "w") for k in (PROCS if mode != INPROC else ("service",))}
+    latency_out = run_dir / "latency.json"
     procs: dict[str, subprocess.Popen] = {}
     samples: list[tuple[float, str | None, dict[str, float]]] = []
     cfg = load_config(service_cfg)
     try:
         # the drivers first (zenoh retries their connection), so the service finds the camera at start
-        procs["camera"] = subprocess.Popen([sys.executable, __file__, "--role", "camera", "--config",
-                                            str(drivers_cfg), "--frames", str(frames_path), "--fps", str(fps)],
-                                           env=env,
-                                           stdout=logs["camera"], stderr=subprocess.STDOUT)
-        procs["hands"] = subprocess.Popen([*cli, "driver", "hands", "--config", str(drivers_cfg)], env=env,
-                                          stdout=logs["hands"], stderr=subprocess.STDOUT)
-        procs["speech"] = subprocess.Popen([*cli, "driver", "speech", "--config", str(drivers_cfg),
-                                            "--input", str(wav)], env=env,
-                                           stdout=logs["speech"], stderr=subprocess.STDOUT)
-        time.sleep(2.0)
-        procs["service"] = subprocess.Popen([*cli, "run", "--config", str(service_cfg)], env=env,
-                                            stdout=logs["service"], stderr=subprocess.STDOUT)
+        if mode == INPROC:           # one process: the service with its drivers
+            procs["service"] = subprocess.Popen([sys.executable, __file__, "--role", "service", "--config",
+                                                 str(service_cfg), "--frames", str(frames_path), "--fps", str(fps),
+                                                 "--wav", str(wav), "--latency-out", str(latency_out)],
+                                                env=env, stdout=logs["service"], stderr=subprocess.STDOUT)
+        else:
+            procs["camera"] = subprocess.Popen([sys.executable, __file__, "--role", "camera", "--config",
+                                                str(drivers_cfg), "--frames", str(frames_path), "--fps", str(fps)],
+                                               env=env, stdout=logs["camera"], stderr=subprocess.STDOUT)
+        if mode != INPROC:
+            procs["hands"] = subprocess.Popen([*cli, "driver", "hands", "--config", str(drivers_cfg)], env=env,
+                                              stdout=logs["hands"], stderr=subprocess.STDOUT)
+            procs["speech"] = subprocess.Popen([*cli, "driver", "speech", "--config", str(drivers_cfg),
+                                                "--input", str(wav)], env=env,
+                                               stdout=logs["speech"], stderr=subprocess.STDOUT)
+            time.sleep(2.0)
+            procs["service"] = subprocess.Popen([*cli, "run", "--config", str(service_cfg)], env=env,
+                                                stdout=logs["service"], stderr=subprocess.STDOUT)
         with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=(f"tcp/127.0.0.1:{cfg.zenoh.port}",)) as bus:
             world = World(bus)
             try:
-                for kind in PROCS:
+                for kind in procs:
                     if not bus.wait_alive(kind, 90.0):
                         raise SystemExit(f"the {kind} process did not start: "
                                          f"{(run_dir / f'{kind}.log').read_text()[-2000:]}")
@@ -374,7 +496,8 @@ def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path,
                     while not sampling.is_set():
                         with world.lock:
                             state = world.state
-                        samples.append((time.monotonic(), state, {k: cpu_seconds(p.pid) for k, p in procs.items()}))
+                        samples.append((time.monotonic(), state,
+                                        {k: cpu_seconds(procs[k].pid) if k in procs else 0.0 for k in PROCS}))
                         sampling.wait(SAMPLE_S)
                 sampler = threading.Thread(target=sample_loop, daemon=True)
                 sampler.start()
@@ -409,7 +532,14 @@ def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path,
                 p.kill()
         for f in logs.values():
             f.close()
-    return summarize(mode, samples, world, session_s, stamps_views)
+    threads: dict[str, float] = {}
+    if mode == INPROC:                   # no hands messages cross a process: the service's own record
+        record = json.loads(latency_out.read_text()) if latency_out.exists() else {"latency": [], "threads": {}}
+        world.hands_latency_ms = [tuple(x) for x in record["latency"]]
+        threads = record["threads"]
+    r = summarize(mode, samples, world, session_s, stamps_views)
+    r["threads_cpu_s"] = threads
+    return r
 
 
 def summarize(mode: str, samples, world: World, session_s: float, views: int) -> dict:
@@ -438,9 +568,9 @@ def summarize(mode: str, samples, world: World, session_s: float, views: int) ->
     peak = max((statistics.fmean(point[i:i + per_s]) for i in range(max(1, len(point) - per_s + 1))),
                default=float("nan"))
     pointing_lat = [ms for s, ms in world.hands_latency_ms if PHASE_OF.get(s) == "pointing"]
-    # each point: the camera shows the left fist RELEASE_S after the state changed; the dialog holds
+    # each point: the camera shows the left fist RELEASE_AT[point] after the state changed; the dialog holds
     # HOLD_S; what is left until the next state is the time to see the fist and to fire
-    confirm_ms = [1000.0 * (t1 - t0 - RELEASE_S - HOLD_S) for (t0, s0), (t1, _) in zip(world.states, world.states[1:])
+    confirm_ms = [1000.0 * (t1 - t0 - RELEASE_AT[s0] - HOLD_S) for (t0, s0), (t1, _) in zip(world.states, world.states[1:])
                   if s0 in POINTS_M]
     return {"gate": mode, "seconds": time_in, "cores": cores, "session": session,
             "session_total": sum(session.values()), "pointing_peak_1s": peak, "session_s": session_s,
@@ -479,6 +609,9 @@ def print_result(r: dict) -> None:
     f = r["confirm_overhead_ms"]
     print(f"confirming a point: left fist shown -> next point, minus the {HOLD_S:g} s hold: p50 {f['p50']:.0f} / "
           f"max {f['max']:.0f} ms (n={f['n']})")
+    if r.get("threads_cpu_s"):
+        print("the service's threads over the whole run (start included), CPU s: "
+              + ", ".join(f"{k} {v:.1f}" for k, v in list(r["threads_cpu_s"].items())[:12]))
 
 
 def main() -> int:
@@ -490,12 +623,16 @@ def main() -> int:
     ap.add_argument("--fps", type=float, default=FPS, help="the camera's frame rate (the issue's target is at 30)")
     ap.add_argument("--json", help="write the results here too")
     ap.add_argument("--workdir", help="keep the sessions, configs and process logs here (default: a temporary folder)")
-    ap.add_argument("--role", default="main", choices=("main", "camera"), help=argparse.SUPPRESS)
+    ap.add_argument("--role", default="main", choices=("main", "camera", "service"), help=argparse.SUPPRESS)
     ap.add_argument("--config", help=argparse.SUPPRESS)
     ap.add_argument("--frames", help=argparse.SUPPRESS)
+    ap.add_argument("--wav", help=argparse.SUPPRESS)
+    ap.add_argument("--latency-out", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role == "camera":
         return camera_process(args.config, args.frames, args.fps)
+    if args.role == "service":
+        return inproc_service(args.config, args.frames, args.wav, args.fps, args.latency_out)
     gates = [g.strip() for g in args.gate.split(",")]
     if not gates or any(g not in GATE_MODES for g in gates):
         print(f"cpu_budget: --gate takes {', '.join(GATE_MODES)}, comma-separated", file=sys.stderr)
