@@ -1,8 +1,14 @@
 """Azure Kinect camera through ``pyk4a`` (optional extra ``labelbot[kinect]``).
 
-Streams 1280×720 color (BGRA32 from the device → RGB) with NFOV-unbinned depth transformed into the
-color camera (``capture.transformed_depth``, uint16 mm), at ``fps`` (30 by default; 15 or 5: the
-device's own rates, for a robot whose CPU cannot spare frame handling at 30), synchronized captures only.
+Streams 1280×720 color with NFOV-unbinned depth transformed into the color camera
+(``capture.transformed_depth``, uint16 mm), at ``fps`` (30 by default; 15 or 5: the device's own rates,
+for a robot whose CPU cannot spare frame handling at 30), synchronized captures only.
+
+Color, ``color_format``: ``"mjpg"`` (the default) takes the device's own MJPEG and hands it on as an
+:class:`~labelbot.wire.types.EncodedColorFrame`, decoded (OpenCV) by the first consumer that reads it:
+the hand model at its rate and the saves decode a few frames a second instead of 30 (a 1280×720 JPEG
+is 4-5 ms of CPU here, 0.12-0.16 of a core at 30 fps: docs/benchmarks.md). ``"bgra"`` has the SDK decode
+every frame to BGRA32 (then → RGB), as before.
 Intrinsics come from the device calibration: ``get_camera_matrix(COLOR)`` and
 ``get_distortion_coefficients(COLOR)``, which pyk4a already returns in OpenCV order
 ``k1 k2 p1 p2 k3 k4 k5 k6`` (it reorders the SDK's ``… p2 p1`` parameters), so they pass through unchanged.
@@ -23,11 +29,12 @@ from typing import Any
 import numpy as np
 
 from labelbot.drivers.interfaces import Camera, DriverError, Sink
-from labelbot.wire.types import CameraIntrinsics, RGBDFrame
+from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, RGBDFrame
 
 log = logging.getLogger(__name__)
 
 COLOR_WIDTH_PX, COLOR_HEIGHT_PX = 1280, 720
+COLOR_FORMATS = {"mjpg": "COLOR_MJPG", "bgra": "COLOR_BGRA32"}     # option -> pyk4a ImageFormat
 
 
 def load_pyk4a() -> Any:
@@ -47,6 +54,15 @@ def bgra_to_rgb(color_bgra: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(color_bgra[:, :, 2::-1])
 
 
+def jpeg_to_rgb(data: bytes) -> np.ndarray:
+    """A JPEG's bytes → (H, W, 3) uint8 RGB; ValueError if they are not an image."""
+    import cv2
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError("not a JPEG image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
 class DeviceClock:
     """Maps device microseconds to host nanoseconds with the offset seen at the first sample."""
 
@@ -63,13 +79,18 @@ class DeviceClock:
 
 class AzureKinectCamera(Camera):
     """``device_id`` picks the Kinect; ``fps`` its frame rate (5, 15 or 30 frames per second);
+    ``color_format`` "mjpg" (decoded on first use) or "bgra" (decoded by the SDK, every frame);
     ``get_timeout_ms`` bounds one capture wait (so ``stop`` is quick)."""
 
     def __init__(self, device_id: int = 0, get_timeout_ms: int = 500, loader: Callable[[], Any] = load_pyk4a,
-                 host_ns: Callable[[], int] = time.time_ns, fps: int = 30) -> None:
+                 host_ns: Callable[[], int] = time.time_ns, fps: int = 30, color_format: str = "mjpg") -> None:
         if fps not in (5, 15, 30):
             raise DriverError(f"the Azure Kinect runs at 5, 15 or 30 fps, not {fps!r} ([camera.options] fps)")
+        if color_format not in COLOR_FORMATS:
+            raise DriverError(f"[camera.options] color_format: {color_format!r} is not one of "
+                              f"{', '.join(map(repr, COLOR_FORMATS))}")
         self.fps = int(fps)
+        self.color_format = color_format
         self.device_id = device_id
         self.get_timeout_ms = get_timeout_ms
         self._loader = loader
@@ -92,7 +113,8 @@ class AzureKinectCamera(Camera):
             raise DriverError("AzureKinectCamera already started")
         k4a = self._loader()
         self._k4a = k4a
-        config = k4a.Config(color_resolution=k4a.ColorResolution.RES_720P, color_format=k4a.ImageFormat.COLOR_BGRA32,
+        config = k4a.Config(color_resolution=k4a.ColorResolution.RES_720P,
+                            color_format=getattr(k4a.ImageFormat, COLOR_FORMATS[self.color_format]),
                             depth_mode=k4a.DepthMode.NFOV_UNBINNED, camera_fps=getattr(k4a.FPS, f"FPS_{self.fps}"),
                             synchronized_images_only=True)
         device = k4a.PyK4A(config=config, device_id=self.device_id)
@@ -147,6 +169,14 @@ class AzureKinectCamera(Camera):
             log.debug("capture without color or depth skipped")
             return None
         depth_mm = np.ascontiguousarray(depth, dtype=np.uint16)
+        if self.color_format == "mjpg":       # the device's JPEG bytes; decoded by whoever reads the color
+            if depth_mm.shape != (COLOR_HEIGHT_PX, COLOR_WIDTH_PX):
+                log.warning("depth %s not registered to the %dx%d color; capture skipped", depth_mm.shape,
+                            COLOR_WIDTH_PX, COLOR_HEIGHT_PX)
+                return None
+            return EncodedColorFrame(stamp_ns=clock.to_host_ns(capture.color_timestamp_usec),
+                                     encoded=np.asarray(color, np.uint8).tobytes(), decode=jpeg_to_rgb,
+                                     depth_mm=depth_mm, intrinsics=self.intrinsics, seq=seq)
         if depth_mm.shape != color.shape[:2]:
             log.warning("depth %s not registered to color %s; capture skipped", depth_mm.shape, color.shape)
             return None

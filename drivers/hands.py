@@ -248,7 +248,14 @@ class HandsWorker:
                     return
                 frame, self._pending = self._pending, None
             try:
-                observation = self._tracker.detect(frame.color_rgb, frame.stamp_ns, frame.seq)
+                color = frame.color_rgb      # a camera's compressed frame is decoded here, once
+            except ValueError as exc:
+                self.errors += 1
+                self.processed += 1
+                log.warning("hand tracking skipped a frame: %s", exc)
+                continue
+            try:
+                observation = self._tracker.detect(color, frame.stamp_ns, frame.seq)
             except Exception:  # one bad frame must not end the stream
                 self.errors += 1
                 self.processed += 1

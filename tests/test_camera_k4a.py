@@ -2,16 +2,20 @@
 from __future__ import annotations
 
 import enum
+import pathlib
 import threading
 import types
 
+import cv2
 import numpy as np
 import pytest
 
 from labelbot.drivers.camera_k4a import AzureKinectCamera, DeviceClock, bgra_to_rgb, load_pyk4a
 from labelbot.drivers.interfaces import DriverError
+from labelbot.wire.types import EncodedColorFrame
 
 H, W = 720, 1280
+PHOTO = pathlib.Path(__file__).parent / "data" / "hand_gestures" / "point_index_03.jpg"
 K_COLOR = np.array([[605.1, 0.0, 639.2], [0.0, 604.8, 366.4], [0.0, 0.0, 1.0]])
 # what pyk4a's get_distortion_coefficients returns: k1 k2 p1 p2 k3 k4 k5 k6
 DIST_PYK4A = np.array([0.51, -2.61, 0.0007, -0.0002, 1.52, 0.39, -2.44, 1.45])
@@ -117,7 +121,7 @@ def test_frames_intrinsics_and_stamps():
     captures.insert(1, types.SimpleNamespace(color=None, transformed_depth=None, color_timestamp_usec=1_010_000))
     module, made = make_fake_pyk4a(captures)
     host = iter([5_000_000_000_000])
-    camera = AzureKinectCamera(device_id=1, loader=lambda: module, host_ns=lambda: next(host))
+    camera = AzureKinectCamera(device_id=1, loader=lambda: module, host_ns=lambda: next(host), color_format="bgra")
     frames = collect(camera, 3)
     cfg = made.configs[0]
     assert cfg["color_resolution"].name == "RES_720P" and cfg["depth_mode"].name == "NFOV_UNBINNED"
@@ -154,6 +158,51 @@ def test_the_frame_rate_is_the_devices_own_and_nothing_else():
     camera.stop()
     with pytest.raises(DriverError, match=r"5, 15 or 30 fps, not 20 \(\[camera.options\] fps\)"):
         AzureKinectCamera(loader=lambda: module, fps=20)
+
+
+def jpeg_capture(usec, quality=90):
+    """What the device gives in MJPG mode: the JPEG's bytes as a 1-D uint8 array (a real photo, 1280x720)."""
+    bgr = cv2.resize(cv2.imread(str(PHOTO)), (W, H))
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
+    depth = np.full((H, W), 1500, np.uint16)
+    return types.SimpleNamespace(color=buf.ravel(), transformed_depth=depth, color_timestamp_usec=usec)
+
+
+def test_mjpg_frames_are_decoded_by_their_first_reader_and_only_once():
+    captures = [jpeg_capture(1_000_000), jpeg_capture(1_033_333)]
+    module, made = make_fake_pyk4a(captures)
+    camera = AzureKinectCamera(loader=lambda: module)          # "mjpg" is the default
+    frames = collect(camera, 2)
+    camera.stop()
+    assert made.configs[0]["color_format"].name == "COLOR_MJPG"
+    assert all(isinstance(f, EncodedColorFrame) and not f.decoded for f in frames)   # the camera decoded none
+    expected = cv2.cvtColor(cv2.imdecode(captures[0].color, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    first = frames[0].color_rgb
+    assert frames[0].decoded and not frames[1].decoded
+    np.testing.assert_array_equal(first, expected)
+    assert frames[0].color_rgb is first                         # kept, not decoded again
+    assert first.shape == (H, W, 3) and first.dtype == np.uint8
+    np.testing.assert_array_equal(frames[0].depth_mm, captures[0].transformed_depth)
+
+
+def test_a_corrupt_jpeg_is_one_line_when_read_and_a_misregistered_depth_is_skipped():
+    bad = jpeg_capture(1_000_000)
+    bad.color = bad.color[:200].copy()          # cut off: no image in it
+    small = jpeg_capture(1_033_333)
+    small.transformed_depth = np.zeros((576, 640), np.uint16)
+    good = jpeg_capture(1_066_667)
+    module, _ = make_fake_pyk4a([bad, small, good])
+    camera = AzureKinectCamera(loader=lambda: module)
+    frames = collect(camera, 2)
+    camera.stop()
+    assert [f.seq for f in frames] == [0, 1] and frames[1].stamp_ns - frames[0].stamp_ns == 66_667_000
+    with pytest.raises(ValueError, match=r"^frame seq=0: its 200 bytes of color did not decode|"
+                       r"^frame seq=0: its 200 bytes of color decoded to"):
+        frames[0].color_rgb
+    assert frames[1].color_rgb.shape == (H, W, 3)
+    with pytest.raises(DriverError, match=r"\[camera.options\] color_format: 'yuv' is not one of 'mjpg', 'bgra'"):
+        AzureKinectCamera(loader=lambda: module, color_format="yuv")
 
 
 def test_no_device_and_missing_module_are_clear():

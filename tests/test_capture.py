@@ -212,3 +212,26 @@ def test_bad_capture_config_and_scene_keys_are_named():
         parse_config({"scan": {"capture_speed_mps": 0}}, "test")
     with pytest.raises(SceneError, match=r"camera.exposure_s"):
         Scene.load("tiny", {"camera": {"exposure_s": -1}})
+
+
+def test_a_moving_frame_whose_color_does_not_decode_is_passed_over_and_counted():
+    import cv2
+
+    from labelbot.drivers.camera_k4a import jpeg_to_rgb
+    from labelbot.wire.types import EncodedColorFrame
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(_texture(), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    assert ok
+
+    def encoded(stamp_ns: int, data: bytes) -> EncodedColorFrame:
+        return EncodedColorFrame(stamp_ns=stamp_ns, encoded=data, decode=jpeg_to_rgb,
+                                 depth_mm=np.full((240, 320), 2000, np.uint16), intrinsics=INTR)
+    c = _policy()
+    torn = encoded(1, buf.tobytes()[:200])
+    assert c.judge(torn, _pose(1, x=0.3), "interpolated") is None
+    assert c.counts.rejected_color == 1 and c.counts.considered == 1
+    whole = encoded(2, buf.tobytes())
+    assert c.judge(whole, _pose(2, x=0.3), "interpolated") is not None and whole.decoded
+    # a frame the policy turns down before it needs the color is never decoded
+    late = encoded(3, buf.tobytes())
+    assert c.judge(late, _pose(3, x=0.31), "interpolated") is None and not late.decoded
+    assert c.counts.to_json()["rejected_color"] == 1

@@ -21,7 +21,7 @@ from labelbot.service.runtime.config import ConfigError, HandsConfig, load_confi
 from labelbot.service.runtime.drivers import hands_rate
 from labelbot.wire import messages as m
 from labelbot.wire.bus import Bus, free_port
-from labelbot.wire.types import CameraIntrinsics, Hand, HandsObservation, RGBDFrame
+from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, Hand, HandsObservation, RGBDFrame
 
 DATA = pathlib.Path(__file__).parent / "data" / "hand_gestures"
 PERIOD_NS = 33_333_333          # a 30 fps camera
@@ -220,6 +220,28 @@ def test_the_worker_runs_the_real_model_only_on_the_frames_the_rate_wants():
     assert [o.stamp_ns for o in results] == sorted(o.stamp_ns for o in results)
 
 
+def test_frames_the_rate_skips_are_never_decoded():
+    """An MJPEG camera's frames (EncodedColorFrame): the worker decodes only the ones the model sees."""
+    from labelbot.drivers.camera_k4a import jpeg_to_rgb
+    rate = HandsRate(POINTING, low_rate_hz=3.0)
+    rate.set_phase("scan")
+    results: list[HandsObservation] = []
+    ok, jpeg = cv2.imencode(".jpg", cv2.imread(str(DATA / "fist_02.jpg")), [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert ok
+    frames = [EncodedColorFrame(stamp_ns=f.stamp_ns, encoded=jpeg.tobytes(), decode=jpeg_to_rgb,
+                                depth_mm=np.zeros(f.color_rgb.shape[:2], np.uint16), intrinsics=f.intrinsics,
+                                seq=f.seq) for f in photo_frames(60)]
+    with MediaPipeHandTracker(mode="video") as tracker:
+        worker = HandsWorker(tracker, results.append, rate=rate)
+        for frame in frames:
+            worker.submit(frame)
+            time.sleep(0.002)
+        worker.stop(30)
+    assert worker.skipped == 54 and worker.processed + worker.dropped == 6
+    decoded = [f.seq for f in frames if f.decoded]
+    assert len(decoded) == worker.processed and all(o.hands for o in results)   # the model saw the decoded ones
+
+
 def test_the_hands_driver_follows_the_dialog_state_on_the_bus():
     cfg = parse_config({"robot": {"name": f"t{uuid.uuid4().hex[:8]}"}, "zenoh": {"port": free_port()}})
     rate = HandsRate(POINTING, low_rate_hz=3.0)
@@ -331,3 +353,24 @@ def test_the_real_model_wakes_when_the_person_shows_a_command_and_not_before():
     assert after[0] - switch <= S // 3 + PERIOD_NS           # the next watched frame sees the new hands
     assert len(after) >= 25                                  # woken (not: 5 at 3 Hz), every frame after it
     assert np.all(np.diff(after[-20:]) <= PERIOD_NS + 1)    # (the wake comes with the model's answer)
+
+
+def test_a_frame_that_does_not_decode_is_one_line_and_the_worker_goes_on(caplog):
+    from labelbot.drivers.camera_k4a import jpeg_to_rgb
+    ok, jpeg = cv2.imencode(".jpg", cv2.imread(str(DATA / "fist_02.jpg")), [cv2.IMWRITE_JPEG_QUALITY, 90])
+    good = photo_frames(2)
+    torn = EncodedColorFrame(stamp_ns=good[0].stamp_ns, encoded=jpeg.tobytes()[:100], decode=jpeg_to_rgb,
+                             depth_mm=np.zeros(good[0].color_rgb.shape[:2], np.uint16), intrinsics=good[0].intrinsics)
+    results: list[HandsObservation] = []
+    with MediaPipeHandTracker(mode="video") as tracker:
+        worker = HandsWorker(tracker, results.append)
+        worker.submit(torn)
+        time.sleep(0.5)
+        worker.submit(good[1])
+        deadline = time.monotonic() + 30
+        while worker.processed < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        worker.stop(30)
+    assert worker.errors == 1 and [o.stamp_ns for o in results] == [good[1].stamp_ns]
+    lines = [r for r in caplog.records if "skipped a frame" in r.getMessage()]
+    assert len(lines) == 1 and lines[0].exc_info is None and "frame seq=0: its 100 bytes" in lines[0].getMessage()

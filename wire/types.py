@@ -5,6 +5,8 @@ live sources, the recording's clock for replay, the simulation clock in the simu
 """
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -103,6 +105,51 @@ class RGBDFrame:
     intrinsics: CameraIntrinsics
     frame_id: str = "camera_color_optical"
     seq: int = 0
+
+
+class EncodedColorFrame(RGBDFrame):
+    """An :class:`RGBDFrame` whose color arrived compressed (a camera's MJPEG) and is decoded on first use.
+
+    ``color_rgb`` decodes ``encoded`` with ``decode`` (bytes -> (H, W, 3) uint8 RGB) once, in the thread
+    that first reads it, and keeps the result; a frame nobody looks at (the hand model watches a few a
+    second, a view is saved at a halt) is never decoded. Reading it raises ValueError, one line naming
+    the frame, when the bytes do not decode to an image of the depth's size. Construct it with keywords.
+    """
+
+    encoded: bytes
+    _decode: Callable[[bytes], np.ndarray]
+    _color: np.ndarray | None
+    _lock: threading.Lock
+
+    def __init__(self, *, stamp_ns: int, encoded: bytes, decode: Callable[[bytes], np.ndarray],
+                 depth_mm: np.ndarray, intrinsics: CameraIntrinsics, frame_id: str = "camera_color_optical",
+                 seq: int = 0) -> None:
+        for name, value in (("stamp_ns", stamp_ns), ("depth_mm", depth_mm), ("intrinsics", intrinsics),
+                            ("frame_id", frame_id), ("seq", seq), ("encoded", encoded), ("_decode", decode),
+                            ("_color", None), ("_lock", threading.Lock())):
+            object.__setattr__(self, name, value)   # a frozen dataclass's fields, set once here
+
+    @property
+    def color_rgb(self) -> np.ndarray:
+        with self._lock:
+            color = self._color
+            if color is None:
+                try:
+                    color = self._decode(self.encoded)
+                except Exception as e:  # noqa: BLE001 - a decoder's own error becomes the one line below
+                    raise ValueError(f"frame seq={self.seq}: its {len(self.encoded)} bytes of color did not "
+                                     f"decode: {e}") from None
+                if color is None or color.shape[:2] != self.depth_mm.shape[:2] or color.dtype != np.uint8:
+                    got = "nothing" if color is None else f"{color.shape} {color.dtype}"
+                    raise ValueError(f"frame seq={self.seq}: its {len(self.encoded)} bytes of color decoded to "
+                                     f"{got}, not the depth's {self.depth_mm.shape[:2]} uint8")
+                object.__setattr__(self, "_color", color)
+            return color
+
+    @property
+    def decoded(self) -> bool:
+        """Whether some consumer has read ``color_rgb`` yet."""
+        return self._color is not None
 
 
 @dataclass(frozen=True)

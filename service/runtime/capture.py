@@ -35,6 +35,7 @@ base states and the halt's reference frame, and answers with :class:`MovingCaptu
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -43,6 +44,8 @@ import numpy as np
 
 from labelbot.wire.spatial import invert_T, rotation_angle_deg
 from labelbot.wire.types import BaseState, CameraIntrinsics, RGBDFrame, SlamPose
+
+log = logging.getLogger("labelbot.service")
 
 SPEED_ALLOWANCE = 1.25    # a moving frame is refused above this × the capture speed limits
 STILL_MPS, STILL_RADPS = 1e-3, 1e-3   # slower than both: the base stands and its frames are no moving views
@@ -108,9 +111,19 @@ class CaptureCounts:
     rejected_pose: int = 0
     rejected_out_of_view: int = 0
     rejected_hidden: int = 0
+    rejected_color: int = 0         # the camera's compressed color did not decode
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def undecodable(frame: RGBDFrame) -> str | None:
+    """Why the frame's color cannot be read (an MJPEG camera's frame is decoded here, once), or None."""
+    try:
+        _ = frame.color_rgb
+    except ValueError as exc:
+        return str(exc)
+    return None
 
 
 def in_view(T_world_camera: np.ndarray, intrinsics: CameraIntrinsics, T_world_object: np.ndarray,
@@ -221,6 +234,11 @@ class ContinuousCapture:
         if (abs(lin) > self.settings.speed_mps * SPEED_ALLOWANCE
                 or abs(ang) > self.settings.yaw_rate_radps * SPEED_ALLOWANCE):
             self.counts.rejected_motion += 1
+            return None
+        bad = undecodable(frame)
+        if bad:
+            self.counts.rejected_color += 1
+            log.warning("a moving view passed over: %s", bad)
             return None
         ratio = None
         if self._reference is not None and self._reference > 0:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 from labelbot.dialogs import events as ev
 from labelbot.drivers.interfaces import Base, Camera
 from labelbot.drivers.slam import SlamTracker
-from labelbot.service.runtime.capture import ContinuousCapture, MovingCapture, capture_targets
+from labelbot.service.runtime.capture import ContinuousCapture, MovingCapture, capture_targets, undecodable
 from labelbot.service.runtime.inbox import FrameBuffer, WriteResult
 from labelbot.service.runtime.pacer import Pacer
 from labelbot.service.runtime.settings import NS, ServiceSettings
@@ -308,6 +308,11 @@ class ScanSchedule:
             pose, why = self._slam.pose_at(frame.stamp_ns, self.settings.max_skew_s)
             if pose is None:
                 p.last_reason = why
+                continue
+            bad = undecodable(frame)
+            if bad:
+                p.last_reason = bad
+                log.warning("stop %d: %s; the next frame is taken", p.stop_index, bad)
                 continue
             self._pending_save = None
             if p.stop_index > 0:       # stop 0 is the labeling spot: the robot was standing anyway
