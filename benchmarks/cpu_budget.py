@@ -77,9 +77,12 @@ GATE_MODES = {
     "awake30": ("the default with every frame awake (awake_rate_hz = 0)", "awake_rate_hz = 0.0\n", ""),
     "socket": ("the default, frames through the socket ([zenoh] shared_memory = \"off\")", "",
                'shared_memory = "off"\n'),
-    "inproc": ("the default, the drivers in the service's process (the shipped systemd unit's layout)", "", ""),
+    "inproc": ("the default, the drivers in the service's process (the shipped systemd unit's layout), "
+               "the camera's JPEG decoded by its first reader", "", ""),
+    "inproc-bgra": ("the default in the service's process, every JPEG decoded by the camera thread "
+                    "(the Kinect's color_format = \"bgra\")", "", ""),
 }
-INPROC = "inproc"
+INPROC = ("inproc", "inproc-bgra")    # the modes with one process
 
 
 # ------------------------------------------------------------------ pinned inputs
@@ -163,7 +166,7 @@ def write_configs(tmp: pathlib.Path, mode: str, stops: int) -> tuple[pathlib.Pat
               f'[scan]\nplan = "around"\ncount = {stops}\n')
     hands = f'gate = {"false" if mode == "off" else "true"}\n' + GATE_MODES[mode][1]
     service = tmp / "service.toml"
-    inputs = ('[hands]\ndriver = "mediapipe"\n' + hands + '[speech]\ndriver = "pocketsphinx"\n' if mode == INPROC
+    inputs = ('[hands]\ndriver = "mediapipe"\n' + hands + '[speech]\ndriver = "pocketsphinx"\n' if mode in INPROC
               else '[hands]\ndriver = "zenoh"\n' + hands + '[speech]\ndriver = "zenoh"\n')
     service.write_text(common + '[camera]\ndriver = "zenoh"\n' + inputs    # in-process: the camera is replaced
                        + '[slam]\ndriver = "zenoh"\n[base]\ndriver = "zenoh"\n')
@@ -174,10 +177,32 @@ def write_configs(tmp: pathlib.Path, mode: str, stops: int) -> tuple[pathlib.Pat
 
 # ------------------------------------------------------------------ the camera, the camera process, the in-process service
 
-def load_frames(frames_path: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def load_frames(frames_path: str, color: str) -> dict[str, tuple[np.ndarray | bytes, np.ndarray]]:
+    """The frames per state; with ``color`` "jpeg" the color as a JPEG's bytes (what a Kinect's MJPEG gives)."""
+    import cv2
     data = np.load(frames_path)
-    return {key: (data[f"{key}_color"], data[f"{key}_depth"])
-            for name in (*POINTS_M, "other") for key in (name, f"{name}_open")}
+    out: dict[str, tuple[np.ndarray | bytes, np.ndarray]] = {}
+    for name in (*POINTS_M, "other"):
+        for key in (name, f"{name}_open"):
+            rgb = data[f"{key}_color"]
+            if color == "jpeg":
+                ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+                out[key] = (buf.tobytes(), data[f"{key}_depth"])
+            else:
+                out[key] = (rgb, data[f"{key}_depth"])
+    return out
+
+
+class CountingDecode:
+    """The Kinect driver's JPEG decode, counted."""
+
+    def __init__(self) -> None:
+        from labelbot.drivers.camera_k4a import jpeg_to_rgb
+        self.decode, self.calls = jpeg_to_rgb, 0
+
+    def __call__(self, data: bytes) -> np.ndarray:
+        self.calls += 1
+        return self.decode(data)
 
 
 class DialogFollower:
@@ -197,11 +222,13 @@ class DialogFollower:
         return name + "_open" if time.monotonic() - self.changed < RELEASE_AT.get(name, RELEASE_S) else name
 
 
-def state_camera(frames: dict, follower: DialogFollower, fps: float):
+def state_camera(frames: dict, follower: DialogFollower, fps: float, decode: CountingDecode | None = None,
+                 eager: bool = False):
     """A Camera (the driver interface) sending the frame the person shows for the dialog's state, ``fps``
-    a second, stamped when sent. The frames are in memory: no sensor decoding is in its cost."""
+    a second, stamped when sent. The frames are in memory; where they are JPEG bytes they go out as the
+    Kinect driver's ``EncodedColorFrame`` (decoded by the first reader), or decoded here (``eager``)."""
     from labelbot.drivers.interfaces import Camera
-    from labelbot.wire.types import CameraIntrinsics, RGBDFrame
+    from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, RGBDFrame
 
     intr = CameraIntrinsics.from_pinhole(WIDTH, HEIGHT, FX, FY, CX, CY)
 
@@ -219,8 +246,14 @@ def state_camera(frames: dict, follower: DialogFollower, fps: float):
                 seq, t_next = 0, time.monotonic()
                 while not self._stop.is_set():
                     color, depth = frames[follower.frame_name()]
-                    sink(RGBDFrame(stamp_ns=time.time_ns(), color_rgb=color, depth_mm=depth, intrinsics=intr,
-                                   frame_id="camera_color_optical_frame", seq=seq))
+                    stamp, frame_id = time.time_ns(), "camera_color_optical_frame"
+                    if isinstance(color, bytes) and decode is not None and not eager:
+                        sink(EncodedColorFrame(stamp_ns=stamp, encoded=color, decode=decode, depth_mm=depth,
+                                               intrinsics=intr, frame_id=frame_id, seq=seq))
+                    else:
+                        rgb = decode(color) if isinstance(color, bytes) and decode is not None else color
+                        sink(RGBDFrame(stamp_ns=stamp, color_rgb=rgb, depth_mm=depth, intrinsics=intr,
+                                       frame_id=frame_id, seq=seq))
                     seq += 1
                     t_next += 1.0 / fps
                     self._stop.wait(max(0.0, t_next - time.monotonic()))
@@ -235,23 +268,25 @@ def state_camera(frames: dict, follower: DialogFollower, fps: float):
     return StateCamera()
 
 
-def camera_process(config: str, frames_path: str, fps: float = FPS) -> int:
+def camera_process(config: str, frames_path: str, fps: float = FPS, color: str = "jpeg") -> int:
     """The camera driver's process: publishes the state camera's frames as ``labelbot driver camera`` does."""
     from labelbot.drivers.zenoh_io import publish_driver
     from labelbot.service.runtime.config import load_config
     from labelbot.wire.bus import Bus, service_endpoints
 
     cfg = load_config(config)
-    frames = load_frames(frames_path)
+    frames = load_frames(frames_path, color)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_endpoints(cfg)[0], connect_timeout_s=0.5) as bus:
-        with publish_driver(bus, state_camera(frames, DialogFollower(bus), fps)):
+        # publishing reads every frame's color: each JPEG is decoded here, in the camera's process
+        with publish_driver(bus, state_camera(frames, DialogFollower(bus), fps, CountingDecode())):
             stop.wait()
     return 0
 
 
-def inproc_service(config: str, frames_path: str, wav: str, fps: float, latency_out: str) -> int:
+def inproc_service(config: str, frames_path: str, wav: str, fps: float, latency_out: str, color: str = "jpeg",
+                   eager: bool = False) -> int:
     """The robot's layout: ``labelbot run`` with its drivers in its own process (the shipped systemd unit's).
 
     The service is composed as ``labelbot run`` composes it (``build_drivers`` and ``ServiceNode``), with
@@ -269,7 +304,8 @@ def inproc_service(config: str, frames_path: str, wav: str, fps: float, latency_
 
     setup_logging("info")
     cfg = load_config(config)
-    frames = load_frames(frames_path)
+    frames = load_frames(frames_path, color)
+    decode = CountingDecode()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     latency: list[tuple[str, float]] = []
@@ -305,7 +341,7 @@ def inproc_service(config: str, frames_path: str, wav: str, fps: float, latency_
         bus.advertise()
         follower = DialogFollower(bus)
         drivers = build_drivers(cfg, bus)
-        drivers["camera"] = state_camera(frames, follower, fps)
+        drivers["camera"] = state_camera(frames, follower, fps, decode, eager)
         drivers["speech"] = BothSpeech(build_driver("speech", cfg, wav), ZenohSpeech(bus))
         drivers["tracker"] = TimedTracker(drivers["tracker"], follower)
         node = ServiceNode(cfg, bus, drivers)
@@ -313,7 +349,7 @@ def inproc_service(config: str, frames_path: str, wav: str, fps: float, latency_
         stop.wait()
         threads = thread_cpu()
         node.stop()
-    pathlib.Path(latency_out).write_text(json.dumps({"latency": latency, "threads": threads}))
+    pathlib.Path(latency_out).write_text(json.dumps({"latency": latency, "threads": threads, "decodes": decode.calls}))
     return 0
 
 
@@ -445,7 +481,7 @@ class World:
 
 
 def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path, wav: pathlib.Path,
-                tmp: pathlib.Path, fps: float = FPS) -> dict:
+                tmp: pathlib.Path, fps: float = FPS, color: str = "jpeg") -> dict:
     from labelbot.service.runtime.config import load_config
     from labelbot.service.runtime.remote import ControlClient
     from labelbot.wire.bus import Bus
@@ -455,23 +491,25 @@ def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path,
     service_cfg, drivers_cfg = write_configs(run_dir, mode, stops)
     env = {**os.environ, "XDG_RUNTIME_DIR": str(run_dir)}
     cli = [sys.executable, "-m", "labelbot.service.cli"]
-    logs = {k: open(run_dir / f"{k}.log", "w") for k in (PROCS if mode != INPROC else ("service",))}
+    logs = {k: open(run_dir / f"{k}.log", "w") for k in (PROCS if mode not in INPROC else ("service",))}
     latency_out = run_dir / "latency.json"
     procs: dict[str, subprocess.Popen] = {}
     samples: list[tuple[float, str | None, dict[str, float]]] = []
     cfg = load_config(service_cfg)
     try:
         # the drivers first (zenoh retries their connection), so the service finds the camera at start
-        if mode == INPROC:           # one process: the service with its drivers
+        if mode in INPROC:           # one process: the service with its drivers
             procs["service"] = subprocess.Popen([sys.executable, __file__, "--role", "service", "--config",
                                                  str(service_cfg), "--frames", str(frames_path), "--fps", str(fps),
-                                                 "--wav", str(wav), "--latency-out", str(latency_out)],
+                                                 "--wav", str(wav), "--latency-out", str(latency_out),
+                                                 "--color", color, *(["--eager"] if mode == "inproc-bgra" else [])],
                                                 env=env, stdout=logs["service"], stderr=subprocess.STDOUT)
         else:
             procs["camera"] = subprocess.Popen([sys.executable, __file__, "--role", "camera", "--config",
-                                                str(drivers_cfg), "--frames", str(frames_path), "--fps", str(fps)],
+                                                str(drivers_cfg), "--frames", str(frames_path), "--fps", str(fps),
+                                                "--color", color],
                                                env=env, stdout=logs["camera"], stderr=subprocess.STDOUT)
-        if mode != INPROC:
+        if mode not in INPROC:
             procs["hands"] = subprocess.Popen([*cli, "driver", "hands", "--config", str(drivers_cfg)], env=env,
                                               stdout=logs["hands"], stderr=subprocess.STDOUT)
             procs["speech"] = subprocess.Popen([*cli, "driver", "speech", "--config", str(drivers_cfg),
@@ -533,12 +571,14 @@ def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path,
         for f in logs.values():
             f.close()
     threads: dict[str, float] = {}
-    if mode == INPROC:                   # no hands messages cross a process: the service's own record
+    if mode in INPROC:                   # no hands messages cross a process: the service's own record
         record = json.loads(latency_out.read_text()) if latency_out.exists() else {"latency": [], "threads": {}}
         world.hands_latency_ms = [tuple(x) for x in record["latency"]]
         threads = record["threads"]
     r = summarize(mode, samples, world, session_s, stamps_views)
     r["threads_cpu_s"] = threads
+    if mode in INPROC:
+        r["jpeg_decodes"] = record.get("decodes")
     return r
 
 
@@ -609,6 +649,8 @@ def print_result(r: dict) -> None:
     f = r["confirm_overhead_ms"]
     print(f"confirming a point: left fist shown -> next point, minus the {HOLD_S:g} s hold: p50 {f['p50']:.0f} / "
           f"max {f['max']:.0f} ms (n={f['n']})")
+    if r.get("jpeg_decodes") is not None:
+        print(f"JPEG frames decoded in the service's process over the whole run: {r['jpeg_decodes']}")
     if r.get("threads_cpu_s"):
         print("the service's threads over the whole run (start included), CPU s: "
               + ", ".join(f"{k} {v:.1f}" for k, v in list(r["threads_cpu_s"].items())[:12]))
@@ -621,6 +663,10 @@ def main() -> int:
     ap.add_argument("--idle-s", type=float, default=20.0, help="idle time before 'start'")
     ap.add_argument("--stops", type=int, default=3, help="scan stops after the labeling spot")
     ap.add_argument("--fps", type=float, default=FPS, help="the camera's frame rate (the issue's target is at 30)")
+    ap.add_argument("--color", default="jpeg", choices=("jpeg", "raw"),
+                    help="the camera's color: JPEG bytes as a Kinect's MJPEG (decoding them is in the cost; the "
+                    "default) or raw RGB from memory (no decoding anywhere: the figures before the lazy decode)")
+    ap.add_argument("--eager", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", help="write the results here too")
     ap.add_argument("--workdir", help="keep the sessions, configs and process logs here (default: a temporary folder)")
     ap.add_argument("--role", default="main", choices=("main", "camera", "service"), help=argparse.SUPPRESS)
@@ -630,16 +676,16 @@ def main() -> int:
     ap.add_argument("--latency-out", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role == "camera":
-        return camera_process(args.config, args.frames, args.fps)
+        return camera_process(args.config, args.frames, args.fps, args.color)
     if args.role == "service":
-        return inproc_service(args.config, args.frames, args.wav, args.fps, args.latency_out)
+        return inproc_service(args.config, args.frames, args.wav, args.fps, args.latency_out, args.color, args.eager)
     gates = [g.strip() for g in args.gate.split(",")]
     if not gates or any(g not in GATE_MODES for g in gates):
         print(f"cpu_budget: --gate takes {', '.join(GATE_MODES)}, comma-separated", file=sys.stderr)
         return 2
     load0 = os.getloadavg()
     print(f"machine: {os.cpu_count()} cores; load average {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f}; "
-          f"camera {WIDTH}x{HEIGHT} at {args.fps:g} fps")
+          f"camera {WIDTH}x{HEIGHT} at {args.fps:g} fps, color {args.color}")
     results = []
     with tempfile.TemporaryDirectory(prefix="cpu_budget_") as tmp_name:
         tmp = pathlib.Path(args.workdir or tmp_name)
@@ -649,8 +695,8 @@ def main() -> int:
         wav = tmp / "noise.wav"
         make_noise_wav(wav, 600.0)
         for g in gates:
-            r = run_session(g, args.idle_s, args.stops, frames_path, wav, tmp, args.fps)
-            r["fps"] = args.fps
+            r = run_session(g, args.idle_s, args.stops, frames_path, wav, tmp, args.fps, args.color)
+            r["fps"], r["color"] = args.fps, args.color
             print_result(r)
             results.append(r)
     load1 = os.getloadavg()
