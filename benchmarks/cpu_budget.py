@@ -1,8 +1,13 @@
 """CPU budget of the labeling stack per dialog phase, real processes over zenoh on loopback.
 
-Run: python benchmarks/cpu_budget.py [--gate on,previous,off,awake30,socket] [--idle-s 20] [--stops 3] [--json FILE]
+Run: python benchmarks/cpu_budget.py [--gate on,previous,off,awake30,socket,inproc,inproc-bgra] [--idle-s 20]
+       [--stops 3] [--fps 30] [--color jpeg|raw] [--json FILE]
 
-Processes (each measured: user + system CPU seconds from /proc per second of phase):
+``--gate inproc`` / ``inproc-bgra``: one process, the service as the shipped systemd unit runs it
+(``inproc_service``: the camera, the real MediaPipe model and pocketsphinx in the service's process,
+composed with ``build_drivers`` and ``ServiceNode`` as ``labelbot run`` composes them). The other
+modes run the drivers as processes of their own (each measured: user + system CPU seconds from
+/proc per second of phase):
 
 * ``service``: ``labelbot run`` with every input over zenoh (the robot's service, unchanged);
 * ``hands``: ``labelbot driver hands``: the real MediaPipe model (split tracker, the default), with
@@ -11,7 +16,9 @@ Processes (each measured: user + system CPU seconds from /proc per second of pha
   paced like a microphone (the person's words are put on the speech key by this script: there is
   no recorded voice here);
 * ``camera``: a camera process of this script: pinned 1280x720 RGB-D frames from memory at 30 fps,
-  published as the camera driver does (``publish_driver``: CDR encoding and zenoh). It shows the
+  published as the camera driver does (``publish_driver``: CDR encoding and zenoh). With ``--color jpeg``
+  (the default) each frame's color is a JPEG's bytes, as a Kinect's MJPEG, decoded by whoever reads
+  it first (in-process: the hand model at its rate; over zenoh: the camera process, every frame). It shows the
   frame the person would give for the dialog state it reads on the bus: the right index fingertip
   (photo tests/data/hand_gestures/point_index_03.jpg) on the point asked for and the left fist
   (fist_01.jpg) held, depth a plane at the point's depth; in the other states the hands stay up
