@@ -323,3 +323,24 @@ def test_live_inputs_pair_an_image_with_its_hands_and_never_stall():
     live.add_frame(frame(50))                                  # a replay looped: stamps went back
     color, obs = live.pick_color(5.0)                          # older than the newest hands: at once
     assert color.stamp_ns == 50 and obs is None
+
+
+def test_an_in_process_cameras_jpeg_is_decoded_only_for_the_image_sent():
+    import cv2
+    import numpy as np
+
+    from labelbot.drivers.camera_k4a import jpeg_to_rgb
+    from labelbot.service.runtime.foxglove_live import LiveInputs
+    from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame
+
+    ok, jpeg = cv2.imencode(".jpg", np.full((8, 8, 3), 90, np.uint8))
+    intr = CameraIntrinsics.from_pinhole(8, 8, 6.0, 6.0, 3.5, 3.5)
+    frames = [EncodedColorFrame(stamp_ns=100 * (k + 1), encoded=jpeg.tobytes(), decode=jpeg_to_rgb,
+                                depth_mm=np.zeros((8, 8), np.uint16), intrinsics=intr) for k in range(3)]
+    live = LiveInputs()
+    for f in frames:
+        live.add_frame(f)
+    color, _ = live.pick_color(0.0)
+    assert not any(f.decoded for f in frames)                  # held, not decoded
+    assert color.image().shape == (8, 8, 3)
+    assert [f.decoded for f in frames] == [False, False, True]  # only the one sent

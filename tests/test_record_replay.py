@@ -255,3 +255,35 @@ def test_run_refuses_a_bag_folder_that_exists_in_one_line(tmp_path, data_dir):
                          capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
     assert run.returncode == 2, run.stderr
     assert "[record] path: cannot write a bag in" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_an_in_process_cameras_jpeg_is_recorded_as_it_came_and_never_decoded(tmp_path):
+    """A Kinect's MJPEG frame (EncodedColorFrame) in the bag: the camera's bytes, not decoded and
+    encoded again; read back with the mcap package and decoded as any CompressedImage."""
+    import cv2
+    from mcap.reader import make_reader
+
+    from labelbot.drivers.camera_k4a import jpeg_to_rgb
+    from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame
+
+    photo = cv2.imread(str(pathlib.Path(__file__).parent / "data" / "hand_gestures" / "fist_02.jpg"))
+    ok, jpeg = cv2.imencode(".jpg", photo, [cv2.IMWRITE_JPEG_QUALITY, 85])
+    assert ok
+    h, w = photo.shape[:2]
+    frame = EncodedColorFrame(stamp_ns=5_000_000_000, encoded=jpeg.tobytes(), decode=jpeg_to_rgb,
+                              depth_mm=np.full((h, w), 1200, np.uint16),
+                              intrinsics=CameraIntrinsics.from_pinhole(w, h, 600.0, 600.0, w / 2, h / 2))
+    cfg = parse_config({"zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]}})
+    with Bus(cfg) as bus:
+        recorder = Recorder(cfg, bus, path=tmp_path / "bag").start()
+        recorder.offer("camera", frame)
+        stats = recorder.stop()
+    assert stats["bad"] == 0 and not frame.decoded
+    with open(next((tmp_path / "bag").glob("*.mcap")), "rb") as f:
+        colors = [m.data for _s, _c, m in make_reader(f).iter_messages(topics=[topics()["camera_color"][0]])]
+    assert len(colors) == 1
+    stamp, frame_id, rgb = msg.compressed_from_cdr(colors[0])
+    assert stamp == frame.stamp_ns and frame_id == frame.frame_id
+    np.testing.assert_array_equal(rgb, jpeg_to_rgb(jpeg.tobytes()))        # the very bytes: same pixels
+    with pytest.raises(msg.MessageError, match="not a JPEG"):
+        msg.jpeg_bytes_to_cdr(1, b"\x89PNG....")

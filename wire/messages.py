@@ -265,6 +265,16 @@ def compressed_to_cdr(stamp_ns: int, color_rgb: np.ndarray, fmt: str = "jpeg", q
     return _serialize(msg, COMPRESSED_IMAGE)
 
 
+def jpeg_bytes_to_cdr(stamp_ns: int, data: bytes, frame_id: str = "camera_color_optical") -> bytes:
+    """A JPEG's bytes as they are (a camera's own, not decoded and encoded again) ->
+    sensor_msgs/CompressedImage, with the ``format`` string of :func:`compressed_to_cdr`'s jpeg."""
+    if len(data) < 4 or data[:2] != b"\xff\xd8":
+        raise MessageError(f"{len(data)} bytes are not a JPEG (no start-of-image marker)")
+    msg = _t(COMPRESSED_IMAGE)(header=_header(stamp_ns, frame_id), format="rgb8; jpeg compressed bgr8",
+                               data=np.frombuffer(data, np.uint8).copy())
+    return _serialize(msg, COMPRESSED_IMAGE)
+
+
 def compressed_from_cdr(payload: bytes) -> tuple[int, str, np.ndarray]:
     """sensor_msgs/CompressedImage (jpeg or png) -> (stamp_ns, frame_id, RGB uint8)."""
     import cv2

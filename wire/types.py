@@ -117,16 +117,17 @@ class EncodedColorFrame(RGBDFrame):
     """
 
     encoded: bytes
+    encoding: str                   # what ``encoded`` is: "jpeg"
     _decode: Callable[[bytes], np.ndarray]
     _color: np.ndarray | None
     _lock: threading.Lock
 
     def __init__(self, *, stamp_ns: int, encoded: bytes, decode: Callable[[bytes], np.ndarray],
                  depth_mm: np.ndarray, intrinsics: CameraIntrinsics, frame_id: str = "camera_color_optical",
-                 seq: int = 0) -> None:
+                 seq: int = 0, encoding: str = "jpeg") -> None:
         for name, value in (("stamp_ns", stamp_ns), ("depth_mm", depth_mm), ("intrinsics", intrinsics),
-                            ("frame_id", frame_id), ("seq", seq), ("encoded", encoded), ("_decode", decode),
-                            ("_color", None), ("_lock", threading.Lock())):
+                            ("frame_id", frame_id), ("seq", seq), ("encoded", encoded), ("encoding", encoding),
+                            ("_decode", decode), ("_color", None), ("_lock", threading.Lock())):
             object.__setattr__(self, name, value)   # a frozen dataclass's fields, set once here
 
     @property

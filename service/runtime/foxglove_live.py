@@ -50,16 +50,16 @@ _POINT_RGB = (1.0, 0.2, 0.8)
 @dataclass(frozen=True)
 class ColorSample:
     """One color image: the sensor_msgs/Image CDR from the bus (decoded only when sent) or an in-process
-    camera's array."""
+    camera's frame (its color read only when sent: a Kinect's JPEG is decoded then, if at all)."""
 
     stamp_ns: int
     payload: bytes | None = None
-    rgb: np.ndarray | None = None
+    frame: RGBDFrame | None = None
     seq: int = 0                        # arrival order (stamps may jump back: a replay loops)
 
     def image(self) -> np.ndarray:
-        if self.rgb is not None:
-            return self.rgb
+        if self.frame is not None:
+            return self.frame.color_rgb
         assert self.payload is not None
         return msg.color_from_cdr(self.payload)[2]
 
@@ -90,7 +90,7 @@ class LiveInputs:
         """A frame of an in-process camera (no copy: the service holds the same arrays, read-only)."""
         with self._lock:
             self._seq += 1
-            self._colors.append(ColorSample(frame.stamp_ns, rgb=frame.color_rgb, seq=self._seq))
+            self._colors.append(ColorSample(frame.stamp_ns, frame=frame, seq=self._seq))
             self.depth = (frame.stamp_ns, frame.depth_mm)
             self.intrinsics = frame.intrinsics
 
@@ -388,7 +388,11 @@ class FoxgloveLive:
         if picked is None:
             return False
         color, hands = picked
-        stamp_ns, rgb = color.stamp_ns, color.image()
+        try:
+            stamp_ns, rgb = color.stamp_ns, color.image()
+        except ValueError as exc:            # a camera's compressed frame that does not decode
+            log.warning("Foxglove live: an image not sent: %s", exc)
+            return False
         ts = self._ts(stamp_ns)
         if self._image.has_sinks():
             ok, jpg = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, self.cfg.foxglove.jpeg_quality])
@@ -418,7 +422,10 @@ class FoxgloveLive:
         if depth.shape != (intr.height, intr.width):
             return False
         same = self.inputs.color_at(stamp_ns)
-        rgb = None if same is None else same.image()
+        try:
+            rgb = None if same is None else same.image()
+        except ValueError:                   # the cloud goes grey; the image's warning says why
+            rgb = None
         data, _n = cloud_bytes(rgb, depth, intr, self.cfg.foxglove.cloud_stride)
         fields = [PackedElementField(name=n, offset=o, type=getattr(PackedElementFieldNumericType, t))
                   for n, o, t in CLOUD_FIELDS]

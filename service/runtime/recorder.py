@@ -40,6 +40,7 @@ from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.keys import DEFAULT_KEYS
 from labelbot.wire.ros_msgs import STRING, string_to_cdr
+from labelbot.wire.types import EncodedColorFrame
 
 log = logging.getLogger("labelbot.record")
 
@@ -286,7 +287,8 @@ class Recorder:
             if role == "camera":
                 if not self._gate.keep(int(message.stamp_ns)):
                     return
-                size = int(message.color_rgb.nbytes + message.depth_mm.nbytes)
+                color = message.encoded if isinstance(message, EncodedColorFrame) else message.color_rgb
+                size = int(len(color) if isinstance(color, bytes) else color.nbytes) + int(message.depth_mm.nbytes)
             log_ns = self._next_ns()
             if role == "camera":
                 self._last_ns += 2          # its three parts get three bag times, in the bus's order
@@ -330,7 +332,9 @@ class Recorder:
                 self._write(_Item(role, item.log_ns + k, payload, None))
             return
         role, payload = item.role, item.payload
-        if role == "camera_color":
+        if role == "camera_color_jpeg":    # the camera's own JPEG, as it came
+            role = "camera_color"
+        elif role == "camera_color":
             stamp, frame_id, rgb = msg.color_from_cdr(payload)
             r = self.cfg.record
             payload = msg.compressed_to_cdr(stamp, rgb, r.color_format, r.jpeg_quality, frame_id)
@@ -349,10 +353,16 @@ class Recorder:
         self._writer.write(self._conns[role], item.log_ns, payload)
         self.written += 1
 
-    @staticmethod
-    def _encode(kind: str, message: Any) -> list[tuple[str, bytes]]:
-        """An in-process driver's message as the bus would carry it: (role, payload) in bus order."""
+    def _encode(self, kind: str, message: Any) -> list[tuple[str, bytes]]:
+        """An in-process driver's message as the bus would carry it: (role, payload) in bus order. A
+        camera frame that came as JPEG (a Kinect's MJPEG) is recorded with those bytes when the bag's
+        color is jpeg: never decoded here, nor encoded again."""
         if kind == "camera":
+            if (isinstance(message, EncodedColorFrame) and message.encoding == "jpeg"
+                    and self.cfg.record.color_format == "jpeg"):
+                return [("camera_info", msg.camera_info_to_cdr(message.stamp_ns, message.intrinsics, message.frame_id)),
+                        ("camera_depth", msg.depth_to_cdr(message.stamp_ns, message.depth_mm, message.frame_id)),
+                        ("camera_color_jpeg", msg.jpeg_bytes_to_cdr(message.stamp_ns, message.encoded, message.frame_id))]
             color, depth, info = msg.rgbd_to_cdr(message)
             return [("camera_info", info), ("camera_depth", depth), ("camera_color", color)]
         if kind == "hands":
