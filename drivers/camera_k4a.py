@@ -6,9 +6,10 @@ for a robot whose CPU cannot spare frame handling at 30), synchronized captures 
 
 Color, ``color_format``: ``"mjpg"`` (the default) takes the device's own MJPEG and hands it on as an
 :class:`~labelbot.wire.types.EncodedColorFrame`, decoded (OpenCV) by the first consumer that reads it:
-the hand model at its rate and the saves decode a few frames a second instead of 30 (a 1280×720 JPEG
-is 4-5 ms of CPU here, 0.12-0.16 of a core at 30 fps: docs/benchmarks.md). ``"bgra"`` has the SDK decode
-every frame to BGRA32 (then → RGB), as before.
+the hand model at its rate and the saves decode a few frames a second instead of 30 (a 1280×720 photo
+as JPEG, quality 75-90, took 3.9-7.1 ms of CPU to decode on our 2-core test machine: 0.12-0.21 of a
+core at 30 fps; docs/benchmarks.md). ``"bgra"`` has the SDK decode every frame to BGRA32 (then → RGB),
+as before.
 Intrinsics come from the device calibration: ``get_camera_matrix(COLOR)`` and
 ``get_distortion_coefficients(COLOR)``, which pyk4a already returns in OpenCV order
 ``k1 k2 p1 p2 k3 k4 k5 k6`` (it reorders the SDK's ``… p2 p1`` parameters), so they pass through unchanged.
