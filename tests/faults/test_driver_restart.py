@@ -59,6 +59,8 @@ def test_camera_driver_killed_and_restarted_mid_session(tmp_path):
             svc = node.service
             speech.sink(Utterance(stamp_ns=time.time_ns(), text="start", is_final=True))
             assert _until(lambda: svc.dialog.state == "name" and svc.status()["drivers"]["camera"] == "alive")
+            # the token comes before the first frame (on a loaded machine by seconds)
+            assert _until(lambda: svc.frames.latest() is not None), svc.status()
             seen = svc.frames.latest().stamp_ns
 
             os.kill(driver.pid, signal.SIGKILL)           # mid-session
