@@ -204,7 +204,7 @@ class CountingDecode:
     """The Kinect driver's JPEG decode, counted."""
 
     def __init__(self) -> None:
-        from labelbot.drivers.camera_k4a import jpeg_to_rgb
+        from labelbot.wire.messages import jpeg_to_rgb
         self.decode, self.calls = jpeg_to_rgb, 0
 
     def __call__(self, data: bytes) -> np.ndarray:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from labelbot.drivers.interfaces import Camera, DriverError, Sink
+from labelbot.wire.messages import jpeg_to_rgb
 from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, RGBDFrame
 
 log = logging.getLogger(__name__)
@@ -53,15 +54,6 @@ def bgra_to_rgb(color_bgra: np.ndarray) -> np.ndarray:
     if color_bgra.ndim != 3 or color_bgra.shape[2] != 4 or color_bgra.dtype != np.uint8:
         raise ValueError(f"expected (H, W, 4) uint8 BGRA, got {color_bgra.shape} {color_bgra.dtype}")
     return np.ascontiguousarray(color_bgra[:, :, 2::-1])
-
-
-def jpeg_to_rgb(data: bytes) -> np.ndarray:
-    """A JPEG's bytes → (H, W, 3) uint8 RGB; ValueError if they are not an image."""
-    import cv2
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise ValueError("not a JPEG image")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 class DeviceClock:

@@ -29,6 +29,7 @@ from labelbot.wire.types import (
     BaseGoal,
     BaseState,
     CameraIntrinsics,
+    EncodedColorFrame,
     HandsObservation,
     OdometrySample,
     RGBDFrame,
@@ -99,10 +100,17 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
 
     if kind == "camera":
         def send(frame: RGBDFrame) -> None:
-            color, depth, info = msg.rgbd_to_cdr(frame)
+            if isinstance(frame, EncodedColorFrame) and frame.encoding == "jpeg":
+                # a camera's own JPEG (a Kinect's MJPEG) goes out as it came: this process never decodes it
+                info = msg.camera_info_to_cdr(frame.stamp_ns, frame.intrinsics, frame.frame_id)
+                depth = msg.depth_to_cdr(frame.stamp_ns, frame.depth_mm, frame.frame_id)
+                color, role = msg.jpeg_bytes_to_cdr(frame.stamp_ns, frame.encoded, frame.frame_id), "camera_color_jpeg"
+            else:
+                color, depth, info = msg.rgbd_to_cdr(frame)
+                role = "camera_color"
             bus.publish("camera_info", info)
             bus.publish("camera_depth", depth)
-            bus.publish("camera_color", color)
+            bus.publish(role, color)
     elif kind == "hands":
         def send(obs: HandsObservation) -> None:
             bus.publish("hands", msg.hands_to_json(obs), msg.JSON)
@@ -134,12 +142,21 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
     return pub
 
 
-def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray, seq: int) -> RGBDFrame:
-    """An RGBDFrame carrying only color (empty depth, nominal intrinsics) for the hand tracker."""
+def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray | bytes, seq: int) -> RGBDFrame:
+    """An RGBDFrame carrying only color (empty depth, nominal intrinsics) for the hand tracker; color
+    given as a JPEG's bytes -> an EncodedColorFrame, decoded only if the tracker takes it."""
+    empty = np.zeros((0, 0), np.uint16)
+    if isinstance(color_rgb, bytes):
+        w, h = msg.jpeg_size(color_rgb)
+        if not w or not h:
+            raise msg.MessageError(f"a JPEG of {len(color_rgb)} bytes without a frame size")
+        intr = CameraIntrinsics.from_pinhole(w, h, float(w), float(w), (w - 1) / 2, (h - 1) / 2)
+        return EncodedColorFrame(stamp_ns=stamp_ns, encoded=color_rgb, decode=msg.jpeg_to_rgb, depth_mm=empty,
+                                 intrinsics=intr, frame_id=frame_id, seq=seq)
     h, w = color_rgb.shape[:2]
     intr = CameraIntrinsics.from_pinhole(w, h, float(w), float(w), (w - 1) / 2, (h - 1) / 2)
-    return RGBDFrame(stamp_ns=stamp_ns, color_rgb=color_rgb, depth_mm=np.zeros((0, 0), np.uint16),
-                     intrinsics=intr, frame_id=frame_id, seq=seq)
+    return RGBDFrame(stamp_ns=stamp_ns, color_rgb=color_rgb, depth_mm=empty, intrinsics=intr, frame_id=frame_id,
+                     seq=seq)
 
 
 def publish_hands(bus: Bus, tracker: HandTracker, rate: HandsRate | None = None) -> Publication:
@@ -164,9 +181,14 @@ def publish_hands(bus: Bus, tracker: HandTracker, rate: HandsRate | None = None)
 
     worker = HandsWorker(tracker, sink, drop, rate=rate)
 
-    def on_color(decoded: tuple[int, str, np.ndarray]) -> None:
+    def on_color(decoded: tuple[int, str, np.ndarray | bytes]) -> None:
         seq[0] += 1
-        worker.submit(color_only_frame(decoded[0], decoded[1], decoded[2], seq[0]))
+        try:
+            frame = color_only_frame(decoded[0], decoded[1], decoded[2], seq[0])
+        except msg.MessageError as exc:
+            log.warning("hands: a camera image dropped: %s", exc)
+            return
+        worker.submit(frame)
 
     def stop() -> None:
         worker.stop()
@@ -180,6 +202,7 @@ def publish_hands(bus: Bus, tracker: HandTracker, rate: HandsRate | None = None)
             rate.set_phase(state["state"])
         handles.append(bus.subscribe("dialog_state", on_state, lambda r: msg.decode_json(r.payload, "dialog_state")))
     handles.append(bus.subscribe("camera_color", on_color, lambda r: msg.color_from_cdr(r.payload)))
+    handles.append(bus.subscribe("camera_color_jpeg", on_color, lambda r: msg.jpeg_from_cdr(r.payload)))
     handles.append(bus.declare_alive("hands"))
     pub.drops = drops  # type: ignore[attr-defined]
     return pub
@@ -341,6 +364,7 @@ class ZenohCamera(Camera):
             b.subscribe("camera_info", lambda d: self._on_part("info", d), lambda r: msg.camera_info_from_cdr(r.payload)),
             b.subscribe("camera_depth", lambda d: self._on_part("depth", d), lambda r: msg.depth_from_cdr(r.payload)),
             b.subscribe("camera_color", lambda d: self._on_part("color", d), lambda r: msg.color_from_cdr(r.payload)),
+            b.subscribe("camera_color_jpeg", lambda d: self._on_part("color", d), lambda r: msg.jpeg_from_cdr(r.payload)),
         ]
         with self._cond:
             got = self._cond.wait_for(lambda: self._intrinsics is not None, timeout=self.start_timeout_s)

@@ -217,7 +217,7 @@ def test_bad_capture_config_and_scene_keys_are_named():
 def test_a_moving_frame_whose_color_does_not_decode_is_passed_over_and_counted():
     import cv2
 
-    from labelbot.drivers.camera_k4a import jpeg_to_rgb
+    from labelbot.wire.messages import jpeg_to_rgb
     from labelbot.wire.types import EncodedColorFrame
     ok, buf = cv2.imencode(".jpg", cv2.cvtColor(_texture(), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
     assert ok

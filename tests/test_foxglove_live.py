@@ -329,8 +329,8 @@ def test_an_in_process_cameras_jpeg_is_decoded_only_for_the_image_sent():
     import cv2
     import numpy as np
 
-    from labelbot.drivers.camera_k4a import jpeg_to_rgb
     from labelbot.service.runtime.foxglove_live import LiveInputs
+    from labelbot.wire.messages import jpeg_to_rgb
     from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame
 
     ok, jpeg = cv2.imencode(".jpg", np.full((8, 8, 3), 90, np.uint8))

@@ -222,7 +222,7 @@ def test_the_worker_runs_the_real_model_only_on_the_frames_the_rate_wants():
 
 def test_frames_the_rate_skips_are_never_decoded():
     """An MJPEG camera's frames (EncodedColorFrame): the worker decodes only the ones the model sees."""
-    from labelbot.drivers.camera_k4a import jpeg_to_rgb
+    from labelbot.wire.messages import jpeg_to_rgb
     rate = HandsRate(POINTING, low_rate_hz=3.0)
     rate.set_phase("scan")
     results: list[HandsObservation] = []
@@ -356,7 +356,7 @@ def test_the_real_model_wakes_when_the_person_shows_a_command_and_not_before():
 
 
 def test_a_frame_that_does_not_decode_is_one_line_and_the_worker_goes_on(caplog):
-    from labelbot.drivers.camera_k4a import jpeg_to_rgb
+    from labelbot.wire.messages import jpeg_to_rgb
     ok, jpeg = cv2.imencode(".jpg", cv2.imread(str(DATA / "fist_02.jpg")), [cv2.IMWRITE_JPEG_QUALITY, 90])
     good = photo_frames(2)
     torn = EncodedColorFrame(stamp_ns=good[0].stamp_ns, encoded=jpeg.tobytes()[:100], decode=jpeg_to_rgb,

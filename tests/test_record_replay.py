@@ -263,7 +263,7 @@ def test_an_in_process_cameras_jpeg_is_recorded_as_it_came_and_never_decoded(tmp
     import cv2
     from mcap.reader import make_reader
 
-    from labelbot.drivers.camera_k4a import jpeg_to_rgb
+    from labelbot.wire.messages import jpeg_to_rgb
     from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame
 
     photo = cv2.imread(str(pathlib.Path(__file__).parent / "data" / "hand_gestures" / "fist_02.jpg"))

@@ -8,7 +8,6 @@ import cv2
 import numpy as np
 
 from labelbot.dialogs import events as ev
-from labelbot.drivers.camera_k4a import jpeg_to_rgb
 from labelbot.drivers.interfaces import Camera
 from labelbot.drivers.slam import SlamTracker
 from labelbot.service.dataset.labeling import LabeledObject
@@ -19,6 +18,7 @@ from labelbot.service.runtime.pacer import NoPacer
 from labelbot.service.runtime.scan import ScanSchedule
 from labelbot.service.runtime.settings import ServiceSettings
 from labelbot.service.runtime.status import StatusBoard
+from labelbot.wire.messages import jpeg_to_rgb
 from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, SlamPose
 
 PHOTO = pathlib.Path(__file__).parent / "data" / "hand_gestures" / "fist_02.jpg"

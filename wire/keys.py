@@ -14,6 +14,7 @@ DEFAULT_ROBOT = "robot"
 # role -> key below labelbot/<robot>/ ; the wire format of each is in docs/messages.md
 DEFAULT_KEYS: dict[str, str] = {
     "camera_color": "camera/color/image_raw",
+    "camera_color_jpeg": "camera/color/image_raw/compressed",   # a camera's own JPEG (Kinect MJPEG), as it came
     "camera_depth": "camera/depth/image_raw",
     "camera_info": "camera/color/camera_info",
     "hands": "hands",

@@ -24,6 +24,7 @@ from labelbot.wire.spatial import matrix_from_quat, quat_from_matrix
 from labelbot.wire.types import (
     BaseGoal,
     CameraIntrinsics,
+    EncodedColorFrame,
     Hand,
     HandsObservation,
     OdometrySample,
@@ -226,12 +227,19 @@ def rgbd_to_cdr(frame: RGBDFrame) -> tuple[bytes, bytes, bytes]:
             camera_info_to_cdr(frame.stamp_ns, frame.intrinsics, frame.frame_id))
 
 
-def rgbd_from_parts(color: tuple[int, str, np.ndarray], depth: tuple[int, str, np.ndarray],
+def rgbd_from_parts(color: tuple[int, str, np.ndarray | bytes], depth: tuple[int, str, np.ndarray],
                     intrinsics: CameraIntrinsics, seq: int = 0) -> RGBDFrame:
-    """Decoded color + depth (same stamp, same size as the intrinsics) -> RGBDFrame."""
+    """Decoded color + depth (same stamp, same size as the intrinsics) -> RGBDFrame. Color given as a
+    JPEG's bytes (from :func:`jpeg_from_cdr`) -> an EncodedColorFrame, decoded by its first reader."""
     (c_ns, c_frame, rgb), (d_ns, _d_frame, dep) = color, depth
     if c_ns != d_ns:
         raise MessageError(f"color stamp {c_ns} and depth stamp {d_ns} differ")
+    if isinstance(rgb, bytes):
+        if dep.shape != (intrinsics.height, intrinsics.width):
+            raise MessageError(f"depth {dep.shape} and camera_info {(intrinsics.height, intrinsics.width)} sizes "
+                               "disagree (depth must be registered to color)")
+        return EncodedColorFrame(stamp_ns=c_ns, encoded=rgb, decode=jpeg_to_rgb, depth_mm=dep, intrinsics=intrinsics,
+                                 frame_id=c_frame, seq=seq)
     if rgb.shape[:2] != dep.shape or rgb.shape[:2] != (intrinsics.height, intrinsics.width):
         raise MessageError(f"color {rgb.shape[:2]}, depth {dep.shape} and camera_info "
                            f"{(intrinsics.height, intrinsics.width)} sizes disagree (depth must be registered to color)")
@@ -273,6 +281,42 @@ def jpeg_bytes_to_cdr(stamp_ns: int, data: bytes, frame_id: str = "camera_color_
     msg = _t(COMPRESSED_IMAGE)(header=_header(stamp_ns, frame_id), format="rgb8; jpeg compressed bgr8",
                                data=np.frombuffer(data, np.uint8).copy())
     return _serialize(msg, COMPRESSED_IMAGE)
+
+
+def jpeg_from_cdr(payload: bytes) -> tuple[int, str, bytes]:
+    """sensor_msgs/CompressedImage (jpeg) -> (stamp_ns, frame_id, the JPEG's bytes), not decoded."""
+    msg = _deserialize(payload, COMPRESSED_IMAGE)
+    if "jpeg" not in msg.format:
+        raise MessageError(f"CompressedImage format {msg.format!r} is not jpeg")
+    data = bytes(np.asarray(msg.data, np.uint8))
+    if data[:2] != b"\xff\xd8":
+        raise MessageError(f"CompressedImage data ({len(data)} bytes) is not a JPEG (no start-of-image marker)")
+    return stamp_ns_of(msg.header), msg.header.frame_id, data
+
+
+def jpeg_size(jpeg: bytes) -> tuple[int, int]:
+    """(width, height) from a JPEG's SOF marker, without decoding it; (0, 0) if it has none."""
+    i = 2
+    while i + 9 < len(jpeg):
+        if jpeg[i] != 0xFF:
+            i += 1
+            continue
+        marker = jpeg[i + 1]
+        if marker in (0xC0, 0xC1, 0xC2):
+            h = int.from_bytes(jpeg[i + 5:i + 7], "big")
+            w = int.from_bytes(jpeg[i + 7:i + 9], "big")
+            return w, h
+        i += 2 + int.from_bytes(jpeg[i + 2:i + 4], "big")
+    return 0, 0
+
+
+def jpeg_to_rgb(data: bytes) -> np.ndarray:
+    """A JPEG's bytes -> (H, W, 3) uint8 RGB; MessageError (a ValueError) if they are not an image."""
+    import cv2
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise MessageError(f"{len(data)} bytes are not a decodable JPEG")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 def compressed_from_cdr(payload: bytes) -> tuple[int, str, np.ndarray]:

@@ -113,7 +113,8 @@ class EncodedColorFrame(RGBDFrame):
     ``color_rgb`` decodes ``encoded`` with ``decode`` (bytes -> (H, W, 3) uint8 RGB) once, in the thread
     that first reads it, and keeps the result; a frame nobody looks at (the hand model watches a few a
     second, a view is saved at a halt) is never decoded. Reading it raises ValueError, one line naming
-    the frame, when the bytes do not decode to an image of the depth's size. Construct it with keywords.
+    the frame, when the bytes do not decode to an image of the depth's size (any size for a color-only
+    frame, whose depth is empty). Construct it with keywords.
     """
 
     encoded: bytes
@@ -140,7 +141,8 @@ class EncodedColorFrame(RGBDFrame):
                 except Exception as e:  # noqa: BLE001 - a decoder's own error becomes the one line below
                     raise ValueError(f"frame seq={self.seq}: its {len(self.encoded)} bytes of color did not "
                                      f"decode: {e}") from None
-                if color is None or color.shape[:2] != self.depth_mm.shape[:2] or color.dtype != np.uint8:
+                if (color is None or color.dtype != np.uint8 or color.ndim != 3
+                        or (self.depth_mm.size and color.shape[:2] != self.depth_mm.shape[:2])):
                     got = "nothing" if color is None else f"{color.shape} {color.dtype}"
                     raise ValueError(f"frame seq={self.seq}: its {len(self.encoded)} bytes of color decoded to "
                                      f"{got}, not the depth's {self.depth_mm.shape[:2]} uint8")

@@ -29,7 +29,7 @@ from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus
 from labelbot.wire.ros_msgs import Box
 from labelbot.wire.spatial import R_CAMERABASE_OPTICAL, invert_T
-from labelbot.wire.types import CameraIntrinsics, HandsObservation, RGBDFrame
+from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, HandsObservation, RGBDFrame
 
 log = logging.getLogger("labelbot.foxglove")
 
@@ -49,17 +49,29 @@ _POINT_RGB = (1.0, 0.2, 0.8)
 
 @dataclass(frozen=True)
 class ColorSample:
-    """One color image: the sensor_msgs/Image CDR from the bus (decoded only when sent) or an in-process
-    camera's frame (its color read only when sent: a Kinect's JPEG is decoded then, if at all)."""
+    """One color image: the sensor_msgs/Image CDR from the bus (decoded only when sent), a camera's own
+    JPEG from the bus (sent as it came), or an in-process camera's frame (its color read only when sent:
+    a Kinect's JPEG is decoded then, if at all)."""
 
     stamp_ns: int
     payload: bytes | None = None
     frame: RGBDFrame | None = None
     seq: int = 0                        # arrival order (stamps may jump back: a replay loops)
+    jpeg: bytes | None = None
+
+    def camera_jpeg(self) -> bytes | None:
+        """The camera's own JPEG of this image, if it came as one (then it is sent as it is)."""
+        if self.jpeg is not None:
+            return self.jpeg
+        if isinstance(self.frame, EncodedColorFrame) and self.frame.encoding == "jpeg":
+            return self.frame.encoded
+        return None
 
     def image(self) -> np.ndarray:
         if self.frame is not None:
             return self.frame.color_rgb
+        if self.jpeg is not None:
+            return msg.jpeg_to_rgb(self.jpeg)
         assert self.payload is not None
         return msg.color_from_cdr(self.payload)[2]
 
@@ -85,6 +97,11 @@ class LiveInputs:
         with self._lock:
             self._seq += 1
             self._colors.append(ColorSample(stamp_ns, payload, seq=self._seq))
+
+    def add_color_jpeg(self, decoded: tuple[int, str, bytes]) -> None:
+        with self._lock:
+            self._seq += 1
+            self._colors.append(ColorSample(decoded[0], seq=self._seq, jpeg=decoded[2]))
 
     def add_frame(self, frame: RGBDFrame) -> None:
         """A frame of an in-process camera (no copy: the service holds the same arrays, read-only)."""
@@ -290,6 +307,7 @@ class FoxgloveLive:
                 ("preview", self._on_preview, lambda r: msg.preview_from_cdr(r.payload)),
                 ("slam_pose", self._on_pose, lambda r: msg.slam_pose_from_cdr(r.payload, slam_type)),
                 ("camera_color", inp.add_color, lambda r: r.payload),
+                ("camera_color_jpeg", inp.add_color_jpeg, lambda r: msg.jpeg_from_cdr(r.payload)),
                 ("camera_depth", self._on_depth, lambda r: r.payload),
                 ("camera_info", self._on_info, lambda r: msg.camera_info_from_cdr(r.payload)[2]),
                 ("hands", inp.add_hands, lambda r: msg.hands_from_json(r.payload))):
@@ -388,17 +406,20 @@ class FoxgloveLive:
         if picked is None:
             return False
         color, hands = picked
-        try:
-            stamp_ns, rgb = color.stamp_ns, color.image()
-        except ValueError as exc:            # a camera's compressed frame that does not decode
-            log.warning("Foxglove live: an image not sent: %s", exc)
-            return False
+        stamp_ns = color.stamp_ns
         ts = self._ts(stamp_ns)
         if self._image.has_sinks():
-            ok, jpg = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, self.cfg.foxglove.jpeg_quality])
-            if ok:
-                self._image.log(CompressedImage(timestamp=ts, frame_id=CAMERA_FRAME, data=jpg.tobytes(),
-                                                format="jpeg"))
+            jpeg = color.camera_jpeg()       # a camera's own JPEG goes out as it came
+            if jpeg is None:
+                try:
+                    rgb = color.image()
+                except ValueError as exc:    # a camera's compressed frame that does not decode
+                    log.warning("Foxglove live: an image not sent: %s", exc)
+                    return False
+                ok, jpg = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, self.cfg.foxglove.jpeg_quality])
+                jpeg = jpg.tobytes() if ok else None
+            if jpeg is not None:
+                self._image.log(CompressedImage(timestamp=ts, frame_id=CAMERA_FRAME, data=jpeg, format="jpeg"))
                 self._count(TOPICS["image"])
         K = np.asarray(intr.K, float)
         self._calibration.log(CameraCalibration(

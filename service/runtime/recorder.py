@@ -217,7 +217,8 @@ class Recorder:
             self._enqueue(_Item("config", self._next_ns(), self._config_json.encode(), None))
         self._thread = threading.Thread(target=self._run, name="labelbot-recorder", daemon=True)
         self._thread.start()
-        for role in RECORDED_ROLES:
+        # a camera's own JPEG (camera_color_jpeg) is written on the color topic as it came
+        for role in (*RECORDED_ROLES, "camera_color_jpeg"):
             self._subs.append(self.bus.subscribe(role, lambda rec, role=role: self._on_sample(role, rec)))
         log.info("recording to %s", self.path)
         return self
@@ -270,7 +271,7 @@ class Recorder:
                     pass
             elif role == "base_odom":
                 self._gate.odometry(rec.payload)
-            elif role in CAMERA_ROLES:
+            elif role in CAMERA_ROLES or role == "camera_color_jpeg":
                 stamp = cdr_stamp_ns(rec.payload)
                 if stamp is not None and not self._gate.keep(stamp):
                     return
@@ -332,8 +333,13 @@ class Recorder:
                 self._write(_Item(role, item.log_ns + k, payload, None))
             return
         role, payload = item.role, item.payload
-        if role == "camera_color_jpeg":    # the camera's own JPEG, as it came
+        if role == "camera_color_jpeg":    # the camera's own JPEG: as it came, or as the bag's png
             role = "camera_color"
+            if self.cfg.record.color_format == "jpeg":
+                msg.jpeg_from_cdr(payload)     # checked: a CompressedImage holding a JPEG
+            else:
+                stamp, frame_id, rgb = msg.compressed_from_cdr(payload)
+                payload = msg.compressed_to_cdr(stamp, rgb, self.cfg.record.color_format, 0, frame_id)
         elif role == "camera_color":
             stamp, frame_id, rgb = msg.color_from_cdr(payload)
             r = self.cfg.record
@@ -355,11 +361,10 @@ class Recorder:
 
     def _encode(self, kind: str, message: Any) -> list[tuple[str, bytes]]:
         """An in-process driver's message as the bus would carry it: (role, payload) in bus order. A
-        camera frame that came as JPEG (a Kinect's MJPEG) is recorded with those bytes when the bag's
-        color is jpeg: never decoded here, nor encoded again."""
+        camera frame that came as JPEG (a Kinect's MJPEG) goes as the camera driver's process would send
+        it (camera_color_jpeg): with the bag's color jpeg it is never decoded here, nor encoded again."""
         if kind == "camera":
-            if (isinstance(message, EncodedColorFrame) and message.encoding == "jpeg"
-                    and self.cfg.record.color_format == "jpeg"):
+            if isinstance(message, EncodedColorFrame) and message.encoding == "jpeg":
                 return [("camera_info", msg.camera_info_to_cdr(message.stamp_ns, message.intrinsics, message.frame_id)),
                         ("camera_depth", msg.depth_to_cdr(message.stamp_ns, message.depth_mm, message.frame_id)),
                         ("camera_color_jpeg", msg.jpeg_bytes_to_cdr(message.stamp_ns, message.encoded, message.frame_id))]

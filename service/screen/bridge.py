@@ -53,7 +53,7 @@ class FrameEncoder:
                  deliver: Callable[[Frame], None]) -> None:
         self.width, self.quality, self.min_dt = int(width), int(quality), 1.0 / float(max_fps)
         self.wanted, self.deliver = wanted, deliver
-        self._latest: bytes | None = None
+        self._latest: tuple[bytes, bool] | None = None      # (payload, a CompressedImage JPEG?)
         self._cond = threading.Condition()
         self._stopping = False
         self.seq = 0
@@ -63,11 +63,13 @@ class FrameEncoder:
         self._thread = threading.Thread(target=self._run, name="labelbot-screen-encoder", daemon=True)
         self._thread.start()
 
-    def push(self, payload: bytes) -> None:
+    def push(self, payload: bytes, jpeg: bool = False) -> None:
+        """The newest camera image: a sensor_msgs/Image, or (``jpeg``) a camera's own JPEG as a
+        CompressedImage, sent as it came when it is no wider than ``width``."""
         with self._cond:
             if self._latest is not None:
                 self.dropped += 1
-            self._latest = payload
+            self._latest = (payload, jpeg)
             self._cond.notify()
 
     def wake(self) -> None:
@@ -101,9 +103,18 @@ class FrameEncoder:
             self.encoded += 1
             self.deliver(frame)
 
-    def _encode(self, payload: bytes) -> Frame:
+    def _encode(self, latest: tuple[bytes, bool]) -> Frame:
         import cv2
-        stamp_ns, _frame_id, rgb = msg.color_from_cdr(payload)
+        payload, is_jpeg = latest
+        if is_jpeg:
+            stamp_ns, _frame_id, data = msg.jpeg_from_cdr(payload)
+            w, h = msg.jpeg_size(data)
+            if 0 < w <= self.width:
+                self.seq += 1
+                return Frame("camera", self.seq, int(stamp_ns), w, h, data)
+            rgb = msg.jpeg_to_rgb(data)
+        else:
+            stamp_ns, _frame_id, rgb = msg.color_from_cdr(payload)
         h, w = rgb.shape[:2]
         if w > self.width:
             h2 = max(1, round(h * self.width / w))
@@ -179,6 +190,7 @@ class ScreenBridge:
         subs = {
             "dialog_state": self._on_status, "prompt": self._on_prompt, "countdown": self._on_countdown,
             "preview": self._on_preview, "camera_color": self._on_color, "camera_info": self._on_info,
+            "camera_color_jpeg": self._on_color_jpeg,
             "hands": self._on_hands, "speech": self._on_speech,
         }
         for role, cb in subs.items():
@@ -258,12 +270,17 @@ class ScreenBridge:
         if self.encoder is not None:
             self.encoder.push(r.payload)
 
+    def _on_color_jpeg(self, r: Received) -> None:
+        self._seen("camera")
+        if self.encoder is not None:
+            self.encoder.push(r.payload, jpeg=True)
+
     def _on_preview(self, r: Received) -> None:
         m = msg._deserialize(r.payload, msg.COMPRESSED_IMAGE)
         if "jpeg" not in m.format:
             raise msg.MessageError(f"preview format {m.format!r} is not jpeg")
         jpeg = bytes(np.asarray(m.data, np.uint8))
-        w, h = _jpeg_size(jpeg)
+        w, h = msg.jpeg_size(jpeg)
         self.preview_seq += 1
         self.preview = Frame("preview", self.preview_seq, msg.stamp_ns_of(m.header), w, h, jpeg)
         self.changed("preview")
@@ -307,17 +324,3 @@ class ScreenBridge:
                 "intrinsics": None if self.intrinsics is None else [self.intrinsics.width, self.intrinsics.height]}
 
 
-def _jpeg_size(jpeg: bytes) -> tuple[int, int]:
-    """(width, height) from a JPEG's SOF marker, without decoding it."""
-    i = 2
-    while i + 9 < len(jpeg):
-        if jpeg[i] != 0xFF:
-            i += 1
-            continue
-        marker = jpeg[i + 1]
-        if marker in (0xC0, 0xC1, 0xC2):
-            h = int.from_bytes(jpeg[i + 5:i + 7], "big")
-            w = int.from_bytes(jpeg[i + 7:i + 9], "big")
-            return w, h
-        i += 2 + int.from_bytes(jpeg[i + 2:i + 4], "big")
-    return 0, 0

@@ -10,6 +10,7 @@ import threading
 import time
 import uuid
 
+import cv2
 import numpy as np
 from fault_fakes import INTR
 from hypothesis import HealthCheck, given, settings
@@ -37,6 +38,7 @@ def _valid() -> dict[str, bytes]:
     img = np.full((INTR.height, INTR.width, 3), 90, np.uint8)
     return {
         "camera_color": msg.color_to_cdr(now, img),
+        "camera_color_jpeg": msg.jpeg_bytes_to_cdr(now, cv2.imencode(".jpg", img)[1].tobytes()),
         "camera_depth": msg.depth_to_cdr(now, np.full((INTR.height, INTR.width), 1000, np.uint16)),
         "camera_info": msg.camera_info_to_cdr(now, INTR),
         "hands": json.dumps({"schema": msg.schema_id("hands"), "stamp_ns": now, "hands": []}).encode(),
