@@ -18,7 +18,8 @@ modes run the drivers as processes of their own (each measured: user + system CP
 * ``camera``: a camera process of this script: pinned 1280x720 RGB-D frames from memory at 30 fps,
   published as the camera driver does (``publish_driver``: CDR encoding and zenoh). With ``--color jpeg``
   (the default) each frame's color is a JPEG's bytes, as a Kinect's MJPEG, decoded by whoever reads
-  it first (in-process: the hand model at its rate; over zenoh: the camera process, every frame). It shows the
+  it first (in-process: the hand model at its rate; over zenoh the JPEG is sent as it came, as the Kinect
+  driver's process sends it, and the hands process and the service decode what they use). It shows the
   frame the person would give for the dialog state it reads on the bus: the right index fingertip
   (photo tests/data/hand_gestures/point_index_03.jpg) on the point asked for and the left fist
   (fist_01.jpg) held, depth a plane at the point's depth; in the other states the hands stay up
@@ -286,7 +287,7 @@ def camera_process(config: str, frames_path: str, fps: float = FPS, color: str =
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_endpoints(cfg)[0], connect_timeout_s=0.5) as bus:
-        # publishing reads every frame's color: each JPEG is decoded here, in the camera's process
+        # a JPEG frame goes out as it came (camera_color_jpeg), a raw one as camera_color
         with publish_driver(bus, state_camera(frames, DialogFollower(bus), fps, CountingDecode())):
             stop.wait()
     return 0
