@@ -51,7 +51,7 @@ def test_waiting_for_names_driver_slam_and_label():
     keys = Keys("r1")
     st = {"state": "idle", "drivers": {"camera": "missing", "hands": "in-process", "slam": "missing"}}
     what = waiting_for(st, keys)
-    assert any("camera driver" in w and "labelbot/r1/camera/color/image_raw" in w for w in what)
+    assert any("camera driver" in w and "labelbot/r1/camera/color/camera_info" in w for w in what)
     assert any("SLAM pose on labelbot/r1/slam/pose" in w for w in what)
     assert any("spoken label" in w for w in what)
     assert waiting_for({"state": "scan", "drivers": {"slam": "alive"}}) == []

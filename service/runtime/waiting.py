@@ -18,7 +18,8 @@ log = logging.getLogger("labelbot.service")
 IDLE_STATES = ("idle",)
 POINT_STATES = ("P0", "P1", "P2", "P3", "Aux1", "Aux2")
 # role of the key each remote driver publishes
-DRIVER_KEYS = {"camera": "camera_color", "hands": "hands", "speech": "speech", "slam": "slam_pose",
+DRIVER_KEYS = {"camera": "camera_info",   # sent with every frame, raw color or a JPEG
+               "hands": "hands", "speech": "speech", "slam": "slam_pose",
                "base": "base_odom"}
 
 
