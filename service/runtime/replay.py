@@ -1,8 +1,9 @@
 """``labelbot replay BAG``: the real service, offline, on a recorded session (docs/record.md).
 
 Two zenoh sessions on loopback, as in ``labelbot demo``: the *bag* session publishes the recorded
-messages on the roles' keys with their wire types (color decompressed back to sensor_msgs/Image
-rgb8, the odometry with its recorded attachment), the *service* session runs the same
+messages on the roles' keys with their wire types (a JPEG color as it is, on camera_color_jpeg, as a
+Kinect's driver sends it; a PNG color decompressed back to sensor_msgs/Image rgb8; the odometry with
+its recorded attachment), the *service* session runs the same
 :class:`~labelbot.service.runtime.node.ServiceNode` as ``labelbot run`` with zenoh drivers.
 
 Time: the service's clock is the bag's clock, :class:`BagClock`, set to each message's bag time
@@ -317,10 +318,15 @@ def _publish_all(stream: Iterator[_Message], attachments: dict[int, bytes], bus:
         if m.role in ("camera_info", "camera_depth", "camera_color"):
             payload = m.payload
             stamp = _camera_stamp(m)
+            role = m.role
             if m.role == "camera_color":
-                s, frame_id, rgb = msg.compressed_from_cdr(payload)
-                payload = msg.color_to_cdr(s, rgb, frame_id)
-            bus.publish(m.role, payload)
+                try:                  # a JPEG goes on as it is, decoded only where it is read
+                    msg.jpeg_from_cdr(payload)
+                    role = "camera_color_jpeg"
+                except msg.MessageError:
+                    s, frame_id, rgb = msg.compressed_from_cdr(payload)
+                    payload = msg.color_to_cdr(s, rgb, frame_id)
+            bus.publish(role, payload)
             got = parts.setdefault(stamp, set())
             got.add(m.role)
             if len(got) == 3:
