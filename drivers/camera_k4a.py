@@ -25,7 +25,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -76,7 +76,8 @@ class AzureKinectCamera(Camera):
     ``get_timeout_ms`` bounds one capture wait (so ``stop`` is quick)."""
 
     def __init__(self, device_id: int = 0, get_timeout_ms: int = 500, loader: Callable[[], Any] = load_pyk4a,
-                 host_ns: Callable[[], int] = time.time_ns, fps: int = 30, color_format: str = "mjpg") -> None:
+                 host_ns: Callable[[], int] = time.time_ns, fps: Literal[5, 15, 30] = 30,
+                 color_format: Literal["mjpg", "bgra"] = "mjpg") -> None:
         if fps not in (5, 15, 30):
             raise DriverError(f"the Azure Kinect runs at 5, 15 or 30 fps, not {fps!r} ([camera.options] fps)")
         if color_format not in COLOR_FORMATS:

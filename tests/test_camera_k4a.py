@@ -227,3 +227,17 @@ def test_bgra_to_rgb_and_clock():
     clock = DeviceClock(host_ns=lambda: 10_000)
     assert clock.to_host_ns(7) == 10_000
     assert clock.to_host_ns(9) == 12_000
+
+
+@pytest.mark.parametrize("option, line", [
+    ("color_format = \"yuv\"", "[camera.options] color_format: must be one of 'mjpg', 'bgra', got 'yuv'"),
+    ("fps = 20", "[camera.options] fps: must be one of 5, 15, 30, got 20"),
+])
+def test_a_bad_kinect_option_is_refused_by_the_config_check_before_any_device(tmp_path, option, line):
+    import subprocess
+    import sys
+    cfg = tmp_path / "labelbot.toml"
+    cfg.write_text(f'[camera]\ndriver = "k4a"\n[camera.options]\n{option}\n')
+    out = subprocess.run([sys.executable, "-m", "labelbot.service.cli", "run", "--config", str(cfg), "--check-config"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and out.stderr.strip() == f"labelbot run: {line}", out.stderr

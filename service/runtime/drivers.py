@@ -7,6 +7,7 @@ PortAudio are optional).
 """
 from __future__ import annotations
 
+import ast
 import importlib
 import importlib.util
 import inspect
@@ -65,8 +66,22 @@ def check_options(kind: str, driver: str, options) -> None:
             raise ConfigError(f"[{kind}.options] {key}: must be {wanted}, got {value!r}")
 
 
+def _choices(ann: str) -> tuple | None:
+    """The values of a ``Literal[...]`` annotation (as the source spells it), else None."""
+    if not ann.startswith("Literal[") or not ann.endswith("]"):
+        return None
+    try:
+        values = ast.literal_eval(f"({ann[len('Literal['):-1]},)")
+    except (ValueError, SyntaxError):
+        return None
+    return tuple(values)
+
+
 def _option_type(p: inspect.Parameter) -> str | None:
     ann = str(p.annotation) if p.annotation is not p.empty else type(p.default).__name__
+    choices = _choices(ann)
+    if choices is not None:
+        return "one of " + ", ".join(map(repr, choices))
     if "bool" in ann:
         return "true or false"
     if "float" in ann:
@@ -81,6 +96,8 @@ def _option_type(p: inspect.Parameter) -> str | None:
 def _matches(value: Any, wanted: str) -> bool:
     if value is None or (wanted != "true or false" and isinstance(value, bool)):
         return False
+    if wanted.startswith("one of "):
+        return any(type(value) is type(c) and value == c for c in ast.literal_eval(f"({wanted[7:]},)"))
     return {"true or false": isinstance(value, bool), "a number": isinstance(value, (int, float)),
             "an integer": isinstance(value, int), "a string": isinstance(value, str)}[wanted]
 
