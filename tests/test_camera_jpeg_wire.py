@@ -12,6 +12,7 @@ import time
 import uuid
 
 import numpy as np
+import pytest
 from test_camera_k4a import jpeg_capture, make_fake_pyk4a
 
 from labelbot.drivers.camera_k4a import AzureKinectCamera
@@ -142,3 +143,18 @@ def test_the_foxglove_view_sends_the_cameras_jpeg_as_it_came():
 def _intr():
     from labelbot.wire.types import CameraIntrinsics
     return CameraIntrinsics.from_pinhole(4, 4, 3.0, 3.0, 1.5, 1.5)
+
+
+def test_a_jpeg_whose_header_claims_a_huge_frame_is_refused_before_decoding():
+    data = bytearray(bytes(jpeg_capture(USECS[0]).color))
+    i = 2
+    while not (data[i] == 0xFF and data[i + 1] in (0xC0, 0xC1, 0xC2)):
+        i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
+    data[i + 5:i + 9] = (60000).to_bytes(2, "big") + (60000).to_bytes(2, "big")    # 60000 x 60000 pixels
+    assert m.jpeg_size(bytes(data)) == (60000, 60000)
+    with pytest.raises(m.MessageError, match="gives 60000x60000 pixels"):
+        m.jpeg_to_rgb(bytes(data))
+    frame = EncodedColorFrame(stamp_ns=1, encoded=bytes(data), decode=m.jpeg_to_rgb,
+                              depth_mm=np.zeros((720, 1280), np.uint16), intrinsics=_intr())
+    with pytest.raises(ValueError, match="^frame seq=0: .* did not decode: .*60000x60000"):
+        frame.color_rgb

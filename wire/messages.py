@@ -310,9 +310,16 @@ def jpeg_size(jpeg: bytes) -> tuple[int, int]:
     return 0, 0
 
 
+MAX_JPEG_PIXELS = 4096 * 3072      # a larger frame size in a JPEG's header is refused before decoding it
+
+
 def jpeg_to_rgb(data: bytes) -> np.ndarray:
-    """A JPEG's bytes -> (H, W, 3) uint8 RGB; MessageError (a ValueError) if they are not an image."""
+    """A JPEG's bytes -> (H, W, 3) uint8 RGB; MessageError (a ValueError) if they are not an image, or
+    if its header claims more than MAX_JPEG_PIXELS (a torn or hostile header must not allocate gigabytes)."""
     import cv2
+    w, h = jpeg_size(data)
+    if not w or not h or w * h > MAX_JPEG_PIXELS:
+        raise MessageError(f"{len(data)} bytes are not a usable JPEG (its header gives {w}x{h} pixels)")
     bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if bgr is None:
         raise MessageError(f"{len(data)} bytes are not a decodable JPEG")
