@@ -266,6 +266,7 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
     return {"spec": spec, "refine": refine, "wall_s": wall, "views": views, "out": str(out),
             "session_dir": str(session_dir),
             "pointing_m": pe.get("mean_norm_m"), "pointing_axes_m": pe.get("mean_abs_xyz_m"),
+            "pointing_touched_axes_m": pe.get("touched_mean_abs_xyz_m"),
             "fused_s": fused_s, "fused": None if fused is None else fused.box.snap.to_json(),
             "fused_views": None if fused is None else len(fused.view_ids),
             "outline": None if fused is None or fused.outline is None else
@@ -349,6 +350,9 @@ def target_rows(label: str, rs: list[dict]) -> str:
     v = [x for r in rs for x in _later(r)]
     axes = [r["pointing_axes_m"] for r in rs if r.get("pointing_axes_m")]
     ax = np.max(axes, axis=0) * 100 if axes else [np.nan] * 3
+    # against where the finger touched (sessions whose truth has it): the estimator's share alone
+    touched = [r["pointing_touched_axes_m"] for r in rs if r.get("pointing_touched_axes_m")]
+    tx = (" (" + " / ".join(f"{100 * a:.2f}" for a in np.max(touched, axis=0)) + ")") if touched else ""
     on_dim = max((max(r["dimension_error_by_method_m"]["default"]) for r in rs), default=np.nan)
     fu = [max(r["dimension_error_fused_m"]) for r in rs if r.get("dimension_error_fused_m")]
     fu_dim = max(fu) if fu else np.nan
@@ -357,7 +361,7 @@ def target_rows(label: str, rs: list[dict]) -> str:
         ok = x >= limit if above else x <= limit
         text = f"{x:.3f}" if above else f"{x:.2f}"
         return f"**{text}**" if ok else text
-    return (f"| {label} | {ax[0]:.2f} / {ax[1]:.2f} / {ax[2]:.2f} | {100 * on_dim:.2f} / "
+    return (f"| {label} | {ax[0]:.2f} / {ax[1]:.2f} / {ax[2]:.2f}{tx} | {100 * on_dim:.2f} / "
             f"{mark(100 * fu_dim, 100 * TARGETS['dimension_m'])} | {_med(v, 'on', 'corner_error_m', 100):.2f} / "
             f"{mark(_med(v, 'fused', 'corner_error_m', 100), 100 * TARGETS['corner_m'])} | "
             f"{_med(v, 'on', 'iou_2d'):.3f} / {mark(_med(v, 'fused', 'iou_2d'), TARGETS['iou_2d'], True)} | "
@@ -455,7 +459,9 @@ def tables(results: list[dict]) -> str:
         L += ["## Issue 14 targets: the box refit from every view (relabeled in memory)", "",
               "Medians over the later views; each pair is **saved labels / relabeled with the refit box**; "
               "**bold** meets the target (corner and dimension error ≤ 1.0 cm, 2D IoU ≥ 0.9). Pointing: "
-              "mean |error| per camera axis x / y / z (worst run; target ≤ 0.75 cm). Dimension error: the "
+              "mean |error| per camera axis x / y / z against the intended corner (worst run; target ≤ 0.75 cm) "
+              "and, in brackets where the session's truth has it, against the point the simulated finger "
+              "touched (the estimator's share, the person's own placement error taken out). Dimension error: the "
               "worst of |ΔL|, |ΔW|, |ΔH| over the runs. Views: used in the refit / saved.", "",
               "| runs | pointing x / y / z cm | dim err cm | corner cm | 2D IoU | 3D IoU | views |",
               "|---|---|---|---|---|---|---|"]

@@ -186,8 +186,16 @@ def _pointing_errors(obj, truth: dict) -> dict | None:
     if not out:
         return None
     errs = np.asarray(list(out.values()))
+    # against where the fingertip touched (the simulated person's own error taken out): the estimator's share
+    touched = {k: apply_T(T_cw, np.asarray(p_world, float)[None])[0]
+               for k, p_world in (label.get("touched_points_world") or {}).items() if k in out}
+    vs_touched = np.asarray([np.asarray(obj.feature_points_camera[k], float) - t for k, t in touched.items()])
     out["mean_abs_xyz_m"] = np.round(np.abs(errs).mean(axis=0), 4).tolist()
     out["mean_norm_m"] = float(np.round(np.linalg.norm(errs, axis=1).mean(), 4))
+    if len(vs_touched):
+        out["touched_mean_abs_xyz_m"] = np.round(np.abs(vs_touched).mean(axis=0), 4).tolist()
+        out["touched_mean_xyz_m"] = np.round(vs_touched.mean(axis=0), 4).tolist()
+        out["touched_n"] = int(len(vs_touched))
     return out
 
 
@@ -206,6 +214,9 @@ def format_report(report: dict, phases: dict | None = None) -> str:
             m = pe["mean_abs_xyz_m"]
             lines.append(f"  pointing error (mean |x| |y| |z|)  {m[0] * 100:.1f} {m[1] * 100:.1f} {m[2] * 100:.1f} cm,"
                          f"  mean distance {pe['mean_norm_m'] * 100:.1f} cm")
+            if pe.get("touched_mean_abs_xyz_m"):
+                t = pe["touched_mean_abs_xyz_m"]
+                lines.append(f"  ... against where the finger touched  {t[0] * 100:.1f} {t[1] * 100:.1f} {t[2] * 100:.1f} cm")
         if o.get("visibility_mae") is not None:
             lines.append(f"  visibility estimate vs truth: mean |error| {o['visibility_mae']:.3f}")
         lines.append("  view      corner err   3D IoU   2D IoU   visib.  trunc.  points  SLAM err  mask IoU")

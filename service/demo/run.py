@@ -25,6 +25,7 @@ import numpy as np
 from labelbot.drivers.interfaces import Base, Camera, Driver, Slam, Speech
 from labelbot.drivers.sim.scene import SceneError  # noqa: F401 (the demo's errors, for its CLI)
 from labelbot.service.dataset.atomic import atomic_write_json
+from labelbot.wire.types import POINT_NAMES
 
 log = logging.getLogger("labelbot.demo")
 
@@ -365,6 +366,7 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
     rejections = 0
     label_t = None
     labels: dict[str, dict] = {}
+    touched: dict[str, dict[str, list[float]]] = {}   # target -> point -> where the fingertip touched
     sessions: list[str] = []
     while clock.now_s < max_sim_s:
         # a halt that waits for the previous view's write: the robot stands, and so does the
@@ -379,13 +381,16 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
             continue
         next_target = state == "idle" and world.person.state == "done" and (world.targets_left > 0
                                                                              or world.scan_known_next)
+        if last_state in POINT_NAMES and world.person.contact_world is not None:   # the touch that was confirmed
+            touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
         world.set_dialog_state(state, clock.now_s)
         events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
         rejections += state == "rejected"
         if state == "ready" and label_t is None:
             label_t = clock.now_s
         if state == "ready" and world.target.name not in labels:   # the truth of each target's pointing
-            labels[world.target.name] = _label_truth(world, clock.now_s)
+            labels[world.target.name] = dict(_label_truth(world, clock.now_s),
+                                             touched_points_world=dict(touched.get(world.target.name, {})))
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.prompt}")
         if state == "done" and service.session_dir:
             sessions.append(service.session_dir)
@@ -402,7 +407,7 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
         raise DemoError(f"the session did not finish within {max_sim_s:g} s of simulated time "
                         f"(state {service.dialog.state}, last error {service.last_error})")
     return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t,
-            "sessions": sessions, "labels": labels}
+            "sessions": sessions, "labels": labels, "touched": touched}
 
 
 def _label_truth(world, t_s: float) -> dict:
@@ -458,7 +463,9 @@ def _truth(world, sessions: list[pathlib.Path], result: dict) -> dict:
                      "dimensions_m": np.asarray(o["dimensions_m"]).tolist()} for o in truth["objects"]],
         "views": views,
         "label": {"t_s": t_label, "T_world_camera": np.asarray(truth["T_world_camera"]).tolist(),
-                  "feature_points_world": {k: np.asarray(v).tolist() for k, v in truth["feature_points_world"].items()}},
+                  "feature_points_world": {k: np.asarray(v).tolist() for k, v in truth["feature_points_world"].items()},
+                  # where the fingertip touched when each point was confirmed (the person's own error included)
+                  "touched_points_world": (result.get("touched") or {}).get(truth["target"], {})},
         # per taught target (several in a room): its own labeling camera and feature points
         "labels": result.get("labels") or {},
     }
