@@ -140,6 +140,22 @@ def test_pointing_noise_matches_the_configured_std():
     assert errs[:, 0].std() == pytest.approx(sigma * ratio, rel=0.15)
 
 
+def test_p0_is_never_touched_below_the_support():
+    # the bottom corner stands on the floor: the finger can miss it sideways or upwards, not into the
+    # floor (the contact 1-2 cm below it hid the finger under the floor in the rendered depth)
+    w = _world(noise=True, seed=9)
+    errs = []
+    for i in range(200):
+        w.set_dialog_state("P0", float(i))
+        errs.append(w.person.contact_world - w.person.features["P0"])
+        w.set_dialog_state("idle", float(i) + 0.5)
+    errs = np.array(errs)
+    assert errs[:, 2].min() >= 0.0
+    sigma = w.scene.person.pointing_noise_m
+    assert errs[:, 2].mean() == pytest.approx(sigma * np.sqrt(2 / np.pi), rel=0.25)   # a half-normal upwards
+    assert np.hypot(errs[:, 0], errs[:, 1]).std() > 0.3 * sigma                    # still spread sideways
+
+
 def test_name_state_speaks_partials_then_the_final():
     w = _world()
     w.set_dialog_state("name", 1.0)

@@ -9,7 +9,8 @@ Behaviour per dialog state (``set_dialog_state``):
 
 * ``P0..P3, Aux1, Aux2``: the right index fingertip moves (``move_s``, minimum-jerk) onto the
   feature point plus Gaussian ``pointing_noise_m`` (in the touched face's plane; across the P1→P2
-  edge only ``across_edge_noise_ratio`` of it, as a finger finds a physical edge) and a slight
+  edge only ``across_edge_noise_ratio`` of it, as a finger finds a physical edge; at P0, the bottom
+  corner on the support, never below it: a downward miss is mirrored up) and a slight
   tremor, approaching from above/outside; after ``settle_s`` the left hand closes to a fist for
   ``hold_s + confirm_margin_s`` and opens again; the confirmation repeats every ``retry_s``
   while the state lasts. ``mistake`` displaces that point once by ``mistake_offset_m``.
@@ -390,6 +391,8 @@ class SimPerson:
             e = rng.normal(0.0, self.spec.pointing_noise_m, 3)
             normal = UP if name != "P0" else self._facing_normal()
             e -= normal * (e @ normal)          # stay on the touched face
+            if name == "P0" and e @ UP < 0:     # P0 is on the support: a finger misses it upwards, not into the floor
+                e -= 2.0 * UP * (e @ UP)
             if name in ("P1", "P2", "Aux1", "Aux2"):   # a finger on a physical edge strays little across it
                 across = self._facing_normal()
                 e -= across * (e @ across) * (1.0 - self.spec.across_edge_noise_ratio)
