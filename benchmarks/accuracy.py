@@ -229,8 +229,9 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
     if refine and spec["method"] == "default":
         from labelbot.service.dataset.fused_box import fused_final_box
         t1 = time.process_time()
-        # from the scan's labels, as the service does (a re-refined session: its re-refined labels)
-        fused = fused_final_box(session, obj.id)
+        # from the scan's labels, as the service does (a re-refined session: its re-refined labels),
+        # with the scan's refinement records (a later revision's records go with its own poses)
+        fused = fused_final_box(session, obj.id, records=details.get("refinement") or {})
         fused_s = time.process_time() - t1
     rec = details.get("refinement", {})
     views = []

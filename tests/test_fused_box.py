@@ -59,6 +59,17 @@ def test_views_at_the_slam_pose_are_left_out(tmp_path):
     assert np.allclose(final.dimensions_m, truth.dimensions_m, atol=0.005)
 
 
+def test_records_given_by_the_caller_decide_which_views_are_trusted(tmp_path):
+    # the session's file says view 3 was refined (as a later revision might); the caller reading the
+    # scan's labels passes the scan's records, which kept view 3 at its SLAM pose
+    session, truth, _, _ = _session(tmp_path, {"000001": "reference"})
+    scan = {"000001": {"used": "reference"}, "000002": {"used": "refined"}, "000003": {"used": "slam", "reason": "x"},
+            "000004": {"used": "refined"}}
+    assert fused_final_box(session, "crate").view_ids == ["000001", "000002", "000003", "000004"]
+    final = fused_final_box(session, "crate", records=scan)
+    assert final.view_ids == ["000001", "000002", "000004"] and set(final.skipped) == {"000003"}
+
+
 def test_a_view_kept_at_slam_along_a_face_normal_gives_that_face_no_points(tmp_path):
     # the records say views 2-4 were kept at the SLAM pose along the box's length (world direction
     # of its x axis): the +x / -x faces then come from the labeling view alone, the y faces from all

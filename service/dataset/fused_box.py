@@ -54,9 +54,14 @@ def _label_entry(labels: dict, object_id: str) -> dict | None:
 
 
 def fused_final_box(session: Session, object_id: str, settings: SnapSettings | None = None,
-                    outline: OutlineSettings | None = None) -> SessionFinalBox:
+                    outline: OutlineSettings | None = None, records: dict | None = None) -> SessionFinalBox:
     """The box of ``object_id`` refit from the views of ``session`` that show it at a trusted pose,
     then, where it is small in the image, moved to its colour outlines.
+
+    ``records``: the refinement records (view id -> record) that go with the views' labels; default
+    the session's ``objects/<id>.json`` as it is now. A caller reading an earlier state of the session
+    (``revisions.original_session``: the scan's labels) passes that state's records, so that a view
+    is trusted by the record of the pose it was labeled with.
 
     Raises ``DatasetError`` when the object is not in the session. A view whose depth cannot be
     read or whose box is not in front of the camera is skipped (named in ``skipped``).
@@ -67,9 +72,10 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
     if obj is None:
         raise DatasetError(f"no object {object_id!r} in session {session.session_id}")
     details_path = session.path / "objects" / f"{object_id}.json"
-    records: dict = {}
-    if details_path.is_file():
-        records = json.loads(details_path.read_text()).get("refinement", {}) or {}
+    if records is None:
+        records = {}
+        if details_path.is_file():
+            records = json.loads(details_path.read_text()).get("refinement", {}) or {}
     views, ids, skipped, depths = [], [], {}, {}
     for v in session.views:
         rec = records.get(v.id)
