@@ -64,6 +64,15 @@ def test_paper_noise_scene_gives_labels_within_the_noise(tmp_path):
     obj = result.report["objects"][0]
     # pointing noise 8 mm and Kinect depth noise: the paper reports < 1.5 cm pointing, < 2 cm dimensions
     assert obj["pointing_error_m"]["mean_norm_m"] < 0.03
+    # sim_truth.json keeps where the finger touched each confirmed point: off the intended corners by
+    # the person's own error, and the estimate nearer the touch than the corner (the estimator's share)
+    truth = json.loads((result.out_dir / "sim_truth.json").read_text())["label"]
+    touched, intended = truth["touched_points_world"], truth["feature_points_world"]
+    assert set(touched) == set(intended)
+    assert np.mean([np.linalg.norm(np.subtract(touched[k], intended[k])) for k in touched]) > 0.003
+    pe = obj["pointing_error_m"]
+    assert pe["touched_n"] == 6 and sum(pe["touched_mean_abs_xyz_m"]) < sum(pe["mean_abs_xyz_m"])
+    assert touched["P0"][2] >= intended["P0"][2] - 1e-9        # P0 stands on the floor: not touched below it
     assert np.abs(obj["dimension_error_m"]).max() < 0.03
     # SLAM error of the paper's size moves the boxes by a few cm per view; the per-view refinement
     # against the object's own points takes most of that out
