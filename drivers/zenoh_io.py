@@ -100,17 +100,8 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
 
     if kind == "camera":
         def send(frame: RGBDFrame) -> None:
-            if isinstance(frame, EncodedColorFrame) and frame.encoding == "jpeg":
-                # a camera's own JPEG (a Kinect's MJPEG) goes out as it came: this process never decodes it
-                info = msg.camera_info_to_cdr(frame.stamp_ns, frame.intrinsics, frame.frame_id)
-                depth = msg.depth_to_cdr(frame.stamp_ns, frame.depth_mm, frame.frame_id)
-                color, role = msg.jpeg_bytes_to_cdr(frame.stamp_ns, frame.encoded, frame.frame_id), "camera_color_jpeg"
-            else:
-                color, depth, info = msg.rgbd_to_cdr(frame)
-                role = "camera_color"
-            bus.publish("camera_info", info)
-            bus.publish("camera_depth", depth)
-            bus.publish(role, color)
+            for role, payload in msg.camera_parts_to_cdr(frame):   # a camera's JPEG goes as it came
+                bus.publish(role, payload)
     elif kind == "hands":
         def send(obs: HandsObservation) -> None:
             bus.publish("hands", msg.hands_to_json(obs), msg.JSON)
@@ -145,16 +136,17 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
 def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray | bytes, seq: int) -> RGBDFrame:
     """An RGBDFrame carrying only color (empty depth, nominal intrinsics) for the hand tracker; color
     given as a JPEG's bytes -> an EncodedColorFrame, decoded only if the tracker takes it."""
-    empty = np.zeros((0, 0), np.uint16)
     if isinstance(color_rgb, bytes):
         w, h = msg.jpeg_size(color_rgb)
         if not w or not h:
             raise msg.MessageError(f"a JPEG of {len(color_rgb)} bytes without a frame size")
-        intr = CameraIntrinsics.from_pinhole(w, h, float(w), float(w), (w - 1) / 2, (h - 1) / 2)
+    else:
+        h, w = color_rgb.shape[:2]
+    intr = CameraIntrinsics.from_pinhole(w, h, float(w), float(w), (w - 1) / 2, (h - 1) / 2)
+    empty = np.zeros((0, 0), np.uint16)
+    if isinstance(color_rgb, bytes):
         return EncodedColorFrame(stamp_ns=stamp_ns, encoded=color_rgb, decode=msg.jpeg_to_rgb, depth_mm=empty,
                                  intrinsics=intr, frame_id=frame_id, seq=seq)
-    h, w = color_rgb.shape[:2]
-    intr = CameraIntrinsics.from_pinhole(w, h, float(w), float(w), (w - 1) / 2, (h - 1) / 2)
     return RGBDFrame(stamp_ns=stamp_ns, color_rgb=color_rgb, depth_mm=empty, intrinsics=intr, frame_id=frame_id,
                      seq=seq)
 

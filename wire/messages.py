@@ -227,6 +227,18 @@ def rgbd_to_cdr(frame: RGBDFrame) -> tuple[bytes, bytes, bytes]:
             camera_info_to_cdr(frame.stamp_ns, frame.intrinsics, frame.frame_id))
 
 
+def camera_parts_to_cdr(frame: RGBDFrame) -> list[tuple[str, bytes]]:
+    """A camera frame as the bus carries it, (role, payload) in the order sent: camera_info,
+    camera_depth, then the color: a camera's own JPEG as it came (camera_color_jpeg, never decoded
+    here) or raw rgb8 (camera_color)."""
+    if isinstance(frame, EncodedColorFrame) and frame.encoding == "jpeg":
+        return [("camera_info", camera_info_to_cdr(frame.stamp_ns, frame.intrinsics, frame.frame_id)),
+                ("camera_depth", depth_to_cdr(frame.stamp_ns, frame.depth_mm, frame.frame_id)),
+                ("camera_color_jpeg", jpeg_bytes_to_cdr(frame.stamp_ns, frame.encoded, frame.frame_id))]
+    color, depth, info = rgbd_to_cdr(frame)
+    return [("camera_info", info), ("camera_depth", depth), ("camera_color", color)]
+
+
 def rgbd_from_parts(color: tuple[int, str, np.ndarray | bytes], depth: tuple[int, str, np.ndarray],
                     intrinsics: CameraIntrinsics, seq: int = 0) -> RGBDFrame:
     """Decoded color + depth (same stamp, same size as the intrinsics) -> RGBDFrame. Color given as a

@@ -288,8 +288,8 @@ class Recorder:
             if role == "camera":
                 if not self._gate.keep(int(message.stamp_ns)):
                     return
-                color = message.encoded if isinstance(message, EncodedColorFrame) else message.color_rgb
-                size = int(len(color) if isinstance(color, bytes) else color.nbytes) + int(message.depth_mm.nbytes)
+                color = len(message.encoded) if isinstance(message, EncodedColorFrame) else message.color_rgb.nbytes
+                size = int(color + message.depth_mm.nbytes)
             log_ns = self._next_ns()
             if role == "camera":
                 self._last_ns += 2          # its three parts get three bag times, in the bus's order
@@ -364,12 +364,7 @@ class Recorder:
         camera frame that came as JPEG (a Kinect's MJPEG) goes as the camera driver's process would send
         it (camera_color_jpeg): with the bag's color jpeg it is never decoded here, nor encoded again."""
         if kind == "camera":
-            if isinstance(message, EncodedColorFrame) and message.encoding == "jpeg":
-                return [("camera_info", msg.camera_info_to_cdr(message.stamp_ns, message.intrinsics, message.frame_id)),
-                        ("camera_depth", msg.depth_to_cdr(message.stamp_ns, message.depth_mm, message.frame_id)),
-                        ("camera_color_jpeg", msg.jpeg_bytes_to_cdr(message.stamp_ns, message.encoded, message.frame_id))]
-            color, depth, info = msg.rgbd_to_cdr(message)
-            return [("camera_info", info), ("camera_depth", depth), ("camera_color", color)]
+            return msg.camera_parts_to_cdr(message)
         if kind == "hands":
             return [("hands", msg.hands_to_json(message))]
         if kind == "speech":
