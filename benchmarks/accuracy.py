@@ -260,7 +260,7 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
             # the view relabeled with the box refit from every view (in memory; a relabel would write it)
             label = next(o for o in v.labels()["objects"] if o["id"] == obj.id)
             T_wo_view = np.asarray(v.T_world_camera, float) @ np.asarray(label["T_camera_object"], float)
-            entry["fused"] = _view_metrics(v.T_world_camera, fused.T_world_object_for(T_wo_view),
+            entry["fused"] = _view_metrics(v.T_world_camera, fused.T_world_object_for(T_wo_view, v.id),
                                            fused.dimensions_m, T_wc_true, T_wo_true, dims_true, session.camera)
         views.append(entry)
     pe = rep.get("pointing_error_m") or {}

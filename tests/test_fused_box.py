@@ -3,6 +3,7 @@ SessionWriter from ray-cast views (tests/scene_util), labeled with a taught box 
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -84,6 +85,56 @@ def test_a_view_kept_at_slam_along_a_face_normal_gives_that_face_no_points(tmp_p
     assert full.box.snap.faces["+x"] == "points"           # view 3 (opposite the first) sees it
     assert loose.box.snap.faces["+x"] != "points", loose.box.snap.faces
     assert loose.box.snap.faces["+y"] == full.box.snap.faces["+y"] == "points"
+
+
+def test_views_with_their_own_pose_errors_are_aligned(tmp_path):
+    """Each view saved with its own camera pose error (1-1.4 cm, what the refinement leaves): the
+    views' points disagree by that much, so one box common to all views is off in each by its
+    error; the alignment finds each view's offset from the faces and edges it sees and labels
+    each view with the box where its own points put it."""
+    truth = su.box_on_floor("crate", [0.40, 0.30, 0.28], 1.0, 0.5, np.radians(20.0))
+    T_taught = truth.T_world_object @ make_T(rot_z(np.radians(2.0)), [0.012, -0.009, -0.005])
+    taught = dataclasses.replace(truth, cuboid_world=Cuboid(np.array([0.42, 0.30, 0.29]), T_taught, "default"))
+    errors = np.array([[0.0, 0.0, 0.0], [-0.010, 0.008, 0.0], [0.012, 0.006, 0.0], [-0.004, -0.012, 0.0]])
+    saved, true_poses = [], []
+    with SessionWriter(tmp_path, INTR, [taught], session_id="s") as w:
+        for k, (ang, e) in enumerate(zip(np.radians([0.0, 90.0, 180.0, 270.0]), errors)):
+            T_wc = su.camera_pose(1.0 - 1.4 * np.cos(ang), 0.5 - 1.4 * np.sin(ang), 1.0, ang, 0.5)
+            frame = su.render([truth], T_wc, INTR, stamp_ns=k)
+            T_saved = make_T(T_wc[:3, :3], T_wc[:3, 3] + e)
+            w.write_view(frame, T_saved, label_view([taught], frame, T_saved))
+            saved.append(T_saved)
+            true_poses.append(T_wc)
+    session = load_session(tmp_path / "s")
+    final = fused_final_box(session, "crate")
+    assert final.box.alignment is not None and final.box.alignment.reason == ""
+    assert np.allclose(final.dimensions_m, truth.dimensions_m, atol=0.005), final.dimensions_m
+    true_box = box_corners(np.eye(4), truth.dimensions_m)
+
+    def err(T_saved, T_true, T_wo, dims):
+        est = apply_T(invert_T(T_saved) @ T_wo, box_corners(np.eye(4), dims))
+        return float(np.mean(corner_errors(est, apply_T(invert_T(T_true) @ truth.T_world_object, true_box))))
+    common = [err(Ts, Tt, final.T_world_object_for(taught.T_world_object), final.dimensions_m)
+              for Ts, Tt in zip(saved, true_poses)]
+    aligned = [err(Ts, Tt, final.T_world_object_for(taught.T_world_object, v.id), final.dimensions_m)
+               for Ts, Tt, v in zip(saved, true_poses, session.views)]
+    assert max(aligned) < 0.004, aligned
+    assert max(common) > 0.008, common       # the box common to all views is off by each view's error
+    # each view's offset (on the box's axes) is its error less the views' mean error (the gauge:
+    # the views are right on average)
+    offsets = np.array(final.box.alignment.offsets_m)[:, :2]
+    expected = ((errors - errors.mean(axis=0)) @ truth.T_world_object[:3, :3])[:, :2]
+    assert np.allclose(offsets, expected, atol=0.003), (offsets, expected)
+    # the service's final refit writes those labels (each view where its offset puts the box)
+    from labelbot.service.dataset.final_refit import refit_session
+    refit_session(session.path, refine=True)
+    after = load_session(session.path)
+    for view, T_true in zip(after.views, true_poses):
+        [obj] = view.labels()["objects"]
+        true = apply_T(invert_T(T_true) @ truth.T_world_object, true_box)
+        assert float(np.mean(corner_errors(np.asarray(obj["corners_camera_m"], float), true))) < 0.004
+    details = json.loads((session.path / "objects" / "crate.json").read_text())
+    assert set(details["final_refit"]["alignment"]["offsets_m"]) == {v.id for v in after.views}
 
 
 def test_an_unknown_object_is_named(tmp_path):

@@ -80,9 +80,24 @@ def test_faces_not_seen_stay_where_the_points_put_them():
     assert res.faces["-y"] == "points" and res.faces["top"] == "points" and res.faces["+y"] == "edge"
     lo_y = res.T_prior_snapped[1, 3] - res.dimensions_m[1] / 2
     hi_y = res.T_prior_snapped[1, 3] + res.dimensions_m[1] / 2
-    assert abs(lo_y - (-0.15)) < 0.003 and abs(hi_y - 0.15) < 0.006
+    # the edge is where the top's points stop, not a quantile of the whole top (which lies 2 % of
+    # the top's 30 cm, 6 mm, inside it)
+    assert abs(lo_y - (-0.15)) < 0.003 and abs(hi_y - 0.15) < 0.003, (lo_y, hi_y)
     top = res.T_prior_snapped[2, 3] + res.dimensions_m[2] / 2
     assert abs(top - 0.13) < 0.003 and abs(res.dimensions_m[2] - 0.28) < 0.004
+
+
+def test_a_face_not_seen_moves_in_to_where_the_top_ends():
+    # the person's far point put the unseen +y face 4 cm out (more than max_shift_m): the top's edge
+    # still decides it, up to max_edge_shrink_m inside the taught face; never more than
+    # max_edge_grow_m outside it
+    T_box = make_T(np.eye(3), [0.0, -0.02, -0.01])
+    pts = np.vstack([_face_points(TRUE_DIMS, T_box, faces=("top", "-y")), _floor(-0.15)])
+    res = snap_box(pts, [0.40, 0.34, 0.30])
+    hi_y = res.T_prior_snapped[1, 3] + res.dimensions_m[1] / 2
+    assert res.faces["+y"] == "edge" and abs(hi_y - 0.13) < 0.003, (res.faces, hi_y)
+    far = snap_box(pts, [0.40, 0.48, 0.30])      # the taught face 11 cm out: not this object's edge
+    assert far.faces["+y"] == "prior"
 
 
 def test_a_cylinder_keeps_its_bounding_cuboid():
@@ -148,3 +163,32 @@ def test_views_from_all_sides_fuse_into_the_true_box():
         assert np.mean(corner_errors(est, true)) < 0.004
     taught = apply_T(T_wo_taught, box_corners(np.eye(4), taught_dims))
     assert np.mean(corner_errors(taught, apply_T(T_wo_true, box_corners(np.eye(4), box.dimensions_m)))) > 0.01
+
+
+def test_a_round_shape_keeps_the_yaw_slam_gave_each_view():
+    """A cylinder's points fix its axis, not its yaw: each view's bounding cuboid turns back to the
+    yaw SLAM gave that view (its refined position stays), so a yaw the refinement took from a
+    neighbour does not turn the labels."""
+    r, hgt, centre = 0.12, 0.5, np.array([1.0, 0.5, 0.25])
+    a = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    A, Z = np.meshgrid(a, np.arange(-hgt / 2, hgt / 2, 0.005))
+    side = np.column_stack([r * np.cos(A.ravel()), r * np.sin(A.ravel()), Z.ravel()])
+    rr, aa = np.meshgrid(np.linspace(0, r, 25), a[::3])
+    top = np.column_stack([(rr * np.cos(aa)).ravel(), (rr * np.sin(aa)).ravel(), np.full(rr.size, hgt / 2)])
+    floor = _floor(-hgt / 2)
+    floor = floor[np.hypot(floor[:, 0], floor[:, 1]) > r]
+    world = np.vstack([side, top, floor]) + centre + RNG.normal(0, 0.002, (len(side) + len(top) + len(floor), 3))
+    views = []
+    for refined_yaw, slam_yaw in ((4.0, 1.0), (-6.0, 0.5), (9.0, -1.0)):
+        T_wo = make_T(rot_z(np.radians(refined_yaw)), centre)
+        T_slam = make_T(rot_z(np.radians(slam_yaw)), centre + [0.02, -0.01, 0.0])
+        views.append(ObjectView(world, np.eye(4), T_wo, (), T_slam))
+    fb = final_box(views, [0.25, 0.25, 0.51])
+    assert fb.snap.shape == "bounding" and fb.alignment is not None
+    assert np.allclose(fb.alignment.turns_deg, [-3.0, 6.5, -10.0], atol=1e-6), fb.alignment.turns_deg
+    for T_new, (_, slam_yaw) in zip(fb.T_world_object_per_view, ((4.0, 1.0), (-6.0, 0.5), (9.0, -1.0))):
+        assert abs(np.degrees(np.arctan2(T_new[1, 0], T_new[0, 0])) - slam_yaw) < 1e-6
+        assert np.allclose(T_new[:2, 3], centre[:2], atol=0.003)        # the axis where the points put it
+    # without the SLAM pose a view keeps its own yaw
+    bare = final_box([ObjectView(world, np.eye(4), make_T(rot_z(np.radians(4.0)), centre))], [0.25, 0.25, 0.51])
+    assert bare.alignment is not None and bare.alignment.turns_deg == [0.0]

@@ -53,7 +53,16 @@ def refit_session(session_dir: str | pathlib.Path, refine: bool, margin_m: npt.A
     if not final.view_ids:
         raise DatasetError(f"{session.path}: no view shows {taught.id} at a trusted pose; nothing to refit from")
     box = ObjectBox(final.T_world_object_for(taught.T_world_object), np.asarray(final.dimensions_m, float))
-    relabeled = relabel_session(session, boxes={taught.id: box}, refine=refine, margin_m=margin_m)
+    # the views whose points made the refit are labeled where the alignment put the box in each
+    # (their own labels' pose, moved by their offset); the others are refined again with the new box
+    placed = {}
+    for v in session.views:
+        entry = next((o for o in v.labels().get("objects", []) if o.get("id") == taught.id), None)
+        if v.id in final.T_object_final_per_view and entry is not None:
+            T_wo_view = np.asarray(v.T_world_camera, float) @ np.asarray(entry["T_camera_object"], float)
+            placed[v.id] = final.T_world_object_for(T_wo_view, v.id)
+    relabeled = relabel_session(session, boxes={taught.id: box}, refine=refine, margin_m=margin_m,
+                                placed=placed)
     details = relabeled.details.get(taught.id) or read_details(session, taught.id) or {"id": taught.id}
     details["final_refit"] = {
         "views": list(final.view_ids), "skipped": dict(final.skipped),
@@ -61,6 +70,7 @@ def refit_session(session_dir: str | pathlib.Path, refine: bool, margin_m: npt.A
         "dimensions_m": np.round(np.asarray(final.dimensions_m, float), 5).tolist(),
         "T_object_final": np.round(np.asarray(final.T_object_final, float), 6).tolist(),
         "snap": final.box.snap.to_json(), "outline": final.outline is not None,
+        "alignment": None if final.box.alignment is None else final.box.alignment.to_json(final.view_ids),
     }
     relabeled.details[taught.id] = details
     revision = write_relabeled(relabeled, REASON, lock_held=lock_held)

@@ -13,7 +13,7 @@ new box of every view, for a relabel of the session.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -43,10 +43,15 @@ class SessionFinalBox:
     skipped: dict[str, str]           # view id -> why its points were not used
     dimensions_m: np.ndarray
     T_object_final: np.ndarray
+    # view id -> the final box in the object frame of that view's label: T_object_final moved by
+    # the view's offset from the alignment (the views whose points made the refit)
+    T_object_final_per_view: dict[str, np.ndarray] = field(default_factory=dict)
 
-    def T_world_object_for(self, T_world_object_labeled: np.ndarray) -> np.ndarray:
-        """The final pose of a view labeled with ``T_world_object_labeled``."""
-        return np.asarray(T_world_object_labeled, float) @ self.T_object_final
+    def T_world_object_for(self, T_world_object_labeled: np.ndarray, view_id: str | None = None) -> np.ndarray:
+        """The final pose of a view labeled with ``T_world_object_labeled``: with ``view_id`` one
+        of ``view_ids``, moved by that view's own offset (the other views, and None: the common box)."""
+        T = self.T_object_final_per_view.get(view_id, self.T_object_final) if view_id else self.T_object_final
+        return np.asarray(T_world_object_labeled, float) @ T
 
 
 def _label_entry(labels: dict, object_id: str) -> dict | None:
@@ -98,11 +103,14 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
             skipped[v.id] = "box not in front of the camera"
             continue
         loose = tuple((float(u[0]), float(u[1])) for u in (rec or {}).get("weak_xy") or ())
-        views.append(ObjectView(pts, np.asarray(v.T_world_camera, float), T_wo, loose))
+        slam = (rec or {}).get("T_world_object_slam")
+        views.append(ObjectView(pts, np.asarray(v.T_world_camera, float), T_wo, loose,
+                                None if slam is None else np.asarray(slam, float)))
         ids.append(v.id)
         depths[v.id] = depth
     box = final_box(views, obj.dimensions_m, settings)
-    dims, T_final = box.dimensions_m, box.snap.T_prior_snapped
+    dims, T_final = box.dimensions_m, box.T_prior_final
+    per_view = dict(zip(ids, box.T_prior_final_per_view))
     fit: OutlineFit | None = None
     by_id = {v.id: v for v in session.views}
     outline_views = []
@@ -110,10 +118,11 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
         bgr = cv2.imread(str(by_id[vid].color_path), cv2.IMREAD_COLOR)
         if bgr is None:
             continue
-        T_cb = invert_T(ov.T_world_camera) @ ov.T_world_object @ T_final
+        T_cb = invert_T(ov.T_world_camera) @ ov.T_world_object @ per_view[vid]
         outline_views.append(OutlineView(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depths[vid], session.camera, T_cb))
     if outline_views:
         fit = fit_to_outlines(outline_views, dims, outline)
         if not fit.reason:
             dims, T_final = fit.dimensions_m, T_final @ fit.T_box_fitted
-    return SessionFinalBox(object_id, ids, box, fit, skipped, np.asarray(dims, float), T_final)
+            per_view = {vid: T @ fit.T_box_fitted for vid, T in per_view.items()}
+    return SessionFinalBox(object_id, ids, box, fit, skipped, np.asarray(dims, float), T_final, per_view)

@@ -167,17 +167,20 @@ def _with_box(obj: LabeledObject, box: ObjectBox | None) -> LabeledObject:
 
 def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = None,
                     boxes: Mapping[str, ObjectBox] | None = None, views: Collection[str] | None = None,
-                    refine: bool = True, margin_m: npt.ArrayLike = (0.03, 0.03, 0.02)) -> Relabeled:
+                    refine: bool = True, margin_m: npt.ArrayLike = (0.03, 0.03, 0.02),
+                    placed: Mapping[str, np.ndarray] | None = None) -> Relabeled:
     """The session's labels from new view poses (``poses``: view id -> ``T_world_camera``) and new
     boxes (``boxes``: object id -> :class:`ObjectBox`); a view or object not named keeps its own.
     Only the ``views`` given (default: all) are labeled again, in the session's order, with the
     session's taught object (``Session.taught``; refined as at the labeling spot on the first of
-    them; none in a scan of known objects) and the others as known objects. Nothing is written
+    them; none in a scan of known objects) and the others as known objects. ``placed``: view id ->
+    the taught object's ``T_world_object`` in that view, found already (the final refit's
+    alignment): those views label it there (:meth:`ViewLabeler.label`). Nothing is written
     (:func:`write_relabeled` does that)."""
     from labelbot.service.dataset.preview import draw_preview
     from labelbot.service.dataset.view_labeler import ViewLabeler
 
-    poses, boxes = dict(poses or {}), dict(boxes or {})
+    poses, boxes, placed = dict(poses or {}), dict(boxes or {}), dict(placed or {})
     ids = {o.id for o in session.objects}
     for oid in boxes:
         if oid not in ids:
@@ -195,7 +198,7 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
         T_wc = np.asarray(poses.get(view.id, view.T_world_camera), float)
         frame = load_frame(session, view)
         old = view.labels()
-        labels, rec = labeler.label(frame, T_wc, taught, others)
+        labels, rec = labeler.label(frame, T_wc, taught, others, placed.get(view.id))
         method = old.get("mask_method") if old.get("instances") else None
         instances = None
         if method:           # the view had masks: made again for the new boxes, with the same method
@@ -221,6 +224,8 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
         record = None
         if rec is not None:
             record = dict(rec.to_json(), T_world_camera=np.round(T_wc, 6).tolist())
+            if view.id in placed:   # labeled where the alignment put it, not where this record says
+                record["placed_T_world_object"] = np.round(np.asarray(placed[view.id], float), 6).tolist()
         out.append(RelabeledView(view, T_wc, new, files, _moves(old, new), record))
     index = copy.deepcopy(session.index)
     new_pose = {v.view.id: v.T_world_camera for v in out}

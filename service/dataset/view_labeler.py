@@ -38,10 +38,16 @@ class ViewLabeler:
         self._known: dict[str, ObjectRefiner] = {}
 
     def label(self, frame: RGBDFrame, T_world_camera: np.ndarray, obj: LabeledObject | None,
-              others: Sequence[LabeledObject] = ()) -> tuple[ViewLabels, ViewRefinement | None]:
+              others: Sequence[LabeledObject] = (), placed_pose: np.ndarray | None = None
+              ) -> tuple[ViewLabels, ViewRefinement | None]:
         """The labels of the next view of the session and the taught object's refinement record
         (None with refinement off, or with no taught object: a scan of known objects). A failed
-        refinement keeps the box's own (SLAM) pose."""
+        refinement keeps the box's own (SLAM) pose. ``placed_pose``: the taught object's
+        ``T_world_object`` in this view, found already (the final refit's alignment of the views):
+        the view is labeled there; the refinement still runs, for its record and for what it
+        carries to the next view."""
+        import dataclasses
+
         from labelbot.service.dataset.labeling import label_known, label_view
         refinement = None
         if self.refine and obj is not None:
@@ -50,6 +56,10 @@ class ViewLabeler:
                 self._refiner, obj, refinement = refine_for_view(self._refiner, obj, frame, T_world_camera)
             except Exception:  # noqa: BLE001 - a failed refinement falls back to the SLAM pose
                 log.exception("refinement failed; using the SLAM pose")
+        if placed_pose is not None and obj is not None:
+            from labelbot.service.geometry.cuboid import Cuboid
+            obj = dataclasses.replace(obj, cuboid_world=Cuboid(obj.dimensions_m, np.asarray(placed_pose, float),
+                                                               obj.method))
         if not others and obj is not None:
             return label_view([obj], frame, T_world_camera, margin_m=self.margin_m), refinement
         placed = []

@@ -55,7 +55,9 @@ class SnapSettings:
     extent_quantile: float = 0.01     # the bounding cuboid's robust extent (not round, not a box)
     circle_tolerance_m: float = 0.008  # a round shape's side points within this of its circle
     edge_quantile: float = 0.02       # the neighbouring faces' edge where a side is not seen
+    edge_band_m: float = 0.04         # ... taken again over the points this near it (see _edge)
     max_edge_grow_m: float = 0.02     # ... which lies at most this far outside the taught face
+    max_edge_shrink_m: float = 0.05   # ... or this far inside it
     loose_cos: float = 0.7            # a view not fixed along u gives no face whose normal is this close to u
     voxel_m: float = 0.004
     normal_radius_m: float = 0.015
@@ -105,6 +107,19 @@ def _support_height(points: np.ndarray, half: np.ndarray, s: SnapSettings) -> fl
     band = np.abs(points[:, 2] + half[2]) <= s.support_band_m
     z = points[outside & ring & band, 2]
     return float(np.median(z)) if len(z) >= s.min_face_points else None
+
+
+def _edge(outward_m: np.ndarray, s: SnapSettings) -> float:
+    """Where the points of a face stop along one of its directions (``outward_m``: their positions
+    along it, m). A quantile over the whole face lies ``edge_quantile`` of the face's width inside
+    its edge (1.2 cm on a 60 cm table top); taken again over the points within ``edge_band_m`` of
+    that first estimate, it lies the same fraction of the band inside (under a millimetre), and the
+    few stray points beyond the edge still do not decide it."""
+    first = float(np.quantile(outward_m, 1 - s.edge_quantile))
+    band = outward_m[outward_m >= first - s.edge_band_m]
+    if len(band) < s.min_face_points:
+        return first
+    return float(np.quantile(band, 1 - s.edge_quantile))
 
 
 def _circle(points: np.ndarray, normals: np.ndarray, half: np.ndarray, s: SnapSettings) -> np.ndarray | None:
@@ -238,11 +253,13 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
         nxt = (top_wide | across) & (sign * q[:, axis] > 0) & (sign * (q[:, axis] - taught) <= s.max_shift_m) \
             & face_ok_pts[:, axis]
         if nxt.sum() >= s.min_face_points:
-            edge = float(sign * np.quantile(sign * q[nxt, axis], 1 - s.edge_quantile))
+            edge = sign * _edge(sign * q[nxt, axis], s)
             # an edge is where the points stop: on a dark or grazing face that can be well past
-            # the face, so it may not grow the box by more than max_edge_grow_m
+            # the face, so it may not grow the box by more than max_edge_grow_m; inside the taught
+            # face it is where the object's own top and sides end (the taught face can be a few
+            # centimetres out where the person's far point was), up to max_edge_shrink_m
             edge = sign * min(sign * edge, sign * taught + s.max_edge_grow_m)
-            if abs(edge - taught) <= s.max_shift_m:
+            if sign * (edge - taught) >= -s.max_edge_shrink_m:
                 lo_hi[axis, (sign + 1) // 2], faces[key] = edge, "edge"
                 continue
         faces[key] = "prior"
@@ -266,6 +283,8 @@ class ObjectView:
     # horizontal world directions the view's pose is not fixed along (the refinement's ``weak_xy``):
     # its points place no side face whose normal is close to one of them
     loose_xy: tuple[tuple[float, float], ...] = ()
+    # the box pose SLAM alone gave this view (the refinement record's ``T_world_object_slam``), if known
+    T_world_object_slam: np.ndarray | None = None
 
 
 def fuse_views(views: Sequence[ObjectView], loose_cos: float = SnapSettings.loose_cos) -> tuple[np.ndarray, np.ndarray]:
@@ -290,24 +309,220 @@ def fuse_views(views: Sequence[ObjectView], loose_cos: float = SnapSettings.loos
 
 
 @dataclass
+class Alignment:
+    """The views aligned to one box (:func:`align_views`): ``T_snapped_aligned`` is the aligned box
+    frame in the snapped one; ``offsets_m[v]`` is where view v's points put that box (the snapped
+    frame's axes, m): view v is labeled with the box moved by it. ``observations`` per view: the
+    faces and edges it saw; ``reason`` is set when nothing was aligned (every offset zero)."""
+
+    dimensions_m: np.ndarray
+    T_snapped_aligned: np.ndarray
+    offsets_m: list[np.ndarray]
+    observations: list[int]
+    reason: str = ""
+    # a round shape: each view's turn about the box's axis back to the yaw SLAM gave it (deg)
+    turns_deg: list[float] = field(default_factory=list)
+
+    def to_json(self, view_ids: Sequence[str]) -> dict[str, Any]:
+        return {"dimensions_m": np.round(self.dimensions_m, 5).tolist(),
+                "T_snapped_aligned": np.round(self.T_snapped_aligned, 6).tolist(),
+                "offsets_m": {v: np.round(o, 5).tolist() for v, o in zip(view_ids, self.offsets_m)},
+                "observations": dict(zip(view_ids, self.observations)), "reason": self.reason,
+                "turns_deg": dict(zip(view_ids, np.round(self.turns_deg, 3).tolist()))}
+
+
+# how much a face seen in a view counts against an edge (where a neighbouring face ends) and
+# against the gauge (the views' mean offset is zero: the views' poses are right on average) and the
+# pull of each offset to zero (an offset no face fixes stays zero)
+_FACE_W, _EDGE_W, _GAUGE_W, _OFFSET_W, _PRIOR_W = 1.0, 0.5, 10.0, 0.05, 0.05
+_ALIGN_MIN_POINTS = 25
+_ALIGN_FACE_COS = 0.9
+_ALIGN_OUTLIER_M = 0.015
+_ALIGN_HUBER_M = 0.004
+_ALIGN_MAX_OFFSET_M = 0.03
+
+
+def _view_observations(q: np.ndarray, ok: np.ndarray, half: np.ndarray, s: SnapSettings
+                       ) -> list[tuple[int, int, float, float]]:
+    """The faces one view sees, in the snapped box frame (box centred at the origin, half sizes
+    ``half``): ``(axis, end, position_m, weight)``, end 0 the low face, 1 the high one."""
+    out: list[tuple[int, int, float, float]] = []
+    ax, ay = np.abs(q[:, 0]), np.abs(q[:, 1])
+    # the bottom: the support around the footprint
+    ring = ((ax > half[0] + 0.01) | (ay > half[1] + 0.01)) & (ax <= half[0] + s.support_ring_m) \
+        & (ay <= half[1] + s.support_ring_m) & (np.abs(q[:, 2] + half[2]) <= s.support_band_m)
+    if ring.sum() >= _ALIGN_MIN_POINTS:
+        out.append((2, 0, float(np.median(q[ring, 2])), _FACE_W))
+    cand = (ax <= half[0] + s.margin_m) & (ay <= half[1] + s.margin_m) \
+        & (q[:, 2] > -half[2] + s.support_cut_m) & (q[:, 2] <= half[2] + s.margin_m)
+    if cand.sum() < _ALIGN_MIN_POINTS:
+        return out
+    pts, n = _normals(q[cand], s)
+    if len(pts) < _ALIGN_MIN_POINTS:
+        return out
+    okp = np.tile(ok[0] if len(ok) else np.ones(2, bool), (len(pts), 1))   # one view: one flag pair
+    inner = (np.abs(pts[:, 0]) <= half[0]) & (np.abs(pts[:, 1]) <= half[1])
+    up = inner & (n[:, 2] > s.normal_cos) & (np.abs(pts[:, 2] - half[2]) <= s.max_shift_m)
+    if up.sum() >= _ALIGN_MIN_POINTS:
+        out.append((2, 1, float(np.median(pts[up, 2])), _FACE_W))
+    # side points below the top's rim: a rim seen at a grazing angle is a line of points whose
+    # normals are any direction across it
+    side = (np.abs(n[:, 2]) < 0.3) & (pts[:, 2] < half[2] - s.support_cut_m)
+    top_wide = (n[:, 2] > s.normal_cos) & (np.abs(pts[:, 2] - half[2]) <= s.support_cut_m) \
+        & (np.abs(pts[:, 0]) <= half[0] + s.max_shift_m) & (np.abs(pts[:, 1]) <= half[1] + s.max_shift_m)
+    for axis, sign in SIDES:
+        other = 1 - axis
+        face = sign * half[axis]
+        on = side & (sign * n[:, axis] > _ALIGN_FACE_COS) & (np.abs(pts[:, other]) <= half[other]) \
+            & (np.abs(pts[:, axis] - face) <= s.max_shift_m) & okp[:, axis]
+        # a face seen across at least half its width (not the blurred normals at a corner of
+        # the face next to it, seen at a grazing angle)
+        if on.sum() >= _ALIGN_MIN_POINTS and np.ptp(np.quantile(pts[on, other], [0.05, 0.95])) >= half[other]:
+            out.append((axis, (sign + 1) // 2, float(np.median(pts[on, axis])), _FACE_W))
+            continue
+        across = side & (np.abs(n[:, other]) > s.normal_cos) \
+            & (np.abs(np.abs(pts[:, other]) - half[other]) <= s.max_shift_m)
+        nxt = (top_wide | across) & (sign * pts[:, axis] > 0) & (sign * (pts[:, axis] - face) <= s.max_shift_m) \
+            & okp[:, axis]
+        if _EDGE_W > 0 and nxt.sum() >= _ALIGN_MIN_POINTS:
+            edge = sign * _edge(sign * pts[nxt, axis], s)
+            if abs(edge - face) <= s.max_shift_m:
+                out.append((axis, (sign + 1) // 2, edge, _EDGE_W))
+    return out
+
+
+def _solve_axis(obs: list[tuple[int, int, float, float]], n_views: int, prior: tuple[float, float]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Faces (lo, hi) and view offsets along one axis from ``(view, end, position, weight)``: a
+    view sees face ``end`` at its position plus its offset. Least squares with the views' offsets
+    summing to zero, each pulled weakly to zero and the faces to ``prior``; reweighted (Huber,
+    ``_ALIGN_HUBER_M``) so that a few stray observations do not pull it, and without those more
+    than ``_ALIGN_OUTLIER_M`` off at the end."""
+    n = 2 + n_views
+    A = np.zeros((len(obs), n))
+    b = np.array([pos for _, _, pos, _ in obs], float)
+    w0 = np.array([w for _, _, _, w in obs], float)
+    for i, (v, end, _, _) in enumerate(obs):
+        A[i, end], A[i, 2 + v] = 1.0, 1.0
+    fixed_A = [np.r_[np.zeros(2), np.full(n_views, _GAUGE_W)]]
+    fixed_b = [0.0]
+    for v in range(n_views):
+        r = np.zeros(n)
+        r[2 + v] = _OFFSET_W
+        fixed_A.append(r)
+        fixed_b.append(0.0)
+    for end in range(2):
+        r = np.zeros(n)
+        r[end] = _PRIOR_W
+        fixed_A.append(r)
+        fixed_b.append(_PRIOR_W * prior[end])
+    w = w0.copy()
+    x = np.r_[np.asarray(prior, float), np.zeros(n_views)]
+    for it in range(8):
+        sw = np.sqrt(w)
+        x = np.linalg.lstsq(np.vstack([A * sw[:, None], np.asarray(fixed_A)]),
+                            np.r_[b * sw, np.asarray(fixed_b)], rcond=None)[0]
+        r = np.abs(b - A @ x)
+        if it == 7:
+            break
+        w = w0 * np.minimum(1.0, _ALIGN_HUBER_M / np.maximum(r, 1e-9))
+        if it == 6:
+            w = np.where(r <= _ALIGN_OUTLIER_M, w, 0.0)
+    return x[:2], np.clip(x[2:], -_ALIGN_MAX_OFFSET_M, _ALIGN_MAX_OFFSET_M)
+
+
+def align_views(views: Sequence[ObjectView], snap: SnapResult, settings: SnapSettings | None = None) -> Alignment:
+    """Align the views to the snapped box and to each other: each view's own points say where
+    the faces it sees are (in the frame of its own label); one least-squares fit per axis gives the
+    box's faces and each view's offset (the rest of its pose error after the refinement), the
+    views' offsets summing to zero. A view's offset along an axis is fixed by the faces it sees
+    across that axis, or by where the faces along it end (the far edge of the top); an offset
+    nothing fixes stays zero. Only an upright box is aligned (a round or irregular shape keeps
+    every offset zero)."""
+    s = settings or SnapSettings()
+    zero = [np.zeros(3) for _ in views]
+    half = np.asarray(snap.dimensions_m, float) / 2.0
+    if snap.shape == "bounding" and all(snap.faces.get(k) == "circle" for k in ("+x", "-x", "+y", "-y")):
+        return _round_turns(views, snap)
+    if snap.shape != "box" or len(views) < 2:
+        why = "not an upright box" if snap.shape != "box" else "fewer than two views"
+        return Alignment(np.asarray(snap.dimensions_m, float), np.eye(4), zero, [0] * len(views), why)
+    T_snapped_prior = invert_T(snap.T_prior_snapped)
+    per_axis: list[list[tuple[int, int, float, float]]] = [[], [], []]
+    counts = []
+    for i, v in enumerate(views):
+        pts, ok = fuse_views([v], s.loose_cos)
+        obs = _view_observations(apply_T(T_snapped_prior, pts), ok, half, s)
+        counts.append(len(obs))
+        for axis, end, pos, w in obs:
+            per_axis[axis].append((i, end, pos, w))
+    # the height is not aligned: the support under every view fixes it already, and the top of a
+    # shape that is not a box (a handle) is seen by few views
+    lo_hi = np.array([[-half[0], half[0]], [-half[1], half[1]], [-half[2], half[2]]])
+    offsets = np.zeros((len(views), 3))
+    for axis in range(2):
+        lo_hi[axis], offsets[:, axis] = _solve_axis(per_axis[axis], len(views), (-half[axis], half[axis]))
+    dims = lo_hi[:, 1] - lo_hi[:, 0]
+    if np.any(dims <= 0.005) or np.any(np.abs(dims - 2.0 * half) > s.max_shift_m):
+        return Alignment(2.0 * half, np.eye(4), zero, counts, f"implausible aligned size {dims.round(4).tolist()}")
+    return Alignment(dims, make_T(np.eye(3), lo_hi.mean(axis=1)), [o for o in offsets], counts)
+
+
+def _round_turns(views: Sequence[ObjectView], snap: SnapResult) -> Alignment:
+    """A round shape (a cylinder): its own points fix where its axis is but not its yaw, so the
+    yaw the refinement gave a view came from whatever else was near (a neighbour's face) and was
+    measured worse than SLAM's (the helium container: 3.4-3.8 deg median against SLAM's ~1.5); its
+    bounding cuboid turns back about its axis to the yaw SLAM gave the view (its position stays
+    the refined one). A view with no SLAM pose keeps its own."""
+    turns = []
+    for v in views:
+        if v.T_world_object_slam is None:
+            turns.append(0.0)
+            continue
+        R = nearest_rotation(np.asarray(v.T_world_object, float)[:3, :3]).T \
+            @ nearest_rotation(np.asarray(v.T_world_object_slam, float)[:3, :3])
+        turns.append(math.degrees(math.atan2(R[1, 0], R[0, 0])))
+    return Alignment(np.asarray(snap.dimensions_m, float), np.eye(4), [np.zeros(3) for _ in views],
+                     [0] * len(views), "", turns)
+
+
+@dataclass
 class FinalBox:
     """The box refit from all views: its dimensions, its pose in the taught object frame, and
     the pose every input view should be labeled with (``T_world_object`` of the view times
-    ``T_prior_snapped``)."""
+    ``T_prior_final_per_view`` of it: the refit box moved by the view's offset from the alignment)."""
 
     snap: SnapResult
     T_world_object_per_view: list[np.ndarray]
+    alignment: Alignment | None = None
+    T_prior_final_per_view: list[np.ndarray] = field(default_factory=list)
 
     @property
     def dimensions_m(self) -> np.ndarray:
-        return self.snap.dimensions_m
+        return self.snap.dimensions_m if self.alignment is None or self.alignment.reason \
+            else self.alignment.dimensions_m
+
+    @property
+    def T_prior_final(self) -> np.ndarray:
+        """The refit box in the taught object frame, for a view with no offset of its own."""
+        if self.alignment is None or self.alignment.reason:
+            return self.snap.T_prior_snapped
+        return self.snap.T_prior_snapped @ self.alignment.T_snapped_aligned
 
 
 def final_box(views: Sequence[ObjectView], dimensions_m: npt.ArrayLike,
-              settings: SnapSettings | None = None) -> FinalBox:
+              settings: SnapSettings | None = None, align: bool = True) -> FinalBox:
     """Refit the taught box once from the points of every view (the far sides seen too); a side
-    face takes no points from a view whose pose is not fixed along its normal."""
+    face takes no points from a view whose pose is not fixed along its normal. ``align``: then
+    align the views to the box and each other (:func:`align_views`)."""
     s = settings or SnapSettings()
     points, face_ok = fuse_views(views, s.loose_cos)
     snap = snap_box(points, dimensions_m, s, face_ok)
-    return FinalBox(snap, [np.asarray(v.T_world_object, float) @ snap.T_prior_snapped for v in views])
+    alignment = align_views(views, snap, s) if align and snap.shape != "prior" else None
+    if alignment is None or alignment.reason:
+        per = [snap.T_prior_snapped for _ in views]
+    else:
+        turns = alignment.turns_deg or [0.0] * len(views)
+        per = [snap.T_prior_snapped @ make_T(rot_z(math.radians(t)), alignment.T_snapped_aligned[:3, 3] + o)
+               for o, t in zip(alignment.offsets_m, turns)]
+    return FinalBox(snap, [np.asarray(v.T_world_object, float) @ T for v, T in zip(views, per)], alignment, per)

@@ -5,7 +5,9 @@ as a bridge delivers RTAB-Map's optimized path). Each message is handed to one b
 (only the newest waits; an older one not yet started is dropped): for every session under the
 dataset root whose views the trajectory covers, it computes the corrected poses, and when one of
 them moves a view's camera by more than ``[relabel] min_move_m`` or turns it by more than
-``min_turn_deg`` it relabels the session (refinement as ``[geometry] refine``) as a new revision.
+``min_turn_deg`` it relabels the session (refinement as ``[geometry] refine``) as a new revision;
+a teaching session is then refit from its relabeled views as at the scan's end (``[geometry]
+final_refit``: the box and each view's alignment, another revision).
 A session a writer has open (its ``.lock`` held: the running scan) is skipped and taken up with
 the next trajectory, so the running session is never blocked or touched.
 
@@ -42,13 +44,15 @@ class LiveRelabelSettings:
     min_turn_deg: float = 0.5
     refine: bool = True
     margin_m: tuple[float, ...] = (0.03, 0.03, 0.02)
+    final_refit: bool = True        # with refine: a relabeled teaching session is refit again (a revision)
 
 
 def settings_for(cfg: Config, service: ServiceSettings) -> LiveRelabelSettings:
     """From ``[relabel]`` and the service's settings (camera mount, dataset root, refinement, margins)."""
     r = cfg.relabel
     return LiveRelabelSettings(pathlib.Path(service.dataset_root), np.asarray(service.T_camerabase_camera, float),
-                               r.frame, r.min_move_m, r.min_turn_deg, service.refine, tuple(service.margin_m))
+                               r.frame, r.min_move_m, r.min_turn_deg, service.refine, tuple(service.margin_m),
+                               service.final_refit)
 
 
 @dataclass
@@ -191,6 +195,17 @@ class LiveRelabel:
         span = traj.span_ns or (0, 0)
         rev = write_relabeled(relabeled, f"live: corrected trajectory ({len(traj)} poses, "
                                          f"{span[0] / 1e9:.3f}..{span[1] / 1e9:.3f} s, frame {s.frame})")
+        refit = ""
+        if s.refine and s.final_refit and session.taught is not None:
+            # the views were refined again from their new poses: the box refit and the views aligned
+            # once more, as at the scan's end (its own revision; a failure leaves the relabel)
+            from labelbot.service.dataset.final_refit import refit_session
+            try:
+                result = refit_session(folder, s.refine, s.margin_m)
+                if result is not None:
+                    refit = f"; refit as revision {result.revision.number}"
+            except DatasetError as exc:
+                refit = f"; not refit: {exc}"
         return SessionOutcome(folder.name, True, f"relabeled as revision {rev.number}: views moved up to "
-                              f"{moved * 100:.1f} cm, {turned:.2f} deg; {len(fix.outside)} outside",
+                              f"{moved * 100:.1f} cm, {turned:.2f} deg; {len(fix.outside)} outside{refit}",
                               rev.number, moved, turned, fix.outside)
