@@ -169,8 +169,12 @@ def _view_metrics(T_wc_est, T_wo_est, dims_est, T_wc_true, T_wo_true, dims_true,
     est = apply_T(invert_T(T_wc_est) @ T_wo_est, unit * np.asarray(dims_est))
     true = apply_T(invert_T(T_wc_true) @ T_wo_true, unit * np.asarray(dims_true))
     pe, pt = project_box(est, camera), project_box(true, camera)
+    from scipy.optimize import linear_sum_assignment
+    rows, cols = linear_sum_assignment(np.linalg.norm(est[:, None, :] - true[None, :, :], axis=2))
     return {"corner_error_m": float(np.mean(corner_errors(est, true))), "iou_3d": float(iou_3d(est, true)),
-            "iou_2d": float(iou_2d(pe.box_2d_px, pt.box_2d_px))}
+            "iou_2d": float(iou_2d(pe.box_2d_px, pt.box_2d_px)),
+            # mean |error| of the matched corners per camera axis (x right, y down, z along the view)
+            "corner_axes_m": np.mean(np.abs(est[rows] - true[cols]), axis=0).tolist()}
 
 
 def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
@@ -357,6 +361,10 @@ def target_rows(label: str, rs: list[dict]) -> str:
     on_dim = max((max(r["dimension_error_by_method_m"]["default"]) for r in rs), default=np.nan)
     fu = [max(r["dimension_error_fused_m"]) for r in rs if r.get("dimension_error_fused_m")]
     fu_dim = max(fu) if fu else np.nan
+    # the refit box's corners per camera axis: median over each run's later views, the worst run
+    per_run = [np.median([x["fused"]["corner_axes_m"] for x in _later(r) if "corner_axes_m" in x.get("fused", {})],
+                         axis=0) for r in rs if any("corner_axes_m" in x.get("fused", {}) for x in _later(r))]
+    cx = " / ".join(f"{100 * a:.2f}" for a in np.max(per_run, axis=0)) if per_run else "-"
 
     def mark(x: float, limit: float, above: bool = False) -> str:
         ok = x >= limit if above else x <= limit
@@ -367,7 +375,7 @@ def target_rows(label: str, rs: list[dict]) -> str:
             f"{mark(_med(v, 'fused', 'corner_error_m', 100), 100 * TARGETS['corner_m'])} | "
             f"{_med(v, 'on', 'iou_2d'):.3f} / {mark(_med(v, 'fused', 'iou_2d'), TARGETS['iou_2d'], True)} | "
             f"{_med(v, 'on', 'iou_3d'):.3f} / {_med(v, 'fused', 'iou_3d'):.3f} | "
-            f"{sum(r.get('fused_views') or 0 for r in rs)}/{sum(len(r['views']) for r in rs)} |")
+            f"{sum(r.get('fused_views') or 0 for r in rs)}/{sum(len(r['views']) for r in rs)} | {cx} |")
 
 
 def tables(results: list[dict]) -> str:
@@ -463,9 +471,12 @@ def tables(results: list[dict]) -> str:
               "mean |error| per camera axis x / y / z against the intended corner (worst run; target ≤ 0.75 cm) "
               "and, in brackets where the session's truth has it, against the point the simulated finger "
               "touched (the estimator's share, the person's own placement error taken out). Dimension error: the "
-              "worst of |ΔL|, |ΔW|, |ΔH| over the runs. Views: used in the refit / saved.", "",
-              "| runs | pointing x / y / z cm | dim err cm | corner cm | 2D IoU | 3D IoU | views |",
-              "|---|---|---|---|---|---|---|"]
+              "worst of |ΔL|, |ΔW|, |ΔH| over the runs. Views: used in the refit / saved. Refit corners: the "
+              "relabeled box's corners, mean |error| per camera axis x / y / z (median over the later views, "
+              "worst run): where the labels' corners are, which the six pointed points no longer decide.", "",
+              "| runs | pointing x / y / z cm | dim err cm | corner cm | 2D IoU | 3D IoU | views | refit corners "
+              "x / y / z cm |",
+              "|---|---|---|---|---|---|---|---|"]
         ws_f = [r for r in fused_runs if r["spec"]["group"] == "workspace"]
         if ws_f:
             L.append(target_rows(f"paper_workspace, {len(ws_f)} seed(s)", ws_f))

@@ -18,7 +18,10 @@ and gets its bounding cuboid: the square around the circle through its side poin
 one (a neighbour's flat face against it does not), else the robust extent of its points.
 
 :func:`fuse_views` carries the object's points of several views into the object frame (each view
-with the box pose it was labeled with), so :func:`final_box` refits once from all sides.
+with the box pose it was labeled with), so :func:`final_box` refits once from all sides; then
+:func:`align_views` reads each view's points again against the refit box: the faces and edges a
+view sees give its own offset (what the per-view refinement left of its pose error), fitted for all
+views at once, and each view is labeled with the box moved by it.
 
 Frames: world = the SLAM map (z up), camera optical, object (box centre, z up); ``T_a_b`` maps
 points of b into a (docs/conventions.md). Units: metres, degrees.
@@ -344,15 +347,11 @@ _ALIGN_MAX_OFFSET_M = 0.03
 
 def _view_observations(q: np.ndarray, ok: np.ndarray, half: np.ndarray, s: SnapSettings
                        ) -> list[tuple[int, int, float, float]]:
-    """The faces one view sees, in the snapped box frame (box centred at the origin, half sizes
-    ``half``): ``(axis, end, position_m, weight)``, end 0 the low face, 1 the high one."""
+    """The side faces one view sees, in the snapped box frame (box centred at the origin, half
+    sizes ``half``): ``(axis, end, position_m, weight)``, axis 0 / 1 (x / y), end 0 the low face,
+    1 the high one."""
     out: list[tuple[int, int, float, float]] = []
     ax, ay = np.abs(q[:, 0]), np.abs(q[:, 1])
-    # the bottom: the support around the footprint
-    ring = ((ax > half[0] + 0.01) | (ay > half[1] + 0.01)) & (ax <= half[0] + s.support_ring_m) \
-        & (ay <= half[1] + s.support_ring_m) & (np.abs(q[:, 2] + half[2]) <= s.support_band_m)
-    if ring.sum() >= _ALIGN_MIN_POINTS:
-        out.append((2, 0, float(np.median(q[ring, 2])), _FACE_W))
     cand = (ax <= half[0] + s.margin_m) & (ay <= half[1] + s.margin_m) \
         & (q[:, 2] > -half[2] + s.support_cut_m) & (q[:, 2] <= half[2] + s.margin_m)
     if cand.sum() < _ALIGN_MIN_POINTS:
@@ -361,10 +360,6 @@ def _view_observations(q: np.ndarray, ok: np.ndarray, half: np.ndarray, s: SnapS
     if len(pts) < _ALIGN_MIN_POINTS:
         return out
     okp = np.tile(ok[0] if len(ok) else np.ones(2, bool), (len(pts), 1))   # one view: one flag pair
-    inner = (np.abs(pts[:, 0]) <= half[0]) & (np.abs(pts[:, 1]) <= half[1])
-    up = inner & (n[:, 2] > s.normal_cos) & (np.abs(pts[:, 2] - half[2]) <= s.max_shift_m)
-    if up.sum() >= _ALIGN_MIN_POINTS:
-        out.append((2, 1, float(np.median(pts[up, 2])), _FACE_W))
     # side points below the top's rim: a rim seen at a grazing angle is a line of points whose
     # normals are any direction across it
     side = (np.abs(n[:, 2]) < 0.3) & (pts[:, 2] < half[2] - s.support_cut_m)
@@ -384,7 +379,7 @@ def _view_observations(q: np.ndarray, ok: np.ndarray, half: np.ndarray, s: SnapS
             & (np.abs(np.abs(pts[:, other]) - half[other]) <= s.max_shift_m)
         nxt = (top_wide | across) & (sign * pts[:, axis] > 0) & (sign * (pts[:, axis] - face) <= s.max_shift_m) \
             & okp[:, axis]
-        if _EDGE_W > 0 and nxt.sum() >= _ALIGN_MIN_POINTS:
+        if nxt.sum() >= _ALIGN_MIN_POINTS:
             edge = sign * _edge(sign * pts[nxt, axis], s)
             if abs(edge - face) <= s.max_shift_m:
                 out.append((axis, (sign + 1) // 2, edge, _EDGE_W))
@@ -437,8 +432,9 @@ def align_views(views: Sequence[ObjectView], snap: SnapResult, settings: SnapSet
     box's faces and each view's offset (the rest of its pose error after the refinement), the
     views' offsets summing to zero. A view's offset along an axis is fixed by the faces it sees
     across that axis, or by where the faces along it end (the far edge of the top); an offset
-    nothing fixes stays zero. Only an upright box is aligned (a round or irregular shape keeps
-    every offset zero)."""
+    nothing fixes stays zero. The height is not aligned (the support under every view fixes it).
+    Only an upright box is moved; a round shape is turned instead (:func:`_round_turns`); an
+    irregular one (its bounding extents) is left as the snap gave it."""
     s = settings or SnapSettings()
     zero = [np.zeros(3) for _ in views]
     half = np.asarray(snap.dimensions_m, float) / 2.0
@@ -448,7 +444,7 @@ def align_views(views: Sequence[ObjectView], snap: SnapResult, settings: SnapSet
         why = "not an upright box" if snap.shape != "box" else "fewer than two views"
         return Alignment(np.asarray(snap.dimensions_m, float), np.eye(4), zero, [0] * len(views), why)
     T_snapped_prior = invert_T(snap.T_prior_snapped)
-    per_axis: list[list[tuple[int, int, float, float]]] = [[], [], []]
+    per_axis: list[list[tuple[int, int, float, float]]] = [[], []]
     counts = []
     for i, v in enumerate(views):
         pts, ok = fuse_views([v], s.loose_cos)
@@ -490,7 +486,8 @@ def _round_turns(views: Sequence[ObjectView], snap: SnapResult) -> Alignment:
 class FinalBox:
     """The box refit from all views: its dimensions, its pose in the taught object frame, and
     the pose every input view should be labeled with (``T_world_object`` of the view times
-    ``T_prior_final_per_view`` of it: the refit box moved by the view's offset from the alignment)."""
+    ``T_prior_final_per_view`` of it: the refit box moved by the view's offset from the alignment,
+    or turned by its turn for a round shape)."""
 
     snap: SnapResult
     T_world_object_per_view: list[np.ndarray]
