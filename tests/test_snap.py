@@ -192,3 +192,13 @@ def test_a_round_shape_keeps_the_yaw_slam_gave_each_view():
     # without the SLAM pose a view keeps its own yaw
     bare = final_box([ObjectView(world, np.eye(4), make_T(rot_z(np.radians(4.0)), centre))], [0.25, 0.25, 0.51])
     assert bare.alignment is not None and bare.alignment.turns_deg == [0.0]
+
+
+def test_a_box_seen_through_noisy_depth_is_still_a_box():
+    # depth noise this large (about 3x the simulated Kinect's at 2 m) spreads the side normals so
+    # that their 4θ resultant falls to ~0.4; a cylinder's is under 0.1 (test above: "bounding")
+    T_box = make_T(rot_z(np.radians(3.0)), [0.0, 0.0, 0.0])
+    pts = np.vstack([_face_points(TRUE_DIMS, T_box, noise=0.007), _floor(-0.14, noise=0.007)])
+    res = snap_box(pts, TRUE_DIMS + [0.01, -0.01, 0.0])
+    assert res.shape == "box", res
+    assert np.allclose(res.dimensions_m[:2], TRUE_DIMS[:2], atol=0.006), res.dimensions_m

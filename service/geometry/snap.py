@@ -54,7 +54,7 @@ class SnapSettings:
     normal_cos: float = 0.8           # a point belongs to a face when its normal is this close to it
     min_face_points: int = 50
     min_points: int = 60
-    box_resultant: float = 0.6        # side normals at least this aligned (4θ resultant) make a box
+    box_resultant: float = 0.3        # side normals at least this aligned (4θ resultant) make a box
     extent_quantile: float = 0.01     # the bounding cuboid's robust extent (not round, not a box)
     circle_tolerance_m: float = 0.008  # a round shape's side points within this of its circle
     edge_quantile: float = 0.02       # the neighbouring faces' edge where a side is not seen
