@@ -255,6 +255,31 @@ def test_live_relabel_from_a_path_over_zenoh(session, tmp_path):
     json.loads((folder / "dataset.json").read_text())
 
 
+def test_a_live_relabel_with_refinement_refits_the_taught_box_again(session):
+    """With refinement and [geometry] final_refit on, a teaching session relabeled from a corrected
+    trajectory is refit from its relabeled views (the box and each view's alignment, as at the scan's
+    end) as a second revision; --undo of that gives back the relabel's labels."""
+    from labelbot.service.dataset.trajectory import Trajectory
+    from labelbot.service.runtime.live_relabel import LiveRelabel, LiveRelabelSettings
+    folder, truth = session
+    traj = Trajectory.from_poses(STAMPS, [T @ invert_T(T_CB_C) for T in _true_poses()])
+    outcome = LiveRelabel(None, LiveRelabelSettings(folder.parent, T_CB_C)).relabel_one(folder, traj)
+    assert outcome is not None and outcome.relabeled and outcome.revision == 1
+    assert "; refit as revision 2" in outcome.why, outcome.why
+    revs = list_revisions(folder)
+    assert [r.number for r in revs] == [1, 2] and revs[1].reason.startswith("final refit")
+    details = json.loads((folder / "objects" / f"{load_session(folder).objects[0].id}.json").read_text())
+    assert details["final_refit"]["alignment"] is not None
+    for view, T in zip(load_session(folder).views, _true_poses()[1:]):
+        corners = np.asarray(view.labels()["objects"][0]["corners_camera_m"], float)
+        assert float(np.mean(np.linalg.norm(corners - _true_corners(truth, T), axis=1))) < 0.01
+    # without final_refit: the relabel alone
+    undo_last(folder)
+    undo_last(folder)
+    plain = LiveRelabel(None, LiveRelabelSettings(folder.parent, T_CB_C, final_refit=False)).relabel_one(folder, traj)
+    assert plain is not None and "refit" not in plain.why and len(list_revisions(folder)) == 1
+
+
 def test_demo_relabels_with_the_sims_true_trajectory(tmp_path):
     """tiny at half resolution, paper SLAM error, refinement off, a corrected trajectory without
     residual error (= the true one): the live relabel brings every label to the truth's projection up

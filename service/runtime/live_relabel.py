@@ -204,7 +204,8 @@ class LiveRelabel:
                 result = refit_session(folder, s.refine, s.margin_m)
                 if result is not None:
                     refit = f"; refit as revision {result.revision.number}"
-            except DatasetError as exc:
+            except Exception as exc:  # noqa: BLE001 - the relabel stands, as the writer's refit failure leaves the scan's
+                log.exception("the refit of %s after the corrected trajectory failed", folder.name)
                 refit = f"; not refit: {exc}"
         return SessionOutcome(folder.name, True, f"relabeled as revision {rev.number}: views moved up to "
                               f"{moved * 100:.1f} cm, {turned:.2f} deg; {len(fix.outside)} outside{refit}",
