@@ -6,7 +6,7 @@ import pytest
 
 from labelbot.service.geometry.cuboid import Cuboid
 from labelbot.service.geometry.lens import project_points
-from labelbot.service.geometry.projection import EDGES, project_box, visibility
+from labelbot.service.geometry.projection import EDGES, box_2d_in_front, project_box, visibility
 from labelbot.wire.spatial import make_T, rot_y
 from labelbot.wire.types import CameraIntrinsics
 
@@ -121,3 +121,25 @@ def test_visibility_half_occluded_and_half_outside():
 
 def test_visibility_box_behind_camera():
     assert visibility(box([0, 0, -3.0]), wall(4.0), PINHOLE) == 0.0
+
+
+@pytest.mark.parametrize("intr", [PINHOLE, KINECT, BARREL], ids=["pinhole", "kinect", "barrel"])
+def test_the_fast_2d_box_of_a_box_in_front_is_project_boxs(intr):
+    """box_2d_in_front (the outline fit's cost function) gives project_box's box_2d_px exactly for
+    boxes wholly in front of the camera, partly outside the image or not, and None where
+    project_box has no box or a corner is nearer than near_m."""
+    rng = np.random.default_rng(3)
+    compared = 0
+    for _ in range(400):
+        c = box([rng.uniform(-2.5, 2.5), rng.uniform(-1.5, 1.5), rng.uniform(0.2, 4.0)],
+                dims=tuple(rng.uniform(0.03, 1.2, 3)), yaw=rng.uniform(-3.0, 3.0)).corners()
+        fast = box_2d_in_front(c, intr)
+        if np.any(c[:, 2] < 0.1):
+            assert fast is None
+            continue
+        slow = project_box(c, intr).box_2d_px
+        assert (fast is None) == (slow is None)
+        if slow is not None:
+            assert fast == slow
+            compared += 1
+    assert compared > 100

@@ -140,6 +140,32 @@ def project_box(corners_cam: np.ndarray, intr: CameraIntrinsics, near_m: float =
                          in_front, edges_px)
 
 
+def box_2d_in_front(corners_cam: np.ndarray, intr: CameraIntrinsics, near_m: float = 0.1,
+                    samples_per_edge: int = 8) -> list[float] | None:
+    """``project_box(corners_cam, intr).box_2d_px`` for a box whose corners are all at z ≥ near_m
+    (no edge is clipped and the camera is not inside it), in one projection of the 12 edges'
+    samples: the same points, so the same box. None when a corner is nearer, or the box is outside
+    the image. For loops that project one box many times (the outline fit's cost function)."""
+    c = np.asarray(corners_cam, dtype=np.float64)
+    if c.shape != (8, 3) or not np.all(np.isfinite(c)) or np.any(c[:, 2] < near_m):
+        return None
+    t = np.linspace(0.0, 1.0, max(2, int(samples_per_edge)))[None, :, None]
+    i, j = _EDGE_I, _EDGE_J
+    pts = (c[i][:, None, :] + t * (c[j] - c[i])[:, None, :]).reshape(-1, 3)
+    px = _project_clamped(pts, intr)
+    bx0, by0 = px.min(axis=0)
+    bx1, by1 = px.max(axis=0)
+    x0, y0, x1, y1 = -0.5, -0.5, intr.width - 0.5, intr.height - 0.5
+    cx0, cy0, cx1, cy1 = max(bx0, x0), max(by0, y0), min(bx1, x1), min(by1, y1)
+    if cx1 <= cx0 or cy1 <= cy0:
+        return None
+    return [float(cx0), float(cy0), float(cx1), float(cy1)]
+
+
+_EDGE_I = np.array([e[0] for e in EDGES])
+_EDGE_J = np.array([e[1] for e in EDGES])
+
+
 def _face_samples(corners: np.ndarray, samples: int) -> np.ndarray:
     """Surface points ``(M, 3)`` on the camera-facing faces, about ``samples`` in all, spread by area."""
     centre = corners.mean(axis=0)

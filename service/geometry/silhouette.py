@@ -25,7 +25,7 @@ import numpy.typing as npt
 
 from labelbot.service.geometry.cuboid import box_corners
 from labelbot.service.geometry.evaluation import iou_2d
-from labelbot.service.geometry.projection import project_box
+from labelbot.service.geometry.projection import box_2d_in_front
 from labelbot.wire.spatial import apply_T, invert_T, make_T
 from labelbot.wire.types import CameraIntrinsics
 
@@ -74,7 +74,7 @@ def _box_2d(T_camera_box: np.ndarray, dims: np.ndarray, intr: CameraIntrinsics) 
     corners = box_corners(T_camera_box, dims)
     if np.any(corners[:, 2] <= 0.1):
         return None
-    return project_box(corners, intr).box_2d_px
+    return box_2d_in_front(corners, intr)
 
 
 def colour_outline(view: OutlineView, dimensions_m: npt.ArrayLike,
