@@ -61,9 +61,22 @@ def check_options(kind: str, driver: str, options) -> None:
     for key in sorted(required - set(options)):
         raise ConfigError(f"[{kind}.options] {key}: driver {driver!r} needs this option")
     for key, value in sorted(options.items()):
-        wanted = _option_type(known[key])
+        ann = _annotation(known[key])
+        choices = _choices(ann)
+        if choices is not None:
+            if not any(type(value) is type(c) and value == c for c in choices):
+                raise ConfigError(f"[{kind}.options] {key}: must be one of {', '.join(map(repr, choices))}, "
+                                  f"got {value!r}")
+            continue
+        wanted = _option_type(ann)
         if wanted is not None and not _matches(value, wanted):
             raise ConfigError(f"[{kind}.options] {key}: must be {wanted}, got {value!r}")
+
+
+def _annotation(p: inspect.Parameter) -> str:
+    """An option's annotation as the source spells it (``from __future__ import annotations``), or its
+    default's type name."""
+    return str(p.annotation) if p.annotation is not p.empty else type(p.default).__name__
 
 
 def _choices(ann: str) -> tuple | None:
@@ -77,11 +90,7 @@ def _choices(ann: str) -> tuple | None:
     return tuple(values)
 
 
-def _option_type(p: inspect.Parameter) -> str | None:
-    ann = str(p.annotation) if p.annotation is not p.empty else type(p.default).__name__
-    choices = _choices(ann)
-    if choices is not None:
-        return "one of " + ", ".join(map(repr, choices))
+def _option_type(ann: str) -> str | None:
     if "bool" in ann:
         return "true or false"
     if "float" in ann:
@@ -96,8 +105,6 @@ def _option_type(p: inspect.Parameter) -> str | None:
 def _matches(value: Any, wanted: str) -> bool:
     if value is None or (wanted != "true or false" and isinstance(value, bool)):
         return False
-    if wanted.startswith("one of "):
-        return any(type(value) is type(c) and value == c for c in ast.literal_eval(f"({wanted[7:]},)"))
     return {"true or false": isinstance(value, bool), "a number": isinstance(value, (int, float)),
             "an integer": isinstance(value, int), "a string": isinstance(value, str)}[wanted]
 

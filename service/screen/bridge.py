@@ -276,13 +276,10 @@ class ScreenBridge:
             self.encoder.push(r.payload, jpeg=True)
 
     def _on_preview(self, r: Received) -> None:
-        m = msg._deserialize(r.payload, msg.COMPRESSED_IMAGE)
-        if "jpeg" not in m.format:
-            raise msg.MessageError(f"preview format {m.format!r} is not jpeg")
-        jpeg = bytes(np.asarray(m.data, np.uint8))
+        stamp_ns, _frame_id, jpeg = msg.jpeg_from_cdr(r.payload)
         w, h = msg.jpeg_size(jpeg)
         self.preview_seq += 1
-        self.preview = Frame("preview", self.preview_seq, msg.stamp_ns_of(m.header), w, h, jpeg)
+        self.preview = Frame("preview", self.preview_seq, stamp_ns, w, h, jpeg)
         self.changed("preview")
 
     # --- the page's model ------------------------------------------------------------------------
