@@ -55,14 +55,8 @@ def refit_session(session_dir: str | pathlib.Path, refine: bool, margin_m: npt.A
     box = ObjectBox(final.T_world_object_for(taught.T_world_object), np.asarray(final.dimensions_m, float))
     # the views whose points made the refit are labeled where the alignment put the box in each
     # (their own labels' pose, moved by their offset); the others are refined again with the new box
-    placed = {}
-    for v in session.views:
-        entry = next((o for o in v.labels().get("objects", []) if o.get("id") == taught.id), None)
-        if v.id in final.T_object_final_per_view and entry is not None:
-            T_wo_view = np.asarray(v.T_world_camera, float) @ np.asarray(entry["T_camera_object"], float)
-            placed[v.id] = final.T_world_object_for(T_wo_view, v.id)
     relabeled = relabel_session(session, boxes={taught.id: box}, refine=refine, margin_m=margin_m,
-                                placed=placed)
+                                placed=final.final_poses())
     details = relabeled.details.get(taught.id) or read_details(session, taught.id) or {"id": taught.id}
     details["final_refit"] = {
         "views": list(final.view_ids), "skipped": dict(final.skipped),

@@ -46,6 +46,13 @@ class SessionFinalBox:
     # view id -> the final box in the object frame of that view's label: T_object_final moved by
     # the view's offset from the alignment (the views whose points made the refit)
     T_object_final_per_view: dict[str, np.ndarray] = field(default_factory=dict)
+    # view id -> the pose that view was labeled with (the same views)
+    T_world_object_labeled: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def final_poses(self) -> dict[str, np.ndarray]:
+        """View id -> the final box's ``T_world_object`` in that view, for the views whose points
+        made the refit: its labeled pose moved by its own offset."""
+        return {vid: self.T_world_object_for(T, vid) for vid, T in self.T_world_object_labeled.items()}
 
     def T_world_object_for(self, T_world_object_labeled: np.ndarray, view_id: str | None = None) -> np.ndarray:
         """The final pose of a view labeled with ``T_world_object_labeled``: with ``view_id`` one
@@ -125,4 +132,5 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
         if not fit.reason:
             dims, T_final = fit.dimensions_m, T_final @ fit.T_box_fitted
             per_view = {vid: T @ fit.T_box_fitted for vid, T in per_view.items()}
-    return SessionFinalBox(object_id, ids, box, fit, skipped, np.asarray(dims, float), T_final, per_view)
+    labeled = {vid: ov.T_world_object for vid, ov in zip(ids, views)}
+    return SessionFinalBox(object_id, ids, box, fit, skipped, np.asarray(dims, float), T_final, per_view, labeled)
