@@ -508,14 +508,14 @@ class FinalBox:
 
 
 def final_box(views: Sequence[ObjectView], dimensions_m: npt.ArrayLike,
-              settings: SnapSettings | None = None, align: bool = True) -> FinalBox:
+              settings: SnapSettings | None = None) -> FinalBox:
     """Refit the taught box once from the points of every view (the far sides seen too); a side
-    face takes no points from a view whose pose is not fixed along its normal. ``align``: then
-    align the views to the box and each other (:func:`align_views`)."""
+    face takes no points from a view whose pose is not fixed along its normal; then align the
+    views to the box and each other (:func:`align_views`)."""
     s = settings or SnapSettings()
     points, face_ok = fuse_views(views, s.loose_cos)
     snap = snap_box(points, dimensions_m, s, face_ok)
-    alignment = align_views(views, snap, s) if align and snap.shape != "prior" else None
+    alignment = align_views(views, snap, s) if snap.shape != "prior" else None
     if alignment is None or alignment.reason:
         per = [snap.T_prior_snapped for _ in views]
     else:
