@@ -161,6 +161,15 @@ def _late_joiner_gets_the_cached_state(peer) -> None:
         got.append((time.monotonic(), att, ros_msgs.string_from_cdr(sample.payload.to_bytes())))
         arrived.set()
     key = f"42/labelbot/state/{rz.dds_type_name('std_msgs/msg/String')}/*"
+    # the publisher's token is there before its first sample (the subscription then got the
+    # service's first state live, published after it: 2 of 4 runs): wait for a sample with a plain
+    # subscriber (no history; the state is sent at least once a second), so the one below is late
+    first = threading.Event()
+    plain = peer.session.declare_subscriber(key, lambda _sample: first.set())
+    try:
+        assert first.wait(30), "the service published no state"
+    finally:
+        plain.undeclare()
     joined_ns, joined = time.time_ns(), time.monotonic()
     sub = zext.declare_advanced_subscriber(peer.session, key, on_sample, subscriber_detection=True,
                                            history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
