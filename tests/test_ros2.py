@@ -162,7 +162,7 @@ def _late_joiner_gets_the_cached_state(peer) -> None:
         arrived.set()
     key = f"42/labelbot/state/{rz.dds_type_name('std_msgs/msg/String')}/*"
     # the publisher's token is there before its first sample (the subscription then got the
-    # service's first state live, published after it: 2 of 4 runs): wait for a sample with a plain
+    # service's first state live, published after it: 3 of 7 runs): wait for a sample with a plain
     # subscriber (no history; the state is sent at least once a second), so the one below is late
     first = threading.Event()
     plain = peer.session.declare_subscriber(key, lambda _sample: first.set())
