@@ -181,8 +181,8 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
     """Runs one demo session and measures it (in its own process)."""
     import logging
     logging.disable(logging.WARNING)
+    from labelbot.service.adapters import node as app
     from labelbot.service.demo.run import run_demo
-    from labelbot.service.runtime import node as app
     original = app.settings_from_config
 
     def with_refine(cfg, stops=None):

@@ -165,8 +165,8 @@ def in_view_table(scene: str, speeds: list[tuple[float, float]]) -> str:
     session after another as the demo does (every 0.05 s of simulated time)."""
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
-    from labelbot.service.runtime.capture import in_view
-    from labelbot.service.runtime.config import ScanConfig
+    from labelbot.service.config.loader import ScanConfig
+    from labelbot.service.core.capture import in_view
     from labelbot.wire.types import BaseGoal
     sc = Scene.load(scene, {"camera": {"resolution_scale": 0.5}})
     objects = {o.name: o for o in sc.object_truths()}
@@ -204,7 +204,7 @@ def blur_table(scene: str, half: bool) -> str:
     from labelbot.drivers.sim.render import exposure_flow_px
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
-    from labelbot.service.runtime.capture import sharpness
+    from labelbot.service.core.capture import sharpness
     from labelbot.wire.types import BaseGoal
     overrides = {"camera": {"resolution_scale": 0.5}} if half else {}
     sc = Scene.load(scene, overrides)
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         print(views_table(args.views))
         return 0
     if args.in_view:
-        from labelbot.service.runtime.config import ScanConfig
+        from labelbot.service.config.loader import ScanConfig
         scan = ScanConfig()
         for scene in args.scenes:
             print(in_view_table(scene, [(0.15, scan.capture_yaw_rate_degps),

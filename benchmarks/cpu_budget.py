@@ -279,7 +279,7 @@ def state_camera(frames: dict, follower: DialogFollower, fps: float, decode: Cou
 def camera_process(config: str, frames_path: str, fps: float = FPS, color: str = "jpeg") -> int:
     """The camera driver's process: publishes the state camera's frames as ``labelbot driver camera`` does."""
     from labelbot.drivers.zenoh_io import publish_driver
-    from labelbot.service.runtime.config import load_config
+    from labelbot.service.config.loader import load_config
     from labelbot.wire.bus import Bus, service_endpoints
 
     cfg = load_config(config)
@@ -304,10 +304,10 @@ def inproc_service(config: str, frames_path: str, wav: str, fps: float, latency_
     """
     from labelbot.drivers.interfaces import HandTracker, Speech
     from labelbot.drivers.zenoh_io import ZenohSpeech
-    from labelbot.service.runtime.config import load_config
-    from labelbot.service.runtime.drivers import build_driver, build_drivers
-    from labelbot.service.runtime.logs import setup_logging
-    from labelbot.service.runtime.node import ServiceNode
+    from labelbot.service.adapters.driver_factory import build_driver, build_drivers
+    from labelbot.service.adapters.logs import setup_logging
+    from labelbot.service.adapters.node import ServiceNode
+    from labelbot.service.config.loader import load_config
     from labelbot.wire.bus import Bus
 
     setup_logging("info")
@@ -490,8 +490,8 @@ class World:
 
 def run_session(mode: str, idle_s: float, stops: int, frames_path: pathlib.Path, wav: pathlib.Path,
                 tmp: pathlib.Path, fps: float = FPS, color: str = "jpeg") -> dict:
-    from labelbot.service.runtime.config import load_config
-    from labelbot.service.runtime.remote import ControlClient
+    from labelbot.service.adapters.remote import ControlClient
+    from labelbot.service.config.loader import load_config
     from labelbot.wire.bus import Bus
 
     run_dir = tmp / f"gate_{mode}"

@@ -71,7 +71,7 @@ def stages(frames, hands, intr, points_m, boxes) -> None:
     import cv2
     from foxglove.messages import Timestamp
 
-    from labelbot.service.runtime.foxglove_live import cloud_bytes, image_annotations
+    from labelbot.service.adapters.foxglove_live import cloud_bytes, image_annotations
     from labelbot.wire import messages as msg
 
     payload = msg.rgbd_to_cdr(frames[0])[0]
@@ -121,8 +121,8 @@ def client(port: int, seconds: float) -> None:
 
 
 def served(frames, hands, seconds: float, with_client: bool) -> dict:
-    from labelbot.service.runtime.config import parse_config
-    from labelbot.service.runtime.foxglove_live import FoxgloveLive
+    from labelbot.service.adapters.foxglove_live import FoxgloveLive
+    from labelbot.service.config.loader import parse_config
     from labelbot.wire import messages as msg
     from labelbot.wire.bus import Bus, free_port
     from labelbot.wire.types import HandsObservation

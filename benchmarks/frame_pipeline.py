@@ -341,7 +341,7 @@ class LoopCamera(Camera):
 def camera_process(cfg_path: str, seconds: float, source: str) -> int:
     """Role of the camera publisher child process: publish ``seconds`` of 30 fps frames, print the count."""
     from labelbot.drivers.zenoh_io import publish_driver
-    from labelbot.service.runtime.config import load_config
+    from labelbot.service.config.loader import load_config
     from labelbot.wire.bus import Bus, service_endpoints
 
     cfg = load_config(cfg_path)
@@ -362,7 +362,7 @@ def bench_zenoh(source: str, seconds: float, split: bool = False) -> dict:
     import psutil
 
     from labelbot.drivers.zenoh_io import ZenohHands
-    from labelbot.service.runtime.config import load_config
+    from labelbot.service.config.loader import load_config
     from labelbot.wire.bus import Bus, free_port
 
     frames = photo_frames() if source == "photo" else sim_frames()

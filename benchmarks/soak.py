@@ -51,10 +51,10 @@ def main() -> int:
 
     import logging
 
+    from labelbot.service.adapters.logs import setup_logging
     from labelbot.service.dataset import session as session_mod
     from labelbot.service.dataset.session import load_session
     from labelbot.service.demo.run import DemoError, run_demo
-    from labelbot.service.runtime.logs import setup_logging
 
     setup_logging("error")
     logging.getLogger("labelbot").setLevel(logging.ERROR)

@@ -67,7 +67,7 @@ if [ -n "$config" ]; then
   [ -f "$etc/labelbot.toml" ] && cp -p "$etc/labelbot.toml" "$etc/labelbot.toml.bak" && say "kept the old config as $etc/labelbot.toml.bak"
   install -m 644 "$config" "$etc/labelbot.toml"
 elif [ ! -f "$etc/labelbot.toml" ]; then
-  sed 's|^root = .*|root = "/var/lib/labelbot/datasets"|' "$src/service/runtime/default_config.toml" > "$etc/labelbot.toml"
+  sed 's|^root = .*|root = "/var/lib/labelbot/datasets"|' "$src/service/config/default_config.toml" > "$etc/labelbot.toml"
   chmod 644 "$etc/labelbot.toml"
 fi
 [ -f "$etc/environment" ] || install -m 600 /dev/null "$etc/environment"  # AZURE_SPEECH_KEY=... (Azure speech)

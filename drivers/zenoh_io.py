@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from labelbot.drivers.base import HaltDetector
 from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.interfaces import Base, Camera, Driver, DriverError, HandTracker, Sink, Slam, Speech
+from labelbot.drivers.mobile_base import HaltDetector
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.types import (

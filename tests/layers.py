@@ -24,13 +24,18 @@ PARTS = (
     "labelbot.drivers",
     "labelbot.service.geometry",
     "labelbot.service.dataset",
-    "labelbot.service.runtime",
+    "labelbot.service.config",
+    "labelbot.service.core",
+    "labelbot.service.adapters",
+    "labelbot.service.replay",
     "labelbot.service.demo",
     "labelbot.service.screen",
     "labelbot.service.commands",
     "labelbot.service",
 )
 
+_BELOW_THE_SERVICE = {"labelbot.wire", "labelbot.dialogs", "labelbot.drivers"}
+_LIBRARIES = {"labelbot.service.geometry", "labelbot.service.dataset"}
 # part -> the parts it may import (besides itself). Third-party imports are free except in dialogs.
 ALLOWED = {
     "labelbot.wire": set(),
@@ -39,19 +44,24 @@ ALLOWED = {
     "labelbot.drivers.sim": {"labelbot.wire", "labelbot.drivers"},
     "labelbot.service.geometry": {"labelbot.wire"},
     "labelbot.service.dataset": {"labelbot.wire", "labelbot.service.geometry"},
-    "labelbot.service.runtime": {"labelbot.wire", "labelbot.dialogs", "labelbot.drivers",
-                                 "labelbot.service.geometry", "labelbot.service.dataset"},
-    "labelbot.service.demo": {"labelbot.wire", "labelbot.dialogs", "labelbot.drivers", "labelbot.drivers.sim",
-                              "labelbot.service.geometry", "labelbot.service.dataset",
-                              "labelbot.service.runtime"},
+    # every setting's declaration and validation: below the core and the adapters that read it
+    "labelbot.service.config": {"labelbot.wire", "labelbot.dialogs"},
+    # the labeling core never imports an adapter
+    "labelbot.service.core": _BELOW_THE_SERVICE | _LIBRARIES | {"labelbot.service.config"},
+    # the adapters connect the core to the outside (bus node, remote control, ROS 2, Foxglove, recorder, ...)
+    "labelbot.service.adapters": _BELOW_THE_SERVICE | _LIBRARIES | {"labelbot.service.config",
+                                                                    "labelbot.service.core"},
+    # composition roots: the replay of a bag and the simulated world around the real service
+    "labelbot.service.replay": _BELOW_THE_SERVICE | _LIBRARIES | {"labelbot.service.config", "labelbot.service.core",
+                                                                  "labelbot.service.adapters"},
+    "labelbot.service.demo": _BELOW_THE_SERVICE | _LIBRARIES | {"labelbot.drivers.sim", "labelbot.service.config",
+                                                                "labelbot.service.core", "labelbot.service.adapters"},
     # the robot's screen: a process of its own beside the service, on the bus like the drivers
-    "labelbot.service.screen": {"labelbot.wire", "labelbot.dialogs", "labelbot.drivers",
-                                "labelbot.service.geometry", "labelbot.service.dataset",
-                                "labelbot.service.runtime"},
-    "labelbot.service.commands": {"labelbot.wire", "labelbot.dialogs", "labelbot.drivers",
-                                  "labelbot.service.geometry", "labelbot.service.dataset",
-                                  "labelbot.service.runtime", "labelbot.service.demo", "labelbot.service.screen",
-                                  "labelbot.service"},
+    "labelbot.service.screen": _BELOW_THE_SERVICE | _LIBRARIES | {"labelbot.service.config",
+                                                                  "labelbot.service.adapters"},
+    "labelbot.service.commands": _BELOW_THE_SERVICE | _LIBRARIES | {
+        "labelbot.service.config", "labelbot.service.core", "labelbot.service.adapters", "labelbot.service.replay",
+        "labelbot.service.demo", "labelbot.service.screen", "labelbot.service"},
     "labelbot.service": {"labelbot.service.commands"},   # cli.py: the entry point
 }
 # dialogs/ is pure: no I/O, so no third-party package but these

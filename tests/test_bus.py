@@ -11,10 +11,10 @@ import uuid
 import numpy as np
 import pytest
 
-from labelbot.drivers.base import HaltDetector
 from labelbot.drivers.interfaces import Base, Camera, Driver, Slam, Speech
+from labelbot.drivers.mobile_base import HaltDetector
 from labelbot.drivers.zenoh_io import ZenohBase, ZenohCamera, ZenohHands, ZenohSlam, ZenohSpeech, publish_driver
-from labelbot.service.runtime.config import parse_config
+from labelbot.service.config.loader import parse_config
 from labelbot.wire import messages as m
 from labelbot.wire.bus import Bus, QueryTimeout, free_port, zenoh_config
 from labelbot.wire.types import (

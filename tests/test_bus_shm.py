@@ -17,7 +17,7 @@ import uuid
 import numpy as np
 import pytest
 
-from labelbot.service.runtime.config import ConfigError, load_config, parse_config
+from labelbot.service.config.loader import ConfigError, load_config, parse_config
 from labelbot.wire.bus import SHM_MIN_LOCKABLE, Bus, free_port, shared_memory_usable, zenoh_config
 
 WAIT_S = 30.0
@@ -57,7 +57,7 @@ def process(role: str, cfg, zenoh_keys: dict, lock_kib: int | None = None) -> su
         logging.basicConfig(level=logging.INFO)
         sys.path.insert(0, {str(TESTS)!r})
         from test_bus_shm import frame, FRAMES
-        from labelbot.service.runtime.config import parse_config
+        from labelbot.service.config.loader import parse_config
         from labelbot.wire.bus import Bus
         cfg = parse_config({{"robot": {{"name": {cfg.robot.name!r}}},
                              "zenoh": {{"port": {cfg.zenoh.port}, **{zenoh_keys!r}}}}})

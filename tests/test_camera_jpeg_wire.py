@@ -17,9 +17,9 @@ from test_camera_k4a import jpeg_capture, make_fake_pyk4a
 
 from labelbot.drivers.camera_k4a import AzureKinectCamera
 from labelbot.drivers.zenoh_io import ZenohCamera, publish_driver, publish_hands
-from labelbot.service.runtime.config import parse_config
-from labelbot.service.runtime.foxglove_live import LiveInputs
-from labelbot.service.runtime.recorder import Recorder, topics
+from labelbot.service.adapters.foxglove_live import LiveInputs
+from labelbot.service.adapters.recorder import Recorder, topics
+from labelbot.service.config.loader import parse_config
 from labelbot.service.screen.bridge import FrameEncoder
 from labelbot.wire import messages as m
 from labelbot.wire.bus import Bus, free_port

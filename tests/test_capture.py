@@ -1,16 +1,16 @@
-"""Continuous capture: the moving-frame policy (service/runtime/capture.py), the goal's speed limits on
+"""Continuous capture: the moving-frame policy (service/core/capture.py), the goal's speed limits on
 the wire and in the simulated base, and the simulator's motion blur."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from labelbot.drivers.sim.base import SimBaseModel
+from labelbot.drivers.sim.mobile_base import SimBaseModel
 from labelbot.drivers.sim.render import exposure_flow_px, motion_blur
 from labelbot.drivers.sim.scene import RobotSpec, Scene, SceneError
-from labelbot.service.runtime.capture import ContinuousCapture, capture_targets, in_view, sharpness, visible_fraction
-from labelbot.service.runtime.config import ConfigError, ScanConfig, parse_config
-from labelbot.service.runtime.settings import capture_settings
+from labelbot.service.config.loader import ConfigError, ScanConfig, parse_config
+from labelbot.service.core.capture import ContinuousCapture, capture_targets, in_view, sharpness, visible_fraction
+from labelbot.service.core.settings import capture_settings
 from labelbot.wire import messages as msg
 from labelbot.wire.spatial import R_CAMERABASE_OPTICAL, make_T, rot_z
 from labelbot.wire.types import BaseGoal, BaseState, CameraIntrinsics, RGBDFrame, SlamPose

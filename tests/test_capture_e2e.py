@@ -8,10 +8,10 @@ import json
 
 import numpy as np
 
+from labelbot.service.config.loader import ScanConfig
+from labelbot.service.core.capture import SPEED_ALLOWANCE
 from labelbot.service.dataset.session import load_session
 from labelbot.service.demo.run import run_demo
-from labelbot.service.runtime.capture import SPEED_ALLOWANCE
-from labelbot.service.runtime.config import ScanConfig
 
 HALF = {"camera": {"resolution_scale": 0.5}}
 SCAN = ScanConfig()

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from labelbot.service.runtime.config import DEFAULT_CONFIG_FILE, Config, ConfigError, load_config, parse_config
+from labelbot.service.config.loader import DEFAULT_CONFIG_FILE, Config, ConfigError, load_config, parse_config
 
 
 def write(tmp_path, text: str):
@@ -181,7 +181,7 @@ def test_missing_file(tmp_path):
         load_config(tmp_path / "nope.toml")
 
 
-# --- driver options and what a driver needs (labelbot.service.runtime.drivers) ------------------
+# --- driver options and what a driver needs (labelbot.service.adapters.driver_factory) ------------------
 
 @pytest.mark.parametrize("options, message", [
     ({"path": "rec"}, "[camera.options] path: unknown option of driver 'replay'; its options are folder, rate_hz"),
@@ -191,7 +191,7 @@ def test_missing_file(tmp_path):
     ({"folder": "rec", "rate_hz": -1.0}, "[camera.options] of driver 'replay': rate_hz must be positive"),
 ])
 def test_camera_options_are_checked_naming_the_key(options, message):
-    from labelbot.service.runtime.drivers import build_driver
+    from labelbot.service.adapters.driver_factory import build_driver
     cfg = parse_config({"camera": {"driver": "replay", "options": options}})
     with pytest.raises(ConfigError) as err:
         build_driver("camera", cfg)
@@ -199,7 +199,7 @@ def test_camera_options_are_checked_naming_the_key(options, message):
 
 
 def test_replay_options_from_the_documented_keys(data_dir):
-    from labelbot.service.runtime.drivers import build_driver, check_config
+    from labelbot.service.adapters.driver_factory import build_driver, check_config
     cfg = parse_config({"camera": {"driver": "replay", "options": {
         "folder": str(data_dir / "rgbd_slambook2"), "rate_hz": 10.0, "loop": True, "restamp": True}},
         "speech": {"driver": "typed"}})
@@ -211,7 +211,7 @@ def test_replay_options_from_the_documented_keys(data_dir):
 def test_default_camera_needs_no_extra_and_k4a_says_what_it_needs():
     import importlib.util
 
-    from labelbot.service.runtime.drivers import check_config
+    from labelbot.service.adapters.driver_factory import check_config
     assert load_config(None).camera.driver == "zenoh"
     check_config(parse_config({"speech": {"driver": "typed"}}))
     if importlib.util.find_spec("pyk4a") is None:

@@ -1,4 +1,4 @@
-"""Config defaults have one source, the dataclasses of labelbot.service.runtime.config: the packaged
+"""Config defaults have one source, the dataclasses of labelbot.service.config.loader: the packaged
 TOML lists every key with that default, and the service's settings default to what the config gives."""
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import tomllib
 
 import numpy as np
 
-from labelbot.service.runtime import config as c
-from labelbot.service.runtime.node import settings_from_config
-from labelbot.service.runtime.service import ServiceSettings
+from labelbot.service.adapters.node import settings_from_config
+from labelbot.service.config import loader as c
+from labelbot.service.core.labeling_service import ServiceSettings
 
 TEXT = c.DEFAULT_CONFIG_FILE.read_text()
 

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from handmodel import synthetic_hand
 
 from labelbot.dialogs.confirm import ConfirmGate
 from labelbot.dialogs.gestures import GestureResult, classify
-from labelbot.dialogs.handmodel import synthetic_hand
 
 FPS = 30.0
 

@@ -35,10 +35,10 @@ import tomllib
 
 import numpy as np
 import pytest
+from handmodel import synthetic_hand
 
 from labelbot.dialogs import events as ev
 from labelbot.dialogs.config import DialogConfig
-from labelbot.dialogs.handmodel import synthetic_hand
 from labelbot.dialogs.machine import Dialog
 
 SCRIPTS = sorted((pathlib.Path(__file__).parent / "dialog_scripts").glob("*.toml"))

@@ -9,7 +9,7 @@ import threading
 import uuid
 
 from labelbot.drivers.zenoh_io import ZenohSpeech
-from labelbot.service.runtime.config import load_config
+from labelbot.service.config.loader import load_config
 from labelbot.wire.bus import Bus, free_port
 
 WAIT_S = 20.0

@@ -254,8 +254,8 @@ def test_an_in_process_tracker_shows_its_hands_on_the_image(data_dir):
     import numpy as np
 
     from labelbot.drivers.hands import MediaPipeHandTracker
-    from labelbot.service.runtime.foxglove_live import LiveInputs, image_annotations, tap_in_process
-    from labelbot.service.runtime.taps import TappedTracker
+    from labelbot.service.adapters.foxglove_live import LiveInputs, image_annotations, tap_in_process
+    from labelbot.service.adapters.taps import TappedTracker
     from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
     rgb = cv2.imread(str(data_dir / "hand_gestures" / "two_hands_palm_and_fist.jpg"))[:, :, ::-1].copy()
@@ -294,7 +294,7 @@ def test_an_in_process_tracker_shows_its_hands_on_the_image(data_dir):
 def test_live_inputs_pair_an_image_with_its_hands_and_never_stall():
     import numpy as np
 
-    from labelbot.service.runtime.foxglove_live import HAND_WAIT_S, LiveInputs
+    from labelbot.service.adapters.foxglove_live import HAND_WAIT_S, LiveInputs
     from labelbot.wire.types import CameraIntrinsics, HandsObservation, RGBDFrame
 
     intr = CameraIntrinsics.from_pinhole(4, 4, 3.0, 3.0, 1.5, 1.5)
@@ -329,7 +329,7 @@ def test_an_in_process_cameras_jpeg_is_decoded_only_for_the_image_sent():
     import cv2
     import numpy as np
 
-    from labelbot.service.runtime.foxglove_live import LiveInputs
+    from labelbot.service.adapters.foxglove_live import LiveInputs
     from labelbot.wire.messages import jpeg_to_rgb
     from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame
 

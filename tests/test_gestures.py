@@ -5,9 +5,9 @@ import json
 
 import numpy as np
 import pytest
+from handmodel import TEMPLATES, synthetic_hand
 
 from labelbot.dialogs.gestures import GESTURES, classify, finger_extension
-from labelbot.dialogs.handmodel import TEMPLATES, synthetic_hand
 
 EXPECTED = {name: (name if name in GESTURES else "other") for name in TEMPLATES}
 

@@ -17,8 +17,8 @@ from labelbot.dialogs.machine import HAND_COMMANDS, STATE_NAMES, Dialog, DialogC
 from labelbot.drivers.hands import HandsWorker, MediaPipeHandTracker
 from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.zenoh_io import publish_hands
-from labelbot.service.runtime.config import ConfigError, HandsConfig, load_config, parse_config
-from labelbot.service.runtime.drivers import hands_rate
+from labelbot.service.adapters.driver_factory import hands_rate
+from labelbot.service.config.loader import ConfigError, HandsConfig, load_config, parse_config
 from labelbot.wire import messages as m
 from labelbot.wire.bus import Bus, free_port
 from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, Hand, HandsObservation, RGBDFrame
@@ -290,7 +290,7 @@ class _Quiet:
 def test_the_service_gates_its_own_tracker_by_its_dialog_state(tmp_path):
     from labelbot.drivers.camera_replay import ReplayCamera
     from labelbot.drivers.interfaces import Base, Slam, Speech
-    from labelbot.service.runtime.service import LabelingService, ServiceSettings
+    from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
 
     class Quiet(_Quiet, Speech, Slam):
         pass

@@ -11,12 +11,12 @@ def test_no_import_breaks_the_layering():
 def test_the_rules_catch_a_violation():
     # a driver that imports the service, inside a function: must be found
     bad = layers.ROOT / "drivers" / "_layer_probe.py"
-    bad.write_text("def f():\n    from labelbot.service.runtime import config\n    import requests\n")
+    bad.write_text("def f():\n    from labelbot.service.config import loader as config\n    import requests\n")
     try:
         found = layers.violations()
     finally:
         bad.unlink()
-    assert any("_layer_probe.py:2" in v and "labelbot.service.runtime" in v for v in found)
+    assert any("_layer_probe.py:2" in v and "labelbot.service.config" in v for v in found)
 
 
 def test_dialogs_stay_pure():

@@ -4,13 +4,13 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from labelbot.service.runtime.logs import is_native_noise
-from labelbot.service.runtime.waiting import WaitingReporter, waiting_for
+from labelbot.service.adapters.logs import is_native_noise
+from labelbot.service.adapters.waiting import WaitingReporter, waiting_for
 from labelbot.wire.keys import Keys
 
 PROGRAM = r"""
 import logging, os, sys
-from labelbot.service.runtime.logs import setup_logging
+from labelbot.service.adapters.logs import setup_logging
 setup_logging(sys.argv[1])
 os.write(2, b"INFO: [environment.cc:36] Creating LiteRT environment with options\n")
 os.write(2, b"INFO: Created TensorFlow Lite XNNPACK delegate for CPU.\n")

@@ -14,9 +14,9 @@ import time
 import numpy as np
 import pytest
 
+from labelbot.service.adapters.recorder import Recorder, _Gate, cdr_stamp_ns, recorded_config, topics
+from labelbot.service.config.loader import ConfigError, parse_config
 from labelbot.service.dataset.session import load_session
-from labelbot.service.runtime.config import ConfigError, parse_config
-from labelbot.service.runtime.recorder import Recorder, _Gate, cdr_stamp_ns, recorded_config, topics
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, free_port
 from labelbot.wire.types import OdometrySample

@@ -215,8 +215,8 @@ def test_a_session_open_in_a_writer_is_refused(session, tmp_path):
 
 def test_live_relabel_from_a_path_over_zenoh(session, tmp_path):
     """Two zenoh sessions on loopback: the service's LiveRelabel and a publisher of nav_msgs/Path."""
-    from labelbot.service.runtime.config import parse_config
-    from labelbot.service.runtime.live_relabel import LiveRelabel, LiveRelabelSettings
+    from labelbot.service.adapters.live_relabel import LiveRelabel, LiveRelabelSettings
+    from labelbot.service.config.loader import parse_config
     from labelbot.wire.bus import Bus, free_port
     from labelbot.wire.ros_msgs import path_to_cdr
     folder, truth = session
@@ -259,8 +259,8 @@ def test_a_live_relabel_with_refinement_refits_the_taught_box_again(session):
     """With refinement and [geometry] final_refit on, a teaching session relabeled from a corrected
     trajectory is refit from its relabeled views (the box and each view's alignment, as at the scan's
     end) as a second revision; --undo of that gives back the relabel's labels."""
+    from labelbot.service.adapters.live_relabel import LiveRelabel, LiveRelabelSettings
     from labelbot.service.dataset.trajectory import Trajectory
-    from labelbot.service.runtime.live_relabel import LiveRelabel, LiveRelabelSettings
     folder, truth = session
     traj = Trajectory.from_poses(STAMPS, [T @ invert_T(T_CB_C) for T in _true_poses()])
     outcome = LiveRelabel(None, LiveRelabelSettings(folder.parent, T_CB_C)).relabel_one(folder, traj)

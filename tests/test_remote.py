@@ -11,8 +11,8 @@ import uuid
 
 import pytest
 
-from labelbot.service.runtime.config import parse_config
-from labelbot.service.runtime.remote import ControlClient, ControlError, NoServiceError, RemoteControl, format_status
+from labelbot.service.adapters.remote import ControlClient, ControlError, NoServiceError, RemoteControl, format_status
+from labelbot.service.config.loader import parse_config
 from labelbot.wire.bus import Bus, free_port, read_runtime_file, runtime_file
 
 STATUS = {"state": "collecting", "object": "toolbox", "points": 4, "views_saved": 2,

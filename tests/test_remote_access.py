@@ -18,8 +18,8 @@ from cryptography.hazmat.primitives import hashes, serialization  # noqa: E402
 from cryptography.hazmat.primitives.asymmetric import ec  # noqa: E402
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID  # noqa: E402
 
-from labelbot.service.runtime.config import ConfigError, check_zenoh, parse_config  # noqa: E402
-from labelbot.service.runtime.remote import ControlClient, ControlError, NoServiceError, RemoteControl  # noqa: E402
+from labelbot.service.adapters.remote import ControlClient, ControlError, NoServiceError, RemoteControl  # noqa: E402
+from labelbot.service.config.loader import ConfigError, check_zenoh, parse_config  # noqa: E402
 from labelbot.wire import messages as m  # noqa: E402
 from labelbot.wire.bus import Bus, DefaultBusSettings, ZenohConfig, free_port  # noqa: E402
 from labelbot.wire.types import BaseGoal  # noqa: E402

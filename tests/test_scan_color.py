@@ -10,14 +10,14 @@ import numpy as np
 from labelbot.dialogs import events as ev
 from labelbot.drivers.interfaces import Camera
 from labelbot.drivers.slam import SlamTracker
+from labelbot.service.core.capture import undecodable
+from labelbot.service.core.inbox import FrameBuffer
+from labelbot.service.core.pacer import NoPacer
+from labelbot.service.core.scan import ScanSchedule
+from labelbot.service.core.settings import ServiceSettings
+from labelbot.service.core.status import StatusBoard
 from labelbot.service.dataset.labeling import LabeledObject
 from labelbot.service.geometry.cuboid import Cuboid
-from labelbot.service.runtime.capture import undecodable
-from labelbot.service.runtime.inbox import FrameBuffer
-from labelbot.service.runtime.pacer import NoPacer
-from labelbot.service.runtime.scan import ScanSchedule
-from labelbot.service.runtime.settings import ServiceSettings
-from labelbot.service.runtime.status import StatusBoard
 from labelbot.wire.messages import jpeg_to_rgb
 from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, SlamPose
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from labelbot.service.runtime.scan_plan import (
+from labelbot.service.core.scan_plan import (
     KnownScanSettings,
     footprint_distance_m,
     plan_known,
@@ -96,8 +96,8 @@ def test_bad_settings_are_refused():
 
 
 def test_the_known_scan_keys_are_checked_naming_the_key():
-    from labelbot.service.runtime.config import ConfigError, parse_config
-    from labelbot.service.runtime.node import settings_from_config
+    from labelbot.service.adapters.node import settings_from_config
+    from labelbot.service.config.loader import ConfigError, parse_config
     s = settings_from_config(parse_config({"scan": {"known_count": 2, "clearance_m": 0.5, "area_m": [0, 0, 4, 3.5]}}))
     assert (s.known_count, s.clearance_m, s.scan_area_m) == (2, 0.5, (0.0, 0.0, 4.0, 3.5))
     for bad, key in (({"area_m": [1, 2, 0, 3]}, "[scan] area_m"), ({"area_m": [0, 0, 1]}, "[scan] area_m"),

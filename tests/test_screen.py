@@ -12,7 +12,7 @@ import urllib.request
 
 import pytest
 
-from labelbot.service.runtime.config import ConfigError, parse_config
+from labelbot.service.config.loader import ConfigError, parse_config
 from labelbot.service.screen.launch import ScreenProcess
 from labelbot.service.screen.tts import Speaker
 from labelbot.wire.bus import free_port

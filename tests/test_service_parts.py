@@ -8,10 +8,10 @@ import pytest
 from labelbot.dialogs import events as ev
 from labelbot.drivers import zenoh_io
 from labelbot.drivers.interfaces import Base, Camera, Driver, HandTracker, Slam, Speech
-from labelbot.service.runtime import service as service_mod
-from labelbot.service.runtime.inbox import InboxItem, WriteResult
-from labelbot.service.runtime.pacer import NoPacer, Pacer
-from labelbot.service.runtime.service import LabelingService, ServiceSettings, UnhandledAction
+from labelbot.service.core import labeling_service as service_mod
+from labelbot.service.core.inbox import InboxItem, WriteResult
+from labelbot.service.core.labeling_service import LabelingService, ServiceSettings, UnhandledAction
+from labelbot.service.core.pacer import NoPacer, Pacer
 
 
 class _Idle:

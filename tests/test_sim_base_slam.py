@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labelbot.drivers.sim.base import SimBaseModel
+from labelbot.drivers.sim.mobile_base import SimBaseModel
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.world import SimWorld
 from labelbot.wire.types import BaseGoal

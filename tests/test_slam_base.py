@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from labelbot.drivers.base import HaltDetector
+from labelbot.drivers.mobile_base import HaltDetector
 from labelbot.drivers.slam import SlamTracker
 from labelbot.wire.spatial import matrix_from_quat
 from labelbot.wire.types import OdometrySample, SlamPose

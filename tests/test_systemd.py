@@ -2,7 +2,7 @@
 import os
 import socket
 
-from labelbot.service.runtime import systemd
+from labelbot.service.adapters import systemd
 
 
 def test_notify_sends_states_to_the_socket(tmp_path, monkeypatch):

@@ -223,7 +223,7 @@ class BaseState:
 @dataclass(frozen=True)
 class BaseGoal:
     """A planar goal for the base in the world frame, optionally with speed limits for the way there
-    (None: the base's own; continuous capture drives slowly, service/runtime/capture.py)."""
+    (None: the base's own; continuous capture drives slowly, service/core/capture.py)."""
 
     goal_id: int
     x_m: float

@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from labelbot.drivers.sim.base import SimBaseModel
 from labelbot.drivers.sim.geometry import make_T, rot_z
+from labelbot.drivers.sim.mobile_base import SimBaseModel
 from labelbot.drivers.sim.scene import SlamSpec
 from labelbot.wire.types import SlamPose
 

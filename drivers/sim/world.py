@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from labelbot.drivers.sim.base import SimBaseModel
 from labelbot.drivers.sim.geometry import R_CAMERABASE_OPTICAL, make_T, rot_y, rot_z
+from labelbot.drivers.sim.mobile_base import SimBaseModel
 from labelbot.drivers.sim.person import SimPerson
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.slam import SimSlamModel

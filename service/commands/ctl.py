@@ -51,8 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from labelbot.service.runtime.config import ConfigError, check_zenoh, load_config
-    from labelbot.service.runtime.remote import (
+    from labelbot.service.adapters.remote import (
         ControlClient,
         ControlError,
         ControlRefused,
@@ -60,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         NoServiceError,
         format_status,
     )
+    from labelbot.service.config.loader import ConfigError, check_zenoh, load_config
     from labelbot.wire.bus import Bus, BusError, service_endpoints
 
     def fail(code: int, message: str) -> int:

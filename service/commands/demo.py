@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.runtime.logs import setup_logging
+    from labelbot.service.adapters.logs import setup_logging
 
     setup_logging("warning")
     if args.list_scenes:

@@ -36,9 +36,9 @@ def run(args: argparse.Namespace) -> int:
 
     from labelbot.drivers.interfaces import DriverError
     from labelbot.drivers.zenoh_io import publish_driver, publish_hands
-    from labelbot.service.runtime.config import ConfigError, load_config
-    from labelbot.service.runtime.drivers import build_driver, hands_rate
-    from labelbot.service.runtime.logs import setup_logging
+    from labelbot.service.adapters.driver_factory import build_driver, hands_rate
+    from labelbot.service.adapters.logs import setup_logging
+    from labelbot.service.config.loader import ConfigError, load_config
     from labelbot.wire.bus import Bus, BusError, service_endpoints
 
     setup_logging(args.log_level)

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
     import cv2
 
-    from labelbot.service.runtime.logs import quiet_native_logs
+    from labelbot.service.adapters.logs import quiet_native_logs
 
     if not args.debug:
         quiet_native_logs()  # MediaPipe/LiteRT print ~12 INFO lines per call otherwise

@@ -37,9 +37,9 @@ def _fail(text: str, code: int = 2) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from labelbot.service.config.loader import ConfigError, load_config
     from labelbot.service.dataset.atomic import DatasetError
     from labelbot.service.dataset.objects_map import ObjectMap
-    from labelbot.service.runtime.config import ConfigError, load_config
 
     try:
         cfg = load_config(args.config)

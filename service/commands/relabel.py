@@ -94,8 +94,8 @@ def run(args: argparse.Namespace) -> int:
     if not (pathlib.Path(args.session) / INDEX).is_file():
         return _fail(2, f"{args.session} is not a labelbot session (no {INDEX})")
     try:
-        from labelbot.service.runtime.config import ConfigError, load_config
-        from labelbot.service.runtime.node import settings_from_config
+        from labelbot.service.adapters.node import settings_from_config
+        from labelbot.service.config.loader import ConfigError, load_config
         cfg = load_config(args.config)
         settings = settings_from_config(cfg)
     except ConfigError as exc:

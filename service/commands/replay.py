@@ -40,9 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import pathlib
 
-    from labelbot.service.runtime.config import ConfigError
-    from labelbot.service.runtime.logs import setup_logging
-    from labelbot.service.runtime.replay import ReplayError, compare_sessions, replay, replay_config
+    from labelbot.service.adapters.logs import setup_logging
+    from labelbot.service.config.loader import ConfigError
+    from labelbot.service.replay.run import ReplayError, compare_sessions, replay, replay_config
 
     setup_logging("warning")
     out = pathlib.Path(args.out).expanduser()

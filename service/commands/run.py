@@ -21,7 +21,7 @@ exit codes: 0 stopped cleanly / config valid, 1 a driver or zenoh failed, 2 conf
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="labelbot TOML config (default: the built-in defaults, "
-                        "every key listed in service/runtime/default_config.toml)")
+                        "every key listed in service/config/default_config.toml)")
     parser.add_argument("--robot", help="robot name (overrides [robot] name; default 'robot')")
     parser.add_argument("--check-config", action="store_true",
                         help="validate the config and what its drivers need (options, extras, hand model, "
@@ -48,10 +48,10 @@ def run(args: argparse.Namespace) -> int:
     import threading
 
     from labelbot.drivers.interfaces import DriverError
-    from labelbot.service.runtime import systemd
-    from labelbot.service.runtime.config import ConfigError, load_config
-    from labelbot.service.runtime.drivers import build_drivers, check_config
-    from labelbot.service.runtime.logs import setup_logging
+    from labelbot.service.adapters import systemd
+    from labelbot.service.adapters.driver_factory import build_drivers, check_config
+    from labelbot.service.adapters.logs import setup_logging
+    from labelbot.service.config.loader import ConfigError, load_config
     from labelbot.wire.bus import Bus, BusError
 
     setup_logging(args.log_level)
@@ -75,9 +75,9 @@ def run(args: argparse.Namespace) -> int:
               f"hands {cfg.hands.driver}, speech {cfg.speech.driver}, slam {cfg.slam.driver}, base {cfg.base.driver}; "
               f"datasets in {cfg.dataset.root_path}")
         return 0
-    from labelbot.service.runtime.node import ServiceNode
-    from labelbot.service.runtime.recorder import RecordError
-    from labelbot.service.runtime.waiting import WaitingReporter
+    from labelbot.service.adapters.node import ServiceNode
+    from labelbot.service.adapters.recorder import RecordError
+    from labelbot.service.adapters.waiting import WaitingReporter
 
     stop = threading.Event()
 

@@ -29,9 +29,9 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from labelbot.service.runtime import systemd
-    from labelbot.service.runtime.config import ConfigError, load_config, parse_config
-    from labelbot.service.runtime.remote import ControlClient
+    from labelbot.service.adapters import systemd
+    from labelbot.service.adapters.remote import ControlClient
+    from labelbot.service.config.loader import ConfigError, load_config, parse_config
     from labelbot.service.screen.bridge import FrameEncoder, ScreenBridge
     from labelbot.service.screen.server import ScreenApp, serve
     from labelbot.service.screen.tts import Speaker, azure_voice

@@ -67,7 +67,7 @@ class DemoResult:
 
 
 class Lockstep:
-    """The demo's :class:`~labelbot.service.runtime.pacer.Pacer`: what the service reports, and waits on it.
+    """The demo's :class:`~labelbot.service.core.pacer.Pacer`: what the service reports, and waits on it.
 
     The service's worker calls ``handled``, ``hold`` and the ``goal_*`` methods; the simulated base
     (through :class:`_Paced`) reports delivered goals and the robot's bus the published dialog
@@ -215,10 +215,10 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
     from labelbot.drivers.zenoh_io import publish_driver
+    from labelbot.service.adapters.driver_factory import build_drivers
+    from labelbot.service.adapters.node import ServiceNode, settings_from_config
+    from labelbot.service.config.loader import parse_config
     from labelbot.service.demo.report import contact_sheet, evaluate_session, write_report
-    from labelbot.service.runtime.config import parse_config
-    from labelbot.service.runtime.drivers import build_drivers
-    from labelbot.service.runtime.node import ServiceNode, settings_from_config
     from labelbot.wire import messages as msg
     from labelbot.wire.bus import Bus, free_port
 

@@ -10,8 +10,8 @@ import uuid
 import pytest
 from fault_fakes import SinkCamera, SinkHands, SinkSlam, SinkSpeech
 
-from labelbot.service.runtime.config import parse_config
-from labelbot.service.runtime.node import ServiceNode, settings_from_config
+from labelbot.service.adapters.node import ServiceNode, settings_from_config
+from labelbot.service.config.loader import parse_config
 from labelbot.wire.bus import Bus, free_port
 
 

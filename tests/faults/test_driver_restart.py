@@ -14,8 +14,8 @@ import uuid
 from fault_fakes import SinkHands, SinkSlam, SinkSpeech
 
 from labelbot.drivers.zenoh_io import ZenohCamera
-from labelbot.service.runtime.config import load_config
-from labelbot.service.runtime.node import ServiceNode, settings_from_config
+from labelbot.service.adapters.node import ServiceNode, settings_from_config
+from labelbot.service.config.loader import load_config
 from labelbot.wire.bus import Bus, free_port
 from labelbot.wire.types import Utterance
 

@@ -17,9 +17,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from labelbot.drivers.zenoh_io import ZenohBase, ZenohCamera, ZenohHands, ZenohSlam, ZenohSpeech
-from labelbot.service.runtime.config import parse_config
-from labelbot.service.runtime.node import ServiceNode, settings_from_config
-from labelbot.service.runtime.remote import ControlClient
+from labelbot.service.adapters.node import ServiceNode, settings_from_config
+from labelbot.service.adapters.remote import ControlClient
+from labelbot.service.config.loader import parse_config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, QueryTimeout, free_port
 from labelbot.wire.types import OdometrySample, SlamPose, Utterance

@@ -15,16 +15,16 @@ import time
 import pytest
 from fault_fakes import SinkCamera, SinkHands, SinkSlam, SinkSpeech
 
+from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
 from labelbot.service.dataset.session import TEMP_PREFIX, load_session
-from labelbot.service.runtime.service import LabelingService, ServiceSettings
 
 CHILD = """
 import sys
 sys.path.insert(0, sys.argv[2])
 import scene_util as su
-from labelbot.service.runtime.inbox import Inbox
-from labelbot.service.runtime.settings import ServiceSettings
-from labelbot.service.runtime.writer import ViewWriter, WriteJob
+from labelbot.service.core.inbox import Inbox
+from labelbot.service.core.settings import ServiceSettings
+from labelbot.service.core.writer_thread import WriterThread, WriteJob
 from labelbot.service.dataset.labeling import LabeledObject
 from labelbot.wire.types import SlamPose
 
@@ -33,7 +33,7 @@ obj = su.box_on_floor("Cup", [0.3, 0.2, 0.25], 2.0, 0.1, 0.3)
 T = su.camera_pose(0.6, 0.0, 1.0, 0.0, 0.35)
 frame = su.render([obj], T, intr)
 inbox = Inbox()
-writer = ViewWriter(ServiceSettings(dataset_root=sys.argv[1], refine=False), inbox, lambda role, body: None)
+writer = WriterThread(ServiceSettings(dataset_root=sys.argv[1], refine=False), inbox, lambda role, body: None)
 sid, folder = writer.open_session(intr, obj)
 stops = [[1.0, float(k), 0.0] for k in range(40)]
 saved = []

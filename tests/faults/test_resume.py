@@ -15,9 +15,9 @@ import scene_util as su
 from fault_fakes import SinkBase, SinkHands, SinkSlam, SinkSpeech
 from fault_fakes import SinkCamera as _SinkCamera
 
+from labelbot.service.adapters.node import ServiceNode, settings_from_config
+from labelbot.service.config.loader import parse_config
 from labelbot.service.dataset.session import SessionWriter, load_session
-from labelbot.service.runtime.config import parse_config
-from labelbot.service.runtime.node import ServiceNode, settings_from_config
 from labelbot.wire.bus import Bus, free_port
 from labelbot.wire.spatial import invert_T
 from labelbot.wire.types import BaseState, SlamPose

@@ -9,7 +9,7 @@ import time
 import numpy as np
 from fault_fakes import INTR, SinkBase, SinkCamera, SinkHands, SinkSlam, SinkSpeech
 
-from labelbot.service.runtime.service import LabelingService, ServiceSettings
+from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
 from labelbot.wire.types import RGBDFrame, Utterance
 
 NS = 1_000_000_000

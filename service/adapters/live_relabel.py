@@ -27,9 +27,9 @@ import numpy as np
 from labelbot.service.dataset.atomic import DatasetError
 
 if TYPE_CHECKING:
+    from labelbot.service.config.loader import Config
+    from labelbot.service.core.settings import ServiceSettings
     from labelbot.service.dataset.trajectory import Trajectory
-    from labelbot.service.runtime.config import Config
-    from labelbot.service.runtime.settings import ServiceSettings
     from labelbot.wire.bus import Bus
 
 log = logging.getLogger("labelbot.service")

@@ -17,10 +17,10 @@ import numpy as np
 
 from labelbot.dialogs import events as ev
 from labelbot.drivers.slam import SlamTracker
+from labelbot.service.core.inbox import FrameBuffer
+from labelbot.service.core.settings import ServiceSettings
 from labelbot.service.geometry.cuboid import fit, orientation_check
 from labelbot.service.geometry.sampler import robust_point
-from labelbot.service.runtime.inbox import FrameBuffer
-from labelbot.service.runtime.settings import ServiceSettings
 
 if TYPE_CHECKING:
     from labelbot.service.dataset.labeling import LabeledObject

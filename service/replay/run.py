@@ -4,7 +4,7 @@ Two zenoh sessions on loopback, as in ``labelbot demo``: the *bag* session publi
 messages on the roles' keys with their wire types (a JPEG color as it is, on camera_color_jpeg, as a
 Kinect's driver sends it; a PNG color decompressed back to sensor_msgs/Image rgb8; the odometry with
 its recorded attachment), the *service* session runs the same
-:class:`~labelbot.service.runtime.node.ServiceNode` as ``labelbot run`` with zenoh drivers.
+:class:`~labelbot.service.adapters.node.ServiceNode` as ``labelbot run`` with zenoh drivers.
 
 Time: the service's clock is the bag's clock, :class:`BagClock`, set to each message's bag time
 (when the recorder received it) just before it is published, as ROS does with ``/clock``. So the
@@ -15,7 +15,7 @@ Between messages the clock crosses a gap one dialog tick (0.1 s) at a time, and 
 on to the bag's last time, so timeouts and stale inputs fire when they fired live.
 
 Flow control: after each message the replay waits until the service has handled it (the
-:class:`~labelbot.service.runtime.pacer.Pacer` seam counts handled inbox items; a camera frame
+:class:`~labelbot.service.core.pacer.Pacer` seam counts handled inbox items; a camera frame
 counts once its color, depth and camera_info are published), and before each message until a
 view's write no longer holds a halt; so no message the service needs is skipped and a replay is as
 fast as the service takes it. ``realtime`` also waits for each message's bag time on the wall clock.
@@ -31,10 +31,10 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from labelbot.service.runtime.config import Config, ConfigError, load_config, parse_config
-from labelbot.service.runtime.inbox import InboxKind
-from labelbot.service.runtime.pacer import NoPacer
-from labelbot.service.runtime.recorder import CONFIG_TOPIC, ODOM_ATTACHMENT_TOPIC, REPLAYED_ROLES, topic_of
+from labelbot.service.adapters.recorder import CONFIG_TOPIC, ODOM_ATTACHMENT_TOPIC, REPLAYED_ROLES, topic_of
+from labelbot.service.config.loader import Config, ConfigError, load_config, parse_config
+from labelbot.service.core.inbox import InboxKind
+from labelbot.service.core.pacer import NoPacer
 from labelbot.wire import messages as msg
 from labelbot.wire.ros_msgs import string_from_cdr
 
@@ -115,7 +115,7 @@ def replay_config(bag: str | pathlib.Path, config_file: str | None, out: str | p
 
 
 def _raw_of(cfg: Config) -> dict:
-    from labelbot.service.runtime.recorder import recorded_config as raw
+    from labelbot.service.adapters.recorder import recorded_config as raw
     return raw(cfg)
 
 
@@ -133,7 +133,7 @@ class BagClock:
 
 
 class ReplayPacer(NoPacer):
-    """The replay's :class:`~labelbot.service.runtime.pacer.Pacer`: counts handled inbox items per
+    """The replay's :class:`~labelbot.service.core.pacer.Pacer`: counts handled inbox items per
     kind and whether a halt is held for a write, and lets the replay wait on them (the base's goals
     it ignores, as :class:`NoPacer` does: the bag has the base's own odometry)."""
 
@@ -218,8 +218,8 @@ def _first_camera_info(folder: pathlib.Path) -> bytes:
 def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stall_s: float = 60.0,
            progress: Callable[[str], None] | None = None) -> ReplayResult:
     """Runs the service on the bag's messages and writes a new dataset into ``cfg.dataset.root``."""
-    from labelbot.service.runtime.drivers import build_drivers
-    from labelbot.service.runtime.node import ServiceNode
+    from labelbot.service.adapters.driver_factory import build_drivers
+    from labelbot.service.adapters.node import ServiceNode
     from labelbot.wire.bus import Bus
 
     say = progress or (lambda text: None)
@@ -349,7 +349,7 @@ def _publish_all(stream: Iterator[_Message], attachments: dict[int, bytes], bus:
 
 
 def _camera_stamp(m: _Message) -> int:
-    from labelbot.service.runtime.recorder import cdr_stamp_ns
+    from labelbot.service.adapters.recorder import cdr_stamp_ns
     stamp = cdr_stamp_ns(m.payload)
     if stamp is None:
         raise ReplayError(f"a {m.role} message of the bag has no header stamp")
@@ -357,7 +357,7 @@ def _camera_stamp(m: _Message) -> int:
 
 
 def _odom_stamp(payload: bytes) -> int:
-    from labelbot.service.runtime.recorder import cdr_stamp_ns
+    from labelbot.service.adapters.recorder import cdr_stamp_ns
     return cdr_stamp_ns(payload) or -1
 
 

@@ -3,7 +3,7 @@
 Views are written on their own thread while the robot drives on to the next stop. The worker
 hands over work as typed, frozen jobs (:class:`OpenSession`, :class:`WriteJob`,
 :class:`CloseSession`), executed one after another in the order given; the writer reports each
-view back through the inbox as a :class:`~labelbot.service.runtime.inbox.WriteResult`.
+view back through the inbox as a :class:`~labelbot.service.core.inbox.WriteResult`.
 
 Threads: the public methods are called by the worker thread (``close`` by the thread that stops
 the service, after the worker has ended); everything they hand over runs on the writer thread.
@@ -20,9 +20,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from labelbot.service.core.inbox import Inbox, WriteResult
+from labelbot.service.core.settings import ServiceSettings
 from labelbot.service.dataset.atomic import DatasetError
-from labelbot.service.runtime.inbox import Inbox, WriteResult
-from labelbot.service.runtime.settings import ServiceSettings
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame, SlamPose
 
 if TYPE_CHECKING:
@@ -84,7 +84,7 @@ def _warm_up() -> None:
         log.debug("open3d could not be imported in advance", exc_info=True)
 
 
-class ViewWriter:
+class WriterThread:
     """The writer thread and what only it touches (the open session, the refiner)."""
 
     def __init__(self, settings: ServiceSettings, inbox: Inbox, publish: Callable[[str, Any], None]) -> None:

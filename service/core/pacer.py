@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from labelbot.service.runtime.inbox import InboxKind
+from labelbot.service.core.inbox import InboxKind
 
 
 class Pacer(Protocol):

@@ -94,7 +94,7 @@ class TappedTracker(HandTracker):
 def tap_drivers(drivers: dict[str, Any], camera: Callable[[RGBDFrame], None] | None = None,
                 speech: Callable[[Utterance], None] | None = None,
                 hands: Callable[[HandsObservation], None] | None = None) -> dict[str, Any]:
-    """``drivers`` (as :func:`~labelbot.service.runtime.drivers.build_drivers` makes them) with the
+    """``drivers`` (as :func:`~labelbot.service.adapters.driver_factory.build_drivers` makes them) with the
     in-process camera, speech and hand tracker tapped by the callables given; taps stack."""
     out = dict(drivers)
     cam, spk, tracker = drivers.get("camera"), drivers.get("speech"), drivers.get("tracker")

@@ -19,12 +19,12 @@ from typing import TYPE_CHECKING
 from labelbot.dialogs import events as ev
 from labelbot.drivers.interfaces import Base, Camera
 from labelbot.drivers.slam import SlamTracker
-from labelbot.service.runtime.capture import ContinuousCapture, MovingCapture, capture_targets, undecodable
-from labelbot.service.runtime.inbox import FrameBuffer, WriteResult
-from labelbot.service.runtime.pacer import Pacer
-from labelbot.service.runtime.settings import NS, ServiceSettings
-from labelbot.service.runtime.status import StatusBoard
-from labelbot.service.runtime.writer import ViewWriter, WriteJob
+from labelbot.service.core.capture import ContinuousCapture, MovingCapture, capture_targets, undecodable
+from labelbot.service.core.inbox import FrameBuffer, WriteResult
+from labelbot.service.core.pacer import Pacer
+from labelbot.service.core.settings import NS, ServiceSettings
+from labelbot.service.core.status import StatusBoard
+from labelbot.service.core.writer_thread import WriteJob, WriterThread
 from labelbot.wire.types import BaseGoal, BaseState, RGBDFrame, SlamPose
 
 if TYPE_CHECKING:
@@ -54,7 +54,7 @@ class ScanSchedule:
     """One scan after another: where the base goes next and when a view is captured."""
 
     def __init__(self, settings: ServiceSettings, *, base: Base | None, camera: Camera, frames: FrameBuffer,
-                 slam: SlamTracker, writer: ViewWriter, board: StatusBoard, post: Callable[[ev.Event], None],
+                 slam: SlamTracker, writer: WriterThread, board: StatusBoard, post: Callable[[ev.Event], None],
                  clock: Callable[[], int], pacer: Pacer, on_view_saved: ViewSavedFn | None = None) -> None:
         self.settings = settings
         self._base, self._camera, self._frames, self._slam = base, camera, frames, slam
@@ -83,7 +83,7 @@ class ScanSchedule:
         # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
         # goal goes out at the capture
         self.halt_timings: list[dict[str, float]] = []
-        # [scan] capture = "continuous": views on the way between stops (service/runtime/capture.py)
+        # [scan] capture = "continuous": views on the way between stops (service/core/capture.py)
         self._capture = ContinuousCapture(settings.capture, settings.T_camerabase_camera)
         self._moving_writes: set[int] = set()    # frame stamps of moving views being written
         self.views_moving = 0                    # this session's moving views saved
@@ -168,7 +168,7 @@ class ScanSchedule:
         self._next_stop = 0
         self._reset_capture()
         if self.settings.plan == "around":
-            from labelbot.service.runtime.scan_plan import plan_around
+            from labelbot.service.core.scan_plan import plan_around
             self._stops = plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3],
                                       self.settings.plan_count, self.settings.plan_radius_m)
         else:
@@ -363,7 +363,7 @@ class ScanSchedule:
         else:
             self._post(event)
 
-    # --- continuous capture (service/runtime/capture.py) -----------------------------------------
+    # --- continuous capture (service/core/capture.py) -----------------------------------------
     def _goal(self, goal_id: int, stop: BaseGoal) -> BaseGoal:
         """The goal for a stop; while capturing on the way, with the capture's speed limits."""
         c = self.settings.capture

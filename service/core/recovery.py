@@ -14,9 +14,9 @@ import json
 import logging
 import pathlib
 
+from labelbot.service.core.writer_thread import SCAN_FILE
 from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.dataset.session import INDEX, repair_session
-from labelbot.service.runtime.writer import SCAN_FILE
 
 log = logging.getLogger("labelbot.service")
 

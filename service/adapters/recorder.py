@@ -35,7 +35,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from labelbot.service.runtime.config import SECTIONS, Config
+from labelbot.service.config.loader import SECTIONS, Config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.keys import DEFAULT_KEYS
@@ -375,7 +375,7 @@ class Recorder:
 def tap_drivers(drivers: dict[str, Any], recorder: Recorder) -> dict[str, Any]:
     """The service's drivers with the in-process ones (camera, hand tracker, speech) also feeding
     the recorder (``Recorder.offer`` never blocks); drivers fed over the bus are recorded from the bus."""
-    from labelbot.service.runtime import taps
+    from labelbot.service.adapters import taps
     return taps.tap_drivers(drivers, camera=lambda frame: recorder.offer("camera", frame),
                             speech=lambda utterance: recorder.offer("speech", utterance),
                             hands=lambda obs: recorder.offer("hands", obs))

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from labelbot.dialogs.machine import Dialog
 from labelbot.drivers.interfaces import Driver, HandTracker
-from labelbot.service.runtime.freshness import FreshnessWatch
+from labelbot.service.core.freshness import FreshnessWatch
 
 AliveFn = Callable[[], set[str]]
 

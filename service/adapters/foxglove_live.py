@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from labelbot.service.config.loader import Config
 from labelbot.service.dataset.export.mcap import TOPICS as MCAP_TOPICS
-from labelbot.service.runtime.config import Config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus
 from labelbot.wire.ros_msgs import Box
@@ -251,7 +251,7 @@ def cloud_bytes(color_rgb: np.ndarray | None, depth_mm: np.ndarray, intr: Camera
 def tap_in_process(drivers: dict[str, Any], inputs: LiveInputs) -> dict[str, Any]:
     """The drivers with an in-process camera and hand tracker tapped into ``inputs`` (remote ones come
     over the bus, where the live server listens anyway)."""
-    from labelbot.service.runtime.taps import tap_drivers
+    from labelbot.service.adapters.taps import tap_drivers
     return tap_drivers(drivers, camera=inputs.add_frame, hands=inputs.add_hands)
 
 

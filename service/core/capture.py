@@ -53,7 +53,7 @@ STILL_MPS, STILL_RADPS = 1e-3, 1e-3   # slower than both: the base stands and it
 
 @dataclass(frozen=True)
 class CaptureSettings:
-    """The ``[scan] capture*`` keys (defaults: :class:`~labelbot.service.runtime.config.ScanConfig`)."""
+    """The ``[scan] capture*`` keys (defaults: :class:`~labelbot.service.config.loader.ScanConfig`)."""
 
     mode: str                 # halts | continuous
     every_m: float            # a moving view every this much camera travel ...

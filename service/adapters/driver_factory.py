@@ -13,7 +13,7 @@ import importlib.util
 import inspect
 from typing import Any
 
-from labelbot.service.runtime.config import Config, ConfigError
+from labelbot.service.config.loader import Config, ConfigError
 from labelbot.wire.bus import Bus
 from labelbot.wire.types import HandsObservation
 
@@ -269,7 +269,7 @@ def build_drivers(cfg: Config, bus: Bus) -> dict[str, Any]:
         raise ValueError(f"[slam] driver {cfg.slam.driver!r} runs only inside `labelbot demo`")
     out["slam"] = zenoh_io.ZenohSlam(bus, cfg.slam.msgtype)
     if cfg.base.driver == "zenoh":
-        from labelbot.drivers.base import HaltDetector
+        from labelbot.drivers.mobile_base import HaltDetector
         out["base"] = zenoh_io.ZenohBase(bus, HaltDetector(cfg.base.halt_speed_mps, cfg.base.halt_angular_radps,
                                                            cfg.base.settle_s))
     elif cfg.base.driver == "none":

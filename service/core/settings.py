@@ -9,8 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from labelbot.service.runtime.capture import CaptureSettings
-from labelbot.service.runtime.config import (
+from labelbot.service.config.loader import (
     CameraConfig,
     DatasetConfig,
     GeometryConfig,
@@ -19,6 +18,7 @@ from labelbot.service.runtime.config import (
     SlamConfig,
     SyncConfig,
 )
+from labelbot.service.core.capture import CaptureSettings
 from labelbot.wire.types import BaseGoal
 
 NS = 1_000_000_000
@@ -32,7 +32,7 @@ _DATASET = DatasetConfig()
 class ServiceSettings:
     """What the service needs beyond its drivers (built from the validated config by
     ``node.settings_from_config``). The defaults are the config's own (one source: the dataclasses
-    of :mod:`labelbot.service.runtime.config`; tests/test_config_defaults.py checks it)."""
+    of :mod:`labelbot.service.config.loader`; tests/test_config_defaults.py checks it)."""
 
     method: str = _GEOMETRY.method
     tolerance_deg: float = _GEOMETRY.tolerance_deg

@@ -19,7 +19,7 @@ import logging
 
 from labelbot.dialogs import events as ev
 from labelbot.drivers.slam import SlamTracker
-from labelbot.service.runtime.settings import NS
+from labelbot.service.core.settings import NS
 
 log = logging.getLogger("labelbot.service")
 

@@ -34,16 +34,16 @@ from labelbot.dialogs import events as ev
 from labelbot.dialogs.machine import Dialog, DialogConfig
 from labelbot.drivers.interfaces import Base, Camera, Driver, HandTracker, Slam, Speech
 from labelbot.drivers.slam import SlamTracker
+from labelbot.service.core.freshness import FreshnessWatch
+from labelbot.service.core.inbox import FrameBuffer, Inbox, InboxItem, InboxKind
+from labelbot.service.core.known_objects import KnownObjects
+from labelbot.service.core.pacer import NoPacer, Pacer
+from labelbot.service.core.placement import Placement
+from labelbot.service.core.scan import ScanSchedule
+from labelbot.service.core.settings import NS, ServiceSettings
+from labelbot.service.core.status import AliveFn, StatusBoard, driver_status, status_dict
+from labelbot.service.core.writer_thread import WriterThread
 from labelbot.service.geometry import fingertip as cam
-from labelbot.service.runtime.freshness import FreshnessWatch
-from labelbot.service.runtime.inbox import FrameBuffer, Inbox, InboxItem, InboxKind
-from labelbot.service.runtime.known_objects import KnownObjects
-from labelbot.service.runtime.pacer import NoPacer, Pacer
-from labelbot.service.runtime.placement import Placement
-from labelbot.service.runtime.scan import ScanSchedule
-from labelbot.service.runtime.settings import NS, ServiceSettings
-from labelbot.service.runtime.status import AliveFn, StatusBoard, driver_status, status_dict
-from labelbot.service.runtime.writer import ViewWriter
 from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 if TYPE_CHECKING:
@@ -110,7 +110,7 @@ class LabelingService:
         self._freshness = FreshnessWatch(settings.stale_after_s, self.slam, settings.max_ahead_s,
                                          settings.max_behind_s)
         self._placement = Placement(settings, self.frames, self.slam, self.now_s)
-        self._writer = ViewWriter(settings, self._inbox, self._publish)
+        self._writer = WriterThread(settings, self._inbox, self._publish)
         self._scan = ScanSchedule(settings, base=base, camera=camera, frames=self.frames, slam=self.slam,
                                   writer=self._writer, board=self._board, post=self.dialog.post, clock=clock,
                                   pacer=self._pacer, on_view_saved=on_view_saved)
@@ -184,7 +184,7 @@ class LabelingService:
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
-        from labelbot.service.runtime.recovery import repair_interrupted
+        from labelbot.service.core.recovery import repair_interrupted
         self.interrupted_sessions = repair_interrupted(self.settings.dataset_root)   # what a crash left
         self._worker = threading.Thread(target=self._work, name="labelbot-worker", daemon=True)
         self._worker.start()
@@ -413,7 +413,7 @@ class LabelingService:
     def _do_begin_known_scan(self, a: ev.BeginKnownScan) -> None:
         """A scan of known objects (``a.objects``, all for none): stops planned around them from the
         robot's SLAM pose, clear of every known footprint; a new session teaching no object."""
-        from labelbot.service.runtime.scan_plan import KnownScanSettings, plan_known
+        from labelbot.service.core.scan_plan import KnownScanSettings, plan_known
         if self._scan.in_session:      # after a pause: carry on
             self._scan.begin_known((), ())
             return
@@ -460,8 +460,8 @@ class LabelingService:
         Raises ValueError with the reason when there is nothing to resume. Remote control's thread."""
         import pathlib
 
+        from labelbot.service.core.recovery import resumable
         from labelbot.service.dataset.session import load_session
-        from labelbot.service.runtime.recovery import resumable
         if self.dialog.state != "idle":
             raise ValueError(f"the dialog is busy (state {self.dialog.state}); resume starts from idle")
         candidates = [e for e in self.interrupted_sessions if resumable(e)]

@@ -14,12 +14,12 @@ from typing import Any
 import numpy as np
 
 from labelbot.dialogs import events as ev
-from labelbot.service.runtime.config import Config
-from labelbot.service.runtime.pacer import Pacer
-from labelbot.service.runtime.remote import Refused, RemoteControl
-from labelbot.service.runtime.scan_plan import stops_from_list
-from labelbot.service.runtime.service import LabelingService, ServiceSettings
-from labelbot.service.runtime.settings import capture_settings
+from labelbot.service.adapters.remote import Refused, RemoteControl
+from labelbot.service.config.loader import Config
+from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
+from labelbot.service.core.pacer import Pacer
+from labelbot.service.core.scan_plan import stops_from_list
+from labelbot.service.core.settings import capture_settings
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus
 from labelbot.wire.spatial import R_CAMERABASE_OPTICAL
@@ -72,12 +72,12 @@ class ServiceNode:
         self._clock = clock
         self._live_inputs: Any = None       # what an in-process camera / hand tracker shows the Foxglove server
         if cfg.foxglove.enabled:
-            from labelbot.service.runtime.foxglove_live import LiveInputs, tap_in_process
+            from labelbot.service.adapters.foxglove_live import LiveInputs, tap_in_process
             self._live_inputs = LiveInputs()
             drivers = tap_in_process(drivers, self._live_inputs)
         self.recorder: Any = None    # the session's bag ([record] enabled)
         if cfg.record.enabled:       # it records the bus and what the in-process drivers deliver
-            from labelbot.service.runtime.recorder import Recorder, tap_drivers
+            from labelbot.service.adapters.recorder import Recorder, tap_drivers
             self.recorder = Recorder(cfg, bus, clock=clock, stops=record_stops)
             drivers = tap_drivers(drivers, self.recorder)
         self.service = LabelingService(settings or settings_from_config(cfg), camera=drivers["camera"],
@@ -93,7 +93,7 @@ class ServiceNode:
 
     def start(self) -> None:
         if self.cfg.relabel.live:     # subscribed before the service's drivers start
-            from labelbot.service.runtime.live_relabel import LiveRelabel, settings_for
+            from labelbot.service.adapters.live_relabel import LiveRelabel, settings_for
             self.relabel = LiveRelabel(self.bus, settings_for(self.cfg, self.service.settings)).start()
         if self.recorder is not None:   # first: the bag holds every message the service sees
             self.recorder.start()
@@ -109,10 +109,10 @@ class ServiceNode:
             "shutdown": self._shutdown,
         })
         if self.cfg.ros2.enabled:
-            from labelbot.service.runtime.ros2 import Ros2Bridge
+            from labelbot.service.adapters.ros2 import Ros2Bridge
             self.ros2 = Ros2Bridge(self.cfg, self.bus, boxes=self._boxes, clock=self._clock).start()
         if self.cfg.foxglove.enabled:
-            from labelbot.service.runtime.foxglove_live import FoxgloveLive
+            from labelbot.service.adapters.foxglove_live import FoxgloveLive
             self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes,
                                          T_camerabase_camera=self.service.settings.T_camerabase_camera,
                                          inputs=self._live_inputs).start()

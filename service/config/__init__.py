@@ -1,0 +1,1 @@
+"""The configuration: every setting's declaration, its validation and defaults."""

@@ -1,0 +1,1 @@
+"""The labeling core: the service's worker, dialog pump, placement, scan, writer thread. Imports no adapter."""
