@@ -187,7 +187,8 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
 
     def with_refine(cfg, stops=None):
         import dataclasses
-        return dataclasses.replace(original(cfg, stops=stops), refine=refine)
+        settings = original(cfg, stops=stops)
+        return dataclasses.replace(settings, geometry=dataclasses.replace(settings.geometry, refine=refine))
     app.settings_from_config = with_refine
     tag = f"{spec['scene']}-{spec['overrides'].get('person', {}).get('target', 'main')}-{spec['method']}-s{spec['seed']}" \
           f"-{spec['sweep'].replace(' ', '')}-{'on' if refine else 'off'}"

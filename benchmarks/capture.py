@@ -165,7 +165,7 @@ def in_view_table(scene: str, speeds: list[tuple[float, float]]) -> str:
     session after another as the demo does (every 0.05 s of simulated time)."""
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
-    from labelbot.service.config.loader import ScanConfig
+    from labelbot.service.config.sections import ScanConfig
     from labelbot.service.core.capture import in_view
     from labelbot.wire.types import BaseGoal
     sc = Scene.load(scene, {"camera": {"resolution_scale": 0.5}})
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         print(views_table(args.views))
         return 0
     if args.in_view:
-        from labelbot.service.config.loader import ScanConfig
+        from labelbot.service.config.sections import ScanConfig
         scan = ScanConfig()
         for scene in args.scenes:
             print(in_view_table(scene, [(0.15, scan.capture_yaw_rate_degps),

@@ -4,44 +4,49 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
+from labelbot.wire.setting import check_number, declared, setting
 
-@dataclass
+
+@dataclass(frozen=True)
 class DialogConfig:
-    hold_s: float = 1.0              # confirmation hold before a command fires
-    min_score: float = 0.3           # gesture margin needed on both hands (real photos: 0.23-0.55 under noise)
-    gate_max_gap_s: float = 0.5      # no hand frame for this long = hands lost (hold resets)
-    label_timeout_s: float = 8.0     # no speech for this long after 'start' -> incomplete
-    name_timeout_s: float = 60.0     # waiting for the spoken label
-    point_timeout_s: float = 90.0    # waiting in each point state P0..Aux2
-    validate_timeout_s: float = 10.0  # waiting for BoxChecked
-    ready_timeout_s: float = 120.0   # waiting for the start-scanning command
-    clash_timeout_s: float = 60.0    # waiting for keep-both / replace when the spoken name is known
-    scan_timeout_s: float = 120.0    # waiting for the next halt while the base moves
-    save_timeout_s: float = 15.0     # waiting for ViewSaved / SaveFailed
-    paused_timeout_s: float = 60.0   # waiting for stale inputs to come back
-    max_reprompts: int = 1           # re-prompts after a timeout before aborting to idle
-    rejected_s: float = 3.0          # how long "the points disagree" shows before P0
-    done_s: float = 3.0              # how long "done" shows before idle
-    stops: int = 8                   # views to save before the session is finished
-    sample_count: int = 20           # fingertip samples kept per point (the latest ones)
-    min_samples: int = 5             # fewer fingertip samples with depth -> re-prompt
+    """The dialog's timing and thresholds (the configuration's ``[dialog]`` section)."""
+
+    hold_s: float = setting(1.0, "confirmation hold before a command fires", low=0.0, low_open=True, high=10.0)
+    min_score: float = setting(0.3, "gesture margin needed on both hands (real photos: 0.23-0.55 under noise)",
+                               low=0.0, high=1.0)
+    gate_max_gap_s: float = setting(0.5, "no hand frame for this long = hands lost (the hold resets)", low=0.0,
+                                    low_open=True, high=10.0)
+    label_timeout_s: float = setting(8.0, "no speech for this long after 'start' -> incomplete", low=0.0,
+                                     low_open=True, high=600.0)
+    name_timeout_s: float = setting(60.0, "waiting for the spoken label", low=0.0, low_open=True, high=3600.0)
+    point_timeout_s: float = setting(90.0, "waiting in each point state P0..Aux2", low=0.0, low_open=True,
+                                     high=3600.0)
+    validate_timeout_s: float = setting(10.0, "waiting for the box check", low=0.0, low_open=True, high=600.0)
+    ready_timeout_s: float = setting(120.0, "waiting for the start-scanning command", low=0.0, low_open=True,
+                                     high=3600.0)
+    clash_timeout_s: float = setting(60.0, "waiting for keep-both / replace when the spoken name is known", low=0.0,
+                                     low_open=True, high=3600.0)
+    scan_timeout_s: float = setting(120.0, "waiting for the next halt while the base moves", low=0.0, low_open=True,
+                                    high=3600.0)
+    save_timeout_s: float = setting(15.0, "waiting for a view to be saved (or its failure)", low=0.0, low_open=True,
+                                    high=600.0)
+    paused_timeout_s: float = setting(60.0, "waiting for stale inputs to come back", low=0.0, low_open=True,
+                                      high=3600.0)
+    max_reprompts: int = setting(1, "re-prompts after a timeout before aborting to idle", low=0, high=10)
+    rejected_s: float = setting(3.0, "how long \"the points disagree\" shows before P0", low=0.0, low_open=True,
+                                high=60.0)
+    done_s: float = setting(3.0, "how long \"done\" shows before idle", low=0.0, low_open=True, high=60.0)
+    stops: int | None = setting(None, "views to save before the session is finished; unset = one per scan stop "
+                                "(the scan plan's stops and the labeling spot)", low=1, high=1000, example="9")
+    sample_count: int = setting(20, "fingertip samples kept per point (the latest ones)", low=1, high=1000)
+    min_samples: int = setting(5, "fewer fingertip samples with depth -> re-prompt", low=1, high=1000)
 
     def validate(self) -> "DialogConfig":
-        for f in fields(self):
+        for f, declared_as in declared(type(self)):
             value = getattr(self, f.name)
-            kind = int if f.type in ("int", int) else float
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"dialog config '{f.name}' must be a number, got {value!r}")
-            if kind is int and int(value) != value:
-                raise ValueError(f"dialog config '{f.name}' must be a whole number, got {value!r}")
-            if f.name == "min_score":
-                if not 0.0 <= value <= 1.0:
-                    raise ValueError(f"dialog config 'min_score' must be within 0..1, got {value}")
-            elif f.name == "max_reprompts":
-                if value < 0:
-                    raise ValueError(f"dialog config 'max_reprompts' must be >= 0, got {value}")
-            elif not value > 0:
-                raise ValueError(f"dialog config '{f.name}' must be > 0, got {value}")
+            if value is None and f.name == "stops":
+                continue
+            check_number(f"dialog config '{f.name}'", value, declared_as, integer=f.type in ("int", "int | None"))
         if self.min_samples > self.sample_count:
             raise ValueError(f"dialog config 'min_samples' ({self.min_samples}) must not exceed "
                              f"'sample_count' ({self.sample_count})")

@@ -152,7 +152,8 @@ class _Flow:
 
     def all_stops_saved(self, event: EventData) -> bool:
         # a scan of known objects has the service's plan: only its ScanFinished ends it
-        return self._dialog.known_scan is None and len(self._dialog.views) >= self._dialog.config.stops
+        wanted = self._dialog.config.stops      # None: the service did not say (it always does)
+        return self._dialog.known_scan is None and wanted is not None and len(self._dialog.views) >= wanted
 
     def knows_objects(self, event: EventData) -> bool:
         return bool(self._dialog.known_ids)

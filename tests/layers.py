@@ -66,8 +66,8 @@ ALLOWED = {
 }
 # dialogs/ is pure: no I/O, so no third-party package but these
 DIALOGS_THIRD_PARTY = {"numpy", "transitions"}
-# within the wire, only these modules may be imported by dialogs (plain value types, no I/O)
-DIALOGS_FROM_WIRE = {"labelbot.wire.types"}
+# within the wire, only these modules may be imported by dialogs (plain value types and declarations, no I/O)
+DIALOGS_FROM_WIRE = {"labelbot.wire.types", "labelbot.wire.setting"}
 
 
 def module_name(path: pathlib.Path) -> str:

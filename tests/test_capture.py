@@ -8,7 +8,8 @@ import pytest
 from labelbot.drivers.sim.mobile_base import SimBaseModel
 from labelbot.drivers.sim.render import exposure_flow_px, motion_blur
 from labelbot.drivers.sim.scene import RobotSpec, Scene, SceneError
-from labelbot.service.config.loader import ConfigError, ScanConfig, parse_config
+from labelbot.service.config.loader import ConfigError, parse_config
+from labelbot.service.config.sections import ScanConfig
 from labelbot.service.core.capture import ContinuousCapture, capture_targets, in_view, sharpness, visible_fraction
 from labelbot.service.core.settings import capture_settings
 from labelbot.wire import messages as msg

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 
-from labelbot.service.config.loader import ScanConfig
+from labelbot.service.config.sections import ScanConfig
 from labelbot.service.core.capture import SPEED_ALLOWANCE
 from labelbot.service.dataset.session import load_session
 from labelbot.service.demo.run import run_demo

@@ -6,7 +6,9 @@ import json
 
 import pytest
 
-from labelbot.service.config.loader import DEFAULT_CONFIG_FILE, Config, ConfigError, load_config, parse_config
+from labelbot.dialogs.config import DialogConfig
+from labelbot.service.config.loader import DEFAULT_CONFIG_FILE, ConfigError, load_config, parse_config
+from labelbot.service.config.sections import Config
 
 
 def write(tmp_path, text: str):
@@ -51,7 +53,7 @@ method = "paper"
     assert cfg.zenoh.listen_endpoints == ("tcp/127.0.0.1:7500",) and cfg.zenoh.connect == ("tcp/127.0.0.1:7600",)
     assert cfg.camera.options == {"path": "rec", "loop": True}
     assert cfg.base.settle_s == 1.0 and isinstance(cfg.base.settle_s, float)
-    assert cfg.dialog == {"hold_s": 0.8}
+    assert cfg.dialog.hold_s == 0.8 and cfg.dialog.min_score == DialogConfig().min_score
     keys = cfg.key_map()
     assert keys.key("slam_pose") == "rtabmap/localization_pose"
     assert keys.key("camera_color") == "labelbot/turtle/camera/color/image_raw"
@@ -64,23 +66,33 @@ method = "paper"
     ('[camera]\ndriver = "kinnect"', "[camera] driver: 'kinnect' is not one of k4a, replay, zenoh, sim"),
     ('[camera]\ndrivr = "k4a"', "[camera] drivr: unknown key"),
     ('[cameras]\ndriver = "k4a"', "[cameras]: unknown section"),
-    ('[base]\nsettle_s = -0.5', "[base] settle_s: must be >= 0"),
+    ('[base]\nsettle_s = -0.5', "[base] settle_s: must be 0..30, got -0.5"),
     ('[base]\nsettle_s = "long"', "[base] settle_s: must be a number"),
-    ('[sync]\nmax_skew_s = 0', "[sync] max_skew_s: must be > 0"),
-    ('[geometry]\nmin_inliers = 2.5', "[geometry] min_inliers: must be an integer"),
-    ('[geometry]\nmargin_m = [0.1, -1, 0]', "[geometry] margin_m: must be 3 numbers >= 0"),
-    ('[scan]\nstops = [[1, 2]]', "[scan] stops: must be a list of [x_m, y_m, yaw_deg]"),
+    ('[sync]\nmax_skew_s = 0', "[sync] max_skew_s: must be > 0 and <= 1, got 0"),
+    ('[geometry]\nmin_inliers = 2.5', "[geometry] min_inliers: must be a whole number"),
+    ('[geometry]\nmargin_m = [0.1, -1, 0]', "[geometry] margin_m: must be 3 numbers, each 0..1"),
+    ('[scan]\nstops = [[1, 2]]', "[scan] stops: must be a list of at most 64 [x_m, y_m, yaw_deg]"),
     ('[scan]\nplan = "spiral"', "[scan] plan: 'spiral' is not one of around, stops"),
-    ('[camera]\nT_camerabase_camera = [[1, 0, 0, 0]]', "[camera] T_camerabase_camera: must be a 4x4 matrix"),
+    ('[camera]\nT_camerabase_camera = [[1, 0, 0, 0]]', "[camera] T_camerabase_camera: must be a 4x4 rigid transform"),
     ('[hands]\nmirrored = "yes"', "[hands] mirrored: must be true or false"),
     ('[zenoh]\nlisten = "tcp/127.0.0.1:1"', "[zenoh] listen: must be a list of strings"),
-    ('[zenoh]\nport = 70000', "[zenoh] port: 70000 is not a TCP port"),
+    ('[zenoh]\nport = 70000', "[zenoh] port: must be 1..65535, got 70000"),
     ('[zenoh]\nlisten = ["tcp/0.0.0.0:7447"]', "needs remote_access = true"),
     ('[keys]\nslam = "x"', "[keys] slam: unknown role"),
     ('[keys]\nslam_pose = "a/*/b"', "[keys] slam_pose:"),
     ('[robot]\nname = "a/b"', "[robot] name:"),
     ('[speech]\ndriver = "whisper"', "[speech] driver: 'whisper' is not one of pocketsphinx, azure, typed, zenoh"),
     ("[robot\nname=1", "is not valid TOML"),
+    # what run refused and --check-config let through (issue 27, item 8): one validation for both
+    ('[dialog]\nfoo = 1', "[dialog] foo: unknown key"),
+    ('[dialog]\nhold_s = -5', "[dialog] hold_s: must be > 0 and <= 10, got -5"),
+    ('[dialog]\nstops = "many"', "[dialog] stops: must be an integer, got 'many'"),
+    ('[dialog]\nmin_samples = 30', "[dialog] dialog config 'min_samples' (30) must not exceed 'sample_count' (20)"),
+    ('[camera]\nT_camerabase_camera = [[0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]',
+     "[camera] T_camerabase_camera: must be a 4x4 rigid transform"),
+    ('[scan]\ncount = 1000000000000', "[scan] count: must be 0..64, got 1000000000000"),
+    ('[scan]\nradius_m = 1e300', "[scan] radius_m: must be > 0 and <= 10"),
+    ('[ros2]\nnode_name = "a\\u001bb"', "[ros2] node_name: must be printable text"),
 ])
 def test_errors_name_the_key(tmp_path, text, message):
     with pytest.raises(ConfigError) as err:

@@ -18,7 +18,8 @@ from labelbot.drivers.hands import HandsWorker, MediaPipeHandTracker
 from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.zenoh_io import publish_hands
 from labelbot.service.adapters.driver_factory import hands_rate
-from labelbot.service.config.loader import ConfigError, HandsConfig, load_config, parse_config
+from labelbot.service.config.loader import ConfigError, load_config, parse_config
+from labelbot.service.config.sections import DatasetConfig, HandsConfig
 from labelbot.wire import messages as m
 from labelbot.wire.bus import Bus, free_port
 from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, Hand, HandsObservation, RGBDFrame
@@ -170,13 +171,13 @@ def test_wake_on_hand_wakes_on_any_hand_and_command_only_on_a_command():
 @pytest.mark.parametrize("text, message", [
     ('[hands]\nfull_rate_states = ["P7"]', "[hands] full_rate_states: 'P7' is not a dialog state"),
     ('[hands.watch_rate_hz]\nsleep = 3.0', "[hands] watch_rate_hz: 'sleep' is not a dialog state"),
-    ('[hands.watch_rate_hz]\nP0 = 0', "[hands] watch_rate_hz: P0 must be a rate > 0 Hz"),
-    ('[hands.watch_rate_hz]\nP0 = "fast"', "[hands] watch_rate_hz: P0 must be a rate > 0 Hz"),
+    ('[hands.watch_rate_hz]\nP0 = 0', "[hands] watch_rate_hz: P0 must be a rate > 0 and <= 120 Hz"),
+    ('[hands.watch_rate_hz]\nP0 = "fast"', "[hands] watch_rate_hz: P0 must be a rate > 0 and <= 120 Hz"),
     ('[hands.watch_rate_hz]\nidle = 1.0', "[hands] watch_rate_hz.idle: 1 Hz is too low"),
     ('[hands]\nwake_on = "always"', "[hands] wake_on: 'always' is not one of command, hand"),
     ('[hands]\nlow_rate_hz = 0', "[hands] low_rate_hz: must be > 0"),
     ('[hands]\nlow_rate_hz = 1.0', "[hands] low_rate_hz: 1 Hz is too low"),
-    ('[hands]\nwake_s = -1', "[hands] wake_s: must be >= 0"),
+    ('[hands]\nwake_s = -1', "[hands] wake_s: must be 0..60, got -1"),
 ])
 def test_config_errors_name_the_key(tmp_path, text, message):
     path = tmp_path / "labelbot.toml"
@@ -305,7 +306,7 @@ def test_the_service_gates_its_own_tracker_by_its_dialog_state(tmp_path):
     camera = ReplayCamera(DATA.parent / "rgbd_slambook2", rate_hz=30.0, loop=True, restamp=True)
     rate = HandsRate(POINTING, low_rate_hz=3.0)
     tracker = MediaPipeHandTracker(mode="video")
-    service = LabelingService(ServiceSettings(dataset_root=str(tmp_path / "data")), camera=camera, speech=Quiet(),
+    service = LabelingService(ServiceSettings(dataset=DatasetConfig(root=str(tmp_path / "data"))), camera=camera, speech=Quiet(),
                               slam=Quiet(), base=NoBase(), tracker=tracker, hands_rate=rate)
     service.start()
     try:

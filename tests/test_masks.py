@@ -123,8 +123,10 @@ def test_no_boxes_or_off_give_an_empty_image_and_a_bad_method_is_refused():
 
 
 def test_config_offers_exactly_the_mask_methods():
-    from labelbot.service.config.loader import CHOICES, DatasetConfig
-    assert CHOICES[("dataset", "masks")] == MASK_METHODS
+    from labelbot.service.config.sections import DatasetConfig
+    from labelbot.wire.setting import declared
+    (masks,) = [s for f, s in declared(DatasetConfig) if f.name == "masks"]
+    assert masks.choices == MASK_METHODS
     assert DatasetConfig().masks in MASK_METHODS
 
 

@@ -77,7 +77,7 @@ def _object() -> LabeledObject:
 def test_a_halt_frame_whose_color_does_not_decode_is_passed_over_for_the_next(caplog):
     frames, slam, writer, posted = FrameBuffer(), SlamTracker(stale_after_s=5.0), _Writer(), []
     now = [10 * S]
-    scan = ScanSchedule(ServiceSettings(stops=()), base=None, camera=_Camera(), frames=frames, slam=slam,
+    scan = ScanSchedule(ServiceSettings(), base=None, camera=_Camera(), frames=frames, slam=slam,
                         writer=writer, board=StatusBoard(), post=posted.append, clock=lambda: now[0], pacer=NoPacer())
     scan.begin(ev.BeginScan(), _object())
     assert any(isinstance(e, ev.Halted) and e.stop_index == 0 for e in posted)

@@ -99,7 +99,7 @@ def test_the_known_scan_keys_are_checked_naming_the_key():
     from labelbot.service.adapters.node import settings_from_config
     from labelbot.service.config.loader import ConfigError, parse_config
     s = settings_from_config(parse_config({"scan": {"known_count": 2, "clearance_m": 0.5, "area_m": [0, 0, 4, 3.5]}}))
-    assert (s.known_count, s.clearance_m, s.scan_area_m) == (2, 0.5, (0.0, 0.0, 4.0, 3.5))
+    assert (s.scan.known_count, s.scan.clearance_m, s.scan.area_m) == (2, 0.5, [0.0, 0.0, 4.0, 3.5])
     for bad, key in (({"area_m": [1, 2, 0, 3]}, "[scan] area_m"), ({"area_m": [0, 0, 1]}, "[scan] area_m"),
                      ({"known_count": 0}, "[scan] known_count"), ({"clearance_m": -0.1}, "[scan] clearance_m")):
         with pytest.raises(ConfigError, match=re.escape(key)):

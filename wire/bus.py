@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from labelbot.wire.keys import DEFAULT_ROBOT, Keys
 from labelbot.wire.messages import CDR, MessageError
+from labelbot.wire.setting import setting
 
 if TYPE_CHECKING:
     import zenoh
@@ -35,16 +36,18 @@ DEFAULT_PORT = 7447
 
 @dataclass(frozen=True)
 class ZenohConfig:
-    """Session settings. ``listen`` empty = ``tcp/127.0.0.1:<port>``; non-loopback needs ``remote_access``."""
+    """The zenoh session: where this process listens and whom it connects to (docs/remote-access.md)."""
 
-    port: int = DEFAULT_PORT
-    listen: tuple[str, ...] = ()
-    connect: tuple[str, ...] = ()
-    remote_access: bool = False
-    config_file: str | None = None      # a zenoh JSON5 file (TLS, access control) loaded first
-    # zenoh's shared memory for large messages (camera frames) between processes on this machine:
-    # auto = on where this process may lock the memory it maps (shared_memory_usable), off elsewhere
-    shared_memory: str = "auto"         # auto | on | off
+    port: int = setting(DEFAULT_PORT, "listen on tcp/127.0.0.1:<port> when `listen` is empty", low=1, high=65535)
+    listen: tuple[str, ...] = setting((), "e.g. [\"tcp/127.0.0.1:7447\"]; non-loopback needs remote_access = true")
+    connect: tuple[str, ...] = setting((), "endpoints of other labelbot processes / a zenoh router")
+    remote_access: bool = setting(False, "opt-in: allow non-loopback listen endpoints (use TLS, "
+                                  "docs/remote-access.md)")
+    config_file: str | None = setting(None, "zenoh JSON5 config loaded first (TLS certificates, access control)",
+                                      example='"zenoh-tls.json5"')
+    shared_memory: str = setting("auto", "zenoh's shared memory for frames between processes here: auto (where this "
+                                 "process may lock 256 MiB or has CAP_IPC_LOCK; docs/benchmarks.md) | on | off",
+                                 choices=("auto", "on", "off"))
 
     @property
     def listen_endpoints(self) -> tuple[str, ...]:

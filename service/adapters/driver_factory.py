@@ -13,7 +13,8 @@ import importlib.util
 import inspect
 from typing import Any
 
-from labelbot.service.config.loader import Config, ConfigError
+from labelbot.service.config.loader import ConfigError
+from labelbot.service.config.sections import Config
 from labelbot.wire.bus import Bus
 from labelbot.wire.types import HandsObservation
 
@@ -227,9 +228,8 @@ def hands_rate(cfg: Config):
 
 def command_shown(cfg: Config):
     """``[hands] wake_on = "command"``: does a frame show the start of a hand command of the state?"""
-    from labelbot.dialogs.config import DialogConfig
     from labelbot.dialogs.machine import shows_command
-    min_score = DialogConfig.from_dict(dict(cfg.dialog)).min_score
+    min_score = cfg.dialog.min_score
 
     def wakes(state: str | None, obs: HandsObservation) -> bool:
         right, left = obs.hand("right"), obs.hand("left")

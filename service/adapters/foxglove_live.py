@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from labelbot.service.config.loader import Config
+from labelbot.service.config.sections import Config
 from labelbot.service.dataset.export.mcap import TOPICS as MCAP_TOPICS
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus

@@ -27,7 +27,7 @@ import numpy as np
 from labelbot.service.dataset.atomic import DatasetError
 
 if TYPE_CHECKING:
-    from labelbot.service.config.loader import Config
+    from labelbot.service.config.sections import Config
     from labelbot.service.core.settings import ServiceSettings
     from labelbot.service.dataset.trajectory import Trajectory
     from labelbot.wire.bus import Bus
@@ -51,8 +51,8 @@ def settings_for(cfg: Config, service: ServiceSettings) -> LiveRelabelSettings:
     """From ``[relabel]`` and the service's settings (camera mount, dataset root, refinement, margins)."""
     r = cfg.relabel
     return LiveRelabelSettings(pathlib.Path(service.dataset_root), np.asarray(service.T_camerabase_camera, float),
-                               r.frame, r.min_move_m, r.min_turn_deg, service.refine, tuple(service.margin_m),
-                               service.final_refit)
+                               r.frame, r.min_move_m, r.min_turn_deg, service.geometry.refine,
+                               tuple(service.geometry.margin_m), service.geometry.final_refit)
 
 
 @dataclass

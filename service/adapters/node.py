@@ -5,55 +5,29 @@ very service the robot runs; only the drivers behind the interfaces differ.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
 from labelbot.dialogs import events as ev
 from labelbot.service.adapters.remote import Refused, RemoteControl
-from labelbot.service.config.loader import Config
+from labelbot.service.config.sections import Config
 from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
 from labelbot.service.core.pacer import Pacer
-from labelbot.service.core.scan_plan import stops_from_list
-from labelbot.service.core.settings import capture_settings
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus
-from labelbot.wire.spatial import R_CAMERABASE_OPTICAL
 
 log = logging.getLogger("labelbot.service")
 
-# camera_link (x forward, y left, z up) -> color optical frame (x right, y down, z forward)
 
-
-def settings_from_config(cfg: Config, stops=None) -> ServiceSettings:
+def settings_from_config(cfg: Config, stops: list | None = None) -> ServiceSettings:
     """The service's settings from the config; ``stops`` ([[x, y, yaw_deg]]) overrides ``[scan]``."""
-    T_cb_c = np.eye(4)
-    if cfg.camera.T_camerabase_camera:
-        T_cb_c = np.asarray(cfg.camera.T_camerabase_camera, float)
-    else:
-        T_cb_c[:3, :3] = R_CAMERABASE_OPTICAL
-    plan = "stops" if stops is not None else cfg.scan.plan
-    stop_list = stops if stops is not None else cfg.scan.stops
-    return ServiceSettings(
-        method=cfg.geometry.method, tolerance_deg=cfg.geometry.tolerance_deg,
-        margin_m=tuple(cfg.geometry.margin_m), min_inliers=cfg.geometry.min_inliers,
-        max_spread_m=cfg.geometry.max_spread_m, refine=cfg.geometry.refine,
-        final_refit=cfg.geometry.final_refit, contact=cfg.geometry.contact,
-        max_skew_s=cfg.sync.max_skew_s,
-        pose_wait_s=cfg.sync.pose_wait_s, max_ahead_s=cfg.sync.max_ahead_s, max_behind_s=cfg.sync.max_behind_s,
-        stale_after_s=cfg.slam.stale_after_s, save_timeout_s=cfg.scan.save_timeout_s,
-        dataset_root=str(cfg.dataset.root_path), scene_cloud=cfg.dataset.scene_cloud, masks=cfg.dataset.masks,
-        T_camerabase_camera=T_cb_c,
-        up_from=cfg.camera.up_from, tilt_deg=cfg.camera.tilt_deg,
-        stops=stops_from_list(stop_list), plan=plan, plan_count=cfg.scan.count,
-        plan_radius_m=cfg.scan.radius_m, known_count=cfg.scan.known_count, clearance_m=cfg.scan.clearance_m,
-        scan_area_m=tuple(cfg.scan.area_m),
-        dialog=dict(cfg.dialog), robot=cfg.robot.name, map_id=cfg.dataset.map,
-        capture=capture_settings(cfg.scan))
+    scan = cfg.scan if stops is None else dataclasses.replace(cfg.scan, plan="stops", stops=[list(s) for s in stops])
+    return ServiceSettings(geometry=cfg.geometry, scan=scan, sync=cfg.sync, slam=cfg.slam, camera=cfg.camera,
+                           dataset=cfg.dataset, dialog=cfg.dialog, robot=cfg.robot.name)
 
 
 class ServiceNode:
@@ -68,7 +42,7 @@ class ServiceNode:
                  record_stops: list | None = None):
         self.cfg = cfg
         self.bus = bus
-        self.hold_s = float(cfg.dialog.get("hold_s", 1.0))
+        self.hold_s = cfg.dialog.hold_s
         self._clock = clock
         self._live_inputs: Any = None       # what an in-process camera / hand tracker shows the Foxglove server
         if cfg.foxglove.enabled:

@@ -35,7 +35,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from labelbot.service.config.loader import SECTIONS, Config
+from labelbot.service.config.sections import SECTIONS, Config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.keys import DEFAULT_KEYS
@@ -87,12 +87,11 @@ def _plain(value: Any) -> Any:
 def recorded_config(cfg: Config, stops: list | None = None) -> dict:
     """The config as a dict ``parse_config`` takes back; ``stops`` ([[x, y, yaw_deg]], what the demo's
     scene gives the service) become ``[scan] plan = "stops"``."""
+    if stops is not None:
+        cfg = dataclasses.replace(cfg, scan=dataclasses.replace(cfg.scan, plan="stops",
+                                                                stops=[[float(v) for v in s] for s in stops]))
     raw: dict[str, Any] = {name: _plain(dataclasses.asdict(getattr(cfg, name))) for name in SECTIONS}
     raw["keys"] = dict(cfg.keys)
-    raw["dialog"] = _plain(dict(cfg.dialog))
-    if stops is not None:
-        raw["scan"]["plan"] = "stops"
-        raw["scan"]["stops"] = [[float(v) for v in s] for s in stops]
     return raw
 
 

@@ -15,7 +15,7 @@ import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from labelbot.service.config.loader import Config
+from labelbot.service.config.sections import Config
 from labelbot.wire import messages as msg
 from labelbot.wire import rmw_zenoh as rz
 from labelbot.wire import ros_msgs

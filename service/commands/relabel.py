@@ -114,10 +114,10 @@ def run(args: argparse.Namespace) -> int:
                         f"({span[0] / 1e9:.3f}..{span[1] / 1e9:.3f} s)")
     for note in fix.notes:
         print(f"box of {note}")
-    refine = _session_refined(session, settings.refine) if args.refine is None else args.refine
+    refine = _session_refined(session, settings.geometry.refine) if args.refine is None else args.refine
     try:
         relabeled = relabel_session(session, fix.poses, fix.boxes, views=set(fix.poses), refine=refine,
-                                    margin_m=settings.margin_m)
+                                    margin_m=settings.geometry.margin_m)
     except DatasetError as exc:
         return _fail(2, str(exc))
     for v in relabeled.views:

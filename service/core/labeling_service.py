@@ -22,6 +22,7 @@ in ``labelbot demo``), and dialog events carry the stamps of the data they come 
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -31,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from labelbot.dialogs import events as ev
-from labelbot.dialogs.machine import Dialog, DialogConfig
+from labelbot.dialogs.machine import Dialog
 from labelbot.drivers.interfaces import Base, Camera, Driver, HandTracker, Slam, Speech
 from labelbot.drivers.slam import SlamTracker
 from labelbot.service.core.freshness import FreshnessWatch
@@ -40,7 +41,7 @@ from labelbot.service.core.known_objects import KnownObjects
 from labelbot.service.core.pacer import NoPacer, Pacer
 from labelbot.service.core.placement import Placement
 from labelbot.service.core.scan import ScanSchedule
-from labelbot.service.core.settings import NS, ServiceSettings
+from labelbot.service.core.settings import NS, TICK_S, ServiceSettings
 from labelbot.service.core.status import AliveFn, StatusBoard, driver_status, status_dict
 from labelbot.service.core.writer_thread import WriterThread
 from labelbot.service.geometry import fingertip as cam
@@ -95,26 +96,23 @@ class LabelingService:
         self._clock = clock
         self._pacer: Pacer = pacer or NoPacer()
         self.alive_drivers = alive_drivers
-        dialog_cfg = dict(settings.dialog)
-        n_stops = len(settings.stops) if settings.plan == "stops" else settings.plan_count
-        dialog_cfg.setdefault("stops", n_stops + 1)  # the labeling spot is the first stop
-        self.dialog = Dialog(DialogConfig.from_dict(dialog_cfg))
+        self.dialog = Dialog(dataclasses.replace(settings.dialog, stops=settings.views_per_session))
         self.frames = FrameBuffer()
-        self.slam = SlamTracker(stale_after_s=settings.stale_after_s)
+        self.slam = SlamTracker(stale_after_s=settings.slam.stale_after_s)
         self._inbox = Inbox(maxsize=2000, clock=clock)
         self._stopping = threading.Event()
         self._shutdown = threading.Event()
         self._worker: threading.Thread | None = None
         self._hands_worker: HandsWorker | None = None
         self._board = StatusBoard()
-        self._freshness = FreshnessWatch(settings.stale_after_s, self.slam, settings.max_ahead_s,
-                                         settings.max_behind_s)
+        self._freshness = FreshnessWatch(settings.slam.stale_after_s, self.slam, settings.sync.max_ahead_s,
+                                         settings.sync.max_behind_s)
         self._placement = Placement(settings, self.frames, self.slam, self.now_s)
         self._writer = WriterThread(settings, self._inbox, self._publish)
         self._scan = ScanSchedule(settings, base=base, camera=camera, frames=self.frames, slam=self.slam,
                                   writer=self._writer, board=self._board, post=self.dialog.post, clock=clock,
                                   pacer=self._pacer, on_view_saved=on_view_saved)
-        self.known = KnownObjects(settings.dataset_root, settings.robot, settings.map_id)
+        self.known = KnownObjects(settings.dataset_root, settings.robot, settings.dataset.map)
         self._tell_dialog_known()
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
@@ -310,7 +308,7 @@ class LabelingService:
         self._scan.poll()
 
     def _on_hands(self, obs: HandsObservation) -> None:
-        frame = self.frames.nearest(obs.stamp_ns, int(self.settings.max_skew_s * NS))
+        frame = self.frames.nearest(obs.stamp_ns, int(self.settings.sync.max_skew_s * NS))
         self.dialog.post(ev.HandsSeen(stamp_s=obs.stamp_ns / NS, right=self._hand_input(obs, "right", frame),
                                       left=self._hand_input(obs, "left", frame)))
 
@@ -322,7 +320,7 @@ class LabelingService:
         tip_m = None
         if frame is not None and side == "right":        # only the right index points (docs/dialog.md)
             depth_point = cam.finger_point(frame.depth_mm, hand.landmarks_px, hand.world_m, frame.intrinsics,
-                                           contact=self.settings.contact)
+                                           contact=self.settings.geometry.contact)
             tip_m = depth_point.point_m
         return ev.HandInput(landmarks=np.asarray(hand.landmarks_px, float), score=float(hand.score),
                             fingertip_px=tip_px, fingertip_m=tip_m)
@@ -340,7 +338,7 @@ class LabelingService:
         now_ns = self._clock()
         for event in self._freshness.check(now_ns):
             self.dialog.post(event)
-        if now_ns - self._last_tick_ns >= int(self.settings.tick_s * NS):
+        if now_ns - self._last_tick_ns >= int(TICK_S * NS):
             self._last_tick_ns = now_ns
             self.dialog.post(ev.Tick(stamp_s=now_ns / NS))
         if now_ns - self._last_state_pub_ns >= NS:  # a heartbeat, so late joiners see the state
@@ -435,9 +433,9 @@ class LabelingService:
         robot = (float(T_wc[0, 3]), float(T_wc[1, 3]), float(np.arctan2(forward[1], forward[0])))
         known = self.known.others(None)
         s = self.settings
-        area = s.scan_area_m
+        area = s.scan.area_m
         plan = plan_known(chosen, known, robot, KnownScanSettings(
-            s.known_count, s.plan_radius_m, s.clearance_m,
+            s.scan.known_count, s.scan.radius_m, s.scan.clearance_m,
             (area[0], area[1], area[2], area[3]) if len(area) == 4 else None))
         if not plan:
             self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(),

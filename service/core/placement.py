@@ -48,8 +48,8 @@ class Placement:
     def measure(self, a: ev.MeasurePoint) -> tuple[ev.PointMeasured, str | None]:
         """The robust point of ``a.samples_m``, as the dialog's answer, and the refusal (None: accepted)."""
         samples = np.asarray(a.samples_m, dtype=float).reshape(-1, 3)
-        result = robust_point(samples, min_inliers=self.settings.min_inliers,
-                              max_spread_m=self.settings.max_spread_m)
+        result = robust_point(samples, min_inliers=self.settings.geometry.min_inliers,
+                              max_spread_m=self.settings.geometry.max_spread_m)
         error = None
         if result.accepted:
             self._samples[a.name] = samples
@@ -70,7 +70,7 @@ class Placement:
         points = {k: np.asarray(v, float) for k, v in a.points.items()}
         now_s = self._now_s()
         try:
-            check = orientation_check(points, tolerance_deg=self.settings.tolerance_deg)
+            check = orientation_check(points, tolerance_deg=self.settings.geometry.tolerance_deg)
         except ValueError as exc:
             return ev.BoxChecked(stamp_s=now_s, accepted=False, angle_p1p2_deg=float("nan"),
                                  angle_aux_deg=float("nan"), reason=str(exc))
@@ -108,13 +108,13 @@ class Placement:
         # the person held still on the points: the newest frame that SLAM has a pose for will do
         why = "no SLAM pose yet"
         for frame in frames:
-            pose, why = self._slam.pose_at(frame.stamp_ns, self.settings.max_skew_s)
+            pose, why = self._slam.pose_at(frame.stamp_ns, self.settings.sync.max_skew_s)
             if pose is not None:
                 break
         else:
             return f"cannot place the box in the world: {why}"
         T_world_camera = pose.T_world_camerabase @ self.settings.T_camerabase_camera
-        cuboid_cam = fit(points, method=self.settings.method, up_camera=self._up_camera(T_world_camera))
+        cuboid_cam = fit(points, method=self.settings.geometry.method, up_camera=self._up_camera(T_world_camera))
         from labelbot.service.geometry.cuboid import Cuboid
         cuboid_world = Cuboid(dimensions_m=cuboid_cam.dimensions_m,
                               T_frame_object=T_world_camera @ cuboid_cam.T_frame_object,
@@ -135,9 +135,9 @@ class Placement:
 
     def _up_camera(self, T_world_camera: np.ndarray) -> np.ndarray | None:
         """Gravity-up in the camera frame, for upright boxes (None: the camera's -y)."""
-        if self.settings.up_from == "slam":
+        if self.settings.camera.up_from == "slam":
             return T_world_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-        if self.settings.up_from == "tilt":
+        if self.settings.camera.up_from == "tilt":
             from labelbot.service.geometry.cuboid import up_from_tilt
-            return up_from_tilt(self.settings.tilt_deg)
+            return up_from_tilt(self.settings.camera.tilt_deg)
         return None

@@ -167,10 +167,10 @@ class ScanSchedule:
         self._interrupted_goal = self._interrupted_save = None
         self._next_stop = 0
         self._reset_capture()
-        if self.settings.plan == "around":
+        if self.settings.scan.plan == "around":
             from labelbot.service.core.scan_plan import plan_around
             self._stops = plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3],
-                                      self.settings.plan_count, self.settings.plan_radius_m)
+                                      self.settings.scan.count, self.settings.scan.radius_m)
         else:
             self._stops = tuple(self.settings.stops)
         self._writer.progress(self.summary())
@@ -232,7 +232,7 @@ class ScanSchedule:
         if self._base_state is not None and self._base_state.halted and self._base_state.halted_since_ns is not None:
             since = max(self._base_state.halted_since_ns, 0)
         self._pending_save = _PendingSave(stop_index=a.stop_index, after_ns=since,
-                                          deadline_ns=now + int(self.settings.save_timeout_s * NS), requested_ns=now)
+                                          deadline_ns=now + int(self.settings.scan.save_timeout_s * NS), requested_ns=now)
         self._try_save()
 
     def stop_base(self) -> None:
@@ -290,14 +290,14 @@ class ScanSchedule:
             log.info("resuming the scan: capturing stop %d again", save)
             now = self._clock()      # the base still stands at the stop: a frame taken after the resume
             self._pending_save = _PendingSave(stop_index=save, after_ns=now, requested_ns=now,
-                                              deadline_ns=now + int(self.settings.save_timeout_s * NS))
+                                              deadline_ns=now + int(self.settings.scan.save_timeout_s * NS))
             self._try_save()
 
     # --- the capture -----------------------------------------------------------------------------
     def _try_save(self) -> None:
         p = self._pending_save
         assert p is not None
-        wait_ns = int(self.settings.pose_wait_s * NS)
+        wait_ns = int(self.settings.sync.pose_wait_s * NS)
         for frame in self._frames.first_after(p.after_ns):
             latest = self._slam.latest
             if latest is not None and not pose_after_is_due(latest.stamp_ns, frame.stamp_ns, self._clock(), wait_ns):
@@ -305,7 +305,7 @@ class ScanSchedule:
                 # the nearest one; this also makes the capture independent of when it is asked for
                 p.last_reason = "waiting for a SLAM pose after the frame"
                 break               # (the deadline below still applies: SLAM may be lost)
-            pose, why = self._slam.pose_at(frame.stamp_ns, self.settings.max_skew_s)
+            pose, why = self._slam.pose_at(frame.stamp_ns, self.settings.sync.max_skew_s)
             if pose is None:
                 p.last_reason = why
                 continue
@@ -387,14 +387,14 @@ class ScanSchedule:
     def _try_moving(self) -> None:
         """While the base drives to the next stop: judge the frames not judged yet, oldest first;
         a frame waits for a SLAM pose after it (so its pose is interpolated, not the nearest)."""
-        wait_ns = int(self.settings.pose_wait_s * NS)
+        wait_ns = int(self.settings.sync.pose_wait_s * NS)
         for frame in self._capture.candidates(self._frames.first_after(0)):
             latest = self._slam.latest
             if latest is None or not pose_after_is_due(latest.stamp_ns, frame.stamp_ns, self._clock(), wait_ns):
                 return
             # between the SLAM poses around the frame, up to pose_wait_s away (a 10 Hz SLAM brackets a
             # frame with poses up to 0.1 s apart; the policy takes interpolated poses only)
-            pose, how = self._slam.pose_at(frame.stamp_ns, max(self.settings.max_skew_s, self.settings.pose_wait_s))
+            pose, how = self._slam.pose_at(frame.stamp_ns, max(self.settings.sync.max_skew_s, self.settings.sync.pose_wait_s))
             taken = self._capture.judge(frame, pose, how)
             if taken is not None:
                 self._save_moving(taken)

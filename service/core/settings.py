@@ -1,7 +1,9 @@
-"""The service's settings: what the labeling service needs beyond its drivers.
+"""The service's settings: what the labeling core reads of the configuration.
 
-Built once from the validated config (``node.settings_from_config``) and never changed, so every
-thread of the service may read it.
+The core takes the validated sections as they are (each key has one home, its declaration in
+:mod:`labelbot.service.config.sections`) and derives the few values it needs in another form (the
+camera mount as a matrix, the scan stops as goals, the continuous-capture policy). Built once
+(``node.settings_from_config``) and never changed, so every thread of the service may read it.
 """
 from __future__ import annotations
 
@@ -9,63 +11,75 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from labelbot.service.config.loader import (
+from labelbot.dialogs.config import DialogConfig
+from labelbot.service.config.sections import (
     CameraConfig,
     DatasetConfig,
     GeometryConfig,
-    RobotConfig,
     ScanConfig,
     SlamConfig,
     SyncConfig,
 )
 from labelbot.service.core.capture import CaptureSettings
+from labelbot.service.core.scan_plan import stops_from_list
+from labelbot.wire.keys import DEFAULT_ROBOT
+from labelbot.wire.spatial import R_CAMERABASE_OPTICAL
 from labelbot.wire.types import BaseGoal
 
 NS = 1_000_000_000
-
-
-_GEOMETRY, _SCAN, _SLAM, _SYNC, _CAMERA = GeometryConfig(), ScanConfig(), SlamConfig(), SyncConfig(), CameraConfig()
-_DATASET = DatasetConfig()
+TICK_S = 0.1          # the dialog's clock tick (not configurable)
 
 
 @dataclass(frozen=True)
 class ServiceSettings:
-    """What the service needs beyond its drivers (built from the validated config by
-    ``node.settings_from_config``). The defaults are the config's own (one source: the dataclasses
-    of :mod:`labelbot.service.config.loader`; tests/test_config_defaults.py checks it)."""
+    """The sections the labeling core reads, as validated, and the object map's owner."""
 
-    method: str = _GEOMETRY.method
-    tolerance_deg: float = _GEOMETRY.tolerance_deg
-    margin_m: tuple[float, ...] = tuple(_GEOMETRY.margin_m)
-    min_inliers: int = _GEOMETRY.min_inliers
-    max_spread_m: float = _GEOMETRY.max_spread_m
-    refine: bool = _GEOMETRY.refine           # align the box to the object's own points per view
-    final_refit: bool = _GEOMETRY.final_refit  # with refine: the box refit from every view at the scan's end
-    contact: str = _GEOMETRY.contact          # how the touched point is found (geometry.fingertip)
-    max_skew_s: float = _SYNC.max_skew_s
-    pose_wait_s: float = _SYNC.pose_wait_s    # at a halt: wait this long for a SLAM pose after the frame
-    max_ahead_s: float = _SYNC.max_ahead_s    # driver stamps further ahead of / behind the clock are dropped
-    max_behind_s: float = _SYNC.max_behind_s
-    stale_after_s: float = _SLAM.stale_after_s
-    save_timeout_s: float = _SCAN.save_timeout_s
-    tick_s: float = 0.1                       # the dialog's clock tick (not configurable)
-    dataset_root: str = "labelbot-data"       # the config's root, resolved (~ expanded) by the node
-    scene_cloud: str = _DATASET.scene_cloud   # scene.ply per view, or rebuilt on demand
-    masks: str = _DATASET.masks               # instance masks per view: grabcut | depth | off
-    T_camerabase_camera: np.ndarray = field(default_factory=lambda: np.eye(4))   # the node sets the mount
-    up_from: str = _CAMERA.up_from            # gravity: "slam" (map z), "tilt" (tilt_deg), "camera_y"
-    tilt_deg: float = _CAMERA.tilt_deg
-    stops: tuple[BaseGoal, ...] = ()          # scan stops after the labeling location (world frame)
-    plan: str = _SCAN.plan                    # "stops": the list above; "around": a circle (count, radius)
-    plan_count: int = _SCAN.count
-    plan_radius_m: float = _SCAN.radius_m
-    known_count: int = _SCAN.known_count      # a scan of known objects: stops per object (plan_radius_m away)
-    clearance_m: float = _SCAN.clearance_m    # ... none nearer than this to a known footprint
-    scan_area_m: tuple[float, ...] = tuple(_SCAN.area_m)   # ... and inside x_min, y_min, x_max, y_max (() = anywhere)
-    dialog: dict = field(default_factory=dict)
-    robot: str = RobotConfig().name          # with map_id: whose object map (dataset root/objects-<robot>-<map>.json)
-    map_id: str = DatasetConfig().map
-    capture: CaptureSettings = field(default_factory=lambda: capture_settings(_SCAN))   # [scan] capture*
+    geometry: GeometryConfig = GeometryConfig()
+    scan: ScanConfig = ScanConfig()
+    sync: SyncConfig = SyncConfig()
+    slam: SlamConfig = SlamConfig()
+    camera: CameraConfig = CameraConfig()
+    dataset: DatasetConfig = DatasetConfig()
+    dialog: DialogConfig = DialogConfig()
+    robot: str = DEFAULT_ROBOT       # with dataset.map: whose object map (dataset root/objects-<robot>-<map>.json)
+    _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    @property
+    def dataset_root(self) -> str:
+        """``[dataset] root`` with ``~`` expanded."""
+        return str(self.dataset.root_path)
+
+    @property
+    def T_camerabase_camera(self) -> np.ndarray:
+        """The color optical frame in the frame SLAM reports (``[camera] T_camerabase_camera``, else the ROS
+        camera_link -> optical rotation)."""
+        if "T" not in self._derived:
+            T = np.eye(4)
+            if self.camera.T_camerabase_camera:
+                T = np.asarray(self.camera.T_camerabase_camera, float)
+            else:
+                T[:3, :3] = R_CAMERABASE_OPTICAL
+            T.setflags(write=False)
+            self._derived["T"] = T
+        return self._derived["T"]
+
+    @property
+    def stops(self) -> tuple[BaseGoal, ...]:
+        """``[scan] stops`` as goals in the world frame (after the labeling spot)."""
+        return stops_from_list(self.scan.stops)
+
+    @property
+    def capture(self) -> CaptureSettings:
+        """The continuous-capture policy's settings from the ``[scan] capture*`` keys."""
+        return capture_settings(self.scan)
+
+    @property
+    def views_per_session(self) -> int:
+        """Views the dialog saves before a session is finished: ``[dialog] stops``, else one per scan stop
+        and the labeling spot."""
+        if self.dialog.stops is not None:
+            return self.dialog.stops
+        return (len(self.scan.stops) if self.scan.plan == "stops" else self.scan.count) + 1
 
 
 def capture_settings(scan: ScanConfig) -> CaptureSettings:

@@ -98,7 +98,7 @@ class WriterThread:
         self._session_id: int | None = None
         self._labeler: ViewLabeler | None = None   # refines and labels the open session's views
         self._refined_session: int | None = None
-        if settings.refine:
+        if settings.geometry.refine:
             # open3d takes ~1 CPU-s to import: pay it when the service starts, on the writer thread
             # before any job, not in the first session's first save
             self._pool.submit(_warm_up)
@@ -118,7 +118,7 @@ class WriterThread:
         try:
             objects = [obj, *others] if obj is not None else list(others)
             session = SessionWriter(root, intrinsics, objects, session_id=session_id, teaches=obj is not None,
-                                    robot=self.settings.robot, map_id=self.settings.map_id)
+                                    robot=self.settings.robot, map_id=self.settings.dataset.map)
         except Exception:
             # no partial output: a session folder this call made (e.g. before the disk was full) goes
             for made in (set(root.iterdir()) if root.is_dir() else set()) - before:
@@ -126,8 +126,8 @@ class WriterThread:
                 if made.is_dir() and not (views.is_dir() and any(views.iterdir())):
                     shutil.rmtree(made, ignore_errors=True)
             raise
-        session.scene_cloud = self.settings.scene_cloud
-        session.masks = self.settings.masks
+        session.scene_cloud = self.settings.dataset.scene_cloud
+        session.masks = self.settings.dataset.masks
         self._next_session_id += 1
         self._hand_over(OpenSession(self._next_session_id, session))
         return self._next_session_id, str(session.path)
@@ -163,7 +163,7 @@ class WriterThread:
             if session is not None:
                 if job.summary is not None:
                     self._write_summary(session, dict(job.summary, finished=True))
-                if self.settings.refine and self.settings.final_refit:
+                if self.settings.geometry.refine and self.settings.geometry.final_refit:
                     self._final_refit(session)
                 try:
                     session.close()
@@ -175,7 +175,7 @@ class WriterThread:
         a failure leaves the scan's labels as they are."""
         from labelbot.service.dataset.final_refit import refit_session
         try:
-            result = refit_session(session.path, self.settings.refine, self.settings.margin_m, lock_held=True)
+            result = refit_session(session.path, self.settings.geometry.refine, self.settings.geometry.margin_m, lock_held=True)
         except Exception:  # noqa: BLE001 - the scan's labels stand
             log.exception("the final refit of %s failed; its labels are the scan's", session.path.name)
             return
@@ -213,7 +213,7 @@ class WriterThread:
         frame, obj, stop_index = job.frame, job.obj, job.stop_index
         T_world_camera = job.pose.T_world_camerabase @ self.settings.T_camerabase_camera
         if self._labeler is None or job.session_id != self._refined_session:   # a new object
-            self._labeler = ViewLabeler(self.settings.refine, self.settings.margin_m)
+            self._labeler = ViewLabeler(self.settings.geometry.refine, self.settings.geometry.margin_m)
             self._refined_session = job.session_id
         labels, refinement = self._labeler.label(frame, T_world_camera, obj, job.others)
         view_id = writer.write_view(frame, T_world_camera, labels, capture=job.capture)

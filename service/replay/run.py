@@ -22,6 +22,7 @@ fast as the service takes it. ``realtime`` also waits for each message's bag tim
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import pathlib
@@ -32,10 +33,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from labelbot.service.adapters.recorder import CONFIG_TOPIC, ODOM_ATTACHMENT_TOPIC, REPLAYED_ROLES, topic_of
-from labelbot.service.config.loader import Config, ConfigError, load_config, parse_config
+from labelbot.service.config.loader import ConfigError, load_config, parse_config
+from labelbot.service.config.sections import Config
 from labelbot.service.core.inbox import InboxKind
 from labelbot.service.core.pacer import NoPacer
 from labelbot.wire import messages as msg
+from labelbot.wire.bus import ZenohConfig, free_port
 from labelbot.wire.ros_msgs import string_from_cdr
 
 log = logging.getLogger("labelbot.replay")
@@ -94,24 +97,23 @@ def replay_config(bag: str | pathlib.Path, config_file: str | None, out: str | p
     """The service's config for a replay: ``config_file`` if given, else the bag's recorded config
     (else the defaults), with every input on zenoh, one loopback port of this machine only, the
     dataset in ``out`` and no recording, ROS 2 or Foxglove."""
-    from labelbot.wire.bus import free_port
-
     if config_file:
         raw: dict = _raw_of(load_config(config_file))
     else:
         raw = bag_config(bag) or {}
     raw = {k: v for k, v in raw.items() if k not in ("zenoh", "record", "ros2", "foxglove", "screen")}
-    for kind in ("camera", "hands", "speech", "slam", "base"):
-        section = dict(raw.get(kind, {}))
-        section["driver"] = "zenoh"
-        section.pop("options", None)
-        raw[kind] = section
-    raw["dataset"] = dict(raw.get("dataset", {}), root=str(pathlib.Path(out).expanduser()))
-    raw["zenoh"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"]}
     try:
-        return parse_config(raw, config_file or f"the config recorded in {bag}")
+        cfg = parse_config(raw, config_file or f"the config recorded in {bag}")
     except ConfigError as exc:
         raise ConfigError(f"{config_file or bag}: {exc}") from None
+    # every input on zenoh (the replay publishes them), no driver options, the dataset in ``out``
+    return dataclasses.replace(
+        cfg, camera=dataclasses.replace(cfg.camera, driver="zenoh", options={}),
+        hands=dataclasses.replace(cfg.hands, driver="zenoh", options={}),
+        speech=dataclasses.replace(cfg.speech, driver="zenoh", options={}),
+        slam=dataclasses.replace(cfg.slam, driver="zenoh"), base=dataclasses.replace(cfg.base, driver="zenoh"),
+        dataset=dataclasses.replace(cfg.dataset, root=str(pathlib.Path(out).expanduser())),
+        zenoh=ZenohConfig(listen=(f"tcp/127.0.0.1:{free_port()}",)))
 
 
 def _raw_of(cfg: Config) -> dict:

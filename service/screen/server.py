@@ -28,7 +28,7 @@ from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
 
-from labelbot.service.config.loader import ScreenConfig
+from labelbot.service.config.sections import ScreenConfig
 from labelbot.service.screen.bridge import Frame, ScreenBridge
 
 log = logging.getLogger("labelbot.screen")

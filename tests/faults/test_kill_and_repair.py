@@ -15,6 +15,7 @@ import time
 import pytest
 from fault_fakes import SinkCamera, SinkHands, SinkSlam, SinkSpeech
 
+from labelbot.service.config.sections import DatasetConfig
 from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
 from labelbot.service.dataset.session import TEMP_PREFIX, load_session
 
@@ -22,6 +23,7 @@ CHILD = """
 import sys
 sys.path.insert(0, sys.argv[2])
 import scene_util as su
+from labelbot.service.config.sections import DatasetConfig, GeometryConfig
 from labelbot.service.core.inbox import Inbox
 from labelbot.service.core.settings import ServiceSettings
 from labelbot.service.core.writer_thread import WriterThread, WriteJob
@@ -33,7 +35,8 @@ obj = su.box_on_floor("Cup", [0.3, 0.2, 0.25], 2.0, 0.1, 0.3)
 T = su.camera_pose(0.6, 0.0, 1.0, 0.0, 0.35)
 frame = su.render([obj], T, intr)
 inbox = Inbox()
-writer = WriterThread(ServiceSettings(dataset_root=sys.argv[1], refine=False), inbox, lambda role, body: None)
+settings = ServiceSettings(dataset=DatasetConfig(root=sys.argv[1]), geometry=GeometryConfig(refine=False))
+writer = WriterThread(settings, inbox, lambda role, body: None)
 sid, folder = writer.open_session(intr, obj)
 stops = [[1.0, float(k), 0.0] for k in range(40)]
 saved = []
@@ -51,7 +54,7 @@ while True:
 
 
 def _service(root) -> LabelingService:
-    return LabelingService(ServiceSettings(dataset_root=str(root)), camera=SinkCamera(), speech=SinkSpeech(),
+    return LabelingService(ServiceSettings(dataset=DatasetConfig(root=str(root))), camera=SinkCamera(), speech=SinkSpeech(),
                            slam=SinkSlam(), hands=SinkHands())
 
 

@@ -9,6 +9,7 @@ import time
 import numpy as np
 from fault_fakes import INTR, SinkBase, SinkCamera, SinkHands, SinkSlam, SinkSpeech
 
+from labelbot.service.config.sections import SlamConfig
 from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
 from labelbot.wire.types import RGBDFrame, Utterance
 
@@ -32,7 +33,7 @@ def _until(predicate, timeout_s=5.0) -> bool:
 def _service():
     now = [100 * NS]
     camera, speech = SinkCamera(), SinkSpeech()
-    svc = LabelingService(ServiceSettings(stale_after_s=1.0), camera=camera, speech=speech, slam=SinkSlam(),
+    svc = LabelingService(ServiceSettings(slam=SlamConfig(stale_after_s=1.0)), camera=camera, speech=speech, slam=SinkSlam(),
                           base=SinkBase(), hands=SinkHands(), clock=lambda: now[0])
     svc.start()
     speech.sink(Utterance(stamp_ns=now[0], text="start", is_final=True))   # the dialog listens (pausable)
