@@ -20,7 +20,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 def test_the_packaged_file_is_rendered_from_the_declarations():
     assert loader.DEFAULT_CONFIG_FILE.read_text() == render.render_toml(), \
-        "run: python -m labelbot.service.config.render toml > service/config/default_config.toml"
+        "run: python -m labelbot.service.config.render write"
 
 
 def test_the_packaged_file_gives_the_declared_defaults():
@@ -31,7 +31,7 @@ def test_the_packaged_file_gives_the_declared_defaults():
 def test_the_docs_table_is_current():
     text = (ROOT / "docs" / "configuration.md").read_text()
     table = text.split("<!-- config:begin -->\n", 1)[1].split("<!-- config:end -->", 1)[0]
-    assert table == render.render_docs(), "run: python -m labelbot.service.config.render docs (into docs/configuration.md)"
+    assert table == render.render_docs(), "run: python -m labelbot.service.config.render write"
 
 
 def test_every_field_of_every_section_is_declared():

@@ -1,12 +1,14 @@
 """The packaged ``default_config.toml`` and the docs' table of keys, both rendered from the declarations.
 
-``python -m labelbot.service.config.render toml`` prints the default file, ``... docs`` the Markdown
-tables of docs/configuration.md; tests/test_config_defaults.py checks that both are current.
+``python -m labelbot.service.config.render write`` (in a checkout) writes both after a declaration changed;
+``... toml`` prints the default file, ``... docs`` the Markdown tables of docs/configuration.md.
+tests/test_config_defaults.py checks that both are current.
 """
 from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
 import sys
 import textwrap
 import typing
@@ -24,6 +26,7 @@ HEADER = """\
 # Ready-made files: deploy/examples/replay.toml (no hardware), deploy/examples/kinect-rtabmap.toml
 # This file is rendered from the declarations (service/config/sections.py): python -m labelbot.service.config.render toml
 """
+DOCS_BEGIN, DOCS_END = "<!-- config:begin -->\n", "<!-- config:end -->"
 COLUMN = 32          # where a key's comment starts
 WIDTH = 118
 
@@ -142,14 +145,24 @@ def render_docs() -> str:
     return "\n".join(out)
 
 
+def write_all(checkout: pathlib.Path) -> None:
+    """Renders the packaged default file and the docs' table in a checkout (after a declaration changed)."""
+    (checkout / "service" / "config" / "default_config.toml").write_text(render_toml())
+    page = checkout / "docs" / "configuration.md"
+    head, rest = page.read_text().split(DOCS_BEGIN, 1)
+    page.write_text(head + DOCS_BEGIN + render_docs() + DOCS_END + rest.split(DOCS_END, 1)[1])
+
+
 def main(argv: list[str]) -> int:
     what = argv[0] if argv else ""
-    if what == "toml":
+    if what == "write":
+        write_all(pathlib.Path(argv[1]) if len(argv) > 1 else pathlib.Path.cwd())
+    elif what == "toml":
         sys.stdout.write(render_toml())
     elif what == "docs":
         sys.stdout.write(render_docs())
     else:
-        print("usage: python -m labelbot.service.config.render toml|docs", file=sys.stderr)
+        print("usage: python -m labelbot.service.config.render toml|docs|write [CHECKOUT]", file=sys.stderr)
         return 2
     return 0
 
