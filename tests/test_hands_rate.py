@@ -13,7 +13,8 @@ import cv2
 import numpy as np
 import pytest
 
-from labelbot.dialogs.machine import HAND_COMMANDS, STATE_NAMES, Dialog, DialogConfig, shows_command
+from labelbot.dialogs.flow import HAND_COMMANDS, STATE_NAMES
+from labelbot.dialogs.machine import Dialog, DialogConfig, shows_command
 from labelbot.drivers.hands import HandsWorker, MediaPipeHandTracker
 from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.zenoh_io import publish_hands
@@ -137,7 +138,7 @@ def test_a_command_shows_when_its_right_hand_gesture_comes_with_the_left_fist():
 
 def test_the_default_rates_watch_exactly_the_states_that_take_hand_commands():
     dialog = Dialog(DialogConfig.from_dict({}))
-    commanding = {s for s in STATE_NAMES if dialog._commands_allowed(s)}
+    commanding = {s for s in STATE_NAMES if dialog.pointing.commands_allowed(s)}
     assert commanding == set(HAND_COMMANDS)
     h = HandsConfig()
     assert set(h.full_rate_states) | set(h.watch_rate_hz) == commanding

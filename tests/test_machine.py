@@ -12,7 +12,8 @@ import pytest
 from labelbot.dialogs import events as ev
 from labelbot.dialogs.config import DialogConfig
 from labelbot.dialogs.diagram import document
-from labelbot.dialogs.machine import PAUSABLE, STATE_NAMES, STATES, TRANSITIONS, Dialog
+from labelbot.dialogs.flow import PAUSABLE, STATE_NAMES, STATES, TRANSITIONS
+from labelbot.dialogs.machine import Dialog
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -111,3 +112,24 @@ def test_time_comes_from_stamps_not_the_wall_clock():
     actions = dialog.process()
     assert dialog.state == "idle"
     assert ev.Aborted("timeout in name") in actions
+
+
+def test_the_handler_and_entry_tables_are_checked_at_construction(monkeypatch):
+    """Every event type has a handler in the dialog's table and every entry hook names a state: an
+    event the dialog does not handle is found when it is built, not when the event first arrives."""
+    from dataclasses import dataclass
+
+    from labelbot.dialogs import events as ev
+    from labelbot.dialogs.machine import DialogTableError
+
+    d = Dialog()
+    assert set(d.handlers) == set(ev.EVENT_TYPES)
+    assert set(d.entry_hooks) <= set(STATE_NAMES)
+
+    @dataclass(frozen=True)
+    class Unheard:
+        stamp_s: float
+
+    monkeypatch.setattr(ev, "EVENT_TYPES", (*ev.EVENT_TYPES, Unheard))
+    with pytest.raises(DialogTableError, match="no handler for \\['Unheard'\\]"):
+        Dialog()

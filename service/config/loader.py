@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from labelbot.dialogs.machine import STATE_NAMES
+from labelbot.dialogs.flow import STATE_NAMES
 from labelbot.service.config.sections import SECTIONS, Config, HandsConfig, Ros2Config, ScreenConfig
 from labelbot.wire.bus import ZenohConfig
 from labelbot.wire.endpoints import Endpoint, EndpointError, is_loopback, parse_endpoint
