@@ -14,7 +14,7 @@ from labelbot.dialogs import events as ev
 if TYPE_CHECKING:
     from labelbot.dialogs.machine import Dialog
 
-RefusalKind = Literal["no_objects", "unknown", "not_idle", "running", "no_box"]
+RefusalKind = Literal["no_objects", "unknown", "not_idle", "running", "paused", "no_box"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,7 @@ class ScanRefusal:
             "unknown": f"no known object {', '.join(self.ids)} (known: {', '.join(self.known)})",
             "not_idle": f"a scan of known objects ({', '.join(self.ids)}) starts from idle, not in state {self.state}",
             "running": f"a scan is already running (state {self.state})",
+            "paused": "the dialog is paused (an input went stale): it carries on when the input is back",
             "no_box": f"no box is fitted yet (state {self.state}); a scan starts once all six points are taken "
                       "and the box is checked (state ready)",
         }[self.kind]
@@ -61,7 +62,9 @@ def scan_refusal(state: str, known_ids: Sequence[str], ids: Sequence[str] = ()) 
         return ScanRefusal("not_idle", state, ids)
     if state == "ready":
         return None
-    return ScanRefusal("running" if state in ("scan", "save") else "no_box", state)
+    if state in ("scan", "save", "paused"):
+        return ScanRefusal("running" if state != "paused" else "paused", state)
+    return ScanRefusal("no_box", state)
 
 
 class Scanning:

@@ -1,5 +1,5 @@
 """When a halt's frame may be posed: wait for SLAM's pose after the frame, for a bounded time."""
-from labelbot.service.core.scan import pose_after_is_due
+from labelbot.service.core.capture import pose_after_is_due
 
 MS = 1_000_000
 

@@ -13,7 +13,7 @@ from labelbot.drivers.slam import SlamTracker
 from labelbot.service.core.capture import undecodable
 from labelbot.service.core.inbox import FrameBuffer
 from labelbot.service.core.pacer import NoPacer
-from labelbot.service.core.scan import ScanSchedule
+from labelbot.service.core.scan import ScanSchedule, ScanStart
 from labelbot.service.core.settings import ServiceSettings
 from labelbot.service.core.status import StatusBoard
 from labelbot.service.dataset.labeling import LabeledObject
@@ -79,7 +79,7 @@ def test_a_halt_frame_whose_color_does_not_decode_is_passed_over_for_the_next(ca
     now = [10 * S]
     scan = ScanSchedule(ServiceSettings(), base=None, camera=_Camera(), frames=frames, slam=slam,
                         writer=writer, board=StatusBoard(), post=posted.append, clock=lambda: now[0], pacer=NoPacer())
-    scan.begin(ev.BeginScan(), _object())
+    scan.begin(ScanStart(_object(), (), ()))
     assert any(isinstance(e, ev.Halted) and e.stop_index == 0 for e in posted)
     scan.save_view(ev.SaveView(stop_index=0))                 # at 10 s: a frame after it is taken
     assert writer.jobs == []

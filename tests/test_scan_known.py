@@ -146,3 +146,16 @@ def test_after_teaching_the_person_asks_for_a_scan_of_what_the_robot_now_knows(t
     truth = json.loads((tmp_path / "sim_truth.json").read_text())
     for x, y, _ in json.loads((second.path / "scan.json").read_text())["stops"]:
         assert _footprint_distance((x, y), truth["objects"][0]) > 0.35
+
+
+def test_one_rule_says_when_a_scan_may_start():
+    """The dialog, the service's remote control and `ctl scan` all ask dialogs.scanning.scan_refusal."""
+    from labelbot.dialogs.scanning import scan_refusal
+    assert scan_refusal("ready", [], ()) is None and scan_refusal("idle", ["a", "b"], ()) is None
+    assert scan_refusal("idle", ["a"], ("a",)) is None
+    assert scan_refusal("idle", [], ()).kind == "no_objects"
+    r = scan_refusal("idle", ["a"], ("z", "a"))
+    assert (r.kind, r.ids) == ("unknown", ("z",)) and r.spoken() == "I know no object z (I know a)."
+    assert scan_refusal("ready", ["a"], ("a",)).kind == "not_idle"
+    assert [scan_refusal(s, ["a"]).kind for s in ("scan", "save", "paused", "P2", "name")] == \
+        ["running", "running", "paused", "no_box", "no_box"]

@@ -26,7 +26,7 @@ def test_the_screen_defaults_to_loopback_without_a_token():
 @pytest.mark.parametrize("screen, message", [
     ({"host": "0.0.0.0"}, "[screen] host: '0.0.0.0' is not a loopback address"),
     ({"host": "0.0.0.0", "remote_access": True, "token": "x" * 16}, "[screen] tls_cert: serving the screen beyond"),
-    ({"port": 70000}, "[screen] port: 70000 is not a TCP port"),
+    ({"port": 70000}, "[screen] port: must be 1..65535, got 70000"),
     ({"token": "short"}, "[screen] token: must be at least 12 characters"),
     ({"tls_cert": "/nonexistent.pem", "tls_key": "/nonexistent.key"}, "[screen] tls_cert: '/nonexistent.pem' does not exist"),
     ({"tls_cert": "/nonexistent.pem"}, "[screen] tls_key: HTTPS needs both"),

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from typing import Any
 
 from labelbot.dialogs import events as ev
+from labelbot.dialogs.scanning import scan_refusal
 from labelbot.service.adapters.remote import Refused, RemoteControl
 from labelbot.service.config.sections import Config
 from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
@@ -114,16 +115,9 @@ class ServiceNode:
         """``ctl scan``: in ``ready`` the checked box; in ``idle`` the known objects ``objects`` (all for
         none). Refused with one line for an unknown id, an empty object map or a busy dialog."""
         s = self.service
-        state = str(s.dialog.state)
-        if state == "idle":
-            known = [o.id for o in s.known.map]
-            if not known:
-                raise Refused("the robot knows no objects yet: teach one first")
-            unknown = [o for o in objects if o not in known]
-            if unknown:
-                raise Refused(f"no known object {', '.join(unknown)} (known: {', '.join(known)})")
-        elif objects:
-            raise Refused(f"--objects scans known objects and starts from idle, not in state {state}")
+        refusal = scan_refusal(str(s.dialog.state), [o.id for o in s.known.map], tuple(objects))
+        if refusal is not None:
+            raise Refused(refusal.text())
         return self._post(ev.RemoteScan(stamp_s=s.now_s(), objects=tuple(objects)))
 
     def _resume(self) -> dict:

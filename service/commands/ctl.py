@@ -12,6 +12,8 @@ import argparse
 import json
 import sys
 
+from labelbot.dialogs.scanning import scan_refusal
+
 OPS = ("status", "cancel", "abort", "scan", "label", "resume", "shutdown")
 EXAMPLE = """examples:
   labelbot ctl status
@@ -118,24 +120,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check_scan(status: dict, objects: tuple[str, ...] = ()) -> None:
-    """A scan starts from a fitted, checked box (dialog state ``ready``) or, of known objects, from
-    ``idle`` (the ids of ``objects`` must be known); anything else is refused."""
-    state = status.get("state")
-    if state == "idle" and "known_objects" in status:
-        known = [str(o.get("id")) for o in status.get("known_objects") or []]
-        if not known:
-            raise Refused("the robot knows no objects yet: teach one first (state idle)")
-        unknown = [o for o in objects if o not in known]
-        if unknown:
-            raise Refused(f"no known object {', '.join(unknown)} (known: {', '.join(known)})")
+    """The dialog's one rule (``dialogs.scanning.scan_refusal``), asked of the status before the request:
+    a scan starts from a fitted, checked box (``ready``) or, of known objects, from ``idle``."""
+    state = str(status.get("state"))
+    if state == "idle" and "known_objects" not in status:
+        return                      # an older service: it answers for itself
+    known = [str(o.get("id")) for o in status.get("known_objects") or []]
+    refusal = scan_refusal(state, known, objects)
+    if refusal is None:
         return
-    if objects:
-        raise Refused(f"--objects scans known objects and starts from idle, not in state {state}")
-    if state == "ready":
-        return
-    if state in ("scan", "save"):
-        raise Refused(f"a scan is already running (state {state})")
-    points = status.get("points", 0)
-    what = f"{points}/6 points" + (f" of {status['object']}" if status.get("object") else "")
-    raise Refused(f"no box is fitted yet (state {state}, {what}); a scan starts once all six points "
-                  "are taken and the box is checked (state ready)")
+    if refusal.kind == "no_box":
+        points = status.get("points", 0)
+        what = f"{points}/6 points" + (f" of {status['object']}" if status.get("object") else "")
+        raise Refused(f"no box is fitted yet (state {state}, {what}); a scan starts once all six points "
+                      "are taken and the box is checked (state ready)")
+    raise Refused(refusal.text() + (" (state idle)" if refusal.kind == "no_objects" else ""))

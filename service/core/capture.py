@@ -117,6 +117,12 @@ class CaptureCounts:
         return dataclasses.asdict(self)
 
 
+def pose_after_is_due(newest_pose_ns: int, frame_ns: int, now_ns: int, wait_ns: int) -> bool:
+    """May a frame be posed now? Yes once SLAM has a pose at or after the frame (so the pose is
+    interpolated), or when ``wait_ns`` has passed since the frame (then the nearest pose is used)."""
+    return newest_pose_ns >= frame_ns or now_ns - frame_ns >= wait_ns
+
+
 def undecodable(frame: RGBDFrame) -> str | None:
     """Why the frame's color cannot be read (an MJPEG camera's frame is decoded here, once), or None."""
     try:

@@ -29,23 +29,24 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from labelbot.dialogs import events as ev
 from labelbot.dialogs.machine import Dialog
 from labelbot.drivers.interfaces import Base, Camera, Driver, HandTracker, Slam, Speech
 from labelbot.drivers.slam import SlamTracker
 from labelbot.service.core.freshness import FreshnessWatch
+from labelbot.service.core.hand_inputs import hands_seen
 from labelbot.service.core.inbox import FrameBuffer, Inbox, InboxItem, InboxKind
 from labelbot.service.core.known_objects import KnownObjects
+from labelbot.service.core.label_verdicts import LabelVerdicts
 from labelbot.service.core.pacer import NoPacer, Pacer
 from labelbot.service.core.placement import Placement
+from labelbot.service.core.recovery import repair_interrupted
 from labelbot.service.core.scan import ScanSchedule
+from labelbot.service.core.scan_starts import ScanStarts
 from labelbot.service.core.settings import NS, TICK_S, ServiceSettings
 from labelbot.service.core.status import AliveFn, StatusBoard, driver_status, status_dict
 from labelbot.service.core.writer_thread import WriterThread
-from labelbot.service.geometry import fingertip as cam
-from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 if TYPE_CHECKING:
     from labelbot.drivers.hands import HandsWorker
@@ -62,15 +63,6 @@ _SOURCE_OF: dict[InboxKind, str] = {"frame": "camera", "hands": "hands", "speech
 
 class UnhandledAction(TypeError):
     """The dialog asked for something the service has no handler for."""
-
-
-class _Verdict:
-    """The dialog's answer to one remote label (set by the worker, read by remote control)."""
-
-    def __init__(self) -> None:
-        self.done = threading.Event()
-        self.ok = False
-        self.text = ""
 
 
 class LabelingService:
@@ -114,13 +106,12 @@ class LabelingService:
                                   pacer=self._pacer, on_view_saved=on_view_saved)
         self.known = KnownObjects(settings.dataset_root, settings.robot, settings.dataset.map)
         self._tell_dialog_known()
+        self._starts = ScanStarts(settings, scan=self._scan, placement=self._placement, known=self.known,
+                                  dialog=self.dialog, slam=self.slam, base=base, post_remote=self.post_remote,
+                                  now_s=self.now_s, known_changed=self._tell_dialog_known)
+        self._verdicts = LabelVerdicts(self.dialog, self.post_remote, self._run_dialog, self.now_s)
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
-        self.interrupted_sessions: list[dict] = []     # repaired at start-up (recovery.py)
-        self._resume_plan: tuple | None = None          # ctl resume: (session id, object, stops, saved)
-        self._verdicts: dict[int, _Verdict] = {}      # remote label requests waiting for the dialog
-        self._verdicts_lock = threading.Lock()
-        self._label_set: tuple[str, str, str] | None = None
         # the dispatch tables: each handler takes the message or action of its key's type (a dict
         # cannot say that per key, hence the erased argument type)
         self._inputs: dict[InboxKind, Callable[[Any], None]] = {
@@ -134,8 +125,8 @@ class LabelingService:
             ev.MeasurePoint: self._do_measure_point,
             ev.ForgetPoint: self._placement.forget,
             ev.CheckBox: self._do_check_box,
-            ev.BeginScan: self._do_begin_scan,
-            ev.BeginKnownScan: self._do_begin_known_scan,
+            ev.BeginScan: self._starts.begin_scan,
+            ev.BeginKnownScan: self._starts.begin_known_scan,
             ev.SaveView: self._scan.save_view,
             ev.StopBase: self._do_stop_base,
             ev.SessionFinished: self._do_session_finished,
@@ -147,28 +138,10 @@ class LabelingService:
 
     # --- what others read ----------------------------------------------------------------------
     @property
-    def prompt(self) -> str:
-        return self._board.prompt
-
-    @property
-    def countdown(self) -> dict | None:
-        return self._board.countdown
-
-    @property
-    def last_error(self) -> str | None:
-        return self._board.last_error
-
-    @property
-    def processed_stamp_ns(self) -> int:
-        return self._board.processed_stamp_ns
-
-    @property
-    def session_dir(self) -> str | None:
-        return self._board.session_dir
-
-    @property
-    def views_saved(self) -> list[str]:
-        return self._board.views_saved
+    def board(self) -> StatusBoard:
+        """What the service shows (prompt, countdown, last error, session folder, views saved): read it,
+        never write it; the worker thread does."""
+        return self._board
 
     @property
     def halt_timings(self) -> list[dict[str, float]]:
@@ -178,12 +151,11 @@ class LabelingService:
     @property
     def scan_summary(self) -> dict | None:
         """The scan of the open session, else of the last one: views planned, saved, lost and why."""
-        return self._scan.summary() if self.session_dir and self._scan.in_session else self._scan.last_session
+        return self._scan.summary() if self._board.session_dir and self._scan.in_session else self._scan.last_session
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
-        from labelbot.service.core.recovery import repair_interrupted
-        self.interrupted_sessions = repair_interrupted(self.settings.dataset_root)   # what a crash left
+        self._starts.interrupted = repair_interrupted(self.settings.dataset_root)   # what a crash left
         self._worker = threading.Thread(target=self._work, name="labelbot-worker", daemon=True)
         self._worker.start()
         self.camera.start(lambda f: self._inbox.put("frame", f))
@@ -237,21 +209,18 @@ class LabelingService:
         self._inbox.put("remote", event)
 
     def remote_label(self, text: str, timeout_s: float = 2.0) -> tuple[bool | None, str]:
-        """Posts a typed label and waits (at most ``timeout_s``) for the dialog's verdict on it:
-        (True, "name; owner; place") when it set the label, (False, why) when it did not, (None,
-        why) without a verdict in time. Called from remote control's thread."""
-        event = ev.RemoteLabel(stamp_s=self.now_s(), text=text)
-        verdict = _Verdict()
-        with self._verdicts_lock:
-            self._verdicts[id(event)] = verdict
-        try:
-            self.post_remote(event)
-            if not verdict.done.wait(timeout_s):
-                return None, f"the dialog gave no verdict on the label within {timeout_s:g} s"
-            return verdict.ok, verdict.text
-        finally:
-            with self._verdicts_lock:
-                self._verdicts.pop(id(event), None)
+        """Posts a typed label and waits (at most ``timeout_s``) for the dialog's verdict on it
+        (label_verdicts.py). Called from remote control's thread."""
+        return self._verdicts.ask(text, timeout_s)
+
+    @property
+    def interrupted_sessions(self) -> list[dict]:
+        """The sessions a crash interrupted, repaired at start-up (recovery.py), not resumed yet."""
+        return self._starts.interrupted
+
+    def resume_interrupted(self) -> dict:
+        """``ctl resume`` (scan_starts.py); raises ValueError with the reason. Remote control's thread."""
+        return self._starts.resume_interrupted()
 
     def _work(self) -> None:
         while not self._stopping.is_set():
@@ -272,7 +241,7 @@ class LabelingService:
 
     def _handle(self, item: InboxItem) -> None:
         if item.kind == "remote" and isinstance(item.message, ev.RemoteLabel):
-            self._label_request(item.message)
+            self._verdicts.answer(item.message)
             return
         source = _SOURCE_OF.get(item.kind)
         if source is not None:     # a driver message: its stamp must be near the service's clock
@@ -282,25 +251,6 @@ class LabelingService:
         self._inputs[item.kind](item.message)
         self._board.processed_stamp_ns = max(self._board.processed_stamp_ns, item.stamp_ns)
 
-    def _label_request(self, event: ev.RemoteLabel) -> None:
-        """A typed label: the dialog runs on it at once, so its verdict is known here."""
-        with self._verdicts_lock:
-            verdict = self._verdicts.get(id(event))
-        error_before = self.dialog.last_error
-        self._label_set = None
-        self.dialog.post(event)
-        self._run_dialog()
-        if verdict is None:
-            return
-        if self._label_set is not None:
-            verdict.ok, verdict.text = True, "; ".join(x for x in self._label_set if x)
-        else:
-            error = self.dialog.last_error
-            verdict.ok = False
-            verdict.text = (error if error and error != error_before
-                            else f"the dialog takes no label in state {self.dialog.state}")
-        verdict.done.set()
-
     def _on_frame(self, frame: RGBDFrame) -> None:
         self.frames.push(frame)
         if self._hands_worker is not None:
@@ -309,21 +259,7 @@ class LabelingService:
 
     def _on_hands(self, obs: HandsObservation) -> None:
         frame = self.frames.nearest(obs.stamp_ns, int(self.settings.sync.max_skew_s * NS))
-        self.dialog.post(ev.HandsSeen(stamp_s=obs.stamp_ns / NS, right=self._hand_input(obs, "right", frame),
-                                      left=self._hand_input(obs, "left", frame)))
-
-    def _hand_input(self, obs: HandsObservation, side: str, frame: RGBDFrame | None) -> ev.HandInput | None:
-        hand = obs.hand(side)
-        if hand is None:
-            return None
-        tip_px = np.asarray(hand.landmarks_px[8], dtype=float)
-        tip_m = None
-        if frame is not None and side == "right":        # only the right index points (docs/dialog.md)
-            depth_point = cam.finger_point(frame.depth_mm, hand.landmarks_px, hand.world_m, frame.intrinsics,
-                                           contact=self.settings.geometry.contact)
-            tip_m = depth_point.point_m
-        return ev.HandInput(landmarks=np.asarray(hand.landmarks_px, float), score=float(hand.score),
-                            fingertip_px=tip_px, fingertip_m=tip_m)
+        self.dialog.post(hands_seen(obs, frame, self.settings.geometry.contact))
 
     def _on_speech(self, u: Utterance) -> None:
         self.dialog.post(ev.Heard(stamp_s=u.stamp_ns / NS, text=u.text, is_final=u.is_final))
@@ -373,7 +309,7 @@ class LabelingService:
         self._publish("countdown", dict(self._board.countdown, stamp_ns=self._clock()))
 
     def _do_label_set(self, a: ev.LabelSet) -> None:
-        self._label_set = (a.name, a.owner or "", a.place or "")
+        self._verdicts.label_set = (a.name, a.owner or "", a.place or "")
         self._placement.set_label(a)
         self._publish_state()
 
@@ -386,101 +322,9 @@ class LabelingService:
     def _do_check_box(self, a: ev.CheckBox) -> None:
         self.dialog.post(self._placement.check_box(a))
 
-    def _do_begin_scan(self, a: ev.BeginScan) -> None:
-        plan, self._resume_plan = self._resume_plan, None
-        if plan is not None and self.dialog.state == "scan" and not self._scan.in_session:
-            self._scan.begin_resumed(*plan)
-            return
-        obj = self._placement.object
-        self.known.failed = None
-        if obj is not None:   # the accepted box joins the object map; the other known objects are labeled too
-            obj = self._placement.object = self.known.teach(obj, replace=self._replace_id())
-            self._scan.known = self.known.others(obj.id)
-        self._scan.begin(a, obj)
-        if obj is not None and self._scan.in_session and self.known.failed:
-            log.warning(self.known.failed)
-            self.known.failed = None
-        if obj is not None:
-            self.known.session_opened(obj.id, self._board.session_dir)
-            self._tell_dialog_known()
-
     def _tell_dialog_known(self) -> None:
         self.dialog.known_names = self.known.names()
         self.dialog.known_ids = [o.id for o in self.known.map]
-
-    def _do_begin_known_scan(self, a: ev.BeginKnownScan) -> None:
-        """A scan of known objects (``a.objects``, all for none): stops planned around them from the
-        robot's SLAM pose, clear of every known footprint; a new session teaching no object."""
-        from labelbot.service.core.scan_plan import KnownScanSettings, plan_known
-        if self._scan.in_session:      # after a pause: carry on
-            self._scan.begin_known((), ())
-            return
-        try:
-            chosen = self.known.chosen(tuple(a.objects))
-        except KeyError as exc:
-            self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(), reason=f"no known object {exc}"))
-            return
-        if self.base is None:
-            self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(), reason="a scan of known objects drives the base, "
-                                                                         "and this robot has none ([base] driver)"))
-            return
-        pose = self.slam.latest
-        if pose is None:
-            self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(), reason="no SLAM pose to plan the scan from"))
-            return
-        T_wc = pose.T_world_camerabase @ self.settings.T_camerabase_camera
-        forward = T_wc[:3, 2]            # the optical axis, on the floor
-        robot = (float(T_wc[0, 3]), float(T_wc[1, 3]), float(np.arctan2(forward[1], forward[0])))
-        known = self.known.others(None)
-        s = self.settings
-        area = s.scan.area_m
-        plan = plan_known(chosen, known, robot, KnownScanSettings(
-            s.scan.known_count, s.scan.radius_m, s.scan.clearance_m,
-            (area[0], area[1], area[2], area[3]) if len(area) == 4 else None))
-        if not plan:
-            self.post_remote(ev.RemoteAbort(stamp_s=self.now_s(),
-                                            reason="no stop around the chosen objects is clear of the known ones"))
-            return
-        log.info("scan of known objects %s: %d stops", ", ".join(o.id for o in chosen), len(plan))
-        self.known.failed = None
-        self._scan.begin_known(known, tuple(s.goal for s in plan))
-
-    def _replace_id(self) -> str | None:
-        """The known object the person chose to replace (same name, fist at the clash prompt), if any."""
-        if not self.dialog.replace_known:
-            return None
-        same = self.known.map.named(self._placement.object.name) if self._placement.object else []
-        return same[0].id if same else None
-
-    def resume_interrupted(self) -> dict:
-        """``ctl resume``: scan the stops the most recent interrupted session lacks, with its saved
-        object (its box in the world: valid only while the SLAM map is the one it was labeled in).
-        Raises ValueError with the reason when there is nothing to resume. Remote control's thread."""
-        import pathlib
-
-        from labelbot.service.core.recovery import resumable
-        from labelbot.service.dataset.session import load_session
-        if self.dialog.state != "idle":
-            raise ValueError(f"the dialog is busy (state {self.dialog.state}); resume starts from idle")
-        candidates = [e for e in self.interrupted_sessions if resumable(e)]
-        if not candidates:
-            raise ValueError("no interrupted session with stops left to scan")
-        entry = candidates[-1]                       # the most recent (session ids start with the time)
-        folder = pathlib.Path(entry["session"])
-        session = load_session(folder)
-        if not session.objects:
-            raise ValueError(f"{folder} holds no object to scan")
-        taught = session.taught
-        if taught is None:
-            raise ValueError(f"{folder.name} was a scan of known objects: start a new one with `labelbot ctl scan`")
-        stops = tuple(BaseGoal(k + 1, float(x), float(y), float(yaw)) for k, (x, y, yaw) in enumerate(entry["stops"]))
-        saved = [k for k in range(len(stops) + 1) if k not in entry["missing_stops"]]
-        self._resume_plan = (folder.name, taught, stops, saved)
-        self.post_remote(ev.RemoteResume(stamp_s=self.now_s()))
-        self.interrupted_sessions = [e for e in self.interrupted_sessions if e is not entry]
-        return {"session": str(folder), "object": taught.name,
-                "stops": [k for k in entry["missing_stops"] if k > 0],
-                "message": f"resuming {folder.name}: stops {', '.join(str(k) for k in entry['missing_stops'] if k > 0)}"}
 
     def _do_stop_base(self, a: ev.StopBase) -> None:
         self._scan.stop_base()

@@ -19,8 +19,9 @@ from typing import TYPE_CHECKING
 from labelbot.dialogs import events as ev
 from labelbot.drivers.interfaces import Base, Camera
 from labelbot.drivers.slam import SlamTracker
-from labelbot.service.core.capture import ContinuousCapture, MovingCapture, capture_targets, undecodable
+from labelbot.service.core.capture import MovingCapture, pose_after_is_due, undecodable
 from labelbot.service.core.inbox import FrameBuffer, WriteResult
+from labelbot.service.core.moving_views import MovingViews, ViewSavedFn
 from labelbot.service.core.pacer import Pacer
 from labelbot.service.core.settings import NS, ServiceSettings
 from labelbot.service.core.status import StatusBoard
@@ -32,9 +33,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("labelbot.service")
 
-ViewSavedFn = Callable[[str, dict], None]
-
-
 @dataclass
 class _PendingSave:
     stop_index: int
@@ -44,10 +42,19 @@ class _PendingSave:
     last_reason: str = "waiting for a frame after the halt"
 
 
-def pose_after_is_due(newest_pose_ns: int, frame_ns: int, now_ns: int, wait_ns: int) -> bool:
-    """May a halt's frame be posed now? Yes once SLAM has a pose at or after the frame (so the pose
-    is interpolated), or when ``wait_ns`` has passed since the frame (then the nearest pose is used)."""
-    return newest_pose_ns >= frame_ns or now_ns - frame_ns >= wait_ns
+@dataclass(frozen=True)
+class ScanStart:
+    """What a scan begins with: the object taught (None: a scan of known objects), the other known
+    objects labeled where seen, the stops after the labeling spot, the stops not to visit (0 = the
+    labeling spot: a scan of known objects or a resumed session has none), and, to resume an interrupted
+    session, its folder and the stops it has saved."""
+
+    obj: LabeledObject | None
+    known: tuple[LabeledObject, ...]
+    stops: tuple[BaseGoal, ...]
+    skip: frozenset[int] = frozenset()
+    resume_folder: str | None = None
+    saved: tuple[int, ...] = ()
 
 
 class ScanSchedule:
@@ -84,9 +91,9 @@ class ScanSchedule:
         # goal goes out at the capture
         self.halt_timings: list[dict[str, float]] = []
         # [scan] capture = "continuous": views on the way between stops (service/core/capture.py)
-        self._capture = ContinuousCapture(settings.capture, settings.T_camerabase_camera)
-        self._moving_writes: set[int] = set()    # frame stamps of moving views being written
-        self.views_moving = 0                    # this session's moving views saved
+        self._moving = MovingViews(settings.capture, settings.T_camerabase_camera, frames=frames, slam=slam,
+                                   board=board, clock=clock, max_skew_s=settings.sync.max_skew_s,
+                                   pose_wait_s=settings.sync.pose_wait_s, on_view_saved=on_view_saved)
 
     def _now_s(self) -> float:
         return self._clock() / NS
@@ -95,7 +102,7 @@ class ScanSchedule:
     def on_base(self, state: BaseState) -> None:
         was_halted = self._base_state is not None and self._base_state.halted
         self._base_state = state
-        self._capture.on_base(state)
+        self._moving.on_base(state)
         goal = self._goal_sent
         if goal is None or not state.halted or was_halted:
             return
@@ -110,12 +117,13 @@ class ScanSchedule:
         if self._pending_save is not None:
             self._try_save()
         elif self._goal_sent is not None and self._session_id is not None and self.settings.capture.continuous:
-            self._try_moving()
+            for view in self._moving.take():
+                self._save_moving(view)
 
     def on_written(self, result: WriteResult) -> None:
         self._writes_pending -= 1
-        if result.frame_stamp_ns in self._moving_writes:
-            self._moving_written(result)
+        if self._moving.is_mine(result):
+            self._moving.written(result, self._progress)
         elif result.view_id is None:
             self._board.last_error = result.reason
             self.views_failed.append(result.reason or f"stop {result.stop_index}: the view was not saved")
@@ -141,90 +149,35 @@ class ScanSchedule:
             self._pacer.hold(False)
 
     # --- actions -------------------------------------------------------------------------------
-    def begin(self, a: ev.BeginScan, obj: LabeledObject | None) -> None:
-        if self._session_id is not None:  # resuming after a pause: carry on where the scan was
-            self._resume()
-            return
-        if obj is None:
-            self._post(ev.SaveFailed(stamp_s=self._now_s(), reason="no accepted box to scan"))
-            return
+    def begin(self, start: ScanStart) -> None:
+        """The one way a scan starts (a taught object, the known objects, an interrupted session): the
+        session opens (a failure stops the dialog with the reason), the plan is set and the first view is
+        taken at the labeling spot, or the base drives to the first stop not yet saved."""
+        assert self._session_id is None, "a scan starts when no session is open (carry_on resumes one)"
         frame = self._frames.latest()
         intr = frame.intrinsics if frame is not None else self._camera.intrinsics
         try:
-            self._session_id, self._board.session_dir = self._writer.open_session(intr, obj, self.known)
+            self._session_id, self._board.session_dir = self._writer.open_session(
+                intr, start.obj, start.known, session_id=start.resume_folder)
         except Exception as exc:  # noqa: BLE001 - e.g. a full disk: the dialog stops with the reason
-            reason = f"cannot start the session: {exc}"
+            reason = f"cannot {'resume' if start.resume_folder else 'start'} the session: {exc}"
             log.info(reason)      # the dialog says it (one line), the status keeps it
             self._board.last_error = reason
             self._post(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
             return
-        self._object = obj
-        self._known_scan = False
-        self._board.views_saved = []
-        self.views_failed = []
-        self._saved_stops = []
-        self._skip = set()
-        self._interrupted_goal = self._interrupted_save = None
-        self._next_stop = 0
-        self._reset_capture()
-        if self.settings.scan.plan == "around":
-            from labelbot.service.core.scan_plan import plan_around
-            self._stops = plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3],
-                                      self.settings.scan.count, self.settings.scan.radius_m)
-        else:
-            self._stops = tuple(self.settings.stops)
-        self._writer.progress(self.summary())
-        # The labeling location is the first stop (as in the paper); the base is already halted there.
-        self._post(ev.Halted(stamp_s=self._now_s(), stop_index=0))
-
-    def begin_known(self, known: tuple[LabeledObject, ...], stops: tuple[BaseGoal, ...]) -> None:
-        """A scan of known objects: a new session holding every ``known`` object and teaching none; the
-        base drives ``stops`` (planned around the chosen ones) and every known object seen is labeled."""
-        if self._session_id is not None:   # resuming after a pause
-            self._resume()
-            return
-        frame = self._frames.latest()
-        intr = frame.intrinsics if frame is not None else self._camera.intrinsics
-        try:
-            self._session_id, self._board.session_dir = self._writer.open_session(intr, None, known)
-        except Exception as exc:  # noqa: BLE001 - e.g. a full disk: the dialog stops with the reason
-            reason = f"cannot start the session: {exc}"
-            log.info(reason)
-            self._board.last_error = reason
-            self._post(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
-            return
-        self._object, self.known, self._stops = None, known, stops
-        self._known_scan = True
-        self._board.views_saved, self.views_failed, self._saved_stops = [], [], []
-        self._skip = {0}                   # no labeling spot: the robot stands wherever it was
-        self._interrupted_goal = self._interrupted_save = None
-        self._next_stop = 0
-        self._reset_capture()
-        self._writer.progress(self.summary())
-        self._advance()
-
-    def begin_resumed(self, folder: str, obj: LabeledObject, stops: tuple[BaseGoal, ...], saved: list[int]) -> None:
-        """Scans the stops an interrupted session still lacks (``stops`` is its whole plan, ``saved``
-        the stops it has); its views go into the same session folder, numbering on."""
-        frame = self._frames.latest()
-        intr = frame.intrinsics if frame is not None else self._camera.intrinsics
-        try:
-            self._session_id, self._board.session_dir = self._writer.open_session(intr, obj, session_id=folder)
-        except Exception as exc:  # noqa: BLE001 - e.g. another camera resolution: the dialog stops with the reason
-            reason = f"cannot resume the session: {exc}"
-            self._board.last_error = reason
-            self._post(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
-            return
-        self._object, self._stops = obj, stops
-        self._known_scan = False
+        self._object, self.known, self._stops = start.obj, start.known, start.stops
+        self._known_scan = start.obj is None
         self._board.views_saved, self.views_failed = [], []
-        self._saved_stops = list(saved)
-        self._skip = set(saved) | {0}      # the labeling spot is where the person stood, not a stop to drive to
+        self._saved_stops = list(start.saved)
+        self._skip = set(start.skip)
         self._interrupted_goal = self._interrupted_save = None
         self._next_stop = 0
-        self._reset_capture()
+        self._moving.reset(start.obj, start.known)
         self._writer.progress(self.summary())
-        self._advance()
+        if 0 in self._skip:
+            self._advance()
+        else:   # the labeling location is the first stop (as in the paper); the base is already halted there
+            self._post(ev.Halted(stamp_s=self._now_s(), stop_index=0))
 
     def save_view(self, a: ev.SaveView) -> None:
         now = self._clock()
@@ -263,6 +216,11 @@ class ScanSchedule:
     def in_session(self) -> bool:
         return self._session_id is not None
 
+    @property
+    def session_dir(self) -> str | None:
+        """The open (or last) session's folder."""
+        return self._board.session_dir
+
     def summary(self) -> dict:
         """The open (or last) session's scan: views planned, saved and lost, and why."""
         planned = len(self._stops) + (0 if self._known_scan else 1)   # + the labeling spot
@@ -272,10 +230,10 @@ class ScanSchedule:
                 "views_lost": planned - saved, "reached_end": self._next_stop > len(self._stops),
                 "failures": list(self.views_failed), "saved_stops": list(self._saved_stops),
                 "stops": [[g.x_m, g.y_m, g.yaw_rad] for g in self._stops], "finished": False,
-                **self._capture_summary()}
+                **self._moving.summary()}
 
     # --- a pause and the resume ------------------------------------------------------------------
-    def _resume(self) -> None:
+    def carry_on(self) -> None:
         """After a pause: re-send the goal that was in flight, or take again the capture that was
         pending at the halt. Nothing else: a view is only ever taken at a planned halt."""
         goal, self._interrupted_goal = self._interrupted_goal, None
@@ -318,7 +276,7 @@ class ScanSchedule:
             if p.stop_index > 0:       # stop 0 is the labeling spot: the robot was standing anyway
                 self.halt_timings.append({"settle_s": (p.requested_ns - p.after_ns) / NS,
                                           "capture_s": (self._clock() - p.requested_ns) / NS})
-            self._capture.on_halt_view(frame, pose)
+            self._moving.on_halt_view(frame, pose)
             self._save(p.stop_index, frame, pose)
             return
         if self._clock() > p.deadline_ns:
@@ -372,50 +330,12 @@ class ScanSchedule:
         return BaseGoal(goal_id, stop.x_m, stop.y_m, stop.yaw_rad, max_speed_mps=c.speed_mps,
                         max_yaw_rate_radps=c.yaw_rate_radps)
 
-    def _reset_capture(self) -> None:
-        self._capture.reset(capture_targets(self._object, self.known))
-        self._moving_writes.clear()
-        self.views_moving = 0
-
-    def _capture_summary(self) -> dict:
-        out: dict = {"capture": self.settings.capture.mode}
-        if self.settings.capture.continuous:
-            out["views_moving"] = self.views_moving
-            out["moving_frames"] = self._capture.counts.to_json()
-        return out
-
-    def _try_moving(self) -> None:
-        """While the base drives to the next stop: judge the frames not judged yet, oldest first;
-        a frame waits for a SLAM pose after it (so its pose is interpolated, not the nearest)."""
-        wait_ns = int(self.settings.sync.pose_wait_s * NS)
-        for frame in self._capture.candidates(self._frames.first_after(0)):
-            latest = self._slam.latest
-            if latest is None or not pose_after_is_due(latest.stamp_ns, frame.stamp_ns, self._clock(), wait_ns):
-                return
-            # between the SLAM poses around the frame, up to pose_wait_s away (a 10 Hz SLAM brackets a
-            # frame with poses up to 0.1 s apart; the policy takes interpolated poses only)
-            pose, how = self._slam.pose_at(frame.stamp_ns, max(self.settings.sync.max_skew_s, self.settings.sync.pose_wait_s))
-            taken = self._capture.judge(frame, pose, how)
-            if taken is not None:
-                self._save_moving(taken)
-
     def _save_moving(self, c: MovingCapture) -> None:
         assert self._session_id is not None and self._goal_sent is not None
         self._writes_pending += 1
-        self._moving_writes.add(c.frame.stamp_ns)
         self._writer.write(WriteJob(self._session_id, self._goal_sent, c.frame, c.pose, self._object, self.known,
                                     capture=c.record()))
 
-    def _moving_written(self, result: WriteResult) -> None:
-        """A moving view's report: counted, never told to the dialog (it waits for its halts' views)."""
-        self._moving_writes.discard(result.frame_stamp_ns)
-        if result.view_id is None:
-            log.info("a moving view was not saved: %s", result.reason)
-            return
-        self.views_moving += 1
-        self._board.views_saved.append(result.view_id)
+    def _progress(self) -> None:
         if self._session_id is not None:
             self._writer.progress(self.summary())
-        if self._on_view_saved is not None:
-            self._on_view_saved(result.view_id, {"stop_index": result.stop_index, "stamp_ns": result.frame_stamp_ns,
-                                                 "capture": "moving"})

@@ -267,7 +267,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         # that can take longer than a real camera's start-up allowance
         drivers["camera"].start_timeout_s = 60.0
         node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep, record_stops=stops_deg)
-        lockstep.last_error = lambda: node.service.last_error
+        lockstep.last_error = lambda: node.service.board.last_error
         pubs = []
         try:
             camera = sim["camera"]
@@ -323,11 +323,11 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                 except Exception:  # noqa: BLE001
                     log.exception("stopping a sim publication failed")
             node.stop()
-    session_dir = pathlib.Path(node.service.session_dir) if node.service.session_dir else None
+    session_dir = pathlib.Path(node.service.board.session_dir) if node.service.board.session_dir else None
     phases = _phases(events, clock.now_s, time.monotonic() - wall0)
     if session_dir is None:
         raise DemoError(f"no dataset was written (dialog ended in {result['state']}; "
-                        f"last error: {node.service.last_error})")
+                        f"last error: {node.service.board.last_error})")
     sessions = [pathlib.Path(p) for p in result.get("sessions") or []] or [session_dir]
     truth = _truth(world, sessions, result)
     atomic_write_json(out / "sim_truth.json", truth)
@@ -355,7 +355,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     scan = node.service.scan_summary or {}
     failures = list(scan.get("failures") or [])
     recording = node.recorder.stats() if node.recorder is not None else None
-    return DemoResult(out, session_dir, report, text, phases, wall, len(node.service.views_saved),
+    return DemoResult(out, session_dir, report, text, phases, wall, len(node.service.board.views_saved),
                       clock.now_s, events, len(failures), failures[0] if failures else None, recording)
 
 
@@ -391,21 +391,21 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
         if state == "ready" and world.target.name not in labels:   # the truth of each target's pointing
             labels[world.target.name] = dict(_label_truth(world, clock.now_s),
                                              touched_points_world=dict(touched.get(world.target.name, {})))
-        say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.prompt}")
-        if state == "done" and service.session_dir:
-            sessions.append(service.session_dir)
+        say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.board.prompt}")
+        if state == "done" and service.board.session_dir:
+            sessions.append(service.board.session_dir)
             if on_done is not None:
-                on_done(service.session_dir)
+                on_done(service.board.session_dir)
             if world.targets_left > 0 or world.scan_known_next:   # the person goes on (next object, known scan)
                 last_state = state
                 continue
         if state == "done" or (state == "idle" and not next_target
-                               and (service.views_saved or last_state in ("ready", "scan", "save"))):
+                               and (service.board.views_saved or last_state in ("ready", "scan", "save"))):
             break  # the session is finished (done) or was aborted in its scan
         last_state = state
     else:
         raise DemoError(f"the session did not finish within {max_sim_s:g} s of simulated time "
-                        f"(state {service.dialog.state}, last error {service.last_error})")
+                        f"(state {service.dialog.state}, last error {service.board.last_error})")
     return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t,
             "sessions": sessions, "labels": labels, "touched": touched}
 

@@ -241,7 +241,7 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
             drivers = build_drivers(cfg, service_bus)
             node = ServiceNode(cfg, service_bus, drivers, clock=clock, pacer=pacer)
             camera = drivers["camera"]
-            pacer.last_error = lambda: (f"{node.service.last_error}; camera frames delivered "
+            pacer.last_error = lambda: (f"{node.service.board.last_error}; camera frames delivered "
                                         f"{getattr(camera, 'delivered', '?')}, skipped {getattr(camera, 'skipped', '?')}")
             try:
                 _start(node, bag_bus, first_info)
@@ -258,8 +258,8 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
         reader.close()
     service = node.service
     sessions = sorted({pathlib.Path(p) for p in _sessions(cfg.dataset.root_path)})
-    return ReplayResult(sessions, len(service.views_saved), count, (t1 - t0) / 1e9, time.monotonic() - wall0,
-                        service.last_error, str(service.dialog.state))
+    return ReplayResult(sessions, len(service.board.views_saved), count, (t1 - t0) / 1e9, time.monotonic() - wall0,
+                        service.board.last_error, str(service.dialog.state))
 
 
 def _sessions(root: pathlib.Path) -> list[pathlib.Path]:

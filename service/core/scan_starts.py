@@ -1,0 +1,144 @@
+"""What a scan begins with: the dialog's ``BeginScan`` (the taught object), ``BeginKnownScan`` (the known
+objects) and ``ctl resume`` (an interrupted session) each become one :class:`~labelbot.service.core.scan.ScanStart`
+for the scan's one start path.
+
+Threads: ``begin_scan`` and ``begin_known_scan`` run on the service's worker thread; ``resume_interrupted``
+on remote control's (it only plans the resume and posts the dialog's event; the worker starts it).
+"""
+from __future__ import annotations
+
+import logging
+import pathlib
+from collections.abc import Callable
+
+import numpy as np
+
+from labelbot.dialogs import events as ev
+from labelbot.dialogs.machine import Dialog
+from labelbot.drivers.interfaces import Base
+from labelbot.drivers.slam import SlamTracker
+from labelbot.service.core.known_objects import KnownObjects
+from labelbot.service.core.placement import Placement
+from labelbot.service.core.recovery import resumable
+from labelbot.service.core.scan import ScanSchedule, ScanStart
+from labelbot.service.core.scan_plan import KnownScanSettings, plan_around, plan_known
+from labelbot.service.core.settings import ServiceSettings
+from labelbot.service.dataset.session import load_session
+from labelbot.wire.types import BaseGoal
+
+log = logging.getLogger("labelbot.service")
+
+
+class ScanStarts:
+    """Plans each kind of scan start and hands it to the scan."""
+
+    def __init__(self, settings: ServiceSettings, *, scan: ScanSchedule, placement: Placement, known: KnownObjects,
+                 dialog: Dialog, slam: SlamTracker, base: Base | None, post_remote: Callable[[ev.Event], None],
+                 now_s: Callable[[], float], known_changed: Callable[[], None]) -> None:
+        self.settings = settings
+        self._scan, self._placement, self._known, self._dialog = scan, placement, known, dialog
+        self._slam, self._base = slam, base
+        self._post_remote, self._now_s, self._known_changed = post_remote, now_s, known_changed
+        self.interrupted: list[dict] = []          # repaired at start-up (recovery.py)
+        self._resume: ScanStart | None = None      # ctl resume: the interrupted session's rest
+
+    def _abort(self, reason: str) -> None:
+        self._post_remote(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
+
+    def begin_scan(self, a: ev.BeginScan) -> None:
+        """The dialog's BeginScan: resume an interrupted session (ctl resume), carry on after a pause, or
+        scan the object just taught (it joins the object map; the other known objects are labeled too)."""
+        resume, self._resume = self._resume, None
+        if resume is not None and self._dialog.state == "scan" and not self._scan.in_session:
+            self._scan.begin(resume)
+            return
+        if self._scan.in_session:          # after a pause: carry on where the scan was
+            self._scan.carry_on()
+            return
+        obj = self._placement.object
+        if obj is None:
+            self._dialog.post(ev.SaveFailed(stamp_s=self._now_s(), reason="no accepted box to scan"))
+            return
+        self._known.failed = None
+        obj = self._placement.object = self._known.teach(obj, replace=self._replace_id())
+        s = self.settings
+        if s.scan.plan == "around":
+            stops = plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3], s.scan.count,
+                                s.scan.radius_m)
+        else:
+            stops = s.stops
+        self._scan.begin(ScanStart(obj, self._known.others(obj.id), stops))
+        if self._scan.in_session and self._known.failed:
+            log.warning(self._known.failed)
+            self._known.failed = None
+        self._known.session_opened(obj.id, self._scan.session_dir)
+        self._known_changed()
+
+    def begin_known_scan(self, a: ev.BeginKnownScan) -> None:
+        """A scan of known objects (``a.objects``, all for none): stops planned around them from the
+        robot's SLAM pose, clear of every known footprint; a new session teaching no object."""
+        if self._scan.in_session:      # after a pause: carry on
+            self._scan.carry_on()
+            return
+        try:
+            chosen = self._known.chosen(tuple(a.objects))
+        except KeyError as exc:
+            self._abort(f"no known object {exc}")
+            return
+        if self._base is None:
+            self._abort("a scan of known objects drives the base, and this robot has none ([base] driver)")
+            return
+        pose = self._slam.latest
+        if pose is None:
+            self._abort("no SLAM pose to plan the scan from")
+            return
+        T_wc = pose.T_world_camerabase @ self.settings.T_camerabase_camera
+        forward = T_wc[:3, 2]            # the optical axis, on the floor
+        robot = (float(T_wc[0, 3]), float(T_wc[1, 3]), float(np.arctan2(forward[1], forward[0])))
+        known = self._known.others(None)
+        scan = self.settings.scan
+        area = scan.area_m
+        plan = plan_known(chosen, known, robot, KnownScanSettings(
+            scan.known_count, scan.radius_m, scan.clearance_m,
+            (area[0], area[1], area[2], area[3]) if len(area) == 4 else None))
+        if not plan:
+            self._abort("no stop around the chosen objects is clear of the known ones")
+            return
+        log.info("scan of known objects %s: %d stops", ", ".join(o.id for o in chosen), len(plan))
+        self._known.failed = None
+        self._scan.begin(ScanStart(None, known, tuple(s.goal for s in plan), skip=frozenset({0})))
+
+    def _replace_id(self) -> str | None:
+        """The known object the person chose to replace (same name, fist at the clash prompt), if any."""
+        if not self._dialog.replace_known:
+            return None
+        same = self._known.map.named(self._placement.object.name) if self._placement.object else []
+        return same[0].id if same else None
+
+    def resume_interrupted(self) -> dict:
+        """``ctl resume``: scan the stops the most recent interrupted session lacks, with its saved
+        object (its box in the world: valid only while the SLAM map is the one it was labeled in).
+        Raises ValueError with the reason when there is nothing to resume. Remote control's thread."""
+        if self._dialog.state != "idle":
+            raise ValueError(f"the dialog is busy (state {self._dialog.state}); resume starts from idle")
+        candidates = [e for e in self.interrupted if resumable(e)]
+        if not candidates:
+            raise ValueError("no interrupted session with stops left to scan")
+        entry = candidates[-1]                       # the most recent (session ids start with the time)
+        folder = pathlib.Path(entry["session"])
+        session = load_session(folder)
+        if not session.objects:
+            raise ValueError(f"{folder} holds no object to scan")
+        taught = session.taught
+        if taught is None:
+            raise ValueError(f"{folder.name} was a scan of known objects: start a new one with `labelbot ctl scan`")
+        stops = tuple(BaseGoal(k + 1, float(x), float(y), float(yaw)) for k, (x, y, yaw) in enumerate(entry["stops"]))
+        saved = tuple(k for k in range(len(stops) + 1) if k not in entry["missing_stops"])
+        # the labeling spot is where the person stood, not a stop to drive to
+        self._resume = ScanStart(taught, (), stops, skip=frozenset(saved) | {0}, resume_folder=folder.name,
+                                 saved=saved)
+        self._post_remote(ev.RemoteResume(stamp_s=self._now_s()))
+        self.interrupted = [e for e in self.interrupted if e is not entry]
+        missing = [k for k in entry["missing_stops"] if k > 0]
+        return {"session": str(folder), "object": taught.name, "stops": missing,
+                "message": f"resuming {folder.name}: stops {', '.join(str(k) for k in missing)}"}
