@@ -11,12 +11,16 @@ import ast
 import importlib
 import importlib.util
 import inspect
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 from labelbot.service.config.loader import ConfigError
 from labelbot.service.config.sections import Config
 from labelbot.wire.bus import Bus
 from labelbot.wire.types import HandsObservation
+
+if TYPE_CHECKING:
+    from labelbot.drivers.hands_rate import HandsRate
 
 # [section.options] of an in-process driver: (module, constructor) whose keyword parameters are the
 # options, minus those the factory fills in itself
@@ -48,7 +52,7 @@ def driver_options(kind: str, driver: str) -> tuple[dict[str, inspect.Parameter]
     return known, required
 
 
-def check_options(kind: str, driver: str, options) -> None:
+def check_options(kind: str, driver: str, options: Mapping[str, Any]) -> None:
     """Raises ConfigError naming ``[kind.options] key`` for an unknown or missing option."""
     if (kind, driver) not in _OPTION_TARGETS:
         if options:
@@ -110,7 +114,7 @@ def _matches(value: Any, wanted: str) -> bool:
             "an integer": isinstance(value, int), "a string": isinstance(value, str)}[wanted]
 
 
-def _build(kind: str, driver: str, factory, *args, **options):
+def _build(kind: str, driver: str, factory: Callable[..., Any], *args: Any, **options: Any) -> Any:
     """Calls a driver constructor; a bad option value becomes one ConfigError line."""
     check_options(kind, driver, options)
     try:
@@ -128,7 +132,7 @@ _PREREQUISITES: dict[tuple[str, str], tuple[str, str]] = {
 }
 
 
-def check_config(cfg: Config, kinds=("camera", "hands", "speech")) -> None:
+def check_config(cfg: Config, kinds: tuple[str, ...] = ("camera", "hands", "speech")) -> None:
     """Everything that can be checked without opening a device: the options of each in-process driver
     and whether what it needs beyond labelbot is installed. Raises ConfigError on the first problem."""
     for kind in kinds:
@@ -166,7 +170,7 @@ def _unsupported(kind: str, driver: str) -> str:
     return f"[{kind}] driver {driver!r} cannot run as a process"
 
 
-def build_driver(kind: str, cfg, input_path: str | None = None):
+def build_driver(kind: str, cfg: Config, input_path: str | None = None) -> Any:
     """The driver object for ``kind`` from the config (imports its module only now)."""
     if kind == "camera":
         c = cfg.camera
@@ -215,7 +219,7 @@ def build_driver(kind: str, cfg, input_path: str | None = None):
                      "through zenoh-bridge-ros2dds (map [keys] base_odom / base_goal)")
 
 
-def hands_rate(cfg: Config):
+def hands_rate(cfg: Config) -> HandsRate | None:
     """The hand model's rate per dialog state from ``[hands]`` (None with ``gate = false``)."""
     h = cfg.hands
     if not h.gate:
@@ -226,7 +230,7 @@ def hands_rate(cfg: Config):
                      awake_rate_hz=h.awake_rate_hz, wakes=wakes)
 
 
-def command_shown(cfg: Config):
+def command_shown(cfg: Config) -> Callable[[str | None, HandsObservation], bool]:
     """``[hands] wake_on = "command"``: does a frame show the start of a hand command of the state?"""
     from labelbot.dialogs.machine import shows_command
     min_score = cfg.dialog.min_score

@@ -29,7 +29,7 @@ from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus
 from labelbot.wire.ros_msgs import Box
 from labelbot.wire.spatial import R_CAMERABASE_OPTICAL, invert_T
-from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, HandsObservation, RGBDFrame
+from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, HandsObservation, RGBDFrame, SlamPose
 
 log = logging.getLogger("labelbot.foxglove")
 
@@ -352,7 +352,7 @@ class FoxgloveLive:
     def _on_info(self, intr: CameraIntrinsics) -> None:
         self.inputs.intrinsics = intr
 
-    def _on_preview(self, decoded) -> None:
+    def _on_preview(self, decoded: tuple[int, np.ndarray]) -> None:
         import cv2
         from foxglove.messages import CompressedImage
         now = time.monotonic()
@@ -365,7 +365,7 @@ class FoxgloveLive:
             self._preview.log(CompressedImage(timestamp=self._ts(stamp_ns), frame_id=CAMERA_FRAME,
                                               data=jpg.tobytes(), format="jpeg"))
 
-    def _on_pose(self, pose) -> None:
+    def _on_pose(self, pose: SlamPose) -> None:
         from foxglove.messages import FrameTransform, PoseInFrame
 
         from labelbot.service.dataset.export.mcap import _pose, _translation_rotation

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+import zenoh
 
 from labelbot.service.dataset.atomic import DatasetError
 
@@ -30,7 +31,7 @@ if TYPE_CHECKING:
     from labelbot.service.config.sections import Config
     from labelbot.service.core.settings import ServiceSettings
     from labelbot.service.dataset.trajectory import Trajectory
-    from labelbot.wire.bus import Bus
+    from labelbot.wire.bus import Bus, Received
 
 log = logging.getLogger("labelbot.service")
 
@@ -82,10 +83,10 @@ class LiveRelabel:
         self._stop = False
         self.outcomes: list[SessionOutcome] = []     # of the last trajectory handled
         self._thread = threading.Thread(target=self._run, name="labelbot-relabel", daemon=True)
-        self._sub = None
+        self._sub: zenoh.Subscriber[None] | None = None
 
     def start(self) -> LiveRelabel:
-        def decode(received) -> Trajectory:     # imports on the first message: the start costs nothing
+        def decode(received: Received) -> Trajectory:     # imports on the first message: the start costs nothing
             from labelbot.service.dataset.trajectory import Trajectory, TrajectoryError
             from labelbot.wire.messages import MessageError
             from labelbot.wire.ros_msgs import path_from_cdr
@@ -144,6 +145,7 @@ class LiveRelabel:
                 if self._stop:
                     return
                 traj, self._pending, self._busy = self._pending, None, True
+            assert traj is not None
             try:
                 outcomes = self.relabel_all(traj)
             except Exception:  # noqa: BLE001 - a bad session must not end live relabeling

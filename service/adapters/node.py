@@ -94,10 +94,11 @@ class ServiceNode:
 
     def _boxes(self) -> list:
         from labelbot.wire.ros_msgs import Box
-        return [Box(o.id, o.name, tuple(float(v) for v in o.dimensions_m), o.T_world_object)
+        return [Box(o.id, o.name, (float(o.dimensions_m[0]), float(o.dimensions_m[1]), float(o.dimensions_m[2])),
+                    o.T_world_object)
                 for o in self.service.known.map]
 
-    def _post(self, event) -> dict:
+    def _post(self, event: ev.Event) -> dict:
         self.service.post_remote(event)
         return {"accepted": type(event).__name__, "state": str(self.service.dialog.state)}
 

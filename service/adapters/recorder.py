@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 import json
 import logging
 import pathlib
@@ -218,7 +219,7 @@ class Recorder:
         self._thread.start()
         # a camera's own JPEG (camera_color_jpeg) is written on the color topic as it came
         for role in (*RECORDED_ROLES, "camera_color_jpeg"):
-            self._subs.append(self.bus.subscribe(role, lambda rec, role=role: self._on_sample(role, rec)))
+            self._subs.append(self.bus.subscribe(role, functools.partial(self._on_sample, role)))
         log.info("recording to %s", self.path)
         return self
 
@@ -352,8 +353,8 @@ class Recorder:
             except UnicodeDecodeError:
                 raise msg.MessageError("payload is not UTF-8 text") from None
         elif role == "base_odom" and item.attachment:
-            stamp = cdr_stamp_ns(payload)
-            body = {"stamp_ns": stamp, "attachment": bytes(item.attachment).decode("utf-8", "replace")}
+            odom_stamp = cdr_stamp_ns(payload)
+            body = {"stamp_ns": odom_stamp, "attachment": bytes(item.attachment).decode("utf-8", "replace")}
             self._writer.write(self._conns["attachment"], item.log_ns, string_to_cdr(json.dumps(body)))
         self._writer.write(self._conns[role], item.log_ns, payload)
         self.written += 1

@@ -19,7 +19,7 @@ from labelbot.service.config.sections import Config
 from labelbot.wire import messages as msg
 from labelbot.wire import rmw_zenoh as rz
 from labelbot.wire import ros_msgs
-from labelbot.wire.bus import Bus
+from labelbot.wire.bus import Bus, Received
 
 log = logging.getLogger("labelbot.ros2")
 
@@ -117,7 +117,8 @@ class Ros2Bridge:
             return lambda payload: msg.slam_pose_to_cdr(msg.slam_pose_from_cdr(payload, src))
         raise ValueError(f"[ros2] pose_msgtype {src} cannot feed [slam] msgtype {dst}")
 
-    def _make_input(self, role: str, topic: str, convert: Callable[[bytes], bytes] | None):
+    def _make_input(self, role: str, topic: str,
+                    convert: Callable[[bytes], bytes] | None) -> Callable[[bytes, rz.Attachment | None], None]:
         def on_sample(payload: bytes, _att: rz.Attachment | None) -> None:
             try:
                 data = convert(payload) if convert else payload
@@ -140,8 +141,8 @@ class Ros2Bridge:
                 log.info("ROS 2: %s is gone (no publisher on %s)", kind, topic)
 
     # --- outputs -------------------------------------------------------------------------------
-    def _make_output(self, role: str):
-        def on_sample(rec) -> None:
+    def _make_output(self, role: str) -> Callable[[Received], None]:
+        def on_sample(rec: Received) -> None:
             if rec.deleted:
                 return
             pub = self._pubs[role]

@@ -38,12 +38,17 @@ import dataclasses
 import logging
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from labelbot.wire.spatial import invert_T, rotation_angle_deg
 from labelbot.wire.types import BaseState, CameraIntrinsics, RGBDFrame, SlamPose
+
+if TYPE_CHECKING:
+    from labelbot.service.dataset.labeling import LabeledObject
 
 log = logging.getLogger("labelbot.service")
 
@@ -154,7 +159,8 @@ def visible_fraction(T_world_camera: np.ndarray, frame: RGBDFrame, T_world_objec
                       frame.intrinsics)
 
 
-def capture_targets(taught, known) -> list[tuple[np.ndarray, np.ndarray]]:
+def capture_targets(taught: LabeledObject | None,
+                    known: Sequence[LabeledObject]) -> list[tuple[np.ndarray, np.ndarray]]:
     """The boxes ``(T_world_object, dimensions_m)`` a moving view must show one of: the taught object
     in a teaching scan (the known ones are labeled in its views, but no view is taken for them alone),
     every known object in a scan of known objects (``taught`` None)."""

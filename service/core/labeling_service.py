@@ -163,6 +163,7 @@ class LabelingService:
             self.hands_driver.start(lambda o: self._inbox.put("hands", o))
         else:
             from labelbot.drivers.hands import HandsWorker
+            assert self.tracker is not None      # checked at construction: a hands source or a tracker
             self._hands_worker = HandsWorker(self.tracker, lambda o: self._inbox.put("hands", o),
                                              rate=self._hands_rate)
             self._hands_worker.start()

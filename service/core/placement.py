@@ -51,7 +51,7 @@ class Placement:
         result = robust_point(samples, min_inliers=self.settings.geometry.min_inliers,
                               max_spread_m=self.settings.geometry.max_spread_m)
         error = None
-        if result.accepted:
+        if result.accepted and result.point_m is not None:
             self._samples[a.name] = samples
             log.info("%s at %s m (%d of %d samples, spread %.1f mm)", a.name, np.round(result.point_m, 3),
                      result.n_inliers, result.n_samples, result.spread_m * 1000)

@@ -8,16 +8,18 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from labelbot.wire.types import BaseGoal
 
 
-def stops_from_list(stops) -> tuple[BaseGoal, ...]:
+def stops_from_list(stops: Sequence[Sequence[float]]) -> tuple[BaseGoal, ...]:
     """``[[x_m, y_m, yaw_deg], ...]`` (map frame) as goals numbered 1, 2, ..."""
     return tuple(BaseGoal(i + 1, float(x), float(y), math.radians(float(yaw))) for i, (x, y, yaw) in enumerate(stops))
 
 
-def plan_around(center_world_m, camera_world_m, count: int, radius_m: float) -> tuple[BaseGoal, ...]:
+def plan_around(center_world_m: npt.ArrayLike, camera_world_m: npt.ArrayLike, count: int,
+                radius_m: float) -> tuple[BaseGoal, ...]:
     """``count`` stops on a circle of ``radius_m`` around the object, each facing its centre.
 
     The circle starts at the robot's own bearing from the object (the labeling spot, stop 0) and
@@ -68,7 +70,7 @@ class PlannedStop:
     object_id: str
 
 
-def footprint_distance_m(point_xy, box: Boxed) -> float:
+def footprint_distance_m(point_xy: npt.ArrayLike, box: Boxed) -> float:
     """Distance on the floor from ``point_xy`` to the box's footprint (its rectangle seen from above,
     about the box's own z axis; 0 inside it)."""
     T = np.asarray(box.T_world_object, float)
@@ -80,7 +82,7 @@ def footprint_distance_m(point_xy, box: Boxed) -> float:
     return float(np.linalg.norm(np.maximum(np.abs(local) - half, 0.0)))
 
 
-def stop_is_clear(point_xy, boxes: Sequence[Boxed], clearance_m: float) -> bool:
+def stop_is_clear(point_xy: npt.ArrayLike, boxes: Sequence[Boxed], clearance_m: float) -> bool:
     """True when ``point_xy`` lies outside every box's footprint grown by ``clearance_m``."""
     return all(footprint_distance_m(point_xy, b) > clearance_m for b in boxes)
 
