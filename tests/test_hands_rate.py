@@ -317,7 +317,7 @@ def test_the_service_gates_its_own_tracker_by_its_dialog_state(tmp_path):
         assert rate.phase == "idle"                      # set by the service when it published idle
     finally:
         service.stop()
-    worker = service._hands_worker
+    worker = service.inputs.hands_worker
     assert worker is not None and worker.submitted >= 30
     # frames 33 ms apart, the model on one per 333 ms in idle: most were never queued
     assert worker.skipped == rate.skipped >= worker.submitted // 2

@@ -36,6 +36,7 @@ from labelbot.drivers.slam import SlamTracker
 from labelbot.service.core.freshness import FreshnessWatch
 from labelbot.service.core.hand_inputs import hands_seen
 from labelbot.service.core.inbox import FrameBuffer, Inbox, InboxItem, InboxKind
+from labelbot.service.core.inputs import ServiceInputs
 from labelbot.service.core.known_objects import KnownObjects
 from labelbot.service.core.label_verdicts import LabelVerdicts
 from labelbot.service.core.pacer import NoPacer, Pacer
@@ -44,12 +45,11 @@ from labelbot.service.core.recovery import repair_interrupted
 from labelbot.service.core.scan import ScanSchedule
 from labelbot.service.core.scan_starts import ScanStarts
 from labelbot.service.core.settings import NS, TICK_S, ServiceSettings
-from labelbot.service.core.status import AliveFn, StatusBoard, driver_status, status_dict
+from labelbot.service.core.status import AliveFn, StatusBoard, status_dict
 from labelbot.service.core.writer_thread import WriterThread
 from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 if TYPE_CHECKING:
-    from labelbot.drivers.hands import HandsWorker
     from labelbot.drivers.hands_rate import HandsRate
 
 __all__ = ["ACTION_TYPES", "LabelingService", "ServiceSettings", "UnhandledAction"]
@@ -78,16 +78,12 @@ class LabelingService:
                  clock: Callable[[], int] = time.time_ns, on_view_saved: Callable[[str, dict], None] | None = None,
                  pacer: Pacer | None = None, alive_drivers: AliveFn | None = None,
                  hands_rate: HandsRate | None = None) -> None:
-        if hands is None and tracker is None:
-            raise ValueError("the service needs a hands source or a hand tracker")
         self.settings = settings
-        self.camera, self.speech, self.slam_driver, self.base = camera, speech, slam, base
-        self.hands_driver, self.tracker = hands, tracker
-        self._hands_rate = hands_rate       # the in-process tracker's rate per dialog state
+        self.inputs = ServiceInputs(camera=camera, speech=speech, slam=slam, base=base, hands=hands, tracker=tracker,
+                                    hands_rate=hands_rate, alive=alive_drivers)
         self._publish = publish or (lambda role, body: None)
         self._clock = clock
         self._pacer: Pacer = pacer or NoPacer()
-        self.alive_drivers = alive_drivers
         self.dialog = Dialog(dataclasses.replace(settings.dialog, stops=settings.views_per_session))
         self.frames = FrameBuffer()
         self.slam = SlamTracker(stale_after_s=settings.slam.stale_after_s)
@@ -95,7 +91,6 @@ class LabelingService:
         self._stopping = threading.Event()
         self._shutdown = threading.Event()
         self._worker: threading.Thread | None = None
-        self._hands_worker: HandsWorker | None = None
         self._board = StatusBoard()
         self._freshness = FreshnessWatch(settings.slam.stale_after_s, self.slam, settings.sync.max_ahead_s,
                                          settings.sync.max_behind_s)
@@ -139,8 +134,7 @@ class LabelingService:
     # --- what others read ----------------------------------------------------------------------
     @property
     def board(self) -> StatusBoard:
-        """What the service shows (prompt, countdown, last error, session folder, views saved): read it,
-        never write it; the worker thread does."""
+        """What the service shows (prompt, countdown, last error, session folder, views saved); read only."""
         return self._board
 
     @property
@@ -158,36 +152,13 @@ class LabelingService:
         self._starts.interrupted = repair_interrupted(self.settings.dataset_root)   # what a crash left
         self._worker = threading.Thread(target=self._work, name="labelbot-worker", daemon=True)
         self._worker.start()
-        self.camera.start(lambda f: self._inbox.put("frame", f))
-        if self.hands_driver is not None:
-            self.hands_driver.start(lambda o: self._inbox.put("hands", o))
-        else:
-            from labelbot.drivers.hands import HandsWorker
-            assert self.tracker is not None      # checked at construction: a hands source or a tracker
-            self._hands_worker = HandsWorker(self.tracker, lambda o: self._inbox.put("hands", o),
-                                             rate=self._hands_rate)
-            self._hands_worker.start()
-        self.speech.start(lambda u: self._inbox.put("speech", u))
-        self.slam_driver.start(lambda p: self._inbox.put("slam", p))
-        if self.base is not None:
-            self.base.start(lambda s: self._inbox.put("base", s))
+        self.inputs.start(self._inbox.put)
         self._publish_state()
 
     def stop(self) -> None:
         if self._stopping.is_set():
             return
-        for d in (self.camera, self.hands_driver, self.speech, self.slam_driver, self.base):
-            if d is not None:
-                try:
-                    d.stop()
-                except Exception:  # noqa: BLE001 - stopping must go on
-                    log.exception("stopping %s failed", getattr(d, "kind", d))
-        if self._hands_worker is not None and self.tracker is not None:
-            self._hands_worker.stop()
-            try:
-                self.tracker.close()      # the model (and a split tracker's threads)
-            except Exception:  # noqa: BLE001 - stopping must go on
-                log.exception("closing the hand tracker failed")
+        self.inputs.stop()
         self._stopping.set()
         if self._worker is not None:
             self._worker.join(timeout=30)
@@ -254,8 +225,7 @@ class LabelingService:
 
     def _on_frame(self, frame: RGBDFrame) -> None:
         self.frames.push(frame)
-        if self._hands_worker is not None:
-            self._hands_worker.submit(frame)
+        self.inputs.frame(frame)
         self._scan.poll()
 
     def _on_hands(self, obs: HandsObservation) -> None:
@@ -345,8 +315,7 @@ class LabelingService:
 
     # --- outputs ---------------------------------------------------------------------------------
     def _publish_state(self) -> None:
-        if self._hands_rate is not None:
-            self._hands_rate.set_phase(str(self.dialog.state))
+        self.inputs.phase(str(self.dialog.state))
         self._publish("dialog_state", self.status())
 
     def status(self) -> dict:
@@ -361,8 +330,4 @@ class LabelingService:
 
     def driver_status(self) -> dict[str, str]:
         """kind -> "alive" | "missing" | "in-process" | "stale" for every input the service needs."""
-        alive = self.alive_drivers() if self.alive_drivers else None
-        drivers: dict[str, Driver | HandTracker | None] = {
-            "camera": self.camera, "hands": self.hands_driver or self.tracker, "speech": self.speech,
-            "slam": self.slam_driver, "base": self.base}
-        return driver_status(drivers, alive, self._freshness)
+        return self.inputs.status(self._freshness)
