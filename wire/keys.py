@@ -23,6 +23,10 @@ DEFAULT_KEYS: dict[str, str] = {
     "slam_trajectory": "slam/trajectory",   # the corrected (optimized) trajectory, nav_msgs/Path
     "base_odom": "base/odom",
     "base_goal": "base/goal",
+    "base_goal_status": "base/goal_status",  # the base's verdict on its goals, action_msgs/GoalStatusArray (Nav2's)
+    "map": "map",                            # the robot's own map, nav_msgs/OccupancyGrid (a map server, a costmap)
+    "floor_grid": "scan/floor_grid",         # the floor grid the scan plans on, nav_msgs/OccupancyGrid
+    "scan_plan": "scan/plan",                # the scan's plan: stops, path, coverage (JSON)
     "dialog_state": "dialog/state",
     "prompt": "dialog/prompt",
     "countdown": "dialog/countdown",

@@ -526,6 +526,7 @@ JSON_SCHEMAS: dict[str, dict[str, tuple[type, ...]]] = {
     "countdown": {"stamp_ns": (int,), "what": (str,), "remaining_s": _NUM, "total_s": _NUM},
     "status": {"state": (str,), "object": (str, type(None)), "points": (int,), "views_saved": (int,),
                "drivers": (dict,), "last_error": (str, type(None))},
+    "scan_plan": {"plan": (str,), "active": (bool,), "stops": (list,), "coverage": (dict,)},
     "control_request": {"op": (str,)},
     "control_reply": {"op": (str,), "ok": (bool,), "result": (dict,), "error": (str, type(None))},
 }

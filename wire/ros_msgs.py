@@ -61,6 +61,106 @@ def _pose(T: np.ndarray) -> Any:
                                                                                      z=float(z), w=float(w)))
 
 
+ARROW, CUBE, LINE_STRIP, TEXT = 0, 1, 4, 9          # visualization_msgs/Marker types
+ADD, DELETEALL = 0, 3
+
+
+def _marker(header: Any, ns: str, mid: int, kind: int, T: np.ndarray, scale: tuple[float, float, float],
+            rgba: tuple[float, float, float, float], text: str = "", points: Sequence[Sequence[float]] = (),
+            action: int = ADD) -> Any:
+    """One visualization_msgs/Marker (every field set, as a Jazzy peer expects)."""
+    t = typestore().types
+    vec, pt = t["geometry_msgs/msg/Vector3"], t["geometry_msgs/msg/Point"]
+    return t["visualization_msgs/msg/Marker"](
+        header=header, ns=ns, id=int(mid), type=int(kind), action=int(action), pose=_pose(T),
+        scale=vec(x=float(scale[0]), y=float(scale[1]), z=float(scale[2])),
+        color=t["std_msgs/msg/ColorRGBA"](r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3])),
+        lifetime=t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=False,
+        points=[pt(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in points], colors=[],
+        texture_resource="",
+        texture=t["sensor_msgs/msg/CompressedImage"](header=header, format="", data=np.zeros(0, np.uint8)),
+        uv_coordinates=[], text=text, mesh_resource="",
+        mesh_file=t["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8)),
+        mesh_use_embedded_materials=False)
+
+
+def _yaw_T(x: float, y: float, z: float, yaw: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    T[:3, 3] = [x, y, z]
+    return T
+
+
+# a face's outward normal in the object frame, for the plan's face markers (the names of labelbot's scan.json)
+FACE_AXES = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0), "+z": (2, 1.0)}
+
+
+def stop_rgba(k: int, next_stop: int, refused: set[int]) -> tuple[float, float, float, float]:
+    """A plan's stop colour: red refused by the base, grey visited, yellow the next, cyan ahead."""
+    if k in refused:
+        return (0.9, 0.1, 0.1, 1.0)
+    if k < next_stop:
+        return (0.6, 0.6, 0.6, 0.8)
+    return (1.0, 0.85, 0.1, 1.0) if k == next_stop else (0.1, 0.8, 0.9, 1.0)
+
+
+def coverage_rgba(share: float, target: float) -> tuple[float, float, float, float]:
+    """A face's colour by the share of it seen: red (none) through orange, green once covered."""
+    if share >= target:
+        return (0.1, 0.85, 0.2, 0.8)
+    return (0.9, 0.2 + 0.6 * share / max(target, 1e-6), 0.1, 0.8)
+
+
+def _face_markers(header: Any, plan: dict, start_id: int) -> list[Any]:
+    """A thin plate on each target face, red (unseen) through orange to green (covered)."""
+    out: list[Any] = []
+    cov = plan.get("coverage") or {}
+    target = float(plan.get("coverage_target", 0.9))
+    for obj in plan.get("targets") or []:
+        T = np.asarray(obj["T_world_object"], float)
+        dims = np.asarray(obj["dimensions_m"], float)
+        faces = (cov.get(obj["id"]) or {}).get("faces") or {}
+        for name, (axis, sign) in FACE_AXES.items():
+            offset = np.zeros(3)
+            offset[axis] = sign * dims[axis] / 2.0
+            Tf = T.copy()
+            Tf[:3, 3] = T[:3, :3] @ offset + T[:3, 3]
+            size = dims.copy()
+            size[axis] = 0.01
+            out.append(_marker(header, "labelbot_plan_faces", start_id + len(out), CUBE, Tf, tuple(size),
+                               coverage_rgba(float(faces.get(name, 0.0)), target), text=f"{obj['id']} {name}"))
+    return out
+
+
+def plan_to_cdr(plan: dict, stamp_ns: int, frame_id: str = "map") -> bytes:
+    """The scan's plan (the scan_plan key's JSON, docs/messages.md) as a MarkerArray: first a DELETEALL, then an
+    ARROW per stop (grey: visited, yellow: the next, cyan: ahead, red: refused by the base) with its number as
+    TEXT, a LINE_STRIP from the next stop through the ones ahead, and each target face as a plate coloured by
+    its coverage. A finished scan: the DELETEALL only."""
+    store = typestore()
+    header = _header(stamp_ns, frame_id)
+    markers = [_marker(header, "labelbot_plan", 0, ARROW, np.eye(4), (0.0, 0.0, 0.0), (0, 0, 0, 0), action=DELETEALL)]
+    if plan.get("active"):
+        nxt = plan.get("next_stop") or 0
+        refused = set(plan.get("refused") or [])
+        ahead = []
+        for s in plan.get("stops") or []:
+            k = int(s["stop"])
+            rgba = stop_rgba(k, nxt, refused)
+            T = _yaw_T(s["x_m"], s["y_m"], 0.05, s["yaw_rad"])
+            markers.append(_marker(header, "labelbot_plan", 2 * k, ARROW, T, (0.35, 0.06, 0.06), rgba))
+            markers.append(_marker(header, "labelbot_plan", 2 * k + 1, TEXT, _yaw_T(s["x_m"], s["y_m"], 0.3, 0.0),
+                                   (0.0, 0.0, 0.12), (1, 1, 1, 1), text=str(k)))
+            if k >= nxt and k not in refused:
+                ahead.append((s["x_m"], s["y_m"], 0.05))
+        if len(ahead) > 1:
+            markers.append(_marker(header, "labelbot_plan", 1, LINE_STRIP, np.eye(4), (0.03, 0.0, 0.0),
+                                   (0.1, 0.8, 0.9, 0.8), points=ahead))
+        markers += _face_markers(header, plan, 10_000)
+    t = store.types
+    return bytes(store.serialize_cdr(t[MARKER_ARRAY](markers=markers), MARKER_ARRAY))
+
+
 def boxes_to_cdr(boxes: Sequence[Box], stamp_ns: int, msgtype: str = MARKER_ARRAY, frame_id: str = "map") -> bytes:
     """The boxes as one MarkerArray or Detection3DArray."""
     store = typestore()
@@ -68,22 +168,13 @@ def boxes_to_cdr(boxes: Sequence[Box], stamp_ns: int, msgtype: str = MARKER_ARRA
     header = _header(stamp_ns, frame_id)
     vec = t["geometry_msgs/msg/Vector3"]
     if msgtype == MARKER_ARRAY:
-        color = t["std_msgs/msg/ColorRGBA"]
-        dur = t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0)
-        Marker = t["visualization_msgs/msg/Marker"]
         markers = []
         for k, b in enumerate(boxes):
-            common = dict(header=header, ns="labelbot", action=0, pose=_pose(b.T_world_object), lifetime=dur,
-                          frame_locked=False, points=[], colors=[], texture_resource="",
-                          texture=t["sensor_msgs/msg/CompressedImage"](header=header, format="", data=np.zeros(0, np.uint8)),
-                          uv_coordinates=[], mesh_resource="",
-                          mesh_file=t["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8)),
-                          mesh_use_embedded_materials=False)
             dx, dy, dz = (float(v) for v in b.dimensions_m)
-            markers.append(Marker(id=2 * k, type=1, scale=vec(x=dx, y=dy, z=dz),
-                                  color=color(r=0.1, g=0.8, b=0.3, a=0.5), text=b.id, **common))
-            markers.append(Marker(id=2 * k + 1, type=9, scale=vec(x=0.0, y=0.0, z=0.06),
-                                  color=color(r=1.0, g=1.0, b=1.0, a=1.0), text=b.name, **common))
+            markers.append(_marker(header, "labelbot", 2 * k, CUBE, b.T_world_object, (dx, dy, dz),
+                                   (0.1, 0.8, 0.3, 0.5), text=b.id))
+            markers.append(_marker(header, "labelbot", 2 * k + 1, TEXT, b.T_world_object, (0.0, 0.0, 0.06),
+                                   (1.0, 1.0, 1.0, 1.0), text=b.name))
         return bytes(store.serialize_cdr(t[MARKER_ARRAY](markers=markers), MARKER_ARRAY))
     if msgtype == DETECTION3D_ARRAY:
         pwc = t["geometry_msgs/msg/PoseWithCovariance"]

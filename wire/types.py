@@ -210,7 +210,12 @@ class SlamPose:
 
 @dataclass(frozen=True)
 class BaseState:
-    """Mobile base motion from odometry; ``halted`` follows the settle rule of the base driver."""
+    """Mobile base motion from odometry; ``halted`` follows the settle rule of the base driver.
+
+    ``goal_status`` is the base's verdict on goal ``goal_id`` once it has one, as Nav2's action status
+    reports it: "succeeded", "canceled" or "aborted" (a goal inside an obstacle, no path to it), with the
+    base's ``goal_reason`` where it gives one; None while the goal runs or when the base says nothing.
+    """
 
     stamp_ns: int
     linear_mps: float
@@ -218,6 +223,8 @@ class BaseState:
     halted: bool
     halted_since_ns: int | None = None
     goal_id: int | None = None
+    goal_status: str | None = None
+    goal_reason: str | None = None
 
 
 @dataclass(frozen=True)
