@@ -23,6 +23,7 @@ PARTS = (
     "labelbot.drivers.sim",
     "labelbot.drivers",
     "labelbot.service.geometry",
+    "labelbot.service.planning",
     "labelbot.service.dataset",
     "labelbot.service.config",
     "labelbot.service.core",
@@ -35,7 +36,7 @@ PARTS = (
 )
 
 _BELOW_THE_SERVICE = {"labelbot.wire", "labelbot.dialogs", "labelbot.drivers"}
-_LIBRARIES = {"labelbot.service.geometry", "labelbot.service.dataset"}
+_LIBRARIES = {"labelbot.service.geometry", "labelbot.service.dataset", "labelbot.service.planning"}
 # part -> the parts it may import (besides itself). Third-party imports are free except in dialogs.
 ALLOWED = {
     "labelbot.wire": set(),
@@ -43,6 +44,8 @@ ALLOWED = {
     "labelbot.drivers": {"labelbot.wire"},
     "labelbot.drivers.sim": {"labelbot.wire", "labelbot.drivers"},
     "labelbot.service.geometry": {"labelbot.wire"},
+    # where the robot goes to see an object: grids and boxes in, stops out (pure numpy/scipy)
+    "labelbot.service.planning": {"labelbot.wire", "labelbot.service.geometry"},
     "labelbot.service.dataset": {"labelbot.wire", "labelbot.service.geometry"},
     # every setting's declaration and validation: below the core and the adapters that read it
     "labelbot.service.config": {"labelbot.wire", "labelbot.dialogs"},

@@ -1,0 +1,335 @@
+"""The next-best-view plan: stops chosen by the area of the objects' faces they still add, per metre driven.
+
+:func:`plan_coverage` takes the target boxes (one taught object, or several known ones at once), the other
+known boxes, the floor grid, the robot's pose and its camera, and returns the stops in the order the robot
+drives them. Every stop
+
+* lies on a free cell at least the robot's radius from every obstacle (the grid's and every known box's
+  footprint), and the robot reaches it on the grid from where it stands (8-connected search over free cells);
+* faces a target's centre, at a distance where that whole box is in the image (``CameraModel.fits``; a box too
+  large to fit anywhere is taken in parts, and the plan says so);
+* adds the most not-yet-seen face area (samples seen within ``max_incidence_deg`` of their normal, not hidden by
+  another box or an obstacle of the grid) per metre of the path to it (plus ``stop_cost_m`` for the halt).
+
+It stops once every side face of every target has ``coverage_target`` of its area seen (by the views already
+taken, ``seen``, and the planned ones), when ``views_max`` stops are planned, or when no stop adds at least
+``min_gain`` of a face's area; ``reason`` says which, in words, and ``best`` what the reachable free floor could
+give each face at most (a face against a wall stays uncovered whatever the plan).
+"""
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from labelbot.service.planning.faces import (
+    FACE_NAMES,
+    SIDE_FACES,
+    Box,
+    CameraModel,
+    FaceSamples,
+    face_samples,
+    footprint_cells,
+    visible,
+)
+from labelbot.service.planning.grid import (
+    OCCUPIED,
+    FloorGrid,
+    clearance_m,
+    footprint,
+    path_lengths,
+    traversable,
+)
+
+_SIDES = {FACE_NAMES.index(f) for f in SIDE_FACES}
+MAX_CANDIDATES = 1500
+
+
+@dataclass(frozen=True)
+class CoverageSettings:
+    """How the next-best-view plan is made (``[scan]`` keys of the same names; docs/scan-plan.md)."""
+
+    views_max: int = 8                  # stops after the labeling spot (the view budget)
+    coverage_target: float = 0.9        # a face is covered with this share of its area seen ...
+    max_incidence_deg: float = 60.0     # ... by a view within this angle of its normal
+    max_distance_m: float = 2.5         # a stop's camera at most this far from the target's centre
+    stop_cost_m: float = 0.5            # a halt costs as much as driving this far
+    candidate_spacing_m: float = 0.1    # candidate stops on a lattice this fine
+    robot_radius_m: float = 0.25        # the robot's footprint: no stop nearer an obstacle
+    min_gain: float = 0.1               # a stop must add this share of a face's area
+    sample_spacing_m: float = 0.1       # face samples about this far apart
+
+
+@dataclass(frozen=True)
+class PlannedView:
+    """One planned stop: where the robot stands and faces, the target it faces, the metres of the path to it
+    (from the stop before) and the face area it adds (m²)."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    object_id: str
+    path_m: float
+    gain_m2: float
+
+
+@dataclass(frozen=True)
+class CoveragePlan:
+    stops: tuple[PlannedView, ...]
+    coverage: dict[str, dict[str, float]]   # per target and face: the share seen after the planned stops
+    best: dict[str, dict[str, float]]       # ... at most, from every candidate stop together
+    candidates: int                         # safe, reachable candidate stops considered
+    reason: str | None                      # why the plan ends short of covering every side face (None: it covers)
+
+    @property
+    def path_m(self) -> float:
+        return float(sum(s.path_m for s in self.stops))
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    xy_yaw: np.ndarray       # (M, 3)
+    target: np.ndarray       # (M,) index of the box it faces
+    cells: np.ndarray        # (M, 2) row, col
+
+
+def _planning_grid(grid: FloorGrid, boxes: Sequence[Box]) -> FloorGrid:
+    """The grid with every known box's footprint an obstacle (seen by the camera or not), each as high as its
+    box where nobody measured the cell's height."""
+    state, top = grid.state.copy(), grid.top_m.copy()
+    for box in boxes:
+        cells = footprint_cells(grid, [box], grid.resolution_m / 2.0)
+        box_top = float(box.corners()[:, 2].max())
+        unmeasured = cells & ((state != OCCUPIED) | ~np.isfinite(top))
+        top[unmeasured] = box_top
+        state[cells] = OCCUPIED
+    return replace(grid, state=state, top_m=top)
+
+
+def _candidates(grid: FloorGrid, passable: np.ndarray, dist: np.ndarray, targets: Sequence[Box],
+                camera: CameraModel, s: CoverageSettings) -> _Candidates:
+    step = max(1, int(round(s.candidate_spacing_m / grid.resolution_m)))
+    while True:
+        rows, cols = np.nonzero(passable[::step, ::step] & np.isfinite(dist[::step, ::step]))
+        rows, cols = rows * step, cols * step
+        if len(rows) * len(targets) <= MAX_CANDIDATES * 4 or step > 64:
+            break
+        step *= 2
+    xy = grid.centres(rows, cols)
+    cam_off = camera.T_base_camera[:2, 3]
+    out_xy, out_t, out_c = [], [], []
+    for t, box in enumerate(targets):
+        c = box.centre[:2]
+        r = np.linalg.norm(xy - c, axis=1)
+        keep = (r <= s.max_distance_m + float(np.linalg.norm(cam_off))) & (r > 1e-6)
+        yaw = np.arctan2(c[1] - xy[keep, 1], c[0] - xy[keep, 0])
+        out_xy.append(np.column_stack([xy[keep], yaw]))
+        out_t.append(np.full(int(keep.sum()), t))
+        out_c.append(np.column_stack([rows[keep], cols[keep]]))
+    xy_yaw = np.concatenate(out_xy) if out_xy else np.zeros((0, 3))
+    target = np.concatenate(out_t) if out_t else np.zeros(0, int)
+    cells = np.concatenate(out_c) if out_c else np.zeros((0, 2), int)
+    if len(xy_yaw) > MAX_CANDIDATES:
+        pick = np.linspace(0, len(xy_yaw) - 1, MAX_CANDIDATES).astype(int)
+        xy_yaw, target, cells = xy_yaw[pick], target[pick], cells[pick]
+    return _Candidates(xy_yaw, target, cells)
+
+
+def _needed_weights(samples: FaceSamples, seen: np.ndarray, goals: dict[tuple[int, int], float]) -> tuple[np.ndarray, list[str]]:
+    """Per sample: its area where it is unseen and its side face has not reached its goal share yet, else 0;
+    and the names (``id face``) of those side faces. ``goals``: (box, face) -> the share wanted."""
+    w = np.zeros(len(samples.area_m2))
+    open_faces = []
+    for b, f, mine in samples.face_masks():
+        if f not in _SIDES:
+            continue
+        share = samples.area_m2[mine & seen].sum() / samples.area_m2[mine].sum()
+        if share < goals.get((b, f), 1.0) - 1e-9:
+            w[mine & ~seen] = samples.area_m2[mine & ~seen]
+            open_faces.append(f"{samples.boxes[b].id} {FACE_NAMES[f]}")
+    return w, open_faces
+
+
+def _goals(samples: FaceSamples, best_seen: np.ndarray, target: float) -> dict[tuple[int, int], float]:
+    """Per side face: ``target``, or a little less than the most the candidates can see of it (a face no safe
+    stop sees well enough is done once the plan has what can be had)."""
+    out = {}
+    for b, f, mine in samples.face_masks():
+        best = samples.area_m2[mine & best_seen].sum() / samples.area_m2[mine].sum()
+        out[(b, f)] = min(target, best - 0.02) if best < target else target
+    return out
+
+
+def _face_area(samples: FaceSamples) -> float:
+    """The mean area of a side face of the targets."""
+    areas = [samples.area_m2[mine].sum() for _, f, mine in samples.face_masks() if f in _SIDES]
+    return float(np.mean(areas)) if areas else 0.0
+
+
+def _views(grid: FloorGrid, plan_grid: FloorGrid, cand: _Candidates, targets: Sequence[Box],
+           occluders: Sequence[Box], camera: CameraModel, samples: FaceSamples,
+           s: CoverageSettings) -> tuple[np.ndarray, list[str]]:
+    """(M, N) what each candidate sees (zero rows for a candidate from which its target does not fit), and
+    the notes on targets too large to fit the image from any stop."""
+    T = camera.poses(cand.xy_yaw)
+    ignore = footprint_cells(grid, targets, 2.0 * grid.resolution_m)
+    V = visible(camera, T, samples, occluders, plan_grid, ignore, s.max_incidence_deg)
+    fits = np.zeros(len(T), bool)
+    notes = []
+    for t, box in enumerate(targets):
+        mine = cand.target == t
+        if not mine.any():
+            continue
+        f = camera.fits(T[mine], box)
+        if not f.any():
+            notes.append(f"{box.id} does not fit the camera's image from any safe stop: views show parts of it")
+            f[:] = True
+        fits[mine] = f
+    V[~fits] = False
+    return V, notes
+
+
+def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
+                  robot_xy_yaw: tuple[float, float, float], camera: CameraModel,
+                  settings: CoverageSettings = CoverageSettings(), seen: np.ndarray | None = None,
+                  samples: FaceSamples | None = None, avoid_xy: Sequence[tuple[float, float]] = (),
+                  avoid_m: float = 0.3) -> CoveragePlan:
+    """The stops of a next-best-view scan (module docstring). ``occluders``: every known box (the targets may
+    be among them); ``seen``: the samples the views taken so far show (``samples`` must then be the same); no
+    stop within ``avoid_m`` of a place in ``avoid_xy`` (a goal the base refused, a view already taken)."""
+    s = settings
+    samples = samples if samples is not None else face_samples(targets, s.sample_spacing_m)
+    seen = np.zeros(len(samples.area_m2), bool) if seen is None else np.asarray(seen, bool).copy()
+    boxes = list({b.id: b for b in [*occluders, *targets]}.values())
+    plan_grid = _planning_grid(grid, boxes)
+    clear = clearance_m(plan_grid)
+    robot = np.asarray(robot_xy_yaw[:2], float)
+    passable = traversable(plan_grid, s.robot_radius_m, clear)
+    passable |= footprint(plan_grid, robot, s.robot_radius_m) & (plan_grid.state != OCCUPIED)
+    r0, c0 = (int(v[0]) for v in plan_grid.cells_of(robot))
+    dist = path_lengths(passable, (r0, c0), grid.resolution_m)
+    stand_ok = traversable(plan_grid, s.robot_radius_m, clear)
+    cand = _candidates(plan_grid, stand_ok, dist, targets, camera, s)
+    if len(avoid_xy) and len(cand.xy_yaw):
+        near = np.linalg.norm(cand.xy_yaw[:, None, :2] - np.asarray(avoid_xy, float)[None], axis=2).min(axis=1)
+        cand = _Candidates(cand.xy_yaw[near > avoid_m], cand.target[near > avoid_m], cand.cells[near > avoid_m])
+    if len(cand.xy_yaw) == 0:
+        return CoveragePlan((), samples.fractions(seen), samples.fractions(seen), 0,
+                            _no_floor_reason(grid, plan_grid, robot, stand_ok, dist, s))
+    V, notes = _views(grid, plan_grid, cand, targets, boxes, camera, samples, s)
+    best = samples.fractions(seen | V.any(axis=0))
+    goals = _goals(samples, seen | V.any(axis=0), s.coverage_target)
+    stops = _shortest_order(_greedy(V, cand, samples, seen, goals, passable, dist, plan_grid, s), robot, passable,
+                            plan_grid)
+    _, open_faces = _needed_weights(samples, seen, {k: s.coverage_target for k in goals})
+    reason = None
+    if open_faces:
+        reason = _short_reason(open_faces, best, len(stops), s)
+    if notes:
+        reason = "; ".join([*notes, *([reason] if reason else [])])
+    return CoveragePlan(tuple(stops), samples.fractions(seen), best, len(cand.xy_yaw), reason)
+
+
+def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.ndarray,
+            goals: dict[tuple[int, int], float], passable: np.ndarray, dist: np.ndarray, grid: FloorGrid,
+            s: CoverageSettings) -> list[PlannedView]:
+    """Stop after stop, the best gain per metre from where the robot is; ``seen`` is updated in place."""
+    stops: list[PlannedView] = []
+    used = np.zeros(len(cand.xy_yaw), bool)
+    min_gain = s.min_gain * _face_area(samples)
+    here = dist
+    for _ in range(s.views_max):
+        weights, open_faces = _needed_weights(samples, seen, goals)
+        if not open_faces:
+            break
+        gain = V.astype(float) @ weights
+        metres = here[cand.cells[:, 0], cand.cells[:, 1]]
+        ok = ~used & np.isfinite(metres) & (gain >= max(min_gain, 1e-12))
+        if not ok.any():
+            break
+        score = np.where(ok, gain / (metres + s.stop_cost_m), -np.inf)
+        m = int(np.argmax(score))
+        used[m] = True
+        seen |= V[m]
+        x, y, yaw = (float(v) for v in cand.xy_yaw[m])
+        stops.append(PlannedView(x, y, yaw, samples.boxes[int(cand.target[m])].id, float(metres[m]), float(gain[m])))
+        here = path_lengths(passable, (int(cand.cells[m, 0]), int(cand.cells[m, 1])), grid.resolution_m)
+    return stops
+
+
+def _shortest_order(stops: list[PlannedView], robot: np.ndarray, passable: np.ndarray,
+                    grid: FloorGrid) -> list[PlannedView]:
+    """The chosen stops in the order of the shortest drive from the robot through all of them (every order
+    tried up to 7 stops; beyond, the greedy order improved by swapping pairs), each with its new path length."""
+    if len(stops) < 2:
+        return stops
+    pts = [robot] + [np.array([v.x_m, v.y_m]) for v in stops]
+    cells = [tuple(int(a[0]) for a in grid.cells_of(p)) for p in pts]
+    fields = [path_lengths(passable, (r, c), grid.resolution_m) for r, c in cells]
+    D = np.array([[fields[i][cells[j]] for j in range(len(pts))] for i in range(len(pts))])
+    D = np.where(np.isfinite(D), D, 1e6)
+    n = len(stops)
+
+    def length(order: Sequence[int]) -> float:
+        seq = (0, *order)
+        return float(sum(D[a, b] for a, b in zip(seq, seq[1:])))
+    if n <= 7:
+        best = min(itertools.permutations(range(1, n + 1)), key=length)
+    else:
+        best = tuple(range(1, n + 1))
+        improved = True
+        while improved:
+            improved = False
+            for i, j in itertools.combinations(range(n), 2):
+                trial = (*best[:i], *reversed(best[i:j + 1]), *best[j + 1:])
+                if length(trial) < length(best) - 1e-9:
+                    best, improved = tuple(trial), True
+    out, prev = [], 0
+    for k in best:
+        out.append(replace(stops[k - 1], path_m=float(D[prev, k])))
+        prev = k
+    return out
+
+
+def _short_reason(open_faces: list[str], best: dict[str, dict[str, float]], planned: int,
+                  s: CoverageSettings) -> str:
+    unreachable = []
+    for name in open_faces:
+        oid, face = name.rsplit(" ", 1)
+        top = best.get(oid, {}).get(face, 0.0)
+        if top < s.coverage_target - 1e-9:
+            unreachable.append(f"{name} ({top:.0%} at most)")
+    if unreachable:
+        return (f"no safe stop sees {', '.join(unreachable)} well enough (>= {s.coverage_target:.0%} of a face "
+                f"within {s.max_incidence_deg:g} deg)")
+    if planned >= s.views_max:
+        return f"the view budget of {s.views_max} stops is spent; not covered yet: {', '.join(open_faces)}"
+    return f"no stop adds {s.min_gain:.0%} of a face any more; not covered: {', '.join(open_faces)}"
+
+
+def _no_floor_reason(grid: FloorGrid, plan_grid: FloorGrid, robot: np.ndarray, stand_ok: np.ndarray,
+                     dist: np.ndarray, s: CoverageSettings) -> str:
+    known = int((grid.state != 0).sum())
+    if known == 0:
+        return "the floor grid is empty (no map published, no depth seen yet): no stop is known to be safe"
+    if not stand_ok.any():
+        return (f"no free floor at least {s.robot_radius_m:g} m (the robot's radius) from every obstacle in the "
+                "floor grid: no stop is safe")
+    if not np.isfinite(dist).sum() > 1:
+        return (f"the robot at ({robot[0]:.2f}, {robot[1]:.2f}) has no free path on the floor grid: no stop is "
+                "reachable")
+    return f"no safe, reachable stop within {s.max_distance_m:g} m of the objects"
+
+
+def coverage_summary(fractions: dict[str, dict[str, float]], target: float) -> dict[str, dict]:
+    """scan.json's ``coverage.objects``: per object its faces' shares (rounded) and the side faces covered."""
+    out = {}
+    for oid, faces in fractions.items():
+        sides = [f for f in SIDE_FACES if f in faces]
+        covered = [f for f in sides if faces[f] >= target - 1e-9]
+        out[oid] = {"faces": {f: round(float(v), 3) for f, v in faces.items()},
+                    "sides_covered": len(covered), "sides": len(sides), "complete": len(covered) == len(sides)}
+    return out
+
