@@ -5,6 +5,11 @@ origin on the floor). Motion is analytic in sim time (seconds): each goal become
 segments with trapezoidal velocity profiles. ``halted`` becomes true ``settle_s`` after the motion
 ends. A new goal while moving replans from the pose at that instant (the velocity restarts from 0);
 ``cancel`` stops at once.
+
+With a navigator (``navigation.py``, the room's map inflated by the robot's radius) a goal is treated as
+Nav2 treats one: a goal in an obstacle, or with no path to it, is aborted at once (the base stays where it
+is), and the base drives the planned path around the obstacles, turn and drive per leg. ``state`` reports
+each goal's end as Nav2's action status does (``goal_status`` "succeeded", "aborted", "canceled").
 """
 from __future__ import annotations
 
@@ -12,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from labelbot.drivers.sim.navigation import SimNavigator
 from labelbot.drivers.sim.scene import RobotSpec
 from labelbot.wire.types import BaseGoal, BaseState
 
@@ -75,13 +81,15 @@ class _Segment:
 class SimBaseModel:
     """Base kinematics over sim time. ``pose(t)``, ``state(t)``, ``send_goal(goal, t)``."""
 
-    def __init__(self, spec: RobotSpec):
+    def __init__(self, spec: RobotSpec, navigator: SimNavigator | None = None):
         self.spec = spec
+        self.navigator = navigator
         x, y, yaw_deg = spec.start
         self._start = (float(x), float(y), float(np.radians(yaw_deg)))
         self._segments: list[_Segment] = []
         self._motion_end_s = 0.0
         self.goals: list[tuple[float, BaseGoal]] = []   # (sent at s, goal)
+        self.ended: dict[int, tuple[str, str | None]] = {}   # goal index -> (status, reason) when it did not succeed
 
     # --- commands -----------------------------------------------------------------
     def send_goal(self, goal: BaseGoal, t_s: float) -> None:
@@ -97,18 +105,29 @@ class SimBaseModel:
         if goal.max_yaw_rate_radps is not None:
             ang = min(ang, float(goal.max_yaw_rate_radps))
         lin_a, ang_a = self.spec.linear_accel_mps2, np.radians(self.spec.angular_accel_degps2)
-        t = t_s
-        dx, dy = goal.x_m - x, goal.y_m - y
-        dist = float(np.hypot(dx, dy))
+        waypoints = [(goal.x_m, goal.y_m)]
+        if self.navigator is not None:
+            why = self.navigator.refusal(goal.x_m, goal.y_m)
+            path = None if why else self.navigator.path((x, y), (goal.x_m, goal.y_m))
+            if why or path is None:
+                self.ended[k] = ("aborted", why or f"no path from ({x:.2f}, {y:.2f}) to the goal")
+                self._motion_end_s = max(self._last_end(), t_s - self.spec.settle_s)
+                return
+            waypoints = path
         plan: list[tuple[str, float]] = []
-        if dist > 0.005:
-            heading = float(np.arctan2(dy, dx))
-            plan += [("turn", wrap_angle(heading - yaw)), ("drive", dist)]
-            yaw_after = heading
-        else:
-            yaw_after = yaw
-        plan.append(("turn", wrap_angle(goal.yaw_rad - yaw_after)))
-        pose = (x, y, yaw)
+        for wx, wy in waypoints:
+            dx, dy = wx - x, wy - y
+            dist = float(np.hypot(dx, dy))
+            if dist > 0.005:
+                heading = float(np.arctan2(dy, dx))
+                plan += [("turn", wrap_angle(heading - yaw)), ("drive", dist)]
+                x, y, yaw = wx, wy, heading
+        plan.append(("turn", wrap_angle(goal.yaw_rad - yaw)))
+        self._run(plan, self.pose(t_s), t_s, k, (lin, ang, lin_a, ang_a))
+
+    def _run(self, plan: list[tuple[str, float]], pose: tuple[float, float, float], t: float, k: int,
+             limits: tuple[float, float, float, float]) -> None:
+        lin, ang, lin_a, ang_a = limits
         for kind, amount in plan:
             if abs(amount) < 1e-6:
                 continue
@@ -120,6 +139,8 @@ class SimBaseModel:
         self._motion_end_s = t
 
     def cancel(self, t_s: float) -> None:
+        if self.goals and len(self.goals) - 1 not in self.ended and self.moving(t_s):
+            self.ended[len(self.goals) - 1] = ("canceled", None)
         self._cut(t_s)
         self._motion_end_s = min(self._motion_end_s, max(t_s, self._last_end()))
 
@@ -178,6 +199,10 @@ class SimBaseModel:
             total += s * (1.0 if seg.kind == "drive" else TURN_EQUIVALENT_M_PER_RAD)
         return total
 
+    def driven_m(self, t_s: float) -> float:
+        """Metres driven (turns not counted) up to ``t_s``."""
+        return float(sum(seg.progress(t_s)[0] for seg in self._segments if seg.kind == "drive" and seg.t0 <= t_s))
+
     def goal_progress(self, t_s: float) -> tuple[int, float]:
         """Index of the latest goal sent at or before ``t_s`` (-1: none) and its distance fraction 0..1."""
         k = -1
@@ -198,6 +223,12 @@ class SimBaseModel:
         lin, ang = self.velocity(t_s)
         halted_at = self._motion_end_s + self.spec.settle_s if self.goals else 0.0
         halted = t_s >= halted_at and not self.moving(t_s)
-        goal_id = self.goals[-1][1].goal_id if self.goals and self.goals[-1][0] <= t_s else None
+        sent = [i for i, (t_sent, _) in enumerate(self.goals) if t_sent <= t_s]
+        goal_id = status = reason = None
+        if sent:
+            k = sent[-1]
+            goal_id = self.goals[k][1].goal_id
+            status, reason = self.ended.get(k, ("succeeded" if halted else None, None))
         return BaseState(stamp_ns=int(round(t_s * 1e9)), linear_mps=lin, angular_radps=ang, halted=halted,
-                         halted_since_ns=int(round(halted_at * 1e9)) if halted else None, goal_id=goal_id)
+                         halted_since_ns=int(round(halted_at * 1e9)) if halted else None, goal_id=goal_id,
+                         goal_status=status, goal_reason=reason)

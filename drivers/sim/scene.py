@@ -97,6 +97,7 @@ class RobotSpec:
     linear_accel_mps2: float = 0.5
     angular_accel_degps2: float = 120.0
     settle_s: float = 1.0
+    radius_m: float = 0.25            # the base's footprint: its navigation refuses goals nearer an obstacle
 
 
 @dataclass(frozen=True)
@@ -507,7 +508,7 @@ def _read_robot(r: _Reader, t: dict) -> RobotSpec:
                      angular_degps=num("angular_degps", positive=True),
                      linear_accel_mps2=num("linear_accel_mps2", positive=True),
                      angular_accel_degps2=num("angular_accel_degps2", positive=True),
-                     settle_s=num("settle_s", nonneg=True))
+                     settle_s=num("settle_s", nonneg=True), radius_m=num("radius_m", positive=True, maximum=2.0))
 
 
 def _read_slam(r: _Reader, t: dict) -> SlamSpec:

@@ -13,9 +13,11 @@ import numpy as np
 
 from labelbot.drivers.sim.geometry import R_CAMERABASE_OPTICAL, make_T, rot_y, rot_z
 from labelbot.drivers.sim.mobile_base import SimBaseModel
+from labelbot.drivers.sim.navigation import SimNavigator, room_map
 from labelbot.drivers.sim.person import SimPerson
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.slam import SimSlamModel
+from labelbot.wire.navigation import OccupancyGrid
 from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 
@@ -32,7 +34,8 @@ class SimWorld:
         self.t_s = 0.0
         self.T_base_camerabase, self.T_camerabase_camera = camera_mount(scene.robot.camera_height_m,
                                                                         scene.robot.camera_tilt_deg)
-        self.base = SimBaseModel(scene.robot)
+        self.navigator = SimNavigator(room_map(scene), scene.robot.radius_m)
+        self.base = SimBaseModel(scene.robot, self.navigator)
         self.slam = SimSlamModel(scene.slam, self.base, self.T_base_camerabase, self.seed, scene.noise)
         self.objects = scene.object_truths()
         self.target = self.objects[scene.object_index(scene.person.target)]
@@ -185,6 +188,10 @@ class SimWorld:
         alone = self.renderer.unoccluded_pixel_counts(self.T_world_camera_true(t))
         visible = np.bincount(ids[ids >= 0], minlength=len(self.objects))
         return [float(visible[i] / alone[i]) if alone[i] else 0.0 for i in range(len(self.objects))]
+
+    def room_map(self, t_s: float | None = None) -> OccupancyGrid:
+        """The room as the robot's map server publishes it (walls and the objects on the floor, 0 / 100)."""
+        return room_map(self.scene, stamp_ns=int(round(self._t(t_s) * 1e9)))
 
     def stop_goals(self) -> list[BaseGoal]:
         """The scene's planned stops as base goals (ids 1..n)."""
