@@ -119,9 +119,11 @@ class SaveFailed:
 
 @dataclass(frozen=True)
 class ScanFinished:
-    """The base has visited every stop (or cannot go on)."""
+    """The base has visited every stop (or cannot go on); ``note`` says why the scan ended short (no safe stop,
+    goals the base refused, faces no stop sees), for the person to hear."""
 
     stamp_s: float
+    note: str | None = None
 
 
 @dataclass(frozen=True)

@@ -230,13 +230,9 @@ class Dialog:
 
     def _prompt_on_entry(self, dest: str, why: str | None) -> None:
         extra = {"idle": f"Stopped: {why}.", "paused": f"({why})"}.get(dest) if why else None
-        lost = self.scanning.views_lost
-        if dest == "done" and self.known_scan is not None and lost == 0:
-            self.emit(ev.Prompt(dest, "Done: the known objects are labeled."))
-            return
-        if dest == "done" and lost > 0:   # a session that lost views says so
-            self.emit(ev.Prompt(dest, f"Done, but {lost} of {lost + len(self.views)} views were lost "
-                                      f"({self.last_error or 'not saved'})."))
+        done = self.scanning.done_prompt() if dest == "done" else None
+        if done is not None:      # lost views, known objects, a scan that ended short
+            self.emit(ev.Prompt(dest, done))
             return
         self._prompt(extra)
 

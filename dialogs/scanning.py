@@ -75,10 +75,24 @@ class Scanning:
         self.save_index = 0
         self.views_lost = 0                  # failed saves of this session
         self._finish_after_save = False
+        self.finish_note: str | None = None  # why the scan ended short (the service's ScanFinished note)
 
     def clear(self) -> None:
         self.views_lost = 0
         self._finish_after_save = False
+        self.finish_note = None
+
+    def done_prompt(self) -> str | None:
+        """What ``done`` says after a scan, when it is not the state's own prompt: the known objects labeled,
+        views lost, or why the scan ended short (no safe stop, goals the base refused)."""
+        d = self._d
+        lost, note = self.views_lost, self.finish_note
+        tail = f" ({note[0].upper()}{note[1:]}.)" if note else ""
+        if lost > 0:
+            return f"Done, but {lost} of {lost + len(d.views)} views were lost ({d.last_error or 'not saved'}).{tail}"
+        if d.known_scan is not None:
+            return f"Done: the known objects are labeled.{tail}"
+        return f"Done: the object is labeled.{tail}" if note else None
 
     def on_halted(self, event: ev.Halted) -> None:
         d = self._d
@@ -113,6 +127,7 @@ class Scanning:
         d = self._d
         if d.defer_if_paused(event):
             return
+        self.finish_note = event.note or self.finish_note
         if d.state == "scan":
             d.fire("finish")
         elif d.state == "save":

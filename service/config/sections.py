@@ -137,22 +137,38 @@ class GeometryConfig:
 class ScanConfig:
     """The scan's stops and what it captures."""
 
-    plan: str = setting("around", "around: stops on a circle around the object | stops: the list below",
-                        choices=("around", "stops"))
-    count: int = setting(7, "around: stops after the labeling spot", low=0, high=64)
-    radius_m: float = setting(1.2, "around: camera distance from the object centre", low=0.0, low_open=True,
+    plan: str = setting("coverage", "coverage: the next-best view on the floor grid ([map]; docs/scan-plan.md) | circle: "
+                        "count stops on a circle of radius_m | list: the stops below (\"around\" and \"stops\", the "
+                        "old names of circle and list, still read)",
+                        choices=("coverage", "circle", "list", "around", "stops"))
+    views_max: int = setting(8, "coverage: at most this many stops after the labeling spot (the view budget)", low=1,
+                             high=64)
+    coverage_target: float = setting(0.9, "coverage: a face is covered with this share of its area seen ...", low=0.1,
+                                     high=1.0)
+    max_incidence_deg: float = setting(60.0, "... by a view within this angle of its normal", low=10.0, high=89.0)
+    max_distance_m: float = setting(2.5, "coverage: a stop's camera at most this far from the object's centre", low=0.5,
+                                    high=10.0)
+    stop_cost_m: float = setting(0.5, "coverage: a halt costs as much as driving this far (fewer, better stops)",
+                                 low=0.0, high=10.0)
+    count: int = setting(7, "circle: stops after the labeling spot", low=0, high=64)
+    radius_m: float = setting(1.2, "circle: camera distance from the object centre", low=0.0, low_open=True,
                               high=10.0)
-    stops: list = setting(factory=list, doc="stops: [[x_m, y_m, yaw_deg], ...] in the map frame",
+    stops: list = setting(factory=list, doc="list: [[x_m, y_m, yaw_deg], ...] in the map frame",
                           shape="a list of at most 64 [x_m, y_m, yaw_deg]")
     save_timeout_s: float = setting(5.0, "wait this long at a halt for time-consistent color, depth and pose",
                                     low=0.0, low_open=True, high=120.0)
-    known_count: int = setting(3, "a scan of known objects (ctl scan / thumb up in idle): stops around each object",
-                               low=1, high=32)
+    known_count: int = setting(3, "a scan of known objects (ctl scan / thumb up in idle) with plan circle or list: "
+                               "stops around each object (coverage plans them all at once)", low=1, high=32)
     clearance_m: float = setting(0.35, "... no stop nearer than this to any known object's footprint (robot radius "
                                  "+ margin)", low=0.0, high=5.0)
     area_m: list = setting(factory=list, doc="... and stops inside [x_min, y_min, x_max, y_max] of the map, less the "
                            "clearance ([] = anywhere)",
                            shape="empty, or [x_min, y_min, x_max, y_max] in the map frame (min < max)")
+    @property
+    def plan_kind(self) -> str:
+        """``plan`` with the old names read as the new ones: coverage | circle | list."""
+        return {"around": "circle", "stops": "list"}.get(self.plan, self.plan)
+
     capture: str = setting("halts", "halts: one view per stop (the paper) | continuous: also views while driving "
                            "slowly between stops", choices=("halts", "continuous"))
     capture_every_m: float = setting(0.10, "continuous: a view every this much camera travel ...", low=0.0,
@@ -171,6 +187,39 @@ class ScanConfig:
     capture_min_visible: float = setting(0.0, "> 0: ... and at least this fraction of its camera-facing surface "
                                          "visible in the depth (0: off; judged with the SLAM pose before "
                                          "refinement: 0.8 rejected most in-view frames)", low=0.0, high=1.0)
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """The floor grid the scan plans on (docs/scan-plan.md): the camera's depth placed by its SLAM poses, merged with
+    the robot's own map where one is published."""
+
+    use_published: bool = setting(True, "merge the robot's own map (key map: a map server's /map or Nav2's "
+                                  "/global_costmap/costmap, nav_msgs/OccupancyGrid) when one is published")
+    stale_after_s: float = setting(0.0, "a published map not updated for this long is stale: not used, and said (0: "
+                                   "never stale, a map server's latched map; a costmap: e.g. 5)", low=0.0, high=86400.0)
+    free_max: int = setting(25, "published cells of 0 .. this are free floor", low=0, high=100)
+    occupied_min: int = setting(65, "published cells of this .. 100 are obstacles (a costmap's 99 inscribed and 100 "
+                                "lethal too)", low=1, high=100)
+    resolution_m: float = setting(0.05, "the grid's cell size", low=0.01, high=0.5)
+    size_m: float = setting(30.0, "the grid covers this square of the map, centred where the service had its first "
+                            "pose", low=2.0, high=200.0)
+    robot_radius_m: float = setting(0.25, "the robot's footprint (a disk): no stop nearer than this to an obstacle, "
+                                    "the grid inflated by it", low=0.05, high=2.0)
+    robot_height_m: float = setting(1.2, "depth points between the floor and this height are obstacles", low=0.1,
+                                    high=5.0)
+    floor_tolerance_m: float = setting(0.06, "depth points within this of the floor (map z = 0) are floor", low=0.005,
+                                       high=0.5)
+    max_range_m: float = setting(3.0, "depth farther than this is not put in the grid", low=0.5, high=20.0)
+    integrate_hz: float = setting(2.0, "frames with a SLAM pose put in the grid per second", low=0.0, low_open=True,
+                                  high=30.0)
+    publish_hz: float = setting(0.5, "the grid is published (key floor_grid) at most this often while it changes",
+                                low=0.0, low_open=True, high=10.0)
+
+    def validate(self) -> "MapConfig":
+        if self.free_max >= self.occupied_min:
+            raise ValueError(f"free_max ({self.free_max}) must be below occupied_min ({self.occupied_min})")
+        return self
 
 
 @dataclass(frozen=True)
@@ -253,6 +302,14 @@ class Ros2Config:
     boxes_msgtype: str = setting("visualization_msgs/msg/MarkerArray", "the boxes topic's type",
                                  choices=("visualization_msgs/msg/MarkerArray", "vision_msgs/msg/Detection3DArray"))
     goal_topic: str = _topic("/goal_pose", "output: geometry_msgs/msg/PoseStamped, Nav2's goal topic")
+    goal_status_topic: str = _topic("/navigate_to_pose/_action/status", "input: action_msgs/msg/GoalStatusArray, "
+                                    "Nav2's verdict on the goals (base)")
+    map_topic: str = _topic("/map", "input: nav_msgs/msg/OccupancyGrid, the robot's own map (transient local, as a map "
+                            "server latches it; /global_costmap/costmap for Nav2's costmap)")
+    grid_topic: str = _topic("/labelbot/floor_grid", "output: nav_msgs/msg/OccupancyGrid, the floor grid the scan "
+                             "plans on")
+    plan_topic: str = _topic("/labelbot/scan_plan", "output: visualization_msgs/msg/MarkerArray, the scan's stops, "
+                             "path and faces' coverage")
 
 
 @dataclass(frozen=True)
@@ -323,6 +380,7 @@ class Config:
     dialog: DialogConfig = DialogConfig()
     geometry: GeometryConfig = GeometryConfig()
     scan: ScanConfig = ScanConfig()
+    map: MapConfig = MapConfig()
     dataset: DatasetConfig = DatasetConfig()
     sync: SyncConfig = SyncConfig()
     screen: ScreenConfig = ScreenConfig()
@@ -340,6 +398,6 @@ class Config:
 SECTIONS: dict[str, type] = {
     "robot": RobotConfig, "zenoh": ZenohConfig, "camera": CameraConfig, "hands": HandsConfig,
     "speech": SpeechConfig, "slam": SlamConfig, "base": BaseConfig, "dialog": DialogConfig,
-    "geometry": GeometryConfig, "scan": ScanConfig, "dataset": DatasetConfig, "sync": SyncConfig,
+    "geometry": GeometryConfig, "scan": ScanConfig, "map": MapConfig, "dataset": DatasetConfig, "sync": SyncConfig,
     "screen": ScreenConfig, "ros2": Ros2Config, "foxglove": FoxgloveConfig, "relabel": RelabelConfig,
     "record": RecordConfig}

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 from typing import Literal, TypeAlias
 
 from labelbot.dialogs import events as ev
+from labelbot.wire.navigation import OccupancyGrid
 from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 log = logging.getLogger("labelbot.service")
 
-InboxKind: TypeAlias = Literal["frame", "hands", "speech", "slam", "base", "remote", "written"]
+InboxKind: TypeAlias = Literal["frame", "hands", "speech", "slam", "base", "remote", "written", "map"]
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,8 @@ class WriteResult:
     reason: str | None = None
 
 
-InboxMessage: TypeAlias = RGBDFrame | HandsObservation | Utterance | SlamPose | BaseState | ev.Event | WriteResult
+InboxMessage: TypeAlias = (RGBDFrame | HandsObservation | Utterance | SlamPose | BaseState | ev.Event | WriteResult
+                           | OccupancyGrid)
 
 
 @dataclass(frozen=True)
@@ -46,7 +48,7 @@ class InboxItem:
     @property
     def stamp_ns(self) -> int:
         """The data stamp of a driver message; 0 for remote events and write results."""
-        if self.kind in ("remote", "written"):
+        if self.kind in ("remote", "written", "map"):
             return 0
         return int(getattr(self.message, "stamp_ns", 0) or 0)
 

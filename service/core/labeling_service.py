@@ -33,6 +33,7 @@ from labelbot.dialogs import events as ev
 from labelbot.dialogs.machine import Dialog
 from labelbot.drivers.interfaces import Base, Camera, Driver, HandTracker, Slam, Speech
 from labelbot.drivers.slam import SlamTracker
+from labelbot.service.core.floor_map import FloorMap
 from labelbot.service.core.freshness import FreshnessWatch
 from labelbot.service.core.hand_inputs import hands_seen
 from labelbot.service.core.inbox import FrameBuffer, Inbox, InboxItem, InboxKind
@@ -47,6 +48,7 @@ from labelbot.service.core.scan_starts import ScanStarts
 from labelbot.service.core.settings import NS, TICK_S, ServiceSettings
 from labelbot.service.core.status import AliveFn, StatusBoard, status_dict
 from labelbot.service.core.writer_thread import WriterThread
+from labelbot.wire.navigation import OccupancyGrid
 from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 if TYPE_CHECKING:
@@ -101,9 +103,13 @@ class LabelingService:
                                   pacer=self._pacer, on_view_saved=on_view_saved)
         self.known = KnownObjects(settings.dataset_root, settings.robot, settings.dataset.map)
         self._tell_dialog_known()
+        self.floor = FloorMap(settings.map, settings.T_camerabase_camera, self.slam, settings.sync.max_skew_s, clock,
+                              lambda grid: self._publish("floor_grid", grid))
         self._starts = ScanStarts(settings, scan=self._scan, placement=self._placement, known=self.known,
                                   dialog=self.dialog, slam=self.slam, base=base, post_remote=self.post_remote,
-                                  now_s=self.now_s, known_changed=self._tell_dialog_known)
+                                  now_s=self.now_s, known_changed=self._tell_dialog_known, floor=self.floor,
+                                  intrinsics=lambda: (self.frames.latest() or camera).intrinsics,
+                                  publish_plan=lambda body: self._publish("scan_plan", body))
         self._verdicts = LabelVerdicts(self.dialog, self.post_remote, self._run_dialog, self.now_s)
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
@@ -112,7 +118,7 @@ class LabelingService:
         self._inputs: dict[InboxKind, Callable[[Any], None]] = {
             "frame": self._on_frame, "hands": self._on_hands, "speech": self._on_speech,
             "slam": self._on_slam, "base": self._on_base, "remote": self.dialog.post,
-            "written": self._scan.on_written}
+            "written": self._scan.on_written, "map": self.floor.published}
         self._actions: dict[type[ev.Action], Callable[[Any], None]] = {
             ev.Prompt: self._do_prompt,
             ev.Countdown: self._do_countdown,
@@ -180,6 +186,10 @@ class LabelingService:
         """Remote control (zenoh queryables) posts dialog events through the same inbox."""
         self._inbox.put("remote", event)
 
+    def post_map(self, grid: OccupancyGrid) -> None:
+        """The robot's own map (a map server's, a costmap; floor_map.py) through the same inbox."""
+        self._inbox.put("map", grid)
+
     def remote_label(self, text: str, timeout_s: float = 2.0) -> tuple[bool | None, str]:
         """Posts a typed label and waits (at most ``timeout_s``) for the dialog's verdict on it
         (label_verdicts.py). Called from remote control's thread."""
@@ -226,6 +236,7 @@ class LabelingService:
     def _on_frame(self, frame: RGBDFrame) -> None:
         self.frames.push(frame)
         self.inputs.frame(frame)
+        self.floor.frame(frame)
         self._scan.poll()
 
     def _on_hands(self, obs: HandsObservation) -> None:
@@ -251,6 +262,7 @@ class LabelingService:
         if now_ns - self._last_state_pub_ns >= NS:  # a heartbeat, so late joiners see the state
             self._last_state_pub_ns = now_ns
             self._publish_state()
+        self.floor.tick(now_ns)
         self._scan.poll()
 
     # --- actions (worker thread) -------------------------------------------------------------------
@@ -326,6 +338,7 @@ class LabelingService:
         scan = self.scan_summary
         status["views_lost"] = len(scan["failures"]) if scan else 0   # failed saves of this (or the last) session
         status["interrupted_sessions"] = [s["session"] for s in self.interrupted_sessions]
+        status["floor_grid"] = {"map": self.floor.map_state(), "text": self.floor.describe()}
         return status
 
     def driver_status(self) -> dict[str, str]:

@@ -23,6 +23,7 @@ from labelbot.service.core.capture import MovingCapture, pose_after_is_due, unde
 from labelbot.service.core.inbox import FrameBuffer, WriteResult
 from labelbot.service.core.moving_views import MovingViews, ViewSavedFn
 from labelbot.service.core.pacer import Pacer
+from labelbot.service.core.scan_route import ScanRoute
 from labelbot.service.core.settings import NS, ServiceSettings
 from labelbot.service.core.status import StatusBoard
 from labelbot.service.core.writer_thread import WriteJob, WriterThread
@@ -47,7 +48,8 @@ class ScanStart:
     """What a scan begins with: the object taught (None: a scan of known objects), the other known
     objects labeled where seen, the stops after the labeling spot, the stops not to visit (0 = the
     labeling spot: a scan of known objects or a resumed session has none), and, to resume an interrupted
-    session, its folder and the stops it has saved."""
+    session, its folder and the stops it has saved. ``route`` (scan_route.py) plans the stops ahead (a coverage
+    scan) and scores the views against the targets' faces; None: the fixed ``stops``, nothing scored."""
 
     obj: LabeledObject | None
     known: tuple[LabeledObject, ...]
@@ -55,6 +57,7 @@ class ScanStart:
     skip: frozenset[int] = frozenset()
     resume_folder: str | None = None
     saved: tuple[int, ...] = ()
+    route: ScanRoute | None = None
 
 
 class ScanSchedule:
@@ -71,7 +74,7 @@ class ScanSchedule:
         self._session_id: int | None = None      # the open session (None: no scan)
         self._object: LabeledObject | None = None
         self.known: tuple[LabeledObject, ...] = ()   # other known objects, labeled in every view (set by the service)
-        self._stops: tuple[BaseGoal, ...] = ()
+        self._route = ScanRoute("list", ())     # the open scan's stops and faces seen
         self._next_stop = 0
         self._goal_sent: int | None = None
         self._pending_save: _PendingSave | None = None
@@ -104,7 +107,11 @@ class ScanSchedule:
         self._base_state = state
         self._moving.on_base(state)
         goal = self._goal_sent
-        if goal is None or not state.halted or was_halted:
+        if goal is not None and state.goal_id == goal and state.goal_status in ("aborted", "canceled"):
+            self._refused(goal, state)     # the base said no (Nav2: aborted): on to the next stop
+            return
+        done_at_once = state.goal_status == "succeeded" and state.goal_id == goal and state.halted
+        if goal is None or not state.halted or (was_halted and not done_at_once):
             return
         if state.goal_id is not None and state.goal_id != goal:
             return
@@ -165,7 +172,8 @@ class ScanSchedule:
             self._board.last_error = reason
             self._post(ev.RemoteAbort(stamp_s=self._now_s(), reason=reason))
             return
-        self._object, self.known, self._stops = start.obj, start.known, start.stops
+        self._object, self.known = start.obj, start.known
+        self._route = start.route or ScanRoute("list", (), start.stops)
         self._known_scan = start.obj is None
         self._board.views_saved, self.views_failed = [], []
         self._saved_stops = list(start.saved)
@@ -207,6 +215,7 @@ class ScanSchedule:
         if self._session_id is not None:
             self.last_session = self.summary()
             self._writer.close_session(self.last_session)
+            self._route.publish(None)
             self._session_id = None
             self._object = None
         self._interrupted_goal = self._interrupted_save = None
@@ -223,14 +232,16 @@ class ScanSchedule:
 
     def summary(self) -> dict:
         """The open (or last) session's scan: views planned, saved and lost, and why."""
-        planned = len(self._stops) + (0 if self._known_scan else 1)   # + the labeling spot
+        stops = self._route.stops
+        refused = len(self._route.refused)
+        planned = len(stops) - refused + (0 if self._known_scan else 1)   # + the labeling spot
         saved = len(self._saved_stops)      # a resumed session counts the views it had
         return {"session": self._board.session_dir, "known_objects_scan": self._known_scan,
                 "views_planned": planned, "views_saved": saved,
-                "views_lost": planned - saved, "reached_end": self._next_stop > len(self._stops),
+                "views_lost": planned - saved, "reached_end": self._next_stop > len(stops),
                 "failures": list(self.views_failed), "saved_stops": list(self._saved_stops),
-                "stops": [[g.x_m, g.y_m, g.yaw_rad] for g in self._stops], "finished": False,
-                **self._moving.summary()}
+                "stops": [[g.x_m, g.y_m, g.yaw_rad] for g in stops], "finished": False,
+                **self._moving.summary(), **self._route.summary()}
 
     # --- a pause and the resume ------------------------------------------------------------------
     def carry_on(self) -> None:
@@ -239,7 +250,7 @@ class ScanSchedule:
         goal, self._interrupted_goal = self._interrupted_goal, None
         save, self._interrupted_save = self._interrupted_save, None
         if goal is not None and self._base is not None:
-            stop = self._stops[goal - 1]
+            stop = self._route.stops[goal - 1]
             log.info("resuming the scan: driving to stop %d again", goal)
             self._goal_sent = goal
             self._pacer.goal_sent(goal)
@@ -295,6 +306,7 @@ class ScanSchedule:
             "a save outside a scan"
         self._writes_pending += 1
         self._writer.write(WriteJob(self._session_id, stop_index, frame, pose, self._object, self.known))
+        self._route.view_taken(stop_index, frame, pose.T_world_camerabase @ self.settings.T_camerabase_camera)
         self._advance()
 
     def _advance(self) -> None:
@@ -302,15 +314,25 @@ class ScanSchedule:
         self._next_stop += 1
         while self._next_stop in self._skip:     # a resumed session: stops it has already
             self._next_stop += 1
-        stops = self._stops
+        if self._base is not None:
+            self._route.plan_ahead(self._next_stop)     # a coverage scan: the stops ahead, from here, again
+        self._route.publish(self._next_stop)
+        stops = self._route.stops
         if self._next_stop > len(stops) or self._base is None:
-            self._post_after_writes(ev.ScanFinished(stamp_s=self._now_s()))
+            self._post_after_writes(ev.ScanFinished(stamp_s=self._now_s(), note=self._route.finish_note()))
             return
         goal = stops[self._next_stop - 1]
         goal = self._goal(self._next_stop, goal)
         self._goal_sent = goal.goal_id
         self._pacer.goal_sent(goal.goal_id)
         self._base.send_goal(goal)
+
+    def _refused(self, goal_id: int, state: BaseState) -> None:
+        self._goal_sent = None
+        self._pacer.goal_cancelled()
+        self._route.refuse(self._route.stops[goal_id - 1], str(state.goal_status), state.goal_reason)
+        self._progress()
+        self._advance()
 
     def _post_after_writes(self, event: ev.Event) -> None:
         if self._writes_pending:

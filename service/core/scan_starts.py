@@ -7,9 +7,11 @@ on remote control's (it only plans the resume and posts the dialog's event; the 
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import pathlib
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,14 +19,20 @@ from labelbot.dialogs import events as ev
 from labelbot.dialogs.machine import Dialog
 from labelbot.drivers.interfaces import Base
 from labelbot.drivers.slam import SlamTracker
+from labelbot.service.core.floor_map import FloorMap
 from labelbot.service.core.known_objects import KnownObjects
 from labelbot.service.core.placement import Placement
 from labelbot.service.core.recovery import resumable
 from labelbot.service.core.scan import ScanSchedule, ScanStart
 from labelbot.service.core.scan_plan import KnownScanSettings, plan_around, plan_known
-from labelbot.service.core.settings import ServiceSettings
+from labelbot.service.core.scan_route import CoveragePlanner, PlannerInputs, ScanRoute
+from labelbot.service.core.settings import ServiceSettings, coverage_settings
 from labelbot.service.dataset.session import load_session
-from labelbot.wire.types import BaseGoal
+from labelbot.service.planning.faces import Box, as_box
+from labelbot.wire.types import BaseGoal, CameraIntrinsics
+
+if TYPE_CHECKING:
+    from labelbot.service.dataset.labeling import LabeledObject
 
 log = logging.getLogger("labelbot.service")
 
@@ -34,11 +42,15 @@ class ScanStarts:
 
     def __init__(self, settings: ServiceSettings, *, scan: ScanSchedule, placement: Placement, known: KnownObjects,
                  dialog: Dialog, slam: SlamTracker, base: Base | None, post_remote: Callable[[ev.Event], None],
-                 now_s: Callable[[], float], known_changed: Callable[[], None]) -> None:
+                 now_s: Callable[[], float], known_changed: Callable[[], None], floor: FloorMap,
+                 intrinsics: Callable[[], CameraIntrinsics], publish_plan: Callable[[dict], None]) -> None:
         self.settings = settings
         self._scan, self._placement, self._known, self._dialog = scan, placement, known, dialog
         self._slam, self._base = slam, base
         self._post_remote, self._now_s, self._known_changed = post_remote, now_s, known_changed
+        self._floor, self._publish_plan = floor, publish_plan
+        self._planner_inputs = PlannerInputs(floor, slam, settings.T_camerabase_camera, intrinsics,
+                                             coverage_settings(settings))
         self.interrupted: list[dict] = []          # repaired at start-up (recovery.py)
         self._resume: ScanStart | None = None      # ctl resume: the interrupted session's rest
 
@@ -61,13 +73,8 @@ class ScanStarts:
             return
         self._known.failed = None
         obj = self._placement.object = self._known.teach(obj, replace=self._replace_id())
-        s = self.settings
-        if s.scan.plan == "around":
-            stops = plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3], s.scan.count,
-                                s.scan.radius_m)
-        else:
-            stops = s.stops
-        self._scan.begin(ScanStart(obj, self._known.others(obj.id), stops))
+        target = as_box(obj)
+        self._scan.begin(ScanStart(obj, self._known.others(obj.id), (), route=self._teaching_route(obj, target)))
         if self._scan.in_session and self._known.failed:
             log.warning(self._known.failed)
             self._known.failed = None
@@ -96,17 +103,58 @@ class ScanStarts:
         forward = T_wc[:3, 2]            # the optical axis, on the floor
         robot = (float(T_wc[0, 3]), float(T_wc[1, 3]), float(np.arctan2(forward[1], forward[0])))
         known = self._known.others(None)
+        route = self._known_route(chosen, known, robot)
+        if not route.stops:
+            self._abort(f"no stop for the scan of {', '.join(o.id for o in chosen)}: {route.note or 'none is safe'}")
+            return
+        log.info("scan of known objects %s: %d stops (%s plan)", ", ".join(o.id for o in chosen), len(route.stops),
+                 route.kind)
+        self._known.failed = None
+        self._scan.begin(ScanStart(None, known, tuple(route.stops), skip=frozenset({0}), route=route))
+
+    # --- the routes -------------------------------------------------------------------------------------
+    def _route(self, kind: str, targets: list[Box], stops: tuple[BaseGoal, ...] = (),
+               planner: CoveragePlanner | None = None) -> ScanRoute:
+        return ScanRoute(kind, targets, stops, planner, self._planner_inputs.settings, self._publish_plan,
+                         self._floor.describe)
+
+    def _teaching_route(self, obj: LabeledObject, target: Box) -> ScanRoute:
+        """The taught object's route: the plan of ``[scan] plan``; a coverage plan is made now (the screen shows
+        it while the labeling spot's view is taken) and again after that view."""
+        s, kind = self.settings, self.settings.scan.plan_kind
+        if kind == "circle":
+            return self._route(kind, [target], plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3],
+                                                           s.scan.count, s.scan.radius_m))
+        if kind == "list":
+            return self._route(kind, [target], s.stops)
+        others = [as_box(o) for o in self._known.others(obj.id)]
+        route = self._route(kind, [target], (), CoveragePlanner(self._planner_inputs, [target], [target, *others]))
+        route.plan_ahead(1)
+        route.publish(0)
+        return route
+
+    def _known_route(self, chosen: tuple[LabeledObject, ...], known: tuple[LabeledObject, ...],
+                     robot: tuple[float, float, float]) -> ScanRoute:
+        """Stops around the chosen known objects, all at once: the coverage plan over all their faces (the view
+        budget once per object), or ``known_count`` per object on circles clear of the known footprints."""
+        targets = [as_box(o) for o in chosen]
         scan = self.settings.scan
+        if scan.plan_kind == "coverage":
+            budget = min(scan.views_max * len(targets), 64)
+            planner = CoveragePlanner(dataclasses.replace(self._planner_inputs, settings=dataclasses.replace(
+                self._planner_inputs.settings, views_max=budget)), targets, [as_box(o) for o in known])
+            route = ScanRoute("coverage", targets, (), planner, planner.inputs.settings, self._publish_plan,
+                              self._floor.describe)
+            route.plan_ahead(1)
+            return route
         area = scan.area_m
         plan = plan_known(chosen, known, robot, KnownScanSettings(
             scan.known_count, scan.radius_m, scan.clearance_m,
             (area[0], area[1], area[2], area[3]) if len(area) == 4 else None))
+        route = self._route(scan.plan_kind, targets, tuple(s.goal for s in plan))
         if not plan:
-            self._abort("no stop around the chosen objects is clear of the known ones")
-            return
-        log.info("scan of known objects %s: %d stops", ", ".join(o.id for o in chosen), len(plan))
-        self._known.failed = None
-        self._scan.begin(ScanStart(None, known, tuple(s.goal for s in plan), skip=frozenset({0})))
+            route.note = "no stop around the chosen objects is clear of the known ones"
+        return route
 
     def _replace_id(self) -> str | None:
         """The known object the person chose to replace (same name, fist at the clash prompt), if any."""
@@ -136,7 +184,7 @@ class ScanStarts:
         saved = tuple(k for k in range(len(stops) + 1) if k not in entry["missing_stops"])
         # the labeling spot is where the person stood, not a stop to drive to
         self._resume = ScanStart(taught, (), stops, skip=frozenset(saved) | {0}, resume_folder=folder.name,
-                                 saved=saved)
+                                 saved=saved, route=self._route("list", [as_box(taught)], stops))
         self._post_remote(ev.RemoteResume(stamp_s=self._now_s()))
         self.interrupted = [e for e in self.interrupted if e is not entry]
         missing = [k for k in entry["missing_stops"] if k > 0]

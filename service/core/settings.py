@@ -16,12 +16,14 @@ from labelbot.service.config.sections import (
     CameraConfig,
     DatasetConfig,
     GeometryConfig,
+    MapConfig,
     ScanConfig,
     SlamConfig,
     SyncConfig,
 )
 from labelbot.service.core.capture import CaptureSettings
 from labelbot.service.core.scan_plan import stops_from_list
+from labelbot.service.planning.nbv import CoverageSettings
 from labelbot.wire.keys import DEFAULT_ROBOT
 from labelbot.wire.spatial import R_CAMERABASE_OPTICAL
 from labelbot.wire.types import BaseGoal
@@ -36,6 +38,7 @@ class ServiceSettings:
 
     geometry: GeometryConfig = GeometryConfig()
     scan: ScanConfig = ScanConfig()
+    map: MapConfig = MapConfig()
     sync: SyncConfig = SyncConfig()
     slam: SlamConfig = SlamConfig()
     camera: CameraConfig = CameraConfig()
@@ -76,10 +79,11 @@ class ServiceSettings:
     @property
     def views_per_session(self) -> int:
         """Views the dialog saves before a session is finished: ``[dialog] stops``, else one per scan stop
-        and the labeling spot."""
+        and the labeling spot (coverage: the view budget; a plan that needs fewer stops ends the scan itself)."""
         if self.dialog.stops is not None:
             return self.dialog.stops
-        return (len(self.scan.stops) if self.scan.plan == "stops" else self.scan.count) + 1
+        counts = {"list": len(self.scan.stops), "circle": self.scan.count, "coverage": self.scan.views_max}
+        return counts[self.scan.plan_kind] + 1
 
 
 def capture_settings(scan: ScanConfig) -> CaptureSettings:
@@ -88,3 +92,11 @@ def capture_settings(scan: ScanConfig) -> CaptureSettings:
                            speed_mps=scan.capture_speed_mps, yaw_rate_degps=scan.capture_yaw_rate_degps,
                            min_sharpness=scan.capture_min_sharpness, min_quality=scan.capture_min_quality,
                            max_truncation=scan.capture_max_truncation, min_visible=scan.capture_min_visible)
+
+
+def coverage_settings(s: ServiceSettings) -> CoverageSettings:
+    """The next-best-view plan's settings from ``[scan]`` and the robot's radius from ``[map]``."""
+    scan = s.scan
+    return CoverageSettings(views_max=scan.views_max, coverage_target=scan.coverage_target,
+                            max_incidence_deg=scan.max_incidence_deg, max_distance_m=scan.max_distance_m,
+                            stop_cost_m=scan.stop_cost_m, robot_radius_m=s.map.robot_radius_m)
