@@ -24,6 +24,7 @@ from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.interfaces import Base, Camera, Driver, DriverError, HandTracker, Sink, Slam, Speech
 from labelbot.drivers.mobile_base import HaltDetector
 from labelbot.wire import messages as msg
+from labelbot.wire import navigation as nav
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.types import (
     BaseGoal,
@@ -112,10 +113,18 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
         def send(pose: SlamPose) -> None:
             bus.publish("slam_pose", msg.slam_pose_to_cdr(pose))
     else:
+        ended: dict[int, str] = {}      # goal id -> the status already sent
+
         def send(state: BaseState) -> None:
             payload, att = msg.odometry_to_cdr(OdometrySample(state.stamp_ns, state.linear_mps,
                                                               state.angular_radps, goal_id=state.goal_id))
             bus.publish("base_odom", payload, attachment=att)
+            gid, status = state.goal_id, state.goal_status
+            if gid is not None and status in nav.GOAL_ENDED and ended.get(gid) != status:
+                ended[gid] = status        # Nav2's action status: the goal's end, after the odometry of that time
+                body, extra = nav.goal_status_to_cdr([nav.GoalStatus(gid, b"", status, state.stamp_ns,
+                                                                     state.goal_reason)])
+                bus.publish("base_goal_status", body, attachment=extra)
 
         def on_goal(rec: Received) -> None:
             if rec.deleted:
@@ -270,19 +279,55 @@ class ZenohSlam(_Subscribed, Slam):
 
 
 class ZenohBase(_Subscribed, Base):
-    """Base states from the base_odom key (halt rule applied here); goals go out on base_goal."""
+    """Base states from the base_odom key (halt rule applied here); goals go out on base_goal.
+
+    A goal's end comes from the base_goal_status key (``action_msgs/GoalStatusArray``, as Nav2's
+    ``navigate_to_pose`` action reports it): each goal that ended (succeeded, canceled, aborted) is delivered
+    once, as a BaseState like the last odometry's with its ``goal_id`` and ``goal_status``. A goal of labelbot's
+    carries its id in the UUID; a goal Nav2 numbered itself (one bt_navigator made from ``/goal_pose``) is taken
+    to be the last goal sent when it is the newest Nav2 accepted.
+    """
 
     role = "base_odom"
 
     def __init__(self, bus: Bus, halt: HaltDetector | None = None) -> None:
         super().__init__(bus)
         self.halt = halt or HaltDetector()
+        self._last: BaseState | None = None
+        self._last_goal: int | None = None
+        self._reported: set[tuple[bytes, str]] = set()
 
     def _decode(self, rec: Received) -> BaseState:
-        return self.halt.update(msg.odometry_from_cdr(rec.payload, rec.attachment))
+        state = self.halt.update(msg.odometry_from_cdr(rec.payload, rec.attachment))
+        self._last = state
+        return state
+
+    def start(self, sink: Sink) -> None:
+        super().start(sink)
+        self._subs.append(self.bus.subscribe("base_goal_status", self._on_status,
+                                             lambda r: nav.goal_status_from_cdr(r.payload, r.attachment)))
+
+    def _on_status(self, statuses: list[nav.GoalStatus]) -> None:
+        theirs = [s for s in statuses if s.goal_id is None]
+        newest = max(theirs, key=lambda s: s.accepted_ns) if theirs else None
+        for s in statuses:
+            if s.status not in nav.GOAL_ENDED or (s.uuid, s.status) in self._reported:
+                continue
+            gid = s.goal_id if s.goal_id is not None else (self._last_goal if s is newest else None)
+            if gid is None:
+                continue
+            self._reported.add((s.uuid, s.status))
+            last = self._last
+            self._deliver(BaseState(stamp_ns=last.stamp_ns if last else s.accepted_ns,
+                                    linear_mps=last.linear_mps if last else 0.0,
+                                    angular_radps=last.angular_radps if last else 0.0,
+                                    halted=last.halted if last else False,
+                                    halted_since_ns=last.halted_since_ns if last else None,
+                                    goal_id=gid, goal_status=s.status, goal_reason=s.reason))
 
     def send_goal(self, goal: BaseGoal) -> None:
         payload, att = msg.base_goal_to_cdr(goal, time.time_ns())
+        self._last_goal = goal.goal_id
         self.bus.publish("base_goal", payload, attachment=att)
 
     def cancel(self) -> None:

@@ -23,10 +23,12 @@ from typing import Any
 
 import numpy as np
 
+from labelbot.service.adapters.foxglove_plan import grid_message, plan_scene
 from labelbot.service.config.sections import Config
 from labelbot.service.dataset.export.mcap import TOPICS as MCAP_TOPICS
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus
+from labelbot.wire.navigation import OccupancyGrid, grid_from_cdr
 from labelbot.wire.ros_msgs import Box
 from labelbot.wire.spatial import R_CAMERABASE_OPTICAL, invert_T
 from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, HandsObservation, RGBDFrame, SlamPose
@@ -37,7 +39,7 @@ WORLD_FRAME, BASE_FRAME, CAMERA_FRAME = "world", "camera_base", "camera"
 TOPICS = {"preview": "/labelbot/preview", "state": "/labelbot/state", "pose": "/labelbot/pose",
           "tf": "/tf", "boxes": "/labelbot/boxes", "image": MCAP_TOPICS["image"],
           "calibration": MCAP_TOPICS["calibration"], "annotations": MCAP_TOPICS["annotations"],
-          "cloud": "/camera/points"}
+          "cloud": "/camera/points", "floor_grid": "/labelbot/floor_grid", "scan_plan": "/labelbot/scan_plan"}
 HAND_WAIT_S = 0.5               # the newest images wait at most this long (wall clock) for their hands
 POSE_SKEW_NS = 200_000_000      # the 2D boxes need a SLAM pose this close to the image
 CLOUD_FIELDS = (("x", 0, "Float32"), ("y", 4, "Float32"), ("z", 8, "Float32"),
@@ -279,6 +281,7 @@ class FoxgloveLive:
             CameraCalibrationChannel,
             CompressedImageChannel,
             FrameTransformChannel,
+            GridChannel,
             ImageAnnotationsChannel,
             PointCloudChannel,
             PoseInFrameChannel,
@@ -298,6 +301,8 @@ class FoxgloveLive:
         self._pose = PoseInFrameChannel(TOPICS["pose"], context=c)
         self._tf = FrameTransformChannel(TOPICS["tf"], context=c)
         self._scene = SceneUpdateChannel(TOPICS["boxes"], context=c)
+        self._grid = GridChannel(TOPICS["floor_grid"], context=c)
+        self._plan = SceneUpdateChannel(TOPICS["scan_plan"], context=c)
         self._state = foxglove.Channel(TOPICS["state"], message_encoding="json", context=c,
                                        schema={"type": "object"})
         inp, slam_type = self.inputs, self.cfg.slam.msgtype
@@ -310,7 +315,9 @@ class FoxgloveLive:
                 ("camera_color_jpeg", inp.add_color_jpeg, lambda r: msg.jpeg_from_cdr(r.payload)),
                 ("camera_depth", self._on_depth, lambda r: r.payload),
                 ("camera_info", self._on_info, lambda r: msg.camera_info_from_cdr(r.payload)[2]),
-                ("hands", inp.add_hands, lambda r: msg.hands_from_json(r.payload))):
+                ("hands", inp.add_hands, lambda r: msg.hands_from_json(r.payload)),
+                ("floor_grid", self._on_grid, lambda r: grid_from_cdr(r.payload)),
+                ("scan_plan", self._on_plan, lambda r: msg.decode_json(r.payload, "scan_plan"))):
             self._subs.append(self.bus.subscribe(role, callback, decode))
         self._thread = threading.Thread(target=self._loop, name="labelbot-foxglove", daemon=True)
         self._thread.start()
@@ -345,6 +352,14 @@ class FoxgloveLive:
 
     def _on_status(self, body: dict) -> None:
         self.inputs.status = body
+
+    def _on_grid(self, grid: OccupancyGrid) -> None:
+        self._grid.log(grid_message(grid, self._ts(time.time_ns())))
+        self._count(TOPICS["floor_grid"])
+
+    def _on_plan(self, plan: dict) -> None:
+        self._plan.log(plan_scene(plan, self._ts(time.time_ns())))
+        self._count(TOPICS["scan_plan"])
 
     def _on_depth(self, payload: bytes) -> None:
         self.inputs.depth = payload

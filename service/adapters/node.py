@@ -19,15 +19,16 @@ from labelbot.service.config.sections import Config
 from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
 from labelbot.service.core.pacer import Pacer
 from labelbot.wire import messages as msg
+from labelbot.wire import navigation as nav
 from labelbot.wire.bus import Bus
 
 log = logging.getLogger("labelbot.service")
 
 
 def settings_from_config(cfg: Config, stops: list | None = None) -> ServiceSettings:
-    """The service's settings from the config; ``stops`` ([[x, y, yaw_deg]]) overrides ``[scan]``."""
-    scan = cfg.scan if stops is None else dataclasses.replace(cfg.scan, plan="stops", stops=[list(s) for s in stops])
-    return ServiceSettings(geometry=cfg.geometry, scan=scan, sync=cfg.sync, slam=cfg.slam, camera=cfg.camera,
+    """The service's settings from the config; ``stops`` ([[x, y, yaw_deg]]) overrides ``[scan]`` (plan list)."""
+    scan = cfg.scan if stops is None else dataclasses.replace(cfg.scan, plan="list", stops=[list(s) for s in stops])
+    return ServiceSettings(geometry=cfg.geometry, scan=scan, map=cfg.map, sync=cfg.sync, slam=cfg.slam, camera=cfg.camera,
                            dataset=cfg.dataset, dialog=cfg.dialog, robot=cfg.robot.name)
 
 
@@ -65,6 +66,7 @@ class ServiceNode:
         self.ros2: Any = None        # the ROS 2 bridge ([ros2] enabled)
         self.foxglove: Any = None    # the live Foxglove server ([foxglove] enabled)
         self.relabel: Any = None     # relabels finished sessions from corrected trajectories ([relabel] live)
+        self._map_sub: Any = None    # the map key's subscription ([map] use_published)
 
     def start(self) -> None:
         if self.cfg.relabel.live:     # subscribed before the service's drivers start
@@ -74,6 +76,8 @@ class ServiceNode:
             self.recorder.start()
         self.service.start()
         s = self.service
+        if self.cfg.map.use_published:     # the robot's own map (a map server's /map, Nav2's costmap)
+            self._map_sub = self.bus.subscribe("map", s.post_map, self._decode_map)
         self._remote = RemoteControl(self.bus, {
             "status": s.status,
             "cancel": lambda: self._post(ev.RemoteCancel(stamp_s=s.now_s())),
@@ -91,6 +95,10 @@ class ServiceNode:
             self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes,
                                          T_camerabase_camera=self.service.settings.T_camerabase_camera,
                                          inputs=self._live_inputs).start()
+
+    @staticmethod
+    def _decode_map(rec: Any) -> nav.OccupancyGrid:
+        return nav.grid_from_cdr(rec.payload)
 
     def _boxes(self) -> list:
         from labelbot.wire.ros_msgs import Box
@@ -141,6 +149,9 @@ class ServiceNode:
         if self._remote is not None:
             self._remote.close()
             self._remote = None
+        if self._map_sub is not None:
+            self._map_sub.undeclare()
+            self._map_sub = None
         self.service.stop()
         if self.relabel is not None:
             self.relabel.stop()
@@ -167,6 +178,11 @@ class ServiceNode:
                         "progress": float(body["progress"]), "samples": int(body.get("samples", 0))}), msg.JSON)
                 elif role == "dialog_state":
                     self.bus.publish("dialog_state", msg.encode_json("dialog_state", dict(
+                        body, stamp_ns=int(self._clock()))), msg.JSON)
+                elif role == "floor_grid":
+                    self.bus.publish("floor_grid", nav.grid_to_cdr(body))
+                elif role == "scan_plan":
+                    self.bus.publish("scan_plan", msg.encode_json("scan_plan", dict(
                         body, stamp_ns=int(self._clock()))), msg.JSON)
         except Exception:  # noqa: BLE001 - publishing must never stop the dialog
             log.exception("could not publish %s", role)

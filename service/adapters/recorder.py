@@ -18,7 +18,9 @@ Topics (ROS 2 Humble types, CDR; the names are the roles' default keys of ``labe
 * ``/slam/pose`` the SLAM pose type of ``[slam] msgtype``, ``/base/odom`` nav_msgs/Odometry, and
   ``/base/odom/attachment`` std_msgs/String: the odometry's zenoh attachment (``{"goal_id"}``) with
   the odometry's header stamp, which no Odometry field holds;
-* ``/dialog/state`` std_msgs/String (labelbot/dialog_state/v1 JSON: what the service said; not replayed);
+* ``/map`` nav_msgs/OccupancyGrid: the robot's own map as it came (replayed);
+* ``/dialog/state`` std_msgs/String (labelbot/dialog_state/v1 JSON: what the service said; not replayed) and
+  ``/scan/floor_grid`` nav_msgs/OccupancyGrid (the floor grid the scan planned on; not replayed);
 * ``/labelbot/record/config`` std_msgs/String, once at the start: the service's config as JSON, so a
   replay runs with the recorded settings.
 """
@@ -40,6 +42,7 @@ from labelbot.service.config.sections import SECTIONS, Config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.keys import DEFAULT_KEYS
+from labelbot.wire.navigation import OCCUPANCY_GRID
 from labelbot.wire.ros_msgs import STRING, string_to_cdr
 from labelbot.wire.types import EncodedColorFrame
 
@@ -47,8 +50,8 @@ log = logging.getLogger("labelbot.record")
 
 CAMERA_ROLES = ("camera_info", "camera_depth", "camera_color")
 # the inputs of the service, in the order a replay needs them, and the service's own state
-RECORDED_ROLES = (*CAMERA_ROLES, "hands", "speech", "slam_pose", "base_odom", "dialog_state")
-REPLAYED_ROLES = RECORDED_ROLES[:-1]
+RECORDED_ROLES = (*CAMERA_ROLES, "hands", "speech", "slam_pose", "base_odom", "map", "dialog_state", "floor_grid")
+REPLAYED_ROLES = RECORDED_ROLES[:-2]
 CONFIG_TOPIC = "/labelbot/record/config"
 ODOM_ATTACHMENT_TOPIC = "/base/odom/attachment"
 
@@ -67,7 +70,7 @@ def topics(slam_msgtype: str = msg.POSE_STAMPED) -> dict[str, tuple[str, str]]:
     """role -> (bag topic, ROS 2 type) of every recorded role."""
     types = {"camera_color": msg.COMPRESSED_IMAGE, "camera_depth": msg.IMAGE, "camera_info": msg.CAMERA_INFO,
              "hands": STRING, "speech": STRING, "slam_pose": slam_msgtype, "base_odom": msg.ODOMETRY,
-             "dialog_state": STRING}
+             "map": OCCUPANCY_GRID, "dialog_state": STRING, "floor_grid": OCCUPANCY_GRID}
     return {role: (topic_of(role), types[role]) for role in RECORDED_ROLES}
 
 
@@ -87,9 +90,9 @@ def _plain(value: Any) -> Any:
 
 def recorded_config(cfg: Config, stops: list | None = None) -> dict:
     """The config as a dict ``parse_config`` takes back; ``stops`` ([[x, y, yaw_deg]], what the demo's
-    scene gives the service) become ``[scan] plan = "stops"``."""
+    scene gives the service) become ``[scan] plan = "list"``."""
     if stops is not None:
-        cfg = dataclasses.replace(cfg, scan=dataclasses.replace(cfg.scan, plan="stops",
+        cfg = dataclasses.replace(cfg, scan=dataclasses.replace(cfg.scan, plan="list",
                                                                 stops=[[float(v) for v in s] for s in stops]))
     raw: dict[str, Any] = {name: _plain(dataclasses.asdict(getattr(cfg, name))) for name in SECTIONS}
     raw["keys"] = dict(cfg.keys)

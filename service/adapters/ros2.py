@@ -2,9 +2,11 @@
 
 Inputs: each ROS topic of ``[ros2]`` whose driver is ``zenoh`` is relayed onto that driver's labelbot
 key (the CDR is the same), and the driver counts as alive while the ROS graph shows a publisher on the
-topic. Outputs: the dialog state (repeated every second, so a late subscriber has it at once), the
-preview, the base goal (taken from their labelbot keys) and the known objects' boxes (on change and
-every 2 s) go out as ROS topics. The state and the boxes are latched the ROS way: transient-local, depth
+topic; Nav2's goal status goes to base_goal_status with the base, the robot's map (``map_topic``,
+subscribed transient-local as a map server latches it) to the map key. Outputs: the dialog state (repeated
+every second, so a late subscriber has it at once), the preview, the base goal, the floor grid and the scan
+plan (as markers; taken from their labelbot keys) and the known objects' boxes (on change and every 2 s) go
+out as ROS topics. The state and the boxes are latched the ROS way: transient-local, depth
 1, so a transient-local subscriber that joins late gets the last one from the publisher's cache at once
 (``LATCHED``); the repeats serve volatile subscribers. labelbot's own key layout is untouched.
 """
@@ -17,6 +19,7 @@ from typing import Any
 
 from labelbot.service.config.sections import Config
 from labelbot.wire import messages as msg
+from labelbot.wire import navigation as nav
 from labelbot.wire import rmw_zenoh as rz
 from labelbot.wire import ros_msgs
 from labelbot.wire.bus import Bus, Received
@@ -52,7 +55,9 @@ class Ros2Bridge:
         self._inputs(node)
         for role, topic, msgtype, qos in (("dialog_state", r.state_topic, ros_msgs.STRING, LATCHED),
                                           ("preview", r.preview_topic, msg.COMPRESSED_IMAGE, None),
-                                          ("base_goal", r.goal_topic, msg.POSE_STAMPED, None)):
+                                          ("base_goal", r.goal_topic, msg.POSE_STAMPED, None),
+                                          ("floor_grid", r.grid_topic, nav.OCCUPANCY_GRID, LATCHED),
+                                          ("scan_plan", r.plan_topic, ros_msgs.MARKER_ARRAY, LATCHED)):
             if topic:
                 self._pubs[role] = node.publisher(topic, msgtype, qos)
                 self._subs.append(self.bus.subscribe(role, self._make_output(role)))
@@ -99,12 +104,16 @@ class Ros2Bridge:
         if cfg.slam.driver == "zenoh":
             plan.append(("slam", "slam_pose", r.pose_topic, r.pose_msgtype))
         if cfg.base.driver == "zenoh":
-            plan.append(("base", "base_odom", r.odom_topic, msg.ODOMETRY))
+            plan += [("base", "base_odom", r.odom_topic, msg.ODOMETRY),
+                     ("", "base_goal_status", r.goal_status_topic, nav.GOAL_STATUS_ARRAY)]
+        if cfg.map.use_published:     # a map server latches /map: a transient-local subscription gets it at once
+            plan.append(("", "map", r.map_topic, nav.OCCUPANCY_GRID))
         for kind, role, topic, msgtype in plan:
             if not topic:
                 continue
             convert = self._pose_converter() if role == "slam_pose" else None
-            node.subscribe(topic, msgtype, self._make_input(role, topic, convert))
+            qos = LATCHED if role == "map" else None
+            node.subscribe(topic, msgtype, self._make_input(role, topic, convert), qos)
             if kind:
                 self._alive_topics[kind] = topic
 
@@ -150,6 +159,9 @@ class Ros2Bridge:
                 self._last_state = ros_msgs.string_to_cdr(rec.payload.decode("utf-8", "replace"))
                 pub.put(self._last_state)
                 self._publish_boxes(force=False)
+            elif role == "scan_plan":
+                plan = msg.decode_json(rec.payload, "scan_plan")
+                pub.put(ros_msgs.plan_to_cdr(plan, self._clock() if self._clock else 0))
             else:
                 pub.put(rec.payload)
         return on_sample

@@ -41,6 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", action="store_true",
                         help="also record the session as a rosbag2 (MCAP) in OUT/recording, for `labelbot replay` "
                              "(docs/record.md)")
+    parser.add_argument("--plan", choices=("coverage", "circle", "list"), default="coverage",
+                        help="the scan's stops ([scan] plan): coverage (the next-best view on the floor grid, the "
+                             "default), circle, or list (the scene's own stops); docs/scan-plan.md")
+    parser.add_argument("--no-map", action="store_true",
+                        help="the simulated robot publishes no map of its room: the scan plans on what the camera "
+                             "sees")
     parser.add_argument("--capture", choices=("halts", "continuous"), default=None,
                         help="views at the halts only (the default, as [scan] capture) or also while driving "
                              "slowly between them (docs/benchmarks.md, continuous capture)")
@@ -92,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_demo(args.scene, seed=args.seed, out_dir=args.out, method=args.method,
                           overrides=overrides, robot=args.robot, progress=say,
-                          on_ready=start_screen if args.screen is not None else None, config=extra or None)
+                          on_ready=start_screen if args.screen is not None else None, config=extra or None,
+                          plan=args.plan, publish_map=not args.no_map)
     except (SceneError, DemoError, OSError, ValueError, RuntimeError) as exc:
         for name in PREVIOUS_RUN:   # no partial output: the report files this run began go again
             if name not in previous:

@@ -205,12 +205,14 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
              progress: Callable[[str], None] | None = print, moving_fps: float = 2.0,
              max_sim_s: float = 600.0, stall_s: float = 30.0,
              on_ready: Callable[[tuple[str, ...]], None] | None = None,
-             config: dict | None = None) -> DemoResult:
+             config: dict | None = None, plan: str = "coverage", publish_map: bool = True) -> DemoResult:
     """Runs one labeling session in simulation and writes dataset, truth, report and contact sheet.
 
     ``on_ready(endpoints)`` is called once the service is up, before the simulated person starts
     (``labelbot demo --screen`` starts the screen there). ``config`` adds sections to the service's
-    config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``)."""
+    config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``). ``plan``: the scan's ``[scan]
+    plan`` (coverage, circle; list = the scene's stops). ``publish_map``: the simulated robot publishes its
+    room's map on the map key, as a map server would (every 10 s of simulated time)."""
     from labelbot.drivers.sim.drivers import make_sim_drivers
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
@@ -234,7 +236,8 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     hold_s = float(sc.person.hold_s)
     extra = dict(config or {})
     # a scan of known objects keeps its stops in the room (the robot's map of free space)
-    extra["scan"] = {"area_m": [0.0, 0.0, float(sc.room_size_m[0]), float(sc.room_size_m[1])], **extra.get("scan", {})}
+    extra["scan"] = {"area_m": [0.0, 0.0, float(sc.room_size_m[0]), float(sc.room_size_m[1])],
+                     **({} if plan == "list" else {"plan": plan}), **extra.get("scan", {})}
     cfg = parse_config({
         "robot": {"name": robot},
         "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]},
@@ -243,7 +246,8 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         "geometry": {"method": method}, "dataset": {"root": str(out)},
         "dialog": {"hold_s": hold_s}, **extra,
     }, "labelbot demo")
-    settings = settings_from_config(cfg, stops=stops_deg)
+    scene_stops = stops_deg if plan == "list" else None
+    settings = settings_from_config(cfg, stops=scene_stops)
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731
 
     lockstep = Lockstep(stall_s)
@@ -266,7 +270,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         # the simulated camera's first frame builds the renderer's scene: on a loaded 2-core machine
         # that can take longer than a real camera's start-up allowance
         drivers["camera"].start_timeout_s = 60.0
-        node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep, record_stops=stops_deg)
+        node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep, record_stops=scene_stops)
         lockstep.last_error = lambda: node.service.board.last_error
         pubs = []
         try:
@@ -312,7 +316,15 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                 if node.relabel is not None and publish_corrected(robot_bus, world, clock.now_s, session_dir,
                                                                   out, stall_s):
                     published += 1
-            result = _loop(node, lockstep, world, clock, dt, events, say, max_sim_s, on_done)
+            next_map = [0.0]
+
+            def on_step(t_s: float) -> None:       # the robot's map server
+                if publish_map and t_s >= next_map[0]:
+                    from labelbot.wire.navigation import grid_to_cdr
+                    robot_bus.publish("map", grid_to_cdr(world.room_map(t_s)))
+                    next_map[0] = t_s + 10.0
+            on_step(clock.now_s)
+            result = _loop(node, lockstep, world, clock, dt, events, say, max_sim_s, on_done, on_step)
             if published and not node.relabel.wait_idle(published, max(120.0, 4 * stall_s)):
                 raise DemoError("the relabel from the corrected trajectory did not finish")
         finally:
@@ -359,7 +371,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                       clock.now_s, events, len(failures), failures[0] if failures else None, recording)
 
 
-def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on_done=None) -> dict:
+def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on_done=None, on_step=None) -> dict:
     """Advances the world until the session is done; returns what happened."""
     service = node.service
     last_state = None
@@ -375,6 +387,8 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
         lockstep.wait_released()
         lockstep.wait_goal_delivered(world)
         clock.advance(dt)
+        if on_step is not None:
+            on_step(clock.now_s)
         lockstep.wait_goal_delivered(world)   # goals the service sent while the clock was locked reach the base now
         state = lockstep.wait_state_published(lambda: str(service.dialog.state))
         if state == last_state:
