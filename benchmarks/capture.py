@@ -41,7 +41,7 @@ import numpy as np
 def one_run(scene: str, seed: int, mode: str, out: pathlib.Path, half: bool, scan: dict | None = None) -> dict:
     from labelbot.service.demo.run import PHASES, run_demo
     overrides = {"camera": {"resolution_scale": 0.5}} if half else None
-    r = run_demo(scene, seed=seed, out_dir=out, overrides=overrides, progress=None,
+    r = run_demo(scene, plan="list", seed=seed, out_dir=out, overrides=overrides, progress=None,
                  config={"scan": {**(scan or {}), "capture": mode}}, max_sim_s=1800,
                  stall_s=600)   # a halt waits for the moving views still being written: on a loaded machine long
     sessions = [pathlib.Path(s) for s in r.report.get("sessions", [r.report["session"]])]

@@ -27,7 +27,7 @@ import numpy as np
 def run(scene: str, seed: int, out: pathlib.Path, scale: float, refine: bool = False) -> dict:
     from labelbot.service.demo.run import run_demo
     t0 = time.monotonic()
-    result = run_demo(scene, seed=seed, out_dir=out, progress=None, max_sim_s=600,
+    result = run_demo(scene, plan="list", seed=seed, out_dir=out, progress=None, max_sim_s=600,
                       overrides={"camera": {"resolution_scale": scale}}, config={"geometry": {"refine": refine}})
     section = result.report["relabel"]
     views = [v for o in section["objects"][:1] for v in o["views"] if v["id"] != "000001"]

@@ -92,7 +92,7 @@ def main() -> int:
         w0 = time.monotonic()
         state, saved, failed, lost = "error", 0, 0, 0
         try:
-            r = run_demo("tiny", seed=0, out_dir=root / f"s{k:03d}", overrides=overrides, progress=None,
+            r = run_demo("tiny", plan="list", seed=0, out_dir=root / f"s{k:03d}", overrides=overrides, progress=None,
                          max_sim_s=200)
             state = r.events[-1]["state"] if r.events else "?"
             session = load_session(r.session_dir)

@@ -55,7 +55,7 @@ def test_a_recorded_demo_session_replays_to_the_same_labels(tmp_path):
     from labelbot.service.demo.run import run_demo
 
     bag = tmp_path / "demo" / "recording"
-    result = run_demo("tiny", seed=0, out_dir=tmp_path / "demo", overrides=HALF, progress=None, max_sim_s=150,
+    result = run_demo("tiny", plan="list", seed=0, out_dir=tmp_path / "demo", overrides=HALF, progress=None, max_sim_s=150,
                       config={"record": {"enabled": True, "path": str(bag)}})
     rec = result.recording
     assert rec is not None and rec["written"] > 1000 and rec["dropped"] == 0 and rec["bad"] == 0
@@ -165,7 +165,7 @@ def test_the_recorded_config_parses_back_to_the_same_config():
     back = parse_config(json.loads(json.dumps(recorded_config(cfg))))
     assert dataclasses.replace(back, source=None) == dataclasses.replace(cfg, source=None)
     stops = parse_config(recorded_config(cfg, stops=[[1.0, 0.5, 90.0]]))
-    assert (stops.scan.plan, stops.scan.stops) == ("stops", [[1.0, 0.5, 90.0]])
+    assert (stops.scan.plan, stops.scan.stops) == ("list", [[1.0, 0.5, 90.0]])
 
 
 def test_replay_refuses_a_non_empty_out_folder_and_a_folder_that_is_no_bag(tmp_path):

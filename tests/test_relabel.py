@@ -286,7 +286,7 @@ def test_demo_relabels_with_the_sims_true_trajectory(tmp_path):
     to the box fit; the demo's trajectory file relabels the same through the CLI after an undo."""
     from labelbot.service.demo.report import evaluate_session, load_truth
     from labelbot.service.demo.run import run_demo
-    result = run_demo("tiny", seed=2, out_dir=tmp_path, progress=None, max_sim_s=150,
+    result = run_demo("tiny", plan="list", seed=2, out_dir=tmp_path, progress=None, max_sim_s=150,
                       overrides={"camera": {"resolution_scale": 0.5},
                                  "slam": {"corrected_sigma_m": 0.0, "corrected_sigma_yaw_deg": 0.0}},
                       config={"geometry": {"refine": False}})

@@ -97,7 +97,7 @@ def test_the_person_asks_for_a_scan_of_the_known_room_and_its_views_match_the_tr
     known = ObjectMap.open(tmp_path, "robot", "default")
     for o in Scene.load("room_objects").object_truths():
         known.add(o.name, "park", "room 104", o.dimensions_m, o.T_world_object)
-    result = run_demo("room_objects", seed=0, out_dir=tmp_path, progress=None, max_sim_s=200,
+    result = run_demo("room_objects", plan="list", seed=0, out_dir=tmp_path, progress=None, max_sim_s=200,
                       overrides={"noise": False, "person": {"teach": False, "then_scan_known": True}},
                       config={"scan": {"known_count": 1, "clearance_m": 0.35}})
     states = [e["state"] for e in result.events]
@@ -130,7 +130,7 @@ def test_after_teaching_the_person_asks_for_a_scan_of_what_the_robot_now_knows(t
     """tiny: the box is taught (3 views), then the person comes back and asks with the idle gesture;
     the robot plans two stops around the box from its last stop and labels it there."""
     from labelbot.service.demo.run import run_demo
-    result = run_demo("tiny", seed=1, out_dir=tmp_path, progress=None, max_sim_s=300,
+    result = run_demo("tiny", plan="list", seed=1, out_dir=tmp_path, progress=None, max_sim_s=300,
                       overrides={"camera": {"resolution_scale": 0.5}, "noise": False,
                                  "person": {"then_scan_known": True}},
                       config={"scan": {"known_count": 2}})

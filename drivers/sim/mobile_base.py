@@ -203,6 +203,10 @@ class SimBaseModel:
         """Metres driven (turns not counted) up to ``t_s``."""
         return float(sum(seg.progress(t_s)[0] for seg in self._segments if seg.kind == "drive" and seg.t0 <= t_s))
 
+    def turned_rad(self, t_s: float) -> float:
+        """Radians turned (on the spot) up to ``t_s``."""
+        return float(sum(seg.progress(t_s)[0] for seg in self._segments if seg.kind == "turn" and seg.t0 <= t_s))
+
     def goal_progress(self, t_s: float) -> tuple[int, float]:
         """Index of the latest goal sent at or before ``t_s`` (-1: none) and its distance fraction 0..1."""
         k = -1

@@ -84,6 +84,8 @@ class PersonSpec:
     then_scan_known: bool = False         # after its targets: thumb up + left fist in idle (scan the known objects)
     teach: bool = True                    # false: teach nothing (the robot is given its objects); with
                                           # then_scan_known the person asks for the scan of them at once
+    teach_from: tuple[tuple[float, float, float], ...] = ()   # targets[1:]: where the robot is brought to
+                                          # before each is taught ([x, y, yaw_deg]; an operator's goal)
 
 
 @dataclass(frozen=True)
@@ -445,6 +447,7 @@ def _read_object(r: _Reader, o, i: int) -> ObjectSpec:
 def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
     d = PersonSpec(target="")
     r.only(p, "person", set(PersonSpec.__dataclass_fields__))
+    raw_teach_from = p.get("teach_from", [])
     if "targets" in p:
         targets = p["targets"]
         if not isinstance(targets, list) or not targets or not all(isinstance(t, str) for t in targets):
@@ -457,11 +460,12 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
         for t in targets:
             if t not in names:
                 r.fail("person.targets", f"no object named {t!r} (objects: {', '.join(names)})")
-        p = {k: v for k, v in p.items() if k not in ("targets", "utterances")}
+        p = {k: v for k, v in p.items() if k not in ("targets", "utterances", "teach_from")}
         p["target"], p["utterance"] = targets[0], said[0]
         many: tuple[tuple[str, ...], tuple[str, ...]] = (tuple(targets), tuple(said))
     else:
         many = ((), ())
+    teach_from = _teach_from(r, raw_teach_from, len(many[0]))
     target = r.string(p, "person.target", required=True)
     if target not in names:
         r.fail("person.target", f"no object named {target!r} (objects: {', '.join(names)})")
@@ -482,7 +486,15 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
                       position_m=pos, targets=many[0] or (target,),
                       utterances=many[1] or (r.string(p, "person.utterance", d.utterance),),
                       on_clash=on_clash, then_scan_known=_flag(r, p, "then_scan_known", d.then_scan_known),
-                      teach=_flag(r, p, "teach", d.teach))
+                      teach=_flag(r, p, "teach", d.teach), teach_from=teach_from)
+
+
+def _teach_from(r: _Reader, raw: object, n_targets: int) -> tuple[tuple[float, float, float], ...]:
+    if not isinstance(raw, list) or (raw and len(raw) != max(n_targets - 1, 0)):
+        r.fail("person.teach_from", f"must be one [x, y, yaw_deg] per target after the first ({max(n_targets - 1, 0)}), "
+                                    f"got {raw!r}")
+    return tuple(r.floats({f"teach_from[{i}]": v}, f"person.teach_from[{i}]", 3, required=True)
+                 for i, v in enumerate(raw))
 
 
 def _flag(r: _Reader, p: dict, key: str, default: bool) -> bool:

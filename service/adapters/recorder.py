@@ -18,7 +18,8 @@ Topics (ROS 2 Humble types, CDR; the names are the roles' default keys of ``labe
 * ``/slam/pose`` the SLAM pose type of ``[slam] msgtype``, ``/base/odom`` nav_msgs/Odometry, and
   ``/base/odom/attachment`` std_msgs/String: the odometry's zenoh attachment (``{"goal_id"}``) with
   the odometry's header stamp, which no Odometry field holds;
-* ``/map`` nav_msgs/OccupancyGrid: the robot's own map as it came (replayed);
+* ``/base/goal_status`` action_msgs/GoalStatusArray (the base's verdict on its goals) and ``/map``
+  nav_msgs/OccupancyGrid (the robot's own map), as they came (replayed);
 * ``/dialog/state`` std_msgs/String (labelbot/dialog_state/v1 JSON: what the service said; not replayed) and
   ``/scan/floor_grid`` nav_msgs/OccupancyGrid (the floor grid the scan planned on; not replayed);
 * ``/labelbot/record/config`` std_msgs/String, once at the start: the service's config as JSON, so a
@@ -42,7 +43,7 @@ from labelbot.service.config.sections import SECTIONS, Config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.keys import DEFAULT_KEYS
-from labelbot.wire.navigation import OCCUPANCY_GRID
+from labelbot.wire.navigation import GOAL_STATUS_ARRAY, OCCUPANCY_GRID
 from labelbot.wire.ros_msgs import STRING, string_to_cdr
 from labelbot.wire.types import EncodedColorFrame
 
@@ -50,7 +51,8 @@ log = logging.getLogger("labelbot.record")
 
 CAMERA_ROLES = ("camera_info", "camera_depth", "camera_color")
 # the inputs of the service, in the order a replay needs them, and the service's own state
-RECORDED_ROLES = (*CAMERA_ROLES, "hands", "speech", "slam_pose", "base_odom", "map", "dialog_state", "floor_grid")
+RECORDED_ROLES = (*CAMERA_ROLES, "hands", "speech", "slam_pose", "base_odom", "base_goal_status", "map", "dialog_state",
+                  "floor_grid")
 REPLAYED_ROLES = RECORDED_ROLES[:-2]
 CONFIG_TOPIC = "/labelbot/record/config"
 ODOM_ATTACHMENT_TOPIC = "/base/odom/attachment"
@@ -70,7 +72,8 @@ def topics(slam_msgtype: str = msg.POSE_STAMPED) -> dict[str, tuple[str, str]]:
     """role -> (bag topic, ROS 2 type) of every recorded role."""
     types = {"camera_color": msg.COMPRESSED_IMAGE, "camera_depth": msg.IMAGE, "camera_info": msg.CAMERA_INFO,
              "hands": STRING, "speech": STRING, "slam_pose": slam_msgtype, "base_odom": msg.ODOMETRY,
-             "map": OCCUPANCY_GRID, "dialog_state": STRING, "floor_grid": OCCUPANCY_GRID}
+             "base_goal_status": GOAL_STATUS_ARRAY, "map": OCCUPANCY_GRID, "dialog_state": STRING,
+             "floor_grid": OCCUPANCY_GRID}
     return {role: (topic_of(role), types[role]) for role in RECORDED_ROLES}
 
 

@@ -163,4 +163,5 @@ class ScanRoute:
                        "targets": [{"id": b.id, "dimensions_m": [float(v) for v in b.dimensions_m],
                                     "T_world_object": np.asarray(b.T_world_object, float).round(5).tolist()}
                                    for b in self.targets],
-                       "coverage": self.face_coverage(), "floor_grid": self._map_words()})
+                       "coverage": self.face_coverage(), "coverage_target": self.coverage.coverage_target,
+                       "floor_grid": self._map_words()})

@@ -17,6 +17,7 @@ import numpy as np
 
 from labelbot.service.dataset.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from labelbot.service.dataset.session import load_session
+from labelbot.service.demo.scan_report import format_scan
 from labelbot.service.geometry.cuboid import box_corners
 from labelbot.service.geometry.evaluation import corner_errors, dimension_errors, iou_2d, iou_3d
 from labelbot.service.geometry.projection import project_box
@@ -237,6 +238,8 @@ def format_report(report: dict, phases: dict | None = None) -> str:
     if report.get("relabel"):
         from labelbot.service.demo.corrections import format_relabel
         lines += format_relabel(report["relabel"])
+    if report.get("scan"):
+        lines += format_scan(report["scan"])
     w = report.get("halt_wait_s") or {}
     if w.get("n"):
         st, cap = w["settle_s"], w["capture_s"]

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import pathlib
 import shutil
 import threading
@@ -23,9 +24,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from labelbot.drivers.interfaces import Base, Camera, Driver, Slam, Speech
+from labelbot.drivers.sim.drivers import SimClock
 from labelbot.drivers.sim.scene import SceneError  # noqa: F401 (the demo's errors, for its CLI)
+from labelbot.drivers.sim.world import SimWorld
 from labelbot.service.dataset.atomic import atomic_write_json
-from labelbot.wire.types import POINT_NAMES
+from labelbot.service.demo.scan_report import scan_section
+from labelbot.wire.navigation import grid_to_cdr
+from labelbot.wire.types import POINT_NAMES, BaseGoal
 
 log = logging.getLogger("labelbot.demo")
 
@@ -320,7 +325,6 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
 
             def on_step(t_s: float) -> None:       # the robot's map server
                 if publish_map and t_s >= next_map[0]:
-                    from labelbot.wire.navigation import grid_to_cdr
                     robot_bus.publish("map", grid_to_cdr(world.room_map(t_s)))
                     next_map[0] = t_s + 10.0
             on_step(clock.now_s)
@@ -354,6 +358,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     if published:
         from labelbot.service.demo.corrections import compare
         report["relabel"] = compare(report, evaluate(original=False), published)
+    report["scan"] = scan_section(world, sessions, truth, _scan_travel(world, events, clock.now_s))
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method,
                    "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
@@ -395,6 +400,8 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
             continue
         next_target = state == "idle" and world.person.state == "done" and (world.targets_left > 0
                                                                              or world.scan_known_next)
+        if next_target and world.targets_left > 0:
+            _bring_robot(world, clock, dt, lockstep, on_step)
         if last_state in POINT_NAMES and world.person.contact_world is not None:   # the touch that was confirmed
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
         world.set_dialog_state(state, clock.now_s)
@@ -422,6 +429,45 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
                         f"(state {service.dialog.state}, last error {service.board.last_error})")
     return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t,
             "sessions": sessions, "labels": labels, "touched": touched}
+
+
+def _scan_travel(world: SimWorld, events: list[dict], end_s: float) -> dict:
+    """The base's travel during the scans that reached ``done``, each from entering ``scan`` to ``done``
+    (drives between them, e.g. an operator's goal to the next object, are not counted)."""
+    windows, start = [], None
+    for e in events:
+        if e["state"] in ("scan", "save", "paused"):
+            start = e["sim_s"] if start is None else start
+        elif start is not None:
+            if e["state"] == "done":
+                windows.append((start, e["sim_s"]))
+            start = None
+    b = world.base
+    per = [{"driven_m": round(b.driven_m(t1) - b.driven_m(t0), 3),
+            "turned_deg": round(math.degrees(b.turned_rad(t1) - b.turned_rad(t0)), 1), "scan_s": round(t1 - t0, 2)}
+           for t0, t1 in windows]
+    return {"driven_m": round(sum(w["driven_m"] for w in per), 3), "turned_deg": round(sum(w["turned_deg"] for w in per), 1),
+            "scan_s": round(sum(w["scan_s"] for w in per), 2), "scans": per, "driven_total_m": round(b.driven_m(end_s), 3)}
+
+
+def _bring_robot(world: SimWorld, clock: SimClock, dt: float, lockstep: Lockstep,
+                 on_step: Callable[[float], None] | None) -> None:
+    """Before the next target is taught: an operator's goal brings the robot where the scene says it is taught
+    from (``[person] teach_from``; the service has no goal then and ignores the drive)."""
+    spec = world.scene.person.teach_from
+    k = world.taught                      # the next target's index; teach_from holds targets[1:]
+    if not 0 < k <= len(spec):
+        return
+    x, y, yaw_deg = spec[k - 1]
+    world.send_goal(BaseGoal(900 + k, x, y, math.radians(yaw_deg)), clock.now_s)
+    give_up = clock.now_s + 120.0
+    while not world.base_state(clock.now_s).halted or world.base.moving(clock.now_s):
+        lockstep.wait_released()
+        clock.advance(dt)
+        if on_step is not None:
+            on_step(clock.now_s)
+        if clock.now_s > give_up:
+            raise DemoError(f"the robot did not reach the teaching pose of target {k + 1} ({x}, {y})")
 
 
 def _label_truth(world, t_s: float) -> dict:

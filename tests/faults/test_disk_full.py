@@ -97,7 +97,8 @@ def test_disk_full_at_the_start_is_one_line_and_no_output(tmp_path, disk):
     out = disk.path / "out"
     out.mkdir()
     disk.fill()
-    r = subprocess.run([str(LABELBOT), "demo", "--scene", str(_scene(tmp_path)), "--out", str(out), "--quiet"],
+    r = subprocess.run([str(LABELBOT), "demo", "--scene", str(_scene(tmp_path)), "--plan", "list", "--out", str(out),
+                        "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 1, r.stderr[-3000:]
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr[-3000:]
@@ -124,7 +125,7 @@ def test_disk_full_mid_run_loses_views_and_says_so(tmp_path, disk, monkeypatch, 
     out = disk.path / "out"
     parser = argparse.ArgumentParser()
     demo_cmd.add_arguments(parser)          # the command's own arguments, with their defaults
-    args = parser.parse_args(["--scene", str(_scene(tmp_path)), "--out", str(out)])
+    args = parser.parse_args(["--scene", str(_scene(tmp_path)), "--plan", "list", "--out", str(out)])
     code = demo_cmd.run(args)
     err = capsys.readouterr().err
     assert code == 3, err[-3000:]

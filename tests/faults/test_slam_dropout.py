@@ -18,7 +18,7 @@ FAST = {"camera": {"resolution_scale": 0.5}}
 # while the base already drives to stop 1 (reached ~28.9 s)
 @pytest.mark.parametrize("lost", [(21.0, 22.5), (25.0, 26.5)], ids=["in-a-save", "mid-drive"])
 def test_scan_carries_on_after_slam_was_lost(tmp_path, lost):
-    result = run_demo("tiny", seed=0, out_dir=tmp_path, progress=None, max_sim_s=150,
+    result = run_demo("tiny", plan="list", seed=0, out_dir=tmp_path, progress=None, max_sim_s=150,
                       overrides={**FAST, "slam": {"lost_between": list(lost)}})
     states = [e["state"] for e in result.events]
     assert "paused" in states                    # the loss was seen
