@@ -221,8 +221,15 @@ def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorG
     V, notes = _views(grid, plan_grid, cand, targets, boxes, camera, samples, s)
     best = samples.fractions(seen | V.any(axis=0))
     goals = _goals(samples, seen | V.any(axis=0), s.coverage_target)
-    stops = _shortest_order(_greedy(V, cand, samples, seen, goals, passable, dist, plan_grid, s), robot, passable,
-                            plan_grid)
+    tour = _Tour(passable, plan_grid, (r0, c0), cand)
+    tour._fields[(r0, c0)] = dist
+    seen0 = seen.copy()
+    chosen = _shorten(V, _greedy(V, cand, samples, seen, goals, tour, s), samples, seen0, tour)
+    order, legs = tour.order(chosen)
+    seen = seen0 | (V[order].any(axis=0) if order else np.zeros_like(seen0))
+    gains = _gains(V, order, samples, seen0)
+    stops = [PlannedView(*(float(v) for v in cand.xy_yaw[m]), samples.boxes[int(cand.target[m])].id, leg, gain)
+             for m, leg, gain in zip(order, legs, gains)]
     _, open_faces = _needed_weights(samples, seen, {k: s.coverage_target for k in goals})
     reason = None
     if open_faces:
@@ -233,13 +240,13 @@ def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorG
 
 
 def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.ndarray,
-            goals: dict[tuple[int, int], float], passable: np.ndarray, dist: np.ndarray, grid: FloorGrid,
-            s: CoverageSettings) -> list[PlannedView]:
-    """Stop after stop, the best gain per metre from where the robot is; ``seen`` is updated in place."""
-    stops: list[PlannedView] = []
+            goals: dict[tuple[int, int], float], tour: "_Tour", s: CoverageSettings) -> list[int]:
+    """Stop after stop, the candidate with the best gain per metre from where the robot is (plus the halt's
+    cost); ``seen`` is updated in place. Returns the candidates' indices in the order chosen."""
+    chosen: list[int] = []
     used = np.zeros(len(cand.xy_yaw), bool)
     min_gain = s.min_gain * _face_area(samples)
-    here = dist
+    here = tour.field(tour.robot_cell)
     for _ in range(s.views_max):
         weights, open_faces = _needed_weights(samples, seen, goals)
         if not open_faces:
@@ -249,47 +256,100 @@ def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.nda
         ok = ~used & np.isfinite(metres) & (gain >= max(min_gain, 1e-12))
         if not ok.any():
             break
-        score = np.where(ok, gain / (metres + s.stop_cost_m), -np.inf)
-        m = int(np.argmax(score))
+        m = int(np.argmax(np.where(ok, gain / (np.where(ok, metres, 0.0) + s.stop_cost_m + 1e-6), -np.inf)))
         used[m] = True
         seen |= V[m]
-        x, y, yaw = (float(v) for v in cand.xy_yaw[m])
-        stops.append(PlannedView(x, y, yaw, samples.boxes[int(cand.target[m])].id, float(metres[m]), float(gain[m])))
-        here = path_lengths(passable, (int(cand.cells[m, 0]), int(cand.cells[m, 1])), grid.resolution_m)
-    return stops
+        chosen.append(m)
+        here = tour.field(tour.cell(m))
+    return chosen
 
 
-def _shortest_order(stops: list[PlannedView], robot: np.ndarray, passable: np.ndarray,
-                    grid: FloorGrid) -> list[PlannedView]:
-    """The chosen stops in the order of the shortest drive from the robot through all of them (every order
-    tried up to 7 stops; beyond, the greedy order improved by swapping pairs), each with its new path length."""
-    if len(stops) < 2:
-        return stops
-    pts = [robot] + [np.array([v.x_m, v.y_m]) for v in stops]
-    cells = [tuple(int(a[0]) for a in grid.cells_of(p)) for p in pts]
-    fields = [path_lengths(passable, (r, c), grid.resolution_m) for r, c in cells]
-    D = np.array([[fields[i][cells[j]] for j in range(len(pts))] for i in range(len(pts))])
-    D = np.where(np.isfinite(D), D, 1e6)
-    n = len(stops)
+class _Tour:
+    """Path lengths on the grid from the robot and from candidate stops (cached), and the shortest order of a
+    set of stops (every order tried up to 7 stops; beyond, the given order improved by reversing runs)."""
 
-    def length(order: Sequence[int]) -> float:
-        seq = (0, *order)
-        return float(sum(D[a, b] for a, b in zip(seq, seq[1:])))
-    if n <= 7:
-        best = min(itertools.permutations(range(1, n + 1)), key=length)
-    else:
-        best = tuple(range(1, n + 1))
-        improved = True
-        while improved:
-            improved = False
-            for i, j in itertools.combinations(range(n), 2):
-                trial = (*best[:i], *reversed(best[i:j + 1]), *best[j + 1:])
-                if length(trial) < length(best) - 1e-9:
-                    best, improved = tuple(trial), True
-    out, prev = [], 0
-    for k in best:
-        out.append(replace(stops[k - 1], path_m=float(D[prev, k])))
-        prev = k
+    def __init__(self, passable: np.ndarray, grid: FloorGrid, robot_cell: tuple[int, int], cand: _Candidates) -> None:
+        self.passable, self.grid, self.robot_cell, self.cand = passable, grid, robot_cell, cand
+        self._fields: dict[tuple[int, int], np.ndarray] = {}
+
+    def cell(self, m: int) -> tuple[int, int]:
+        return (int(self.cand.cells[m, 0]), int(self.cand.cells[m, 1]))
+
+    def field(self, cell: tuple[int, int]) -> np.ndarray:
+        if cell not in self._fields:
+            self._fields[cell] = path_lengths(self.passable, cell, self.grid.resolution_m)
+        return self._fields[cell]
+
+    def order(self, stops: Sequence[int]) -> tuple[list[int], list[float]]:
+        """``(stops in the shortest drive order, each leg's metres)``."""
+        cells = [self.robot_cell] + [self.cell(m) for m in stops]
+        D = np.array([[self.field(a)[b] for b in cells] for a in cells])
+        D = np.where(np.isfinite(D), D, 1e6)
+        n = len(stops)
+
+        def length(order: Sequence[int]) -> float:
+            seq = (0, *order)
+            return float(sum(D[a, b] for a, b in zip(seq, seq[1:])))
+        if n <= 7:
+            best = min(itertools.permutations(range(1, n + 1)), key=length) if n else ()
+        else:
+            best = tuple(range(1, n + 1))
+            improved = True
+            while improved:
+                improved = False
+                for i, j in itertools.combinations(range(n), 2):
+                    trial = (*best[:i], *reversed(best[i:j + 1]), *best[j + 1:])
+                    if length(trial) < length(best) - 1e-9:
+                        best, improved = tuple(trial), True
+        legs = [float(D[a, b]) for a, b in zip((0, *best), best)]
+        return [stops[k - 1] for k in best], legs
+
+
+def _face_shares(samples: FaceSamples, faces: list[tuple[int, int, np.ndarray]], seen: np.ndarray) -> np.ndarray:
+    """(..., F): the share of each face in ``faces`` among the ``seen`` samples (seen: (..., N))."""
+    A = np.stack([np.where(mine, samples.area_m2, 0.0) for _, _, mine in faces])       # (F, N)
+    return np.asarray(seen.astype(float) @ A.T / A.sum(axis=1), float)
+
+
+def _shorten(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.ndarray, tour: _Tour,
+             tries: int = 4) -> list[int]:
+    """The chosen stops with every face's share kept (at least what they reach together, or its goal) on a
+    shorter drive: a stop left out where the others see enough without it, or moved to a candidate that sees
+    what only it saw and makes the tour shorter (the ``tries`` best by the straight-line detour, each checked
+    on the grid). Repeated while it gains 5 cm or more."""
+    faces = [f for f in samples.face_masks() if f[1] in _SIDES]
+    if not chosen or not faces:
+        return chosen
+    need = _face_shares(samples, faces, seen0 | V[chosen].any(axis=0)) - 1e-9
+    best, best_len = chosen, sum(tour.order(chosen)[1])
+    for _ in range(6):
+        options: list[list[int]] = []
+        for k, m in enumerate(best):
+            rest = best[:k] + best[k + 1:]
+            base = seen0 | (V[rest].any(axis=0) if rest else np.zeros_like(seen0))
+            if (_face_shares(samples, faces, base) >= need).all():
+                options.append(rest)
+                continue
+            ok = (_face_shares(samples, faces, base[None, :] | V) >= need).all(axis=1)
+            ok[m] = False
+            here = tour.cand.xy_yaw[m, :2]
+            detour = np.linalg.norm(tour.cand.xy_yaw[:, :2] - here, axis=1)
+            for c in np.flatnonzero(ok)[np.argsort(detour[ok])][:tries]:
+                options.append(rest[:k] + [int(c)] + rest[k:])
+        lengths = [sum(tour.order(o)[1]) for o in options]
+        if not options or min(lengths) > best_len - 0.05:
+            break
+        i = int(np.argmin(lengths))
+        best, best_len = options[i], lengths[i]
+    return best
+
+
+def _gains(V: np.ndarray, order: list[int], samples: FaceSamples, seen0: np.ndarray) -> list[float]:
+    """The face area (m²) each stop adds to what was seen before it, in the drive order."""
+    seen, out = seen0.copy(), []
+    for m in order:
+        out.append(float(samples.area_m2[V[m] & ~seen].sum()))
+        seen |= V[m]
     return out
 
 
