@@ -14,7 +14,7 @@ from labelbot.service.dataset.export.mcap import _pose
 from labelbot.wire.navigation import OccupancyGrid
 from labelbot.wire.ros_msgs import FACE_AXES, coverage_rgba, stop_rgba
 
-WORLD_FRAME = "map"
+WORLD_FRAME = "world"           # the live server's map frame (foxglove_live.WORLD_FRAME)
 
 
 def grid_message(grid: OccupancyGrid, timestamp: Any) -> Any:
