@@ -4,6 +4,7 @@
     python benchmarks/room.py --out room-runs --seeds 0 1 2 3 --noise-free
     python benchmarks/room.py --report room-runs --doc docs/accuracy.md   # the table from saved runs
     python benchmarks/room.py --out room-known --then-scan-known --doc docs/accuracy.md
+    python benchmarks/room.py --out room-cov --then-scan-known --plan coverage     # both scans on the floor grid
 
 Each run teaches the scene's targets one after another (the storage bin, then the cabinet from the
 last scan stop) with the paper's noise (pointing, depth, SLAM) unless --noise-free; every known
@@ -41,7 +42,8 @@ def shown(view: dict) -> float:
     return (view.get("true_visibility") or 0.0) * (1.0 - (view.get("true_truncation") or 0.0))
 
 
-def run_seeds(out: pathlib.Path, seeds: list[int], noise: bool, then_scan_known: bool = False) -> None:
+def run_seeds(out: pathlib.Path, seeds: list[int], noise: bool, then_scan_known: bool = False,
+              plan: str = "list") -> None:
     from labelbot.service.demo.run import run_demo
     for seed in seeds:
         folder = out / f"seed{seed}"
@@ -52,7 +54,7 @@ def run_seeds(out: pathlib.Path, seeds: list[int], noise: bool, then_scan_known:
         if then_scan_known:
             overrides["person"] = {"then_scan_known": True}
         result = run_demo("room_objects", seed=seed, out_dir=folder, overrides=overrides or None, progress=None,
-                          max_sim_s=900)
+                          max_sim_s=900, plan=plan)
         print(f"seed {seed}: {result.views} views, {result.wall_s:.0f} s wall", flush=True)
         if then_scan_known:
             _save_known_scan(folder, result)
@@ -177,6 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise-free", action="store_true", help="no pointing, depth or SLAM noise")
     ap.add_argument("--then-scan-known", action="store_true",
                     help="after teaching, the person asks for a scan of the known objects (its own table)")
+    ap.add_argument("--plan", choices=("list", "coverage", "circle"), default="list",
+                    help="the scans' [scan] plan: list (the scene's stops; the scan of known objects on circles "
+                         "clear of the known footprints, as measured before issue 29) or coverage (both planned "
+                         "on the floor grid)")
     ap.add_argument("--report", type=pathlib.Path, help="only print the table of the runs in this folder")
     ap.add_argument("--doc", type=pathlib.Path, help="also write the table into this markdown file")
     args = ap.parse_args(argv)
@@ -186,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     folder = args.out or args.report
     try:
         if args.out is not None:
-            run_seeds(folder, args.seeds, not args.noise_free, args.then_scan_known)
+            run_seeds(folder, args.seeds, not args.noise_free, args.then_scan_known, args.plan)
         text = table(folder)
     except Exception as exc:  # noqa: BLE001 - one line for the user, the exit code says which
         print(f"room.py: {exc}", file=sys.stderr)

@@ -50,3 +50,24 @@ def test_a_stop_inside_the_box_is_refused_and_the_scan_moves_on(tmp_path):
     assert any("base refused 1 of 2 stops" in line for line in said), said
     (session,) = result.report["scan"]["sessions"]
     assert session["stops_in_obstacle"] == [1]
+
+
+@pytest.mark.slow
+def test_a_scan_of_known_objects_plans_them_all_at_once(tmp_path):
+    """room_objects, the robot given its five objects: one coverage plan over all their faces, every stop
+    free by the truth, each object in scan.json's coverage."""
+    from labelbot.service.dataset.objects_map import ObjectMap
+    from labelbot.service.demo.run import run_demo
+    known = ObjectMap.open(tmp_path, "robot", "default")
+    for o in Scene.load("room_objects").object_truths():
+        known.add(o.name, "park", "room 104", o.dimensions_m, o.T_world_object)
+    result = run_demo("room_objects", seed=0, out_dir=tmp_path, progress=None, max_sim_s=400,
+                      overrides={"noise": False, "person": {"teach": False, "then_scan_known": True}})
+    assert result.events[-1]["state"] == "done"
+    scan = json.loads((result.session_dir / "scan.json").read_text())
+    assert scan["plan"] == "coverage" and scan["known_objects_scan"] and scan["goals_refused"] == []
+    assert set(scan["coverage"]["objects"]) == {o.id for o in known}
+    nav = SimNavigator(room_map(Scene.load("room_objects")), 0.25)
+    assert all(nav.refusal(x, y) is None for x, y, _ in scan["stops"])
+    covered = {oid: c["sides_covered"] for oid, c in scan["coverage"]["objects"].items()}
+    assert covered["storage_bin"] == 4 and sum(covered.values()) >= 12, covered

@@ -193,47 +193,43 @@ class CameraModel:
 
 
 def _segment_hits_box(origins: np.ndarray, points: np.ndarray, box: Box, grow_m: float = 0.0) -> np.ndarray:
-    """(M, N): whether the segment from camera ``origins`` (M, 3) to ``points`` (N, 3) passes through the box
-    (slab test in the box's frame), not counting its last 2 cm (a point on the box itself is not hidden by it)."""
+    """(P,): whether the segment from each camera ``origins[p]`` to its point ``points[p]`` (both (P, 3)) passes
+    through the box (slab test in the box's frame), not counting its last 2 cm (a point on the box itself is not
+    hidden by it)."""
     T = np.asarray(box.T_world_object, float)
     R, t = T[:3, :3], T[:3, 3]
     half = np.asarray(box.dimensions_m, float) / 2.0 + grow_m
-    o = (origins - t) @ R                      # (M, 3) in the box frame
-    p = (points - t) @ R                       # (N, 3)
-    d = p[None, :, :] - o[:, None, :]          # (M, N, 3)
-    length = np.linalg.norm(d, axis=2)
+    o = (origins - t) @ R                      # (P, 3) in the box frame
+    d = (points - t) @ R - o
+    length = np.linalg.norm(d, axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / d
-        t1 = (-half - o[:, None, :]) * inv
-        t2 = (half - o[:, None, :]) * inv
+        t1 = (-half - o) * inv
+        t2 = (half - o) * inv
     t1 = np.where(np.isnan(t1), -np.inf, t1)
     t2 = np.where(np.isnan(t2), np.inf, t2)
-    near = np.max(np.minimum(t1, t2), axis=2)
-    far = np.min(np.maximum(t1, t2), axis=2)
+    near = np.max(np.minimum(t1, t2), axis=1)
+    far = np.min(np.maximum(t1, t2), axis=1)
     end = 1.0 - 0.02 / np.maximum(length, 1e-6)
     return np.asarray((near <= far) & (far > 0.0) & (near < end), bool)
 
 
 def _grid_occludes(grid: FloorGrid, origins: np.ndarray, points: np.ndarray, ignore: np.ndarray) -> np.ndarray:
-    """(M, N): whether the line from each camera to each point passes below the top of an obstacle cell of the
-    grid (cells in ``ignore`` left out: the target's own footprint), marched one cell at a time."""
-    M, N = len(origins), len(points)
-    out = np.zeros((M, N), bool)
-    if M == 0 or N == 0:
-        return out
+    """(P,): whether the line from each camera ``origins[p]`` to its point ``points[p]`` (both (P, 3)) passes
+    below the top of an obstacle cell of the grid (cells in ``ignore`` left out: the target's own footprint),
+    marched one cell at a time."""
+    out = np.zeros(len(origins), bool)
     blocking = (grid.state == OCCUPIED) & ~ignore
-    if not blocking.any():
+    if not len(origins) or not blocking.any():
         return out
-    d = points[None, :, :] - origins[:, None, :]
-    steps = int(np.ceil(np.linalg.norm(d[..., :2], axis=2).max() / grid.resolution_m)) + 1
+    d = points - origins
+    steps = int(np.ceil(np.linalg.norm(d[:, :2], axis=1).max() / grid.resolution_m)) + 1
+    top = np.where(blocking, grid.top_m, -np.inf)
     for k in range(1, steps):
-        f = k / steps
-        p = origins[:, None, :] + f * d                         # (M, N, 3)
-        rows, cols = grid.cells_of(p[..., :2].reshape(-1, 2))
-        ok = grid.inside(rows, cols)
-        hit = np.zeros(rows.shape, bool)
-        hit[ok] = blocking[rows[ok], cols[ok]] & (grid.top_m[rows[ok], cols[ok]] > p[..., 2].ravel()[ok])
-        out |= hit.reshape(M, N)
+        p = origins + (k / steps) * d
+        rows, cols = grid.cells_of(p[:, :2])
+        ok = grid.inside(rows, cols) & ~out
+        out[ok] |= top[rows[ok], cols[ok]] > p[ok, 2]
     return out
 
 
@@ -252,11 +248,14 @@ def visible(camera: CameraModel, T_world_camera: np.ndarray, samples: FaceSample
     ok &= cos >= math.cos(math.radians(max_incidence_deg))
     sample_ids = np.array([b.id for b in samples.boxes], dtype=object)[samples.box]
     for box in occluders:
-        ok &= ~(_segment_hits_box(origins, samples.points, box) & (sample_ids != box.id)[None, :])
+        m, n = np.nonzero(ok)
+        hidden = _segment_hits_box(origins[m], samples.points[n], box) & (sample_ids[n] != box.id)
+        ok[m[hidden], n[hidden]] = False
     if grid is not None and ok.any():
         ignore = np.zeros(grid.shape, bool) if ignore_cells is None else ignore_cells
-        rows = np.flatnonzero(ok.any(axis=1))
-        ok[rows] &= ~_grid_occludes(grid, origins[rows], samples.points, ignore)
+        m, n = np.nonzero(ok)
+        hidden = _grid_occludes(grid, origins[m], samples.points[n], ignore)
+        ok[m[hidden], n[hidden]] = False
     return ok
 
 

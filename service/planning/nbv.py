@@ -9,7 +9,8 @@ drives them. Every stop
 * faces a target's centre, at a distance where that whole box is in the image (``CameraModel.fits``; a box too
   large to fit anywhere is taken in parts, and the plan says so);
 * adds the most not-yet-seen face area (samples seen within ``max_incidence_deg`` of their normal, not hidden by
-  another box or an obstacle of the grid) per metre of the path to it (plus ``stop_cost_m`` for the halt).
+  another box or an obstacle of the grid) per metre of the path to it (plus ``stop_cost_m`` for the halt), each
+  face's area counted as its share of that face, so a small object's faces weigh as much as a large one's.
 
 It stops once every side face of every target has ``coverage_target`` of its area seen (by the views already
 taken, ``seen``, and the planned ones), when ``views_max`` stops are planned, or when no stop adds at least
@@ -138,16 +139,18 @@ def _candidates(grid: FloorGrid, passable: np.ndarray, dist: np.ndarray, targets
 
 
 def _needed_weights(samples: FaceSamples, seen: np.ndarray, goals: dict[tuple[int, int], float]) -> tuple[np.ndarray, list[str]]:
-    """Per sample: its area where it is unseen and its side face has not reached its goal share yet, else 0;
-    and the names (``id face``) of those side faces. ``goals``: (box, face) -> the share wanted."""
+    """Per sample: its share of its face's area where it is unseen and its side face has not reached its goal
+    share yet, else 0 (so a small object's face counts as much as a large one's); and the names (``id face``)
+    of those side faces. ``goals``: (box, face) -> the share wanted."""
     w = np.zeros(len(samples.area_m2))
     open_faces = []
     for b, f, mine in samples.face_masks():
         if f not in _SIDES:
             continue
-        share = samples.area_m2[mine & seen].sum() / samples.area_m2[mine].sum()
+        total = samples.area_m2[mine].sum()
+        share = samples.area_m2[mine & seen].sum() / total
         if share < goals.get((b, f), 1.0) - 1e-9:
-            w[mine & ~seen] = samples.area_m2[mine & ~seen]
+            w[mine & ~seen] = samples.area_m2[mine & ~seen] / total
             open_faces.append(f"{samples.boxes[b].id} {FACE_NAMES[f]}")
     return w, open_faces
 
@@ -160,12 +163,6 @@ def _goals(samples: FaceSamples, best_seen: np.ndarray, target: float) -> dict[t
         best = samples.area_m2[mine & best_seen].sum() / samples.area_m2[mine].sum()
         out[(b, f)] = min(target, best - 0.02) if best < target else target
     return out
-
-
-def _face_area(samples: FaceSamples) -> float:
-    """The mean area of a side face of the targets."""
-    areas = [samples.area_m2[mine].sum() for _, f, mine in samples.face_masks() if f in _SIDES]
-    return float(np.mean(areas)) if areas else 0.0
 
 
 def _views(grid: FloorGrid, plan_grid: FloorGrid, cand: _Candidates, targets: Sequence[Box],
@@ -245,7 +242,6 @@ def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.nda
     cost); ``seen`` is updated in place. Returns the candidates' indices in the order chosen."""
     chosen: list[int] = []
     used = np.zeros(len(cand.xy_yaw), bool)
-    min_gain = s.min_gain * _face_area(samples)
     here = tour.field(tour.robot_cell)
     for _ in range(s.views_max):
         weights, open_faces = _needed_weights(samples, seen, goals)
@@ -253,7 +249,7 @@ def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.nda
             break
         gain = V.astype(float) @ weights
         metres = here[cand.cells[:, 0], cand.cells[:, 1]]
-        ok = ~used & np.isfinite(metres) & (gain >= max(min_gain, 1e-12))
+        ok = ~used & np.isfinite(metres) & (gain >= max(s.min_gain, 1e-12))
         if not ok.any():
             break
         m = int(np.argmax(np.where(ok, gain / (np.where(ok, metres, 0.0) + s.stop_cost_m + 1e-6), -np.inf)))
