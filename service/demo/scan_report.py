@@ -39,12 +39,13 @@ def true_coverage(world: SimWorld, folder: pathlib.Path, truth: dict, target_ids
     views at their true poses."""
     session = load_session(folder)
     boxes = _true_boxes(world)
-    targets, ids = [], []
+    targets, ids, frames = [], [], []
     for oid in target_ids:
         obj = next((o for o in session.objects if o.id == oid), None)
         if obj is not None:
             targets.append(_nearest_true(obj.T_world_object, boxes))
             ids.append(oid)
+            frames.append(np.asarray(obj.T_world_object, float)[:3, :3])
     if not targets:
         return {}
     samples = face_samples(targets)
@@ -55,8 +56,27 @@ def true_coverage(world: SimWorld, folder: pathlib.Path, truth: dict, target_ids
         cam = CameraModel(intr.width, intr.height, intr.fx, intr.fy, intr.cx, intr.cy, np.eye(4), 0.5, 3.86)
         seen = visible(cam, np.stack(views), samples, boxes, max_incidence_deg=MAX_INCIDENCE_DEG).any(axis=0)
     fractions = samples.fractions(seen)
-    return {oid: {"true_name": box.id, "faces": {f: round(v, 3) for f, v in fractions[box.id].items()}}
-            for oid, box in zip(ids, targets)}
+    return {oid: {"true_name": box.id, "faces": _renamed(fractions[box.id], box, R)}
+            for oid, box, R in zip(ids, targets, frames)}
+
+
+_NORMAL = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0), "+z": (2, 1.0)}
+
+
+def _renamed(faces: dict[str, float], true_box: Box, R_service: np.ndarray) -> dict[str, float]:
+    """The true box's faces under the names the service's box gives them (the face whose normal points the same
+    way in the map: the taught box's x may be the true box's -x)."""
+    R_true = np.asarray(true_box.T_world_object, float)[:3, :3]
+
+    def normal(R: np.ndarray, name: str) -> np.ndarray:
+        axis, sign = _NORMAL[name]
+        return sign * R[:, axis]
+    out = {}
+    for name, share in faces.items():
+        n = normal(R_true, name)
+        mine = max(_NORMAL, key=lambda g: float(normal(R_service, g) @ n))
+        out[mine] = round(float(share), 3)
+    return out
 
 
 def scan_section(world: SimWorld, sessions: list[pathlib.Path], truth: dict, base: dict) -> dict[str, Any]:
