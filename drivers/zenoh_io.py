@@ -113,18 +113,7 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
         def send(pose: SlamPose) -> None:
             bus.publish("slam_pose", msg.slam_pose_to_cdr(pose))
     else:
-        ended: dict[int, str] = {}      # goal id -> the status already sent
-
-        def send(state: BaseState) -> None:
-            payload, att = msg.odometry_to_cdr(OdometrySample(state.stamp_ns, state.linear_mps,
-                                                              state.angular_radps, goal_id=state.goal_id))
-            bus.publish("base_odom", payload, attachment=att)
-            gid, status = state.goal_id, state.goal_status
-            if gid is not None and status in nav.GOAL_ENDED and ended.get(gid) != status:
-                ended[gid] = status        # Nav2's action status: the goal's end, after the odometry of that time
-                body, extra = nav.goal_status_to_cdr([nav.GoalStatus(gid, b"", status, state.stamp_ns,
-                                                                     state.goal_reason)])
-                bus.publish("base_goal_status", body, attachment=extra)
+        send = _base_sender(bus)
 
         def on_goal(rec: Received) -> None:
             if rec.deleted:
@@ -140,6 +129,23 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
     # declared last: a peer that sees the token also knows the goal subscription declared before it
     handles.append(bus.declare_alive(alive_kind or kind))
     return pub
+
+
+def _base_sender(bus: Bus) -> Callable[[BaseState], None]:
+    """A base's states as odometry, and each goal's end, once, as Nav2's action status (after the odometry of
+    that time, so the service knows where the base stood)."""
+    ended: dict[int, str] = {}      # goal id -> the status already sent
+
+    def send(state: BaseState) -> None:
+        payload, att = msg.odometry_to_cdr(OdometrySample(state.stamp_ns, state.linear_mps,
+                                                          state.angular_radps, goal_id=state.goal_id))
+        bus.publish("base_odom", payload, attachment=att)
+        gid, status = state.goal_id, state.goal_status
+        if gid is not None and status in nav.GOAL_ENDED and ended.get(gid) != status:
+            ended[gid] = status
+            body, extra = nav.goal_status_to_cdr([nav.GoalStatus(gid, b"", status, state.stamp_ns, state.goal_reason)])
+            bus.publish("base_goal_status", body, attachment=extra)
+    return send
 
 
 def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray | bytes, seq: int) -> RGBDFrame:

@@ -110,10 +110,8 @@ class ScanSchedule:
         if goal is not None and state.goal_id == goal and state.goal_status in ("aborted", "canceled"):
             self._refused(goal, state)     # the base said no (Nav2: aborted): on to the next stop
             return
-        done_at_once = state.goal_status == "succeeded" and state.goal_id == goal and state.halted
-        if goal is None or not state.halted or (was_halted and not done_at_once):
-            return
-        if state.goal_id is not None and state.goal_id != goal:
+        done_at_once = state.goal_status == "succeeded" and state.goal_id == goal    # where it already stood
+        if goal is None or not state.halted or (was_halted and not done_at_once) or state.goal_id not in (None, goal):
             return
         self._goal_sent = None
         self._pacer.goal_reached(goal)

@@ -25,10 +25,14 @@ import numpy as np
 
 from labelbot.drivers.interfaces import Base, Camera, Driver, Slam, Speech
 from labelbot.drivers.sim.drivers import SimClock
-from labelbot.drivers.sim.scene import SceneError  # noqa: F401 (the demo's errors, for its CLI)
+from labelbot.drivers.sim.scene import (
+    Scene,
+    SceneError,  # noqa: F401 (the demo's errors, for its CLI)
+)
 from labelbot.drivers.sim.world import SimWorld
 from labelbot.service.dataset.atomic import atomic_write_json
 from labelbot.service.demo.scan_report import scan_section
+from labelbot.wire.bus import Bus
 from labelbot.wire.navigation import grid_to_cdr
 from labelbot.wire.types import POINT_NAMES, BaseGoal
 
@@ -215,9 +219,8 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
 
     ``on_ready(endpoints)`` is called once the service is up, before the simulated person starts
     (``labelbot demo --screen`` starts the screen there). ``config`` adds sections to the service's
-    config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``). ``plan``: the scan's ``[scan]
-    plan`` (coverage, circle; list = the scene's stops). ``publish_map``: the simulated robot publishes its
-    room's map on the map key, as a map server would (every 10 s of simulated time)."""
+    config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``); ``plan`` its ``[scan] plan`` (list: the
+    scene's stops); ``publish_map``: the robot's map server publishes the room's map (``_MapServer``)."""
     from labelbot.drivers.sim.drivers import make_sim_drivers
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
@@ -237,12 +240,8 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     world = SimWorld(sc, seed)
     sim = make_sim_drivers(world, moving_fps=moving_fps)
     clock = sim["clock"]
-    stops_deg = [[float(x), float(y), float(yaw)] for x, y, yaw in sc.robot.stops]
     hold_s = float(sc.person.hold_s)
-    extra = dict(config or {})
-    # a scan of known objects keeps its stops in the room (the robot's map of free space)
-    extra["scan"] = {"area_m": [0.0, 0.0, float(sc.room_size_m[0]), float(sc.room_size_m[1])],
-                     **({} if plan == "list" else {"plan": plan}), **extra.get("scan", {})}
+    extra, scene_stops = _scan_config(sc, plan, config)
     cfg = parse_config({
         "robot": {"name": robot},
         "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]},
@@ -251,7 +250,6 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         "geometry": {"method": method}, "dataset": {"root": str(out)},
         "dialog": {"hold_s": hold_s}, **extra,
     }, "labelbot demo")
-    scene_stops = stops_deg if plan == "list" else None
     settings = settings_from_config(cfg, stops=scene_stops)
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731
 
@@ -321,12 +319,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                 if node.relabel is not None and publish_corrected(robot_bus, world, clock.now_s, session_dir,
                                                                   out, stall_s):
                     published += 1
-            next_map = [0.0]
-
-            def on_step(t_s: float) -> None:       # the robot's map server
-                if publish_map and t_s >= next_map[0]:
-                    robot_bus.publish("map", grid_to_cdr(world.room_map(t_s)))
-                    next_map[0] = t_s + 10.0
+            on_step = _MapServer(robot_bus, world, publish_map)
             on_step(clock.now_s)
             result = _loop(node, lockstep, world, clock, dt, events, say, max_sim_s, on_done, on_step)
             if published and not node.relabel.wait_idle(published, max(120.0, 4 * stall_s)):
@@ -429,6 +422,29 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
                         f"(state {service.dialog.state}, last error {service.board.last_error})")
     return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t,
             "sessions": sessions, "labels": labels, "touched": touched}
+
+
+def _scan_config(sc: Scene, plan: str, config: dict | None) -> tuple[dict, list | None]:
+    """The service's extra config for the scan (a scan of known objects keeps its stops in the room; the plan),
+    and the scene's stops when the plan is the list."""
+    extra = dict(config or {})
+    extra["scan"] = {"area_m": [0.0, 0.0, float(sc.room_size_m[0]), float(sc.room_size_m[1])],
+                     **({} if plan == "list" else {"plan": plan}), **extra.get("scan", {})}
+    stops = [[float(x), float(y), float(yaw)] for x, y, yaw in sc.robot.stops]
+    return extra, (stops if plan == "list" else None)
+
+
+class _MapServer:
+    """The simulated robot's map server: the room's map on the map key, every 10 s of simulated time (none when
+    ``enabled`` is false: ``labelbot demo --no-map``)."""
+
+    def __init__(self, bus: Bus, world: SimWorld, enabled: bool = True) -> None:
+        self.bus, self.world, self.next_s, self.enabled = bus, world, 0.0, enabled
+
+    def __call__(self, t_s: float) -> None:
+        if self.enabled and t_s >= self.next_s:
+            self.bus.publish("map", grid_to_cdr(self.world.room_map(t_s)))
+            self.next_s = t_s + 10.0
 
 
 def _scan_travel(world: SimWorld, events: list[dict], end_s: float) -> dict:
