@@ -54,7 +54,8 @@ def true_coverage(world: SimWorld, folder: pathlib.Path, truth: dict, target_ids
     seen = np.zeros(len(samples.area_m2), bool)
     if views:
         cam = CameraModel(intr.width, intr.height, intr.fx, intr.fy, intr.cx, intr.cy, np.eye(4), 0.5, 3.86)
-        seen = visible(cam, np.stack(views), samples, boxes, max_incidence_deg=MAX_INCIDENCE_DEG).any(axis=0)
+        seen = np.asarray(visible(cam, np.stack(views), samples, boxes, max_incidence_deg=MAX_INCIDENCE_DEG).any(axis=0),
+                          bool)
     fractions = samples.fractions(seen)
     return {oid: {"true_name": box.id, "faces": _renamed(fractions[box.id], box, R)}
             for oid, box, R in zip(ids, targets, frames)}

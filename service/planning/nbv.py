@@ -225,8 +225,8 @@ def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorG
     order, legs = tour.order(chosen)
     seen = seen0 | (V[order].any(axis=0) if order else np.zeros_like(seen0))
     gains = _gains(V, order, samples, seen0)
-    stops = [PlannedView(*(float(v) for v in cand.xy_yaw[m]), samples.boxes[int(cand.target[m])].id, leg, gain)
-             for m, leg, gain in zip(order, legs, gains)]
+    stops = [PlannedView(float(cand.xy_yaw[m, 0]), float(cand.xy_yaw[m, 1]), float(cand.xy_yaw[m, 2]),
+                         samples.boxes[int(cand.target[m])].id, leg, gain) for m, leg, gain in zip(order, legs, gains)]
     _, open_faces = _needed_weights(samples, seen, {k: s.coverage_target for k in goals})
     reason = None
     if open_faces:
@@ -326,7 +326,7 @@ def _shorten(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.n
             if (_face_shares(samples, faces, base) >= need).all():
                 options.append(rest)
                 continue
-            ok = (_face_shares(samples, faces, base[None, :] | V) >= need).all(axis=1)
+            ok = np.asarray((_face_shares(samples, faces, base[None, :] | V) >= need).all(axis=1), bool)
             ok[m] = False
             here = tour.cand.xy_yaw[m, :2]
             detour = np.linalg.norm(tour.cand.xy_yaw[:, :2] - here, axis=1)
