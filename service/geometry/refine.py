@@ -17,7 +17,7 @@ z up); ``T_a_b`` maps points of b into a (docs/conventions.md). Units: metres, d
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import Field, asdict, dataclass, field
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, TypeVar
@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import cKDTree
 
+from labelbot.service.geometry.lens import project_points
 from labelbot.wire.spatial import apply_T, invert_T, make_T, nearest_rotation, rot_z
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
@@ -324,10 +325,14 @@ class ObjectRefiner:
 
     # --- a later view ----------------------------------------------------------------------------
     def refine(self, points_camera_m: np.ndarray, T_world_camera: np.ndarray,
-               T_world_object_pred: np.ndarray | None = None) -> ViewRefinement:
+               T_world_object_pred: np.ndarray | None = None,
+               in_view: Callable[[np.ndarray], np.ndarray] | None = None) -> ViewRefinement:
         """The box pose for a view whose camera SLAM puts at ``T_world_camera``.
 
-        Returns the refined ``T_world_object`` when accepted, else the SLAM-predicted one.
+        ``in_view`` (camera-frame points (N, 3) -> (N,) bool) keeps only the model points the view can show:
+        a known object's box model has every side, and the part out of the image or behind something else
+        would count against the fit (:func:`view_mask`). Returns the refined ``T_world_object`` when accepted,
+        else the SLAM-predicted one.
         """
         o3d = _o3d()
         s = self.settings
@@ -342,6 +347,8 @@ class ObjectRefiner:
         # the model's points facing the predicted camera
         cam_object = (invert_T(T_wo) @ T_wc)[:3, 3]
         facing = np.einsum("ij,ij->i", self.normals_object, cam_object - self.model_object_m) > 0
+        if in_view is not None:
+            facing &= in_view(apply_T(invert_T(T_wc) @ T_wo, self.model_object_m))
         model = self.model_object_m[facing]
         rec.model_points = int(len(model))
         # the view's points near the predicted box, in the object frame of the prediction
@@ -477,10 +484,32 @@ def box_cloud(depth_mm: np.ndarray, intr: CameraIntrinsics, T_world_camera: np.n
     return np.column_stack([rays * z[ok, None], z[ok]])
 
 
+def view_mask(depth_mm: np.ndarray, intr: CameraIntrinsics, margin_px: float = 2.0,
+              hidden_m: float = 0.1) -> Callable[[np.ndarray], np.ndarray]:
+    """``points (N, 3) camera frame -> (N,) bool``: in front of the camera, inside the image (``margin_px`` off its
+    border) and not behind what the depth shows there (a reading more than ``hidden_m`` nearer: something stands
+    in front). A point without a reading is kept (it may be the object itself, unread)."""
+    depth = np.asarray(depth_mm).astype(np.float64) * 0.001
+    h, w = depth.shape
+
+    def mask(points: np.ndarray) -> np.ndarray:
+        uv = project_points(np.asarray(points, float).reshape(-1, 3), intr)
+        ok = np.isfinite(uv).all(axis=1)
+        ok[ok] = ((uv[ok, 0] >= margin_px) & (uv[ok, 0] <= w - 1 - margin_px) & (uv[ok, 1] >= margin_px)
+                  & (uv[ok, 1] <= h - 1 - margin_px))
+        u, v = np.round(uv[ok]).astype(int).T
+        seen = depth[v, u]
+        ok[ok] = ~((seen > 0) & (seen < points[ok, 2] - hidden_m))
+        return ok
+    return mask
+
+
 def refine_known_for_view(refiner: ObjectRefiner | None, obj: _Obj, frame: RGBDFrame, T_world_camera: np.ndarray,
                           settings: RefineSettings | None = None) -> tuple[ObjectRefiner, _Obj, ViewRefinement]:
     """As :func:`refine_for_view` for an object known from an earlier session (the object map): its
-    model is its box (:meth:`ObjectRefiner.set_box_model`), so every view is refined, the first too."""
+    model is its box (:meth:`ObjectRefiner.set_box_model`), so every view is refined, the first too; only
+    the part of the box the view can show counts (:func:`view_mask`: in the image, not behind another
+    object), so a box partly out of the image or behind a table is aligned on what is seen of it."""
     import dataclasses
 
     from labelbot.service.geometry.cuboid import Cuboid
@@ -495,7 +524,7 @@ def refine_known_for_view(refiner: ObjectRefiner | None, obj: _Obj, frame: RGBDF
         rec = ViewRefinement("slam", "the box is not in front of the camera", refiner.T_world_object.copy(),
                              refiner.T_world_object.copy())
         return refiner, obj, rec
-    rec = refiner.refine(points, T_world_camera)
+    rec = refiner.refine(points, T_world_camera, in_view=view_mask(frame.depth_mm, frame.intrinsics))
     if rec.used != "refined":
         return refiner, obj, rec
     return refiner, dataclasses.replace(obj, cuboid_world=Cuboid(obj.dimensions_m, rec.T_world_object, obj.method)), rec
