@@ -135,3 +135,44 @@ def test_a_known_object_is_refined_against_its_box_in_the_first_view_of_a_sessio
     err = np.linalg.norm(corners(T_wc_slam, rec.T_world_object) - corners(T_wc_true, box.T_world_object), axis=1)
     assert rec.used == "refined", rec.reason
     assert err.mean() < 0.01, (err.mean(), rec)
+
+
+def test_a_known_box_behind_a_table_is_judged_on_what_the_view_shows():
+    """room_objects' cabinet case (docs/accuracy.md): a known 80 cm cabinet seen at its corner over a 70 cm table.
+    Its box model has every side, and most of what faces the camera is behind the table: judged on the whole
+    model the fit is 0.39 < 0.4, refused, and the SLAM error (8 cm) stays in the label; judged on the part the
+    view can show (view_mask) it is refined to the millimetre. The alignment itself is the same either way."""
+    from labelbot.service.geometry.refine import box_cloud, view_mask
+    cab = box_on_floor("cabinet", [0.42, 0.60, 0.80], 1.0, 0.5, np.radians(30.0))
+    table = box_on_floor("table", [0.3, 1.2, 0.70], 0.25, 0.5, 0.0)
+    T_true = camera_pose(-0.6, 0.5, 1.0, 0.0, 0.35)
+    T_slam = _slam_error(T_true, 0.04, 0.03, 1.5)
+    frame = render([cab, table], T_true, INTR)
+    corners = lambda T_wc, T_wo: apply_T(invert_T(T_wc) @ T_wo, box_corners(np.eye(4), cab.dimensions_m))  # noqa: E731
+    errors = {}
+    for masked in (False, True):
+        refiner = ObjectRefiner(cab.dimensions_m, cab.T_world_object)
+        refiner.set_box_model()
+        points = box_cloud(frame.depth_mm, INTR, T_slam, cab.T_world_object, cab.dimensions_m, 0.12)
+        rec = refiner.refine(points, T_slam, in_view=view_mask(frame.depth_mm, INTR) if masked else None)
+        errors[masked] = (rec.used, rec.fitness,
+                          np.linalg.norm(corners(T_slam, rec.T_world_object) - corners(T_true, cab.T_world_object),
+                                         axis=1).mean())
+    assert errors[False][0] == "slam" and errors[False][1] < 0.4 and errors[False][2] > 0.05
+    assert errors[True][0] == "refined" and errors[True][1] > 0.7 and errors[True][2] < 0.01
+
+
+def test_a_known_box_cut_by_the_image_border_is_not_slid_along_the_cut():
+    """Half of a known box out of the image: the part in view fits well, but it is one face and leaves the box
+    free along it; the view is not refined on the strength of the shown part (the SLAM pose is kept)."""
+    from labelbot.service.geometry.refine import box_cloud, view_mask
+    cab = box_on_floor("cabinet", [0.42, 0.60, 0.80], 1.0, 0.5, 0.0)
+    table = box_on_floor("table", [0.3, 1.0, 0.45], 0.45, 0.5, 0.0)
+    T_true = camera_pose(-0.3, 0.5, 1.0, np.radians(33.0), 0.45)
+    T_slam = _slam_error(T_true, 0.04, 0.03, 1.5)
+    frame = render([cab, table], T_true, INTR)
+    refiner = ObjectRefiner(cab.dimensions_m, cab.T_world_object)
+    refiner.set_box_model()
+    points = box_cloud(frame.depth_mm, INTR, T_slam, cab.T_world_object, cab.dimensions_m, 0.12)
+    rec = refiner.refine(points, T_slam, in_view=view_mask(frame.depth_mm, INTR))
+    assert rec.used == "slam" and "only the part of the box in view fits" in rec.reason

@@ -329,10 +329,12 @@ class ObjectRefiner:
                in_view: Callable[[np.ndarray], np.ndarray] | None = None) -> ViewRefinement:
         """The box pose for a view whose camera SLAM puts at ``T_world_camera``.
 
-        ``in_view`` (camera-frame points (N, 3) -> (N,) bool) keeps only the model points the view can show:
-        a known object's box model has every side, and the part out of the image or behind something else
-        would count against the fit (:func:`view_mask`). Returns the refined ``T_world_object`` when accepted,
-        else the SLAM-predicted one.
+        ``in_view`` (camera-frame points (N, 3) -> (N,) bool): the fitness the acceptance is judged by counts
+        only the model points the view can show at the aligned pose (:func:`view_mask`): a known object's box
+        model has every side, and its part out of the image or behind something else would count against the
+        fit. The alignment itself uses every model point facing the camera, as without it (a model cut at the
+        image border would let the box slide along the cut). Returns the refined ``T_world_object`` when
+        accepted, else the SLAM-predicted one.
         """
         o3d = _o3d()
         s = self.settings
@@ -347,8 +349,6 @@ class ObjectRefiner:
         # the model's points facing the predicted camera
         cam_object = (invert_T(T_wo) @ T_wc)[:3, 3]
         facing = np.einsum("ij,ij->i", self.normals_object, cam_object - self.model_object_m) > 0
-        if in_view is not None:
-            facing &= in_view(apply_T(invert_T(T_wc) @ T_wo, self.model_object_m))
         model = self.model_object_m[facing]
         rec.model_points = int(len(model))
         # the view's points near the predicted box, in the object frame of the prediction
@@ -427,22 +427,15 @@ class ObjectRefiner:
         T_planar_world = make_T(np.eye(3), T_wo[:3, 3]) @ T_c @ make_T(np.eye(3), -T_wo[:3, 3])
         d, _ = cKDTree(target_c).query(apply_T(T_c, model_c), distance_upper_bound=s.max_correspondence_m[-1])
         inl = np.isfinite(d)
-        rec.fitness = float(inl.mean())
         rec.rmse_m = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else 0.0
         T_new = T_planar_world @ T_wo
+        shown = np.ones(len(inl), bool) if in_view is None else in_view(apply_T(invert_T(T_wc) @ T_new, model))
+        whole = float(inl.mean())
+        rec.fitness = float(inl[shown].mean()) if shown.sum() >= s.min_points else whole
         T_new_box = T_planar_world @ T_wo_box
         rec.correction_m = float(np.linalg.norm(T_new[:3, 3] - T_wo[:3, 3]))
         rec.correction_deg = abs(math.degrees(float(x[0])))
-        why = []
-        if rec.fitness < s.min_fitness:
-            why.append(f"fitness {rec.fitness:.2f} < {s.min_fitness:g}")
-        if rec.fitness > 0 and rec.rmse_m > s.max_rmse_m:
-            why.append(f"rmse {rec.rmse_m * 1000:.1f} mm > {s.max_rmse_m * 1000:g} mm")
-        if rec.mahalanobis > s.max_mahalanobis:
-            why.append(f"correction {rec.correction_m:.3f} m, {rec.correction_deg:.1f} deg: "
-                       f"{rec.mahalanobis:.1f} sigma > {s.max_mahalanobis:g} under the SLAM prior")
-        if rec.correction_deg > s.max_correction_deg:
-            why.append(f"correction {rec.correction_deg:.1f} deg > {s.max_correction_deg:g} deg")
+        why = _refusals(rec, whole, s)
         if why:
             rec.reason = "; ".join(([rec.reason] if rec.reason else []) + why)
             return rec
@@ -455,6 +448,26 @@ class ObjectRefiner:
         if len(own) >= s.min_points:
             self._add_to_model(own, (invert_T(T_new) @ T_wc)[:3, 3])
         return rec
+
+
+def _refusals(rec: ViewRefinement, whole: float, s: RefineSettings) -> list[str]:
+    """Why an alignment is not accepted (none: it is): its fitness (of the model points the view shows) too low,
+    or only the shown part fits and it leaves the box free along a direction (``whole``: the fitness of every
+    model point facing the camera), its rmse, or a correction implausible under the SLAM prior."""
+    why = []
+    if rec.fitness is not None and rec.fitness < s.min_fitness:
+        why.append(f"fitness {rec.fitness:.2f} < {s.min_fitness:g}")
+    elif whole < s.min_fitness and rec.flat_xy:
+        why.append(f"only the part of the box in view fits (fitness {rec.fitness:.2f}; {whole:.2f} of the whole "
+                   f"box) and it does not fix the box along ({rec.flat_xy[0][0]:+.2f}, {rec.flat_xy[0][1]:+.2f})")
+    if rec.fitness and rec.rmse_m is not None and rec.rmse_m > s.max_rmse_m:
+        why.append(f"rmse {rec.rmse_m * 1000:.1f} mm > {s.max_rmse_m * 1000:g} mm")
+    if rec.mahalanobis is not None and rec.mahalanobis > s.max_mahalanobis:
+        why.append(f"correction {rec.correction_m:.3f} m, {rec.correction_deg:.1f} deg: "
+                   f"{rec.mahalanobis:.1f} sigma > {s.max_mahalanobis:g} under the SLAM prior")
+    if rec.correction_deg is not None and rec.correction_deg > s.max_correction_deg:
+        why.append(f"correction {rec.correction_deg:.1f} deg > {s.max_correction_deg:g} deg")
+    return why
 
 
 def box_cloud(depth_mm: np.ndarray, intr: CameraIntrinsics, T_world_camera: np.ndarray, T_world_object: np.ndarray,
