@@ -113,13 +113,15 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
         def send(pose: SlamPose) -> None:
             bus.publish("slam_pose", msg.slam_pose_to_cdr(pose))
     else:
-        send = _base_sender(bus)
+        send, ended = _base_sender(bus)
 
         def on_goal(rec: Received) -> None:
             if rec.deleted:
                 driver.cancel()
             else:
-                driver.send_goal(msg.base_goal_from_cdr(rec.payload, rec.attachment))
+                goal = msg.base_goal_from_cdr(rec.payload, rec.attachment)
+                ended.pop(goal.goal_id, None)        # a new goal of that id (the next scan's stop 1 ...)
+                driver.send_goal(goal)
         handles.append(bus.subscribe("base_goal", on_goal))
     try:
         driver.start(guarded(send))
@@ -131,10 +133,11 @@ def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> P
     return pub
 
 
-def _base_sender(bus: Bus) -> Callable[[BaseState], None]:
+def _base_sender(bus: Bus) -> tuple[Callable[[BaseState], None], dict[int, str]]:
     """A base's states as odometry, and each goal's end, once, as Nav2's action status (after the odometry of
-    that time, so the service knows where the base stood)."""
-    ended: dict[int, str] = {}      # goal id -> the status already sent
+    that time, so the service knows where the base stood); and the goal id -> status already sent (a new goal
+    with that id clears it)."""
+    ended: dict[int, str] = {}
 
     def send(state: BaseState) -> None:
         payload, att = msg.odometry_to_cdr(OdometrySample(state.stamp_ns, state.linear_mps,
@@ -145,7 +148,7 @@ def _base_sender(bus: Bus) -> Callable[[BaseState], None]:
             ended[gid] = status
             body, extra = nav.goal_status_to_cdr([nav.GoalStatus(gid, b"", status, state.stamp_ns, state.goal_reason)])
             bus.publish("base_goal_status", body, attachment=extra)
-    return send
+    return send, ended
 
 
 def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray | bytes, seq: int) -> RGBDFrame:
@@ -334,6 +337,7 @@ class ZenohBase(_Subscribed, Base):
     def send_goal(self, goal: BaseGoal) -> None:
         payload, att = msg.base_goal_to_cdr(goal, time.time_ns())
         self._last_goal = goal.goal_id
+        self._reported = {k for k in self._reported if k[0] != nav.goal_uuid(goal.goal_id)}   # a new goal, that id
         self.bus.publish("base_goal", payload, attachment=att)
 
     def cancel(self) -> None:

@@ -173,3 +173,20 @@ def test_the_simulated_base_drives_around_what_stands_in_the_way():
         x, y, _ = w.base.pose(float(t))
         assert nav_.refusal(x, y) is None, (t, x, y)
     assert w.base.driven_m(t_end) > np.linalg.norm(np.array([2.9, 1.5]) - start) + 0.05
+
+
+def test_a_goal_id_used_again_by_the_next_scan_is_reported_again():
+    """Stop numbers restart with every scan: goal 5 of the second scan ends too, and is said so."""
+    from labelbot.drivers.zenoh_io import ZenohBase
+
+    class NoBus:
+        def publish(self, *a, **k):
+            pass
+
+    base = ZenohBase(NoBus())  # type: ignore[arg-type]
+    got: list[BaseState] = []
+    base._sink = got.append
+    for _ in range(2):
+        base.send_goal(BaseGoal(5, 0.0, 0.0, 0.0))
+        base._on_status(nav.goal_status_from_cdr(nav.goal_status_to_cdr([nav.GoalStatus(5, b"", "aborted", 1)])[0]))
+    assert [(s.goal_id, s.goal_status) for s in got] == [(5, "aborted"), (5, "aborted")]
