@@ -146,8 +146,9 @@ class ScanConfig:
     coverage_target: float = setting(0.9, "coverage: a face is covered with this share of its area seen ...", low=0.1,
                                      high=1.0)
     max_incidence_deg: float = setting(60.0, "... by a view within this angle of its normal", low=10.0, high=89.0)
-    max_distance_m: float = setting(2.5, "coverage: a stop's camera at most this far from the object's centre", low=0.5,
-                                    high=10.0)
+    max_distance_m: float = setting(2.0, "coverage: a stop's camera at most this far from the object's centre (a face "
+                                    "seen from 0.3 m farther does not count: its labels are seldom refined)",
+                                    low=0.5, high=10.0)
     stop_cost_m: float = setting(0.5, "coverage: a halt costs as much as driving this far (fewer, better stops)",
                                  low=0.0, high=10.0)
     count: int = setting(7, "circle: stops after the labeling spot", low=0, high=64)

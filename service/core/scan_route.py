@@ -28,6 +28,9 @@ from labelbot.wire.types import BaseGoal, CameraIntrinsics, RGBDFrame
 
 log = logging.getLogger("labelbot.service")
 REFUSED_KEEP_OUT_M = 0.3        # no new stop this near a goal the base refused or a stop already visited
+# a face sample farther than [scan] max_distance_m + this from the camera does not count as seen (a known box seen
+# across the room is seldom refined: its depth is too noisy, and its labels keep the SLAM error)
+SEEN_BEYOND_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,9 @@ class CoveragePlanner:
             return ()
         T_wc = pose.T_world_camerabase @ i.T_camerabase_camera
         intr = i.intrinsics()
-        camera = CameraModel.from_pose(T_wc, intr.K, intr.width, intr.height, *i.depth_range_m)
+        near, far = i.depth_range_m
+        camera = CameraModel.from_pose(T_wc, intr.K, intr.width, intr.height, near,
+                                       min(far, i.settings.max_distance_m + SEEN_BEYOND_M))
         robot = (float(T_wc[0, 3]), float(T_wc[1, 3]), math.atan2(T_wc[1, 2], T_wc[0, 2]))
         reach = i.settings.max_distance_m + i.settings.robot_radius_m + 0.5
         pts = np.array([[robot[0], robot[1]], *[b.centre[:2] for b in self.targets]])
@@ -123,7 +128,7 @@ class ScanRoute:
             return
         depth_m = np.asarray(frame.depth_mm, float) * 0.001
         seen = seen_in_depth(self.samples, depth_m, frame.intrinsics.K, T_world_camera,
-                             self.coverage.max_incidence_deg)
+                             self.coverage.max_incidence_deg, max_range_m=self.coverage.max_distance_m + SEEN_BEYOND_M)
         before = self.samples.fractions(self.seen)
         self.seen |= seen
         after = self.samples.fractions(self.seen)

@@ -260,14 +260,15 @@ def visible(camera: CameraModel, T_world_camera: np.ndarray, samples: FaceSample
 
 
 def seen_in_depth(samples: FaceSamples, depth_m: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray,
-                  max_incidence_deg: float = 60.0, tolerance_m: float = 0.1, pose_error_m: float = 0.04) -> np.ndarray:
+                  max_incidence_deg: float = 60.0, tolerance_m: float = 0.1, pose_error_m: float = 0.04,
+                  max_range_m: float = 1e3) -> np.ndarray:
     """(N,): the samples a saved view really shows: in its image, facing the camera within
     ``max_incidence_deg``, and its depth image reads the sample's own depth (within ``tolerance_m``; nearer means
     something stands in front, farther or no reading that it is not there) at a pixel within ``pose_error_m`` of
-    where the pose puts it (the SLAM pose is a few centimetres off)."""
+    where the pose puts it (the SLAM pose is a few centimetres off), and no farther than ``max_range_m``."""
     h, w = depth_m.shape
     Kf = np.asarray(K, float)
-    cam = CameraModel(w, h, Kf[0, 0], Kf[1, 1], Kf[0, 2], Kf[1, 2], np.eye(4), 0.05, 1e3)
+    cam = CameraModel(w, h, Kf[0, 0], Kf[1, 1], Kf[0, 2], Kf[1, 2], np.eye(4), 0.05, max_range_m)
     u, v, z = (a[0] for a in cam.project(T_world_camera, samples.points))
     origin = np.asarray(T_world_camera, float)[:3, 3]
     to_cam = origin - samples.points

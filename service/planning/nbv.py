@@ -55,7 +55,7 @@ class CoverageSettings:
     views_max: int = 8                  # stops after the labeling spot (the view budget)
     coverage_target: float = 0.9        # a face is covered with this share of its area seen ...
     max_incidence_deg: float = 60.0     # ... by a view within this angle of its normal
-    max_distance_m: float = 2.5         # a stop's camera at most this far from the target's centre
+    max_distance_m: float = 2.0         # a stop's camera at most this far from the target's centre
     stop_cost_m: float = 0.5            # a halt costs as much as driving this far
     candidate_spacing_m: float = 0.1    # candidate stops on a lattice this fine
     robot_radius_m: float = 0.25        # the robot's footprint: no stop nearer an obstacle
