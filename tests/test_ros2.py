@@ -30,7 +30,8 @@ KNOWN_HASHES = {
 }
 SPOKEN = ("std_msgs/msg/String", "geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/CompressedImage",
           "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "nav_msgs/msg/Odometry",
-          "geometry_msgs/msg/PoseWithCovarianceStamped", ros_msgs.MARKER_ARRAY, ros_msgs.DETECTION3D_ARRAY)
+          "geometry_msgs/msg/PoseWithCovarianceStamped", ros_msgs.MARKER_ARRAY, ros_msgs.DETECTION3D_ARRAY,
+          "nav_msgs/msg/OccupancyGrid", "action_msgs/msg/GoalStatusArray")
 
 
 @pytest.mark.parametrize("msgtype", sorted(KNOWN_HASHES))
@@ -217,12 +218,15 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
         assert topics["/labelbot/preview/compressed"] == ["sensor_msgs/msg/CompressedImage"]
         assert topics["/labelbot/boxes"] == [ros_msgs.MARKER_ARRAY]
         assert topics["/slam/pose"] == ["geometry_msgs/msg/PoseStamped"]
+        assert topics["/map"] == ["nav_msgs/msg/OccupancyGrid"]                         # subscribed: the robot's map
+        assert topics["/labelbot/floor_grid"] == ["nav_msgs/msg/OccupancyGrid"]
+        assert topics["/labelbot/scan_plan"] == [ros_msgs.MARKER_ARRAY]
         info = get_topic_info("/labelbot/state", domain_id=42, router_port=port, timeout=1.0, verbose=True)
         assert info.publisher_count == 1 and info.publishers[0].node_name == "labelbot"
         assert info.publishers[0].type_hash == KNOWN_HASHES["std_msgs/msg/String"]
         # the state and the boxes are latched (transient-local, depth 1), as the peer reads their tokens' QoS
         from zenoh_ros2_sdk.qos import QosDurability, QosProfile
-        for topic in ("/labelbot/state", "/labelbot/boxes"):
+        for topic in ("/labelbot/state", "/labelbot/boxes", "/labelbot/floor_grid", "/labelbot/scan_plan"):
             pub_info = get_topic_info(topic, domain_id=42, router_port=port, timeout=1.0, verbose=True).publishers[0]
             q = QosProfile.decode(pub_info.qos)
             assert (q.durability, q.history_depth) == (QosDurability.TRANSIENT_LOCAL, 1), (topic, pub_info.qos)
@@ -273,6 +277,23 @@ def test_run_joins_the_ros2_graph_and_talks_both_ways(ros_service, tmp_path):
         finally:
             stop.set()
             thread.join(timeout=5)
+        # ROS -> labelbot: a map server's /map (a subscription declared transient-local, as /map is latched)
+        grid = ROS2Publisher("/map", "nav_msgs/msg/OccupancyGrid", node_name="map_server", domain_id=42,
+                             router_port=port)
+
+        def map_sent() -> bool:
+            t = time.time_ns()
+            header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9),
+                                              frame_id="map")
+            origin = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=-1.0, y=-1.0, z=0.0),
+                                                 orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
+            info = T["nav_msgs/msg/MapMetaData"](map_load_time=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0),
+                                                 resolution=0.05, width=40, height=30, origin=origin)
+            grid.publish(header=header, info=info, data=np.zeros(1200, np.int8))
+            s = _status(env, robot)
+            return bool(s and s["floor_grid"]["map"] == "fresh")
+        demo_util.wait_for(map_sent, 60, "the ROS map in the floor grid")
+        assert "the robot's map (40 x 30 cells of 0.05 m" in _status(env, robot)["floor_grid"]["text"]
         assert proc.poll() is None
     finally:
         peer.close()
