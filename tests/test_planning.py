@@ -205,7 +205,7 @@ def test_no_stop_when_nothing_is_safe_and_the_reason_says_why():
     assert plan.stops == () and "no free floor" in (plan.reason or ""), plan.reason
     empty = FloorGrid.empty((0, 0), (4, 4), RES)
     plan = plan_coverage([b], [b], empty, (0.5, 0.2, 0.0), cam, CoverageSettings())
-    assert plan.stops == () and "floor grid is empty" in (plan.reason or "")
+    assert plan.stops == () and "the floor grid is empty" in (plan.reason or "")
 
 
 def test_a_face_against_the_wall_is_reported_and_does_not_eat_the_budget():

@@ -80,7 +80,7 @@ def test_no_stop_when_nothing_is_safe_and_the_route_says_so():
     T[:3, 3] = [0.45, 0.6, 0.15]
     route = _route(slam, floor, Box("case", np.array([0.3, 0.3, 0.3]), T), [])
     route.plan_ahead(1)
-    assert route.stops == [] and (route.finish_note() or "").startswith("no stop is safe: no free floor")
+    assert route.stops == [] and (route.finish_note() or "").startswith("no stop is safe to drive to: no free floor")
 
 
 def test_a_fixed_route_keeps_its_stops_and_still_scores_nothing_without_views():

@@ -148,12 +148,17 @@ class ScanRoute:
                              "objects": self.face_coverage(), "views": list(self.views)}}
 
     def finish_note(self) -> str | None:
-        """What the person hears when the scan ends short (no safe stop, refused goals, faces not covered)."""
+        """What the person hears when the scan ends short, in plain words (the planner's own reason is in the
+        log and scan.json): no stop is safe, sides no safe stop saw, goals the base refused."""
         parts = []
         if self.kind == "coverage" and not self.stops:
-            parts.append(f"no stop is safe: {self.note}" if self.note else "no stop is safe")
-        elif self.kind == "coverage" and self.note:
-            parts.append(self.note)
+            parts.append(f"no stop is safe to drive to: {self.note}" if self.note else "no stop is safe to drive to")
+        elif self.kind == "coverage":
+            cov = self.face_coverage().values()
+            short = sum(c["sides"] - c["sides_covered"] for c in cov)
+            if short:
+                sides = sum(c["sides"] for c in cov)
+                parts.append(f"{short} of {sides} sides could not be seen well from a safe place")
         if self.refused:
             parts.append(f"the base refused {len(self.refused)} of {len(self.stops)} stops")
         return "; ".join(parts) or None

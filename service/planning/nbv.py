@@ -367,16 +367,14 @@ def _short_reason(open_faces: list[str], best: dict[str, dict[str, float]], plan
 
 def _no_floor_reason(grid: FloorGrid, plan_grid: FloorGrid, robot: np.ndarray, stand_ok: np.ndarray,
                      dist: np.ndarray, s: CoverageSettings) -> str:
-    known = int((grid.state != 0).sum())
-    if known == 0:
-        return "the floor grid is empty (no map published, no depth seen yet): no stop is known to be safe"
+    """Why there is no candidate stop at all, in words."""
+    if int((grid.state != 0).sum()) == 0:
+        return "the floor grid is empty: no map is published and the camera has seen no floor yet"
     if not stand_ok.any():
-        return (f"no free floor at least {s.robot_radius_m:g} m (the robot's radius) from every obstacle in the "
-                "floor grid: no stop is safe")
-    if not np.isfinite(dist).sum() > 1:
-        return (f"the robot at ({robot[0]:.2f}, {robot[1]:.2f}) has no free path on the floor grid: no stop is "
-                "reachable")
-    return f"no safe, reachable stop within {s.max_distance_m:g} m of the objects"
+        return f"no free floor is {s.robot_radius_m:g} m (the robot's radius) from every obstacle"
+    if np.isfinite(dist).sum() <= 1:
+        return f"the robot at ({robot[0]:.2f}, {robot[1]:.2f}) has no free path on the floor grid"
+    return f"no free floor it can reach is within {s.max_distance_m:g} m of the objects"
 
 
 def coverage_summary(fractions: dict[str, dict[str, float]], target: float) -> dict[str, dict]:
