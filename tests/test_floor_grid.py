@@ -143,7 +143,7 @@ def test_floor_map_waits_for_the_pose_of_a_frame_merges_the_map_and_says_when_it
     fm = FloorMap(MapConfig(stale_after_s=5.0), T_cb_c, slam, 0.05, lambda: now[0])
     frame, pose = sim_frame(1_000_000_000)
     fm.frame(frame)                        # its pose is not there yet (SLAM's latency): it waits
-    assert "no depth yet" in fm.describe()
+    assert fm.describe().startswith("nothing yet: no depth seen")
     slam.push(pose)
     later = RGBDFrame(frame.stamp_ns + 66_000_000, frame.color_rgb, frame.depth_mm, frame.intrinsics)
     fm.frame(later)

@@ -211,7 +211,8 @@ class ControlClient:
 # the order and labels of the status text; keys not listed here follow, sorted
 _STATUS_LINES = (("state", "state"), ("object", "object"), ("owner", "owner"), ("place", "place"),
                  ("points", "points"), ("views_saved", "views saved"), ("session", "session"),
-                 ("drivers", "drivers"), ("stale_inputs", "stale inputs"), ("prompt", "prompt"),
+                 ("drivers", "drivers"), ("stale_inputs", "stale inputs"), ("floor_grid", "floor grid"),
+                 ("prompt", "prompt"),
                  ("countdown", "countdown"), ("processed_stamp_ns", "last frame"), ("last_error", "last error"))
 _HIDDEN = {"schema", "point_names", "view_ids"}
 
@@ -222,6 +223,8 @@ def _value(key: str, value: Any, status: Mapping[str, Any]) -> str:
         return f"{value or 0}/6" + (f" ({', '.join(names)})" if names else "")
     if key == "drivers":
         return ", ".join(f"{k} {v}" for k, v in sorted((value or {}).items())) or "-"
+    if key == "floor_grid" and isinstance(value, Mapping):      # what the scan plans on, in words
+        return str(value.get("text") or value.get("map") or "-")
     if key == "processed_stamp_ns":
         return f"{int(value)} ns" if value else "-"
     if key == "countdown" and isinstance(value, Mapping):

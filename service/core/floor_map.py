@@ -96,18 +96,18 @@ class FloorMap:
         """One line: what the grid is made of now."""
         state = self.map_state()
         frames = self._depth.frames if self._depth is not None else 0
-        camera = f"the camera's depth ({frames} frames)" if frames else "no depth yet"
+        camera = f"the camera's depth ({frames} frames)" if frames else None
+        age = (self._clock() - self._published_at_ns) / NS
         if state == "fresh":
             assert self._published is not None
             p = self._published
-            return (f"{camera} and the robot's map ({p.width} x {p.height} cells of {p.resolution_m:g} m, "
-                    f"{(self._clock() - self._published_at_ns) / NS:.0f} s old)")
-        if state == "stale":
-            return (f"{camera} only: the robot's map is stale (last one {(self._clock() - self._published_at_ns) / NS:.0f}"
-                    f" s ago, [map] stale_after_s = {self.cfg.stale_after_s:g})")
-        if state == "missing":
-            return f"{camera} only: no map published on the map key (a map server's /map, Nav2's costmap)"
-        return f"{camera} only ([map] use_published = false)"
+            return (f"{camera or 'no depth yet'} and the robot's map ({p.width} x {p.height} cells of "
+                    f"{p.resolution_m:g} m, {age:.0f} s old)")
+        why = {"stale": f"the robot's map is stale (the last one {age:.0f} s ago, [map] stale_after_s = "
+                        f"{self.cfg.stale_after_s:g})",
+               "missing": "no map published on the map key (a map server's /map, Nav2's costmap)",
+               "off": "[map] use_published = false"}[state]
+        return f"{camera} only: {why}" if camera else f"nothing yet: no depth seen, and {why}"
 
     def grid(self, lo_xy: np.ndarray, hi_xy: np.ndarray) -> FloorGrid:
         """The merged grid over the map rectangle ``lo_xy`` .. ``hi_xy`` (said once when the map is missing or
