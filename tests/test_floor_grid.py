@@ -161,3 +161,7 @@ def test_floor_map_waits_for_the_pose_of_a_frame_merges_the_map_and_says_when_it
     assert fm.map_state() == "stale" and stale.state_at(np.array([[3.8, 1.0]]))[0] != OCCUPIED
     assert any("stale" in r.message for r in caplog.records)
     assert fm.publication() is not None and fm.publication() is None     # once per change
+    fm.phase("P2")                         # a person teaches, beside the object: nothing goes into the grid
+    frames = fm.describe()
+    fm.frame(RGBDFrame(later.stamp_ns + 2_000_000_000, frame.color_rgb, frame.depth_mm, frame.intrinsics))
+    assert fm.describe() == frames

@@ -1,7 +1,8 @@
 """The floor grid the service keeps: its camera's depth placed by SLAM poses, merged with the robot's own map.
 
 :class:`FloorMap` takes camera frames (``integrate_hz`` of them a second, each with a SLAM pose within the
-sync skew; the robot's footprint free where it stands) into a :class:`~labelbot.service.planning.depth_grid.DepthGrid`,
+sync skew; the robot's footprint free where it stands; none while a person teaches, who stands beside the object)
+into a :class:`~labelbot.service.planning.depth_grid.DepthGrid`,
 and the map the robot publishes (a map server's ``/map``, Nav2's costmap: ``nav_msgs/OccupancyGrid`` on the
 ``map`` key) as it comes. :meth:`FloorMap.grid` is the two merged (``[map] use_published``; a published map
 older than ``stale_after_s`` is left out and said so), :meth:`FloorMap.describe` says in words what the grid is
@@ -16,6 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from labelbot.dialogs.flow import POINT_NAMES
 from labelbot.drivers.slam import SlamTracker
 from labelbot.service.config.sections import MapConfig
 from labelbot.service.planning.depth_grid import DepthGrid, DepthGridSettings
@@ -25,6 +27,10 @@ from labelbot.wire.types import RGBDFrame
 
 log = logging.getLogger("labelbot.service")
 NS = 1_000_000_000
+# while a person teaches the robot an object they stand beside it, pointing: their body and arms would be obstacles
+# around the object (behind it too, where the camera never sees the floor again to clear them); no frame of these
+# states goes into the grid
+TEACHING_STATES = frozenset({"name", "clash", *POINT_NAMES, "validate", "rejected", "ready"})
 
 
 class FloorMap:
@@ -44,11 +50,20 @@ class FloorMap:
         self._published_at_ns = 0
         self._said: str | None = None                 # the last map state logged (said once per change)
         self._sent_version = (-1, -1)
+        self._teaching = False
 
     # --- inputs (worker thread) ---------------------------------------------------------------------
+    def phase(self, state: str) -> None:
+        """The dialog's state: no frame goes into the grid while a person teaches (TEACHING_STATES)."""
+        self._teaching = state in TEACHING_STATES
+        if self._teaching:
+            self._pending = None
+
     def frame(self, frame: RGBDFrame) -> None:
         """A camera frame: into the grid when one is due and its SLAM pose is known (the pose of a frame comes
         after it, by SLAM's latency: the frame waits for it until the next frame arrives, then once more)."""
+        if self._teaching:
+            return
         pending, self._pending = self._pending, None
         if pending is not None and not self._integrate(pending) and frame.stamp_ns - pending.stamp_ns < NS:
             self._pending = pending

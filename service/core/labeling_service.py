@@ -328,6 +328,7 @@ class LabelingService:
     # --- outputs ---------------------------------------------------------------------------------
     def _publish_state(self) -> None:
         self.inputs.phase(str(self.dialog.state))
+        self.floor.phase(str(self.dialog.state))
         self._publish("dialog_state", self.status())
 
     def status(self) -> dict:
