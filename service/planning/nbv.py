@@ -155,13 +155,17 @@ def _needed_weights(samples: FaceSamples, seen: np.ndarray, goals: dict[tuple[in
     return w, open_faces
 
 
+PLAN_MARGIN = 0.05    # the plan aims this much above the target: a view's depth may show a little less than planned
+
+
 def _goals(samples: FaceSamples, best_seen: np.ndarray, target: float) -> dict[tuple[int, int], float]:
-    """Per side face: ``target``, or a little less than the most the candidates can see of it (a face no safe
-    stop sees well enough is done once the plan has what can be had)."""
+    """Per side face: the share the plan aims at: ``target`` and :data:`PLAN_MARGIN` more where the candidates can
+    see that much, else a little less than the most they can (a face no safe stop sees well enough is done once
+    the plan has what can be had)."""
     out = {}
     for b, f, mine in samples.face_masks():
         best = samples.area_m2[mine & best_seen].sum() / samples.area_m2[mine].sum()
-        out[(b, f)] = min(target, best - 0.02) if best < target else target
+        out[(b, f)] = max(target, min(target + PLAN_MARGIN, best - 0.02)) if best >= target else best - 0.02
     return out
 
 
