@@ -229,3 +229,17 @@ def test_several_objects_at_once_and_the_places_to_avoid():
     again = plan_coverage([a, b], [a, b], g, (3.0, 0.5, math.pi / 2), cam, CoverageSettings(views_max=16),
                           avoid_xy=avoid, avoid_m=0.3)
     assert all(math.dist((s.x_m, s.y_m), avoid[0]) > 0.3 for s in again.stops)
+
+
+def test_the_cameras_view_of_a_wall_a_few_centimetres_off_is_the_maps_wall():
+    """SLAM error smears the wall the camera sees into the room; the published map's wall stands for it there,
+    and an obstacle of the camera's away from the map's obstacles stays."""
+    g = FloorGrid.empty((0.0, 0.0), (2.0, 2.0), RES)
+    g.state[:] = FREE
+    g.state[:, 2:4] = OCCUPIED           # the camera's wall, 10-20 cm into the room
+    g.state[20, 20] = OCCUPIED           # something the map does not know
+    cells = np.zeros((40, 40), np.int8)
+    cells[:, 0:2] = 100                  # the map's wall: the first 10 cm
+    m = merge_published(g, OccupancyGrid(0, RES, (0.0, 0.0, 0.0), cells))
+    assert (m.state[:, 0:2] == OCCUPIED).all() and (m.state[:, 3] == FREE).all()
+    assert m.state[20, 20] == OCCUPIED

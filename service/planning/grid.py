@@ -94,20 +94,28 @@ class FloorGrid:
                              frame_id)
 
 
-def merge_published(grid: FloorGrid, published: OccupancyGrid, free_max: int = 25, occupied_min: int = 65) -> FloorGrid:
+def merge_published(grid: FloorGrid, published: OccupancyGrid, free_max: int = 25, occupied_min: int = 65,
+                    snap_m: float = 0.1) -> FloorGrid:
     """``grid`` with a published map merged in, sampled at each cell's centre: a published value
     ``>= occupied_min`` (a map server's occupied, a costmap's inscribed and lethal) makes the cell occupied
     (of unknown height where the camera did not measure one); ``0 .. free_max`` makes an unknown cell free; -1
-    (unknown) and values between leave it as it is. An obstacle of the camera's stays an obstacle."""
+    (unknown) and values between leave it as it is. An obstacle of the camera's stays an obstacle, except where
+    the map says free within ``snap_m`` of one of its own obstacles: that is the map's wall or furniture seen by
+    the camera a few centimetres off (the SLAM error smears it into the room), and the map's cells stand for it."""
     h, w = grid.shape
     rows, cols = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
     values = published.values_at(grid.centres(rows, cols)).reshape(h, w)
     state, top = grid.state.copy(), grid.top_m.copy()
     occupied = values >= occupied_min
+    free = (values >= 0) & (values <= free_max)
+    if occupied.any() and snap_m > 0:
+        near = ndimage.distance_transform_edt(~occupied) * grid.resolution_m <= snap_m + 1e-9
+        smeared = near & free & (state == OCCUPIED)
+        state[smeared], top[smeared] = FREE, 0.0
     newly = occupied & (state != OCCUPIED)
     state[newly] = OCCUPIED
     top[newly] = np.inf
-    state[(values >= 0) & (values <= free_max) & (state == UNKNOWN)] = FREE
+    state[free & (state == UNKNOWN)] = FREE
     return replace(grid, state=state, top_m=top)
 
 
