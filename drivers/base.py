@@ -48,7 +48,8 @@ class HaltDetector:
                 self._slow_since_ns = None
             elif self._slow_since_ns is None:
                 self._slow_since_ns = sample.stamp_ns
-            halted = slow and sample.stamp_ns - self._slow_since_ns >= self.settle_ns
+            since = self._slow_since_ns         # None exactly when the base is not slow
+            halted = since is not None and sample.stamp_ns - since >= self.settle_ns
             return BaseState(stamp_ns=sample.stamp_ns, linear_mps=lin, angular_radps=ang, halted=halted,
-                             halted_since_ns=self._slow_since_ns if halted else None,
+                             halted_since_ns=since if halted else None,
                              goal_id=getattr(sample, "goal_id", None))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, TypedDict
 
 import numpy as np
 
@@ -22,9 +22,29 @@ from labelbot.drivers.interfaces import DriverError, HandTracker, Sink
 from labelbot.drivers.models import hand_model_path
 from labelbot.wire.types import Hand, HandsObservation, RGBDFrame
 
+if TYPE_CHECKING:   # mediapipe loads its native runtime at import: only the tracker's first use pays for it
+    from mediapipe.tasks.python.vision import HandLandmarker, HandLandmarkerResult
+
 log = logging.getLogger(__name__)
 
 RunningMode = Literal["image", "video"]
+
+
+class Confidences(TypedDict, total=False):
+    """MediaPipe's thresholds, as keyword options of the trackers (and of the config's hands options)."""
+
+    min_detection_confidence: float
+    min_presence_confidence: float
+    min_tracking_confidence: float
+
+
+class TrackerOptions(Confidences, total=False):
+    """The keyword options :func:`~labelbot.drivers.hands_split.hand_tracker` takes besides its own."""
+
+    mode: RunningMode
+    num_hands: int
+
+
 N_LANDMARKS = 21
 INDEX_FINGERTIP = 8
 WRIST = 0
@@ -89,13 +109,13 @@ class MediaPipeHandTracker(HandTracker):
         self.min_presence_confidence = min_presence_confidence
         self.min_tracking_confidence = min_tracking_confidence
         self.mirrored_input = mirrored_input
-        self._landmarker = None
+        self._landmarker: HandLandmarker | None = None
         self._last_video_ms: int | None = None
 
-    def open(self) -> None:
-        """Loads the model (done automatically by the first detect)."""
+    def open(self) -> HandLandmarker:
+        """Loads the model (done automatically by the first detect); returns it."""
         if self._landmarker is not None:
-            return
+            return self._landmarker
         from mediapipe.tasks.python import BaseOptions, vision
 
         running_mode = vision.RunningMode.VIDEO if self.mode == "video" else vision.RunningMode.IMAGE
@@ -111,6 +131,7 @@ class MediaPipeHandTracker(HandTracker):
             self._landmarker = vision.HandLandmarker.create_from_options(options)
         except (ValueError, RuntimeError) as exc:
             raise DriverError(f"cannot load the hand model {self.model_path}: {exc}") from exc
+        return self._landmarker
 
     def detect(self, color_rgb: np.ndarray, stamp_ns: int, frame_seq: int = 0) -> HandsObservation:
         """Hands in one RGB image; the observation carries the given ``stamp_ns`` and ``frame_seq``.
@@ -120,12 +141,12 @@ class MediaPipeHandTracker(HandTracker):
         import mediapipe as mp
 
         image = check_color_image(color_rgb)
-        self.open()
+        landmarker = self.open()
         mp_image = mp.Image(image_format=mp.ImageFormat.SRGB, data=image)
         if self.mode == "video":
-            result = self._landmarker.detect_for_video(mp_image, self._video_timestamp_ms(stamp_ns))
+            result = landmarker.detect_for_video(mp_image, self._video_timestamp_ms(stamp_ns))
         else:
-            result = self._landmarker.detect(mp_image)
+            result = landmarker.detect(mp_image)
         height_px, width_px = image.shape[:2]
         hands = [self._to_hand(result, i, width_px, height_px) for i in range(len(result.hand_landmarks))]
         hands.sort(key=lambda h: float(h.landmarks_px[WRIST, 0]))
@@ -146,7 +167,7 @@ class MediaPipeHandTracker(HandTracker):
         self._last_video_ms = stamp_ms
         return stamp_ms
 
-    def _to_hand(self, result, i: int, width_px: int, height_px: int) -> Hand:
+    def _to_hand(self, result: HandLandmarkerResult, i: int, width_px: int, height_px: int) -> Hand:
         category = result.handedness[i][0]
         side = category.category_name.strip().lower()
         if side not in _SWAP:
@@ -231,7 +252,7 @@ class HandsWorker:
         self.start()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
     def _count_drop(self) -> None:
@@ -239,14 +260,18 @@ class HandsWorker:
         if self._drop_counter is not None:
             self._drop_counter()
 
+    def _next_frame(self) -> RGBDFrame | None:
+        """The next frame to track (waits for it), or None once stopped."""
+        with self._cond:
+            while self._pending is None and not self._stopping:
+                self._cond.wait()
+            if self._stopping:
+                return None
+            frame, self._pending = self._pending, None
+            return frame
+
     def _run(self) -> None:
-        while True:
-            with self._cond:
-                while self._pending is None and not self._stopping:
-                    self._cond.wait()
-                if self._stopping:
-                    return
-                frame, self._pending = self._pending, None
+        while (frame := self._next_frame()) is not None:
             try:
                 color = frame.color_rgb      # a camera's compressed frame is decoded here, once
             except ValueError as exc:

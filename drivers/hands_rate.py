@@ -114,14 +114,13 @@ class HandsRate:
             period = self._period_locked(stamp_ns)
             last_due, last = self._last_due_ns, self._last_taken_ns
             # a stamp that went backwards (a replay restarting) is due at once
-            restart = last_due is None or last is None or stamp_ns < last
-            due = (period == 0 or restart
-                   or stamp_ns >= last_due + period - min(int(SLACK * period), SLACK_MAX_NS))
-            if not due:
+            if period == 0 or last_due is None or last is None or stamp_ns < last:
+                self._last_due_ns = stamp_ns        # (re)start the schedule at this frame
+            elif stamp_ns < last_due + period - min(int(SLACK * period), SLACK_MAX_NS):
                 self.skipped += 1
                 return False
-            if period == 0 or restart or stamp_ns - (last_due + period) >= period:
-                self._last_due_ns = stamp_ns        # (re)start the schedule at this frame
+            elif stamp_ns - (last_due + period) >= period:
+                self._last_due_ns = stamp_ns        # restart the schedule after a gap
             else:
                 self._last_due_ns = last_due + period
             self._last_taken_ns = stamp_ns

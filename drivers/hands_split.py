@@ -14,10 +14,11 @@ Same interface and output as :class:`~labelbot.drivers.hands.MediaPipeHandTracke
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+from typing import Unpack
 
 import numpy as np
 
-from labelbot.drivers.hands import WRIST, MediaPipeHandTracker, RunningMode, check_color_image
+from labelbot.drivers.hands import WRIST, Confidences, MediaPipeHandTracker, RunningMode, TrackerOptions, check_color_image
 from labelbot.drivers.interfaces import HandTracker
 from labelbot.wire.types import Hand, HandsObservation
 
@@ -50,7 +51,8 @@ class SplitHandTracker(HandTracker):
     """
 
     def __init__(self, model_path: str | None = None, *, overlap: float = 0.12, min_part: float = 0.25,
-                 reacquire_every: int = 15, mode: RunningMode = "video", **options) -> None:
+                 reacquire_every: int = 15, mode: RunningMode = "video", num_hands: int = 2,
+                 mirrored_input: bool = False, **options: Unpack[Confidences]) -> None:
         if mode != "video":
             raise ValueError("SplitHandTracker tracks a stream: mode must be 'video'")
         if not 0.0 < overlap < 0.5:
@@ -59,11 +61,11 @@ class SplitHandTracker(HandTracker):
             raise ValueError(f"min_part must be in (0, 0.5), got {min_part}")
         if reacquire_every < 1:
             raise ValueError(f"reacquire_every must be >= 1, got {reacquire_every}")
-        options.pop("num_hands", None)
+        del num_hands                       # always two: one per part, two in the whole image
         self.overlap, self.min_part, self.reacquire_every = overlap, min_part, reacquire_every
-        self._parts = (MediaPipeHandTracker(model_path, num_hands=1, **options),
-                       MediaPipeHandTracker(model_path, num_hands=1, **options))
-        self._whole = MediaPipeHandTracker(model_path, num_hands=2, **options)
+        self._parts = (MediaPipeHandTracker(model_path, num_hands=1, mirrored_input=mirrored_input, **options),
+                       MediaPipeHandTracker(model_path, num_hands=1, mirrored_input=mirrored_input, **options))
+        self._whole = MediaPipeHandTracker(model_path, num_hands=2, mirrored_input=mirrored_input, **options)
         self.model_path = self._whole.model_path
         self._pool: ThreadPoolExecutor | None = None
         self._cut: float | None = None      # fraction of the width; None = look at the whole image
@@ -108,8 +110,10 @@ class SplitHandTracker(HandTracker):
         left_end, right_start = min(width, cut + reach), max(0, cut - reach)
         left_img = np.ascontiguousarray(image[:, :left_end])
         right_img = np.ascontiguousarray(image[:, right_start:])
-        futures = (self._pool.submit(self._parts[0].detect, left_img, stamp_ns, frame_seq),
-                   self._pool.submit(self._parts[1].detect, right_img, stamp_ns, frame_seq))
+        pool = self._pool
+        assert pool is not None, "detect() opens the tracker"
+        futures = (pool.submit(self._parts[0].detect, left_img, stamp_ns, frame_seq),
+                   pool.submit(self._parts[1].detect, right_img, stamp_ns, frame_seq))
         left, right = (f.result() for f in futures)
         hands = [_shifted(h, 0.0, left_end / width) for h in left.hands]
         for h in right.hands:
@@ -151,7 +155,7 @@ class SplitHandTracker(HandTracker):
 
 
 def hand_tracker(model_path: str | None = None, *, split: bool = True, mirrored_input: bool = False,
-                 **options) -> HandTracker:
+                 **options: Unpack[TrackerOptions]) -> HandTracker:
     """The stream tracker the service uses: split (the default) or MediaPipe's own two-hand tracker."""
     if split and options.get("num_hands", 2) == 2 and options.get("mode", "video") == "video":
         return SplitHandTracker(model_path, mirrored_input=mirrored_input, **options)

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Callable
-from typing import Generic, TypeVar
+from typing import Generic, Self, TypeVar
+
+import numpy as np
 
 from labelbot.wire.types import BaseGoal, BaseState, CameraIntrinsics, HandsObservation, RGBDFrame, SlamPose, Utterance
 
@@ -38,10 +40,10 @@ class Driver(abc.ABC, Generic[M]):
     @abc.abstractmethod
     def stop(self) -> None: ...
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
 
@@ -63,15 +65,15 @@ class HandTracker(abc.ABC):
     remote: bool = False           # a tracker always runs in this process
 
     @abc.abstractmethod
-    def detect(self, color_rgb, stamp_ns: int, frame_seq: int = 0) -> HandsObservation: ...
+    def detect(self, color_rgb: np.ndarray, stamp_ns: int, frame_seq: int = 0) -> HandsObservation: ...
 
     def close(self) -> None:  # noqa: B027 - optional: trackers without resources need not close
         pass
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 

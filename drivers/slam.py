@@ -100,7 +100,7 @@ class SlamTracker:
         tracking = [p for p in near if p.tracking]
         if not tracking:
             return None, "SLAM was not tracking around that stamp"
-        if len(tracking) == 2:
+        if len(tracking) == 2 and before is not None and after is not None:
             t = (stamp_ns - before.stamp_ns) / (after.stamp_ns - before.stamp_ns)
             T = interpolate_pose(before.T_world_camerabase, after.T_world_camerabase, t)
             return SlamPose(stamp_ns=stamp_ns, T_world_camerabase=T, tracking=True,

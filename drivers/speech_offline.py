@@ -18,19 +18,25 @@ import pathlib
 import threading
 import time
 import wave
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any
 
 from labelbot.drivers.interfaces import DriverError, Sink, Speech
 from labelbot.drivers.vocabulary import KEYWORDS, Vocabulary
 from labelbot.wire.types import Utterance
 
+if TYPE_CHECKING:   # imported where they are used: the model loads, PortAudio must be present
+    from pocketsphinx import Decoder, Endpointer, Hypothesis
+    from sounddevice import RawInputStream
+
 log = logging.getLogger(__name__)
 
 SAMPLE_RATE_HZ = 16000
 SAMPLE_BYTES = 2
+_BYTES_PER_S = SAMPLE_BYTES * SAMPLE_RATE_HZ
 # Word insertion probability far below pocketsphinx's 0.65: fewer spurious number words (measured on
 # synthetic speech: word accuracy 0.90 -> 0.95).
-DEFAULT_DECODER_OPTIONS: dict = {"wip": 0.01}
+DEFAULT_DECODER_OPTIONS: dict[str, Any] = {"wip": 0.01}
 _MARGIN_S = 0.2  # audio kept before the first and after the last speech segment of an utterance
 
 
@@ -107,7 +113,7 @@ class MicrophoneSource(AudioSource):
 
     def __init__(self, device: int | str | None = None) -> None:
         self.device = device
-        self._stream = None
+        self._stream: RawInputStream | None = None
         self._closed = threading.Event()
 
     def open(self) -> None:
@@ -117,19 +123,20 @@ class MicrophoneSource(AudioSource):
             raise DriverError(f"microphone input needs the 'sounddevice' package and PortAudio "
                               f"(apt install libportaudio2): {e}") from None
         try:
-            self._stream = sounddevice.RawInputStream(samplerate=SAMPLE_RATE_HZ, channels=1, dtype="int16",
-                                                      device=self.device)
-            self._stream.start()
+            self._stream = stream = sounddevice.RawInputStream(samplerate=SAMPLE_RATE_HZ, channels=1,
+                                                               dtype="int16", device=self.device)
+            stream.start()
         except Exception as e:  # PortAudioError and ValueError for a bad device  # noqa: BLE001 - any error of the SDK/peer is reported here, never raised into its thread
             raise DriverError(f"cannot open microphone {self.device!r} at {SAMPLE_RATE_HZ} Hz mono: {e}") from None
         self._closed.clear()
 
     def blocks(self, block_bytes: int) -> Iterator[bytes]:
-        if self._stream is None:
+        stream = self._stream
+        if stream is None:
             raise DriverError("MicrophoneSource.blocks() called before open()")
         n_samples = block_bytes // SAMPLE_BYTES
         while not self._closed.is_set():
-            data, _overflowed = self._stream.read(n_samples)
+            data, _overflowed = stream.read(n_samples)
             yield bytes(data)
 
     def close(self) -> None:
@@ -174,7 +181,7 @@ class PocketSphinxSpeech(Speech):
     def __init__(self, source: AudioSource, vocabulary: Vocabulary | None = None, vad_mode: int = 0,
                  vad_window_s: float = 0.3, vad_ratio: float = 0.9, min_speech_s: float = 0.3,
                  max_pause_s: float = 1.0, max_utterance_s: float = 20.0,
-                 decoder_options: dict | None = None,
+                 decoder_options: dict[str, Any] | None = None,
                  hmm_dir: str | None = None, dict_path: str | None = None) -> None:
         if not 0 <= vad_mode <= 3:
             raise ValueError(f"vad_mode must be 0..3, got {vad_mode}")
@@ -198,7 +205,7 @@ class PocketSphinxSpeech(Speech):
         self.error: BaseException | None = None  # set if the capture thread died
 
     # -- setup ---------------------------------------------------------------------------------
-    def _make_decoder(self):
+    def _make_decoder(self) -> Decoder:
         import pocketsphinx
 
         hmm = self.hmm_dir or pocketsphinx.get_model_path("en-us/en-us")
@@ -261,75 +268,35 @@ class PocketSphinxSpeech(Speech):
         return not t.is_alive()
 
     # -- worker ----------------------------------------------------------------------------------
-    def _run(self, sink: Sink[Utterance], decoder, endpointer) -> None:
+    def _run(self, sink: Sink[Utterance], decoder: Decoder, endpointer: Endpointer) -> None:
         """Groups VAD segments into one utterance until ``max_pause_s`` of silence passes or
         ``max_utterance_s`` is reached (a grammar decode of partial audio always "completes" the label,
         so the closing ``end`` cannot tell that the speaker is done). The decoder sees the raw audio
         from the first segment's start to the last one's end (pauses included). Each closed segment that
         does not complete the label gives a partial (``is_final=False``) result."""
         t0_ns = time.time_ns()
-        bytes_per_s = SAMPLE_BYTES * SAMPLE_RATE_HZ
-        history = bytearray()       # raw audio, history[0] is at audio time history_t0_s
-        history_t0_s = 0.0
-        audio_s = 0.0               # audio time read so far
-        utt_start_s: float | None = None   # start of the open utterance
-        utt_end_s = 0.0             # end of its last closed segment
-        keep_s = 2.0 * self.vad_window_s + _MARGIN_S
 
-        def clip(a_s: float, b_s: float) -> bytes:
-            a = max(0, int((a_s - history_t0_s) * SAMPLE_RATE_HZ)) * SAMPLE_BYTES
-            b = max(0, int((b_s - history_t0_s) * SAMPLE_RATE_HZ)) * SAMPLE_BYTES
-            return bytes(history[a:b])
-
-        def deliver(final: bool) -> None:
-            nonlocal utt_start_s
-            assert utt_start_s is not None
-            pcm = clip(utt_start_s - _MARGIN_S, min(audio_s, utt_end_s + _MARGIN_S))
+        def emit(pcm: bytes, end_s: float, final: bool) -> None:
             text = self._decode(decoder, pcm)
             if text is not None:
-                sink(Utterance(stamp_ns=t0_ns + int(round(utt_end_s * 1e9)), text=text, is_final=final,
+                sink(Utterance(stamp_ns=t0_ns + int(round(end_s * 1e9)), text=text, is_final=final,
                                source="pocketsphinx", confidence=self._last_confidence))
-            if final:
-                utt_start_s = None
 
+        grouper = _SegmentGrouper(endpointer, emit, keep_s=2.0 * self.vad_window_s + _MARGIN_S,
+                                  max_pause_s=self.max_pause_s, max_utterance_s=self.max_utterance_s)
         try:
             for block in self.source.blocks(endpointer.frame_bytes):
                 if self._stopping.is_set():
                     return
-                history += block
-                audio_s += len(block) / bytes_per_s
-                was_in_speech = endpointer.in_speech
-                if len(block) < endpointer.frame_bytes:
-                    if was_in_speech and endpointer.end_stream(block) is not None:
-                        if utt_start_s is None:
-                            utt_start_s = endpointer.speech_start
-                        utt_end_s = audio_s
+                if not grouper.feed(block):
                     break
-                if endpointer.process(block) is None:
-                    if utt_start_s is not None and audio_s - utt_end_s >= self.max_pause_s:
-                        deliver(final=True)
-                elif not was_in_speech and endpointer.in_speech:
-                    if utt_start_s is None:
-                        utt_start_s = endpointer.speech_start
-                elif was_in_speech and not endpointer.in_speech:
-                    utt_end_s = endpointer.speech_end
-                    log.debug("speech segment ends at %.2f s", utt_end_s)
-                    deliver(final=utt_end_s - (utt_start_s or 0.0) >= self.max_utterance_s)
-                # forget audio no open utterance can need
-                horizon_s = (utt_start_s - _MARGIN_S) if utt_start_s is not None else audio_s - keep_s
-                drop = int(max(0.0, horizon_s - history_t0_s) * SAMPLE_RATE_HZ) * SAMPLE_BYTES
-                if drop:
-                    del history[:drop]
-                    history_t0_s += drop / bytes_per_s
-            if utt_start_s is not None and not self._stopping.is_set():
-                if endpointer.in_speech:
-                    utt_end_s = audio_s
-                deliver(final=True)
+            if not self._stopping.is_set():
+                grouper.finish()
         except Exception as e:  # keep the reason for the owner; the thread must not die silently
             self.error = e
             log.exception("pocketsphinx speech thread failed")
 
-    def _decode(self, decoder, pcm: bytes) -> str | None:
+    def _decode(self, decoder: Decoder, pcm: bytes) -> str | None:
         duration_s = len(pcm) / (SAMPLE_BYTES * SAMPLE_RATE_HZ)
         if duration_s < self.min_speech_s:
             log.debug("dropped %.2f s blip", duration_s)
@@ -345,7 +312,79 @@ class PocketSphinxSpeech(Speech):
         return " ".join(hyp.hypstr.split())
 
 
-def _posterior(decoder, hyp) -> float | None:
+class _SegmentGrouper:
+    """The endpointer's speech segments -> utterances, block by block: the audio an open utterance may
+    still need (``history``, whose first byte is at audio time ``history_t0_s``), the open utterance's
+    span, and when to decode it (``emit(pcm, end_s, final)``)."""
+
+    def __init__(self, endpointer: Endpointer, emit: Callable[[bytes, float, bool], None], *, keep_s: float,
+                 max_pause_s: float, max_utterance_s: float) -> None:
+        self.endpointer = endpointer
+        self.emit = emit
+        self.keep_s = keep_s
+        self.max_pause_s = max_pause_s
+        self.max_utterance_s = max_utterance_s
+        self.history = bytearray()
+        self.history_t0_s = 0.0
+        self.audio_s = 0.0                      # audio time read so far
+        self.utt_start_s: float | None = None   # start of the open utterance
+        self.utt_end_s = 0.0                    # end of its last closed segment
+
+    def feed(self, block: bytes) -> bool:
+        """One block of audio; False when it was the stream's last (a short block)."""
+        ep = self.endpointer
+        self.history += block
+        self.audio_s += len(block) / _BYTES_PER_S
+        was_in_speech = ep.in_speech
+        if len(block) < ep.frame_bytes:
+            if was_in_speech and ep.end_stream(block) is not None:
+                if self.utt_start_s is None:
+                    self.utt_start_s = ep.speech_start
+                self.utt_end_s = self.audio_s
+            return False
+        if ep.process(block) is None:
+            if self.utt_start_s is not None and self.audio_s - self.utt_end_s >= self.max_pause_s:
+                self._deliver(final=True)
+        elif not was_in_speech and ep.in_speech:
+            if self.utt_start_s is None:
+                self.utt_start_s = ep.speech_start
+        elif was_in_speech and not ep.in_speech:
+            self.utt_end_s = ep.speech_end
+            log.debug("speech segment ends at %.2f s", self.utt_end_s)
+            self._deliver(final=self.utt_end_s - (self.utt_start_s or 0.0) >= self.max_utterance_s)
+        self._forget()
+        return True
+
+    def finish(self) -> None:
+        """The stream ended: an open utterance is decoded as final."""
+        if self.utt_start_s is not None:
+            if self.endpointer.in_speech:
+                self.utt_end_s = self.audio_s
+            self._deliver(final=True)
+
+    def _clip(self, a_s: float, b_s: float) -> bytes:
+        a = max(0, int((a_s - self.history_t0_s) * SAMPLE_RATE_HZ)) * SAMPLE_BYTES
+        b = max(0, int((b_s - self.history_t0_s) * SAMPLE_RATE_HZ)) * SAMPLE_BYTES
+        return bytes(self.history[a:b])
+
+    def _deliver(self, final: bool) -> None:
+        assert self.utt_start_s is not None
+        pcm = self._clip(self.utt_start_s - _MARGIN_S, min(self.audio_s, self.utt_end_s + _MARGIN_S))
+        self.emit(pcm, self.utt_end_s, final)
+        if final:
+            self.utt_start_s = None
+
+    def _forget(self) -> None:
+        """Drops the audio no open utterance can need."""
+        start_s = self.utt_start_s
+        horizon_s = (start_s - _MARGIN_S) if start_s is not None else self.audio_s - self.keep_s
+        drop = int(max(0.0, horizon_s - self.history_t0_s) * SAMPLE_RATE_HZ) * SAMPLE_BYTES
+        if drop:
+            del self.history[:drop]
+            self.history_t0_s += drop / _BYTES_PER_S
+
+
+def _posterior(decoder: Decoder, hyp: Hypothesis) -> float | None:
     """Hypothesis posterior in 0..1 when pocketsphinx computed one, else None."""
     try:
         p = float(decoder.logmath.exp(hyp.prob))

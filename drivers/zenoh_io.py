@@ -16,7 +16,7 @@ import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Generic, TypeVar, cast
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from labelbot.drivers.base import HaltDetector
 from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.interfaces import Base, Camera, Driver, DriverError, HandTracker, Sink, Slam, Speech
 from labelbot.wire import messages as msg
-from labelbot.wire.bus import Bus, Received
+from labelbot.wire.bus import Bus, Declared, Received
 from labelbot.wire.types import (
     BaseGoal,
     BaseState,
@@ -39,14 +39,15 @@ from labelbot.wire.types import (
 
 log = logging.getLogger(__name__)
 
+M = TypeVar("M")
 
-def driver_kind(driver: Any) -> str:
+
+def driver_kind(driver: object) -> str:
     """camera | hands | speech | slam | base for a driver instance."""
     for cls, kind in ((Camera, "camera"), (Speech, "speech"), (Slam, "slam"), (Base, "base")):
         if isinstance(driver, cls):
             return kind
-    kind = getattr(driver, "kind", None)
-    if kind == "hands" and isinstance(driver, Driver):
+    if getattr(driver, "kind", None) == "hands" and isinstance(driver, Driver):
         return "hands"
     raise TypeError(f"{type(driver).__name__} is not a camera, hands, speech, slam or base driver")
 
@@ -54,10 +55,11 @@ def driver_kind(driver: Any) -> str:
 class Publication:
     """A running driver whose messages go to the bus; ``stop()`` stops the driver and the token."""
 
-    def __init__(self, kind: str, stop_fn: Callable[[], None], handles: list[Any]) -> None:
+    def __init__(self, kind: str, stop_fn: Callable[[], None], handles: list[Declared]) -> None:
         self.kind = kind
         self.published = 0
         self.errors = 0
+        self.dropped = 0        # frames a hands publication dropped (latest frame wins)
         self._stop_fn = stop_fn
         self._handles = handles
         self._stopped = False
@@ -78,53 +80,66 @@ class Publication:
     def __enter__(self) -> "Publication":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
-
-def publish_driver(bus: Bus, driver: Driver, alive_kind: str | None = None) -> Publication:
-    """Starts ``driver`` with a sink that publishes each message; returns the running publication."""
-    kind = driver_kind(driver)
-    handles: list[Any] = []
-    pub = Publication(kind, driver.stop, handles)
-
-    def guarded(send: Callable[[Any], None]) -> Callable[[Any], None]:
-        def sink(message: Any) -> None:
+    def guarded(self, send: Callable[[M], None]) -> Sink[M]:
+        """A driver's sink: ``send`` counted as published, a message that cannot be encoded logged."""
+        def sink(message: M) -> None:
             try:
                 send(message)
-                pub.published += 1
+                self.published += 1
             except msg.MessageError as exc:
-                pub.errors += 1
-                log.warning("%s message not published: %s", kind, exc)
+                self.errors += 1
+                log.warning("%s message not published: %s", self.kind, exc)
         return sink
 
-    if kind == "camera":
-        def send(frame: RGBDFrame) -> None:
-            for role, payload in msg.camera_parts_to_cdr(frame):   # a camera's JPEG goes as it came
-                bus.publish(role, payload)
-    elif kind == "hands":
-        def send(obs: HandsObservation) -> None:
-            bus.publish("hands", msg.hands_to_json(obs), msg.JSON)
-    elif kind == "speech":
-        def send(u: Utterance) -> None:
-            bus.publish("speech", msg.utterance_to_json(u), msg.JSON)
-    elif kind == "slam":
-        def send(pose: SlamPose) -> None:
-            bus.publish("slam_pose", msg.slam_pose_to_cdr(pose))
-    else:
-        def send(state: BaseState) -> None:
-            payload, att = msg.odometry_to_cdr(OdometrySample(state.stamp_ns, state.linear_mps,
-                                                              state.angular_radps, goal_id=state.goal_id))
-            bus.publish("base_odom", payload, attachment=att)
 
-        def on_goal(rec: Received) -> None:
-            if rec.deleted:
-                driver.cancel()
-            else:
-                driver.send_goal(msg.base_goal_from_cdr(rec.payload, rec.attachment))
-        handles.append(bus.subscribe("base_goal", on_goal))
+def _send_camera(bus: Bus, frame: RGBDFrame) -> None:
+    for role, payload in msg.camera_parts_to_cdr(frame):   # a camera's JPEG goes as it came
+        bus.publish(role, payload)
+
+
+def _send_base(bus: Bus, state: BaseState) -> None:
+    payload, att = msg.odometry_to_cdr(OdometrySample(state.stamp_ns, state.linear_mps,
+                                                      state.angular_radps, goal_id=state.goal_id))
+    bus.publish("base_odom", payload, attachment=att)
+
+
+def _goal_handler(driver: Base) -> Callable[[Received], None]:
+    """base_goal -> the base: a sample is a goal, a DELETE cancels."""
+    def on_goal(rec: Received) -> None:
+        if rec.deleted:
+            driver.cancel()
+        else:
+            driver.send_goal(msg.base_goal_from_cdr(rec.payload, rec.attachment))
+    return on_goal
+
+
+def _start_publishing(bus: Bus, driver: Driver[Any], pub: Publication) -> None:
+    """Starts ``driver`` with the sink that publishes its kind's messages."""
+    if isinstance(driver, Camera):
+        driver.start(pub.guarded(lambda frame: _send_camera(bus, frame)))
+    elif isinstance(driver, Speech):
+        driver.start(pub.guarded(lambda u: bus.publish("speech", msg.utterance_to_json(u), msg.JSON)))
+    elif isinstance(driver, Slam):
+        driver.start(pub.guarded(lambda pose: bus.publish("slam_pose", msg.slam_pose_to_cdr(pose))))
+    elif isinstance(driver, Base):
+        driver.start(pub.guarded(lambda state: _send_base(bus, state)))
+    else:   # a hands driver (driver_kind checked it): its messages are HandsObservations
+        hands = cast(Driver[HandsObservation], driver)
+        hands.start(pub.guarded(lambda obs: bus.publish("hands", msg.hands_to_json(obs), msg.JSON)))
+
+
+def publish_driver(bus: Bus, driver: Driver[Any], alive_kind: str | None = None) -> Publication:
+    """Starts ``driver`` with a sink that publishes each message; returns the running publication."""
+    kind = driver_kind(driver)
+    handles: list[Declared] = []
+    pub = Publication(kind, driver.stop, handles)
+    if isinstance(driver, Base):
+        handles.append(bus.subscribe("base_goal", _goal_handler(driver)))
     try:
-        driver.start(guarded(send))
+        _start_publishing(bus, driver, pub)
     except BaseException:
         pub.stop()
         raise
@@ -159,13 +174,11 @@ def publish_hands(bus: Bus, tracker: HandTracker, rate: HandsRate | None = None)
     """
     from labelbot.drivers.hands import HandsWorker
 
-    drops = [0]
     seq = [0]
+    pub: Publication
 
     def drop() -> None:
-        drops[0] += 1
-
-    pub: Publication
+        pub.dropped += 1
 
     def sink(obs: HandsObservation) -> None:
         bus.publish("hands", msg.hands_to_json(obs), msg.JSON)
@@ -186,42 +199,41 @@ def publish_hands(bus: Bus, tracker: HandTracker, rate: HandsRate | None = None)
         worker.stop()
         tracker.close()
 
-    handles: list[Any] = []
+    handles: list[Declared] = []
     pub = Publication("hands", stop, handles)
     worker.start()
     if rate is not None:
-        def on_state(state: dict) -> None:
+        def on_state(state: dict[str, Any]) -> None:
             rate.set_phase(state["state"])
         handles.append(bus.subscribe("dialog_state", on_state, lambda r: msg.decode_json(r.payload, "dialog_state")))
     handles.append(bus.subscribe("camera_color", on_color, lambda r: msg.color_from_cdr(r.payload)))
     handles.append(bus.subscribe("camera_color_jpeg", on_color, lambda r: msg.jpeg_from_cdr(r.payload)))
     handles.append(bus.declare_alive("hands"))
-    pub.drops = drops  # type: ignore[attr-defined]
     return pub
 
 
-class _Subscribed:
-    """Shared start/stop of the subscriber-backed drivers."""
+class _Subscribed(Generic[M]):
+    """Shared start/stop of the subscriber-backed drivers (``M``: the message they deliver)."""
 
     role = ""
     remote = True       # fed by another process over the bus
 
     def __init__(self, bus: Bus) -> None:
         self.bus = bus
-        self._subs: list[Any] = []
-        self._sink: Sink | None = None
+        self._subs: list[Declared] = []
+        self._sink: Sink[M] | None = None
         self.received = 0
 
-    def _decode(self, rec: Received) -> Any:
+    def _decode(self, rec: Received) -> M:
         raise NotImplementedError
 
-    def _deliver(self, value: Any) -> None:
+    def _deliver(self, value: M) -> None:
         sink = self._sink
         if sink is not None:
             self.received += 1
             sink(value)
 
-    def start(self, sink: Sink) -> None:
+    def start(self, sink: Sink[M]) -> None:
         if self._sink is not None:
             raise DriverError(f"{type(self).__name__} already started")
         self._sink = sink
@@ -237,7 +249,7 @@ class _Subscribed:
         self._subs.clear()
 
 
-class ZenohSpeech(_Subscribed, Speech):
+class ZenohSpeech(_Subscribed[Utterance], Speech):
     """Utterances from the speech key (utterance JSON or plain UTF-8 text)."""
 
     role = "speech"
@@ -246,7 +258,7 @@ class ZenohSpeech(_Subscribed, Speech):
         return msg.utterance_from_json(rec.payload)
 
 
-class ZenohHands(_Subscribed, Driver[HandsObservation]):
+class ZenohHands(_Subscribed[HandsObservation], Driver[HandsObservation]):
     """Hands observations from the hands key."""
 
     kind = "hands"
@@ -256,7 +268,7 @@ class ZenohHands(_Subscribed, Driver[HandsObservation]):
         return msg.hands_from_json(rec.payload)
 
 
-class ZenohSlam(_Subscribed, Slam):
+class ZenohSlam(_Subscribed[SlamPose], Slam):
     """SLAM poses from the slam_pose key (PoseStamped, or PoseWithCovarianceStamped via ``msgtype``)."""
 
     role = "slam_pose"
@@ -269,7 +281,7 @@ class ZenohSlam(_Subscribed, Slam):
         return msg.slam_pose_from_cdr(rec.payload, self.msgtype)
 
 
-class ZenohBase(_Subscribed, Base):
+class ZenohBase(_Subscribed[BaseState], Base):
     """Base states from the base_odom key (halt rule applied here); goals go out on base_goal."""
 
     role = "base_odom"
@@ -306,7 +318,7 @@ class ZenohCamera(Camera):
         self._intrinsics: CameraIntrinsics | None = None
         self._cond = threading.Condition()
         self._pending: RGBDFrame | None = None
-        self._subs: list[Any] = []
+        self._subs: list[Declared] = []
         self._thread: threading.Thread | None = None
         self._running = False
         self._seq = 0
@@ -371,9 +383,9 @@ class ZenohCamera(Camera):
         while True:
             with self._cond:
                 self._cond.wait_for(lambda: self._pending is not None or not self._running)
-                if not self._running:
-                    return
                 frame, self._pending = self._pending, None
+                if not self._running or frame is None:
+                    return
             try:
                 sink(frame)
                 self.delivered += 1

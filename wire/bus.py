@@ -263,7 +263,7 @@ def shared_memory_on(setting: str) -> bool:
     return usable
 
 
-class _Declared(Protocol):
+class Declared(Protocol):
     """A zenoh entity the bus declared (publisher, subscriber, queryable, liveliness token)."""
 
     def undeclare(self) -> None: ...
@@ -289,7 +289,7 @@ class Bus:
         self._connect_timeout_s = connect_timeout_s
         self._session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
-        self._declared: list[_Declared] = []
+        self._declared: list[Declared] = []
         self._alive: set[str] = set()
         self._alive_changed = threading.Condition()
         self._lock = threading.Lock()
