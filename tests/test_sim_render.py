@@ -132,7 +132,7 @@ def test_cached_fast_path_equals_a_from_scratch_render(noise):
         ids = fast.render_truth_ids(T, mesh, body)
         assert np.array_equal(ids, Renderer(w.scene, seed=2, cache=False).render_truth_ids(T, mesh, body))
         assert (ids == ID_PERSON).sum() > 500
-    assert fast._person_prev is not None and fast._person_prev["stable"] is not None
+    assert fast._person._prev is not None and fast._person._prev.stable is not None
     # the person leaves the view: the static frame, still identical
     got = fast.render(T, seq=200)
     ref = Renderer(w.scene, seed=2, cache=False).render(T, seq=200)

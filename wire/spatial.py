@@ -17,15 +17,15 @@ R_CAMERABASE_OPTICAL = np.array([[0.0, 0.0, 1.0],
                                  [0.0, -1.0, 0.0]])
 
 
-def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+def make_T(R: npt.ArrayLike, t: npt.ArrayLike) -> np.ndarray:
     """4×4 transform from a 3×3 matrix ``R`` and a translation ``t`` (3,) in metres."""
-    R = np.asarray(R, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64).reshape(-1)
-    if R.shape != (3, 3) or t.shape != (3,):
-        raise ValueError(f"make_T needs R (3,3) and t (3,), got {R.shape} and {t.shape}")
+    rotation = np.asarray(R, dtype=np.float64)
+    translation = np.asarray(t, dtype=np.float64).reshape(-1)
+    if rotation.shape != (3, 3) or translation.shape != (3,):
+        raise ValueError(f"make_T needs R (3,3) and t (3,), got {rotation.shape} and {translation.shape}")
     T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = t
+    T[:3, :3] = rotation
+    T[:3, 3] = translation
     return T
 
 

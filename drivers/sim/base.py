@@ -33,7 +33,7 @@ class _Segment:
     goal_index: int
     cut_s: float = np.inf  # segment stopped early at t0 + cut_s
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         d = abs(self.amount)
         if d * self.accel < self.vmax ** 2:       # triangular profile
             self.t_acc = np.sqrt(d / self.accel)

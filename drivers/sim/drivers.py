@@ -11,18 +11,21 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from typing import Generic, Self, TypedDict, TypeVar
 
 import numpy as np
 
 from labelbot.drivers.interfaces import Base, Camera, DriverError, HandTracker, Sink, Slam, Speech
 from labelbot.drivers.sim.world import SimWorld
-from labelbot.wire.types import BaseGoal, CameraIntrinsics, HandsObservation
+from labelbot.wire.types import BaseGoal, BaseState, CameraIntrinsics, HandsObservation, RGBDFrame, SlamPose, Utterance
+
+M = TypeVar("M")
 
 
 class SimClock:
     """Sim time shared by the world and its drivers."""
 
-    def __init__(self, world: SimWorld, start_s: float = 0.0):
+    def __init__(self, world: SimWorld, start_s: float = 0.0) -> None:
         self.world = world
         self.now_s = float(start_s)
         self._lock = threading.RLock()
@@ -68,7 +71,7 @@ class SimClock:
             return
         self._stop.clear()
 
-        def loop():
+        def loop() -> None:
             last = time.monotonic()
             while not self._stop.wait(tick_s):
                 now = time.monotonic()
@@ -88,7 +91,7 @@ class SimClock:
 class _Periodic:
     """An event source firing at ``k / rate_hz`` (plus ``offset_s``)."""
 
-    def __init__(self, clock: SimClock, rate_hz: float, emit: Callable[[float], None], offset_s: float = 0.0):
+    def __init__(self, clock: SimClock, rate_hz: float, emit: Callable[[float], None], offset_s: float = 0.0) -> None:
         self.clock, self.rate_hz, self.emit, self.offset_s = clock, rate_hz, emit, offset_s
         k = np.ceil((clock.now_s - offset_s) * rate_hz - 1e-9)
         self.k = int(max(k, 0))
@@ -102,18 +105,19 @@ class _Periodic:
         self.emit(t_s)
 
 
-class _SimDriver:
-    """Start/stop plumbing shared by the sim drivers."""
+class _SimDriver(Generic[M]):
+    """Start/stop plumbing shared by the sim drivers (``M``: the message they deliver)."""
 
+    kind: str           # declared only: each driver's interface (or class) gives its kind
     rate_hz: float = 10.0
     offset_s: float = 0.0
 
-    def __init__(self, world: SimWorld, clock: SimClock):
+    def __init__(self, world: SimWorld, clock: SimClock) -> None:
         self.world, self.clock = world, clock
         self._src: _Periodic | None = None
-        self._sink: Sink | None = None
+        self._sink: Sink[M] | None = None
 
-    def start(self, sink: Sink) -> None:
+    def start(self, sink: Sink[M]) -> None:
         if self._src is not None:
             raise DriverError(f"sim {self.kind} driver already started")
         self._sink = sink
@@ -128,15 +132,20 @@ class _SimDriver:
     def _emit(self, t_s: float) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
 
+    def _deliver(self, message: M) -> None:
+        """To the sink (a driver fires only while started, so it has one)."""
+        assert self._sink is not None, "a sim driver fires only while started"
+        self._sink(message)
 
-class SimCamera(_SimDriver, Camera):
+
+class SimCamera(_SimDriver[RGBDFrame], Camera):
     """RGB-D frames rendered at the scene's ``fps``.
 
     ``moving_fps``: while the base drives, render only this many frames a second (rendering is
     the simulation's cost, and the service uses no frames while the robot moves). None = always ``fps``.
     """
 
-    def __init__(self, world: SimWorld, clock: SimClock, moving_fps: float | None = None):
+    def __init__(self, world: SimWorld, clock: SimClock, moving_fps: float | None = None) -> None:
         super().__init__(world, clock)
         self.rate_hz = world.scene.camera.fps
         self.moving_fps = moving_fps
@@ -151,67 +160,67 @@ class SimCamera(_SimDriver, Camera):
                 and t_s - self.last_emit_s < 1.0 / self.moving_fps - 1e-9):
             return
         self.last_emit_s = t_s
-        self._sink(self.world.render(t_s))
+        self._deliver(self.world.render(t_s))
 
 
-class SimHands(_SimDriver):
+class SimHands(_SimDriver[HandsObservation]):
     """HandsObservation per camera frame (same stamps and seq), as a hand tracker would report."""
 
     kind = "hands"
 
-    def __init__(self, world: SimWorld, clock: SimClock):
+    def __init__(self, world: SimWorld, clock: SimClock) -> None:
         super().__init__(world, clock)
         self.rate_hz = world.scene.camera.fps
 
     def _emit(self, t_s: float) -> None:
-        self._sink(self.world.hands(t_s))
+        self._deliver(self.world.hands(t_s))
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
 
 class SimHandTracker(HandTracker):
     """A HandTracker that ignores the pixels and reports the simulated person's hands at that stamp."""
 
-    def __init__(self, world: SimWorld):
+    def __init__(self, world: SimWorld) -> None:
         self.world = world
 
-    def detect(self, color_rgb, stamp_ns: int, frame_seq: int = 0) -> HandsObservation:
+    def detect(self, color_rgb: np.ndarray, stamp_ns: int, frame_seq: int = 0) -> HandsObservation:
         return self.world.hands(stamp_ns / 1e9)
 
 
-class SimSpeech(_SimDriver, Speech):
+class SimSpeech(_SimDriver[Utterance], Speech):
     """The person's utterances (partials and finals), polled at 20 Hz."""
 
     rate_hz = 20.0
 
     def _emit(self, t_s: float) -> None:
         for u in self.world.utterances(t_s):
-            self._sink(u)
+            self._deliver(u)
 
 
-class SimSlam(_SimDriver, Slam):
+class SimSlam(_SimDriver[SlamPose], Slam):
     """Camera-base poses at the SLAM rate, each delivered ``latency_s`` after its stamp."""
 
-    def __init__(self, world: SimWorld, clock: SimClock):
+    def __init__(self, world: SimWorld, clock: SimClock) -> None:
         super().__init__(world, clock)
         self.rate_hz = world.scene.slam.rate_hz
         self.offset_s = world.scene.slam.latency_s
 
     def _emit(self, t_s: float) -> None:
-        self._sink(self.world.slam_pose(t_s))
+        self._deliver(self.world.slam_pose(t_s))
 
 
-class SimBase(_SimDriver, Base):
+class SimBase(_SimDriver[BaseState], Base):
     """Base state at 20 Hz; goals go to the simulated base at the clock's current time."""
 
     rate_hz = 20.0
 
     def _emit(self, t_s: float) -> None:
-        self._sink(self.world.base_state(t_s))
+        self._deliver(self.world.base_state(t_s))
 
     def send_goal(self, goal: BaseGoal) -> None:
         with self.clock.lock:
@@ -222,7 +231,16 @@ class SimBase(_SimDriver, Base):
             self.world.cancel_goal(self.clock.now_s)
 
 
-def make_sim_drivers(world: SimWorld, clock: SimClock | None = None, moving_fps: float | None = None) -> dict:
+class SimDrivers(TypedDict):
+    clock: SimClock
+    camera: SimCamera
+    hands: SimHands
+    speech: SimSpeech
+    slam: SimSlam
+    base: SimBase
+
+
+def make_sim_drivers(world: SimWorld, clock: SimClock | None = None, moving_fps: float | None = None) -> SimDrivers:
     """One of each sim driver on a shared clock: keys clock, camera, hands, speech, slam, base."""
     clock = clock or SimClock(world)
     return {"clock": clock, "camera": SimCamera(world, clock, moving_fps), "hands": SimHands(world, clock),

@@ -31,15 +31,17 @@ at the fingertip pixel is the finger's, about one radius nearer than the contact
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 import open3d as o3d
 
 from labelbot.drivers.sim.geometry import inv_T, project_points, rotation_between, transform_points
 from labelbot.drivers.sim.render import PersonBody, PersonMesh
 from labelbot.drivers.sim.scene import FEATURE_NAMES, ObjectTruth, PersonSpec, feature_points_world
-from labelbot.wire.types import CameraIntrinsics, Hand, HandsObservation, Utterance
+from labelbot.wire.types import CameraIntrinsics, Hand, Handedness, HandsObservation, Utterance
 
 UP = np.array([0.0, 0.0, 1.0])
 SKIN = (0.86, 0.67, 0.55)
@@ -111,20 +113,23 @@ _BONES = [(0, 1), (1, 2), (2, 3), (3, 4), (0, 5), (5, 6), (6, 7), (7, 8), (0, 9)
           (1, 5), (0, 3)]
 
 
+Color = tuple[float, float, float]
+
+
 class _MeshBuilder:
-    def __init__(self):
+    def __init__(self) -> None:
         self.v: list[np.ndarray] = []
         self.f: list[np.ndarray] = []
         self.c: list[np.ndarray] = []
         self.n = 0
 
-    def _push(self, v, f, color):
+    def _push(self, v: np.ndarray, f: np.ndarray, color: Color) -> None:
         self.v.append(v)
         self.f.append(f + self.n)
         self.c.append(np.tile(np.asarray(color, np.float32), (len(f), 1)))
         self.n += len(v)
 
-    def cylinder(self, a, b, radius, color):
+    def cylinder(self, a: np.ndarray, b: np.ndarray, radius: float, color: Color) -> None:
         axis = np.asarray(b, float) - np.asarray(a, float)
         length = float(np.linalg.norm(axis))
         if length < 1e-6:
@@ -132,10 +137,10 @@ class _MeshBuilder:
         R = rotation_between(UP, axis / length)
         self._push((_CYL_V * [radius, radius, length]) @ R.T + a, _CYL_F, color)
 
-    def sphere(self, centre, radius, color):
+    def sphere(self, centre: np.ndarray, radius: float, color: Color) -> None:
         self._push(_SPH_V * radius + centre, _SPH_F, color)
 
-    def capsule(self, a, b, radius, color):
+    def capsule(self, a: np.ndarray, b: np.ndarray, radius: float, color: Color) -> None:
         self.cylinder(a, b, radius, color)
         self.sphere(a, radius, color)
         self.sphere(b, radius, color)
@@ -167,8 +172,8 @@ class _Motion:
 class SimPerson:
     """The person who teaches the robot; all behaviour is a function of sim time (seconds)."""
 
-    def __init__(self, spec: PersonSpec, target: ObjectTruth, camera_position_world, seed: int = 0,
-                 noise: bool = True, start_s: float = 0.0):
+    def __init__(self, spec: PersonSpec, target: ObjectTruth, camera_position_world: npt.ArrayLike, seed: int = 0,
+                 noise: bool = True, start_s: float = 0.0) -> None:
         self.spec = spec
         self.target = target
         self.noise = noise
@@ -271,6 +276,7 @@ class SimPerson:
 
     def _in_view(self, pts: np.ndarray) -> bool:
         """True when the camera of :meth:`keep_left_hand_in_view` sees all of ``pts`` (inside its margin)."""
+        assert self._view is not None, "keep_left_hand_in_view() sets the camera"
         T_world_camera, intr, margin_px = self._view
         p_cam = transform_points(inv_T(T_world_camera), pts)
         if np.any(p_cam[:, 2] < 0.1):
@@ -279,7 +285,7 @@ class SimPerson:
         return bool(np.all((uv >= margin_px) & (uv <= [intr.width - margin_px, intr.height - margin_px])))
 
     @staticmethod
-    def _view_shifts(toward: np.ndarray, wrist_height_m: float):
+    def _view_shifts(toward: np.ndarray, wrist_height_m: float) -> Iterator[np.ndarray]:
         """Hand shifts to try, in order: towards the object (up to 0.8 m), then also lowered in 5 cm
         steps (not below 0.45 m above the floor)."""
         drops = int(max(0.0, wrist_height_m - 0.45) / 0.05)
@@ -430,7 +436,7 @@ class SimPerson:
         period = hold + self.spec.retry_s
         return (t_s - self._confirm_from_s) % period < hold
 
-    def landmarks_world(self, t_s: float) -> dict[str, np.ndarray]:
+    def landmarks_world(self, t_s: float) -> dict[Handedness, np.ndarray]:
         """Both hands' 21 landmarks in the world frame at ``t_s`` (empty while out of view)."""
         if not self.present:
             return {}

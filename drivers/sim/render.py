@@ -41,6 +41,17 @@ _LIGHT_DIR = np.array([0.35, 0.25, 1.0]) / np.linalg.norm([0.35, 0.25, 1.0])  # 
 _BACKGROUND_RGB = np.array([0.15, 0.15, 0.17], dtype=np.float32)
 
 
+Color = tuple[float, float, float]
+# the ray-casting scene of the static parts, each triangle's first index per part, truth id and shaded color
+_StaticScene = tuple[o3d.t.geometry.RaycastingScene, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _tensor(a: np.ndarray) -> o3d.core.Tensor:
+    """An Open3D tensor holding a copy of ``a`` (its dtype and device inferred)."""
+    # Open3D's stubs list the constructor's dtype and device without their defaults
+    return o3d.core.Tensor(a)  # type: ignore[call-overload]
+
+
 @dataclass(frozen=True)
 class PersonMesh:
     """Triangles of the person in world coordinates with one color per triangle."""
@@ -57,8 +68,13 @@ class PersonBody:
     ``key`` identifies the posture; the renderer caches one static scene per key.
     """
 
-    key: tuple
-    parts: tuple
+    key: tuple[object, ...]
+    parts: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
+
+
+# a cached static scene: per body key (None: no person), and per camera pose (the pose's bytes, the body key)
+BodyKey = tuple[object, ...] | None
+PoseKey = tuple[bytes, BodyKey]
 
 
 @dataclass
@@ -77,7 +93,7 @@ def _face_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
-def _box_mesh(size, T_world_local) -> tuple[np.ndarray, np.ndarray]:
+def _box_mesh(size: tuple[float, float, float], T_world_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A box of ``size`` centred at the local origin, transformed to world."""
     m = o3d.geometry.TriangleMesh.create_box(*size)
     v = np.asarray(m.vertices) - np.asarray(size) / 2.0
@@ -177,7 +193,7 @@ class _CellGrid:
 class _PoseCache:
     """Everything deterministic about the static scene at one camera pose (flat pixel arrays)."""
 
-    key: tuple
+    key: PoseKey
     rays: np.ndarray       # (N, 6) float32 world rays
     hits: _Hits
     base_rgb: np.ndarray   # (N, 3) float32 shaded color + texture + 0.5 (before noise)
@@ -198,6 +214,134 @@ class _PersonHits:
     t: np.ndarray          # (K,) float32
     normals: np.ndarray    # (K, 3) float32
     colors: np.ndarray     # (K, 3) float32 shaded, 0..255
+
+
+# hits of some of the person's triangles: (flat pixel indices, t, normals, triangle indices)
+_Layer = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+@dataclass
+class _StablePart:
+    """The hits of the person's triangles that did not move, while they stay put."""
+
+    hits: _Layer
+    tri: np.ndarray     # (F,) bool: those triangles
+    vids: np.ndarray    # their vertex indices
+    V: np.ndarray       # and those vertices
+
+
+@dataclass
+class _PersonPrev:
+    """The previous frame's person mesh at one camera pose, and its unmoved part."""
+
+    pose: PoseKey
+    F: np.ndarray
+    V: np.ndarray
+    stable: _StablePart | None = None
+
+
+class _PersonCaster:
+    """The moving person (arms, hands) ray cast over the static scene of a pose, frame by frame.
+
+    Cached path (``cache=True``): only the pixels in the cells of ``cells`` its triangles can touch
+    are cast, and the triangles that did not move since the previous frame keep their hits.
+    """
+
+    def __init__(self, cells: _CellGrid, cache: bool) -> None:
+        self._cells = cells
+        self.cache = cache
+        self._prev: _PersonPrev | None = None
+
+    def hits(self, pc: _PoseCache, T_world_camera: np.ndarray, person: PersonMesh | None) -> _PersonHits | None:
+        """The moving person merged over the static scene: its pixels, hits and shaded colors.
+
+        Cached path: the triangles whose vertices did not move since the previous frame (the
+        resting hand while the other points) are cast once and their hits kept while they stay
+        put; the moving triangles are cast only in the cells they can touch.
+        """
+        if person is None or not len(person.triangles):
+            return None
+        V = np.asarray(person.vertices_m, np.float32)
+        F = np.asarray(person.triangles, np.uint32)
+        p_cam = transform_points(inv_T(T_world_camera), V)
+        if not (p_cam[:, 2] > 0.0).any():
+            return None
+        everything = np.ones(len(F), bool)
+        if not self.cache or (p_cam[:, 2] <= _NEAR_M).any():
+            self._prev = None
+            layers = [self._cast_part(pc, V, F, everything, None)]
+        else:
+            stable, moving = self._stable_part(pc, V, F, p_cam)
+            layers = [stable, self._cast_part(pc, V, F, moving, p_cam) if moving.any() else None]
+        return self._merge_layers(pc, [lay for lay in layers if lay is not None and len(lay[0])], person)
+
+    def _stable_part(self, pc: _PoseCache, V: np.ndarray, F: np.ndarray,
+                     p_cam: np.ndarray) -> tuple[_Layer | None, np.ndarray]:
+        """``(hits of the unmoved triangles or None, mask of the triangles to cast now)``; updates the cache."""
+        prev = self._prev
+        moving = np.ones(len(F), bool)
+        stable = None
+        if prev is not None and prev.pose == pc.key and np.array_equal(prev.F, F):
+            if prev.stable is not None and np.array_equal(V[prev.stable.vids], prev.stable.V):
+                prev.V = V.copy()
+                return prev.stable.hits, ~prev.stable.tri
+            still = (V == prev.V).all(axis=1)[F].all(axis=1)
+            if still.any():
+                stable = self._cast_part(pc, V, F, still, p_cam)
+                vids = np.unique(F[still])
+                self._prev = _PersonPrev(pose=pc.key, F=F.copy(), V=V.copy(),
+                                         stable=None if stable is None else _StablePart(stable, still, vids, V[vids]))
+                return stable, ~still
+        self._prev = _PersonPrev(pose=pc.key, F=F.copy(), V=V.copy())
+        return stable, moving
+
+    def _cast_part(self, pc: _PoseCache, V: np.ndarray, F: np.ndarray, part: np.ndarray,
+                   p_cam: np.ndarray | None) -> _Layer | None:
+        """Hits ``(pixels, t, normals, triangle ids)`` of triangles ``F[part]`` nearer than the static scene.
+
+        ``p_cam`` None: cast every pixel, else only those in cells the projected triangles touch.
+        """
+        sub = F[part]
+        if p_cam is None:
+            index = np.arange(len(pc.z_mm))
+        else:
+            index = self._cells.pixels((p_cam[:, :2] / p_cam[:, 2:3])[sub])
+            if not len(index):
+                return None
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(_tensor(V), _tensor(np.ascontiguousarray(sub)))
+        r = scene.cast_rays(_tensor(np.ascontiguousarray(pc.rays[index])))
+        t = r["t_hit"].numpy()
+        nearer = t < pc.hits.t[index]
+        tri = np.flatnonzero(part)[r["primitive_ids"].numpy()[nearer]]
+        return index[nearer], t[nearer], r["primitive_normals"].numpy()[nearer], tri
+
+    @staticmethod
+    def _merge_layers(pc: _PoseCache, layers: list[_Layer], person: PersonMesh) -> _PersonHits | None:
+        """The nearest of the person's hit layers per pixel, shaded (two-sided Lambert + ambient)."""
+        if not layers:
+            return None
+        if len(layers) == 1:
+            sel, t, n, tri = layers[0]
+        else:
+            t_best = pc.hits.t.copy()
+            owner = np.full(len(t_best), -1, np.int32)
+            offset = 0
+            for idx, t, _, _ in layers:      # on a tie the earlier (stable) layer wins
+                m = np.flatnonzero(t < t_best[idx])
+                t_best[idx[m]] = t[m]
+                owner[idx[m]] = offset + m
+                offset += len(idx)
+            sel = np.flatnonzero(owner >= 0)
+            rows = owner[sel]
+            t = np.concatenate([lay[1] for lay in layers])[rows]
+            n = np.concatenate([lay[2] for lay in layers])[rows]
+            tri = np.concatenate([lay[3] for lay in layers])[rows]
+        L = _LIGHT_DIR.astype(np.float32)
+        lambert = np.clip(np.abs(n[:, 0] * L[0] + n[:, 1] * L[1] + n[:, 2] * L[2]), 0.0, 1.0)
+        colors = np.asarray(person.colors_rgb, np.float32)[tri]
+        colors *= ((0.38 + 0.62 * lambert) * 255.0)[:, None]
+        return _PersonHits(sel=sel, t=t, normals=n, colors=colors)
 
 
 class Renderer:
@@ -227,19 +371,18 @@ class Renderer:
         self._inv_ray_norm = (1.0 / np.linalg.norm(d, axis=1)).astype(np.float32)  # rotation-invariant
         tan_h, tan_v = np.tan(np.radians(np.asarray(scene.camera.depth_fov_deg) / 2.0))
         self._in_depth_fov = (np.abs(d[:, 0]) <= tan_h) & (np.abs(d[:, 1]) <= tan_v)   # NFOV depth cone
-        self._cells = _CellGrid(d, self.intrinsics.fx, _CELL_PX)
+        self._person = _PersonCaster(_CellGrid(d, self.intrinsics.fx, _CELL_PX), cache)
         self._parts: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []   # vertices, triangles, id, color
         self._add_room()
         for obj in scene.object_truths():
             for v, f in _object_meshes(obj):
                 self._add(v, f, obj.index, obj.color_rgb)
-        self._scenes: dict = {}
+        self._scenes: dict[BodyKey, _StaticScene] = {}
         self._pose: _PoseCache | None = None
         self._noise_block: tuple[np.ndarray, np.ndarray] | None = None
-        self._person_prev: dict | None = None   # the previous frame's person mesh and its unmoved part
         self._static_for(None)
 
-    def _static_for(self, body: "PersonBody | None"):
+    def _static_for(self, body: PersonBody | None) -> _StaticScene:
         """The static ray-casting scene (room + objects + the standing person's body), cached per body."""
         key = None if body is None else body.key
         if key not in self._scenes:
@@ -249,7 +392,7 @@ class Renderer:
                                                             for v, f, c in body.parts])
             rc = o3d.t.geometry.RaycastingScene()
             for v, f, _, _ in parts:
-                rc.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)), o3d.core.Tensor(np.asarray(f, np.uint32)))
+                rc.add_triangles(_tensor(np.asarray(v, np.float32)), _tensor(np.asarray(f, np.uint32)))
             # per-triangle tables: truth id and Lambert-shaded color (flat faces, closed meshes seen from outside)
             counts = np.array([len(f) for _, f, _, _ in parts])
             offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -263,7 +406,7 @@ class Renderer:
         return self._scenes[key]
 
     # --- scene ------------------------------------------------------------------
-    def _add(self, vertices, triangles, truth_id: int, color) -> None:
+    def _add(self, vertices: np.ndarray, triangles: np.ndarray, truth_id: int, color: Color) -> None:
         self._parts.append((np.asarray(vertices, np.float32), np.asarray(triangles, np.uint32), truth_id,
                             np.asarray(color, np.float32)))
 
@@ -294,7 +437,7 @@ class Renderer:
 
     def _static_hits(self, rays: np.ndarray, body: "PersonBody | None") -> _Hits:
         scene, offsets, tri_ids, shaded = self._static_for(body)
-        r = scene.cast_rays(o3d.core.Tensor(rays))
+        r = scene.cast_rays(_tensor(rays))
         t = r["t_hit"].numpy()
         gid = r["geometry_ids"].numpy()
         miss = gid == o3d.t.geometry.RaycastingScene.INVALID_ID
@@ -317,96 +460,6 @@ class Renderer:
             self._pose = pc
         return pc
 
-    def _person_hits(self, pc: _PoseCache, T_world_camera: np.ndarray,
-                     person: "PersonMesh | None") -> _PersonHits | None:
-        """The moving person merged over the static scene: its pixels, hits and shaded colors.
-
-        Cached path: the triangles whose vertices did not move since the previous frame (the
-        resting hand while the other points) are cast once and their hits kept while they stay
-        put; the moving triangles are cast only in the cells they can touch.
-        """
-        if person is None or not len(person.triangles):
-            return None
-        V = np.asarray(person.vertices_m, np.float32)
-        F = np.asarray(person.triangles, np.uint32)
-        p_cam = transform_points(inv_T(T_world_camera), V)
-        if not (p_cam[:, 2] > 0.0).any():
-            return None
-        everything = np.ones(len(F), bool)
-        if not self.cache or (p_cam[:, 2] <= _NEAR_M).any():
-            self._person_prev = None
-            layers = [self._cast_part(pc, V, F, everything, None)]
-        else:
-            stable, moving = self._stable_part(pc, V, F, p_cam)
-            layers = [stable, self._cast_part(pc, V, F, moving, p_cam) if moving.any() else None]
-        return self._merge_layers(pc, [lay for lay in layers if lay is not None and len(lay[0])], person)
-
-    def _stable_part(self, pc: _PoseCache, V: np.ndarray, F: np.ndarray, p_cam: np.ndarray):
-        """``(hits of the unmoved triangles or None, mask of the triangles to cast now)``; updates the cache."""
-        prev = self._person_prev
-        moving = np.ones(len(F), bool)
-        stable = None
-        if prev is not None and prev["pose"] == pc.key and np.array_equal(prev["F"], F):
-            if prev["stable"] is not None and np.array_equal(V[prev["stable_vids"]], prev["stable_V"]):
-                stable, moving = prev["stable"], ~prev["stable_tri"]
-                prev["V"] = V.copy()
-                return stable, moving
-            still = (V == prev["V"]).all(axis=1)[F].all(axis=1)
-            if still.any():
-                stable = self._cast_part(pc, V, F, still, p_cam)
-                vids = np.unique(F[still])
-                self._person_prev = {"pose": pc.key, "F": F.copy(), "V": V.copy(), "stable": stable,
-                                     "stable_tri": still, "stable_vids": vids, "stable_V": V[vids]}
-                return stable, ~still
-        self._person_prev = {"pose": pc.key, "F": F.copy(), "V": V.copy(), "stable": None}
-        return stable, moving
-
-    def _cast_part(self, pc: _PoseCache, V: np.ndarray, F: np.ndarray, part: np.ndarray, p_cam):
-        """Hits ``(pixels, t, normals, triangle ids)`` of triangles ``F[part]`` nearer than the static scene.
-
-        ``p_cam`` None: cast every pixel, else only those in cells the projected triangles touch.
-        """
-        sub = F[part]
-        if p_cam is None:
-            index = np.arange(len(pc.z_mm))
-        else:
-            index = self._cells.pixels((p_cam[:, :2] / p_cam[:, 2:3])[sub])
-            if not len(index):
-                return None
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3d.core.Tensor(V), o3d.core.Tensor(np.ascontiguousarray(sub)))
-        r = scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(pc.rays[index])))
-        t = r["t_hit"].numpy()
-        nearer = t < pc.hits.t[index]
-        tri = np.flatnonzero(part)[r["primitive_ids"].numpy()[nearer]]
-        return index[nearer], t[nearer], r["primitive_normals"].numpy()[nearer], tri
-
-    def _merge_layers(self, pc: _PoseCache, layers: list, person: PersonMesh) -> _PersonHits | None:
-        """The nearest of the person's hit layers per pixel, shaded (two-sided Lambert + ambient)."""
-        if not layers:
-            return None
-        if len(layers) == 1:
-            sel, t, n, tri = layers[0]
-        else:
-            t_best = pc.hits.t.copy()
-            owner = np.full(len(t_best), -1, np.int32)
-            offset = 0
-            for idx, t, _, _ in layers:      # on a tie the earlier (stable) layer wins
-                m = np.flatnonzero(t < t_best[idx])
-                t_best[idx[m]] = t[m]
-                owner[idx[m]] = offset + m
-                offset += len(idx)
-            sel = np.flatnonzero(owner >= 0)
-            rows = owner[sel]
-            t = np.concatenate([lay[1] for lay in layers])[rows]
-            n = np.concatenate([lay[2] for lay in layers])[rows]
-            tri = np.concatenate([lay[3] for lay in layers])[rows]
-        L = _LIGHT_DIR.astype(np.float32)
-        lambert = np.clip(np.abs(n[:, 0] * L[0] + n[:, 1] * L[1] + n[:, 2] * L[2]), 0.0, 1.0)
-        colors = np.asarray(person.colors_rgb, np.float32)[tri]
-        colors *= ((0.38 + 0.62 * lambert) * 255.0)[:, None]
-        return _PersonHits(sel=sel, t=t, normals=n, colors=colors)
-
     # --- per-pixel model (same code for the cached static scene and the person's pixels) ----------
     @staticmethod
     def _base_rgb(rays: np.ndarray, t: np.ndarray, colors: np.ndarray) -> np.ndarray:
@@ -426,7 +479,8 @@ class Renderer:
     def _z_mm(t: np.ndarray) -> np.ndarray:
         return np.where(np.isfinite(t), t, np.float32(0.0)) * np.float32(1000.0)
 
-    def _valid(self, rays, t, normals, in_fov, inv_ray_norm) -> np.ndarray:
+    def _valid(self, rays: np.ndarray, t: np.ndarray, normals: np.ndarray, in_fov: np.ndarray,
+               inv_ray_norm: np.ndarray) -> np.ndarray:
         """Depth readable: hit, in range, inside the depth FOV and not grazing."""
         cam = self.scene.camera
         valid = np.isfinite(t) & (t >= cam.depth_min_m) & (t <= cam.depth_max_m) & in_fov
@@ -507,16 +561,16 @@ class Renderer:
             for obj in self.scene.object_truths():
                 rc = o3d.t.geometry.RaycastingScene()
                 for v, f in _object_meshes(obj):
-                    rc.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)), o3d.core.Tensor(np.asarray(f, np.uint32)))
+                    rc.add_triangles(_tensor(np.asarray(v, np.float32)), _tensor(np.asarray(f, np.uint32)))
                 self._alone.append(rc)
-        rays = o3d.core.Tensor(np.ascontiguousarray(self._rays(T_world_camera)))
+        rays = _tensor(np.ascontiguousarray(self._rays(T_world_camera)))
         return np.array([int(np.isfinite(rc.cast_rays(rays)["t_hit"].numpy()).sum()) for rc in self._alone])
 
     def render_truth_ids(self, T_world_camera: np.ndarray, person: PersonMesh | None = None,
                          body: PersonBody | None = None) -> np.ndarray:
         """Per-pixel truth id ``(H, W)`` int32 (object index, ID_ROOM, ID_PERSON or ID_NONE)."""
         pc = self._pose_cache(T_world_camera, body)
-        ph = self._person_hits(pc, T_world_camera, person)
+        ph = self._person.hits(pc, T_world_camera, person)
         ids = pc.hits.ids.copy()
         if ph is not None:
             ids[ph.sel] = ID_PERSON
@@ -531,13 +585,14 @@ class Renderer:
         intr = self.intrinsics
         H, W = intr.height, intr.width
         pc = self._pose_cache(T_world_camera, body)
-        ph = self._person_hits(pc, T_world_camera, person)
+        ph = self._person.hits(pc, T_world_camera, person)
         if not self.cache and ph is not None:   # from scratch: merge into full-frame arrays, shade all
             pc = self._merged(pc, ph)
             ph = None
         if self.noise:
             color, depth = self._noisy_frame(pc, ph, np.random.default_rng([self.seed, seq, 7]))
         else:
+            assert pc.color_u8 is not None and pc.depth_u16 is not None, "a noise-free pose cache has its images"
             color, depth = pc.color_u8.copy(), pc.depth_u16.copy()
             if ph is not None:
                 p = self._person_pixels(pc, ph)
@@ -546,7 +601,7 @@ class Renderer:
         return RGBDFrame(stamp_ns=int(stamp_ns), color_rgb=color.reshape(H, W, 3), depth_mm=depth.reshape(H, W),
                          intrinsics=intr, seq=int(seq))
 
-    def _person_pixels(self, pc: _PoseCache, ph: _PersonHits) -> dict:
+    def _person_pixels(self, pc: _PoseCache, ph: _PersonHits) -> dict[str, np.ndarray]:
         rays = pc.rays[ph.sel]
         z_mm = self._z_mm(ph.t)
         return {"base_rgb": self._base_rgb(rays, ph.t, ph.colors), "z_mm": z_mm,
@@ -562,20 +617,26 @@ class Renderer:
         valid = self._valid(pc.rays, t, normals, self._in_depth_fov, self._inv_ray_norm)
         return self._shaded(pc.key, pc.rays, hits, base_rgb, z_mm, valid)
 
-    def _shaded(self, key, rays, hits, base_rgb, z_mm, valid) -> _PoseCache:
+    def _shaded(self, key: PoseKey, rays: np.ndarray, hits: _Hits, base_rgb: np.ndarray, z_mm: np.ndarray,
+                valid: np.ndarray) -> _PoseCache:
         """The pose cache: with noise the error-model terms and edge map, without the final images."""
+        zb_mm: np.ndarray | None = None
+        sigma_mm: np.ndarray | None = None
+        edge: np.ndarray | None = None
+        color_u8: np.ndarray | None = None
+        depth_u16: np.ndarray | None = None
         if self.noise:
             zb_mm, sigma_mm = self._bias_sigma(z_mm)
             edge = self._edges_full(z_mm)[0] > self.scene.camera.depth_noise.edge_threshold_mm
-            color_u8 = depth_u16 = None
         else:
-            zb_mm = sigma_mm = edge = None
             color_u8, depth_u16 = self._to_u8(base_rgb.copy()), self._to_u16(z_mm.copy(), valid.copy())
         return _PoseCache(key=key, rays=rays, hits=hits, base_rgb=base_rgb, z_mm=z_mm, valid=valid, zb_mm=zb_mm,
                           sigma_mm=sigma_mm, edge=edge, color_u8=color_u8, depth_u16=depth_u16)
 
-    def _noisy_frame(self, pc: _PoseCache, ph: _PersonHits | None, rng) -> tuple[np.ndarray, np.ndarray]:
+    def _noisy_frame(self, pc: _PoseCache, ph: _PersonHits | None,
+                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Color with luminance noise and depth with the Kinect error model, edge dropouts and flying pixels."""
+        assert pc.zb_mm is not None and pc.sigma_mm is not None and pc.edge is not None, "a noisy pose cache"
         cam = self.scene.camera
         dn = cam.depth_noise
         N = len(pc.z_mm)
@@ -613,9 +674,9 @@ class Renderer:
     def _dilated(self, sel: np.ndarray) -> np.ndarray:
         """Flat indices of ``sel`` and its 4-neighbours."""
         H, W = self.intrinsics.height, self.intrinsics.width
-        m = np.zeros(H * W, bool)
-        m[sel] = True
-        m = m.reshape(H, W)
+        flat = np.zeros(H * W, bool)
+        flat[sel] = True
+        m = flat.reshape(H, W)
         d = m.copy()
         d[1:] |= m[:-1]
         d[:-1] |= m[1:]

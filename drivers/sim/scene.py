@@ -9,8 +9,10 @@ import copy
 import pathlib
 import tomllib
 from dataclasses import dataclass, field
+from typing import Any, NoReturn, Protocol, TypeVar
 
 import numpy as np
+import numpy.typing as npt
 
 from labelbot.drivers.sim.geometry import make_T, rot_z
 from labelbot.wire.types import POINT_NAMES, CameraIntrinsics
@@ -19,8 +21,12 @@ SCENES_DIR = pathlib.Path(__file__).parent / "scenes"
 SHAPES = ("box", "cylinder", "box_with_handle")
 FEATURE_NAMES = POINT_NAMES  # the names of docs/dialog.md, from their one home
 # A representative Azure Kinect color calibration at 1280×720 (rational model, OpenCV order).
-KINECT_720P = {"width": 1280, "height": 720, "fx": 605.9, "fy": 605.6, "cx": 638.4, "cy": 364.2,
-               "distortion": [0.45, -2.55, 0.0006, -0.0003, 1.45, 0.33, -2.38, 1.37]}
+KINECT_720P_SIZE = {"width": 1280, "height": 720}
+KINECT_720P_PINHOLE = {"fx": 605.9, "fy": 605.6, "cx": 638.4, "cy": 364.2}
+KINECT_720P_DISTORTION = [0.45, -2.55, 0.0006, -0.0003, 1.45, 0.33, -2.38, 1.37]
+# a scene file's table, as tomllib decoded it
+Table = dict[str, Any]
+_V = TypeVar("_V")
 
 
 class SceneError(ValueError):
@@ -157,7 +163,7 @@ class Scene:
 
     # --- loading ---------------------------------------------------------------
     @classmethod
-    def load(cls, path_or_name: str | pathlib.Path, overrides: dict | None = None) -> "Scene":
+    def load(cls, path_or_name: str | pathlib.Path, overrides: Table | None = None) -> "Scene":
         """A scene from a TOML file path or a built-in name (see :func:`list_scenes`).
 
         ``overrides`` is merged over the file's tables, e.g. ``{"camera": {"resolution_scale": 0.25}}``.
@@ -172,14 +178,14 @@ class Scene:
         return cls.from_dict(data, source=str(path), default_name=path.stem)
 
     @classmethod
-    def from_dict(cls, data: dict, source: str = "<dict>", default_name: str = "scene") -> "Scene":
+    def from_dict(cls, data: Table, source: str = "<dict>", default_name: str = "scene") -> "Scene":
         r = _Reader(source)
         r.only(data, "", {"name", "noise", "room", "objects", "person", "robot", "slam", "camera"})
         room = r.table(data, "room", required=True)
         r.only(room, "room", {"size_m", "height_m"})
-        size = r.floats(room, "room.size_m", 2, required=True, positive=True)
+        size = r.floats(room, "room.size_m", 2, positive=True)
         height = r.number(room, "room.height_m", 2.6, positive=True)
-        objects = tuple(_read_object(r, o, i) for i, o in enumerate(r.array(data, "objects", required=True)))
+        objects = tuple(_read_object(r, o, i) for i, o in enumerate(r.array(data, "objects")))
         names = [o.name for o in objects]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
@@ -256,7 +262,7 @@ def list_scenes() -> list[str]:
     return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
 
 
-def feature_points_world(obj: ObjectTruth, camera_position_world) -> dict[str, np.ndarray]:
+def feature_points_world(obj: ObjectTruth, camera_position_world: npt.ArrayLike) -> dict[str, np.ndarray]:
     """The six feature points of docs/conventions.md for an object seen from a camera position.
 
     P1→P2 is the top edge whose outward normal faces the camera most (P1 left, P2 right as seen
@@ -266,7 +272,7 @@ def feature_points_world(obj: ObjectTruth, camera_position_world) -> dict[str, n
     to_cam = np.asarray(camera_position_world, dtype=np.float64)[:2] - obj.T_world_object[:2, 3]
     # top edges (a, b) listed counter-clockwise seen from above, so the outward side is to the right of a→b
     edges = [(4, 5), (5, 6), (6, 7), (7, 4)]
-    best, best_score = None, -np.inf
+    best, best_score = edges[0], -np.inf
     for a, b in edges:
         d = c[b, :2] - c[a, :2]
         outward = np.array([d[1], -d[0]]) / max(np.linalg.norm(d), 1e-12)
@@ -284,7 +290,7 @@ def feature_points_world(obj: ObjectTruth, camera_position_world) -> dict[str, n
 
 # --- parsing helpers -------------------------------------------------------------
 
-def _resolve(path_or_name) -> pathlib.Path:
+def _resolve(path_or_name: str | pathlib.Path) -> pathlib.Path:
     p = pathlib.Path(path_or_name)
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
@@ -296,7 +302,7 @@ def _resolve(path_or_name) -> pathlib.Path:
     return builtin
 
 
-def _renamed_utterance(data: dict, overrides: dict) -> dict:
+def _renamed_utterance(data: Table, overrides: Table) -> Table:
     """A new ``person.target`` without a new utterance: the person says the new object's name.
 
     "start humidifier space park ..." with target ``tea_pack`` becomes "start tea pack space park ...".
@@ -314,7 +320,7 @@ def _renamed_utterance(data: dict, overrides: dict) -> dict:
     return {**overrides, "person": {**person_over, "utterance": renamed}}
 
 
-def _merge(base: dict, over: dict) -> dict:
+def _merge(base: Table, over: Table) -> Table:
     out = copy.deepcopy(base)
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
@@ -325,21 +331,31 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 class _Reader:
-    """Typed access to TOML values; every error names the source and the full key."""
+    """Typed access to TOML values; every error names the source and the full key.
 
-    def __init__(self, source: str):
+    A getter without a default fails on a missing key ("missing required key"); ``maybe_*`` give None.
+    """
+
+    def __init__(self, source: str) -> None:
         self.source = source
 
-    def fail(self, key: str, msg: str):
+    def fail(self, key: str, msg: str) -> NoReturn:
         raise SceneError(f"{self.source}: {key}: {msg}")
 
-    def only(self, table: dict, prefix: str, allowed: set[str]) -> None:
+    def _default(self, key: str, default: _V | None) -> _V:
+        """A missing key's value: its default, or the "missing required key" error if it has none."""
+        if default is None:
+            self.fail(key, "missing required key")
+        return default
+
+    def only(self, table: Table, prefix: str, allowed: set[str]) -> None:
         unknown = sorted(set(table) - allowed)
         if unknown:
             where = f"{prefix}." if prefix else ""
             self.fail(where + unknown[0], f"unknown key (allowed: {', '.join(sorted(allowed))})")
 
-    def _get(self, table: dict, key: str, required: bool):
+    def _get(self, table: Table, key: str, required: bool) -> Any:
+        """The TOML value at the key's last part (None if absent and not required)."""
         leaf = key.rsplit(".", 1)[-1]
         if leaf not in table:
             if required:
@@ -347,7 +363,7 @@ class _Reader:
             return None
         return table[leaf]
 
-    def table(self, data: dict, key: str, required: bool = False) -> dict:
+    def table(self, data: Table, key: str, required: bool = False) -> Table:
         v = self._get(data, key, required)
         if v is None:
             return {}
@@ -355,19 +371,18 @@ class _Reader:
             self.fail(key, f"must be a table, got {type(v).__name__}")
         return v
 
-    def array(self, data: dict, key: str, required: bool = False) -> list:
-        v = self._get(data, key, required)
-        if v is None:
-            return []
+    def array(self, data: Table, key: str) -> list[Any]:
+        """A required, non-empty array."""
+        v = self._get(data, key, True)
         if not isinstance(v, list) or not v:
             self.fail(key, "must be a non-empty array of tables ([[objects]])")
         return v
 
-    def number(self, table: dict, key: str, default=None, required: bool = False,
+    def number(self, table: Table, key: str, default: float | None = None,
                positive: bool = False, nonneg: bool = False, maximum: float | None = None) -> float:
-        v = self._get(table, key, required)
+        v = self._get(table, key, False)
         if v is None:
-            return default
+            return self._default(key, default)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
             self.fail(key, f"must be a number, got {v!r}")
         if positive and v <= 0:
@@ -378,11 +393,29 @@ class _Reader:
             self.fail(key, f"must be <= {maximum}, got {v}")
         return float(v)
 
-    def floats(self, table: dict, key: str, n: int, default=None, required: bool = False,
-               positive: bool = False) -> tuple[float, ...] | None:
-        v = self._get(table, key, required)
+    def floats(self, table: Table, key: str, n: int, default: tuple[float, ...] | None = None,
+               positive: bool = False) -> tuple[float, ...]:
+        v = self.maybe_floats(table, key, n, positive)
+        return self._default(key, default) if v is None else v
+
+    def pair(self, table: Table, key: str, default: tuple[float, float] | None = None,
+             positive: bool = False) -> tuple[float, float]:
+        a, b = self.floats(table, key, 2, default, positive)
+        return a, b
+
+    def maybe_pair(self, table: Table, key: str) -> tuple[float, float] | None:
+        v = self.maybe_floats(table, key, 2)
+        return None if v is None else (v[0], v[1])
+
+    def triple(self, table: Table, key: str, default: tuple[float, float, float] | None = None,
+               positive: bool = False) -> tuple[float, float, float]:
+        a, b, c = self.floats(table, key, 3, default, positive)
+        return a, b, c
+
+    def maybe_floats(self, table: Table, key: str, n: int, positive: bool = False) -> tuple[float, ...] | None:
+        v = self._get(table, key, False)
         if v is None:
-            return default
+            return None
         if not isinstance(v, list) or len(v) != n or not all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v):
             self.fail(key, f"must be an array of {n} numbers, got {v!r}")
@@ -390,18 +423,22 @@ class _Reader:
             self.fail(key, f"all values must be > 0, got {v!r}")
         return tuple(float(x) for x in v)
 
-    def string(self, table: dict, key: str, default=None, required: bool = False,
-               choices: tuple[str, ...] | None = None) -> str | None:
-        v = self._get(table, key, required)
+    def string(self, table: Table, key: str, default: str | None = None,
+               choices: tuple[str, ...] | None = None) -> str:
+        v = self.maybe_string(table, key, choices)
+        return self._default(key, default) if v is None else v
+
+    def maybe_string(self, table: Table, key: str, choices: tuple[str, ...] | None = None) -> str | None:
+        v = self._get(table, key, False)
         if v is None:
-            return default
+            return None
         if not isinstance(v, str) or not v.strip():
             self.fail(key, f"must be a non-empty string, got {v!r}")
         if choices is not None and v not in choices:
             self.fail(key, f"must be one of {', '.join(choices)}, got {v!r}")
         return v
 
-    def boolean(self, table: dict, key: str, default: bool) -> bool:
+    def boolean(self, table: Table, key: str, default: bool) -> bool:
         v = self._get(table, key, False)
         if v is None:
             return default
@@ -410,23 +447,23 @@ class _Reader:
         return v
 
 
-def _read_color(r: _Reader, obj: dict, key: str) -> tuple[float, float, float]:
-    c = r.floats(obj, key, 3, default=(0.6, 0.6, 0.6))
+def _read_color(r: _Reader, obj: Table, key: str) -> tuple[float, float, float]:
+    c = r.triple(obj, key, default=(0.6, 0.6, 0.6))
     if any(x < 0 for x in c) or max(c) > 255:
         r.fail(key, f"color components must be 0..1 or 0..255, got {list(c)}")
     if max(c) > 1.0:
-        c = tuple(x / 255.0 for x in c)
+        c = (c[0] / 255.0, c[1] / 255.0, c[2] / 255.0)
     return c
 
 
-def _read_object(r: _Reader, o, i: int) -> ObjectSpec:
+def _read_object(r: _Reader, o: Any, i: int) -> ObjectSpec:
     if not isinstance(o, dict):
         r.fail(f"objects[{i}]", "must be a table")
-    name = r.string(o, f"objects[{i}].name", required=True)
+    name = r.string(o, f"objects[{i}].name")
     key = f"objects[{name}]"
     r.only(o, key, {"name", "shape", "size_m", "position_m", "yaw_deg", "color", "on", "handle_height_m"})
     shape = r.string(o, f"{key}.shape", "box", choices=SHAPES)
-    size = r.floats(o, f"{key}.size_m", 3, required=True, positive=True)
+    size = r.triple(o, f"{key}.size_m", positive=True)
     if shape == "cylinder" and abs(size[0] - size[1]) > 1e-9:
         r.fail(f"{key}.size_m", f"a cylinder needs size_m = [diameter, diameter, height], got {list(size)}")
     handle = 0.0
@@ -434,14 +471,14 @@ def _read_object(r: _Reader, o, i: int) -> ObjectSpec:
         handle = r.number(o, f"{key}.handle_height_m", 0.3 * size[2], positive=True)
         if handle >= size[2]:
             r.fail(f"{key}.handle_height_m", f"must be below the total height {size[2]}, got {handle}")
-    pos = r.floats(o, f"{key}.position_m", 3, required=True)
+    pos = r.triple(o, f"{key}.position_m")
     return ObjectSpec(name=name, shape=shape, size_m=size, position_m=pos,
                       yaw_deg=r.number(o, f"{key}.yaw_deg", 0.0),
                       color_rgb=_read_color(r, o, f"{key}.color"),
-                      on=r.string(o, f"{key}.on", None), handle_height_m=handle)
+                      on=r.maybe_string(o, f"{key}.on"), handle_height_m=handle)
 
 
-def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
+def _read_person(r: _Reader, p: Table, names: list[str]) -> PersonSpec:
     d = PersonSpec(target="")
     r.only(p, "person", set(PersonSpec.__dataclass_fields__))
     if "targets" in p:
@@ -461,15 +498,15 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
         many: tuple[tuple[str, ...], tuple[str, ...]] = (tuple(targets), tuple(said))
     else:
         many = ((), ())
-    target = r.string(p, "person.target", required=True)
+    target = r.string(p, "person.target")
     if target not in names:
         r.fail("person.target", f"no object named {target!r} (objects: {', '.join(names)})")
-    mistake = r.string(p, "person.mistake", None, choices=FEATURE_NAMES)
-    pos = r.floats(p, "person.position_m", 2, None)
-    on_clash = r.string(p, "person.on_clash", d.on_clash, choices=CLASH_ANSWERS) or d.on_clash
+    mistake = r.maybe_string(p, "person.mistake", choices=FEATURE_NAMES)
+    pos = r.maybe_pair(p, "person.position_m")
+    on_clash = r.string(p, "person.on_clash", d.on_clash, choices=CLASH_ANSWERS)
     if p.get("teach") is False and p.get("then_scan_known") is not True:
         r.fail("person.teach", "a person who teaches nothing needs then_scan_known = true (else nothing happens)")
-    num = lambda k, **kw: r.number(p, f"person.{k}", getattr(d, k), **kw)  # noqa: E731
+    num = _defaults_from(r, p, "person", d)
     return PersonSpec(target=target, utterance=r.string(p, "person.utterance", d.utterance),
                       pointing_noise_m=num("pointing_noise_m", nonneg=True, maximum=0.2),
                       across_edge_noise_ratio=num("across_edge_noise_ratio", nonneg=True, maximum=1.0),
@@ -484,23 +521,35 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
                       teach=_flag(r, p, "teach", d.teach))
 
 
-def _flag(r: _Reader, p: dict, key: str, default: bool) -> bool:
+class _Number(Protocol):
+    def __call__(self, name: str, positive: bool = False, nonneg: bool = False,
+                 maximum: float | None = None) -> float: ...
+
+
+def _defaults_from(r: _Reader, t: Table, section: str, defaults: object) -> _Number:
+    """``num(field, **checks)``: the number at ``section.field``, its default the dataclass's own."""
+    def num(name: str, positive: bool = False, nonneg: bool = False, maximum: float | None = None) -> float:
+        return r.number(t, f"{section}.{name}", getattr(defaults, name), positive=positive, nonneg=nonneg,
+                        maximum=maximum)
+    return num
+
+
+def _flag(r: _Reader, p: Table, key: str, default: bool) -> bool:
     value = p.get(key, default)
     if not isinstance(value, bool):
         r.fail(f"person.{key}", f"must be true or false, got {value!r}")
     return value
 
 
-def _read_robot(r: _Reader, t: dict) -> RobotSpec:
+def _read_robot(r: _Reader, t: Table) -> RobotSpec:
     d = RobotSpec()
     r.only(t, "robot", set(RobotSpec.__dataclass_fields__))
-    start = r.floats(t, "robot.start", 3, required=True)
+    start = r.triple(t, "robot.start")
     raw_stops = t.get("stops", [])
     if not isinstance(raw_stops, list):
         r.fail("robot.stops", "must be an array of [x, y, yaw_deg]")
-    stops = tuple(r.floats({f"stops[{i}]": s}, f"robot.stops[{i}]", 3, required=True)
-                  for i, s in enumerate(raw_stops))
-    num = lambda k, **kw: r.number(t, f"robot.{k}", getattr(d, k), **kw)  # noqa: E731
+    stops = tuple(r.triple({f"stops[{i}]": s}, f"robot.stops[{i}]") for i, s in enumerate(raw_stops))
+    num = _defaults_from(r, t, "robot", d)
     return RobotSpec(camera_height_m=num("camera_height_m", positive=True, maximum=3.0),
                      camera_tilt_deg=num("camera_tilt_deg", maximum=89.0),
                      start=start, stops=stops, linear_mps=num("linear_mps", positive=True),
@@ -510,19 +559,19 @@ def _read_robot(r: _Reader, t: dict) -> RobotSpec:
                      settle_s=num("settle_s", nonneg=True))
 
 
-def _read_slam(r: _Reader, t: dict) -> SlamSpec:
+def _read_slam(r: _Reader, t: Table) -> SlamSpec:
     d = SlamSpec()
     r.only(t, "slam", set(SlamSpec.__dataclass_fields__))
     sxy = t.get("sigma_xy_m", d.sigma_xy_m)
     if isinstance(sxy, (int, float)) and not isinstance(sxy, bool):
         sxy = [sxy, sxy]
-    sxy = r.floats({"sigma_xy_m": list(sxy) if isinstance(sxy, (list, tuple)) else sxy}, "slam.sigma_xy_m", 2)
+    sxy = r.pair({"sigma_xy_m": list(sxy) if isinstance(sxy, (list, tuple)) else sxy}, "slam.sigma_xy_m")
     if min(sxy) < 0:
         r.fail("slam.sigma_xy_m", f"must be >= 0, got {list(sxy)}")
-    lost = r.floats(t, "slam.lost_between", 2, None)
+    lost = r.maybe_pair(t, "slam.lost_between")
     if lost is not None and lost[1] <= lost[0]:
         r.fail("slam.lost_between", f"must be [start_s, end_s] with end after start, got {list(lost)}")
-    num = lambda k, **kw: r.number(t, f"slam.{k}", getattr(d, k), **kw)  # noqa: E731
+    num = _defaults_from(r, t, "slam", d)
     return SlamSpec(sigma_xy_m=sxy, sigma_yaw_deg=num("sigma_yaw_deg", nonneg=True),
                     drift_m_per_sqrt_m=num("drift_m_per_sqrt_m", nonneg=True),
                     drift_yaw_deg_per_sqrt_m=num("drift_yaw_deg_per_sqrt_m", nonneg=True),
@@ -535,39 +584,38 @@ def _read_slam(r: _Reader, t: dict) -> SlamSpec:
                     corrected_sigma_yaw_deg=num("corrected_sigma_yaw_deg", nonneg=True))
 
 
-def _fps(r: _Reader, t: dict) -> float:
+def _fps(r: _Reader, t: Table) -> float:
     fps = r.number(t, "camera.fps", 15.0, positive=True, maximum=120.0)
     if fps < 1.0:     # the simulated clock steps 1/fps: 1e-9 fps would be one frame per 30 years
         r.fail("camera.fps", f"must be from 1 to 120 frames per second, got {fps}")
     return fps
 
 
-def _read_camera(r: _Reader, t: dict) -> CameraSpec:
+def _read_camera(r: _Reader, t: Table) -> CameraSpec:
     d = DepthNoiseSpec()
     r.only(t, "camera", {"width", "height", "fx", "fy", "cx", "cy", "distortion", "resolution_scale",
                          "depth_min_m", "depth_max_m", "depth_fov_deg", "fps", "depth_noise", "color_noise",
                          "exposure_s"})
-    k = dict(KINECT_720P)
+    size = dict(KINECT_720P_SIZE)
     for key in ("width", "height"):
         if key in t:
             v = r.number(t, f"camera.{key}", positive=True, maximum=4096)
             if v != int(v) or v < 64:
                 r.fail(f"camera.{key}", f"must be a whole number of pixels from 64 to 4096, got {t[key]!r}")
-            k[key] = int(v)
-    for key in ("fx", "fy", "cx", "cy"):
-        k[key] = r.number(t, f"camera.{key}", k[key], positive=True)
-    dist = t.get("distortion", k["distortion"])
+            size[key] = int(v)
+    k = {key: r.number(t, f"camera.{key}", value, positive=True) for key, value in KINECT_720P_PINHOLE.items()}
+    dist = t.get("distortion", KINECT_720P_DISTORTION)
     if not isinstance(dist, list) or len(dist) > 8 or not all(isinstance(x, (int, float)) for x in dist):
         r.fail("camera.distortion", f"must be up to 8 numbers k1 k2 p1 p2 k3 k4 k5 k6, got {dist!r}")
     scale = r.number(t, "camera.resolution_scale", 1.0, positive=True, maximum=4.0)
-    w, h = max(1, round(k["width"] * scale)), max(1, round(k["height"] * scale))
+    w, h = max(1, round(size["width"] * scale)), max(1, round(size["height"] * scale))
     # pixel centres at integer coordinates: scale about the image corner (-0.5, -0.5)
     intr = CameraIntrinsics.from_pinhole(w, h, k["fx"] * scale, k["fy"] * scale,
                                          (k["cx"] + 0.5) * scale - 0.5, (k["cy"] + 0.5) * scale - 0.5,
                                          np.asarray(dist, dtype=np.float64))
     dn = r.table(t, "camera.depth_noise")
     r.only(dn, "camera.depth_noise", set(DepthNoiseSpec.__dataclass_fields__))
-    num = lambda k_, **kw: r.number(dn, f"camera.depth_noise.{k_}", getattr(d, k_), **kw)  # noqa: E731
+    num = _defaults_from(r, dn, "camera.depth_noise", d)
     noise = DepthNoiseSpec(**{f: num(f, nonneg=True) for f in DepthNoiseSpec.__dataclass_fields__})
     if noise.edge_invalid_probability + noise.flying_probability > 1.0:
         r.fail("camera.depth_noise", "edge_invalid_probability + flying_probability must be <= 1")
@@ -575,7 +623,7 @@ def _read_camera(r: _Reader, t: dict) -> CameraSpec:
     dmax = r.number(t, "camera.depth_max_m", 3.86, positive=True)
     if dmax <= dmin:
         r.fail("camera.depth_max_m", f"must be above depth_min_m ({dmin}), got {dmax}")
-    fov = r.floats(t, "camera.depth_fov_deg", 2, (75.0, 65.0), positive=True)
+    fov = r.pair(t, "camera.depth_fov_deg", (75.0, 65.0), positive=True)
     return CameraSpec(intrinsics=intr, depth_min_m=dmin, depth_max_m=dmax, depth_fov_deg=fov,
                       fps=_fps(r, t), depth_noise=noise,
                       color_noise=r.number(t, "camera.color_noise", 2.0, nonneg=True),

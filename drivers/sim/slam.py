@@ -107,8 +107,8 @@ class SimSlamModel:
         """The report for sample ``index`` (stamp = its sample time)."""
         ts = index / self.spec.rate_hz
         lost = self.spec.lost_between
-        tracking = not (lost is not None and lost[0] <= ts < lost[1])
-        t_eval, i_eval = (ts, index) if tracking else (lost[0], int(np.floor(lost[0] * self.spec.rate_hz)))
+        tracking = lost is None or not lost[0] <= ts < lost[1]
+        t_eval, i_eval = (ts, index) if lost is None or tracking else (lost[0], int(np.floor(lost[0] * self.spec.rate_hz)))
         T = self.T_world_base_slam(max(t_eval, 0.0), i_eval) @ self.T_base_camerabase
         return SlamPose(stamp_ns=int(round(ts * 1e9)), T_world_camerabase=T, tracking=tracking,
                         quality=1.0 if tracking else 0.0)

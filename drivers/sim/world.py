@@ -9,6 +9,8 @@ Camera mounting: the base frame sits on the floor (x forward, y left, z up); the
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, TypedDict
+
 import numpy as np
 
 from labelbot.drivers.sim.base import SimBaseModel
@@ -16,7 +18,30 @@ from labelbot.drivers.sim.geometry import R_CAMERABASE_OPTICAL, make_T, rot_y, r
 from labelbot.drivers.sim.person import SimPerson
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.slam import SimSlamModel
-from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+from labelbot.wire.types import BaseGoal, BaseState, CameraIntrinsics, HandsObservation, RGBDFrame, SlamPose, Utterance
+
+if TYPE_CHECKING:   # the renderer loads Open3D: imported on the first render
+    from labelbot.drivers.sim.render import Renderer
+
+
+class ObjectTruthRecord(TypedDict):
+    name: str
+    shape: str
+    T_world_object: np.ndarray
+    dimensions_m: np.ndarray
+
+
+class WorldTruth(TypedDict):
+    """The world's truth at one sim time (:meth:`SimWorld.truth`)."""
+
+    t_s: float
+    objects: list[ObjectTruthRecord]
+    target: str
+    feature_points_world: dict[str, np.ndarray]
+    fingertip_contact_world: np.ndarray | None
+    T_world_camera: np.ndarray
+    T_world_camerabase: np.ndarray
+    T_camerabase_camera: np.ndarray
 
 
 def camera_mount(camera_height_m: float, camera_tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -26,7 +51,7 @@ def camera_mount(camera_height_m: float, camera_tilt_deg: float) -> tuple[np.nda
 
 
 class SimWorld:
-    def __init__(self, scene: Scene, seed: int = 0):
+    def __init__(self, scene: Scene, seed: int = 0) -> None:
         self.scene = scene
         self.seed = int(seed)
         self.t_s = 0.0
@@ -45,14 +70,14 @@ class SimWorld:
             self.taught = len(scene.person.targets)
             self.person.ask_for_known_scan(0.0)
             self.scanned_known = True
-        self._renderer = None    # built on first render (Open3D scene building costs ~0.1 s)
+        self._renderer: Renderer | None = None   # built on first render (Open3D scene building costs ~0.1 s)
 
     @property
-    def intrinsics(self):
+    def intrinsics(self) -> CameraIntrinsics:
         return self.scene.camera.intrinsics
 
     @property
-    def renderer(self):
+    def renderer(self) -> Renderer:
         if self._renderer is None:
             from labelbot.drivers.sim.render import Renderer
             self._renderer = Renderer(self.scene, self.seed)
@@ -192,7 +217,7 @@ class SimWorld:
                 in enumerate(self.scene.robot.stops)]
 
     # --- ground truth -------------------------------------------------------------
-    def truth(self, t_s: float | None = None) -> dict:
+    def truth(self, t_s: float | None = None) -> WorldTruth:
         """Objects (name, shape, T_world_object, dimensions_m), the target, its feature points, camera poses."""
         t = self._t(t_s)
         return {
