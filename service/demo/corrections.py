@@ -11,8 +11,13 @@ from __future__ import annotations
 
 import pathlib
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:   # the demo's run imports them when it runs
+    from labelbot.drivers.sim.world import SimWorld
+    from labelbot.wire.bus import Bus
 
 
 def _median(values: list) -> float | None:
@@ -61,7 +66,7 @@ def format_relabel(section: dict) -> list[str]:
     return lines
 
 
-def publish_corrected(robot_bus, world, t_s: float, session_dir: str, out_dir: pathlib.Path,
+def publish_corrected(robot_bus: Bus, world: SimWorld, t_s: float, session_dir: str, out_dir: pathlib.Path,
                       wait_s: float) -> bool:
     """Once the session's writer has closed it (its ``.lock`` is gone, at most ``wait_s``), publishes
     the corrected trajectory up to ``t_s``; False when the scene has no corrected trajectory."""

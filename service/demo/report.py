@@ -10,12 +10,14 @@ from __future__ import annotations
 import json
 import math
 import pathlib
+from collections.abc import Iterable
 from typing import Any
 
 import cv2
 import numpy as np
 
 from labelbot.service.dataset.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from labelbot.service.dataset.labeling import LabeledObject
 from labelbot.service.dataset.session import load_session
 from labelbot.service.geometry.cuboid import box_corners
 from labelbot.service.geometry.evaluation import corner_errors, dimension_errors, iou_2d, iou_3d
@@ -24,7 +26,7 @@ from labelbot.wire.spatial import apply_T, invert_T
 from labelbot.wire.types import CameraIntrinsics
 
 
-def _stats(values) -> dict:
+def _stats(values: Iterable[float | None]) -> dict[str, Any]:
     a = np.asarray([v for v in values if v is not None and math.isfinite(v)], float)
     if a.size == 0:
         return {"mean": None, "max": None, "min": None, "n": 0}
@@ -170,7 +172,7 @@ def _mask_iou(session_path: pathlib.Path, lab: dict, truth_view: dict, true_id: 
     return None if not math.isfinite(iou) else iou
 
 
-def _pointing_errors(obj, truth: dict) -> dict | None:
+def _pointing_errors(obj: LabeledObject, truth: dict[str, Any]) -> dict[str, Any] | None:
     """Registered feature points vs the true ones, in the true camera frame at labeling."""
     label = truth.get("label")
     if not label or not obj.feature_points_camera:
@@ -250,7 +252,7 @@ def format_report(report: dict, phases: dict | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _f(v) -> str:
+def _f(v: float | None) -> str:
     return "  n/a " if v is None else f"{float(v):6.2f}"
 
 

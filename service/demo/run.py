@@ -19,13 +19,34 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Generic, Protocol, TypedDict, TypeVar
 
 import numpy as np
 
-from labelbot.drivers.interfaces import Base, Camera, Driver, Slam, Speech
-from labelbot.drivers.sim.scene import SceneError  # noqa: F401 (the demo's errors, for its CLI)
+from labelbot.drivers.interfaces import Base, Camera, Driver, Sink, Slam, Speech
+from labelbot.drivers.sim.scene import Scene, SceneError  # noqa: F401 (the demo's errors, for its CLI)
 from labelbot.service.dataset.atomic import atomic_write_json
-from labelbot.wire.types import POINT_NAMES
+from labelbot.wire.types import (
+    POINT_NAMES,
+    BaseGoal,
+    BaseState,
+    CameraIntrinsics,
+    HandsObservation,
+    RGBDFrame,
+    SlamPose,
+    Utterance,
+)
+
+if TYPE_CHECKING:   # run_demo imports them when it runs (start-up cost)
+    from labelbot.drivers.sim.drivers import SimClock, SimDrivers
+    from labelbot.drivers.sim.world import SimWorld
+    from labelbot.drivers.zenoh_io import Publication
+    from labelbot.service.runtime.config import Config
+    from labelbot.service.runtime.node import ServiceNode
+    from labelbot.wire.bus import Bus
+
+M = TypeVar("M")
+M_co = TypeVar("M_co", covariant=True)
 
 log = logging.getLogger("labelbot.demo")
 
@@ -54,16 +75,16 @@ class DemoError(RuntimeError):
 class DemoResult:
     out_dir: pathlib.Path
     session_dir: pathlib.Path | None
-    report: dict
+    report: dict[str, Any]
     text: str
-    phases: dict
+    phases: dict[str, dict[str, float]]
     wall_s: float
     views: int
     sim_s: float
-    events: list = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
     views_lost: int = 0                 # views of the scan that were not saved (failed saves)
     lost_reason: str | None = None      # the first failure
-    recording: dict | None = None       # the bag's path, size and counts ([record] enabled)
+    recording: dict[str, Any] | None = None   # the bag's path, size and counts ([record] enabled)
 
 
 class Lockstep:
@@ -137,7 +158,7 @@ class Lockstep:
     def wait_released(self) -> None:
         self._wait(lambda: not self._holding, lambda: "a view's write did not finish")
 
-    def wait_goal_delivered(self, world) -> None:
+    def wait_goal_delivered(self, world: SimWorld) -> None:
         self._wait(lambda: self._goal is None or _world_goal(world) == self._goal,
                    lambda: f"goal {self._goal} did not reach the simulated base")
 
@@ -153,23 +174,34 @@ class Lockstep:
         return state
 
 
-class _Paced:
+class _Source(Protocol[M_co]):
+    """What pacing needs of a sim driver: start with a sink, stop."""
+
+    def start(self, sink: Sink[M_co]) -> None: ...
+
+    def stop(self) -> None: ...
+
+
+class _Paced(Generic[M]):
     """Wraps a sim driver so that, after each message is published, the demo waits for the service.
 
-    It keeps the wrapped driver's interface (the zenoh publisher picks roles by interface).
+    Each subclass below keeps the wrapped driver's interface (the zenoh publisher picks roles by
+    interface) and so its ``kind``.
     """
 
-    def __init__(self, driver: Driver, kind: str, wait: Callable[[str, int], None], throttle=None,
-                 commanded: Callable[[], None] | None = None):
-        self._driver, self._kind, self._wait, self._throttle = driver, kind, wait, throttle
+    kind: str
+
+    def __init__(self, driver: _Source[M], wait: Callable[[str, int], None],
+                 throttle: Callable[[M], bool] | None = None, commanded: Callable[[], None] | None = None) -> None:
+        self._driver, self._wait, self._throttle = driver, wait, throttle
         self._commanded = commanded or (lambda: None)
 
-    def start(self, sink) -> None:
-        def paced(message) -> None:
+    def start(self, sink: Sink[M]) -> None:
+        def paced(message: M) -> None:
             if self._throttle is not None and not self._throttle(message):
                 return
             sink(message)
-            self._wait(self._kind, int(getattr(message, "stamp_ns", 0)))
+            self._wait(self.kind, int(getattr(message, "stamp_ns", 0)))
         self._driver.start(paced)
 
     def stop(self) -> None:
@@ -177,50 +209,92 @@ class _Paced:
 
     # the rest of each interface goes straight to the wrapped driver
     @property
-    def intrinsics(self):
+    def intrinsics(self) -> CameraIntrinsics:
+        assert isinstance(self._driver, Camera), "only a paced camera has intrinsics"
         return self._driver.intrinsics
 
-    def send_goal(self, goal) -> None:
+    def send_goal(self, goal: BaseGoal) -> None:
+        assert isinstance(self._driver, Base), "only a paced base takes goals"
         self._driver.send_goal(goal)
         self._commanded()
 
     def cancel(self) -> None:
+        assert isinstance(self._driver, Base), "only a paced base takes goals"
         self._driver.cancel()
         self._commanded()
 
 
-def _paced_class(kind: str):
-    base = {"camera": Camera, "speech": Speech, "slam": Slam, "base": Base}.get(kind)
-    if base is None:
-        return type("PacedHands", (_Paced, Driver), {"kind": "hands"})
-    return type(f"Paced{kind.title()}", (_Paced, base), {})
+class _PacedCamera(_Paced[RGBDFrame], Camera):
+    pass
 
 
-def _make_paced(driver, kind: str, wait, throttle=None, commanded=None):
-    return _paced_class(kind)(driver, kind, wait, throttle, commanded)
+class _PacedSpeech(_Paced[Utterance], Speech):
+    pass
+
+
+class _PacedSlam(_Paced[SlamPose], Slam):
+    pass
+
+
+class _PacedBase(_Paced[BaseState], Base):
+    pass
+
+
+class _PacedHands(_Paced[HandsObservation], Driver[HandsObservation]):
+    kind = "hands"
+
+
+@dataclass
+class _DemoWorld:
+    """The simulated robot the demo drives: its scene, world, drivers and their clock."""
+
+    scene: Scene
+    world: SimWorld
+    sim: SimDrivers
+    stops_deg: list[list[float]]
+
+    @property
+    def clock(self) -> SimClock:
+        return self.sim["clock"]
+
+
+def _service_config(sc: Scene, robot: str, out: pathlib.Path, method: str, config: dict[str, Any] | None) -> Config:
+    """The service's config in the demo: zenoh drivers for every input, on a free loopback port."""
+    from labelbot.service.runtime.config import parse_config  # (start-up cost: see run_demo)
+    from labelbot.wire.bus import free_port
+
+    extra = dict(config or {})
+    # a scan of known objects keeps its stops in the room (the robot's map of free space)
+    extra["scan"] = {"area_m": [0.0, 0.0, float(sc.room_size_m[0]), float(sc.room_size_m[1])], **extra.get("scan", {})}
+    return parse_config({
+        "robot": {"name": robot},
+        "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]},
+        "camera": {"driver": "zenoh"}, "hands": {"driver": "zenoh"}, "speech": {"driver": "zenoh"},
+        "slam": {"driver": "zenoh", "stale_after_s": 1.0}, "base": {"driver": "zenoh"},
+        "geometry": {"method": method}, "dataset": {"root": str(out)},
+        "dialog": {"hold_s": float(sc.person.hold_s)}, **extra,
+    }, "labelbot demo")
 
 
 def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_dir: str | pathlib.Path = "demo-out",
-             method: str = "default", overrides: dict | None = None, robot: str = "robot",
+             method: str = "default", overrides: dict[str, Any] | None = None, robot: str = "robot",
              progress: Callable[[str], None] | None = print, moving_fps: float = 2.0,
              max_sim_s: float = 600.0, stall_s: float = 30.0,
              on_ready: Callable[[tuple[str, ...]], None] | None = None,
-             config: dict | None = None) -> DemoResult:
+             config: dict[str, Any] | None = None) -> DemoResult:
     """Runs one labeling session in simulation and writes dataset, truth, report and contact sheet.
 
     ``on_ready(endpoints)`` is called once the service is up, before the simulated person starts
     (``labelbot demo --screen`` starts the screen there). ``config`` adds sections to the service's
     config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``)."""
+    # imported here, not at the top: `labelbot demo --list-scenes` needs none of them (start-up cost)
     from labelbot.drivers.sim.drivers import make_sim_drivers
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
-    from labelbot.drivers.zenoh_io import publish_driver
-    from labelbot.service.demo.report import contact_sheet, evaluate_session, write_report
-    from labelbot.service.runtime.config import parse_config
     from labelbot.service.runtime.drivers import build_drivers
     from labelbot.service.runtime.node import ServiceNode, settings_from_config
     from labelbot.wire import messages as msg
-    from labelbot.wire.bus import Bus, free_port
+    from labelbot.wire.bus import Bus
 
     say = progress or (lambda text: None)
     wall0 = time.monotonic()
@@ -228,37 +302,19 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     out.mkdir(parents=True, exist_ok=True)
     sc = Scene.load(scene, overrides)
     world = SimWorld(sc, seed)
-    sim = make_sim_drivers(world, moving_fps=moving_fps)
-    clock = sim["clock"]
-    stops_deg = [[float(x), float(y), float(yaw)] for x, y, yaw in sc.robot.stops]
-    hold_s = float(sc.person.hold_s)
-    extra = dict(config or {})
-    # a scan of known objects keeps its stops in the room (the robot's map of free space)
-    extra["scan"] = {"area_m": [0.0, 0.0, float(sc.room_size_m[0]), float(sc.room_size_m[1])], **extra.get("scan", {})}
-    cfg = parse_config({
-        "robot": {"name": robot},
-        "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]},
-        "camera": {"driver": "zenoh"}, "hands": {"driver": "zenoh"}, "speech": {"driver": "zenoh"},
-        "slam": {"driver": "zenoh", "stale_after_s": 1.0}, "base": {"driver": "zenoh"},
-        "geometry": {"method": method}, "dataset": {"root": str(out)},
-        "dialog": {"hold_s": hold_s}, **extra,
-    }, "labelbot demo")
-    settings = settings_from_config(cfg, stops=stops_deg)
+    demo = _DemoWorld(sc, world, make_sim_drivers(world, moving_fps=moving_fps),
+                      [[float(x), float(y), float(yaw)] for x, y, yaw in sc.robot.stops])
+    cfg = _service_config(sc, robot, out, method, config)
+    settings = settings_from_config(cfg, stops=demo.stops_deg)
+    clock = demo.clock
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731
-
     lockstep = Lockstep(stall_s)
-    pacing = threading.Event()
-
-    def wait_for(kind: str, stamp_ns: int) -> None:
-        if pacing.is_set():
-            lockstep.wait_handled(kind, stamp_ns)
-
-    events: list[dict] = []
+    events: list[dict[str, Any]] = []
     with Bus(cfg) as service_bus, Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_bus.endpoints,
                                       connect_timeout_s=2.0) as robot_bus:
         service_bus.advertise()
 
-        def on_state(body) -> None:
+        def on_state(body: dict[str, Any]) -> None:
             lockstep.state_published(body.get("state"))
 
         robot_bus.subscribe("dialog_state", on_state, lambda r: msg.decode_json(r.payload, "dialog_state"))
@@ -266,84 +322,122 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         # the simulated camera's first frame builds the renderer's scene: on a loaded 2-core machine
         # that can take longer than a real camera's start-up allowance
         drivers["camera"].start_timeout_s = 60.0
-        node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep, record_stops=stops_deg)
+        node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep,
+                           record_stops=demo.stops_deg)
         lockstep.last_error = lambda: node.service.last_error
-        pubs = []
+        session = _Session(demo, node, lockstep, service_bus, robot_bus, out, stall_s)
+        banner = (f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}; "
+                  f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status --robot {robot}`)")
+        session.run(events, say, max_sim_s, on_ready, banner)
+    return _results(demo, node, session, events, out, seed, method, wall0)
+
+
+class _Session:
+    """One run of the service against the simulated robot: publishing, start-up, the lockstep loop."""
+
+    def __init__(self, demo: _DemoWorld, node: ServiceNode, lockstep: Lockstep, service_bus: Bus, robot_bus: Bus,
+                 out: pathlib.Path, stall_s: float) -> None:
+        self.demo, self.node, self.lockstep = demo, node, lockstep
+        self.service_bus, self.robot_bus = service_bus, robot_bus
+        self.out, self.stall_s = out, stall_s
+        self.pacing = threading.Event()
+        self.published = 0          # corrected trajectories published (each relabels a session)
+        self.result: _LoopResult | None = None
+
+    def run(self, events: list[dict[str, Any]], say: Callable[[str], None], max_sim_s: float,
+            on_ready: Callable[[tuple[str, ...]], None] | None, banner: str) -> None:
+        """Publishes the simulated drivers, starts the service and runs the session to its end."""
+        from labelbot.drivers.zenoh_io import publish_driver  # (start-up cost: see run_demo)
+        node, demo, sim = self.node, self.demo, self.demo.sim
+        camera = sim["camera"]
+
+        def same_frame(obs: HandsObservation) -> bool:
+            # hands come with the frames' stamps: while a frame is skipped, so are its hands
+            return abs(obs.stamp_ns / 1e9 - camera.last_emit_s) < 1e-9
+
+        wait, commanded = self._wait_for, self.lockstep.base_commanded
+        paced: tuple[Driver[Any], ...] = (
+            _PacedSlam(sim["slam"], wait, None, commanded), _PacedBase(sim["base"], wait, None, commanded),
+            _PacedSpeech(sim["speech"], wait, None, commanded), _PacedCamera(camera, wait, None, commanded),
+            _PacedHands(sim["hands"], wait, same_frame, commanded))
+        pubs: list[Publication] = []
         try:
-            camera = sim["camera"]
-            for kind in ("slam", "base", "speech", "camera", "hands"):
-                # hands come with the frames' stamps: while a frame is skipped, so are its hands
-                throttle = None if kind != "hands" else (
-                    lambda o: abs(o.stamp_ns / 1e9 - camera.last_emit_s) < 1e-9)
-                pubs.append(publish_driver(robot_bus, _make_paced(sim[kind], kind, wait_for, throttle,
-                                                                  lockstep.base_commanded)))
-            start_error: list[BaseException] = []
-
-            def start_node() -> None:
-                try:
-                    node.start()
-                except BaseException as exc:  # noqa: BLE001 - reported by the demo below
-                    start_error.append(exc)
-
-            starter = threading.Thread(target=start_node, name="service-start", daemon=True)
-            starter.start()
-            dt = 1.0 / sc.camera.fps
-            t_wait = time.monotonic() + 90.0
-            while starter.is_alive():  # the camera subscriber waits for the first camera_info
-                clock.advance(dt)
-                time.sleep(0.05)
-                if time.monotonic() > t_wait:
-                    raise DemoError("the service did not start within 90 s")
-            if start_error:
-                raise DemoError(f"the service did not start: {start_error[0]}")
-            for kind in ("camera", "hands", "speech", "slam", "base"):
-                if not service_bus.wait_alive(kind, 5.0):
-                    raise DemoError(f"the simulated {kind} driver is not alive on the bus")
+            for driver in paced:
+                pubs.append(publish_driver(self.robot_bus, driver))
+            dt = 1.0 / demo.scene.camera.fps
+            self._start_service(dt)
             if on_ready is not None:
-                on_ready(tuple(service_bus.endpoints))
-            pacing.set()
-            say(f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}; "
-                f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status --robot {robot}`)")
-            published = 0
-
-            def on_done(session_dir: str) -> None:   # the simulated SLAM's corrected trajectory
-                nonlocal published
-                from labelbot.service.demo.corrections import publish_corrected
-                if node.relabel is not None and publish_corrected(robot_bus, world, clock.now_s, session_dir,
-                                                                  out, stall_s):
-                    published += 1
-            result = _loop(node, lockstep, world, clock, dt, events, say, max_sim_s, on_done)
-            if published and not node.relabel.wait_idle(published, max(120.0, 4 * stall_s)):
+                on_ready(tuple(self.service_bus.endpoints))
+            self.pacing.set()
+            say(banner)
+            self.result = _loop(node, self.lockstep, demo.world, demo.clock, dt, events, say, max_sim_s,
+                                self._on_done)
+            if self.published and not node.relabel.wait_idle(self.published, max(120.0, 4 * self.stall_s)):
                 raise DemoError("the relabel from the corrected trajectory did not finish")
         finally:
-            pacing.clear()
+            self.pacing.clear()
             for p in pubs:
                 try:
                     p.stop()
                 except Exception:  # noqa: BLE001
                     log.exception("stopping a sim publication failed")
             node.stop()
+
+    def _wait_for(self, kind: str, stamp_ns: int) -> None:
+        if self.pacing.is_set():
+            self.lockstep.wait_handled(kind, stamp_ns)
+
+    def _start_service(self, dt: float) -> None:
+        """Starts the node on a thread while the clock runs (its camera waits for the first camera_info)."""
+        start_error: list[BaseException] = []
+
+        def start_node() -> None:
+            try:
+                self.node.start()
+            except BaseException as exc:  # noqa: BLE001 - reported by the demo below
+                start_error.append(exc)
+
+        starter = threading.Thread(target=start_node, name="service-start", daemon=True)
+        starter.start()
+        t_wait = time.monotonic() + 90.0
+        while starter.is_alive():  # the camera subscriber waits for the first camera_info
+            self.demo.clock.advance(dt)
+            time.sleep(0.05)
+            if time.monotonic() > t_wait:
+                raise DemoError("the service did not start within 90 s")
+        if start_error:
+            raise DemoError(f"the service did not start: {start_error[0]}")
+        for kind in ("camera", "hands", "speech", "slam", "base"):
+            if not self.service_bus.wait_alive(kind, 5.0):
+                raise DemoError(f"the simulated {kind} driver is not alive on the bus")
+
+    def _on_done(self, session_dir: str) -> None:
+        """A session is done: the simulated SLAM publishes its corrected trajectory (relabel live)."""
+        from labelbot.service.demo.corrections import publish_corrected
+        if self.node.relabel is not None and publish_corrected(self.robot_bus, self.demo.world, self.demo.clock.now_s,
+                                                               session_dir, self.out, self.stall_s):
+            self.published += 1
+
+
+def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: list[dict[str, Any]],
+             out: pathlib.Path, seed: int, method: str, wall0: float) -> DemoResult:
+    """The truth, the report and the contact sheet of a finished run."""
+    from labelbot.service.demo.report import contact_sheet, write_report
+    world, clock, result = demo.world, demo.clock, session.result
+    assert result is not None, "the session ran to its end"
     session_dir = pathlib.Path(node.service.session_dir) if node.service.session_dir else None
     phases = _phases(events, clock.now_s, time.monotonic() - wall0)
     if session_dir is None:
         raise DemoError(f"no dataset was written (dialog ended in {result['state']}; "
                         f"last error: {node.service.last_error})")
-    sessions = [pathlib.Path(p) for p in result.get("sessions") or []] or [session_dir]
+    sessions = [pathlib.Path(p) for p in result["sessions"]] or [session_dir]
     truth = _truth(world, sessions, result)
     atomic_write_json(out / "sim_truth.json", truth)
     for folder in sessions:
         shutil.copyfile(out / "sim_truth.json", folder / "sim_truth.json")
-    def evaluate(original: bool) -> dict:
-        if len(sessions) == 1 and sc.person.teach:
-            return evaluate_session(session_dir, truth, original)
-        from labelbot.service.demo.report import evaluate_sessions, session_targets
-        return evaluate_sessions(sessions, truth, session_targets(sessions, list(sc.person.targets)), original)
-    report = evaluate(original=True)     # the labels as saved during the scan
-    if published:
-        from labelbot.service.demo.corrections import compare
-        report["relabel"] = compare(report, evaluate(original=False), published)
+    report = _evaluate(demo.scene, session_dir, sessions, truth, session.published)
     timings = node.service.halt_timings
-    report.update({"scene": sc.name, "seed": seed, "method": method,
+    report.update({"scene": demo.scene.name, "seed": seed, "method": method,
                    "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
                    "halt_wait_s": {k: {"mean": float(np.mean([t[k] for t in timings])) if timings else None,
                                        "max": max((t[k] for t in timings), default=None)}
@@ -359,13 +453,41 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                       clock.now_s, events, len(failures), failures[0] if failures else None, recording)
 
 
-def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on_done=None) -> dict:
+def _evaluate(sc: Scene, session_dir: pathlib.Path, sessions: list[pathlib.Path], truth: dict[str, Any],
+              published: int) -> dict[str, Any]:
+    """The labels as saved during the scan against the truth; with corrected trajectories published,
+    also the labels after their relabel, compared."""
+    from labelbot.service.demo.report import evaluate_session, evaluate_sessions, session_targets
+
+    def evaluate(original: bool) -> dict[str, Any]:
+        if len(sessions) == 1 and sc.person.teach:
+            return evaluate_session(session_dir, truth, original)
+        return evaluate_sessions(sessions, truth, session_targets(sessions, list(sc.person.targets)), original)
+    report = evaluate(original=True)     # the labels as saved during the scan
+    if published:
+        from labelbot.service.demo.corrections import compare
+        report["relabel"] = compare(report, evaluate(original=False), published)
+    return report
+
+
+class _LoopResult(TypedDict):
+    state: str
+    rejections: int
+    label_t: float | None
+    sessions: list[str]
+    labels: dict[str, dict[str, Any]]
+    touched: dict[str, dict[str, list[float]]]
+
+
+def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimClock, dt: float,
+          events: list[dict[str, Any]], say: Callable[[str], None], max_sim_s: float,
+          on_done: Callable[[str], None] | None = None) -> _LoopResult:
     """Advances the world until the session is done; returns what happened."""
     service = node.service
-    last_state = None
+    last_state: str | None = None
     rejections = 0
-    label_t = None
-    labels: dict[str, dict] = {}
+    label_t: float | None = None
+    labels: dict[str, dict[str, Any]] = {}
     touched: dict[str, dict[str, list[float]]] = {}   # target -> point -> where the fingertip touched
     sessions: list[str] = []
     while clock.now_s < max_sim_s:
@@ -381,7 +503,8 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
             continue
         next_target = state == "idle" and world.person.state == "done" and (world.targets_left > 0
                                                                              or world.scan_known_next)
-        if last_state in POINT_NAMES and world.person.contact_world is not None:   # the touch that was confirmed
+        if last_state is not None and last_state in POINT_NAMES and world.person.contact_world is not None:
+            # the touch that was confirmed
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
         world.set_dialog_state(state, clock.now_s)
         events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
@@ -410,20 +533,20 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
             "sessions": sessions, "labels": labels, "touched": touched}
 
 
-def _label_truth(world, t_s: float) -> dict:
+def _label_truth(world: SimWorld, t_s: float) -> dict[str, Any]:
     """The true camera and feature points of the target being labeled at ``t_s``."""
     truth = world.truth(t_s)
     return {"t_s": t_s, "T_world_camera": np.asarray(truth["T_world_camera"]).tolist(),
             "feature_points_world": {k: np.asarray(v).tolist() for k, v in truth["feature_points_world"].items()}}
 
 
-def _world_goal(world) -> int | None:
+def _world_goal(world: SimWorld) -> int | None:
     goals = world.base.goals
     return goals[-1][1].goal_id if goals else None
 
 
-def _phases(events: list[dict], end_sim_s: float, wall_total_s: float) -> dict:
-    out: dict[str, dict] = {}
+def _phases(events: list[dict[str, Any]], end_sim_s: float, wall_total_s: float) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
     for i, e in enumerate(events):
         nxt = events[i + 1] if i + 1 < len(events) else None
         sim = (nxt["sim_s"] if nxt else end_sim_s) - e["sim_s"]
@@ -437,7 +560,7 @@ def _phases(events: list[dict], end_sim_s: float, wall_total_s: float) -> dict:
     return out
 
 
-def _truth(world, sessions: list[pathlib.Path], result: dict) -> dict:
+def _truth(world: SimWorld, sessions: list[pathlib.Path], result: _LoopResult) -> dict[str, Any]:
     """sim_truth.json: the true objects, the true camera of every saved view (with each object's true
     visibility from the renderer's object ids), and of the labeling."""
     t_label = result.get("label_t") or 0.0
