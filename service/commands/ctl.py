@@ -11,6 +11,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot ctl --help`)
+    from labelbot.service.runtime.config import Config
 
 OPS = ("status", "cancel", "abort", "scan", "label", "resume", "shutdown")
 EXAMPLE = """examples:
@@ -51,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from labelbot.service.runtime.config import ConfigError, check_zenoh, load_config
+    from labelbot.service.runtime.config import ConfigError, load_config
     from labelbot.service.runtime.remote import (
         ControlClient,
         ControlError,
@@ -60,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         NoServiceError,
         format_status,
     )
-    from labelbot.wire.bus import Bus, BusError, service_endpoints
+    from labelbot.wire.bus import Bus, BusError
 
     def fail(code: int, message: str) -> int:
         print(f"labelbot ctl: {message}", file=sys.stderr)
@@ -68,30 +72,21 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps({"ok": False, "op": args.op, "error": message, "exit_code": code}, sort_keys=True))
         return code
 
-    if args.op == "label" and not (args.text and args.text.strip()):
-        return fail(2, "label needs the label text, e.g. labelbot ctl label \"start toolbox end\"")
-    if args.op != "label" and args.text:
-        return fail(2, f"{args.op} takes no text")
+    problem = _usage_error(args)
+    if problem is not None:
+        return fail(2, problem)
     objects = tuple(args.objects or ())
-    if objects and args.op != "scan":
-        return fail(2, f"--objects is for scan, not {args.op}")
-    if not args.timeout > 0:
-        return fail(2, "--timeout must be > 0")
     try:
         cfg = load_config(args.config)
     except ConfigError as exc:
         return fail(2, str(exc))
     if args.robot:
         cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
-    if args.connect:
-        endpoints, where = tuple(args.connect), f"--connect {', '.join(args.connect)}"
-        try:
-            check_zenoh(cfg.zenoh, listen=(), connect=endpoints)   # --connect obeys the remote-access rule
-        except ConfigError as exc:
-            print(f"labelbot ctl: --connect: {exc}", file=sys.stderr)
-            return 2
-    else:
-        endpoints, where = service_endpoints(cfg)
+    try:
+        endpoints, where = _endpoints(cfg, args.connect)
+    except ConfigError as exc:
+        print(f"labelbot ctl: --connect: {exc}", file=sys.stderr)
+        return 2
     try:
         with Bus(cfg, listen=[], connect=endpoints, connect_timeout_s=min(args.timeout, 2.0)) as bus:
             client = ControlClient(bus, where)
@@ -117,7 +112,33 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_scan(status: dict, objects: tuple[str, ...] = ()) -> None:
+def _endpoints(cfg: Config, connect: list[str] | None) -> tuple[tuple[str, ...], str]:
+    """The service's endpoints and how they were found: ``--connect`` (ConfigError unless it obeys the
+    remote-access rule), else the service's runtime file or the config."""
+    from labelbot.service.runtime.config import check_zenoh
+    from labelbot.wire.bus import service_endpoints
+
+    if not connect:
+        return service_endpoints(cfg)
+    endpoints = tuple(connect)
+    check_zenoh(cfg.zenoh, listen=(), connect=endpoints)
+    return endpoints, f"--connect {', '.join(connect)}"
+
+
+def _usage_error(args: argparse.Namespace) -> str | None:
+    """What is wrong with the command line, if anything (exit code 2)."""
+    if args.op == "label" and not (args.text and args.text.strip()):
+        return "label needs the label text, e.g. labelbot ctl label \"start toolbox end\""
+    if args.op != "label" and args.text:
+        return f"{args.op} takes no text"
+    if args.objects and args.op != "scan":
+        return f"--objects is for scan, not {args.op}"
+    if not args.timeout > 0:
+        return "--timeout must be > 0"
+    return None
+
+
+def _check_scan(status: dict[str, Any], objects: tuple[str, ...] = ()) -> None:
     """A scan starts from a fitted, checked box (dialog state ``ready``) or, of known objects, from
     ``idle`` (the ids of ``objects`` must be known); anything else is refused."""
     state = status.get("state")

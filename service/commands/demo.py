@@ -7,7 +7,12 @@ compares the labels with the simulation's ground truth and writes a report and a
 from __future__ import annotations
 
 import argparse
+import pathlib
 import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:   # imported when a screen starts
+    from labelbot.service.screen.launch import ScreenProcess
 
 # what a demo run writes into --out (a folder holding any of these is a previous run)
 PREVIOUS_RUN = ("report.txt", "report.json", "contact_sheet.jpg", "sim_truth.json")
@@ -46,6 +51,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "slowly between them (docs/benchmarks.md, continuous capture)")
 
 
+def _extra_config(args: argparse.Namespace, out: pathlib.Path, overwrite: bool) -> dict[str, Any]:
+    """The service's config sections the flags add (ROS 2, recording, capture, Foxglove)."""
+    extra: dict[str, Any] = {}
+    if args.ros2:
+        extra["ros2"] = {"enabled": True}
+    if args.record:
+        bag = out / "recording"
+        if bag.exists() and overwrite and args.force:
+            import shutil
+            shutil.rmtree(bag)      # part of the previous run --force overwrites
+        extra["record"] = {"enabled": True, "path": str(bag)}
+    if args.capture is not None:
+        extra["scan"] = {"capture": args.capture}
+    if args.foxglove is not None:
+        extra["foxglove"] = {"enabled": True, "port": args.foxglove}
+        print(f"labelbot demo: Foxglove at ws://127.0.0.1:{args.foxglove}", flush=True)
+    return extra
+
+
 def run(args: argparse.Namespace) -> int:
     from labelbot.service.runtime.logs import setup_logging
 
@@ -55,8 +79,6 @@ def run(args: argparse.Namespace) -> int:
         for line in describe_scenes():
             print(line)
         return 0
-    import pathlib
-
     from labelbot.service.demo.run import DemoError, SceneError, run_demo
 
     out = pathlib.Path(args.out).expanduser()
@@ -68,27 +90,14 @@ def run(args: argparse.Namespace) -> int:
 
     overrides = {"person": {"target": args.target}} if args.target else None
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
-    screens: list = []
+    screens: list[ScreenProcess] = []
 
     def start_screen(endpoints: tuple[str, ...]) -> None:
         from labelbot.service.screen.launch import ScreenProcess
         screens.append(ScreenProcess(args.robot, endpoints, args.screen, mute=False).start())
         print(f"labelbot demo: the robot's screen is at {screens[0].url}", flush=True)
 
-    extra: dict = {}
-    if args.ros2:
-        extra["ros2"] = {"enabled": True}
-    if args.record:
-        bag = out / "recording"
-        if bag.exists() and previous and args.force:
-            import shutil
-            shutil.rmtree(bag)      # part of the previous run --force overwrites
-        extra["record"] = {"enabled": True, "path": str(bag)}
-    if args.capture is not None:
-        extra["scan"] = {"capture": args.capture}
-    if args.foxglove is not None:
-        extra["foxglove"] = {"enabled": True, "port": args.foxglove}
-        print(f"labelbot demo: Foxglove at ws://127.0.0.1:{args.foxglove}", flush=True)
+    extra = _extra_config(args, out, bool(previous))
     try:
         result = run_demo(args.scene, seed=args.seed, out_dir=args.out, method=args.method,
                           overrides=overrides, robot=args.robot, progress=say,

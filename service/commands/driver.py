@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from types import FrameType
 
 # SLAM and the base come from the robot (RTAB-Map, its odometry) through zenoh-bridge-ros2dds
 KINDS = ("camera", "hands", "speech")
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     done = threading.Event()
 
-    def on_signal(signum, _frame) -> None:
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
         log.info("signal %d: stopping", signum)
         done.set()
 

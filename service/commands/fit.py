@@ -10,6 +10,10 @@ import argparse
 import json
 import math
 import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:   # numpy is imported where it is used (start-up cost of `labelbot fit --help`)
+    import numpy as np
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,7 +39,7 @@ class _BadInput(Exception):
     pass
 
 
-def _read_points(path: str, min_inliers: int):
+def _read_points(path: str, min_inliers: int) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
     import numpy as np
 
     from labelbot.service.geometry.cuboid import POINT_NAMES
@@ -61,7 +65,8 @@ def _read_points(path: str, min_inliers: int):
     missing = [n for n in POINT_NAMES if n not in raw]
     if missing:
         raise _BadInput(f"missing feature point(s): {', '.join(missing)}")
-    points, info = {}, {}
+    points: dict[str, np.ndarray] = {}
+    info: dict[str, dict[str, Any]] = {}
     for name in POINT_NAMES:
         try:
             arr = np.asarray(raw[name], dtype=np.float64)
@@ -74,7 +79,7 @@ def _read_points(path: str, min_inliers: int):
             info[name] = {"point_m": arr.tolist(), "n_samples": 1, "n_inliers": 1, "spread_m": 0.0}
         elif arr.ndim == 2 and arr.shape[1] == 3 and arr.shape[0] > 0:
             s = robust_point(arr, min_inliers=min(min_inliers, arr.shape[0]))
-            if not s.accepted:
+            if not s.accepted or s.point_m is None:
                 raise _BadInput(f"{name}: samples rejected: {s.reason}")
             points[name] = s.point_m
             info[name] = {"point_m": s.point_m.tolist(), "n_samples": s.n_samples,
@@ -84,7 +89,7 @@ def _read_points(path: str, min_inliers: int):
     return points, info
 
 
-def _num(x: float):
+def _num(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 

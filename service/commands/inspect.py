@@ -12,6 +12,17 @@ import os
 import pathlib
 import sys
 import tempfile
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot inspect --help`)
+    import numpy as np
+
+    from labelbot.dialogs.gestures import GestureResult
+    from labelbot.drivers.interfaces import HandTracker
+    from labelbot.wire.types import CameraIntrinsics, HandsObservation
+
+    Classifier = Callable[[np.ndarray], GestureResult]
 
 INDEX_FINGERTIP = 8
 
@@ -34,7 +45,6 @@ def run(args: argparse.Namespace) -> int:
         print("labelbot inspect: --depth and --intrinsics go together (give both or neither)", file=sys.stderr)
         return 2
 
-    import cv2
 
     from labelbot.service.runtime.logs import quiet_native_logs
 
@@ -46,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     depth = None
     if args.depth:
         try:
-            depth = _load_depth(cv2, args.depth, args.intrinsics)
+            depth = _load_depth(args.depth, args.intrinsics)
         except ValueError as exc:
             print(f"labelbot inspect: {exc}", file=sys.stderr)
             return 2
@@ -65,14 +75,14 @@ def run(args: argparse.Namespace) -> int:
     with tracker:
         for image_path in args.images:
             try:
-                report, color_rgb, observation = _inspect_one(cv2, tracker, classify, image_path, depth)
+                report, color_rgb, observation = _inspect_one(tracker, classify, image_path, depth)
             except ValueError as exc:
                 print(f"labelbot inspect: {exc}", file=sys.stderr)
                 failed = True
                 continue
             print(json.dumps(report) if args.json else _text(report), flush=True)
             if draw_dir is not None:
-                _write_drawing(cv2, draw_dir, image_path, color_rgb, observation, report)
+                _write_drawing(draw_dir, image_path, color_rgb, observation, report)
     return 2 if failed else 0
 
 
@@ -114,7 +124,9 @@ def _check_size(path: str, what: str) -> None:
                          f"{MAX_IMAGE_PIXELS / 1e6:g} MP are read")
 
 
-def _imread(cv2, path: str, flags: int, what: str):
+def _imread(path: str, flags: int, what: str) -> np.ndarray | None:
+    import cv2
+
     _check_size(path, what)
     try:
         return cv2.imread(path, flags)
@@ -122,10 +134,13 @@ def _imread(cv2, path: str, flags: int, what: str):
         raise ValueError(f"cannot read {what} {path!r}: {str(exc).strip().splitlines()[-1]}") from None
 
 
-def _inspect_one(cv2, tracker, classify, image_path: str, depth):
+def _inspect_one(tracker: HandTracker, classify: Classifier | None, image_path: str,
+                 depth: tuple[np.ndarray, CameraIntrinsics] | None,
+                 ) -> tuple[dict[str, Any], np.ndarray, HandsObservation]:
+    import cv2
     import numpy as np
 
-    bgr = _imread(cv2, image_path, cv2.IMREAD_COLOR, "image")
+    bgr = _imread(image_path, cv2.IMREAD_COLOR, "image")
     if bgr is None:
         raise ValueError(f"cannot read image {image_path!r} (missing, unreadable or not an image)")
     color_rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
@@ -139,7 +154,7 @@ def _inspect_one(cv2, tracker, classify, image_path: str, depth):
     hands = []
     for hand in observation.hands:
         fingertip_px = hand.landmarks_px[INDEX_FINGERTIP]
-        entry = {"handedness": hand.handedness, "handedness_score": round(hand.score, 4)}
+        entry: dict[str, Any] = {"handedness": hand.handedness, "handedness_score": round(hand.score, 4)}
         if classify is None:
             entry.update(gesture=None, gesture_score=None)
         else:
@@ -159,7 +174,7 @@ def _inspect_one(cv2, tracker, classify, image_path: str, depth):
     return report, color_rgb, observation
 
 
-def _gesture_classifier():
+def _gesture_classifier() -> Classifier | None:
     try:
         from labelbot.dialogs.gestures import classify
     except ImportError as exc:
@@ -168,8 +183,9 @@ def _gesture_classifier():
     return classify
 
 
-def _load_depth(cv2, depth_path: str, intrinsics_path: str):
+def _load_depth(depth_path: str, intrinsics_path: str) -> tuple[np.ndarray, CameraIntrinsics]:
     """(depth_mm uint16 (H, W), CameraIntrinsics); depth converted to mm by the JSON's depth_scale."""
+    import cv2
     import numpy as np
 
     from labelbot.wire.types import CameraIntrinsics
@@ -186,7 +202,7 @@ def _load_depth(cv2, depth_path: str, intrinsics_path: str):
     depth_scale = float(spec.get("depth_scale", 1000.0))
     if not np.isfinite(depth_scale) or depth_scale <= 0:
         raise ValueError(f"intrinsics {intrinsics_path!r}: depth_scale must be positive, got {depth_scale}")
-    raw = _imread(cv2, depth_path, cv2.IMREAD_UNCHANGED, "depth image")
+    raw = _imread(depth_path, cv2.IMREAD_UNCHANGED, "depth image")
     if raw is None:
         raise ValueError(f"cannot read depth image {depth_path!r}")
     if raw.ndim != 2 or raw.dtype not in (np.uint16, np.uint8):
@@ -201,7 +217,7 @@ def _load_depth(cv2, depth_path: str, intrinsics_path: str):
     return depth_mm, intrinsics
 
 
-def _text(report: dict) -> str:
+def _text(report: dict[str, Any]) -> str:
     lines = [f"{report['image']}: {report['width']}x{report['height']}, {len(report['hands'])} hand(s)"]
     for hand in report["hands"]:
         gesture = "?" if hand["gesture"] is None else f"{hand['gesture']} ({hand['gesture_score']:.2f})"
@@ -216,7 +232,10 @@ def _text(report: dict) -> str:
     return "\n".join(lines)
 
 
-def _write_drawing(cv2, draw_dir: pathlib.Path, image_path: str, color_rgb, observation, report: dict) -> None:
+def _write_drawing(draw_dir: pathlib.Path, image_path: str, color_rgb: np.ndarray, observation: HandsObservation,
+                   report: dict[str, Any]) -> None:
+    import cv2
+
     from labelbot.drivers.hands import HAND_CONNECTIONS
 
     canvas = cv2.cvtColor(color_rgb, cv2.COLOR_RGB2BGR)

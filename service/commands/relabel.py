@@ -9,6 +9,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot relabel --help`)
+    from labelbot.service.dataset.relabel import Relabeled
+    from labelbot.service.dataset.session import Session
 
 EXAMPLE = """examples:
   labelbot relabel ~/labelbot-data/20261214T101500Z-mug --trajectory rtabmap_poses.txt
@@ -67,12 +72,23 @@ def _undo(session_dir: str) -> int:
     return 0
 
 
-def _session_refined(session, configured: bool) -> bool:
+def _session_refined(session: Session, configured: bool) -> bool:
     """Whether the session was refined: its taught object has refinement records (a scan of known
     objects keeps none: ``configured``, the config's ``[geometry] refine``)."""
     from labelbot.service.dataset.relabel import read_details
     taught = session.taught
     return bool(read_details(session, taught.id).get("refinement")) if taught is not None else configured
+
+
+def _print_moves(relabeled: Relabeled) -> None:
+    """One line per object of each relabeled view: how far its label moved, or that it (dis)appeared."""
+    for v in relabeled.views:
+        for m in v.moves:
+            if m.change != "moved":
+                print(f"view {v.view.id}  {m.object_id}: {'now labeled' if m.change == 'new' else 'no longer labeled'}")
+            else:
+                px = "n/a (behind the camera)" if m.px is None else f"{m.px:.1f} px"
+                print(f"view {v.view.id}  {m.object_id}: moved {px}, {m.m * 100:.1f} cm")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -120,13 +136,7 @@ def run(args: argparse.Namespace) -> int:
                                     margin_m=settings.margin_m)
     except DatasetError as exc:
         return _fail(2, str(exc))
-    for v in relabeled.views:
-        for m in v.moves:
-            if m.change != "moved":
-                print(f"view {v.view.id}  {m.object_id}: {'now labeled' if m.change == 'new' else 'no longer labeled'}")
-            else:
-                px = "n/a (behind the camera)" if m.px is None else f"{m.px:.1f} px"
-                print(f"view {v.view.id}  {m.object_id}: moved {px}, {m.m * 100:.1f} cm")
+    _print_moves(relabeled)
     moved, turned = fix.largest_move(session)
     summary = (f"{len(relabeled.views)} views relabeled (refinement {'on' if refine else 'off'}), "
                f"{len(fix.outside)} outside the trajectory; camera poses moved up to {moved * 100:.1f} cm, "

@@ -11,6 +11,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
+from types import FrameType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot run --help`)
+    from labelbot.service.runtime.config import Config
+    from labelbot.wire.bus import Bus
 
 EXAMPLE = """example:
   labelbot run --config deploy/examples/replay.toml     # no hardware: replayed frames, typed speech
@@ -42,31 +49,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
+    # the command's imports are here, not at the top: `labelbot run --help` needs none of them (start-up cost)
     import logging
     import signal
-    import threading
 
     from labelbot.drivers.interfaces import DriverError
-    from labelbot.service.runtime import systemd
-    from labelbot.service.runtime.config import ConfigError, load_config
-    from labelbot.service.runtime.drivers import build_drivers, check_config
+    from labelbot.service.runtime.config import ConfigError
     from labelbot.service.runtime.logs import setup_logging
     from labelbot.wire.bus import Bus, BusError
 
     setup_logging(args.log_level)
     log = logging.getLogger("labelbot.run")
     try:
-        cfg = load_config(args.config)
-        if args.robot:
-            cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
-        if args.ros2:
-            cfg = dataclasses.replace(cfg, ros2=dataclasses.replace(cfg.ros2, enabled=True))
-        if args.foxglove:
-            cfg = dataclasses.replace(cfg, foxglove=dataclasses.replace(cfg.foxglove, enabled=True))
-        if args.record:
-            cfg = dataclasses.replace(cfg, record=dataclasses.replace(cfg.record, enabled=True))
-        check_config(cfg)
+        cfg = _config(args)
     except ConfigError as exc:
         print(f"labelbot run: {exc}", file=sys.stderr)
         return 2
@@ -75,13 +70,9 @@ def run(args: argparse.Namespace) -> int:
               f"hands {cfg.hands.driver}, speech {cfg.speech.driver}, slam {cfg.slam.driver}, base {cfg.base.driver}; "
               f"datasets in {cfg.dataset.root_path}")
         return 0
-    from labelbot.service.runtime.node import ServiceNode
-    from labelbot.service.runtime.recorder import RecordError
-    from labelbot.service.runtime.waiting import WaitingReporter
-
     stop = threading.Event()
 
-    def on_signal(signum, _frame) -> None:
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
         log.info("signal %d: stopping", signum)
         stop.set()
 
@@ -90,35 +81,73 @@ def run(args: argparse.Namespace) -> int:
     try:
         with Bus(cfg) as bus:
             bus.advertise()
-            try:
-                drivers = build_drivers(cfg, bus)
-            except ConfigError as exc:
-                print(f"labelbot run: {exc}", file=sys.stderr)
-                return 2
-            node = ServiceNode(cfg, bus, drivers)
-            try:
-                node.start()
-            except DriverError as exc:
-                print(f"labelbot run: a driver could not start: {exc}", file=sys.stderr)
-                node.stop()
-                return 1
-            except RecordError as exc:
-                print(f"labelbot run: {exc}", file=sys.stderr)
-                node.stop()
-                return 2
-            log.info("labelbot service for robot %r listening on %s; datasets in %s", cfg.robot.name,
-                     ", ".join(bus.endpoints), cfg.dataset.root_path)
-            systemd.notify("READY=1", f"STATUS=listening on {', '.join(bus.endpoints)}")
-            reporter = WaitingReporter(node.service.status, cfg.key_map(), repeat_s=args.waiting_every,
-                                       on_change=lambda text: systemd.notify(f"STATUS={text}")).start()
-            beat = systemd.watchdog_interval_s()
-            while not stop.is_set() and not node.wait(beat or 1.0):
-                if beat:
-                    systemd.notify("WATCHDOG=1")
-            reporter.stop()
-            systemd.notify("STOPPING=1")
-            node.stop()
+            return _serve(cfg, bus, stop, args.waiting_every)
     except (BusError, ValueError, DriverError) as exc:
         print(f"labelbot run: {exc}", file=sys.stderr)
         return 1
+
+
+def _config(args: argparse.Namespace) -> Config:
+    """The config file with the command line's overrides, checked (ConfigError names the key)."""
+    import dataclasses
+
+    from labelbot.service.runtime.config import load_config
+    from labelbot.service.runtime.drivers import check_config
+
+    cfg = load_config(args.config)
+    if args.robot:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
+    if args.ros2:
+        cfg = dataclasses.replace(cfg, ros2=dataclasses.replace(cfg.ros2, enabled=True))
+    if args.foxglove:
+        cfg = dataclasses.replace(cfg, foxglove=dataclasses.replace(cfg.foxglove, enabled=True))
+    if args.record:
+        cfg = dataclasses.replace(cfg, record=dataclasses.replace(cfg.record, enabled=True))
+    check_config(cfg)
+    return cfg
+
+
+def _serve(cfg: Config, bus: Bus, stop: threading.Event, waiting_every_s: float) -> int:
+    """Builds the drivers, starts the service on ``bus`` and runs it until ``stop``; the exit code."""
+    import logging
+
+    from labelbot.drivers.interfaces import DriverError
+    from labelbot.service.runtime import systemd
+    from labelbot.service.runtime.config import ConfigError
+    from labelbot.service.runtime.drivers import build_drivers
+    from labelbot.service.runtime.node import ServiceNode
+    from labelbot.service.runtime.recorder import RecordError
+    from labelbot.service.runtime.waiting import WaitingReporter
+
+    try:
+        drivers = build_drivers(cfg, bus)
+    except ConfigError as exc:
+        print(f"labelbot run: {exc}", file=sys.stderr)
+        return 2
+    node = ServiceNode(cfg, bus, drivers)
+    try:
+        node.start()
+    except DriverError as exc:
+        print(f"labelbot run: a driver could not start: {exc}", file=sys.stderr)
+        node.stop()
+        return 1
+    except RecordError as exc:
+        print(f"labelbot run: {exc}", file=sys.stderr)
+        node.stop()
+        return 2
+    logging.getLogger("labelbot.run").info("labelbot service for robot %r listening on %s; datasets in %s",
+                                           cfg.robot.name, ", ".join(bus.endpoints), cfg.dataset.root_path)
+    systemd.notify("READY=1", f"STATUS=listening on {', '.join(bus.endpoints)}")
+
+    def status(text: str) -> None:
+        systemd.notify(f"STATUS={text}")
+
+    reporter = WaitingReporter(node.service.status, cfg.key_map(), repeat_s=waiting_every_s, on_change=status).start()
+    beat = systemd.watchdog_interval_s()
+    while not stop.is_set() and not node.wait(beat or 1.0):
+        if beat:
+            systemd.notify("WATCHDOG=1")
+    reporter.stop()
+    systemd.notify("STOPPING=1")
+    node.stop()
     return 0

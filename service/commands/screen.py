@@ -10,6 +10,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot screen --help`)
+    from labelbot.service.runtime.config import Config
+    from labelbot.service.screen.tts import Speaker
+    from labelbot.wire.bus import Bus
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,33 +29,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # the command's imports are here, not at the top: `labelbot screen --help` needs none of them (start-up cost)
     import asyncio
-    import dataclasses
     import logging
-    import signal
-    import threading
 
-    from labelbot.service.runtime import systemd
-    from labelbot.service.runtime.config import ConfigError, load_config, parse_config
-    from labelbot.service.runtime.remote import ControlClient
-    from labelbot.service.screen.bridge import FrameEncoder, ScreenBridge
-    from labelbot.service.screen.server import ScreenApp, serve
+    from labelbot.service.runtime.config import ConfigError
     from labelbot.service.screen.tts import Speaker, azure_voice
     from labelbot.wire.bus import Bus, BusError, service_endpoints
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     log = logging.getLogger("labelbot.screen")
     try:
-        cfg = load_config(args.config)
-        if args.robot:
-            cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
-        if args.port is not None or args.mute:
-            screen = dataclasses.replace(cfg.screen, port=cfg.screen.port if args.port is None else args.port,
-                                         mute=cfg.screen.mute or args.mute)
-            raw = {"screen": {f.name: (list(v) if isinstance(v := getattr(screen, f.name), tuple) else v)
-                              for f in dataclasses.fields(screen) if getattr(screen, f.name) is not None}}
-            parse_config(raw)                       # the same rules for the overridden values
-            cfg = dataclasses.replace(cfg, screen=screen)
+        cfg = _config(args)
     except ConfigError as exc:
         print(f"labelbot screen: {exc}", file=sys.stderr)
         return 2
@@ -58,41 +49,6 @@ def run(args: argparse.Namespace) -> int:
         endpoints, where = tuple(args.connect), f"--connect {', '.join(args.connect)}"
     else:
         endpoints, where = service_endpoints(cfg)
-
-    async def main() -> None:
-        loop = asyncio.get_running_loop()
-        stop = asyncio.Event()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, stop.set)
-        holder: dict = {}
-        encoder = FrameEncoder(sc.view_width, sc.jpeg_quality, sc.max_fps,
-                               wanted=lambda: "app" in holder and holder["app"].watching(),
-                               deliver=lambda f: holder["app"].deliver(f) if "app" in holder else None)
-        bridge = ScreenBridge(bus, lambda kind: holder["app"].changed(kind) if "app" in holder else None, encoder)
-        bridge.on_prompt = speaker.say
-        client = ControlClient(bus, where)
-
-        def control(op: str, text: str | None) -> dict:
-            return client.request(op, text, 3.0)
-
-        polling = threading.Event()
-        threading.Thread(target=bridge.poll_status, args=(lambda: client.request("status", None, 2.0), polling),
-                         name="labelbot-screen-status", daemon=True).start()
-
-        def make_app(loop):
-            holder["app"] = ScreenApp(sc, bridge, control, loop)
-            return holder["app"]
-
-        def ready(url: str, _app) -> None:
-            print(f"labelbot screen: serving {url} for robot {cfg.robot.name!r} (service at {where})", flush=True)
-            systemd.notify("READY=1", f"STATUS=serving {url}")
-
-        try:
-            await serve(sc, make_app, ready, stop)
-        finally:
-            polling.set()
-            encoder.close()
-
     try:
         with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=endpoints, connect_timeout_s=2.0) as bus:
             voice = None
@@ -100,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
                 voice = azure_voice(cfg.speech.azure_key_env, cfg.speech.azure_region_env, cfg.speech.language)
             speaker = Speaker(() if voice else sc.tts, sc.mute, voice)
             try:
-                asyncio.run(main())
+                asyncio.run(_serve(cfg, bus, speaker, where))
             finally:
                 speaker.close()
     except (BusError, OSError, ValueError) as exc:
@@ -108,3 +64,68 @@ def run(args: argparse.Namespace) -> int:
         print(f"labelbot screen: {exc}", file=sys.stderr)
         return 1
     return 0
+
+
+def _config(args: argparse.Namespace) -> Config:
+    """The config file with the command line's robot, port and mute (checked by the config's rules)."""
+    import dataclasses
+
+    from labelbot.service.runtime.config import load_config, parse_config
+
+    cfg = load_config(args.config)
+    if args.robot:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
+    if args.port is not None or args.mute:
+        screen = dataclasses.replace(cfg.screen, port=cfg.screen.port if args.port is None else args.port,
+                                     mute=cfg.screen.mute or args.mute)
+        raw = {"screen": {f.name: (list(v) if isinstance(v := getattr(screen, f.name), tuple) else v)
+                          for f in dataclasses.fields(screen) if getattr(screen, f.name) is not None}}
+        parse_config(raw)                       # the same rules for the overridden values
+        cfg = dataclasses.replace(cfg, screen=screen)
+    return cfg
+
+
+async def _serve(cfg: Config, bus: Bus, speaker: Speaker, where: str) -> None:
+    """The screen's server on the bus until SIGTERM / SIGINT; ``where`` names the service's endpoints."""
+    import asyncio
+    import signal
+    import threading
+
+    from labelbot.service.runtime import systemd
+    from labelbot.service.runtime.remote import ControlClient
+    from labelbot.service.screen.bridge import FrameEncoder, ScreenBridge
+    from labelbot.service.screen.server import ScreenApp, serve
+
+    sc = cfg.screen
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, stop.set)
+    holder: dict[str, ScreenApp] = {}
+    encoder = FrameEncoder(sc.view_width, sc.jpeg_quality, sc.max_fps,
+                           wanted=lambda: "app" in holder and holder["app"].watching(),
+                           deliver=lambda f: holder["app"].deliver(f) if "app" in holder else None)
+    bridge = ScreenBridge(bus, lambda kind: holder["app"].changed(kind) if "app" in holder else None, encoder)
+    bridge.on_prompt = speaker.say
+    client = ControlClient(bus, where)
+
+    def control(op: str, text: str | None) -> dict[str, Any]:
+        return client.request(op, text, 3.0)
+
+    polling = threading.Event()
+    threading.Thread(target=bridge.poll_status, args=(lambda: client.request("status", None, 2.0), polling),
+                     name="labelbot-screen-status", daemon=True).start()
+
+    def make_app(loop: asyncio.AbstractEventLoop) -> ScreenApp:
+        holder["app"] = ScreenApp(sc, bridge, control, loop)
+        return holder["app"]
+
+    def ready(url: str, _app: ScreenApp) -> None:
+        print(f"labelbot screen: serving {url} for robot {cfg.robot.name!r} (service at {where})", flush=True)
+        systemd.notify("READY=1", f"STATUS=serving {url}")
+
+    try:
+        await serve(sc, make_app, ready, stop)
+    finally:
+        polling.set()
+        encoder.close()

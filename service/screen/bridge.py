@@ -84,6 +84,8 @@ class FrameEncoder:
                 if self._stopping:
                     return
                 payload, self._latest = self._latest, None
+            if payload is None:        # (not stopping: wait_for saw a frame)
+                continue
             wait = last + self.min_dt - time.monotonic()
             if wait > 0:
                 time.sleep(wait)

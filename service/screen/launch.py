@@ -65,5 +65,5 @@ class ScreenProcess:
     def __enter__(self) -> "ScreenProcess":
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()

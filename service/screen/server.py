@@ -23,10 +23,12 @@ import logging
 import pathlib
 import ssl
 import time
+from collections.abc import Callable
 from typing import Any
 from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
+from aiohttp.typedefs import Handler
 
 from labelbot.service.runtime.config import ScreenConfig
 from labelbot.service.screen.bridge import Frame, ScreenBridge
@@ -38,6 +40,8 @@ COOKIE = "labelbot_screen"
 SCREEN_OPS = ("cancel", "abort", "scan", "label")
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
 MAX_IN_FLIGHT = 2
+# a control operation and its text -> the service's JSON answer (run off the loop)
+Control = Callable[[str, "str | None"], dict[str, Any]]
 
 
 class Client:
@@ -54,7 +58,8 @@ class Client:
 class ScreenApp:
     """The aiohttp application around a :class:`ScreenBridge`; ``control(op, text)`` runs off the loop."""
 
-    def __init__(self, cfg: ScreenConfig, bridge: ScreenBridge, control, loop: asyncio.AbstractEventLoop) -> None:
+    def __init__(self, cfg: ScreenConfig, bridge: ScreenBridge, control: Control,
+                 loop: asyncio.AbstractEventLoop) -> None:
         self.cfg = cfg
         self.bridge = bridge
         self.control = control
@@ -103,7 +108,7 @@ class ScreenApp:
         if auth.startswith("Bearer ") and hmac.compare_digest(auth[7:].encode(), self.cfg.token.encode()):
             return True
         cookie = request.cookies.get(COOKIE, "")
-        return bool(self._cookie_value) and hmac.compare_digest(cookie.encode(), self._cookie_value.encode())
+        return self._cookie_value is not None and hmac.compare_digest(cookie.encode(), self._cookie_value.encode())
 
     def _same_origin(self, request: web.Request) -> bool:
         origin = request.headers.get("Origin")
@@ -113,7 +118,7 @@ class ScreenApp:
         return o.netloc == request.host and o.scheme == request.scheme
 
     @web.middleware
-    async def _guard(self, request: web.Request, handler):
+    async def _guard(self, request: web.Request, handler: Handler) -> web.StreamResponse:
         if not self.cfg.remote_access:
             host = request.url.host or ""
             if host.strip("[]") not in LOOPBACK_HOSTS:
@@ -278,9 +283,10 @@ def url_of(cfg: ScreenConfig, port: int) -> str:
     return f"{scheme}://{host}:{port}/"
 
 
-async def serve(cfg: ScreenConfig, make_app, ready, stop: asyncio.Event) -> None:
+async def serve(cfg: ScreenConfig, make_app: Callable[[asyncio.AbstractEventLoop], ScreenApp],
+                ready: Callable[[str, ScreenApp], None], stop: asyncio.Event) -> None:
     """Runs the server until ``stop`` is set; ``ready(url, app)`` once it listens."""
-    app_obj: Any = make_app(asyncio.get_running_loop())
+    app_obj = make_app(asyncio.get_running_loop())
     runner = web.AppRunner(app_obj.app, access_log=None, handle_signals=False)
     await runner.setup()
     site = web.TCPSite(runner, cfg.host, cfg.port, ssl_context=ssl_context(cfg), reuse_address=True)

@@ -89,6 +89,8 @@ class Speaker:
                 if self._stopping:
                     return
                 text, self._next = self._next, None
+            if text is None:           # (not stopping: wait_for saw a text)
+                continue
             start = time.monotonic()
             if self.voice is not None:
                 try:
