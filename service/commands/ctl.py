@@ -13,8 +13,10 @@ import json
 import sys
 from typing import TYPE_CHECKING, Any
 
+from labelbot.dialogs.scanning import scan_refusal
+
 if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot ctl --help`)
-    from labelbot.service.runtime.config import Config
+    from labelbot.service.config.sections import Config
 
 OPS = ("status", "cancel", "abort", "scan", "label", "resume", "shutdown")
 EXAMPLE = """examples:
@@ -55,8 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from labelbot.service.runtime.config import ConfigError, load_config
-    from labelbot.service.runtime.remote import (
+    from labelbot.service.adapters.remote import (
         ControlClient,
         ControlError,
         ControlRefused,
@@ -64,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         NoServiceError,
         format_status,
     )
+    from labelbot.service.config.loader import ConfigError, load_config
     from labelbot.wire.bus import Bus, BusError
 
     def fail(code: int, message: str) -> int:
@@ -115,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
 def _endpoints(cfg: Config, connect: list[str] | None) -> tuple[tuple[str, ...], str]:
     """The service's endpoints and how they were found: ``--connect`` (ConfigError unless it obeys the
     remote-access rule), else the service's runtime file or the config."""
-    from labelbot.service.runtime.config import check_zenoh
+    from labelbot.service.config.loader import check_zenoh
     from labelbot.wire.bus import service_endpoints
 
     if not connect:
@@ -139,24 +141,18 @@ def _usage_error(args: argparse.Namespace) -> str | None:
 
 
 def _check_scan(status: dict[str, Any], objects: tuple[str, ...] = ()) -> None:
-    """A scan starts from a fitted, checked box (dialog state ``ready``) or, of known objects, from
-    ``idle`` (the ids of ``objects`` must be known); anything else is refused."""
-    state = status.get("state")
-    if state == "idle" and "known_objects" in status:
-        known = [str(o.get("id")) for o in status.get("known_objects") or []]
-        if not known:
-            raise Refused("the robot knows no objects yet: teach one first (state idle)")
-        unknown = [o for o in objects if o not in known]
-        if unknown:
-            raise Refused(f"no known object {', '.join(unknown)} (known: {', '.join(known)})")
+    """The dialog's one rule (``dialogs.scanning.scan_refusal``), asked of the status before the request:
+    a scan starts from a fitted, checked box (``ready``) or, of known objects, from ``idle``."""
+    state = str(status.get("state"))
+    if state == "idle" and "known_objects" not in status:
+        return                      # an older service: it answers for itself
+    known = [str(o.get("id")) for o in status.get("known_objects") or []]
+    refusal = scan_refusal(state, known, objects)
+    if refusal is None:
         return
-    if objects:
-        raise Refused(f"--objects scans known objects and starts from idle, not in state {state}")
-    if state == "ready":
-        return
-    if state in ("scan", "save"):
-        raise Refused(f"a scan is already running (state {state})")
-    points = status.get("points", 0)
-    what = f"{points}/6 points" + (f" of {status['object']}" if status.get("object") else "")
-    raise Refused(f"no box is fitted yet (state {state}, {what}); a scan starts once all six points "
-                  "are taken and the box is checked (state ready)")
+    if refusal.kind == "no_box":
+        points = status.get("points", 0)
+        what = f"{points}/6 points" + (f" of {status['object']}" if status.get("object") else "")
+        raise Refused(f"no box is fitted yet (state {state}, {what}); a scan starts once all six points "
+                      "are taken and the box is checked (state ready)")
+    raise Refused(refusal.text() + (" (state idle)" if refusal.kind == "no_objects" else ""))

@@ -71,7 +71,7 @@ def _extra_config(args: argparse.Namespace, out: pathlib.Path, overwrite: bool) 
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.runtime.logs import setup_logging
+    from labelbot.service.adapters.logs import setup_logging
 
     setup_logging("warning")
     if args.list_scenes:

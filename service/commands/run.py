@@ -16,7 +16,7 @@ from types import FrameType
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot run --help`)
-    from labelbot.service.runtime.config import Config
+    from labelbot.service.config.sections import Config
     from labelbot.wire.bus import Bus
 
 EXAMPLE = """example:
@@ -28,7 +28,7 @@ exit codes: 0 stopped cleanly / config valid, 1 a driver or zenoh failed, 2 conf
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="labelbot TOML config (default: the built-in defaults, "
-                        "every key listed in service/runtime/default_config.toml)")
+                        "every key listed in service/config/default_config.toml)")
     parser.add_argument("--robot", help="robot name (overrides [robot] name; default 'robot')")
     parser.add_argument("--check-config", action="store_true",
                         help="validate the config and what its drivers need (options, extras, hand model, "
@@ -54,8 +54,8 @@ def run(args: argparse.Namespace) -> int:
     import signal
 
     from labelbot.drivers.interfaces import DriverError
-    from labelbot.service.runtime.config import ConfigError
-    from labelbot.service.runtime.logs import setup_logging
+    from labelbot.service.adapters.logs import setup_logging
+    from labelbot.service.config.loader import ConfigError
     from labelbot.wire.bus import Bus, BusError
 
     setup_logging(args.log_level)
@@ -91,8 +91,8 @@ def _config(args: argparse.Namespace) -> Config:
     """The config file with the command line's overrides, checked (ConfigError names the key)."""
     import dataclasses
 
-    from labelbot.service.runtime.config import load_config
-    from labelbot.service.runtime.drivers import check_config
+    from labelbot.service.adapters.driver_factory import check_config
+    from labelbot.service.config.loader import load_config
 
     cfg = load_config(args.config)
     if args.robot:
@@ -112,12 +112,12 @@ def _serve(cfg: Config, bus: Bus, stop: threading.Event, waiting_every_s: float)
     import logging
 
     from labelbot.drivers.interfaces import DriverError
-    from labelbot.service.runtime import systemd
-    from labelbot.service.runtime.config import ConfigError
-    from labelbot.service.runtime.drivers import build_drivers
-    from labelbot.service.runtime.node import ServiceNode
-    from labelbot.service.runtime.recorder import RecordError
-    from labelbot.service.runtime.waiting import WaitingReporter
+    from labelbot.service.adapters import systemd
+    from labelbot.service.adapters.driver_factory import build_drivers
+    from labelbot.service.adapters.node import ServiceNode
+    from labelbot.service.adapters.recorder import RecordError
+    from labelbot.service.adapters.waiting import WaitingReporter
+    from labelbot.service.config.loader import ConfigError
 
     try:
         drivers = build_drivers(cfg, bus)

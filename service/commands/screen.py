@@ -13,7 +13,7 @@ import sys
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot screen --help`)
-    from labelbot.service.runtime.config import Config
+    from labelbot.service.config.sections import Config
     from labelbot.service.screen.tts import Speaker
     from labelbot.wire.bus import Bus
 
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     import asyncio
     import logging
 
-    from labelbot.service.runtime.config import ConfigError
+    from labelbot.service.config.loader import ConfigError
     from labelbot.service.screen.tts import Speaker, azure_voice
     from labelbot.wire.bus import Bus, BusError, service_endpoints
 
@@ -70,7 +70,7 @@ def _config(args: argparse.Namespace) -> Config:
     """The config file with the command line's robot, port and mute (checked by the config's rules)."""
     import dataclasses
 
-    from labelbot.service.runtime.config import load_config, parse_config
+    from labelbot.service.config.loader import load_config, parse_config
 
     cfg = load_config(args.config)
     if args.robot:
@@ -91,8 +91,8 @@ async def _serve(cfg: Config, bus: Bus, speaker: Speaker, where: str) -> None:
     import signal
     import threading
 
-    from labelbot.service.runtime import systemd
-    from labelbot.service.runtime.remote import ControlClient
+    from labelbot.service.adapters import systemd
+    from labelbot.service.adapters.remote import ControlClient
     from labelbot.service.screen.bridge import FrameEncoder, ScreenBridge
     from labelbot.service.screen.server import ScreenApp, serve
 

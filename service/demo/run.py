@@ -41,8 +41,8 @@ if TYPE_CHECKING:   # run_demo imports them when it runs (start-up cost)
     from labelbot.drivers.sim.drivers import SimClock, SimDrivers
     from labelbot.drivers.sim.world import SimWorld
     from labelbot.drivers.zenoh_io import Publication
-    from labelbot.service.runtime.config import Config
-    from labelbot.service.runtime.node import ServiceNode
+    from labelbot.service.adapters.node import ServiceNode
+    from labelbot.service.config.sections import Config
     from labelbot.wire.bus import Bus
 
 M = TypeVar("M")
@@ -88,7 +88,7 @@ class DemoResult:
 
 
 class Lockstep:
-    """The demo's :class:`~labelbot.service.runtime.pacer.Pacer`: what the service reports, and waits on it.
+    """The demo's :class:`~labelbot.service.core.pacer.Pacer`: what the service reports, and waits on it.
 
     The service's worker calls ``handled``, ``hold`` and the ``goal_*`` methods; the simulated base
     (through :class:`_Paced`) reports delivered goals and the robot's bus the published dialog
@@ -260,7 +260,7 @@ class _DemoWorld:
 
 def _service_config(sc: Scene, robot: str, out: pathlib.Path, method: str, config: dict[str, Any] | None) -> Config:
     """The service's config in the demo: zenoh drivers for every input, on a free loopback port."""
-    from labelbot.service.runtime.config import parse_config  # (start-up cost: see run_demo)
+    from labelbot.service.config.loader import parse_config  # (start-up cost: see run_demo)
     from labelbot.wire.bus import free_port
 
     extra = dict(config or {})
@@ -291,8 +291,8 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     from labelbot.drivers.sim.drivers import make_sim_drivers
     from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
-    from labelbot.service.runtime.drivers import build_drivers
-    from labelbot.service.runtime.node import ServiceNode, settings_from_config
+    from labelbot.service.adapters.driver_factory import build_drivers
+    from labelbot.service.adapters.node import ServiceNode, settings_from_config
     from labelbot.wire import messages as msg
     from labelbot.wire.bus import Bus
 
@@ -324,7 +324,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         drivers["camera"].start_timeout_s = 60.0
         node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep,
                            record_stops=demo.stops_deg)
-        lockstep.last_error = lambda: node.service.last_error
+        lockstep.last_error = lambda: node.service.board.last_error
         session = _Session(demo, node, lockstep, service_bus, robot_bus, out, stall_s)
         banner = (f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}; "
                   f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status --robot {robot}`)")
@@ -425,11 +425,11 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     from labelbot.service.demo.report import contact_sheet, write_report
     world, clock, result = demo.world, demo.clock, session.result
     assert result is not None, "the session ran to its end"
-    session_dir = pathlib.Path(node.service.session_dir) if node.service.session_dir else None
+    session_dir = pathlib.Path(node.service.board.session_dir) if node.service.board.session_dir else None
     phases = _phases(events, clock.now_s, time.monotonic() - wall0)
     if session_dir is None:
         raise DemoError(f"no dataset was written (dialog ended in {result['state']}; "
-                        f"last error: {node.service.last_error})")
+                        f"last error: {node.service.board.last_error})")
     sessions = [pathlib.Path(p) for p in result["sessions"]] or [session_dir]
     truth = _truth(world, sessions, result)
     atomic_write_json(out / "sim_truth.json", truth)
@@ -449,7 +449,7 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     scan = node.service.scan_summary or {}
     failures = list(scan.get("failures") or [])
     recording = node.recorder.stats() if node.recorder is not None else None
-    return DemoResult(out, session_dir, report, text, phases, wall, len(node.service.views_saved),
+    return DemoResult(out, session_dir, report, text, phases, wall, len(node.service.board.views_saved),
                       clock.now_s, events, len(failures), failures[0] if failures else None, recording)
 
 
@@ -514,21 +514,21 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
         if state == "ready" and world.target.name not in labels:   # the truth of each target's pointing
             labels[world.target.name] = dict(_label_truth(world, clock.now_s),
                                              touched_points_world=dict(touched.get(world.target.name, {})))
-        say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.prompt}")
-        if state == "done" and service.session_dir:
-            sessions.append(service.session_dir)
+        say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.board.prompt}")
+        if state == "done" and service.board.session_dir:
+            sessions.append(service.board.session_dir)
             if on_done is not None:
-                on_done(service.session_dir)
+                on_done(service.board.session_dir)
             if world.targets_left > 0 or world.scan_known_next:   # the person goes on (next object, known scan)
                 last_state = state
                 continue
         if state == "done" or (state == "idle" and not next_target
-                               and (service.views_saved or last_state in ("ready", "scan", "save"))):
+                               and (service.board.views_saved or last_state in ("ready", "scan", "save"))):
             break  # the session is finished (done) or was aborted in its scan
         last_state = state
     else:
         raise DemoError(f"the session did not finish within {max_sim_s:g} s of simulated time "
-                        f"(state {service.dialog.state}, last error {service.last_error})")
+                        f"(state {service.dialog.state}, last error {service.board.last_error})")
     return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t,
             "sessions": sessions, "labels": labels, "touched": touched}
 

@@ -53,7 +53,7 @@ STILL_MPS, STILL_RADPS = 1e-3, 1e-3   # slower than both: the base stands and it
 
 @dataclass(frozen=True)
 class CaptureSettings:
-    """The ``[scan] capture*`` keys (defaults: :class:`~labelbot.service.runtime.config.ScanConfig`)."""
+    """The ``[scan] capture*`` keys (defaults: :class:`~labelbot.service.config.loader.ScanConfig`)."""
 
     mode: str                 # halts | continuous
     every_m: float            # a moving view every this much camera travel ...
@@ -115,6 +115,12 @@ class CaptureCounts:
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def pose_after_is_due(newest_pose_ns: int, frame_ns: int, now_ns: int, wait_ns: int) -> bool:
+    """May a frame be posed now? Yes once SLAM has a pose at or after the frame (so the pose is
+    interpolated), or when ``wait_ns`` has passed since the frame (then the nearest pose is used)."""
+    return newest_pose_ns >= frame_ns or now_ns - frame_ns >= wait_ns
 
 
 def undecodable(frame: RGBDFrame) -> str | None:
