@@ -246,6 +246,16 @@ def slide_profile(model_m: np.ndarray, target_m: np.ndarray, x: np.ndarray, u: n
     return np.asarray(out)
 
 
+@dataclass
+class _Alignment:
+    """One view's alignment: the model's points facing the camera, the view's points near the box and
+    their normals, in a frame at the predicted box centre with world axes."""
+
+    model_c: np.ndarray
+    target_c: np.ndarray
+    normals_c: np.ndarray
+
+
 class ObjectRefiner:
     """Keeps one object's points from the first view and aligns them in later views."""
 
@@ -329,16 +339,39 @@ class ObjectRefiner:
 
         Returns the refined ``T_world_object`` when accepted, else the SLAM-predicted one.
         """
-        o3d = _o3d()
-        s = self.settings
         T_wc = np.asarray(T_world_camera, float)
         T_wo = self.T_world_object if T_world_object_pred is None else np.asarray(T_world_object_pred, float)
         rec = ViewRefinement("slam", "", T_wo.copy(), T_wo.copy())
         T_wo_box = T_wo
         T_wo = _rigid(T_wo)
+        problem = self._problem(points_camera_m, T_wc, T_wo, rec)
+        if problem is None:
+            return rec
+        solution = self._align(problem, rec)
+        if solution is None:
+            return rec
+        T_new = self._accept(problem, rec, *solution, T_wo, T_wo_box)
+        if T_new is None or rec.weak_xy or rec.flat_xy:
+            # rejected, or not fixed in every direction: its points would carry a slide into the model
+            return rec
+        # grow the model with what this view sees of the object (its own frame)
+        s = self.settings
+        own = apply_T(invert_T(T_new) @ T_wc, np.asarray(points_camera_m, float).reshape(-1, 3))
+        own = own[_inside(own, self.half_m, s.margin_m, s.support_cut_m)]
+        if len(own) >= s.min_points:
+            self._add_to_model(own, (invert_T(T_new) @ T_wc)[:3, 3])
+        return rec
+
+    def _problem(self, points_camera_m: np.ndarray, T_wc: np.ndarray, T_wo: np.ndarray,
+                 rec: ViewRefinement) -> _Alignment | None:
+        """The model's points facing the predicted camera and the view's points near the predicted box,
+        in a frame at the box centre with world axes (so the yaw is about world z); None (and the
+        reason in ``rec``) with too few of either."""
+        o3d = _o3d()
+        s = self.settings
         if self.model_object_m is None or self.normals_object is None:
             rec.reason = "no reference points from the first view"
-            return rec
+            return None
         # the model's points facing the predicted camera
         cam_object = (invert_T(T_wo) @ T_wc)[:3, 3]
         facing = np.einsum("ij,ij->i", self.normals_object, cam_object - self.model_object_m) > 0
@@ -353,13 +386,17 @@ class ObjectRefiner:
         if len(model) < s.min_points or rec.target_points < s.min_points:
             rec.reason = (f"too few points to align (model {len(model)} facing the camera, "
                           f"view {rec.target_points} near the box; need {s.min_points})")
-            return rec
+            return None
         target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * s.voxel_m + 0.01, max_nn=30))
         # solve in a frame at the box centre with world axes, so the yaw is about world z
         R_wo = T_wo[:3, :3]
-        model_c = model @ R_wo.T
-        target_c = np.asarray(target.points) @ R_wo.T
-        normals_c = np.asarray(target.normals) @ R_wo.T
+        return _Alignment(model @ R_wo.T, np.asarray(target.points) @ R_wo.T, np.asarray(target.normals) @ R_wo.T)
+
+    def _align(self, a: _Alignment, rec: ViewRefinement) -> tuple[np.ndarray, np.ndarray] | None:
+        """The planar alignment ``(x, T_c)``, checked along its weakest direction (fixed by the points,
+        peaked at the solution); None (the reason in ``rec``) when the points cannot fix it."""
+        s = self.settings
+        model_c, target_c, normals_c = a.model_c, a.target_c, a.normals_c
         x, T_c = planar_icp(model_c, target_c, normals_c, np.zeros(3), s.max_correspondence_m, s)
         lock = False
         offs = np.asarray(s.slide_offsets_m, float)
@@ -381,7 +418,7 @@ class ObjectRefiner:
                 rec.reason = "; ".join(notes + [
                     f"the points fix no horizontal direction (information {lam[0]:.0f} / {lam[1]:.0f} < "
                     f"{s.min_information_total:g} and < {s.min_information_share:g} x {matched} matched points)"])
-                return rec
+                return None
             u = vec[:, 0]
             if lam[0] < s.min_information:
                 # a direction the points do not fix: keep the SLAM pose along it, solve the rest again
@@ -408,7 +445,7 @@ class ObjectRefiner:
                     f"a shift of {100 * offs[k]:+.0f} cm along ({u[0]:+.2f}, {u[1]:+.2f}) fits better "
                     f"(fitness {rival:.2f} > {f0:.2f}): not the alignment's optimum"])
                 rec.fitness = f0
-                return rec
+                return None
             if peak - rival < s.min_slide_drop:
                 rec.flat_xy = [[float(u[0]), float(u[1])]]
                 notes.append(f"the fit is flat along ({u[0]:+.2f}, {u[1]:+.2f}) (fitness {peak:.3f} within "
@@ -416,9 +453,16 @@ class ObjectRefiner:
                              f"fix the box along it")
             break
         rec.reason = "; ".join(notes)
+        return x, T_c
+
+    def _accept(self, a: _Alignment, rec: ViewRefinement, x: np.ndarray, T_c: np.ndarray, T_wo: np.ndarray,
+                T_wo_box: np.ndarray) -> np.ndarray | None:
+        """Measures the aligned view (fitness, rmse, the correction under the SLAM prior) and takes it
+        if every gate passes: ``rec`` then holds the refined box; returns the refined rigid pose."""
+        s = self.settings
         rec.mahalanobis = float(math.sqrt(x @ _prior(s) @ x) / s.point_noise_m)
         T_planar_world = make_T(np.eye(3), T_wo[:3, 3]) @ T_c @ make_T(np.eye(3), -T_wo[:3, 3])
-        d, _ = cKDTree(target_c).query(apply_T(T_c, model_c), distance_upper_bound=s.max_correspondence_m[-1])
+        d, _ = cKDTree(a.target_c).query(apply_T(T_c, a.model_c), distance_upper_bound=s.max_correspondence_m[-1])
         inl = np.isfinite(d)
         rec.fitness = float(inl.mean())
         rec.rmse_m = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else 0.0
@@ -438,17 +482,9 @@ class ObjectRefiner:
             why.append(f"correction {rec.correction_deg:.1f} deg > {s.max_correction_deg:g} deg")
         if why:
             rec.reason = "; ".join(([rec.reason] if rec.reason else []) + why)
-            return rec
+            return None
         rec.used, rec.T_world_object = "refined", T_new_box
-        if rec.weak_xy or rec.flat_xy:   # not fixed in every direction: its points would carry a slide into the model
-            return rec
-        # grow the model with what this view sees of the object (its own frame)
-        own = apply_T(invert_T(T_new) @ T_wc, np.asarray(points_camera_m, float).reshape(-1, 3))
-        own = own[_inside(own, self.half_m, s.margin_m, s.support_cut_m)]
-        if len(own) >= s.min_points:
-            self._add_to_model(own, (invert_T(T_new) @ T_wc)[:3, 3])
-        return rec
-
+        return T_new
 
 def box_cloud(depth_mm: np.ndarray, intr: CameraIntrinsics, T_world_camera: np.ndarray, T_world_object: np.ndarray,
               dimensions_m: npt.ArrayLike, grow_m: float) -> np.ndarray | None:
