@@ -196,17 +196,7 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
         face_ok_pts = cand_ok[cKDTree(cand).query(pts)[1]]
     side = np.abs(n[:, 2]) < 0.3
     # 1. the yaw: side normals modulo 90 deg
-    shape: Literal["box", "bounding"] = "bounding"
-    yaw = 0.0
-    if side.sum() >= s.min_face_points:
-        theta = np.arctan2(n[side, 1], n[side, 0])
-        c, sn = np.cos(4 * theta).mean(), np.sin(4 * theta).mean()
-        resultant = float(np.hypot(c, sn))
-        if resultant >= s.box_resultant:
-            shape = "box"
-            yaw = math.atan2(sn, c) / 4.0
-            if abs(math.degrees(yaw)) > s.max_yaw_deg:
-                yaw = 0.0
+    shape, yaw = _yaw(n[side], s)
     R = rot_z(-yaw)
     q, m = pts @ R.T, n @ R.T                       # in the yaw-corrected frame
     faces: dict[str, FaceSource] = {}
@@ -219,7 +209,6 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
         top, faces["top"] = float(half[2]), "prior"
     faces["bottom"] = "prior" if support is None or bottom == -half[2] else "points"
     # 3. the sides
-    lo_hi = np.array([[-half[0], half[0]], [-half[1], half[1]]])
     body = (q[:, 2] > bottom + s.support_cut_m) & (q[:, 2] <= top + s.max_shift_m)
     # a round shape: the circle through its side points (their normals radial), whose bounding
     # square is the box; points of a neighbour (a flat face against it) do not fit and are left out
@@ -227,45 +216,7 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
     # the top face out to the taught footprint grown by max_shift_m (at the top's height: not a neighbour's)
     top_wide = (m[:, 2] > s.normal_cos) & (np.abs(q[:, 2] - top) <= s.support_cut_m) \
         & (np.abs(q[:, 0]) <= half[0] + s.max_shift_m) & (np.abs(q[:, 1]) <= half[1] + s.max_shift_m)
-    for axis, sign in SIDES:
-        other = 1 - axis
-        key = f"{'+' if sign > 0 else '-'}{'xy'[axis]}"
-        taught = sign * half[axis]
-        if shape == "bounding" and circle is not None:
-            lo_hi[axis, (sign + 1) // 2] = circle[axis] + sign * circle[2]
-            faces[key] = "circle"
-            continue
-        if shape == "bounding":
-            near = body & (np.abs(q[:, other]) <= half[other] + s.max_shift_m) \
-                & (sign * (q[:, axis] - taught) <= s.max_shift_m) & (sign * q[:, axis] > 0)
-            if near.sum() >= s.min_face_points:
-                lo_hi[axis, (sign + 1) // 2] = float(sign * np.quantile(sign * q[near, axis], 1 - s.extent_quantile))
-                faces[key] = "extent"
-            else:
-                faces[key] = "prior"
-            continue
-        on_face = body & (sign * m[:, axis] > s.normal_cos) & (np.abs(q[:, other]) <= half[other]) \
-            & (np.abs(q[:, axis] - taught) <= s.max_shift_m) & face_ok_pts[:, axis]
-        if on_face.sum() >= s.min_face_points:
-            lo_hi[axis, (sign + 1) // 2], faces[key] = float(np.median(q[on_face, axis])), "points"
-            continue
-        # not seen itself: where the faces next to it end (the top, the two sides across it; a
-        # convex box's face is seen to its far edge), within max_shift_m of the taught face
-        across = body & (np.abs(m[:, other]) > s.normal_cos) & (np.abs(np.abs(q[:, other]) - half[other])
-                                                                 <= s.max_shift_m)
-        nxt = (top_wide | across) & (sign * q[:, axis] > 0) & (sign * (q[:, axis] - taught) <= s.max_shift_m) \
-            & face_ok_pts[:, axis]
-        if nxt.sum() >= s.min_face_points:
-            edge = sign * _edge(sign * q[nxt, axis], s)
-            # an edge is where the points stop: on a dark or grazing face that can be well past
-            # the face, so it may not grow the box by more than max_edge_grow_m; inside the taught
-            # face it is where the object's own top and sides end (the taught face can be a few
-            # centimetres out where the person's far point was), up to max_edge_shrink_m
-            edge = sign * min(sign * edge, sign * taught + s.max_edge_grow_m)
-            if sign * (edge - taught) >= -s.max_edge_shrink_m:
-                lo_hi[axis, (sign + 1) // 2], faces[key] = edge, "edge"
-                continue
-        faces[key] = "prior"
+    lo_hi = _sides(_YawedPoints(q, m, face_ok_pts, body, top_wide), half, shape, circle, s, faces)
     dims = np.array([lo_hi[0, 1] - lo_hi[0, 0], lo_hi[1, 1] - lo_hi[1, 0], top - bottom])
     centre = np.array([lo_hi[0].mean(), lo_hi[1].mean(), (top + bottom) / 2.0])
     if np.any(dims <= 0.005):
@@ -273,6 +224,90 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
         return prior
     Rz = rot_z(yaw)
     return SnapResult(dims, make_T(Rz, Rz @ centre), shape, faces, math.degrees(yaw), int(len(pts)), "")
+
+
+def _yaw(side_normals: np.ndarray, s: SnapSettings) -> tuple[Literal["box", "bounding"], float]:
+    """``("box", yaw)`` when the side normals agree modulo 90 deg, else ``("bounding", 0)``."""
+    shape: Literal["box", "bounding"] = "bounding"
+    yaw = 0.0
+    if len(side_normals) >= s.min_face_points:
+        theta = np.arctan2(side_normals[:, 1], side_normals[:, 0])
+        c, sn = np.cos(4 * theta).mean(), np.sin(4 * theta).mean()
+        resultant = float(np.hypot(c, sn))
+        if resultant >= s.box_resultant:
+            shape = "box"
+            yaw = math.atan2(sn, c) / 4.0
+            if abs(math.degrees(yaw)) > s.max_yaw_deg:
+                yaw = 0.0
+    return shape, yaw
+
+
+@dataclass(frozen=True)
+class _YawedPoints:
+    """The object's thinned points ``q`` and normals ``m`` in the yaw-corrected frame, whether each may
+    place a side face on x / y (``face_ok``), and the masks the side faces are found in: the body
+    (above the support, below the top) and the top face out to the grown footprint (``top_wide``)."""
+
+    q: np.ndarray
+    m: np.ndarray
+    face_ok: np.ndarray
+    body: np.ndarray
+    top_wide: np.ndarray
+
+
+def _sides(pts: _YawedPoints, half: np.ndarray, shape: Literal["box", "bounding"], circle: np.ndarray | None,
+           s: SnapSettings, faces: dict[str, FaceSource]) -> np.ndarray:
+    """The four side faces: ``[[x_lo, x_hi], [y_lo, y_hi]]``; where each came from goes into ``faces``."""
+    lo_hi = np.array([[-half[0], half[0]], [-half[1], half[1]]])
+    for axis, sign in SIDES:
+        key = f"{'+' if sign > 0 else '-'}{'xy'[axis]}"
+        if shape == "bounding" and circle is not None:
+            lo_hi[axis, (sign + 1) // 2] = circle[axis] + sign * circle[2]
+            faces[key] = "circle"
+            continue
+        found = _extent_face(pts, axis, sign, half, s) if shape == "bounding" else _box_face(pts, axis, sign, half, s)
+        if found is None:
+            faces[key] = "prior"
+        else:
+            lo_hi[axis, (sign + 1) // 2], faces[key] = found
+    return lo_hi
+
+
+def _extent_face(pts: _YawedPoints, axis: int, sign: int, half: np.ndarray,
+                 s: SnapSettings) -> tuple[float, FaceSource] | None:
+    """A shape that is no box: its extent along the axis (a quantile of the points near the face)."""
+    q, other, taught = pts.q, 1 - axis, sign * half[axis]
+    near = pts.body & (np.abs(q[:, other]) <= half[other] + s.max_shift_m) \
+        & (sign * (q[:, axis] - taught) <= s.max_shift_m) & (sign * q[:, axis] > 0)
+    if near.sum() >= s.min_face_points:
+        return float(sign * np.quantile(sign * q[near, axis], 1 - s.extent_quantile)), "extent"
+    return None
+
+
+def _box_face(pts: _YawedPoints, axis: int, sign: int, half: np.ndarray,
+              s: SnapSettings) -> tuple[float, FaceSource] | None:
+    """A box's side face: its own points, else where the faces next to it end, else None (the prior)."""
+    q, m, other, taught = pts.q, pts.m, 1 - axis, sign * half[axis]
+    on_face = pts.body & (sign * m[:, axis] > s.normal_cos) & (np.abs(q[:, other]) <= half[other]) \
+        & (np.abs(q[:, axis] - taught) <= s.max_shift_m) & pts.face_ok[:, axis]
+    if on_face.sum() >= s.min_face_points:
+        return float(np.median(q[on_face, axis])), "points"
+    # not seen itself: where the faces next to it end (the top, the two sides across it; a
+    # convex box's face is seen to its far edge), within max_shift_m of the taught face
+    across = pts.body & (np.abs(m[:, other]) > s.normal_cos) & (np.abs(np.abs(q[:, other]) - half[other])
+                                                                 <= s.max_shift_m)
+    nxt = (pts.top_wide | across) & (sign * q[:, axis] > 0) & (sign * (q[:, axis] - taught) <= s.max_shift_m) \
+        & pts.face_ok[:, axis]
+    if nxt.sum() >= s.min_face_points:
+        edge = sign * _edge(sign * q[nxt, axis], s)
+        # an edge is where the points stop: on a dark or grazing face that can be well past
+        # the face, so it may not grow the box by more than max_edge_grow_m; inside the taught
+        # face it is where the object's own top and sides end (the taught face can be a few
+        # centimetres out where the person's far point was), up to max_edge_shrink_m
+        edge = sign * min(sign * edge, sign * taught + s.max_edge_grow_m)
+        if sign * (edge - taught) >= -s.max_edge_shrink_m:
+            return edge, "edge"
+    return None
 
 
 @dataclass(frozen=True)
