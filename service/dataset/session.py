@@ -525,6 +525,13 @@ def _encode(ext: str, image: np.ndarray, params: list[int] | None = None) -> byt
     return buf.tobytes()
 
 
+def _lap(timings: dict[str, float], stage: str, t0: float) -> float:
+    """Records the seconds since ``t0`` as ``stage``; returns now."""
+    now = time.perf_counter()
+    timings[stage] = now - t0
+    return now
+
+
 class SessionWriter:
     """Writes one labeling session; see docs/dataset.md for the layout.
 
@@ -689,23 +696,15 @@ class SessionWriter:
         return view_labels
 
     def write_view(self, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels: ViewLabels | None = None,
-                   capture: dict | None = None) -> str:
+                   capture: dict[str, Any] | None = None) -> str:
         """Save one view; returns its id. ``last_timings`` gets the seconds per stage. ``capture``: a
         view taken while the base moved says how (``{"mode": "moving", ...}``, in labels.json and
         dataset.json); None is a view taken at a halt (no key, as in sessions before continuous capture).
 
         The view is listed in dataset.json only after all its files are on disk.
         """
-        from labelbot.service.dataset.preview import draw_preview
-
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
-
-        def lap(stage: str, t0: float) -> float:
-            now = time.perf_counter()
-            timings[stage] = now - t0
-            return now
-
         intr = frame.intrinsics
         if (intr.width, intr.height) != (self.camera.width, self.camera.height):
             raise DatasetError(f"frame is {intr.width}x{intr.height}, session camera is "
@@ -717,77 +716,35 @@ class SessionWriter:
             view_labels = label_view(self.objects, frame, T_world_camera)
         else:
             view_labels = self._own_labels(view_labels)
-        t = lap("labels", t)
+        t = _lap(timings, "labels", t)
 
         view_id = f"{self._next_number:06d}"
-        pending: list = []
         views_dir = self.path / "views"
         final_dir = views_dir / view_id
-        tmp_dir = views_dir / f"{TEMP_PREFIX}{view_id}.{os.getpid()}.{secrets.token_hex(4)}"
+        files = _ViewFiles(self, views_dir / f"{TEMP_PREFIX}{view_id}.{os.getpid()}.{secrets.token_hex(4)}", timings)
         try:
-            tmp_dir.mkdir()
-            import cv2
-
-            color = np.ascontiguousarray(frame.color_rgb)
-            depth = np.asarray(frame.depth_mm)
-            if depth.dtype != np.uint16:
-                raise DatasetError(f"depth must be uint16 millimetres, got {depth.dtype}")
-            png = [cv2.IMWRITE_PNG_COMPRESSION, int(self.png_compression)]
-
-            def color_png() -> None:
-                atomic_write_bytes(tmp_dir / "color.png", _encode(".png", cv2.cvtColor(color, cv2.COLOR_RGB2BGR), png))
-
-            def depth_png() -> None:
-                atomic_write_bytes(tmp_dir / "depth.png", _encode(".png", depth, [cv2.IMWRITE_PNG_COMPRESSION,
-                                                                                   int(self.depth_png_compression)]))
-
-            if self.parallel:
-                pending = [(stage, _encoder().submit(_timed, job)) for stage, job in
-                           (("color_png", color_png), ("depth_png", depth_png))]
-            else:
-                timings["color_png"] = _timed(color_png)
-                timings["depth_png"] = _timed(depth_png)
-                t = time.perf_counter()
-            instances = None
-            if self.masks != "off" and view_labels.objects:
-                from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances, view_instances
-                instances = view_instances(depth, color, view_labels, self.masks)
-                atomic_write_bytes(tmp_dir / INSTANCES_FILE, encode_instances(instances))
-                t = lap("masks", t)
-            preview = draw_preview(color, view_labels)
-            self.last_preview = preview
-            atomic_write_bytes(tmp_dir / "preview.jpg", encode_preview(preview))
-            t = lap("preview_jpg", t)
-            if self.scene_cloud == "ply":
-                write_ply(tmp_dir / "scene.ply", view_labels.scene_points_m, view_labels.scene_colors,
-                          comment="labelbot scene, camera optical frame, metres")
-                t = lap("scene_ply", t)
-            for label in view_labels.objects:
-                write_ply(tmp_dir / f"{label.object.id}.ply", label.crop_points_m, label.crop_colors,
-                          comment=OBJECT_PLY_COMMENT.format(id=label.object.id))
-            t = lap("object_ply", t)
-            if pending:
-                concurrent.futures.wait([f for _, f in pending])
-                for stage, future in pending:
-                    timings[stage] = future.result()   # re-raises a failed encode or write
-                pending = []
-                t = lap("png_wait", t)
-            labels = view_labels_json(view_id, frame.stamp_ns, T_world_camera, view_labels, self.camera,
-                                      self.scene_cloud == "ply", instances, self.masks, capture)
-            atomic_write_json(tmp_dir / "labels.json", labels)
-            t = lap("labels_json", t)
-            fsync_dir(tmp_dir)
-            os.rename(tmp_dir, final_dir)
+            t = files.write(view_id, frame, T_world_camera, view_labels, capture, t)
+            fsync_dir(files.tmp_dir)
+            os.rename(files.tmp_dir, final_dir)
             fsync_dir(views_dir)
         except BaseException as exc:
-            if pending:   # let the PNG writers finish before their folder goes
-                concurrent.futures.wait([f for _, f in pending])
-            shutil.rmtree(tmp_dir, ignore_errors=True)
+            files.wait_pngs()   # let the PNG writers finish before their folder goes
+            shutil.rmtree(files.tmp_dir, ignore_errors=True)
             if isinstance(exc, OSError):
                 raise DatasetError(f"could not save view {view_id} in {views_dir}: {exc.strerror or exc}") from exc
             raise
-        entry = {"id": view_id, "T_world_camera": _jsonable(T_world_camera), "stamp_ns": int(frame.stamp_ns),
-                 "labels": f"views/{view_id}/labels.json"}
+        self._list_view(view_id, frame.stamp_ns, T_world_camera, capture, final_dir)
+        self._next_number += 1
+        _lap(timings, "commit", t)
+        timings["total"] = time.perf_counter() - t_start
+        self.last_timings = timings
+        return view_id
+
+    def _list_view(self, view_id: str, stamp_ns: int, T_world_camera: np.ndarray, capture: dict[str, Any] | None,
+                   final_dir: pathlib.Path) -> None:
+        """Lists a view whose folder is in place in dataset.json; if that fails, the folder goes too."""
+        entry: dict[str, Any] = {"id": view_id, "T_world_camera": _jsonable(T_world_camera), "stamp_ns": int(stamp_ns),
+                                 "labels": f"views/{view_id}/labels.json"}
         if capture is not None:
             entry["capture"] = dict(capture)
         self._index["views"].append(entry)
@@ -797,15 +754,10 @@ class SessionWriter:
             # Keep disk and memory in agreement: the view is not part of the session.
             self._index["views"].pop()
             with contextlib.suppress(OSError):
-                doomed = views_dir / f"{TEMP_PREFIX}{view_id}.undo.{secrets.token_hex(4)}"
+                doomed = final_dir.parent / f"{TEMP_PREFIX}{view_id}.undo.{secrets.token_hex(4)}"
                 os.rename(final_dir, doomed)
                 shutil.rmtree(doomed, ignore_errors=True)
             raise
-        self._next_number += 1
-        lap("commit", t)
-        timings["total"] = time.perf_counter() - t_start
-        self.last_timings = timings
-        return view_id
 
     def record_refinement(self, object_id: str, view_id: str, record: dict,
                           T_world_camera: np.ndarray) -> None:
@@ -830,3 +782,83 @@ class SessionWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _ViewFiles:
+    """One view's files, written into a temp folder beside the views (the writer renames it into
+    place): color.png and depth.png (encoded on worker threads while the rest is written when the
+    writer is ``parallel``), the instance masks, preview.jpg, the PLYs and labels.json."""
+
+    def __init__(self, writer: SessionWriter, tmp_dir: pathlib.Path, timings: dict[str, float]) -> None:
+        self.w = writer
+        self.tmp_dir = tmp_dir
+        self.timings = timings
+        self.pending: list[tuple[str, concurrent.futures.Future[float]]] = []
+
+    def write(self, view_id: str, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels: ViewLabels,
+              capture: dict[str, Any] | None, t: float) -> float:
+        """Writes every file of the view; returns the time its last stage ended."""
+        from labelbot.service.dataset.preview import draw_preview
+
+        w, tmp_dir, timings = self.w, self.tmp_dir, self.timings
+        tmp_dir.mkdir()
+        color = np.ascontiguousarray(frame.color_rgb)
+        depth = np.asarray(frame.depth_mm)
+        if depth.dtype != np.uint16:
+            raise DatasetError(f"depth must be uint16 millimetres, got {depth.dtype}")
+        t = self._pngs(color, depth, t)
+        instances = None
+        if w.masks != "off" and view_labels.objects:
+            from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances, view_instances
+            instances = view_instances(depth, color, view_labels, w.masks)
+            atomic_write_bytes(tmp_dir / INSTANCES_FILE, encode_instances(instances))
+            t = _lap(timings, "masks", t)
+        preview = draw_preview(color, view_labels)
+        w.last_preview = preview
+        atomic_write_bytes(tmp_dir / "preview.jpg", encode_preview(preview))
+        t = _lap(timings, "preview_jpg", t)
+        if w.scene_cloud == "ply":
+            write_ply(tmp_dir / "scene.ply", view_labels.scene_points_m, view_labels.scene_colors,
+                      comment="labelbot scene, camera optical frame, metres")
+            t = _lap(timings, "scene_ply", t)
+        for label in view_labels.objects:
+            write_ply(tmp_dir / f"{label.object.id}.ply", label.crop_points_m, label.crop_colors,
+                      comment=OBJECT_PLY_COMMENT.format(id=label.object.id))
+        t = _lap(timings, "object_ply", t)
+        if self.pending:
+            self.wait_pngs()
+            for stage, future in self.pending:
+                timings[stage] = future.result()   # re-raises a failed encode or write
+            self.pending = []
+            t = _lap(timings, "png_wait", t)
+        labels = view_labels_json(view_id, frame.stamp_ns, T_world_camera, view_labels, w.camera,
+                                  w.scene_cloud == "ply", instances, w.masks, capture)
+        atomic_write_json(tmp_dir / "labels.json", labels)
+        return _lap(timings, "labels_json", t)
+
+    def _pngs(self, color: np.ndarray, depth: np.ndarray, t: float) -> float:
+        """color.png and depth.png: started on the encoder's threads (parallel), or written now."""
+        import cv2
+
+        w, tmp_dir = self.w, self.tmp_dir
+        png = [cv2.IMWRITE_PNG_COMPRESSION, int(w.png_compression)]
+
+        def color_png() -> None:
+            atomic_write_bytes(tmp_dir / "color.png", _encode(".png", cv2.cvtColor(color, cv2.COLOR_RGB2BGR), png))
+
+        def depth_png() -> None:
+            atomic_write_bytes(tmp_dir / "depth.png", _encode(".png", depth, [cv2.IMWRITE_PNG_COMPRESSION,
+                                                                               int(w.depth_png_compression)]))
+
+        if w.parallel:
+            self.pending = [(stage, _encoder().submit(_timed, job)) for stage, job in
+                            (("color_png", color_png), ("depth_png", depth_png))]
+            return t
+        self.timings["color_png"] = _timed(color_png)
+        self.timings["depth_png"] = _timed(depth_png)
+        return time.perf_counter()
+
+    def wait_pngs(self) -> None:
+        """Waits for the PNG writers still running (their futures keep their errors)."""
+        if self.pending:
+            concurrent.futures.wait([f for _, f in self.pending])
