@@ -47,6 +47,7 @@ if TYPE_CHECKING:
     from labelbot.service.dataset.labeling import LabeledObject
     from labelbot.service.dataset.revisions import Revision
     from labelbot.service.dataset.trajectory import Trajectory
+    from labelbot.service.dataset.view_labeler import ViewLabeler
     from labelbot.wire.types import RGBDFrame
 
 log = logging.getLogger("labelbot.service")
@@ -177,7 +178,6 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
     the taught object's ``T_world_object`` in that view, found already (the final refit's
     alignment): those views label it there (:meth:`ViewLabeler.label`). Nothing is written
     (:func:`write_relabeled` does that)."""
-    from labelbot.service.dataset.preview import draw_preview
     from labelbot.service.dataset.view_labeler import ViewLabeler
 
     poses, boxes, placed = dict(poses or {}), dict(boxes or {}), dict(placed or {})
@@ -193,40 +193,53 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
     others = [o for o in objects if o.id != taught_id]
     chosen = [v for v in session.views if views is None or v.id in views]
     labeler = ViewLabeler(refine, margin_m)
-    out: list[RelabeledView] = []
-    for view in chosen:
-        T_wc = np.asarray(poses.get(view.id, view.T_world_camera), float)
-        frame = load_frame(session, view)
-        old = view.labels()
-        labels, rec = labeler.label(frame, T_wc, taught, others, placed.get(view.id))
-        method = old.get("mask_method") if old.get("instances") else None
-        instances = None
-        if method:           # the view had masks: made again for the new boxes, with the same method
-            from labelbot.service.dataset.instances import view_instances
-            instances = view_instances(frame.depth_mm, frame.color_rgb, labels, method)
-        new = view_labels_json(view.id, view.stamp_ns, T_wc, labels, session.camera, view.scene_path.is_file(),
-                               instances, method, old.get("capture"))
-        if "cloud_stride" not in old:     # sessions before cloud_stride was written keep their keys
-            new.pop("cloud_stride", None)
-        rel = f"views/{view.id}"
-        files: dict[str, bytes | None] = {f"{rel}/labels.json": _json_bytes(new),
-                                          f"{rel}/preview.jpg": encode_preview(draw_preview(frame.color_rgb,
-                                                                                            labels))}
-        if instances is not None:
-            from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances
-            files[f"{rel}/{INSTANCES_FILE}"] = encode_instances(instances)
-        for lb in labels.objects:
-            files[f"{rel}/{lb.object.id}.ply"] = object_ply_bytes(lb)
-        kept = {lb.object.id for lb in labels.objects}
-        for o in old.get("objects", []):
-            if o["id"] not in kept and (view.folder / f"{o['id']}.ply").is_file():
-                files[f"{rel}/{o['id']}.ply"] = None
-        record = None
-        if rec is not None:
-            record = dict(rec.to_json(), T_world_camera=np.round(T_wc, 6).tolist())
-            if view.id in placed:   # labeled where the alignment put it, not where this record says
-                record["placed_T_world_object"] = np.round(np.asarray(placed[view.id], float), 6).tolist()
-        out.append(RelabeledView(view, T_wc, new, files, _moves(old, new), record))
+    out = [_relabel_view(session, view, np.asarray(poses.get(view.id, view.T_world_camera), float), labeler,
+                         taught, others, placed.get(view.id)) for view in chosen]
+    return Relabeled(session, out, _relabeled_index(session, out, boxes), _relabeled_details(session, taught, out, boxes))
+
+
+def _relabel_view(session: Session, view: SessionView, T_wc: np.ndarray, labeler: ViewLabeler,
+                  taught: LabeledObject | None, others: list[LabeledObject],
+                  placed_T: np.ndarray | None) -> RelabeledView:
+    """One view labeled again at the camera pose ``T_wc``: its new files (labels.json, preview, masks,
+    PLYs; None for a PLY of an object no longer in it) and the refinement record."""
+    from labelbot.service.dataset.preview import draw_preview
+
+    frame = load_frame(session, view)
+    old = view.labels()
+    labels, rec = labeler.label(frame, T_wc, taught, others, placed_T)
+    method = old.get("mask_method") if old.get("instances") else None
+    instances = None
+    if method:           # the view had masks: made again for the new boxes, with the same method
+        from labelbot.service.dataset.instances import view_instances
+        instances = view_instances(frame.depth_mm, frame.color_rgb, labels, method)
+    new = view_labels_json(view.id, view.stamp_ns, T_wc, labels, session.camera, view.scene_path.is_file(),
+                           instances, method, old.get("capture"))
+    if "cloud_stride" not in old:     # sessions before cloud_stride was written keep their keys
+        new.pop("cloud_stride", None)
+    rel = f"views/{view.id}"
+    files: dict[str, bytes | None] = {f"{rel}/labels.json": _json_bytes(new),
+                                      f"{rel}/preview.jpg": encode_preview(draw_preview(frame.color_rgb,
+                                                                                        labels))}
+    if instances is not None:
+        from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances
+        files[f"{rel}/{INSTANCES_FILE}"] = encode_instances(instances)
+    for lb in labels.objects:
+        files[f"{rel}/{lb.object.id}.ply"] = object_ply_bytes(lb)
+    kept = {lb.object.id for lb in labels.objects}
+    for o in old.get("objects", []):
+        if o["id"] not in kept and (view.folder / f"{o['id']}.ply").is_file():
+            files[f"{rel}/{o['id']}.ply"] = None
+    record = None
+    if rec is not None:
+        record = dict(rec.to_json(), T_world_camera=np.round(T_wc, 6).tolist())
+        if placed_T is not None:   # labeled where the alignment put it, not where this record says
+            record["placed_T_world_object"] = np.round(np.asarray(placed_T, float), 6).tolist()
+    return RelabeledView(view, T_wc, new, files, _moves(old, new), record)
+
+
+def _relabeled_index(session: Session, out: list[RelabeledView], boxes: Mapping[str, ObjectBox]) -> dict[str, Any]:
+    """dataset.json with the relabeled views' camera poses and the new boxes."""
     index = copy.deepcopy(session.index)
     new_pose = {v.view.id: v.T_world_camera for v in out}
     for entry in index.get("views", []):
@@ -239,7 +252,13 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
             entry["dimensions_m"] = _jsonable(np.asarray(box.dimensions_m, float))
             if box.T_world_camera_at_label is not None:
                 entry["T_world_camera_at_label"] = _jsonable(np.asarray(box.T_world_camera_at_label, float))
-    details: dict[str, dict] = {}
+    return index
+
+
+def _relabeled_details(session: Session, taught: LabeledObject | None, out: list[RelabeledView],
+                       boxes: Mapping[str, ObjectBox]) -> dict[str, dict[str, Any]]:
+    """objects/<id>.json of the taught object with the new refinement records and labeling camera."""
+    details: dict[str, dict[str, Any]] = {}
     records = {v.view.id: v.refinement for v in out if v.refinement is not None}
     if taught is not None and (records or taught.id in boxes):
         d = read_details(session, taught.id) or {"id": taught.id}
@@ -248,7 +267,7 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
         if taught.id in boxes and boxes[taught.id].T_world_camera_at_label is not None:
             d["T_world_camera_at_label"] = _jsonable(boxes[taught.id].T_world_camera_at_label)
         details[taught.id] = d
-    return Relabeled(session, out, index, details)
+    return details
 
 
 # ---------------------------------------------------------------- from a corrected trajectory
