@@ -379,6 +379,42 @@ def target_rows(label: str, rs: list[dict]) -> str:
             f"{sum(r.get('fused_views') or 0 for r in rs)}/{sum(len(r['views']) for r in rs)} | {cx} |")
 
 
+def _fused_table(fused_runs: list[dict]) -> list[str]:
+    """The issue-14 targets of the sessions relabeled with the box refit from every view."""
+    L: list[str] = []
+    if not fused_runs:
+        return L
+    L += ["## Issue 14 targets: the box refit from every view (relabeled in memory)", "",
+          "Medians over the later views; each pair is **saved labels / relabeled with the refit box**; "
+          "**bold** meets the target (corner and dimension error ≤ 1.0 cm, 2D IoU ≥ 0.9). Pointing: "
+          "mean |error| per camera axis x / y / z against the intended corner (worst run; target ≤ 0.75 cm) "
+          "and, in brackets where the session's truth has it, against the point the simulated finger "
+          "touched (the estimator's share, the person's own placement error taken out). Dimension error: the "
+          "worst of |ΔL|, |ΔW|, |ΔH| over the runs. Views: used in the refit / saved. Refit corners: the "
+          "relabeled box's corners, mean |error| per camera axis x / y / z (median over the later views, "
+          "worst run): where the labels' corners are, which the six pointed points no longer decide.", "",
+          "| runs | pointing x / y / z cm | dim err cm | corner cm | 2D IoU | 3D IoU | views | refit corners "
+          "x / y / z cm |",
+          "|---|---|---|---|---|---|---|---|"]
+    ws_f = [r for r in fused_runs if r["spec"]["group"] == "workspace"]
+    if ws_f:
+        L.append(target_rows(f"paper_workspace, {len(ws_f)} seed(s)", ws_f))
+    for r in sorted((r for r in fused_runs if r["spec"]["group"] == "sweep"), key=lambda r: r["spec"]["sweep"]):
+        L.append(target_rows(f"paper_workspace seed {r['spec']['seed']}, {r['spec']['sweep']}", [r]))
+    names = list(dict.fromkeys(r["spec"]["overrides"]["person"]["target"] for r in fused_runs
+                               if r["spec"]["group"] == "objects"))
+    for n in names:
+        rs = [r for r in fused_runs if r["spec"]["group"] == "objects"
+              and r["spec"]["overrides"]["person"]["target"] == n]
+        L.append(target_rows(f"{n}, {len(rs)} seed(s)", rs))
+    cpu = [r["fused_s"] for r in fused_runs if r.get("fused_s") is not None]
+    if cpu:
+        L += ["", f"The refit's CPU time per session (reading the views' depth included): median "
+              f"{np.median(cpu):.2f} s, max {max(cpu):.2f} s over {len(cpu)} sessions."]
+    L.append("")
+    return L
+
+
 def tables(results: list[dict]) -> str:
     L = []
     runs = [r for r in results if r["refine"]]
@@ -464,36 +500,7 @@ def tables(results: list[dict]) -> str:
         L += [f"Instance masks against the renderer's true pixels, every saved view that shows at least half of "
               f"its object ({len(masks)} views): mask IoU median {np.median(masks):.3f}, min {np.min(masks):.3f} "
               f"(target: median ≥ 0.85).", ""]
-    fused_runs = [r for r in runs if r.get("fused")]
-    if fused_runs:
-        L += ["## Issue 14 targets: the box refit from every view (relabeled in memory)", "",
-              "Medians over the later views; each pair is **saved labels / relabeled with the refit box**; "
-              "**bold** meets the target (corner and dimension error ≤ 1.0 cm, 2D IoU ≥ 0.9). Pointing: "
-              "mean |error| per camera axis x / y / z against the intended corner (worst run; target ≤ 0.75 cm) "
-              "and, in brackets where the session's truth has it, against the point the simulated finger "
-              "touched (the estimator's share, the person's own placement error taken out). Dimension error: the "
-              "worst of |ΔL|, |ΔW|, |ΔH| over the runs. Views: used in the refit / saved. Refit corners: the "
-              "relabeled box's corners, mean |error| per camera axis x / y / z (median over the later views, "
-              "worst run): where the labels' corners are, which the six pointed points no longer decide.", "",
-              "| runs | pointing x / y / z cm | dim err cm | corner cm | 2D IoU | 3D IoU | views | refit corners "
-              "x / y / z cm |",
-              "|---|---|---|---|---|---|---|---|"]
-        ws_f = [r for r in fused_runs if r["spec"]["group"] == "workspace"]
-        if ws_f:
-            L.append(target_rows(f"paper_workspace, {len(ws_f)} seed(s)", ws_f))
-        for r in sorted((r for r in fused_runs if r["spec"]["group"] == "sweep"), key=lambda r: r["spec"]["sweep"]):
-            L.append(target_rows(f"paper_workspace seed {r['spec']['seed']}, {r['spec']['sweep']}", [r]))
-        names = list(dict.fromkeys(r["spec"]["overrides"]["person"]["target"] for r in fused_runs
-                                   if r["spec"]["group"] == "objects"))
-        for n in names:
-            rs = [r for r in fused_runs if r["spec"]["group"] == "objects"
-                  and r["spec"]["overrides"]["person"]["target"] == n]
-            L.append(target_rows(f"{n}, {len(rs)} seed(s)", rs))
-        cpu = [r["fused_s"] for r in fused_runs if r.get("fused_s") is not None]
-        if cpu:
-            L += ["", f"The refit's CPU time per session (reading the views' depth included): median "
-                  f"{np.median(cpu):.2f} s, max {max(cpu):.2f} s over {len(cpu)} sessions."]
-        L.append("")
+    L += _fused_table([r for r in runs if r.get("fused")])
     L.append(f"Paper: pointing < {PAPER['pointing_m'] * 100:g} cm (Table 3), dimension error < "
              f"{PAPER['dimension_m'] * 100:g} cm (Fig. 8), SLAM {PAPER['slam_x_m'] * 100:g} / "
              f"{PAPER['slam_z_m'] * 100:g} cm, {PAPER['slam_yaw_deg']:g} deg (Fig. 10).")
