@@ -9,6 +9,7 @@ import argparse
 import importlib
 import os
 import sys
+from typing import Protocol, cast
 
 # name -> (module under labelbot.service.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -47,6 +48,14 @@ EXAMPLES: dict[str, str] = {
 }
 
 
+class Command(Protocol):
+    """What each module of labelbot.service.commands offers (an ``EXAMPLE`` string too, if it likes)."""
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None: ...
+
+    def run(self, args: argparse.Namespace) -> int: ...
+
+
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Keeps the examples' line breaks and shows every default that the help text does not already."""
 
@@ -79,7 +88,7 @@ def _top_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_command(sub, name: str) -> argparse.ArgumentParser:
+def _add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str) -> argparse.ArgumentParser:
     module, help_text = COMMANDS[name]
     mod = _load(module)
     p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpFormatter,
@@ -97,8 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _load(module: str):
-    return importlib.import_module(f"labelbot.service.commands.{module}")
+def _load(module: str) -> Command:
+    # a module found by its name (tests/test_cli_help.py runs every command's --help)
+    return cast(Command, importlib.import_module(f"labelbot.service.commands.{module}"))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,12 +9,13 @@ from __future__ import annotations
 import ast
 import pathlib
 import sys
+import tomllib
 from collections.abc import Iterator
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-# source folder -> the package it installs as (pyproject.toml's package-dir)
-PACKAGES = {"wire": "labelbot.wire", "drivers": "labelbot.drivers", "dialogs": "labelbot.dialogs",
-            "service": "labelbot.service"}
+# source folder -> the package it installs as: pyproject.toml's package-dir, its one home
+PACKAGES = {folder: name for name, folder in
+            tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"].items()}
 
 # The parts the diagram and the rules speak of, most specific first.
 PARTS = (
