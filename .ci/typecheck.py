@@ -18,13 +18,9 @@ import sys
 import tomllib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-# The packages checked (each with its subpackages; labelbot.service.cli is the entry point). The
-# service's labeling core and adapters join when they pass (pyproject.toml's [[tool.mypy.overrides]]
-# keeps their errors out of the report until then).
-CHECKED = ("labelbot.wire", "labelbot.dialogs", "labelbot.drivers",
-           "labelbot.service.geometry", "labelbot.service.dataset", "labelbot.service.config",
-           "labelbot.service.commands", "labelbot.service.screen", "labelbot.service.demo", "labelbot.service.replay")
-MODULES = ("labelbot.service", "labelbot.service.cli")
+# Every package of the product, with its subpackages: the wire, the dialogs, the drivers and the
+# simulator, every room of the service (labelbot.service.cli, the entry point, included).
+CHECKED = ("labelbot.wire", "labelbot.dialogs", "labelbot.drivers", "labelbot.service")
 
 
 def package_dirs(pyproject: pathlib.Path = ROOT / "pyproject.toml") -> dict[str, str]:
@@ -56,7 +52,7 @@ def main(argv: list[str]) -> int:
     work = ROOT / ".venv" / "typecheck"
     tree = work / "tree"
     installed_tree(tree, dirs)
-    packages = [arg for name in CHECKED for arg in ("-p", name)] + [arg for name in MODULES for arg in ("-m", name)]
+    packages = [arg for name in CHECKED for arg in ("-p", name)]
     proc = subprocess.run(
         [sys.executable, "-m", "mypy", "--config-file", str(ROOT / "pyproject.toml"),
          "--cache-dir", str(work / "cache"), *argv, *packages],
