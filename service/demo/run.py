@@ -71,6 +71,14 @@ class DemoError(RuntimeError):
     """The demo could not complete; the message says which step and why."""
 
 
+class DemoEvent(TypedDict):
+    """The dialog entered ``state`` at ``sim_s`` (simulated) / ``wall_s`` (monotonic wall clock)."""
+
+    state: str
+    sim_s: float
+    wall_s: float
+
+
 @dataclass
 class DemoResult:
     out_dir: pathlib.Path
@@ -81,7 +89,7 @@ class DemoResult:
     wall_s: float
     views: int
     sim_s: float
-    events: list[dict[str, Any]] = field(default_factory=list)
+    events: list[DemoEvent] = field(default_factory=list)
     views_lost: int = 0                 # views of the scan that were not saved (failed saves)
     lost_reason: str | None = None      # the first failure
     recording: dict[str, Any] | None = None   # the bag's path, size and counts ([record] enabled)
@@ -309,7 +317,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     clock = demo.clock
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731
     lockstep = Lockstep(stall_s)
-    events: list[dict[str, Any]] = []
+    events: list[DemoEvent] = []
     with Bus(cfg) as service_bus, Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_bus.endpoints,
                                       connect_timeout_s=2.0) as robot_bus:
         service_bus.advertise()
@@ -344,7 +352,7 @@ class _Session:
         self.published = 0          # corrected trajectories published (each relabels a session)
         self.result: _LoopResult | None = None
 
-    def run(self, events: list[dict[str, Any]], say: Callable[[str], None], max_sim_s: float,
+    def run(self, events: list[DemoEvent], say: Callable[[str], None], max_sim_s: float,
             on_ready: Callable[[tuple[str, ...]], None] | None, banner: str) -> None:
         """Publishes the simulated drivers, starts the service and runs the session to its end."""
         from labelbot.drivers.zenoh_io import publish_driver  # (start-up cost: see run_demo)
@@ -419,7 +427,7 @@ class _Session:
             self.published += 1
 
 
-def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: list[dict[str, Any]],
+def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: list[DemoEvent],
              out: pathlib.Path, seed: int, method: str, wall0: float) -> DemoResult:
     """The truth, the report and the contact sheet of a finished run."""
     from labelbot.service.demo.report import contact_sheet, write_report
@@ -480,7 +488,7 @@ class _LoopResult(TypedDict):
 
 
 def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimClock, dt: float,
-          events: list[dict[str, Any]], say: Callable[[str], None], max_sim_s: float,
+          events: list[DemoEvent], say: Callable[[str], None], max_sim_s: float,
           on_done: Callable[[str], None] | None = None) -> _LoopResult:
     """Advances the world until the session is done; returns what happened."""
     service = node.service
@@ -545,7 +553,7 @@ def _world_goal(world: SimWorld) -> int | None:
     return goals[-1][1].goal_id if goals else None
 
 
-def _phases(events: list[dict[str, Any]], end_sim_s: float, wall_total_s: float) -> dict[str, dict[str, float]]:
+def _phases(events: list[DemoEvent], end_sim_s: float, wall_total_s: float) -> dict[str, dict[str, float]]:
     out: dict[str, dict[str, float]] = {}
     for i, e in enumerate(events):
         nxt = events[i + 1] if i + 1 < len(events) else None
