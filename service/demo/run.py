@@ -58,7 +58,7 @@ KIND_OF = {"camera": "frame", "hands": "hands", "speech": "speech", "slam": "sla
 
 def describe_scenes() -> list[str]:
     """One line per built-in scene: its name, stops and objects (``labelbot demo --list-scenes``)."""
-    from labelbot.drivers.sim.scene import Scene, list_scenes
+    from labelbot.drivers.sim.scene import list_scenes
     lines = []
     for name in list_scenes():
         sc = Scene.load(name)
@@ -297,7 +297,6 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``)."""
     # imported here, not at the top: `labelbot demo --list-scenes` needs none of them (start-up cost)
     from labelbot.drivers.sim.drivers import make_sim_drivers
-    from labelbot.drivers.sim.scene import Scene
     from labelbot.drivers.sim.world import SimWorld
     from labelbot.service.adapters.driver_factory import build_drivers
     from labelbot.service.adapters.node import ServiceNode, settings_from_config
