@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fit": ("fit", "fit the 3D box to six feature points and run the orientation check"),
     "inspect": ("inspect", "detect hands and gestures in images (check a camera set-up)"),
     "export": ("export", "export a labeling session to YOLO, COCO, KITTI or Objectron"),
+    "dataset": ("dataset", "the dataset card of a session or dataset root: what is in it, in numbers and figures"),
     "objects": ("objects", "list the objects the robot knows in its map; remove or rename one"),
     "repair": ("repair", "tidy a session a crash left behind: remove temp leftovers, adopt complete views"),
     "relabel": ("relabel", "relabel a session from a corrected SLAM trajectory (or undo the last relabel)"),
@@ -40,7 +41,10 @@ EXAMPLES: dict[str, str] = {
            "example:\n  labelbot fit points.json --json\n\n"
            "exit codes: 0 accepted, 1 rejected by the orientation check, 2 bad input",
     "inspect": "example:\n  labelbot inspect photo.jpg --draw annotated/",
-    "export": "example:\n  labelbot export ~/labelbot-data/sessions/<session> --format coco --out coco/",
+    "export": "examples:\n  labelbot export ~/labelbot-data --format yolo --out yolo/ --split 0.8,0.2 --split-by session\n"
+              "  labelbot export ~/labelbot-data --format coco --out coco2/ --split-from yolo/sessions.json\n"
+              "  labelbot export ~/labelbot-data/<session> --format kitti --out kitti/ --split-by viewpoint\n\n"
+              "exit codes: 0 exported (an empty split is said in one line), 2 bad input",
     "screen": "example:\n  labelbot screen --robot robot   # then open http://127.0.0.1:8470/ on the robot's screen\n\n"
               "It listens on loopback only unless [screen] remote_access, tls_cert/tls_key and a token are set "
               "(docs/screen.md).",

@@ -78,7 +78,7 @@ def test_coco_loads_in_pycocotools_and_supervision(session_path, tmp_path):
 
     summary = export_session(session_path, "coco", tmp_path / "coco", QUIET)
     session, expected = _expected(session_path)
-    coco = COCO(str(tmp_path / "coco" / "annotations.json"))
+    coco = COCO(str(tmp_path / "coco" / "annotations" / "instances_train.json"))
     cats = {c["id"]: c["name"] for c in coco.loadCats(coco.getCatIds())}
     assert sorted(cats.values()) == ["Chair", "red mug"]  # "Red  Mug" is the same class as "red mug"
     assert summary.annotations == sum(len(b) for b in expected.values())
@@ -94,7 +94,8 @@ def test_coco_loads_in_pycocotools_and_supervision(session_path, tmp_path):
         image = cv2.imread(str(tmp_path / "coco" / "images" / img["file_name"]))
         assert image.shape == (img["height"], img["width"], 3)
 
-    ds = sv.DetectionDataset.from_coco(str(tmp_path / "coco" / "images"), str(tmp_path / "coco" / "annotations.json"))
+    ds = sv.DetectionDataset.from_coco(str(tmp_path / "coco" / "images"),
+                                       str(tmp_path / "coco" / "annotations" / "instances_train.json"))
     assert len(ds) == len(session.views)
     for path, _, det in ds:
         view_id = path.rsplit("/", 1)[-1].removesuffix(".png")
@@ -119,7 +120,9 @@ def test_yolo_loads_in_supervision(session_path, tmp_path):
         np.testing.assert_allclose(det.xyxy, [b for _, b, _ in want], atol=1e-3)
         assert det.class_id.tolist() == [0 if "mug" in n.lower() else 1 for n, _, _ in want]
     yaml_text = (out / "data.yaml").read_text()
-    assert "train: images/train" in yaml_text and "val: images/train" in yaml_text
+    # one session split by session: every view in train, the val split empty (not the train folder)
+    assert "train: images/train" in yaml_text and "val: images/val" in yaml_text
+    assert (out / "images" / "val").is_dir() and not any((out / "images" / "val").iterdir())
 
 
 def _read_kitti_calib(path):
@@ -260,7 +263,10 @@ def test_cli_export_refuses_non_empty_out_and_stays_quiet_off_a_terminal(session
     assert cli_main(["export", str(session_path), "--format", "coco", "--out", str(out)]) == 2
     assert "not empty" in capsys.readouterr().err
     assert cli_main(["export", str(session_path), "--format", "yolo", "--out", str(out), "--force",
-                     "--quiet"]) == 0
+                     "--quiet"]) == 0   # an empty split is said even with --quiet: one line
+    assert capsys.readouterr().err.startswith("labelbot export: the val split is empty: 3 views in 1 session group")
+    assert cli_main(["export", str(session_path), "--format", "yolo", "--out", str(out), "--force",
+                     "--quiet", "--split", "1,0"]) == 0
     assert capsys.readouterr().err == ""
     assert cli_main(["export", str(tmp_path / "missing"), "--format", "kitti", "--out", str(tmp_path / "k")]) == 2
     assert "dataset.json is missing" in capsys.readouterr().err

@@ -14,10 +14,12 @@ from labelbot.service.cli import main as cli_main
 from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.dataset.export import ExportOptions, export_session
 from labelbot.service.dataset.export.root import merge_root
+from labelbot.service.dataset.export.split import SplitSpec
 from labelbot.service.dataset.session import SessionWriter, load_session
 
 INTR = su.intrinsics(320, 240, 260.0)
-QUIET = ExportOptions(progress=False)
+# every view in train: these tests check the merge itself (tests/test_export_split.py checks the split)
+QUIET = ExportOptions(progress=False, split=SplitSpec((1.0, 0.0)))
 FIRST, SECOND = "20261215T010000Z-red_mug", "20261215T020000Z-known_objects"
 
 
@@ -90,7 +92,7 @@ def test_coco_of_a_root_has_every_session_one_class_per_name_and_a_session_index
     from pycocotools.coco import COCO
     summary = export_session(root, "coco", tmp_path / "coco", QUIET)
     expected = _expected(root)
-    coco = COCO(str(tmp_path / "coco" / "annotations.json"))
+    coco = COCO(str(tmp_path / "coco" / "annotations" / "instances_train.json"))
     cats = {c["id"]: c["name"] for c in coco.loadCats(coco.getCatIds())}
     assert sorted(cats.values()) == ["Chair", "Red Mug"]      # the newest name of red_mug, in every view
     imgs = coco.loadImgs(coco.getImgIds())
@@ -107,7 +109,8 @@ def test_coco_of_a_root_has_every_session_one_class_per_name_and_a_session_index
     assert (index["robot"], index["map"]) == ("robot", "default")
     assert [o["id"] for o in index["objects"]] == ["red_mug", "chair"]
     assert [(s["id"], s["taught"]) for s in index["sessions"]] == [(FIRST, "red_mug"), (SECOND, None)]
-    assert index["sessions"][1]["views"][0] == {"id": f"{SECOND}_000001", "view_id": "000001"}
+    assert index["sessions"][1]["views"][0] == {"id": f"{SECOND}_000001", "view_id": "000001", "split": "train"}
+    assert [c["name"] for c in index["classes"]] == ["Red Mug", "Chair"]
 
 
 def test_yolo_kitti_objectron_mcap_and_ply_of_a_root(root, tmp_path):
@@ -171,7 +174,8 @@ def test_session_choice_robots_maps_and_cameras(root, tmp_path):
 
 def test_cli_export_of_a_root(root, tmp_path, capsys):
     assert cli_main(["export", str(root), "--format", "coco", "--out", str(tmp_path / "a"), "--session", FIRST]) == 0
-    assert "exported 2 images" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "exported 2 images (train 2, val 0)" in err and "the val split is empty" in err
     index = json.loads((tmp_path / "a" / "sessions.json").read_text())
     assert [s["id"] for s in index["sessions"]] == [FIRST]
     assert cli_main(["export", str(root), "--format", "coco", "--out", str(tmp_path / "b"), "--session", "x"]) == 2
@@ -188,7 +192,9 @@ def test_cli_export_of_a_root(root, tmp_path, capsys):
 def test_a_scan_of_known_objects_exports_alone_like_any_session(root, tmp_path):
     from pycocotools.coco import COCO
     summary = export_session(root / SECOND, "coco", tmp_path / "k", QUIET)
-    coco = COCO(str(tmp_path / "k" / "annotations.json"))
-    assert summary.images == 3 and not (tmp_path / "k" / "sessions.json").exists()
+    coco = COCO(str(tmp_path / "k" / "annotations" / "instances_train.json"))
+    assert summary.images == 3
+    index = json.loads((tmp_path / "k" / "sessions.json").read_text())
+    assert [s["id"] for s in index["sessions"]] == [SECOND] and index["split"]["by"] == "session"
     assert sorted(c["name"] for c in coco.loadCats(coco.getCatIds())) == ["Chair", "Red Mug"]
     assert sorted(i["labelbot_view_id"] for i in coco.loadImgs(coco.getImgIds())) == ["000001", "000002", "000003"]

@@ -211,7 +211,7 @@ def test_session_without_masks_loads_and_exports_coco_without_segmentation(unmas
     view = load_session(unmasked).views[0]
     assert view.instances() is None and "mask" not in view.labels()["objects"][0]
     export_session(unmasked, "coco", tmp_path / "coco", QUIET)
-    coco = COCO(str(tmp_path / "coco" / "annotations.json"))
+    coco = COCO(str(tmp_path / "coco" / "annotations" / "instances_train.json"))
     for ann in coco.dataset["annotations"]:
         assert ann["segmentation"] == [] and ann["area"] == pytest.approx(ann["bbox"][2] * ann["bbox"][3])
 
@@ -219,7 +219,7 @@ def test_session_without_masks_loads_and_exports_coco_without_segmentation(unmas
 def test_coco_segmentation_round_trip_through_pycocotools(masked, tmp_path):
     from pycocotools.coco import COCO
     summary = export_session(masked, "coco", tmp_path / "coco", QUIET)
-    coco = COCO(str(tmp_path / "coco" / "annotations.json"))
+    coco = COCO(str(tmp_path / "coco" / "annotations" / "instances_train.json"))
     session = load_session(masked)
     by_view = {v.id: v for v in session.views}
     checked = 0

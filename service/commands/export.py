@@ -1,4 +1,5 @@
-"""`labelbot export SESSION|DATASET_ROOT --format yolo|coco|kitti|objectron|mcap|ply --out DIR [--session ID ...]`."""
+"""`labelbot export SESSION|DATASET_ROOT --format yolo|coco|kitti|objectron|mcap|ply --out DIR [--session ID ...]
+[--split TRAIN,VAL[,TEST]] [--split-by session|object|viewpoint] [--seed N] [--min-view-change M,DEG]`."""
 from __future__ import annotations
 
 import argparse
@@ -22,8 +23,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--link", action="store_true", help="hard-link images instead of copying them")
     parser.add_argument("--task", choices=("detect", "segment"), default="detect",
                         help="yolo only: box labels (detect, default) or instance-mask polygons (segment)")
+    add_split_arguments(parser)
+    parser.add_argument("--no-card", dest="card", action="store_false",
+                        help="do not write the dataset card (DATASET_CARD.md and card/*.png) into the export folder")
     parser.add_argument("--force", action="store_true", help="write into a non-empty output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+
+
+def add_split_arguments(parser: argparse.ArgumentParser) -> None:
+    """--split, --split-by, --seed, --min-view-change, --viewpoint-near, --split-from (export.split)."""
+    parser.add_argument("--split", default="0.8,0.2", metavar="TRAIN,VAL[,TEST]",
+                        help="the split's fractions of the views (default 0.8,0.2; 1,0 for no validation split)")
+    parser.add_argument("--split-by", default="session", choices=("session", "object", "viewpoint"),
+                        help="what stays together in one split: a session's views (default), an object's "
+                             "views, or nearby camera poses")
+    parser.add_argument("--seed", type=int, default=0, help="the split's random seed (default 0)")
+    parser.add_argument("--min-view-change", metavar="METRES,DEGREES",
+                        help="leave out a view when an earlier view of its session is within METRES and DEGREES "
+                             "of it (near-duplicates of continuous capture), before splitting")
+    parser.add_argument("--viewpoint-near", default="0.5,30", metavar="METRES,DEGREES",
+                        help="--split-by viewpoint: cameras this near are one group (default 0.5,30)")
+    parser.add_argument("--split-from", metavar="SESSIONS_JSON",
+                        help="keep the split and class ids of a previous export (its sessions.json or folder); "
+                             "views it does not name are split as usual")
+
+
+def split_options(args: argparse.Namespace) -> tuple:
+    """(SplitSpec, previous path or None) from the arguments; DatasetError names a bad one."""
+    import pathlib
+
+    from labelbot.service.dataset.export.split import SplitSpec, parse_fractions, parse_pair
+    fractions = parse_fractions(args.split)
+    change = None if args.min_view_change is None else parse_pair(args.min_view_change, "--min-view-change")
+    near = parse_pair(args.viewpoint_near, "--viewpoint-near")
+    spec = SplitSpec(fractions, args.split_by, args.seed, change, near)
+    return spec, None if args.split_from is None else pathlib.Path(args.split_from)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,8 +70,13 @@ def run(args: argparse.Namespace) -> int:
     if args.task != "detect" and args.format != "yolo":
         print(f"labelbot export: --task {args.task} is for --format yolo only", file=sys.stderr)
         return 2
+    try:
+        spec, previous = split_options(args)
+    except DatasetError as exc:
+        print(f"labelbot export: {exc}", file=sys.stderr)
+        return 2
     options = ExportOptions(min_visibility=args.min_visibility, link=args.link, progress=not args.quiet,
-                            task=args.task)
+                            task=args.task, split=spec, previous=previous, card=args.card)
     robot_map = None
     if args.robot_map is not None:
         robot, _, map_id = args.robot_map.partition("/")
@@ -51,7 +90,10 @@ def run(args: argparse.Namespace) -> int:
     except DatasetError as exc:
         print(f"labelbot export: {exc}", file=sys.stderr)
         return 2
+    for note in summary.notes:           # an empty split says so even with --quiet
+        print(f"labelbot export: {note}", file=sys.stderr)
     if not args.quiet:
-        print(f"exported {summary.images} images, {summary.annotations} objects as {summary.format} "
+        splits = ", ".join(f"{k} {v}" for k, v in summary.splits.items())
+        print(f"exported {summary.images} images ({splits}), {summary.annotations} objects as {summary.format} "
               f"to {summary.out_dir}", file=sys.stderr)
     return 0

@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     refine = _session_refined(session, settings.geometry.refine) if args.refine is None else args.refine
     try:
         relabeled = relabel_session(session, fix.poses, fix.boxes, views=set(fix.poses), refine=refine,
-                                    margin_m=settings.geometry.margin_m)
+                                    margin_m=settings.geometry.margin_m, show_progress=True)
     except DatasetError as exc:
         return _fail(2, str(exc))
     for v in relabeled.views:

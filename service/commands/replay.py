@@ -63,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     try:
-        result = replay(args.bag, cfg, realtime=args.realtime, stall_s=args.stall_s, progress=say)
+        result = replay(args.bag, cfg, realtime=args.realtime, stall_s=args.stall_s, progress=say,
+                        show_bar=not args.quiet)
     except (ReplayError, OSError, ValueError, RuntimeError) as exc:
         print(f"labelbot replay: {exc}", file=sys.stderr)
         return 1

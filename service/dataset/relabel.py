@@ -44,9 +44,10 @@ from labelbot.service.dataset.session import jsonable as _jsonable
 from labelbot.wire.spatial import invert_T, rotation_angle_deg
 
 if TYPE_CHECKING:
-    from labelbot.service.dataset.labeling import LabeledObject
+    from labelbot.service.dataset.labeling import LabeledObject, ViewLabels
     from labelbot.service.dataset.revisions import Revision
     from labelbot.service.dataset.trajectory import Trajectory
+    from labelbot.service.geometry.refine import ViewRefinement
     from labelbot.wire.types import RGBDFrame
 
 log = logging.getLogger("labelbot.service")
@@ -165,19 +166,73 @@ def _with_box(obj: LabeledObject, box: ObjectBox | None) -> LabeledObject:
                                T_world_camera_at_label=np.asarray(T_wc, float))
 
 
+def relabel_view(session: Session, view: SessionView, frame: RGBDFrame, T_wc: np.ndarray, labels: ViewLabels,
+                 rec: ViewRefinement | None = None, placed: np.ndarray | None = None) -> RelabeledView:
+    """A view's new files from its new labels (``frame``: its saved color and depth; masks made again
+    with the view's own method; crops of objects no longer labeled removed) and the taught object's
+    refinement record."""
+    from labelbot.service.dataset.preview import draw_preview
+    frame_rgb, depth = frame.color_rgb, frame.depth_mm
+    old = view.labels()
+    method = old.get("mask_method") if old.get("instances") else None
+    instances = None
+    if method:           # the view had masks: made again for the new boxes, with the same method
+        from labelbot.service.dataset.instances import view_instances
+        instances = view_instances(depth, frame_rgb, labels, method)
+    new = view_labels_json(view.id, view.stamp_ns, T_wc, labels, session.camera, view.scene_path.is_file(),
+                           instances, method, old.get("capture"))
+    if "cloud_stride" not in old:     # sessions before cloud_stride was written keep their keys
+        new.pop("cloud_stride", None)
+    rel = f"views/{view.id}"
+    files: dict[str, bytes | None] = {f"{rel}/labels.json": _json_bytes(new),
+                                      f"{rel}/preview.jpg": encode_preview(draw_preview(frame_rgb, labels))}
+    if instances is not None:
+        from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances
+        files[f"{rel}/{INSTANCES_FILE}"] = encode_instances(instances)
+    for lb in labels.objects:
+        files[f"{rel}/{lb.object.id}.ply"] = object_ply_bytes(lb)
+    kept = {lb.object.id for lb in labels.objects}
+    for o in old.get("objects", []):
+        if o["id"] not in kept and (view.folder / f"{o['id']}.ply").is_file():
+            files[f"{rel}/{o['id']}.ply"] = None
+    record = None
+    if rec is not None:
+        record = dict(rec.to_json(), T_world_camera=np.round(T_wc, 6).tolist())
+        if placed is not None:   # labeled where the alignment put it, not where this record says
+            record["placed_T_world_object"] = np.round(np.asarray(placed, float), 6).tolist()
+    return RelabeledView(view, T_wc, new, files, _moves(old, new), record)
+
+
+def new_index(session: Session, out: list[RelabeledView], boxes: Mapping[str, ObjectBox]) -> dict:
+    """dataset.json with the relabeled views' poses and the new boxes."""
+    index = copy.deepcopy(session.index)
+    new_pose = {v.view.id: v.T_world_camera for v in out}
+    for entry in index.get("views", []):
+        if entry.get("id") in new_pose:
+            entry["T_world_camera"] = _jsonable(new_pose[entry["id"]])
+    for entry in index.get("objects", []):
+        box = boxes.get(entry.get("id"))
+        if box is not None:
+            entry["T_world_object"] = _jsonable(np.asarray(box.T_world_object, float))
+            entry["dimensions_m"] = _jsonable(np.asarray(box.dimensions_m, float))
+            if box.T_world_camera_at_label is not None:
+                entry["T_world_camera_at_label"] = _jsonable(np.asarray(box.T_world_camera_at_label, float))
+    return index
+
+
 def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = None,
                     boxes: Mapping[str, ObjectBox] | None = None, views: Collection[str] | None = None,
                     refine: bool = True, margin_m: npt.ArrayLike = (0.03, 0.03, 0.02),
-                    placed: Mapping[str, np.ndarray] | None = None) -> Relabeled:
+                    placed: Mapping[str, np.ndarray] | None = None, show_progress: bool = False) -> Relabeled:
     """The session's labels from new view poses (``poses``: view id -> ``T_world_camera``) and new
     boxes (``boxes``: object id -> :class:`ObjectBox`); a view or object not named keeps its own.
     Only the ``views`` given (default: all) are labeled again, in the session's order, with the
     session's taught object (``Session.taught``; refined as at the labeling spot on the first of
     them; none in a scan of known objects) and the others as known objects. ``placed``: view id ->
     the taught object's ``T_world_object`` in that view, found already (the final refit's
-    alignment): those views label it there (:meth:`ViewLabeler.label`). Nothing is written
-    (:func:`write_relabeled` does that)."""
-    from labelbot.service.dataset.preview import draw_preview
+    alignment): those views label it there (:meth:`ViewLabeler.label`). ``show_progress``: a bar
+    on stderr (a terminal only). Nothing is written (:func:`write_relabeled` does that)."""
+    from labelbot.service.dataset.progress import progress
     from labelbot.service.dataset.view_labeler import ViewLabeler
 
     poses, boxes, placed = dict(poses or {}), dict(boxes or {}), dict(placed or {})
@@ -194,51 +249,11 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
     chosen = [v for v in session.views if views is None or v.id in views]
     labeler = ViewLabeler(refine, margin_m)
     out: list[RelabeledView] = []
-    for view in chosen:
+    for view in progress(chosen, "relabel", show_progress, unit="view"):
         T_wc = np.asarray(poses.get(view.id, view.T_world_camera), float)
         frame = load_frame(session, view)
-        old = view.labels()
         labels, rec = labeler.label(frame, T_wc, taught, others, placed.get(view.id))
-        method = old.get("mask_method") if old.get("instances") else None
-        instances = None
-        if method:           # the view had masks: made again for the new boxes, with the same method
-            from labelbot.service.dataset.instances import view_instances
-            instances = view_instances(frame.depth_mm, frame.color_rgb, labels, method)
-        new = view_labels_json(view.id, view.stamp_ns, T_wc, labels, session.camera, view.scene_path.is_file(),
-                               instances, method, old.get("capture"))
-        if "cloud_stride" not in old:     # sessions before cloud_stride was written keep their keys
-            new.pop("cloud_stride", None)
-        rel = f"views/{view.id}"
-        files: dict[str, bytes | None] = {f"{rel}/labels.json": _json_bytes(new),
-                                          f"{rel}/preview.jpg": encode_preview(draw_preview(frame.color_rgb,
-                                                                                            labels))}
-        if instances is not None:
-            from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances
-            files[f"{rel}/{INSTANCES_FILE}"] = encode_instances(instances)
-        for lb in labels.objects:
-            files[f"{rel}/{lb.object.id}.ply"] = object_ply_bytes(lb)
-        kept = {lb.object.id for lb in labels.objects}
-        for o in old.get("objects", []):
-            if o["id"] not in kept and (view.folder / f"{o['id']}.ply").is_file():
-                files[f"{rel}/{o['id']}.ply"] = None
-        record = None
-        if rec is not None:
-            record = dict(rec.to_json(), T_world_camera=np.round(T_wc, 6).tolist())
-            if view.id in placed:   # labeled where the alignment put it, not where this record says
-                record["placed_T_world_object"] = np.round(np.asarray(placed[view.id], float), 6).tolist()
-        out.append(RelabeledView(view, T_wc, new, files, _moves(old, new), record))
-    index = copy.deepcopy(session.index)
-    new_pose = {v.view.id: v.T_world_camera for v in out}
-    for entry in index.get("views", []):
-        if entry.get("id") in new_pose:
-            entry["T_world_camera"] = _jsonable(new_pose[entry["id"]])
-    for entry in index.get("objects", []):
-        box = boxes.get(entry.get("id"))
-        if box is not None:
-            entry["T_world_object"] = _jsonable(np.asarray(box.T_world_object, float))
-            entry["dimensions_m"] = _jsonable(np.asarray(box.dimensions_m, float))
-            if box.T_world_camera_at_label is not None:
-                entry["T_world_camera_at_label"] = _jsonable(np.asarray(box.T_world_camera_at_label, float))
+        out.append(relabel_view(session, view, frame, T_wc, labels, rec, placed.get(view.id)))
     details: dict[str, dict] = {}
     records = {v.view.id: v.refinement for v in out if v.refinement is not None}
     if taught is not None and (records or taught.id in boxes):
@@ -248,7 +263,7 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
         if taught.id in boxes and boxes[taught.id].T_world_camera_at_label is not None:
             d["T_world_camera_at_label"] = _jsonable(boxes[taught.id].T_world_camera_at_label)
         details[taught.id] = d
-    return Relabeled(session, out, index, details)
+    return Relabeled(session, out, new_index(session, out, boxes), details)
 
 
 # ---------------------------------------------------------------- from a corrected trajectory

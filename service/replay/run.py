@@ -37,6 +37,7 @@ from labelbot.service.config.loader import ConfigError, load_config, parse_confi
 from labelbot.service.config.sections import Config
 from labelbot.service.core.inbox import InboxKind
 from labelbot.service.core.pacer import NoPacer
+from labelbot.service.dataset.progress import bar
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import ZenohConfig, free_port
 from labelbot.wire.ros_msgs import string_from_cdr
@@ -218,8 +219,9 @@ def _first_camera_info(folder: pathlib.Path) -> bytes:
 
 
 def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stall_s: float = 60.0,
-           progress: Callable[[str], None] | None = None) -> ReplayResult:
-    """Runs the service on the bag's messages and writes a new dataset into ``cfg.dataset.root``."""
+           progress: Callable[[str], None] | None = None, show_bar: bool = False) -> ReplayResult:
+    """Runs the service on the bag's messages and writes a new dataset into ``cfg.dataset.root``;
+    ``show_bar``: a progress bar of the recorded seconds replayed on stderr (a terminal only)."""
     from labelbot.service.adapters.driver_factory import build_drivers
     from labelbot.service.adapters.node import ServiceNode
     from labelbot.wire.bus import Bus
@@ -246,7 +248,10 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
             try:
                 _start(node, bag_bus, first_info)
                 say(f"labelbot replay: {folder} ({(t1 - t0) / 1e9:.1f} s recorded) into {cfg.dataset.root_path}")
-                count = _publish_all(stream, attachments, bag_bus, clock, pacer, realtime, t0, wall0)
+                with bar("replay", round((t1 - t0) / 1e9, 1), show_bar, unit="s") as shown:
+                    def moved(bag_ns: int) -> None:
+                        shown.update(round((bag_ns - t0) / 1e9, 1) - shown.n)
+                    count = _publish_all(stream, attachments, bag_bus, clock, pacer, realtime, t0, wall0, moved)
                 pacer.wait_released()
                 if realtime:
                     time.sleep(max(0.0, wall0 + (t1 - t0) / 1e9 - time.monotonic()))
@@ -304,7 +309,8 @@ def advance(clock: BagClock, to_ns: int) -> None:
 
 
 def _publish_all(stream: Iterator[_Message], attachments: dict[int, bytes], bus: Any, clock: BagClock,
-                 pacer: ReplayPacer, realtime: bool, t0: int, wall0: float) -> int:
+                 pacer: ReplayPacer, realtime: bool, t0: int, wall0: float,
+                 moved: Callable[[int], None] = lambda bag_ns: None) -> int:
     parts: dict[int, set[str]] = {}
     frames = pacer.count("frame")
     counts = {kind: pacer.count(kind) for kind in _KIND_OF.values()}
@@ -316,6 +322,7 @@ def _publish_all(stream: Iterator[_Message], attachments: dict[int, bytes], bus:
             if delay > 0:
                 time.sleep(delay)
         advance(clock, m.bag_ns)
+        moved(m.bag_ns)
         n += 1
         if m.role in ("camera_info", "camera_depth", "camera_color"):
             payload = m.payload

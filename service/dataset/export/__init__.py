@@ -19,8 +19,9 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
     """Export the session folder ``session_path`` to ``out_dir`` in format ``fmt`` (one of FORMATS).
 
     ``session_path`` may also be a dataset root: then every session of its robot and map (or of
-    ``robot_map``, or the ``sessions`` named) is one dataset, and ``sessions.json`` in ``out_dir``
-    says which exported view came from which session."""
+    ``robot_map``, or the ``sessions`` named) is one dataset. ``sessions.json`` in ``out_dir`` says
+    which exported view came from which session and which split it is in (``options.split``), and
+    the dataset card goes beside it (``options.card``)."""
     from labelbot.service.dataset.export.common import prepare_out_dir
     from labelbot.service.dataset.export.root import is_session, merge_root, session_index
     from labelbot.service.dataset.session import load_session
@@ -33,6 +34,8 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
         raise DatasetError(f"{session_path} is one session: --session and --map choose sessions of a dataset root")
     session = merge_root(session_path, sessions, robot_map) if merged else load_session(session_path)
     preflight(session)
+    from labelbot.service.dataset.export.plan import empty_split_lines, make_plan
+    session, options, plan = make_plan(session, options)
     target = pathlib.Path(out_dir)
     created = not target.exists() or (target.is_dir() and not any(target.iterdir()))
     out = prepare_out_dir(target, force)
@@ -50,9 +53,16 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
         from labelbot.service.dataset.export.ply import export_ply as run
     try:
         summary = run(session, out, options)
-        if merged:
-            from labelbot.service.dataset.atomic import atomic_write_json
-            atomic_write_json(out / "sessions.json", session_index(session))
+        summary.splits = plan.counts()
+        summary.notes = empty_split_lines(plan)
+        if plan.dropped:
+            summary.notes.append(f"{len(plan.dropped)} near-duplicate views left out (--min-view-change "
+                                 f"{','.join(f'{v:g}' for v in plan.spec.min_view_change or ())})")
+        from labelbot.service.dataset.atomic import atomic_write_json
+        atomic_write_json(out / "sessions.json", session_index(session, plan, options.classes))
+        if options.card:
+            from labelbot.service.dataset.card import write_card
+            write_card(session, out, plan=plan, options=options, title=f"{fmt} export of {session_path}")
         return summary
     except BaseException as exc:
         # no partial output: a folder this export created (or found empty) is emptied again

@@ -8,12 +8,16 @@ from __future__ import annotations
 
 import os
 import pathlib
-import sys
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from labelbot.service.dataset.atomic import DatasetError, atomic_write_bytes
+from labelbot.service.dataset.progress import progress
 from labelbot.service.dataset.session import Session, SessionView
+
+if TYPE_CHECKING:
+    from labelbot.service.dataset.export.split import SplitPlan, SplitSpec
 
 
 @dataclass(frozen=True)
@@ -21,12 +25,29 @@ class ExportOptions:
     """``min_visibility``: objects less visible than this (0..1, depth test) are left out.
     ``link``: hard-link images instead of copying them (falls back to a copy across devices).
     ``progress``: show a tqdm bar on stderr (only when stderr is a terminal).
-    ``task``: YOLO's label kind, ``detect`` or ``segment`` (one of YOLO_TASKS)."""
+    ``task``: YOLO's label kind, ``detect`` or ``segment`` (one of YOLO_TASKS).
+    ``split``: how to split (export.split; None: the default, 0.8/0.2 by session, seed 0);
+    ``previous``: a previous export's ``sessions.json`` whose split and class ids are kept.
+    ``card``: write the dataset card (DATASET_CARD.md, card/*.png) into the export folder.
+    ``plan`` and ``classes`` are filled in by ``export_session`` (the split made, the class names in
+    id order) for the exporters."""
 
     min_visibility: float = 0.1
     link: bool = False
     progress: bool = True
     task: str = "detect"      # YOLO only: "detect" (boxes) or "segment" (mask polygons)
+    split: SplitSpec | None = None
+    previous: pathlib.Path | None = None
+    card: bool = True
+    plan: SplitPlan | None = None
+    classes: tuple[str, ...] = field(default=())
+
+    def split_of(self, view_id: str) -> str:
+        """The split a view is exported into (``train`` without a plan)."""
+        return (self.plan.of(view_id) if self.plan is not None else None) or "train"
+
+    def split_names(self) -> tuple[str, ...]:
+        return self.plan.spec.names if self.plan is not None else ("train",)
 
 
 YOLO_TASKS = ("detect", "segment")
@@ -38,14 +59,13 @@ class ExportSummary:
     out_dir: pathlib.Path
     images: int = 0
     annotations: int = 0
+    splits: dict[str, int] = field(default_factory=dict)      # exported images per split
+    notes: list[str] = field(default_factory=list)             # one line each: an empty split, dropped views
 
 
 def iter_views(session: Session, options: ExportOptions, desc: str) -> Iterator[tuple[SessionView, dict]]:
-    """Each listed view with its parsed labels.json, behind a progress bar on stderr."""
-    from tqdm import tqdm
-
-    show = options.progress and sys.stderr.isatty()
-    for view in tqdm(session.views, desc=desc, unit="view", file=sys.stderr, disable=not show):
+    """Each listed view with its parsed labels.json, behind a progress bar on stderr (a terminal only)."""
+    for view in progress(session.views, desc, options.progress, unit="view"):
         yield view, view.labels()
 
 
@@ -67,8 +87,11 @@ def class_key(name: str) -> str:
     return " ".join(str(name).split()).lower()
 
 
-def class_names(session: Session) -> list[str]:
-    """One class per distinct object name, in the order the objects were taught."""
+def class_names(session: Session, options: ExportOptions | None = None) -> list[str]:
+    """One class per distinct object name, in the order the objects were taught (the export's class
+    list when ``export_session`` made one: ids stable across exports)."""
+    if options is not None and options.classes:
+        return list(options.classes)
     names: dict[str, str] = {}
     for obj in session.objects:
         key = class_key(obj.name) or "object"

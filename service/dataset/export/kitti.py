@@ -21,7 +21,8 @@ A level camera gets R_camera_L = I and P2 = [K | 0], the classic calibration.
 truncation (0..1). Boxes use pixel centres (like P2) and are clipped to the image. Calib:
 R0_rect = I, Tr_velo_to_cam = Tr_imu_to_velo = [I | 0] (so "velodyne" = the levelled frame L).
 If the camera has lens distortion the images are undistorted (same K) and the 2D boxes
-re-projected. ``frames.txt`` maps each KITTI frame to our view id.
+re-projected. ``frames.txt`` maps each KITTI frame to our view id; ``ImageSets/<split>.txt`` lists the
+frames of each split (``train``, ``val``, ``test``), as the 3D detection toolkits read them.
 """
 from __future__ import annotations
 
@@ -124,12 +125,14 @@ def export_kitti(session: Session, out_dir: pathlib.Path, options: ExportOptions
     cam = session.camera
     distorted = bool(np.any(cam.distortion))
     pinhole = CameraIntrinsics(cam.width, cam.height, cam.K)
-    names = class_names(session)
+    names = class_names(session, options)
     summary = ExportSummary("kitti", out_dir)
     frames = []
+    sets: dict[str, list[str]] = {s: [] for s in options.split_names()}
     for k, (view, data) in enumerate(iter_views(session, options, "kitti")):
         frame = f"{k:06d}"
         frames.append(f"{frame} {view.id}")
+        sets[options.split_of(view.id)].append(frame)
         if distorted:
             bgr = cv2.imread(str(view.color_path), cv2.IMREAD_COLOR)
             if bgr is None:
@@ -163,4 +166,7 @@ def export_kitti(session: Session, out_dir: pathlib.Path, options: ExportOptions
         summary.images += 1
         summary.annotations += len(lines)
     atomic_write_text(out_dir / "frames.txt", "".join(f + "\n" for f in frames))
+    (out_dir / "ImageSets").mkdir(exist_ok=True)
+    for split, listed in sets.items():
+        atomic_write_text(out_dir / "ImageSets" / f"{split}.txt", "".join(f + "\n" for f in listed))
     return summary

@@ -33,7 +33,7 @@ import pathlib
 import numpy as np
 import numpy.typing as npt
 
-from labelbot.service.dataset.atomic import atomic_write_bytes, atomic_write_json
+from labelbot.service.dataset.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from labelbot.service.dataset.export.common import (
     ExportOptions,
     ExportSummary,
@@ -172,7 +172,8 @@ def export_objectron(session: Session, out_dir: pathlib.Path, options: ExportOpt
                 "visibility": entry.get("visibility"), "truncation": entry.get("truncation"),
             })
         n_ann += len(objects)
-        views.append({"view_id": view.id, "image": file_name, "width": cam.width, "height": cam.height,
+        views.append({"view_id": view.id, "split": options.split_of(view.id),
+                      "image": file_name, "width": cam.width, "height": cam.height,
                       "stamp_ns": data.get("stamp_ns", view.stamp_ns),
                       "T_world_camera": np.asarray(view.T_world_camera).tolist(), "objects": objects})
     doc = {
@@ -183,5 +184,9 @@ def export_objectron(session: Session, out_dir: pathlib.Path, options: ExportOpt
         "views": views,
     }
     atomic_write_json(out_dir / "objectron.json", doc, indent=None)
-    atomic_write_bytes(out_dir / PBDATA_NAME, _sequence_bytes(session, views, class_names(session)))
+    atomic_write_bytes(out_dir / PBDATA_NAME, _sequence_bytes(session, views, class_names(session, options)))
+    (out_dir / "index").mkdir(exist_ok=True)     # Objectron's split lists: one name per line
+    for split in options.split_names():
+        atomic_write_text(out_dir / "index" / f"{split}.txt",
+                          "".join(v["view_id"] + "\n" for v in views if v["split"] == split))
     return ExportSummary("objectron", out_dir, len(views), n_ann)

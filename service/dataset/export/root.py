@@ -18,10 +18,13 @@ import dataclasses
 import json
 import os
 import pathlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.dataset.session import INDEX, Session, SessionView, load_session
+
+if TYPE_CHECKING:
+    from labelbot.service.dataset.export.split import SplitPlan
 
 __all__ = ["MergedView", "find_sessions", "is_session", "merge_root", "session_index"]
 
@@ -141,14 +144,30 @@ def merge_root(root: str | os.PathLike, session_ids: tuple[str, ...] = (),
                    index)
 
 
-def session_index(merged: Session) -> dict:
-    """``sessions.json`` of a merged export: which exported view came from which session's view."""
+def session_index(merged: Session, plan: SplitPlan | None = None, classes: tuple[str, ...] = ()) -> dict:
+    """``sessions.json`` of an export: which exported view came from which session's view, the split
+    each is in, the split's rule and the class names in id order (a single session too)."""
     by_session: dict[str, list[dict[str, str]]] = {}
     for v in merged.views:
-        assert isinstance(v, MergedView), "a merged session holds merged views"
-        by_session.setdefault(v.session_id, []).append({"id": v.id, "view_id": v.view_id})
-    return {"format": "labelbot-export-sessions", "version": 1, "robot": merged.index["robot"],
-            "map": merged.index["map"],
-            "objects": [{"id": o.id, "name": o.name} for o in merged.objects],
-            "sessions": [{"id": s["id"], "created": s["created"], "taught": s["taught"],
-                          "views": by_session.get(s["id"], [])} for s in merged.index["sessions"]]}
+        sid = v.session_id if isinstance(v, MergedView) else merged.session_id
+        entry = {"id": v.id, "view_id": v.view_id if isinstance(v, MergedView) else v.id}
+        if plan is not None:
+            entry["split"] = plan.of(v.id) or "train"
+        by_session.setdefault(sid, []).append(entry)
+    if merged.index.get("format") == "labelbot-merged-dataset":
+        robot, map_id, listed = merged.index["robot"], merged.index["map"], merged.index["sessions"]
+    else:
+        taught = merged.taught
+        robot, map_id = merged.index.get("robot", ""), merged.index.get("map", "")
+        listed = [{"id": merged.session_id, "created": merged.created, "taught": None if taught is None else taught.id}]
+    doc: dict[str, Any] = {
+        "format": "labelbot-export-sessions", "version": 2, "robot": robot, "map": map_id,
+        "objects": [{"id": o.id, "name": o.name} for o in merged.objects],
+        "classes": [{"id": k, "name": n} for k, n in enumerate(classes)],
+        "sessions": [{"id": s["id"], "created": s["created"], "taught": s["taught"],
+                      "views": by_session.get(s["id"], [])} for s in listed]}
+    if plan is not None:
+        doc["split"] = plan.to_json()
+        for s in doc["sessions"]:
+            s["splits"] = sorted({v["split"] for v in s["views"]})
+    return doc

@@ -1,8 +1,9 @@
 """Ultralytics YOLO detection and segmentation layouts.
 
-``images/train/<view_id>.png``, ``labels/train/<view_id>.txt`` and ``data.yaml`` (``path``,
-``train``, ``val``, ``names``). There is no separate validation split: ``val`` points at the
-training images. One line per object, normalised to 0..1 from the image's top-left edge:
+``images/<split>/<view_id>.png``, ``labels/<split>/<view_id>.txt`` for every split of the export
+(``train``, ``val`` and ``test`` when asked for; export.split) and ``data.yaml`` (``path``, ``train``,
+``val``, ``test``, ``nc``, ``names``): ``val`` is the validation folder, never the training one.
+One line per object, normalised to 0..1 from the image's top-left edge:
 ``class cx cy w h`` (``task = "detect"``), or ``class x1 y1 x2 y2 ...`` (``task = "segment"``:
 the outer contour of the largest part of the object's instance mask; objects without a mask are
 left out, and a session without any mask is refused).
@@ -48,11 +49,10 @@ def _segment_line(cls: int, entry: dict, width: int, height: int, where: str) ->
 
 
 def export_yolo(session: Session, out_dir: pathlib.Path, options: ExportOptions) -> ExportSummary:
-    names = class_names(session)
-    images = out_dir / "images" / "train"
-    labels = out_dir / "labels" / "train"
-    images.mkdir(parents=True, exist_ok=True)
-    labels.mkdir(parents=True, exist_ok=True)
+    names = class_names(session, options)
+    for split in options.split_names():
+        (out_dir / "images" / split).mkdir(parents=True, exist_ok=True)
+        (out_dir / "labels" / split).mkdir(parents=True, exist_ok=True)
     summary = ExportSummary("yolo", out_dir)
     w, h = session.camera.width, session.camera.height
     if options.task not in YOLO_TASKS:
@@ -62,6 +62,8 @@ def export_yolo(session: Session, out_dir: pathlib.Path, options: ExportOptions)
         raise DatasetError("the session has no instance masks (written before masks or with [dataset] masks = "
                            "\"off\"); export it with --task detect")
     for view, data in iter_views(session, options, "yolo"):
+        split = options.split_of(view.id)
+        images, labels = out_dir / "images" / split, out_dir / "labels" / split
         lines = []
         for entry in kept_objects(data, options):
             cls = class_index(names, entry["name"])
@@ -77,7 +79,8 @@ def export_yolo(session: Session, out_dir: pathlib.Path, options: ExportOptions)
         atomic_write_text(labels / f"{view.id}.txt", "".join(line + "\n" for line in lines))
         summary.images += 1
         summary.annotations += len(lines)
-    yaml = [f"path: {_yaml_str(str(out_dir.resolve()))}", "train: images/train", "val: images/train",
-            f"nc: {len(names)}", "names:"] + [f"  {i}: {_yaml_str(n)}" for i, n in enumerate(names)]
+    yaml = [f"path: {_yaml_str(str(out_dir.resolve()))}"] + [f"{s}: images/{s}" for s in options.split_names()]
+    yaml += [f"nc: {len(names)}", "names:"]
+    yaml += [f"  {i}: {_yaml_str(n)}" for i, n in enumerate(names)]
     atomic_write_text(out_dir / "data.yaml", "\n".join(yaml) + "\n")
     return summary
