@@ -214,7 +214,8 @@ def measure(spec: dict, out: pathlib.Path, session_dir: pathlib.Path, refine: bo
     session = load_session(session_dir)
     if not rerefined:
         session = original_session(session)
-    rep = json.loads((out / "report.json").read_text())["objects"][0]
+    full = json.loads((out / "report.json").read_text())
+    rep = full.get("scan_labels", full)["objects"][0]     # the scan's labels (the report leads with the disk's)
     obj = session.objects[0]
     t_obj = next(o for o in truth["objects"] if o["name"] == truth["target"])
     T_wo_true, dims_true = np.asarray(t_obj["T_world_object"]), np.asarray(t_obj["dimensions_m"])

@@ -52,7 +52,7 @@ def one_run(scene: str, seed: int, mode: str, out: pathlib.Path, half: bool, sca
     frames: dict[str, int] = {}
     for folder, scan_s in zip(sessions, scan_times):
         index = json.loads((folder / "dataset.json").read_text())
-        obj = next(o for o in r.report["objects"] if o["true_name"] == index["taught"])
+        obj = next(o for o in r.report.get("scan_labels", r.report)["objects"] if o["true_name"] == index["taught"])
         views = [v for v in obj["views"] if v["session"] == folder.name and v["box_2d_px"] is not None]
         moving = {v["id"] for v in index["views"] if "capture" in v}
         taught.append({"object": index["taught"], "scan_s": scan_s, "labeled": len(views),
@@ -60,7 +60,7 @@ def one_run(scene: str, seed: int, mode: str, out: pathlib.Path, half: bool, sca
                        "iou_2d": [v["iou_2d"] for v in views]})
         for k, n in (json.loads((folder / "scan.json").read_text()).get("moving_frames") or {}).items():
             frames[k] = frames.get(k, 0) + n
-    first = [v for v in r.report["objects"][0]["views"] if v["box_2d_px"] is not None]
+    first = [v for v in r.report.get("scan_labels", r.report)["objects"][0]["views"] if v["box_2d_px"] is not None]
     return {"scene": scene, "seed": seed, "mode": mode, "scan_config": scan or {}, "views": r.views,
             "taught": taught, "labeled": sum(t["labeled"] for t in taught),
             "scan_s_taught": round(sum(t["scan_s"] for t in taught), 2),
@@ -124,7 +124,7 @@ def view_rows(out: pathlib.Path) -> list[dict]:
         index = json.loads((folder / "dataset.json").read_text())
         width, height = index["camera"]["width"], index["camera"]["height"]
         moving = {v["id"] for v in index["views"] if "capture" in v}
-        obj = next(o for o in report["objects"] if o["true_name"] == index["taught"])
+        obj = next(o for o in report.get("scan_labels", report)["objects"] if o["true_name"] == index["taught"])
         for v in obj["views"]:
             if v["session"] != folder.name or v["box_2d_px"] is None:
                 continue

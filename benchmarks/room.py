@@ -83,7 +83,7 @@ def table(out: pathlib.Path) -> str:
         hidden += len(rep.get("hidden_labeled") or [])
         info = path.parent / "scan_known.json"     # that session has its own table below
         skip = json.loads(info.read_text())["session"] if info.is_file() else None
-        for o in rep["objects"]:
+        for o in rep.get("scan_labels", rep)["objects"]:     # the scan's labels, as these tables measure
             d = per.setdefault(o["true_name"], {"dim": [], "corner": [], "iou": [], "iou_half": [], "vis": [],
                                                 "mask_half": [], "views": 0, "views_all": 0})
             d["dim"].append(float(np.abs(o["dimension_error_m"]).max()))
@@ -136,7 +136,7 @@ def known_scan_table(runs: list[pathlib.Path]) -> str:
         rep = json.loads(path.read_text())
         rows.append(f"| {path.parent.name} | {', '.join(info['objects'])} | {info['views']} | {info['sim_s']:.1f} s | "
                     f"{info['views'] / (info['sim_s'] / 60.0):.1f} | {info['wall_s']:.0f} s |")
-        for o in rep["objects"]:
+        for o in rep.get("scan_labels", rep)["objects"]:     # the scan's labels, as these tables measure
             d = per.setdefault(o["true_name"], {"iou": [], "iou_half": [], "views": 0})
             for v in o["views"]:
                 if v.get("session") != info["session"]:

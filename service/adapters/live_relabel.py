@@ -26,6 +26,7 @@ import numpy as np
 import zenoh
 
 from labelbot.service.dataset.atomic import DatasetError
+from labelbot.service.dataset.revisions import REWRITES
 
 if TYPE_CHECKING:
     from labelbot.service.config.sections import Config
@@ -168,7 +169,8 @@ class LiveRelabel:
                 if self._stop:
                     break
             try:
-                outcome = self.relabel_one(folder, traj)
+                with REWRITES:       # not while the dataset's completion rewrites a session
+                    outcome = self.relabel_one(folder, traj)
             except DatasetError as exc:
                 outcome = SessionOutcome(folder.name, False, f"skipped: {exc}")
             if outcome is not None:

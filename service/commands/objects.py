@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, DatasetError) as exc:
         return _fail(str(exc))
     if args.action != "list":
-        return 0
+        return _carry_into_labels(root, robot, map_id, not args.json)
     if args.json:
         print(json.dumps(objects.to_json(), indent=1))
         return 0
@@ -76,6 +76,26 @@ def run(args: argparse.Namespace) -> int:
     for o in objects:
         d = o.dimensions_m
         x, y, z = o.T_world_object[:3, 3]
+        boxes = [h for h in o.history if h.get("what") == "box"]
+        since = f"  (box of its labels: {boxes[-1].get('reason', '')})" if boxes else ""
         print(f"  {o.id:<24} {o.name!r:<26} {o.owner or '-':<10} {o.place or '-':<14} "
-              f"{d[0]:.2f} x {d[1]:.2f} x {d[2]:.2f} m at ({x:.2f}, {y:.2f}, {z:.2f})  {o.taught_at} {o.session}")
+              f"{d[0]:.3f} x {d[1]:.3f} x {d[2]:.3f} m at ({x:.3f}, {y:.3f}, {z:.3f})  {o.taught_at} {o.session}{since}")
+    return 0
+
+
+def _carry_into_labels(root: str, robot: str, map_id: str, show: bool) -> int:
+    """The edit carried into every session's labels (dataset.complete; a running service would do
+    it too, in the background): one revision per session it changes."""
+    import pathlib
+
+    from labelbot.service.dataset.atomic import DatasetError
+    from labelbot.service.dataset.complete import complete_root
+    try:
+        done, left = complete_root(pathlib.Path(root), robot, map_id, show_progress=show)
+    except DatasetError as exc:
+        return _fail(f"the map is changed, the labels not yet: {exc}")
+    for c in done:
+        print(f"  {c.session}: revision {c.revision} ({c.changes})", file=sys.stderr)
+    for line in left:
+        print(f"  left for the service to carry into the labels: {line}", file=sys.stderr)
     return 0

@@ -62,6 +62,8 @@ def _undo(session_dir: str) -> int:
         rev = undo_last(session_dir)
     except DatasetError as exc:
         return _fail(1, str(exc))
+    from labelbot.service.dataset.map_sync import sync_quietly
+    sync_quietly(session_dir, f"undo of revision {rev.number}")     # the map keeps the box on disk
     print(f"{session_dir}: restored the labels before revision {rev.number} ({rev.reason}, {rev.at}); "
           f"{len(rev.files)} files")
     return 0

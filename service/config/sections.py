@@ -185,6 +185,9 @@ class DatasetConfig:
     masks: str = setting("grabcut", "instance masks (instances.png + an RLE per object in labels.json): grabcut "
                          "(depth points in the box refined with colour) | depth (the depth points only) | off",
                          choices=("grabcut", "depth", "off"))
+    complete: bool = setting(True, "keep every finished session of this robot and map in line with the object map, "
+                             "in the background: an object taught later is labeled in the earlier views that show "
+                             "it, a removed or renamed one follows (each a revision; docs/dataset.md)")
 
     @property
     def root_path(self) -> pathlib.Path:

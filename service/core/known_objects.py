@@ -51,7 +51,18 @@ class KnownObjects:
             log.info("%d known objects in %s: %s", len(self.map), self.map.path.name,
                      ", ".join(o.id for o in self.map))
 
+    def _fresh(self) -> None:
+        """The map as it is on disk now: the dataset side writes the box the labels use into it after a
+        session's final refit or relabel (dataset.map_sync), and ``labelbot objects`` edits it; an
+        unreadable file leaves the copy in memory."""
+        if self.map.path.is_file():
+            try:
+                self.map = ObjectMap.load(self.map.path)
+            except DatasetError as exc:
+                log.warning("the object map could not be read again (%s); using the copy in memory", exc)
+
     def names(self) -> list[str]:
+        self._fresh()
         return [o.name for o in self.map]
 
     def teach(self, obj: LabeledObject, replace: str | None = None) -> LabeledObject:
@@ -60,6 +71,7 @@ class KnownObjects:
         key = id(obj)
         if key in self._taught:
             return dataclasses.replace(obj, id=self._taught[key])
+        self._fresh()
         try:
             entry = self.map.add(obj.name, obj.owner, obj.place, obj.dimensions_m, obj.T_world_object,
                                  obj.method, replace=replace)
@@ -78,6 +90,7 @@ class KnownObjects:
     def session_opened(self, object_id: str, session_dir: str | None) -> None:
         if not session_dir:
             return
+        self._fresh()
         try:
             entry = self.map.get(object_id)
         except KeyError:
@@ -92,10 +105,12 @@ class KnownObjects:
 
     def others(self, except_id: str | None) -> tuple[LabeledObject, ...]:
         """Every known object but ``except_id``, for labeling."""
+        self._fresh()
         return tuple(as_labeled(o) for o in self.map if o.id != except_id)
 
     def chosen(self, ids: tuple[str, ...] = ()) -> tuple[LabeledObject, ...]:
         """The known objects with these ids (all of them for none); KeyError names a missing one."""
+        self._fresh()
         if not ids:
             return tuple(as_labeled(o) for o in self.map)
         return tuple(as_labeled(self.map.get(i)) for i in ids)

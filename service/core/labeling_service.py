@@ -96,6 +96,7 @@ class LabelingService:
                                          settings.sync.max_behind_s)
         self._placement = Placement(settings, self.frames, self.slam, self.now_s)
         self._writer = WriterThread(settings, self._inbox, self._publish)
+        self.completion = self._writer.completion     # the dataset following the object map (or None)
         self._scan = ScanSchedule(settings, base=base, camera=camera, frames=self.frames, slam=self.slam,
                                   writer=self._writer, board=self._board, post=self.dialog.post, clock=clock,
                                   pacer=self._pacer, on_view_saved=on_view_saved)

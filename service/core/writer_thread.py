@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from labelbot.service.core.completion import DatasetCompletion
 from labelbot.service.core.inbox import Inbox, WriteResult
 from labelbot.service.core.settings import ServiceSettings
 from labelbot.service.dataset.atomic import DatasetError
@@ -98,6 +99,11 @@ class WriterThread:
         self._session_id: int | None = None
         self._labeler: ViewLabeler | None = None   # refines and labels the open session's views
         self._refined_session: int | None = None
+        # the dataset follows the object map on a thread of its own (never at a halt): a pass after
+        # every session closes, and when the map changes
+        self.completion: DatasetCompletion | None = None
+        if settings.dataset.complete:
+            self.completion = DatasetCompletion(settings.dataset_root, settings.robot, settings.dataset.map).start()
         if settings.geometry.refine:
             # open3d takes ~1 CPU-s to import: pay it when the service starts, on the writer thread
             # before any job, not in the first session's first save
@@ -145,6 +151,8 @@ class WriterThread:
         """Writes what was handed over, closes the open session and ends the writer thread."""
         self._hand_over(CloseSession())
         self._pool.shutdown(wait=True)
+        if self.completion is not None:
+            self.completion.stop()
 
     def _hand_over(self, job: Job) -> None:
         self._pool.submit(self._run, job)
@@ -169,6 +177,8 @@ class WriterThread:
                     session.close()
                 except Exception:  # noqa: BLE001 - reported; the service goes on
                     log.exception("closing the session failed")
+                if self.completion is not None:     # the other sessions learn of its object
+                    self.completion.request()
 
     def _final_refit(self, session: SessionWriter) -> None:
         """The taught box refit from every saved view, the session relabeled with it (a revision);

@@ -111,6 +111,9 @@ class ObjectMap:
         self.path = pathlib.Path(path)
         self.robot, self.map_id = robot, map_id
         self.objects: list[MapObject] = []
+        # objects removed (``labelbot objects remove``): id, name, when; the dataset's labels follow
+        # (dataset.complete removes theirs, as a revision of each session)
+        self.removed: list[dict[str, Any]] = []
 
     # --- files -------------------------------------------------------------------------------
     @classmethod
@@ -137,6 +140,11 @@ class ObjectMap:
         if not isinstance(objects, list):
             raise DatasetError(f"{path}: 'objects' must be a list")
         m.objects = [MapObject.from_json(o, f"{path}: objects[{i}]") for i, o in enumerate(objects)]
+        removed = data.get("removed", [])
+        if not isinstance(removed, list) or not all(isinstance(r, dict) and isinstance(r.get("id"), str)
+                                                    for r in removed):
+            raise DatasetError(f"{path}: 'removed' must be a list of {{id, name, at}}")
+        m.removed = removed
         ids = [o.id for o in m.objects]
         if len(set(ids)) != len(ids):
             raise DatasetError(f"{path}: object ids are not unique")
@@ -151,7 +159,7 @@ class ObjectMap:
 
     def to_json(self) -> dict[str, Any]:
         return {"format": FORMAT, "version": VERSION, "robot": self.robot, "map": self.map_id,
-                "objects": [o.to_json() for o in self.objects]}
+                "objects": [o.to_json() for o in self.objects], "removed": list(self.removed)}
 
     # --- queries -----------------------------------------------------------------------------
     def __iter__(self) -> Iterator[MapObject]:
@@ -209,6 +217,7 @@ class ObjectMap:
     def remove(self, object_id: str) -> MapObject:
         obj = self.get(object_id)
         self.objects.remove(obj)
+        self.removed.append({"id": obj.id, "name": obj.name, "at": _now(), "session": obj.session})
         self.save()
         return obj
 

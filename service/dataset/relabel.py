@@ -364,7 +364,11 @@ def _known_box(session: Session, obj: LabeledObject, taught_in: str, traj: Traje
 
 
 def write_relabeled(relabeled: Relabeled, reason: str, lock_held: bool = False) -> Revision:
-    """Writes the new labels as one revision of the session (the previous ones kept); ``lock_held``:
-    the caller is the session's own open writer."""
+    """Writes the new labels as one revision of the session (the previous ones kept), then the taught
+    box into the object map (map_sync: one box per object); ``lock_held``: the caller is the session's
+    own open writer."""
+    from labelbot.service.dataset.map_sync import sync_quietly
     from labelbot.service.dataset.revisions import rewrite_labels
-    return rewrite_labels(relabeled.session.path, relabeled.files(), reason, lock_held=lock_held)
+    revision = rewrite_labels(relabeled.session.path, relabeled.files(), reason, lock_held=lock_held)
+    sync_quietly(relabeled.session.path, f"revision {revision.number}: {reason}")   # the map keeps the box on disk
+    return revision

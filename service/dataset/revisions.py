@@ -19,16 +19,21 @@ import json
 import os
 import pathlib
 import shutil
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 from labelbot.service.dataset.atomic import TEMP_PREFIX, DatasetError, atomic_write_bytes, atomic_write_json, fsync_dir
 from labelbot.service.dataset.session import INDEX, Session, lock_session, unlock_session
 
-__all__ = ["REVISIONS", "Revision", "list_revisions", "original_bytes", "original_session", "rewrite_labels",
+__all__ = ["REVISIONS", "REWRITES", "Revision", "list_revisions", "original_bytes", "original_session", "rewrite_labels",
            "undo_last"]
 
 REVISIONS = "revisions"
+# Held by every background rewriter of this process (the live relabel, the dataset's completion) from
+# reading a session to writing its revision, so one never writes labels computed from files the
+# other has replaced meanwhile (the session's .lock keeps other processes out).
+REWRITES = threading.RLock()
 _FILE = "revision.json"
 _FORMAT = "labelbot-revision"
 

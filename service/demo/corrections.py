@@ -45,9 +45,15 @@ def compare(before: dict, after: dict, trajectories: int) -> dict:
     return {"trajectories": trajectories, "objects": objects}
 
 
+def revisions_of(sessions: list[pathlib.Path]) -> dict[str, list[str]]:
+    """Each session's revisions, oldest first, as ``"N: reason"``."""
+    from labelbot.service.dataset.revisions import list_revisions
+    return {p.name: [f"{r.number}: {r.reason}" for r in list_revisions(p)] for p in sessions}
+
+
 def format_relabel(section: dict) -> list[str]:
-    lines = [f"\nthe scan's labels -> the labels on disk (the final refit, then the relabel from the corrected "
-             f"trajectory, {section['trajectories']} published)"]
+    lines = [f"\nthe scan's labels (as saved at each halt) -> the labels on disk (the first table: the final refit, "
+             f"then the relabel from the corrected trajectory, {section['trajectories']} published)"]
     for o in section["objects"]:
         lines.append(f"  object '{o['name']}'")
         lines.append("  view        2D IoU            corner err (camera frame)   camera pose err")

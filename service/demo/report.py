@@ -201,7 +201,9 @@ def _pointing_errors(obj, truth: dict) -> dict | None:
 
 def format_report(report: dict, phases: dict | None = None) -> str:
     """A plain-text table of the report for the terminal and report.txt."""
-    lines = [f"session: {report['session']}  ({report['n_views']} views)"]
+    lines = [f"session: {report['session']}  ({report['n_views']} views)",
+             "the labels on disk (what an export ships" + (": after the revisions below)" if any(
+                 (report.get("revisions") or {}).values()) else ")")]
     for o in report["objects"]:
         d = o["dimensions_m"]
         t = o["true_dimensions_m"]
@@ -237,6 +239,10 @@ def format_report(report: dict, phases: dict | None = None) -> str:
     if report.get("relabel"):
         from labelbot.service.demo.corrections import format_relabel
         lines += format_relabel(report["relabel"])
+    for sid, revs in (report.get("revisions") or {}).items():
+        lines.append(f"\nrevisions of {sid}: {len(revs)}" + "".join(f"\n  {r}" for r in revs)
+                     + ("\n  (`labelbot relabel SESSION --undo` restores the labels before the last one; "
+                        f"{len(revs)} times gives the scan's)" if revs else ""))
     w = report.get("halt_wait_s") or {}
     if w.get("n"):
         st, cap = w["settle_s"], w["capture_s"]

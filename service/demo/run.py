@@ -315,6 +315,9 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
             result = _loop(node, lockstep, world, clock, dt, events, say, max_sim_s, on_done)
             if published and not node.relabel.wait_idle(published, max(120.0, 4 * stall_s)):
                 raise DemoError("the relabel from the corrected trajectory did not finish")
+            completion = node.service.completion      # the sessions follow the map (its boxes moved too)
+            if completion is not None and not completion.wait_idle(completion.request(), max(120.0, 4 * stall_s)):
+                raise DemoError("the dataset's completion from the object map did not finish")
         finally:
             pacing.clear()
             for p in pubs:
@@ -338,10 +341,16 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
             return evaluate_session(session_dir, truth, original)
         from labelbot.service.demo.report import evaluate_sessions, session_targets
         return evaluate_sessions(sessions, truth, session_targets(sessions, list(sc.person.targets)), original)
-    report = evaluate(original=True)     # the labels as saved during the scan
-    if published:
-        from labelbot.service.demo.corrections import compare
-        report["relabel"] = compare(report, evaluate(original=False), published)
+    # the first table is of the labels on disk (after the final refit and the relabel); the scan's own
+    # labels (the first revision's files) follow it, view by view, named so
+    from labelbot.service.demo.corrections import compare, revisions_of
+    report = evaluate(original=False)
+    revisions = revisions_of(sessions)
+    report["revisions"] = revisions
+    if any(revisions.values()):
+        scan_labels = evaluate(original=True)
+        report["scan_labels"] = {"objects": scan_labels["objects"]}
+        report["relabel"] = compare(scan_labels, report, published)
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method,
                    "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
