@@ -250,20 +250,25 @@ def complete_root(root: pathlib.Path, robot: str, map_id: str, skip: Sequence[st
     without a map file); returns what was done and one line per session left for later (open in a
     writer, unreadable)."""
     from labelbot.service.dataset.objects_map import map_path
+    from labelbot.service.dataset.revisions import REWRITES
     path = map_path(root, robot, map_id)
-    if not path.is_file():
-        return [], []
-    world = ObjectMap.load(path)
-    done, later = [], []
-    for folder in sessions_of(root, robot, map_id):
-        if folder.name in skip:
-            continue
-        try:
-            result = complete_locked(folder, world, show_progress)
-        except DatasetError as exc:
-            later.append(f"{folder.name}: {exc}")
-            continue
-        if result is not None:
-            done.append(result)
+    done: list[Completion] = []
+    later: list[str] = []
+    # the map is read with REWRITES held: a relabel and the refit after it (each writing the map's box)
+    # finish first, so a pass takes the box they leave, not one in between
+    with REWRITES:
+        if not path.is_file():
+            return done, later
+        world = ObjectMap.load(path)
+        for folder in sessions_of(root, robot, map_id):
+            if folder.name in skip:
+                continue
+            try:
+                result = complete_locked(folder, world, show_progress)
+            except DatasetError as exc:
+                later.append(f"{folder.name}: {exc}")
+                continue
+            if result is not None:
+                done.append(result)
     return done, later
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import pathlib
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -51,7 +52,7 @@ def revisions_of(sessions: list[pathlib.Path]) -> dict[str, list[str]]:
     return {p.name: [f"{r.number}: {r.reason}" for r in list_revisions(p)] for p in sessions}
 
 
-def format_relabel(section: dict) -> list[str]:
+def format_relabel(section: dict, name: Callable[[dict], str] = lambda v: str(v["id"])) -> list[str]:
     lines = [f"\nthe scan's labels (as saved at each halt) -> the labels on disk (the first table: the final refit, "
              f"then the relabel from the corrected trajectory, {section['trajectories']} published)"]
     for o in section["objects"]:
@@ -59,7 +60,7 @@ def format_relabel(section: dict) -> list[str]:
         lines.append("  view        2D IoU            corner err (camera frame)   camera pose err")
         for v in o["views"]:
             (i0, i1), (c0, c1), (s0, s1) = v["iou_2d"], v["corner_error_m"], v["slam_error_m"]
-            lines.append(f"  {v['id']:<9} {i0:6.3f} -> {i1:6.3f}    {c0 * 100:5.1f} -> {c1 * 100:5.1f} cm"
+            lines.append(f"  {name(v):<9} {i0:6.3f} -> {i1:6.3f}    {c0 * 100:5.1f} -> {c1 * 100:5.1f} cm"
                          f"            {s0 * 100:5.1f} -> {s1 * 100:5.1f} cm")
         (m0, m1), (e0, e1) = o["median_iou_2d"], o["median_corner_error_m"]
         if m0 is not None and m1 is not None and e0 is not None and e1 is not None:

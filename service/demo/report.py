@@ -201,7 +201,9 @@ def _pointing_errors(obj, truth: dict) -> dict | None:
 
 def format_report(report: dict, phases: dict | None = None) -> str:
     """A plain-text table of the report for the terminal and report.txt."""
-    lines = [f"session: {report['session']}  ({report['n_views']} views)",
+    sessions = [pathlib.Path(p).name for p in report.get("sessions") or []]
+    named = "".join(f"\n  {k}: {name}" for k, name in enumerate(sessions, 1)) if len(sessions) > 1 else ""
+    lines = [f"session: {report['session']}  ({report['n_views']} views){named}",
              "the labels on disk (what an export ships" + (": after the revisions below)" if any(
                  (report.get("revisions") or {}).values()) else ")")]
     for o in report["objects"]:
@@ -223,7 +225,7 @@ def format_report(report: dict, phases: dict | None = None) -> str:
             lines.append(f"  visibility estimate vs truth: mean |error| {o['visibility_mae']:.3f}")
         lines.append("  view      corner err   3D IoU   2D IoU   visib.  trunc.  points  SLAM err  mask IoU")
         for v in o["views"]:
-            lines.append(f"  {v['id']:<9} {v['corner_error_m'] * 100:7.1f} cm  {v['iou_3d']:7.3f}  {v['iou_2d']:7.3f}"
+            lines.append(f"  {_view_name(report, v):<9} {v['corner_error_m'] * 100:7.1f} cm  {v['iou_3d']:7.3f}  {v['iou_2d']:7.3f}"
                          f"  {_f(v['visibility'])}  {_f(v['truncation'])}  {v['points_in_box'] or 0:6d}"
                          f"  {v['slam_error_m'] * 100:5.1f} cm  {_f(v.get('mask_iou'))}")
         ce, i3, i2 = o["corner_error_m"], o["iou_3d"], o["iou_2d"]
@@ -238,7 +240,7 @@ def format_report(report: dict, phases: dict | None = None) -> str:
                          f"(target >= {MASK_IOU_TARGET})")
     if report.get("relabel"):
         from labelbot.service.demo.corrections import format_relabel
-        lines += format_relabel(report["relabel"])
+        lines += format_relabel(report["relabel"], lambda v: _view_name(report, v))
     for sid, revs in (report.get("revisions") or {}).items():
         lines.append(f"\nrevisions of {sid}: {len(revs)}" + "".join(f"\n  {r}" for r in revs)
                      + ("\n  (`labelbot relabel SESSION --undo` restores the labels before the last one; "
@@ -254,6 +256,14 @@ def format_report(report: dict, phases: dict | None = None) -> str:
         for name, p in phases.items():
             lines.append(f"  {name:<10} {p['sim_s']:7.1f} {p['wall_s']:7.1f}")
     return "\n".join(lines) + "\n"
+
+
+def _view_name(report: dict, view: dict) -> str:
+    """A view's id, with its session's number (``2:000003``) when the report has several sessions."""
+    sessions = [pathlib.Path(p).name for p in report.get("sessions") or []]
+    if len(sessions) > 1 and view.get("session") in sessions:
+        return f"{sessions.index(view['session']) + 1}:{view['id']}"
+    return str(view["id"])
 
 
 def _f(v) -> str:
