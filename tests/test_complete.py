@@ -155,3 +155,17 @@ def test_the_map_holds_the_box_the_labels_use_and_known_copies_follow(world):
             if e["id"] == "carton":
                 np.testing.assert_allclose(e["dimensions_m"], dims, atol=1e-6)
     assert list_revisions(second)[-1].reason.endswith("(new box of carton)")
+
+
+def test_undo_gives_the_map_the_box_of_the_labels_it_restores(world):
+    root, first, _ = world
+    session = load_session(first)
+    before = session.taught.dimensions_m.copy()
+    write_relabeled(relabel_session(session, boxes={"carton": ObjectBox(session.taught.T_world_object,
+                                                                        before + 0.02)}, refine=False), "refit")
+    assert ObjectMap.load(root / "objects-robot-default.json").get("carton").dimensions_m[0] == pytest.approx(
+        before[0] + 0.02)
+    assert cli_main(["relabel", str(first), "--undo"]) == 0
+    entry = ObjectMap.load(root / "objects-robot-default.json").get("carton")
+    np.testing.assert_allclose(entry.dimensions_m, before, atol=1e-6)
+    assert entry.history[-1]["reason"] == "undo of revision 1"

@@ -227,3 +227,12 @@ def test_the_cards_counts_are_the_datasets(root, tmp_path):
     ecard = json.loads((exported / "card.json").read_text())
     assert ecard["instances"] == summary.annotations and ecard["views"] == summary.images
     assert ecard["split"]["counts"] == summary.splits and "seed **0**" in (exported / "DATASET_CARD.md").read_text()
+
+
+def test_the_progress_bar_shows_on_a_terminal_only(monkeypatch, capsys):
+    import sys
+
+    from labelbot.service.dataset import progress
+    assert list(progress.progress(range(3), "x")) == [0, 1, 2] and "x:" not in capsys.readouterr().err
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    assert progress.shown() and not progress.shown(False)     # --json / --quiet turn it off
