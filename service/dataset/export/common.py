@@ -28,7 +28,7 @@ class ExportOptions:
     ``task``: YOLO's label kind, ``detect`` or ``segment`` (one of YOLO_TASKS).
     ``split``: how to split (export.split; None: the default, 0.8/0.2 by session, seed 0);
     ``previous``: a previous export's ``sessions.json`` whose split and class ids are kept.
-    ``card``: write the dataset card (DATASET_CARD.md, card/*.png) into the export folder.
+    ``card``: write the dataset card (DATASET_CARD.md, card.json, figures/*.png) into the export folder.
     ``plan`` and ``classes`` are filled in by ``export_session`` (the split made, the class names in
     id order) for the exporters."""
 
