@@ -169,3 +169,13 @@ def test_undo_gives_the_map_the_box_of_the_labels_it_restores(world):
     entry = ObjectMap.load(root / "objects-robot-default.json").get("carton")
     np.testing.assert_allclose(entry.dimensions_m, before, atol=1e-6)
     assert entry.history[-1]["reason"] == "undo of revision 1"
+
+
+def test_a_root_export_says_when_a_session_is_not_complete_and_objects_complete_does_it(world, tmp_path, capsys):
+    root, first, _ = world
+    summary = export_session(root, "yolo", tmp_path / "y", ExportOptions(progress=False))
+    assert any(n.startswith(f"session {first.name} does not label recycling_bin yet") for n in summary.notes)
+    assert cli_main(["objects", "--root", str(root), "complete"]) == 0
+    assert f"{first.name}: revision 1 (added recycling_bin)" in capsys.readouterr().err
+    summary = export_session(root, "yolo", tmp_path / "y2", ExportOptions(progress=False))
+    assert not any("does not label" in n for n in summary.notes)

@@ -1,4 +1,5 @@
-"""`labelbot objects [--json]`, `labelbot objects remove ID`, `labelbot objects rename ID NAME`.
+"""`labelbot objects [--json]`, `labelbot objects remove ID`, `labelbot objects rename ID NAME`,
+`labelbot objects complete`.
 
 The object map of one robot in one SLAM map (``objects-<robot>-<map>.json`` under the dataset
 root). Exit codes: 0 done, 1 no object with that id, 2 bad input (config, unreadable map).
@@ -13,6 +14,7 @@ EXAMPLE = """example:
   labelbot objects --config /etc/labelbot/labelbot.toml
   labelbot objects rename storage_box "blue storage box" --owner park
   labelbot objects remove storage_box
+  labelbot objects complete --root ~/labelbot-data   # label objects taught later in the earlier views
 
 exit codes: 0 done, 1 no object with that id, 2 bad input (config or an unreadable map file)"""
 
@@ -23,8 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--root", help="dataset root (overrides [dataset] root)")
     parser.add_argument("--map", dest="map_id", help="SLAM map id (overrides [dataset] map)")
     parser.add_argument("--json", action="store_true", help="print the map as JSON")
-    parser.add_argument("action", nargs="?", choices=("list", "remove", "rename"), default="list",
-                        help="list (default), remove ID, or rename ID NAME")
+    parser.add_argument("action", nargs="?", choices=("list", "remove", "rename", "complete"), default="list",
+                        help="list (default), remove ID, rename ID NAME, or complete (carry the map into every "
+                             "session's labels now, as a running service does in the background)")
     parser.add_argument("object_id", nargs="?", metavar="ID", help="the object's id (remove, rename)")
     parser.add_argument("name", nargs="?", metavar="NAME", help="the new name (rename)")
     parser.add_argument("--owner", help="rename: the new owner")
@@ -67,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(exc.args[0]), 1)
     except (ValueError, DatasetError) as exc:
         return _fail(str(exc))
-    if args.action != "list":
+    if args.action != "list":     # remove, rename, complete: the labels follow the map
         return _carry_into_labels(root, robot, map_id, not args.json)
     if args.json:
         print(json.dumps(objects.to_json(), indent=1))

@@ -34,7 +34,7 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
         raise DatasetError(f"{session_path} is one session: --session and --map choose sessions of a dataset root")
     session = merge_root(session_path, sessions, robot_map) if merged else load_session(session_path)
     preflight(session)
-    from labelbot.service.dataset.export.plan import empty_split_lines, make_plan
+    from labelbot.service.dataset.export.plan import empty_split_lines, incomplete_lines, make_plan
     session, options, plan = make_plan(session, options)
     target = pathlib.Path(out_dir)
     created = not target.exists() or (target.is_dir() and not any(target.iterdir()))
@@ -54,7 +54,7 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
     try:
         summary = run(session, out, options)
         summary.splits = plan.counts()
-        summary.notes = empty_split_lines(plan)
+        summary.notes = empty_split_lines(plan) + incomplete_lines(session)
         if plan.dropped:
             summary.notes.append(f"{len(plan.dropped)} near-duplicate views left out (--min-view-change "
                                  f"{','.join(f'{v:g}' for v in plan.spec.min_view_change or ())})")

@@ -125,3 +125,30 @@ def empty_split_lines(plan: SplitPlan) -> list[str]:
                      f"{len(plan.spec.fractions)} splits; export more sessions, use --split-by viewpoint, or "
                      f"--split {','.join(['1'] + ['0'] * (len(plan.spec.fractions) - 1))} to say so")
     return lines
+
+
+def incomplete_lines(session: Session) -> list[str]:
+    """One line per session of a merged root that does not list every object of its object map yet
+    (its views may show one unlabeled: the service completes them in the background, dataset.complete;
+    ``labelbot objects complete`` does it for a root no service runs on)."""
+    from labelbot.service.dataset.objects_map import ObjectMap, map_path
+    robot, map_id = session.index.get("robot"), session.index.get("map")
+    if session.index.get("format") != "labelbot-merged-dataset" or not robot or not map_id:
+        return []
+    path = map_path(session.path, robot, map_id)
+    try:
+        known = {o.id for o in ObjectMap.load(path)} if path.is_file() else set()
+    except DatasetError:
+        return []
+    lines = []
+    for s in session.index.get("sessions", []):
+        try:
+            listed = {str(o.get("id")) for o in json.loads((session.path / s["id"] / "dataset.json")
+                                                         .read_text(encoding="utf-8")).get("objects", [])}
+        except (OSError, ValueError, AttributeError):
+            continue
+        missing = sorted(known - listed)
+        if missing:
+            lines.append(f"session {s['id']} does not label {', '.join(missing)} yet (taught after it; a running "
+                         "service adds them in the background; `labelbot objects complete` does it now)")
+    return lines
