@@ -218,7 +218,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     from labelbot.service.adapters.driver_factory import build_drivers
     from labelbot.service.adapters.node import ServiceNode, settings_from_config
     from labelbot.service.config.loader import parse_config
-    from labelbot.service.demo.report import contact_sheet, evaluate_session, write_report
+    from labelbot.service.demo.report import contact_sheet, write_report
     from labelbot.wire import messages as msg
     from labelbot.wire.bus import Bus, free_port
 
@@ -336,21 +336,8 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     atomic_write_json(out / "sim_truth.json", truth)
     for folder in sessions:
         shutil.copyfile(out / "sim_truth.json", folder / "sim_truth.json")
-    def evaluate(original: bool) -> dict:
-        if len(sessions) == 1 and sc.person.teach:
-            return evaluate_session(session_dir, truth, original)
-        from labelbot.service.demo.report import evaluate_sessions, session_targets
-        return evaluate_sessions(sessions, truth, session_targets(sessions, list(sc.person.targets)), original)
-    # the first table is of the labels on disk (after the final refit and the relabel); the scan's own
-    # labels (the first revision's files) follow it, view by view, named so
-    from labelbot.service.demo.corrections import compare, revisions_of
-    report = evaluate(original=False)
-    revisions = revisions_of(sessions)
-    report["revisions"] = revisions
-    if any(revisions.values()):
-        scan_labels = evaluate(original=True)
-        report["scan_labels"] = {"objects": scan_labels["objects"]}
-        report["relabel"] = compare(scan_labels, report, published)
+    one = len(sessions) == 1 and sc.person.teach
+    report = _evaluate(sessions, session_dir, truth, None if one else list(sc.person.targets), published)
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method,
                    "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
@@ -366,6 +353,28 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     recording = node.recorder.stats() if node.recorder is not None else None
     return DemoResult(out, session_dir, report, text, phases, wall, len(node.service.board.views_saved),
                       clock.now_s, events, len(failures), failures[0] if failures else None, recording)
+
+
+def _evaluate(sessions: list[pathlib.Path], session_dir: pathlib.Path, truth: dict, targets: list[str] | None,
+              published: int) -> dict:
+    """The report: its first table of the labels on disk (after the final refit and the relabel), the
+    scan's own labels (the first revision's files) after it, view by view, named so, and each
+    session's revisions. ``targets``: the person's targets of a room of several sessions (None: one
+    teaching session)."""
+    from labelbot.service.demo.corrections import compare, revisions_of
+    from labelbot.service.demo.report import evaluate_session, evaluate_sessions, session_targets
+
+    def evaluate(original: bool) -> dict:
+        if targets is None:
+            return evaluate_session(session_dir, truth, original)
+        return evaluate_sessions(sessions, truth, session_targets(sessions, targets), original)
+    report = evaluate(original=False)
+    report["revisions"] = revisions_of(sessions)
+    if any(report["revisions"].values()):
+        scan_labels = evaluate(original=True)
+        report["scan_labels"] = {"objects": scan_labels["objects"]}
+        report["relabel"] = compare(scan_labels, report, published)
+    return report
 
 
 def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on_done=None) -> dict:
