@@ -179,3 +179,18 @@ def test_a_root_export_says_when_a_session_is_not_complete_and_objects_complete_
     assert f"{first.name}: revision 1 (added recycling_bin)" in capsys.readouterr().err
     summary = export_session(root, "yolo", tmp_path / "y2", ExportOptions(progress=False))
     assert not any("does not label" in n for n in summary.notes)
+
+
+def test_an_object_whose_scan_still_runs_waits_for_its_final_box(world):
+    from labelbot.service.dataset.complete import complete_root
+    from labelbot.service.dataset.session import lock_session, unlock_session
+    root, first, second = world
+    fd = lock_session(second)                  # the bin's scan is still being written
+    try:
+        done, left = complete_root(root, "robot", "default")
+    finally:
+        unlock_session(second, fd)
+    assert done == [] and left == [f"{second.name}: session {second} is open in another writer"]
+    assert not any(_labeled(first, "recycling_bin").values())
+    done, left = complete_root(root, "robot", "default")
+    assert [c.session for c in done] == [first.name] and not left

@@ -88,8 +88,10 @@ def _moved(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.linalg.norm(a[:3, 3] - b[:3, 3]) > MOVE_M or cos < TURN_COS)
 
 
-def plan_changes(session: Session, world: ObjectMap) -> Changes:
-    """What the map asks of ``session`` (see the module's doc)."""
+def plan_changes(session: Session, world: ObjectMap, pending: frozenset[str] = frozenset()) -> Changes:
+    """What the map asks of ``session`` (see the module's doc); ``pending``: objects whose teaching
+    session is still being written (their box is the one fitted to the six points, not yet the final
+    refit's): not added nor moved yet."""
     ch = Changes()
     listed = {o.id: o for o in session.objects}
     taught = session.taught.id if session.taught is not None else None
@@ -101,11 +103,12 @@ def plan_changes(session: Session, world: ObjectMap) -> Changes:
     for entry in world:
         mine = listed.get(entry.id)
         if mine is None:
-            ch.added.append(entry)
+            if entry.id not in pending:
+                ch.added.append(entry)
             continue
         if (mine.name, mine.owner, mine.place) != (entry.name, entry.owner, entry.place):
             ch.renamed[entry.id] = entry
-        if entry.id != taught and (_moved(mine.T_world_object, entry.T_world_object)
+        if entry.id != taught and entry.id not in pending and (_moved(mine.T_world_object, entry.T_world_object)
                                    or not np.allclose(mine.dimensions_m, entry.dimensions_m, atol=MOVE_M)):
             ch.reboxed[entry.id] = (np.asarray(mine.T_world_object, float), entry)
     return ch
@@ -194,12 +197,13 @@ def _index_and_details(session: Session, ch: Changes) -> tuple[dict, dict[str, d
     return index, details
 
 
-def complete_session(folder: pathlib.Path, world: ObjectMap, show_progress: bool = False) -> Completion | None:
+def complete_session(folder: pathlib.Path, world: ObjectMap, show_progress: bool = False,
+                     pending: frozenset[str] = frozenset()) -> Completion | None:
     """Completes one session against ``world`` (one revision); None when it asks nothing of it. The
     caller holds the session's lock and REWRITES (see :func:`complete_locked`)."""
     from labelbot.service.dataset.progress import progress
     session = load_session(folder)
-    ch = plan_changes(session, world)
+    ch = plan_changes(session, world, pending)
     if not ch:
         return None
     views: list[RelabeledView] = []
@@ -218,7 +222,8 @@ def complete_session(folder: pathlib.Path, world: ObjectMap, show_progress: bool
     return Completion(folder.name, ch.describe(), labeled, rev.number)
 
 
-def complete_locked(folder: pathlib.Path, world: ObjectMap, show_progress: bool = False) -> Completion | None:
+def complete_locked(folder: pathlib.Path, world: ObjectMap, show_progress: bool = False,
+                    pending: frozenset[str] = frozenset()) -> Completion | None:
     """:func:`complete_session` with the session's lock and REWRITES held; DatasetError when a writer
     has the session open."""
     from labelbot.service.dataset.revisions import REWRITES
@@ -226,7 +231,7 @@ def complete_locked(folder: pathlib.Path, world: ObjectMap, show_progress: bool 
     with REWRITES:
         fd = lock_session(folder)
         try:
-            return complete_session(folder, world, show_progress)
+            return complete_session(folder, world, show_progress, pending)
         finally:
             unlock_session(folder, fd)
 
@@ -244,11 +249,22 @@ def sessions_of(root: pathlib.Path, robot: str, map_id: str) -> list[pathlib.Pat
     return out
 
 
+def _open(folder: pathlib.Path) -> bool:
+    """Whether a writer has the session open (its scan is running)."""
+    from labelbot.service.dataset.session import lock_session, unlock_session
+    try:
+        unlock_session(folder, lock_session(folder))
+    except DatasetError:
+        return True
+    return False
+
+
 def complete_root(root: pathlib.Path, robot: str, map_id: str, skip: Sequence[str] = (),
                   show_progress: bool = False) -> tuple[list[Completion], list[str]]:
     """Every session of ``robot``/``map_id`` under ``root`` brought in line with its object map (none
     without a map file); returns what was done and one line per session left for later (open in a
-    writer, unreadable)."""
+    writer, unreadable). An object whose teaching session is open (its scan runs) waits for it to
+    close, so the earlier views get the box of its final refit."""
     from labelbot.service.dataset.objects_map import map_path
     from labelbot.service.dataset.revisions import REWRITES
     path = map_path(root, robot, map_id)
@@ -260,11 +276,14 @@ def complete_root(root: pathlib.Path, robot: str, map_id: str, skip: Sequence[st
         if not path.is_file():
             return done, later
         world = ObjectMap.load(path)
-        for folder in sessions_of(root, robot, map_id):
+        folders = sessions_of(root, robot, map_id)
+        open_now = {f.name for f in folders if _open(f)}
+        pending = frozenset(o.id for o in world if o.session in open_now)
+        for folder in folders:
             if folder.name in skip:
                 continue
             try:
-                result = complete_locked(folder, world, show_progress)
+                result = complete_locked(folder, world, show_progress, pending)
             except DatasetError as exc:
                 later.append(f"{folder.name}: {exc}")
                 continue
