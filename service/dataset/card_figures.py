@@ -70,7 +70,8 @@ def _polar(ax: PolarAxes, o: ObjectStats, splits: list[str | None]) -> None:
     ax.set_rlim(0, 90)
     ax.set_rlabel_position(100)
     ax.set_rticks([30, 60], labels=["60°", "30°"])      # the rim is the horizon (0°)
-    ax.set_title("viewpoints: azimuth; elevation 90° at the centre, 0° at the rim", fontsize=9)
+    ax.set_title("viewpoints: azimuth; elevation 90° at the centre, 0° at the rim\n"
+                 "(blue train, orange val, green test)", fontsize=9)
 
 
 def _hist(ax: Axes, values: list[float], title: str, bins: np.ndarray, xlabel: str) -> None:
