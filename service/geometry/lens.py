@@ -10,10 +10,8 @@ from collections import OrderedDict
 
 import numpy as np
 
+from labelbot.wire.lens import undistort_normalized
 from labelbot.wire.types import CameraIntrinsics, distort_normalized  # noqa: F401 (part of the lens model's API)
-
-_UNDISTORT_ITERATIONS = 20
-_UNDISTORT_TOL = 1e-12
 
 
 def _as_points(points: np.ndarray, n_cols: int, name: str) -> np.ndarray:
@@ -23,26 +21,6 @@ def _as_points(points: np.ndarray, n_cols: int, name: str) -> np.ndarray:
     if p.ndim != 2 or p.shape[1] != n_cols:
         raise ValueError(f"{name} must have shape (N, {n_cols}), got {p.shape}")
     return p
-
-
-def _distort_with_jacobian(x: np.ndarray, y: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Distorted ``(xd, yd)`` and the Jacobian ``j11, j12, j21, j22`` of the map, elementwise."""
-    k1, k2, p1, p2, k3, k4, k5, k6 = d
-    r2 = x * x + y * y
-    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
-    radial = num / den
-    dnum = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-    dden = k4 + r2 * (2 * k5 + 3 * k6 * r2)
-    dradial_dr2 = (dnum * den - num * dden) / (den * den)
-    dr_dx, dr_dy = dradial_dr2 * 2 * x, dradial_dr2 * 2 * y
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    j11 = radial + x * dr_dx + 2 * p1 * y + 6 * p2 * x
-    j12 = x * dr_dy + 2 * p1 * x + 2 * p2 * y
-    j21 = y * dr_dx + 2 * p1 * x + 2 * p2 * y
-    j22 = radial + y * dr_dy + 6 * p1 * y + 2 * p2 * x
-    return xd, yd, j11, j12, j21, j22
 
 
 def project_points(points_cam: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:
@@ -64,29 +42,14 @@ def project_points(points_cam: np.ndarray, intr: CameraIntrinsics) -> np.ndarray
 def undistort_pixels(px: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:
     """Normalised image coordinates ``(N, 2)`` (x/z, y/z) of pixels ``(N, 2)``.
 
-    Inverts the distortion with Newton iterations (analytic Jacobian), starting at the distorted
-    coordinates; converges to ~1e-12 inside the lens' field of view.
+    Inverts the distortion with :func:`labelbot.wire.lens.undistort_normalized` (Newton iterations,
+    analytic Jacobian); converges to ~1e-12 inside the lens' field of view.
     """
     uv = _as_points(px, 2, "px")
     K = intr.K
     yd = (uv[:, 1] - K[1, 2]) / K[1, 1]
     xd = (uv[:, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
-    d = intr.distortion
-    if not np.any(d):
-        return np.stack([xd, yd], axis=1)
-    x, y = xd.copy(), yd.copy()
-    for _ in range(_UNDISTORT_ITERATIONS):
-        fx, fy, j11, j12, j21, j22 = _distort_with_jacobian(x, y, d)
-        ex, ey = fx - xd, fy - yd
-        det = j11 * j22 - j12 * j21
-        det = np.where(np.abs(det) < 1e-12, 1e-12, det)
-        step_x = (j22 * ex - j12 * ey) / det
-        step_y = (-j21 * ex + j11 * ey) / det
-        x -= step_x
-        y -= step_y
-        if np.nanmax(np.abs(step_x) + np.abs(step_y), initial=0.0) < _UNDISTORT_TOL:
-            break
-    return np.stack([x, y], axis=1)
+    return undistort_normalized(np.stack([xd, yd], axis=1), intr.distortion)
 
 
 _RAY_CACHE: "OrderedDict[tuple, np.ndarray]" = OrderedDict()
