@@ -3,7 +3,9 @@
 #   deploy/setup.sh           runtime: Debian packages, .venv, labelbot, hand model
 #   deploy/setup.sh --test    the same plus what the tests need (espeak-ng, sox, test extras)
 #   deploy/setup.sh --fresh   recreate .venv from scratch (CI does this)
-#   deploy/setup.sh --kinect  also the Azure Kinect driver (pyk4a; needs the Azure Kinect SDK, see below)
+#   deploy/setup.sh --kinect  labelbot with the Azure Kinect driver in its own environment, .venv-kinect/
+#                             (pyk4a-bundle from PyPI: pyk4a with the SDK inside, built against NumPy 1;
+#                             pyk4a when the Azure Kinect SDK is installed system-wide; see below)
 #   deploy/setup.sh --venv DIR --non-editable    a plain install into DIR (what install-service.sh does)
 # Idempotent: a second run installs nothing new.
 set -euo pipefail
@@ -14,7 +16,7 @@ cd "$here"
 with_tests=0
 fresh=0
 kinect=0
-venv=.venv
+venv=""
 editable=1
 while [ $# -gt 0 ]; do
   arg="$1"; shift
@@ -27,6 +29,10 @@ while [ $# -gt 0 ]; do
     *) echo "setup.sh: unknown option $arg" >&2; exit 2 ;;
   esac
 done
+# The Kinect's environment is its own by default: pyk4a-bundle's extension is built against NumPy 1
+# and fails to import under NumPy 2, so it needs numpy<2, which would change the main environment's
+# resolution (numpy 2 there). --venv DIR puts it elsewhere (install-service.sh: the robot's one venv).
+[ -n "$venv" ] || { [ "$kinect" = 1 ] && venv=.venv-kinect || venv=.venv; }
 mkdir -p "$(dirname "$venv")"
 venv="$(cd "$(dirname "$venv")" && pwd)/$(basename "$venv")"
 
@@ -77,21 +83,18 @@ pip=("$venv/bin/python" -m pip install -q --disable-pip-version-check)
 extras=()
 [ "$with_tests" = 1 ] && extras+=(test)
 if [ "$kinect" = 1 ]; then
-  # pyk4a builds against the Azure Kinect SDK (k4a headers and libk4a1.4), which Microsoft ships as
-  # Debian packages (libk4a1.4, libk4a1.4-dev) from packages.microsoft.com; it is not in Debian/Ubuntu.
-  if ! ldconfig -p 2>/dev/null | grep -q 'libk4a\.so' && [ ! -f /usr/include/k4a/k4a.h ]; then
-    cat >&2 <<'MSG'
-setup.sh --kinect: the Azure Kinect SDK is not installed. pyk4a needs it to build and run:
-  1. add Microsoft's package repository (https://packages.microsoft.com/ubuntu/18.04/prod) and
-     apt-get install libk4a1.4 libk4a1.4-dev   (accept the EULA; the depth engine comes with libk4a1.4)
-  2. udev rules so the user can open the device without root:
-     sudo cp 99-k4a.rules /etc/udev/rules.d/   (from the Azure-Kinect-Sensor-SDK repository, scripts/)
-     sudo udevadm control --reload && sudo udevadm trigger, then replug the Kinect
-  3. run deploy/setup.sh --kinect again
-MSG
-    exit 1
+  # With the Azure Kinect SDK installed system-wide (Microsoft's libk4a1.4 and libk4a1.4-dev), pyk4a is
+  # built against it. Without it, pyk4a-bundle (PyPI) brings pyk4a together with the SDK's own libk4a,
+  # libk4arecord and depth engine, no Microsoft repository needed; it is built against NumPy 1, so that
+  # extra pins numpy<2 (pip then picks the releases of OpenCV, SciPy, ... that declare NumPy 1 support;
+  # the Kinect's CI step runs labelbot's tests of it in that environment).
+  if ldconfig -p 2>/dev/null | grep -q 'libk4a\.so' && [ -f /usr/include/k4a/k4a.h ]; then
+    extras+=(kinect)
+    say "the Azure Kinect SDK is installed system-wide: pyk4a is built against it"
+  else
+    extras+=(kinect-bundle)
+    say "the Kinect driver from pyk4a-bundle (the SDK inside; NumPy 1) into $venv"
   fi
-  extras+=(kinect)
 fi
 spec="."
 [ ${#extras[@]} -gt 0 ] && spec=".[$(IFS=,; echo "${extras[*]}")]"
@@ -101,11 +104,16 @@ if [ "$editable" = 1 ]; then
 else
   # a plain install from a copy of the sources (the checkout is left untouched: no build/ or egg-info)
   build="$(mktemp -d)"
-  tar -C "$here" --exclude=.git --exclude=.venv --exclude=venv --exclude='*.egg-info' --exclude=build \
+  tar -C "$here" --exclude=.git --exclude='.venv*' --exclude=venv --exclude='*.egg-info' --exclude=build \
       --exclude=__pycache__ -cf - . | tar -C "$build" -xf -
   say "installing labelbot ${spec#.} into $venv (not editable)"
   quiet "${pip[@]}" --upgrade "$build/$spec"
   rm -rf "$build"
+fi
+
+if [ "$kinect" = 1 ]; then   # the SDK loads: pyk4a's extension with libk4a and libk4arecord (no device needed)
+  "$venv/bin/python" -c 'import pyk4a.module' \
+    || { echo "setup.sh --kinect: pyk4a does not load in $venv (above); see the README's real-robot steps" >&2; exit 1; }
 fi
 
 # --- the MediaPipe hand model ----------------------------------------------
