@@ -14,6 +14,10 @@ Intrinsics come from the device calibration: ``get_camera_matrix(COLOR)`` and
 ``get_distortion_coefficients(COLOR)``, which pyk4a already returns in OpenCV order
 ``k1 k2 p1 p2 k3 k4 k5 k6`` (it reorders the SDK's ``… p2 p1`` parameters), so they pass through unchanged.
 
+A recording of the same device (k4arecorder's ``.mkv``) plays through ``drivers/camera_k4a_playback.py``; what
+the two share (the SDK's loading, the calibration, colour as it came, depth registered to colour) is
+``drivers/k4a_sdk.py``.
+
 Stamps: the device clock (``color_timestamp_usec``, µs since the camera started) is mapped to host time
 with one offset taken at the first capture: ``stamp_ns = host_ns_at_first + (usec − usec_at_first)·1000``.
 Stamps are thus monotonic and spaced by the device's frame clock; their absolute value carries the
@@ -30,30 +34,16 @@ from typing import Any, Literal
 import numpy as np
 
 from labelbot.drivers.interfaces import Camera, DriverError, Sink
+from labelbot.drivers.k4a_sdk import bgra_to_rgb, camera_intrinsics, load_pyk4a, up_from_accel
 from labelbot.wire.messages import jpeg_to_rgb
 from labelbot.wire.types import CameraIntrinsics, EncodedColorFrame, RGBDFrame
+
+__all__ = ["AzureKinectCamera", "DeviceClock", "bgra_to_rgb", "load_pyk4a"]
 
 log = logging.getLogger(__name__)
 
 COLOR_WIDTH_PX, COLOR_HEIGHT_PX = 1280, 720
 COLOR_FORMATS = {"mjpg": "COLOR_MJPG", "bgra": "COLOR_BGRA32"}     # option -> pyk4a ImageFormat
-
-
-def load_pyk4a() -> Any:
-    """Imports pyk4a or raises a DriverError saying how to install it."""
-    try:
-        import pyk4a
-    except ImportError as e:
-        raise DriverError("the Azure Kinect needs the optional extra: pip install 'labelbot[kinect]' (pyk4a) and "
-                          f"the Azure Kinect Sensor SDK (libk4a): {e}") from None
-    return pyk4a
-
-
-def bgra_to_rgb(color_bgra: np.ndarray) -> np.ndarray:
-    """(H, W, 4) uint8 BGRA → contiguous (H, W, 3) uint8 RGB."""
-    if color_bgra.ndim != 3 or color_bgra.shape[2] != 4 or color_bgra.dtype != np.uint8:
-        raise ValueError(f"expected (H, W, 4) uint8 BGRA, got {color_bgra.shape} {color_bgra.dtype}")
-    return np.ascontiguousarray(color_bgra[:, :, 2::-1])
 
 
 class DeviceClock:
@@ -129,13 +119,7 @@ class AzureKinectCamera(Camera):
         self._thread.start()
 
     def _read_intrinsics(self, device: Any) -> CameraIntrinsics:
-        color = self._k4a.CalibrationType.COLOR
-        K = np.asarray(device.calibration.get_camera_matrix(color), dtype=np.float64)
-        distortion = np.asarray(device.calibration.get_distortion_coefficients(color), dtype=np.float64).ravel()
-        if K.shape != (3, 3) or distortion.size != 8:
-            raise DriverError(f"unexpected Kinect calibration: K {K.shape}, {distortion.size} distortion "
-                              "coefficients (need 3x3 and k1 k2 p1 p2 k3 k4 k5 k6)")
-        return CameraIntrinsics(COLOR_WIDTH_PX, COLOR_HEIGHT_PX, K, distortion)
+        return camera_intrinsics(device.calibration, self._k4a.CalibrationType.COLOR, (COLOR_WIDTH_PX, COLOR_HEIGHT_PX))
 
     def _run(self, sink: Sink[RGBDFrame]) -> None:
         clock = DeviceClock(self._host_ns)
@@ -191,14 +175,7 @@ class AzureKinectCamera(Camera):
             return None
         if not sample:
             return None
-        acc = np.asarray(sample["acc_sample"], dtype=np.float64)
-        cal, types = self._device.calibration, self._k4a.CalibrationType
-        convert = getattr(cal, "convert_3d_to_3d", None) or cal._convert_3d_to_3d
-        # a direction: transform a point at 1000 mm along it and the origin, take the difference
-        tip = np.asarray(convert(tuple(acc / np.linalg.norm(acc) * 1000.0), types.ACCEL, types.COLOR), float)
-        origin = np.asarray(convert((0.0, 0.0, 0.0), types.ACCEL, types.COLOR), float)
-        up = tip - origin
-        return up / np.linalg.norm(up)
+        return up_from_accel(self._device.calibration, self._k4a, sample["acc_sample"])
 
     def stop(self) -> None:
         self._stopping.set()

@@ -39,7 +39,7 @@ class CameraConfig:
     # pose of the color optical frame in the frame SLAM reports (4x4 rows); empty = the ROS
     # camera_link -> optical rotation (x forward, y left, z up -> x right, y down, z forward)
     T_camerabase_camera: list = field(default_factory=list)
-    up_from: str = "slam"             # gravity for upright boxes: slam | tilt | camera_y
+    up_from: str = "slam"             # gravity for upright boxes: slam | tilt | imu (the camera's own) | camera_y
     tilt_deg: float = 0.0             # with up_from = "tilt": camera pitched down by this much
 
 
@@ -248,7 +248,7 @@ class Config:
 # --- validation ----------------------------------------------------------------------------------
 
 CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
-    ("camera", "driver"): ("k4a", "replay", "zenoh", "sim"),
+    ("camera", "driver"): ("k4a", "k4a_playback", "replay", "zenoh", "sim"),
     ("hands", "driver"): ("mediapipe", "zenoh", "sim"),
     ("hands", "wake_on"): ("command", "hand"),
     ("zenoh", "shared_memory"): ("auto", "on", "off"),
@@ -260,7 +260,7 @@ CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("geometry", "contact"): ("finger", "centre", "beyond"),
     ("dataset", "scene_cloud"): ("on_demand", "ply"),
     ("dataset", "masks"): ("grabcut", "depth", "off"),
-    ("camera", "up_from"): ("slam", "tilt", "camera_y"),
+    ("camera", "up_from"): ("slam", "tilt", "imu", "camera_y"),
     ("scan", "plan"): ("around", "stops"),
     ("scan", "capture"): ("halts", "continuous"),
     ("ros2", "pose_msgtype"): ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"),

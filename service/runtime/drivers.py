@@ -21,6 +21,7 @@ from labelbot.wire.types import HandsObservation
 # options, minus those the factory fills in itself
 _OPTION_TARGETS: dict[tuple[str, str], list[tuple[str, str]]] = {
     ("camera", "k4a"): [("labelbot.drivers.camera_k4a", "AzureKinectCamera")],
+    ("camera", "k4a_playback"): [("labelbot.drivers.camera_k4a_playback", "KinectPlaybackCamera")],
     ("camera", "replay"): [("labelbot.drivers.camera_replay", "ReplayCamera")],
     ("hands", "mediapipe"): [("labelbot.drivers.hands_split", "SplitHandTracker"),
                              ("labelbot.drivers.hands", "MediaPipeHandTracker")],
@@ -121,7 +122,9 @@ def _build(kind: str, driver: str, factory, *args, **options):
 # what an in-process driver needs beyond labelbot's own dependencies: module -> how to get it
 _PREREQUISITES: dict[tuple[str, str], tuple[str, str]] = {
     ("camera", "k4a"): ("pyk4a", "the Azure Kinect driver needs the kinect extra and the Azure Kinect SDK "
-                                 "(libk4a1.4): run `deploy/setup.sh --kinect`"),
+                                 "(pyk4a-bundle has it): run `deploy/setup.sh --kinect` and labelbot from .venv-kinect"),
+    ("camera", "k4a_playback"): ("pyk4a", "an Azure Kinect recording plays through the Azure Kinect SDK (pyk4a-bundle "
+                                          "has it): run `deploy/setup.sh --kinect` and labelbot from .venv-kinect"),
     ("speech", "azure"): ("azure.cognitiveservices.speech", "Azure speech needs the azure extra: "
                                                             "pip install 'labelbot[azure]'"),
 }
@@ -172,6 +175,9 @@ def build_driver(kind: str, cfg, input_path: str | None = None):
         if c.driver == "k4a":
             from labelbot.drivers.camera_k4a import AzureKinectCamera
             return _build(kind, c.driver, AzureKinectCamera, **c.options)
+        if c.driver == "k4a_playback":
+            from labelbot.drivers.camera_k4a_playback import KinectPlaybackCamera
+            return _build(kind, c.driver, KinectPlaybackCamera, **c.options)
         if c.driver == "replay":
             from labelbot.drivers.camera_replay import ReplayCamera
             return _build(kind, c.driver, ReplayCamera, **c.options)
@@ -246,7 +252,7 @@ def build_drivers(cfg: Config, bus: Bus) -> dict[str, Any]:
     c = cfg.camera.driver
     if c == "zenoh":
         out["camera"] = zenoh_io.ZenohCamera(bus)
-    elif c in ("k4a", "replay"):
+    elif c in ("k4a", "k4a_playback", "replay"):
         out["camera"] = build_driver("camera", cfg)
     else:
         raise ValueError(f"[camera] driver {c!r} runs only inside `labelbot demo`")

@@ -32,8 +32,11 @@ class Placement:
     """The label, the measured points and, once the box is accepted, the labeled object."""
 
     def __init__(self, settings: ServiceSettings, frames: FrameBuffer, slam: SlamTracker,
-                 now_s: Callable[[], float]) -> None:
+                 now_s: Callable[[], float], imu_up: Callable[[], np.ndarray | None] | None = None) -> None:
+        """``imu_up``: the camera's up vector from its own accelerometer (``up_camera`` of a Kinect, live or
+        recorded), for ``up_from = "imu"``."""
         self.settings = settings
+        self._imu_up = imu_up
         self._now_s = now_s
         self._frames = frames
         self._slam = slam
@@ -140,4 +143,10 @@ class Placement:
         if self.settings.up_from == "tilt":
             from labelbot.service.geometry.cuboid import up_from_tilt
             return up_from_tilt(self.settings.tilt_deg)
+        if self.settings.up_from == "imu":
+            up = self._imu_up() if self._imu_up is not None else None
+            if up is None:
+                log.warning("up_from = 'imu': the camera gave no accelerometer reading; the box stands along "
+                            "the camera's -y")
+            return up
         return None

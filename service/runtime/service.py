@@ -109,7 +109,8 @@ class LabelingService:
         self._board = StatusBoard()
         self._freshness = FreshnessWatch(settings.stale_after_s, self.slam, settings.max_ahead_s,
                                          settings.max_behind_s)
-        self._placement = Placement(settings, self.frames, self.slam, self.now_s)
+        self._placement = Placement(settings, self.frames, self.slam, self.now_s,
+                                    imu_up=getattr(camera, "up_camera", None))
         self._writer = ViewWriter(settings, self._inbox, self._publish)
         self._scan = ScanSchedule(settings, base=base, camera=camera, frames=self.frames, slam=self.slam,
                                   writer=self._writer, board=self._board, post=self.dialog.post, clock=clock,

@@ -53,7 +53,7 @@ class ServiceSettings:
     scene_cloud: str = _DATASET.scene_cloud   # scene.ply per view, or rebuilt on demand
     masks: str = _DATASET.masks               # instance masks per view: grabcut | depth | off
     T_camerabase_camera: np.ndarray = field(default_factory=lambda: np.eye(4))   # the node sets the mount
-    up_from: str = _CAMERA.up_from            # gravity: "slam" (map z), "tilt" (tilt_deg), "camera_y"
+    up_from: str = _CAMERA.up_from            # gravity: "slam" (map z), "tilt" (tilt_deg), "imu", "camera_y"
     tilt_deg: float = _CAMERA.tilt_deg
     stops: tuple[BaseGoal, ...] = ()          # scan stops after the labeling location (world frame)
     plan: str = _SCAN.plan                    # "stops": the list above; "around": a circle (count, radius)
