@@ -61,7 +61,7 @@ method = "paper"
 
 
 @pytest.mark.parametrize("text, message", [
-    ('[camera]\ndriver = "kinnect"', "[camera] driver: 'kinnect' is not one of k4a, replay, zenoh, sim"),
+    ('[camera]\ndriver = "kinnect"', "[camera] driver: 'kinnect' is not one of k4a, k4a_playback, replay, zenoh, sim"),
     ('[camera]\ndrivr = "k4a"', "[camera] drivr: unknown key"),
     ('[cameras]\ndriver = "k4a"', "[cameras]: unknown section"),
     ('[base]\nsettle_s = -0.5', "[base] settle_s: must be >= 0"),

@@ -2,7 +2,7 @@
 
 ``load_config(path)`` (or ``parse_config(dict)``) validates every key before anything is built and
 returns frozen dataclasses with the defaults filled in. A bad value raises :class:`ConfigError`
-naming the section and key, e.g. ``[camera] driver: 'kinnect' is not one of k4a, replay, zenoh, sim``.
+naming the section and key, e.g. ``[camera] driver: 'kinnect' is not one of k4a, k4a_playback, replay, zenoh, sim``.
 Unknown sections and keys are rejected. The packaged ``default_config.toml`` lists every key.
 """
 from __future__ import annotations
