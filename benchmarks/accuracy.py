@@ -181,13 +181,14 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
     """Runs one demo session and measures it (in its own process)."""
     import logging
     logging.disable(logging.WARNING)
+    from labelbot.service.adapters import node as app
     from labelbot.service.demo.run import run_demo
-    from labelbot.service.runtime import node as app
     original = app.settings_from_config
 
     def with_refine(cfg, stops=None):
         import dataclasses
-        return dataclasses.replace(original(cfg, stops=stops), refine=refine)
+        settings = original(cfg, stops=stops)
+        return dataclasses.replace(settings, geometry=dataclasses.replace(settings.geometry, refine=refine))
     app.settings_from_config = with_refine
     tag = f"{spec['scene']}-{spec['overrides'].get('person', {}).get('target', 'main')}-{spec['method']}-s{spec['seed']}" \
           f"-{spec['sweep'].replace(' ', '')}-{'on' if refine else 'off'}"

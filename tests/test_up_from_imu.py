@@ -8,9 +8,10 @@ import numpy as np
 
 from labelbot.dialogs import events as ev
 from labelbot.drivers.slam import SlamTracker
-from labelbot.service.runtime.inbox import FrameBuffer
-from labelbot.service.runtime.placement import Placement
-from labelbot.service.runtime.settings import ServiceSettings
+from labelbot.service.config.sections import CameraConfig
+from labelbot.service.core.inbox import FrameBuffer
+from labelbot.service.core.placement import Placement
+from labelbot.service.core.settings import ServiceSettings
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame, SlamPose
 
 UP = np.array([0.02056, -0.96232, 0.27114])          # what the shared Kinect recording's IMU gives (pitched 15.7 deg)
@@ -39,7 +40,7 @@ def placed_up(imu_up) -> np.ndarray:
     frames.push(RGBDFrame(stamp_ns=1_000_000_000, color_rgb=np.zeros((48, 64, 3), np.uint8),
                           depth_mm=np.zeros((48, 64), np.uint16), intrinsics=intr))
     slam.push(SlamPose(stamp_ns=1_000_000_000, T_world_camerabase=np.eye(4)))
-    placement = Placement(ServiceSettings(up_from="imu"), frames, slam, now_s=lambda: 1.0, imu_up=imu_up)
+    placement = Placement(ServiceSettings(camera=CameraConfig(up_from="imu")), frames, slam, now_s=lambda: 1.0, imu_up=imu_up)
     answer = placement.check_box(ev.CheckBox(points=box_points(UP)))
     assert answer.accepted, answer.reason
     T = np.asarray(placement.object.details["cuboid_camera_at_label"]["T_camera_object"])
