@@ -20,8 +20,8 @@ depth from it at all, and this does the same on the CPU from the sensor's own ca
    pixels no depth pixel reaches (what only the colour camera sees behind an edge) stay 0.
 
 The value is the point's z in the colour camera, uint16 millimetres, as the SDK's transformed depth is.
-Vectorised numpy; 640×576 NFOV depth into 1280×720 colour takes ~0.1 s on one core of our test machine
-(benchmarks/k4a_registration.py).
+Vectorised numpy: 640×576 NFOV depth into 1280×720 colour, 59 ms of CPU a frame on our 2-core test machine
+(the set-up 0.5 s once; benchmarks/k4a_registration.py, 40x the SDK's own per-point calibration in a loop).
 """
 from __future__ import annotations
 
@@ -81,40 +81,45 @@ class DepthRegistration:
         self._r2_max = _max_radius(color) ** 2
         v, u = np.mgrid[0:depth.height, 0:depth.width]
         rays, ok = _rays(u, v, depth)
-        self._rays = rays.reshape(depth.height, depth.width, 2)
         self._ray_ok = ok.reshape(depth.height, depth.width)
+        self._ray_x = np.where(self._ray_ok, rays[:, 0].reshape(self._ray_ok.shape), 0.0)
+        self._ray_y = np.where(self._ray_ok, rays[:, 1].reshape(self._ray_ok.shape), 0.0)
         self._half_u, self._half_v = self._footprints()
 
     def _footprints(self) -> tuple[np.ndarray, np.ndarray]:
         """Half the spacing, in colour pixels, of each depth pixel's neighbours as the colour camera sees them
         on a surface 1 m away, per colour axis (the larger side); at least half a pixel (a depth pixel smaller
         than a colour pixel writes the one its centre falls in), and that where a neighbour does not project."""
-        h, w = self.depth.height, self.depth.width
-        rays = self._rays.reshape(-1, 2) * _FOOTPRINT_DEPTH_MM
-        uv = self._project(np.column_stack([rays, np.full(h * w, _FOOTPRINT_DEPTH_MM)]))[0].reshape(h, w, 2)
+        u, v, _ = self._project(np.where(self._ray_ok, _FOOTPRINT_DEPTH_MM, 0.0))
         halves = []
-        for c, axis in ((0, 1), (1, 0)):
-            gap = 0.5 * np.abs(np.diff(uv[..., c], axis=axis))
+        for c, axis in ((u, 1), (v, 0)):
+            gap = 0.5 * np.abs(np.diff(c, axis=axis))
             pad_before, pad_after = [(0, 0), (0, 0)], [(0, 0), (0, 0)]
             pad_before[axis], pad_after[axis] = (1, 0), (0, 1)
             half = np.fmax(np.pad(gap, pad_before, constant_values=np.nan), np.pad(gap, pad_after, constant_values=np.nan))
             halves.append(np.maximum(np.nan_to_num(half, nan=0.5), 0.5))
         return halves[0], halves[1]
 
-    def _project(self, p_depth_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Colour pixels ``(N, 2)`` (NaN outside the lens' trusted radius or behind) and colour-camera z (mm)."""
-        q = p_depth_mm @ self._R.T + self._t_mm
-        z = q[:, 2]
-        uv = np.full((q.shape[0], 2), np.nan)
-        front = z > 1e-6
-        xy = q[front, :2] / z[front, None]
-        inside = np.einsum("ij,ij->i", xy, xy) <= self._r2_max
-        idx = np.flatnonzero(front)[inside]
-        xyd = distort_normalized(xy[inside], self.color.distortion)
+    def _project(self, z_depth_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every depth pixel at its depth (mm; 0 = none) in the colour camera: its pixel ``u, v`` (NaN where there
+        is no depth, behind the camera or outside the lens' trusted radius) and z (mm), each of the depth
+        image's shape."""
+        z = z_depth_mm
+        x, y = self._ray_x * z, self._ray_y * z
+        R, t = self._R, self._t_mm
+        qz = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where((z > 0) & (qz > 1e-6), 1.0 / qz, np.nan)
+        xn = (R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]) * inv
+        yn = (R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]) * inv
+        with np.errstate(invalid="ignore"):
+            outside = ~(xn * xn + yn * yn <= self._r2_max)
+        xn[outside] = np.nan
+        xyd = distort_normalized(np.stack([xn.ravel(), yn.ravel()], axis=1), self.color.distortion)
         K = self.color.K
-        uv[idx, 0] = K[0, 0] * xyd[:, 0] + K[0, 1] * xyd[:, 1] + K[0, 2]
-        uv[idx, 1] = K[1, 1] * xyd[:, 1] + K[1, 2]
-        return uv, z
+        u = (K[0, 0] * xyd[:, 0] + K[0, 1] * xyd[:, 1] + K[0, 2]).reshape(z.shape)
+        v = (K[1, 1] * xyd[:, 1] + K[1, 2]).reshape(z.shape)
+        return u, v, qz
 
     def register(self, depth_mm: np.ndarray) -> np.ndarray:
         """Depth ``(H_d, W_d)`` uint16 mm of the depth camera -> ``(H_c, W_c)`` uint16 mm in the colour camera."""
@@ -122,17 +127,11 @@ class DepthRegistration:
         if depth.shape != (self.depth.height, self.depth.width):
             raise ValueError(f"depth is {depth.shape}, the calibration's depth camera {self.depth.height}x"
                              f"{self.depth.width}")
-        valid = (depth > 0) & self._ray_ok
-        z_d = depth[valid].astype(np.float64)
-        uv, z_c = self._project(np.column_stack([self._rays[valid] * z_d[:, None], z_d]))
-        grid = np.full((2, *depth.shape), np.nan)
-        grid[:, valid] = uv.T
-        z_grid = np.zeros(depth.shape)
-        z_grid[valid] = z_c
-        lo_u, hi_u = self._extents(grid[0], z_grid, self._half_u, axis=1)
-        lo_v, hi_v = self._extents(grid[1], z_grid, self._half_v, axis=0)
-        seen = np.isfinite(grid[0])
-        return self._splat(grid[0][seen], grid[1][seen], np.rint(z_grid[seen]).astype(np.int32),
+        u, v, z_c = self._project(np.where(self._ray_ok, depth, 0).astype(np.float64))
+        lo_u, hi_u = self._extents(u, z_c, self._half_u, axis=1)
+        lo_v, hi_v = self._extents(v, z_c, self._half_v, axis=0)
+        seen = np.isfinite(u)
+        return self._splat(u[seen], v[seen], np.rint(z_c[seen]).astype(np.int32),
                            (lo_u[seen], hi_u[seen], lo_v[seen], hi_v[seen]))
 
     @staticmethod
@@ -152,25 +151,32 @@ class DepthRegistration:
         after = np.maximum(half, np.pad(reach, pad))
         return before, after
 
+    @staticmethod
+    def _candidates(c: np.ndarray, before: np.ndarray, after: np.ndarray, size: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Along one axis: the k-th pixel centre of each point's box and whether the box (and the image) holds
+        it, for k = 0, 1, ... as far as the widest box reaches."""
+        first = np.ceil(c - before).astype(np.int32)
+        end = c + after
+        out = []
+        for k in range(int(np.floor(np.max(before + after, initial=0.0))) + 1):
+            ck = first + k
+            out.append((ck, (ck < end) & (ck >= 0) & (ck < size)))
+        return out
+
     def _splat(self, u: np.ndarray, v: np.ndarray, z: np.ndarray,
                extents: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
         """Each point's box of colour pixel centres ``[u - before, u + after)`` (and v; never empty, each
         reach is at least 0.5), nearest z wins."""
         W, H = self.color.width, self.color.height
         lo_u, hi_u, lo_v, hi_v = extents
-        first_u, first_v = np.ceil(u - lo_u).astype(np.int64), np.ceil(v - lo_v).astype(np.int64)
-        n_u = np.floor(lo_u + hi_u).astype(np.int64) + 1       # pixel centres the box may hold, per axis
-        n_v = np.floor(lo_v + hi_v).astype(np.int64) + 1
-        end_u, end_v = u + hi_u, v + hi_v
+        cols = self._candidates(u, lo_u, hi_u, W)
+        rows = [(c * W, ok) for c, ok in self._candidates(v, lo_v, hi_v, H)]
         index_parts, z_parts = [], []
-        for i in range(int(n_u.max(initial=0))):
-            rows = np.flatnonzero(n_u > i)
-            for j in range(int(n_v[rows].max(initial=0))):
-                sel = rows[n_v[rows] > j]
-                cu, cv = first_u[sel] + i, first_v[sel] + j
-                keep = (cu < end_u[sel]) & (cv < end_v[sel]) & (cu >= 0) & (cu < W) & (cv >= 0) & (cv < H)
-                index_parts.append(cv[keep] * W + cu[keep])
-                z_parts.append(z[sel][keep])
+        for cu, ok_u in cols:
+            for cv_w, ok_v in rows:
+                keep = ok_u & ok_v
+                index_parts.append(cv_w[keep] + cu[keep])
+                z_parts.append(z[keep])
         out = np.full(H * W, _FAR, dtype=np.int32)
         np.minimum.at(out, np.concatenate(index_parts), np.concatenate(z_parts))
         out[(out == _FAR) | (out > np.iinfo(np.uint16).max) | (out < 0)] = 0
