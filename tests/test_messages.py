@@ -203,3 +203,29 @@ def test_quaternion_helpers_agree():
     for _ in range(50):
         T = random_pose()
         assert np.allclose(matrix_from_quat(quat_from_matrix(T[:3, :3])), T[:3, :3], atol=1e-12)
+
+
+def test_compressed_depth_is_ros_compressed_depth_png_and_lossless():
+    """Depth as ROS's compressedDepth transport writes a 16UC1 image: format "16UC1; compressedDepth png", a
+    12-byte ConfigHeader, then the PNG; read back here with rosbags and OpenCV alone, bit for bit."""
+    import struct
+
+    import cv2
+    from rosbags.typesys import Stores, get_typestore
+
+    depth = np.random.default_rng(3).integers(0, 8000, (48, 64)).astype(np.uint16)
+    depth[:5] = 0
+    payload = m.compressed_depth_to_cdr(1_500_000_123, depth, "cam")
+    raw = get_typestore(Stores.ROS2_HUMBLE).deserialize_cdr(payload, m.COMPRESSED_IMAGE)
+    assert raw.format == "16UC1; compressedDepth png" and raw.header.frame_id == "cam"
+    data = bytes(raw.data)
+    assert struct.unpack("<iff", data[:12]) == (0, 0.0, 0.0)
+    np.testing.assert_array_equal(cv2.imdecode(np.frombuffer(data[12:], np.uint8), cv2.IMREAD_UNCHANGED), depth)
+    stamp, frame_id, back = m.compressed_depth_from_cdr(payload)
+    assert (stamp, frame_id) == (1_500_000_123, "cam") and back.dtype == np.uint16
+    np.testing.assert_array_equal(back, depth)
+    jpeg = m.compressed_to_cdr(1, np.zeros((8, 8, 3), np.uint8))
+    with pytest.raises(m.MessageError, match="is not a 16UC1 compressedDepth png"):
+        m.compressed_depth_from_cdr(jpeg)
+    with pytest.raises(m.MessageError, match="uint16"):
+        m.compressed_depth_to_cdr(1, depth.astype(np.float32))

@@ -23,6 +23,7 @@ from labelbot.wire.types import OdometrySample
 
 BIN = pathlib.Path(sys.executable).with_name("labelbot")
 HALF = {"camera": {"resolution_scale": 0.5}}
+DEPTH_TOPIC = "/camera/depth/image_raw/compressedDepth"        # ROS's compressedDepth: PNG (the default)
 
 
 def _frame_stamps(bag: pathlib.Path) -> tuple[list[int], list[tuple[int, str]]]:
@@ -37,7 +38,7 @@ def _frame_stamps(bag: pathlib.Path) -> tuple[list[int], list[tuple[int, str]]]:
         assert summary is not None
         assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
         assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
-        for _schema, channel, message in reader.iter_messages(topics=["/camera/depth/image_raw", "/dialog/state"]):
+        for _schema, channel, message in reader.iter_messages(topics=[DEPTH_TOPIC, "/dialog/state"]):
             if channel.topic == "/dialog/state":
                 from labelbot.wire.ros_msgs import string_from_cdr
                 state = json.loads(string_from_cdr(message.data))["state"]
@@ -219,7 +220,7 @@ def test_a_live_run_records_its_in_process_drivers_and_replays_to_the_same_state
         for conn, _t, _d in reader.messages():
             counts[conn.topic] += 1
     assert counts["/speech/text"] == 1
-    assert counts["/camera/color/image_raw/compressed"] == counts["/camera/depth/image_raw"] \
+    assert counts["/camera/color/image_raw/compressed"] == counts[DEPTH_TOPIC] \
         == counts["/camera/color/camera_info"] >= 10
     assert counts["/hands"] >= 1        # the in-process tracker's (it skips frames while busy)
     depth, states = _frame_stamps(bag)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -130,6 +131,49 @@ def depth_to_cdr(stamp_ns: int, depth_mm: np.ndarray, frame_id: str = "camera_co
     msg = _t(IMAGE)(header=_header(stamp_ns, frame_id), height=h, width=w, encoding="16UC1", is_bigendian=0,
                     step=w * 2, data=data)
     return _serialize(msg, IMAGE)
+
+
+# ROS image_transport's compressedDepth plugin (compressed_depth_image_transport): a 16UC1 depth image as PNG
+# behind its 12-byte ConfigHeader (int32 compression format, 0 = INV_DEPTH; two float32 depth parameters,
+# used only for 32FC1 inverse-depth coding, 0 for 16UC1), the ``format`` "16UC1; compressedDepth png"
+COMPRESSED_DEPTH_FORMAT = "16UC1; compressedDepth png"
+_COMPRESSED_DEPTH_HEADER = struct.pack("<iff", 0, 0.0, 0.0)
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def compressed_depth_to_cdr(stamp_ns: int, depth_mm: np.ndarray, frame_id: str = "camera_color_optical",
+                            level: int = 1) -> bytes:
+    """Depth uint16 (H, W) millimetres -> sensor_msgs/CompressedImage as ROS's compressedDepth transport writes
+    it (lossless PNG, zlib ``level`` 0-9: 1 is the fast one)."""
+    import cv2
+    d = np.asarray(depth_mm)
+    if d.dtype != np.uint16 or d.ndim != 2:
+        raise MessageError(f"depth image must be uint16 (H, W) millimetres, got {d.dtype} {d.shape}")
+    ok, png = cv2.imencode(".png", d, [cv2.IMWRITE_PNG_COMPRESSION, int(level)])
+    if not ok:
+        raise MessageError("png encoding of the depth image failed")
+    data = np.concatenate([np.frombuffer(_COMPRESSED_DEPTH_HEADER, np.uint8), np.asarray(png, np.uint8).reshape(-1)])
+    msg = _t(COMPRESSED_IMAGE)(header=_header(stamp_ns, frame_id), format=COMPRESSED_DEPTH_FORMAT, data=data)
+    return _serialize(msg, COMPRESSED_IMAGE)
+
+
+def compressed_depth_from_cdr(payload: bytes) -> tuple[int, str, np.ndarray]:
+    """sensor_msgs/CompressedImage of the compressedDepth transport (16UC1, png) -> (stamp_ns, frame_id, uint16
+    mm (H, W)); MessageError for another format (32FC1 inverse depth, rvl) or bytes that are not one."""
+    import cv2
+    msg = _deserialize(payload, COMPRESSED_IMAGE)
+    fmt = str(msg.format)
+    if not fmt.startswith(("16UC1", "mono16")) or "compressedDepth" not in fmt or "rvl" in fmt:   # png, said or not
+        raise MessageError(f"CompressedImage format {fmt!r} is not a 16UC1 compressedDepth png")
+    data = bytes(np.asarray(msg.data, np.uint8))
+    png = data[len(_COMPRESSED_DEPTH_HEADER):]
+    if not png.startswith(_PNG_SIGNATURE):
+        raise MessageError(f"compressedDepth data ({len(data)} bytes) holds no PNG after its 12-byte header")
+    depth = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
+    if depth is None or depth.dtype != np.uint16 or depth.ndim != 2:
+        got = "nothing" if depth is None else f"{depth.dtype} {depth.shape}"
+        raise MessageError(f"compressedDepth PNG decoded to {got}, not uint16 (H, W)")
+    return stamp_ns_of(msg.header), msg.header.frame_id, depth
 
 
 def _image_rows(msg: RosMsg, bytes_per_px: int) -> np.ndarray:

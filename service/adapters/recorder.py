@@ -11,8 +11,10 @@ arrival order; ``labelbot replay`` runs the service on that clock.
 
 Topics (ROS 2 Humble types, CDR; the names are the roles' default keys of ``labelbot.wire.keys``):
 
-* ``/camera/color/image_raw/compressed`` sensor_msgs/CompressedImage (jpeg or png),
-  ``/camera/depth/image_raw`` sensor_msgs/Image 16UC1 mm, ``/camera/color/camera_info`` CameraInfo;
+* ``/camera/color/image_raw/compressed`` sensor_msgs/CompressedImage (jpeg or png; a camera's own JPEG as it
+  came), ``/camera/depth/image_raw/compressedDepth`` sensor_msgs/CompressedImage (16UC1 mm as lossless PNG, ROS's
+  compressedDepth transport; ``[record] depth_format = "raw"``: ``/camera/depth/image_raw`` sensor_msgs/Image
+  16UC1), ``/camera/color/camera_info`` CameraInfo;
 * ``/hands`` and ``/speech/text``: std_msgs/String whose ``data`` is the labelbot/hands/v1 or
   labelbot/utterance/v1 JSON (no standard ROS type carries them);
 * ``/slam/pose`` the SLAM pose type of ``[slam] msgtype``, ``/base/odom`` nav_msgs/Odometry, and
@@ -56,18 +58,24 @@ class RecordError(RuntimeError):
     """The bag cannot be written (e.g. its folder exists); the message says which and why."""
 
 
-def topic_of(role: str) -> str:
-    """The bag topic of a role: its default key (``/camera/color/image_raw/compressed`` for color)."""
-    topic = "/" + DEFAULT_KEYS[role]
-    return topic + "/compressed" if role == "camera_color" else topic
+# what image_transport appends to an image topic for its compressed transports
+_TRANSPORT_SUFFIX = {"camera_color": "/compressed", ("camera_depth", "png"): "/compressedDepth"}
 
 
-def topics(slam_msgtype: str = msg.POSE_STAMPED) -> dict[str, tuple[str, str]]:
+def topic_of(role: str, depth_format: str = "png") -> str:
+    """The bag topic of a role: its default key (``/camera/color/image_raw/compressed`` for color,
+    ``/camera/depth/image_raw/compressedDepth`` for depth as PNG, ``/camera/depth/image_raw`` raw)."""
+    suffix = _TRANSPORT_SUFFIX.get(role) or _TRANSPORT_SUFFIX.get((role, depth_format), "")
+    return "/" + DEFAULT_KEYS[role] + suffix
+
+
+def topics(slam_msgtype: str = msg.POSE_STAMPED, depth_format: str = "png") -> dict[str, tuple[str, str]]:
     """role -> (bag topic, ROS 2 type) of every recorded role."""
-    types = {"camera_color": msg.COMPRESSED_IMAGE, "camera_depth": msg.IMAGE, "camera_info": msg.CAMERA_INFO,
+    types = {"camera_color": msg.COMPRESSED_IMAGE, "camera_info": msg.CAMERA_INFO,
+             "camera_depth": msg.COMPRESSED_IMAGE if depth_format == "png" else msg.IMAGE,
              "hands": STRING, "speech": STRING, "slam_pose": slam_msgtype, "base_odom": msg.ODOMETRY,
              "dialog_state": STRING}
-    return {role: (topic_of(role), types[role]) for role in RECORDED_ROLES}
+    return {role: (topic_of(role, depth_format), types[role]) for role in RECORDED_ROLES}
 
 
 def default_path(cfg: Config) -> pathlib.Path:
@@ -177,7 +185,7 @@ class Recorder:
         self.path = pathlib.Path(path or cfg.record.path or default_path(cfg)).expanduser()
         self._clock = clock
         self._config_json = json.dumps(recorded_config(cfg, stops), separators=(",", ":"))
-        self._topics = topics(cfg.slam.msgtype)
+        self._topics = topics(cfg.slam.msgtype, cfg.record.depth_format)
         self._gate = _Gate(cfg)
         self._lock = threading.Lock()                 # the gate, the bag clock, the queue
         self._cond = threading.Condition(self._lock)
@@ -343,6 +351,9 @@ class Recorder:
             stamp, frame_id, rgb = msg.color_from_cdr(payload)
             r = self.cfg.record
             payload = msg.compressed_to_cdr(stamp, rgb, r.color_format, r.jpeg_quality, frame_id)
+        elif role == "camera_depth" and self.cfg.record.depth_format == "png":
+            stamp, frame_id, depth = msg.depth_from_cdr(payload)
+            payload = msg.compressed_depth_to_cdr(stamp, depth, frame_id)
         elif role == "speech":     # plain typed text gets its stamp here, as the service gives it one
             u = msg.utterance_from_json(payload, now_ns=item.log_ns)
             payload = string_to_cdr(msg.utterance_to_json(u).decode())

@@ -308,6 +308,9 @@ class RecordConfig:
     color_format: str = setting("jpeg", "color as sensor_msgs/CompressedImage: jpeg | png (lossless)",
                                 choices=("jpeg", "png"))
     jpeg_quality: int = setting(90, "the recorded color's JPEG quality", low=1, high=100)
+    depth_format: str = setting("png", "depth: png (ROS's compressedDepth: lossless PNG as a sensor_msgs/"
+                                "CompressedImage on /camera/depth/image_raw/compressedDepth) | raw (sensor_msgs/Image "
+                                "16UC1 on /camera/depth/image_raw, left to the chunk compression)", choices=("png", "raw"))
     compression: str = setting("zstd", "MCAP chunk compression: zstd | none", choices=("zstd", "none"))
     queue_mb: int = setting(512, "the recorder's queue; what does not fit is dropped and counted", low=1,
                             high=65536)

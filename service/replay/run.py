@@ -183,6 +183,7 @@ class _Message:
     role: str
     bag_ns: int
     payload: bytes
+    compressed_depth: bool = False      # depth as ROS's compressedDepth (PNG), published as the Image it holds
 
 
 def _messages(folder: pathlib.Path) -> tuple[Iterator[_Message], dict[int, bytes], int, int, Any]:
@@ -190,6 +191,7 @@ def _messages(folder: pathlib.Path) -> tuple[Iterator[_Message], dict[int, bytes
     last bag time, and the reader (to close)."""
     reader = _reader(folder)
     by_topic = {topic_of(role): role for role in REPLAYED_ROLES}
+    by_topic[topic_of("camera_depth", "raw")] = "camera_depth"      # a bag with raw depth (before 2026-12-22)
     conns = [c for c in reader.connections if c.topic in by_topic]
     if not any(by_topic[c.topic] == "camera_info" for c in conns):
         reader.close()
@@ -200,9 +202,11 @@ def _messages(folder: pathlib.Path) -> tuple[Iterator[_Message], dict[int, bytes
         body = json.loads(string_from_cdr(data))
         attachments[int(body["stamp_ns"])] = str(body["attachment"]).encode()
 
+    png_depth = topic_of("camera_depth", "png")
+
     def gen() -> Iterator[_Message]:
         for conn, t, data in reader.messages(connections=conns):
-            yield _Message(by_topic[conn.topic], int(t), bytes(data))
+            yield _Message(by_topic[conn.topic], int(t), bytes(data), conn.topic == png_depth)
     return gen(), attachments, int(reader.start_time), int(reader.end_time), reader
 
 
@@ -321,6 +325,9 @@ def _publish_all(stream: Iterator[_Message], attachments: dict[int, bytes], bus:
             payload = m.payload
             stamp = _camera_stamp(m)
             role = m.role
+            if m.compressed_depth:
+                s, frame_id, depth = msg.compressed_depth_from_cdr(payload)
+                payload = msg.depth_to_cdr(s, depth, frame_id)
             if m.role == "camera_color":
                 try:                  # a JPEG goes on as it is, decoded only where it is read
                     msg.jpeg_from_cdr(payload)
