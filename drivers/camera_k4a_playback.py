@@ -12,8 +12,8 @@ captures and IMU samples. Each capture with colour and depth becomes a frame:
 * the colour camera's intrinsics and rational distortion from the recording's calibration at its colour
   mode (so the dataset's camera is the recording's);
 * stamps from the recording's device clock (``color_timestamp_usec``), mapped to the host clock at the
-  first frame as the live driver does (``DeviceClock``); with ``loop`` each pass is shifted by the
-  recording's length plus one frame period, so stamps keep increasing; ``restamp``: the host clock at
+  first frame as the live driver does (``DeviceClock``); with ``loop`` each pass is shifted by its
+  captures' span plus one frame period, so stamps keep increasing; ``restamp``: the host clock at
   sending instead (a service far from the recording's time).
 
 ``rate = "recording"`` sends each frame at its place in the recording (the recorded frame rate, gaps

@@ -88,14 +88,18 @@ def color_frame(color: np.ndarray, color_format: str, depth_mm: np.ndarray, intr
     if color_format == "COLOR_MJPG":
         return EncodedColorFrame(stamp_ns=stamp_ns, encoded=np.asarray(color, np.uint8).tobytes(), decode=jpeg_to_rgb,
                                  depth_mm=depth_mm, intrinsics=intrinsics, seq=seq)
+    w, h = intrinsics.width, intrinsics.height
     if color_format == "COLOR_BGRA32":
-        rgb = bgra_to_rgb(color)
-    else:
+        rgb = bgra_to_rgb(np.asarray(color, np.uint8).reshape(h, w, 4))
+    elif color_format in ("COLOR_NV12", "COLOR_YUY2"):
         import cv2
-        code = {"COLOR_NV12": cv2.COLOR_YUV2RGB_NV12, "COLOR_YUY2": cv2.COLOR_YUV2RGB_YUY2}.get(color_format)
-        if code is None:
-            raise DriverError(f"colour format {color_format} is not a colour image")
-        rgb = cv2.cvtColor(np.asarray(color, np.uint8).reshape(-1, intrinsics.width, *color.shape[2:]), code)
+        raw = np.asarray(color, np.uint8).reshape(-1)
+        if color_format == "COLOR_NV12":          # a luma plane, then interleaved chroma at half resolution
+            rgb = cv2.cvtColor(raw.reshape(h * 3 // 2, w), cv2.COLOR_YUV2RGB_NV12)
+        else:                                     # Y0 U Y1 V per two pixels
+            rgb = cv2.cvtColor(raw.reshape(h, w, 2), cv2.COLOR_YUV2RGB_YUY2)
+    else:
+        raise DriverError(f"colour format {color_format} is not a colour image labelbot reads")
     return RGBDFrame(stamp_ns=stamp_ns, color_rgb=rgb, depth_mm=depth_mm, intrinsics=intrinsics, seq=seq)
 
 

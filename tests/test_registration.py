@@ -96,3 +96,30 @@ def test_a_depth_image_of_another_size_is_refused():
         reg.register(np.zeros((576, 640), np.uint16))
     with pytest.raises(ValueError, match="4x4"):
         DepthRegistration(DEPTH, COLOR, np.eye(3))
+
+
+def test_a_recordings_raw_colour_formats_become_rgb():
+    """k4arecorder records MJPG (kept as JPEG) or raw colour: BGRA32, NV12, YUY2 become RGB in the frame."""
+    import cv2
+
+    from labelbot.drivers.k4a_sdk import color_frame
+    w, h = 64, 48
+    intr = CameraIntrinsics.from_pinhole(w, h, 50.0, 50.0, 31.5, 23.5)
+    depth = np.zeros((h, w), np.uint16)
+    rgb = np.zeros((h, w, 3), np.uint8)
+    rgb[:, :32] = (200, 40, 30)
+    rgb[:, 32:] = (20, 180, 220)
+    bgra = np.dstack([rgb[..., ::-1], np.full((h, w), 255, np.uint8)])
+    i420 = cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420).reshape(-1)          # Y, then U and V planes
+    y, u, v = i420[:w * h], i420[w * h:w * h * 5 // 4], i420[w * h * 5 // 4:]
+    nv12 = np.concatenate([y, np.stack([u, v], axis=1).reshape(-1)])        # Y, then U V interleaved
+    u_rows = np.repeat(u.reshape(h // 2, w // 2), 2, axis=0)                # chroma at full height, half width
+    v_rows = np.repeat(v.reshape(h // 2, w // 2), 2, axis=0)
+    yuy2 = np.empty((h, w, 2), np.uint8)                                    # Y0 U Y1 V
+    yuy2[..., 0] = y.reshape(h, w)
+    yuy2[:, 0::2, 1], yuy2[:, 1::2, 1] = u_rows, v_rows
+    for fmt, data in (("COLOR_BGRA32", bgra), ("COLOR_NV12", nv12), ("COLOR_YUY2", yuy2.reshape(h, w * 2))):
+        frame = color_frame(data, fmt, depth, intr, 1, 0)
+        assert frame.color_rgb.shape == (h, w, 3), fmt
+        assert np.abs(frame.color_rgb[4:-4, 4:28].astype(int) - (200, 40, 30)).max() <= 6, fmt
+        assert np.abs(frame.color_rgb[4:-4, 36:-4].astype(int) - (20, 180, 220)).max() <= 6, fmt
