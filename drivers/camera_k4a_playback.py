@@ -223,6 +223,8 @@ class KinectPlaybackCamera(Camera):
         while not self._stopping.is_set():
             capture = self._next_capture()
             if capture is None:                            # the end of the recording
+                if bar is not None:
+                    bar.update(bar.total - bar.n)
                 if not self.loop or seq == 0:
                     return
                 pass_us = pass_us or last_us - first_us + self.period_us
