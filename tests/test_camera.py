@@ -42,8 +42,12 @@ def test_undistort_round_trip_and_matches_opencv():
     px = project_points(p, KINECT)
     xy = undistort_pixels(px, KINECT)
     np.testing.assert_allclose(xy, p[:, :2] / p[:, 2:3], atol=1e-9)
-    cv = cv2.undistortPoints(px.reshape(-1, 1, 2), KINECT.K, KINECT.distortion, R=np.eye(3), P=np.eye(3),
-                             criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14))
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
+    if hasattr(cv2, "undistortPointsIter"):    # OpenCV 4 (the Kinect's environment: NumPy 1) names it apart
+        cv = cv2.undistortPointsIter(px.reshape(-1, 1, 2), KINECT.K, KINECT.distortion, np.eye(3), np.eye(3), criteria)
+    else:
+        cv = cv2.undistortPoints(px.reshape(-1, 1, 2), KINECT.K, KINECT.distortion, R=np.eye(3), P=np.eye(3),
+                                 criteria=criteria)
     np.testing.assert_allclose(xy, cv.reshape(-1, 2), atol=1e-6)
 
 
