@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set up labelbot in a virtual environment at .venv/ in the repository root.
+# Set up labelbot in a virtual environment at .venv/ in the repository root (.venv-kinect/ with --kinect).
 #   deploy/setup.sh           runtime: Debian packages, .venv, labelbot, hand model
 #   deploy/setup.sh --test    the same plus what the tests need (espeak-ng, sox, test extras)
 #   deploy/setup.sh --fresh   recreate .venv from scratch (CI does this)
