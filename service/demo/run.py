@@ -381,6 +381,9 @@ class _Session:
                                 self._on_done)
             if self.published and not node.relabel.wait_idle(self.published, max(120.0, 4 * self.stall_s)):
                 raise DemoError("the relabel from the corrected trajectory did not finish")
+            completion = node.service.completion      # the sessions follow the map (its boxes moved too)
+            if completion is not None and not completion.wait_idle(completion.request(), max(120.0, 4 * self.stall_s)):
+                raise DemoError("the dataset's completion from the object map did not finish")
         finally:
             self.pacing.clear()
             for p in pubs:
@@ -442,9 +445,11 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     atomic_write_json(out / "sim_truth.json", truth)
     for folder in sessions:
         shutil.copyfile(out / "sim_truth.json", folder / "sim_truth.json")
-    report = _evaluate(demo.scene, session_dir, sessions, truth, session.published)
+    sc = demo.scene
+    one = len(sessions) == 1 and sc.person.teach
+    report = _evaluate(sessions, session_dir, truth, None if one else list(sc.person.targets), session.published)
     timings = node.service.halt_timings
-    report.update({"scene": demo.scene.name, "seed": seed, "method": method,
+    report.update({"scene": sc.name, "seed": seed, "method": method,
                    "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
                    "halt_wait_s": {k: {"mean": float(np.mean([t[k] for t in timings])) if timings else None,
                                        "max": max((t[k] for t in timings), default=None)}
@@ -460,20 +465,25 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
                       clock.now_s, events, len(failures), failures[0] if failures else None, recording)
 
 
-def _evaluate(sc: Scene, session_dir: pathlib.Path, sessions: list[pathlib.Path], truth: dict[str, Any],
+def _evaluate(sessions: list[pathlib.Path], session_dir: pathlib.Path, truth: dict[str, Any], targets: list[str] | None,
               published: int) -> dict[str, Any]:
-    """The labels as saved during the scan against the truth; with corrected trajectories published,
-    also the labels after their relabel, compared."""
+    """The report: its first table of the labels on disk (after the final refit and the relabel), the
+    scan's own labels (the first revision's files) after it, view by view, named so, and each
+    session's revisions. ``targets``: the person's targets of a room of several sessions (None: one
+    teaching session)."""
+    from labelbot.service.demo.corrections import compare, revisions_of
     from labelbot.service.demo.report import evaluate_session, evaluate_sessions, session_targets
 
     def evaluate(original: bool) -> dict[str, Any]:
-        if len(sessions) == 1 and sc.person.teach:
+        if targets is None:
             return evaluate_session(session_dir, truth, original)
-        return evaluate_sessions(sessions, truth, session_targets(sessions, list(sc.person.targets)), original)
-    report = evaluate(original=True)     # the labels as saved during the scan
-    if published:
-        from labelbot.service.demo.corrections import compare
-        report["relabel"] = compare(report, evaluate(original=False), published)
+        return evaluate_sessions(sessions, truth, session_targets(sessions, targets), original)
+    report = evaluate(original=False)
+    report["revisions"] = revisions_of(sessions)
+    if any(report["revisions"].values()):
+        scan_labels = evaluate(original=True)
+        report["scan_labels"] = {"objects": scan_labels["objects"]}
+        report["relabel"] = compare(scan_labels, report, published)
     return report
 
 
