@@ -31,6 +31,21 @@ CORNER_SIGNS = np.array([
     [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1],
 ], dtype=np.float64)
 
+# Where the feature points lie on the box when P1→P2 runs left to right as the camera sees the front
+# face (the order the robot's screen shows; docs/conventions.md): the corner of each of P0..P3, and
+# Aux1 / Aux2 as fractions of the way along P1→P2. The fit takes the mirrored order as well.
+POINT_CORNERS: dict[str, int] = {"P0": 0, "P1": 4, "P2": 5, "P3": 6}
+AUX_ALONG_P1P2: dict[str, float] = {"Aux1": 1.0 / 3.0, "Aux2": 2.0 / 3.0}
+
+
+def feature_point_signs() -> dict[str, np.ndarray]:
+    """Each feature point (POINT_NAMES order) in corner-sign space (±1 per axis) of the object frame."""
+    out = {name: CORNER_SIGNS[i].copy() for name, i in POINT_CORNERS.items()}
+    p1, p2 = out["P1"], out["P2"]
+    out.update({name: p1 + f * (p2 - p1) for name, f in AUX_ALONG_P1P2.items()})
+    return {name: out[name] for name in POINT_NAMES}
+
+
 # The paper's BBO matrix (eq. 6), rows as [x, y, z] multiples of [L/2, H/2, W/2] in its own frame
 # (x = P1→P2, y = down, z = P2→P3).
 PAPER_BBO_SIGNS = np.array([
