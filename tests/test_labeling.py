@@ -87,7 +87,7 @@ def test_bad_frames_are_named():
 
 
 def test_preview_draws_boxes_edges_and_label_text():
-    from labelbot.service.dataset.preview import BLUE_RGB, GREEN_RGB, TEXT_BG_RGB, draw_preview
+    from labelbot.service.dataset.preview import TEXT_BG_RGB, box_colours, draw_preview
 
     cup = su.box_on_floor("Tür", [0.4, 0.3, 0.25], 2.0, 0.1, 0.3, owner="Ann", place="kitchen")
     T_wc = su.camera_pose(0.5, 0.0, 1.0, 0.05, 0.4)
@@ -96,14 +96,46 @@ def test_preview_draws_boxes_edges_and_label_text():
     out = draw_preview(frame.color_rgb, labels)
     assert out.shape == frame.color_rgb.shape and out is not frame.color_rgb
     assert not np.array_equal(out, frame.color_rgb) and frame.color_rgb.max() > 0
+    c3d, c2d = box_colours(frame.color_rgb, labels.objects[0].box_2d_px)
+    assert c3d != c2d
     x0, y0, x1, y1 = (int(round(v)) for v in labels.objects[0].box_2d_px)
-    assert np.all(out[(y0 + y1) // 2, x0] == GREEN_RGB) and np.all(out[(y0 + y1) // 2, x1] == GREEN_RGB)
-    # Blue 3D edges: the midpoints of edge pieces well inside the green box are blue.
+    # the 2D box's line (2 px) in its colour, around most of the box (the label and the 3D edges cover some)
+    region = out[max(0, y0 - 2):y1 + 3, max(0, x0 - 2):x1 + 3]
+    assert np.all(region == c2d, axis=2).sum() >= 2 * (x1 - x0 + y1 - y0) * 0.6
+    # solid 3D edges: the midpoints of edge pieces well inside the 2D box have the 3D box's colour
     mids = [np.round((np.array(a) + np.array(b)) / 2).astype(int) for a, b in labels.objects[0].edges_px]
     inner = [(u, v) for u, v in mids if x0 + 4 <= u <= x1 - 4 and y0 + 4 <= v <= y1 - 4]
-    near_blue = [(np.abs(out[v - 1:v + 2, u - 1:u + 2].astype(int) - BLUE_RGB).max(axis=2) <= 40).any()
-                 for u, v in inner]
-    assert len(inner) >= 5 and np.mean(near_blue) > 0.9
+    near = [(np.abs(out[v - 1:v + 2, u - 1:u + 2].astype(int) - c3d).max(axis=2) <= 40).any() for u, v in inner]
+    assert len(inner) >= 5 and np.mean(near) > 0.9
     # The label background sits just above the box.
     band = out[max(0, y0 - 12):y0 - 2, x0 + 2:x0 + 20].reshape(-1, 3)
     assert np.mean(np.all(band == TEXT_BG_RGB, axis=1)) > 0.3
+
+
+def _delta_e(a, b) -> float:
+    from labelbot.service.dataset.preview import _lab
+    return float(np.linalg.norm(_lab(np.asarray([a], np.uint8)) - _lab(np.asarray([b], np.uint8))))
+
+
+@pytest.mark.parametrize("object_rgb", [(40, 90, 220), (250, 210, 20), (240, 240, 240), (30, 30, 30), (220, 40, 200)])
+def test_the_box_colour_contrasts_with_the_object_under_it(object_rgb):
+    """A blue box over a blue object was hard to see: the colour is chosen per view against the object."""
+    from labelbot.service.dataset.preview import MIN_APART_DELTA_E, PALETTE_RGB, box_colours
+    img = np.full((120, 160, 3), (120, 110, 100), np.uint8)           # a brownish floor
+    img[30:90, 40:120] = object_rgb                                    # the object fills most of its 2D box
+    c3d, c2d = box_colours(img, [30.0, 20.0, 130.0, 100.0])
+    worst = min(_delta_e(c, object_rgb) for c in PALETTE_RGB)
+    assert _delta_e(c3d, object_rgb) >= 50 > worst or _delta_e(c3d, object_rgb) >= 70
+    assert _delta_e(c3d, c2d) >= MIN_APART_DELTA_E
+
+
+def test_the_box_colour_on_a_real_yellow_object(data_dir):
+    """The yellow die of the TUM frame: its box is not drawn yellow (nor white on the white desk)."""
+    import cv2
+
+    from labelbot.service.dataset.preview import box_colours
+    rgb = cv2.cvtColor(cv2.imread(str(data_dir / "rgbd_tum_single_frame" / "TUM_color.png")), cv2.COLOR_BGR2RGB)
+    die = [124.0, 196.0, 174.0, 246.0]                                 # the die's 2D box in that frame
+    c3d, _ = box_colours(rgb, die)
+    mean = rgb[196:246, 124:174].reshape(-1, 3).mean(axis=0)
+    assert _delta_e(c3d, mean.astype(np.uint8)) > 60, c3d
