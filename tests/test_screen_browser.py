@@ -76,7 +76,7 @@ def test_the_page_follows_a_demo_session(tmp_path):
             page.wait_for_function("screenStats.points >= 2", timeout=30000)
             # the box, once fitted and checked, is drawn in the image (the initial 2D and 3D label)
             page.wait_for_function("screenStats.state === 'ready' && screenStats.box > 0", timeout=120000)
-            assert "Box fits" in page.inner_text("#mark")
+            assert "Box fits" in page.inner_text("#notice")
             shot(page, "3-box")
             # during the scan: the last saved view with its labels
             page.wait_for_function("screenStats.kind === 'preview'", timeout=120000)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from labelbot.service.screen.guide import ui_model
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.types import CameraIntrinsics
@@ -26,6 +27,8 @@ log = logging.getLogger("labelbot.screen")
 # states in which the page shows the last saved view (the service's preview) instead of the live camera
 SCAN_STATES = ("scan", "save", "done")
 DRIVER_KINDS = ("camera", "hands", "speech", "slam", "base")
+# the status fields the overlay is drawn from
+OVERLAID = ("points_m", "box_camera", "proposal")
 
 
 @dataclass(frozen=True)
@@ -136,9 +139,26 @@ def _norm(px: np.ndarray, intr: CameraIntrinsics) -> list:
     return [[round(float(u) / intr.width, 5), round(float(v) / intr.height, 5)] for u, v in px]
 
 
+def _box_overlay(box: Any, intr: CameraIntrinsics) -> tuple[list, list | None]:
+    """A box (``dimensions_m``, ``T_camera_object``) in the image: its edges and its 2D box (0..1)."""
+    from labelbot.service.geometry.cuboid import box_corners
+    from labelbot.service.geometry.projection import project_box
+    try:
+        proj = project_box(box_corners(np.asarray(box["T_camera_object"], float), box["dimensions_m"]), intr)
+    except (ValueError, KeyError, TypeError) as exc:
+        log.warning("cannot draw the box: %s", exc)
+        return [], None
+    edges = [_norm(np.asarray(e, float).reshape(-1, 2), intr) for e in proj.edges_px]
+    if proj.box_2d_px is None:
+        return edges, None
+    x0, y0, x1, y1 = proj.box_2d_px
+    return edges, [x0 / intr.width, y0 / intr.height, x1 / intr.width, y1 / intr.height]
+
+
 def overlay_of(status: dict, intr: CameraIntrinsics | None) -> dict:
-    """The feature points and the fitted box of ``status`` in the labeling camera's image (0..1)."""
-    out: dict[str, Any] = {"points": [], "box_edges": [], "box_2d": None}
+    """The feature points, the fitted box and a proposed box of ``status`` in the labeling camera's
+    image (0..1)."""
+    out: dict[str, Any] = {"points": [], "box_edges": [], "box_2d": None, "proposal_edges": []}
     if intr is None:
         return out
     from labelbot.service.geometry.lens import project_points
@@ -152,17 +172,10 @@ def overlay_of(status: dict, intr: CameraIntrinsics | None) -> dict:
                                                            round(float(v) / intr.height, 5)]})
     box = status.get("box_camera")
     if box:
-        from labelbot.service.geometry.cuboid import box_corners
-        from labelbot.service.geometry.projection import project_box
-        try:
-            proj = project_box(box_corners(np.asarray(box["T_camera_object"], float), box["dimensions_m"]), intr)
-        except (ValueError, KeyError, TypeError) as exc:
-            log.warning("cannot draw the box: %s", exc)
-            return out
-        out["box_edges"] = [_norm(np.asarray(e, float).reshape(-1, 2), intr) for e in proj.edges_px]
-        if proj.box_2d_px is not None:
-            x0, y0, x1, y1 = proj.box_2d_px
-            out["box_2d"] = [x0 / intr.width, y0 / intr.height, x1 / intr.width, y1 / intr.height]
+        out["box_edges"], out["box_2d"] = _box_overlay(box, intr)
+    proposal = status.get("proposal")
+    if isinstance(proposal, dict) and proposal.get("box_camera"):
+        out["proposal_edges"] = _box_overlay(proposal["box_camera"], intr)[0]
     return out
 
 
@@ -188,7 +201,8 @@ class ScreenBridge:
         self.seen_at: dict[str, float] = {}
         self.on_prompt: Callable[[str], None] | None = None
         subs = {
-            "dialog_state": self._on_status, "prompt": self._on_prompt, "countdown": self._on_countdown,
+            "dialog_state": self._on_status, "status": self._on_heartbeat, "prompt": self._on_prompt,
+            "countdown": self._on_countdown,
             "preview": self._on_preview, "camera_color": self._on_color, "camera_info": self._on_info,
             "camera_color_jpeg": self._on_color_jpeg,
             "hands": self._on_hands, "speech": self._on_speech,
@@ -202,6 +216,14 @@ class ScreenBridge:
 
     def _on_status(self, r: Received) -> None:
         self.set_status(msg.decode_json(r.payload, "dialog_state"))
+
+    def _on_heartbeat(self, r: Received) -> None:
+        """The service's status, published every second: a page opened while the dialog stands
+        still gets it within a second (dialog_state comes only with a change)."""
+        if time.monotonic() - self.status_at > 0.5:
+            body = msg.decode_json(r.payload, "status")
+            body.pop("schema", None)
+            self.set_status(body)
 
     def poll_status(self, ask: Callable[[], dict], stop: threading.Event, every_s: float = 1.0) -> None:
         """Asks the service (control op ``status``) when it published nothing for a while: a screen
@@ -218,7 +240,7 @@ class ScreenBridge:
         with self._lock:
             old = self.status
             self.status, self.status_at = body, time.monotonic()
-            if (old.get("points_m"), old.get("box_camera")) != (body.get("points_m"), body.get("box_camera")):
+            if [old.get(k) for k in OVERLAID] != [body.get(k) for k in OVERLAID]:
                 self.overlay = overlay_of(body, self.intrinsics)
             if body.get("state") in ("idle",) and self.preview is not None and not body.get("views_saved"):
                 self.preview = None
@@ -314,9 +336,12 @@ class ScreenBridge:
             status = dict(self.status)
             overlay = self.overlay
         countdown = self.countdown if self.countdown is not None and now - self.countdown_at < 0.5 else None
-        st = {k: v for k, v in status.items() if k not in ("points_m", "box_camera", "view_ids", "drivers")}
-        return {"type": "state", "status": st, "prompt": self.prompt or status.get("prompt") or "",
-                "countdown": countdown, "heard": self.heard, "health": self.health(), "overlay": overlay,
+        st = {k: v for k, v in status.items() if k not in ("points_m", "box_camera", "view_ids", "drivers", "proposal")}
+        health = self.health()
+        connected = bool(status) and health.get("service") != "missing"
+        return {"type": "state", "status": st, "connected": connected, "ui": ui_model(status, connected),
+                "prompt": self.prompt or status.get("prompt") or "",
+                "countdown": countdown, "heard": self.heard, "health": health, "overlay": overlay,
                 "view": self.view(), "robot": self.bus.keys.robot,
                 "intrinsics": None if self.intrinsics is None else [self.intrinsics.width, self.intrinsics.height]}
 

@@ -1,173 +1,375 @@
 // The robot's screen. One WebSocket: JSON state/hands messages and binary JPEG frames
 // ([4-byte header length][JSON header][JPEG]); every frame drawn is acknowledged.
+// What each dialog state shows comes from the server (model.ui: progress, guide card, buttons,
+// the pictogram's geometry); this page only draws it. A guide card kind is one entry of GUIDES.
 "use strict";
 (() => {
   const $ = (id) => document.getElementById(id);
+  const SVG = "http://www.w3.org/2000/svg";
   const view = $("view"), overlay = $("overlay");
   const vctx = view.getContext("2d", { willReadFrequently: location.search.includes("bench") });
   const octx = overlay.getContext("2d");
-  const STEPS = ["name", "P0", "P1", "P2", "P3", "Aux1", "Aux2", "check", "scan", "views"];
-  const POINTS = ["P0", "P1", "P2", "P3", "Aux1", "Aux2"];
   const BONES = [[0,1],[1,2],[2,3],[3,4],[0,5],[5,6],[6,7],[7,8],[5,9],[9,10],[10,11],[11,12],[9,13],[13,14],
                  [14,15],[15,16],[13,17],[17,18],[18,19],[19,20],[0,17]];
-  const WHAT = { point: "hold to confirm", cancel: "hold to cancel", scan: "hold to start scan" };
+  const WHAT = { point: "confirm", cancel: "cancel", scan: "start scan" };
   const bench = new URLSearchParams(location.search).has("bench");
   // what tests and the benchmark read back
-  const stats = window.screenStats = { frames: 0, fps: 0, kind: null, latencies: [], state: null, connected: false };
+  const stats = window.screenStats = { frames: 0, fps: 0, kind: null, latencies: [], state: null, connected: false,
+                                       labels: [], guide: null, notice: "" };
 
   let model = null, hands = null, frameKind = null, pending = null, drawing = false, ws = null;
   let fpsCount = 0, fpsSince = performance.now();
-  let prev = { state: null, points: 0 }, markTimer = null;
+  let prev = { state: null, names: [] };
+  let news = null;                                  // {text, cls, until (ms) | state (shown while in it)}
+  let errorSeen = { text: null, state: null };      // an error shows while the state it came in lasts
+
+  // --- text that fits its box ------------------------------------------------------------------
+  function fits(el, span) {
+    return span.scrollHeight <= el.clientHeight + 0.5 && span.scrollWidth <= el.clientWidth + 0.5;
+  }
+  function fit(el) {
+    const span = el.firstElementChild;
+    if (!span) return;
+    const max = parseFloat(getComputedStyle(el).fontSize);
+    span.style.fontSize = `${max}px`;
+    if (fits(el, span)) return;
+    let lo = Math.max(9, max * 0.3), hi = max;
+    for (let i = 0; i < 9; i++) {
+      const mid = (lo + hi) / 2;
+      span.style.fontSize = `${mid}px`;
+      if (fits(el, span)) lo = mid; else hi = mid;
+    }
+    span.style.fontSize = `${lo}px`;
+  }
+  function setText(id, text) {
+    const el = $(id), span = el.firstElementChild;
+    if (span.textContent !== text) { span.textContent = text; }
+    fit(el);
+  }
+  const fitAll = () => document.querySelectorAll(".fit").forEach(fit);
 
   // --- progress strip ---------------------------------------------------------------------------
-  const strip = $("progress");
-  for (const s of STEPS) {
-    const li = document.createElement("li");
-    li.dataset.step = s;
-    li.textContent = s === "check" ? "check" : s === "views" ? "0 views" : s;
-    strip.appendChild(li);
-  }
-  function stepOf(state) {
-    if (state === "idle" || state === "name") return 0;
-    if (POINTS.includes(state)) return 1 + POINTS.indexOf(state);
-    if (state === "validate" || state === "rejected") return 7;
-    if (state === "ready" || state === "scan" || state === "save") return 8;
-    if (state === "done") return 10;
-    return -1;
-  }
-  function drawStrip(st) {
-    const state = st.state, names = st.point_names || [];
-    const now = state === "paused" ? -1 : stepOf(state);
-    strip.querySelectorAll("li").forEach((li, i) => {
-      const s = li.dataset.step;
-      let done = i < now || (POINTS.includes(s) && names.includes(s));
-      if (s === "name" && st.object) done = true;
-      if (s === "check" && (state === "ready" || state === "scan" || state === "save" || state === "done")) done = true;
-      if (s === "views") { li.textContent = `${st.views_saved || 0} views`; done = (st.views_saved || 0) > 0; }
-      li.className = (i === now && state !== "idle") ? (state === "rejected" ? "now failed" : "now") : done ? "done" : "";
+  function drawStrip(steps) {
+    const strip = $("progress");
+    if (strip.children.length !== steps.length) {
+      strip.textContent = "";
+      for (const s of steps) { const li = document.createElement("li"); li.dataset.step = s.step; strip.appendChild(li); }
+    }
+    steps.forEach((s, i) => {
+      const li = strip.children[i];
+      li.dataset.step = s.step; li.textContent = s.text; li.className = s.cls;
     });
+    fitStrip();
+  }
+  function fitStrip() {
+    // one size for every step: the largest at which each step's text fits its cell
+    const strip = $("progress"), items = [...strip.children];
+    strip.style.fontSize = "";
+    items.forEach((li) => { li.style.fontSize = ""; });
+    let size = parseFloat(getComputedStyle(items[0] || strip).fontSize);
+    while (size > 8 && items.some((li) => li.scrollWidth > li.clientWidth + 0.5)) {
+      size *= 0.93;
+      items.forEach((li) => { li.style.fontSize = `${size}px`; });
+    }
   }
 
-  // --- marks (a point accepted, the 3° check) ---------------------------------------------------
-  function mark(text, ok, ms) {
-    const m = $("mark");
-    m.textContent = text; m.className = ok ? "ok" : "bad"; m.hidden = false;
-    clearTimeout(markTimer);
-    if (ms) markTimer = setTimeout(() => { m.hidden = true; }, ms);
-  }
+  // --- the news line: a point registered, the 3° check, an error, a button's answer ----------------
   const deg = (x) => (typeof x === "number" && isFinite(x)) ? `${x.toFixed(1)}°` : "?";
-  function marks(st) {
-    const n = (st.point_names || []).length;
-    if (n > prev.points && prev.state !== null) {
-      const added = (st.point_names || []).filter((p) => !(prev.names || []).includes(p));
-      mark(`✓ ${added.join(", ") || "point"} registered`, true, 2500);
+  function checkText(c, ok) {
+    if (!c) return ok ? "✓ Box fits" : "✗ Check failed";
+    const angles = `P1→P2 ${deg(c.angle_p1p2_deg)}, Aux1→Aux2 ${deg(c.angle_aux_deg)}`;
+    return ok ? `✓ Box fits: ${angles}` : `✗ Check failed: ${angles} (more than ${c.tolerance_deg}° apart)`;
+  }
+  function onTransition(st) {
+    const names = st.point_names || [];
+    const added = names.filter((p) => !prev.names.includes(p));
+    if (added.length && prev.state !== null && st.state !== prev.state) {
+      news = { text: `✓ ${added.join(", ")} registered`, cls: "ok", until: performance.now() + 2500 };
     }
     if (st.state !== prev.state) {
-      const c = st.check;
-      if (st.state === "rejected") {
-        mark(c ? `✗ Check failed: P1→P2 ${deg(c.angle_p1p2_deg)}, Aux1→Aux2 ${deg(c.angle_aux_deg)} (more than ${c.tolerance_deg}° apart)`
-               : `✗ Check failed${st.last_error ? ": " + st.last_error : ""}`, false, 0);
-      } else if (st.state === "ready" && c && c.accepted) {
-        mark(`✓ Box fits: P1→P2 ${deg(c.angle_p1p2_deg)}, Aux1→Aux2 ${deg(c.angle_aux_deg)}`, true, 4000);
-      } else if (prev.state === "rejected") {
-        $("mark").hidden = true;
-      }
+      if (st.state === "rejected") news = { text: checkText(st.check, false), cls: "bad", state: "rejected" };
+      else if (st.state === "ready" && st.check && st.check.accepted) news = { text: checkText(st.check, true), cls: "ok", state: "ready" };
+      else if (st.state === "done") news = { text: `✓ Saved: ${st.object || "the objects"}, ${st.views_saved || 0} views`, cls: "ok", state: "done" };
+      else if (prev.state === "rejected" && st.check) news = { text: `Point again: ${checkText(st.check, false).slice(2)}`, cls: "bad", state: st.state };
     }
-    prev = { state: st.state, points: n, names: st.point_names || [] };
+    if ((st.last_error || null) !== errorSeen.text) errorSeen = { text: st.last_error || null, state: st.state };
+    prev = { state: st.state, names };
+  }
+  function drawNotice(st) {
+    const now = performance.now();
+    let n = null;
+    if (errorSeen.text && errorSeen.state === st.state) n = { text: `Error: ${errorSeen.text}`, cls: "bad" };
+    else if (news && (news.state ? news.state === st.state : now < news.until)) n = news;
+    const el = $("notice");
+    el.className = `fit ${n ? n.cls : "none"}`;
+    setText("notice", n ? n.text : "");
+    stats.notice = n ? n.text : "";
+  }
+  function toast(text, cls) { news = { text, cls, until: performance.now() + 4000 }; if (model) drawNotice(model.status || {}); }
+
+  // --- the guide card: the pictogram or words, per kind --------------------------------------------
+  function svg(tag, attrs, parent) {
+    const el = document.createElementNS(SVG, tag);
+    for (const [k, v] of Object.entries(attrs)) el.setAttribute(k, v);
+    parent.appendChild(el);
+    return el;
+  }
+  function drawBox(pic, cls, parent) {
+    const c = pic.corners;
+    const top = [4, 5, 6, 7].map((i) => c[i].join(",")).join(" ");
+    const front = [0, 1, 5, 4].map((i) => c[i].join(",")).join(" ");
+    svg("polygon", { points: top, class: "face" }, parent);
+    svg("polygon", { points: front, class: "face" }, parent);
+    for (const [a, b, hidden] of pic.edges) {
+      svg("line", { x1: c[a][0], y1: c[a][1], x2: c[b][0], y2: c[b][1], class: `edge ${hidden ? "hidden" : ""} ${cls}` }, parent);
+    }
+  }
+  function drawPoints(pic, ui, parent) {
+    const done = (model.status || {}).point_names || [];
+    for (const name of ui.point_names) {
+      const [x, y] = pic.points[name], label = pic.labels[name];
+      const cls = name === ui.next_point ? "next" : done.includes(name) ? "done" : "";
+      svg("circle", { cx: x, cy: y, r: cls === "next" ? 0.05 : 0.032, class: `pt ${cls}` }, parent);
+      const t = svg("text", { x: label.at[0], y: label.at[1], "text-anchor": label.anchor, class: cls, "data-point": name }, parent);
+      t.textContent = name;
+    }
+  }
+  const GUIDES = {
+    points: (m) => ({ picto: "points", text: `${(m.status.point_names || []).length} of ${m.ui.point_names.length} points taken` }),
+    check: (m) => ({ picto: "points", text: m.status.state === "rejected" ? checkText(m.status.check, false) : "Checking the box…" }),
+    box: (m) => ({ picto: "points", text: checkText(m.status.check, true) }),
+    proposal: (m) => ({ picto: "proposal", text: m.ui.proposal.question }),
+    idle: (m) => (m.ui.saved ? { text: `Last saved: ${savedText(m.ui.saved)}` }
+                             : { picto: "points", text: "After its name you point at these six points, one after the other." }),
+    name: () => ({ text: "Say: start · name · space · owner · space · place · end" }),
+    clash: () => ({ text: "Open right hand: keep both. Right fist: replace the old one. Then close the left hand." }),
+    scan: (m) => ({ text: `Scanning: ${m.status.views_saved || 0} views saved. Please keep clear of the robot.` }),
+    saved: (m) => ({ text: m.ui.saved ? `Saved ${savedText(m.ui.saved)}.\nNext: ${m.ui.saved.next}` : "Done." }),
+    paused: (m) => ({ text: `Waiting for: ${(m.status.stale_inputs || []).join(", ") || "an input"}` }),
+    prompt: (m) => ({ text: m.prompt || "" }),
+    connecting: () => ({ text: "Waiting for the robot's labelbot service. The buttons work once it answers." }),
+  };
+  function savedText(s) {
+    return `${s.object || "the objects"}: ${s.views} view${s.views === 1 ? "" : "s"}\nin ${s.where}`;
+  }
+  function drawGuide(m) {
+    const kind = !m.connected ? "connecting" : GUIDES[m.ui.guide] ? m.ui.guide : "prompt";
+    const g = GUIDES[kind](m), pic = $("picto");
+    stats.guide = kind;
+    pic.textContent = "";
+    pic.hidden = !g.picto;
+    const drawing = g.picto === "proposal" ? m.ui.proposal.pictogram : m.ui.pictogram;
+    pic.setAttribute("viewBox", `0 0 ${drawing.width} 1`);
+    $("guidecard").classList.toggle("textonly", !g.picto);
+    if (g.picto === "points") { drawBox(m.ui.pictogram, "", pic); drawPoints(m.ui.pictogram, m.ui, pic); }
+    if (g.picto === "proposal") {
+      drawBox(m.ui.proposal.pictogram, "proposal", pic);
+      if (stats.boxColour) pic.style.setProperty("--proposal", css(stats.boxColour));   // as in the image
+    }
+    setText("guidetext", g.text);
   }
 
-  // --- state --------------------------------------------------------------------------------------
-  function onState(m) {
-    model = m;
-    const st = m.status || {};
-    stats.state = st.state;
-    $("prompt").textContent = m.prompt || "";
-    $("state").textContent = st.state || "–";
-    drawStrip(st);
-    marks(st);
-    const heard = $("heard");
+  // --- state ----------------------------------------------------------------------------------------
+  function drawButtons(m) {
+    const enabled = m.ui.buttons, on = stats.connected && m.connected;
+    document.querySelectorAll("#buttons button").forEach((b) => {
+      b.disabled = !(on && enabled[b.dataset.op]);
+      let note = on ? "" : "connecting…";
+      if (on && b.dataset.op === "scan" && enabled.scan && m.status.state === "idle") note = "known objects";
+      b.querySelector("small").textContent = note;
+    });
+    document.body.classList.toggle("connecting", !on);
+  }
+  function drawLabel(m) {
+    const st = m.status, heard = $("heard");
     if (m.heard && ["idle", "name"].includes(st.state)) {
       heard.textContent = m.heard.is_final ? `“${m.heard.text}”` : `${m.heard.text} …`;
       heard.className = m.heard.is_final ? "heard" : "heard partial";
-    } else if (!["idle", "name"].includes(st.state)) {
+    } else {
       heard.textContent = "";
     }
     $("lname").textContent = st.object || "–";
     $("lowner").textContent = st.owner || "–";
     $("lplace").textContent = st.place || "–";
+  }
+  function drawHealth(health) {
     const ul = $("health");
     ul.textContent = "";
-    for (const [kind, s] of Object.entries(m.health || {})) {
+    for (const [kind, s] of Object.entries(health || {})) {
       const li = document.createElement("li");
-      li.className = s; li.dataset.kind = kind; li.textContent = kind;
-      const span = document.createElement("span"); span.textContent = s; li.appendChild(span);
+      li.className = s; li.dataset.kind = kind; li.title = `${kind}: ${s}`;
+      li.textContent = s === "alive" ? kind : `${kind}: ${s}`;
       ul.appendChild(li);
     }
-    $("error").textContent = st.last_error ? `Last error: ${st.last_error}` : "";
-    const cd = m.countdown, ring = $("ring");
+  }
+  function drawRing(cd) {
+    const ring = $("ring");
     if (cd && cd.total_s > 0 && cd.remaining_s > 0) {
       const p = typeof cd.progress === "number" ? cd.progress : 1 - cd.remaining_s / cd.total_s;
       $("ringarc").style.strokeDashoffset = String(314.16 * (1 - Math.max(0, Math.min(1, p))));
       $("ringsec").textContent = Math.max(0, cd.remaining_s).toFixed(1);
       $("ringwhat").textContent = WHAT[cd.what] || cd.what;
+      $("ringsamples").textContent = cd.what === "point" && typeof cd.samples === "number" ? `${cd.samples} samples` : "";
       ring.hidden = false; ring.dataset.what = cd.what; stats.rings = (stats.rings || 0) + 1;
     } else {
       ring.hidden = true;
     }
-    $("b-scan").disabled = st.state !== "ready";
-    $("viewlabel").textContent = m.view === "preview" ? `last saved view (${st.views_saved || 0})` : "camera";
+  }
+  function onState(m) {
+    model = m;
+    const st = m.status || {};
+    stats.state = st.state;
+    if (!m.connected) {
+      setText("prompt", "Connecting to the robot…");
+    } else {
+      setText("prompt", m.prompt || "");
+    }
+    setText("state", st.state || "–");
+    $("viewlabel").textContent = m.view === "preview" ? `last saved view (${st.views_saved || 0})` : "live camera";
+    drawStrip(m.ui.steps);
+    onTransition(st);
+    drawNotice(st);
+    drawGuide(m);
+    drawLabel(m);
+    drawHealth(m.health);
+    drawRing(m.countdown);
+    drawButtons(m);
     drawOverlay();
   }
 
-  // --- overlay: hands, fingertip + samples, points, box --------------------------------------------
-  function drawOverlay() {
-    const W = overlay.width, H = overlay.height;
-    octx.clearRect(0, 0, W, H);
-    if (!model || frameKind !== "camera") return;
-    const ov = model.overlay || {};
-    stats.box = (ov.box_edges || []).length; stats.points = (ov.points || []).length;
-    const lw = Math.max(2, W / 400);
-    if (ov.box_edges && ov.box_edges.length) {
-      octx.strokeStyle = "#ffd400"; octx.lineWidth = lw * 1.6;
-      for (const e of ov.box_edges) {
+  // --- overlay: hands, fingertip, points (names placed apart), boxes ------------------------------------
+  const overlapArea = (a, b) => Math.max(0, Math.min(a[2], b[2]) - Math.max(a[0], b[0])) *
+                                Math.max(0, Math.min(a[3], b[3]) - Math.max(a[1], b[1]));
+  function placeLabels(items, W, H, r, fontPx) {
+    // each name goes where it covers no name placed before and no other point, nearest first; where
+    // every place is taken, where it covers least (a name over a name weighs ten times a point)
+    const dots = items.map((p) => [p.x - r, p.y - r, p.x + r, p.y + r]);
+    const placed = [];
+    for (const [i, p] of items.entries()) {
+      const w = octx.measureText(p.name).width + fontPx * 0.5, h = fontPx * 1.3;
+      let best = null, bestCost = Infinity;
+      for (const k of [1, 2, 3, 4.5]) {
+        const g = r * 1.3 * k;
+        const offsets = [[g, -g - h], [-g - w, -g - h], [g, g], [-g - w, g], [-w / 2, -g * 1.5 - h], [-w / 2, g * 1.5],
+                         [g * 1.5, -h / 2], [-g * 1.5 - w, -h / 2]];
+        for (const [dx, dy] of offsets) {
+          const x = Math.min(Math.max(p.x + dx, 0), W - w), y = Math.min(Math.max(p.y + dy, 0), H - h);
+          const rect = [x, y, x + w, y + h];
+          const cost = 10 * placed.reduce((s, q) => s + overlapArea(rect, q), 0) +
+                       dots.reduce((s, d, j) => s + (j === i ? 0 : overlapArea(rect, d)), 0) + k;
+          if (cost < bestCost) { best = rect; bestCost = cost; }
+        }
+        if (bestCost < 5) break;
+      }
+      placed.push(best);
+    }
+    return placed;
+  }
+  function pageRects(rects, W, H) {
+    const b = overlay.getBoundingClientRect(), s = Math.min(b.width / W, b.height / H);
+    const ox = b.left + (b.width - W * s) / 2, oy = b.top + (b.height - H * s) / 2;
+    return rects.map(([x0, y0, x1, y1]) => [ox + x0 * s, oy + y0 * s, ox + x1 * s, oy + y1 * s]);
+  }
+  function strokeEdges(edges, color, width, W, H) {
+    // solid edges on a dark halo, readable on any background
+    for (const [style, w] of [["rgba(0,0,0,0.85)", width + 2 * Math.max(1, width / 3)], [color, width]]) {
+      octx.strokeStyle = style; octx.lineWidth = w; octx.lineJoin = "round";
+      for (const e of edges) {
         octx.beginPath();
         e.forEach(([u, v], i) => (i ? octx.lineTo(u * W, v * H) : octx.moveTo(u * W, v * H)));
         octx.stroke();
       }
     }
+  }
+  // the box colour: of the palette (service/dataset/preview.py, as the saved previews), the one that
+  // differs most (CIELAB) from the image under the box; chosen again when the box or the view changes
+  const boxColour = { key: null, rgb: null };
+  function lab([r, g, b]) {
+    const lin = (c) => { c /= 255; return c <= 0.04045 ? c / 12.92 : ((c + 0.055) / 1.055) ** 2.4; };
+    const [R, G, B] = [lin(r), lin(g), lin(b)];
+    const f = (t) => (t > 0.008856 ? Math.cbrt(t) : 7.787 * t + 16 / 116);
+    const x = f((0.4124 * R + 0.3576 * G + 0.1805 * B) / 0.95047), y = f(0.2126 * R + 0.7152 * G + 0.0722 * B),
+          z = f((0.0193 * R + 0.1192 * G + 0.9505 * B) / 1.08883);
+    return [116 * y - 16, 500 * (x - y), 200 * (y - z)];
+  }
+  function contrastColour(edges, W, H) {
+    const palette = (model.ui && model.ui.palette) || [[255, 214, 0]];
+    const pts = edges.flat();
+    if (!pts.length) return palette[0];
+    const key = `${frameKind}:${view.width}:${JSON.stringify(pts[0])}:${pts.length}:${Math.floor(performance.now() / 1000)}`;
+    if (boxColour.key === key) return boxColour.rgb;
+    const us = pts.map((p) => p[0] * W), vs = pts.map((p) => p[1] * H);
+    const x0 = Math.max(0, Math.floor(Math.min(...us))), y0 = Math.max(0, Math.floor(Math.min(...vs)));
+    const x1 = Math.min(W, Math.ceil(Math.max(...us))), y1 = Math.min(H, Math.ceil(Math.max(...vs)));
+    if (x1 - x0 < 2 || y1 - y0 < 2) return palette[0];
+    const data = vctx.getImageData(x0, y0, x1 - x0, y1 - y0).data, step = Math.max(1, Math.floor(data.length / 4 / 2500));
+    const px = [];
+    for (let i = 0; i < data.length / 4; i += step) px.push(lab([data[4 * i], data[4 * i + 1], data[4 * i + 2]]));
+    let best = palette[0], bestScore = -1;
+    for (const c of palette) {
+      const L = lab(c), d = px.map((q) => Math.hypot(q[0] - L[0], q[1] - L[1], q[2] - L[2])).sort((a, b) => a - b);
+      const score = d[Math.floor(d.length * 0.1)];
+      if (score > bestScore) { best = c; bestScore = score; }
+    }
+    Object.assign(boxColour, { key, rgb: best });
+    return best;
+  }
+  const css = ([r, g, b]) => `rgb(${r},${g},${b})`;
+  function drawPointsOverlay(points, W, H, lw) {
+    const fontPx = Math.round(H / 24), r = lw * 4;
+    octx.font = `bold ${fontPx}px sans-serif`; octx.textBaseline = "top";
+    const items = points.map((p) => ({ name: p.name, x: p.uv[0] * W, y: p.uv[1] * H }));
+    const rects = placeLabels(items, W, H, r, fontPx);
+    items.forEach((p, i) => {
+      octx.fillStyle = "#fff"; octx.strokeStyle = "#000"; octx.lineWidth = lw * 1.5;
+      octx.beginPath(); octx.arc(p.x, p.y, r, 0, 2 * Math.PI); octx.fill(); octx.stroke();
+      const [x0, y0, x1, y1] = rects[i];
+      const nx = Math.min(Math.max(p.x, x0), x1), ny = Math.min(Math.max(p.y, y0), y1);
+      if (Math.hypot(nx - p.x, ny - p.y) > r * 2.5) {          // a name placed away from its point: a leader
+        octx.strokeStyle = "#fff"; octx.lineWidth = Math.max(1, lw / 2);
+        octx.beginPath(); octx.moveTo(p.x, p.y); octx.lineTo(nx, ny); octx.stroke();
+      }
+      octx.fillStyle = "rgba(0,0,0,0.72)"; octx.fillRect(x0, y0, x1 - x0, y1 - y0);
+      octx.fillStyle = "#fff"; octx.fillText(p.name, x0 + fontPx * 0.25, y0 + fontPx * 0.15);
+    });
+    stats.labels = pageRects(rects, W, H).map((rect, i) => ({ name: items[i].name, rect }));
+  }
+  function drawHands(W, H, lw) {
+    for (const h of (hands && hands.hands) || []) {
+      octx.strokeStyle = h.side === "right" ? "#2ee66b" : "#4db8ff"; octx.lineWidth = lw;
+      for (const [a, b] of BONES) {
+        octx.beginPath(); octx.moveTo(h.pts[a][0] * W, h.pts[a][1] * H); octx.lineTo(h.pts[b][0] * W, h.pts[b][1] * H); octx.stroke();
+      }
+      octx.fillStyle = octx.strokeStyle;
+      for (const [u, v] of h.pts) { octx.beginPath(); octx.arc(u * W, v * H, lw * 1.5, 0, 2 * Math.PI); octx.fill(); }
+      if (h.side === "right") {
+        const [u, v] = h.pts[8];
+        octx.strokeStyle = "#fff"; octx.lineWidth = lw * 1.5;
+        octx.beginPath(); octx.arc(u * W, v * H, lw * 7, 0, 2 * Math.PI); octx.stroke();
+      }
+    }
+  }
+  function drawOverlay() {
+    const W = overlay.width, H = overlay.height;
+    octx.clearRect(0, 0, W, H);
+    stats.labels = [];
+    if (!model || frameKind !== "camera") return;
+    const ov = model.overlay || {};
+    stats.box = (ov.box_edges || []).length; stats.points = (ov.points || []).length;
+    stats.proposal = (ov.proposal_edges || []).length;
+    const lw = Math.max(2, W / 400);
+    const boxEdges = (ov.box_edges || []).length ? ov.box_edges : ov.proposal_edges || [];
+    const colour = boxEdges.length ? contrastColour(boxEdges, W, H) : null;
+    stats.boxColour = colour;
+    strokeEdges(ov.box_edges || [], colour && css(colour), lw * 1.6, W, H);
+    strokeEdges(ov.proposal_edges || [], colour && css(colour), lw * 2.2, W, H);
     if (ov.box_2d) {
       const [x0, y0, x1, y1] = ov.box_2d;
       octx.setLineDash([lw * 4, lw * 3]); octx.strokeStyle = "#4db8ff"; octx.lineWidth = lw;
       octx.strokeRect(x0 * W, y0 * H, (x1 - x0) * W, (y1 - y0) * H); octx.setLineDash([]);
     }
-    octx.font = `bold ${Math.round(H / 26)}px sans-serif`;
-    for (const p of ov.points || []) {
-      const x = p.uv[0] * W, y = p.uv[1] * H;
-      octx.fillStyle = "#ff2bd6"; octx.strokeStyle = "#000"; octx.lineWidth = lw;
-      octx.beginPath(); octx.arc(x, y, lw * 4, 0, 2 * Math.PI); octx.fill(); octx.stroke();
-      octx.fillStyle = "#fff"; octx.strokeText(p.name, x + lw * 5, y - lw * 4); octx.fillText(p.name, x + lw * 5, y - lw * 4);
-    }
-    if (hands) {
-      for (const h of hands.hands || []) {
-        octx.strokeStyle = h.side === "right" ? "#2ee66b" : "#4db8ff"; octx.lineWidth = lw;
-        for (const [a, b] of BONES) {
-          octx.beginPath(); octx.moveTo(h.pts[a][0] * W, h.pts[a][1] * H); octx.lineTo(h.pts[b][0] * W, h.pts[b][1] * H); octx.stroke();
-        }
-        octx.fillStyle = octx.strokeStyle;
-        for (const [u, v] of h.pts) { octx.beginPath(); octx.arc(u * W, v * H, lw * 1.5, 0, 2 * Math.PI); octx.fill(); }
-        if (h.side === "right") {
-          const [u, v] = h.pts[8];
-          octx.strokeStyle = "#fff"; octx.lineWidth = lw * 1.5;
-          octx.beginPath(); octx.arc(u * W, v * H, lw * 7, 0, 2 * Math.PI); octx.stroke();
-          const cd = model.countdown;
-          if (cd && cd.what === "point" && typeof cd.samples === "number") {
-            const t = `${cd.samples} samples`;
-            octx.fillStyle = "#fff"; octx.strokeStyle = "#000"; octx.lineWidth = lw * 1.5;
-            octx.strokeText(t, u * W + lw * 9, v * H + lw * 4); octx.fillText(t, u * W + lw * 9, v * H + lw * 4);
-          }
-        }
-      }
-    }
+    drawHands(W, H, lw);
+    drawPointsOverlay(ov.points || [], W, H, lw);
   }
 
   // --- frames ---------------------------------------------------------------------------------------
@@ -196,6 +398,7 @@
     if (!f) return;
     if (view.width !== f.bmp.width || view.height !== f.bmp.height) {
       view.width = overlay.width = f.bmp.width; view.height = overlay.height = f.bmp.height;
+      document.documentElement.style.setProperty("--ar", `${f.bmp.width} / ${f.bmp.height}`);
     }
     vctx.drawImage(f.bmp, 0, 0);
     f.bmp.close();
@@ -203,7 +406,7 @@
       const sent = readStamp(), now = Date.now() % 4294967296;
       stats.latencies.push((now - sent + 4294967296) % 4294967296);
     }
-    if (frameKind !== f.head.kind) { frameKind = f.head.kind; }
+    frameKind = f.head.kind;
     stats.kind = frameKind; stats.frames++; stats.lastSeq = f.head.seq;
     fpsCount++;
     const t = performance.now();
@@ -226,30 +429,35 @@
     };
     ws.onclose = () => {
       stats.connected = false;
-      $("prompt").textContent = "The screen lost the robot. Reconnecting…";
+      setText("prompt", "The screen lost the robot. Reconnecting…");
+      if (model) drawButtons(model);
       setTimeout(connect, 1000);
     };
   }
 
   // --- buttons -----------------------------------------------------------------------------------------
   async function control(op, text) {
-    const toast = $("toast");
-    toast.textContent = "…";
+    toast(`${op}: sending…`, "info");
     try {
       const r = await fetch("/api/control", { method: "POST", headers: { "Content-Type": "application/json" },
                                                body: JSON.stringify(text === undefined ? { op } : { op, text }) });
       const body = await r.json();
-      toast.textContent = body.ok ? `${op}: sent` : `${op} failed: ${body.error}`;
+      toast(body.ok ? `${op}: ${(body.result && body.result.message) || "sent"}` : `${op} failed: ${body.error}`,
+            body.ok ? "info" : "bad");
     } catch (err) {
-      toast.textContent = `${op} failed: ${err}`;
+      toast(`${op} failed: ${err}`, "bad");
     }
   }
-  document.querySelectorAll("button[data-op]").forEach((b) => b.addEventListener("click", () => control(b.dataset.op)));
+  document.querySelectorAll("button[data-op]").forEach((b) => {
+    if (b.dataset.op !== "label") b.addEventListener("click", () => control(b.dataset.op));
+  });
   const dlg = $("labeldialog");
   $("b-label").addEventListener("click", () => { $("labeltext").value = ""; dlg.showModal(); $("labeltext").focus(); });
   $("labelform").addEventListener("submit", (e) => {
     const text = $("labeltext").value.trim();
     if (e.submitter && e.submitter.value === "send" && text) control("label", text);
   });
+  window.addEventListener("resize", () => { fitAll(); fitStrip(); drawOverlay(); });
+  fitAll();
   connect();
 })();
