@@ -19,12 +19,12 @@ from typing import TYPE_CHECKING
 from labelbot.dialogs import events as ev
 from labelbot.drivers.interfaces import Base, Camera
 from labelbot.drivers.slam import SlamTracker
-from labelbot.service.runtime.capture import ContinuousCapture, MovingCapture, capture_targets, undecodable
-from labelbot.service.runtime.inbox import FrameBuffer, WriteResult
-from labelbot.service.runtime.pacer import Pacer
-from labelbot.service.runtime.settings import NS, ServiceSettings
-from labelbot.service.runtime.status import StatusBoard
-from labelbot.service.runtime.writer import ViewWriter, WriteJob
+from labelbot.service.core.capture import ContinuousCapture, MovingCapture, capture_targets, undecodable
+from labelbot.service.core.inbox import FrameBuffer, WriteResult
+from labelbot.service.core.pacer import Pacer
+from labelbot.service.core.settings import NS, ServiceSettings
+from labelbot.service.core.status import StatusBoard
+from labelbot.service.core.writer_thread import WriteJob, WriterThread
 from labelbot.wire.types import BaseGoal, BaseState, RGBDFrame, SlamPose
 
 if TYPE_CHECKING:
@@ -54,7 +54,7 @@ class ScanSchedule:
     """One scan after another: where the base goes next and when a view is captured."""
 
     def __init__(self, settings: ServiceSettings, *, base: Base | None, camera: Camera, frames: FrameBuffer,
-                 slam: SlamTracker, writer: ViewWriter, board: StatusBoard, post: Callable[[ev.Event], None],
+                 slam: SlamTracker, writer: WriterThread, board: StatusBoard, post: Callable[[ev.Event], None],
                  clock: Callable[[], int], pacer: Pacer, on_view_saved: ViewSavedFn | None = None) -> None:
         self.settings = settings
         self._base, self._camera, self._frames, self._slam = base, camera, frames, slam
@@ -83,7 +83,7 @@ class ScanSchedule:
         # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
         # goal goes out at the capture
         self.halt_timings: list[dict[str, float]] = []
-        # [scan] capture = "continuous": views on the way between stops (service/runtime/capture.py)
+        # [scan] capture = "continuous": views on the way between stops (service/core/capture.py)
         self._capture = ContinuousCapture(settings.capture, settings.T_camerabase_camera)
         self._moving_writes: set[int] = set()    # frame stamps of moving views being written
         self.views_moving = 0                    # this session's moving views saved
@@ -167,10 +167,10 @@ class ScanSchedule:
         self._interrupted_goal = self._interrupted_save = None
         self._next_stop = 0
         self._reset_capture()
-        if self.settings.plan == "around":
-            from labelbot.service.runtime.scan_plan import plan_around
+        if self.settings.scan.plan == "around":
+            from labelbot.service.core.scan_plan import plan_around
             self._stops = plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3],
-                                      self.settings.plan_count, self.settings.plan_radius_m)
+                                      self.settings.scan.count, self.settings.scan.radius_m)
         else:
             self._stops = tuple(self.settings.stops)
         self._writer.progress(self.summary())
@@ -232,7 +232,7 @@ class ScanSchedule:
         if self._base_state is not None and self._base_state.halted and self._base_state.halted_since_ns is not None:
             since = max(self._base_state.halted_since_ns, 0)
         self._pending_save = _PendingSave(stop_index=a.stop_index, after_ns=since,
-                                          deadline_ns=now + int(self.settings.save_timeout_s * NS), requested_ns=now)
+                                          deadline_ns=now + int(self.settings.scan.save_timeout_s * NS), requested_ns=now)
         self._try_save()
 
     def stop_base(self) -> None:
@@ -290,14 +290,14 @@ class ScanSchedule:
             log.info("resuming the scan: capturing stop %d again", save)
             now = self._clock()      # the base still stands at the stop: a frame taken after the resume
             self._pending_save = _PendingSave(stop_index=save, after_ns=now, requested_ns=now,
-                                              deadline_ns=now + int(self.settings.save_timeout_s * NS))
+                                              deadline_ns=now + int(self.settings.scan.save_timeout_s * NS))
             self._try_save()
 
     # --- the capture -----------------------------------------------------------------------------
     def _try_save(self) -> None:
         p = self._pending_save
         assert p is not None
-        wait_ns = int(self.settings.pose_wait_s * NS)
+        wait_ns = int(self.settings.sync.pose_wait_s * NS)
         for frame in self._frames.first_after(p.after_ns):
             latest = self._slam.latest
             if latest is not None and not pose_after_is_due(latest.stamp_ns, frame.stamp_ns, self._clock(), wait_ns):
@@ -305,7 +305,7 @@ class ScanSchedule:
                 # the nearest one; this also makes the capture independent of when it is asked for
                 p.last_reason = "waiting for a SLAM pose after the frame"
                 break               # (the deadline below still applies: SLAM may be lost)
-            pose, why = self._slam.pose_at(frame.stamp_ns, self.settings.max_skew_s)
+            pose, why = self._slam.pose_at(frame.stamp_ns, self.settings.sync.max_skew_s)
             if pose is None:
                 p.last_reason = why
                 continue
@@ -363,7 +363,7 @@ class ScanSchedule:
         else:
             self._post(event)
 
-    # --- continuous capture (service/runtime/capture.py) -----------------------------------------
+    # --- continuous capture (service/core/capture.py) -----------------------------------------
     def _goal(self, goal_id: int, stop: BaseGoal) -> BaseGoal:
         """The goal for a stop; while capturing on the way, with the capture's speed limits."""
         c = self.settings.capture
@@ -387,14 +387,14 @@ class ScanSchedule:
     def _try_moving(self) -> None:
         """While the base drives to the next stop: judge the frames not judged yet, oldest first;
         a frame waits for a SLAM pose after it (so its pose is interpolated, not the nearest)."""
-        wait_ns = int(self.settings.pose_wait_s * NS)
+        wait_ns = int(self.settings.sync.pose_wait_s * NS)
         for frame in self._capture.candidates(self._frames.first_after(0)):
             latest = self._slam.latest
             if latest is None or not pose_after_is_due(latest.stamp_ns, frame.stamp_ns, self._clock(), wait_ns):
                 return
             # between the SLAM poses around the frame, up to pose_wait_s away (a 10 Hz SLAM brackets a
             # frame with poses up to 0.1 s apart; the policy takes interpolated poses only)
-            pose, how = self._slam.pose_at(frame.stamp_ns, max(self.settings.max_skew_s, self.settings.pose_wait_s))
+            pose, how = self._slam.pose_at(frame.stamp_ns, max(self.settings.sync.max_skew_s, self.settings.sync.pose_wait_s))
             taken = self._capture.judge(frame, pose, how)
             if taken is not None:
                 self._save_moving(taken)
