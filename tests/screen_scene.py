@@ -14,7 +14,7 @@ import numpy as np
 
 from labelbot.dialogs.machine import SPECS
 from labelbot.service.geometry.cuboid import fit_default
-from labelbot.service.runtime.remote import RemoteControl
+from labelbot.service.adapters.remote import RemoteControl
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, DefaultBusSettings, ZenohConfig, free_port
 from labelbot.wire.types import POINT_NAMES, CameraIntrinsics
