@@ -2,25 +2,26 @@
 
 Topology (docs/remote-access.md): the service listens on ``tcp/127.0.0.1:7447`` (loopback only unless
 ``[zenoh] remote_access`` is set); driver processes and ``labelbot ctl`` connect to it. Multicast
-scouting is off; gossip lets connected peers find each other. A running service writes its endpoints
-to a per-user runtime file (``runtime_file(robot)``) so ``ctl`` finds it without flags.
+scouting is off; gossip lets connected peers find each other. A running service writes its identity
+and endpoints to a discovery file of its own (wire/instances.py) so ``ctl`` finds it without flags.
 
 Callbacks run on zenoh's threads: they only decode and hand over; exceptions are logged, never raised.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
 import pathlib
 import socket
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
+from labelbot.wire.instances import Instance, find_service, remove_discovery, write_discovery
 from labelbot.wire.keys import DEFAULT_ROBOT, Keys
 from labelbot.wire.messages import CDR, MessageError
 from labelbot.wire.setting import setting
@@ -121,81 +122,11 @@ def resolve_endpoints(endpoints: Sequence[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
-SYSTEM_RUNTIME_DIR = pathlib.Path("/run/labelbot")  # RuntimeDirectory=labelbot of deploy/labelbot.service
-
-
-def runtime_file(robot: str) -> pathlib.Path:
-    """Where a running service advertises its endpoints: ``$RUNTIME_DIRECTORY/<robot>.json`` under systemd
-    (the unit's ``RuntimeDirectory=``, i.e. /run/labelbot), else ``$XDG_RUNTIME_DIR/labelbot/<robot>.json``,
-    else ``~/.cache/labelbot/run/<robot>.json``."""
-    systemd_dir = os.environ.get("RUNTIME_DIRECTORY", "").split(":")[0]
-    if systemd_dir and os.path.isdir(systemd_dir):
-        return pathlib.Path(systemd_dir) / f"{robot}.json"
-    base = os.environ.get("XDG_RUNTIME_DIR")
-    if base and os.path.isdir(base):
-        return pathlib.Path(base) / "labelbot" / f"{robot}.json"
-    return pathlib.Path.home() / ".cache" / "labelbot" / "run" / f"{robot}.json"
-
-
-def write_runtime_file(robot: str, endpoints: Sequence[str]) -> pathlib.Path:
-    """Atomically writes ``{"robot", "endpoints", "pid", "started_ns"}`` for this process."""
-    path = runtime_file(robot)
-    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    body = {"robot": robot, "endpoints": list(endpoints), "pid": os.getpid(), "started_ns": time.time_ns()}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{robot}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o644)  # endpoints are no secret: `labelbot ctl` of another user reads the system one
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(body, f)
-        os.replace(tmp, path)
-    except BaseException:
-        pathlib.Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def read_runtime_file(robot: str) -> dict[str, Any] | None:
-    """The advertised endpoints of a running service, or None (absent, unreadable, or its process is gone).
-
-    Looks at this user's runtime file, then at the system service's (``/run/labelbot/<robot>.json``)."""
-    for path in dict.fromkeys([runtime_file(robot), SYSTEM_RUNTIME_DIR / f"{robot}.json"]):
-        found = _read_runtime(path)
-        if found is not None:
-            return found
-    return None
-
-
-def _read_runtime(path: pathlib.Path) -> dict[str, Any] | None:
-    try:
-        body = json.loads(path.read_text(encoding="utf-8"))
-        pid = int(body["pid"])
-        endpoints = [str(e) for e in body["endpoints"]]
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return None
-    except PermissionError:
-        pass
-    return {**body, "endpoints": endpoints, "path": str(path)}
-
-
-def remove_runtime_file(robot: str) -> None:
-    """Removes the runtime file if this process wrote it."""
-    body = read_runtime_file(robot)
-    if body is not None and body.get("pid") == os.getpid():
-        pathlib.Path(body["path"]).unlink(missing_ok=True)
-
-
 def service_endpoints(cfg: BusSettings) -> tuple[tuple[str, ...], str]:
-    """Endpoints to reach the service of ``cfg``'s robot and a note of where they came from."""
-    robot = cfg.key_map().robot
-    found = read_runtime_file(robot)
-    if found is not None:
-        return tuple(found["endpoints"]), f"runtime file {found['path']}"
-    return cfg.zenoh.listen_endpoints, (f"default endpoint {', '.join(cfg.zenoh.listen_endpoints)} "
-                                        f"(no runtime file at {runtime_file(robot)})")
+    """Endpoints to reach the service of ``cfg``'s robot (its discovery file, else the config's listen
+    endpoints) and a note of where they came from; AmbiguousService when several of it run here."""
+    target = find_service(cfg.key_map().robot, True, cfg.zenoh.listen_endpoints)
+    return target.endpoints, target.where
 
 
 # --- zenoh config ----------------------------------------------------------------------------------
@@ -297,6 +228,7 @@ class Bus:
         self._alive_changed = threading.Condition()
         self._lock = threading.Lock()
         self._advertised = False
+        self._identity: Instance | None = None
 
     # lifecycle
     def open(self) -> "Bus":
@@ -317,8 +249,8 @@ class Bus:
         session, self._session = self._session, None
         if session is None:
             return
-        if self._advertised:
-            remove_runtime_file(self.keys.robot)
+        if self._advertised and self._identity is not None:
+            remove_discovery(self._identity)
         for obj in reversed(self._declared):
             try:
                 obj.undeclare()
@@ -344,9 +276,19 @@ class Bus:
             raise BusError("the bus is not open (use `with Bus(cfg) as bus:`)")
         return self._session
 
-    def advertise(self) -> pathlib.Path:
-        """Writes the runtime file with this session's listen endpoints (removed on close)."""
-        path = write_runtime_file(self.keys.robot, self.endpoints)
+    def identity(self, kind: str | None = None) -> Instance:
+        """This session's service identity (robot, host, pid, start, config, endpoints), made once;
+        ``kind`` (run, demo, replay, ...; default run) says what the process is."""
+        if self._identity is None:
+            self._identity = Instance.new(self.keys.robot, self.endpoints, kind or "run",
+                                          getattr(self.cfg, "source", None))
+        elif kind is not None and kind != self._identity.kind:
+            self._identity = dataclasses.replace(self._identity, kind=kind)
+        return self._identity
+
+    def advertise(self, kind: str = "run") -> pathlib.Path:
+        """Writes this session's discovery file (wire/instances.py; removed on close)."""
+        path = write_discovery(self.identity(kind))
         self._advertised = True
         return path
 
@@ -423,6 +365,20 @@ class Bus:
         self._declared.append(sub)
         return sub
 
+    def settle(self, quiet_s: float = 0.3, max_s: float = 2.0) -> int:
+        """Waits until the peers this session is connected to stayed the same for ``quiet_s`` (gossip
+        connects a new session to the other peers of the one it joined shortly after it joined), at
+        most ``max_s``; returns how many there are."""
+        deadline = time.monotonic() + max_s
+        peers = sorted(str(z) for z in self.session.info.peers_zid())
+        since = time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - since < quiet_s:
+            time.sleep(0.05)
+            now = sorted(str(z) for z in self.session.info.peers_zid())
+            if now != peers:
+                peers, since = now, time.monotonic()
+        return len(peers)
+
     # liveliness
     def declare_alive(self, kind: str) -> zenoh.LivelinessToken:
         """Declares ``labelbot/<robot>/alive/<kind>`` for as long as this session (or the token) lives."""
@@ -460,8 +416,12 @@ class Bus:
         finalised (dropped) right after the reply, so a reference kept elsewhere (e.g. a logged
         traceback) cannot hold the client until its timeout.
         """
+        return self.queryable_at(self.keys.key(role), handler, encoding)
+
+    def queryable_at(self, key: str, handler: Callable[[bytes], bytes],
+                     encoding: str = "application/json") -> zenoh.Queryable[None]:
+        """:meth:`queryable` on a key of its own (e.g. ``Keys.of_instance``)."""
         import zenoh
-        key = self.keys.key(role)
 
         def on_query(query: zenoh.Query) -> None:
             request = query.payload.to_bytes() if query.payload is not None else b""
@@ -486,7 +446,10 @@ class Bus:
         :class:`QueryUnanswered` (a QueryTimeout) when zenoh ends the query early without a reply
         (no queryable on the key, or access control dropped it), and :class:`BusError` for an error reply.
         """
-        key = self.keys.key(role)
+        return self.query_at(self.keys.key(role), payload, timeout_s)
+
+    def query_at(self, key: str, payload: bytes = b"", timeout_s: float = 3.0) -> bytes:
+        """:meth:`query` on a key of its own."""
         started = time.monotonic()
         replies = self.session.get(key, payload=payload, timeout=timeout_s)
         for reply in replies:
@@ -499,3 +462,11 @@ class Bus:
             raise QueryUnanswered(f"no reply on {key}: the query ended without an answer (nothing answers "
                                   "that key, or access control denied it)")
         raise QueryTimeout(f"no reply on {key} within {timeout_s:g} s")
+
+    def query_all(self, key_expr: str, payload: bytes = b"", timeout_s: float = 2.0) -> list[bytes]:
+        """Every reply (not consolidated) to one query on ``key_expr`` (wildcards allowed): it ends when
+        every queryable that matches has answered, or after ``timeout_s``. Error replies are skipped."""
+        import zenoh
+        replies = self.session.get(key_expr, payload=payload, timeout=timeout_s, target=zenoh.QueryTarget.ALL,
+                                   consolidation=zenoh.ConsolidationMode.NONE)
+        return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]

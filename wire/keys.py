@@ -2,7 +2,9 @@
 
 Every role has a default key below the robot prefix; the ``[keys]`` config section maps a role to any
 other key (e.g. ``slam_pose = "rtabmap/localization_pose"`` or the bare topic key a
-zenoh-bridge-ros2dds publishes). Liveliness tokens live at ``labelbot/<robot>/alive/<kind>``.
+zenoh-bridge-ros2dds publishes). Liveliness tokens live at ``labelbot/<robot>/alive/<kind>``; each
+running service answers its identity at ``labelbot/<robot>/instance/<id>`` and its control and status
+also at ``labelbot/<robot>/instance/<id>/{control,status}`` (wire/instances.py).
 """
 from __future__ import annotations
 
@@ -87,6 +89,20 @@ class Keys:
 
     def alive_pattern(self) -> str:
         return f"{self.prefix}/alive/*"
+
+    def instance(self, instance_id: str) -> str:
+        """Where one service instance answers with its identity (wire/instances.py)."""
+        return f"{self.prefix}/instance/{check_key(instance_id, 'instance id')}"
+
+    def instance_pattern(self) -> str:
+        """Every instance's identity key of this robot (``*``: one chunk, the id)."""
+        return f"{self.prefix}/instance/*"
+
+    def of_instance(self, role: str, instance_id: str) -> str:
+        """A role (``control``, ``status``) served by one instance only: ``.../instance/<id>/<role>``."""
+        if role not in ("control", "status"):
+            raise KeyExprError(f"role {role!r} is not served per instance (control, status are)")
+        return f"{self.instance(instance_id)}/{role}"
 
     def kind_of_alive(self, key: str) -> str | None:
         """``labelbot/<robot>/alive/<kind>`` -> kind; None for other keys."""

@@ -528,6 +528,7 @@ JSON_SCHEMAS: dict[str, dict[str, tuple[type, ...]]] = {
                "drivers": (dict,), "last_error": (str, type(None))},
     "control_request": {"op": (str,)},
     "control_reply": {"op": (str,), "ok": (bool,), "result": (dict,), "error": (str, type(None))},
+    "instance": {"instance": (str,), "robot": (str,), "host": (str,), "pid": (int,), "started_ns": (int,)},
 }
 
 
