@@ -346,7 +346,7 @@ def inproc_service(config: str, frames_path: str, wav: str, fps: float, latency_
                 part.stop()
 
     with Bus(cfg) as bus:
-        bus.advertise()
+        bus.advertise("benchmark")
         follower = DialogFollower(bus)
         drivers = build_drivers(cfg, bus)
         drivers["camera"] = state_camera(frames, follower, fps, decode, eager)

@@ -379,7 +379,7 @@ def bench_zenoh(source: str, seconds: float, split: bool = False) -> dict:
         cfg = load_config(cfg_path)
         env = {**os.environ, "XDG_RUNTIME_DIR": tmp}
         with Bus(cfg) as bus:
-            bus.advertise()
+            bus.advertise("benchmark")
 
             def on_hands(obs: HandsObservation) -> None:
                 if obs.stamp_ns < measure_from_ns[0]:

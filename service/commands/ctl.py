@@ -1,16 +1,20 @@
 """`labelbot ctl status|cancel|abort|scan [--objects ID ...]|label "…"|resume|shutdown` — control a running
 service over zenoh.
 
-Finds the service without flags: the runtime file the service writes (see labelbot.wire.bus), else
-the default endpoint of the config. Exit codes: 0 ok, 1 the service refused/failed, 2 usage or
-config error, 3 no service found, 4 timeout. With ``--json`` an error is printed as
-``{"ok": false, "op", "error", "exit_code"}`` on stdout too (the message also goes to stderr).
+Finds the service without flags (labelbot.wire.instances.find_service): the discovery file of the
+robot's running service, else the config's endpoint; ``--config FILE`` connects where that file's
+service listens, ``--connect`` where it says, ``--instance`` to one service. Says which service
+answered; with two services of one robot name reachable it refuses and lists them. Exit codes: 0 ok,
+1 the service refused/failed, 2 usage or config error, 3 no service found, 4 timeout, 5 several
+services could be meant. With ``--json`` an error is printed as ``{"ok": false, "op", "error",
+"exit_code"}`` on stdout too (the message also goes to stderr).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from typing import Any
 
 OPS = ("status", "cancel", "abort", "scan", "label", "resume", "shutdown")
 EXAMPLE = """examples:
@@ -28,7 +32,14 @@ still lacks, with its saved box: only right while the SLAM map is the one it was
 `label` waits for the dialog's verdict: exit 0 "label set: NAME; OWNER; PLACE", or exit 1
 "label refused: <the dialog's reason>" (e.g. no 'end', a field too long, a scan running).
 
-exit codes: 0 ok, 1 refused or failed, 2 usage or config error, 3 no service found, 4 timeout"""
+Which service: the one of --robot (or of the config's [robot] name) this machine runs (its discovery
+file); with no robot named, the only labelbot service on this machine. --config FILE goes where the
+service of FILE listens; --connect ENDPOINT there. Every answer says which service gave it (robot,
+what it runs, pid, host, start, config, endpoint, instance id). Two services of one robot name:
+exit 5 and the list; pick one with --instance ID (its id, a unique start of it, or its pid).
+
+exit codes: 0 ok, 1 refused or failed, 2 usage or config error, 3 no service found, 4 timeout,
+  5 several services could be meant"""
 
 
 class Refused(Exception):
@@ -44,13 +55,58 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", help="robot name (default: from the config, else 'robot')")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
                         help="zenoh endpoint of the service, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    parser.add_argument("--config", help="a labelbot TOML config (robot name, keys, zenoh settings)")
+    parser.add_argument("--config", metavar="FILE",
+                        help="a labelbot TOML config: its robot name, keys and zenoh settings; connects where "
+                             "the service of that file listens")
+    parser.add_argument("--instance", metavar="ID",
+                        help="the service instance to talk to (an id `ctl` lists, a unique start of it, or a pid)")
     parser.add_argument("--timeout", type=float, default=3.0, metavar="S", help="seconds to wait (default: 3)")
 
 
-def run(args: argparse.Namespace) -> int:
+def _usage_error(args: argparse.Namespace) -> str | None:
+    if args.op == "label" and not (args.text and args.text.strip()):
+        return "label needs the label text, e.g. labelbot ctl label \"start toolbox end\""
+    if args.op != "label" and args.text:
+        return f"{args.op} takes no text"
+    if args.objects and args.op != "scan":
+        return f"--objects is for scan, not {args.op}"
+    if not args.timeout > 0:
+        return "--timeout must be > 0"
+    return None
+
+
+def _target(args: argparse.Namespace) -> tuple[Any, Any]:
+    """(config, Target) of the service meant; raises ConfigError, AmbiguousService, UnknownInstance."""
     import dataclasses
 
+    from labelbot.service.config.loader import ConfigError, check_zenoh, load_config
+    from labelbot.wire.instances import find_service
+
+    cfg = load_config(args.config)
+    if args.robot:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
+    if args.connect:
+        try:
+            check_zenoh(cfg.zenoh, listen=(), connect=tuple(args.connect))   # --connect obeys the remote-access rule
+        except ConfigError as exc:
+            raise ConfigError(f"--connect: {exc}") from None
+    target = find_service(cfg.robot.name, bool(args.robot or args.config), cfg.zenoh.listen_endpoints,
+                          connect=tuple(args.connect or ()), config=args.config, instance=args.instance)
+    if target.robot != cfg.robot.name:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=target.robot))
+    return cfg, target
+
+
+def _others_here(robot: str) -> str:
+    """The services of other robots this machine runs (for a 'no service' message)."""
+    from labelbot.wire.instances import local_instances
+    others = [i for i in local_instances() if i.robot != robot]
+    if not others:
+        return ""
+    return "; running here: " + "; ".join(i.describe() for i in others)
+
+
+def run(args: argparse.Namespace) -> int:
     from labelbot.service.adapters.remote import (
         ControlClient,
         ControlError,
@@ -59,47 +115,41 @@ def run(args: argparse.Namespace) -> int:
         NoServiceError,
         format_status,
     )
-    from labelbot.service.config.loader import ConfigError, check_zenoh, load_config
-    from labelbot.wire.bus import Bus, BusError, service_endpoints
+    from labelbot.service.config.loader import ConfigError
+    from labelbot.wire.bus import Bus, BusError
+    from labelbot.wire.instances import AmbiguousService, UnknownInstance
+
+    client = None
 
     def fail(code: int, message: str) -> int:
         print(f"labelbot ctl: {message}", file=sys.stderr)
         if args.json:
-            print(json.dumps({"ok": False, "op": args.op, "error": message, "exit_code": code}, sort_keys=True))
+            body = {"ok": False, "op": args.op, "error": message, "exit_code": code}
+            who = getattr(client, "answered_by", None)
+            if who is not None:
+                body["instance"] = who.to_json()
+            print(json.dumps(body, sort_keys=True))
         return code
 
-    if args.op == "label" and not (args.text and args.text.strip()):
-        return fail(2, "label needs the label text, e.g. labelbot ctl label \"start toolbox end\"")
-    if args.op != "label" and args.text:
-        return fail(2, f"{args.op} takes no text")
+    problem = _usage_error(args)
+    if problem:
+        return fail(2, problem)
     objects = tuple(args.objects or ())
-    if objects and args.op != "scan":
-        return fail(2, f"--objects is for scan, not {args.op}")
-    if not args.timeout > 0:
-        return fail(2, "--timeout must be > 0")
     try:
-        cfg = load_config(args.config)
-    except ConfigError as exc:
-        return fail(2, str(exc))
-    if args.robot:
-        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
-    if args.connect:
-        endpoints, where = tuple(args.connect), f"--connect {', '.join(args.connect)}"
-        try:
-            check_zenoh(cfg.zenoh, listen=(), connect=endpoints)   # --connect obeys the remote-access rule
-        except ConfigError as exc:
-            print(f"labelbot ctl: --connect: {exc}", file=sys.stderr)
-            return 2
-    else:
-        endpoints, where = service_endpoints(cfg)
-    try:
-        with Bus(cfg, listen=[], connect=endpoints, connect_timeout_s=min(args.timeout, 2.0)) as bus:
-            client = ControlClient(bus, where)
+        cfg, target = _target(args)
+        with Bus(cfg, listen=[], connect=target.endpoints, connect_timeout_s=min(args.timeout, 2.0)) as bus:
+            client = ControlClient(bus, target.where, target.instance or args.instance)
             if args.op == "scan":
                 _check_scan(client.request("status", None, args.timeout), objects)
             result = client.request(args.op, args.text, args.timeout, objects=objects or None)
-    except NoServiceError as exc:
+    except ConfigError as exc:
+        return fail(2, str(exc))
+    except AmbiguousService as exc:
+        return fail(5, f"{exc}; choose one with --instance ID (or --connect ENDPOINT):\n{exc.listing()}")
+    except UnknownInstance as exc:
         return fail(3, str(exc))
+    except NoServiceError as exc:
+        return fail(3, str(exc) + _others_here(target.robot))
     except ControlTimeout as exc:
         return fail(4, str(exc))
     except (Refused, ControlRefused) as exc:
@@ -108,13 +158,25 @@ def run(args: argparse.Namespace) -> int:
         return fail(1, f"{args.op} failed: {exc}")
     except ValueError as exc:  # a bad robot name / key
         return fail(2, str(exc))
+    _print(args, result, client.answered_by, format_status)
+    return 0
+
+
+def _print(args: argparse.Namespace, result: dict, who: Any, format_status: Any) -> None:
+    """The answer, and which service gave it."""
     if args.json:
-        print(json.dumps(result, sort_keys=True))
-    elif args.op == "status":
+        body = dict(result)
+        if who is not None:
+            body.setdefault("instance", who.to_json())
+        print(json.dumps(body, sort_keys=True))
+        return
+    answered = "service: " + (who.describe() if who is not None else "(a service too old to say which)")
+    if args.op == "status":
+        print(answered)
         print(format_status(result))
     else:
         print(f"{args.op}: " + (result.get("message") or "ok"))
-    return 0
+        print(answered)
 
 
 def _check_scan(status: dict, objects: tuple[str, ...] = ()) -> None:

@@ -29,7 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="default", choices=["default", "paper"], help="box fitting method")
     parser.add_argument("--target", help="the object to label (overrides the scene's [person] target)")
     parser.add_argument("--list-scenes", action="store_true", help="print the built-in scenes and exit")
-    parser.add_argument("--robot", default="robot", help="robot name on the bus (ctl finds `robot` by default)")
+    parser.add_argument("--robot", help="robot name on the bus (default: demo-<pid>, a name `labelbot run` never "
+                        "has; `labelbot ctl status` finds the demo when it is the only service here)")
     parser.add_argument("--quiet", action="store_true", help="print only the report")
     parser.add_argument("--screen", nargs="?", type=int, const=8470, metavar="PORT",
                         help="also start the robot's screen (`labelbot screen`) and print its address "
@@ -66,13 +67,16 @@ def run(args: argparse.Namespace) -> int:
               "choose another --out or add --force to overwrite it", file=sys.stderr)
         return 2
 
+    from labelbot.wire.instances import demo_robot_name
+
+    robot = args.robot or demo_robot_name()
     overrides = {"person": {"target": args.target}} if args.target else None
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     screens: list = []
 
     def start_screen(endpoints: tuple[str, ...]) -> None:
         from labelbot.service.screen.launch import ScreenProcess
-        screens.append(ScreenProcess(args.robot, endpoints, args.screen, mute=False).start())
+        screens.append(ScreenProcess(robot, endpoints, args.screen, mute=False).start())
         print(f"labelbot demo: the robot's screen is at {screens[0].url}", flush=True)
 
     extra: dict = {}
@@ -91,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"labelbot demo: Foxglove at ws://127.0.0.1:{args.foxglove}", flush=True)
     try:
         result = run_demo(args.scene, seed=args.seed, out_dir=args.out, method=args.method,
-                          overrides=overrides, robot=args.robot, progress=say,
+                          overrides=overrides, robot=robot, progress=say,
                           on_ready=start_screen if args.screen is not None else None, config=extra or None)
     except (SceneError, DemoError, OSError, ValueError, RuntimeError) as exc:
         for name in PREVIOUS_RUN:   # no partial output: the report files this run began go again

@@ -40,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.service.adapters.logs import setup_logging
     from labelbot.service.config.loader import ConfigError, load_config
     from labelbot.wire.bus import Bus, BusError, service_endpoints
+    from labelbot.wire.instances import AmbiguousService
 
     setup_logging(args.log_level)
     log = logging.getLogger(f"labelbot.driver.{args.kind}")
@@ -51,7 +52,12 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError, TypeError, OSError, DriverError) as exc:
         print(f"labelbot driver {args.kind}: {exc}", file=sys.stderr)
         return 2
-    connect = tuple(args.connect) if args.connect else service_endpoints(cfg)[0]
+    try:
+        connect = tuple(args.connect) if args.connect else service_endpoints(cfg)[0]
+    except AmbiguousService as exc:
+        print(f"labelbot driver {args.kind}: {exc}; name the service with --connect ENDPOINT:\n{exc.listing()}",
+              file=sys.stderr)
+        return 2
     listen = tuple(args.listen) if args.listen else ("tcp/127.0.0.1:0",)
 
     done = threading.Event()

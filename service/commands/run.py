@@ -53,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.service.adapters.logs import setup_logging
     from labelbot.service.config.loader import ConfigError, load_config
     from labelbot.wire.bus import Bus, BusError
+    from labelbot.wire.instances import is_demo_robot_name
 
     setup_logging(args.log_level)
     log = logging.getLogger("labelbot.run")
@@ -67,6 +68,9 @@ def run(args: argparse.Namespace) -> int:
         if args.record:
             cfg = dataclasses.replace(cfg, record=dataclasses.replace(cfg.record, enabled=True))
         check_config(cfg)
+        if is_demo_robot_name(cfg.robot.name):
+            raise ConfigError(f"[robot] name: {cfg.robot.name!r} has the form of labelbot demo's robot names "
+                              "(demo-<pid>); choose another, so that ctl never mistakes a demo for this robot")
     except ConfigError as exc:
         print(f"labelbot run: {exc}", file=sys.stderr)
         return 2
@@ -106,8 +110,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"labelbot run: {exc}", file=sys.stderr)
                 node.stop()
                 return 2
-            log.info("labelbot service for robot %r listening on %s; datasets in %s", cfg.robot.name,
-                     ", ".join(bus.endpoints), cfg.dataset.root_path)
+            log.info("labelbot service for robot %r listening on %s; datasets in %s (instance %s)", cfg.robot.name,
+                     ", ".join(bus.endpoints), cfg.dataset.root_path, bus.identity().instance)
             systemd.notify("READY=1", f"STATUS=listening on {', '.join(bus.endpoints)}")
             reporter = WaitingReporter(node.service.status, cfg.key_map(), repeat_s=args.waiting_every,
                                        on_change=lambda text: systemd.notify(f"STATUS={text}")).start()

@@ -17,9 +17,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", help="robot name (default: from the config, else 'robot')")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
                         help="zenoh endpoint of the service (default: its runtime file, else the config)")
+    parser.add_argument("--instance", metavar="ID",
+                        help="the service instance to show, when several of the robot run (`labelbot ctl status` lists them)")
     parser.add_argument("--port", type=int, help="HTTP(S) port (overrides [screen] port)")
     parser.add_argument("--mute", action="store_true", help="do not speak the prompts")
-    parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    parser.add_argument("--log-level", default="info", type=str.lower, choices=["debug", "info", "warning", "error"],
+                        help="log level")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,9 +38,10 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.service.screen.bridge import FrameEncoder, ScreenBridge
     from labelbot.service.screen.server import ScreenApp, serve
     from labelbot.service.screen.tts import Speaker, azure_voice
-    from labelbot.wire.bus import Bus, BusError, service_endpoints
+    from labelbot.wire.bus import Bus, BusError
+    from labelbot.wire.instances import AmbiguousService, UnknownInstance, find_service
 
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     log = logging.getLogger("labelbot.screen")
     try:
         cfg = load_config(args.config)
@@ -54,10 +58,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"labelbot screen: {exc}", file=sys.stderr)
         return 2
     sc = cfg.screen
-    if args.connect:
-        endpoints, where = tuple(args.connect), f"--connect {', '.join(args.connect)}"
-    else:
-        endpoints, where = service_endpoints(cfg)
+    try:
+        target = find_service(cfg.robot.name, bool(args.robot or args.config), cfg.zenoh.listen_endpoints,
+                              connect=tuple(args.connect or ()), config=args.config, instance=args.instance)
+    except (AmbiguousService, UnknownInstance) as exc:
+        listing = f":\n{exc.listing()}" if isinstance(exc, AmbiguousService) else ""
+        print(f"labelbot screen: {exc}; choose one with --instance ID or --connect ENDPOINT{listing}", file=sys.stderr)
+        return 2
+    endpoints, where = target.endpoints, target.where
+    if target.robot != cfg.robot.name:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=target.robot))
 
     async def main() -> None:
         loop = asyncio.get_running_loop()
@@ -70,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
                                deliver=lambda f: holder["app"].deliver(f) if "app" in holder else None)
         bridge = ScreenBridge(bus, lambda kind: holder["app"].changed(kind) if "app" in holder else None, encoder)
         bridge.on_prompt = speaker.say
-        client = ControlClient(bus, where)
+        client = ControlClient(bus, where, args.instance)     # else who answers, asked at every request
 
         def control(op: str, text: str | None) -> dict:
             return client.request(op, text, 3.0)

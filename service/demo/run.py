@@ -25,6 +25,7 @@ import numpy as np
 from labelbot.drivers.interfaces import Base, Camera, Driver, Slam, Speech
 from labelbot.drivers.sim.scene import SceneError  # noqa: F401 (the demo's errors, for its CLI)
 from labelbot.service.dataset.atomic import atomic_write_json
+from labelbot.wire.instances import demo_robot_name
 from labelbot.wire.types import POINT_NAMES
 
 log = logging.getLogger("labelbot.demo")
@@ -201,7 +202,7 @@ def _make_paced(driver, kind: str, wait, throttle=None, commanded=None):
 
 
 def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_dir: str | pathlib.Path = "demo-out",
-             method: str = "default", overrides: dict | None = None, robot: str = "robot",
+             method: str = "default", overrides: dict | None = None, robot: str | None = None,
              progress: Callable[[str], None] | None = print, moving_fps: float = 2.0,
              max_sim_s: float = 600.0, stall_s: float = 30.0,
              on_ready: Callable[[tuple[str, ...]], None] | None = None,
@@ -223,6 +224,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     from labelbot.wire.bus import Bus, free_port
 
     say = progress or (lambda text: None)
+    robot = robot or demo_robot_name()
     wall0 = time.monotonic()
     out = pathlib.Path(out_dir).expanduser()
     out.mkdir(parents=True, exist_ok=True)
@@ -256,7 +258,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     events: list[dict] = []
     with Bus(cfg) as service_bus, Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_bus.endpoints,
                                       connect_timeout_s=2.0) as robot_bus:
-        service_bus.advertise()
+        service_bus.advertise("demo")
 
         def on_state(body) -> None:
             lockstep.state_published(body.get("state"))

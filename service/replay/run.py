@@ -238,6 +238,7 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
         # drops after a millisecond, which a loaded machine reaches): none may be lost
         with Bus(cfg) as service_bus, Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_bus.endpoints,
                                           connect_timeout_s=2.0, block=True) as bag_bus:
+            service_bus.identity("replay")         # what its status says it is
             drivers = build_drivers(cfg, service_bus)
             node = ServiceNode(cfg, service_bus, drivers, clock=clock, pacer=pacer)
             camera = drivers["camera"]
