@@ -23,8 +23,8 @@ def wait_for(pred, timeout_s: float, what: str):
 
 def start_demo(tmp_path: pathlib.Path, robot: str, *flags: str) -> tuple[subprocess.Popen, int]:
     """`labelbot demo --scene tiny` with its own runtime folder; returns the process and the port its
-    service session listens on (from the runtime file the demo advertises)."""
-    from labelbot.wire.bus import read_runtime_file
+    service session listens on (from the discovery file the demo writes)."""
+    from labelbot.wire.instances import local_instances
     env = dict(os.environ, XDG_RUNTIME_DIR=str(tmp_path / "run"))
     (tmp_path / "run").mkdir(exist_ok=True)
     proc = subprocess.Popen([str(BIN), "demo", "--scene", "tiny", "--robot", robot, "--out", str(tmp_path / "out"),
@@ -32,14 +32,14 @@ def start_demo(tmp_path: pathlib.Path, robot: str, *flags: str) -> tuple[subproc
     old = os.environ.get("XDG_RUNTIME_DIR")
     os.environ["XDG_RUNTIME_DIR"] = env["XDG_RUNTIME_DIR"]
     try:
-        found = wait_for(lambda: read_runtime_file(robot) or proc.poll() is not None, 120, "the demo's runtime file")
+        found = wait_for(lambda: local_instances(robot) or proc.poll() is not None, 120, "the demo's discovery file")
     finally:
         if old is None:
             os.environ.pop("XDG_RUNTIME_DIR", None)
         else:
             os.environ["XDG_RUNTIME_DIR"] = old
-    assert isinstance(found, dict), f"the demo ended early: {proc.communicate()[0][-2000:]}"
-    return proc, int(found["endpoints"][0].rsplit(":", 1)[1])
+    assert isinstance(found, list), f"the demo ended early: {proc.communicate()[0][-2000:]}"
+    return proc, int(found[0].endpoints[0].rsplit(":", 1)[1])
 
 
 def finish_demo(proc: subprocess.Popen) -> str:

@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 
 from labelbot.dialogs.machine import SPECS
-from labelbot.service.geometry.cuboid import fit_default
 from labelbot.service.adapters.remote import RemoteControl
+from labelbot.service.geometry.cuboid import fit_default
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, DefaultBusSettings, ZenohConfig, free_port
 from labelbot.wire.types import POINT_NAMES, CameraIntrinsics

@@ -16,6 +16,7 @@ import pytest
 
 from labelbot.service.dataset.session import load_session
 from labelbot.service.demo.run import run_demo
+from labelbot.wire.instances import demo_robot_name
 
 HALF = {"camera": {"resolution_scale": 0.5}}
 
@@ -134,7 +135,7 @@ def test_two_objects_taught_one_after_another_and_every_known_object_labeled(tmp
     assert {"storage_bin", "cabinet"} <= names
     assert len(report["sessions"]) == 2 and report["hidden_labeled"] == []
     from labelbot.service.dataset.objects_map import ObjectMap
-    known = ObjectMap.open(tmp_path, "robot", "default")
+    known = ObjectMap.open(tmp_path, demo_robot_name(), "default")  # the demo's robot
     assert [o.id for o in known] == ["storage_bin", "cabinet"]
     second = load_session(report["sessions"][1])
     assert [o.id for o in second.objects] == ["cabinet", "storage_bin"]
@@ -152,7 +153,7 @@ def test_the_simulated_person_answers_a_name_clash_with_replace(tmp_path):
     """tiny, with a 'box' already in the object map (far out of view): the person's right fist,
     confirmed by the left fist, replaces it; the map keeps one box (its id) with the new pose."""
     from labelbot.service.dataset.objects_map import ObjectMap
-    known = ObjectMap.open(tmp_path, "robot", "default")
+    known = ObjectMap.open(tmp_path, demo_robot_name(), "default")  # the demo's robot
     far = np.eye(4)
     far[:3, 3] = [30.0, 30.0, 0.1]
     known.add("box", "lab", "", np.array([0.2, 0.2, 0.2]), far)
@@ -160,7 +161,7 @@ def test_the_simulated_person_answers_a_name_clash_with_replace(tmp_path):
                                                                    "person": {"on_clash": "replace"}},
                       progress=None, max_sim_s=200)
     assert "clash" in [e["state"] for e in result.events]
-    after = ObjectMap.open(tmp_path, "robot", "default")
+    after = ObjectMap.open(tmp_path, demo_robot_name(), "default")  # the demo's robot
     assert [o.id for o in after] == ["box"]
     assert np.linalg.norm(after.get("box").T_world_object[:3, 3] - far[:3, 3]) > 10.0
     assert [h["what"] for h in after.get("box").history][:2] == ["taught", "replaced"]

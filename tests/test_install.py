@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from labelbot.wire.bus import SYSTEM_RUNTIME_DIR
+from labelbot.wire.instances import SYSTEM_RUNTIME_DIR
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 INSTALL = REPO / "deploy" / "install-service.sh"
@@ -63,21 +63,6 @@ def test_runtime_directory_of_the_unit_is_where_ctl_looks():
     unit = (REPO / "deploy" / "labelbot.service").read_text()
     (runtime,) = re.findall(r"^RuntimeDirectory=(\S+)$", unit, re.M)
     assert SYSTEM_RUNTIME_DIR == pathlib.Path("/run") / runtime
-
-
-def test_runtime_file_follows_systemd_and_ctl_finds_the_system_service(tmp_path, monkeypatch):
-    from labelbot.wire import bus
-    run = tmp_path / "run-labelbot"
-    run.mkdir()
-    monkeypatch.setenv("RUNTIME_DIRECTORY", str(run))
-    assert bus.runtime_file("r1") == run / "r1.json"
-    path = bus.write_runtime_file("r1", ["tcp/127.0.0.1:7447"])
-    assert path == run / "r1.json" and oct(path.stat().st_mode & 0o777) == "0o644"
-    # another user's ctl (no RUNTIME_DIRECTORY, its own XDG_RUNTIME_DIR) falls back to the system dir
-    monkeypatch.delenv("RUNTIME_DIRECTORY")
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
-    monkeypatch.setattr(bus, "SYSTEM_RUNTIME_DIR", run)
-    assert bus.read_runtime_file("r1")["endpoints"] == ["tcp/127.0.0.1:7447"]
 
 
 @pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze is not installed on this machine")

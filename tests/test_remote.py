@@ -13,7 +13,8 @@ import pytest
 
 from labelbot.service.adapters.remote import ControlClient, ControlError, NoServiceError, RemoteControl, format_status
 from labelbot.service.config.loader import parse_config
-from labelbot.wire.bus import Bus, free_port, read_runtime_file, runtime_file
+from labelbot.wire.bus import Bus, free_port
+from labelbot.wire.instances import local_instances, runtime_dir
 
 STATUS = {"state": "collecting", "object": "toolbox", "points": 4, "views_saved": 2,
           "drivers": {"camera": "ok", "slam": "stale"}, "last_error": None, "session": "s1"}
@@ -47,7 +48,7 @@ def service(tmp_path, monkeypatch):
     fake = FakeService()
     with Bus(cfg) as bus:
         RemoteControl(bus, fake.handlers())
-        path = bus.advertise()
+        path = bus.advertise("test")
         yield cfg, fake, path
     assert not path.exists()  # removed on close
 
@@ -58,21 +59,31 @@ def ctl(*args, tmp_path):
                           text=True, env=env, timeout=60)
 
 
-def test_runtime_file_points_at_the_service(service, tmp_path):
+def _status_of(stdout: str) -> dict:
+    """`ctl status --json` without the service's identity (checked apart)."""
+    body = json.loads(stdout)
+    assert body.pop("instance")["pid"] == os.getpid()
+    return body
+
+
+def test_the_discovery_file_points_at_the_service(service, tmp_path):
     cfg, _, path = service
-    assert path == runtime_file(cfg.robot.name) and path.parent == tmp_path / "labelbot"
-    body = read_runtime_file(cfg.robot.name)
-    assert body["endpoints"] == [f"tcp/127.0.0.1:{cfg.zenoh.port}"] and body["pid"] == os.getpid()
+    assert path.parent == runtime_dir() == tmp_path / "labelbot"
+    (found,) = local_instances(cfg.robot.name)
+    assert found.endpoints == (f"tcp/127.0.0.1:{cfg.zenoh.port}",) and found.pid == os.getpid()
+    assert found.kind == "test" and path.name == f"{found.instance}.json"
 
 
 def test_ctl_status_json_finds_the_service_without_flags(service, tmp_path):
     cfg, _, _ = service
     r = ctl("status", "--json", "--robot", cfg.robot.name, tmp_path=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout) == STATUS
+    assert _status_of(r.stdout) == STATUS
     r = ctl("status", "--robot", cfg.robot.name, tmp_path=tmp_path)
-    assert r.returncode == 0 and r.stdout.strip() == format_status(STATUS)
-    lines = r.stdout.splitlines()
+    service_line, rest = r.stdout.split("\n", 1)
+    assert r.returncode == 0 and rest.strip() == format_status(STATUS)
+    assert service_line.startswith(f"service: robot '{cfg.robot.name}': labelbot test, pid {os.getpid()}")
+    lines = rest.splitlines()
     assert lines[0].split() == ["state:", "collecting"] and ["points:", "4/6"] in [ln.split() for ln in lines]
     assert "None" not in r.stdout and "last error:" in r.stdout
 
@@ -98,9 +109,10 @@ def test_status_text_is_tidy():
 def test_ctl_label_cancel_and_failures(service, tmp_path):
     cfg, fake, _ = service
     r = ctl("label", "start storage box space lee end", "--robot", cfg.robot.name, tmp_path=tmp_path)
-    assert r.returncode == 0 and r.stdout.strip() == "label: label done"
+    assert r.returncode == 0 and r.stdout.splitlines()[0] == "label: label done"
+    assert r.stdout.splitlines()[1].startswith(f"service: robot '{cfg.robot.name}'")
     r = ctl("cancel", "--robot", cfg.robot.name, "--json", tmp_path=tmp_path)
-    assert r.returncode == 0 and json.loads(r.stdout) == {"message": "cancel done"}
+    assert r.returncode == 0 and _status_of(r.stdout) == {"message": "cancel done"}
     assert fake.calls == [("label", "start storage box space lee end"), ("cancel",)]
     r = ctl("abort", "--robot", cfg.robot.name, tmp_path=tmp_path)
     assert r.returncode == 1 and "RuntimeError: nothing to abort" in r.stderr
@@ -128,7 +140,7 @@ def test_no_service_exit_3_says_where_it_looked(tmp_path):
     assert r.returncode == 3
     assert "no labelbot service for robot 'nobody'" in r.stderr and f"127.0.0.1:{port}" in r.stderr
     r = ctl("status", "--robot", "nobody", "--timeout", "1", tmp_path=tmp_path)
-    assert r.returncode == 3 and "no runtime file at" in r.stderr and str(tmp_path) in r.stderr
+    assert r.returncode == 3 and "no discovery file of robot 'nobody' in" in r.stderr and str(tmp_path) in r.stderr
     r = ctl("status", "--json", "--robot", "nobody", "--timeout", "1", tmp_path=tmp_path)
     body = json.loads(r.stdout)
     assert r.returncode == 3 and body["ok"] is False and body["exit_code"] == 3 and "no labelbot service" in body["error"]
@@ -161,7 +173,8 @@ def test_status_is_served_apart_from_control(service):
         while not beats and time.monotonic() < deadline:
             time.sleep(0.05)
         assert beats and json.loads(beats[0].payload)["schema"] == "labelbot/status/v1"
-        assert ControlClient(bus, "test").request("status") == STATUS
+        status = ControlClient(bus, "test").request("status")
+        assert status.pop("instance")["robot"] == cfg.robot.name and status == STATUS
 
 
 def test_ctl_connect_obeys_the_remote_access_rule(tmp_path):

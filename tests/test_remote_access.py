@@ -102,7 +102,7 @@ def service_zenoh_file(d, robot):
                  "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
                  "key_exprs": [f"{p}/**"]},
                 {"id": "ask-status", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
-                 "key_exprs": [f"{p}/status"]},
+                 "key_exprs": [f"{p}/status", f"{p}/instance/*", f"{p}/instance/*/status"]},
                 # operators may also send: control ops, base goals, labels (all of labelbot/<robot>/**)
                 {"id": "operate", "permission": "allow", "flows": ["ingress"],
                  "messages": ["put", "delete", "query", "reply", "declare_queryable", "liveliness_token"],
@@ -234,7 +234,9 @@ def test_operator_controls_the_service(remote):
     with Bus(cfg, listen=[]) as bus:
         beats = watch_status(bus)
         client = ControlClient(bus, remote["endpoint"])
-        assert client.request("status", timeout_s=WAIT_S) == STATUS
+        status = client.request("status", timeout_s=WAIT_S)
+        assert status.pop("instance")["robot"] == remote["robot"] and status == STATUS
+        assert client.answered_by is not None and client.answered_by.robot == remote["robot"]
         n = len(rec.calls)
         assert client.request("scan", timeout_s=WAIT_S) == {"message": "scan accepted"}
         assert client.request("label", "start toolbox end", timeout_s=WAIT_S) == {"message": "label accepted"}
@@ -251,7 +253,9 @@ def test_viewer_reads_status_but_cannot_control(remote):
     with Bus(cfg, listen=[]) as bus:
         beats = watch_status(bus)
         client = ControlClient(bus, remote["endpoint"])
-        assert client.request("status", timeout_s=WAIT_S) == STATUS           # the status queryable
+        status = client.request("status", timeout_s=WAIT_S)                   # the status queryable
+        assert status.pop("instance")["robot"] == remote["robot"] and status == STATUS
+        assert client.answered_by is not None                                 # the viewer sees who answered
         assert wait_for(lambda: beats, WAIT_S) and beats[0]["state"] == "collecting"   # the heartbeat
         calls, goals = list(rec.calls), len(rec.goals)
         for op, text in (("scan", None), ("label", "start toolbox end"), ("abort", None), ("shutdown", None)):

@@ -16,6 +16,7 @@ import service_util as su
 from labelbot.service.dataset.objects_map import ObjectMap
 from labelbot.service.dataset.session import load_session
 from labelbot.wire.bus import free_port
+from labelbot.wire.instances import demo_robot_name
 
 BIN = pathlib.Path(sys.executable).with_name("labelbot")
 
@@ -94,10 +95,11 @@ def test_the_person_asks_for_a_scan_of_the_known_room_and_its_views_match_the_tr
     right thumb up with the held left fist in idle scans them all, one stop each, no object taught."""
     from labelbot.drivers.sim.scene import Scene
     from labelbot.service.demo.run import run_demo
-    known = ObjectMap.open(tmp_path, "robot", "default")
+    robot = demo_robot_name()                        # the demo's robot: its object map
+    known = ObjectMap.open(tmp_path, robot, "default")
     for o in Scene.load("room_objects").object_truths():
         known.add(o.name, "park", "room 104", o.dimensions_m, o.T_world_object)
-    result = run_demo("room_objects", seed=0, out_dir=tmp_path, progress=None, max_sim_s=200,
+    result = run_demo("room_objects", seed=0, out_dir=tmp_path, progress=None, max_sim_s=200, robot=robot,
                       overrides={"noise": False, "person": {"teach": False, "then_scan_known": True}},
                       config={"scan": {"known_count": 1, "clearance_m": 0.35}})
     states = [e["state"] for e in result.events]

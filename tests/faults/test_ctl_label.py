@@ -21,7 +21,7 @@ def node(tmp_path, monkeypatch):
     cfg = parse_config({"robot": {"name": f"r{uuid.uuid4().hex[:8]}"}, "zenoh": {"port": free_port()},
                         "dataset": {"root": str(tmp_path / "data")}})
     with Bus(cfg) as bus:
-        bus.advertise()
+        bus.advertise("test")
         n = ServiceNode(cfg, bus, {"camera": SinkCamera(), "speech": SinkSpeech(), "slam": SinkSlam(),
                                    "hands": SinkHands()}, settings_from_config(cfg))
         n.start()
@@ -45,7 +45,8 @@ def test_ctl_label_reports_the_dialogs_verdict(node):
     assert len(r.stderr.strip().splitlines()) == 1 and n.service.dialog.state == "idle"
     r = ctl(cfg, tmp_path, "label", "start multimeter space park space room one zero four end")
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "label: label set: multimeter; park; room 104"
+    assert r.stdout.splitlines()[0] == "label: label set: multimeter; park; room 104"
+    assert r.stdout.splitlines()[1].startswith(f"service: robot '{cfg.robot.name}': labelbot test")
     assert n.service.dialog.state == "P0"
     r = ctl(cfg, tmp_path, "label", "start multimeter space park")                     # no 'end'
     assert r.returncode == 1 and "label refused:" in r.stderr, r.stderr

@@ -63,7 +63,7 @@ def test_ctl_resume_scans_the_stops_an_interrupted_session_lacks(tmp_path, monke
     env = {**os.environ, "XDG_RUNTIME_DIR": str(tmp_path)}
     stop = threading.Event()
     with Bus(cfg) as bus:
-        bus.advertise()
+        bus.advertise("test")
         node = ServiceNode(cfg, bus, {"camera": camera, "speech": SinkSpeech(), "slam": slam, "base": base,
                                       "hands": SinkHands()}, settings)
         node.start()
