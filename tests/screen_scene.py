@@ -12,7 +12,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from labelbot.dialogs.machine import SPECS
+from labelbot.dialogs.flow import SPECS
 from labelbot.service.adapters.remote import RemoteControl
 from labelbot.service.geometry.cuboid import fit_default
 from labelbot.wire import messages as msg

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labelbot.dialogs.machine import STATE_NAMES
+from labelbot.dialogs.flow import STATE_NAMES
 from labelbot.service.geometry.cuboid import (
     AUX_ALONG_P1P2,
     CORNER_SIGNS,
