@@ -32,7 +32,9 @@ venv="$(cd "$(dirname "$venv")" && pwd)/$(basename "$venv")"
 
 say() { printf '[setup] %s\n' "$*"; }
 quiet() {  # run a pip command, hide the registry's noise, keep its exit code
-  "$@" 2>&1 | { grep -v -E "^WARNING: Location|is ignored: it is neither" || true; }
+  # PYTHONWARNINGS: setuptools' notice that an editable install maps folders onto the package
+  # (pyproject's package-dir, by design) is information, not a problem
+  PYTHONWARNINGS="ignore:Editable installation" "$@" 2>&1 | { grep -v -E "^WARNING: Location|is ignored: it is neither" || true; }
   return "${PIPESTATUS[0]}"
 }
 

@@ -84,3 +84,23 @@ def test_installed_unit_verifies_and_is_hardened(tmp_path):
     assert score, s.stdout + s.stderr
     assert float(score.group(1)) <= 4.0, s.stdout
     assert s.returncode == 0
+
+
+@pytest.mark.slow
+def test_a_wheel_of_the_checkout_builds_without_warnings_and_holds_its_data(tmp_path):
+    """deploy/setup.sh printed ~95 lines of setuptools' "Package would be ignored": folders of data
+    only (the screen's page, the scenes) were importable folders left out of pyproject's packages."""
+    import zipfile
+    src = tmp_path / "src"             # a copy: the build leaves its build/ folder there, not in the checkout
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "__pycache__",
+                                                             "demo-out", "data", "figures"))
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--disable-pip-version-check", "-q",
+                        "-w", str(tmp_path), str(src)], capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, PIP_NO_INPUT="1"))
+    assert r.returncode == 0, r.stderr
+    assert "would be ignored" not in r.stdout + r.stderr and "Warning" not in r.stdout + r.stderr, r.stderr
+    (wheel,) = tmp_path.glob("labelbot-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for data in ("labelbot/service/screen/static/index.html", "labelbot/service/screen/static/screen.js",
+                 "labelbot/drivers/sim/scenes/paper_workspace.toml", "labelbot/service/config/default_config.toml"):
+        assert data in names, data
