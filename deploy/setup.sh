@@ -105,6 +105,11 @@ else
   build="$(mktemp -d)"
   tar -C "$here" --exclude=.git --exclude=.venv --exclude=venv --exclude='*.egg-info' --exclude=build \
       --exclude=__pycache__ -cf - . | tar -C "$build" -xf -
+  # the commit it is built from, for `labelbot --version` (the copy has no .git)
+  if commit="$(git -C "$here" rev-parse --short=10 HEAD 2>/dev/null)"; then
+    git -C "$here" diff --quiet HEAD 2>/dev/null || commit="$commit, modified"
+    printf '%s\n' "$commit" > "$build/service/commit.txt"
+  fi
   say "installing labelbot ${spec#.} into $venv (not editable)"
   quiet "${pip[@]}" --upgrade "$build/$spec"
   rm -rf "$build"

@@ -14,12 +14,13 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "run the whole product in a simulated robot world and report label accuracy"),
     "run": ("run", "run the labeling service on the robot (drivers, dialog, dataset) over zenoh"),
-    "ctl": ("ctl", "control a running service: status, cancel, abort, scan, label, shutdown"),
+    "ctl": ("ctl", "control a running service: status, cancel, abort, scan, label, resume, shutdown"),
     "screen": ("screen", "serve the robot's screen (a web page: camera, prompt, progress, buttons)"),
-    "driver": ("driver", "run one driver (camera, hands, speech, slam, base) as its own process"),
+    "driver": ("driver", "run one driver (camera, hands or speech) as its own process"),
     "fit": ("fit", "fit the 3D box to six feature points and run the orientation check"),
     "inspect": ("inspect", "detect hands and gestures in images (check a camera set-up)"),
-    "export": ("export", "export a labeling session to YOLO, COCO, KITTI or Objectron"),
+    "export": ("export", "export a session (or every session of a dataset root) to YOLO, COCO, KITTI, Objectron, "
+                         "MCAP (Foxglove) or PLY scene clouds"),
     "objects": ("objects", "list the objects the robot knows in its map; remove or rename one"),
     "repair": ("repair", "tidy a session a crash left behind: remove temp leftovers, adopt complete views"),
     "relabel": ("relabel", "relabel a session from a corrected SLAM trajectory (or undo the last relabel)"),
@@ -40,7 +41,8 @@ EXAMPLES: dict[str, str] = {
            "example:\n  labelbot fit points.json --json\n\n"
            "exit codes: 0 accepted, 1 rejected by the orientation check, 2 bad input",
     "inspect": "example:\n  labelbot inspect photo.jpg --draw annotated/",
-    "export": "example:\n  labelbot export ~/labelbot-data/sessions/<session> --format coco --out coco/",
+    "export": "example:\n  labelbot export ~/labelbot-data/<session> --format coco --out coco/\n"
+              "  labelbot export ~/labelbot-data --format yolo --task segment --out yolo/   # every session",
     "screen": "example:\n  labelbot screen --robot robot   # then open http://127.0.0.1:8470/ on the robot's screen\n\n"
               "It listens on loopback only unless [screen] remote_access, tls_cert/tls_key and a token are set "
               "(docs/screen.md).",
@@ -53,7 +55,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         default = action.default
-        if ("default" in text or default in (None, False, argparse.SUPPRESS) or not action.option_strings
+        if ("default" in text or default in (None, False, argparse.SUPPRESS, "", [], ()) or not action.option_strings
                 or isinstance(action, argparse._HelpAction)):
             return text
         shown = " ".join(map(str, default)) if isinstance(default, (list, tuple)) else default
@@ -61,12 +63,48 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 
 def version() -> str:
+    """The distribution's version, and the commit it was installed from when it was a git checkout:
+    the checkout itself (an editable install), else the ``commit.txt`` setup.sh writes into a plain
+    install built from a checkout."""
     from importlib.metadata import PackageNotFoundError
     from importlib.metadata import version as dist_version
     try:
-        return dist_version("labelbot")
+        text = dist_version("labelbot")
     except PackageNotFoundError:
-        return "unknown"
+        text = "unknown"
+    commit = _commit()
+    return f"{text} (commit {commit})" if commit else text
+
+
+def _commit(here: "pathlib.Path | None" = None) -> str | None:
+    """The commit of the checkout above ``here`` (this package's folder), else of its ``commit.txt``."""
+    import pathlib
+    import subprocess
+    here = pathlib.Path(__file__).resolve().parent if here is None else here
+    if (here.parent / ".git").exists():
+        try:
+            head = subprocess.run(["git", "-C", str(here.parent), "rev-parse", "--short=10", "HEAD"],
+                                  capture_output=True, text=True, timeout=5)
+            dirty = subprocess.run(["git", "-C", str(here.parent), "status", "--porcelain", "--untracked-files=no"],
+                                   capture_output=True, text=True, timeout=5)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        if head.returncode == 0 and head.stdout.strip():
+            return head.stdout.strip() + (", modified" if dirty.returncode == 0 and dirty.stdout.strip() else "")
+    stamp = here / "commit.txt"
+    return stamp.read_text(encoding="utf-8").strip() or None if stamp.is_file() else None
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: the version (and commit) worked out only when asked."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, **kwargs: object) -> None:
+        super().__init__(option_strings, dest=dest, nargs=0, help="print the version (and commit) and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: object,
+                 option_string: str | None = None) -> None:
+        print(f"labelbot {version()}")
+        parser.exit()
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -75,7 +113,7 @@ def _top_parser() -> argparse.ArgumentParser:
         description="Teach a mobile robot the objects of its world by pointing and speaking.",
         epilog="example:\n  labelbot run --config deploy/examples/replay.toml\n\n"
                "`labelbot COMMAND --help` shows each command's options, defaults and an example.")
-    parser.add_argument("--version", action="version", version=f"labelbot {version()}")
+    parser.add_argument("--version", action=_VersionAction)
     return parser
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import pathlib
 import subprocess
 import sys
 
@@ -13,10 +14,21 @@ from labelbot.service.cli import COMMANDS
 CLI = [sys.executable, "-m", "labelbot.service.cli"]
 
 
-def test_version():
+def test_version_says_the_commit_of_the_checkout(tmp_path):
     from importlib.metadata import version
+
+    from labelbot.service import cli
     r = subprocess.run([*CLI, "--version"], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and r.stdout.strip() == f"labelbot {version('labelbot')}"
+    assert r.returncode == 0 and r.stdout.startswith(f"labelbot {version('labelbot')}")
+    repo = pathlib.Path(cli.__file__).resolve().parents[1]
+    if (repo / ".git").exists():           # installed from this checkout (setup.sh: editable)
+        head = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short=10", "HEAD"], capture_output=True,
+                              text=True, timeout=30).stdout.strip()
+        assert f"(commit {head}" in r.stdout
+    # a plain install built from a checkout: the commit setup.sh wrote next to the package
+    (tmp_path / "commit.txt").write_text("0123456789\n")
+    assert cli._commit(tmp_path) == "0123456789"
+    assert cli._commit(tmp_path / "nowhere") is None
 
 
 @pytest.mark.parametrize("command", sorted(COMMANDS))
