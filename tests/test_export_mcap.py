@@ -58,7 +58,7 @@ def _read(path):
 def test_mcap_end_to_end_from_the_cli(tilted, tmp_path, capsys):
     out = tmp_path / "m"
     assert cli_main(["export", str(tilted), "--format", "mcap", "--out", str(out)]) == 0
-    assert "exported 4 images" in capsys.readouterr().err
+    assert "exported 4 views with " in capsys.readouterr().err
     summary, messages = _read(out / MCAP_NAME)
     session = load_session(tilted)
     n_views = len(session.views)

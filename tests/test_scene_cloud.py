@@ -63,8 +63,9 @@ def test_export_ply_writes_every_views_scene(tmp_path, mode):
     path, saved = _session(tmp_path, mode)
     out = tmp_path / "clouds"
     r = subprocess.run([sys.executable, "-m", "labelbot.service.cli", "export", str(path), "--format", "ply",
-                        "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120)
+                        "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
+    assert r.stderr.strip() == f"exported 2 scene clouds (one PLY per view) to {out}"   # was "0 objects"
     files = sorted(out.glob("*.ply"))
     assert [f.stem for f in files] == ["000001", "000002"]
     for f, labels in zip(files, saved):

@@ -52,6 +52,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"labelbot export: {exc}", file=sys.stderr)
         return 2
     if not args.quiet:
-        print(f"exported {summary.images} images, {summary.annotations} objects as {summary.format} "
-              f"to {summary.out_dir}", file=sys.stderr)
+        print(summary.describe(), file=sys.stderr)
     return 0

@@ -39,6 +39,14 @@ class ExportSummary:
     images: int = 0
     annotations: int = 0
 
+    def describe(self) -> str:
+        """The one line `labelbot export` ends with: what was written, counted as this format counts it."""
+        if self.format == "ply":
+            return f"exported {self.images} scene clouds (one PLY per view) to {self.out_dir}"
+        if self.format == "mcap":
+            return f"exported {self.images} views with {self.annotations} object labels as MCAP to {self.out_dir}"
+        return f"exported {self.images} images, {self.annotations} objects as {self.format} to {self.out_dir}"
+
 
 def iter_views(session: Session, options: ExportOptions, desc: str) -> Iterator[tuple[SessionView, dict]]:
     """Each listed view with its parsed labels.json, behind a progress bar on stderr."""
