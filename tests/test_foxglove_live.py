@@ -344,3 +344,53 @@ def test_an_in_process_cameras_jpeg_is_decoded_only_for_the_image_sent():
     assert not any(f.decoded for f in frames)                  # held, not decoded
     assert color.image().shape == (8, 8, 3)
     assert [f.decoded for f in frames] == [False, False, True]  # only the one sent
+
+
+def test_clients_of_either_subprotocol_are_served_and_others_told_in_one_line():
+    """foxglove-sdk answers a foxglove.websocket.v1 client (older Foxglove apps, Lichtblick) with HTTP
+    400 and no reason; the gate in front takes it, relays the same framing, and tells a client of
+    neither subprotocol what the port speaks."""
+    import aiohttp
+
+    from labelbot.service.adapters.foxglove_gate import NOT_FOXGLOVE
+    from labelbot.service.adapters.foxglove_live import FoxgloveLive
+    from labelbot.service.config.loader import parse_config
+    from labelbot.wire.bus import Bus
+
+    cfg = parse_config({"robot": {"name": f"fg{os.getpid()}"}, "zenoh": {"port": free_port()},
+                        "foxglove": {"port": free_port()}})
+    with Bus(cfg) as bus:
+        live = FoxgloveLive(cfg, bus).start()
+        url = f"ws://127.0.0.1:{live.port}"
+
+        async def clients():
+            answers = {}
+            async with aiohttp.ClientSession() as http:
+                for offered in (("foxglove.websocket.v1",), ("foxglove.sdk.v1",),
+                                ("foxglove.websocket.v1", "foxglove.sdk.v1")):
+                    async with http.ws_connect(url, protocols=offered) as ws:
+                        body = json.loads((await asyncio.wait_for(ws.receive(), 10)).data)
+                        answers[offered] = (ws.protocol, body["op"], body["name"])
+                        # a request goes through to the SDK's server and its answer back
+                        await ws.send_str(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 999}]}))
+                        reply = {"op": None}
+                        while reply["op"] != "status":           # after the channels' advertisement
+                            reply = json.loads((await asyncio.wait_for(ws.receive(), 10)).data)
+                        assert "999" in reply["message"], reply
+                for offered in ((), ("ros1",)):
+                    with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+                        await http.ws_connect(url, protocols=offered)
+                    assert refused.value.status == 400
+                async with http.get(url.replace("ws://", "http://")) as r:
+                    answers["plain"] = (r.status, await r.text())
+            return answers
+
+        try:
+            answers = asyncio.run(asyncio.wait_for(clients(), 60))
+        finally:
+            live.stop()
+    name = f"labelbot {cfg.robot.name}"
+    assert answers[("foxglove.websocket.v1",)] == ("foxglove.websocket.v1", "serverInfo", name)
+    assert answers[("foxglove.sdk.v1",)] == ("foxglove.sdk.v1", "serverInfo", name)
+    assert answers[("foxglove.websocket.v1", "foxglove.sdk.v1")][0] == "foxglove.sdk.v1"
+    assert answers["plain"] == (400, NOT_FOXGLOVE) and NOT_FOXGLOVE.count("\n") == 1

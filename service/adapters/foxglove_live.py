@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from labelbot.service.adapters.foxglove_gate import FoxgloveGate
 from labelbot.service.config.sections import Config
 from labelbot.service.dataset.export.mcap import TOPICS as MCAP_TOPICS
 from labelbot.wire import messages as msg
@@ -265,6 +266,7 @@ class FoxgloveLive:
         self.T_cb_c = np.asarray(T_camerabase_camera, float)
         self.inputs = inputs or LiveInputs()
         self._server: Any = None
+        self._gate: FoxgloveGate | None = None
         self._subs: list[Any] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -286,9 +288,12 @@ class FoxgloveLive:
         )
         f = self.cfg.foxglove
         self._ctx = foxglove.Context()
-        self._server = foxglove.start_server(name=f"labelbot {self.cfg.robot.name}", host=f.host, port=f.port,
+        # the SDK's server on a loopback port of its own, behind the gate on [foxglove] host:port, which
+        # takes the clients of both subprotocols (service/adapters/foxglove_gate.py)
+        self._server = foxglove.start_server(name=f"labelbot {self.cfg.robot.name}", host="127.0.0.1", port=0,
                                              context=self._ctx)
-        self.port = self._server.port
+        self._gate = FoxgloveGate(f.host, f.port, self._server.port).start()
+        self.port = self._gate.port
         c = self._ctx
         self._preview = CompressedImageChannel(TOPICS["preview"], context=c)
         self._image = CompressedImageChannel(TOPICS["image"], context=c)
@@ -326,6 +331,9 @@ class FoxgloveLive:
                 sub.undeclare()
             except Exception:  # noqa: BLE001 - already gone with the session
                 pass
+        if self._gate is not None:
+            self._gate.stop()
+            self._gate = None
         if self._server is not None:
             self._server.stop()
             self._server = None
