@@ -2,7 +2,7 @@
 
 KIND is camera, hands or speech (SLAM poses and the base come through zenoh-bridge-ros2dds); which
 implementation comes from the config section of that kind. The process listens on a free loopback port
-(so peers can reach it directly) and connects to the service (runtime file, else the config's endpoint,
+(so peers can reach it directly) and connects to the service (its discovery file, else the config's endpoint,
 or ``--connect``). ``hands`` subscribes to the camera's color key. SIGTERM / SIGINT end it cleanly (exit 0).
 """
 from __future__ import annotations

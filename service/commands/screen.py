@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="a labelbot TOML config ([screen], robot name, zenoh settings)")
     parser.add_argument("--robot", help="robot name (default: from the config, else 'robot')")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
-                        help="zenoh endpoint of the service (default: its runtime file, else the config)")
+                        help="zenoh endpoint of the service (default: its discovery file, else the config)")
     parser.add_argument("--instance", metavar="ID",
                         help="the service instance to show, when several of the robot run (`labelbot ctl status` lists them)")
     parser.add_argument("--port", type=int, help="HTTP(S) port (overrides [screen] port)")
