@@ -109,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
     print()
     print(result.text, end="")
     print(f"\n{result.views} views in {result.session_dir}")
-    print(f"report: {result.out_dir / 'report.txt'}, contact sheet: {result.out_dir / 'contact_sheet.jpg'}")
+    for line in where_it_is(result, robot, screens[0].url if screens else None):
+        print(line)
     print(f"done in {result.wall_s:.1f} s wall clock for {result.sim_s:.1f} s of simulated time")
     if result.recording is not None:
         r = result.recording
@@ -122,3 +123,19 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 3
     return 0
+
+
+def where_it_is(result, robot: str, screen_url: str | None) -> list[str]:
+    """Where the labels, the report, the object map and the screen are, with the commands to look."""
+    from labelbot.service.dataset.objects_map import map_path
+
+    session, out = result.session_dir, result.out_dir
+    objects = map_path(out, robot, "default")
+    lines = [f"  labels:   {session}/views/<id>/labels.json, the labeled image beside it (preview.jpg); "
+             f"`labelbot export {session} --format coco --out coco/` for training",
+             f"  report:   {out / 'report.txt'} (report.json), contact sheet {out / 'contact_sheet.jpg'}"]
+    if objects.exists():
+        lines.append(f"  objects:  `labelbot objects --root {out} --robot {robot}` (the robot's object map, {objects})")
+    lines.append(f"  screen:   {screen_url} (this run's)" if screen_url else
+                 "  screen:   `labelbot demo --screen` shows the robot's screen at http://127.0.0.1:8470/")
+    return lines

@@ -72,10 +72,30 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(objects.to_json(), indent=1))
         return 0
-    print(f"{objects.path} ({len(objects)} objects, robot {objects.robot}, map {objects.map_id})")
+    print(f"{objects.path} ({len(objects)} object{'' if len(objects) == 1 else 's'}, robot {objects.robot}, map {objects.map_id})")
+    if not len(objects) and not args.root:
+        for hint in _demo_maps():
+            print(f"labelbot objects: a demo's map is here: labelbot objects --root {hint[0]} --robot {hint[1]}",
+                  file=sys.stderr)
     for o in objects:
         d = o.dimensions_m
         x, y, z = o.T_world_object[:3, 3]
         print(f"  {o.id:<24} {o.name!r:<26} {o.owner or '-':<10} {o.place or '-':<14} "
               f"{d[0]:.2f} x {d[1]:.2f} x {d[2]:.2f} m at ({x:.2f}, {y:.2f}, {z:.2f})  {o.taught_at} {o.session}")
     return 0
+
+
+def _demo_maps(folder: str = "demo-out") -> list[tuple[str, str]]:
+    """(root, robot) of the object maps `labelbot demo` wrote under ``folder`` here (at most 3 deep)."""
+    import json
+    import pathlib
+    found = []
+    base = pathlib.Path(folder)
+    for pattern in ("objects-*.json", "*/objects-*.json", "*/*/objects-*.json"):
+        for path in sorted(base.glob(pattern)):
+            try:
+                robot = json.loads(path.read_text(encoding="utf-8"))["robot"]
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+            found.append((str(path.parent), str(robot)))
+    return found[:5]

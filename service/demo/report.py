@@ -234,6 +234,10 @@ def format_report(report: dict, phases: dict | None = None) -> str:
             lines.append(f"  mask IoU vs truth: mean {mi['mean']:.3f}, min {mi['min']:.3f} over {mi['n']} views; "
                          f"median {med} over the {half.get('n', 0)} views showing at least half of it "
                          f"(target >= {MASK_IOU_TARGET})")
+    if report.get("checks"):
+        from labelbot.service.demo.explain import outcome_text
+        lines.append(f"\nthe 3° check (P1→P2 against Aux1→Aux2), {len(report['checks'])} round(s)")
+        lines += [f"  round {i}: {outcome_text(c)}" for i, c in enumerate(report["checks"], 1)]
     if report.get("relabel"):
         from labelbot.service.demo.corrections import format_relabel
         lines += format_relabel(report["relabel"])

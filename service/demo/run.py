@@ -25,6 +25,7 @@ import numpy as np
 from labelbot.drivers.interfaces import Base, Camera, Driver, Slam, Speech
 from labelbot.drivers.sim.scene import SceneError  # noqa: F401 (the demo's errors, for its CLI)
 from labelbot.service.dataset.atomic import atomic_write_json
+from labelbot.service.demo.explain import check_outcome, outcome_text
 from labelbot.wire.instances import demo_robot_name
 from labelbot.wire.types import POINT_NAMES
 
@@ -346,7 +347,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         report["relabel"] = compare(report, evaluate(original=False), published)
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method,
-                   "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
+                   "checks_failed": result["rejections"], "checks": result["checks"], "sim_s": round(clock.now_s, 2),
                    "halt_wait_s": {k: {"mean": float(np.mean([t[k] for t in timings])) if timings else None,
                                        "max": max((t[k] for t in timings), default=None)}
                                    for k in ("settle_s", "capture_s")} | {"n": len(timings)}})
@@ -365,7 +366,7 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
     """Advances the world until the session is done; returns what happened."""
     service = node.service
     last_state = None
-    rejections = 0
+    checks: list[dict] = []           # each round's 3° check, explained (service/demo/explain.py)
     label_t = None
     labels: dict[str, dict] = {}
     touched: dict[str, dict[str, list[float]]] = {}   # target -> point -> where the fingertip touched
@@ -387,7 +388,9 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
         world.set_dialog_state(state, clock.now_s)
         events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
-        rejections += state == "rejected"
+        if state in ("rejected", "ready") and last_state != state:
+            checks.append(_explained_check(service, world, touched.get(world.target.name, {}), checks))
+            say(f"              {outcome_text(checks[-1])}")
         if state == "ready" and label_t is None:
             label_t = clock.now_s
         if state == "ready" and world.target.name not in labels:   # the truth of each target's pointing
@@ -408,8 +411,19 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
     else:
         raise DemoError(f"the session did not finish within {max_sim_s:g} s of simulated time "
                         f"(state {service.dialog.state}, last error {service.board.last_error})")
-    return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t,
+    return {"state": str(service.dialog.state), "rejections": sum(not c["accepted"] for c in checks),
+            "checks": checks, "label_t": label_t,
             "sessions": sessions, "labels": labels, "touched": touched}
+
+
+def _explained_check(service, world, touched: dict, before: list[dict]) -> dict:
+    """The newest 3° check with the simulation's why (the points the person touched, the true edge;
+    the scene's deliberate mistake, in the round it was made)."""
+    person = world.person
+    made = person.mistake_made and not any(c.get("mistake") for c in before)
+    out = check_outcome(service.status().get("check"), touched, person.features, person.spec.mistake if made else None)
+    out["mistake"] = bool(made)
+    return out
 
 
 def _label_truth(world, t_s: float) -> dict:
