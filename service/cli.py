@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import pathlib
 import sys
 
 # name -> (module under labelbot.service.commands, one-line help)
@@ -76,9 +77,8 @@ def version() -> str:
     return f"{text} (commit {commit})" if commit else text
 
 
-def _commit(here: "pathlib.Path | None" = None) -> str | None:
+def _commit(here: pathlib.Path | None = None) -> str | None:
     """The commit of the checkout above ``here`` (this package's folder), else of its ``commit.txt``."""
-    import pathlib
     import subprocess
     here = pathlib.Path(__file__).resolve().parent if here is None else here
     if (here.parent / ".git").exists():
