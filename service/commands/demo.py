@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 # what a demo run writes into --out (a folder holding any of these is a previous run)
 PREVIOUS_RUN = ("report.txt", "report.json", "contact_sheet.jpg", "sim_truth.json")
@@ -125,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def where_it_is(result, robot: str, screen_url: str | None) -> list[str]:
+def where_it_is(result: Any, robot: str, screen_url: str | None) -> list[str]:
     """Where the labels, the report, the object map and the screen are, with the commands to look."""
     from labelbot.service.dataset.objects_map import map_path
 
@@ -136,6 +137,6 @@ def where_it_is(result, robot: str, screen_url: str | None) -> list[str]:
              f"  report:   {out / 'report.txt'} (report.json), contact sheet {out / 'contact_sheet.jpg'}"]
     if objects.exists():
         lines.append(f"  objects:  `labelbot objects --root {out} --robot {robot}` (the robot's object map, {objects})")
-    lines.append(f"  screen:   {screen_url} (this run's)" if screen_url else
+    lines.append(f"  screen:   {screen_url} (served while the demo ran)" if screen_url else
                  "  screen:   `labelbot demo --screen` shows the robot's screen at http://127.0.0.1:8470/")
     return lines

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 EXAMPLE = """example:
   labelbot run --config deploy/examples/replay.toml     # no hardware: replayed frames, typed speech
@@ -41,36 +42,43 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "LiteRT and the state machine library)")
 
 
-def run(args: argparse.Namespace) -> int:
+def _config(args: argparse.Namespace) -> Any:
+    """The config of the file with the command line's overrides, checked; raises ConfigError."""
     import dataclasses
+
+    from labelbot.service.adapters.driver_factory import check_config
+    from labelbot.service.config.loader import ConfigError, load_config
+    from labelbot.wire.instances import is_demo_robot_name
+
+    cfg = load_config(args.config)
+    if args.robot:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
+    for flag, section in ((args.ros2, "ros2"), (args.foxglove, "foxglove"), (args.record, "record")):
+        if flag:
+            cfg = dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section), enabled=True)})
+    check_config(cfg)
+    if is_demo_robot_name(cfg.robot.name):
+        raise ConfigError(f"[robot] name: {cfg.robot.name!r} has the form of labelbot demo's robot names "
+                          "(demo-<pid>); choose another, so that ctl never mistakes a demo for this robot")
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
     import logging
     import signal
     import threading
 
     from labelbot.drivers.interfaces import DriverError
     from labelbot.service.adapters import systemd
-    from labelbot.service.adapters.driver_factory import build_drivers, check_config
+    from labelbot.service.adapters.driver_factory import build_drivers
     from labelbot.service.adapters.logs import setup_logging
-    from labelbot.service.config.loader import ConfigError, load_config
+    from labelbot.service.config.loader import ConfigError
     from labelbot.wire.bus import Bus, BusError
-    from labelbot.wire.instances import is_demo_robot_name
 
     setup_logging(args.log_level)
     log = logging.getLogger("labelbot.run")
     try:
-        cfg = load_config(args.config)
-        if args.robot:
-            cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
-        if args.ros2:
-            cfg = dataclasses.replace(cfg, ros2=dataclasses.replace(cfg.ros2, enabled=True))
-        if args.foxglove:
-            cfg = dataclasses.replace(cfg, foxglove=dataclasses.replace(cfg.foxglove, enabled=True))
-        if args.record:
-            cfg = dataclasses.replace(cfg, record=dataclasses.replace(cfg.record, enabled=True))
-        check_config(cfg)
-        if is_demo_robot_name(cfg.robot.name):
-            raise ConfigError(f"[robot] name: {cfg.robot.name!r} has the form of labelbot demo's robot names "
-                              "(demo-<pid>); choose another, so that ctl never mistakes a demo for this robot")
+        cfg = _config(args)
     except ConfigError as exc:
         print(f"labelbot run: {exc}", file=sys.stderr)
         return 2

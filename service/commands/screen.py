@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,49 +26,67 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="log level")
 
 
+def _config(args: argparse.Namespace) -> Any:
+    """The config with the command line's robot, port and mute, checked by the config's own rules."""
+    import dataclasses
+
+    from labelbot.service.config.loader import load_config, parse_config
+
+    cfg = load_config(args.config)
+    if args.robot:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
+    if args.port is not None or args.mute:
+        screen = dataclasses.replace(cfg.screen, port=cfg.screen.port if args.port is None else args.port,
+                                     mute=cfg.screen.mute or args.mute)
+        raw = {"screen": {f.name: (list(v) if isinstance(v := getattr(screen, f.name), tuple) else v)
+                          for f in dataclasses.fields(screen) if getattr(screen, f.name) is not None}}
+        parse_config(raw)                       # the same rules for the overridden values
+        cfg = dataclasses.replace(cfg, screen=screen)
+    return cfg
+
+
+def _target(args: argparse.Namespace, cfg: Any) -> tuple[Any, Any]:
+    """Where the service is (labelbot.wire.instances.find_service), and the config with its robot."""
+    import dataclasses
+
+    from labelbot.wire.instances import find_service
+    target = find_service(cfg.robot.name, bool(args.robot or args.config), cfg.zenoh.listen_endpoints,
+                          connect=tuple(args.connect or ()), config=args.config, instance=args.instance)
+    if target.robot != cfg.robot.name:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=target.robot))
+    return cfg, target
+
+
 def run(args: argparse.Namespace) -> int:
     import asyncio
-    import dataclasses
     import logging
     import signal
     import threading
 
     from labelbot.service.adapters import systemd
     from labelbot.service.adapters.remote import ControlClient
-    from labelbot.service.config.loader import ConfigError, load_config, parse_config
+    from labelbot.service.config.loader import ConfigError
     from labelbot.service.screen.bridge import FrameEncoder, ScreenBridge
     from labelbot.service.screen.server import ScreenApp, serve
     from labelbot.service.screen.tts import Speaker, azure_voice
     from labelbot.wire.bus import Bus, BusError
-    from labelbot.wire.instances import AmbiguousService, UnknownInstance, find_service
+    from labelbot.wire.instances import AmbiguousService, UnknownInstance
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     log = logging.getLogger("labelbot.screen")
     try:
-        cfg = load_config(args.config)
-        if args.robot:
-            cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=args.robot))
-        if args.port is not None or args.mute:
-            screen = dataclasses.replace(cfg.screen, port=cfg.screen.port if args.port is None else args.port,
-                                         mute=cfg.screen.mute or args.mute)
-            raw = {"screen": {f.name: (list(v) if isinstance(v := getattr(screen, f.name), tuple) else v)
-                              for f in dataclasses.fields(screen) if getattr(screen, f.name) is not None}}
-            parse_config(raw)                       # the same rules for the overridden values
-            cfg = dataclasses.replace(cfg, screen=screen)
+        cfg = _config(args)
     except ConfigError as exc:
         print(f"labelbot screen: {exc}", file=sys.stderr)
         return 2
     sc = cfg.screen
     try:
-        target = find_service(cfg.robot.name, bool(args.robot or args.config), cfg.zenoh.listen_endpoints,
-                              connect=tuple(args.connect or ()), config=args.config, instance=args.instance)
+        cfg, target = _target(args, cfg)
     except (AmbiguousService, UnknownInstance) as exc:
         listing = f":\n{exc.listing()}" if isinstance(exc, AmbiguousService) else ""
         print(f"labelbot screen: {exc}; choose one with --instance ID or --connect ENDPOINT{listing}", file=sys.stderr)
         return 2
     endpoints, where = target.endpoints, target.where
-    if target.robot != cfg.robot.name:
-        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=target.robot))
 
     async def main() -> None:
         loop = asyncio.get_running_loop()

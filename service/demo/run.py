@@ -19,6 +19,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -388,15 +389,15 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
         world.set_dialog_state(state, clock.now_s)
         events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
-        if state in ("rejected", "ready") and last_state != state:
-            checks.append(_explained_check(service, world, touched.get(world.target.name, {}), checks))
-            say(f"              {outcome_text(checks[-1])}")
         if state == "ready" and label_t is None:
             label_t = clock.now_s
         if state == "ready" and world.target.name not in labels:   # the truth of each target's pointing
             labels[world.target.name] = dict(_label_truth(world, clock.now_s),
                                              touched_points_world=dict(touched.get(world.target.name, {})))
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.board.prompt}")
+        if state in ("rejected", "ready"):          # the 3° check, explained (service/demo/explain.py)
+            checks.append(_explained_check(service, world, touched.get(world.target.name, {}), checks, clock.now_s))
+            say(f"              {outcome_text(checks[-1])}")
         if state == "done" and service.board.session_dir:
             sessions.append(service.board.session_dir)
             if on_done is not None:
@@ -416,14 +417,14 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
             "sessions": sessions, "labels": labels, "touched": touched}
 
 
-def _explained_check(service, world, touched: dict, before: list[dict]) -> dict:
-    """The newest 3° check with the simulation's why (the points the person touched, the true edge;
-    the scene's deliberate mistake, in the round it was made)."""
+def _explained_check(service: Any, world: Any, touched: dict, before: list[dict], t_s: float) -> dict:
+    """The newest 3° check with the simulation's why (the points as measured and as the person touched
+    them, against the true edge; the scene's deliberate mistake, in the round it was made)."""
     person = world.person
     made = person.mistake_made and not any(c.get("mistake") for c in before)
-    out = check_outcome(service.status().get("check"), touched, person.features, person.spec.mistake if made else None)
-    out["mistake"] = bool(made)
-    return out
+    status = service.status()
+    return check_outcome(status.get("check"), touched, person.features, person.spec.mistake if made else None,
+                         status.get("points_m"), world.T_world_camera_true(t_s))
 
 
 def _label_truth(world, t_s: float) -> dict:
