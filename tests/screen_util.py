@@ -19,10 +19,14 @@ def launch(pw):
     return pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
 
 
-def shot(page, name: str) -> None:
-    """A screenshot of the page: into docs/figures/screen/<name>.png (for docs/screen.md) when
-    LABELBOT_SCREENSHOTS=1, else into a temporary folder (a test run leaves the checkout as it was)."""
+def shot(page, name: str, jpeg: bool = False) -> None:
+    """A screenshot of the page: into docs/figures/screen/<name>.png (or .jpg, quality 80) for
+    docs/screen.md when LABELBOT_SCREENSHOTS=1, else into a temporary folder (a test run leaves the
+    checkout as it was)."""
     folder = FIGURES if os.environ.get("LABELBOT_SCREENSHOTS") == "1" else \
         pathlib.Path(tempfile.gettempdir()) / "labelbot-screen-shots"
     folder.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(folder / f"{name}.png"))
+    if jpeg:
+        page.screenshot(path=str(folder / f"{name}.jpg"), type="jpeg", quality=80)
+    else:
+        page.screenshot(path=str(folder / f"{name}.png"))

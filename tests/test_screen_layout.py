@@ -42,7 +42,9 @@ STATES: dict[str, dict[str, Any]] = {
     "done": {"check": CHECK_OK, "views_saved": 9, "session": SESSION},
     "propose": {"prompt": QUESTION, "proposal": {"name": "mug", "question": QUESTION, "box_camera": "die"}},
 }
-SHOTS = {"P0", "ready", "done", "propose"}      # of every size, for docs/screen.md
+# for docs/screen.md: P0 at every size, every state's guide at the smallest and the portrait one
+SHOTS = {size: {"P0"} | ({"idle", "rejected", "ready", "scan", "done", "propose"} if size in ((800, 480), (600, 1024))
+                         else set()) for size in DISPLAYS}
 
 MEASURE = """() => {
   const box = (el) => { const r = el.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; };
@@ -158,8 +160,8 @@ def test_every_state_fits_the_display(screen, size):
             if state == "P0":
                 assert m["prompt_px"] >= 0.045 * min(w, h), m["prompt_px"]
                 assert m["state_px"] >= 0.035 * min(w, h), m["state_px"]
-            if state in SHOTS:
-                shot(page, f"{w}x{h}-{state}")
+            if state in SHOTS[size]:
+                shot(page, f"{w}x{h}-{state}", jpeg=True)
         browser.close()
     assert not problems, "\n".join(problems)
 
@@ -185,7 +187,7 @@ def test_while_connecting_the_buttons_are_off_and_say_so():
             assert captions == ["connecting…"] * 4
             assert "Connecting to the robot" in page.inner_text("#prompt")
             if size == (800, 480):
-                shot(page, "800x480-connecting")
+                shot(page, "800x480-connecting", jpeg=True)
         with ScriptedService(robot, port) as svc:
             svc.show("ready", check=CHECK_OK, box_camera=die_box())
             _wait(page, "screenStats.state === 'ready' && !document.getElementById('b-scan').disabled",

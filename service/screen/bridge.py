@@ -240,6 +240,8 @@ class ScreenBridge:
         with self._lock:
             old = self.status
             self.status, self.status_at = body, time.monotonic()
+            if old.get("state") != body.get("state"):
+                self.countdown = None       # a gesture held in the state before is no longer counted
             if [old.get(k) for k in OVERLAID] != [body.get(k) for k in OVERLAID]:
                 self.overlay = overlay_of(body, self.intrinsics)
             if body.get("state") in ("idle",) and self.preview is not None and not body.get("views_saved"):

@@ -78,7 +78,8 @@ def progress(status: Mapping[str, Any]) -> list[dict[str, str]]:
     now = presentation(str(status.get("state") or "")).step
     out = []
     for step in STEPS:
-        text = f"{int(status.get('views_saved') or 0)} views" if step == "views" else step
+        n = int(status.get("views_saved") or 0)
+        text = (f"{n} view" if n == 1 else f"{n} views") if step == "views" else step
         out.append({"step": step, "text": text, "cls": _step_class(step, status, now)})
     return out
 

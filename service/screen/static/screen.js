@@ -89,7 +89,7 @@
     if (st.state !== prev.state) {
       if (st.state === "rejected") news = { text: checkText(st.check, false), cls: "bad", state: "rejected" };
       else if (st.state === "ready" && st.check && st.check.accepted) news = { text: checkText(st.check, true), cls: "ok", state: "ready" };
-      else if (st.state === "done") news = { text: `✓ Saved: ${st.object || "the objects"}, ${st.views_saved || 0} views`, cls: "ok", state: "done" };
+      else if (st.state === "done") news = { text: `✓ Saved: ${st.object || "the objects"}, ${plural(st.views_saved || 0, "view")}`, cls: "ok", state: "done" };
       else if (prev.state === "rejected" && st.check) news = { text: `Point again: ${checkText(st.check, false).slice(2)}`, cls: "bad", state: st.state };
     }
     if ((st.last_error || null) !== errorSeen.text) errorSeen = { text: st.last_error || null, state: st.state };
@@ -143,14 +143,15 @@
                              : { picto: "points", text: "After its name you point at these six points, one after the other." }),
     name: () => ({ text: "Say: start · name · space · owner · space · place · end" }),
     clash: () => ({ text: "Open right hand: keep both. Right fist: replace the old one. Then close the left hand." }),
-    scan: (m) => ({ text: `Scanning: ${m.status.views_saved || 0} views saved. Please keep clear of the robot.` }),
+    scan: (m) => ({ text: `Scanning: ${plural(m.status.views_saved || 0, "view")} saved. Please keep clear of the robot.` }),
     saved: (m) => ({ text: m.ui.saved ? `Saved ${savedText(m.ui.saved)}.\nNext: ${m.ui.saved.next}` : "Done." }),
     paused: (m) => ({ text: `Waiting for: ${(m.status.stale_inputs || []).join(", ") || "an input"}` }),
     prompt: (m) => ({ text: m.prompt || "" }),
     connecting: () => ({ text: "Waiting for the robot's labelbot service. The buttons work once it answers." }),
   };
+  const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
   function savedText(s) {
-    return `${s.object || "the objects"}: ${s.views} view${s.views === 1 ? "" : "s"}\nin ${s.where}`;
+    return `${s.object || "the objects"}: ${plural(s.views, "view")}\nin ${s.where}`;
   }
   function drawGuide(m) {
     const kind = !m.connected ? "connecting" : GUIDES[m.ui.guide] ? m.ui.guide : "prompt";
