@@ -140,10 +140,11 @@ class Instance:
 
 
 def _config_path(config: str | None) -> str | None:
+    """The config file's absolute path; None for none (or a config not read from a file)."""
     if config is None:
         return None
     p = pathlib.Path(config).expanduser()
-    return str(p.resolve()) if p.is_file() else str(config)
+    return str(p.resolve()) if p.is_file() else None
 
 
 # --- discovery files ---------------------------------------------------------------------------------
