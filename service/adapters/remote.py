@@ -76,7 +76,7 @@ class RemoteControl:
         self.handlers = dict(handlers)
         self._stop = threading.Event()
         keys, me = bus.keys, bus.identity().instance
-        self._queryables = [
+        self._queryables: list[Any] = [
             bus.queryable("control", self._answer),
             bus.queryable("status", lambda _request: self._status_json()),
             bus.queryable_at(keys.instance(me), lambda _request: encode_json("instance", self._instance_json())),
