@@ -65,7 +65,8 @@ def test_export_ply_writes_every_views_scene(tmp_path, mode):
     r = subprocess.run([sys.executable, "-m", "labelbot.service.cli", "export", str(path), "--format", "ply",
                         "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert r.stderr.strip() == f"exported 2 scene clouds (one PLY per view) to {out}"   # was "0 objects"
+    # was "0 objects": scene clouds are what it counts
+    assert r.stderr.strip().splitlines()[-1] == f"exported 2 scene clouds (train 2, val 0), one PLY per view, to {out}"
     files = sorted(out.glob("*.ply"))
     assert [f.stem for f in files] == ["000001", "000002"]
     for f, labels in zip(files, saved):

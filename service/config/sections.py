@@ -34,9 +34,11 @@ class CameraConfig:
     """The RGB-D camera and how it is mounted."""
 
     driver: str = setting("zenoh", "zenoh (published by `labelbot driver camera`) | k4a (Azure Kinect, setup.sh "
-                          "--kinect) | replay | sim", choices=("k4a", "replay", "zenoh", "sim"))
-    up_from: str = setting("slam", "gravity for upright boxes: slam (map z) | tilt | camera_y",
-                           choices=("slam", "tilt", "camera_y"))
+                          "--kinect) | k4a_playback (a k4arecorder .mkv through the Kinect's SDK, setup.sh --kinect) "
+                          "| replay | sim", choices=("k4a", "k4a_playback", "replay", "zenoh", "sim"))
+    up_from: str = setting("slam", "gravity for upright boxes: slam (map z) | tilt | imu (the camera's own "
+                           "accelerometer: a Kinect's, live or recorded; the camera's -y without one) | camera_y",
+                           choices=("slam", "tilt", "imu", "camera_y"))
     tilt_deg: float = setting(0.0, "with up_from = \"tilt\": the camera is pitched down by this much",
                               low=-90.0, high=90.0)
     T_camerabase_camera: list = setting(
@@ -46,7 +48,10 @@ class CameraConfig:
     options: Mapping[str, Any] = setting(
         factory=dict, doc="passed to the camera driver; unknown options are rejected. k4a: device_id = 0, "
         "get_timeout_ms = 500, fps = 30 (5 | 15 | 30), color_format = \"mjpg\" (the device's JPEG, decoded only "
-        "where read) | \"bgra\" (the SDK decodes every frame). replay: folder = \"recording\" (required), "
+        "where read) | \"bgra\" (the SDK decodes every frame). k4a_playback: path = \"recording.mkv\" (required), "
+        "rate = \"recording\" (its own timing) | \"fast\" (as fast as the service takes frames), loop = false, "
+        "registration = \"auto\" (the SDK's where it works, else the CPU's) | \"sdk\" | \"cpu\", restamp = false "
+        "(host-clock stamps when sent), progress = true (a bar on a terminal). replay: folder = \"recording\" (required), "
         "rate_hz = 10.0, loop = true, depth_scale = 1000.0, restamp = true (stamp frames with the host clock "
         "when sent: a live service needs this)")
 
@@ -185,6 +190,9 @@ class DatasetConfig:
     masks: str = setting("grabcut", "instance masks (instances.png + an RLE per object in labels.json): grabcut "
                          "(depth points in the box refined with colour) | depth (the depth points only) | off",
                          choices=("grabcut", "depth", "off"))
+    complete: bool = setting(True, "keep every finished session of this robot and map in line with the object map, "
+                             "in the background: an object taught later is labeled in the earlier views that show "
+                             "it, a removed or renamed one follows (each a revision; docs/dataset.md)")
 
     @property
     def root_path(self) -> pathlib.Path:
@@ -303,6 +311,9 @@ class RecordConfig:
     color_format: str = setting("jpeg", "color as sensor_msgs/CompressedImage: jpeg | png (lossless)",
                                 choices=("jpeg", "png"))
     jpeg_quality: int = setting(90, "the recorded color's JPEG quality", low=1, high=100)
+    depth_format: str = setting("png", "depth: png (ROS's compressedDepth: lossless PNG as a sensor_msgs/"
+                                "CompressedImage on /camera/depth/image_raw/compressedDepth) | raw (sensor_msgs/Image "
+                                "16UC1 on /camera/depth/image_raw, left to the chunk compression)", choices=("png", "raw"))
     compression: str = setting("zstd", "MCAP chunk compression: zstd | none", choices=("zstd", "none"))
     queue_mb: int = setting(512, "the recorder's queue; what does not fit is dropped and counted", low=1,
                             high=65536)

@@ -94,8 +94,10 @@ class LabelingService:
         self._board = StatusBoard()
         self._freshness = FreshnessWatch(settings.slam.stale_after_s, self.slam, settings.sync.max_ahead_s,
                                          settings.sync.max_behind_s)
-        self._placement = Placement(settings, self.frames, self.slam, self.now_s)
+        self._placement = Placement(settings, self.frames, self.slam, self.now_s,
+                                    imu_up=getattr(camera, "up_camera", None))
         self._writer = WriterThread(settings, self._inbox, self._publish)
+        self.completion = self._writer.completion     # the dataset following the object map (or None)
         self._scan = ScanSchedule(settings, base=base, camera=camera, frames=self.frames, slam=self.slam,
                                   writer=self._writer, board=self._board, post=self.dialog.post, clock=clock,
                                   pacer=self._pacer, on_view_saved=on_view_saved)
