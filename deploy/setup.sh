@@ -38,7 +38,9 @@ venv="$(cd "$(dirname "$venv")" && pwd)/$(basename "$venv")"
 
 say() { printf '[setup] %s\n' "$*"; }
 quiet() {  # run a pip command, hide the registry's noise, keep its exit code
-  "$@" 2>&1 | { grep -v -E "^WARNING: Location|is ignored: it is neither" || true; }
+  # PYTHONWARNINGS: setuptools' notice that an editable install maps folders onto the package
+  # (pyproject's package-dir, by design) is information, not a problem
+  PYTHONWARNINGS="ignore:Editable installation" "$@" 2>&1 | { grep -v -E "^WARNING: Location|is ignored: it is neither" || true; }
   return "${PIPESTATUS[0]}"
 }
 
@@ -106,6 +108,11 @@ else
   build="$(mktemp -d)"
   tar -C "$here" --exclude=.git --exclude='.venv*' --exclude=venv --exclude='*.egg-info' --exclude=build \
       --exclude=__pycache__ -cf - . | tar -C "$build" -xf -
+  # the commit it is built from, for `labelbot --version` (the copy has no .git)
+  if commit="$(git -C "$here" rev-parse --short=10 HEAD 2>/dev/null)"; then
+    git -C "$here" diff --quiet HEAD 2>/dev/null || commit="$commit, modified"
+    printf '%s\n' "$commit" > "$build/service/commit.txt"
+  fi
   say "installing labelbot ${spec#.} into $venv (not editable)"
   quiet "${pip[@]}" --upgrade "$build/$spec"
   rm -rf "$build"

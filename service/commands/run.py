@@ -92,7 +92,8 @@ def _config(args: argparse.Namespace) -> Config:
     import dataclasses
 
     from labelbot.service.adapters.driver_factory import check_config
-    from labelbot.service.config.loader import load_config
+    from labelbot.service.config.loader import ConfigError, load_config
+    from labelbot.wire.instances import is_demo_robot_name
 
     cfg = load_config(args.config)
     if args.robot:
@@ -104,6 +105,9 @@ def _config(args: argparse.Namespace) -> Config:
     if args.record:
         cfg = dataclasses.replace(cfg, record=dataclasses.replace(cfg.record, enabled=True))
     check_config(cfg)
+    if is_demo_robot_name(cfg.robot.name):
+        raise ConfigError(f"[robot] name: {cfg.robot.name!r} has the form of labelbot demo's robot names "
+                          "(demo-<pid>); choose another, so that ctl never mistakes a demo for this robot")
     return cfg
 
 
@@ -135,8 +139,9 @@ def _serve(cfg: Config, bus: Bus, stop: threading.Event, waiting_every_s: float)
         print(f"labelbot run: {exc}", file=sys.stderr)
         node.stop()
         return 2
-    logging.getLogger("labelbot.run").info("labelbot service for robot %r listening on %s; datasets in %s",
-                                           cfg.robot.name, ", ".join(bus.endpoints), cfg.dataset.root_path)
+    logging.getLogger("labelbot.run").info("labelbot service for robot %r listening on %s; datasets in %s (instance %s)",
+                                           cfg.robot.name, ", ".join(bus.endpoints), cfg.dataset.root_path,
+                                           bus.identity().instance)
     systemd.notify("READY=1", f"STATUS=listening on {', '.join(bus.endpoints)}")
 
     def status(text: str) -> None:

@@ -16,16 +16,20 @@ if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot s
     from labelbot.service.config.sections import Config
     from labelbot.service.screen.tts import Speaker
     from labelbot.wire.bus import Bus
+    from labelbot.wire.instances import Target
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="a labelbot TOML config ([screen], robot name, zenoh settings)")
     parser.add_argument("--robot", help="robot name (default: from the config, else 'robot')")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
-                        help="zenoh endpoint of the service (default: its runtime file, else the config)")
+                        help="zenoh endpoint of the service (default: its discovery file, else the config)")
+    parser.add_argument("--instance", metavar="ID",
+                        help="the service instance to show, when several of the robot run (`labelbot ctl status` lists them)")
     parser.add_argument("--port", type=int, help="HTTP(S) port (overrides [screen] port)")
     parser.add_argument("--mute", action="store_true", help="do not speak the prompts")
-    parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    parser.add_argument("--log-level", default="info", type=str.lower, choices=["debug", "info", "warning", "error"],
+                        help="log level")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,9 +39,10 @@ def run(args: argparse.Namespace) -> int:
 
     from labelbot.service.config.loader import ConfigError
     from labelbot.service.screen.tts import Speaker, azure_voice
-    from labelbot.wire.bus import Bus, BusError, service_endpoints
+    from labelbot.wire.bus import Bus, BusError
+    from labelbot.wire.instances import AmbiguousService, UnknownInstance
 
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     log = logging.getLogger("labelbot.screen")
     try:
         cfg = _config(args)
@@ -45,10 +50,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"labelbot screen: {exc}", file=sys.stderr)
         return 2
     sc = cfg.screen
-    if args.connect:
-        endpoints, where = tuple(args.connect), f"--connect {', '.join(args.connect)}"
-    else:
-        endpoints, where = service_endpoints(cfg)
+    try:
+        cfg, target = _target(args, cfg)
+    except (AmbiguousService, UnknownInstance) as exc:
+        listing = f":\n{exc.listing()}" if isinstance(exc, AmbiguousService) else ""
+        print(f"labelbot screen: {exc}; choose one with --instance ID or --connect ENDPOINT{listing}", file=sys.stderr)
+        return 2
+    endpoints, where = target.endpoints, target.where
     try:
         with Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=endpoints, connect_timeout_s=2.0) as bus:
             voice = None
@@ -56,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
                 voice = azure_voice(cfg.speech.azure_key_env, cfg.speech.azure_region_env, cfg.speech.language)
             speaker = Speaker(() if voice else sc.tts, sc.mute, voice)
             try:
-                asyncio.run(_serve(cfg, bus, speaker, where))
+                asyncio.run(_serve(cfg, bus, speaker, where, args.instance))
             finally:
                 speaker.close()
     except (BusError, OSError, ValueError) as exc:
@@ -85,8 +93,21 @@ def _config(args: argparse.Namespace) -> Config:
     return cfg
 
 
-async def _serve(cfg: Config, bus: Bus, speaker: Speaker, where: str) -> None:
-    """The screen's server on the bus until SIGTERM / SIGINT; ``where`` names the service's endpoints."""
+def _target(args: argparse.Namespace, cfg: Config) -> tuple[Config, Target]:
+    """Where the service is (labelbot.wire.instances.find_service), and the config with its robot."""
+    import dataclasses
+
+    from labelbot.wire.instances import find_service
+    target = find_service(cfg.robot.name, bool(args.robot or args.config), cfg.zenoh.listen_endpoints,
+                          connect=tuple(args.connect or ()), config=args.config, instance=args.instance)
+    if target.robot != cfg.robot.name:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, name=target.robot))
+    return cfg, target
+
+
+async def _serve(cfg: Config, bus: Bus, speaker: Speaker, where: str, instance: str | None) -> None:
+    """The screen's server on the bus until SIGTERM / SIGINT; ``where`` names the service's endpoints,
+    ``instance`` the service chosen (None: whoever answers, asked at every request)."""
     import asyncio
     import signal
     import threading
@@ -107,7 +128,7 @@ async def _serve(cfg: Config, bus: Bus, speaker: Speaker, where: str) -> None:
                            deliver=lambda f: holder["app"].deliver(f) if "app" in holder else None)
     bridge = ScreenBridge(bus, lambda kind: holder["app"].changed(kind) if "app" in holder else None, encoder)
     bridge.on_prompt = speaker.say
-    client = ControlClient(bus, where)
+    client = ControlClient(bus, where, instance)
 
     def control(op: str, text: str | None) -> dict[str, Any]:
         return client.request(op, text, 3.0)

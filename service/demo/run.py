@@ -26,6 +26,8 @@ import numpy as np
 from labelbot.drivers.interfaces import Base, Camera, Driver, Sink, Slam, Speech
 from labelbot.drivers.sim.scene import Scene, SceneError  # noqa: F401 (the demo's errors, for its CLI)
 from labelbot.service.dataset.atomic import atomic_write_json
+from labelbot.service.demo.explain import check_outcome, outcome_text
+from labelbot.wire.instances import demo_robot_name
 from labelbot.wire.types import (
     POINT_NAMES,
     BaseGoal,
@@ -43,6 +45,7 @@ if TYPE_CHECKING:   # run_demo imports them when it runs (start-up cost)
     from labelbot.drivers.zenoh_io import Publication
     from labelbot.service.adapters.node import ServiceNode
     from labelbot.service.config.sections import Config
+    from labelbot.service.core.labeling_service import LabelingService
     from labelbot.wire.bus import Bus
 
 M = TypeVar("M")
@@ -285,7 +288,7 @@ def _service_config(sc: Scene, robot: str, out: pathlib.Path, method: str, confi
 
 
 def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_dir: str | pathlib.Path = "demo-out",
-             method: str = "default", overrides: dict[str, Any] | None = None, robot: str = "robot",
+             method: str = "default", overrides: dict[str, Any] | None = None, robot: str | None = None,
              progress: Callable[[str], None] | None = print, moving_fps: float = 2.0,
              max_sim_s: float = 600.0, stall_s: float = 30.0,
              on_ready: Callable[[tuple[str, ...]], None] | None = None,
@@ -304,6 +307,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     from labelbot.wire.bus import Bus
 
     say = progress or (lambda text: None)
+    robot = robot or demo_robot_name()
     wall0 = time.monotonic()
     out = pathlib.Path(out_dir).expanduser()
     out.mkdir(parents=True, exist_ok=True)
@@ -319,7 +323,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     events: list[DemoEvent] = []
     with Bus(cfg) as service_bus, Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_bus.endpoints,
                                       connect_timeout_s=2.0) as robot_bus:
-        service_bus.advertise()
+        service_bus.advertise("demo")
 
         def on_state(body: dict[str, Any]) -> None:
             lockstep.state_published(body.get("state"))
@@ -450,7 +454,7 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     report = _evaluate(sessions, session_dir, truth, None if one else list(sc.person.targets), session.published)
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method,
-                   "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
+                   "checks_failed": result["rejections"], "checks": result["checks"], "sim_s": round(clock.now_s, 2),
                    "halt_wait_s": {k: {"mean": float(np.mean([t[k] for t in timings])) if timings else None,
                                        "max": max((t[k] for t in timings), default=None)}
                                    for k in ("settle_s", "capture_s")} | {"n": len(timings)}})
@@ -490,6 +494,7 @@ def _evaluate(sessions: list[pathlib.Path], session_dir: pathlib.Path, truth: di
 class _LoopResult(TypedDict):
     state: str
     rejections: int
+    checks: list[dict[str, Any]]
     label_t: float | None
     sessions: list[str]
     labels: dict[str, dict[str, Any]]
@@ -502,7 +507,7 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
     """Advances the world until the session is done; returns what happened."""
     service = node.service
     last_state: str | None = None
-    rejections = 0
+    checks: list[dict[str, Any]] = []       # each round's 3° check, explained (service/demo/explain.py)
     label_t: float | None = None
     labels: dict[str, dict[str, Any]] = {}
     touched: dict[str, dict[str, list[float]]] = {}   # target -> point -> where the fingertip touched
@@ -525,13 +530,15 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
         world.set_dialog_state(state, clock.now_s)
         events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
-        rejections += state == "rejected"
         if state == "ready" and label_t is None:
             label_t = clock.now_s
         if state == "ready" and world.target.name not in labels:   # the truth of each target's pointing
             labels[world.target.name] = dict(_label_truth(world, clock.now_s),
                                              touched_points_world=dict(touched.get(world.target.name, {})))
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.board.prompt}")
+        if state in ("rejected", "ready"):          # the 3° check, explained (service/demo/explain.py)
+            checks.append(_explained_check(service, world, touched.get(world.target.name, {}), checks, clock.now_s))
+            say(f"              {outcome_text(checks[-1])}")
         if state == "done" and service.board.session_dir:
             sessions.append(service.board.session_dir)
             if on_done is not None:
@@ -546,8 +553,19 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
     else:
         raise DemoError(f"the session did not finish within {max_sim_s:g} s of simulated time "
                         f"(state {service.dialog.state}, last error {service.board.last_error})")
-    return {"state": str(service.dialog.state), "rejections": rejections, "label_t": label_t,
-            "sessions": sessions, "labels": labels, "touched": touched}
+    return {"state": str(service.dialog.state), "rejections": sum(not c["accepted"] for c in checks),
+            "checks": checks, "label_t": label_t, "sessions": sessions, "labels": labels, "touched": touched}
+
+
+def _explained_check(service: LabelingService, world: SimWorld, touched: dict[str, list[float]],
+                     before: list[dict[str, Any]], t_s: float) -> dict[str, Any]:
+    """The newest 3° check with the simulation's why (the points as measured and as the person touched
+    them, against the true edge; the scene's deliberate mistake, in the round it was made)."""
+    person = world.person
+    made = person.mistake_made and not any(c.get("mistake") for c in before)
+    status = service.status()
+    return check_outcome(status.get("check"), touched, person.features, person.spec.mistake if made else None,
+                         status.get("points_m"), world.T_world_camera_true(t_s))
 
 
 def _label_truth(world: SimWorld, t_s: float) -> dict[str, Any]:

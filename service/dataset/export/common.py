@@ -62,6 +62,17 @@ class ExportSummary:
     splits: dict[str, int] = field(default_factory=dict)      # exported images per split
     notes: list[str] = field(default_factory=list)             # one line each: an empty split, dropped views
 
+    def describe(self) -> str:
+        """The one line `labelbot export` ends with: what was written, counted as this format counts it,
+        and per split."""
+        splits = f" ({', '.join(f'{k} {v}' for k, v in self.splits.items())})" if self.splits else ""
+        if self.format == "ply":
+            return f"exported {self.images} scene clouds{splits}, one PLY per view, to {self.out_dir}"
+        if self.format == "mcap":
+            return (f"exported {self.images} views{splits} with {self.annotations} object labels as MCAP "
+                    f"to {self.out_dir}")
+        return f"exported {self.images} images{splits}, {self.annotations} objects as {self.format} to {self.out_dir}"
+
 
 def iter_views(session: Session, options: ExportOptions, desc: str) -> Iterator[tuple[SessionView, dict]]:
     """Each listed view with its parsed labels.json, behind a progress bar on stderr (a terminal only)."""
