@@ -29,12 +29,14 @@ from decimal import Decimal, InvalidOperation
 import numpy as np
 
 from labelbot.drivers.interfaces import Camera, DriverError, Sink
+from labelbot.wire.images import MAX_FRAME_PIXELS, ImageError, read_image
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
 log = logging.getLogger(__name__)
 
 DEFAULT_PERIOD_NS = 33_333_333
 COLOR_SUFFIXES = (".png", ".jpg", ".jpeg")
+_FORMATS = ("jpeg", "png", "pnm", "tiff")          # what the folder's images may be (read through the guard)
 DEPTH_SUFFIXES = (".png", ".pgm", ".tif", ".tiff")
 
 
@@ -238,13 +240,16 @@ class ReplayCamera(Camera):
             if not path.is_file():
                 self._skip(item, f"missing {path.name}")
                 return None
-        bgr = cv2.imread(str(item.color_path), cv2.IMREAD_COLOR)
-        if bgr is None:
-            self._skip(item, f"unreadable color image {item.color_path.name}")
+        try:        # through the header guard: a file declaring gigapixels is refused, not decoded
+            bgr = read_image(item.color_path, max_pixels=MAX_FRAME_PIXELS, what="color image", formats=_FORMATS)
+        except ImageError as exc:
+            self._skip(item, f"unreadable color image {item.color_path.name} ({exc})")
             return None
-        raw = cv2.imread(str(item.depth_path), cv2.IMREAD_UNCHANGED)
-        if raw is None:
-            self._skip(item, f"unreadable depth image {item.depth_path.name}")
+        try:
+            raw = read_image(item.depth_path, flags=cv2.IMREAD_UNCHANGED, max_pixels=MAX_FRAME_PIXELS,
+                             what="depth image", formats=_FORMATS)
+        except ImageError as exc:
+            self._skip(item, f"unreadable depth image {item.depth_path.name} ({exc})")
             return None
         if raw.ndim != 2 or raw.dtype not in (np.uint16, np.float32):
             self._skip(item, f"depth {item.depth_path.name} is {raw.dtype} {raw.shape}, need one-channel 16-bit")

@@ -137,9 +137,7 @@ def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray | bytes
     """An RGBDFrame carrying only color (empty depth, nominal intrinsics) for the hand tracker; color
     given as a JPEG's bytes -> an EncodedColorFrame, decoded only if the tracker takes it."""
     if isinstance(color_rgb, bytes):
-        w, h = msg.jpeg_size(color_rgb)
-        if not w or not h:
-            raise msg.MessageError(f"a JPEG of {len(color_rgb)} bytes without a frame size")
+        w, h = msg.jpeg_size(color_rgb)         # MessageError: the decoder would not read its header
     else:
         h, w = color_rgb.shape[:2]
     intr = CameraIntrinsics.from_pinhole(w, h, float(w), float(w), (w - 1) / 2, (h - 1) / 2)

@@ -152,7 +152,7 @@ def test_a_jpeg_whose_header_claims_a_huge_frame_is_refused_before_decoding():
         i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
     data[i + 5:i + 9] = (60000).to_bytes(2, "big") + (60000).to_bytes(2, "big")    # 60000 x 60000 pixels
     assert m.jpeg_size(bytes(data)) == (60000, 60000)
-    with pytest.raises(m.MessageError, match="gives 60000x60000 pixels"):
+    with pytest.raises(m.MessageError, match="declares 60000x60000 pixels"):
         m.jpeg_to_rgb(bytes(data))
     frame = EncodedColorFrame(stamp_ns=1, encoded=bytes(data), decode=m.jpeg_to_rgb,
                               depth_mm=np.zeros((720, 1280), np.uint16), intrinsics=_intr())

@@ -413,6 +413,8 @@ class Bus:
                 return
             try:
                 callback(value)
+            except MessageError as exc:      # a payload the callback found malformed: one line, no traceback
+                log.warning("dropped a message on %s: %s", key, exc)
             except Exception:
                 log.exception("subscriber callback of %s failed", key)
 

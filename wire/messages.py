@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from labelbot.wire import images
 from labelbot.wire.spatial import matrix_from_quat, quat_from_matrix
 from labelbot.wire.types import (
     BaseGoal,
@@ -307,46 +308,41 @@ def jpeg_from_cdr(payload: bytes) -> tuple[int, str, bytes]:
 
 
 def jpeg_size(jpeg: bytes) -> tuple[int, int]:
-    """(width, height) from a JPEG's SOF marker, without decoding it; (0, 0) if it has none."""
-    i = 2
-    while i + 9 < len(jpeg):
-        if jpeg[i] != 0xFF:
-            i += 1
-            continue
-        marker = jpeg[i + 1]
-        if marker in (0xC0, 0xC1, 0xC2):
-            h = int.from_bytes(jpeg[i + 5:i + 7], "big")
-            w = int.from_bytes(jpeg[i + 7:i + 9], "big")
-            return w, h
-        i += 2 + int.from_bytes(jpeg[i + 2:i + 4], "big")
-    return 0, 0
+    """(width, height) of the frame libjpeg will decode, from the header alone
+    (:func:`labelbot.wire.images.jpeg_size`); MessageError when the decoder would not read it."""
+    try:
+        return images.jpeg_size(jpeg)
+    except images.ImageError as exc:
+        raise MessageError(f"{len(jpeg)} bytes: {exc}") from None
 
 
-MAX_JPEG_PIXELS = 4096 * 3072      # a larger frame size in a JPEG's header is refused before decoding it
+MAX_JPEG_PIXELS = images.MAX_FRAME_PIXELS   # a larger frame size in a JPEG's header is refused before decoding it
 
 
 def jpeg_to_rgb(data: bytes) -> np.ndarray:
     """A JPEG's bytes -> (H, W, 3) uint8 RGB; MessageError (a ValueError) if they are not an image, or
     if its header claims more than MAX_JPEG_PIXELS (a torn or hostile header must not allocate gigabytes)."""
     import cv2
-    w, h = jpeg_size(data)
-    if not w or not h or w * h > MAX_JPEG_PIXELS:
-        raise MessageError(f"{len(data)} bytes are not a usable JPEG (its header gives {w}x{h} pixels)")
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise MessageError(f"{len(data)} bytes are not a decodable JPEG")
+    if data[:2] != b"\xff\xd8":
+        raise MessageError(f"{len(data)} bytes are not a JPEG (no start-of-image marker)")
+    try:
+        bgr = images.decode_image(data, max_pixels=MAX_JPEG_PIXELS, what="JPEG")
+    except images.ImageError as exc:
+        raise MessageError(str(exc)) from None
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 def compressed_from_cdr(payload: bytes) -> tuple[int, str, np.ndarray]:
-    """sensor_msgs/CompressedImage (jpeg or png) -> (stamp_ns, frame_id, RGB uint8)."""
-    import cv2
+    """sensor_msgs/CompressedImage (jpeg or png) -> (stamp_ns, frame_id, RGB uint8); a header declaring
+    more than MAX_JPEG_PIXELS is refused before decoding."""
     msg = _deserialize(payload, COMPRESSED_IMAGE)
     if "jpeg" not in msg.format and "png" not in msg.format:
         raise MessageError(f"CompressedImage format {msg.format!r} is not jpeg or png")
-    bgr = cv2.imdecode(np.asarray(msg.data, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise MessageError(f"CompressedImage data ({len(msg.data)} bytes) is not a decodable image")
+    try:
+        bgr = images.decode_image(np.asarray(msg.data, np.uint8), max_pixels=MAX_JPEG_PIXELS,
+                                  what="CompressedImage data")
+    except images.ImageError as exc:
+        raise MessageError(str(exc)) from None
     return stamp_ns_of(msg.header), msg.header.frame_id, np.ascontiguousarray(bgr[:, :, ::-1])
 
 

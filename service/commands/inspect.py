@@ -76,50 +76,19 @@ def run(args: argparse.Namespace) -> int:
     return 2 if failed else 0
 
 
-def _header_size(path: str) -> tuple[int, int] | None:
-    """(width, height) from a PNG or JPEG header without decoding the image; None for other files."""
-    import struct
-
-    try:
-        with open(path, "rb") as f:
-            head = f.read(26)
-            if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
-                return struct.unpack(">II", head[16:24])
-            if head[:2] != b"\xff\xd8":
-                return None
-            f.seek(2)
-            for _ in range(10000):                  # markers up to the frame header
-                marker = f.read(2)
-                if len(marker) < 2 or marker[0] != 0xFF:
-                    return None
-                if 0xC0 <= marker[1] <= 0xCF and marker[1] not in (0xC4, 0xC8, 0xCC):
-                    data = f.read(7)
-                    if len(data) < 7:
-                        return None
-                    h, w = struct.unpack(">HH", data[3:7])
-                    return w, h
-                length = struct.unpack(">H", f.read(2))[0]
-                f.seek(length - 2, 1)
-    except (OSError, struct.error):
-        return None
-    return None
-
-
-def _check_size(path: str, what: str) -> None:
-    from labelbot.drivers.hands import MAX_IMAGE_PIXELS
-
-    size = _header_size(path)
-    if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
-        raise ValueError(f"{what} {path!r} declares {size[0]}x{size[1]} pixels; at most "
-                         f"{MAX_IMAGE_PIXELS / 1e6:g} MP are read")
-
-
 def _imread(cv2, path: str, flags: int, what: str):
-    _check_size(path, what)
+    """The image through the header guard (labelbot.wire.images): PNG, JPEG, PNM or TIFF, refused
+    from its header beyond the hand tracker's MAX_IMAGE_PIXELS; ValueError with one line."""
+    from labelbot.drivers.hands import MAX_IMAGE_PIXELS
+    from labelbot.wire.images import ImageError, read_image
+
     try:
-        return cv2.imread(path, flags)
-    except cv2.error as exc:
-        raise ValueError(f"cannot read {what} {path!r}: {str(exc).strip().splitlines()[-1]}") from None
+        return read_image(path, flags=flags, max_pixels=MAX_IMAGE_PIXELS, what=what,
+                          formats=("jpeg", "png", "pnm", "tiff"))
+    except ImageError as exc:
+        if "declares" in str(exc):
+            raise ValueError(str(exc)) from None
+        raise ValueError(f"cannot read {what} {path!r}: {exc}") from None
 
 
 def _inspect_one(cv2, tracker, classify, image_path: str, depth):

@@ -21,6 +21,7 @@ from labelbot.service.dataset.session import DatasetError, Session
 from labelbot.service.geometry.refine import box_cloud
 from labelbot.service.geometry.silhouette import OutlineFit, OutlineSettings, OutlineView, fit_to_outlines
 from labelbot.service.geometry.snap import FinalBox, ObjectView, SnapSettings, final_box
+from labelbot.wire.images import try_read_image
 from labelbot.wire.spatial import invert_T
 
 # the depth points within this of the box (all sides) are read from each view
@@ -98,7 +99,7 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
         if entry is None:
             skipped[v.id] = "not labeled in this view"
             continue
-        depth = cv2.imread(str(v.depth_path), cv2.IMREAD_UNCHANGED)
+        depth = try_read_image(v.depth_path, flags=cv2.IMREAD_UNCHANGED)
         if depth is None:
             skipped[v.id] = "depth.png unreadable"
             continue
@@ -122,7 +123,7 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
     by_id = {v.id: v for v in session.views}
     outline_views = []
     for vid, ov in zip(ids, views):
-        bgr = cv2.imread(str(by_id[vid].color_path), cv2.IMREAD_COLOR)
+        bgr = try_read_image(by_id[vid].color_path)
         if bgr is None:
             continue
         T_cb = invert_T(ov.T_world_camera) @ ov.T_world_object @ per_view[vid]

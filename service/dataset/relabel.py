@@ -41,6 +41,7 @@ from labelbot.service.dataset.session import (
     view_labels_json,
 )
 from labelbot.service.dataset.session import jsonable as _jsonable
+from labelbot.wire.images import try_read_image
 from labelbot.wire.spatial import invert_T, rotation_angle_deg
 
 if TYPE_CHECKING:
@@ -127,8 +128,8 @@ def load_frame(session: Session, view: SessionView) -> RGBDFrame:
     import cv2
 
     from labelbot.wire.types import RGBDFrame
-    bgr = cv2.imread(str(view.color_path), cv2.IMREAD_COLOR)
-    depth = cv2.imread(str(view.depth_path), cv2.IMREAD_UNCHANGED)
+    bgr = try_read_image(view.color_path)
+    depth = try_read_image(view.depth_path, flags=cv2.IMREAD_UNCHANGED)
     cam = session.camera
     if bgr is None or depth is None or depth.dtype != np.uint16 or depth.shape != (cam.height, cam.width) \
             or bgr.shape[:2] != (cam.height, cam.width):

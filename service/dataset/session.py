@@ -30,6 +30,7 @@ import numpy as np
 
 from labelbot.service.dataset.atomic import TEMP_PREFIX, DatasetError, atomic_write_bytes, atomic_write_json, fsync_dir
 from labelbot.service.dataset.ply import write_ply
+from labelbot.wire.images import try_read_image
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
 if TYPE_CHECKING:
@@ -305,8 +306,8 @@ class SessionView:
         import cv2
 
         from labelbot.service.geometry.cloud import rgbd_to_cloud
-        bgr = cv2.imread(str(self.color_path), cv2.IMREAD_COLOR)
-        depth = cv2.imread(str(self.depth_path), cv2.IMREAD_UNCHANGED)
+        bgr = try_read_image(self.color_path)
+        depth = try_read_image(self.depth_path, flags=cv2.IMREAD_UNCHANGED)
         if bgr is None or depth is None:
             raise DatasetError(f"view {self.id}: cannot read its color or depth image")
         stride = int(self.labels().get("cloud_stride", 1))
@@ -320,7 +321,7 @@ class SessionView:
         if not name:
             return None
         import cv2
-        ids = cv2.imread(str(self.file(str(name))), cv2.IMREAD_UNCHANGED)
+        ids = try_read_image(self.file(str(name)), flags=cv2.IMREAD_UNCHANGED)
         if ids is None or ids.ndim != 2:
             raise DatasetError(f"view {self.id}: cannot read its instance image {name!r}")
         return ids

@@ -20,6 +20,7 @@ from labelbot.service.dataset.session import load_session
 from labelbot.service.geometry.cuboid import box_corners
 from labelbot.service.geometry.evaluation import corner_errors, dimension_errors, iou_2d, iou_3d
 from labelbot.service.geometry.projection import project_box
+from labelbot.wire.images import try_read_image
 from labelbot.wire.spatial import apply_T, invert_T
 from labelbot.wire.types import CameraIntrinsics
 
@@ -163,7 +164,7 @@ def _mask_iou(session_path: pathlib.Path, lab: dict, truth_view: dict, true_id: 
     mask = object_mask(lab, camera.width, camera.height)
     if mask is None or not rel:
         return None
-    truth = cv2.imread(str(session_path / rel), cv2.IMREAD_UNCHANGED)
+    truth = try_read_image(session_path / rel, flags=cv2.IMREAD_UNCHANGED)
     if truth is None or truth.shape != mask.shape:
         return None
     iou = mask_iou(mask, truth == true_id)
@@ -261,7 +262,7 @@ def contact_sheet(session_dir: str | pathlib.Path, out_path: str | pathlib.Path,
     session = load_session(session_dir)
     tiles = []
     for view in session.views:
-        img = cv2.imread(str(view.preview_path), cv2.IMREAD_COLOR)
+        img = try_read_image(view.preview_path)
         if img is None:
             continue
         h = int(round(img.shape[0] * tile_width / img.shape[1]))

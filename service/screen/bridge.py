@@ -108,8 +108,8 @@ class FrameEncoder:
         payload, is_jpeg = latest
         if is_jpeg:
             stamp_ns, _frame_id, data = msg.jpeg_from_cdr(payload)
-            w, h = msg.jpeg_size(data)
-            if 0 < w <= self.width:
+            w, h = msg.jpeg_size(data)          # the size libjpeg (and the browser) will decode
+            if w <= self.width and w * h <= msg.MAX_JPEG_PIXELS:
                 self.seq += 1
                 return Frame("camera", self.seq, int(stamp_ns), w, h, data)
             rgb = msg.jpeg_to_rgb(data)
@@ -278,6 +278,9 @@ class ScreenBridge:
     def _on_preview(self, r: Received) -> None:
         stamp_ns, _frame_id, jpeg = msg.jpeg_from_cdr(r.payload)
         w, h = msg.jpeg_size(jpeg)
+        if w * h > msg.MAX_JPEG_PIXELS:        # the browser would decode it: refused like any other
+            log.warning("a preview declaring %dx%d pixels dropped", w, h)
+            return
         self.preview_seq += 1
         self.preview = Frame("preview", self.preview_seq, stamp_ns, w, h, jpeg)
         self.changed("preview")

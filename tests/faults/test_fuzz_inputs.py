@@ -11,6 +11,7 @@ import time
 import uuid
 
 import cv2
+import jpeg_cases as jc
 import numpy as np
 from fault_fakes import INTR
 from hypothesis import HealthCheck, given, settings
@@ -49,6 +50,7 @@ def _valid() -> dict[str, bytes]:
 
 
 ROLES = tuple(_valid())
+HOSTILE_JPEGS = [d for d in jc.named_cases().values() if len(d) >= 4]   # fill bytes, decoys, SOF kinds, bombs
 json_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
                            lambda kids: st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=8), kids,
                                                                                      max_size=4), max_leaves=12)
@@ -58,8 +60,11 @@ json_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats
 def payloads(draw):
     role = draw(st.sampled_from(ROLES + ("control",)))
     base = _valid().get(role, json.dumps({"op": "status"}).encode())
-    kind = draw(st.sampled_from(("random", "truncated", "flipped", "json")))
-    if kind == "random":
+    kind = draw(st.sampled_from(("random", "truncated", "flipped", "json", "jpeg_header")))
+    if kind == "jpeg_header":      # a hostile JPEG header as a camera's own JPEG (issue 27: memory bombs)
+        role = "camera_color_jpeg"
+        data = msg.jpeg_bytes_to_cdr(time.time_ns(), draw(st.sampled_from(HOSTILE_JPEGS)))
+    elif kind == "random":
         data = draw(st.binary(max_size=2048))
     elif kind == "truncated":
         data = base[:draw(st.integers(0, max(len(base) - 1, 0)))]

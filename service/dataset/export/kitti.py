@@ -44,6 +44,7 @@ from labelbot.service.dataset.export.common import (
 )
 from labelbot.service.dataset.session import Session
 from labelbot.service.geometry.projection import project_box
+from labelbot.wire.images import try_read_image
 from labelbot.wire.types import CameraIntrinsics
 
 
@@ -131,7 +132,7 @@ def export_kitti(session: Session, out_dir: pathlib.Path, options: ExportOptions
         frame = f"{k:06d}"
         frames.append(f"{frame} {view.id}")
         if distorted:
-            bgr = cv2.imread(str(view.color_path), cv2.IMREAD_COLOR)
+            bgr = try_read_image(view.color_path)
             if bgr is None:
                 raise DatasetError(f"view {view.id}: cannot read {view.color_path}")
             ok, buf = cv2.imencode(".png", cv2.undistort(bgr, cam.K, cam.distortion))
