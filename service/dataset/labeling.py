@@ -8,6 +8,7 @@ follow docs/conventions.md.
 """
 from __future__ import annotations
 
+import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +32,8 @@ class LabeledObject:
     pose in the world was ``T_world_camera_at_label``. ``id`` becomes part of file names
     (the dataset writer sanitises it); ``name``/``owner``/``place`` are the original text.
     ``details`` is free JSON-able extra data (e.g. fingertip samples) for objects/<id>.json.
+    ``key`` is this taught object's identity while the service holds it (a fresh UUID per object;
+    ``dataclasses.replace`` keeps it), so a resumed scan finds it again; never Python's ``id()``.
     """
 
     id: str
@@ -42,6 +45,7 @@ class LabeledObject:
     feature_points_camera: dict[str, np.ndarray]
     T_world_camera_at_label: np.ndarray
     details: dict[str, Any] = field(default_factory=dict)
+    key: str = field(default_factory=lambda: uuid.uuid4().hex, compare=False, repr=False)
 
     @property
     def T_world_object(self) -> np.ndarray:

@@ -46,7 +46,9 @@ class KnownObjects:
             self.map = ObjectMap(pathlib.Path(root) / "unreadable-object-map.json", robot, map_id)
             from labelbot.service.dataset.objects_map import map_path
             self.map.path = map_path(root, robot, map_id).with_suffix(".new.json")
-        self._taught: dict[int, str] = {}   # id(LabeledObject) -> its map id (a resumed scan adds nothing)
+        # LabeledObject.key -> its map id (a resumed scan adds nothing); an explicit key, never id():
+        # CPython reuses a freed object's address, and a new object took an old one's map id
+        self._taught: dict[str, str] = {}
         if len(self.map):
             log.info("%d known objects in %s: %s", len(self.map), self.map.path.name,
                      ", ".join(o.id for o in self.map))
@@ -57,7 +59,7 @@ class KnownObjects:
     def teach(self, obj: LabeledObject, replace: str | None = None) -> LabeledObject:
         """Adds ``obj`` to the map (or puts it in place of ``replace``); returns it with its map id."""
         import dataclasses
-        key = id(obj)
+        key = obj.key
         if key in self._taught:
             return dataclasses.replace(obj, id=self._taught[key])
         try:
@@ -71,9 +73,7 @@ class KnownObjects:
             return obj
         self._taught[key] = entry.id
         log.info("object map: %s %s (%s)", "replaced" if replace else "added", entry.id, entry.name)
-        taught = dataclasses.replace(obj, id=entry.id)
-        self._taught[id(taught)] = entry.id
-        return taught
+        return dataclasses.replace(obj, id=entry.id)      # the same key
 
     def session_opened(self, object_id: str, session_dir: str | None) -> None:
         if not session_dir:
