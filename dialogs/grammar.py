@@ -25,12 +25,15 @@ import re
 import unicodedata
 from dataclasses import dataclass
 
+from labelbot.wire.types import MAX_FIELD_CHARS as MAX_FIELD_CHARS
+from labelbot.wire.types import label_text_problem
+
 START, SPACE, END = "start", "space", "end"
 FILLERS = frozenset({"um", "umm", "uh", "uhh", "uhm", "er", "erm", "ah", "hmm", "mm", "please"})
 ARTICLES = frozenset({"the", "a", "an"})
 MAX_SPACES = 2
 FIELDS = ("name", "owner", "place")
-MAX_FIELD_CHARS = 64        # a name, owner or place
+# MAX_FIELD_CHARS (a name, owner or place) and the printable rule: labelbot.wire.types, their one home
 MAX_LABEL_WORDS = 40        # words collected between start and end
 MAX_TEXT_CHARS = 2000       # one utterance or typed label
 
@@ -188,12 +191,13 @@ def parse_tokens(words: list[str]) -> LabelParse:
 
 
 def check_fields(result: LabelParse) -> LabelParse:
-    """``result`` unless a field is longer than ``MAX_FIELD_CHARS`` (then rejected, saying which)."""
+    """``result`` unless a field breaks the label rules (longer than ``MAX_FIELD_CHARS``, or not
+    printable: :func:`labelbot.wire.types.label_text_problem`); then rejected, saying which."""
     for field in FIELDS:
         value = getattr(result, field)
-        if value is not None and len(value) > MAX_FIELD_CHARS:
-            return LabelParse("rejected", reason=f"the {field} is {len(value)} characters long; "
-                                                 f"at most {MAX_FIELD_CHARS}")
+        problem = None if value is None else label_text_problem(value, field)
+        if problem is not None:
+            return LabelParse("rejected", reason=problem)
     return result
 
 

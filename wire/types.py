@@ -19,6 +19,29 @@ Handedness = Literal["left", "right"]
 # corners P0-P3, then Aux1 and Aux2 on the P1-P2 edge. The one home of these names.
 POINT_NAMES: tuple[str, ...] = ("P0", "P1", "P2", "P3", "Aux1", "Aux2")
 
+# The label rules, the one home of them: a name, owner or place is at most MAX_FIELD_CHARS characters
+# of printable text, wherever it enters (the spoken label, `objects rename`, the object map, a session).
+MAX_FIELD_CHARS = 64
+# control characters (ESC, NUL, newline, tab, DEL, C1), surrogates, line and paragraph separators
+_UNPRINTABLE_CATEGORIES = frozenset({"Cc", "Cs", "Zl", "Zp"})
+# bidi embeddings, overrides and isolates (text that displays in another order than it reads)
+_BIDI_CONTROLS = frozenset("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
+
+
+def label_text_problem(text: object, what: str = "name") -> str | None:
+    """Why ``text`` cannot be a label's name, owner or place (``what`` names it), None when it can:
+    not a string, longer than MAX_FIELD_CHARS, or holding a character that is not printable. The
+    reason never quotes the text (it may hold terminal escapes)."""
+    import unicodedata
+    if not isinstance(text, str):
+        return f"the {what} must be text, got {type(text).__name__}"
+    if len(text) > MAX_FIELD_CHARS:
+        return f"the {what} is {len(text)} characters long; at most {MAX_FIELD_CHARS}"
+    for k, c in enumerate(text):
+        if c in _BIDI_CONTROLS or unicodedata.category(c) in _UNPRINTABLE_CATEGORIES:
+            return f"the {what} holds a character that is not printable (U+{ord(c):04X} at {k + 1})"
+    return None
+
 
 @dataclass(frozen=True)
 class CameraIntrinsics:

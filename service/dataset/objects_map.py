@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from labelbot.service.dataset.atomic import DatasetError, atomic_write_json
-from labelbot.service.dataset.session import sanitize_name
+from labelbot.service.dataset.session import is_safe_id, sanitize_name
+from labelbot.wire.types import label_text_problem
 
 FORMAT = "labelbot-object-map"
 VERSION = 1
@@ -47,6 +48,16 @@ def same_name(a: str, b: str) -> bool:
     def norm(s: str) -> str:
         return " ".join(s.replace("_", " ").lower().split())
     return norm(a) == norm(b)
+
+
+def check_label_text(text: object, what: str, empty_ok: bool = True) -> None:
+    """ValueError when ``text`` breaks the label rules (labelbot.wire.types.label_text_problem) or, with
+    ``empty_ok`` False, is blank."""
+    problem = label_text_problem(text, what)
+    if problem is not None:
+        raise ValueError(problem)
+    if not empty_ok and not str(text).strip():
+        raise ValueError(f"the {what} must not be empty")
 
 
 def map_path(root: str | os.PathLike[str], robot: str, map_id: str) -> pathlib.Path:
@@ -90,14 +101,18 @@ class MapObject:
     def from_json(cls, entry: object, where: str) -> "MapObject":
         if not isinstance(entry, dict):
             raise DatasetError(f"{where} must be an object")
-        for key in ("id", "name"):
-            if not isinstance(entry.get(key), str) or not entry[key]:
-                raise DatasetError(f"{where}.{key} must be a non-empty string, got {entry.get(key)!r}")
+        if not is_safe_id(entry.get("id")):
+            raise DatasetError(f"{where}.id must be a file-safe name ([A-Za-z0-9_-], no leading dash)")
+        if not entry.get("name"):
+            raise DatasetError(f"{where}.name must be a non-empty string")
+        for key in ("name", "owner", "place"):
+            problem = label_text_problem(entry.get(key, ""), key)
+            if problem is not None:
+                raise DatasetError(f"{where}.{key}: {problem}")
         history = entry.get("history", [])
         if not isinstance(history, list):
             raise DatasetError(f"{where}.history must be a list")
-        return cls(id=entry["id"], name=entry["name"], owner=str(entry.get("owner", "")),
-                   place=str(entry.get("place", "")),
+        return cls(id=entry["id"], name=entry["name"], owner=entry.get("owner", ""), place=entry.get("place", ""),
                    dimensions_m=_matrix(entry.get("dimensions_m"), (3,), f"{where}.dimensions_m"),
                    T_world_object=_matrix(entry.get("T_world_object"), (4, 4), f"{where}.T_world_object"),
                    method=str(entry.get("method", "default")), taught_at=str(entry.get("taught_at", "")),
@@ -176,6 +191,9 @@ class ObjectMap:
             method: str = "default", session: str = "", replace: str | None = None) -> MapObject:
         """Adds a taught object (a new id) or, with ``replace`` = an id, puts the new box in its place
         (the id stays, the old box goes into its history). Saved atomically; returns the entry."""
+        check_label_text(name, "name", empty_ok=False)
+        check_label_text(owner, "owner")
+        check_label_text(place, "place")
         now = _now()
         dims = _matrix(dimensions_m, (3,), "dimensions_m")
         T = _matrix(T_world_object, (4, 4), "T_world_object")
@@ -219,8 +237,9 @@ class ObjectMap:
         change: dict[str, Any] = {"at": _now(), "what": "renamed"}
         for key, value in (("name", name), ("owner", owner), ("place", place)):
             if value is not None:
-                if key == "name" and not value.strip():
-                    raise ValueError("the name must not be empty")
+                check_label_text(value, key, empty_ok=key != "name")
+        for key, value in (("name", name), ("owner", owner), ("place", place)):
+            if value is not None:
                 change[key] = [getattr(obj, key), value]
                 setattr(obj, key, value)
         obj.history.append(change)

@@ -31,7 +31,7 @@ import numpy as np
 from labelbot.service.dataset.atomic import TEMP_PREFIX, DatasetError, atomic_write_bytes, atomic_write_json, fsync_dir
 from labelbot.service.dataset.ply import write_ply
 from labelbot.wire.images import try_read_image
-from labelbot.wire.types import CameraIntrinsics, RGBDFrame
+from labelbot.wire.types import CameraIntrinsics, RGBDFrame, label_text_problem
 
 if TYPE_CHECKING:
     from labelbot.service.dataset.labeling import LabeledObject, ObjectViewLabel, ViewLabels
@@ -133,6 +133,20 @@ def sanitize_name(text: str, max_len: int = 48, taken: set[str] | frozenset[str]
         suffix = f"-{n}"
         s = base[: max_len - len(suffix)].rstrip("_-") + suffix
     return s
+
+
+def is_safe_id(value: object) -> bool:
+    """Is ``value`` a file-safe id (object, view and session ids: ``[A-Za-z0-9_-]``, no leading dash)?"""
+    return isinstance(value, str) and bool(_SAFE_ID.match(value))
+
+
+def _label_texts(entry: Mapping[str, Any], what: str) -> None:
+    """The object entry's name, owner and place follow the label rules (DatasetError naming the field)."""
+    for key in ("name", "owner", "place"):
+        if key in entry:
+            problem = label_text_problem(entry[key], key)
+            if problem is not None:
+                raise DatasetError(f"{what}.{key}: {problem}")
 
 
 def _check_id(kind: str, value: str) -> str:
@@ -354,12 +368,11 @@ def check_view_labels(data: object, where: str = "labels.json") -> None:
         what = f"{where}: objects[{k}]"
         if not isinstance(entry, dict):
             raise DatasetError(f"{what} must be an object")
-        for key in ("id", "name"):
-            if not isinstance(entry.get(key), str):
-                raise DatasetError(f"{what}.{key} must be a string, got {entry.get(key)!r}")
-        for key in ("owner", "place"):
-            if key in entry and not isinstance(entry[key], str):
-                raise DatasetError(f"{what}.{key} must be a string, got {entry[key]!r}")
+        if not isinstance(entry.get("id"), str):
+            raise DatasetError(f"{what}.id must be a string, got {str(entry.get('id'))[:40]!r}")
+        if not isinstance(entry.get("name"), str):
+            raise DatasetError(f"{what}.name must be a string")
+        _label_texts(entry, what)
         for key in ("visibility", "truncation"):
             value = entry.get(key, 0.0)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -428,6 +441,7 @@ def _parse_objects(index: dict, path: pathlib.Path) -> list[LabeledObject]:
         where = f"{path / INDEX} objects[{i}]"
         if not isinstance(o, dict):
             raise DatasetError(f"{where} must be an object")
+        _label_texts(o, where)
         try:
             oid = _check_id(f"{where} id", o["id"])
             dims = _matrix(o["dimensions_m"], (3,), f"{where} dimensions_m")
