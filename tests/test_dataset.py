@@ -63,7 +63,7 @@ def test_sanitize_examples_and_uniqueness():
 
 def _scene():
     cup = su.box_on_floor("Red Cup", [0.3, 0.2, 0.25], 2.0, 0.2, 0.3, owner="Anna", place="kitchen")
-    evil = su.box_on_floor("../../etc/passwd", [0.4, 0.4, 0.3], 2.2, -0.4, -0.2, owner="x\ny", place="")
+    evil = su.box_on_floor("../../etc/passwd", [0.4, 0.4, 0.3], 2.2, -0.4, -0.2, owner="x/y\\z", place="")
     return [cup, evil]
 
 
@@ -172,7 +172,7 @@ def test_hostile_index_cannot_lead_outside(tmp_path):
         load_with(lambda i: i["views"][0].update(labels="../secret.json"))
     with pytest.raises(DatasetError, match="relative path"):
         load_with(lambda i: i["views"][0].update(labels=str(tmp_path / "secret.json")))
-    with pytest.raises(DatasetError, match="not a safe name"):
+    with pytest.raises(DatasetError, match="safe id"):
         load_with(lambda i: i["views"][0].update(id="../.."))
     with pytest.raises(DatasetError, match="not a safe name"):
         load_with(lambda i: i["objects"][0].update(id="../../x"))
@@ -285,3 +285,10 @@ def test_a_finished_session_leaves_no_lock_file(tmp_path):
     with SessionWriter(tmp_path, INTR, objects, session_id="s"):  # a resumed session locks again
         pass
     assert not (tmp_path / "s" / ".lock").exists()
+
+
+def test_the_writer_refuses_text_the_reader_would_refuse(tmp_path):
+    """A name, owner or place that breaks the label rules never reaches a session (it could not be read)."""
+    bad = su.box_on_floor("cup", [0.3, 0.2, 0.25], 2.0, 0.2, 0.3, owner="x\ny")
+    with pytest.raises(DatasetError, match="owner"):
+        SessionWriter(tmp_path, INTR, [bad], session_id="s")

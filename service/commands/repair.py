@@ -35,13 +35,15 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"ok": True, **repair.to_json()}))
         return 0
-    if not repair.changed:
+    if not repair.changed and not repair.damaged:
         print(f"{args.session}: nothing to repair")
         return 0
     for path, size in repair.removed:
         print(f"removed {path} ({size / 1e6:.1f} MB, an interrupted write)")
     for view_id in repair.adopted:
         print(f"adopted view {view_id} (complete, was not in the index)")
+    for view_id, why in repair.damaged:
+        print(f"left view {view_id} out: complete but unreadable ({why})")
     total = sum(size for _, size in repair.removed)
     print(f"{args.session}: removed {len(repair.removed)} leftovers ({total / 1e6:.1f} MB), "
           f"adopted {len(repair.adopted)} views")

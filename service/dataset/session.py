@@ -63,13 +63,15 @@ class Repair:
 
     removed: tuple[tuple[str, int], ...] = ()
     adopted: tuple[str, ...] = ()
+    damaged: tuple[tuple[str, str], ...] = ()    # (view id, why): complete on disk but unreadable, not adopted
 
     @property
     def changed(self) -> bool:
         return bool(self.removed or self.adopted)
 
     def to_json(self) -> dict:
-        return {"removed": [{"path": p, "bytes": b} for p, b in self.removed], "adopted": list(self.adopted)}
+        return {"removed": [{"path": p, "bytes": b} for p, b in self.removed], "adopted": list(self.adopted),
+                "damaged": [{"view": v, "reason": r} for v, r in self.damaged]}
 
 
 def _size_of(path: pathlib.Path) -> int:
@@ -96,6 +98,7 @@ def repair_session(session_dir: str | os.PathLike) -> Repair:
     if not index_path.is_file():
         raise DatasetError(f"{path} is not a labelbot session (no {INDEX})")
     index = _read_json(index_path)
+    check_index(index, str(index_path))
     try:
         camera = CameraIntrinsics.from_dict(index["camera"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -133,6 +136,45 @@ def sanitize_name(text: str, max_len: int = 48, taken: set[str] | frozenset[str]
         suffix = f"-{n}"
         s = base[: max_len - len(suffix)].rstrip("_-") + suffix
     return s
+
+
+MAX_STAMP_NS = 2**63 - 1          # stamps are int64 nanoseconds (ROS time), never negative
+
+
+def check_stamp(value: object, what: str) -> int:
+    """A stamp from a file: a whole number of nanoseconds in 0..2^63-1 (an integral float is taken);
+    DatasetError naming ``what`` otherwise (text, a list, null, a bool, 1e400, a negative number)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise DatasetError(f"{what} must be a whole number of nanoseconds, got {type(value).__name__}")
+    if isinstance(value, float) and not (math.isfinite(value) and value.is_integer()):
+        raise DatasetError(f"{what} must be a whole number of nanoseconds, got {value!r}")
+    if not 0 <= value <= MAX_STAMP_NS:
+        raise DatasetError(f"{what} must be in 0..2^63-1 ns, got {value:.6g}")
+    return int(value)
+
+
+def check_index(index: dict, where: str) -> None:
+    """The shape of a dataset.json that readers and writers rely on: ``views`` a list of objects each
+    with a safe ``id`` (unique), a ``T_world_camera`` and a valid ``stamp_ns``; ``objects`` a list of
+    objects; ``camera`` an object. DatasetError naming the field."""
+    views, objects = index.get("views", []), index.get("objects", [])
+    if not isinstance(views, list):
+        raise DatasetError(f"{where}: 'views' must be a list")
+    if not isinstance(objects, list) or not all(isinstance(o, dict) for o in objects):
+        raise DatasetError(f"{where}: 'objects' must be a list of objects")
+    if not isinstance(index.get("camera"), dict):
+        raise DatasetError(f"{where}: 'camera' must be an object")
+    seen: set[str] = set()
+    for i, v in enumerate(views):
+        what = f"{where} views[{i}]"
+        if not isinstance(v, dict) or not is_safe_id(v.get("id")):
+            raise DatasetError(f"{what} must be an object with a safe id ([A-Za-z0-9_-])")
+        if v["id"] in seen:
+            raise DatasetError(f"{what}: view id {v['id']} is listed twice")
+        seen.add(v["id"])
+        if "T_world_camera" not in v:
+            raise DatasetError(f"{what} lacks T_world_camera")
+        check_stamp(v.get("stamp_ns", 0), f"{what}.stamp_ns")
 
 
 def is_safe_id(value: object) -> bool:
@@ -253,6 +295,10 @@ def view_labels_json(view_id: str, stamp_ns: int, T_world_camera: np.ndarray, vi
     return labels
 
 
+class SessionBusy(DatasetError):
+    """Another writer (a running service, a relabel) holds the session's ``.lock``."""
+
+
 def lock_session(path: pathlib.Path) -> int:
     """Takes the session's ``.lock`` (flock, not blocking) and returns its descriptor; a
     DatasetError when another writer holds it. :func:`unlock_session` releases it."""
@@ -261,8 +307,23 @@ def lock_session(path: pathlib.Path) -> int:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError as exc:
         os.close(fd)
-        raise DatasetError(f"session {path} is open in another writer") from exc
+        raise SessionBusy(f"session {path} is open in another writer") from exc
     return fd
+
+
+def session_busy(path: pathlib.Path) -> bool:
+    """Does another writer hold the session's ``.lock`` now? (The file is left as it is.)"""
+    try:
+        fd = os.open(path / ".lock", os.O_RDWR)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)                 # closing releases a lock this process took
+    return False
 
 
 def unlock_session(path: pathlib.Path, fd: int) -> None:
@@ -361,6 +422,8 @@ def check_view_labels(data: object, where: str = "labels.json") -> None:
     labels.json gives one DatasetError naming the field, not a traceback in an exporter)."""
     if not isinstance(data, dict):
         raise DatasetError(f"{where}: must be a JSON object")
+    if "stamp_ns" in data:
+        check_stamp(data["stamp_ns"], f"{where}: stamp_ns")
     objects = data.get("objects", [])
     if not isinstance(objects, list):
         raise DatasetError(f"{where}: 'objects' must be a list")
@@ -466,6 +529,7 @@ def load_session(path: str | os.PathLike) -> Session:
         raise DatasetError(f"{path / INDEX}: format is {index.get('format')!r}, expected {FORMAT!r}")
     if index.get("version") != VERSION:
         raise DatasetError(f"{path / INDEX}: version {index.get('version')!r} is not supported (expected {VERSION})")
+    check_index(index, str(path / INDEX))
     try:
         camera = CameraIntrinsics.from_dict(index["camera"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -473,8 +537,6 @@ def load_session(path: str | os.PathLike) -> Session:
     views = []
     for i, v in enumerate(index.get("views", [])):
         where = f"{path / INDEX} views[{i}]"
-        if not isinstance(v, dict) or "id" not in v:
-            raise DatasetError(f"{where} must be an object with an id")
         vid = _check_id(f"{where} id", v["id"])
         labels_rel = v.get("labels", f"views/{vid}/labels.json")
         if not isinstance(labels_rel, str) or os.path.isabs(labels_rel):
@@ -484,7 +546,7 @@ def load_session(path: str | os.PathLike) -> Session:
         if not labels_path.is_file():
             raise DatasetError(f"{where}: {labels_path} is missing")
         views.append(SessionView(vid, _matrix(v["T_world_camera"], (4, 4), f"{where} T_world_camera"),
-                                 int(v.get("stamp_ns", 0)), folder, labels_path, path))
+                                 check_stamp(v.get("stamp_ns", 0), f"{where}.stamp_ns"), folder, labels_path, path))
     return Session(path, str(index.get("session_id", path.name)), str(index.get("created", "")), camera,
                    _parse_objects(index, path), views, index)
 
@@ -599,7 +661,8 @@ class SessionWriter:
             self._index = _read_json(index_path)
             if self._index.get("format") != FORMAT or self._index.get("version") != VERSION:
                 raise DatasetError(f"{index_path} is not a {FORMAT} v{VERSION} index")
-            old = self._index.get("camera", {})
+            check_index(self._index, str(index_path))
+            old = self._index["camera"]
             if (old.get("width"), old.get("height")) != (self.camera.width, self.camera.height):
                 raise DatasetError(f"{index_path}: camera {old.get('width')}x{old.get('height')} differs from "
                                    f"{self.camera.width}x{self.camera.height}; start a new session")
@@ -608,8 +671,9 @@ class SessionWriter:
                            "created": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
                            "objects": [], "camera": _jsonable(self.camera.to_dict()), "views": []}
         removed = self._remove_leftovers()
+        self._damaged_views: list[tuple[str, str]] = []
         adopted = self._adopt_complete_views()
-        self.repaired = Repair(removed=tuple(removed), adopted=tuple(adopted))
+        self.repaired = Repair(removed=tuple(removed), adopted=tuple(adopted), damaged=tuple(self._damaged_views))
         self.objects: list[LabeledObject] = []
         claimed: set[str] = set()
         for obj in objects:
@@ -642,29 +706,34 @@ class SessionWriter:
         listed = {v["id"] for v in self._index["views"]}
         numbers = [int(v["id"]) for v in self._index["views"] if str(v["id"]).isdigit()]
         for entry in sorted((self.path / "views").iterdir()):
-            if not entry.is_dir() or not entry.name.isdigit():
+            if not entry.is_dir() or not (entry.name.isascii() and entry.name.isdigit()):
                 continue
             numbers.append(int(entry.name))
             if entry.name in listed:
                 continue
+            if not all((entry / f).is_file() for f in VIEW_FILES):
+                continue                  # not complete: never adopted
             try:
                 labels = _read_json(entry / "labels.json")
-                complete = all((entry / f).is_file() for f in VIEW_FILES) and all(
-                    (entry / o["cloud"]).is_file() for o in labels.get("objects", [])) and (
+                check_view_labels(labels, f"view {entry.name} labels.json")
+                complete = all(isinstance(o.get("cloud"), str) and (entry / o["cloud"]).is_file()
+                               for o in labels.get("objects", [])) and (
                     not labels.get("instances") or (entry / str(labels["instances"])).is_file())
-                T = _matrix(labels["T_world_camera"], (4, 4), "T_world_camera")
-            except (DatasetError, KeyError, TypeError):
+                T = _matrix(labels.get("T_world_camera"), (4, 4), "T_world_camera")
+                stamp = check_stamp(labels.get("stamp_ns", 0), "stamp_ns")
+            except DatasetError as exc:   # complete but unreadable: left where it is, reported
+                self._damaged_views.append((entry.name, str(exc)))
                 continue
             if complete:
                 self._index["views"].append({"id": entry.name, "T_world_camera": _jsonable(T),
-                                             "stamp_ns": int(labels.get("stamp_ns", 0)),
-                                             "labels": f"views/{entry.name}/labels.json"})
+                                             "stamp_ns": stamp, "labels": f"views/{entry.name}/labels.json"})
                 adopted.append(entry.name)
         self._index["views"].sort(key=lambda v: v["id"])
         self._next_number = max(numbers, default=0) + 1
         return adopted
 
     def _add(self, obj: LabeledObject, claimed: set[str]) -> LabeledObject:
+        _label_texts({"name": obj.name, "owner": obj.owner, "place": obj.place}, f"object {obj.id!r}")
         oid = sanitize_name(obj.id or obj.name, taken=claimed)
         claimed.add(oid)
         obj = dataclasses.replace(obj, id=oid)

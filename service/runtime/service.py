@@ -119,6 +119,7 @@ class LabelingService:
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
         self.interrupted_sessions: list[dict] = []     # repaired at start-up (recovery.py)
+        self.damaged_sessions: list[str] = []          # set aside at start-up, one line each (recovery.py)
         self._resume_plan: tuple | None = None          # ctl resume: (session id, object, stops, saved)
         self._verdicts: dict[int, _Verdict] = {}      # remote label requests waiting for the dialog
         self._verdicts_lock = threading.Lock()
@@ -185,7 +186,8 @@ class LabelingService:
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
         from labelbot.service.runtime.recovery import repair_interrupted
-        self.interrupted_sessions = repair_interrupted(self.settings.dataset_root)   # what a crash left
+        found = repair_interrupted(self.settings.dataset_root)      # what a crash left
+        self.interrupted_sessions, self.damaged_sessions = found.interrupted, found.damaged
         self._worker = threading.Thread(target=self._work, name="labelbot-worker", daemon=True)
         self._worker.start()
         self.camera.start(lambda f: self._inbox.put("frame", f))
@@ -514,6 +516,8 @@ class LabelingService:
         scan = self.scan_summary
         status["views_lost"] = len(scan["failures"]) if scan else 0   # failed saves of this (or the last) session
         status["interrupted_sessions"] = [s["session"] for s in self.interrupted_sessions]
+        if self.damaged_sessions:
+            status["damaged_sessions"] = list(self.damaged_sessions)
         return status
 
     def driver_status(self) -> dict[str, str]:
