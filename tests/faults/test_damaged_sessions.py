@@ -21,8 +21,9 @@ import pytest
 import scene_util as su
 from fault_fakes import SinkCamera, SinkHands, SinkSlam, SinkSpeech
 
+from labelbot.service.config.sections import DatasetConfig
+from labelbot.service.core.labeling_service import LabelingService, ServiceSettings
 from labelbot.service.dataset.session import SessionWriter
-from labelbot.service.runtime.service import LabelingService, ServiceSettings
 
 LABELBOT = pathlib.Path(sys.executable).parent / "labelbot"
 INTR = su.intrinsics(160, 120, 130.0)
@@ -78,7 +79,7 @@ def test_a_damaged_session_is_set_aside_and_the_service_starts(tmp_path, damage,
     bad = _interrupted(root, "20260102T000000Z-bad")
     DAMAGE[damage](bad)
     before = _files(bad)
-    svc = LabelingService(ServiceSettings(dataset_root=str(root)), camera=SinkCamera(), speech=SinkSpeech(),
+    svc = LabelingService(ServiceSettings(dataset=DatasetConfig(root=str(root))), camera=SinkCamera(), speech=SinkSpeech(),
                           slam=SinkSlam(), hands=SinkHands())
     svc.start()                                   # was: a traceback, exit 1
     try:

@@ -128,7 +128,7 @@ def test_bombs_over_zenoh_never_reach_the_hands_driver_s_tracker():
 
     from labelbot.drivers.interfaces import HandTracker
     from labelbot.drivers.zenoh_io import publish_hands
-    from labelbot.service.runtime.config import parse_config
+    from labelbot.service.config.loader import parse_config
     from labelbot.wire.bus import Bus, free_port
     from labelbot.wire.types import HandsObservation
 

@@ -9,7 +9,7 @@ import gc
 
 import scene_util as su
 
-from labelbot.service.runtime.known_objects import KnownObjects
+from labelbot.service.core.known_objects import KnownObjects
 
 
 def _teach_and_forget(known: KnownObjects, k: int) -> str:

@@ -21,24 +21,23 @@ import logging
 import math
 import os
 import pathlib
-from dataclasses import dataclass, field
+from typing import NamedTuple
 
+from labelbot.service.core.writer_thread import SCAN_FILE
 from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.dataset.session import INDEX, SessionBusy, check_index, repair_session, session_busy
-from labelbot.service.runtime.writer import SCAN_FILE
 
 log = logging.getLogger("labelbot.service")
 
 DAMAGED = "damaged"       # <root>/damaged/<session id>: sessions set aside at start-up
 
 
-@dataclass
-class Recovery:
+class Recovery(NamedTuple):
     """What the start-up check found: the interrupted sessions (one dict each, see
     :func:`repair_interrupted`) and one line per session or view it set aside."""
 
-    interrupted: list[dict] = field(default_factory=list)
-    damaged: list[str] = field(default_factory=list)
+    interrupted: list[dict]
+    damaged: list[str]
 
 
 def _finite(value: object) -> bool:
@@ -129,7 +128,7 @@ def repair_interrupted(root: str | pathlib.Path) -> Recovery:
     ``removed`` / ``adopted`` (what the repair did), ``damaged_views`` and ``missing_stops`` (the
     planned stops without a view, when ``scan.json`` tells)."""
     root = pathlib.Path(root)
-    out = Recovery()
+    out = Recovery([], [])
     try:
         folders = sorted(p for p in root.iterdir() if p.name != DAMAGED and (p / INDEX).is_file())
     except OSError:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from labelbot.dialogs.machine import Dialog
 from labelbot.drivers.interfaces import Driver, HandTracker
-from labelbot.service.runtime.freshness import FreshnessWatch
+from labelbot.service.core.freshness import FreshnessWatch
 
 AliveFn = Callable[[], set[str]]
 
@@ -29,6 +29,7 @@ class StatusBoard:
     processed_stamp_ns: int = 0
     session_dir: str | None = None
     views_saved: list[str] = field(default_factory=list)
+    damaged_sessions: list[str] = field(default_factory=list)   # set aside at start-up (recovery.py)
 
 
 def driver_status(drivers: dict[str, Driver | HandTracker | None], alive: set[str] | None,
@@ -82,4 +83,5 @@ def status_dict(board: StatusBoard, label: tuple[str, str, str] | None, dialog: 
         "points_m": {k: [float(x) for x in v] for k, v in points.items()} if isinstance(points, dict) else {},
         "check": check,
         "box_camera": box_camera,
+        **({"damaged_sessions": list(board.damaged_sessions)} if board.damaged_sessions else {}),
     }
