@@ -1,7 +1,9 @@
 """`labelbot objects [--json]`, `labelbot objects remove ID`, `labelbot objects rename ID NAME`.
 
 The object map of one robot in one SLAM map (``objects-<robot>-<map>.json`` under the dataset
-root). Exit codes: 0 done, 1 no object with that id, 2 bad input (config, unreadable map).
+root). A running service may hold the same map: each edit is read-modify-write under the map's lock,
+and the service reads the file again before it uses it, so neither loses the other's change.
+Exit codes: 0 done, 1 no object with that id, 2 bad input (config, bad text, a damaged map).
 """
 from __future__ import annotations
 
@@ -51,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         objects = ObjectMap.open(root, robot, map_id)
     except DatasetError as exc:
-        return _fail(str(exc))
+        return _fail(f"the object map is damaged: {exc} (nothing changed; fix the file, or the service keeps "
+                     "it aside at its next start)")
     if args.action in ("remove", "rename") and not args.object_id:
         return _fail(f"{args.action} needs an object ID")
     if args.action == "rename" and args.name is None and args.owner is None and args.place is None:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from labelbot.service.dataset.atomic import DatasetError
-from labelbot.service.dataset.objects_map import MapObject, ObjectMap
+from labelbot.service.dataset.objects_map import MapObject, ObjectMap, map_path, recover
 
 if TYPE_CHECKING:
     from labelbot.service.dataset.labeling import LabeledObject
@@ -34,24 +34,62 @@ def as_labeled(entry: MapObject) -> LabeledObject:
 
 
 class KnownObjects:
-    """The object map of this robot and map, kept on disk after every change."""
+    """The object map of this robot and map, kept on disk after every change.
+
+    Other writers (``labelbot objects rename/remove``) may change the file while the service runs:
+    every change here is read-modify-write under the map's lock, and :attr:`map` reads the file
+    again when another writer replaced it. A damaged map file at start-up is kept aside with the
+    objects it could read carried on (``objects_map.recover``); ``problem`` says so (status
+    ``object_map_problem``). Threads: the worker thread changes it; the status may read it anywhere.
+    """
 
     def __init__(self, root: str, robot: str, map_id: str) -> None:
         self.root, self.robot, self.map_id = root, robot, map_id
         self.failed: str | None = None     # why the last teach could not be written, if it could not
+        self.problem: str | None = None    # the map file was damaged at start-up, or is unreadable now
         try:
-            self.map = ObjectMap.open(root, robot, map_id)
-        except DatasetError as exc:      # a damaged map must not stop the robot: start afresh, keep the file
-            log.error("the object map cannot be read (%s); starting with no known objects", exc)
-            self.map = ObjectMap(pathlib.Path(root) / "unreadable-object-map.json", robot, map_id)
-            from labelbot.service.dataset.objects_map import map_path
-            self.map.path = map_path(root, robot, map_id).with_suffix(".new.json")
+            self._map = ObjectMap.open(root, robot, map_id)
+        except DatasetError as exc:      # a damaged map must not stop the robot, nor be silently replaced
+            self._map = self._recover(str(exc))
         # LabeledObject.key -> its map id (a resumed scan adds nothing); an explicit key, never id():
         # CPython reuses a freed object's address, and a new object took an old one's map id
         self._taught: dict[str, str] = {}
-        if len(self.map):
-            log.info("%d known objects in %s: %s", len(self.map), self.map.path.name,
-                     ", ".join(o.id for o in self.map))
+        if len(self._map):
+            log.info("%d known objects in %s: %s", len(self._map), self._map.path.name,
+                     ", ".join(o.id for o in self._map))
+
+    def _recover(self, reason: str) -> ObjectMap:
+        try:
+            recovered, self.problem = recover(self.root, self.robot, self.map_id, reason)
+        except DatasetError as exc:      # cannot even move it aside: no known objects, the file untouched
+            self.problem = str(exc)
+            recovered = ObjectMap(map_path(self.root, self.robot, self.map_id), self.robot, self.map_id)
+            recovered.read_only = f"{exc}; nothing is added to it until it is fixed"
+        if self.problem:
+            log.error("%s", self.problem)
+        else:
+            self.problem = None
+        return recovered
+
+    @property
+    def map(self) -> ObjectMap:
+        """The map, read again first if another writer changed its file."""
+        try:
+            if self._map.refresh():
+                log.info("the object map %s was changed by another writer: read again", self._map.path.name)
+        except DatasetError as exc:
+            problem = f"the object map cannot be read again ({exc}); the service keeps its last copy"
+            if problem != self.problem:
+                log.error("%s", problem)
+                self.problem = problem
+        return self._map
+
+    def status(self) -> dict:
+        """The status entries of the known objects: their ids and names, and the map's problem if any."""
+        out: dict = {"known_objects": [{"id": o.id, "name": o.name} for o in self.map]}
+        if self.problem:
+            out["object_map_problem"] = self.problem
+        return out
 
     def names(self) -> list[str]:
         return [o.name for o in self.map]
@@ -79,14 +117,9 @@ class KnownObjects:
         if not session_dir:
             return
         try:
-            entry = self.map.get(object_id)
+            self.map.session_opened(object_id, pathlib.Path(session_dir).name)
         except KeyError:
             return
-        entry.session = pathlib.Path(session_dir).name
-        if entry.history and not entry.history[-1].get("session"):
-            entry.history[-1]["session"] = entry.session
-        try:
-            self.map.save()
         except DatasetError as exc:
             log.error("could not save the object map: %s", exc)
 

@@ -352,7 +352,7 @@ class LabelingService:
         """The service status (schema labelbot/status/v1 plus extra keys)."""
         status = status_dict(self._board, self._placement.label, self.dialog, self.driver_status(),
                              self._freshness, self._placement.last_check, self._placement.box_camera())
-        status["known_objects"] = [{"id": o.id, "name": o.name} for o in self.known.map]
+        status.update(self.known.status())          # known_objects, object_map_problem
         scan = self.scan_summary
         status["views_lost"] = len(scan["failures"]) if scan else 0   # failed saves of this (or the last) session
         status["interrupted_sessions"] = [s["session"] for s in self.interrupted_sessions]
