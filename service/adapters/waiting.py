@@ -42,8 +42,11 @@ def waiting_for(status: Mapping[str, Any], keys: Any = None) -> list[str]:
             out.append(f"the {kind} driver (nothing publishes{_key(keys, kind)}; start `labelbot driver {kind}`)")
         elif state == "stale":
             out.append(f"{kind} data (the {kind} driver stopped sending)")
+    problems = status.get("stamp_problems") or {}
+    for kind, problem in sorted(problems.items()):   # messages arrive but are dropped: say why
+        out.append(f"usable {'SLAM poses' if kind == 'slam' else kind + ' messages'}: they arrive {problem}")
     slam = drivers.get("slam")
-    if slam in ("missing", "stale"):
+    if slam in ("missing", "stale") and "slam" not in problems:
         out.append(f"a SLAM pose{_key(keys, 'slam')} (is RTAB-Map running and the bridge connected?)")
     state = str(status.get("state") or "")
     if state in IDLE_STATES:

@@ -24,6 +24,9 @@ from labelbot.service.core.settings import NS
 log = logging.getLogger("labelbot.service")
 
 WATCHED = ("camera", "hands", "slam")
+# a stamp before 2001-09-09 (1e9 s of Unix time) is no wall clock of a running robot: it counts from
+# a simulator's start (ROS sim time) or from a machine's boot
+SIM_TIME_BELOW_NS = 1_000_000_000 * NS
 
 
 class FreshnessWatch:
@@ -40,6 +43,7 @@ class FreshnessWatch:
         self._last_seen_ns: dict[str, int] = {}
         self._dropped: dict[str, int] = {}
         self._logged: set[tuple[str, str]] = set()
+        self._off: dict[str, tuple[str, int, int]] = {}   # source -> (why, stamp, arrival) of its newest drop
 
     def accept(self, source: str, stamp_ns: int, arrived_ns: int) -> bool:
         """Is a message of ``source`` stamped ``stamp_ns`` that arrived at ``arrived_ns`` usable?
@@ -49,13 +53,33 @@ class FreshnessWatch:
         elif arrived_ns - stamp_ns > self._behind_ns:
             why = "behind"
         else:
+            self._off.pop(source, None)          # usable again: the problem is over
             return True
         self._dropped[source] = self._dropped.get(source, 0) + 1
+        self._off[source] = (why, stamp_ns, arrived_ns)
         if (source, why) not in self._logged:    # once per input and kind: a flood must not flood the log
             self._logged.add((source, why))
-            log.warning("dropping %s messages stamped %.1f s %s the service clock (and counting them)",
-                        source, abs(stamp_ns - arrived_ns) / NS, why)
+            log.warning("dropping %s messages (and counting them): %s", source, self.stamp_problems()[source])
         return False
+
+    def stamp_problems(self) -> dict[str, str]:
+        """input -> what is wrong with its stamps, in words, while its newest messages are dropped for
+        a stamp far from the service's clock: how far, how many, and the likely cause."""
+        out = {}
+        for source, (why, stamp_ns, arrived_ns) in list(self._off.items()):
+            off_s = abs(stamp_ns - arrived_ns) / NS
+            count = self._dropped.get(source, 0)
+            if why == "behind":
+                limit = f"[sync] max_behind_s = {self._behind_ns / NS:g} s"
+                cause = ("sim time? The stamps count from near zero, as ROS sim time (use_sim_time) does: run "
+                         "the bridge on the robot's clock" if stamp_ns < SIM_TIME_BELOW_NS else
+                         "a clock behind the service's (another machine without NTP/chrony?) or old messages "
+                         "replayed without restamping")
+            else:
+                limit = f"[sync] max_ahead_s = {self._ahead_ns / NS:g} s"
+                cause = "a clock ahead of the service's (another machine without NTP/chrony?) or forged stamps"
+            out[source] = (f"stamped {off_s:.1f} s {why} the service's clock ({count} dropped; {limit}): {cause}")
+        return out
 
     def seen(self, source: str, arrived_ns: int) -> None:
         """A usable message of ``source`` arrived at ``arrived_ns`` (the service clock)."""

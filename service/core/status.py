@@ -84,4 +84,5 @@ def status_dict(board: StatusBoard, label: tuple[str, str, str] | None, dialog: 
         "check": check,
         "box_camera": box_camera,
         **({"damaged_sessions": list(board.damaged_sessions)} if board.damaged_sessions else {}),
+        **({"stamp_problems": problems} if (problems := freshness.stamp_problems()) else {}),
     }
