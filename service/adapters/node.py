@@ -72,7 +72,14 @@ class ServiceNode:
             self.relabel = LiveRelabel(self.bus, settings_for(self.cfg, self.service.settings)).start()
         if self.recorder is not None:   # first: the bag holds every message the service sees
             self.recorder.start()
-        self.service.start()
+        if self.cfg.ros2.enabled:       # before the service: its camera waits for the camera_info it relays
+            from labelbot.service.adapters.ros2 import Ros2Bridge
+            self.ros2 = Ros2Bridge(self.cfg, self.bus, boxes=self._boxes, clock=self._clock).start()
+        try:
+            self.service.start()
+        except BaseException:
+            self.stop()                 # what started before it is stopped again
+            raise
         s = self.service
         self._remote = RemoteControl(self.bus, {
             "status": s.status,
@@ -83,9 +90,6 @@ class ServiceNode:
             "resume": self._resume,
             "shutdown": self._shutdown,
         })
-        if self.cfg.ros2.enabled:
-            from labelbot.service.adapters.ros2 import Ros2Bridge
-            self.ros2 = Ros2Bridge(self.cfg, self.bus, boxes=self._boxes, clock=self._clock).start()
         if self.cfg.foxglove.enabled:
             from labelbot.service.adapters.foxglove_live import FoxgloveLive
             self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes,
