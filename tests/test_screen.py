@@ -44,7 +44,7 @@ def test_serving_the_network_needs_https_and_a_token(tmp_path):
     cert, key = tmp_path / "c.pem", tmp_path / "k.pem"
     cert.write_text("x")
     key.write_text("x")
-    with pytest.raises(ConfigError, match=r"\[screen\] token: serving the screen beyond this machine needs a token"):
+    with pytest.raises(ConfigError, match=r"\[screen\] token: remote_access needs a token"):
         parse_config({"screen": {"host": "0.0.0.0", "remote_access": True, "tls_cert": str(cert), "tls_key": str(key)}})
     ok = parse_config({"screen": {"host": "0.0.0.0", "remote_access": True, "tls_cert": str(cert), "tls_key": str(key),
                                   "token": "a-long-shared-secret"}})

@@ -13,6 +13,7 @@ import dataclasses
 import ipaddress
 import json
 import pathlib
+import re
 import tomllib
 import typing
 from collections.abc import Callable, Mapping
@@ -307,6 +308,10 @@ def _check_record(cfg: Config) -> None:
     _check_low_rate("record", r.low_rate_hz, cfg, "the replayed camera's frames would")
 
 
+SERVER_NAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}"
+                         r"[A-Za-z0-9])?)*\.?$")
+
+
 def _check_screen(s: ScreenConfig) -> None:
     """The screen's access rules (docs/screen.md): loopback unless opted in, and then HTTPS + a token."""
     if (s.tls_cert is None) != (s.tls_key is None):
@@ -318,6 +323,14 @@ def _check_screen(s: ScreenConfig) -> None:
             raise ConfigError(f"[screen] {key}: {value!r} does not exist")
     if s.token is not None and len(s.token) < 12:
         raise ConfigError("[screen] token: must be at least 12 characters")
+    if s.remote_access and s.token is None:
+        raise ConfigError("[screen] token: remote_access needs a token, wherever the screen listens (a reverse "
+                          "proxy or an SSH tunnel reaches a loopback screen from beyond this machine)")
+    if s.server_names and not s.remote_access:
+        raise ConfigError("[screen] server_names: names beyond this machine need remote_access = true")
+    for name in s.server_names:
+        if not SERVER_NAME.match(name):
+            raise ConfigError(f"[screen] server_names: {name[:80]!r} is not a host name (letters, digits, '-' and '.')")
     host = f"[{s.host}]" if ":" in s.host and not s.host.startswith("[") else s.host
     if not is_loopback(f"tcp/{host}:1"):
         if not s.remote_access:

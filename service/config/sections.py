@@ -211,10 +211,14 @@ class ScreenConfig:
 
     host: str = setting("127.0.0.1", "loopback: the robot's own kiosk browser; other hosts need remote_access")
     port: int = setting(8470, "http(s)://<host>:<port>/", low=1, high=65535)
-    remote_access: bool = setting(False, "opt-in: serve beyond this machine (then tls_cert, tls_key and token are "
-                                  "required)")
-    token: str | None = setting(None, "the password a browser must give; required beyond loopback (12 characters "
-                                "or more)", example='"a long shared secret"')
+    remote_access: bool = setting(False, "opt-in: serve beyond this machine (then a token is required, and "
+                                  "tls_cert and tls_key beyond loopback)")
+    token: str | None = setting(None, "the password a browser must give; required with remote_access (12 "
+                                "characters or more)", example='"a long shared secret"')
+    server_names: tuple[str, ...] = setting((), "with remote_access: the host names the page may be asked by "
+                                            "(a reverse proxy's name); loopback names and IP addresses are always "
+                                            "taken, any other Host is refused (DNS rebinding)",
+                                            shape="a list of host names")
     tls_cert: str | None = setting(None, "HTTPS certificate chain (PEM)", example='"/etc/labelbot/screen-cert.pem"')
     tls_key: str | None = setting(None, "HTTPS private key (PEM)", example='"/etc/labelbot/screen-key.pem"')
     tts: tuple[str, ...] = setting(("espeak-ng", "-s", "150"), "speaks each prompt: this command with the text "

@@ -8,10 +8,12 @@
 * ``POST /api/control`` ``{"op": "cancel"|"abort"|"scan"|"label", "text": ...}``: the same operations
   as ``labelbot ctl``, through the service's control queryable; ``GET /api/state`` the model as JSON.
 
-Access (docs/screen.md): on loopback, requests must name a loopback host (no DNS rebinding) and
-come from the page's own origin; with a ``token`` every request needs it (``Authorization: Bearer``,
-the login form, or ``?token=`` once, which sets a cookie); off loopback HTTPS and a token are
-required (checked by the config).
+Access (docs/screen.md, service/screen/access.py): every request must name an allowed host
+(loopback names; with ``remote_access`` also IP addresses and ``[screen] server_names``: no DNS
+rebinding) and ``POST``s and the WebSocket must come from the page's own origin; with a ``token``
+every request needs it (``Authorization: Bearer``, the login form, or ``?token=`` once, which sets a
+cookie), every token given is checked by one constant-time rule with one rate limit; ``remote_access``
+requires a token, and off loopback HTTPS too (checked by the config).
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ from urllib.parse import urlsplit
 from aiohttp import WSMsgType, web
 
 from labelbot.service.config.sections import ScreenConfig
+from labelbot.service.screen.access import TokenGate, host_allowed
 from labelbot.service.screen.bridge import Frame, ScreenBridge
 
 log = logging.getLogger("labelbot.screen")
@@ -36,7 +39,6 @@ log = logging.getLogger("labelbot.screen")
 STATIC = pathlib.Path(__file__).with_name("static")
 COOKIE = "labelbot_screen"
 SCREEN_OPS = ("cancel", "abort", "scan", "label")
-LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
 MAX_IN_FLIGHT = 2
 
 
@@ -63,6 +65,7 @@ class ScreenApp:
         self.frames_sent = 0
         self._cookie_value = (hmac.new(cfg.token.encode(), b"labelbot-screen", hashlib.sha256).hexdigest()
                               if cfg.token else None)
+        self.gate = TokenGate(cfg.token)      # every token given, by any path: one rule, one rate limit
         self._state_pending = False
         self.app = web.Application(middlewares=[self._guard], client_max_size=64 * 1024)
         self.app.add_routes([
@@ -96,14 +99,23 @@ class ScreenApp:
             c.wake.set()
 
     # --- access ------------------------------------------------------------------------------------
-    def _authorized(self, request: web.Request) -> bool:
-        if not self.cfg.token:
-            return True
-        auth = request.headers.get("Authorization", "")
-        if auth.startswith("Bearer ") and hmac.compare_digest(auth[7:].encode(), self.cfg.token.encode()):
-            return True
+    def _token_given(self, request: web.Request, given: str) -> web.StreamResponse | bool:
+        """The one check of a token from any path: a 429 while the client must wait, else whether it is right."""
+        peer = request.remote or "?"
+        wait_s = self.gate.retry_after_s(peer)
+        if wait_s > 0:
+            log.warning("screen: a token from %s refused: too many wrong tokens, %.0f s to wait", peer, wait_s)
+            return web.Response(status=429, text="too many wrong tokens; try again later\n",
+                                headers={"Retry-After": str(max(1, round(wait_s)))})
+        ok = self.gate.check(given, peer)
+        if not ok:
+            log.warning("screen: a wrong token from %s", peer)
+        return ok
+
+    def _cookie_ok(self, request: web.Request) -> bool:
         cookie = request.cookies.get(COOKIE, "")
-        return bool(self._cookie_value) and hmac.compare_digest(cookie.encode(), self._cookie_value.encode())
+        return bool(self._cookie_value) and hmac.compare_digest(
+            hashlib.sha256(cookie.encode()).digest(), hashlib.sha256(str(self._cookie_value).encode()).digest())
 
     def _same_origin(self, request: web.Request) -> bool:
         origin = request.headers.get("Origin")
@@ -112,23 +124,32 @@ class ScreenApp:
         o = urlsplit(origin)
         return o.netloc == request.host and o.scheme == request.scheme
 
+    def _host_ok(self, request: web.Request) -> bool:
+        try:
+            host = request.url.host
+        except ValueError:                 # a Host header that is no host
+            return False
+        return host_allowed(host, self.cfg.remote_access, self.cfg.server_names)
+
     @web.middleware
     async def _guard(self, request: web.Request, handler):
-        if not self.cfg.remote_access:
-            host = request.url.host or ""
-            if host.strip("[]") not in LOOPBACK_HOSTS:
-                return web.Response(status=403, text="this screen answers on loopback only\n")
+        if not self._host_ok(request):
+            return web.Response(status=403, text="this screen does not answer to that host name\n")
         if request.path == "/healthz":
             return await handler(request)
         if request.method != "GET" or request.path == "/ws":
             if not self._same_origin(request):
                 return web.Response(status=403, text="cross-origin request refused\n")
+        authorized = self._authorized_or_refusal(request)
+        if isinstance(authorized, web.StreamResponse):
+            return authorized
         token = request.query.get("token")
         if self.cfg.token and token is not None and request.method == "GET" and request.path == "/":
-            if hmac.compare_digest(token.encode(), self.cfg.token.encode()):
-                return self._with_cookie(web.HTTPFound("/"))
-            return web.Response(status=401, text="wrong token\n")
-        if request.path.startswith("/login") or self._authorized(request):
+            checked = self._token_given(request, token)
+            if isinstance(checked, web.StreamResponse):
+                return checked
+            return self._with_cookie(web.HTTPFound("/")) if checked else web.Response(status=401, text="wrong token\n")
+        if request.path.startswith("/login") or authorized:
             response = await handler(request)
             response.headers.setdefault("Cache-Control", "no-store")
             response.headers["X-Content-Type-Options"] = "nosniff"
@@ -142,6 +163,15 @@ class ScreenApp:
         if request.method == "GET" and request.path == "/":
             return web.HTTPFound("/login")
         return web.Response(status=401, text="token required\n")
+
+    def _authorized_or_refusal(self, request: web.Request) -> web.StreamResponse | bool:
+        """No token configured, the session cookie, or a right ``Authorization: Bearer`` token."""
+        if not self.cfg.token or self._cookie_ok(request):
+            return True
+        auth = request.headers.get("Authorization", "")
+        if auth.startswith("Bearer "):
+            return self._token_given(request, auth[7:])
+        return False
 
     def _with_cookie(self, response: web.StreamResponse) -> web.StreamResponse:
         assert self._cookie_value is not None
@@ -162,11 +192,10 @@ class ScreenApp:
         if not self.cfg.token:
             return web.HTTPFound("/")
         form = await request.post()
-        given = str(form.get("token", ""))
-        if hmac.compare_digest(given.encode(), self.cfg.token.encode()):
-            return self._with_cookie(web.HTTPFound("/"))
-        await asyncio.sleep(1.0)           # slows guessing
-        return web.HTTPFound("/login?wrong=1")
+        checked = self._token_given(request, str(form.get("token", "")))
+        if isinstance(checked, web.StreamResponse):
+            return checked
+        return self._with_cookie(web.HTTPFound("/")) if checked else web.HTTPFound("/login?wrong=1")
 
     async def _healthz(self, request: web.Request) -> web.Response:
         return web.Response(text="ok\n")
