@@ -1,8 +1,10 @@
 """`labelbot repair SESSION [--json]` — tidy a session that a crash or a kill left behind.
 
-Removes the temporary files and folders of writes that never completed and adds complete view
-folders that were written but not yet indexed (the process died between the two steps). A view
-enters the index only when complete, so nothing half-written is ever adopted. Exit 0 when the
+Removes the temporary files and folders of writes that never completed (in the session, its views,
+its objects and its revisions), rolls back a relabel that a kill or a full disk stopped half way (its
+revision is undone, so the labels are the previous ones again), and adds complete view folders that
+were written but not yet indexed (the process died between the two steps). A view enters the index
+only when complete, so nothing half-written is ever adopted. Exit 0 when the
 session is consistent (repaired or already fine), 1 when it cannot be repaired now (not a session,
 open in a running service), 2 on bad usage.
 
@@ -38,6 +40,8 @@ def run(args: argparse.Namespace) -> int:
     if not repair.changed and not repair.damaged:
         print(f"{args.session}: nothing to repair")
         return 0
+    if repair.rolled_back is not None:
+        print(f"rolled back revision {repair.rolled_back}: a relabel stopped half way (the labels before it are back)")
     for path, size in repair.removed:
         print(f"removed {path} ({size / 1e6:.1f} MB, an interrupted write)")
     for view_id in repair.adopted:

@@ -64,14 +64,15 @@ class Repair:
     removed: tuple[tuple[str, int], ...] = ()
     adopted: tuple[str, ...] = ()
     damaged: tuple[tuple[str, str], ...] = ()    # (view id, why): complete on disk but unreadable, not adopted
+    rolled_back: int | None = None               # a relabel stopped half way: its revision, undone
 
     @property
     def changed(self) -> bool:
-        return bool(self.removed or self.adopted)
+        return bool(self.removed or self.adopted or self.rolled_back)
 
     def to_json(self) -> dict:
         return {"removed": [{"path": p, "bytes": b} for p, b in self.removed], "adopted": list(self.adopted),
-                "damaged": [{"view": v, "reason": r} for v, r in self.damaged]}
+                "damaged": [{"view": v, "reason": r} for v, r in self.damaged], "rolled_back": self.rolled_back}
 
 
 def _size_of(path: pathlib.Path) -> int:
@@ -657,6 +658,10 @@ class SessionWriter:
     def _open_index(self, objects: list[LabeledObject]) -> None:
         index_path = self.path / INDEX
         created = not index_path.exists()
+        # a relabel stopped half way (kill -9, a full disk) is undone first: the labels are one set again
+        # (imported here: revisions builds on this module)
+        from labelbot.service.dataset.revisions import roll_back_unapplied
+        rolled = None if created else roll_back_unapplied(self.path)
         if index_path.exists():
             self._index = _read_json(index_path)
             if self._index.get("format") != FORMAT or self._index.get("version") != VERSION:
@@ -673,7 +678,8 @@ class SessionWriter:
         removed = self._remove_leftovers()
         self._damaged_views: list[tuple[str, str]] = []
         adopted = self._adopt_complete_views()
-        self.repaired = Repair(removed=tuple(removed), adopted=tuple(adopted), damaged=tuple(self._damaged_views))
+        self.repaired = Repair(removed=tuple(removed), adopted=tuple(adopted), damaged=tuple(self._damaged_views),
+                               rolled_back=None if rolled is None else rolled.number)
         self.objects: list[LabeledObject] = []
         claimed: set[str] = set()
         for obj in objects:
@@ -688,7 +694,12 @@ class SessionWriter:
     def _remove_leftovers(self) -> list[tuple[str, int]]:
         """Removes what a killed writer left half-written; returns (relative path, bytes) of each."""
         removed = []
-        for folder in (self.path, self.path / "views", self.path / "objects"):
+        views = self.path / "views"
+        folders = [self.path, views, self.path / "objects", self.path / "revisions", self.path / "revisions" / "objects"]
+        folders += [p for p in views.iterdir() if p.is_dir() and not p.is_symlink() and not p.name.startswith(TEMP_PREFIX)]
+        for folder in folders:
+            if not folder.is_dir():
+                continue
             for entry in folder.iterdir():
                 if entry.name.startswith(TEMP_PREFIX):
                     size = _size_of(entry)
