@@ -14,9 +14,10 @@ EXAMPLE = """example:
   labelbot demo --scene tiny --out demo-out/run1 --record
   labelbot replay demo-out/run1/recording --out replay-out/run1 --compare demo-out/run1/<session>
 
-exit codes: 0 replayed (and with --compare the labels match); 1 the replay failed (the bag cannot be
-  read, the service stalled); 2 usage or configuration error (e.g. --out is not empty);
-  3 with --compare: the labels differ (each difference on its own line)"""
+exit codes: 0 replayed (and with --compare the labels match; a message that does not decode is skipped
+  and counted, not fatal); 1 the replay failed (the service stalled, the bag broke off while read);
+  2 usage or input error (--out is not empty, not a bag, a bag whose chunk index would not fit in
+  bounded memory, an unreadable recorded config); 3 with --compare: the labels differ (each on a line)"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -70,6 +71,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"replayed {result.messages} messages ({result.bag_s:.1f} s recorded) in {result.wall_s:.1f} s: "
           f"{result.views} views in {', '.join(map(str, result.sessions)) or 'no session'}; "
           f"the dialog ended in state {result.state}")
+    if result.skipped:
+        print("labelbot replay: skipped messages that do not decode: "
+              + ", ".join(f"{role} {n}" for role, n in sorted(result.skipped.items())), file=sys.stderr)
     if args.compare:
         if len(result.sessions) != 1:
             print(f"labelbot replay: --compare needs one replayed session, got {len(result.sessions)}",

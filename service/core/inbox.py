@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Literal, TypeAlias
 
 from labelbot.dialogs import events as ev
-from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+from labelbot.wire.types import BaseState, EncodedColorFrame, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 log = logging.getLogger("labelbot.service")
 
@@ -79,25 +79,42 @@ class Inbox:
 class FrameBuffer:
     """The most recent RGB-D frames by stamp (thread-safe), to pair hands and poses with depth.
 
-    At most ``size`` frames and none more than ``max_age_s`` older than the newest: a 1280x720 frame
-    is 4.6 MB, and nothing asks for one older than SLAM's latency plus a halt's settle window
-    (hands pair within ``[sync] max_skew_s``, a halt's capture takes frames after the halt began).
+    At most ``size`` frames, ``max_bytes`` of them (the newest is always kept), and none more than
+    ``max_age_s`` older than the newest: a 1280x720 frame is 4.6 MB, and nothing asks for one older
+    than SLAM's latency plus a halt's settle window (hands pair within ``[sync] max_skew_s``, a halt's
+    capture takes frames after the halt began). The byte bound keeps a camera of large frames (or a
+    replayed bag of them) from holding gigabytes: 2 s of 1080p at 30 fps would be 620 MB.
     """
 
-    def __init__(self, size: int = 90, max_age_s: float = 2.0) -> None:
+    def __init__(self, size: int = 90, max_age_s: float = 2.0, max_bytes: int = 256 * 1024 * 1024) -> None:
         self._frames: OrderedDict[int, RGBDFrame] = OrderedDict()
         self._size = size
         self._max_age_ns = int(max_age_s * 1e9)
+        self._max_bytes = max_bytes
+        self._bytes = 0
         self._newest_ns: int | None = None
         self._lock = threading.Lock()
 
+    @staticmethod
+    def _nbytes(frame: RGBDFrame) -> int:
+        depth = int(frame.depth_mm.nbytes)
+        if isinstance(frame, EncodedColorFrame):     # counted as decoded: its first reader decodes it
+            return depth + len(frame.encoded) + frame.intrinsics.width * frame.intrinsics.height * 3
+        return depth + int(frame.color_rgb.nbytes)
+
     def push(self, frame: RGBDFrame) -> None:
         with self._lock:
+            old = self._frames.pop(frame.stamp_ns, None)
+            if old is not None:
+                self._bytes -= self._nbytes(old)
             self._frames[frame.stamp_ns] = frame
+            self._bytes += self._nbytes(frame)
             self._newest_ns = frame.stamp_ns if self._newest_ns is None else max(self._newest_ns, frame.stamp_ns)
-            while len(self._frames) > self._size or (
-                    len(self._frames) > 1 and next(iter(self._frames)) < self._newest_ns - self._max_age_ns):
-                self._frames.popitem(last=False)
+            while len(self._frames) > 1 and (
+                    len(self._frames) > self._size or self._bytes > self._max_bytes
+                    or next(iter(self._frames)) < self._newest_ns - self._max_age_ns):
+                _, gone = self._frames.popitem(last=False)
+                self._bytes -= self._nbytes(gone)
 
     def latest(self) -> RGBDFrame | None:
         with self._lock:

@@ -23,7 +23,6 @@ fast as the service takes it. ``realtime`` also waits for each message's bag tim
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import pathlib
 import threading
@@ -37,9 +36,16 @@ from labelbot.service.config.loader import ConfigError, load_config, parse_confi
 from labelbot.service.config.sections import Config
 from labelbot.service.core.inbox import InboxKind
 from labelbot.service.core.pacer import NoPacer
-from labelbot.wire import messages as msg
+from labelbot.service.replay.bag_input import (
+    BadMessage,
+    BagError,
+    check_memory,
+    messages_of,
+    odometry_attachments,
+    prepare,
+    recorded_config,
+)
 from labelbot.wire.bus import ZenohConfig, free_port
-from labelbot.wire.ros_msgs import string_from_cdr
 
 log = logging.getLogger("labelbot.replay")
 
@@ -59,6 +65,7 @@ class ReplayResult:
     wall_s: float
     last_error: str | None
     state: str                # the dialog's state at the end
+    skipped: dict[str, int] = dataclasses.field(default_factory=dict)   # role -> messages that did not decode
 
 
 def bag_folder(path: str | pathlib.Path) -> pathlib.Path:
@@ -74,6 +81,11 @@ def bag_folder(path: str | pathlib.Path) -> pathlib.Path:
 def _reader(folder: pathlib.Path) -> Any:
     from rosbags.rosbag2 import Reader
     try:
+        for mcap in sorted(folder.glob("*.mcap")):      # before anything is decompressed
+            check_memory(mcap)
+    except BagError as exc:
+        raise ReplayError(f"{folder}: {exc}") from None
+    try:
         reader = Reader(folder)
         reader.open()
     except Exception as exc:  # noqa: BLE001 - rosbags raises ReaderError, KeyError, yaml errors, ...
@@ -85,10 +97,9 @@ def bag_config(bag: str | pathlib.Path) -> dict | None:
     """The config the recorder stored in the bag (``/labelbot/record/config``), or None."""
     reader = _reader(bag_folder(bag))
     try:
-        conns = [c for c in reader.connections if c.topic == CONFIG_TOPIC]
-        for _conn, _t, data in reader.messages(connections=conns):
-            return json.loads(string_from_cdr(data))
-        return None
+        return recorded_config(reader, CONFIG_TOPIC, str(bag))
+    except BagError as exc:
+        raise ReplayError(str(exc)) from None
     finally:
         reader.close()
 
@@ -194,14 +205,12 @@ def _messages(folder: pathlib.Path) -> tuple[Iterator[_Message], dict[int, bytes
     if not any(by_topic[c.topic] == "camera_info" for c in conns):
         reader.close()
         raise ReplayError(f"{folder}: the bag has no {topic_of('camera_info')} (is it a labelbot recording?)")
-    attachments: dict[int, bytes] = {}
-    for _c, _t, data in reader.messages(connections=[c for c in reader.connections
-                                                     if c.topic == ODOM_ATTACHMENT_TOPIC]):
-        body = json.loads(string_from_cdr(data))
-        attachments[int(body["stamp_ns"])] = str(body["attachment"]).encode()
+    attachments, bad = odometry_attachments(reader, ODOM_ATTACHMENT_TOPIC)
+    if bad:
+        log.warning("%d odometry attachments of the bag are unreadable: skipped", bad)
 
     def gen() -> Iterator[_Message]:
-        for conn, t, data in reader.messages(connections=conns):
+        for conn, t, data in messages_of(reader, conns):
             yield _Message(by_topic[conn.topic], int(t), bytes(data))
     return gen(), attachments, int(reader.start_time), int(reader.end_time), reader
 
@@ -210,11 +219,14 @@ def _first_camera_info(folder: pathlib.Path) -> bytes:
     reader = _reader(folder)
     try:
         conns = [c for c in reader.connections if c.topic == topic_of("camera_info")]
-        for _c, _t, data in reader.messages(connections=conns):
-            return bytes(data)
+        for _c, _t, data in messages_of(reader, conns):
+            try:
+                return prepare("camera_info", bytes(data), {}, "").payload
+            except BadMessage:
+                continue            # the first one that decodes starts the camera
     finally:
         reader.close()
-    raise ReplayError(f"{folder}: the bag holds no camera_info message")
+    raise ReplayError(f"{folder}: the bag holds no readable camera_info message")
 
 
 def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stall_s: float = 60.0,
@@ -233,6 +245,7 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
     pacer = ReplayPacer(stall_s)
     cfg.dataset.root_path.mkdir(parents=True, exist_ok=True)
     count = 0
+    publisher: _Publisher | None = None
     try:
         # the bag's publications block rather than drop when zenoh's queue is full (zenoh's default
         # drops after a millisecond, which a loaded machine reaches): none may be lost
@@ -246,7 +259,8 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
             try:
                 _start(node, bag_bus, first_info)
                 say(f"labelbot replay: {folder} ({(t1 - t0) / 1e9:.1f} s recorded) into {cfg.dataset.root_path}")
-                count = _publish_all(stream, attachments, bag_bus, clock, pacer, realtime, t0, wall0)
+                publisher = _Publisher(bag_bus, pacer, attachments, cfg.slam.msgtype)
+                count = _publish_all(stream, publisher, clock, realtime, t0, wall0)
                 pacer.wait_released()
                 if realtime:
                     time.sleep(max(0.0, wall0 + (t1 - t0) / 1e9 - time.monotonic()))
@@ -259,7 +273,8 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
     service = node.service
     sessions = sorted({pathlib.Path(p) for p in _sessions(cfg.dataset.root_path)})
     return ReplayResult(sessions, len(service.board.views_saved), count, (t1 - t0) / 1e9, time.monotonic() - wall0,
-                        service.board.last_error, str(service.dialog.state))
+                        service.board.last_error, str(service.dialog.state),
+                        dict(publisher.skipped) if publisher is not None else {})
 
 
 def _sessions(root: pathlib.Path) -> list[pathlib.Path]:
@@ -303,50 +318,57 @@ def advance(clock: BagClock, to_ns: int) -> None:
     clock.set(to_ns)
 
 
-def _publish_all(stream: Iterator[_Message], attachments: dict[int, bytes], bus: Any, clock: BagClock,
-                 pacer: ReplayPacer, realtime: bool, t0: int, wall0: float) -> int:
-    parts: dict[int, set[str]] = {}
-    frames = pacer.count("frame")
-    counts = {kind: pacer.count(kind) for kind in _KIND_OF.values()}
+class _Publisher:
+    """Publishes the bag's messages one by one, each once the service handled the one before; a
+    message that does not decode is skipped and counted (one log line per role)."""
+
+    def __init__(self, bus: Any, pacer: ReplayPacer, attachments: dict[int, bytes], slam_msgtype: str) -> None:
+        self.bus, self.pacer, self.attachments, self.slam_msgtype = bus, pacer, attachments, slam_msgtype
+        self.parts: dict[int, set[str]] = {}
+        self.frames = pacer.count("frame")
+        self.counts = {kind: pacer.count(kind) for kind in _KIND_OF.values()}
+        self.skipped: dict[str, int] = {}
+
+    def _skip(self, m: _Message, why: str) -> None:
+        if m.role not in self.skipped:
+            log.warning("skipping %s messages of the bag that do not decode (and counting them): %s", m.role, why)
+        self.skipped[m.role] = self.skipped.get(m.role, 0) + 1
+
+    def publish(self, m: _Message, t0: int) -> None:
+        try:
+            out = prepare(m.role, m.payload, self.attachments, self.slam_msgtype)
+            stamp = _camera_stamp(m) if m.role in ("camera_info", "camera_depth", "camera_color") else None
+        except BadMessage as exc:
+            self._skip(m, str(exc))
+            return
+        self.bus.publish(out.role, out.payload, out.encoding, attachment=out.attachment)
+        if stamp is not None:
+            got = self.parts.setdefault(stamp, set())
+            got.add(m.role)
+            if len(got) == 3:
+                del self.parts[stamp]
+                for old in [s for s in self.parts if s < stamp]:
+                    del self.parts[old]       # the camera drops older incomplete frames too
+                self.frames += 1
+                self.pacer.wait_handled("frame", self.frames, f"the camera frame of t={stamp / 1e9:.3f} s")
+            return
+        kind = _KIND_OF[m.role]
+        self.counts[kind] += 1
+        self.pacer.wait_handled(kind, self.counts[kind], f"the {m.role} message of bag time {(m.bag_ns - t0) / 1e9:.3f} s")
+
+
+def _publish_all(stream: Iterator[_Message], publisher: _Publisher, clock: BagClock, realtime: bool, t0: int,
+                 wall0: float) -> int:
     n = 0
     for m in stream:
-        pacer.wait_released()
+        publisher.pacer.wait_released()
         if realtime:
             delay = wall0 + (m.bag_ns - t0) / 1e9 - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
         advance(clock, m.bag_ns)
         n += 1
-        if m.role in ("camera_info", "camera_depth", "camera_color"):
-            payload = m.payload
-            stamp = _camera_stamp(m)
-            role = m.role
-            if m.role == "camera_color":
-                try:                  # a JPEG goes on as it is, decoded only where it is read
-                    msg.jpeg_from_cdr(payload)
-                    role = "camera_color_jpeg"
-                except msg.MessageError:
-                    s, frame_id, rgb = msg.compressed_from_cdr(payload)
-                    payload = msg.color_to_cdr(s, rgb, frame_id)
-            bus.publish(role, payload)
-            got = parts.setdefault(stamp, set())
-            got.add(m.role)
-            if len(got) == 3:
-                del parts[stamp]
-                for old in [s for s in parts if s < stamp]:
-                    del parts[old]       # the camera drops older incomplete frames too
-                frames += 1
-                pacer.wait_handled("frame", frames, f"the camera frame of t={stamp / 1e9:.3f} s")
-            continue
-        kind = _KIND_OF[m.role]
-        if m.role in ("hands", "speech"):
-            bus.publish(m.role, string_from_cdr(m.payload).encode(), msg.JSON)
-        elif m.role == "base_odom":
-            bus.publish(m.role, m.payload, attachment=attachments.get(_odom_stamp(m.payload)))
-        else:
-            bus.publish(m.role, m.payload)
-        counts[kind] += 1
-        pacer.wait_handled(kind, counts[kind], f"the {m.role} message of bag time {(m.bag_ns - t0) / 1e9:.3f} s")
+        publisher.publish(m, t0)
     return n
 
 
@@ -354,13 +376,8 @@ def _camera_stamp(m: _Message) -> int:
     from labelbot.service.adapters.recorder import cdr_stamp_ns
     stamp = cdr_stamp_ns(m.payload)
     if stamp is None:
-        raise ReplayError(f"a {m.role} message of the bag has no header stamp")
+        raise BadMessage("no header stamp")
     return stamp
-
-
-def _odom_stamp(payload: bytes) -> int:
-    from labelbot.service.adapters.recorder import cdr_stamp_ns
-    return cdr_stamp_ns(payload) or -1
 
 
 def _settle(node: Any, pacer: ReplayPacer) -> None:
