@@ -7,7 +7,12 @@ compares the labels with the simulation's ground truth and writes a report and a
 from __future__ import annotations
 
 import argparse
+import pathlib
 import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:   # imported when a screen starts
+    from labelbot.service.screen.launch import ScreenProcess
 
 # what a demo run writes into --out (a folder holding any of these is a previous run)
 PREVIOUS_RUN = ("report.txt", "report.json", "contact_sheet.jpg", "sim_truth.json")
@@ -29,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="default", choices=["default", "paper"], help="box fitting method")
     parser.add_argument("--target", help="the object to label (overrides the scene's [person] target)")
     parser.add_argument("--list-scenes", action="store_true", help="print the built-in scenes and exit")
-    parser.add_argument("--robot", default="robot", help="robot name on the bus (ctl finds `robot` by default)")
+    parser.add_argument("--robot", help="robot name on the bus (default: demo-<pid>, a name `labelbot run` never "
+                        "has; `labelbot ctl status` finds the demo when it is the only service here)")
     parser.add_argument("--quiet", action="store_true", help="print only the report")
     parser.add_argument("--screen", nargs="?", type=int, const=8470, metavar="PORT",
                         help="also start the robot's screen (`labelbot screen`) and print its address "
@@ -46,6 +52,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "slowly between them (docs/benchmarks.md, continuous capture)")
 
 
+def _extra_config(args: argparse.Namespace, out: pathlib.Path, overwrite: bool) -> dict[str, Any]:
+    """The service's config sections the flags add (ROS 2, recording, capture, Foxglove)."""
+    extra: dict[str, Any] = {}
+    if args.ros2:
+        extra["ros2"] = {"enabled": True}
+    if args.record:
+        bag = out / "recording"
+        if bag.exists() and overwrite and args.force:
+            import shutil
+            shutil.rmtree(bag)      # part of the previous run --force overwrites
+        extra["record"] = {"enabled": True, "path": str(bag)}
+    if args.capture is not None:
+        extra["scan"] = {"capture": args.capture}
+    if args.foxglove is not None:
+        extra["foxglove"] = {"enabled": True, "port": args.foxglove}
+        print(f"labelbot demo: Foxglove at ws://127.0.0.1:{args.foxglove}", flush=True)
+    return extra
+
+
 def run(args: argparse.Namespace) -> int:
     from labelbot.service.adapters.logs import setup_logging
 
@@ -55,8 +80,6 @@ def run(args: argparse.Namespace) -> int:
         for line in describe_scenes():
             print(line)
         return 0
-    import pathlib
-
     from labelbot.service.demo.run import DemoError, SceneError, run_demo
 
     out = pathlib.Path(args.out).expanduser()
@@ -66,32 +89,22 @@ def run(args: argparse.Namespace) -> int:
               "choose another --out or add --force to overwrite it", file=sys.stderr)
         return 2
 
+    from labelbot.wire.instances import demo_robot_name
+
+    robot = args.robot or demo_robot_name()
     overrides = {"person": {"target": args.target}} if args.target else None
     say = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
-    screens: list = []
+    screens: list[ScreenProcess] = []
 
     def start_screen(endpoints: tuple[str, ...]) -> None:
         from labelbot.service.screen.launch import ScreenProcess
-        screens.append(ScreenProcess(args.robot, endpoints, args.screen, mute=False).start())
+        screens.append(ScreenProcess(robot, endpoints, args.screen, mute=False).start())
         print(f"labelbot demo: the robot's screen is at {screens[0].url}", flush=True)
 
-    extra: dict = {}
-    if args.ros2:
-        extra["ros2"] = {"enabled": True}
-    if args.record:
-        bag = out / "recording"
-        if bag.exists() and previous and args.force:
-            import shutil
-            shutil.rmtree(bag)      # part of the previous run --force overwrites
-        extra["record"] = {"enabled": True, "path": str(bag)}
-    if args.capture is not None:
-        extra["scan"] = {"capture": args.capture}
-    if args.foxglove is not None:
-        extra["foxglove"] = {"enabled": True, "port": args.foxglove}
-        print(f"labelbot demo: Foxglove at ws://127.0.0.1:{args.foxglove}", flush=True)
+    extra = _extra_config(args, out, bool(previous))
     try:
         result = run_demo(args.scene, seed=args.seed, out_dir=args.out, method=args.method,
-                          overrides=overrides, robot=args.robot, progress=say,
+                          overrides=overrides, robot=robot, progress=say,
                           on_ready=start_screen if args.screen is not None else None, config=extra or None)
     except (SceneError, DemoError, OSError, ValueError, RuntimeError) as exc:
         for name in PREVIOUS_RUN:   # no partial output: the report files this run began go again
@@ -105,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
     print()
     print(result.text, end="")
     print(f"\n{result.views} views in {result.session_dir}")
-    print(f"report: {result.out_dir / 'report.txt'}, contact sheet: {result.out_dir / 'contact_sheet.jpg'}")
+    for line in where_it_is(result, robot, screens[0].url if screens else None):
+        print(line)
     print(f"done in {result.wall_s:.1f} s wall clock for {result.sim_s:.1f} s of simulated time")
     if result.recording is not None:
         r = result.recording
@@ -118,3 +132,19 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 3
     return 0
+
+
+def where_it_is(result: Any, robot: str, screen_url: str | None) -> list[str]:
+    """Where the labels, the report, the object map and the screen are, with the commands to look."""
+    from labelbot.service.dataset.objects_map import map_path
+
+    session, out = result.session_dir, result.out_dir
+    objects = map_path(out, robot, "default")
+    lines = [f"  labels:   {session}/views/<id>/labels.json, the labeled image beside it (preview.jpg); "
+             f"`labelbot export {session} --format coco --out coco/` for training",
+             f"  report:   {out / 'report.txt'} (report.json), contact sheet {out / 'contact_sheet.jpg'}"]
+    if objects.exists():
+        lines.append(f"  objects:  `labelbot objects --root {out} --robot {robot}` (the robot's object map, {objects})")
+    lines.append(f"  screen:   {screen_url} (served while the demo ran)" if screen_url else
+                 "  screen:   `labelbot demo --screen` shows the robot's screen at http://127.0.0.1:8470/")
+    return lines

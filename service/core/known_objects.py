@@ -3,7 +3,10 @@
 :class:`KnownObjects` wraps the object map file (``labelbot.service.dataset.objects_map``): it is
 read when the service starts (so the map survives a restart), an object whose box was accepted is
 added (or replaces the one the person chose to replace) when its scan begins, and every scan labels
-the other known objects too. Threads: only the service's worker thread calls it.
+the other known objects too. Other writers change the file meanwhile (``labelbot objects``, the
+dataset side's box after a refit or relabel, ``dataset.map_sync``): each change of any writer is
+read-modify-write under the map's lock, and :attr:`KnownObjects.map` reads the file again when it
+changed. Threads: the worker thread changes it; the status reads it from any thread.
 """
 from __future__ import annotations
 

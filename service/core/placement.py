@@ -32,8 +32,11 @@ class Placement:
     """The label, the measured points and, once the box is accepted, the labeled object."""
 
     def __init__(self, settings: ServiceSettings, frames: FrameBuffer, slam: SlamTracker,
-                 now_s: Callable[[], float]) -> None:
+                 now_s: Callable[[], float], imu_up: Callable[[], np.ndarray | None] | None = None) -> None:
+        """``imu_up``: the camera's up vector from its own accelerometer (``up_camera`` of a Kinect, live or
+        recorded), for ``up_from = "imu"``."""
         self.settings = settings
+        self._imu_up = imu_up
         self._now_s = now_s
         self._frames = frames
         self._slam = slam
@@ -51,7 +54,7 @@ class Placement:
         result = robust_point(samples, min_inliers=self.settings.geometry.min_inliers,
                               max_spread_m=self.settings.geometry.max_spread_m)
         error = None
-        if result.accepted:
+        if result.accepted and result.point_m is not None:
             self._samples[a.name] = samples
             log.info("%s at %s m (%d of %d samples, spread %.1f mm)", a.name, np.round(result.point_m, 3),
                      result.n_inliers, result.n_samples, result.spread_m * 1000)
@@ -140,4 +143,10 @@ class Placement:
         if self.settings.camera.up_from == "tilt":
             from labelbot.service.geometry.cuboid import up_from_tilt
             return up_from_tilt(self.settings.camera.tilt_deg)
+        if self.settings.camera.up_from == "imu":
+            up = self._imu_up() if self._imu_up is not None else None
+            if up is None:
+                log.warning("up_from = 'imu': the camera gave no accelerometer reading; the box stands along "
+                            "the camera's -y")
+            return up
         return None

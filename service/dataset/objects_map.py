@@ -159,6 +159,16 @@ def _identity(path: pathlib.Path) -> tuple[int, int, int] | None:
     return st.st_ino, st.st_size, st.st_mtime_ns
 
 
+class Edit:
+    """What :meth:`ObjectMap.editing` hands its block: ``skip()`` when there is nothing to write."""
+
+    def __init__(self) -> None:
+        self.skipped = False
+
+    def skip(self) -> None:
+        self.skipped = True
+
+
 class ObjectMap:
     """The objects of one robot in one SLAM map, loaded from and saved to ``path``."""
 
@@ -168,6 +178,9 @@ class ObjectMap:
         self.objects: list[MapObject] = []
         self._seen = _identity(self.path)      # the file as this copy last read or wrote it
         self.read_only: str | None = None      # why this copy may not be written (edits raise DatasetError)
+        # objects removed (``labelbot objects remove``): id, name, when; the dataset's labels follow
+        # (dataset.complete removes theirs, as a revision of each session)
+        self.removed: list[dict[str, Any]] = []
 
     # --- files -------------------------------------------------------------------------------
     @classmethod
@@ -195,6 +208,11 @@ class ObjectMap:
         if not isinstance(objects, list):
             raise DatasetError(f"{path}: 'objects' must be a list")
         m.objects = [MapObject.from_json(o, f"{path}: objects[{i}]") for i, o in enumerate(objects)]
+        removed = data.get("removed", [])
+        if not isinstance(removed, list) or not all(isinstance(r, dict) and isinstance(r.get("id"), str)
+                                                    for r in removed):
+            raise DatasetError(f"{path}: 'removed' must be a list of {{id, name, at}}")
+        m.removed = removed
         ids = [o.id for o in m.objects]
         if len(set(ids)) != len(ids):
             raise DatasetError(f"{path}: object ids are not unique")
@@ -208,18 +226,21 @@ class ObjectMap:
         if now == self._seen:
             return False
         fresh = ObjectMap.load(self.path) if now is not None else ObjectMap(self.path, self.robot, self.map_id)
-        self.objects, self._seen = fresh.objects, now
+        self.objects, self.removed, self._seen = fresh.objects, fresh.removed, now
         return True
 
     @contextlib.contextmanager
-    def _editing(self) -> Iterator[None]:
-        """One change: under the lock, the file read again, the change made, the file replaced."""
+    def editing(self) -> Iterator[Edit]:
+        """One change, by any writer: under the lock, the file read again, the change made in the block,
+        the file replaced (unless the block calls ``skip()`` on what it is given: nothing to change)."""
         if self.read_only:
             raise DatasetError(self.read_only)
         with _locked(self.path):
             self.refresh()
-            yield
-            self.save()
+            edit = Edit()
+            yield edit
+            if not edit.skipped:
+                self.save()
 
     def save(self) -> None:
         """Writes this copy as it is (atomically). Changes go through the edit methods, which read
@@ -233,7 +254,7 @@ class ObjectMap:
 
     def to_json(self) -> dict[str, Any]:
         return {"format": FORMAT, "version": VERSION, "robot": self.robot, "map": self.map_id,
-                "objects": [o.to_json() for o in self.objects]}
+                "objects": [o.to_json() for o in self.objects], "removed": list(self.removed)}
 
     # --- queries -----------------------------------------------------------------------------
     def __iter__(self) -> Iterator[MapObject]:
@@ -263,7 +284,7 @@ class ObjectMap:
         check_label_text(place, "place")
         dims = _matrix(dimensions_m, (3,), "dimensions_m")
         T = _matrix(T_world_object, (4, 4), "T_world_object")
-        with self._editing():
+        with self.editing():
             now = _now()
             if replace is not None:
                 old = self.get(replace)
@@ -283,7 +304,7 @@ class ObjectMap:
     def refined(self, object_id: str, session: str, view_id: str, T_world_object: np.ndarray,
                 correction_m: float, correction_deg: float) -> None:
         """Notes a per-view refinement of the object's pose in its history (the map box stays)."""
-        with self._editing():
+        with self.editing():
             self.get(object_id).history.append({
                 "at": _now(), "what": "refined", "session": session, "view": view_id,
                 "correction_m": round(float(correction_m), 5), "correction_deg": round(float(correction_deg), 4),
@@ -291,7 +312,7 @@ class ObjectMap:
 
     def session_opened(self, object_id: str, session: str) -> MapObject:
         """The session that scans the object's box (and its latest history entry's session, if unset)."""
-        with self._editing():
+        with self.editing():
             entry = self.get(object_id)
             entry.session = session
             if entry.history and not entry.history[-1].get("session"):
@@ -299,9 +320,10 @@ class ObjectMap:
             return entry
 
     def remove(self, object_id: str) -> MapObject:
-        with self._editing():
+        with self.editing():
             obj = self.get(object_id)
             self.objects.remove(obj)
+            self.removed.append({"id": obj.id, "name": obj.name, "at": _now(), "session": obj.session})
             return obj
 
     def rename(self, object_id: str, name: str | None = None, owner: str | None = None,
@@ -310,7 +332,7 @@ class ObjectMap:
         for key, value in (("name", name), ("owner", owner), ("place", place)):
             if value is not None:
                 check_label_text(value, key, empty_ok=key != "name")
-        with self._editing():
+        with self.editing():
             obj = self.get(object_id)
             change: dict[str, Any] = {"at": _now(), "what": "renamed"}
             for key, value in (("name", name), ("owner", owner), ("place", place)):

@@ -132,10 +132,13 @@ def odometry_attachments(reader: Any, topic: str) -> tuple[dict[int, bytes], int
     return out, bad
 
 
-def _camera(role: str, payload: bytes) -> Prepared:
+def _camera(role: str, payload: bytes, compressed_depth: bool) -> Prepared:
     if role == "camera_info":
         msg.camera_info_from_cdr(payload)
         return Prepared(role, payload)
+    if role == "camera_depth" and compressed_depth:    # ROS's compressedDepth: published as the Image it holds
+        s, frame_id, depth = msg.compressed_depth_from_cdr(payload)
+        return Prepared(role, msg.depth_to_cdr(s, depth, frame_id))
     if role == "camera_depth":
         msg.depth_from_cdr(payload)
         return Prepared(role, payload)
@@ -148,14 +151,15 @@ def _camera(role: str, payload: bytes) -> Prepared:
     return Prepared("camera_color_jpeg", payload)
 
 
-def prepare(role: str, payload: bytes, attachments: dict[int, bytes], slam_msgtype: str) -> Prepared:
+def prepare(role: str, payload: bytes, attachments: dict[int, bytes], slam_msgtype: str,
+            compressed_depth: bool = False) -> Prepared:
     """The message of ``role`` as the replay publishes it, decoded first as the service's driver will
     decode it; BadMessage (saying why) when it does not decode."""
     if len(payload) > MAX_MESSAGE_BYTES:
         raise BadMessage(f"{len(payload) / 1e6:.0f} MB (at most {MAX_MESSAGE_BYTES >> 20} MiB)")
     try:
         if role in ("camera_info", "camera_depth", "camera_color"):
-            return _camera(role, payload)
+            return _camera(role, payload, compressed_depth)
         if role in ("hands", "speech"):
             body = string_from_cdr(payload).encode()
             if role == "hands":

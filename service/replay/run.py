@@ -36,6 +36,7 @@ from labelbot.service.config.loader import ConfigError, load_config, parse_confi
 from labelbot.service.config.sections import Config
 from labelbot.service.core.inbox import InboxKind
 from labelbot.service.core.pacer import NoPacer
+from labelbot.service.dataset.progress import bar
 from labelbot.service.replay.bag_input import (
     BadMessage,
     BagError,
@@ -194,6 +195,7 @@ class _Message:
     role: str
     bag_ns: int
     payload: bytes
+    compressed_depth: bool = False      # depth as ROS's compressedDepth (PNG), published as the Image it holds
 
 
 def _messages(folder: pathlib.Path) -> tuple[Iterator[_Message], dict[int, bytes], int, int, Any]:
@@ -201,6 +203,7 @@ def _messages(folder: pathlib.Path) -> tuple[Iterator[_Message], dict[int, bytes
     last bag time, and the reader (to close)."""
     reader = _reader(folder)
     by_topic = {topic_of(role): role for role in REPLAYED_ROLES}
+    by_topic[topic_of("camera_depth", "raw")] = "camera_depth"      # a bag with raw depth (before 2026-12-22)
     conns = [c for c in reader.connections if c.topic in by_topic]
     if not any(by_topic[c.topic] == "camera_info" for c in conns):
         reader.close()
@@ -209,9 +212,11 @@ def _messages(folder: pathlib.Path) -> tuple[Iterator[_Message], dict[int, bytes
     if bad:
         log.warning("%d odometry attachments of the bag are unreadable: skipped", bad)
 
+    png_depth = topic_of("camera_depth", "png")
+
     def gen() -> Iterator[_Message]:
         for conn, t, data in messages_of(reader, conns):
-            yield _Message(by_topic[conn.topic], int(t), bytes(data))
+            yield _Message(by_topic[conn.topic], int(t), bytes(data), conn.topic == png_depth)
     return gen(), attachments, int(reader.start_time), int(reader.end_time), reader
 
 
@@ -230,8 +235,9 @@ def _first_camera_info(folder: pathlib.Path) -> bytes:
 
 
 def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stall_s: float = 60.0,
-           progress: Callable[[str], None] | None = None) -> ReplayResult:
-    """Runs the service on the bag's messages and writes a new dataset into ``cfg.dataset.root``."""
+           progress: Callable[[str], None] | None = None, show_bar: bool = False) -> ReplayResult:
+    """Runs the service on the bag's messages and writes a new dataset into ``cfg.dataset.root``;
+    ``show_bar``: a progress bar of the recorded seconds replayed on stderr (a terminal only)."""
     from labelbot.service.adapters.driver_factory import build_drivers
     from labelbot.service.adapters.node import ServiceNode
     from labelbot.wire.bus import Bus
@@ -251,6 +257,7 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
         # drops after a millisecond, which a loaded machine reaches): none may be lost
         with Bus(cfg) as service_bus, Bus(cfg, listen=("tcp/127.0.0.1:0",), connect=service_bus.endpoints,
                                           connect_timeout_s=2.0, block=True) as bag_bus:
+            service_bus.identity("replay")         # what its status says it is
             drivers = build_drivers(cfg, service_bus)
             node = ServiceNode(cfg, service_bus, drivers, clock=clock, pacer=pacer)
             camera = drivers["camera"]
@@ -260,7 +267,10 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
                 _start(node, bag_bus, first_info)
                 say(f"labelbot replay: {folder} ({(t1 - t0) / 1e9:.1f} s recorded) into {cfg.dataset.root_path}")
                 publisher = _Publisher(bag_bus, pacer, attachments, cfg.slam.msgtype)
-                count = _publish_all(stream, publisher, clock, realtime, t0, wall0)
+                with bar("replay", round((t1 - t0) / 1e9, 1), show_bar, unit="s") as shown:
+                    def moved(bag_ns: int) -> None:
+                        shown.update(round((bag_ns - t0) / 1e9, 1) - shown.n)
+                    count = _publish_all(stream, publisher, clock, realtime, t0, wall0, moved)
                 pacer.wait_released()
                 if realtime:
                     time.sleep(max(0.0, wall0 + (t1 - t0) / 1e9 - time.monotonic()))
@@ -336,7 +346,7 @@ class _Publisher:
 
     def publish(self, m: _Message, t0: int) -> None:
         try:
-            out = prepare(m.role, m.payload, self.attachments, self.slam_msgtype)
+            out = prepare(m.role, m.payload, self.attachments, self.slam_msgtype, m.compressed_depth)
             stamp = _camera_stamp(m) if m.role in ("camera_info", "camera_depth", "camera_color") else None
         except BadMessage as exc:
             self._skip(m, str(exc))
@@ -358,7 +368,7 @@ class _Publisher:
 
 
 def _publish_all(stream: Iterator[_Message], publisher: _Publisher, clock: BagClock, realtime: bool, t0: int,
-                 wall0: float) -> int:
+                 wall0: float, moved: Callable[[int], None] = lambda bag_ns: None) -> int:
     n = 0
     for m in stream:
         publisher.pacer.wait_released()
@@ -367,6 +377,7 @@ def _publish_all(stream: Iterator[_Message], publisher: _Publisher, clock: BagCl
             if delay > 0:
                 time.sleep(delay)
         advance(clock, m.bag_ns)
+        moved(m.bag_ns)
         n += 1
         publisher.publish(m, t0)
     return n

@@ -25,10 +25,12 @@ import logging
 import pathlib
 import ssl
 import time
+from collections.abc import Callable
 from typing import Any
 from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
+from aiohttp.typedefs import Handler
 
 from labelbot.service.config.sections import ScreenConfig
 from labelbot.service.screen.access import TokenGate, host_allowed
@@ -40,6 +42,8 @@ STATIC = pathlib.Path(__file__).with_name("static")
 COOKIE = "labelbot_screen"
 SCREEN_OPS = ("cancel", "abort", "scan", "label")
 MAX_IN_FLIGHT = 2
+# a control operation and its text -> the service's JSON answer (run off the loop)
+Control = Callable[[str, "str | None"], dict[str, Any]]
 
 
 class Client:
@@ -56,7 +60,8 @@ class Client:
 class ScreenApp:
     """The aiohttp application around a :class:`ScreenBridge`; ``control(op, text)`` runs off the loop."""
 
-    def __init__(self, cfg: ScreenConfig, bridge: ScreenBridge, control, loop: asyncio.AbstractEventLoop) -> None:
+    def __init__(self, cfg: ScreenConfig, bridge: ScreenBridge, control: Control,
+                 loop: asyncio.AbstractEventLoop) -> None:
         self.cfg = cfg
         self.bridge = bridge
         self.control = control
@@ -114,8 +119,8 @@ class ScreenApp:
 
     def _cookie_ok(self, request: web.Request) -> bool:
         cookie = request.cookies.get(COOKIE, "")
-        return bool(self._cookie_value) and hmac.compare_digest(
-            hashlib.sha256(cookie.encode()).digest(), hashlib.sha256(str(self._cookie_value).encode()).digest())
+        return self._cookie_value is not None and hmac.compare_digest(
+            hashlib.sha256(cookie.encode()).digest(), hashlib.sha256(self._cookie_value.encode()).digest())
 
     def _same_origin(self, request: web.Request) -> bool:
         origin = request.headers.get("Origin")
@@ -132,7 +137,7 @@ class ScreenApp:
         return host_allowed(host, self.cfg.remote_access, self.cfg.server_names)
 
     @web.middleware
-    async def _guard(self, request: web.Request, handler):
+    async def _guard(self, request: web.Request, handler: Handler) -> web.StreamResponse:
         if not self._host_ok(request):
             return web.Response(status=403, text="this screen does not answer to that host name\n")
         if request.path == "/healthz":
@@ -307,9 +312,10 @@ def url_of(cfg: ScreenConfig, port: int) -> str:
     return f"{scheme}://{host}:{port}/"
 
 
-async def serve(cfg: ScreenConfig, make_app, ready, stop: asyncio.Event) -> None:
+async def serve(cfg: ScreenConfig, make_app: Callable[[asyncio.AbstractEventLoop], ScreenApp],
+                ready: Callable[[str, ScreenApp], None], stop: asyncio.Event) -> None:
     """Runs the server until ``stop`` is set; ``ready(url, app)`` once it listens."""
-    app_obj: Any = make_app(asyncio.get_running_loop())
+    app_obj = make_app(asyncio.get_running_loop())
     runner = web.AppRunner(app_obj.app, access_log=None, handle_signals=False)
     await runner.setup()
     site = web.TCPSite(runner, cfg.host, cfg.port, ssl_context=ssl_context(cfg), reuse_address=True)
