@@ -57,7 +57,8 @@ def write_bag(folder: pathlib.Path, messages: list[tuple[str, int, bytes]], conf
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     writer.open()
     store = msg.typestore()
-    conns = {role: writer.add_connection(topic, msgtype, typestore=store) for role, (topic, msgtype) in topics().items()}
+    conns = {role: writer.add_connection(topic, msgtype, typestore=store) for role, (topic, msgtype)
+             in topics(depth_format="raw").items()}     # frame_messages writes raw depth (sensor_msgs/Image)
     if attachments:
         conns["attachment"] = writer.add_connection(ODOM_ATTACHMENT_TOPIC, STRING, typestore=store)
     first = min((t for _r, t, _p in messages), default=time.time_ns())

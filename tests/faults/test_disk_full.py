@@ -102,7 +102,8 @@ def test_disk_full_at_the_start_is_one_line_and_no_output(tmp_path, disk):
     assert r.returncode == 1, r.stderr[-3000:]
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr[-3000:]
     assert "No space left on device" in r.stderr and "cannot start the session" in r.stderr
-    assert sorted(p.name for p in out.iterdir()) == []          # no session folder, no report
+    # no session folder, no report (the object map's lock file may stay: taking it is what failed to write)
+    assert sorted(p.name for p in out.iterdir() if not p.name.endswith(".lock")) == []
 
 
 def test_disk_full_mid_run_loses_views_and_says_so(tmp_path, disk, monkeypatch, capsys):
