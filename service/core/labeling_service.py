@@ -151,7 +151,7 @@ class LabelingService:
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
-        self._starts.interrupted = repair_interrupted(self.settings.dataset_root)   # what a crash left
+        self._starts.interrupted, self._board.damaged_sessions = repair_interrupted(self.settings.dataset_root)
         self._worker = threading.Thread(target=self._work, name="labelbot-worker", daemon=True)
         self._worker.start()
         self.inputs.start(self._inbox.put)
@@ -324,7 +324,7 @@ class LabelingService:
         """The service status (schema labelbot/status/v1 plus extra keys)."""
         status = status_dict(self._board, self._placement.label, self.dialog, self.driver_status(),
                              self._freshness, self._placement.last_check, self._placement.box_camera())
-        status["known_objects"] = [{"id": o.id, "name": o.name} for o in self.known.map]
+        status.update(self.known.status())          # known_objects, object_map_problem
         scan = self.scan_summary
         status["views_lost"] = len(scan["failures"]) if scan else 0   # failed saves of this (or the last) session
         status["interrupted_sessions"] = [s["session"] for s in self.interrupted_sessions]

@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.projections.polar import PolarAxes
 
 from labelbot.service.dataset.atomic import atomic_write_bytes
+from labelbot.wire.images import try_read_image
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -105,7 +106,7 @@ def _object_views(o: ObjectStats, splits: list[str | None], path: pathlib.Path) 
 def _crop(view: SessionView, object_id: str) -> np.ndarray | None:
     """The view's colour image around the object, its 2D box drawn (RGB), or None."""
     entry = next((e for e in view.labels().get("objects", []) if e.get("id") == object_id), None)
-    bgr = cv2.imread(str(view.color_path), cv2.IMREAD_COLOR)
+    bgr = try_read_image(view.color_path)
     if entry is None or entry.get("box_2d_px") is None or bgr is None:
         return None
     h, w = bgr.shape[:2]

@@ -45,22 +45,22 @@ def sync_taught_box(session_dir: str | pathlib.Path, reason: str) -> str | None:
     if not path.is_file():
         return None
     objects = ObjectMap.load(path)
-    try:
-        entry = objects.get(taught.id)
-    except KeyError:
-        return None               # removed from the map meanwhile
-    if entry.session and entry.session != session.path.name:
-        return None               # re-taught later: the later box stands
     dims, T = np.asarray(taught.dimensions_m, float), np.asarray(taught.T_world_object, float)
-    if _same(entry.dimensions_m, dims) and _same(entry.T_world_object, T):
-        return None
-    previous = entry.to_json()
-    entry.history.append({"at": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"), "what": "box",
-                          "reason": str(reason), "session": session.path.name,
-                          "previous": {"dimensions_m": previous["dimensions_m"],
-                                       "T_world_object": previous["T_world_object"]}})
-    entry.dimensions_m, entry.T_world_object = dims, T
-    objects.save()
+    with objects.editing() as edit:       # one writer at a time: read again under the map's lock
+        try:
+            entry = objects.get(taught.id)
+        except KeyError:
+            entry = None          # removed from the map meanwhile
+        if (entry is None or (entry.session and entry.session != session.path.name)   # re-taught later
+                or (_same(entry.dimensions_m, dims) and _same(entry.T_world_object, T))):
+            edit.skip()
+            return None
+        previous = entry.to_json()
+        entry.history.append({"at": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"), "what": "box",
+                              "reason": str(reason), "session": session.path.name,
+                              "previous": {"dimensions_m": previous["dimensions_m"],
+                                           "T_world_object": previous["T_world_object"]}})
+        entry.dimensions_m, entry.T_world_object = dims, T
     return (f"object map: {taught.id} now {' x '.join(f'{v:.3f}' for v in dims)} m "
             f"(was {' x '.join(f'{v:.3f}' for v in previous['dimensions_m'])}; {reason})")
 
