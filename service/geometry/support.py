@@ -1,0 +1,143 @@
+"""Gravity and the horizontal planes of a frame (floor, table tops, shelves), found, not assumed.
+
+Works on a :class:`~labelbot.service.geometry.surfaces.SurfaceGrid`. ``up`` is the unit vector
+against gravity in the camera optical frame (the robot's camera tilt gives it; ``-y`` for a level
+camera). When it is not known, :func:`estimate_up` takes the dominant normal of the surfaces that
+face roughly up (within 50 deg of ``-y``): the floor or a table top fill most frames a robot sees.
+
+A horizontal plane is a height (along ``up``) at which many cells with an upward normal lie: the
+peaks of a histogram of their heights, each refined by a least-squares plane through its inliers
+(its own normal may differ from ``up`` by a degree or two: a tilted robot, a sloping floor).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from labelbot.service.geometry.surfaces import SurfaceGrid, depth_noise_m, noise_at
+
+
+@dataclass(frozen=True)
+class Plane:
+    """A horizontal plane: ``normal · p = offset`` (``normal`` unit, up), its inlier cells."""
+
+    normal: np.ndarray
+    offset: float
+    inliers: np.ndarray       # (h, w) bool grid cells on the plane
+    count: int
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """Signed height of points ``(..., 3)`` above the plane."""
+        return np.asarray(points) @ self.normal - self.offset
+
+
+@dataclass(frozen=True)
+class SupportSettings:
+    horizontal_deg: float = 15.0     # a cell whose normal is within this of up faces up
+    bin_m: float = 0.01              # the height histogram's bin
+    min_cells: int = 150             # a plane needs this many cells
+    max_planes: int = 8
+    up_cap_deg: float = 50.0         # estimate_up looks at normals within this of -y
+
+
+def _unit(v: npt.ArrayLike) -> np.ndarray:
+    a = np.asarray(v, float).reshape(3)
+    n = float(np.linalg.norm(a))
+    if not math.isfinite(n) or n < 1e-9:
+        raise ValueError(f"up must be a non-zero finite vector, got {a.tolist()}")
+    return a / n
+
+
+def estimate_up(grid: SurfaceGrid, settings: SupportSettings | None = None) -> np.ndarray | None:
+    """The dominant upward-facing normal (camera frame), or None when too few cells face up."""
+    s = settings or SupportSettings()
+    n = grid.normals[grid.has_normal].astype(np.float64)
+    cap = n[n @ np.array([0.0, -1.0, 0.0]) > math.cos(math.radians(s.up_cap_deg))]
+    if len(cap) < s.min_cells:
+        return None
+    # the mode of the normals: a 2D histogram of their (x, z) components (a disc around -y)
+    r = math.sin(math.radians(s.up_cap_deg))
+    hist, xe, ze = np.histogram2d(cap[:, 0], cap[:, 2], bins=24, range=((-r, r), (-r, r)))
+    ix, iz = np.unravel_index(int(np.argmax(hist)), hist.shape)
+    guess = np.array([0.5 * (xe[ix] + xe[ix + 1]), 0.0, 0.5 * (ze[iz] + ze[iz + 1])])
+    guess[1] = -math.sqrt(max(0.0, 1.0 - guess[0] ** 2 - guess[2] ** 2))
+    mode = _unit(guess)
+    for cos_tol in (math.cos(math.radians(10.0)), math.cos(math.radians(5.0))):
+        near = cap[cap @ mode > cos_tol]
+        if len(near) < s.min_cells:
+            break
+        mode = _unit(near.mean(axis=0))
+    return mode
+
+
+def _fit_plane(points: np.ndarray, up: np.ndarray, max_tilt_deg: float) -> tuple[np.ndarray, float]:
+    """Least-squares plane (normal near ``up``, offset) through points ``(N, 3)``."""
+    c = points.mean(axis=0)
+    q = points - c
+    _, vec = np.linalg.eigh(q.T @ q)
+    n = vec[:, 0]
+    if n @ up < 0:
+        n = -n
+    if n @ up < math.cos(math.radians(max_tilt_deg)):
+        n = up
+    return n, float(n @ c)
+
+
+def horizontal_planes(grid: SurfaceGrid, up: npt.ArrayLike, settings: SupportSettings | None = None) -> list[Plane]:
+    """The horizontal planes of the grid, highest first."""
+    s = settings or SupportSettings()
+    u = _unit(up)
+    facing = grid.has_normal & (grid.normals @ u.astype(np.float32) > math.cos(math.radians(s.horizontal_deg)))
+    if int(facing.sum()) < s.min_cells:
+        return []
+    h_all = grid.points.astype(np.float64) @ u
+    h = h_all[facing]
+    lo, hi = float(h.min()), float(h.max())
+    nb = max(1, int(math.ceil((hi - lo) / s.bin_m)) + 1)
+    hist, edges = np.histogram(h, bins=nb, range=(lo, lo + nb * s.bin_m))
+    # smooth over three bins so that a plane split across two bins is one peak
+    sm = np.convolve(hist, np.ones(3), mode="same")
+    planes: list[Plane] = []
+    taken = np.zeros(grid.shape, bool)
+    tol_all = 2.5 * depth_noise_m(grid.z.astype(np.float64)) + 0.004
+    for k in np.argsort(-sm):
+        if len(planes) >= s.max_planes or sm[k] < s.min_cells:
+            break
+        centre = 0.5 * (edges[k] + edges[k + 1])
+        cand = facing & ~taken & (np.abs(h_all - centre) <= np.maximum(tol_all, 1.5 * s.bin_m))
+        if int(cand.sum()) < s.min_cells:
+            continue
+        n, off = _fit_plane(grid.points[cand].astype(np.float64), u, 8.0)
+        inl = grid.valid & (np.abs(grid.points.astype(np.float64) @ n - off) <= tol_all) & facing
+        if int(inl.sum()) < s.min_cells:
+            continue
+        taken |= inl
+        # one plane split in two by the far range's noise (a floor 4 m away): joined
+        z_med = float(np.median(grid.z[inl]))
+        same = [i for i, p in enumerate(planes)
+                if abs(p.offset - off) <= max(2.0 * noise_at(z_med), 1.5 * s.bin_m)]
+        if same:
+            old = planes[same[0]]
+            both = old.inliers | inl
+            n, off = _fit_plane(grid.points[both].astype(np.float64), u, 8.0)
+            planes[same[0]] = Plane(n, off, both, int(both.sum()))
+            continue
+        planes.append(Plane(n, off, inl, int(inl.sum())))
+    planes.sort(key=lambda p: -p.offset)
+    return planes
+
+
+def planes_on(grid: SurfaceGrid, planes: list[Plane], settings: SupportSettings | None = None) -> list[Plane]:
+    """The same planes with their inlier cells on another grid of the frame (a finer one)."""
+    s = settings or SupportSettings()
+    tol = 2.5 * depth_noise_m(grid.z.astype(np.float64)) + 0.004
+    out = []
+    for p in planes:
+        facing = grid.has_normal & (grid.normals @ p.normal.astype(np.float32)
+                                    > math.cos(math.radians(s.horizontal_deg)))
+        inl = grid.valid & facing & (np.abs(grid.points.astype(np.float64) @ p.normal - p.offset) <= tol)
+        out.append(Plane(p.normal, p.offset, inl, int(inl.sum())))
+    return out
