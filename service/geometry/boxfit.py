@@ -105,6 +105,22 @@ def fit_circle(xy: np.ndarray, n_h: np.ndarray | None, s: BoxFitSettings) -> tup
     return c, r
 
 
+def _round_extent(xy: np.ndarray, s: BoxFitSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The square around a round shape seen from the camera (at the origin of the horizontal
+    coordinates ``xy``): its radius is half the width of its points across the line of sight (the
+    silhouette's tangents; a short, noisy arc fits a circle too small), its axis that radius
+    behind its nearest points along the line of sight."""
+    c = np.median(xy, axis=0)
+    view = c / max(float(np.linalg.norm(c)), 1e-9)
+    across = np.array([-view[1], view[0]])
+    a = xy @ across
+    lo_a, hi_a = np.quantile(a, s.extent_quantile), np.quantile(a, 1.0 - s.extent_quantile)
+    r = 0.5 * float(hi_a - lo_a)
+    near = float(np.quantile(xy @ view, s.extent_quantile))
+    centre = (near + r) * view + 0.5 * float(lo_a + hi_a) * across
+    return centre - r, centre + r
+
+
 def _top(h: np.ndarray, n_up: np.ndarray, s: BoxFitSettings) -> float:
     hi = float(np.quantile(h, s.top_quantile))
     tops = h[(n_up > s.up_cos) & (h >= hi - 0.03)]
@@ -131,9 +147,8 @@ def fit_upright_box(points: np.ndarray, normals: np.ndarray, has_normal: np.ndar
         circle = fit_circle(q[side, :2], n_h, s)
         shape, source = ("round", "circle") if circle is not None else ("footprint", "footprint")
     if circle is not None:
-        (cx, cy), r = circle
         yaw = 0.0
-        lo, hi = np.array([cx - r, cy - r]), np.array([cx + r, cy + r])
+        lo, hi = _round_extent(q[:, :2], s)
     else:
         if source == "footprint":
             yaw = _footprint_yaw(q[:, :2])

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from labelbot.service.geometry.boxfit import BoxFit
+from labelbot.service.geometry.colour import ColourModel
 from labelbot.service.geometry.cuboid import box_corners
 from labelbot.service.geometry.lens import pixel_rays, project_points
 from labelbot.wire.types import CameraIntrinsics
@@ -38,7 +39,6 @@ class ExtentSettings:
     step_m: float = 0.01
     see_weight: float = 2.0           # a see-through pixel costs this many object pixels
     see_margin_m: float = 0.03        # a reading this far beyond the box's surface is see-through
-    colour_dist: float = 18.0         # a pixel with no reading is the object's within this Lab distance
     pixel_step: int = 2               # evidence read at every other pixel
     min_gain: int = 6                 # fewer object pixels gained than this: the side is unseen
     guess_max_m: float = 0.5
@@ -58,36 +58,17 @@ class Evidence:
     shape: tuple[int, int]    # the ROI's (rows, cols) at the step
 
 
-def _chromaticity(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(r, g) / (r + g + b) and the brightness r + g + b of RGB pixels (..., 3): a face in shadow and
-    the same face lit have the same chromaticity."""
-    c = rgb.astype(np.float32)
-    total = c.sum(axis=-1)
-    return c[..., :2] / np.maximum(total, 1.0)[..., None], total
-
-
-def _colour_holes(color_rgb: np.ndarray, depth_ok: np.ndarray, obj: np.ndarray, s: ExtentSettings) -> np.ndarray:
-    """Pixels without a reading, of one of the object's colours up to its shading (chromaticity
-    within ``colour_dist`` / 600, brightness within a factor 3), connected to the object (ROI arrays)."""
+def _colour_holes(color_rgb: np.ndarray, depth_ok: np.ndarray, obj: np.ndarray) -> np.ndarray:
+    """Pixels without a reading, of one of the object's colours up to its shading
+    (:class:`~labelbot.service.geometry.colour.ColourModel`), connected to the object (ROI arrays)."""
     if int(obj.sum()) < 20 or depth_ok.all():
         return np.zeros_like(obj)
-    chroma, bright = _chromaticity(color_rgb)
-    log_b = np.log(np.maximum(bright, 1.0))
-    idx = np.flatnonzero(obj)
-    if len(idx) > 2000:
-        idx = idx[np.linspace(0, len(idx) - 1, 2000).astype(int)]
-    pix = np.column_stack([chroma.reshape(-1, 2)[idx], log_b.reshape(-1)[idx]]).astype(np.float32)
-    k = min(3, len(pix) // 10)
-    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 10, 1e-3)
-    _, _, centres = cv2.kmeans(pix, k, None, crit, 2, cv2.KMEANS_PP_CENTERS)
-    holes = ~depth_ok & (bright >= 30)
-    hc, hb = chroma[holes], log_b[holes]
-    near = np.zeros(len(hc), bool)
-    r2 = (s.colour_dist / 600.0) ** 2
-    for c in centres:
-        near |= (((hc - c[:2]) ** 2).sum(axis=1) <= r2) & (np.abs(hb - c[2]) <= np.log(3.0))
+    model = ColourModel.fit(color_rgb[obj])
+    if model is None:
+        return np.zeros_like(obj)
+    holes = ~depth_ok
     cand = obj.copy()
-    cand[holes] = near
+    cand[holes] = model.matches(color_rgb[holes])
     n, lbl = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
     keep = np.zeros(n, bool)
     keep[np.unique(lbl[obj])] = True
@@ -104,7 +85,7 @@ def gather_evidence(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraInt
     sl = (slice(v0, v1, k), slice(u0, u1, k))
     z = np.asarray(depth_mm)[sl].astype(np.float64) * 0.001
     obj = np.asarray(obj_full)[sl] & (z > 0)
-    holes = _colour_holes(np.asarray(color_rgb)[sl], z > 0, obj, s)
+    holes = _colour_holes(np.asarray(color_rgb)[sl], z > 0, obj)
     r = pixel_rays(intr)[sl]
     rays = np.concatenate([r, np.ones(r.shape[:2] + (1,))], axis=2).reshape(-1, 3)
     return Evidence(u0, v0, k, rays, z.reshape(-1), (obj | holes).reshape(-1), (int(r.shape[0]), int(r.shape[1])))

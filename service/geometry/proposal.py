@@ -37,9 +37,21 @@ from labelbot.service.geometry.cuboid import Cuboid
 from labelbot.service.geometry.extent import ExtentSettings, bound_hidden_sides, evidence_roi, gather_evidence, max_grow
 from labelbot.service.geometry.lens import pixel_rays, project_points
 from labelbot.service.geometry.projection import project_box
-from labelbot.service.geometry.segment import SegmentSettings, crease_cells, find_seed, grow
 from labelbot.service.geometry.support import Plane, SupportSettings, estimate_up, horizontal_planes, planes_on
-from labelbot.service.geometry.surfaces import GridSettings, SurfaceGrid, build_grid, depth_noise_m
+from labelbot.service.geometry.surfaces import GridSettings, build_grid
+from labelbot.service.geometry.touched import (
+    NO_DEPTH,
+    FindSettings,
+    TouchScene,
+    attached_on_top,
+    cell_m,
+    cells_full,
+    dilate,
+    drop_things_on_top,
+    find_object,
+    make_scene,
+    too_big_or_cut,
+)
 from labelbot.wire.types import CameraIntrinsics
 
 METHOD = "touch"
@@ -49,16 +61,9 @@ METHOD = "touch"
 class ProposalSettings:
     grid: GridSettings = GridSettings()
     support: SupportSettings = SupportSettings()
-    segment: SegmentSettings = SegmentSettings()
+    find: FindSettings = FindSettings()
     boxfit: BoxFitSettings = BoxFitSettings()
     extent: ExtentSettings = ExtentSettings()
-    support_cut_m: float = 0.012       # cells this close above the support (+ 2 sigma) are the support
-    min_height_m: float = 0.015        # a support lies at least this far below the touch
-    max_gap_m: float = 0.04            # an object's lowest seen cells lie at most this far above its support
-    max_size_m: float = 2.0            # no object is larger than this (a wall, the floor)
-    min_cells: int = 25                # an object needs this many grid cells
-    border_px: int = 2                 # an object touching the image border this near is cut off
-    max_border_share: float = 0.04     # ... when more than this share of its outline lies there
     min_confidence: float = 0.35
     fine_below_cells: int = 400        # an object of fewer cells is found again on a grid of every pixel
     fine_roi_m: float = 0.4            # ... this far around the touch
@@ -105,27 +110,6 @@ def touch_from_pixel(depth_mm: np.ndarray, uv: npt.ArrayLike, intr: CameraIntrin
     return None
 
 
-@dataclass(frozen=True)
-class _Scene:
-    """What every step reads: the grid, gravity, the planes, the folds, the touch."""
-
-    grid: SurfaceGrid
-    up: np.ndarray
-    planes: list[Plane]
-    creases: np.ndarray
-    f_px: float
-    touch_m: np.ndarray
-    touch_cell: tuple[int, int]
-    intr: CameraIntrinsics
-
-    def heights(self, plane: Plane) -> np.ndarray:
-        return plane.height(self.grid.points.astype(np.float64))
-
-    def cut(self, s: ProposalSettings) -> np.ndarray:
-        """Per cell: how far above the support a cell must be to be the object's."""
-        return s.support_cut_m + 2.0 * depth_noise_m(self.grid.z.astype(np.float64))
-
-
 def _unit(v: npt.ArrayLike) -> np.ndarray:
     a = np.asarray(v, float).reshape(3)
     n = float(np.linalg.norm(a))
@@ -168,186 +152,32 @@ def propose_box(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraIntrins
     up_v = _unit(up) if up is not None else estimate_up(grid, s.support)
     if up_v is None:
         return _refuse("I cannot tell which way is up: no floor or table top in view")
+    color, depth = np.asarray(color_rgb), np.asarray(depth_mm)
     planes = horizontal_planes(grid, up_v, s.support)
-    scene = _make_scene(grid, up_v, planes, t, touch_px, intr, s)
-    found = _find_object(scene, s)
+    scene = make_scene(grid, up_v, planes, t, touch_px, intr, s.find, color, depth)
+    if scene is None:
+        return _refuse(NO_DEPTH, up=up_v.tolist())
+    found = find_object(scene, s.find)
     if not isinstance(found, str) and int(found[0].sum()) < s.fine_below_cells and grid.stride > 1:
         # a small object: again on a grid of every pixel around the touch
         fine_settings = GridSettings(**{**s.grid.__dict__, "cell_m": 1e-4, "roi_m": s.fine_roi_m})
-        fine = build_grid(np.asarray(depth_mm), intr, touch_px, float(t[2]), fine_settings, ignore)
-        fine_scene = _make_scene(fine, up_v, planes_on(fine, planes, s.support), t, touch_px, intr, s)
-        fine_found = _find_object(fine_scene, s)
-        if not isinstance(fine_found, str):
+        fine = build_grid(depth, intr, touch_px, float(t[2]), fine_settings, ignore)
+        fine_scene = make_scene(fine, up_v, planes_on(fine, planes, s.support), t, touch_px, intr, s.find,
+                                color, depth)
+        fine_found = None if fine_scene is None else find_object(fine_scene, s.find)
+        if fine_scene is not None and fine_found is not None and not isinstance(fine_found, str):
             scene, found = fine_scene, fine_found
     if isinstance(found, str):
         return _refuse(found, up=up_v.tolist())
     cells, support = found
-    cells = _drop_things_on_top(scene, cells, support, np.asarray(color_rgb), s)
-    why = _too_big_or_cut(scene, cells, support, s)
+    cells = drop_things_on_top(scene, cells, support, color, s.find)
+    why = too_big_or_cut(scene, cells, support, s.find)
     if why:
         return _refuse(why, up=up_v.tolist(), cells=int(cells.sum()))
-    return _box_proposal(scene, cells, support, np.asarray(color_rgb), np.asarray(depth_mm), s)
+    return _box_proposal(scene, cells, support, color, depth, s)
 
 
-def _make_scene(grid: SurfaceGrid, up: np.ndarray, planes: list[Plane], touch_m: np.ndarray,
-                touch_px: tuple[float, float], intr: CameraIntrinsics, s: ProposalSettings) -> _Scene:
-    return _Scene(grid, up, planes, crease_cells(grid, s.segment), 0.5 * (intr.fx + intr.fy), touch_m,
-                  grid.to_grid(*touch_px), intr)
-
-
-def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
-    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    return cv2.dilate(mask.astype(np.uint8), k).astype(bool)
-
-
-def _cell_m(scene: _Scene) -> float:
-    return scene.grid.stride * float(scene.touch_m[2]) / scene.f_px
-
-
-def _bottom_hidden(scene: _Scene, cells: np.ndarray, h: np.ndarray) -> bool:
-    """Is the object's lowest part hidden behind something nearer the camera (so that its bottom
-    may reach down to a support the camera cannot see it touch)?"""
-    g = scene.grid
-    low = cells & (h <= float(np.quantile(h[cells], 0.02)) + 0.02)
-    ring = _dilate(low, max(2, g.smooth_px)) & ~cells & g.valid
-    if not ring.any():
-        return False
-    z_obj = float(np.median(g.z[low]))
-    return float(np.mean(g.z[ring] < z_obj - 0.05)) >= 0.4
-
-
-def _stands_on(scene: _Scene, cells: np.ndarray, plane: Plane, h: np.ndarray, s: ProposalSettings) -> bool:
-    """Does the object (``cells``, grown above ``plane``) stand on it?
-
-    No when its lowest cells float well above the plane (unless something nearer hides its
-    bottom), and no when its surface runs on below the plane right under its lowest cells (the
-    laptop beside a box is not standing on the box's top; a table's front face runs on past the
-    top of a small box in front of it).
-    """
-    g = scene.grid
-    noise = 2.0 * depth_noise_m(g.z.astype(np.float64))
-    cut = scene.cut(s)
-    lowest = float(np.quantile(h[cells], 0.02))
-    # the fold where it meets the support is left out of it: about two smoothing windows
-    fold_m = 2.0 * g.smooth_px * g.stride * float(np.median(g.z[cells])) / scene.f_px
-    if lowest > float(np.median(cut[cells])) + fold_m + s.max_gap_m and not _bottom_hidden(scene, cells, h):
-        return False
-    band = cells & (h < cut + 0.03)
-    if int(band.sum()) < 5:
-        return True
-    under = g.valid & ~plane.inliers & (h < -np.maximum(0.01, noise)) & (h > -0.10)
-    if not under.any():
-        return True
-    from scipy.spatial import cKDTree
-
-    from labelbot.service.geometry.boxfit import horizontal_frame
-    R = horizontal_frame(plane.normal)[:2]
-    tree = cKDTree(g.points[band].astype(np.float64) @ R.T)
-    d, _ = tree.query(g.points[under].astype(np.float64) @ R.T, distance_upper_bound=0.02)
-    running_on = int(np.count_nonzero(np.isfinite(d)))
-    return running_on <= max(10, int(0.2 * band.sum()))
-
-
-def _find_object(scene: _Scene, s: ProposalSettings) -> tuple[np.ndarray, Plane | None] | str:
-    """The object's cells and the plane it stands on (None: none seen), or why there is none."""
-    g = scene.grid
-    base = g.valid & ~scene.creases
-    if find_seed(g, g.valid, scene.touch_m, scene.touch_cell, scene.f_px, s.segment) is None:
-        return "there is no depth reading at the touched point (a dark or shiny surface, or too far)"
-    cut = scene.cut(s)
-    for plane in scene.planes:             # highest first
-        if plane.height(scene.touch_m) <= s.min_height_m:
-            continue
-        h = scene.heights(plane)
-        allowed = base & (h > cut)
-        seed = find_seed(g, allowed, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
-        if seed is None:
-            continue
-        cells = grow(g, allowed, seed, scene.f_px, s.segment)
-        if _stands_on(scene, cells, plane, h, s):
-            return cells, plane
-    seed = find_seed(g, base, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
-    if seed is None:
-        return "the touched point lies on a fold or an edge I cannot follow: touch the middle of a face"
-    on_plane = [p for p in scene.planes if p.inliers[seed] and abs(p.height(scene.touch_m)) <= s.min_height_m]
-    if on_plane:
-        return "that is the floor or a table top, not an object standing on it: touch the object itself"
-    return grow(g, base, seed, scene.f_px, s.segment), None
-
-
-def _lab_mean(color_rgb: np.ndarray, grid: SurfaceGrid, cells: np.ndarray) -> np.ndarray:
-    i, j = np.nonzero(cells)
-    u, v = grid.to_full(i, j)
-    rgb = color_rgb[v, u].reshape(-1, 1, 3)
-    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
-    return np.median(lab, axis=0)
-
-
-def _drop_things_on_top(scene: _Scene, cells: np.ndarray, support: Plane | None, color_rgb: np.ndarray,
-                        s: ProposalSettings) -> np.ndarray:
-    """The object without what stands on its top (a lamp on a night stand, bottles on a table) when
-    the touch is below that top and the thing on it has another colour than the object."""
-    if support is None:
-        return cells
-    g = scene.grid
-    h = scene.heights(support)
-    up_facing = cells & g.has_normal & (g.normals.astype(np.float64) @ scene.up > math.cos(math.radians(15.0)))
-    if int(up_facing.sum()) < s.min_cells:
-        return cells
-    # the object's top: the highest height at which a large share of its up-facing cells lie
-    hist, edges = np.histogram(h[up_facing], bins=max(1, int(math.ceil(float(np.ptp(h[up_facing])) / 0.01)) + 1))
-    big = np.nonzero(hist >= max(s.min_cells, 0.25 * hist.max()))[0]
-    if len(big) == 0:
-        return cells
-    top = float(edges[big[-1] + 1])
-    cut = scene.cut(s)
-    if support.height(scene.touch_m) > top + 0.5 * float(np.median(cut[cells])):
-        return cells                       # the touch is on the thing on top: it is the object
-    allowed = cells & (h <= top + cut)
-    seed = find_seed(g, allowed, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
-    if seed is None:
-        return cells
-    lower = grow(g, allowed, seed, scene.f_px, s.segment)
-    above = cells & ~lower
-    if int(above.sum()) < s.min_cells:
-        return cells
-    dist = float(np.linalg.norm(_lab_mean(color_rgb, g, above) - _lab_mean(color_rgb, g, lower)))
-    return cells if dist < 20.0 else lower
-
-
-def _too_big_or_cut(scene: _Scene, cells: np.ndarray, support: Plane | None, s: ProposalSettings) -> str:
-    """Why the cells are not one object (a wall, the floor, cut by the image border), or ""."""
-    g = scene.grid
-    n = int(cells.sum())
-    if n < s.min_cells:
-        return f"I see only {n} depth readings on it: it is too small or too far for one touch"
-    p = g.points[cells].astype(np.float64)
-    from labelbot.service.geometry.boxfit import horizontal_frame
-    q = p @ horizontal_frame(scene.up).T
-    ext = np.quantile(q, 0.99, axis=0) - np.quantile(q, 0.01, axis=0)
-    wide = float(max(ext[0], ext[1]))
-    if wide > s.max_size_m or ext[2] > s.max_size_m:
-        nq = g.normals[cells].astype(np.float64) @ scene.up
-        vertical = float(np.mean(np.abs(nq) < 0.3))
-        what = ("it merges with the wall" if vertical > 0.5 else
-                "it runs on into the floor or a large surface")
-        return f"{what}: the surface under the touch spans {max(wide, float(ext[2])):.1f} m, more than any object"
-    h, w = g.shape
-    full_h, full_w = scene.intr.height, scene.intr.width
-    i, j = np.nonzero(cells)
-    u, v = g.to_full(i, j)
-    edge = (u <= s.border_px + g.stride) | (v <= s.border_px + g.stride) \
-        | (u >= full_w - 1 - s.border_px - g.stride) | (v >= full_h - 1 - s.border_px - g.stride)
-    outline = cells & ~cv2.erode(cells.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    if int(edge.sum()) > s.max_border_share * max(1, int(outline.sum())):
-        return "it runs out of the camera's view: move the robot back so that all of it is seen"
-    roi_edge = (i == 0) | (j == 0) | (i == h - 1) | (j == w - 1)
-    if roi_edge.any() and not edge[roi_edge].all():
-        return f"it runs on further than {s.grid.roi_m:.1f} m from the touch: larger than any object"
-    return ""
-
-
-def _box_proposal(scene: _Scene, cells: np.ndarray, support: Plane | None, color_rgb: np.ndarray,
+def _box_proposal(scene: TouchScene, cells: np.ndarray, support: Plane | None, color_rgb: np.ndarray,
                   depth_mm: np.ndarray, s: ProposalSettings) -> Proposal:
     g = scene.grid
     pts = g.points[cells].astype(np.float64)
@@ -358,7 +188,11 @@ def _box_proposal(scene: _Scene, cells: np.ndarray, support: Plane | None, color
         offset = float(np.quantile(pts @ up, 0.01))
     fit = fit_upright_box(pts, g.normals[cells].astype(np.float64), g.has_normal[cells], up, offset, s.boxfit)
     fit = _bound_unseen(scene, cells, fit, color_rgb, depth_mm, s)
-    if float(fit.dimensions_m.max()) > s.max_size_m:
+    more = attached_on_top(scene, cells, fit.T_camera_object, fit.dimensions_m, color_rgb, s.find)
+    if int(more.sum()) > int(cells.sum()):
+        fit = _raised_to(fit, g.points[more & ~cells].astype(np.float64))
+        cells = more
+    if float(fit.dimensions_m.max()) > s.find.max_size_m:
         return _refuse(f"the box would be {fit.dimensions_m.max():.1f} m long: larger than any object")
     cub = Cuboid(fit.dimensions_m, fit.T_camera_object, METHOD)
     proj = project_box(cub.corners(), scene.intr)
@@ -374,7 +208,22 @@ def _box_proposal(scene: _Scene, cells: np.ndarray, support: Plane | None, color
     return Proposal(True, "", cub, mask, proj.box_2d_px, conf, details)
 
 
-def _full_mask(scene: _Scene, cells: np.ndarray, fit: BoxFit, depth_mm: np.ndarray,
+def _raised_to(fit: BoxFit, points: np.ndarray) -> BoxFit:
+    """The box with its top raised to the highest of ``points`` (camera frame): a part on top of it."""
+    T = fit.T_camera_object
+    z = (points - T[:3, 3]) @ T[:3, 2]
+    top = float(np.quantile(z, 0.98))
+    half = fit.dimensions_m[2] / 2.0
+    if top <= half:
+        return fit
+    dims = fit.dimensions_m.copy()
+    dims[2] = half + top
+    T2 = T.copy()
+    T2[:3, 3] = T[:3, 3] + T[:3, 2] * (top - half) / 2.0
+    return BoxFit(T2, dims, fit.shape, fit.yaw_source, fit.guessed)
+
+
+def _full_mask(scene: TouchScene, cells: np.ndarray, fit: BoxFit, depth_mm: np.ndarray,
                corners_px: np.ndarray) -> tuple[np.ndarray, float]:
     """The object's pixels at full resolution and the share of the box's silhouette they fill:
     inside the box's silhouette, near the object's cells, a reading inside the box (grown by
@@ -391,8 +240,8 @@ def _full_mask(scene: _Scene, cells: np.ndarray, fit: BoxFit, depth_mm: np.ndarr
     sil = np.zeros((v1 - v0, u1 - u0), np.uint8)
     cv2.fillConvexPoly(sil, cv2.convexHull(hull - [u0, v0]), 1)
     sil_b = sil.astype(bool)
-    reach = max(1, int(math.ceil(0.02 / (_cell_m(scene) / g.stride))))
-    near = _dilate(_cells_full(scene, cells)[v0:v1, u0:u1], reach)
+    reach = max(1, int(math.ceil(0.02 / (cell_m(scene) / g.stride))))
+    near = dilate(cells_full(scene, cells)[v0:v1, u0:u1], reach)
     z = np.asarray(depth_mm)[v0:v1, u0:u1].astype(np.float64) * 0.001
     at = sil_b & near & (z > 0)
     rays = pixel_rays(intr)[v0:v1, u0:u1][at]
@@ -424,19 +273,7 @@ def _confidence(fill: float, has_support: bool, n_cells: int, fit: BoxFit) -> tu
     return conf, weakest
 
 
-def _cells_full(scene: _Scene, cells: np.ndarray) -> np.ndarray:
-    """The cells as full-resolution pixels (each cell's stride x stride block)."""
-    g, intr = scene.grid, scene.intr
-    out = np.zeros((intr.height, intr.width), bool)
-    i, j = np.nonzero(cells)
-    u, v = g.to_full(i, j)
-    for du in range(g.stride):
-        for dv in range(g.stride):
-            out[np.minimum(v + dv, intr.height - 1), np.minimum(u + du, intr.width - 1)] = True
-    return out
-
-
-def _unobserved_sides(scene: _Scene, cells: np.ndarray, fit: BoxFit, s: ProposalSettings) -> list[tuple[int, float]]:
+def _unobserved_sides(scene: TouchScene, cells: np.ndarray, fit: BoxFit, s: ProposalSettings) -> list[tuple[int, float]]:
     """The hidden sides whose place the object's points do not show: no top and no side face
     across that axis (a box seen face-on with its top at the camera's height, or without depth)."""
     from labelbot.service.geometry.extent import hidden_sides
@@ -452,7 +289,7 @@ def _unobserved_sides(scene: _Scene, cells: np.ndarray, fit: BoxFit, s: Proposal
     return out
 
 
-def _bound_unseen(scene: _Scene, cells: np.ndarray, fit: BoxFit, color_rgb: np.ndarray, depth_mm: np.ndarray,
+def _bound_unseen(scene: TouchScene, cells: np.ndarray, fit: BoxFit, color_rgb: np.ndarray, depth_mm: np.ndarray,
                   s: ProposalSettings) -> BoxFit:
     """The fit with its unobserved hidden sides moved out to what the image shows (extent.py):
     where the camera looks down on the object's top, the top's pixels without depth (their colour)
@@ -469,5 +306,5 @@ def _bound_unseen(scene: _Scene, cells: np.ndarray, fit: BoxFit, color_rgb: np.n
     u0, v0, u1, v1 = roi
     step = max(1, int(math.ceil(math.sqrt((u1 - u0) * (v1 - v0) / 40_000.0))))
     ext = ExtentSettings(**{**s.extent.__dict__, "pixel_step": step})
-    ev = gather_evidence(color_rgb, depth_mm, scene.intr, _cells_full(scene, cells), roi, ext)
+    ev = gather_evidence(color_rgb, depth_mm, scene.intr, cells_full(scene, cells), roi, ext)
     return bound_hidden_sides(fit, ev, sides, ext)

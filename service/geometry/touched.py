@@ -1,0 +1,341 @@
+"""The object under a touch, found in a surface grid: its cells and the support it stands on.
+
+Steps of :func:`~labelbot.service.geometry.proposal.propose_box` (docs/geometry.md, "One touch"):
+the support the object *stands on* (of the horizontal planes below the touch, the highest one its
+lowest cells rest on with nothing of it running on below the plane), the cells linked to the touch
+above it (``segment.grow``), what stands on its top and is another colour left out, parts on its
+top of its own colour taken in (a handle), and the refusals (a wall, the floor, the image border).
+A touch on a surface without depth readings (a dark face, a top seen at a grazing angle) is carried
+through the pixels of its colour to the nearest readings.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from labelbot.service.geometry.boxfit import horizontal_frame
+from labelbot.service.geometry.colour import ColourModel
+from labelbot.service.geometry.lens import pixel_rays
+from labelbot.service.geometry.segment import SegmentSettings, find_seed, grow
+from labelbot.service.geometry.support import Plane
+from labelbot.service.geometry.surfaces import SurfaceGrid, depth_noise_m
+from labelbot.wire.types import CameraIntrinsics
+
+
+@dataclass(frozen=True)
+class FindSettings:
+    segment: SegmentSettings = SegmentSettings()
+    support_cut_m: float = 0.012       # cells this close above the support (+ 2 sigma) are the support
+    min_height_m: float = 0.015        # a support lies at least this far below the touch
+    max_gap_m: float = 0.04            # an object's lowest seen cells lie at most this far above its support
+    max_size_m: float = 2.0            # no object is larger than this (a wall, the floor)
+    min_cells: int = 25                # an object needs this many grid cells
+    border_px: int = 2                 # an object touching the image border this near is cut off
+    max_border_share: float = 0.04     # ... when more than this share of its outline lies there
+    anchor_reach_m: float = 0.6        # a touch without depth is carried this far through its colour
+    on_top_m: float = 0.3              # parts of the object's colour this far above its top are its own
+
+
+@dataclass(frozen=True)
+class TouchScene:
+    """What every step reads: the grid, gravity, the planes, the folds, the touch."""
+
+    grid: SurfaceGrid
+    up: np.ndarray
+    planes: list[Plane]
+    creases: np.ndarray
+    f_px: float
+    touch_m: np.ndarray
+    touch_cell: tuple[int, int]
+    intr: CameraIntrinsics
+
+    def heights(self, plane: Plane) -> np.ndarray:
+        return plane.height(self.grid.points.astype(np.float64))
+
+    def cut(self, s: FindSettings) -> np.ndarray:
+        """Per cell: how far above the support a cell must be to be the object's."""
+        return s.support_cut_m + 2.0 * depth_noise_m(self.grid.z.astype(np.float64))
+
+
+def dilate(mask: np.ndarray, r: int) -> np.ndarray:
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    return cv2.dilate(mask.astype(np.uint8), k).astype(bool)
+
+
+def cell_m(scene: TouchScene) -> float:
+    return scene.grid.stride * float(scene.touch_m[2]) / scene.f_px
+
+
+def bottom_hidden(scene: TouchScene, cells: np.ndarray, h: np.ndarray) -> bool:
+    """Is the object's lowest part hidden behind something nearer the camera (so that its bottom
+    may reach down to a support the camera cannot see it touch)?"""
+    g = scene.grid
+    low = cells & (h <= float(np.quantile(h[cells], 0.02)) + 0.02)
+    ring = dilate(low, max(2, g.smooth_px)) & ~cells & g.valid
+    if not ring.any():
+        return False
+    z_obj = float(np.median(g.z[low]))
+    return float(np.mean(g.z[ring] < z_obj - 0.05)) >= 0.4
+
+
+def stands_on(scene: TouchScene, cells: np.ndarray, plane: Plane, h: np.ndarray, s: FindSettings) -> bool:
+    """Does the object (``cells``, grown above ``plane``) stand on it?
+
+    No when its lowest cells float well above the plane (unless something nearer hides its
+    bottom), and no when its surface runs on below the plane right under its lowest cells (the
+    laptop beside a box is not standing on the box's top; a table's front face runs on past the
+    top of a small box in front of it).
+    """
+    g = scene.grid
+    noise = 2.0 * depth_noise_m(g.z.astype(np.float64))
+    cut = scene.cut(s)
+    lowest = float(np.quantile(h[cells], 0.02))
+    # the fold where it meets the support is left out of it: about two smoothing windows
+    fold_m = 2.0 * g.smooth_px * g.stride * float(np.median(g.z[cells])) / scene.f_px
+    if lowest > float(np.median(cut[cells])) + fold_m + s.max_gap_m and not bottom_hidden(scene, cells, h):
+        return False
+    band = cells & (h < cut + 0.03)
+    if int(band.sum()) < 5:
+        return True
+    under = g.valid & ~plane.inliers & (h < -np.maximum(0.01, noise)) & (h > -0.10)
+    if not under.any():
+        return True
+    R = horizontal_frame(plane.normal)[:2]
+    tree = cKDTree(g.points[band].astype(np.float64) @ R.T)
+    d, _ = tree.query(g.points[under].astype(np.float64) @ R.T, distance_upper_bound=0.02)
+    running_on = int(np.count_nonzero(np.isfinite(d)))
+    return running_on <= max(10, int(0.2 * band.sum()))
+
+
+NO_DEPTH = "there is no depth reading at or near the touched point (a dark or shiny surface, or too far)"
+
+
+def make_scene(grid: SurfaceGrid, up: np.ndarray, planes: list[Plane], touch_m: np.ndarray,
+               touch_px: tuple[float, float], intr: CameraIntrinsics, s: FindSettings,
+               color_rgb: np.ndarray, depth_mm: np.ndarray) -> TouchScene | None:
+    """The scene of a touch; a touch without readings around it is carried through the pixels of
+    its colour to the nearest surface with readings (None: there is none within ``anchor_reach_m``)."""
+    from labelbot.service.geometry.segment import crease_cells
+    f = 0.5 * (intr.fx + intr.fy)
+    scene = TouchScene(grid, up, planes, crease_cells(grid, s.segment), f, touch_m, grid.to_grid(*touch_px), intr)
+    if find_seed(grid, grid.valid, touch_m, scene.touch_cell, f, s.segment) is not None:
+        return scene
+    anchor = anchor_through_colour(color_rgb, depth_mm, intr, touch_px, touch_m, s)
+    if anchor is None:
+        return None
+    a_px, a_m = anchor
+    return TouchScene(grid, up, planes, scene.creases, f, a_m, grid.to_grid(*a_px), intr)
+
+
+def anchor_through_colour(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraIntrinsics,
+                          touch_px: tuple[float, float], touch_m: np.ndarray,
+                          s: FindSettings) -> tuple[tuple[float, float], np.ndarray] | None:
+    """The pixel and 3D point of the reading nearest the touch that the touched pixel's colour
+    leads to through pixels without readings (a dark face, a top seen at a grazing angle)."""
+    H, W = intr.height, intr.width
+    reach = int(math.ceil(s.anchor_reach_m * 0.5 * (intr.fx + intr.fy) / max(float(touch_m[2]), 0.1)))
+    u, v = int(round(touch_px[0])), int(round(touch_px[1]))
+    u0, u1, v0, v1 = max(0, u - reach), min(W, u + reach + 1), max(0, v - reach), min(H, v + reach + 1)
+    color = np.asarray(color_rgb)[v0:v1, u0:u1]
+    z = np.asarray(depth_mm)[v0:v1, u0:u1]
+    r = max(2, min(6, reach // 20))
+    patch = color[max(0, v - v0 - r):v - v0 + r + 1, max(0, u - u0 - r):u - u0 + r + 1].reshape(-1, 3)
+    model = ColourModel.fit(np.repeat(patch, 1 + 20 // max(1, len(patch)), axis=0))
+    if model is None:
+        return None
+    region = (z == 0) & model.matches(color)
+    n, lbl = cv2.connectedComponents(region.astype(np.uint8), connectivity=8)
+    k = lbl[v - v0, u - u0]
+    if k == 0:
+        return None
+    border = dilate(lbl == k, 2) & (z > 0) & model.matches(color)
+    bv, bu = np.nonzero(border)
+    if len(bv) == 0:
+        return None
+    zz = z[bv, bu].astype(np.float64) * 0.001
+    rays = pixel_rays(intr)[bv + v0, bu + u0]
+    pts = np.column_stack([rays * zz[:, None], zz])
+    d = np.linalg.norm(pts - touch_m, axis=1)
+    best = int(np.argmin(d))
+    if d[best] > s.anchor_reach_m:
+        return None
+    return (float(bu[best] + u0), float(bv[best] + v0)), pts[best]
+
+
+def find_object(scene: TouchScene, s: FindSettings) -> tuple[np.ndarray, Plane | None] | str:
+    """The object's cells and the plane it stands on (None: none seen), or why there is none."""
+    g = scene.grid
+    base = g.valid & ~scene.creases
+    wall = on_wall(scene, s)
+    if wall:
+        return wall
+    cut = scene.cut(s)
+    for plane in scene.planes:             # highest first
+        if plane.height(scene.touch_m) <= s.min_height_m:
+            continue
+        h = scene.heights(plane)
+        allowed = base & (h > cut)
+        seed = find_seed(g, allowed, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
+        if seed is None:
+            continue
+        cells = grow(g, allowed, seed, scene.f_px, s.segment)
+        if stands_on(scene, cells, plane, h, s):
+            return cells, plane
+    seed = find_seed(g, base, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
+    if seed is None:
+        return ("I cannot follow the surface at the touched point (an edge, a fold or noisy depth): "
+                "touch the middle of a face")
+    on_plane = [p for p in scene.planes if p.inliers[seed] and abs(p.height(scene.touch_m)) <= s.min_height_m]
+    if on_plane:
+        return "that is the floor or a table top, not an object standing on it: touch the object itself"
+    return grow(g, base, seed, scene.f_px, s.segment), None
+
+
+def on_wall(scene: TouchScene, s: FindSettings) -> str:
+    """Why the touch is on a wall (a vertical plane running on further than any object), or ""."""
+    g = scene.grid
+    t = scene.touch_m
+    ci, cj = scene.touch_cell
+    r = max(3, int(math.ceil(0.08 * scene.f_px / (g.stride * float(t[2])))))
+    sl = (slice(max(0, ci - r), ci + r + 1), slice(max(0, cj - r), cj + r + 1))
+    near = g.valid[sl] & g.has_normal[sl]
+    if int(near.sum()) < 20:
+        return ""
+    n = g.normals[sl][near].astype(np.float64).mean(axis=0)
+    n /= max(float(np.linalg.norm(n)), 1e-9)
+    if abs(float(n @ scene.up)) > 0.2:
+        return ""
+    c = g.points[sl][near].astype(np.float64).mean(axis=0)
+    tol = 2.5 * depth_noise_m(g.z.astype(np.float64)) + 0.01
+    on = g.valid & (np.abs(g.points.astype(np.float64) @ n - float(n @ c)) <= tol) \
+        & (~g.has_normal | (g.normals.astype(np.float64) @ n > 0.9))
+    _, lbl = cv2.connectedComponents(on.astype(np.uint8), connectivity=8)
+    k = lbl[ci, cj]
+    if k == 0:
+        return ""
+    q = g.points[lbl == k].astype(np.float64) @ horizontal_frame(scene.up).T
+    ext = np.quantile(q, 0.99, axis=0) - np.quantile(q, 0.01, axis=0)
+    if max(float(ext[0]), float(ext[1])) > s.max_size_m or float(ext[2]) > s.max_size_m:
+        return (f"that is a wall: the flat surface under the touch runs on for {float(max(ext)):.1f} m; "
+                "touch the object in front of it")
+    return ""
+
+
+def _colours(color_rgb: np.ndarray, grid: SurfaceGrid, cells: np.ndarray) -> ColourModel | None:
+    i, j = np.nonzero(cells)
+    u, v = grid.to_full(i, j)
+    return ColourModel.fit(np.asarray(color_rgb)[v, u])
+
+
+def _same_colour(color_rgb: np.ndarray, grid: SurfaceGrid, a: np.ndarray, b: np.ndarray) -> bool:
+    """Do most of the pixels of cells ``a`` have one of the colours of cells ``b``?"""
+    model = _colours(color_rgb, grid, b)
+    if model is None:
+        return False
+    i, j = np.nonzero(a)
+    u, v = grid.to_full(i, j)
+    return float(np.mean(model.matches(np.asarray(color_rgb)[v, u]))) >= 0.6
+
+
+def drop_things_on_top(scene: TouchScene, cells: np.ndarray, support: Plane | None, color_rgb: np.ndarray,
+                        s: FindSettings) -> np.ndarray:
+    """The object without what stands on its top (a lamp on a night stand, bottles on a table) when
+    the touch is below that top and the thing on it has another colour than the object."""
+    if support is None:
+        return cells
+    g = scene.grid
+    h = scene.heights(support)
+    up_facing = cells & g.has_normal & (g.normals.astype(np.float64) @ scene.up > math.cos(math.radians(15.0)))
+    if int(up_facing.sum()) < s.min_cells:
+        return cells
+    # the object's top: the highest height at which a large share of its up-facing cells lie
+    hist, edges = np.histogram(h[up_facing], bins=max(1, int(math.ceil(float(np.ptp(h[up_facing])) / 0.01)) + 1))
+    big = np.nonzero(hist >= max(s.min_cells, 0.25 * hist.max()))[0]
+    if len(big) == 0:
+        return cells
+    top = float(edges[big[-1] + 1])
+    cut = scene.cut(s)
+    if support.height(scene.touch_m) > top + 0.5 * float(np.median(cut[cells])):
+        return cells                       # the touch is on the thing on top: it is the object
+    allowed = cells & (h <= top + cut)
+    seed = find_seed(g, allowed, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
+    if seed is None:
+        return cells
+    lower = grow(g, allowed, seed, scene.f_px, s.segment)
+    above = cells & ~lower
+    if int(above.sum()) < s.min_cells:
+        return cells
+    return cells if _same_colour(color_rgb, g, above, lower) else lower
+
+
+def too_big_or_cut(scene: TouchScene, cells: np.ndarray, support: Plane | None, s: FindSettings) -> str:
+    """Why the cells are not one object (a wall, the floor, cut by the image border), or ""."""
+    g = scene.grid
+    n = int(cells.sum())
+    if n < s.min_cells:
+        return f"I see only {n} depth readings on it: it is too small or too far for one touch"
+    p = g.points[cells].astype(np.float64)
+    q = p @ horizontal_frame(scene.up).T
+    ext = np.quantile(q, 0.99, axis=0) - np.quantile(q, 0.01, axis=0)
+    wide = float(max(ext[0], ext[1]))
+    if wide > s.max_size_m or ext[2] > s.max_size_m:
+        nq = g.normals[cells].astype(np.float64) @ scene.up
+        vertical = float(np.mean(np.abs(nq) < 0.3))
+        what = ("it merges with the wall" if vertical > 0.5 else
+                "it runs on into the floor or a large surface")
+        return f"{what}: the surface under the touch spans {max(wide, float(ext[2])):.1f} m, more than any object"
+    h, w = g.shape
+    full_h, full_w = scene.intr.height, scene.intr.width
+    i, j = np.nonzero(cells)
+    u, v = g.to_full(i, j)
+    edge = (u <= s.border_px + g.stride) | (v <= s.border_px + g.stride) \
+        | (u >= full_w - 1 - s.border_px - g.stride) | (v >= full_h - 1 - s.border_px - g.stride)
+    outline = cells & ~cv2.erode(cells.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if int(edge.sum()) > s.max_border_share * max(1, int(outline.sum())):
+        return "it runs out of the camera's view: move the robot back so that all of it is seen"
+    roi_edge = (i == 0) | (j == 0) | (i == h - 1) | (j == w - 1)
+    if roi_edge.any() and not edge[roi_edge].all():
+        return "it runs on further than the region I look at around the touch: larger than any object"
+    return ""
+
+
+def attached_on_top(scene: TouchScene, cells: np.ndarray, T_camera_object: np.ndarray, dimensions_m: np.ndarray,
+                    color_rgb: np.ndarray, s: FindSettings) -> np.ndarray:
+    """The object with the parts on top of its box (``T_camera_object``, ``dimensions_m``) that have its
+    colour and touch it in the image, up to ``on_top_m`` above it: a toolbox's handle, whose posts are
+    narrower than the band a fold leaves out where they meet the lid."""
+    g = scene.grid
+    model = _colours(color_rgb, g, cells)
+    if model is None:
+        return cells
+    T_oc = np.linalg.inv(T_camera_object)
+    p = g.points.astype(np.float64) @ T_oc[:3, :3].T + T_oc[:3, 3]
+    half = np.asarray(dimensions_m, float) / 2.0
+    over = g.valid & ~cells & np.all(np.abs(p[..., :2]) <= half[:2] + 0.01, axis=2) \
+        & (p[..., 2] > half[2] - 0.01) & (p[..., 2] <= half[2] + s.on_top_m)
+    if int(over.sum()) < 5:
+        return cells
+    i, j = np.nonzero(over)
+    u, v = g.to_full(i, j)
+    keep = model.matches(np.asarray(color_rgb)[v, u])
+    over[i[~keep], j[~keep]] = False
+    # only what touches the object in the image (8-connected through such cells)
+    n, lbl = cv2.connectedComponents((over | cells).astype(np.uint8), connectivity=8)
+    joined = np.isin(lbl, np.unique(lbl[cells])) & over
+    return cells | joined if int(joined.sum()) >= 5 else cells
+
+
+def cells_full(scene: TouchScene, cells: np.ndarray) -> np.ndarray:
+    """The cells as full-resolution pixels (each cell's stride x stride block)."""
+    g, intr = scene.grid, scene.intr
+    out = np.zeros((intr.height, intr.width), bool)
+    i, j = np.nonzero(cells)
+    u, v = g.to_full(i, j)
+    for du in range(g.stride):
+        for dv in range(g.stride):
+            out[np.minimum(v + dv, intr.height - 1), np.minimum(u + du, intr.width - 1)] = True
+    return out
