@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "screen": ("screen", "serve the robot's screen (a web page: camera, prompt, progress, buttons)"),
     "driver": ("driver", "run one driver (camera, hands, speech, slam, base) as its own process"),
     "fit": ("fit", "fit the 3D box to six feature points and run the orientation check"),
+    "propose": ("propose", "propose the box of the object under one touched pixel of an RGB-D frame"),
     "inspect": ("inspect", "detect hands and gestures in images (check a camera set-up)"),
     "export": ("export", "export a labeling session to YOLO, COCO, KITTI or Objectron"),
     "objects": ("objects", "list the objects the robot knows in its map; remove or rename one"),

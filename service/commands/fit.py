@@ -25,6 +25,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-inliers", type=int, default=10,
                         help="inliers needed when a point is given as samples (default: 10)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    frame = parser.add_argument_group(
+        "snap to a frame", "with all three, the result adds \"snapped\": the box refined against that frame's points "
+                           "by the service's own snap (the final refit's, from this one view)")
+    frame.add_argument("--color", metavar="C", help="colour image of the frame the points were taken in")
+    frame.add_argument("--depth", metavar="D", help="its 16-bit depth image, registered to the colour")
+    frame.add_argument("--intrinsics", metavar="K.json", help="its intrinsics JSON (as `labelbot inspect` takes)")
 
 
 # six points of three numbers, or a few hundred samples each: a few hundred kB at most
@@ -110,6 +116,13 @@ def run(args: argparse.Namespace) -> int:
         "points": {n: {k: (_num(v) if isinstance(v, float) else v) for k, v in d.items()}
                    for n, d in info.items()},
     }
+    frame_args = (args.color, args.depth, args.intrinsics)
+    if any(frame_args):
+        try:
+            result["snapped"] = _snapped(box, *frame_args)
+        except (ValueError, GeometryError) as e:
+            print(f"labelbot fit: {e}", file=sys.stderr)
+            return 2
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -121,8 +134,43 @@ def run(args: argparse.Namespace) -> int:
               f"(tolerance {check.tolerance_deg:g} deg)")
         print(f"box ({box.method}): length {L:.3f} m, width {W:.3f} m, height {H:.3f} m")
         print(f"centre (camera frame): x {cx:.3f} m, y {cy:.3f} m, z {cz:.3f} m")
+        snapped = result.get("snapped")
+        if snapped is not None:
+            sL, sW, sH = snapped["dimensions_m"]
+            print(f"snapped to the frame ({snapped['shape']}): length {sL:.3f} m, width {sW:.3f} m, "
+                  f"height {sH:.3f} m")
         for n, d in info.items():
             if d["n_samples"] > 1:
                 print(f"  {n}: {d['n_inliers']}/{d['n_samples']} samples kept, "
                       f"spread {d['spread_m'] * 1000:.1f} mm")
     return 0 if check.accepted else 1
+
+
+def _snapped(box, color_path: str | None, depth_path: str | None, intrinsics_path: str | None) -> dict:
+    """The box snapped to the frame's points by the service's own snap (``snap.final_box`` with this one
+    view: the points in and around the box, its support, its faces), in the box schema plus the snap's
+    shape and where each face came from."""
+    import numpy as np
+
+    from labelbot.service.commands.frames import load_frame
+    from labelbot.service.commands.propose import box_json
+    from labelbot.service.geometry.cuboid import Cuboid, GeometryError
+    from labelbot.service.geometry.refine import box_cloud
+    from labelbot.service.geometry.snap import ObjectView, final_box
+    from labelbot.wire.spatial import is_rotation
+
+    if not (color_path and depth_path and intrinsics_path):
+        raise ValueError("--color, --depth and --intrinsics go together (give all three or none)")
+    _, depth, intr = load_frame(color_path, depth_path, intrinsics_path)
+    T = np.asarray(box.T_frame_object, float)
+    if not is_rotation(T[:3, :3], tol=1e-6):
+        raise GeometryError("the paper's box is not a rigid pose; snap the default method's box (--method default)")
+    points = box_cloud(depth, intr, np.eye(4), T, box.dimensions_m, 0.12)
+    if points is None:
+        raise GeometryError("the box is not in front of the camera of that frame")
+    fb = final_box([ObjectView(points, np.eye(4), T)], box.dimensions_m)
+    snapped = Cuboid(np.asarray(fb.dimensions_m, float), T @ fb.T_prior_final, "snapped")
+    out = box_json(snapped)
+    out.update(shape=fb.snap.shape, faces=dict(fb.snap.faces), points=int(len(points)),
+               reason=fb.snap.reason or None)
+    return out

@@ -13,6 +13,8 @@ import pathlib
 import sys
 import tempfile
 
+from labelbot.service.commands.frames import imread, load_depth
+
 INDEX_FINGERTIP = 8
 
 
@@ -46,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     depth = None
     if args.depth:
         try:
-            depth = _load_depth(cv2, args.depth, args.intrinsics)
+            depth = load_depth(args.depth, args.intrinsics)
         except ValueError as exc:
             print(f"labelbot inspect: {exc}", file=sys.stderr)
             return 2
@@ -76,56 +78,10 @@ def run(args: argparse.Namespace) -> int:
     return 2 if failed else 0
 
 
-def _header_size(path: str) -> tuple[int, int] | None:
-    """(width, height) from a PNG or JPEG header without decoding the image; None for other files."""
-    import struct
-
-    try:
-        with open(path, "rb") as f:
-            head = f.read(26)
-            if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
-                return struct.unpack(">II", head[16:24])
-            if head[:2] != b"\xff\xd8":
-                return None
-            f.seek(2)
-            for _ in range(10000):                  # markers up to the frame header
-                marker = f.read(2)
-                if len(marker) < 2 or marker[0] != 0xFF:
-                    return None
-                if 0xC0 <= marker[1] <= 0xCF and marker[1] not in (0xC4, 0xC8, 0xCC):
-                    data = f.read(7)
-                    if len(data) < 7:
-                        return None
-                    h, w = struct.unpack(">HH", data[3:7])
-                    return w, h
-                length = struct.unpack(">H", f.read(2))[0]
-                f.seek(length - 2, 1)
-    except (OSError, struct.error):
-        return None
-    return None
-
-
-def _check_size(path: str, what: str) -> None:
-    from labelbot.drivers.hands import MAX_IMAGE_PIXELS
-
-    size = _header_size(path)
-    if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
-        raise ValueError(f"{what} {path!r} declares {size[0]}x{size[1]} pixels; at most "
-                         f"{MAX_IMAGE_PIXELS / 1e6:g} MP are read")
-
-
-def _imread(cv2, path: str, flags: int, what: str):
-    _check_size(path, what)
-    try:
-        return cv2.imread(path, flags)
-    except cv2.error as exc:
-        raise ValueError(f"cannot read {what} {path!r}: {str(exc).strip().splitlines()[-1]}") from None
-
-
 def _inspect_one(cv2, tracker, classify, image_path: str, depth):
     import numpy as np
 
-    bgr = _imread(cv2, image_path, cv2.IMREAD_COLOR, "image")
+    bgr = imread(image_path, cv2.IMREAD_COLOR, "image")
     if bgr is None:
         raise ValueError(f"cannot read image {image_path!r} (missing, unreadable or not an image)")
     color_rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
@@ -166,39 +122,6 @@ def _gesture_classifier():
         print(f"labelbot inspect: no gesture classifier ({exc}); gestures are reported as null", file=sys.stderr)
         return None
     return classify
-
-
-def _load_depth(cv2, depth_path: str, intrinsics_path: str):
-    """(depth_mm uint16 (H, W), CameraIntrinsics); depth converted to mm by the JSON's depth_scale."""
-    import numpy as np
-
-    from labelbot.wire.types import CameraIntrinsics
-
-    try:
-        spec = json.loads(pathlib.Path(intrinsics_path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read intrinsics {intrinsics_path!r}: {exc}") from exc
-    try:
-        intrinsics = CameraIntrinsics.from_dict(spec)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"intrinsics {intrinsics_path!r} are invalid (need width, height and K or "
-                         f"fx fy cx cy): {exc!r}") from exc
-    depth_scale = float(spec.get("depth_scale", 1000.0))
-    if not np.isfinite(depth_scale) or depth_scale <= 0:
-        raise ValueError(f"intrinsics {intrinsics_path!r}: depth_scale must be positive, got {depth_scale}")
-    raw = _imread(cv2, depth_path, cv2.IMREAD_UNCHANGED, "depth image")
-    if raw is None:
-        raise ValueError(f"cannot read depth image {depth_path!r}")
-    if raw.ndim != 2 or raw.dtype not in (np.uint16, np.uint8):
-        raise ValueError(f"depth image {depth_path!r} must be single-channel 16-bit, got shape {raw.shape} {raw.dtype}")
-    if raw.shape != (intrinsics.height, intrinsics.width):
-        raise ValueError(f"depth image {depth_path!r} is {raw.shape[1]}x{raw.shape[0]} but the intrinsics say "
-                         f"{intrinsics.width}x{intrinsics.height}")
-    if depth_scale == 1000.0:
-        depth_mm = raw.astype(np.uint16)
-    else:
-        depth_mm = np.clip(np.round(raw.astype(np.float64) * (1000.0 / depth_scale)), 0, 65535).astype(np.uint16)
-    return depth_mm, intrinsics
 
 
 def _text(report: dict) -> str:

@@ -86,3 +86,34 @@ def draw_preview(color_rgb: np.ndarray, view_labels: ViewLabels) -> np.ndarray:
         obj = label.object
         _draw_label(img, label_text(obj.name, obj.owner, obj.place), box[0], box[1], scale, placed)
     return img
+
+
+MASK_RGB = (255, 60, 40)
+TOUCH_RGB = (255, 230, 0)
+
+
+def draw_proposal(color_rgb: np.ndarray, edges_px: Sequence[tuple[tuple[float, float], tuple[float, float]]],
+                  mask: np.ndarray | None, box_2d_px: Sequence[float] | None, touch_px: Sequence[float] | None,
+                  text: str) -> np.ndarray:
+    """A copy of ``color_rgb`` with a proposed box: its mask tinted, its 3D edges (blue), its 2D box
+    (green), the touched point (a yellow ring) and ``text`` (what is proposed, or why nothing is)."""
+    import cv2
+
+    img = np.array(color_rgb, dtype=np.uint8, copy=True)
+    h, w = img.shape[:2]
+    scale = max(0.4, min(w, h) / 900.0)
+    line = max(1, int(round(min(w, h) / 360.0)))
+    if mask is not None and mask.shape == (h, w) and mask.any():
+        tint = np.array(MASK_RGB, np.float32)
+        img[mask] = (0.55 * img[mask] + 0.45 * tint).astype(np.uint8)
+    for a, b in edges_px:
+        cv2.line(img, _pt(a), _pt(b), BLUE_RGB, line, cv2.LINE_AA)
+    if box_2d_px is not None:
+        x0, y0, x1, y1 = box_2d_px
+        cv2.rectangle(img, _pt((x0, y0)), _pt((x1, y1)), GREEN_RGB, line)
+    if touch_px is not None:
+        cv2.circle(img, _pt(touch_px), 4 * line + 2, TOUCH_RGB, line + 1, cv2.LINE_AA)
+    placed: list[tuple[int, int, int, int]] = []
+    ascii_text = label_text(text, "", "")
+    _draw_label(img, ascii_text, 4, 4 + 30 * scale, scale, placed)
+    return img
