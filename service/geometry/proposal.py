@@ -50,6 +50,8 @@ from labelbot.service.geometry.touched import (
     drop_things_on_top,
     find_object,
     make_scene,
+    reclaim_folds,
+    split_by_colour,
     too_big_or_cut,
 )
 from labelbot.wire.types import CameraIntrinsics
@@ -171,6 +173,8 @@ def propose_box(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraIntrins
         return _refuse(found, up=up_v.tolist())
     cells, support = found
     cells = drop_things_on_top(scene, cells, support, color, s.find)
+    cells = reclaim_folds(scene, cells, support, color, s.find)
+    cells = split_by_colour(scene, cells, color, s.find)
     why = too_big_or_cut(scene, cells, support, s.find)
     if why:
         return _refuse(why, up=up_v.tolist(), cells=int(cells.sum()))

@@ -141,3 +141,73 @@ def planes_on(grid: SurfaceGrid, planes: list[Plane], settings: SupportSettings 
         inl = grid.valid & facing & (np.abs(grid.points.astype(np.float64) @ p.normal - p.offset) <= tol)
         out.append(Plane(p.normal, p.offset, inl, int(inl.sum())))
     return out
+
+
+@dataclass(frozen=True)
+class WallSettings:
+    vertical_cos: float = 0.15        # |n · up| below this: a cell faces sideways
+    bin_deg: float = 4.0              # the (azimuth, offset) histogram's bins
+    bin_m: float = 0.04
+    min_cells: int = 300
+    max_planes: int = 6
+    min_width_m: float = 1.6          # a vertical plane this wide ...
+    min_height_m: float = 2.0         # ... or this tall is a wall, not an object's face
+
+
+def walls(grid: SurfaceGrid, up: npt.ArrayLike, settings: WallSettings | None = None) -> np.ndarray:
+    """(h, w) bool: the cells on a wall, a vertical plane that runs on wider (or taller) than any
+    object's face. An object standing against it is then apart from it even where the fold between
+    them is too thin to see (a box's top seen at a grazing angle, its far edge on the wall)."""
+    s = settings or WallSettings()
+    u = _unit(up)
+    R = _frame(u)
+    n = grid.normals.astype(np.float64)
+    side = grid.has_normal & (np.abs(n @ u) < s.vertical_cos)
+    out = np.zeros(grid.shape, bool)
+    if int(side.sum()) < s.min_cells:
+        return out
+    p = grid.points.astype(np.float64)
+    az = np.degrees(np.arctan2(n[side] @ R[1], n[side] @ R[0]))
+    off = np.einsum("ij,ij->i", n[side], p[side])
+    hist, ae, oe = np.histogram2d(az, off, bins=(int(360 / s.bin_deg), max(1, int(np.ptp(off) / s.bin_m) + 1)))
+    tol = 2.5 * depth_noise_m(grid.z.astype(np.float64)) + 0.01
+    for k in np.argsort(-hist, axis=None)[: 3 * s.max_planes]:
+        ia, io = np.unravel_index(int(k), hist.shape)
+        if hist[ia, io] < s.min_cells:
+            break
+        a = math.radians(0.5 * (ae[ia] + ae[ia + 1]))
+        normal = math.cos(a) * R[0] + math.sin(a) * R[1]
+        d = 0.5 * (oe[io] + oe[io + 1])
+        dist = np.abs(p @ normal - d)
+        # a cell without a normal (an edge's band) is the wall's only right on it
+        on = grid.valid & ~out & (((dist <= tol) & grid.has_normal & (n @ normal > 0.85))
+                                  | (~grid.has_normal & (dist <= 0.5 * tol)))
+        if int(on.sum()) < s.min_cells:
+            continue
+        out |= _wide_parts(grid, on, R, s)
+    return out
+
+
+def _frame(up: np.ndarray) -> np.ndarray:
+    x = np.array([1.0, 0.0, 0.0]) - up[0] * up
+    if np.linalg.norm(x) < 1e-6:
+        x = np.array([0.0, 0.0, 1.0]) - up[2] * up
+    x /= np.linalg.norm(x)
+    return np.vstack([x, np.cross(up, x), up])
+
+
+def _wide_parts(grid: SurfaceGrid, on: np.ndarray, R: np.ndarray, s: WallSettings) -> np.ndarray:
+    """The connected parts of ``on`` wider than ``min_width_m`` or taller than ``min_height_m``."""
+    import cv2
+
+    n, lbl, stats, _ = cv2.connectedComponentsWithStats(on.astype(np.uint8), connectivity=8)
+    out = np.zeros(grid.shape, bool)
+    for k in range(1, n):
+        if stats[k, cv2.CC_STAT_AREA] < s.min_cells:
+            continue
+        part = lbl == k
+        q = grid.points[part].astype(np.float64) @ R.T
+        ext = np.quantile(q, 0.98, axis=0) - np.quantile(q, 0.02, axis=0)
+        if max(float(ext[0]), float(ext[1])) >= s.min_width_m or float(ext[2]) >= s.min_height_m:
+            out |= part
+    return out

@@ -38,6 +38,7 @@ class FindSettings:
     max_border_share: float = 0.04     # ... when more than this share of its outline lies there
     anchor_reach_m: float = 0.6        # a touch without depth is carried this far through its colour
     on_top_m: float = 0.3              # parts of the object's colour this far above its top are its own
+    split_chroma: float = 0.08         # two colour clusters this far apart in chromaticity may be two objects
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,7 @@ class TouchScene:
     touch_m: np.ndarray
     touch_cell: tuple[int, int]
     intr: CameraIntrinsics
+    walls: np.ndarray                  # (h, w) bool cells on a wall (support.walls)
 
     def heights(self, plane: Plane) -> np.ndarray:
         return plane.height(self.grid.points.astype(np.float64))
@@ -120,15 +122,17 @@ def make_scene(grid: SurfaceGrid, up: np.ndarray, planes: list[Plane], touch_m: 
     """The scene of a touch; a touch without readings around it is carried through the pixels of
     its colour to the nearest surface with readings (None: there is none within ``anchor_reach_m``)."""
     from labelbot.service.geometry.segment import crease_cells
+    from labelbot.service.geometry.support import walls
     f = 0.5 * (intr.fx + intr.fy)
-    scene = TouchScene(grid, up, planes, crease_cells(grid, s.segment), f, touch_m, grid.to_grid(*touch_px), intr)
+    scene = TouchScene(grid, up, planes, crease_cells(grid, s.segment), f, touch_m, grid.to_grid(*touch_px), intr,
+                       walls(grid, up))
     if find_seed(grid, grid.valid, touch_m, scene.touch_cell, f, s.segment) is not None:
         return scene
     anchor = anchor_through_colour(color_rgb, depth_mm, intr, touch_px, touch_m, s)
     if anchor is None:
         return None
     a_px, a_m = anchor
-    return TouchScene(grid, up, planes, scene.creases, f, a_m, grid.to_grid(*a_px), intr)
+    return TouchScene(grid, up, planes, scene.creases, f, a_m, grid.to_grid(*a_px), intr, scene.walls)
 
 
 def anchor_through_colour(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraIntrinsics,
@@ -169,7 +173,7 @@ def anchor_through_colour(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: Cam
 def find_object(scene: TouchScene, s: FindSettings) -> tuple[np.ndarray, Plane | None] | str:
     """The object's cells and the plane it stands on (None: none seen), or why there is none."""
     g = scene.grid
-    base = g.valid & ~scene.creases
+    base = g.valid & ~scene.creases & ~scene.walls
     wall = on_wall(scene, s)
     if wall:
         return wall
@@ -196,33 +200,17 @@ def find_object(scene: TouchScene, s: FindSettings) -> tuple[np.ndarray, Plane |
 
 
 def on_wall(scene: TouchScene, s: FindSettings) -> str:
-    """Why the touch is on a wall (a vertical plane running on further than any object), or ""."""
+    """Why the touch is on a wall (support.walls: a vertical plane wider or taller than any object's
+    face), or ""."""
     g = scene.grid
-    t = scene.touch_m
-    ci, cj = scene.touch_cell
-    r = max(3, int(math.ceil(0.08 * scene.f_px / (g.stride * float(t[2])))))
-    sl = (slice(max(0, ci - r), ci + r + 1), slice(max(0, cj - r), cj + r + 1))
-    near = g.valid[sl] & g.has_normal[sl]
-    if int(near.sum()) < 20:
+    seed = find_seed(g, g.valid, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
+    if seed is None or not scene.walls[seed]:
         return ""
-    n = g.normals[sl][near].astype(np.float64).mean(axis=0)
-    n /= max(float(np.linalg.norm(n)), 1e-9)
-    if abs(float(n @ scene.up)) > 0.2:
-        return ""
-    c = g.points[sl][near].astype(np.float64).mean(axis=0)
-    tol = 2.5 * depth_noise_m(g.z.astype(np.float64)) + 0.01
-    on = g.valid & (np.abs(g.points.astype(np.float64) @ n - float(n @ c)) <= tol) \
-        & (~g.has_normal | (g.normals.astype(np.float64) @ n > 0.9))
-    _, lbl = cv2.connectedComponents(on.astype(np.uint8), connectivity=8)
-    k = lbl[ci, cj]
-    if k == 0:
-        return ""
-    q = g.points[lbl == k].astype(np.float64) @ horizontal_frame(scene.up).T
-    ext = np.quantile(q, 0.99, axis=0) - np.quantile(q, 0.01, axis=0)
-    if max(float(ext[0]), float(ext[1])) > s.max_size_m or float(ext[2]) > s.max_size_m:
-        return (f"that is a wall: the flat surface under the touch runs on for {float(max(ext)):.1f} m; "
-                "touch the object in front of it")
-    return ""
+    near = find_seed(g, g.valid & ~scene.walls, scene.touch_m, scene.touch_cell, scene.f_px,
+                     SegmentSettings(**{**s.segment.__dict__, "seed_radius_m": 0.015}))
+    if near is not None:
+        return ""                          # an object's face right at the wall: the object is meant
+    return "that is a wall, not an object in front of it: touch the object itself"
 
 
 def _colours(color_rgb: np.ndarray, grid: SurfaceGrid, cells: np.ndarray) -> ColourModel | None:
@@ -338,4 +326,66 @@ def cells_full(scene: TouchScene, cells: np.ndarray) -> np.ndarray:
     for du in range(g.stride):
         for dv in range(g.stride):
             out[np.minimum(v + dv, intr.height - 1), np.minimum(u + du, intr.width - 1)] = True
+    return out
+
+
+def split_by_colour(scene: TouchScene, cells: np.ndarray, color_rgb: np.ndarray, s: FindSettings) -> np.ndarray:
+    """The touched one of two objects that the geometry does not part (two boxes side by side, their
+    fronts flush): when the cells' colours fall in two clusters of clearly different chromaticity
+    (shading does not split an object) that each lie in one piece, the touched piece. A printed box
+    is many small pieces of its colours, not two, and stays whole."""
+    from labelbot.service.geometry.colour import chromaticity
+    g = scene.grid
+    i, j = np.nonzero(cells)
+    if len(i) < 4 * s.min_cells:
+        return cells
+    u, v = g.to_full(i, j)
+    chroma, bright = chromaticity(np.asarray(color_rgb)[v, u])
+    lit = bright >= 60
+    if int(lit.sum()) < 2 * s.min_cells:
+        return cells
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 10, 1e-4)
+    _, labels, centres = cv2.kmeans(chroma.astype(np.float32), 2, None, crit, 2, cv2.KMEANS_PP_CENTERS)
+    if float(np.linalg.norm(centres[0] - centres[1])) < s.split_chroma:
+        return cells
+    parts = []
+    for k in (0, 1):
+        part = np.zeros(g.shape, bool)
+        part[i[labels.ravel() == k], j[labels.ravel() == k]] = True
+        n, lbl, stats, _ = cv2.connectedComponentsWithStats(part.astype(np.uint8), connectivity=4)
+        if n < 2:
+            return cells
+        big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        if stats[big, cv2.CC_STAT_AREA] < 0.9 * part.sum() or part.sum() < 0.15 * len(i):
+            return cells
+        parts.append(lbl == big)
+    ti, tj = scene.touch_cell
+    for part in parts:
+        if dilate(part, 2)[ti, tj]:
+            return part
+    return cells
+
+
+def reclaim_folds(scene: TouchScene, cells: np.ndarray, support: Plane | None, color_rgb: np.ndarray,
+                  s: FindSettings) -> np.ndarray:
+    """The object with its side of the folds where it meets a wall or a neighbour: the fold's band is
+    left out of the growth, which cuts a narrow face seen at a grazing angle (a box's top against a
+    wall) short by the band's width. Taken back: fold cells next to the object, not on a wall, above
+    the support, not above the object's own top (the wall's side of the band lies above it) and of the
+    object's colours (not the side of a neighbour or of a thing standing on it)."""
+    g = scene.grid
+    if support is None or not cells.any():
+        return cells
+    h = scene.heights(support)
+    top = float(np.quantile(h[cells], 0.98))
+    band = scene.creases & g.valid & ~scene.walls & ~cells & dilate(cells, g.smooth_px + 1) \
+        & (h > scene.cut(s)) & (h <= top + 0.01) & ~support.inliers
+    model = _colours(color_rgb, g, cells)
+    if model is None or not band.any():
+        return cells
+    i, j = np.nonzero(band)
+    u, v = g.to_full(i, j)
+    mine = model.matches(np.asarray(color_rgb)[v, u])       # not the neighbour's or the lamp's side
+    out = cells.copy()
+    out[i[mine], j[mine]] = True
     return out
