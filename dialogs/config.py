@@ -11,6 +11,9 @@ from labelbot.wire.setting import check_number, declared, setting
 class DialogConfig:
     """The dialog's timing and thresholds (the configuration's ``[dialog]`` section)."""
 
+    teach: str = setting("touch", "how an object is taught: 'touch' (the robot proposes the box from one touch, "
+                         "the person confirms; the six corners when it cannot or the person says no) or "
+                         "'corners' (the paper's six points)", choices=("touch", "corners"))
     hold_s: float = setting(1.0, "confirmation hold before a command fires", low=0.0, low_open=True, high=10.0)
     min_score: float = setting(0.3, "gesture margin needed on both hands (real photos: 0.23-0.55 under noise)",
                                low=0.0, high=1.0)
@@ -24,6 +27,10 @@ class DialogConfig:
     validate_timeout_s: float = setting(10.0, "waiting for the box check", low=0.0, low_open=True, high=600.0)
     ready_timeout_s: float = setting(120.0, "waiting for the start-scanning command", low=0.0, low_open=True,
                                      high=3600.0)
+    propose_timeout_s: float = setting(10.0, "waiting for the robot's proposal after the touch", low=0.0,
+                                       low_open=True, high=600.0)
+    proposal_timeout_s: float = setting(60.0, "waiting for thumb up (it is the object) or fist (show the corners)",
+                                        low=0.0, low_open=True, high=3600.0)
     clash_timeout_s: float = setting(60.0, "waiting for keep-both / replace when the spoken name is known", low=0.0,
                                      low_open=True, high=3600.0)
     scan_timeout_s: float = setting(120.0, "waiting for the next halt while the base moves", low=0.0, low_open=True,
@@ -45,6 +52,11 @@ class DialogConfig:
         for f, declared_as in declared(type(self)):
             value = getattr(self, f.name)
             if value is None and f.name == "stops":
+                continue
+            if declared_as.choices is not None:
+                if value not in declared_as.choices:
+                    raise ValueError(f"dialog config '{f.name}' must be one of "
+                                     f"{', '.join(map(repr, declared_as.choices))}, got {value!r}")
                 continue
             check_number(f"dialog config '{f.name}'", value, declared_as, integer=f.type in ("int", "int | None"))
         if self.min_samples > self.sample_count:

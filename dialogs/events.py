@@ -190,9 +190,21 @@ class RemoteLabel:
     text: str
 
 
+@dataclass(frozen=True)
+class ProposalMade:
+    """The service's answer to ProposeBox: a box proposed for the touched object (``ok``; its size
+    ``dimensions_m`` (3,) and ``confidence`` for the prompt), or none with the ``reason`` (said)."""
+
+    stamp_s: float
+    ok: bool
+    reason: str | None = None
+    dimensions_m: tuple[float, float, float] | None = None
+    confidence: float = 0.0
+
+
 Event = (HandsSeen | Heard | PointMeasured | BoxChecked | Halted | ViewSaved | SaveFailed
          | ScanFinished | InputStale | InputFresh | Tick | RemoteAbort | RemoteCancel | RemoteScan
-         | RemoteLabel | RemoteResume)
+         | RemoteLabel | RemoteResume | ProposalMade)
 EVENT_TYPES = Event.__args__
 
 
@@ -280,5 +292,38 @@ class Aborted:
     reason: str
 
 
+@dataclass(frozen=True)
+class ProposeBox:
+    """Ask the service to propose the box of the object under the touched point ``point_m`` (3,) m,
+    camera frame (from the frames of the touch, once the hand has left it)."""
+
+    point_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        _array(self, "point_m", (3,))
+
+
+@dataclass(frozen=True)
+class AcceptObject:
+    """The object's box joins the session's table: its proposal, accepted by a thumb up, or (the corners'
+    fallback in touch mode) the box of its six points, just checked."""
+
+
+@dataclass(frozen=True)
+class RejectProposal:
+    """The person said no (fist), or there was no proposal: the object is taught by its six corners."""
+
+
+@dataclass(frozen=True)
+class NextObject:
+    """Another object of the same table is taught: the label that follows is a new object's."""
+
+
+@dataclass(frozen=True)
+class UndoObject:
+    """The object accepted last is not on the table any more (the person took it back before the scan)."""
+
+
 Action = (Prompt | Countdown | MeasurePoint | ForgetPoint | CheckBox | BeginScan | BeginKnownScan | StopBase
-          | SaveView | LabelSet | SessionFinished | Aborted)
+          | SaveView | LabelSet | SessionFinished | Aborted | ProposeBox | AcceptObject | RejectProposal
+          | NextObject | UndoObject)

@@ -25,6 +25,12 @@ STATES: list[StateSpec] = [
                       "place, and 'end'.", "name_timeout_s"),
     StateSpec("clash", "I already know an object with that name. Open your right hand to keep both, or make "
                        "a fist with it to replace the old one, and close your left hand.", "clash_timeout_s"),
+    StateSpec("touch", "Touch the {name} and close your left hand.", "point_timeout_s"),
+    StateSpec("proposing", "Looking at the {name}.", "propose_timeout_s"),
+    StateSpec("proposal", "Is this the {name}? Thumb up to scan, fist to show me its corners.",
+              "proposal_timeout_s"),
+    StateSpec("more", "Say the next object's name and touch it, or thumb up with your right hand and close your "
+                      "left hand to scan.", "ready_timeout_s"),
     StateSpec("P0", "Point at P0, the bottom corner below P1, and close your left hand.",
               "point_timeout_s"),
     StateSpec("P1", "Point at P1, the top corner where the front edge starts, and close your "
@@ -49,13 +55,22 @@ STATES: list[StateSpec] = [
 ]
 STATE_NAMES = [s.name for s in STATES]
 SPECS = {s.name: s for s in STATES}
-PAUSABLE = ("name", "clash") + POINT_NAMES + ("validate", "ready", "scan", "save")
+TOUCH_STATES = ("touch", "proposing", "proposal", "more")
+PAUSABLE = ("name", "clash") + TOUCH_STATES + POINT_NAMES + ("validate", "ready", "scan", "save")
 # in "clash": the right hand's answer, confirmed by the left fist as every command
 CLASH_COMMANDS = {"open_palm": "keep", "fist": "replace"}
+# in "proposal": is it the object? (thumb up: yes; a right fist: no, show the corners; open hand: touch again)
+PROPOSAL_COMMANDS = {"thumb_up": "accept", "fist": "reject", "open_palm": "cancel"}
+# the states whose right-hand gestures mean other commands than COMMAND_OF_GESTURE's
+STATE_GESTURES: dict[str, dict[str, str]] = {"clash": CLASH_COMMANDS, "proposal": PROPOSAL_COMMANDS}
 # the hand commands each state takes (one home: the dialog's gate, and the hand model's rate per state)
 HAND_COMMANDS: dict[str, tuple[str, ...]] = {
     **{p: ("point", "cancel") for p in POINT_NAMES}, "name": ("cancel",), "validate": ("cancel",),
-    "clash": ("keep", "replace"), "ready": ("cancel", "scan"), "idle": ("scan",)}
+    "clash": ("keep", "replace"), "ready": ("cancel", "scan"), "idle": ("scan",),
+    "touch": ("point", "cancel"), "proposing": ("cancel",), "proposal": ("accept", "reject", "cancel"),
+    "more": ("scan", "cancel")}
+# the states whose prompt, on entry, starts with why the dialog came there (a refused proposal)
+SAYS_WHY = ("P0", "touch")
 TIMED_DISPLAYS = {"rejected": "retry", "done": "reset"}   # state -> trigger when its time is up
 
 
@@ -73,23 +88,46 @@ def _point_chain() -> list[TransitionSpec]:
     chain = list(POINT_NAMES) + ["validate"]
     for here, nxt in zip(chain, chain[1:]):
         out.append(TransitionSpec("point_ok", here, nxt, "point measured"))
+    out.append(TransitionSpec("cancel", "P0", "touch", "cancel: touch again", ("teach_touch",)))
     back = {"P0": "name", **{p: q for q, p in zip(POINT_NAMES, POINT_NAMES[1:])}}
     for here, prev in back.items():
         out.append(TransitionSpec("cancel", here, prev, "cancel: forget the last point"))
     return out
 
 
+def _touch_flow() -> list[TransitionSpec]:
+    """One touch per object: the robot proposes the box, the person confirms; a table of objects in one go."""
+    return [
+        TransitionSpec("point_ok", "touch", "proposing", "touch measured"),
+        TransitionSpec("cancel", "touch", "name", "cancel: say the name again"),
+        TransitionSpec("proposed", "proposing", "proposal", "a box proposed"),
+        TransitionSpec("no_proposal", "proposing", "P0", "no box: says why, then the corners"),
+        TransitionSpec("cancel", ("proposing", "proposal"), "touch", "cancel: touch again"),
+        TransitionSpec("accept", "proposal", "more", "thumb up: it is the object"),
+        TransitionSpec("reject", "proposal", "P0", "fist: not the object, show the corners"),
+        TransitionSpec("hear_start", "more", "name", "'start' heard: the next object"),
+        TransitionSpec("scan", "more", "scan", "thumb up: scan the table"),
+        TransitionSpec("cancel", "more", "touch", "cancel: undo the last object, touch it again"),
+    ]
+
+
 TRANSITIONS: list[TransitionSpec] = [
     TransitionSpec("hear_start", "idle", "name", "'start' heard"),
-    TransitionSpec("label_ok", ("idle", "name"), "P0", "label complete"),
+    TransitionSpec("label_ok", ("idle", "name"), "touch", "label complete", ("teach_touch",)),
+    TransitionSpec("label_ok", ("idle", "name"), "P0", "label complete", ("teach_corners",)),
+    TransitionSpec("cancel", "name", "more", "cancel: back to the table", ("has_table",)),
     TransitionSpec("cancel", "name", "idle", "cancel"),
     TransitionSpec("label_clash", ("idle", "name"), "clash", "label names a known object"),
-    TransitionSpec("keep", "clash", "P0", "open right hand: keep both"),
-    TransitionSpec("replace", "clash", "P0", "right fist: replace the known one"),
+    TransitionSpec("keep", "clash", "touch", "open right hand: keep both", ("teach_touch",)),
+    TransitionSpec("replace", "clash", "touch", "right fist: replace the known one", ("teach_touch",)),
+    TransitionSpec("keep", "clash", "P0", "open right hand: keep both", ("teach_corners",)),
+    TransitionSpec("replace", "clash", "P0", "right fist: replace the known one", ("teach_corners",)),
     TransitionSpec("cancel", "clash", "idle", "cancel"),
+    *_touch_flow(),
     *_point_chain(),
     TransitionSpec("cancel", ("validate", "ready"), "Aux2", "cancel: forget Aux2"),
-    TransitionSpec("box_ok", "validate", "ready", "3 deg check passed"),
+    TransitionSpec("box_ok", "validate", "more", "3 deg check passed: on the table", ("teach_touch",)),
+    TransitionSpec("box_ok", "validate", "ready", "3 deg check passed", ("teach_corners",)),
     TransitionSpec("box_bad", "validate", "rejected", "3 deg check failed"),
     TransitionSpec("retry", "rejected", "P0", "points cleared"),
     TransitionSpec("scan", "ready", "scan", "start scanning"),

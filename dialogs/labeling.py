@@ -38,10 +38,10 @@ class Labeling:
 
     def on_heard(self, event: ev.Heard) -> None:
         d = self._d
-        if d.state not in ("idle", "name"):
+        if d.state not in ("idle", "name", "more"):
             return
         result = self._listener.feed(event.stamp_s, event.text, event.is_final)
-        if d.state == "idle" and (self._listener.active or (result and result.status == "label")):
+        if d.state in ("idle", "more") and (self._listener.active or (result and result.status == "label")):
             d.fire("hear_start")
         if d.state == "name" and self._listener.active:
             d.keep_waiting()
@@ -79,6 +79,8 @@ class Labeling:
                 d.reprompt(d.last_error)
             return
         self._listener.reset()
+        if d.state == "more":
+            d.fire("hear_start")
         if d.state in ("idle", "name"):
             self._set_label(result)
         elif d.state not in ("scan", "save", "done"):

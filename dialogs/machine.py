@@ -30,10 +30,11 @@ from labelbot.dialogs import events as ev
 from labelbot.dialogs.config import DialogConfig
 from labelbot.dialogs.confirm import COMMAND_OF_GESTURE, shown_command
 from labelbot.dialogs.flow import (
-    CLASH_COMMANDS,
     HAND_COMMANDS,
     PAUSABLE,
+    SAYS_WHY,
     SPECS,
+    STATE_GESTURES,
     STATE_NAMES,
     TIMED_DISPLAYS,
     TRANSITIONS,
@@ -43,6 +44,7 @@ from labelbot.dialogs.grammar import LabelParse
 from labelbot.dialogs.labeling import Labeling
 from labelbot.dialogs.pointing import Pointing
 from labelbot.dialogs.scanning import Scanning
+from labelbot.dialogs.touching import Touching
 
 EntryHook = Callable[[str, "str | None"], None]      # (the state left, why) on entering a state
 
@@ -75,6 +77,15 @@ class _Flow:
 
     def knows_objects(self, event: EventData) -> bool:
         return bool(self._dialog.known_ids)
+
+    def teach_touch(self, event: EventData) -> bool:
+        return self._dialog.config.teach == "touch"
+
+    def teach_corners(self, event: EventData) -> bool:
+        return self._dialog.config.teach == "corners"
+
+    def has_table(self, event: EventData) -> bool:
+        return bool(self._dialog.touching.table)
 
     def entered(self, event: EventData) -> None:
         assert event.transition is not None  # transitions sets it before conditions and callbacks run
@@ -118,6 +129,7 @@ class Dialog:
         self._resume_to: str | None = None
         self._deferred: list[ev.Event] = []              # service answers that arrived while paused
         self.pointing, self.labeling, self.scanning = Pointing(self), Labeling(self), Scanning(self)
+        self.touching = Touching(self)
         self.handlers: dict[type, Callable[[Any], None]] = {
             ev.Tick: self.labeling.on_tick, ev.Heard: self.labeling.on_heard,
             ev.RemoteLabel: self.labeling.on_remote_label,
@@ -128,11 +140,13 @@ class Dialog:
             ev.RemoteScan: self.scanning.on_remote_scan, ev.RemoteResume: self.scanning.on_remote_resume,
             ev.InputStale: self._on_input_stale, ev.InputFresh: self._on_input_fresh,
             ev.RemoteAbort: self._on_remote_abort, ev.RemoteCancel: self._on_remote_cancel,
+            ev.ProposalMade: self.touching.on_proposal_made,
         }
         self.entry_hooks: dict[str, EntryHook] = {
             "idle": self._enter_idle, "name": self._enter_name, "validate": self._enter_validate,
             "rejected": self._enter_rejected, "scan": self._enter_scan, "save": self._enter_save,
             "paused": self._enter_paused, "done": self._enter_done,
+            "proposing": self.touching.enter_proposing, "more": self.touching.enter_more,
         }
         _check_tables(self.handlers, self.entry_hooks)
 
@@ -180,6 +194,11 @@ class Dialog:
             "views": list(self.views),
             "stale": sorted(self._stale),
             "paused_from": self._resume_to if self.state == "paused" else None,
+            "teach": self.config.teach,
+            "table": self.touching.names,
+            "proposal": None if self.touching.proposal is None else {
+                "dimensions_m": self.touching.proposal.dimensions_m,
+                "confidence": self.touching.proposal.confidence},
         }
 
     # ------------------------------------------------------------ what the parts share
@@ -211,6 +230,8 @@ class Dialog:
     # ------------------------------------------------------------ machine plumbing
     def _prompt(self, extra: str | None = None) -> None:
         text = SPECS[self.state].prompt
+        if "{name}" in text:
+            text = text.replace("{name}", (self.label.name if self.label is not None else None) or "object")
         self.emit(ev.Prompt(self.state, f"{extra} {text}" if extra else text))
 
     def _entered(self, source: str, dest: str | None, why: str | None) -> None:
@@ -229,7 +250,8 @@ class Dialog:
             self._prompt_on_entry(dest, why)
 
     def _prompt_on_entry(self, dest: str, why: str | None) -> None:
-        extra = {"idle": f"Stopped: {why}.", "paused": f"({why})"}.get(dest) if why else None
+        extra = {"idle": f"Stopped: {why}.", "paused": f"({why})", **{s: why for s in SAYS_WHY}}.get(dest) \
+            if why else None
         lost = self.scanning.views_lost
         if dest == "done" and self.known_scan is not None and lost == 0:
             self.emit(ev.Prompt(dest, "Done: the known objects are labeled."))
@@ -249,9 +271,10 @@ class Dialog:
         self._clear_session()
 
     def _enter_name(self, source: str, why: str | None) -> None:
-        if source == "P0":
+        if source in ("P0", "touch"):
             self.label = None
             self.replace_known = False
+        self.touching.enter_name(source, why)
 
     def _enter_validate(self, source: str, why: str | None) -> None:
         if source != "paused":
@@ -263,7 +286,7 @@ class Dialog:
     def _enter_scan(self, source: str, why: str | None) -> None:
         if source == "idle" and self.known_scan is not None:
             self.emit(ev.BeginKnownScan(self.known_scan))
-        elif source in ("ready", "paused", "idle"):
+        elif source in ("ready", "more", "paused", "idle"):
             self.emit(ev.BeginScan())
 
     def _enter_save(self, source: str, why: str | None) -> None:
@@ -286,6 +309,7 @@ class Dialog:
         self.labeling.reset()
         self.pointing.clear()
         self.scanning.clear()
+        self.touching.clear()
         self._deferred.clear()
         self.replace_known = False
         self.known_scan = None
@@ -312,6 +336,8 @@ class Dialog:
             self.reprompt("Still waiting.")
             if self.state == "validate":
                 self.pointing.send_check()
+            elif self.state == "proposing":
+                self.touching.send_proposal()
             elif self.state == "save":
                 self.emit(ev.SaveView(self.scanning.save_index))
         else:
@@ -334,7 +360,9 @@ class Dialog:
         self.fire("abort", why=event.reason or "remote abort")
 
     def _on_remote_cancel(self, event: ev.RemoteCancel) -> None:
-        if "cancel" in self._machine.get_triggers(self.state):
+        if self.state in ("proposing", "proposal", "more"):
+            self.touching.command("cancel")
+        elif "cancel" in self._machine.get_triggers(self.state):
             self.pointing.cancel()
 
 
@@ -359,5 +387,5 @@ def shows_command(state: str | None, right: np.ndarray | None, left: np.ndarray 
     commands = HAND_COMMANDS.get(state or "", ())
     if not commands or right is None or left is None:
         return False
-    gestures = CLASH_COMMANDS if state == "clash" else COMMAND_OF_GESTURE
+    gestures = STATE_GESTURES.get(state or "", COMMAND_OF_GESTURE)
     return shown_command(classify(right), classify(left), gestures, min_score) in commands

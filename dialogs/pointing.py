@@ -12,7 +12,7 @@ import numpy as np
 from labelbot.dialogs import events as ev
 from labelbot.dialogs.confirm import ConfirmGate
 from labelbot.dialogs.events import POINT_NAMES
-from labelbot.dialogs.flow import CLASH_COMMANDS, HAND_COMMANDS
+from labelbot.dialogs.flow import HAND_COMMANDS, STATE_GESTURES
 from labelbot.dialogs.gestures import GestureResult, classify
 
 if TYPE_CHECKING:
@@ -26,7 +26,9 @@ class Pointing:
         self._d = dialog
         c = dialog.config
         self._gate = ConfirmGate(c.hold_s, c.min_score, c.gate_max_gap_s)
-        self._clash_gate = ConfirmGate(c.hold_s, c.min_score, c.gate_max_gap_s, commands=CLASH_COMMANDS)
+        # the states whose right-hand gestures mean other commands (clash, proposal): a gate each
+        self._state_gates = {state: ConfirmGate(c.hold_s, c.min_score, c.gate_max_gap_s, commands=commands)
+                             for state, commands in STATE_GESTURES.items()}
         self.countdown: ev.Countdown | None = None
         self.samples: list[np.ndarray] = []
         self._samples_since_s: float | None = None
@@ -47,9 +49,10 @@ class Pointing:
         d = self._d
         right, left = self._classify(event.right), self._classify(event.left)
         out = self._gate.update(event.stamp_s, right, left)
-        clash_out = self._clash_gate.update(event.stamp_s, right, left)
-        if d.state == "clash":
-            out = clash_out
+        for state, gate in self._state_gates.items():
+            state_out = gate.update(event.stamp_s, right, left)
+            if d.state == state:
+                out = state_out
         if out.pending is None or out.pending not in self.commands_allowed(d.state):
             self.countdown = None
             return
@@ -63,7 +66,7 @@ class Pointing:
             self._command(out.fired)
 
     def commands_allowed(self, state: str) -> tuple[str, ...]:
-        if state in POINT_NAMES and self.measuring:
+        if (state in POINT_NAMES or state == "touch") and self.measuring:
             return ()
         return HAND_COMMANDS.get(state, ())
 
@@ -80,7 +83,9 @@ class Pointing:
 
     def _command(self, command: str) -> None:
         d = self._d
-        if command == "cancel":
+        if command in ("accept", "reject") or (command == "cancel" and d.state in ("proposing", "proposal", "more")):
+            d.touching.command(command)
+        elif command == "cancel":
             self.cancel()
         elif command == "scan" and d.state == "idle":
             d.scanning.start_known_scan(())
@@ -124,7 +129,11 @@ class Pointing:
             return                              # an answer to a cancelled request
         self.measuring = None
         if event.point_m is None:
-            d.reprompt(f"{event.name} was not measured: {event.reason or 'no reason given'}.")
+            what = "The touch" if event.name == "touch" else event.name
+            d.reprompt(f"{what} was not measured: {event.reason or 'no reason given'}.")
+            return
+        if event.name == "touch":
+            d.touching.touched(np.array(event.point_m))
             return
         d.points[event.name] = np.array(event.point_m)
         d.fire("point_ok")

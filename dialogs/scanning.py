@@ -40,8 +40,8 @@ class ScanRefusal:
             "not_idle": f"a scan of known objects ({', '.join(self.ids)}) starts from idle, not in state {self.state}",
             "running": f"a scan is already running (state {self.state})",
             "paused": "the dialog is paused (an input went stale): it carries on when the input is back",
-            "no_box": f"no box is fitted yet (state {self.state}); a scan starts once all six points are taken "
-                      "and the box is checked (state ready)",
+            "no_box": f"no box is fitted yet (state {self.state}); a scan starts once an object is taught: its "
+                      "touch's proposal accepted (state more) or its six points taken and checked (state ready)",
         }[self.kind]
 
 
@@ -60,7 +60,7 @@ def scan_refusal(state: str, known_ids: Sequence[str], ids: Sequence[str] = ()) 
         return ScanRefusal("unknown", state, unknown, known) if unknown else None
     if ids:
         return ScanRefusal("not_idle", state, ids)
-    if state == "ready":
+    if state in ("ready", "more"):
         return None
     if state in ("scan", "save", "paused"):
         return ScanRefusal("running" if state != "paused" else "paused", state)

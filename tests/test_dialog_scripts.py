@@ -10,6 +10,7 @@ Script format (all times in seconds of data time):
     for = <s>, fps = <hz>       a hand stream of that length (default 30 fps)
     fingertip_m = [x, y, z]     3D index tip during the stream (omit = no depth reading)
     measure_fail = "<reason>"   the fake service rejects the points measured in this step
+    propose_fail = "<reason>"   the fake service proposes no box in this step (else a box, 0.3 x 0.2 x 0.2 m)
     halt = <i> | finish = true  the base halted at stop i / visited every stop
     save_fail = "<reason>"      the fake service fails the SaveView of this step
     stale / fresh = "<source>"  input health; remote = "abort"|"cancel"|"scan";
@@ -20,7 +21,8 @@ Script format (all times in seconds of data time):
   expectations, checked after the step: expect_state, expect_prompt_contains, expect_action
   (name or list, each emitted during the step), expect_no_action, expect_points (count),
   expect_label = {name, owner, place}, expect_error_contains, expect_views (count),
-  expect_replace (the clash answer: true = replace the known object).
+  expect_replace (the clash answer: true = replace the known object), expect_table (the names of the
+  objects accepted for the scan, in order).
   known = ["<name>", ...]         names the robot knows before the script (its object map); as the
                                 service does, the fake service adds each taught name at BeginScan
   known_ids = ["<id>", ...]       the ids of those objects (a scan of known objects names them);
@@ -66,6 +68,7 @@ class FakeService:
         self.saved = 0
         self.measure_fail: str | None = None
         self.save_fail: str | None = None
+        self.propose_fail: str | None = None
         self.requests: list = []
 
     @staticmethod
@@ -92,6 +95,11 @@ class FakeService:
                 ok = abs(a12 - aux) < 3.0
                 self.dialog.post(ev.BoxChecked(stamp_s, ok, a12, aux,
                                                None if ok else "P1-P2 and Aux1-Aux2 differ"))
+            elif isinstance(action, ev.ProposeBox):
+                if self.propose_fail:
+                    self.dialog.post(ev.ProposalMade(stamp_s, False, self.propose_fail))
+                else:
+                    self.dialog.post(ev.ProposalMade(stamp_s, True, None, (0.3, 0.2, 0.2), 0.9))
             elif isinstance(action, ev.BeginScan) and self.dialog.label is not None:
                 name = self.dialog.label.name
                 if not self.dialog.replace_known:
@@ -153,7 +161,8 @@ def _events_of(step: dict, points: dict, rng: np.random.Generator) -> list:
     return out
 
 
-STEP_KEYS = {"at", "say", "partial", "right", "left", "for", "fps", "fingertip_m", "measure_fail", "halt",
+STEP_KEYS = {"at", "say", "partial", "right", "left", "for", "fps", "fingertip_m", "measure_fail", "propose_fail",
+             "expect_table", "halt",
              "finish", "save_fail", "stale", "fresh", "remote", "remote_label", "wait", "register",
              "expect_state", "expect_prompt_contains", "expect_action", "expect_no_action", "expect_points",
              "expect_label", "expect_error_contains", "expect_views", "expect_replace", "objects",
@@ -189,6 +198,7 @@ def run_script(script: dict) -> tuple[Dialog, FakeService, list[str]]:
         last_at = step["at"]
         fake.measure_fail = step.get("measure_fail")
         fake.save_fail = step.get("save_fail")
+        fake.propose_fail = step.get("propose_fail")
         emitted: list = []
         for event in _events_of(step, script.get("points", {}), rng):
             dialog.post(event)
@@ -233,6 +243,8 @@ def run_script(script: dict) -> tuple[Dialog, FakeService, list[str]]:
             err = dialog.last_error or ""
             if step["expect_error_contains"].lower() not in err.lower():
                 failures.append(f"{where}: last_error {err!r}")
+        if "expect_table" in step and dialog.touching.names != step["expect_table"]:
+            failures.append(f"{where}: table {dialog.touching.names}, expected {step['expect_table']}")
         if "expect_views" in step and len(dialog.views) != step["expect_views"]:
             failures.append(f"{where}: {len(dialog.views)} views, expected {step['expect_views']}")
     return dialog, fake, failures

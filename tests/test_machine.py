@@ -69,7 +69,7 @@ def test_events_validate_arrays():
 
 
 def test_post_from_many_threads_then_process_in_one():
-    dialog = Dialog()
+    dialog = Dialog(DialogConfig(teach="corners"))
     dialog.post(ev.Heard(0.0, "start mug end"))
     dialog.process()
     assert dialog.state == "P0"
@@ -88,7 +88,7 @@ def test_post_from_many_threads_then_process_in_one():
 
 
 def test_snapshot_reports_state_label_points_countdown_error():
-    dialog = Dialog()
+    dialog = Dialog(DialogConfig(teach="corners"))
     dialog.post(ev.Heard(0.0, "start kettle space ana end"))
     dialog.post(ev.InputStale(1.0, "camera"))
     dialog.process()

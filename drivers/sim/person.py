@@ -31,6 +31,7 @@ at the fingertip pixel is the finger's, about one radius nearer than the contact
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +40,7 @@ import open3d as o3d
 from labelbot.drivers.sim.geometry import inv_T, project_points, rotation_between, transform_points
 from labelbot.drivers.sim.render import PersonBody, PersonMesh
 from labelbot.drivers.sim.scene import FEATURE_NAMES, ObjectTruth, PersonSpec, feature_points_world
+from labelbot.drivers.sim.touch_person import Touch, answer, choose_touch
 from labelbot.wire.types import CameraIntrinsics, Hand, HandsObservation, Utterance
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -46,6 +48,8 @@ SKIN = (0.86, 0.67, 0.55)
 SHIRT = (0.22, 0.30, 0.52)
 TROUSERS = (0.18, 0.18, 0.22)
 ABSENT_STATES = {"scan", "save", "done"}
+# one touch per object: the states the right hand shows something in (the left fist confirms)
+TOUCH_ANSWER_STATES = ("proposal", "more")
 WORD_S = 0.4          # speaking time per word
 SPEECH_DELAY_S = 0.5  # from entering "name" to the first word
 
@@ -185,6 +189,10 @@ class SimPerson:
         self._left_pose_world = {p: self._left_hand(p) for p in ("open_palm", "fist", "relaxed")}
         self._confirm_from_s: float | None = None
         self._asking = False       # idle: asking for a scan of the known objects (ask_for_known_scan)
+        self.neighbours: list[ObjectTruth] = []        # objects touching the target (the world sets them)
+        self.touch: Touch | None = None                # the one touch of this object (state "touch")
+        self.shown_box_2d: list[float] | None = None   # the robot's proposal, as the screen shows it
+        self.answers: list[dict] = []                  # each proposal answered: IoU, thumb up or not
         self._view: tuple[np.ndarray, CameraIntrinsics, float] | None = None   # see keep_left_hand_in_view
         # speaking episodes (start_s, end_s or inf): the person starts in idle by saying the label
         self._speech: list[tuple[float, float]] = [(float(start_s), np.inf)]
@@ -369,10 +377,18 @@ class SimPerson:
             self.contact_world = contact
             self._right = _Motion(t_s, t_s + move, now_right, self._pointing_pose(state_name, contact))
             self._confirm_from_s = t_s + move + self.spec.settle_s
-        elif state_name in ("ready", "clash"):
+        elif state_name in ("ready", "clash") + TOUCH_ANSWER_STATES:
             self.contact_world = None
-            answer = self._thumb_up_pose() if state_name == "ready" else self._clash_answer_pose()
-            self._right = _Motion(t_s, t_s + move, now_right, answer)
+            shown = self._answer_pose(state_name, t_s)
+            # a thumb already up (the proposal just accepted) is only held again: no move, no settling
+            again = state_name == "more" and bool(np.allclose(now_right, shown, atol=1e-3))
+            self._right = _Motion(t_s, t_s + (0.0 if again else move), now_right, shown)
+            self._confirm_from_s = t_s + (0.6 if again else move + self.spec.settle_s)
+        elif state_name == "touch":
+            self.touch = self._choose_touch()
+            self.contact_world = self.touch.contact_world
+            style = "P1" if self.touch.style == "top" else "P0"      # from above / along the face
+            self._right = _Motion(t_s, t_s + move, now_right, self._pointing_pose(style, self.contact_world))
             self._confirm_from_s = t_s + move + self.spec.settle_s
         else:
             self.contact_world = None
@@ -381,6 +397,39 @@ class SimPerson:
             self._right = _Motion(t_s, t_s + (move if self.present else 0.0), start, rest)
             if state_name in ("idle", "name"):  # the person starts by saying the label
                 self._speech.append((t_s, np.inf))
+
+    def _answer_pose(self, state_name: str, t_s: float) -> np.ndarray:
+        """The right hand's answer: thumb up (ready; more: scan; a proposal that is the object) or the
+        clash's answer, or a fist raised (a proposal that is not the object)."""
+        if state_name == "clash":
+            return self._clash_answer_pose()
+        if state_name == "proposal" and self._view is not None:
+            yes, overlap = answer(self.shown_box_2d, self.target, self._view[0], self._view[1], self.spec)
+            self.answers.append({"t_s": t_s, "iou_2d": overlap, "accepted": yes,
+                                 "touched": None if self.touch is None else self.touch.where})
+            if not yes:
+                return self._raised_pose("fist")
+        return self._thumb_up_pose()
+
+    def _raised_pose(self, pose: str) -> np.ndarray:
+        wrist = self._thumb_up_pose()[0]
+        facing = self.camera_world - wrist
+        facing[2] = 0.0
+        facing /= max(np.linalg.norm(facing), 1e-9)
+        return self._place(pose, "right", self._frame(UP, facing), wrist)
+
+    def _choose_touch(self) -> Touch:
+        self._attempts += 1
+        rng = np.random.default_rng([self.seed, 41, self._attempts] if self.noise else [0, 41, 0])
+        top = float(self.target.corners_world()[:, 2].max())
+        spec = self.spec if self.noise else dataclasses.replace(self.spec, touch_neighbour_probability=0.0,
+                                                                 touch_edge_probability=0.0)
+        return choose_touch(self.target, self.neighbours, self.camera_world, spec, rng,
+                            top_visible=float(self.camera_world[2]) > top + 0.05)
+
+    def see_proposal(self, box_2d_px: list[float] | None) -> None:
+        """The robot shows its proposed box (its 2D box in the robot's camera image)."""
+        self.shown_box_2d = None if box_2d_px is None else [float(v) for v in box_2d_px]
 
     def _contact(self, name: str) -> np.ndarray:
         """Where the fingertip will touch: the feature point, human error, maybe the scene's mistake."""
@@ -435,9 +484,10 @@ class SimPerson:
         if not self.present:
             return {}
         right = self._right.at(t_s)
-        if self.state in FEATURE_NAMES:
+        if self.state in FEATURE_NAMES or self.state == "touch":
             right = right + self._tremor(t_s)
-        if self.state in FEATURE_NAMES or self.state in ("ready", "clash") or self._asking:
+        if (self.state in FEATURE_NAMES or self.state in ("ready", "clash", "touch") + TOUCH_ANSWER_STATES
+                or self._asking):
             left = self._left_pose_world["fist" if self.left_fist(t_s) else "open_palm"]
         else:
             left = self._left_pose_world["relaxed"]

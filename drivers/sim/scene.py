@@ -84,6 +84,11 @@ class PersonSpec:
     then_scan_known: bool = False         # after its targets: thumb up + left fist in idle (scan the known objects)
     teach: bool = True                    # false: teach nothing (the robot is given its objects); with
                                           # then_scan_known the person asks for the scan of them at once
+    # one touch per object (the dialog's [dialog] teach = "touch"): where the one touch lands, and the answer
+    touch_accept_iou: float = 0.8         # thumb up when the shown box's 2D IoU with the object is at least this
+    touch_top_probability: float = 0.3    # the touch on the top face (else on the face towards the robot)
+    touch_edge_probability: float = 0.15  # ... within 2-3 cm of that face's edge
+    touch_neighbour_probability: float = 0.1   # on the neighbour instead, when one touches the object
 
 
 @dataclass(frozen=True)
@@ -481,7 +486,11 @@ def _read_person(r: _Reader, p: dict, names: list[str]) -> PersonSpec:
                       position_m=pos, targets=many[0] or (target,),
                       utterances=many[1] or (r.string(p, "person.utterance", d.utterance),),
                       on_clash=on_clash, then_scan_known=_flag(r, p, "then_scan_known", d.then_scan_known),
-                      teach=_flag(r, p, "teach", d.teach))
+                      teach=_flag(r, p, "teach", d.teach),
+                      touch_accept_iou=num("touch_accept_iou", nonneg=True, maximum=1.0),
+                      touch_top_probability=num("touch_top_probability", nonneg=True, maximum=1.0),
+                      touch_edge_probability=num("touch_edge_probability", nonneg=True, maximum=1.0),
+                      touch_neighbour_probability=num("touch_neighbour_probability", nonneg=True, maximum=1.0))
 
 
 def _flag(r: _Reader, p: dict, key: str, default: bool) -> bool:

@@ -16,6 +16,7 @@ from labelbot.drivers.sim.mobile_base import SimBaseModel
 from labelbot.drivers.sim.person import SimPerson
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.slam import SimSlamModel
+from labelbot.drivers.sim.touch_person import touching_neighbours
 from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 
@@ -39,6 +40,7 @@ class SimWorld:
         cam0 = self.T_world_camera_true(0.0)[:3, 3]
         self.person = SimPerson(scene.person, self.target, cam0, self.seed, scene.noise)
         self.person.keep_left_hand_in_view(self.T_world_camera_true(0.0), self.intrinsics)
+        self.person.neighbours = touching_neighbours(self.target, self.objects)
         self.taught = 0          # how many of the person's targets have been taught (scanned to "done")
         self.scanned_known = False   # the person asked for the scan of the known objects ([person] then_scan_known)
         if not scene.person.teach:   # the robot is given its objects: the person asks for their scan at once
@@ -147,15 +149,13 @@ class SimWorld:
         t = self._t(t_s)
         if state_name == "done" and self.person.state != "done" and self.targets_left > 0:
             self.taught += 1
+        if state_name == "more" and self.person.state != "more" and self.targets_left > 1:
+            # a table of objects in one go: the next target's name is said at once, then touched
+            self.taught += 1
+            self._next_person(t)
+            return
         if state_name == "idle" and self.person.state == "done" and 0 < self.targets_left:
-            import dataclasses
-            spec = self.scene.person
-            name, said = spec.targets[self.taught], spec.utterances[self.taught]
-            self.target = self.objects[self.scene.object_index(name)]
-            cam = self.T_world_camera_true(t)
-            self.person = SimPerson(dataclasses.replace(spec, target=name, utterance=said), self.target,
-                                    cam[:3, 3], self.seed + 1000 * self.taught, self.scene.noise, start_s=t)
-            self.person.keep_left_hand_in_view(cam, self.intrinsics)
+            self._next_person(t)
             return
         if state_name == "idle" and self.person.state == "done" and self.scan_known_next:
             import dataclasses
@@ -167,6 +167,18 @@ class SimWorld:
             self.scanned_known = True
             return
         self.person.set_dialog_state(state_name, t)
+
+    def _next_person(self, t: float) -> None:
+        """The person walks to the next target and starts by saying its label."""
+        import dataclasses
+        spec = self.scene.person
+        name, said = spec.targets[self.taught], spec.utterances[self.taught]
+        self.target = self.objects[self.scene.object_index(name)]
+        cam = self.T_world_camera_true(t)
+        self.person = SimPerson(dataclasses.replace(spec, target=name, utterance=said), self.target,
+                                cam[:3, 3], self.seed + 1000 * self.taught, self.scene.noise, start_s=t)
+        self.person.keep_left_hand_in_view(cam, self.intrinsics)
+        self.person.neighbours = touching_neighbours(self.target, self.objects)
 
     def instance_image(self, t_s: float | None = None) -> np.ndarray:
         """The true instance image ``(H, W)`` uint8 at the true camera of ``t_s``: ``i + 1`` where

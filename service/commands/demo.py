@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "one that holds a previous run is refused unless --force (default: demo-out)")
     parser.add_argument("--force", action="store_true", help="write into an --out folder that holds a previous run")
     parser.add_argument("--method", default="default", choices=["default", "paper"], help="box fitting method")
+    parser.add_argument("--teach", default="touch", choices=["touch", "corners"],
+                        help="how the person teaches: one touch and a thumb up ([dialog] teach = \"touch\") or the "
+                             "paper's six corners")
     parser.add_argument("--target", help="the object to label (overrides the scene's [person] target)")
     parser.add_argument("--list-scenes", action="store_true", help="print the built-in scenes and exit")
     parser.add_argument("--robot", default="robot", help="robot name on the bus (ctl finds `robot` by default)")
@@ -92,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_demo(args.scene, seed=args.seed, out_dir=args.out, method=args.method,
                           overrides=overrides, robot=args.robot, progress=say,
-                          on_ready=start_screen if args.screen is not None else None, config=extra or None)
+                          on_ready=start_screen if args.screen is not None else None, config=extra or None,
+                          teach=args.teach)
     except (SceneError, DemoError, OSError, ValueError, RuntimeError) as exc:
         for name in PREVIOUS_RUN:   # no partial output: the report files this run began go again
             if name not in previous:

@@ -53,7 +53,8 @@ class CameraConfig:
 
 def _watch_rates() -> dict[str, float]:
     return {"idle": 3.0, "name": 3.0, "clash": 10.0, "P0": 10.0, "P1": 10.0, "P2": 10.0, "P3": 10.0,
-            "Aux1": 10.0, "Aux2": 10.0, "validate": 3.0, "ready": 3.0}
+            "Aux1": 10.0, "Aux2": 10.0, "validate": 3.0, "ready": 3.0, "touch": 10.0, "proposing": 3.0,
+            "proposal": 10.0, "more": 10.0}
 
 
 @dataclass(frozen=True)

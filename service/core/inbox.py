@@ -12,14 +12,14 @@ import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, TypeAlias
+from typing import Any, Literal, TypeAlias
 
 from labelbot.dialogs import events as ev
 from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
 
 log = logging.getLogger("labelbot.service")
 
-InboxKind: TypeAlias = Literal["frame", "hands", "speech", "slam", "base", "remote", "written"]
+InboxKind: TypeAlias = Literal["frame", "hands", "speech", "slam", "base", "remote", "written", "proposed"]
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,7 @@ class WriteResult:
     reason: str | None = None
 
 
-InboxMessage: TypeAlias = RGBDFrame | HandsObservation | Utterance | SlamPose | BaseState | ev.Event | WriteResult
+InboxMessage: TypeAlias = RGBDFrame | HandsObservation | Utterance | SlamPose | BaseState | ev.Event | WriteResult | Any
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class InboxItem:
     @property
     def stamp_ns(self) -> int:
         """The data stamp of a driver message; 0 for remote events and write results."""
-        if self.kind in ("remote", "written"):
+        if self.kind in ("remote", "written", "proposed"):
             return 0
         return int(getattr(self.message, "stamp_ns", 0) or 0)
 

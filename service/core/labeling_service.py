@@ -45,8 +45,9 @@ from labelbot.service.core.scan import ScanSchedule
 from labelbot.service.core.scan_starts import ScanStarts
 from labelbot.service.core.settings import NS, TICK_S, ServiceSettings
 from labelbot.service.core.status import AliveFn, StatusBoard, driver_status, status_dict
+from labelbot.service.core.touch_teaching import TouchTeaching
 from labelbot.service.core.writer_thread import WriterThread
-from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+from labelbot.wire.types import BaseState, HandsObservation, RGBDFrame, Utterance
 
 if TYPE_CHECKING:
     from labelbot.drivers.hands import HandsWorker
@@ -106,9 +107,11 @@ class LabelingService:
                                   pacer=self._pacer, on_view_saved=on_view_saved)
         self.known = KnownObjects(settings.dataset_root, settings.robot, settings.dataset.map)
         self._tell_dialog_known()
+        self.touch = TouchTeaching(settings, self.frames, self.slam, lambda p: self._inbox.put("proposed", p),
+                                   self._pacer, self.now_s, lambda: self._placement.object, self._placement.named)
         self._starts = ScanStarts(settings, scan=self._scan, placement=self._placement, known=self.known,
                                   dialog=self.dialog, slam=self.slam, base=base, post_remote=self.post_remote,
-                                  now_s=self.now_s, known_changed=self._tell_dialog_known)
+                                  now_s=self.now_s, known_changed=self._tell_dialog_known, table=self.touch.table)
         self._verdicts = LabelVerdicts(self.dialog, self.post_remote, self._run_dialog, self.now_s)
         self._last_tick_ns = 0
         self._last_state_pub_ns = 0
@@ -116,21 +119,24 @@ class LabelingService:
         # cannot say that per key, hence the erased argument type)
         self._inputs: dict[InboxKind, Callable[[Any], None]] = {
             "frame": self._on_frame, "hands": self._on_hands, "speech": self._on_speech,
-            "slam": self._on_slam, "base": self._on_base, "remote": self.dialog.post,
-            "written": self._scan.on_written}
+            "slam": self.slam.push, "base": self._on_base, "remote": self.dialog.post,
+            "written": self._scan.on_written, "proposed": lambda p: self.dialog.post(self.touch.on_result(p))}
         self._actions: dict[type[ev.Action], Callable[[Any], None]] = {
             ev.Prompt: self._do_prompt,
             ev.Countdown: self._do_countdown,
             ev.LabelSet: self._do_label_set,
             ev.MeasurePoint: self._do_measure_point,
             ev.ForgetPoint: self._placement.forget,
-            ev.CheckBox: self._do_check_box,
+            ev.CheckBox: lambda a: self.dialog.post(self._placement.check_box(a)),
             ev.BeginScan: self._starts.begin_scan,
             ev.BeginKnownScan: self._starts.begin_known_scan,
             ev.SaveView: self._scan.save_view,
-            ev.StopBase: self._do_stop_base,
-            ev.SessionFinished: self._do_session_finished,
+            ev.StopBase: lambda a: self._scan.stop_base(),
+            ev.SessionFinished: lambda a: self._finish_session(),
             ev.Aborted: self._do_aborted,
+            ev.ProposeBox: self.touch.request, ev.AcceptObject: self.touch.accept,
+            ev.RejectProposal: self.touch.reject, ev.UndoObject: self.touch.undo,
+            ev.NextObject: lambda a: (self.touch.next_object(a), self._placement.clear()),
         }
         missing = [t.__name__ for t in ACTION_TYPES if t not in self._actions]
         if missing:
@@ -191,6 +197,7 @@ class LabelingService:
         if self._worker is not None:
             self._worker.join(timeout=30)
         self._writer.close()  # the view being written completes, then the session closes
+        self.touch.close()
         self._shutdown.set()
 
     def wait(self, timeout_s: float | None = None) -> bool:
@@ -260,12 +267,10 @@ class LabelingService:
     def _on_hands(self, obs: HandsObservation) -> None:
         frame = self.frames.nearest(obs.stamp_ns, int(self.settings.sync.max_skew_s * NS))
         self.dialog.post(hands_seen(obs, frame, self.settings.geometry.contact))
+        self.touch.on_hands(obs)
 
     def _on_speech(self, u: Utterance) -> None:
         self.dialog.post(ev.Heard(stamp_s=u.stamp_ns / NS, text=u.text, is_final=u.is_final))
-
-    def _on_slam(self, pose: SlamPose) -> None:
-        self.slam.push(pose)
 
     def _on_base(self, state: BaseState) -> None:
         self._scan.on_base(state)
@@ -281,6 +286,7 @@ class LabelingService:
             self._last_state_pub_ns = now_ns
             self._publish_state()
         self._scan.poll()
+        self.touch.poll()
 
     # --- actions (worker thread) -------------------------------------------------------------------
     def _run_dialog(self) -> None:
@@ -319,18 +325,9 @@ class LabelingService:
             self._board.last_error = error
         self.dialog.post(answer)
 
-    def _do_check_box(self, a: ev.CheckBox) -> None:
-        self.dialog.post(self._placement.check_box(a))
-
     def _tell_dialog_known(self) -> None:
         self.dialog.known_names = self.known.names()
         self.dialog.known_ids = [o.id for o in self.known.map]
-
-    def _do_stop_base(self, a: ev.StopBase) -> None:
-        self._scan.stop_base()
-
-    def _do_session_finished(self, a: ev.SessionFinished) -> None:
-        self._finish_session()
 
     def _do_aborted(self, a: ev.Aborted) -> None:
         self._board.last_error = a.reason or self._board.last_error
@@ -340,6 +337,7 @@ class LabelingService:
     def _finish_session(self) -> None:
         self._scan.finish()
         self._placement.clear()
+        self.touch.clear()
         self._publish_state()
 
     # --- outputs ---------------------------------------------------------------------------------
@@ -353,6 +351,7 @@ class LabelingService:
         status = status_dict(self._board, self._placement.label, self.dialog, self.driver_status(),
                              self._freshness, self._placement.last_check, self._placement.box_camera())
         status["known_objects"] = [{"id": o.id, "name": o.name} for o in self.known.map]
+        status["proposal"], status["table"] = self.touch.shown, [o.name for o in self.touch.table]
         scan = self.scan_summary
         status["views_lost"] = len(scan["failures"]) if scan else 0   # failed saves of this (or the last) session
         status["interrupted_sessions"] = [s["session"] for s in self.interrupted_sessions]

@@ -45,6 +45,10 @@ class Placement:
     def set_label(self, a: ev.LabelSet) -> None:
         self.label = (a.name, a.owner or "", a.place or "")
 
+    def named(self) -> tuple[str, str, str]:
+        """The label (name, owner, place) of the object being taught."""
+        return self.label or ("object", "", "")
+
     def measure(self, a: ev.MeasurePoint) -> tuple[ev.PointMeasured, str | None]:
         """The robust point of ``a.samples_m``, as the dialog's answer, and the refusal (None: accepted)."""
         samples = np.asarray(a.samples_m, dtype=float).reshape(-1, 3)
@@ -134,10 +138,15 @@ class Placement:
         return None
 
     def _up_camera(self, T_world_camera: np.ndarray) -> np.ndarray | None:
-        """Gravity-up in the camera frame, for upright boxes (None: the camera's -y)."""
-        if self.settings.camera.up_from == "slam":
-            return T_world_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-        if self.settings.camera.up_from == "tilt":
-            from labelbot.service.geometry.cuboid import up_from_tilt
-            return up_from_tilt(self.settings.camera.tilt_deg)
-        return None
+        return up_in_camera(self.settings, T_world_camera)
+
+
+def up_in_camera(settings: ServiceSettings, T_world_camera: np.ndarray) -> np.ndarray | None:
+    """Gravity-up in the camera frame, for upright boxes (None: the camera's -y for the six points' fit;
+    the proposal then finds it from the floor or a table in view)."""
+    if settings.camera.up_from == "slam":
+        return T_world_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    if settings.camera.up_from == "tilt":
+        from labelbot.service.geometry.cuboid import up_from_tilt
+        return up_from_tilt(settings.camera.tilt_deg)
+    return None

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import pathlib
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from labelbot.service.core.settings import ServiceSettings
 from labelbot.service.dataset.session import load_session
 from labelbot.wire.types import BaseGoal
 
+if TYPE_CHECKING:
+    from labelbot.service.dataset.labeling import LabeledObject
+
 log = logging.getLogger("labelbot.service")
 
 
@@ -34,8 +38,10 @@ class ScanStarts:
 
     def __init__(self, settings: ServiceSettings, *, scan: ScanSchedule, placement: Placement, known: KnownObjects,
                  dialog: Dialog, slam: SlamTracker, base: Base | None, post_remote: Callable[[ev.Event], None],
-                 now_s: Callable[[], float], known_changed: Callable[[], None]) -> None:
+                 now_s: Callable[[], float], known_changed: Callable[[], None],
+                 table: list[LabeledObject] | None = None) -> None:
         self.settings = settings
+        self._table = table if table is not None else []   # the objects accepted by touch (touch_teaching.py)
         self._scan, self._placement, self._known, self._dialog = scan, placement, known, dialog
         self._slam, self._base = slam, base
         self._post_remote, self._now_s, self._known_changed = post_remote, now_s, known_changed
@@ -55,16 +61,18 @@ class ScanStarts:
         if self._scan.in_session:          # after a pause: carry on where the scan was
             self._scan.carry_on()
             return
-        obj = self._placement.object
+        obj = self._table[0] if self._table else self._placement.object
         if obj is None:
             self._dialog.post(ev.SaveFailed(stamp_s=self._now_s(), reason="no accepted box to scan"))
             return
         self._known.failed = None
+        self._placement.object = obj
         obj = self._placement.object = self._known.teach(obj, replace=self._replace_id())
+        # the rest of the table joins the map too: every view labels them as it labels the known objects
+        rest = [self._known.teach(o) for o in self._table[1:]]
         s = self.settings
         if s.scan.plan == "around":
-            stops = plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3], s.scan.count,
-                                s.scan.radius_m)
+            stops = self._stops_around([obj, *rest])
         else:
             stops = s.stops
         self._scan.begin(ScanStart(obj, self._known.others(obj.id), stops))
@@ -73,6 +81,15 @@ class ScanStarts:
             self._known.failed = None
         self._known.session_opened(obj.id, self._scan.session_dir)
         self._known_changed()
+
+    def _stops_around(self, objects: list[LabeledObject]) -> tuple[BaseGoal, ...]:
+        """The stops on a circle around the objects' middle, wide enough to keep the scan's radius to
+        the farthest of them."""
+        s = self.settings
+        centres = np.array([o.T_world_object[:3, 3] for o in objects])
+        middle = centres.mean(axis=0)
+        spread = float(np.max(np.linalg.norm((centres - middle)[:, :2], axis=1))) if len(objects) > 1 else 0.0
+        return plan_around(middle, objects[0].T_world_camera_at_label[:3, 3], s.scan.count, s.scan.radius_m + spread)
 
     def begin_known_scan(self, a: ev.BeginKnownScan) -> None:
         """A scan of known objects (``a.objects``, all for none): stops planned around them from the

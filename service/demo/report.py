@@ -46,8 +46,9 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict, original: boo
     for obj in session.objects:
         # the object the person pointed at, whatever it was called (the spoken name is a fallback);
         # the other known objects of the view by their names
-        t = (truth_objects.get(truth.get("target", "")) if obj is taught else None) or truth_objects.get(obj.name) \
-            or truth_objects.get(obj.name.replace(" ", "_"))
+        # (by name first: a table of objects taught in one go has one session and many targets)
+        t = truth_objects.get(obj.name) or truth_objects.get(obj.name.replace(" ", "_")) \
+            or (truth_objects.get(truth.get("target", "")) if obj is taught else None)
         if t is None:
             continue
         T_wo_true = np.asarray(t["T_world_object"], float)

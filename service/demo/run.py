@@ -31,6 +31,7 @@ log = logging.getLogger("labelbot.demo")
 
 PHASES = {"idle": "name", "name": "name", "P0": "points", "P1": "points", "P2": "points", "P3": "points",
           "Aux1": "points", "Aux2": "points", "validate": "validate", "rejected": "validate",
+          "touch": "touch", "proposing": "proposal", "proposal": "proposal", "more": "start scan",
           "ready": "start scan", "scan": "scan", "save": "scan", "paused": "paused", "done": "done"}
 KIND_OF = {"camera": "frame", "hands": "hands", "speech": "speech", "slam": "slam", "base": "base"}
 
@@ -205,7 +206,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
              progress: Callable[[str], None] | None = print, moving_fps: float = 2.0,
              max_sim_s: float = 600.0, stall_s: float = 30.0,
              on_ready: Callable[[tuple[str, ...]], None] | None = None,
-             config: dict | None = None) -> DemoResult:
+             config: dict | None = None, teach: str = "touch") -> DemoResult:
     """Runs one labeling session in simulation and writes dataset, truth, report and contact sheet.
 
     ``on_ready(endpoints)`` is called once the service is up, before the simulated person starts
@@ -241,7 +242,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         "camera": {"driver": "zenoh"}, "hands": {"driver": "zenoh"}, "speech": {"driver": "zenoh"},
         "slam": {"driver": "zenoh", "stale_after_s": 1.0}, "base": {"driver": "zenoh"},
         "geometry": {"method": method}, "dataset": {"root": str(out)},
-        "dialog": {"hold_s": hold_s}, **extra,
+        "dialog": {"hold_s": hold_s, "teach": teach}, **extra,
     }, "labelbot demo")
     settings = settings_from_config(cfg, stops=stops_deg)
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731
@@ -302,7 +303,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
             if on_ready is not None:
                 on_ready(tuple(service_bus.endpoints))
             pacing.set()
-            say(f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}; "
+            say(f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}, teach by {teach}; "
                 f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status --robot {robot}`)")
             published = 0
 
@@ -343,7 +344,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         from labelbot.service.demo.corrections import compare
         report["relabel"] = compare(report, evaluate(original=False), published)
     timings = node.service.halt_timings
-    report.update({"scene": sc.name, "seed": seed, "method": method,
+    report.update({"scene": sc.name, "seed": seed, "method": method, "teach": teach,
                    "checks_failed": result["rejections"], "sim_s": round(clock.now_s, 2),
                    "halt_wait_s": {k: {"mean": float(np.mean([t[k] for t in timings])) if timings else None,
                                        "max": max((t[k] for t in timings), default=None)}
@@ -381,16 +382,22 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
             continue
         next_target = state == "idle" and world.person.state == "done" and (world.targets_left > 0
                                                                              or world.scan_known_next)
-        if last_state in POINT_NAMES and world.person.contact_world is not None:   # the touch that was confirmed
+        if (last_state in POINT_NAMES or last_state == "touch") and world.person.contact_world is not None:
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
-        world.set_dialog_state(state, clock.now_s)
-        events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
-        rejections += state == "rejected"
-        if state == "ready" and label_t is None:
+        if state in ("ready", "more") and label_t is None:
             label_t = clock.now_s
-        if state == "ready" and world.target.name not in labels:   # the truth of each target's pointing
+        if state in ("ready", "more") and world.target.name not in labels:   # the truth of each target's pointing
             labels[world.target.name] = dict(_label_truth(world, clock.now_s),
-                                             touched_points_world=dict(touched.get(world.target.name, {})))
+                                             touched_points_world=dict(touched.get(world.target.name, {})),
+                                             answers=list(world.person.answers),
+                                             touch=None if world.person.touch is None else world.person.touch.where)
+        if state == "proposal":        # the person looks at the box the screen shows
+            world.person.see_proposal((service.touch.shown or {}).get("box_2d_px"))
+        world.set_dialog_state(state, clock.now_s)
+        events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic(),
+                       **({"proposal_cpu_s": service.touch.last_cpu_s} if state in ("proposal", "P0")
+                          and last_state == "proposing" else {})})
+        rejections += state == "rejected"
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.board.prompt}")
         if state == "done" and service.board.session_dir:
             sessions.append(service.board.session_dir)
@@ -400,7 +407,7 @@ def _loop(node, lockstep: Lockstep, world, clock, dt, events, say, max_sim_s, on
                 last_state = state
                 continue
         if state == "done" or (state == "idle" and not next_target
-                               and (service.board.views_saved or last_state in ("ready", "scan", "save"))):
+                               and (service.board.views_saved or last_state in ("ready", "more", "scan", "save"))):
             break  # the session is finished (done) or was aborted in its scan
         last_state = state
     else:
