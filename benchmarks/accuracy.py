@@ -194,7 +194,7 @@ def one_run(spec: dict, out_root: str, refine: bool = True) -> dict:
           f"-{spec['sweep'].replace(' ', '')}-{'on' if refine else 'off'}"
     out = pathlib.Path(out_root) / tag
     t0 = time.monotonic()
-    res = run_demo(spec["scene"], spec["seed"], out, spec["method"], spec["overrides"], progress=None)
+    res = run_demo(spec["scene"], spec["seed"], out, spec["method"], spec["overrides"], progress=None, teach="corners")
     wall = time.monotonic() - t0
     return measure(spec, out, pathlib.Path(res.session_dir), refine, wall)
 

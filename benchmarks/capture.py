@@ -43,7 +43,7 @@ def one_run(scene: str, seed: int, mode: str, out: pathlib.Path, half: bool, sca
     overrides = {"camera": {"resolution_scale": 0.5}} if half else None
     r = run_demo(scene, seed=seed, out_dir=out, overrides=overrides, progress=None,
                  config={"scan": {**(scan or {}), "capture": mode}}, max_sim_s=1800,
-                 stall_s=600)   # a halt waits for the moving views still being written: on a loaded machine long
+                 stall_s=600, teach="corners")   # a halt waits for the moving views still being written: on a loaded machine long
     sessions = [pathlib.Path(s) for s in r.report.get("sessions", [r.report["session"]])]
     scan_times = session_scan_s(r.events, r.sim_s, PHASES)
     if len(scan_times) != len(sessions):

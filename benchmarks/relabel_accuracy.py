@@ -28,7 +28,7 @@ def run(scene: str, seed: int, out: pathlib.Path, scale: float, refine: bool = F
     from labelbot.service.demo.run import run_demo
     t0 = time.monotonic()
     result = run_demo(scene, seed=seed, out_dir=out, progress=None, max_sim_s=600,
-                      overrides={"camera": {"resolution_scale": scale}}, config={"geometry": {"refine": refine}})
+                      overrides={"camera": {"resolution_scale": scale}}, config={"geometry": {"refine": refine}}, teach="corners")
     section = result.report["relabel"]
     views = [v for o in section["objects"][:1] for v in o["views"] if v["id"] != "000001"]
     return {"scene": scene, "seed": seed, "views": len(views), "wall_s": round(time.monotonic() - t0, 1),

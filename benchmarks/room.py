@@ -52,7 +52,7 @@ def run_seeds(out: pathlib.Path, seeds: list[int], noise: bool, then_scan_known:
         if then_scan_known:
             overrides["person"] = {"then_scan_known": True}
         result = run_demo("room_objects", seed=seed, out_dir=folder, overrides=overrides or None, progress=None,
-                          max_sim_s=900)
+                          max_sim_s=900, teach="corners")
         print(f"seed {seed}: {result.views} views, {result.wall_s:.0f} s wall", flush=True)
         if then_scan_known:
             _save_known_scan(folder, result)

@@ -93,7 +93,7 @@ def main() -> int:
         state, saved, failed, lost = "error", 0, 0, 0
         try:
             r = run_demo("tiny", seed=0, out_dir=root / f"s{k:03d}", overrides=overrides, progress=None,
-                         max_sim_s=200)
+                         max_sim_s=200, teach="corners")
             state = r.events[-1]["state"] if r.events else "?"
             session = load_session(r.session_dir)
             complete = [v for v in session.views if all(v.file(n).is_file() for n in

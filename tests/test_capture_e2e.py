@@ -21,7 +21,7 @@ HALTS_VIEWS = 3          # the small scene's halts: the labeling spot + 2 stops 
 def test_a_continuous_scan_saves_more_views_with_labels_near_the_truth(tmp_path):
     # stall_s: a halt waits (wall clock) for the moving views still being written; a loaded machine is slow
     result = run_demo("tiny", seed=0, out_dir=tmp_path, overrides=HALF, progress=None, max_sim_s=300,
-                      config={"scan": {"capture": "continuous"}}, stall_s=120)
+                      config={"scan": {"capture": "continuous"}}, stall_s=120, teach="corners")
     scan = json.loads((result.session_dir / "scan.json").read_text())
     assert scan["capture"] == "continuous" and scan["views_lost"] == 0
     assert scan["saved_stops"] == [0, 1, 2]                  # the halts are all still there

@@ -36,7 +36,8 @@ def _check_layout(result):
 
 
 def test_noise_free_scene_gives_near_exact_labels(tmp_path):
-    result = run_demo("tiny", seed=1, out_dir=tmp_path, overrides={**HALF, "noise": False}, progress=None, max_sim_s=150)
+    result = run_demo("tiny", seed=1, out_dir=tmp_path, overrides={**HALF, "noise": False}, progress=None, teach="corners",
+                      max_sim_s=150)
     assert result.views == 3                                   # the labeling spot + 2 stops
     truth, session = _check_layout(result)
     obj = result.report["objects"][0]
@@ -59,7 +60,8 @@ def test_noise_free_scene_gives_near_exact_labels(tmp_path):
 
 
 def test_paper_noise_scene_gives_labels_within_the_noise(tmp_path):
-    result = run_demo("tiny", seed=0, out_dir=tmp_path, overrides=HALF, progress=None, max_sim_s=150)
+    result = run_demo("tiny", seed=0, out_dir=tmp_path, overrides=HALF, progress=None, teach="corners",
+                      max_sim_s=150)
     _check_layout(result)
     obj = result.report["objects"][0]
     # pointing noise 8 mm and Kinect depth noise: the paper reports < 1.5 cm pointing, < 2 cm dimensions
@@ -84,8 +86,10 @@ def test_paper_noise_scene_gives_labels_within_the_noise(tmp_path):
 
 
 def test_demo_is_deterministic_for_a_seed(tmp_path):
-    a = run_demo("tiny", seed=3, out_dir=tmp_path / "a", overrides={**HALF, "noise": False}, progress=None, max_sim_s=150)
-    b = run_demo("tiny", seed=3, out_dir=tmp_path / "b", overrides={**HALF, "noise": False}, progress=None, max_sim_s=150)
+    a = run_demo("tiny", seed=3, out_dir=tmp_path / "a", overrides={**HALF, "noise": False}, progress=None, teach="corners",
+                      max_sim_s=150)
+    b = run_demo("tiny", seed=3, out_dir=tmp_path / "b", overrides={**HALF, "noise": False}, progress=None, teach="corners",
+                      max_sim_s=150)
     la = [v["corner_error_m"] for v in a.report["objects"][0]["views"]]
     lb = [v["corner_error_m"] for v in b.report["objects"][0]["views"]]
     # identical up to floating-point summation order (multi-threaded ICP / BLAS)
@@ -98,7 +102,8 @@ def test_ctl_finds_the_demo_service_without_flags(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "run"))
     states = []
     thread = threading.Thread(target=lambda: states.append(
-        run_demo("tiny", seed=1, out_dir=tmp_path / "out", overrides={**HALF, "noise": False}, progress=None, max_sim_s=150)))
+        run_demo("tiny", seed=1, out_dir=tmp_path / "out", overrides={**HALF, "noise": False}, progress=None, teach="corners",
+                      max_sim_s=150)))
     thread.start()
     labelbot = pathlib.Path(sys.executable).with_name("labelbot")
     seen = None
@@ -127,7 +132,7 @@ def test_two_objects_taught_one_after_another_and_every_known_object_labeled(tmp
     """room_objects: the person teaches the storage bin, then the cabinet from the last scan stop;
     the cabinet's views also label the storage bin (and no truly hidden object), ids stable,
     per-object report with visibility. The scene is at half resolution with four stops (~2 min)."""
-    result = run_demo("room_objects", seed=0, out_dir=tmp_path, overrides={"noise": False}, progress=None,
+    result = run_demo("room_objects", seed=0, out_dir=tmp_path, overrides={"noise": False}, progress=None, teach="corners",
                       max_sim_s=400)
     report = result.report
     names = {o["true_name"] for o in report["objects"]}
@@ -158,7 +163,7 @@ def test_the_simulated_person_answers_a_name_clash_with_replace(tmp_path):
     known.add("box", "lab", "", np.array([0.2, 0.2, 0.2]), far)
     result = run_demo("tiny", seed=1, out_dir=tmp_path, overrides={**HALF, "noise": False,
                                                                    "person": {"on_clash": "replace"}},
-                      progress=None, max_sim_s=200)
+                      progress=None, max_sim_s=200, teach="corners")
     assert "clash" in [e["state"] for e in result.events]
     after = ObjectMap.open(tmp_path, "robot", "default")
     assert [o.id for o in after] == ["box"]

@@ -55,7 +55,7 @@ def test_a_recorded_demo_session_replays_to_the_same_labels(tmp_path):
     from labelbot.service.demo.run import run_demo
 
     bag = tmp_path / "demo" / "recording"
-    result = run_demo("tiny", seed=0, out_dir=tmp_path / "demo", overrides=HALF, progress=None, max_sim_s=150,
+    result = run_demo("tiny", seed=0, out_dir=tmp_path / "demo", overrides=HALF, progress=None, teach="corners", max_sim_s=150,
                       config={"record": {"enabled": True, "path": str(bag)}})
     rec = result.recording
     assert rec is not None and rec["written"] > 1000 and rec["dropped"] == 0 and rec["bad"] == 0
@@ -204,9 +204,9 @@ def test_a_live_run_records_its_in_process_drivers_and_replays_to_the_same_state
         proc.stdin.flush()
         for line in proc.stdout:
             lines.append(line)
-            if "[P0]" in line:
+            if "[touch]" in line:
                 break
-        time.sleep(3.0)                               # pointing at P0: every frame
+        time.sleep(3.0)                               # asked for the touch: every frame
         proc.send_signal(signal.SIGTERM)
         rest, _ = proc.communicate(timeout=60)
         assert proc.returncode == 0, "".join(lines) + rest
@@ -223,8 +223,8 @@ def test_a_live_run_records_its_in_process_drivers_and_replays_to_the_same_state
         == counts["/camera/color/camera_info"] >= 10
     assert counts["/hands"] >= 1        # the in-process tracker's (it skips frames while busy)
     depth, states = _frame_stamps(bag)
-    assert [s for _t, s in states][:2] == ["idle", "P0"]
-    t_p0 = next(t for t, s in states if s == "P0")
+    assert [s for _t, s in states][:2] == ["idle", "touch"]
+    t_p0 = next(t for t, s in states if s == "touch")
     idle = [s for s in depth if s < t_p0 - 200_000_000]
     assert len(idle) >= 2 and np.diff(idle).min() >= 300_000_000         # the low rate while idle
     pointing = [s for s in depth if s > t_p0 + 200_000_000]
@@ -234,7 +234,7 @@ def test_a_live_run_records_its_in_process_drivers_and_replays_to_the_same_state
     run = subprocess.run([str(BIN), "replay", str(bag / "bag.mcap"), "--out", str(tmp_path / "replay")],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
-    # where the live dialog ended (P0, or paused if this loaded machine starved an input for a second)
+    # where the live dialog ended (touch, or paused if this loaded machine starved an input for a second)
     assert f"the dialog ended in state {states[-1][1]}" in run.stdout, run.stdout + run.stderr
     # --realtime: each message at its recorded time (never sooner)
     run = subprocess.run([str(BIN), "replay", str(bag), "--out", str(tmp_path / "realtime"), "--realtime"],

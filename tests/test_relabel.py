@@ -289,7 +289,7 @@ def test_demo_relabels_with_the_sims_true_trajectory(tmp_path):
     result = run_demo("tiny", seed=2, out_dir=tmp_path, progress=None, max_sim_s=150,
                       overrides={"camera": {"resolution_scale": 0.5},
                                  "slam": {"corrected_sigma_m": 0.0, "corrected_sigma_yaw_deg": 0.0}},
-                      config={"geometry": {"refine": False}})
+                      config={"geometry": {"refine": False}}, teach="corners")
     section = result.report["relabel"]
     assert section["trajectories"] == 1
     views = section["objects"][0]["views"]

@@ -99,7 +99,7 @@ def test_the_person_asks_for_a_scan_of_the_known_room_and_its_views_match_the_tr
         known.add(o.name, "park", "room 104", o.dimensions_m, o.T_world_object)
     result = run_demo("room_objects", seed=0, out_dir=tmp_path, progress=None, max_sim_s=200,
                       overrides={"noise": False, "person": {"teach": False, "then_scan_known": True}},
-                      config={"scan": {"known_count": 1, "clearance_m": 0.35}})
+                      config={"scan": {"known_count": 1, "clearance_m": 0.35}}, teach="corners")
     states = [e["state"] for e in result.events]
     assert states[:2] == ["idle", "scan"] and "name" not in states and states[-1] == "done"
     session = load_session(result.session_dir)
@@ -133,7 +133,7 @@ def test_after_teaching_the_person_asks_for_a_scan_of_what_the_robot_now_knows(t
     result = run_demo("tiny", seed=1, out_dir=tmp_path, progress=None, max_sim_s=300,
                       overrides={"camera": {"resolution_scale": 0.5}, "noise": False,
                                  "person": {"then_scan_known": True}},
-                      config={"scan": {"known_count": 2}})
+                      config={"scan": {"known_count": 2}}, teach="corners")
     report = result.report
     first, second = (load_session(p) for p in report["sessions"])
     assert first.taught is not None and first.taught.id == "box" and len(first.views) == 3

@@ -44,7 +44,7 @@ def test_the_page_follows_a_demo_session(tmp_path):
 
     def demo() -> None:
         try:
-            box["result"] = run_demo("tiny", seed=1, out_dir=tmp_path, overrides=HALF, progress=None,
+            box["result"] = run_demo("tiny", seed=1, out_dir=tmp_path, overrides=HALF, progress=None, teach="corners",
                                      max_sim_s=150, robot=robot, on_ready=on_ready)
         except BaseException as exc:  # noqa: BLE001 - handed to the test thread
             box["error"] = exc

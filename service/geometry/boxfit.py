@@ -50,6 +50,7 @@ class BoxFit:
     shape: str                                  # "box", "round" or "footprint"
     yaw_source: str                             # "sides", "circle" or "footprint"
     guessed: list[str] = field(default_factory=list)   # the sides whose place is a guess
+    faces: list[str] = field(default_factory=list)     # the sides placed by a face seen on them ("+x", "-y")
 
     def corners(self) -> np.ndarray:
         return box_corners(self.T_camera_object, self.dimensions_m)
@@ -146,6 +147,7 @@ def fit_upright_box(points: np.ndarray, normals: np.ndarray, has_normal: np.ndar
     if res < s.box_resultant:
         circle = fit_circle(q[side, :2], n_h, s)
         shape, source = ("round", "circle") if circle is not None else ("footprint", "footprint")
+    seen: list[tuple[int, float]] = []
     if circle is not None:
         yaw = 0.0
         lo, hi = _round_extent(q[:, :2], s)
@@ -154,12 +156,37 @@ def fit_upright_box(points: np.ndarray, normals: np.ndarray, has_normal: np.ndar
             yaw = _footprint_yaw(q[:, :2])
         Rz = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
         a = q[:, :2] @ Rz.T
-        lo = np.quantile(a, s.extent_quantile, axis=0)
-        hi = np.quantile(a, 1.0 - s.extent_quantile, axis=0)
+        lo, hi, seen = _side_positions(a, (nq[:, :2] @ Rz.T) * has_normal[:, None], side, s)
     top = _top(h, nq[:, 2] * has_normal, s)
     dims = np.array([max(hi[0] - lo[0], s.min_depth_m), max(hi[1] - lo[1], s.min_depth_m), max(top, s.min_depth_m)])
     centre_h = 0.5 * (lo + hi)
-    return _assemble(R0, yaw, centre_h, support_offset, dims, shape, source)
+    fit = _assemble(R0, yaw, centre_h, support_offset, dims, shape, source)
+    # the sides' names in the box's own axes (_assemble may swap length and width, or turn by 180 deg)
+    R = fit.T_camera_object[:3, :3]
+    c, sn = math.cos(yaw), math.sin(yaw)
+    axes = (c * R0[0] + sn * R0[1], -sn * R0[0] + c * R0[1])
+    for axis, sign in seen:
+        n = sign * axes[axis]
+        k = int(np.argmax(np.abs(R[:, :2].T @ n)))
+        fit.faces.append(f"{'+' if float(R[:, k] @ n) > 0 else '-'}{'xy'[k]}")
+    return fit
+
+
+def _side_positions(a: np.ndarray, n_a: np.ndarray, side: np.ndarray,
+                    s: BoxFitSettings) -> tuple[np.ndarray, np.ndarray, list[tuple[int, float]]]:
+    """Each side's position along the box's two horizontal axes (``a`` (N, 2) the points, ``n_a`` their
+    normals, in the yawed frame): the median of the points of the face seen on that side (a noisy face's
+    extreme quantile lies ~2 sigma outside it), else where the points stop (a robust quantile)."""
+    lo = np.quantile(a, s.extent_quantile, axis=0)
+    hi = np.quantile(a, 1.0 - s.extent_quantile, axis=0)
+    seen = []
+    for axis in (0, 1):
+        for sign, bound in ((1.0, hi), (-1.0, lo)):
+            on = side & (sign * n_a[:, axis] > 0.9) & (np.abs(a[:, axis] - bound[axis]) <= 0.03)
+            if int(on.sum()) >= s.min_side_cells:
+                bound[axis] = float(np.median(a[on, axis]))
+                seen.append((axis, sign))
+    return lo, hi, seen
 
 
 def _footprint_yaw(xy: np.ndarray) -> float:

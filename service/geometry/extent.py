@@ -21,6 +21,7 @@ Frames: the camera optical frame (the camera at the origin), metres; pixels at f
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -184,7 +185,7 @@ def bound_hidden_sides(fit: BoxFit, ev: Evidence | None, sides: list[tuple[int, 
             grow = max(0.0, float(target - fit.dimensions_m[axis]))
             fit.guessed.append(f"{'+' if sign > 0 else '-'}{'xy'[axis]}")
         T, dims = _moved(fit, axis, sign, grow)
-        fit = BoxFit(T, dims, fit.shape, fit.yaw_source, fit.guessed)
+        fit = BoxFit(T, dims, fit.shape, fit.yaw_source, fit.guessed, fit.faces)
     return fit
 
 
@@ -204,3 +205,38 @@ def evidence_roi(fit: BoxFit, intr: CameraIntrinsics, grow_m: float) -> tuple[in
     if u1 - u0 < 2 or v1 - v0 < 2:
         return None
     return int(u0), int(v0), int(u1), int(v1)
+
+
+def fit_sides_to_image(fit: BoxFit, ev: Evidence, settings: ExtentSettings | None = None,
+                       moves_m: tuple[float, float] = (-0.01, 0.03), step_m: float = 0.002) -> BoxFit:
+    """Each horizontal side moved (within ``moves_m``: in a little, out more) to where the box's
+    silhouette best covers the object's pixels and least of what lies past it. The depth points stop
+    short of an object's outline (its edge pixels have no reading or a flying one), so a box fitted to
+    them alone is about a centimetre small on every side the camera sees the outline of."""
+    # the outline's own pixels are mixed (no reading, flying ones): one see-through pixel weighs as one
+    # of the object's, so the side settles on the outline, not a pixel inside it
+    s = dataclasses.replace(settings or ExtentSettings(), see_weight=1.0)
+    moves = np.arange(moves_m[0], moves_m[1] + 1e-9, step_m)
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            if f"{'+' if sign > 0 else '-'}{'xy'[axis]}" in fit.faces:
+                continue                          # its own face's depth places it better than any outline
+            T_max, dims_max = _moved(fit, axis, sign, float(moves[-1]))
+            sub = _subset(ev, np.isfinite(_entry_t(ev.rays, T_max, dims_max / 2.0)))
+            if len(sub.z) == 0:
+                continue
+            scores = []
+            for g in moves:
+                T, dims = _moved(fit, axis, sign, float(g))
+                if dims[axis] <= 0.01:
+                    scores.append(-np.inf)
+                    continue
+                obj, see = _score(sub, T, dims, s)
+                scores.append(obj - s.see_weight * see)
+            best = int(np.argmax(scores))
+            at_zero = scores[int(np.argmin(np.abs(moves)))]
+            if scores[best] - at_zero < 2:        # a side is a thin strip of the image: two pixels decide
+                continue
+            T, dims = _moved(fit, axis, sign, float(moves[best]))
+            fit = BoxFit(T, dims, fit.shape, fit.yaw_source, fit.guessed, fit.faces)
+    return fit

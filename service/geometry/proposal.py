@@ -34,7 +34,14 @@ import numpy.typing as npt
 
 from labelbot.service.geometry.boxfit import BoxFit, BoxFitSettings, fit_upright_box
 from labelbot.service.geometry.cuboid import Cuboid
-from labelbot.service.geometry.extent import ExtentSettings, bound_hidden_sides, evidence_roi, gather_evidence, max_grow
+from labelbot.service.geometry.extent import (
+    ExtentSettings,
+    bound_hidden_sides,
+    evidence_roi,
+    fit_sides_to_image,
+    gather_evidence,
+    max_grow,
+)
 from labelbot.service.geometry.lens import pixel_rays, project_points
 from labelbot.service.geometry.projection import project_box
 from labelbot.service.geometry.support import Plane, SupportSettings, estimate_up, horizontal_planes, planes_on
@@ -224,7 +231,7 @@ def _raised_to(fit: BoxFit, points: np.ndarray) -> BoxFit:
     dims[2] = half + top
     T2 = T.copy()
     T2[:3, 3] = T[:3, 3] + T[:3, 2] * (top - half) / 2.0
-    return BoxFit(T2, dims, fit.shape, fit.yaw_source, fit.guessed)
+    return BoxFit(T2, dims, fit.shape, fit.yaw_source, fit.guessed, fit.faces)
 
 
 def _full_mask(scene: TouchScene, cells: np.ndarray, fit: BoxFit, depth_mm: np.ndarray,
@@ -295,20 +302,22 @@ def _unobserved_sides(scene: TouchScene, cells: np.ndarray, fit: BoxFit, s: Prop
 
 def _bound_unseen(scene: TouchScene, cells: np.ndarray, fit: BoxFit, color_rgb: np.ndarray, depth_mm: np.ndarray,
                   s: ProposalSettings) -> BoxFit:
-    """The fit with its unobserved hidden sides moved out to what the image shows (extent.py):
-    where the camera looks down on the object's top, the top's pixels without depth (their colour)
-    and the free space past it; where it cannot, guessed."""
+    """The fit with its sides moved to what the image shows (extent.py): the unobserved hidden ones out
+    (where the camera looks down on the object's top: the top's pixels without depth, by their colour,
+    and the free space past it; where it cannot, guessed), then every side to the object's outline."""
     sides = _unobserved_sides(scene, cells, fit, s)
-    if not sides:
-        return fit
     camera_height = -fit.T_camera_object[:3, 3] @ fit.T_camera_object[:3, 2]   # above the box centre
-    if camera_height <= fit.dimensions_m[2] / 2.0 + 0.02:
-        return bound_hidden_sides(fit, None, sides, s.extent)
-    roi = evidence_roi(fit, scene.intr, max_grow(fit, s.extent))
+    sees_top = camera_height > fit.dimensions_m[2] / 2.0 + 0.02
+    if sides and not sees_top:
+        fit = bound_hidden_sides(fit, None, sides, s.extent)
+        sides = []
+    roi = evidence_roi(fit, scene.intr, max_grow(fit, s.extent) if sides else 0.05)
     if roi is None:
-        return bound_hidden_sides(fit, None, sides, s.extent)
+        return bound_hidden_sides(fit, None, sides, s.extent) if sides else fit
     u0, v0, u1, v1 = roi
     step = max(1, int(math.ceil(math.sqrt((u1 - u0) * (v1 - v0) / 40_000.0))))
     ext = ExtentSettings(**{**s.extent.__dict__, "pixel_step": step})
     ev = gather_evidence(color_rgb, depth_mm, scene.intr, cells_full(scene, cells), roi, ext)
-    return bound_hidden_sides(fit, ev, sides, ext)
+    if sides:
+        fit = bound_hidden_sides(fit, ev, sides, ext)
+    return fit_sides_to_image(fit, ev, ext) if fit.shape != "round" else fit

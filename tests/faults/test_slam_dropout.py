@@ -19,7 +19,7 @@ FAST = {"camera": {"resolution_scale": 0.5}}
 @pytest.mark.parametrize("lost", [(21.0, 22.5), (25.0, 26.5)], ids=["in-a-save", "mid-drive"])
 def test_scan_carries_on_after_slam_was_lost(tmp_path, lost):
     result = run_demo("tiny", seed=0, out_dir=tmp_path, progress=None, max_sim_s=150,
-                      overrides={**FAST, "slam": {"lost_between": list(lost)}})
+                      overrides={**FAST, "slam": {"lost_between": list(lost)}}, teach="corners")
     states = [e["state"] for e in result.events]
     assert "paused" in states                    # the loss was seen
     assert result.views == 3 and states[-1] == "done"
