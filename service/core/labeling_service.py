@@ -260,6 +260,7 @@ class LabelingService:
 
     def _on_frame(self, frame: RGBDFrame) -> None:
         self.frames.push(frame)
+        self.touch.warm(frame)
         if self._hands_worker is not None:
             self._hands_worker.submit(frame)
         self._scan.poll()

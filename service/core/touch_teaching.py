@@ -13,7 +13,7 @@ joins the table; one scan then labels every object on it.
 
 Threads: the worker thread calls everything but ``_run`` (this module's thread, which only computes
 and puts the result in the inbox). A lockstep simulation's clock stands still while the geometry runs
-(``Pacer.hold``): the proposal's CPU time is measured and reported instead (``Proposed.cpu_s``).
+(``Pacer.hold``): the proposal's CPU time (this thread's) is measured and reported instead (``Proposed.cpu_s``).
 """
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ from labelbot.drivers.slam import SlamTracker
 from labelbot.service.core.inbox import FrameBuffer
 from labelbot.service.core.pacer import Pacer
 from labelbot.service.core.settings import NS, ServiceSettings
-from labelbot.wire.types import HandsObservation, RGBDFrame
+from labelbot.wire.types import CameraIntrinsics, HandsObservation, RGBDFrame
 
 if TYPE_CHECKING:
     from labelbot.service.dataset.labeling import LabeledObject
@@ -79,7 +79,8 @@ class TouchTeaching:
         self._hands: deque[HandsObservation] = deque(maxlen=60)
         self._request: tuple[np.ndarray, int] | None = None     # (point, stamp_ns) waiting for a clear frame
         self._running = False
-        self._jobs: queue.Queue[ProposalJob | None] = queue.Queue()
+        self._jobs: queue.Queue[ProposalJob | CameraIntrinsics | None] = queue.Queue()
+        self._warm: tuple[int, int] | None = None
         self._thread: threading.Thread | None = None
         self.shown: dict[str, Any] | None = None     # what the screen draws (status "proposal")
         self.proposal: LabeledObject | None = None   # the proposed object, until accepted or rejected
@@ -131,9 +132,7 @@ class TouchTeaching:
             return
         self._request, self._running = None, True
         self._pacer.hold(True)
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name="labelbot-proposal", daemon=True)
-            self._thread.start()
+        self._start()
         self._jobs.put(job)
 
     def _job(self, point: np.ndarray, since_ns: int) -> ProposalJob | None:
@@ -162,13 +161,30 @@ class TouchTeaching:
         best = min(self._hands, key=lambda o: abs(o.stamp_ns - stamp_ns), default=None)
         return best if best is not None and abs(best.stamp_ns - stamp_ns) <= skew else None
 
+    def warm(self, frame: RGBDFrame) -> None:
+        """Once per camera, on this module's thread: the rays of every pixel (lens.pixel_rays, ~0.7 s for
+        1280x720) so that the first proposal does not pay for them."""
+        if self._warm is None or self._warm != (frame.intrinsics.width, frame.intrinsics.height):
+            self._warm = (frame.intrinsics.width, frame.intrinsics.height)
+            self._start()
+            self._jobs.put(frame.intrinsics)
+
+    def _start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="labelbot-proposal", daemon=True)
+            self._thread.start()
+
     def _run(self) -> None:
+        from labelbot.service.geometry.lens import pixel_rays
         from labelbot.service.geometry.proposal import Proposal, propose_box
         while True:
             job = self._jobs.get()
             if job is None:
                 return
-            t0 = time.process_time()
+            if isinstance(job, CameraIntrinsics):
+                pixel_rays(job)
+                continue
+            t0 = time.thread_time()
             try:
                 f = job.frame
                 res = propose_box(f.color_rgb, f.depth_mm, f.intrinsics, job.point_m, up=job.up_camera,
@@ -176,7 +192,7 @@ class TouchTeaching:
             except Exception as exc:  # noqa: BLE001 - a bad frame must not stop teaching: the corners remain
                 log.exception("the proposal failed")
                 res = Proposal(False, f"the proposal failed ({type(exc).__name__}: {exc})")
-            self._put(Proposed(job, res, time.process_time() - t0))
+            self._put(Proposed(job, res, time.thread_time() - t0))
 
     def on_result(self, p: Proposed) -> ev.ProposalMade:
         """The proposal's thread answered (worker thread): kept, shown, and the dialog's event."""
@@ -237,7 +253,7 @@ def hands_mask(obs: HandsObservation, frame: RGBDFrame, z_m: float) -> np.ndarra
     return cv2.dilate(mask, k).astype(bool)
 
 
-def box_feature_points(corners_cam: np.ndarray) -> dict[str, list[float]]:
+def box_feature_points(corners_cam: np.ndarray) -> dict[str, np.ndarray]:
     """The six feature points a person would show on a box (camera frame): P1, P2 the top corners of
     the face nearest the camera (left to right), P0 below P1, P3 behind P2, Aux1 and Aux2 at a third
     and two thirds of P1 -> P2. The default fit of these is the box itself."""
@@ -250,8 +266,8 @@ def box_feature_points(corners_cam: np.ndarray) -> dict[str, list[float]]:
     adjacent = {0: (1, 3), 1: (0, 2), 2: (1, 3), 3: (2, 0)}        # bottom corners, docs/conventions.md
     behind = next(k for k in adjacent[b] if k != a)
     p1, p2 = c[a + 4], c[b + 4]
-    return {"P0": c[a].tolist(), "P1": p1.tolist(), "P2": p2.tolist(), "P3": c[behind + 4].tolist(),
-            "Aux1": (p1 + (p2 - p1) / 3.0).tolist(), "Aux2": (p1 + 2.0 * (p2 - p1) / 3.0).tolist()}
+    return {"P0": c[a].copy(), "P1": p1.copy(), "P2": p2.copy(), "P3": c[behind + 4].copy(),
+            "Aux1": p1 + (p2 - p1) / 3.0, "Aux2": p1 + 2.0 * (p2 - p1) / 3.0}
 
 
 def proposed_object(res: Proposal, job: ProposalJob, label: tuple[str, str, str]) -> LabeledObject:
