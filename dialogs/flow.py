@@ -69,8 +69,8 @@ HAND_COMMANDS: dict[str, tuple[str, ...]] = {
     "clash": ("keep", "replace"), "ready": ("cancel", "scan"), "idle": ("scan",),
     "touch": ("point", "cancel"), "proposing": ("cancel",), "proposal": ("accept", "reject", "cancel"),
     "more": ("scan", "cancel")}
-# the states whose prompt, on entry, starts with why the dialog came there (a refused proposal)
-SAYS_WHY = ("P0", "touch")
+# the states whose prompt, on entry, starts with why the dialog came there (a refused proposal, its size)
+SAYS_WHY = ("P0", "touch", "proposal")
 TIMED_DISPLAYS = {"rejected": "retry", "done": "reset"}   # state -> trigger when its time is up
 
 

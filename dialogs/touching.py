@@ -77,7 +77,7 @@ class Touching:
         self.proposing = False
         if event.ok:
             self.proposal = event
-            d.fire("proposed")
+            d.fire("proposed", why=_size_said(event.dimensions_m))
             return
         d.last_error = f"no proposal: {event.reason or 'no reason given'}"
         d.emit(ev.RejectProposal())
@@ -132,3 +132,10 @@ class Touching:
             self._d.replace_known = False
             self._d.points.clear()
             self._d.emit(ev.NextObject())
+
+
+def _size_said(dimensions_m: tuple[float, float, float] | None) -> str | None:
+    """The proposed box's size as the prompt says it: "I see it: 40 by 30 by 28 centimetres." """
+    if dimensions_m is None:
+        return None
+    return "I see it: " + " by ".join(f"{100.0 * float(v):.0f}" for v in dimensions_m) + " centimetres."

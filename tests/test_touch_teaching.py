@@ -36,3 +36,16 @@ def test_the_hands_and_forearms_are_left_out():
     assert mask[100, 160] and mask[125, 160]
     assert mask[180, 160]            # the forearm, below the wrist
     assert not mask[60, 160] and not mask[120, 40]
+
+
+def test_the_screen_draws_the_proposal_from_the_status():
+    from labelbot.service.screen.bridge import overlay_of, proposal_overlay
+    status = {"proposal": {"name": "mug", "question": "Is this the mug?", "image_size": [640, 480],
+                           "edges_px": [[[64.0, 48.0], [128.0, 48.0]]],
+                           "mask_polygon_px": [[64.0, 48.0], [128.0, 48.0], [128.0, 96.0]]}}
+    ov = proposal_overlay(status)
+    assert ov["proposal_edges"] == [[[0.1, 0.1], [0.2, 0.1]]]
+    assert ov["proposal_mask"] == [[0.1, 0.1], [0.2, 0.1], [0.2, 0.2]]
+    assert proposal_overlay({}) == {"proposal_edges": [], "proposal_mask": []}
+    intr = CameraIntrinsics.from_pinhole(640, 480, 500.0, 500.0, 319.5, 239.5)
+    assert overlay_of(status, intr)["proposal_edges"] == ov["proposal_edges"]

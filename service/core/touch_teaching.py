@@ -207,7 +207,7 @@ class TouchTeaching:
         if not res.ok or res.cuboid is None:
             return ev.ProposalMade(stamp_s=now, ok=False, reason=res.reason)
         self.proposal = proposed_object(res, p.job, self._label())
-        self.shown = shown_proposal(res, p.job.frame, p.cpu_s)
+        self.shown = shown_proposal(res, p.job.frame, p.cpu_s, self._label()[0])
         d = res.cuboid.dimensions_m
         return ev.ProposalMade(stamp_s=now, ok=True, dimensions_m=(float(d[0]), float(d[1]), float(d[2])),
                                confidence=float(res.confidence))
@@ -292,15 +292,19 @@ def proposed_object(res: Proposal, job: ProposalJob, label: tuple[str, str, str]
                                                              "T_camera_object": cub_cam.T_frame_object.tolist()}})
 
 
-def shown_proposal(res: Proposal, frame: RGBDFrame, cpu_s: float) -> dict[str, Any]:
-    """What the robot's screen draws over the live image: the box's edges and 2D box, the mask's outline."""
+def shown_proposal(res: Proposal, frame: RGBDFrame, cpu_s: float, name: str = "object") -> dict[str, Any]:
+    """What the robot's screen draws over the live image (status ``proposal``): the question, the box in the
+    camera frame (``box_camera``, as the fitted box's), its edges and 2D box, the mask's outline (pixels)."""
     from labelbot.service.geometry.masks import mask_polygon
     from labelbot.service.geometry.projection import project_box
 
     assert res.cuboid is not None
     proj = project_box(res.cuboid.corners(), frame.intrinsics)
     poly = mask_polygon(res.mask) if res.mask is not None else None
-    return {"edges_px": [[[round(a[0], 1), round(a[1], 1)], [round(b[0], 1), round(b[1], 1)]] for a, b in proj.edges_px],
+    return {"name": name, "question": f"Is this the {name}?",
+            "box_camera": {"dimensions_m": res.cuboid.dimensions_m.tolist(),
+                           "T_camera_object": res.cuboid.T_frame_object.tolist()},
+            "edges_px": [[[round(a[0], 1), round(a[1], 1)], [round(b[0], 1), round(b[1], 1)]] for a, b in proj.edges_px],
             "box_2d_px": [round(float(v), 1) for v in (res.box_2d_px or [])],
             "mask_polygon_px": [] if poly is None else np.round(poly, 1).tolist(),
             "dimensions_m": [round(float(v), 3) for v in res.cuboid.dimensions_m],

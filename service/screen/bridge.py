@@ -163,7 +163,20 @@ def overlay_of(status: dict, intr: CameraIntrinsics | None) -> dict:
         if proj.box_2d_px is not None:
             x0, y0, x1, y1 = proj.box_2d_px
             out["box_2d"] = [x0 / intr.width, y0 / intr.height, x1 / intr.width, y1 / intr.height]
+    out.update(proposal_overlay(status))
     return out
+
+
+def proposal_overlay(status: dict) -> dict:
+    """A box the robot proposes after a touch (status ``proposal``, service/core/touch_teaching.py): its
+    edges and its mask's outline in the image (0..1), drawn by static/proposal.js."""
+    p = status.get("proposal")
+    if not isinstance(p, dict) or not p.get("image_size"):
+        return {"proposal_edges": [], "proposal_mask": []}
+    w, h = (float(v) for v in p["image_size"])
+    edges = [[[round(u / w, 5), round(v / h, 5)] for u, v in e] for e in p.get("edges_px") or []]
+    mask = [[round(u / w, 5), round(v / h, 5)] for u, v in p.get("mask_polygon_px") or []]
+    return {"proposal_edges": edges, "proposal_mask": mask}
 
 
 class ScreenBridge:
@@ -218,7 +231,8 @@ class ScreenBridge:
         with self._lock:
             old = self.status
             self.status, self.status_at = body, time.monotonic()
-            if (old.get("points_m"), old.get("box_camera")) != (body.get("points_m"), body.get("box_camera")):
+            if (old.get("points_m"), old.get("box_camera"), old.get("proposal")) != (
+                    body.get("points_m"), body.get("box_camera"), body.get("proposal")):
                 self.overlay = overlay_of(body, self.intrinsics)
             if body.get("state") in ("idle",) and self.preview is not None and not body.get("views_saved"):
                 self.preview = None

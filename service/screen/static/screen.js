@@ -135,6 +135,7 @@
         octx.stroke();
       }
     }
+    if (window.drawProposal) window.drawProposal(octx, ov, W, H, lw);   // a box proposed after a touch
     if (ov.box_2d) {
       const [x0, y0, x1, y1] = ov.box_2d;
       octx.setLineDash([lw * 4, lw * 3]); octx.strokeStyle = "#4db8ff"; octx.lineWidth = lw;
