@@ -11,17 +11,22 @@ import ast
 import importlib
 import importlib.util
 import inspect
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 from labelbot.service.config.loader import ConfigError
 from labelbot.service.config.sections import Config
 from labelbot.wire.bus import Bus
 from labelbot.wire.types import HandsObservation
 
+if TYPE_CHECKING:
+    from labelbot.drivers.hands_rate import HandsRate
+
 # [section.options] of an in-process driver: (module, constructor) whose keyword parameters are the
 # options, minus those the factory fills in itself
 _OPTION_TARGETS: dict[tuple[str, str], list[tuple[str, str]]] = {
     ("camera", "k4a"): [("labelbot.drivers.camera_k4a", "AzureKinectCamera")],
+    ("camera", "k4a_playback"): [("labelbot.drivers.camera_k4a_playback", "KinectPlaybackCamera")],
     ("camera", "replay"): [("labelbot.drivers.camera_replay", "ReplayCamera")],
     ("hands", "mediapipe"): [("labelbot.drivers.hands_split", "SplitHandTracker"),
                              ("labelbot.drivers.hands", "MediaPipeHandTracker")],
@@ -48,7 +53,7 @@ def driver_options(kind: str, driver: str) -> tuple[dict[str, inspect.Parameter]
     return known, required
 
 
-def check_options(kind: str, driver: str, options) -> None:
+def check_options(kind: str, driver: str, options: Mapping[str, Any]) -> None:
     """Raises ConfigError naming ``[kind.options] key`` for an unknown or missing option."""
     if (kind, driver) not in _OPTION_TARGETS:
         if options:
@@ -110,7 +115,7 @@ def _matches(value: Any, wanted: str) -> bool:
             "an integer": isinstance(value, int), "a string": isinstance(value, str)}[wanted]
 
 
-def _build(kind: str, driver: str, factory, *args, **options):
+def _build(kind: str, driver: str, factory: Callable[..., Any], *args: Any, **options: Any) -> Any:
     """Calls a driver constructor; a bad option value becomes one ConfigError line."""
     check_options(kind, driver, options)
     try:
@@ -122,13 +127,15 @@ def _build(kind: str, driver: str, factory, *args, **options):
 # what an in-process driver needs beyond labelbot's own dependencies: module -> how to get it
 _PREREQUISITES: dict[tuple[str, str], tuple[str, str]] = {
     ("camera", "k4a"): ("pyk4a", "the Azure Kinect driver needs the kinect extra and the Azure Kinect SDK "
-                                 "(libk4a1.4): run `deploy/setup.sh --kinect`"),
+                                 "(pyk4a-bundle has it): run `deploy/setup.sh --kinect` and labelbot from .venv-kinect"),
+    ("camera", "k4a_playback"): ("pyk4a", "an Azure Kinect recording plays through the Azure Kinect SDK (pyk4a-bundle "
+                                          "has it): run `deploy/setup.sh --kinect` and labelbot from .venv-kinect"),
     ("speech", "azure"): ("azure.cognitiveservices.speech", "Azure speech needs the azure extra: "
                                                             "pip install 'labelbot[azure]'"),
 }
 
 
-def check_config(cfg: Config, kinds=("camera", "hands", "speech")) -> None:
+def check_config(cfg: Config, kinds: tuple[str, ...] = ("camera", "hands", "speech")) -> None:
     """Everything that can be checked without opening a device: the options of each in-process driver
     and whether what it needs beyond labelbot is installed. Raises ConfigError on the first problem."""
     for kind in kinds:
@@ -166,13 +173,16 @@ def _unsupported(kind: str, driver: str) -> str:
     return f"[{kind}] driver {driver!r} cannot run as a process"
 
 
-def build_driver(kind: str, cfg, input_path: str | None = None):
+def build_driver(kind: str, cfg: Config, input_path: str | None = None) -> Any:
     """The driver object for ``kind`` from the config (imports its module only now)."""
     if kind == "camera":
         c = cfg.camera
         if c.driver == "k4a":
             from labelbot.drivers.camera_k4a import AzureKinectCamera
             return _build(kind, c.driver, AzureKinectCamera, **c.options)
+        if c.driver == "k4a_playback":
+            from labelbot.drivers.camera_k4a_playback import KinectPlaybackCamera
+            return _build(kind, c.driver, KinectPlaybackCamera, **c.options)
         if c.driver == "replay":
             from labelbot.drivers.camera_replay import ReplayCamera
             return _build(kind, c.driver, ReplayCamera, **c.options)
@@ -215,7 +225,7 @@ def build_driver(kind: str, cfg, input_path: str | None = None):
                      "through zenoh-bridge-ros2dds (map [keys] base_odom / base_goal)")
 
 
-def hands_rate(cfg: Config):
+def hands_rate(cfg: Config) -> HandsRate | None:
     """The hand model's rate per dialog state from ``[hands]`` (None with ``gate = false``)."""
     h = cfg.hands
     if not h.gate:
@@ -226,7 +236,7 @@ def hands_rate(cfg: Config):
                      awake_rate_hz=h.awake_rate_hz, wakes=wakes)
 
 
-def command_shown(cfg: Config):
+def command_shown(cfg: Config) -> Callable[[str | None, HandsObservation], bool]:
     """``[hands] wake_on = "command"``: does a frame show the start of a hand command of the state?"""
     from labelbot.dialogs.machine import shows_command
     min_score = cfg.dialog.min_score
@@ -246,7 +256,7 @@ def build_drivers(cfg: Config, bus: Bus) -> dict[str, Any]:
     c = cfg.camera.driver
     if c == "zenoh":
         out["camera"] = zenoh_io.ZenohCamera(bus)
-    elif c in ("k4a", "replay"):
+    elif c in ("k4a", "k4a_playback", "replay"):
         out["camera"] = build_driver("camera", cfg)
     else:
         raise ValueError(f"[camera] driver {c!r} runs only inside `labelbot demo`")

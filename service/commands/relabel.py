@@ -62,6 +62,8 @@ def _undo(session_dir: str) -> int:
         rev = undo_last(session_dir)
     except DatasetError as exc:
         return _fail(1, str(exc))
+    from labelbot.service.dataset.map_sync import sync_quietly
+    sync_quietly(session_dir, f"undo of revision {rev.number}")     # the map keeps the box on disk
     print(f"{session_dir}: restored the labels before revision {rev.number} ({rev.reason}, {rev.at}); "
           f"{len(rev.files)} files")
     return 0
@@ -117,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     refine = _session_refined(session, settings.geometry.refine) if args.refine is None else args.refine
     try:
         relabeled = relabel_session(session, fix.poses, fix.boxes, views=set(fix.poses), refine=refine,
-                                    margin_m=settings.geometry.margin_m)
+                                    margin_m=settings.geometry.margin_m, show_progress=True)
     except DatasetError as exc:
         return _fail(2, str(exc))
     for v in relabeled.views:

@@ -72,8 +72,10 @@ class TouchTeaching:
 
     def __init__(self, settings: ServiceSettings, frames: FrameBuffer, slam: SlamTracker,
                  put: Callable[[Proposed], None], pacer: Pacer, now_s: Callable[[], float],
-                 placement_object: Callable[[], LabeledObject | None], label: Callable[[], tuple[str, str, str]]) -> None:
+                 placement_object: Callable[[], LabeledObject | None], label: Callable[[], tuple[str, str, str]],
+                 up_camera: Callable[[np.ndarray], np.ndarray | None]) -> None:
         self.settings = settings
+        self._up_camera = up_camera          # gravity in the camera frame ([camera] up_from), from its pose
         self._frames, self._slam, self._put, self._pacer, self._now_s = frames, slam, put, pacer, now_s
         self._placement_object, self._label = placement_object, label
         self._hands: deque[HandsObservation] = deque(maxlen=60)
@@ -136,7 +138,6 @@ class TouchTeaching:
         self._jobs.put(job)
 
     def _job(self, point: np.ndarray, since_ns: int) -> ProposalJob | None:
-        from labelbot.service.core.placement import up_in_camera
         from labelbot.service.geometry.lens import project_points
 
         late = self._now_s() - since_ns / NS >= WAIT_S
@@ -153,7 +154,7 @@ class TouchTeaching:
                 continue
             T_wc = pose.T_world_camerabase @ self.settings.T_camerabase_camera
             ignore = None if obs is None else hands_mask(obs, frame, float(point[2]))
-            return ProposalJob(frame, point, T_wc, up_in_camera(self.settings, T_wc), ignore, clear)
+            return ProposalJob(frame, point, T_wc, self._up_camera(T_wc), ignore, clear)
         return None
 
     def _hands_at(self, stamp_ns: int) -> HandsObservation | None:
