@@ -56,9 +56,10 @@ def test_a_box_the_person_does_not_accept_brings_the_corners(tmp_path):
                       progress=None, max_sim_s=300)
     seen = states(result)
     first = seen.index("proposal")
-    assert seen[first + 1] == "P0"
-    assert seen[seen.index("P0"):seen.index("validate") + 1] == ["P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate"]
-    assert "save" in seen and seen.index("more") > seen.index("validate")
+    assert seen[first + 1] == "P0"                      # the service asks for the corners at once
+    assert seen[first + 1:first + 7] == ["P0", "P1", "P2", "P3", "Aux1", "Aux2"]
+    # (the 3 degree check may send the person round the six points again: "rejected", then P0 ...)
+    assert "save" in seen and seen.index("more") > first + 6
     obj = load_session(result.session_dir).taught
     assert obj is not None
     details = json.loads((result.session_dir / "objects" / f"{obj.id}.json").read_text())
