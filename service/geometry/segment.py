@@ -90,6 +90,28 @@ def link_masks(grid: SurfaceGrid, allowed: np.ndarray, f_px: float,
     return out[0], out[1]
 
 
+def hole_links(grid: SurfaceGrid, allowed: np.ndarray, f_px: float, settings: SegmentSettings | None = None,
+               max_gap: int = 3) -> dict[tuple[int, int], np.ndarray]:
+    """Links over a thin line of cells without a reading (a mug's dark print, a seam): (di, dj) -> (h, w)
+    bool, cell (i, j) linked to (i + di, j + dj) across 1 to ``max_gap - 1`` cells that all have no
+    reading (never across a fold or an edge, whose cells have readings), when the depths at both ends
+    are continuous over the gap."""
+    s = settings or SegmentSettings()
+    z = grid.z.astype(np.float32)
+    cell = grid.stride * z / np.float32(f_px)
+    loose = s.jump_sigma * depth_noise_m(z).astype(np.float32) + cell * np.float32(math.tan(math.radians(s.grazing_deg)))
+    out: dict[tuple[int, int], np.ndarray] = {}
+    for gap in range(2, max_gap + 1):
+        for di, dj in ((0, gap), (gap, 0)):
+            between = np.ones(grid.shape, bool)
+            for k in range(1, gap):
+                between &= ~_shift(grid.valid, k * di // gap, k * dj // gap, True)
+            far = _shift(allowed, di, dj, False)
+            dz = np.abs(_shift(z, di, dj) - z)
+            out[(di, dj)] = allowed & far & between & (dz <= gap * loose)
+    return out
+
+
 def grow(grid: SurfaceGrid, allowed: np.ndarray, seed: tuple[int, int], f_px: float,
          settings: SegmentSettings | None = None) -> np.ndarray:
     """The cells (h, w) bool linked to ``seed`` (i, j)."""
@@ -98,9 +120,13 @@ def grow(grid: SurfaceGrid, allowed: np.ndarray, seed: tuple[int, int], f_px: fl
     idx = np.arange(h * w).reshape(h, w)
     ri = idx[right]
     di = idx[down]
-    rows = np.concatenate([ri, di])
-    cols = np.concatenate([ri + 1, di + w])
-    g = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(h * w, h * w)).tocsr()
+    rows, cols = [ri, di], [ri + 1, di + w]
+    for (di_, dj_), link in hole_links(grid, allowed, f_px, settings).items():
+        a = idx[link]
+        rows.append(a)
+        cols.append(a + di_ * w + dj_)
+    rows_a, cols_a = np.concatenate(rows), np.concatenate(cols)
+    g = coo_matrix((np.ones(len(rows_a), np.int8), (rows_a, cols_a)), shape=(h * w, h * w)).tocsr()
     order = breadth_first_order(g, seed[0] * w + seed[1], directed=False, return_predecessors=False)
     out = np.zeros(h * w, bool)
     out[order] = True

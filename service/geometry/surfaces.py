@@ -129,11 +129,43 @@ def build_grid(depth_mm: np.ndarray, intr: CameraIntrinsics, touch_px: tuple[flo
     if ignore is not None:
         valid &= ~np.asarray(ignore, bool)[sl]
     z = np.where(valid, z, np.float32(0.0))
+    if ignore is None:
+        z, valid = fill_small_holes(z, valid)
+    else:    # never into the person's hand
+        z, filled = fill_small_holes(z, valid)
+        keep = filled & ~np.asarray(ignore, bool)[sl]
+        z, valid = np.where(keep, z, np.float32(0.0)), keep
     rays = pixel_rays(intr)[sl].astype(np.float32)
     points = np.dstack([rays[..., 0] * z, rays[..., 1] * z, z])
     smooth_px = smoothing_cells(intr, touch_z_m, stride, s)
     normals, has_normal = _normals(z, valid, rays, smooth_px)
     return SurfaceGrid(stride, u0, v0, points, z, valid, normals, has_normal, smooth_px)
+
+
+def fill_small_holes(z: np.ndarray, valid: np.ndarray, radius: int = 2, rounds: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Cells without a reading inside a surface filled from their neighbours: a dark print on a mug,
+    a thin shadow, a seam the sensor reads nothing from would otherwise cut the surface in two. A
+    hole cell is filled with the mean of the readings in its (2 radius + 1)² window when most of them
+    (60 %: a hole at a surface's outline has readings on one side only, half the window) are readings
+    and they agree (their spread within 3 sigma + 5 mm); ``rounds`` times, so lines up to about
+    2 radius cells wide close. Edges (readings that disagree) stay open."""
+    k = (2 * radius + 1, 2 * radius + 1)
+    z = z.astype(np.float32).copy()
+    valid = valid.copy()
+    for _ in range(rounds):
+        holes = ~valid
+        if not holes.any():
+            break
+        w = cv2.boxFilter(valid.astype(np.float32), -1, k, normalize=True, borderType=cv2.BORDER_CONSTANT)
+        m1 = cv2.boxFilter(z, -1, k, normalize=True, borderType=cv2.BORDER_CONSTANT)
+        m2 = cv2.boxFilter(z * z, -1, k, normalize=True, borderType=cv2.BORDER_CONSTANT)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = m1 / np.maximum(w, 1e-6)
+            std = np.sqrt(np.maximum(m2 / np.maximum(w, 1e-6) - mean * mean, 0.0))
+        fill = holes & (w >= 0.6) & (std <= 3.0 * depth_noise_m(mean).astype(np.float32) + 0.005)
+        z[fill] = mean[fill]
+        valid = valid | fill
+    return z, valid
 
 
 def _normals(z: np.ndarray, valid: np.ndarray, rays: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray]:

@@ -196,7 +196,29 @@ def find_object(scene: TouchScene, s: FindSettings) -> tuple[np.ndarray, Plane |
     on_plane = [p for p in scene.planes if p.inliers[seed] and abs(p.height(scene.touch_m)) <= s.min_height_m]
     if on_plane:
         return "that is the floor or a table top, not an object standing on it: touch the object itself"
-    return grow(g, base, seed, scene.f_px, s.segment), None
+    return _without_flat_bottom(scene, grow(g, base, seed, scene.f_px, s.segment), seed, s)
+
+
+def _without_flat_bottom(scene: TouchScene, cells: np.ndarray, seed: tuple[int, int],
+                         s: FindSettings) -> tuple[np.ndarray, Plane | None]:
+    """The object when no plane was found under it: a table seen at a grazing angle (too few of its cells
+    face up to make a plane) joins the object as a flat layer at its bottom. When a fifth of the cells lie
+    within 2 cm of the lowest ones, that layer is the support (its median height, along ``up``) and the
+    cells near it are left out."""
+    g = scene.grid
+    if int(cells.sum()) < 4 * s.min_cells:
+        return cells, None
+    h = g.points.astype(np.float64) @ scene.up
+    low = float(np.quantile(h[cells], 0.02))
+    layer = cells & (h <= low + 0.02)
+    if int(layer.sum()) < 0.2 * int(cells.sum()):
+        return cells, None
+    level = float(np.median(h[layer]))
+    above = cells & (h > level + s.support_cut_m + 2.0 * depth_noise_m(g.z.astype(np.float64)))
+    if not above[seed]:
+        return cells, None                 # the touch is on the flat part: it is what was touched
+    return grow(g, above, seed, scene.f_px, s.segment), Plane(np.asarray(scene.up, float), level, layer,
+                                                               int(layer.sum()))
 
 
 def on_wall(scene: TouchScene, s: FindSettings) -> str:
