@@ -129,3 +129,32 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path):
                         str(PCL / f"{PCL_FRAME}_depth.tiff"), "--intrinsics", str(PCL / "camera.json"),
                         "--touch", "900", "1"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "outside" in r.stderr
+
+
+def test_fit_snaps_six_points_to_the_frames_points(tmp_path):
+    """`labelbot fit POINTS.json --color --depth --intrinsics`: the six-point box refined against the
+    frame's points (the service's snap). Six points 8 mm off the cardboard box's corners (its proposal's)
+    give a box that the snap brings to within a centimetre of the measured 15.4 x 24.3 x 8.5 cm."""
+    from labelbot.service.core.touch_teaching import box_feature_points
+
+    code, out = pcl(440, 230)
+    assert code == 0
+    corners = np.array(out["box"]["corners_m"])
+    rng = np.random.default_rng(3)
+    points = {k: (np.asarray(v) + rng.normal(0.0, 0.008, 3)).tolist() for k, v in box_feature_points(corners).items()}
+    path = tmp_path / "points.json"
+    path.write_text(json.dumps(points))
+    up = out["details"]["up"]
+    r = subprocess.run([str(LABELBOT), "fit", str(path), "--json", "--up", *map(str, up),
+                        "--color", str(PCL / f"{PCL_FRAME}_rgb.tiff"), "--depth", str(PCL / f"{PCL_FRAME}_depth.tiff"),
+                        "--intrinsics", str(PCL / "camera.json")], capture_output=True, text=True, timeout=120)
+    assert r.returncode in (0, 1), r.stderr
+    result = json.loads(r.stdout)
+    snapped = result["snapped"]
+    assert snapped["method"] == "snapped" and snapped["shape"] == "box"
+    assert len(snapped["corners_m"]) == 8 and set(snapped) >= {"dimensions_m", "center_m", "rotation", "faces"}
+    np.testing.assert_allclose(sorted(snapped["dimensions_m"][:2]), [0.154, 0.243], atol=0.015)
+    assert abs(snapped["dimensions_m"][2] - 0.085) <= 0.01
+    r = subprocess.run([str(LABELBOT), "fit", str(path), "--color", str(PCL / f"{PCL_FRAME}_rgb.tiff")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "go together" in r.stderr
