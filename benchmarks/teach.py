@@ -132,10 +132,14 @@ def run_one(run: dict[str, Any], out_root: pathlib.Path) -> dict[str, Any]:
     overrides = {"person": {"target": run["target"]}} if run["target"] else None
     t0 = time.monotonic()
     record: dict[str, Any] = dict(run)
+    lines: list[str] = []
     try:
-        result = run_demo(run["scene"], seed=run["seed"], out_dir=out, overrides=overrides, progress=None,
+        result = run_demo(run["scene"], seed=run["seed"], out_dir=out, overrides=overrides, progress=lines.append,
                           max_sim_s=900, teach=run["teach"])
         record.update(ok=True, **measure(result, out))
+        record["states"] = [e["state"] for e in result.events]
+        # why a proposal was refused, as the robot said it
+        record["refusals"] = [ln.split("]", 1)[-1].strip() for ln in lines if "I cannot propose" in ln]
     except Exception as exc:  # noqa: BLE001 - a failed run is a result too: recorded, the next one goes on
         record.update(ok=False, error=f"{type(exc).__name__}: {exc}")
     record["wall_s"] = round(time.monotonic() - t0, 1)
