@@ -132,7 +132,15 @@ def make_scene(grid: SurfaceGrid, up: np.ndarray, planes: list[Plane], touch_m: 
     if anchor is None:
         return None
     a_px, a_m = anchor
-    return TouchScene(grid, up, planes, scene.creases, f, a_m, grid.to_grid(*a_px), intr, scene.walls)
+    cell = grid.to_grid(*a_px)
+    # the reading the colour led to lies on the surface's outline (a fold's or an edge's band, where the
+    # growth cannot start): the nearest cell off it, within 8 cm, is where the object is taken from
+    wide = SegmentSettings(**{**s.segment.__dict__, "seed_radius_m": 0.08})
+    inner = find_seed(grid, grid.valid & ~scene.creases & ~scene.walls, a_m, cell, f, wide)
+    if inner is not None:
+        cell = inner
+        a_m = grid.points[inner].astype(np.float64)
+    return TouchScene(grid, up, planes, scene.creases, f, a_m, cell, intr, scene.walls)
 
 
 def anchor_through_colour(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraIntrinsics,
@@ -156,7 +164,10 @@ def anchor_through_colour(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: Cam
     k = lbl[v - v0, u - u0]
     if k == 0:
         return None
-    border = dilate(lbl == k, 2) & (z > 0) & model.matches(color)
+    # readings of its colour at the region's border, on a surface (most pixels around them read
+    # depth), not a scrap at an edge
+    dense = cv2.boxFilter((z > 0).astype(np.float32), -1, (9, 9)) >= 0.7
+    border = dilate(lbl == k, 2) & (z > 0) & model.matches(color) & dense
     bv, bu = np.nonzero(border)
     if len(bv) == 0:
         return None
@@ -183,10 +194,10 @@ def find_object(scene: TouchScene, s: FindSettings) -> tuple[np.ndarray, Plane |
             continue
         h = scene.heights(plane)
         allowed = base & (h > cut)
-        seed = find_seed(g, allowed, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
-        if seed is None:
+        grown = grow_near(scene, allowed, s)
+        if grown is None:
             continue
-        cells = grow(g, allowed, seed, scene.f_px, s.segment)
+        seed, cells = grown
         if stands_on(scene, cells, plane, h, s):
             return cells, plane
     seed = find_seed(g, base, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
@@ -196,7 +207,34 @@ def find_object(scene: TouchScene, s: FindSettings) -> tuple[np.ndarray, Plane |
     on_plane = [p for p in scene.planes if p.inliers[seed] and abs(p.height(scene.touch_m)) <= s.min_height_m]
     if on_plane:
         return "that is the floor or a table top, not an object standing on it: touch the object itself"
-    return _without_flat_bottom(scene, grow(g, base, seed, scene.f_px, s.segment), seed, s)
+    grown = grow_near(scene, base, s)
+    assert grown is not None, "a seed exists"
+    return _without_flat_bottom(scene, grown[1], grown[0], s)
+
+
+def grow_near(scene: TouchScene, allowed: np.ndarray, s: FindSettings,
+              tries: int = 6) -> tuple[tuple[int, int], np.ndarray] | None:
+    """(seed, cells) of the object at the touch: grown from the allowed cell nearest the touched point,
+    or, when that is a scrap (fewer than ``min_cells``: a sliver between an edge's band and a fold, next
+    to a touch near an edge), from the next nearest cells within the seed radius not in a scrap already;
+    None when no allowed cell is near."""
+    g = scene.grid
+    seed = find_seed(g, allowed, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
+    if seed is None:
+        return None
+    best = (seed, grow(g, allowed, seed, scene.f_px, s.segment))
+    left = allowed & ~best[1]
+    for _ in range(tries - 1):
+        if int(best[1].sum()) >= s.min_cells:
+            break
+        nxt = find_seed(g, left, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
+        if nxt is None:
+            break
+        cells = grow(g, allowed, nxt, scene.f_px, s.segment)
+        left &= ~cells
+        if int(cells.sum()) > int(best[1].sum()):
+            best = (nxt, cells)
+    return best
 
 
 def _without_flat_bottom(scene: TouchScene, cells: np.ndarray, seed: tuple[int, int],
