@@ -197,7 +197,7 @@ def find_object(scene: TouchScene, s: FindSettings) -> tuple[np.ndarray, Plane |
         grown = grow_near(scene, allowed, s)
         if grown is None:
             continue
-        seed, cells = grown
+        cells = grown[1]
         if stands_on(scene, cells, plane, h, s):
             return cells, plane
     seed = find_seed(g, base, scene.touch_m, scene.touch_cell, scene.f_px, s.segment)
