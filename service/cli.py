@@ -8,19 +8,22 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import pathlib
 import sys
+from typing import Protocol, cast
 
 # name -> (module under labelbot.service.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "run the whole product in a simulated robot world and report label accuracy"),
     "run": ("run", "run the labeling service on the robot (drivers, dialog, dataset) over zenoh"),
-    "ctl": ("ctl", "control a running service: status, cancel, abort, scan, label, shutdown"),
+    "ctl": ("ctl", "control a running service: status, cancel, abort, scan, label, resume, shutdown"),
     "screen": ("screen", "serve the robot's screen (a web page: camera, prompt, progress, buttons)"),
-    "driver": ("driver", "run one driver (camera, hands, speech, slam, base) as its own process"),
+    "driver": ("driver", "run one driver (camera, hands or speech) as its own process"),
     "fit": ("fit", "fit the 3D box to six feature points and run the orientation check"),
     "propose": ("propose", "propose the box of the object under one touched pixel of an RGB-D frame"),
     "inspect": ("inspect", "detect hands and gestures in images (check a camera set-up)"),
-    "export": ("export", "export a labeling session to YOLO, COCO, KITTI or Objectron"),
+    "export": ("export", "export a session (or every session of a dataset root) to YOLO, COCO, KITTI, Objectron, "
+                         "MCAP (Foxglove) or PLY scene clouds, split without leaks"),
     "dataset": ("dataset", "the dataset card of a session or dataset root: what is in it, in numbers and figures"),
     "objects": ("objects", "list the objects the robot knows in its map; remove or rename one"),
     "repair": ("repair", "tidy a session a crash left behind: remove temp leftovers, adopt complete views"),
@@ -52,13 +55,21 @@ EXAMPLES: dict[str, str] = {
 }
 
 
+class Command(Protocol):
+    """What each module of labelbot.service.commands offers (an ``EXAMPLE`` string too, if it likes)."""
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None: ...
+
+    def run(self, args: argparse.Namespace) -> int: ...
+
+
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Keeps the examples' line breaks and shows every default that the help text does not already."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         default = action.default
-        if ("default" in text or default in (None, False, argparse.SUPPRESS) or not action.option_strings
+        if ("default" in text or default in (None, False, argparse.SUPPRESS, "", [], ()) or not action.option_strings
                 or isinstance(action, argparse._HelpAction)):
             return text
         shown = " ".join(map(str, default)) if isinstance(default, (list, tuple)) else default
@@ -66,12 +77,47 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 
 def version() -> str:
+    """The distribution's version, and the commit it was installed from when it was a git checkout:
+    the checkout itself (an editable install), else the ``commit.txt`` setup.sh writes into a plain
+    install built from a checkout."""
     from importlib.metadata import PackageNotFoundError
     from importlib.metadata import version as dist_version
     try:
-        return dist_version("labelbot")
+        text = dist_version("labelbot")
     except PackageNotFoundError:
-        return "unknown"
+        text = "unknown"
+    commit = _commit()
+    return f"{text} (commit {commit})" if commit else text
+
+
+def _commit(here: pathlib.Path | None = None) -> str | None:
+    """The commit of the checkout above ``here`` (this package's folder), else of its ``commit.txt``."""
+    import subprocess
+    here = pathlib.Path(__file__).resolve().parent if here is None else here
+    if (here.parent / ".git").exists():
+        try:
+            head = subprocess.run(["git", "-C", str(here.parent), "rev-parse", "--short=10", "HEAD"],
+                                  capture_output=True, text=True, timeout=5)
+            dirty = subprocess.run(["git", "-C", str(here.parent), "status", "--porcelain", "--untracked-files=no"],
+                                   capture_output=True, text=True, timeout=5)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        if head.returncode == 0 and head.stdout.strip():
+            return head.stdout.strip() + (", modified" if dirty.returncode == 0 and dirty.stdout.strip() else "")
+    stamp = here / "commit.txt"
+    return stamp.read_text(encoding="utf-8").strip() or None if stamp.is_file() else None
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: the version (and commit) worked out only when asked."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, **kwargs: object) -> None:
+        super().__init__(option_strings, dest=dest, nargs=0, help="print the version (and commit) and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: object,
+                 option_string: str | None = None) -> None:
+        print(f"labelbot {version()}")
+        parser.exit()
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -80,11 +126,11 @@ def _top_parser() -> argparse.ArgumentParser:
         description="Teach a mobile robot the objects of its world by pointing and speaking.",
         epilog="example:\n  labelbot run --config deploy/examples/replay.toml\n\n"
                "`labelbot COMMAND --help` shows each command's options, defaults and an example.")
-    parser.add_argument("--version", action="version", version=f"labelbot {version()}")
+    parser.add_argument("--version", action=_VersionAction)
     return parser
 
 
-def _add_command(sub, name: str) -> argparse.ArgumentParser:
+def _add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str) -> argparse.ArgumentParser:
     module, help_text = COMMANDS[name]
     mod = _load(module)
     p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpFormatter,
@@ -102,8 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _load(module: str):
-    return importlib.import_module(f"labelbot.service.commands.{module}")
+def _load(module: str) -> Command:
+    # a module found by its name (tests/test_cli_help.py runs every command's --help)
+    return cast(Command, importlib.import_module(f"labelbot.service.commands.{module}"))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from labelbot.wire.bus import SYSTEM_RUNTIME_DIR
+from labelbot.wire.instances import SYSTEM_RUNTIME_DIR
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 INSTALL = REPO / "deploy" / "install-service.sh"
@@ -65,21 +65,6 @@ def test_runtime_directory_of_the_unit_is_where_ctl_looks():
     assert SYSTEM_RUNTIME_DIR == pathlib.Path("/run") / runtime
 
 
-def test_runtime_file_follows_systemd_and_ctl_finds_the_system_service(tmp_path, monkeypatch):
-    from labelbot.wire import bus
-    run = tmp_path / "run-labelbot"
-    run.mkdir()
-    monkeypatch.setenv("RUNTIME_DIRECTORY", str(run))
-    assert bus.runtime_file("r1") == run / "r1.json"
-    path = bus.write_runtime_file("r1", ["tcp/127.0.0.1:7447"])
-    assert path == run / "r1.json" and oct(path.stat().st_mode & 0o777) == "0o644"
-    # another user's ctl (no RUNTIME_DIRECTORY, its own XDG_RUNTIME_DIR) falls back to the system dir
-    monkeypatch.delenv("RUNTIME_DIRECTORY")
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
-    monkeypatch.setattr(bus, "SYSTEM_RUNTIME_DIR", run)
-    assert bus.read_runtime_file("r1")["endpoints"] == ["tcp/127.0.0.1:7447"]
-
-
 @pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze is not installed on this machine")
 def test_installed_unit_verifies_and_is_hardened(tmp_path):
     root, r = stage(tmp_path, "--config", str(REPO / "deploy" / "examples" / "replay.toml"))
@@ -99,3 +84,23 @@ def test_installed_unit_verifies_and_is_hardened(tmp_path):
     assert score, s.stdout + s.stderr
     assert float(score.group(1)) <= 4.0, s.stdout
     assert s.returncode == 0
+
+
+@pytest.mark.slow
+def test_a_wheel_of_the_checkout_builds_without_warnings_and_holds_its_data(tmp_path):
+    """deploy/setup.sh printed ~95 lines of setuptools' "Package would be ignored": folders of data
+    only (the screen's page, the scenes) were importable folders left out of pyproject's packages."""
+    import zipfile
+    src = tmp_path / "src"             # a copy: the build leaves its build/ folder there, not in the checkout
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "__pycache__",
+                                                             "demo-out", "data", "figures"))
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--disable-pip-version-check", "-q",
+                        "-w", str(tmp_path), str(src)], capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, PIP_NO_INPUT="1"))
+    assert r.returncode == 0, r.stderr
+    assert "would be ignored" not in r.stdout + r.stderr and "Warning" not in r.stdout + r.stderr, r.stderr
+    (wheel,) = tmp_path.glob("labelbot-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for data in ("labelbot/service/screen/static/index.html", "labelbot/service/screen/static/screen.js",
+                 "labelbot/drivers/sim/scenes/paper_workspace.toml", "labelbot/service/config/default_config.toml"):
+        assert data in names, data

@@ -39,13 +39,15 @@ def test_the_hands_and_forearms_are_left_out():
 
 
 def test_the_screen_draws_the_proposal_from_the_status():
-    from labelbot.service.screen.bridge import overlay_of, proposal_overlay
-    status = {"proposal": {"name": "mug", "question": "Is this the mug?", "image_size": [640, 480],
-                           "edges_px": [[[64.0, 48.0], [128.0, 48.0]]],
+    from labelbot.service.screen.bridge import overlay_of, proposal_mask
+    box = {"dimensions_m": [0.1, 0.1, 0.1], "T_camera_object": np.eye(4).tolist()}
+    box["T_camera_object"][2][3] = 1.0
+    status = {"proposal": {"name": "mug", "question": "Is this the mug?", "image_size": [640, 480], "box_camera": box,
                            "mask_polygon_px": [[64.0, 48.0], [128.0, 48.0], [128.0, 96.0]]}}
-    ov = proposal_overlay(status)
-    assert ov["proposal_edges"] == [[[0.1, 0.1], [0.2, 0.1]]]
-    assert ov["proposal_mask"] == [[0.1, 0.1], [0.2, 0.1], [0.2, 0.2]]
-    assert proposal_overlay({}) == {"proposal_edges": [], "proposal_mask": []}
+    assert proposal_mask(status["proposal"]) == [[0.1, 0.1], [0.2, 0.1], [0.2, 0.2]]
+    assert proposal_mask({}) == [] and proposal_mask({"image_size": [0, 0], "mask_polygon_px": [[1, 2]]}) == []
     intr = CameraIntrinsics.from_pinhole(640, 480, 500.0, 500.0, 319.5, 239.5)
-    assert overlay_of(status, intr)["proposal_edges"] == ov["proposal_edges"]
+    ov = overlay_of(status, intr)
+    assert ov["proposal_mask"] == [[0.1, 0.1], [0.2, 0.1], [0.2, 0.2]]
+    assert ov["proposal_edges"]                # the box's wireframe, projected like the fitted box
+    assert overlay_of({}, intr)["proposal_mask"] == []

@@ -31,17 +31,18 @@ at the fingertip pixel is the finger's, about one radius nearer than the contact
 """
 from __future__ import annotations
 
-import dataclasses
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 import open3d as o3d
 
 from labelbot.drivers.sim.geometry import inv_T, project_points, rotation_between, transform_points
 from labelbot.drivers.sim.render import PersonBody, PersonMesh
 from labelbot.drivers.sim.scene import FEATURE_NAMES, ObjectTruth, PersonSpec, feature_points_world
-from labelbot.drivers.sim.touch_person import Touch, answer, choose_touch
-from labelbot.wire.types import CameraIntrinsics, Hand, HandsObservation, Utterance
+from labelbot.drivers.sim.touch_person import Touch, answer, next_touch
+from labelbot.wire.types import CameraIntrinsics, Hand, Handedness, HandsObservation, Utterance
 
 UP = np.array([0.0, 0.0, 1.0])
 SKIN = (0.86, 0.67, 0.55)
@@ -115,20 +116,23 @@ _BONES = [(0, 1), (1, 2), (2, 3), (3, 4), (0, 5), (5, 6), (6, 7), (7, 8), (0, 9)
           (1, 5), (0, 3)]
 
 
+Color = tuple[float, float, float]
+
+
 class _MeshBuilder:
-    def __init__(self):
+    def __init__(self) -> None:
         self.v: list[np.ndarray] = []
         self.f: list[np.ndarray] = []
         self.c: list[np.ndarray] = []
         self.n = 0
 
-    def _push(self, v, f, color):
+    def _push(self, v: np.ndarray, f: np.ndarray, color: Color) -> None:
         self.v.append(v)
         self.f.append(f + self.n)
         self.c.append(np.tile(np.asarray(color, np.float32), (len(f), 1)))
         self.n += len(v)
 
-    def cylinder(self, a, b, radius, color):
+    def cylinder(self, a: np.ndarray, b: np.ndarray, radius: float, color: Color) -> None:
         axis = np.asarray(b, float) - np.asarray(a, float)
         length = float(np.linalg.norm(axis))
         if length < 1e-6:
@@ -136,10 +140,10 @@ class _MeshBuilder:
         R = rotation_between(UP, axis / length)
         self._push((_CYL_V * [radius, radius, length]) @ R.T + a, _CYL_F, color)
 
-    def sphere(self, centre, radius, color):
+    def sphere(self, centre: np.ndarray, radius: float, color: Color) -> None:
         self._push(_SPH_V * radius + centre, _SPH_F, color)
 
-    def capsule(self, a, b, radius, color):
+    def capsule(self, a: np.ndarray, b: np.ndarray, radius: float, color: Color) -> None:
         self.cylinder(a, b, radius, color)
         self.sphere(a, radius, color)
         self.sphere(b, radius, color)
@@ -171,8 +175,8 @@ class _Motion:
 class SimPerson:
     """The person who teaches the robot; all behaviour is a function of sim time (seconds)."""
 
-    def __init__(self, spec: PersonSpec, target: ObjectTruth, camera_position_world, seed: int = 0,
-                 noise: bool = True, start_s: float = 0.0):
+    def __init__(self, spec: PersonSpec, target: ObjectTruth, camera_position_world: npt.ArrayLike, seed: int = 0,
+                 noise: bool = True, start_s: float = 0.0) -> None:
         self.spec = spec
         self.target = target
         self.noise = noise
@@ -279,6 +283,7 @@ class SimPerson:
 
     def _in_view(self, pts: np.ndarray) -> bool:
         """True when the camera of :meth:`keep_left_hand_in_view` sees all of ``pts`` (inside its margin)."""
+        assert self._view is not None, "keep_left_hand_in_view() sets the camera"
         T_world_camera, intr, margin_px = self._view
         p_cam = transform_points(inv_T(T_world_camera), pts)
         if np.any(p_cam[:, 2] < 0.1):
@@ -287,7 +292,7 @@ class SimPerson:
         return bool(np.all((uv >= margin_px) & (uv <= [intr.width - margin_px, intr.height - margin_px])))
 
     @staticmethod
-    def _view_shifts(toward: np.ndarray, wrist_height_m: float):
+    def _view_shifts(toward: np.ndarray, wrist_height_m: float) -> Iterator[np.ndarray]:
         """Hand shifts to try, in order: towards the object (up to 0.8 m), then also lowered in 5 cm
         steps (not below 0.45 m above the floor)."""
         drops = int(max(0.0, wrist_height_m - 0.45) / 0.05)
@@ -385,7 +390,9 @@ class SimPerson:
             self._right = _Motion(t_s, t_s + (0.0 if again else move), now_right, shown)
             self._confirm_from_s = t_s + (0.6 if again else move + self.spec.settle_s)
         elif state_name == "touch":
-            self.touch = self._choose_touch()
+            self._attempts += 1
+            self.touch = next_touch(self.spec, self.target, self.neighbours, self.camera_world, self.seed,
+                                    self._attempts, self.noise)
             self.contact_world = self.touch.contact_world
             style = "P1" if self.touch.style == "top" else "P0"      # from above / along the face
             self._right = _Motion(t_s, t_s + move, now_right, self._pointing_pose(style, self.contact_world))
@@ -405,8 +412,7 @@ class SimPerson:
             return self._clash_answer_pose()
         if state_name == "proposal" and self._view is not None:
             yes, overlap = answer(self.shown_box_2d, self.target, self._view[0], self._view[1], self.spec)
-            self.answers.append({"t_s": t_s, "iou_2d": overlap, "accepted": yes,
-                                 "touched": None if self.touch is None else self.touch.where})
+            self.answers.append({"t_s": t_s, "iou_2d": overlap, "accepted": yes, "touched": self.touch and self.touch.where})
             if not yes:
                 return self._raised_pose("fist")
         return self._thumb_up_pose()
@@ -417,15 +423,6 @@ class SimPerson:
         facing[2] = 0.0
         facing /= max(np.linalg.norm(facing), 1e-9)
         return self._place(pose, "right", self._frame(UP, facing), wrist)
-
-    def _choose_touch(self) -> Touch:
-        self._attempts += 1
-        rng = np.random.default_rng([self.seed, 41, self._attempts] if self.noise else [0, 41, 0])
-        top = float(self.target.corners_world()[:, 2].max())
-        spec = self.spec if self.noise else dataclasses.replace(self.spec, touch_neighbour_probability=0.0,
-                                                                 touch_edge_probability=0.0)
-        return choose_touch(self.target, self.neighbours, self.camera_world, spec, rng,
-                            top_visible=float(self.camera_world[2]) > top + 0.05)
 
     def see_proposal(self, box_2d_px: list[float] | None) -> None:
         """The robot shows its proposed box (its 2D box in the robot's camera image)."""
@@ -479,7 +476,7 @@ class SimPerson:
         period = hold + self.spec.retry_s
         return (t_s - self._confirm_from_s) % period < hold
 
-    def landmarks_world(self, t_s: float) -> dict[str, np.ndarray]:
+    def landmarks_world(self, t_s: float) -> dict[Handedness, np.ndarray]:
         """Both hands' 21 landmarks in the world frame at ``t_s`` (empty while out of view)."""
         if not self.present:
             return {}

@@ -10,6 +10,7 @@ Frames: world (REP-103, metres); the robot's camera for what is shown; pixels (u
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,3 +146,14 @@ def answer(shown_box_2d_px: list[float] | None, target: ObjectTruth, T_world_cam
     ``touch_accept_iou``."""
     overlap = iou(shown_box_2d_px, box_2d(target.corners_world(), T_world_camera, intr))
     return overlap >= spec.touch_accept_iou, overlap
+
+
+def next_touch(spec: PersonSpec, target: ObjectTruth, neighbours: list[ObjectTruth], camera_world: np.ndarray,
+               seed: int, attempt: int, noise: bool) -> Touch:
+    """The person's touch of ``target`` on its ``attempt``-th time (seeded per attempt); without noise
+    always on the face in view, never near an edge or on a neighbour."""
+    rng = np.random.default_rng([seed, 41, attempt] if noise else [0, 41, 0])
+    top = float(target.corners_world()[:, 2].max())
+    if not noise:
+        spec = dataclasses.replace(spec, touch_neighbour_probability=0.0, touch_edge_probability=0.0)
+    return choose_touch(target, neighbours, camera_world, spec, rng, top_visible=float(camera_world[2]) > top + 0.05)

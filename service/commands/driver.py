@@ -2,13 +2,14 @@
 
 KIND is camera, hands or speech (SLAM poses and the base come through zenoh-bridge-ros2dds); which
 implementation comes from the config section of that kind. The process listens on a free loopback port
-(so peers can reach it directly) and connects to the service (runtime file, else the config's endpoint,
+(so peers can reach it directly) and connects to the service (its discovery file, else the config's endpoint,
 or ``--connect``). ``hands`` subscribes to the camera's color key. SIGTERM / SIGINT end it cleanly (exit 0).
 """
 from __future__ import annotations
 
 import argparse
 import sys
+from types import FrameType
 
 # SLAM and the base come from the robot (RTAB-Map, its odometry) through zenoh-bridge-ros2dds
 KINDS = ("camera", "hands", "speech")
@@ -40,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from labelbot.service.adapters.logs import setup_logging
     from labelbot.service.config.loader import ConfigError, load_config
     from labelbot.wire.bus import Bus, BusError, service_endpoints
+    from labelbot.wire.instances import AmbiguousService
 
     setup_logging(args.log_level)
     log = logging.getLogger(f"labelbot.driver.{args.kind}")
@@ -51,12 +53,17 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError, TypeError, OSError, DriverError) as exc:
         print(f"labelbot driver {args.kind}: {exc}", file=sys.stderr)
         return 2
-    connect = tuple(args.connect) if args.connect else service_endpoints(cfg)[0]
+    try:
+        connect = tuple(args.connect) if args.connect else service_endpoints(cfg)[0]
+    except AmbiguousService as exc:
+        print(f"labelbot driver {args.kind}: {exc}; name the service with --connect ENDPOINT:\n{exc.listing()}",
+              file=sys.stderr)
+        return 2
     listen = tuple(args.listen) if args.listen else ("tcp/127.0.0.1:0",)
 
     done = threading.Event()
 
-    def on_signal(signum, _frame) -> None:
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
         log.info("signal %d: stopping", signum)
         done.set()
 

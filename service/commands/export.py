@@ -93,7 +93,5 @@ def run(args: argparse.Namespace) -> int:
     for note in summary.notes:           # an empty split says so even with --quiet
         print(f"labelbot export: {note}", file=sys.stderr)
     if not args.quiet:
-        splits = ", ".join(f"{k} {v}" for k, v in summary.splits.items())
-        print(f"exported {summary.images} images ({splits}), {summary.annotations} objects as {summary.format} "
-              f"to {summary.out_dir}", file=sys.stderr)
+        print(summary.describe(), file=sys.stderr)
     return 0

@@ -12,8 +12,17 @@ import os
 import pathlib
 import sys
 import tempfile
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
-from labelbot.service.commands.frames import imread, load_depth
+if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot inspect --help`)
+    import numpy as np
+
+    from labelbot.dialogs.gestures import GestureResult
+    from labelbot.drivers.interfaces import HandTracker
+    from labelbot.wire.types import CameraIntrinsics, HandsObservation
+
+    Classifier = Callable[[np.ndarray], GestureResult]
 
 INDEX_FINGERTIP = 8
 
@@ -36,7 +45,6 @@ def run(args: argparse.Namespace) -> int:
         print("labelbot inspect: --depth and --intrinsics go together (give both or neither)", file=sys.stderr)
         return 2
 
-    import cv2
 
     from labelbot.service.adapters.logs import quiet_native_logs
 
@@ -48,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
     depth = None
     if args.depth:
         try:
+            from labelbot.service.commands.frames import load_depth
+
             depth = load_depth(args.depth, args.intrinsics)
         except ValueError as exc:
             print(f"labelbot inspect: {exc}", file=sys.stderr)
@@ -67,19 +77,27 @@ def run(args: argparse.Namespace) -> int:
     with tracker:
         for image_path in args.images:
             try:
-                report, color_rgb, observation = _inspect_one(cv2, tracker, classify, image_path, depth)
+                report, color_rgb, observation = _inspect_one(tracker, classify, image_path, depth)
             except ValueError as exc:
                 print(f"labelbot inspect: {exc}", file=sys.stderr)
                 failed = True
                 continue
             print(json.dumps(report) if args.json else _text(report), flush=True)
             if draw_dir is not None:
-                _write_drawing(cv2, draw_dir, image_path, color_rgb, observation, report)
+                _write_drawing(draw_dir, image_path, color_rgb, observation, report)
     return 2 if failed else 0
 
 
-def _inspect_one(cv2, tracker, classify, image_path: str, depth):
+
+
+
+def _inspect_one(tracker: HandTracker, classify: Classifier | None, image_path: str,
+                 depth: tuple[np.ndarray, CameraIntrinsics] | None,
+                 ) -> tuple[dict[str, Any], np.ndarray, HandsObservation]:
+    import cv2
     import numpy as np
+
+    from labelbot.service.commands.frames import imread
 
     bgr = imread(image_path, cv2.IMREAD_COLOR, "image")
     if bgr is None:
@@ -95,7 +113,7 @@ def _inspect_one(cv2, tracker, classify, image_path: str, depth):
     hands = []
     for hand in observation.hands:
         fingertip_px = hand.landmarks_px[INDEX_FINGERTIP]
-        entry = {"handedness": hand.handedness, "handedness_score": round(hand.score, 4)}
+        entry: dict[str, Any] = {"handedness": hand.handedness, "handedness_score": round(hand.score, 4)}
         if classify is None:
             entry.update(gesture=None, gesture_score=None)
         else:
@@ -115,7 +133,7 @@ def _inspect_one(cv2, tracker, classify, image_path: str, depth):
     return report, color_rgb, observation
 
 
-def _gesture_classifier():
+def _gesture_classifier() -> Classifier | None:
     try:
         from labelbot.dialogs.gestures import classify
     except ImportError as exc:
@@ -124,7 +142,8 @@ def _gesture_classifier():
     return classify
 
 
-def _text(report: dict) -> str:
+
+def _text(report: dict[str, Any]) -> str:
     lines = [f"{report['image']}: {report['width']}x{report['height']}, {len(report['hands'])} hand(s)"]
     for hand in report["hands"]:
         gesture = "?" if hand["gesture"] is None else f"{hand['gesture']} ({hand['gesture_score']:.2f})"
@@ -139,7 +158,10 @@ def _text(report: dict) -> str:
     return "\n".join(lines)
 
 
-def _write_drawing(cv2, draw_dir: pathlib.Path, image_path: str, color_rgb, observation, report: dict) -> None:
+def _write_drawing(draw_dir: pathlib.Path, image_path: str, color_rgb: np.ndarray, observation: HandsObservation,
+                   report: dict[str, Any]) -> None:
+    import cv2
+
     from labelbot.drivers.hands import HAND_CONNECTIONS
 
     canvas = cv2.cvtColor(color_rgb, cv2.COLOR_RGB2BGR)

@@ -134,11 +134,15 @@ class LabelingService:
             ev.Aborted: self._do_aborted,
             ev.ProposeBox: self.touch.request, ev.AcceptObject: self.touch.accept,
             ev.RejectProposal: self.touch.reject, ev.UndoObject: self.touch.undo,
-            ev.NextObject: lambda a: (self.touch.next_object(a), self._placement.clear()),
+            ev.NextObject: self._next_object,
         }
         missing = [t.__name__ for t in ACTION_TYPES if t not in self._actions]
         if missing:
             raise UnhandledAction(f"the service has no handler for the dialog actions {', '.join(missing)}")
+
+    def _next_object(self, a: ev.NextObject) -> None:
+        self.touch.next_object(a)
+        self._placement.clear()          # the next object's points start afresh
 
     # --- what others read ----------------------------------------------------------------------
     @property
