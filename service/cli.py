@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "screen": ("screen", "serve the robot's screen (a web page: camera, prompt, progress, buttons)"),
     "driver": ("driver", "run one driver (camera, hands or speech) as its own process"),
     "fit": ("fit", "fit the 3D box to six feature points and run the orientation check"),
+    "propose": ("propose", "propose the box of the object under one touched pixel of an RGB-D frame"),
     "inspect": ("inspect", "detect hands and gestures in images (check a camera set-up)"),
     "export": ("export", "export a session (or every session of a dataset root) to YOLO, COCO, KITTI, Objectron, "
                          "MCAP (Foxglove) or PLY scene clouds, split without leaks"),

@@ -56,7 +56,9 @@ def run(args: argparse.Namespace) -> int:
     depth = None
     if args.depth:
         try:
-            depth = _load_depth(args.depth, args.intrinsics)
+            from labelbot.service.commands.frames import load_depth
+
+            depth = load_depth(args.depth, args.intrinsics)
         except ValueError as exc:
             print(f"labelbot inspect: {exc}", file=sys.stderr)
             return 2
@@ -86,28 +88,15 @@ def run(args: argparse.Namespace) -> int:
     return 2 if failed else 0
 
 
-def _imread(path: str, flags: int, what: str) -> np.ndarray | None:
-    """The image through the header guard (labelbot.wire.images): PNG, JPEG, PNM or TIFF, refused
-    from its header beyond the hand tracker's MAX_IMAGE_PIXELS; ValueError with one line."""
-    from labelbot.drivers.hands import MAX_IMAGE_PIXELS
-    from labelbot.wire.images import ImageError, read_image
-
-    try:
-        return read_image(path, flags=flags, max_pixels=MAX_IMAGE_PIXELS, what=what,
-                          formats=("jpeg", "png", "pnm", "tiff"))
-    except ImageError as exc:
-        if "declares" in str(exc):
-            raise ValueError(str(exc)) from None
-        raise ValueError(f"cannot read {what} {path!r}: {exc}") from None
-
-
 def _inspect_one(tracker: HandTracker, classify: Classifier | None, image_path: str,
                  depth: tuple[np.ndarray, CameraIntrinsics] | None,
                  ) -> tuple[dict[str, Any], np.ndarray, HandsObservation]:
     import cv2
     import numpy as np
 
-    bgr = _imread(image_path, cv2.IMREAD_COLOR, "image")
+    from labelbot.service.commands.frames import imread
+
+    bgr = imread(image_path, cv2.IMREAD_COLOR, "image")
     if bgr is None:
         raise ValueError(f"cannot read image {image_path!r} (missing, unreadable or not an image)")
     color_rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
@@ -149,39 +138,6 @@ def _gesture_classifier() -> Classifier | None:
         return None
     return classify
 
-
-def _load_depth(depth_path: str, intrinsics_path: str) -> tuple[np.ndarray, CameraIntrinsics]:
-    """(depth_mm uint16 (H, W), CameraIntrinsics); depth converted to mm by the JSON's depth_scale."""
-    import cv2
-    import numpy as np
-
-    from labelbot.wire.types import CameraIntrinsics
-
-    try:
-        spec = json.loads(pathlib.Path(intrinsics_path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read intrinsics {intrinsics_path!r}: {exc}") from exc
-    try:
-        intrinsics = CameraIntrinsics.from_dict(spec)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"intrinsics {intrinsics_path!r} are invalid (need width, height and K or "
-                         f"fx fy cx cy): {exc!r}") from exc
-    depth_scale = float(spec.get("depth_scale", 1000.0))
-    if not np.isfinite(depth_scale) or depth_scale <= 0:
-        raise ValueError(f"intrinsics {intrinsics_path!r}: depth_scale must be positive, got {depth_scale}")
-    raw = _imread(depth_path, cv2.IMREAD_UNCHANGED, "depth image")
-    if raw is None:
-        raise ValueError(f"cannot read depth image {depth_path!r}")
-    if raw.ndim != 2 or raw.dtype not in (np.uint16, np.uint8):
-        raise ValueError(f"depth image {depth_path!r} must be single-channel 16-bit, got shape {raw.shape} {raw.dtype}")
-    if raw.shape != (intrinsics.height, intrinsics.width):
-        raise ValueError(f"depth image {depth_path!r} is {raw.shape[1]}x{raw.shape[0]} but the intrinsics say "
-                         f"{intrinsics.width}x{intrinsics.height}")
-    if depth_scale == 1000.0:
-        depth_mm = raw.astype(np.uint16)
-    else:
-        depth_mm = np.clip(np.round(raw.astype(np.float64) * (1000.0 / depth_scale)), 0, 65535).astype(np.uint16)
-    return depth_mm, intrinsics
 
 
 def _text(report: dict[str, Any]) -> str:

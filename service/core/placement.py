@@ -48,6 +48,10 @@ class Placement:
     def set_label(self, a: ev.LabelSet) -> None:
         self.label = (a.name, a.owner or "", a.place or "")
 
+    def named(self) -> tuple[str, str, str]:
+        """The label (name, owner, place) of the object being taught."""
+        return self.label or ("object", "", "")
+
     def measure(self, a: ev.MeasurePoint) -> tuple[ev.PointMeasured, str | None]:
         """The robust point of ``a.samples_m``, as the dialog's answer, and the refusal (None: accepted)."""
         samples = np.asarray(a.samples_m, dtype=float).reshape(-1, 3)
@@ -135,6 +139,10 @@ class Placement:
                                                  "dimensions_m": cuboid_cam.dimensions_m.tolist(),
                                                  "T_camera_object": cuboid_cam.T_frame_object.tolist()}})
         return None
+
+    def up_camera(self, T_world_camera: np.ndarray) -> np.ndarray | None:
+        """Gravity-up in the camera frame as ``[camera] up_from`` says (the proposal's too)."""
+        return self._up_camera(T_world_camera)
 
     def _up_camera(self, T_world_camera: np.ndarray) -> np.ndarray | None:
         """Gravity-up in the camera frame, for upright boxes (None: the camera's -y)."""

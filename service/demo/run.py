@@ -19,7 +19,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Generic, Protocol, TypedDict, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, NotRequired, Protocol, TypedDict, TypeVar
 
 import numpy as np
 
@@ -55,6 +55,7 @@ log = logging.getLogger("labelbot.demo")
 
 PHASES = {"idle": "name", "name": "name", "P0": "points", "P1": "points", "P2": "points", "P3": "points",
           "Aux1": "points", "Aux2": "points", "validate": "validate", "rejected": "validate",
+          "touch": "touch", "proposing": "proposal", "proposal": "proposal", "more": "start scan",
           "ready": "start scan", "scan": "scan", "save": "scan", "paused": "paused", "done": "done"}
 KIND_OF = {"camera": "frame", "hands": "hands", "speech": "speech", "slam": "slam", "base": "base"}
 
@@ -75,11 +76,13 @@ class DemoError(RuntimeError):
 
 
 class DemoEvent(TypedDict):
-    """The dialog entered ``state`` at ``sim_s`` (simulated) / ``wall_s`` (monotonic wall clock)."""
+    """The dialog entered ``state`` at ``sim_s`` (simulated) / ``wall_s`` (monotonic wall clock);
+    ``proposal_cpu_s``: the CPU the touch's proposal took, on the state after ``proposing``."""
 
     state: str
     sim_s: float
     wall_s: float
+    proposal_cpu_s: NotRequired[float | None]
 
 
 @dataclass
@@ -269,7 +272,8 @@ class _DemoWorld:
         return self.sim["clock"]
 
 
-def _service_config(sc: Scene, robot: str, out: pathlib.Path, method: str, config: dict[str, Any] | None) -> Config:
+def _service_config(sc: Scene, robot: str, out: pathlib.Path, method: str, config: dict[str, Any] | None,
+                    teach: str) -> Config:
     """The service's config in the demo: zenoh drivers for every input, on a free loopback port."""
     from labelbot.service.config.loader import parse_config  # (start-up cost: see run_demo)
     from labelbot.wire.bus import free_port
@@ -283,7 +287,7 @@ def _service_config(sc: Scene, robot: str, out: pathlib.Path, method: str, confi
         "camera": {"driver": "zenoh"}, "hands": {"driver": "zenoh"}, "speech": {"driver": "zenoh"},
         "slam": {"driver": "zenoh", "stale_after_s": 1.0}, "base": {"driver": "zenoh"},
         "geometry": {"method": method}, "dataset": {"root": str(out)},
-        "dialog": {"hold_s": float(sc.person.hold_s)}, **extra,
+        "dialog": {"hold_s": float(sc.person.hold_s), "teach": teach}, **extra,
     }, "labelbot demo")
 
 
@@ -292,7 +296,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
              progress: Callable[[str], None] | None = print, moving_fps: float = 2.0,
              max_sim_s: float = 600.0, stall_s: float = 30.0,
              on_ready: Callable[[tuple[str, ...]], None] | None = None,
-             config: dict[str, Any] | None = None) -> DemoResult:
+             config: dict[str, Any] | None = None, teach: str = "touch") -> DemoResult:
     """Runs one labeling session in simulation and writes dataset, truth, report and contact sheet.
 
     ``on_ready(endpoints)`` is called once the service is up, before the simulated person starts
@@ -315,7 +319,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     world = SimWorld(sc, seed)
     demo = _DemoWorld(sc, world, make_sim_drivers(world, moving_fps=moving_fps),
                       [[float(x), float(y), float(yaw)] for x, y, yaw in sc.robot.stops])
-    cfg = _service_config(sc, robot, out, method, config)
+    cfg = _service_config(sc, robot, out, method, config, teach)
     settings = settings_from_config(cfg, stops=demo.stops_deg)
     clock = demo.clock
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731
@@ -337,10 +341,10 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
                            record_stops=demo.stops_deg)
         lockstep.last_error = lambda: node.service.board.last_error
         session = _Session(demo, node, lockstep, service_bus, robot_bus, out, stall_s)
-        banner = (f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}; "
+        banner = (f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}, teach by {teach}; "
                   f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status --robot {robot}`)")
         session.run(events, say, max_sim_s, on_ready, banner)
-    return _results(demo, node, session, events, out, seed, method, wall0)
+    return _results(demo, node, session, events, out, seed, method, wall0, teach)
 
 
 class _Session:
@@ -434,7 +438,7 @@ class _Session:
 
 
 def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: list[DemoEvent],
-             out: pathlib.Path, seed: int, method: str, wall0: float) -> DemoResult:
+             out: pathlib.Path, seed: int, method: str, wall0: float, teach: str) -> DemoResult:
     """The truth, the report and the contact sheet of a finished run."""
     from labelbot.service.demo.report import contact_sheet, write_report
     world, clock, result = demo.world, demo.clock, session.result
@@ -453,7 +457,7 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     one = len(sessions) == 1 and sc.person.teach
     report = _evaluate(sessions, session_dir, truth, None if one else list(sc.person.targets), session.published)
     timings = node.service.halt_timings
-    report.update({"scene": sc.name, "seed": seed, "method": method,
+    report.update({"scene": sc.name, "seed": seed, "method": method, "teach": teach,
                    "checks_failed": result["rejections"], "checks": result["checks"], "sim_s": round(clock.now_s, 2),
                    "halt_wait_s": {k: {"mean": float(np.mean([t[k] for t in timings])) if timings else None,
                                        "max": max((t[k] for t in timings), default=None)}
@@ -525,16 +529,22 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
             continue
         next_target = state == "idle" and world.person.state == "done" and (world.targets_left > 0
                                                                              or world.scan_known_next)
-        if last_state is not None and last_state in POINT_NAMES and world.person.contact_world is not None:
-            # the touch that was confirmed
+        if last_state is not None and (last_state in POINT_NAMES or last_state == "touch") \
+                and world.person.contact_world is not None:   # the touch that was confirmed
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
+        if state in ("ready", "more") and label_t is None:
+            label_t = clock.now_s
+        if state in ("ready", "more") and world.target.name not in labels:   # the truth of each target's pointing
+            labels[world.target.name] = dict(_label_truth(world, clock.now_s),
+                                             touched_points_world=dict(touched.get(world.target.name, {})),
+                                             answers=list(world.person.answers),
+                                             touch=None if world.person.touch is None else world.person.touch.where)
+        if state == "proposal":        # the person looks at the box the screen shows
+            world.person.see_proposal((service.touch.shown or {}).get("box_2d_px"))
         world.set_dialog_state(state, clock.now_s)
         events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
-        if state == "ready" and label_t is None:
-            label_t = clock.now_s
-        if state == "ready" and world.target.name not in labels:   # the truth of each target's pointing
-            labels[world.target.name] = dict(_label_truth(world, clock.now_s),
-                                             touched_points_world=dict(touched.get(world.target.name, {})))
+        if state in ("proposal", "P0") and last_state == "proposing":
+            events[-1]["proposal_cpu_s"] = service.touch.last_cpu_s
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.board.prompt}")
         if state in ("rejected", "ready"):          # the 3° check, explained (service/demo/explain.py)
             checks.append(_explained_check(service, world, touched.get(world.target.name, {}), checks, clock.now_s))
@@ -547,7 +557,7 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
                 last_state = state
                 continue
         if state == "done" or (state == "idle" and not next_target
-                               and (service.board.views_saved or last_state in ("ready", "scan", "save"))):
+                               and (service.board.views_saved or last_state in ("ready", "more", "scan", "save"))):
             break  # the session is finished (done) or was aborted in its scan
         last_state = state
     else:

@@ -160,7 +160,7 @@ def _box_overlay(box: Any, intr: CameraIntrinsics) -> tuple[list, list | None]:
 def overlay_of(status: dict, intr: CameraIntrinsics | None) -> dict:
     """The feature points, the fitted box and a proposed box of ``status`` in the labeling camera's
     image (0..1)."""
-    out: dict[str, Any] = {"points": [], "box_edges": [], "box_2d": None, "proposal_edges": []}
+    out: dict[str, Any] = {"points": [], "box_edges": [], "box_2d": None, "proposal_edges": [], "proposal_mask": []}
     if intr is None:
         return out
     from labelbot.service.geometry.lens import project_points
@@ -178,7 +178,21 @@ def overlay_of(status: dict, intr: CameraIntrinsics | None) -> dict:
     proposal = status.get("proposal")
     if isinstance(proposal, dict) and proposal.get("box_camera"):
         out["proposal_edges"] = _box_overlay(proposal["box_camera"], intr)[0]
+        out["proposal_mask"] = proposal_mask(proposal)
     return out
+
+
+def proposal_mask(proposal: dict[str, Any]) -> list[list[float]]:
+    """The outline of a proposed object's mask (``mask_polygon_px`` of service/core/touch_teaching.py, in
+    the pixels of ``image_size``) in 0..1 image coordinates, drawn by static/proposal.js; [] without one."""
+    size, outline = proposal.get("image_size"), proposal.get("mask_polygon_px")
+    if not size or not outline:
+        return []
+    try:
+        w, h = float(size[0]), float(size[1])
+        return [[round(float(u) / w, 5), round(float(v) / h, 5)] for u, v in outline]
+    except (TypeError, ValueError, ZeroDivisionError, IndexError):
+        return []
 
 
 class ScreenBridge:

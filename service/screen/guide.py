@@ -45,9 +45,14 @@ PRESENTATION: dict[str, StatePresentation] = {
     "save": _p("scan", "scan", "abort"),
     "paused": _p(None, "paused", "abort"),
     "done": _p("views", "saved"),
+    # one touch per object (dialogs/touching.py): the touch, the proposal asked about, the table so far
+    "touch": _p(None, "prompt", "cancel", "abort"),
+    "proposing": _p("check", "check", "cancel", "abort"),
+    "proposal": _p("check", "proposal", "cancel", "abort"),
+    "more": _p("scan", "prompt", "cancel", "abort", "scan"),
 }
 UNKNOWN = _p(None, "prompt", "cancel", "abort")
-AFTER_CHECK = ("ready", "scan", "save", "done")
+AFTER_CHECK = ("ready", "more", "scan", "save", "done")
 PICTOGRAM = pictogram()
 NEXT_AFTER_DONE = ("Say 'start', a name and 'end' to teach the next object, or thumb up with your right hand "
                    "and close your left hand to scan the objects I know.")

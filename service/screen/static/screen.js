@@ -362,6 +362,7 @@
     const boxEdges = (ov.box_edges || []).length ? ov.box_edges : ov.proposal_edges || [];
     const colour = boxEdges.length ? contrastColour(boxEdges, W, H) : null;
     stats.boxColour = colour;
+    if (window.drawProposal) window.drawProposal(octx, ov, W, H, lw);   // a proposed object's mask (proposal.js)
     strokeEdges(ov.box_edges || [], colour && css(colour), lw * 1.6, W, H);
     strokeEdges(ov.proposal_edges || [], colour && css(colour), lw * 2.2, W, H);
     if (ov.box_2d) {
