@@ -54,7 +54,7 @@ def run_seeds(out: pathlib.Path, seeds: list[int], noise: bool, then_scan_known:
         if then_scan_known:
             overrides["person"] = {"then_scan_known": True}
         result = run_demo("room_objects", seed=seed, out_dir=folder, overrides=overrides or None, progress=None,
-                          max_sim_s=900, plan=plan)
+                          max_sim_s=900, plan=plan, teach="corners")
         print(f"seed {seed}: {result.views} views, {result.wall_s:.0f} s wall", flush=True)
         if then_scan_known:
             _save_known_scan(folder, result)
@@ -85,7 +85,7 @@ def table(out: pathlib.Path) -> str:
         hidden += len(rep.get("hidden_labeled") or [])
         info = path.parent / "scan_known.json"     # that session has its own table below
         skip = json.loads(info.read_text())["session"] if info.is_file() else None
-        for o in rep["objects"]:
+        for o in rep.get("scan_labels", rep)["objects"]:     # the scan's labels, as these tables measure
             d = per.setdefault(o["true_name"], {"dim": [], "corner": [], "iou": [], "iou_half": [], "vis": [],
                                                 "mask_half": [], "views": 0, "views_all": 0})
             d["dim"].append(float(np.abs(o["dimension_error_m"]).max()))
@@ -138,7 +138,7 @@ def known_scan_table(runs: list[pathlib.Path]) -> str:
         rep = json.loads(path.read_text())
         rows.append(f"| {path.parent.name} | {', '.join(info['objects'])} | {info['views']} | {info['sim_s']:.1f} s | "
                     f"{info['views'] / (info['sim_s'] / 60.0):.1f} | {info['wall_s']:.0f} s |")
-        for o in rep["objects"]:
+        for o in rep.get("scan_labels", rep)["objects"]:     # the scan's labels, as these tables measure
             d = per.setdefault(o["true_name"], {"iou": [], "iou_half": [], "views": 0})
             for v in o["views"]:
                 if v.get("session") != info["session"]:

@@ -23,6 +23,7 @@ from labelbot.wire.types import OdometrySample
 
 BIN = pathlib.Path(sys.executable).with_name("labelbot")
 HALF = {"camera": {"resolution_scale": 0.5}}
+DEPTH_TOPIC = "/camera/depth/image_raw/compressedDepth"        # ROS's compressedDepth: PNG (the default)
 
 
 def _frame_stamps(bag: pathlib.Path) -> tuple[list[int], list[tuple[int, str]]]:
@@ -37,7 +38,7 @@ def _frame_stamps(bag: pathlib.Path) -> tuple[list[int], list[tuple[int, str]]]:
         assert summary is not None
         assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
         assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
-        for _schema, channel, message in reader.iter_messages(topics=["/camera/depth/image_raw", "/dialog/state"]):
+        for _schema, channel, message in reader.iter_messages(topics=[DEPTH_TOPIC, "/dialog/state"]):
             if channel.topic == "/dialog/state":
                 from labelbot.wire.ros_msgs import string_from_cdr
                 state = json.loads(string_from_cdr(message.data))["state"]
@@ -55,8 +56,8 @@ def test_a_recorded_demo_session_replays_to_the_same_labels(tmp_path):
     from labelbot.service.demo.run import run_demo
 
     bag = tmp_path / "demo" / "recording"
-    result = run_demo("tiny", plan="list", seed=0, out_dir=tmp_path / "demo", overrides=HALF, progress=None, max_sim_s=150,
-                      config={"record": {"enabled": True, "path": str(bag)}})
+    result = run_demo("tiny", plan="list", seed=0, out_dir=tmp_path / "demo", overrides=HALF,
+                      progress=None, teach="corners", max_sim_s=150, config={"record": {"enabled": True, "path": str(bag)}})
     rec = result.recording
     assert rec is not None and rec["written"] > 1000 and rec["dropped"] == 0 and rec["bad"] == 0
     assert rec["thinned"] > 0                       # idle and the drives between stops: the low rate
@@ -204,9 +205,9 @@ def test_a_live_run_records_its_in_process_drivers_and_replays_to_the_same_state
         proc.stdin.flush()
         for line in proc.stdout:
             lines.append(line)
-            if "[P0]" in line:
+            if "[touch]" in line:
                 break
-        time.sleep(3.0)                               # pointing at P0: every frame
+        time.sleep(3.0)                               # asked for the touch: every frame
         proc.send_signal(signal.SIGTERM)
         rest, _ = proc.communicate(timeout=60)
         assert proc.returncode == 0, "".join(lines) + rest
@@ -219,12 +220,12 @@ def test_a_live_run_records_its_in_process_drivers_and_replays_to_the_same_state
         for conn, _t, _d in reader.messages():
             counts[conn.topic] += 1
     assert counts["/speech/text"] == 1
-    assert counts["/camera/color/image_raw/compressed"] == counts["/camera/depth/image_raw"] \
+    assert counts["/camera/color/image_raw/compressed"] == counts[DEPTH_TOPIC] \
         == counts["/camera/color/camera_info"] >= 10
     assert counts["/hands"] >= 1        # the in-process tracker's (it skips frames while busy)
     depth, states = _frame_stamps(bag)
-    assert [s for _t, s in states][:2] == ["idle", "P0"]
-    t_p0 = next(t for t, s in states if s == "P0")
+    assert [s for _t, s in states][:2] == ["idle", "touch"]
+    t_p0 = next(t for t, s in states if s == "touch")
     idle = [s for s in depth if s < t_p0 - 200_000_000]
     assert len(idle) >= 2 and np.diff(idle).min() >= 300_000_000         # the low rate while idle
     pointing = [s for s in depth if s > t_p0 + 200_000_000]
@@ -234,7 +235,7 @@ def test_a_live_run_records_its_in_process_drivers_and_replays_to_the_same_state
     run = subprocess.run([str(BIN), "replay", str(bag / "bag.mcap"), "--out", str(tmp_path / "replay")],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
-    # where the live dialog ended (P0, or paused if this loaded machine starved an input for a second)
+    # where the live dialog ended (touch, or paused if this loaded machine starved an input for a second)
     assert f"the dialog ended in state {states[-1][1]}" in run.stdout, run.stdout + run.stderr
     # --realtime: each message at its recorded time (never sooner)
     run = subprocess.run([str(BIN), "replay", str(bag), "--out", str(tmp_path / "realtime"), "--realtime"],

@@ -12,6 +12,7 @@ import pytest
 
 from labelbot.drivers.sim.navigation import SimNavigator, room_map
 from labelbot.drivers.sim.scene import Scene
+from labelbot.wire.instances import demo_robot_name
 
 HALF = {"camera": {"resolution_scale": 0.5}}
 
@@ -58,10 +59,11 @@ def test_a_scan_of_known_objects_plans_them_all_at_once(tmp_path):
     free by the truth, each object in scan.json's coverage."""
     from labelbot.service.dataset.objects_map import ObjectMap
     from labelbot.service.demo.run import run_demo
-    known = ObjectMap.open(tmp_path, "robot", "default")
+    robot = demo_robot_name()                        # the demo's robot: its object map
+    known = ObjectMap.open(tmp_path, robot, "default")
     for o in Scene.load("room_objects").object_truths():
         known.add(o.name, "park", "room 104", o.dimensions_m, o.T_world_object)
-    result = run_demo("room_objects", seed=0, out_dir=tmp_path, progress=None, max_sim_s=400,
+    result = run_demo("room_objects", seed=0, out_dir=tmp_path, progress=None, max_sim_s=400, robot=robot,
                       overrides={"noise": False, "person": {"teach": False, "then_scan_known": True}})
     assert result.events[-1]["state"] == "done"
     scan = json.loads((result.session_dir / "scan.json").read_text())

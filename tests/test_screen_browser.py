@@ -44,7 +44,7 @@ def test_the_page_follows_a_demo_session(tmp_path):
 
     def demo() -> None:
         try:
-            box["result"] = run_demo("tiny", plan="list", seed=1, out_dir=tmp_path, overrides=HALF, progress=None,
+            box["result"] = run_demo("tiny", plan="list", seed=1, out_dir=tmp_path, overrides=HALF, progress=None, teach="corners",
                                      max_sim_s=150, robot=robot, on_ready=on_ready)
         except BaseException as exc:  # noqa: BLE001 - handed to the test thread
             box["error"] = exc
@@ -76,7 +76,7 @@ def test_the_page_follows_a_demo_session(tmp_path):
             page.wait_for_function("screenStats.points >= 2", timeout=30000)
             # the box, once fitted and checked, is drawn in the image (the initial 2D and 3D label)
             page.wait_for_function("screenStats.state === 'ready' && screenStats.box > 0", timeout=120000)
-            assert "Box fits" in page.inner_text("#mark")
+            assert "Box fits" in page.inner_text("#notice")
             shot(page, "3-box")
             # during the scan: the last saved view with its labels
             page.wait_for_function("screenStats.kind === 'preview'", timeout=120000)

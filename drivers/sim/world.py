@@ -9,6 +9,8 @@ Camera mounting: the base frame sits on the floor (x forward, y left, z up); the
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, TypedDict
+
 import numpy as np
 
 from labelbot.drivers.sim.geometry import R_CAMERABASE_OPTICAL, make_T, rot_y, rot_z
@@ -17,8 +19,32 @@ from labelbot.drivers.sim.navigation import SimNavigator, room_map
 from labelbot.drivers.sim.person import SimPerson
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.slam import SimSlamModel
+from labelbot.drivers.sim.touch_person import touching_neighbours
 from labelbot.wire.navigation import OccupancyGrid
-from labelbot.wire.types import BaseGoal, BaseState, HandsObservation, RGBDFrame, SlamPose, Utterance
+from labelbot.wire.types import BaseGoal, BaseState, CameraIntrinsics, HandsObservation, RGBDFrame, SlamPose, Utterance
+
+if TYPE_CHECKING:   # the renderer loads Open3D: imported on the first render
+    from labelbot.drivers.sim.render import Renderer
+
+
+class ObjectTruthRecord(TypedDict):
+    name: str
+    shape: str
+    T_world_object: np.ndarray
+    dimensions_m: np.ndarray
+
+
+class WorldTruth(TypedDict):
+    """The world's truth at one sim time (:meth:`SimWorld.truth`)."""
+
+    t_s: float
+    objects: list[ObjectTruthRecord]
+    target: str
+    feature_points_world: dict[str, np.ndarray]
+    fingertip_contact_world: np.ndarray | None
+    T_world_camera: np.ndarray
+    T_world_camerabase: np.ndarray
+    T_camerabase_camera: np.ndarray
 
 
 def camera_mount(camera_height_m: float, camera_tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -28,7 +54,7 @@ def camera_mount(camera_height_m: float, camera_tilt_deg: float) -> tuple[np.nda
 
 
 class SimWorld:
-    def __init__(self, scene: Scene, seed: int = 0):
+    def __init__(self, scene: Scene, seed: int = 0) -> None:
         self.scene = scene
         self.seed = int(seed)
         self.t_s = 0.0
@@ -42,20 +68,21 @@ class SimWorld:
         cam0 = self.T_world_camera_true(0.0)[:3, 3]
         self.person = SimPerson(scene.person, self.target, cam0, self.seed, scene.noise)
         self.person.keep_left_hand_in_view(self.T_world_camera_true(0.0), self.intrinsics)
+        self.person.neighbours = touching_neighbours(self.target, self.objects)
         self.taught = 0          # how many of the person's targets have been taught (scanned to "done")
         self.scanned_known = False   # the person asked for the scan of the known objects ([person] then_scan_known)
         if not scene.person.teach:   # the robot is given its objects: the person asks for their scan at once
             self.taught = len(scene.person.targets)
             self.person.ask_for_known_scan(0.0)
             self.scanned_known = True
-        self._renderer = None    # built on first render (Open3D scene building costs ~0.1 s)
+        self._renderer: Renderer | None = None   # built on first render (Open3D scene building costs ~0.1 s)
 
     @property
-    def intrinsics(self):
+    def intrinsics(self) -> CameraIntrinsics:
         return self.scene.camera.intrinsics
 
     @property
-    def renderer(self):
+    def renderer(self) -> Renderer:
         if self._renderer is None:
             from labelbot.drivers.sim.render import Renderer
             self._renderer = Renderer(self.scene, self.seed)
@@ -150,15 +177,13 @@ class SimWorld:
         t = self._t(t_s)
         if state_name == "done" and self.person.state != "done" and self.targets_left > 0:
             self.taught += 1
+        if state_name == "more" and self.person.state != "more" and self.targets_left > 1:
+            # a table of objects in one go: the next target's name is said at once, then touched
+            self.taught += 1
+            self._next_person(t)
+            return
         if state_name == "idle" and self.person.state == "done" and 0 < self.targets_left:
-            import dataclasses
-            spec = self.scene.person
-            name, said = spec.targets[self.taught], spec.utterances[self.taught]
-            self.target = self.objects[self.scene.object_index(name)]
-            cam = self.T_world_camera_true(t)
-            self.person = SimPerson(dataclasses.replace(spec, target=name, utterance=said), self.target,
-                                    cam[:3, 3], self.seed + 1000 * self.taught, self.scene.noise, start_s=t)
-            self.person.keep_left_hand_in_view(cam, self.intrinsics)
+            self._next_person(t)
             return
         if state_name == "idle" and self.person.state == "done" and self.scan_known_next:
             import dataclasses
@@ -170,6 +195,18 @@ class SimWorld:
             self.scanned_known = True
             return
         self.person.set_dialog_state(state_name, t)
+
+    def _next_person(self, t: float) -> None:
+        """The person walks to the next target and starts by saying its label."""
+        import dataclasses
+        spec = self.scene.person
+        name, said = spec.targets[self.taught], spec.utterances[self.taught]
+        self.target = self.objects[self.scene.object_index(name)]
+        cam = self.T_world_camera_true(t)
+        self.person = SimPerson(dataclasses.replace(spec, target=name, utterance=said), self.target,
+                                cam[:3, 3], self.seed + 1000 * self.taught, self.scene.noise, start_s=t)
+        self.person.keep_left_hand_in_view(cam, self.intrinsics)
+        self.person.neighbours = touching_neighbours(self.target, self.objects)
 
     def instance_image(self, t_s: float | None = None) -> np.ndarray:
         """The true instance image ``(H, W)`` uint8 at the true camera of ``t_s``: ``i + 1`` where
@@ -199,7 +236,7 @@ class SimWorld:
                 in enumerate(self.scene.robot.stops)]
 
     # --- ground truth -------------------------------------------------------------
-    def truth(self, t_s: float | None = None) -> dict:
+    def truth(self, t_s: float | None = None) -> WorldTruth:
         """Objects (name, shape, T_world_object, dimensions_m), the target, its feature points, camera poses."""
         t = self._t(t_s)
         return {

@@ -34,9 +34,11 @@ class CameraConfig:
     """The RGB-D camera and how it is mounted."""
 
     driver: str = setting("zenoh", "zenoh (published by `labelbot driver camera`) | k4a (Azure Kinect, setup.sh "
-                          "--kinect) | replay | sim", choices=("k4a", "replay", "zenoh", "sim"))
-    up_from: str = setting("slam", "gravity for upright boxes: slam (map z) | tilt | camera_y",
-                           choices=("slam", "tilt", "camera_y"))
+                          "--kinect) | k4a_playback (a k4arecorder .mkv through the Kinect's SDK, setup.sh --kinect) "
+                          "| replay | sim", choices=("k4a", "k4a_playback", "replay", "zenoh", "sim"))
+    up_from: str = setting("slam", "gravity for upright boxes: slam (map z) | tilt | imu (the camera's own "
+                           "accelerometer: a Kinect's, live or recorded; the camera's -y without one) | camera_y",
+                           choices=("slam", "tilt", "imu", "camera_y"))
     tilt_deg: float = setting(0.0, "with up_from = \"tilt\": the camera is pitched down by this much",
                               low=-90.0, high=90.0)
     T_camerabase_camera: list = setting(
@@ -46,14 +48,18 @@ class CameraConfig:
     options: Mapping[str, Any] = setting(
         factory=dict, doc="passed to the camera driver; unknown options are rejected. k4a: device_id = 0, "
         "get_timeout_ms = 500, fps = 30 (5 | 15 | 30), color_format = \"mjpg\" (the device's JPEG, decoded only "
-        "where read) | \"bgra\" (the SDK decodes every frame). replay: folder = \"recording\" (required), "
+        "where read) | \"bgra\" (the SDK decodes every frame). k4a_playback: path = \"recording.mkv\" (required), "
+        "rate = \"recording\" (its own timing) | \"fast\" (as fast as the service takes frames), loop = false, "
+        "registration = \"auto\" (the SDK's where it works, else the CPU's) | \"sdk\" | \"cpu\", restamp = false "
+        "(host-clock stamps when sent), progress = true (a bar on a terminal). replay: folder = \"recording\" (required), "
         "rate_hz = 10.0, loop = true, depth_scale = 1000.0, restamp = true (stamp frames with the host clock "
         "when sent: a live service needs this)")
 
 
 def _watch_rates() -> dict[str, float]:
     return {"idle": 3.0, "name": 3.0, "clash": 10.0, "P0": 10.0, "P1": 10.0, "P2": 10.0, "P3": 10.0,
-            "Aux1": 10.0, "Aux2": 10.0, "validate": 3.0, "ready": 3.0}
+            "Aux1": 10.0, "Aux2": 10.0, "validate": 3.0, "ready": 3.0, "touch": 10.0, "proposing": 3.0,
+            "proposal": 10.0, "more": 10.0}
 
 
 @dataclass(frozen=True)
@@ -235,6 +241,9 @@ class DatasetConfig:
     masks: str = setting("grabcut", "instance masks (instances.png + an RLE per object in labels.json): grabcut "
                          "(depth points in the box refined with colour) | depth (the depth points only) | off",
                          choices=("grabcut", "depth", "off"))
+    complete: bool = setting(True, "keep every finished session of this robot and map in line with the object map, "
+                             "in the background: an object taught later is labeled in the earlier views that show "
+                             "it, a removed or renamed one follows (each a revision; docs/dataset.md)")
 
     @property
     def root_path(self) -> pathlib.Path:
@@ -261,10 +270,14 @@ class ScreenConfig:
 
     host: str = setting("127.0.0.1", "loopback: the robot's own kiosk browser; other hosts need remote_access")
     port: int = setting(8470, "http(s)://<host>:<port>/", low=1, high=65535)
-    remote_access: bool = setting(False, "opt-in: serve beyond this machine (then tls_cert, tls_key and token are "
-                                  "required)")
-    token: str | None = setting(None, "the password a browser must give; required beyond loopback (12 characters "
-                                "or more)", example='"a long shared secret"')
+    remote_access: bool = setting(False, "opt-in: serve beyond this machine (then a token is required, and "
+                                  "tls_cert and tls_key beyond loopback)")
+    token: str | None = setting(None, "the password a browser must give; required with remote_access (12 "
+                                "characters or more)", example='"a long shared secret"')
+    server_names: tuple[str, ...] = setting((), "with remote_access: the host names the page may be asked by "
+                                            "(a reverse proxy's name); loopback names and IP addresses are always "
+                                            "taken, any other Host is refused (DNS rebinding)",
+                                            shape="a list of host names")
     tls_cert: str | None = setting(None, "HTTPS certificate chain (PEM)", example='"/etc/labelbot/screen-cert.pem"')
     tls_key: str | None = setting(None, "HTTPS private key (PEM)", example='"/etc/labelbot/screen-key.pem"')
     tts: tuple[str, ...] = setting(("espeak-ng", "-s", "150"), "speaks each prompt: this command with the text "
@@ -361,6 +374,9 @@ class RecordConfig:
     color_format: str = setting("jpeg", "color as sensor_msgs/CompressedImage: jpeg | png (lossless)",
                                 choices=("jpeg", "png"))
     jpeg_quality: int = setting(90, "the recorded color's JPEG quality", low=1, high=100)
+    depth_format: str = setting("png", "depth: png (ROS's compressedDepth: lossless PNG as a sensor_msgs/"
+                                "CompressedImage on /camera/depth/image_raw/compressedDepth) | raw (sensor_msgs/Image "
+                                "16UC1 on /camera/depth/image_raw, left to the chunk compression)", choices=("png", "raw"))
     compression: str = setting("zstd", "MCAP chunk compression: zstd | none", choices=("zstd", "none"))
     queue_mb: int = setting(512, "the recorder's queue; what does not fit is dropped and counted", low=1,
                             high=65536)

@@ -69,8 +69,7 @@ class ScanSchedule:
         self.settings = settings
         self._base, self._camera, self._frames, self._slam = base, camera, frames, slam
         self._writer, self._board, self._post, self._clock = writer, board, post, clock
-        self._pacer = pacer
-        self._on_view_saved = on_view_saved
+        self._pacer, self._on_view_saved = pacer, on_view_saved
         self._session_id: int | None = None      # the open session (None: no scan)
         self._object: LabeledObject | None = None
         self.known: tuple[LabeledObject, ...] = ()   # other known objects, labeled in every view (set by the service)
@@ -82,16 +81,15 @@ class ScanSchedule:
         self._writes_pending = 0
         self._held: list[ev.Event] = []
         self._holding = False               # an event waits for a write (cleared once it is handled)
-        # what a pause (StopBase while the scan goes on) interrupted: re-done on resume
-        self._interrupted_goal: int | None = None
+        self._interrupted_goal: int | None = None    # what a pause (StopBase in a scan) interrupted: re-done on resume
+        self._cancelled_goals: set[int] = set()    # stops a pause cancelled: their "canceled" is not a refusal
         self._interrupted_save: int | None = None
         self.views_failed: list[str] = []   # this session's failed saves (reasons)
         self._saved_stops: list[int] = []    # the stops whose view is saved
         self._skip: set[int] = set()         # stops not to visit (a resumed session has them)
         self._known_scan = False             # the open session scans known objects (no stop 0, no object taught)
         self.last_session: dict | None = None   # the summary of the last finished session
-        # per scan stop: the base's settle (still -> halted) and halted -> capture, seconds; the next
-        # goal goes out at the capture
+        # per scan stop: the base's settle (still -> halted) and halted -> capture, s (the next goal goes out at the capture)
         self.halt_timings: list[dict[str, float]] = []
         # [scan] capture = "continuous": views on the way between stops (service/core/capture.py)
         self._moving = MovingViews(settings.capture, settings.T_camerabase_camera, frames=frames, slam=slam,
@@ -107,6 +105,8 @@ class ScanSchedule:
         self._base_state = state
         self._moving.on_base(state)
         goal = self._goal_sent
+        if state.goal_status == "canceled" and state.goal_id in self._cancelled_goals:
+            return      # our own cancel (a pause), possibly reported after the resume sent that stop again
         if goal is not None and state.goal_id == goal and state.goal_status in ("aborted", "canceled"):
             self._refused(goal, state)     # the base said no (Nav2: aborted): on to the next stop
             return
@@ -177,6 +177,7 @@ class ScanSchedule:
         self._saved_stops = list(start.saved)
         self._skip = set(start.skip)
         self._interrupted_goal = self._interrupted_save = None
+        self._cancelled_goals = set()
         self._next_stop = 0
         self._moving.reset(start.obj, start.known)
         self._writer.progress(self.summary())
@@ -203,8 +204,8 @@ class ScanSchedule:
                 self._interrupted_save = self._pending_save.stop_index
         if self._goal_sent is not None:
             self._pacer.goal_cancelled()
-        self._goal_sent = None
-        self._pending_save = None
+            self._cancelled_goals.add(self._goal_sent)
+        self._goal_sent = self._pending_save = None
         if self._base is not None:
             self._base.cancel()
 

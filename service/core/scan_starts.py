@@ -43,8 +43,10 @@ class ScanStarts:
     def __init__(self, settings: ServiceSettings, *, scan: ScanSchedule, placement: Placement, known: KnownObjects,
                  dialog: Dialog, slam: SlamTracker, base: Base | None, post_remote: Callable[[ev.Event], None],
                  now_s: Callable[[], float], known_changed: Callable[[], None], floor: FloorMap,
-                 intrinsics: Callable[[], CameraIntrinsics], publish_plan: Callable[[dict], None]) -> None:
+                 intrinsics: Callable[[], CameraIntrinsics], publish_plan: Callable[[dict], None],
+                 table: list[LabeledObject] | None = None) -> None:
         self.settings = settings
+        self._table = table if table is not None else []   # the objects accepted by touch (touch_teaching.py)
         self._scan, self._placement, self._known, self._dialog = scan, placement, known, dialog
         self._slam, self._base = slam, base
         self._post_remote, self._now_s, self._known_changed = post_remote, now_s, known_changed
@@ -67,19 +69,30 @@ class ScanStarts:
         if self._scan.in_session:          # after a pause: carry on where the scan was
             self._scan.carry_on()
             return
-        obj = self._placement.object
+        obj = self._table[0] if self._table else self._placement.object
         if obj is None:
             self._dialog.post(ev.SaveFailed(stamp_s=self._now_s(), reason="no accepted box to scan"))
             return
         self._known.failed = None
+        self._placement.object = obj
         obj = self._placement.object = self._known.teach(obj, replace=self._replace_id())
-        target = as_box(obj)
-        self._scan.begin(ScanStart(obj, self._known.others(obj.id), (), route=self._teaching_route(obj, target)))
+        # the rest of the table joins the map too: every view labels them as it labels the known objects
+        rest = [self._known.teach(o) for o in self._table[1:]]
+        self._scan.begin(ScanStart(obj, self._known.others(obj.id), (), route=self._teaching_route([obj, *rest])))
         if self._scan.in_session and self._known.failed:
             log.warning(self._known.failed)
             self._known.failed = None
         self._known.session_opened(obj.id, self._scan.session_dir)
         self._known_changed()
+
+    def _stops_around(self, objects: list[LabeledObject]) -> tuple[BaseGoal, ...]:
+        """The stops on a circle around the objects' middle, wide enough to keep the scan's radius to
+        the farthest of them."""
+        s = self.settings
+        centres = np.array([o.T_world_object[:3, 3] for o in objects])
+        middle = centres.mean(axis=0)
+        spread = float(np.max(np.linalg.norm((centres - middle)[:, :2], axis=1))) if len(objects) > 1 else 0.0
+        return plan_around(middle, objects[0].T_world_camera_at_label[:3, 3], s.scan.count, s.scan.radius_m + spread)
 
     def begin_known_scan(self, a: ev.BeginKnownScan) -> None:
         """A scan of known objects (``a.objects``, all for none): stops planned around them from the
@@ -115,20 +128,31 @@ class ScanStarts:
     # --- the routes -------------------------------------------------------------------------------------
     def _route(self, kind: str, targets: list[Box], stops: tuple[BaseGoal, ...] = (),
                planner: CoveragePlanner | None = None) -> ScanRoute:
-        return ScanRoute(kind, targets, stops, planner, self._planner_inputs.settings, self._publish_plan,
-                         self._floor.describe)
+        settings = (planner.inputs if planner is not None else self._planner_inputs).settings
+        return ScanRoute(kind, targets, stops, planner, settings, self._publish_plan, self._floor.describe)
 
-    def _teaching_route(self, obj: LabeledObject, target: Box) -> ScanRoute:
-        """The taught object's route: the plan of ``[scan] plan``; a coverage plan is made now (the screen shows
-        it while the labeling spot's view is taken) and again after that view."""
+    def _coverage_planner(self, targets: list[Box], occluders: list[Box]) -> CoveragePlanner:
+        """The coverage plan over every target's faces, the view budget once per target."""
+        inputs = self._planner_inputs
+        if len(targets) > 1:
+            budget = min(inputs.settings.views_max * len(targets), 64)
+            inputs = dataclasses.replace(inputs, settings=dataclasses.replace(inputs.settings, views_max=budget))
+        return CoveragePlanner(inputs, targets, occluders)
+
+    def _teaching_route(self, objects: list[LabeledObject]) -> ScanRoute:
+        """The taught objects' route (one, or a table of them accepted by touch): the plan of ``[scan] plan``;
+        a coverage plan is made now (the screen shows it while the labeling spot's view is taken) and again
+        after that view."""
         s, kind = self.settings, self.settings.scan.plan_kind
+        targets = [as_box(o) for o in objects]
         if kind == "circle":
-            return self._route(kind, [target], plan_around(obj.T_world_object[:3, 3], obj.T_world_camera_at_label[:3, 3],
-                                                           s.scan.count, s.scan.radius_m))
+            return self._route(kind, targets, self._stops_around(objects))
         if kind == "list":
-            return self._route(kind, [target], s.stops)
-        others = [as_box(o) for o in self._known.others(obj.id)]
-        route = self._route(kind, [target], (), CoveragePlanner(self._planner_inputs, [target], [target, *others]))
+            return self._route(kind, targets, s.stops)
+        ids = {o.id for o in objects}
+        others = [as_box(o) for o in self._known.others(objects[0].id) if o.id not in ids]
+        planner = self._coverage_planner(targets, [*targets, *others])
+        route = self._route(kind, targets, (), planner)
         route.plan_ahead(1)
         route.publish(0)
         return route
@@ -140,11 +164,8 @@ class ScanStarts:
         targets = [as_box(o) for o in chosen]
         scan = self.settings.scan
         if scan.plan_kind == "coverage":
-            budget = min(scan.views_max * len(targets), 64)
-            planner = CoveragePlanner(dataclasses.replace(self._planner_inputs, settings=dataclasses.replace(
-                self._planner_inputs.settings, views_max=budget)), targets, [as_box(o) for o in known])
-            route = ScanRoute("coverage", targets, (), planner, planner.inputs.settings, self._publish_plan,
-                              self._floor.describe)
+            planner = self._coverage_planner(targets, [as_box(o) for o in known])
+            route = self._route("coverage", targets, (), planner)
             route.plan_ahead(1)
             return route
         area = scan.area_m

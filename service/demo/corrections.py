@@ -11,8 +11,14 @@ from __future__ import annotations
 
 import pathlib
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:   # the demo's run imports them when it runs
+    from labelbot.drivers.sim.world import SimWorld
+    from labelbot.wire.bus import Bus
 
 
 def _median(values: list) -> float | None:
@@ -45,15 +51,21 @@ def compare(before: dict, after: dict, trajectories: int) -> dict:
     return {"trajectories": trajectories, "objects": objects}
 
 
-def format_relabel(section: dict) -> list[str]:
-    lines = [f"\nthe scan's labels -> the labels on disk (the final refit, then the relabel from the corrected "
-             f"trajectory, {section['trajectories']} published)"]
+def revisions_of(sessions: list[pathlib.Path]) -> dict[str, list[str]]:
+    """Each session's revisions, oldest first, as ``"N: reason"``."""
+    from labelbot.service.dataset.revisions import list_revisions
+    return {p.name: [f"{r.number}: {r.reason}" for r in list_revisions(p)] for p in sessions}
+
+
+def format_relabel(section: dict, name: Callable[[dict], str] = lambda v: str(v["id"])) -> list[str]:
+    lines = [f"\nthe scan's labels (as saved at each halt) -> the labels on disk (the first table: the final refit, "
+             f"then the relabel from the corrected trajectory, {section['trajectories']} published)"]
     for o in section["objects"]:
         lines.append(f"  object '{o['name']}'")
         lines.append("  view        2D IoU            corner err (camera frame)   camera pose err")
         for v in o["views"]:
             (i0, i1), (c0, c1), (s0, s1) = v["iou_2d"], v["corner_error_m"], v["slam_error_m"]
-            lines.append(f"  {v['id']:<9} {i0:6.3f} -> {i1:6.3f}    {c0 * 100:5.1f} -> {c1 * 100:5.1f} cm"
+            lines.append(f"  {name(v):<9} {i0:6.3f} -> {i1:6.3f}    {c0 * 100:5.1f} -> {c1 * 100:5.1f} cm"
                          f"            {s0 * 100:5.1f} -> {s1 * 100:5.1f} cm")
         (m0, m1), (e0, e1) = o["median_iou_2d"], o["median_corner_error_m"]
         if m0 is not None and m1 is not None and e0 is not None and e1 is not None:
@@ -61,7 +73,7 @@ def format_relabel(section: dict) -> list[str]:
     return lines
 
 
-def publish_corrected(robot_bus, world, t_s: float, session_dir: str, out_dir: pathlib.Path,
+def publish_corrected(robot_bus: Bus, world: SimWorld, t_s: float, session_dir: str, out_dir: pathlib.Path,
                       wait_s: float) -> bool:
     """Once the session's writer has closed it (its ``.lock`` is gone, at most ``wait_s``), publishes
     the corrected trajectory up to ``t_s``; False when the scene has no corrected trajectory."""

@@ -10,22 +10,25 @@ from __future__ import annotations
 import json
 import math
 import pathlib
+from collections.abc import Iterable
 from typing import Any
 
 import cv2
 import numpy as np
 
 from labelbot.service.dataset.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from labelbot.service.dataset.labeling import LabeledObject
 from labelbot.service.dataset.session import load_session
 from labelbot.service.demo.scan_report import format_scan
 from labelbot.service.geometry.cuboid import box_corners
 from labelbot.service.geometry.evaluation import corner_errors, dimension_errors, iou_2d, iou_3d
 from labelbot.service.geometry.projection import project_box
+from labelbot.wire.images import try_read_image
 from labelbot.wire.spatial import apply_T, invert_T
 from labelbot.wire.types import CameraIntrinsics
 
 
-def _stats(values) -> dict:
+def _stats(values: Iterable[float | None]) -> dict[str, Any]:
     a = np.asarray([v for v in values if v is not None and math.isfinite(v)], float)
     if a.size == 0:
         return {"mean": None, "max": None, "min": None, "n": 0}
@@ -47,8 +50,9 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict, original: boo
     for obj in session.objects:
         # the object the person pointed at, whatever it was called (the spoken name is a fallback);
         # the other known objects of the view by their names
-        t = (truth_objects.get(truth.get("target", "")) if obj is taught else None) or truth_objects.get(obj.name) \
-            or truth_objects.get(obj.name.replace(" ", "_"))
+        # (by name first: a table of objects taught in one go has one session and many targets)
+        t = truth_objects.get(obj.name) or truth_objects.get(obj.name.replace(" ", "_")) \
+            or (truth_objects.get(truth.get("target", "")) if obj is taught else None)
         if t is None:
             continue
         T_wo_true = np.asarray(t["T_world_object"], float)
@@ -164,14 +168,14 @@ def _mask_iou(session_path: pathlib.Path, lab: dict, truth_view: dict, true_id: 
     mask = object_mask(lab, camera.width, camera.height)
     if mask is None or not rel:
         return None
-    truth = cv2.imread(str(session_path / rel), cv2.IMREAD_UNCHANGED)
+    truth = try_read_image(session_path / rel, flags=cv2.IMREAD_UNCHANGED)
     if truth is None or truth.shape != mask.shape:
         return None
     iou = mask_iou(mask, truth == true_id)
     return None if not math.isfinite(iou) else iou
 
 
-def _pointing_errors(obj, truth: dict) -> dict | None:
+def _pointing_errors(obj: LabeledObject, truth: dict[str, Any]) -> dict[str, Any] | None:
     """Registered feature points vs the true ones, in the true camera frame at labeling."""
     label = truth.get("label")
     if not label or not obj.feature_points_camera:
@@ -202,7 +206,11 @@ def _pointing_errors(obj, truth: dict) -> dict | None:
 
 def format_report(report: dict, phases: dict | None = None) -> str:
     """A plain-text table of the report for the terminal and report.txt."""
-    lines = [f"session: {report['session']}  ({report['n_views']} views)"]
+    sessions = [pathlib.Path(p).name for p in report.get("sessions") or []]
+    named = "".join(f"\n  {k}: {name}" for k, name in enumerate(sessions, 1)) if len(sessions) > 1 else ""
+    lines = [f"session: {report['session']}  ({report['n_views']} views){named}",
+             "the labels on disk (what an export ships" + (": after the revisions below)" if any(
+                 (report.get("revisions") or {}).values()) else ")")]
     for o in report["objects"]:
         d = o["dimensions_m"]
         t = o["true_dimensions_m"]
@@ -222,7 +230,7 @@ def format_report(report: dict, phases: dict | None = None) -> str:
             lines.append(f"  visibility estimate vs truth: mean |error| {o['visibility_mae']:.3f}")
         lines.append("  view      corner err   3D IoU   2D IoU   visib.  trunc.  points  SLAM err  mask IoU")
         for v in o["views"]:
-            lines.append(f"  {v['id']:<9} {v['corner_error_m'] * 100:7.1f} cm  {v['iou_3d']:7.3f}  {v['iou_2d']:7.3f}"
+            lines.append(f"  {_view_name(report, v):<9} {v['corner_error_m'] * 100:7.1f} cm  {v['iou_3d']:7.3f}  {v['iou_2d']:7.3f}"
                          f"  {_f(v['visibility'])}  {_f(v['truncation'])}  {v['points_in_box'] or 0:6d}"
                          f"  {v['slam_error_m'] * 100:5.1f} cm  {_f(v.get('mask_iou'))}")
         ce, i3, i2 = o["corner_error_m"], o["iou_3d"], o["iou_2d"]
@@ -235,9 +243,17 @@ def format_report(report: dict, phases: dict | None = None) -> str:
             lines.append(f"  mask IoU vs truth: mean {mi['mean']:.3f}, min {mi['min']:.3f} over {mi['n']} views; "
                          f"median {med} over the {half.get('n', 0)} views showing at least half of it "
                          f"(target >= {MASK_IOU_TARGET})")
+    if report.get("checks"):
+        from labelbot.service.demo.explain import outcome_text
+        lines.append(f"\nthe 3° check (P1→P2 against Aux1→Aux2), {len(report['checks'])} round(s)")
+        lines += [f"  round {i}: {outcome_text(c)}" for i, c in enumerate(report["checks"], 1)]
     if report.get("relabel"):
         from labelbot.service.demo.corrections import format_relabel
-        lines += format_relabel(report["relabel"])
+        lines += format_relabel(report["relabel"], lambda v: _view_name(report, v))
+    for sid, revs in (report.get("revisions") or {}).items():
+        lines.append(f"\nrevisions of {sid}: {len(revs)}" + "".join(f"\n  {r}" for r in revs)
+                     + ("\n  (`labelbot relabel SESSION --undo` restores the labels before the last one; "
+                        f"{len(revs)} times gives the scan's)" if revs else ""))
     if report.get("scan"):
         lines += format_scan(report["scan"])
     w = report.get("halt_wait_s") or {}
@@ -253,7 +269,15 @@ def format_report(report: dict, phases: dict | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _f(v) -> str:
+def _view_name(report: dict, view: dict) -> str:
+    """A view's id, with its session's number (``2:000003``) when the report has several sessions."""
+    sessions = [pathlib.Path(p).name for p in report.get("sessions") or []]
+    if len(sessions) > 1 and view.get("session") in sessions:
+        return f"{sessions.index(view['session']) + 1}:{view['id']}"
+    return str(view["id"])
+
+
+def _f(v: float | None) -> str:
     return "  n/a " if v is None else f"{float(v):6.2f}"
 
 
@@ -264,7 +288,7 @@ def contact_sheet(session_dir: str | pathlib.Path, out_path: str | pathlib.Path,
     session = load_session(session_dir)
     tiles = []
     for view in session.views:
-        img = cv2.imread(str(view.preview_path), cv2.IMREAD_COLOR)
+        img = try_read_image(view.preview_path)
         if img is None:
             continue
         h = int(round(img.shape[0] * tile_width / img.shape[1]))
