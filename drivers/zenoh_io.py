@@ -24,6 +24,7 @@ from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.interfaces import Base, Camera, Driver, DriverError, HandTracker, Sink, Slam, Speech
 from labelbot.drivers.mobile_base import HaltDetector
 from labelbot.wire import messages as msg
+from labelbot.wire import navigation as nav
 from labelbot.wire.bus import Bus, Declared, Received
 from labelbot.wire.types import (
     BaseGoal,
@@ -100,23 +101,21 @@ def _send_camera(bus: Bus, frame: RGBDFrame) -> None:
         bus.publish(role, payload)
 
 
-def _send_base(bus: Bus, state: BaseState) -> None:
-    payload, att = msg.odometry_to_cdr(OdometrySample(state.stamp_ns, state.linear_mps,
-                                                      state.angular_radps, goal_id=state.goal_id))
-    bus.publish("base_odom", payload, attachment=att)
-
-
-def _goal_handler(driver: Base) -> Callable[[Received], None]:
-    """base_goal -> the base: a sample is a goal, a DELETE cancels."""
+def _goal_handler(driver: Base, ended: dict[int, str]) -> Callable[[Received], None]:
+    """base_goal -> the base: a sample is a goal, a DELETE cancels; a new goal of an id that ended before
+    (the next scan's stop 1 ...) clears that end, so its own end is reported again."""
     def on_goal(rec: Received) -> None:
         if rec.deleted:
             driver.cancel()
         else:
-            driver.send_goal(msg.base_goal_from_cdr(rec.payload, rec.attachment))
+            goal = msg.base_goal_from_cdr(rec.payload, rec.attachment)
+            ended.pop(goal.goal_id, None)
+            driver.send_goal(goal)
     return on_goal
 
 
-def _start_publishing(bus: Bus, driver: Driver[Any], pub: Publication) -> None:
+def _start_publishing(bus: Bus, driver: Driver[Any], pub: Publication,
+                      send_base: Callable[[BaseState], None]) -> None:
     """Starts ``driver`` with the sink that publishes its kind's messages."""
     if isinstance(driver, Camera):
         driver.start(pub.guarded(lambda frame: _send_camera(bus, frame)))
@@ -125,7 +124,7 @@ def _start_publishing(bus: Bus, driver: Driver[Any], pub: Publication) -> None:
     elif isinstance(driver, Slam):
         driver.start(pub.guarded(lambda pose: bus.publish("slam_pose", msg.slam_pose_to_cdr(pose))))
     elif isinstance(driver, Base):
-        driver.start(pub.guarded(lambda state: _send_base(bus, state)))
+        driver.start(pub.guarded(send_base))
     else:   # a hands driver (driver_kind checked it): its messages are HandsObservations
         hands = cast(Driver[HandsObservation], driver)
         hands.start(pub.guarded(lambda obs: bus.publish("hands", msg.hands_to_json(obs), msg.JSON)))
@@ -136,16 +135,35 @@ def publish_driver(bus: Bus, driver: Driver[Any], alive_kind: str | None = None)
     kind = driver_kind(driver)
     handles: list[Declared] = []
     pub = Publication(kind, driver.stop, handles)
+    send_base, ended = _base_sender(bus)
     if isinstance(driver, Base):
-        handles.append(bus.subscribe("base_goal", _goal_handler(driver)))
+        handles.append(bus.subscribe("base_goal", _goal_handler(driver, ended)))
     try:
-        _start_publishing(bus, driver, pub)
+        _start_publishing(bus, driver, pub, send_base)
     except BaseException:
         pub.stop()
         raise
     # declared last: a peer that sees the token also knows the goal subscription declared before it
     handles.append(bus.declare_alive(alive_kind or kind))
     return pub
+
+
+def _base_sender(bus: Bus) -> tuple[Callable[[BaseState], None], dict[int, str]]:
+    """A base's states as odometry, and each goal's end, once, as Nav2's action status (after the odometry of
+    that time, so the service knows where the base stood); and the goal id -> status already sent (a new goal
+    with that id clears it)."""
+    ended: dict[int, str] = {}
+
+    def send(state: BaseState) -> None:
+        payload, att = msg.odometry_to_cdr(OdometrySample(state.stamp_ns, state.linear_mps,
+                                                          state.angular_radps, goal_id=state.goal_id))
+        bus.publish("base_odom", payload, attachment=att)
+        gid, status = state.goal_id, state.goal_status
+        if gid is not None and status in nav.GOAL_ENDED and ended.get(gid) != status:
+            ended[gid] = status
+            body, extra = nav.goal_status_to_cdr([nav.GoalStatus(gid, b"", status, state.stamp_ns, state.goal_reason)])
+            bus.publish("base_goal_status", body, attachment=extra)
+    return send, ended
 
 
 def color_only_frame(stamp_ns: int, frame_id: str, color_rgb: np.ndarray | bytes, seq: int) -> RGBDFrame:
@@ -280,19 +298,56 @@ class ZenohSlam(_Subscribed[SlamPose], Slam):
 
 
 class ZenohBase(_Subscribed[BaseState], Base):
-    """Base states from the base_odom key (halt rule applied here); goals go out on base_goal."""
+    """Base states from the base_odom key (halt rule applied here); goals go out on base_goal.
+
+    A goal's end comes from the base_goal_status key (``action_msgs/GoalStatusArray``, as Nav2's
+    ``navigate_to_pose`` action reports it): each goal that ended (succeeded, canceled, aborted) is delivered
+    once, as a BaseState like the last odometry's with its ``goal_id`` and ``goal_status``. A goal of labelbot's
+    carries its id in the UUID; a goal Nav2 numbered itself (one bt_navigator made from ``/goal_pose``) is taken
+    to be the last goal sent when it is the newest Nav2 accepted.
+    """
 
     role = "base_odom"
 
     def __init__(self, bus: Bus, halt: HaltDetector | None = None) -> None:
         super().__init__(bus)
         self.halt = halt or HaltDetector()
+        self._last: BaseState | None = None
+        self._last_goal: int | None = None
+        self._reported: set[tuple[bytes, str]] = set()
 
     def _decode(self, rec: Received) -> BaseState:
-        return self.halt.update(msg.odometry_from_cdr(rec.payload, rec.attachment))
+        state = self.halt.update(msg.odometry_from_cdr(rec.payload, rec.attachment))
+        self._last = state
+        return state
+
+    def start(self, sink: Sink) -> None:
+        super().start(sink)
+        self._subs.append(self.bus.subscribe("base_goal_status", self._on_status,
+                                             lambda r: nav.goal_status_from_cdr(r.payload, r.attachment)))
+
+    def _on_status(self, statuses: list[nav.GoalStatus]) -> None:
+        theirs = [s for s in statuses if s.goal_id is None]
+        newest = max(theirs, key=lambda s: s.accepted_ns) if theirs else None
+        for s in statuses:
+            if s.status not in nav.GOAL_ENDED or (s.uuid, s.status) in self._reported:
+                continue
+            gid = s.goal_id if s.goal_id is not None else (self._last_goal if s is newest else None)
+            if gid is None:
+                continue
+            self._reported.add((s.uuid, s.status))
+            last = self._last
+            self._deliver(BaseState(stamp_ns=last.stamp_ns if last else s.accepted_ns,
+                                    linear_mps=last.linear_mps if last else 0.0,
+                                    angular_radps=last.angular_radps if last else 0.0,
+                                    halted=last.halted if last else False,
+                                    halted_since_ns=last.halted_since_ns if last else None,
+                                    goal_id=gid, goal_status=s.status, goal_reason=s.reason))
 
     def send_goal(self, goal: BaseGoal) -> None:
         payload, att = msg.base_goal_to_cdr(goal, time.time_ns())
+        self._last_goal = goal.goal_id
+        self._reported = {k for k in self._reported if k[0] != nav.goal_uuid(goal.goal_id)}   # a new goal, that id
         self.bus.publish("base_goal", payload, attachment=att)
 
     def cancel(self) -> None:

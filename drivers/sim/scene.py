@@ -90,6 +90,8 @@ class PersonSpec:
     then_scan_known: bool = False         # after its targets: thumb up + left fist in idle (scan the known objects)
     teach: bool = True                    # false: teach nothing (the robot is given its objects); with
                                           # then_scan_known the person asks for the scan of them at once
+    teach_from: tuple[tuple[float, float, float], ...] = ()   # targets[1:]: where the robot is brought to
+                                          # before each is taught ([x, y, yaw_deg]; an operator's goal)
     # one touch per object (the dialog's [dialog] teach = "touch"): where the one touch lands, and the answer
     touch_accept_iou: float = 0.8         # thumb up when the shown box's 2D IoU with the object is at least this
     touch_top_probability: float = 0.3    # the touch on the top face (else on the face towards the robot)
@@ -108,6 +110,7 @@ class RobotSpec:
     linear_accel_mps2: float = 0.5
     angular_accel_degps2: float = 120.0
     settle_s: float = 1.0
+    radius_m: float = 0.25            # the base's footprint: its navigation refuses goals nearer an obstacle
 
 
 @dataclass(frozen=True)
@@ -486,6 +489,7 @@ def _read_object(r: _Reader, o: Any, i: int) -> ObjectSpec:
 def _read_person(r: _Reader, p: Table, names: list[str]) -> PersonSpec:
     d = PersonSpec(target="")
     r.only(p, "person", set(PersonSpec.__dataclass_fields__))
+    raw_teach_from = p.get("teach_from", [])
     if "targets" in p:
         targets = p["targets"]
         if not isinstance(targets, list) or not targets or not all(isinstance(t, str) for t in targets):
@@ -498,11 +502,12 @@ def _read_person(r: _Reader, p: Table, names: list[str]) -> PersonSpec:
         for t in targets:
             if t not in names:
                 r.fail("person.targets", f"no object named {t!r} (objects: {', '.join(names)})")
-        p = {k: v for k, v in p.items() if k not in ("targets", "utterances")}
+        p = {k: v for k, v in p.items() if k not in ("targets", "utterances", "teach_from")}
         p["target"], p["utterance"] = targets[0], said[0]
         many: tuple[tuple[str, ...], tuple[str, ...]] = (tuple(targets), tuple(said))
     else:
         many = ((), ())
+    teach_from = _teach_from(r, raw_teach_from, len(many[0]))
     target = r.string(p, "person.target")
     if target not in names:
         r.fail("person.target", f"no object named {target!r} (objects: {', '.join(names)})")
@@ -527,7 +532,19 @@ def _read_person(r: _Reader, p: Table, names: list[str]) -> PersonSpec:
                       touch_accept_iou=num("touch_accept_iou", nonneg=True, maximum=1.0),
                       touch_top_probability=num("touch_top_probability", nonneg=True, maximum=1.0),
                       touch_edge_probability=num("touch_edge_probability", nonneg=True, maximum=1.0),
-                      touch_neighbour_probability=num("touch_neighbour_probability", nonneg=True, maximum=1.0))
+                      touch_neighbour_probability=num("touch_neighbour_probability", nonneg=True, maximum=1.0),
+                      teach_from=teach_from)
+
+
+def _teach_from(r: _Reader, raw: object, n_targets: int) -> tuple[tuple[float, float, float], ...]:
+    if not isinstance(raw, list) or (raw and len(raw) != max(n_targets - 1, 0)):
+        r.fail("person.teach_from", f"must be one [x, y, yaw_deg] per target after the first ({max(n_targets - 1, 0)}), "
+                                    f"got {raw!r}")
+    out = []
+    for i, v in enumerate(raw):
+        x, y, yaw = r.floats({f"teach_from[{i}]": v}, f"person.teach_from[{i}]", 3)
+        out.append((x, y, yaw))
+    return tuple(out)
 
 
 class _Number(Protocol):
@@ -565,7 +582,7 @@ def _read_robot(r: _Reader, t: Table) -> RobotSpec:
                      angular_degps=num("angular_degps", positive=True),
                      linear_accel_mps2=num("linear_accel_mps2", positive=True),
                      angular_accel_degps2=num("angular_accel_degps2", positive=True),
-                     settle_s=num("settle_s", nonneg=True))
+                     settle_s=num("settle_s", nonneg=True), radius_m=num("radius_m", positive=True, maximum=2.0))
 
 
 def _read_slam(r: _Reader, t: Table) -> SlamSpec:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import pathlib
 import shutil
 import threading
@@ -27,7 +28,9 @@ from labelbot.drivers.interfaces import Base, Camera, Driver, Sink, Slam, Speech
 from labelbot.drivers.sim.scene import Scene, SceneError  # noqa: F401 (the demo's errors, for its CLI)
 from labelbot.service.dataset.atomic import atomic_write_json
 from labelbot.service.demo.explain import check_outcome, outcome_text
+from labelbot.service.demo.scan_report import scan_section
 from labelbot.wire.instances import demo_robot_name
+from labelbot.wire.navigation import grid_to_cdr
 from labelbot.wire.types import (
     POINT_NAMES,
     BaseGoal,
@@ -265,7 +268,7 @@ class _DemoWorld:
     scene: Scene
     world: SimWorld
     sim: SimDrivers
-    stops_deg: list[list[float]]
+    stops_deg: list[list[float]] | None     # the scene's stops, for ``[scan] plan = "list"`` (else None)
 
     @property
     def clock(self) -> SimClock:
@@ -273,14 +276,15 @@ class _DemoWorld:
 
 
 def _service_config(sc: Scene, robot: str, out: pathlib.Path, method: str, config: dict[str, Any] | None,
-                    teach: str) -> Config:
+                    teach: str, plan: str) -> Config:
     """The service's config in the demo: zenoh drivers for every input, on a free loopback port."""
     from labelbot.service.config.loader import parse_config  # (start-up cost: see run_demo)
     from labelbot.wire.bus import free_port
 
     extra = dict(config or {})
-    # a scan of known objects keeps its stops in the room (the robot's map of free space)
-    extra["scan"] = {"area_m": [0.0, 0.0, float(sc.room_size_m[0]), float(sc.room_size_m[1])], **extra.get("scan", {})}
+    # a scan of known objects keeps its stops in the room (the robot's map of free space); the plan
+    extra["scan"] = {"area_m": [0.0, 0.0, float(sc.room_size_m[0]), float(sc.room_size_m[1])],
+                     **({} if plan == "list" else {"plan": plan}), **extra.get("scan", {})}
     return parse_config({
         "robot": {"name": robot},
         "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]},
@@ -296,12 +300,14 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
              progress: Callable[[str], None] | None = print, moving_fps: float = 2.0,
              max_sim_s: float = 600.0, stall_s: float = 30.0,
              on_ready: Callable[[tuple[str, ...]], None] | None = None,
-             config: dict[str, Any] | None = None, teach: str = "touch") -> DemoResult:
+             config: dict[str, Any] | None = None, teach: str = "touch", plan: str = "coverage",
+             publish_map: bool = True) -> DemoResult:
     """Runs one labeling session in simulation and writes dataset, truth, report and contact sheet.
 
     ``on_ready(endpoints)`` is called once the service is up, before the simulated person starts
     (``labelbot demo --screen`` starts the screen there). ``config`` adds sections to the service's
-    config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``)."""
+    config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``); ``plan`` its ``[scan] plan`` (list: the
+    scene's stops); ``publish_map``: the robot's map server publishes the room's map (``_MapServer``)."""
     # imported here, not at the top: `labelbot demo --list-scenes` needs none of them (start-up cost)
     from labelbot.drivers.sim.drivers import make_sim_drivers
     from labelbot.drivers.sim.world import SimWorld
@@ -318,8 +324,8 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     sc = Scene.load(scene, overrides)
     world = SimWorld(sc, seed)
     demo = _DemoWorld(sc, world, make_sim_drivers(world, moving_fps=moving_fps),
-                      [[float(x), float(y), float(yaw)] for x, y, yaw in sc.robot.stops])
-    cfg = _service_config(sc, robot, out, method, config, teach)
+                      [[float(x), float(y), float(yaw)] for x, y, yaw in sc.robot.stops] if plan == "list" else None)
+    cfg = _service_config(sc, robot, out, method, config, teach, plan)
     settings = settings_from_config(cfg, stops=demo.stops_deg)
     clock = demo.clock
     sim_ns = lambda: int(round(clock.now_s * 1e9))  # noqa: E731
@@ -340,7 +346,7 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
         node = ServiceNode(cfg, service_bus, drivers, settings, clock=sim_ns, pacer=lockstep,
                            record_stops=demo.stops_deg)
         lockstep.last_error = lambda: node.service.board.last_error
-        session = _Session(demo, node, lockstep, service_bus, robot_bus, out, stall_s)
+        session = _Session(demo, node, lockstep, service_bus, robot_bus, out, stall_s, publish_map)
         banner = (f"labelbot demo: scene '{sc.name}', seed {seed}, method {method}, teach by {teach}; "
                   f"service on {', '.join(service_bus.endpoints)} (try `labelbot ctl status --robot {robot}`)")
         session.run(events, say, max_sim_s, on_ready, banner)
@@ -351,8 +357,9 @@ class _Session:
     """One run of the service against the simulated robot: publishing, start-up, the lockstep loop."""
 
     def __init__(self, demo: _DemoWorld, node: ServiceNode, lockstep: Lockstep, service_bus: Bus, robot_bus: Bus,
-                 out: pathlib.Path, stall_s: float) -> None:
+                 out: pathlib.Path, stall_s: float, publish_map: bool = True) -> None:
         self.demo, self.node, self.lockstep = demo, node, lockstep
+        self.map_server = _MapServer(robot_bus, demo.world, publish_map)
         self.service_bus, self.robot_bus = service_bus, robot_bus
         self.out, self.stall_s = out, stall_s
         self.pacing = threading.Event()
@@ -385,8 +392,9 @@ class _Session:
                 on_ready(tuple(self.service_bus.endpoints))
             self.pacing.set()
             say(banner)
+            self.map_server(demo.clock.now_s)
             self.result = _loop(node, self.lockstep, demo.world, demo.clock, dt, events, say, max_sim_s,
-                                self._on_done)
+                                self._on_done, self.map_server)
             if self.published and not node.relabel.wait_idle(self.published, max(120.0, 4 * self.stall_s)):
                 raise DemoError("the relabel from the corrected trajectory did not finish")
             completion = node.service.completion      # the sessions follow the map (its boxes moved too)
@@ -456,6 +464,7 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     sc = demo.scene
     one = len(sessions) == 1 and sc.person.teach
     report = _evaluate(sessions, session_dir, truth, None if one else list(sc.person.targets), session.published)
+    report["scan"] = scan_section(world, sessions, truth, _scan_travel(world, events, clock.now_s))
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method, "teach": teach,
                    "checks_failed": result["rejections"], "checks": result["checks"], "sim_s": round(clock.now_s, 2),
@@ -507,7 +516,8 @@ class _LoopResult(TypedDict):
 
 def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimClock, dt: float,
           events: list[DemoEvent], say: Callable[[str], None], max_sim_s: float,
-          on_done: Callable[[str], None] | None = None) -> _LoopResult:
+          on_done: Callable[[str], None] | None = None,
+          on_step: Callable[[float], None] | None = None) -> _LoopResult:
     """Advances the world until the session is done; returns what happened."""
     service = node.service
     last_state: str | None = None
@@ -523,12 +533,16 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
         lockstep.wait_released()
         lockstep.wait_goal_delivered(world)
         clock.advance(dt)
+        if on_step is not None:
+            on_step(clock.now_s)
         lockstep.wait_goal_delivered(world)   # goals the service sent while the clock was locked reach the base now
         state = lockstep.wait_state_published(lambda: str(service.dialog.state))
         if state == last_state:
             continue
         next_target = state == "idle" and world.person.state == "done" and (world.targets_left > 0
                                                                              or world.scan_known_next)
+        if next_target and world.targets_left > 0:
+            _bring_robot(world, clock, dt, lockstep, on_step)
         if last_state is not None and (last_state in POINT_NAMES or last_state == "touch") \
                 and world.person.contact_world is not None:   # the touch that was confirmed
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
@@ -565,6 +579,59 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
                         f"(state {service.dialog.state}, last error {service.board.last_error})")
     return {"state": str(service.dialog.state), "rejections": sum(not c["accepted"] for c in checks),
             "checks": checks, "label_t": label_t, "sessions": sessions, "labels": labels, "touched": touched}
+
+
+class _MapServer:
+    """The simulated robot's map server: the room's map on the map key, every 10 s of simulated time (none when
+    ``enabled`` is false: ``labelbot demo --no-map``)."""
+
+    def __init__(self, bus: Bus, world: SimWorld, enabled: bool = True) -> None:
+        self.bus, self.world, self.next_s, self.enabled = bus, world, 0.0, enabled
+
+    def __call__(self, t_s: float) -> None:
+        if self.enabled and t_s >= self.next_s:
+            self.bus.publish("map", grid_to_cdr(self.world.room_map(t_s)))
+            self.next_s = t_s + 10.0
+
+
+def _scan_travel(world: SimWorld, events: list[DemoEvent], end_s: float) -> dict[str, Any]:
+    """The base's travel during the scans that reached ``done``, each from entering ``scan`` to ``done``
+    (drives between them, e.g. an operator's goal to the next object, are not counted)."""
+    windows: list[tuple[float, float]] = []
+    start: float | None = None
+    for e in events:
+        if e["state"] in ("scan", "save", "paused"):
+            start = e["sim_s"] if start is None else start
+        elif start is not None:
+            if e["state"] == "done":
+                windows.append((start, e["sim_s"]))
+            start = None
+    b = world.base
+    per = [{"driven_m": round(b.driven_m(t1) - b.driven_m(t0), 3),
+            "turned_deg": round(math.degrees(b.turned_rad(t1) - b.turned_rad(t0)), 1), "scan_s": round(t1 - t0, 2)}
+           for t0, t1 in windows]
+    return {"driven_m": round(sum(w["driven_m"] for w in per), 3), "turned_deg": round(sum(w["turned_deg"] for w in per), 1),
+            "scan_s": round(sum(w["scan_s"] for w in per), 2), "scans": per, "driven_total_m": round(b.driven_m(end_s), 3)}
+
+
+def _bring_robot(world: SimWorld, clock: SimClock, dt: float, lockstep: Lockstep,
+                 on_step: Callable[[float], None] | None) -> None:
+    """Before the next target is taught: an operator's goal brings the robot where the scene says it is taught
+    from (``[person] teach_from``; the service has no goal then and ignores the drive)."""
+    spec = world.scene.person.teach_from
+    k = world.taught                      # the next target's index; teach_from holds targets[1:]
+    if not 0 < k <= len(spec):
+        return
+    x, y, yaw_deg = spec[k - 1]
+    world.send_goal(BaseGoal(900 + k, x, y, math.radians(yaw_deg)), clock.now_s)
+    give_up = clock.now_s + 120.0
+    while not world.base_state(clock.now_s).halted or world.base.moving(clock.now_s):
+        lockstep.wait_released()
+        clock.advance(dt)
+        if on_step is not None:
+            on_step(clock.now_s)
+        if clock.now_s > give_up:
+            raise DemoError(f"the robot did not reach the teaching pose of target {k + 1} ({x}, {y})")
 
 
 def _explained_check(service: LabelingService, world: SimWorld, touched: dict[str, list[float]],

@@ -17,7 +17,7 @@ z up); ``T_a_b`` maps points of b into a (docs/conventions.md). Units: metres, d
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import Field, asdict, dataclass, field
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, TypeVar
@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import cKDTree
 
+from labelbot.service.geometry.lens import project_points
 from labelbot.wire.spatial import apply_T, invert_T, make_T, nearest_rotation, rot_z
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
@@ -254,6 +255,8 @@ class _Alignment:
     model_c: np.ndarray
     target_c: np.ndarray
     normals_c: np.ndarray
+    model_o: np.ndarray         # the same model points in the object's frame
+    T_wc: np.ndarray            # the camera's SLAM pose
 
 
 class ObjectRefiner:
@@ -334,10 +337,16 @@ class ObjectRefiner:
 
     # --- a later view ----------------------------------------------------------------------------
     def refine(self, points_camera_m: np.ndarray, T_world_camera: np.ndarray,
-               T_world_object_pred: np.ndarray | None = None) -> ViewRefinement:
+               T_world_object_pred: np.ndarray | None = None,
+               in_view: Callable[[np.ndarray], np.ndarray] | None = None) -> ViewRefinement:
         """The box pose for a view whose camera SLAM puts at ``T_world_camera``.
 
-        Returns the refined ``T_world_object`` when accepted, else the SLAM-predicted one.
+        ``in_view`` (camera-frame points (N, 3) -> (N,) bool): the fitness the acceptance is judged by counts
+        only the model points the view can show at the aligned pose (:func:`view_mask`): a known object's box
+        model has every side, and its part out of the image or behind something else would count against the
+        fit. The alignment itself uses every model point facing the camera, as without it (a model cut at the
+        image border would let the box slide along the cut). Returns the refined ``T_world_object`` when
+        accepted, else the SLAM-predicted one.
         """
         T_wc = np.asarray(T_world_camera, float)
         T_wo = self.T_world_object if T_world_object_pred is None else np.asarray(T_world_object_pred, float)
@@ -350,7 +359,7 @@ class ObjectRefiner:
         solution = self._align(problem, rec)
         if solution is None:
             return rec
-        T_new = self._accept(problem, rec, *solution, T_wo, T_wo_box)
+        T_new = self._accept(problem, rec, *solution, T_wo, T_wo_box, in_view)
         if T_new is None or rec.weak_xy or rec.flat_xy:
             # rejected, or not fixed in every direction: its points would carry a slide into the model
             return rec
@@ -390,7 +399,8 @@ class ObjectRefiner:
         target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * s.voxel_m + 0.01, max_nn=30))
         # solve in a frame at the box centre with world axes, so the yaw is about world z
         R_wo = T_wo[:3, :3]
-        return _Alignment(model @ R_wo.T, np.asarray(target.points) @ R_wo.T, np.asarray(target.normals) @ R_wo.T)
+        return _Alignment(model @ R_wo.T, np.asarray(target.points) @ R_wo.T, np.asarray(target.normals) @ R_wo.T,
+                          model, T_wc)
 
     def _align(self, a: _Alignment, rec: ViewRefinement) -> tuple[np.ndarray, np.ndarray] | None:
         """The planar alignment ``(x, T_c)``, checked along its weakest direction (fixed by the points,
@@ -456,7 +466,7 @@ class ObjectRefiner:
         return x, T_c
 
     def _accept(self, a: _Alignment, rec: ViewRefinement, x: np.ndarray, T_c: np.ndarray, T_wo: np.ndarray,
-                T_wo_box: np.ndarray) -> np.ndarray | None:
+                T_wo_box: np.ndarray, in_view: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray | None:
         """Measures the aligned view (fitness, rmse, the correction under the SLAM prior) and takes it
         if every gate passes: ``rec`` then holds the refined box; returns the refined rigid pose."""
         s = self.settings
@@ -464,27 +474,41 @@ class ObjectRefiner:
         T_planar_world = make_T(np.eye(3), T_wo[:3, 3]) @ T_c @ make_T(np.eye(3), -T_wo[:3, 3])
         d, _ = cKDTree(a.target_c).query(apply_T(T_c, a.model_c), distance_upper_bound=s.max_correspondence_m[-1])
         inl = np.isfinite(d)
-        rec.fitness = float(inl.mean())
         rec.rmse_m = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else 0.0
         T_new = T_planar_world @ T_wo
+        shown = np.ones(len(inl), bool) if in_view is None else in_view(apply_T(invert_T(a.T_wc) @ T_new, a.model_o))
+        whole = float(inl.mean())
+        rec.fitness = float(inl[shown].mean()) if shown.sum() >= s.min_points else whole
         T_new_box = T_planar_world @ T_wo_box
         rec.correction_m = float(np.linalg.norm(T_new[:3, 3] - T_wo[:3, 3]))
         rec.correction_deg = abs(math.degrees(float(x[0])))
-        why = []
-        if rec.fitness < s.min_fitness:
-            why.append(f"fitness {rec.fitness:.2f} < {s.min_fitness:g}")
-        if rec.fitness > 0 and rec.rmse_m > s.max_rmse_m:
-            why.append(f"rmse {rec.rmse_m * 1000:.1f} mm > {s.max_rmse_m * 1000:g} mm")
-        if rec.mahalanobis > s.max_mahalanobis:
-            why.append(f"correction {rec.correction_m:.3f} m, {rec.correction_deg:.1f} deg: "
-                       f"{rec.mahalanobis:.1f} sigma > {s.max_mahalanobis:g} under the SLAM prior")
-        if rec.correction_deg > s.max_correction_deg:
-            why.append(f"correction {rec.correction_deg:.1f} deg > {s.max_correction_deg:g} deg")
+        why = _refusals(rec, whole, s)
         if why:
             rec.reason = "; ".join(([rec.reason] if rec.reason else []) + why)
             return None
         rec.used, rec.T_world_object = "refined", T_new_box
         return T_new
+
+
+def _refusals(rec: ViewRefinement, whole: float, s: RefineSettings) -> list[str]:
+    """Why an alignment is not accepted (none: it is): its fitness (of the model points the view shows) too low,
+    or only the shown part fits and it leaves the box free along a direction (``whole``: the fitness of every
+    model point facing the camera), its rmse, or a correction implausible under the SLAM prior."""
+    why = []
+    if rec.fitness is not None and rec.fitness < s.min_fitness:
+        why.append(f"fitness {rec.fitness:.2f} < {s.min_fitness:g}")
+    elif whole < s.min_fitness and rec.flat_xy:
+        why.append(f"only the part of the box in view fits (fitness {rec.fitness:.2f}; {whole:.2f} of the whole "
+                   f"box) and it does not fix the box along ({rec.flat_xy[0][0]:+.2f}, {rec.flat_xy[0][1]:+.2f})")
+    if rec.fitness and rec.rmse_m is not None and rec.rmse_m > s.max_rmse_m:
+        why.append(f"rmse {rec.rmse_m * 1000:.1f} mm > {s.max_rmse_m * 1000:g} mm")
+    if rec.mahalanobis is not None and rec.mahalanobis > s.max_mahalanobis:
+        why.append(f"correction {rec.correction_m:.3f} m, {rec.correction_deg:.1f} deg: "
+                   f"{rec.mahalanobis:.1f} sigma > {s.max_mahalanobis:g} under the SLAM prior")
+    if rec.correction_deg is not None and rec.correction_deg > s.max_correction_deg:
+        why.append(f"correction {rec.correction_deg:.1f} deg > {s.max_correction_deg:g} deg")
+    return why
+
 
 def box_cloud(depth_mm: np.ndarray, intr: CameraIntrinsics, T_world_camera: np.ndarray, T_world_object: np.ndarray,
               dimensions_m: npt.ArrayLike, grow_m: float) -> np.ndarray | None:
@@ -513,10 +537,32 @@ def box_cloud(depth_mm: np.ndarray, intr: CameraIntrinsics, T_world_camera: np.n
     return np.column_stack([rays * z[ok, None], z[ok]])
 
 
+def view_mask(depth_mm: np.ndarray, intr: CameraIntrinsics, margin_px: float = 2.0,
+              hidden_m: float = 0.1) -> Callable[[np.ndarray], np.ndarray]:
+    """``points (N, 3) camera frame -> (N,) bool``: in front of the camera, inside the image (``margin_px`` off its
+    border) and not behind what the depth shows there (a reading more than ``hidden_m`` nearer: something stands
+    in front). A point without a reading is kept (it may be the object itself, unread)."""
+    depth = np.asarray(depth_mm).astype(np.float64) * 0.001
+    h, w = depth.shape
+
+    def mask(points: np.ndarray) -> np.ndarray:
+        uv = project_points(np.asarray(points, float).reshape(-1, 3), intr)
+        ok = np.isfinite(uv).all(axis=1)
+        ok[ok] = ((uv[ok, 0] >= margin_px) & (uv[ok, 0] <= w - 1 - margin_px) & (uv[ok, 1] >= margin_px)
+                  & (uv[ok, 1] <= h - 1 - margin_px))
+        u, v = np.round(uv[ok]).astype(int).T
+        seen = depth[v, u]
+        ok[ok] = ~((seen > 0) & (seen < points[ok, 2] - hidden_m))
+        return ok
+    return mask
+
+
 def refine_known_for_view(refiner: ObjectRefiner | None, obj: _Obj, frame: RGBDFrame, T_world_camera: np.ndarray,
                           settings: RefineSettings | None = None) -> tuple[ObjectRefiner, _Obj, ViewRefinement]:
     """As :func:`refine_for_view` for an object known from an earlier session (the object map): its
-    model is its box (:meth:`ObjectRefiner.set_box_model`), so every view is refined, the first too."""
+    model is its box (:meth:`ObjectRefiner.set_box_model`), so every view is refined, the first too; only
+    the part of the box the view can show counts (:func:`view_mask`: in the image, not behind another
+    object), so a box partly out of the image or behind a table is aligned on what is seen of it."""
     import dataclasses
 
     from labelbot.service.geometry.cuboid import Cuboid
@@ -531,7 +577,7 @@ def refine_known_for_view(refiner: ObjectRefiner | None, obj: _Obj, frame: RGBDF
         rec = ViewRefinement("slam", "the box is not in front of the camera", refiner.T_world_object.copy(),
                              refiner.T_world_object.copy())
         return refiner, obj, rec
-    rec = refiner.refine(points, T_world_camera)
+    rec = refiner.refine(points, T_world_camera, in_view=view_mask(frame.depth_mm, frame.intrinsics))
     if rec.used != "refined":
         return refiner, obj, rec
     return refiner, dataclasses.replace(obj, cuboid_world=Cuboid(obj.dimensions_m, rec.T_world_object, obj.method)), rec

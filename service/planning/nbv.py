@@ -1,0 +1,393 @@
+"""The next-best-view plan: stops chosen by the area of the objects' faces they still add, per metre driven.
+
+:func:`plan_coverage` takes the target boxes (one taught object, or several known ones at once), the other
+known boxes, the floor grid, the robot's pose and its camera, and returns the stops in the order the robot
+drives them. Every stop
+
+* lies on a free cell at least the robot's radius from every obstacle (the grid's and every known box's
+  footprint), and the robot reaches it on the grid from where it stands (8-connected search over free cells);
+* faces a target's centre, at a distance where that whole box is in the image (``CameraModel.fits``; a box too
+  large to fit anywhere is taken in parts, and the plan says so);
+* adds the most not-yet-seen face area (samples seen within ``max_incidence_deg`` of their normal, not hidden by
+  another box or an obstacle of the grid) per metre of the path to it (plus ``stop_cost_m`` for the halt), each
+  face's area counted as its share of that face, so a small object's faces weigh as much as a large one's.
+
+It stops once every side face of every target has ``coverage_target`` of its area seen (by the views already
+taken, ``seen``, and the planned ones), when ``views_max`` stops are planned, or when no stop adds at least
+``min_gain`` of a face's area; ``reason`` says which, in words, and ``best`` what the reachable free floor could
+give each face at most (a face against a wall stays uncovered whatever the plan).
+"""
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from labelbot.service.planning.faces import (
+    FACE_NAMES,
+    SIDE_FACES,
+    Box,
+    CameraModel,
+    FaceSamples,
+    face_samples,
+    footprint_cells,
+    visible,
+)
+from labelbot.service.planning.grid import (
+    OCCUPIED,
+    FloorGrid,
+    clearance_m,
+    footprint,
+    path_lengths,
+    traversable,
+)
+
+_SIDES = {FACE_NAMES.index(f) for f in SIDE_FACES}
+MAX_CANDIDATES = 1500
+
+
+@dataclass(frozen=True)
+class CoverageSettings:
+    """How the next-best-view plan is made (``[scan]`` keys of the same names; docs/scan-plan.md)."""
+
+    views_max: int = 8                  # stops after the labeling spot (the view budget)
+    coverage_target: float = 0.9        # a face is covered with this share of its area seen ...
+    max_incidence_deg: float = 60.0     # ... by a view within this angle of its normal
+    max_distance_m: float = 2.0         # a stop's camera at most this far from the target's centre
+    stop_cost_m: float = 0.5            # a halt costs as much as driving this far
+    candidate_spacing_m: float = 0.1    # candidate stops on a lattice this fine
+    robot_radius_m: float = 0.25        # the robot's footprint: no stop nearer an obstacle
+    min_gain: float = 0.1               # a stop must add this share of a face's area
+    sample_spacing_m: float = 0.1       # face samples about this far apart
+
+
+@dataclass(frozen=True)
+class PlannedView:
+    """One planned stop: where the robot stands and faces, the target it faces, the metres of the path to it
+    (from the stop before) and the face area it adds (m²)."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    object_id: str
+    path_m: float
+    gain_m2: float
+
+
+@dataclass(frozen=True)
+class CoveragePlan:
+    stops: tuple[PlannedView, ...]
+    coverage: dict[str, dict[str, float]]   # per target and face: the share seen after the planned stops
+    best: dict[str, dict[str, float]]       # ... at most, from every candidate stop together
+    candidates: int                         # safe, reachable candidate stops considered
+    reason: str | None                      # why the plan ends short of covering every side face (None: it covers)
+
+    @property
+    def path_m(self) -> float:
+        return float(sum(s.path_m for s in self.stops))
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    xy_yaw: np.ndarray       # (M, 3)
+    target: np.ndarray       # (M,) index of the box it faces
+    cells: np.ndarray        # (M, 2) row, col
+
+
+def _planning_grid(grid: FloorGrid, boxes: Sequence[Box]) -> FloorGrid:
+    """The grid with every known box's footprint an obstacle (seen by the camera or not), each as high as its
+    box where nobody measured the cell's height."""
+    state, top = grid.state.copy(), grid.top_m.copy()
+    for box in boxes:
+        cells = footprint_cells(grid, [box], grid.resolution_m / 2.0)
+        box_top = float(box.corners()[:, 2].max())
+        unmeasured = cells & ((state != OCCUPIED) | ~np.isfinite(top))
+        top[unmeasured] = box_top
+        state[cells] = OCCUPIED
+    return replace(grid, state=state, top_m=top)
+
+
+def _candidates(grid: FloorGrid, passable: np.ndarray, dist: np.ndarray, targets: Sequence[Box],
+                camera: CameraModel, s: CoverageSettings) -> _Candidates:
+    step = max(1, int(round(s.candidate_spacing_m / grid.resolution_m)))
+    while True:
+        rows, cols = np.nonzero(passable[::step, ::step] & np.isfinite(dist[::step, ::step]))
+        rows, cols = rows * step, cols * step
+        if len(rows) * len(targets) <= MAX_CANDIDATES * 4 or step > 64:
+            break
+        step *= 2
+    xy = grid.centres(rows, cols)
+    cam_off = camera.T_base_camera[:2, 3]
+    out_xy, out_t, out_c = [], [], []
+    for t, box in enumerate(targets):
+        c = box.centre[:2]
+        r = np.linalg.norm(xy - c, axis=1)
+        keep = (r <= s.max_distance_m + float(np.linalg.norm(cam_off))) & (r > 1e-6)
+        yaw = np.arctan2(c[1] - xy[keep, 1], c[0] - xy[keep, 0])
+        out_xy.append(np.column_stack([xy[keep], yaw]))
+        out_t.append(np.full(int(keep.sum()), t))
+        out_c.append(np.column_stack([rows[keep], cols[keep]]))
+    xy_yaw = np.concatenate(out_xy) if out_xy else np.zeros((0, 3))
+    target = np.concatenate(out_t) if out_t else np.zeros(0, int)
+    cells = np.concatenate(out_c) if out_c else np.zeros((0, 2), int)
+    if len(xy_yaw) > MAX_CANDIDATES:
+        pick = np.linspace(0, len(xy_yaw) - 1, MAX_CANDIDATES).astype(int)
+        xy_yaw, target, cells = xy_yaw[pick], target[pick], cells[pick]
+    return _Candidates(xy_yaw, target, cells)
+
+
+def _needed_weights(samples: FaceSamples, seen: np.ndarray, goals: dict[tuple[int, int], float]) -> tuple[np.ndarray, list[str]]:
+    """Per sample: its share of its face's area where it is unseen and its side face has not reached its goal
+    share yet, else 0 (so a small object's face counts as much as a large one's); and the names (``id face``)
+    of those side faces. ``goals``: (box, face) -> the share wanted."""
+    w = np.zeros(len(samples.area_m2))
+    open_faces = []
+    for b, f, mine in samples.face_masks():
+        if f not in _SIDES:
+            continue
+        total = samples.area_m2[mine].sum()
+        share = samples.area_m2[mine & seen].sum() / total
+        if share < goals.get((b, f), 1.0) - 1e-9:
+            w[mine & ~seen] = samples.area_m2[mine & ~seen] / total
+            open_faces.append(f"{samples.boxes[b].id} {FACE_NAMES[f]}")
+    return w, open_faces
+
+
+PLAN_MARGIN = 0.05    # the plan aims this much above the target: a view's depth may show a little less than planned
+
+
+def _goals(samples: FaceSamples, best_seen: np.ndarray, target: float) -> dict[tuple[int, int], float]:
+    """Per side face: the share the plan aims at: ``target`` and :data:`PLAN_MARGIN` more where the candidates can
+    see that much, else a little less than the most they can (a face no safe stop sees well enough is done once
+    the plan has what can be had)."""
+    out = {}
+    for b, f, mine in samples.face_masks():
+        best = samples.area_m2[mine & best_seen].sum() / samples.area_m2[mine].sum()
+        out[(b, f)] = max(target, min(target + PLAN_MARGIN, best - 0.02)) if best >= target else best - 0.02
+    return out
+
+
+def _views(grid: FloorGrid, plan_grid: FloorGrid, cand: _Candidates, targets: Sequence[Box],
+           occluders: Sequence[Box], camera: CameraModel, samples: FaceSamples,
+           s: CoverageSettings) -> tuple[np.ndarray, list[str]]:
+    """(M, N) what each candidate sees (zero rows for a candidate from which its target does not fit), and
+    the notes on targets too large to fit the image from any stop."""
+    T = camera.poses(cand.xy_yaw)
+    ignore = footprint_cells(grid, targets, 2.0 * grid.resolution_m)
+    V = visible(camera, T, samples, occluders, plan_grid, ignore, s.max_incidence_deg)
+    fits = np.zeros(len(T), bool)
+    notes = []
+    for t, box in enumerate(targets):
+        mine = cand.target == t
+        if not mine.any():
+            continue
+        f = camera.fits(T[mine], box)
+        if not f.any():
+            notes.append(f"{box.id} does not fit the camera's image from any safe stop: views show parts of it")
+            f[:] = True
+        fits[mine] = f
+    V[~fits] = False
+    return V, notes
+
+
+def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
+                  robot_xy_yaw: tuple[float, float, float], camera: CameraModel,
+                  settings: CoverageSettings = CoverageSettings(), seen: np.ndarray | None = None,
+                  samples: FaceSamples | None = None, avoid_xy: Sequence[tuple[float, float]] = (),
+                  avoid_m: float = 0.3) -> CoveragePlan:
+    """The stops of a next-best-view scan (module docstring). ``occluders``: every known box (the targets may
+    be among them); ``seen``: the samples the views taken so far show (``samples`` must then be the same); no
+    stop within ``avoid_m`` of a place in ``avoid_xy`` (a goal the base refused, a view already taken)."""
+    s = settings
+    samples = samples if samples is not None else face_samples(targets, s.sample_spacing_m)
+    seen = np.zeros(len(samples.area_m2), bool) if seen is None else np.asarray(seen, bool).copy()
+    boxes = list({b.id: b for b in [*occluders, *targets]}.values())
+    plan_grid = _planning_grid(grid, boxes)
+    clear = clearance_m(plan_grid)
+    robot = np.asarray(robot_xy_yaw[:2], float)
+    passable = traversable(plan_grid, s.robot_radius_m, clear)
+    passable |= footprint(plan_grid, robot, s.robot_radius_m) & (plan_grid.state != OCCUPIED)
+    r0, c0 = (int(v[0]) for v in plan_grid.cells_of(robot))
+    dist = path_lengths(passable, (r0, c0), grid.resolution_m)
+    stand_ok = traversable(plan_grid, s.robot_radius_m, clear)
+    cand = _candidates(plan_grid, stand_ok, dist, targets, camera, s)
+    if len(avoid_xy) and len(cand.xy_yaw):
+        near = np.linalg.norm(cand.xy_yaw[:, None, :2] - np.asarray(avoid_xy, float)[None], axis=2).min(axis=1)
+        cand = _Candidates(cand.xy_yaw[near > avoid_m], cand.target[near > avoid_m], cand.cells[near > avoid_m])
+    if len(cand.xy_yaw) == 0:
+        return CoveragePlan((), samples.fractions(seen), samples.fractions(seen), 0,
+                            _no_floor_reason(grid, plan_grid, robot, stand_ok, dist, s))
+    V, notes = _views(grid, plan_grid, cand, targets, boxes, camera, samples, s)
+    best = samples.fractions(seen | V.any(axis=0))
+    goals = _goals(samples, seen | V.any(axis=0), s.coverage_target)
+    tour = _Tour(passable, plan_grid, (r0, c0), cand)
+    tour._fields[(r0, c0)] = dist
+    seen0 = seen.copy()
+    chosen = _shorten(V, _greedy(V, cand, samples, seen, goals, tour, s), samples, seen0, tour)
+    order, legs = tour.order(chosen)
+    seen = seen0 | (V[order].any(axis=0) if order else np.zeros_like(seen0))
+    gains = _gains(V, order, samples, seen0)
+    stops = [PlannedView(float(cand.xy_yaw[m, 0]), float(cand.xy_yaw[m, 1]), float(cand.xy_yaw[m, 2]),
+                         samples.boxes[int(cand.target[m])].id, leg, gain) for m, leg, gain in zip(order, legs, gains)]
+    _, open_faces = _needed_weights(samples, seen, {k: s.coverage_target for k in goals})
+    reason = None
+    if open_faces:
+        reason = _short_reason(open_faces, best, len(stops), s)
+    if notes:
+        reason = "; ".join([*notes, *([reason] if reason else [])])
+    return CoveragePlan(tuple(stops), samples.fractions(seen), best, len(cand.xy_yaw), reason)
+
+
+def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.ndarray,
+            goals: dict[tuple[int, int], float], tour: "_Tour", s: CoverageSettings) -> list[int]:
+    """Stop after stop, the candidate with the best gain per metre from where the robot is (plus the halt's
+    cost); ``seen`` is updated in place. Returns the candidates' indices in the order chosen."""
+    chosen: list[int] = []
+    used = np.zeros(len(cand.xy_yaw), bool)
+    here = tour.field(tour.robot_cell)
+    for _ in range(s.views_max):
+        weights, open_faces = _needed_weights(samples, seen, goals)
+        if not open_faces:
+            break
+        gain = V.astype(float) @ weights
+        metres = here[cand.cells[:, 0], cand.cells[:, 1]]
+        ok = ~used & np.isfinite(metres) & (gain >= max(s.min_gain, 1e-12))
+        if not ok.any():
+            break
+        m = int(np.argmax(np.where(ok, gain / (np.where(ok, metres, 0.0) + s.stop_cost_m + 1e-6), -np.inf)))
+        used[m] = True
+        seen |= V[m]
+        chosen.append(m)
+        here = tour.field(tour.cell(m))
+    return chosen
+
+
+class _Tour:
+    """Path lengths on the grid from the robot and from candidate stops (cached), and the shortest order of a
+    set of stops (every order tried up to 7 stops; beyond, the given order improved by reversing runs)."""
+
+    def __init__(self, passable: np.ndarray, grid: FloorGrid, robot_cell: tuple[int, int], cand: _Candidates) -> None:
+        self.passable, self.grid, self.robot_cell, self.cand = passable, grid, robot_cell, cand
+        self._fields: dict[tuple[int, int], np.ndarray] = {}
+
+    def cell(self, m: int) -> tuple[int, int]:
+        return (int(self.cand.cells[m, 0]), int(self.cand.cells[m, 1]))
+
+    def field(self, cell: tuple[int, int]) -> np.ndarray:
+        if cell not in self._fields:
+            self._fields[cell] = path_lengths(self.passable, cell, self.grid.resolution_m)
+        return self._fields[cell]
+
+    def order(self, stops: Sequence[int]) -> tuple[list[int], list[float]]:
+        """``(stops in the shortest drive order, each leg's metres)``."""
+        cells = [self.robot_cell] + [self.cell(m) for m in stops]
+        D = np.array([[self.field(a)[b] for b in cells] for a in cells])
+        D = np.where(np.isfinite(D), D, 1e6)
+        n = len(stops)
+
+        def length(order: Sequence[int]) -> float:
+            seq = (0, *order)
+            return float(sum(D[a, b] for a, b in zip(seq, seq[1:])))
+        if n <= 7:
+            best = min(itertools.permutations(range(1, n + 1)), key=length) if n else ()
+        else:
+            best = tuple(range(1, n + 1))
+            improved = True
+            while improved:
+                improved = False
+                for i, j in itertools.combinations(range(n), 2):
+                    trial = (*best[:i], *reversed(best[i:j + 1]), *best[j + 1:])
+                    if length(trial) < length(best) - 1e-9:
+                        best, improved = tuple(trial), True
+        legs = [float(D[a, b]) for a, b in zip((0, *best), best)]
+        return [stops[k - 1] for k in best], legs
+
+
+def _face_shares(samples: FaceSamples, faces: list[tuple[int, int, np.ndarray]], seen: np.ndarray) -> np.ndarray:
+    """(..., F): the share of each face in ``faces`` among the ``seen`` samples (seen: (..., N))."""
+    A = np.stack([np.where(mine, samples.area_m2, 0.0) for _, _, mine in faces])       # (F, N)
+    return np.asarray(seen.astype(float) @ A.T / A.sum(axis=1), float)
+
+
+def _shorten(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.ndarray, tour: _Tour,
+             tries: int = 4) -> list[int]:
+    """The chosen stops with every face's share kept (at least what they reach together, or its goal) on a
+    shorter drive: a stop left out where the others see enough without it, or moved to a candidate that sees
+    what only it saw and makes the tour shorter (the ``tries`` best by the straight-line detour, each checked
+    on the grid). Repeated while it gains 5 cm or more."""
+    faces = [f for f in samples.face_masks() if f[1] in _SIDES]
+    if not chosen or not faces:
+        return chosen
+    need = _face_shares(samples, faces, seen0 | V[chosen].any(axis=0)) - 1e-9
+    best, best_len = chosen, sum(tour.order(chosen)[1])
+    for _ in range(6):
+        options: list[list[int]] = []
+        for k, m in enumerate(best):
+            rest = best[:k] + best[k + 1:]
+            base = seen0 | (V[rest].any(axis=0) if rest else np.zeros_like(seen0))
+            if (_face_shares(samples, faces, base) >= need).all():
+                options.append(rest)
+                continue
+            ok = np.asarray((_face_shares(samples, faces, base[None, :] | V) >= need).all(axis=1), bool)
+            ok[m] = False
+            here = tour.cand.xy_yaw[m, :2]
+            detour = np.linalg.norm(tour.cand.xy_yaw[:, :2] - here, axis=1)
+            for c in np.flatnonzero(ok)[np.argsort(detour[ok])][:tries]:
+                options.append(rest[:k] + [int(c)] + rest[k:])
+        lengths = [sum(tour.order(o)[1]) for o in options]
+        if not options or min(lengths) > best_len - 0.05:
+            break
+        i = int(np.argmin(lengths))
+        best, best_len = options[i], lengths[i]
+    return best
+
+
+def _gains(V: np.ndarray, order: list[int], samples: FaceSamples, seen0: np.ndarray) -> list[float]:
+    """The face area (m²) each stop adds to what was seen before it, in the drive order."""
+    seen, out = seen0.copy(), []
+    for m in order:
+        out.append(float(samples.area_m2[V[m] & ~seen].sum()))
+        seen |= V[m]
+    return out
+
+
+def _short_reason(open_faces: list[str], best: dict[str, dict[str, float]], planned: int,
+                  s: CoverageSettings) -> str:
+    unreachable = []
+    for name in open_faces:
+        oid, face = name.rsplit(" ", 1)
+        top = best.get(oid, {}).get(face, 0.0)
+        if top < s.coverage_target - 1e-9:
+            unreachable.append(f"{name} ({top:.0%} at most)")
+    if unreachable:
+        return (f"no safe stop sees {', '.join(unreachable)} well enough (>= {s.coverage_target:.0%} of a face "
+                f"within {s.max_incidence_deg:g} deg)")
+    if planned >= s.views_max:
+        return f"the view budget of {s.views_max} stops is spent; not covered yet: {', '.join(open_faces)}"
+    return f"no stop adds {s.min_gain:.0%} of a face any more; not covered: {', '.join(open_faces)}"
+
+
+def _no_floor_reason(grid: FloorGrid, plan_grid: FloorGrid, robot: np.ndarray, stand_ok: np.ndarray,
+                     dist: np.ndarray, s: CoverageSettings) -> str:
+    """Why there is no candidate stop at all, in words."""
+    if int((grid.state != 0).sum()) == 0:
+        return "the floor grid is empty: no map is published and the camera has seen no floor yet"
+    if not stand_ok.any():
+        return f"no free floor is {s.robot_radius_m:g} m (the robot's radius) from every obstacle"
+    if np.isfinite(dist).sum() <= 1:
+        return f"the robot at ({robot[0]:.2f}, {robot[1]:.2f}) has no free path on the floor grid"
+    return f"no free floor it can reach is within {s.max_distance_m:g} m of the objects"
+
+
+def coverage_summary(fractions: dict[str, dict[str, float]], target: float) -> dict[str, dict]:
+    """scan.json's ``coverage.objects``: per object its faces' shares (rounded) and the side faces covered."""
+    out = {}
+    for oid, faces in fractions.items():
+        sides = [f for f in SIDE_FACES if f in faces]
+        covered = [f for f in sides if faces[f] >= target - 1e-9]
+        out[oid] = {"faces": {f: round(float(v), 3) for f, v in faces.items()},
+                    "sides_covered": len(covered), "sides": len(sides), "complete": len(covered) == len(sides)}
+    return out
+
