@@ -47,6 +47,6 @@ def test_ctl_label_reports_the_dialogs_verdict(node):
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines()[0] == "label: label set: multimeter; park; room 104"
     assert r.stdout.splitlines()[1].startswith(f"service: robot '{cfg.robot.name}': labelbot test")
-    assert n.service.dialog.state == "P0"
+    assert n.service.dialog.state == "touch"     # the default teach: one touch
     r = ctl(cfg, tmp_path, "label", "start multimeter space park")                     # no 'end'
     assert r.returncode == 1 and "label refused:" in r.stderr, r.stderr

@@ -71,7 +71,7 @@ def test_a_hostile_bag_replays_what_decodes_and_names_what_it_skipped(tmp_path, 
     bag = bu.write_bag(tmp_path / "bag", change(bu.session_messages(T0, 20)), **options)
     r = _replay(bag, tmp_path / "out")
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-2000:]
-    assert "replayed" in r.stdout and "the dialog ended in state P0" in r.stdout, r.stdout   # the label was heard
+    assert "replayed" in r.stdout and "the dialog ended in state touch" in r.stdout, r.stdout   # the label was heard
     skipped = [line for line in _errors(r) if "skipped messages that do not decode" in line]
     if case == "no config and no attachment topic":
         assert not skipped
