@@ -115,7 +115,7 @@ def test_demo_foxglove_serves_image_annotations_and_cloud(tmp_path):
     from labelbot.wire.types import POINT_NAMES
 
     robot, ws_port = f"fx{os.getpid()}", free_port()
-    proc, port = demo_util.start_demo(tmp_path, robot, "--foxglove", str(ws_port))
+    proc, port = demo_util.start_demo(tmp_path, robot, "--foxglove", str(ws_port), "--teach", "corners")
     seen: dict[str, dict] = {"hands": {}, "depth": {}, "info": {}, "status": {}}
 
     def keep(kind, decode, key_of):

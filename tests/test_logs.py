@@ -57,6 +57,14 @@ def test_waiting_for_names_driver_slam_and_label():
     assert waiting_for({"state": "scan", "drivers": {"slam": "alive"}}) == []
 
 
+def test_waiting_for_names_what_the_one_touch_waits_for():
+    assert waiting_for({"state": "touch", "object": "mug", "drivers": {}}) == \
+        ["the person to touch the mug and close the left hand"]
+    assert "proposed box" in waiting_for({"state": "proposal", "drivers": {}})[0]
+    assert "next object's name" in waiting_for({"state": "more", "drivers": {}})[0]
+    assert waiting_for({"state": "proposing", "drivers": {}}) == []      # busy: the proposal is being made
+
+
 def test_reporter_logs_at_start_on_change_and_repeats(caplog):
     status = {"state": "idle", "drivers": {}}
     statuses = []

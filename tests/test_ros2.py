@@ -327,4 +327,4 @@ def test_demo_ros2_is_a_node_the_independent_peer_sees(tmp_path):
         ZenohSession.get_instance().close()
         ZenohSession._instance = None
     print("states seen over ROS 2:", list(dict.fromkeys(states)))
-    assert "views in" in out and {"P1", "scan", "done"} <= set(states), states
+    assert "views in" in out and {"touch", "proposal", "scan", "done"} <= set(states), states

@@ -132,7 +132,7 @@ def test_buttons_change_the_service_state(service):
         page.fill("#labeltext", "start multimeter space park space room one zero four end")
         shot(page, "5-type-label")
         page.click("#labelsend")
-        _state_is(page, "P0", 30)
+        _state_is(page, "touch", 30)                # the default teach: one touch
         assert (page.inner_text("#lname"), page.inner_text("#lowner"), page.inner_text("#lplace")) == \
             ("multimeter", "park", "room 104")
         page.click("#b-abort")

@@ -40,9 +40,9 @@ def test_run_serves_ctl_and_follows_remote_commands(service):
     # a typed label over the control channel goes through the real grammar
     rc, out, err = su_run.ctl(env, robot, "label", "start multimeter space park space room one zero four end")
     assert rc == 0, err
-    st = su_run.wait_status(env, robot, lambda s: s["state"] == "P0")
+    st = su_run.wait_status(env, robot, lambda s: s["state"] == "touch")     # the default teach: one touch
     assert (st["object"], st["owner"], st["place"]) == ("multimeter", "park", "room 104")
-    assert "P0" in st["prompt"]
+    assert st["prompt"] == "Touch the multimeter and close your left hand."
     rc, out, err = su_run.ctl(env, robot, "abort")
     assert rc == 0, err
     su_run.wait_status(env, robot, lambda s: s["state"] == "idle")
@@ -99,7 +99,7 @@ def test_shipped_replay_example_runs_without_hardware(tmp_path):
         assert st["drivers"]["slam"] == "missing"
         proc.stdin.write("start multimeter space park end\n")  # typed speech on stdin
         proc.stdin.flush()
-        su_run.wait_status(env, robot, lambda s: s["state"] == "P0" and s["object"] == "multimeter")
+        su_run.wait_status(env, robot, lambda s: s["state"] == "touch" and s["object"] == "multimeter")
         time.sleep(2.5)
         rc, out, err = su_run.ctl(env, robot, "shutdown")
         assert rc == 0, err
@@ -111,10 +111,10 @@ def test_shipped_replay_example_runs_without_hardware(tmp_path):
     assert proc.returncode == 0, log
     assert "waiting for a SLAM pose on labelbot/" in log
     assert "waiting for" in log and "a spoken label" in log
-    assert "the person to point at P0" in log
+    assert "the person to touch the multimeter and close the left hand" in log
     for word in NOISE:
         assert word not in log, f"{word!r} in the log:\n{log}"
-    assert sum("[P0]" in line for line in log.splitlines()) == 1  # one line per state change
+    assert sum("[touch]" in line for line in log.splitlines()) == 1  # one line per state change
 
 
 @pytest.mark.parametrize("command", [["run"], ["driver", "camera"]])

@@ -53,6 +53,12 @@ def waiting_for(status: Mapping[str, Any], keys: Any = None) -> list[str]:
         out.append("a spoken label, e.g. 'start mug space desk end' (or `labelbot ctl label \"start mug end\"`)")
     elif state in POINT_STATES:
         out.append(f"the person to point at {state}")
+    elif state == "touch":
+        out.append(f"the person to touch the {status.get('object') or 'object'} and close the left hand")
+    elif state == "proposal":
+        out.append("the person's answer to the proposed box (right thumb up: yes; right fist: the six corners)")
+    elif state == "more":
+        out.append("the next object's name, or a right thumb up with the left hand closed to scan")
     return out
 
 
