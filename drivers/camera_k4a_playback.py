@@ -32,6 +32,7 @@ from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
+from tqdm import tqdm
 
 from labelbot.drivers.camera_k4a import DeviceClock
 from labelbot.drivers.interfaces import Camera, DriverError, Sink
@@ -272,6 +273,5 @@ class KinectPlaybackCamera(Camera):
         """A tqdm bar over the recording's seconds when stderr is a terminal (and ``progress``), else None."""
         if not self.progress or not sys.stderr.isatty():
             return None
-        from tqdm import tqdm
         return tqdm(total=round(self.length_us / 1e6, 1), desc=self.path.name, unit="s", file=sys.stderr,
                     bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s recorded [{elapsed}<{remaining}]")

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from decimal import Decimal, InvalidOperation
 from typing import Any
 
+import cv2
 import numpy as np
 
 from labelbot.drivers.interfaces import Camera, DriverError, Sink
@@ -235,7 +236,6 @@ class ReplayCamera(Camera):
         self.skipped.append((item.name, reason))
 
     def _load(self, item: ReplayItem, stamp_ns: int, seq: int) -> RGBDFrame | None:
-        import cv2
 
         for path in (item.color_path, item.depth_path):
             if not path.is_file():

@@ -116,7 +116,7 @@ class MediaPipeHandTracker(HandTracker):
         """Loads the model (done automatically by the first detect); returns it."""
         if self._landmarker is not None:
             return self._landmarker
-        from mediapipe.tasks.python import BaseOptions, vision
+        from mediapipe.tasks.python import BaseOptions, vision  # lazy: start-up cost (mediapipe, only where it is used)
 
         running_mode = vision.RunningMode.VIDEO if self.mode == "video" else vision.RunningMode.IMAGE
         options = vision.HandLandmarkerOptions(
@@ -138,7 +138,7 @@ class MediaPipeHandTracker(HandTracker):
 
         Hands are ordered left to right in the image (by wrist u).
         """
-        import mediapipe as mp
+        import mediapipe as mp  # lazy: start-up cost (mediapipe, only where it is used)
 
         image = check_color_image(color_rgb)
         landmarker = self.open()

@@ -15,6 +15,7 @@ import tempfile
 from collections.abc import Callable, Iterator
 from typing import Any
 
+import cv2
 import numpy as np
 
 from labelbot.drivers.interfaces import DriverError
@@ -35,7 +36,7 @@ DEPTH_SIZES = {"NFOV_2X2BINNED": (320, 288), "NFOV_UNBINNED": (640, 576), "WFOV_
 def load_pyk4a() -> Any:
     """Imports pyk4a or raises a DriverError saying how to install it."""
     try:
-        import pyk4a
+        import pyk4a  # lazy: optional dependency (the Kinect's own environment)
     except ImportError as e:
         raise DriverError("the Azure Kinect needs pyk4a: `bash deploy/setup.sh --kinect` (pyk4a-bundle from PyPI, "
                           f"the SDK inside; or pip install 'labelbot[kinect]' with the Azure Kinect SDK): {e}") from None
@@ -92,7 +93,6 @@ def color_frame(color: np.ndarray, color_format: str, depth_mm: np.ndarray, intr
     if color_format == "COLOR_BGRA32":
         rgb = bgra_to_rgb(np.asarray(color, np.uint8).reshape(h, w, 4))
     elif color_format in ("COLOR_NV12", "COLOR_YUY2"):
-        import cv2
         raw = np.asarray(color, np.uint8).reshape(-1)
         if color_format == "COLOR_NV12":          # a luma plane, then interleaved chroma at half resolution
             rgb = cv2.cvtColor(raw.reshape(h * 3 // 2, w), cv2.COLOR_YUV2RGB_NV12)

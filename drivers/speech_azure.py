@@ -30,7 +30,7 @@ TICK_NS = 100  # Azure offsets and durations are in 100 ns ticks
 def load_speech_sdk() -> Any:
     """Imports ``azure.cognitiveservices.speech`` or raises a DriverError saying how to install it."""
     try:
-        import azure.cognitiveservices.speech as speechsdk
+        import azure.cognitiveservices.speech as speechsdk  # lazy: optional dependency (Azure speech)
     except ImportError as e:
         raise DriverError("Azure speech needs the optional extra: pip install 'labelbot[azure]' "
                           f"(azure-cognitiveservices-speech): {e}") from None

@@ -118,7 +118,7 @@ class MicrophoneSource(AudioSource):
 
     def open(self) -> None:
         try:
-            import sounddevice  # needs the PortAudio shared library
+            import sounddevice  # needs the PortAudio shared library  # lazy: optional dependency (a microphone)
         except (ImportError, OSError) as e:
             raise DriverError(f"microphone input needs the 'sounddevice' package and PortAudio "
                               f"(apt install libportaudio2): {e}") from None
@@ -206,7 +206,7 @@ class PocketSphinxSpeech(Speech):
 
     # -- setup ---------------------------------------------------------------------------------
     def _make_decoder(self) -> Decoder:
-        import pocketsphinx
+        import pocketsphinx  # lazy: start-up cost (the offline recogniser's model)
 
         hmm = self.hmm_dir or pocketsphinx.get_model_path("en-us/en-us")
         dic = self.dict_path or pocketsphinx.get_model_path("en-us/cmudict-en-us.dict")
@@ -239,7 +239,7 @@ class PocketSphinxSpeech(Speech):
         with self._lock:
             if self._thread is not None:
                 raise DriverError("PocketSphinxSpeech already started")
-            import pocketsphinx
+            import pocketsphinx  # lazy: start-up cost (the offline recogniser's model)
 
             decoder = self._make_decoder()
             endpointer = pocketsphinx.Endpointer(window=self.vad_window_s, ratio=self.vad_ratio,

@@ -20,6 +20,7 @@ from typing import Any, Generic, TypeVar, cast
 
 import numpy as np
 
+from labelbot.drivers.hands import HandsWorker
 from labelbot.drivers.hands_rate import HandsRate
 from labelbot.drivers.interfaces import Base, Camera, Driver, DriverError, HandTracker, Sink, Slam, Speech
 from labelbot.drivers.mobile_base import HaltDetector
@@ -188,7 +189,6 @@ def publish_hands(bus: Bus, tracker: HandTracker, rate: HandsRate | None = None)
     With a ``rate``, the service's dialog state (the dialog_state key) sets its phase: the model runs
     on every frame only where the dialog takes hand commands (drivers/hands_rate.py).
     """
-    from labelbot.drivers.hands import HandsWorker
 
     seq = [0]
     pub: Publication

@@ -9,7 +9,10 @@ import argparse
 import importlib
 import os
 import pathlib
+import subprocess
 import sys
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as dist_version
 from typing import Protocol, cast
 
 # name -> (module under labelbot.service.commands, one-line help)
@@ -80,8 +83,6 @@ def version() -> str:
     """The distribution's version, and the commit it was installed from when it was a git checkout:
     the checkout itself (an editable install), else the ``commit.txt`` setup.sh writes into a plain
     install built from a checkout."""
-    from importlib.metadata import PackageNotFoundError
-    from importlib.metadata import version as dist_version
     try:
         text = dist_version("labelbot")
     except PackageNotFoundError:
@@ -92,7 +93,6 @@ def version() -> str:
 
 def _commit(here: pathlib.Path | None = None) -> str | None:
     """The commit of the checkout above ``here`` (this package's folder), else of its ``commit.txt``."""
-    import subprocess
     here = pathlib.Path(__file__).resolve().parent if here is None else here
     if (here.parent / ".git").exists():
         try:

@@ -1,5 +1,7 @@
 """The product's shape (issue 31): no function over 80 lines, no class over 300 lines (the simulator's
 classes: 400), read from the code with ``ast``. ``python tests/test_code_shape.py`` lists the longest.
+Imports at the top of a module: one inside a function says why beside it (``# lazy: <reason>``: an
+optional dependency, a start-up cost, a module loaded only when configured, an import cycle).
 
 A part that must stay longer for a while goes into ``ALLOWED`` with its length then; the test fails
 when it grows, and when it no longer needs the entry (so the list only shrinks). Complexity is
@@ -86,6 +88,34 @@ def test_the_allow_list_only_shrinks():
     by_key = {p.key: p for p in parts()}
     stale = [key for key in ALLOWED if key not in by_key or by_key[key].lines <= by_key[key].limit]
     assert not stale, f"no longer over the limit (or gone): remove from ALLOWED: {stale}"
+
+
+def imports_inside_functions(tree: ast.AST, lines: list[str]) -> Iterator[tuple[int, str]]:
+    """(line, text) of every import inside a function that gives no reason (``# lazy: <reason>``)."""
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            for sub in node.body:
+                for inner in ast.walk(sub):
+                    if isinstance(inner, (ast.Import, ast.ImportFrom)):
+                        text = lines[inner.lineno - 1:inner.end_lineno or inner.lineno]
+                        reason = next((t.split("# lazy:", 1)[1].strip() for t in text if "# lazy:" in t), "")
+                        if not reason:
+                            yield inner.lineno, text[0].strip()
+
+
+def test_imports_are_at_the_top_or_say_why():
+    found = set()
+    for path in source_files():
+        text = path.read_text()
+        for line, code in imports_inside_functions(ast.parse(text), text.splitlines()):
+            found.add(f"  {path.relative_to(ROOT)}:{line}: {code}")
+    assert not found, "an import inside a function: move it to the top, or say why (# lazy: reason):\n" + \
+        "\n".join(sorted(found))
+
+
+def test_an_import_without_a_reason_is_found():
+    code = "import os\ndef f():\n    import json\n    import re  # lazy: a reason\n    import sys  # lazy:\n"
+    assert [line for line, _ in imports_inside_functions(ast.parse(code), code.splitlines())] == [3, 5]
 
 
 def test_a_long_function_is_found():

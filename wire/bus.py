@@ -14,20 +14,20 @@ import json
 import logging
 import os
 import pathlib
+import resource
 import socket
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
+
+import zenoh
 
 from labelbot.wire.instances import Instance, find_service, remove_discovery, write_discovery
 from labelbot.wire.keys import DEFAULT_ROBOT, Keys
 from labelbot.wire.messages import CDR, MessageError
 from labelbot.wire.setting import setting
-
-if TYPE_CHECKING:
-    import zenoh
 
 log = logging.getLogger(__name__)
 
@@ -137,7 +137,6 @@ def zenoh_config(cfg: BusSettings | ZenohConfig, listen: Sequence[str] | None = 
 
     ``listen=None`` uses the configured listen endpoints (default ``tcp/127.0.0.1:<port>``).
     """
-    import zenoh
 
     z = cfg if isinstance(cfg, ZenohConfig) else cfg.zenoh
     conf = zenoh.Config.from_file(os.path.expanduser(z.config_file)) if z.config_file else zenoh.Config()
@@ -170,7 +169,6 @@ def shared_memory_usable(cap_eff: int | None = None, memlock_soft: int | None = 
     (measured with zenoh 1.10.2: 1 of 20 frames of 2.8 MB arrived through the bus, 30-145 of 300 of
     4.6 MB in a bare two-process probe). Returns (usable, why not).
     """
-    import resource
     if cap_eff is None:
         try:
             status = pathlib.Path("/proc/self/status").read_text()
@@ -232,7 +230,6 @@ class Bus:
 
     # lifecycle
     def open(self) -> "Bus":
-        import zenoh
         if self._session is not None:
             return self
         conf = zenoh_config(self.cfg, self.endpoints, self._connect, self._connect_timeout_s)
@@ -298,7 +295,6 @@ class Bus:
             pub = self._publishers.get(role)
             if pub is None:
                 if self._block:
-                    import zenoh
                     pub = self.session.declare_publisher(self.keys.key(role),
                                                          congestion_control=zenoh.CongestionControl.BLOCK)
                 else:
@@ -320,7 +316,6 @@ class Bus:
         return True
 
     def publish(self, role: str, payload: bytes, encoding: str = CDR, attachment: bytes | None = None) -> None:
-        import zenoh
         pub = self._publisher(role)
         if attachment is None:
             pub.put(payload, encoding=zenoh.Encoding(encoding))
@@ -338,7 +333,6 @@ class Bus:
         :class:`MessageError` from ``decode`` and any exception from ``callback`` are logged and the
         sample dropped. Returns the zenoh subscriber (``undeclare()`` to stop).
         """
-        import zenoh
         key = self.keys.key(role)
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -389,7 +383,6 @@ class Bus:
         return token
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        import zenoh
         kind = self.keys.kind_of_alive(str(sample.key_expr))
         if kind is None:
             return
@@ -423,7 +416,6 @@ class Bus:
     def queryable_at(self, key: str, handler: Callable[[bytes], bytes],
                      encoding: str = "application/json") -> zenoh.Queryable[None]:
         """:meth:`queryable` on a key of its own (e.g. ``Keys.of_instance``)."""
-        import zenoh
 
         def on_query(query: zenoh.Query) -> None:
             request = query.payload.to_bytes() if query.payload is not None else b""
@@ -468,7 +460,6 @@ class Bus:
     def query_all(self, key_expr: str, payload: bytes = b"", timeout_s: float = 2.0) -> list[bytes]:
         """Every reply (not consolidated) to one query on ``key_expr`` (wildcards allowed): it ends when
         every queryable that matches has answered, or after ``timeout_s``. Error replies are skipped."""
-        import zenoh
         replies = self.session.get(key_expr, payload=payload, timeout=timeout_s, target=zenoh.QueryTarget.ALL,
                                    consolidation=zenoh.ConsolidationMode.NONE)
         return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]

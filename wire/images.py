@@ -35,6 +35,7 @@ import os
 import pathlib
 import struct
 
+import cv2
 import numpy as np
 
 __all__ = ["ImageError", "MAX_IMAGE_PIXELS", "MAX_IMAGE_BYTES", "MAX_FRAME_PIXELS", "decode_image", "image_size",
@@ -199,7 +200,6 @@ def decode_image(data: bytes | bytearray | memoryview | np.ndarray, *, flags: in
     """JPEG or PNG (or another of ``formats``) bytes -> the decoded array, as ``cv2.imdecode(data, flags)`` gives it (BGR for the
     default ``IMREAD_COLOR``); ImageError (a ValueError) naming ``what`` when the header declares more
     than ``max_pixels`` pixels, is not one the decoder would read, or the data do not decode."""
-    import cv2
     raw = data.tobytes() if isinstance(data, np.ndarray) else bytes(data)
     try:
         fmt, width, height = image_size(raw)

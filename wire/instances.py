@@ -27,6 +27,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import psutil
+
 log = logging.getLogger(__name__)
 
 SYSTEM_RUNTIME_DIR = pathlib.Path("/run/labelbot")  # RuntimeDirectory=labelbot of deploy/labelbot.service
@@ -61,7 +63,6 @@ class UnknownInstance(LookupError):
 
 def process_start_s(pid: int) -> float | None:
     """When process ``pid`` started (seconds since the epoch), None when there is no such process."""
-    import psutil
     try:
         return float(psutil.Process(pid).create_time())
     except (psutil.NoSuchProcess, psutil.ZombieProcess):

@@ -17,8 +17,10 @@ from __future__ import annotations
 import json
 import math
 import struct
+import time
 from typing import TYPE_CHECKING, Any
 
+import cv2
 import numpy as np
 
 from labelbot.wire import images
@@ -64,7 +66,7 @@ def typestore() -> Typestore:
     """The rosbags ROS 2 Humble type store (built once)."""
     global _typestore
     if _typestore is None:
-        from rosbags.typesys import Stores, get_typestore
+        from rosbags.typesys import Stores, get_typestore  # lazy: start-up cost (rosbags, only where it is used)
         _typestore = get_typestore(Stores.ROS2_HUMBLE)
     return _typestore
 
@@ -146,7 +148,6 @@ def compressed_depth_to_cdr(stamp_ns: int, depth_mm: np.ndarray, frame_id: str =
                             level: int = 1) -> bytes:
     """Depth uint16 (H, W) millimetres -> sensor_msgs/CompressedImage as ROS's compressedDepth transport writes
     it (lossless PNG, zlib ``level`` 0-9: 1 is the fast one)."""
-    import cv2
     d = np.asarray(depth_mm)
     if d.dtype != np.uint16 or d.ndim != 2:
         raise MessageError(f"depth image must be uint16 (H, W) millimetres, got {d.dtype} {d.shape}")
@@ -161,7 +162,6 @@ def compressed_depth_to_cdr(stamp_ns: int, depth_mm: np.ndarray, frame_id: str =
 def compressed_depth_from_cdr(payload: bytes) -> tuple[int, str, np.ndarray]:
     """sensor_msgs/CompressedImage of the compressedDepth transport (16UC1, png) -> (stamp_ns, frame_id, uint16
     mm (H, W)); MessageError for another format (32FC1 inverse depth, rvl) or bytes that are not one."""
-    import cv2
     msg = _deserialize(payload, COMPRESSED_IMAGE)
     fmt = str(msg.format)
     if not fmt.startswith(("16UC1", "mono16")) or "compressedDepth" not in fmt or "rvl" in fmt:   # png, said or not
@@ -316,7 +316,6 @@ def compressed_to_cdr(stamp_ns: int, color_rgb: np.ndarray, fmt: str = "jpeg", q
                       frame_id: str = "camera_color_optical") -> bytes:
     """RGB uint8 image -> sensor_msgs/CompressedImage, ``fmt`` jpeg (``quality`` 1..100) or png (lossless),
     with the ``format`` strings of ROS image_transport's compressed plugin."""
-    import cv2
     img = np.asarray(color_rgb)
     if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
         raise MessageError(f"compressed image must be uint8 (H, W, 3), got {img.dtype} {img.shape}")
@@ -369,7 +368,6 @@ MAX_JPEG_PIXELS = images.MAX_FRAME_PIXELS   # a larger frame size in a JPEG's he
 def jpeg_to_rgb(data: bytes) -> np.ndarray:
     """A JPEG's bytes -> (H, W, 3) uint8 RGB; MessageError (a ValueError) if they are not an image, or
     if its header claims more than MAX_JPEG_PIXELS (a torn or hostile header must not allocate gigabytes)."""
-    import cv2
     if data[:2] != b"\xff\xd8":
         raise MessageError(f"{len(data)} bytes are not a JPEG (no start-of-image marker)")
     try:
@@ -681,7 +679,6 @@ def utterance_from_json(payload: bytes, now_ns: int | None = None) -> Utterance:
             raise MessageError("speech payload is neither JSON nor UTF-8 text") from None
         if not text:
             raise MessageError("speech payload is empty text")
-        import time
         return Utterance(stamp_ns=time.time_ns() if now_ns is None else now_ns, text=text, source="typed")
     body = decode_json(raw, "utterance")
     conf = body.get("confidence")

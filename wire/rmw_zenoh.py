@@ -31,8 +31,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import zenoh
+import zenoh.ext as zext
+
 if TYPE_CHECKING:
-    import zenoh
     from rosbags.typesys.store import Typestore
 
 log = logging.getLogger(__name__)
@@ -70,7 +72,11 @@ def typestore() -> Typestore:
     global _store
     with _store_lock:
         if _store is None:
-            from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+            from rosbags.typesys import (  # lazy: start-up cost (rosbags, only where it is used)
+                Stores,
+                get_types_from_msg,
+                get_typestore,
+            )
             store = get_typestore(Stores.ROS2_JAZZY)
             for name, text in VISION_MSGS.items():
                 store.register(get_types_from_msg(text, name))
@@ -269,7 +275,6 @@ class Publisher:
 
     def put(self, payload: bytes) -> None:
         """Sends one CDR payload with rmw_zenoh's attachment."""
-        import zenoh
         with self._lock:
             self._seq += 1
             att = Attachment(self._seq, time.time_ns(), self._gid).encode()
@@ -324,7 +329,6 @@ class Node:
         self.entity = Entity(self.domain_id, self.zid, 0, 0, NODE, enclave, namespace, name)
         self._declared.append(session.liveliness().declare_token(self.entity.token()))
         self.graph = Graph()
-        import zenoh
 
         def on_token(sample: zenoh.Sample) -> None:
             self.graph.on_sample(str(sample.key_expr), sample.kind == zenoh.SampleKind.DELETE)
@@ -346,8 +350,6 @@ class Node:
         q = ent.qos or Qos()
         pub: Any
         if q.transient_local:
-            import zenoh
-            import zenoh.ext as zext
             miss = (zext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=HEARTBEAT_PERIOD_S)
                     if q.reliability == RELIABLE else None)
             try:
@@ -370,7 +372,6 @@ class Node:
         With a transient-local ``qos`` the subscription also receives what transient-local publishers
         (already there or joining later) kept: up to ``depth`` samples each. Exceptions in the callback
         are logged, never raised into zenoh's thread."""
-        import zenoh
         ent = self._endpoint(SUBSCRIPTION, topic, msgtype, qos)
         key = f"{self.domain_id}/{topic.strip('/')}/{dds_type_name(msgtype)}/*"
 
@@ -390,7 +391,6 @@ class Node:
 
         q = ent.qos or Qos()
         if q.transient_local:
-            import zenoh.ext as zext
             recovery = zext.RecoveryConfig(periodic_queries=None, heartbeat=True) if q.reliability == RELIABLE else None
             self._declared.append(zext.declare_advanced_subscriber(
                 self.session, key, on_sample, subscriber_detection=True, recovery=recovery,

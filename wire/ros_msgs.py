@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from labelbot.wire.rmw_zenoh import typestore
-from labelbot.wire.spatial import quat_from_matrix
+from labelbot.wire.spatial import matrix_from_quat, quat_from_matrix
 
 STRING = "std_msgs/msg/String"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
@@ -205,7 +205,6 @@ def path_to_cdr(stamps_ns: Sequence[int], poses: Sequence[np.ndarray], stamp_ns:
 def path_from_cdr(payload: bytes) -> tuple[int, str, list[int], list[np.ndarray]]:
     """``(stamp_ns, frame_id, stamps_ns, poses)`` of a ``nav_msgs/msg/Path``; ValueError when a pose
     has no rotation (a zero quaternion) or is not finite."""
-    from labelbot.wire.spatial import matrix_from_quat
     m: Any = typestore().deserialize_cdr(bytes(payload), PATH)
     stamps, poses = [], []
     for k, ps in enumerate(m.poses):

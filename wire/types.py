@@ -6,6 +6,7 @@ live sources, the recording's clock for replay, the simulation clock in the simu
 from __future__ import annotations
 
 import threading
+import unicodedata
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -32,7 +33,6 @@ def label_text_problem(text: object, what: str = "name") -> str | None:
     """Why ``text`` cannot be a label's name, owner or place (``what`` names it), None when it can:
     not a string, longer than MAX_FIELD_CHARS, or holding a character that is not printable. The
     reason never quotes the text (it may hold terminal escapes)."""
-    import unicodedata
     if not isinstance(text, str):
         return f"the {what} must be text, got {type(text).__name__}"
     if len(text) > MAX_FIELD_CHARS:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import open3d as o3d
 
@@ -716,7 +717,6 @@ def exposure_flow_px(depth_mm: np.ndarray, K: np.ndarray, T_cam_start: np.ndarra
 def motion_blur(color_rgb: np.ndarray, flow_px: tuple[float, float]) -> np.ndarray:
     """The color image averaged along a straight image motion of ``flow_px`` (du, dv) over the
     exposure: a line kernel of that length and direction (nothing below half a pixel). Deterministic."""
-    import cv2
     du, dv = flow_px
     length = float(np.hypot(du, dv))
     if length < 0.5:

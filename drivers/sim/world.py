@@ -9,14 +9,17 @@ Camera mounting: the base frame sits on the floor (x forward, y left, z up); the
 """
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import replace
 from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
-from labelbot.drivers.sim.geometry import R_CAMERABASE_OPTICAL, make_T, rot_y, rot_z
+from labelbot.drivers.sim.geometry import R_CAMERABASE_OPTICAL, inv_T, make_T, rot_y, rot_z
 from labelbot.drivers.sim.mobile_base import SimBaseModel
 from labelbot.drivers.sim.navigation import SimNavigator, room_map
 from labelbot.drivers.sim.person import SimPerson
+from labelbot.drivers.sim.render import exposure_flow_px, motion_blur
 from labelbot.drivers.sim.scene import Scene
 from labelbot.drivers.sim.slam import SimSlamModel
 from labelbot.drivers.sim.touch_person import touching_neighbours
@@ -84,7 +87,7 @@ class SimWorld:
     @property
     def renderer(self) -> Renderer:
         if self._renderer is None:
-            from labelbot.drivers.sim.render import Renderer
+            from labelbot.drivers.sim.render import Renderer  # lazy: start-up cost (the renderer loads Open3D)
             self._renderer = Renderer(self.scene, self.seed)
         return self._renderer
 
@@ -126,10 +129,7 @@ class SimWorld:
         exposure = self.scene.camera.exposure_s
         if exposure <= 0 or self.base.velocity(t) == (0.0, 0.0):
             return frame
-        from dataclasses import replace
 
-        from labelbot.drivers.sim.geometry import inv_T
-        from labelbot.drivers.sim.render import exposure_flow_px, motion_blur
         T_w_c = self.T_world_camera_true(t)
         ends = [inv_T(self.T_world_camera_true(max(t + d, 0.0))) @ T_w_c for d in (-exposure / 2, exposure / 2)]
         flow = exposure_flow_px(frame.depth_mm, frame.intrinsics.K, *ends)
@@ -186,7 +186,6 @@ class SimWorld:
             self._next_person(t)
             return
         if state_name == "idle" and self.person.state == "done" and self.scan_known_next:
-            import dataclasses
             cam = self.T_world_camera_true(t)      # the person comes back to the robot and asks for the scan
             self.person = SimPerson(dataclasses.replace(self.scene.person, utterance=""), self.target, cam[:3, 3],
                                     self.seed + 1000 * (self.taught + 1), self.scene.noise, start_s=t)
@@ -198,7 +197,6 @@ class SimWorld:
 
     def _next_person(self, t: float) -> None:
         """The person walks to the next target and starts by saying its label."""
-        import dataclasses
         spec = self.scene.person
         name, said = spec.targets[self.taught], spec.utterances[self.taught]
         self.target = self.objects[self.scene.object_index(name)]

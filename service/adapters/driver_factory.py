@@ -150,15 +150,15 @@ def check_config(cfg: Config, kinds: tuple[str, ...] = ("camera", "hands", "spee
             if not found:
                 raise ConfigError(f"[{kind}] driver: {need[1]}")
     if cfg.hands.driver == "mediapipe" and "hands" in kinds:
-        from labelbot.drivers.interfaces import DriverError
-        from labelbot.drivers.models import hand_model_path
+        from labelbot.drivers.interfaces import DriverError  # lazy: only the configured driver's module is loaded
+        from labelbot.drivers.models import hand_model_path  # lazy: only the configured driver's module is loaded
         try:
             hand_model_path(cfg.hands.model_path)
         except DriverError as exc:
             raise ConfigError(f"[hands] model_path: {exc}") from None
     if cfg.speech.driver == "pocketsphinx" and "speech" in kinds:
         try:
-            import sounddevice  # noqa: F401 - needs the PortAudio shared library
+            import sounddevice  # noqa: F401 - needs the PortAudio shared library  # lazy: optional dependency (a microphone)
         except (ImportError, OSError) as exc:
             raise ConfigError(f"[speech] driver: 'pocketsphinx' listens to the microphone, which needs PortAudio "
                               f"(apt install libportaudio2): {exc}") from None
@@ -178,20 +178,22 @@ def build_driver(kind: str, cfg: Config, input_path: str | None = None) -> Any:
     if kind == "camera":
         c = cfg.camera
         if c.driver == "k4a":
-            from labelbot.drivers.camera_k4a import AzureKinectCamera
+            from labelbot.drivers.camera_k4a import AzureKinectCamera  # lazy: only the configured driver's module is loaded
             return _build(kind, c.driver, AzureKinectCamera, **c.options)
         if c.driver == "k4a_playback":
-            from labelbot.drivers.camera_k4a_playback import KinectPlaybackCamera
+            from labelbot.drivers.camera_k4a_playback import (
+                KinectPlaybackCamera,  # lazy: only the configured driver's module is loaded
+            )
             return _build(kind, c.driver, KinectPlaybackCamera, **c.options)
         if c.driver == "replay":
-            from labelbot.drivers.camera_replay import ReplayCamera
+            from labelbot.drivers.camera_replay import ReplayCamera  # lazy: only the configured driver's module is loaded
             return _build(kind, c.driver, ReplayCamera, **c.options)
         raise ValueError(_unsupported(kind, c.driver))
     if kind == "hands":
         h = cfg.hands
         if h.driver != "mediapipe":
             raise ValueError(_unsupported(kind, h.driver))
-        from labelbot.drivers.hands_split import hand_tracker
+        from labelbot.drivers.hands_split import hand_tracker  # lazy: only the configured driver's module is loaded
         check_options(kind, h.driver, h.options)
         try:
             return hand_tracker(h.model_path, split=h.split, mirrored_input=h.mirrored, **h.options)
@@ -201,20 +203,24 @@ def build_driver(kind: str, cfg: Config, input_path: str | None = None) -> Any:
         s = cfg.speech
         if s.driver == "typed":
             check_options(kind, s.driver, s.options)
-            from labelbot.drivers.speech_typed import TypedSpeech
+            from labelbot.drivers.speech_typed import TypedSpeech  # lazy: only the configured driver's module is loaded
             if input_path:
                 return TypedSpeech(open(input_path, encoding="utf-8"))
             return TypedSpeech.from_stdin()
-        from labelbot.drivers.vocabulary import Vocabulary
+        from labelbot.drivers.vocabulary import Vocabulary  # lazy: only the configured driver's module is loaded
         vocab = Vocabulary.load(s.vocabulary) if s.vocabulary else Vocabulary.default()
         if s.driver == "pocketsphinx":
-            from labelbot.drivers.speech_offline import MicrophoneSource, PocketSphinxSpeech, WavFileSource
+            from labelbot.drivers.speech_offline import (  # lazy: only the configured driver's module is loaded
+                MicrophoneSource,
+                PocketSphinxSpeech,
+                WavFileSource,
+            )
             source = WavFileSource(input_path, realtime=True) if input_path else MicrophoneSource()
             return _build(kind, s.driver, PocketSphinxSpeech, source, vocab, **s.options)
         if s.driver == "azure":
-            import os
+            import os  # lazy: only the configured driver's module is loaded
 
-            from labelbot.drivers.speech_azure import AzureSpeech
+            from labelbot.drivers.speech_azure import AzureSpeech  # lazy: only the configured driver's module is loaded
             return _build(kind, s.driver, AzureSpeech, os.environ.get(s.azure_key_env),
                           os.environ.get(s.azure_region_env), s.language, vocab, wav_path=input_path, **s.options)
         raise ValueError(_unsupported(kind, s.driver))
@@ -230,7 +236,7 @@ def hands_rate(cfg: Config) -> HandsRate | None:
     h = cfg.hands
     if not h.gate:
         return None
-    from labelbot.drivers.hands_rate import HandsRate, any_hand
+    from labelbot.drivers.hands_rate import HandsRate, any_hand  # lazy: only the configured driver's module is loaded
     wakes = any_hand if h.wake_on == "hand" else command_shown(cfg)
     return HandsRate(h.full_rate_states, h.low_rate_hz, h.watch_rate_hz, h.wake_s,
                      awake_rate_hz=h.awake_rate_hz, wakes=wakes)
@@ -238,7 +244,7 @@ def hands_rate(cfg: Config) -> HandsRate | None:
 
 def command_shown(cfg: Config) -> Callable[[str | None, HandsObservation], bool]:
     """``[hands] wake_on = "command"``: does a frame show the start of a hand command of the state?"""
-    from labelbot.dialogs.machine import shows_command
+    from labelbot.dialogs.machine import shows_command  # lazy: only the configured driver's module is loaded
     min_score = cfg.dialog.min_score
 
     def wakes(state: str | None, obs: HandsObservation) -> bool:
@@ -250,7 +256,7 @@ def command_shown(cfg: Config) -> Callable[[str | None, HandsObservation], bool]
 
 def build_drivers(cfg: Config, bus: Bus) -> dict[str, Any]:
     """Driver objects for every input the config names (their modules are imported only now)."""
-    from labelbot.drivers import zenoh_io
+    from labelbot.drivers import zenoh_io  # lazy: only the configured driver's module is loaded
 
     out: dict[str, Any] = {}
     c = cfg.camera.driver
@@ -279,7 +285,7 @@ def build_drivers(cfg: Config, bus: Bus) -> dict[str, Any]:
         raise ValueError(f"[slam] driver {cfg.slam.driver!r} runs only inside `labelbot demo`")
     out["slam"] = zenoh_io.ZenohSlam(bus, cfg.slam.msgtype)
     if cfg.base.driver == "zenoh":
-        from labelbot.drivers.mobile_base import HaltDetector
+        from labelbot.drivers.mobile_base import HaltDetector  # lazy: only the configured driver's module is loaded
         out["base"] = zenoh_io.ZenohBase(bus, HaltDetector(cfg.base.halt_speed_mps, cfg.base.halt_angular_radps,
                                                            cfg.base.settle_s))
     elif cfg.base.driver == "none":

@@ -21,12 +21,53 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
+import foxglove
 import numpy as np
+from foxglove.channels import (
+    CameraCalibrationChannel,
+    CompressedImageChannel,
+    FrameTransformChannel,
+    GridChannel,
+    ImageAnnotationsChannel,
+    PointCloudChannel,
+    PoseInFrameChannel,
+    SceneUpdateChannel,
+)
+from foxglove.messages import (
+    CameraCalibration,
+    Color,
+    CompressedImage,
+    CubePrimitive,
+    FrameTransform,
+    ImageAnnotations,
+    KeyValuePair,
+    PackedElementField,
+    PackedElementFieldNumericType,
+    Point2,
+    PointCloud,
+    PointsAnnotation,
+    PointsAnnotationType,
+    PoseInFrame,
+    SceneEntity,
+    SceneUpdate,
+    TextAnnotation,
+    TextPrimitive,
+    Timestamp,
+    Vector3,
+)
 
+from labelbot.drivers.hands import HAND_CONNECTIONS
 from labelbot.service.adapters.foxglove_gate import FoxgloveGate
 from labelbot.service.adapters.foxglove_plan import grid_message, plan_scene
+from labelbot.service.adapters.taps import tap_drivers
 from labelbot.service.config.sections import Config
 from labelbot.service.dataset.export.mcap import TOPICS as MCAP_TOPICS
+from labelbot.service.dataset.export.mcap import _color, _pose, _translation_rotation
+from labelbot.service.geometry.cloud import rgbd_to_cloud
+from labelbot.service.geometry.cuboid import box_corners
+from labelbot.service.geometry.lens import project_points
+from labelbot.service.geometry.projection import project_box
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus
 from labelbot.wire.navigation import OccupancyGrid, grid_from_cdr
@@ -169,17 +210,14 @@ class LiveInputs:
 
 def _fox(px: Sequence[float]) -> Any:
     """Our pixel (centre of the top-left pixel = 0, 0) as a Foxglove image point (its edge = 0, 0)."""
-    from foxglove.messages import Point2
     return Point2(x=float(px[0]) + 0.5, y=float(px[1]) + 0.5)
 
 
 def _rgba(rgb: tuple[float, float, float], a: float = 1.0) -> Any:
-    from foxglove.messages import Color
     return Color(r=rgb[0], g=rgb[1], b=rgb[2], a=a)
 
 
 def _meta(**kv: str) -> list[Any]:
-    from foxglove.messages import KeyValuePair
     return [KeyValuePair(key=k, value=str(v)) for k, v in kv.items()]
 
 
@@ -190,13 +228,7 @@ def image_annotations(stamp_ns: int, hands: HandsObservation | None, intr: Camer
     and its 21 landmarks (POINTS, kind=hand), the confirmed feature points (POINTS, kind=feature_points,
     one text per name), per box in the camera frame its 2D box (LINE_LOOP, kind=box_2d), its projected
     edges (LINE_LIST, kind=box_edges) and its name."""
-    from foxglove.messages import ImageAnnotations, PointsAnnotation, PointsAnnotationType, TextAnnotation
 
-    from labelbot.drivers.hands import HAND_CONNECTIONS
-    from labelbot.service.dataset.export.mcap import _color
-    from labelbot.service.geometry.cuboid import box_corners
-    from labelbot.service.geometry.lens import project_points
-    from labelbot.service.geometry.projection import project_box
 
     points, texts = [], []
     for hand in (hands.hands if hands is not None else ()):
@@ -241,7 +273,6 @@ def cloud_bytes(color_rgb: np.ndarray | None, depth_mm: np.ndarray, intr: Camera
                 stride: int) -> tuple[bytes, int]:
     """Every ``stride``-th pixel with a depth as packed points (x, y, z float32, r, g, b, a uint8; 16 bytes
     each) in the camera frame; gray when there is no color of the same stamp. Returns (data, count)."""
-    from labelbot.service.geometry.cloud import rgbd_to_cloud
     rgb = color_rgb if color_rgb is not None else np.full(depth_mm.shape + (3,), 160, np.uint8)
     pts, cols = rgbd_to_cloud(rgb, depth_mm, intr, stride=stride)
     packed = np.zeros(len(pts), dtype=[("xyz", "<f4", 3), ("rgba", "u1", 4)])
@@ -254,7 +285,6 @@ def cloud_bytes(color_rgb: np.ndarray | None, depth_mm: np.ndarray, intr: Camera
 def tap_in_process(drivers: dict[str, Any], inputs: LiveInputs) -> dict[str, Any]:
     """The drivers with an in-process camera and hand tracker tapped into ``inputs`` (remote ones come
     over the bus, where the live server listens anyway)."""
-    from labelbot.service.adapters.taps import tap_drivers
     return tap_drivers(drivers, camera=inputs.add_frame, hands=inputs.add_hands)
 
 
@@ -278,17 +308,6 @@ class FoxgloveLive:
         self.sent: dict[str, int] = {}       # topic -> messages sent (tests, status)
 
     def start(self) -> "FoxgloveLive":
-        import foxglove
-        from foxglove.channels import (
-            CameraCalibrationChannel,
-            CompressedImageChannel,
-            FrameTransformChannel,
-            GridChannel,
-            ImageAnnotationsChannel,
-            PointCloudChannel,
-            PoseInFrameChannel,
-            SceneUpdateChannel,
-        )
         f = self.cfg.foxglove
         self._ctx = foxglove.Context()
         # the SDK's server on a loopback port of its own, behind the gate on [foxglove] host:port, which
@@ -348,7 +367,6 @@ class FoxgloveLive:
     # --- zenoh callbacks: keep the newest ------------------------------------------------------
     @staticmethod
     def _ts(stamp_ns: int) -> Any:
-        from foxglove.messages import Timestamp
         return Timestamp(int(stamp_ns) // 1_000_000_000, int(stamp_ns) % 1_000_000_000)
 
     def _count(self, topic: str) -> None:
@@ -376,8 +394,6 @@ class FoxgloveLive:
         self.inputs.intrinsics = intr
 
     def _on_preview(self, decoded: tuple[int, np.ndarray]) -> None:
-        import cv2
-        from foxglove.messages import CompressedImage
         now = time.monotonic()
         if not self._preview.has_sinks() or now - self._last_preview < 1.0 / self.cfg.foxglove.max_fps:
             return
@@ -389,9 +405,7 @@ class FoxgloveLive:
                                               data=jpg.tobytes(), format="jpeg"))
 
     def _on_pose(self, pose: SlamPose) -> None:
-        from foxglove.messages import FrameTransform, PoseInFrame
 
-        from labelbot.service.dataset.export.mcap import _pose, _translation_rotation
         self.inputs.add_pose(pose.stamp_ns, pose.T_world_camerabase)
         ts = self._ts(pose.stamp_ns)
         translation, rotation = _translation_rotation(pose.T_world_camerabase)
@@ -420,8 +434,6 @@ class FoxgloveLive:
         return out
 
     def _send_image(self) -> bool:
-        import cv2
-        from foxglove.messages import CameraCalibration, CompressedImage
         intr = self.inputs.intrinsics
         if intr is None or not (self._image.has_sinks() or self._annotations.has_sinks()):
             return False
@@ -458,7 +470,6 @@ class FoxgloveLive:
         return True
 
     def _send_cloud(self) -> bool:
-        from foxglove.messages import PackedElementField, PackedElementFieldNumericType, PointCloud
         intr = self.inputs.intrinsics
         if intr is None or self.inputs.depth is None or not self._cloud.has_sinks():
             return False
@@ -481,9 +492,7 @@ class FoxgloveLive:
     def _log_boxes(self) -> None:
         if self._boxes is None:
             return
-        from foxglove.messages import CubePrimitive, SceneEntity, SceneUpdate, TextPrimitive, Vector3
 
-        from labelbot.service.dataset.export.mcap import _color, _pose
         ts = self._ts(time.time_ns())
         entities = []
         for k, b in enumerate(self._boxes()):

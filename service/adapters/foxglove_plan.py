@@ -9,6 +9,21 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from foxglove.messages import (
+    ArrowPrimitive,
+    Color,
+    CubePrimitive,
+    Grid,
+    PackedElementField,
+    PackedElementFieldNumericType,
+    SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
+    SceneUpdate,
+    TextPrimitive,
+    Vector2,
+    Vector3,
+)
 
 from labelbot.service.dataset.export.mcap import _pose
 from labelbot.wire.navigation import OccupancyGrid
@@ -19,7 +34,6 @@ WORLD_FRAME = "world"           # the live server's map frame (foxglove_live.WOR
 
 def grid_message(grid: OccupancyGrid, timestamp: Any) -> Any:
     """A foxglove.Grid of an occupancy grid, RGBA per cell."""
-    from foxglove.messages import Grid, PackedElementField, PackedElementFieldNumericType, Vector2
 
     rgba = np.zeros((*grid.cells.shape, 4), np.uint8)
     rgba[grid.cells >= 65] = (30, 30, 30, 230)
@@ -38,17 +52,6 @@ def grid_message(grid: OccupancyGrid, timestamp: Any) -> Any:
 
 def plan_scene(plan: dict, timestamp: Any) -> Any:
     """A foxglove.SceneUpdate of the scan_plan key's JSON (docs/messages.md); a finished scan deletes it."""
-    from foxglove.messages import (
-        ArrowPrimitive,
-        Color,
-        CubePrimitive,
-        SceneEntity,
-        SceneEntityDeletion,
-        SceneEntityDeletionType,
-        SceneUpdate,
-        TextPrimitive,
-        Vector3,
-    )
 
     if not plan.get("active"):
         return SceneUpdate(deletions=[SceneEntityDeletion(timestamp=timestamp, type=SceneEntityDeletionType.All,

@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import pathlib
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -26,7 +27,12 @@ import numpy as np
 import zenoh
 
 from labelbot.service.dataset.atomic import DatasetError
+from labelbot.service.dataset.final_refit import refit_session
+from labelbot.service.dataset.relabel import corrections_from_trajectory, relabel_session, write_relabeled
 from labelbot.service.dataset.revisions import REWRITES
+from labelbot.service.dataset.session import load_session, lock_session, unlock_session
+from labelbot.wire.messages import MessageError
+from labelbot.wire.ros_msgs import path_from_cdr
 
 if TYPE_CHECKING:
     from labelbot.service.config.sections import Config
@@ -88,9 +94,7 @@ class LiveRelabel:
 
     def start(self) -> LiveRelabel:
         def decode(received: Received) -> Trajectory:     # imports on the first message: the start costs nothing
-            from labelbot.service.dataset.trajectory import Trajectory, TrajectoryError
-            from labelbot.wire.messages import MessageError
-            from labelbot.wire.ros_msgs import path_from_cdr
+            from labelbot.service.dataset.trajectory import Trajectory, TrajectoryError  # lazy: the start costs nothing
             try:
                 _, _, stamps, poses = path_from_cdr(bytes(received.payload))
                 return Trajectory.from_poses(stamps, poses, "the corrected trajectory")
@@ -122,7 +126,6 @@ class LiveRelabel:
 
     def wait_idle(self, received: int, timeout_s: float) -> bool:
         """Waits until at least ``received`` trajectories arrived and all of them were handled."""
-        import time
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while self._received < received or self._busy or self._pending is not None:
@@ -179,8 +182,6 @@ class LiveRelabel:
         return out
 
     def relabel_one(self, folder: pathlib.Path, traj: Trajectory) -> SessionOutcome | None:
-        from labelbot.service.dataset.relabel import corrections_from_trajectory, relabel_session, write_relabeled
-        from labelbot.service.dataset.session import load_session, lock_session, unlock_session
         s = self.settings
         try:            # a session a writer has open is the running scan: leave it for the next trajectory
             unlock_session(folder, lock_session(folder))
@@ -203,7 +204,6 @@ class LiveRelabel:
         if s.refine and s.final_refit and session.taught is not None:
             # the views were refined again from their new poses: the box refit and the views aligned
             # once more, as at the scan's end (its own revision; a failure leaves the relabel)
-            from labelbot.service.dataset.final_refit import refit_session
             try:
                 result = refit_session(folder, s.refine, s.margin_m)
                 if result is not None:

@@ -48,12 +48,18 @@ class ServiceNode:
         self._clock = clock
         self._live_inputs: Any = None       # what an in-process camera / hand tracker shows the Foxglove server
         if cfg.foxglove.enabled:
-            from labelbot.service.adapters.foxglove_live import LiveInputs, tap_in_process
+            from labelbot.service.adapters.foxglove_live import (  # lazy: only the adapters the config turns on are loaded
+                LiveInputs,
+                tap_in_process,
+            )
             self._live_inputs = LiveInputs()
             drivers = tap_in_process(drivers, self._live_inputs)
         self.recorder: Any = None    # the session's bag ([record] enabled)
         if cfg.record.enabled:       # it records the bus and what the in-process drivers deliver
-            from labelbot.service.adapters.recorder import Recorder, tap_drivers
+            from labelbot.service.adapters.recorder import (  # lazy: only the adapters the config turns on are loaded
+                Recorder,
+                tap_drivers,
+            )
             self.recorder = Recorder(cfg, bus, clock=clock, stops=record_stops)
             drivers = tap_drivers(drivers, self.recorder)
         self.service = LabelingService(settings or settings_from_config(cfg), camera=drivers["camera"],
@@ -70,12 +76,15 @@ class ServiceNode:
 
     def start(self) -> None:
         if self.cfg.relabel.live:     # subscribed before the service's drivers start
-            from labelbot.service.adapters.live_relabel import LiveRelabel, settings_for
+            from labelbot.service.adapters.live_relabel import (  # lazy: only the adapters the config turns on are loaded
+                LiveRelabel,
+                settings_for,
+            )
             self.relabel = LiveRelabel(self.bus, settings_for(self.cfg, self.service.settings)).start()
         if self.recorder is not None:   # first: the bag holds every message the service sees
             self.recorder.start()
         if self.cfg.ros2.enabled:       # before the service: its camera waits for the camera_info it relays
-            from labelbot.service.adapters.ros2 import Ros2Bridge
+            from labelbot.service.adapters.ros2 import Ros2Bridge  # lazy: only the adapters the config turns on are loaded
             self.ros2 = Ros2Bridge(self.cfg, self.bus, boxes=self._boxes, clock=self._clock).start()
         try:
             self.service.start()
@@ -95,7 +104,9 @@ class ServiceNode:
             "shutdown": self._shutdown,
         })
         if self.cfg.foxglove.enabled:
-            from labelbot.service.adapters.foxglove_live import FoxgloveLive
+            from labelbot.service.adapters.foxglove_live import (
+                FoxgloveLive,  # lazy: only the adapters the config turns on are loaded
+            )
             self.foxglove = FoxgloveLive(self.cfg, self.bus, boxes=self._boxes,
                                          T_camerabase_camera=self.service.settings.T_camerabase_camera,
                                          inputs=self._live_inputs).start()
@@ -105,7 +116,7 @@ class ServiceNode:
         return nav.grid_from_cdr(rec.payload)
 
     def _boxes(self) -> list:
-        from labelbot.wire.ros_msgs import Box
+        from labelbot.wire.ros_msgs import Box  # lazy: only the adapters the config turns on are loaded
         return [Box(o.id, o.name, (float(o.dimensions_m[0]), float(o.dimensions_m[1]), float(o.dimensions_m[2])),
                     o.T_world_object)
                 for o in self.service.known.map]

@@ -41,6 +41,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from labelbot.service.adapters import taps
 from labelbot.service.config.sections import SECTIONS, Config
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
@@ -212,7 +213,13 @@ class Recorder:
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> "Recorder":
-        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
+        from rosbags.rosbag2 import (  # lazy: start-up cost (rosbags, only where it is used)
+            CompressionFormat,
+            CompressionMode,
+            StoragePlugin,
+            Writer,
+            WriterError,
+        )
 
         try:
             writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -392,7 +399,6 @@ class Recorder:
 def tap_drivers(drivers: dict[str, Any], recorder: Recorder) -> dict[str, Any]:
     """The service's drivers with the in-process ones (camera, hand tracker, speech) also feeding
     the recorder (``Recorder.offer`` never blocks); drivers fed over the bus are recorded from the bus."""
-    from labelbot.service.adapters import taps
     return taps.tap_drivers(drivers, camera=lambda frame: recorder.offer("camera", frame),
                             speech=lambda utterance: recorder.offer("speech", utterance),
                             hands=lambda obs: recorder.offer("hands", obs))

@@ -12,6 +12,7 @@ services could be meant. With ``--json`` an error is printed as ``{"ok": false, 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from typing import Any
@@ -79,10 +80,13 @@ def _usage_error(args: argparse.Namespace) -> str | None:
 
 def _target(args: argparse.Namespace) -> tuple[Any, Any]:
     """(config, Target) of the service meant; raises ConfigError, AmbiguousService, UnknownInstance."""
-    import dataclasses
 
-    from labelbot.service.config.loader import ConfigError, check_zenoh, load_config
-    from labelbot.wire.instances import find_service
+    from labelbot.service.config.loader import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ConfigError,
+        check_zenoh,
+        load_config,
+    )
+    from labelbot.wire.instances import find_service  # lazy: start-up cost (the command's parser and --help need none of it)
 
     cfg = load_config(args.config)
     if args.robot:
@@ -101,7 +105,7 @@ def _target(args: argparse.Namespace) -> tuple[Any, Any]:
 
 def _others_here(robot: str) -> str:
     """The services of other robots this machine runs (for a 'no service' message)."""
-    from labelbot.wire.instances import local_instances
+    from labelbot.wire.instances import local_instances  # lazy: start-up cost (the command's parser and --help need none of it)
     others = [i for i in local_instances() if i.robot != robot]
     if not others:
         return ""
@@ -109,7 +113,7 @@ def _others_here(robot: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.adapters.remote import (
+    from labelbot.service.adapters.remote import (  # lazy: start-up cost (the command's parser and --help need none of it)
         ControlClient,
         ControlError,
         ControlRefused,
@@ -117,9 +121,12 @@ def run(args: argparse.Namespace) -> int:
         NoServiceError,
         format_status,
     )
-    from labelbot.service.config.loader import ConfigError
-    from labelbot.wire.bus import Bus, BusError
-    from labelbot.wire.instances import AmbiguousService, UnknownInstance
+    from labelbot.service.config.loader import ConfigError  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.wire.bus import Bus, BusError  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.wire.instances import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        AmbiguousService,
+        UnknownInstance,
+    )
 
     client = None
 

@@ -40,10 +40,20 @@ def _default_out(path: pathlib.Path, is_session: bool) -> pathlib.Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.dataset.atomic import DatasetError
-    from labelbot.service.dataset.card import CARD_FILE, write_card
-    from labelbot.service.dataset.export.root import is_session, merge_root
-    from labelbot.service.dataset.session import load_session
+    from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        DatasetError,
+    )
+    from labelbot.service.dataset.card import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        CARD_FILE,
+        write_card,
+    )
+    from labelbot.service.dataset.export.root import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        is_session,
+        merge_root,
+    )
+    from labelbot.service.dataset.session import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        load_session,
+    )
 
     path = pathlib.Path(args.path)
     if not 0.0 <= args.min_visibility <= 1.0:

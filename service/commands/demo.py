@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import shutil
 import sys
 from typing import TYPE_CHECKING, Any
 
@@ -69,7 +70,6 @@ def _extra_config(args: argparse.Namespace, out: pathlib.Path, overwrite: bool) 
     if args.record:
         bag = out / "recording"
         if bag.exists() and overwrite and args.force:
-            import shutil
             shutil.rmtree(bag)      # part of the previous run --force overwrites
         extra["record"] = {"enabled": True, "path": str(bag)}
     if args.capture is not None:
@@ -81,15 +81,23 @@ def _extra_config(args: argparse.Namespace, out: pathlib.Path, overwrite: bool) 
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.adapters.logs import setup_logging
+    from labelbot.service.adapters.logs import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        setup_logging,
+    )
 
     setup_logging("warning")
     if args.list_scenes:
-        from labelbot.service.demo.run import describe_scenes
+        from labelbot.service.demo.run import (  # lazy: start-up cost (the command's parser and --help need none of it)
+            describe_scenes,
+        )
         for line in describe_scenes():
             print(line)
         return 0
-    from labelbot.service.demo.run import DemoError, SceneError, run_demo
+    from labelbot.service.demo.run import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        DemoError,
+        SceneError,
+        run_demo,
+    )
 
     out = pathlib.Path(args.out).expanduser()
     previous = [name for name in PREVIOUS_RUN if (out / name).exists()]
@@ -98,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
               "choose another --out or add --force to overwrite it", file=sys.stderr)
         return 2
 
-    from labelbot.wire.instances import demo_robot_name
+    from labelbot.wire.instances import demo_robot_name  # lazy: start-up cost (the command's parser and --help need none of it)
 
     robot = args.robot or demo_robot_name()
     overrides = {"person": {"target": args.target}} if args.target else None
@@ -106,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
     screens: list[ScreenProcess] = []
 
     def start_screen(endpoints: tuple[str, ...]) -> None:
-        from labelbot.service.screen.launch import ScreenProcess
+        from labelbot.service.screen.launch import (  # lazy: start-up cost (the command's parser and --help need none of it)
+            ScreenProcess,
+        )
         screens.append(ScreenProcess(robot, endpoints, args.screen, mute=False).start())
         print(f"labelbot demo: the robot's screen is at {screens[0].url}", flush=True)
 
@@ -146,7 +156,9 @@ def run(args: argparse.Namespace) -> int:
 
 def where_it_is(result: Any, robot: str, screen_url: str | None) -> list[str]:
     """Where the labels, the report, the object map and the screen are, with the commands to look."""
-    from labelbot.service.dataset.objects_map import map_path
+    from labelbot.service.dataset.objects_map import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        map_path,
+    )
 
     session, out = result.session_dir, result.out_dir
     objects = map_path(out, robot, "default")

@@ -8,7 +8,11 @@ or ``--connect``). ``hands`` subscribes to the camera's color key. SIGTERM / SIG
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import logging
+import signal
 import sys
+import threading
 from types import FrameType
 
 # SLAM and the base come from the robot (RTAB-Map, its odometry) through zenoh-bridge-ros2dds
@@ -30,18 +34,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-    import logging
-    import signal
-    import threading
 
-    from labelbot.drivers.interfaces import DriverError
-    from labelbot.drivers.zenoh_io import publish_driver, publish_hands
-    from labelbot.service.adapters.driver_factory import build_driver, hands_rate
-    from labelbot.service.adapters.logs import setup_logging
-    from labelbot.service.config.loader import ConfigError, load_config
-    from labelbot.wire.bus import Bus, BusError, service_endpoints
-    from labelbot.wire.instances import AmbiguousService
+    from labelbot.drivers.interfaces import DriverError  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.drivers.zenoh_io import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        publish_driver,
+        publish_hands,
+    )
+    from labelbot.service.adapters.driver_factory import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        build_driver,
+        hands_rate,
+    )
+    from labelbot.service.adapters.logs import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        setup_logging,
+    )
+    from labelbot.service.config.loader import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ConfigError,
+        load_config,
+    )
+    from labelbot.wire.bus import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        Bus,
+        BusError,
+        service_endpoints,
+    )
+    from labelbot.wire.instances import AmbiguousService  # lazy: start-up cost (the command's parser and --help need none of it)
 
     setup_logging(args.log_level)
     log = logging.getLogger(f"labelbot.driver.{args.kind}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import pathlib
 import sys
 
 FORMATS = ("yolo", "coco", "kitti", "objectron", "mcap", "ply")
@@ -50,9 +51,12 @@ def add_split_arguments(parser: argparse.ArgumentParser) -> None:
 
 def split_options(args: argparse.Namespace) -> tuple:
     """(SplitSpec, previous path or None) from the arguments; DatasetError names a bad one."""
-    import pathlib
 
-    from labelbot.service.dataset.export.split import SplitSpec, parse_fractions, parse_pair
+    from labelbot.service.dataset.export.split import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        SplitSpec,
+        parse_fractions,
+        parse_pair,
+    )
     fractions = parse_fractions(args.split)
     change = None if args.min_view_change is None else parse_pair(args.min_view_change, "--min-view-change")
     near = parse_pair(args.viewpoint_near, "--viewpoint-near")
@@ -61,8 +65,13 @@ def split_options(args: argparse.Namespace) -> tuple:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.dataset.atomic import DatasetError
-    from labelbot.service.dataset.export import ExportOptions, export_session
+    from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        DatasetError,
+    )
+    from labelbot.service.dataset.export import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ExportOptions,
+        export_session,
+    )
 
     if not 0.0 <= args.min_visibility <= 1.0:
         print(f"labelbot export: --min-visibility must be within 0..1, got {args.min_visibility}", file=sys.stderr)

@@ -12,8 +12,9 @@ import math
 import sys
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 if TYPE_CHECKING:   # numpy is imported where it is used (start-up cost of `labelbot fit --help`)
-    import numpy as np
 
     from labelbot.service.geometry.cuboid import Cuboid
 
@@ -48,10 +49,13 @@ class _BadInput(Exception):
 
 
 def _read_points(path: str, min_inliers: int) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-    import numpy as np
 
-    from labelbot.service.geometry.cuboid import POINT_NAMES
-    from labelbot.service.geometry.sampler import robust_point
+    from labelbot.service.geometry.cuboid import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        POINT_NAMES,
+    )
+    from labelbot.service.geometry.sampler import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        robust_point,
+    )
 
     try:
         with open(path, "rb") as f:
@@ -102,7 +106,12 @@ def _num(x: float) -> float | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.geometry.cuboid import GeometryError, fit, orientation_check, up_from_tilt
+    from labelbot.service.geometry.cuboid import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        GeometryError,
+        fit,
+        orientation_check,
+        up_from_tilt,
+    )
 
     try:
         points, info = _read_points(args.points, args.min_inliers)
@@ -158,14 +167,19 @@ def _snapped(box: Cuboid, color_path: str | None, depth_path: str | None, intrin
     """The box snapped to the frame's points by the service's own snap (``snap.final_box`` with this one
     view: the points in and around the box, its support, its faces), in the box schema plus the snap's
     shape and where each face came from."""
-    import numpy as np
 
-    from labelbot.service.commands.frames import load_frame
-    from labelbot.service.commands.propose import box_json
-    from labelbot.service.geometry.cuboid import Cuboid, GeometryError
-    from labelbot.service.geometry.refine import box_cloud
-    from labelbot.service.geometry.snap import ObjectView, final_box
-    from labelbot.wire.spatial import is_rotation
+    from labelbot.service.commands.frames import load_frame  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.commands.propose import box_json  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.geometry.cuboid import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        Cuboid,
+        GeometryError,
+    )
+    from labelbot.service.geometry.refine import box_cloud  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.geometry.snap import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ObjectView,
+        final_box,
+    )
+    from labelbot.wire.spatial import is_rotation  # lazy: start-up cost (the command's parser and --help need none of it)
 
     if not (color_path and depth_path and intrinsics_path):
         raise ValueError("--color, --depth and --intrinsics go together (give all three or none)")

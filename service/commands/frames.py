@@ -22,7 +22,7 @@ MAX_JSON_BYTES = 1_000_000
 def imread(path: str, flags: int, what: str) -> np.ndarray | None:
     """The image through the header guard (labelbot.wire.images): PNG, JPEG, PNM or TIFF, refused
     from its header beyond the hand tracker's MAX_IMAGE_PIXELS; ValueError with one line."""
-    from labelbot.wire.images import ImageError, read_image
+    from labelbot.wire.images import ImageError, read_image  # lazy: start-up cost (the command's parser and --help need none of it)
 
     if not pathlib.Path(path).is_file():
         raise ValueError(f"cannot read {what} {path!r}: no such file")
@@ -37,7 +37,7 @@ def imread(path: str, flags: int, what: str) -> np.ndarray | None:
 
 def read_color(path: str) -> np.ndarray:
     """The colour image as RGB uint8 (H, W, 3)."""
-    import cv2
+    import cv2  # lazy: start-up cost (the command's parser and --help need none of it)
 
     bgr = imread(path, cv2.IMREAD_COLOR, "image")
     if bgr is None:
@@ -72,7 +72,7 @@ def read_intrinsics(path: str) -> tuple[CameraIntrinsics, float]:
 
 def read_depth(path: str, intrinsics: CameraIntrinsics, depth_scale: float) -> np.ndarray:
     """The depth image in millimetres (uint16, 0 = no reading), checked against the intrinsics."""
-    import cv2
+    import cv2  # lazy: start-up cost (the command's parser and --help need none of it)
 
     raw = imread(path, cv2.IMREAD_UNCHANGED, "depth image")
     if raw is None:

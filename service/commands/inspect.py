@@ -15,8 +15,9 @@ import tempfile
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot inspect --help`)
-    import numpy as np
 
     from labelbot.dialogs.gestures import GestureResult
     from labelbot.drivers.interfaces import HandTracker
@@ -46,17 +47,21 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
 
-    from labelbot.service.adapters.logs import quiet_native_logs
+    from labelbot.service.adapters.logs import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        quiet_native_logs,
+    )
 
     if not args.debug:
         quiet_native_logs()  # MediaPipe/LiteRT print ~12 INFO lines per call otherwise
-    from labelbot.drivers.hands import MediaPipeHandTracker
-    from labelbot.drivers.interfaces import DriverError
+    from labelbot.drivers.hands import MediaPipeHandTracker  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.drivers.interfaces import DriverError  # lazy: start-up cost (the command's parser and --help need none of it)
 
     depth = None
     if args.depth:
         try:
-            from labelbot.service.commands.frames import load_depth
+            from labelbot.service.commands.frames import (  # lazy: start-up cost (the command's parser and --help need none of it)
+                load_depth,
+            )
 
             depth = load_depth(args.depth, args.intrinsics)
         except ValueError as exc:
@@ -91,10 +96,9 @@ def run(args: argparse.Namespace) -> int:
 def _inspect_one(tracker: HandTracker, classify: Classifier | None, image_path: str,
                  depth: tuple[np.ndarray, CameraIntrinsics] | None,
                  ) -> tuple[dict[str, Any], np.ndarray, HandsObservation]:
-    import cv2
-    import numpy as np
+    import cv2  # lazy: start-up cost (the command's parser and --help need none of it)
 
-    from labelbot.service.commands.frames import imread
+    from labelbot.service.commands.frames import imread  # lazy: start-up cost (the command's parser and --help need none of it)
 
     bgr = imread(image_path, cv2.IMREAD_COLOR, "image")
     if bgr is None:
@@ -119,7 +123,9 @@ def _inspect_one(tracker: HandTracker, classify: Classifier | None, image_path: 
         entry["landmarks_px"] = [[round(float(u), 2), round(float(v), 2)] for u, v in hand.landmarks_px]
         entry["fingertip_px"] = [round(float(fingertip_px[0]), 2), round(float(fingertip_px[1]), 2)]
         if depth is not None:
-            from labelbot.service.geometry.fingertip import fingertip_point
+            from labelbot.service.geometry.fingertip import (  # lazy: start-up cost (the parser and --help need none)
+                fingertip_point,
+            )
 
             point = fingertip_point(depth[0], np.asarray(fingertip_px, dtype=np.float64), depth[1])
             entry["fingertip_m"] = (None if point.point_m is None
@@ -132,7 +138,7 @@ def _inspect_one(tracker: HandTracker, classify: Classifier | None, image_path: 
 
 def _gesture_classifier() -> Classifier | None:
     try:
-        from labelbot.dialogs.gestures import classify
+        from labelbot.dialogs.gestures import classify  # lazy: start-up cost (the command's parser and --help need none of it)
     except ImportError as exc:
         print(f"labelbot inspect: no gesture classifier ({exc}); gestures are reported as null", file=sys.stderr)
         return None
@@ -157,9 +163,9 @@ def _text(report: dict[str, Any]) -> str:
 
 def _write_drawing(draw_dir: pathlib.Path, image_path: str, color_rgb: np.ndarray, observation: HandsObservation,
                    report: dict[str, Any]) -> None:
-    import cv2
+    import cv2  # lazy: start-up cost (the command's parser and --help need none of it)
 
-    from labelbot.drivers.hands import HAND_CONNECTIONS
+    from labelbot.drivers.hands import HAND_CONNECTIONS  # lazy: start-up cost (the command's parser and --help need none of it)
 
     canvas = cv2.cvtColor(color_rgb, cv2.COLOR_RGB2BGR)
     scale = max(1, round(max(canvas.shape[:2]) / 640))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import sys
 
 EXAMPLE = """example:
@@ -42,9 +43,16 @@ def _fail(text: str, code: int = 2) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.config.loader import ConfigError, load_config
-    from labelbot.service.dataset.atomic import DatasetError
-    from labelbot.service.dataset.objects_map import ObjectMap
+    from labelbot.service.config.loader import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ConfigError,
+        load_config,
+    )
+    from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        DatasetError,
+    )
+    from labelbot.service.dataset.objects_map import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ObjectMap,
+    )
 
     try:
         cfg = load_config(args.config)
@@ -96,10 +104,13 @@ def run(args: argparse.Namespace) -> int:
 def _carry_into_labels(root: str, robot: str, map_id: str, show: bool) -> int:
     """The edit carried into every session's labels (dataset.complete; a running service would do
     it too, in the background): one revision per session it changes."""
-    import pathlib
 
-    from labelbot.service.dataset.atomic import DatasetError
-    from labelbot.service.dataset.complete import complete_root
+    from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        DatasetError,
+    )
+    from labelbot.service.dataset.complete import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        complete_root,
+    )
     try:
         done, left = complete_root(pathlib.Path(root), robot, map_id, show_progress=show)
     except DatasetError as exc:
@@ -113,8 +124,6 @@ def _carry_into_labels(root: str, robot: str, map_id: str, show: bool) -> int:
 
 def _demo_maps(folder: str = "demo-out") -> list[tuple[str, str]]:
     """(root, robot) of the object maps `labelbot demo` wrote under ``folder`` here (at most 3 deep)."""
-    import json
-    import pathlib
     found = []
     base = pathlib.Path(folder)
     for pattern in ("objects-*.json", "*/objects-*.json", "*/*/objects-*.json"):

@@ -70,11 +70,17 @@ def _text(out: dict[str, Any]) -> str:
 
 
 def _draw(path: str, color: Any, intr: Any, res: Any, touch_px: list[float]) -> None:
-    import cv2
+    import cv2  # lazy: start-up cost (the command's parser and --help need none of it)
 
-    from labelbot.service.dataset.atomic import atomic_write_bytes
-    from labelbot.service.dataset.preview import draw_proposal
-    from labelbot.service.geometry.projection import project_box
+    from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        atomic_write_bytes,
+    )
+    from labelbot.service.dataset.preview import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        draw_proposal,
+    )
+    from labelbot.service.geometry.projection import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        project_box,
+    )
 
     if res.ok:
         proj = project_box(res.cuboid.corners(), intr)
@@ -90,8 +96,11 @@ def _draw(path: str, color: Any, intr: Any, res: Any, touch_px: list[float]) -> 
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.commands.frames import load_frame
-    from labelbot.service.geometry.proposal import propose_box, touch_from_pixel
+    from labelbot.service.commands.frames import load_frame  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.geometry.proposal import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        propose_box,
+        touch_from_pixel,
+    )
 
     try:
         color, depth, intr = load_frame(args.color, args.depth, args.intrinsics)
@@ -106,7 +115,9 @@ def run(args: argparse.Namespace) -> int:
     touch_m = touch_from_pixel(depth, (u, v), intr)
     t0 = time.process_time()
     if touch_m is None:
-        from labelbot.service.geometry.proposal import Proposal
+        from labelbot.service.geometry.proposal import (  # lazy: start-up cost (the command's parser and --help need none of it)
+            Proposal,
+        )
         res = Proposal(False, "there is no depth reading at or near the touched pixel")
     else:
         res = propose_box(color, depth, intr, touch_m, up=args.up)

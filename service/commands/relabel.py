@@ -8,8 +8,11 @@ label moved. ``--undo`` restores the labels before the last revision.
 from __future__ import annotations
 
 import argparse
+import pathlib
 import sys
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot relabel --help`)
     from labelbot.service.dataset.relabel import Relabeled
@@ -54,11 +57,15 @@ def _fail(code: int, text: str) -> int:
 
 
 def _undo(session_dir: str) -> int:
-    import pathlib
 
-    from labelbot.service.dataset.atomic import DatasetError
-    from labelbot.service.dataset.revisions import list_revisions, undo_last
-    from labelbot.service.dataset.session import INDEX
+    from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        DatasetError,
+    )
+    from labelbot.service.dataset.revisions import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        list_revisions,
+        undo_last,
+    )
+    from labelbot.service.dataset.session import INDEX  # lazy: start-up cost (the command's parser and --help need none of it)
     if not (pathlib.Path(session_dir) / INDEX).is_file():
         return _fail(2, f"{session_dir} is not a labelbot session (no {INDEX})")
     try:
@@ -67,7 +74,9 @@ def _undo(session_dir: str) -> int:
         rev = undo_last(session_dir)
     except DatasetError as exc:
         return _fail(1, str(exc))
-    from labelbot.service.dataset.map_sync import sync_quietly
+    from labelbot.service.dataset.map_sync import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        sync_quietly,
+    )
     sync_quietly(session_dir, f"undo of revision {rev.number}")     # the map keeps the box on disk
     print(f"{session_dir}: restored the labels before revision {rev.number} ({rev.reason}, {rev.at}); "
           f"{len(rev.files)} files")
@@ -77,7 +86,9 @@ def _undo(session_dir: str) -> int:
 def _session_refined(session: Session, configured: bool) -> bool:
     """Whether the session was refined: its taught object has refinement records (a scan of known
     objects keeps none: ``configured``, the config's ``[geometry] refine``)."""
-    from labelbot.service.dataset.relabel import read_details
+    from labelbot.service.dataset.relabel import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        read_details,
+    )
     taught = session.taught
     return bool(read_details(session, taught.id).get("refinement")) if taught is not None else configured
 
@@ -94,14 +105,24 @@ def _print_moves(relabeled: Relabeled) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import pathlib
 
-    import numpy as np
 
-    from labelbot.service.dataset.atomic import DatasetError
-    from labelbot.service.dataset.relabel import corrections_from_trajectory, relabel_session, write_relabeled
-    from labelbot.service.dataset.session import INDEX, load_session
-    from labelbot.service.dataset.trajectory import TrajectoryError, read_tum
+    from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        DatasetError,
+    )
+    from labelbot.service.dataset.relabel import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        corrections_from_trajectory,
+        relabel_session,
+        write_relabeled,
+    )
+    from labelbot.service.dataset.session import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        INDEX,
+        load_session,
+    )
+    from labelbot.service.dataset.trajectory import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        TrajectoryError,
+        read_tum,
+    )
 
     if args.undo:
         if args.trajectory:
@@ -112,8 +133,13 @@ def run(args: argparse.Namespace) -> int:
     if not (pathlib.Path(args.session) / INDEX).is_file():
         return _fail(2, f"{args.session} is not a labelbot session (no {INDEX})")
     try:
-        from labelbot.service.adapters.node import settings_from_config
-        from labelbot.service.config.loader import ConfigError, load_config
+        from labelbot.service.adapters.node import (  # lazy: start-up cost (the command's parser and --help need none of it)
+            settings_from_config,
+        )
+        from labelbot.service.config.loader import (  # lazy: start-up cost (the command's parser and --help need none of it)
+            ConfigError,
+            load_config,
+        )
         cfg = load_config(args.config)
         settings = settings_from_config(cfg)
     except ConfigError as exc:

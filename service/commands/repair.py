@@ -24,8 +24,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labelbot.service.dataset.atomic import DatasetError
-    from labelbot.service.dataset.session import repair_session
+    from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        DatasetError,
+    )
+    from labelbot.service.dataset.session import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        repair_session,
+    )
 
     try:
         repair = repair_session(args.session)

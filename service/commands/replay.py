@@ -8,6 +8,7 @@ labels are the recorded session's (docs/record.md).
 from __future__ import annotations
 
 import argparse
+import pathlib
 import sys
 
 EXAMPLE = """example:
@@ -39,11 +40,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import pathlib
 
-    from labelbot.service.adapters.logs import setup_logging
-    from labelbot.service.config.loader import ConfigError
-    from labelbot.service.replay.run import ReplayError, compare_sessions, replay, replay_config
+    from labelbot.service.adapters.logs import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        setup_logging,
+    )
+    from labelbot.service.config.loader import ConfigError  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.replay.run import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ReplayError,
+        compare_sessions,
+        replay,
+        replay_config,
+    )
 
     setup_logging("warning")
     out = pathlib.Path(args.out).expanduser()
@@ -80,7 +87,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"labelbot replay: --compare needs one replayed session, got {len(result.sessions)}",
                   file=sys.stderr)
             return 3
-        from labelbot.service.dataset.atomic import DatasetError
+        from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
+            DatasetError,
+        )
         try:
             diffs = compare_sessions(args.compare, result.sessions[0], args.tolerance_m)
         except (DatasetError, OSError, ValueError) as exc:

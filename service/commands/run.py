@@ -10,6 +10,9 @@ Exit codes: 0 stopped cleanly (or ``--check-config`` passed), 1 a driver or the 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import logging
+import signal
 import sys
 import threading
 from types import FrameType
@@ -50,13 +53,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # the command's imports are here, not at the top: `labelbot run --help` needs none of them (start-up cost)
-    import logging
-    import signal
 
-    from labelbot.drivers.interfaces import DriverError
-    from labelbot.service.adapters.logs import setup_logging
-    from labelbot.service.config.loader import ConfigError
-    from labelbot.wire.bus import Bus, BusError
+    from labelbot.drivers.interfaces import DriverError  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.adapters.logs import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        setup_logging,
+    )
+    from labelbot.service.config.loader import ConfigError  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.wire.bus import Bus, BusError  # lazy: start-up cost (the command's parser and --help need none of it)
 
     setup_logging(args.log_level)
     log = logging.getLogger("labelbot.run")
@@ -89,11 +92,15 @@ def run(args: argparse.Namespace) -> int:
 
 def _config(args: argparse.Namespace) -> Config:
     """The config file with the command line's overrides, checked (ConfigError names the key)."""
-    import dataclasses
 
-    from labelbot.service.adapters.driver_factory import check_config
-    from labelbot.service.config.loader import ConfigError, load_config
-    from labelbot.wire.instances import is_demo_robot_name
+    from labelbot.service.adapters.driver_factory import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        check_config,
+    )
+    from labelbot.service.config.loader import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ConfigError,
+        load_config,
+    )
+    from labelbot.wire.instances import is_demo_robot_name  # lazy: start-up cost (the command's parser and --help need none of it)
 
     cfg = load_config(args.config)
     if args.robot:
@@ -113,15 +120,20 @@ def _config(args: argparse.Namespace) -> Config:
 
 def _serve(cfg: Config, bus: Bus, stop: threading.Event, waiting_every_s: float) -> int:
     """Builds the drivers, starts the service on ``bus`` and runs it until ``stop``; the exit code."""
-    import logging
 
-    from labelbot.drivers.interfaces import DriverError
-    from labelbot.service.adapters import systemd
-    from labelbot.service.adapters.driver_factory import build_drivers
-    from labelbot.service.adapters.node import ServiceNode
-    from labelbot.service.adapters.recorder import RecordError
-    from labelbot.service.adapters.waiting import WaitingReporter
-    from labelbot.service.config.loader import ConfigError
+    from labelbot.drivers.interfaces import DriverError  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.adapters import systemd  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.adapters.driver_factory import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        build_drivers,
+    )
+    from labelbot.service.adapters.node import ServiceNode  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.adapters.recorder import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        RecordError,
+    )
+    from labelbot.service.adapters.waiting import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        WaitingReporter,
+    )
+    from labelbot.service.config.loader import ConfigError  # lazy: start-up cost (the command's parser and --help need none of it)
 
     try:
         drivers = build_drivers(cfg, bus)

@@ -9,7 +9,12 @@ in (then HTTPS and a token): see docs/screen.md. Exit codes: 0 stopped, 1 runtim
 from __future__ import annotations
 
 import argparse
+import asyncio
+import dataclasses
+import logging
+import signal
 import sys
+import threading
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot screen --help`)
@@ -34,13 +39,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # the command's imports are here, not at the top: `labelbot screen --help` needs none of them (start-up cost)
-    import asyncio
-    import logging
 
-    from labelbot.service.config.loader import ConfigError
-    from labelbot.service.screen.tts import Speaker, azure_voice
-    from labelbot.wire.bus import Bus, BusError
-    from labelbot.wire.instances import AmbiguousService, UnknownInstance
+    from labelbot.service.config.loader import ConfigError  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.screen.tts import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        Speaker,
+        azure_voice,
+    )
+    from labelbot.wire.bus import Bus, BusError  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.wire.instances import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        AmbiguousService,
+        UnknownInstance,
+    )
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     log = logging.getLogger("labelbot.screen")
@@ -76,9 +85,11 @@ def run(args: argparse.Namespace) -> int:
 
 def _config(args: argparse.Namespace) -> Config:
     """The config file with the command line's robot, port and mute (checked by the config's rules)."""
-    import dataclasses
 
-    from labelbot.service.config.loader import load_config, parse_config
+    from labelbot.service.config.loader import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        load_config,
+        parse_config,
+    )
 
     cfg = load_config(args.config)
     if args.robot:
@@ -95,9 +106,8 @@ def _config(args: argparse.Namespace) -> Config:
 
 def _target(args: argparse.Namespace, cfg: Config) -> tuple[Config, Target]:
     """Where the service is (labelbot.wire.instances.find_service), and the config with its robot."""
-    import dataclasses
 
-    from labelbot.wire.instances import find_service
+    from labelbot.wire.instances import find_service  # lazy: start-up cost (the command's parser and --help need none of it)
     target = find_service(cfg.robot.name, bool(args.robot or args.config), cfg.zenoh.listen_endpoints,
                           connect=tuple(args.connect or ()), config=args.config, instance=args.instance)
     if target.robot != cfg.robot.name:
@@ -108,14 +118,19 @@ def _target(args: argparse.Namespace, cfg: Config) -> tuple[Config, Target]:
 async def _serve(cfg: Config, bus: Bus, speaker: Speaker, where: str, instance: str | None) -> None:
     """The screen's server on the bus until SIGTERM / SIGINT; ``where`` names the service's endpoints,
     ``instance`` the service chosen (None: whoever answers, asked at every request)."""
-    import asyncio
-    import signal
-    import threading
 
-    from labelbot.service.adapters import systemd
-    from labelbot.service.adapters.remote import ControlClient
-    from labelbot.service.screen.bridge import FrameEncoder, ScreenBridge
-    from labelbot.service.screen.server import ScreenApp, serve
+    from labelbot.service.adapters import systemd  # lazy: start-up cost (the command's parser and --help need none of it)
+    from labelbot.service.adapters.remote import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ControlClient,
+    )
+    from labelbot.service.screen.bridge import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        FrameEncoder,
+        ScreenBridge,
+    )
+    from labelbot.service.screen.server import (  # lazy: start-up cost (the command's parser and --help need none of it)
+        ScreenApp,
+        serve,
+    )
 
     sc = cfg.screen
     loop = asyncio.get_running_loop()

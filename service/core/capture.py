@@ -42,8 +42,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
+from labelbot.service.geometry.cuboid import Cuboid, box_corners
+from labelbot.service.geometry.projection import project_box, visibility
 from labelbot.wire.spatial import invert_T, rotation_angle_deg
 from labelbot.wire.types import BaseState, CameraIntrinsics, RGBDFrame, SlamPose
 
@@ -81,7 +84,6 @@ class CaptureSettings:
 
 def sharpness(color_rgb: np.ndarray) -> float:
     """Variance of the Laplacian of the grey image at a quarter of the resolution (higher: sharper)."""
-    import cv2
     grey = cv2.cvtColor(np.ascontiguousarray(color_rgb), cv2.COLOR_RGB2GRAY)
     small = cv2.resize(grey, (max(grey.shape[1] // 4, 1), max(grey.shape[0] // 4, 1)),
                        interpolation=cv2.INTER_AREA)
@@ -140,8 +142,6 @@ def undecodable(frame: RGBDFrame) -> str | None:
 def in_view(T_world_camera: np.ndarray, intrinsics: CameraIntrinsics, T_world_object: np.ndarray,
             dimensions_m: np.ndarray, max_truncation: float) -> bool:
     """Is the box in the image, with at most ``max_truncation`` of its projected 2D box cut off?"""
-    from labelbot.service.geometry.cuboid import box_corners
-    from labelbot.service.geometry.projection import project_box
     corners = box_corners(invert_T(np.asarray(T_world_camera, float)) @ np.asarray(T_world_object, float),
                           dimensions_m)
     proj = project_box(corners, intrinsics)
@@ -152,8 +152,6 @@ def visible_fraction(T_world_camera: np.ndarray, frame: RGBDFrame, T_world_objec
                      dimensions_m: np.ndarray) -> float:
     """The fraction of the box's camera-facing surface that the frame shows (in the image, not behind
     a nearer depth reading): the label's ``visibility`` for this camera pose."""
-    from labelbot.service.geometry.cuboid import Cuboid
-    from labelbot.service.geometry.projection import visibility
     T_camera_object = invert_T(np.asarray(T_world_camera, float)) @ np.asarray(T_world_object, float)
     return visibility(Cuboid(np.asarray(dimensions_m, float), T_camera_object, "default"), frame.depth_mm,
                       frame.intrinsics)

@@ -10,25 +10,22 @@ changed. Threads: the worker thread changes it; the status reads it from any thr
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import pathlib
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from labelbot.service.dataset.atomic import DatasetError
+from labelbot.service.dataset.labeling import LabeledObject
 from labelbot.service.dataset.objects_map import MapObject, ObjectMap, map_path, recover
-
-if TYPE_CHECKING:
-    from labelbot.service.dataset.labeling import LabeledObject
+from labelbot.service.geometry.cuboid import Cuboid
 
 log = logging.getLogger("labelbot.service")
 
 
 def as_labeled(entry: MapObject) -> LabeledObject:
     """A known object as the labeler takes it (no feature points: it was taught in another scan)."""
-    from labelbot.service.dataset.labeling import LabeledObject
-    from labelbot.service.geometry.cuboid import Cuboid
     return LabeledObject(id=entry.id, name=entry.name, owner=entry.owner, place=entry.place,
                          cuboid_world=Cuboid(entry.dimensions_m, entry.T_world_object, entry.method),
                          method=entry.method, feature_points_camera={}, T_world_camera_at_label=np.eye(4),
@@ -99,7 +96,6 @@ class KnownObjects:
 
     def teach(self, obj: LabeledObject, replace: str | None = None) -> LabeledObject:
         """Adds ``obj`` to the map (or puts it in place of ``replace``); returns it with its map id."""
-        import dataclasses
         key = obj.key
         if key in self._taught:
             return dataclasses.replace(obj, id=self._taught[key])

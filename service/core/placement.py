@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,11 +18,9 @@ from labelbot.dialogs import events as ev
 from labelbot.drivers.slam import SlamTracker
 from labelbot.service.core.inbox import FrameBuffer
 from labelbot.service.core.settings import ServiceSettings
-from labelbot.service.geometry.cuboid import fit, orientation_check
+from labelbot.service.dataset.labeling import LabeledObject
+from labelbot.service.geometry.cuboid import Cuboid, fit, orientation_check, up_from_tilt
 from labelbot.service.geometry.sampler import robust_point
-
-if TYPE_CHECKING:
-    from labelbot.service.dataset.labeling import LabeledObject
 
 log = logging.getLogger("labelbot.service")
 
@@ -108,7 +105,6 @@ class Placement:
 
     def _place_object(self, points: dict[str, np.ndarray]) -> str | None:
         """Fits the box in the camera frame and anchors it in the world with the SLAM pose."""
-        from labelbot.service.dataset.labeling import LabeledObject
         frames = self._frames.newest_first()
         if not frames:
             return "no camera frame yet"
@@ -122,7 +118,6 @@ class Placement:
             return f"cannot place the box in the world: {why}"
         T_world_camera = pose.T_world_camerabase @ self.settings.T_camerabase_camera
         cuboid_cam = fit(points, method=self.settings.geometry.method, up_camera=self._up_camera(T_world_camera))
-        from labelbot.service.geometry.cuboid import Cuboid
         cuboid_world = Cuboid(dimensions_m=cuboid_cam.dimensions_m,
                               T_frame_object=T_world_camera @ cuboid_cam.T_frame_object,
                               method=cuboid_cam.method)
@@ -149,7 +144,6 @@ class Placement:
         if self.settings.camera.up_from == "slam":
             return T_world_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
         if self.settings.camera.up_from == "tilt":
-            from labelbot.service.geometry.cuboid import up_from_tilt
             return up_from_tilt(self.settings.camera.tilt_deg)
         if self.settings.camera.up_from == "imu":
             up = self._imu_up() if self._imu_up is not None else None

@@ -24,8 +24,9 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+import cv2
 import numpy as np
 
 from labelbot.dialogs import events as ev
@@ -33,11 +34,13 @@ from labelbot.drivers.slam import SlamTracker
 from labelbot.service.core.inbox import FrameBuffer
 from labelbot.service.core.pacer import Pacer
 from labelbot.service.core.settings import NS, ServiceSettings
+from labelbot.service.dataset.labeling import LabeledObject
+from labelbot.service.geometry.cuboid import Cuboid
+from labelbot.service.geometry.lens import pixel_rays, project_points
+from labelbot.service.geometry.masks import mask_polygon
+from labelbot.service.geometry.projection import project_box
+from labelbot.service.geometry.proposal import Proposal, propose_box
 from labelbot.wire.types import CameraIntrinsics, HandsObservation, RGBDFrame
-
-if TYPE_CHECKING:
-    from labelbot.service.dataset.labeling import LabeledObject
-    from labelbot.service.geometry.proposal import Proposal
 
 log = logging.getLogger("labelbot.service")
 
@@ -138,7 +141,6 @@ class TouchTeaching:
         self._jobs.put(job)
 
     def _job(self, point: np.ndarray, since_ns: int) -> ProposalJob | None:
-        from labelbot.service.geometry.lens import project_points
 
         late = self._now_s() - since_ns / NS >= WAIT_S
         for frame in self._frames.newest_first():
@@ -176,8 +178,6 @@ class TouchTeaching:
             self._thread.start()
 
     def _run(self) -> None:
-        from labelbot.service.geometry.lens import pixel_rays
-        from labelbot.service.geometry.proposal import Proposal, propose_box
         while True:
             job = self._jobs.get()
             if job is None:
@@ -232,7 +232,6 @@ def _hand_clear(obs: HandsObservation, touch_px: np.ndarray, z_m: float, frame: 
 def hands_mask(obs: HandsObservation, frame: RGBDFrame, z_m: float) -> np.ndarray:
     """(H, W) bool: the person's hands (their landmarks' hull, grown) and forearms (from the wrist,
     away from the fingers), at the touched depth's scale: left out of the proposal's depth."""
-    import cv2
 
     intr = frame.intrinsics
     mask = np.zeros((intr.height, intr.width), np.uint8)
@@ -273,8 +272,6 @@ def box_feature_points(corners_cam: np.ndarray) -> dict[str, np.ndarray]:
 
 def proposed_object(res: Proposal, job: ProposalJob, label: tuple[str, str, str]) -> LabeledObject:
     """The accepted proposal as the object a scan labels (as a six-point box would be)."""
-    from labelbot.service.dataset.labeling import LabeledObject
-    from labelbot.service.geometry.cuboid import Cuboid
 
     assert res.cuboid is not None
     name, owner, place = label
@@ -296,8 +293,6 @@ def proposed_object(res: Proposal, job: ProposalJob, label: tuple[str, str, str]
 def shown_proposal(res: Proposal, frame: RGBDFrame, cpu_s: float, name: str = "object") -> dict[str, Any]:
     """What the robot's screen draws over the live image (status ``proposal``): the question, the box in the
     camera frame (``box_camera``, as the fitted box's), its edges and 2D box, the mask's outline (pixels)."""
-    from labelbot.service.geometry.masks import mask_polygon
-    from labelbot.service.geometry.projection import project_box
 
     assert res.cuboid is not None
     proj = project_box(res.cuboid.corners(), frame.intrinsics)

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import concurrent.futures
 import logging
+import pathlib
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -23,15 +25,17 @@ from typing import TYPE_CHECKING, Any
 from labelbot.service.core.completion import DatasetCompletion
 from labelbot.service.core.inbox import Inbox, WriteResult
 from labelbot.service.core.settings import ServiceSettings
-from labelbot.service.dataset.atomic import DatasetError
+from labelbot.service.dataset.atomic import DatasetError, atomic_write_json
+from labelbot.service.dataset.final_refit import refit_session
+from labelbot.service.dataset.preview import draw_preview
+from labelbot.service.dataset.session import SessionWriter
+from labelbot.service.dataset.view_labeler import ViewLabeler
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame, SlamPose
 
 if TYPE_CHECKING:
     import numpy as np
 
     from labelbot.service.dataset.labeling import LabeledObject, ViewLabels
-    from labelbot.service.dataset.session import SessionWriter
-    from labelbot.service.dataset.view_labeler import ViewLabeler
 
 log = logging.getLogger("labelbot.service")
 
@@ -80,7 +84,7 @@ Job = OpenSession | WriteJob | CloseSession | Progress
 
 def _warm_up() -> None:
     try:
-        import open3d  # noqa: F401 - imported for its side effect: loaded once, before the first view
+        import open3d  # lazy: start-up cost (Open3D, loaded once before the first view)  # noqa: F401 - for its side effect
     except Exception:  # noqa: BLE001 - the first refinement reports it when it needs it
         log.debug("open3d could not be imported in advance", exc_info=True)
 
@@ -115,10 +119,7 @@ class WriterThread:
         """A new session for ``obj`` (None: a scan of the known ``others``, teaching none): returns its
         id and folder. The SessionWriter is made here, on the calling thread (so the folder exists and
         is known at once), and then handed over."""
-        import pathlib
-        import shutil
 
-        from labelbot.service.dataset.session import SessionWriter
         root = pathlib.Path(self.settings.dataset_root)
         before = set(root.iterdir()) if root.is_dir() else set()
         try:
@@ -183,7 +184,6 @@ class WriterThread:
     def _final_refit(self, session: SessionWriter) -> None:
         """The taught box refit from every saved view, the session relabeled with it (a revision);
         a failure leaves the scan's labels as they are."""
-        from labelbot.service.dataset.final_refit import refit_session
         try:
             result = refit_session(session.path, self.settings.geometry.refine, self.settings.geometry.margin_m, lock_held=True)
         except Exception:  # noqa: BLE001 - the scan's labels stand
@@ -196,7 +196,6 @@ class WriterThread:
 
     @staticmethod
     def _write_summary(session: SessionWriter, summary: dict) -> None:
-        from labelbot.service.dataset.atomic import atomic_write_json
         try:
             atomic_write_json(session.path / SCAN_FILE, summary)
         except Exception as exc:  # noqa: BLE001 - reported; the views are what counts
@@ -219,7 +218,6 @@ class WriterThread:
         self._inbox.put("written", WriteResult(job.stop_index, view_id, job.frame.stamp_ns))
 
     def _label_and_write(self, job: WriteJob, writer: SessionWriter) -> str:
-        from labelbot.service.dataset.view_labeler import ViewLabeler
         frame, obj, stop_index = job.frame, job.obj, job.stop_index
         T_world_camera = job.pose.T_world_camerabase @ self.settings.T_camerabase_camera
         if self._labeler is None or job.session_id != self._refined_session:   # a new object
@@ -247,7 +245,6 @@ class WriterThread:
         """The preview the session writer drew for preview.jpg (drawn once per view), else drawn here."""
         try:
             if drawn is None:
-                from labelbot.service.dataset.preview import draw_preview
                 drawn = draw_preview(frame.color_rgb, labels)
             self._publish("preview", (frame.stamp_ns, drawn))
         except Exception:  # noqa: BLE001 - a preview must never stop a scan

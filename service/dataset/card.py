@@ -20,9 +20,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from labelbot.service.dataset.atomic import atomic_write_json, atomic_write_text
+from labelbot.service.dataset.card_figures import draw_figures
 from labelbot.service.dataset.card_markdown import render_markdown
+from labelbot.service.dataset.export.common import class_names
 from labelbot.service.dataset.progress import progress
-from labelbot.service.dataset.session import Session, SessionView
+from labelbot.service.dataset.revisions import list_revisions
+from labelbot.service.dataset.session import Session, SessionView, load_session
 from labelbot.wire.spatial import invert_T
 
 if TYPE_CHECKING:
@@ -130,8 +133,6 @@ def _read_scan(folder: pathlib.Path) -> dict[str, Any] | None:
 
 
 def _session_stats(sid: str, folder: pathlib.Path, views: int, splits: set[str]) -> SessionStats:
-    from labelbot.service.dataset.revisions import list_revisions
-    from labelbot.service.dataset.session import load_session
     s = load_session(folder)
     scan = _read_scan(folder)
     try:
@@ -173,7 +174,6 @@ def _count_view(stats: dict[str, ObjectStats], labels: dict, name: str, sid: str
 def gather(session: Session, title: str, plan: SplitPlan | None = None, min_visibility: float = 0.0,
            classes: tuple[str, ...] = (), show_progress: bool = True) -> DatasetCard:
     """The card's numbers of ``session`` (one session, or a merged root), view by view."""
-    from labelbot.service.dataset.export.common import class_names
     stats = {o.id: ObjectStats(o.id, o.name, [round(float(v), 4) for v in o.dimensions_m]) for o in session.objects}
     per_session: dict[str, tuple[pathlib.Path, int, set[str]]] = {}
     instances = 0
@@ -193,7 +193,6 @@ def write_card(session: Session, out_dir: pathlib.Path, plan: SplitPlan | None =
                options: ExportOptions | None = None, title: str = "", min_visibility: float = 0.0,
                show_progress: bool = True) -> DatasetCard:
     """Writes DATASET_CARD.md, card.json and card/*.png into ``out_dir``; returns the card."""
-    from labelbot.service.dataset.card_figures import draw_figures
     if options is not None:
         min_visibility, show_progress = options.min_visibility, options.progress
     card = gather(session, title or f"dataset {session.session_id}", plan, min_visibility,

@@ -8,6 +8,7 @@ up to 12 labeled views spread over the dataset, each cropped around the object w
 """
 from __future__ import annotations
 
+import io
 import math
 import pathlib
 from typing import TYPE_CHECKING
@@ -34,7 +35,6 @@ SPLIT_COLOURS = {"train": "#3b7dd8", "val": "#e8862a", "test": "#4caf50", None: 
 
 
 def _save(fig: Figure, path: pathlib.Path) -> None:
-    import io
     FigureCanvasAgg(fig)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)

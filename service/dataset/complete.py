@@ -34,7 +34,8 @@ import numpy as np
 
 from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.dataset.labeling import HIDDEN_BELOW, LabeledObject, label_view
-from labelbot.service.dataset.objects_map import MapObject, ObjectMap
+from labelbot.service.dataset.objects_map import MapObject, ObjectMap, map_path
+from labelbot.service.dataset.progress import progress
 from labelbot.service.dataset.relabel import (
     Relabeled,
     RelabeledView,
@@ -42,7 +43,16 @@ from labelbot.service.dataset.relabel import (
     read_details,
     relabel_view,
 )
-from labelbot.service.dataset.session import Session, SessionView, jsonable, load_session
+from labelbot.service.dataset.revisions import REWRITES, rewrite_labels
+from labelbot.service.dataset.session import (
+    Session,
+    SessionView,
+    _object_entry,
+    jsonable,
+    load_session,
+    lock_session,
+    unlock_session,
+)
 from labelbot.service.geometry.cuboid import Cuboid
 from labelbot.service.geometry.projection import project_box
 from labelbot.wire.spatial import apply_T, invert_T
@@ -171,7 +181,6 @@ def _view_labels(session: Session, view: SessionView, ch: Changes) -> RelabeledV
 
 
 def _index_and_details(session: Session, ch: Changes) -> tuple[dict, dict[str, dict]]:
-    from labelbot.service.dataset.session import _object_entry
     index = json.loads(json.dumps(session.index))
     objects = [o for o in index.get("objects", []) if o.get("id") not in ch.removed]
     for o in objects:
@@ -201,7 +210,6 @@ def complete_session(folder: pathlib.Path, world: ObjectMap, show_progress: bool
                      pending: frozenset[str] = frozenset()) -> Completion | None:
     """Completes one session against ``world`` (one revision); None when it asks nothing of it. The
     caller holds the session's lock and REWRITES (see :func:`complete_locked`)."""
-    from labelbot.service.dataset.progress import progress
     session = load_session(folder)
     ch = plan_changes(session, world, pending)
     if not ch:
@@ -216,7 +224,6 @@ def complete_session(folder: pathlib.Path, world: ObjectMap, show_progress: bool
     for oid in ch.removed:              # the object's details file goes too (undo brings it back)
         if (folder / "objects" / f"{oid}.json").is_file():
             files[f"objects/{oid}.json"] = None
-    from labelbot.service.dataset.revisions import rewrite_labels
     rev = rewrite_labels(folder, files, f"{REASON} ({ch.describe()})", lock_held=True)
     labeled = {o.id: [v.view.id for v in views if any(e["id"] == o.id for e in v.labels["objects"])] for o in ch.added}
     return Completion(folder.name, ch.describe(), labeled, rev.number)
@@ -226,8 +233,6 @@ def complete_locked(folder: pathlib.Path, world: ObjectMap, show_progress: bool 
                     pending: frozenset[str] = frozenset()) -> Completion | None:
     """:func:`complete_session` with the session's lock and REWRITES held; DatasetError when a writer
     has the session open."""
-    from labelbot.service.dataset.revisions import REWRITES
-    from labelbot.service.dataset.session import lock_session, unlock_session
     with REWRITES:
         fd = lock_session(folder)
         try:
@@ -251,7 +256,6 @@ def sessions_of(root: pathlib.Path, robot: str, map_id: str) -> list[pathlib.Pat
 
 def _open(folder: pathlib.Path) -> bool:
     """Whether a writer has the session open (its scan is running)."""
-    from labelbot.service.dataset.session import lock_session, unlock_session
     try:
         unlock_session(folder, lock_session(folder))
     except DatasetError:
@@ -265,8 +269,6 @@ def complete_root(root: pathlib.Path, robot: str, map_id: str, skip: Sequence[st
     without a map file); returns what was done and one line per session left for later (open in a
     writer, unreadable). An object whose teaching session is open (its scan runs) waits for it to
     close, so the earlier views get the box of its final refit."""
-    from labelbot.service.dataset.objects_map import map_path
-    from labelbot.service.dataset.revisions import REWRITES
     path = map_path(root, robot, map_id)
     done: list[Completion] = []
     later: list[str] = []

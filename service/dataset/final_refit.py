@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from labelbot.service.dataset.fused_box import fused_final_box
+from labelbot.service.dataset.relabel import ObjectBox, read_details, relabel_session, write_relabeled
 from labelbot.service.dataset.revisions import Revision
 from labelbot.service.dataset.session import DatasetError, load_session
 
@@ -42,8 +44,6 @@ def refit_session(session_dir: str | pathlib.Path, refine: bool, margin_m: npt.A
     revision). None when there is nothing to refit: a scan of known objects, or no view. Raises
     DatasetError when the session cannot be read or written; the labels are then unchanged.
     ``lock_held``: the caller is the session's own open writer."""
-    from labelbot.service.dataset.fused_box import fused_final_box
-    from labelbot.service.dataset.relabel import ObjectBox, read_details, relabel_session, write_relabeled
 
     session = load_session(pathlib.Path(session_dir))
     taught = session.taught

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from labelbot.service.dataset.session import DatasetError, Session
@@ -79,7 +80,6 @@ def fused_final_box(session: Session, object_id: str, settings: SnapSettings | N
     Raises ``DatasetError`` when the object is not in the session. A view whose depth cannot be
     read or whose box is not in front of the camera is skipped (named in ``skipped``).
     """
-    import cv2
 
     obj = next((o for o in session.objects if o.id == object_id), None)
     if obj is None:

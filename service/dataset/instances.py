@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from labelbot.service.dataset.atomic import DatasetError
@@ -36,7 +37,6 @@ def view_instances(depth_mm: np.ndarray, color_rgb: np.ndarray, view_labels: Vie
 def encode_instances(instances: np.ndarray) -> bytes:
     """``instances.png``: lossless; ids compress to almost nothing, so deflate level 1 costs a few ms
     and saves ~0.9 MB at 1280x720."""
-    import cv2
     ok, buf = cv2.imencode(".png", np.ascontiguousarray(instances), [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise ValueError("the instance image could not be encoded as PNG")

@@ -13,6 +13,7 @@ import unicodedata
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -54,7 +55,6 @@ def _draw_label(img: np.ndarray, text: str, x0: float, y0: float, scale: float,
                 placed: list[tuple[int, int, int, int]]) -> None:
     """Text on a filled box above the 2D box (inside its top when there is no room above),
     moved up or down until it does not cover a label drawn before."""
-    import cv2
 
     font = cv2.FONT_HERSHEY_SIMPLEX
     thickness = max(1, int(round(scale * 2)))
@@ -79,7 +79,6 @@ def _draw_label(img: np.ndarray, text: str, x0: float, y0: float, scale: float,
 
 def _lab(rgb: np.ndarray) -> np.ndarray:
     """RGB uint8 (..., 3) -> CIELAB float (L 0..100, a, b), D65."""
-    import cv2
     flat = np.asarray(rgb, dtype=np.float32).reshape(-1, 1, 3) / 255.0
     return cv2.cvtColor(flat, cv2.COLOR_RGB2LAB).reshape(np.shape(rgb))
 
@@ -90,7 +89,6 @@ def box_colours(color_rgb: np.ndarray, box_2d_px: Sequence[float] | None) -> tup
     colour whose CIELAB distance to the object's pixels is largest (its 10th percentile over them, so
     a colour like a large part of the object loses), then the best one at least
     ``MIN_APART_DELTA_E`` from the first. Without pixels (no 2D box) the palette's order."""
-    import cv2
     h, w = color_rgb.shape[:2]
     palette = np.asarray(PALETTE_RGB, dtype=np.uint8)
     patch = None
@@ -121,7 +119,6 @@ def _rgb(row: np.ndarray) -> tuple[int, int, int]:
 
 def _fill_faint(img: np.ndarray, corners_px: np.ndarray, colour: tuple[int, int, int]) -> None:
     """Blends ``colour`` into the outline of the projected box (all corners in front of the camera)."""
-    import cv2
     pts = np.clip(np.asarray(corners_px, np.float64), -_COORD_LIMIT_PX, _COORD_LIMIT_PX)
     if pts.shape != (8, 2) or not np.all(np.isfinite(pts)):
         return
@@ -140,7 +137,6 @@ def _fill_faint(img: np.ndarray, corners_px: np.ndarray, colour: tuple[int, int,
 
 def draw_preview(color_rgb: np.ndarray, view_labels: ViewLabels) -> np.ndarray:
     """A copy of ``color_rgb`` (H, W, 3 uint8 RGB) with every object's boxes and label drawn."""
-    import cv2
 
     img = np.array(color_rgb, dtype=np.uint8, copy=True)
     if img.ndim != 3 or img.shape[2] != 3:
@@ -176,7 +172,6 @@ def draw_proposal(color_rgb: np.ndarray, edges_px: Sequence[tuple[tuple[float, f
                   text: str) -> np.ndarray:
     """A copy of ``color_rgb`` with a proposed box: its mask tinted, its 3D edges (blue), its 2D box
     (green), the touched point (a yellow ring) and ``text`` (what is proposed, or why nothing is)."""
-    import cv2
 
     img = np.array(color_rgb, dtype=np.uint8, copy=True)
     h, w = img.shape[:2]

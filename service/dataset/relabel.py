@@ -27,10 +27,16 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
 from labelbot.service.dataset.atomic import DatasetError
+from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances, view_instances
+from labelbot.service.dataset.map_sync import sync_quietly
+from labelbot.service.dataset.preview import draw_preview
+from labelbot.service.dataset.progress import progress
+from labelbot.service.dataset.revisions import rewrite_labels
 from labelbot.service.dataset.session import (
     INDEX,
     Session,
@@ -41,15 +47,17 @@ from labelbot.service.dataset.session import (
     view_labels_json,
 )
 from labelbot.service.dataset.session import jsonable as _jsonable
+from labelbot.service.dataset.view_labeler import ViewLabeler
+from labelbot.service.geometry.cuboid import Cuboid
 from labelbot.wire.images import try_read_image
 from labelbot.wire.spatial import invert_T, rotation_angle_deg
+from labelbot.wire.types import RGBDFrame
 
 if TYPE_CHECKING:
     from labelbot.service.dataset.labeling import LabeledObject, ViewLabels
     from labelbot.service.dataset.revisions import Revision
     from labelbot.service.dataset.trajectory import Trajectory
     from labelbot.service.geometry.refine import ViewRefinement
-    from labelbot.wire.types import RGBDFrame
 
 log = logging.getLogger("labelbot.service")
 
@@ -126,9 +134,7 @@ def read_details(session: Session, object_id: str) -> dict:
 
 def load_frame(session: Session, view: SessionView) -> RGBDFrame:
     """A saved view's color and depth as the frame it was labeled from."""
-    import cv2
 
-    from labelbot.wire.types import RGBDFrame
     bgr = try_read_image(view.color_path)
     depth = try_read_image(view.depth_path, flags=cv2.IMREAD_UNCHANGED)
     cam = session.camera
@@ -160,7 +166,6 @@ def _moves(old: dict, new: dict) -> list[LabelMove]:
 def _with_box(obj: LabeledObject, box: ObjectBox | None) -> LabeledObject:
     if box is None:
         return obj
-    from labelbot.service.geometry.cuboid import Cuboid
     T_wc = obj.T_world_camera_at_label if box.T_world_camera_at_label is None else box.T_world_camera_at_label
     return dataclasses.replace(obj, cuboid_world=Cuboid(np.asarray(box.dimensions_m, float),
                                                         np.asarray(box.T_world_object, float), obj.method),
@@ -172,13 +177,11 @@ def relabel_view(session: Session, view: SessionView, frame: RGBDFrame, T_wc: np
     """A view's new files from its new labels (``frame``: its saved color and depth; masks made again
     with the view's own method; crops of objects no longer labeled removed) and the taught object's
     refinement record."""
-    from labelbot.service.dataset.preview import draw_preview
     frame_rgb, depth = frame.color_rgb, frame.depth_mm
     old = view.labels()
     method = old.get("mask_method") if old.get("instances") else None
     instances = None
     if method:           # the view had masks: made again for the new boxes, with the same method
-        from labelbot.service.dataset.instances import view_instances
         instances = view_instances(depth, frame_rgb, labels, method)
     new = view_labels_json(view.id, view.stamp_ns, T_wc, labels, session.camera, view.scene_path.is_file(),
                            instances, method, old.get("capture"))
@@ -188,7 +191,6 @@ def relabel_view(session: Session, view: SessionView, frame: RGBDFrame, T_wc: np
     files: dict[str, bytes | None] = {f"{rel}/labels.json": _json_bytes(new),
                                       f"{rel}/preview.jpg": encode_preview(draw_preview(frame_rgb, labels))}
     if instances is not None:
-        from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances
         files[f"{rel}/{INSTANCES_FILE}"] = encode_instances(instances)
     for lb in labels.objects:
         files[f"{rel}/{lb.object.id}.ply"] = object_ply_bytes(lb)
@@ -233,8 +235,6 @@ def relabel_session(session: Session, poses: Mapping[str, np.ndarray] | None = N
     the taught object's ``T_world_object`` in that view, found already (the final refit's
     alignment): those views label it there (:meth:`ViewLabeler.label`). ``show_progress``: a bar
     on stderr (a terminal only). Nothing is written (:func:`write_relabeled` does that)."""
-    from labelbot.service.dataset.progress import progress
-    from labelbot.service.dataset.view_labeler import ViewLabeler
 
     poses, boxes, placed = dict(poses or {}), dict(boxes or {}), dict(placed or {})
     ids = {o.id for o in session.objects}
@@ -368,8 +368,6 @@ def write_relabeled(relabeled: Relabeled, reason: str, lock_held: bool = False) 
     """Writes the new labels as one revision of the session (the previous ones kept), then the taught
     box into the object map (map_sync: one box per object); ``lock_held``: the caller is the session's
     own open writer."""
-    from labelbot.service.dataset.map_sync import sync_quietly
-    from labelbot.service.dataset.revisions import rewrite_labels
     revision = rewrite_labels(relabeled.session.path, relabeled.files(), reason, lock_held=lock_held)
     sync_quietly(relabeled.session.path, f"revision {revision.number}: {reason}")   # the map keeps the box on disk
     return revision

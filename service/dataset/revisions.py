@@ -21,6 +21,7 @@ last, and the revision is marked applied. So after a crash or a full disk in bet
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import hashlib
 import json
@@ -32,7 +33,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from labelbot.service.dataset.atomic import TEMP_PREFIX, DatasetError, atomic_write_bytes, atomic_write_json, fsync_dir
-from labelbot.service.dataset.session import INDEX, Session, lock_session, unlock_session
+from labelbot.service.dataset.session import INDEX, Session, _matrix, _parse_objects, lock_session, unlock_session
 
 __all__ = ["REVISIONS", "REWRITES", "Revision", "list_revisions", "original_bytes", "original_session",
            "rewrite_labels", "roll_back_unapplied", "undo_last"]
@@ -193,7 +194,6 @@ def _keep_previous(session: pathlib.Path, previous: Mapping[str, bytes | None], 
 
 
 def _mark_applied(revision: Revision) -> Revision:
-    import dataclasses
     done = dataclasses.replace(revision, applied=True)
     try:
         atomic_write_json(revision.path / _FILE, done.to_json())
@@ -297,9 +297,7 @@ def original_file(session_dir: str | pathlib.Path, rel: str) -> pathlib.Path:
 def original_session(session: Session) -> Session:
     """The session as the service wrote it, before its first revision (read-only: each view's
     ``labels()`` and pose, and the objects, from the kept files; unchanged parts as they are)."""
-    import dataclasses
 
-    from labelbot.service.dataset.session import _matrix, _parse_objects
     first: dict[str, pathlib.Path] = {}
     for rev in list_revisions(session.path):
         for rel, existed in rev.files.items():

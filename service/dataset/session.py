@@ -24,17 +24,20 @@ import time
 import unicodedata
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+import cv2
 import numpy as np
 
 from labelbot.service.dataset.atomic import TEMP_PREFIX, DatasetError, atomic_write_bytes, atomic_write_json, fsync_dir
-from labelbot.service.dataset.ply import write_ply
+from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances, mask_entry, view_instances
+from labelbot.service.dataset.labeling import LabeledObject, ObjectViewLabel, ViewLabels, label_view
+from labelbot.service.dataset.ply import pack_vertices, ply_header, read_ply, write_ply
+from labelbot.service.dataset.preview import draw_preview
+from labelbot.service.geometry.cloud import rgbd_to_cloud
+from labelbot.service.geometry.cuboid import Cuboid
 from labelbot.wire.images import try_read_image
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame, label_text_problem
-
-if TYPE_CHECKING:
-    from labelbot.service.dataset.labeling import LabeledObject, ObjectViewLabel, ViewLabels
 
 __all__ = ["DatasetError", "Session", "SessionView", "SessionWriter", "load_session", "sanitize_name",
            "FORMAT", "VERSION"]
@@ -288,7 +291,6 @@ def view_labels_json(view_id: str, stamp_ns: int, T_world_camera: np.ndarray, vi
     if capture is not None:
         labels["capture"] = dict(capture)
     if instances is not None:
-        from labelbot.service.dataset.instances import INSTANCES_FILE, mask_entry
         labels["instances"] = INSTANCES_FILE
         labels["mask_method"] = mask_method
         for k, entry in enumerate(labels["objects"]):
@@ -373,15 +375,12 @@ class SessionView:
         """The whole scene's points (N, 3) float32, camera frame, metres, and colors (N, 3) uint8:
         read from scene.ply when the view has one, else rebuilt from depth.png + color.png exactly as
         the labeling built it (``cloud_stride`` of labels.json)."""
-        from labelbot.service.dataset.ply import read_ply
         if self.scene_path.is_file():
             points, colors = read_ply(self.scene_path)
             if colors is None:
                 colors = np.zeros(points.shape, np.uint8)
             return points, colors
-        import cv2
 
-        from labelbot.service.geometry.cloud import rgbd_to_cloud
         bgr = try_read_image(self.color_path)
         depth = try_read_image(self.depth_path, flags=cv2.IMREAD_UNCHANGED)
         if bgr is None or depth is None:
@@ -396,7 +395,6 @@ class SessionView:
         name = self.labels().get("instances")
         if not name:
             return None
-        import cv2
         ids = try_read_image(self.file(str(name)), flags=cv2.IMREAD_UNCHANGED)
         if ids is None or ids.ndim != 2:
             raise DatasetError(f"view {self.id}: cannot read its instance image {name!r}")
@@ -497,8 +495,6 @@ def _inside(root: pathlib.Path, candidate: pathlib.Path, what: str) -> pathlib.P
 
 
 def _parse_objects(index: dict, path: pathlib.Path) -> list[LabeledObject]:
-    from labelbot.service.dataset.labeling import LabeledObject
-    from labelbot.service.geometry.cuboid import Cuboid
 
     objects = []
     for i, o in enumerate(index.get("objects", [])):
@@ -582,20 +578,17 @@ OBJECT_PLY_COMMENT = "labelbot object {id}, camera optical frame, metres"   # in
 
 def encode_preview(preview_rgb: np.ndarray) -> bytes:
     """``preview.jpg``'s bytes of a drawn preview (RGB)."""
-    import cv2
     return _encode(".jpg", cv2.cvtColor(preview_rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
 
 
 def object_ply_bytes(label: ObjectViewLabel) -> bytes:
     """``<object_id>.ply``'s bytes: the scene points inside the object's box (camera frame)."""
-    from labelbot.service.dataset.ply import pack_vertices, ply_header
     vertices = pack_vertices(label.crop_points_m, label.crop_colors)
     return ply_header(vertices.shape[0], True, OBJECT_PLY_COMMENT.format(id=label.object.id)) + \
         vertices.view(np.uint8).tobytes()
 
 
 def _encode(ext: str, image: np.ndarray, params: list[int] | None = None) -> bytes:
-    import cv2
 
     ok, buf = cv2.imencode(ext, image, params or [])
     if not ok:
@@ -667,7 +660,9 @@ class SessionWriter:
         created = not index_path.exists()
         # a relabel stopped half way (kill -9, a full disk) is undone first: the labels are one set again
         # (imported here: revisions builds on this module)
-        from labelbot.service.dataset.revisions import roll_back_unapplied
+        from labelbot.service.dataset.revisions import (
+            roll_back_unapplied,  # lazy: import cycle (labelbot.service.dataset.revisions leads back to this module)
+        )
         rolled = None if created else roll_back_unapplied(self.path)
         if index_path.exists():
             self._index = _read_json(index_path)
@@ -807,7 +802,6 @@ class SessionWriter:
         T_world_camera = _matrix(T_world_camera, (4, 4), "T_world_camera")
         t = time.perf_counter()
         if view_labels is None:
-            from labelbot.service.dataset.labeling import label_view
             view_labels = label_view(self.objects, frame, T_world_camera)
         else:
             view_labels = self._own_labels(view_labels)
@@ -893,7 +887,6 @@ class _ViewFiles:
     def write(self, view_id: str, frame: RGBDFrame, T_world_camera: np.ndarray, view_labels: ViewLabels,
               capture: dict[str, Any] | None, t: float) -> float:
         """Writes every file of the view; returns the time its last stage ended."""
-        from labelbot.service.dataset.preview import draw_preview
 
         w, tmp_dir, timings = self.w, self.tmp_dir, self.timings
         tmp_dir.mkdir()
@@ -904,7 +897,6 @@ class _ViewFiles:
         t = self._pngs(color, depth, t)
         instances = None
         if w.masks != "off" and view_labels.objects:
-            from labelbot.service.dataset.instances import INSTANCES_FILE, encode_instances, view_instances
             instances = view_instances(depth, color, view_labels, w.masks)
             atomic_write_bytes(tmp_dir / INSTANCES_FILE, encode_instances(instances))
             t = _lap(timings, "masks", t)
@@ -933,7 +925,6 @@ class _ViewFiles:
 
     def _pngs(self, color: np.ndarray, depth: np.ndarray, t: float) -> float:
         """color.png and depth.png: started on the encoder's threads (parallel), or written now."""
-        import cv2
 
         w, tmp_dir = self.w, self.tmp_dir
         png = [cv2.IMWRITE_PNG_COMPRESSION, int(w.png_compression)]

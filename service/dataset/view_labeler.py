@@ -13,12 +13,17 @@ labeled where they are in the image and not hidden (:func:`~labelbot.service.dat
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
+
+from labelbot.service.dataset.labeling import label_known, label_view
+from labelbot.service.geometry.cuboid import Cuboid
+from labelbot.service.geometry.refine import refine_for_view, refine_known_for_view
 
 if TYPE_CHECKING:
     from labelbot.service.dataset.labeling import LabeledObject, ViewLabels
@@ -46,18 +51,14 @@ class ViewLabeler:
         ``T_world_object`` in this view, found already (the final refit's alignment of the views):
         the view is labeled there; the refinement still runs, for its record and for what it
         carries to the next view."""
-        import dataclasses
 
-        from labelbot.service.dataset.labeling import label_known, label_view
         refinement = None
         if self.refine and obj is not None:
-            from labelbot.service.geometry.refine import refine_for_view
             try:
                 self._refiner, obj, refinement = refine_for_view(self._refiner, obj, frame, T_world_camera)
             except Exception:  # noqa: BLE001 - a failed refinement falls back to the SLAM pose
                 log.exception("refinement failed; using the SLAM pose")
         if placed_pose is not None and obj is not None:
-            from labelbot.service.geometry.cuboid import Cuboid
             obj = dataclasses.replace(obj, cuboid_world=Cuboid(obj.dimensions_m, np.asarray(placed_pose, float),
                                                                obj.method))
         if not others and obj is not None:
@@ -65,7 +66,6 @@ class ViewLabeler:
         placed = []
         for other in others:
             if self.refine:
-                from labelbot.service.geometry.refine import refine_known_for_view
                 try:
                     refiner, other, _ = refine_known_for_view(self._known.get(other.id), other, frame,
                                                               T_world_camera)

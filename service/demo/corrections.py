@@ -16,6 +16,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from labelbot.service.dataset.atomic import atomic_write_text
+from labelbot.service.dataset.revisions import list_revisions
+from labelbot.service.dataset.trajectory import Trajectory, format_tum
+from labelbot.wire.ros_msgs import path_to_cdr
+
 if TYPE_CHECKING:   # the demo's run imports them when it runs
     from labelbot.drivers.sim.world import SimWorld
     from labelbot.wire.bus import Bus
@@ -53,7 +58,6 @@ def compare(before: dict, after: dict, trajectories: int) -> dict:
 
 def revisions_of(sessions: list[pathlib.Path]) -> dict[str, list[str]]:
     """Each session's revisions, oldest first, as ``"N: reason"``."""
-    from labelbot.service.dataset.revisions import list_revisions
     return {p.name: [f"{r.number}: {r.reason}" for r in list_revisions(p)] for p in sessions}
 
 
@@ -77,9 +81,6 @@ def publish_corrected(robot_bus: Bus, world: SimWorld, t_s: float, session_dir: 
                       wait_s: float) -> bool:
     """Once the session's writer has closed it (its ``.lock`` is gone, at most ``wait_s``), publishes
     the corrected trajectory up to ``t_s``; False when the scene has no corrected trajectory."""
-    from labelbot.service.dataset.atomic import atomic_write_text
-    from labelbot.service.dataset.trajectory import Trajectory, format_tum
-    from labelbot.wire.ros_msgs import path_to_cdr
     if not world.scene.slam.corrected:
         return False
     lock = pathlib.Path(session_dir) / ".lock"

@@ -17,11 +17,16 @@ import cv2
 import numpy as np
 
 from labelbot.service.dataset.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from labelbot.service.dataset.instances import object_mask
 from labelbot.service.dataset.labeling import LabeledObject
+from labelbot.service.dataset.revisions import original_session
 from labelbot.service.dataset.session import load_session
+from labelbot.service.demo.corrections import format_relabel
+from labelbot.service.demo.explain import outcome_text
 from labelbot.service.demo.scan_report import format_scan
 from labelbot.service.geometry.cuboid import box_corners
 from labelbot.service.geometry.evaluation import corner_errors, dimension_errors, iou_2d, iou_3d
+from labelbot.service.geometry.masks import mask_iou
 from labelbot.service.geometry.projection import project_box
 from labelbot.wire.images import try_read_image
 from labelbot.wire.spatial import apply_T, invert_T
@@ -40,7 +45,6 @@ def evaluate_session(session_dir: str | pathlib.Path, truth: dict, original: boo
     ``original``: the labels as the service saved them, before any relabel (its first revision)."""
     session = load_session(session_dir)
     if original:
-        from labelbot.service.dataset.revisions import original_session
         session = original_session(session)
     camera: CameraIntrinsics = session.camera
     taught = session.taught
@@ -162,8 +166,6 @@ def _mask_iou(session_path: pathlib.Path, lab: dict, truth_view: dict, true_id: 
               camera: CameraIntrinsics) -> float | None:
     """IoU of the object's saved mask with the renderer's true pixels of it (None when the view has
     no mask or the truth no instance image; 0 when one is empty and the other not)."""
-    from labelbot.service.dataset.instances import object_mask
-    from labelbot.service.geometry.masks import mask_iou
     rel = truth_view.get("instances")
     mask = object_mask(lab, camera.width, camera.height)
     if mask is None or not rel:
@@ -244,11 +246,9 @@ def format_report(report: dict, phases: dict | None = None) -> str:
                          f"median {med} over the {half.get('n', 0)} views showing at least half of it "
                          f"(target >= {MASK_IOU_TARGET})")
     if report.get("checks"):
-        from labelbot.service.demo.explain import outcome_text
         lines.append(f"\nthe 3° check (P1→P2 against Aux1→Aux2), {len(report['checks'])} round(s)")
         lines += [f"  round {i}: {outcome_text(c)}" for i, c in enumerate(report["checks"], 1)]
     if report.get("relabel"):
-        from labelbot.service.demo.corrections import format_relabel
         lines += format_relabel(report["relabel"], lambda v: _view_name(report, v))
     for sid, revs in (report.get("revisions") or {}).items():
         lines.append(f"\nrevisions of {sid}: {len(revs)}" + "".join(f"\n  {r}" for r in revs)

@@ -65,7 +65,7 @@ KIND_OF = {"camera": "frame", "hands": "hands", "speech": "speech", "slam": "sla
 
 def describe_scenes() -> list[str]:
     """One line per built-in scene: its name, stops and objects (``labelbot demo --list-scenes``)."""
-    from labelbot.drivers.sim.scene import list_scenes
+    from labelbot.drivers.sim.scene import list_scenes  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
     lines = []
     for name in list_scenes():
         sc = Scene.load(name)
@@ -278,8 +278,10 @@ class _DemoWorld:
 def _service_config(sc: Scene, robot: str, out: pathlib.Path, method: str, config: dict[str, Any] | None,
                     teach: str, plan: str) -> Config:
     """The service's config in the demo: zenoh drivers for every input, on a free loopback port."""
-    from labelbot.service.config.loader import parse_config  # (start-up cost: see run_demo)
-    from labelbot.wire.bus import free_port
+    from labelbot.service.config.loader import (
+        parse_config,  # (start-up cost: see run_demo)  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+    )
+    from labelbot.wire.bus import free_port  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
 
     extra = dict(config or {})
     # a scan of known objects keeps its stops in the room (the robot's map of free space); the plan
@@ -309,12 +311,19 @@ def run_demo(scene: str | pathlib.Path = "paper_workspace", seed: int = 0, out_d
     config (``{"ros2": {"enabled": True}}`` for ``labelbot demo --ros2``); ``plan`` its ``[scan] plan`` (list: the
     scene's stops); ``publish_map``: the robot's map server publishes the room's map (``_MapServer``)."""
     # imported here, not at the top: `labelbot demo --list-scenes` needs none of them (start-up cost)
-    from labelbot.drivers.sim.drivers import make_sim_drivers
-    from labelbot.drivers.sim.world import SimWorld
-    from labelbot.service.adapters.driver_factory import build_drivers
-    from labelbot.service.adapters.node import ServiceNode, settings_from_config
-    from labelbot.wire import messages as msg
-    from labelbot.wire.bus import Bus
+    from labelbot.drivers.sim.drivers import (
+        make_sim_drivers,  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+    )
+    from labelbot.drivers.sim.world import SimWorld  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+    from labelbot.service.adapters.driver_factory import (
+        build_drivers,  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+    )
+    from labelbot.service.adapters.node import (  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+        ServiceNode,
+        settings_from_config,
+    )
+    from labelbot.wire import messages as msg  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+    from labelbot.wire.bus import Bus  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
 
     say = progress or (lambda text: None)
     robot = robot or demo_robot_name()
@@ -369,7 +378,9 @@ class _Session:
     def run(self, events: list[DemoEvent], say: Callable[[str], None], max_sim_s: float,
             on_ready: Callable[[tuple[str, ...]], None] | None, banner: str) -> None:
         """Publishes the simulated drivers, starts the service and runs the session to its end."""
-        from labelbot.drivers.zenoh_io import publish_driver  # (start-up cost: see run_demo)
+        from labelbot.drivers.zenoh_io import (
+            publish_driver,  # (start-up cost: see run_demo)  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+        )
         node, demo, sim = self.node, self.demo, self.demo.sim
         camera = sim["camera"]
 
@@ -439,7 +450,9 @@ class _Session:
 
     def _on_done(self, session_dir: str) -> None:
         """A session is done: the simulated SLAM publishes its corrected trajectory (relabel live)."""
-        from labelbot.service.demo.corrections import publish_corrected
+        from labelbot.service.demo.corrections import (
+            publish_corrected,  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+        )
         if self.node.relabel is not None and publish_corrected(self.robot_bus, self.demo.world, self.demo.clock.now_s,
                                                                session_dir, self.out, self.stall_s):
             self.published += 1
@@ -448,7 +461,10 @@ class _Session:
 def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: list[DemoEvent],
              out: pathlib.Path, seed: int, method: str, wall0: float, teach: str) -> DemoResult:
     """The truth, the report and the contact sheet of a finished run."""
-    from labelbot.service.demo.report import contact_sheet, write_report
+    from labelbot.service.demo.report import (  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+        contact_sheet,
+        write_report,
+    )
     world, clock, result = demo.world, demo.clock, session.result
     assert result is not None, "the session ran to its end"
     session_dir = pathlib.Path(node.service.board.session_dir) if node.service.board.session_dir else None
@@ -488,8 +504,15 @@ def _evaluate(sessions: list[pathlib.Path], session_dir: pathlib.Path, truth: di
     scan's own labels (the first revision's files) after it, view by view, named so, and each
     session's revisions. ``targets``: the person's targets of a room of several sessions (None: one
     teaching session)."""
-    from labelbot.service.demo.corrections import compare, revisions_of
-    from labelbot.service.demo.report import evaluate_session, evaluate_sessions, session_targets
+    from labelbot.service.demo.corrections import (  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+        compare,
+        revisions_of,
+    )
+    from labelbot.service.demo.report import (  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+        evaluate_session,
+        evaluate_sessions,
+        session_targets,
+    )
 
     def evaluate(original: bool) -> dict[str, Any]:
         if targets is None:
@@ -711,9 +734,11 @@ TRUTH_INSTANCES = "sim_truth_instances"   # in a session folder: the renderer's 
 
 def _write_truth_instances(session: pathlib.Path, view_id: str, instances: np.ndarray) -> str:
     """Writes the true instance image of a view into its session folder; returns its relative path."""
-    import cv2
+    import cv2  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
 
-    from labelbot.service.dataset.atomic import atomic_write_bytes
+    from labelbot.service.dataset.atomic import (
+        atomic_write_bytes,  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
+    )
     rel = f"{TRUTH_INSTANCES}/{view_id}.png"
     ok, buf = cv2.imencode(".png", instances, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:

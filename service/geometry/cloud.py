@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from labelbot.service.geometry.lens import pixel_rays
-from labelbot.wire.spatial import invert_T
+from labelbot.wire.spatial import invert_T, is_rotation
 from labelbot.wire.types import CameraIntrinsics
 
 CropBackend = Literal["numpy", "open3d"]
@@ -72,9 +72,8 @@ def _crop_numpy(points: np.ndarray, T: np.ndarray, half: np.ndarray) -> np.ndarr
 
 
 def _crop_open3d(points: np.ndarray, T: np.ndarray, half: np.ndarray) -> np.ndarray:
-    import open3d as o3d
+    import open3d as o3d  # lazy: start-up cost (open3d, only where it is used)
 
-    from labelbot.wire.spatial import is_rotation
     if not is_rotation(T[:3, :3], tol=1e-6):
         raise ValueError("the open3d crop backend needs a proper rotation in T_frame_object")
     box = o3d.geometry.OrientedBoundingBox(T[:3, 3], T[:3, :3], 2.0 * half)

@@ -40,6 +40,7 @@ from labelbot.service.geometry.extent import (
     evidence_roi,
     fit_sides_to_image,
     gather_evidence,
+    hidden_sides,
     max_grow,
 )
 from labelbot.service.geometry.lens import pixel_rays, project_points
@@ -287,7 +288,6 @@ def _confidence(fill: float, has_support: bool, n_cells: int, fit: BoxFit) -> tu
 def _unobserved_sides(scene: TouchScene, cells: np.ndarray, fit: BoxFit, s: ProposalSettings) -> list[tuple[int, float]]:
     """The hidden sides whose place the object's points do not show: no top and no side face
     across that axis (a box seen face-on with its top at the camera's height, or without depth)."""
-    from labelbot.service.geometry.extent import hidden_sides
     g = scene.grid
     n = g.normals[cells].astype(np.float64)[g.has_normal[cells]]
     T = fit.T_camera_object

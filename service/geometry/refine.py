@@ -16,6 +16,7 @@ z up); ``T_a_b`` maps points of b into a (docs/conventions.md). Units: metres, d
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import Field, asdict, dataclass, field
@@ -26,7 +27,9 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import cKDTree
 
-from labelbot.service.geometry.lens import project_points
+from labelbot.service.geometry.cloud import rgbd_to_cloud
+from labelbot.service.geometry.cuboid import Cuboid, box_corners
+from labelbot.service.geometry.lens import pixel_rays, project_points
 from labelbot.wire.spatial import apply_T, invert_T, make_T, nearest_rotation, rot_z
 from labelbot.wire.types import CameraIntrinsics, RGBDFrame
 
@@ -130,7 +133,7 @@ def information_along(information_xy: Any, direction_xy: npt.ArrayLike) -> float
 
 
 def _o3d() -> ModuleType:
-    import open3d as o3d
+    import open3d as o3d  # lazy: start-up cost (open3d, only where it is used)
     return o3d
 
 
@@ -517,8 +520,6 @@ def box_cloud(depth_mm: np.ndarray, intr: CameraIntrinsics, T_world_camera: np.n
     Full resolution where the object is (a 6 cm box 2 m away is only ~100 pixels), nothing
     elsewhere. None when the box is not in front of the camera.
     """
-    from labelbot.service.geometry.cuboid import box_corners
-    from labelbot.service.geometry.lens import pixel_rays, project_points
 
     corners = box_corners(invert_T(np.asarray(T_world_camera, float)) @ np.asarray(T_world_object, float),
                           np.asarray(dimensions_m, float) + 2.0 * grow_m)
@@ -563,9 +564,7 @@ def refine_known_for_view(refiner: ObjectRefiner | None, obj: _Obj, frame: RGBDF
     model is its box (:meth:`ObjectRefiner.set_box_model`), so every view is refined, the first too; only
     the part of the box the view can show counts (:func:`view_mask`: in the image, not behind another
     object), so a box partly out of the image or behind a table is aligned on what is seen of it."""
-    import dataclasses
 
-    from labelbot.service.geometry.cuboid import Cuboid
 
     if refiner is None:
         refiner = ObjectRefiner(obj.dimensions_m, obj.T_world_object, settings)
@@ -611,10 +610,7 @@ def refine_for_view(refiner: ObjectRefiner | None, obj: _Obj, frame: RGBDFrame, 
     with ``obj`` unchanged; later calls return a copy of ``obj`` (a ``LabeledObject``) whose
     ``cuboid_world`` holds the pose used in this view.
     """
-    import dataclasses
 
-    from labelbot.service.geometry.cloud import rgbd_to_cloud
-    from labelbot.service.geometry.cuboid import Cuboid
 
     T_wo = obj.T_world_object if refiner is None else refiner.T_world_object
     s = settings or (refiner.settings if refiner is not None else RefineSettings())

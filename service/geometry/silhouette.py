@@ -20,11 +20,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
 from labelbot.service.geometry.cuboid import box_corners
 from labelbot.service.geometry.evaluation import iou_2d
+from labelbot.service.geometry.lens import pixel_rays
 from labelbot.service.geometry.projection import box_2d_in_front
 from labelbot.wire.spatial import apply_T, invert_T, make_T
 from labelbot.wire.types import CameraIntrinsics
@@ -81,9 +83,7 @@ def colour_outline(view: OutlineView, dimensions_m: npt.ArrayLike,
                    settings: OutlineSettings | None = None) -> list[float] | None:
     """The object's outline in one view as a 2D box ``[x0, y0, x1, y1]`` (pixel edges), or None when
     the view does not show enough of it or its colour does not stand out from the background."""
-    import cv2
 
-    from labelbot.service.geometry.lens import pixel_rays
 
     s = settings or OutlineSettings()
     dims = np.asarray(dimensions_m, float)
@@ -152,7 +152,7 @@ def _moved(dims: np.ndarray, shifts: np.ndarray) -> tuple[np.ndarray, np.ndarray
 def fit_to_outlines(views: Sequence[OutlineView], dimensions_m: npt.ArrayLike,
                     settings: OutlineSettings | None = None) -> OutlineFit:
     """Move the box's side faces and top to the objects' outlines in the views where it is small."""
-    from scipy.optimize import minimize
+    from scipy.optimize import minimize  # lazy: start-up cost (scipy, only where it is used)
 
     s = settings or OutlineSettings()
     dims = np.asarray(dimensions_m, float)

@@ -88,7 +88,7 @@ class SnapResult:
 
 def _normals(points: np.ndarray, s: SnapSettings) -> tuple[np.ndarray, np.ndarray]:
     """Voxel-thinned points and their unit normals, oriented away from the box centre (the origin)."""
-    import open3d as o3d
+    import open3d as o3d  # lazy: start-up cost (open3d, only where it is used)
     pc = o3d.geometry.PointCloud()
     pc.points = o3d.utility.Vector3dVector(np.asarray(points, np.float64).reshape(-1, 3))
     pc = pc.voxel_down_sample(s.voxel_m)
@@ -192,7 +192,7 @@ def snap_box(points_object_m: npt.ArrayLike, dimensions_m: npt.ArrayLike,
         return prior
     face_ok_pts = np.ones((len(pts), 2), bool)
     if not cand_ok.all():   # the thinned points take the flags of their nearest input point
-        from scipy.spatial import cKDTree
+        from scipy.spatial import cKDTree  # lazy: start-up cost (scipy, only where it is used)
         face_ok_pts = cand_ok[cKDTree(cand).query(pts)[1]]
     side = np.abs(n[:, 2]) < 0.3
     # 1. the yaw: side normals modulo 90 deg

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -198,7 +199,6 @@ def _frame(up: np.ndarray) -> np.ndarray:
 
 def _wide_parts(grid: SurfaceGrid, on: np.ndarray, R: np.ndarray, s: WallSettings) -> np.ndarray:
     """The connected parts of ``on`` wider than ``min_width_m`` or taller than ``min_height_m``."""
-    import cv2
 
     n, lbl, stats, _ = cv2.connectedComponentsWithStats(on.astype(np.uint8), connectivity=8)
     out = np.zeros(grid.shape, bool)

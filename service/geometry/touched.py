@@ -18,10 +18,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from labelbot.service.geometry.boxfit import horizontal_frame
-from labelbot.service.geometry.colour import ColourModel
+from labelbot.service.geometry.colour import ColourModel, chromaticity
 from labelbot.service.geometry.lens import pixel_rays
-from labelbot.service.geometry.segment import SegmentSettings, find_seed, grow
-from labelbot.service.geometry.support import Plane
+from labelbot.service.geometry.segment import SegmentSettings, crease_cells, find_seed, grow
+from labelbot.service.geometry.support import Plane, walls
 from labelbot.service.geometry.surfaces import SurfaceGrid, depth_noise_m
 from labelbot.wire.types import CameraIntrinsics
 
@@ -121,8 +121,6 @@ def make_scene(grid: SurfaceGrid, up: np.ndarray, planes: list[Plane], touch_m: 
                color_rgb: np.ndarray, depth_mm: np.ndarray) -> TouchScene | None:
     """The scene of a touch; a touch without readings around it is carried through the pixels of
     its colour to the nearest surface with readings (None: there is none within ``anchor_reach_m``)."""
-    from labelbot.service.geometry.segment import crease_cells
-    from labelbot.service.geometry.support import walls
     f = 0.5 * (intr.fx + intr.fy)
     scene = TouchScene(grid, up, planes, crease_cells(grid, s.segment), f, touch_m, grid.to_grid(*touch_px), intr,
                        walls(grid, up))
@@ -394,7 +392,6 @@ def split_by_colour(scene: TouchScene, cells: np.ndarray, color_rgb: np.ndarray,
     fronts flush): when the cells' colours fall in two clusters of clearly different chromaticity
     (shading does not split an object) that each lie in one piece, the touched piece. A printed box
     is many small pieces of its colours, not two, and stays whole."""
-    from labelbot.service.geometry.colour import chromaticity
     g = scene.grid
     i, j = np.nonzero(cells)
     if len(i) < 4 * s.min_cells:

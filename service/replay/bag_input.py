@@ -21,6 +21,10 @@ from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+import lz4.frame
+import zstandard
+
+from labelbot.service.adapters.recorder import cdr_stamp_ns
 from labelbot.wire import messages as msg
 from labelbot.wire.ros_msgs import string_from_cdr
 
@@ -51,11 +55,9 @@ def _frame_size(compressed: bytes, compression: str) -> int | None:
     """The decompressed size a compressed chunk's frame declares (None: it declares none)."""
     try:
         if compression == "zstd":
-            import zstandard
             size = zstandard.frame_content_size(compressed)
             return None if size < 0 else int(size)
         if compression == "lz4":
-            import lz4.frame
             size = lz4.frame.get_frame_info(compressed).get("content_size")
             return int(size) if size else None
     except Exception:  # noqa: BLE001 - any failure to read a frame header means: not known
@@ -65,8 +67,8 @@ def _frame_size(compressed: bytes, compression: str) -> int | None:
 
 def check_memory(mcap_path: pathlib.Path) -> None:
     """BagError when replaying the MCAP file would decompress more than the limits (module docstring)."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+    from mcap.exceptions import McapError  # lazy: optional dependency (mcap: a bag that is MCAP)
+    from mcap.reader import make_reader  # lazy: optional dependency (mcap: a bag that is MCAP)
     try:
         with open(mcap_path, "rb") as f:
             summary = make_reader(f).get_summary()
@@ -171,7 +173,6 @@ def prepare(role: str, payload: bytes, attachments: dict[int, bytes], slam_msgty
             msg.slam_pose_from_cdr(payload, slam_msgtype)
             return Prepared(role, payload)
         if role == "base_odom":
-            from labelbot.service.adapters.recorder import cdr_stamp_ns
             attachment = attachments.get(cdr_stamp_ns(payload) or -1)
             msg.odometry_from_cdr(payload, attachment)
             return Prepared(role, payload, attachment=attachment)

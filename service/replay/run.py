@@ -31,12 +31,19 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from labelbot.service.adapters.recorder import CONFIG_TOPIC, ODOM_ATTACHMENT_TOPIC, REPLAYED_ROLES, topic_of
+import numpy as np
+
+from labelbot.service.adapters.driver_factory import build_drivers
+from labelbot.service.adapters.node import ServiceNode
+from labelbot.service.adapters.recorder import CONFIG_TOPIC, ODOM_ATTACHMENT_TOPIC, REPLAYED_ROLES, cdr_stamp_ns, topic_of
+from labelbot.service.adapters.recorder import recorded_config as raw
 from labelbot.service.config.loader import ConfigError, load_config, parse_config
 from labelbot.service.config.sections import Config
 from labelbot.service.core.inbox import InboxKind
 from labelbot.service.core.pacer import NoPacer
 from labelbot.service.dataset.progress import bar
+from labelbot.service.dataset.revisions import original_session
+from labelbot.service.dataset.session import load_session
 from labelbot.service.replay.bag_input import (
     BadMessage,
     BagError,
@@ -46,7 +53,7 @@ from labelbot.service.replay.bag_input import (
     prepare,
     recorded_config,
 )
-from labelbot.wire.bus import ZenohConfig, free_port
+from labelbot.wire.bus import Bus, ZenohConfig, free_port
 
 log = logging.getLogger("labelbot.replay")
 
@@ -80,7 +87,7 @@ def bag_folder(path: str | pathlib.Path) -> pathlib.Path:
 
 
 def _reader(folder: pathlib.Path) -> Any:
-    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2 import Reader  # lazy: start-up cost (rosbags, only where it is used)
     try:
         for mcap in sorted(folder.glob("*.mcap")):      # before anything is decompressed
             check_memory(mcap)
@@ -129,7 +136,6 @@ def replay_config(bag: str | pathlib.Path, config_file: str | None, out: str | p
 
 
 def _raw_of(cfg: Config) -> dict:
-    from labelbot.service.adapters.recorder import recorded_config as raw
     return raw(cfg)
 
 
@@ -238,9 +244,6 @@ def replay(bag: str | pathlib.Path, cfg: Config, *, realtime: bool = False, stal
            progress: Callable[[str], None] | None = None, show_bar: bool = False) -> ReplayResult:
     """Runs the service on the bag's messages and writes a new dataset into ``cfg.dataset.root``;
     ``show_bar``: a progress bar of the recorded seconds replayed on stderr (a terminal only)."""
-    from labelbot.service.adapters.driver_factory import build_drivers
-    from labelbot.service.adapters.node import ServiceNode
-    from labelbot.wire.bus import Bus
 
     say = progress or (lambda text: None)
     folder = bag_folder(bag)
@@ -384,7 +387,6 @@ def _publish_all(stream: Iterator[_Message], publisher: _Publisher, clock: BagCl
 
 
 def _camera_stamp(m: _Message) -> int:
-    from labelbot.service.adapters.recorder import cdr_stamp_ns
     stamp = cdr_stamp_ns(m.payload)
     if stamp is None:
         raise BadMessage("no header stamp")
@@ -403,10 +405,7 @@ def compare_sessions(recorded: str | pathlib.Path, replayed: str | pathlib.Path,
     order, the same objects in each, every corner (world and camera) within ``tol_m`` and every 2D
     box within ``tol_m * 1000`` px. Each side is taken as the service wrote it during its scan (before
     any relabel revision: a relabel from a corrected trajectory is a later step, not the session)."""
-    import numpy as np
 
-    from labelbot.service.dataset.revisions import original_session
-    from labelbot.service.dataset.session import load_session
     a = original_session(load_session(pathlib.Path(recorded)))
     b = original_session(load_session(pathlib.Path(replayed)))
     out: list[str] = []

@@ -15,8 +15,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 
+from labelbot.service.geometry.cuboid import box_corners
+from labelbot.service.geometry.lens import project_points
+from labelbot.service.geometry.projection import project_box
 from labelbot.service.screen.guide import ui_model
 from labelbot.wire import messages as msg
 from labelbot.wire.bus import Bus, Received
@@ -109,7 +113,6 @@ class FrameEncoder:
             self.deliver(frame)
 
     def _encode(self, latest: tuple[bytes, bool]) -> Frame:
-        import cv2
         payload, is_jpeg = latest
         if is_jpeg:
             stamp_ns, _frame_id, data = msg.jpeg_from_cdr(payload)
@@ -143,8 +146,6 @@ def _norm(px: np.ndarray, intr: CameraIntrinsics) -> list:
 
 def _box_overlay(box: Any, intr: CameraIntrinsics) -> tuple[list, list | None]:
     """A box (``dimensions_m``, ``T_camera_object``) in the image: its edges and its 2D box (0..1)."""
-    from labelbot.service.geometry.cuboid import box_corners
-    from labelbot.service.geometry.projection import project_box
     try:
         proj = project_box(box_corners(np.asarray(box["T_camera_object"], float), box["dimensions_m"]), intr)
     except (ValueError, KeyError, TypeError) as exc:
@@ -163,7 +164,6 @@ def overlay_of(status: dict, intr: CameraIntrinsics | None) -> dict:
     out: dict[str, Any] = {"points": [], "box_edges": [], "box_2d": None, "proposal_edges": [], "proposal_mask": []}
     if intr is None:
         return out
-    from labelbot.service.geometry.lens import project_points
     points = status.get("points_m") or {}
     if points:
         names = list(points)

@@ -10,12 +10,16 @@ voice's language is ``[speech] language``), through the default audio output.
 from __future__ import annotations
 
 import logging
+import os
 import shutil
 import subprocess
 import threading
 import time
 from collections.abc import Sequence
 from typing import Any
+
+from labelbot.drivers.interfaces import DriverError
+from labelbot.drivers.speech_azure import load_speech_sdk
 
 log = logging.getLogger("labelbot.screen.tts")
 
@@ -41,13 +45,10 @@ class AzureVoice:
 
 def azure_voice(key_env: str, region_env: str, language: str, sdk: Any = None) -> AzureVoice:
     """The Azure voice from the environment; ValueError naming the missing variable or extra."""
-    import os
     key, region = os.environ.get(key_env), os.environ.get(region_env)
     if not key or not region:
         raise ValueError(f"[screen] tts = [\"azure\"] needs ${key_env} and ${region_env} set")
     if sdk is None:
-        from labelbot.drivers.interfaces import DriverError
-        from labelbot.drivers.speech_azure import load_speech_sdk
         try:
             sdk = load_speech_sdk()
         except DriverError as exc:

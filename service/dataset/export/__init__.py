@@ -22,9 +22,13 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
     ``robot_map``, or the ``sessions`` named) is one dataset. ``sessions.json`` in ``out_dir`` says
     which exported view came from which session and which split it is in (``options.split``), and
     the dataset card goes beside it (``options.card``)."""
-    from labelbot.service.dataset.export.common import prepare_out_dir
-    from labelbot.service.dataset.export.root import is_session, merge_root, session_index
-    from labelbot.service.dataset.session import load_session
+    from labelbot.service.dataset.export.common import prepare_out_dir  # lazy: only the chosen format's module is loaded
+    from labelbot.service.dataset.export.root import (  # lazy: only the chosen format's module is loaded
+        is_session,
+        merge_root,
+        session_index,
+    )
+    from labelbot.service.dataset.session import load_session  # lazy: only the chosen format's module is loaded
 
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
@@ -34,23 +38,29 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
         raise DatasetError(f"{session_path} is one session: --session and --map choose sessions of a dataset root")
     session = merge_root(session_path, sessions, robot_map) if merged else load_session(session_path)
     preflight(session)
-    from labelbot.service.dataset.export.plan import empty_split_lines, incomplete_lines, make_plan
+    from labelbot.service.dataset.export.plan import (  # lazy: only the chosen format's module is loaded
+        empty_split_lines,
+        incomplete_lines,
+        make_plan,
+    )
     session, options, plan = make_plan(session, options)
     target = pathlib.Path(out_dir)
     created = not target.exists() or (target.is_dir() and not any(target.iterdir()))
     out = prepare_out_dir(target, force)
     if fmt == "yolo":
-        from labelbot.service.dataset.export.yolo import export_yolo as run
+        from labelbot.service.dataset.export.yolo import export_yolo as run  # lazy: only the chosen format's module is loaded
     elif fmt == "coco":
-        from labelbot.service.dataset.export.coco import export_coco as run
+        from labelbot.service.dataset.export.coco import export_coco as run  # lazy: only the chosen format's module is loaded
     elif fmt == "kitti":
-        from labelbot.service.dataset.export.kitti import export_kitti as run
+        from labelbot.service.dataset.export.kitti import export_kitti as run  # lazy: only the chosen format's module is loaded
     elif fmt == "objectron":
-        from labelbot.service.dataset.export.objectron import export_objectron as run
+        from labelbot.service.dataset.export.objectron import (
+            export_objectron as run,  # lazy: only the chosen format's module is loaded
+        )
     elif fmt == "mcap":
-        from labelbot.service.dataset.export.mcap import export_mcap as run
+        from labelbot.service.dataset.export.mcap import export_mcap as run  # lazy: only the chosen format's module is loaded
     else:
-        from labelbot.service.dataset.export.ply import export_ply as run
+        from labelbot.service.dataset.export.ply import export_ply as run  # lazy: only the chosen format's module is loaded
     try:
         summary = run(session, out, options)
         summary.splits = plan.counts()
@@ -58,10 +68,10 @@ def export_session(session_path: str | os.PathLike, fmt: str, out_dir: str | os.
         if plan.dropped:
             summary.notes.append(f"{len(plan.dropped)} near-duplicate views left out (--min-view-change "
                                  f"{','.join(f'{v:g}' for v in plan.spec.min_view_change or ())})")
-        from labelbot.service.dataset.atomic import atomic_write_json
+        from labelbot.service.dataset.atomic import atomic_write_json  # lazy: optional dependency (tried, its absence handled)
         atomic_write_json(out / "sessions.json", session_index(session, plan, options.classes))
         if options.card:
-            from labelbot.service.dataset.card import write_card
+            from labelbot.service.dataset.card import write_card  # lazy: only the chosen format's module is loaded
             write_card(session, out, plan=plan, options=options, title=f"{fmt} export of {session_path}")
         return summary
     except BaseException as exc:

@@ -30,6 +30,7 @@ import math
 import pathlib
 from collections.abc import Iterable, Sequence
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -119,7 +120,6 @@ def calib_text(K: np.ndarray, R_camera_L: np.ndarray | None = None) -> str:
 
 
 def export_kitti(session: Session, out_dir: pathlib.Path, options: ExportOptions) -> ExportSummary:
-    import cv2
 
     for sub in ("image_2", "label_2", "calib"):
         (out_dir / sub).mkdir(parents=True, exist_ok=True)

@@ -27,25 +27,43 @@ import json
 import os
 import pathlib
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+import foxglove
+import foxglove.layouts as fl
 import numpy as np
+from foxglove.channels import (
+    CameraCalibrationChannel,
+    CompressedImageChannel,
+    FrameTransformChannel,
+    ImageAnnotationsChannel,
+    SceneUpdateChannel,
+)
+from foxglove.messages import (
+    CameraCalibration,
+    Color,
+    CompressedImage,
+    CubePrimitive,
+    FrameTransform,
+    ImageAnnotations,
+    KeyValuePair,
+    Point2,
+    PointsAnnotation,
+    PointsAnnotationType,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    TextAnnotation,
+    TextPrimitive,
+    Timestamp,
+    Vector3,
+)
 
 from labelbot.service.dataset.export.common import ExportOptions, ExportSummary, iter_views, kept_objects
 from labelbot.service.dataset.session import Session, SessionView
 from labelbot.wire.spatial import quat_from_matrix
 from labelbot.wire.types import CameraIntrinsics
-
-if TYPE_CHECKING:   # the Foxglove SDK is imported when an export runs (start-up cost)
-    import foxglove
-    from foxglove.channels import (
-        CameraCalibrationChannel,
-        CompressedImageChannel,
-        FrameTransformChannel,
-        ImageAnnotationsChannel,
-        SceneUpdateChannel,
-    )
-    from foxglove.messages import Color, PointsAnnotation, Pose, Quaternion, SceneEntity, TextAnnotation, Timestamp, Vector3
 
 MCAP_NAME = "dataset.mcap"
 TOPICS = {"image": "/camera/image", "calibration": "/camera/calibration", "tf": "/tf", "boxes": "/boxes",
@@ -58,7 +76,6 @@ _PALETTE = ((0.2, 0.8, 0.3), (0.25, 0.5, 1.0), (1.0, 0.6, 0.1), (0.9, 0.25, 0.6)
 
 def foxglove_layout() -> dict[str, Any]:
     """The Foxglove layout shipped as docs/foxglove-layout.json: image + annotations, 3D scene."""
-    import foxglove.layouts as fl
 
     layout = fl.Layout(content=fl.SplitContainer(direction="row", items=[
         fl.SplitItem(proportion=1, content=fl.ImagePanel(title="labelled view", config=fl.ImageConfig(
@@ -75,7 +92,6 @@ def foxglove_layout() -> dict[str, Any]:
 
 
 def _color(index: int, alpha: float) -> Color:
-    from foxglove.messages import Color
 
     r, g, b = _PALETTE[index % len(_PALETTE)]
     return Color(r=r, g=g, b=b, a=alpha)
@@ -83,7 +99,6 @@ def _color(index: int, alpha: float) -> Color:
 
 def _translation_rotation(T: np.ndarray) -> tuple[Vector3, Quaternion]:
     """Foxglove Vector3 and Quaternion of a rigid transform."""
-    from foxglove.messages import Quaternion, Vector3
 
     q = quat_from_matrix(np.asarray(T, float)[:3, :3])
     t = np.asarray(T, float)[:3, 3]
@@ -92,7 +107,6 @@ def _translation_rotation(T: np.ndarray) -> tuple[Vector3, Quaternion]:
 
 
 def _pose(T: np.ndarray) -> Pose:
-    from foxglove.messages import Pose
 
     position, orientation = _translation_rotation(T)
     return Pose(position=position, orientation=orientation)
@@ -110,13 +124,6 @@ class _Channels:
 
     @classmethod
     def open(cls, ctx: foxglove.Context) -> _Channels:
-        from foxglove.channels import (
-            CameraCalibrationChannel,
-            CompressedImageChannel,
-            FrameTransformChannel,
-            ImageAnnotationsChannel,
-            SceneUpdateChannel,
-        )
         return cls(CompressedImageChannel(TOPICS["image"], context=ctx),
                    CameraCalibrationChannel(TOPICS["calibration"], context=ctx),
                    FrameTransformChannel(TOPICS["tf"], context=ctx),
@@ -125,7 +132,6 @@ class _Channels:
 
 
 def export_mcap(session: Session, out_dir: pathlib.Path, options: ExportOptions) -> ExportSummary:
-    import foxglove
 
     order = {obj.id: i for i, obj in enumerate(session.objects)}
     summary = ExportSummary("mcap", out_dir)
@@ -154,14 +160,6 @@ def _log_view(ch: _Channels, cam: CameraIntrinsics, view: SessionView, data: dic
               kept: list[tuple[int, dict[str, Any]]]) -> None:
     """One view's messages: its image, calibration and camera pose, the kept objects (``(colour index,
     labels.json entry)``) as boxes in the map and as annotations on the image."""
-    from foxglove.messages import (
-        CameraCalibration,
-        CompressedImage,
-        FrameTransform,
-        ImageAnnotations,
-        SceneUpdate,
-        Timestamp,
-    )
 
     K = np.asarray(cam.K, float)
     stamp_ns = int(data.get("stamp_ns", view.stamp_ns))
@@ -193,17 +191,6 @@ def _object_marks(entry: dict[str, Any], k: int,
                   ts: Timestamp) -> tuple[SceneEntity, list[PointsAnnotation], TextAnnotation]:
     """An object of a view (its labels.json entry, ``k`` its colour): the box with its name in the map,
     its 2D box and projected 3D edges on the image, and its name there."""
-    from foxglove.messages import (
-        CubePrimitive,
-        KeyValuePair,
-        Point2,
-        PointsAnnotation,
-        PointsAnnotationType,
-        SceneEntity,
-        TextAnnotation,
-        TextPrimitive,
-        Vector3,
-    )
 
     T_wo = np.asarray(entry["T_world_object"], float)
     length, width, height = (float(v) for v in entry["dimensions_m"])

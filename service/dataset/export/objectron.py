@@ -43,6 +43,7 @@ from labelbot.service.dataset.export.common import (
     kept_objects,
     place_image,
 )
+from labelbot.service.dataset.export.objectron_schema import objectron_classes
 from labelbot.service.dataset.session import Session
 from labelbot.service.geometry.cuboid import CORNER_SIGNS
 from labelbot.service.geometry.lens import project_points
@@ -102,7 +103,6 @@ def gl_projection(K: np.ndarray, width: int, height: int, near_m: float = PROJEC
 
 
 def _sequence_bytes(session: Session, views: list[dict], names: list[str]) -> bytes:
-    from labelbot.service.dataset.export.objectron_schema import objectron_classes
 
     classes = objectron_classes()
     seq = classes["Sequence"]()

@@ -17,6 +17,8 @@ from __future__ import annotations
 import functools
 from typing import Any
 
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
 _F = "float"
 # (name, number, type, label, type_name or None); label "opt" / "rep"
 _Field = tuple[str, int, str, str, str | None]
@@ -28,7 +30,6 @@ _AR_PKG = "research.compvideo.arcapture"
 def _file(name: str, package: str, syntax: str, messages: list[tuple[str, list[_Field], list[tuple[str, list[str]]],
                                                                      list[Any]]],
           deps: list[str] | None = None) -> Any:
-    from google.protobuf import descriptor_pb2
 
     fd = descriptor_pb2.FileDescriptorProto(name=name, package=package, syntax=syntax)
     fd.dependency.extend(deps or [])
@@ -125,7 +126,6 @@ def _annotation_file() -> Any:
 def objectron_classes() -> dict[str, Any]:
     """The message classes by short name: KeyPoint, Object, ARCamera, NormalizedPoint2D, Point3D,
     AnnotatedKeyPoint, ObjectAnnotation, FrameAnnotation, Sequence."""
-    from google.protobuf import descriptor_pool, message_factory
 
     pool = descriptor_pool.DescriptorPool()
     for fd in (_object_file(), _ar_file(), _annotation_file()):

@@ -15,7 +15,9 @@ import pathlib
 
 from labelbot.service.dataset.atomic import DatasetError
 from labelbot.service.dataset.export.common import ExportOptions, class_key
+from labelbot.service.dataset.export.root import find_sessions
 from labelbot.service.dataset.export.split import SplitPlan, SplitSpec, ViewInfo, plan_split
+from labelbot.service.dataset.objects_map import ObjectMap, map_path
 from labelbot.service.dataset.session import Session, load_session
 
 __all__ = ["Previous", "make_plan", "read_previous", "view_infos"]
@@ -70,7 +72,6 @@ def view_infos(session: Session) -> list[ViewInfo]:
 def _root_objects(session: Session) -> list[tuple[str, str]]:
     """(id, name) of every object of every session of the merged root's robot and map, in the order
     they first appear (sessions by start time), each with its newest name."""
-    from labelbot.service.dataset.export.root import find_sessions
     robot, map_id = session.index.get("robot", ""), session.index.get("map", "")
     names: dict[str, str] = {}
     chosen = {s["id"] for s in session.index.get("sessions", [])}
@@ -131,7 +132,6 @@ def incomplete_lines(session: Session) -> list[str]:
     """One line per session of a merged root that does not list every object of its object map yet
     (its views may show one unlabeled: the service completes them in the background, dataset.complete;
     ``labelbot objects complete`` does it for a root no service runs on)."""
-    from labelbot.service.dataset.objects_map import ObjectMap, map_path
     robot, map_id = session.index.get("robot"), session.index.get("map")
     if session.index.get("format") != "labelbot-merged-dataset" or not robot or not map_id:
         return []
