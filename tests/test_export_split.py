@@ -236,3 +236,13 @@ def test_the_progress_bar_shows_on_a_terminal_only(monkeypatch, capsys):
     assert list(progress.progress(range(3), "x")) == [0, 1, 2] and "x:" not in capsys.readouterr().err
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
     assert progress.shown() and not progress.shown(False)     # --json / --quiet turn it off
+
+
+def test_the_card_gives_each_faces_coverage_from_scan_json():
+    from labelbot.service.dataset.card_markdown import _coverage_lines
+    coverage = {"target": 0.9, "max_incidence_deg": 60.0, "views": [{"stop": 0}],
+                "objects": {"box": {"faces": {"+x": 0.25, "-x": 0.125, "+y": 0.0, "-y": 1.0, "+z": 0.0},
+                                    "sides_covered": 1, "sides": 4, "complete": False}}}
+    lines = _coverage_lines(coverage)
+    assert lines[0] == "  - faces seen of box: +x 0.25, -x 0.12, +y 0.00, -y 1.00, +z 0.00 (1 of 4 sides covered)"
+    assert lines[1].startswith("  - coverage: target 0.9") and "views" not in lines[1]

@@ -106,11 +106,29 @@ def _scans(sessions: list[SessionStats]) -> list[str]:
         lines.append(f"- `{s.id}`: {shown or 'nothing known'}")
         coverage = s.scan.get("coverage")
         if isinstance(coverage, dict):
-            lines.append("  - coverage: " + ", ".join(f"{_cell(k)} {_scan_value(v)}" for k, v in coverage.items()))
+            lines += _coverage_lines(coverage)
         rest = [k for k in s.scan if k not in SCAN_SHOWN and k not in ("coverage", "stops", "saved_stops", "session")]
         for k in rest:
             lines.append(f"  - {_cell(k)}: {_scan_value(s.scan[k])}")
     return lines + [""]
+
+
+def _coverage_lines(coverage: dict[str, Any]) -> list[str]:
+    """Each target's faces as its scan saw them (share of each face's area seen well enough), then the rest."""
+    objects = coverage.get("objects")
+    lines = []
+    if isinstance(objects, dict):
+        for oid, c in objects.items():
+            faces = c.get("faces") if isinstance(c, dict) else None
+            if not isinstance(faces, dict):
+                continue
+            seen = ", ".join(f"{_cell(str(k))} {float(v):.2f}" for k, v in faces.items() if isinstance(v, (int, float)))
+            sides = f" ({c.get('sides_covered')} of {c.get('sides')} sides covered)" if "sides" in c else ""
+            lines.append(f"  - faces seen of {_cell(str(oid))}: {seen}{sides}")
+    rest = {k: v for k, v in coverage.items() if k not in ("objects", "views")}
+    if rest:
+        lines.append("  - coverage: " + ", ".join(f"{_cell(k)} {_scan_value(v)}" for k, v in rest.items()))
+    return lines
 
 
 def render_markdown(card: DatasetCard) -> str:
