@@ -267,17 +267,10 @@ def test_labelbot_run_plays_the_example_with_the_camera_alive(tmp_path):
     assert "Traceback" not in log and "Azure-Kinect-Sensor-SDK" not in log, log
 
 
-def _propose_exists() -> bool:
-    out = subprocess.run([str(BIN), "propose", "--help"], capture_output=True, text=True, timeout=60)
-    return out.returncode == 0
-
-
 def test_propose_on_the_registered_frame_gives_a_mug_sized_box(tmp_path, registered):
     """`labelbot propose` (issue 25's one-touch proposal) on the recording's registered frame, touched on the
     mug's body: a box of a mug's size. The mug, measured by the test in this frame's own depth: its body
     spans 0.08-0.09 m across at mid-height and about 0.10 m from the table to the rim."""
-    if not _propose_exists():
-        pytest.skip("`labelbot propose` does not exist yet (issue 25); this test runs once it does")
     frame, camera = registered
     color, depth, intr = tmp_path / "color.jpg", tmp_path / "depth.png", tmp_path / "intrinsics.json"
     color.write_bytes(frame.encoded)
