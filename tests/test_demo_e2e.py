@@ -100,25 +100,36 @@ def test_demo_is_deterministic_for_a_seed(tmp_path):
 
 
 def test_ctl_finds_the_demo_service_without_flags(tmp_path, monkeypatch):
+    """Plain `labelbot ctl status` answers from the demo when it is the only service reachable. When other
+    services are reachable too (a parallel test's demo, a benchmark), it refuses and lists them, this demo
+    among them (exit 5, issue 28); ``--robot`` then picks it."""
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "run"))
     states = []
     thread = threading.Thread(target=lambda: states.append(
         run_demo("tiny", plan="list", seed=1, out_dir=tmp_path / "out", overrides={**HALF, "noise": False},
-                      progress=None, teach="corners", max_sim_s=150)))
+                 progress=None, teach="corners", max_sim_s=150)))
     thread.start()
     labelbot = pathlib.Path(sys.executable).with_name("labelbot")
+    robot = demo_robot_name()
     seen = None
+    last: tuple[int, str] = (0, "")
+    flags: list[str] = []
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and thread.is_alive():
-        out = subprocess.run([str(labelbot), "ctl", "status", "--json"], capture_output=True, text=True,
+        out = subprocess.run([str(labelbot), "ctl", "status", "--json", *flags], capture_output=True, text=True,
                              env=dict(os.environ), timeout=30)
+        last = (out.returncode, out.stderr.strip()[-300:])
+        if out.returncode == 5 and not flags and f"robot '{robot}'" in out.stderr:
+            flags = ["--robot", robot]           # several reachable, this one among them
+            continue
         if out.returncode == 0:
             seen = json.loads(out.stdout)
+            assert seen["instance"]["robot"] == robot
             if seen["state"] not in ("idle",):
                 break
         time.sleep(0.5)
     thread.join(timeout=120)
-    assert seen is not None, "labelbot ctl never reached the demo's service"
+    assert seen is not None, f"labelbot ctl never reached the demo's service: {last}"
     assert seen["drivers"] == {k: "alive" for k in ("camera", "hands", "speech", "slam", "base")}
     assert states and states[0].views == 3
 
