@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from labelbot.dialogs.config import DialogConfig
+from labelbot.dialogs.flow import POINT_NAMES, TOUCH_STATES
 from labelbot.wire.bus import ZenohConfig
 from labelbot.wire.keys import DEFAULT_ROBOT, Keys
 from labelbot.wire.setting import setting
@@ -356,7 +357,8 @@ class RelabelConfig:
 
 
 def _full_rate_record_states() -> tuple[str, ...]:
-    return ("P0", "P1", "P2", "P3", "Aux1", "Aux2", "validate", "rejected", "ready", "save")
+    """Where the service reads the person's hands and depth: every frame, so a replay sees what it saw."""
+    return (*POINT_NAMES, "validate", "rejected", "ready", *TOUCH_STATES, "save")
 
 
 @dataclass(frozen=True)
