@@ -83,9 +83,12 @@ def module_name(path: pathlib.Path) -> str:
     return ".".join([pkg, *rest])
 
 
+PROBE_SUFFIX = "_probe.py"    # a test's probe module, written into the tree for a moment: only its own test sees it
+
+
 def source_files() -> Iterator[pathlib.Path]:
     for folder in PACKAGES:
-        yield from sorted((ROOT / folder).rglob("*.py"))
+        yield from sorted(p for p in (ROOT / folder).rglob("*.py") if not p.name.endswith(PROBE_SUFFIX))
 
 
 def imports(path: pathlib.Path) -> Iterator[tuple[int, str]]:
@@ -119,9 +122,10 @@ def part_of(module: str) -> str | None:
     return None
 
 
-def violations() -> list[str]:
+def violations(probe: pathlib.Path | None = None) -> list[str]:
+    """Every import that breaks a rule, in the product (and in ``probe``, a test's probe module)."""
     out = []
-    for path in source_files():
+    for path in [*source_files(), *([probe] if probe is not None else [])]:
         src = part_of(module_name(path))
         assert src is not None, path
         for line, target in imports(path):

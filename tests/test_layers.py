@@ -13,7 +13,8 @@ def test_the_rules_catch_a_violation():
     bad = layers.ROOT / "drivers" / "_layer_probe.py"
     bad.write_text("def f():\n    from labelbot.service.config import loader as config\n    import requests\n")
     try:
-        found = layers.violations()
+        found = layers.violations(bad)
+        assert not any("_layer_probe" in v for v in layers.violations())   # a probe is its own test's only
     finally:
         bad.unlink()
     assert any("_layer_probe.py:2" in v and "labelbot.service.config" in v for v in found)
@@ -23,7 +24,7 @@ def test_dialogs_stay_pure():
     probe = layers.ROOT / "dialogs" / "_purity_probe.py"
     probe.write_text("import socket\nimport zenoh\nfrom labelbot.wire import bus\n")
     try:
-        found = [v for v in layers.violations() if "_purity_probe" in v]
+        found = [v for v in layers.violations(probe) if "_purity_probe" in v]
     finally:
         probe.unlink()
     assert len(found) == 2  # zenoh (third party) and the bus (I/O); the stdlib is not policed
