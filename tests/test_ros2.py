@@ -166,9 +166,17 @@ def _late_joiner_gets_the_cached_state(peer) -> None:
     # service's first state live, published after it: 3 of 7 runs): wait for a sample with a plain
     # subscriber (no history; the state is sent at least once a second), so the one below is late
     first = threading.Event()
-    plain = peer.session.declare_subscriber(key, lambda _sample: first.set())
+    last_live = [time.monotonic()]
+
+    def on_live(_sample) -> None:
+        last_live[0] = time.monotonic()
+        first.set()
+    plain = peer.session.declare_subscriber(key, on_live)
     try:
         assert first.wait(30), "the service published no state"
+        quiet_by = time.monotonic() + 10      # join in a lull (0.2 s without a state): no live state is due at once
+        while time.monotonic() < quiet_by and time.monotonic() - last_live[0] < 0.2:
+            time.sleep(0.02)
     finally:
         plain.undeclare()
     joined_ns, joined = time.time_ns(), time.monotonic()
@@ -177,10 +185,16 @@ def _late_joiner_gets_the_cached_state(peer) -> None:
                                            recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True))
     try:
         assert arrived.wait(10), "the late joiner got no state"
-        at, att, text = got[0]
+        # the cached sample: published before the subscription (a live one published just after the join
+        # may come first; the cache's answer still arrives)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not any(a.source_timestamp_ns < joined_ns for _, a, _ in got):
+            time.sleep(0.05)
+        cached = [(at, a, text) for at, a, text in got if a.source_timestamp_ns < joined_ns]
+        assert cached, f"only live states after the join: {[a.source_timestamp_ns - joined_ns for _, a, _ in got]} ns"
+        at, att, text = cached[0]
         print(f"late joiner: the cached state after {1000 * (at - joined):.1f} ms, "
               f"published {(joined_ns - att.source_timestamp_ns) / 1e6:.1f} ms before it joined")
-        assert att.source_timestamp_ns < joined_ns      # from the cache: published before the subscription
         assert json.loads(text)["schema"] == "labelbot/dialog_state/v1"
     finally:
         sub.undeclare()
