@@ -197,7 +197,7 @@ def tables(records: list[dict[str, Any]]) -> str:
         sel = [r for r in records if r["teach"] == teach]
         if sel:
             rows.append(_row("**all**", teach, sel))
-    per = ["\nPer object of paper_objects (3 seeds each):\n",
+    per = ["\nPer object of paper_objects (over the seeds run: 'runs ok' counts them):\n",
            "| object | teach | runs ok | human time | first touch | low-IoU accepted | corner | 3D IoU | 2D IoU | CPU |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     names = sorted({r["target"] for r in records if r["scene"] == "paper_objects" and r["target"]})
