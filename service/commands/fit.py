@@ -12,9 +12,8 @@ import math
 import sys
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 if TYPE_CHECKING:   # numpy is imported where it is used (start-up cost of `labelbot fit --help`)
+    import numpy as np
 
     from labelbot.service.geometry.cuboid import Cuboid
 
@@ -49,6 +48,8 @@ class _BadInput(Exception):
 
 
 def _read_points(path: str, min_inliers: int) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+
+    import numpy as np  # lazy: start-up cost (the command's parser and --help need none of it)
 
     from labelbot.service.geometry.cuboid import (  # lazy: start-up cost (the command's parser and --help need none of it)
         POINT_NAMES,
@@ -167,6 +168,8 @@ def _snapped(box: Cuboid, color_path: str | None, depth_path: str | None, intrin
     """The box snapped to the frame's points by the service's own snap (``snap.final_box`` with this one
     view: the points in and around the box, its support, its faces), in the box schema plus the snap's
     shape and where each face came from."""
+
+    import numpy as np  # lazy: start-up cost (the command's parser and --help need none of it)
 
     from labelbot.service.commands.frames import load_frame  # lazy: start-up cost (the command's parser and --help need none of it)
     from labelbot.service.commands.propose import box_json  # lazy: start-up cost (the command's parser and --help need none of it)

@@ -15,9 +15,8 @@ import tempfile
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot inspect --help`)
+    import numpy as np
 
     from labelbot.dialogs.gestures import GestureResult
     from labelbot.drivers.interfaces import HandTracker
@@ -97,6 +96,7 @@ def _inspect_one(tracker: HandTracker, classify: Classifier | None, image_path: 
                  depth: tuple[np.ndarray, CameraIntrinsics] | None,
                  ) -> tuple[dict[str, Any], np.ndarray, HandsObservation]:
     import cv2  # lazy: start-up cost (the command's parser and --help need none of it)
+    import numpy as np  # lazy: start-up cost (the command's parser and --help need none of it)
 
     from labelbot.service.commands.frames import imread  # lazy: start-up cost (the command's parser and --help need none of it)
 

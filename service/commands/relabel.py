@@ -12,8 +12,6 @@ import pathlib
 import sys
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 if TYPE_CHECKING:   # imported where they are used (start-up cost of `labelbot relabel --help`)
     from labelbot.service.dataset.relabel import Relabeled
     from labelbot.service.dataset.session import Session
@@ -106,6 +104,8 @@ def _print_moves(relabeled: Relabeled) -> None:
 
 def run(args: argparse.Namespace) -> int:
 
+
+    import numpy as np  # lazy: start-up cost (the command's parser and --help need none of it)
 
     from labelbot.service.dataset.atomic import (  # lazy: start-up cost (the command's parser and --help need none of it)
         DatasetError,

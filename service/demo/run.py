@@ -278,9 +278,7 @@ class _DemoWorld:
 def _service_config(sc: Scene, robot: str, out: pathlib.Path, method: str, config: dict[str, Any] | None,
                     teach: str, plan: str) -> Config:
     """The service's config in the demo: zenoh drivers for every input, on a free loopback port."""
-    from labelbot.service.config.loader import (
-        parse_config,  # (start-up cost: see run_demo)  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
-    )
+    from labelbot.service.config.loader import parse_config  # lazy: start-up cost (see run_demo)
     from labelbot.wire.bus import free_port  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
 
     extra = dict(config or {})
@@ -378,9 +376,7 @@ class _Session:
     def run(self, events: list[DemoEvent], say: Callable[[str], None], max_sim_s: float,
             on_ready: Callable[[tuple[str, ...]], None] | None, banner: str) -> None:
         """Publishes the simulated drivers, starts the service and runs the session to its end."""
-        from labelbot.drivers.zenoh_io import (
-            publish_driver,  # (start-up cost: see run_demo)  # lazy: start-up cost (`labelbot demo --list-scenes` needs none of it)
-        )
+        from labelbot.drivers.zenoh_io import publish_driver  # lazy: start-up cost (see run_demo)
         node, demo, sim = self.node, self.demo, self.demo.sim
         camera = sim["camera"]
 

@@ -45,7 +45,14 @@ from labelbot.service.geometry.extent import (
 )
 from labelbot.service.geometry.lens import pixel_rays, project_points
 from labelbot.service.geometry.projection import project_box
-from labelbot.service.geometry.support import Plane, SupportSettings, estimate_up, horizontal_planes, planes_on
+from labelbot.service.geometry.support import (
+    Plane,
+    SupportSettings,
+    estimate_up,
+    horizontal_planes,
+    planes_on,
+    unit_up,
+)
 from labelbot.service.geometry.surfaces import GridSettings, build_grid
 from labelbot.service.geometry.touched import (
     NO_DEPTH,
@@ -120,14 +127,6 @@ def touch_from_pixel(depth_mm: np.ndarray, uv: npt.ArrayLike, intr: CameraIntrin
     return None
 
 
-def _unit(v: npt.ArrayLike) -> np.ndarray:
-    a = np.asarray(v, float).reshape(3)
-    n = float(np.linalg.norm(a))
-    if not math.isfinite(n) or n < 1e-9:
-        raise ValueError(f"up must be a non-zero finite vector, got {a.tolist()}")
-    return a / n
-
-
 def _check_inputs(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraIntrinsics,
                   touch_m: npt.ArrayLike) -> np.ndarray:
     H, W = intr.height, intr.width
@@ -159,7 +158,7 @@ def propose_box(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: CameraIntrins
         return _refuse("the touched point is outside the camera's view")
     touch_px = (float(px[0]), float(px[1]))
     grid = build_grid(np.asarray(depth_mm), intr, touch_px, float(t[2]), s.grid, ignore)
-    up_v = _unit(up) if up is not None else estimate_up(grid, s.support)
+    up_v = unit_up(up) if up is not None else estimate_up(grid, s.support)
     if up_v is None:
         return _refuse("I cannot tell which way is up: no floor or table top in view")
     color, depth = np.asarray(color_rgb), np.asarray(depth_mm)

@@ -44,7 +44,8 @@ class SupportSettings:
     up_cap_deg: float = 50.0         # estimate_up looks at normals within this of -y
 
 
-def _unit(v: npt.ArrayLike) -> np.ndarray:
+def unit_up(v: npt.ArrayLike) -> np.ndarray:
+    """``v`` as a unit vector (an up direction); ValueError for a zero or non-finite one."""
     a = np.asarray(v, float).reshape(3)
     n = float(np.linalg.norm(a))
     if not math.isfinite(n) or n < 1e-9:
@@ -65,12 +66,12 @@ def estimate_up(grid: SurfaceGrid, settings: SupportSettings | None = None) -> n
     ix, iz = np.unravel_index(int(np.argmax(hist)), hist.shape)
     guess = np.array([0.5 * (xe[ix] + xe[ix + 1]), 0.0, 0.5 * (ze[iz] + ze[iz + 1])])
     guess[1] = -math.sqrt(max(0.0, 1.0 - guess[0] ** 2 - guess[2] ** 2))
-    mode = _unit(guess)
+    mode = unit_up(guess)
     for cos_tol in (math.cos(math.radians(10.0)), math.cos(math.radians(5.0))):
         near = cap[cap @ mode > cos_tol]
         if len(near) < s.min_cells:
             break
-        mode = _unit(near.mean(axis=0))
+        mode = unit_up(near.mean(axis=0))
     return mode
 
 
@@ -90,7 +91,7 @@ def _fit_plane(points: np.ndarray, up: np.ndarray, max_tilt_deg: float) -> tuple
 def horizontal_planes(grid: SurfaceGrid, up: npt.ArrayLike, settings: SupportSettings | None = None) -> list[Plane]:
     """The horizontal planes of the grid, highest first."""
     s = settings or SupportSettings()
-    u = _unit(up)
+    u = unit_up(up)
     facing = grid.has_normal & (grid.normals @ u.astype(np.float32) > math.cos(math.radians(s.horizontal_deg)))
     if int(facing.sum()) < s.min_cells:
         return []
@@ -160,7 +161,7 @@ def walls(grid: SurfaceGrid, up: npt.ArrayLike, settings: WallSettings | None = 
     object's face. An object standing against it is then apart from it even where the fold between
     them is too thin to see (a box's top seen at a grazing angle, its far edge on the wall)."""
     s = settings or WallSettings()
-    u = _unit(up)
+    u = unit_up(up)
     R = _frame(u)
     n = grid.normals.astype(np.float64)
     side = grid.has_normal & (np.abs(n @ u) < s.vertical_cos)
