@@ -20,6 +20,10 @@ Per object:
 - the labels on disk after the scan (the final refit and the relabel), over the views that show at
   least 30 % of the object: corner error, 3D IoU and 2D IoU medians against the truth.
 
+A run whose object the robot gave up on (the 3° check rejected ``[dialog] max_rejections`` rounds of its
+six points) is recorded ``ok: false`` with the robot's reason as ``error`` and ``not_taught`` (name -> reason),
+not as a timeout; in a table of objects the others are measured and ``not_taught`` names the one left out.
+
 Exit codes: 0 measured (targets met or not: the tables say), 1 a run failed to start, 2 bad arguments.
 """
 from __future__ import annotations
@@ -124,7 +128,7 @@ def _median(values: Any) -> float | None:
 
 
 def run_one(run: dict[str, Any], out_root: pathlib.Path) -> dict[str, Any]:
-    from labelbot.service.demo.run import run_demo
+    from labelbot.service.demo.run import NotTaught, run_demo
 
     out = out_root / key(run).replace(":", "_")
     if out.exists():
@@ -140,6 +144,9 @@ def run_one(run: dict[str, Any], out_root: pathlib.Path) -> dict[str, Any]:
         record["states"] = [e["state"] for e in result.events]
         # why a proposal was refused, as the robot said it
         record["refusals"] = [ln.split("]", 1)[-1].strip() for ln in lines if "I cannot propose" in ln]
+        record["not_taught"] = result.report.get("not_taught") or {}
+    except NotTaught as exc:   # the robot gave up on the object (the 3° check's limit) and said why: not a timeout
+        record.update(ok=False, error=str(exc), not_taught=exc.given_up)
     except Exception as exc:  # noqa: BLE001 - a failed run is a result too: recorded, the next one goes on
         record.update(ok=False, error=f"{type(exc).__name__}: {exc}")
     record["wall_s"] = round(time.monotonic() - t0, 1)

@@ -45,6 +45,8 @@ STATES: list[StateSpec] = [
                       "close your left hand.", "point_timeout_s"),
     StateSpec("validate", "Checking the box.", "validate_timeout_s"),
     StateSpec("rejected", "The points disagree, please point again.", "rejected_s"),
+    StateSpec("give_up", "Nothing is saved for the {name}. To try again, say 'start', its name and 'end', and "
+                         "point along a front edge you can see from end to end.", "give_up_s"),
     StateSpec("ready", "The box is ready. Thumb up with your right hand and close your left "
                        "hand to start scanning.", "ready_timeout_s"),
     StateSpec("scan", "Scanning: the robot moves around the object.", "scan_timeout_s"),
@@ -70,8 +72,8 @@ HAND_COMMANDS: dict[str, tuple[str, ...]] = {
     "touch": ("point", "cancel"), "proposing": ("cancel",), "proposal": ("accept", "reject", "cancel"),
     "more": ("scan", "cancel")}
 # the states whose prompt, on entry, starts with why the dialog came there (a refused proposal, its size)
-SAYS_WHY = ("P0", "touch", "proposal")
-TIMED_DISPLAYS = {"rejected": "retry", "done": "reset"}   # state -> trigger when its time is up
+SAYS_WHY = ("P0", "touch", "proposal", "give_up")
+TIMED_DISPLAYS = {"rejected": "retry", "give_up": "gave_up", "done": "reset"}   # state -> trigger when its time is up
 
 
 @dataclass(frozen=True)
@@ -128,8 +130,12 @@ TRANSITIONS: list[TransitionSpec] = [
     TransitionSpec("cancel", ("validate", "ready"), "Aux2", "cancel: forget Aux2"),
     TransitionSpec("box_ok", "validate", "more", "3 deg check passed: on the table", ("teach_touch",)),
     TransitionSpec("box_ok", "validate", "ready", "3 deg check passed", ("teach_corners",)),
-    TransitionSpec("box_bad", "validate", "rejected", "3 deg check failed"),
+    TransitionSpec("box_bad", "validate", "rejected", "3 deg check failed", ("rounds_left",)),
+    TransitionSpec("box_bad", "validate", "give_up", "3 deg check failed max_rejections times: says why, saves nothing",
+                   ("no_rounds_left",)),
     TransitionSpec("retry", "rejected", "P0", "points cleared"),
+    TransitionSpec("gave_up", "give_up", "more", "shown: the table's other objects", ("has_table",)),
+    TransitionSpec("gave_up", "give_up", "idle", "shown"),
     TransitionSpec("scan", "ready", "scan", "start scanning"),
     TransitionSpec("resume_scan", "idle", "scan", "resume an interrupted session's scan"),
     TransitionSpec("scan_known", "idle", "scan", "thumb up + left fist, or ctl scan: scan the known objects",

@@ -14,8 +14,8 @@ runs callbacks from a timer thread.
 
 Timeout policy (every waiting state): when its timeout passes without activity the state
 re-prompts (re-sending its request to the service in ``validate`` and ``save``); after
-``max_reprompts`` re-prompts the next timeout aborts to ``idle``. ``rejected`` and ``done``
-are timed displays that move on by themselves (to ``P0`` and ``idle``).
+``max_reprompts`` re-prompts the next timeout aborts to ``idle``. ``rejected``, ``give_up`` and
+``done`` are timed displays that move on by themselves (to ``P0``; to ``more`` or ``idle``; to ``idle``).
 """
 from __future__ import annotations
 
@@ -87,6 +87,12 @@ class _Flow:
     def has_table(self, event: EventData) -> bool:
         return bool(self._dialog.touching.table)
 
+    def rounds_left(self, event: EventData) -> bool:
+        return self._dialog.pointing.rejections < self._dialog.config.max_rejections
+
+    def no_rounds_left(self, event: EventData) -> bool:
+        return not self.rounds_left(event)
+
     def entered(self, event: EventData) -> None:
         assert event.transition is not None  # transitions sets it before conditions and callbacks run
         self._dialog._entered(event.transition.source, event.transition.dest,
@@ -144,7 +150,8 @@ class Dialog:
         }
         self.entry_hooks: dict[str, EntryHook] = {
             "idle": self._enter_idle, "name": self._enter_name, "validate": self._enter_validate,
-            "rejected": self._enter_rejected, "scan": self._enter_scan, "save": self._enter_save,
+            "rejected": self._enter_rejected, "give_up": self.pointing.enter_give_up, "scan": self._enter_scan,
+            "save": self._enter_save,
             "paused": self._enter_paused, "done": self._enter_done,
             "proposing": self.touching.enter_proposing, "more": self.touching.enter_more,
         }
@@ -267,6 +274,7 @@ class Dialog:
         self._clear_session()
 
     def _enter_name(self, source: str, why: str | None) -> None:
+        self.pointing.rejections = 0            # a label follows: the next object's rounds start afresh
         if source in ("P0", "touch"):
             self.label = None
             self.replace_known = False
@@ -304,6 +312,7 @@ class Dialog:
         self.views.clear()
         self.labeling.reset()
         self.pointing.clear()
+        self.pointing.rejections = 0
         self.scanning.clear()
         self.touching.clear()
         self._deferred.clear()

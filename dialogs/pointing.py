@@ -34,6 +34,7 @@ class Pointing:
         self._samples_since_s: float | None = None
         self.measuring: str | None = None     # point name asked of the service
         self.checking = False                 # a box check asked of the service
+        self.rejections = 0                   # rounds the 3 degree check rejected for this object
 
     def reset_wait(self) -> None:
         """A transition: no countdown shown, the samples start afresh (the gates keep their latch)."""
@@ -150,11 +151,24 @@ class Pointing:
             return
         self.checking = False
         if event.accepted:
+            self.rejections = 0
             d.fire("box_ok")
-        else:
-            d.last_error = event.reason or (
-                f"P1-P2 at {event.angle_p1p2_deg:.1f} deg, Aux1-Aux2 at {event.angle_aux_deg:.1f} deg")
-            d.fire("box_bad")
+            return
+        self.rejections += 1
+        d.last_error = event.reason or (
+            f"P1-P2 at {event.angle_p1p2_deg:.1f} deg, Aux1-Aux2 at {event.angle_aux_deg:.1f} deg")
+        d.fire("box_bad", why=_give_up_said(d.label.name if d.label else None, self.rejections, event))
+
+    def enter_give_up(self, source: str, why: str | None) -> None:
+        """The check rejected ``max_rejections`` rounds: nothing is saved for this object. Alone (no other
+        object on the table), the session ends here (``Aborted``, with the reason); with others, the
+        table goes on without it."""
+        d = self._d
+        self.forget_points()
+        self.rejections = 0
+        d.last_error = why
+        if not d.touching.table:
+            d.emit(ev.Aborted(why or "the box check failed too often"))
 
     def forget_points(self) -> None:
         """Every point measured is forgotten (the 3 degree check failed)."""
@@ -162,3 +176,13 @@ class Pointing:
         for name in list(d.points):
             d.emit(ev.ForgetPoint(name))
         d.points.clear()
+
+
+def _give_up_said(name: str | None, rounds: int, event: ev.BoxChecked) -> str:
+    """Why the robot gives up on an object, in one line: the rounds, the angle measured, what it suggests."""
+    apart = abs(event.angle_aux_deg - event.angle_p1p2_deg)
+    measured = (f"Aux1 to Aux2 is {apart:.0f} degrees off P1 to P2" if np.isfinite(apart)
+                else (event.reason or "the box could not be checked"))
+    times = "once" if rounds == 1 else f"{rounds} times"
+    return (f"I give up on the {name or 'object'}: the points disagreed {times} (the last time {measured}); "
+            f"its front edge may be hidden from me or the points not on one edge.")

@@ -57,7 +57,7 @@ M_co = TypeVar("M_co", covariant=True)
 log = logging.getLogger("labelbot.demo")
 
 PHASES = {"idle": "name", "name": "name", "P0": "points", "P1": "points", "P2": "points", "P3": "points",
-          "Aux1": "points", "Aux2": "points", "validate": "validate", "rejected": "validate",
+          "Aux1": "points", "Aux2": "points", "validate": "validate", "rejected": "validate", "give_up": "validate",
           "touch": "touch", "proposing": "proposal", "proposal": "proposal", "more": "start scan",
           "ready": "start scan", "scan": "scan", "save": "scan", "paused": "paused", "done": "done"}
 KIND_OF = {"camera": "frame", "hands": "hands", "speech": "speech", "slam": "slam", "base": "base"}
@@ -76,6 +76,15 @@ def describe_scenes() -> list[str]:
 
 class DemoError(RuntimeError):
     """The demo could not complete; the message says which step and why."""
+
+
+class NotTaught(DemoError):
+    """The session ended with no object taught: the robot gave up on each (the 3° check rejected its points
+    ``[dialog] max_rejections`` times); the message is the robot's reason, per object (``given_up``: name -> it)."""
+
+    def __init__(self, given_up: dict[str, str]) -> None:
+        super().__init__("; ".join(f"the {name} was not taught: {why}" for name, why in given_up.items()))
+        self.given_up = dict(given_up)
 
 
 class DemoEvent(TypedDict):
@@ -465,6 +474,8 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     assert result is not None, "the session ran to its end"
     session_dir = pathlib.Path(node.service.board.session_dir) if node.service.board.session_dir else None
     phases = _phases(events, clock.now_s, time.monotonic() - wall0)
+    if session_dir is None and result["given_up"]:
+        raise NotTaught(result["given_up"])
     if session_dir is None:
         raise DemoError(f"no dataset was written (dialog ended in {result['state']}; "
                         f"last error: {node.service.board.last_error})")
@@ -479,6 +490,7 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     report["scan"] = scan_section(world, sessions, truth, _scan_travel(world, events, clock.now_s))
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method, "teach": teach,
+                   "not_taught": dict(result["given_up"]),
                    "checks_failed": result["rejections"], "checks": result["checks"], "sim_s": round(clock.now_s, 2),
                    "halt_wait_s": {k: {"mean": float(np.mean([t[k] for t in timings])) if timings else None,
                                        "max": max((t[k] for t in timings), default=None)}
@@ -531,6 +543,7 @@ class _LoopResult(TypedDict):
     sessions: list[str]
     labels: dict[str, dict[str, Any]]
     touched: dict[str, dict[str, list[float]]]
+    given_up: dict[str, str]     # target -> why the robot gave up on it (nothing saved for it)
 
 
 def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimClock, dt: float,
@@ -545,6 +558,7 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
     labels: dict[str, dict[str, Any]] = {}
     touched: dict[str, dict[str, list[float]]] = {}   # target -> point -> where the fingertip touched
     sessions: list[str] = []
+    given_up: dict[str, str] = {}
     while clock.now_s < max_sim_s:
         # a halt that waits for the previous view's write: the robot stands, and so does the
         # simulated clock (else wall-clock speed would decide when it drives on); the goal sent
@@ -565,13 +579,11 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
         if last_state is not None and (last_state in POINT_NAMES or last_state == "touch") \
                 and world.person.contact_world is not None:   # the touch that was confirmed
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
-        if state in ("ready", "more") and label_t is None:
-            label_t = clock.now_s
-        if state in ("ready", "more") and world.target.name not in labels:   # the truth of each target's pointing
-            labels[world.target.name] = dict(_label_truth(world, clock.now_s),
-                                             touched_points_world=dict(touched.get(world.target.name, {})),
-                                             answers=list(world.person.answers),
-                                             touch=None if world.person.touch is None else world.person.touch.where)
+        if state == "give_up":      # the 3° check rejected max_rejections rounds: nothing saved for this target
+            given_up[world.target.name] = str(service.dialog.last_error)
+        elif state in ("ready", "more") and last_state != "give_up":   # a target taught
+            label_t = clock.now_s if label_t is None else label_t
+            _note_label(labels, world, clock.now_s, touched)
         if state == "proposal":        # the person looks at the box the screen shows
             world.person.see_proposal((service.touch.shown or {}).get("box_2d_px"))
         world.set_dialog_state(state, clock.now_s)
@@ -579,7 +591,7 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
         if state in ("proposal", "P0") and last_state == "proposing":
             events[-1]["proposal_cpu_s"] = service.touch.last_cpu_s
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.board.prompt}")
-        if state in ("rejected", "ready"):          # the 3° check, explained (service/demo/explain.py)
+        if state in ("rejected", "give_up", "ready"):          # the 3° check, explained (service/demo/explain.py)
             checks.append(_explained_check(service, world, touched.get(world.target.name, {}), checks, clock.now_s))
             say(f"              {outcome_text(checks[-1])}")
         if state == "done" and service.board.session_dir:
@@ -589,15 +601,31 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
             if world.targets_left > 0 or world.scan_known_next:   # the person goes on (next object, known scan)
                 last_state = state
                 continue
-        if state == "done" or (state == "idle" and not next_target
-                               and (service.board.views_saved or last_state in ("ready", "more", "scan", "save"))):
-            break  # the session is finished (done) or was aborted in its scan
+        if _session_over(state, last_state, next_target, bool(service.board.views_saved)):
+            break
         last_state = state
     else:
         raise DemoError(f"the session did not finish within {max_sim_s:g} s of simulated time "
                         f"(state {service.dialog.state}, last error {service.board.last_error})")
     return {"state": str(service.dialog.state), "rejections": sum(not c["accepted"] for c in checks),
-            "checks": checks, "label_t": label_t, "sessions": sessions, "labels": labels, "touched": touched}
+            "checks": checks, "label_t": label_t, "sessions": sessions, "labels": labels, "touched": touched,
+            "given_up": given_up}
+
+
+def _note_label(labels: dict[str, dict[str, Any]], world: SimWorld, now_s: float,
+                touched: dict[str, dict[str, list[float]]]) -> None:
+    """The truth of the target just taught, its pointing and the person's answers (once per target)."""
+    if world.target.name not in labels:
+        labels[world.target.name] = dict(_label_truth(world, now_s),
+                                         touched_points_world=dict(touched.get(world.target.name, {})),
+                                         answers=list(world.person.answers),
+                                         touch=None if world.person.touch is None else world.person.touch.where)
+
+
+def _session_over(state: str, last_state: str | None, next_target: bool, views_saved: bool) -> bool:
+    """The session is finished (done), was aborted in its scan, or ended with its object given up."""
+    return state == "done" or (state == "idle" and not next_target
+                               and (views_saved or last_state in ("ready", "more", "scan", "save", "give_up")))
 
 
 class _MapServer:

@@ -40,6 +40,7 @@ PRESENTATION: dict[str, StatePresentation] = {
     **{p: _p(p, "points", "cancel", "abort") for p in POINT_NAMES},
     "validate": _p("check", "check", "cancel", "abort"),
     "rejected": _p("check", "check", "abort"),
+    "give_up": _p("check", "check", "abort"),
     "ready": _p("scan", "box", "cancel", "abort", "scan"),
     "scan": _p("scan", "scan", "abort"),
     "save": _p("scan", "scan", "abort"),
@@ -66,7 +67,7 @@ def _step_class(step: str, status: Mapping[str, Any], now: str | None) -> str:
     state = str(status.get("state") or "")
     names = status.get("point_names") or []
     if step == now:
-        return "now failed" if state == "rejected" else "now"
+        return "now failed" if state in ("rejected", "give_up") else "now"
     if step in POINT_NAMES:
         return "done" if step in names else ""
     if step == "name":
