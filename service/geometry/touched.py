@@ -153,7 +153,12 @@ def anchor_through_colour(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: Cam
     color = np.asarray(color_rgb)[v0:v1, u0:u1]
     z = np.asarray(depth_mm)[v0:v1, u0:u1]
     r = max(2, min(6, reach // 20))
-    patch = color[max(0, v - v0 - r):v - v0 + r + 1, max(0, u - u0 - r):u - u0 + r + 1].reshape(-1, 3)
+    window = (slice(max(0, v - v0 - r), v - v0 + r + 1), slice(max(0, u - u0 - r), u - u0 + r + 1))
+    patch, dark = color[window].reshape(-1, 3), (z[window] == 0).reshape(-1)
+    # the touched surface is the one without readings: its colours, not those of a surface with readings
+    # that the patch reaches too (a wall behind a table top's far edge)
+    if int(dark.sum()) >= 9:
+        patch = patch[dark]
     model = ColourModel.fit(np.repeat(patch, 1 + 20 // max(1, len(patch)), axis=0))
     if model is None:
         return None
@@ -162,10 +167,20 @@ def anchor_through_colour(color_rgb: np.ndarray, depth_mm: np.ndarray, intr: Cam
     k = lbl[v - v0, u - u0]
     if k == 0:
         return None
-    # readings of its colour at the region's border, on a surface (most pixels around them read
-    # depth), not a scrap at an edge
-    dense = cv2.boxFilter((z > 0).astype(np.float32), -1, (9, 9)) >= 0.7
-    border = dilate(lbl == k, 2) & (z > 0) & model.matches(color) & dense
+    # readings of its colour at the region's border, on a surface (most pixels around them outside the
+    # region read depth, at about its depth), not a scrap or a flying pixel at an edge; the region itself
+    # is left out of those shares, else no reading along a straight border would pass (half of its
+    # window is the region)
+    inside = lbl == k
+    box = (9, 9)
+    read = (z > 0) & ~inside
+    outside = cv2.boxFilter((~inside).astype(np.float32), -1, box, normalize=False)
+    reads = cv2.boxFilter(read.astype(np.float32), -1, box, normalize=False)
+    z_m = z.astype(np.float32) * 0.001
+    mean_z = cv2.boxFilter(np.where(read, z_m, 0.0).astype(np.float32), -1, box, normalize=False) \
+        / np.maximum(reads, 1.0)
+    dense = (reads >= 0.7 * np.maximum(outside, 1.0)) & (np.abs(z_m - mean_z) <= np.maximum(0.03, 0.02 * z_m))
+    border = dilate(inside, 2) & (z > 0) & model.matches(color) & dense
     bv, bu = np.nonzero(border)
     if len(bv) == 0:
         return None
