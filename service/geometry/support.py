@@ -109,11 +109,16 @@ def horizontal_planes(grid: SurfaceGrid, up: npt.ArrayLike, settings: SupportSet
         if len(planes) >= s.max_planes or sm[k] < s.min_cells:
             break
         centre = 0.5 * (edges[k] + edges[k + 1])
-        cand = facing & ~taken & (np.abs(h_all - centre) <= np.maximum(tol_all, 1.5 * s.bin_m))
+        band = np.abs(h_all - centre) <= np.maximum(tol_all, 1.5 * s.bin_m)
+        cand = facing & ~taken & band
         if int(cand.sum()) < s.min_cells:
             continue
         n, off = _fit_plane(grid.points[cand].astype(np.float64), u, 8.0)
-        inl = grid.valid & (np.abs(grid.points.astype(np.float64) @ n - off) <= tol_all) & facing
+        # on the fitted plane and, along up, within a bin of the candidates' band: the fit's tilt (a few
+        # degrees from a small top's noise) must not take in another surface at another height farther away
+        # (a small box's top 1.5 m from the one fitted, 6 cm higher)
+        near_band = np.abs(h_all - centre) <= np.maximum(tol_all, 1.5 * s.bin_m) + s.bin_m
+        inl = grid.valid & (np.abs(grid.points.astype(np.float64) @ n - off) <= tol_all) & facing & near_band
         if int(inl.sum()) < s.min_cells:
             continue
         taken |= inl
