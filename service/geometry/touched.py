@@ -255,17 +255,23 @@ def _without_flat_bottom(scene: TouchScene, cells: np.ndarray, seed: tuple[int, 
     """The object when no plane was found under it: a table seen at a grazing angle (too few of its cells
     face up to make a plane) joins the object as a flat layer at its bottom. When a fifth of the cells lie
     within 2 cm of the lowest ones, that layer is the support (its median height, along ``up``) and the
-    cells near it are left out."""
+    cells near it are left out. When the layer is not flat (fewer than twice the cells of the 2 cm above
+    it: the lower part of a small box's front face, whose heights run on evenly, with the table under it
+    unseen) the cells near it are left out as well (the fold where it meets the table), but the support
+    is at the lowest cells: the median of that band put a tea pack's bottom a centimetre high."""
     g = scene.grid
     if int(cells.sum()) < 4 * s.min_cells:
         return cells, None
     h = g.points.astype(np.float64) @ scene.up
     low = float(np.quantile(h[cells], 0.02))
     layer = cells & (h <= low + 0.02)
+    above_layer = cells & (h > low + 0.02) & (h <= low + 0.04)
     if int(layer.sum()) < 0.2 * int(cells.sum()):
         return cells, None
     level = float(np.median(h[layer]))
     above = cells & (h > level + s.support_cut_m + 2.0 * depth_noise_m(g.z.astype(np.float64)))
+    if int(layer.sum()) < 2 * int(above_layer.sum()):     # not a flat layer: the object's own bottom
+        level = low
     if not above[seed]:
         return cells, None                 # the touch is on the flat part: it is what was touched
     return grow(g, above, seed, scene.f_px, s.segment), Plane(np.asarray(scene.up, float), level, layer,
