@@ -40,7 +40,7 @@ class DialogConfig:
     paused_timeout_s: float = setting(60.0, "waiting for stale inputs to come back", low=0.0, low_open=True,
                                       high=3600.0)
     max_reprompts: int = setting(1, "re-prompts after a timeout before aborting to idle", low=0, high=10)
-    max_rejections: int = setting(3, "rounds of six points the 3 degree check may reject for one object; then the "
+    max_rejections: int = setting(5, "rounds of six points the 3 degree check may reject for one object; then the "
                                   "robot says why it gives up on it and saves nothing for it", low=1, high=100)
     give_up_s: float = setting(5.0, "how long \"I give up on the object\" shows before the table or idle", low=0.0,
                                low_open=True, high=60.0)
