@@ -38,6 +38,7 @@ class FindSettings:
     max_border_share: float = 0.04     # ... when more than this share of its outline lies there
     anchor_reach_m: float = 0.6        # a touch without depth is carried this far through its colour
     on_top_m: float = 0.3              # parts of the object's colour this far above its top are its own
+    support_reach_m: float = 0.5       # a support has cells this near the object, across (not a far plane)
     split_chroma: float = 0.08         # two colour clusters this far apart in chromaticity may be two objects
 
 
@@ -87,12 +88,16 @@ def bottom_hidden(scene: TouchScene, cells: np.ndarray, h: np.ndarray) -> bool:
 def stands_on(scene: TouchScene, cells: np.ndarray, plane: Plane, h: np.ndarray, s: FindSettings) -> bool:
     """Does the object (``cells``, grown above ``plane``) stand on it?
 
-    No when its lowest cells float well above the plane (unless something nearer hides its
-    bottom), and no when its surface runs on below the plane right under its lowest cells (the
-    laptop beside a box is not standing on the box's top; a table's front face runs on past the
-    top of a small box in front of it).
+    No when none of the plane's cells lies within ``support_reach_m`` of the object across (a
+    plane at about that height elsewhere in the room: another object's top, on which a scrap of the
+    object grown above it, too small to show where it ends, would otherwise "stand"), no when its
+    lowest cells float well above the plane (unless something nearer hides its bottom), and no when
+    its surface runs on below the plane right under its lowest cells (the laptop beside a box is not
+    standing on the box's top; a table's front face runs on past the top of a small box in front of it).
     """
     g = scene.grid
+    if not plane_near(scene, cells, plane, s.support_reach_m):
+        return False
     noise = 2.0 * depth_noise_m(g.z.astype(np.float64))
     cut = scene.cut(s)
     lowest = float(np.quantile(h[cells], 0.02))
@@ -111,6 +116,18 @@ def stands_on(scene: TouchScene, cells: np.ndarray, plane: Plane, h: np.ndarray,
     d, _ = tree.query(g.points[under].astype(np.float64) @ R.T, distance_upper_bound=0.02)
     running_on = int(np.count_nonzero(np.isfinite(d)))
     return running_on <= max(10, int(0.2 * band.sum()))
+
+
+def plane_near(scene: TouchScene, cells: np.ndarray, plane: Plane, reach_m: float) -> bool:
+    """Does the plane have a cell within ``reach_m`` of the object's cells' footprint, across (the
+    object's bounding rectangle in the plane's horizontal frame, grown by ``reach_m``)?"""
+    R = horizontal_frame(plane.normal)[:2]
+    obj = scene.grid.points[cells].astype(np.float64) @ R.T
+    if len(obj) == 0 or not plane.inliers.any():
+        return False
+    lo, hi = obj.min(axis=0) - reach_m, obj.max(axis=0) + reach_m
+    on = scene.grid.points[plane.inliers].astype(np.float64) @ R.T
+    return bool(np.any(np.all((on >= lo) & (on <= hi), axis=1)))
 
 
 NO_DEPTH = "there is no depth reading at or near the touched point (a dark or shiny surface, or too far)"
