@@ -14,7 +14,9 @@ Per object:
 - human time: simulated seconds from the label's end (the touch or P0 prompt) to the scan's start
   (for a table: the whole table's time divided by its objects); the proposal's CPU time, during which
   the simulated clock stands still, is added (``human_s``) and also shown apart;
-- accepted on the first touch: the person's first answer to the first proposal was a thumb up;
+- accepted on the first touch: the person's first answer to the first proposal was a thumb up, and that
+  proposal was made from the first touch (after a refused first proposal the robot asks for a second
+  touch; a box accepted from it is not counted);
 - the proposals' 2D IoU with the truth as the person judged them (thumb up at ``touch_accept_iou``,
   0.8), and how many proposals with 2D IoU < 0.7 were accepted (target: none);
 - the labels on disk after the scan (the final refit and the relabel), over the views that show at
@@ -113,7 +115,8 @@ def measure(result: Any, out: pathlib.Path) -> dict[str, Any]:
             "name": o["true_name"], "views": len(views),
             "corner_m": _median(v["corner_error_m"] for v in views), "iou_3d": _median(v["iou_3d"] for v in views),
             "iou_2d": _median(v["iou_2d"] for v in views), "dimension_error_m": o["dimension_error_m"],
-            "first_touch": bool(answers) and bool(answers[0]["accepted"]),
+            # the first touch only: a box proposed on a second touch (after a refusal) does not count
+            "first_touch": bool(answers) and bool(answers[0]["accepted"]) and answers[0].get("attempt", 1) == 1,
             "proposal_iou_2d": [round(a["iou_2d"], 4) for a in answers],
             "accepted_low": sum(1 for a in answers if a["accepted"] and a["iou_2d"] < TARGETS["low_iou"]),
             "touched": truth["labels"].get(o["true_name"], {}).get("touch")})

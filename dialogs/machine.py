@@ -87,6 +87,9 @@ class _Flow:
     def has_table(self, event: EventData) -> bool:
         return bool(self._dialog.touching.table)
 
+    def first_refusal(self, event: EventData) -> bool:
+        return self._dialog.touching.refusals == 1
+
     def rounds_left(self, event: EventData) -> bool:
         return self._dialog.pointing.rejections < self._dialog.config.max_rejections
 

@@ -3,7 +3,9 @@ and the table of objects taught in one go (docs/dialog.md, "One touch").
 
 After the label: "Touch the <name> and close your left hand" (one hold, as a point's). The touched
 point goes to the service (``ProposeBox``), which answers ``ProposalMade``: a box (state ``proposal``:
-"Is this the <name>?") or none with the reason, said before the six points (``P0``). In ``proposal`` a
+"Is this the <name>?") or none with the reason; the first time, the reason is said and the person is asked
+once for a second touch, on the middle of another face (``touch`` again); a second refusal is said before
+the six points (``P0``). In ``proposal`` a
 right thumb up (with the left fist, as every command) accepts it (``AcceptObject``; state ``more``), a
 right fist rejects it (``RejectProposal``; the six points), an open hand touches again. In ``more`` the
 person says the next object's name (``NextObject``, then its label and its touch), thumbs up to scan
@@ -42,10 +44,12 @@ class Touching:
         self.touch_m: np.ndarray | None = None          # the touched point (camera frame) of this object
         self.proposing = False                          # a proposal asked of the service
         self.proposal: ev.ProposalMade | None = None    # the one shown
+        self.refusals = 0                               # proposals refused for this object (2: the corners)
         self.table: list[TableEntry] = []               # accepted, in order
 
     def clear(self) -> None:
         self.touch_m, self.proposing, self.proposal = None, False, None
+        self.refusals = 0
         self.table.clear()
 
     @property
@@ -81,8 +85,10 @@ class Touching:
             return
         d.last_error = f"no proposal: {event.reason or 'no reason given'}"
         d.emit(ev.RejectProposal())
-        d.fire("no_proposal", why=f"I cannot propose a box: {event.reason or 'I could not find it'}. "
-                                  f"Show me its corners instead.")
+        self.refusals += 1
+        reason = f"I cannot propose a box: {event.reason or 'I could not find it'}."
+        then = "Touch the middle of another face of it." if self.refusals == 1 else "Show me its corners instead."
+        d.fire("no_proposal", why=f"{reason} {then}")
 
     # --- the person's answer ----------------------------------------------------------------------
     def command(self, command: str) -> None:
@@ -107,7 +113,7 @@ class Touching:
         d = self._d
         assert d.label is not None, "an object on the table has a label"
         self.table.append(TableEntry(d.label, how))
-        self.proposal, self.touch_m = None, None
+        self.proposal, self.touch_m, self.refusals = None, None, 0
 
     def enter_more(self, source: str, why: str | None) -> None:
         if source == "validate":          # the six points of an object whose proposal was refused or wrong
@@ -120,6 +126,7 @@ class Touching:
         if not self.table:
             return
         entry = self.table.pop()
+        self.refusals = 0
         d.emit(ev.UndoObject())
         d.label = entry.label
         d.emit(ev.LabelSet(entry.label.name or "object", entry.label.owner, entry.label.place))
@@ -127,6 +134,7 @@ class Touching:
         d.fire("cancel", why=f"I took the {entry.label.name} back.")
 
     def enter_name(self, source: str, why: str | None) -> None:
+        self.refusals = 0                 # a label follows: its object's first touch
         if source == "more":              # the next object of the table
             self._d.label = None
             self._d.replace_known = False

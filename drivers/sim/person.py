@@ -412,7 +412,8 @@ class SimPerson:
             return self._clash_answer_pose()
         if state_name == "proposal" and self._view is not None:
             yes, overlap = answer(self.shown_box_2d, self.target, self._view[0], self._view[1], self.spec)
-            self.answers.append({"t_s": t_s, "iou_2d": overlap, "accepted": yes, "touched": self.touch and self.touch.where})
+            self.answers.append({"t_s": t_s, "iou_2d": overlap, "accepted": yes, "touched": self.touch and self.touch.where,
+                                 "attempt": self._attempts})      # which touch of the object (1: the first)
             if not yes:
                 return self._raised_pose("fist")
         return self._thumb_up_pose()
