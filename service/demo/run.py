@@ -588,7 +588,7 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
             world.person.see_proposal((service.touch.shown or {}).get("box_2d_px"))
         world.set_dialog_state(state, clock.now_s)
         events.append({"state": state, "sim_s": clock.now_s, "wall_s": time.monotonic()})
-        if state in ("proposal", "P0") and last_state == "proposing":
+        if state in ("proposal", "P0", "touch") and last_state == "proposing":   # touch: a second one asked
             events[-1]["proposal_cpu_s"] = service.touch.last_cpu_s
         say(f"  [{clock.now_s:6.1f} s] {state:<9} {service.board.prompt}")
         if state in ("rejected", "give_up", "ready"):          # the 3° check, explained (service/demo/explain.py)
