@@ -115,7 +115,7 @@ def measure(result: Any, out: pathlib.Path) -> dict[str, Any]:
             "name": o["true_name"], "views": len(views),
             "corner_m": _median(v["corner_error_m"] for v in views), "iou_3d": _median(v["iou_3d"] for v in views),
             "iou_2d": _median(v["iou_2d"] for v in views), "dimension_error_m": o["dimension_error_m"],
-            # the first touch only: a box proposed on a second touch (after a refusal) does not count
+            # the first touch only (the answer's attempt: the touches and pointings of the target so far): not a second one
             "first_touch": bool(answers) and bool(answers[0]["accepted"]) and answers[0].get("attempt", 1) == 1,
             "proposal_iou_2d": [round(a["iou_2d"], 4) for a in answers],
             "accepted_low": sum(1 for a in answers if a["accepted"] and a["iou_2d"] < TARGETS["low_iou"]),

@@ -358,8 +358,7 @@ class SimPerson:
 
     # --- dialog ---------------------------------------------------------------------
     def ask_for_known_scan(self, t_s: float) -> None:
-        """In idle, from ``t_s``: the right thumb up and the left fist held, repeated (the command that
-        scans the known objects); the person says nothing."""
+        """In idle, from ``t_s``: the right thumb up and the left fist held, repeated (scan the known objects); no words."""
         self._speech = []
         self._asking = True
         self._right = _Motion(t_s, t_s + self.spec.move_s, self._right.at(t_s), self._thumb_up_pose())
@@ -412,8 +411,8 @@ class SimPerson:
             return self._clash_answer_pose()
         if state_name == "proposal" and self._view is not None:
             yes, overlap = answer(self.shown_box_2d, self.target, self._view[0], self._view[1], self.spec)
-            self.answers.append({"t_s": t_s, "iou_2d": overlap, "accepted": yes, "touched": self.touch and self.touch.where,
-                                 "attempt": self._attempts})      # which touch of the object (1: the first)
+            self.answers.append({"t_s": t_s, "iou_2d": overlap, "accepted": yes, "attempt": self._attempts,
+                                 "touched": self.touch and self.touch.where})
             if not yes:
                 return self._raised_pose("fist")
         return self._thumb_up_pose()
