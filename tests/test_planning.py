@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from labelbot.service.planning import nbv
 from labelbot.service.planning.faces import Box, CameraModel, face_samples, footprint_cells, seen_in_depth, visible
 from labelbot.service.planning.grid import (
     FREE,
@@ -243,3 +244,32 @@ def test_the_cameras_view_of_a_wall_a_few_centimetres_off_is_the_maps_wall():
     m = merge_published(g, OccupancyGrid(0, RES, (0.0, 0.0, 0.0), cells))
     assert (m.state[:, 0:2] == OCCUPIED).all() and (m.state[:, 3] == FREE).all()
     assert m.state[20, 20] == OCCUPIED
+
+
+@pytest.mark.parametrize("where", ["in the open", "behind a sofa"])
+def test_the_stops_and_their_order_are_chosen_together(monkeypatch, where):
+    """The set of stops and its tour chosen as one (every set of up to 3 stops of a pool spread around the
+    object, each in its best order) drives less than the greedy stop-by-stop choice, for the same faces."""
+    g = room(5.0, 5.0)
+    if where == "in the open":
+        b, robot = box("b", 2.5, 2.5, (0.4, 0.3, 0.3)), (2.5, 1.3, math.pi / 2)
+    else:
+        b, robot = box("b", 2.5, 3.2, (0.4, 0.3, 0.3)), (2.5, 1.0, math.pi / 2)
+        sofa = box("sofa", 2.5, 2.3, (1.6, 0.5, 0.7))
+        rows, cols = np.nonzero(footprint_cells(g, [sofa], 0.0))
+        g.state[rows, cols] = OCCUPIED
+        g.top_m[rows, cols] = 0.7
+    cam = camera_at(*robot)
+    samples = face_samples([b])
+    seen = visible(cam, cam.poses(np.array([robot])), samples, [b]).any(axis=0)     # the labeling spot's view
+    s = CoverageSettings()
+
+    def cost(plan) -> float:
+        return plan.path_m + s.stop_cost_m * len(plan.stops)
+    joint = plan_coverage([b], [b], g, robot, cam, s, seen=seen, samples=samples)
+    monkeypatch.setattr(nbv, "JOINT_STOPS", 0)          # the greedy choice, shortened and ordered, alone
+    greedy = plan_coverage([b], [b], g, robot, cam, s, seen=seen, samples=samples)
+    assert joint.reason is None and greedy.reason is None
+    assert all(joint.coverage["b"][f] >= 0.9 for f in ("+x", "-x", "+y", "-y")), joint.coverage
+    assert cost(joint) <= cost(greedy) - 0.05, (cost(joint), cost(greedy))
+    _check_stops(joint, g, [b], robot[:2], 0.25)

@@ -6,17 +6,19 @@ it reaches (``top_m``; infinite where nobody measured it, e.g. a cell a publishe
 ``nav_msgs/OccupancyGrid`` (any resolution, origin or yaw) is merged into it cell by cell
 (:func:`merge_published`): an obstacle in either is an obstacle; a cell free in either and an obstacle in none is
 free. The robot's footprint is a disk of ``radius_m``: :func:`traversable` is the free space its centre may be in,
-and :func:`path_lengths` the metres it drives to each cell on it (8-connected, Dijkstra).
+and :func:`path_lengths` the metres it drives to each cell on it (8-connected, Dijkstra; :func:`path_fields`
+from many cells over one :func:`path_graph`).
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from labelbot.wire.navigation import OccupancyGrid
@@ -150,14 +152,10 @@ def _span(n: int, d: int, shift: int) -> slice:
     return slice(max(0, -d) + shift, n - max(0, d) + shift)
 
 
-def path_lengths(passable: np.ndarray, start_cell: tuple[int, int], resolution_m: float) -> np.ndarray:
-    """Metres of the shortest 8-connected path from ``start_cell`` to every cell over ``passable`` cells (inf:
-    not reachable). A diagonal step may not cut the corner of an impassable cell."""
+def path_graph(passable: np.ndarray, resolution_m: float) -> csr_matrix:
+    """The 8-connected graph of the ``passable`` cells (node ``row * width + col``, edge weights in metres);
+    a diagonal step may not cut the corner of an impassable cell. Built once, searched from many cells."""
     h, w = passable.shape
-    r0, c0 = start_cell
-    out = np.full((h, w), np.inf)
-    if not (0 <= r0 < h and 0 <= c0 < w) or not passable[r0, c0]:
-        return out
     index = np.arange(h * w).reshape(h, w)
     src, dst, cost = [], [], []
     for dr, dc in _STEPS:
@@ -170,6 +168,22 @@ def path_lengths(passable: np.ndarray, start_cell: tuple[int, int], resolution_m
         dst.append(index[there][ok])
         cost.append(np.full(int(ok.sum()), math.hypot(dr, dc) * resolution_m))
     s, d, c = np.concatenate(src), np.concatenate(dst), np.concatenate(cost)
-    graph = coo_matrix((c, (s, d)), shape=(h * w, h * w)).tocsr()
-    dist = dijkstra(graph, directed=False, indices=int(index[r0, c0]))
-    return np.asarray(dist, float).reshape(h, w)
+    return coo_matrix((c, (s, d)), shape=(h * w, h * w)).tocsr()
+
+
+def path_fields(passable: np.ndarray, graph: csr_matrix, start_cells: Sequence[tuple[int, int]]) -> np.ndarray:
+    """``(len(start_cells), h, w)``: :func:`path_lengths` from each start cell, over one ``graph`` of
+    :func:`path_graph` (a start outside the grid or on an impassable cell reaches nothing)."""
+    h, w = passable.shape
+    out = np.full((len(start_cells), h, w), np.inf)
+    ok = [k for k, (r, c) in enumerate(start_cells) if 0 <= r < h and 0 <= c < w and passable[r, c]]
+    if ok:
+        idx = [int(start_cells[k][0]) * w + int(start_cells[k][1]) for k in ok]
+        out[ok] = np.asarray(dijkstra(graph, directed=False, indices=idx), float).reshape(len(ok), h, w)
+    return out
+
+
+def path_lengths(passable: np.ndarray, start_cell: tuple[int, int], resolution_m: float) -> np.ndarray:
+    """Metres of the shortest 8-connected path from ``start_cell`` to every cell over ``passable`` cells (inf:
+    not reachable). A diagonal step may not cut the corner of an impassable cell."""
+    return path_fields(passable, path_graph(passable, resolution_m), [start_cell])[0]

@@ -20,6 +20,7 @@ give each face at most (a face against a wall stays uncovered whatever the plan)
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -40,6 +41,8 @@ from labelbot.service.planning.grid import (
     FloorGrid,
     clearance_m,
     footprint,
+    path_fields,
+    path_graph,
     path_lengths,
     traversable,
 )
@@ -226,6 +229,7 @@ def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorG
     tour._fields[(r0, c0)] = dist
     seen0 = seen.copy()
     chosen = _shorten(V, _greedy(V, cand, samples, seen, goals, tour, s), samples, seen0, tour)
+    chosen = _joint(V, chosen, samples, seen0, goals, tour, s)
     order, legs = tour.order(chosen)
     seen = seen0 | (V[order].any(axis=0) if order else np.zeros_like(seen0))
     gains = _gains(V, order, samples, seen0)
@@ -265,20 +269,28 @@ def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.nda
 
 
 class _Tour:
-    """Path lengths on the grid from the robot and from candidate stops (cached), and the shortest order of a
-    set of stops (every order tried up to 7 stops; beyond, the given order improved by reversing runs)."""
+    """Path lengths on the grid from the robot and from candidate stops (cached, over one graph of the passable
+    cells), and the shortest order of a set of stops (every order tried up to 7 stops; beyond, the given order
+    improved by reversing runs)."""
 
     def __init__(self, passable: np.ndarray, grid: FloorGrid, robot_cell: tuple[int, int], cand: _Candidates) -> None:
         self.passable, self.grid, self.robot_cell, self.cand = passable, grid, robot_cell, cand
+        self._graph = path_graph(passable, grid.resolution_m)
         self._fields: dict[tuple[int, int], np.ndarray] = {}
 
     def cell(self, m: int) -> tuple[int, int]:
         return (int(self.cand.cells[m, 0]), int(self.cand.cells[m, 1]))
 
     def field(self, cell: tuple[int, int]) -> np.ndarray:
-        if cell not in self._fields:
-            self._fields[cell] = path_lengths(self.passable, cell, self.grid.resolution_m)
-        return self._fields[cell]
+        return self.fields([cell])[0]
+
+    def fields(self, cells: Sequence[tuple[int, int]]) -> list[np.ndarray]:
+        """The path lengths from each of ``cells`` (those not cached searched together)."""
+        todo = list(dict.fromkeys(c for c in cells if c not in self._fields))
+        if todo:
+            for c, f in zip(todo, path_fields(self.passable, self._graph, todo)):
+                self._fields[c] = f
+        return [self._fields[c] for c in cells]
 
     def order(self, stops: Sequence[int]) -> tuple[list[int], list[float]]:
         """``(stops in the shortest drive order, each leg's metres)``."""
@@ -342,6 +354,90 @@ def _shorten(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.n
         i = int(np.argmin(lengths))
         best, best_len = options[i], lengths[i]
     return best
+
+
+JOINT_STOPS = 3       # sets of up to this many stops are searched whole (with every order of each)
+JOINT_POOL = 60       # ... among this many candidates, spread around the targets
+JOINT_BEARINGS = 24   # the pool: the best candidate per bearing sector (of this many) and ring of distance
+JOINT_RING_M = 0.3
+
+
+def _pool(V: np.ndarray, samples: FaceSamples, faces: list[tuple[int, int, np.ndarray]], seen0: np.ndarray,
+          reach: np.ndarray, tour: _Tour, chosen: list[int], s: CoverageSettings) -> np.ndarray:
+    """The candidates the whole-set search looks at: per target, bearing sector and ring of distance the one
+    that adds the most of the open side faces (ties: the nearer to the robot), and per open face the few that
+    add the most of it; at most :data:`JOINT_POOL` (the largest adders first) and the stops already chosen."""
+    added = _face_shares(samples, faces, V & ~seen0[None, :])           # (M, F) share of each face it adds
+    total = added.sum(axis=1)
+    ok = np.isfinite(reach) & (total >= s.min_gain)
+    if not ok.any():
+        return np.asarray(chosen, int)
+    c = tour.cand
+    centre = np.stack([samples.boxes[int(t)].centre[:2] for t in c.target])
+    d = c.xy_yaw[:, :2] - centre
+    sector = np.floor((np.arctan2(d[:, 1], d[:, 0]) + math.pi) / (2 * math.pi) * JOINT_BEARINGS).astype(int)
+    ring = np.floor(np.linalg.norm(d, axis=1) / JOINT_RING_M).astype(int)
+    score = total - 1e-3 * np.where(np.isfinite(reach), reach, 0.0)
+    best: dict[tuple[int, int, int], int] = {}
+    for m in np.flatnonzero(ok):
+        key = (int(c.target[m]), int(sector[m]), int(ring[m]))
+        if key not in best or score[m] > score[best[key]]:
+            best[key] = int(m)
+    picked = set(best.values())
+    for f in range(added.shape[1]):
+        col = np.where(ok, added[:, f], -1.0)
+        picked |= {int(m) for m in np.argsort(-col)[:4] if col[m] > 0}
+    pool = sorted(picked, key=lambda m: -score[m])[:JOINT_POOL]
+    return np.asarray(list(dict.fromkeys([*chosen, *pool])), int)
+
+
+def _joint(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.ndarray,
+           goals: dict[tuple[int, int], float], tour: _Tour, s: CoverageSettings) -> list[int]:
+    """The set of stops and its order chosen together: among every set of up to :data:`JOINT_STOPS`
+    candidates of the pool (:func:`_pool`) that brings each side face as far as ``chosen`` does (or to its
+    goal), the one with the shortest drive from the robot plus ``stop_cost_m`` per halt; ``chosen`` where none
+    is shorter by 5 cm or more. The greedy choice is made stop by stop, each for its own gain per metre: a near
+    stop that sees a little may lead to a long way round, where two stops farther on see it all."""
+    faces = [f for f in samples.face_masks() if f[1] in _SIDES]
+    if not chosen or not faces or len(chosen) > 2 * JOINT_STOPS:
+        return chosen
+    reached = _face_shares(samples, faces, seen0 | V[chosen].any(axis=0))
+    need = np.minimum(reached, [goals.get((b, f), 1.0) for b, f, _ in faces]) - 1e-9
+    reach = tour.field(tour.robot_cell)[tour.cand.cells[:, 0], tour.cand.cells[:, 1]]
+    pool = _pool(V, samples, faces, seen0, reach, tour, chosen, s)
+    P = len(pool)
+    fields = tour.fields([tour.cell(int(m)) for m in pool])
+    cells = tour.cand.cells[pool]
+    D = np.stack([f[cells[:, 0], cells[:, 1]] for f in fields])           # (P, P) metres between pool stops
+    D = np.where(np.isfinite(D), np.minimum(D, D.T), np.inf)
+    start = reach[pool]
+    A = np.stack([np.where(mine, samples.area_m2, 0.0) for _, _, mine in faces])         # (F, N)
+    A = A / A.sum(axis=1, keepdims=True)
+    Vp = V[pool] & ~seen0[None, :]
+    base = _face_shares(samples, faces, seen0)
+    best_cost = sum(tour.order(chosen)[1]) + s.stop_cost_m * len(chosen) - 0.05
+    best: tuple[int, ...] | None = None
+    for k in range(1, JOINT_STOPS + 1):
+        if k * s.stop_cost_m >= best_cost:
+            break
+        combos = np.array(list(itertools.combinations(range(P), k)), int).reshape(-1, k)
+        for chunk in np.array_split(combos, max(1, len(combos) // 4000)):
+            union = Vp[chunk].any(axis=1)                                  # (C, N)
+            ok = ((base + union.astype(float) @ A.T) >= need).all(axis=1)
+            if not ok.any():
+                continue
+            sets = chunk[ok]
+            lengths = np.full(len(sets), np.inf)
+            orders = np.zeros_like(sets)
+            for perm in itertools.permutations(range(k)):
+                seq = sets[:, perm]
+                length = start[seq[:, 0]] + sum(D[seq[:, i], seq[:, i + 1]] for i in range(k - 1))
+                better = length < lengths
+                lengths[better], orders[better] = length[better], seq[better]
+            i = int(np.argmin(lengths))
+            if lengths[i] + s.stop_cost_m * k < best_cost:
+                best_cost, best = float(lengths[i] + s.stop_cost_m * k), tuple(int(pool[j]) for j in orders[i])
+    return list(best) if best is not None else chosen
 
 
 def _gains(V: np.ndarray, order: list[int], samples: FaceSamples, seen0: np.ndarray) -> list[float]:
