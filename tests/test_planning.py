@@ -273,3 +273,23 @@ def test_the_stops_and_their_order_are_chosen_together(monkeypatch, where):
     assert all(joint.coverage["b"][f] >= 0.9 for f in ("+x", "-x", "+y", "-y")), joint.coverage
     assert cost(joint) <= cost(greedy) - 0.05, (cost(joint), cost(greedy))
     _check_stops(joint, g, [b], robot[:2], 0.25)
+
+
+def test_the_drive_has_a_lower_bound_that_no_plan_beats():
+    """drive_bounds: no plan covers the open faces with less than its lower bound (the plan's own drive
+    included), the shortest drive it finds lies between the two, and nothing open needs no drive."""
+    g = room(5.0, 5.0)
+    b, robot = box("b", 2.5, 2.5, (0.4, 0.3, 0.3)), (2.5, 1.3, math.pi / 2)
+    cam = camera_at(*robot)
+    samples = face_samples([b])
+    seen = visible(cam, cam.poses(np.array([robot])), samples, [b]).any(axis=0)
+    s = CoverageSettings()
+    bounds = nbv.drive_bounds([b], [b], g, robot, cam, s, seen=seen, samples=samples)
+    plan = plan_coverage([b], [b], g, robot, cam, s, seen=seen, samples=samples)
+    assert bounds.open_faces == 3                     # the labeling spot sees -y only
+    # the far side: around the box to a stop that sees +y, at least the straight line there and back up
+    assert 1.5 < bounds.lower_m <= bounds.best_m <= plan.path_m + 1e-9, (bounds, plan.path_m)
+    assert bounds.best_stops >= 2                     # no stop sees three sides within 60 deg
+    everything = np.ones_like(seen)
+    done = nbv.drive_bounds([b], [b], g, robot, cam, s, seen=everything, samples=samples)
+    assert (done.lower_m, done.best_m, done.open_faces) == (0.0, 0.0, 0)

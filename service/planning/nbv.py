@@ -49,6 +49,10 @@ from labelbot.service.planning.grid import (
 
 _SIDES = {FACE_NAMES.index(f) for f in SIDE_FACES}
 MAX_CANDIDATES = 1500
+JOINT_STOPS = 3       # sets of up to this many stops are searched whole (with every order of each)
+JOINT_POOL = 60       # ... among this many candidates, spread around the targets
+JOINT_BEARINGS = 24   # the pool: the best candidate per bearing sector (of this many) and ring of distance
+JOINT_RING_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -195,15 +199,25 @@ def _views(grid: FloorGrid, plan_grid: FloorGrid, cand: _Candidates, targets: Se
     return V, notes
 
 
-def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
-                  robot_xy_yaw: tuple[float, float, float], camera: CameraModel,
-                  settings: CoverageSettings = CoverageSettings(), seen: np.ndarray | None = None,
-                  samples: FaceSamples | None = None, avoid_xy: Sequence[tuple[float, float]] = (),
-                  avoid_m: float = 0.3) -> CoveragePlan:
-    """The stops of a next-best-view scan (module docstring). ``occluders``: every known box (the targets may
-    be among them); ``seen``: the samples the views taken so far show (``samples`` must then be the same); no
-    stop within ``avoid_m`` of a place in ``avoid_xy`` (a goal the base refused, a view already taken)."""
-    s = settings
+@dataclass
+class _Problem:
+    """What a plan is searched over: the samples and what is seen of them, the candidates and what each sees,
+    each side face's goal, the drives between them (or, without any candidate, why)."""
+
+    samples: FaceSamples
+    seen: np.ndarray
+    cand: _Candidates
+    V: np.ndarray
+    goals: dict[tuple[int, int], float]
+    tour: "_Tour"
+    notes: list[str]
+    reason_empty: str | None
+
+
+def _problem(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
+             robot_xy_yaw: tuple[float, float, float], camera: CameraModel, s: CoverageSettings,
+             seen: np.ndarray | None, samples: FaceSamples | None, avoid_xy: Sequence[tuple[float, float]] = (),
+             avoid_m: float = 0.3) -> _Problem:
     samples = samples if samples is not None else face_samples(targets, s.sample_spacing_m)
     seen = np.zeros(len(samples.area_m2), bool) if seen is None else np.asarray(seen, bool).copy()
     boxes = list({b.id: b for b in [*occluders, *targets]}.values())
@@ -219,14 +233,31 @@ def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorG
     if len(avoid_xy) and len(cand.xy_yaw):
         near = np.linalg.norm(cand.xy_yaw[:, None, :2] - np.asarray(avoid_xy, float)[None], axis=2).min(axis=1)
         cand = _Candidates(cand.xy_yaw[near > avoid_m], cand.target[near > avoid_m], cand.cells[near > avoid_m])
-    if len(cand.xy_yaw) == 0:
-        return CoveragePlan((), samples.fractions(seen), samples.fractions(seen), 0,
-                            _no_floor_reason(grid, plan_grid, robot, stand_ok, dist, s))
-    V, notes = _views(grid, plan_grid, cand, targets, boxes, camera, samples, s)
-    best = samples.fractions(seen | V.any(axis=0))
-    goals = _goals(samples, seen | V.any(axis=0), s.coverage_target)
     tour = _Tour(passable, plan_grid, (r0, c0), cand)
     tour._fields[(r0, c0)] = dist
+    if len(cand.xy_yaw) == 0:
+        return _Problem(samples, seen, cand, np.zeros((0, len(seen)), bool), {}, tour, [],
+                        _no_floor_reason(grid, plan_grid, robot, stand_ok, dist, s))
+    V, notes = _views(grid, plan_grid, cand, targets, boxes, camera, samples, s)
+    goals = _goals(samples, seen | V.any(axis=0), s.coverage_target)
+    return _Problem(samples, seen, cand, V, goals, tour, notes, None)
+
+
+def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
+                  robot_xy_yaw: tuple[float, float, float], camera: CameraModel,
+                  settings: CoverageSettings = CoverageSettings(), seen: np.ndarray | None = None,
+                  samples: FaceSamples | None = None, avoid_xy: Sequence[tuple[float, float]] = (),
+                  avoid_m: float = 0.3) -> CoveragePlan:
+    """The stops of a next-best-view scan (module docstring). ``occluders``: every known box (the targets may
+    be among them); ``seen``: the samples the views taken so far show (``samples`` must then be the same); no
+    stop within ``avoid_m`` of a place in ``avoid_xy`` (a goal the base refused, a view already taken)."""
+    s = settings
+    pb = _problem(targets, occluders, grid, robot_xy_yaw, camera, s, seen, samples, avoid_xy, avoid_m)
+    samples, seen = pb.samples, pb.seen
+    if pb.reason_empty is not None:
+        return CoveragePlan((), samples.fractions(seen), samples.fractions(seen), 0, pb.reason_empty)
+    V, cand, goals, tour, notes = pb.V, pb.cand, pb.goals, pb.tour, pb.notes
+    best = samples.fractions(seen | V.any(axis=0))
     seen0 = seen.copy()
     chosen = _shorten(V, _greedy(V, cand, samples, seen, goals, tour, s), samples, seen0, tour)
     chosen = _joint(V, chosen, samples, seen0, goals, tour, s)
@@ -242,6 +273,71 @@ def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorG
     if notes:
         reason = "; ".join([*notes, *([reason] if reason else [])])
     return CoveragePlan(tuple(stops), samples.fractions(seen), best, len(cand.xy_yaw), reason)
+
+
+@dataclass(frozen=True)
+class DriveBounds:
+    """How far a coverage scan must drive at least, and the shortest drive found (:func:`drive_bounds`)."""
+
+    lower_m: float      # every plan that adds to each open side face drives at least this far
+    best_m: float       # the shortest drive found that brings every side face to its target (inf: none does)
+    best_stops: int     # ... with this many stops
+    open_faces: int     # side faces short of the target before the drive (what is seen already counts)
+
+
+def drive_bounds(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
+                 robot_xy_yaw: tuple[float, float, float], camera: CameraModel,
+                 settings: CoverageSettings = CoverageSettings(), seen: np.ndarray | None = None,
+                 samples: FaceSamples | None = None, pool: int = 3 * JOINT_POOL) -> DriveBounds:
+    """On the candidates of :func:`plan_coverage` (same grid, safety, image and incidence): a lower bound of
+    the drive that covers the side faces still open (:func:`_tour_lower_bound`), and the shortest drive found
+    that brings each to ``coverage_target`` (or the most the candidates can), by the whole-set search over a
+    pool of ``pool`` candidates."""
+    s = settings
+    pb = _problem(targets, occluders, grid, robot_xy_yaw, camera, s, seen, samples)
+    samples, seen, V, tour = pb.samples, pb.seen, pb.V, pb.tour
+    faces = [f for f in samples.face_masks() if f[1] in _SIDES]
+    goals = {k: min(g, s.coverage_target) for k, g in pb.goals.items()}
+    shares = _face_shares(samples, faces, seen) if faces else np.zeros(0)
+    open_f = [i for i, (b, f, _) in enumerate(faces) if shares[i] < goals.get((b, f), 1.0) - 1e-9]
+    if pb.reason_empty is not None or not open_f:
+        return DriveBounds(0.0 if not open_f else math.inf, 0.0 if not open_f else math.inf, 0, len(open_f))
+    reach = tour.field(tour.robot_cell)[tour.cand.cells[:, 0], tour.cand.cells[:, 1]]
+    xy = tour.cand.xy_yaw[:, :2]
+    adds = [np.flatnonzero((V[:, faces[i][2] & ~seen]).any(axis=1) & np.isfinite(reach)) for i in open_f]
+    lower = _tour_lower_bound(reach, xy, adds)
+    work = seen.copy()
+    chosen = _shorten(V, _greedy(V, pb.cand, samples, work, goals, tour, s), samples, seen, tour)
+    chosen = _joint(V, chosen, samples, seen, goals, tour, s, pool)
+    reached = _face_shares(samples, faces, seen | (V[chosen].any(axis=0) if chosen else np.zeros_like(seen)))
+    if any(reached[i] < goals.get(faces[i][:2], 1.0) - 1e-9 for i in open_f):
+        return DriveBounds(lower, math.inf, 0, len(open_f))
+    return DriveBounds(lower, float(sum(tour.order(chosen)[1])), len(chosen), len(open_f))
+
+
+def _tour_lower_bound(reach: np.ndarray, xy: np.ndarray, adds: list[np.ndarray], max_faces: int = 6) -> float:
+    """Each open face needs a stop that adds to it, so a plan reaches, in some order of the faces, a stop adding
+    to each: at least the grid path to the first such stop and the straight lines on from one to the next.
+    The least of that over the stops, for the order of the faces that makes it least (every order up to
+    ``max_faces`` faces; more: the most over the pairs of faces)."""
+    if not adds or any(len(a) == 0 for a in adds):
+        return math.inf if adds else 0.0
+    E = {(i, j): np.linalg.norm(xy[adds[i]][:, None] - xy[adds[j]][None], axis=2)
+         for i in range(len(adds)) for j in range(len(adds)) if i != j}
+    orders = (itertools.permutations(range(len(adds))) if len(adds) <= max_faces
+              else ((i, j) for i in range(len(adds)) for j in range(len(adds)) if i != j))
+    best = math.inf if len(adds) <= max_faces else 0.0
+    pairs: dict[tuple[int, int], float] = {}
+    for order in orders:
+        cost = reach[adds[order[0]]]
+        for a, b in zip(order, order[1:]):
+            cost = (cost[:, None] + E[(a, b)]).min(axis=0)
+        c = float(cost.min())
+        if len(adds) <= max_faces:
+            best = min(best, c)
+        else:
+            pairs[(min(order), max(order))] = min(pairs.get((min(order), max(order)), math.inf), c)
+    return best if len(adds) <= max_faces else max(pairs.values(), default=0.0)
 
 
 def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.ndarray,
@@ -356,14 +452,8 @@ def _shorten(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.n
     return best
 
 
-JOINT_STOPS = 3       # sets of up to this many stops are searched whole (with every order of each)
-JOINT_POOL = 60       # ... among this many candidates, spread around the targets
-JOINT_BEARINGS = 24   # the pool: the best candidate per bearing sector (of this many) and ring of distance
-JOINT_RING_M = 0.3
-
-
 def _pool(V: np.ndarray, samples: FaceSamples, faces: list[tuple[int, int, np.ndarray]], seen0: np.ndarray,
-          reach: np.ndarray, tour: _Tour, chosen: list[int], s: CoverageSettings) -> np.ndarray:
+          reach: np.ndarray, tour: _Tour, chosen: list[int], s: CoverageSettings, size: int = JOINT_POOL) -> np.ndarray:
     """The candidates the whole-set search looks at: per target, bearing sector and ring of distance the one
     that adds the most of the open side faces (ties: the nearer to the robot), and per open face the few that
     add the most of it; at most :data:`JOINT_POOL` (the largest adders first) and the stops already chosen."""
@@ -387,12 +477,13 @@ def _pool(V: np.ndarray, samples: FaceSamples, faces: list[tuple[int, int, np.nd
     for f in range(added.shape[1]):
         col = np.where(ok, added[:, f], -1.0)
         picked |= {int(m) for m in np.argsort(-col)[:4] if col[m] > 0}
-    pool = sorted(picked, key=lambda m: -score[m])[:JOINT_POOL]
+    pool = sorted(picked, key=lambda m: -score[m])[:size]
     return np.asarray(list(dict.fromkeys([*chosen, *pool])), int)
 
 
 def _joint(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.ndarray,
-           goals: dict[tuple[int, int], float], tour: _Tour, s: CoverageSettings) -> list[int]:
+           goals: dict[tuple[int, int], float], tour: _Tour, s: CoverageSettings,
+           pool_size: int = JOINT_POOL) -> list[int]:
     """The set of stops and its order chosen together: among every set of up to :data:`JOINT_STOPS`
     candidates of the pool (:func:`_pool`) that brings each side face as far as ``chosen`` does (or to its
     goal), the one with the shortest drive from the robot plus ``stop_cost_m`` per halt; ``chosen`` where none
@@ -404,7 +495,7 @@ def _joint(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.nda
     reached = _face_shares(samples, faces, seen0 | V[chosen].any(axis=0))
     need = np.minimum(reached, [goals.get((b, f), 1.0) for b, f, _ in faces]) - 1e-9
     reach = tour.field(tour.robot_cell)[tour.cand.cells[:, 0], tour.cand.cells[:, 1]]
-    pool = _pool(V, samples, faces, seen0, reach, tour, chosen, s)
+    pool = _pool(V, samples, faces, seen0, reach, tour, chosen, s, pool_size)
     P = len(pool)
     fields = tour.fields([tour.cell(int(m)) for m in pool])
     cells = tour.cand.cells[pool]
