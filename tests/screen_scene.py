@@ -16,6 +16,7 @@ from labelbot.dialogs.flow import SPECS
 from labelbot.service.adapters.remote import RemoteControl
 from labelbot.service.geometry.cuboid import fit_default
 from labelbot.wire import messages as msg
+from labelbot.wire import navigation as nav
 from labelbot.wire.bus import Bus, DefaultBusSettings, ZenohConfig, free_port
 from labelbot.wire.types import POINT_NAMES, CameraIntrinsics
 
@@ -36,6 +37,36 @@ def die_points() -> dict[str, list[float]]:
 def die_box() -> dict[str, Any]:
     box = fit_default({k: np.asarray(v) for k, v in die_points().items()}, UP_CAMERA)
     return {"dimensions_m": box.dimensions_m.tolist(), "T_camera_object": box.T_frame_object.tolist()}
+
+
+# a coverage scan of the die on a 4 x 3 m floor: stop 1 visited, 2 refused, 3 the next, 4 ahead; 2 of its 4
+# sides seen; the grid the camera's alone (no map published)
+PLAN_NOTE = "no safe stop sees die +y (40% at most) well enough (>= 90% of a face within 60 deg)"
+GRID_WORDS = "the floor grid is the camera's depth (12 frames) only: no map published on the map key"
+
+
+def scan_plan(active: bool = True) -> dict[str, Any]:
+    T = np.eye(4)
+    T[:3, 3] = [2.0, 1.5, 0.15]
+    return {"plan": "coverage", "active": active, "next_stop": 3 if active else None, "refused": [2],
+            "stops": [{"stop": 1, "x_m": 1.0, "y_m": 1.5, "yaw_rad": 0.0},
+                      {"stop": 2, "x_m": 2.0, "y_m": 0.45, "yaw_rad": 1.5708},
+                      {"stop": 3, "x_m": 3.0, "y_m": 1.5, "yaw_rad": 3.1416},
+                      {"stop": 4, "x_m": 2.6, "y_m": 2.4, "yaw_rad": -2.16}],
+            "targets": [{"id": "die", "dimensions_m": [0.4, 0.3, 0.3], "T_world_object": T.tolist()}],
+            "coverage": {"die": {"faces": {"+x": 0.2, "-x": 1.0, "+y": 0.0, "-y": 0.95, "+z": 0.5},
+                                 "sides_covered": 2, "sides": 4, "complete": False}},
+            "coverage_target": 0.9, "note": PLAN_NOTE, "floor_grid": GRID_WORDS}
+
+
+def floor_grid() -> nav.OccupancyGrid:
+    """4 x 3 m at 5 cm: walls, a table at (1.2, 2.4), the floor the camera has not seen yet unknown."""
+    cells = np.zeros((60, 80), np.int8)
+    cells[[0, -1], :] = 100
+    cells[:, [0, -1]] = 100
+    cells[44:56, 16:32] = 100
+    cells[1:-1, 64:69] = -1
+    return nav.OccupancyGrid(1, 0.05, (0.0, 0.0, 0.0), cells)
 
 
 def status(state: str, **extra: Any) -> dict[str, Any]:
@@ -117,3 +148,10 @@ class ScriptedService:
         if state in ("scan", "save", "done"):      # the last saved view, as the service sends it
             self.bus.publish("preview", msg.preview_to_cdr(1, self._frame))
         return self.status
+
+    def publish_plan(self, plan: dict[str, Any], grid: nav.OccupancyGrid | None = None) -> None:
+        """The scan's plan (key scan_plan) and, when given, the floor grid (key floor_grid), as the service
+        publishes them."""
+        if grid is not None:
+            self.bus.publish("floor_grid", nav.grid_to_cdr(grid))
+        self.bus.publish("scan_plan", msg.encode_json("scan_plan", dict(plan, stamp_ns=1)), msg.JSON)

@@ -200,3 +200,39 @@ def test_azure_voice_without_its_key_is_one_clear_error(monkeypatch):
     monkeypatch.delenv("LB_TEST_KEY", raising=False)
     with pytest.raises(ValueError, match="LB_TEST_KEY"):
         azure_voice("LB_TEST_KEY", "LB_TEST_REGION", "en-US", sdk=_FakeAzureSDK())
+
+
+def test_the_scan_map_crops_the_grid_to_the_plan_and_draws_its_cells():
+    """bridge.scan_map: the grid around the stops and footprints (0.5 m more), north up, occupied dark, free
+    light, unknown transparent; stops by state; each side's share and the sides seen."""
+    import base64
+
+    import cv2
+    import numpy as np
+    from screen_scene import floor_grid, scan_plan
+
+    from labelbot.service.screen.bridge import MAP_FREE, MAP_OCCUPIED, scan_map
+
+    m = scan_map(scan_plan(), floor_grid())
+    x0, y0, x1, y1 = m["bounds"]
+    assert x0 == pytest.approx(0.5, abs=0.06) and y0 == pytest.approx(-0.05, abs=0.06)     # stop 2 at y 0.45
+    assert x1 == pytest.approx(3.5, abs=0.06) and y1 == pytest.approx(2.9, abs=0.06)
+    png = np.frombuffer(base64.b64decode(m["grid"].split(",", 1)[1]), np.uint8)
+    img = cv2.cvtColor(cv2.imdecode(png, cv2.IMREAD_UNCHANGED), cv2.COLOR_BGRA2RGBA)
+    h, w = img.shape[:2]
+    step = (x1 - x0) / w
+
+    def px(x: float, y: float) -> tuple[int, ...]:
+        return tuple(int(v) for v in img[int((y1 - y) / step), int((x - x0) / step)])
+    assert px(1.2, 2.4) == MAP_OCCUPIED          # the table, near the top: the image is north up
+    assert px(2.0, 1.0) == MAP_FREE
+    assert px(3.0, 0.02) == MAP_OCCUPIED         # the wall at y = 0
+    assert px(3.3, 1.0) == (0, 0, 0, 0)          # not seen yet: blank
+    assert px(0.6, 0.5) == MAP_FREE
+    assert [s["state"] for s in m["stops"]] == ["visited", "refused", "next", "ahead"]
+    assert m["path"] == [[3.0, 1.5], [2.6, 2.4]]
+    (t,) = m["targets"]
+    assert {s["face"]: s["share"] for s in t["sides"]} == {"+x": 0.2, "-x": 1.0, "+y": 0.0, "-y": 0.95}
+    assert t["text"] == "2 of 4 sides seen"
+    assert scan_map(scan_plan(active=False), floor_grid()) is None
+    assert scan_map(scan_plan(), None)["grid"] is None           # no grid yet: the plan alone

@@ -12,7 +12,7 @@ import os
 from typing import Any
 
 import pytest
-from screen_scene import ScriptedService, die_box
+from screen_scene import GRID_WORDS, PLAN_NOTE, ScriptedService, die_box, floor_grid, scan_plan
 from screen_util import launch, shot
 
 from labelbot.service.screen.launch import ScreenProcess
@@ -38,7 +38,8 @@ STATES: dict[str, dict[str, Any]] = {
     "Aux2": {"countdown": POINT_CD},
     "rejected": {"check": CHECK_BAD, "last_error": "the 3° check failed: P1→P2 and Aux1→Aux2 differ by 5.2°"},
     "ready": {"check": CHECK_OK, "box_camera": "die"},
-    "scan": {"check": CHECK_OK, "views_saved": 4, "session": SESSION, "countdown": None},
+    "scan": {"check": CHECK_OK, "views_saved": 4, "session": SESSION, "countdown": None,
+             "floor_grid": {"map": "missing", "text": GRID_WORDS}},
     "done": {"check": CHECK_OK, "views_saved": 9, "session": SESSION},
     "propose": {"prompt": QUESTION, "proposal": {"name": "mug", "question": QUESTION, "box_camera": "die"}},
 }
@@ -115,6 +116,8 @@ def _show(svc: ScriptedService, state: str) -> None:
             extra[key] = die_box()
     if "proposal" in extra:
         extra["proposal"] = dict(extra["proposal"], box_camera=die_box())
+    if state in ("scan", "done"):       # the scan's plan on its floor grid while it lasts, cleared at its end
+        svc.publish_plan(scan_plan(active=state == "scan"), floor_grid())
     svc.show(state, **extra)
 
 
@@ -194,4 +197,45 @@ def test_while_connecting_the_buttons_are_off_and_say_so():
                   "the service's state and its buttons", 30)
             assert page.is_disabled("#b-label") and not page.is_disabled("#b-abort")
             assert page.eval_on_selector_all("#buttons small", "els => els.map(e => e.textContent)") == [""] * 4
+        browser.close()
+
+
+MAP = """() => {
+  const q = (sel) => [...document.querySelectorAll('#picto.map ' + sel)];
+  const rgb = (el) => getComputedStyle(el).stroke.match(/\\d+/g).slice(0, 3).map(Number);
+  return {grid: q('image.grid').map((e) => e.getAttribute('href').slice(0, 22)),
+          stops: Object.fromEntries(['visited', 'next', 'ahead', 'refused'].map(
+              (k) => [k, q('.stop.' + k).map((e) => e.dataset.stop)])),
+          path: q('polyline.path').map((e) => e.getAttribute('points').trim().split(/\\s+/).length),
+          footprints: q('polygon.footprint').length,
+          sides: Object.fromEntries(q('line.side').map((e) => [e.dataset.face, rgb(e)])),
+          text: q('text.sides').map((e) => e.textContent),
+          guide: document.getElementById('guidetext').innerText};
+}"""
+
+
+@pytest.mark.slow
+def test_the_scan_draws_its_plan_on_the_floor_grid(screen):
+    """In the scan the guide card is the plan's top-down map: the grid, the target's footprint with its sides
+    coloured by coverage and "2 of 4 sides seen", each stop an arrow in its state's colour, the path ahead,
+    and under it the plan's note and the grid's warning (no map published); gone when the plan ends."""
+    svc, scr = screen
+    with playwright.sync_playwright() as pw:
+        browser = launch(pw)
+        page = browser.new_page(viewport={"width": 800, "height": 480}, bypass_csp=True)
+        page.goto(scr.url)
+        _wait(page, "screenStats.state", "the first state", 30)
+        _show(svc, "scan")
+        _wait(page, "screenStats.state === 'scan' && screenStats.map && screenStats.map.grid", "the scan's map")
+        m = page.evaluate(MAP)
+        assert m["grid"] == ["data:image/png;base64,"], m
+        assert m["stops"] == {"visited": ["1"], "refused": ["2"], "next": ["3"], "ahead": ["4"]}, m["stops"]
+        assert m["path"] == [2] and m["footprints"] == 1, m                  # next -> ahead, refused left out
+        red, green = (lambda c: c[0] > 150 and c[1] < 100), (lambda c: c[1] > 150 and c[0] < 100)
+        assert green(m["sides"]["-x"]) and green(m["sides"]["-y"]), m["sides"]
+        assert red(m["sides"]["+y"]) and not green(m["sides"]["+x"]), m["sides"]
+        assert m["text"] == ["2 of 4 sides seen"]
+        assert PLAN_NOTE in m["guide"] and GRID_WORDS in m["guide"], m["guide"]
+        svc.publish_plan(scan_plan(active=False))
+        _wait(page, "screenStats.map === null && !document.querySelector('#picto.map')", "the map cleared")
         browser.close()

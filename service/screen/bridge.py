@@ -7,8 +7,10 @@ coordinates normalised to 0..1) and are drawn by the page, so the screen process
 """
 from __future__ import annotations
 
+import base64
 import json
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -23,6 +25,7 @@ from labelbot.service.geometry.lens import project_points
 from labelbot.service.geometry.projection import project_box
 from labelbot.service.screen.guide import ui_model
 from labelbot.wire import messages as msg
+from labelbot.wire import navigation as nav
 from labelbot.wire.bus import Bus, Received
 from labelbot.wire.types import CameraIntrinsics
 
@@ -195,6 +198,89 @@ def proposal_mask(proposal: dict[str, Any]) -> list[list[float]]:
         return []
 
 
+MAP_MARGIN_M = 0.5       # the scan's map: the stops and the targets' footprints and this much around them
+MAP_MIN_M = 2.0          # ... at least this wide and high
+MAP_PX = 160             # the grid drawn at most this many cells along its longer side
+# the grid's cells as the map draws them: occupied dark, free light, unknown left blank (RGBA)
+MAP_OCCUPIED, MAP_FREE = (58, 58, 58, 255), (196, 204, 212, 255)
+# a target's side faces: (name, the footprint corners it joins) in the corner order of docs/conventions.md
+SIDES = (("+x", 1, 2), ("-x", 3, 0), ("+y", 2, 3), ("-y", 0, 1))
+
+
+def _footprint(target: dict) -> np.ndarray:
+    """A target's footprint: its bottom corners 0-3 on the floor (4, 2), map frame."""
+    T = np.asarray(target["T_world_object"], float)
+    half = np.asarray(target["dimensions_m"], float)[:2] / 2.0
+    signs = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)
+    return np.asarray((signs * half) @ T[:2, :2].T + T[:2, 3], float)
+
+
+def _grid_png(grid: nav.OccupancyGrid, lo: np.ndarray, hi: np.ndarray) -> tuple[str, list[float]] | None:
+    """The grid cropped to ``lo`` .. ``hi`` (map frame) as a PNG data URL (north up) and the bounds it covers."""
+    step = max(grid.resolution_m, float(max(hi - lo)) / MAP_PX)
+    cols, rows = max(1, int(math.ceil((hi[0] - lo[0]) / step))), max(1, int(math.ceil((hi[1] - lo[1]) / step)))
+    xs = lo[0] + (np.arange(cols) + 0.5) * step
+    ys = lo[1] + rows * step - (np.arange(rows) + 0.5) * step         # image row 0 is the top (largest y)
+    X, Y = np.meshgrid(xs, ys)
+    v = grid.values_at(np.column_stack([X.ravel(), Y.ravel()])).reshape(rows, cols)
+    rgba = np.zeros((rows, cols, 4), np.uint8)
+    rgba[(v >= 0) & (v < 50)] = MAP_FREE
+    rgba[v >= 50] = MAP_OCCUPIED
+    if not (v >= 0).any():
+        return None
+    ok, png = cv2.imencode(".png", cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA))
+    if not ok:
+        return None
+    url = "data:image/png;base64," + base64.b64encode(png.tobytes()).decode()
+    return url, [float(lo[0]), float(lo[1]), float(lo[0] + cols * step), float(lo[1] + rows * step)]
+
+
+def stop_state(k: int, next_stop: int, refused: set[int]) -> str:
+    """A stop as the map colours it: refused (red), visited (grey), next (yellow) or ahead (cyan)."""
+    if k in refused:
+        return "refused"
+    return "visited" if k < next_stop else "next" if k == next_stop else "ahead"
+
+
+def scan_map(plan: dict | None, grid: nav.OccupancyGrid | None) -> dict | None:
+    """The scan's plan (key scan_plan) over the floor grid (key floor_grid) as the page's top-down map
+    (docs/scan-plan.md, "What the screen and Foxglove draw"): its bounds (map frame, metres), the grid as an
+    image, each target's footprint and its sides with the share seen, each stop with its state, and the path
+    ahead (the next stop through the ones ahead). None while no scan's plan is active."""
+    if not plan or not plan.get("active"):
+        return None
+    try:
+        nxt = int(plan.get("next_stop") or 0)
+        refused = {int(k) for k in plan.get("refused") or []}
+        stops = [{"stop": int(st["stop"]), "x": float(st["x_m"]), "y": float(st["y_m"]), "yaw": float(st["yaw_rad"]),
+                  "state": stop_state(int(st["stop"]), nxt, refused)} for st in plan.get("stops") or []]
+        coverage = plan.get("coverage") or {}
+        target = float(plan.get("coverage_target") or 0.9)
+        targets = []
+        for t in plan.get("targets") or []:
+            corners = _footprint(t)
+            faces = (coverage.get(t["id"]) or {}).get("faces") or {}
+            sides = [{"face": f, "share": round(float(faces.get(f, 0.0)), 3),
+                      "a": corners[a].round(3).tolist(), "b": corners[b].round(3).tolist()} for f, a, b in SIDES]
+            seen = sum(sd["share"] >= target - 1e-9 for sd in sides)
+            targets.append({"id": str(t["id"]), "corners": corners.round(3).tolist(), "sides": sides,
+                            "text": f"{seen} of {len(sides)} sides seen"})
+    except (KeyError, TypeError, ValueError) as exc:
+        log.warning("cannot draw the scan's plan: %s", exc)
+        return None
+    pts = [np.array([s_["x"], s_["y"]]) for s_ in stops] + [np.asarray(c) for t in targets for c in t["corners"]]
+    if not pts:
+        return None
+    lo, hi = np.min(pts, axis=0) - MAP_MARGIN_M, np.max(pts, axis=0) + MAP_MARGIN_M
+    grow = np.maximum(MAP_MIN_M - (hi - lo), 0.0) / 2.0
+    lo, hi = lo - grow, hi + grow
+    image = _grid_png(grid, lo, hi) if grid is not None else None
+    bounds = image[1] if image else [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]
+    path = [[s_["x"], s_["y"]] for s_ in stops if s_["state"] in ("next", "ahead")]
+    return {"bounds": bounds, "grid": image[0] if image else None, "stops": stops, "path": path,
+            "targets": targets, "coverage_target": target, "note": plan.get("note") or None}
+
+
 class ScreenBridge:
     """Subscribes on ``bus`` and keeps the page's model; ``changed(kind)`` is called on a zenoh thread."""
 
@@ -215,6 +301,9 @@ class ScreenBridge:
         self.preview: Frame | None = None
         self.preview_seq = 0
         self.seen_at: dict[str, float] = {}
+        self.plan: dict | None = None
+        self.grid: nav.OccupancyGrid | None = None
+        self.map: dict | None = None
         self.on_prompt: Callable[[str], None] | None = None
         subs = {
             "dialog_state": self._on_status, "status": self._on_heartbeat, "prompt": self._on_prompt,
@@ -222,6 +311,7 @@ class ScreenBridge:
             "preview": self._on_preview, "camera_color": self._on_color, "camera_info": self._on_info,
             "camera_color_jpeg": self._on_color_jpeg,
             "hands": self._on_hands, "speech": self._on_speech,
+            "scan_plan": self._on_plan, "floor_grid": self._on_grid,
         }
         for role, cb in subs.items():
             bus.subscribe(role, cb)
@@ -315,6 +405,22 @@ class ScreenBridge:
         if self.encoder is not None:
             self.encoder.push(r.payload, jpeg=True)
 
+    def _on_plan(self, r: Received) -> None:
+        plan = msg.decode_json(r.payload, "scan_plan")
+        with self._lock:
+            self.plan = plan
+            self.map = scan_map(plan, self.grid)
+        self.changed("state")
+
+    def _on_grid(self, r: Received) -> None:
+        grid = nav.grid_from_cdr(r.payload)
+        with self._lock:
+            self.grid = grid
+            if self.plan is None or not self.plan.get("active"):
+                return
+            self.map = scan_map(self.plan, grid)
+        self.changed("state")
+
     def _on_preview(self, r: Received) -> None:
         stamp_ns, _frame_id, jpeg = msg.jpeg_from_cdr(r.payload)
         w, h = msg.jpeg_size(jpeg)
@@ -356,6 +462,7 @@ class ScreenBridge:
         with self._lock:
             status = dict(self.status)
             overlay = self.overlay
+            scan = self.map
         countdown = self.countdown if self.countdown is not None and now - self.countdown_at < 0.5 else None
         st = {k: v for k, v in status.items() if k not in ("points_m", "box_camera", "view_ids", "drivers", "proposal")}
         health = self.health()
@@ -363,7 +470,7 @@ class ScreenBridge:
         return {"type": "state", "status": st, "connected": connected, "ui": ui_model(status, connected),
                 "prompt": self.prompt or status.get("prompt") or "",
                 "countdown": countdown, "heard": self.heard, "health": health, "overlay": overlay,
-                "view": self.view(), "robot": self.bus.keys.robot,
+                "view": self.view(), "robot": self.bus.keys.robot, "scan_map": scan,
                 "intrinsics": None if self.intrinsics is None else [self.intrinsics.width, self.intrinsics.height]}
 
 

@@ -143,15 +143,69 @@
                              : { picto: "points", text: "After its name you point at these six points, one after the other." }),
     name: () => ({ text: "Say: start · name · space · owner · space · place · end" }),
     clash: () => ({ text: "Open right hand: keep both. Right fist: replace the old one. Then close the left hand." }),
-    scan: (m) => ({ text: `Scanning: ${plural(m.status.views_saved || 0, "view")} saved. Please keep clear of the robot.` }),
+    scan: (m) => ({ picto: m.scan_map ? "map" : undefined, text: scanText(m) }),
     saved: (m) => ({ text: m.ui.saved ? `Saved ${savedText(m.ui.saved)}.\nNext: ${m.ui.saved.next}` : "Done." }),
     paused: (m) => ({ text: `Waiting for: ${(m.status.stale_inputs || []).join(", ") || "an input"}` }),
     prompt: (m) => ({ text: m.prompt || "" }),
     connecting: () => ({ text: "Waiting for the robot's labelbot service. The buttons work once it answers." }),
   };
+  function scanText(m) {
+    // under the map: the views, the plan's note (why it ends short), the grid's warning (no map, or stale)
+    const lines = [`Scanning: ${plural(m.status.views_saved || 0, "view")} saved. Please keep clear of the robot.`];
+    if (m.scan_map && (m.scan_map.note || m.status.floor_grid)) lines[0] = `Scanning: ${plural(m.status.views_saved || 0, "view")} saved. Keep clear.`;
+    if (m.scan_map && m.scan_map.note) lines.push(m.scan_map.note);
+    const fg = m.status.floor_grid;
+    if (fg && ["missing", "stale"].includes(fg.map) && fg.text) lines.push(fg.text);
+    return lines.join("\n");
+  }
   const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
   function savedText(s) {
     return `${s.object || "the objects"}: ${plural(s.views, "view")}\nin ${s.where}`;
+  }
+  // --- the scan's map: grid, footprints, sides by coverage, stops by state, the path ahead (north up) ------
+  function shareColour(share, target) {
+    const t = Math.max(0, Math.min(1, share / (target || 0.9)));     // red (unseen) .. green (covered)
+    return `hsl(${Math.round(120 * t)}, 85%, ${t >= 1 ? 50 : 55}%)`;
+  }
+  function drawMap(pic, map) {
+    const [x0, y0, x1, y1] = map.bounds, W = x1 - x0, H = y1 - y0, S = Math.max(W, H);
+    const X = (x) => (x - x0).toFixed(3), Y = (y) => (y1 - y).toFixed(3);
+    pic.setAttribute("viewBox", `0 0 ${W.toFixed(3)} ${H.toFixed(3)}`);
+    if (map.grid) svg("image", { href: map.grid, x: 0, y: 0, width: W.toFixed(3), height: H.toFixed(3),
+                                 preserveAspectRatio: "none", class: "grid" }, pic);
+    svg("rect", { x: 0, y: 0, width: W.toFixed(3), height: H.toFixed(3), class: "frame" }, pic);
+    for (const t of map.targets) {
+      svg("polygon", { points: t.corners.map(([x, y]) => `${X(x)},${Y(y)}`).join(" "), class: "footprint",
+                       "data-target": t.id }, pic);
+      for (const sd of t.sides) {
+        svg("line", { x1: X(sd.a[0]), y1: Y(sd.a[1]), x2: X(sd.b[0]), y2: Y(sd.b[1]), class: "side",
+                      "data-face": sd.face, "data-share": sd.share,
+                      style: `stroke: ${shareColour(sd.share, map.coverage_target)}` }, pic);
+      }
+    }
+    if (map.path.length > 1) {
+      svg("polyline", { points: map.path.map(([x, y]) => `${X(x)},${Y(y)}`).join(" "), class: "path" }, pic);
+    }
+    const L = 0.045 * S;
+    for (const st of map.stops) {
+      const c = Math.cos(st.yaw), s = Math.sin(st.yaw);
+      const tip = [st.x + L * c, st.y + L * s], l = [st.x - 0.6 * L * c - 0.55 * L * s, st.y - 0.6 * L * s + 0.55 * L * c],
+            r = [st.x - 0.6 * L * c + 0.55 * L * s, st.y - 0.6 * L * s - 0.55 * L * c];
+      svg("polygon", { points: [tip, l, r].map(([x, y]) => `${X(x)},${Y(y)}`).join(" "), class: `stop ${st.state}`,
+                       "data-stop": st.stop }, pic);
+    }
+    const fs = 0.055 * S;
+    for (const t of map.targets) {
+      // beside the footprint: above it, or below where it is near the top; kept inside the map
+      const xs = t.corners.map((c) => c[0]), ys = t.corners.map((c) => c[1]);
+      const cx = Math.min(Math.max((Math.min(...xs) + Math.max(...xs)) / 2 - x0, 0.3 * W), 0.7 * W);
+      const top = y1 - Math.max(...ys), below = y1 - Math.min(...ys);
+      const ty = top > 1.6 * fs ? top - 0.5 * fs : Math.min(below + 1.1 * fs, H - 0.2 * fs);
+      const el = svg("text", { x: cx.toFixed(3), y: ty.toFixed(3), "text-anchor": "middle", class: "sides",
+                               style: `font-size: ${fs.toFixed(3)}px` }, pic);
+      el.textContent = t.text;
+    }
+    stats.map = { stops: map.stops.length, targets: map.targets.length, grid: !!map.grid };
   }
   function drawGuide(m) {
     const kind = !m.connected ? "connecting" : GUIDES[m.ui.guide] ? m.ui.guide : "prompt";
@@ -162,6 +216,9 @@
     const drawing = g.picto === "proposal" ? m.ui.proposal.pictogram : m.ui.pictogram;
     pic.setAttribute("viewBox", `0 0 ${drawing.width} 1`);
     $("guidecard").classList.toggle("textonly", !g.picto);
+    pic.classList.toggle("map", g.picto === "map");
+    $("guidecard").classList.toggle("withmap", g.picto === "map");
+    if (g.picto === "map") drawMap(pic, m.scan_map); else stats.map = null;
     if (g.picto === "points") { drawBox(m.ui.pictogram, "", pic); drawPoints(m.ui.pictogram, m.ui, pic); }
     if (g.picto === "proposal") {
       drawBox(m.ui.proposal.pictogram, "proposal", pic);
