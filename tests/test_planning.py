@@ -12,7 +12,15 @@ import numpy as np
 import pytest
 
 from labelbot.service.planning import nbv
-from labelbot.service.planning.faces import Box, CameraModel, face_samples, footprint_cells, seen_in_depth, visible
+from labelbot.service.planning.faces import (
+    Box,
+    CameraModel,
+    depth_verdicts,
+    face_samples,
+    footprint_cells,
+    seen_in_depth,
+    visible,
+)
 from labelbot.service.planning.grid import (
     FREE,
     OCCUPIED,
@@ -293,3 +301,29 @@ def test_the_drive_has_a_lower_bound_that_no_plan_beats():
     everything = np.ones_like(seen)
     done = nbv.drive_bounds([b], [b], g, robot, cam, s, seen=everything, samples=samples)
     assert (done.lower_m, done.best_m, done.open_faces) == (0.0, 0.0, 0)
+
+
+def test_where_the_depth_reads_past_a_face_that_part_is_not_there():
+    """A box taught 10 cm longer than the object: the view's depth reads the wall behind where the box's
+    last column of samples lies; those samples are absent (not unseen), the face's share is of the rest, and
+    the plan does not go back for them. Something nearer (an occluder) or no reading is never absent."""
+    b = box("b", 0.0, 0.0, (0.4, 0.3, 0.3))
+    s = face_samples([b])
+    cam = camera_at(-1.5, 0.0, 0.0)
+    Twc = cam.poses(np.array([[-1.5, 0.0, 0.0]]))[0]
+    u, v, z = cam.project(Twc, s.points)
+    K = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]])
+    face = s.face == 1                                     # -x: its normal faces the camera
+    short = face & (s.points[:, 1] > 0.1)                  # the object ends 5 cm before the box's +y edge
+    depth = np.full((cam.height, cam.width), 3.0)          # the wall behind
+    for n in np.flatnonzero(face & ~short):
+        vv, uu = int(round(v[0, n])), int(round(u[0, n]))
+        depth[vv - 3:vv + 4, uu - 3:uu + 4] = z[0, n]
+    seen, absent = depth_verdicts(s, depth, K, Twc)
+    assert not seen[short].any() and absent[short].all() and not absent[face & ~short].any()
+    gone = s.not_there(absent, seen)
+    assert s.fractions(seen)["b"]["-x"] < 0.9 <= s.fractions(seen, gone)["b"]["-x"] == 1.0
+    assert not depth_verdicts(s, depth * 0.5, K, Twc)[1].any()              # nearer: hidden, not absent
+    assert not depth_verdicts(s, np.zeros_like(depth), K, Twc)[1].any()     # no reading: nothing known
+    # more than half of a face gone: the box is off by more than a few centimetres, nothing is taken away
+    assert not s.not_there(face, np.zeros_like(face)).any()

@@ -14,7 +14,7 @@ from labelbot.service.planning.faces import Box
 from labelbot.service.planning.nbv import CoverageSettings
 from labelbot.wire.navigation import OccupancyGrid
 from labelbot.wire.spatial import R_CAMERABASE_OPTICAL
-from labelbot.wire.types import BaseGoal, CameraIntrinsics, SlamPose
+from labelbot.wire.types import BaseGoal, CameraIntrinsics, RGBDFrame, SlamPose
 
 INTR = CameraIntrinsics.from_pinhole(640, 360, 302.95, 302.8, 319.5, 181.9)
 
@@ -89,3 +89,32 @@ def test_a_fixed_route_keeps_its_stops_and_still_scores_nothing_without_views():
     route.plan_ahead(1)
     assert [g.goal_id for g in route.stops] == [1] and route.finish_note() is None
     assert route.face_coverage()["b"]["sides_covered"] == 0
+
+
+def test_a_face_the_depth_reads_past_counts_of_what_is_there_and_is_not_planned_again():
+    """The box was taught 7 cm longer than the object: the halt's depth reads the wall behind the box's last
+    column of -x samples. Those are not there: the face's coverage is of the rest (covered), and a plan made
+    after the view aims at no more of it."""
+    box = Box("b", np.array([0.3, 0.3, 0.3]), np.eye(4))
+    box.T_world_object[:3, 3] = [2.0, 2.0, 0.15]
+    route = ScanRoute("circle", [box], [BaseGoal(1, 0.5, 2.0, 0.0)])
+    pose = _pose(0.7, 2.0, 0.0)
+    T_cb_c = np.eye(4)
+    T_cb_c[:3, :3] = R_CAMERABASE_OPTICAL
+    Twc = pose.T_world_camerabase @ T_cb_c
+    s = route.samples
+    pts_c = (np.linalg.inv(Twc) @ np.c_[s.points, np.ones(len(s.points))].T).T[:, :3]
+    K = INTR.K
+    depth = np.full((INTR.height, INTR.width), 4000, np.uint16)          # the wall behind, 4 m
+    face = s.face == 1
+    missing = face & (s.points[:, 1] > 2.0 + 0.15 - 0.07)
+    for n in np.flatnonzero(face & ~missing):
+        u, v = K[0, 0] * pts_c[n, 0] / pts_c[n, 2] + K[0, 2], K[1, 1] * pts_c[n, 1] / pts_c[n, 2] + K[1, 2]
+        depth[int(round(v)) - 3:int(round(v)) + 4, int(round(u)) - 3:int(round(u)) + 4] = int(pts_c[n, 2] * 1000)
+    assert missing.any()
+    frame = RGBDFrame(1, np.zeros((INTR.height, INTR.width, 3), np.uint8), depth, INTR)
+    route.view_taken(0, frame, Twc)
+    assert route.gone()[missing].all() and not route.gone()[face & ~missing].any()
+    assert route.face_coverage()["b"]["faces"]["-x"] == 1.0
+    assert route.views[0]["added"]["b -x"] == 1.0
+    assert (route.seen | route.gone())[face].all()           # what the next plan is given as done

@@ -83,6 +83,9 @@ def test_the_page_follows_a_demo_session(tmp_path):
             # the label follows with the next state message (the frame and the state travel apart)
             page.wait_for_function("document.getElementById('viewlabel').textContent.includes('last saved view')",
                                    timeout=10000)
+            # ... and the service's own plan (scan_plan) as the guide card's map: its stops around the box
+            page.wait_for_function("screenStats.map && screenStats.map.stops >= 1 && screenStats.map.targets === 1",
+                                   timeout=30000)
             shot(page, "4-scan")
             runner.join(timeout=240)
             assert "error" not in box, box.get("error")

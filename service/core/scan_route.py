@@ -22,7 +22,7 @@ import numpy as np
 
 from labelbot.drivers.slam import SlamTracker
 from labelbot.service.core.floor_map import FloorMap
-from labelbot.service.planning.faces import Box, CameraModel, FaceSamples, face_samples, seen_in_depth
+from labelbot.service.planning.faces import Box, CameraModel, FaceSamples, depth_verdicts, face_samples
 from labelbot.service.planning.nbv import CoverageSettings, coverage_summary, plan_coverage
 from labelbot.wire.types import BaseGoal, CameraIntrinsics, RGBDFrame
 
@@ -90,6 +90,7 @@ class ScanRoute:
         self.coverage = coverage
         self.samples = face_samples(self.targets, coverage.sample_spacing_m)
         self.seen = np.zeros(len(self.samples.area_m2), bool)
+        self.absent = np.zeros(len(self.samples.area_m2), bool)   # where a view's depth read past the box
         self.refused: list[dict] = []
         self.views: list[dict] = []         # per halt view: its stop and the faces it added
         self.visited: list[tuple[float, float]] = []   # where the views were taken (camera on the floor)
@@ -105,7 +106,8 @@ class ScanRoute:
             return
         avoid = [(r["x_m"], r["y_m"]) for r in self.refused] + self.visited    # nothing new to see there
         budget = self.coverage.views_max - (next_index - 1)
-        ahead = self.planner.plan(self.seen, self.samples, avoid, next_index, budget) if budget > 0 else ()
+        done = self.seen | self.gone()       # what the views saw, and the parts of faces they showed are not there
+        ahead = self.planner.plan(done, self.samples, avoid, next_index, budget) if budget > 0 else ()
         if budget <= 0:
             self.planner.last_reason = f"the view budget of {self.coverage.views_max} stops is spent"
         self.stops = self.stops[:next_index - 1] + list(ahead)
@@ -127,17 +129,24 @@ class ScanRoute:
         if not len(self.seen) or frame.depth_mm.size == 0:
             return
         depth_m = np.asarray(frame.depth_mm, float) * 0.001
-        seen = seen_in_depth(self.samples, depth_m, frame.intrinsics.K, T_world_camera,
-                             self.coverage.max_incidence_deg, max_range_m=self.coverage.max_distance_m + SEEN_BEYOND_M)
-        before = self.samples.fractions(self.seen)
+        seen, absent = depth_verdicts(self.samples, depth_m, frame.intrinsics.K, T_world_camera,
+                                      self.coverage.max_incidence_deg,
+                                      max_range_m=self.coverage.max_distance_m + SEEN_BEYOND_M)
+        before = self.samples.fractions(self.seen, self.gone())
         self.seen |= seen
-        after = self.samples.fractions(self.seen)
+        self.absent |= absent
+        after = self.samples.fractions(self.seen, self.gone())
         added = {f"{oid} {f}": round(after[oid][f] - before[oid][f], 3) for oid in after for f in after[oid]
-                 if after[oid][f] > before[oid][f]}
+                 if after[oid][f] > before[oid].get(f, 0.0)}
         self.views.append({"stop": stop_index, "added": added})
 
+    def gone(self) -> np.ndarray:
+        """The face samples no view saw where a view's depth read past them (FaceSamples.not_there): the box
+        was taught a little larger than the object there; a face's share is of the rest of it."""
+        return self.samples.not_there(self.absent, self.seen)
+
     def face_coverage(self) -> dict[str, dict]:
-        return coverage_summary(self.samples.fractions(self.seen), self.coverage.coverage_target)
+        return coverage_summary(self.samples.fractions(self.seen, self.gone()), self.coverage.coverage_target)
 
     def summary(self) -> dict:
         """scan.json's ``plan`` and ``coverage`` (docs/dataset.md)."""

@@ -75,18 +75,30 @@ class FaceSamples:
     face: np.ndarray
     area_m2: np.ndarray
 
-    def fractions(self, seen: np.ndarray) -> dict[str, dict[str, float]]:
-        """Per box id and face name: the share of the face's area among the ``seen`` samples."""
+    def fractions(self, seen: np.ndarray, gone: np.ndarray | None = None) -> dict[str, dict[str, float]]:
+        """Per box id and face name: the share of the face's area among the ``seen`` samples; of the face's area
+        less the ``gone`` samples (:meth:`not_there`) where given."""
         out: dict[str, dict[str, float]] = {}
+        there = np.ones(len(self.area_m2), bool) if gone is None else ~np.asarray(gone, bool)
         for b, box in enumerate(self.boxes):
             faces: dict[str, float] = {}
             for f, name in enumerate(FACE_NAMES):
-                mine = (self.box == b) & (self.face == f)
+                mine = (self.box == b) & (self.face == f) & there
                 total = float(self.area_m2[mine].sum())
                 if total > 0:
                     faces[name] = float(self.area_m2[mine & seen].sum()) / total
             out[box.id] = faces
         return out
+
+    def not_there(self, absent: np.ndarray, seen: np.ndarray, keep: float = 0.5) -> np.ndarray:
+        """The samples no view saw and some view's depth showed are not there (it read beyond them: the box
+        taught a few centimetres larger or off than the object), on the faces where at least ``keep`` of the
+        area is left (where more is gone, the box is off by more than that: nothing is taken away)."""
+        gone = np.asarray(absent, bool) & ~np.asarray(seen, bool)
+        for _, _, mine in self.face_masks():
+            if self.area_m2[mine & ~gone].sum() < keep * self.area_m2[mine].sum():
+                gone[mine] = False
+        return gone
 
     def face_masks(self) -> list[tuple[int, int, np.ndarray]]:
         """``(box index, face index, mask of its samples)`` for every sampled face."""
@@ -266,6 +278,16 @@ def seen_in_depth(samples: FaceSamples, depth_m: np.ndarray, K: np.ndarray, T_wo
     ``max_incidence_deg``, and its depth image reads the sample's own depth (within ``tolerance_m``; nearer means
     something stands in front, farther or no reading that it is not there) at a pixel within ``pose_error_m`` of
     where the pose puts it (the SLAM pose is a few centimetres off), and no farther than ``max_range_m``."""
+    return depth_verdicts(samples, depth_m, K, T_world_camera, max_incidence_deg, tolerance_m, pose_error_m,
+                          max_range_m)[0]
+
+
+def depth_verdicts(samples: FaceSamples, depth_m: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray,
+                   max_incidence_deg: float = 60.0, tolerance_m: float = 0.1, pose_error_m: float = 0.04,
+                   max_range_m: float = 1e3) -> tuple[np.ndarray, np.ndarray]:
+    """``(seen, absent)``, each (N,): the samples :func:`seen_in_depth` sees, and those the view looks at (in
+    the image, facing it, in range) where every depth reading within ``pose_error_m`` lies beyond the sample
+    by more than ``tolerance_m`` (the camera sees past the place: the object does not reach there)."""
     h, w = depth_m.shape
     Kf = np.asarray(K, float)
     cam = CameraModel(w, h, Kf[0, 0], Kf[1, 1], Kf[0, 2], Kf[1, 2], np.eye(4), 0.05, max_range_m)
@@ -274,14 +296,16 @@ def seen_in_depth(samples: FaceSamples, depth_m: np.ndarray, K: np.ndarray, T_wo
     to_cam = origin - samples.points
     cos = np.einsum("nk,nk->n", to_cam, samples.normals) / np.maximum(np.linalg.norm(to_cam, axis=1), 1e-9)
     ok = cam.in_image(u[None], v[None], z[None])[0] & (cos >= math.cos(math.radians(max_incidence_deg)))
-    out = np.zeros(len(z), bool)
+    seen, absent = np.zeros(len(z), bool), np.zeros(len(z), bool)
     for n in np.flatnonzero(ok):
         k = int(min(np.ceil(Kf[0, 0] * pose_error_m / max(z[n], 0.1)), 15))
         r0, r1 = max(int(round(v[n])) - k, 0), min(int(round(v[n])) + k + 1, h)
         c0, c1 = max(int(round(u[n])) - k, 0), min(int(round(u[n])) + k + 1, w)
         patch = depth_m[r0:r1, c0:c1]
-        out[n] = bool(((patch > 0) & (np.abs(patch - z[n]) <= tolerance_m)).any())
-    return out
+        valid = patch[patch > 0]
+        seen[n] = bool((np.abs(valid - z[n]) <= tolerance_m).any())
+        absent[n] = bool(valid.size) and bool((valid > z[n] + tolerance_m).all())
+    return seen, absent
 
 
 def footprint_cells(grid: FloorGrid, boxes: Sequence[Box], grow_m: float) -> np.ndarray:
