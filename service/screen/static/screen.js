@@ -151,12 +151,13 @@
   };
   function scanText(m) {
     // under the map: the views, the plan's note (why it ends short), the grid's warning (no map, or stale)
-    const lines = [`Scanning: ${plural(m.status.views_saved || 0, "view")} saved. Please keep clear of the robot.`];
-    if (m.scan_map && (m.scan_map.note || m.status.floor_grid)) lines[0] = `Scanning: ${plural(m.status.views_saved || 0, "view")} saved. Keep clear.`;
-    if (m.scan_map && m.scan_map.note) lines.push(m.scan_map.note);
+    const views = plural(m.status.views_saved || 0, "view"), more = [];
+    if (m.scan_map && m.scan_map.note) more.push(m.scan_map.note);
     const fg = m.status.floor_grid;
-    if (fg && ["missing", "stale"].includes(fg.map) && fg.text) lines.push(fg.text);
-    return lines.join("\n");
+    if (fg && ["missing", "stale"].includes(fg.map) && fg.text) more.push(fg.text);
+    // with words under it, the first line is short: they must fit the card too
+    return [more.length ? `Scanning: ${views} saved. Keep clear.` : `Scanning: ${views} saved. Please keep clear of the robot.`,
+            ...more].join("\n");
   }
   const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
   function savedText(s) {
