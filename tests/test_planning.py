@@ -11,7 +11,16 @@ import math
 import numpy as np
 import pytest
 
-from labelbot.service.planning.faces import Box, CameraModel, face_samples, footprint_cells, seen_in_depth, visible
+from labelbot.service.planning import nbv
+from labelbot.service.planning.faces import (
+    Box,
+    CameraModel,
+    depth_verdicts,
+    face_samples,
+    footprint_cells,
+    seen_in_depth,
+    visible,
+)
 from labelbot.service.planning.grid import (
     FREE,
     OCCUPIED,
@@ -243,3 +252,78 @@ def test_the_cameras_view_of_a_wall_a_few_centimetres_off_is_the_maps_wall():
     m = merge_published(g, OccupancyGrid(0, RES, (0.0, 0.0, 0.0), cells))
     assert (m.state[:, 0:2] == OCCUPIED).all() and (m.state[:, 3] == FREE).all()
     assert m.state[20, 20] == OCCUPIED
+
+
+@pytest.mark.parametrize("where", ["in the open", "behind a sofa"])
+def test_the_stops_and_their_order_are_chosen_together(monkeypatch, where):
+    """The set of stops and its tour chosen as one (every set of up to 3 stops of a pool spread around the
+    object, each in its best order) drives less than the greedy stop-by-stop choice, for the same faces."""
+    g = room(5.0, 5.0)
+    if where == "in the open":
+        b, robot = box("b", 2.5, 2.5, (0.4, 0.3, 0.3)), (2.5, 1.3, math.pi / 2)
+    else:
+        b, robot = box("b", 2.5, 3.2, (0.4, 0.3, 0.3)), (2.5, 1.0, math.pi / 2)
+        sofa = box("sofa", 2.5, 2.3, (1.6, 0.5, 0.7))
+        rows, cols = np.nonzero(footprint_cells(g, [sofa], 0.0))
+        g.state[rows, cols] = OCCUPIED
+        g.top_m[rows, cols] = 0.7
+    cam = camera_at(*robot)
+    samples = face_samples([b])
+    seen = visible(cam, cam.poses(np.array([robot])), samples, [b]).any(axis=0)     # the labeling spot's view
+    s = CoverageSettings()
+
+    def cost(plan) -> float:
+        return plan.path_m + s.stop_cost_m * len(plan.stops)
+    joint = plan_coverage([b], [b], g, robot, cam, s, seen=seen, samples=samples)
+    monkeypatch.setattr(nbv, "JOINT_STOPS", 0)          # the greedy choice, shortened and ordered, alone
+    greedy = plan_coverage([b], [b], g, robot, cam, s, seen=seen, samples=samples)
+    assert joint.reason is None and greedy.reason is None
+    assert all(joint.coverage["b"][f] >= 0.9 for f in ("+x", "-x", "+y", "-y")), joint.coverage
+    assert cost(joint) <= cost(greedy) - 0.05, (cost(joint), cost(greedy))
+    _check_stops(joint, g, [b], robot[:2], 0.25)
+
+
+def test_the_drive_has_a_lower_bound_that_no_plan_beats():
+    """drive_bounds: no plan covers the open faces with less than its lower bound (the plan's own drive
+    included), the shortest drive it finds lies between the two, and nothing open needs no drive."""
+    g = room(5.0, 5.0)
+    b, robot = box("b", 2.5, 2.5, (0.4, 0.3, 0.3)), (2.5, 1.3, math.pi / 2)
+    cam = camera_at(*robot)
+    samples = face_samples([b])
+    seen = visible(cam, cam.poses(np.array([robot])), samples, [b]).any(axis=0)
+    s = CoverageSettings()
+    bounds = nbv.drive_bounds([b], [b], g, robot, cam, s, seen=seen, samples=samples)
+    plan = plan_coverage([b], [b], g, robot, cam, s, seen=seen, samples=samples)
+    assert bounds.open_faces == 3                     # the labeling spot sees -y only
+    # the far side: around the box to a stop that sees +y, at least the straight line there and back up
+    assert 1.5 < bounds.lower_m <= bounds.best_m <= plan.path_m + 1e-9, (bounds, plan.path_m)
+    assert bounds.best_stops >= 2                     # no stop sees three sides within 60 deg
+    everything = np.ones_like(seen)
+    done = nbv.drive_bounds([b], [b], g, robot, cam, s, seen=everything, samples=samples)
+    assert (done.lower_m, done.best_m, done.open_faces) == (0.0, 0.0, 0)
+
+
+def test_where_the_depth_reads_past_a_face_that_part_is_not_there():
+    """A box taught 10 cm longer than the object: the view's depth reads the wall behind where the box's
+    last column of samples lies; those samples are absent (not unseen), the face's share is of the rest, and
+    the plan does not go back for them. Something nearer (an occluder) or no reading is never absent."""
+    b = box("b", 0.0, 0.0, (0.4, 0.3, 0.3))
+    s = face_samples([b])
+    cam = camera_at(-1.5, 0.0, 0.0)
+    Twc = cam.poses(np.array([[-1.5, 0.0, 0.0]]))[0]
+    u, v, z = cam.project(Twc, s.points)
+    K = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]])
+    face = s.face == 1                                     # -x: its normal faces the camera
+    short = face & (s.points[:, 1] > 0.1)                  # the object ends 5 cm before the box's +y edge
+    depth = np.full((cam.height, cam.width), 3.0)          # the wall behind
+    for n in np.flatnonzero(face & ~short):
+        vv, uu = int(round(v[0, n])), int(round(u[0, n]))
+        depth[vv - 3:vv + 4, uu - 3:uu + 4] = z[0, n]
+    seen, absent = depth_verdicts(s, depth, K, Twc)
+    assert not seen[short].any() and absent[short].all() and not absent[face & ~short].any()
+    gone = s.not_there(absent, seen)
+    assert s.fractions(seen)["b"]["-x"] < 0.9 <= s.fractions(seen, gone)["b"]["-x"] == 1.0
+    assert not depth_verdicts(s, depth * 0.5, K, Twc)[1].any()              # nearer: hidden, not absent
+    assert not depth_verdicts(s, np.zeros_like(depth), K, Twc)[1].any()     # no reading: nothing known
+    # more than half of a face gone: the box is off by more than a few centimetres, nothing is taken away
+    assert not s.not_there(face, np.zeros_like(face)).any()

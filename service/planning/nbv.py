@@ -20,6 +20,7 @@ give each face at most (a face against a wall stays uncovered whatever the plan)
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -40,12 +41,18 @@ from labelbot.service.planning.grid import (
     FloorGrid,
     clearance_m,
     footprint,
+    path_fields,
+    path_graph,
     path_lengths,
     traversable,
 )
 
 _SIDES = {FACE_NAMES.index(f) for f in SIDE_FACES}
 MAX_CANDIDATES = 1500
+JOINT_STOPS = 3       # sets of up to this many stops are searched whole (with every order of each)
+JOINT_POOL = 60       # ... among this many candidates, spread around the targets
+JOINT_BEARINGS = 24   # the pool: the best candidate per bearing sector (of this many) and ring of distance
+JOINT_RING_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -192,15 +199,25 @@ def _views(grid: FloorGrid, plan_grid: FloorGrid, cand: _Candidates, targets: Se
     return V, notes
 
 
-def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
-                  robot_xy_yaw: tuple[float, float, float], camera: CameraModel,
-                  settings: CoverageSettings = CoverageSettings(), seen: np.ndarray | None = None,
-                  samples: FaceSamples | None = None, avoid_xy: Sequence[tuple[float, float]] = (),
-                  avoid_m: float = 0.3) -> CoveragePlan:
-    """The stops of a next-best-view scan (module docstring). ``occluders``: every known box (the targets may
-    be among them); ``seen``: the samples the views taken so far show (``samples`` must then be the same); no
-    stop within ``avoid_m`` of a place in ``avoid_xy`` (a goal the base refused, a view already taken)."""
-    s = settings
+@dataclass
+class _Problem:
+    """What a plan is searched over: the samples and what is seen of them, the candidates and what each sees,
+    each side face's goal, the drives between them (or, without any candidate, why)."""
+
+    samples: FaceSamples
+    seen: np.ndarray
+    cand: _Candidates
+    V: np.ndarray
+    goals: dict[tuple[int, int], float]
+    tour: "_Tour"
+    notes: list[str]
+    reason_empty: str | None
+
+
+def _problem(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
+             robot_xy_yaw: tuple[float, float, float], camera: CameraModel, s: CoverageSettings,
+             seen: np.ndarray | None, samples: FaceSamples | None, avoid_xy: Sequence[tuple[float, float]] = (),
+             avoid_m: float = 0.3) -> _Problem:
     samples = samples if samples is not None else face_samples(targets, s.sample_spacing_m)
     seen = np.zeros(len(samples.area_m2), bool) if seen is None else np.asarray(seen, bool).copy()
     boxes = list({b.id: b for b in [*occluders, *targets]}.values())
@@ -216,16 +233,34 @@ def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorG
     if len(avoid_xy) and len(cand.xy_yaw):
         near = np.linalg.norm(cand.xy_yaw[:, None, :2] - np.asarray(avoid_xy, float)[None], axis=2).min(axis=1)
         cand = _Candidates(cand.xy_yaw[near > avoid_m], cand.target[near > avoid_m], cand.cells[near > avoid_m])
-    if len(cand.xy_yaw) == 0:
-        return CoveragePlan((), samples.fractions(seen), samples.fractions(seen), 0,
-                            _no_floor_reason(grid, plan_grid, robot, stand_ok, dist, s))
-    V, notes = _views(grid, plan_grid, cand, targets, boxes, camera, samples, s)
-    best = samples.fractions(seen | V.any(axis=0))
-    goals = _goals(samples, seen | V.any(axis=0), s.coverage_target)
     tour = _Tour(passable, plan_grid, (r0, c0), cand)
     tour._fields[(r0, c0)] = dist
+    if len(cand.xy_yaw) == 0:
+        return _Problem(samples, seen, cand, np.zeros((0, len(seen)), bool), {}, tour, [],
+                        _no_floor_reason(grid, plan_grid, robot, stand_ok, dist, s))
+    V, notes = _views(grid, plan_grid, cand, targets, boxes, camera, samples, s)
+    goals = _goals(samples, seen | V.any(axis=0), s.coverage_target)
+    return _Problem(samples, seen, cand, V, goals, tour, notes, None)
+
+
+def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
+                  robot_xy_yaw: tuple[float, float, float], camera: CameraModel,
+                  settings: CoverageSettings = CoverageSettings(), seen: np.ndarray | None = None,
+                  samples: FaceSamples | None = None, avoid_xy: Sequence[tuple[float, float]] = (),
+                  avoid_m: float = 0.3) -> CoveragePlan:
+    """The stops of a next-best-view scan (module docstring). ``occluders``: every known box (the targets may
+    be among them); ``seen``: the samples the views taken so far show (``samples`` must then be the same); no
+    stop within ``avoid_m`` of a place in ``avoid_xy`` (a goal the base refused, a view already taken)."""
+    s = settings
+    pb = _problem(targets, occluders, grid, robot_xy_yaw, camera, s, seen, samples, avoid_xy, avoid_m)
+    samples, seen = pb.samples, pb.seen
+    if pb.reason_empty is not None:
+        return CoveragePlan((), samples.fractions(seen), samples.fractions(seen), 0, pb.reason_empty)
+    V, cand, goals, tour, notes = pb.V, pb.cand, pb.goals, pb.tour, pb.notes
+    best = samples.fractions(seen | V.any(axis=0))
     seen0 = seen.copy()
     chosen = _shorten(V, _greedy(V, cand, samples, seen, goals, tour, s), samples, seen0, tour)
+    chosen = _joint(V, chosen, samples, seen0, goals, tour, s)
     order, legs = tour.order(chosen)
     seen = seen0 | (V[order].any(axis=0) if order else np.zeros_like(seen0))
     gains = _gains(V, order, samples, seen0)
@@ -238,6 +273,71 @@ def plan_coverage(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorG
     if notes:
         reason = "; ".join([*notes, *([reason] if reason else [])])
     return CoveragePlan(tuple(stops), samples.fractions(seen), best, len(cand.xy_yaw), reason)
+
+
+@dataclass(frozen=True)
+class DriveBounds:
+    """How far a coverage scan must drive at least, and the shortest drive found (:func:`drive_bounds`)."""
+
+    lower_m: float      # every plan that adds to each open side face drives at least this far
+    best_m: float       # the shortest drive found that brings every side face to its target (inf: none does)
+    best_stops: int     # ... with this many stops
+    open_faces: int     # side faces short of the target before the drive (what is seen already counts)
+
+
+def drive_bounds(targets: Sequence[Box], occluders: Sequence[Box], grid: FloorGrid,
+                 robot_xy_yaw: tuple[float, float, float], camera: CameraModel,
+                 settings: CoverageSettings = CoverageSettings(), seen: np.ndarray | None = None,
+                 samples: FaceSamples | None = None, pool: int = 3 * JOINT_POOL) -> DriveBounds:
+    """On the candidates of :func:`plan_coverage` (same grid, safety, image and incidence): a lower bound of
+    the drive that covers the side faces still open (:func:`_tour_lower_bound`), and the shortest drive found
+    that brings each to ``coverage_target`` (or the most the candidates can), by the whole-set search over a
+    pool of ``pool`` candidates."""
+    s = settings
+    pb = _problem(targets, occluders, grid, robot_xy_yaw, camera, s, seen, samples)
+    samples, seen, V, tour = pb.samples, pb.seen, pb.V, pb.tour
+    faces = [f for f in samples.face_masks() if f[1] in _SIDES]
+    goals = {k: min(g, s.coverage_target) for k, g in pb.goals.items()}
+    shares = _face_shares(samples, faces, seen) if faces else np.zeros(0)
+    open_f = [i for i, (b, f, _) in enumerate(faces) if shares[i] < goals.get((b, f), 1.0) - 1e-9]
+    if pb.reason_empty is not None or not open_f:
+        return DriveBounds(0.0 if not open_f else math.inf, 0.0 if not open_f else math.inf, 0, len(open_f))
+    reach = tour.field(tour.robot_cell)[tour.cand.cells[:, 0], tour.cand.cells[:, 1]]
+    xy = tour.cand.xy_yaw[:, :2]
+    adds = [np.flatnonzero((V[:, faces[i][2] & ~seen]).any(axis=1) & np.isfinite(reach)) for i in open_f]
+    lower = _tour_lower_bound(reach, xy, adds)
+    work = seen.copy()
+    chosen = _shorten(V, _greedy(V, pb.cand, samples, work, goals, tour, s), samples, seen, tour)
+    chosen = _joint(V, chosen, samples, seen, goals, tour, s, pool)
+    reached = _face_shares(samples, faces, seen | (V[chosen].any(axis=0) if chosen else np.zeros_like(seen)))
+    if any(reached[i] < goals.get(faces[i][:2], 1.0) - 1e-9 for i in open_f):
+        return DriveBounds(lower, math.inf, 0, len(open_f))
+    return DriveBounds(lower, float(sum(tour.order(chosen)[1])), len(chosen), len(open_f))
+
+
+def _tour_lower_bound(reach: np.ndarray, xy: np.ndarray, adds: list[np.ndarray], max_faces: int = 6) -> float:
+    """Each open face needs a stop that adds to it, so a plan reaches, in some order of the faces, a stop adding
+    to each: at least the grid path to the first such stop and the straight lines on from one to the next.
+    The least of that over the stops, for the order of the faces that makes it least (every order up to
+    ``max_faces`` faces; more: the most over the pairs of faces)."""
+    if not adds or any(len(a) == 0 for a in adds):
+        return math.inf if adds else 0.0
+    E = {(i, j): np.linalg.norm(xy[adds[i]][:, None] - xy[adds[j]][None], axis=2)
+         for i in range(len(adds)) for j in range(len(adds)) if i != j}
+    orders = (itertools.permutations(range(len(adds))) if len(adds) <= max_faces
+              else ((i, j) for i in range(len(adds)) for j in range(len(adds)) if i != j))
+    best = math.inf if len(adds) <= max_faces else 0.0
+    pairs: dict[tuple[int, int], float] = {}
+    for order in orders:
+        cost = reach[adds[order[0]]]
+        for a, b in zip(order, order[1:]):
+            cost = (cost[:, None] + E[(a, b)]).min(axis=0)
+        c = float(cost.min())
+        if len(adds) <= max_faces:
+            best = min(best, c)
+        else:
+            pairs[(min(order), max(order))] = min(pairs.get((min(order), max(order)), math.inf), c)
+    return best if len(adds) <= max_faces else max(pairs.values(), default=0.0)
 
 
 def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.ndarray,
@@ -265,20 +365,28 @@ def _greedy(V: np.ndarray, cand: _Candidates, samples: FaceSamples, seen: np.nda
 
 
 class _Tour:
-    """Path lengths on the grid from the robot and from candidate stops (cached), and the shortest order of a
-    set of stops (every order tried up to 7 stops; beyond, the given order improved by reversing runs)."""
+    """Path lengths on the grid from the robot and from candidate stops (cached, over one graph of the passable
+    cells), and the shortest order of a set of stops (every order tried up to 7 stops; beyond, the given order
+    improved by reversing runs)."""
 
     def __init__(self, passable: np.ndarray, grid: FloorGrid, robot_cell: tuple[int, int], cand: _Candidates) -> None:
         self.passable, self.grid, self.robot_cell, self.cand = passable, grid, robot_cell, cand
+        self._graph = path_graph(passable, grid.resolution_m)
         self._fields: dict[tuple[int, int], np.ndarray] = {}
 
     def cell(self, m: int) -> tuple[int, int]:
         return (int(self.cand.cells[m, 0]), int(self.cand.cells[m, 1]))
 
     def field(self, cell: tuple[int, int]) -> np.ndarray:
-        if cell not in self._fields:
-            self._fields[cell] = path_lengths(self.passable, cell, self.grid.resolution_m)
-        return self._fields[cell]
+        return self.fields([cell])[0]
+
+    def fields(self, cells: Sequence[tuple[int, int]]) -> list[np.ndarray]:
+        """The path lengths from each of ``cells`` (those not cached searched together)."""
+        todo = list(dict.fromkeys(c for c in cells if c not in self._fields))
+        if todo:
+            for c, f in zip(todo, path_fields(self.passable, self._graph, todo)):
+                self._fields[c] = f
+        return [self._fields[c] for c in cells]
 
     def order(self, stops: Sequence[int]) -> tuple[list[int], list[float]]:
         """``(stops in the shortest drive order, each leg's metres)``."""
@@ -342,6 +450,85 @@ def _shorten(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.n
         i = int(np.argmin(lengths))
         best, best_len = options[i], lengths[i]
     return best
+
+
+def _pool(V: np.ndarray, samples: FaceSamples, faces: list[tuple[int, int, np.ndarray]], seen0: np.ndarray,
+          reach: np.ndarray, tour: _Tour, chosen: list[int], s: CoverageSettings, size: int = JOINT_POOL) -> np.ndarray:
+    """The candidates the whole-set search looks at: per target, bearing sector and ring of distance the one
+    that adds the most of the open side faces (ties: the nearer to the robot), and per open face the few that
+    add the most of it; at most :data:`JOINT_POOL` (the largest adders first) and the stops already chosen."""
+    added = _face_shares(samples, faces, V & ~seen0[None, :])           # (M, F) share of each face it adds
+    total = added.sum(axis=1)
+    ok = np.isfinite(reach) & (total >= s.min_gain)
+    if not ok.any():
+        return np.asarray(chosen, int)
+    c = tour.cand
+    centre = np.stack([samples.boxes[int(t)].centre[:2] for t in c.target])
+    d = c.xy_yaw[:, :2] - centre
+    sector = np.floor((np.arctan2(d[:, 1], d[:, 0]) + math.pi) / (2 * math.pi) * JOINT_BEARINGS).astype(int)
+    ring = np.floor(np.linalg.norm(d, axis=1) / JOINT_RING_M).astype(int)
+    score = total - 1e-3 * np.where(np.isfinite(reach), reach, 0.0)
+    best: dict[tuple[int, int, int], int] = {}
+    for m in np.flatnonzero(ok):
+        key = (int(c.target[m]), int(sector[m]), int(ring[m]))
+        if key not in best or score[m] > score[best[key]]:
+            best[key] = int(m)
+    picked = set(best.values())
+    for f in range(added.shape[1]):
+        col = np.where(ok, added[:, f], -1.0)
+        picked |= {int(m) for m in np.argsort(-col)[:4] if col[m] > 0}
+    pool = sorted(picked, key=lambda m: -score[m])[:size]
+    return np.asarray(list(dict.fromkeys([*chosen, *pool])), int)
+
+
+def _joint(V: np.ndarray, chosen: list[int], samples: FaceSamples, seen0: np.ndarray,
+           goals: dict[tuple[int, int], float], tour: _Tour, s: CoverageSettings,
+           pool_size: int = JOINT_POOL) -> list[int]:
+    """The set of stops and its order chosen together: among every set of up to :data:`JOINT_STOPS`
+    candidates of the pool (:func:`_pool`) that brings each side face as far as ``chosen`` does (or to its
+    goal), the one with the shortest drive from the robot plus ``stop_cost_m`` per halt; ``chosen`` where none
+    is shorter by 5 cm or more. The greedy choice is made stop by stop, each for its own gain per metre: a near
+    stop that sees a little may lead to a long way round, where two stops farther on see it all."""
+    faces = [f for f in samples.face_masks() if f[1] in _SIDES]
+    if not chosen or not faces or len(chosen) > 2 * JOINT_STOPS:
+        return chosen
+    reached = _face_shares(samples, faces, seen0 | V[chosen].any(axis=0))
+    need = np.minimum(reached, [goals.get((b, f), 1.0) for b, f, _ in faces]) - 1e-9
+    reach = tour.field(tour.robot_cell)[tour.cand.cells[:, 0], tour.cand.cells[:, 1]]
+    pool = _pool(V, samples, faces, seen0, reach, tour, chosen, s, pool_size)
+    P = len(pool)
+    fields = tour.fields([tour.cell(int(m)) for m in pool])
+    cells = tour.cand.cells[pool]
+    D = np.stack([f[cells[:, 0], cells[:, 1]] for f in fields])           # (P, P) metres between pool stops
+    D = np.where(np.isfinite(D), np.minimum(D, D.T), np.inf)
+    start = reach[pool]
+    A = np.stack([np.where(mine, samples.area_m2, 0.0) for _, _, mine in faces])         # (F, N)
+    A = A / A.sum(axis=1, keepdims=True)
+    Vp = V[pool] & ~seen0[None, :]
+    base = _face_shares(samples, faces, seen0)
+    best_cost = sum(tour.order(chosen)[1]) + s.stop_cost_m * len(chosen) - 0.05
+    best: tuple[int, ...] | None = None
+    for k in range(1, JOINT_STOPS + 1):
+        if k * s.stop_cost_m >= best_cost:
+            break
+        combos = np.array(list(itertools.combinations(range(P), k)), int).reshape(-1, k)
+        for chunk in np.array_split(combos, max(1, len(combos) // 4000)):
+            union = Vp[chunk].any(axis=1)                                  # (C, N)
+            ok = ((base + union.astype(float) @ A.T) >= need).all(axis=1)
+            if not ok.any():
+                continue
+            sets = chunk[ok]
+            lengths = np.full(len(sets), np.inf)
+            orders = np.zeros_like(sets)
+            for perm in itertools.permutations(range(k)):
+                seq = sets[:, perm]
+                length = start[seq[:, 0]] + sum(D[seq[:, i], seq[:, i + 1]] for i in range(k - 1))
+                better = length < lengths
+                lengths[better], orders[better] = length[better], seq[better]
+            i = int(np.argmin(lengths))
+            if lengths[i] + s.stop_cost_m * k < best_cost:
+                best_cost, best = float(lengths[i] + s.stop_cost_m * k), tuple(int(pool[j]) for j in orders[i])
+    return list(best) if best is not None else chosen
 
 
 def _gains(V: np.ndarray, order: list[int], samples: FaceSamples, seen0: np.ndarray) -> list[float]:
