@@ -25,6 +25,8 @@ Per object:
 A run whose object the robot gave up on (the 3° check rejected ``[dialog] max_rejections`` rounds of its
 six points) is recorded ``ok: false`` with the robot's reason as ``error`` and ``not_taught`` (name -> reason),
 not as a timeout; in a table of objects the others are measured and ``not_taught`` names the one left out.
+Such an object's touch still counts (``untaught``: its first answer): a touch that ended in the six points was
+not accepted on the first touch, whether the run was measured or not.
 
 Exit codes: 0 measured (targets met or not: the tables say), 1 a run failed to start, 2 bad arguments.
 """
@@ -115,14 +117,27 @@ def measure(result: Any, out: pathlib.Path) -> dict[str, Any]:
             "name": o["true_name"], "views": len(views),
             "corner_m": _median(v["corner_error_m"] for v in views), "iou_3d": _median(v["iou_3d"] for v in views),
             "iou_2d": _median(v["iou_2d"] for v in views), "dimension_error_m": o["dimension_error_m"],
-            # the first touch only (the answer's attempt: the touches and pointings of the target so far): not a second one
-            "first_touch": bool(answers) and bool(answers[0]["accepted"]) and answers[0].get("attempt", 1) == 1,
+            "first_touch": first_touch(answers),
             "proposal_iou_2d": [round(a["iou_2d"], 4) for a in answers],
             "accepted_low": sum(1 for a in answers if a["accepted"] and a["iou_2d"] < TARGETS["low_iou"]),
             "touched": truth["labels"].get(o["true_name"], {}).get("touch")})
+    untaught = untaught_touches(result.report.get("not_taught_answers") or {})
     n = max(n, 1)
     return {"human_sim_s": seconds / n, "human_s": (seconds + sum(cpu)) / n, "objects_taught": n,
-            "proposal_cpu_s": cpu, "objects": objects, "views": result.views, "sim_s": round(result.sim_s, 2)}
+            "proposal_cpu_s": cpu, "objects": objects, "untaught": untaught, "views": result.views,
+            "sim_s": round(result.sim_s, 2)}
+
+
+def first_touch(answers: list[dict[str, Any]]) -> bool:
+    """The person's first answer was a thumb up to a proposal of the first touch (not of a second one)."""
+    return bool(answers) and bool(answers[0]["accepted"]) and answers[0].get("attempt", 1) == 1
+
+
+def untaught_touches(answers_by_name: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """The touches of objects the robot gave up on: what the first-touch count needs of them."""
+    return [{"name": name, "first_touch": first_touch(answers), "proposal_iou_2d": [round(a["iou_2d"], 4) for a in answers],
+             "accepted_low": sum(1 for a in answers if a["accepted"] and a["iou_2d"] < TARGETS["low_iou"])}
+            for name, answers in answers_by_name.items()]
 
 
 def _median(values: Any) -> float | None:
@@ -149,7 +164,8 @@ def run_one(run: dict[str, Any], out_root: pathlib.Path) -> dict[str, Any]:
         record["refusals"] = [ln.split("]", 1)[-1].strip() for ln in lines if "I cannot propose" in ln]
         record["not_taught"] = result.report.get("not_taught") or {}
     except NotTaught as exc:   # the robot gave up on the object (the 3° check's limit) and said why: not a timeout
-        record.update(ok=False, error=str(exc), not_taught=exc.given_up)
+        record.update(ok=False, error=str(exc), not_taught=exc.given_up, untaught=untaught_touches(exc.answers))
+        record["refusals"] = [ln.split("]", 1)[-1].strip() for ln in lines if "I cannot propose" in ln]
     except Exception as exc:  # noqa: BLE001 - a failed run is a result too: recorded, the next one goes on
         record.update(ok=False, error=f"{type(exc).__name__}: {exc}")
     record["wall_s"] = round(time.monotonic() - t0, 1)
@@ -182,8 +198,10 @@ def _row(label: str, teach: str, records: list[dict[str, Any]]) -> str:
     objs = [o for r in ok for o in r["objects"]]
     human = [r["human_s"] for r in ok]
     cpu = [c for r in ok for c in r["proposal_cpu_s"]]
-    first = [o["first_touch"] for o in objs] if teach == "touch" else []
-    low = sum(o["accepted_low"] for o in objs)
+    # every touch counts, also of an object given up on in its six points (its run not measured)
+    touches = objs + [o for r in records for o in r.get("untaught", [])]
+    first = [o["first_touch"] for o in touches] if teach == "touch" else []
+    low = sum(o["accepted_low"] for o in touches)
     med = lambda k: _median(o[k] for o in objs)  # noqa: E731
     return (f"| {label} | {teach} | {len(ok)}/{len(records)} | {_fmt(_median(human), 1, unit=' s')} "
             f"(max {_fmt(max(human) if human else None, 1)}) | "

@@ -80,11 +80,14 @@ class DemoError(RuntimeError):
 
 class NotTaught(DemoError):
     """The session ended with no object taught: the robot gave up on each (the 3° check rejected its points
-    ``[dialog] max_rejections`` times); the message is the robot's reason, per object (``given_up``: name -> it)."""
+    ``[dialog] max_rejections`` times); the message is the robot's reason, per object (``given_up``: name -> it).
+    ``answers``: per object, the simulated person's answers to its proposals before it went to the six points
+    (a benchmark counts a touch that ended so as not accepted on the first touch)."""
 
-    def __init__(self, given_up: dict[str, str]) -> None:
+    def __init__(self, given_up: dict[str, str], answers: dict[str, list[dict[str, Any]]] | None = None) -> None:
         super().__init__("; ".join(f"the {name} was not taught: {why}" for name, why in given_up.items()))
         self.given_up = dict(given_up)
+        self.answers = dict(answers or {})
 
 
 class DemoEvent(TypedDict):
@@ -475,7 +478,7 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     session_dir = pathlib.Path(node.service.board.session_dir) if node.service.board.session_dir else None
     phases = _phases(events, clock.now_s, time.monotonic() - wall0)
     if session_dir is None and result["given_up"]:
-        raise NotTaught(result["given_up"])
+        raise NotTaught(result["given_up"], result["given_up_answers"])
     if session_dir is None:
         raise DemoError(f"no dataset was written (dialog ended in {result['state']}; "
                         f"last error: {node.service.board.last_error})")
@@ -490,7 +493,7 @@ def _results(demo: _DemoWorld, node: ServiceNode, session: _Session, events: lis
     report["scan"] = scan_section(world, sessions, truth, _scan_travel(world, events, clock.now_s))
     timings = node.service.halt_timings
     report.update({"scene": sc.name, "seed": seed, "method": method, "teach": teach,
-                   "not_taught": dict(result["given_up"]),
+                   "not_taught": dict(result["given_up"]), "not_taught_answers": dict(result["given_up_answers"]),
                    "checks_failed": result["rejections"], "checks": result["checks"], "sim_s": round(clock.now_s, 2),
                    "halt_wait_s": {k: {"mean": float(np.mean([t[k] for t in timings])) if timings else None,
                                        "max": max((t[k] for t in timings), default=None)}
@@ -544,6 +547,7 @@ class _LoopResult(TypedDict):
     labels: dict[str, dict[str, Any]]
     touched: dict[str, dict[str, list[float]]]
     given_up: dict[str, str]     # target -> why the robot gave up on it (nothing saved for it)
+    given_up_answers: dict[str, list[dict[str, Any]]]   # target -> the person's answers to its proposals
 
 
 def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimClock, dt: float,
@@ -559,6 +563,7 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
     touched: dict[str, dict[str, list[float]]] = {}   # target -> point -> where the fingertip touched
     sessions: list[str] = []
     given_up: dict[str, str] = {}
+    given_up_answers: dict[str, list[dict[str, Any]]] = {}
     while clock.now_s < max_sim_s:
         # a halt that waits for the previous view's write: the robot stands, and so does the
         # simulated clock (else wall-clock speed would decide when it drives on); the goal sent
@@ -581,6 +586,7 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
             touched.setdefault(world.target.name, {})[last_state] = np.asarray(world.person.contact_world).tolist()
         if state == "give_up":      # the 3° check rejected max_rejections rounds: nothing saved for this target
             given_up[world.target.name] = str(service.dialog.last_error)
+            given_up_answers[world.target.name] = list(world.person.answers)
         elif state in ("ready", "more") and last_state != "give_up":   # a target taught
             label_t = clock.now_s if label_t is None else label_t
             _note_label(labels, world, clock.now_s, touched)
@@ -609,7 +615,7 @@ def _loop(node: ServiceNode, lockstep: Lockstep, world: SimWorld, clock: SimCloc
                         f"(state {service.dialog.state}, last error {service.board.last_error})")
     return {"state": str(service.dialog.state), "rejections": sum(not c["accepted"] for c in checks),
             "checks": checks, "label_t": label_t, "sessions": sessions, "labels": labels, "touched": touched,
-            "given_up": given_up}
+            "given_up": given_up, "given_up_answers": given_up_answers}
 
 
 def _note_label(labels: dict[str, dict[str, Any]], world: SimWorld, now_s: float,
