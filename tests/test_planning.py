@@ -327,3 +327,28 @@ def test_where_the_depth_reads_past_a_face_that_part_is_not_there():
     assert not depth_verdicts(s, np.zeros_like(depth), K, Twc)[1].any()     # no reading: nothing known
     # more than half of a face gone: the box is off by more than a few centimetres, nothing is taken away
     assert not s.not_there(face, np.zeros_like(face)).any()
+
+
+def test_a_side_face_seen_only_where_the_whole_box_does_not_fit_is_taken_in_parts(monkeypatch):
+    # a 1.2 m table in a small room: its back and ends are seen well only from close by, where the whole
+    # table does not fit the image; the plan takes them in parts (and says so) rather than leaving them unseen
+    g = room(3.0, 3.4)
+    table = box("table", 1.5, 2.2, (1.2, 0.6, 0.73))
+    cam = camera_at(1.5, 0.6, math.pi / 2)
+    s = CoverageSettings()
+    plan = plan_coverage([table], [table], g, (1.5, 0.6, math.pi / 2), cam, s)
+    poses = cam.poses(np.array([[st.x_m, st.y_m, st.yaw_rad] for st in plan.stops]))
+    assert not cam.fits(poses, table).all(), "some stop sees the table only in parts"
+    assert "seen only from stops where the whole box does not fit the image" in (plan.reason or ""), plan.reason
+    _check_stops(plan, g, [table], (1.5, 0.6), 0.25)
+    monkeypatch.setattr(nbv, "PARTS_GAIN", 10.0)            # whole-box views only
+    whole = plan_coverage([table], [table], g, (1.5, 0.6, math.pi / 2), cam, s)
+    assert plan.coverage["table"]["+y"] >= 0.8 > 0.5 > whole.coverage["table"]["+y"]   # the back
+    assert sum(plan.coverage["table"][f] for f in ("+x", "-x", "+y")) > \
+        sum(whole.coverage["table"][f] for f in ("+x", "-x", "+y")) + 0.5
+    # a box that fits from where its faces are seen keeps whole-box views only
+    monkeypatch.setattr(nbv, "PARTS_GAIN", 0.25)
+    b = box("b", 1.5, 2.2, (0.4, 0.3, 0.3))
+    plan = plan_coverage([b], [b], g, (1.5, 0.6, math.pi / 2), cam, s)
+    poses = cam.poses(np.array([[st.x_m, st.y_m, st.yaw_rad] for st in plan.stops]))
+    assert cam.fits(poses, b).all() and "in parts" not in (plan.reason or "")

@@ -7,7 +7,8 @@ drives them. Every stop
 * lies on a free cell at least the robot's radius from every obstacle (the grid's and every known box's
   footprint), and the robot reaches it on the grid from where it stands (8-connected search over free cells);
 * faces a target's centre, at a distance where that whole box is in the image (``CameraModel.fits``; a box too
-  large to fit anywhere is taken in parts, and the plan says so);
+  large to fit anywhere is taken in parts, and so is a side face that no stop sees with the whole box in the
+  image, a large table's end in a small room: from the stops that see it; the plan says so);
 * adds the most not-yet-seen face area (samples seen within ``max_incidence_deg`` of their normal, not hidden by
   another box or an obstacle of the grid) per metre of the path to it (plus ``stop_cost_m`` for the halt), each
   face's area counted as its share of that face, so a small object's faces weigh as much as a large one's.
@@ -163,6 +164,7 @@ def _needed_weights(samples: FaceSamples, seen: np.ndarray, goals: dict[tuple[in
 
 
 PLAN_MARGIN = 0.05    # the plan aims this much above the target: a view's depth may show a little less than planned
+PARTS_GAIN = 0.25     # a side face is taken in parts where that shows this much more of it than any whole-box view
 
 
 def _goals(samples: FaceSamples, best_seen: np.ndarray, target: float) -> dict[tuple[int, int], float]:
@@ -179,11 +181,12 @@ def _goals(samples: FaceSamples, best_seen: np.ndarray, target: float) -> dict[t
 def _views(grid: FloorGrid, plan_grid: FloorGrid, cand: _Candidates, targets: Sequence[Box],
            occluders: Sequence[Box], camera: CameraModel, samples: FaceSamples,
            s: CoverageSettings) -> tuple[np.ndarray, list[str]]:
-    """(M, N) what each candidate sees (zero rows for a candidate from which its target does not fit), and
-    the notes on targets too large to fit the image from any stop."""
+    """(M, N) what each candidate sees (nothing of its target from a candidate where that box does not fit the
+    image, but a side face no fitting candidate sees is taken from the others: in parts), and the notes on
+    targets too large to fit the image from any stop and on faces taken in parts."""
     T = camera.poses(cand.xy_yaw)
     ignore = footprint_cells(grid, targets, 2.0 * grid.resolution_m)
-    V = visible(camera, T, samples, occluders, plan_grid, ignore, s.max_incidence_deg)
+    V_any = visible(camera, T, samples, occluders, plan_grid, ignore, s.max_incidence_deg)
     fits = np.zeros(len(T), bool)
     notes = []
     for t, box in enumerate(targets):
@@ -195,7 +198,20 @@ def _views(grid: FloorGrid, plan_grid: FloorGrid, cand: _Candidates, targets: Se
             notes.append(f"{box.id} does not fit the camera's image from any safe stop: views show parts of it")
             f[:] = True
         fits[mine] = f
-    V[~fits] = False
+    V = V_any & fits[:, None]
+    in_parts = []
+    for b, f, face in samples.face_masks():
+        if f not in _SIDES:
+            continue
+        area = samples.area_m2[face]
+        whole = float((V[:, face] * area).sum(axis=1).max(initial=0.0)) / area.sum()
+        part = float((V_any[:, face] * area).sum(axis=1).max(initial=0.0)) / area.sum()
+        if whole < s.coverage_target and part >= whole + PARTS_GAIN:
+            V[:, face] |= V_any[:, face]
+            in_parts.append(f"{samples.boxes[b].id} {FACE_NAMES[f]}")
+    if in_parts:
+        notes.append(f"{', '.join(in_parts)} seen only from stops where the whole box does not fit the image: "
+                     f"views show parts of it")
     return V, notes
 
 
