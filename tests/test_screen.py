@@ -236,3 +236,26 @@ def test_the_scan_map_crops_the_grid_to_the_plan_and_draws_its_cells():
     assert t["text"] == "2 of 4 sides seen"
     assert scan_map(scan_plan(active=False), floor_grid()) is None
     assert scan_map(scan_plan(), None)["grid"] is None           # no grid yet: the plan alone
+
+
+@pytest.mark.parametrize("bad", ["nan_stop", "huge_stop", "short_pose", "text_size"])
+def test_a_torn_or_forged_plan_is_not_drawn_and_says_so_in_one_line(bad, caplog):
+    """scan_map on a plan whose places are not finite, absurdly far, or of the wrong shape: None and one
+    warning, never an exception (it runs in a bus callback)."""
+    from screen_scene import floor_grid, scan_plan
+
+    from labelbot.service.screen.bridge import scan_map
+
+    plan = scan_plan()
+    if bad == "nan_stop":
+        plan["stops"][0]["x_m"] = float("nan")
+    elif bad == "huge_stop":
+        plan["stops"][0]["y_m"] = 1e300
+    elif bad == "short_pose":
+        plan["targets"][0]["T_world_object"] = [1.0, 2.0]
+    else:
+        plan["targets"][0]["dimensions_m"] = "large"
+    with caplog.at_level("WARNING", logger="labelbot"):
+        assert scan_map(plan, floor_grid()) is None
+    lines = [r for r in caplog.records if "cannot draw the scan's plan" in r.getMessage()]
+    assert len(lines) == 1 and lines[0].exc_info is None

@@ -201,6 +201,7 @@ def proposal_mask(proposal: dict[str, Any]) -> list[list[float]]:
 MAP_MARGIN_M = 0.5       # the scan's map: the stops and the targets' footprints and this much around them
 MAP_MIN_M = 2.0          # ... at least this wide and high
 MAP_PX = 160             # the grid drawn at most this many cells along its longer side
+MAP_MAX_M = 1e5          # a place farther than this from the map's origin is not drawn (no map is that large)
 # the grid's cells as the map draws them: occupied dark, free light, unknown left blank (RGBA)
 MAP_OCCUPIED, MAP_FREE = (58, 58, 58, 255), (196, 204, 212, 255)
 # a target's side faces: (name, the footprint corners it joins) in the corner order of docs/conventions.md
@@ -265,11 +266,14 @@ def scan_map(plan: dict | None, grid: nav.OccupancyGrid | None) -> dict | None:
             seen = sum(sd["share"] >= target - 1e-9 for sd in sides)
             targets.append({"id": str(t["id"]), "corners": corners.round(3).tolist(), "sides": sides,
                             "text": f"{seen} of {len(sides)} sides seen"})
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
         log.warning("cannot draw the scan's plan: %s", exc)
         return None
     pts = [np.array([s_["x"], s_["y"]]) for s_ in stops] + [np.asarray(c) for t in targets for c in t["corners"]]
     if not pts:
+        return None
+    if not np.all(np.isfinite(pts)) or float(np.abs(pts).max()) > MAP_MAX_M:   # a torn or forged plan: one line
+        log.warning("cannot draw the scan's plan: a stop or a target is not a finite place within %g m", MAP_MAX_M)
         return None
     lo, hi = np.min(pts, axis=0) - MAP_MARGIN_M, np.max(pts, axis=0) + MAP_MARGIN_M
     grow = np.maximum(MAP_MIN_M - (hi - lo), 0.0) / 2.0
