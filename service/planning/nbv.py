@@ -200,15 +200,15 @@ def _views(grid: FloorGrid, plan_grid: FloorGrid, cand: _Candidates, targets: Se
         fits[mine] = f
     V = V_any & fits[:, None]
     in_parts = []
-    for b, f, face in samples.face_masks():
-        if f not in _SIDES:
+    for b, k, face in samples.face_masks():
+        if k not in _SIDES:
             continue
         area = samples.area_m2[face]
         whole = float((V[:, face] * area).sum(axis=1).max(initial=0.0)) / area.sum()
         part = float((V_any[:, face] * area).sum(axis=1).max(initial=0.0)) / area.sum()
         if whole < s.coverage_target and part >= whole + PARTS_GAIN:
             V[:, face] |= V_any[:, face]
-            in_parts.append(f"{samples.boxes[b].id} {FACE_NAMES[f]}")
+            in_parts.append(f"{samples.boxes[b].id} {FACE_NAMES[k]}")
     if in_parts:
         notes.append(f"{', '.join(in_parts)} seen only from stops where the whole box does not fit the image: "
                      f"views show parts of it")
