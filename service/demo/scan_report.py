@@ -19,7 +19,8 @@ import numpy as np
 from labelbot.drivers.sim.navigation import SimNavigator, room_map
 from labelbot.drivers.sim.world import SimWorld
 from labelbot.service.dataset.session import load_session
-from labelbot.service.planning.faces import SIDE_FACES, Box, CameraModel, face_samples, visible
+from labelbot.service.geometry.cuboid import SIDE_FACES
+from labelbot.service.planning.faces import Box, CameraModel, face_samples, visible
 
 COVERED = 0.9          # a face's share that counts as covered (the [scan] coverage_target default)
 MAX_INCIDENCE_DEG = 60.0

@@ -31,6 +31,10 @@ CORNER_SIGNS = np.array([
     [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1],
 ], dtype=np.float64)
 
+# A box's faces named by their outward normal in the object frame (docs/conventions.md): the four sides, then the top.
+FACE_NAMES: tuple[str, ...] = ("+x", "-x", "+y", "-y", "+z")
+SIDE_FACES: tuple[str, ...] = FACE_NAMES[:4]
+
 # Where the feature points lie on the box when P1→P2 runs left to right as the camera sees the front
 # face (the order the robot's screen shows; docs/conventions.md): the corner of each of P0..P3, and
 # Aux1 / Aux2 as fractions of the way along P1→P2. The fit takes the mirrored order as well.

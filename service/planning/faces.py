@@ -18,10 +18,9 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from labelbot.service.geometry.cuboid import CORNER_SIGNS, FACE_NAMES
 from labelbot.service.planning.grid import OCCUPIED, FloorGrid
 
-FACE_NAMES: tuple[str, ...] = ("+x", "-x", "+y", "-y", "+z")
-SIDE_FACES: tuple[str, ...] = FACE_NAMES[:4]
 _NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]], float)
 
 
@@ -35,10 +34,8 @@ class Box:
 
     def corners(self) -> np.ndarray:
         """The 8 corners in the map frame (8, 3), in the order of docs/conventions.md."""
-        signs = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
-                          [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], float)
         T = np.asarray(self.T_world_object, float)
-        return (signs * np.asarray(self.dimensions_m, float) / 2.0) @ T[:3, :3].T + T[:3, 3]
+        return (CORNER_SIGNS * np.asarray(self.dimensions_m, float) / 2.0) @ T[:3, :3].T + T[:3, 3]
 
     @property
     def centre(self) -> np.ndarray:

@@ -27,9 +27,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from labelbot.service.geometry.cuboid import FACE_NAMES, SIDE_FACES
 from labelbot.service.planning.faces import (
-    FACE_NAMES,
-    SIDE_FACES,
     Box,
     CameraModel,
     FaceSamples,

@@ -20,7 +20,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from labelbot.service.geometry.cuboid import box_corners
+from labelbot.service.geometry.cuboid import CORNER_SIGNS, SIDE_FACES, box_corners
 from labelbot.service.geometry.lens import project_points
 from labelbot.service.geometry.projection import project_box
 from labelbot.service.screen.guide import ui_model
@@ -204,16 +204,20 @@ MAP_PX = 160             # the grid drawn at most this many cells along its long
 MAP_MAX_M = 1e5          # a place farther than this from the map's origin is not drawn (no map is that large)
 # the grid's cells as the map draws them: occupied dark, free light, unknown left blank (RGBA)
 MAP_OCCUPIED, MAP_FREE = (58, 58, 58, 255), (196, 204, 212, 255)
-# a target's side faces: (name, the footprint corners it joins) in the corner order of docs/conventions.md
-SIDES = (("+x", 1, 2), ("-x", 3, 0), ("+y", 2, 3), ("-y", 0, 1))
+# a target's side faces: (name, the two bottom corners it joins), from the corners' one home
+def _side_corners(face: str) -> tuple[str, int, int]:
+    a, b = (int(i) for i in np.flatnonzero(CORNER_SIGNS[:4, "xy".index(face[1])] == (1 if face[0] == "+" else -1)))
+    return face, a, b
+
+
+SIDES = tuple(_side_corners(f) for f in SIDE_FACES)
 
 
 def _footprint(target: dict) -> np.ndarray:
     """A target's footprint: its bottom corners 0-3 on the floor (4, 2), map frame."""
     T = np.asarray(target["T_world_object"], float)
     half = np.asarray(target["dimensions_m"], float)[:2] / 2.0
-    signs = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)
-    return np.asarray((signs * half) @ T[:2, :2].T + T[:2, 3], float)
+    return np.asarray((CORNER_SIGNS[:4, :2] * half) @ T[:2, :2].T + T[:2, 3], float)
 
 
 def _grid_png(grid: nav.OccupancyGrid, lo: np.ndarray, hi: np.ndarray) -> tuple[str, list[float]] | None:
